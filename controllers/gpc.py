@@ -52,11 +52,12 @@ from controllers.linalg import (
     rank_deficient_columns,
     solve_upper_triangular,
 )
+from modelgen.errors import GpcgenError
 
 __all__ = ["GPC", "GPCError", "GPCRankError", "GPCSolution", "prediction_matrices"]
 
 
-class GPCError(ValueError):
+class GPCError(GpcgenError, ValueError):
     """A GPC argument cannot be used; the message names the argument, the expected and the actual."""
 
 

@@ -34,6 +34,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 from .polynomial import DELTA, Polynomial, as_polynomial
+from modelgen.errors import GpcgenError
 
 __all__ = [
     "IdentificationError",
@@ -48,7 +49,7 @@ __all__ = [
 ]
 
 
-class IdentificationError(ValueError):
+class IdentificationError(GpcgenError, ValueError):
     """An identification setting or a data sample is invalid."""
 
 

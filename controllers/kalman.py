@@ -53,6 +53,7 @@ import numpy as np
 
 from controllers.arrays import finite_matrix, finite_vector
 from controllers.linalg import householder_triangularise, solve_upper_triangular
+from modelgen.errors import GpcgenError
 
 __all__ = [
     "KalmanError",
@@ -64,7 +65,7 @@ __all__ = [
 ]
 
 
-class KalmanError(ValueError):
+class KalmanError(GpcgenError, ValueError):
     """A Kalman-filter argument with the wrong shape or non-finite entries (the message names it)."""
 
 

@@ -41,6 +41,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from modelgen.errors import GpcgenError
+
 __all__ = [
     "LinalgError",
     "SingularMatrixError",
@@ -55,7 +57,7 @@ __all__ = [
 ]
 
 
-class LinalgError(ValueError):
+class LinalgError(GpcgenError, ValueError):
     """A dense linear-algebra routine got an argument it cannot use (the message names it)."""
 
 

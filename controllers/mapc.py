@@ -60,6 +60,7 @@ from .identification import (
 from .kalman import sqrt_update, steady_state
 from .linalg import householder_triangularise, rank_deficient_columns, solve_upper_triangular
 from .polynomial import DELTA, ONE, ROOT_MARGIN, Polynomial, PolynomialError, as_polynomial
+from modelgen.errors import GpcgenError
 
 __all__ = [
     "MAPCError",
@@ -80,7 +81,7 @@ __all__ = [
 ]
 
 
-class MAPCError(ValueError):
+class MAPCError(GpcgenError, ValueError):
     """A controller setting or a sample is invalid (the message names it)."""
 
 

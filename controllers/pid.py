@@ -40,10 +40,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from modelgen.errors import GpcgenError
+
 __all__ = ["PIDError", "PIDGains", "DecentralisedPID", "tune_drive_pid", "joint_inertia"]
 
 
-class PIDError(ValueError):
+class PIDError(GpcgenError, ValueError):
     """A PID argument that cannot be used; the message names it, the expected and the actual."""
 
 

@@ -16,10 +16,12 @@ from typing import Union
 
 import numpy as np
 
+from modelgen.errors import GpcgenError
+
 __all__ = ["PolynomialError", "Polynomial", "DELTA", "ONE", "ROOT_MARGIN", "as_polynomial"]
 
 
-class PolynomialError(ValueError):
+class PolynomialError(GpcgenError, ValueError):
     """A polynomial argument is malformed (empty, non-finite, not monic where it must be, ...)."""
 
 

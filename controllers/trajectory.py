@@ -26,10 +26,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from modelgen.errors import GpcgenError
+
 __all__ = ["TrajectoryError", "SCurve", "quintic"]
 
 
-class TrajectoryError(ValueError):
+class TrajectoryError(GpcgenError, ValueError):
     """A trajectory that cannot be used: bad parameters, or a pose the robot cannot take."""
 
 

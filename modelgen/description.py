@@ -44,6 +44,8 @@ import tomllib
 from dataclasses import dataclass, field
 from typing import Any
 
+from .errors import GpcgenError
+
 __all__ = [
     "SCHEMA",
     "REACH_RTOL",
@@ -74,7 +76,7 @@ _NAME_RE = re.compile(r"[a-z0-9-]+")
 _BARE_KEY_RE = re.compile(r"[A-Za-z0-9_-]+")
 
 
-class RobotFileError(ValueError):
+class RobotFileError(GpcgenError, ValueError):
     """A robot file that breaks the format. ``str()`` is one line: ``'<file>: <key>: <reason>'``.
 
     Parameters

@@ -19,6 +19,8 @@ import numbers
 import casadi as ca
 import numpy as np
 
+from .errors import GpcgenError
+
 # Coefficients b_0..b_13 of the degree-13 diagonal Pade approximant of exp (Higham 2005, Table 10.4).
 PADE13 = (
     64764752532480000.0, 32382376266240000.0, 7771770303897600.0, 1187353796428800.0,
@@ -29,7 +31,7 @@ THETA13 = 5.371920351148152
 MAX_SQUARINGS = 40
 
 
-class DiscretizationError(ValueError):
+class DiscretizationError(GpcgenError, ValueError):
     """Bad input to :func:`discretize`: names the argument, what was expected and what was given."""
 
 

@@ -24,6 +24,7 @@ from . import description as _description
 from .description import RobotDescription
 from .discretize import zoh_function
 from .drives import drive_parameters
+from .errors import GpcgenError
 from .kinematics import constraints, inverse_kinematics, null_space_blocks
 from .lagrange import physical_model
 from .linearize import DEFAULT_THRESHOLD, FORMS, state_matrix, velocity_block
@@ -49,7 +50,7 @@ FUNCTION_NAMES = (
 ACTUATION_RCOND = 1e-6
 
 
-class PoseError(ValueError):
+class PoseError(GpcgenError, ValueError):
     """A platform pose the robot cannot take (an arm cannot reach, or a singular configuration)."""
 
 
