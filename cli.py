@@ -13,38 +13,17 @@ import sys
 
 import click
 
-# Error types whose message is meant for the user. Packages register theirs here by subclassing
-# ``UserError`` below or by being listed in ``_user_error_types``.
-
-
-def _user_error_types() -> tuple[type[BaseException], ...]:
-    from modelgen.description import RobotFileError
-
-    types: list[type[BaseException]] = [RobotFileError]
-    try:
-        from modelgen.model import PoseError
-
-        types.append(PoseError)
-    except ImportError:
-        pass
-    try:
-        from controllers.scenario import ScenarioError
-
-        types.append(ScenarioError)
-    except ImportError:
-        pass
-    return tuple(types)
-
-
 def user_errors(func):
-    """Turn the project's user-facing errors into one message and exit status 2."""
+    """Turn the project's errors (:class:`modelgen.errors.GpcgenError`) into one line and exit status 2."""
 
     @functools.wraps(func)
     def wrapper(*args, **kwargs):
+        from modelgen.errors import GpcgenError, one_line
+
         try:
             return func(*args, **kwargs)
-        except _user_error_types() as exc:
-            click.echo(f"error: {exc}", err=True)
+        except GpcgenError as exc:
+            click.echo(f"error: {one_line(exc)}", err=True)
             sys.exit(2)
 
     return wrapper
@@ -241,46 +220,17 @@ def _echo_description(info: dict) -> None:
 
 
 # ---------------------------------------------------------------------------------------------
-# closed-loop scenarios (controllers.scenario, controllers.reproduce)
+# closed-loop scenarios (controllers.experiments)
 # ---------------------------------------------------------------------------------------------
-
-
-def _run_scenario_file(path, out, backend: str = "c") -> None:
-    from pathlib import Path
-
-    from controllers.reproduce import format_table, run_scenario
-    from controllers.scenario import load_scenario
-
-    scenario = load_scenario(path)
-    out_dir = Path(out) if out is not None else Path("out") / scenario.name
-    if backend == "c":
-        from controllers.charness import run_scenario_c
-
-        click.echo("building and running the C harness ...", err=True)
-        result = run_scenario_c(scenario, out_dir, figures=True)
-    else:
-        result = run_scenario(scenario, out_dir)
-    click.echo(f"{scenario.title}  (Ts = {scenario.Ts:g} s, {scenario.samples} samples, "
-               f"backend {backend}, file {Path(path).name})")
-    click.echo(format_table(result))
-    click.echo("")
-    click.echo(f"wrote {len(result.runs)} CSV logs and summary.json to {out_dir}")
-    for fig in result.figures:
-        click.echo(f"wrote {fig}")
-    if result.figure_note:
-        click.echo(result.figure_note)
-
 
 _BACKEND_OPTION = click.option(
     "--backend", type=click.Choice(["c", "python"]), default=None,
-    help="Controller implementation: the compiled C loop (default) or the numpy reference. "
-         "The paper-002 experiments run on the numpy reference only.")
+    help="Controller implementation: the compiled C loop or the numpy reference (default: the kind's "
+         "first, c where there is one). MAPC scenarios run on the numpy reference only.")
 
 
-def _mapc_backend(backend: str | None) -> None:
-    if backend == "c":
-        raise click.BadParameter("the paper-002 (MAPC) experiments have no C backend; use --backend python "
-                                 "or leave it out", param_hint="--backend")
+def _progress(msg: str) -> None:
+    click.echo(msg, err=True)
 
 
 @main.command("simulate")
@@ -288,27 +238,19 @@ def _mapc_backend(backend: str | None) -> None:
 @click.option("--out", type=click.Path(file_okay=False), default=None,
               help="Output folder (default out/<scenario name>/).")
 @_BACKEND_OPTION
+@click.option("--robot", "robot", metavar="ROBOT|FILE", default=None,
+              help="Robot scenarios: run on this robot instead, the path centred at its home pose and scaled "
+                   "to its workspace.")
 @user_errors
-def simulate_cmd(scenario_file: str, out: str | None, backend: str | None) -> None:
-    """Run a closed-loop scenario file: CSV per run, summary.json, PNG figures, and a table.
+def simulate_cmd(scenario_file: str, out: str | None, backend: str | None, robot: str | None) -> None:
+    """Run a scenario file of any kind: CSV logs, summary.json, PNG figures, and a table.
 
-    Files with an ``[experiment]`` table are the paper-002 experiments and run as in ``reproduce``.
+    The file's first line says its kind (kind = "lti", "robot" or "mapc"); the kind decides how it
+    is read and run. Outputs go to out/<scenario name>/ unless --out is given.
     """
-    import tomllib
+    from controllers.experiments import registry
 
-    try:
-        is_experiment = "experiment" in tomllib.loads(pathlib.Path(scenario_file).read_text())
-    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError):
-        is_experiment = False        # the scenario loader reports the problem with file and key
-    if is_experiment:
-        from controllers import mapc_experiments
-
-        _mapc_backend(backend)
-        name = pathlib.Path(scenario_file).stem
-        mapc_experiments.reproduce(scenario_file, out if out is not None else pathlib.Path("out") / name,
-                                   echo=click.echo)
-        return
-    _run_scenario_file(scenario_file, out, backend or "c")
+    registry.run(pathlib.Path(scenario_file), out, backend, echo=click.echo, progress=_progress, robot=robot)
 
 
 @main.command("reproduce")
@@ -316,22 +258,16 @@ def simulate_cmd(scenario_file: str, out: str | None, backend: str | None) -> No
 @click.option("--out", type=click.Path(file_okay=False), default=None,
               help="Output folder (default out/<scenario name>/).")
 @_BACKEND_OPTION
+@click.option("--robot", "robot", metavar="ROBOT|FILE", default=None,
+              help="robot-s-curve: run on this robot (a shipped name or a robot file), the S-curve centred at "
+                   "its home pose and scaled to its workspace.")
 @user_errors
-def reproduce_cmd(name: str, out: str | None, backend: str | None) -> None:
+def reproduce_cmd(name: str, out: str | None, backend: str | None, robot: str | None) -> None:
     """Reproduce a paper experiment: NAME is a shipped scenario (scenarios/NAME.toml)."""
-    from controllers import mapc_experiments, robot_experiment
+    from controllers.experiments import registry
+    from controllers.experiments.scenario_file import scenario_path
 
-    if name in robot_experiment.SCENARIO_NAMES:  # paper 001: PID vs GPC on the redundant robot
-        robot_experiment.reproduce(name, out, backend=backend or "c", echo=click.echo,
-                                   progress=lambda msg: click.echo(msg, err=True))
-        return
-    if name in mapc_experiments.EXPERIMENTS:  # paper 002: mapc-tracking, -noise, -load, -mismatch
-        _mapc_backend(backend)
-        mapc_experiments.reproduce(name, out, echo=click.echo)
-        return
-    from controllers.scenario import scenario_path
-
-    _run_scenario_file(scenario_path(name), out, backend or "c")
+    registry.run(scenario_path(name), out, backend, echo=click.echo, progress=_progress, robot=robot)
 
 
 @main.command("demo")
@@ -365,11 +301,10 @@ def demo_cmd(out: pathlib.Path, validate_only: bool, backend: str) -> None:
     click.echo(f"\nwrote {out / 'validation.json'}")
     if validate_only:
         return
-    from controllers import robot_experiment
+    from controllers.experiments import robot
 
     click.echo("")
-    robot_experiment.reproduce("robot-s-curve", out / "robot-s-curve", backend=backend, echo=click.echo,
-                               progress=lambda msg: click.echo(msg, err=True))
+    robot.reproduce("robot-s-curve", out / "robot-s-curve", backend=backend, echo=click.echo, progress=_progress)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -429,7 +364,9 @@ def _bench_robot_loop(backend: str) -> None:
     """Control-loop time per sample of the robot-s-curve run, against its sampling period."""
     import tempfile
 
-    from controllers.robot_experiment import format_timing, load_robot_scenario, run_experiment
+    from controllers.experiments.robot import run_experiment
+    from controllers.experiments.robot_report import format_timing
+    from controllers.experiments.robot_scenario import load_robot_scenario
 
     sc = load_robot_scenario("robot-s-curve")
     click.echo("")
@@ -461,7 +398,7 @@ def _bench_controller_python(json_file: str | None, quick: bool) -> None:
 
 def _bench_controller_c(json_file: str | None, quick: bool) -> None:
     """gpcgen_step on every shipped robot (mechanical and global model), N = 10, 20, 40, Nu = N-1 and 5."""
-    from controllers.cbench import format_c_rows, rows_as_dicts, run_c_benchmarks
+    from controllers.c.bench import format_c_rows, rows_as_dicts, run_c_benchmarks
 
     def progress(r):
         click.echo(f"  {r.robot} {r.kind} N={r.N} Nu={r.Nu}: median {r.median_us:.1f} us", err=True)

@@ -8,7 +8,7 @@ implementations: the model Functions evaluated by CasADi, the zero-order hold of
 :class:`controllers.gpc.GPC` (:meth:`~controllers.gpc.GPC.update` with the model of the sample,
 :meth:`~controllers.gpc.GPC.solve` for the move) and the observer equations 28-30. It is the
 yardstick the compiled loop is compared with on state-dependent (robot) models; on LTI models it
-coincides with the loop of :mod:`controllers.simulate`.
+coincides with the loop of :mod:`controllers.engine.simulate`.
 
 One sample ``k`` (``step(y(k), w)``), as the C loop orders it (``gpcgen.h``): steps 1-3 and the
 GPC factorisation are prepared at the end of the previous sample, at the prior it computed, so
@@ -33,14 +33,15 @@ from __future__ import annotations
 
 import numpy as np
 
-from controllers.cloop import LoopSettings, ModelSpec
+from controllers.loop_model import LoopSettings, ModelSpec
 from controllers.gpc import GPC, GPCRankError
 from controllers.kalman import KalmanError, steady_state
+from modelgen.errors import GpcgenError
 
 __all__ = ["LoopStepError", "ReferenceLoop"]
 
 
-class LoopStepError(ValueError):
+class LoopStepError(GpcgenError, ValueError):
     """A sample of :class:`ReferenceLoop` failed; ``status`` is the name of the C status code."""
 
     def __init__(self, status: str, message: str):

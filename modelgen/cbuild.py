@@ -1,21 +1,32 @@
-"""Compile generated and hand-written C with the system compiler.
+"""The project's one C compiler driver: strict flags, shared libraries, objects, programs, caches.
 
-The flags are the project's strict set (STYLE.md): C99, pedantic, all warnings as errors. The
-compiler is ``$CC`` when set, else ``cc``. Errors raise :class:`CompileError` with the compiler's
-output, so a warning in generated code fails loudly.
+The flags are the project's strict set: C99, pedantic, all warnings as errors. The compiler is
+``$CC`` when set, else ``cc``. Every compilation goes through :func:`run_compiler`, so a failure
+raises :class:`CompileError` with the command line and the compiler's output and a warning in
+generated code fails loudly. Outputs are written under a temporary name and renamed into place,
+so that a run interrupted half-way, or two runs building the same file at once, never leave a
+truncated object or program behind.
 """
 
 from __future__ import annotations
 
+import hashlib
 import os
 import shlex
 import subprocess
+import tempfile
 from pathlib import Path
+from typing import Sequence
+
+from .errors import GpcgenError
+
+__all__ = ["STRICT_FLAGS", "CompileError", "compiler", "build_root", "run_compiler", "compile_shared",
+           "compile_objects", "compile_cached_object", "compile_program"]
 
 STRICT_FLAGS = ("-std=c99", "-pedantic", "-Wall", "-Wextra", "-Werror")
 
 
-class CompileError(RuntimeError):
+class CompileError(GpcgenError, RuntimeError):
     """The C compiler failed; the message carries its command line and output."""
 
 
@@ -24,29 +35,74 @@ def compiler() -> list[str]:
     return shlex.split(os.environ.get("CC", "cc"))
 
 
-def compile_shared(sources, output: Path, opt: str = "-O2", extra=()) -> Path:
-    """Compile C sources into a shared library ``output`` with the strict flags."""
+def build_root() -> Path:
+    """``build/`` at the project's top (ignored by git): compiled libraries, programs, caches."""
+    return Path(__file__).resolve().parent.parent / "build"
+
+
+def run_compiler(args: Sequence[str], output: Path) -> Path:
+    """Run the compiler with ``args`` (everything after the compiler command) writing ``output``.
+
+    The compiler writes to a temporary file next to ``output``, which is then renamed over it.
+
+    Raises
+    ------
+    CompileError
+        With the command line and the compiler's output.
+    """
     output = Path(output)
     output.parent.mkdir(parents=True, exist_ok=True)
-    cmd = [*compiler(), *STRICT_FLAGS, opt, "-fPIC", "-shared", *map(str, sources), "-o", str(output),
-           *extra, "-lm"]
-    return _run(cmd, output)
+    fd, tmp = tempfile.mkstemp(prefix=f".{output.name}.", suffix=".tmp", dir=output.parent)
+    os.close(fd)
+    cmd = [*compiler(), *[str(a) for a in args], "-o", tmp]
+    try:
+        proc = subprocess.run(cmd, capture_output=True, text=True)
+        if proc.returncode != 0:
+            raise CompileError(f"{' '.join(cmd)}\n{proc.stdout}{proc.stderr}")
+        os.replace(tmp, output)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+    return output
+
+
+def compile_shared(sources, output: Path, opt: str = "-O2", extra=()) -> Path:
+    """Compile C sources into a shared library ``output`` with the strict flags."""
+    return run_compiler([*STRICT_FLAGS, opt, "-fPIC", "-shared", *map(str, sources), *extra, "-lm"], output)
 
 
 def compile_objects(sources, workdir: Path, opt: str = "-O2", extra=()) -> list[Path]:
     """Compile each source to an object file in ``workdir`` (strict flags, ``-c``)."""
     workdir = Path(workdir)
-    workdir.mkdir(parents=True, exist_ok=True)
-    objs = []
-    for src in sources:
-        obj = workdir / (Path(src).stem + ".o")
-        _run([*compiler(), *STRICT_FLAGS, opt, "-fPIC", "-c", str(src), "-o", str(obj), *extra], obj)
-        objs.append(obj)
-    return objs
+    return [run_compiler([*STRICT_FLAGS, opt, "-fPIC", "-c", str(src), *extra], workdir / (Path(src).stem + ".o"))
+            for src in sources]
 
 
-def _run(cmd, output: Path) -> Path:
-    proc = subprocess.run(cmd, capture_output=True, text=True)
-    if proc.returncode != 0:
-        raise CompileError(f"{' '.join(cmd)}\n{proc.stdout}{proc.stderr}")
-    return output
+def compile_cached_object(source: Path, cache: Path, opt: str = "-O2") -> Path:
+    """A position-independent object of ``source`` in ``cache``, compiled once per content.
+
+    The object is named by the sha256 of the source, the flags and the compiler, so every build
+    that links the same generated code shares one object, and a rebuild happens only when the code
+    changes.
+    """
+    source = Path(source)
+    flags = (*STRICT_FLAGS, opt, "-fPIC")
+    h = hashlib.sha256(source.read_bytes())
+    h.update(repr((flags, compiler())).encode())
+    obj = Path(cache) / f"{source.stem}-{h.hexdigest()[:16]}.o"
+    if not obj.is_file():
+        run_compiler([*flags, "-c", str(source)], obj)
+    return obj
+
+
+def compile_program(sources: Sequence[Path], output: Path, opt: str = "-O2", extra: Sequence[str] = (),
+                    defines: Sequence[str] = (), include: Sequence[Path] = ()) -> Path:
+    """Compile and link a C program with the strict flags.
+
+    Raises
+    ------
+    CompileError
+        With the compiler's command line and output.
+    """
+    return run_compiler([*STRICT_FLAGS, opt, *[f"-I{d}" for d in include], *[f"-D{d}" for d in defines],
+                         *map(str, sources), *extra, "-lm"], output)

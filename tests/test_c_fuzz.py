@@ -14,7 +14,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from controllers import charness
+from controllers.c import harness
+from controllers.experiments import lti_c
+from controllers.experiments import robot_cases
 
 STEPS = 100_000
 
@@ -37,12 +39,12 @@ def _check(res, steps=STEPS):
 
 @pytest.mark.parametrize("name", ["fivebar-mechanical", "fivebar-global"])
 def test_random_inputs_into_a_robot_loop(build, tmp_path, name):
-    setup = charness.robot_setup(charness.ROBOT_SCENARIOS[name], build)
-    exe = charness.build_harness(setup.spec, setup.plant, setup.plant_sources, out_dir=build)
+    setup = robot_cases.robot_setup(robot_cases.ROBOT_CASES[name], build)
+    exe = harness.build_harness(setup.spec, setup.plant, setup.plant_sources, out_dir=build)
     sc = setup.scenario
-    cfg = charness.harness_config(setup.spec, setup.settings, samples=sc.samples, W=setup.W, preview=True,
+    cfg = harness.harness_config(setup.spec, setup.settings, samples=sc.samples, W=setup.W, preview=True,
                                   plant_x0=setup.X0, plant_C=setup.spec.C)
-    res = charness.run_fuzz(exe, cfg, tmp_path, STEPS, seed=2024)
+    res = harness.run_fuzz(exe, cfg, tmp_path, STEPS, seed=2024)
     _check(res)
     # a huge but finite measurement drags the estimate out of the robot's reach: refused
     assert res.counts["GPCGEN_ERR_MODEL_NONFINITE"] > 0
@@ -50,17 +52,18 @@ def test_random_inputs_into_a_robot_loop(build, tmp_path, name):
 
 @pytest.mark.parametrize("incremental", [False, True])
 def test_random_inputs_into_an_lti_loop(build, tmp_path, incremental):
-    from controllers.scenario import load_scenario, scenario_path
+    from controllers.experiments.lti_scenario import load_scenario
+    from controllers.experiments.scenario_file import scenario_path
 
     sc = load_scenario(scenario_path("siso-offset"))
-    spec = charness.scenario_model(sc, build / "lti")
-    plant, plant_src, plant_C = charness.scenario_plant(sc, build / "lti")
-    exe = charness.build_harness(spec, plant, [plant_src], out_dir=build)
+    spec = lti_c.scenario_model(sc, build / "lti")
+    plant, plant_src, plant_C = lti_c.scenario_plant(sc, build / "lti")
+    exe = harness.build_harness(spec, plant, [plant_src], out_dir=build)
     settings = next(c for c in sc.controllers if c.incremental == incremental)
     case = sc.cases[0]
-    cfg = charness.scenario_case_config(sc, spec, charness.scenario_settings(sc, spec, settings, "corrector-predictor", 1),
+    cfg = lti_c.scenario_case_config(sc, spec, lti_c.scenario_settings(sc, spec, settings, "corrector-predictor", 1),
                                         case, plant_C)
     cfg["plant_x0"] = np.array([[0.3], [0.0]])  # plausible measurements around y = 0.3
-    res = charness.run_fuzz(exe, cfg, tmp_path, STEPS, seed=99)
+    res = harness.run_fuzz(exe, cfg, tmp_path, STEPS, seed=99)
     _check(res)
     assert res.counts["GPCGEN_ERR_NONFINITE_RESULT"] > 0  # the overflowing ones

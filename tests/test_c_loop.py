@@ -5,7 +5,7 @@
 * one GPC step against ``numpy.linalg.lstsq`` on the stacked system built element by element here;
 * the first sample's square-root Kalman iteration against ``scipy.linalg.solve_discrete_are``;
 * whole closed-loop runs of the SISO and MIMO scenario files: inputs and estimates at every sample
-  against :func:`controllers.reproduce.run_scenario` (the numpy GPC and observers), through ctypes
+  against :func:`controllers.experiments.lti.run_scenario` (the numpy GPC and observers), through ctypes
   and through the C harness;
 * the numpy twin of the loop (:class:`controllers.loop.ReferenceLoop`) against the same runs.
 
@@ -19,11 +19,15 @@ import numpy as np
 import pytest
 import scipy.linalg
 
-from controllers import charness, cloop
+from controllers import loop_model
+from controllers.c import binding
+from controllers.c import build as loopbuild
+from controllers.experiments import lti_c
 from controllers.loop import ReferenceLoop
-from controllers.reproduce import run_scenario
-from controllers.scenario import load_scenario, scenario_path
-from controllers.simulate import LTIPlant, StepDisturbance, discretise_system
+from controllers.engine.plants import LTIPlant, StepDisturbance, discretise_system
+from controllers.experiments.lti import run_scenario
+from controllers.experiments.lti_scenario import load_scenario
+from controllers.experiments.scenario_file import scenario_path
 
 #: Closed-loop agreement of C and numpy, per sample and entry: |c - r| <= RTOL |r| + FLOOR, a
 #: relative error of 1e-9 at every sample.
@@ -101,10 +105,10 @@ def lti(build):
     specs = {}
     for name in SCENARIOS:
         sc = load_scenario(scenario_path(name))
-        specs[name] = charness.scenario_model(sc, build / "lti")
+        specs[name] = lti_c.scenario_model(sc, build / "lti")
     for i, (A, B, C) in enumerate(_rng_models(7)):
-        specs[f"rand{i}"] = cloop.lti_model(f"test_rand{i}", A, B, C, "discrete", build / "lti")
-    lib = cloop.CLibrary(cloop.build_library(list(specs.values()), build))
+        specs[f"rand{i}"] = loop_model.lti_model(f"test_rand{i}", A, B, C, "discrete", build / "lti")
+    lib = binding.CLibrary(loopbuild.build_library(list(specs.values()), build))
     return lib, specs
 
 
@@ -224,9 +228,9 @@ def test_first_move_is_the_least_squares_solution(lti, key, incremental):
     W = rng.normal(size=(N, ny))
     # process noise on X only: a random walk on more inputs than outputs would not be detectable
     Sq = np.diag(np.r_[np.full(spec.nx, 0.1), np.zeros(nxp - spec.nx)])
-    settings = cloop.LoopSettings.make(spec, N=N, Nu=Nu, N0=N0, incremental=incremental, Ts=0.1, observer="predictor",
+    settings = loop_model.LoopSettings.make(spec, N=N, Nu=Nu, N0=N0, incremental=incremental, Ts=0.1, observer="predictor",
                                        Qy=Qy, Qu=Qu, Sq=Sq, Sr=0.1 * np.eye(ny), x0=x0, u0=u0)
-    loop = cloop.CLoop(lib, spec, settings)
+    loop = binding.CLoop(lib, spec, settings)
     u = loop.step(rng.normal(size=ny), W)
     z, cost, cond, bnorm = _stacked_reference(A, B, C, x0, W, N, Nu, N0, Qy, Qu, incremental, u0)
     tol = GPC_RTOL * cond * np.linalg.norm(z)
@@ -245,15 +249,15 @@ def test_first_kalman_iteration_reaches_the_dare(lti, key):
     nx, ny = spec.nx, spec.ny
     A = np.array(spec.linearization(np.zeros(nx))[0])
     A = A * 0.9 / np.max(np.abs(np.linalg.eigvals(A)))  # the rand models may be unstable: use a stable copy
-    spec = cloop.lti_model(f"test_kalman_{key}", A, np.array(spec.linearization(np.zeros(nx))[1]), spec.C, "discrete",
+    spec = loop_model.lti_model(f"test_kalman_{key}", A, np.array(spec.linearization(np.zeros(nx))[1]), spec.C, "discrete",
                            lib.path.parent / "lti")
-    lib = cloop.CLibrary(cloop.build_library([spec], lib.path.parent))
+    lib = binding.CLibrary(loopbuild.build_library([spec], lib.path.parent))
     G = rng.normal(size=(nx, nx - 1))
     Sq = rng.normal(size=(nx - 1, nx - 2)) @ np.diag([1.0] * (nx - 3) + [0.0]) @ rng.normal(size=(nx - 2, nx + 1))
     Sr = 0.1 * rng.normal(size=(ny, ny + 2))
-    settings = cloop.LoopSettings.make(spec, N=3, Nu=1, Ts=0.1, Qy=1.0, Qu=0.1, G=G, Sq=Sq, Sr=Sr, kalman_sweeps=0,
+    settings = loop_model.LoopSettings.make(spec, N=3, Nu=1, Ts=0.1, Qy=1.0, Qu=0.1, G=G, Sq=Sq, Sr=Sr, kalman_sweeps=0,
                                        kalman_tol=1e-13, kalman_max_iter=100000)
-    loop = cloop.CLoop(lib, spec, settings)
+    loop = binding.CLoop(lib, spec, settings)
     loop.step(np.zeros(ny), np.zeros((3, ny)))
     C = spec.C
     Q = G @ Sq @ Sq.T @ G.T
@@ -277,12 +281,12 @@ def _ctypes_run(lib, spec, sc, run, kalman_sweeps):
     """The run's plant (``LTIPlant``, as the reference) closed with the C loop through ctypes."""
     settings = next(c for c in sc.controllers if c.name == run.controller)
     case = next(c for c in sc.cases if c.name == run.case)
-    loop = cloop.CLoop(lib, spec, charness.scenario_settings(sc, spec, settings, run.observer, kalman_sweeps))
+    loop = binding.CLoop(lib, spec, lti_c.scenario_settings(sc, spec, settings, run.observer, kalman_sweeps))
     p = sc.plant
     A, B, C = discretise_system(p.system.form, p.system.A, p.system.B, p.system.C, sc.Ts)
     plant = LTIPlant(A, B, C, sc.Ts, x0=p.x0, measurement_noise=p.measurement_noise, seed=p.seed,
                      disturbances=[StepDisturbance(d.at, d.time, d.value) for d in case.disturbances])
-    W = charness.scenario_reference(sc, settings.N)
+    W = lti_c.scenario_reference(sc, settings.N)
     us, xs, dus = [], [], []
     applied = None
     for k in range(sc.samples):
@@ -320,7 +324,7 @@ def test_closed_loop_matches_reference(lti, reference_runs, name, kalman_sweeps)
 def test_harness_reproduces_the_python_backend(build, reference_runs, name, tmp_path):
     """The C harness (generated LTI plant, noise table, disturbances) writes the Python backend's logs."""
     sc = load_scenario(scenario_path(name))
-    result = charness.run_scenario_c(sc, tmp_path / "out", figures=False, build_dir=build)
+    result = run_scenario(sc, tmp_path / "out", figures=False, backend="c", build_dir=build)
     ref = reference_runs[name]
     assert [r.name for r in result.runs] == [r.name for r in ref.runs]
     for c, r in zip(result.runs, ref.runs):
@@ -345,12 +349,12 @@ def test_numpy_twin_matches_reference(lti, reference_runs, name):
     for run in reference_runs[name].runs[1:3]:  # absolute corrector-predictor, incremental predictor
         settings = next(c for c in sc.controllers if c.name == run.controller)
         case = next(c for c in sc.cases if c.name == run.case)
-        twin = ReferenceLoop(spec, charness.scenario_settings(sc, spec, settings, run.observer, 0))
+        twin = ReferenceLoop(spec, lti_c.scenario_settings(sc, spec, settings, run.observer, 0))
         p = sc.plant
         A, B, C = discretise_system(p.system.form, p.system.A, p.system.B, p.system.C, sc.Ts)
         plant = LTIPlant(A, B, C, sc.Ts, x0=p.x0, measurement_noise=p.measurement_noise, seed=p.seed,
                          disturbances=[StepDisturbance(d.at, d.time, d.value) for d in case.disturbances])
-        W = charness.scenario_reference(sc, settings.N)
+        W = lti_c.scenario_reference(sc, settings.N)
         us, xs = [], []
         applied = None
         for k in range(sc.samples):
@@ -365,8 +369,8 @@ def test_numpy_twin_matches_reference(lti, reference_runs, name):
 def test_scalar_kernels_match_reference(build, reference_runs):
     """The portable scalar kernels (-DGPCGEN_NO_SIMD) give the same closed loops as the SSE2 ones."""
     sc = load_scenario(scenario_path("mimo-offset"))
-    spec = charness.scenario_model(sc, build / "lti")
-    lib = cloop.CLibrary(cloop.build_library([spec], build, extra=["-DGPCGEN_NO_SIMD"]))
+    spec = lti_c.scenario_model(sc, build / "lti")
+    lib = binding.CLibrary(loopbuild.build_library([spec], build, extra=["-DGPCGEN_NO_SIMD"]))
     for run in reference_runs["mimo-offset"].runs[::3]:
         u, xhat, _ = _ctypes_run(lib, spec, sc, run, 1)
         assert _close(u, run.log.u).all(), (run.name, _worst(u, run.log.u))

@@ -21,7 +21,11 @@ import subprocess
 
 import pytest
 
-from controllers import charness, cloop
+from controllers.c import build as loopbuild
+from controllers.c import harness
+from controllers.experiments import lti_c
+from controllers.experiments import robot_cases
+from modelgen import cbuild
 
 ROBOT = "fivebar-mechanical"
 SHORT = 300  # samples of a checked run
@@ -104,15 +108,15 @@ def build(tmp_path_factory):
 
 @pytest.fixture(scope="session")
 def robot(build):
-    sc = charness.ROBOT_SCENARIOS[ROBOT]
-    return charness.robot_setup(sc, build)
+    sc = robot_cases.ROBOT_CASES[ROBOT]
+    return robot_cases.robot_setup(sc, build)
 
 
 def _short_config(setup, samples=SHORT):
     sc = setup.scenario
     import numpy as np
 
-    return charness.harness_config(setup.spec, setup.settings, samples=samples, W=setup.W[:samples + setup.settings.N],
+    return harness.harness_config(setup.spec, setup.settings, samples=samples, W=setup.W[:samples + setup.settings.N],
                                    preview=True, plant_x0=setup.X0, plant_C=setup.spec.C,
                                    noise_std=np.full(setup.spec.ny, sc.plant_noise), noise_seed=sc.seed,
                                    dist_input=[(samples // 2, setup.dist_input[0][1])])
@@ -122,9 +126,9 @@ def test_library_objects_allocate_print_and_exit_nothing(tmp_path):
     nm = shutil.which("nm")
     if nm is None:
         pytest.skip("nm is not installed")
-    for src in cloop.library_sources():
+    for src in loopbuild.library_sources():
         obj = tmp_path / (src.stem + ".o")
-        subprocess.run([*cloop._compiler(), *cloop._strict_flags(), "-O2", "-fPIC", "-c", str(src), "-o", str(obj)],
+        subprocess.run([*cbuild.compiler(), *cbuild.STRICT_FLAGS, "-O2", "-fPIC", "-c", str(src), "-o", str(obj)],
                        check=True)
         undefined = {name for name in subprocess.run([nm, "-u", str(obj)], capture_output=True, text=True,
                                                      check=True).stdout.split()
@@ -137,13 +141,13 @@ def test_library_objects_allocate_print_and_exit_nothing(tmp_path):
 
 
 def test_no_heap_allocation_during_step(build, robot, tmp_path):
-    exe = charness.build_harness(robot.spec, robot.plant, robot.plant_sources, out_dir=build, shared=True)
+    exe = harness.build_harness(robot.spec, robot.plant, robot.plant_sources, out_dir=build, shared=True)
     src = tmp_path / "count_alloc.c"
     src.write_text(INTERPOSER)
     lib = tmp_path / "libcountalloc.so"
-    subprocess.run([*cloop._compiler(), "-O2", "-fPIC", "-shared", str(src), "-o", str(lib), "-ldl"], check=True)
+    subprocess.run([*cbuild.compiler(), "-O2", "-fPIC", "-shared", str(src), "-o", str(lib), "-ldl"], check=True)
     env = dict(os.environ, LD_PRELOAD=str(lib))
-    res = charness.run_harness(exe, _short_config(robot), tmp_path, env=env)
+    res = harness.run_harness(exe, _short_config(robot), tmp_path, env=env)
     assert res.returncode == 0, res.stderr
     m = re.search(r"alloc-count steps (\d+) in-step (\d+) opens (\d+) in-fopen (\d+) elsewhere (\d+)", res.stderr)
     assert m, res.stderr
@@ -163,7 +167,7 @@ SANITIZE = ["-fsanitize=address,undefined", "-fno-sanitize-recover=all", "-fno-o
 
 @pytest.fixture(scope="session")
 def asan_exe(build, robot):
-    exe = charness.build_harness(robot.spec, robot.plant, robot.plant_sources, out_dir=build, opt="-O1",
+    exe = harness.build_harness(robot.spec, robot.plant, robot.plant_sources, out_dir=build, opt="-O1",
                                  extra=SANITIZE)
     nm = shutil.which("nm")
     if nm is not None:  # the instrumentation is really there
@@ -173,14 +177,14 @@ def asan_exe(build, robot):
 
 
 def test_sanitizers_on_a_robot_run(asan_exe, robot, tmp_path):
-    res = charness.run_harness(asan_exe, _short_config(robot), tmp_path, env=_sanitizer_env())
+    res = harness.run_harness(asan_exe, _short_config(robot), tmp_path, env=_sanitizer_env())
     assert res.returncode == 0, res.stderr[-3000:]
     assert "runtime error" not in res.stderr and "ERROR: AddressSanitizer" not in res.stderr
     assert res.table.shape[0] == SHORT
 
 
 def test_sanitizers_on_random_inputs(asan_exe, robot, tmp_path):
-    res = charness.run_fuzz(asan_exe, _short_config(robot), tmp_path, steps=3000, seed=11, env=_sanitizer_env())
+    res = harness.run_fuzz(asan_exe, _short_config(robot), tmp_path, steps=3000, seed=11, env=_sanitizer_env())
     assert res.returncode == 0, res.stderr[-3000:]
     assert res.nonfinite == 0
     assert "runtime error" not in res.stderr and "ERROR: AddressSanitizer" not in res.stderr
@@ -188,16 +192,17 @@ def test_sanitizers_on_random_inputs(asan_exe, robot, tmp_path):
 
 
 def test_sanitizers_on_an_lti_scenario(build, tmp_path):
-    from controllers.scenario import load_scenario, scenario_path
+    from controllers.experiments.lti_scenario import load_scenario
+    from controllers.experiments.scenario_file import scenario_path
 
     sc = load_scenario(scenario_path("siso-offset"))
-    spec = charness.scenario_model(sc, build / "lti")
-    plant, plant_src, plant_C = charness.scenario_plant(sc, build / "lti")
-    exe = charness.build_harness(spec, plant, [plant_src], out_dir=build, opt="-O1", extra=SANITIZE)
+    spec = lti_c.scenario_model(sc, build / "lti")
+    plant, plant_src, plant_C = lti_c.scenario_plant(sc, build / "lti")
+    exe = harness.build_harness(spec, plant, [plant_src], out_dir=build, opt="-O1", extra=SANITIZE)
     for settings, structure, case in sc.runs()[:4]:
-        cfg = charness.scenario_case_config(sc, spec, charness.scenario_settings(sc, spec, settings, structure, 1),
+        cfg = lti_c.scenario_case_config(sc, spec, lti_c.scenario_settings(sc, spec, settings, structure, 1),
                                             case, plant_C)
-        res = charness.run_harness(exe, cfg, tmp_path, env=_sanitizer_env())
+        res = harness.run_harness(exe, cfg, tmp_path, env=_sanitizer_env())
         assert res.returncode == 0, res.stderr[-3000:]
         assert "runtime error" not in res.stderr
 
@@ -212,31 +217,31 @@ def _valgrind():
 
 @pytest.fixture(scope="session")
 def plain_exe(build, robot):
-    return charness.build_harness(robot.spec, robot.plant, robot.plant_sources, out_dir=build, extra=["-g"])
+    return harness.build_harness(robot.spec, robot.plant, robot.plant_sources, out_dir=build, extra=["-g"])
 
 
 def test_valgrind_on_a_robot_run(plain_exe, robot, tmp_path):
-    res = charness.run_harness(plain_exe, _short_config(robot), tmp_path, prefix=_valgrind())
+    res = harness.run_harness(plain_exe, _short_config(robot), tmp_path, prefix=_valgrind())
     assert res.returncode == 0, res.stderr[-3000:]
     assert res.table.shape[0] == SHORT
     assert "ERROR SUMMARY" not in res.stderr or "ERROR SUMMARY: 0 errors" in res.stderr
 
 
 def test_valgrind_on_random_inputs(plain_exe, robot, tmp_path):
-    res = charness.run_fuzz(plain_exe, _short_config(robot), tmp_path, steps=400, seed=5, prefix=_valgrind())
+    res = harness.run_fuzz(plain_exe, _short_config(robot), tmp_path, steps=400, seed=5, prefix=_valgrind())
     assert res.returncode == 0, res.stderr[-3000:]
     assert res.nonfinite == 0
 
 
 @pytest.mark.slow
 def test_sanitizers_on_a_full_robot_run(asan_exe, robot, tmp_path):
-    res = charness.run_harness(asan_exe, _short_config(robot, robot.scenario.samples), tmp_path, env=_sanitizer_env())
+    res = harness.run_harness(asan_exe, _short_config(robot, robot.scenario.samples), tmp_path, env=_sanitizer_env())
     assert res.returncode == 0, res.stderr[-3000:]
     assert "runtime error" not in res.stderr
 
 
 @pytest.mark.slow
 def test_valgrind_on_many_random_inputs(plain_exe, robot, tmp_path):
-    res = charness.run_fuzz(plain_exe, _short_config(robot), tmp_path, steps=20000, seed=6, prefix=_valgrind())
+    res = harness.run_fuzz(plain_exe, _short_config(robot), tmp_path, steps=20000, seed=6, prefix=_valgrind())
     assert res.returncode == 0, res.stderr[-3000:]
     assert res.nonfinite == 0

@@ -13,8 +13,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from controllers import charness
-from controllers.simulate import SimulationLog
+from controllers.c import harness
+from controllers.experiments import robot_cases
+from controllers.engine.log import SimulationLog
 
 #: As in tests/test_c_loop.py: |c - r| <= RTOL |r| + RTOL max|r| per sample and entry.
 LOOP_RTOL = 1e-9
@@ -34,10 +35,10 @@ def build(tmp_path_factory):
 
 
 def _both(name, build, tmp_path):
-    setup = charness.robot_setup(charness.ROBOT_SCENARIOS[name], build)
-    res = charness.run_robot_c(setup, tmp_path, build_dir=build)
+    setup = robot_cases.robot_setup(robot_cases.ROBOT_CASES[name], build)
+    res = robot_cases.run_robot_c(setup, tmp_path, build_dir=build)
     assert res.returncode == 0, res.stderr
-    return setup, res, charness.log_from_result(res), charness.run_robot_python(setup)
+    return setup, res, harness.log_from_result(res), robot_cases.run_robot_python(setup)
 
 
 def _check_agreement(setup, res, log_c, log_p):
@@ -84,14 +85,14 @@ def test_absolute_loop_keeps_an_offset(build, tmp_path):
 
 def test_noise_generator_matches_the_harness():
     """The Python port of the harness's generator: a few known properties and determinism."""
-    a = charness.NoiseGenerator(5)
-    b = charness.NoiseGenerator(5)
+    a = harness.NoiseGenerator(5)
+    b = harness.NoiseGenerator(5)
     xs = np.array([a.normal() for _ in range(20000)])
     np.testing.assert_array_equal(xs[:100], [b.normal() for _ in range(100)])
     assert abs(xs.mean()) < 0.03 and abs(xs.std() - 1.0) < 0.03
-    assert not np.array_equal(xs[:10], [charness.NoiseGenerator(6).normal() for _ in range(10)])
+    assert not np.array_equal(xs[:10], [harness.NoiseGenerator(6).normal() for _ in range(10)])
     with pytest.raises(ValueError, match="seed"):
-        charness.NoiseGenerator(-1)
+        harness.NoiseGenerator(-1)
 
 
 @pytest.mark.slow

@@ -19,7 +19,9 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from controllers import cloop
+from controllers import loop_model
+from controllers.c import binding
+from controllers.c import build as loopbuild
 from controllers.loop import LoopStepError, ReferenceLoop
 
 STEPS_BEFORE = 12
@@ -33,7 +35,7 @@ def build(tmp_path_factory):
 
 def _siso_model(build):
     """y'' + 2 y' + y = u (paper 000, eq 31), continuous."""
-    return cloop.lti_model("status_siso", [[0.0, 1.0], [-1.0, -2.0]], [[0.0], [1.0]], [[1.0, 0.0]], "continuous",
+    return loop_model.lti_model("status_siso", [[0.0, 1.0], [-1.0, -2.0]], [[0.0], [1.0]], [[1.0, 0.0]], "continuous",
                            build / "status")
 
 
@@ -46,8 +48,8 @@ def _switching_model(build):
     gate = ca.if_else(ca.fabs(X[2]) > 5.0, 0.0, 1.0)
     B = ca.horzcat(ca.DM([1.0, 0.5, 0.0]), gate * ca.DM([0.2, 1.0, 0.0]))
     lin = ca.Function("status_switch_linearization", [X], [ca.densify(ca.SX(A)), ca.densify(B)], ["X"], ["A", "B"])
-    src = cloop._codegen([lin], "status_switch", build / "status")
-    return cloop.ModelSpec(name="switch", time="discrete", nx=3, nu=2, ny=3, nf=2, np=0, affine=False, C=np.eye(3),
+    src = loop_model.generate_functions([lin], "status_switch", build / "status")
+    return loop_model.ModelSpec(name="switch", time="discrete", nx=3, nu=2, ny=3, nf=2, np=0, affine=False, C=np.eye(3),
                            linearization=lin, sources=(src,))
 
 
@@ -98,11 +100,11 @@ const gpcgen_int *status_failing_linearization_sparsity_out(gpcgen_int i)
 
 def _failing_model(build):
     """The SISO plant behind a wrapper that fails while ``status_fail_flag`` is set."""
-    inner = cloop.lti_model("status_inner", [[0.0, 1.0], [-1.0, -2.0]], [[0.0], [1.0]], [[1.0, 0.0]],
+    inner = loop_model.lti_model("status_inner", [[0.0, 1.0], [-1.0, -2.0]], [[0.0], [1.0]], [[1.0, 0.0]],
                             "continuous", build / "status")
     wrapper = build / "status" / "status_failing.c"
     wrapper.write_text(FAILING_C)
-    return cloop.ModelSpec(name="failing", time="continuous", nx=2, nu=1, ny=1, nf=1, np=0, affine=False,
+    return loop_model.ModelSpec(name="failing", time="continuous", nx=2, nu=1, ny=1, nf=1, np=0, affine=False,
                            C=np.array([[1.0, 0.0]]), linearization=_Named("status_failing_linearization"),
                            sources=(*inner.sources, wrapper))
 
@@ -116,9 +118,9 @@ def models(build):
         "siso": _siso_model(build),
         "switch": _switching_model(build),
         "failing": _failing_model(build),
-        "fivebar": cloop.robot_model(fivebar, "mechanical", out_dir=build / "generated"),
+        "fivebar": loop_model.robot_model(fivebar, "mechanical", out_dir=build / "generated"),
     }
-    lib = cloop.CLibrary(cloop.build_library(list(specs.values()), build))
+    lib = binding.CLibrary(loopbuild.build_library(list(specs.values()), build))
     return lib, specs, fivebar
 
 
@@ -126,7 +128,7 @@ def _siso_settings(spec, **kw):
     base = dict(N=10, Nu=9, N0=1, incremental=True, Ts=0.1, observer="corrector-predictor", Qy=1.0, Qu=0.01,
                 Sq=np.diag([0.01, 0.01, 0.1]), Sr=[[0.01]], kalman_sweeps=1)
     base.update(kw)
-    return cloop.LoopSettings.make(spec, **base)
+    return loop_model.LoopSettings.make(spec, **base)
 
 
 def _fivebar_settings(spec, fivebar):
@@ -134,7 +136,7 @@ def _fivebar_settings(spec, fivebar):
     x0 = np.zeros(spec.nx + spec.nu)
     x0[:i] = fivebar.home
     sq = np.r_[np.full(i, 1e-6), np.full(i, 1e-4), np.full(spec.nu, 1e-3)]
-    return cloop.LoopSettings.make(spec, N=10, Nu=9, N0=1, incremental=True, Ts=1e-3, observer="corrector-predictor",
+    return loop_model.LoopSettings.make(spec, N=10, Nu=9, N0=1, incremental=True, Ts=1e-3, observer="corrector-predictor",
                                    Qy=1e3, Qu=1e-2, Sq=np.diag(sq), Sr=1e-5 * np.eye(i), x0=x0, kalman_sweeps=1,
                                    kalman_tol=1e-10, kalman_max_iter=100000)
 
@@ -174,8 +176,8 @@ def _run_with_bad_step(lib, spec, settings, data, bad_y, bad_w, expected, before
     :func:`_snapshot` reads as it was, and that every later output and snapshot equals the run that
     never saw it, bit for bit.
     """
-    a = cloop.CLoop(lib, spec, settings)
-    b = cloop.CLoop(lib, spec, settings)
+    a = binding.CLoop(lib, spec, settings)
+    b = binding.CLoop(lib, spec, settings)
     for k in range(before):
         y, w = data(k)
         ua = a.step(y, w)
@@ -204,11 +206,11 @@ def _run_with_bad_step(lib, spec, settings, data, bad_y, bad_w, expected, before
 
 def test_status_names_and_messages(models):
     lib, _, _ = models
-    names = [lib.status_name(i) for i in range(len(cloop.STATUS_NAMES))]
-    assert names == list(cloop.STATUS_NAMES)
-    messages = [lib.status_message(i) for i in range(len(cloop.STATUS_NAMES))]
+    names = [lib.status_name(i) for i in range(len(binding.STATUS_NAMES))]
+    assert names == list(binding.STATUS_NAMES)
+    messages = [lib.status_message(i) for i in range(len(binding.STATUS_NAMES))]
     assert len(set(messages)) == len(messages) and all(messages)
-    assert lib.status_name(len(cloop.STATUS_NAMES)) == "GPCGEN_STATUS_UNKNOWN"
+    assert lib.status_name(len(binding.STATUS_NAMES)) == "GPCGEN_STATUS_UNKNOWN"
     assert lib.status_name(-1) == "GPCGEN_STATUS_UNKNOWN"
     assert lib.status_message(99) == "unknown status code"
 
@@ -220,7 +222,7 @@ def test_status_names_and_messages(models):
 
 def test_null_arguments(models):
     lib, specs, _ = models
-    loop = cloop.CLoop(lib, specs["siso"], _siso_settings(specs["siso"]))
+    loop = binding.CLoop(lib, specs["siso"], _siso_settings(specs["siso"]))
     handle = ctypes.c_void_p()
     assert _status(lib, lib.lib.gpcgen_create(ctypes.byref(loop._cdims), ctypes.byref(loop._cmodel),
                                               ctypes.byref(loop._csettings), None, ctypes.byref(handle))) \
@@ -230,11 +232,11 @@ def test_null_arguments(models):
                                               loop._mem, ctypes.byref(handle))) == "GPCGEN_ERR_NULL_ARGUMENT"
     u = np.zeros(1)
     w = np.zeros(10)
-    assert _status(lib, lib.lib.gpcgen_step(loop._ctl, None, cloop._ptr(w), cloop._ptr(u))) == "GPCGEN_ERR_NULL_ARGUMENT"
-    assert _status(lib, lib.lib.gpcgen_step(None, cloop._ptr(w), cloop._ptr(w), cloop._ptr(u))) == "GPCGEN_ERR_NULL_ARGUMENT"
+    assert _status(lib, lib.lib.gpcgen_step(loop._ctl, None, binding._ptr(w), binding._ptr(u))) == "GPCGEN_ERR_NULL_ARGUMENT"
+    assert _status(lib, lib.lib.gpcgen_step(None, binding._ptr(w), binding._ptr(w), binding._ptr(u))) == "GPCGEN_ERR_NULL_ARGUMENT"
     assert _status(lib, lib.lib.gpcgen_reset(None, None, None)) == "GPCGEN_ERR_NULL_ARGUMENT"
-    with pytest.raises(cloop.LoopError, match="GPCGEN_ERR_NULL_ARGUMENT"):
-        cloop.CLoop(lib, specs["siso"], _siso_settings(specs["siso"]), settings_override={"Sq": None})
+    with pytest.raises(loop_model.LoopError, match="GPCGEN_ERR_NULL_ARGUMENT"):
+        binding.CLoop(lib, specs["siso"], _siso_settings(specs["siso"]), settings_override={"Sq": None})
 
 
 @pytest.mark.parametrize("override", [
@@ -254,20 +256,21 @@ def test_null_arguments(models):
 ])
 def test_wrong_dimensions_at_create(models, override):
     lib, specs, _ = models
-    with pytest.raises(cloop.LoopError, match="GPCGEN_ERR_DIMENSIONS"):
-        cloop.CLoop(lib, specs["siso"], _siso_settings(specs["siso"]), dims_override=override)
+    with pytest.raises(loop_model.LoopError, match="GPCGEN_ERR_DIMENSIONS"):
+        binding.CLoop(lib, specs["siso"], _siso_settings(specs["siso"]), dims_override=override)
 
 
 UBSAN_SIZES = r"""
 import ctypes, sys
-from controllers import cloop
 
-lib = cloop.CLibrary(sys.argv[1])
+from controllers.c import binding
+
+lib = binding.CLibrary(sys.argv[1])
 for ny, nq, nf, nu in ((100000, 1, 1, 1), (40000, 100000, 1, 1), (1, 1, 100000, 30000)):
-    d = cloop._Dims(nx=2, nu=nu, ny=ny, nf=nf, np=0, N=2, Nu=1, N0=0, incremental=0, nw=2, nq=nq, nr=1,
+    d = binding._Dims(nx=2, nu=nu, ny=ny, nf=nf, np=0, N=2, Nu=1, N0=0, incremental=0, nw=2, nq=nq, nr=1,
                     sz_arg=1, sz_res=2, sz_iw=0, sz_w=0)
     assert lib.lib.gpcgen_memsize(ctypes.byref(d)) == 0, (ny, nq, nf, nu)
-    m, s = cloop._Model(), cloop._Settings()
+    m, s = binding._Model(), binding._Settings()
     mem = ctypes.create_string_buffer(64)
     h = ctypes.c_void_p()
     st = lib.lib.gpcgen_create(ctypes.byref(d), ctypes.byref(m), ctypes.byref(s), mem, ctypes.byref(h))
@@ -282,7 +285,7 @@ def _run_under_ubsan(build, script):
     import subprocess
     import sys
 
-    path = cloop.build_library([], build / "ubsan", opt="-O1",
+    path = loopbuild.build_library([], build / "ubsan", opt="-O1",
                                extra=["-fsanitize=undefined", "-fno-sanitize-recover=all", "-g"])
     proc = subprocess.run([sys.executable, "-c", script, str(path)], capture_output=True, text=True,
                           env=dict(os.environ, UBSAN_OPTIONS="halt_on_error=1:print_stacktrace=1"), timeout=120)
@@ -299,13 +302,14 @@ def test_size_products_refused_without_overflow(build):
 UBSAN_ZOH = r"""
 import ctypes, sys
 import numpy as np
-from controllers import cloop
 
-lib = cloop.CLibrary(sys.argv[1])
+from controllers.c import binding
+
+lib = binding.CLibrary(sys.argv[1])
 one = np.ones(1)
 out = np.zeros(1)
 work = ctypes.create_string_buffer(64)
-p = cloop._ptr
+p = binding._ptr
 for nx, nb in ((46341, 0), (40000, 20000), (1, 2**31 - 1), (2**31 - 1, 1), (65536, 65536)):
     st = lib.lib.gpcgen_zoh(nx, nb, p(one), p(one), 0.1, p(out), p(out), work)
     assert lib.status_name(st) == "GPCGEN_ERR_DIMENSIONS", (nx, nb, lib.status_name(st))
@@ -322,15 +326,15 @@ def test_zoh_refuses_sizes_past_int(build):
 def test_model_sizes_that_contradict_the_generated_function(models):
     lib, specs, _ = models
     s = specs["siso"]
-    wrong = cloop.ModelSpec(name="wrong", time=s.time, nx=3, nu=1, ny=1, nf=1, np=0, affine=False,
+    wrong = loop_model.ModelSpec(name="wrong", time=s.time, nx=3, nu=1, ny=1, nf=1, np=0, affine=False,
                             C=np.array([[1.0, 0.0, 0.0]]), linearization=s.linearization, sources=s.sources)
-    settings = cloop.LoopSettings.make(wrong, N=5, Nu=2, Ts=0.1, Sq=np.eye(3), Sr=[[1.0]])
-    with pytest.raises(cloop.LoopError, match="GPCGEN_ERR_DIMENSIONS"):
-        cloop.CLoop(lib, wrong, settings)
-    affine = cloop.ModelSpec(name="affine", time=s.time, nx=2, nu=1, ny=1, nf=1, np=0, affine=True,
+    settings = loop_model.LoopSettings.make(wrong, N=5, Nu=2, Ts=0.1, Sq=np.eye(3), Sr=[[1.0]])
+    with pytest.raises(loop_model.LoopError, match="GPCGEN_ERR_DIMENSIONS"):
+        binding.CLoop(lib, wrong, settings)
+    affine = loop_model.ModelSpec(name="affine", time=s.time, nx=2, nu=1, ny=1, nf=1, np=0, affine=True,
                              C=s.C, linearization=s.linearization, sources=s.sources)
-    with pytest.raises(cloop.LoopError, match="GPCGEN_ERR_DIMENSIONS"):
-        cloop.CLoop(lib, affine, cloop.LoopSettings.make(affine, N=5, Nu=2, Ts=0.1, Sq=np.eye(2), Sr=[[1.0]]))
+    with pytest.raises(loop_model.LoopError, match="GPCGEN_ERR_DIMENSIONS"):
+        binding.CLoop(lib, affine, loop_model.LoopSettings.make(affine, N=5, Nu=2, Ts=0.1, Sq=np.eye(2), Sr=[[1.0]]))
 
 
 @pytest.mark.parametrize("override", [
@@ -339,8 +343,8 @@ def test_model_sizes_that_contradict_the_generated_function(models):
 ])
 def test_settings_out_of_range(models, override):
     lib, specs, _ = models
-    with pytest.raises(cloop.LoopError, match="GPCGEN_ERR_SETTINGS"):
-        cloop.CLoop(lib, specs["siso"], _siso_settings(specs["siso"]), settings_override=override)
+    with pytest.raises(loop_model.LoopError, match="GPCGEN_ERR_SETTINGS"):
+        binding.CLoop(lib, specs["siso"], _siso_settings(specs["siso"]), settings_override=override)
 
 
 @pytest.mark.parametrize("name", ["Qy", "Qu", "Sq", "Sr", "x0"])
@@ -349,8 +353,8 @@ def test_non_finite_settings(models, name):
     s = _siso_settings(specs["siso"])
     bad = np.array(getattr(s, name), dtype=float, order="F", copy=True)
     bad.flat[0] = np.nan
-    with pytest.raises(cloop.LoopError, match="GPCGEN_ERR_SETTINGS"):
-        cloop.CLoop(lib, specs["siso"], s, settings_override={name: bad})
+    with pytest.raises(loop_model.LoopError, match="GPCGEN_ERR_SETTINGS"):
+        binding.CLoop(lib, specs["siso"], s, settings_override={name: bad})
 
 
 # ---------------------------------------------------------------------------------------------
@@ -392,13 +396,13 @@ def test_model_function_error(models):
     _run_with_bad_step(lib, spec, _siso_settings(spec), data, y, w, "GPCGEN_ERR_MODEL_FAILED", arm=arm,
                        disarm=disarm)
     # a failure on the very first step (the preparation at x0) leaves the controller unprepared
-    loop = cloop.CLoop(lib, spec, _siso_settings(spec))
+    loop = binding.CLoop(lib, spec, _siso_settings(spec))
     arm()
     try:
         assert _status(lib, loop.step_status(y, w)[0]) == "GPCGEN_ERR_MODEL_FAILED"
     finally:
         disarm()
-    fresh = cloop.CLoop(lib, spec, _siso_settings(spec))
+    fresh = binding.CLoop(lib, spec, _siso_settings(spec))
     np.testing.assert_array_equal(loop.step(y, w), fresh.step(y, w))
 
 
@@ -435,7 +439,7 @@ def test_singular_input_map(models):
     loses rank there. A measurement x2 = 50 drags the prior there: the step refuses."""
     lib, specs, _ = models
     spec = specs["switch"]
-    settings = cloop.LoopSettings.make(spec, N=6, Nu=3, Ts=1.0, observer="corrector-predictor", Qy=1.0, Qu=0.0,
+    settings = loop_model.LoopSettings.make(spec, N=6, Nu=3, Ts=1.0, observer="corrector-predictor", Qy=1.0, Qu=0.0,
                                        Sq=0.1 * np.eye(3), Sr=0.1 * np.eye(3), kalman_sweeps=1)
 
     def data(k):
@@ -451,7 +455,7 @@ def test_singular_input_map(models):
         twin.step(bad_y, w)
     assert err.value.status == "GPCGEN_ERR_SINGULAR"
     # started where the map is singular, it fails at its first step and stays unprepared
-    at_rest = cloop.CLoop(lib, spec, settings, settings_override={"x0": np.array([0.0, 0.0, 10.0])})
+    at_rest = binding.CLoop(lib, spec, settings, settings_override={"x0": np.array([0.0, 0.0, 10.0])})
     for _ in range(2):
         status, u = at_rest.step_status(*data(0))
         assert _status(lib, status) == "GPCGEN_ERR_SINGULAR"
@@ -463,7 +467,7 @@ def test_singular_innovation_covariance(models):
     """No measurement noise and no process noise: Re = 0, no gain exists."""
     lib, specs, _ = models
     spec = specs["siso"]
-    loop = cloop.CLoop(lib, spec, _siso_settings(spec, Sq=np.zeros((3, 3)), Sr=np.zeros((1, 1))))
+    loop = binding.CLoop(lib, spec, _siso_settings(spec, Sq=np.zeros((3, 3)), Sr=np.zeros((1, 1))))
     status, u = loop.step_status(*_good_data(1, 10, 0))
     assert _status(lib, status) == "GPCGEN_ERR_SINGULAR"
     np.testing.assert_array_equal(u, 0.0)
@@ -477,7 +481,7 @@ def test_kalman_not_converged(models):
     lib, specs, _ = models
     spec = specs["siso"]
     settings = _siso_settings(spec, kalman_max_iter=3, kalman_tol=1e-15)
-    loop = cloop.CLoop(lib, spec, settings)
+    loop = binding.CLoop(lib, spec, settings)
     status, _ = loop.step_status(*_good_data(1, 10, 0))
     assert _status(lib, status) == "GPCGEN_ERR_KALMAN_NOT_CONVERGED"
     assert loop.stats()["steps"] == 0
@@ -486,7 +490,7 @@ def test_kalman_not_converged(models):
         twin.step(*_good_data(1, 10, 0))
     assert err.value.status == "GPCGEN_ERR_KALMAN_NOT_CONVERGED"
     # with the budget it needs, the same design converges
-    assert cloop.CLoop(lib, spec, _siso_settings(spec)).step_status(*_good_data(1, 10, 0))[0] == 0
+    assert binding.CLoop(lib, spec, _siso_settings(spec)).step_status(*_good_data(1, 10, 0))[0] == 0
 
 
 def test_overflowing_measurement(models):
@@ -504,8 +508,8 @@ def test_failure_late_in_the_first_step(models):
     never saw the bad step."""
     lib, specs, _ = models
     spec = specs["siso"]
-    a = cloop.CLoop(lib, spec, _siso_settings(spec))
-    b = cloop.CLoop(lib, spec, _siso_settings(spec))
+    a = binding.CLoop(lib, spec, _siso_settings(spec))
+    b = binding.CLoop(lib, spec, _siso_settings(spec))
     created = _snapshot(a)
     _, w = _good_data(1, 10, 0)
     status, held = a.step_status(np.array([1e300]), w)
@@ -522,7 +526,7 @@ def test_failure_late_in_the_first_step(models):
 def test_reset_starts_again(models):
     lib, specs, _ = models
     spec = specs["siso"]
-    a = cloop.CLoop(lib, spec, _siso_settings(spec))
+    a = binding.CLoop(lib, spec, _siso_settings(spec))
     first = [a.step(*_good_data(1, 10, k)) for k in range(5)]
     a.reset()
     assert a.stats()["steps"] == 0

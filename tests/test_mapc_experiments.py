@@ -16,14 +16,12 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from controllers import mapc_experiments as mx
-from controllers.mapc_experiments import (
-    EXPERIMENTS,
-    SCENARIO_DIR,
-    ExperimentError,
-    parse_experiment,
-    run_experiment,
-)
+from controllers.experiments import mapc as mx
+from controllers.experiments import mapc_claims as mc
+from controllers.experiments.mapc import run_experiment
+from controllers.experiments.mapc_claims import CLAIMS as EXPERIMENTS
+from controllers.experiments.mapc_scenario import ExperimentError, parse_experiment
+from controllers.experiments.scenario_file import SCENARIO_DIR
 
 FEW_SEEDS = {"mapc-tracking": 1, "mapc-noise": 3, "mapc-load": 3, "mapc-mismatch": 2}
 
@@ -103,8 +101,8 @@ def test_sae_is_the_sum_over_the_stated_window(results):
 def test_controllers_see_the_same_noise_realisation(results):
     # paired comparison: the seed fixes e, so a controller that ignored y would see the same output
     spec = results["mapc-noise"][0].spec
-    p1 = mx._make_plant(spec.plant, spec.samples, 7)
-    p2 = mx._make_plant(spec.plant, spec.samples, 7)
+    p1 = mx.make_plant(spec.plant, spec.samples, 7)
+    p2 = mx.make_plant(spec.plant, spec.samples, 7)
     assert np.array_equal(p1.e, p2.e)
     assert np.var(p1.e) == pytest.approx(0.01, rel=0.25)
 
@@ -113,11 +111,8 @@ def test_mismatch_plant_is_the_sampled_continuous_plant():
     from scipy import signal
 
     spec = mx.load_experiment("mapc-mismatch")
-    plant = mx._make_plant(spec.plant, spec.samples, 0)
-    y = []
-    for t in range(40):
-        y.append(plant.output(t))
-        plant.apply(t, 1.0)  # a held unit step: the ZOH samples are exact
+    plant = mx.make_plant(spec.plant, spec.samples, 0)
+    y = [plant.step(None)[0]] + [plant.step(1.0)[0] for _ in range(39)]  # a held unit step: exact ZOH samples
     den = np.polymul(np.polymul([1.0, 1.0], [1.0, 1.0]), np.polymul([3.0, 1.0], [3.0, 1.0]))
     _, ref = signal.step(signal.lti([1.0], den), T=np.arange(40.0))
     assert np.max(np.abs(np.array(y) - ref)) <= 1e-9
@@ -127,12 +122,9 @@ def test_polynomial_plant_is_eq_1_and_2_multiplied_out():
     from scipy.signal import lfilter
 
     spec = mx.load_experiment("mapc-load")
-    plant = mx._make_plant(spec.plant, spec.samples, 3)
+    plant = mx.make_plant(spec.plant, spec.samples, 3)
     u = np.random.default_rng(1).standard_normal(spec.samples)
-    y = []
-    for t in range(spec.samples):
-        y.append(plant.output(t))
-        plant.apply(t, u[t])
+    y = [plant.step(None if t == 0 else u[t - 1])[0] for t in range(spec.samples)]
     # A y = B u + d, d = e / ((1 - z^-1)(1 - 0.9 z^-1)), by lfilter
     d = lfilter([1.0], np.convolve([1.0, -1.0], [1.0, -0.9]), plant.e)
     ref = lfilter([0.0, 1.0], [1.0, -0.7], u) + lfilter([1.0], [1.0, -0.7], d)
@@ -173,14 +165,14 @@ def test_noise_verdicts_follow_the_stated_criteria():
     spec = mx.load_experiment("mapc-noise")
     rng = np.random.default_rng(0)
     gpc = 40.0 + rng.standard_normal(50)
-    paper_ratio = mx.PAPER_SAE_MAPC / mx.PAPER_SAE_GPC
+    paper_ratio = mc.PAPER_SAE_MAPC / mc.PAPER_SAE_GPC
     mapc = paper_ratio * gpc * (1 + 0.02 * rng.standard_normal(50))
     better = fake_runs(spec, {"mapc": mapc, "gpc": gpc, "adaptive-mapc": 0.8 * gpc, "gpc-P0-100": gpc})
-    claims = mx._claims_noise(spec, better, mx._summary(spec, better)["controllers"])
+    claims = mc._claims_noise(spec, better, mx._summary(spec, better)["controllers"])
     assert claims[0]["confirmed"] and claims[1]["confirmed"]
     same = fake_runs(spec, {"mapc": gpc * (1 + 0.01 * rng.standard_normal(50)), "gpc": gpc, "adaptive-mapc": gpc,
                             "gpc-P0-100": gpc})
-    claims = mx._claims_noise(spec, same, mx._summary(spec, same)["controllers"])
+    claims = mc._claims_noise(spec, same, mx._summary(spec, same)["controllers"])
     assert not claims[0]["confirmed"] and not claims[1]["confirmed"]
     r = claims[0]["reproduction"]["ratio"]
     ratios = same["mapc"][0].y.sum() / same["gpc"][0].y.sum()
@@ -192,9 +184,9 @@ def test_load_verdict_follows_the_stated_criterion():
     spec = mx.load_experiment("mapc-load")
     exact = np.full(10, 4.0)
     match = fake_runs(spec, {"no-prior": exact * 9, "exact": exact, "residual": exact * 1.05})
-    assert mx._claims_load(spec, match, mx._summary(spec, match)["controllers"])[0]["confirmed"]
+    assert mc._claims_load(spec, match, mx._summary(spec, match)["controllers"])[0]["confirmed"]
     miss = fake_runs(spec, {"no-prior": exact * 9, "exact": exact, "residual": exact * 1.3})
-    claim = mx._claims_load(spec, miss, mx._summary(spec, miss)["controllers"])[0]
+    claim = mc._claims_load(spec, miss, mx._summary(spec, miss)["controllers"])[0]
     assert not claim["confirmed"]
     assert claim["reproduction"]["gap_closed_nominal"] == pytest.approx((36 - 5.2) / (36 - 4))
 
@@ -203,14 +195,14 @@ def test_satisfactory_needs_every_plateau_settled():
     spec = mx.load_experiment("mapc-mismatch")
     w = np.array([spec.setpoint.at(t) for t in range(spec.samples)])
     good = mx.RunLog("mapc", 0, w, w.copy(), np.zeros_like(w))
-    assert mx._plateau_report(spec, good, 50)["satisfactory"]
+    assert mc.plateau_report(spec, good, 50)["satisfactory"]
     bad_y = w.copy()
     bad_y[140:150] += 0.2  # 10 % of the step of 2 left at the end of one plateau
     bad = mx.RunLog("mapc", 0, w, bad_y, np.zeros_like(w))
-    rep = mx._plateau_report(spec, bad, 50)
+    rep = mc.plateau_report(spec, bad, 50)
     assert not rep["satisfactory"] and [p["settled"] for p in rep["plateaus"]].count(False) == 1
     diverged = mx.RunLog("mapc", 0, w, np.where(np.arange(w.size) > 200, np.nan, w), np.zeros_like(w))
-    assert not mx._plateau_report(spec, diverged, 50)["bounded"]
+    assert not mc.plateau_report(spec, diverged, 50)["bounded"]
 
 
 def test_summary_counts_unconverged_steady_state_gains(results):
@@ -280,7 +272,7 @@ def test_bad_scenarios_are_errors_naming_the_key(path, value, match):
     with pytest.raises(ExperimentError, match=match):
         parse_experiment(data, "mapc-noise.toml")
     assert issubclass(ExperimentError, ValueError)
-    from controllers.scenario import ScenarioError
+    from modelgen.tomltable import ScenarioError
 
     assert issubclass(ExperimentError, ScenarioError)  # reported by the CLI as a bad scenario file
 
@@ -293,7 +285,7 @@ def test_missing_keys_and_bad_files():
     # with model = "plant" the delay is the plant's: a controller delay key is not read, hence unknown
     with pytest.raises(ExperimentError, match=r"controller\[0\].delay: unknown key"):
         parse_experiment(mutate("mapc-load", ("controller", 0, "delay"), 3))
-    with pytest.raises(ExperimentError, match="not a paper-002 experiment"):
+    with pytest.raises(ExperimentError, match="no shipped scenario of that name"):
         mx.load_experiment("mapc-nothing")
 
 

@@ -12,8 +12,9 @@ import pytest
 from click.testing import CliRunner
 
 import cli
-from controllers import reproduce
-from controllers.scenario import SCENARIO_DIR, ScenarioError, load_scenario, parse_scenario, shipped_scenarios
+from controllers.experiments import lti as reproduce
+from controllers.experiments.lti_scenario import ScenarioError, load_scenario, parse_scenario
+from controllers.experiments.scenario_file import SCENARIO_DIR, shipped_scenarios
 
 
 def _siso_data() -> dict:
@@ -48,9 +49,13 @@ def _toml(data: dict) -> str:
             for item in (v if arr else [v]):
                 table(f"{prefix}.{k}", item, arr)
 
+    for k, v in data.items():  # top-level keys (the kind) come before every table
+        if not isinstance(v, (dict, list)):
+            lines.append(f"{k} = {value(v)}")
     for k, v in data.items():
-        for item in (v if isinstance(v, list) else [v]):
-            table(k, item, isinstance(v, list))
+        if isinstance(v, (dict, list)):
+            for item in (v if isinstance(v, list) else [v]):
+                table(k, item, isinstance(v, list))
     return "\n".join(lines) + "\n"
 
 

@@ -14,17 +14,11 @@ import pytest
 import scipy.linalg
 
 import modelgen
-from controllers.robot_experiment import (
-    CONFLICT_FRACTION,
-    RobotExperimentError,
-    _claims,
-    antagonistic_torque,
-    format_table,
-    parse_robot_scenario,
-    run_experiment,
-    run_metrics,
-)
-from controllers.scenario import SCENARIO_DIR
+from controllers.experiments.robot import run_experiment
+from controllers.experiments.robot_report import CONFLICT_FRACTION, antagonistic_torque, format_table, run_metrics
+from controllers.experiments.robot_report import claims as _claims
+from controllers.experiments.robot_scenario import RobotExperimentError, parse_robot_scenario
+from controllers.experiments.scenario_file import SCENARIO_DIR
 
 FILE = SCENARIO_DIR / "robot-s-curve.toml"
 ATOL = 1e-12
@@ -276,7 +270,10 @@ def test_bad_backend_is_refused(data):
 # -- runs -------------------------------------------------------------------------------------------
 
 
-def test_short_run_writes_logs_summary_and_figures(data, tmp_path):
+def test_short_run_writes_logs_summary_and_figures(data, tmp_path, monkeypatch):
+    import controllers.engine.simulate as engine
+
+    monkeypatch.setattr(engine, "PROGRESS_AFTER_S", 0.0)  # report this short run as a long one would be
     progress = []
     result = run_experiment(_parse(_short(data)), tmp_path, backend="python", progress=progress.append)
     names = {"pid", "gpc-mechanical", "gpc-global"}
@@ -300,7 +297,7 @@ def test_short_run_writes_logs_summary_and_figures(data, tmp_path):
 def test_c_backend_without_output_folder_leaves_nothing_behind(data, tmp_path, monkeypatch):
     """The C harness's work folder is removed after the run (the harness is stood in for by the
     reference loop, which writes a file into the folder it is given as the harness does)."""
-    import controllers.robot_experiment as rx
+    import controllers.experiments.robot as rx
 
     folders = []
 
@@ -308,9 +305,9 @@ def test_c_backend_without_output_folder_leaves_nothing_behind(data, tmp_path, m
         work.mkdir(parents=True, exist_ok=True)
         (work / f"gpc-{kind}.csv").write_text("t\n", encoding="utf-8")
         folders.append(work)
-        return rx._run_gpc_python(prep, kind, progress)
+        return rx._gpc_python(prep, kind, progress)
 
-    monkeypatch.setattr(rx, "_run_gpc_c", fake_c)
+    monkeypatch.setattr(rx, "_gpc_c", fake_c)
     monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
     result = run_experiment(_parse(_short(data, duration=0.08)), None, backend="c", controllers=("gpc-global",))
     assert result.out_dir is None and "gpc-global" in result.runs

@@ -1,4 +1,4 @@
-"""Closed-loop simulator (controllers.simulate) and the offset behaviour of paper 000 on the scenarios.
+"""The closed-loop engine (controllers.engine) and the offset behaviour of paper 000 on the scenarios.
 
 References: ``scipy.linalg.expm`` for the zero-order hold, and a closed loop written out here
 from the equations (prediction matrices element by element, the move by ``numpy.linalg.lstsq``,
@@ -15,18 +15,12 @@ import pytest
 import scipy.linalg
 
 from controllers.gpc import GPC
-from controllers.reproduce import run_scenario
-from controllers.scenario import SCENARIO_DIR, load_scenario, parse_scenario
-from controllers.simulate import (
-    GPCController,
-    LTIPlant,
-    SimulationError,
-    StepDisturbance,
-    discretise_system,
-    kalman_design,
-    make_observer,
-    simulate,
-)
+from controllers.engine.control import ObservedGPC, kalman_design, make_observer
+from controllers.engine.plants import LTIPlant, SimulationError, StepDisturbance, discretise_system
+from controllers.engine.simulate import simulate
+from controllers.experiments.lti import run_scenario
+from controllers.experiments.lti_scenario import load_scenario, parse_scenario
+from controllers.experiments.scenario_file import SCENARIO_DIR
 
 RTOL_ZOH = 1e-12  # ZOH against scipy's expm
 ATOL_ZOH = 1e-14
@@ -197,9 +191,8 @@ def test_loop_matches_equations(incremental, structure):
 
     gpc = GPC(A, B, C, N=N, Nu=Nu, N0=N0, Qy=1.0, Qu=lam, incremental=incremental)
     gain = kalman_design(gpc, [sx, sx], [su], [sr], tol=1e-13, max_iter=10_000)
-    observer = make_observer(structure, gpc.A_pred, gpc.B_pred, gpc.C_pred, gain, np.zeros(gpc.nx_pred))
     plant = LTIPlant(Ap, Bp, C, Ts, disturbances=[StepDisturbance("input", t_d, np.array([d_in]))])
-    log = simulate(plant, observer, GPCController(gpc), w, n)
+    log = simulate(plant, ObservedGPC(gpc, structure, gain), w, n)
 
     assert close(log.y, y_ref, RTOL_LOOP, ATOL_LOOP), np.abs(log.y - y_ref).max()
     assert close(log.u, u_ref, RTOL_LOOP, ATOL_LOOP), np.abs(log.u - u_ref).max()
@@ -210,11 +203,10 @@ def test_simulate_argument_errors():
     A, B, C = np.array([[0.5]]), np.array([[1.0]]), np.array([[1.0]])
     gpc = GPC(A, B, C, N=3, Nu=3)
     gain = kalman_design(gpc, [0.1], [0.0], [0.1], 1e-12, 1000)
-    obs = make_observer("predictor", A, B, C, gain, [0.0])
     with pytest.raises(SimulationError, match="^samples:"):
-        simulate(LTIPlant(A, B, C, 0.1), obs, GPCController(gpc), np.zeros((8, 1)), 0)
+        simulate(LTIPlant(A, B, C, 0.1), ObservedGPC(gpc, "predictor", gain), np.zeros((8, 1)), 0)
     with pytest.raises(SimulationError, match="^reference:"):
-        simulate(LTIPlant(A, B, C, 0.1), obs, GPCController(gpc), np.zeros((4, 1)), 5)
+        simulate(LTIPlant(A, B, C, 0.1), ObservedGPC(gpc, "predictor", gain), np.zeros((4, 1)), 5)
     with pytest.raises(SimulationError, match="^structure:"):
         make_observer("luenberger", A, B, C, gain, [0.0])
 

@@ -5,8 +5,10 @@ import math
 import numpy as np
 import pytest
 
-from controllers import mapc_experiments, robot_experiment, scenario
-from controllers.tomltable import REQUIRED, ScenarioError, TomlTable
+from controllers.experiments import lti_scenario as scenario
+from controllers.experiments import mapc_scenario as mapc_experiments
+from controllers.experiments import robot_scenario as robot_experiment
+from modelgen.tomltable import REQUIRED, ScenarioError, TomlTable
 
 
 class OtherError(ScenarioError):

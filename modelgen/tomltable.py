@@ -1,4 +1,8 @@
-"""Typed, checked reads from a decoded TOML table, shared by every scenario-file reader.
+"""The one checked TOML reader: files decoded with clear refusals, then typed, checked reads by key.
+
+:func:`read_toml` reads a file's bytes and :func:`decode_toml` turns them into tables, refusing a
+file that is not text (a byte-order mark, bytes that are not UTF-8, NUL bytes) with the same kind of
+one-line error as a TOML syntax error. Robot files and every scenario kind are read through them.
 
 A :class:`TomlTable` wraps one table of a file decoded by ``tomllib``. Each read names the key,
 checks its type and range and records the key as read; :meth:`TomlTable.done` then rejects the
@@ -10,17 +14,20 @@ full dotted key (``controller[0].lambda``) and the reason.
 from __future__ import annotations
 
 import math
+import tomllib
 from pathlib import Path
 
 import numpy as np
 
-__all__ = ["REQUIRED", "ScenarioError", "TomlTable", "typename"]
+from .errors import GpcgenError
+
+__all__ = ["REQUIRED", "ScenarioError", "TomlTable", "typename", "decode_toml", "read_toml"]
 
 #: The ``default`` of a read that makes the key required (the default of every read).
 REQUIRED = object()
 
 
-class ScenarioError(ValueError):
+class ScenarioError(GpcgenError, ValueError):
     """A scenario file that cannot be used: names the file, the key and the reason."""
 
     def __init__(self, file: str | Path, key: str, reason: str) -> None:
@@ -303,3 +310,60 @@ class TomlTable:
         if unknown:
             more = f" (also unknown: {', '.join(unknown[1:])})" if unknown[1:] else ""
             raise self.error(unknown[0], "unknown key" + more)
+
+
+#: The UTF-8 byte-order mark; TOML files must not start with it.
+BOM = b"\xef\xbb\xbf"
+
+
+def decode_toml(data: bytes, file, error=ScenarioError, syntax_key: str = "(syntax)",
+                encoding_key: str = "(encoding)") -> dict:
+    """The tables of a TOML file's bytes, or one error naming the file and what is wrong.
+
+    Parameters
+    ----------
+    data : bytes
+        The file's contents.
+    file : str or Path
+        The file as it is to appear in messages.
+    error : callable ``(file, key, reason) -> Exception``
+        The error class of the file's kind.
+    syntax_key, encoding_key : str
+        The key named for a TOML syntax error and for bytes that are not text.
+
+    Raises
+    ------
+    Exception of class ``error``
+        A byte-order mark, bytes that are not UTF-8, a NUL byte (a binary file) or a TOML syntax error.
+    """
+    if data.startswith(BOM):
+        raise error(file, encoding_key, "the file starts with a UTF-8 byte-order mark; save it as UTF-8 without one")
+    nul = data.find(b"\x00")
+    if nul >= 0:
+        raise error(file, encoding_key, f"not a text file: a NUL byte at byte {nul}")
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise error(file, encoding_key, f"not UTF-8 text (byte {exc.start} is 0x{data[exc.start]:02x})") from None
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise error(file, syntax_key, f"not valid TOML: {exc}") from None
+
+
+def read_toml(path, error=ScenarioError) -> dict:
+    """Read and decode the TOML file ``path`` (:func:`decode_toml`).
+
+    Raises
+    ------
+    Exception of class ``error``
+        The file cannot be read (key ``(file)``), is not text or is not valid TOML.
+    """
+    path = Path(path)
+    try:
+        data = path.read_bytes()
+    except IsADirectoryError:
+        raise error(path, "(file)", "is a directory, not a file") from None
+    except OSError as exc:
+        raise error(path, "(file)", f"cannot read: {exc.strerror or exc}") from None
+    return decode_toml(data, path, error)

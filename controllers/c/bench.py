@@ -1,7 +1,7 @@
 """Timing of the compiled loop (``gpcgen bench controller --backend c``): figures, never asserted.
 
 For each shipped robot, its mechanical and its global model, the prediction horizons N = 10, 20, 40
-and the control horizons Nu = N - 1 and 5, the robot scenario of :mod:`controllers.charness`
+and the control horizons Nu = N - 1 and 5, the robot cases of :mod:`controllers.experiments.robot_cases`
 (incremental GPC, corrector-predictor, one Kalman sweep per sample, 1 kHz) runs on the C harness
 with a clock, and the benchmark reports for ``gpcgen_step``:
 
@@ -63,16 +63,16 @@ class CBenchRow:
 
 
 def _setup(robot: str, kind: str, N: int, Nu: int, build: Path):
-    from controllers import charness
+    from controllers.experiments.robot_cases import RobotCase, robot_setup
 
-    base = charness.RobotScenario(name=f"bench-{robot}-{kind}", robot=robot, kind=kind, N=N, Nu=Nu,
-                                  disturbance=0.5 if kind == "global" else 0.05)
-    return charness.robot_setup(base, build)
+    base = RobotCase(name=f"bench-{robot}-{kind}", robot=robot, kind=kind, N=N, Nu=Nu,
+                     disturbance=0.5 if kind == "global" else 0.05)
+    return robot_setup(base, build)
 
 
 def _numpy_step_time(setup, steps: int) -> float:
     """Median time of :meth:`ReferenceLoop.step` in the scenario's closed loop (after the first)."""
-    from controllers.charness import NoiseGenerator
+    from controllers.c.harness import NoiseGenerator
     from controllers.loop import ReferenceLoop
 
     sc, spec, N = setup.scenario, setup.spec, setup.settings.N
@@ -93,16 +93,17 @@ def _numpy_step_time(setup, steps: int) -> float:
 
 
 def _memsize(setup, build: Path) -> int:
-    from controllers import cloop
+    from controllers.c.binding import CLibrary, CLoop
+    from controllers.c.build import build_library
 
-    lib = cloop.CLibrary(cloop.build_library([setup.spec], build))
-    return cloop.CLoop(lib, setup.spec, setup.settings).memsize
+    lib = CLibrary(build_library([setup.spec], build))
+    return CLoop(lib, setup.spec, setup.settings).memsize
 
 
 def run_c_benchmarks(quick: bool = False, robots=None, build_dir: Path | None = None, progress=None) -> list[CBenchRow]:
     """Time every configuration; ``quick`` runs fewer samples (noisier figures)."""
-    from controllers import charness
-    from controllers.cloop import default_build_dir
+    from controllers.c.build import default_build_dir
+    from controllers.experiments.robot_cases import run_robot_c
     from modelgen.description import shipped_robots
 
     build = Path(build_dir) if build_dir is not None else default_build_dir()
@@ -117,9 +118,9 @@ def run_c_benchmarks(quick: bool = False, robots=None, build_dir: Path | None = 
                     setup = _setup(robot, kind, N, Nu, build)
                     sc = dataclasses.replace(setup.scenario, duration=(samples - 1) * setup.scenario.Ts)
                     setup.scenario = sc
-                    runs = [charness.run_robot_c(setup, build / "bench", build_dir=build, timing=True, profile=False)
+                    runs = [run_robot_c(setup, build / "bench", build_dir=build, timing=True, profile=False)
                             for _ in range(repeats)]
-                    res = charness.run_robot_c(setup, build / "bench", build_dir=build, timing=True)
+                    res = run_robot_c(setup, build / "bench", build_dir=build, timing=True)
                     for r in (*runs, res):
                         if r.returncode != 0:
                             raise RuntimeError(f"{robot} {kind} N={N} Nu={Nu}: the harness failed: {r.stderr.strip()}")

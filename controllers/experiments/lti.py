@@ -1,9 +1,14 @@
-"""Run a scenario file: every controller x observer x disturbance case, with logs, figures of merit
-and figures in the style of paper 000, Figs 3-4.
+"""The LTI scenario kind (paper 000): every controller x observer x disturbance case, with logs,
+figures of merit and figures in the style of paper 000, Figs 3-4.
+
+Both backends run the same closed loop: ``python`` through the engine
+(:func:`controllers.engine.simulate.simulate` of :class:`controllers.engine.control.ObservedGPC`
+against :class:`controllers.engine.plants.LTIPlant`), ``c`` through the compiled harness
+(:mod:`controllers.experiments.lti_c`), which gets the same plant, noise and disturbances.
 
 Outputs in the output folder (``out/<scenario>/`` by default):
 
-* ``<controller>-<observer>-<case>.csv``: the log of each run (:class:`controllers.simulate.SimulationLog`);
+* ``<controller>-<observer>-<case>.csv``: the log of each run (:class:`controllers.engine.log.SimulationLog`);
 * ``summary.json``: settings, Kalman gains and iterations, and per run the steady-state error and
   input, the error and output movement before the first disturbance (settled or not), and the
   transient difference between the two observer structures;
@@ -13,27 +18,27 @@ Outputs in the output folder (``out/<scenario>/`` by default):
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from controllers.engine.control import ObservedGPC, kalman_design
+from controllers.engine.log import SimulationLog
+from controllers.engine.output import figures as draw_figures
+from controllers.engine.output import save_figure, write_json
+from controllers.engine.plants import LTIPlant, StepDisturbance, discretise_system
+from controllers.engine.simulate import simulate
 from controllers.gpc import GPC, GPCError
-from controllers.scenario import Case, ControllerSettings, Scenario, ScenarioError
-from controllers.simulate import (
-    GPCController,
-    LTIPlant,
-    SimulationLog,
-    StepDisturbance,
-    discretise_system,
-    kalman_design,
-    make_observer,
-    simulate,
-)
 
-__all__ = ["RunResult", "ScenarioResult", "run_scenario", "format_table", "build_controller"]
+from .lti_scenario import Case, ControllerSettings, Scenario, ScenarioError, load_scenario
+
+__all__ = ["BACKENDS", "RunResult", "ScenarioResult", "run_scenario", "format_table", "build_controller",
+           "case_plant", "metrics", "reproduce"]
+
+#: The implementations an LTI scenario runs on.
+BACKENDS = ("c", "python")
 
 
 @dataclass
@@ -93,7 +98,8 @@ def build_controller(scenario: Scenario, settings: ControllerSettings):
     return gpc, gain
 
 
-def _plant(scenario: Scenario, case: Case) -> LTIPlant:
+def case_plant(scenario: Scenario, case: Case) -> LTIPlant:
+    """The scenario's plant with the disturbances of ``case`` (a fresh noise generator)."""
     p = scenario.plant
     A, B, C = discretise_system(p.system.form, p.system.A, p.system.B, p.system.C, scenario.Ts)
     dists = [StepDisturbance(at=d.at, time=d.time, value=d.value) for d in case.disturbances]
@@ -101,7 +107,8 @@ def _plant(scenario: Scenario, case: Case) -> LTIPlant:
                     disturbances=dists)
 
 
-def _metrics(scenario: Scenario, log: SimulationLog, case: Case) -> dict:
+def metrics(scenario: Scenario, log: SimulationLog, case: Case) -> dict:
+    """Figures of merit of one run: steady-state error and input, IAE, and around the first disturbance."""
     Ts = scenario.Ts
     e = log.w - log.y
     tail = max(2, int(round(1.0 / Ts)))  # the last second
@@ -124,44 +131,72 @@ def _metrics(scenario: Scenario, log: SimulationLog, case: Case) -> dict:
     return out
 
 
-def run_scenario(scenario: Scenario, out_dir: str | Path | None = None, figures: bool = True) -> ScenarioResult:
+def run_scenario(scenario: Scenario, out_dir: str | Path | None = None, figures: bool = True, backend: str = "python",
+                 build_dir: Path | None = None, kalman_sweeps: int = 0, progress=None) -> ScenarioResult:
     """Run every (controller, observer, case) of ``scenario``; write the outputs when ``out_dir`` is given.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    out_dir : path, optional
+        Output folder; nothing is written when None.
+    figures : bool
+        Write the PNG figures (when matplotlib is available).
+    backend : {"python", "c"}
+        The numpy reference through the engine, or the compiled loop in the C harness.
+    build_dir : Path, optional
+        The C backend's build folder.
+    kalman_sweeps : int
+        C backend: Kalman updates per sample after the first (0 keeps the first sample's gain, as
+        the numpy reference does).
+    progress : callable ``str -> None``, optional
+        Progress lines of long runs.
 
     Returns
     -------
     ScenarioResult
         The runs with their logs and metrics, and the summary written as ``summary.json``.
     """
+    if backend not in BACKENDS:
+        raise ScenarioError(scenario.file, "(backend)", f"expected one of {', '.join(BACKENDS)}, got {backend!r}")
     out = Path(out_dir) if out_dir is not None else None
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
     designs = {c.name: build_controller(scenario, c) for c in scenario.controllers}
+    if backend == "c":
+        from .lti_c import run_logs_c
+
+        logs = run_logs_c(scenario, build_dir=build_dir, kalman_sweeps=kalman_sweeps)
+    else:
+        logs = {}
+        for settings, structure, case in scenario.runs():
+            gpc, gain = designs[settings.name]
+            name = f"{settings.name}-{structure}-{case.name}"
+            logs[name] = simulate(case_plant(scenario, case), ObservedGPC(gpc, structure, gain),
+                                  lambda k: scenario.reference.at(k * scenario.Ts, scenario.Ts), scenario.samples,
+                                  preview=scenario.preview, progress=progress, label=name)
     runs: list[RunResult] = []
     for settings, structure, case in scenario.runs():
-        gpc, gain = designs[settings.name]
-        controller = GPCController(gpc)
-        observer = make_observer(structure, gpc.A_pred, gpc.B_pred, gpc.C_pred, gain, np.zeros(gpc.nx_pred))
-        plant = _plant(scenario, case)
-        log = simulate(plant, observer, controller, lambda k: scenario.reference.at(k * scenario.Ts, scenario.Ts),
-                       scenario.samples, preview=scenario.preview)
         name = f"{settings.name}-{structure}-{case.name}"
+        log = logs[name]
         run = RunResult(name=name, controller=settings.name, algorithm=settings.algorithm, observer=structure,
-                        case=case.name, log=log, metrics=_metrics(scenario, log, case))
+                        case=case.name, log=log, metrics=metrics(scenario, log, case))
         if out is not None:
             run.csv = log.write_csv(out / f"{name}.csv")
         runs.append(run)
 
     summary = _summary(scenario, designs, runs)
+    summary["backend"] = backend
     result = ScenarioResult(scenario=scenario, runs=runs, summary=summary, out_dir=out)
     if out is not None:
         if figures:
-            result.figures, result.figure_note = _figures(scenario, runs, out)
+            result.figures, result.figure_note = draw_figures(lambda plt: _figures(plt, scenario, runs, out))
         else:
             result.figure_note = "figures not requested"
         summary["figures"] = [p.name for p in result.figures]
         if result.figure_note:
             summary["figure_note"] = result.figure_note
-        (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
+        write_json(out / "summary.json", summary, strict=False)
     return result
 
 
@@ -222,14 +257,7 @@ def _summary(scenario: Scenario, designs: dict, runs: list[RunResult]) -> dict:
     }
 
 
-def _figures(scenario: Scenario, runs: list[RunResult], out: Path) -> tuple[list[Path], str | None]:
-    try:
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-    except Exception as exc:  # ImportError, or a broken backend
-        return [], f"no figure: matplotlib could not be imported ({type(exc).__name__}: {exc})"
+def _figures(plt, scenario: Scenario, runs: list[RunResult], out: Path) -> list[Path]:
     paths = []
     styles = {"predictor": dict(ls="-", lw=1.4), "corrector-predictor": dict(ls="--", lw=1.4)}
     for case in scenario.cases:
@@ -261,11 +289,8 @@ def _figures(scenario: Scenario, runs: list[RunResult], out: Path) -> tuple[list
         where = ", ".join(f"d = {d.value.tolist()} at the {d.at} from t = {d.time:g} s" for d in case.disturbances)
         fig.suptitle(f"{scenario.title} - case '{case.name}'" + (f": {where}" if where else ""), fontsize=10)
         fig.tight_layout()
-        path = out / f"{case.name}.png"
-        fig.savefig(path, dpi=110, metadata={"Software": None})
-        plt.close(fig)
-        paths.append(path)
-    return paths, None
+        paths.append(save_figure(fig, out / f"{case.name}.png"))
+    return paths
 
 
 def format_table(result: ScenarioResult) -> str:
@@ -288,3 +313,29 @@ def format_table(result: ScenarioResult) -> str:
             lines.append(f"  {key:<40} {d['max_output_difference']:.3e} at t = {d['time_of_max_output_difference']:g} s"
                          f", final {d['final_output_difference']:.1e}")
     return "\n".join(lines)
+
+
+def echo_result(result: ScenarioResult, out_dir: Path, echo=print) -> None:
+    """Print what ``gpcgen simulate`` prints for an LTI scenario: the title line, the table, the files."""
+    scenario = result.scenario
+    backend = result.summary.get("backend", "python")
+    echo(f"{scenario.title}  (Ts = {scenario.Ts:g} s, {scenario.samples} samples, "
+         f"backend {backend}, file {Path(scenario.file).name})")
+    echo(format_table(result))
+    echo("")
+    echo(f"wrote {len(result.runs)} CSV logs and summary.json to {out_dir}")
+    for fig in result.figures:
+        echo(f"wrote {fig}")
+    if result.figure_note:
+        echo(result.figure_note)
+
+
+def reproduce(path, out: str | Path | None = None, backend: str = "c", echo=print, progress=None) -> ScenarioResult:
+    """Run an LTI scenario file (or shipped name), write its files and print its table."""
+    scenario = load_scenario(path)
+    out_dir = Path(out) if out is not None else Path("out") / scenario.name
+    if backend == "c" and progress is not None:
+        progress("building and running the C harness ...")
+    result = run_scenario(scenario, out_dir, backend=backend, progress=progress)
+    echo_result(result, out_dir, echo)
+    return result

@@ -1,4 +1,4 @@
-"""Closed-loop scenario files (TOML): validated settings for :mod:`controllers.simulate`.
+"""LTI scenario files (``kind = "lti"``): validated settings of the paper-000 experiments.
 
 A scenario describes one experiment: the plant, the controller's model (for plant/model
 mismatch), the reference, the Kalman design, the controllers to compare and the disturbance
@@ -6,6 +6,8 @@ cases. Every controller is run with every observer structure in every case.
 
 File format (every key is checked; an unknown key, a wrong type or an inconsistent size is a
 :class:`ScenarioError` naming the file, the key and the reason)::
+
+    kind = "lti"                  # first line: the scenario kind (controllers.experiments.registry)
 
     [scenario]
     name = "siso-offset"          # required; used for the output folder
@@ -67,13 +69,14 @@ all) or as a list of the right length.
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from .tomltable import ScenarioError, TomlTable, typename
+from modelgen.tomltable import ScenarioError, TomlTable, typename
+
+from .scenario_file import check_kind, read_scenario_file
 
 __all__ = [
     "ScenarioError",
@@ -88,19 +91,16 @@ __all__ = [
     "OBSERVERS",
     "load_scenario",
     "parse_scenario",
-    "shipped_scenarios",
-    "scenario_path",
-    "SCENARIO_DIR",
+    "KIND",
 ]
+
+#: The scenario kind this module reads.
+KIND = "lti"
 
 #: Observer structures a scenario may ask for: eq 28 and eqs 29-30 of paper 000.
 OBSERVERS = ("predictor", "corrector-predictor")
 ALGORITHMS = ("absolute", "incremental")
 FORMS = ("continuous", "discrete")
-
-#: The scenario files shipped with the project (``scenarios/`` next to the packages).
-SCENARIO_DIR = Path(__file__).resolve().parent.parent / "scenarios"
-
 
 # ---------------------------------------------------------------------------------------------
 # settings
@@ -243,6 +243,7 @@ def parse_scenario(data: dict, file: str | Path = "<scenario>") -> Scenario:
     """
     file = str(file)
     top = TomlTable(file, "", data)
+    check_kind(top, KIND)
 
     s = top.table("scenario")
     name = s.string("name")
@@ -366,40 +367,12 @@ def parse_scenario(data: dict, file: str | Path = "<scenario>") -> Scenario:
 
 
 def load_scenario(path: str | Path) -> Scenario:
-    """Read and validate a scenario file.
+    """Read and validate an LTI scenario file (a path, or the name of a shipped scenario).
 
     Raises
     ------
     ScenarioError
-        The file cannot be read, is not valid TOML, or fails validation.
+        The file cannot be read, is not valid TOML, is not of kind ``"lti"``, or fails validation.
     """
-    path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise ScenarioError(path, "(file)", f"cannot read: {exc.strerror or exc}") from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(path, "(syntax)", str(exc)) from None
+    path, data = read_scenario_file(path, KIND)
     return parse_scenario(data, path)
-
-
-def shipped_scenarios() -> list[str]:
-    """Names of the scenario files shipped in ``scenarios/``."""
-    return sorted(p.stem for p in SCENARIO_DIR.glob("*.toml"))
-
-
-def scenario_path(name: str) -> Path:
-    """The shipped scenario file of ``name`` (``scenarios/<name>.toml``).
-
-    Raises
-    ------
-    ScenarioError
-        No such scenario; the message lists the shipped ones.
-    """
-    path = SCENARIO_DIR / f"{name}.toml"
-    if "/" in name or "\\" in name or not path.is_file():
-        known = ", ".join(shipped_scenarios()) or "none"
-        raise ScenarioError(name, "(name)", f"no shipped scenario of that name; known: {known}")
-    return path

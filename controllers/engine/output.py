@@ -1,0 +1,134 @@
+"""The one writer of every run's files: CSV logs, ``summary.json``, figures.
+
+* CSV: one format for every command: a header row, ``\\n`` line endings, every number written as
+  the shortest decimal that reads back to the same double (``repr``), so a log read back with
+  ``numpy.loadtxt`` gives the run's numbers exactly;
+* JSON: strict (non-finite floats become ``null``), indented, with a final newline;
+* figures: PNG through matplotlib when it can be imported; otherwise no figure and a note saying why
+  (matplotlib is optional, the ``plot`` extra).
+
+Every file is written to a temporary name in its folder and renamed into place, so an interrupted
+run never leaves a truncated log or summary behind.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import tempfile
+from pathlib import Path
+from typing import Callable, Sequence
+
+import numpy as np
+
+__all__ = ["write_text", "write_csv", "write_json", "finite_json", "figure_backend", "save_figure", "figures", "format_number"]
+
+
+def write_text(path: str | Path, text: str) -> Path:
+    """Write ``text`` (UTF-8) to ``path`` atomically: a temporary file in the same folder, then a rename."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8", newline="") as fh:
+            fh.write(text)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+    return path
+
+
+def format_number(value) -> str:
+    """A CSV field: integers as they are, floats as the shortest round-trip decimal (``repr``)."""
+    if isinstance(value, (int, np.integer)) and not isinstance(value, bool):
+        return str(int(value))
+    return repr(float(value))
+
+
+def write_csv(path: str | Path, columns: Sequence[str], rows) -> Path:
+    """Write a table with a header row.
+
+    Parameters
+    ----------
+    path : path
+    columns : sequence of str
+        Column names (no commas).
+    rows : array_like (n, len(columns)) or iterable of sequences
+        The values; floats are written with :func:`format_number`.
+
+    Returns
+    -------
+    Path
+    """
+    columns = list(columns)
+    if any("," in c or "\n" in c for c in columns):
+        raise ValueError(f"columns: expected names without commas or line breaks, got {columns}")
+    lines = [",".join(columns)]
+    for row in rows:
+        row = list(row)
+        if len(row) != len(columns):
+            raise ValueError(f"rows: expected {len(columns)} values per row, got {len(row)}")
+        lines.append(",".join(format_number(v) for v in row))
+    return write_text(path, "\n".join(lines) + "\n")
+
+
+def finite_json(obj):
+    """``obj`` with every non-finite float replaced by ``None`` and numpy scalars and arrays made plain."""
+    if isinstance(obj, dict):
+        return {k: finite_json(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [finite_json(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return finite_json(obj.tolist())
+    if isinstance(obj, (bool, np.bool_)):
+        return bool(obj)
+    if isinstance(obj, (int, np.integer)):
+        return int(obj)
+    if isinstance(obj, (float, np.floating)):
+        return float(obj) if math.isfinite(obj) else None
+    return obj
+
+
+def write_json(path: str | Path, obj, strict: bool = True) -> Path:
+    """Write ``obj`` as indented JSON; with ``strict`` non-finite numbers become ``null`` first."""
+    data = finite_json(obj) if strict else obj
+    return write_text(path, json.dumps(data, indent=2, allow_nan=not strict) + "\n")
+
+
+def figure_backend() -> tuple[object | None, str | None]:
+    """``(pyplot, None)`` with the non-interactive Agg backend, or ``(None, reason)`` without matplotlib."""
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except Exception as exc:  # ImportError, or a broken backend
+        return None, f"no figure: matplotlib could not be imported ({type(exc).__name__}: {exc})"
+    return plt, None
+
+
+def save_figure(fig, path: str | Path, dpi: int = 110, **options) -> Path:
+    """Save a matplotlib figure as PNG without a software stamp (reproducible bytes), atomically, and close it."""
+    import matplotlib.pyplot as plt
+
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".png", dir=path.parent)
+    os.close(fd)
+    try:
+        fig.savefig(tmp, dpi=dpi, metadata={"Software": None}, **options)
+        os.replace(tmp, path)
+    finally:
+        plt.close(fig)
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+    return path
+
+
+def figures(draw: Callable[[object], list[Path]]) -> tuple[list[Path], str | None]:
+    """Run ``draw(pyplot)`` when matplotlib is available; ``(paths, None)`` or ``([], reason)``."""
+    plt, note = figure_backend()
+    if plt is None:
+        return [], note
+    return draw(plt), None

@@ -1,0 +1,344 @@
+"""The robot scenario kind (paper 001): GPC of the redundant robot with DC drives against decentralised PID.
+
+``gpcgen reproduce robot-s-curve`` reads ``scenarios/robot-s-curve.toml``
+(:mod:`controllers.experiments.robot_scenario`) and runs three controllers on the same S-shaped
+platform trajectory (:mod:`controllers.trajectory`), the same plant and the same measurement noise:
+
+``pid``
+    decentralised PID/PSD per drive (:mod:`controllers.pid`, the paper's "setSISO" baseline) on the
+    plant with drives: terminal voltages from the joint-angle errors, joint references from the
+    inverse kinematics of the controllers' model.
+``gpc-mechanical``
+    state-dependent GPC on the mechanical model (paper 001 eqs 10-21, 27, 33-40; Fig 4): joint
+    torques to the mechanical plant, ideal drives ("transfer = 1"). The input map ``R^T T`` has
+    more columns than rows on a redundant robot, so the input weight ``lambda`` decides how the
+    torques are shared.
+``gpc-global``
+    state-dependent GPC on the global model with the drives (eqs 22-25, 29; Figs 5-6): compensated
+    voltages ``u_r`` plus the back-EMF ``u_e`` of the estimated state, to the plant with drives.
+
+Every run goes through the one engine (:func:`controllers.engine.simulate.simulate`): the GPCs are
+:class:`controllers.loop.ReferenceLoop` (``--backend python``), or the whole loop runs in the C
+harness (:mod:`controllers.c.harness`, ``--backend c``), which returns the same log. Both are the
+incremental algorithm with the square-root Kalman filter on the augmented state, with the noise
+design of :mod:`controllers.robot_noise` (a random walk on the generalised force). The PID runs in
+Python with either backend.
+
+Plant and measurement
+---------------------
+The plant is the generated nonlinear model of its own robot file (``plant`` in the scenario):
+``plant_step`` (mechanical, RK4) for ``gpc-mechanical``, ``plant_step_drives`` (terminal voltages,
+RK4) for the other two. The shipped scenario's plant is
+``scenarios/robots/platform-4rrr-mismatch.toml`` (links +1 mm, masses and inertias +10 %). The
+GPCs measure the platform pose plus noise (``noise.pose_std``); the PID measures its joint angles
+(the plant's own inverse kinematics of the true pose, the encoders) plus noise
+(``noise.joint_std``). All noise comes from ``numpy.random.default_rng(noise.seed)``, drawn once
+for the run, and is the same table for both backends.
+
+Outputs (``out/<scenario>/``): ``<controller>.csv``, ``summary.json``, ``timing.json`` (control-step
+time per sample against ``Ts`` and wall time per run; kept apart so that the summaries of the two
+backends compare), ``path.png``, ``error.png``, ``torques.png`` (paper Fig 7) when matplotlib is
+available; the figures of merit and the claims: :mod:`controllers.experiments.robot_report`.
+"""
+
+from __future__ import annotations
+
+import tempfile
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+from controllers.engine.control import JointPID, LoopController
+from controllers.engine.output import figures as run_figures
+from controllers.engine.output import write_json
+from controllers.engine.plants import RobotPlant, selector_output
+from controllers.engine.simulate import StepFailure, simulate
+from controllers.robot_noise import robot_process_noise
+
+from . import robot_report as report
+from .robot_scenario import Prepared, RobotExperimentError, RobotScenario, load_robot_scenario, prepare, with_robot
+
+__all__ = ["BACKENDS", "CONTROLLERS", "loop_settings", "generated_source", "run_controller", "run_experiment",
+           "reproduce", "reproduce_scenario"]
+
+BACKENDS = ("c", "python")
+CONTROLLERS = report.CONTROLLERS
+
+
+def generated_source(model) -> Path:
+    """The generated C of ``model``: the checked-in ``generated/<name>/`` for a shipped robot, else
+    a generation in the build folder named by the robot file's hash (so that a user's robot never
+    picks up the code of a shipped robot of the same name), written once and moved into place whole."""
+    import os
+    import shutil
+
+    from controllers.loop_model import default_generated_dir
+    from modelgen import codegen
+    from modelgen.description import ROBOTS_DIR
+
+    desc = model.description
+    shipped = desc.path is not None and Path(desc.path).resolve().parent == ROBOTS_DIR.resolve()
+    source = codegen.DEFAULT_OUT / model.name / f"{model.prefix}.c"
+    if shipped and source.is_file():
+        return source
+    root = default_generated_dir() / desc.sha256[:16]
+    source = root / model.name / f"{model.prefix}.c"
+    if not source.is_file():
+        root.parent.mkdir(parents=True, exist_ok=True)
+        tmp = Path(tempfile.mkdtemp(prefix=".gen-", dir=root.parent))
+        codegen.write(model, tmp)
+        try:
+            os.rename(tmp, root)
+        except OSError:                         # another run wrote the same content first
+            shutil.rmtree(tmp, ignore_errors=True)
+    return source
+
+
+def loop_settings(prep: Prepared, kind: str, spec):
+    """:class:`controllers.loop_model.LoopSettings` of the GPC on ``kind`` ("mechanical" or "global").
+
+    Noise model of the augmented state ``[X; u(k-1)]``: :func:`controllers.robot_noise.robot_process_noise`
+    at the start pose with ``kalman.state_noise`` = (position, velocity) standard deviations, none
+    on the drive torques, and the random walk of ``kalman.input_noise`` on the generalised force.
+
+    The augmented global model has an unobservable integrator (a voltage in the null space of
+    ``R^T T N``, with the drive torque it causes, moves nothing); rounding couples the observable
+    covariance into it at about 1e-11 per sample, so the first sample's iteration from ``S = 0``
+    creeps on at a relative change near 1e-8 after its observable part has converged. The
+    scenario's ``kalman.tol`` (1e-9 in the shipped file) is the stopping rule for that reason.
+    """
+    from controllers.loop_model import LoopSettings
+
+    sc = prep.scenario
+    g = sc.gpc[kind]
+    model = prep.model
+    i, m = model.dof, model.n_drives
+    G, Sq = robot_process_noise(model, kind, prep.x_start, sc.kalman_state_noise[0], sc.kalman_state_noise[1],
+                                np.array(sc.kalman_input_noise[:i]))
+    x0 = np.zeros(spec.nx + m)
+    x0[:i] = prep.x_start
+    return LoopSettings.make(spec, N=g.N, Nu=g.Nu, N0=g.N0, incremental=True, Ts=sc.Ts, observer=g.observer,
+                             Qy=np.diag(g.Qy[:i]), Qu=g.lam, G=G, Sq=Sq,
+                             Sr=np.diag(sc.kalman_measurement_noise[:i]), x0=x0, u0=np.zeros(m),
+                             kalman_sweeps=g.kalman_sweeps, kalman_tol=sc.kalman_tol,
+                             kalman_max_iter=sc.kalman_max_iter)
+
+
+def _plant_function(robot, kind: str):
+    return robot.plant_step if kind == "mechanical" else robot.plant_step_drives
+
+
+def _plant_x0(prep: Prepared, kind: str) -> np.ndarray:
+    i, m = prep.plant.dof, prep.plant.n_drives
+    X = np.zeros(2 * i if kind == "mechanical" else 2 * i + m)
+    X[:i] = prep.x_start
+    return X
+
+
+def _replay(f, X0, U, Ts) -> np.ndarray:
+    """Plant states ``X(0..n-1)`` under the inputs ``U(0..n-2)`` (``X(k+1) = f(X(k), U(k), Ts)``)."""
+    X = np.empty((U.shape[0], X0.size))
+    X[0] = X0
+    for k in range(1, U.shape[0]):
+        X[k] = np.array(f(X[k - 1], U[k - 1], Ts)).ravel()
+    return X
+
+
+def _pose_plant(prep: Prepared, kind: str) -> RobotPlant:
+    i = prep.plant.dof
+    X0 = _plant_x0(prep, kind)
+    C = np.zeros((i, X0.size))
+    C[:, :i] = np.eye(i)
+    return RobotPlant(_plant_function(prep.plant, kind), X0, prep.scenario.Ts, prep.plant.n_drives,
+                      selector_output(C), prep.pose_noise)
+
+
+def _joint_plant(prep: Prepared) -> RobotPlant:
+    plant = prep.plant
+    idx = [2 * a for a in plant.description.driven]
+    i = plant.dof
+
+    def joints(X):
+        return np.array(plant.inverse_kinematics(X[:i])).ravel()[idx]
+
+    return RobotPlant(plant.plant_step_drives, _plant_x0(prep, "global"), prep.scenario.Ts, plant.n_drives, joints,
+                      prep.joint_noise)
+
+
+def _gpc_python(prep: Prepared, kind: str, progress):
+    from controllers.loop import ReferenceLoop
+    from controllers.loop_model import robot_model
+
+    sc = prep.scenario
+    spec = robot_model(prep.model, kind, source=generated_source(prep.model))
+    settings = loop_settings(prep, kind, spec)
+    label = f"gpc-{kind} (python)"
+    try:
+        return simulate(_pose_plant(prep, kind), LoopController(ReferenceLoop(spec, settings), settings), prep.W,
+                        sc.samples, preview=True, progress=progress, label=label, timing=True)
+    except StepFailure as exc:
+        raise RobotExperimentError(sc.file, f"gpc.{kind}", f"sample {exc.sample} (t = {exc.sample * sc.Ts:.6g} s): "
+                                   f"{exc.cause}") from None
+
+
+def _gpc_c(prep: Prepared, kind: str, progress, work: Path):
+    from controllers.c import harness
+    from controllers.loop_model import robot_model
+
+    sc = prep.scenario
+    spec = robot_model(prep.model, kind, source=generated_source(prep.model))
+    settings = loop_settings(prep, kind, spec)
+    plant_sources = () if prep.plant is prep.model else (generated_source(prep.plant),)
+    f = _plant_function(prep.plant, kind)
+    _echo(progress, f"gpc-{kind} (c): compiling the harness ...")
+    exe = harness.build_harness(spec, f, plant_sources)
+    n = sc.samples
+    X0 = _plant_x0(prep, kind)
+    i = prep.plant.dof
+    C = np.zeros((i, X0.size))
+    C[:, :i] = np.eye(i)
+    entries = harness.harness_config(spec, settings, samples=n, W=prep.W[: n + settings.N], preview=True,
+                                     plant_x0=X0, plant_C=C, noise=prep.pose_noise)
+    _echo(progress, f"gpc-{kind} (c): running {n} samples ...")
+    res = harness.run_harness(exe, entries, work, name=f"gpc-{kind}", timing=True)
+    if res.returncode != 0 or res.table is None or res.table.shape[0] != n:
+        raise RobotExperimentError(sc.file, f"gpc.{kind}", f"the C harness failed (exit {res.returncode}): "
+                                   f"{res.stderr.strip()}")
+    U = res.column_block("u")
+    return harness.log_from_result(res, x=_replay(f, X0, U, sc.Ts))
+
+
+def _pid(prep: Prepared, progress):
+    from controllers.pid import DecentralisedPID, tune_drive_pid
+
+    sc = prep.scenario
+    gains = tune_drive_pid(prep.model, sc.pid_w0, n_filter=sc.pid_n_filter)
+    controller = JointPID(DecentralisedPID(gains, sc.Ts), prep.model)
+    log = simulate(_joint_plant(prep), controller, prep.W, sc.samples, preview=False, progress=progress, label="pid",
+                   timing=True)
+    return log, gains
+
+
+def _echo(progress, msg):
+    if progress is not None:
+        progress(msg)
+
+
+def run_controller(prep: Prepared, name: str, backend: str, progress=None, work: Path | None = None):
+    """One controller's run: ``(ControllerRun, pid_gains or None)``."""
+    sc = prep.scenario
+    i = prep.plant.dof
+    n = sc.samples
+    start = time.perf_counter()
+    gains = None
+    if name == "pid":
+        log, gains = _pid(prep, progress)
+        drives = True
+    else:
+        kind = name.removeprefix("gpc-")
+        if backend == "python":
+            log = _gpc_python(prep, kind, progress)
+        elif work is not None:
+            log = _gpc_c(prep, kind, progress, work)
+        else:                                   # the harness's files go with the folder
+            with tempfile.TemporaryDirectory(prefix=f"{sc.name}-") as tmp:
+                log = _gpc_c(prep, kind, progress, Path(tmp))
+        drives = kind == "global"
+    wall = time.perf_counter() - start
+    W = prep.W[:n]
+    # the measured pose: what the GPCs measured; for the PID (which measures its joints) the same
+    # pose measurement formed from the true pose and the pose-noise table
+    Y = log.x[:, :i] + prep.pose_noise if name == "pid" else log.y
+    signals, metrics = report.run_metrics(prep.plant, sc.Ts, W, log.x, log.u, drives)
+    run = report.ControllerRun(name=name, t=log.t, X=log.x, U=log.u, Y=Y, signals=signals, metrics=metrics,
+                               step_times=log.step_time, wall_time=wall)
+    return run, gains, drives
+
+
+def run_experiment(sc: RobotScenario, out_dir: str | Path | None = None, backend: str = "c",
+                   figures: bool = True, progress: Callable[[str], None] | None = None,
+                   controllers: tuple = CONTROLLERS) -> report.ExperimentResult:
+    """Run the controllers of a robot scenario; write CSV logs, ``summary.json`` and figures.
+
+    Parameters
+    ----------
+    sc : RobotScenario
+    out_dir : path, optional
+        Output folder; nothing is kept when None (the C harness then works in a temporary folder,
+        removed after each run).
+    backend : {"c", "python"}
+        The GPC implementation: the compiled loop in the C harness, or the numpy reference.
+    figures : bool
+        Write the PNG figures (when matplotlib is available).
+    progress : callable, optional
+        Called with a line of progress about every 10 % of each run that takes a few seconds.
+    controllers : tuple of str
+        A subset of :data:`CONTROLLERS` (all by default; the claims need all three).
+    """
+    if backend not in BACKENDS:
+        raise RobotExperimentError(sc.file, "(backend)", f"expected one of {', '.join(BACKENDS)}, got {backend!r}")
+    unknown = [c for c in controllers if c not in CONTROLLERS]
+    if unknown or not controllers:
+        raise RobotExperimentError(sc.file, "(controllers)", f"expected a subset of {', '.join(CONTROLLERS)}, "
+                                   f"got {list(controllers)}")
+    prep = prepare(sc)
+    out = Path(out_dir) if out_dir is not None else None
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+    W = prep.W[: sc.samples]
+    runs = {}
+    pid_gains = None
+    for name in CONTROLLERS:
+        if name not in controllers:
+            continue
+        run, gains, drives = run_controller(prep, name, backend, progress, None if out is None else out / "c-harness")
+        pid_gains = gains if gains is not None else pid_gains
+        runs[name] = run
+        if out is not None:
+            run.csv = report.write_run_csv(out / f"{name}.csv", run, W, drives)
+    summary = report.summary(prep, backend, runs, pid_gains)
+    result = report.ExperimentResult(scenario=sc, backend=backend, runs=runs, summary=summary, out_dir=out)
+    if out is not None:
+        write_json(out / "summary.json", summary, strict=False)
+        write_json(out / "timing.json", {"backend": backend, "Ts": sc.Ts, "runs": report.timing_summary(result)},
+                   strict=False)
+        if figures:
+            result.figures, result.figure_note = run_figures(lambda plt: report.draw_figures(plt, prep, runs, out))
+    return result
+
+
+def reproduce(name, out: str | Path | None = None, backend: str = "c", echo: Callable[[str], None] = print,
+              progress: Callable[[str], None] | None = None, robot: str | None = None) -> report.ExperimentResult:
+    """``gpcgen reproduce robot-s-curve [--robot FILE]``: read the scenario, run, write, print."""
+    return reproduce_scenario(load_robot_scenario(name), out, backend, echo, progress, robot)
+
+
+def reproduce_scenario(sc: RobotScenario, out: str | Path | None = None, backend: str = "c",
+                       echo: Callable[[str], None] = print, progress: Callable[[str], None] | None = None,
+                       robot: str | None = None) -> report.ExperimentResult:
+    """Run a robot scenario, write its files and print its table and timing.
+
+    With ``robot`` the scenario runs on that robot (model and plant) with the path fitted to it
+    (:func:`controllers.experiments.robot_scenario.with_robot`), and the output folder is named
+    after the robot unless ``out`` is given.
+    """
+    default = Path("out") / sc.name
+    if robot is not None:
+        sc = with_robot(sc, robot)
+        echo(sc.notes[-1])
+        default = Path("out") / f"{sc.name}-{Path(str(robot)).stem}"
+    out_dir = Path(out) if out is not None else default
+    result = run_experiment(sc, out_dir, backend=backend, progress=progress)
+    echo(f"{sc.title}  (Ts = {sc.Ts:g} s, {sc.samples} samples, backend {backend})")
+    echo(report.format_table(result))
+    echo("")
+    for line in report.format_timing(result):
+        echo(line)
+    echo(f"wrote {', '.join(r.csv.name for r in result.runs.values())}, summary.json and timing.json to {out_dir}")
+    for f in result.figures:
+        echo(f"wrote {f}")
+    if result.figure_note:
+        echo(result.figure_note)
+    return result

@@ -1,0 +1,331 @@
+"""Robot scenario files (``kind = "robot"``): the paper-001 experiment's settings, checked before any run.
+
+A robot scenario moves a robot's platform along an S-shaped path (:class:`controllers.trajectory.SCurve`)
+under three controllers (:mod:`controllers.experiments.robot`). The file (every key checked; the
+format with an example: ``docs/scenarios.md``)::
+
+    kind = "robot"
+    [scenario]   name, title, Ts, duration, robot, plant, notes
+    [trajectory] kind = "s-curve", center, half_width, amplitude, phi, t_start, duration
+    [noise]      pose_std = [x, y, phi], joint_std, seed
+    [pid]        w0, n_filter
+    [kalman]     state_noise = [position, velocity], input_noise = [Fx, Fy, Mphi], measurement_noise, tol, max_iter
+    [gpc.mechanical], [gpc.global]  N, Nu, N0, Qy = [x, y, phi], lambda, observer, kalman_sweeps
+
+``robot`` and ``plant`` name a shipped robot or a robot file, relative to the scenario file's
+folder. Per-coordinate lists give ``x, y, phi``; a robot with a point platform (2 DOF) uses the
+first two entries.
+
+:func:`fit_trajectory` re-centres the path at another robot's home pose and scales it to that
+robot's workspace (``gpcgen reproduce robot-s-curve --robot FILE``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from controllers.trajectory import SCurve, TrajectoryError
+from modelgen.tomltable import ScenarioError, TomlTable
+
+from .scenario_file import SCENARIO_DIR, check_kind, read_scenario_file
+
+__all__ = ["KIND", "RobotExperimentError", "GPCSettings", "RobotScenario", "Prepared", "parse_robot_scenario",
+           "load_robot_scenario", "prepare", "fit_trajectory", "with_robot", "FIT_MARGIN", "MIN_SCALE"]
+
+#: The scenario kind this module reads.
+KIND = "robot"
+#: :func:`fit_trajectory` keeps the path inside the workspace when it is enlarged by this factor.
+FIT_MARGIN = 1.25
+#: :func:`fit_trajectory` refuses a robot on which the path fits only below this fraction of its size.
+MIN_SCALE = 1e-3
+
+
+class RobotExperimentError(ScenarioError):
+    """A robot scenario that cannot be run: a bad key, an unreachable trajectory, a failed run."""
+
+
+@dataclass(frozen=True)
+class GPCSettings:
+    """One GPC controller entry (``[gpc.mechanical]``, ``[gpc.global]``).
+
+    ``Qy`` (ny,) per-output square-root weights (1/m, 1/m, 1/rad); ``lam`` the square-root input
+    weight (``lambda``, on the increments of the incremental algorithm; 1/Nm or 1/V).
+    """
+
+    N: int
+    Nu: int
+    N0: int
+    Qy: tuple
+    lam: float
+    observer: str
+    kalman_sweeps: int
+
+
+@dataclass(frozen=True)
+class RobotScenario:
+    """A parsed robot scenario file (see ``scenarios/robot-s-curve.toml`` for the keys)."""
+
+    file: str
+    name: str
+    title: str
+    Ts: float
+    duration: float
+    robot: str
+    plant: str
+    trajectory: SCurve
+    pose_std: tuple
+    joint_std: float
+    seed: int
+    pid_w0: float
+    pid_n_filter: float
+    kalman_state_noise: tuple
+    kalman_input_noise: tuple
+    kalman_measurement_noise: tuple
+    kalman_tol: float
+    kalman_max_iter: int
+    gpc: dict
+    notes: tuple = ()
+
+    @property
+    def samples(self) -> int:
+        return int(round(self.duration / self.Ts))
+
+
+def _resolve_robot(value: str, base: Path) -> str:
+    """A shipped robot name, or a path relative to the scenario file's folder."""
+    from modelgen.description import shipped_robots
+
+    if value in shipped_robots():
+        return value
+    path = Path(value)
+    if not path.is_absolute():
+        path = base / path
+    return str(path)
+
+
+def parse_robot_scenario(data: dict, file: str | Path = "<scenario>") -> RobotScenario:
+    """Validate a robot scenario (TOML data); unknown keys are errors.
+
+    Raises
+    ------
+    RobotExperimentError
+        Naming the file, the key and the reason.
+    """
+    file = str(file)
+    base = Path(file).parent if file != "<scenario>" else SCENARIO_DIR
+    try:
+        top = TomlTable(file, "", data, error=RobotExperimentError)
+        check_kind(top, KIND)
+        sc = top.table("scenario")
+        name, title = sc.string("name"), sc.string("title")
+        Ts = sc.number("Ts", positive=True)
+        duration = sc.number("duration", positive=True)
+        robot = _resolve_robot(sc.string("robot"), base)
+        plant = _resolve_robot(sc.string("plant"), base)
+        notes = sc.raw("notes", [])
+        if not isinstance(notes, list) or not all(isinstance(n, str) for n in notes):
+            raise sc.error("notes", "expected a list of strings")
+        sc.done()
+        tr = top.table("trajectory")
+        tr_kind = tr.string("kind", choices=("s-curve",))
+        del tr_kind
+        center = tr.vector("center", 2, scalar=False)
+        try:
+            traj = SCurve(center=tuple(center), half_width=tr.number("half_width"),
+                          amplitude=tr.number("amplitude"), phi=tr.number("phi"),
+                          t_start=tr.number("t_start"), duration=tr.number("duration"))
+        except TrajectoryError as exc:
+            raise ScenarioError(file, "trajectory", str(exc)) from None
+        tr.done()
+        if traj.t_end > duration:
+            raise ScenarioError(file, "trajectory.duration",
+                                f"expected the motion to end by scenario.duration = {duration:g} s, "
+                                f"got t_start + duration = {traj.t_end:g} s")
+        nz = top.table("noise")
+        pose_std = tuple(nz.vector("pose_std", 3, nonnegative=True))
+        joint_std = nz.number("joint_std", nonnegative=True)
+        seed = nz.integer("seed", minimum=0)
+        nz.done()
+        pid = top.table("pid")
+        w0 = pid.number("w0", positive=True)
+        n_filter = pid.number("n_filter", positive=True)
+        pid.done()
+        ka = top.table("kalman")
+        k_state = tuple(ka.vector("state_noise", 2, nonnegative=True))
+        k_input = tuple(ka.vector("input_noise", 3, nonnegative=True))
+        k_meas = tuple(ka.vector("measurement_noise", 3))
+        if not all(v > 0 for v in k_meas):
+            raise ka.error("measurement_noise", f"expected positive standard deviations, got {list(k_meas)}")
+        k_tol = ka.number("tol", positive=True)
+        k_max_iter = ka.integer("max_iter", minimum=1)
+        ka.done()
+        gt = top.table("gpc")
+        gpc = {}
+        for kind in ("mechanical", "global"):
+            g = gt.table(kind)
+            N = g.integer("N", minimum=1)
+            Nu = g.integer("Nu", minimum=1)
+            N0 = g.integer("N0", minimum=0)
+            if Nu > N:
+                raise g.error("Nu", f"expected 1 <= Nu <= N = {N}, got {Nu}")
+            if N0 >= N:
+                raise g.error("N0", f"expected 0 <= N0 < N = {N}, got {N0}")
+            gpc[kind] = GPCSettings(N=N, Nu=Nu, N0=N0, Qy=tuple(g.vector("Qy", 3, nonnegative=True)),
+                                    lam=g.number("lambda", positive=True),
+                                    observer=g.string("observer", choices=("predictor", "corrector-predictor")),
+                                    kalman_sweeps=g.integer("kalman_sweeps", minimum=0))
+            g.done()
+        gt.done()
+        top.done()
+    except RobotExperimentError:
+        raise
+    except ScenarioError as exc:
+        raise RobotExperimentError(exc.file, exc.key, exc.reason) from None
+    return RobotScenario(file=file, name=name, title=title, Ts=Ts, duration=duration, robot=robot, plant=plant,
+                         trajectory=traj, pose_std=pose_std, joint_std=joint_std, seed=seed, pid_w0=w0,
+                         pid_n_filter=n_filter, kalman_state_noise=k_state, kalman_input_noise=k_input,
+                         kalman_measurement_noise=k_meas, kalman_tol=k_tol, kalman_max_iter=k_max_iter, gpc=gpc,
+                         notes=tuple(notes))
+
+
+def load_robot_scenario(name_or_path: str | Path) -> RobotScenario:
+    """Read a robot scenario: a shipped name (``robot-s-curve``) or a file path."""
+    path, data = read_scenario_file(name_or_path, KIND, error=RobotExperimentError)
+    return parse_robot_scenario(data, path)
+
+
+@dataclass
+class Prepared:
+    """Models, the sampled reference with preview and the noise tables of a scenario."""
+
+    scenario: RobotScenario
+    model: object                 # the controllers' RobotModel
+    plant: object                 # the plant's RobotModel
+    W: np.ndarray                 # (samples + N_max, i) reference with preview
+    pose_noise: np.ndarray        # (samples, i)
+    joint_noise: np.ndarray       # (samples, m)
+    x_start: np.ndarray           # (i,) start pose
+    path_length: float
+
+
+def prepare(sc: RobotScenario) -> Prepared:
+    """Load both robots, check the trajectory against both, draw the noise.
+
+    Raises
+    ------
+    RobotExperimentError
+        A robot file that does not load, or a trajectory that leaves the workspace of the model or
+        of the plant (with the first bad time), before any simulation.
+    """
+    import modelgen
+    from modelgen.description import RobotFileError
+
+    try:
+        model = modelgen.load(sc.robot)
+        plant = model if sc.plant == sc.robot else modelgen.load(sc.plant)
+    except RobotFileError as exc:
+        raise RobotExperimentError(sc.file, "scenario.robot / scenario.plant", str(exc)) from None
+    if plant.dof != model.dof or plant.n_drives != model.n_drives:
+        raise RobotExperimentError(sc.file, "scenario.plant",
+                                   f"expected a plant with {model.dof} DOF and {model.n_drives} drives like "
+                                   f"{model.name}, got {plant.dof} and {plant.n_drives}")
+    n_pre = max(g.N for g in sc.gpc.values())
+    for who, rob in (("robot", model), ("plant", plant)):
+        try:
+            W = sc.trajectory.check(rob, sc.Ts, sc.samples + 1, n_pre)
+        except TrajectoryError as exc:
+            raise RobotExperimentError(sc.file, f"trajectory (scenario.{who} {rob.name})", str(exc)) from None
+    rng = np.random.default_rng(sc.seed)
+    i = model.dof
+    pose_noise = rng.standard_normal((sc.samples, i)) * np.array(sc.pose_std[:i])
+    joint_noise = rng.standard_normal((sc.samples, model.n_drives)) * sc.joint_std
+    return Prepared(scenario=sc, model=model, plant=plant, W=W, pose_noise=pose_noise,
+                    joint_noise=joint_noise, x_start=W[0].copy(), path_length=sc.trajectory.path_length())
+
+
+def with_robot(sc: RobotScenario, robot: str) -> RobotScenario:
+    """The scenario on another robot (model and plant both, no mismatch), the path fitted to it.
+
+    Parameters
+    ----------
+    sc : RobotScenario
+    robot : str
+        A shipped robot's name or a robot file.
+
+    Raises
+    ------
+    RobotExperimentError
+        The robot file does not load, or no scaled path fits its workspace (:func:`fit_trajectory`).
+    """
+    import modelgen
+    from modelgen.description import RobotFileError
+
+    try:
+        model = modelgen.load(robot)
+    except RobotFileError as exc:
+        raise RobotExperimentError(sc.file, "--robot", str(exc)) from None
+    traj = fit_trajectory(sc, model)
+    return dataclasses.replace(sc, robot=str(robot), plant=str(robot), trajectory=traj,
+                               notes=(*sc.notes, f"run on {model.name}: {fit_note(sc.trajectory, traj)}"))
+
+
+def fit_note(original: SCurve, fitted: SCurve) -> str:
+    """One sentence on how :func:`fit_trajectory` placed the path."""
+    scale = fitted.half_width / original.half_width
+    phi = "" if fitted.phi is None else f", phi {fitted.phi:.6g} rad"
+    return (f"S-curve centred at the home pose ({fitted.center[0]:.6g}, {fitted.center[1]:.6g}) m{phi}, "
+            f"scaled by {scale:.4g} (half-width {1e3 * fitted.half_width:.4g} mm, amplitude "
+            f"{1e3 * fitted.amplitude:.4g} mm)")
+
+
+def fit_trajectory(sc: RobotScenario, model) -> SCurve:
+    """The scenario's S-curve centred at ``model``'s home pose and scaled to its workspace.
+
+    The path keeps its shape, timing and, for a 3-DOF platform, takes the home orientation. Its
+    size is the scenario's times the largest factor ``s <= 1`` for which the path enlarged by
+    :data:`FIT_MARGIN` still passes :meth:`modelgen.model.RobotModel.check_pose` at every sample
+    (bisection on ``s`` to a relative 1e-7), so that the fitted path keeps a margin to the workspace's border and to
+    singular poses.
+
+    Raises
+    ------
+    RobotExperimentError
+        Even a path of :data:`MIN_SCALE` times the scenario's size leaves the workspace; the message
+        names the first pose that fails and why.
+    """
+    base = sc.trajectory
+    home = np.asarray(model.home, dtype=float)
+    phi = float(home[2]) if model.dof == 3 else None
+
+    def scaled(s: float) -> SCurve:
+        return SCurve(center=(float(home[0]), float(home[1])), half_width=base.half_width * s,
+                      amplitude=base.amplitude * s, phi=phi, t_start=base.t_start, duration=base.duration)
+
+    stride = 5  # the bisection looks at every fifth sample; prepare() checks them all afterwards
+    coarse = sc.samples // stride + 2
+
+    def problem(s: float) -> str | None:
+        try:
+            scaled(s).check(model, stride * sc.Ts, coarse)
+        except TrajectoryError as exc:
+            return str(exc)
+        return None
+
+    if problem(FIT_MARGIN) is None:
+        return scaled(1.0)
+    reason = problem(FIT_MARGIN * MIN_SCALE)
+    if reason is not None:
+        raise RobotExperimentError(sc.file, "trajectory", f"no S-curve of at least {MIN_SCALE:g} times the "
+                                   f"scenario's size fits {model.name} around its home pose: {reason}")
+    lo, hi = MIN_SCALE, 1.0
+    for _ in range(24):
+        mid = 0.5 * (lo + hi)
+        if problem(FIT_MARGIN * mid) is None:
+            lo = mid
+        else:
+            hi = mid
+    return scaled(lo)

@@ -1,0 +1,105 @@
+"""Scenario files: where the shipped ones are, how a file says its kind, and the one way to read one.
+
+Every scenario file begins with its kind, a top-level key before any table::
+
+    kind = "lti"      # or "robot", or "mapc"
+
+``lti``: an LTI plant under GPC with a Kalman observer and disturbance cases (paper 000,
+:mod:`controllers.experiments.lti_scenario`); ``robot``: a robot following a trajectory under
+PID and GPC (paper 001, :mod:`controllers.experiments.robot_scenario`); ``mapc``: the SISO
+experiments of paper 002 (:mod:`controllers.experiments.mapc_scenario`). The kind decides how the
+rest of the file is read; the file's name never does. Formats: ``docs/scenarios.md``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from modelgen.tomltable import ScenarioError, TomlTable, read_toml, typename
+
+__all__ = ["KINDS", "SCENARIO_DIR", "shipped_scenarios", "scenario_path", "resolve_scenario", "file_kind",
+           "check_kind", "read_scenario_file"]
+
+#: The scenario kinds, in the order the documentation lists them.
+KINDS = ("lti", "robot", "mapc")
+
+#: The scenario files shipped with the project (``scenarios/`` at the project's top).
+SCENARIO_DIR = Path(__file__).resolve().parents[2] / "scenarios"
+
+
+def shipped_scenarios() -> list[str]:
+    """Names of the scenario files shipped in ``scenarios/``."""
+    return sorted(p.stem for p in SCENARIO_DIR.glob("*.toml"))
+
+
+def scenario_path(name: str, error=ScenarioError) -> Path:
+    """The shipped scenario file of ``name`` (``scenarios/<name>.toml``).
+
+    Raises
+    ------
+    ScenarioError
+        No such scenario; the message lists the shipped ones.
+    """
+    path = SCENARIO_DIR / f"{name}.toml"
+    if "/" in name or "\\" in name or name.startswith(".") or not path.is_file():
+        known = ", ".join(shipped_scenarios()) or "none"
+        raise error(name, "(name)", f"no shipped scenario of that name; known: {known}")
+    return path
+
+
+def resolve_scenario(name_or_path, error=ScenarioError) -> Path:
+    """A shipped scenario's name (no suffix, no folder) means that file; anything else is a path."""
+    text = str(name_or_path)
+    if isinstance(name_or_path, str) and not Path(text).suffix and "/" not in text and "\\" not in text:
+        return scenario_path(text, error)
+    return Path(name_or_path)
+
+
+def file_kind(data: dict, file) -> str:
+    """The ``kind`` a decoded scenario file declares.
+
+    Raises
+    ------
+    ScenarioError
+        The key is missing, not a string, or not one of :data:`KINDS`.
+    """
+    if "kind" not in data:
+        choices = " | ".join(f'"{k}"' for k in KINDS)
+        raise ScenarioError(file, "kind", f"required key is missing: a scenario file starts with its kind, kind = {choices}")
+    kind = data["kind"]
+    if not isinstance(kind, str) or kind not in KINDS:
+        raise ScenarioError(file, "kind", f"expected one of {', '.join(KINDS)}, got {typename(kind)}")
+    return kind
+
+
+def check_kind(top: TomlTable, expected: str) -> None:
+    """Read ``kind`` from the top table: absent (a table built in code) or equal to ``expected``."""
+    if not top.has("kind"):
+        return
+    kind = top.raw("kind")
+    if kind != expected:
+        raise top.error("kind", f"expected {expected!r} for this reader, got {typename(kind)}")
+
+
+def read_scenario_file(name_or_path, expected: str | None = None, error=ScenarioError) -> tuple[Path, dict]:
+    """Read a scenario file (a path, or a shipped scenario's name) and check the kind it declares.
+
+    Parameters
+    ----------
+    name_or_path : str or Path
+    expected : str, optional
+        The kind the caller reads; the file must declare it.
+    error : exception class
+        The class of the errors (a :class:`ScenarioError`).
+
+    Returns
+    -------
+    (Path, dict)
+        The file and its decoded tables.
+    """
+    path = resolve_scenario(name_or_path, error)
+    data = read_toml(path, error)
+    kind = file_kind(data, path)
+    if expected is not None and kind != expected:
+        raise error(path, "kind", f"expected {expected!r} here, got {kind!r} (this file is a {kind} scenario)")
+    return path, data
