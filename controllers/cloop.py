@@ -1,7 +1,7 @@
 """The compiled C99 GPC + square-root Kalman loop (``controllers/c``), built and driven from Python.
 
 The loop itself is hand-written C (``gpcgen.h``); what it controls is a *model*: a handful of
-CasADi-generated C functions reached through function pointers (DESIGN.md section 6), so one
+CasADi-generated C functions reached through function pointers (docs/embedding.md section 3), so one
 compiled loop serves every robot and every LTI plant. This module
 
 * describes such a model (:class:`ModelSpec`): for a robot the generated functions of

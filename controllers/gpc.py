@@ -1,6 +1,6 @@
 """State-space generalised predictive control, absolute and incremental, solved by Householder QR.
 
-The numpy reference of paper 000, section 3 (and DESIGN.md section 3); the compiled C loop is
+The numpy reference of paper 000, section 3 (and docs/conventions.md section 7); the compiled C loop is
 checked against it. The computation is laid out as the C loop does it: the prediction matrices
 are built step by step from the Markov parameters, the stacked over-determined system
 ``[Qy G; Qu] u = [Qy (w - f); 0]`` (eq 12) is triangularised by Householder reflectors with a
@@ -521,7 +521,7 @@ class GPC:
         Which ``u(k-1)`` the incremental algorithm uses where:
 
         * The prediction always uses ``X`` in full, including its ``u(k-1)`` part. When ``X``
-          comes from the filter of DESIGN.md section 4, that part is the estimated *effective*
+          comes from the filter of docs/conventions.md section 8, that part is the estimated *effective*
           input, i.e. the applied input plus the estimated constant input disturbance: it is what
           drives the plant, and what makes the loop offset-free.
         * The applied input follows eq 16 as a discrete integrator of the increments:

@@ -1,6 +1,6 @@
 """Square-root Kalman filter: the combined update, its steady state, and the two observers.
 
-Paper 000, section 4 and the first part of section 5 (eqs 22-30); DESIGN.md section 4.
+Paper 000, section 4 and the first part of section 5 (eqs 22-30); docs/conventions.md section 8.
 
 Model and noise
 ---------------

@@ -336,7 +336,7 @@ def parse_scenario(data: dict, file: str | Path = "<scenario>") -> Scenario:
         raise k.error(
             "input_noise",
             "expected a positive std for the incremental algorithm: the random walk on u(k-1) is the "
-            "disturbance model that makes the loop offset-free (DESIGN.md section 4)",
+            "disturbance model that makes the loop offset-free (docs/conventions.md section 8)",
         )
 
     cases = []

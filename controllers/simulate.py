@@ -235,7 +235,7 @@ def augmented_noise(state_noise, input_noise) -> np.ndarray:
     """``Sq = diag(state_noise, input_noise)`` for the augmented state ``X_g = [X; u(k-1)]``.
 
     The ``u(k-1)`` part gets noise of its own: a random walk on the effective input, the
-    disturbance model that lets the estimate move away from the applied input (DESIGN.md 4).
+    disturbance model that lets the estimate move away from the applied input (docs/conventions.md section 8).
     """
     return np.diag(np.concatenate([np.ravel(state_noise), np.ravel(input_noise)]).astype(float))
 

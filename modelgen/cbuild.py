@@ -1,6 +1,6 @@
 """Compile generated and hand-written C with the system compiler.
 
-The flags are the project's strict set (STYLE.md): C99, pedantic, all warnings as errors. The
+The flags are the project's strict set (docs/embedding.md section 2): C99, pedantic, all warnings as errors. The
 compiler is ``$CC`` when set, else ``cc``. Errors raise :class:`CompileError` with the compiler's
 output, so a warning in generated code fails loudly.
 """

@@ -2,11 +2,11 @@
 
 A planar parallel robot is a platform joined to the ground by arms, each a chain of two rigid
 links (proximal, distal) with revolute joints; a drive (DC motor and gearhead) may sit at an arm's
-base joint. The file format is fixed by the project's robot-format document (schema 1); this module
+base joint. The file format is fixed by ``docs/robot-format.md`` (schema 1); this module
 is its only reader, and it refuses every file that breaks the format with a
 :class:`RobotFileError` whose one-line message names the file, the key and the reason.
 
-Conventions fixed here (the format document leaves them open):
+Conventions fixed here (``docs/robot-format.md`` repeats them):
 
 * Keys in messages are dotted paths, ``arm[2].proximal.length``, ``drives.re25.gear_ratio``,
   ``workspace.home``. ``arm[k]`` counts the ``[[arm]]`` tables **from 1**, in file order, like the
@@ -729,7 +729,7 @@ def describe(desc: RobotDescription) -> dict[str, Any]:
     has its ``number``, its two coordinate names, base, attach, elbow, links, drive key, and
     ``reach_home`` (base-to-attachment distance at home) with ``reach_range``
     ``(|l1 - l2|, l1 + l2)``. Each drive has its datasheet values plus the derived
-    ``reflected_rotor_inertia = ratio^2 J`` (added to the proximal link, DESIGN section 2),
+    ``reflected_rotor_inertia = ratio^2 J`` (added to the proximal link, docs/conventions.md section 3),
     ``electrical_time_constant = L / R`` and, when ``max_current`` is given, the joint torque it
     gives, ``ratio * eta * k_t * max_current`` (paper 001, eqs 22-25).
     """

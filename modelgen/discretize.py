@@ -1,4 +1,4 @@
-"""Zero-order-hold discretisation (paper 001, eq 21; DESIGN.md section 2).
+"""Zero-order-hold discretisation (paper 001, eq 21; docs/conventions.md section 6).
 
 ``X' = Ac X + Bc u (+ c)`` held over one sample ``Ts`` gives ``X(k+1) = A X(k) + B u(k) (+ e)`` with
 ``A = expm(Ac Ts)``, ``B = int_0^Ts expm(Ac t) dt Bc``, both read off one exponential of the

@@ -1,4 +1,4 @@
-"""DC drives and the global robot + drive model (paper 001, eqs 22-25; DESIGN.md section 2).
+"""DC drives and the global robot + drive model (paper 001, eqs 22-25; docs/conventions.md section 5).
 
 Per driven joint, armature ``L i' + R_a i + k_e w_m = v``, motor torque ``M_k = k_t i``, joint torque
 ``tau = ratio * eta * M_k``, motor speed ``w_m = ratio * theta'``. With the back-EMF compensated input
@@ -46,7 +46,7 @@ class DriveParameters:
 
 
 def drive_parameters(desc: RobotDescription) -> DriveParameters:
-    """Collect the datasheet values of the driven arms' drives (robot-format.md)."""
+    """Collect the datasheet values of the driven arms' drives (docs/robot-format.md section 2)."""
     drives = [desc.arms[a].drive for a in desc.driven]
     return DriveParameters(
         pole=ca.diag(ca.DM([d.resistance / d.inductance for d in drives])),

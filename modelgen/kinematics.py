@@ -1,6 +1,6 @@
 """Kinematics of a planar parallel robot with two-link arms (paper 001, eqs 1 and 3-5).
 
-Coordinates follow ``robot-format.md``:
+Coordinates follow ``docs/conventions.md`` section 2:
 
 - physical ``s`` (n = 2 * arms + dof): per arm the absolute proximal and distal link angles
   (rad, from the world x axis, counter-clockwise), then the platform ``x, y`` (m) and, for a
@@ -62,7 +62,7 @@ def inverse_kinematics(desc: RobotDescription, x):
     With ``d = P - base``, ``D = |d|``, ``alpha = atan2(d)`` and the elbow angle
     ``beta = acos((l_p^2 + D^2 - l_d^2) / (2 l_p D))`` in ``(0, pi)``, the proximal angle is
     ``alpha - elbow * beta``; this makes ``sin(theta_d - theta_p)`` have the sign of ``elbow``
-    (``robot-format.md``). The distal angle points from the elbow to ``P``.
+    (``docs/robot-format.md`` section 2). The distal angle points from the elbow to ``P``.
 
     The expression is real only where every arm reaches its attachment point; outside it the
     ``acos`` argument leaves [-1, 1] and the result is NaN, which callers check
@@ -119,7 +119,7 @@ def body_points(desc: RobotDescription, s):
     Returns a list of ``(mass, inertia, com_position (2 x 1), angle or None)`` in physical
     coordinates ``s``: per arm the proximal and distal links, then the platform (its angle is
     ``phi`` for dof 3, None for a point mass). A driven arm's proximal inertia includes the
-    drive's rotor inertia reflected through the gear, ``ratio^2 J_rotor`` (DESIGN.md section 2).
+    drive's rotor inertia reflected through the gear, ``ratio^2 J_rotor`` (docs/conventions.md section 3).
     """
     n_arms = len(desc.arms)
     bodies = []

@@ -1,4 +1,4 @@
-"""Exact linearisation ``f(X) = A_c(X) X`` (paper 001, eqs 13-20; DESIGN.md section 2).
+"""Exact linearisation ``f(X) = A_c(X) X`` (paper 001, eqs 13-20; docs/conventions.md section 4).
 
 ``f = [x'; f2(x, x')]`` with ``f2 = 0`` at ``x' = 0``, so the position columns of ``A_c`` are zero
 (eq 19) and the upper half is ``[0, I]`` (eq 18). Two factorisations of the velocity block are offered:

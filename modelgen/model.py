@@ -4,7 +4,7 @@
 (``<prefix>_<quantity>``, the prefix being the robot name with ``-`` replaced by ``_``) and has
 named inputs and outputs, so that the generated C exports only prefixed symbols.
 
-State and input conventions (robot-format.md, DESIGN.md section 2):
+State and input conventions (docs/conventions.md sections 2, 4 and 5):
 
 - mechanical state ``X = [x; x']`` (2i), input the joint torques ``tau`` (m, Nm) or the generalised
   force ``F`` (i);

@@ -1,4 +1,4 @@
-"""The validation chain of a robot model, as figures (DESIGN.md section 7).
+"""The validation chain of a robot model, as figures (docs/conventions.md section 10).
 
 :func:`validate` generates and compiles a robot's C, then measures the largest error of each check
 over random reachable states near home: compiled C against the CasADi Functions, the reduced model

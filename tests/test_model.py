@@ -1,4 +1,4 @@
-"""The symbolic robot models against independent references (DESIGN.md section 7).
+"""The symbolic robot models against independent references (docs/conventions.md section 10).
 
 - the projected forward dynamics against the full-coordinate DAE (KKT system written here);
 - ``R`` from the per-arm blocks of ``Phi`` against the Jacobian of the inverse kinematics;
@@ -273,7 +273,7 @@ def hand_energy(desc, s, sd):
     """Kinetic and potential energy of every body, written out link by link in numpy.
 
     Independent of the symbolic derivation: centre-of-mass velocities from the link geometry of
-    robot-format.md, the rotor spinning at ``ratio * theta_p'``, gravity potential ``-m g . r``.
+    docs/robot-format.md, the rotor spinning at ``ratio * theta_p'``, gravity potential ``-m g . r``.
     """
     def e(angle):
         return np.array([np.cos(angle), np.sin(angle)])

@@ -1,6 +1,6 @@
 /*
  * gpc.c - state-space GPC, absolute and incremental, solved by Householder QR (paper 000,
- * eqs 3-16; DESIGN.md section 3; controllers/gpc.py is the numpy twin).
+ * eqs 3-16; docs/conventions.md section 7; controllers/gpc.py is the numpy twin).
  *
  * Prediction (eqs 7-8) over k+1..k+N: y_hat = f + G u with the free response f simulated from
  * the estimate (including the affine term e of the model) and G built from the Markov parameters

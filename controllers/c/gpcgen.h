@@ -8,7 +8,7 @@
  *      Ac(X), Bc(X) [, c(X)] of the exact linearisation (paper 001, eqs 13-20) or the global
  *      robot + drive model (eqs 22-27), an input map T(x) and a force offset F0(x) if given;
  *   2. discretise with a zero-order hold, one matrix exponential of the augmented matrix by
- *      scaling and squaring of a diagonal Pade approximant (DESIGN.md section 2);
+ *      scaling and squaring of a diagonal Pade approximant (docs/conventions.md section 6);
  *   3. square-root Kalman: combined updates of the covariance factor (paper 000, eqs 24-27),
  *      iterated to convergence from S = 0 on the first sample, then warm-started, a settable
  *      number of sweeps per sample (paper 000, Fig 5 note);

@@ -1,5 +1,5 @@
 /*
- * zoh.c - zero-order-hold discretisation by one matrix exponential (DESIGN.md section 2).
+ * zoh.c - zero-order-hold discretisation by one matrix exponential (docs/conventions.md section 6).
  *
  * X' = Ac X + Bc u held over Ts gives A = expm(Ac Ts), Bd = int_0^Ts expm(Ac t) dt Bc, the
  * blocks of E = expm(Z), Z = [[Ac, Bc], [0, 0]] Ts. The exponential is the scaling and squaring
