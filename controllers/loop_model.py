@@ -2,7 +2,7 @@
 
 The loop (hand-written C in ``controllers/c``, its numpy twin :class:`controllers.loop.ReferenceLoop`)
 controls a *model*: a handful of CasADi Functions, generated as C and reached through function
-pointers (docs/conventions.md section 8), so one compiled loop serves every robot and every LTI
+pointers (docs/embedding.md section 3), so one compiled loop serves every robot and every LTI
 plant. This module describes such a model (:class:`ModelSpec`): for a robot the generated
 functions of :mod:`modelgen.model` (mechanical model: ``exact_linearization`` with ``input_map``
 and ``gravity_force``; global model: ``global_linearization`` with ``back_emf``), for an LTI plant

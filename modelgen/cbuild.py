@@ -1,7 +1,7 @@
 """The project's one C compiler driver: strict flags, shared libraries, objects, programs, caches.
 
-The flags are the project's strict set: C99, pedantic, all warnings as errors. The compiler is
-``$CC`` when set, else ``cc``. Every compilation goes through :func:`run_compiler`, so a failure
+The flags are the project's strict set (docs/embedding.md section 2): C99, pedantic, all warnings
+as errors. The compiler is ``$CC`` when set, else ``cc``. Every compilation goes through :func:`run_compiler`, so a failure
 raises :class:`CompileError` with the command line and the compiler's output and a warning in
 generated code fails loudly. Outputs are written under a temporary name and renamed into place,
 so that a run interrupted half-way, or two runs building the same file at once, never leave a
