@@ -1,6 +1,8 @@
-"""The symbolic robot models against independent references (DESIGN.md section 7).
+"""The symbolic robot models against independent references.
 
-- the projected forward dynamics against the full-coordinate DAE (KKT system written here);
+- the projected forward dynamics against the full-coordinate DAE (KKT system of Lagrange's
+  equations from energies written body by body in ``robot_reference.py``);
+- the reduced mass matrix, gravity force and input map against the same energies;
 - ``R`` from the per-arm blocks of ``Phi`` against the Jacobian of the inverse kinematics;
 - ``Ac(X) X == f(X)`` in both factorisation forms, with some or all velocities exactly zero;
 - the global model's affine form against its nonlinear dynamics;
@@ -14,63 +16,75 @@ import numpy as np
 import pytest
 
 from modelgen.description import RobotFileError, load_description, parse_description
-from modelgen.kinematics import constraints, inverse_kinematics
-from modelgen.lagrange import physical_model
+from modelgen.kinematics import inverse_kinematics
 from modelgen.model import PoseError, build
 
 from conftest import ROBOTS, random_poses, random_states
+from robot_reference import ReferenceRobot
 
-RTOL_EXACT = 1e-12     # identities that hold to rounding
-RTOL_DAE = 1e-10       # reduced model against the DAE (one more linear solve)
+# Tolerances. The models are smooth functions of O(1) numbers evaluated in a few hundred flops;
+# the figures measured on these states are given with each, the tolerance within two orders above.
+RTOL_EXACT = 1e-13     # identities that hold to rounding (measured up to 4e-15)
+RTOL_DAE = 1e-13       # reduced model against the KKT solve of the DAE (measured up to 4e-15)
+CLOSURE_ATOL = 1e-15   # m: closure of arms of length <= 0.55 m, a few eps of the lengths (measured 1e-16)
+ENERGY_RTOL = 5e-13    # kinetic-energy drift over 1000 RK4 steps of free motion (measured 7e-15)
 
 
 def close(actual, reference, rtol):
-    """``|actual - reference| <= rtol * max(1, |reference|_inf)`` elementwise."""
+    """Normwise relative, no absolute floor: ``max|actual - reference| <= rtol * max|reference|``."""
     actual = np.asarray(actual, dtype=float)
     reference = np.asarray(reference, dtype=float)
-    scale = max(1.0, float(np.max(np.abs(reference))))
-    return float(np.max(np.abs(actual - reference))) <= rtol * scale
+    return float(np.max(np.abs(actual - reference))) <= rtol * float(np.max(np.abs(reference)))
 
 
 def np_(value):
     return np.asarray(value, dtype=float)
 
 
-def dae_acceleration(desc, s, sd, tau):
-    """Accelerations of the full-coordinate DAE ``[[M, Phi^T], [Phi, 0]] [s''; -lambda] = [g + T u; -Phi' s']``.
-
-    Written from the constraint functions and the physical model only (no projection).
-    """
-    phys = physical_model(desc)
-    S = ca.SX.sym("S", phys.s.numel())
-    SD = ca.SX.sym("SD", phys.s.numel())
-    Phi = ca.jacobian(constraints(desc, S), S)
-    Phi_dot_sd = ca.jacobian(Phi @ SD, S) @ SD
-    f = ca.Function("dae", [S, SD, phys.s, phys.sd], [Phi, Phi_dot_sd, phys.M, phys.g0 + phys.g_r])
-    Phi_n, gamma, M, g = (np_(v) for v in f(s, sd, s, sd))
-    n, r = len(s), Phi_n.shape[0]
-    kkt = np.block([[M, Phi_n.T], [Phi_n, np.zeros((r, r))]])
-    rhs = np.concatenate([g.ravel() + np_(phys.T) @ tau, -gamma.ravel()])
-    return np.linalg.solve(kkt, rhs)[:n]
+def wrapped(angles):
+    """Angles (rad) mapped to (-pi, pi]: the same configuration whatever the branch of atan2."""
+    return np.angle(np.exp(1j * np.asarray(angles)))
 
 
 @pytest.mark.parametrize("name", ROBOTS)
 def test_forward_dynamics_equals_full_coordinate_dae(name, gravity_models):
+    """The projected dynamics against the DAE of Lagrange's equations in full coordinates.
+
+    The reference's mass matrix, forces and constraints come from energies and loop closures written
+    body by body from the robot file's numbers (``tests/robot_reference.py``), the configuration from
+    its law-of-cosines inverse kinematics; nothing is taken from the project's physical model.
+    """
     model = gravity_models[name]
+    ref = ReferenceRobot(model.description)
     rng = np.random.default_rng(1)
     for X in random_states(model, rng, 8):
         x, xd = X[:model.dof], X[model.dof:]
         tau = rng.standard_normal(model.n_drives)
-        s = np_(model.inverse_kinematics(x)).ravel()
-        sd = np_(model.null_space(x)) @ xd
-        sdd = dae_acceleration(model.description, s, sd, tau)
+        s = ref.s(x)
+        sd = ref.ik_jacobian(x) @ xd
+        assert np.max(np.abs(ref.closure(s))) <= CLOSURE_ATOL
+        sdd = ref.dae_acceleration(s, sd, tau)
         xdd = np_(model.forward_dynamics(x, xd, tau)).ravel()
-        assert close(xdd, sdd[-model.dof:], RTOL_DAE)
-        # and the physical accelerations follow s'' = R x'' + R' x' (eq 6): check the arm angles
+        assert close(xdd, sdd[-model.dof:], RTOL_DAE), np.max(np.abs(xdd - sdd[-model.dof:]))
+        # and the physical accelerations follow s'' = R x'' + R' x' (eq 6), R' x' exact by AD
         R = np_(model.null_space(x))
-        h = 1e-6
-        Rdot = (np_(model.null_space(x + h * xd)) - np_(model.null_space(x - h * xd))) / (2 * h)
-        assert close(R @ xdd + Rdot @ xd, sdd, 1e-7)
+        assert close(R @ xdd + ref.ik_velocity_product(x, xd), sdd, RTOL_DAE)
+
+
+@pytest.mark.parametrize("name", ROBOTS)
+def test_reduced_mass_gravity_and_input_map_equal_the_energies(name, gravity_models):
+    """``R^T M R`` is the Hessian of the kinetic energy in ``x'``, ``R^T g_r = -dV/dx``, and ``R^T T``
+    maps joint torques by virtual work: all three from the body-by-body energies of the reference."""
+    model = gravity_models[name]
+    ref = ReferenceRobot(model.description)
+    rng = np.random.default_rng(11)
+    for x in random_poses(model, rng, 6):
+        Mr_ref, Fg_ref, T_ref = ref.reduced(x)
+        s = np_(model.inverse_kinematics(x)).ravel()
+        R = np_(model.null_space(x))
+        assert close(R.T @ np_(model.mass_matrix(s)) @ R, Mr_ref, RTOL_EXACT)
+        assert close(np_(model.gravity_force(x)).ravel(), Fg_ref, RTOL_EXACT)
+        assert close(np_(model.input_map(x)), T_ref, RTOL_EXACT)
 
 
 @pytest.mark.parametrize("name", ROBOTS)
@@ -79,15 +93,20 @@ def test_null_space_matches_inverse_kinematics_jacobian(name, models):
     desc = model.description
     xs = ca.SX.sym("x", model.dof)
     jac = ca.Function("ik_jacobian", [xs], [ca.jacobian(inverse_kinematics(desc, xs), xs)])
+    ref = ReferenceRobot(desc)
     rng = np.random.default_rng(2)
     for x in random_poses(model, rng, 10):
         R = np_(model.null_space(x))
         s = np_(model.inverse_kinematics(x)).ravel()
         Phi = np_(model.constraint_jacobian(s))
         assert close(R, np_(jac(x)), RTOL_EXACT)
+        assert close(R, ref.ik_jacobian(x), RTOL_EXACT)
         assert np.max(np.abs(Phi @ R)) <= RTOL_EXACT * np.max(np.abs(Phi))
-        # the closed chain really closes at s(x)
-        assert np.max(np.abs(np_(ca.Function("c", [xs], [constraints(desc, inverse_kinematics(desc, xs))])(x)))) < 1e-14
+        # the closed chain really closes at s(x): link by link from the file's numbers, without the
+        # project's constraint or attachment-point functions
+        assert np.max(np.abs(ref.closure(s))) <= CLOSURE_ATOL
+        # and s(x) is the law-of-cosines configuration (angles compared modulo 2 pi)
+        assert np.max(np.abs(wrapped(s - ref.s(x)))) <= RTOL_EXACT
 
 
 @pytest.mark.parametrize("name", ROBOTS)
@@ -119,13 +138,6 @@ def velocity_patterns(dof, rng):
     return patterns
 
 
-def rel_close(actual, reference, rtol):
-    """Normwise relative: ``max|actual - reference| <= rtol * max|reference|`` (no absolute floor)."""
-    actual = np.asarray(actual, dtype=float)
-    reference = np.asarray(reference, dtype=float)
-    return float(np.max(np.abs(actual - reference))) <= rtol * float(np.max(np.abs(reference)))
-
-
 @pytest.mark.parametrize("form", ["difference", "half-velocity"])
 @pytest.mark.parametrize("name", ROBOTS)
 def test_exact_linearization_reproduces_state_function(name, form, models):
@@ -137,7 +149,7 @@ def test_exact_linearization_reproduces_state_function(name, form, models):
             Ac, Bc = model.exact_linearization(X)
             f = np_(model.state_function(X)).ravel()
             if np.any(v != 0):
-                assert rel_close(np_(Ac) @ X, f, RTOL_EXACT), (X, np_(Ac) @ X - f)
+                assert close(np_(Ac) @ X, f, RTOL_EXACT), (X, np_(Ac) @ X - f)
             else:
                 assert np.all(np_(Ac) @ X == 0.0) and np.all(f == 0.0)
             assert np.all(np_(Ac)[:, :model.dof] == 0.0)     # position columns vanish (eq 19)
@@ -192,7 +204,7 @@ def test_global_linearization_is_exact(name, gravity_models):
         # electrical rows: L i' + R i = u_r with M_k = k_t i
         for k, d in enumerate(drives):
             i_dot = (u_r[k] - d.resistance * Mk[k] / d.torque_constant) / d.inductance
-            assert Xg_dot[model.nx + k] == pytest.approx(d.torque_constant * i_dot, rel=1e-12)
+            assert Xg_dot[model.nx + k] == pytest.approx(d.torque_constant * i_dot, rel=RTOL_EXACT, abs=0.0)
 
 
 @pytest.mark.parametrize("name", ROBOTS)
@@ -204,7 +216,7 @@ def test_horizontal_robot_has_no_affine_term(name, models):
 
 @pytest.mark.parametrize("name", ROBOTS)
 def test_free_motion_conserves_kinetic_energy(name, models):
-    """Zero gravity and torque: 1 s of RK4 (the generated plant step) keeps T within 1e-8."""
+    """Zero gravity and torque: 1 s of RK4 (the generated plant step) keeps T within ENERGY_RTOL."""
     model = models[name]
     rng = np.random.default_rng(7)
     x = model.home
@@ -219,7 +231,7 @@ def test_free_motion_conserves_kinetic_energy(name, models):
         energies.append(float(model.energy(X)[0]))
     model.check_pose(X[:model.dof])       # the run stays inside the workspace
     assert E0 > 0
-    assert np.max(np.abs(np.array(energies) - E0)) / E0 < 1e-8
+    assert np.max(np.abs(np.array(energies) - E0)) / E0 < ENERGY_RTOL
 
 
 @pytest.mark.parametrize("name", ROBOTS)
@@ -238,7 +250,7 @@ def test_power_balance_with_gravity_and_torques(name, gravity_models):
         dE = float(np_(grad(X)).ravel() @ Xdot)
         theta_dot = (np_(model.null_space(x)) @ xd)[driven]
         power = float(tau @ theta_dot)
-        assert dE == pytest.approx(power, rel=1e-10, abs=1e-12)
+        assert dE == pytest.approx(power, rel=RTOL_EXACT, abs=0.0)
 
 
 @pytest.mark.parametrize("name", ROBOTS)
@@ -266,14 +278,15 @@ def test_drive_plant_step_matches_mechanical_plant_when_current_follows():
     Ts = 1e-5   # short, so that the back-EMF change within the step is negligible
     Xg1 = np_(model.plant_step_drives(Xg, v, Ts)).ravel()
     X1 = np_(model.plant_step(X, tau, Ts)).ravel()
-    assert close(Xg1[:model.nx], X1, 1e-9)
+    # the increments over the step agree up to the back-EMF change within it, which lets the motor
+    # torque drift by O(k_e ratio dtheta' / R_a); measured 7.5e-7 of the increment
+    assert close(Xg1[:model.nx] - X, X1 - X, 1e-5)
 
 
 def hand_energy(desc, s, sd):
     """Kinetic and potential energy of every body, written out link by link in numpy.
 
-    Independent of the symbolic derivation: centre-of-mass velocities from the link geometry of
-    robot-format.md, the rotor spinning at ``ratio * theta_p'``, gravity potential ``-m g . r``.
+    Independent of the symbolic derivation: centre-of-mass velocities from the link geometry, the rotor spinning at ``ratio * theta_p'``, gravity potential ``-m g . r``.
     """
     def e(angle):
         return np.array([np.cos(angle), np.sin(angle)])
