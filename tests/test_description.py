@@ -16,6 +16,7 @@ import re
 
 import numpy as np
 import pytest
+import scipy.linalg
 from click.testing import CliRunner
 
 import cli
@@ -26,7 +27,8 @@ from modelgen.description import (RobotFileError, arm_reach, attachment_point, d
 SHIPPED = ["fivebar", "fivebar-redundant", "platform-4rrr"]
 
 # Tolerances, one per kind of comparison.
-GEOM_ATOL, GEOM_RTOL = 1e-12, 1e-12      # closed-form geometry against its numpy reconstruction
+GEOM_ATOL, GEOM_RTOL = 1e-14, 1e-14      # closed-form geometry against its numpy reconstruction:
+#                                          a few eps of coordinates up to 1 m (measured up to 4e-16)
 FD_STEP = 1e-6                           # central differences of the inverse kinematics
 DATASHEET_RTOL = 5e-3                    # datasheet values are given to 3 significant digits
 
@@ -655,6 +657,51 @@ def ik_jacobian(desc, pose, length_scale):
     return J
 
 
+# The project's inverse kinematics (modelgen.kinematics, through its own attachment-point helper)
+# against the law of cosines above, on poses spread around home. Both are a few dozen flops on
+# O(1) numbers; at the poses kept (|sin(theta_d - theta_p)| >= 0.1) the angles are conditioned
+# by at most 1 / 0.1, so they agree to a few eps (measured up to 9e-16 rad).
+IK_ATOL = 5e-14
+IK_SIN_MIN = 0.1
+
+# a test robot unlike the shipped ones: mixed elbows, an off-square attachment point, a rotated home
+P3_MIXED = mutate(P3, ('attach = [-0.05, -0.05]\nelbow = 1', 'attach = [-0.04, -0.065]\nelbow = -1'),
+                  ('attach = [0.05, 0.05]\nelbow = 1', 'attach = [0.05, 0.05]\nelbow = -1'))
+
+
+def _project_ik(desc):
+    import casadi as ca
+
+    from modelgen.kinematics import inverse_kinematics as symbolic_ik
+
+    x = ca.SX.sym("x", desc.dof)
+    return ca.Function("ik", [x], [symbolic_ik(desc, x)])
+
+
+@pytest.mark.parametrize("robot", SHIPPED + ["P2", "P3", "P3_MIXED"])
+def test_project_inverse_kinematics_equals_the_law_of_cosines(robot):
+    text = {"P2": P2, "P3": P3, "P3_MIXED": P3_MIXED}.get(robot)
+    desc = load_description(robot) if text is None else parse_description(text)
+    ik = _project_ik(desc)
+    rng = np.random.default_rng(17)
+    spread = np.array([0.03, 0.03, 0.1][:desc.dof])
+    checked = 0
+    for _ in range(60):
+        pose = np.array(desc.home) + rng.uniform(-1, 1, desc.dof) * spread
+        lo_hi = [(abs(a.proximal.length - a.distal.length), a.proximal.length + a.distal.length) for a in desc.arms]
+        if not all(lo < arm_reach(desc, i, tuple(pose)) < hi for i, (lo, hi) in enumerate(lo_hi)):
+            continue
+        ref = inverse_kinematics(desc, pose)
+        if np.min(np.abs(np.sin(ref[:, 1] - ref[:, 0]))) < IK_SIN_MIN:
+            continue
+        s = np.array(ik(pose), dtype=float).ravel()
+        got = s[:2 * desc.n_arms].reshape(-1, 2)
+        assert np.max(np.abs(np.angle(np.exp(1j * (got - ref))))) <= IK_ATOL, (robot, pose)
+        np.testing.assert_array_equal(s[2 * desc.n_arms:], pose)
+        checked += 1
+    assert checked >= 40   # the spread keeps most poses reachable and regular
+
+
 @pytest.fixture(params=SHIPPED)
 def shipped(request):
     return load_description(request.param)
@@ -688,7 +735,7 @@ def test_shipped_home_is_reachable_on_the_stated_branch(shipped):
         target = np.array(desc.home[:2]) + (rot(desc.home[2]) @ np.array(arm.attach) if desc.dof == 3 else 0)
         tip = np.array(arm.base) + l1 * np.array([math.cos(tp), math.sin(tp)]) \
             + l2 * np.array([math.cos(td), math.sin(td)])
-        np.testing.assert_allclose(tip, target, rtol=GEOM_RTOL, atol=1e-12)  # the chain closes
+        np.testing.assert_allclose(tip, target, rtol=GEOM_RTOL, atol=GEOM_ATOL)  # the chain closes
         assert np.sign(math.sin(td - tp)) == arm.elbow
         lo, hi = abs(l1 - l2), l1 + l2
         reach = np.linalg.norm(target - np.array(arm.base))
@@ -773,8 +820,25 @@ def test_describe_content():
     d = desc.drives["re25"]
     entry = info["drives"]["re25"]
     assert entry["arms"] == [1, 2, 3]
-    assert entry["reflected_rotor_inertia"] == d.gear_ratio ** 2 * d.rotor_inertia
-    assert entry["electrical_time_constant"] == d.inductance / d.resistance
+    # the reflected rotor inertia is what the rotor adds to the joint's inertia in the dynamics:
+    # the mass matrix of the model with and without the rotor
+    import dataclasses
+
+    from modelgen.model import build
+
+    no_rotor = dataclasses.replace(desc, arms=tuple(
+        dataclasses.replace(a, drive=None if a.drive is None else dataclasses.replace(a.drive, rotor_inertia=0.0))
+        for a in desc.arms))
+    s = np.array(build(desc).inverse_kinematics(desc.home)).ravel()
+    added = np.array(build(desc).mass_matrix(s)) - np.array(build(no_rotor).mass_matrix(s))
+    # M is summed from O(1e-3) terms: rounding of a few eps of them (the figure is 6e-4 kg m^2)
+    assert abs(added[0, 0] - entry["reflected_rotor_inertia"]) <= 1e-16
+    # the electrical time constant is where the current's step response L i' + R i = v reaches
+    # 1 - 1/e of its final value: the response by the matrix exponential of the armature equation
+    tau_e = entry["electrical_time_constant"]
+    i_tau = scipy.linalg.expm(np.array([[-d.resistance / d.inductance, 1.0 / d.inductance], [0.0, 0.0]])
+                              * tau_e)[0, 1]
+    assert i_tau * d.resistance == pytest.approx(1.0 - math.exp(-1.0), rel=1e-14)
     assert entry["joint_torque_at_max_current"] is None
     assert info["platform"] == {"mass": 0.5, "inertia": 1.4e-3, "com": [0.01, -0.02]}
     assert describe(parse_description(P2))["platform"] == {"mass": 0.1}
