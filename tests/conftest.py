@@ -3,15 +3,40 @@
 from __future__ import annotations
 
 import dataclasses
+import os
+import shutil
 
 import numpy as np
 import pytest
+from hypothesis import settings
 
 import modelgen
 from modelgen.description import load_description, shipped_robots
 from modelgen.model import PoseError, build
 
 ROBOTS = shipped_robots()
+
+# Hypothesis settings for the whole suite, loaded once here: no deadline (no test is timed; speed
+# is for the benchmarks) and 60 examples per property unless a test asks for another number.
+settings.register_profile("gpcgen", max_examples=60, deadline=None)
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "gpcgen"))
+
+#: Set (to 1) by the CI entry point: a test that needs an external tool fails instead of skipping.
+REQUIRE_TOOLS = "GPCGEN_REQUIRE_TOOLS"
+
+
+def require_tool(name: str) -> str:
+    """Path of the executable ``name``; skip the test when it is missing, fail under ``GPCGEN_REQUIRE_TOOLS=1``.
+
+    So that CI never silently loses a check (valgrind, nm) because a tool is not installed.
+    """
+    path = shutil.which(name)
+    if path is None:
+        message = f"{name} is not installed"
+        if os.environ.get(REQUIRE_TOOLS, "") not in ("", "0"):
+            pytest.fail(f"{message}, and {REQUIRE_TOOLS} is set: this check must run", pytrace=False)
+        pytest.skip(message)
+    return path
 
 
 @pytest.fixture(scope="session")

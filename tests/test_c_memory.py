@@ -16,12 +16,13 @@ from __future__ import annotations
 
 import os
 import re
-import shutil
 import subprocess
 
 import pytest
 
 from controllers import charness, cloop
+
+from conftest import require_tool
 
 ROBOT = "fivebar-mechanical"
 SHORT = 300  # samples of a checked run
@@ -119,9 +120,7 @@ def _short_config(setup, samples=SHORT):
 
 
 def test_library_objects_allocate_print_and_exit_nothing(tmp_path):
-    nm = shutil.which("nm")
-    if nm is None:
-        pytest.skip("nm is not installed")
+    nm = require_tool("nm")
     for src in cloop.library_sources():
         obj = tmp_path / (src.stem + ".o")
         subprocess.run([*cloop._compiler(), *cloop._strict_flags(), "-O2", "-fPIC", "-c", str(src), "-o", str(obj)],
@@ -165,8 +164,8 @@ SANITIZE = ["-fsanitize=address,undefined", "-fno-sanitize-recover=all", "-fno-o
 def asan_exe(build, robot):
     exe = charness.build_harness(robot.spec, robot.plant, robot.plant_sources, out_dir=build, opt="-O1",
                                  extra=SANITIZE)
-    nm = shutil.which("nm")
-    if nm is not None:  # the instrumentation is really there
+    nm = require_tool("nm")
+    if nm:  # the instrumentation is really there
         symbols = subprocess.run([nm, str(exe)], capture_output=True, text=True, check=True).stdout
         assert "__asan_report" in symbols and "__ubsan_handle" in symbols
     return exe
@@ -203,9 +202,7 @@ def test_sanitizers_on_an_lti_scenario(build, tmp_path):
 
 
 def _valgrind():
-    exe = shutil.which("valgrind")
-    if exe is None:
-        pytest.skip("valgrind is not installed")
+    exe = require_tool("valgrind")
     return [exe, "--tool=memcheck", "--error-exitcode=99", "--leak-check=full", "--show-leak-kinds=all",
             "--errors-for-leak-kinds=all", "--track-origins=yes", "-q"]
 

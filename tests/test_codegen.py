@@ -18,7 +18,7 @@ from modelgen.cbuild import compile_shared
 from modelgen.discretize import DiscretizationError, zoh_function
 from modelgen.model import FUNCTION_NAMES
 
-from conftest import ROBOTS, random_states
+from conftest import ROBOTS, random_states, require_tool
 
 RTOL_C = 1e-12
 
@@ -71,7 +71,7 @@ def test_generated_c_equals_casadi_functions(name, models, compiled):
 
 @pytest.mark.parametrize("name", ROBOTS)
 def test_exported_symbols_carry_the_robot_prefix(name, models, compiled):
-    out = subprocess.run(["nm", "-g", "--defined-only", str(compiled[name])], capture_output=True,
+    out = subprocess.run([require_tool("nm"), "-g", "--defined-only", str(compiled[name])], capture_output=True,
                          text=True, check=True).stdout
     symbols = [line.split()[-1] for line in out.splitlines() if line.strip()]
     assert symbols
