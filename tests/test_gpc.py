@@ -33,8 +33,8 @@ EPS = np.finfo(float).eps
 COST_RTOL = 1e-9
 COST_ATOL = 1e-11
 
-settings.register_profile("gpc", max_examples=40, deadline=None)
-settings.load_profile("gpc")
+#: examples per property here (the suite's hypothesis profile is loaded in conftest.py)
+EXAMPLES = 40
 
 
 # ---------------------------------------------------------------------------------------------
@@ -137,6 +137,7 @@ def assert_solution_matches(sol, A, B, C, X, W, Qy, Qu, N, Nu, N0, incremental):
 # ---------------------------------------------------------------------------------------------
 
 
+@settings(max_examples=EXAMPLES)
 @given(
     seed=st.integers(0, 2**32 - 1),
     nx=st.integers(1, 5),
@@ -253,6 +254,7 @@ def test_solution_equals_lstsq_without_input_weight():
         assert_solution_matches(g.solve(X, W), A, B, C, X, W, [1.0, 0.5, 2.0], 0.0, 6, 3, 1, incremental)
 
 
+@settings(max_examples=EXAMPLES)
 @given(
     seed=st.integers(0, 2**32 - 1),
     nx=st.integers(1, 5),

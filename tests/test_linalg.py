@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import scipy.linalg
-from hypothesis import assume, given, settings
+from hypothesis import assume, given
 from hypothesis import strategies as st
 
 from controllers.linalg import (
@@ -48,8 +48,6 @@ LSQ_ATOL = 1e-12
 TRI_RTOL = 1e-11
 TRI_ATOL = 1e-13
 
-settings.register_profile("linalg", max_examples=60, deadline=None)
-settings.load_profile("linalg")
 
 shapes = st.tuples(st.integers(1, 12), st.integers(1, 12))
 seeds = st.integers(0, 2**32 - 1)
