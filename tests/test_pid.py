@@ -49,15 +49,29 @@ def test_anti_windup_freezes_the_integrator_and_recovers_at_once():
 
 
 def test_tuning_rule_places_a_triple_pole(robot):
+    """The closed loop of each joint, written from physics, has its three poles at ``-w0``.
+
+    Per joint, with the inertia ``J`` the rule assumes and the armature's inductance neglected:
+    ``J theta'' = ratio eta k_t i``, ``R_a i = v - k_e ratio theta'`` and the continuous PID
+    ``v = Kp e + Ki int(e) + Kd e'`` on ``e = -theta``; the state ``[int(e), theta, theta']``.
+    """
     w0 = 50.0
     g = tune_drive_pid(robot, w0)
     J = joint_inertia(robot, robot.home)
     for j, arm in enumerate(robot.description.driven):
         d = robot.description.arms[arm].drive
-        K = d.gear_ratio * d.efficiency * d.torque_constant / d.resistance
-        b = d.gear_ratio**2 * d.efficiency * d.torque_constant * d.speed_constant / d.resistance
-        poles = np.roots([J[j], b + K * g.Kd[j], K * g.Kp[j], K * g.Ki[j]])
-        np.testing.assert_allclose(poles, [-w0] * 3, atol=1e-3 * w0)  # a triple root: ~eps^(1/3)
+        torque_per_volt = d.gear_ratio * d.efficiency * d.torque_constant / d.resistance
+        emf = d.speed_constant * d.gear_ratio
+        # theta'' = torque_per_volt / J (v - emf theta'), v = -Kp theta + Ki z - Kd theta', z' = e = -theta
+        a = torque_per_volt / J[j]
+        Acl = np.array([[0.0, -1.0, 0.0],
+                        [0.0, 0.0, 1.0],
+                        [a * g.Ki[j], -a * g.Kp[j], -a * (g.Kd[j] + emf)]])
+        poles = np.linalg.eigvals(Acl)
+        # a triple eigenvalue moves by (eps |Acl|)^(1/3) |Acl|^(2/3) under rounding: ~1e-4 w0 here
+        # (measured 1.2e-5 w0); the characteristic polynomial is well conditioned (measured 4e-15)
+        np.testing.assert_allclose(poles, -w0, atol=1e-3 * w0)
+        np.testing.assert_allclose(np.poly(Acl), [1.0, 3 * w0, 3 * w0**2, w0**3], rtol=1e-13)
     np.testing.assert_allclose(g.Tf, g.Kd / g.Kp / 10.0, rtol=RTOL)
     np.testing.assert_array_equal(g.limit, 24.0)
 
