@@ -467,8 +467,21 @@ def test_commissioning_applies_open_loop_excitation_first():
         u[t] = ctrl.step(y[t], 1.0)
         assert ctrl.last.commissioning == (t < 30)
     assert np.all(np.abs(np.abs(u[:30]) - 0.5) == 0.0)
-    rng = np.random.default_rng(4)
-    assert close(u[:30], [0.5 if rng.random() < 0.5 else -0.5 for _ in range(30)], 0, 0)
+    # the excitation by its properties, not by a copy of the generator: both signs occur, the seed
+    # fixes the sequence and another seed changes it
+    assert 0 < np.count_nonzero(u[:30] > 0) < 30
+
+    def excitation(seed):
+        c = MAPC([1.0], [0.0], N1=1, N2=5, Nu=2, lam=1.0, adaptation=Adaptation(na=2, nb=2, theta0=[0, 0, 0, 0]),
+                 commissioning=Commissioning(samples=30, amplitude=0.5, signal="prbs", seed=seed))
+        yy, uu = np.zeros(30), np.zeros(30)
+        for k in range(30):
+            yy[k] = difference_equation(A, [(B, uu)], k, yy)
+            uu[k] = c.step(yy[k], 1.0)
+        return uu
+
+    np.testing.assert_array_equal(excitation(4), u[:30])
+    assert not np.array_equal(excitation(5), u[:30])
 
 
 # --------------------------------------------------------------------------------------------
