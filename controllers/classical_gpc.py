@@ -28,8 +28,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .identification import ExtendedLeastSquares
-from .mapc import (
+from .identifiers import ExtendedLeastSquares
+from .siso_prediction import (
     MAPCError,
     _alpha,
     _finite,

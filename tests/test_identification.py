@@ -7,13 +7,11 @@ import pytest
 
 from controllers.identification import (
     BallProjection,
-    ExtendedLeastSquares,
     IdentificationError,
-    ProcessIdentifier,
     RecursiveLeastSquares,
-    ResidualModel,
     StableRegionProjection,
 )
+from controllers.identifiers import ExtendedLeastSquares, ProcessIdentifier, ResidualModel
 from controllers.polynomial import Polynomial
 
 # Tolerances (atol + rtol * |ref|), one per comparison kind.

@@ -13,15 +13,14 @@ from scipy.linalg import solve_discrete_are
 from scipy.signal import lfilter
 
 from controllers.classical_gpc import diophantine, gpc_predictor
+from controllers.classical_gpc import ClassicalGPC, classical_gpc_gain
 from controllers.mapc import (
     MAPC,
     Adaptation,
-    ClassicalGPC,
     Commissioning,
     DisturbanceModel,
     MAPCError,
     canonical_realisation,
-    classical_gpc_gain,
     control_gain,
     reference_trajectory,
     step_response,
