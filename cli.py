@@ -284,7 +284,6 @@ def demo_cmd(out: pathlib.Path, validate_only: bool, backend: str) -> None:
     Second part: PID vs GPC (mechanical) vs GPC (global model with drives) on the S-curve; the
     table of figures of merit and the paths of the figures (in OUT/robot-s-curve/).
     """
-    import json
 
     from modelgen.description import shipped_robots
     from modelgen.validation import format_table, validate
@@ -297,7 +296,9 @@ def demo_cmd(out: pathlib.Path, validate_only: bool, backend: str) -> None:
     for line in format_table(results):
         click.echo(line)
     out.mkdir(parents=True, exist_ok=True)
-    (out / "validation.json").write_text(json.dumps(results, indent=2) + "\n")
+    from controllers.engine.output import write_json
+
+    write_json(out / "validation.json", results, strict=False)
     click.echo(f"\nwrote {out / 'validation.json'}")
     if validate_only:
         return
@@ -330,9 +331,10 @@ def bench_model_cmd(robots: tuple[str, ...], json_file: str | None) -> None:
     for line in benchmark.report(results):
         click.echo(line)
     if json_file:
-        import json
 
-        pathlib.Path(json_file).write_text(json.dumps(benchmark.as_json(results), indent=2) + "\n")
+        from controllers.engine.output import write_json
+
+        write_json(json_file, benchmark.as_json(results), strict=False)
         click.echo(f"wrote {json_file}")
 
 
@@ -388,11 +390,10 @@ def _bench_controller_python(json_file: str | None, quick: bool) -> None:
     if note:
         click.echo(note)
     if json_file:
-        import json
-        from pathlib import Path
+        from controllers.engine.output import write_json
 
         payload = {"backend": "python", "quick": quick, "rows": rows_as_dicts(rows), "note": note}
-        Path(json_file).write_text(json.dumps(payload, indent=2) + "\n", encoding="utf-8")
+        write_json(json_file, payload, strict=False)
         click.echo(f"wrote {json_file}")
 
 
@@ -408,11 +409,10 @@ def _bench_controller_c(json_file: str | None, quick: bool) -> None:
     click.echo("backend c (compiled GPC + square-root Kalman loop, incremental, corrector-predictor, 1 kHz)")
     click.echo(format_c_rows(rows))
     if json_file:
-        import json
-        from pathlib import Path
+        from controllers.engine.output import write_json
 
         payload = {"backend": "c", "quick": quick, "rows": rows_as_dicts(rows)}
-        Path(json_file).write_text(json.dumps(payload, indent=2) + "\n", encoding="utf-8")
+        write_json(json_file, payload, strict=False)
         click.echo(f"wrote {json_file}")
 
 

@@ -24,7 +24,8 @@ not be detectable and its covariance would grow without bound. The force-space w
 
 An earlier design of the project's test scenarios used ``pinv(R^T T diag(N eta))`` for the global
 model, which maps a force to a *motor torque* and used it as a voltage: off by ``k_t / R_a`` per
-drive (a voltage noise about 80 times too small for the shipped drives); this module replaces it.
+drive (for the RE 25 of the shipped robots k_t / R_a = 0.0234 / 2.32, a voltage noise 99 times too
+small); this module replaces it.
 """
 
 from __future__ import annotations

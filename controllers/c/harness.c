@@ -1,6 +1,6 @@
 /*
  * harness.c - closed-loop test harness: a generated nonlinear plant, the compiled loop as the
- * controller, and the CSV log of controllers.simulate (t, w.., y.., u.., du.., xhat..).
+ * controller, and the CSV log of controllers.engine.log (t, w.., y.., u.., du.., xhat..).
  *
  *   harness CONFIG LOG.csv [TIMES.csv]     run the closed loop, write the log (and step times)
  *   harness --fuzz CONFIG STEPS SEED        feed the controller STEPS random measurements and
@@ -8,7 +8,7 @@
  *                                           output stays finite; prints the count per status
  *                                           (and resets the controller after 100 failures in a row)
  *
- * The plant and model functions are named at compile time (controllers/cloop.py builds it):
+ * The plant and model functions are named at compile time (controllers/c/harness.py builds it):
  *   -DGG_LINEARIZATION=<fn>   model linearization (required)
  *   -DGG_INPUT_MAP=<fn>       optional input map      -DGG_FORCE_OFFSET=<fn>  optional force offset
  *   -DGG_OUTPUT_OFFSET=<fn>   optional output offset  -DGG_PLANT_STEP=<fn>    plant (X, u, Ts) -> X+
@@ -28,7 +28,7 @@
  *   dist_input (n x (1 + nu)), dist_output (n x (1 + ny)), optional: rows [k_start, value..],
  *   a constant disturbance added to the plant input (over [k, k+1)) or to y(k) from k_start on.
  *
- * Noise generator (deterministic, the same in controllers/charness.py): splitmix64 from the seed,
+ * Noise generator (deterministic, the same in controllers/c/harness.py): splitmix64 from the seed,
  * uniforms u = (x >> 11) * 2^-53 from the top 53 bits, normal by Box-Muller
  * z = sqrt(-2 ln(1 - u1)) cos(2 pi u2), one pair of draws per value.
  *

@@ -6,7 +6,7 @@ format with an example: ``docs/scenarios.md``)::
 
     kind = "robot"
     [scenario]   name, title, Ts, duration, robot, plant, notes
-    [trajectory] kind = "s-curve", center, half_width, amplitude, phi, t_start, duration
+    [trajectory] kind = "s-curve", center, half_width, amplitude, phi (3 DOF only), t_start, duration
     [noise]      pose_std = [x, y, phi], joint_std, seed
     [pid]        w0, n_filter
     [kalman]     state_noise = [position, velocity], input_noise = [Fx, Fy, Mphi], measurement_noise, tol, max_iter
@@ -136,7 +136,7 @@ def parse_robot_scenario(data: dict, file: str | Path = "<scenario>") -> RobotSc
         center = tr.vector("center", 2, scalar=False)
         try:
             traj = SCurve(center=tuple(center), half_width=tr.number("half_width"),
-                          amplitude=tr.number("amplitude"), phi=tr.number("phi"),
+                          amplitude=tr.number("amplitude"), phi=tr.number("phi", default=None),
                           t_start=tr.number("t_start"), duration=tr.number("duration"))
         except TrajectoryError as exc:
             raise ScenarioError(file, "trajectory", str(exc)) from None
