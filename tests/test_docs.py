@@ -312,3 +312,67 @@ def test_scenario_example_is_read_by_its_kind(page, number, code):
     kind = REGISTRY[file_kind(data, f"{page}:{number}")]
     spec = kind.parse(data, SCENARIO_DIR / f"docs-example-{number}.toml")
     assert spec.name
+
+
+# ---------------------------------------------------------------------------------------------
+# references to the project's own code: file paths and dotted module names
+# ---------------------------------------------------------------------------------------------
+
+#: A path into the project's folders: ``controllers/engine/simulate.py``, ``scenarios/x.toml``.
+_CODE_PATH = re.compile(r"(?<![\w/.<-])((?:controllers|modelgen|scenarios|tests)/[\w./-]*[\w])(?![\w<])")
+#: A dotted name in the project's packages, as documentation writes one: in backticks or a
+#: Sphinx role, ``controllers.engine.simulate.simulate`` (code such as ``controllers.append(c)``
+#: in a function body is not a reference).
+_DOTTED = re.compile(r"(?:`|:`~?)((?:controllers|modelgen)(?:\.[A-Za-z_]\w*)+)")
+#: A placeholder in a path (``scenarios/NAME.toml``, ``out/<scenario>/``).
+_PLACEHOLDER = re.compile(r"(?:^|/)[A-Z][A-Z_]+(?:\.|/|$)")
+
+
+def dangling_code_references(text: str, root: Path = ROOT) -> list[str]:
+    """Paths to project files or folders that do not exist, and dotted names that do not resolve."""
+    import importlib
+
+    out = []
+    for m in _CODE_PATH.finditer(text):
+        target = m.group(1).rstrip(".")
+        if "*" in target or _PLACEHOLDER.search(target):
+            continue
+        if not (root / target).exists():
+            out.append(target)
+    for m in _DOTTED.finditer(text):
+        parts = m.group(1).rstrip(".").split(".")
+        obj, i = None, len(parts)
+        while i > 0:                              # the longest importable module prefix
+            try:
+                obj = importlib.import_module(".".join(parts[:i]))
+                break
+            except ImportError:
+                i -= 1
+        for attr in parts[i:]:                    # then attributes of it (of an instance: set in the class)
+            if obj is not None and not hasattr(obj, attr) and isinstance(obj, type):
+                import inspect
+
+                if f"self.{attr} " in inspect.getsource(obj) or f"self.{attr}:" in inspect.getsource(obj):
+                    break
+            if obj is None or not hasattr(obj, attr):
+                out.append(m.group(1))
+                break
+            obj = getattr(obj, attr)
+    return out
+
+
+def test_code_checker_reports_dangling_paths_and_names():
+    text = ("see controllers/cloop.py and `controllers.simulate.simulate`, but controllers/engine/simulate.py, "
+            "scenarios/NAME.toml, :func:`controllers.engine.simulate.simulate`, ``modelgen.errors.GpcgenError`` "
+            "and :attr:`controllers.mapc.MAPC.kalman_unconverged_samples` are fine")
+    assert dangling_code_references(text) == ["controllers/cloop.py", "controllers.simulate.simulate"]
+
+
+def test_every_reference_to_the_code_resolves():
+    problems = []
+    for name in repository_files():
+        if name.startswith("tests/") or not name.endswith((".py", ".md", ".c", ".h", ".toml")):
+            continue
+        for ref in dangling_code_references((ROOT / name).read_text(encoding="utf-8")):
+            problems.append(f"{name}: {ref}")
+    assert not problems, "references to code that does not exist:\n" + "\n".join(problems)
