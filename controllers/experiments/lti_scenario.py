@@ -76,7 +76,7 @@ import numpy as np
 
 from modelgen.tomltable import ScenarioError, TomlTable, typename
 
-from .scenario_file import check_kind, read_scenario_file
+from .scenario_file import check_kind, read_name, read_scenario_file
 
 __all__ = [
     "ScenarioError",
@@ -246,9 +246,7 @@ def parse_scenario(data: dict, file: str | Path = "<scenario>") -> Scenario:
     check_kind(top, KIND)
 
     s = top.table("scenario")
-    name = s.string("name")
-    if not name or any(c in name for c in "/\\") or name.startswith("."):
-        raise s.error("name", f"expected a plain name usable as a folder name, got {name!r}")
+    name = read_name(s)
     title = s.string("title", default=name)
     description = s.string("description", default="")
     Ts = s.number("Ts", positive=True)
@@ -318,7 +316,7 @@ def parse_scenario(data: dict, file: str | Path = "<scenario>") -> Scenario:
 
     controllers = []
     for c in top.tables("controller"):
-        cname = c.string("name")
+        cname = read_name(c)
         algorithm = c.string("algorithm", choices=ALGORITHMS)
         N = c.integer("N", minimum=1)
         Nu = c.integer("Nu", minimum=1)
@@ -342,7 +340,7 @@ def parse_scenario(data: dict, file: str | Path = "<scenario>") -> Scenario:
 
     cases = []
     for c in top.tables("case"):
-        cname = c.string("name")
+        cname = read_name(c)
         if any(x.name == cname for x in cases):
             raise c.error("name", f"expected a name not used by another case, got {cname!r}")
         dists = []

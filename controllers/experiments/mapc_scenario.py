@@ -33,7 +33,7 @@ from controllers.mapc import MAPC, Adaptation, Commissioning, DisturbanceModel
 from controllers.polynomial import Polynomial
 from modelgen.tomltable import REQUIRED, ScenarioError, TomlTable
 
-from .scenario_file import check_kind, read_scenario_file
+from .scenario_file import check_kind, read_name, read_scenario_file
 
 __all__ = ["KIND", "ExperimentError", "PlantSpec", "SetpointSpec", "ControllerSpec", "ExperimentSpec",
            "parse_experiment", "load_experiment", "make_controller"]
@@ -197,9 +197,7 @@ _ROBUSTNESS_KEYS = ("normalise", "dead_zone", "trace_max", "reset_below", "reset
 
 
 def _controller(s: TomlTable, plant: PlantSpec) -> ControllerSpec:
-    name = s.string("name")
-    if not name or any(c in name for c in " ,/\\"):
-        raise s.error("name", f"expected a short name without spaces, commas or slashes, got {name!r}")
+    name = read_name(s)
     label = s.string("label", name)
     figure = s.integer("figure", None, minimum=1)
     plot_input = s.boolean("plot_input", figure in (3, 4, 5))
@@ -296,7 +294,7 @@ def parse_experiment(data: dict, file: str | Path = "<experiment>") -> Experimen
     top = TomlTable(file, "", data, error=ExperimentError)
     check_kind(top, KIND)
     e = top.table("experiment")
-    name = e.string("name")
+    name = read_name(e)
     title = e.string("title", name)
     samples = e.integer("samples", minimum=1)
     seeds = e.integer("seeds", 1, minimum=1)

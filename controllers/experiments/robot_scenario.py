@@ -31,7 +31,7 @@ import numpy as np
 from controllers.trajectory import SCurve, TrajectoryError
 from modelgen.tomltable import ScenarioError, TomlTable
 
-from .scenario_file import SCENARIO_DIR, check_kind, read_scenario_file
+from .scenario_file import SCENARIO_DIR, check_kind, read_name, read_scenario_file
 
 __all__ = ["KIND", "RobotExperimentError", "GPCSettings", "RobotScenario", "Prepared", "parse_robot_scenario",
            "load_robot_scenario", "prepare", "fit_trajectory", "with_robot", "FIT_MARGIN", "MIN_SCALE"]
@@ -121,7 +121,7 @@ def parse_robot_scenario(data: dict, file: str | Path = "<scenario>") -> RobotSc
         top = TomlTable(file, "", data, error=RobotExperimentError)
         check_kind(top, KIND)
         sc = top.table("scenario")
-        name, title = sc.string("name"), sc.string("title")
+        name, title = read_name(sc), sc.string("title")
         Ts = sc.number("Ts", positive=True)
         duration = sc.number("duration", positive=True)
         robot = _resolve_robot(sc.string("robot"), base)

@@ -15,10 +15,11 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from modelgen.names import name_problem
 from modelgen.tomltable import ScenarioError, TomlTable, read_toml, typename
 
 __all__ = ["KINDS", "SCENARIO_DIR", "shipped_scenarios", "scenario_path", "resolve_scenario", "file_kind",
-           "check_kind", "read_scenario_file"]
+           "check_kind", "read_scenario_file", "read_name"]
 
 #: The scenario kinds, in the order the documentation lists them.
 KINDS = ("lti", "robot", "mapc")
@@ -103,3 +104,18 @@ def read_scenario_file(name_or_path, expected: str | None = None, error=Scenario
     if expected is not None and kind != expected:
         raise error(path, "kind", f"expected {expected!r} here, got {kind!r} (this file is a {kind} scenario)")
     return path, data
+
+
+def read_name(table: TomlTable, key: str = "name") -> str:
+    """A scenario's, controller's or case's name (:mod:`modelgen.names`): it names output files.
+
+    Raises
+    ------
+    ScenarioError
+        (Of the table's class.) Not a name by the rule of :func:`modelgen.names.name_problem`.
+    """
+    value = table.raw(key)
+    problem = name_problem(value)
+    if problem is not None:
+        raise table.error(key, f"expected {problem}")
+    return value
