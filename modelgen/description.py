@@ -4,7 +4,9 @@ A planar parallel robot is a platform joined to the ground by arms, each a chain
 links (proximal, distal) with revolute joints; a drive (DC motor and gearhead) may sit at an arm's
 base joint. The file format is fixed by ``docs/robot-format.md`` (schema 1); this module
 is its only reader, and it refuses every file that breaks the format with a
-:class:`RobotFileError` whose one-line message names the file, the key and the reason.
+:class:`RobotFileError` whose one-line message names the file, the key and the reason. The file
+is decoded and its tables are read by :mod:`modelgen.tomltable`, the reader of every scenario
+file too, so a robot file and a scenario file are refused in the same words.
 
 Conventions fixed here (``docs/robot-format.md`` repeats them):
 
@@ -12,8 +14,12 @@ Conventions fixed here (``docs/robot-format.md`` repeats them):
   ``workspace.home``. ``arm[k]`` counts the ``[[arm]]`` tables **from 1**, in file order, like the
   coordinate names ``th1p, th1d`` and the torque names ``tau1``; Python indices (``arm_index`` of
   :func:`attachment_point`, ``desc.arms[i]``) count from 0, so ``arm[k]`` is ``desc.arms[k - 1]``.
-  Errors that concern no key use ``<path>`` (file not found) and ``<toml>`` (not valid TOML, with
-  tomllib's line and column).
+  Errors that concern no key use ``(file)`` (not found, not readable), ``(encoding)`` (a
+  byte-order mark, a NUL byte, bytes that are not UTF-8) and ``(syntax)`` (not valid TOML, with
+  tomllib's line and column). Entries of an array count from 0: ``arm[1].base[0]`` is the x of
+  the first arm's base.
+* Unknown keys are refused before missing ones (a misspelt key is the usual cause of a missing
+  one), with a "did you mean" hint and the keys the table takes.
 * A link's ``com`` may lie anywhere along the link's line, also outside ``[0, length]`` (a
   counterweight behind the proximal joint is common); it must be finite.
 * ``attach`` of an arm and ``inertia``/``com`` of the platform belong to a rigid platform
@@ -35,16 +41,15 @@ Conventions fixed here (``docs/robot-format.md`` repeats them):
 from __future__ import annotations
 
 import dataclasses
-import difflib
 import hashlib
 import math
 import pathlib
 import re
-import tomllib
 from dataclasses import dataclass, field
 from typing import Any
 
 from .errors import GpcgenError
+from .tomltable import TomlTable, decode_toml, read_bytes
 
 __all__ = [
     "SCHEMA",
@@ -73,7 +78,6 @@ REACH_RTOL = 1e-9
 ROBOTS_DIR = pathlib.Path(__file__).resolve().parent / "robots"
 
 _NAME_RE = re.compile(r"[a-z0-9-]+")
-_BARE_KEY_RE = re.compile(r"[A-Za-z0-9_-]+")
 
 
 class RobotFileError(GpcgenError, ValueError):
@@ -84,8 +88,8 @@ class RobotFileError(GpcgenError, ValueError):
     file : str or path-like
         The file as the user named it (or ``"<string>"`` for text given directly).
     key : str
-        Dotted path of the offending key (``arm[2].proximal.length``), or ``<path>`` / ``<toml>``
-        for errors that concern no key.
+        Dotted path of the offending key (``arm[2].proximal.length``), or ``(file)``,
+        ``(encoding)`` / ``(syntax)`` for errors that concern no key.
     reason : str
         What is wrong: the expected and the actual value. Whitespace runs, newlines included, are
         folded into single spaces so that the message stays on one line.
@@ -314,14 +318,14 @@ def robot_path(name_or_path) -> pathlib.Path:
     try:
         path = pathlib.Path(name_or_path)
     except TypeError:
-        raise RobotFileError(repr(name_or_path), "<path>",
+        raise RobotFileError(repr(name_or_path), "(file)",
                              f"expected a shipped robot name or a file path, got "
                              f"{type(name_or_path).__name__}") from None
     if path.is_file():
         return path
     shipped = ", ".join(shipped_robots()) or "none"
     what = "is a directory, not a robot file" if path.is_dir() else "no such file"
-    raise RobotFileError(str(name_or_path), "<path>",
+    raise RobotFileError(str(name_or_path), "(file)",
                          f"{what}, and not the name of a shipped robot (shipped robots: {shipped})")
 
 
@@ -341,22 +345,14 @@ def load_description(name_or_path) -> RobotDescription:
     Raises
     ------
     RobotFileError
-        The file cannot be found or read, or breaks the format.
+        The file cannot be found or read, is not text (a byte-order mark, a NUL byte, bytes that
+        are not UTF-8), is not valid TOML, or breaks the format.
     """
     path = robot_path(name_or_path)
     # Messages name the file as the user gave it; a shipped robot by its full path.
     shipped = isinstance(name_or_path, str) and name_or_path in shipped_robots()
     shown = str(path) if shipped else str(name_or_path)
-    try:
-        data = path.read_bytes()
-    except OSError as exc:
-        raise RobotFileError(shown, "<path>", f"cannot read the file: {exc.strerror or exc}") from None
-    try:
-        text = data.decode("utf-8")
-    except UnicodeDecodeError as exc:
-        raise RobotFileError(shown, "<toml>",
-                             f"not valid TOML: the file is not UTF-8 (byte {exc.start})") from None
-    return dataclasses.replace(parse_description(text, file=shown), path=path)
+    return dataclasses.replace(_parse(read_bytes(path, RobotFileError, shown), shown), path=path)
 
 
 def parse_description(text: str, file: str = "<string>") -> RobotDescription:
@@ -377,16 +373,20 @@ def parse_description(text: str, file: str = "<string>") -> RobotDescription:
     Raises
     ------
     RobotFileError
-        For every break of the format (see the module docstring).
+        For every break of the format (see the module docstring); ``text`` is checked as the
+        bytes of its UTF-8 encoding, like a file (a leading byte-order mark, a NUL character and
+        a lone surrogate are refused).
     """
     if not isinstance(text, str):
         raise TypeError(f"text: expected str, got {type(text).__name__}")
-    try:
-        doc = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise RobotFileError(file, "<toml>", f"not valid TOML: {exc}") from None
-    r = _Reader(str(file))
-    return r.robot(doc, text)
+    # surrogatepass: a lone surrogate becomes bytes that are not UTF-8, refused as for a file
+    return _parse(text.encode("utf-8", errors="surrogatepass"), str(file))
+
+
+def _parse(data: bytes, file: str) -> RobotDescription:
+    """The description of a robot file's bytes; messages name ``file``."""
+    doc = TomlTable(file, "", decode_toml(data, file, RobotFileError), RobotFileError)
+    return _robot(doc, data.decode("utf-8"), hashlib.sha256(data).hexdigest())
 
 
 # ---------------------------------------------------------------------------------------------
@@ -480,241 +480,145 @@ def _fmt(values) -> str:
 # ---------------------------------------------------------------------------------------------
 
 
-def _type_name(value) -> str:
-    if isinstance(value, bool):
-        return "a boolean"
-    if isinstance(value, int):
-        return "an integer"
-    if isinstance(value, float):
-        return "a float"
-    if isinstance(value, str):
-        return "a string"
-    if isinstance(value, list):
-        return "an array"
-    if isinstance(value, dict):
-        return "a table"
-    return f"a {type(value).__name__}"  # TOML dates and times
+def _pair(t: TomlTable, name: str, meaning: str) -> tuple[float, float]:
+    """A required array of 2 finite numbers, as a tuple of Python floats."""
+    return tuple(t.vector(name, 2, what=f" ({meaning})", scalar=False).tolist())
 
 
-def _join(path: str, key: str) -> str:
-    shown = key if _BARE_KEY_RE.fullmatch(key) else '"' + key.replace('"', '\\"') + '"'
-    return f"{path}.{shown}" if path else shown
+def _robot(doc: TomlTable, text: str, sha256: str) -> RobotDescription:
+    """The description of the robot file whose top table is ``doc`` (schema 1)."""
+    # The schema first: another schema may have other keys.
+    if not doc.has("schema"):
+        raise doc.error("schema", f"required key is missing (this reader knows schema = {SCHEMA})")
+    schema = doc.integer("schema")
+    if schema != SCHEMA:
+        raise doc.error("schema", f"unsupported schema {schema}; this reader knows schema = {SCHEMA}")
+    doc.expect(required=("schema", "name", "summary", "dof", "platform", "arm", "drives"),
+               optional=("gravity", "workspace"))
+
+    name = doc.string("name")
+    if not _NAME_RE.fullmatch(name):
+        raise doc.error("name", f"expected lower-case letters, digits and '-' only ([a-z0-9-]+), got {name!r}")
+    summary = doc.string("summary")
+    dof = doc.integer("dof")
+    if dof not in (2, 3):
+        raise doc.error("dof", f"expected 2 (point platform) or 3 (rigid platform), got {dof}")
+    gravity = _pair(doc, "gravity", "gx, gy in m/s^2") if doc.has("gravity") else (0.0, 0.0)
+
+    drives = _drives(doc.table("drives"))
+    platform = _platform(doc.table("platform"), dof)
+    arms = _arms(doc.tables("arm", start=1), dof, drives)
+
+    n_driven = sum(1 for arm in arms if arm.drive is not None)
+    if n_driven < dof:
+        raise doc.error("arm", f"{n_driven} driven arm(s) for dof = {dof}: at least {dof} arms "
+                               f"must name a drive (key 'drive')")
+
+    desc = RobotDescription(
+        schema=schema, name=name, summary=summary, dof=dof, gravity=gravity, platform=platform,
+        arms=arms, drives=drives, home=(0.0,) * dof, source=text, path=None, sha256=sha256)
+    home = _home(doc, desc)
+    doc.done()
+    return dataclasses.replace(desc, home=home)
 
 
-class _Reader:
-    """The checks of robot file schema 1, with the file name for the messages."""
+def _drives(table: TomlTable) -> dict[str, Drive]:
+    drives = {}
+    for key in table.names():
+        t = table.table(key)
+        t.expect(required=("resistance", "inductance", "torque_constant", "speed_constant",
+                           "rotor_inertia", "gear_ratio"),
+                 optional=("efficiency", "max_voltage", "max_current"))
+        efficiency = t.number("efficiency", default=1.0)
+        if not 0.0 < efficiency <= 1.0:
+            raise t.error("efficiency", f"expected a number in (0, 1], got {efficiency:g}")
+        drives[key] = Drive(
+            name=key,
+            resistance=t.number("resistance", positive=True),
+            inductance=t.number("inductance", positive=True),
+            torque_constant=t.number("torque_constant", positive=True),
+            speed_constant=t.number("speed_constant", positive=True),
+            rotor_inertia=t.number("rotor_inertia", nonnegative=True),
+            gear_ratio=t.number("gear_ratio", positive=True),
+            efficiency=efficiency,
+            max_voltage=t.number("max_voltage", default=None, positive=True),
+            max_current=t.number("max_current", default=None, positive=True))
+        t.done()
+    table.done()
+    return drives
 
-    def __init__(self, file: str):
-        self.file = file
 
-    def error(self, key: str, reason: str) -> RobotFileError:
-        return RobotFileError(self.file, key, reason)
+def _platform(t: TomlTable, dof: int) -> Platform:
+    if dof == 2:
+        only3 = "only for dof = 3 (a rigid platform); for dof = 2 the platform is a point mass"
+        t.expect(required=("mass",), refused={"inertia": only3, "com": only3})
+        platform = Platform(mass=t.number("mass", positive=True), inertia=0.0, com=(0.0, 0.0))
+    else:
+        t.expect(required=("mass", "inertia", "com"))
+        platform = Platform(mass=t.number("mass", positive=True), inertia=t.number("inertia", nonnegative=True),
+                            com=_pair(t, "com", "x, y in the platform frame, m"))
+    t.done()
+    return platform
 
-    # -- generic ------------------------------------------------------------------------------
 
-    def keys(self, path: str, table: dict, required: tuple[str, ...], optional: tuple[str, ...] = (),
-             refused: dict[str, str] | None = None) -> None:
-        """Refuse unknown keys (first: a misspelt key is the cause of the missing one), then missing."""
-        allowed = required + optional
-        for key in table:
-            if key in allowed:
-                continue
-            if refused and key in refused:
-                raise self.error(_join(path, key), refused[key])
-            hint = difflib.get_close_matches(key, allowed, n=1)
-            hint = f" (did you mean {hint[0]!r}?)" if hint else ""
-            expected = ", ".join(allowed)
-            raise self.error(_join(path, key), f"unknown key{hint}; expected one of: {expected}")
-        for key in required:
-            if key not in table:
-                raise self.error(_join(path, key), "missing key")
-
-    def table(self, key: str, value) -> dict:
-        if not isinstance(value, dict):
-            raise self.error(key, f"expected a table, got {_type_name(value)}")
-        return value
-
-    def number(self, key: str, value) -> float:
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise self.error(key, f"expected a number, got {_type_name(value)} ({value!r})")
-        try:
-            x = float(value)
-        except OverflowError:
-            raise self.error(key, f"number too large for a float: {value}") from None
-        if not math.isfinite(x):
-            raise self.error(key, f"expected a finite number, got {value!r}")
-        return x
-
-    def positive(self, key: str, value) -> float:
-        x = self.number(key, value)
-        if not x > 0.0:
-            raise self.error(key, f"must be > 0, got {x:g}")
-        return x
-
-    def nonnegative(self, key: str, value) -> float:
-        x = self.number(key, value)
-        if not x >= 0.0:
-            raise self.error(key, f"must be >= 0, got {x:g}")
-        return x
-
-    def integer(self, key: str, value) -> int:
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise self.error(key, f"expected an integer, got {_type_name(value)} ({value!r})")
-        return value
-
-    def string(self, key: str, value) -> str:
-        if not isinstance(value, str):
-            raise self.error(key, f"expected a string, got {_type_name(value)} ({value!r})")
-        return value
-
-    def vector(self, key: str, value, length: int, meaning: str) -> tuple[float, ...]:
-        if not isinstance(value, list):
-            raise self.error(key, f"expected an array of {length} numbers ({meaning}), "
-                                  f"got {_type_name(value)} ({value!r})")
-        if len(value) != length:
-            raise self.error(key, f"expected an array of {length} numbers ({meaning}), "
-                                  f"got {len(value)} element{'s' if len(value) != 1 else ''}")
-        return tuple(self.number(f"{key}[{j}]", v) for j, v in enumerate(value))
-
-    # -- the format ---------------------------------------------------------------------------
-
-    def robot(self, doc: dict, text: str) -> RobotDescription:
-        # The schema first: another schema may have other keys.
-        if "schema" not in doc:
-            raise self.error("schema", f"missing key (this reader knows schema = {SCHEMA})")
-        schema = self.integer("schema", doc["schema"])
-        if schema != SCHEMA:
-            raise self.error("schema", f"unsupported schema {schema}; this reader knows schema = {SCHEMA}")
-        self.keys("", doc, required=("schema", "name", "summary", "dof", "platform", "arm", "drives"),
-                  optional=("gravity", "workspace"))
-
-        name = self.string("name", doc["name"])
-        if not _NAME_RE.fullmatch(name):
-            raise self.error("name", f"expected lower-case letters, digits and '-' only "
-                                     f"([a-z0-9-]+), got {name!r}")
-        summary = self.string("summary", doc["summary"])
-        dof = self.integer("dof", doc["dof"])
-        if dof not in (2, 3):
-            raise self.error("dof", f"expected 2 (point platform) or 3 (rigid platform), got {dof}")
-        gravity = (0.0, 0.0)
-        if "gravity" in doc:
-            gravity = self.vector("gravity", doc["gravity"], 2, "gx, gy in m/s^2")
-
-        drives = self.drives(self.table("drives", doc["drives"]))
-        platform = self.platform(self.table("platform", doc["platform"]), dof)
-        arms = self.arms(doc["arm"], dof, drives)
-
-        n_driven = sum(1 for arm in arms if arm.drive is not None)
-        if n_driven < dof:
-            raise self.error("arm", f"{n_driven} driven arm(s) for dof = {dof}: at least {dof} arms "
-                                    f"must name a drive (key 'drive')")
-
-        desc = RobotDescription(
-            schema=schema, name=name, summary=summary, dof=dof, gravity=gravity, platform=platform,
-            arms=arms, drives=drives, home=(0.0,) * dof, source=text, path=None,
-            sha256=hashlib.sha256(text.encode("utf-8")).hexdigest())
-        return dataclasses.replace(desc, home=self.home(doc, desc))
-
-    def drives(self, table: dict) -> dict[str, Drive]:
-        drives = {}
-        for key, value in table.items():
-            path = _join("drives", key)
-            t = self.table(path, value)
-            self.keys(path, t, required=("resistance", "inductance", "torque_constant",
-                                         "speed_constant", "rotor_inertia", "gear_ratio"),
-                      optional=("efficiency", "max_voltage", "max_current"))
-            efficiency = 1.0
-            if "efficiency" in t:
-                efficiency = self.number(f"{path}.efficiency", t["efficiency"])
-                if not 0.0 < efficiency <= 1.0:
-                    raise self.error(f"{path}.efficiency", f"must be in (0, 1], got {efficiency:g}")
-            limits = {k: (self.positive(f"{path}.{k}", t[k]) if k in t else None)
-                      for k in ("max_voltage", "max_current")}
-            drives[key] = Drive(
-                name=key,
-                resistance=self.positive(f"{path}.resistance", t["resistance"]),
-                inductance=self.positive(f"{path}.inductance", t["inductance"]),
-                torque_constant=self.positive(f"{path}.torque_constant", t["torque_constant"]),
-                speed_constant=self.positive(f"{path}.speed_constant", t["speed_constant"]),
-                rotor_inertia=self.nonnegative(f"{path}.rotor_inertia", t["rotor_inertia"]),
-                gear_ratio=self.positive(f"{path}.gear_ratio", t["gear_ratio"]),
-                efficiency=efficiency,
-                **limits)
-        return drives
-
-    def platform(self, t: dict, dof: int) -> Platform:
+def _arms(tables: list[TomlTable], dof: int, drives: dict[str, Drive]) -> tuple[Arm, ...]:
+    arms = []
+    for t in tables:
         if dof == 2:
-            only3 = "only for dof = 3 (a rigid platform); for dof = 2 the platform is a point mass"
-            self.keys("platform", t, required=("mass",), refused={"inertia": only3, "com": only3})
-            return Platform(mass=self.positive("platform.mass", t["mass"]), inertia=0.0, com=(0.0, 0.0))
-        self.keys("platform", t, required=("mass", "inertia", "com"))
-        return Platform(mass=self.positive("platform.mass", t["mass"]),
-                        inertia=self.nonnegative("platform.inertia", t["inertia"]),
-                        com=self.vector("platform.com", t["com"], 2, "x, y in the platform frame, m"))
+            t.expect(required=("base", "elbow", "proximal", "distal"), optional=("drive",),
+                     refused={"attach": "only for dof = 3 (a rigid platform); for dof = 2 "
+                                        "every arm joins the platform point (x, y)"})
+            attach = (0.0, 0.0)
+        else:
+            t.expect(required=("base", "attach", "elbow", "proximal", "distal"), optional=("drive",))
+            attach = _pair(t, "attach", "x, y in the platform frame, m")
+        base = _pair(t, "base", "x, y in the world frame, m")
+        elbow = t.integer("elbow")
+        if elbow not in (1, -1):
+            raise t.error("elbow", f"expected +1 or -1 (the inverse-kinematics branch), got {elbow}")
+        drive = None
+        if t.has("drive"):
+            key = t.string("drive")
+            if key not in drives:
+                known = ", ".join(drives) or "none"
+                raise t.error("drive", f"unknown drive {key!r}; the [drives] table defines: {known}")
+            drive = drives[key]
+        arms.append(Arm(base=base, attach=attach, elbow=elbow, proximal=_link(t.table("proximal")),
+                        distal=_link(t.table("distal")), drive=drive))
+        t.done()
+    return tuple(arms)
 
-    def arms(self, value, dof: int, drives: dict[str, Drive]) -> tuple[Arm, ...]:
-        if not isinstance(value, list):
-            raise self.error("arm", f"expected an array of tables ([[arm]] sections), "
-                                    f"got {_type_name(value)}")
-        arms = []
-        for k, t in enumerate(value, start=1):
-            path = f"arm[{k}]"
-            if not isinstance(t, dict):
-                raise self.error(path, f"expected a table (an [[arm]] section), got {_type_name(t)}")
-            if dof == 2:
-                self.keys(path, t, required=("base", "elbow", "proximal", "distal"), optional=("drive",),
-                          refused={"attach": "only for dof = 3 (a rigid platform); for dof = 2 "
-                                             "every arm joins the platform point (x, y)"})
-                attach = (0.0, 0.0)
-            else:
-                self.keys(path, t, required=("base", "attach", "elbow", "proximal", "distal"),
-                          optional=("drive",))
-                attach = self.vector(f"{path}.attach", t["attach"], 2, "x, y in the platform frame, m")
-            base = self.vector(f"{path}.base", t["base"], 2, "x, y in the world frame, m")
-            elbow = self.integer(f"{path}.elbow", t["elbow"])
-            if elbow not in (1, -1):
-                raise self.error(f"{path}.elbow", f"expected +1 or -1 (the inverse-kinematics "
-                                                  f"branch), got {elbow}")
-            drive = None
-            if "drive" in t:
-                key = self.string(f"{path}.drive", t["drive"])
-                if key not in drives:
-                    known = ", ".join(drives) or "none"
-                    raise self.error(f"{path}.drive", f"unknown drive {key!r}; the [drives] table "
-                                                      f"defines: {known}")
-                drive = drives[key]
-            arms.append(Arm(base=base, attach=attach, elbow=elbow,
-                            proximal=self.link(f"{path}.proximal", t["proximal"]),
-                            distal=self.link(f"{path}.distal", t["distal"]), drive=drive))
-        return tuple(arms)
 
-    def link(self, path: str, value) -> Link:
-        t = self.table(path, value)
-        self.keys(path, t, required=("length", "mass", "com", "inertia"))
-        return Link(length=self.positive(f"{path}.length", t["length"]),
-                    mass=self.positive(f"{path}.mass", t["mass"]),
-                    com=self.number(f"{path}.com", t["com"]),
-                    inertia=self.nonnegative(f"{path}.inertia", t["inertia"]))
+def _link(t: TomlTable) -> Link:
+    t.expect(required=("length", "mass", "com", "inertia"))
+    link = Link(length=t.number("length", positive=True), mass=t.number("mass", positive=True),
+                com=t.number("com"), inertia=t.number("inertia", nonnegative=True))
+    t.done()
+    return link
 
-    def home(self, doc: dict, desc: RobotDescription) -> tuple[float, ...]:
-        workspace = self.table("workspace", doc.get("workspace", {}))
-        self.keys("workspace", workspace, required=(), optional=("home",))
-        meaning = ", ".join(desc.coordinates_x)
-        if "home" in workspace:
-            home = self.vector("workspace.home", workspace["home"], desc.dof, meaning)
+
+def _home(doc: TomlTable, desc: RobotDescription) -> tuple[float, ...]:
+    workspace = doc.table("workspace", default=None)
+    meaning = ", ".join(desc.coordinates_x)
+    if workspace is not None:
+        workspace.expect(optional=("home",))
+        if workspace.has("home"):
+            home = tuple(workspace.vector("home", desc.dof, what=f" ({meaning})", scalar=False).tolist())
+            workspace.done()
             problem = _reach_problem(desc, home)
             if problem:
-                raise self.error("workspace.home", problem)
+                raise workspace.error("home", problem)
             return home
-        bx = sum(arm.base[0] for arm in desc.arms) / desc.n_arms
-        by = sum(arm.base[1] for arm in desc.arms) / desc.n_arms
-        home = (bx, by, 0.0)[: desc.dof]
-        problem = _reach_problem(desc, home)
-        if problem:
-            raise self.error("workspace.home", f"not given, and the default (mean of the base "
-                                               f"positions, phi = 0) is unreachable: {problem}; "
-                                               f"give a reachable [workspace] home = [{meaning}]")
-        return home
+        workspace.done()
+    bx = sum(arm.base[0] for arm in desc.arms) / desc.n_arms
+    by = sum(arm.base[1] for arm in desc.arms) / desc.n_arms
+    home = (bx, by, 0.0)[: desc.dof]
+    problem = _reach_problem(desc, home)
+    if problem:
+        raise RobotFileError(doc.file, "workspace.home",
+                             f"not given, and the default (mean of the base positions, phi = 0) is "
+                             f"unreachable: {problem}; give a reachable [workspace] home = [{meaning}]")
+    return home
 
 
 # ---------------------------------------------------------------------------------------------

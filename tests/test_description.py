@@ -183,19 +183,19 @@ def line_of(text: str, fragment: str) -> int:
 # (id, base, edits, key, reason pattern)
 REFUSALS = [
     # not TOML at all
-    ("toml-syntax", "P2", [("dof = 2", "dof = = 2")], "<toml>", r"not valid TOML: .*line 4"),
-    ("toml-duplicate-key", "P2", [("dof = 2", "dof = 2\ndof = 3")], "<toml>", r"not valid TOML: .*line 5"),
+    ("toml-syntax", "P2", [("dof = 2", "dof = = 2")], "(syntax)", r"not valid TOML: .*line 4"),
+    ("toml-duplicate-key", "P2", [("dof = 2", "dof = 2\ndof = 3")], "(syntax)", r"not valid TOML: .*line 5"),
     # schema
-    ("schema-missing", "P2", [("schema = 1\n", "")], "schema", r"missing key"),
+    ("schema-missing", "P2", [("schema = 1\n", "")], "schema", r"required key is missing \(this reader knows schema = 1\)"),
     ("schema-2", "P2", [("schema = 1", "schema = 2")], "schema", r"unsupported schema 2"),
     ("schema-string", "P2", [("schema = 1", 'schema = "1"')], "schema", r"expected an integer, got a string"),
     ("schema-float", "P2", [("schema = 1", "schema = 1.0")], "schema", r"expected an integer, got a float"),
     # missing and unknown keys at every level
-    ("missing-summary", "P2", [('summary = "a five-bar for the loader tests"\n', "")], "summary", r"missing key"),
-    ("missing-platform", "P2", [("[platform]\nmass = 0.1\n", "")], "platform", r"missing key"),
+    ("missing-summary", "P2", [('summary = "a five-bar for the loader tests"\n', "")], "summary", r"required key is missing$"),
+    ("missing-platform", "P2", [("[platform]\nmass = 0.1\n", "")], "platform", r"required key is missing$"),
     ("missing-drives", "P3", [lambda t: t[:t.index("[drives.re25]")] + t[t.index("[workspace]"):]],
-     "drives", r"missing key"),
-    ("missing-arm", "P2", [lambda t: without_arms(t)], "arm", r"missing key"),
+     "drives", r"required key is missing$"),
+    ("missing-arm", "P2", [lambda t: without_arms(t)], "arm", r"required key is missing$"),
     ("unknown-table", "P3", [("[drives.re25]", "[motors.re25]")], "motors", r"unknown key"),
     ("unknown-array", "P2", [("[[arm]]\nbase = [0.0, 0.6]", "[[limb]]\nbase = [0.0, 0.6]")], "limb",
      r"unknown key"),
@@ -206,16 +206,16 @@ REFUSALS = [
      "arm[1].proximal.lenght", r"unknown key \(did you mean 'length'\?\)"),
     ("missing-link-key", "P2", [("distal = { length = 0.25, mass = 0.135, com = 0.125, inertia = 7.1e-4 }",
                                  "distal = { length = 0.25, mass = 0.135, com = 0.125 }")],
-     "arm[1].distal.inertia", r"missing key"),
+     "arm[1].distal.inertia", r"required key is missing$"),
     ("unknown-drive-key", "P2", [("max_current = 1.16", "max_current = 1.16\ncolour = 1")],
      "drives.re25.colour", r"unknown key"),
-    ("missing-drive-key", "P2", [("gear_ratio = 10.0\n", "")], "drives.re30.gear_ratio", r"missing key"),
+    ("missing-drive-key", "P2", [("gear_ratio = 10.0\n", "")], "drives.re30.gear_ratio", r"required key is missing$"),
     ("unknown-workspace", "P2", [("home = [0.0, 0.3]", "home = [0.0, 0.3]\nradius = 0.2")],
      "workspace.radius", r"unknown key"),
-    ("missing-arm-base", "P2", [("base = [0.1, 0.0]\n", "")], "arm[2].base", r"missing key"),
-    ("missing-attach-dof3", "P3", [("attach = [0.05, -0.05]\n", "")], "arm[2].attach", r"missing key"),
-    ("missing-platform-inertia-dof3", "P3", [("inertia = 1.4e-3\n", "")], "platform.inertia", r"missing key"),
-    ("missing-platform-com-dof3", "P3", [("com = [0.01, -0.02]\n", "")], "platform.com", r"missing key"),
+    ("missing-arm-base", "P2", [("base = [0.1, 0.0]\n", "")], "arm[2].base", r"required key is missing$"),
+    ("missing-attach-dof3", "P3", [("attach = [0.05, -0.05]\n", "")], "arm[2].attach", r"required key is missing$"),
+    ("missing-platform-inertia-dof3", "P3", [("inertia = 1.4e-3\n", "")], "platform.inertia", r"required key is missing$"),
+    ("missing-platform-com-dof3", "P3", [("com = [0.01, -0.02]\n", "")], "platform.com", r"required key is missing$"),
     # wrong types (bool is not a number)
     ("type-length-string", "P2", [("length = 0.2,", 'length = "0.2",')],
      "arm[1].proximal.length", r"expected a number, got a string"),
@@ -245,19 +245,19 @@ REFUSALS = [
     ("type-arm-integer", "P2", [lambda t: mutate(without_arms(t), ("dof = 2\n", "dof = 2\narm = 3\n"))],
      "arm", r"expected an array of tables .*got an integer"),
     ("type-arm-numbers", "P2", [lambda t: mutate(without_arms(t), ("dof = 2\n", "dof = 2\narm = [1, 2]\n"))],
-     "arm[1]", r"expected a table \(an \[\[arm\]\] section\), got an integer"),
+     "arm[1]", r"expected a table \(one \[\[arm\]\] section\), got an integer"),
     ("type-workspace", "P2", [("[workspace]\nhome = [0.0, 0.3]\n", ""), ("dof = 2", "dof = 2\nworkspace = 1")],
      "workspace", r"expected a table, got an integer"),
     # non-positive lengths and masses, negative inertias
-    ("length-zero", "P2", [("length = 0.2,", "length = 0.0,")], "arm[1].proximal.length", r"must be > 0, got 0"),
+    ("length-zero", "P2", [("length = 0.2,", "length = 0.0,")], "arm[1].proximal.length", r"expected a number > 0, got 0$"),
     ("length-negative", "P3", [("distal = { length = 0.30,", "distal = { length = -0.3,")],
-     "arm[2].distal.length", r"must be > 0, got -0.3"),
-    ("mass-zero", "P2", [("mass = 0.135,", "mass = 0,")], "arm[1].distal.mass", r"must be > 0, got 0"),
-    ("platform-mass-negative", "P3", [("mass = 0.5\n", "mass = -0.5\n")], "platform.mass", r"must be > 0"),
+     "arm[2].distal.length", r"expected a number > 0, got -0.3$"),
+    ("mass-zero", "P2", [("mass = 0.135,", "mass = 0,")], "arm[1].distal.mass", r"expected a number > 0, got 0$"),
+    ("platform-mass-negative", "P3", [("mass = 0.5\n", "mass = -0.5\n")], "platform.mass", r"expected a number > 0, got"),
     ("inertia-negative", "P2", [("inertia = 5.5e-4", "inertia = -5.5e-4")], "arm[1].proximal.inertia",
-     r"must be >= 0, got -0.00055"),
+     r"expected a number >= 0, got -0.00055$"),
     ("platform-inertia-negative", "P3", [("inertia = 1.4e-3\n", "inertia = -1e-3\n")], "platform.inertia",
-     r"must be >= 0"),
+     r"expected a number >= 0, got"),
     # non-finite numbers
     ("nan-length", "P2", [("length = 0.2,", "length = nan,")], "arm[1].proximal.length",
      r"expected a finite number, got nan"),
@@ -275,7 +275,7 @@ REFUSALS = [
     ("dof-1", "P2", [("dof = 2", "dof = 1")], "dof", r"got 1"),
     ("dof-float", "P2", [("dof = 2", "dof = 2.0")], "dof", r"expected an integer, got a float"),
     ("dof-bool", "P2", [("dof = 2", "dof = true")], "dof", r"expected an integer, got a boolean"),
-    ("dof-missing", "P2", [("dof = 2\n", "")], "dof", r"missing key"),
+    ("dof-missing", "P2", [("dof = 2\n", "")], "dof", r"required key is missing$"),
     # name
     ("name-upper", "P2", [('name = "test-fivebar"', 'name = "Test-fivebar"')], "name", r"\[a-z0-9-\]\+"),
     ("name-space", "P2", [('name = "test-fivebar"', 'name = "test fivebar"')], "name", r"got 'test fivebar'"),
@@ -305,38 +305,38 @@ REFUSALS = [
                                     'com = 0.12500, inertia = 1.46e-3 }\ndistal = { length = 0.300, mass = 0.245, '
                                     'com = 0.1500, inertia = 1.86e-3 }\n')],
      "arm", r"2 driven arm\(s\) for dof = 3"),
-    ("resistance-zero", "P2", [("resistance = 2.32", "resistance = 0.0")], "drives.re25.resistance", r"must be > 0"),
+    ("resistance-zero", "P2", [("resistance = 2.32", "resistance = 0.0")], "drives.re25.resistance", r"expected a number > 0, got"),
     ("inductance-negative", "P2", [("inductance = 0.119e-3", "inductance = -0.119e-3")],
-     "drives.re30.inductance", r"must be > 0"),
+     "drives.re30.inductance", r"expected a number > 0, got"),
     ("torque-constant-zero", "P2", [("torque_constant = 23.4e-3", "torque_constant = 0")],
-     "drives.re25.torque_constant", r"must be > 0"),
+     "drives.re25.torque_constant", r"expected a number > 0, got"),
     ("speed-constant-negative", "P2", [("speed_constant = 23.405e-3", "speed_constant = -23.405e-3")],
-     "drives.re25.speed_constant", r"must be > 0"),
-    ("gear-ratio-zero", "P2", [("gear_ratio = 23.04", "gear_ratio = 0.0")], "drives.re25.gear_ratio", r"must be > 0"),
+     "drives.re25.speed_constant", r"expected a number > 0, got"),
+    ("gear-ratio-zero", "P2", [("gear_ratio = 23.04", "gear_ratio = 0.0")], "drives.re25.gear_ratio", r"expected a number > 0, got"),
     ("rotor-inertia-negative", "P2", [("rotor_inertia = 11.6e-7", "rotor_inertia = -1e-7")],
-     "drives.re25.rotor_inertia", r"must be >= 0"),
+     "drives.re25.rotor_inertia", r"expected a number >= 0, got"),
     ("efficiency-zero", "P2", [("efficiency = 0.75", "efficiency = 0.0")], "drives.re25.efficiency",
-     r"must be in \(0, 1\], got 0"),
+     r"expected a number in \(0, 1\], got 0$"),
     ("efficiency-above-one", "P2", [("efficiency = 0.75", "efficiency = 1.5")], "drives.re25.efficiency",
-     r"must be in \(0, 1\], got 1.5"),
+     r"expected a number in \(0, 1\], got 1.5$"),
     ("max-voltage-zero", "P2", [("max_voltage = 24.0", "max_voltage = 0.0")], "drives.re25.max_voltage",
-     r"must be > 0"),
+     r"expected a number > 0, got"),
     ("max-current-negative", "P2", [("max_current = 1.16", "max_current = -1.16")], "drives.re25.max_current",
-     r"must be > 0"),
+     r"expected a number > 0, got"),
     # vectors of the wrong length
     ("gravity-3", "P2", [("gravity = [0.0, -9.81]", "gravity = [0.0, -9.81, 0.0]")], "gravity",
-     r"expected an array of 2 numbers .*got 3 elements"),
-    ("gravity-1", "P2", [("gravity = [0.0, -9.81]", "gravity = [-9.81]")], "gravity", r"got 1 element$"),
+     r"expected 2 entries \(gx, gy in m/s\^2\), got 3$"),
+    ("gravity-1", "P2", [("gravity = [0.0, -9.81]", "gravity = [-9.81]")], "gravity", r"expected 2 entries .*, got 1$"),
     ("gravity-scalar", "P2", [("gravity = [0.0, -9.81]", "gravity = -9.81")], "gravity",
      r"expected an array of 2 numbers .*got a float"),
-    ("base-3", "P2", [("base = [0.1, 0.0]", "base = [0.1, 0.0, 0.0]")], "arm[2].base", r"got 3 elements"),
-    ("attach-1", "P3", [("attach = [-0.05, 0.05]", "attach = [-0.05]")], "arm[4].attach", r"got 1 element$"),
+    ("base-3", "P2", [("base = [0.1, 0.0]", "base = [0.1, 0.0, 0.0]")], "arm[2].base", r"expected 2 entries \(x, y in the world frame, m\), got 3$"),
+    ("attach-1", "P3", [("attach = [-0.05, 0.05]", "attach = [-0.05]")], "arm[4].attach", r"expected 2 entries .*, got 1$"),
     ("platform-com-3", "P3", [("com = [0.01, -0.02]", "com = [0.01, -0.02, 0.0]")], "platform.com",
-     r"got 3 elements"),
+     r"expected 2 entries \(x, y in the platform frame, m\), got 3$"),
     ("home-3-for-dof2", "P2", [("home = [0.0, 0.3]", "home = [0.0, 0.3, 0.0]")], "workspace.home",
-     r"expected an array of 2 numbers \(x, y\), got 3 elements"),
+     r"expected 2 entries \(x, y\), got 3$"),
     ("home-2-for-dof3", "P3", [("home = [0.01, -0.02, 0.1]", "home = [0.01, -0.02]")], "workspace.home",
-     r"expected an array of 3 numbers \(x, y, phi\), got 2 elements"),
+     r"expected 3 entries \(x, y, phi\), got 2$"),
     ("home-string", "P2", [("home = [0.0, 0.3]", 'home = "centre"')], "workspace.home", r"got a string"),
     # unreachable home poses; each names the arm
     ("home-too-far", "P2", [("home = [0.0, 0.3]", "home = [0.0, 0.5]")], "workspace.home",
@@ -410,19 +410,19 @@ def test_toml_error_carries_line_of_the_fault():
 def test_not_utf8_through_cli(tmp_path, runner):
     path = tmp_path / "latin1.toml"
     path.write_bytes(mutate(P2, ("a five-bar", "a f\u00fcnf-bar")).encode("latin-1"))
-    assert_refused(invoke(runner, "inspect", str(path)), str(path), "<toml>", r"not UTF-8")
+    assert_refused(invoke(runner, "inspect", str(path)), str(path), "(encoding)", r"not UTF-8 text \(byte \d+ is 0x[0-9a-f]{2}\)")
 
 
 @pytest.mark.parametrize("arg", ["no-such-robot", "fivebar.toml", "missing/dir/robot.toml"])
 def test_unknown_name_or_path_through_cli(arg, tmp_path, runner, monkeypatch):
     monkeypatch.chdir(tmp_path)
     result = invoke(runner, "inspect", arg)
-    assert_refused(result, arg, "<path>", r"no such file, and not the name of a shipped robot "
+    assert_refused(result, arg, "(file)", r"no such file, and not the name of a shipped robot "
                                           r"\(shipped robots: fivebar, fivebar-redundant, platform-4rrr\)")
 
 
 def test_directory_is_refused(tmp_path, runner):
-    assert_refused(invoke(runner, "inspect", str(tmp_path)), str(tmp_path), "<path>", r"is a directory")
+    assert_refused(invoke(runner, "inspect", str(tmp_path)), str(tmp_path), "(file)", r"is a directory")
 
 
 # ---------------------------------------------------------------------------------------------
