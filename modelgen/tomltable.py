@@ -441,6 +441,9 @@ class TomlTable:
             known key is close, the keys the table takes, and the other unknown keys.
         """
         unknown = [k for k in self.data if k not in self.read]
+        if unknown and unknown[0] in self.declared:
+            # expect() accepted it, so the file is fine and the reader forgot to read it
+            raise self.error(unknown[0], "accepted by expect() but never read: a bug of the reader")
         if unknown:
             raise self.error(unknown[0], self._unknown_reason(unknown[0], unknown[1:]))
 

@@ -79,3 +79,89 @@ def test_sub_tables_raise_the_same_class_and_not_a_table_is_an_error():
         t.table("sub").tables("arr")[0].done()
     with pytest.raises(ScenarioError, match=r"^f.toml: \(top level\): expected a table, got an array$"):
         TomlTable("f.toml", "", [])
+
+
+def reason_of(read, data, path="top"):
+    t = TomlTable("f.toml", path, data, error=OtherError)
+    with pytest.raises(OtherError) as info:
+        read(t)
+    assert str(info.value) == f"f.toml: {info.value.key}: {info.value.reason}"
+    return info.value.key, info.value.reason
+
+
+def test_expect_reports_unknown_keys_before_missing_ones():
+    # 'lenght' is unknown and 'length' is missing: the misspelling is the cause, so it is named
+    assert reason_of(lambda t: t.expect(required=("length", "mass"), optional=("com",)),
+                     {"mass": 1.0, "lenght": 0.2}) == \
+        ("top.lenght", "unknown key (did you mean 'length'?); expected one of: length, mass, com")
+    # no key close to it: no hint, still the list
+    assert reason_of(lambda t: t.expect(required=("length",)), {"length": 1, "colour": 2}) == \
+        ("top.colour", "unknown key; expected one of: length")
+    # both required keys missing and one unknown: still the unknown one
+    assert reason_of(lambda t: t.expect(required=("length", "mass")), {"com": 1}, path="") == \
+        ("com", "unknown key; expected one of: length, mass")
+    # nothing unknown: the first missing required key
+    assert reason_of(lambda t: t.expect(required=("length", "mass")), {"length": 1}) == \
+        ("top.mass", "required key is missing")
+
+
+def test_expect_refuses_keys_with_their_reason_and_done_checks_every_declared_key_was_read():
+    assert reason_of(lambda t: t.expect(required=("mass",), refused={"com": "only for dof = 3"}),
+                     {"mass": 1, "com": [0, 0]}) == ("top.com", "only for dof = 3")
+    t = TomlTable("f.toml", "", {"mass": 1, "com": 2}, error=OtherError)
+    t.expect(required=("mass",), optional=("com",))
+    assert t.number("mass") == 1.0
+    with pytest.raises(OtherError, match=r"^f.toml: com: accepted by expect\(\) but never read"):
+        t.done()
+    t.raw("com")
+    t.done()
+
+
+def test_done_hints_from_the_keys_the_reader_asked_for():
+    def read(t):
+        t.number("lambda", default=0.0)     # optional and absent: still a key the table takes
+        t.integer("N")
+        t.done()
+    # case is ignored for the hint, the list is in the order the reader asked
+    assert reason_of(read, {"N": 3, "Lambda": 0.1, "colour": 1}) == \
+        ("top.Lambda", "unknown key (did you mean 'lambda'?); expected one of: lambda, N; also unknown: colour")
+
+
+def test_missing_key_asks_about_a_close_unread_key_only():
+    assert reason_of(lambda t: t.number("lambda"), {"lamda": 0.1}) == \
+        ("top.lambda", "required key is missing (is 'lamda' a misspelling of it?)")
+    # a key already read is a valid key, and a mere two-letter neighbour is not close enough
+    assert reason_of(lambda t: (t.integer("Nu"), t.integer("N")), {"Nu": 3}) == ("top.N", "required key is missing")
+    assert reason_of(lambda t: t.integer("N"), {"Nu": 3}) == ("top.N", "required key is missing")
+
+
+def test_entries_of_arrays_are_named_by_their_own_key():
+    assert reason_of(lambda t: t.vector("v", 2, scalar=False), {"v": [1, "x"]}) == \
+        ("top.v[1]", "expected a number, got a string ('x')")
+    assert reason_of(lambda t: t.vector("v", 2), {"v": [-math.inf, 1]}) == \
+        ("top.v[0]", "expected a finite number, got -inf")
+    assert reason_of(lambda t: t.vector("v", 2, nonnegative=True), {"v": [1, -2]}) == \
+        ("top.v[1]", "expected a number >= 0, got -2")
+    assert reason_of(lambda t: t.vector("v", 2, scalar=False, what=" (x, y)"), {"v": 1.5}) == \
+        ("top.v", "expected an array of 2 numbers (x, y), got a float (1.5)")
+    assert reason_of(lambda t: t.matrix("m"), {"m": [[1, 2], [3, math.nan]]}) == \
+        ("top.m[1][1]", "expected a finite number, got nan")
+    assert reason_of(lambda t: t.matrix("m"), {"m": [[1, True]]}) == \
+        ("top.m[0][1]", "expected a number, got a boolean (true)")
+    assert reason_of(lambda t: t.number("a"), {"a": 10 ** 400})[1].startswith("number too large for a float")
+
+
+def test_keys_that_are_not_bare_are_quoted_and_arrays_of_tables_may_count_from_one():
+    t = TomlTable("f.toml", "drives", {"re 25": {"k": 1}, 'say "hi"': {}})
+    assert t.table("re 25").key("k") == 'drives."re 25".k'
+    assert t.key('say "hi"') == r'drives."say \"hi\""'
+    arms = TomlTable("f.toml", "", {"arm": [{}, {}]}).tables("arm", start=1)
+    assert [a.path for a in arms] == ["arm[1]", "arm[2]"]
+
+
+@pytest.mark.parametrize("value, name", [(True, "a boolean (true)"), (3, "an integer (3)"), (0.25, "a float (0.25)"),
+                                         ("x", "a string ('x')"), ([1], "an array"), ({}, "a table")])
+def test_typename_names_the_toml_type_and_a_scalar_value(value, name):
+    from modelgen.tomltable import typename
+
+    assert typename(value) == name
