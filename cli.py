@@ -66,7 +66,8 @@ def inspect_cmd(robot: str, as_json: bool, at: str | None, no_model: bool) -> No
     """
     import json
 
-    from modelgen.description import describe, load_description
+    from modelgen.description import load_description
+    from modelgen.inspection import describe
 
     if no_model and at is not None:
         raise click.UsageError("--at evaluates the model at a pose; it cannot be combined with --no-model")
@@ -176,7 +177,7 @@ def _g(value) -> str:
 
 
 def _echo_description(info: dict) -> None:
-    """Text form of :func:`modelgen.description.describe`; keys it does not know are shown as JSON."""
+    """Text form of :func:`modelgen.inspection.describe`; keys it does not know are shown as JSON."""
     import json
 
     shown = {"name", "summary", "schema", "file", "sha256", "dof", "n_arms", "n_drives", "driven_arms",

@@ -42,13 +42,12 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
-import math
 import pathlib
-import re
 from dataclasses import dataclass, field
-from typing import Any
 
 from .errors import GpcgenError
+from .geometry import REACH_RTOL, _reach_problem, arm_reach, attachment_point
+from .names import name_problem
 from .tomltable import TomlTable, decode_toml, read_bytes
 
 __all__ = [
@@ -66,19 +65,13 @@ __all__ = [
     "parse_description",
     "attachment_point",
     "arm_reach",
-    "describe",
 ]
 
 #: The only schema version this reader knows.
 SCHEMA = 1
 
-#: Relative margin (of ``l1 + l2``) by which a home pose must stay inside an arm's reach interval.
-REACH_RTOL = 1e-9
 
 ROBOTS_DIR = pathlib.Path(__file__).resolve().parent / "robots"
-
-_NAME_RE = re.compile(r"[a-z0-9-]+")
-
 
 class RobotFileError(GpcgenError, ValueError):
     """A robot file that breaks the format. ``str()`` is one line: ``'<file>: <key>: <reason>'``.
@@ -390,92 +383,6 @@ def _parse(data: bytes, file: str) -> RobotDescription:
 
 
 # ---------------------------------------------------------------------------------------------
-# poses
-# ---------------------------------------------------------------------------------------------
-
-
-def attachment_point(desc: RobotDescription, arm_index: int, pose) -> tuple[float, float]:
-    """World position of an arm's platform joint at a platform pose.
-
-    ``(x, y)`` for a point platform; ``(x, y) + Rot(phi) @ attach`` for a rigid platform: the
-    right-hand side of the arm's structural relation (paper 001, eq 1).
-
-    Parameters
-    ----------
-    desc : RobotDescription
-    arm_index : int
-        Index of the arm in ``desc.arms``, from 0.
-    pose : sequence of float, length dof
-        Platform pose ``x``: m, m[, rad].
-
-    Returns
-    -------
-    tuple of 2 floats
-        m.
-    """
-    arm = desc.arms[_arm_index(desc, arm_index)]
-    x = _pose(desc, pose)
-    if desc.dof == 2:
-        return (x[0], x[1])
-    c, s = math.cos(x[2]), math.sin(x[2])
-    ax, ay = arm.attach
-    return (x[0] + c * ax - s * ay, x[1] + s * ax + c * ay)
-
-
-def arm_reach(desc: RobotDescription, arm_index: int, pose) -> float:
-    """Distance from an arm's base joint to its attachment point at a platform pose, m.
-
-    The arm can take the pose when this lies in ``(|l1 - l2|, l1 + l2)``; at either end the arm
-    is folded or stretched (a singular configuration).
-    """
-    px, py = attachment_point(desc, arm_index, pose)
-    bx, by = desc.arms[arm_index].base
-    return math.hypot(px - bx, py - by)
-
-
-def _arm_index(desc: RobotDescription, arm_index) -> int:
-    if isinstance(arm_index, bool) or not isinstance(arm_index, int) \
-            or not 0 <= arm_index < desc.n_arms:
-        raise ValueError(f"arm_index: expected an integer in [0, {desc.n_arms}) for robot "
-                         f"{desc.name!r}, got {arm_index!r}")
-    return arm_index
-
-
-def _pose(desc: RobotDescription, pose) -> tuple[float, ...]:
-    try:
-        values = tuple(float(v) for v in pose)
-    except (TypeError, ValueError):
-        raise ValueError(f"pose: expected {desc.dof} numbers ({', '.join(desc.coordinates_x)}), "
-                         f"got {pose!r}") from None
-    if len(values) != desc.dof:
-        raise ValueError(f"pose: expected {desc.dof} numbers ({', '.join(desc.coordinates_x)}), "
-                         f"got {len(values)}: {pose!r}")
-    return values
-
-
-def _reach_problem(desc: RobotDescription, pose) -> str | None:
-    """None when every arm reaches ``pose`` strictly inside its interval, else the reason."""
-    for i, arm in enumerate(desc.arms):
-        l1, l2 = arm.proximal.length, arm.distal.length
-        lo, hi = abs(l1 - l2), l1 + l2
-        margin = REACH_RTOL * hi
-        reach = arm_reach(desc, i, pose)
-        if not (lo + margin < reach < hi - margin):
-            if reach >= hi - margin:
-                state = "too far: the arm is stretched" if reach <= hi + margin else "too far"
-            else:
-                state = "too near: the arm is folded" if reach >= lo - margin else "too near"
-            return (f"pose {_fmt(pose)} is out of reach of arm[{i + 1}] ({state}): "
-                    f"base-to-attachment distance {reach:.6g} m, reachable only strictly inside "
-                    f"(|l1 - l2|, l1 + l2) = ({lo:.6g}, {hi:.6g}) m")
-    return None
-
-
-def _fmt(values) -> str:
-    return "[" + ", ".join(f"{v:.6g}" for v in values) + "]"
-
-
-# ---------------------------------------------------------------------------------------------
 # the checks
 # ---------------------------------------------------------------------------------------------
 
@@ -497,8 +404,9 @@ def _robot(doc: TomlTable, text: str, sha256: str) -> RobotDescription:
                optional=("gravity", "workspace"))
 
     name = doc.string("name")
-    if not _NAME_RE.fullmatch(name):
-        raise doc.error("name", f"expected lower-case letters, digits and '-' only ([a-z0-9-]+), got {name!r}")
+    problem = name_problem(name, robot=True)
+    if problem is not None:
+        raise doc.error("name", f"expected {problem}")
     summary = doc.string("summary")
     dof = doc.integer("dof")
     if dof not in (2, 3):
@@ -619,82 +527,3 @@ def _home(doc: TomlTable, desc: RobotDescription) -> tuple[float, ...]:
                              f"not given, and the default (mean of the base positions, phi = 0) is "
                              f"unreachable: {problem}; give a reachable [workspace] home = [{meaning}]")
     return home
-
-
-# ---------------------------------------------------------------------------------------------
-# inspection
-# ---------------------------------------------------------------------------------------------
-
-
-def describe(desc: RobotDescription) -> dict[str, Any]:
-    """Everything ``gpcgen inspect`` shows, as a JSON-serialisable dict (SI units throughout).
-
-    Keys: ``name, summary, schema, file, sha256, dof, n_arms, n_drives, driven_arms, gravity,
-    coordinates {s, x}, platform, arms, drives, home``. Arms are numbered from 1, as ``arm[k]`` in
-    the messages and ``th{k}p`` in the coordinates (``driven_arms`` lists such numbers). Each arm
-    has its ``number``, its two coordinate names, base, attach, elbow, links, drive key, and
-    ``reach_home`` (base-to-attachment distance at home) with ``reach_range``
-    ``(|l1 - l2|, l1 + l2)``. Each drive has its datasheet values plus the derived
-    ``reflected_rotor_inertia = ratio^2 J`` (added to the proximal link, docs/conventions.md section 3),
-    ``electrical_time_constant = L / R`` and, when ``max_current`` is given, the joint torque it
-    gives, ``ratio * eta * k_t * max_current`` (paper 001, eqs 22-25).
-    """
-    arms = []
-    for i, arm in enumerate(desc.arms):
-        l1, l2 = arm.proximal.length, arm.distal.length
-        arms.append({
-            "number": i + 1,
-            "coordinates": [f"th{i + 1}p", f"th{i + 1}d"],
-            "base": list(arm.base),
-            "attach": list(arm.attach),
-            "elbow": arm.elbow,
-            "proximal": _link_dict(arm.proximal),
-            "distal": _link_dict(arm.distal),
-            "drive": arm.drive.name if arm.drive is not None else None,
-            "reach_home": arm_reach(desc, i, desc.home),
-            "reach_range": [abs(l1 - l2), l1 + l2],
-        })
-    drives = {}
-    for key, d in desc.drives.items():
-        entry = {
-            "resistance": d.resistance,
-            "inductance": d.inductance,
-            "torque_constant": d.torque_constant,
-            "speed_constant": d.speed_constant,
-            "rotor_inertia": d.rotor_inertia,
-            "gear_ratio": d.gear_ratio,
-            "efficiency": d.efficiency,
-            "max_voltage": d.max_voltage,
-            "max_current": d.max_current,
-            "reflected_rotor_inertia": d.gear_ratio ** 2 * d.rotor_inertia,
-            "electrical_time_constant": d.inductance / d.resistance,
-            "joint_torque_at_max_current": (d.gear_ratio * d.efficiency * d.torque_constant
-                                            * d.max_current if d.max_current is not None else None),
-            "arms": [i + 1 for i, arm in enumerate(desc.arms)
-                     if arm.drive is not None and arm.drive.name == key],
-        }
-        drives[key] = entry
-    platform = {"mass": desc.platform.mass}
-    if desc.dof == 3:
-        platform.update(inertia=desc.platform.inertia, com=list(desc.platform.com))
-    return {
-        "name": desc.name,
-        "summary": desc.summary,
-        "schema": desc.schema,
-        "file": str(desc.path) if desc.path is not None else None,
-        "sha256": desc.sha256,
-        "dof": desc.dof,
-        "n_arms": desc.n_arms,
-        "n_drives": desc.n_drives,
-        "driven_arms": [i + 1 for i in desc.driven],
-        "gravity": list(desc.gravity),
-        "coordinates": {"s": list(desc.coordinates_s), "x": list(desc.coordinates_x)},
-        "platform": platform,
-        "arms": arms,
-        "drives": drives,
-        "home": list(desc.home),
-    }
-
-
-def _link_dict(link: Link) -> dict[str, float]:
-    return {"length": link.length, "mass": link.mass, "com": link.com, "inertia": link.inertia}

@@ -21,8 +21,9 @@ from click.testing import CliRunner
 
 import cli
 from modelgen import description as dm
-from modelgen.description import (RobotFileError, arm_reach, attachment_point, describe,
-                                  load_description, parse_description, robot_path, shipped_robots)
+from modelgen.description import (RobotFileError, arm_reach, attachment_point, load_description,
+                                  parse_description, robot_path, shipped_robots)
+from modelgen.inspection import describe
 
 SHIPPED = ["fivebar", "fivebar-redundant", "platform-4rrr"]
 
@@ -282,10 +283,16 @@ REFUSALS = [
     ("dof-bool", "P2", [("dof = 2", "dof = true")], "dof", r"expected an integer, got a boolean"),
     ("dof-missing", "P2", [("dof = 2\n", "")], "dof", r"required key is missing$"),
     # name
-    ("name-upper", "P2", [('name = "test-fivebar"', 'name = "Test-fivebar"')], "name", r"\[a-z0-9-\]\+"),
+    ("name-upper", "P2", [('name = "test-fivebar"', 'name = "Test-fivebar"')], "name", r"lower-case letters .* got 'Test-fivebar'"),
     ("name-space", "P2", [('name = "test-fivebar"', 'name = "test fivebar"')], "name", r"got 'test fivebar'"),
-    ("name-underscore", "P2", [('name = "test-fivebar"', 'name = "test_fivebar"')], "name", r"\[a-z0-9-\]\+"),
-    ("name-empty", "P2", [('name = "test-fivebar"', 'name = ""')], "name", r"\[a-z0-9-\]\+"),
+    ("name-underscore", "P2", [('name = "test-fivebar"', 'name = "test_fivebar"')], "name", r"joined by single '-'.* got 'test_fivebar'"),
+    ("name-empty", "P2", [('name = "test-fivebar"', 'name = ""')], "name", r"expected a non-empty name"),
+    # names that passed the old check and broke code generation or the file system
+    ("name-digit", "P2", [('name = "test-fivebar"', 'name = "2link"')], "name", r"starting with a letter .* got '2link'"),
+    ("name-dashes", "P2", [('name = "test-fivebar"', 'name = "a--b"')], "name", r"single '-'.* got 'a--b'"),
+    ("name-trailing", "P2", [('name = "test-fivebar"', 'name = "ab-"')], "name", r"got 'ab-'"),
+    ("name-long", "P2", [('name = "test-fivebar"', 'name = "' + "a" * 49 + '"')], "name", r"at most 48 characters, got 49"),
+    ("name-casadi", "P2", [('name = "test-fivebar"', 'name = "casadi-arm"')], "name", r"not starting with 'casadi'"),
     # dof-3-only options given for dof 2
     ("attach-dof2", "P2", [("base = [0.1, 0.0]", "base = [0.1, 0.0]\nattach = [0.0, 0.0]")],
      "arm[2].attach", r"only for dof = 3"),

@@ -2,7 +2,8 @@
 
 The import graph is built from the source with :mod:`ast` (every ``import`` and ``from ... import``
 of a project module, at module level or inside a function, since a cycle through a deferred import
-is still a cycle in the design). A negative control runs the cycle finder on a made-up graph first.
+is still a cycle in the design; imports under ``if TYPE_CHECKING:`` are for annotations and never
+run, so they do not count). A negative control runs the cycle finder on a made-up graph first.
 """
 
 from __future__ import annotations
@@ -33,7 +34,13 @@ def imports_of(name: str, path: Path, modules: dict[str, Path]) -> set[str]:
     is_package = path.name == "__init__.py"
     package = name if is_package else name.rpartition(".")[0]
     found: set[str] = set()
-    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"), str(path))):
+    tree = ast.parse(path.read_text(encoding="utf-8"), str(path))
+    typing_only = {id(n) for block in ast.walk(tree) if isinstance(block, ast.If)
+                   and ast.unparse(block.test) in ("TYPE_CHECKING", "typing.TYPE_CHECKING")
+                   for stmt in block.body for n in ast.walk(stmt)}
+    for node in ast.walk(tree):
+        if id(node) in typing_only:  # imports for annotations only never run
+            continue
         if isinstance(node, ast.Import):
             for alias in node.names:
                 if alias.name in modules:
@@ -101,3 +108,7 @@ def test_no_import_cycle():
     modules = project_modules()
     graph = {n: imports_of(n, p, modules) for n, p in modules.items()}
     assert find_cycle(graph) is None, " -> ".join(find_cycle(graph))
+def test_no_module_over_the_size_limit():
+    too_long = {name: n for name, path in project_modules().items()
+                if (n := len(path.read_text(encoding="utf-8").splitlines())) > MAX_LINES}
+    assert not too_long, f"modules over {MAX_LINES} lines (split them by concept): {too_long}"
