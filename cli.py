@@ -125,25 +125,49 @@ def _echo_model(part: dict) -> None:
 @click.argument("robots", nargs=-1, metavar="ROBOT|FILE...")
 @click.option("--all", "all_robots", is_flag=True, help="Every shipped robot.")
 @click.option("--out", type=click.Path(file_okay=False, path_type=pathlib.Path), default=None,
-              help="Output directory (default: the project's generated/).")
+              help="Output directory (default: the project's generated/ for a shipped robot, ./generated for a "
+                   "robot file).")
 @click.option("--check", is_flag=True,
               help="Do not write: exit 1 and name the files when OUT differs from a fresh generation.")
 @user_errors
 def generate_cmd(robots: tuple[str, ...], all_robots: bool, out: pathlib.Path | None, check: bool) -> None:
-    """Generate C for robots into OUT/<name>/ (C source, header, manifest.json)."""
+    """Generate C for robots into OUT/<name>/ (C source, header, manifest.json).
+
+    Every robot is read and built before anything is written, so a bad file among several leaves
+    the outputs untouched; each folder is replaced whole.
+    """
+    from controllers.engine.output import usable_folder
     from modelgen import codegen
     from modelgen.description import load_description, shipped_robots
+    from modelgen.errors import GpcgenError
     from modelgen.model import build
 
-    names = list(robots) + (shipped_robots() if all_robots else [])
+    names = list(dict.fromkeys(list(robots) + (shipped_robots() if all_robots else [])))
     if not names:
         raise click.UsageError("name at least one ROBOT|FILE, or give --all")
-    out = codegen.DEFAULT_OUT if out is None else out
-    stale = []
-    for name in dict.fromkeys(names):
+    shipped = set(shipped_robots())
+    jobs = []                                           # (model, the folder it goes to), all checked first
+    for name in names:
         model = build(load_description(name))
+        is_shipped = name in shipped
+        folder = out if out is not None else (codegen.DEFAULT_OUT if is_shipped else pathlib.Path("generated"))
+        target = (folder / model.name).resolve()
+        if not is_shipped and model.name in shipped and target == (codegen.DEFAULT_OUT / model.name).resolve():
+            raise GpcgenError(f"{name}: robot name {model.name!r} is a shipped robot's, and its code would replace "
+                              f"the shipped {codegen.DEFAULT_OUT / model.name}; give --out or another name")
+        if any(t == target for _, _, t in jobs):
+            raise GpcgenError(f"{name}: robot name {model.name!r} again: two robots would be generated into {target}")
+        jobs.append((model, folder, target))
+    if check:
+        for tree in dict.fromkeys(str(f) for _, f, _ in jobs):
+            click.echo(f"checking    {tree}")
+    else:
+        for tree in dict.fromkeys(f for _, f, _ in jobs):
+            usable_folder(tree, "--out")
+    stale = []
+    for model, folder, _ in jobs:
         if check:
-            result = codegen.check(model, out)
+            result = codegen.check(model, folder)
             if result.ok:
                 click.echo(f"up to date  {result.directory}")
             else:
@@ -153,7 +177,7 @@ def generate_cmd(robots: tuple[str, ...], all_robots: bool, out: pathlib.Path | 
                     for f in files:
                         click.echo(f"{label:<8}    {result.directory / f}", err=True)
         else:
-            target = codegen.write(model, out)
+            target = codegen.write(model, folder)
             click.echo(f"wrote       {target}/ ({', '.join(sorted(p.name for p in target.iterdir()))})")
     if stale:
         click.echo(f"error: generated code is stale for {', '.join(r.robot for r in stale)}; "
@@ -249,8 +273,10 @@ def simulate_cmd(scenario_file: str, out: str | None, backend: str | None, robot
     The file's first line says its kind (kind = "lti", "robot" or "mapc"); the kind decides how it
     is read and run. Outputs go to out/<scenario name>/ unless --out is given.
     """
+    from controllers.engine.output import usable_folder
     from controllers.experiments import registry
 
+    usable_folder(out if out is not None else "out")
     registry.run(pathlib.Path(scenario_file), out, backend, echo=click.echo, progress=_progress, robot=robot)
 
 
@@ -265,9 +291,11 @@ def simulate_cmd(scenario_file: str, out: str | None, backend: str | None, robot
 @user_errors
 def reproduce_cmd(name: str, out: str | None, backend: str | None, robot: str | None) -> None:
     """Reproduce a paper experiment: NAME is a shipped scenario (scenarios/NAME.toml)."""
+    from controllers.engine.output import usable_folder
     from controllers.experiments import registry
     from controllers.experiments.scenario_file import scenario_path
 
+    usable_folder(out if out is not None else "out")
     registry.run(scenario_path(name), out, backend, echo=click.echo, progress=_progress, robot=robot)
 
 
@@ -286,9 +314,11 @@ def demo_cmd(out: pathlib.Path, validate_only: bool, backend: str) -> None:
     table of figures of merit and the paths of the figures (in OUT/robot-s-curve/).
     """
 
+    from controllers.engine.output import usable_folder
     from modelgen.description import shipped_robots
     from modelgen.validation import format_table, validate
 
+    usable_folder(out)
     results = []
     for name in shipped_robots():
         click.echo(f"validating {name}: generate C, compile, compare against the references ...", err=True)
@@ -328,6 +358,10 @@ def bench_model_cmd(robots: tuple[str, ...], json_file: str | None) -> None:
     """Build, generation and compile times, and per-call times of the model in C and via CasADi."""
     from modelgen import benchmark
 
+    if json_file:
+        from controllers.engine.output import usable_file
+
+        usable_file(json_file)  # before minutes of timing, not after
     results = benchmark.run(list(robots) or None, progress=lambda msg: click.echo(msg, err=True))
     for line in benchmark.report(results):
         click.echo(line)
@@ -347,6 +381,7 @@ def bench_model_cmd(robots: tuple[str, ...], json_file: str | None) -> None:
 @click.option("--quick", is_flag=True, help="Few repetitions (a smoke run; the medians are noisy).")
 @click.option("--robot/--no-robot", default=True, show_default=True,
               help="Also run robot-s-curve and report the control-loop time per sample against Ts.")
+@user_errors
 def bench_controller_cmd(backend: str, json_file: str | None, quick: bool, robot: bool) -> None:
     """Median time of GPC solve + observer step and of the Kalman steady state, with reference ratios.
 
@@ -355,6 +390,10 @@ def bench_controller_cmd(backend: str, json_file: str | None, quick: bool, robot
     """
     if backend not in ("python", "c"):
         raise click.BadParameter(f"expected 'python' or 'c', got {backend!r}", param_hint="--backend")
+    if json_file:
+        from controllers.engine.output import usable_file
+
+        usable_file(json_file)  # before minutes of timing, not after
     if backend == "c":
         _bench_controller_c(json_file, quick)
     else:

@@ -10,13 +10,20 @@ from __future__ import annotations
 import numpy as np
 
 
+def _real(name: str, value, kind: str, error) -> np.ndarray:
+    """``value`` as a float array; a complex one is refused, never cut to its real part."""
+    if np.iscomplexobj(value):
+        raise error(f"{name}: expected real numbers, got a complex array (its imaginary part would be dropped)")
+    try:
+        return np.array(value, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise error(f"{name}: expected a {kind}, got {type(value).__name__} ({exc})") from None
+
+
 def finite_matrix(name: str, value, rows: int | None = None, cols: int | None = None, *,
                   error: type[ValueError] = ValueError) -> np.ndarray:
     """A finite 2-D float array (a scalar is read as 1 x 1) with the expected rows and columns."""
-    try:
-        arr = np.array(value, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise error(f"{name}: expected a 2-D array of numbers, got {type(value).__name__} ({exc})") from None
+    arr = _real(name, value, "2-D array of numbers", error)
     if arr.ndim == 0:
         arr = arr.reshape(1, 1)
     if arr.ndim != 2:
@@ -32,10 +39,7 @@ def finite_matrix(name: str, value, rows: int | None = None, cols: int | None = 
 
 def finite_vector(name: str, value, size: int, *, error: type[ValueError] = ValueError) -> np.ndarray:
     """A finite 1-D float array of ``size`` entries (a scalar when ``size == 1``, a row or column too)."""
-    try:
-        arr = np.array(value, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise error(f"{name}: expected a vector of numbers, got {type(value).__name__} ({exc})") from None
+    arr = _real(name, value, "vector of numbers", error)
     if arr.ndim == 0:
         arr = arr.reshape(1)
     if arr.ndim == 2 and 1 in arr.shape:

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 import re
 import shutil
 import tempfile
@@ -128,14 +129,30 @@ class CheckResult:
 
 
 def write(model: RobotModel, out: Path = DEFAULT_OUT) -> Path:
-    """Write ``out/<name>/`` afresh (removing stale files) and return the directory."""
+    """Write ``out/<name>/`` afresh (removing stale files) and return the directory.
+
+    The files are written into a temporary folder beside it, which then replaces the old folder
+    by renames: an interrupted generation leaves the old folder or the new one, never a mix or a
+    truncated file, and two generations of the same robot at once do not write into each other.
+    """
     files = render(model)
-    target = Path(out) / model.name
-    if target.exists():
-        shutil.rmtree(target)
-    target.mkdir(parents=True)
-    for name, data in files.items():
-        (target / name).write_bytes(data)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    target = out / model.name
+    tmp = Path(tempfile.mkdtemp(prefix=f".{model.name}.", dir=out))
+    try:
+        for name, data in files.items():
+            (tmp / name).write_bytes(data)
+        old = None
+        if target.exists():
+            old = Path(tempfile.mkdtemp(prefix=f".{model.name}.old.", dir=out))
+            os.replace(target, old / model.name)
+        os.replace(tmp, target)
+        if old is not None:
+            shutil.rmtree(old, ignore_errors=True)
+    finally:
+        if tmp.exists():
+            shutil.rmtree(tmp, ignore_errors=True)
     return target
 
 

@@ -260,12 +260,33 @@ def build(desc: RobotDescription, form: str = "difference",
     coords["Xg"] = coords["X"] + [f"Mk{a + 1}" for a in desc.driven]
     model = RobotModel(name=desc.name, prefix=p, dof=i, n_drives=m, coordinates=coords,
                        description=desc, form=form, functions=fn)
+    file = str(desc.path) if desc.path is not None else "<string>"
     try:
         model.check_pose(desc.home)
     except PoseError as exc:   # the loader checks reach; singularities need the model
-        file = str(desc.path) if desc.path is not None else "<string>"
         raise _description.RobotFileError(file, "workspace.home", str(exc)) from None
+    _check_finite_at_home(model, file)
     return model
+
+
+def _check_finite_at_home(model: RobotModel, file: str) -> None:
+    """Refuse a model whose dynamics are not finite at rest at home (a value too large or too small).
+
+    A number that passes every check of the file (a mass of 1e308) can still overflow in the
+    model's products; the model would then give NaN in every run and in its generated code.
+    """
+    i, m = model.dof, model.n_drives
+    X = np.concatenate([model.home, np.zeros(i)])
+    Xg = np.concatenate([X, np.zeros(m)])
+    s = np.array(model.inverse_kinematics(model.home), dtype=float).ravel()
+    for quantity, args in (("mass_matrix", (s,)), ("exact_linearization", (X,)),
+                           ("global_linearization", (Xg,)), ("input_map", (model.home,))):
+        out = model.functions[quantity](*args)
+        values = [np.array(v, dtype=float) for v in (out if isinstance(out, (tuple, list)) else [out])]
+        if not all(np.all(np.isfinite(v)) for v in values):
+            raise _description.RobotFileError(
+                file, "(model)", f"the model's {quantity} is not finite at rest at the home pose: a mass, "
+                "inertia, length or drive value is too large or too small for double precision")
 
 
 def _rk4(name, rhs, nx, nu, substeps, in_names, out_names):

@@ -62,7 +62,7 @@ def test_missing_kind_is_refused(tmp_path, kind):
 def test_unknown_kind_is_refused(tmp_path, kind):
     path = _copy(tmp_path, kind)
     path.write_text(path.read_text(encoding="utf-8").replace(f'kind = "{kind}"', 'kind = "nmpc"', 1))
-    _refused(["simulate", str(path)], str(path), "kind: expected one of lti, robot, mapc, got string 'nmpc'")
+    _refused(["simulate", str(path)], str(path), "kind: expected one of lti, robot, mapc, got a string ('nmpc')")
 
 
 @pytest.mark.parametrize("kind,other", [("lti", "robot"), ("robot", "mapc"), ("mapc", "lti")])

@@ -22,7 +22,68 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-__all__ = ["write_text", "write_csv", "write_json", "finite_json", "figure_backend", "save_figure", "figures", "format_number"]
+from modelgen.errors import GpcgenError
+
+__all__ = ["OutputError", "usable_folder", "usable_file", "inside", "write_text", "write_csv", "write_json",
+           "finite_json", "figure_backend", "save_figure", "figures", "format_number"]
+
+
+class OutputError(GpcgenError, ValueError):
+    """An output folder or file that cannot be used (the message names it and says why)."""
+
+
+def _first_existing(path: Path) -> Path:
+    for candidate in (path, *path.parents):
+        if candidate.exists():
+            return candidate
+    return Path(".").resolve()
+
+
+def usable_folder(path: str | Path, what: str = "--out") -> Path:
+    """``path`` if a run can write its files there; checked before any work, and nothing is created.
+
+    The folder may exist (it must then be a writable folder) or not (its nearest existing ancestor
+    must then be a writable folder, where it will be created).
+
+    Raises
+    ------
+    OutputError
+        Naming ``what`` and the path: it is a file, lies under a file, or cannot be written.
+    """
+    path = Path(path)
+    base = _first_existing(path.absolute())
+    if base == path.absolute() and not base.is_dir():
+        raise OutputError(f"{what}: {path} exists and is not a folder")
+    if not base.is_dir():
+        raise OutputError(f"{what}: {path} lies under {base}, which is a file, not a folder")
+    if not os.access(base, os.W_OK | os.X_OK):
+        raise OutputError(f"{what}: {path} cannot be written ({base} is not writable)")
+    return path
+
+
+def usable_file(path: str | Path, what: str = "--json") -> Path:
+    """``path`` if a file can be written there (not a folder; its folder usable, :func:`usable_folder`)."""
+    path = Path(path)
+    if path.is_dir():
+        raise OutputError(f"{what}: {path} is a folder, not a file")
+    if path.exists() and not os.access(path, os.W_OK):
+        raise OutputError(f"{what}: {path} cannot be written")
+    usable_folder(path.parent if str(path.parent) else Path("."), what)
+    return path
+
+
+def inside(folder: str | Path, name: str) -> Path:
+    """``folder / name``, refused unless it resolves to a file directly inside ``folder``.
+
+    Every file a run writes is named from something a file said (a controller's name); this keeps
+    such a name from deciding a path outside the output folder whatever it holds.
+    """
+    folder = Path(folder)
+    target = folder / name
+    if os.sep in name or (os.altsep and os.altsep in name) or name in ("", ".", "..") or \
+            target.resolve().parent != folder.resolve():
+        raise OutputError(f"{name!r}: not a plain file name inside {folder}")
+    return target
 
 
 def write_text(path: str | Path, text: str) -> Path:

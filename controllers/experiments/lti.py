@@ -27,7 +27,7 @@ import numpy as np
 from controllers.engine.control import ObservedGPC, kalman_design
 from controllers.engine.log import SimulationLog
 from controllers.engine.output import figures as draw_figures
-from controllers.engine.output import save_figure, write_json
+from controllers.engine.output import inside, save_figure, write_json
 from controllers.engine.plants import LTIPlant, StepDisturbance, discretise_system
 from controllers.engine.simulate import simulate
 from controllers.gpc import GPC, GPCError
@@ -159,10 +159,10 @@ def run_scenario(scenario: Scenario, out_dir: str | Path | None = None, figures:
     """
     if backend not in BACKENDS:
         raise ScenarioError(scenario.file, "(backend)", f"expected one of {', '.join(BACKENDS)}, got {backend!r}")
+    designs = {c.name: build_controller(scenario, c) for c in scenario.controllers}  # refusals before any file
     out = Path(out_dir) if out_dir is not None else None
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
-    designs = {c.name: build_controller(scenario, c) for c in scenario.controllers}
     if backend == "c":
         from .lti_c import run_logs_c
 
@@ -182,7 +182,7 @@ def run_scenario(scenario: Scenario, out_dir: str | Path | None = None, figures:
         run = RunResult(name=name, controller=settings.name, algorithm=settings.algorithm, observer=structure,
                         case=case.name, log=log, metrics=metrics(scenario, log, case))
         if out is not None:
-            run.csv = log.write_csv(out / f"{name}.csv")
+            run.csv = log.write_csv(inside(out, f"{name}.csv"))
         runs.append(run)
 
     summary = _summary(scenario, designs, runs)
@@ -289,7 +289,7 @@ def _figures(plt, scenario: Scenario, runs: list[RunResult], out: Path) -> list[
         where = ", ".join(f"d = {d.value.tolist()} at the {d.at} from t = {d.time:g} s" for d in case.disturbances)
         fig.suptitle(f"{scenario.title} - case '{case.name}'" + (f": {where}" if where else ""), fontsize=10)
         fig.tight_layout()
-        paths.append(save_figure(fig, out / f"{case.name}.png"))
+        paths.append(save_figure(fig, inside(out, f"{case.name}.png")))
     return paths
 
 

@@ -76,7 +76,7 @@ import numpy as np
 
 from modelgen.tomltable import ScenarioError, TomlTable, typename
 
-from .scenario_file import check_kind, read_name, read_scenario_file
+from .scenario_file import check_horizon, check_kind, check_log_size, check_samples, read_name, read_scenario_file
 
 __all__ = [
     "ScenarioError",
@@ -222,7 +222,7 @@ class Scenario:
 # ---------------------------------------------------------------------------------------------
 
 
-def _system(t: TomlTable) -> LTISystem:
+def _system(t: TomlTable, Ts: float) -> LTISystem:
     form = t.string("form", choices=FORMS)
     A = t.matrix("A")
     nx = A.shape[0]
@@ -230,7 +230,23 @@ def _system(t: TomlTable) -> LTISystem:
         raise t.error("A", f"expected a square matrix, got {A.shape[0]} x {A.shape[1]}")
     B = t.matrix("B", rows=nx, what=" (as A)")
     C = t.matrix("C", cols=nx, what=" (as A)")
+    _check_sampled(t, form, A, B, C, Ts)
     return LTISystem(form=form, A=A, B=B, C=C)
+
+
+def _check_sampled(t: TomlTable, form: str, A, B, C, Ts: float) -> None:
+    """Refuse a system whose sampled matrices are not finite (a value that overflows the hold)."""
+    from controllers.engine.plants import discretise_system
+    from modelgen.errors import GpcgenError
+
+    try:
+        with np.errstate(all="ignore"):
+            sampled = discretise_system(form, A, B, C, Ts)
+    except (GpcgenError, ArithmeticError) as exc:
+        raise t.error("A", f"cannot be sampled with Ts = {Ts:g} s: {exc}") from None
+    if not all(np.all(np.isfinite(m)) for m in sampled):
+        raise t.error("A", f"its zero-order hold over Ts = {Ts:g} s overflows (entries too large for double "
+                      f"precision: largest |A Ts| = {np.max(np.abs(A)) * Ts:.3g})")
 
 
 def parse_scenario(data: dict, file: str | Path = "<scenario>") -> Scenario:
@@ -252,6 +268,7 @@ def parse_scenario(data: dict, file: str | Path = "<scenario>") -> Scenario:
     Ts = s.number("Ts", positive=True)
     duration = s.number("duration", positive=True)
     steps = duration / Ts
+    check_samples(s, "duration", steps + 1)
     if abs(steps - round(steps)) > 1e-9 * max(1.0, steps):
         raise s.error("duration", f"expected a whole number of samples of Ts = {Ts:g} s, got {duration:g} s")
     if round(steps) < 1:
@@ -260,7 +277,7 @@ def parse_scenario(data: dict, file: str | Path = "<scenario>") -> Scenario:
     s.done()
 
     p = top.table("plant")
-    system = _system(p)
+    system = _system(p, Ts)
     nx, nu, ny = system.nx, system.nu, system.ny
     x0 = p.vector("x0", nx, default=[0.0] * nx, what=" (one per plant state)", scalar=False)
     noise = p.vector("measurement_noise", ny, default=0.0, what=" (one per output)", nonnegative=True)
@@ -272,7 +289,7 @@ def parse_scenario(data: dict, file: str | Path = "<scenario>") -> Scenario:
     if m is None:
         model = system
     else:
-        model = _system(m)
+        model = _system(m, Ts)
         m.done()
         if model.nu != nu:
             raise m.error("B", f"expected {nu} columns (the plant's inputs), got {model.nu}")
@@ -318,7 +335,7 @@ def parse_scenario(data: dict, file: str | Path = "<scenario>") -> Scenario:
     for c in top.tables("controller"):
         cname = read_name(c)
         algorithm = c.string("algorithm", choices=ALGORITHMS)
-        N = c.integer("N", minimum=1)
+        N = check_horizon(c, "N", c.integer("N", minimum=1))
         Nu = c.integer("Nu", minimum=1)
         if Nu > N:
             raise c.error("Nu", f"expected a control horizon 1 <= Nu <= N = {N}, got {Nu}")
@@ -356,6 +373,9 @@ def parse_scenario(data: dict, file: str | Path = "<scenario>") -> Scenario:
         c.done()
         cases.append(Case(name=cname, disturbances=tuple(dists)))
     top.done()
+    nxp = model.nx + nu
+    runs = len(controllers) * len(kalman.observers) * len(cases)
+    check_log_size(s, "duration", int(round(steps)) + 1, 1 + 2 * ny + 2 * nu + nxp, runs)
 
     return Scenario(
         file=file, name=name, title=title, description=description, Ts=Ts, duration=duration,

@@ -30,7 +30,7 @@ import numpy as np
 
 from controllers.engine.control import ScalarController
 from controllers.engine.output import figures as draw_figures
-from controllers.engine.output import finite_json, save_figure, write_csv, write_json
+from controllers.engine.output import finite_json, inside, save_figure, write_csv, write_json
 from controllers.engine.plants import LagsPlant, PolynomialPlant
 from controllers.engine.simulate import Progress, simulate
 from controllers.mapc import MAPC
@@ -204,8 +204,8 @@ def _write_csv(spec: ExperimentSpec, runs: dict, out: Path) -> list[Path]:
     names = [c.name for c in spec.controllers]
     w = runs[names[0]][0].w
     rows = [[t, w[t], *[v for n in names for v in (runs[n][0].y[t], runs[n][0].u[t])]] for t in range(spec.samples)]
-    p = write_csv(out / f"{spec.name}.csv", ["t", "w"] + [f"{k}_{n}" for n in names for k in ("y", "u")], rows)
-    q = write_csv(out / f"{spec.name}-runs.csv", ["seed"] + [f"sae_{n}" for n in names],
+    p = write_csv(inside(out, f"{spec.name}.csv"), ["t", "w"] + [f"{k}_{n}" for n in names for k in ("y", "u")], rows)
+    q = write_csv(inside(out, f"{spec.name}-runs.csv"), ["seed"] + [f"sae_{n}" for n in names],
                   [[seed] + [sae_of(spec, runs[n][seed]) for n in names] for seed in range(spec.seeds)])
     return [p, q]
 
@@ -234,7 +234,7 @@ def _figures(plt, spec: ExperimentSpec, runs: dict, out: Path) -> list[Path]:
         ax.text(0.99, 0.02, f"SAE {a}-{b}: {sae_of(spec, log):.2f} (seed 0)", transform=ax.transAxes,
                 ha="right", va="bottom", fontsize=8)
         fig.tight_layout()
-        files.append(save_figure(fig, out / f"fig{c.figure}-{c.name}.png"))
+        files.append(save_figure(fig, inside(out, f"fig{c.figure}-{c.name}.png")))
     return files
 
 

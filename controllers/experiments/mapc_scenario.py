@@ -33,7 +33,7 @@ from controllers.mapc import MAPC, Adaptation, Commissioning, DisturbanceModel
 from controllers.polynomial import Polynomial
 from modelgen.tomltable import REQUIRED, ScenarioError, TomlTable
 
-from .scenario_file import check_kind, read_name, read_scenario_file
+from .scenario_file import check_horizon, check_kind, check_log_size, check_samples, read_name, read_scenario_file
 
 __all__ = ["KIND", "ExperimentError", "PlantSpec", "SetpointSpec", "ControllerSpec", "ExperimentSpec",
            "parse_experiment", "load_experiment", "make_controller"]
@@ -215,7 +215,7 @@ def _controller(s: TomlTable, plant: PlantSpec) -> ControllerSpec:
         delay = s.integer("delay", 0, minimum=0)
     settings: dict = dict(
         N1=s.integer("N1", 1, minimum=1),
-        N2=s.integer("N2", minimum=1),
+        N2=check_horizon(s, "N2", s.integer("N2", minimum=1)),
         Nu=s.integer("Nu", 1, minimum=1),
         lam=s.number("lambda", 0.0, minimum=0.0),
         alpha=s.number("alpha", 0.0, minimum=0.0),
@@ -296,7 +296,7 @@ def parse_experiment(data: dict, file: str | Path = "<experiment>") -> Experimen
     e = top.table("experiment")
     name = read_name(e)
     title = e.string("title", name)
-    samples = e.integer("samples", minimum=1)
+    samples = check_samples(e, "samples", e.integer("samples", minimum=1))
     seeds = e.integer("seeds", 1, minimum=1)
     window = e.raw("sae_window", [0, samples - 1])
     if (
@@ -317,6 +317,7 @@ def parse_experiment(data: dict, file: str | Path = "<experiment>") -> Experimen
     if plant.pulse_times and max(plant.pulse_times) >= samples:
         raise ExperimentError(file, "plant.pulses.times", f"pulses must lie before sample {samples}")
     top.done()
+    check_log_size(e, "seeds", samples, 3, seeds * len(controllers))  # w, y, u of every run are kept
     return ExperimentSpec(
         file=file, name=name, title=title, samples=samples, seeds=seeds, sae_window=(window[0], window[1]),
         notes=notes, plant=plant, setpoint=setpoint, controllers=controllers, raw=data,

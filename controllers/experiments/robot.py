@@ -52,7 +52,7 @@ import numpy as np
 
 from controllers.engine.control import JointPID, LoopController
 from controllers.engine.output import figures as run_figures
-from controllers.engine.output import write_json
+from controllers.engine.output import inside, write_json
 from controllers.engine.plants import RobotPlant, selector_output
 from controllers.engine.simulate import StepFailure, simulate
 from controllers.robot_noise import robot_process_noise
@@ -297,7 +297,7 @@ def run_experiment(sc: RobotScenario, out_dir: str | Path | None = None, backend
         pid_gains = gains if gains is not None else pid_gains
         runs[name] = run
         if out is not None:
-            run.csv = report.write_run_csv(out / f"{name}.csv", run, W, drives)
+            run.csv = report.write_run_csv(inside(out, f"{name}.csv"), run, W, drives)
     summary = report.summary(prep, backend, runs, pid_gains)
     result = report.ExperimentResult(scenario=sc, backend=backend, runs=runs, summary=summary, out_dir=out)
     if out is not None:

@@ -31,7 +31,7 @@ import numpy as np
 from controllers.trajectory import SCurve, TrajectoryError
 from modelgen.tomltable import ScenarioError, TomlTable
 
-from .scenario_file import SCENARIO_DIR, check_kind, read_name, read_scenario_file
+from .scenario_file import SCENARIO_DIR, check_horizon, check_kind, check_samples, read_name, read_scenario_file
 
 __all__ = ["KIND", "RobotExperimentError", "GPCSettings", "RobotScenario", "Prepared", "parse_robot_scenario",
            "load_robot_scenario", "prepare", "fit_trajectory", "with_robot", "FIT_MARGIN", "MIN_SCALE"]
@@ -124,6 +124,7 @@ def parse_robot_scenario(data: dict, file: str | Path = "<scenario>") -> RobotSc
         name, title = read_name(sc), sc.string("title")
         Ts = sc.number("Ts", positive=True)
         duration = sc.number("duration", positive=True)
+        check_samples(sc, "duration", duration / Ts + 1)
         robot = _resolve_robot(sc.string("robot"), base)
         plant = _resolve_robot(sc.string("plant"), base)
         notes = sc.raw("notes", [])
@@ -167,7 +168,7 @@ def parse_robot_scenario(data: dict, file: str | Path = "<scenario>") -> RobotSc
         gpc = {}
         for kind in ("mechanical", "global"):
             g = gt.table(kind)
-            N = g.integer("N", minimum=1)
+            N = check_horizon(g, "N", g.integer("N", minimum=1))
             Nu = g.integer("Nu", minimum=1)
             N0 = g.integer("N0", minimum=0)
             if Nu > N:

@@ -18,8 +18,16 @@ from pathlib import Path
 from modelgen.names import name_problem
 from modelgen.tomltable import ScenarioError, TomlTable, read_toml, typename
 
-__all__ = ["KINDS", "SCENARIO_DIR", "shipped_scenarios", "scenario_path", "resolve_scenario", "file_kind",
-           "check_kind", "read_scenario_file", "read_name"]
+__all__ = ["KINDS", "SCENARIO_DIR", "MAX_SAMPLES", "MAX_HORIZON", "MAX_LOG_BYTES", "shipped_scenarios",
+           "scenario_path", "resolve_scenario", "file_kind", "check_kind", "read_scenario_file", "read_name",
+           "check_samples", "check_horizon", "check_log_size"]
+
+#: The longest run a scenario may ask for (samples): 2.8 hours at 1 kHz.
+MAX_SAMPLES = 10_000_000
+#: The longest prediction or control horizon a scenario may ask for (samples).
+MAX_HORIZON = 1000
+#: The most memory the logs of one scenario may take (bytes), estimated before anything runs.
+MAX_LOG_BYTES = 2 * 1024**3
 
 #: The scenario kinds, in the order the documentation lists them.
 KINDS = ("lti", "robot", "mapc")
@@ -119,3 +127,25 @@ def read_name(table: TomlTable, key: str = "name") -> str:
     if problem is not None:
         raise table.error(key, f"expected {problem}")
     return value
+
+
+def check_samples(table: TomlTable, key: str, samples: float) -> int:
+    """``samples`` as an int, refused (naming ``key``) beyond :data:`MAX_SAMPLES` before anything is allocated."""
+    if not samples <= MAX_SAMPLES:
+        raise table.error(key, f"expected a run of at most {MAX_SAMPLES:,} samples, got {samples:.4g}")
+    return int(round(samples))
+
+
+def check_horizon(table: TomlTable, key: str, value: int) -> int:
+    """A horizon, refused (naming ``key``) beyond :data:`MAX_HORIZON` samples."""
+    if value > MAX_HORIZON:
+        raise table.error(key, f"expected a horizon of at most {MAX_HORIZON} samples, got {value}")
+    return value
+
+
+def check_log_size(table: TomlTable, key: str, samples: int, values_per_sample: int, runs: int) -> None:
+    """Refuse a scenario whose logs would take more than :data:`MAX_LOG_BYTES` (8 bytes a value)."""
+    need = 8 * samples * values_per_sample * runs
+    if need > MAX_LOG_BYTES:
+        raise table.error(key, f"the logs of {runs} run(s) of {samples:,} samples would take {need / 1024**3:.3g} GiB, "
+                          f"more than the {MAX_LOG_BYTES / 1024**3:g} GiB allowed; shorten the run or use fewer runs")
