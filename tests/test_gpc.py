@@ -17,21 +17,25 @@ from hypothesis import strategies as st
 
 from controllers.gpc import GPC, GPCError, GPCRankError, GPCSolution, prediction_matrices
 
-# prediction matrices against a simulation: same operations in another order
+# prediction matrices against a simulation: same operations in another order; the error is
+# measured at 3e-15 of the largest entry (300 random systems, unstable ones included), so
+# 1e-12 of it sits within three orders of the measurement with room for longer horizons
 PRED_RTOL = 1e-12
 PRED_ATOL = 1e-12
-# QR solution against lstsq of the element-by-element criterion (random, moderately conditioned
-# problems): |z - z_ref| <= SOL_ATOL * max(1, |z_ref|_inf) + SOL_RTOL * |z_ref|
-SOL_RTOL = 1e-8
-SOL_ATOL = 1e-9
-# hard cases: the error in the column-scaled norm against the least-squares perturbation bound
-# eps (kappa + kappa^2 rho), rho = ||r|| / (||M|| ||z||) (Golub & Van Loan, thm 5.3.1), with the
-# factor covering both the reference's and the QR solution's own error
+# the QR solution against lstsq of the element-by-element criterion: the error in the
+# column-scaled norm against the least-squares perturbation bound eps (kappa + kappa^2 rho),
+# rho = ||r|| / (||M|| ||z||) (Golub & Van Loan, thm 5.3.1), with the factor covering both the
+# reference's and the QR solution's own error. On the hard cases the measured error is at most
+# 0.53 times eps (kappa + kappa^2 rho); on small, well-conditioned random problems the rounding
+# floor of the comparison itself dominates the first-order bound and the measured ratio reaches
+# 26 (3000 random draws, at kappa 137), so the random cases take a factor within two orders of it.
 LS_BOUND_FACTOR = 4.0
+RANDOM_LS_BOUND_FACTOR = 100.0
 EPS = np.finfo(float).eps
-# optimal cost against the criterion evaluated at the solution
-COST_RTOL = 1e-9
-COST_ATOL = 1e-11
+# optimal cost against the criterion evaluated at the solution (a sum of squares of order 1 to
+# 1e3 here): the relative error is measured at 1.2e-14 at most, so 1e-12 is within two orders
+COST_RTOL = 1e-12
+COST_ATOL = 0.0
 
 #: examples per property here (the suite's hypothesis profile is loaded in conftest.py)
 EXAMPLES = 40
@@ -115,20 +119,30 @@ def lstsq_reference(A, B, C, X, W, Qy, Qu, N, Nu, N0, incremental):
     return zs / d, d, np.linalg.cond(M / d)
 
 
+def ls_error_and_bound(z, A, B, C, X, W, Qy, Qu, N, Nu, N0, incremental, factor=LS_BOUND_FACTOR):
+    """Scaled error of ``z`` against the lstsq reference and the perturbation bound on it."""
+    args = (A, B, C, X, W, Qy, Qu, N, Nu, N0, incremental)
+    M, b = criterion_matrix(*args)
+    z_ref, d, kappa = lstsq_reference(*args)
+    rho = np.linalg.norm(M @ z_ref - b) / (np.linalg.norm(M / d, 2) * np.linalg.norm(d * z_ref))
+    bound = factor * EPS * (kappa + kappa**2 * rho)
+    err = np.linalg.norm(d * (z - z_ref)) / np.linalg.norm(d * z_ref)
+    return err, bound, z_ref, kappa, rho
+
+
 def assert_solution_matches(sol, A, B, C, X, W, Qy, Qu, N, Nu, N0, incremental):
     nu = B.shape[1]
-    z_ref, _, cond = lstsq_reference(A, B, C, X, W, Qy, Qu, N, Nu, N0, incremental)
-    assert cond < 1e6, f"test problem too ill-conditioned for the tolerance: cond = {cond:.3g}"
+    args = (A, B, C, X, W, Qy, Qu, N, Nu, N0, incremental)
     z = sol.sequence.ravel()
-    atol = SOL_ATOL * max(1.0, np.max(np.abs(z_ref)))
-    np.testing.assert_allclose(z, z_ref, rtol=SOL_RTOL, atol=atol)
+    err, bound, z_ref, kappa, rho = ls_error_and_bound(z, *args, factor=RANDOM_LS_BOUND_FACTOR)
+    assert err <= bound, f"scaled error {err:.3g} > bound {bound:.3g} (kappa {kappa:.3g}, rho {rho:.3g})"
     np.testing.assert_array_equal(sol.move, sol.sequence[0])
     assert sol.sequence.shape == (Nu, nu)
-    residual, outputs = simulate_criterion(A, B, C, X, W, Qy, Qu, N, Nu, N0, incremental, z)
+    residual, outputs = simulate_criterion(*args, z)
     np.testing.assert_allclose(sol.cost, residual @ residual, rtol=COST_RTOL, atol=COST_ATOL)
-    r_ref, _ = simulate_criterion(A, B, C, X, W, Qy, Qu, N, Nu, N0, incremental, z_ref)
+    r_ref, _ = simulate_criterion(*args, z_ref)
     np.testing.assert_allclose(sol.cost, r_ref @ r_ref, rtol=COST_RTOL, atol=COST_ATOL)
-    y_atol = PRED_ATOL * max(1.0, np.abs(outputs).max())
+    y_atol = PRED_ATOL * np.abs(outputs).max()
     np.testing.assert_allclose(sol.predicted, outputs, rtol=PRED_RTOL, atol=y_atol)
 
 
@@ -166,8 +180,8 @@ def test_prediction_matrices_against_simulation(seed, nx, nu, ny, N):
             inputs = np.zeros((N, nu))
             inputs[j, i] = 1.0  # unit input at step k+j only
             G_ref[:, j * nu + i] = outputs(np.zeros(nx), inputs)
-    np.testing.assert_allclose(F, F_ref, rtol=PRED_RTOL, atol=PRED_ATOL * max(1.0, np.abs(F_ref).max()))
-    np.testing.assert_allclose(G, G_ref, rtol=PRED_RTOL, atol=PRED_ATOL * max(1.0, np.abs(G_ref).max()))
+    np.testing.assert_allclose(F, F_ref, rtol=PRED_RTOL, atol=PRED_ATOL * np.abs(F_ref).max())
+    np.testing.assert_allclose(G, G_ref, rtol=PRED_RTOL, atol=PRED_ATOL * np.abs(G_ref).max())
     for i in range(N):  # lower block triangular, exactly zero above
         assert np.all(G[i * ny : (i + 1) * ny, (i + 1) * nu :] == 0.0)
 
@@ -318,12 +332,8 @@ def test_solution_hard_cases(case, seed):
     X = rng.standard_normal(g.nx_pred)
     W = rng.standard_normal((kw["N"], C.shape[0]))
     args = (A, B, C, X, W, kw["Qy"], kw["Qu"], kw["N"], kw["Nu"], kw["N0"], kw["incremental"])
-    M, b = criterion_matrix(*args)
-    z_ref, d, kappa = lstsq_reference(*args)
-    rho = np.linalg.norm(M @ z_ref - b) / (np.linalg.norm(M / d, 2) * np.linalg.norm(d * z_ref))
-    bound = LS_BOUND_FACTOR * EPS * (kappa + kappa**2 * rho)
     z = g.solve(X, W).sequence.ravel()
-    err = np.linalg.norm(d * (z - z_ref)) / np.linalg.norm(d * z_ref)
+    err, bound, _, kappa, rho = ls_error_and_bound(z, *args)
     assert err <= bound, f"scaled error {err:.3g} > bound {bound:.3g} (kappa {kappa:.3g}, rho {rho:.3g})"
     residual, _ = simulate_criterion(*args, z)
     np.testing.assert_allclose(g.solve(X, W).cost, residual @ residual, rtol=COST_RTOL, atol=COST_ATOL)
