@@ -143,7 +143,16 @@ def zoh_reference(Ac, Bc, Ts, c=None):
 
 
 def rel_err(a, b):
-    return float(np.max(np.abs(np.asarray(a) - b)) / max(1.0, np.max(np.abs(b))))
+    """Largest entry error relative to the largest entry of the reference (no absolute floor)."""
+    return float(np.max(np.abs(np.asarray(a) - b)) / np.max(np.abs(b)))
+
+
+#: ZOH against scipy's expm, relative to the largest entry. Measured at most 9e-16 on the random
+#: systems with ||Ac Ts|| <= 1 and on every shipped robot, so 5e-14 is within two orders of it;
+#: at ||Ac Ts|| ~ 20 (scale 300) the scaling and squaring of both sides amplifies rounding and the
+#: error is measured at 1.8e-13 (these draws; 7.9e-13 at most over 200), held at 1e-12.
+ZOH_RTOL = 5e-14
+ZOH_RTOL_LARGE_NORM = 1e-12
 
 
 @pytest.mark.parametrize("scale", [1e-3, 1.0, 30.0, 300.0])
@@ -156,12 +165,13 @@ def test_discretize_equals_scipy_expm_on_random_systems(scale):
         c = rng.standard_normal(nx)
         A, B, e = discretize(Ac, Bc, 1e-2, c)
         A_ref, BE_ref = zoh_reference(Ac, Bc, 1e-2, c)
-        assert rel_err(A, A_ref) < 1e-12
-        assert rel_err(np.hstack([B, e[:, None]]), BE_ref) < 1e-12
+        tol = ZOH_RTOL if scale <= 30.0 else ZOH_RTOL_LARGE_NORM
+        assert rel_err(A, A_ref) < tol
+        assert rel_err(np.hstack([B, e[:, None]]), BE_ref) < tol
         zoh = zoh_function("zoh_test", int(nx), int(nu), affine=True)
         A2, B2, e2 = (np.asarray(v) for v in zoh(Ac, Bc, c, 1e-2))
-        assert rel_err(A2, A_ref) < 1e-12
-        assert rel_err(np.hstack([B2, e2]), BE_ref) < 1e-12
+        assert rel_err(A2, A_ref) < tol
+        assert rel_err(np.hstack([B2, e2]), BE_ref) < tol
 
 
 @pytest.mark.parametrize("name", ROBOTS)
@@ -175,8 +185,8 @@ def test_robot_zoh_equals_scipy_expm(name, models, compiled):
         c = c.ravel() + rng.standard_normal(model.nxg)     # an affine term that is not zero
         A_ref, BE_ref = zoh_reference(Ac, Bc, 1e-3, c)
         for A, B, e in (discretize(Ac, Bc, 1e-3, c), ext(Ac, Bc, c, 1e-3)):
-            assert rel_err(A, A_ref) < 1e-12
-            assert rel_err(np.hstack([np.asarray(B), np.asarray(e).reshape(-1, 1)]), BE_ref) < 1e-12
+            assert rel_err(A, A_ref) < ZOH_RTOL
+            assert rel_err(np.hstack([np.asarray(B), np.asarray(e).reshape(-1, 1)]), BE_ref) < ZOH_RTOL
 
 
 def test_generated_zoh_signals_failure_with_nan():
