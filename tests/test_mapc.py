@@ -240,13 +240,18 @@ def test_adaptive_steady_state_gain_is_capped_warm_started_and_counted():
         assert ctrl.kalman_unconverged_samples == unconverged
     assert unconverged > 0  # 3 sweeps from a changing model do not meet the 1e-12 test everywhere
     assert sum(s > 0 for s in sweeps) > 100  # the estimate changes (and the gain is updated) nearly every sample
-    # the warm-started, capped iteration still tracks the steady-state gain of the model in use:
-    # once the estimate has settled, a converged gain equals the DARE solution of that model
-    m = ctrl.model
+    # the warm-started, capped iteration still tracks the steady-state gain of the model in use,
+    # though its last sample has not met the convergence test: its distance to the DARE gain of
+    # that model is measured at 1.2e-7 of the gain, held at 1e-5 (within two orders)
+    assert info.kalman_converged is False
+    assert close(info.kalman_gain, dare_gain(ctrl.model), 1e-5, 0.0)
+
+
+def dare_gain(m):
+    """Steady-state predictor gain of the disturbance model ``m`` from scipy's DARE solver."""
     H = m.H[None, :]
     P = solve_discrete_are(m.Phi.T, H.T, 0.01 * np.eye(m.n_states), np.array([[0.01]]))
-    K_ref = (m.Phi @ P @ H.T / (H @ P @ H.T + 0.01)).ravel()
-    assert close(info.kalman_gain, K_ref, 1e-4, 1e-6)
+    return (m.Phi @ P @ H.T / (H @ P @ H.T + 0.01)).ravel()
 
 
 def test_default_sweep_cap_converges_on_the_adaptive_run():
@@ -256,6 +261,9 @@ def test_default_sweep_cap_converges_on_the_adaptive_run():
         total += ctrl.last.kalman_sweeps
     assert ctrl.last.kalman_converged is True
     assert total <= 50 * 120
+    # a converged gain equals the DARE solution of the model in use: measured at 1.9e-14 of the
+    # gain, held at 1e-12 (within two orders)
+    assert close(ctrl.last.kalman_gain, dare_gain(ctrl.model), 1e-12, 0.0)
 
 
 def test_non_adaptive_steady_state_gain_is_reported_converged():
