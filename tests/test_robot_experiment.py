@@ -19,10 +19,12 @@ from controllers.experiments.robot_report import CONFLICT_FRACTION, antagonistic
 from controllers.experiments.robot_report import claims as _claims
 from controllers.experiments.robot_scenario import RobotExperimentError, parse_robot_scenario
 from controllers.experiments.scenario_file import SCENARIO_DIR
+from controllers.robot_noise import force_to_input
 
 FILE = SCENARIO_DIR / "robot-s-curve.toml"
 ATOL = 1e-12
 RTOL = 1e-10
+EPS = np.finfo(float).eps
 
 
 @pytest.fixture(scope="module")
@@ -50,14 +52,15 @@ def _parse(d):
 # -- the antagonistic torque ----------------------------------------------------------------------
 
 
-def test_antagonistic_torque_is_zero_for_pinv_torques_and_the_norm_of_a_null_vector(robot):
+def test_antagonistic_torque_is_zero_for_row_space_torques_and_the_norm_of_a_null_vector(robot):
+    # torques that produce a force without antagonism are those orthogonal to the null space of
+    # R^T T, i.e. tau = (R^T T)^T v for any v: built so, with no minimum-norm solve
     rng = np.random.default_rng(11)
     for _ in range(20):
         x = robot.home + rng.uniform(-0.05, 0.05, 3)
         robot.check_pose(x)
         RtT = np.array(robot.input_map(x))
-        F = rng.standard_normal(3) * rng.choice([1e-3, 1.0, 1e3])
-        tau_f = np.linalg.pinv(RtT) @ F
+        tau_f = RtT.T @ (rng.standard_normal(3) * rng.choice([1e-3, 1.0, 1e3]))
         assert antagonistic_torque(RtT, tau_f) <= ATOL * (1 + np.linalg.norm(tau_f))
         n = scipy.linalg.null_space(RtT)           # independent basis (SVD in scipy)
         assert n.shape == (4, 1)
@@ -66,6 +69,34 @@ def test_antagonistic_torque_is_zero_for_pinv_torques_and_the_norm_of_a_null_vec
         assert abs(antagonistic_torque(RtT, tau_n) - ref) <= ATOL + RTOL * ref
         # and of the sum: only the null-space part counts
         assert abs(antagonistic_torque(RtT, tau_f + tau_n) - ref) <= 1e-9 * (1 + np.linalg.norm(tau_f))
+
+
+@pytest.mark.parametrize("name", ["platform-4rrr", "fivebar-redundant"])
+@pytest.mark.parametrize("kind", ["mechanical", "global"])
+def test_force_allocation_by_its_defining_property(name, kind):
+    """``force_to_input`` gives, for every generalised force F, the input that produces it
+    (``R^T T D P F = F``, ``D`` the drives' torque per volt for ``global``, I for ``mechanical``)
+    with minimum norm: ``P F`` orthogonal to the null space of ``R^T T D`` (scipy's SVD basis).
+    Tolerance: eps times the condition number of ``R^T T D`` (computed here) times a factor 10
+    for the few roundings of the product; the measured error is below 3 eps cond.
+    """
+    model = modelgen.load(name)
+    desc = model.description
+    rng = np.random.default_rng(4)
+    for _ in range(10):
+        x = model.home + rng.uniform(-0.02, 0.02, model.home.size)
+        RtT = np.array(model.input_map(x))
+        if kind == "global":      # torque per volt at the joint, from each drive's own data
+            drives = [desc.arms[a].drive for a in desc.driven]
+            RtT = RtT @ np.diag([d.gear_ratio * d.efficiency * d.torque_constant / d.resistance for d in drives])
+        P = force_to_input(model, kind, x)
+        i, m = RtT.shape
+        assert P.shape == (m, i)
+        tol = 10 * EPS * np.linalg.cond(RtT)
+        np.testing.assert_allclose(RtT @ P, np.eye(i), rtol=0, atol=tol)
+        null = scipy.linalg.null_space(RtT)
+        assert null.shape == (m, m - i)
+        assert np.abs(null.T @ P).max() <= tol * np.abs(P).max()
 
 
 def test_antagonistic_torque_per_sample(robot):
