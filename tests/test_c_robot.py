@@ -3,9 +3,9 @@ Python backend (the CasADi plant, the numpy twin of the loop on the reference GP
 
 Each run is 2 s at 1 kHz with a model mismatch (payload), measurement noise from the seeded
 generator and a constant input disturbance. The inputs and estimates of the two backends agree
-to 1e-9 of each signal's size at every sample; the noise generators agree bit for bit (the
-measurements agree to rounding of the plant); and the incremental loop is offset-free under the
-disturbance while the absolute one is not.
+to 1e-9 of each signal's size at every sample; the noise generators agree bit for bit, checked
+by running the compiled harness (the measurements agree to rounding of the plant); and the
+incremental loop is offset-free under the disturbance while the absolute one is not.
 """
 
 from __future__ import annotations
@@ -83,12 +83,48 @@ def test_absolute_loop_keeps_an_offset(build, tmp_path):
     assert final > 10 * setup.scenario.plant_noise
 
 
-def test_noise_generator_matches_the_harness():
-    """The Python port of the harness's generator: a few known properties and determinism."""
+def test_noise_generator_matches_the_harness(build, tmp_path):
+    """The compiled harness's generator against the Python port, bit for bit.
+
+    The same case runs on the harness twice: once drawing its noise from its own generator
+    (``noise_std``, ``noise_seed``), once reading the Python port's draws, in the harness's order
+    and scaled as it scales them, as a noise table. The plant, loop and inputs are the same
+    compiled code, so the two logs are equal bit for bit when every draw is (the log prints 17
+    significant digits, which round-trips a double). A table with a single draw out of step is
+    told apart (positive control).
+    """
+    setup = robot_cases.robot_setup(robot_cases.ROBOT_CASES["fivebar-mechanical"], build)
+    sc, ny = setup.scenario, setup.spec.ny
+    n = 300
+    exe = harness.build_harness(setup.spec, setup.plant, setup.plant_sources, out_dir=build)
+    common = dict(samples=n, W=setup.W[:n + setup.settings.N], preview=True, plant_x0=setup.X0,
+                  plant_C=setup.spec.C, dist_input=setup.dist_input)
+    own = harness.run_harness(exe, harness.harness_config(
+        setup.spec, setup.settings, noise_std=np.full(ny, sc.plant_noise), noise_seed=sc.seed, **common),
+        tmp_path, name="own")
+    gen = harness.NoiseGenerator(sc.seed)
+    table = np.array([[sc.plant_noise * gen.normal() for _ in range(ny)] for _ in range(n)])
+    ported = harness.run_harness(exe, harness.harness_config(setup.spec, setup.settings, noise=table, **common),
+                                 tmp_path, name="ported")
+    assert own.returncode == 0 and ported.returncode == 0, (own.stderr, ported.stderr)
+    assert own.table.shape == (n, len(own.columns)) and own.columns == ported.columns
+    np.testing.assert_array_equal(own.table, ported.table)
+    off = table.copy()
+    off[n // 2, 0] = sc.plant_noise * gen.normal()     # one draw out of step
+    shifted = harness.run_harness(exe, harness.harness_config(setup.spec, setup.settings, noise=off, **common),
+                                  tmp_path, name="off")
+    assert shifted.returncode == 0, shifted.stderr
+    assert not np.array_equal(shifted.column_block("y"), own.column_block("y"))
+
+
+def test_noise_generator_properties():
+    """The Python port of the harness's generator: determinism, seeding and the first two moments."""
     a = harness.NoiseGenerator(5)
     b = harness.NoiseGenerator(5)
     xs = np.array([a.normal() for _ in range(20000)])
     np.testing.assert_array_equal(xs[:100], [b.normal() for _ in range(100)])
+    # mean and standard deviation of 20000 standard normals: standard errors 0.007 and 0.005,
+    # so 0.03 is over four standard errors
     assert abs(xs.mean()) < 0.03 and abs(xs.std() - 1.0) < 0.03
     assert not np.array_equal(xs[:10], [harness.NoiseGenerator(6).normal() for _ in range(10)])
     with pytest.raises(ValueError, match="seed"):
