@@ -143,20 +143,38 @@ class ModelSpec:
 
 
 def generate_functions(functions: Sequence, prefix: str, out_dir: Path) -> Path:
-    """Generate C for CasADi Functions into ``out_dir/<prefix>.c`` (no timestamps, strict-clean)."""
+    """Generate C for CasADi Functions into ``out_dir/<prefix>.c`` and ``.h`` (no timestamps, strict-clean).
+
+    The files are generated in a temporary folder and renamed into place, so a run that reads them
+    while another writes them (the same content) never sees a half-written file.
+    """
+    import os
+    import shutil
+    import tempfile
+
     import casadi as ca
 
     from modelgen.codegen import silence_unused_parameters
 
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    gen = ca.CodeGenerator(f"{prefix}.c", {"with_header": True, "verbose": False})
-    for f in functions:
-        gen.add(f)
-    gen.generate(str(out_dir) + "/")
-    src = out_dir / f"{prefix}.c"
-    src.write_text(silence_unused_parameters(src.read_text()))
-    return src
+    # CasADi generates into a fresh folder of the system's (it takes a path holding ".c" for an
+    # old-style file name, so not one derived from out_dir); each file is then copied next to its
+    # destination under a temporary name and renamed over it
+    with tempfile.TemporaryDirectory(prefix="gpcgen_gen_") as work:
+        tmp = Path(work)
+        gen = ca.CodeGenerator(f"{prefix}.c", {"with_header": True, "verbose": False})
+        for f in functions:
+            gen.add(f)
+        gen.generate(str(tmp) + "/")
+        src = tmp / f"{prefix}.c"
+        src.write_text(silence_unused_parameters(src.read_text()))
+        for name in (f"{prefix}.h", f"{prefix}.c"):   # the header first: the source includes it
+            fd, part = tempfile.mkstemp(prefix=f"_{name}_", dir=out_dir)
+            os.close(fd)
+            shutil.copyfile(tmp / name, part)
+            os.replace(part, out_dir / name)
+    return out_dir / f"{prefix}.c"
 
 
 def lti_model(name: str, A, B, C, form: str, out_dir: Path) -> ModelSpec:

@@ -20,7 +20,7 @@ from typing import Sequence
 
 from .errors import GpcgenError
 
-__all__ = ["STRICT_FLAGS", "CompileError", "compiler", "build_root", "run_compiler", "compile_shared",
+__all__ = ["STRICT_FLAGS", "BUILD_DIR_VARIABLE", "CompileError", "compiler", "build_root", "run_compiler", "compile_shared",
            "compile_objects", "compile_cached_object", "compile_program"]
 
 STRICT_FLAGS = ("-std=c99", "-pedantic", "-Wall", "-Wextra", "-Werror")
@@ -35,9 +35,19 @@ def compiler() -> list[str]:
     return shlex.split(os.environ.get("CC", "cc"))
 
 
+#: The environment variable that moves the build folder (for example to a fresh one per CI job).
+BUILD_DIR_VARIABLE = "GPCGEN_BUILD_DIR"
+
+
 def build_root() -> Path:
-    """``build/`` at the project's top (ignored by git): compiled libraries, programs, caches."""
-    return Path(__file__).resolve().parent.parent / "build"
+    """Where compiled libraries, programs and caches go: ``$GPCGEN_BUILD_DIR`` when set, else
+    ``build/`` at the project's top (ignored by git).
+
+    Everything in it is named by content and written by rename, so runs started together may
+    share it.
+    """
+    override = os.environ.get(BUILD_DIR_VARIABLE)
+    return Path(override) if override else Path(__file__).resolve().parent.parent / "build"
 
 
 def run_compiler(args: Sequence[str], output: Path) -> Path:
