@@ -411,3 +411,18 @@ def test_c_and_python_backends_give_the_same_summary(data, tmp_path):
     c = run_experiment(sc, tmp_path / "c", backend="c", figures=False).summary
     assert c["backend"] == "c" and py["backend"] == "python"
     assert _relative_differences(py, c) == []
+
+
+def test_conflict_claim_is_not_judged_on_rounding_noise():
+    """Two antagonistic torques at rounding level (1.29e-15 against 1.28e-15) decide nothing."""
+    from types import SimpleNamespace
+
+    base = {"rms_error_m": 1e-4, "copper_loss_J": 1.0, "sum_tau2_Ts": 1.0, "rms_torque_Nm": 1.0}
+    runs = {n: SimpleNamespace(metrics={**base, "rms_antagonistic_Nm": a})
+            for n, a in (("pid", 1.28e-15), ("gpc-mechanical", 1.29e-15), ("gpc-global", 1e-16))}
+    conflict = _claims(runs)[-1]
+    assert conflict["applicable"] is False and conflict["reproduced"] is None
+    runs["pid"].metrics["rms_antagonistic_Nm"] = 1e-3  # a real conflict is judged
+    runs["gpc-mechanical"].metrics["rms_antagonistic_Nm"] = 1e-6
+    conflict = _claims(runs)[-1]
+    assert conflict["applicable"] is True and conflict["reproduced"] is True

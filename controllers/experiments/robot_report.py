@@ -233,10 +233,18 @@ PLANTS = {
 }
 
 
+#: The antagonistic torque the PID must exceed for the conflict claim to be judged, as a multiple of
+#: eps times the PID's RMS joint torque: below it the null-space part is the rounding of the
+#: projection itself (about 1e-15 of the torque), and comparing two such figures says nothing.
+ROUNDING_FLOOR_EPS = 1e3
+
+
 def claims(runs: dict, redundant: bool = True) -> list[dict]:
     """The paper's claims with their verdicts: True, False, or None (not judged) when a controller
-    the claim speaks of (the PID and each GPC) did not run, or when the claim does not apply (the
-    conflict of drives on a robot without redundant drives, ``redundant=False``)."""
+    the claim speaks of (the PID and each GPC) did not run, or when the claim does not apply: the
+    conflict of drives on a robot without redundant drives (``redundant=False``: ``R^T T`` has no
+    null space), or with a PID whose antagonistic torque is at rounding level
+    (:data:`ROUNDING_FLOOR_EPS`), so that there is no conflict for the GPC to avoid."""
     pid = runs["pid"].metrics if "pid" in runs else None
     gpcs = [n for n in ("gpc-mechanical", "gpc-global") if n in runs]
     ran = [n for n in CONTROLLERS if n in runs]
@@ -254,6 +262,10 @@ def claims(runs: dict, redundant: bool = True) -> list[dict]:
                 "plants": {n: PLANTS[n] for n in ran}, "ratio_to_pid": ratios,
                 "missing_controllers": missing, "applicable": applies, "reproduced": holds}
 
+    conflict_defined = redundant
+    if redundant and pid is not None:
+        floor = ROUNDING_FLOOR_EPS * np.finfo(float).eps * pid["rms_torque_Nm"]
+        conflict_defined = bool(pid["rms_antagonistic_Nm"] > floor)
     return [
         entry("GPC tracks the S-curve with a lower error than decentralised PID",
               "RMS tracking error of each GPC below the PID's", "rms_error_m", lambda g, p: g < p),
@@ -263,7 +275,7 @@ def claims(runs: dict, redundant: bool = True) -> list[dict]:
               "sum tau^2 Ts of each GPC below the PID's", "sum_tau2_Ts", lambda g, p: g < p),
         entry("the model-based design avoids the mutual conflict of drives",
               f"RMS antagonistic torque of each GPC below {CONFLICT_FRACTION:.0%} of the PID's",
-              "rms_antagonistic_Nm", lambda g, p: g < CONFLICT_FRACTION * p, applies=redundant),
+              "rms_antagonistic_Nm", lambda g, p: g < CONFLICT_FRACTION * p, applies=conflict_defined),
     ]
 
 
@@ -358,7 +370,8 @@ def format_table(result: ExperimentResult) -> str:
     for c in s["claims"]:
         vals = ", ".join(f"{k} {v:.4g}" for k, v in c["values"].items())
         if not c.get("applicable", True):
-            verdict, why = "NOT APPLICABLE", "; the drives are not redundant: R^T T has no null space"
+            verdict, why = "NOT APPLICABLE", ("; no conflict to avoid: the drives are not redundant (R^T T has no "
+                                              "null space) or the PID's antagonistic torque is at rounding level")
         else:
             verdict = ("NOT JUDGED" if c["reproduced"] is None else
                        "REPRODUCED" if c["reproduced"] else "NOT REPRODUCED")
