@@ -124,7 +124,7 @@ def _echo_model(part: dict) -> None:
 @main.command("generate")
 @click.argument("robots", nargs=-1, metavar="ROBOT|FILE...")
 @click.option("--all", "all_robots", is_flag=True, help="Every shipped robot.")
-@click.option("--out", type=click.Path(file_okay=False, path_type=pathlib.Path), default=None,
+@click.option("--out", type=click.Path(path_type=pathlib.Path), default=None,
               help="Output directory (default: the project's generated/ for a shipped robot, ./generated for a "
                    "robot file).")
 @click.option("--check", is_flag=True,
@@ -260,7 +260,7 @@ def _progress(msg: str) -> None:
 
 @main.command("simulate")
 @click.argument("scenario_file", type=click.Path(dir_okay=False))
-@click.option("--out", type=click.Path(file_okay=False), default=None,
+@click.option("--out", type=click.Path(), default=None,
               help="Output folder (default out/<scenario name>/).")
 @_BACKEND_OPTION
 @click.option("--robot", "robot", metavar="ROBOT|FILE", default=None,
@@ -282,7 +282,7 @@ def simulate_cmd(scenario_file: str, out: str | None, backend: str | None, robot
 
 @main.command("reproduce")
 @click.argument("name")
-@click.option("--out", type=click.Path(file_okay=False), default=None,
+@click.option("--out", type=click.Path(), default=None,
               help="Output folder (default out/<scenario name>/).")
 @_BACKEND_OPTION
 @click.option("--robot", "robot", metavar="ROBOT|FILE", default=None,
@@ -300,7 +300,7 @@ def reproduce_cmd(name: str, out: str | None, backend: str | None, robot: str | 
 
 
 @main.command("demo")
-@click.option("--out", type=click.Path(file_okay=False, path_type=pathlib.Path),
+@click.option("--out", type=click.Path(path_type=pathlib.Path),
               default=pathlib.Path("out/demo"), show_default=True, help="Where to write the figures.")
 @click.option("--validate-only", is_flag=True, help="Only the model validation, not the robot-s-curve run.")
 @click.option("--backend", type=click.Choice(["c", "python"]), default="c", show_default=True,
@@ -351,7 +351,7 @@ def bench() -> None:
 
 @bench.command("model")
 @click.argument("robots", nargs=-1, metavar="[ROBOT...]")
-@click.option("--json", "json_file", type=click.Path(dir_okay=False), default=None,
+@click.option("--json", "json_file", type=click.Path(), default=None,
               help="Also write the figures to this JSON file.")
 @user_errors
 def bench_model_cmd(robots: tuple[str, ...], json_file: str | None) -> None:
@@ -376,7 +376,7 @@ def bench_model_cmd(robots: tuple[str, ...], json_file: str | None) -> None:
 @bench.command("controller")
 @click.option("--backend", default="python", show_default=True,
               help="Implementation to time: 'python' (the numpy reference) or 'c' (the compiled loop).")
-@click.option("--json", "json_file", type=click.Path(dir_okay=False), default=None,
+@click.option("--json", "json_file", type=click.Path(), default=None,
               help="Also write the figures to this JSON file.")
 @click.option("--quick", is_flag=True, help="Few repetitions (a smoke run; the medians are noisy).")
 @click.option("--robot/--no-robot", default=True, show_default=True,

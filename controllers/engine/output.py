@@ -68,6 +68,9 @@ def usable_file(path: str | Path, what: str = "--json") -> Path:
         raise OutputError(f"{what}: {path} is a folder, not a file")
     if path.exists() and not os.access(path, os.W_OK):
         raise OutputError(f"{what}: {path} cannot be written")
+    base = _first_existing(path.absolute().parent)
+    if not base.is_dir():
+        raise OutputError(f"{what}: {path} lies under {base}, which is a file, not a folder")
     usable_folder(path.parent if str(path.parent) else Path("."), what)
     return path
 

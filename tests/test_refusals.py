@@ -1,0 +1,224 @@
+"""Every class of bad input is refused cleanly through the command line, and nothing is written.
+
+One table-driven test per class of failure: names that would break what comes after them, names
+that would decide a path outside the output folder, sizes that would run away, values that
+overflow, output folders that cannot be used, and commands that would be left half done. Each case
+must exit with status 2 and one line naming the file or option, without a traceback, and leave
+the output folder and the build folder (``GPCGEN_BUILD_DIR``, fresh per test) exactly as they were.
+Generated cases (hypothesis) sit beside the hand-written ones for names and sizes.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+
+import pytest
+from click.testing import CliRunner
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+import cli
+from controllers.experiments.scenario_file import MAX_HORIZON, MAX_SAMPLES, SCENARIO_DIR
+from modelgen.cbuild import BUILD_DIR_VARIABLE
+from modelgen.description import ROBOTS_DIR
+from modelgen.names import NAME_MAX, name_problem
+
+
+def snapshot(*folders) -> dict:
+    """Every file below the folders with its size and modification time (a changed or new file shows)."""
+    out = {}
+    for folder in folders:
+        for root, dirs, files in os.walk(folder):
+            for f in files:
+                p = os.path.join(root, f)
+                st_ = os.stat(p)
+                out[p] = (st_.st_size, st_.st_mtime_ns)
+            for d in dirs:
+                out[os.path.join(root, d)] = "dir"
+    return out
+
+
+@pytest.fixture
+def place(tmp_path, monkeypatch):
+    """A fresh work folder (the current directory), output folder and build folder."""
+    work, build = tmp_path / "work", tmp_path / "build"
+    work.mkdir()
+    build.mkdir()
+    monkeypatch.chdir(work)
+    monkeypatch.setenv(BUILD_DIR_VARIABLE, str(build))
+    return work, build
+
+
+def refused(place, args, *expected):
+    work, build = place
+    before = snapshot(work, build)
+    res = CliRunner().invoke(cli.main, args)
+    assert res.exit_code == 2, res.output
+    lines = [ln for ln in res.output.splitlines() if ln.strip()]
+    assert len(lines) == 1 and lines[0].startswith("error: ") and "Traceback" not in res.output, res.output
+    for text in expected:
+        assert text in lines[0], (text, lines[0])
+    after = snapshot(work, build)
+    written = {k for k in after if k not in before or after[k] != before[k]}
+    assert not written - _inputs(work), f"written: {sorted(written)}"
+    return lines[0]
+
+
+def _inputs(work) -> set:
+    return {str(p) for p in work.glob("*.toml")}
+
+
+def _scenario(work, name, edits, kind_file="siso-offset"):
+    text = (SCENARIO_DIR / f"{kind_file}.toml").read_text(encoding="utf-8")
+    for a, b in edits:
+        assert a in text, a
+        text = text.replace(a, b, 1)
+    path = work / f"{name}.toml"
+    path.write_text(text, encoding="utf-8")
+    return path
+
+
+def _robot(work, name, edits):
+    text = (ROBOTS_DIR / "fivebar.toml").read_text(encoding="utf-8")
+    for a, b in edits:
+        assert a in text, a
+        text = text.replace(a, b, 1)
+    path = work / f"{name}.toml"
+    path.write_text(text, encoding="utf-8")
+    return path
+
+
+# -- names -----------------------------------------------------------------------------------------
+
+ROBOT_NAMES = ["2link", "a--b", "ab-", "casadi-x", "GpcArm", "a" * (NAME_MAX + 1), "my arm", "x.y"]
+
+
+@pytest.mark.parametrize("bad", ROBOT_NAMES)
+def test_robot_names_that_break_generation_are_refused(place, bad):
+    path = _robot(place[0], "robot", [('name = "fivebar"', f'name = "{bad}"')])
+    for command in (["generate", str(path), "--out", "gen"], ["inspect", str(path)]):
+        refused(place, command, str(path), "name: expected")
+
+
+@pytest.mark.parametrize("key,bad", [("scenario", "../x"), ("scenario", "a/b"), ("controller", "../../etc"),
+                                     ("controller", "x y"), ("case", ".."), ("case", "")])
+def test_names_that_would_decide_a_path_are_refused(place, key, bad):
+    old = {"scenario": 'name = "siso-offset"', "controller": 'name = "absolute"', "case": 'name = "input"'}[key]
+    path = _scenario(place[0], "s", [(old, f'name = "{bad}"')])
+    refused(place, ["simulate", str(path), "--backend", "python", "--out", "o"], str(path), "name: expected")
+
+
+@settings(max_examples=60, suppress_health_check=[HealthCheck.function_scoped_fixture], deadline=None)
+@given(st.text(min_size=0, max_size=60))
+def test_generated_names_follow_the_rule_exactly(text):
+    """Whatever the text, the rule's verdict agrees with what the name is used for."""
+    ok = name_problem(text) is None
+    c_form = text.replace("-", "_")
+    usable = (bool(re.fullmatch(r"[A-Za-z][A-Za-z0-9_]*", c_form)) and len(text) <= NAME_MAX
+              and "--" not in text and "__" not in c_form and not c_form.endswith("_")
+              and not text.lower().startswith(("casadi", "gpcgen")))
+    assert ok == usable, (text, name_problem(text))
+    if ok:
+        assert os.sep not in text and ".." not in text and c_form.isidentifier()
+
+
+# -- sizes and values ------------------------------------------------------------------------------
+
+SIZE_CASES = [
+    ("horizon", [("\nN = 10\n", f"\nN = {MAX_HORIZON + 1}\n")], "controller[0].N", f"at most {MAX_HORIZON}"),
+    ("horizon-huge", [("\nN = 10\n", "\nN = 100000\n")], "controller[0].N", "at most"),
+    ("duration", [("duration = 40.0", "duration = 1e12")], "scenario.duration", f"at most {MAX_SAMPLES:,}"),
+    ("overflow", [("A = [[0.0, 1.0], [-1.0, -2.0]]", "A = [[1e300, 1.0], [0.0, -2.0]]")], "plant.A", "cannot be sampled"),
+]
+
+
+@pytest.mark.parametrize("case,edits,key,reason", SIZE_CASES, ids=[c[0] for c in SIZE_CASES])
+def test_sizes_and_values_that_run_away_are_refused(place, case, edits, key, reason):
+    path = _scenario(place[0], "s", edits)
+    refused(place, ["simulate", str(path), "--backend", "python", "--out", "o"], str(path), key, reason)
+
+
+def test_samples_that_run_away_in_mapc_are_refused(place):
+    path = _scenario(place[0], "m", [("samples = 300", "samples = 100000000000")], "mapc-tracking")
+    refused(place, ["simulate", str(path), "--out", "o"], "experiment.samples", "at most")
+
+
+def test_robot_scenario_duration_that_runs_away_is_refused(place):
+    import shutil
+
+    shutil.copytree(SCENARIO_DIR / "robots", place[0] / "robots")
+    path = _scenario(place[0], "r", [("duration = 2.5", "duration = 1e12")], "robot-s-curve")
+    refused(place, ["simulate", str(path), "--out", "o"], "scenario.duration", "at most")
+
+
+@settings(max_examples=25, suppress_health_check=[HealthCheck.function_scoped_fixture], deadline=None)
+@given(st.integers(min_value=MAX_HORIZON + 1, max_value=10**12))
+def test_generated_horizons_are_refused_up_front(tmp_path_factory, N):
+    from controllers.experiments.lti_scenario import ScenarioError, parse_scenario
+    import tomllib
+
+    data = tomllib.loads((SCENARIO_DIR / "siso-offset.toml").read_text(encoding="utf-8"))
+    data["controller"][0]["N"] = N
+    data["controller"][0]["Nu"] = 1
+    with pytest.raises(ScenarioError, match="at most"):
+        parse_scenario(data, "generated.toml")
+
+
+def test_robot_values_that_make_the_model_not_finite_are_refused(place):
+    path = _robot(place[0], "robot", [("inertia = 5.52e-4", "inertia = 1e308")])
+    refused(place, ["inspect", str(path)], str(path), "(model)", "not finite")
+
+
+# -- output folders --------------------------------------------------------------------------------
+
+
+def test_output_folders_that_cannot_be_used_are_refused(place):
+    work, _ = place
+    (work / "afile").write_text("x", encoding="utf-8")
+    scen = SCENARIO_DIR / "siso-offset.toml"
+    refused(place, ["simulate", str(scen), "--backend", "python", "--out", "afile"], "--out", "not a folder")
+    refused(place, ["simulate", str(scen), "--backend", "python", "--out", "afile/sub"], "--out", "which is a file")
+    refused(place, ["demo", "--out", "afile"], "--out", "not a folder")
+    refused(place, ["generate", "fivebar", "--out", "afile"], "--out", "not a folder")
+    refused(place, ["bench", "model", "fivebar", "--json", "afile/x.json"], "--json", "which is a file")
+    refused(place, ["bench", "controller", "--json", str(work)], "--json", "is a folder")
+
+
+@pytest.mark.skipif(os.geteuid() == 0, reason="root may write into any folder: no unwritable folder to test")
+def test_unwritable_output_folder_is_refused(place):
+    work, _ = place
+    locked = work / "locked"
+    locked.mkdir()
+    locked.chmod(0o500)
+    try:
+        refused(place, ["simulate", str(SCENARIO_DIR / "siso-offset.toml"), "--backend", "python", "--out",
+                        "locked/o"], "--out", "cannot be written")
+    finally:
+        locked.chmod(0o700)
+
+
+# -- half-done commands and shipped files ----------------------------------------------------------
+
+
+def test_generate_checks_every_robot_before_writing_any(place):
+    work, _ = place
+    good = _robot(work, "good", [('name = "fivebar"', 'name = "good-arm"')])
+    bad = _robot(work, "bad", [('name = "fivebar"', 'name = "2bad"')])
+    refused(place, ["generate", str(good), str(bad), "--out", "gen"], str(bad), "name: expected")
+    assert not (work / "gen").exists()
+
+
+def test_a_user_robot_named_like_a_shipped_one_never_replaces_its_code(place, monkeypatch):
+    from modelgen import codegen
+
+    work, _ = place
+    same = _robot(work, "fivebar", [("mass = 0.10 ", "mass = 0.20 ")])
+    monkeypatch.chdir(codegen.DEFAULT_OUT.parent)          # where ./generated is the shipped tree
+    refused(place, ["generate", str(same)], "is a shipped robot's")
+    monkeypatch.chdir(work)                                # elsewhere it goes to ./generated there
+    res = CliRunner().invoke(cli.main, ["generate", str(same)])
+    assert res.exit_code == 0, res.output
+    assert (work / "generated" / "fivebar" / "manifest.json").is_file()
+    check = CliRunner().invoke(cli.main, ["generate", str(same), "--check"])
+    assert check.exit_code == 0 and "checking    generated" in check.output
