@@ -258,14 +258,27 @@ def _progress(msg: str) -> None:
     click.echo(msg, err=True)
 
 
+def _run_options(func):
+    """The options ``simulate`` and ``reproduce`` share: --out, --backend, --robot."""
+    func = click.option("--robot", "robot", metavar="ROBOT|FILE", default=None,
+                        help="Robot scenarios: run on this robot (a shipped name or a robot file) instead, the "
+                             "S-curve centred at its home pose and scaled to its workspace.")(func)
+    func = _BACKEND_OPTION(func)
+    return click.option("--out", type=click.Path(), default=None,
+                        help="Output folder (default out/<scenario name>/).")(func)
+
+
+def _run(scenario: pathlib.Path, out: str | None, backend: str | None, robot: str | None) -> None:
+    from controllers.engine.output import usable_folder
+    from controllers.experiments import registry
+
+    usable_folder(out if out is not None else "out")
+    registry.run(scenario, out, backend, echo=click.echo, progress=_progress, robot=robot)
+
+
 @main.command("simulate")
 @click.argument("scenario_file", type=click.Path(dir_okay=False))
-@click.option("--out", type=click.Path(), default=None,
-              help="Output folder (default out/<scenario name>/).")
-@_BACKEND_OPTION
-@click.option("--robot", "robot", metavar="ROBOT|FILE", default=None,
-              help="Robot scenarios: run on this robot instead, the path centred at its home pose and scaled "
-                   "to its workspace.")
+@_run_options
 @user_errors
 def simulate_cmd(scenario_file: str, out: str | None, backend: str | None, robot: str | None) -> None:
     """Run a scenario file of any kind: CSV logs, summary.json, PNG figures, and a table.
@@ -273,30 +286,18 @@ def simulate_cmd(scenario_file: str, out: str | None, backend: str | None, robot
     The file's first line says its kind (kind = "lti", "robot" or "mapc"); the kind decides how it
     is read and run. Outputs go to out/<scenario name>/ unless --out is given.
     """
-    from controllers.engine.output import usable_folder
-    from controllers.experiments import registry
-
-    usable_folder(out if out is not None else "out")
-    registry.run(pathlib.Path(scenario_file), out, backend, echo=click.echo, progress=_progress, robot=robot)
+    _run(pathlib.Path(scenario_file), out, backend, robot)
 
 
 @main.command("reproduce")
 @click.argument("name")
-@click.option("--out", type=click.Path(), default=None,
-              help="Output folder (default out/<scenario name>/).")
-@_BACKEND_OPTION
-@click.option("--robot", "robot", metavar="ROBOT|FILE", default=None,
-              help="robot-s-curve: run on this robot (a shipped name or a robot file), the S-curve centred at "
-                   "its home pose and scaled to its workspace.")
+@_run_options
 @user_errors
 def reproduce_cmd(name: str, out: str | None, backend: str | None, robot: str | None) -> None:
     """Reproduce a paper experiment: NAME is a shipped scenario (scenarios/NAME.toml)."""
-    from controllers.engine.output import usable_folder
-    from controllers.experiments import registry
     from controllers.experiments.scenario_file import scenario_path
 
-    usable_folder(out if out is not None else "out")
-    registry.run(scenario_path(name), out, backend, echo=click.echo, progress=_progress, robot=robot)
+    _run(scenario_path(name), out, backend, robot)
 
 
 @main.command("demo")
