@@ -299,6 +299,51 @@ def reproduce_cmd(name: str, out: str | None, backend: str | None, robot: str | 
     registry.run(scenario_path(name), out, backend, echo=click.echo, progress=_progress, robot=robot)
 
 
+@main.command("validate")
+@click.argument("robots", nargs=-1, required=True, metavar="ROBOT|FILE...")
+@click.option("--json", "json_file", type=click.Path(dir_okay=False), default=None,
+              help="Also write the figures, tolerances and verdicts to this JSON file.")
+@click.option("--samples", type=click.IntRange(1, 100), default=5, show_default=True,
+              help="Random reachable states near home per check.")
+@click.option("--seed", type=click.IntRange(0, 2**32 - 1), default=0, show_default=True,
+              help="Seed of the random states.")
+@user_errors
+def validate_cmd(robots: tuple[str, ...], json_file: str | None, samples: int, seed: int) -> None:
+    """The validation table of any robot: each check's largest error against its tolerance.
+
+    Generates and compiles the robot's C and compares it with the CasADi model, the reduced model
+    with the full DAE, the linearisations with the dynamics, the ZOH with scipy's expm, and checks
+    energy (drift without gravity; power balance with gravity). A check fails when its error is
+    above its tolerance or not finite. Exit status 0 when every check passes, 1 when one fails, 2
+    for a robot file that cannot be read.
+    """
+    from modelgen.description import load_description
+    from modelgen.validation import as_json, failures, format_table, validate
+
+    if json_file:
+        from controllers.engine.output import usable_file
+
+        usable_file(json_file)
+    for name in robots:          # every file read and checked before any work
+        load_description(name)
+    results = []
+    for name in robots:
+        click.echo(f"validating {name}: generate C, compile, compare against the references ...", err=True)
+        results.append(validate(name, samples=samples, seed=seed))
+    for line in format_table(results):
+        click.echo(line)
+    if json_file:
+        from controllers.engine.output import write_json
+
+        write_json(json_file, as_json(results))
+        click.echo(f"wrote {json_file}")
+    failed = [(r["robot"], failures(r)) for r in results if failures(r)]
+    for robot, labels in failed:
+        click.echo(f"FAIL {robot}: {'; '.join(labels)}")
+    if failed:
+        sys.exit(1)
+
+
 @main.command("demo")
 @click.option("--out", type=click.Path(file_okay=False, path_type=pathlib.Path),
               default=pathlib.Path("out/demo"), show_default=True, help="Where to write the figures.")
