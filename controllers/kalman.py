@@ -51,6 +51,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from controllers import estimability as _estimability
 from controllers.arrays import finite_matrix, finite_vector
 from controllers.linalg import householder_triangularise, solve_upper_triangular
 from modelgen.errors import GpcgenError
@@ -310,7 +311,9 @@ def steady_state(A, C, Sq, Sr, G=None, S0=None, tol: float = 1e-12, max_iter: in
     ------
     KalmanError
         Shapes that do not fit, non-finite entries, a bad ``tol`` or ``max_iter``, or a singular
-        innovation covariance.
+        innovation covariance; without ``S0``, also a model for which no steady state exists
+        (:func:`controllers.estimability.problem`: singular ``Sr Sr^T``, ``(A, C)`` not
+        detectable, ``(A, G Sq)`` not stabilisable); a covariance that is not finite at the end.
     """
     A, C, G, Sq, Sr = _model(A, C, G, Sq, Sr)
     nx, ny = A.shape[0], C.shape[0]
@@ -320,6 +323,10 @@ def steady_state(A, C, Sq, Sr, G=None, S0=None, tol: float = 1e-12, max_iter: in
     if isinstance(max_iter, bool) or not isinstance(max_iter, (int, np.integer)) or max_iter < 1:
         raise KalmanError(f"max_iter: expected an integer >= 1, got {max_iter!r}")
 
+    if S0 is None:   # a first solve; warm-started sweeps of a time-varying model are not re-checked
+        reason = _estimability.problem(A, C, G, Sq, Sr)
+        if reason is not None:
+            raise KalmanError(reason)
     GQ = G @ Sq
     converged = False
     change = np.inf
@@ -336,6 +343,9 @@ def steady_state(A, C, Sq, Sr, G=None, S0=None, tol: float = 1e-12, max_iter: in
     post = np.hstack([Kb, S])
     P = post @ post.T
     P = 0.5 * (P + P.T)
+    if not (np.all(np.isfinite(S)) and np.all(np.isfinite(P)) and np.all(np.isfinite(kfg))):
+        raise KalmanError(f"A: the covariance is not finite after {iterations} updates (the model is not "
+                          "detectable from C, or its numbers overflow)")
     return KalmanGain(
         filter_gain=_frozen(kfg),
         predictor_gain=_frozen(A @ kfg),
