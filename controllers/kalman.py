@@ -327,22 +327,23 @@ def steady_state(A, C, Sq, Sr, G=None, S0=None, tol: float = 1e-12, max_iter: in
         reason = _estimability.problem(A, C, G, Sq, Sr)
         if reason is not None:
             raise KalmanError(reason)
-    GQ = G @ Sq
-    converged = False
-    change = np.inf
-    for iterations in range(1, int(max_iter) + 1):
-        Re, Kb, S_next = _combined(A, C, G, Sq, Sr, S)
-        size = float(np.linalg.norm(S_next))
-        diff = float(np.linalg.norm(S_next - S)) if S.shape == S_next.shape else np.inf
-        change = diff / size if size > 0.0 else (0.0 if diff == 0.0 else np.inf)
-        S_prev, S = S, S_next
-        if diff <= tol * size:
-            converged = True
-            break
-    kfg = _gain(Re, Kb, _top_scale(C, Sr, A @ S_prev, GQ))
-    post = np.hstack([Kb, S])
-    P = post @ post.T
-    P = 0.5 * (P + P.T)
+    with np.errstate(all="ignore"):   # an overflow is reported below as a non-finite covariance
+        GQ = G @ Sq
+        converged = False
+        change = np.inf
+        for iterations in range(1, int(max_iter) + 1):
+            Re, Kb, S_next = _combined(A, C, G, Sq, Sr, S)
+            size = float(np.linalg.norm(S_next))
+            diff = float(np.linalg.norm(S_next - S)) if S.shape == S_next.shape else np.inf
+            change = diff / size if size > 0.0 else (0.0 if diff == 0.0 else np.inf)
+            S_prev, S = S, S_next
+            if diff <= tol * size:
+                converged = True
+                break
+        kfg = _gain(Re, Kb, _top_scale(C, Sr, A @ S_prev, GQ))
+        post = np.hstack([Kb, S])
+        P = post @ post.T
+        P = 0.5 * (P + P.T)
     if not (np.all(np.isfinite(S)) and np.all(np.isfinite(P)) and np.all(np.isfinite(kfg))):
         raise KalmanError(f"A: the covariance is not finite after {iterations} updates (the model is not "
                           "detectable from C, or its numbers overflow)")
