@@ -21,6 +21,12 @@ allowed. The shipped robot experiments have one on the global model (a voltage i
 space of ``R^T T N``, see :func:`controllers.experiments.robot.loop_settings`): strictly, that
 ``(A, C)`` is not detectable, and it is allowed for this reason.
 
+Limitation: the two PBH tests are made separately for each eigenvalue. For an eigenvalue of
+geometric multiplicity above one (the shipped robot models have eigenvalue 1 many times) a seen
+but unexcited direction and an unseen but excited one of the same eigenvalue are taken for one
+unseen, unexcited mode and allowed (e.g. ``A = I``, ``C = [1, 0]``, ``G Sq = [0; 1]``). Deciding
+that case needs the Kalman decomposition of the unobservable subspace; it is not done yet.
+
 Tolerances (from the conditioning): eigenvalues of a Jordan block of size 2 at 1 (a position
 and its velocity) are computed to about ``sqrt(eps ||A||)``, 1.5e-8 for ``||A|| = 1``; a modulus
 within ``MODULUS_TOL = 1e-6`` (two orders above) of 1 counts as on the unit circle. The PBH
