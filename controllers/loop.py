@@ -76,12 +76,14 @@ class ReferenceLoop:
         The discrete model prepared for the next sample (at ``xp``).
     """
 
-    def __init__(self, model: ModelSpec, settings: LoopSettings):
+    def __init__(self, model: ModelSpec, settings: LoopSettings, check: bool = True):
         self.model = model
         self.s = settings
         self.nx, self.nu, self.ny = model.nx, model.nu, model.ny
         self.nxp = self.nx + (self.nu if settings.incremental else 0)
         self.C = np.array(model.C, dtype=float)
+        if check:
+            check_estimable(model, settings)
         self.reset(settings.x0, settings.u0)
 
     def reset(self, x0=None, u0=None) -> None:
@@ -222,3 +224,38 @@ class ReferenceLoop:
         self.xhat, self.xp = xhat, xp
         self.u, self.u_out, self.move, self.cost = u, u_out, move, sol.cost
         return u_out.copy()
+
+
+def check_estimable(model: ModelSpec, settings: LoopSettings) -> None:
+    """Refuse settings for which the first sample's Kalman iteration has no steady state.
+
+    The same test and message as :func:`controllers.kalman.steady_state`
+    (:func:`controllers.estimability.problem`), on the model the first sample uses: the discrete,
+    possibly incremental, prediction model at ``x0``. Both loops run it when they are created (this
+    one, the compiled one through :class:`controllers.c.binding.CLoop` and the harness's
+    configuration), so the two backends refuse the same settings with the same reason before any
+    step. A model that cannot be evaluated there is left to the first step, which reports it with
+    its status.
+
+    Raises
+    ------
+    controllers.loop_model.LoopError
+        Singular measurement noise, or a mode the filter can neither see nor leave alone.
+    """
+    from controllers import estimability
+    from controllers.gpc import GPC
+    from controllers.loop_model import LoopError
+
+    s = settings
+    reason = estimability.measurement_noise_problem(s.Sr)
+    if reason is None:
+        try:
+            with np.errstate(all="ignore"):
+                A, B, _ = ReferenceLoop(model, s, check=False)._discrete_model(s.x0)
+                gpc = GPC(A, B, np.asarray(model.C, dtype=float), N=s.N, Nu=s.Nu, N0=s.N0, Qy=s.Qy, Qu=s.Qu,
+                          incremental=s.incremental)
+        except Exception:  # a model that fails or a size that does not fit: the first step's status says so
+            return
+        reason = estimability.problem(gpc.A_pred, gpc.C_pred, s.G, s.Sq, s.Sr)
+    if reason is not None:
+        raise LoopError(reason)

@@ -374,32 +374,4 @@ class LoopSettings:
         settings = cls(N=N, Nu=Nu, N0=N0, incremental=bool(incremental), Ts=Ts, observer=observer, Qy=Qy,
                        Qu=Qu, G=G, Sq=Sq, Sr=Sr, x0=x0, u0=u0, kalman_sweeps=kalman_sweeps,
                        kalman_max_iter=kalman_max_iter, kalman_tol=kalman_tol, rank_rtol=rank_rtol)
-        _check_estimable(model, settings)
         return settings
-
-
-def _check_estimable(model: ModelSpec, settings: LoopSettings) -> None:
-    """Refuse settings for which the first sample's Kalman iteration has no steady state.
-
-    The same test and message as :func:`controllers.kalman.steady_state`
-    (:func:`controllers.estimability.problem`), on the model the first sample uses: the discrete,
-    possibly incremental, prediction model at ``x0``. A model that cannot be evaluated there is
-    left to the first step, which reports it with its status.
-    """
-    from controllers import estimability
-    from controllers.gpc import GPC
-    from controllers.loop import ReferenceLoop
-
-    s = settings
-    reason = estimability.measurement_noise_problem(s.Sr)
-    if reason is None:
-        try:
-            with np.errstate(all="ignore"):
-                A, B, _ = ReferenceLoop(model, s)._discrete_model(s.x0)
-                gpc = GPC(A, B, np.asarray(model.C, dtype=float), N=s.N, Nu=s.Nu, N0=s.N0, Qy=s.Qy, Qu=s.Qu,
-                          incremental=s.incremental)
-        except GpcgenError:
-            return
-        reason = estimability.problem(gpc.A_pred, gpc.C_pred, s.G, s.Sq, s.Sr)
-    if reason is not None:
-        raise LoopError(reason)

@@ -464,14 +464,24 @@ def test_singular_input_map(models):
 
 
 def test_singular_innovation_covariance(models):
-    """No measurement noise and no process noise: Re = 0, no gain exists."""
+    """No measurement noise and no process noise: Re = 0, no gain exists.
+
+    Both loops refuse such settings when they are created, with the same reason; created without
+    that check, the first step reports the singular innovation with its status in both.
+    """
     lib, specs, _ = models
     spec = specs["siso"]
-    loop = binding.CLoop(lib, spec, _siso_settings(spec, Sq=np.zeros((3, 3)), Sr=np.zeros((1, 1))))
+    settings = _siso_settings(spec, Sq=np.zeros((3, 3)), Sr=np.zeros((1, 1)))
+    with pytest.raises(loop_model.LoopError) as c_err:
+        binding.CLoop(lib, spec, settings)
+    with pytest.raises(loop_model.LoopError) as py_err:
+        ReferenceLoop(spec, settings)
+    assert str(c_err.value) == str(py_err.value) and "Sr" in str(c_err.value)
+    loop = binding.CLoop(lib, spec, settings, check=False)
     status, u = loop.step_status(*_good_data(1, 10, 0))
     assert _status(lib, status) == "GPCGEN_ERR_SINGULAR"
     np.testing.assert_array_equal(u, 0.0)
-    twin = ReferenceLoop(spec, _siso_settings(spec, Sq=np.zeros((3, 3)), Sr=np.zeros((1, 1))))
+    twin = ReferenceLoop(spec, settings, check=False)
     with pytest.raises(LoopStepError) as err:
         twin.step(*_good_data(1, 10, 0))
     assert err.value.status == "GPCGEN_ERR_SINGULAR"

@@ -1,7 +1,8 @@
 """Settings with no steady-state Kalman filter are refused the same way by both paths.
 
-``controllers.kalman.steady_state`` (the numpy filter) and ``controllers.loop_model.LoopSettings.make``
-(the settings of both the compiled and the numpy loop, checked before any step) must refuse a
+``controllers.kalman.steady_state`` (the numpy filter) and the creation of the state-dependent loop
+(``controllers.loop.ReferenceLoop`` and the compiled ``CLoop`` both run
+``controllers.loop.check_estimable`` before any step) must refuse a
 singular measurement noise, a non-detectable ``(A, C)`` and a non-stabilisable ``(A, G Sq)`` with
 the same message; a detectable case still converges to scipy's DARE solution. Run with
 ``-W error::RuntimeWarning``: no numpy warning may escape.
@@ -38,9 +39,13 @@ REFUSED = [
 
 
 def _loop_settings(tmp_path, label, A, C, G, Sq, Sr):
+    """The settings of a loop on this model, and the loop created from them (where the check runs)."""
+    from controllers.loop import ReferenceLoop
+
     name = "m_" + "".join(ch if ch.isalnum() else "_" for ch in label)
     spec = lti_model(name, A, np.ones((A.shape[0], 1)), C, "discrete", tmp_path)
-    return LoopSettings.make(spec, N=5, Nu=2, Ts=1.0, Qy=1.0, Qu=0.1, G=G, Sq=Sq, Sr=Sr)
+    settings = LoopSettings.make(spec, N=5, Nu=2, Ts=1.0, Qy=1.0, Qu=0.1, G=G, Sq=Sq, Sr=Sr)
+    return ReferenceLoop(spec, settings)
 
 
 @pytest.mark.parametrize("label, A, C, G, Sq, Sr, argument, words", REFUSED, ids=[c[0] for c in REFUSED])

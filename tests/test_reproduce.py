@@ -236,7 +236,7 @@ def test_missing_file_exits_2(tmp_path):
 
 
 def test_undetectable_disturbance_model_is_a_scenario_error():
-    """Two inputs, one output: a random walk on both u(k-1) cannot be seen; the Kalman iteration diverges."""
+    """Two inputs, one output: a random walk on both u(k-1) cannot be seen; refused before iterating."""
     data = _siso_data()
     data["plant"]["B"] = [[0.0, 1.0], [1.0, 0.0]]
     data["case"] = [{"name": "none", "disturbance": []}]
@@ -244,7 +244,7 @@ def test_undetectable_disturbance_model_is_a_scenario_error():
     data["kalman"]["max_iter"] = 300
     data["controller"] = [data["controller"][1]]
     sc = parse_scenario(data, "two-inputs.toml")
-    with pytest.raises(ScenarioError, match=r"^two-inputs.toml: kalman: .*did not converge.*more inputs"):
+    with pytest.raises(ScenarioError, match=r"^two-inputs.toml: kalman: .*\(A, C\) is not detectable.*more inputs"):
         reproduce.run_scenario(sc)
 
 

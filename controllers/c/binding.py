@@ -168,7 +168,11 @@ class CLoop:
     """
 
     def __init__(self, lib: CLibrary, model: ModelSpec, settings: LoopSettings, dims_override: dict | None = None,
-                 settings_override: dict | None = None):
+                 settings_override: dict | None = None, check: bool = True):
+        if check:  # the numpy twin's refusals, before any step (check=False leaves them to the C statuses)
+            from controllers.loop import check_estimable
+
+            check_estimable(model, settings)
         self.lib = lib
         self.model = model
         self.settings = settings

@@ -165,7 +165,16 @@ def harness_config(model: ModelSpec, settings: LoopSettings, *, samples: int, W,
         Measurement noise table; or ``noise_std`` (ny) and ``noise_seed`` for the harness's generator.
     dist_input, dist_output : sequence of (k_start, value)
         Constant disturbances on the plant input (nu) and the measurement (ny) from ``k_start`` on.
+
+    Raises
+    ------
+    LoopError
+        Settings whose first Kalman iteration has no steady state (:func:`controllers.loop.check_estimable`),
+        refused here as the numpy twin refuses them, before the harness runs.
     """
+    from controllers.loop import check_estimable
+
+    check_estimable(model, settings)
     s = settings
     ny, nu = model.ny, model.nu
     W = np.array(W, dtype=float)

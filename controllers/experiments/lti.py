@@ -31,6 +31,7 @@ from controllers.engine.output import inside, save_figure, write_json
 from controllers.engine.plants import LTIPlant, StepDisturbance, discretise_system
 from controllers.engine.simulate import simulate
 from controllers.gpc import GPC, GPCError
+from controllers.kalman import KalmanError
 
 from .lti_scenario import Case, ControllerSettings, Scenario, ScenarioError, load_scenario
 
@@ -83,12 +84,15 @@ def build_controller(scenario: Scenario, settings: ControllerSettings):
     except GPCError as exc:
         raise ScenarioError(scenario.file, f"controller[{index}]", str(exc)) from None
     k = scenario.kalman
-    gain = kalman_design(gpc, k.state_noise, k.input_noise, k.measurement_noise, k.tol, k.max_iter)
+    hint = ""
+    if settings.incremental and gpc.nu > gpc.ny:
+        hint = (f"; with more inputs ({gpc.nu}) than outputs ({gpc.ny}) a random walk on every u(k-1) is "
+                "not detectable (nu - ny combinations of constant input disturbances do not show at the outputs)")
+    try:
+        gain = kalman_design(gpc, k.state_noise, k.input_noise, k.measurement_noise, k.tol, k.max_iter)
+    except KalmanError as exc:
+        raise ScenarioError(scenario.file, "kalman", f"controller {settings.name!r}: {exc}{hint}") from None
     if not gain.converged:
-        hint = ""
-        if settings.incremental and gpc.nu > gpc.ny:
-            hint = (f"; with more inputs ({gpc.nu}) than outputs ({gpc.ny}) a random walk on every u(k-1) is "
-                    "not detectable (nu - ny combinations of constant input disturbances do not show at the outputs)")
         raise ScenarioError(
             scenario.file, "kalman",
             f"the square-root Kalman iteration for controller {settings.name!r} did not converge in "
