@@ -15,11 +15,35 @@ from controllers.identifiers import ExtendedLeastSquares, ProcessIdentifier, Res
 from controllers.polynomial import Polynomial
 
 # Tolerances (atol + rtol * |ref|), one per comparison kind.
-RECURSION_RTOL, RECURSION_ATOL = 1e-8, 1e-10  # recursive vs batch solution of the same problem
-PRIOR_RTOL = 1e-5  # plain lstsq vs RLS with a 1e8 prior (the prior shifts the estimate by ~1e-8/sigma^2)
+EPS = np.finfo(float).eps
+# Recursive vs batch solution of the same problem, normwise: ||theta - ref|| <= RECURSION_K * eps *
+# cond(information) * ||ref||. Measured ratio to eps * cond: 0.8 to 1.7 on well-conditioned data,
+# 0.002 to 3.4 on the ill case (seeds 0-7; it varies with the data's direction against the nearly
+# collinear one), so 20 is within two orders of both and one order above the hardest seed.
+RECURSION_K = 20.0
+# Plain lstsq vs RLS with a large prior P0: to first order the prior shifts the estimate by
+# (Phi^T Phi + I / P0)^-1 theta / P0, of norm at most ||theta|| / (P0 lambda_min(Phi^T Phi)); measured
+# 0.67 to 1.0004 of that bound (the excess is rounding over the recursion), so twice the bound.
+PRIOR_BIAS_FACTOR = 2.0
 CONVERGENCE_ATOL = 0.02  # estimate vs true parameters after a long, well-excited, low-noise run
 ELS_ATOL = 0.05  # RELS noise estimate after a long run (statistical)
 P_INVERSE_TOL = 1e-12  # |P info - I| per unit of cond(info) (observed: below 2e-13 on the ill case)
+
+
+def recursion_close(x, ref, cond) -> bool:
+    """Normwise agreement of a recursive and a batch solution, scaled by the problem's conditioning."""
+    x, ref = np.asarray(x, float), np.asarray(ref, float)
+    return x.shape == ref.shape and float(np.linalg.norm(x - ref)) <= RECURSION_K * EPS * cond * float(np.linalg.norm(ref))
+
+
+def prior_close(x, ref, regressors) -> bool:
+    """RLS with a large prior P0 against the unregularised fit: within the prior's bias bound."""
+    gram = np.atleast_2d(np.asarray(regressors, float).T @ np.asarray(regressors, float))
+    bound = float(np.linalg.norm(ref)) / (LARGE_P0 * float(np.linalg.eigvalsh(gram)[0]))
+    return float(np.linalg.norm(np.asarray(x, float) - ref)) <= PRIOR_BIAS_FACTOR * bound
+
+
+LARGE_P0 = 1e8  # the "large prior" of the comparisons with plain least squares
 
 
 def close(x, ref, rtol, atol):
@@ -48,7 +72,7 @@ def run_rls(rls: RecursiveLeastSquares, Phi, y):
 # --------------------------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("seed", range(4))
+@pytest.mark.parametrize("seed", range(8))
 @pytest.mark.parametrize("ill", [False, True])
 def test_rls_equals_regularised_batch_least_squares(seed, ill):
     Phi, y = regression_data(seed, ill=ill)
@@ -69,7 +93,7 @@ def test_rls_equals_regularised_batch_least_squares(seed, ill):
         assert np.linalg.eigvalsh(Phi.T @ Phi)[0] > 10.0 / P0
     else:
         assert cond < 1e4
-    assert close(theta, ref, RECURSION_RTOL * (1e4 if ill else 1), RECURSION_ATOL * (1e4 if ill else 1))
+    assert recursion_close(theta, ref, cond), np.linalg.norm(theta - ref) / (EPS * cond * np.linalg.norm(ref))
     # and P is the inverse information matrix, to the accuracy its conditioning allows
     tol = P_INVERSE_TOL * cond
     assert close(rls.P @ info, np.eye(n), 0.0, tol)
@@ -78,10 +102,10 @@ def test_rls_equals_regularised_batch_least_squares(seed, ill):
 @pytest.mark.parametrize("seed", range(4))
 def test_rls_with_large_prior_equals_plain_lstsq(seed):
     Phi, y = regression_data(seed, T=80)
-    rls = RecursiveLeastSquares(Phi.shape[1], forgetting=1.0, P0=1e8)
+    rls = RecursiveLeastSquares(Phi.shape[1], forgetting=1.0, P0=LARGE_P0)
     theta = run_rls(rls, Phi, y)
     ref = np.linalg.lstsq(Phi, y, rcond=None)[0]
-    assert close(theta, ref, PRIOR_RTOL, PRIOR_RTOL)
+    assert prior_close(theta, ref, Phi)
 
 
 @pytest.mark.parametrize("seed", range(4))
@@ -97,7 +121,7 @@ def test_forgetting_equals_exponentially_weighted_least_squares(seed, lam):
     M = np.vstack([Phi * wts[:, None], np.sqrt(lam**T / P0) * np.eye(n)])
     rhs = np.concatenate([y * wts, np.zeros(n)])
     ref = np.linalg.lstsq(M, rhs, rcond=None)[0]
-    assert close(theta, ref, RECURSION_RTOL, RECURSION_ATOL)
+    assert recursion_close(theta, ref, np.linalg.cond(M.T @ M))
 
 
 # --------------------------------------------------------------------------------------------
@@ -149,8 +173,9 @@ def test_process_identifier_with_delay_and_filter():
     ident = ProcessIdentifier(1, 2, delay=2, P0=1e8)  # noise-free: the prior's bias ~ 1 / (P0 sum phi^2)
     for t in range(T):
         ident.update(y[t], u[t - 1] if t else 0.0)
-    assert close(ident.theta, [-0.7, 1.0, 0.4], 0.0, 1e-6)
-    assert abs(ident.residual) < 1e-6  # filtered residual of a constant offset
+    # measured: 4.1e-11 off the true parameters and a residual of 5.9e-11; 1e-9 is within two orders
+    assert close(ident.theta, [-0.7, 1.0, 0.4], 0.0, 1e-9)
+    assert abs(ident.residual) < 1e-9  # filtered residual of a constant offset
 
 
 # --------------------------------------------------------------------------------------------
@@ -297,12 +322,12 @@ def test_residual_model_learns_the_load_dynamics():
     e = np.zeros(T)
     e[[10, 60, 120]] = [1.0, -0.5, 0.8]
     w = Polynomial([1.0, -0.9]).inverse_filter(e)
-    model = ResidualModel(1, P0=1e8)  # noise-free: a large prior leaves no visible bias
+    model = ResidualModel(1, P0=LARGE_P0)  # noise-free: a large prior leaves only its bias bound
     for wt in w:
         model.update(wt)
     # the batch least-squares fit of w(t) = -f1 w(t-1) on the same data
     ref = np.linalg.lstsq(-w[:-1, None], w[1:], rcond=None)[0]
-    assert close(model.theta, ref, PRIOR_RTOL, PRIOR_RTOL)
+    assert prior_close(model.theta, ref, w[:-1, None])
     # the later pulses enter the regression as errors, so the fit is close to, not exactly, 0.9
     assert close(model.Fr.coefficients, [1.0, -0.9], 0.0, 1e-3)
 
