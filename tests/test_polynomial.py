@@ -10,9 +10,31 @@ from scipy.signal import lfilter
 
 from controllers.polynomial import DELTA, ONE, Polynomial, PolynomialError, as_polynomial
 
-# Tolerances, one per comparison kind: atol + rtol * |ref|.
-EXACT_RTOL, EXACT_ATOL = 1e-13, 1e-13  # a few roundings of sums of products
-ROOT_ATOL = 1e-9  # polynomial evaluated at a computed root
+# Tolerances, one per comparison kind: atol + rtol * |ref|, or a rounding bound built in the test.
+EPS = np.finfo(float).eps
+EXACT_RTOL, EXACT_ATOL = 1e-13, 1e-13  # exact binary fractions, a few roundings at most
+# Rounding bounds: a sum of n products is off by at most n eps times the sum of the products'
+# magnitudes (Higham, gamma_n); Horner's rule by 2 n eps sum |c_i| |q|^i; the references here add
+# their own n eps. So K_SUM = 4 covers code and reference; measured at most 0.69 of n eps sum (over
+# 20000 random cases), a factor 6 under the bound.
+K_SUM = 4.0
+# Rebuilding a polynomial from its computed roots (companion eigenvalues, then the product):
+# |rebuilt - p| <= K_ROOTS * eps * degree * prod(1 + |r_i|); measured up to 1.9 (20000 cases).
+K_ROOTS = 20.0
+# Recursive filters against lfilter: measured 2.2e-16 at outputs of magnitude 4 (inverse filter),
+# 5.6e-17 at magnitude 1 (series); 1e-14 of the largest output is within two orders of both.
+RECURSIVE_RTOL = 1e-14
+
+
+def magnitude(c, q):
+    """sum |c_i| |q|^i: the condition of evaluating sum c_i q^i, times the value."""
+    return float(sum(abs(ci) * abs(q) ** i for i, ci in enumerate(c)))
+
+
+def within_rounding(x, ref, bound) -> bool:
+    """|x - ref| <= bound elementwise (bound already holds the eps factor)."""
+    x, ref = np.asarray(x), np.asarray(ref)
+    return x.shape == ref.shape and bool(np.all(np.abs(x - ref) <= bound))
 
 coeff = st.floats(min_value=-3.0, max_value=3.0, allow_nan=False, allow_infinity=False)
 coeffs = st.lists(coeff, min_size=1, max_size=6)
@@ -60,8 +82,9 @@ def test_product_is_the_convolution_sum(a, b):
         for j, bj in enumerate(b):
             ref[i + j] += ai * bj
     nz = np.flatnonzero(ref)
+    bound = K_SUM * min(len(a), len(b)) * EPS * np.convolve(np.abs(a), np.abs(b))
     ref = ref[: nz[-1] + 1] if nz.size else ref[:1] * 0
-    assert close(p.coefficients, ref)
+    assert within_rounding(p.coefficients, ref, bound[: ref.size])
 
 
 @settings(max_examples=60, deadline=None)
@@ -70,10 +93,11 @@ def test_sum_difference_and_evaluation(a, b, q):
     pa, pb = Polynomial(a), Polynomial(b)
     ref_a = sum(c * q**i for i, c in enumerate(a))
     ref_b = sum(c * q**i for i, c in enumerate(b))
-    assert close(pa(q), ref_a, atol=1e-12)
-    assert close((pa + pb)(q), ref_a + ref_b, atol=1e-12, rtol=1e-12)
-    assert close((pa - pb)(q), ref_a - ref_b, atol=1e-12, rtol=1e-12)
-    assert close((pa * pb)(q), ref_a * ref_b, atol=1e-11, rtol=1e-12)
+    na, nb, ma, mb = len(a), len(b), magnitude(a, q), magnitude(b, q)
+    assert within_rounding(pa(q), ref_a, K_SUM * na * EPS * ma)
+    assert within_rounding((pa + pb)(q), ref_a + ref_b, K_SUM * max(na, nb) * EPS * (ma + mb))
+    assert within_rounding((pa - pb)(q), ref_a - ref_b, K_SUM * max(na, nb) * EPS * (ma + mb))
+    assert within_rounding((pa * pb)(q), ref_a * ref_b, K_SUM * (na + nb) * EPS * ma * mb)
 
 
 def test_evaluation_in_the_z_plane():
@@ -96,8 +120,10 @@ def test_filter_and_inverse_filter_match_lfilter(seed):
     x = rng.standard_normal(40)
     num = Polynomial(rng.standard_normal(4))
     den = Polynomial(np.concatenate([[1.0], 0.3 * rng.standard_normal(3)]))
-    assert close(num.filter(x), lfilter(num.coefficients, [1.0], x), atol=1e-12)
-    assert close(den.inverse_filter(x), lfilter([1.0], den.coefficients, x), atol=1e-10, rtol=1e-10)
+    fir_bound = K_SUM * num.coefficients.size * EPS * np.convolve(np.abs(num.coefficients), np.abs(x))[: x.size]
+    assert within_rounding(num.filter(x), lfilter(num.coefficients, [1.0], x), fir_bound)
+    ref = lfilter([1.0], den.coefficients, x)
+    assert within_rounding(den.inverse_filter(x), ref, RECURSIVE_RTOL * np.abs(ref).max())
 
 
 @pytest.mark.parametrize("seed", range(5))
@@ -108,7 +134,7 @@ def test_series_is_the_impulse_response(seed):
     impulse = np.zeros(25)
     impulse[0] = 1.0
     ref = lfilter(num.coefficients, den.coefficients, impulse)
-    assert close(num.series(den, 25), ref, atol=1e-12, rtol=1e-10)
+    assert within_rounding(num.series(den, 25), ref, RECURSIVE_RTOL * np.abs(ref).max())
 
 
 def test_series_needs_a_causal_divisor():
@@ -119,7 +145,12 @@ def test_series_needs_a_causal_divisor():
 def test_roots_and_stability():
     load = Polynomial([1.0, -1.9, 0.9])  # (1 - z^-1)(1 - 0.9 z^-1)
     r = np.sort(load.roots().real)
-    assert close(r, np.array([0.9, 1.0]), atol=1e-12)
+    # a simple root moves by eps sum |c_k| |r|^(n-k) / |p'(r)| under a relative backward error eps
+    # of the coefficients (np.roots: a backward-stable eigensolver, constant 4); measured 5.6e-16
+    # against bounds of 3.4e-14 and 3.8e-14 (the roots are 0.1 apart, so |p'| = 0.1)
+    exact = np.array([0.9, 1.0])
+    cond = [sum(abs(c) * z ** (2 - k) for k, c in enumerate([1.0, -1.9, 0.9])) / abs(2 * z - 1.9) for z in exact]
+    assert within_rounding(r, exact, 4.0 * EPS * np.array(cond))
     assert not load.is_stable()
     assert not DELTA.is_stable()
     assert Polynomial([1.0, -0.9]).is_stable()
@@ -136,5 +167,5 @@ def test_roots_rebuild_the_polynomial(c):
     # Vieta: P(z^-1) = p0 prod_i (1 - r_i z^-1); the product is formed by numpy.poly, not np.roots.
     p = Polynomial([1.0] + c)
     rebuilt = np.real(np.poly(p.roots())) if p.degree else np.ones(1)
-    scale = max(1.0, float(np.max(np.abs(p.coefficients))))
-    assert np.all(np.abs(rebuilt - p.coefficients) <= ROOT_ATOL * scale)
+    bound = K_ROOTS * EPS * max(p.degree, 1) * float(np.prod(1.0 + np.abs(p.roots())))
+    assert np.all(np.abs(rebuilt - p.coefficients) <= bound), np.abs(rebuilt - p.coefficients).max() / bound
