@@ -24,8 +24,11 @@ from controllers.experiments.scenario_file import SCENARIO_DIR
 
 RTOL_ZOH = 1e-12  # ZOH against scipy's expm
 ATOL_ZOH = 1e-14
-RTOL_LOOP = 1e-8  # a whole closed-loop run against the loop written out here
-ATOL_LOOP = 1e-9
+# A whole closed-loop run against the loop written out here (with scipy's DARE gain, where the run
+# uses the square-root iteration stopped at 1e-13), normwise over the run. Measured: 7e-15 (y) and
+# 2e-14 (u) with absolute inputs, 9e-14 (y) and 6.9e-13 (u) with increments, whose integrating state
+# carries the gain's last digits further; each tolerance within two orders of its formulation's largest.
+RTOL_LOOP = {False: 1e-12, True: 3e-11}  # keyed by `incremental`
 OFFSET_FREE = 1e-9  # steady-state error of the incremental loop ("zero to rounding")
 CLEARLY_NONZERO = 1e-3  # steady-state error of the absolute loop under d = -0.5
 
@@ -194,9 +197,12 @@ def test_loop_matches_equations(incremental, structure):
     plant = LTIPlant(Ap, Bp, C, Ts, disturbances=[StepDisturbance("input", t_d, np.array([d_in]))])
     log = simulate(plant, ObservedGPC(gpc, structure, gain), w, n)
 
-    assert close(log.y, y_ref, RTOL_LOOP, ATOL_LOOP), np.abs(log.y - y_ref).max()
-    assert close(log.u, u_ref, RTOL_LOOP, ATOL_LOOP), np.abs(log.u - u_ref).max()
-    assert np.allclose(log.du, np.diff(np.vstack([[0.0], log.u]), axis=0), rtol=0, atol=1e-12)
+    rtol = RTOL_LOOP[incremental]
+    assert close(log.y, y_ref, rtol, 0.0), np.linalg.norm(log.y - y_ref) / np.linalg.norm(y_ref)
+    assert close(log.u, u_ref, rtol, 0.0), np.linalg.norm(log.u - u_ref) / np.linalg.norm(u_ref)
+    # u(k) - u(k-1) recomputed from the log differs from the logged move by one rounding of u
+    eps = np.finfo(float).eps
+    assert np.allclose(log.du, np.diff(np.vstack([[0.0], log.u]), axis=0), rtol=0, atol=2 * eps * np.abs(log.u).max())
 
 
 def test_simulate_argument_errors():
