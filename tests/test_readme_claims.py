@@ -1,10 +1,11 @@
 """The README's other claims, each checked by a run: the MIMO plant's divergence with Nu = N - 1,
-the validation figures of every shipped robot, ``gpcgen demo --validate-only`` and the benchmarks
-printing their tables and verdicts (not their times)."""
+the validation figures of every shipped robot, ``gpcgen demo`` (``--validate-only`` and
+``--backend python``) and the benchmarks printing their tables and verdicts (not their times)."""
 
 from __future__ import annotations
 
 import json
+import re
 
 import numpy as np
 import pytest
@@ -65,15 +66,162 @@ def test_demo_validate_only(tmp_path, monkeypatch):
     assert "robot-s-curve" not in result.output.split("largest error")[1]
 
 
-@pytest.mark.slow
-def test_bench_model_prints_its_table():
+# ---------------------------------------------------------------------------------------------
+# the benchmarks print their tables and verdicts (their times are not checked, only that the
+# printed figures are consistent with one another: a ratio with its two medians, a verdict with
+# its figure and its target, to the digits printed)
+# ---------------------------------------------------------------------------------------------
+
+_NUMBER = r"[0-9]+(?:\.[0-9]*)?(?:e[-+]?[0-9]+)?"
+
+
+def _printed_interval(text: str) -> tuple[float, float]:
+    """The interval of values that print as ``text`` (half a unit of its last digit either side)."""
+    mantissa = text.split("e")[0]
+    decimals = len(mantissa.split(".")[1]) if "." in mantissa else 0
+    exponent = int(text.split("e")[1]) if "e" in text else 0
+    half = 0.5 * 10.0 ** (exponent - decimals)
+    return float(text) - half, float(text) + half
+
+
+def _ratio_agrees(ratio: str, numerator: str, denominator: str) -> bool:
+    """A printed ratio is within the printed digits of the quotient of the printed figures."""
+    lo_r, hi_r = _printed_interval(ratio)
+    lo_n, hi_n = _printed_interval(numerator)
+    lo_d, hi_d = _printed_interval(denominator)
+    if lo_d <= 0.0:
+        return True  # a denominator that prints as zero bounds nothing
+    return lo_r <= hi_n / lo_d and lo_n / hi_d <= hi_r
+
+
+def _verdict_agrees(value: str, limit: float, verdict: str, at_most: bool = True) -> bool:
+    lo, hi = _printed_interval(value)
+    if lo <= limit <= hi:
+        return verdict in ("met", "SHORT")  # too close to the limit to tell from the printed digits
+    return verdict == ("met" if (hi < limit) == at_most else "SHORT")
+
+
+def test_printed_figure_helpers():
+    assert _printed_interval("0.024") == pytest.approx((0.0235, 0.0245), rel=1e-12)
+    assert _printed_interval("4.35") == pytest.approx((4.345, 4.355), rel=1e-12)
+    assert _printed_interval("1.5e+03") == pytest.approx((1450.0, 1550.0), rel=1e-12)
+    assert _ratio_agrees("4.1", "0.097", "0.024") and not _ratio_agrees("5.1", "0.097", "0.024")
+    assert _verdict_agrees("4.35", 60.0, "met") and not _verdict_agrees("4.35", 60.0, "SHORT")
+    assert _verdict_agrees("61", 60.0, "SHORT") and not _verdict_agrees("61", 60.0, "met")
+    assert _verdict_agrees("60", 60.0, "met") and _verdict_agrees("60", 60.0, "SHORT")
+
+
+def test_bench_model_prints_its_tables_and_verdicts():
+    from modelgen.benchmark import TARGET_GEN_COMPILE_S, TIMED
+
     result = CliRunner().invoke(cli.main, ["bench", "model", "fivebar"])
     assert result.exit_code == 0, result.output
-    assert "fivebar" in result.output
+    lines = result.stdout.splitlines()  # the progress messages go to stderr
+    assert lines[0].startswith("machine: ")
+    assert re.fullmatch(r"robot\s+build s\s+gen s\s+cc s", lines[2]), lines[2]
+    assert re.fullmatch(rf"fivebar\s+{_NUMBER}\s+{_NUMBER}\s+{_NUMBER}", lines[3]), lines[3]
+    head = lines.index(next(line for line in lines if line.startswith("robot") and "function" in line))
+    assert re.fullmatch(r"robot\s+function\s+C us\s+CasADi us\s+ratio", lines[head]), lines[head]
+    rows = lines[head + 1:head + 1 + len(TIMED)]
+    for function, line in zip(TIMED, rows):  # a row per timed function, ratio = CasADi / C
+        m = re.fullmatch(rf"fivebar\s+(\w+)\s+({_NUMBER})\s+({_NUMBER})\s+({_NUMBER})", line)
+        assert m and m.group(1) == function, line
+        assert _ratio_agrees(m.group(4), m.group(3), m.group(2)), line
+    assert lines[head + 1 + len(TIMED)] == "" and lines[head + 2 + len(TIMED)] == "targets:"
+    targets = lines[head + 3 + len(TIMED):]
+    assert len(targets) == 1, targets  # fivebar alone: only the generation + compilation target
+    m = re.fullmatch(rf"  generation \+ compilation of 1 robots: ({_NUMBER}) s \(target <= ({_NUMBER}) s\): (met|SHORT)",
+                     targets[0])
+    assert m, targets[0]
+    assert float(m.group(2)) == TARGET_GEN_COMPILE_S
+    assert _verdict_agrees(m.group(1), TARGET_GEN_COMPILE_S, m.group(3))
 
 
 @pytest.mark.slow
-def test_bench_controller_c_quick_prints_its_table():
-    result = CliRunner().invoke(cli.main, ["bench", "controller", "--backend", "c", "--quick"])
+def test_bench_controller_python_quick_prints_its_table_and_ratios():
+    result = CliRunner().invoke(cli.main, ["bench", "controller", "--backend", "python", "--quick", "--no-robot"])
     assert result.exit_code == 0, result.output
-    assert result.output.strip()
+    lines = result.stdout.splitlines()  # the progress messages go to stderr
+    assert lines[0] == "backend python (numpy reference); ratio = ours / reference"
+    assert re.fullmatch(r"problem\s+operation\s+median\s+reference\s+ref median\s+ratio\s+note", lines[1]), lines[1]
+    assert set(lines[2]) == {"-"} and len(lines[2]) == len(lines[1])
+    try:
+        import control  # noqa: F401
+        per_problem = 5  # solve+observer, update, steady_state (scipy and python-control), warm start
+    except ImportError:
+        per_problem = 4
+    problems = ["siso eq31 N=10"] + [f"nx14 nu4 ny3 N={N}" for N in (10, 20, 40)]
+    rows = lines[3:3 + per_problem * len(problems)]
+    seen = {}
+    for line in rows:
+        m = re.match(rf"(.{{20}}) (.{{21}})\s+({_NUMBER})ms (.{{32}})\s+(-|{_NUMBER}ms)\s+(-|{_NUMBER})  ", line + "  ")
+        assert m, line
+        problem, operation, reference = m.group(1).strip(), m.group(2).strip(), m.group(4).strip()
+        seen.setdefault(problem, []).append(operation)
+        if reference == "-":  # no reference: no ratio
+            assert m.group(5) == "-" and m.group(6) == "-", line
+        else:
+            assert m.group(6) != "-", line
+            assert _ratio_agrees(m.group(6), m.group(3), m.group(5)[:-2]), line
+    assert list(seen) == problems
+    for ops in seen.values():
+        assert ops[:2] == ["solve+observer", "update"] and ops[-1] == "steady_state warm x3", ops
+        assert ops[2:-1] == ["steady_state"] * (per_problem - 3), ops
+    assert all(not line.strip() or "python-control" in line for line in lines[3 + len(rows):])
+
+
+@pytest.mark.slow
+def test_bench_controller_c_quick_prints_its_table_and_verdicts():
+    from controllers.c.bench import MEMORY, P99_FACTOR, SPEEDUP, TARGETS
+    from modelgen.description import shipped_robots
+
+    result = CliRunner().invoke(cli.main, ["bench", "controller", "--backend", "c", "--quick", "--no-robot"])
+    assert result.exit_code == 0, result.output
+    lines = result.stdout.splitlines()  # the progress messages go to stderr
+    start = lines.index("backend c (compiled GPC + square-root Kalman loop, incremental, corrector-predictor, 1 kHz)")
+    head = lines[start + 1]
+    assert re.fullmatch(r"robot\s+model\s+N\s+Nu\s+median\s+p99\s+max\s+model\s+zoh\s+kalman\s+gpc\s+memory"
+                        r"\s+numpy\s+ratio", head), head
+    assert set(lines[start + 2]) == {"-"}
+    expected = [(r, k, N, Nu) for r in shipped_robots() for k in ("mechanical", "global") for N in (10, 20, 40)
+                for Nu in sorted({N - 1, 5})]
+    rows = lines[start + 3:start + 3 + len(expected)]
+    marks = {}
+    for key, line in zip(expected, rows):
+        m = re.fullmatch(rf"(\S+)\s+(\w+)\s+(\d+)\s+(\d+)\s+({_NUMBER})u([ +!])\s+({_NUMBER})u([ +!])\s+({_NUMBER})u"
+                         rf"(?:\s+{_NUMBER}%){{4}}\s+({_NUMBER})Ki([ +!])\s+({_NUMBER})ms\s+({_NUMBER})x([ +!])", line)
+        assert m, line
+        assert (m.group(1), m.group(2), int(m.group(3)), int(m.group(4))) == key, line
+        # ratio = numpy step / C step, the C median in us and the numpy one in ms
+        assert _ratio_agrees(m.group(13), m.group(12) + "e3", m.group(5)), line
+        flagged = {g for g, i in (("median", 6), ("p99", 8), ("memory", 11), ("speedup", 14)) if m.group(i) != " "}
+        assert flagged == (set() if key not in TARGETS else {"median", "p99", "memory", "speedup"}), line
+        marks[key] = {g: m.group(i) for g, i in (("median", 6), ("p99", 8), ("memory", 11), ("speedup", 14))}
+        marks[key]["figures"] = m.group(5), m.group(7), m.group(10), m.group(13)
+    assert lines[start + 3 + len(expected)] == ""
+    block = lines.index("targets (platform-4rrr, global model, N = 10, Nu = 5 and N = 20, Nu = 19):")
+    verdicts = lines[block + 1:]
+    assert len(verdicts) == 4 * len(TARGETS), verdicts
+    for line in verdicts:
+        m = re.fullmatch(r"  (\S+) (\w+) N=(\d+) Nu=(\d+) (median|p99|speedup|memory): (.+): (met|SHORT)", line)
+        assert m, line
+        key = (m.group(1), m.group(2), int(m.group(3)), int(m.group(4)))
+        assert key in TARGETS, line
+        what, verdict = m.group(5), m.group(7)
+        assert marks[key][what] == ("+" if verdict == "met" else "!"), (line, marks[key])  # table and block agree
+        median, p99, memory, ratio = marks[key]["figures"]
+        if what == "median":
+            assert m.group(6) == f"<= {TARGETS[key] * 1e6:g} us"
+            assert _verdict_agrees(median, TARGETS[key] * 1e6, verdict), line
+        elif what == "p99":
+            assert m.group(6) == f"<= {P99_FACTOR:g} x median"
+            lo, hi = _printed_interval(p99)
+            mlo, mhi = _printed_interval(median)
+            if hi < P99_FACTOR * mlo or lo > P99_FACTOR * mhi:
+                assert verdict == ("met" if hi < P99_FACTOR * mlo else "SHORT"), line
+        elif what == "speedup":
+            assert m.group(6) == f">= {SPEEDUP:g} x numpy"
+            assert _verdict_agrees(ratio, SPEEDUP, verdict, at_most=False), line
+        else:
+            assert m.group(6) == f"<= {MEMORY // 1024} KiB"
+            assert _verdict_agrees(memory, MEMORY / 1024, verdict), line
