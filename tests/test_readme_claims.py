@@ -5,6 +5,7 @@ the validation figures of every shipped robot, ``gpcgen demo`` (``--validate-onl
 from __future__ import annotations
 
 import json
+import pathlib
 import re
 
 import numpy as np
@@ -225,3 +226,75 @@ def test_bench_controller_c_quick_prints_its_table_and_verdicts():
         else:
             assert m.group(6) == f"<= {MEMORY // 1024} KiB"
             assert _verdict_agrees(memory, MEMORY / 1024, verdict), line
+
+
+# ---------------------------------------------------------------------------------------------
+# gpcgen demo --backend python
+# ---------------------------------------------------------------------------------------------
+
+#: The project's criterion for the two backends on robot runs: every logged signal within 1e-9 of
+#: its peak over the run (the C loop and its numpy twin round differently, and a robot run carries
+#: the differences through 2500 steps of a nonlinear plant).
+BACKEND_PEAK_RTOL = 1e-9
+
+
+def _summary_block(stdout: str) -> list[str]:
+    """The robot-s-curve table, its legend and the verdicts: from the header to the first blank line."""
+    lines = stdout.splitlines()
+    start = next(i for i, line in enumerate(lines) if line.startswith("controller ") and "RMS err mm" in line)
+    end = lines.index("", start)
+    return lines[start:end]
+
+
+@pytest.mark.slow
+def test_demo_with_the_python_backend_matches_the_c_backend(tmp_path):
+    import csv
+
+    from modelgen.description import shipped_robots
+
+    out = tmp_path / "demo"
+    result = CliRunner().invoke(cli.main, ["demo", "--backend", "python", "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    stdout = result.stdout
+    # first part: the validation table, a column per shipped robot and a row per check
+    lines = stdout.splitlines()
+    head = next(i for i, line in enumerate(lines) if line.startswith("largest error"))
+    assert lines[head].split()[2:] == list(shipped_robots()), lines[head]
+    for (key, _), line in zip(CHECKS, lines[head + 1:head + 1 + len(CHECKS)]):
+        figures = line.split()[-len(shipped_robots()):]
+        assert all(0.0 <= float(f) < VALIDATION_BOUND for f in figures), (key, line)
+    validation = json.loads((out / "validation.json").read_text())
+    assert [r["robot"] for r in validation] == list(shipped_robots())
+    # second part: the robot-s-curve table, run on the numpy reference, and its files
+    assert "backend python)" in stdout
+    block = _summary_block(stdout)
+    assert [line.split()[0] for line in block[1:4]] == ["pid", "gpc-mechanical", "gpc-global"], block
+    assert sum(line.startswith("REPRODUCED") for line in block) == 4, block
+    run = out / "robot-s-curve"
+    controllers = ("pid", "gpc-mechanical", "gpc-global")
+    for name in [f"{c}.csv" for c in controllers] + ["summary.json", "timing.json"]:
+        assert (run / name).is_file(), name
+    for line in lines:
+        if line.startswith("wrote ") and line.endswith(".png"):
+            assert (tmp_path / line[len("wrote "):]).is_file() or pathlib.Path(line[len("wrote "):]).is_file(), line
+    assert json.loads((run / "summary.json").read_text())["backend"] == "python"
+
+    # the same run on the compiled loop
+    c_out = tmp_path / "c"
+    c_result = CliRunner().invoke(cli.main, ["reproduce", "robot-s-curve", "--backend", "c", "--out", str(c_out)])
+    assert c_result.exit_code == 0, c_result.output
+    # the summaries' figures, to the digits they print (only the backend's name differs)
+    assert [line.replace("backend python)", "backend c)") for line in block] == _summary_block(c_result.stdout)
+    # every logged signal within BACKEND_PEAK_RTOL of its peak
+    for c in controllers:
+        with open(run / f"{c}.csv") as f:
+            py_rows = list(csv.reader(f))
+        with open(c_out / f"{c}.csv") as f:
+            c_rows = list(csv.reader(f))
+        assert py_rows[0] == c_rows[0] and len(py_rows) == len(c_rows), c
+        py = np.array(py_rows[1:], dtype=float)
+        cc = np.array(c_rows[1:], dtype=float)
+        peak = np.abs(cc).max(axis=0)
+        worst = np.abs(py - cc).max(axis=0)
+        bad = [(name, w, p) for name, w, p in zip(c_rows[0], worst, peak) if not w <= BACKEND_PEAK_RTOL * p]
+        assert not bad, (c, bad)
