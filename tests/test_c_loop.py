@@ -38,8 +38,14 @@ LOOP_RTOL = 1e-9
 #: |r|-relative test would ask for more digits than exist). 64 eps ~ 1.4e-14, five orders of
 #: magnitude below RTOL, so the floor relaxes only entries within ~1e-5 of a zero crossing.
 FLOOR_EPS = 64.0
-#: ZOH against scipy's expm: relative to the norm of the exponential.
-ZOH_RTOL = 1e-13
+# ZOH against scipy's expm: max |error| <= ZOH_K * eps * ||[A B]|| * (1 + squarings), the squarings
+# of scaling and squaring being ceil(log2(||Ac Ts||_1 / 5.37)) (Higham's theta_13). Measured at most
+# 1.2 with no squaring and 0.43 per (1 + squarings) at ||Ac Ts||_1 = 3.7e3 (ten squarings); 20 is
+# within two orders of both.
+ZOH_K = 20.0
+# The hand-made hard cases: the stiff drive pole (||Ac Ts||_1 = 4, no squaring, eigenvalues 0 to
+# -3.95) is measured at 29 eps ||[A B]|| = 6.4e-15, above the random cases' bound; 1e-13 is 16 times it.
+ZOH_HARD_RTOL = 1e-13
 #: One GPC solve against lstsq: relative to the solution's norm, scaled by the stack's condition.
 GPC_RTOL = 1e-13
 #: Kalman factor and gains against the DARE solution (the iteration stops at tol = 1e-12).
@@ -131,6 +137,12 @@ def _zoh_reference(Ac, Bc, Ts):
     return E[:nx, :nx], E[:nx, nx:]
 
 
+def _zoh_bound(Ac, Ts, size):
+    norm = np.linalg.norm(np.asarray(Ac) * Ts, 1)
+    squarings = max(0, int(np.ceil(np.log2(norm / 5.37)))) if norm > 0 else 0
+    return ZOH_K * np.finfo(float).eps * size * (1 + squarings)
+
+
 @pytest.mark.parametrize("scale", [1e-4, 3e-2, 0.2, 0.7, 1.6, 4.0, 50.0, 3e3])
 @pytest.mark.parametrize("seed", [0, 1])
 def test_zoh_matches_scipy_expm(lti, scale, seed):
@@ -148,8 +160,9 @@ def test_zoh_matches_scipy_expm(lti, scale, seed):
     assert lib.status_name(st) == "GPCGEN_OK"
     A_ref, B_ref = _zoh_reference(Ac, Bc, Ts)
     size = np.linalg.norm(np.hstack([A_ref, B_ref]))
-    assert np.max(np.abs(A - A_ref)) <= ZOH_RTOL * size * max(1.0, scale)
-    assert np.max(np.abs(Bd - B_ref)) <= ZOH_RTOL * size * max(1.0, scale)
+    bound = _zoh_bound(Ac, Ts, size)
+    assert np.max(np.abs(A - A_ref)) <= bound, np.max(np.abs(A - A_ref)) / bound
+    assert np.max(np.abs(Bd - B_ref)) <= bound, np.max(np.abs(Bd - B_ref)) / bound
 
 
 def test_zoh_hard_cases(lti):
@@ -165,8 +178,8 @@ def test_zoh_hard_cases(lti):
         assert st == 0
         A_ref, B_ref = _zoh_reference(Ac, Bc, Ts)
         size = np.linalg.norm(np.hstack([A_ref, B_ref]))
-        assert np.max(np.abs(A - A_ref)) <= ZOH_RTOL * size
-        assert np.max(np.abs(Bd - B_ref)) <= ZOH_RTOL * size
+        assert np.max(np.abs(A - A_ref)) <= ZOH_HARD_RTOL * size, np.max(np.abs(A - A_ref)) / size
+        assert np.max(np.abs(Bd - B_ref)) <= ZOH_HARD_RTOL * size, np.max(np.abs(Bd - B_ref)) / size
 
 
 def test_zoh_refuses_what_it_cannot_do(lti):
