@@ -41,7 +41,7 @@ the expected and the actual; a stacked matrix without full column rank raises
 from __future__ import annotations
 
 import operator
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -53,7 +53,7 @@ from controllers.linalg import (
     solve_upper_triangular,
 )
 
-__all__ = ["GPC", "GPCError", "GPCRankError", "GPCSolution", "prediction_matrices"]
+__all__ = ["GPC", "GPCError", "GPCRankError", "GPCSolution", "ActiveBounds", "prediction_matrices", "SLACK_REF"]
 
 
 class GPCError(ValueError):
@@ -62,6 +62,9 @@ class GPCError(ValueError):
 
 class GPCRankError(GPCError):
     """The stacked matrix ``[Qy G; Qu]`` has no full column rank: the criterion does not fix ``u``."""
+
+
+from controllers import qp as _qp  # noqa: E402  (qp's error class derives from GPCError above)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -155,6 +158,23 @@ def _markov(A: np.ndarray, B: np.ndarray, C: np.ndarray, N: int, F: np.ndarray, 
         F[i * ny : (i + 1) * ny] = T
 
 
+def _forced(H: np.ndarray, G: np.ndarray, N: int, Nu: int, last_held: bool) -> None:
+    """Fill ``G`` (N*ny, Nu*nu) from the Markov parameters ``H`` (N, ny, nu), move blocking included.
+
+    Incremental: increments after Nu are zero, so G is the first Nu column blocks of the full
+    lower-triangular G. Absolute (``last_held``): u(k+Nu-1) is held to the end of the horizon, so
+    its column block is the sum of the remaining ones, i.e. the step response S_i = H_0 + ... + H_i.
+    """
+    ny, nu = H.shape[1], H.shape[2]
+    S = np.zeros((ny, nu))
+    for i in range(N):
+        if last_held and i >= Nu - 1:
+            S = S + H[i - (Nu - 1)]
+        for j in range(min(i + 1, Nu)):
+            block = S if (last_held and j == Nu - 1) else H[i - j]
+            G[i * ny : (i + 1) * ny, j * nu : (j + 1) * nu] = block
+
+
 def prediction_matrices(A, B, C, N) -> tuple[np.ndarray, np.ndarray]:
     """Prediction matrices of ``y_hat = F X + G u`` over ``k+1..k+N`` (paper 000, eqs 7-8).
 
@@ -196,6 +216,163 @@ def prediction_matrices(A, B, C, N) -> tuple[np.ndarray, np.ndarray]:
 
 
 # ---------------------------------------------------------------------------------------------
+# constraints
+# ---------------------------------------------------------------------------------------------
+
+#: The soft bounds' slack ``s`` of output ``l`` costs ``soft_weight * s + (soft_weight / s_ref) s^2``
+#: with ``s_ref = SLACK_REF * scale_l`` and ``scale_l`` the largest magnitude among the output's
+#: finite bounds and their difference (1 if that is 0). The quadratic part is needed for strict
+#: convexity (the dual method needs it); at a violation ``s`` it is ``s / s_ref`` of the linear one,
+#: below 0.1 % up to violations of ``0.1 * scale_l``. It does not change the exactness: at ``s = 0``
+#: its gradient vanishes.
+SLACK_REF = 100.0
+
+
+@dataclass(frozen=True)
+class ActiveBounds:
+    """Per-bound values in the layout of the constraints (activity flags or multipliers).
+
+    Attributes
+    ----------
+    u : ndarray, shape (Nu, nu)
+        Input bounds ``u_min <= u(k+j) <= u_max``, row ``j`` for step ``k+j``.
+    du : ndarray, shape (Nu, nu)
+        Rate bounds ``du_min <= du(k+j) <= du_max``.
+    z : ndarray, shape (N - N0, nz)
+        Soft output bounds on ``z(k+N0+1+i) = Cz X(k+N0+1+i)``, row ``i``; the lower and upper
+        values are summed (both are non-zero only when ``z_min = z_max``).
+
+    Activity is ``+1`` (upper), ``-1`` (lower) or ``0``; multipliers carry the same sign.
+    Groups without any finite bound are all zeros.
+    """
+
+    u: np.ndarray
+    du: np.ndarray
+    z: np.ndarray
+
+
+def _bound(name: str, value, n: int, what: str, default: float) -> np.ndarray:
+    """A bound vector of ``n`` entries from None (no bound), a scalar or an array; inf allowed."""
+    if value is None:
+        return np.full(n, default)
+    try:
+        arr = np.array(value, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise GPCError(f"{name}: expected a number or an array of numbers, got {value!r} ({exc})") from None
+    if arr.ndim == 0:
+        arr = np.full(n, float(arr))
+    if arr.shape != (n,):
+        raise GPCError(f"{name}: expected a scalar or shape ({n},) (one per {what}), got shape {arr.shape}")
+    if np.any(np.isnan(arr)):
+        raise GPCError(f"{name}: expected numbers or +-inf (no bound), got NaN at {np.flatnonzero(np.isnan(arr)).tolist()}")
+    if np.any(arr == -default):
+        raise GPCError(
+            f"{name}: expected a finite bound or {default:+} (no bound), got {-default:+} at "
+            f"{np.flatnonzero(arr == -default).tolist()}, which no value satisfies"
+        )
+    return arr
+
+
+def _bound_pair(lo_name: str, lo, hi_name: str, hi, n: int, what: str) -> tuple[np.ndarray, np.ndarray]:
+    lo = _bound(lo_name, lo, n, what, -np.inf)
+    hi = _bound(hi_name, hi, n, what, np.inf)
+    if np.any(lo > hi):
+        i = np.flatnonzero(lo > hi)
+        raise GPCError(
+            f"{lo_name}, {hi_name}: expected {lo_name} <= {hi_name}, got {lo[i].tolist()} > {hi[i].tolist()} "
+            f"for {what}s {i.tolist()}"
+        )
+    return lo, hi
+
+
+class _Constraints:
+    """The constant layout of the constrained problem (fixed at construction).
+
+    Decision ``x = [z; s]``: the ``Nu*nu`` decision entries of the unconstrained law, then one
+    slack per finite ``z_min`` entry and one per finite ``z_max`` entry. Rows, in this order:
+    rate bounds (``Nu*nu``, if any rate bound is finite), input bounds (``Nu*nu``, likewise), soft
+    lower output rows (``(N-N0) * len(zlo)``), soft upper output rows (``(N-N0) * len(zhi)``), and
+    the slacks' ``s >= 0``.
+    """
+
+    def __init__(self, g: "GPC", u_min, u_max, du_min, du_max, Cz, z_min, z_max, soft_weight, max_iter) -> None:
+        nu, Nu, N, N0 = g._nu, g._Nu, g._N, g._N0
+        self.u_min, self.u_max = _bound_pair("u_min", u_min, "u_max", u_max, nu, "input")
+        self.du_min, self.du_max = _bound_pair("du_min", du_min, "du_max", du_max, nu, "input")
+        if np.any(self.du_min > 0.0) or np.any(self.du_max < 0.0):
+            raise GPCError(
+                f"du_min, du_max: expected du_min <= 0 <= du_max (the input is held after the control "
+                f"horizon, a zero increment must be allowed), got du_min = {self.du_min.tolist()}, "
+                f"du_max = {self.du_max.tolist()}"
+            )
+        soft = z_min is not None or z_max is not None
+        if Cz is None:
+            self.Cz = None
+            nz = g._ny
+        else:
+            self.Cz = _matrix("Cz", Cz, None, g._nx)
+            nz = self.Cz.shape[0]
+            if not soft:
+                raise GPCError("Cz: expected z_min or z_max with it (Cz only selects the soft-bounded outputs)")
+        self.nz = nz
+        self.z_min, self.z_max = _bound_pair("z_min", z_min, "z_max", z_max, nz, "constrained output")
+        self.zlo = np.flatnonzero(np.isfinite(self.z_min))
+        self.zhi = np.flatnonzero(np.isfinite(self.z_max))
+        self.ns = self.zlo.size + self.zhi.size
+        w = _finite_array("soft_weight", soft_weight)
+        if w.ndim == 0:
+            w = np.full(nz, float(w))
+        if w.shape != (nz,) or np.any(w <= 0.0):
+            raise GPCError(f"soft_weight: expected a positive scalar or shape ({nz},), got {soft_weight!r}")
+        self.soft_weight = w
+        mi = _integer("max_iter", max_iter)
+        if mi < 1:
+            raise GPCError(f"max_iter: expected an iteration cap >= 1, got {mi}")
+        self.max_iter = mi
+        bounds = np.vstack([self.z_min, self.z_max, self.z_max - self.z_min])
+        scale = np.max(np.where(np.isfinite(bounds), np.abs(bounds), 0.0), axis=0)
+        scale[scale == 0.0] = 1.0
+        s_ref = SLACK_REF * scale
+        ws = np.concatenate([w[self.zlo], w[self.zhi]])
+        self.rho = np.sqrt(ws / np.concatenate([s_ref[self.zlo], s_ref[self.zhi]]))
+        self.c_slack = -ws / (2.0 * self.rho)  # ||rho s - c_s||^2 = ws s + rho^2 s^2 + const
+        self.has_du = bool(np.any(np.isfinite(self.du_min) | np.isfinite(self.du_max)))
+        self.has_u = bool(np.any(np.isfinite(self.u_min) | np.isfinite(self.u_max)))
+        self.any = self.has_du or self.has_u or self.ns > 0
+        n = Nu * nu
+        self.n = n
+        steps = N - N0
+        r = 0
+        self.sl_du = slice(r, r + (n if self.has_du else 0)); r = self.sl_du.stop
+        self.sl_u = slice(r, r + (n if self.has_u else 0)); r = self.sl_u.stop
+        self.sl_zlo = slice(r, r + steps * self.zlo.size); r = self.sl_zlo.stop
+        self.sl_zhi = slice(r, r + steps * self.zhi.size); r = self.sl_zhi.stop
+        self.sl_s = slice(r, r + self.ns); r = self.sl_s.stop
+        self.m = r
+        # the constant rows
+        A = np.zeros((self.m, n + self.ns))
+        eye = np.eye(n)
+        if self.has_du:
+            D = eye.copy()
+            if not g._incremental:  # du(k+j) = u(k+j) - u(k+j-1)
+                D[nu:, :-nu] -= eye[nu:, nu:]
+            A[self.sl_du, :n] = D
+        if self.has_u:
+            # absolute: the input itself; incremental: u(k-1) + du(k) + ... + du(k+j)
+            A[self.sl_u, :n] = eye if not g._incremental else np.kron(np.tril(np.ones((Nu, Nu))), np.eye(nu))
+        nlo = self.zlo.size
+        for i in range(steps):  # the slack columns of the soft rows
+            for a, l in enumerate(self.zlo):
+                A[self.sl_zlo.start + i * nlo + a, n + a] = 1.0
+            for a, l in enumerate(self.zhi):
+                A[self.sl_zhi.start + i * self.zhi.size + a, n + nlo + a] = -1.0
+        A[self.sl_s, n:] = np.eye(self.ns)
+        self.A_const = A
+        self.cold = np.zeros(self.m, dtype=np.int8)
+        self.cold[self.sl_s] = -1  # the slacks start at their bound s = 0 (dual feasible: soft_weight > 0)
+
+
+# ---------------------------------------------------------------------------------------------
 # controller
 # ---------------------------------------------------------------------------------------------
 
@@ -219,6 +396,24 @@ class GPCSolution:
     predicted : ndarray, shape (N, ny)
         Predicted outputs ``y_hat(k+1..k+N)`` under the optimal sequence, including the ``N0``
         initial-insensitivity rows that the criterion leaves out.
+    active : ActiveBounds or None
+        Which bounds are in the solver's final working set (``+1`` upper, ``-1`` lower, ``0``
+        none); ``None`` for a controller without bounds.
+    multipliers : ActiveBounds or None
+        Lagrange multipliers of the bounds for the criterion ``J`` (plus the slack penalty):
+        ``grad J + A^T mu = 0`` with ``mu >= 0`` on upper and ``mu <= 0`` on lower bounds, in the
+        layout of ``active`` (units of ``J`` per unit of the bounded quantity).
+    iterations : int
+        Active-set changes of the dual active-set solver (:mod:`controllers.qp`); 0 when the
+        unconstrained sequence satisfies every bound.
+    slack : ndarray, shape (n_slack,)
+        The soft output bounds' slacks ``s >= 0``, one per finite ``z_min`` entry then one per
+        finite ``z_max`` entry (output order), in units of ``z``; empty without soft bounds.
+    status : str
+        ``"optimal"``; ``"max_iter"`` when the iteration cap stopped the solver (then ``move``
+        and ``u`` are the last iterate's first move projected onto the hard input and rate
+        bounds, and ``sequence`` is that iterate, which may violate bounds); ``"infeasible"``
+        when the solver found no point meeting the constraints to rounding (projected likewise).
     """
 
     sequence: np.ndarray
@@ -226,6 +421,11 @@ class GPCSolution:
     u: np.ndarray
     cost: float
     predicted: np.ndarray
+    active: "ActiveBounds | None" = None
+    multipliers: "ActiveBounds | None" = None
+    iterations: int = 0
+    slack: np.ndarray = field(default_factory=lambda: _readonly(np.zeros((0,))))
+    status: str = "optimal"
 
 
 class _ModelArrays:
@@ -246,6 +446,11 @@ class _ModelArrays:
         self.M = np.zeros((m, Nu * nu))  # [Qy G; Qu], then its compact QR factors
         self.tau = np.zeros(Nu * nu)
         self.sign = np.zeros(Nu * nu)
+        self.con_A = None  # constraint rows over [z; s] (model-dependent soft rows), (m, n + ns)
+        self.con_M = None  # con_A R_ext^-1, the least-distance constraint matrix
+        self.R_ext = None  # blockdiag(R, diag(rho)), (n + ns, n + ns)
+        self.Fz = None  # ((N - N0)*nz, nx_pred): free response of z over the criterion steps
+        self.Gz = None  # ((N - N0)*nz, Nu*nu)
 
 
 class GPC:
@@ -276,6 +481,29 @@ class GPC:
         lambda`` means the quadratic penalty ``lambda^2``.
     incremental : bool, default False
         Incremental algorithm (eqs 4-6, 16) instead of the absolute one.
+    u_min, u_max : float or array_like (nu,), optional
+        Hard bounds on the applied inputs ``u(k+j)``, ``j = 0..Nu-1`` (held after ``Nu``, so the
+        whole prediction). Incremental: on ``u(k-1) + du(k) + ... + du(k+j)``, with ``u(k-1)`` the
+        ``u(k-1)`` of eq 16 (see :meth:`solve`). ``None`` or ``-inf`` / ``+inf``: no bound.
+    du_min, du_max : float or array_like (nu,), optional
+        Hard bounds on the increments ``du(k+j) = u(k+j) - u(k+j-1)``, ``j = 0..Nu-1``; with
+        ``du_min <= 0 <= du_max``. The absolute algorithm then needs ``u_prev`` in :meth:`solve`.
+    Cz : array_like (nz, nx), optional
+        Constrained outputs ``z = Cz X`` of the original state; default ``C``.
+    z_min, z_max : float or array_like (nz,), optional
+        Soft bounds on ``z`` over the criterion steps ``k+N0+1..k+N``:
+        ``z_min - s_lo <= z <= z_max + s_hi``, ``s >= 0``.
+    soft_weight : float or array_like (nz,), default 1e6
+        Exact (linear) penalty per unit of slack, units of the criterion per unit of ``z``, plus a
+        quadratic term ``soft_weight / s_ref * s^2`` (:data:`SLACK_REF`). One slack per output and
+        bound side, shared by all steps of the horizon: the problem grows by at most ``2 nz``
+        variables (one slack per row would add ``2 nz (N - N0)``), and the penalty acts on the
+        largest violation over the horizon, which is what a rating limits. The penalty is exact:
+        when the hard bounds are feasible and ``soft_weight`` exceeds, for every output and side,
+        the sum over the horizon of the hard problem's multipliers, the soft solution is the hard
+        one (at ``s = 0`` the quadratic term has no gradient).
+    max_iter : int, default 1000
+        Cap on the active-set changes of one :meth:`solve`.
 
     Attributes
     ----------
@@ -297,7 +525,9 @@ class GPC:
     Raises
     ------
     GPCError
-        Dimension mismatch, bad horizons, negative or ill-shaped weights, non-finite numbers.
+        Dimension mismatch, bad horizons, negative or ill-shaped weights, non-finite numbers,
+        contradictory bounds (``u_min > u_max``, ``du_min > 0``, ``z_min > z_max``, a lower bound
+        of ``+inf``), a non-positive or non-finite ``soft_weight``, ``max_iter < 1``.
     GPCRankError
         ``[Qy G; Qu]`` has no full column rank (for example ``Qu = 0`` and the criterion outputs do
         not depend on some input).
@@ -314,9 +544,18 @@ class GPC:
     column-equilibrated stack, ``rho`` the relative residual). For redundant drives with a small
     ``Qu`` (``kappa ~ 1e5``) that is about ``1e-9`` relative: another implementation compared with
     this one needs a tolerance scaled by the conditioning there, or the same operation order.
+
+    Constraints: with any finite bound, :meth:`solve` minimises the same criterion (plus the slack
+    penalty) subject to the bounds, as the least-squares problem ``||R_ext x - c_ext||^2`` on the
+    factor ``R`` computed here (``R_ext = blockdiag(R, diag(rho))`` for the slacks), by the dual
+    active-set method of :mod:`controllers.qp`. ``G^T G`` is never formed. The constraint matrix
+    in least-distance form, ``A R_ext^-1``, depends on the model only and is computed here and in
+    :meth:`update`. A step whose unconstrained sequence meets every bound returns it unchanged.
     """
 
-    def __init__(self, A, B, C, N, Nu, N0=0, Qy=1.0, Qu=0.0, incremental=False) -> None:
+    def __init__(self, A, B, C, N, Nu, N0=0, Qy=1.0, Qu=0.0, incremental=False, *, u_min=None, u_max=None,
+                 du_min=None, du_max=None, Cz=None, z_min=None, z_max=None, soft_weight=1e6,
+                 max_iter=1000) -> None:
         A, B, C = _model(A, B, C)
         N = _integer("N", N)
         Nu = _integer("Nu", Nu)
@@ -348,6 +587,9 @@ class GPC:
                 arrays.A[self._nx :, self._nx :] = np.eye(self._nu)
                 arrays.B[self._nx :, :] = np.eye(self._nu)
         self._rhs = np.zeros(m)
+        con = _Constraints(self, u_min, u_max, du_min, du_max, Cz, z_min, z_max, soft_weight, max_iter)
+        self._con = con if con.any else None
+        self._working = None  # warm start: the last constrained solve's working set
         self._build(self._active, A, B, C)
 
     # -- properties ----------------------------------------------------------------------------
@@ -434,19 +676,9 @@ class GPC:
             arrays.A[:nx, nx:] = B
         # eqs 7-8: F and the Markov parameters H_i = C_p A_p^i B_p
         _markov(arrays.A, arrays.B, arrays.C, N, arrays.F, arrays.H)
-        # G over the decision variable. Incremental: increments after Nu are zero, so G is the
-        # first Nu column blocks of the full lower-triangular G. Absolute: u(k+Nu-1) is held to the
-        # end of the horizon, so its column block is the sum of the remaining ones, i.e. the step
-        # response S_i = H_0 + ... + H_i.
-        G, H = arrays.G, arrays.H
-        last_held = not self._incremental
-        S = np.zeros((ny, nu))
-        for i in range(N):
-            if last_held and i >= Nu - 1:
-                S = S + H[i - (Nu - 1)]
-            for j in range(min(i + 1, Nu)):
-                block = S if (last_held and j == Nu - 1) else H[i - j]
-                G[i * ny : (i + 1) * ny, j * nu : (j + 1) * nu] = block
+        # G over the decision variable, move blocking included
+        G = arrays.G
+        _forced(arrays.H, G, N, Nu, not self._incremental)
         # stacked matrix [Qy G; Qu] of eq 12, criterion rows only (steps k+N0+1..k+N)
         M = arrays.M
         for i in range(N0, N):
@@ -472,6 +704,42 @@ class GPC:
                 f"outputs of steps k+{N0 + 1}..k+{N} do not determine them and Qu does not penalise "
                 f"them; give those inputs a weight Qu > 0, or change N0, Nu or the outputs C"
             )
+        if self._con is not None:
+            self._build_constraints(arrays)
+
+    def _build_constraints(self, arrays: _ModelArrays) -> None:
+        con = self._con
+        n, N, N0, nu = con.n, self._N, self._N0, self._nu
+        steps = N - N0
+        A = con.A_const.copy()
+        if con.ns:
+            nz, nxp = con.nz, self._nxp
+            Cp = np.zeros((nz, nxp))
+            Cp[:, : self._nx] = self._C_orig_z(arrays)
+            Fz = np.empty((N * nz, nxp))
+            Hz = np.empty((N, nz, nu))
+            _markov(arrays.A, arrays.B, Cp, N, Fz, Hz)
+            Gz = np.zeros((N * nz, n))
+            _forced(Hz, Gz, N, self._Nu, not self._incremental)
+            arrays.Fz = Fz[N0 * nz :].copy()
+            arrays.Gz = Gz[N0 * nz :].copy()
+            Gzs = arrays.Gz.reshape(steps, nz, n)
+            A[con.sl_zlo, :n] = Gzs[:, con.zlo, :].reshape(-1, n)
+            A[con.sl_zhi, :n] = Gzs[:, con.zhi, :].reshape(-1, n)
+        R_ext = np.zeros((n + con.ns, n + con.ns))
+        R_ext[:n, :n] = np.triu(arrays.M[:n, :])
+        R_ext[n:, n:] = np.diag(con.rho)
+        arrays.con_A = A
+        arrays.R_ext = R_ext
+        arrays.con_M = _qp.ldp_matrix(R_ext, A)
+
+    def _C_orig_z(self, arrays: _ModelArrays) -> np.ndarray:
+        """``Cz`` on the original state (``C`` when no ``Cz`` was given)."""
+        return self._con.Cz if self._con.Cz is not None else arrays.C[:, : self._nx]
+
+    def reset_warm_start(self) -> None:
+        """Forget the working set kept from the last :meth:`solve`; the next one starts cold."""
+        self._working = None
 
     # -- control -------------------------------------------------------------------------------
 
@@ -504,7 +772,9 @@ class GPC:
             ``N0`` rows are outside the criterion and not used, but must be finite), or one
             setpoint for the whole horizon.
         u_prev : array_like, shape (nu,), optional
-            Incremental algorithm only: the input really applied at sample ``k-1``.
+            The input really applied at sample ``k-1``. Incremental algorithm: optional (see
+            Notes). Absolute algorithm: required with rate bounds (``du(k) = u(k) - u_prev``),
+            refused otherwise.
 
         Returns
         -------
@@ -513,8 +783,10 @@ class GPC:
         Raises
         ------
         GPCError
-            Shapes that do not fit, non-finite entries, or ``u_prev`` given to the absolute
-            algorithm (which has no use for it: a silently ignored argument hides a wrong loop).
+            Shapes that do not fit, non-finite entries, ``u_prev`` given to the absolute
+            algorithm without rate bounds (which has no use for it: a silently ignored argument
+            hides a wrong loop) or missing with them, or a ``u(k-1)`` outside ``[u_min, u_max]``
+            farther than the rate bounds can bring back in one step (no input meets both).
 
         Notes
         -----
@@ -532,18 +804,31 @@ class GPC:
           loop would no longer be offset-free. ``X[nx:]`` is right only when it is the applied
           input itself (exact state, or a filter without disturbance model on that part).
 
-        The optimal cost is ``||c_z||^2`` (eq 14). Nothing of the controller changes in a call.
+        The optimal cost is ``||c_z||^2`` (eq 14). Nothing of the controller changes in a call,
+        except, with bounds, the warm start: the solver's final working set is kept and starts
+        the next call (:meth:`reset_warm_start` forgets it). The warm start changes the number
+        of iterations, not the solution.
+
+        With bounds, ``cost`` is the criterion ``J`` at the returned sequence (without the slack
+        penalty), ``||R_1 z - c_1||^2 + ||c_z||^2``.
         """
         nx, nu, ny, N, N0, Nu = self._nx, self._nu, self._ny, self._N, self._N0, self._Nu
         X = _vector("X", X, self._nxp, "nx + nu: [X(k); u(k-1)]" if self._incremental else "nx: X(k)")
         W = self._reference(w)
+        con = self._con
+        rate_abs = con is not None and con.has_du and not self._incremental
         if u_prev is not None:
-            if not self._incremental:
+            if not self._incremental and not rate_abs:
                 raise GPCError(
-                    "u_prev: expected None for the absolute algorithm (its decision variable is the "
-                    f"input itself, u(k-1) is not used), got {u_prev!r}"
+                    "u_prev: expected None for the absolute algorithm without rate bounds (its "
+                    f"decision variable is the input itself, u(k-1) is not used), got {u_prev!r}"
                 )
             u_prev = _vector("u_prev", u_prev, nu, "nu: the input applied at k-1")
+        elif rate_abs:
+            raise GPCError(
+                "u_prev: expected the input applied at k-1 (shape (nu,)): the rate bounds of the "
+                "absolute algorithm bound u(k) - u_prev, got None"
+            )
         arrays = self._active
         f = arrays.F @ X  # free response, eq 8
         b = self._rhs
@@ -556,17 +841,133 @@ class GPC:
         z = solve_upper_triangular(arrays.M[:n, :], b[:n])  # eq 15: R_1 u = c_1, back substitution
         cz = b[n:]
         cost = float(cz @ cz)  # eq 14: J = c_z^T c_z
-        sequence = z.reshape(Nu, nu)
-        move = sequence[0].copy()
+        base = None
         if self._incremental:
             base = u_prev if u_prev is not None else X[nx:]
+        elif rate_abs:
+            base = u_prev
+        extra = {}
+        if con is not None:
+            z_unc = z
+            z, move_fix, extra = self._constrained(arrays, X, b, z, base, u_prev is not None)
+            if z is not z_unc:  # the solver ran: the criterion at its sequence
+                e = np.triu(arrays.M[:n, :]) @ z - b[:n]
+                cost = float(e @ e) + cost
+        sequence = z.reshape(Nu, nu)
+        move = sequence[0].copy()
+        if con is not None and move_fix is not None:
+            move = move_fix
+        if self._incremental:
             u = base + move  # eq 16
         else:
             u = move.copy()
         predicted = (f + arrays.G @ z).reshape(N, ny)
         for arr in (sequence, move, u, predicted):
             arr.flags.writeable = False
-        return GPCSolution(sequence=sequence, move=move, u=u, cost=cost, predicted=predicted)
+        return GPCSolution(sequence=sequence, move=move, u=u, cost=cost, predicted=predicted, **extra)
+
+    def _constrained(self, arrays: _ModelArrays, X: np.ndarray, c: np.ndarray, z_unc: np.ndarray,
+                     base: np.ndarray | None, given: bool):
+        """The constrained sequence, the projected first move if the solver stopped early, the extras."""
+        con, nu, n = self._con, self._nu, self._con.n
+        Nu, steps = self._Nu, self._N - self._N0
+        inc = self._incremental
+        lo = np.full(con.m, -np.inf)
+        hi = np.full(con.m, np.inf)
+        # first-step interval of the applied input: u(k) must meet the input and the rate bounds
+        if base is not None and con.has_du and con.has_u:
+            first_lo = np.maximum(con.u_min, base + con.du_min)
+            first_hi = np.minimum(con.u_max, base + con.du_max)
+            if np.any(first_lo > first_hi):
+                i = np.flatnonzero(first_lo > first_hi)
+                name = "u_prev" if given else "X[nx:] (u(k-1); no u_prev given)"
+                raise GPCError(
+                    f"{name}: expected u(k-1) within reach of [u_min, u_max] in one step of the rate "
+                    f"bounds, got u(k-1) = {base[i].tolist()} for inputs {i.tolist()} with u_min = "
+                    f"{con.u_min[i].tolist()}, u_max = {con.u_max[i].tolist()}, du_min = "
+                    f"{con.du_min[i].tolist()}, du_max = {con.du_max[i].tolist()}"
+                )
+        if con.has_du:
+            lo[con.sl_du] = np.tile(con.du_min, Nu)
+            hi[con.sl_du] = np.tile(con.du_max, Nu)
+            if not inc:  # du(k) = u(k) - u_prev
+                lo[con.sl_du.start : con.sl_du.start + nu] += base
+                hi[con.sl_du.start : con.sl_du.start + nu] += base
+        if con.has_u:
+            shift = np.tile(base, Nu) if inc else 0.0
+            lo[con.sl_u] = np.tile(con.u_min, Nu) - shift
+            hi[con.sl_u] = np.tile(con.u_max, Nu) - shift
+        if con.ns:
+            fz = (arrays.Fz @ X).reshape(steps, con.nz)
+            lo[con.sl_zlo] = (con.z_min[con.zlo] - fz[:, con.zlo]).reshape(-1)
+            hi[con.sl_zhi] = (con.z_max[con.zhi] - fz[:, con.zhi]).reshape(-1)
+            lo[con.sl_s] = 0.0
+        # feasibility check of the unconstrained sequence (slacks at zero): no solve needed
+        Az = arrays.con_A[:, :n] @ z_unc
+        if np.all(Az >= lo) and np.all(Az <= hi):
+            self._working = None
+            res_active = np.zeros(con.m, dtype=np.int8)
+            res_mult = np.zeros(con.m)
+            x = None
+            iterations, status = 0, "optimal"
+        else:
+            c_ext = np.concatenate([c[:n], con.c_slack])
+            working = self._working if self._working is not None else con.cold
+            res = _qp.solve_box_ls(arrays.R_ext, c_ext, arrays.con_A, lo, hi, M=arrays.con_M,
+                                   working=working, max_iter=con.max_iter)
+            self._working = np.array(res.active)
+            x, res_active, res_mult = res.x, res.active, res.multipliers
+            iterations, status = res.iterations, res.status.value
+        z = z_unc if x is None else x[:n].copy()  # the unconstrained sequence itself when feasible
+        move_fix = None
+        if status != "optimal":
+            move_fix = self._project_first(z[:nu], base)
+        slack = np.zeros(con.ns) if x is None else x[n:].copy()
+        extra = dict(
+            active=self._layout(res_active, np.int8),
+            multipliers=self._layout(res_mult, float),
+            iterations=int(iterations),
+            slack=slack,
+            status=status,
+        )
+        slack.flags.writeable = False
+        return z, move_fix, extra
+
+    def _project_first(self, move: np.ndarray, base: np.ndarray | None) -> np.ndarray:
+        """The first move moved into the hard input and rate bounds of the first step (finite)."""
+        con = self._con
+        move = np.where(np.isfinite(move), move, 0.0)
+        if self._incremental:
+            du = np.clip(move, con.du_min, con.du_max)
+            u = np.clip(base + du, con.u_min, con.u_max)
+            if con.has_du:
+                u = np.clip(u, base + con.du_min, base + con.du_max)
+            return u - base
+        u = np.clip(move, con.u_min, con.u_max)
+        if con.has_du:
+            u = np.clip(u, base + con.du_min, base + con.du_max)
+        return u
+
+    def _layout(self, values: np.ndarray, dtype) -> ActiveBounds:
+        con, Nu, nu, steps = self._con, self._Nu, self._nu, self._N - self._N0
+        u = np.zeros((Nu, nu), dtype=dtype)
+        du = np.zeros((Nu, nu), dtype=dtype)
+        zz = np.zeros((steps, con.nz), dtype=dtype)
+        if con.has_du:
+            du[...] = values[con.sl_du].reshape(Nu, nu)
+        if con.has_u:
+            u[...] = values[con.sl_u].reshape(Nu, nu)
+        if con.ns:
+            zz[:, con.zlo] += values[con.sl_zlo].reshape(steps, con.zlo.size).astype(dtype)
+            zz[:, con.zhi] += values[con.sl_zhi].reshape(steps, con.zhi.size).astype(dtype)
+        for arr in (u, du, zz):
+            arr.flags.writeable = False
+        return ActiveBounds(u=u, du=du, z=zz)
+
+
+def _readonly(a: np.ndarray) -> np.ndarray:
+    a.flags.writeable = False
+    return a
 
 
 def _readonly_copy(a: np.ndarray) -> np.ndarray:
