@@ -503,7 +503,12 @@ class GPC:
         the sum over the horizon of the hard problem's multipliers, the soft solution is the hard
         one (at ``s = 0`` the quadratic term has no gradient).
     max_iter : int, default 1000
-        Cap on the active-set changes of one :meth:`solve`.
+        Cap on the active-set changes of one :meth:`solve`. Measured worst cases on the shipped
+        ``platform-4rrr`` global model (incremental, ``Qy = 1e3``, ``Qu = 1e-2``, ``N0 = 1``, a
+        5 mm step, 300 samples on the model linearised at home, warm-started): 18 iterations at
+        ``N = 10, Nu = 5`` and 134 at ``N = 20, Nu = 19`` with ``|du| <= 8 V``, ``|u| <= 24 V``;
+        22 and 164 with ``|du| <= 2 V``, ``|u| <= 6 V`` (up to 42 bounds active at once). The
+        count grows with the number of bounds that become active, at most a few times ``Nu nu``.
 
     Attributes
     ----------
