@@ -215,6 +215,9 @@ gpcgen_status gpcgen_gpc_solve(gpcgen_gpc *g, const double *A, const double *B, 
         g->rhs[r] = s;
     }
     gpcgen_la_apply_qt(n, M, g->off, g->row_end, tau, sign, g->rhs);
+    if (g->c1 != NULL) { /* for the constrained solver: min ||R_1 u - c_1||^2 */
+        memcpy(g->c1, g->rhs, (size_t)n * sizeof(double));
+    }
     if (gpcgen_la_solve_upper(n, M, g->off, g->rhs)) { /* eq 15 */
         return GPCGEN_ERR_SINGULAR;
     }

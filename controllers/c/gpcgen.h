@@ -61,6 +61,15 @@ typedef enum {
     GPCGEN_ERR_KALMAN_NOT_CONVERGED, /* first sample: the iteration from S = 0 did not meet the
                                         tolerance within kalman_max_iter updates */
     GPCGEN_ERR_NONFINITE_RESULT,   /* the step overflowed (finite but huge inputs) */
+    GPCGEN_ERR_BOUNDS,             /* contradictory bounds: u_min > u_max, du_min > 0, du_max < 0,
+                                      NaN, a lower bound of +inf or an upper one of -inf; or bounds
+                                      given to a controller created without dims.constrained */
+    GPCGEN_ERR_INFEASIBLE_INPUT,   /* u(k-1) outside [u_min, u_max] by more than the rate bounds
+                                      can bring back in one step: no input meets both */
+    GPCGEN_WARN_QP_NOT_SOLVED,     /* not a failure, the step is made: the constrained solver
+                                      stopped at qp_max_iter iterations (or found, by rounding, no
+                                      feasible step); u(k) is the last iterate's first move projected
+                                      onto the input and rate bounds of the first step */
     GPCGEN_STATUS_COUNT
 } gpcgen_status;
 
@@ -133,6 +142,7 @@ typedef struct {
     int nw;                  /* columns of the process-noise input G (nxp x nw) */
     int nq;                  /* columns of Sq (nw x nq), Qw = Sq Sq^T */
     int nr;                  /* columns of Sr (ny x nr), Rv = Sr Sr^T */
+    int constrained;         /* 1: room for the input and rate bounds of the settings, 0: none */
     long sz_arg, sz_res, sz_iw, sz_w; /* work of the model functions (gpcgen_dims_from_model) */
 } gpcgen_dims;
 
@@ -163,10 +173,18 @@ typedef struct {
     double rank_rtol;          /* |R_jj| <= rank_rtol * max column norm: singular, >= 0 */
     gpcgen_clock_fn clock;     /* optional, for the phase times of gpcgen_stats */
     void *clock_data;
+    /* Hard bounds (dims.constrained = 1), each nu entries or NULL (no bound); -inf / +inf entries
+     * are no bound. u_min <= u(k+j) <= u_max and du_min <= du(k+j) <= du_max for j = 0..Nu-1,
+     * with du(k) = u(k) - u(k-1) and u(k-1) the model input of the last step (u0 at the first),
+     * du_min <= 0 <= du_max. Solved on the GPC's QR factor by a dual active-set method warm-started
+     * from the last step's active set (controllers/qp.py, controllers/gpc.py are the numpy twins). */
+    const double *u_min, *u_max, *du_min, *du_max;
+    int qp_max_iter;           /* cap on the active-set changes of one step, >= 1 */
 } gpcgen_settings;
 
 /* Defaults: Ts = 0 (must be set), predictor, all pointers NULL, kalman_sweeps = 1,
- * kalman_max_iter = 10000, kalman_tol = 1e-12, rank_rtol = 1e-10, no clock. */
+ * kalman_max_iter = 10000, kalman_tol = 1e-12, rank_rtol = 1e-10, no clock, no bounds,
+ * qp_max_iter = 1000. */
 void gpcgen_default_settings(gpcgen_settings *settings);
 
 /* ------------------------------------------------------------------------------------------ */
@@ -206,7 +224,11 @@ typedef struct {
                                 adds the iteration from S = 0 to the next sample's sweeps) */
     int kalman_converged;    /* whether the last of them met kalman_tol */
     double kalman_change;    /* ||S_next - S||_F / ||S_next||_F of the last update */
-    double cost;             /* optimal criterion value ||c_z||^2 (eq 14) */
+    double cost;             /* criterion value at the applied sequence (eq 14: ||c_z||^2 without
+                                active bounds) */
+    int qp_iterations;       /* active-set changes of the constrained solver in the last step */
+    int qp_active;           /* bounds in its final working set */
+    int qp_status;           /* 0 optimal, 1 iteration cap, 2 no feasible step (rounding) */
     double time_model;       /* seconds in the last step (only with a clock): model functions */
     double time_discretize;  /* zero-order hold */
     double time_kalman;      /* combined updates and gain */

@@ -103,6 +103,7 @@ typedef struct {
     int *row_index;        /* m: output index o, or input index l */
     double *rhs;           /* m */
     double *z;             /* n, in original order */
+    double *c1;            /* n or NULL: receives c_1 of Q^T b (the stack's column order) */
     double cost;
 } gpcgen_gpc;
 
@@ -126,5 +127,45 @@ gpcgen_status gpcgen_gpc_factor(gpcgen_gpc *g, const double *A, const double *B,
 gpcgen_status gpcgen_gpc_solve(gpcgen_gpc *g, const double *A, const double *B, const double *e,
                                const double *C, const double *M, const double *tau,
                                const double *sign, const double *X, const double *w);
+
+/* ---- qp.c -------------------------------------------------------------------------------- */
+
+typedef enum {
+    GPCGEN_QP_OPTIMAL = 0,   /* every side holds to rounding, multipliers dual feasible */
+    GPCGEN_QP_MAX_ITER = 1,  /* the iteration cap was reached (the iterate is dual feasible) */
+    GPCGEN_QP_INFEASIBLE = 2 /* a violated side that no step can satisfy */
+} gpcgen_qp_status;
+
+typedef struct {
+    int nv, m;             /* unknowns, constraint rows */
+    int q;                 /* active normals */
+    double *J, *T;         /* nv x nv: orthogonal factor and triangle (J^T N = [T; 0]) */
+    double *lam;           /* nv: multipliers of the active normals (least-distance form) */
+    double *v;             /* nv: the iterate v = R x - c */
+    double *d, *zd, *r, *y; /* nv each: J^T n, candidate normal, T^-1 d, warm-start solve */
+    double *xu;            /* nv: R^-1 c */
+    double *Axu, *Mv, *absMv, *norms; /* m each */
+    int *rows, *sides;     /* nv: row and side (+1 upper, -1 lower) of each active normal */
+    int *in_set;           /* m: side of the row in the working set, 0 if none */
+} gpcgen_qp;
+
+/* Bytes of work for nv unknowns and m rows (aligned for double). */
+size_t gpcgen_qp_worksize(int nv, int m);
+
+/* Lay out the solver's arrays in work (gpcgen_qp_worksize bytes). */
+void gpcgen_qp_init(gpcgen_qp *q, int nv, int m, void *work);
+
+/* min ||R x - c||^2 s.t. lo <= A x <= hi (infinite sides: no bound) by the dual active-set method
+ * on the least-distance form with M = A R^-1 (controllers/qp.py). R: nv x nv upper (column-major),
+ * A, M: m x nv (column-major). working (m, or NULL): in, the warm-start sides (+1, -1, 0); out, the
+ * final working set. x (nv) the minimiser (the last iterate unless optimal), mult (m) the
+ * multipliers of J (grad J + A^T mult = 0), *iterations additions plus removals. */
+gpcgen_qp_status gpcgen_qp_solve(gpcgen_qp *q, const double *R, const double *c, const double *A,
+                                 const double *M, const double *lo, const double *hi,
+                                 int *working, int max_iter, double *x, double *mult,
+                                 int *iterations);
+
+/* Back substitution R x = b (R: n x n upper, column-major), b overwritten; 1 on a zero pivot. */
+int gpcgen_qp_back(int n, const double *R, double *b);
 
 #endif /* GPCGEN_INTERNAL_H */

@@ -36,6 +36,9 @@ static const char *const STATUS_NAMES[GPCGEN_STATUS_COUNT] = {
     "GPCGEN_ERR_SINGULAR",
     "GPCGEN_ERR_KALMAN_NOT_CONVERGED",
     "GPCGEN_ERR_NONFINITE_RESULT",
+    "GPCGEN_ERR_BOUNDS",
+    "GPCGEN_ERR_INFEASIBLE_INPUT",
+    "GPCGEN_WARN_QP_NOT_SOLVED",
 };
 
 static const char *const STATUS_MESSAGES[GPCGEN_STATUS_COUNT] = {
@@ -51,6 +54,11 @@ static const char *const STATUS_MESSAGES[GPCGEN_STATUS_COUNT] = {
     "input map), or the innovation covariance Rv + C P C^T is singular",
     "the square-root Kalman iteration did not converge within kalman_max_iter updates",
     "the step's result is not finite (finite but overflowing inputs)",
+    "the bounds contradict each other (u_min > u_max, du_min > 0, du_max < 0, NaN, a lower bound "
+    "of +inf or an upper bound of -inf), or bounds were given without dims.constrained",
+    "u(k-1) lies outside [u_min, u_max] by more than the rate bounds can bring back in one step",
+    "warning, the step is made: the constrained solver stopped at qp_max_iter iterations (or, by "
+    "rounding, without a feasible step); u(k) is its first move projected onto the hard bounds",
 };
 
 const char *gpcgen_status_name(gpcgen_status status)
@@ -86,6 +94,9 @@ typedef struct {
     double *Mg;    /* the GPC stack's factorisation, profile storage */
     double *tau;   /* Nu nu */
     double *sign;  /* Nu nu */
+    double *Rd;    /* constrained: Nu nu x Nu nu, the dense triangle R_1 (stack column order) */
+    double *Mq;    /* constrained: 2 Nu nu x Nu nu, Acon R_1^-1 (least-distance rows) */
+    int *working;  /* constrained: 2 Nu nu, the final working set (warm start of the next step) */
     int prepared;  /* 0 after create and reset: the next step prepares at x0 first */
     long steps;
     gpcgen_stats stats;
@@ -125,6 +136,16 @@ struct gpcgen_controller {
     double *xf;           /* nxp */
     /* GPC */
     gpcgen_gpc gpc;
+    /* constraints (dims.constrained): rows du(k+j)[l] at j nu + l, then u(k+j)[l] at n + j nu + l;
+     * columns in the stack's order, decision (j, l) at (Nu - 1 - j) nu + l */
+    int constrained, has_u, has_du, qp_max_iter;
+    double *u_min, *u_max, *du_min, *du_max; /* nu each, +-inf: no bound */
+    double *Acon;         /* 2n x n */
+    double *Rinv;         /* n x n */
+    double *lo, *hi, *mult; /* 2n */
+    double *xq, *Az;      /* n, 2n */
+    gpcgen_qp qp;
+    void *qp_work;
     gg_state state[2];
     int active;
 };
@@ -155,7 +176,7 @@ static int dims_ok(const gpcgen_dims *d)
     if (d->N < 1 || d->Nu < 1 || d->Nu > d->N || d->N0 < 0 || d->N0 >= d->N) {
         return 0;
     }
-    if (d->incremental != 0 && d->incremental != 1) {
+    if ((d->incremental != 0 && d->incremental != 1) || (d->constrained != 0 && d->constrained != 1)) {
         return 0;
     }
     if (d->nw < 0 || d->nq < 0 || d->nr < 0) {
@@ -258,6 +279,21 @@ static void layout(const gpcgen_dims *d, gg_arena *a, gpcgen_controller *ctl)
     c->gpc.row_index = TAKE_I(a, m);
     c->gpc.rhs = TAKE_D(a, m);
     c->gpc.z = TAKE_D(a, n);
+    c->gpc.c1 = d->constrained ? TAKE_D(a, n) : NULL;
+    if (d->constrained) {
+        c->u_min = TAKE_D(a, nu);
+        c->u_max = TAKE_D(a, nu);
+        c->du_min = TAKE_D(a, nu);
+        c->du_max = TAKE_D(a, nu);
+        c->Acon = TAKE_D(a, 2 * n * n);
+        c->Rinv = TAKE_D(a, n * n);
+        c->lo = TAKE_D(a, 2 * n);
+        c->hi = TAKE_D(a, 2 * n);
+        c->mult = TAKE_D(a, 2 * n);
+        c->xq = TAKE_D(a, n);
+        c->Az = TAKE_D(a, 2 * n);
+        c->qp_work = take(a, gpcgen_qp_worksize((int)n, (int)(2 * n)));
+    }
     for (s = 0; s < 2; ++s) {
         gg_state *st = &c->state[s];
         st->xp = TAKE_D(a, nxp);
@@ -273,6 +309,11 @@ static void layout(const gpcgen_dims *d, gg_arena *a, gpcgen_controller *ctl)
         st->Mg = TAKE_D(a, gpcgen_gpc_profile_size(d->nu, d->ny, d->N, d->Nu, d->N0));
         st->tau = TAKE_D(a, n);
         st->sign = TAKE_D(a, n);
+        if (d->constrained) {
+            st->Rd = TAKE_D(a, n * n);
+            st->Mq = TAKE_D(a, 2 * n * n);
+            st->working = TAKE_I(a, 2 * n);
+        }
     }
     c->kf.mW = (int)mW;
     c->kf.nW = (int)nW;
@@ -479,6 +520,8 @@ void gpcgen_default_settings(gpcgen_settings *s)
     s->rank_rtol = 1e-10;
     s->clock = NULL;
     s->clock_data = NULL;
+    s->u_min = s->u_max = s->du_min = s->du_max = NULL;
+    s->qp_max_iter = 1000;
 }
 
 static int finite_or_null(int n, const double *x)
@@ -500,10 +543,75 @@ static void reset_state(gpcgen_controller *ctl)
     memset(st->e, 0, (size_t)nx * sizeof(double));
     memset(st->S, 0, (size_t)nxp * nxp * sizeof(double));
     memset(st->kfg, 0, (size_t)nxp * ny * sizeof(double));
+    if (ctl->constrained) {
+        memset(st->working, 0, (size_t)2 * ctl->gpc.n * sizeof(int));
+    }
     st->prepared = 0;
     st->steps = 0;
     memset(&st->stats, 0, sizeof(st->stats));
     st->stats.nxp = nxp;
+}
+
+/* 1 if v is a usable lower (upper = 0) or upper (upper = 1) bound: not NaN, not the infinity on
+ * the wrong side */
+static int bound_ok(double v, int upper)
+{
+    if (isnan(v)) {
+        return 0;
+    }
+    return upper ? v != -HUGE_VAL : v != HUGE_VAL;
+}
+
+/* Copy and check the bounds of the settings, lay out the constant constraint rows. */
+static gpcgen_status setup_bounds(gpcgen_controller *ctl, const gpcgen_settings *s)
+{
+    const int nu = ctl->dims.nu, Nu = ctl->dims.Nu, n = ctl->gpc.n, m = 2 * n;
+    const int any = s->u_min != NULL || s->u_max != NULL || s->du_min != NULL || s->du_max != NULL;
+    int l, j, i;
+    ctl->constrained = ctl->dims.constrained;
+    if (!ctl->constrained) {
+        return any ? GPCGEN_ERR_BOUNDS : GPCGEN_OK;
+    }
+    if (s->qp_max_iter < 1) {
+        return GPCGEN_ERR_SETTINGS;
+    }
+    ctl->qp_max_iter = s->qp_max_iter;
+    ctl->has_u = ctl->has_du = 0;
+    for (l = 0; l < nu; ++l) {
+        const double a = s->u_min != NULL ? s->u_min[l] : -HUGE_VAL;
+        const double b = s->u_max != NULL ? s->u_max[l] : HUGE_VAL;
+        const double c = s->du_min != NULL ? s->du_min[l] : -HUGE_VAL;
+        const double d = s->du_max != NULL ? s->du_max[l] : HUGE_VAL;
+        if (!bound_ok(a, 0) || !bound_ok(b, 1) || !bound_ok(c, 0) || !bound_ok(d, 1) || a > b
+            || c > 0.0 || d < 0.0) {
+            return GPCGEN_ERR_BOUNDS;
+        }
+        ctl->u_min[l] = a;
+        ctl->u_max[l] = b;
+        ctl->du_min[l] = c;
+        ctl->du_max[l] = d;
+        ctl->has_u |= isfinite(a) || isfinite(b);
+        ctl->has_du |= isfinite(c) || isfinite(d);
+    }
+    memset(ctl->Acon, 0, (size_t)m * n * sizeof(double));
+    for (j = 0; j < Nu; ++j) {
+        for (l = 0; l < nu; ++l) {
+            const int r = j * nu + l, col = (Nu - 1 - j) * nu + l;
+            ctl->Acon[r + (size_t)col * m] = 1.0; /* du(k+j): du itself, or u(k+j) - u(k+j-1) */
+            if (!ctl->dims.incremental && j > 0) {
+                ctl->Acon[r + (size_t)(col + nu) * m] = -1.0;
+            }
+            if (ctl->dims.incremental) { /* u(k+j) = u(k-1) + du(k) + ... + du(k+j) */
+                for (i = 0; i <= j; ++i) {
+                    ctl->Acon[n + r + (size_t)((Nu - 1 - i) * nu + l) * m] = 1.0;
+                }
+            } else {
+                ctl->Acon[n + r + (size_t)col * m] = 1.0;
+            }
+        }
+    }
+    gpcgen_qp_init(&ctl->qp, n, m, ctl->qp_work);
+    return GPCGEN_OK;
 }
 
 gpcgen_status gpcgen_create(const gpcgen_dims *dims, const gpcgen_model *model,
@@ -635,6 +743,10 @@ gpcgen_status gpcgen_create(const gpcgen_dims *dims, const gpcgen_model *model,
     ctl->gpc.Qy = ctl->Qy;
     ctl->gpc.Qu = ctl->Qu;
     gpcgen_gpc_init(&ctl->gpc);
+    st = setup_bounds(ctl, s);
+    if (st != GPCGEN_OK) {
+        return st;
+    }
 
     ctl->active = 0;
     reset_state(ctl);
@@ -810,6 +922,45 @@ static gpcgen_status kalman_step(gpcgen_controller *ctl, const gg_state *prev, g
     return GPCGEN_OK;
 }
 
+/* The dense triangle R_1 of the prepared factorisation and the least-distance rows
+ * Mq = Acon R_1^-1 (by R_1^-1, upper triangular, and the sparse rows of Acon). */
+static void prepare_bounds(gpcgen_controller *ctl, gg_state *nw)
+{
+    const int n = ctl->gpc.n, m = 2 * n;
+    double *R = nw->Rd, *Ri = ctl->Rinv;
+    int c, i, k, r;
+    memset(R, 0, (size_t)n * n * sizeof(double));
+    for (c = 0; c < n; ++c) {
+        memcpy(R + (size_t)c * n, nw->Mg + ctl->gpc.off[c], (size_t)(c + 1) * sizeof(double));
+    }
+    /* R_1^-1 column by column: R x = e_c, x[i] = 0 for i > c */
+    memset(Ri, 0, (size_t)n * n * sizeof(double));
+    for (c = 0; c < n; ++c) {
+        double *x = Ri + (size_t)c * n;
+        x[c] = 1.0 / R[c + (size_t)c * n];
+        for (i = c - 1; i >= 0; --i) {
+            double s = 0.0;
+            for (k = i + 1; k <= c; ++k) {
+                s += R[i + (size_t)k * n] * x[k];
+            }
+            x[i] = -s / R[i + (size_t)i * n];
+        }
+    }
+    /* Mq[r, :] = sum_k Acon[r, k] Ri[k, :] */
+    memset(nw->Mq, 0, (size_t)m * n * sizeof(double));
+    for (k = 0; k < n; ++k) {
+        for (r = 0; r < m; ++r) {
+            const double a = ctl->Acon[r + (size_t)k * m];
+            if (a == 0.0) {
+                continue;
+            }
+            for (c = k; c < n; ++c) {
+                nw->Mq[r + (size_t)c * m] += a * Ri[k + (size_t)c * n];
+            }
+        }
+    }
+}
+
 /* Everything that depends on the model, at the prior nw->xp, into nw (prev: the state whose
  * factor warm-starts the Kalman sweeps, NULL for the first preparation); times and Kalman
  * figures are added to stats. */
@@ -843,11 +994,115 @@ static gpcgen_status prepare(gpcgen_controller *ctl, const gg_state *prev, gg_st
     t1 = now(ctl);
     stats->time_kalman += t1 - t0;
     st = gpcgen_gpc_factor(&ctl->gpc, nw->A, nw->B, ctl->C, nw->Mg, nw->tau, nw->sign);
+    if (st == GPCGEN_OK && ctl->constrained) {
+        prepare_bounds(ctl, nw);
+    }
     stats->time_gpc += now(ctl) - t1;
     if (st != GPCGEN_OK) {
         return st;
     }
     nw->prepared = 1;
+    return GPCGEN_OK;
+}
+
+static double clampd(double v, double lo, double hi)
+{
+    return v < lo ? lo : (v > hi ? hi : v);
+}
+
+/* The bounds on the sequence of this step: the unconstrained one if it meets them, else the
+ * constrained solver's, warm-started from cur->working (controllers.gpc.GPC._constrained).
+ * Overwrites ctl->gpc.z and ctl->gpc.cost; *warn = 1 when the solver stopped early. */
+static gpcgen_status bounded_step(gpcgen_controller *ctl, const gg_state *cur, gg_state *nw,
+                                  int *warn)
+{
+    gpcgen_gpc *g = &ctl->gpc;
+    const int nu = ctl->dims.nu, Nu = ctl->dims.Nu, n = g->n, m = 2 * n;
+    const int inc = ctl->dims.incremental;
+    const double *base = cur->u; /* u(k-1): the model input of the last step */
+    const double *zp = g->rhs;   /* the unconstrained solution, stack column order */
+    int j, l, r, k, feasible = 1, it = 0, active = 0;
+    gpcgen_qp_status qs = GPCGEN_QP_OPTIMAL;
+
+    *warn = 0;
+    if (ctl->has_u && ctl->has_du) {
+        for (l = 0; l < nu; ++l) {
+            const double a = ctl->u_min[l] > base[l] + ctl->du_min[l] ? ctl->u_min[l]
+                                                                      : base[l] + ctl->du_min[l];
+            const double b = ctl->u_max[l] < base[l] + ctl->du_max[l] ? ctl->u_max[l]
+                                                                      : base[l] + ctl->du_max[l];
+            if (a > b) {
+                return GPCGEN_ERR_INFEASIBLE_INPUT;
+            }
+        }
+    }
+    for (j = 0; j < Nu; ++j) {
+        for (l = 0; l < nu; ++l) {
+            r = j * nu + l;
+            ctl->lo[r] = ctl->du_min[l];
+            ctl->hi[r] = ctl->du_max[l];
+            if (!inc && j == 0) {
+                ctl->lo[r] += base[l];
+                ctl->hi[r] += base[l];
+            }
+            ctl->lo[n + r] = inc ? ctl->u_min[l] - base[l] : ctl->u_min[l];
+            ctl->hi[n + r] = inc ? ctl->u_max[l] - base[l] : ctl->u_max[l];
+        }
+    }
+    gpcgen_la_gemm(m, 1, n, ctl->Acon, m, zp, n, ctl->Az, m, 0);
+    for (r = 0; r < m; ++r) {
+        if (!(ctl->Az[r] >= ctl->lo[r]) || !(ctl->Az[r] <= ctl->hi[r])) {
+            feasible = 0;
+            break;
+        }
+    }
+    if (feasible) {
+        memset(nw->working, 0, (size_t)m * sizeof(int));
+    } else {
+        double cost = 0.0;
+        memcpy(nw->working, cur->working, (size_t)m * sizeof(int));
+        qs = gpcgen_qp_solve(&ctl->qp, cur->Rd, g->c1, ctl->Acon, cur->Mq, ctl->lo, ctl->hi,
+                             nw->working, ctl->qp_max_iter, ctl->xq, ctl->mult, &it);
+        for (j = 0; j < Nu; ++j) {
+            for (l = 0; l < nu; ++l) {
+                g->z[j * nu + l] = ctl->xq[(Nu - 1 - j) * nu + l];
+            }
+        }
+        for (r = 0; r < n; ++r) { /* J = ||R_1 x - c_1||^2 + ||c_z||^2 */
+            double e = -g->c1[r];
+            for (k = r; k < n; ++k) {
+                e += cur->Rd[r + (size_t)k * n] * ctl->xq[k];
+            }
+            cost += e * e;
+        }
+        g->cost += cost;
+        for (r = 0; r < m; ++r) {
+            active += nw->working[r] != 0;
+        }
+        if (qs != GPCGEN_QP_OPTIMAL) { /* the first move into the first step's hard bounds */
+            *warn = 1;
+            for (l = 0; l < nu; ++l) {
+                double mv = isfinite(g->z[l]) ? g->z[l] : 0.0, u;
+                if (inc) {
+                    mv = clampd(mv, ctl->du_min[l], ctl->du_max[l]);
+                    u = clampd(base[l] + mv, ctl->u_min[l], ctl->u_max[l]);
+                    if (ctl->has_du) {
+                        u = clampd(u, base[l] + ctl->du_min[l], base[l] + ctl->du_max[l]);
+                    }
+                    g->z[l] = u - base[l];
+                } else {
+                    u = clampd(mv, ctl->u_min[l], ctl->u_max[l]);
+                    if (ctl->has_du) {
+                        u = clampd(u, base[l] + ctl->du_min[l], base[l] + ctl->du_max[l]);
+                    }
+                    g->z[l] = u;
+                }
+            }
+        }
+    }
+    nw->stats.qp_iterations = it;
+    nw->stats.qp_active = active;
+    nw->stats.qp_status = (int)qs;
     return GPCGEN_OK;
 }
 
@@ -862,7 +1117,7 @@ gpcgen_status gpcgen_step(gpcgen_controller *ctl, const double *y, const double 
                           double *u_out)
 {
     gg_state *cur, *nw;
-    int nx, nu, ny, nxp, i, l, first = 0;
+    int nx, nu, ny, nxp, i, l, first = 0, warn = 0;
     gpcgen_status st;
     double t0, t1;
 
@@ -912,6 +1167,13 @@ gpcgen_status gpcgen_step(gpcgen_controller *ctl, const double *y, const double 
                           cur->sign, nw->xhat, w);
     if (st != GPCGEN_OK) {
         goto fail;
+    }
+    nw->stats.qp_iterations = nw->stats.qp_active = nw->stats.qp_status = 0;
+    if (ctl->constrained) {
+        st = bounded_step(ctl, cur, nw, &warn);
+        if (st != GPCGEN_OK) {
+            goto fail;
+        }
     }
     for (l = 0; l < nu; ++l) {
         nw->move[l] = ctl->gpc.z[l];
@@ -977,7 +1239,7 @@ gpcgen_status gpcgen_step(gpcgen_controller *ctl, const double *y, const double 
     nw->stats.time_total = now(ctl) - t0;
     ctl->active = 1 - ctl->active;
     memcpy(u_out, nw->u_out, (size_t)nu * sizeof(double));
-    return GPCGEN_OK;
+    return warn ? GPCGEN_WARN_QP_NOT_SOLVED : GPCGEN_OK;
 
 fail:
     if (first) {
