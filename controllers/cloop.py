@@ -55,7 +55,7 @@ __all__ = [
 #: The hand-written C of the loop.
 C_DIR = Path(__file__).resolve().parent / "c"
 #: Library sources, in link order (the harness and benchmark mains are separate).
-LIBRARY_SOURCES = ("linalg.c", "zoh.c", "kalman.c", "gpc.c", "loop.c")
+LIBRARY_SOURCES = ("linalg.c", "zoh.c", "kalman.c", "gpc.c", "qp.c", "loop.c")
 #: Status codes of ``gpcgen.h`` in enum order.
 STATUS_NAMES = (
     "GPCGEN_OK",
@@ -68,6 +68,9 @@ STATUS_NAMES = (
     "GPCGEN_ERR_SINGULAR",
     "GPCGEN_ERR_KALMAN_NOT_CONVERGED",
     "GPCGEN_ERR_NONFINITE_RESULT",
+    "GPCGEN_ERR_BOUNDS",
+    "GPCGEN_ERR_INFEASIBLE_INPUT",
+    "GPCGEN_WARN_QP_NOT_SOLVED",
 )
 OBSERVERS = ("predictor", "corrector-predictor")
 
@@ -338,6 +341,12 @@ class LoopSettings:
         Relative stopping tolerance ``||S_next - S||_F <= tol ||S_next||_F``.
     rank_rtol : float
         Pivot threshold of the GPC stack (``controllers.linalg.RANK_RTOL``).
+    u_min, u_max, du_min, du_max : ndarray (nu,) or None
+        Hard bounds on the inputs and increments over the control horizon (``+-inf`` entries: no
+        bound; None: none), as :class:`controllers.gpc.GPC` takes them; any of them makes the
+        controller constrained (``gpcgen_dims.constrained``).
+    qp_max_iter : int
+        Cap on the constrained solver's active-set changes per sample.
     """
 
     N: int
@@ -357,11 +366,22 @@ class LoopSettings:
     kalman_max_iter: int
     kalman_tol: float
     rank_rtol: float
+    u_min: np.ndarray | None = None
+    u_max: np.ndarray | None = None
+    du_min: np.ndarray | None = None
+    du_max: np.ndarray | None = None
+    qp_max_iter: int = 1000
+
+    @property
+    def constrained(self) -> bool:
+        """Whether any bound is given."""
+        return any(b is not None for b in (self.u_min, self.u_max, self.du_min, self.du_max))
 
     @classmethod
     def make(cls, model: ModelSpec, *, N, Nu, N0=0, incremental=False, Ts, observer="predictor", Qy=1.0,
              Qu=0.0, G=None, Sq, Sr, x0=None, u0=None, kalman_sweeps=1, kalman_max_iter=10_000,
-             kalman_tol=1e-12, rank_rtol=1e-10) -> "LoopSettings":
+             kalman_tol=1e-12, rank_rtol=1e-10, u_min=None, u_max=None, du_min=None, du_max=None,
+             qp_max_iter=1000) -> "LoopSettings":
         """Checked settings for ``model``; arguments as the attributes (weights also as scalars or vectors).
 
         Raises
@@ -407,9 +427,26 @@ class LoopSettings:
         rank_rtol = float(_finite("rank_rtol", rank_rtol, ()))
         if rank_rtol < 0:
             raise LoopError(f"rank_rtol: expected a non-negative threshold, got {rank_rtol}")
+        bounds = {}
+        for name, value, wrong in (("u_min", u_min, np.inf), ("u_max", u_max, -np.inf), ("du_min", du_min, np.inf),
+                                   ("du_max", du_max, -np.inf)):
+            if value is None:
+                bounds[name] = None
+                continue
+            arr = np.array(np.broadcast_to(np.asarray(value, dtype=float), (model.nu,)))
+            if np.any(np.isnan(arr)) or np.any(arr == wrong):
+                raise LoopError(f"{name}: expected numbers or {-wrong:+} (no bound), got {arr.tolist()}")
+            bounds[name] = arr
+        for lo, hi in (("u_min", "u_max"), ("du_min", "du_max")):
+            if bounds[lo] is not None and bounds[hi] is not None and np.any(bounds[lo] > bounds[hi]):
+                raise LoopError(f"{lo}, {hi}: expected {lo} <= {hi}, got {bounds[lo].tolist()} > {bounds[hi].tolist()}")
+        if (bounds["du_min"] is not None and np.any(bounds["du_min"] > 0)) or \
+                (bounds["du_max"] is not None and np.any(bounds["du_max"] < 0)):
+            raise LoopError("du_min, du_max: expected du_min <= 0 <= du_max (a zero increment must be allowed)")
+        qp_max_iter = _integer("qp_max_iter", qp_max_iter, 1)
         return cls(N=N, Nu=Nu, N0=N0, incremental=bool(incremental), Ts=Ts, observer=observer, Qy=Qy, Qu=Qu, G=G,
                    Sq=Sq, Sr=Sr, x0=x0, u0=u0, kalman_sweeps=kalman_sweeps, kalman_max_iter=kalman_max_iter,
-                   kalman_tol=kalman_tol, rank_rtol=rank_rtol)
+                   kalman_tol=kalman_tol, rank_rtol=rank_rtol, qp_max_iter=qp_max_iter, **bounds)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -555,6 +592,9 @@ def compile_executable(sources: Sequence[Path], output: Path, opt: str = "-O2", 
 
 _c_double_p = ctypes.POINTER(ctypes.c_double)
 
+#: ``GPCGEN_WARN_QP_NOT_SOLVED``: the step is made, the constrained solver stopped early.
+WARN_QP_NOT_SOLVED = 12  # STATUS_NAMES.index("GPCGEN_WARN_QP_NOT_SOLVED"), checked by the tests
+
 
 class _Function(ctypes.Structure):
     _fields_ = [("eval", ctypes.c_void_p), ("work", ctypes.c_void_p), ("sparsity_in", ctypes.c_void_p),
@@ -570,8 +610,12 @@ class _Model(ctypes.Structure):
 
 class _Dims(ctypes.Structure):
     _fields_ = [(n, ctypes.c_int) for n in ("nx", "nu", "ny", "nf", "np", "N", "Nu", "N0", "incremental",
-                                             "nw", "nq", "nr")] + \
+                                             "nw", "nq", "nr", "constrained")] + \
                [(n, ctypes.c_long) for n in ("sz_arg", "sz_res", "sz_iw", "sz_w")]
+
+
+#: The bound settings of ``gpcgen_settings``, in order.
+BOUNDS = ("u_min", "u_max", "du_min", "du_max")
 
 
 class _Settings(ctypes.Structure):
@@ -579,13 +623,16 @@ class _Settings(ctypes.Structure):
                [(n, _c_double_p) for n in ("Qy", "Qu", "G", "Sq", "Sr", "x0", "u0")] + \
                [("kalman_sweeps", ctypes.c_int), ("kalman_max_iter", ctypes.c_int),
                 ("kalman_tol", ctypes.c_double), ("rank_rtol", ctypes.c_double),
-                ("clock", ctypes.c_void_p), ("clock_data", ctypes.c_void_p)]
+                ("clock", ctypes.c_void_p), ("clock_data", ctypes.c_void_p)] + \
+               [(n, _c_double_p) for n in BOUNDS] + [("qp_max_iter", ctypes.c_int)]
 
 
 class _Stats(ctypes.Structure):
     _fields_ = [("steps", ctypes.c_long), ("nxp", ctypes.c_int), ("kalman_iterations", ctypes.c_int),
                 ("kalman_converged", ctypes.c_int)] + \
-               [(n, ctypes.c_double) for n in ("kalman_change", "cost", "time_model", "time_discretize",
+               [(n, ctypes.c_double) for n in ("kalman_change", "cost")] + \
+               [(n, ctypes.c_int) for n in ("qp_iterations", "qp_active", "qp_status")] + \
+               [(n, ctypes.c_double) for n in ("time_model", "time_discretize",
                                                 "time_kalman", "time_gpc", "time_feedback", "time_total")]
 
 
@@ -707,18 +754,21 @@ class CLoop:
         dims.N, dims.Nu, dims.N0, dims.incremental = s.N, s.Nu, s.N0, int(s.incremental)
         dims.nw = self.nxp if s.G is None else s.G.shape[1]
         dims.nq, dims.nr = s.Sq.shape[1], s.Sr.shape[1]
+        dims.constrained = int(s.constrained)
         for key, value in (dims_override or {}).items():
             setattr(dims, key, value)
         self._keep = {name: (None if getattr(s, name) is None else np.asfortranarray(getattr(s, name), dtype=float))
-                      for name in ("Qy", "Qu", "G", "Sq", "Sr", "x0", "u0")}
+                      for name in ("Qy", "Qu", "G", "Sq", "Sr", "x0", "u0", *BOUNDS)}
         cs = _Settings(Ts=s.Ts, observer=OBSERVERS.index(s.observer), kalman_sweeps=s.kalman_sweeps,
                        kalman_max_iter=s.kalman_max_iter, kalman_tol=s.kalman_tol, rank_rtol=s.rank_rtol,
-                       clock=None, clock_data=None, **{k: _ptr(v) for k, v in self._keep.items()})
+                       clock=None, clock_data=None, qp_max_iter=s.qp_max_iter,
+                       **{k: _ptr(v) for k, v in self._keep.items()})
         for key, value in (settings_override or {}).items():
             if key in self._keep:
                 self._keep[key] = None if value is None else np.asfortranarray(value, dtype=float)
                 setattr(cs, key, _ptr(self._keep[key]))
-            elif key in ("Ts", "observer", "kalman_sweeps", "kalman_max_iter", "kalman_tol", "rank_rtol"):
+            elif key in ("Ts", "observer", "kalman_sweeps", "kalman_max_iter", "kalman_tol", "rank_rtol",
+                         "qp_max_iter"):
                 setattr(cs, key, value)
             else:
                 raise LoopError(f"settings_override: expected keys of gpcgen_settings, got {key!r}")
@@ -753,13 +803,16 @@ class CLoop:
     def step(self, y, w) -> np.ndarray:
         """One sample: ``u(k)`` from ``y(k)`` and the reference ``w`` (``(N, ny)`` rows ``k+1..k+N``, or ``(ny,)``).
 
+        ``GPCGEN_WARN_QP_NOT_SOLVED`` (the constrained solver's iteration cap) is not a failure:
+        the step is made and ``last_status`` says so.
+
         Raises
         ------
         LoopError
             The step failed (the controller is unchanged); the message gives the status.
         """
         status, u = self.step_status(y, w)
-        if status != 0:
+        if status != 0 and status != WARN_QP_NOT_SOLVED:
             raise LoopError(f"gpcgen_step: expected GPCGEN_OK, got {self.lib.status_name(status)} "
                             f"({self.lib.status_message(status)})")
         return u

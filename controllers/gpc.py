@@ -746,6 +746,26 @@ class GPC:
         """Forget the working set kept from the last :meth:`solve`; the next one starts cold."""
         self._working = None
 
+    @property
+    def warm_start(self) -> np.ndarray | None:
+        """The working set the next :meth:`solve` starts from (a copy; None: cold start).
+
+        Set it to another controller's ``warm_start`` with the same bounds and horizons (a loop
+        that builds a controller per sample for a changing model carries it over that way).
+        """
+        return None if self._working is None else self._working.copy()
+
+    @warm_start.setter
+    def warm_start(self, value) -> None:
+        if value is None:
+            self._working = None
+            return
+        arr = np.array(value)
+        m = 0 if self._con is None else self._con.m
+        if arr.shape != (m,) or not np.all(np.isin(arr, (-1, 0, 1))):
+            raise GPCError(f"warm_start: expected None or shape ({m},) with entries -1, 0, +1, got {value!r}")
+        self._working = arr.astype(np.int8)
+
     # -- control -------------------------------------------------------------------------------
 
     def _reference(self, w) -> np.ndarray:

@@ -34,7 +34,7 @@ from __future__ import annotations
 import numpy as np
 
 from controllers.cloop import LoopSettings, ModelSpec
-from controllers.gpc import GPC, GPCRankError
+from controllers.gpc import GPC, GPCError, GPCRankError
 from controllers.kalman import KalmanError, steady_state
 
 __all__ = ["LoopStepError", "ReferenceLoop"]
@@ -91,6 +91,7 @@ class ReferenceLoop:
         self.xhat = self.xp.copy()
         self.move = np.zeros(self.nu)
         self.cost = 0.0
+        self.qp_iterations, self.qp_status = 0, "optimal"
         self.kalman_iterations = 0
         self._prepared = None  # the model-dependent part of the next sample, at self.xp
 
@@ -127,9 +128,12 @@ class ReferenceLoop:
         A, B, e = self._discrete_model(X)
         try:
             # a fresh GPC each time: a failed preparation must leave the prepared one untouched
-            gpc = GPC(A, B, self.C, N=s.N, Nu=s.Nu, N0=s.N0, Qy=s.Qy, Qu=s.Qu, incremental=s.incremental)
+            gpc = GPC(A, B, self.C, N=s.N, Nu=s.Nu, N0=s.N0, Qy=s.Qy, Qu=s.Qu, incremental=s.incremental,
+                      u_min=s.u_min, u_max=s.u_max, du_min=s.du_min, du_max=s.du_max, max_iter=s.qp_max_iter)
         except GPCRankError as exc:
             raise LoopStepError("GPCGEN_ERR_SINGULAR", str(exc)) from None
+        if previous is not None and s.constrained:  # the working set of this sample warm-starts the next
+            gpc.warm_start = previous["gpc"].warm_start
         Ap, Cp = gpc.A_pred, gpc.C_pred
         try:
             if previous is None:
@@ -199,7 +203,12 @@ class ReferenceLoop:
         for i in range(s.N):
             x = A @ x + e
             fe[i] = self.C @ x
-        sol = gpc.solve(xhat, w - fe, u_prev=self.u if s.incremental else None)
+        rate_abs = s.du_min is not None or s.du_max is not None
+        try:
+            # u(k-1) = the model input of the last step (the C loop's too)
+            sol = gpc.solve(xhat, w - fe, u_prev=self.u if s.incremental or rate_abs else None)
+        except GPCError as exc:  # the bounds cannot be met from this u(k-1)
+            raise LoopStepError("GPCGEN_ERR_INFEASIBLE_INPUT", str(exc)) from None
         u = np.array(sol.u)
         move = np.array(sol.move)
         v0 = np.zeros(nu)
@@ -220,4 +229,5 @@ class ReferenceLoop:
         self.kalman_iterations = nxt["iterations"]
         self.xhat, self.xp = xhat, xp
         self.u, self.u_out, self.move, self.cost = u, u_out, move, sol.cost
+        self.qp_iterations, self.qp_status = sol.iterations, sol.status
         return u_out.copy()
