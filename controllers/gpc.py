@@ -414,6 +414,9 @@ class GPCSolution:
         and ``u`` are the last iterate's first move projected onto the hard input and rate
         bounds, and ``sequence`` is that iterate, which may violate bounds); ``"infeasible"``
         when the solver found no point meeting the constraints to rounding (projected likewise).
+        After any solve ``move`` and ``u`` are projected so, which changes an optimal first move
+        by no more than the solver's tolerance: ``u`` meets the first step's hard bounds exactly
+        (up to the rounding of ``u(k-1) + du``).
     """
 
     sequence: np.ndarray
@@ -945,7 +948,10 @@ class GPC:
             iterations, status = res.iterations, res.status.value
         z = z_unc if x is None else x[:n].copy()  # the unconstrained sequence itself when feasible
         move_fix = None
-        if status != "optimal":
+        if x is not None:
+            # the first move into the first step's hard bounds: the iterate's when the solver
+            # stopped early; after a solve, a change within the rounding its tolerance allows
+            # (which grows with the data) so that u(k) always meets the bounds
             move_fix = self._project_first(z[:nu], base)
         slack = np.zeros(con.ns) if x is None else x[n:].copy()
         extra = dict(

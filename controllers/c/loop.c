@@ -1079,8 +1079,11 @@ static gpcgen_status bounded_step(gpcgen_controller *ctl, const gg_state *cur, g
         for (r = 0; r < m; ++r) {
             active += nw->working[r] != 0;
         }
-        if (qs != GPCGEN_QP_OPTIMAL) { /* the first move into the first step's hard bounds */
-            *warn = 1;
+        /* the first move into the first step's hard bounds: the iterate's when the solver stopped
+         * early; after a solve, a change of the rounding the solver's tolerance allows (which
+         * grows with the data: huge references) so that u(k) always meets the bounds */
+        *warn = qs != GPCGEN_QP_OPTIMAL;
+        {
             for (l = 0; l < nu; ++l) {
                 double mv = isfinite(g->z[l]) ? g->z[l] : 0.0, u;
                 if (inc) {
