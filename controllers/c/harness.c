@@ -302,7 +302,7 @@ static int fuzz(gpcgen_controller *ctl, int nu, int ny, int nxp, int N, const do
         /* a huge but finite reference is followed faithfully, and the estimate it leads to can
          * make every later step fail (the model there is not finite): start again, as an
          * application would on a run of failures */
-        failing = status == GPCGEN_OK ? 0 : failing + 1;
+        failing = status == GPCGEN_OK || status == GPCGEN_WARN_QP_NOT_SOLVED ? 0 : failing + 1;
         if (failing == 100) {
             gpcgen_reset(ctl, x0, u0);
             failing = 0;
@@ -501,6 +501,33 @@ int main(int argc, char **argv)
     set.x0 = ex0 != NULL ? ex0->v : NULL;
     set.u0 = eu0 != NULL ? eu0->v : NULL;
     {
+        /* optional hard bounds (nu x 1 each) and the solver's cap: any of them makes the
+         * controller constrained */
+        static const char *const names[4] = {"u_min", "u_max", "du_min", "du_max"};
+        const double **dst[4];
+        const entry *eb;
+        int b;
+        dst[0] = &set.u_min;
+        dst[1] = &set.u_max;
+        dst[2] = &set.du_min;
+        dst[3] = &set.du_max;
+        for (b = 0; b < 4; ++b) {
+            eb = need(&cfg, names[b], nu, 1, 1);
+            if (find(&cfg, names[b]) != NULL && eb == NULL) {
+                rc = 1;
+                goto done;
+            }
+            if (eb != NULL) {
+                *dst[b] = eb->v;
+                dims.constrained = 1;
+            }
+        }
+        eb = need(&cfg, "qp_max_iter", 1, 1, 1);
+        if (eb != NULL) {
+            set.qp_max_iter = (int)eb->v[0];
+        }
+    }
+    {
         /* phase times need the library's clock (about a dozen clock reads per step); "profile 1 1 0"
          * leaves it off, so that TIMES holds only the step's total, undisturbed */
         const entry *ep = need(&cfg, "profile", 1, 1, 1);
@@ -676,7 +703,7 @@ int main(int argc, char **argv)
         if (times != NULL) {
             t1 = seconds(NULL);
         }
-        if (status != GPCGEN_OK) {
+        if (status != GPCGEN_OK && status != GPCGEN_WARN_QP_NOT_SOLVED) { /* the warning: made */
             fprintf(stderr, "harness: sample %d: gpcgen_step: %s (%s)\n", k,
                     gpcgen_status_name((gpcgen_status)status),
                     gpcgen_status_message((gpcgen_status)status));
