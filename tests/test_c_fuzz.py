@@ -28,7 +28,8 @@ def _check(res, steps=STEPS):
     assert res.returncode == 0, res.stderr[-2000:]
     assert res.nonfinite == 0
     assert sum(res.counts.values()) == steps
-    assert res.counts["GPCGEN_OK"] > 0.2 * steps  # it keeps working between the bad samples
+    made = res.counts["GPCGEN_OK"] + res.counts.get("GPCGEN_WARN_QP_NOT_SOLVED", 0)  # the warning: a step made
+    assert made > 0.2 * steps  # it keeps working between the bad samples
     assert res.counts["GPCGEN_ERR_NONFINITE_INPUT"] > 0.05 * steps
     # create-time codes never come out of a step
     for code in ("GPCGEN_ERR_NULL_ARGUMENT", "GPCGEN_ERR_DIMENSIONS", "GPCGEN_ERR_SETTINGS"):
@@ -64,3 +65,50 @@ def test_random_inputs_into_an_lti_loop(build, tmp_path, incremental):
     res = charness.run_fuzz(exe, cfg, tmp_path, STEPS, seed=99)
     _check(res)
     assert res.counts["GPCGEN_ERR_NONFINITE_RESULT"] > 0  # the overflowing ones
+
+
+def _bounds_cases():
+    """Bounds for the SISO loop: contradictory ones, infinite ones, and random finite mixtures."""
+    inf = np.inf
+    cases = [
+        ("contradictory u", dict(u_min=[1.0], u_max=[-1.0]), False),
+        ("positive du_min", dict(du_min=[0.2], du_max=[1.0]), False),
+        ("lower +inf", dict(u_min=[inf]), False),
+        ("upper -inf", dict(du_max=[-inf]), False),
+        ("all infinite", dict(u_min=[-inf], u_max=[inf], du_min=[-inf], du_max=[inf]), True),
+    ]
+    rng = np.random.default_rng(31)
+    for i in range(4):  # tight to loose, some sides infinite
+        b = dict(u_min=[-rng.uniform(0.05, 2.0)], u_max=[rng.uniform(0.05, 2.0)],
+                 du_min=[-rng.uniform(0.01, 0.5)], du_max=[rng.uniform(0.01, 0.5)])
+        for key in b:
+            if rng.random() < 0.25:
+                b[key] = [inf if key.endswith("max") else -inf]
+        cases.append((f"random {i}", b, True))
+    return cases
+
+
+@pytest.mark.parametrize("name, bounds, valid", _bounds_cases(), ids=[c[0] for c in _bounds_cases()])
+def test_random_inputs_with_random_bounds(build, tmp_path, name, bounds, valid):
+    from controllers.scenario import load_scenario, scenario_path
+
+    sc = load_scenario(scenario_path("siso-offset"))
+    spec = charness.scenario_model(sc, build / "lti")
+    plant, plant_src, plant_C = charness.scenario_plant(sc, build / "lti")
+    exe = charness.build_harness(spec, plant, [plant_src], out_dir=build)
+    settings = next(c for c in sc.controllers if c.incremental)
+    case = sc.cases[0]
+    cfg = charness.scenario_case_config(sc, spec, charness.scenario_settings(sc, spec, settings, "corrector-predictor", 1),
+                                        case, plant_C)
+    cfg["plant_x0"] = np.array([[0.3], [0.0]])
+    for key, value in bounds.items():  # raw values, past the Python checks: C must refuse or cope
+        cfg[key] = np.array(value, dtype=float).reshape(-1, 1)
+    cfg["qp_max_iter"] = np.array([[4.0]])
+    steps = 20_000
+    res = charness.run_fuzz(exe, cfg, tmp_path, steps, seed=7)
+    if not valid:
+        assert res.returncode == 2 and "GPCGEN_ERR_BOUNDS" in res.stderr, res.stderr[-2000:]
+        return
+    _check(res, steps)
+    # the loop's own inputs always meet the bounds, so u(k-1) is never out of reach
+    assert res.counts["GPCGEN_ERR_INFEASIBLE_INPUT"] == 0

@@ -8,6 +8,8 @@
   sees the allocations of ``fopen``.
 * The harness (library, generated model and plant) under ``-fsanitize=address,undefined`` and under
   valgrind memcheck: a robot run and a stretch of random inputs, zero errors, zero leaks.
+* All of it again with input and rate bounds that the run's inputs reach (the constrained solver
+  active on many samples, and stopped by a small iteration cap on some).
 
 Runs are a few hundred steps; the long ones are in the slow set.
 """
@@ -118,6 +120,33 @@ def _short_config(setup, samples=SHORT):
                                    dist_input=[(samples // 2, setup.dist_input[0][1])])
 
 
+@pytest.fixture(scope="session")
+def bounded(build, robot, tmp_path_factory):
+    """The short run's config with bounds at half its peak input and a quarter of its peak step."""
+    import numpy as np
+
+    exe = charness.build_harness(robot.spec, robot.plant, robot.plant_sources, out_dir=build)
+    free = charness.run_harness(exe, _short_config(robot), tmp_path_factory.mktemp("free"))
+    assert free.returncode == 0, free.stderr
+    u = free.column_block("u")
+    du = np.diff(np.vstack([np.zeros(u.shape[1]), u]), axis=0)
+    u_max = 0.5 * np.max(np.abs(u), axis=0)
+    du_max = 0.25 * np.max(np.abs(du), axis=0)
+    cfg = _short_config(robot)
+    cfg.update(u_min=-u_max.reshape(-1, 1), u_max=u_max.reshape(-1, 1), du_min=-du_max.reshape(-1, 1),
+               du_max=np.full((u.shape[1], 1), np.inf), qp_max_iter=np.array([[3.0]]))
+    return cfg, u_max
+
+
+def _binds(res, u_max):
+    """The bounded run's inputs reach the bounds on many samples (the solver was active)."""
+    import numpy as np
+
+    u = res.column_block("u")
+    at = np.isclose(np.abs(u), u_max, rtol=1e-9, atol=0.0)
+    return int(np.count_nonzero(at.any(axis=1)))
+
+
 def test_library_objects_allocate_print_and_exit_nothing(tmp_path):
     nm = shutil.which("nm")
     if nm is None:
@@ -153,6 +182,20 @@ def test_no_heap_allocation_during_step(build, robot, tmp_path):
     assert opens >= 2 and in_fopen > 0 and elsewhere > 0  # the counter does see allocations
 
 
+def test_no_heap_allocation_during_a_constrained_step(build, robot, bounded, tmp_path):
+    cfg, u_max = bounded
+    exe = charness.build_harness(robot.spec, robot.plant, robot.plant_sources, out_dir=build, shared=True)
+    src = tmp_path / "count_alloc.c"
+    src.write_text(INTERPOSER)
+    lib = tmp_path / "libcountalloc.so"
+    subprocess.run([*cloop._compiler(), "-O2", "-fPIC", "-shared", str(src), "-o", str(lib), "-ldl"], check=True)
+    res = charness.run_harness(exe, cfg, tmp_path, env=dict(os.environ, LD_PRELOAD=str(lib)))
+    assert res.returncode == 0, res.stderr
+    m = re.search(r"alloc-count steps (\d+) in-step (\d+)", res.stderr)
+    assert m and int(m.group(1)) == SHORT and int(m.group(2)) == 0, res.stderr
+    assert _binds(res, u_max) >= 20
+
+
 def _sanitizer_env():
     return dict(os.environ, ASAN_OPTIONS="detect_leaks=1:abort_on_error=0:halt_on_error=1",
                 UBSAN_OPTIONS="halt_on_error=1:print_stacktrace=1")
@@ -181,6 +224,23 @@ def test_sanitizers_on_a_robot_run(asan_exe, robot, tmp_path):
 
 def test_sanitizers_on_random_inputs(asan_exe, robot, tmp_path):
     res = charness.run_fuzz(asan_exe, _short_config(robot), tmp_path, steps=3000, seed=11, env=_sanitizer_env())
+    assert res.returncode == 0, res.stderr[-3000:]
+    assert res.nonfinite == 0
+    assert "runtime error" not in res.stderr and "ERROR: AddressSanitizer" not in res.stderr
+    assert res.counts["GPCGEN_OK"] > 0 and sum(res.counts.values()) == 3000
+
+
+def test_sanitizers_on_a_constrained_robot_run(asan_exe, robot, bounded, tmp_path):
+    cfg, u_max = bounded
+    res = charness.run_harness(asan_exe, cfg, tmp_path, env=_sanitizer_env())
+    assert res.returncode == 0, res.stderr[-3000:]
+    assert "runtime error" not in res.stderr and "ERROR: AddressSanitizer" not in res.stderr
+    assert res.table.shape[0] == SHORT and _binds(res, u_max) >= 20
+
+
+def test_sanitizers_on_random_inputs_with_bounds(asan_exe, robot, bounded, tmp_path):
+    cfg, _ = bounded
+    res = charness.run_fuzz(asan_exe, cfg, tmp_path, steps=3000, seed=12, env=_sanitizer_env())
     assert res.returncode == 0, res.stderr[-3000:]
     assert res.nonfinite == 0
     assert "runtime error" not in res.stderr and "ERROR: AddressSanitizer" not in res.stderr
@@ -219,6 +279,14 @@ def test_valgrind_on_a_robot_run(plain_exe, robot, tmp_path):
     res = charness.run_harness(plain_exe, _short_config(robot), tmp_path, prefix=_valgrind())
     assert res.returncode == 0, res.stderr[-3000:]
     assert res.table.shape[0] == SHORT
+    assert "ERROR SUMMARY" not in res.stderr or "ERROR SUMMARY: 0 errors" in res.stderr
+
+
+def test_valgrind_on_a_constrained_robot_run(plain_exe, robot, bounded, tmp_path):
+    cfg, u_max = bounded
+    res = charness.run_harness(plain_exe, cfg, tmp_path, prefix=_valgrind())
+    assert res.returncode == 0, res.stderr[-3000:]
+    assert res.table.shape[0] == SHORT and _binds(res, u_max) >= 20
     assert "ERROR SUMMARY" not in res.stderr or "ERROR SUMMARY: 0 errors" in res.stderr
 
 
