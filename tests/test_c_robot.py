@@ -103,3 +103,37 @@ def test_redundant_platform_on_both_backends(build, tmp_path, name):
     during, final = _tracking(setup, log_c)
     assert during < 0.2e-3
     assert final < 8 * setup.scenario.plant_noise
+
+
+@pytest.mark.parametrize("name", ["fivebar-mechanical", "fivebar-global"])
+def test_constrained_loop_on_both_backends(build, tmp_path, name):
+    """Input and rate bounds that the unconstrained run exceeds, on the state-dependent model:
+    the C loop and the numpy twin agree to the same criterion, and every input meets the bounds."""
+    import dataclasses
+
+    setup, res, log_c, _ = _both(name, build, tmp_path / "free")
+    du = np.diff(np.vstack([np.zeros(setup.spec.nu), log_c.u]), axis=0)
+    # 80 % of the peak input, half the peak step. Measured worst differences of the two backends,
+    # relative to each signal's peak (u, du, xhat): 3e-11, 5e-11, 3e-11 (mechanical) and 2e-11,
+    # 6e-11, 2e-11 (global). Tighter bounds (50 %, 25 %) drive the loop into a rate-limited
+    # sign-alternating input where the stack's conditioning (Qy = 1e3, Qu = 1e-2) is amplified
+    # by the closed loop: 1.3e-9, 3.4e-9, 1.1e-9 and 2e-10, 1.1e-9, 3e-10, beyond the criterion.
+    u_max = 0.8 * np.max(np.abs(log_c.u), axis=0)
+    du_max = 0.5 * np.max(np.abs(du), axis=0)
+    bounded = dataclasses.replace(setup, settings=dataclasses.replace(setup.settings, u_min=-u_max, u_max=u_max,
+                                                                      du_min=-du_max, du_max=du_max))
+    res_b = charness.run_robot_c(bounded, tmp_path / "bounded", build_dir=build)
+    assert res_b.returncode == 0, res_b.stderr
+    log_cb, log_pb = charness.log_from_result(res_b), charness.run_robot_python(bounded)
+    _check_agreement(bounded, res_b, log_cb, log_pb)
+    # the inputs here are the drive's (with the output offset for the global model): bound the
+    # model input, which for the mechanical model is the applied one
+    if name == "fivebar-mechanical":
+        tol = 1e-9 * float(np.max(u_max))
+        assert np.all(np.abs(log_cb.u) <= u_max + tol)
+        du_b = np.diff(np.vstack([np.zeros(setup.spec.nu), log_cb.u]), axis=0)
+        assert np.all(np.abs(du_b) <= du_max + tol)
+        at = (np.isclose(np.abs(log_cb.u), u_max, rtol=1e-9, atol=0.0)
+              | np.isclose(np.abs(du_b), du_max, rtol=1e-9, atol=0.0)).any(axis=1)
+        assert np.count_nonzero(at) >= 20  # samples with a bound reached
+    assert not np.allclose(log_cb.u, log_c.u)
