@@ -218,9 +218,9 @@ def solve_box_ls(R, c, A, lo, hi, *, M=None, working=None, max_iter=1000) -> QPR
         Warm-start working set, ``+1`` / ``-1`` / ``0`` per row (the ``active`` of an earlier
         result). Sides that are infinite or whose normal depends on earlier ones are skipped;
         then the most negative multiplier is dropped, one at a time (each drop is an iteration),
-        until the set is dual feasible; if the cap is reached there, the solver returns the
-        unconstrained minimiser with status ``MAX_ITER``. ``None``: start from the unconstrained
-        minimiser.
+        until the set is dual feasible; if the cap is reached there, the solver starts cold and
+        stops at the unconstrained minimiser (status ``MAX_ITER`` if that violates a bound).
+        ``None``: start from the unconstrained minimiser.
     max_iter : int, default 1000
         Cap on additions plus removals.
 

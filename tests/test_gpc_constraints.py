@@ -589,3 +589,21 @@ def test_update_keeps_the_bounds_and_gives_the_fresh_controllers_answer():
     b = GPC(A2, B2, C2, **kw).solve(X, [2.0, 2.0], u_prev=np.zeros(2))
     np.testing.assert_array_equal(a.sequence, b.sequence)
     np.testing.assert_array_equal(a.slack, b.slack)
+
+
+def test_qp_cap_inside_the_warm_start_returns_the_unconstrained_point():
+    # the warm-start set has two upper sides whose multipliers have the wrong sign: removals are
+    # needed; a cap of one stops there, the solver starts cold and, the unconstrained minimiser
+    # violating a bound, returns it with status MAX_ITER
+    R = np.eye(3)
+    c = np.array([2.0, 0.0, 0.0])
+    A = np.eye(3)
+    lo, hi = np.full(3, -1.0), np.full(3, 1.0)
+    res = solve_box_ls(R, c, A, lo, hi, working=[1, 1, 1], max_iter=1)
+    assert res.status is QPStatus.MAX_ITER and res.iterations == 1
+    np.testing.assert_array_equal(res.x, c)
+    assert not np.any(res.active)
+    free = solve_box_ls(R, c, A, lo, hi, working=[1, 1, 1])
+    assert free.status is QPStatus.OPTIMAL and free.iterations == 2
+    np.testing.assert_allclose(free.x, [1.0, 0.0, 0.0], rtol=0, atol=1e-15)
+    np.testing.assert_array_equal(free.active, [1, 0, 0])
