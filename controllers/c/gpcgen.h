@@ -142,7 +142,8 @@ typedef struct {
     int nw;                  /* columns of the process-noise input G (nxp x nw) */
     int nq;                  /* columns of Sq (nw x nq), Qw = Sq Sq^T */
     int nr;                  /* columns of Sr (ny x nr), Rv = Sr Sr^T */
-    int constrained;         /* 1: room for the input and rate bounds of the settings, 0: none */
+    int constrained;         /* 1: room for the bounds of the settings, 0: none */
+    int nz;                  /* soft-bounded outputs z = Cz X (0: none; needs constrained = 1) */
     long sz_arg, sz_res, sz_iw, sz_w; /* work of the model functions (gpcgen_dims_from_model) */
 } gpcgen_dims;
 
@@ -180,6 +181,12 @@ typedef struct {
      * from the last step's active set (controllers/qp.py, controllers/gpc.py are the numpy twins). */
     const double *u_min, *u_max, *du_min, *du_max;
     int qp_max_iter;           /* cap on the active-set changes of one step, >= 1 */
+    /* Soft bounds on z = Cz X over the steps k+N0+1..k+N (dims.nz outputs): z_min - s_lo <= z <=
+     * z_max + s_hi, s >= 0, one slack per output and side shared over the horizon, penalised by
+     * soft_weight s + soft_weight / (100 scale) s^2 (an exact penalty, controllers.gpc). */
+    const double *Cz;          /* nz x nx; NULL: C (then nz = ny) */
+    const double *z_min, *z_max; /* nz each or NULL; +-inf entries: no bound */
+    const double *soft_weight; /* nz, > 0; NULL: 1e6 each */
 } gpcgen_settings;
 
 /* Defaults: Ts = 0 (must be set), predictor, all pointers NULL, kalman_sweeps = 1,

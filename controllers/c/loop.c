@@ -94,9 +94,11 @@ typedef struct {
     double *Mg;    /* the GPC stack's factorisation, profile storage */
     double *tau;   /* Nu nu */
     double *sign;  /* Nu nu */
-    double *Rd;    /* constrained: Nu nu x Nu nu, the dense triangle R_1 (stack column order) */
-    double *Mq;    /* constrained: 2 Nu nu x Nu nu, Acon R_1^-1 (least-distance rows) */
-    int *working;  /* constrained: 2 Nu nu, the final working set (warm start of the next step) */
+    /* constrained (sizes for nv = Nu nu + ns unknowns and mq rows, see the controller): */
+    double *Rd;    /* nv x nv: blockdiag(R_1, diag(rho)), R_1 the dense triangle (stack order) */
+    double *Acon;  /* mq x nv: the constraint rows (the soft output rows depend on the model) */
+    double *Mq;    /* mq x nv: Acon Rd^-1 (least-distance rows) */
+    int *working;  /* mq: the final working set (warm start of the next step) */
     int prepared;  /* 0 after create and reset: the next step prepares at x0 first */
     long steps;
     gpcgen_stats stats;
@@ -140,10 +142,20 @@ struct gpcgen_controller {
      * columns in the stack's order, decision (j, l) at (Nu - 1 - j) nu + l */
     int constrained, has_u, has_du, qp_max_iter;
     double *u_min, *u_max, *du_min, *du_max; /* nu each, +-inf: no bound */
-    double *Acon;         /* 2n x n */
+    /* soft output bounds on z = Cz X over the criterion steps (dims.nz outputs): one slack per
+     * finite z_min entry (zlo) then per finite z_max entry (zhi), columns n.. of the unknowns;
+     * rows after the 2n hard ones: (N - N0) nlo lower rows, (N - N0) nhi upper rows, ns slacks */
+    int nz, ns, nlo, nhi, nv, mq;
+    int *zlo, *zhi;       /* nz each */
+    double *Cz;           /* nz x nx */
+    double *z_min, *z_max; /* nz */
+    double *rho, *cslack; /* 2 nz: sqrt(w / s_ref) and -w / (2 rho) (controllers.gpc) */
+    double *Tz, *Tzn, *Hz, *Sz; /* nz x nx twice, nz x nu twice: Markov parameters of z */
+    double *fz, *xs, *xsn; /* N nz, nx, nx: free response of z */
+    double *Acon0;        /* mq x nv: the constant rows */
     double *Rinv;         /* n x n */
-    double *lo, *hi, *mult; /* 2n */
-    double *xq, *Az;      /* n, 2n */
+    double *lo, *hi, *mult; /* mq */
+    double *xq, *cext, *Az; /* nv, nv, mq */
     gpcgen_qp qp;
     void *qp_work;
     gg_state state[2];
@@ -176,7 +188,8 @@ static int dims_ok(const gpcgen_dims *d)
     if (d->N < 1 || d->Nu < 1 || d->Nu > d->N || d->N0 < 0 || d->N0 >= d->N) {
         return 0;
     }
-    if ((d->incremental != 0 && d->incremental != 1) || (d->constrained != 0 && d->constrained != 1)) {
+    if ((d->incremental != 0 && d->incremental != 1) || (d->constrained != 0 && d->constrained != 1)
+        || d->nz < 0 || d->nz > GG_MAX_DIM || (d->nz > 0 && !d->constrained)) {
         return 0;
     }
     if (d->nw < 0 || d->nq < 0 || d->nr < 0) {
@@ -225,6 +238,9 @@ static void layout(const gpcgen_dims *d, gg_arena *a, gpcgen_controller *ctl)
     const size_t mW0 = nr + nxp + nq, nW = ny + nxp;
     const size_t mW = mW0 > nW ? mW0 : nW;
     const size_t n = (size_t)d->Nu * nu, m = (size_t)(d->N - d->N0) * ny + (size_t)d->Nu * nu;
+    /* constrained: at most 2 nz slacks and 2 (N - N0) nz soft rows */
+    const size_t nz = (size_t)d->nz, nv = n + 2 * nz;
+    const size_t mq = 2 * n + 2 * (size_t)(d->N - d->N0) * nz + 2 * nz;
     int s;
     gpcgen_controller tmp;
     gpcgen_controller *c = ctl != NULL ? ctl : &tmp;
@@ -285,14 +301,29 @@ static void layout(const gpcgen_dims *d, gg_arena *a, gpcgen_controller *ctl)
         c->u_max = TAKE_D(a, nu);
         c->du_min = TAKE_D(a, nu);
         c->du_max = TAKE_D(a, nu);
-        c->Acon = TAKE_D(a, 2 * n * n);
+        c->zlo = TAKE_I(a, nz + 1);
+        c->zhi = TAKE_I(a, nz + 1);
+        c->Cz = TAKE_D(a, nz * nx);
+        c->z_min = TAKE_D(a, nz);
+        c->z_max = TAKE_D(a, nz);
+        c->rho = TAKE_D(a, 2 * nz);
+        c->cslack = TAKE_D(a, 2 * nz);
+        c->Tz = TAKE_D(a, nz * nx);
+        c->Tzn = TAKE_D(a, nz * nx);
+        c->Hz = TAKE_D(a, N * nz * nu);
+        c->Sz = TAKE_D(a, nz * nu);
+        c->fz = TAKE_D(a, N * nz);
+        c->xs = TAKE_D(a, nx);
+        c->xsn = TAKE_D(a, nx);
+        c->Acon0 = TAKE_D(a, mq * nv);
         c->Rinv = TAKE_D(a, n * n);
-        c->lo = TAKE_D(a, 2 * n);
-        c->hi = TAKE_D(a, 2 * n);
-        c->mult = TAKE_D(a, 2 * n);
-        c->xq = TAKE_D(a, n);
-        c->Az = TAKE_D(a, 2 * n);
-        c->qp_work = take(a, gpcgen_qp_worksize((int)n, (int)(2 * n)));
+        c->lo = TAKE_D(a, mq);
+        c->hi = TAKE_D(a, mq);
+        c->mult = TAKE_D(a, mq);
+        c->xq = TAKE_D(a, nv);
+        c->cext = TAKE_D(a, nv);
+        c->Az = TAKE_D(a, mq);
+        c->qp_work = take(a, gpcgen_qp_worksize((int)nv, (int)mq));
     }
     for (s = 0; s < 2; ++s) {
         gg_state *st = &c->state[s];
@@ -310,9 +341,10 @@ static void layout(const gpcgen_dims *d, gg_arena *a, gpcgen_controller *ctl)
         st->tau = TAKE_D(a, n);
         st->sign = TAKE_D(a, n);
         if (d->constrained) {
-            st->Rd = TAKE_D(a, n * n);
-            st->Mq = TAKE_D(a, 2 * n * n);
-            st->working = TAKE_I(a, 2 * n);
+            st->Rd = TAKE_D(a, nv * nv);
+            st->Acon = TAKE_D(a, mq * nv);
+            st->Mq = TAKE_D(a, mq * nv);
+            st->working = TAKE_I(a, mq);
         }
     }
     c->kf.mW = (int)mW;
@@ -522,11 +554,21 @@ void gpcgen_default_settings(gpcgen_settings *s)
     s->clock_data = NULL;
     s->u_min = s->u_max = s->du_min = s->du_max = NULL;
     s->qp_max_iter = 1000;
+    s->Cz = s->z_min = s->z_max = s->soft_weight = NULL;
 }
 
 static int finite_or_null(int n, const double *x)
 {
     return x == NULL || gpcgen_la_finite(n, x);
+}
+
+/* The cold working set: the slacks at their bound s = 0 (dual feasible: soft_weight > 0). */
+static void cold_working(const gpcgen_controller *ctl, int *working)
+{
+    int r;
+    for (r = 0; r < ctl->mq; ++r) {
+        working[r] = r >= ctl->mq - ctl->ns ? -1 : 0;
+    }
 }
 
 static void reset_state(gpcgen_controller *ctl)
@@ -544,7 +586,7 @@ static void reset_state(gpcgen_controller *ctl)
     memset(st->S, 0, (size_t)nxp * nxp * sizeof(double));
     memset(st->kfg, 0, (size_t)nxp * ny * sizeof(double));
     if (ctl->constrained) {
-        memset(st->working, 0, (size_t)2 * ctl->gpc.n * sizeof(int));
+        cold_working(ctl, st->working);
     }
     st->prepared = 0;
     st->steps = 0;
@@ -565,13 +607,63 @@ static int bound_ok(double v, int upper)
 /* Copy and check the bounds of the settings, lay out the constant constraint rows. */
 static gpcgen_status setup_bounds(gpcgen_controller *ctl, const gpcgen_settings *s)
 {
-    const int nu = ctl->dims.nu, Nu = ctl->dims.Nu, n = ctl->gpc.n, m = 2 * n;
+    const int nu = ctl->dims.nu, Nu = ctl->dims.Nu, n = ctl->gpc.n, nx = ctl->dims.nx;
+    const int nz = ctl->dims.nz, steps = ctl->dims.N - ctl->dims.N0;
     const int any = s->u_min != NULL || s->u_max != NULL || s->du_min != NULL || s->du_max != NULL;
-    int l, j, i;
+    const int soft = s->z_min != NULL || s->z_max != NULL;
+    int l, j, i, m, nv, a;
     ctl->constrained = ctl->dims.constrained;
     if (!ctl->constrained) {
-        return any ? GPCGEN_ERR_BOUNDS : GPCGEN_OK;
+        return any || soft || s->Cz != NULL ? GPCGEN_ERR_BOUNDS : GPCGEN_OK;
     }
+    /* soft output bounds: nz outputs z = Cz X (Cz NULL: C, nz = ny) */
+    if ((soft && nz < 1) || (!soft && (nz > 0 || s->Cz != NULL)) || (s->Cz == NULL && soft && nz != ctl->dims.ny)) {
+        return GPCGEN_ERR_DIMENSIONS;
+    }
+    ctl->nz = soft ? nz : 0;
+    ctl->nlo = ctl->nhi = 0;
+    for (l = 0; l < ctl->nz; ++l) {
+        const double a0 = s->z_min != NULL ? s->z_min[l] : -HUGE_VAL;
+        const double b0 = s->z_max != NULL ? s->z_max[l] : HUGE_VAL;
+        const double w = s->soft_weight != NULL ? s->soft_weight[l] : 1e6;
+        if (!bound_ok(a0, 0) || !bound_ok(b0, 1) || a0 > b0) {
+            return GPCGEN_ERR_BOUNDS;
+        }
+        if (!(isfinite(w) && w > 0.0)) {
+            return GPCGEN_ERR_SETTINGS;
+        }
+        ctl->z_min[l] = a0;
+        ctl->z_max[l] = b0;
+        if (isfinite(a0)) {
+            ctl->zlo[ctl->nlo++] = l;
+        }
+        if (isfinite(b0)) {
+            ctl->zhi[ctl->nhi++] = l;
+        }
+    }
+    if (ctl->nz > 0) {
+        const double *Cz = s->Cz != NULL ? s->Cz : ctl->C;
+        if (!gpcgen_la_finite(ctl->nz * nx, Cz)) {
+            return GPCGEN_ERR_SETTINGS;
+        }
+        memcpy(ctl->Cz, Cz, (size_t)ctl->nz * nx * sizeof(double));
+    }
+    ctl->ns = ctl->nlo + ctl->nhi;
+    /* slack s of output l costs w s + w / s_ref s^2, s_ref = 100 scale_l (controllers.gpc.SLACK_REF) */
+    for (a = 0; a < ctl->ns; ++a) {
+        const int lz = a < ctl->nlo ? ctl->zlo[a] : ctl->zhi[a - ctl->nlo];
+        const double lo0 = ctl->z_min[lz], hi0 = ctl->z_max[lz];
+        const double w = s->soft_weight != NULL ? s->soft_weight[lz] : 1e6;
+        double scale = 0.0;
+        if (isfinite(lo0) && fabs(lo0) > scale) scale = fabs(lo0);
+        if (isfinite(hi0) && fabs(hi0) > scale) scale = fabs(hi0);
+        if (isfinite(lo0) && isfinite(hi0) && fabs(hi0 - lo0) > scale) scale = fabs(hi0 - lo0);
+        if (scale == 0.0) scale = 1.0;
+        ctl->rho[a] = sqrt(w / (100.0 * scale));
+        ctl->cslack[a] = -w / (2.0 * ctl->rho[a]);
+    }
+    nv = ctl->nv = n + ctl->ns;
+    m = ctl->mq = 2 * n + steps * ctl->ns + ctl->ns;
     if (s->qp_max_iter < 1) {
         return GPCGEN_ERR_SETTINGS;
     }
@@ -593,24 +685,36 @@ static gpcgen_status setup_bounds(gpcgen_controller *ctl, const gpcgen_settings 
         ctl->has_u |= isfinite(a) || isfinite(b);
         ctl->has_du |= isfinite(c) || isfinite(d);
     }
-    memset(ctl->Acon, 0, (size_t)m * n * sizeof(double));
+    memset(ctl->Acon0, 0, (size_t)m * nv * sizeof(double));
     for (j = 0; j < Nu; ++j) {
         for (l = 0; l < nu; ++l) {
             const int r = j * nu + l, col = (Nu - 1 - j) * nu + l;
-            ctl->Acon[r + (size_t)col * m] = 1.0; /* du(k+j): du itself, or u(k+j) - u(k+j-1) */
+            ctl->Acon0[r + (size_t)col * m] = 1.0; /* du(k+j): du itself, or u(k+j) - u(k+j-1) */
             if (!ctl->dims.incremental && j > 0) {
-                ctl->Acon[r + (size_t)(col + nu) * m] = -1.0;
+                ctl->Acon0[r + (size_t)(col + nu) * m] = -1.0;
             }
             if (ctl->dims.incremental) { /* u(k+j) = u(k-1) + du(k) + ... + du(k+j) */
                 for (i = 0; i <= j; ++i) {
-                    ctl->Acon[n + r + (size_t)((Nu - 1 - i) * nu + l) * m] = 1.0;
+                    ctl->Acon0[n + r + (size_t)((Nu - 1 - i) * nu + l) * m] = 1.0;
                 }
             } else {
-                ctl->Acon[n + r + (size_t)col * m] = 1.0;
+                ctl->Acon0[n + r + (size_t)col * m] = 1.0;
             }
         }
     }
-    gpcgen_qp_init(&ctl->qp, n, m, ctl->qp_work);
+    /* the slack columns of the soft rows (z + s_lo >= z_min, z - s_hi <= z_max) and s >= 0 */
+    for (i = 0; i < steps; ++i) {
+        for (a = 0; a < ctl->nlo; ++a) {
+            ctl->Acon0[2 * n + i * ctl->nlo + a + (size_t)(n + a) * m] = 1.0;
+        }
+        for (a = 0; a < ctl->nhi; ++a) {
+            ctl->Acon0[2 * n + steps * ctl->nlo + i * ctl->nhi + a + (size_t)(n + ctl->nlo + a) * m] = -1.0;
+        }
+    }
+    for (a = 0; a < ctl->ns; ++a) {
+        ctl->Acon0[2 * n + steps * ctl->ns + a + (size_t)(n + a) * m] = 1.0;
+    }
+    gpcgen_qp_init(&ctl->qp, nv, m, ctl->qp_work);
     return GPCGEN_OK;
 }
 
@@ -922,41 +1026,102 @@ static gpcgen_status kalman_step(gpcgen_controller *ctl, const gg_state *prev, g
     return GPCGEN_OK;
 }
 
-/* The dense triangle R_1 of the prepared factorisation and the least-distance rows
- * Mq = Acon R_1^-1 (by R_1^-1, upper triangular, and the sparse rows of Acon). */
+/* The rows of z = Cz X over the criterion steps as functions of the moves (stack column order):
+ * Markov parameters Cz A^i B, their step response for the incremental algorithm (eq 5) and for
+ * the held last input of the absolute one (controllers.gpc._forced), into the soft rows of Acon. */
+static void soft_rows(gpcgen_controller *ctl, const gg_state *nw)
+{
+    const int nx = ctl->dims.nx, nu = ctl->dims.nu, N = ctl->dims.N, N0 = ctl->dims.N0;
+    const int Nu = ctl->dims.Nu, nz = ctl->nz, n = ctl->gpc.n, m = ctl->mq, steps = N - N0;
+    const int inc = ctl->dims.incremental;
+    double *T = ctl->Tz, *Tn = ctl->Tzn, *t, *A = nw->Acon;
+    int i, j, l, o, a, q;
+    memcpy(T, ctl->Cz, (size_t)nz * nx * sizeof(double));
+    for (i = 0; i < N; ++i) { /* Hz_i = Cz A^i B (nz x nu), T = Cz A^i */
+        gpcgen_la_gemm(nz, nu, nx, T, nz, nw->B, nx, ctl->Hz + (size_t)i * nz * nu, nz, 0);
+        gpcgen_la_gemm(nz, nx, nx, T, nz, nw->A, nx, Tn, nz, 0);
+        t = T;
+        T = Tn;
+        Tn = t;
+    }
+    for (i = N0; i < N; ++i) {
+        for (j = 0; j < Nu && j <= i; ++j) {
+            /* block (i, j): H_{i-j} (absolute, j < Nu - 1), else the step response up to i - j */
+            const int held = inc || j == Nu - 1;
+            for (q = 0; q < nz * nu; ++q) {
+                double v = 0.0;
+                if (held) {
+                    int tt;
+                    for (tt = 0; tt <= i - j; ++tt) {
+                        v += ctl->Hz[(size_t)tt * nz * nu + q];
+                    }
+                } else {
+                    v = ctl->Hz[(size_t)(i - j) * nz * nu + q];
+                }
+                ctl->Sz[q] = v;
+            }
+            for (l = 0; l < nu; ++l) {
+                const size_t col = (size_t)((Nu - 1 - j) * nu + l) * m;
+                for (a = 0; a < ctl->nlo; ++a) {
+                    o = ctl->zlo[a];
+                    A[2 * n + (i - N0) * ctl->nlo + a + col] = ctl->Sz[o + (size_t)l * nz];
+                }
+                for (a = 0; a < ctl->nhi; ++a) {
+                    o = ctl->zhi[a];
+                    A[2 * n + steps * ctl->nlo + (i - N0) * ctl->nhi + a + col] = ctl->Sz[o + (size_t)l * nz];
+                }
+            }
+        }
+    }
+}
+
+/* The dense blockdiag(R_1, diag(rho)) of the prepared factorisation, the constraint rows and the
+ * least-distance rows Mq = Acon Rd^-1 (by R_1^-1, upper triangular, and the sparse hard rows). */
 static void prepare_bounds(gpcgen_controller *ctl, gg_state *nw)
 {
-    const int n = ctl->gpc.n, m = 2 * n;
+    const int n = ctl->gpc.n, m = ctl->mq, nv = ctl->nv;
     double *R = nw->Rd, *Ri = ctl->Rinv;
     int c, i, k, r;
-    memset(R, 0, (size_t)n * n * sizeof(double));
+    memset(R, 0, (size_t)nv * nv * sizeof(double));
     for (c = 0; c < n; ++c) {
-        memcpy(R + (size_t)c * n, nw->Mg + ctl->gpc.off[c], (size_t)(c + 1) * sizeof(double));
+        memcpy(R + (size_t)c * nv, nw->Mg + ctl->gpc.off[c], (size_t)(c + 1) * sizeof(double));
+    }
+    for (c = n; c < nv; ++c) {
+        R[c + (size_t)c * nv] = ctl->rho[c - n];
+    }
+    memcpy(nw->Acon, ctl->Acon0, (size_t)m * nv * sizeof(double));
+    if (ctl->ns > 0) {
+        soft_rows(ctl, nw);
     }
     /* R_1^-1 column by column: R x = e_c, x[i] = 0 for i > c */
     memset(Ri, 0, (size_t)n * n * sizeof(double));
     for (c = 0; c < n; ++c) {
         double *x = Ri + (size_t)c * n;
-        x[c] = 1.0 / R[c + (size_t)c * n];
+        x[c] = 1.0 / R[c + (size_t)c * nv];
         for (i = c - 1; i >= 0; --i) {
             double s = 0.0;
             for (k = i + 1; k <= c; ++k) {
-                s += R[i + (size_t)k * n] * x[k];
+                s += R[i + (size_t)k * nv] * x[k];
             }
-            x[i] = -s / R[i + (size_t)i * n];
+            x[i] = -s / R[i + (size_t)i * nv];
         }
     }
-    /* Mq[r, :] = sum_k Acon[r, k] Ri[k, :] */
-    memset(nw->Mq, 0, (size_t)m * n * sizeof(double));
+    /* Mq[r, :n] = sum_k Acon[r, k] Ri[k, :], Mq[r, n + a] = Acon[r, n + a] / rho_a */
+    memset(nw->Mq, 0, (size_t)m * nv * sizeof(double));
     for (k = 0; k < n; ++k) {
         for (r = 0; r < m; ++r) {
-            const double a = ctl->Acon[r + (size_t)k * m];
+            const double a = nw->Acon[r + (size_t)k * m];
             if (a == 0.0) {
                 continue;
             }
             for (c = k; c < n; ++c) {
                 nw->Mq[r + (size_t)c * m] += a * Ri[k + (size_t)c * n];
             }
+        }
+    }
+    for (c = n; c < nv; ++c) {
+        for (r = 0; r < m; ++r) {
+            nw->Mq[r + (size_t)c * m] = nw->Acon[r + (size_t)c * m] / ctl->rho[c - n];
         }
     }
 }
@@ -1017,8 +1182,9 @@ static gpcgen_status bounded_step(gpcgen_controller *ctl, const gg_state *cur, g
                                   int *warn)
 {
     gpcgen_gpc *g = &ctl->gpc;
-    const int nu = ctl->dims.nu, Nu = ctl->dims.Nu, n = g->n, m = 2 * n;
-    const int inc = ctl->dims.incremental;
+    const int nu = ctl->dims.nu, Nu = ctl->dims.Nu, n = g->n, m = ctl->mq, nv = ctl->nv;
+    const int nx = ctl->dims.nx, nz = ctl->nz, N = ctl->dims.N, N0 = ctl->dims.N0;
+    const int steps = N - N0, inc = ctl->dims.incremental;
     const double *base = cur->u; /* u(k-1): the model input of the last step */
     const double *zp = g->rhs;   /* the unconstrained solution, stack column order */
     int j, l, r, k, feasible = 1, it = 0, active = 0;
@@ -1049,7 +1215,45 @@ static gpcgen_status bounded_step(gpcgen_controller *ctl, const gg_state *cur, g
             ctl->hi[n + r] = inc ? ctl->u_max[l] - base[l] : ctl->u_max[l];
         }
     }
-    gpcgen_la_gemm(m, 1, n, ctl->Acon, m, zp, n, ctl->Az, m, 0);
+    if (ctl->ns > 0) {
+        /* free response of z: x_{i+1} = A x_i (+ B u(k-1)) + e from the estimate, z = Cz x */
+        const double *X = nw->xhat;
+        double *t;
+        int i, a;
+        memcpy(ctl->xs, X, (size_t)nx * sizeof(double));
+        for (i = 0; i < N; ++i) {
+            gpcgen_la_gemm(nx, 1, nx, cur->A, nx, ctl->xs, nx, ctl->xsn, nx, 0);
+            if (inc) {
+                gpcgen_la_gemm(nx, 1, nu, cur->B, nx, X + nx, nu, ctl->xsn, nx, 1);
+            }
+            for (k = 0; k < nx; ++k) {
+                ctl->xsn[k] += cur->e[k];
+            }
+            gpcgen_la_gemm(nz, 1, nx, ctl->Cz, nz, ctl->xsn, nx, ctl->fz + (size_t)i * nz, nz, 0);
+            t = ctl->xs;
+            ctl->xs = ctl->xsn;
+            ctl->xsn = t;
+        }
+        for (i = 0; i < steps; ++i) {
+            const double *f = ctl->fz + (size_t)(N0 + i) * nz;
+            for (a = 0; a < ctl->nlo; ++a) {
+                r = 2 * n + i * ctl->nlo + a;
+                ctl->lo[r] = ctl->z_min[ctl->zlo[a]] - f[ctl->zlo[a]];
+                ctl->hi[r] = HUGE_VAL;
+            }
+            for (a = 0; a < ctl->nhi; ++a) {
+                r = 2 * n + steps * ctl->nlo + i * ctl->nhi + a;
+                ctl->lo[r] = -HUGE_VAL;
+                ctl->hi[r] = ctl->z_max[ctl->zhi[a]] - f[ctl->zhi[a]];
+            }
+        }
+        for (a = 0; a < ctl->ns; ++a) {
+            r = m - ctl->ns + a;
+            ctl->lo[r] = 0.0;
+            ctl->hi[r] = HUGE_VAL;
+        }
+    }
+    gpcgen_la_gemm(m, 1, n, cur->Acon, m, zp, n, ctl->Az, m, 0); /* the slacks at zero */
     for (r = 0; r < m; ++r) {
         if (!(ctl->Az[r] >= ctl->lo[r]) || !(ctl->Az[r] <= ctl->hi[r])) {
             feasible = 0;
@@ -1057,11 +1261,13 @@ static gpcgen_status bounded_step(gpcgen_controller *ctl, const gg_state *cur, g
         }
     }
     if (feasible) {
-        memset(nw->working, 0, (size_t)m * sizeof(int));
+        cold_working(ctl, nw->working);
     } else {
         double cost = 0.0;
         memcpy(nw->working, cur->working, (size_t)m * sizeof(int));
-        qs = gpcgen_qp_solve(&ctl->qp, cur->Rd, g->c1, ctl->Acon, cur->Mq, ctl->lo, ctl->hi,
+        memcpy(ctl->cext, g->c1, (size_t)n * sizeof(double));
+        memcpy(ctl->cext + n, ctl->cslack, (size_t)ctl->ns * sizeof(double));
+        qs = gpcgen_qp_solve(&ctl->qp, cur->Rd, ctl->cext, cur->Acon, cur->Mq, ctl->lo, ctl->hi,
                              nw->working, ctl->qp_max_iter, ctl->xq, ctl->mult, &it);
         for (j = 0; j < Nu; ++j) {
             for (l = 0; l < nu; ++l) {
@@ -1071,12 +1277,12 @@ static gpcgen_status bounded_step(gpcgen_controller *ctl, const gg_state *cur, g
         for (r = 0; r < n; ++r) { /* J = ||R_1 x - c_1||^2 + ||c_z||^2 */
             double e = -g->c1[r];
             for (k = r; k < n; ++k) {
-                e += cur->Rd[r + (size_t)k * n] * ctl->xq[k];
+                e += cur->Rd[r + (size_t)k * nv] * ctl->xq[k];
             }
             cost += e * e;
         }
         g->cost += cost;
-        for (r = 0; r < m; ++r) {
+        for (r = 0; r < m - ctl->ns; ++r) { /* the bounds, not the slacks' s >= 0 */
             active += nw->working[r] != 0;
         }
         /* the first move into the first step's hard bounds: the iterate's when the solver stopped
