@@ -347,6 +347,9 @@ class LoopSettings:
         controller constrained (``gpcgen_dims.constrained``).
     qp_max_iter : int
         Cap on the constrained solver's active-set changes per sample.
+    Cz : ndarray (nz, nx) or None; z_min, z_max, soft_weight : ndarray (nz,) or None
+        Soft bounds on ``z = Cz X`` (``Cz`` None: ``C``) as :class:`controllers.gpc.GPC` takes
+        them (``soft_weight`` None: 1e6).
     """
 
     N: int
@@ -371,11 +374,20 @@ class LoopSettings:
     du_min: np.ndarray | None = None
     du_max: np.ndarray | None = None
     qp_max_iter: int = 1000
+    Cz: np.ndarray | None = None
+    z_min: np.ndarray | None = None
+    z_max: np.ndarray | None = None
+    soft_weight: np.ndarray | None = None
+
+    @property
+    def soft(self) -> bool:
+        """Whether soft output bounds are given."""
+        return self.z_min is not None or self.z_max is not None
 
     @property
     def constrained(self) -> bool:
         """Whether any bound is given."""
-        return any(b is not None for b in (self.u_min, self.u_max, self.du_min, self.du_max))
+        return self.soft or any(b is not None for b in (self.u_min, self.u_max, self.du_min, self.du_max))
 
     @classmethod
     def make(cls, model: ModelSpec, *, N, Nu, N0=0, incremental=False, Ts, observer="predictor", Qy=1.0,
@@ -610,12 +622,14 @@ class _Model(ctypes.Structure):
 
 class _Dims(ctypes.Structure):
     _fields_ = [(n, ctypes.c_int) for n in ("nx", "nu", "ny", "nf", "np", "N", "Nu", "N0", "incremental",
-                                             "nw", "nq", "nr", "constrained")] + \
+                                             "nw", "nq", "nr", "constrained", "nz")] + \
                [(n, ctypes.c_long) for n in ("sz_arg", "sz_res", "sz_iw", "sz_w")]
 
 
 #: The bound settings of ``gpcgen_settings``, in order.
 BOUNDS = ("u_min", "u_max", "du_min", "du_max")
+#: The soft output bound settings, in order.
+SOFT = ("Cz", "z_min", "z_max", "soft_weight")
 
 
 class _Settings(ctypes.Structure):
@@ -624,7 +638,8 @@ class _Settings(ctypes.Structure):
                [("kalman_sweeps", ctypes.c_int), ("kalman_max_iter", ctypes.c_int),
                 ("kalman_tol", ctypes.c_double), ("rank_rtol", ctypes.c_double),
                 ("clock", ctypes.c_void_p), ("clock_data", ctypes.c_void_p)] + \
-               [(n, _c_double_p) for n in BOUNDS] + [("qp_max_iter", ctypes.c_int)]
+               [(n, _c_double_p) for n in BOUNDS] + [("qp_max_iter", ctypes.c_int)] + \
+               [(n, _c_double_p) for n in SOFT]
 
 
 class _Stats(ctypes.Structure):
@@ -755,10 +770,12 @@ class CLoop:
         dims.nw = self.nxp if s.G is None else s.G.shape[1]
         dims.nq, dims.nr = s.Sq.shape[1], s.Sr.shape[1]
         dims.constrained = int(s.constrained)
+        if s.soft:
+            dims.nz = model.ny if s.Cz is None else np.atleast_2d(s.Cz).shape[0]
         for key, value in (dims_override or {}).items():
             setattr(dims, key, value)
         self._keep = {name: (None if getattr(s, name) is None else np.asfortranarray(getattr(s, name), dtype=float))
-                      for name in ("Qy", "Qu", "G", "Sq", "Sr", "x0", "u0", *BOUNDS)}
+                      for name in ("Qy", "Qu", "G", "Sq", "Sr", "x0", "u0", *BOUNDS, *SOFT)}
         cs = _Settings(Ts=s.Ts, observer=OBSERVERS.index(s.observer), kalman_sweeps=s.kalman_sweeps,
                        kalman_max_iter=s.kalman_max_iter, kalman_tol=s.kalman_tol, rank_rtol=s.rank_rtol,
                        clock=None, clock_data=None, qp_max_iter=s.qp_max_iter,

@@ -786,7 +786,7 @@ class GPC:
             f"setpoint of shape ({ny},){scalar}, got shape {arr.shape}"
         )
 
-    def solve(self, X, w, u_prev=None) -> GPCSolution:
+    def solve(self, X, w, u_prev=None, z_offset=None) -> GPCSolution:
         """Minimise the criterion at sample ``k`` (paper 000, eqs 8-16).
 
         Parameters
@@ -803,6 +803,10 @@ class GPC:
             The input really applied at sample ``k-1``. Incremental algorithm: optional (see
             Notes). Absolute algorithm: required with rate bounds (``du(k) = u(k) - u_prev``),
             refused otherwise.
+        z_offset : array_like, shape (N, nz), optional
+            Soft output bounds only: a free response of ``z`` added to the model's (row ``j`` for
+            step ``k+1+j``), e.g. that of an affine term of the model, which the model ``(A, B)``
+            does not carry. Default zeros.
 
         Returns
         -------
@@ -875,9 +879,11 @@ class GPC:
         elif rate_abs:
             base = u_prev
         extra = {}
+        if z_offset is not None and (con is None or not con.ns):
+            raise GPCError("z_offset: expected None without soft output bounds (there is no z to offset)")
         if con is not None:
             z_unc = z
-            z, move_fix, extra = self._constrained(arrays, X, b, z, base, u_prev is not None)
+            z, move_fix, extra = self._constrained(arrays, X, b, z, base, u_prev is not None, z_offset)
             if z is not z_unc:  # the solver ran: the criterion at its sequence
                 e = np.triu(arrays.M[:n, :]) @ z - b[:n]
                 cost = float(e @ e) + cost
@@ -895,7 +901,7 @@ class GPC:
         return GPCSolution(sequence=sequence, move=move, u=u, cost=cost, predicted=predicted, **extra)
 
     def _constrained(self, arrays: _ModelArrays, X: np.ndarray, c: np.ndarray, z_unc: np.ndarray,
-                     base: np.ndarray | None, given: bool):
+                     base: np.ndarray | None, given: bool, z_offset=None):
         """The constrained sequence, the projected first move if the solver stopped early, the extras."""
         con, nu, n = self._con, self._nu, self._con.n
         Nu, steps = self._Nu, self._N - self._N0
@@ -927,6 +933,11 @@ class GPC:
             hi[con.sl_u] = np.tile(con.u_max, Nu) - shift
         if con.ns:
             fz = (arrays.Fz @ X).reshape(steps, con.nz)
+            if z_offset is not None:
+                off = _finite_array("z_offset", z_offset)
+                if off.shape != (self._N, con.nz):
+                    raise GPCError(f"z_offset: expected shape ({self._N}, {con.nz}) (N, nz), got {off.shape}")
+                fz = fz + off[self._N0 :]
             lo[con.sl_zlo] = (con.z_min[con.zlo] - fz[:, con.zlo]).reshape(-1)
             hi[con.sl_zhi] = (con.z_max[con.zhi] - fz[:, con.zhi]).reshape(-1)
             lo[con.sl_s] = 0.0

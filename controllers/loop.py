@@ -129,7 +129,9 @@ class ReferenceLoop:
         try:
             # a fresh GPC each time: a failed preparation must leave the prepared one untouched
             gpc = GPC(A, B, self.C, N=s.N, Nu=s.Nu, N0=s.N0, Qy=s.Qy, Qu=s.Qu, incremental=s.incremental,
-                      u_min=s.u_min, u_max=s.u_max, du_min=s.du_min, du_max=s.du_max, max_iter=s.qp_max_iter)
+                      u_min=s.u_min, u_max=s.u_max, du_min=s.du_min, du_max=s.du_max, max_iter=s.qp_max_iter,
+                      Cz=s.Cz, z_min=s.z_min, z_max=s.z_max,
+                      soft_weight=1e6 if s.soft_weight is None else s.soft_weight)
         except GPCRankError as exc:
             raise LoopStepError("GPCGEN_ERR_SINGULAR", str(exc)) from None
         if previous is not None and s.constrained:  # the working set of this sample warm-starts the next
@@ -204,9 +206,17 @@ class ReferenceLoop:
             x = A @ x + e
             fe[i] = self.C @ x
         rate_abs = s.du_min is not None or s.du_max is not None
+        fez = None
+        if s.soft:  # the affine term's free response of z, as the C loop simulates it
+            Cz = self.C if s.Cz is None else np.asarray(s.Cz)
+            fez = np.zeros((s.N, Cz.shape[0]))
+            x = np.zeros(nx)
+            for i in range(s.N):
+                x = A @ x + e
+                fez[i] = Cz @ x
         try:
             # u(k-1) = the model input of the last step (the C loop's too)
-            sol = gpc.solve(xhat, w - fe, u_prev=self.u if s.incremental or rate_abs else None)
+            sol = gpc.solve(xhat, w - fe, u_prev=self.u if s.incremental or rate_abs else None, z_offset=fez)
         except GPCError as exc:  # the bounds cannot be met from this u(k-1)
             raise LoopStepError("GPCGEN_ERR_INFEASIBLE_INPUT", str(exc)) from None
         u = np.array(sol.u)
