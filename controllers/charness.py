@@ -193,8 +193,15 @@ def harness_config(model: ModelSpec, settings: LoopSettings, *, samples: int, W,
     bounds = {k: getattr(s, k) for k in ("u_min", "u_max", "du_min", "du_max") if getattr(s, k, None) is not None}
     for k, v in bounds.items():  # hard bounds (+-inf: none), written as %.17g reads back
         out[k] = np.array(v, dtype=float).reshape(-1, 1)
-    if bounds:
+    if bounds or getattr(s, "soft", False):
         out["qp_max_iter"] = np.array([[float(s.qp_max_iter)]])
+    if getattr(s, "soft", False):  # soft output bounds: z = Cz X (Cz absent: C)
+        nz = ny if s.Cz is None else np.atleast_2d(s.Cz).shape[0]
+        for k in ("z_min", "z_max", "soft_weight"):
+            if getattr(s, k) is not None:
+                out[k] = np.broadcast_to(np.asarray(getattr(s, k), dtype=float), (nz,)).reshape(-1, 1)
+        if s.Cz is not None:
+            out["Cz"] = np.array(s.Cz, dtype=float)
     if noise is not None:
         noise = np.array(noise, dtype=float)
         if noise.shape != (samples, ny):

@@ -526,6 +526,36 @@ int main(int argc, char **argv)
         if (eb != NULL) {
             set.qp_max_iter = (int)eb->v[0];
         }
+        /* optional soft output bounds: z_min, z_max, soft_weight (nz x 1), Cz (nz x nx; absent: C) */
+        {
+            static const char *const soft[3] = {"z_min", "z_max", "soft_weight"};
+            const double **sdst[3];
+            const entry *ez = find(&cfg, "z_min") != NULL ? find(&cfg, "z_min") : find(&cfg, "z_max");
+            sdst[0] = &set.z_min;
+            sdst[1] = &set.z_max;
+            sdst[2] = &set.soft_weight;
+            if (ez != NULL) {
+                const int nz = ez->rows;
+                const entry *ecz = need(&cfg, "Cz", nz, nx, 1);
+                if (find(&cfg, "Cz") != NULL && ecz == NULL) {
+                    rc = 1;
+                    goto done;
+                }
+                set.Cz = ecz != NULL ? ecz->v : NULL;
+                dims.nz = nz;
+                dims.constrained = 1;
+                for (b = 0; b < 3; ++b) {
+                    eb = need(&cfg, soft[b], nz, 1, 1);
+                    if (find(&cfg, soft[b]) != NULL && eb == NULL) {
+                        rc = 1;
+                        goto done;
+                    }
+                    if (eb != NULL) {
+                        *sdst[b] = eb->v;
+                    }
+                }
+            }
+        }
     }
     {
         /* phase times need the library's clock (about a dozen clock reads per step); "profile 1 1 0"
