@@ -19,6 +19,7 @@ import pytest
 
 from controllers import charness, cloop
 from controllers.loop import LoopStepError, ReferenceLoop
+from controllers.gpc import SLACK_REF
 from controllers.qp import PRIMAL_RTOL
 from controllers.scenario import load_scenario, scenario_path
 from controllers.simulate import LTIPlant, StepDisturbance, discretise_system
@@ -212,3 +213,76 @@ def test_the_iteration_cap_makes_the_step_with_an_input_within_the_hard_bounds(l
         assert _close(u, ur, _kappa(twin)).all(), (k, u, ur)
         prev = applied = u
     assert warned >= 5
+
+
+@pytest.mark.parametrize("index", range(4))
+@pytest.mark.parametrize("custom_cz", [False, True], ids=["z=y", "z=Cz X"])
+def test_soft_output_bounds_match_the_numpy_twin(lti, index, custom_cz):
+    """Soft bounds on the predicted outputs (or on two states, with a Cz of their own) that the
+    unconstrained run's predictions cross, with an input bound beside them."""
+    lib, spec, sc = lti
+    ctrl, observer, case = _cases(sc)[index]
+    base = charness.scenario_settings(sc, spec, ctrl, observer, 0)
+    samples = 200
+    free = _run(cloop.CLoop(lib, spec, base), sc, case, ctrl.N, samples)
+    if custom_cz:
+        Cz = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0]])  # z1, z2 of the realisation
+    else:
+        Cz = None
+    Cm = np.asarray(spec.C) if Cz is None else Cz
+    z = free["xhat"][:, :spec.nx] @ Cm.T
+    z_max = np.array([0.8 * np.max(z[:, 0]), np.inf])
+    z_min = np.array([-np.inf, 0.8 * np.min(z[:, 1])])
+    u_max = 1.5 * np.max(np.abs(free["u"]), axis=0)
+    settings = dataclasses.replace(base, u_min=-u_max, u_max=u_max, Cz=Cz, z_min=z_min, z_max=z_max,
+                                   soft_weight=np.array([1e4, 1e4]))
+    c = _run(cloop.CLoop(lib, spec, settings), sc, case, ctrl.N, samples)
+    twin = ReferenceLoop(spec, settings)
+    r = _run(twin, sc, case, ctrl.N, samples)
+    # the slacks enter the least-distance problem with offsets c_s = sqrt(w s_ref) / 2 (w the
+    # soft weight, s_ref = SLACK_REF times the bound's scale), and both backends recover the
+    # solution from vectors of that size: the floor grows by that factor (measured: 2e-12 of the
+    # peak against a floor of 1e-11 here)
+    scale = np.max(np.abs(np.where(np.isfinite(np.r_[z_min, z_max]), np.r_[z_min, z_max], 0.0)))
+    c_s = np.sqrt(1e4 * SLACK_REF * scale) / 2
+    kappa = _kappa(twin) * max(1.0, c_s)
+    for label in ("u", "xhat", "move"):
+        ok = _close(c[label], r[label], kappa)
+        assert ok.all(), (label, np.argwhere(~ok)[:3])
+    np.testing.assert_array_equal(c["iterations"], r["iterations"])
+    assert np.count_nonzero(c["iterations"]) >= 10  # the soft rows do bind
+    assert not np.allclose(c["u"], free["u"])
+
+
+BAD_SOFT = [
+    ("z_min > z_max", dict(z_min=[1.0, 0.0], z_max=[0.5, 1.0]), {}, "GPCGEN_ERR_BOUNDS"),
+    ("z_max -inf", dict(z_max=[-np.inf, 1.0]), {}, "GPCGEN_ERR_BOUNDS"),
+    ("soft_weight zero", dict(soft_weight=[0.0, 1.0]), {}, "GPCGEN_ERR_SETTINGS"),
+    ("soft_weight inf", dict(soft_weight=[np.inf, 1.0]), {}, "GPCGEN_ERR_SETTINGS"),
+    ("Cz nan", dict(Cz=np.full((2, 4), np.nan)), {}, "GPCGEN_ERR_SETTINGS"),
+    ("nz without bounds", dict(z_max=None), {}, "GPCGEN_ERR_DIMENSIONS"),
+    ("nz not ny without Cz", {}, {"nz": 1}, "GPCGEN_ERR_DIMENSIONS"),
+    ("nz without constrained", {}, {"constrained": 0}, "GPCGEN_ERR_DIMENSIONS"),
+]
+
+
+@pytest.mark.parametrize("override, dims, status", [b[1:] for b in BAD_SOFT], ids=[b[0] for b in BAD_SOFT])
+def test_bad_soft_bounds_are_refused_at_create(lti, override, dims, status):
+    lib, spec, sc, ctrl, settings = _settings(lti, z_max=np.array([1.0, np.inf]))
+    with pytest.raises(cloop.LoopError, match=status):
+        cloop.CLoop(lib, spec, settings, settings_override=override, dims_override=dims)
+
+
+def test_z_offset_is_checked():
+    from controllers.gpc import GPC, GPCError
+
+    A, B, C = np.eye(2) * 0.9, np.eye(2), np.eye(2)
+    g = GPC(A, B, C, N=4, Nu=2, Qu=0.1, z_max=1.0)
+    with pytest.raises(GPCError, match=r"z_offset: expected shape \(4, 2\)"):
+        g.solve(np.zeros(2), [0.0, 0.0], z_offset=np.zeros((3, 2)))
+    with pytest.raises(GPCError, match="z_offset: expected None without soft output bounds"):
+        GPC(A, B, C, N=4, Nu=2, Qu=0.1).solve(np.zeros(2), [0.0, 0.0], z_offset=np.zeros((4, 2)))
+    # an offset moves the bound the way a shifted bound does
+    a = g.solve(np.zeros(2), [3.0, 3.0], z_offset=np.full((4, 2), 0.5))
+    b = GPC(A, B, C, N=4, Nu=2, Qu=0.1, z_max=0.5).solve(np.zeros(2), [3.0, 3.0])
+    np.testing.assert_allclose(a.sequence, b.sequence, rtol=1e-12, atol=1e-14)

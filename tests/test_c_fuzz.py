@@ -76,6 +76,9 @@ def _bounds_cases():
         ("lower +inf", dict(u_min=[inf]), False),
         ("upper -inf", dict(du_max=[-inf]), False),
         ("all infinite", dict(u_min=[-inf], u_max=[inf], du_min=[-inf], du_max=[inf]), True),
+        ("contradictory z", dict(z_min=[1.0], z_max=[0.0]), False),
+        ("soft infinite", dict(z_min=[-inf], z_max=[inf]), True),
+        ("soft and hard", dict(z_max=[0.35], u_min=[-1.0], u_max=[1.0], du_max=[0.2]), True),
     ]
     rng = np.random.default_rng(31)
     for i in range(4):  # tight to loose, some sides infinite

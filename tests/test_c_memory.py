@@ -8,8 +8,9 @@
   sees the allocations of ``fopen``.
 * The harness (library, generated model and plant) under ``-fsanitize=address,undefined`` and under
   valgrind memcheck: a robot run and a stretch of random inputs, zero errors, zero leaks.
-* All of it again with input and rate bounds that the run's inputs reach (the constrained solver
-  active on many samples, and stopped by a small iteration cap on some).
+* All of it again with input and rate bounds that the run's inputs reach and soft bounds on the
+  pose (the constrained solver active on many samples, and stopped by a small iteration cap on
+  some).
 
 Runs are a few hundred steps; the long ones are in the slow set.
 """
@@ -135,6 +136,11 @@ def bounded(build, robot, tmp_path_factory):
     cfg = _short_config(robot)
     cfg.update(u_min=-u_max.reshape(-1, 1), u_max=u_max.reshape(-1, 1), du_min=-du_max.reshape(-1, 1),
                du_max=np.full((u.shape[1], 1), np.inf), qp_max_iter=np.array([[3.0]]))
+    # and soft bounds on the pose, a tenth of its range inside the run's (z = C X, Cz absent)
+    y = free.column_block("y")
+    span = np.ptp(y, axis=0)
+    cfg.update(z_min=(np.min(y, axis=0) + 0.1 * span).reshape(-1, 1),
+               z_max=(np.max(y, axis=0) - 0.1 * span).reshape(-1, 1))
     return cfg, u_max
 
 

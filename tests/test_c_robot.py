@@ -137,3 +137,25 @@ def test_constrained_loop_on_both_backends(build, tmp_path, name):
               | np.isclose(np.abs(du_b), du_max, rtol=1e-9, atol=0.0)).any(axis=1)
         assert np.count_nonzero(at) >= 20  # samples with a bound reached
     assert not np.allclose(log_cb.u, log_c.u)
+
+
+def test_soft_drive_torque_bounds_on_both_backends(build, tmp_path):
+    """The global five-bar model with soft bounds on its drive states (the motor torques M_k) and
+    the affine term of the model in their prediction: both backends agree to the same criterion."""
+    import dataclasses
+
+    setup, res, log_c, _ = _both("fivebar-global", build, tmp_path / "free")
+    nx = setup.spec.nx
+    Cz = np.zeros((2, nx))
+    Cz[0, nx - 2] = Cz[1, nx - 1] = 1.0
+    zm = 0.7 * np.max(np.abs(log_c.xhat[:, :nx] @ Cz.T), axis=0)
+    bounded = dataclasses.replace(setup, settings=dataclasses.replace(setup.settings, Cz=Cz, z_min=-zm, z_max=zm))
+    res_b = charness.run_robot_c(bounded, tmp_path / "bounded", build_dir=build)
+    assert res_b.returncode == 0, res_b.stderr
+    log_cb, log_pb = charness.log_from_result(res_b), charness.run_robot_python(bounded)
+    _check_agreement(bounded, res_b, log_cb, log_pb)
+    assert not np.allclose(log_cb.u, log_c.u)
+    # the torques stay closer to the soft bounds than without them
+    over_free = np.max(np.abs(log_c.xhat[:, :nx] @ Cz.T) - zm)
+    over = np.max(np.abs(log_cb.xhat[:, :nx] @ Cz.T) - zm)
+    assert over < over_free
