@@ -1,6 +1,6 @@
 """State-space generalised predictive control, absolute and incremental, solved by Householder QR.
 
-The numpy reference of paper 000, section 3 (and DESIGN.md section 3); the compiled C loop is
+The numpy reference of paper 000, section 3 (and docs/conventions.md section 7); the compiled C loop is
 checked against it. The computation is laid out as the C loop does it: the prediction matrices
 are built step by step from the Markov parameters, the stacked over-determined system
 ``[Qy G; Qu] u = [Qy (w - f); 0]`` (eq 12) is triangularised by Householder reflectors with a
@@ -40,7 +40,6 @@ the expected and the actual; a stacked matrix without full column rank raises
 
 from __future__ import annotations
 
-import operator
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -52,324 +51,12 @@ from controllers.linalg import (
     rank_deficient_columns,
     solve_upper_triangular,
 )
+from controllers import gpc_bounds as _bounds
+from controllers.gpc_bounds import SLACK_REF, ActiveBounds
+from controllers.gpc_checks import GPCError, GPCRankError, _finite_array, _integer, _matrix, _model, _vector, _weight
+from controllers.prediction import _forced, _markov, prediction_matrices
 
 __all__ = ["GPC", "GPCError", "GPCRankError", "GPCSolution", "ActiveBounds", "prediction_matrices", "SLACK_REF"]
-
-
-class GPCError(ValueError):
-    """A GPC argument cannot be used; the message names the argument, the expected and the actual."""
-
-
-class GPCRankError(GPCError):
-    """The stacked matrix ``[Qy G; Qu]`` has no full column rank: the criterion does not fix ``u``."""
-
-
-from controllers import qp as _qp  # noqa: E402  (qp's error class derives from GPCError above)
-
-
-# ---------------------------------------------------------------------------------------------
-# argument checks
-# ---------------------------------------------------------------------------------------------
-
-
-def _finite_array(name: str, value) -> np.ndarray:
-    try:
-        arr = np.array(value, dtype=float)  # a copy: the caller's array is never aliased
-    except (TypeError, ValueError) as exc:
-        raise GPCError(f"{name}: expected an array of real numbers, got {value!r} ({exc})") from None
-    if not np.all(np.isfinite(arr)):
-        bad = np.count_nonzero(~np.isfinite(arr))
-        raise GPCError(f"{name}: expected finite numbers, got {bad} non-finite entr{'y' if bad == 1 else 'ies'}")
-    return arr
-
-
-def _matrix(name: str, value, rows: int | None = None, cols: int | None = None) -> np.ndarray:
-    arr = _finite_array(name, value)
-    want = f"({'rows' if rows is None else rows}, {'cols' if cols is None else cols})"
-    if arr.ndim != 2:
-        raise GPCError(f"{name}: expected a 2-D array of shape {want}, got shape {arr.shape}")
-    if (rows is not None and arr.shape[0] != rows) or (cols is not None and arr.shape[1] != cols):
-        raise GPCError(f"{name}: expected shape {want}, got {arr.shape}")
-    if arr.size == 0:
-        raise GPCError(f"{name}: expected a non-empty matrix, got shape {arr.shape}")
-    return arr
-
-
-def _vector(name: str, value, n: int, what: str) -> np.ndarray:
-    arr = _finite_array(name, value)
-    if arr.shape != (n,):
-        raise GPCError(f"{name}: expected shape ({n},) ({what}), got {arr.shape}")
-    return arr
-
-
-def _integer(name: str, value) -> int:
-    if isinstance(value, (bool, np.bool_)):
-        raise GPCError(f"{name}: expected an integer, got the boolean {value!r}")
-    try:
-        return operator.index(value)
-    except TypeError:
-        raise GPCError(f"{name}: expected an integer, got {value!r} of type {type(value).__name__}") from None
-
-
-def _model(A, B, C, dims: tuple[int, int, int] | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Check ``A (nx, nx)``, ``B (nx, nu)``, ``C (ny, nx)``; with ``dims`` the sizes are imposed."""
-    nx, nu, ny = dims if dims is not None else (None, None, None)
-    A = _matrix("A", A, nx, nx)
-    nx = A.shape[0]
-    if A.shape[1] != nx:
-        raise GPCError(f"A: expected a square matrix (nx, nx), got shape {A.shape}")
-    B = _matrix("B", B, nx, nu)
-    C = _matrix("C", C, ny, nx)
-    return A, B, C
-
-
-def _weight(name: str, value, n: int, what: str) -> np.ndarray:
-    """Per-step square-root weight as an ``(n, n)`` matrix from a scalar, an ``(n,)`` vector or a matrix."""
-    arr = _finite_array(name, value)
-    if arr.ndim in (0, 1):
-        if arr.ndim == 1 and arr.shape != (n,):
-            raise GPCError(
-                f"{name}: expected a scalar, a vector of shape ({n},) (one per {what}) or a matrix of "
-                f"shape ({n}, {n}), got shape {arr.shape}"
-            )
-        if np.any(arr < 0.0):
-            raise GPCError(f"{name}: expected non-negative weights, got {arr.tolist()}")
-        return np.diag(np.broadcast_to(arr, (n,))).astype(float)
-    if arr.shape != (n, n):
-        raise GPCError(
-            f"{name}: expected a square matrix of shape ({n}, {n}) (the per-step square-root factor, one "
-            f"row and column per {what}), a vector of shape ({n},) or a scalar, got shape {arr.shape}"
-        )
-    return arr
-
-
-# ---------------------------------------------------------------------------------------------
-# prediction (eqs 7-8)
-# ---------------------------------------------------------------------------------------------
-
-
-def _markov(A: np.ndarray, B: np.ndarray, C: np.ndarray, N: int, F: np.ndarray, H: np.ndarray) -> None:
-    """Fill ``F`` (N*ny, nx) with ``C A^(i+1)`` and ``H`` (N, ny, nu) with ``C A^i B``, i = 0..N-1."""
-    ny = C.shape[0]
-    T = C.copy()  # C A^i
-    for i in range(N):
-        H[i] = T @ B
-        T = T @ A
-        F[i * ny : (i + 1) * ny] = T
-
-
-def _forced(H: np.ndarray, G: np.ndarray, N: int, Nu: int, last_held: bool) -> None:
-    """Fill ``G`` (N*ny, Nu*nu) from the Markov parameters ``H`` (N, ny, nu), move blocking included.
-
-    Incremental: increments after Nu are zero, so G is the first Nu column blocks of the full
-    lower-triangular G. Absolute (``last_held``): u(k+Nu-1) is held to the end of the horizon, so
-    its column block is the sum of the remaining ones, i.e. the step response S_i = H_0 + ... + H_i.
-    """
-    ny, nu = H.shape[1], H.shape[2]
-    S = np.zeros((ny, nu))
-    for i in range(N):
-        if last_held and i >= Nu - 1:
-            S = S + H[i - (Nu - 1)]
-        for j in range(min(i + 1, Nu)):
-            block = S if (last_held and j == Nu - 1) else H[i - j]
-            G[i * ny : (i + 1) * ny, j * nu : (j + 1) * nu] = block
-
-
-def prediction_matrices(A, B, C, N) -> tuple[np.ndarray, np.ndarray]:
-    """Prediction matrices of ``y_hat = F X + G u`` over ``k+1..k+N`` (paper 000, eqs 7-8).
-
-    Parameters
-    ----------
-    A : array_like, shape (nx, nx)
-    B : array_like, shape (nx, nu)
-    C : array_like, shape (ny, nx)
-    N : int
-        Prediction horizon, ``N >= 1``.
-
-    Returns
-    -------
-    F : ndarray, shape (N*ny, nx)
-        Block row ``i`` (step ``k+1+i``) is ``C A^(i+1)``.
-    G : ndarray, shape (N*ny, N*nu)
-        Lower block triangular; block ``(i, j)`` is ``C A^(i-j) B`` for ``i >= j`` (the effect of
-        ``u(k+j)`` on ``y(k+1+i)``), zero above the diagonal. No move blocking: every input of the
-        horizon is its own column block.
-
-    Raises
-    ------
-    GPCError
-        Shapes that do not fit, non-finite entries, ``N < 1``.
-    """
-    A, B, C = _model(A, B, C)
-    N = _integer("N", N)
-    if N < 1:
-        raise GPCError(f"N: expected a prediction horizon >= 1, got {N}")
-    nx, nu, ny = A.shape[0], B.shape[1], C.shape[0]
-    F = np.empty((N * ny, nx))
-    H = np.empty((N, ny, nu))
-    _markov(A, B, C, N, F, H)
-    G = np.zeros((N * ny, N * nu))
-    for i in range(N):
-        for j in range(i + 1):
-            G[i * ny : (i + 1) * ny, j * nu : (j + 1) * nu] = H[i - j]
-    return F, G
-
-
-# ---------------------------------------------------------------------------------------------
-# constraints
-# ---------------------------------------------------------------------------------------------
-
-#: The soft bounds' slack ``s`` of output ``l`` costs ``soft_weight * s + (soft_weight / s_ref) s^2``
-#: with ``s_ref = SLACK_REF * scale_l`` and ``scale_l`` the largest magnitude among the output's
-#: finite bounds and their difference (1 if that is 0). The quadratic part is needed for strict
-#: convexity (the dual method needs it); at a violation ``s`` it is ``s / s_ref`` of the linear one,
-#: below 0.1 % up to violations of ``0.1 * scale_l``. It does not change the exactness: at ``s = 0``
-#: its gradient vanishes.
-SLACK_REF = 100.0
-
-
-@dataclass(frozen=True)
-class ActiveBounds:
-    """Per-bound values in the layout of the constraints (activity flags or multipliers).
-
-    Attributes
-    ----------
-    u : ndarray, shape (Nu, nu)
-        Input bounds ``u_min <= u(k+j) <= u_max``, row ``j`` for step ``k+j``.
-    du : ndarray, shape (Nu, nu)
-        Rate bounds ``du_min <= du(k+j) <= du_max``.
-    z : ndarray, shape (N - N0, nz)
-        Soft output bounds on ``z(k+N0+1+i) = Cz X(k+N0+1+i)``, row ``i``; the lower and upper
-        values are summed (both are non-zero only when ``z_min = z_max``).
-
-    Activity is ``+1`` (upper), ``-1`` (lower) or ``0``; multipliers carry the same sign.
-    Groups without any finite bound are all zeros.
-    """
-
-    u: np.ndarray
-    du: np.ndarray
-    z: np.ndarray
-
-
-def _bound(name: str, value, n: int, what: str, default: float) -> np.ndarray:
-    """A bound vector of ``n`` entries from None (no bound), a scalar or an array; inf allowed."""
-    if value is None:
-        return np.full(n, default)
-    try:
-        arr = np.array(value, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise GPCError(f"{name}: expected a number or an array of numbers, got {value!r} ({exc})") from None
-    if arr.ndim == 0:
-        arr = np.full(n, float(arr))
-    if arr.shape != (n,):
-        raise GPCError(f"{name}: expected a scalar or shape ({n},) (one per {what}), got shape {arr.shape}")
-    if np.any(np.isnan(arr)):
-        raise GPCError(f"{name}: expected numbers or +-inf (no bound), got NaN at {np.flatnonzero(np.isnan(arr)).tolist()}")
-    if np.any(arr == -default):
-        raise GPCError(
-            f"{name}: expected a finite bound or {default:+} (no bound), got {-default:+} at "
-            f"{np.flatnonzero(arr == -default).tolist()}, which no value satisfies"
-        )
-    return arr
-
-
-def _bound_pair(lo_name: str, lo, hi_name: str, hi, n: int, what: str) -> tuple[np.ndarray, np.ndarray]:
-    lo = _bound(lo_name, lo, n, what, -np.inf)
-    hi = _bound(hi_name, hi, n, what, np.inf)
-    if np.any(lo > hi):
-        i = np.flatnonzero(lo > hi)
-        raise GPCError(
-            f"{lo_name}, {hi_name}: expected {lo_name} <= {hi_name}, got {lo[i].tolist()} > {hi[i].tolist()} "
-            f"for {what}s {i.tolist()}"
-        )
-    return lo, hi
-
-
-class _Constraints:
-    """The constant layout of the constrained problem (fixed at construction).
-
-    Decision ``x = [z; s]``: the ``Nu*nu`` decision entries of the unconstrained law, then one
-    slack per finite ``z_min`` entry and one per finite ``z_max`` entry. Rows, in this order:
-    rate bounds (``Nu*nu``, if any rate bound is finite), input bounds (``Nu*nu``, likewise), soft
-    lower output rows (``(N-N0) * len(zlo)``), soft upper output rows (``(N-N0) * len(zhi)``), and
-    the slacks' ``s >= 0``.
-    """
-
-    def __init__(self, g: "GPC", u_min, u_max, du_min, du_max, Cz, z_min, z_max, soft_weight, max_iter) -> None:
-        nu, Nu, N, N0 = g._nu, g._Nu, g._N, g._N0
-        self.u_min, self.u_max = _bound_pair("u_min", u_min, "u_max", u_max, nu, "input")
-        self.du_min, self.du_max = _bound_pair("du_min", du_min, "du_max", du_max, nu, "input")
-        if np.any(self.du_min > 0.0) or np.any(self.du_max < 0.0):
-            raise GPCError(
-                f"du_min, du_max: expected du_min <= 0 <= du_max (the input is held after the control "
-                f"horizon, a zero increment must be allowed), got du_min = {self.du_min.tolist()}, "
-                f"du_max = {self.du_max.tolist()}"
-            )
-        soft = z_min is not None or z_max is not None
-        if Cz is None:
-            self.Cz = None
-            nz = g._ny
-        else:
-            self.Cz = _matrix("Cz", Cz, None, g._nx)
-            nz = self.Cz.shape[0]
-            if not soft:
-                raise GPCError("Cz: expected z_min or z_max with it (Cz only selects the soft-bounded outputs)")
-        self.nz = nz
-        self.z_min, self.z_max = _bound_pair("z_min", z_min, "z_max", z_max, nz, "constrained output")
-        self.zlo = np.flatnonzero(np.isfinite(self.z_min))
-        self.zhi = np.flatnonzero(np.isfinite(self.z_max))
-        self.ns = self.zlo.size + self.zhi.size
-        w = _finite_array("soft_weight", soft_weight)
-        if w.ndim == 0:
-            w = np.full(nz, float(w))
-        if w.shape != (nz,) or np.any(w <= 0.0):
-            raise GPCError(f"soft_weight: expected a positive scalar or shape ({nz},), got {soft_weight!r}")
-        self.soft_weight = w
-        mi = _integer("max_iter", max_iter)
-        if mi < 1:
-            raise GPCError(f"max_iter: expected an iteration cap >= 1, got {mi}")
-        self.max_iter = mi
-        bounds = np.vstack([self.z_min, self.z_max, self.z_max - self.z_min])
-        scale = np.max(np.where(np.isfinite(bounds), np.abs(bounds), 0.0), axis=0)
-        scale[scale == 0.0] = 1.0
-        s_ref = SLACK_REF * scale
-        ws = np.concatenate([w[self.zlo], w[self.zhi]])
-        self.rho = np.sqrt(ws / np.concatenate([s_ref[self.zlo], s_ref[self.zhi]]))
-        self.c_slack = -ws / (2.0 * self.rho)  # ||rho s - c_s||^2 = ws s + rho^2 s^2 + const
-        self.has_du = bool(np.any(np.isfinite(self.du_min) | np.isfinite(self.du_max)))
-        self.has_u = bool(np.any(np.isfinite(self.u_min) | np.isfinite(self.u_max)))
-        self.any = self.has_du or self.has_u or self.ns > 0
-        n = Nu * nu
-        self.n = n
-        steps = N - N0
-        r = 0
-        self.sl_du = slice(r, r + (n if self.has_du else 0)); r = self.sl_du.stop
-        self.sl_u = slice(r, r + (n if self.has_u else 0)); r = self.sl_u.stop
-        self.sl_zlo = slice(r, r + steps * self.zlo.size); r = self.sl_zlo.stop
-        self.sl_zhi = slice(r, r + steps * self.zhi.size); r = self.sl_zhi.stop
-        self.sl_s = slice(r, r + self.ns); r = self.sl_s.stop
-        self.m = r
-        # the constant rows
-        A = np.zeros((self.m, n + self.ns))
-        eye = np.eye(n)
-        if self.has_du:
-            D = eye.copy()
-            if not g._incremental:  # du(k+j) = u(k+j) - u(k+j-1)
-                D[nu:, :-nu] -= eye[nu:, nu:]
-            A[self.sl_du, :n] = D
-        if self.has_u:
-            # absolute: the input itself; incremental: u(k-1) + du(k) + ... + du(k+j)
-            A[self.sl_u, :n] = eye if not g._incremental else np.kron(np.tril(np.ones((Nu, Nu))), np.eye(nu))
-        nlo = self.zlo.size
-        for i in range(steps):  # the slack columns of the soft rows
-            for a, l in enumerate(self.zlo):
-                A[self.sl_zlo.start + i * nlo + a, n + a] = 1.0
-            for a, l in enumerate(self.zhi):
-                A[self.sl_zhi.start + i * self.zhi.size + a, n + nlo + a] = -1.0
-        A[self.sl_s, n:] = np.eye(self.ns)
-        self.A_const = A
-        self.cold = np.zeros(self.m, dtype=np.int8)
-        self.cold[self.sl_s] = -1  # the slacks start at their bound s = 0 (dual feasible: soft_weight > 0)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -595,7 +282,7 @@ class GPC:
                 arrays.A[self._nx :, self._nx :] = np.eye(self._nu)
                 arrays.B[self._nx :, :] = np.eye(self._nu)
         self._rhs = np.zeros(m)
-        con = _Constraints(self, u_min, u_max, du_min, du_max, Cz, z_min, z_max, soft_weight, max_iter)
+        con = _bounds._Constraints(self, u_min, u_max, du_min, du_max, Cz, z_min, z_max, soft_weight, max_iter)
         self._con = con if con.any else None
         self._working = None  # warm start: the last constrained solve's working set
         self._build(self._active, A, B, C)
@@ -713,37 +400,7 @@ class GPC:
                 f"them; give those inputs a weight Qu > 0, or change N0, Nu or the outputs C"
             )
         if self._con is not None:
-            self._build_constraints(arrays)
-
-    def _build_constraints(self, arrays: _ModelArrays) -> None:
-        con = self._con
-        n, N, N0, nu = con.n, self._N, self._N0, self._nu
-        steps = N - N0
-        A = con.A_const.copy()
-        if con.ns:
-            nz, nxp = con.nz, self._nxp
-            Cp = np.zeros((nz, nxp))
-            Cp[:, : self._nx] = self._C_orig_z(arrays)
-            Fz = np.empty((N * nz, nxp))
-            Hz = np.empty((N, nz, nu))
-            _markov(arrays.A, arrays.B, Cp, N, Fz, Hz)
-            Gz = np.zeros((N * nz, n))
-            _forced(Hz, Gz, N, self._Nu, not self._incremental)
-            arrays.Fz = Fz[N0 * nz :].copy()
-            arrays.Gz = Gz[N0 * nz :].copy()
-            Gzs = arrays.Gz.reshape(steps, nz, n)
-            A[con.sl_zlo, :n] = Gzs[:, con.zlo, :].reshape(-1, n)
-            A[con.sl_zhi, :n] = Gzs[:, con.zhi, :].reshape(-1, n)
-        R_ext = np.zeros((n + con.ns, n + con.ns))
-        R_ext[:n, :n] = np.triu(arrays.M[:n, :])
-        R_ext[n:, n:] = np.diag(con.rho)
-        arrays.con_A = A
-        arrays.R_ext = R_ext
-        arrays.con_M = _qp.ldp_matrix(R_ext, A)
-
-    def _C_orig_z(self, arrays: _ModelArrays) -> np.ndarray:
-        """``Cz`` on the original state (``C`` when no ``Cz`` was given)."""
-        return self._con.Cz if self._con.Cz is not None else arrays.C[:, : self._nx]
+            _bounds.build_constraint_rows(self, arrays)
 
     def reset_warm_start(self) -> None:
         """Forget the working set kept from the last :meth:`solve`; the next one starts cold."""
@@ -825,7 +482,7 @@ class GPC:
         Which ``u(k-1)`` the incremental algorithm uses where:
 
         * The prediction always uses ``X`` in full, including its ``u(k-1)`` part. When ``X``
-          comes from the filter of DESIGN.md section 4, that part is the estimated *effective*
+          comes from the filter of docs/conventions.md section 8, that part is the estimated *effective*
           input, i.e. the applied input plus the estimated constant input disturbance: it is what
           drives the plant, and what makes the loop offset-free.
         * The applied input follows eq 16 as a discrete integrator of the increments:
@@ -883,7 +540,7 @@ class GPC:
             raise GPCError("z_offset: expected None without soft output bounds (there is no z to offset)")
         if con is not None:
             z_unc = z
-            z, move_fix, extra = self._constrained(arrays, X, b, z, base, u_prev is not None, z_offset)
+            z, move_fix, extra = _bounds.solve_bounded(self, arrays, X, b, z, base, u_prev is not None, z_offset)
             if z is not z_unc:  # the solver ran: the criterion at its sequence
                 e = np.triu(arrays.M[:n, :]) @ z - b[:n]
                 cost = float(e @ e) + cost
@@ -899,112 +556,6 @@ class GPC:
         for arr in (sequence, move, u, predicted):
             arr.flags.writeable = False
         return GPCSolution(sequence=sequence, move=move, u=u, cost=cost, predicted=predicted, **extra)
-
-    def _constrained(self, arrays: _ModelArrays, X: np.ndarray, c: np.ndarray, z_unc: np.ndarray,
-                     base: np.ndarray | None, given: bool, z_offset=None):
-        """The constrained sequence, the projected first move if the solver stopped early, the extras."""
-        con, nu, n = self._con, self._nu, self._con.n
-        Nu, steps = self._Nu, self._N - self._N0
-        inc = self._incremental
-        lo = np.full(con.m, -np.inf)
-        hi = np.full(con.m, np.inf)
-        # first-step interval of the applied input: u(k) must meet the input and the rate bounds
-        if base is not None and con.has_du and con.has_u:
-            first_lo = np.maximum(con.u_min, base + con.du_min)
-            first_hi = np.minimum(con.u_max, base + con.du_max)
-            if np.any(first_lo > first_hi):
-                i = np.flatnonzero(first_lo > first_hi)
-                name = "u_prev" if given else "X[nx:] (u(k-1); no u_prev given)"
-                raise GPCError(
-                    f"{name}: expected u(k-1) within reach of [u_min, u_max] in one step of the rate "
-                    f"bounds, got u(k-1) = {base[i].tolist()} for inputs {i.tolist()} with u_min = "
-                    f"{con.u_min[i].tolist()}, u_max = {con.u_max[i].tolist()}, du_min = "
-                    f"{con.du_min[i].tolist()}, du_max = {con.du_max[i].tolist()}"
-                )
-        if con.has_du:
-            lo[con.sl_du] = np.tile(con.du_min, Nu)
-            hi[con.sl_du] = np.tile(con.du_max, Nu)
-            if not inc:  # du(k) = u(k) - u_prev
-                lo[con.sl_du.start : con.sl_du.start + nu] += base
-                hi[con.sl_du.start : con.sl_du.start + nu] += base
-        if con.has_u:
-            shift = np.tile(base, Nu) if inc else 0.0
-            lo[con.sl_u] = np.tile(con.u_min, Nu) - shift
-            hi[con.sl_u] = np.tile(con.u_max, Nu) - shift
-        if con.ns:
-            fz = (arrays.Fz @ X).reshape(steps, con.nz)
-            if z_offset is not None:
-                off = _finite_array("z_offset", z_offset)
-                if off.shape != (self._N, con.nz):
-                    raise GPCError(f"z_offset: expected shape ({self._N}, {con.nz}) (N, nz), got {off.shape}")
-                fz = fz + off[self._N0 :]
-            lo[con.sl_zlo] = (con.z_min[con.zlo] - fz[:, con.zlo]).reshape(-1)
-            hi[con.sl_zhi] = (con.z_max[con.zhi] - fz[:, con.zhi]).reshape(-1)
-            lo[con.sl_s] = 0.0
-        # feasibility check of the unconstrained sequence (slacks at zero): no solve needed
-        Az = arrays.con_A[:, :n] @ z_unc
-        if np.all(Az >= lo) and np.all(Az <= hi):
-            self._working = None
-            res_active = np.zeros(con.m, dtype=np.int8)
-            res_mult = np.zeros(con.m)
-            x = None
-            iterations, status = 0, "optimal"
-        else:
-            c_ext = np.concatenate([c[:n], con.c_slack])
-            working = self._working if self._working is not None else con.cold
-            res = _qp.solve_box_ls(arrays.R_ext, c_ext, arrays.con_A, lo, hi, M=arrays.con_M,
-                                   working=working, max_iter=con.max_iter)
-            self._working = np.array(res.active)
-            x, res_active, res_mult = res.x, res.active, res.multipliers
-            iterations, status = res.iterations, res.status.value
-        z = z_unc if x is None else x[:n].copy()  # the unconstrained sequence itself when feasible
-        move_fix = None
-        if x is not None:
-            # the first move into the first step's hard bounds: the iterate's when the solver
-            # stopped early; after a solve, a change within the rounding its tolerance allows
-            # (which grows with the data) so that u(k) always meets the bounds
-            move_fix = self._project_first(z[:nu], base)
-        slack = np.zeros(con.ns) if x is None else x[n:].copy()
-        extra = dict(
-            active=self._layout(res_active, np.int8),
-            multipliers=self._layout(res_mult, float),
-            iterations=int(iterations),
-            slack=slack,
-            status=status,
-        )
-        slack.flags.writeable = False
-        return z, move_fix, extra
-
-    def _project_first(self, move: np.ndarray, base: np.ndarray | None) -> np.ndarray:
-        """The first move moved into the hard input and rate bounds of the first step (finite)."""
-        con = self._con
-        move = np.where(np.isfinite(move), move, 0.0)
-        if self._incremental:
-            du = np.clip(move, con.du_min, con.du_max)
-            u = np.clip(base + du, con.u_min, con.u_max)
-            if con.has_du:
-                u = np.clip(u, base + con.du_min, base + con.du_max)
-            return u - base
-        u = np.clip(move, con.u_min, con.u_max)
-        if con.has_du:
-            u = np.clip(u, base + con.du_min, base + con.du_max)
-        return u
-
-    def _layout(self, values: np.ndarray, dtype) -> ActiveBounds:
-        con, Nu, nu, steps = self._con, self._Nu, self._nu, self._N - self._N0
-        u = np.zeros((Nu, nu), dtype=dtype)
-        du = np.zeros((Nu, nu), dtype=dtype)
-        zz = np.zeros((steps, con.nz), dtype=dtype)
-        if con.has_du:
-            du[...] = values[con.sl_du].reshape(Nu, nu)
-        if con.has_u:
-            u[...] = values[con.sl_u].reshape(Nu, nu)
-        if con.ns:
-            zz[:, con.zlo] += values[con.sl_zlo].reshape(steps, con.zlo.size).astype(dtype)
-            zz[:, con.zhi] += values[con.sl_zhi].reshape(steps, con.zhi.size).astype(dtype)
-        for arr in (u, du, zz):
-            arr.flags.writeable = False
-        return ActiveBounds(u=u, du=du, z=zz)
 
 
 def _readonly(a: np.ndarray) -> np.ndarray:

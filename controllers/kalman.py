@@ -1,6 +1,6 @@
 """Square-root Kalman filter: the combined update, its steady state, and the two observers.
 
-Paper 000, section 4 and the first part of section 5 (eqs 22-30); DESIGN.md section 4.
+Paper 000, section 4 and the first part of section 5 (eqs 22-30); docs/conventions.md section 8.
 
 Model and noise
 ---------------
@@ -53,6 +53,7 @@ import numpy as np
 
 from controllers.arrays import finite_matrix, finite_vector
 from controllers.linalg import householder_triangularise, solve_upper_triangular
+from modelgen.errors import GpcgenError
 
 __all__ = [
     "KalmanError",
@@ -64,7 +65,7 @@ __all__ = [
 ]
 
 
-class KalmanError(ValueError):
+class KalmanError(GpcgenError, ValueError):
     """A Kalman-filter argument with the wrong shape or non-finite entries (the message names it)."""
 
 

@@ -35,7 +35,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from controllers.gpc import GPCError
+from controllers.gpc_checks import GPCError
 
 __all__ = ["QPError", "QPStatus", "QPResult", "ldp_matrix", "solve_box_ls", "PRIMAL_RTOL", "DEPENDENT_RTOL"]
 

@@ -1,4 +1,4 @@
-"""Zero-order-hold discretisation (paper 001, eq 21; DESIGN.md section 2).
+"""Zero-order-hold discretisation (paper 001, eq 21; docs/conventions.md section 6).
 
 ``X' = Ac X + Bc u (+ c)`` held over one sample ``Ts`` gives ``X(k+1) = A X(k) + B u(k) (+ e)`` with
 ``A = expm(Ac Ts)``, ``B = int_0^Ts expm(Ac t) dt Bc``, both read off one exponential of the
@@ -19,6 +19,8 @@ import numbers
 import casadi as ca
 import numpy as np
 
+from .errors import GpcgenError
+
 # Coefficients b_0..b_13 of the degree-13 diagonal Pade approximant of exp (Higham 2005, Table 10.4).
 PADE13 = (
     64764752532480000.0, 32382376266240000.0, 7771770303897600.0, 1187353796428800.0,
@@ -29,7 +31,7 @@ THETA13 = 5.371920351148152
 MAX_SQUARINGS = 40
 
 
-class DiscretizationError(ValueError):
+class DiscretizationError(GpcgenError, ValueError):
     """Bad input to :func:`discretize`: names the argument, what was expected and what was given."""
 
 

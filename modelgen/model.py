@@ -4,7 +4,7 @@
 (``<prefix>_<quantity>``, the prefix being the robot name with ``-`` replaced by ``_``) and has
 named inputs and outputs, so that the generated C exports only prefixed symbols.
 
-State and input conventions (robot-format.md, DESIGN.md section 2):
+State and input conventions (docs/conventions.md sections 2, 4 and 5):
 
 - mechanical state ``X = [x; x']`` (2i), input the joint torques ``tau`` (m, Nm) or the generalised
   force ``F`` (i);
@@ -24,6 +24,7 @@ from . import description as _description
 from .description import RobotDescription
 from .discretize import zoh_function
 from .drives import drive_parameters
+from .errors import GpcgenError
 from .kinematics import constraints, inverse_kinematics, null_space_blocks
 from .lagrange import physical_model
 from .linearize import DEFAULT_THRESHOLD, FORMS, state_matrix, velocity_block
@@ -49,7 +50,7 @@ FUNCTION_NAMES = (
 ACTUATION_RCOND = 1e-6
 
 
-class PoseError(ValueError):
+class PoseError(GpcgenError, ValueError):
     """A platform pose the robot cannot take (an arm cannot reach, or a singular configuration)."""
 
 

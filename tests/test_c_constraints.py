@@ -17,12 +17,16 @@ import dataclasses
 import numpy as np
 import pytest
 
-from controllers import charness, cloop
-from controllers.loop import LoopStepError, ReferenceLoop
+from controllers import loop_model
+from controllers.c import binding
+from controllers.c import build as loopbuild
+from controllers.engine.plants import LTIPlant, StepDisturbance, discretise_system
+from controllers.experiments import lti_c
+from controllers.experiments.lti_scenario import load_scenario
+from controllers.experiments.scenario_file import scenario_path
 from controllers.gpc import SLACK_REF
+from controllers.loop import LoopStepError, ReferenceLoop
 from controllers.qp import PRIMAL_RTOL
-from controllers.scenario import load_scenario, scenario_path
-from controllers.simulate import LTIPlant, StepDisturbance, discretise_system
 
 # the criterion of tests/test_c_loop.py: every entry to 1e-9 of itself, with an absolute floor of
 # 64 eps times the signal's peak where it crosses zero. With active bounds the floor is
@@ -53,8 +57,8 @@ def _kappa(twin):
 def lti(tmp_path_factory):
     build = tmp_path_factory.getbasetemp() / "cloop-build"
     sc = load_scenario(scenario_path(NAME))
-    spec = charness.scenario_model(sc, build / "lti")
-    lib = cloop.CLibrary(cloop.build_library([spec], build))
+    spec = lti_c.scenario_model(sc, build / "lti")
+    lib = binding.CLibrary(loopbuild.build_library([spec], build))
     return lib, spec, sc
 
 
@@ -68,14 +72,14 @@ def _plant(sc, case):
 def _run(loop, sc, case, N, samples):
     """Closed loop with the scenario's plant; the applied inputs, estimates, moves and QP stats."""
     plant = _plant(sc, case)
-    W = charness.scenario_reference(sc, N)
+    W = lti_c.scenario_reference(sc, N)
     out = {"u": [], "xhat": [], "move": [], "iterations": [], "active": []}
     applied = None
     for k in range(samples):
         y = plant.step(applied)
         applied = loop.step(y, W[k + 1:k + 1 + N])
         out["u"].append(applied)
-        if isinstance(loop, cloop.CLoop):
+        if isinstance(loop, binding.CLoop):
             st = loop.stats()
             out["xhat"].append(loop.estimate)
             out["move"].append(loop.move)
@@ -101,15 +105,15 @@ def _cases(sc):
 def test_constrained_closed_loop_matches_the_numpy_twin(lti, index):
     lib, spec, sc = lti
     ctrl, observer, case = _cases(sc)[index % len(_cases(sc))]
-    base = charness.scenario_settings(sc, spec, ctrl, observer, 0)
+    base = lti_c.scenario_settings(sc, spec, ctrl, observer, 0)
     samples = 300
-    free = _run(cloop.CLoop(lib, spec, base), sc, case, ctrl.N, samples)
+    free = _run(binding.CLoop(lib, spec, base), sc, case, ctrl.N, samples)
     du_free = np.diff(np.vstack([np.zeros(spec.nu), free["u"]]), axis=0)
     # bounds that the unconstrained run exceeds: half its input range, a quarter of its largest step
     u_max = 0.5 * np.max(np.abs(free["u"]), axis=0)
     du_max = 0.25 * np.max(np.abs(du_free), axis=0)
     settings = dataclasses.replace(base, u_min=-u_max, u_max=u_max, du_min=-du_max, du_max=du_max)
-    c = _run(cloop.CLoop(lib, spec, settings), sc, case, ctrl.N, samples)
+    c = _run(binding.CLoop(lib, spec, settings), sc, case, ctrl.N, samples)
     twin = ReferenceLoop(spec, settings)
     r = _run(twin, sc, case, ctrl.N, samples)
     kappa = _kappa(twin)  # an LTI model: the same stack at every sample
@@ -130,7 +134,7 @@ def test_constrained_closed_loop_matches_the_numpy_twin(lti, index):
 def _settings(lti, **bounds):
     lib, spec, sc = lti
     ctrl = next(c for c in sc.controllers if c.incremental)
-    base = charness.scenario_settings(sc, spec, ctrl, "predictor", 0)
+    base = lti_c.scenario_settings(sc, spec, ctrl, "predictor", 0)
     return lib, spec, sc, ctrl, dataclasses.replace(base, **bounds)
 
 
@@ -147,29 +151,29 @@ BAD_BOUNDS = [
 @pytest.mark.parametrize("override", [b[1] for b in BAD_BOUNDS], ids=[b[0] for b in BAD_BOUNDS])
 def test_contradictory_bounds_are_refused_at_create(lti, override):
     lib, spec, sc, ctrl, settings = _settings(lti, u_max=np.full(2, 5.0))
-    with pytest.raises(cloop.LoopError, match="GPCGEN_ERR_BOUNDS"):
-        cloop.CLoop(lib, spec, settings, settings_override=override)
+    with pytest.raises(loop_model.LoopError, match="GPCGEN_ERR_BOUNDS"):
+        binding.CLoop(lib, spec, settings, settings_override=override)
 
 
 def test_bounds_need_the_constrained_dims_and_a_positive_cap(lti):
     lib, spec, sc, ctrl, settings = _settings(lti, u_max=np.full(2, 5.0))
-    with pytest.raises(cloop.LoopError, match="GPCGEN_ERR_BOUNDS"):
-        cloop.CLoop(lib, spec, settings, dims_override={"constrained": 0})
-    with pytest.raises(cloop.LoopError, match="GPCGEN_ERR_SETTINGS"):
-        cloop.CLoop(lib, spec, settings, settings_override={"qp_max_iter": 0})
-    with pytest.raises(cloop.LoopError, match="GPCGEN_ERR_DIMENSIONS"):
-        cloop.CLoop(lib, spec, settings, dims_override={"constrained": 2})
-    free = cloop.CLoop(lib, spec, dataclasses.replace(settings, u_max=None))
-    bounded = cloop.CLoop(lib, spec, settings)
+    with pytest.raises(loop_model.LoopError, match="GPCGEN_ERR_BOUNDS"):
+        binding.CLoop(lib, spec, settings, dims_override={"constrained": 0})
+    with pytest.raises(loop_model.LoopError, match="GPCGEN_ERR_SETTINGS"):
+        binding.CLoop(lib, spec, settings, settings_override={"qp_max_iter": 0})
+    with pytest.raises(loop_model.LoopError, match="GPCGEN_ERR_DIMENSIONS"):
+        binding.CLoop(lib, spec, settings, dims_override={"constrained": 2})
+    free = binding.CLoop(lib, spec, dataclasses.replace(settings, u_max=None))
+    bounded = binding.CLoop(lib, spec, settings)
     assert bounded.memsize > free.memsize
-    assert lib.status_name(cloop.WARN_QP_NOT_SOLVED) == "GPCGEN_WARN_QP_NOT_SOLVED"
+    assert lib.status_name(binding.WARN_QP_NOT_SOLVED) == "GPCGEN_WARN_QP_NOT_SOLVED"
 
 
 def test_an_input_the_rate_bounds_cannot_bring_back_fails_the_step_and_changes_nothing(lti):
     lib, spec, sc, ctrl, settings = _settings(lti, u_min=np.full(2, -1.0), u_max=np.full(2, 1.0),
                                               du_min=np.full(2, -0.1), du_max=np.full(2, 0.1))
     settings = dataclasses.replace(settings, u0=np.array([1.5, 0.0]))  # 0.5 beyond u_max, 0.1 a step
-    loop = cloop.CLoop(lib, spec, settings)
+    loop = binding.CLoop(lib, spec, settings)
     twin = ReferenceLoop(spec, settings)
     y, w = np.zeros(spec.ny), np.zeros((ctrl.N, spec.ny))
     status, u = loop.step_status(y, w)
@@ -188,17 +192,17 @@ def test_the_iteration_cap_makes_the_step_with_an_input_within_the_hard_bounds(l
     bounds = dict(u_min=np.full(2, -0.3), u_max=np.full(2, 0.3), du_min=np.full(2, -0.05), du_max=np.full(2, 0.05))
     lib, spec, sc, ctrl, settings = _settings(lti, **bounds)
     capped = dataclasses.replace(settings, qp_max_iter=1)
-    loop = cloop.CLoop(lib, spec, capped)
+    loop = binding.CLoop(lib, spec, capped)
     twin = ReferenceLoop(spec, capped)
     plant = _plant(sc, sc.cases[0])
-    W = charness.scenario_reference(sc, ctrl.N)
+    W = lti_c.scenario_reference(sc, ctrl.N)
     applied, prev, warned = None, np.zeros(2), 0
     for k in range(60):
         y = plant.step(applied)
         u = loop.step(y, W[k + 1:k + 1 + ctrl.N])
         ur = twin.step(y, W[k + 1:k + 1 + ctrl.N])
         st = loop.stats()
-        if loop.last_status == cloop.WARN_QP_NOT_SOLVED:
+        if loop.last_status == binding.WARN_QP_NOT_SOLVED:
             warned += 1
             assert st["qp_status"] == 1 and st["qp_iterations"] == 1 and st["steps"] == k + 1
             assert twin.qp_status == "max_iter"
@@ -222,9 +226,9 @@ def test_soft_output_bounds_match_the_numpy_twin(lti, index, custom_cz):
     unconstrained run's predictions cross, with an input bound beside them."""
     lib, spec, sc = lti
     ctrl, observer, case = _cases(sc)[index]
-    base = charness.scenario_settings(sc, spec, ctrl, observer, 0)
+    base = lti_c.scenario_settings(sc, spec, ctrl, observer, 0)
     samples = 200
-    free = _run(cloop.CLoop(lib, spec, base), sc, case, ctrl.N, samples)
+    free = _run(binding.CLoop(lib, spec, base), sc, case, ctrl.N, samples)
     if custom_cz:
         Cz = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0]])  # z1, z2 of the realisation
     else:
@@ -236,7 +240,7 @@ def test_soft_output_bounds_match_the_numpy_twin(lti, index, custom_cz):
     u_max = 1.5 * np.max(np.abs(free["u"]), axis=0)
     settings = dataclasses.replace(base, u_min=-u_max, u_max=u_max, Cz=Cz, z_min=z_min, z_max=z_max,
                                    soft_weight=np.array([1e4, 1e4]))
-    c = _run(cloop.CLoop(lib, spec, settings), sc, case, ctrl.N, samples)
+    c = _run(binding.CLoop(lib, spec, settings), sc, case, ctrl.N, samples)
     twin = ReferenceLoop(spec, settings)
     r = _run(twin, sc, case, ctrl.N, samples)
     # the slacks enter the least-distance problem with offsets c_s = sqrt(w s_ref) / 2 (w the
@@ -269,8 +273,8 @@ BAD_SOFT = [
 @pytest.mark.parametrize("override, dims, status", [b[1:] for b in BAD_SOFT], ids=[b[0] for b in BAD_SOFT])
 def test_bad_soft_bounds_are_refused_at_create(lti, override, dims, status):
     lib, spec, sc, ctrl, settings = _settings(lti, z_max=np.array([1.0, np.inf]))
-    with pytest.raises(cloop.LoopError, match=status):
-        cloop.CLoop(lib, spec, settings, settings_override=override, dims_override=dims)
+    with pytest.raises(loop_model.LoopError, match=status):
+        binding.CLoop(lib, spec, settings, settings_override=override, dims_override=dims)
 
 
 def test_z_offset_is_checked():
