@@ -40,8 +40,7 @@ the expected and the actual; a stacked matrix without full column rank raises
 
 from __future__ import annotations
 
-import operator
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -52,148 +51,12 @@ from controllers.linalg import (
     rank_deficient_columns,
     solve_upper_triangular,
 )
-from modelgen.errors import GpcgenError
+from controllers import gpc_bounds as _bounds
+from controllers.gpc_bounds import SLACK_REF, ActiveBounds
+from controllers.gpc_checks import GPCError, GPCRankError, _finite_array, _integer, _matrix, _model, _vector, _weight
+from controllers.prediction import _forced, _markov, prediction_matrices
 
-__all__ = ["GPC", "GPCError", "GPCRankError", "GPCSolution", "prediction_matrices"]
-
-
-class GPCError(GpcgenError, ValueError):
-    """A GPC argument cannot be used; the message names the argument, the expected and the actual."""
-
-
-class GPCRankError(GPCError):
-    """The stacked matrix ``[Qy G; Qu]`` has no full column rank: the criterion does not fix ``u``."""
-
-
-# ---------------------------------------------------------------------------------------------
-# argument checks
-# ---------------------------------------------------------------------------------------------
-
-
-def _finite_array(name: str, value) -> np.ndarray:
-    try:
-        arr = np.array(value, dtype=float)  # a copy: the caller's array is never aliased
-    except (TypeError, ValueError) as exc:
-        raise GPCError(f"{name}: expected an array of real numbers, got {value!r} ({exc})") from None
-    if not np.all(np.isfinite(arr)):
-        bad = np.count_nonzero(~np.isfinite(arr))
-        raise GPCError(f"{name}: expected finite numbers, got {bad} non-finite entr{'y' if bad == 1 else 'ies'}")
-    return arr
-
-
-def _matrix(name: str, value, rows: int | None = None, cols: int | None = None) -> np.ndarray:
-    arr = _finite_array(name, value)
-    want = f"({'rows' if rows is None else rows}, {'cols' if cols is None else cols})"
-    if arr.ndim != 2:
-        raise GPCError(f"{name}: expected a 2-D array of shape {want}, got shape {arr.shape}")
-    if (rows is not None and arr.shape[0] != rows) or (cols is not None and arr.shape[1] != cols):
-        raise GPCError(f"{name}: expected shape {want}, got {arr.shape}")
-    if arr.size == 0:
-        raise GPCError(f"{name}: expected a non-empty matrix, got shape {arr.shape}")
-    return arr
-
-
-def _vector(name: str, value, n: int, what: str) -> np.ndarray:
-    arr = _finite_array(name, value)
-    if arr.shape != (n,):
-        raise GPCError(f"{name}: expected shape ({n},) ({what}), got {arr.shape}")
-    return arr
-
-
-def _integer(name: str, value) -> int:
-    if isinstance(value, (bool, np.bool_)):
-        raise GPCError(f"{name}: expected an integer, got the boolean {value!r}")
-    try:
-        return operator.index(value)
-    except TypeError:
-        raise GPCError(f"{name}: expected an integer, got {value!r} of type {type(value).__name__}") from None
-
-
-def _model(A, B, C, dims: tuple[int, int, int] | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Check ``A (nx, nx)``, ``B (nx, nu)``, ``C (ny, nx)``; with ``dims`` the sizes are imposed."""
-    nx, nu, ny = dims if dims is not None else (None, None, None)
-    A = _matrix("A", A, nx, nx)
-    nx = A.shape[0]
-    if A.shape[1] != nx:
-        raise GPCError(f"A: expected a square matrix (nx, nx), got shape {A.shape}")
-    B = _matrix("B", B, nx, nu)
-    C = _matrix("C", C, ny, nx)
-    return A, B, C
-
-
-def _weight(name: str, value, n: int, what: str) -> np.ndarray:
-    """Per-step square-root weight as an ``(n, n)`` matrix from a scalar, an ``(n,)`` vector or a matrix."""
-    arr = _finite_array(name, value)
-    if arr.ndim in (0, 1):
-        if arr.ndim == 1 and arr.shape != (n,):
-            raise GPCError(
-                f"{name}: expected a scalar, a vector of shape ({n},) (one per {what}) or a matrix of "
-                f"shape ({n}, {n}), got shape {arr.shape}"
-            )
-        if np.any(arr < 0.0):
-            raise GPCError(f"{name}: expected non-negative weights, got {arr.tolist()}")
-        return np.diag(np.broadcast_to(arr, (n,))).astype(float)
-    if arr.shape != (n, n):
-        raise GPCError(
-            f"{name}: expected a square matrix of shape ({n}, {n}) (the per-step square-root factor, one "
-            f"row and column per {what}), a vector of shape ({n},) or a scalar, got shape {arr.shape}"
-        )
-    return arr
-
-
-# ---------------------------------------------------------------------------------------------
-# prediction (eqs 7-8)
-# ---------------------------------------------------------------------------------------------
-
-
-def _markov(A: np.ndarray, B: np.ndarray, C: np.ndarray, N: int, F: np.ndarray, H: np.ndarray) -> None:
-    """Fill ``F`` (N*ny, nx) with ``C A^(i+1)`` and ``H`` (N, ny, nu) with ``C A^i B``, i = 0..N-1."""
-    ny = C.shape[0]
-    T = C.copy()  # C A^i
-    for i in range(N):
-        H[i] = T @ B
-        T = T @ A
-        F[i * ny : (i + 1) * ny] = T
-
-
-def prediction_matrices(A, B, C, N) -> tuple[np.ndarray, np.ndarray]:
-    """Prediction matrices of ``y_hat = F X + G u`` over ``k+1..k+N`` (paper 000, eqs 7-8).
-
-    Parameters
-    ----------
-    A : array_like, shape (nx, nx)
-    B : array_like, shape (nx, nu)
-    C : array_like, shape (ny, nx)
-    N : int
-        Prediction horizon, ``N >= 1``.
-
-    Returns
-    -------
-    F : ndarray, shape (N*ny, nx)
-        Block row ``i`` (step ``k+1+i``) is ``C A^(i+1)``.
-    G : ndarray, shape (N*ny, N*nu)
-        Lower block triangular; block ``(i, j)`` is ``C A^(i-j) B`` for ``i >= j`` (the effect of
-        ``u(k+j)`` on ``y(k+1+i)``), zero above the diagonal. No move blocking: every input of the
-        horizon is its own column block.
-
-    Raises
-    ------
-    GPCError
-        Shapes that do not fit, non-finite entries, ``N < 1``.
-    """
-    A, B, C = _model(A, B, C)
-    N = _integer("N", N)
-    if N < 1:
-        raise GPCError(f"N: expected a prediction horizon >= 1, got {N}")
-    nx, nu, ny = A.shape[0], B.shape[1], C.shape[0]
-    F = np.empty((N * ny, nx))
-    H = np.empty((N, ny, nu))
-    _markov(A, B, C, N, F, H)
-    G = np.zeros((N * ny, N * nu))
-    for i in range(N):
-        for j in range(i + 1):
-            G[i * ny : (i + 1) * ny, j * nu : (j + 1) * nu] = H[i - j]
-    return F, G
+__all__ = ["GPC", "GPCError", "GPCRankError", "GPCSolution", "ActiveBounds", "prediction_matrices", "SLACK_REF"]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -220,6 +83,27 @@ class GPCSolution:
     predicted : ndarray, shape (N, ny)
         Predicted outputs ``y_hat(k+1..k+N)`` under the optimal sequence, including the ``N0``
         initial-insensitivity rows that the criterion leaves out.
+    active : ActiveBounds or None
+        Which bounds are in the solver's final working set (``+1`` upper, ``-1`` lower, ``0``
+        none); ``None`` for a controller without bounds.
+    multipliers : ActiveBounds or None
+        Lagrange multipliers of the bounds for the criterion ``J`` (plus the slack penalty):
+        ``grad J + A^T mu = 0`` with ``mu >= 0`` on upper and ``mu <= 0`` on lower bounds, in the
+        layout of ``active`` (units of ``J`` per unit of the bounded quantity).
+    iterations : int
+        Active-set changes of the dual active-set solver (:mod:`controllers.qp`); 0 when the
+        unconstrained sequence satisfies every bound.
+    slack : ndarray, shape (n_slack,)
+        The soft output bounds' slacks ``s >= 0``, one per finite ``z_min`` entry then one per
+        finite ``z_max`` entry (output order), in units of ``z``; empty without soft bounds.
+    status : str
+        ``"optimal"``; ``"max_iter"`` when the iteration cap stopped the solver (then ``move``
+        and ``u`` are the last iterate's first move projected onto the hard input and rate
+        bounds, and ``sequence`` is that iterate, which may violate bounds); ``"infeasible"``
+        when the solver found no point meeting the constraints to rounding (projected likewise).
+        After any solve ``move`` and ``u`` are projected so, which changes an optimal first move
+        by no more than the solver's tolerance: ``u`` meets the first step's hard bounds exactly
+        (up to the rounding of ``u(k-1) + du``).
     """
 
     sequence: np.ndarray
@@ -227,6 +111,11 @@ class GPCSolution:
     u: np.ndarray
     cost: float
     predicted: np.ndarray
+    active: "ActiveBounds | None" = None
+    multipliers: "ActiveBounds | None" = None
+    iterations: int = 0
+    slack: np.ndarray = field(default_factory=lambda: _readonly(np.zeros((0,))))
+    status: str = "optimal"
 
 
 class _ModelArrays:
@@ -247,6 +136,11 @@ class _ModelArrays:
         self.M = np.zeros((m, Nu * nu))  # [Qy G; Qu], then its compact QR factors
         self.tau = np.zeros(Nu * nu)
         self.sign = np.zeros(Nu * nu)
+        self.con_A = None  # constraint rows over [z; s] (model-dependent soft rows), (m, n + ns)
+        self.con_M = None  # con_A R_ext^-1, the least-distance constraint matrix
+        self.R_ext = None  # blockdiag(R, diag(rho)), (n + ns, n + ns)
+        self.Fz = None  # ((N - N0)*nz, nx_pred): free response of z over the criterion steps
+        self.Gz = None  # ((N - N0)*nz, Nu*nu)
 
 
 class GPC:
@@ -277,6 +171,34 @@ class GPC:
         lambda`` means the quadratic penalty ``lambda^2``.
     incremental : bool, default False
         Incremental algorithm (eqs 4-6, 16) instead of the absolute one.
+    u_min, u_max : float or array_like (nu,), optional
+        Hard bounds on the applied inputs ``u(k+j)``, ``j = 0..Nu-1`` (held after ``Nu``, so the
+        whole prediction). Incremental: on ``u(k-1) + du(k) + ... + du(k+j)``, with ``u(k-1)`` the
+        ``u(k-1)`` of eq 16 (see :meth:`solve`). ``None`` or ``-inf`` / ``+inf``: no bound.
+    du_min, du_max : float or array_like (nu,), optional
+        Hard bounds on the increments ``du(k+j) = u(k+j) - u(k+j-1)``, ``j = 0..Nu-1``; with
+        ``du_min <= 0 <= du_max``. The absolute algorithm then needs ``u_prev`` in :meth:`solve`.
+    Cz : array_like (nz, nx), optional
+        Constrained outputs ``z = Cz X`` of the original state; default ``C``.
+    z_min, z_max : float or array_like (nz,), optional
+        Soft bounds on ``z`` over the criterion steps ``k+N0+1..k+N``:
+        ``z_min - s_lo <= z <= z_max + s_hi``, ``s >= 0``.
+    soft_weight : float or array_like (nz,), default 1e6
+        Exact (linear) penalty per unit of slack, units of the criterion per unit of ``z``, plus a
+        quadratic term ``soft_weight / s_ref * s^2`` (:data:`SLACK_REF`). One slack per output and
+        bound side, shared by all steps of the horizon: the problem grows by at most ``2 nz``
+        variables (one slack per row would add ``2 nz (N - N0)``), and the penalty acts on the
+        largest violation over the horizon, which is what a rating limits. The penalty is exact:
+        when the hard bounds are feasible and ``soft_weight`` exceeds, for every output and side,
+        the sum over the horizon of the hard problem's multipliers, the soft solution is the hard
+        one (at ``s = 0`` the quadratic term has no gradient).
+    max_iter : int, default 1000
+        Cap on the active-set changes of one :meth:`solve`. Measured worst cases on the shipped
+        ``platform-4rrr`` global model (incremental, ``Qy = 1e3``, ``Qu = 1e-2``, ``N0 = 1``, a
+        5 mm step, 300 samples on the model linearised at home, warm-started): 18 iterations at
+        ``N = 10, Nu = 5`` and 134 at ``N = 20, Nu = 19`` with ``|du| <= 8 V``, ``|u| <= 24 V``;
+        22 and 164 with ``|du| <= 2 V``, ``|u| <= 6 V`` (up to 42 bounds active at once). The
+        count grows with the number of bounds that become active, at most a few times ``Nu nu``.
 
     Attributes
     ----------
@@ -298,7 +220,9 @@ class GPC:
     Raises
     ------
     GPCError
-        Dimension mismatch, bad horizons, negative or ill-shaped weights, non-finite numbers.
+        Dimension mismatch, bad horizons, negative or ill-shaped weights, non-finite numbers,
+        contradictory bounds (``u_min > u_max``, ``du_min > 0``, ``z_min > z_max``, a lower bound
+        of ``+inf``), a non-positive or non-finite ``soft_weight``, ``max_iter < 1``.
     GPCRankError
         ``[Qy G; Qu]`` has no full column rank (for example ``Qu = 0`` and the criterion outputs do
         not depend on some input).
@@ -315,9 +239,18 @@ class GPC:
     column-equilibrated stack, ``rho`` the relative residual). For redundant drives with a small
     ``Qu`` (``kappa ~ 1e5``) that is about ``1e-9`` relative: another implementation compared with
     this one needs a tolerance scaled by the conditioning there, or the same operation order.
+
+    Constraints: with any finite bound, :meth:`solve` minimises the same criterion (plus the slack
+    penalty) subject to the bounds, as the least-squares problem ``||R_ext x - c_ext||^2`` on the
+    factor ``R`` computed here (``R_ext = blockdiag(R, diag(rho))`` for the slacks), by the dual
+    active-set method of :mod:`controllers.qp`. ``G^T G`` is never formed. The constraint matrix
+    in least-distance form, ``A R_ext^-1``, depends on the model only and is computed here and in
+    :meth:`update`. A step whose unconstrained sequence meets every bound returns it unchanged.
     """
 
-    def __init__(self, A, B, C, N, Nu, N0=0, Qy=1.0, Qu=0.0, incremental=False) -> None:
+    def __init__(self, A, B, C, N, Nu, N0=0, Qy=1.0, Qu=0.0, incremental=False, *, u_min=None, u_max=None,
+                 du_min=None, du_max=None, Cz=None, z_min=None, z_max=None, soft_weight=1e6,
+                 max_iter=1000) -> None:
         A, B, C = _model(A, B, C)
         N = _integer("N", N)
         Nu = _integer("Nu", Nu)
@@ -349,6 +282,9 @@ class GPC:
                 arrays.A[self._nx :, self._nx :] = np.eye(self._nu)
                 arrays.B[self._nx :, :] = np.eye(self._nu)
         self._rhs = np.zeros(m)
+        con = _bounds._Constraints(self, u_min, u_max, du_min, du_max, Cz, z_min, z_max, soft_weight, max_iter)
+        self._con = con if con.any else None
+        self._working = None  # warm start: the last constrained solve's working set
         self._build(self._active, A, B, C)
 
     # -- properties ----------------------------------------------------------------------------
@@ -435,19 +371,9 @@ class GPC:
             arrays.A[:nx, nx:] = B
         # eqs 7-8: F and the Markov parameters H_i = C_p A_p^i B_p
         _markov(arrays.A, arrays.B, arrays.C, N, arrays.F, arrays.H)
-        # G over the decision variable. Incremental: increments after Nu are zero, so G is the
-        # first Nu column blocks of the full lower-triangular G. Absolute: u(k+Nu-1) is held to the
-        # end of the horizon, so its column block is the sum of the remaining ones, i.e. the step
-        # response S_i = H_0 + ... + H_i.
-        G, H = arrays.G, arrays.H
-        last_held = not self._incremental
-        S = np.zeros((ny, nu))
-        for i in range(N):
-            if last_held and i >= Nu - 1:
-                S = S + H[i - (Nu - 1)]
-            for j in range(min(i + 1, Nu)):
-                block = S if (last_held and j == Nu - 1) else H[i - j]
-                G[i * ny : (i + 1) * ny, j * nu : (j + 1) * nu] = block
+        # G over the decision variable, move blocking included
+        G = arrays.G
+        _forced(arrays.H, G, N, Nu, not self._incremental)
         # stacked matrix [Qy G; Qu] of eq 12, criterion rows only (steps k+N0+1..k+N)
         M = arrays.M
         for i in range(N0, N):
@@ -473,6 +399,32 @@ class GPC:
                 f"outputs of steps k+{N0 + 1}..k+{N} do not determine them and Qu does not penalise "
                 f"them; give those inputs a weight Qu > 0, or change N0, Nu or the outputs C"
             )
+        if self._con is not None:
+            _bounds.build_constraint_rows(self, arrays)
+
+    def reset_warm_start(self) -> None:
+        """Forget the working set kept from the last :meth:`solve`; the next one starts cold."""
+        self._working = None
+
+    @property
+    def warm_start(self) -> np.ndarray | None:
+        """The working set the next :meth:`solve` starts from (a copy; None: cold start).
+
+        Set it to another controller's ``warm_start`` with the same bounds and horizons (a loop
+        that builds a controller per sample for a changing model carries it over that way).
+        """
+        return None if self._working is None else self._working.copy()
+
+    @warm_start.setter
+    def warm_start(self, value) -> None:
+        if value is None:
+            self._working = None
+            return
+        arr = np.array(value)
+        m = 0 if self._con is None else self._con.m
+        if arr.shape != (m,) or not np.all(np.isin(arr, (-1, 0, 1))):
+            raise GPCError(f"warm_start: expected None or shape ({m},) with entries -1, 0, +1, got {value!r}")
+        self._working = arr.astype(np.int8)
 
     # -- control -------------------------------------------------------------------------------
 
@@ -491,7 +443,7 @@ class GPC:
             f"setpoint of shape ({ny},){scalar}, got shape {arr.shape}"
         )
 
-    def solve(self, X, w, u_prev=None) -> GPCSolution:
+    def solve(self, X, w, u_prev=None, z_offset=None) -> GPCSolution:
         """Minimise the criterion at sample ``k`` (paper 000, eqs 8-16).
 
         Parameters
@@ -505,7 +457,13 @@ class GPC:
             ``N0`` rows are outside the criterion and not used, but must be finite), or one
             setpoint for the whole horizon.
         u_prev : array_like, shape (nu,), optional
-            Incremental algorithm only: the input really applied at sample ``k-1``.
+            The input really applied at sample ``k-1``. Incremental algorithm: optional (see
+            Notes). Absolute algorithm: required with rate bounds (``du(k) = u(k) - u_prev``),
+            refused otherwise.
+        z_offset : array_like, shape (N, nz), optional
+            Soft output bounds only: a free response of ``z`` added to the model's (row ``j`` for
+            step ``k+1+j``), e.g. that of an affine term of the model, which the model ``(A, B)``
+            does not carry. Default zeros.
 
         Returns
         -------
@@ -514,8 +472,10 @@ class GPC:
         Raises
         ------
         GPCError
-            Shapes that do not fit, non-finite entries, or ``u_prev`` given to the absolute
-            algorithm (which has no use for it: a silently ignored argument hides a wrong loop).
+            Shapes that do not fit, non-finite entries, ``u_prev`` given to the absolute
+            algorithm without rate bounds (which has no use for it: a silently ignored argument
+            hides a wrong loop) or missing with them, or a ``u(k-1)`` outside ``[u_min, u_max]``
+            farther than the rate bounds can bring back in one step (no input meets both).
 
         Notes
         -----
@@ -533,18 +493,31 @@ class GPC:
           loop would no longer be offset-free. ``X[nx:]`` is right only when it is the applied
           input itself (exact state, or a filter without disturbance model on that part).
 
-        The optimal cost is ``||c_z||^2`` (eq 14). Nothing of the controller changes in a call.
+        The optimal cost is ``||c_z||^2`` (eq 14). Nothing of the controller changes in a call,
+        except, with bounds, the warm start: the solver's final working set is kept and starts
+        the next call (:meth:`reset_warm_start` forgets it). The warm start changes the number
+        of iterations, not the solution.
+
+        With bounds, ``cost`` is the criterion ``J`` at the returned sequence (without the slack
+        penalty), ``||R_1 z - c_1||^2 + ||c_z||^2``.
         """
         nx, nu, ny, N, N0, Nu = self._nx, self._nu, self._ny, self._N, self._N0, self._Nu
         X = _vector("X", X, self._nxp, "nx + nu: [X(k); u(k-1)]" if self._incremental else "nx: X(k)")
         W = self._reference(w)
+        con = self._con
+        rate_abs = con is not None and con.has_du and not self._incremental
         if u_prev is not None:
-            if not self._incremental:
+            if not self._incremental and not rate_abs:
                 raise GPCError(
-                    "u_prev: expected None for the absolute algorithm (its decision variable is the "
-                    f"input itself, u(k-1) is not used), got {u_prev!r}"
+                    "u_prev: expected None for the absolute algorithm without rate bounds (its "
+                    f"decision variable is the input itself, u(k-1) is not used), got {u_prev!r}"
                 )
             u_prev = _vector("u_prev", u_prev, nu, "nu: the input applied at k-1")
+        elif rate_abs:
+            raise GPCError(
+                "u_prev: expected the input applied at k-1 (shape (nu,)): the rate bounds of the "
+                "absolute algorithm bound u(k) - u_prev, got None"
+            )
         arrays = self._active
         f = arrays.F @ X  # free response, eq 8
         b = self._rhs
@@ -557,17 +530,37 @@ class GPC:
         z = solve_upper_triangular(arrays.M[:n, :], b[:n])  # eq 15: R_1 u = c_1, back substitution
         cz = b[n:]
         cost = float(cz @ cz)  # eq 14: J = c_z^T c_z
-        sequence = z.reshape(Nu, nu)
-        move = sequence[0].copy()
+        base = None
         if self._incremental:
             base = u_prev if u_prev is not None else X[nx:]
+        elif rate_abs:
+            base = u_prev
+        extra = {}
+        if z_offset is not None and (con is None or not con.ns):
+            raise GPCError("z_offset: expected None without soft output bounds (there is no z to offset)")
+        if con is not None:
+            z_unc = z
+            z, move_fix, extra = _bounds.solve_bounded(self, arrays, X, b, z, base, u_prev is not None, z_offset)
+            if z is not z_unc:  # the solver ran: the criterion at its sequence
+                e = np.triu(arrays.M[:n, :]) @ z - b[:n]
+                cost = float(e @ e) + cost
+        sequence = z.reshape(Nu, nu)
+        move = sequence[0].copy()
+        if con is not None and move_fix is not None:
+            move = move_fix
+        if self._incremental:
             u = base + move  # eq 16
         else:
             u = move.copy()
         predicted = (f + arrays.G @ z).reshape(N, ny)
         for arr in (sequence, move, u, predicted):
             arr.flags.writeable = False
-        return GPCSolution(sequence=sequence, move=move, u=u, cost=cost, predicted=predicted)
+        return GPCSolution(sequence=sequence, move=move, u=u, cost=cost, predicted=predicted, **extra)
+
+
+def _readonly(a: np.ndarray) -> np.ndarray:
+    a.flags.writeable = False
+    return a
 
 
 def _readonly_copy(a: np.ndarray) -> np.ndarray:

@@ -302,6 +302,15 @@ class LoopSettings:
         Relative stopping tolerance ``||S_next - S||_F <= tol ||S_next||_F``.
     rank_rtol : float
         Pivot threshold of the GPC stack (``controllers.linalg.RANK_RTOL``).
+    u_min, u_max, du_min, du_max : ndarray (nu,) or None
+        Hard bounds on the inputs and increments over the control horizon (``+-inf`` entries: no
+        bound; None: none), as :class:`controllers.gpc.GPC` takes them; any of them makes the
+        controller constrained (``gpcgen_dims.constrained``).
+    qp_max_iter : int
+        Cap on the constrained solver's active-set changes per sample.
+    Cz : ndarray (nz, nx) or None; z_min, z_max, soft_weight : ndarray (nz,) or None
+        Soft bounds on ``z = Cz X`` (``Cz`` None: ``C``) as :class:`controllers.gpc.GPC` takes
+        them (``soft_weight`` None: 1e6).
     """
 
     N: int
@@ -321,11 +330,31 @@ class LoopSettings:
     kalman_max_iter: int
     kalman_tol: float
     rank_rtol: float
+    u_min: np.ndarray | None = None
+    u_max: np.ndarray | None = None
+    du_min: np.ndarray | None = None
+    du_max: np.ndarray | None = None
+    qp_max_iter: int = 1000
+    Cz: np.ndarray | None = None
+    z_min: np.ndarray | None = None
+    z_max: np.ndarray | None = None
+    soft_weight: np.ndarray | None = None
+
+    @property
+    def soft(self) -> bool:
+        """Whether soft output bounds are given."""
+        return self.z_min is not None or self.z_max is not None
+
+    @property
+    def constrained(self) -> bool:
+        """Whether any bound is given."""
+        return self.soft or any(b is not None for b in (self.u_min, self.u_max, self.du_min, self.du_max))
 
     @classmethod
     def make(cls, model: ModelSpec, *, N, Nu, N0=0, incremental=False, Ts, observer="predictor", Qy=1.0,
              Qu=0.0, G=None, Sq, Sr, x0=None, u0=None, kalman_sweeps=1, kalman_max_iter=10_000,
-             kalman_tol=1e-12, rank_rtol=1e-10) -> "LoopSettings":
+             kalman_tol=1e-12, rank_rtol=1e-10, u_min=None, u_max=None, du_min=None, du_max=None,
+             qp_max_iter=1000) -> "LoopSettings":
         """Checked settings for ``model``; arguments as the attributes (weights also as scalars or vectors).
 
         Raises
@@ -371,7 +400,23 @@ class LoopSettings:
         rank_rtol = float(_finite("rank_rtol", rank_rtol, ()))
         if rank_rtol < 0:
             raise LoopError(f"rank_rtol: expected a non-negative threshold, got {rank_rtol}")
-        settings = cls(N=N, Nu=Nu, N0=N0, incremental=bool(incremental), Ts=Ts, observer=observer, Qy=Qy,
-                       Qu=Qu, G=G, Sq=Sq, Sr=Sr, x0=x0, u0=u0, kalman_sweeps=kalman_sweeps,
-                       kalman_max_iter=kalman_max_iter, kalman_tol=kalman_tol, rank_rtol=rank_rtol)
-        return settings
+        bounds = {}
+        for name, value, wrong in (("u_min", u_min, np.inf), ("u_max", u_max, -np.inf), ("du_min", du_min, np.inf),
+                                   ("du_max", du_max, -np.inf)):
+            if value is None:
+                bounds[name] = None
+                continue
+            arr = np.array(np.broadcast_to(np.asarray(value, dtype=float), (model.nu,)))
+            if np.any(np.isnan(arr)) or np.any(arr == wrong):
+                raise LoopError(f"{name}: expected numbers or {-wrong:+} (no bound), got {arr.tolist()}")
+            bounds[name] = arr
+        for lo, hi in (("u_min", "u_max"), ("du_min", "du_max")):
+            if bounds[lo] is not None and bounds[hi] is not None and np.any(bounds[lo] > bounds[hi]):
+                raise LoopError(f"{lo}, {hi}: expected {lo} <= {hi}, got {bounds[lo].tolist()} > {bounds[hi].tolist()}")
+        if (bounds["du_min"] is not None and np.any(bounds["du_min"] > 0)) or \
+                (bounds["du_max"] is not None and np.any(bounds["du_max"] < 0)):
+            raise LoopError("du_min, du_max: expected du_min <= 0 <= du_max (a zero increment must be allowed)")
+        qp_max_iter = _integer("qp_max_iter", qp_max_iter, 1)
+        return cls(N=N, Nu=Nu, N0=N0, incremental=bool(incremental), Ts=Ts, observer=observer, Qy=Qy, Qu=Qu, G=G,
+                   Sq=Sq, Sr=Sr, x0=x0, u0=u0, kalman_sweeps=kalman_sweeps, kalman_max_iter=kalman_max_iter,
+                   kalman_tol=kalman_tol, rank_rtol=rank_rtol, qp_max_iter=qp_max_iter, **bounds)

@@ -15,7 +15,7 @@ import numpy as np
 
 from controllers.loop_model import OBSERVERS, LoopError, LoopSettings, ModelSpec
 
-__all__ = ["STATUS_NAMES", "CLibrary", "CLoop"]
+__all__ = ["STATUS_NAMES", "WARN_QP_NOT_SOLVED", "CLibrary", "CLoop"]
 
 #: Status codes of ``gpcgen.h`` in enum order.
 STATUS_NAMES = (
@@ -29,7 +29,16 @@ STATUS_NAMES = (
     "GPCGEN_ERR_SINGULAR",
     "GPCGEN_ERR_KALMAN_NOT_CONVERGED",
     "GPCGEN_ERR_NONFINITE_RESULT",
+    "GPCGEN_ERR_BOUNDS",
+    "GPCGEN_ERR_INFEASIBLE_INPUT",
+    "GPCGEN_WARN_QP_NOT_SOLVED",
 )
+#: ``GPCGEN_WARN_QP_NOT_SOLVED``: the step is made, the constrained solver stopped early.
+WARN_QP_NOT_SOLVED = STATUS_NAMES.index("GPCGEN_WARN_QP_NOT_SOLVED")
+#: The bound settings of ``gpcgen_settings``, in order.
+BOUNDS = ("u_min", "u_max", "du_min", "du_max")
+#: The soft output bound settings, in order.
+SOFT = ("Cz", "z_min", "z_max", "soft_weight")
 
 
 _c_double_p = ctypes.POINTER(ctypes.c_double)
@@ -49,7 +58,7 @@ class _Model(ctypes.Structure):
 
 class _Dims(ctypes.Structure):
     _fields_ = [(n, ctypes.c_int) for n in ("nx", "nu", "ny", "nf", "np", "N", "Nu", "N0", "incremental",
-                                             "nw", "nq", "nr")] + \
+                                             "nw", "nq", "nr", "constrained", "nz")] + \
                [(n, ctypes.c_long) for n in ("sz_arg", "sz_res", "sz_iw", "sz_w")]
 
 
@@ -58,13 +67,17 @@ class _Settings(ctypes.Structure):
                [(n, _c_double_p) for n in ("Qy", "Qu", "G", "Sq", "Sr", "x0", "u0")] + \
                [("kalman_sweeps", ctypes.c_int), ("kalman_max_iter", ctypes.c_int),
                 ("kalman_tol", ctypes.c_double), ("rank_rtol", ctypes.c_double),
-                ("clock", ctypes.c_void_p), ("clock_data", ctypes.c_void_p)]
+                ("clock", ctypes.c_void_p), ("clock_data", ctypes.c_void_p)] + \
+               [(n, _c_double_p) for n in BOUNDS] + [("qp_max_iter", ctypes.c_int)] + \
+               [(n, _c_double_p) for n in SOFT]
 
 
 class _Stats(ctypes.Structure):
     _fields_ = [("steps", ctypes.c_long), ("nxp", ctypes.c_int), ("kalman_iterations", ctypes.c_int),
                 ("kalman_converged", ctypes.c_int)] + \
-               [(n, ctypes.c_double) for n in ("kalman_change", "cost", "time_model", "time_discretize",
+               [(n, ctypes.c_double) for n in ("kalman_change", "cost")] + \
+               [(n, ctypes.c_int) for n in ("qp_iterations", "qp_active", "qp_status")] + \
+               [(n, ctypes.c_double) for n in ("time_model", "time_discretize",
                                                 "time_kalman", "time_gpc", "time_feedback", "time_total")]
 
 
@@ -190,18 +203,23 @@ class CLoop:
         dims.N, dims.Nu, dims.N0, dims.incremental = s.N, s.Nu, s.N0, int(s.incremental)
         dims.nw = self.nxp if s.G is None else s.G.shape[1]
         dims.nq, dims.nr = s.Sq.shape[1], s.Sr.shape[1]
+        dims.constrained = int(s.constrained)
+        if s.soft:
+            dims.nz = model.ny if s.Cz is None else np.atleast_2d(s.Cz).shape[0]
         for key, value in (dims_override or {}).items():
             setattr(dims, key, value)
         self._keep = {name: (None if getattr(s, name) is None else np.asfortranarray(getattr(s, name), dtype=float))
-                      for name in ("Qy", "Qu", "G", "Sq", "Sr", "x0", "u0")}
+                      for name in ("Qy", "Qu", "G", "Sq", "Sr", "x0", "u0", *BOUNDS, *SOFT)}
         cs = _Settings(Ts=s.Ts, observer=OBSERVERS.index(s.observer), kalman_sweeps=s.kalman_sweeps,
                        kalman_max_iter=s.kalman_max_iter, kalman_tol=s.kalman_tol, rank_rtol=s.rank_rtol,
-                       clock=None, clock_data=None, **{k: _ptr(v) for k, v in self._keep.items()})
+                       clock=None, clock_data=None, qp_max_iter=s.qp_max_iter,
+                       **{k: _ptr(v) for k, v in self._keep.items()})
         for key, value in (settings_override or {}).items():
             if key in self._keep:
                 self._keep[key] = None if value is None else np.asfortranarray(value, dtype=float)
                 setattr(cs, key, _ptr(self._keep[key]))
-            elif key in ("Ts", "observer", "kalman_sweeps", "kalman_max_iter", "kalman_tol", "rank_rtol"):
+            elif key in ("Ts", "observer", "kalman_sweeps", "kalman_max_iter", "kalman_tol", "rank_rtol",
+                         "qp_max_iter"):
                 setattr(cs, key, value)
             else:
                 raise LoopError(f"settings_override: expected keys of gpcgen_settings, got {key!r}")
@@ -236,13 +254,16 @@ class CLoop:
     def step(self, y, w) -> np.ndarray:
         """One sample: ``u(k)`` from ``y(k)`` and the reference ``w`` (``(N, ny)`` rows ``k+1..k+N``, or ``(ny,)``).
 
+        ``GPCGEN_WARN_QP_NOT_SOLVED`` (the constrained solver's iteration cap) is not a failure:
+        the step is made and ``last_status`` says so.
+
         Raises
         ------
         LoopError
             The step failed (the controller is unchanged); the message gives the status.
         """
         status, u = self.step_status(y, w)
-        if status != 0:
+        if status != 0 and status != WARN_QP_NOT_SOLVED:
             raise LoopError(f"gpcgen_step: expected GPCGEN_OK, got {self.lib.status_name(status)} "
                             f"({self.lib.status_message(status)})")
         return u
