@@ -10,14 +10,26 @@ from __future__ import annotations
 import numpy as np
 
 
-def _real(name: str, value, kind: str, error) -> np.ndarray:
-    """``value`` as a float array; a complex one is refused, never cut to its real part."""
-    if np.iscomplexobj(value):
-        raise error(f"{name}: expected real numbers, got a complex array (its imaginary part would be dropped)")
+def real_array(name: str, value, error: type[ValueError] = ValueError, kind: str = "an array of real numbers"):
+    """``value`` as a new float array; a complex one is refused, never cut to its real part.
+
+    Every argument check of the package converts through here, so no module silently drops an
+    imaginary part (numpy would, with only a warning).
+    """
+    try:
+        complex_ = np.iscomplexobj(np.asarray(value))
+    except (TypeError, ValueError):
+        complex_ = False          # a ragged or odd value: the conversion below names what is wrong
+    if complex_:
+        raise error(f"{name}: expected real numbers, got complex ones (the imaginary part would be dropped)")
     try:
         return np.array(value, dtype=float)
     except (TypeError, ValueError) as exc:
-        raise error(f"{name}: expected a {kind}, got {type(value).__name__} ({exc})") from None
+        raise error(f"{name}: expected {kind}, got {type(value).__name__} ({exc})") from None
+
+
+def _real(name: str, value, kind: str, error) -> np.ndarray:
+    return real_array(name, value, error, f"a {kind}")
 
 
 def finite_matrix(name: str, value, rows: int | None = None, cols: int | None = None, *,

@@ -53,7 +53,7 @@ from controllers.linalg import (
 )
 from controllers import gpc_bounds as _bounds
 from controllers.gpc_bounds import SLACK_REF, ActiveBounds
-from controllers.gpc_checks import GPCError, GPCRankError, _finite_array, _integer, _matrix, _model, _vector, _weight
+from controllers.gpc_checks import GPCError, GPCRankError, _finite_array, _integer, _model, _vector, _weight, check_size
 from controllers.prediction import _forced, _markov, prediction_matrices
 
 __all__ = ["GPC", "GPCError", "GPCRankError", "GPCSolution", "ActiveBounds", "prediction_matrices", "SLACK_REF"]
@@ -272,6 +272,7 @@ class GPC:
         self._Qu.flags.writeable = False
 
         nxp = self._nx + (self._nu if self._incremental else 0)
+        check_size(N, Nu, nxp, self._nu, self._ny)
         self._nxp = nxp
         self._n_out_rows = (N - N0) * self._ny
         m = self._n_out_rows + Nu * self._nu

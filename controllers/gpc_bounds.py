@@ -15,6 +15,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from controllers.arrays import real_array
 from controllers import qp as _qp
 from controllers.gpc_checks import GPCError, _finite_array, _integer, _matrix
 from controllers.prediction import _forced, _markov
@@ -65,10 +66,7 @@ def _bound(name: str, value, n: int, what: str, default: float) -> np.ndarray:
     """A bound vector of ``n`` entries from None (no bound), a scalar or an array; inf allowed."""
     if value is None:
         return np.full(n, default)
-    try:
-        arr = np.array(value, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise GPCError(f"{name}: expected a number or an array of numbers, got {value!r} ({exc})") from None
+    arr = real_array(name, value, GPCError, "a number or an array of numbers")
     if arr.ndim == 0:
         arr = np.full(n, float(arr))
     if arr.shape != (n,):

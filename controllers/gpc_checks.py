@@ -12,9 +12,10 @@ import operator
 
 import numpy as np
 
+from controllers.arrays import real_array
 from modelgen.errors import GpcgenError
 
-__all__ = ["GPCError", "GPCRankError"]
+__all__ = ["GPCError", "GPCRankError", "MAX_STACK_BYTES", "stack_bytes", "check_size"]
 
 
 class GPCError(GpcgenError, ValueError):
@@ -31,10 +32,7 @@ class GPCRankError(GPCError):
 
 
 def _finite_array(name: str, value) -> np.ndarray:
-    try:
-        arr = np.array(value, dtype=float)  # a copy: the caller's array is never aliased
-    except (TypeError, ValueError) as exc:
-        raise GPCError(f"{name}: expected an array of real numbers, got {value!r} ({exc})") from None
+    arr = real_array(name, value, GPCError)  # a copy: the caller's array is never aliased
     if not np.all(np.isfinite(arr)):
         bad = np.count_nonzero(~np.isfinite(arr))
         raise GPCError(f"{name}: expected finite numbers, got {bad} non-finite entr{'y' if bad == 1 else 'ies'}")
@@ -99,3 +97,20 @@ def _weight(name: str, value, n: int, what: str) -> np.ndarray:
             f"row and column per {what}), a vector of shape ({n},) or a scalar, got shape {arr.shape}"
         )
     return arr
+
+
+#: The most memory the GPC's stacked matrices may take (bytes), estimated before any is allocated.
+MAX_STACK_BYTES = 1024**3
+
+
+def stack_bytes(N: int, Nu: int, nxp: int, nu: int, ny: int) -> int:
+    """Bytes of the GPC's stacked arrays: ``[Qy G; Qu]`` (``(N ny + Nu nu) x Nu nu``), ``F`` and the Markov blocks."""
+    return 8 * ((N * ny + Nu * nu) * Nu * nu + N * ny * nxp + N * ny * nu)
+
+
+def check_size(N: int, Nu: int, nxp: int, nu: int, ny: int, error=GPCError) -> None:
+    """Refuse horizons whose stacked arrays would exceed :data:`MAX_STACK_BYTES` (instead of hanging)."""
+    need = stack_bytes(N, Nu, nxp, nu, ny)
+    if need > MAX_STACK_BYTES:
+        raise error(f"N: horizons N = {N}, Nu = {Nu} need {need / 1024**3:.3g} GiB for the stacked criterion, "
+                    f"more than the {MAX_STACK_BYTES / 1024**3:g} GiB allowed; shorten the horizons")

@@ -33,7 +33,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from controllers.loop_model import LoopSettings, ModelSpec
+from controllers.loop_model import LoopSettings, ModelSpec, step_arguments
 from controllers.gpc import GPC, GPCError, GPCRankError
 from controllers.kalman import KalmanError, steady_state
 from modelgen.errors import GpcgenError
@@ -189,8 +189,7 @@ class ReferenceLoop:
             With the status name the compiled loop returns; the object is unchanged.
         """
         s, nx, nu, ny = self.s, self.nx, self.nu, self.ny
-        y = np.asarray(y, dtype=float).reshape(ny)
-        w = np.broadcast_to(np.asarray(w, dtype=float), (s.N, ny))
+        y, w = step_arguments(y, w, ny, s.N)
         if not (np.all(np.isfinite(y)) and np.all(np.isfinite(w))):
             raise LoopStepError("GPCGEN_ERR_NONFINITE_INPUT", "y or w is not finite")
         cur = self._prepared if self._prepared is not None else self._prepare(self.xp, None)

@@ -21,11 +21,12 @@ from typing import Sequence
 
 import numpy as np
 
+from controllers.arrays import real_array
 from modelgen.cbuild import build_root
 from modelgen.errors import GpcgenError
 
 __all__ = ["LoopError", "OBSERVERS", "MODEL_KINDS", "ModelSpec", "LoopSettings", "lti_model", "robot_model",
-           "generate_functions", "default_generated_dir"]
+           "generate_functions", "default_generated_dir", "step_arguments"]
 
 OBSERVERS = ("predictor", "corrector-predictor")
 
@@ -35,6 +36,23 @@ class LoopError(GpcgenError, ValueError):
 
     The message names the argument (or the status), the expected and the actual.
     """
+
+
+def step_arguments(y, w, ny: int, N: int, error=None) -> tuple[np.ndarray, np.ndarray]:
+    """``y`` (ny,) and ``w`` (N, ny) of one step, or a :class:`LoopError` naming the one of the wrong shape.
+
+    ``w`` may be the rows ``k+1..k+N`` or one setpoint ``(ny,)`` held over the horizon; finiteness is
+    the step's to judge (a non-finite measurement is a status, not an argument error).
+    """
+    y_arr = real_array("y", y, LoopError)
+    if y_arr.size != ny or y_arr.ndim > 2:
+        raise LoopError(f"y: expected {ny} measurements (ny), got shape {y_arr.shape}")
+    w_arr = real_array("w", w, LoopError)
+    if w_arr.shape not in ((N, ny), (ny,), (1, ny)) and not (ny == 1 and w_arr.shape in ((N,), ())):
+        raise LoopError(f"w: expected the reference over the horizon, shape ({N}, {ny}) (N, ny), or one "
+                        f"setpoint of {ny}, got shape {w_arr.shape}")
+    return y_arr.reshape(ny), np.ascontiguousarray(np.broadcast_to(w_arr.reshape(-1, ny) if w_arr.size != 1 else
+                                                                   w_arr.reshape(1, 1), (N, ny)))
 
 
 def default_generated_dir() -> Path:
@@ -48,10 +66,7 @@ def default_generated_dir() -> Path:
 
 
 def _finite(name: str, value, shape: tuple[int, ...] | None = None) -> np.ndarray:
-    try:
-        arr = np.array(value, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise LoopError(f"{name}: expected an array of real numbers, got {value!r} ({exc})") from None
+    arr = real_array(name, value, LoopError)
     if shape is not None and arr.shape != shape:
         raise LoopError(f"{name}: expected shape {shape}, got {arr.shape}")
     if not np.all(np.isfinite(arr)):

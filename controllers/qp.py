@@ -35,6 +35,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from controllers.arrays import real_array
 from controllers.gpc_checks import GPCError
 
 __all__ = ["QPError", "QPStatus", "QPResult", "ldp_matrix", "solve_box_ls", "PRIMAL_RTOL", "DEPENDENT_RTOL"]
@@ -191,7 +192,7 @@ class _Working:
 
 
 def _vector(name: str, value, n: int, allow_inf: bool) -> np.ndarray:
-    arr = np.array(value, dtype=float)
+    arr = real_array(name, value, QPError)
     if arr.shape != (n,):
         raise QPError(f"{name}: expected shape ({n},), got {arr.shape}")
     bad = np.isnan(arr) if allow_inf else ~np.isfinite(arr)

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from controllers.loop_model import OBSERVERS, LoopError, LoopSettings, ModelSpec
+from controllers.loop_model import OBSERVERS, LoopError, LoopSettings, ModelSpec, step_arguments
 
 __all__ = ["STATUS_NAMES", "WARN_QP_NOT_SOLVED", "CLibrary", "CLoop"]
 
@@ -242,10 +242,8 @@ class CLoop:
 
     def step_status(self, y, w) -> tuple[int, np.ndarray]:
         """One sample; returns the status code and the input (held on failure). Never raises on data."""
-        y = np.ascontiguousarray(y, dtype=float).reshape(self.ny)
-        w = np.ascontiguousarray(w, dtype=float)
-        if w.shape != (self.N, self.ny):
-            w = np.ascontiguousarray(np.broadcast_to(w, (self.N, self.ny)))
+        y, w = step_arguments(y, w, self.ny, self.N)
+        y = np.ascontiguousarray(y)
         u = np.zeros(self.nu)
         status = self.lib.lib.gpcgen_step(self._ctl, _ptr(y), _ptr(w), _ptr(u))
         self.last_status = status
