@@ -161,6 +161,22 @@ def _function(prefix, quantity, inputs, outputs, in_names, out_names):
 
 def build(desc: RobotDescription, form: str = "difference",
           threshold: float = DEFAULT_THRESHOLD) -> RobotModel:
+    """Derive every Function of a robot description (paper 001, eqs 1-25); see :func:`_build`.
+
+    A value that passes the file's checks but overflows the derivation (a gear ratio of 1e300,
+    squared for the reflected rotor inertia) is refused as a :class:`RobotFileError` naming the
+    model, not raised as Python's OverflowError.
+    """
+    try:
+        return _build(desc, form, threshold)
+    except (OverflowError, ZeroDivisionError, FloatingPointError) as exc:
+        file = str(desc.path) if desc.path is not None else "<string>"
+        raise _description.RobotFileError(file, "(model)", f"a value is too large or too small for double "
+                                          f"precision: deriving the model failed ({exc})") from None
+
+
+def _build(desc: RobotDescription, form: str = "difference",
+           threshold: float = DEFAULT_THRESHOLD) -> RobotModel:
     """Derive every Function of a robot description (paper 001, eqs 1-25).
 
     Parameters
