@@ -7,10 +7,14 @@ following holds, which :func:`problem` reports in words naming the argument:
 
 - ``Sr Sr^T`` is singular: the innovation covariance ``C P C^T + Sr Sr^T`` is then singular
   wherever ``P`` is, and a noise-free output cannot be weighed against the model;
-- **not detectable**: a mode of ``A`` with ``|lambda| >= 1`` that ``C`` does not see (PBH:
-  ``rank [A - lambda I; C] < nx``) and that the process noise ``G Sq`` excites (PBH:
-  ``rank [A - lambda I, G Sq] < nx`` fails): its covariance grows without bound (linearly on the
-  unit circle, geometrically outside), and a relative stopping rule would call it converged;
+- **not detectable**: a mode of ``A`` with ``|lambda| >= 1`` in the unobservable subspace of
+  ``(A, C)`` that the process noise ``G Sq`` excites, directly or through the observable states
+  that drive it: its covariance grows without bound (linearly on the unit circle, geometrically
+  outside), and a relative stopping rule would call it converged. Decided on the Kalman
+  decomposition: the part of the state that the noise reaches (the range of the reachability
+  matrix of ``(A, G Sq)``) and that ``C`` does not see (the null space of the observability
+  matrix) is A-invariant; ``A`` restricted to it must have every eigenvalue strictly inside the
+  unit circle;
 - **not stabilisable**: a mode with ``|lambda| > 1`` that ``G Sq`` does not excite: the
   recursion from ``S = 0`` keeps its covariance zero, its gain stays zero, and any error of the
   estimate in that mode grows as ``|lambda|^k``.
@@ -21,11 +25,10 @@ allowed. The shipped robot experiments have one on the global model (a voltage i
 space of ``R^T T N``, see :func:`controllers.experiments.robot.loop_settings`): strictly, that
 ``(A, C)`` is not detectable, and it is allowed for this reason.
 
-Limitation: the two PBH tests are made separately for each eigenvalue. For an eigenvalue of
-geometric multiplicity above one (the shipped robot models have eigenvalue 1 many times) a seen
-but unexcited direction and an unseen but excited one of the same eigenvalue are taken for one
-unseen, unexcited mode and allowed (e.g. ``A = I``, ``C = [1, 0]``, ``G Sq = [0; 1]``). Deciding
-that case needs the Kalman decomposition of the unobservable subspace; it is not done yet.
+The decomposition works on subspaces, not on single eigenvectors, so an eigenvalue of geometric
+multiplicity above one (the shipped robot models have eigenvalue 1 many times) with a seen but
+unexcited direction and an unseen but excited one (``A = I``, ``C = [1, 0]``, ``G Sq = [0; 1]``)
+is refused, as it must be.
 
 Tolerances (from the conditioning): eigenvalues of a Jordan block of size 2 at 1 (a position
 and its velocity) are computed to about ``sqrt(eps ||A||)``, 1.5e-8 for ``||A|| = 1``; a modulus
@@ -73,6 +76,45 @@ def measurement_noise_problem(Sr) -> str | None:
     return None
 
 
+def _span(M: np.ndarray, tol: float) -> np.ndarray:
+    """An orthonormal basis (columns) of the range of ``M``, singular values above ``tol`` of the largest."""
+    if M.size == 0:
+        return np.zeros((M.shape[0], 0))
+    Uo, sv, _ = np.linalg.svd(M, full_matrices=False)
+    if sv[0] == 0.0:
+        return np.zeros((M.shape[0], 0))
+    return Uo[:, sv > tol * sv[0]]
+
+
+def _unseen_excited_mode(A: np.ndarray, Cu: np.ndarray, Gu: np.ndarray, scale: float):
+    """An eigenvalue ``|lambda| >= 1 - MODULUS_TOL`` of the part of the state both reached by the noise
+    and unseen by ``C`` (the intersection of the reachable and the unobservable subspaces), or None."""
+    nx = A.shape[0]
+    As = A / scale
+    rows, P = [], Cu
+    for _ in range(nx):                     # the observability matrix of (A / scale, C), rows unit-scaled
+        rows.append(_unit_rows(P))
+        P = P @ As
+    O = np.vstack(rows)
+    cols, P = [], Gu
+    for _ in range(nx):                     # the reachability matrix of (A / scale, G Sq), columns unit-scaled
+        cols.append(_unit_rows(P.T).T)
+        P = As @ P
+    R = _span(np.hstack(cols), RANK_TOL)    # reachable subspace (A-invariant)
+    if R.shape[1] == 0:
+        return None
+    M = O @ R
+    _, sv, Vt = np.linalg.svd(M)
+    r = int(np.sum(sv > RANK_TOL * max(1.0, sv[0]))) if sv.size else 0
+    if r == R.shape[1]:
+        return None
+    basis = _span(R @ Vt[r:].T, RANK_TOL)   # reachable and unobservable: A-invariant too
+    for lam in np.linalg.eigvals(basis.T @ A @ basis):
+        if abs(lam) >= 1.0 - MODULUS_TOL:
+            return lam
+    return None
+
+
 def problem(A, C, G, Sq, Sr) -> str | None:
     """The reason no steady-state Kalman filter exists for this model, or None.
 
@@ -100,17 +142,18 @@ def problem(A, C, G, Sq, Sr) -> str | None:
     scale = max(1.0, float(np.linalg.norm(A, 2)))
     Cu = _unit_rows(C)
     Gu = _unit_rows(GQ.T).T
+    lam = _unseen_excited_mode(A, Cu, Gu, scale)
+    if lam is not None:
+        where = f"lambda = {complex(lam):.6g}, |lambda| = {abs(lam):.6g}"
+        return (f"C: (A, C) is not detectable: the mode {where} is not seen by C and is excited by "
+                f"the process noise G Sq, so its covariance grows without bound")
     for lam in np.linalg.eigvals(A):
         modulus = abs(lam)
         if modulus < 1.0 - MODULUS_TOL:
             continue
         shifted = (A - lam * np.eye(nx)) / scale
-        seen = _smallest_singular(np.vstack([shifted, Cu])) > RANK_TOL
         excited = _smallest_singular(np.hstack([shifted, Gu])) > RANK_TOL
         where = f"lambda = {complex(lam):.6g}, |lambda| = {modulus:.6g}"
-        if not seen and excited:
-            return (f"C: (A, C) is not detectable: the mode {where} is not seen by C and is excited by "
-                    f"the process noise G Sq, so its covariance grows without bound")
         if not excited and modulus > 1.0 + MODULUS_TOL:
             return (f"Sq: (A, G Sq) is not stabilisable: the unstable mode {where} is not excited by the "
                     f"process noise G Sq, so its gain stays zero and its estimate error grows")

@@ -17,8 +17,11 @@ from modelgen.model import PoseError, build
 ROBOTS = shipped_robots()
 
 # Hypothesis settings for the whole suite, loaded once here: no deadline (no test is timed; speed
-# is for the benchmarks) and 60 examples per property unless a test asks for another number.
-settings.register_profile("gpcgen", max_examples=60, deadline=None)
+# is for the benchmarks), 60 examples per property unless a test asks for another number, and the
+# same examples on every run (derandomize), so that a CI run cannot fail on a draw no other run
+# made; HYPOTHESIS_PROFILE=explore draws new examples for a local search.
+settings.register_profile("gpcgen", max_examples=60, deadline=None, derandomize=True)
+settings.register_profile("explore", max_examples=500, deadline=None)
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "gpcgen"))
 
 #: Set (to 1) by the CI entry point: a test that needs an external tool fails instead of skipping.

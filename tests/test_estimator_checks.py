@@ -99,3 +99,43 @@ def test_warm_started_sweeps_are_not_rechecked_but_never_return_non_finite():
         steady_state(A, C, I2, np.eye(1))
     with pytest.raises(KalmanError, match="not finite"):
         steady_state(A, C, I2, np.eye(1), S0=I2, max_iter=5)
+
+
+def test_repeated_eigenvalue_with_an_unseen_excited_direction_is_refused(tmp_path):
+    """A = I: one direction seen and unexcited, the other unseen and excited. Per-eigenvector tests
+    take them for one harmless mode; the subspace test does not, and the covariance really grows."""
+    A, C, Sq = np.eye(2), np.array([[1.0, 0.0]]), np.array([[0.0], [1.0]])
+    with pytest.raises(KalmanError, match=r"^C: \(A, C\) is not detectable"):
+        steady_state(A, C, Sq, np.eye(1))
+    with pytest.raises(LoopError, match=r"^C: \(A, C\) is not detectable"):
+        _loop_settings(tmp_path, "repeated", A, C, None, Sq, np.eye(1))
+    P = Sq @ Sq.T  # the recursion written out: the unseen variance grows by 1 every sample
+    for _ in range(50):
+        P = A @ P @ A.T + Sq @ Sq.T - A @ P @ C.T @ np.linalg.inv(C @ P @ C.T + 1.0) @ C @ P @ A.T
+    assert P[1, 1] == pytest.approx(51.0)
+
+
+def test_unseen_integrator_reached_only_through_seen_states_is_allowed():
+    """An equilibrium direction x = (I - A)^-1 B d, d in the null space of the DC gain: unseen, and the
+    noise on x never moves d, so it is not reached; the recursion converges (checked written out)."""
+    rng = np.random.default_rng(14)
+    nx, nu, ny = 4, 2, 1
+    A = rng.normal(size=(nx, nx))
+    A *= 0.9 / max(abs(np.linalg.eigvals(A)))
+    B, C = rng.normal(size=(nx, nu)), rng.normal(size=(ny, nx))
+    Ag = np.block([[A, B], [np.zeros((nu, nx)), np.eye(nu)]])
+    Cg = np.hstack([C, np.zeros((ny, nu))])
+    K = C @ np.linalg.solve(np.eye(nx) - A, B)
+    G = np.zeros((nx + nu, nx + ny))
+    G[:nx, :nx] = np.eye(nx)
+    G[nx:, nx:] = np.linalg.pinv(K)
+    Sq, Sr = np.diag(np.r_[np.full(nx, 0.01), np.full(ny, 0.1)]), 0.01 * np.eye(ny)
+    gain = steady_state(Ag, Cg, Sq, Sr, G=G, max_iter=100_000)
+    assert gain.converged and np.all(np.isfinite(gain.P))
+    Q, R, P = G @ Sq @ Sq.T @ G.T, Sr @ Sr.T, G @ Sq @ Sq.T @ G.T
+    traces = []
+    for k in range(20_000):
+        S = Cg @ P @ Cg.T + R
+        P = Ag @ P @ Ag.T + Q - Ag @ P @ Cg.T @ np.linalg.solve(S, Cg @ P @ Ag.T)
+        traces.append(np.trace(P))
+    assert abs(traces[-1] - traces[-10_000]) <= 1e-9 * traces[-1]  # bounded: the written-out recursion settles

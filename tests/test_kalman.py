@@ -120,7 +120,10 @@ def riccati_reference(A, C, G, Sq, Sr):
 @given(systems())
 def test_steady_state_matches_dare(sys):
     A, C, G, Sq, Sr = sys["A"], sys["C"], sys["G"], sys["Sq"], sys["Sr"]
-    P_ref, K_ref, Sigma_ref = riccati_reference(A, C, G, Sq, Sr)
+    try:
+        P_ref, K_ref, Sigma_ref = riccati_reference(A, C, G, Sq, Sr)
+    except (ValueError, np.linalg.LinAlgError):
+        assume(False)  # scipy's QZ reordering gave up (it says "very ill-conditioned"): no reference to hold to
     # Keep the iteration count reasonable: the Riccati recursion contracts with the square of the
     # closed-loop spectral radius.
     rho = np.max(np.abs(np.linalg.eigvals(A - A @ K_ref @ C)))
