@@ -322,6 +322,8 @@ def solve_upper_triangular(R, b) -> np.ndarray:
     return x
 
 
+# The forward twin of solve_upper_triangular: the same checks and docstring shape on purpose (the
+# loops run in opposite directions and read opposite triangles, so one body would need branches).
 def solve_lower_triangular(L, b) -> np.ndarray:
     """Forward substitution: solve ``L x = b`` for lower triangular ``L``.
 

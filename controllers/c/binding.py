@@ -9,6 +9,7 @@ below mirror ``gpcgen.h`` field by field.
 from __future__ import annotations
 
 import ctypes
+import re
 from pathlib import Path
 
 import numpy as np
@@ -17,22 +18,18 @@ from controllers.loop_model import OBSERVERS, LoopError, LoopSettings, ModelSpec
 
 __all__ = ["STATUS_NAMES", "WARN_QP_NOT_SOLVED", "CLibrary", "CLoop"]
 
+def _status_names() -> tuple[str, ...]:
+    """The status codes of ``gpcgen.h``, read from its enum in order (one list for C and Python)."""
+    from controllers.c.build import C_DIR
+
+    header = (C_DIR / "gpcgen.h").read_text(encoding="utf-8")
+    body = re.search(r"typedef enum\s*\{(.*?)\}\s*gpcgen_status\s*;", header, re.S).group(1)
+    names = tuple(re.findall(r"^\s*(GPCGEN_[A-Z_]+)\b", body, re.M))
+    return names[: names.index("GPCGEN_STATUS_COUNT")]
+
+
 #: Status codes of ``gpcgen.h`` in enum order.
-STATUS_NAMES = (
-    "GPCGEN_OK",
-    "GPCGEN_ERR_NULL_ARGUMENT",
-    "GPCGEN_ERR_DIMENSIONS",
-    "GPCGEN_ERR_SETTINGS",
-    "GPCGEN_ERR_NONFINITE_INPUT",
-    "GPCGEN_ERR_MODEL_FAILED",
-    "GPCGEN_ERR_MODEL_NONFINITE",
-    "GPCGEN_ERR_SINGULAR",
-    "GPCGEN_ERR_KALMAN_NOT_CONVERGED",
-    "GPCGEN_ERR_NONFINITE_RESULT",
-    "GPCGEN_ERR_BOUNDS",
-    "GPCGEN_ERR_INFEASIBLE_INPUT",
-    "GPCGEN_WARN_QP_NOT_SOLVED",
-)
+STATUS_NAMES = _status_names()
 #: ``GPCGEN_WARN_QP_NOT_SOLVED``: the step is made, the constrained solver stopped early.
 WARN_QP_NOT_SOLVED = STATUS_NAMES.index("GPCGEN_WARN_QP_NOT_SOLVED")
 #: The bound settings of ``gpcgen_settings``, in order.

@@ -162,6 +162,8 @@ void gpcgen_la_gemm(int m, int n, int k, const double *restrict A, int lda,
                 s21 += x2 * y1;
                 s31 += x3 * y1;
             }
+            /* accumulate or assign, unrolled by hand like the loop above (the two-column and the
+               one-column kernels below repeat this shape on purpose: it is the inner loop) */
             if (keep != 0.0) {
                 c0[i] += s00;
                 c0[i + 1] += s10;
