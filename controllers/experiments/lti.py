@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from controllers.engine.control import ObservedGPC, kalman_design
+from controllers.engine.control import GPCController, Move, ObservedGPC, kalman_design
 from controllers.engine.log import SimulationLog
 from controllers.engine.output import figures as draw_figures
 from controllers.engine.output import inside, save_figure, write_json
@@ -80,9 +80,11 @@ def build_controller(scenario: Scenario, settings: ControllerSettings):
         gpc = GPC(
             A, B, C, N=settings.N, Nu=settings.Nu, N0=settings.N0, Qy=settings.Qy, Qu=settings.lam,
             incremental=settings.incremental,
+            **({} if settings.constraints is None else settings.constraints.gpc_kwargs()),
         )
     except GPCError as exc:
-        raise ScenarioError(scenario.file, f"controller[{index}]", str(exc)) from None
+        key = f"controller[{index}]" + ("" if settings.constraints is None else " (or its constraints)")
+        raise ScenarioError(scenario.file, key, str(exc)) from None
     k = scenario.kalman
     hint = ""
     if settings.incremental and gpc.nu > gpc.ny:
@@ -100,6 +102,27 @@ def build_controller(scenario: Scenario, settings: ControllerSettings):
             f"with this noise may not be detectable, or raise max_iter{hint}",
         )
     return gpc, gain
+
+
+class _RateBoundedLaw(GPCController):
+    """The absolute GPC with rate bounds: ``du(k) = u(k) - u(k-1)`` needs the applied ``u(k-1)``,
+    which the compiled loop passes as well (the incremental algorithm and the plain absolute
+    one are :class:`controllers.engine.control.GPCController` itself)."""
+
+    def step(self, X_hat, w, u_prev) -> Move:
+        sol = self.gpc.solve(X_hat, w, u_prev=np.array(u_prev, dtype=float))
+        u = np.array(sol.u)
+        return Move(u=u, du=u - u_prev, observer_input=u, cost=sol.cost)
+
+
+def observed_gpc(gpc: GPC, structure: str, gain, settings: ControllerSettings) -> ObservedGPC:
+    """The controller of one run: the GPC with its observer (and, for an absolute GPC with
+    rate bounds, the applied ``u(k-1)`` passed to every solve)."""
+    controller = ObservedGPC(gpc, structure, gain)
+    c = settings.constraints
+    if not settings.incremental and c is not None and (c.du_min is not None or c.du_max is not None):
+        controller.law = _RateBoundedLaw(gpc)
+    return controller
 
 
 def case_plant(scenario: Scenario, case: Case) -> LTIPlant:
@@ -176,7 +199,7 @@ def run_scenario(scenario: Scenario, out_dir: str | Path | None = None, figures:
         for settings, structure, case in scenario.runs():
             gpc, gain = designs[settings.name]
             name = f"{settings.name}-{structure}-{case.name}"
-            logs[name] = simulate(case_plant(scenario, case), ObservedGPC(gpc, structure, gain),
+            logs[name] = simulate(case_plant(scenario, case), observed_gpc(gpc, structure, gain, settings),
                                   lambda k: scenario.reference.at(k * scenario.Ts, scenario.Ts), scenario.samples,
                                   preview=scenario.preview, progress=progress, label=name)
     runs: list[RunResult] = []

@@ -51,14 +51,17 @@ def scenario_settings(scenario, spec: ModelSpec, settings, observer: str, kalman
     (``Sq = diag(state_noise[, input_noise])``, ``G = I``, ``Sr = diag(measurement_noise)``), the
     first sample iterated from ``S = 0`` with the scenario's ``tol`` and ``max_iter`` (the
     steady-state gain of :func:`controllers.engine.control.kalman_design`), and ``kalman_sweeps`` per
-    sample after it (0: keep that gain, as the Python backend does for a fixed model).
+    sample after it (0: keep that gain, as the Python backend does for a fixed model); the bounds
+    of its ``[controller.constraints]`` table when it has one.
     """
     k = scenario.kalman
     noise = np.concatenate([k.state_noise, k.input_noise]) if settings.incremental else k.state_noise
-    return LoopSettings.make(spec, N=settings.N, Nu=settings.Nu, N0=settings.N0, incremental=settings.incremental,
+    c = settings.constraints
+    loop = LoopSettings.make(spec, N=settings.N, Nu=settings.Nu, N0=settings.N0, incremental=settings.incremental,
                              Ts=scenario.Ts, observer=observer, Qy=settings.Qy, Qu=settings.lam, Sq=np.diag(noise),
                              Sr=np.diag(k.measurement_noise), kalman_sweeps=kalman_sweeps, kalman_max_iter=k.max_iter,
-                             kalman_tol=k.tol)
+                             kalman_tol=k.tol, **({} if c is None else c.make_kwargs()))
+    return loop if c is None else c.loop_settings(loop)
 
 
 def scenario_reference(scenario, N: int) -> np.ndarray:

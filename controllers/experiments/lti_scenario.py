@@ -54,6 +54,16 @@ File format (every key is checked; an unknown key, a wrong type or an inconsiste
     N0 = 0                        # optional, default 0
     lambda = 0.01                 # square-root input weight Qu = lambda (penalty lambda^2)
     Qy = 1.0                      # optional square-root output weight, scalar or per output
+    [controller.constraints]      # optional: the constrained GPC (controllers.experiments.constraints_table)
+    u_min = -1.0                  # hard input bounds, one number or one per input; inf / -inf: none
+    u_max = 1.0
+    du_min = -0.1                 # hard increment bounds (du_min <= 0 <= du_max)
+    du_max = 0.1
+    Cz = [[1.0, 0.0]]             # soft-bounded outputs z = Cz X over the model state (default C)
+    z_min = -2.0                  # soft bounds on z, one number or one per row of Cz
+    z_max = 2.0
+    soft_weight = 1e6             # exact-penalty weight of the slacks, one number or one per z
+    max_iter = 1000               # cap on the active-set changes per sample
 
     [[case]]                      # one or more disturbance cases
     name = "input"
@@ -76,6 +86,7 @@ import numpy as np
 
 from modelgen.tomltable import ScenarioError, TomlTable, typename
 
+from .constraints_table import Constraints, read_constraints
 from .scenario_file import check_horizon, check_kind, check_log_size, check_samples, read_name, read_scenario_file
 
 __all__ = [
@@ -170,6 +181,7 @@ class ControllerSettings:
     N0: int
     lam: float
     Qy: np.ndarray  # (ny,)
+    constraints: Constraints | None = None  # the [controller.constraints] table, None without one
 
     @property
     def incremental(self) -> bool:
@@ -344,10 +356,13 @@ def parse_scenario(data: dict, file: str | Path = "<scenario>") -> Scenario:
             raise c.error("N0", f"expected an initial insensitivity 0 <= N0 < N = {N}, got {N0}")
         lam = c.number("lambda", nonnegative=True)
         Qy = c.vector("Qy", ny, default=1.0, what=" (one per output)", nonnegative=True)
+        ct = c.table("constraints", default=None)
+        constraints = None if ct is None else read_constraints(ct, nu, model.nx, ny)
         c.done()
         if any(x.name == cname for x in controllers):
             raise c.error("name", f"expected a name not used by another controller, got {cname!r}")
-        controllers.append(ControllerSettings(name=cname, algorithm=algorithm, N=N, Nu=Nu, N0=N0, lam=lam, Qy=Qy))
+        controllers.append(ControllerSettings(name=cname, algorithm=algorithm, N=N, Nu=Nu, N0=N0, lam=lam, Qy=Qy,
+                                              constraints=constraints))
     if any(c.incremental for c in controllers) and not np.any(kalman.input_noise > 0):
         raise k.error(
             "input_noise",

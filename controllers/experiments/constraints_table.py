@@ -1,0 +1,212 @@
+"""The ``[constraints]`` table of a scenario's controller: bounds of the constrained GPC, checked.
+
+One reader for both scenario kinds (``[controller.constraints]`` of an LTI scenario,
+``[gpc.<name>.constraints]`` of a robot scenario); the format: ``docs/scenarios.md``. Keys::
+
+    u_min, u_max      hard bounds on the inputs u(k+j) over the control horizon (one number for
+                      every input, or one per input; inf / -inf: no bound)
+    du_min, du_max    hard bounds on the increments du(k+j) (du_min <= 0 <= du_max)
+    Cz                matrix (nz, nx) over the model state: the soft-bounded outputs z = Cz X
+                      (default: the measured outputs C)
+    z_min, z_max      soft bounds on z (one number or one per row of Cz)
+    soft_weight       exact-penalty weight of the slacks (a positive number or one per z)
+    max_iter          cap on the active-set changes per sample (>= 1)
+
+An entry may also be a name (robot scenarios: ``"max_voltage"``, ``"-max_current"``, ...), kept
+as text here and resolved with :func:`resolve` against the robot file's values; the checks of
+:func:`check` then run on the numbers. These are the arguments of :class:`controllers.gpc.GPC`
+(``u_min, u_max, du_min, du_max, Cz, z_min, z_max, soft_weight, max_iter``) and of
+:class:`controllers.loop_model.LoopSettings` (``qp_max_iter`` for ``max_iter``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from modelgen.tomltable import TomlTable, typename
+
+__all__ = ["BOUND_KEYS", "Constraints", "read_entries", "read_constraints", "resolve", "check"]
+
+#: The bound keys, in the order of :class:`controllers.gpc.GPC`'s arguments.
+BOUND_KEYS = ("u_min", "u_max", "du_min", "du_max", "z_min", "z_max")
+
+
+@dataclass(frozen=True)
+class Constraints:
+    """Checked bounds of one controller (the arguments of :class:`controllers.gpc.GPC`).
+
+    ``u_min, u_max, du_min, du_max`` (nu,) or None (inputs in the model's units; ``+-inf``
+    entries: no bound); ``Cz`` (nz, nx) or None (then ``z`` is the measured output); ``z_min,
+    z_max`` (nz,) or None; ``soft_weight`` (nz,) or None (the GPC's default 1e6);
+    ``max_iter`` int or None (the default 1000).
+    """
+
+    u_min: np.ndarray | None = None
+    u_max: np.ndarray | None = None
+    du_min: np.ndarray | None = None
+    du_max: np.ndarray | None = None
+    Cz: np.ndarray | None = None
+    z_min: np.ndarray | None = None
+    z_max: np.ndarray | None = None
+    soft_weight: np.ndarray | None = None
+    max_iter: int | None = None
+
+    @property
+    def soft(self) -> bool:
+        return self.z_min is not None or self.z_max is not None
+
+    def gpc_kwargs(self) -> dict:
+        """Keyword arguments of :class:`controllers.gpc.GPC` (defaults where a key was not given)."""
+        out = {k: getattr(self, k) for k in ("u_min", "u_max", "du_min", "du_max", "Cz", "z_min", "z_max")}
+        if self.soft_weight is not None:
+            out["soft_weight"] = self.soft_weight
+        if self.max_iter is not None:
+            out["max_iter"] = self.max_iter
+        return out
+
+    def loop_settings(self, settings):
+        """``settings`` (:class:`controllers.loop_model.LoopSettings`, unconstrained) with these bounds.
+
+        The hard bounds and the cap go through ``LoopSettings.make``'s checks (the caller passes
+        them there, see :meth:`make_kwargs`); the soft ones are set here.
+        """
+        if not self.soft:
+            return settings
+        return dataclasses.replace(settings, Cz=self.Cz, z_min=self.z_min, z_max=self.z_max,
+                                   soft_weight=self.soft_weight)
+
+    def make_kwargs(self) -> dict:
+        """The keyword arguments of ``LoopSettings.make`` (hard bounds and ``qp_max_iter``)."""
+        out = {k: getattr(self, k) for k in ("u_min", "u_max", "du_min", "du_max")}
+        if self.max_iter is not None:
+            out["qp_max_iter"] = self.max_iter
+        return out
+
+
+def _entry(t: TomlTable, key: str, x, names: tuple):
+    if isinstance(x, str):
+        if x not in names:
+            choices = f"one of {list(names)}" if names else "no names in this scenario kind"
+            raise t.error_class(t.file, key, f"expected a number (inf / -inf: no bound) or {choices}, got {x!r}")
+        return x
+    if isinstance(x, bool) or not isinstance(x, (int, float)):
+        raise t.error_class(t.file, key, f"expected a number (inf / -inf: no bound), got {typename(x)}")
+    x = float(x)
+    if math.isnan(x):
+        raise t.error_class(t.file, key, "expected a number or inf / -inf, got nan")
+    return x
+
+
+def read_entries(t: TomlTable, name: str, size: int, names: tuple = ()) -> tuple | None:
+    """A bound: one entry for all ``size`` or one per entry; numbers (inf allowed) or ``names``.
+
+    Returns None when the key is missing, else a tuple of ``size`` floats and strings.
+    """
+    value = t.raw(name, None)
+    if value is None:
+        return None
+    if not isinstance(value, list):
+        return (_entry(t, t.key(name), value, names),) * size
+    if len(value) != size:
+        raise t.error(name, f"expected one entry or {size} entries (one per {'input' if 'u' in name else 'z'}), "
+                      f"got {len(value)}")
+    return tuple(_entry(t, f"{t.key(name)}[{j}]", x, names) for j, x in enumerate(value))
+
+
+def resolve(t_file: str, key: str, entries: tuple | None, values: dict, error) -> np.ndarray | None:
+    """Numbers for the named entries of a bound.
+
+    Parameters
+    ----------
+    t_file, key : str
+        The scenario file and the bound's full key (for errors).
+    entries : tuple of float or str, or None
+        As :func:`read_entries` returns them.
+    values : dict
+        ``name -> ndarray (size,)`` with NaN where the robot file has no value for that entry.
+    error : type
+        The scenario kind's error class ``error(file, key, reason)``.
+    """
+    if entries is None:
+        return None
+    out = np.empty(len(entries))
+    for j, x in enumerate(entries):
+        if isinstance(x, str):
+            v = float(values[x][j])
+            if math.isnan(v):
+                raise error(t_file, key, f"entry {j} is {x!r}, but drive {j + 1} of the robot file has no "
+                                         f"{x.lstrip('-')}")
+            out[j] = v
+        else:
+            out[j] = x
+    return out
+
+
+def check(file: str, prefix: str, c: Constraints, nu: int, nx: int, ny: int, error) -> Constraints:
+    """Refuse contradictory bounds, naming the key (``prefix`` + key).
+
+    ``u_min > u_max``, ``du_min > 0`` or ``du_max < 0`` (a zero increment must be allowed: the
+    input is held after the control horizon), ``z_min > z_max``, ``+inf`` as a lower or ``-inf``
+    as an upper bound, a ``Cz`` of the wrong width or ``Cz`` / ``soft_weight`` without soft bounds.
+    """
+    nz = ny if c.Cz is None else c.Cz.shape[0]
+    if c.Cz is not None and c.Cz.shape[1] != nx:
+        raise error(file, prefix + "Cz", f"expected {nx} columns (one per model state), got {c.Cz.shape[1]}")
+    for lo, hi in (("u_min", "u_max"), ("du_min", "du_max"), ("z_min", "z_max")):
+        a, b = getattr(c, lo), getattr(c, hi)
+        if a is not None and np.any(a == np.inf):
+            raise error(file, prefix + lo, f"expected numbers or -inf (no bound), got {a.tolist()}")
+        if b is not None and np.any(b == -np.inf):
+            raise error(file, prefix + hi, f"expected numbers or inf (no bound), got {b.tolist()}")
+        if a is not None and b is not None and np.any(a > b):
+            j = int(np.flatnonzero(a > b)[0])
+            raise error(file, prefix + hi, f"expected {lo} <= {hi}, got {lo}[{j}] = {a[j]:g} > {hi}[{j}] = {b[j]:g}")
+    if c.du_min is not None and np.any(c.du_min > 0):
+        raise error(file, prefix + "du_min", f"expected du_min <= 0 (a zero increment must be allowed: the input is "
+                                             f"held after the control horizon), got {c.du_min.tolist()}")
+    if c.du_max is not None and np.any(c.du_max < 0):
+        raise error(file, prefix + "du_max", f"expected du_max >= 0 (a zero increment must be allowed: the input is "
+                                             f"held after the control horizon), got {c.du_max.tolist()}")
+    if not c.soft:
+        for k in ("Cz", "soft_weight"):
+            if getattr(c, k) is not None:
+                raise error(file, prefix + k, "expected z_min or z_max with it (it only concerns the soft bounds)")
+    if c.soft_weight is not None and c.soft_weight.shape != (nz,):
+        raise error(file, prefix + "soft_weight", f"expected one number or {nz} (one per z), got "
+                                                  f"{c.soft_weight.size}")
+    for k in ("z_min", "z_max"):
+        v = getattr(c, k)
+        if v is not None and v.shape != (nz,):
+            raise error(file, prefix + k, f"expected one number or {nz} entries (one per z), got {v.size}")
+    return c
+
+
+def read_constraints(t: TomlTable, nu: int, nx: int, ny: int) -> Constraints:
+    """Read and check a numeric ``[constraints]`` table (LTI scenarios); unknown keys are errors.
+
+    Parameters
+    ----------
+    t : TomlTable
+        The ``constraints`` table.
+    nu, nx, ny : int
+        Inputs, model states and measured outputs of the controller's model.
+    """
+    vals = {k: read_entries(t, k, nu) for k in ("u_min", "u_max", "du_min", "du_max")}
+    Cz = t.matrix("Cz") if t.has("Cz") else None
+    nz = ny if Cz is None else Cz.shape[0]
+    for k in ("z_min", "z_max"):
+        vals[k] = read_entries(t, k, nz)
+    sw = None
+    if t.has("soft_weight"):
+        sw = t.vector("soft_weight", nz, what=" (one per z)")
+        if np.any(sw <= 0):
+            raise t.error("soft_weight", f"expected positive weights, got {sw.tolist()}")
+    max_iter = t.integer("max_iter", default=None, minimum=1)
+    t.done()
+    arrays = {k: (None if v is None else np.array(v, dtype=float)) for k, v in vals.items()}
+    c = Constraints(Cz=Cz, soft_weight=sw, max_iter=max_iter, **arrays)
+    return check(t.file, f"{t.path}.", c, nu, nx, ny, t.error_class)
