@@ -101,31 +101,35 @@ def _entry(t: TomlTable, key: str, x, names: tuple):
     return x
 
 
-def read_entries(t: TomlTable, name: str, size: int, names: tuple = ()) -> tuple | None:
-    """A bound: one entry for all ``size`` or one per entry; numbers (inf allowed) or ``names``.
+def read_entries(t: TomlTable, name: str, size: int | None, names: tuple = ()):
+    """A bound: one entry for all or one per entry; numbers (inf allowed) or ``names``.
 
-    Returns None when the key is missing, else a tuple of ``size`` floats and strings.
+    Returns None when the key is missing; else, with ``size`` given, a tuple of ``size`` floats and
+    strings; without (the size is known only later, e.g. the drives of a robot file), a single
+    entry (for every one) or a non-empty tuple, sized by :func:`resolve`.
     """
     value = t.raw(name, None)
     if value is None:
         return None
     if not isinstance(value, list):
-        return (_entry(t, t.key(name), value, names),) * size
-    if len(value) != size:
-        raise t.error(name, f"expected one entry or {size} entries (one per {'input' if 'u' in name else 'z'}), "
-                      f"got {len(value)}")
+        x = _entry(t, t.key(name), value, names)
+        return x if size is None else (x,) * size
+    if not value or (size is not None and len(value) != size):
+        what = f"{size} entries (one per {'input' if 'u' in name else 'z'})" if size else "a non-empty array"
+        raise t.error(name, f"expected one number or {what}, got {len(value)} entries")
     return tuple(_entry(t, f"{t.key(name)}[{j}]", x, names) for j, x in enumerate(value))
 
 
-def resolve(t_file: str, key: str, entries: tuple | None, values: dict, error) -> np.ndarray | None:
-    """Numbers for the named entries of a bound.
+def resolve(file: str, key: str, entries, size: int, values: dict, error) -> np.ndarray | None:
+    """Numbers for a bound read by :func:`read_entries`: one per entry, names looked up.
 
     Parameters
     ----------
-    t_file, key : str
+    file, key : str
         The scenario file and the bound's full key (for errors).
-    entries : tuple of float or str, or None
-        As :func:`read_entries` returns them.
+    entries : float, str, tuple of them, or None
+    size : int
+        The number of entries wanted (a single entry is repeated).
     values : dict
         ``name -> ndarray (size,)`` with NaN where the robot file has no value for that entry.
     error : type
@@ -133,16 +137,20 @@ def resolve(t_file: str, key: str, entries: tuple | None, values: dict, error) -
     """
     if entries is None:
         return None
-    out = np.empty(len(entries))
+    if not isinstance(entries, tuple):
+        entries = (entries,) * size
+    if len(entries) != size:
+        raise error(file, key, f"expected one entry or {size} (one per drive), got {len(entries)}")
+    out = np.empty(size)
     for j, x in enumerate(entries):
         if isinstance(x, str):
             v = float(values[x][j])
             if math.isnan(v):
-                raise error(t_file, key, f"entry {j} is {x!r}, but drive {j + 1} of the robot file has no "
-                                         f"{x.lstrip('-')}")
+                raise error(file, key, f"entry {j} is {x!r}, but drive {j + 1} of the robot file has no "
+                                       f"{x.lstrip('-').replace('max_torque', 'max_current')}")
             out[j] = v
         else:
-            out[j] = x
+            out[j] = float(x)
     return out
 
 

@@ -96,8 +96,9 @@ def generated_source(model) -> Path:
     return source
 
 
-def loop_settings(prep: Prepared, kind: str, spec):
-    """:class:`controllers.loop_model.LoopSettings` of the GPC on ``kind`` ("mechanical" or "global").
+def loop_settings(prep: Prepared, name: str, spec):
+    """:class:`controllers.loop_model.LoopSettings` of the GPC ``[gpc.<name>]`` (on its model,
+    "mechanical" or "global", with its resolved constraints when it has them).
 
     Noise model of the augmented state ``[X; u(k-1)]``: :func:`controllers.robot_noise.robot_process_noise`
     at the start pose with ``kalman.state_noise`` = (position, velocity) standard deviations, none
@@ -112,18 +113,21 @@ def loop_settings(prep: Prepared, kind: str, spec):
     from controllers.loop_model import LoopSettings
 
     sc = prep.scenario
-    g = sc.gpc[kind]
+    g = sc.gpc[name]
+    kind = g.model
+    cons = prep.constraints.get(name)
     model = prep.model
     i, m = model.dof, model.n_drives
     G, Sq = robot_process_noise(model, kind, prep.x_start, sc.kalman_state_noise[0], sc.kalman_state_noise[1],
                                 np.array(sc.kalman_input_noise[:i]))
     x0 = np.zeros(spec.nx + m)
     x0[:i] = prep.x_start
-    return LoopSettings.make(spec, N=g.N, Nu=g.Nu, N0=g.N0, incremental=True, Ts=sc.Ts, observer=g.observer,
+    settings = LoopSettings.make(spec, N=g.N, Nu=g.Nu, N0=g.N0, incremental=True, Ts=sc.Ts, observer=g.observer,
                              Qy=np.diag(g.Qy[:i]), Qu=g.lam, G=G, Sq=Sq,
                              Sr=np.diag(sc.kalman_measurement_noise[:i]), x0=x0, u0=np.zeros(m),
                              kalman_sweeps=g.kalman_sweeps, kalman_tol=sc.kalman_tol,
-                             kalman_max_iter=sc.kalman_max_iter)
+                             kalman_max_iter=sc.kalman_max_iter, **({} if cons is None else cons.make_kwargs()))
+    return settings if cons is None else cons.loop_settings(settings)
 
 
 def _plant_function(robot, kind: str):
@@ -167,32 +171,34 @@ def _joint_plant(prep: Prepared) -> RobotPlant:
                       prep.joint_noise)
 
 
-def _gpc_python(prep: Prepared, kind: str, progress):
+def _gpc_python(prep: Prepared, name: str, progress):
     from controllers.loop import ReferenceLoop
     from controllers.loop_model import robot_model
 
     sc = prep.scenario
+    kind = sc.gpc[name].model
     spec = robot_model(prep.model, kind, source=generated_source(prep.model))
-    settings = loop_settings(prep, kind, spec)
-    label = f"gpc-{kind} (python)"
+    settings = loop_settings(prep, name, spec)
+    label = f"gpc-{name} (python)"
     try:
         return simulate(_pose_plant(prep, kind), LoopController(ReferenceLoop(spec, settings), settings), prep.W,
                         sc.samples, preview=True, progress=progress, label=label, timing=True)
     except StepFailure as exc:
-        raise RobotExperimentError(sc.file, f"gpc.{kind}", f"sample {exc.sample} (t = {exc.sample * sc.Ts:.6g} s): "
+        raise RobotExperimentError(sc.file, f"gpc.{name}", f"sample {exc.sample} (t = {exc.sample * sc.Ts:.6g} s): "
                                    f"{exc.cause}") from None
 
 
-def _gpc_c(prep: Prepared, kind: str, progress, work: Path):
+def _gpc_c(prep: Prepared, name: str, progress, work: Path):
     from controllers.c import harness
     from controllers.loop_model import robot_model
 
     sc = prep.scenario
+    kind = sc.gpc[name].model
     spec = robot_model(prep.model, kind, source=generated_source(prep.model))
-    settings = loop_settings(prep, kind, spec)
+    settings = loop_settings(prep, name, spec)
     plant_sources = () if prep.plant is prep.model else (generated_source(prep.plant),)
     f = _plant_function(prep.plant, kind)
-    _echo(progress, f"gpc-{kind} (c): compiling the harness ...")
+    _echo(progress, f"gpc-{name} (c): compiling the harness ...")
     exe = harness.build_harness(spec, f, plant_sources)
     n = sc.samples
     X0 = _plant_x0(prep, kind)
@@ -201,13 +207,95 @@ def _gpc_c(prep: Prepared, kind: str, progress, work: Path):
     C[:, :i] = np.eye(i)
     entries = harness.harness_config(spec, settings, samples=n, W=prep.W[: n + settings.N], preview=True,
                                      plant_x0=X0, plant_C=C, noise=prep.pose_noise)
-    _echo(progress, f"gpc-{kind} (c): running {n} samples ...")
-    res = harness.run_harness(exe, entries, work, name=f"gpc-{kind}", timing=True)
+    _echo(progress, f"gpc-{name} (c): running {n} samples ...")
+    res = harness.run_harness(exe, entries, work, name=f"gpc-{name}", timing=True)
     if res.returncode != 0 or res.table is None or res.table.shape[0] != n:
-        raise RobotExperimentError(sc.file, f"gpc.{kind}", f"the C harness failed (exit {res.returncode}): "
+        raise RobotExperimentError(sc.file, f"gpc.{name}", f"the C harness failed (exit {res.returncode}): "
                                    f"{res.stderr.strip()}")
     U = res.column_block("u")
     return harness.log_from_result(res, x=_replay(f, X0, U, sc.Ts))
+
+
+class _ClippedPlant:
+    """A plant whose input is clipped to ``[-limit, limit]`` before it acts (the controller does not know)."""
+
+    def __init__(self, plant, limit):
+        self.plant, self.limit = plant, np.asarray(limit, dtype=float)
+
+    def __getattr__(self, name):
+        return getattr(self.plant, name)
+
+    def step(self, u=None):
+        return self.plant.step(None if u is None else np.clip(u, -self.limit, self.limit))
+
+
+class _RecordedLoop:
+    """A loop (:class:`controllers.loop.ReferenceLoop` or a compiled ``CLoop``) that keeps, per sample,
+    the constrained solver's iterations, active-set size (C only; NaN in numpy), whether the
+    iteration cap ended the solve, and the model input ``u_r`` (without the output offset)."""
+
+    def __init__(self, loop):
+        self.loop = loop
+        self.iterations, self.active, self.capped, self.model_input = [], [], [], []
+
+    def __getattr__(self, name):
+        return getattr(self.loop, name)
+
+    def reset(self, x0=None, u0=None):
+        self.iterations, self.active, self.capped, self.model_input = [], [], [], []
+        return self.loop.reset(x0, u0)
+
+    def step(self, y, w):
+        u = self.loop.step(y, w)
+        if hasattr(self.loop, "stats"):          # the compiled loop
+            st = self.loop.stats()
+            self.iterations.append(st["qp_iterations"])
+            self.active.append(st["qp_active"])
+            self.capped.append(st["qp_status"] != 0)
+            self.model_input.append(np.array(self.loop.input))
+        else:
+            self.iterations.append(self.loop.qp_iterations)
+            self.active.append(np.nan)
+            self.capped.append(self.loop.qp_status != "optimal")
+            self.model_input.append(np.array(self.loop.u))
+        return u
+
+    def record(self) -> dict:
+        return {"iterations": np.array(self.iterations, dtype=float), "active": np.array(self.active, dtype=float),
+                "capped": np.array(self.capped, dtype=bool), "model_input": np.array(self.model_input)}
+
+
+def _gpc_engine(prep: Prepared, name: str, backend: str, progress):
+    """A clipped or constrained GPC through the engine: the numpy loop or the compiled one (ctypes)
+    against the Python plant; returns the log, the loop's record and the applied inputs."""
+    from controllers.loop import ReferenceLoop
+    from controllers.loop_model import robot_model
+
+    sc = prep.scenario
+    kind = sc.gpc[name].model
+    spec = robot_model(prep.model, kind, source=generated_source(prep.model))
+    settings = loop_settings(prep, name, spec)
+    if backend == "python":
+        loop = ReferenceLoop(spec, settings)
+    else:
+        from controllers.c.binding import CLibrary, CLoop
+        from controllers.c.build import build_library
+
+        _echo(progress, f"gpc-{name} (c): compiling the loop ...")
+        loop = CLoop(CLibrary(build_library([spec])), spec, settings)
+    rec = _RecordedLoop(loop)
+    plant = _pose_plant(prep, kind)
+    limit = prep.clip.get(name)
+    if limit is not None:
+        plant = _ClippedPlant(plant, limit)
+    try:
+        log = simulate(plant, LoopController(rec, settings), prep.W, sc.samples, preview=True, progress=progress,
+                       label=f"gpc-{name} ({backend})", timing=True)
+    except StepFailure as exc:
+        raise RobotExperimentError(sc.file, f"gpc.{name}", f"sample {exc.sample} (t = {exc.sample * sc.Ts:.6g} s): "
+                                   f"{exc.cause}") from None
+    applied = log.u if limit is None else np.clip(log.u, -limit, limit)
+    return log, rec.record(), applied
 
 
 def _pid(prep: Prepared, progress):
@@ -233,33 +321,42 @@ def run_controller(prep: Prepared, name: str, backend: str, progress=None, work:
     n = sc.samples
     start = time.perf_counter()
     gains = None
+    record = None
     if name == "pid":
         log, gains = _pid(prep, progress)
         drives = True
+        U = log.u
     else:
-        kind = name.removeprefix("gpc-")
-        if backend == "python":
-            log = _gpc_python(prep, kind, progress)
+        gname = name.removeprefix("gpc-")
+        if gname not in sc.gpc:
+            raise RobotExperimentError(sc.file, "(controllers)", f"expected pid or gpc-<name> of a [gpc.<name>] "
+                                       f"table ({', '.join(sc.gpc)}), got {name!r}")
+        if not sc.gpc[gname].plain:
+            log, record, U = _gpc_engine(prep, gname, backend, progress)
+        elif backend == "python":
+            log = _gpc_python(prep, gname, progress)
         elif work is not None:
-            log = _gpc_c(prep, kind, progress, work)
+            log = _gpc_c(prep, gname, progress, work)
         else:                                   # the harness's files go with the folder
             with tempfile.TemporaryDirectory(prefix=f"{sc.name}-") as tmp:
-                log = _gpc_c(prep, kind, progress, Path(tmp))
-        drives = kind == "global"
+                log = _gpc_c(prep, gname, progress, Path(tmp))
+        if record is None:
+            U = log.u
+        drives = sc.gpc[gname].model == "global"
     wall = time.perf_counter() - start
     W = prep.W[:n]
     # the measured pose: what the GPCs measured; for the PID (which measures its joints) the same
     # pose measurement formed from the true pose and the pose-noise table
     Y = log.x[:, :i] + prep.pose_noise if name == "pid" else log.y
-    signals, metrics = report.run_metrics(prep.plant, sc.Ts, W, log.x, log.u, drives)
-    run = report.ControllerRun(name=name, t=log.t, X=log.x, U=log.u, Y=Y, signals=signals, metrics=metrics,
-                               step_times=log.step_time, wall_time=wall)
+    signals, metrics = report.run_metrics(prep.plant, sc.Ts, W, log.x, U, drives)
+    run = report.ControllerRun(name=name, t=log.t, X=log.x, U=U, Y=Y, signals=signals, metrics=metrics,
+                               step_times=log.step_time, wall_time=wall, record=record, command=log.u)
     return run, gains, drives
 
 
 def run_experiment(sc: RobotScenario, out_dir: str | Path | None = None, backend: str = "c",
                    figures: bool = True, progress: Callable[[str], None] | None = None,
-                   controllers: tuple = CONTROLLERS) -> report.ExperimentResult:
+                   controllers: tuple | None = None) -> report.ExperimentResult:
     """Run the controllers of a robot scenario; write CSV logs, ``summary.json`` and figures.
 
     Parameters
@@ -274,14 +371,17 @@ def run_experiment(sc: RobotScenario, out_dir: str | Path | None = None, backend
         Write the PNG figures (when matplotlib is available).
     progress : callable, optional
         Called with a line of progress about every 10 % of each run that takes a few seconds.
-    controllers : tuple of str
-        A subset of :data:`CONTROLLERS` (all by default; the claims need all three).
+    controllers : tuple of str, optional
+        A subset of the scenario's controllers (``pid`` and ``gpc-<name>`` of every ``[gpc.<name>]``
+        table; all by default; the paper's claims need all three of ``robot-s-curve``).
     """
     if backend not in BACKENDS:
         raise RobotExperimentError(sc.file, "(backend)", f"expected one of {', '.join(BACKENDS)}, got {backend!r}")
-    unknown = [c for c in controllers if c not in CONTROLLERS]
+    names = report.scenario_controllers(sc)
+    controllers = names if controllers is None else tuple(controllers)
+    unknown = [c for c in controllers if c not in names]
     if unknown or not controllers:
-        raise RobotExperimentError(sc.file, "(controllers)", f"expected a subset of {', '.join(CONTROLLERS)}, "
+        raise RobotExperimentError(sc.file, "(controllers)", f"expected a subset of {', '.join(names)}, "
                                    f"got {list(controllers)}")
     prep = prepare(sc)
     out = Path(out_dir) if out_dir is not None else None
@@ -290,7 +390,7 @@ def run_experiment(sc: RobotScenario, out_dir: str | Path | None = None, backend
     W = prep.W[: sc.samples]
     runs = {}
     pid_gains = None
-    for name in CONTROLLERS:
+    for name in names:
         if name not in controllers:
             continue
         run, gains, drives = run_controller(prep, name, backend, progress, None if out is None else out / "c-harness")

@@ -115,6 +115,8 @@ class ControllerRun:
     step_times: np.ndarray   # (n,) s per control step
     wall_time: float
     csv: Path | None = None
+    record: dict | None = None       # clipped / constrained GPC: iterations, active, capped, model_input (n, ...)
+    command: np.ndarray | None = None  # (n, m) the controller's output before any clip
 
 
 def _limit_flags(peaks, limits) -> tuple[list, bool | None]:
@@ -208,7 +210,9 @@ class ExperimentResult:
 
 def write_run_csv(path: Path, run: ControllerRun, W, drives: bool) -> Path:
     """``<controller>.csv``: time, reference, true pose, measured pose, plant inputs, torques,
-    currents, voltages, antagonistic torque and tracking error, one row per sample."""
+    currents, voltages, antagonistic torque and tracking error, one row per sample; for a clipped
+    or constrained GPC then the controller's command, its model input ``u_r`` and the solver's
+    iterations, active-set size (NaN: not reported) and cap flag."""
     i = W.shape[1]
     m = run.U.shape[1]
     unit = "V" if drives else "Nm"
@@ -220,6 +224,12 @@ def write_run_csv(path: Path, run: ControllerRun, W, drives: bool) -> Path:
     s = run.signals
     table = np.column_stack([run.t, W, run.X[:, :i], run.Y, run.U, s["tau"], s["current"], s["voltage"],
                              s["antagonistic"], s["error"]])
+    if run.record is not None:
+        r = run.record
+        head += ([f"cmd{j + 1}_{unit}" for j in range(m)] + [f"ur{j + 1}_{unit}" for j in range(m)]
+                 + ["qp_iterations", "qp_active", "qp_capped"])
+        table = np.column_stack([table, run.command, r["model_input"], r["iterations"], r["active"],
+                                 r["capped"].astype(float)])
     return write_csv(path, head, table)
 
 
@@ -237,6 +247,17 @@ PLANTS = {
 #: eps times the PID's RMS joint torque: below it the null-space part is the rounding of the
 #: projection itself (about 1e-15 of the torque), and comparing two such figures says nothing.
 ROUNDING_FLOOR_EPS = 1e3
+
+
+def scenario_controllers(sc) -> tuple:
+    """The controllers of a robot scenario in table order: ``pid``, then ``gpc-<name>`` per ``[gpc.<name>]``."""
+    return ("pid", *(f"gpc-{n}" for n in sc.gpc))
+
+
+def paper_controllers(sc) -> bool:
+    """Whether the scenario has exactly the three controllers of ``robot-s-curve`` (the claims' premise)."""
+    return (tuple(sc.gpc) in (("mechanical", "global"), ("global", "mechanical"))
+            and all(g.plain and g.model == n for n, g in sc.gpc.items()))
 
 
 def claims(runs: dict, redundant: bool = True) -> list[dict]:
@@ -282,8 +303,11 @@ def claims(runs: dict, redundant: bool = True) -> list[dict]:
 def summary(prep, backend: str, runs: dict, pid_gains) -> dict:
     """``summary.json`` of a run: settings, every controller's figures of merit and the claims."""
     sc = prep.scenario
+    from .limits_report import gpc_extra, limits_summary
+
     gp = {k: {"N": g.N, "Nu": g.Nu, "N0": g.N0, "Qy": list(g.Qy), "lambda": g.lam, "observer": g.observer,
-              "kalman_sweeps": g.kalman_sweeps, "algorithm": "incremental"} for k, g in sc.gpc.items()}
+              "kalman_sweeps": g.kalman_sweeps, "algorithm": "incremental", **gpc_extra(prep, k)}
+          for k, g in sc.gpc.items()}
     out = {
         "scenario": sc.name,
         "file": Path(sc.file).name,
@@ -309,9 +333,11 @@ def summary(prep, backend: str, runs: dict, pid_gains) -> dict:
             "rule": "triple pole at -w0 of J theta'' + b theta' = K v per drive (controllers.pid)"},
         "controllers": {n: {**r.metrics, "rms_error_over_path_length": r.metrics["rms_error_m"] / prep.path_length}
                         for n, r in runs.items()},
-        "claims": claims(runs, redundant=prep.plant.n_drives > prep.plant.dof),
+        "claims": claims(runs, redundant=prep.plant.n_drives > prep.plant.dof) if paper_controllers(sc) else [],
         "notes": list(sc.notes),
     }
+    if not paper_controllers(sc):
+        out["limits"] = limits_summary(prep, runs)
     return out
 
 
@@ -352,12 +378,13 @@ def _format_limits(limits: list) -> str:
 def format_table(result: ExperimentResult) -> str:
     """The table of figures of merit, one row per controller, then the claims."""
     s = result.summary
-    rows = [f"{'controller':<16}{'RMS err mm':>11}{'peak mm':>9}{'sum tau^2 Ts':>14}{'R i^2 Ts J':>12}"
+    w = max(16, 1 + max(len(n) for n in s["controllers"]))
+    rows = [f"{'controller':<{w}}{'RMS err mm':>11}{'peak mm':>9}{'sum tau^2 Ts':>14}{'R i^2 Ts J':>12}"
             f"{'peak V':>8}{'peak A':>8}{'antag RMS Nm':>14}{'antag peak':>12}"]
     for n, m in s["controllers"].items():
         flag_v = _limit_mark(m["voltage_limit_exceeded"])
         flag_i = _limit_mark(m["current_limit_exceeded"])
-        rows.append(f"{n:<16}{1e3 * m['rms_error_m']:>11.4f}{1e3 * m['peak_error_m']:>9.4f}"
+        rows.append(f"{n:<{w}}{1e3 * m['rms_error_m']:>11.4f}{1e3 * m['peak_error_m']:>9.4f}"
                     f"{m['sum_tau2_Ts']:>14.5g}{m['copper_loss_J']:>12.5g}{m['peak_voltage_V']:>7.3g}{flag_v}"
                     f"{m['peak_current_A']:>7.3g}{flag_i}{m['rms_antagonistic_Nm']:>14.4g}"
                     f"{m['peak_antagonistic_Nm']:>12.4g}")
@@ -383,6 +410,8 @@ def format_table(result: ExperimentResult) -> str:
     if plants:
         rows.append("(the claims' figures come from: "
                     + "; ".join(f"{', '.join(ns)}: {p}" for p, ns in plants.items()) + ")")
+    for line in s.get("limits", {}).get("statements", []):
+        rows.append(line)
     return "\n".join(rows)
 
 
@@ -417,6 +446,10 @@ def draw_figures(plt, prep, runs: dict, out: Path) -> list[Path]:
         ax.legend(ncol=4, fontsize=8)
     axes[-1, 0].set_xlabel("t (s)")
     files.append(save_figure(fig, out / "torques.png", bbox_inches="tight"))
+    if not paper_controllers(prep.scenario):
+        from .limits_report import draw_limit_figures
+
+        files += draw_limit_figures(plt, prep, runs, out)
     return files
 
 

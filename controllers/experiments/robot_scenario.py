@@ -10,7 +10,21 @@ format with an example: ``docs/scenarios.md``)::
     [noise]      pose_std = [x, y, phi], joint_std, seed
     [pid]        w0, n_filter
     [kalman]     state_noise = [position, velocity], input_noise = [Fx, Fy, Mphi], measurement_noise, tol, max_iter
-    [gpc.mechanical], [gpc.global]  N, Nu, N0, Qy = [x, y, phi], lambda, observer, kalman_sweeps
+    [gpc.<name>] ...  N, Nu, N0, Qy = [x, y, phi], lambda, observer, kalman_sweeps,
+                      model = "mechanical" | "global" (default: <name> when it is one of them),
+                      clip = "max_voltage" (optional, global model)
+    [gpc.<name>.constraints]  u_min, u_max, du_min, du_max, z = "current", z_min, z_max,
+                      soft_weight, max_iter (optional; controllers.experiments.constraints_table)
+
+The GPC controllers are the ``[gpc.<name>]`` tables in file order, named ``gpc-<name>`` in the
+logs. ``clip = "max_voltage"`` clips the (unconstrained) GPC's output at the drives' voltage
+limit before the plant, unknown to the controller (a baseline). In ``constraints`` a bound is a
+number (inf / -inf: none), one per drive, or a name of the controllers' robot file's drive data:
+``"max_voltage"`` / ``"-max_voltage"`` (global model: the compensated voltage ``u_r``),
+``"max_torque"`` / ``"-max_torque"`` (mechanical model: ``ratio eta k_t max_current`` per drive);
+``z = "current"`` (global model) bounds the drive currents ``M_k / k_t`` softly, with
+``"max_current"`` / ``"-max_current"`` as names for ``z_min``, ``z_max``. The names resolve in
+:func:`prepare` (a drive without the value is an error naming the key).
 
 ``robot`` and ``plant`` name a shipped robot or a robot file, relative to the scenario file's
 folder. Per-coordinate lists give ``x, y, phi``; a robot with a point platform (2 DOF) uses the
@@ -33,7 +47,8 @@ from modelgen.tomltable import ScenarioError, TomlTable
 
 from .scenario_file import SCENARIO_DIR, check_horizon, check_kind, check_samples, read_name, read_scenario_file
 
-__all__ = ["KIND", "RobotExperimentError", "GPCSettings", "RobotScenario", "Prepared", "parse_robot_scenario",
+__all__ = ["KIND", "MODELS", "RobotExperimentError", "GPCSettings", "drive_limits", "current_selector",
+           "resolve_constraints", "resolve_clip", "RobotScenario", "Prepared", "parse_robot_scenario",
            "load_robot_scenario", "prepare", "fit_trajectory", "with_robot", "FIT_MARGIN", "MIN_SCALE"]
 
 #: The scenario kind this module reads.
@@ -50,10 +65,12 @@ class RobotExperimentError(ScenarioError):
 
 @dataclass(frozen=True)
 class GPCSettings:
-    """One GPC controller entry (``[gpc.mechanical]``, ``[gpc.global]``).
+    """One GPC controller entry (``[gpc.<name>]``).
 
     ``Qy`` (ny,) per-output square-root weights (1/m, 1/m, 1/rad); ``lam`` the square-root input
-    weight (``lambda``, on the increments of the incremental algorithm; 1/Nm or 1/V).
+    weight (``lambda``, on the increments of the incremental algorithm; 1/Nm or 1/V); ``model``
+    "mechanical" or "global"; ``clip`` None or "max_voltage"; ``constraints`` None or the table's
+    entries as read (``{key: entries}``, names unresolved: :func:`resolve_constraints`).
     """
 
     N: int
@@ -63,6 +80,54 @@ class GPCSettings:
     lam: float
     observer: str
     kalman_sweeps: int
+    model: str = ""
+    clip: str | None = None
+    constraints: dict | None = None
+
+    @property
+    def plain(self) -> bool:
+        """Neither clipped nor constrained (the GPC of paper 001)."""
+        return self.clip is None and self.constraints is None
+
+
+#: The GPC models a ``[gpc.<name>]`` table may name.
+MODELS = ("mechanical", "global")
+#: Names a constraints entry may take, per model (resolved from the robot file's drives).
+BOUND_NAMES = {"global": ("max_voltage", "-max_voltage"), "mechanical": ("max_torque", "-max_torque")}
+CURRENT_NAMES = ("max_current", "-max_current")
+
+
+def _read_gpc_constraints(t: TomlTable, model: str) -> dict:
+    """The entries of ``[gpc.<name>.constraints]`` as read (numbers or names, not yet per drive)."""
+    from .constraints_table import read_entries
+
+    names = BOUND_NAMES[model]
+    out = {k: read_entries(t, k, None, names) for k in ("u_min", "u_max", "du_min", "du_max")}
+    for k in ("du_min", "du_max"):
+        if out[k] is not None and any(isinstance(x, str) for x in np.atleast_1d(np.array(out[k], dtype=object))):
+            raise t.error(k, "expected numbers: the drive limits bound the inputs, not their increments")
+    z = t.string("z", choices=("current",)) if t.has("z") else None
+    if z is not None and model != "global":
+        raise t.error("z", f"expected no z for the {model} model: the drive currents are states of the global model")
+    out["z"] = z
+    for k in ("z_min", "z_max"):
+        out[k] = read_entries(t, k, None, CURRENT_NAMES)
+        if out[k] is not None and z is None:
+            raise t.error(k, 'expected z = "current" with it (the soft-bounded outputs)')
+    if z is not None and out["z_min"] is None and out["z_max"] is None:
+        raise t.error("z", "expected z_min or z_max with it")
+    sw = t.raw("soft_weight", None)
+    if sw is not None:
+        if z is None:
+            raise t.error("soft_weight", 'expected z = "current" with it (it weights the soft bounds)')
+        sw = read_entries(t, "soft_weight", None)
+        vals = np.atleast_1d(np.array(sw, dtype=float))
+        if not np.all(np.isfinite(vals) & (vals > 0)):
+            raise t.error("soft_weight", f"expected positive finite weights, got {vals.tolist()}")
+    out["soft_weight"] = sw
+    out["max_iter"] = t.integer("max_iter", default=None, minimum=1)
+    t.done()
+    return out
 
 
 @dataclass(frozen=True)
@@ -166,8 +231,12 @@ def parse_robot_scenario(data: dict, file: str | Path = "<scenario>") -> RobotSc
         ka.done()
         gt = top.table("gpc")
         gpc = {}
-        for kind in ("mechanical", "global"):
-            g = gt.table(kind)
+        if not gt.names():
+            raise gt.error("", "expected at least one [gpc.<name>] table")
+        for gname in gt.names():
+            g = gt.table(gname)
+            if not isinstance(gname, str) or not gname or not all(ch.isalnum() or ch in "-_" for ch in gname):
+                raise gt.error(gname, "expected a name of letters, digits, '-' and '_'")
             N = check_horizon(g, "N", g.integer("N", minimum=1))
             Nu = g.integer("Nu", minimum=1)
             N0 = g.integer("N0", minimum=0)
@@ -175,10 +244,19 @@ def parse_robot_scenario(data: dict, file: str | Path = "<scenario>") -> RobotSc
                 raise g.error("Nu", f"expected 1 <= Nu <= N = {N}, got {Nu}")
             if N0 >= N:
                 raise g.error("N0", f"expected 0 <= N0 < N = {N}, got {N0}")
-            gpc[kind] = GPCSettings(N=N, Nu=Nu, N0=N0, Qy=tuple(g.vector("Qy", 3, nonnegative=True)),
-                                    lam=g.number("lambda", positive=True),
-                                    observer=g.string("observer", choices=("predictor", "corrector-predictor")),
-                                    kalman_sweeps=g.integer("kalman_sweeps", minimum=0))
+            model = g.string("model", **({"default": gname} if gname in MODELS else {}), choices=MODELS)
+            clip = g.string("clip", choices=("max_voltage",)) if g.has("clip") else None
+            if clip is not None and model != "global":
+                raise g.error("clip", f"expected no clip for the {model} model (its inputs are joint torques)")
+            ct = g.table("constraints", default=None)
+            cons = None if ct is None else _read_gpc_constraints(ct, model)
+            if clip is not None and cons is not None:
+                raise g.error("clip", "expected either clip (an unconstrained GPC, clipped) or constraints, not both")
+            gpc[gname] = GPCSettings(N=N, Nu=Nu, N0=N0, Qy=tuple(g.vector("Qy", 3, nonnegative=True)),
+                                     lam=g.number("lambda", positive=True),
+                                     observer=g.string("observer", choices=("predictor", "corrector-predictor")),
+                                     kalman_sweeps=g.integer("kalman_sweeps", minimum=0), model=model, clip=clip,
+                                     constraints=cons)
             g.done()
         gt.done()
         top.done()
@@ -211,6 +289,67 @@ class Prepared:
     joint_noise: np.ndarray       # (samples, m)
     x_start: np.ndarray           # (i,) start pose
     path_length: float
+    constraints: dict = dataclasses.field(default_factory=dict)  # gpc name -> Constraints or None
+    clip: dict = dataclasses.field(default_factory=dict)         # gpc name -> (m,) voltage limit or None
+
+
+def drive_limits(model) -> dict:
+    """The names a constraints entry may take, per drive of ``model`` (NaN where the file has none).
+
+    ``max_voltage`` (V), ``max_current`` (A), ``max_torque = ratio eta k_t max_current`` (Nm, the
+    joint torque at the current limit), and their negatives ``-max_...``.
+    """
+    from .robot_report import drive_arrays
+
+    d = drive_arrays(model)
+    pos = {"max_voltage": d["vmax"], "max_current": d["imax"], "max_torque": d["N"] * d["kt"] * d["imax"]}
+    return {**pos, **{f"-{k}": -v for k, v in pos.items()}}
+
+
+def current_selector(model) -> np.ndarray:
+    """``Cz`` (m, 2i + m) of the global model's state ``[x; x'; M_k]``: the drive currents ``M_k / k_t``."""
+    from .robot_report import drive_arrays
+
+    i, m = model.dof, model.n_drives
+    Cz = np.zeros((m, 2 * i + m))
+    Cz[:, 2 * i:] = np.diag(1.0 / drive_arrays(model)["kt"])
+    return Cz
+
+
+def resolve_constraints(sc: RobotScenario, name: str, model):
+    """The numeric :class:`~controllers.experiments.constraints_table.Constraints` of ``[gpc.<name>]``
+    on the controllers' robot ``model`` (None without a constraints table).
+
+    Raises
+    ------
+    RobotExperimentError
+        A name whose value a drive of the robot file lacks, or contradictory bounds, naming the key.
+    """
+    from .constraints_table import Constraints, check, resolve
+
+    g = sc.gpc[name]
+    if g.constraints is None:
+        return None
+    raw, m = g.constraints, model.n_drives
+    values = drive_limits(model)
+    prefix = f"gpc.{name}.constraints."
+    nums = {k: resolve(sc.file, prefix + k, raw[k], m, values, RobotExperimentError) for k in
+            ("u_min", "u_max", "du_min", "du_max", "z_min", "z_max")}
+    soft = raw["z"] is not None
+    sw = resolve(sc.file, prefix + "soft_weight", raw["soft_weight"], m, {}, RobotExperimentError)
+    c = Constraints(Cz=current_selector(model) if soft else None, soft_weight=sw, max_iter=raw["max_iter"], **nums)
+    nx = 2 * model.dof + (m if g.model == "global" else 0)
+    return check(sc.file, prefix, c, m, nx, model.dof, RobotExperimentError)
+
+
+def resolve_clip(sc: RobotScenario, name: str, model) -> np.ndarray | None:
+    """The voltage limits (m,) at which ``[gpc.<name>]`` is clipped (None without ``clip``)."""
+    from .constraints_table import resolve
+
+    if sc.gpc[name].clip is None:
+        return None
+    return resolve(sc.file, f"gpc.{name}.clip", "max_voltage", model.n_drives, drive_limits(model),
+                   RobotExperimentError)
 
 
 def prepare(sc: RobotScenario) -> Prepared:
@@ -244,8 +383,11 @@ def prepare(sc: RobotScenario) -> Prepared:
     i = model.dof
     pose_noise = rng.standard_normal((sc.samples, i)) * np.array(sc.pose_std[:i])
     joint_noise = rng.standard_normal((sc.samples, model.n_drives)) * sc.joint_std
+    constraints = {n: resolve_constraints(sc, n, model) for n in sc.gpc}
+    clip = {n: resolve_clip(sc, n, model) for n in sc.gpc}
     return Prepared(scenario=sc, model=model, plant=plant, W=W, pose_noise=pose_noise,
-                    joint_noise=joint_noise, x_start=W[0].copy(), path_length=sc.trajectory.path_length())
+                    joint_noise=joint_noise, x_start=W[0].copy(), path_length=sc.trajectory.path_length(),
+                    constraints=constraints, clip=clip)
 
 
 def with_robot(sc: RobotScenario, robot: str) -> RobotScenario:
