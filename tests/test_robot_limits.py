@@ -1,0 +1,115 @@
+"""robot-s-curve-limits: clipped and constrained GPCs on the robot, bounds at every sample, statements from the logs."""
+
+from __future__ import annotations
+
+import copy
+import json
+import tomllib
+
+import numpy as np
+import pytest
+
+from controllers.experiments.limits_report import ROUNDING_EPS
+from controllers.experiments.robot import run_experiment
+import modelgen
+from controllers.experiments.robot_scenario import drive_limits, parse_robot_scenario
+from controllers.experiments.scenario_file import SCENARIO_DIR
+
+FILE = SCENARIO_DIR / "robot-s-curve-limits.toml"
+EPS = np.finfo(float).eps
+
+
+@pytest.fixture(scope="module")
+def data():
+    return tomllib.loads(FILE.read_text())
+
+
+def _fast(data, duration=0.2):
+    """The shipped file over a short run whose S-curve is so fast that every bound is active."""
+    d = copy.deepcopy(data)
+    d["scenario"]["duration"] = duration
+    d["trajectory"].update(half_width=0.01, amplitude=0.006, t_start=0.02, duration=duration - 0.08)
+    return parse_robot_scenario(d, FILE)
+
+
+@pytest.fixture(scope="module", params=["python", "c"])
+def short(request, data):
+    return run_experiment(_fast(data), None, backend=request.param, figures=False)
+
+
+def test_hard_bounds_hold_at_every_sample_and_are_active(short):
+    """Hard bounds to rounding (ROUNDING_EPS eps of the bound: the input on an active bound comes out of
+    the active-set solve within a few eps of it), and they act: the clipped GPC's command leaves them."""
+    runs, lim = short.runs, short.summary["limits"]["controllers"]
+    vmax = np.array(runs["gpc-global-clipped"].metrics["max_voltage_V"])
+    imax = np.array(runs["gpc-global-clipped"].metrics["max_current_A"])
+    mech = runs["gpc-mechanical-constrained"]
+    del imax
+    tmax = drive_limits(modelgen.load("platform-4rrr"))["max_torque"]
+    # mechanical: the applied torque is the model input itself
+    assert np.max(np.abs(mech.U) - tmax) <= ROUNDING_EPS * EPS * tmax.max()
+    assert np.max(np.abs(mech.U) - tmax) > -ROUNDING_EPS * EPS * tmax.max()   # on the bound somewhere
+    assert np.max(np.abs(mech.U) - tmax) == pytest.approx(lim["gpc-mechanical-constrained"]["input_bound_excess"],
+                                                          abs=ROUNDING_EPS * EPS * tmax.max())
+    # global: the compensated voltage u_r within +-max_voltage
+    glob = runs["gpc-global-constrained"]
+    assert np.max(np.abs(glob.record["model_input"]) - vmax) <= ROUNDING_EPS * EPS * vmax.max()
+    # clipped: the command leaves the limit, the applied voltage does not
+    clip = runs["gpc-global-clipped"]
+    assert np.max(np.abs(clip.command)) > vmax.max()
+    assert np.max(np.abs(clip.U)) <= vmax.max()
+    assert lim["gpc-global-clipped"]["samples_clipped"] == int(np.count_nonzero(np.any(np.abs(clip.command) > vmax,
+                                                                                       axis=1)))
+    # the saturated PID
+    assert np.max(np.abs(runs["pid"].U)) <= vmax.max()
+
+
+def test_soft_current_bound_reduces_the_excess(short):
+    """The soft current bound acts: the constrained GPC's largest current excess is below the clipped one's."""
+    lim = short.summary["limits"]["controllers"]
+    assert lim["gpc-global-clipped"]["current_excess_A"] > 0
+    assert lim["gpc-global-constrained"]["current_excess_A"] < lim["gpc-global-clipped"]["current_excess_A"]
+
+
+def test_statements_are_computed_from_the_logs(short):
+    runs, s = short.runs, short.summary["limits"]
+    for n, r in runs.items():
+        e = s["controllers"][n]
+        imax = np.array(r.metrics["max_current_A"])
+        over = np.abs(r.signals["current"]) - imax
+        assert e["current_excess_A"] == float(np.max(over))
+        assert e["samples_over_current"] == int(np.count_nonzero(np.any(over > 0, axis=1)))
+        line = next(x for x in s["statements"] if x.startswith(f"{n}:"))
+        assert f"on {e['samples_over_voltage']} of {e['samples']} samples" in line
+    b = s["baseline"]
+    assert b == "gpc-global-clipped"
+    for n, t in s["tracking_against_baseline"].items():
+        assert t["rms_error_ratio"] == runs[n].metrics["rms_error_m"] / runs[b].metrics["rms_error_m"]
+    assert short.summary["claims"] == []   # the paper's claims need its three controllers
+
+
+def test_backends_agree_on_the_short_run(data):
+    """Both backends run the same loop: the figures of merit agree to 1e-6 relative (the unconstrained
+    robot run's backends agree to about 1e-9 (tests/test_robot_experiment.py); an active set that
+    switches one sample apart near a bound may move a figure by more, so 1e-6 keeps the margin)."""
+    sc = _fast(data)
+    a = run_experiment(sc, None, backend="python", figures=False, controllers=("gpc-mechanical-constrained",))
+    b = run_experiment(sc, None, backend="c", figures=False, controllers=("gpc-mechanical-constrained",))
+    ma, mb = a.runs["gpc-mechanical-constrained"].metrics, b.runs["gpc-mechanical-constrained"].metrics
+    for k in ("rms_error_m", "peak_error_m", "sum_tau2_Ts", "copper_loss_J"):
+        assert ma[k] == pytest.approx(mb[k], rel=1e-6)
+
+
+@pytest.mark.slow
+def test_full_experiment_summary_matches_its_logs(tmp_path):
+    from controllers.experiments.robot import reproduce
+
+    lines = []
+    res = reproduce("robot-s-curve-limits", tmp_path, backend="c", echo=lines.append)
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["limits"]["statements"] == res.summary["limits"]["statements"]
+    for f in ("pid.csv", "gpc-global-clipped.csv", "gpc-global-constrained.csv", "gpc-mechanical-constrained.csv"):
+        assert (tmp_path / f).is_file()
+    # the premise of the file: the unconstrained global GPC leaves the current limit
+    assert summary["limits"]["controllers"]["gpc-global-clipped"]["samples_over_current"] > 0
+    assert any("gpc-global-constrained:" in x for x in lines)
