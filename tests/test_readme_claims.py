@@ -259,10 +259,13 @@ def test_demo_with_the_python_backend_matches_the_c_backend(tmp_path):
     # first part: the validation table, a column per shipped robot and a row per check
     lines = stdout.splitlines()
     head = next(i for i, line in enumerate(lines) if line.startswith("largest error"))
-    assert lines[head].split()[2:] == list(shipped_robots()), lines[head]
+    assert lines[head].split()[2:] == ["tolerance", *shipped_robots()], lines[head]
+    n = len(shipped_robots())
     for (key, _), line in zip(CHECKS, lines[head + 1:head + 1 + len(CHECKS)]):
-        figures = line.split()[-len(shipped_robots()):]
+        cells = line.split()[-2 * n:]          # a figure and its verdict per robot
+        figures, verdicts = cells[0::2], cells[1::2]
         assert all(0.0 <= float(f) < VALIDATION_BOUND for f in figures), (key, line)
+        assert verdicts == ["ok"] * n, (key, line)
     validation = json.loads((out / "validation.json").read_text())
     assert [r["robot"] for r in validation] == list(shipped_robots())
     # second part: the robot-s-curve table, run on the numpy reference, and its files
