@@ -427,8 +427,10 @@ def bench_model_cmd(robots: tuple[str, ...], json_file: str | None) -> None:
 @click.option("--quick", is_flag=True, help="Few repetitions (a smoke run; the medians are noisy).")
 @click.option("--robot/--no-robot", default=True, show_default=True,
               help="Also run robot-s-curve and report the control-loop time per sample against Ts.")
+@click.option("--rows", type=click.Choice(["all", "unconstrained", "constrained"]), default="all", show_default=True,
+              help="Backend c: which rows to time (constrained: platform-4rrr with bounds, DAQP and OSQP).")
 @user_errors
-def bench_controller_cmd(backend: str, json_file: str | None, quick: bool, robot: bool) -> None:
+def bench_controller_cmd(backend: str, json_file: str | None, quick: bool, robot: bool, rows: str) -> None:
     """Median time of GPC solve + observer step and of the Kalman steady state, with reference ratios.
 
     With --robot (the default) the robot-s-curve run of paper 001 follows: the control step's time
@@ -441,7 +443,7 @@ def bench_controller_cmd(backend: str, json_file: str | None, quick: bool, robot
 
         usable_file(json_file)  # before minutes of timing, not after
     if backend == "c":
-        _bench_controller_c(json_file, quick)
+        _bench_controller_c(json_file, quick, rows)
     else:
         _bench_controller_python(json_file, quick)
     if robot:
@@ -483,21 +485,36 @@ def _bench_controller_python(json_file: str | None, quick: bool) -> None:
         click.echo(f"wrote {json_file}")
 
 
-def _bench_controller_c(json_file: str | None, quick: bool) -> None:
-    """gpcgen_step on every shipped robot (mechanical and global model), N = 10, 20, 40, Nu = N-1 and 5."""
+def _bench_controller_c(json_file: str | None, quick: bool, which: str = "all") -> None:
+    """gpcgen_step on every shipped robot (mechanical and global model), N = 10, 20, 40, Nu = N-1 and 5;
+    then the constrained rows of platform-4rrr (N = 10 / Nu = 5, N = 20 / Nu = 19) with DAQP and OSQP."""
     from controllers.c.bench import format_c_rows, rows_as_dicts, run_c_benchmarks
+    from controllers.c.qp_bench import format_qp_rows, qp_as_dict, run_qp_benchmarks
 
     def progress(r):
         click.echo(f"  {r.robot} {r.kind} N={r.N} Nu={r.Nu}: median {r.median_us:.1f} us", err=True)
 
-    click.echo("backend c (compiled loop, -O2); building and timing, this takes a few minutes ...", err=True)
-    rows = run_c_benchmarks(quick=quick, progress=progress)
-    click.echo("backend c (compiled GPC + square-root Kalman loop, incremental, corrector-predictor, 1 kHz)")
-    click.echo(format_c_rows(rows))
+    def qp_progress(r):
+        click.echo(f"  platform-4rrr global N={r.N} Nu={r.Nu} {r.case}: median {r.median_us:.1f} us", err=True)
+
+    payload = {"backend": "c", "quick": quick}
+    if which in ("all", "unconstrained"):
+        click.echo("backend c (compiled loop, -O2); building and timing, this takes a few minutes ...", err=True)
+        rows = run_c_benchmarks(quick=quick, progress=progress)
+        click.echo("backend c (compiled GPC + square-root Kalman loop, incremental, corrector-predictor, 1 kHz)")
+        click.echo(format_c_rows(rows))
+        payload["rows"] = rows_as_dicts(rows)
+    if which in ("all", "constrained"):
+        click.echo("backend c, constrained: platform-4rrr with bounds, against DAQP and OSQP ...", err=True)
+        qp = run_qp_benchmarks(quick=quick, progress=qp_progress)
+        if which == "all":
+            click.echo("")
+        click.echo("backend c, constrained GPC (platform-4rrr, global model; bounds on the voltages and their increments)")
+        click.echo(format_qp_rows(qp))
+        payload["constrained"] = qp_as_dict(qp)
     if json_file:
         from controllers.engine.output import write_json
 
-        payload = {"backend": "c", "quick": quick, "rows": rows_as_dicts(rows)}
         write_json(json_file, payload, strict=False)
         click.echo(f"wrote {json_file}")
 
