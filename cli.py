@@ -486,8 +486,8 @@ def _bench_controller_python(json_file: str | None, quick: bool) -> None:
 
 
 def _bench_controller_c(json_file: str | None, quick: bool, which: str = "all") -> None:
-    """gpcgen_step on every shipped robot (mechanical and global model), N = 10, 20, 40, Nu = N-1 and 5;
-    then the constrained rows of platform-4rrr (N = 10 / Nu = 5, N = 20 / Nu = 19) with DAQP and OSQP."""
+    """The constrained rows of platform-4rrr (N = 10 / Nu = 5, N = 20 / Nu = 19) with DAQP and OSQP, then
+    gpcgen_step on every shipped robot (mechanical and global model), N = 10, 20, 40, Nu = N-1 and 5."""
     from controllers.c.bench import format_c_rows, rows_as_dicts, run_c_benchmarks
     from controllers.c.qp_bench import format_qp_rows, qp_as_dict, run_qp_benchmarks
 
@@ -498,20 +498,20 @@ def _bench_controller_c(json_file: str | None, quick: bool, which: str = "all") 
         click.echo(f"  platform-4rrr global N={r.N} Nu={r.Nu} {r.case}: median {r.median_us:.1f} us", err=True)
 
     payload = {"backend": "c", "quick": quick}
+    if which in ("all", "constrained"):
+        click.echo("backend c, constrained: platform-4rrr with bounds, against DAQP and OSQP ...", err=True)
+        qp = run_qp_benchmarks(quick=quick, progress=qp_progress)
+        click.echo("backend c, constrained GPC (platform-4rrr, global model; bounds on the voltages and their increments)")
+        click.echo(format_qp_rows(qp))
+        payload["constrained"] = qp_as_dict(qp)
+        if which == "all":
+            click.echo("")
     if which in ("all", "unconstrained"):
         click.echo("backend c (compiled loop, -O2); building and timing, this takes a few minutes ...", err=True)
         rows = run_c_benchmarks(quick=quick, progress=progress)
         click.echo("backend c (compiled GPC + square-root Kalman loop, incremental, corrector-predictor, 1 kHz)")
         click.echo(format_c_rows(rows))
         payload["rows"] = rows_as_dicts(rows)
-    if which in ("all", "constrained"):
-        click.echo("backend c, constrained: platform-4rrr with bounds, against DAQP and OSQP ...", err=True)
-        qp = run_qp_benchmarks(quick=quick, progress=qp_progress)
-        if which == "all":
-            click.echo("")
-        click.echo("backend c, constrained GPC (platform-4rrr, global model; bounds on the voltages and their increments)")
-        click.echo(format_qp_rows(qp))
-        payload["constrained"] = qp_as_dict(qp)
     if json_file:
         from controllers.engine.output import write_json
 
