@@ -100,6 +100,7 @@ typedef struct {
     double *Mq;    /* mq x nv: Acon Rd^-1 (least-distance rows) */
     int *working;  /* mq: the final working set (warm start of the next step) */
     int prepared;  /* 0 after create and reset: the next step prepares at x0 first */
+    int ld_ready;  /* Rd and Mq built for this preparation (built on the first solve that needs them) */
     long steps;
     gpcgen_stats stats;
 } gg_state;
@@ -1075,23 +1076,36 @@ static void soft_rows(gpcgen_controller *ctl, const gg_state *nw)
     }
 }
 
-/* The dense blockdiag(R_1, diag(rho)) of the prepared factorisation, the constraint rows and the
- * least-distance rows Mq = Acon Rd^-1 (by R_1^-1, upper triangular, and the sparse hard rows). */
-static void prepare_bounds(gpcgen_controller *ctl, gg_state *nw)
+/* The constraint rows of the prepared model (the hard rows are constant; the soft rows follow
+ * the model): all that the feasibility check of the unconstrained solution needs. */
+static void constraint_rows(gpcgen_controller *ctl, gg_state *nw)
+{
+    memcpy(nw->Acon, ctl->Acon0, (size_t)ctl->mq * ctl->nv * sizeof(double));
+    if (ctl->ns > 0) {
+        soft_rows(ctl, nw);
+    }
+    nw->ld_ready = 0;
+}
+
+/* The dense blockdiag(R_1, diag(rho)) of the prepared factorisation and the least-distance rows
+ * Mq = Acon Rd^-1 (by R_1^-1, upper triangular, and the sparse hard rows): built only when the
+ * unconstrained solution breaks a bound and the solver runs, so that a step whose bounds are
+ * inactive costs the unconstrained step plus the feasibility check. A pure function of the
+ * prepared state, so building it late changes no number. */
+static void least_distance_rows(gpcgen_controller *ctl, gg_state *nw)
 {
     const int n = ctl->gpc.n, m = ctl->mq, nv = ctl->nv;
     double *R = nw->Rd, *Ri = ctl->Rinv;
     int c, i, k, r;
+    if (nw->ld_ready) {
+        return;
+    }
     memset(R, 0, (size_t)nv * nv * sizeof(double));
     for (c = 0; c < n; ++c) {
         memcpy(R + (size_t)c * nv, nw->Mg + ctl->gpc.off[c], (size_t)(c + 1) * sizeof(double));
     }
     for (c = n; c < nv; ++c) {
         R[c + (size_t)c * nv] = ctl->rho[c - n];
-    }
-    memcpy(nw->Acon, ctl->Acon0, (size_t)m * nv * sizeof(double));
-    if (ctl->ns > 0) {
-        soft_rows(ctl, nw);
     }
     /* R_1^-1 column by column: R x = e_c, x[i] = 0 for i > c */
     memset(Ri, 0, (size_t)n * n * sizeof(double));
@@ -1124,6 +1138,7 @@ static void prepare_bounds(gpcgen_controller *ctl, gg_state *nw)
             nw->Mq[r + (size_t)c * m] = nw->Acon[r + (size_t)c * m] / ctl->rho[c - n];
         }
     }
+    nw->ld_ready = 1;
 }
 
 /* Everything that depends on the model, at the prior nw->xp, into nw (prev: the state whose
@@ -1160,7 +1175,7 @@ static gpcgen_status prepare(gpcgen_controller *ctl, const gg_state *prev, gg_st
     stats->time_kalman += t1 - t0;
     st = gpcgen_gpc_factor(&ctl->gpc, nw->A, nw->B, ctl->C, nw->Mg, nw->tau, nw->sign);
     if (st == GPCGEN_OK && ctl->constrained) {
-        prepare_bounds(ctl, nw);
+        constraint_rows(ctl, nw);
     }
     stats->time_gpc += now(ctl) - t1;
     if (st != GPCGEN_OK) {
@@ -1178,7 +1193,7 @@ static double clampd(double v, double lo, double hi)
 /* The bounds on the sequence of this step: the unconstrained one if it meets them, else the
  * constrained solver's, warm-started from cur->working (controllers.gpc.GPC._constrained).
  * Overwrites ctl->gpc.z and ctl->gpc.cost; *warn = 1 when the solver stopped early. */
-static gpcgen_status bounded_step(gpcgen_controller *ctl, const gg_state *cur, gg_state *nw,
+static gpcgen_status bounded_step(gpcgen_controller *ctl, gg_state *cur, gg_state *nw,
                                   int *warn)
 {
     gpcgen_gpc *g = &ctl->gpc;
@@ -1264,6 +1279,7 @@ static gpcgen_status bounded_step(gpcgen_controller *ctl, const gg_state *cur, g
         cold_working(ctl, nw->working);
     } else {
         double cost = 0.0;
+        least_distance_rows(ctl, cur);
         memcpy(nw->working, cur->working, (size_t)m * sizeof(int));
         memcpy(ctl->cext, g->c1, (size_t)n * sizeof(double));
         memcpy(ctl->cext + n, ctl->cslack, (size_t)ctl->ns * sizeof(double));
