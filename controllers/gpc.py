@@ -301,30 +301,16 @@ class GPC:
     Qy_step = property(lambda self: self._Qy, doc="Per-step square-root output weight (ny, ny).")
     Qu_step = property(lambda self: self._Qu, doc="Per-step square-root decision weight (nu, nu).")
 
-    @property
-    def A_pred(self) -> np.ndarray:
-        """Prediction state matrix (nx_pred, nx_pred): ``A`` or ``A_g`` (eq 5)."""
-        return _readonly_copy(self._active.A)
-
-    @property
-    def B_pred(self) -> np.ndarray:
-        """Prediction input matrix (nx_pred, nu): ``B`` or ``B_g`` (eq 5)."""
-        return _readonly_copy(self._active.B)
-
-    @property
-    def C_pred(self) -> np.ndarray:
-        """Prediction output matrix (ny, nx_pred): ``C`` or ``C_g`` (eq 5)."""
-        return _readonly_copy(self._active.C)
-
-    @property
-    def F(self) -> np.ndarray:
-        """Free-response matrix (N*ny, nx_pred), ``f = F X`` (eq 8)."""
-        return _readonly_copy(self._active.F)
-
-    @property
-    def G(self) -> np.ndarray:
-        """Forced-response matrix (N*ny, Nu*nu) over the decision variable (eq 8)."""
-        return _readonly_copy(self._active.G)
+    A_pred = property(lambda self: _readonly_copy(self._active.A),
+                      doc="Prediction state matrix (nx_pred, nx_pred): ``A`` or ``A_g`` (eq 5).")
+    B_pred = property(lambda self: _readonly_copy(self._active.B),
+                      doc="Prediction input matrix (nx_pred, nu): ``B`` or ``B_g`` (eq 5).")
+    C_pred = property(lambda self: _readonly_copy(self._active.C),
+                      doc="Prediction output matrix (ny, nx_pred): ``C`` or ``C_g`` (eq 5).")
+    F = property(lambda self: _readonly_copy(self._active.F),
+                 doc="Free-response matrix (N*ny, nx_pred), ``f = F X`` (eq 8).")
+    G = property(lambda self: _readonly_copy(self._active.G),
+                 doc="Forced-response matrix (N*ny, Nu*nu) over the decision variable (eq 8).")
 
     def __repr__(self) -> str:
         kind = "incremental" if self._incremental else "absolute"

@@ -157,28 +157,14 @@ class ReferenceLoop:
             raise LoopStepError("GPCGEN_ERR_SINGULAR", str(exc)) from None
         return {"A": A, "B": B, "e": e, "gpc": gpc, "kfg": np.array(kfg), "S": np.array(S), "iterations": iters}
 
-    @property
-    def A(self):
-        """Discrete ``A`` prepared for the next sample (at the prior)."""
-        return None if self._prepared is None else self._prepared["A"]
+    A = property(lambda self: self._prepared_part("A"), doc="Discrete ``A`` prepared for the next sample (at the prior).")
+    B = property(lambda self: self._prepared_part("B"), doc="Discrete ``B`` prepared for the next sample.")
+    e = property(lambda self: self._prepared_part("e"), doc="Affine term ``e`` prepared for the next sample.")
+    S = property(lambda self: self._prepared_part("S"), doc="Covariance factor prepared for the next sample.")
+    kfg = property(lambda self: self._prepared_part("kfg"), doc="Filter gain prepared for the next measurement.")
 
-    @property
-    def B(self):
-        return None if self._prepared is None else self._prepared["B"]
-
-    @property
-    def e(self):
-        return None if self._prepared is None else self._prepared["e"]
-
-    @property
-    def S(self):
-        """Covariance factor prepared for the next sample."""
-        return None if self._prepared is None else self._prepared["S"]
-
-    @property
-    def kfg(self):
-        """Filter gain prepared for the next measurement."""
-        return None if self._prepared is None else self._prepared["kfg"]
+    def _prepared_part(self, key: str):
+        return None if self._prepared is None else self._prepared[key]
 
     def step(self, y, w) -> np.ndarray:
         """One sample: ``u(k)`` (with the output offset) from ``y(k)`` and ``w`` (``(N, ny)``).

@@ -277,25 +277,14 @@ class CLoop:
         p = getattr(self.lib.lib, name)(self._ctl)
         return np.ctypeslib.as_array(p, shape=(n,)).copy()
 
-    @property
-    def estimate(self) -> np.ndarray:
-        """The estimate used for control at the last step (nxp)."""
-        return self._view("gpcgen_estimate", self.nxp)
-
-    @property
-    def prior(self) -> np.ndarray:
-        """``X(k+1|k)``, the prior of the next step (nxp)."""
-        return self._view("gpcgen_prior", self.nxp)
-
-    @property
-    def move(self) -> np.ndarray:
-        """First move of the last step: ``u(k)`` (absolute) or ``du(k)`` (incremental)."""
-        return self._view("gpcgen_move", self.nu)
-
-    @property
-    def input(self) -> np.ndarray:
-        """Model input ``u(k)`` of the last step (without the output offset)."""
-        return self._view("gpcgen_input", self.nu)
+    estimate = property(lambda self: self._view("gpcgen_estimate", self.nxp),
+                        doc="The estimate used for control at the last step (nxp).")
+    prior = property(lambda self: self._view("gpcgen_prior", self.nxp),
+                     doc="``X(k+1|k)``, the prior of the next step (nxp).")
+    move = property(lambda self: self._view("gpcgen_move", self.nu),
+                    doc="First move of the last step: ``u(k)`` (absolute) or ``du(k)`` (incremental).")
+    input = property(lambda self: self._view("gpcgen_input", self.nu),
+                     doc="Model input ``u(k)`` of the last step (without the output offset).")
 
     @property
     def filter_gain(self) -> np.ndarray:

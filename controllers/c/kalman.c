@@ -45,6 +45,7 @@ void gpcgen_kf_update(gpcgen_kf *kf, const double *A, const double *C, const dou
             w[i] = 0.0;
         }
     }
+    /* the second block row of the pre-array, [0, A S, G Sq], laid out as the first above */
     for (j = 0; j < nxp; ++j) {
         double *w = W + (size_t)(ny + j) * mW;
         for (i = 0; i < nr; ++i) {

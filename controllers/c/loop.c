@@ -1486,6 +1486,8 @@ void gpcgen_get_stats(const gpcgen_controller *ctl, gpcgen_stats *stats)
     *stats = ctl->state[ctl->active].stats;
 }
 
+/* One read-only accessor per buffer of the public header (each documented in gpcgen.h): the same
+ * two lines on purpose, a macro would hide the names a user greps for. */
 const double *gpcgen_estimate(const gpcgen_controller *ctl)
 {
     return ctl != NULL ? ctl->state[ctl->active].xhat : NULL;
