@@ -506,7 +506,7 @@ def _bench_controller_c(json_file: str | None, quick: bool, which: str = "all") 
         payload["constrained"] = qp_as_dict(qp)
         if which == "all":
             click.echo("")
-    if which in ("all", "unconstrained"):
+    if which in ("all", "unconstrained"):  # the same print-a-table steps as the constrained rows above
         click.echo("backend c (compiled loop, -O2); building and timing, this takes a few minutes ...", err=True)
         rows = run_c_benchmarks(quick=quick, progress=progress)
         click.echo("backend c (compiled GPC + square-root Kalman loop, incremental, corrector-predictor, 1 kHz)")

@@ -209,6 +209,8 @@ class ResidualModel:
         self._w = np.zeros(self.order)  # w(t-1) ... w(t-nr)
         self.samples = 0
 
+    # the estimate accessors of every estimator here have one shape (theta from the RLS core, a monic
+    # polynomial built from it); each names its own polynomials, so they are written out, not shared
     @property
     def theta(self) -> np.ndarray:
         return self.rls.theta

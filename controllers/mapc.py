@@ -466,6 +466,7 @@ class MAPC:
             return c.amplitude * (2.0 * self._rng.random() - 1.0)
         return c.amplitude * float(self._rng.standard_normal())
 
+    # read-only copies of the controller's state, the same shape as the observers' in controllers.kalman
     @property
     def state(self) -> np.ndarray:
         """The one-step state prediction ``x(t|t-1)`` for the next sample, shape (N,)."""

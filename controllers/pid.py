@@ -40,6 +40,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from controllers.arrays import real_array
 from modelgen.errors import GpcgenError
 
 __all__ = ["PIDError", "PIDGains", "DecentralisedPID", "tune_drive_pid", "joint_inertia"]
@@ -50,8 +51,9 @@ class PIDError(GpcgenError, ValueError):
 
 
 def _vector(name: str, value, n: int, positive: bool = False, nonnegative: bool = False) -> np.ndarray:
-    arr = np.broadcast_to(np.asarray(value, dtype=float), (n,)).copy() if np.ndim(value) == 0 else \
-        np.asarray(value, dtype=float).ravel()
+    # the checks have the shape of trajectory._number's, per drive: each module names its own error
+    raw = real_array(name, value, PIDError)
+    arr = np.broadcast_to(raw, (n,)).copy() if raw.ndim == 0 else raw.ravel()
     if arr.shape != (n,):
         raise PIDError(f"{name}: expected {n} values (one per drive), got shape {np.shape(value)}")
     if not np.all(np.isfinite(arr)):

@@ -513,6 +513,7 @@ def read_bytes(path, error=ScenarioError, file=None) -> bytes:
         raise error(shown, "(file)", f"cannot read: {exc.strerror or exc}") from None
 
 
+# read_toml's parameters are read_bytes', documented again on purpose: each is a public entry point
 def read_toml(path, error=ScenarioError, file=None) -> dict:
     """Read and decode the TOML file ``path`` (:func:`read_bytes`, :func:`decode_toml`).
 

@@ -544,6 +544,7 @@ int main(int argc, char **argv)
                 set.Cz = ecz != NULL ? ecz->v : NULL;
                 dims.nz = nz;
                 dims.constrained = 1;
+                /* read like the hard bounds above: an entry present but of the wrong size fails */
                 for (b = 0; b < 3; ++b) {
                     eb = need(&cfg, soft[b], nz, 1, 1);
                     if (find(&cfg, soft[b]) != NULL && eb == NULL) {
