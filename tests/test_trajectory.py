@@ -10,8 +10,16 @@ import modelgen
 from controllers.trajectory import SCurve, TrajectoryError, quintic
 from modelgen.model import PoseError
 
-ATOL = 1e-9
-RTOL_FD = 1e-5       # central differences with h = 1e-5 s on smooth functions
+EPS = np.finfo(float).eps
+
+
+def central_difference_bound(h: float, f_max: float, d3_max: float) -> float:
+    """Error bound of ``(f(x + h) - f(x - h)) / (2 h)`` against ``f'(x)``.
+
+    Rounding: each value of ``f`` carries a few ``eps |f|`` (10 allowed), divided by ``h``;
+    truncation: ``h^2 / 6 max |f'''|``.
+    """
+    return 10.0 * EPS * f_max / h + h**2 / 6.0 * d3_max
 
 
 @pytest.fixture(scope="module")
@@ -29,14 +37,18 @@ def test_quintic_boundary_and_derivatives():
     tau = np.linspace(0.0, 1.0, 401)
     s, ds, dds = quintic(tau)
     assert s[0] == 0.0 and s[-1] == 1.0
+    # the derivatives vanish at the ends up to one rounding of their size (measured: exactly 0)
     for d in (ds, dds):
-        assert abs(d[0]) <= ATOL and abs(d[-1]) <= ATOL
+        assert abs(d[0]) <= EPS * np.max(np.abs(d)) and abs(d[-1]) <= EPS * np.max(np.abs(d))
     h = 1e-6
     inner = tau[1:-1]
     fd1 = (quintic(inner + h)[0] - quintic(inner - h)[0]) / (2 * h)
     fd2 = (quintic(inner + h)[1] - quintic(inner - h)[1]) / (2 * h)
-    np.testing.assert_allclose(ds[1:-1], fd1, atol=1e-6, rtol=RTOL_FD)
-    np.testing.assert_allclose(dds[1:-1], fd2, atol=1e-6, rtol=RTOL_FD)
+    # Rounding dominates these difference quotients (|s| <= 1, |ds| <= 1.875; the truncation, with
+    # |s'''| <= 60 and |s''''| <= 360, is 1e-11 and 6e-11): bounds 2.2e-9 and 4.2e-9, measured
+    # 9.1e-10 and 6.4e-10 (largest over the grid).
+    np.testing.assert_allclose(ds[1:-1], fd1, rtol=0, atol=central_difference_bound(h, 1.0, 60.0))
+    np.testing.assert_allclose(dds[1:-1], fd2, rtol=0, atol=central_difference_bound(h, 1.875, 360.0))
     assert np.all(np.diff(s) >= 0)
 
 
@@ -48,23 +60,31 @@ def test_evaluate_velocity_and_acceleration_are_derivatives_of_the_pose():
     fd_v = (c.pose(t + h) - c.pose(t - h)) / (2 * h)
     fd_a = (c.evaluate(t + h)[1] - c.evaluate(t - h)[1]) / (2 * h)
     scale_v, scale_a = np.max(np.abs(vel)), np.max(np.abs(acc))
-    np.testing.assert_allclose(vel, fd_v, atol=1e-6 * scale_v)
-    np.testing.assert_allclose(acc, fd_a, atol=1e-4 * scale_a)
-    # rest before the start and after the end, at the two end poses, orientation constant
+    # The truncation error h^2/6 |p'''| of the difference quotients dominates (rounding is about
+    # eps |p| / h = 2e-12): measured 1.1e-9 scale_v and 1.6e-9 scale_a, so 1e-7 is within two orders.
+    np.testing.assert_allclose(vel, fd_v, rtol=0, atol=1e-7 * scale_v)
+    np.testing.assert_allclose(acc, fd_a, rtol=0, atol=1e-7 * scale_a)
+    # rest before the start and after the end, at the two end poses, orientation constant: a few
+    # roundings of the pose's size (|p| <= 0.1; measured 1.0e-17 at the end, b sin(2 pi) is not 0)
     start = np.array([0.01 - 0.06, -0.02, 0.1])
     end = np.array([0.01 + 0.06, -0.02, 0.1])
-    np.testing.assert_allclose(c.pose([0.0, 0.2])[0], start, atol=ATOL)
-    np.testing.assert_allclose(c.pose([0.2])[0], start, atol=ATOL)
-    np.testing.assert_allclose(c.pose([1.7, 3.0]), [end, end], atol=ATOL)
+    atol_pose = 4 * EPS * np.max(np.abs(pose))
+    np.testing.assert_allclose(c.pose([0.0, 0.2])[0], start, rtol=0, atol=atol_pose)
+    np.testing.assert_allclose(c.pose([0.2])[0], start, rtol=0, atol=atol_pose)
+    np.testing.assert_allclose(c.pose([1.7, 3.0]), [end, end], rtol=0, atol=atol_pose)
     _, v_end, a_end = c.evaluate([0.2, 1.7])
-    assert np.max(np.abs(v_end)) <= ATOL and np.max(np.abs(a_end)) <= ATOL
+    # at rest up to one rounding of the motion's speed and acceleration (measured: exactly 0)
+    assert np.max(np.abs(v_end)) <= EPS * scale_v and np.max(np.abs(a_end)) <= EPS * scale_a
     np.testing.assert_array_equal(pose[:, 2], 0.1)
 
 
 def test_path_length_against_quadrature():
     c = _curve(half_width=0.05, amplitude=-0.03)
     ref, _ = quad(lambda s: np.hypot(0.1, 2 * np.pi * 0.03 * np.cos(2 * np.pi * s)), 0.0, 1.0, epsabs=1e-13)
-    assert abs(c.path_length() - ref) <= 1e-9 * ref
+    # Trapezoidal rule on a smooth periodic integrand: its discretisation error is far below eps,
+    # what is left is the pairwise sum of 20000 terms (about log2(20000) = 15 roundings). Measured
+    # 1.7e-16 relative; 50 eps is within two orders of it.
+    assert abs(c.path_length() - ref) <= 50 * EPS * ref
 
 
 def test_sample_has_the_preview_rows():
