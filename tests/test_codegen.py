@@ -20,7 +20,12 @@ from modelgen.model import FUNCTION_NAMES
 
 from conftest import ROBOTS, random_states, require_tool
 
-RTOL_C = 1e-12
+#: Generated C against the CasADi Function it was generated from, normwise relative. Both evaluate
+#: the same expression graph in the same order with the same libm, and the strict flags (ISO C99)
+#: do not contract a*b + c into a fused multiply-add, so the outputs are bit-identical: measured
+#: 0.0 on all 225 outputs (every Function of every shipped robot, three draws each). A few roundings
+#: of the output's size are allowed for a compiler or libm that rounds one operation differently.
+RTOL_C = 4 * np.finfo(float).eps
 
 
 @pytest.fixture(scope="session")
