@@ -26,13 +26,27 @@ from controllers.kalman import (
 )
 
 # Named tolerances, one per kind of comparison: ||x - ref|| <= ATOL + RTOL * ||ref||.
-RTOL_DARE = 1e-9  # steady state against scipy's DARE solver (the C loop is held to the same)
+EPS = np.finfo(float).eps
+# Steady state against scipy's DARE solver on drawn systems (the C loop is held to the same). Not
+# tightened: the error varies with the draw, through the conditioning of the Riccati equation (of
+# scipy's solution and of the iteration's stop), which the test does not compute. Measured over the
+# derandomized draws: 7e-13 relative for P and the gains, 4.5e-11 for the filtered covariance.
+RTOL_DARE = 1e-9
 ATOL_DARE = 1e-12
-RTOL_STEP = 1e-11  # one combined update against the conventional Riccati step
-ATOL_STEP = 1e-13
-RTOL_OBS = 1e-12  # observers against the equations written out here
-ATOL_OBS = 1e-12
-ATOL_EXACT = 1e-11  # ill-conditioned case against exact arithmetic (||P0|| = 1)
+# The same on the fixed systems written in the tests: measured 1.2e-13 (identity noise input) and
+# 2.3e-14 (dlqe) relative, so 2e-12 is within two orders of both; no absolute floor.
+RTOL_DARE_FIXED = 2e-12
+# One combined update against the conventional Riccati step: 100 eps times cond(Ry) on the drawn
+# systems (measured at most 2.8 eps cond(Ry) for the gain, 1.8 for the covariance), 100 eps on the
+# fixed rank-one case (measured 3.2e-16). No absolute floor (the gain's norm goes down to 1e-5).
+RTOL_STEP = 100 * EPS
+ATOL_STEP = 0.0
+# Observers against the equations written out here: measured 1.3e-15 relative for the states and
+# 1.3e-14 for the innovation (a difference y - C x), so 1e-13 is within two orders; no floor.
+RTOL_OBS = 1e-13
+ATOL_OBS = 0.0
+# Ill-conditioned case against exact arithmetic (||P0|| = 1): measured 1.1e-12, within two orders.
+ATOL_EXACT = 1e-11
 
 
 def close(x, ref, rtol, atol) -> bool:
@@ -152,8 +166,8 @@ def test_identity_noise_input_is_default():
     Sr = np.array([[0.2, 0.05], [0.0, 0.3]])
     g_default = steady_state(A, C, Sq, Sr)
     P_ref, K_ref, _ = riccati_reference(A, C, np.eye(3), Sq, Sr)
-    assert close(g_default.P, P_ref, RTOL_DARE, ATOL_DARE)
-    assert close(g_default.filter_gain, K_ref, RTOL_DARE, ATOL_DARE)
+    assert close(g_default.P, P_ref, RTOL_DARE_FIXED, 0.0)
+    assert close(g_default.filter_gain, K_ref, RTOL_DARE_FIXED, 0.0)
 
 
 def test_predictor_gain_is_python_control_dlqe():
@@ -167,8 +181,8 @@ def test_predictor_gain_is_python_control_dlqe():
     Sr = np.array([[0.1, 0.02, 0.0], [0.0, 0.2, 0.03]])
     L, P, _ = control.dlqe(A, G, C, Sq @ Sq.T, Sr @ Sr.T)
     gain = steady_state(A, C, Sq, Sr, G=G)
-    assert close(gain.predictor_gain, L, RTOL_DARE, ATOL_DARE)
-    assert close(gain.P, P, RTOL_DARE, ATOL_DARE)
+    assert close(gain.predictor_gain, L, RTOL_DARE_FIXED, 0.0)
+    assert close(gain.P, P, RTOL_DARE_FIXED, 0.0)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -279,9 +293,14 @@ def test_ill_conditioned_measurement_keeps_definiteness():
     eig_sqrt = np.linalg.eigvalsh(Sigma_sqrt)
     assert eig_sqrt[0] > 0.0, eig_sqrt
     assert close(Sigma_sqrt, Sigma_exact, 0.0, ATOL_EXACT), np.abs(Sigma_sqrt - Sigma_exact).max()
-    assert abs(eig_sqrt[0] - eig_exact[0]) <= ATOL_EXACT
-    # The gain itself is ill-conditioned (entries ~ 1/d); compare relative to its size.
-    assert close(kfg, K_exact, 1e-6, 0.0)
+    # Weyl: an eigenvalue of a symmetric matrix moves by at most the 2-norm of the perturbation,
+    # plus the rounding of the two eigvalsh calls (measured 1.8e-16; the bound is about 1e-12)
+    weyl = np.linalg.norm(Sigma_sqrt - Sigma_exact, 2) + 4 * EPS * np.linalg.norm(Sigma_exact, 2)
+    assert abs(eig_sqrt[0] - eig_exact[0]) <= weyl
+    # The gain itself is ill-conditioned (entries ~ 1/d); compare relative to its size. A backward
+    # stable update is only bound to eps cond(Ry) = 4e-6 here; the square-root update measures
+    # 4.3e-12, and 1e-10 is within two orders of that.
+    assert close(kfg, K_exact, 1e-10, 0.0)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -321,8 +340,14 @@ def test_spread_in_time_and_warm_start():
         if part.converged:
             break
     assert part.converged
-    assert close(part.P, full.P, RTOL_DARE, ATOL_DARE)
-    assert close(part.filter_gain, full.filter_gain, RTOL_DARE, ATOL_DARE)
+    # Each run stops with about tol rho^2 / (1 - rho^2) left in S (tol = 1e-12, the default; rho
+    # the closed-loop spectral radius, 0.79 here), twice that in P and the gain (ny = 1): the two
+    # runs differ by at most 8 times that, 1.3e-11 (measured: bit-identical).
+    K = np.array(full.filter_gain)
+    rho = np.max(np.abs(np.linalg.eigvals(Ag - Ag @ K @ Cg)))
+    stop = 8 * 1e-12 * rho**2 / (1 - rho**2)
+    assert close(part.P, full.P, stop, 0.0)
+    assert close(part.filter_gain, full.filter_gain, stop, 0.0)
 
     warm = steady_state(Ag, Cg, Sq, Sr, S0=full.S)
     assert warm.converged and warm.iterations <= 2
@@ -439,10 +464,11 @@ def test_both_observers_reach_the_same_steady_state():
         assert close(pred.x_prior, corr.x_prior, RTOL_OBS, ATOL_OBS)  # one recursion, two structures
         x_k = x
         x = A @ x + B @ us[k]
-    # after convergence both estimates equal the true state X(k) (no noise, exact model)
-    assert close(xp, x_k, 1e-10, 1e-10)
-    assert close(xc, x_k, 1e-10, 1e-10)
-    assert close(xp, xc, 1e-10, 1e-10)
+    # after convergence both estimates equal the true state X(k) (no noise, exact model), to the
+    # rounding level of the recursion (measured: bit-identical; was 1e-10 with a floor of 1e-10)
+    assert close(xp, x_k, RTOL_OBS, 0.0)
+    assert close(xc, x_k, RTOL_OBS, 0.0)
+    assert close(xp, xc, RTOL_OBS, 0.0)
 
 
 def test_augmented_observer_absorbs_an_input_disturbance():
@@ -464,8 +490,10 @@ def test_augmented_observer_absorbs_an_input_disturbance():
             du_prev = np.array([u - u_prev])
             x = A @ x + B @ np.array([u + d])
             u_prev = u
-        assert abs(obs.innovation[0]) < 1e-10
-        assert abs(obs.x_prior[2] - (u_prev + d)) < 1e-9  # the estimated effective input
+        # converged to the rounding level of the output and of the effective input (measured 0 and
+        # 3.3e-16, five roundings of 0.3; was 1e-10 and 1e-9)
+        assert abs(obs.innovation[0]) <= 100 * EPS * abs(y[0])
+        assert abs(obs.x_prior[2] - (u_prev + d)) <= 100 * EPS * abs(u_prev + d)  # the estimated effective input
 
 
 def test_observer_calling_convention_errors():
