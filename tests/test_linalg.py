@@ -38,15 +38,20 @@ def orthogonality_tol(m: int) -> float:
     return 20.0 * m * EPS
 
 
-# Forward comparison of R against LAPACK on well-conditioned matrices (cond <= 1e4):
-# |R - R_ref| <= R_ATOL_REL * ||A|| elementwise.
-R_ATOL_REL = 1e-11
-# Least-squares solution against numpy.linalg.lstsq on well-conditioned problems.
-LSQ_RTOL = 1e-10
-LSQ_ATOL = 1e-12
-# Triangular solves against scipy on well-conditioned triangles.
-TRI_RTOL = 1e-11
-TRI_ATOL = 1e-13
+# Forward comparison of R and Q against LAPACK on well-conditioned matrices (cond <= 1e4):
+# |R - R_ref| <= R_FORWARD * cond(A) ||A|| and |Q - Q_ref| <= R_FORWARD * cond(A) elementwise, the
+# first-order perturbation bound of the factors (measured at most 0.96 and 1.0 eps cond(A); at
+# cond = 1e4 this is 8.9e-12, below the former fixed 1e-11).
+R_FORWARD = 4 * EPS
+# Least-squares solution against numpy.linalg.lstsq (cond < 1e6): measured at most 0.021 of these
+# (3.3e-12 absolute, 6.4 eps cond(A) relative), within two orders; the former 1e-10 / 1e-12 were
+# three orders above.
+LSQ_RTOL = 1e-11
+LSQ_ATOL = 1e-13
+# Triangular solves against scipy on well-conditioned triangles (T + 4 I, n = 7, fixed seeds):
+# measured at most 0.011 of these (3.3e-16 absolute), within two orders; was 1e-11 / 1e-13.
+TRI_RTOL = 1e-13
+TRI_ATOL = 1e-15
 
 
 shapes = st.tuples(st.integers(1, 12), st.integers(1, 12))
@@ -77,8 +82,9 @@ def test_qr_random(shape, seed, exponent):
         # With a positive diagonal the factor of a full-column-rank matrix is unique.
         Q_ref, R_ref = np.linalg.qr(A)
         s = np.sign(np.diagonal(R_ref))
-        np.testing.assert_allclose(R, s[:, None] * R_ref, rtol=0, atol=R_ATOL_REL * np.linalg.norm(A))
-        np.testing.assert_allclose(Q, Q_ref * s[None, :], rtol=0, atol=R_ATOL_REL)
+        cond = np.linalg.cond(A)
+        np.testing.assert_allclose(R, s[:, None] * R_ref, rtol=0, atol=R_FORWARD * cond * np.linalg.norm(A))
+        np.testing.assert_allclose(Q, Q_ref * s[None, :], rtol=0, atol=R_FORWARD * cond)
 
 
 @given(shape=shapes, seed=seeds, log_cond=st.floats(4.0, 14.0))
