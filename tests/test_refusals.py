@@ -69,24 +69,23 @@ def _inputs(work) -> set:
     return {str(p) for p in work.glob("*.toml")}
 
 
-def _scenario(work, name, edits, kind_file="siso-offset"):
-    text = (SCENARIO_DIR / f"{kind_file}.toml").read_text(encoding="utf-8")
+def _edited(source, work, name, edits):
+    """``source`` with each ``(old, new)`` edit made once (``old`` must be there), written as ``work/name.toml``."""
+    text = source.read_text(encoding="utf-8")
     for a, b in edits:
         assert a in text, a
         text = text.replace(a, b, 1)
     path = work / f"{name}.toml"
     path.write_text(text, encoding="utf-8")
     return path
+
+
+def _scenario(work, name, edits, kind_file="siso-offset"):
+    return _edited(SCENARIO_DIR / f"{kind_file}.toml", work, name, edits)
 
 
 def _robot(work, name, edits):
-    text = (ROBOTS_DIR / "fivebar.toml").read_text(encoding="utf-8")
-    for a, b in edits:
-        assert a in text, a
-        text = text.replace(a, b, 1)
-    path = work / f"{name}.toml"
-    path.write_text(text, encoding="utf-8")
-    return path
+    return _edited(ROBOTS_DIR / "fivebar.toml", work, name, edits)
 
 
 # -- names -----------------------------------------------------------------------------------------
