@@ -25,7 +25,7 @@ from .description import RobotDescription
 from .discretize import zoh_function
 from .drives import drive_parameters
 from .errors import GpcgenError
-from .kinematics import constraints, inverse_kinematics, null_space_blocks
+from .kinematics import constraints
 from .lagrange import physical_model
 from .linearize import DEFAULT_THRESHOLD, FORMS, state_matrix, velocity_block
 from .projection import project

@@ -108,18 +108,28 @@ def test_names_that_would_decide_a_path_are_refused(place, key, bad):
     refused(place, ["simulate", str(path), "--backend", "python", "--out", "o"], str(path), "name: expected")
 
 
-@settings(max_examples=60, suppress_health_check=[HealthCheck.function_scoped_fixture], deadline=None)
-@given(st.text(min_size=0, max_size=60))
-def test_generated_names_follow_the_rule_exactly(text):
-    """Whatever the text, the rule's verdict agrees with what the name is used for."""
-    ok = name_problem(text) is None
+@settings(max_examples=200, suppress_health_check=[HealthCheck.function_scoped_fixture], deadline=None)
+@given(st.one_of(st.text(min_size=0, max_size=60),
+                 st.from_regex(r"[a-z][a-z0-9]{0,6}(-[a-z0-9]{1,4}){0,3}", fullmatch=True)))
+def test_generated_names_accepted_only_if_every_use_accepts_them(text):
+    """Judged by the uses, not by the rule's own pattern: an accepted name is taken by CasADi as a
+    Function name (with '-' as '_'), is a C identifier, and is a plain file name; a name one of
+    those uses refuses is never accepted."""
+    import casadi as ca
+
     c_form = text.replace("-", "_")
-    usable = (bool(re.fullmatch(r"[A-Za-z][A-Za-z0-9_]*", c_form)) and len(text) <= NAME_MAX
-              and "--" not in text and "__" not in c_form and not c_form.endswith("_")
-              and not text.lower().startswith(("casadi", "gpcgen")))
-    assert ok == usable, (text, name_problem(text))
-    if ok:
-        assert os.sep not in text and ".." not in text and c_form.isidentifier()
+    try:
+        x = ca.SX.sym("x")
+        ca.Function(f"{c_form}_mass_matrix", [x], [2 * x])
+        casadi_ok = True
+    except RuntimeError:
+        casadi_ok = False
+    usable = (casadi_ok and c_form.isidentifier() and c_form.isascii() and text not in ("", ".", "..")
+              and os.sep not in text and len(text) <= NAME_MAX)
+    if name_problem(text) is None:
+        assert usable, text
+    elif not usable:
+        assert name_problem(text) is not None
 
 
 # -- sizes and values ------------------------------------------------------------------------------

@@ -32,7 +32,6 @@ both sizes.
 
 from __future__ import annotations
 
-import ctypes
 import statistics
 import time
 from dataclasses import asdict, dataclass, field
