@@ -3,8 +3,8 @@
 :class:`ReferenceLoop` runs the sequence of ``controllers/c/gpcgen.h`` with the numpy reference
 implementations: the model Functions evaluated by CasADi, the zero-order hold of
 :func:`modelgen.discretize.discretize`, the square-root Kalman iteration of
-:func:`controllers.kalman.steady_state` (from ``S = 0`` to convergence on the first sample, then
-``kalman_sweeps`` warm-started updates per sample, paper 000 Fig 5 note), the GPC of
+:func:`controllers.kalman.steady_state` (``kalman_sweeps`` warm-started updates per sample,
+paper 000 Fig 5 note, from the initial factor ``S_init`` made at construction and reset), the GPC of
 :class:`controllers.gpc.GPC` (:meth:`~controllers.gpc.GPC.update` with the model of the sample,
 :meth:`~controllers.gpc.GPC.solve` for the move) and the observer equations 28-30. It is the
 yardstick the compiled loop is compared with on state-dependent (robot) models; on LTI models it
@@ -25,8 +25,13 @@ that a sample whose input drives the estimate where the model fails is itself th
 6. ``u(k)`` (eq 16 for the incremental algorithm) plus the output offset ``v0(X_hat)``;
 7. ``X(k+1|k) = A_p X(k|k) + B_p v + [e; 0]``, ``v = u`` or ``du``.
 
+Construction and :meth:`ReferenceLoop.reset` make the preparation at ``x0`` as ``gpcgen_create``
+does: the model there, the initial factor ``S_init`` (the setting ``S0``, or the iteration from
+``S = 0`` to convergence), then the ``kalman_sweeps`` updates from it, the gain and the GPC, so
+that every sample, the first included, makes the same sweeps.
+
 A failed sample raises :class:`LoopStepError` with the status name the C loop returns, and
-leaves the object unchanged.
+leaves the object unchanged; so does a failed preparation at construction or reset.
 """
 
 from __future__ import annotations
@@ -38,7 +43,7 @@ from controllers.gpc import GPC, GPCError, GPCRankError
 from controllers.kalman import KalmanError, steady_state
 from modelgen.errors import GpcgenError
 
-__all__ = ["LoopStepError", "ReferenceLoop"]
+__all__ = ["LoopStepError", "ReferenceLoop", "discrete_model", "check_estimable"]
 
 
 class LoopStepError(GpcgenError, ValueError):
@@ -72,6 +77,15 @@ class ReferenceLoop:
         The estimate used for control at the last sample.
     S, kfg : ndarray
         Covariance factor and filter gain prepared for the next sample.
+    initial_factor : ndarray (nxp, nxp)
+        ``S_init`` of the last construction or reset (``gpcgen_initial_factor``).
+    kalman_init_iterations : int
+        Updates of the iteration from ``S = 0`` that gave it (0 with ``S0``).
+
+    Raises
+    ------
+    LoopStepError
+        The preparation at ``x0`` failed (``GPCGEN_ERR_KALMAN_NOT_CONVERGED``, the model's statuses).
     A, B, e : ndarray
         The discrete model prepared for the next sample (at ``xp``).
     """
@@ -87,46 +101,36 @@ class ReferenceLoop:
         self.reset(settings.x0, settings.u0)
 
     def reset(self, x0=None, u0=None) -> None:
-        """Start again from ``x0`` and ``u0`` (default zeros); the next sample iterates from ``S = 0``."""
-        self.xp = np.zeros(self.nxp) if x0 is None else np.array(x0, dtype=float)
+        """Start again from ``x0`` and ``u0`` (default zeros): the preparation at ``x0`` again.
+
+        Raises
+        ------
+        LoopStepError
+            The preparation failed; the object is unchanged.
+        """
+        xp = np.zeros(self.nxp) if x0 is None else np.array(x0, dtype=float)
+        prepared = self._prepare(xp, None)  # the model-dependent part of the first sample, at x0
+        self.xp = xp
         self.u = np.zeros(self.nu) if u0 is None else np.array(u0, dtype=float)
         self.u_out = np.zeros(self.nu)
         self.xhat = self.xp.copy()
         self.move = np.zeros(self.nu)
         self.cost = 0.0
         self.qp_iterations, self.qp_status = 0, "optimal"
-        self.kalman_iterations = 0
-        self._prepared = None  # the model-dependent part of the next sample, at self.xp
+        self._prepared = prepared
+        self.kalman_iterations = prepared["iterations"]
+        self.kalman_init_iterations = prepared["init_iterations"]
+        self.initial_factor = prepared["S_init"]
 
     # -- the sample ------------------------------------------------------------------------
 
     def _discrete_model(self, X):
-        m, s = self.model, self.s
-        nx, nf = self.nx, m.nf
-        lin = _evaluate(m.linearization, X[:nx])
-        Ac, Bc = lin[0], lin[1].reshape(nx, nf)
-        c = lin[2].reshape(nx) if m.affine else np.zeros(nx)
-        if m.force_offset is not None:
-            c = c + Bc @ _evaluate(m.force_offset, X[: m.np])[0].reshape(nf)
-        T = _evaluate(m.input_map, X[: m.np])[0].reshape(nf, self.nu) if m.input_map is not None else None
-        values = [Ac, Bc, c] + ([T] if T is not None else [])
-        if not all(np.all(np.isfinite(v)) for v in values):
-            raise LoopStepError("GPCGEN_ERR_MODEL_NONFINITE", "a model function returned non-finite values")
-        if m.time == "continuous":
-            from modelgen.discretize import DiscretizationError, discretize
-
-            try:
-                A, Bd, e = discretize(Ac, Bc, s.Ts, c=c)
-            except DiscretizationError as exc:
-                raise LoopStepError("GPCGEN_ERR_MODEL_NONFINITE", str(exc)) from None
-        else:
-            A, Bd, e = Ac, Bc, c
-        B = Bd @ T if T is not None else Bd
-        return A, B, e
+        return discrete_model(self.model, self.s, X)
 
     def _prepare(self, X, previous):
         """Model, ZOH, GPC factorisation and Kalman sweeps at the prior ``X`` (steps 1-3 and the
-        factorisation of step 5), warm-started from ``previous`` (None: from ``S = 0``)."""
+        factorisation of step 5), warm-started from ``previous``'s factor; ``previous`` None: the
+        preparation at ``x0``, warm-started from ``S_init`` (``S0``, or the iteration from ``S = 0``)."""
         s = self.s
         A, B, e = self._discrete_model(X)
         try:
@@ -140,22 +144,32 @@ class ReferenceLoop:
         if previous is not None and s.constrained:  # the working set of this sample warm-starts the next
             gpc.warm_start = previous["gpc"].warm_start
         Ap, Cp = gpc.A_pred, gpc.C_pred
+        init_iters = previous["init_iterations"] if previous is not None else 0
+        S_init = previous["S_init"] if previous is not None else None
         try:
-            if previous is None:
+            if previous is None and s.S0 is None:
                 gain = steady_state(Ap, Cp, s.Sq, s.Sr, G=s.G, tol=s.kalman_tol, max_iter=s.kalman_max_iter)
                 if not gain.converged:
                     raise LoopStepError("GPCGEN_ERR_KALMAN_NOT_CONVERGED",
                                         f"{gain.iterations} iterations, change {gain.change:.3g}")
-                kfg, S, iters = gain.filter_gain, gain.S, gain.iterations
-            elif s.kalman_sweeps > 0:
-                gain = steady_state(Ap, Cp, s.Sq, s.Sr, G=s.G, S0=previous["S"], tol=s.kalman_tol,
-                                    max_iter=s.kalman_sweeps)
-                kfg, S, iters = gain.filter_gain, gain.S, gain.iterations
-            else:
+                S_init, init_iters = np.array(gain.S), gain.iterations
+            elif previous is None:
+                S_init = np.array(s.S0, dtype=float)
+            if previous is not None and s.kalman_sweeps == 0:
                 kfg, S, iters = previous["kfg"], previous["S"], 0
+            else:
+                warm = S_init if previous is None else previous["S"]
+                gain = steady_state(Ap, Cp, s.Sq, s.Sr, G=s.G, S0=warm, tol=s.kalman_tol,
+                                    max_iter=max(s.kalman_sweeps, 1))
+                # no sweeps: the gain of one update from S_init, the factor stays S_init (gpcgen.h)
+                kfg, S, iters = (gain.filter_gain, gain.S, gain.iterations) if s.kalman_sweeps > 0 else \
+                    (gain.filter_gain, warm, 0)
         except KalmanError as exc:
             raise LoopStepError("GPCGEN_ERR_SINGULAR", str(exc)) from None
-        return {"A": A, "B": B, "e": e, "gpc": gpc, "kfg": np.array(kfg), "S": np.array(S), "iterations": iters}
+        if not (np.all(np.isfinite(S)) and np.all(np.isfinite(kfg))):
+            raise LoopStepError("GPCGEN_ERR_NONFINITE_RESULT", "the covariance factor or the gain is not finite")
+        return {"A": A, "B": B, "e": e, "gpc": gpc, "kfg": np.array(kfg), "S": np.array(S), "iterations": iters,
+                "S_init": S_init, "init_iterations": init_iters}
 
     A = property(lambda self: self._prepared_part("A"), doc="Discrete ``A`` prepared for the next sample (at the prior).")
     B = property(lambda self: self._prepared_part("B"), doc="Discrete ``B`` prepared for the next sample.")
@@ -178,7 +192,7 @@ class ReferenceLoop:
         y, w = step_arguments(y, w, ny, s.N)
         if not (np.all(np.isfinite(y)) and np.all(np.isfinite(w))):
             raise LoopStepError("GPCGEN_ERR_NONFINITE_INPUT", "y or w is not finite")
-        cur = self._prepared if self._prepared is not None else self._prepare(self.xp, None)
+        cur = self._prepared
         A, B, e, gpc, kfg = cur["A"], cur["B"], cur["e"], cur["gpc"], cur["kfg"]
         Ap, Bp, Cp = gpc.A_pred, gpc.B_pred, gpc.C_pred
 
@@ -231,16 +245,49 @@ class ReferenceLoop:
         return u_out.copy()
 
 
+def discrete_model(m: ModelSpec, s: LoopSettings, X) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Steps 1-2 of a sample: the model at ``X`` (nxp or nx; its first nx entries), discretised.
+
+    Returns ``A`` (nx, nx), ``B`` (nx, nu) and ``e`` (nx).
+
+    Raises
+    ------
+    LoopStepError
+        ``GPCGEN_ERR_MODEL_NONFINITE``: the model there is not finite or cannot be discretised.
+    """
+    nx, nf = m.nx, m.nf
+    lin = _evaluate(m.linearization, np.asarray(X, dtype=float)[:nx])
+    Ac, Bc = lin[0], lin[1].reshape(nx, nf)
+    c = lin[2].reshape(nx) if m.affine else np.zeros(nx)
+    if m.force_offset is not None:
+        c = c + Bc @ _evaluate(m.force_offset, X[: m.np])[0].reshape(nf)
+    T = _evaluate(m.input_map, X[: m.np])[0].reshape(nf, m.nu) if m.input_map is not None else None
+    values = [Ac, Bc, c] + ([T] if T is not None else [])
+    if not all(np.all(np.isfinite(v)) for v in values):
+        raise LoopStepError("GPCGEN_ERR_MODEL_NONFINITE", "a model function returned non-finite values")
+    if m.time == "continuous":
+        from modelgen.discretize import DiscretizationError, discretize
+
+        try:
+            A, Bd, e = discretize(Ac, Bc, s.Ts, c=c)
+        except DiscretizationError as exc:
+            raise LoopStepError("GPCGEN_ERR_MODEL_NONFINITE", str(exc)) from None
+    else:
+        A, Bd, e = Ac, Bc, c
+    B = Bd @ T if T is not None else Bd
+    return A, B, e
+
+
 def check_estimable(model: ModelSpec, settings: LoopSettings) -> None:
-    """Refuse settings for which the first sample's Kalman iteration has no steady state.
+    """Refuse settings for which the Kalman iteration at ``x0`` has no steady state.
 
     The same test and message as :func:`controllers.kalman.steady_state`
-    (:func:`controllers.estimability.problem`), on the model the first sample uses: the discrete,
-    possibly incremental, prediction model at ``x0``. Both loops run it when they are created (this
-    one, the compiled one through :class:`controllers.c.binding.CLoop` and the harness's
-    configuration), so the two backends refuse the same settings with the same reason before any
-    step. A model that cannot be evaluated there is left to the first step, which reports it with
-    its status.
+    (:func:`controllers.estimability.problem`), on the model the preparation at ``x0`` uses: the
+    discrete, possibly incremental, prediction model there. Both loops run it when they are created
+    (this one, the compiled one through :class:`controllers.c.binding.CLoop` and the harness's
+    configuration), so the two backends refuse the same settings with the same reason. A model that
+    cannot be evaluated there is left to the preparation at create, which reports it with its
+    status.
 
     Raises
     ------
@@ -256,10 +303,10 @@ def check_estimable(model: ModelSpec, settings: LoopSettings) -> None:
     if reason is None:
         try:
             with np.errstate(all="ignore"):
-                A, B, _ = ReferenceLoop(model, s, check=False)._discrete_model(s.x0)
+                A, B, _ = discrete_model(model, s, s.x0)
                 gpc = GPC(A, B, np.asarray(model.C, dtype=float), N=s.N, Nu=s.Nu, N0=s.N0, Qy=s.Qy, Qu=s.Qu,
                           incremental=s.incremental)
-        except Exception:  # a model that fails or a size that does not fit: the first step's status says so
+        except Exception:  # a model that fails or a size that does not fit: the create's status says so
             return
         reason = estimability.problem(gpc.A_pred, gpc.C_pred, s.G, s.Sq, s.Sr)
     if reason is not None:

@@ -26,7 +26,7 @@ from modelgen.cbuild import build_root
 from modelgen.errors import GpcgenError
 
 __all__ = ["LoopError", "OBSERVERS", "MODEL_KINDS", "ModelSpec", "LoopSettings", "lti_model", "robot_model",
-           "generate_functions", "default_generated_dir", "step_arguments"]
+           "generate_functions", "default_generated_dir", "step_arguments", "initial_factor"]
 
 OBSERVERS = ("predictor", "corrector-predictor")
 
@@ -63,6 +63,23 @@ def default_generated_dir() -> Path:
 # ---------------------------------------------------------------------------------------------
 # argument checks
 # ---------------------------------------------------------------------------------------------
+
+
+def initial_factor(S0, nxp: int) -> np.ndarray:
+    """``S0`` checked as an initial covariance factor: finite, ``(nxp, nxp)``, zero above the diagonal.
+
+    Raises
+    ------
+    LoopError
+        Naming ``S0``, the expected and the actual.
+    """
+    S0 = _finite("S0", S0, (nxp, nxp))
+    upper = np.triu(S0, 1)
+    if np.any(upper != 0.0):
+        i, j = np.argwhere(upper != 0.0)[0]
+        raise LoopError(f"S0: expected a lower-triangular factor (zero above the diagonal), got S0[{i}, {j}] = "
+                        f"{S0[i, j]!r}")
+    return S0
 
 
 def _finite(name: str, value, shape: tuple[int, ...] | None = None) -> np.ndarray:
@@ -310,9 +327,10 @@ class LoopSettings:
     x0 : ndarray (nxp,), u0 : ndarray (nu,)
         Initial estimate ``X(0|-1)`` and the model input before ``k = 0``.
     kalman_sweeps : int
-        Combined updates per sample after the first (0: keep the first sample's gain).
+        Combined updates per sample, the first included, at most (they stop early at ``kalman_tol``;
+        0: keep the gain of ``S_init``).
     kalman_max_iter : int
-        Budget of the first sample's iteration from ``S = 0``.
+        Budget of the iteration from ``S = 0`` that gives ``S_init`` at create and reset.
     kalman_tol : float
         Relative stopping tolerance ``||S_next - S||_F <= tol ||S_next||_F``.
     rank_rtol : float
@@ -326,6 +344,9 @@ class LoopSettings:
     Cz : ndarray (nz, nx) or None; z_min, z_max, soft_weight : ndarray (nz,) or None
         Soft bounds on ``z = Cz X`` (``Cz`` None: ``C``) as :class:`controllers.gpc.GPC` takes
         them (``soft_weight`` None: 1e6).
+    S0 : ndarray (nxp, nxp) or None
+        The initial covariance factor ``S_init`` (lower triangular) the loop starts from at create
+        and reset; None: the iteration from ``S = 0`` to convergence at ``x0``.
     """
 
     N: int
@@ -354,6 +375,7 @@ class LoopSettings:
     z_min: np.ndarray | None = None
     z_max: np.ndarray | None = None
     soft_weight: np.ndarray | None = None
+    S0: np.ndarray | None = None
 
     @property
     def soft(self) -> bool:
@@ -369,7 +391,7 @@ class LoopSettings:
     def make(cls, model: ModelSpec, *, N, Nu, N0=0, incremental=False, Ts, observer="predictor", Qy=1.0,
              Qu=0.0, G=None, Sq, Sr, x0=None, u0=None, kalman_sweeps=1, kalman_max_iter=10_000,
              kalman_tol=1e-12, rank_rtol=1e-10, u_min=None, u_max=None, du_min=None, du_max=None,
-             qp_max_iter=1000) -> "LoopSettings":
+             qp_max_iter=1000, S0=None) -> "LoopSettings":
         """Checked settings for ``model``; arguments as the attributes (weights also as scalars or vectors).
 
         Raises
@@ -432,6 +454,8 @@ class LoopSettings:
                 (bounds["du_max"] is not None and np.any(bounds["du_max"] < 0)):
             raise LoopError("du_min, du_max: expected du_min <= 0 <= du_max (a zero increment must be allowed)")
         qp_max_iter = _integer("qp_max_iter", qp_max_iter, 1)
+        if S0 is not None:
+            S0 = initial_factor(S0, nxp)
         return cls(N=N, Nu=Nu, N0=N0, incremental=bool(incremental), Ts=Ts, observer=observer, Qy=Qy, Qu=Qu, G=G,
                    Sq=Sq, Sr=Sr, x0=x0, u0=u0, kalman_sweeps=kalman_sweeps, kalman_max_iter=kalman_max_iter,
-                   kalman_tol=kalman_tol, rank_rtol=rank_rtol, qp_max_iter=qp_max_iter, **bounds)
+                   kalman_tol=kalman_tol, rank_rtol=rank_rtol, qp_max_iter=qp_max_iter, S0=S0, **bounds)

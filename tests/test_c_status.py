@@ -13,6 +13,7 @@ measurement so large that the step overflows.
 from __future__ import annotations
 
 import ctypes
+import dataclasses
 import os
 
 import casadi as ca
@@ -151,11 +152,12 @@ def _good_data(ny, N, k, seed=0):
 
 
 def _snapshot(loop):
-    """Everything a caller can read of a controller: estimate, prior, gain, factor, the model
-    matrices, the input and the move of the last step, and every figure of the stats."""
+    """Everything a caller can read of a controller: estimate, prior, gain, factor, initial factor,
+    the model matrices, the input and the move of the last step, and every figure of the stats."""
     A, B, e = loop.model_matrices()
     return {"estimate": loop.estimate, "prior": loop.prior, "filter_gain": loop.filter_gain,
-            "covariance_factor": loop.covariance_factor, "A": A, "B": B, "e": e, "input": loop.input,
+            "covariance_factor": loop.covariance_factor, "initial_factor": loop.initial_factor, "A": A, "B": B,
+            "e": e, "input": loop.input,
             "move": loop.move, "stats": loop.stats()}
 
 
@@ -395,15 +397,27 @@ def test_model_function_error(models):
 
     _run_with_bad_step(lib, spec, _siso_settings(spec), data, y, w, "GPCGEN_ERR_MODEL_FAILED", arm=arm,
                        disarm=disarm)
-    # a failure on the very first step (the preparation at x0) leaves the controller unprepared
-    loop = binding.CLoop(lib, spec, _siso_settings(spec))
+    # a failure in the preparation at x0: create refuses with the status, and a reset that fails
+    # there leaves the controller as it was
     arm()
     try:
-        assert _status(lib, loop.step_status(y, w)[0]) == "GPCGEN_ERR_MODEL_FAILED"
+        with pytest.raises(loop_model.LoopError, match="gpcgen_create: .*GPCGEN_ERR_MODEL_FAILED"):
+            binding.CLoop(lib, spec, _siso_settings(spec))
     finally:
         disarm()
+    loop = binding.CLoop(lib, spec, _siso_settings(spec))
     fresh = binding.CLoop(lib, spec, _siso_settings(spec))
-    np.testing.assert_array_equal(loop.step(y, w), fresh.step(y, w))
+    loop.step(*data(0))
+    fresh.step(*data(0))
+    before = _snapshot(loop)
+    arm()
+    try:
+        with pytest.raises(loop_model.LoopError, match="gpcgen_reset: .*GPCGEN_ERR_MODEL_FAILED"):
+            loop.reset()
+    finally:
+        disarm()
+    _assert_same_state(before, _snapshot(loop))
+    np.testing.assert_array_equal(loop.step(*data(1)), fresh.step(*data(1)))
 
 
 def test_unreachable_pose(models):
@@ -454,20 +468,20 @@ def test_singular_input_map(models):
     with pytest.raises(LoopStepError) as err:
         twin.step(bad_y, w)
     assert err.value.status == "GPCGEN_ERR_SINGULAR"
-    # started where the map is singular, it fails at its first step and stays unprepared
-    at_rest = binding.CLoop(lib, spec, settings, settings_override={"x0": np.array([0.0, 0.0, 10.0])})
-    for _ in range(2):
-        status, u = at_rest.step_status(*data(0))
-        assert _status(lib, status) == "GPCGEN_ERR_SINGULAR"
-        np.testing.assert_array_equal(u, 0.0)
-    assert at_rest.stats()["steps"] == 0
+    # started where the map is singular, the preparation at x0 fails: create refuses, as the twin does
+    x0 = np.array([0.0, 0.0, 10.0])
+    with pytest.raises(loop_model.LoopError, match="gpcgen_create: .*GPCGEN_ERR_SINGULAR"):
+        binding.CLoop(lib, spec, settings, settings_override={"x0": x0})
+    with pytest.raises(LoopStepError) as err:
+        ReferenceLoop(spec, settings, check=False).reset(x0)
+    assert err.value.status == "GPCGEN_ERR_SINGULAR"
 
 
 def test_singular_innovation_covariance(models):
     """No measurement noise and no process noise: Re = 0, no gain exists.
 
     Both loops refuse such settings when they are created, with the same reason; created without
-    that check, the first step reports the singular innovation with its status in both.
+    that check, the preparation at x0 reports the singular innovation with its status in both.
     """
     lib, specs, _ = models
     spec = specs["siso"]
@@ -477,30 +491,33 @@ def test_singular_innovation_covariance(models):
     with pytest.raises(loop_model.LoopError) as py_err:
         ReferenceLoop(spec, settings)
     assert str(c_err.value) == str(py_err.value) and "Sr" in str(c_err.value)
-    loop = binding.CLoop(lib, spec, settings, check=False)
-    status, u = loop.step_status(*_good_data(1, 10, 0))
-    assert _status(lib, status) == "GPCGEN_ERR_SINGULAR"
-    np.testing.assert_array_equal(u, 0.0)
-    twin = ReferenceLoop(spec, settings, check=False)
+    with pytest.raises(loop_model.LoopError, match="gpcgen_create: .*GPCGEN_ERR_SINGULAR"):
+        binding.CLoop(lib, spec, settings, check=False)
     with pytest.raises(LoopStepError) as err:
-        twin.step(*_good_data(1, 10, 0))
+        ReferenceLoop(spec, settings, check=False)
     assert err.value.status == "GPCGEN_ERR_SINGULAR"
 
 
 def test_kalman_not_converged(models):
+    """The iteration from S = 0 runs at create: a budget of 3 updates to 1e-15 fails there, in both
+    loops; with an initial factor given no iteration runs and the same budget is no obstacle."""
     lib, specs, _ = models
     spec = specs["siso"]
     settings = _siso_settings(spec, kalman_max_iter=3, kalman_tol=1e-15)
-    loop = binding.CLoop(lib, spec, settings)
-    status, _ = loop.step_status(*_good_data(1, 10, 0))
-    assert _status(lib, status) == "GPCGEN_ERR_KALMAN_NOT_CONVERGED"
-    assert loop.stats()["steps"] == 0
-    twin = ReferenceLoop(spec, settings)
+    with pytest.raises(loop_model.LoopError, match="gpcgen_create: .*GPCGEN_ERR_KALMAN_NOT_CONVERGED"):
+        binding.CLoop(lib, spec, settings)
     with pytest.raises(LoopStepError) as err:
-        twin.step(*_good_data(1, 10, 0))
+        ReferenceLoop(spec, settings)
     assert err.value.status == "GPCGEN_ERR_KALMAN_NOT_CONVERGED"
     # with the budget it needs, the same design converges
-    assert binding.CLoop(lib, spec, _siso_settings(spec)).step_status(*_good_data(1, 10, 0))[0] == 0
+    good = binding.CLoop(lib, spec, _siso_settings(spec))
+    assert good.stats()["kalman_init_iterations"] > 3
+    assert good.step_status(*_good_data(1, 10, 0))[0] == 0
+    # given its initial factor, the small budget is never used
+    given = dataclasses.replace(settings, S0=good.initial_factor)
+    loop = binding.CLoop(lib, spec, given)
+    assert loop.stats()["kalman_init_iterations"] == 0
+    assert loop.step_status(*_good_data(1, 10, 0))[0] == 0
 
 
 def test_overflowing_measurement(models):
@@ -512,10 +529,9 @@ def test_overflowing_measurement(models):
 
 
 def test_failure_late_in_the_first_step(models):
-    """y = 1e300 at k = 0: the first preparation (model at x0, Kalman from S = 0) succeeds, then
-    the step overflows. The controller is left exactly as created, so the good steps after it,
-    the stats of the first one included (its Kalman iterations from S = 0), equal a run that
-    never saw the bad step."""
+    """y = 1e300 at k = 0: the feedback part overflows. The controller is left exactly as created
+    (with the preparation at x0 that create made), so the good steps after it, their stats
+    included, equal a run that never saw the bad step."""
     lib, specs, _ = models
     spec = specs["siso"]
     a = binding.CLoop(lib, spec, _siso_settings(spec))

@@ -5,8 +5,9 @@ and the control horizons Nu = N - 1 and 5, the robot cases of :mod:`controllers.
 (incremental GPC, corrector-predictor, one Kalman sweep per sample, 1 kHz) runs on the C harness
 with a clock, and the benchmark reports for ``gpcgen_step``:
 
-* the median, 99th percentile and maximum time in microseconds (the first sample, which iterates
-  the Kalman filter from ``S = 0``, is left out and reported apart), from the least disturbed of
+* the median, 99th percentile and maximum time in microseconds (the first sample, which meets
+  cold caches, is left out and reported apart; its work is that of every other step, the
+  initial covariance factor being made at create), from the least disturbed of
   five runs without the phase clock: other processes share the two cores, and a disturbed run
   shows their load, not the loop's;
 * the median share of the model functions, the zero-order hold, the Kalman sweeps and the GPC
@@ -180,8 +181,8 @@ def format_c_rows(rows: list[CBenchRow]) -> str:
             f"{100 * r.share_gpc:5.1f}% {r.memory_bytes / 1024:7.1f}Ki{_mark(t, 'memory')} "
             f"{r.numpy_median_us / 1e3:7.2f}ms {r.ratio:6.0f}x{_mark(t, 'speedup')}")
     lines.append("")
-    lines.append("times per gpcgen_step in microseconds over a 2 s closed-loop run at 1 kHz (the first sample, which")
-    lines.append("iterates the Kalman filter from S = 0, left out; the least disturbed of 5 runs, without the phase")
+    lines.append("times per gpcgen_step in microseconds over a 2 s closed-loop run at 1 kHz (the first sample, with")
+    lines.append("cold caches, left out; the least disturbed of 5 runs, without the phase")
     lines.append("clock); shares are medians per step from a run with it; memory is gpcgen_memsize; ratio = numpy")
     lines.append("reference step (controllers.loop.ReferenceLoop) / C step, both medians. '+' target met, '!' short.")
     summary = []

@@ -61,7 +61,7 @@ class _Dims(ctypes.Structure):
 
 class _Settings(ctypes.Structure):
     _fields_ = [("Ts", ctypes.c_double), ("observer", ctypes.c_int)] + \
-               [(n, _c_double_p) for n in ("Qy", "Qu", "G", "Sq", "Sr", "x0", "u0")] + \
+               [(n, _c_double_p) for n in ("Qy", "Qu", "G", "Sq", "Sr", "x0", "u0", "S0")] + \
                [("kalman_sweeps", ctypes.c_int), ("kalman_max_iter", ctypes.c_int),
                 ("kalman_tol", ctypes.c_double), ("rank_rtol", ctypes.c_double),
                 ("clock", ctypes.c_void_p), ("clock_data", ctypes.c_void_p)] + \
@@ -71,7 +71,7 @@ class _Settings(ctypes.Structure):
 
 class _Stats(ctypes.Structure):
     _fields_ = [("steps", ctypes.c_long), ("nxp", ctypes.c_int), ("kalman_iterations", ctypes.c_int),
-                ("kalman_converged", ctypes.c_int)] + \
+                ("kalman_init_iterations", ctypes.c_int), ("kalman_converged", ctypes.c_int)] + \
                [(n, ctypes.c_double) for n in ("kalman_change", "cost")] + \
                [(n, ctypes.c_int) for n in ("qp_iterations", "qp_active", "qp_status")] + \
                [(n, ctypes.c_double) for n in ("time_model", "time_discretize",
@@ -102,7 +102,7 @@ class CLibrary:
         lib.gpcgen_get_stats.restype = None
         lib.gpcgen_get_stats.argtypes = [ctypes.c_void_p, ctypes.POINTER(_Stats)]
         for name in ("gpcgen_estimate", "gpcgen_prior", "gpcgen_move", "gpcgen_input", "gpcgen_filter_gain",
-                     "gpcgen_covariance_factor"):
+                     "gpcgen_covariance_factor", "gpcgen_initial_factor"):
             f = getattr(lib, name)
             f.restype = _c_double_p
             f.argtypes = [ctypes.c_void_p]
@@ -206,7 +206,7 @@ class CLoop:
         for key, value in (dims_override or {}).items():
             setattr(dims, key, value)
         self._keep = {name: (None if getattr(s, name) is None else np.asfortranarray(getattr(s, name), dtype=float))
-                      for name in ("Qy", "Qu", "G", "Sq", "Sr", "x0", "u0", *BOUNDS, *SOFT)}
+                      for name in ("Qy", "Qu", "G", "Sq", "Sr", "x0", "u0", "S0", *BOUNDS, *SOFT)}
         cs = _Settings(Ts=s.Ts, observer=OBSERVERS.index(s.observer), kalman_sweeps=s.kalman_sweeps,
                        kalman_max_iter=s.kalman_max_iter, kalman_tol=s.kalman_tol, rank_rtol=s.rank_rtol,
                        clock=None, clock_data=None, qp_max_iter=s.qp_max_iter,
@@ -264,12 +264,19 @@ class CLoop:
         return u
 
     def reset(self, x0=None, u0=None) -> None:
-        """Start again from ``x0`` (nxp) and ``u0`` (nu), default zeros."""
+        """Start again from ``x0`` (nxp) and ``u0`` (nu), default zeros: the preparation at ``x0`` again.
+
+        Raises
+        ------
+        LoopError
+            ``gpcgen_reset`` failed (the model at ``x0``, the Kalman iteration); the controller is unchanged.
+        """
         x0 = None if x0 is None else np.ascontiguousarray(x0, dtype=float).reshape(self.nxp)
         u0 = None if u0 is None else np.ascontiguousarray(u0, dtype=float).reshape(self.nu)
         status = self.lib.lib.gpcgen_reset(self._ctl, _ptr(x0), _ptr(u0))
         if status != 0:
-            raise LoopError(f"gpcgen_reset: expected GPCGEN_OK, got {self.lib.status_name(status)}")
+            raise LoopError(f"gpcgen_reset: expected GPCGEN_OK, got {self.lib.status_name(status)} "
+                            f"({self.lib.status_message(status)})")
 
     # -- views -----------------------------------------------------------------------------
 
@@ -295,6 +302,15 @@ class CLoop:
     def covariance_factor(self) -> np.ndarray:
         """The prepared covariance factor ``S`` (nxp, nxp), lower triangular (after the next sample's sweeps)."""
         return self._view("gpcgen_covariance_factor", self.nxp ** 2).reshape((self.nxp, self.nxp), order="F")
+
+    @property
+    def initial_factor(self) -> np.ndarray:
+        """``S_init`` (nxp, nxp), lower triangular: the initial factor of the last create or reset.
+
+        The ``S0`` setting (:class:`controllers.loop_model.LoopSettings`) that makes another
+        controller start exactly as this one did.
+        """
+        return self._view("gpcgen_initial_factor", self.nxp ** 2).reshape((self.nxp, self.nxp), order="F")
 
     def model_matrices(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The discrete ``A (nx, nx), B (nx, nu), e (nx)`` prepared for the next step (at the prior)."""

@@ -9,9 +9,9 @@
  *      robot + drive model (eqs 22-27), an input map T(x) and a force offset F0(x) if given;
  *   2. discretise with a zero-order hold, one matrix exponential of the augmented matrix by
  *      scaling and squaring of a diagonal Pade approximant (docs/conventions.md section 6);
- *   3. square-root Kalman: combined updates of the covariance factor (paper 000, eqs 24-27),
- *      iterated to convergence from S = 0 on the first sample, then warm-started, a settable
- *      number of sweeps per sample (paper 000, Fig 5 note);
+ *   3. square-root Kalman: kalman_sweeps combined updates of the covariance factor (paper 000,
+ *      eqs 24-27) per sample, warm-started from the last sample's factor (paper 000, Fig 5
+ *      note), and the filter gain of the last of them;
  *   4. correction X(k|k) = X(k|k-1) + kfg (y(k) - C X(k|k-1)) (eq 29);
  *   5. prediction matrices (paper 000, eqs 7-8; incremental form eqs 4-6), the stacked system
  *      [Qy G; Qu] u = [Qy (w - f); 0] (eq 12) triangularised by Householder QR with a positive
@@ -21,10 +21,18 @@
  *   7. time update X(k+1|k) = A X(k|k) + B u(k) + e (eqs 28 and 30 are the same recursion).
  *
  * Steps 1-3 and the factorisation of step 5 depend on the model only; they are made at the end
- * of the previous sample, at the prior X(k|k-1) it has just computed (the first step makes them
- * at x0 first), so u(k) costs only the correction, the free response and the back substitution
- * (gpcgen_stats.time_feedback), and a step whose input drives the estimate where the model fails
- * (a pose out of reach, a singular input map) fails itself and changes nothing.
+ * of the previous sample, at the prior X(k|k-1) it has just computed, so u(k) costs only the
+ * correction, the free response and the back substitution (gpcgen_stats.time_feedback), and a
+ * step whose input drives the estimate where the model fails (a pose out of reach, a singular
+ * input map) fails itself and changes nothing.
+ *
+ * Before the first step, gpcgen_create (and gpcgen_reset) make that preparation at x0: the model
+ * there, its zero-order hold, the initial covariance factor S_init, then the kalman_sweeps updates
+ * warm-started from S_init, the gain and the GPC factorisation, as a step would. S_init is the
+ * setting S0 when given, else the iteration from S = 0 to convergence at x0 (kalman_max_iter,
+ * kalman_tol); gpcgen_initial_factor returns it. So every step, the first included, does the same
+ * bounded work (kalman_sweeps updates), and a controller created with S0 = the initial factor of
+ * another gives the same numbers bit for bit.
  *
  * Memory is the caller's: gpcgen_memsize(dims) bytes, handed to gpcgen_create(). Nothing in the
  * library allocates, prints or exits. Every function that can fail returns a gpcgen_status; a
@@ -58,8 +66,8 @@ typedef enum {
                                       or cannot be discretised */
     GPCGEN_ERR_SINGULAR,           /* [Qy G; Qu] without full column rank, or a singular
                                       innovation covariance */
-    GPCGEN_ERR_KALMAN_NOT_CONVERGED, /* first sample: the iteration from S = 0 did not meet the
-                                        tolerance within kalman_max_iter updates */
+    GPCGEN_ERR_KALMAN_NOT_CONVERGED, /* create or reset without S0: the iteration from S = 0 did
+                                        not meet kalman_tol within kalman_max_iter updates */
     GPCGEN_ERR_NONFINITE_RESULT,   /* the step overflowed (finite but huge inputs) */
     GPCGEN_ERR_BOUNDS,             /* contradictory bounds: u_min > u_max, du_min > 0, du_max < 0,
                                       NaN, a lower bound of +inf or an upper one of -inf; or bounds
@@ -168,8 +176,12 @@ typedef struct {
     const double *Sr;          /* ny x nr, any factor of Rv = Sr Sr^T */
     const double *x0;          /* nxp initial estimate X(0|-1); NULL: zeros */
     const double *u0;          /* nu model input before k = 0; NULL: zeros */
-    int kalman_sweeps;         /* combined updates per sample after the first, >= 0 */
-    int kalman_max_iter;       /* budget of the first sample's iteration from S = 0, >= 1 */
+    const double *S0;          /* nxp x nxp lower-triangular initial covariance factor S_init
+                                  (finite, zero above the diagonal; copied at create, used by
+                                  every reset too); NULL: the iteration from S = 0 at x0 */
+    int kalman_sweeps;         /* combined updates per sample, >= 0 (0: the gain of S_init is
+                                  kept: one update from S_init at create gives it, S stays S_init) */
+    int kalman_max_iter;       /* budget of the iteration from S = 0 at create and reset, >= 1 */
     double kalman_tol;         /* stop when ||S_next - S||_F <= tol ||S_next||_F, > 0 */
     double rank_rtol;          /* |R_jj| <= rank_rtol * max column norm: singular, >= 0 */
     gpcgen_clock_fn clock;     /* optional, for the phase times of gpcgen_stats */
@@ -189,7 +201,7 @@ typedef struct {
     const double *soft_weight; /* nz, > 0; NULL: 1e6 each */
 } gpcgen_settings;
 
-/* Defaults: Ts = 0 (must be set), predictor, all pointers NULL, kalman_sweeps = 1,
+/* Defaults: Ts = 0 (must be set), predictor, all pointers NULL (S0 too), kalman_sweeps = 1,
  * kalman_max_iter = 10000, kalman_tol = 1e-12, rank_rtol = 1e-10, no clock, no bounds,
  * qp_max_iter = 1000. */
 void gpcgen_default_settings(gpcgen_settings *settings);
@@ -207,7 +219,10 @@ size_t gpcgen_memsize(const gpcgen_dims *dims);
 /* Lay out a controller in mem (gpcgen_memsize(dims) bytes, owned by the caller and kept alive
  * as long as the controller is used) and check dims against the model's functions and the
  * settings. The model's function pointers are copied; C and the settings' matrices are copied
- * into mem. On success *out points into mem. */
+ * into mem. Then the preparation at x0 (top of this file), which may fail like a step's:
+ * GPCGEN_ERR_MODEL_FAILED, GPCGEN_ERR_MODEL_NONFINITE (the model at x0), GPCGEN_ERR_SINGULAR,
+ * GPCGEN_ERR_KALMAN_NOT_CONVERGED, GPCGEN_ERR_NONFINITE_RESULT; a bad S0 is GPCGEN_ERR_SETTINGS.
+ * On success *out points into mem; on any failure *out is NULL. */
 gpcgen_status gpcgen_create(const gpcgen_dims *dims, const gpcgen_model *model,
                             const gpcgen_settings *settings, void *mem,
                             gpcgen_controller **out);
@@ -220,15 +235,18 @@ gpcgen_status gpcgen_create(const gpcgen_dims *dims, const gpcgen_model *model,
 gpcgen_status gpcgen_step(gpcgen_controller *ctl, const double *y, const double *w,
                           double *u_out);
 
-/* Start again from an initial estimate and input (NULL: zeros); the next step iterates the
- * Kalman filter from S = 0 again. */
+/* Start again from an initial estimate and input (NULL: zeros): the preparation at x0 of
+ * gpcgen_create again (S_init = S0, or the iteration from S = 0 at the new x0), with its
+ * statuses. A failed reset leaves the controller as it was. */
 gpcgen_status gpcgen_reset(gpcgen_controller *ctl, const double *x0, const double *u0);
 
 typedef struct {
     long steps;              /* successful steps since create or reset */
     int nxp;                 /* length of the estimated state */
-    int kalman_iterations;   /* combined updates in the last successful step (the first step
-                                adds the iteration from S = 0 to the next sample's sweeps) */
+    int kalman_iterations;   /* combined updates in the last successful step: kalman_sweeps in
+                                every step (and after create or reset, in their preparation) */
+    int kalman_init_iterations; /* updates of the iteration from S = 0 at the last create or
+                                   reset (0 when S0 was given) */
     int kalman_converged;    /* whether the last of them met kalman_tol */
     double kalman_change;    /* ||S_next - S||_F / ||S_next||_F of the last update */
     double cost;             /* criterion value at the applied sequence (eq 14: ||c_z||^2 without
@@ -256,6 +274,9 @@ const double *gpcgen_filter_gain(const gpcgen_controller *ctl); /* nxp x ny: pre
                                                                   for y(k+1) */
 const double *gpcgen_covariance_factor(const gpcgen_controller *ctl); /* nxp x nxp, lower: the
                                                                         prepared S */
+const double *gpcgen_initial_factor(const gpcgen_controller *ctl); /* nxp x nxp, lower: S_init of
+                                                                     the last create or reset,
+                                                                     valid until the next reset */
 const double *gpcgen_model_matrices(const gpcgen_controller *ctl, const double **B,
                                     const double **e); /* prepared A (nx x nx), B (nx x nu),
                                                           e (nx) */

@@ -20,7 +20,8 @@
  *   samples, Ts, N, Nu, N0, incremental, observer (0 predictor, 1 corrector-predictor),
  *   kalman_sweeps, kalman_max_iter, kalman_tol, rank_rtol, preview (1 1 scalars); profile
  *   (optional 1 1 scalar, default 1: 0 leaves the phase clock off, TIMES then holds totals only);
- *   C (ny x nx), Qy, Qu, Sq, Sr, G (optional), x0 (optional, nxp x 1), u0 (optional);
+ *   C (ny x nx), Qy, Qu, Sq, Sr, G (optional), x0 (optional, nxp x 1), u0 (optional),
+ *   S0 (optional, nxp x nxp: the initial covariance factor, gpcgen_settings.S0);
  *   plant_x0 (npx x 1), plant_C (ny x npx);
  *   w ((samples + N) x ny): the setpoint at each sample;
  *   noise (samples x ny, optional): measurement noise added to y(k); or noise_std (ny x 1) and
@@ -334,7 +335,7 @@ int main(int argc, char **argv)
     gpcgen_settings set;
     gpcgen_controller *ctl = NULL;
     const entry *eC, *eQy, *eQu, *eSq, *eSr, *eG, *ex0, *eu0, *epx0, *epC, *ew, *enoise;
-    const entry *estd, *eseed, *edi, *edo;
+    const entry *estd, *eseed, *edi, *edo, *eS0;
     double v, Ts, preview;
     int samples, nx, nu, ny, nxp, npx, N, k, i, j, status = 0, rc = 0;
     void *mem = NULL;
@@ -463,6 +464,7 @@ int main(int argc, char **argv)
     eSr = need(&cfg, "Sr", ny, -1, 0);
     ex0 = need(&cfg, "x0", nxp, 1, 1);
     eu0 = need(&cfg, "u0", nu, 1, 1);
+    eS0 = need(&cfg, "S0", nxp, nxp, 1);
     epx0 = need(&cfg, "plant_x0", -1, 1, 0);
     ew = need(&cfg, "w", samples + N, ny, 0);
     if (eQy == NULL || eQu == NULL || eSq == NULL || eSr == NULL || epx0 == NULL || ew == NULL) {
@@ -479,6 +481,7 @@ int main(int argc, char **argv)
     if (epC == NULL || (find(&cfg, "dist_input") != NULL && edi == NULL)
         || (find(&cfg, "dist_output") != NULL && edo == NULL)
         || (find(&cfg, "noise") != NULL && enoise == NULL)
+        || (find(&cfg, "S0") != NULL && eS0 == NULL)
         || ((estd == NULL) != (eseed == NULL)) || (enoise != NULL && estd != NULL)) {
         rc = 1;
         goto done;
@@ -500,6 +503,7 @@ int main(int argc, char **argv)
     set.Sr = eSr->v;
     set.x0 = ex0 != NULL ? ex0->v : NULL;
     set.u0 = eu0 != NULL ? eu0->v : NULL;
+    set.S0 = eS0 != NULL ? eS0->v : NULL;
     {
         /* optional hard bounds (nu x 1 each) and the solver's cap: any of them makes the
          * controller constrained */

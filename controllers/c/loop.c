@@ -99,7 +99,6 @@ typedef struct {
     double *Acon;  /* mq x nv: the constraint rows (the soft output rows depend on the model) */
     double *Mq;    /* mq x nv: Acon Rd^-1 (least-distance rows) */
     int *working;  /* mq: the final working set (warm start of the next step) */
-    int prepared;  /* 0 after create and reset: the next step prepares at x0 first */
     int ld_ready;  /* Rd and Mq built for this preparation (built on the first solve that needs them) */
     long steps;
     gpcgen_stats stats;
@@ -119,7 +118,11 @@ struct gpcgen_controller {
     double *Cp;           /* ny x nxp */
     double *Qy, *Qu;      /* ny x ny, nu x nu */
     double *GQ, *CGQ, *Sr; /* nxp x nq, ny x nq, ny x nr */
-    double *x0, *u0;      /* nxp, nu */
+    double *x0, *u0;      /* nxp, nu: of the last create or reset */
+    int has_S0;           /* 1: settings.S0 given, copied into S0 */
+    double *S0;           /* nxp x nxp lower: the given initial factor */
+    double *S_init[2];    /* nxp x nxp lower: S_init of the last create or reset, and a spare */
+    int init_active;      /* which of S_init is current */
     /* model evaluation */
     const double **arg;
     double **res;
@@ -255,6 +258,9 @@ static void layout(const gpcgen_dims *d, gg_arena *a, gpcgen_controller *ctl)
     c->Sr = TAKE_D(a, ny * nr);
     c->x0 = TAKE_D(a, nxp);
     c->u0 = TAKE_D(a, nu);
+    c->S0 = TAKE_D(a, nxp * nxp);
+    c->S_init[0] = TAKE_D(a, nxp * nxp);
+    c->S_init[1] = TAKE_D(a, nxp * nxp);
     c->arg = (const double **)take(a, (size_t)(d->sz_arg + 1) * sizeof(const double *));
     c->res = (double **)take(a, (size_t)(d->sz_res + 1) * sizeof(double *));
     c->iw = (gpcgen_int *)take(a, (size_t)(d->sz_iw + 1) * sizeof(gpcgen_int));
@@ -538,6 +544,8 @@ static gpcgen_status eval(gpcgen_controller *ctl, const gpcgen_function *f, cons
 
 /* ---- create ------------------------------------------------------------------------------ */
 
+static gpcgen_status initialise(gpcgen_controller *ctl, const double *x0, const double *u0);
+
 void gpcgen_default_settings(gpcgen_settings *s)
 {
     if (s == NULL) {
@@ -546,7 +554,7 @@ void gpcgen_default_settings(gpcgen_settings *s)
     memset(s, 0, sizeof(*s));
     s->Ts = 0.0;
     s->observer = GPCGEN_PREDICTOR;
-    s->Qy = s->Qu = s->G = s->Sq = s->Sr = s->x0 = s->u0 = NULL;
+    s->Qy = s->Qu = s->G = s->Sq = s->Sr = s->x0 = s->u0 = s->S0 = NULL;
     s->kalman_sweeps = 1;
     s->kalman_max_iter = 10000;
     s->kalman_tol = 1e-12;
@@ -572,14 +580,19 @@ static void cold_working(const gpcgen_controller *ctl, int *working)
     }
 }
 
-static void reset_state(gpcgen_controller *ctl)
+/* The state st as created: prior x0, input u0 (NULL: zeros), nothing prepared yet. */
+static void clear_state(gpcgen_controller *ctl, gg_state *st, const double *x0, const double *u0)
 {
-    gg_state *st = &ctl->state[ctl->active];
     const int nxp = ctl->nxp, nu = ctl->dims.nu, ny = ctl->dims.ny, nx = ctl->dims.nx;
-    memcpy(st->xp, ctl->x0, (size_t)nxp * sizeof(double));
-    memcpy(st->u, ctl->u0, (size_t)nu * sizeof(double));
+    int i;
+    for (i = 0; i < nxp; ++i) {
+        st->xp[i] = x0 != NULL ? x0[i] : 0.0;
+    }
+    for (i = 0; i < nu; ++i) {
+        st->u[i] = u0 != NULL ? u0[i] : 0.0;
+    }
     memset(st->u_out, 0, (size_t)nu * sizeof(double));
-    memcpy(st->xhat, ctl->x0, (size_t)nxp * sizeof(double));
+    memcpy(st->xhat, st->xp, (size_t)nxp * sizeof(double));
     memset(st->move, 0, (size_t)nu * sizeof(double));
     memset(st->A, 0, (size_t)nx * nx * sizeof(double));
     memset(st->B, 0, (size_t)nx * nu * sizeof(double));
@@ -589,7 +602,6 @@ static void reset_state(gpcgen_controller *ctl)
     if (ctl->constrained) {
         cold_working(ctl, st->working);
     }
-    st->prepared = 0;
     st->steps = 0;
     memset(&st->stats, 0, sizeof(st->stats));
     st->stats.nxp = nxp;
@@ -769,6 +781,18 @@ gpcgen_status gpcgen_create(const gpcgen_dims *dims, const gpcgen_model *model,
         || !finite_or_null(nu, s->u0) || !gpcgen_la_finite(ny * nx, model->C)) {
         return GPCGEN_ERR_SETTINGS;
     }
+    if (s->S0 != NULL) { /* a lower-triangular factor: finite, nothing above the diagonal */
+        if (!gpcgen_la_finite(nxp * nxp, s->S0)) {
+            return GPCGEN_ERR_SETTINGS;
+        }
+        for (j = 1; j < nxp; ++j) {
+            for (i = 0; i < j; ++i) {
+                if (s->S0[i + (size_t)j * nxp] != 0.0) {
+                    return GPCGEN_ERR_SETTINGS;
+                }
+            }
+        }
+    }
 
     /* lay out */
     {
@@ -853,8 +877,19 @@ gpcgen_status gpcgen_create(const gpcgen_dims *dims, const gpcgen_model *model,
         return st;
     }
 
+    /* the initial factor, copied (its checks come with the other settings' above) */
+    ctl->has_S0 = s->S0 != NULL;
+    if (ctl->has_S0) {
+        memcpy(ctl->S0, s->S0, (size_t)nxp * nxp * sizeof(double));
+    }
+
+    /* the preparation at x0 (S_init, then that of a regular step) */
     ctl->active = 0;
-    reset_state(ctl);
+    ctl->init_active = 0;
+    st = initialise(ctl, s->x0, s->u0);
+    if (st != GPCGEN_OK) {
+        return st;
+    }
     *out = ctl;
     return GPCGEN_OK;
 }
@@ -867,18 +902,7 @@ gpcgen_status gpcgen_reset(gpcgen_controller *ctl, const double *x0, const doubl
     if (!finite_or_null(ctl->nxp, x0) || !finite_or_null(ctl->dims.nu, u0)) {
         return GPCGEN_ERR_SETTINGS;
     }
-    if (x0 != NULL) {
-        memcpy(ctl->x0, x0, (size_t)ctl->nxp * sizeof(double));
-    } else {
-        memset(ctl->x0, 0, (size_t)ctl->nxp * sizeof(double));
-    }
-    if (u0 != NULL) {
-        memcpy(ctl->u0, u0, (size_t)ctl->dims.nu * sizeof(double));
-    } else {
-        memset(ctl->u0, 0, (size_t)ctl->dims.nu * sizeof(double));
-    }
-    reset_state(ctl);
-    return GPCGEN_OK;
+    return initialise(ctl, x0, u0);
 }
 
 /* ---- one sample -------------------------------------------------------------------------- */
@@ -962,32 +986,24 @@ static gpcgen_status model_step(gpcgen_controller *ctl, const double *X, gg_stat
     return GPCGEN_OK;
 }
 
-/* Kalman on the model in ctl->Ap: from S = 0 to convergence (prev == NULL), else kalman_sweeps
- * updates warm-started from prev->S (none: keep prev's factor and gain) */
-static gpcgen_status kalman_step(gpcgen_controller *ctl, const gg_state *prev, gg_state *nw,
-                                 gpcgen_stats *stats)
+/* Up to budget combined updates on the model in ctl->Ap from S0 (NULL: S = 0), stopping early
+ * when one meets kalman_tol; *S_out points at the last factor (one of ctl->S_a, ctl->S_b), the
+ * R factor of the last update is left in the Kalman workspace for gpcgen_kf_gain. */
+static gpcgen_status kalman_sweeps(gpcgen_controller *ctl, const double *S0, int budget,
+                                   const double **S_out, int *iterations, int *converged,
+                                   double *change)
 {
-    const int nxp = ctl->nxp, ny = ctl->dims.ny;
-    const size_t sz = (size_t)nxp * nxp;
-    int budget, it, converged = 0;
-    double change = 0.0;
+    const size_t sz = (size_t)ctl->nxp * ctl->nxp;
     double *S = ctl->S_a, *Sn = ctl->S_b, *t;
-    gpcgen_status st;
+    int it;
 
-    if (prev != NULL && ctl->sweeps == 0) {
-        memcpy(nw->S, prev->S, sz * sizeof(double));
-        memcpy(nw->kfg, prev->kfg, (size_t)nxp * ny * sizeof(double));
-        stats->kalman_converged = prev->stats.kalman_converged;
-        stats->kalman_change = prev->stats.kalman_change;
-        return GPCGEN_OK;
-    }
-    if (prev != NULL) {
-        memcpy(S, prev->S, sz * sizeof(double));
-        budget = ctl->sweeps;
+    if (S0 != NULL) {
+        memcpy(S, S0, sz * sizeof(double));
     } else {
         memset(S, 0, sz * sizeof(double));
-        budget = ctl->max_iter;
     }
+    *converged = 0;
+    *change = 0.0;
     for (it = 1; it <= budget; ++it) {
         double size, diff = 0.0;
         size_t q;
@@ -998,7 +1014,7 @@ static gpcgen_status kalman_step(gpcgen_controller *ctl, const gg_state *prev, g
             diff += dq * dq;
         }
         diff = sqrt(diff);
-        change = size > 0.0 ? diff / size : (diff == 0.0 ? 0.0 : HUGE_VAL);
+        *change = size > 0.0 ? diff / size : (diff == 0.0 ? 0.0 : HUGE_VAL);
         t = S;
         S = Sn;
         Sn = t;
@@ -1006,22 +1022,80 @@ static gpcgen_status kalman_step(gpcgen_controller *ctl, const gg_state *prev, g
             return GPCGEN_ERR_NONFINITE_RESULT;
         }
         if (diff <= ctl->tol * size) {
-            converged = 1;
+            *converged = 1;
             break;
         }
     }
-    if (it > budget) {
-        it = budget;
+    *iterations = it > budget ? budget : it;
+    *S_out = S;
+    return GPCGEN_OK;
+}
+
+/* The initial factor S_init on the model in ctl->Ap: the given S0, or the iteration from S = 0
+ * to kalman_tol within kalman_max_iter updates (their count in *iterations). */
+static gpcgen_status initial_factor(gpcgen_controller *ctl, double *S_init, int *iterations)
+{
+    const size_t sz = (size_t)ctl->nxp * ctl->nxp;
+    const double *S;
+    int converged;
+    double change;
+    gpcgen_status st;
+
+    *iterations = 0;
+    if (ctl->has_S0) {
+        memcpy(S_init, ctl->S0, sz * sizeof(double));
+        return GPCGEN_OK;
     }
-    if (prev == NULL && !converged) {
+    st = kalman_sweeps(ctl, NULL, ctl->max_iter, &S, iterations, &converged, &change);
+    if (st != GPCGEN_OK) {
+        return st;
+    }
+    if (!converged) {
         return GPCGEN_ERR_KALMAN_NOT_CONVERGED;
+    }
+    if (!gpcgen_la_finite((int)sz, S)) {
+        return GPCGEN_ERR_NONFINITE_RESULT;
+    }
+    memcpy(S_init, S, sz * sizeof(double));
+    return GPCGEN_OK;
+}
+
+/* Kalman on the model in ctl->Ap: kalman_sweeps updates warm-started from S_warm (prev->S at a
+ * step, S_init at create and reset), the gain from the last of them. With kalman_sweeps = 0 a
+ * step keeps prev's factor and gain; the preparation at create (prev == NULL) keeps S_init and
+ * takes the gain from one update from it (its factor discarded), so the gain is that of S_init. */
+static gpcgen_status kalman_step(gpcgen_controller *ctl, const double *S_warm,
+                                 const gg_state *prev, gg_state *nw, gpcgen_stats *stats)
+{
+    const int nxp = ctl->nxp, ny = ctl->dims.ny;
+    const size_t sz = (size_t)nxp * nxp;
+    const double *S;
+    int it, converged;
+    double change;
+    gpcgen_status st;
+
+    if (prev != NULL && ctl->sweeps == 0) {
+        memcpy(nw->S, prev->S, sz * sizeof(double));
+        memcpy(nw->kfg, prev->kfg, (size_t)nxp * ny * sizeof(double));
+        stats->kalman_converged = prev->stats.kalman_converged;
+        stats->kalman_change = prev->stats.kalman_change;
+        return GPCGEN_OK;
+    }
+    st = kalman_sweeps(ctl, S_warm, ctl->sweeps > 0 ? ctl->sweeps : 1, &S, &it, &converged,
+                       &change);
+    if (st != GPCGEN_OK) {
+        return st;
     }
     st = gpcgen_kf_gain(&ctl->kf, nw->kfg);
     if (st != GPCGEN_OK) {
         return st;
     }
-    memcpy(nw->S, S, sz * sizeof(double));
-    stats->kalman_iterations += it;
+    if (ctl->sweeps > 0) {
+        memcpy(nw->S, S, sz * sizeof(double));
+        stats->kalman_iterations += it;
+    } else {
+        memcpy(nw->S, S_warm, sz * sizeof(double));
+    }
     stats->kalman_converged = converged;
     stats->kalman_change = change;
     return GPCGEN_OK;
@@ -1141,11 +1215,12 @@ static void least_distance_rows(gpcgen_controller *ctl, gg_state *nw)
     nw->ld_ready = 1;
 }
 
-/* Everything that depends on the model, at the prior nw->xp, into nw (prev: the state whose
- * factor warm-starts the Kalman sweeps, NULL for the first preparation); times and Kalman
- * figures are added to stats. */
-static gpcgen_status prepare(gpcgen_controller *ctl, const gg_state *prev, gg_state *nw,
-                             gpcgen_stats *stats)
+/* Everything that depends on the model, at the prior nw->xp, into nw: prev is the state whose
+ * factor warm-starts the Kalman sweeps, or NULL for the preparation at create and reset, which
+ * first makes the initial factor into S_init (and counts its updates in
+ * stats->kalman_init_iterations); times and Kalman figures are added to stats. */
+static gpcgen_status prepare(gpcgen_controller *ctl, const gg_state *prev, double *S_init,
+                             gg_state *nw, gpcgen_stats *stats)
 {
     const int nx = ctl->dims.nx, nu = ctl->dims.nu, nxp = ctl->nxp;
     gpcgen_status st;
@@ -1167,7 +1242,13 @@ static gpcgen_status prepare(gpcgen_controller *ctl, const gg_state *prev, gg_st
         }
     }
     t0 = now(ctl);
-    st = kalman_step(ctl, prev, nw, stats);
+    if (prev == NULL) {
+        st = initial_factor(ctl, S_init, &stats->kalman_init_iterations);
+        if (st != GPCGEN_OK) {
+            return st;
+        }
+    }
+    st = kalman_step(ctl, prev != NULL ? prev->S : S_init, prev, nw, stats);
     if (st != GPCGEN_OK) {
         return st;
     }
@@ -1178,10 +1259,34 @@ static gpcgen_status prepare(gpcgen_controller *ctl, const gg_state *prev, gg_st
         constraint_rows(ctl, nw);
     }
     stats->time_gpc += now(ctl) - t1;
+    return st;
+}
+
+/* Create and reset: the spare state as created at x0, u0 (NULL: zeros) and prepared there, the
+ * initial factor into the spare S_init; both become current only when all of it succeeded with
+ * finite values, so a failed reset leaves the controller as it was. */
+static gpcgen_status initialise(gpcgen_controller *ctl, const double *x0, const double *u0)
+{
+    gg_state *nw = &ctl->state[1 - ctl->active];
+    double *S_init = ctl->S_init[1 - ctl->init_active];
+    const int nxp = ctl->nxp, ny = ctl->dims.ny;
+    double t0;
+    gpcgen_status st;
+
+    clear_state(ctl, nw, x0, u0);
+    t0 = now(ctl);
+    st = prepare(ctl, NULL, S_init, nw, &nw->stats);
     if (st != GPCGEN_OK) {
         return st;
     }
-    nw->prepared = 1;
+    if (!gpcgen_la_finite(nxp * nxp, nw->S) || !gpcgen_la_finite(nxp * ny, nw->kfg)) {
+        return GPCGEN_ERR_NONFINITE_RESULT;
+    }
+    nw->stats.time_total = now(ctl) - t0;
+    memcpy(ctl->x0, nw->xp, (size_t)nxp * sizeof(double));
+    memcpy(ctl->u0, nw->u, (size_t)ctl->dims.nu * sizeof(double));
+    ctl->active = 1 - ctl->active;
+    ctl->init_active = 1 - ctl->init_active;
     return GPCGEN_OK;
 }
 
@@ -1342,7 +1447,7 @@ gpcgen_status gpcgen_step(gpcgen_controller *ctl, const double *y, const double 
                           double *u_out)
 {
     gg_state *cur, *nw;
-    int nx, nu, ny, nxp, i, l, first = 0, warn = 0;
+    int nx, nu, ny, nxp, i, l, warn = 0;
     gpcgen_status st;
     double t0, t1;
 
@@ -1365,17 +1470,6 @@ gpcgen_status gpcgen_step(gpcgen_controller *ctl, const double *y, const double 
         st = GPCGEN_ERR_NONFINITE_INPUT;
         goto fail;
     }
-    if (!cur->prepared) {
-        /* the first step after create or reset: the model at x0 and the Kalman iteration from
-         * S = 0, in place (an unprepared state has no model to keep); if this step fails at any
-         * later point, the state goes back to unprepared, as reset_state left it */
-        first = 1;
-        st = prepare(ctl, NULL, cur, &nw->stats);
-        if (st != GPCGEN_OK) {
-            goto fail;
-        }
-    }
-
     /* feedback: correction (eq 29) with the gain prepared for this measurement */
     gpcgen_la_gemm(ny, 1, nxp, ctl->Cp, ny, cur->xp, nxp, ctl->innov, ny, 0);
     for (i = 0; i < ny; ++i) {
@@ -1448,7 +1542,7 @@ gpcgen_status gpcgen_step(gpcgen_controller *ctl, const double *y, const double 
     nw->stats.cost = ctl->gpc.cost;
 
     /* preparation of the next step, at X(k+1|k) */
-    st = prepare(ctl, cur, nw, &nw->stats);
+    st = prepare(ctl, cur, NULL, nw, &nw->stats);
     if (st != GPCGEN_OK) {
         goto fail;
     }
@@ -1459,6 +1553,7 @@ gpcgen_status gpcgen_step(gpcgen_controller *ctl, const double *y, const double 
 
     /* commit */
     nw->steps = cur->steps + 1;
+    nw->stats.kalman_init_iterations = cur->stats.kalman_init_iterations;
     nw->stats.steps = nw->steps;
     nw->stats.nxp = nxp;
     nw->stats.time_total = now(ctl) - t0;
@@ -1467,11 +1562,6 @@ gpcgen_status gpcgen_step(gpcgen_controller *ctl, const double *y, const double 
     return warn ? GPCGEN_WARN_QP_NOT_SOLVED : GPCGEN_OK;
 
 fail:
-    if (first) {
-        /* as created (or reset): cur was unprepared, so it holds x0, u0 and zeros, and the
-         * next step prepares again from S = 0 and counts those iterations in its stats */
-        reset_state(ctl);
-    }
     memcpy(u_out, cur->u_out, (size_t)nu * sizeof(double));
     return st;
 }
@@ -1516,6 +1606,11 @@ const double *gpcgen_filter_gain(const gpcgen_controller *ctl)
 const double *gpcgen_covariance_factor(const gpcgen_controller *ctl)
 {
     return ctl != NULL ? ctl->state[ctl->active].S : NULL;
+}
+
+const double *gpcgen_initial_factor(const gpcgen_controller *ctl)
+{
+    return ctl != NULL ? ctl->S_init[ctl->init_active] : NULL;
 }
 
 const double *gpcgen_model_matrices(const gpcgen_controller *ctl, const double **B,

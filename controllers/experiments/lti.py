@@ -174,8 +174,8 @@ def run_scenario(scenario: Scenario, out_dir: str | Path | None = None, figures:
     build_dir : Path, optional
         The C backend's build folder.
     kalman_sweeps : int
-        C backend: Kalman updates per sample after the first (0 keeps the first sample's gain, as
-        the numpy reference does).
+        C backend: Kalman updates per sample (0 keeps the gain of the initial factor made at create,
+        as the numpy reference keeps its steady-state gain).
     progress : callable ``str -> None``, optional
         Progress lines of long runs.
 

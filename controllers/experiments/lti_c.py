@@ -49,9 +49,9 @@ def scenario_settings(scenario, spec: ModelSpec, settings, observer: str, kalman
 
     The GPC of ``settings`` (``Qy``, ``Qu = lambda``), the Kalman noise of ``scenario.kalman``
     (``Sq = diag(state_noise[, input_noise])``, ``G = I``, ``Sr = diag(measurement_noise)``), the
-    first sample iterated from ``S = 0`` with the scenario's ``tol`` and ``max_iter`` (the
-    steady-state gain of :func:`controllers.engine.control.kalman_design`), and ``kalman_sweeps`` per
-    sample after it (0: keep that gain, as the Python backend does for a fixed model); the bounds
+    initial factor iterated from ``S = 0`` at create with the scenario's ``tol`` and ``max_iter``
+    (the steady state of :func:`controllers.engine.control.kalman_design`), and ``kalman_sweeps`` per
+    sample from it (0: keep the gain of that factor, as the Python backend does for a fixed model); the bounds
     of its ``[controller.constraints]`` table when it has one.
     """
     k = scenario.kalman
@@ -100,7 +100,7 @@ def run_logs_c(scenario, build_dir: Path | None = None, kalman_sweeps: int = 0) 
 
     The plant (the scenario's, discretised by :func:`controllers.engine.plants.discretise_system`),
     its noise (the draws of ``LTIPlant``) and disturbances are those of the Python backend, so the
-    logs agree with it to rounding. The C loop repeats the Python Kalman design on its first sample.
+    logs agree with it to rounding. The C loop repeats the Python Kalman design when it is created.
 
     Raises
     ------

@@ -106,7 +106,7 @@ def loop_settings(prep: Prepared, name: str, spec):
 
     The augmented global model has an unobservable integrator (a voltage in the null space of
     ``R^T T N``, with the drive torque it causes, moves nothing); rounding couples the observable
-    covariance into it at about 1e-11 per sample, so the first sample's iteration from ``S = 0``
+    covariance into it at about 1e-11 per sample, so the iteration from ``S = 0`` at create
     creeps on at a relative change near 1e-8 after its observable part has converged. The
     scenario's ``kalman.tol`` (1e-9 in the shipped file) is the stopping rule for that reason.
     """
