@@ -80,14 +80,14 @@ void gpcgen_gpc_init(gpcgen_gpc *g)
     }
 }
 
-gpcgen_status gpcgen_gpc_factor(gpcgen_gpc *g, const double *A, const double *B, const double *C,
-                                double *M, double *tau, double *sign)
+gpcgen_status gpcgen_gpc_factor(gpcgen_gpc *g, const gpcgen_real *A, const gpcgen_real *B, const gpcgen_real *C,
+                                gpcgen_real *M, gpcgen_real *tau, gpcgen_real *sign)
 {
     const int nx = g->nx, nu = g->nu, ny = g->ny, N = g->N, Nu = g->Nu;
     const int n = g->n;
     const size_t blk = (size_t)ny * nu;
-    double *Tc = g->Tc, *Tn = g->Tn, *t;
-    double scale = 0.0;
+    gpcgen_real *Tc = g->Tc, *Tn = g->Tn, *t;
+    gpcgen_real scale = 0.0;
     int i, j, l, q, p, r, c;
 
     /* Markov parameters C A^i B (eq 8), weighted, transposed (nu x ny blocks, so that the products
@@ -110,7 +110,7 @@ gpcgen_status gpcgen_gpc_factor(gpcgen_gpc *g, const double *A, const double *B,
         }
     }
     for (i = 0; i < N; ++i) {
-        double *Qh = g->Qh + (size_t)i * blk, *Qs = g->Qs + (size_t)i * blk;
+        gpcgen_real *Qh = g->Qh + (size_t)i * blk, *Qs = g->Qs + (size_t)i * blk;
         gpcgen_la_gemm(nu, ny, nx, g->Bt, nu, Tc, nx, g->h, nu, 0);
         gpcgen_la_gemm(nu, ny, ny, g->h, nu, g->QyT, ny, Qh, nu, 0);
         for (q = 0; q < (int)blk; ++q) {
@@ -127,10 +127,10 @@ gpcgen_status gpcgen_gpc_factor(gpcgen_gpc *g, const double *A, const double *B,
     /* the stacked matrix [Qy G; Qu] in profile order, row group by row group (the ny rows of an
      * output step, the nu rows of a weight block; row_index is 0 at the start of each group) */
     for (c = 0; c < n; ++c) {
-        double *col = M + g->off[c];
+        gpcgen_real *col = M + g->off[c];
         const int re = g->row_end[c];
-        const double *Hb;
-        double norm;
+        const gpcgen_real *Hb;
+        gpcgen_real norm;
         p = c / nu;
         l = c % nu;
         j = Nu - 1 - p; /* the column's move u(k+j) or du(k+j), input l */
@@ -139,7 +139,7 @@ gpcgen_status gpcgen_gpc_factor(gpcgen_gpc *g, const double *A, const double *B,
             const int st = g->row_step[r];
             if (st >= 0) {
                 if (j <= st) {
-                    const double *h = Hb + (size_t)(st - j) * blk + l; /* row l of the block */
+                    const gpcgen_real *h = Hb + (size_t)(st - j) * blk + l; /* row l of the block */
                     for (q = 0; q < ny; ++q) {
                         col[r + q] = h[(size_t)q * nu];
                     }
@@ -150,10 +150,10 @@ gpcgen_status gpcgen_gpc_factor(gpcgen_gpc *g, const double *A, const double *B,
                 }
                 r += ny;
             } else {
-                const double *w = g->Qu + (size_t)l * nu; /* column l of Qu */
+                const gpcgen_real *w = g->Qu + (size_t)l * nu; /* column l of Qu */
                 const int own = -1 - st == j;
                 for (q = 0; q < nu; ++q) {
-                    col[r + q] = own ? w[q] : 0.0;
+                    col[r + q] = own ? w[q] : GG_R(0.0);
                 }
                 r += nu;
             }
@@ -163,30 +163,30 @@ gpcgen_status gpcgen_gpc_factor(gpcgen_gpc *g, const double *A, const double *B,
             scale = norm;
         }
     }
-    if (!(scale > 0.0) || !isfinite(scale)) {
+    if (!(scale > GG_R(0.0)) || !isfinite(scale)) {
         return GPCGEN_ERR_SINGULAR;
     }
     gpcgen_la_qr(n, M, g->off, g->row_end, tau, sign); /* eqs 13-14 */
     for (c = 0; c < n; ++c) {
-        if (!(fabs(M[g->off[c] + c]) > g->rank_rtol * scale)) {
+        if (!(GG_FABS(M[g->off[c] + c]) > g->rank_rtol * scale)) {
             return GPCGEN_ERR_SINGULAR; /* the criterion does not determine every move */
         }
     }
     return GPCGEN_OK;
 }
 
-gpcgen_status gpcgen_gpc_solve(gpcgen_gpc *g, const double *A, const double *B, const double *e,
-                               const double *C, const double *M, const double *tau,
-                               const double *sign, const double *X, const double *w)
+gpcgen_status gpcgen_gpc_solve(gpcgen_gpc *g, const gpcgen_real *A, const gpcgen_real *B, const gpcgen_real *e,
+                               const gpcgen_real *C, const gpcgen_real *M, const gpcgen_real *tau,
+                               const gpcgen_real *sign, const gpcgen_real *X, const gpcgen_real *w)
 {
     const int nx = g->nx, nu = g->nu, ny = g->ny, N = g->N, Nu = g->Nu;
     const int m = g->m, n = g->n;
-    const double *uh = g->incremental ? X + nx : NULL; /* the u(k-1) part of X_g */
-    double *t;
+    const gpcgen_real *uh = g->incremental ? X + nx : NULL; /* the u(k-1) part of X_g */
+    gpcgen_real *t;
     int i, j, l, o, q, p, r;
 
     /* free response f_i = C x_{i+1}, x_{i+1} = A x_i (+ B u(k-1)) + e, x_0 = X (eq 8) */
-    memcpy(g->x, X, (size_t)nx * sizeof(double));
+    memcpy(g->x, X, (size_t)nx * sizeof(gpcgen_real));
     for (i = 0; i < N; ++i) {
         gpcgen_la_gemm(nx, 1, nx, A, nx, g->x, nx, g->xn, nx, 0);
         if (uh != NULL) {
@@ -204,7 +204,7 @@ gpcgen_status gpcgen_gpc_solve(gpcgen_gpc *g, const double *A, const double *B, 
     /* right-hand side [Qy (w - f); 0] in the stack's row order, c = Q^T b */
     for (r = 0; r < m; ++r) {
         const int st = g->row_step[r];
-        double s = 0.0;
+        gpcgen_real s = 0.0;
         if (st >= 0) {
             o = g->row_index[r];
             for (q = 0; q < ny; ++q) {
@@ -216,7 +216,7 @@ gpcgen_status gpcgen_gpc_solve(gpcgen_gpc *g, const double *A, const double *B, 
     }
     gpcgen_la_apply_qt(n, M, g->off, g->row_end, tau, sign, g->rhs);
     if (g->c1 != NULL) { /* for the constrained solver: min ||R_1 u - c_1||^2 */
-        memcpy(g->c1, g->rhs, (size_t)n * sizeof(double));
+        memcpy(g->c1, g->rhs, (size_t)n * sizeof(gpcgen_real));
     }
     if (gpcgen_la_solve_upper(n, M, g->off, g->rhs)) { /* eq 15 */
         return GPCGEN_ERR_SINGULAR;

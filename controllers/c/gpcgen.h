@@ -45,10 +45,30 @@
 #ifndef GPCGEN_H
 #define GPCGEN_H
 
+#include <float.h>
 #include <stddef.h>
 
 #ifdef __cplusplus
 extern "C" {
+#endif
+
+/* ------------------------------------------------------------------------------------------ */
+/* the real type                                                                               */
+/* ------------------------------------------------------------------------------------------ */
+
+/* Every real number of the loop, its model functions included, is a gpcgen_real: double, or
+ * float when the library (and everything that includes this header) is compiled with
+ * -DGPCGEN_SINGLE, for targets with a single-precision FPU only (Cortex-M4F). It must equal
+ * CasADi's casadi_real of the generated model code (CodeGenerator option "casadi_real": "float"
+ * for single, modelgen.codegen.render_functions). GPCGEN_EPS is its machine epsilon. Only the
+ * optional clock and the phase times of gpcgen_stats stay double in both: a float cannot hold a
+ * time stamp to the microsecond. */
+#ifdef GPCGEN_SINGLE
+typedef float gpcgen_real;
+#define GPCGEN_EPS FLT_EPSILON
+#else
+typedef double gpcgen_real;
+#define GPCGEN_EPS DBL_EPSILON
 #endif
 
 /* ------------------------------------------------------------------------------------------ */
@@ -92,7 +112,7 @@ const char *gpcgen_status_message(gpcgen_status status);
 /* CasADi's casadi_int (its default, long long int). The generated code must use the default. */
 typedef long long gpcgen_int;
 
-typedef int (*gpcgen_eval_fn)(const double **arg, double **res, gpcgen_int *iw, double *w,
+typedef int (*gpcgen_eval_fn)(const gpcgen_real **arg, gpcgen_real **res, gpcgen_int *iw, gpcgen_real *w,
                               int mem);
 typedef int (*gpcgen_work_fn)(gpcgen_int *sz_arg, gpcgen_int *sz_res, gpcgen_int *sz_iw,
                               gpcgen_int *sz_w);
@@ -132,7 +152,7 @@ typedef struct {
     gpcgen_function input_map;     /* optional: x (np) -> T (nf x nu); the input matrix is Bc T */
     gpcgen_function force_offset;  /* optional: x (np) -> F0 (nf); adds Bc F0 to the affine term */
     gpcgen_function output_offset; /* optional: X (nx) -> v0 (nu), added to the applied input */
-    const double *C;               /* ny x nx output matrix (copied at create) */
+    const gpcgen_real *C;               /* ny x nx output matrix (copied at create) */
 } gpcgen_model;
 
 /* ------------------------------------------------------------------------------------------ */
@@ -164,26 +184,26 @@ typedef enum {
     GPCGEN_CORRECTOR_PREDICTOR = 1  /* eqs 29-30: control uses X(k|k) */
 } gpcgen_observer;
 
-typedef double (*gpcgen_clock_fn)(void *data); /* seconds, any origin */
+typedef double (*gpcgen_clock_fn)(void *data); /* seconds, any origin (double in both precisions) */
 
 typedef struct {
-    double Ts;                 /* sampling period (s), > 0 (unused by a discrete model) */
+    gpcgen_real Ts;                 /* sampling period (s), > 0 (unused by a discrete model) */
     gpcgen_observer observer;
-    const double *Qy;          /* ny x ny per-step square-root output weight */
-    const double *Qu;          /* nu x nu per-step square-root weight of u (absolute) or du */
-    const double *G;           /* nxp x nw process-noise input; NULL: identity (nw = nxp) */
-    const double *Sq;          /* nw x nq, any factor of Qw = Sq Sq^T */
-    const double *Sr;          /* ny x nr, any factor of Rv = Sr Sr^T */
-    const double *x0;          /* nxp initial estimate X(0|-1); NULL: zeros */
-    const double *u0;          /* nu model input before k = 0; NULL: zeros */
-    const double *S0;          /* nxp x nxp lower-triangular initial covariance factor S_init
+    const gpcgen_real *Qy;          /* ny x ny per-step square-root output weight */
+    const gpcgen_real *Qu;          /* nu x nu per-step square-root weight of u (absolute) or du */
+    const gpcgen_real *G;           /* nxp x nw process-noise input; NULL: identity (nw = nxp) */
+    const gpcgen_real *Sq;          /* nw x nq, any factor of Qw = Sq Sq^T */
+    const gpcgen_real *Sr;          /* ny x nr, any factor of Rv = Sr Sr^T */
+    const gpcgen_real *x0;          /* nxp initial estimate X(0|-1); NULL: zeros */
+    const gpcgen_real *u0;          /* nu model input before k = 0; NULL: zeros */
+    const gpcgen_real *S0;          /* nxp x nxp lower-triangular initial covariance factor S_init
                                   (finite, zero above the diagonal; copied at create, used by
                                   every reset too); NULL: the iteration from S = 0 at x0 */
     int kalman_sweeps;         /* combined updates per sample, >= 0 (0: the gain of S_init is
                                   kept: one update from S_init at create gives it, S stays S_init) */
     int kalman_max_iter;       /* budget of the iteration from S = 0 at create and reset, >= 1 */
-    double kalman_tol;         /* stop when ||S_next - S||_F <= tol ||S_next||_F, > 0 */
-    double rank_rtol;          /* |R_jj| <= rank_rtol * max column norm: singular, >= 0 */
+    gpcgen_real kalman_tol;         /* stop when ||S_next - S||_F <= tol ||S_next||_F, > 0 */
+    gpcgen_real rank_rtol;          /* |R_jj| <= rank_rtol * max column norm: singular, >= 0 */
     gpcgen_clock_fn clock;     /* optional, for the phase times of gpcgen_stats */
     void *clock_data;
     /* Hard bounds (dims.constrained = 1), each nu entries or NULL (no bound); -inf / +inf entries
@@ -191,19 +211,35 @@ typedef struct {
      * with du(k) = u(k) - u(k-1) and u(k-1) the model input of the last step (u0 at the first),
      * du_min <= 0 <= du_max. Solved on the GPC's QR factor by a dual active-set method warm-started
      * from the last step's active set (controllers/qp.py, controllers/gpc.py are the numpy twins). */
-    const double *u_min, *u_max, *du_min, *du_max;
+    const gpcgen_real *u_min, *u_max, *du_min, *du_max;
     int qp_max_iter;           /* cap on the active-set changes of one step, >= 1 */
     /* Soft bounds on z = Cz X over the steps k+N0+1..k+N (dims.nz outputs): z_min - s_lo <= z <=
      * z_max + s_hi, s >= 0, one slack per output and side shared over the horizon, penalised by
      * soft_weight s + soft_weight / (100 scale) s^2 (an exact penalty, controllers.gpc). */
-    const double *Cz;          /* nz x nx; NULL: C (then nz = ny) */
-    const double *z_min, *z_max; /* nz each or NULL; +-inf entries: no bound */
-    const double *soft_weight; /* nz, > 0; NULL: 1e6 each */
+    const gpcgen_real *Cz;          /* nz x nx; NULL: C (then nz = ny) */
+    const gpcgen_real *z_min, *z_max; /* nz each or NULL; +-inf entries: no bound */
+    const gpcgen_real *soft_weight; /* nz, > 0; NULL: 1e6 each */
 } gpcgen_settings;
 
+/* The default tolerances. Double: kalman_tol 1e-12 (4504 eps), rank_rtol 1e-10 (4.5e5 eps).
+ * Single: the same share of the type's digits, eps_single^p where eps_double^p is the double
+ * value: kalman_tol 40 eps (4.8e-6), rank_rtol 320 eps (3.8e-5). The reason: the Kalman change
+ * and the pivots of the QR carry a rounding of a few eps of their size, so the double values
+ * cannot be met by a float, and the double values' multiples of eps (5.4e-4, 5.4e-2 in single)
+ * would stop the Kalman iteration early and take well-posed GPC stacks for singular ones. The
+ * constrained solver's and the filter gain's internal thresholds follow the same rule (qp.c) or
+ * are eps-relative already (the gain's: 10 (ny + nxp) GPCGEN_EPS of the pre-array's size). */
+#ifdef GPCGEN_SINGLE
+#define GPCGEN_DEFAULT_KALMAN_TOL (40.0f * FLT_EPSILON)
+#define GPCGEN_DEFAULT_RANK_RTOL (320.0f * FLT_EPSILON)
+#else
+#define GPCGEN_DEFAULT_KALMAN_TOL 1e-12
+#define GPCGEN_DEFAULT_RANK_RTOL 1e-10
+#endif
+
 /* Defaults: Ts = 0 (must be set), predictor, all pointers NULL (S0 too), kalman_sweeps = 1,
- * kalman_max_iter = 10000, kalman_tol = 1e-12, rank_rtol = 1e-10, no clock, no bounds,
- * qp_max_iter = 1000. */
+ * kalman_max_iter = 10000, kalman_tol = GPCGEN_DEFAULT_KALMAN_TOL, rank_rtol =
+ * GPCGEN_DEFAULT_RANK_RTOL, no clock, no bounds, qp_max_iter = 1000. */
 void gpcgen_default_settings(gpcgen_settings *settings);
 
 /* ------------------------------------------------------------------------------------------ */
@@ -232,13 +268,13 @@ gpcgen_status gpcgen_create(const gpcgen_dims *dims, const gpcgen_model *model,
  * to apply from k to k+1 (the model input plus the output offset). On failure the state is
  * unchanged and u_out receives the input of the last successful step (zeros before the first),
  * so it is always finite. */
-gpcgen_status gpcgen_step(gpcgen_controller *ctl, const double *y, const double *w,
-                          double *u_out);
+gpcgen_status gpcgen_step(gpcgen_controller *ctl, const gpcgen_real *y, const gpcgen_real *w,
+                          gpcgen_real *u_out);
 
 /* Start again from an initial estimate and input (NULL: zeros): the preparation at x0 of
  * gpcgen_create again (S_init = S0, or the iteration from S = 0 at the new x0), with its
  * statuses. A failed reset leaves the controller as it was. */
-gpcgen_status gpcgen_reset(gpcgen_controller *ctl, const double *x0, const double *u0);
+gpcgen_status gpcgen_reset(gpcgen_controller *ctl, const gpcgen_real *x0, const gpcgen_real *u0);
 
 typedef struct {
     long steps;              /* successful steps since create or reset */
@@ -248,8 +284,8 @@ typedef struct {
     int kalman_init_iterations; /* updates of the iteration from S = 0 at the last create or
                                    reset (0 when S0 was given) */
     int kalman_converged;    /* whether the last of them met kalman_tol */
-    double kalman_change;    /* ||S_next - S||_F / ||S_next||_F of the last update */
-    double cost;             /* criterion value at the applied sequence (eq 14: ||c_z||^2 without
+    gpcgen_real kalman_change;    /* ||S_next - S||_F / ||S_next||_F of the last update */
+    gpcgen_real cost;             /* criterion value at the applied sequence (eq 14: ||c_z||^2 without
                                 active bounds) */
     int qp_iterations;       /* active-set changes of the constrained solver in the last step */
     int qp_active;           /* bounds in its final working set */
@@ -266,19 +302,19 @@ void gpcgen_get_stats(const gpcgen_controller *ctl, gpcgen_stats *stats);
 
 /* Read-only views into the controller, valid until the next step or reset. "Prepared" means
  * made at the end of the last step for the next one (at the prior), see the top of this file. */
-const double *gpcgen_estimate(const gpcgen_controller *ctl);  /* nxp: used for control at k */
-const double *gpcgen_prior(const gpcgen_controller *ctl);     /* nxp: X(k+1|k) for the next step */
-const double *gpcgen_move(const gpcgen_controller *ctl);      /* nu: first move, u or du */
-const double *gpcgen_input(const gpcgen_controller *ctl);     /* nu: model input u(k) */
-const double *gpcgen_filter_gain(const gpcgen_controller *ctl); /* nxp x ny: prepared kfg (eq 27)
+const gpcgen_real *gpcgen_estimate(const gpcgen_controller *ctl);  /* nxp: used for control at k */
+const gpcgen_real *gpcgen_prior(const gpcgen_controller *ctl);     /* nxp: X(k+1|k) for the next step */
+const gpcgen_real *gpcgen_move(const gpcgen_controller *ctl);      /* nu: first move, u or du */
+const gpcgen_real *gpcgen_input(const gpcgen_controller *ctl);     /* nu: model input u(k) */
+const gpcgen_real *gpcgen_filter_gain(const gpcgen_controller *ctl); /* nxp x ny: prepared kfg (eq 27)
                                                                   for y(k+1) */
-const double *gpcgen_covariance_factor(const gpcgen_controller *ctl); /* nxp x nxp, lower: the
+const gpcgen_real *gpcgen_covariance_factor(const gpcgen_controller *ctl); /* nxp x nxp, lower: the
                                                                         prepared S */
-const double *gpcgen_initial_factor(const gpcgen_controller *ctl); /* nxp x nxp, lower: S_init of
+const gpcgen_real *gpcgen_initial_factor(const gpcgen_controller *ctl); /* nxp x nxp, lower: S_init of
                                                                      the last create or reset,
                                                                      valid until the next reset */
-const double *gpcgen_model_matrices(const gpcgen_controller *ctl, const double **B,
-                                    const double **e); /* prepared A (nx x nx), B (nx x nu),
+const gpcgen_real *gpcgen_model_matrices(const gpcgen_controller *ctl, const gpcgen_real **B,
+                                    const gpcgen_real **e); /* prepared A (nx x nx), B (nx x nu),
                                                           e (nx) */
 
 /* ------------------------------------------------------------------------------------------ */
@@ -291,11 +327,11 @@ size_t gpcgen_zoh_worksize(int nx, int nb);
 /* A = expm(Ac Ts), Bd = int_0^Ts expm(Ac t) dt Bc: one exponential of [[Ac, Bc], [0, 0]] Ts by
  * scaling and squaring of a diagonal Pade approximant of degree 3, 5, 7, 9 or 13 (Higham 2005).
  * Ac: nx x nx, Bc: nx x nb, A: nx x nx, Bd: nx x nb, work: gpcgen_zoh_worksize bytes, aligned
- * for double. Returns GPCGEN_ERR_DIMENSIONS when nx (nx + nb) exceeds INT_MAX (its counts are
+ * for gpcgen_real. Returns GPCGEN_ERR_DIMENSIONS when nx (nx + nb) exceeds INT_MAX (its counts are
  * ints), GPCGEN_ERR_MODEL_NONFINITE for non-finite input, a norm that needs more than 64
  * squarings, or a singular Pade denominator. */
-gpcgen_status gpcgen_zoh(int nx, int nb, const double *Ac, const double *Bc, double Ts,
-                         double *A, double *Bd, void *work);
+gpcgen_status gpcgen_zoh(int nx, int nb, const gpcgen_real *Ac, const gpcgen_real *Bc, gpcgen_real Ts,
+                         gpcgen_real *A, gpcgen_real *Bd, void *work);
 
 #ifdef __cplusplus
 }

@@ -10,101 +10,129 @@
 #ifndef GPCGEN_INTERNAL_H
 #define GPCGEN_INTERNAL_H
 
+#include <math.h>
 #include <stddef.h>
 
 #include "gpcgen.h"
 
+/* ---- the real type's arithmetic ------------------------------------------------------------ */
+
+/* The math functions of gpcgen_real (the f variants in single precision, so that no double
+ * arithmetic enters a single-precision build), its infinity, and GG_R(c) for a constant c of
+ * the code: written once as a double literal, converted at compile time (exactly the literal in
+ * double, the nearest float in single). */
+#ifdef GPCGEN_SINGLE
+#define GG_SQRT sqrtf
+#define GG_FABS fabsf
+#define GG_HYPOT hypotf
+#define GG_COPYSIGN copysignf
+#define GG_CEIL ceilf
+#define GG_LOG2 log2f
+#define GG_LDEXP ldexpf
+#define GG_INF HUGE_VALF
+#else
+#define GG_SQRT sqrt
+#define GG_FABS fabs
+#define GG_HYPOT hypot
+#define GG_COPYSIGN copysign
+#define GG_CEIL ceil
+#define GG_LOG2 log2
+#define GG_LDEXP ldexp
+#define GG_INF HUGE_VAL
+#endif
+#define GG_R(c) ((gpcgen_real)(c))
+
 /* ---- linalg.c ---------------------------------------------------------------------------- */
 
 /* 1 if all n entries are finite. */
-int gpcgen_la_finite(int n, const double *x);
+int gpcgen_la_finite(int n, const gpcgen_real *x);
 
 /* Euclidean norm without overflow or harmful underflow (scaled when the plain sum of squares
  * is not safe). */
-double gpcgen_la_nrm2(int n, const double *x);
+gpcgen_real gpcgen_la_nrm2(int n, const gpcgen_real *x);
 
 /* Sum of squares (no scaling). */
-double gpcgen_la_sumsq(int n, const double *x);
+gpcgen_real gpcgen_la_sumsq(int n, const gpcgen_real *x);
 
-double gpcgen_la_dot(int n, const double *restrict x, const double *restrict y);
+gpcgen_real gpcgen_la_dot(int n, const gpcgen_real *restrict x, const gpcgen_real *restrict y);
 
 /* C (m x n, ldc) = A (m x k, lda) B (k x n, ldb), or C += A B when accumulate is 1. */
-void gpcgen_la_gemm(int m, int n, int k, const double *restrict A, int lda,
-                    const double *restrict B, int ldb, double *restrict C, int ldc, int accumulate);
+void gpcgen_la_gemm(int m, int n, int k, const gpcgen_real *restrict A, int lda,
+                    const gpcgen_real *restrict B, int ldb, gpcgen_real *restrict C, int ldc, int accumulate);
 
 /* Householder QR in place, n columns in profile storage (see above), LAPACK dlarfg reflectors
  * H = I - tau v v^T with v[k] = 1 implicit, then row k negated where needed so that
  * R[k][k] >= 0: Q^T = diag(sign) H_{n-1} ... H_0 (controllers.linalg, the numpy twin).
  * Requires row_end[k] > k and row_end non-decreasing. */
-void gpcgen_la_qr(int n, double *M, const size_t *off, const int *row_end, double *tau,
-                  double *sign);
+void gpcgen_la_qr(int n, gpcgen_real *M, const size_t *off, const int *row_end, gpcgen_real *tau,
+                  gpcgen_real *sign);
 
 /* b <- Q^T b for a factorisation by gpcgen_la_qr (b has row_end[n-1] entries at least). */
-void gpcgen_la_apply_qt(int n, const double *restrict M, const size_t *off, const int *row_end,
-                        const double *tau, const double *sign, double *restrict b);
+void gpcgen_la_apply_qt(int n, const gpcgen_real *restrict M, const size_t *off, const int *row_end,
+                        const gpcgen_real *tau, const gpcgen_real *sign, gpcgen_real *restrict b);
 
 /* Back substitution R x = b with the upper triangle of the profile factor; b is overwritten.
  * Returns 1 (and leaves b partly overwritten) if a diagonal element is zero. */
-int gpcgen_la_solve_upper(int n, const double *restrict M, const size_t *off, double *restrict b);
+int gpcgen_la_solve_upper(int n, const gpcgen_real *restrict M, const size_t *off, gpcgen_real *restrict b);
 
 /* LU with partial pivoting of A (n x n, lda) in place; returns 1 on an exact zero pivot. */
-int gpcgen_la_lu(int n, double *A, int lda, int *piv);
+int gpcgen_la_lu(int n, gpcgen_real *A, int lda, int *piv);
 
 /* B (n x nrhs, ldb) <- A^-1 B with the factors of gpcgen_la_lu. */
-void gpcgen_la_lu_solve(int n, int nrhs, const double *restrict A, int lda, const int *piv,
-                        double *restrict B, int ldb);
+void gpcgen_la_lu_solve(int n, int nrhs, const gpcgen_real *restrict A, int lda, const int *piv,
+                        gpcgen_real *restrict B, int ldb);
 
 /* ---- kalman.c ---------------------------------------------------------------------------- */
 
 typedef struct {
     int nxp, ny, nr, nq;
     int mW, nW;            /* pre-array transposed: mW = max(nr + nxp + nq, ny + nxp) rows */
-    const double *Sr;      /* ny x nr */
-    const double *GQ;      /* nxp x nq: G Sq */
-    const double *CGQ;     /* ny x nq: C G Sq */
-    double sumsq_fixed;    /* ||Sr||_F^2 + ||C G Sq||_F^2 */
-    double *W;             /* mW x nW, column-major */
+    const gpcgen_real *Sr;      /* ny x nr */
+    const gpcgen_real *GQ;      /* nxp x nq: G Sq */
+    const gpcgen_real *CGQ;     /* ny x nq: C G Sq */
+    gpcgen_real sumsq_fixed;    /* ||Sr||_F^2 + ||C G Sq||_F^2 */
+    gpcgen_real *W;             /* mW x nW, column-major */
     size_t *off;           /* nW column offsets of W */
     int *row_end;          /* nW, all mW */
-    double *tau, *sign;    /* nW */
-    double *AS;            /* nxp x nxp */
-    double *CAS;           /* ny x nxp */
-    double top_scale;      /* Frobenius norm of the pre-array's first block row, last update */
+    gpcgen_real *tau, *sign;    /* nW */
+    gpcgen_real *AS;            /* nxp x nxp */
+    gpcgen_real *CAS;           /* ny x nxp */
+    gpcgen_real top_scale;      /* Frobenius norm of the pre-array's first block row, last update */
 } gpcgen_kf;
 
 /* One combined update (paper 000, eqs 24-26): pre-array [[Sr, C A S, C G Sq], [0, A S, G Sq]]
  * triangularised from the right into [[Re, 0, 0], [Kb, S_next, 0]]. S and S_next are nxp x nxp
  * lower triangular (S may be zero). R factor kept in W for gpcgen_kf_gain. */
-void gpcgen_kf_update(gpcgen_kf *kf, const double *A, const double *C, const double *S,
-                      double *S_next);
+void gpcgen_kf_update(gpcgen_kf *kf, const gpcgen_real *A, const gpcgen_real *C, const gpcgen_real *S,
+                      gpcgen_real *S_next);
 
 /* kfg = Kb Re^-1 (eq 27) from the last update; GPCGEN_ERR_SINGULAR when a diagonal element of
  * Re is below 10 (ny + nxp) eps top_scale (controllers.kalman._gain). kfg: nxp x ny. */
-gpcgen_status gpcgen_kf_gain(const gpcgen_kf *kf, double *kfg);
+gpcgen_status gpcgen_kf_gain(const gpcgen_kf *kf, gpcgen_real *kfg);
 
 /* ---- gpc.c ------------------------------------------------------------------------------- */
 
 typedef struct {
     int nx, nu, ny, N, Nu, N0, incremental;
     int m, n;              /* stacked system: m = (N - N0) ny + Nu nu rows, n = Nu nu columns */
-    double rank_rtol;
-    const double *Qy;      /* ny x ny */
-    const double *Qu;      /* nu x nu */
-    double *Tc, *Tn;       /* nx x ny: (C A^i)^T */
-    double *At, *Bt, *QyT; /* nx x nx, nu x nx, ny x ny: transposes */
-    double *h;             /* nu x ny: (C A^i B)^T */
-    double *Qh;            /* N blocks nu x ny: (Qy C A^i B)^T */
-    double *Qs;            /* N blocks nu x ny: (Qy sum_{t<=i} C A^t B)^T (step response) */
-    double *f;             /* N ny: free response */
-    double *x, *xn;        /* nx: free-response simulation */
+    gpcgen_real rank_rtol;
+    const gpcgen_real *Qy;      /* ny x ny */
+    const gpcgen_real *Qu;      /* nu x nu */
+    gpcgen_real *Tc, *Tn;       /* nx x ny: (C A^i)^T */
+    gpcgen_real *At, *Bt, *QyT; /* nx x nx, nu x nx, ny x ny: transposes */
+    gpcgen_real *h;             /* nu x ny: (C A^i B)^T */
+    gpcgen_real *Qh;            /* N blocks nu x ny: (Qy C A^i B)^T */
+    gpcgen_real *Qs;            /* N blocks nu x ny: (Qy sum_{t<=i} C A^t B)^T (step response) */
+    gpcgen_real *f;             /* N ny: free response */
+    gpcgen_real *x, *xn;        /* nx: free-response simulation */
     size_t *off;           /* n: column offsets of the stack's profile storage */
     int *row_end;          /* n */
     int *row_step;         /* m: output rows: step i >= 0; weight rows: -1 - block */
     int *row_index;        /* m: output index o, or input index l */
-    double *rhs;           /* m */
-    double *z;             /* n, in original order */
-    double *c1;            /* n or NULL: receives c_1 of Q^T b (the stack's column order) */
-    double cost;
+    gpcgen_real *rhs;           /* m */
+    gpcgen_real *z;             /* n, in original order */
+    gpcgen_real *c1;            /* n or NULL: receives c_1 of Q^T b (the stack's column order) */
+    gpcgen_real cost;
 } gpcgen_gpc;
 
 /* Storage of the stack in profile form: sum of row_end over the columns (doubles). */
@@ -117,16 +145,16 @@ void gpcgen_gpc_init(gpcgen_gpc *g);
 /* Prediction matrices of the model A (nx x nx), B (nx x nu), C (ny x nx) and the factorisation of
  * the stacked matrix [Qy G; Qu] (eqs 8, 12-14) into M, tau, sign (profile storage, n each);
  * GPCGEN_ERR_SINGULAR when it has no full column rank. Depends on the model only. */
-gpcgen_status gpcgen_gpc_factor(gpcgen_gpc *g, const double *A, const double *B, const double *C,
-                                double *M, double *tau, double *sign);
+gpcgen_status gpcgen_gpc_factor(gpcgen_gpc *g, const gpcgen_real *A, const gpcgen_real *B, const gpcgen_real *C,
+                                gpcgen_real *M, gpcgen_real *tau, gpcgen_real *sign);
 
 /* Free response from the estimate X (nxp) with the affine term e (nx), right-hand side for the
  * reference w (N ny), Q^T and back substitution with a factorisation of gpcgen_gpc_factor.
  * Leaves the decision sequence in g->z (Nu nu: u or du, block j for step k+j) and the cost in
  * g->cost. */
-gpcgen_status gpcgen_gpc_solve(gpcgen_gpc *g, const double *A, const double *B, const double *e,
-                               const double *C, const double *M, const double *tau,
-                               const double *sign, const double *X, const double *w);
+gpcgen_status gpcgen_gpc_solve(gpcgen_gpc *g, const gpcgen_real *A, const gpcgen_real *B, const gpcgen_real *e,
+                               const gpcgen_real *C, const gpcgen_real *M, const gpcgen_real *tau,
+                               const gpcgen_real *sign, const gpcgen_real *X, const gpcgen_real *w);
 
 /* ---- qp.c -------------------------------------------------------------------------------- */
 
@@ -139,17 +167,17 @@ typedef enum {
 typedef struct {
     int nv, m;             /* unknowns, constraint rows */
     int q;                 /* active normals */
-    double *J, *T;         /* nv x nv: orthogonal factor and triangle (J^T N = [T; 0]) */
-    double *lam;           /* nv: multipliers of the active normals (least-distance form) */
-    double *v;             /* nv: the iterate v = R x - c */
-    double *d, *zd, *r, *y; /* nv each: J^T n, candidate normal, T^-1 d, warm-start solve */
-    double *xu;            /* nv: R^-1 c */
-    double *Axu, *Mv, *absMv, *norms; /* m each */
+    gpcgen_real *J, *T;         /* nv x nv: orthogonal factor and triangle (J^T N = [T; 0]) */
+    gpcgen_real *lam;           /* nv: multipliers of the active normals (least-distance form) */
+    gpcgen_real *v;             /* nv: the iterate v = R x - c */
+    gpcgen_real *d, *zd, *r, *y; /* nv each: J^T n, candidate normal, T^-1 d, warm-start solve */
+    gpcgen_real *xu;            /* nv: R^-1 c */
+    gpcgen_real *Axu, *Mv, *absMv, *norms; /* m each */
     int *rows, *sides;     /* nv: row and side (+1 upper, -1 lower) of each active normal */
     int *in_set;           /* m: side of the row in the working set, 0 if none */
 } gpcgen_qp;
 
-/* Bytes of work for nv unknowns and m rows (aligned for double). */
+/* Bytes of work for nv unknowns and m rows (aligned for gpcgen_real). */
 size_t gpcgen_qp_worksize(int nv, int m);
 
 /* Lay out the solver's arrays in work (gpcgen_qp_worksize bytes). */
@@ -160,12 +188,12 @@ void gpcgen_qp_init(gpcgen_qp *q, int nv, int m, void *work);
  * A, M: m x nv (column-major). working (m, or NULL): in, the warm-start sides (+1, -1, 0); out, the
  * final working set. x (nv) the minimiser (the last iterate unless optimal), mult (m) the
  * multipliers of J (grad J + A^T mult = 0), *iterations additions plus removals. */
-gpcgen_qp_status gpcgen_qp_solve(gpcgen_qp *q, const double *R, const double *c, const double *A,
-                                 const double *M, const double *lo, const double *hi,
-                                 int *working, int max_iter, double *x, double *mult,
+gpcgen_qp_status gpcgen_qp_solve(gpcgen_qp *q, const gpcgen_real *R, const gpcgen_real *c, const gpcgen_real *A,
+                                 const gpcgen_real *M, const gpcgen_real *lo, const gpcgen_real *hi,
+                                 int *working, int max_iter, gpcgen_real *x, gpcgen_real *mult,
                                  int *iterations);
 
 /* Back substitution R x = b (R: n x n upper, column-major), b overwritten; 1 on a zero pivot. */
-int gpcgen_qp_back(int n, const double *R, double *b);
+int gpcgen_qp_back(int n, const gpcgen_real *R, gpcgen_real *b);
 
 #endif /* GPCGEN_INTERNAL_H */

@@ -33,6 +33,11 @@
  * uniforms u = (x >> 11) * 2^-53 from the top 53 bits, normal by Box-Muller
  * z = sqrt(-2 ln(1 - u1)) cos(2 pi u2), one pair of draws per value.
  *
+ * Precision: the loop's gpcgen_real (-DGPCGEN_SINGLE: float, with the model functions generated
+ * for casadi_real float); the config is read in double and converted, the plant step, the
+ * measurement and its noise stay double (the plant is the truth, not part of the controller),
+ * and the log is written from the loop's numbers converted back to double.
+ *
  * Exit status: 0 done; 1 bad usage, config or file; 2 gpcgen_create failed; 3 a step failed
  * (the message names the sample and the status); 4 (fuzz) a non-finite output or estimate, or a
  * status out of range.
@@ -50,12 +55,13 @@
 
 #define GG_CAT_(a, b) a##b
 #define GG_CAT(a, b) GG_CAT_(a, b)
-#define GG_DECLARE(name)                                                                     \
-    int name(const double **arg, double **res, gpcgen_int *iw, double *w, int mem);          \
+#define GG_DECLARE_T(name, real)                                                             \
+    int name(const real **arg, real **res, gpcgen_int *iw, real *w, int mem);                \
     int GG_CAT(name, _work)(gpcgen_int *sz_arg, gpcgen_int *sz_res, gpcgen_int *sz_iw,       \
                             gpcgen_int *sz_w);                                               \
     const gpcgen_int *GG_CAT(name, _sparsity_in)(gpcgen_int i);                              \
     const gpcgen_int *GG_CAT(name, _sparsity_out)(gpcgen_int i);
+#define GG_DECLARE(name) GG_DECLARE_T(name, gpcgen_real)
 #define GG_FUNCTION(name)                                                                    \
     {                                                                                        \
         name, GG_CAT(name, _work), GG_CAT(name, _sparsity_in), GG_CAT(name, _sparsity_out)   \
@@ -68,7 +74,7 @@
 #error "GG_PLANT_STEP must name the plant's step function"
 #endif
 GG_DECLARE(GG_LINEARIZATION)
-GG_DECLARE(GG_PLANT_STEP)
+GG_DECLARE_T(GG_PLANT_STEP, double) /* the plant is the truth: double in both precisions */
 #ifdef GG_INPUT_MAP
 GG_DECLARE(GG_INPUT_MAP)
 #endif
@@ -86,7 +92,8 @@ GG_DECLARE(GG_OUTPUT_OFFSET)
 typedef struct {
     char name[32];
     int rows, cols;
-    double *v;
+    double *v;        /* as read */
+    gpcgen_real *r;   /* the same values in the loop's real type (for its settings) */
 } entry;
 
 typedef struct {
@@ -99,6 +106,7 @@ static void config_free(config *c)
     int i;
     for (i = 0; i < c->n; ++i) {
         free(c->e[i].v);
+        free(c->e[i].r);
     }
     c->n = 0;
 }
@@ -128,7 +136,10 @@ static int config_read(const char *path, config *c)
         }
         count = (long)e->rows * e->cols;
         e->v = (double *)malloc((size_t)(count > 0 ? count : 1) * sizeof(double));
-        if (e->v == NULL) {
+        e->r = (gpcgen_real *)malloc((size_t)(count > 0 ? count : 1) * sizeof(gpcgen_real));
+        if (e->v == NULL || e->r == NULL) {
+            free(e->v);
+            free(e->r);
             fclose(f);
             return 1;
         }
@@ -140,6 +151,7 @@ static int config_read(const char *path, config *c)
                 fclose(f);
                 return 1;
             }
+            e->r[k] = (gpcgen_real)e->v[k];
         }
     }
     fclose(f);
@@ -245,7 +257,7 @@ static double fuzz_value(uint64_t *st, double centre)
     return nan("");
 }
 
-static int all_finite(int n, const double *x)
+static int all_finite(int n, const gpcgen_real *x)
 {
     int i;
     for (i = 0; i < n; ++i) {
@@ -257,14 +269,14 @@ static int all_finite(int n, const double *x)
 }
 
 static int fuzz(gpcgen_controller *ctl, int nu, int ny, int nxp, int N, const double *centre,
-                const double *x0, const double *u0, long steps, uint64_t seed)
+                const gpcgen_real *x0, const gpcgen_real *u0, long steps, uint64_t seed)
 {
     long counts[GPCGEN_STATUS_COUNT];
-    long k, bad = 0, resets = 0, failing = 0;
+    long k, code, bad = 0, resets = 0, failing = 0;
     int i, j;
-    double *y = (double *)malloc((size_t)ny * sizeof(double));
-    double *w = (double *)malloc((size_t)N * ny * sizeof(double));
-    double *u = (double *)malloc((size_t)nu * sizeof(double));
+    gpcgen_real *y = (gpcgen_real *)malloc((size_t)ny * sizeof(gpcgen_real));
+    gpcgen_real *w = (gpcgen_real *)malloc((size_t)N * ny * sizeof(gpcgen_real));
+    gpcgen_real *u = (gpcgen_real *)malloc((size_t)nu * sizeof(gpcgen_real));
     uint64_t st = seed;
     if (y == NULL || w == NULL || u == NULL) {
         free(y);
@@ -278,18 +290,19 @@ static int fuzz(gpcgen_controller *ctl, int nu, int ny, int nxp, int N, const do
         const int plausible = uniform01(&st) < 0.5;
         gpcgen_status status;
         for (j = 0; j < ny; ++j) {
-            y[j] = plausible ? centre[j] + 1e-3 * normal(&st) : fuzz_value(&st, centre[j]);
+            y[j] = (gpcgen_real)(plausible ? centre[j] + 1e-3 * normal(&st) : fuzz_value(&st, centre[j]));
         }
         for (i = 0; i < N; ++i) {
             for (j = 0; j < ny; ++j) {
-                w[(size_t)i * ny + j] = plausible || uniform01(&st) < 0.9
-                                            ? centre[j] + 1e-3 * normal(&st)
-                                            : fuzz_value(&st, centre[j]);
+                w[(size_t)i * ny + j] = (gpcgen_real)(plausible || uniform01(&st) < 0.9
+                                                          ? centre[j] + 1e-3 * normal(&st)
+                                                          : fuzz_value(&st, centre[j]));
             }
         }
         status = gpcgen_step(ctl, y, w, u);
-        if ((int)status < 0 || status >= GPCGEN_STATUS_COUNT) {
-            fprintf(stderr, "harness: fuzz step %ld: status %d out of range\n", k, (int)status);
+        code = (long)status; /* a long: with -fshort-enums the enum may be unsigned */
+        if (code < 0 || code >= (long)GPCGEN_STATUS_COUNT) {
+            fprintf(stderr, "harness: fuzz step %ld: status %ld out of range\n", k, code);
             ++bad;
             continue;
         }
@@ -339,8 +352,8 @@ int main(int argc, char **argv)
     double v, Ts, preview;
     int samples, nx, nu, ny, nxp, npx, N, k, i, j, status = 0, rc = 0;
     void *mem = NULL;
-    double *X = NULL, *Xn = NULL, *y = NULL, *u = NULL, *up = NULL, *uprev = NULL, *wh = NULL;
-    double *du = NULL, *noise_buf = NULL;
+    double *X = NULL, *Xn = NULL, *y = NULL, *up = NULL, *noise_buf = NULL;
+    gpcgen_real *yr = NULL, *u = NULL, *uprev = NULL, *du = NULL, *wh = NULL;
     gpcgen_int sz_arg = 0, sz_res = 0, sz_iw = 0, sz_w = 0;
     const double **parg = NULL;
     double **pres = NULL;
@@ -428,7 +441,7 @@ int main(int argc, char **argv)
     }
     ny = eC->rows;
     model.ny = ny;
-    model.C = eC->v;
+    model.C = eC->r;
 
     /* dims and settings */
     memset(&dims, 0, sizeof(dims));
@@ -437,7 +450,7 @@ int main(int argc, char **argv)
     if (scalar(&cfg, "samples", &v)) { rc = 1; goto done; }
     samples = (int)v;
     if (scalar(&cfg, "Ts", &Ts) || scalar(&cfg, "preview", &preview)) { rc = 1; goto done; }
-    set.Ts = Ts;
+    set.Ts = (gpcgen_real)Ts;
     if (scalar(&cfg, "N", &v)) { rc = 1; goto done; }
     dims.N = N = (int)v;
     if (scalar(&cfg, "Nu", &v)) { rc = 1; goto done; }
@@ -452,9 +465,14 @@ int main(int argc, char **argv)
     set.kalman_sweeps = (int)v;
     if (scalar(&cfg, "kalman_max_iter", &v)) { rc = 1; goto done; }
     set.kalman_max_iter = (int)v;
-    if (scalar(&cfg, "kalman_tol", &set.kalman_tol) || scalar(&cfg, "rank_rtol", &set.rank_rtol)) {
-        rc = 1;
-        goto done;
+    {
+        double tol, rtol;
+        if (scalar(&cfg, "kalman_tol", &tol) || scalar(&cfg, "rank_rtol", &rtol)) {
+            rc = 1;
+            goto done;
+        }
+        set.kalman_tol = (gpcgen_real)tol;
+        set.rank_rtol = (gpcgen_real)rtol;
     }
     nxp = nx + (dims.incremental ? nu : 0);
     eQy = need(&cfg, "Qy", ny, ny, 0);
@@ -496,19 +514,19 @@ int main(int argc, char **argv)
     dims.nw = eG != NULL ? eG->cols : nxp;
     dims.nq = eSq->cols;
     dims.nr = eSr->cols;
-    set.Qy = eQy->v;
-    set.Qu = eQu->v;
-    set.G = eG != NULL ? eG->v : NULL;
-    set.Sq = eSq->v;
-    set.Sr = eSr->v;
-    set.x0 = ex0 != NULL ? ex0->v : NULL;
-    set.u0 = eu0 != NULL ? eu0->v : NULL;
-    set.S0 = eS0 != NULL ? eS0->v : NULL;
+    set.Qy = eQy->r;
+    set.Qu = eQu->r;
+    set.G = eG != NULL ? eG->r : NULL;
+    set.Sq = eSq->r;
+    set.Sr = eSr->r;
+    set.x0 = ex0 != NULL ? ex0->r : NULL;
+    set.u0 = eu0 != NULL ? eu0->r : NULL;
+    set.S0 = eS0 != NULL ? eS0->r : NULL;
     {
         /* optional hard bounds (nu x 1 each) and the solver's cap: any of them makes the
          * controller constrained */
         static const char *const names[4] = {"u_min", "u_max", "du_min", "du_max"};
-        const double **dst[4];
+        const gpcgen_real **dst[4];
         const entry *eb;
         int b;
         dst[0] = &set.u_min;
@@ -522,7 +540,7 @@ int main(int argc, char **argv)
                 goto done;
             }
             if (eb != NULL) {
-                *dst[b] = eb->v;
+                *dst[b] = eb->r;
                 dims.constrained = 1;
             }
         }
@@ -533,7 +551,7 @@ int main(int argc, char **argv)
         /* optional soft output bounds: z_min, z_max, soft_weight (nz x 1), Cz (nz x nx; absent: C) */
         {
             static const char *const soft[3] = {"z_min", "z_max", "soft_weight"};
-            const double **sdst[3];
+            const gpcgen_real **sdst[3];
             const entry *ez = find(&cfg, "z_min") != NULL ? find(&cfg, "z_min") : find(&cfg, "z_max");
             sdst[0] = &set.z_min;
             sdst[1] = &set.z_max;
@@ -545,7 +563,7 @@ int main(int argc, char **argv)
                     rc = 1;
                     goto done;
                 }
-                set.Cz = ecz != NULL ? ecz->v : NULL;
+                set.Cz = ecz != NULL ? ecz->r : NULL;
                 dims.nz = nz;
                 dims.constrained = 1;
                 /* read like the hard bounds above: an entry present but of the wrong size fails */
@@ -556,7 +574,7 @@ int main(int argc, char **argv)
                         goto done;
                     }
                     if (eb != NULL) {
-                        *sdst[b] = eb->v;
+                        *sdst[b] = eb->r;
                     }
                 }
             }
@@ -598,8 +616,8 @@ int main(int argc, char **argv)
                 centre[j] += epC->v[j + (size_t)i * ny] * epx0->v[i];
             }
         }
-        rc = fuzz(ctl, nu, ny, nxp, N, centre, ex0 != NULL ? ex0->v : NULL,
-                  eu0 != NULL ? eu0->v : NULL, fuzz_steps, fuzz_seed);
+        rc = fuzz(ctl, nu, ny, nxp, N, centre, ex0 != NULL ? ex0->r : NULL,
+                  eu0 != NULL ? eu0->r : NULL, fuzz_steps, fuzz_seed);
         free(centre);
         goto done;
     }
@@ -613,15 +631,16 @@ int main(int argc, char **argv)
     X = (double *)malloc((size_t)npx * sizeof(double));
     Xn = (double *)malloc((size_t)npx * sizeof(double));
     y = (double *)malloc((size_t)ny * sizeof(double));
+    yr = (gpcgen_real *)malloc((size_t)ny * sizeof(gpcgen_real));
     noise_buf = (double *)malloc((size_t)ny * sizeof(double));
-    u = (double *)calloc((size_t)nu, sizeof(double));
+    u = (gpcgen_real *)calloc((size_t)nu, sizeof(gpcgen_real));
     up = (double *)calloc((size_t)nu, sizeof(double));
-    uprev = (double *)calloc((size_t)nu, sizeof(double));
-    du = (double *)calloc((size_t)nu, sizeof(double));
-    wh = (double *)malloc((size_t)N * ny * sizeof(double));
+    uprev = (gpcgen_real *)calloc((size_t)nu, sizeof(gpcgen_real));
+    du = (gpcgen_real *)calloc((size_t)nu, sizeof(gpcgen_real));
+    wh = (gpcgen_real *)malloc((size_t)N * ny * sizeof(gpcgen_real));
     if (parg == NULL || pres == NULL || piw == NULL || pw == NULL || X == NULL || Xn == NULL
-        || y == NULL || noise_buf == NULL || u == NULL || up == NULL || uprev == NULL
-        || du == NULL || wh == NULL) {
+        || y == NULL || yr == NULL || noise_buf == NULL || u == NULL || up == NULL
+        || uprev == NULL || du == NULL || wh == NULL) {
         rc = 1;
         goto done;
     }
@@ -662,14 +681,14 @@ int main(int argc, char **argv)
 
     for (k = 0; k < samples; ++k) {
         double t0 = 0.0, t1 = 0.0;
-        const double *xhat;
+        const gpcgen_real *xhat;
         /* plant: apply u(k-1) (+ input disturbance of k-1) over [k-1, k) */
         if (k > 0) {
             const double *args[3];
             double *ress[1];
             double Tsv = Ts;
             for (j = 0; j < nu; ++j) {
-                up[j] = u[j];
+                up[j] = (double)u[j];
             }
             if (edi != NULL) {
                 for (i = 0; i < edi->rows; ++i) {
@@ -728,13 +747,16 @@ int main(int argc, char **argv)
         for (i = 0; i < N; ++i) {
             const int row = preview != 0.0 ? k + 1 + i : k;
             for (j = 0; j < ny; ++j) {
-                wh[(size_t)i * ny + j] = ew->v[row + (size_t)j * ew->rows];
+                wh[(size_t)i * ny + j] = ew->r[row + (size_t)j * ew->rows];
             }
         }
         if (times != NULL) {
             t0 = seconds(NULL);
         }
-        status = gpcgen_step(ctl, y, wh, u);
+        for (j = 0; j < ny; ++j) {
+            yr[j] = (gpcgen_real)y[j];
+        }
+        status = gpcgen_step(ctl, yr, wh, u);
         if (times != NULL) {
             t1 = seconds(NULL);
         }
@@ -757,13 +779,13 @@ int main(int argc, char **argv)
             row[5] = t1 - t0;
         }
         if (dims.incremental) {
-            memcpy(du, gpcgen_move(ctl), (size_t)nu * sizeof(double));
+            memcpy(du, gpcgen_move(ctl), (size_t)nu * sizeof(gpcgen_real));
         } else {
             for (j = 0; j < nu; ++j) {
                 du[j] = u[j] - uprev[j];
             }
         }
-        memcpy(uprev, u, (size_t)nu * sizeof(double));
+        memcpy(uprev, u, (size_t)nu * sizeof(gpcgen_real));
         xhat = gpcgen_estimate(ctl);
         {
             /* kept in memory and written at the end: no stdio between the steps */
@@ -772,9 +794,9 @@ int main(int argc, char **argv)
             row[c++] = k * Ts;
             for (j = 0; j < ny; ++j) row[c++] = ew->v[k + (size_t)j * ew->rows];
             for (j = 0; j < ny; ++j) row[c++] = y[j];
-            for (j = 0; j < nu; ++j) row[c++] = u[j];
-            for (j = 0; j < nu; ++j) row[c++] = du[j];
-            for (j = 0; j < nxp; ++j) row[c++] = xhat[j];
+            for (j = 0; j < nu; ++j) row[c++] = (double)u[j];
+            for (j = 0; j < nu; ++j) row[c++] = (double)du[j];
+            for (j = 0; j < nxp; ++j) row[c++] = (double)xhat[j];
         }
         ++done_steps;
     }
@@ -810,6 +832,7 @@ done:
     free(X);
     free(Xn);
     free(y);
+    free(yr);
     free(noise_buf);
     free(u);
     free(up);

@@ -13,11 +13,11 @@
 
 #include "gpcgen_internal.h"
 
-void gpcgen_kf_update(gpcgen_kf *kf, const double *A, const double *C, const double *S,
-                      double *S_next)
+void gpcgen_kf_update(gpcgen_kf *kf, const gpcgen_real *A, const gpcgen_real *C, const gpcgen_real *S,
+                      gpcgen_real *S_next)
 {
     const int nxp = kf->nxp, ny = kf->ny, nr = kf->nr, nq = kf->nq, mW = kf->mW;
-    double *AS = kf->AS, *CAS = kf->CAS, *W = kf->W;
+    gpcgen_real *AS = kf->AS, *CAS = kf->CAS, *W = kf->W;
     int i, j, l;
 
     /* A S with S lower triangular: column l of S is zero above row l */
@@ -26,12 +26,12 @@ void gpcgen_kf_update(gpcgen_kf *kf, const double *A, const double *C, const dou
                        AS + (size_t)l * nxp, nxp, 0);
     }
     gpcgen_la_gemm(ny, nxp, nxp, C, ny, AS, nxp, CAS, ny, 0);
-    kf->top_scale = sqrt(kf->sumsq_fixed + gpcgen_la_sumsq(ny * nxp, CAS));
+    kf->top_scale = GG_SQRT(kf->sumsq_fixed + gpcgen_la_sumsq(ny * nxp, CAS));
 
     /* W = M^T: columns 0..ny-1 are the rows of [Sr, C A S, C G Sq], the others those of
      * [0, A S, G Sq]; rows beyond nr + nxp + nq are the zero padding */
     for (j = 0; j < ny; ++j) {
-        double *w = W + (size_t)j * mW;
+        gpcgen_real *w = W + (size_t)j * mW;
         for (i = 0; i < nr; ++i) {
             w[i] = kf->Sr[j + (size_t)i * ny];
         }
@@ -47,7 +47,7 @@ void gpcgen_kf_update(gpcgen_kf *kf, const double *A, const double *C, const dou
     }
     /* the second block row of the pre-array, [0, A S, G Sq], laid out as the first above */
     for (j = 0; j < nxp; ++j) {
-        double *w = W + (size_t)(ny + j) * mW;
+        gpcgen_real *w = W + (size_t)(ny + j) * mW;
         for (i = 0; i < nr; ++i) {
             w[i] = 0.0;
         }
@@ -66,16 +66,16 @@ void gpcgen_kf_update(gpcgen_kf *kf, const double *A, const double *C, const dou
     /* S_next = (R[ny:, ny:])^T, lower triangular */
     for (j = 0; j < nxp; ++j) {
         for (i = 0; i < nxp; ++i) {
-            S_next[i + (size_t)j * nxp] = i >= j ? W[(ny + j) + (size_t)(ny + i) * mW] : 0.0;
+            S_next[i + (size_t)j * nxp] = i >= j ? W[(ny + j) + (size_t)(ny + i) * mW] : GG_R(0.0);
         }
     }
 }
 
-gpcgen_status gpcgen_kf_gain(const gpcgen_kf *kf, double *kfg)
+gpcgen_status gpcgen_kf_gain(const gpcgen_kf *kf, gpcgen_real *kfg)
 {
     const int nxp = kf->nxp, ny = kf->ny, mW = kf->mW;
-    const double *W = kf->W;
-    const double threshold = 10.0 * (double)(ny + nxp) * DBL_EPSILON * kf->top_scale;
+    const gpcgen_real *W = kf->W;
+    const gpcgen_real threshold = GG_R(10.0) * (gpcgen_real)(ny + nxp) * GPCGEN_EPS * kf->top_scale;
     int o, q, c;
 
     for (o = 0; o < ny; ++o) {
@@ -85,9 +85,9 @@ gpcgen_status gpcgen_kf_gain(const gpcgen_kf *kf, double *kfg)
     }
     /* Re^T = R[0:ny, 0:ny] (upper), Kb^T = R[0:ny, ny:]: R11 kfg^T = R12, column by column */
     for (c = 0; c < nxp; ++c) {
-        const double *r12 = W + (size_t)(ny + c) * mW;
+        const gpcgen_real *r12 = W + (size_t)(ny + c) * mW;
         for (o = ny - 1; o >= 0; --o) {
-            double s = r12[o];
+            gpcgen_real s = r12[o];
             for (q = o + 1; q < ny; ++q) {
                 s -= W[o + (size_t)q * mW] * kfg[c + (size_t)q * nxp];
             }

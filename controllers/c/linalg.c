@@ -19,14 +19,14 @@
 /* SSE2 (every x86-64 compiler has it by default) for the two kernels that take the time: the
  * matrix product and the Householder update. -DGPCGEN_NO_SIMD selects the portable scalar code,
  * which computes the same sums in the same order of partial sums up to rounding. */
-#if defined(__SSE2__) && !defined(GPCGEN_NO_SIMD)
+#if defined(__SSE2__) && !defined(GPCGEN_NO_SIMD) && !defined(GPCGEN_SINGLE)
 #include <emmintrin.h>
 #define GG_SSE2 1
 #else
 #define GG_SSE2 0
 #endif
 
-int gpcgen_la_finite(int n, const double *x)
+int gpcgen_la_finite(int n, const gpcgen_real *x)
 {
     int i;
     for (i = 0; i < n; ++i) {
@@ -37,9 +37,9 @@ int gpcgen_la_finite(int n, const double *x)
     return 1;
 }
 
-double gpcgen_la_dot(int n, const double *restrict x, const double *restrict y)
+gpcgen_real gpcgen_la_dot(int n, const gpcgen_real *restrict x, const gpcgen_real *restrict y)
 {
-    double s0 = 0.0, s1 = 0.0, s2 = 0.0, s3 = 0.0;
+    gpcgen_real s0 = 0.0, s1 = 0.0, s2 = 0.0, s3 = 0.0;
     int i = 0;
     for (; i + 4 <= n; i += 4) {
         s0 += x[i] * y[i];
@@ -53,29 +53,38 @@ double gpcgen_la_dot(int n, const double *restrict x, const double *restrict y)
     return (s0 + s2) + (s1 + s3);
 }
 
-double gpcgen_la_sumsq(int n, const double *x)
+gpcgen_real gpcgen_la_sumsq(int n, const gpcgen_real *x)
 {
     return gpcgen_la_dot(n, x, x);
 }
 
-double gpcgen_la_nrm2(int n, const double *x)
+/* Above this the plain sum of squares is safe: terms whose squares underflowed (below the
+ * type's smallest normal number, DBL_MIN 2.2e-308 or FLT_MIN 1.2e-38) are then below eps of it.
+ * It must exceed DBL_MIN / DBL_EPSILON (1e-292) or FLT_MIN / FLT_EPSILON (1e-31). */
+#ifdef GPCGEN_SINGLE
+#define NRM2_SAFE GG_R(1e-30)
+#else
+#define NRM2_SAFE 1e-280
+#endif
+
+gpcgen_real gpcgen_la_nrm2(int n, const gpcgen_real *x)
 {
     /* The plain sum of squares is exact enough unless it overflows or its terms underflow;
      * then scale by the largest magnitude (what controllers.linalg._norm2 always does). */
-    double s = gpcgen_la_sumsq(n, x);
-    double scale, t;
+    gpcgen_real s = gpcgen_la_sumsq(n, x);
+    gpcgen_real scale, t;
     int i;
-    if (isfinite(s) && s > 1e-280) {
-        return sqrt(s);
+    if (isfinite(s) && s > NRM2_SAFE) {
+        return GG_SQRT(s);
     }
     scale = 0.0;
     for (i = 0; i < n; ++i) {
-        t = fabs(x[i]);
+        t = GG_FABS(x[i]);
         if (t > scale || t != t) {
             scale = t;
         }
     }
-    if (scale == 0.0 || !isfinite(scale)) {
+    if (scale == GG_R(0.0) || !isfinite(scale)) {
         return scale;
     }
     s = 0.0;
@@ -83,10 +92,10 @@ double gpcgen_la_nrm2(int n, const double *x)
         t = x[i] / scale;
         s += t * t;
     }
-    return scale * sqrt(s);
+    return scale * GG_SQRT(s);
 }
 
-static void axpy(int n, double a, const double *restrict x, double *restrict y)
+static void axpy(int n, gpcgen_real a, const gpcgen_real *restrict x, gpcgen_real *restrict y)
 {
     int i;
     for (i = 0; i < n; ++i) {
@@ -96,19 +105,19 @@ static void axpy(int n, double a, const double *restrict x, double *restrict y)
 
 /* C = A B (or C += A B) in 4 x 2 register blocks: one load per multiply-add and no stores in
  * the inner loop, which is what the scalar code of -O2 needs to keep the multipliers busy */
-void gpcgen_la_gemm(int m, int n, int k, const double *restrict A, int lda,
-                    const double *restrict B, int ldb, double *restrict C, int ldc, int accumulate)
+void gpcgen_la_gemm(int m, int n, int k, const gpcgen_real *restrict A, int lda,
+                    const gpcgen_real *restrict B, int ldb, gpcgen_real *restrict C, int ldc, int accumulate)
 {
-    const double keep = accumulate ? 1.0 : 0.0;
+    const gpcgen_real keep = accumulate ? 1.0 : 0.0;
     int i, j, l;
     for (j = 0; j + 2 <= n; j += 2) {
-        const double *b0 = B + (size_t)j * ldb, *b1 = b0 + ldb;
-        double *c0 = C + (size_t)j * ldc, *c1 = c0 + ldc;
+        const gpcgen_real *b0 = B + (size_t)j * ldb, *b1 = b0 + ldb;
+        gpcgen_real *c0 = C + (size_t)j * ldc, *c1 = c0 + ldc;
 #if GG_SSE2
         for (i = 0; i + 4 <= m; i += 4) {
             __m128d s0a = _mm_setzero_pd(), s0b = _mm_setzero_pd();
             __m128d s1a = _mm_setzero_pd(), s1b = _mm_setzero_pd();
-            const double *a = A + i;
+            const gpcgen_real *a = A + i;
             for (l = 0; l < k; ++l, a += lda) {
                 const __m128d xa = _mm_loadu_pd(a), xb = _mm_loadu_pd(a + 2);
                 const __m128d y0 = _mm_set1_pd(b0[l]), y1 = _mm_set1_pd(b1[l]);
@@ -130,7 +139,7 @@ void gpcgen_la_gemm(int m, int n, int k, const double *restrict A, int lda,
         }
         for (; i + 2 <= m; i += 2) {
             __m128d s0 = _mm_setzero_pd(), s1 = _mm_setzero_pd();
-            const double *a = A + i;
+            const gpcgen_real *a = A + i;
             for (l = 0; l < k; ++l, a += lda) {
                 const __m128d x = _mm_loadu_pd(a);
                 s0 = _mm_add_pd(s0, _mm_mul_pd(x, _mm_set1_pd(b0[l])));
@@ -147,12 +156,12 @@ void gpcgen_la_gemm(int m, int n, int k, const double *restrict A, int lda,
         i = 0;
 #endif
         for (; i + 4 <= m; i += 4) {
-            double s00 = 0.0, s10 = 0.0, s20 = 0.0, s30 = 0.0;
-            double s01 = 0.0, s11 = 0.0, s21 = 0.0, s31 = 0.0;
-            const double *a = A + i;
+            gpcgen_real s00 = 0.0, s10 = 0.0, s20 = 0.0, s30 = 0.0;
+            gpcgen_real s01 = 0.0, s11 = 0.0, s21 = 0.0, s31 = 0.0;
+            const gpcgen_real *a = A + i;
             for (l = 0; l < k; ++l, a += lda) {
-                const double x0 = a[0], x1 = a[1], x2 = a[2], x3 = a[3];
-                const double y0 = b0[l], y1 = b1[l];
+                const gpcgen_real x0 = a[0], x1 = a[1], x2 = a[2], x3 = a[3];
+                const gpcgen_real y0 = b0[l], y1 = b1[l];
                 s00 += x0 * y0;
                 s10 += x1 * y0;
                 s20 += x2 * y0;
@@ -164,7 +173,7 @@ void gpcgen_la_gemm(int m, int n, int k, const double *restrict A, int lda,
             }
             /* accumulate or assign, unrolled by hand like the loop above (the two-column and the
                one-column kernels below repeat this shape on purpose: it is the inner loop) */
-            if (keep != 0.0) {
+            if (keep != GG_R(0.0)) {
                 c0[i] += s00;
                 c0[i + 1] += s10;
                 c0[i + 2] += s20;
@@ -185,23 +194,23 @@ void gpcgen_la_gemm(int m, int n, int k, const double *restrict A, int lda,
             }
         }
         for (; i < m; ++i) {
-            double s0 = 0.0, s1 = 0.0;
-            const double *a = A + i;
+            gpcgen_real s0 = 0.0, s1 = 0.0;
+            const gpcgen_real *a = A + i;
             for (l = 0; l < k; ++l, a += lda) {
                 s0 += a[0] * b0[l];
                 s1 += a[0] * b1[l];
             }
-            c0[i] = keep != 0.0 ? c0[i] + s0 : s0;
-            c1[i] = keep != 0.0 ? c1[i] + s1 : s1;
+            c0[i] = keep != GG_R(0.0) ? c0[i] + s0 : s0;
+            c1[i] = keep != GG_R(0.0) ? c1[i] + s1 : s1;
         }
     }
     for (; j < n; ++j) {
-        const double *b0 = B + (size_t)j * ldb;
-        double *c0 = C + (size_t)j * ldc;
+        const gpcgen_real *b0 = B + (size_t)j * ldb;
+        gpcgen_real *c0 = C + (size_t)j * ldc;
 #if GG_SSE2
         for (i = 0; i + 4 <= m; i += 4) {
             __m128d sa = _mm_setzero_pd(), sb = _mm_setzero_pd();
-            const double *a = A + i;
+            const gpcgen_real *a = A + i;
             for (l = 0; l < k; ++l, a += lda) {
                 const __m128d y = _mm_set1_pd(b0[l]);
                 sa = _mm_add_pd(sa, _mm_mul_pd(_mm_loadu_pd(a), y));
@@ -218,16 +227,16 @@ void gpcgen_la_gemm(int m, int n, int k, const double *restrict A, int lda,
         i = 0;
 #endif
         for (; i + 4 <= m; i += 4) {
-            double s0 = 0.0, s1 = 0.0, s2 = 0.0, s3 = 0.0;
-            const double *a = A + i;
+            gpcgen_real s0 = 0.0, s1 = 0.0, s2 = 0.0, s3 = 0.0;
+            const gpcgen_real *a = A + i;
             for (l = 0; l < k; ++l, a += lda) {
-                const double y = b0[l];
+                const gpcgen_real y = b0[l];
                 s0 += a[0] * y;
                 s1 += a[1] * y;
                 s2 += a[2] * y;
                 s3 += a[3] * y;
             }
-            if (keep != 0.0) {
+            if (keep != GG_R(0.0)) {
                 c0[i] += s0;
                 c0[i + 1] += s1;
                 c0[i + 2] += s2;
@@ -240,29 +249,29 @@ void gpcgen_la_gemm(int m, int n, int k, const double *restrict A, int lda,
             }
         }
         for (; i < m; ++i) {
-            double s = 0.0;
-            const double *a = A + i;
+            gpcgen_real s = 0.0;
+            const gpcgen_real *a = A + i;
             for (l = 0; l < k; ++l, a += lda) {
                 s += a[0] * b0[l];
             }
-            c0[i] = keep != 0.0 ? c0[i] + s : s;
+            c0[i] = keep != GG_R(0.0) ? c0[i] + s : s;
         }
     }
 }
 
 /* apply H = I - tau v v^T (v[0] = 1 implicit, v[1..len] = x) to two columns c, d (rows
  * 0..len): dot products and updates by pairs of rows, v loaded once for both columns */
-static void reflect2(int len, const double *restrict x, double tau, double *restrict c,
-                     double *restrict d)
+static void reflect2(int len, const gpcgen_real *restrict x, gpcgen_real tau, gpcgen_real *restrict c,
+                     gpcgen_real *restrict d)
 {
-    double a0 = c[0], a1 = 0.0, b0 = d[0], b1 = 0.0, sa, sb;
+    gpcgen_real a0 = c[0], a1 = 0.0, b0 = d[0], b1 = 0.0, sa, sb;
     int i;
     c += 1;
     d += 1;
 #if GG_SSE2
     {
         __m128d va = _mm_setzero_pd(), vb = _mm_setzero_pd(), ta, tb;
-        double t[2];
+        gpcgen_real t[2];
         for (i = 0; i + 2 <= len; i += 2) {
             const __m128d xv = _mm_loadu_pd(x + i);
             va = _mm_add_pd(va, _mm_mul_pd(xv, _mm_loadu_pd(c + i)));
@@ -322,31 +331,31 @@ static void reflect2(int len, const double *restrict x, double tau, double *rest
     }
 }
 
-static void reflect1(int len, const double *restrict x, double tau, double *restrict c)
+static void reflect1(int len, const gpcgen_real *restrict x, gpcgen_real tau, gpcgen_real *restrict c)
 {
-    const double s = tau * (c[0] + gpcgen_la_dot(len, x, c + 1));
+    const gpcgen_real s = tau * (c[0] + gpcgen_la_dot(len, x, c + 1));
     c[0] -= s;
     axpy(len, -s, x, c + 1);
 }
 
-void gpcgen_la_qr(int n, double *M, const size_t *off, const int *row_end, double *tau,
-                  double *sign)
+void gpcgen_la_qr(int n, gpcgen_real *M, const size_t *off, const int *row_end, gpcgen_real *tau,
+                  gpcgen_real *sign)
 {
     int k, j, i;
     for (k = 0; k < n; ++k) {
-        double *ck = M + off[k];
+        gpcgen_real *ck = M + off[k];
         const int re = row_end[k];
         const int len = re - k - 1; /* entries below the diagonal inside the profile */
-        const double alpha = ck[k];
-        const double xnorm = gpcgen_la_nrm2(len, ck + k + 1);
-        double beta;
-        if (xnorm == 0.0) {
+        const gpcgen_real alpha = ck[k];
+        const gpcgen_real xnorm = gpcgen_la_nrm2(len, ck + k + 1);
+        gpcgen_real beta;
+        if (xnorm == GG_R(0.0)) {
             /* already triangular in this column: no reflection */
             tau[k] = 0.0;
             beta = alpha;
         } else {
-            const double t = -copysign(hypot(alpha, xnorm), alpha);
-            const double d = alpha - t;
+            const gpcgen_real t = -GG_COPYSIGN(GG_HYPOT(alpha, xnorm), alpha);
+            const gpcgen_real d = alpha - t;
             beta = t;
             tau[k] = (beta - alpha) / beta;
             for (i = k + 1; i < re; ++i) {
@@ -360,7 +369,7 @@ void gpcgen_la_qr(int n, double *M, const size_t *off, const int *row_end, doubl
             }
         }
         ck[k] = beta;
-        if (beta < 0.0) {
+        if (beta < GG_R(0.0)) {
             /* negate row k (exact): later reflectors act on rows k+1.. only */
             sign[k] = -1.0;
             for (j = k; j < n; ++j) {
@@ -372,15 +381,15 @@ void gpcgen_la_qr(int n, double *M, const size_t *off, const int *row_end, doubl
     }
 }
 
-void gpcgen_la_apply_qt(int n, const double *restrict M, const size_t *off, const int *row_end,
-                        const double *tau, const double *sign, double *restrict b)
+void gpcgen_la_apply_qt(int n, const gpcgen_real *restrict M, const size_t *off, const int *row_end,
+                        const gpcgen_real *tau, const gpcgen_real *sign, gpcgen_real *restrict b)
 {
     int k;
     for (k = 0; k < n; ++k) {
-        const double *ck = M + off[k];
+        const gpcgen_real *ck = M + off[k];
         const int len = row_end[k] - k - 1;
-        double s;
-        if (tau[k] == 0.0) {
+        gpcgen_real s;
+        if (tau[k] == GG_R(0.0)) {
             continue;
         }
         s = tau[k] * (b[k] + gpcgen_la_dot(len, ck + k + 1, b + k + 1));
@@ -392,12 +401,12 @@ void gpcgen_la_apply_qt(int n, const double *restrict M, const size_t *off, cons
     }
 }
 
-int gpcgen_la_solve_upper(int n, const double *restrict M, const size_t *off, double *restrict b)
+int gpcgen_la_solve_upper(int n, const gpcgen_real *restrict M, const size_t *off, gpcgen_real *restrict b)
 {
     int i, j;
     for (j = n - 1; j >= 0; --j) {
-        const double *cj = M + off[j];
-        if (cj[j] == 0.0) {
+        const gpcgen_real *cj = M + off[j];
+        if (cj[j] == GG_R(0.0)) {
             return 1;
         }
         b[j] /= cj[j];
@@ -408,28 +417,28 @@ int gpcgen_la_solve_upper(int n, const double *restrict M, const size_t *off, do
     return 0;
 }
 
-int gpcgen_la_lu(int n, double *A, int lda, int *piv)
+int gpcgen_la_lu(int n, gpcgen_real *A, int lda, int *piv)
 {
     int i, j, k;
     for (k = 0; k < n; ++k) {
-        double *ck = A + (size_t)k * lda;
+        gpcgen_real *ck = A + (size_t)k * lda;
         int p = k;
-        double big = fabs(ck[k]);
-        double pivot;
+        gpcgen_real big = GG_FABS(ck[k]);
+        gpcgen_real pivot;
         for (i = k + 1; i < n; ++i) {
-            if (fabs(ck[i]) > big) {
-                big = fabs(ck[i]);
+            if (GG_FABS(ck[i]) > big) {
+                big = GG_FABS(ck[i]);
                 p = i;
             }
         }
         piv[k] = p;
-        if (big == 0.0) {
+        if (big == GG_R(0.0)) {
             return 1;
         }
         if (p != k) {
             for (j = 0; j < n; ++j) {
-                double *cj = A + (size_t)j * lda;
-                double t = cj[k];
+                gpcgen_real *cj = A + (size_t)j * lda;
+                gpcgen_real t = cj[k];
                 cj[k] = cj[p];
                 cj[p] = t;
             }
@@ -439,22 +448,22 @@ int gpcgen_la_lu(int n, double *A, int lda, int *piv)
             ck[i] /= pivot;
         }
         for (j = k + 1; j < n; ++j) {
-            double *cj = A + (size_t)j * lda;
+            gpcgen_real *cj = A + (size_t)j * lda;
             axpy(n - k - 1, -cj[k], ck + k + 1, cj + k + 1);
         }
     }
     return 0;
 }
 
-void gpcgen_la_lu_solve(int n, int nrhs, const double *restrict A, int lda, const int *piv,
-                        double *restrict B, int ldb)
+void gpcgen_la_lu_solve(int n, int nrhs, const gpcgen_real *restrict A, int lda, const int *piv,
+                        gpcgen_real *restrict B, int ldb)
 {
     int i, j, r;
     for (r = 0; r < nrhs; ++r) {
-        double *b = B + (size_t)r * ldb;
+        gpcgen_real *b = B + (size_t)r * ldb;
         for (i = 0; i < n; ++i) {
             if (piv[i] != i) {
-                double t = b[i];
+                gpcgen_real t = b[i];
                 b[i] = b[piv[i]];
                 b[piv[i]] = t;
             }
@@ -463,7 +472,7 @@ void gpcgen_la_lu_solve(int n, int nrhs, const double *restrict A, int lda, cons
             axpy(n - j - 1, -b[j], A + (size_t)j * lda + j + 1, b + j + 1);
         }
         for (j = n - 1; j >= 0; --j) { /* upper triangle */
-            const double *cj = A + (size_t)j * lda;
+            const gpcgen_real *cj = A + (size_t)j * lda;
             b[j] /= cj[j];
             axpy(j, -b[j], cj, b);
         }

@@ -61,43 +61,47 @@ static const char *const STATUS_MESSAGES[GPCGEN_STATUS_COUNT] = {
     "rounding, without a feasible step); u(k) is its first move projected onto the hard bounds",
 };
 
+/* The index of a status in the tables, or -1 out of range. Through a long: with -fshort-enums
+ * the enum may be an unsigned char, for which a test "< 0" on the enum itself would be dead. */
+static int status_index(gpcgen_status status)
+{
+    const long code = (long)status;
+    return code < 0 || code >= (long)GPCGEN_STATUS_COUNT ? -1 : (int)code;
+}
+
 const char *gpcgen_status_name(gpcgen_status status)
 {
-    if ((int)status < 0 || status >= GPCGEN_STATUS_COUNT) {
-        return "GPCGEN_STATUS_UNKNOWN";
-    }
-    return STATUS_NAMES[status];
+    const int i = status_index(status);
+    return i < 0 ? "GPCGEN_STATUS_UNKNOWN" : STATUS_NAMES[i];
 }
 
 const char *gpcgen_status_message(gpcgen_status status)
 {
-    if ((int)status < 0 || status >= GPCGEN_STATUS_COUNT) {
-        return "unknown status code";
-    }
-    return STATUS_MESSAGES[status];
+    const int i = status_index(status);
+    return i < 0 ? "unknown status code" : STATUS_MESSAGES[i];
 }
 
 /* ---- the controller ---------------------------------------------------------------------- */
 
 typedef struct {
-    double *xp;    /* nxp: X(k|k-1), the prior of the next step */
-    double *u;     /* nu: model input of the last step, u(k-1) for the next one */
-    double *u_out; /* nu: applied input of the last step (with the output offset) */
-    double *xhat;  /* nxp: estimate used for control at the last step */
-    double *move;  /* nu: first move of the last step */
+    gpcgen_real *xp;    /* nxp: X(k|k-1), the prior of the next step */
+    gpcgen_real *u;     /* nu: model input of the last step, u(k-1) for the next one */
+    gpcgen_real *u_out; /* nu: applied input of the last step (with the output offset) */
+    gpcgen_real *xhat;  /* nxp: estimate used for control at the last step */
+    gpcgen_real *move;  /* nu: first move of the last step */
     /* prepared for the next step, at xp: */
-    double *A;     /* nx x nx discrete model */
-    double *B;     /* nx x nu */
-    double *e;     /* nx affine term */
-    double *S;     /* nxp x nxp lower: covariance factor after the Kalman sweeps */
-    double *kfg;   /* nxp x ny: filter gain for the next measurement */
-    double *Mg;    /* the GPC stack's factorisation, profile storage */
-    double *tau;   /* Nu nu */
-    double *sign;  /* Nu nu */
+    gpcgen_real *A;     /* nx x nx discrete model */
+    gpcgen_real *B;     /* nx x nu */
+    gpcgen_real *e;     /* nx affine term */
+    gpcgen_real *S;     /* nxp x nxp lower: covariance factor after the Kalman sweeps */
+    gpcgen_real *kfg;   /* nxp x ny: filter gain for the next measurement */
+    gpcgen_real *Mg;    /* the GPC stack's factorisation, profile storage */
+    gpcgen_real *tau;   /* Nu nu */
+    gpcgen_real *sign;  /* Nu nu */
     /* constrained (sizes for nv = Nu nu + ns unknowns and mq rows, see the controller): */
-    double *Rd;    /* nv x nv: blockdiag(R_1, diag(rho)), R_1 the dense triangle (stack order) */
-    double *Acon;  /* mq x nv: the constraint rows (the soft output rows depend on the model) */
-    double *Mq;    /* mq x nv: Acon Rd^-1 (least-distance rows) */
+    gpcgen_real *Rd;    /* nv x nv: blockdiag(R_1, diag(rho)), R_1 the dense triangle (stack order) */
+    gpcgen_real *Acon;  /* mq x nv: the constraint rows (the soft output rows depend on the model) */
+    gpcgen_real *Mq;    /* mq x nv: Acon Rd^-1 (least-distance rows) */
     int *working;  /* mq: the final working set (warm start of the next step) */
     int ld_ready;  /* Rd and Mq built for this preparation (built on the first solve that needs them) */
     long steps;
@@ -108,58 +112,58 @@ struct gpcgen_controller {
     gpcgen_dims dims;
     gpcgen_model model;
     int nxp, nb;          /* estimated state; columns of the ZOH input block */
-    double Ts;
+    gpcgen_real Ts;
     gpcgen_observer observer;
     int sweeps, max_iter;
-    double tol;
+    gpcgen_real tol;
     gpcgen_clock_fn clock;
     void *clock_data;
-    double *C;            /* ny x nx */
-    double *Cp;           /* ny x nxp */
-    double *Qy, *Qu;      /* ny x ny, nu x nu */
-    double *GQ, *CGQ, *Sr; /* nxp x nq, ny x nq, ny x nr */
-    double *x0, *u0;      /* nxp, nu: of the last create or reset */
+    gpcgen_real *C;            /* ny x nx */
+    gpcgen_real *Cp;           /* ny x nxp */
+    gpcgen_real *Qy, *Qu;      /* ny x ny, nu x nu */
+    gpcgen_real *GQ, *CGQ, *Sr; /* nxp x nq, ny x nq, ny x nr */
+    gpcgen_real *x0, *u0;      /* nxp, nu: of the last create or reset */
     int has_S0;           /* 1: settings.S0 given, copied into S0 */
-    double *S0;           /* nxp x nxp lower: the given initial factor */
-    double *S_init[2];    /* nxp x nxp lower: S_init of the last create or reset, and a spare */
+    gpcgen_real *S0;           /* nxp x nxp lower: the given initial factor */
+    gpcgen_real *S_init[2];    /* nxp x nxp lower: S_init of the last create or reset, and a spare */
     int init_active;      /* which of S_init is current */
     /* model evaluation */
-    const double **arg;
-    double **res;
+    const gpcgen_real **arg;
+    gpcgen_real **res;
     gpcgen_int *iw;
-    double *w;
-    double *Ac, *Bc, *c;  /* nx x nx, nx x (nf + 1): [Bc, c_total], nx */
-    double *T, *F0, *v0;  /* nf x nu, nf, nu */
-    double *Bd;           /* nx x (nf + 1) */
+    gpcgen_real *w;
+    gpcgen_real *Ac, *Bc, *c;  /* nx x nx, nx x (nf + 1): [Bc, c_total], nx */
+    gpcgen_real *T, *F0, *v0;  /* nf x nu, nf, nu */
+    gpcgen_real *Bd;           /* nx x (nf + 1) */
     void *zoh_work;
     /* prediction model of the filter, A_g = [[A, B], [0, I]] (eq 5) */
-    double *Ap;           /* nxp x nxp */
+    gpcgen_real *Ap;           /* nxp x nxp */
     /* Kalman */
     gpcgen_kf kf;
-    double *S_a, *S_b;    /* nxp x nxp, iteration buffers */
+    gpcgen_real *S_a, *S_b;    /* nxp x nxp, iteration buffers */
     /* correction and time update */
-    double *innov;        /* ny */
-    double *xf;           /* nxp */
+    gpcgen_real *innov;        /* ny */
+    gpcgen_real *xf;           /* nxp */
     /* GPC */
     gpcgen_gpc gpc;
     /* constraints (dims.constrained): rows du(k+j)[l] at j nu + l, then u(k+j)[l] at n + j nu + l;
      * columns in the stack's order, decision (j, l) at (Nu - 1 - j) nu + l */
     int constrained, has_u, has_du, qp_max_iter;
-    double *u_min, *u_max, *du_min, *du_max; /* nu each, +-inf: no bound */
+    gpcgen_real *u_min, *u_max, *du_min, *du_max; /* nu each, +-inf: no bound */
     /* soft output bounds on z = Cz X over the criterion steps (dims.nz outputs): one slack per
      * finite z_min entry (zlo) then per finite z_max entry (zhi), columns n.. of the unknowns;
      * rows after the 2n hard ones: (N - N0) nlo lower rows, (N - N0) nhi upper rows, ns slacks */
     int nz, ns, nlo, nhi, nv, mq;
     int *zlo, *zhi;       /* nz each */
-    double *Cz;           /* nz x nx */
-    double *z_min, *z_max; /* nz */
-    double *rho, *cslack; /* 2 nz: sqrt(w / s_ref) and -w / (2 rho) (controllers.gpc) */
-    double *Tz, *Tzn, *Hz, *Sz; /* nz x nx twice, nz x nu twice: Markov parameters of z */
-    double *fz, *xs, *xsn; /* N nz, nx, nx: free response of z */
-    double *Acon0;        /* mq x nv: the constant rows */
-    double *Rinv;         /* n x n */
-    double *lo, *hi, *mult; /* mq */
-    double *xq, *cext, *Az; /* nv, nv, mq */
+    gpcgen_real *Cz;           /* nz x nx */
+    gpcgen_real *z_min, *z_max; /* nz */
+    gpcgen_real *rho, *cslack; /* 2 nz: GG_SQRT(w / s_ref) and -w / (2 rho) (controllers.gpc) */
+    gpcgen_real *Tz, *Tzn, *Hz, *Sz; /* nz x nx twice, nz x nu twice: Markov parameters of z */
+    gpcgen_real *fz, *xs, *xsn; /* N nz, nx, nx: free response of z */
+    gpcgen_real *Acon0;        /* mq x nv: the constant rows */
+    gpcgen_real *Rinv;         /* n x n */
+    gpcgen_real *lo, *hi, *mult; /* mq */
+    gpcgen_real *xq, *cext, *Az; /* nv, nv, mq */
     gpcgen_qp qp;
     void *qp_work;
     gg_state state[2];
@@ -180,7 +184,7 @@ static void *take(gg_arena *a, size_t bytes)
     return a->base != NULL ? (void *)(a->base + start) : NULL;
 }
 
-#define TAKE_D(a, n) ((double *)take((a), (size_t)(n) * sizeof(double)))
+#define TAKE_D(a, n) ((gpcgen_real *)take((a), (size_t)(n) * sizeof(gpcgen_real)))
 #define TAKE_I(a, n) ((int *)take((a), (size_t)(n) * sizeof(int)))
 #define TAKE_Z(a, n) ((size_t *)take((a), (size_t)(n) * sizeof(size_t)))
 
@@ -208,13 +212,15 @@ static int dims_ok(const gpcgen_dims *d)
         || d->sz_w > 100 * GG_MAX_DIM) {
         return 0;
     }
-    /* the derived sizes are ints: keep every product of two dimensions, and the stack, in range */
+    /* the derived sizes are ints: keep every product of two dimensions, and the stack, in range
+     * (in exact integers: each factor is at most GG_MAX_DIM, so no product below overflows) */
     {
-        const double nxp = (double)d->nx + (d->incremental ? (double)d->nu : 0.0);
-        const double n = (double)d->Nu * d->nu, m = (double)(d->N - d->N0) * d->ny + n;
-        const double big = 1e8;
-        const double v[8] = {(double)d->nx, nxp, (double)d->nu, (double)d->ny, (double)d->nf + 1.0,
-                             (double)d->nw, (double)d->nq, (double)d->nr};
+        typedef long long gg_ll;
+        const gg_ll nxp = (gg_ll)d->nx + (d->incremental ? (gg_ll)d->nu : 0);
+        const gg_ll n = (gg_ll)d->Nu * d->nu, m = (gg_ll)(d->N - d->N0) * d->ny + n;
+        const gg_ll big = 100000000LL;
+        const gg_ll v[8] = {(gg_ll)d->nx, nxp, (gg_ll)d->nu, (gg_ll)d->ny, (gg_ll)d->nf + 1,
+                            (gg_ll)d->nw, (gg_ll)d->nq, (gg_ll)d->nr};
         int i, j;
         for (i = 0; i < 8; ++i) { /* every pair, squares included (ny ny, ny nq, nf nu, ...) */
             for (j = i; j < 8; ++j) {
@@ -223,8 +229,8 @@ static int dims_ok(const gpcgen_dims *d)
                 }
             }
         }
-        if (nxp * (d->ny + nxp + d->nr + d->nq) > big || m * n > big || (double)d->N * d->ny * d->nu > big
-            || (double)d->nx * (d->nx + d->nf + 1) > big) {
+        if (nxp * (d->ny + nxp + d->nr + d->nq) > big || m * n > big
+            || (gg_ll)d->N * d->ny * d->nu > big || (gg_ll)d->nx * (d->nx + d->nf + 1) > big) {
             return 0;
         }
     }
@@ -261,8 +267,8 @@ static void layout(const gpcgen_dims *d, gg_arena *a, gpcgen_controller *ctl)
     c->S0 = TAKE_D(a, nxp * nxp);
     c->S_init[0] = TAKE_D(a, nxp * nxp);
     c->S_init[1] = TAKE_D(a, nxp * nxp);
-    c->arg = (const double **)take(a, (size_t)(d->sz_arg + 1) * sizeof(const double *));
-    c->res = (double **)take(a, (size_t)(d->sz_res + 1) * sizeof(double *));
+    c->arg = (const gpcgen_real **)take(a, (size_t)(d->sz_arg + 1) * sizeof(const gpcgen_real *));
+    c->res = (gpcgen_real **)take(a, (size_t)(d->sz_res + 1) * sizeof(gpcgen_real *));
     c->iw = (gpcgen_int *)take(a, (size_t)(d->sz_iw + 1) * sizeof(gpcgen_int));
     c->w = TAKE_D(a, d->sz_w + 1);
     c->Ac = TAKE_D(a, nx * nx);
@@ -523,8 +529,8 @@ static gpcgen_status check_model(const gpcgen_model *mo, const gpcgen_dims *d)
 }
 
 /* evaluate f(x) -> outputs, and check that the outputs are finite */
-static gpcgen_status eval(gpcgen_controller *ctl, const gpcgen_function *f, const double *x,
-                          int n_out, double *const *out, const int *out_len)
+static gpcgen_status eval(gpcgen_controller *ctl, const gpcgen_function *f, const gpcgen_real *x,
+                          int n_out, gpcgen_real *const *out, const int *out_len)
 {
     int k;
     ctl->arg[0] = x;
@@ -544,7 +550,7 @@ static gpcgen_status eval(gpcgen_controller *ctl, const gpcgen_function *f, cons
 
 /* ---- create ------------------------------------------------------------------------------ */
 
-static gpcgen_status initialise(gpcgen_controller *ctl, const double *x0, const double *u0);
+static gpcgen_status initialise(gpcgen_controller *ctl, const gpcgen_real *x0, const gpcgen_real *u0);
 
 void gpcgen_default_settings(gpcgen_settings *s)
 {
@@ -557,8 +563,8 @@ void gpcgen_default_settings(gpcgen_settings *s)
     s->Qy = s->Qu = s->G = s->Sq = s->Sr = s->x0 = s->u0 = s->S0 = NULL;
     s->kalman_sweeps = 1;
     s->kalman_max_iter = 10000;
-    s->kalman_tol = 1e-12;
-    s->rank_rtol = 1e-10;
+    s->kalman_tol = GPCGEN_DEFAULT_KALMAN_TOL;
+    s->rank_rtol = GPCGEN_DEFAULT_RANK_RTOL;
     s->clock = NULL;
     s->clock_data = NULL;
     s->u_min = s->u_max = s->du_min = s->du_max = NULL;
@@ -566,7 +572,7 @@ void gpcgen_default_settings(gpcgen_settings *s)
     s->Cz = s->z_min = s->z_max = s->soft_weight = NULL;
 }
 
-static int finite_or_null(int n, const double *x)
+static int finite_or_null(int n, const gpcgen_real *x)
 {
     return x == NULL || gpcgen_la_finite(n, x);
 }
@@ -581,24 +587,24 @@ static void cold_working(const gpcgen_controller *ctl, int *working)
 }
 
 /* The state st as created: prior x0, input u0 (NULL: zeros), nothing prepared yet. */
-static void clear_state(gpcgen_controller *ctl, gg_state *st, const double *x0, const double *u0)
+static void clear_state(gpcgen_controller *ctl, gg_state *st, const gpcgen_real *x0, const gpcgen_real *u0)
 {
     const int nxp = ctl->nxp, nu = ctl->dims.nu, ny = ctl->dims.ny, nx = ctl->dims.nx;
     int i;
     for (i = 0; i < nxp; ++i) {
-        st->xp[i] = x0 != NULL ? x0[i] : 0.0;
+        st->xp[i] = x0 != NULL ? x0[i] : GG_R(0.0);
     }
     for (i = 0; i < nu; ++i) {
-        st->u[i] = u0 != NULL ? u0[i] : 0.0;
+        st->u[i] = u0 != NULL ? u0[i] : GG_R(0.0);
     }
-    memset(st->u_out, 0, (size_t)nu * sizeof(double));
-    memcpy(st->xhat, st->xp, (size_t)nxp * sizeof(double));
-    memset(st->move, 0, (size_t)nu * sizeof(double));
-    memset(st->A, 0, (size_t)nx * nx * sizeof(double));
-    memset(st->B, 0, (size_t)nx * nu * sizeof(double));
-    memset(st->e, 0, (size_t)nx * sizeof(double));
-    memset(st->S, 0, (size_t)nxp * nxp * sizeof(double));
-    memset(st->kfg, 0, (size_t)nxp * ny * sizeof(double));
+    memset(st->u_out, 0, (size_t)nu * sizeof(gpcgen_real));
+    memcpy(st->xhat, st->xp, (size_t)nxp * sizeof(gpcgen_real));
+    memset(st->move, 0, (size_t)nu * sizeof(gpcgen_real));
+    memset(st->A, 0, (size_t)nx * nx * sizeof(gpcgen_real));
+    memset(st->B, 0, (size_t)nx * nu * sizeof(gpcgen_real));
+    memset(st->e, 0, (size_t)nx * sizeof(gpcgen_real));
+    memset(st->S, 0, (size_t)nxp * nxp * sizeof(gpcgen_real));
+    memset(st->kfg, 0, (size_t)nxp * ny * sizeof(gpcgen_real));
     if (ctl->constrained) {
         cold_working(ctl, st->working);
     }
@@ -609,12 +615,12 @@ static void clear_state(gpcgen_controller *ctl, gg_state *st, const double *x0, 
 
 /* 1 if v is a usable lower (upper = 0) or upper (upper = 1) bound: not NaN, not the infinity on
  * the wrong side */
-static int bound_ok(double v, int upper)
+static int bound_ok(gpcgen_real v, int upper)
 {
     if (isnan(v)) {
         return 0;
     }
-    return upper ? v != -HUGE_VAL : v != HUGE_VAL;
+    return upper ? v != -GG_INF : v != GG_INF;
 }
 
 /* Copy and check the bounds of the settings, lay out the constant constraint rows. */
@@ -636,13 +642,13 @@ static gpcgen_status setup_bounds(gpcgen_controller *ctl, const gpcgen_settings 
     ctl->nz = soft ? nz : 0;
     ctl->nlo = ctl->nhi = 0;
     for (l = 0; l < ctl->nz; ++l) {
-        const double a0 = s->z_min != NULL ? s->z_min[l] : -HUGE_VAL;
-        const double b0 = s->z_max != NULL ? s->z_max[l] : HUGE_VAL;
-        const double w = s->soft_weight != NULL ? s->soft_weight[l] : 1e6;
+        const gpcgen_real a0 = s->z_min != NULL ? s->z_min[l] : -GG_INF;
+        const gpcgen_real b0 = s->z_max != NULL ? s->z_max[l] : GG_INF;
+        const gpcgen_real w = s->soft_weight != NULL ? s->soft_weight[l] : GG_R(1e6);
         if (!bound_ok(a0, 0) || !bound_ok(b0, 1) || a0 > b0) {
             return GPCGEN_ERR_BOUNDS;
         }
-        if (!(isfinite(w) && w > 0.0)) {
+        if (!(isfinite(w) && w > GG_R(0.0))) {
             return GPCGEN_ERR_SETTINGS;
         }
         ctl->z_min[l] = a0;
@@ -655,25 +661,25 @@ static gpcgen_status setup_bounds(gpcgen_controller *ctl, const gpcgen_settings 
         }
     }
     if (ctl->nz > 0) {
-        const double *Cz = s->Cz != NULL ? s->Cz : ctl->C;
+        const gpcgen_real *Cz = s->Cz != NULL ? s->Cz : ctl->C;
         if (!gpcgen_la_finite(ctl->nz * nx, Cz)) {
             return GPCGEN_ERR_SETTINGS;
         }
-        memcpy(ctl->Cz, Cz, (size_t)ctl->nz * nx * sizeof(double));
+        memcpy(ctl->Cz, Cz, (size_t)ctl->nz * nx * sizeof(gpcgen_real));
     }
     ctl->ns = ctl->nlo + ctl->nhi;
     /* slack s of output l costs w s + w / s_ref s^2, s_ref = 100 scale_l (controllers.gpc.SLACK_REF) */
     for (a = 0; a < ctl->ns; ++a) {
         const int lz = a < ctl->nlo ? ctl->zlo[a] : ctl->zhi[a - ctl->nlo];
-        const double lo0 = ctl->z_min[lz], hi0 = ctl->z_max[lz];
-        const double w = s->soft_weight != NULL ? s->soft_weight[lz] : 1e6;
-        double scale = 0.0;
-        if (isfinite(lo0) && fabs(lo0) > scale) scale = fabs(lo0);
-        if (isfinite(hi0) && fabs(hi0) > scale) scale = fabs(hi0);
-        if (isfinite(lo0) && isfinite(hi0) && fabs(hi0 - lo0) > scale) scale = fabs(hi0 - lo0);
-        if (scale == 0.0) scale = 1.0;
-        ctl->rho[a] = sqrt(w / (100.0 * scale));
-        ctl->cslack[a] = -w / (2.0 * ctl->rho[a]);
+        const gpcgen_real lo0 = ctl->z_min[lz], hi0 = ctl->z_max[lz];
+        const gpcgen_real w = s->soft_weight != NULL ? s->soft_weight[lz] : GG_R(1e6);
+        gpcgen_real scale = 0.0;
+        if (isfinite(lo0) && GG_FABS(lo0) > scale) scale = GG_FABS(lo0);
+        if (isfinite(hi0) && GG_FABS(hi0) > scale) scale = GG_FABS(hi0);
+        if (isfinite(lo0) && isfinite(hi0) && GG_FABS(hi0 - lo0) > scale) scale = GG_FABS(hi0 - lo0);
+        if (scale == GG_R(0.0)) scale = GG_R(1.0);
+        ctl->rho[a] = GG_SQRT(w / (GG_R(100.0) * scale));
+        ctl->cslack[a] = -w / (GG_R(2.0) * ctl->rho[a]);
     }
     nv = ctl->nv = n + ctl->ns;
     m = ctl->mq = 2 * n + steps * ctl->ns + ctl->ns;
@@ -683,12 +689,12 @@ static gpcgen_status setup_bounds(gpcgen_controller *ctl, const gpcgen_settings 
     ctl->qp_max_iter = s->qp_max_iter;
     ctl->has_u = ctl->has_du = 0;
     for (l = 0; l < nu; ++l) {
-        const double a = s->u_min != NULL ? s->u_min[l] : -HUGE_VAL;
-        const double b = s->u_max != NULL ? s->u_max[l] : HUGE_VAL;
-        const double c = s->du_min != NULL ? s->du_min[l] : -HUGE_VAL;
-        const double d = s->du_max != NULL ? s->du_max[l] : HUGE_VAL;
+        const gpcgen_real a = s->u_min != NULL ? s->u_min[l] : -GG_INF;
+        const gpcgen_real b = s->u_max != NULL ? s->u_max[l] : GG_INF;
+        const gpcgen_real c = s->du_min != NULL ? s->du_min[l] : -GG_INF;
+        const gpcgen_real d = s->du_max != NULL ? s->du_max[l] : GG_INF;
         if (!bound_ok(a, 0) || !bound_ok(b, 1) || !bound_ok(c, 0) || !bound_ok(d, 1) || a > b
-            || c > 0.0 || d < 0.0) {
+            || c > GG_R(0.0) || d < GG_R(0.0)) {
             return GPCGEN_ERR_BOUNDS;
         }
         ctl->u_min[l] = a;
@@ -698,7 +704,7 @@ static gpcgen_status setup_bounds(gpcgen_controller *ctl, const gpcgen_settings 
         ctl->has_u |= isfinite(a) || isfinite(b);
         ctl->has_du |= isfinite(c) || isfinite(d);
     }
-    memset(ctl->Acon0, 0, (size_t)m * nv * sizeof(double));
+    memset(ctl->Acon0, 0, (size_t)m * nv * sizeof(gpcgen_real));
     for (j = 0; j < Nu; ++j) {
         for (l = 0; l < nu; ++l) {
             const int r = j * nu + l, col = (Nu - 1 - j) * nu + l;
@@ -766,13 +772,13 @@ gpcgen_status gpcgen_create(const gpcgen_dims *dims, const gpcgen_model *model,
     if (s->G == NULL && d.nw != nxp) {
         return GPCGEN_ERR_DIMENSIONS; /* the identity noise input is nxp x nxp */
     }
-    if (model->time == GPCGEN_CONTINUOUS && !(isfinite(s->Ts) && s->Ts > 0.0)) {
+    if (model->time == GPCGEN_CONTINUOUS && !(isfinite(s->Ts) && s->Ts > GG_R(0.0))) {
         return GPCGEN_ERR_SETTINGS;
     }
     if ((s->observer != GPCGEN_PREDICTOR && s->observer != GPCGEN_CORRECTOR_PREDICTOR)
         || s->kalman_sweeps < 0 || s->kalman_max_iter < 1
-        || !(isfinite(s->kalman_tol) && s->kalman_tol > 0.0)
-        || !(isfinite(s->rank_rtol) && s->rank_rtol >= 0.0)) {
+        || !(isfinite(s->kalman_tol) && s->kalman_tol > GG_R(0.0))
+        || !(isfinite(s->rank_rtol) && s->rank_rtol >= GG_R(0.0))) {
         return GPCGEN_ERR_SETTINGS;
     }
     if (!gpcgen_la_finite(ny * ny, s->Qy) || !gpcgen_la_finite(nu * nu, s->Qu)
@@ -787,7 +793,7 @@ gpcgen_status gpcgen_create(const gpcgen_dims *dims, const gpcgen_model *model,
         }
         for (j = 1; j < nxp; ++j) {
             for (i = 0; i < j; ++i) {
-                if (s->S0[i + (size_t)j * nxp] != 0.0) {
+                if (s->S0[i + (size_t)j * nxp] != GG_R(0.0)) {
                     return GPCGEN_ERR_SETTINGS;
                 }
             }
@@ -816,16 +822,16 @@ gpcgen_status gpcgen_create(const gpcgen_dims *dims, const gpcgen_model *model,
     ctl->clock = s->clock;
     ctl->clock_data = s->clock_data;
 
-    memcpy(ctl->C, model->C, (size_t)ny * nx * sizeof(double));
-    memset(ctl->Cp, 0, (size_t)ny * nxp * sizeof(double));
-    memcpy(ctl->Cp, model->C, (size_t)ny * nx * sizeof(double)); /* C_g = [C, 0] (eq 5) */
+    memcpy(ctl->C, model->C, (size_t)ny * nx * sizeof(gpcgen_real));
+    memset(ctl->Cp, 0, (size_t)ny * nxp * sizeof(gpcgen_real));
+    memcpy(ctl->Cp, model->C, (size_t)ny * nx * sizeof(gpcgen_real)); /* C_g = [C, 0] (eq 5) */
     ctl->model.C = ctl->C;
-    memcpy(ctl->Qy, s->Qy, (size_t)ny * ny * sizeof(double));
-    memcpy(ctl->Qu, s->Qu, (size_t)nu * nu * sizeof(double));
-    memcpy(ctl->Sr, s->Sr, (size_t)ny * d.nr * sizeof(double));
+    memcpy(ctl->Qy, s->Qy, (size_t)ny * ny * sizeof(gpcgen_real));
+    memcpy(ctl->Qu, s->Qu, (size_t)nu * nu * sizeof(gpcgen_real));
+    memcpy(ctl->Sr, s->Sr, (size_t)ny * d.nr * sizeof(gpcgen_real));
     /* G Sq (nxp x nq) and C_g G Sq (ny x nq) are constant */
     if (s->G == NULL) {
-        memcpy(ctl->GQ, s->Sq, (size_t)nxp * d.nq * sizeof(double));
+        memcpy(ctl->GQ, s->Sq, (size_t)nxp * d.nq * sizeof(gpcgen_real));
     } else {
         gpcgen_la_gemm(nxp, d.nq, d.nw, s->G, nxp, s->Sq, d.nw, ctl->GQ, nxp, 0);
     }
@@ -834,10 +840,10 @@ gpcgen_status gpcgen_create(const gpcgen_dims *dims, const gpcgen_model *model,
         return GPCGEN_ERR_SETTINGS;
     }
     for (i = 0; i < nxp; ++i) {
-        ctl->x0[i] = s->x0 != NULL ? s->x0[i] : 0.0;
+        ctl->x0[i] = s->x0 != NULL ? s->x0[i] : GG_R(0.0);
     }
     for (i = 0; i < nu; ++i) {
-        ctl->u0[i] = s->u0 != NULL ? s->u0[i] : 0.0;
+        ctl->u0[i] = s->u0 != NULL ? s->u0[i] : GG_R(0.0);
     }
 
     /* Kalman */
@@ -855,7 +861,7 @@ gpcgen_status gpcgen_create(const gpcgen_dims *dims, const gpcgen_model *model,
         ctl->kf.row_end[j] = ctl->kf.mW;
     }
     /* the constant blocks of A_g = [[A, B], [0, I]] (eq 5) */
-    memset(ctl->Ap, 0, (size_t)nxp * nxp * sizeof(double));
+    memset(ctl->Ap, 0, (size_t)nxp * nxp * sizeof(gpcgen_real));
     for (i = nx; i < nxp; ++i) {
         ctl->Ap[i + (size_t)i * nxp] = 1.0;
     }
@@ -880,7 +886,7 @@ gpcgen_status gpcgen_create(const gpcgen_dims *dims, const gpcgen_model *model,
     /* the initial factor, copied (its checks come with the other settings' above) */
     ctl->has_S0 = s->S0 != NULL;
     if (ctl->has_S0) {
-        memcpy(ctl->S0, s->S0, (size_t)nxp * nxp * sizeof(double));
+        memcpy(ctl->S0, s->S0, (size_t)nxp * nxp * sizeof(gpcgen_real));
     }
 
     /* the preparation at x0 (S_init, then that of a regular step) */
@@ -894,7 +900,7 @@ gpcgen_status gpcgen_create(const gpcgen_dims *dims, const gpcgen_model *model,
     return GPCGEN_OK;
 }
 
-gpcgen_status gpcgen_reset(gpcgen_controller *ctl, const double *x0, const double *u0)
+gpcgen_status gpcgen_reset(gpcgen_controller *ctl, const gpcgen_real *x0, const gpcgen_real *u0)
 {
     if (ctl == NULL) {
         return GPCGEN_ERR_NULL_ARGUMENT;
@@ -913,12 +919,12 @@ static double now(const gpcgen_controller *ctl)
 }
 
 /* Model at X (its first nx entries): discrete A, B, e into the state nw. */
-static gpcgen_status model_step(gpcgen_controller *ctl, const double *X, gg_state *nw,
+static gpcgen_status model_step(gpcgen_controller *ctl, const gpcgen_real *X, gg_state *nw,
                                 gpcgen_stats *stats)
 {
     const gpcgen_model *mo = &ctl->model;
     const int nx = ctl->dims.nx, nu = ctl->dims.nu, nf = ctl->dims.nf;
-    double *outs[3];
+    gpcgen_real *outs[3];
     int lens[3];
     gpcgen_status st;
     int i;
@@ -936,9 +942,9 @@ static gpcgen_status model_step(gpcgen_controller *ctl, const double *X, gg_stat
         return st;
     }
     {
-        double *ct = ctl->Bc + (size_t)nx * nf;
+        gpcgen_real *ct = ctl->Bc + (size_t)nx * nf;
         for (i = 0; i < nx; ++i) {
-            ct[i] = mo->affine ? ctl->c[i] : 0.0;
+            ct[i] = mo->affine ? ctl->c[i] : GG_R(0.0);
         }
         if (given(&mo->force_offset)) {
             outs[0] = ctl->F0;
@@ -968,16 +974,16 @@ static gpcgen_status model_step(gpcgen_controller *ctl, const double *X, gg_stat
             return st;
         }
     } else {
-        memcpy(nw->A, ctl->Ac, (size_t)nx * nx * sizeof(double));
-        memcpy(ctl->Bd, ctl->Bc, (size_t)nx * ctl->nb * sizeof(double));
+        memcpy(nw->A, ctl->Ac, (size_t)nx * nx * sizeof(gpcgen_real));
+        memcpy(ctl->Bd, ctl->Bc, (size_t)nx * ctl->nb * sizeof(gpcgen_real));
     }
     /* B = Bd T (or Bd), e = the last column */
     if (given(&mo->input_map)) {
         gpcgen_la_gemm(nx, nu, nf, ctl->Bd, nx, ctl->T, nf, nw->B, nx, 0);
     } else {
-        memcpy(nw->B, ctl->Bd, (size_t)nx * nu * sizeof(double));
+        memcpy(nw->B, ctl->Bd, (size_t)nx * nu * sizeof(gpcgen_real));
     }
-    memcpy(nw->e, ctl->Bd + (size_t)nx * nf, (size_t)nx * sizeof(double));
+    memcpy(nw->e, ctl->Bd + (size_t)nx * nf, (size_t)nx * sizeof(gpcgen_real));
     stats->time_discretize += now(ctl) - t1;
     if (!gpcgen_la_finite(nx * nx, nw->A) || !gpcgen_la_finite(nx * nu, nw->B)
         || !gpcgen_la_finite(nx, nw->e)) {
@@ -989,32 +995,32 @@ static gpcgen_status model_step(gpcgen_controller *ctl, const double *X, gg_stat
 /* Up to budget combined updates on the model in ctl->Ap from S0 (NULL: S = 0), stopping early
  * when one meets kalman_tol; *S_out points at the last factor (one of ctl->S_a, ctl->S_b), the
  * R factor of the last update is left in the Kalman workspace for gpcgen_kf_gain. */
-static gpcgen_status kalman_sweeps(gpcgen_controller *ctl, const double *S0, int budget,
-                                   const double **S_out, int *iterations, int *converged,
-                                   double *change)
+static gpcgen_status kalman_sweeps(gpcgen_controller *ctl, const gpcgen_real *S0, int budget,
+                                   const gpcgen_real **S_out, int *iterations, int *converged,
+                                   gpcgen_real *change)
 {
     const size_t sz = (size_t)ctl->nxp * ctl->nxp;
-    double *S = ctl->S_a, *Sn = ctl->S_b, *t;
+    gpcgen_real *S = ctl->S_a, *Sn = ctl->S_b, *t;
     int it;
 
     if (S0 != NULL) {
-        memcpy(S, S0, sz * sizeof(double));
+        memcpy(S, S0, sz * sizeof(gpcgen_real));
     } else {
-        memset(S, 0, sz * sizeof(double));
+        memset(S, 0, sz * sizeof(gpcgen_real));
     }
     *converged = 0;
     *change = 0.0;
     for (it = 1; it <= budget; ++it) {
-        double size, diff = 0.0;
+        gpcgen_real size, diff = 0.0;
         size_t q;
         gpcgen_kf_update(&ctl->kf, ctl->Ap, ctl->Cp, S, Sn);
-        size = sqrt(gpcgen_la_sumsq((int)sz, Sn));
+        size = GG_SQRT(gpcgen_la_sumsq((int)sz, Sn));
         for (q = 0; q < sz; ++q) {
-            double dq = Sn[q] - S[q];
+            gpcgen_real dq = Sn[q] - S[q];
             diff += dq * dq;
         }
-        diff = sqrt(diff);
-        *change = size > 0.0 ? diff / size : (diff == 0.0 ? 0.0 : HUGE_VAL);
+        diff = GG_SQRT(diff);
+        *change = size > GG_R(0.0) ? diff / size : (diff == GG_R(0.0) ? GG_R(0.0) : GG_INF);
         t = S;
         S = Sn;
         Sn = t;
@@ -1033,17 +1039,17 @@ static gpcgen_status kalman_sweeps(gpcgen_controller *ctl, const double *S0, int
 
 /* The initial factor S_init on the model in ctl->Ap: the given S0, or the iteration from S = 0
  * to kalman_tol within kalman_max_iter updates (their count in *iterations). */
-static gpcgen_status initial_factor(gpcgen_controller *ctl, double *S_init, int *iterations)
+static gpcgen_status initial_factor(gpcgen_controller *ctl, gpcgen_real *S_init, int *iterations)
 {
     const size_t sz = (size_t)ctl->nxp * ctl->nxp;
-    const double *S;
+    const gpcgen_real *S;
     int converged;
-    double change;
+    gpcgen_real change;
     gpcgen_status st;
 
     *iterations = 0;
     if (ctl->has_S0) {
-        memcpy(S_init, ctl->S0, sz * sizeof(double));
+        memcpy(S_init, ctl->S0, sz * sizeof(gpcgen_real));
         return GPCGEN_OK;
     }
     st = kalman_sweeps(ctl, NULL, ctl->max_iter, &S, iterations, &converged, &change);
@@ -1056,7 +1062,7 @@ static gpcgen_status initial_factor(gpcgen_controller *ctl, double *S_init, int 
     if (!gpcgen_la_finite((int)sz, S)) {
         return GPCGEN_ERR_NONFINITE_RESULT;
     }
-    memcpy(S_init, S, sz * sizeof(double));
+    memcpy(S_init, S, sz * sizeof(gpcgen_real));
     return GPCGEN_OK;
 }
 
@@ -1064,19 +1070,19 @@ static gpcgen_status initial_factor(gpcgen_controller *ctl, double *S_init, int 
  * step, S_init at create and reset), the gain from the last of them. With kalman_sweeps = 0 a
  * step keeps prev's factor and gain; the preparation at create (prev == NULL) keeps S_init and
  * takes the gain from one update from it (its factor discarded), so the gain is that of S_init. */
-static gpcgen_status kalman_step(gpcgen_controller *ctl, const double *S_warm,
+static gpcgen_status kalman_step(gpcgen_controller *ctl, const gpcgen_real *S_warm,
                                  const gg_state *prev, gg_state *nw, gpcgen_stats *stats)
 {
     const int nxp = ctl->nxp, ny = ctl->dims.ny;
     const size_t sz = (size_t)nxp * nxp;
-    const double *S;
+    const gpcgen_real *S;
     int it, converged;
-    double change;
+    gpcgen_real change;
     gpcgen_status st;
 
     if (prev != NULL && ctl->sweeps == 0) {
-        memcpy(nw->S, prev->S, sz * sizeof(double));
-        memcpy(nw->kfg, prev->kfg, (size_t)nxp * ny * sizeof(double));
+        memcpy(nw->S, prev->S, sz * sizeof(gpcgen_real));
+        memcpy(nw->kfg, prev->kfg, (size_t)nxp * ny * sizeof(gpcgen_real));
         stats->kalman_converged = prev->stats.kalman_converged;
         stats->kalman_change = prev->stats.kalman_change;
         return GPCGEN_OK;
@@ -1091,10 +1097,10 @@ static gpcgen_status kalman_step(gpcgen_controller *ctl, const double *S_warm,
         return st;
     }
     if (ctl->sweeps > 0) {
-        memcpy(nw->S, S, sz * sizeof(double));
+        memcpy(nw->S, S, sz * sizeof(gpcgen_real));
         stats->kalman_iterations += it;
     } else {
-        memcpy(nw->S, S_warm, sz * sizeof(double));
+        memcpy(nw->S, S_warm, sz * sizeof(gpcgen_real));
     }
     stats->kalman_converged = converged;
     stats->kalman_change = change;
@@ -1109,9 +1115,9 @@ static void soft_rows(gpcgen_controller *ctl, const gg_state *nw)
     const int nx = ctl->dims.nx, nu = ctl->dims.nu, N = ctl->dims.N, N0 = ctl->dims.N0;
     const int Nu = ctl->dims.Nu, nz = ctl->nz, n = ctl->gpc.n, m = ctl->mq, steps = N - N0;
     const int inc = ctl->dims.incremental;
-    double *T = ctl->Tz, *Tn = ctl->Tzn, *t, *A = nw->Acon;
+    gpcgen_real *T = ctl->Tz, *Tn = ctl->Tzn, *t, *A = nw->Acon;
     int i, j, l, o, a, q;
-    memcpy(T, ctl->Cz, (size_t)nz * nx * sizeof(double));
+    memcpy(T, ctl->Cz, (size_t)nz * nx * sizeof(gpcgen_real));
     for (i = 0; i < N; ++i) { /* Hz_i = Cz A^i B (nz x nu), T = Cz A^i */
         gpcgen_la_gemm(nz, nu, nx, T, nz, nw->B, nx, ctl->Hz + (size_t)i * nz * nu, nz, 0);
         gpcgen_la_gemm(nz, nx, nx, T, nz, nw->A, nx, Tn, nz, 0);
@@ -1124,7 +1130,7 @@ static void soft_rows(gpcgen_controller *ctl, const gg_state *nw)
             /* block (i, j): H_{i-j} (absolute, j < Nu - 1), else the step response up to i - j */
             const int held = inc || j == Nu - 1;
             for (q = 0; q < nz * nu; ++q) {
-                double v = 0.0;
+                gpcgen_real v = 0.0;
                 if (held) {
                     int tt;
                     for (tt = 0; tt <= i - j; ++tt) {
@@ -1154,7 +1160,7 @@ static void soft_rows(gpcgen_controller *ctl, const gg_state *nw)
  * the model): all that the feasibility check of the unconstrained solution needs. */
 static void constraint_rows(gpcgen_controller *ctl, gg_state *nw)
 {
-    memcpy(nw->Acon, ctl->Acon0, (size_t)ctl->mq * ctl->nv * sizeof(double));
+    memcpy(nw->Acon, ctl->Acon0, (size_t)ctl->mq * ctl->nv * sizeof(gpcgen_real));
     if (ctl->ns > 0) {
         soft_rows(ctl, nw);
     }
@@ -1169,25 +1175,25 @@ static void constraint_rows(gpcgen_controller *ctl, gg_state *nw)
 static void least_distance_rows(gpcgen_controller *ctl, gg_state *nw)
 {
     const int n = ctl->gpc.n, m = ctl->mq, nv = ctl->nv;
-    double *R = nw->Rd, *Ri = ctl->Rinv;
+    gpcgen_real *R = nw->Rd, *Ri = ctl->Rinv;
     int c, i, k, r;
     if (nw->ld_ready) {
         return;
     }
-    memset(R, 0, (size_t)nv * nv * sizeof(double));
+    memset(R, 0, (size_t)nv * nv * sizeof(gpcgen_real));
     for (c = 0; c < n; ++c) {
-        memcpy(R + (size_t)c * nv, nw->Mg + ctl->gpc.off[c], (size_t)(c + 1) * sizeof(double));
+        memcpy(R + (size_t)c * nv, nw->Mg + ctl->gpc.off[c], (size_t)(c + 1) * sizeof(gpcgen_real));
     }
     for (c = n; c < nv; ++c) {
         R[c + (size_t)c * nv] = ctl->rho[c - n];
     }
     /* R_1^-1 column by column: R x = e_c, x[i] = 0 for i > c */
-    memset(Ri, 0, (size_t)n * n * sizeof(double));
+    memset(Ri, 0, (size_t)n * n * sizeof(gpcgen_real));
     for (c = 0; c < n; ++c) {
-        double *x = Ri + (size_t)c * n;
-        x[c] = 1.0 / R[c + (size_t)c * nv];
+        gpcgen_real *x = Ri + (size_t)c * n;
+        x[c] = GG_R(1.0) / R[c + (size_t)c * nv];
         for (i = c - 1; i >= 0; --i) {
-            double s = 0.0;
+            gpcgen_real s = 0.0;
             for (k = i + 1; k <= c; ++k) {
                 s += R[i + (size_t)k * nv] * x[k];
             }
@@ -1195,11 +1201,11 @@ static void least_distance_rows(gpcgen_controller *ctl, gg_state *nw)
         }
     }
     /* Mq[r, :n] = sum_k Acon[r, k] Ri[k, :], Mq[r, n + a] = Acon[r, n + a] / rho_a */
-    memset(nw->Mq, 0, (size_t)m * nv * sizeof(double));
+    memset(nw->Mq, 0, (size_t)m * nv * sizeof(gpcgen_real));
     for (k = 0; k < n; ++k) {
         for (r = 0; r < m; ++r) {
-            const double a = nw->Acon[r + (size_t)k * m];
-            if (a == 0.0) {
+            const gpcgen_real a = nw->Acon[r + (size_t)k * m];
+            if (a == GG_R(0.0)) {
                 continue;
             }
             for (c = k; c < n; ++c) {
@@ -1219,7 +1225,7 @@ static void least_distance_rows(gpcgen_controller *ctl, gg_state *nw)
  * factor warm-starts the Kalman sweeps, or NULL for the preparation at create and reset, which
  * first makes the initial factor into S_init (and counts its updates in
  * stats->kalman_init_iterations); times and Kalman figures are added to stats. */
-static gpcgen_status prepare(gpcgen_controller *ctl, const gg_state *prev, double *S_init,
+static gpcgen_status prepare(gpcgen_controller *ctl, const gg_state *prev, gpcgen_real *S_init,
                              gg_state *nw, gpcgen_stats *stats)
 {
     const int nx = ctl->dims.nx, nu = ctl->dims.nu, nxp = ctl->nxp;
@@ -1233,12 +1239,12 @@ static gpcgen_status prepare(gpcgen_controller *ctl, const gg_state *prev, doubl
     }
     /* A_g = [[A, B], [0, I]] (eq 5); the constant blocks were set at create */
     for (l = 0; l < nx; ++l) {
-        memcpy(ctl->Ap + (size_t)l * nxp, nw->A + (size_t)l * nx, (size_t)nx * sizeof(double));
+        memcpy(ctl->Ap + (size_t)l * nxp, nw->A + (size_t)l * nx, (size_t)nx * sizeof(gpcgen_real));
     }
     if (ctl->dims.incremental) {
         for (l = 0; l < nu; ++l) {
             memcpy(ctl->Ap + (size_t)(nx + l) * nxp, nw->B + (size_t)l * nx,
-                   (size_t)nx * sizeof(double));
+                   (size_t)nx * sizeof(gpcgen_real));
         }
     }
     t0 = now(ctl);
@@ -1265,10 +1271,10 @@ static gpcgen_status prepare(gpcgen_controller *ctl, const gg_state *prev, doubl
 /* Create and reset: the spare state as created at x0, u0 (NULL: zeros) and prepared there, the
  * initial factor into the spare S_init; both become current only when all of it succeeded with
  * finite values, so a failed reset leaves the controller as it was. */
-static gpcgen_status initialise(gpcgen_controller *ctl, const double *x0, const double *u0)
+static gpcgen_status initialise(gpcgen_controller *ctl, const gpcgen_real *x0, const gpcgen_real *u0)
 {
     gg_state *nw = &ctl->state[1 - ctl->active];
-    double *S_init = ctl->S_init[1 - ctl->init_active];
+    gpcgen_real *S_init = ctl->S_init[1 - ctl->init_active];
     const int nxp = ctl->nxp, ny = ctl->dims.ny;
     double t0;
     gpcgen_status st;
@@ -1283,14 +1289,14 @@ static gpcgen_status initialise(gpcgen_controller *ctl, const double *x0, const 
         return GPCGEN_ERR_NONFINITE_RESULT;
     }
     nw->stats.time_total = now(ctl) - t0;
-    memcpy(ctl->x0, nw->xp, (size_t)nxp * sizeof(double));
-    memcpy(ctl->u0, nw->u, (size_t)ctl->dims.nu * sizeof(double));
+    memcpy(ctl->x0, nw->xp, (size_t)nxp * sizeof(gpcgen_real));
+    memcpy(ctl->u0, nw->u, (size_t)ctl->dims.nu * sizeof(gpcgen_real));
     ctl->active = 1 - ctl->active;
     ctl->init_active = 1 - ctl->init_active;
     return GPCGEN_OK;
 }
 
-static double clampd(double v, double lo, double hi)
+static gpcgen_real clampd(gpcgen_real v, gpcgen_real lo, gpcgen_real hi)
 {
     return v < lo ? lo : (v > hi ? hi : v);
 }
@@ -1305,17 +1311,17 @@ static gpcgen_status bounded_step(gpcgen_controller *ctl, gg_state *cur, gg_stat
     const int nu = ctl->dims.nu, Nu = ctl->dims.Nu, n = g->n, m = ctl->mq, nv = ctl->nv;
     const int nx = ctl->dims.nx, nz = ctl->nz, N = ctl->dims.N, N0 = ctl->dims.N0;
     const int steps = N - N0, inc = ctl->dims.incremental;
-    const double *base = cur->u; /* u(k-1): the model input of the last step */
-    const double *zp = g->rhs;   /* the unconstrained solution, stack column order */
+    const gpcgen_real *base = cur->u; /* u(k-1): the model input of the last step */
+    const gpcgen_real *zp = g->rhs;   /* the unconstrained solution, stack column order */
     int j, l, r, k, feasible = 1, it = 0, active = 0;
     gpcgen_qp_status qs = GPCGEN_QP_OPTIMAL;
 
     *warn = 0;
     if (ctl->has_u && ctl->has_du) {
         for (l = 0; l < nu; ++l) {
-            const double a = ctl->u_min[l] > base[l] + ctl->du_min[l] ? ctl->u_min[l]
+            const gpcgen_real a = ctl->u_min[l] > base[l] + ctl->du_min[l] ? ctl->u_min[l]
                                                                       : base[l] + ctl->du_min[l];
-            const double b = ctl->u_max[l] < base[l] + ctl->du_max[l] ? ctl->u_max[l]
+            const gpcgen_real b = ctl->u_max[l] < base[l] + ctl->du_max[l] ? ctl->u_max[l]
                                                                       : base[l] + ctl->du_max[l];
             if (a > b) {
                 return GPCGEN_ERR_INFEASIBLE_INPUT;
@@ -1337,10 +1343,10 @@ static gpcgen_status bounded_step(gpcgen_controller *ctl, gg_state *cur, gg_stat
     }
     if (ctl->ns > 0) {
         /* free response of z: x_{i+1} = A x_i (+ B u(k-1)) + e from the estimate, z = Cz x */
-        const double *X = nw->xhat;
-        double *t;
+        const gpcgen_real *X = nw->xhat;
+        gpcgen_real *t;
         int i, a;
-        memcpy(ctl->xs, X, (size_t)nx * sizeof(double));
+        memcpy(ctl->xs, X, (size_t)nx * sizeof(gpcgen_real));
         for (i = 0; i < N; ++i) {
             gpcgen_la_gemm(nx, 1, nx, cur->A, nx, ctl->xs, nx, ctl->xsn, nx, 0);
             if (inc) {
@@ -1355,22 +1361,22 @@ static gpcgen_status bounded_step(gpcgen_controller *ctl, gg_state *cur, gg_stat
             ctl->xsn = t;
         }
         for (i = 0; i < steps; ++i) {
-            const double *f = ctl->fz + (size_t)(N0 + i) * nz;
+            const gpcgen_real *f = ctl->fz + (size_t)(N0 + i) * nz;
             for (a = 0; a < ctl->nlo; ++a) {
                 r = 2 * n + i * ctl->nlo + a;
                 ctl->lo[r] = ctl->z_min[ctl->zlo[a]] - f[ctl->zlo[a]];
-                ctl->hi[r] = HUGE_VAL;
+                ctl->hi[r] = GG_INF;
             }
             for (a = 0; a < ctl->nhi; ++a) {
                 r = 2 * n + steps * ctl->nlo + i * ctl->nhi + a;
-                ctl->lo[r] = -HUGE_VAL;
+                ctl->lo[r] = -GG_INF;
                 ctl->hi[r] = ctl->z_max[ctl->zhi[a]] - f[ctl->zhi[a]];
             }
         }
         for (a = 0; a < ctl->ns; ++a) {
             r = m - ctl->ns + a;
             ctl->lo[r] = 0.0;
-            ctl->hi[r] = HUGE_VAL;
+            ctl->hi[r] = GG_INF;
         }
     }
     gpcgen_la_gemm(m, 1, n, cur->Acon, m, zp, n, ctl->Az, m, 0); /* the slacks at zero */
@@ -1383,11 +1389,11 @@ static gpcgen_status bounded_step(gpcgen_controller *ctl, gg_state *cur, gg_stat
     if (feasible) {
         cold_working(ctl, nw->working);
     } else {
-        double cost = 0.0;
+        gpcgen_real cost = 0.0;
         least_distance_rows(ctl, cur);
         memcpy(nw->working, cur->working, (size_t)m * sizeof(int));
-        memcpy(ctl->cext, g->c1, (size_t)n * sizeof(double));
-        memcpy(ctl->cext + n, ctl->cslack, (size_t)ctl->ns * sizeof(double));
+        memcpy(ctl->cext, g->c1, (size_t)n * sizeof(gpcgen_real));
+        memcpy(ctl->cext + n, ctl->cslack, (size_t)ctl->ns * sizeof(gpcgen_real));
         qs = gpcgen_qp_solve(&ctl->qp, cur->Rd, ctl->cext, cur->Acon, cur->Mq, ctl->lo, ctl->hi,
                              nw->working, ctl->qp_max_iter, ctl->xq, ctl->mult, &it);
         for (j = 0; j < Nu; ++j) {
@@ -1396,7 +1402,7 @@ static gpcgen_status bounded_step(gpcgen_controller *ctl, gg_state *cur, gg_stat
             }
         }
         for (r = 0; r < n; ++r) { /* J = ||R_1 x - c_1||^2 + ||c_z||^2 */
-            double e = -g->c1[r];
+            gpcgen_real e = -g->c1[r];
             for (k = r; k < n; ++k) {
                 e += cur->Rd[r + (size_t)k * nv] * ctl->xq[k];
             }
@@ -1412,7 +1418,7 @@ static gpcgen_status bounded_step(gpcgen_controller *ctl, gg_state *cur, gg_stat
         *warn = qs != GPCGEN_QP_OPTIMAL;
         {
             for (l = 0; l < nu; ++l) {
-                double mv = isfinite(g->z[l]) ? g->z[l] : 0.0, u;
+                gpcgen_real mv = isfinite(g->z[l]) ? g->z[l] : GG_R(0.0), u;
                 if (inc) {
                     mv = clampd(mv, ctl->du_min[l], ctl->du_max[l]);
                     u = clampd(base[l] + mv, ctl->u_min[l], ctl->u_max[l]);
@@ -1443,8 +1449,8 @@ static void clear_times(gpcgen_stats *s)
     s->kalman_iterations = 0;
 }
 
-gpcgen_status gpcgen_step(gpcgen_controller *ctl, const double *y, const double *w,
-                          double *u_out)
+gpcgen_status gpcgen_step(gpcgen_controller *ctl, const gpcgen_real *y, const gpcgen_real *w,
+                          gpcgen_real *u_out)
 {
     gg_state *cur, *nw;
     int nx, nu, ny, nxp, i, l, warn = 0;
@@ -1475,10 +1481,10 @@ gpcgen_status gpcgen_step(gpcgen_controller *ctl, const double *y, const double 
     for (i = 0; i < ny; ++i) {
         ctl->innov[i] = y[i] - ctl->innov[i];
     }
-    memcpy(ctl->xf, cur->xp, (size_t)nxp * sizeof(double));
+    memcpy(ctl->xf, cur->xp, (size_t)nxp * sizeof(gpcgen_real));
     gpcgen_la_gemm(nxp, 1, ny, cur->kfg, nxp, ctl->innov, ny, ctl->xf, nxp, 1);
     memcpy(nw->xhat, ctl->observer == GPCGEN_CORRECTOR_PREDICTOR ? ctl->xf : cur->xp,
-           (size_t)nxp * sizeof(double));
+           (size_t)nxp * sizeof(gpcgen_real));
 
     /* GPC with the prepared factorisation (eqs 8, 12-15) and the input (eq 16) */
     t1 = now(ctl);
@@ -1500,7 +1506,7 @@ gpcgen_status gpcgen_step(gpcgen_controller *ctl, const double *y, const double 
     }
     nw->stats.time_gpc += now(ctl) - t1;
     if (given(&ctl->model.output_offset)) {
-        double *outs[1];
+        gpcgen_real *outs[1];
         int lens[1];
         t1 = now(ctl);
         outs[0] = ctl->v0;
@@ -1514,13 +1520,13 @@ gpcgen_status gpcgen_step(gpcgen_controller *ctl, const double *y, const double 
         }
         nw->stats.time_model += now(ctl) - t1;
     } else {
-        memcpy(nw->u_out, nw->u, (size_t)nu * sizeof(double));
+        memcpy(nw->u_out, nw->u, (size_t)nu * sizeof(gpcgen_real));
     }
     nw->stats.time_feedback = now(ctl) - t0;
 
     /* time update X(k+1|k) = A_g X(k|k) + B_g v + [e; 0], v = u or du (eqs 28, 30) */
     {
-        const double *v = ctl->dims.incremental ? nw->move : nw->u;
+        const gpcgen_real *v = ctl->dims.incremental ? nw->move : nw->u;
         gpcgen_la_gemm(nx, 1, nx, cur->A, nx, ctl->xf, nx, nw->xp, nx, 0);
         if (ctl->dims.incremental) {
             gpcgen_la_gemm(nx, 1, nu, cur->B, nx, ctl->xf + nx, nu, nw->xp, nx, 1);
@@ -1558,11 +1564,11 @@ gpcgen_status gpcgen_step(gpcgen_controller *ctl, const double *y, const double 
     nw->stats.nxp = nxp;
     nw->stats.time_total = now(ctl) - t0;
     ctl->active = 1 - ctl->active;
-    memcpy(u_out, nw->u_out, (size_t)nu * sizeof(double));
+    memcpy(u_out, nw->u_out, (size_t)nu * sizeof(gpcgen_real));
     return warn ? GPCGEN_WARN_QP_NOT_SOLVED : GPCGEN_OK;
 
 fail:
-    memcpy(u_out, cur->u_out, (size_t)nu * sizeof(double));
+    memcpy(u_out, cur->u_out, (size_t)nu * sizeof(gpcgen_real));
     return st;
 }
 
@@ -1578,43 +1584,43 @@ void gpcgen_get_stats(const gpcgen_controller *ctl, gpcgen_stats *stats)
 
 /* One read-only accessor per buffer of the public header (each documented in gpcgen.h): the same
  * two lines on purpose, a macro would hide the names a user greps for. */
-const double *gpcgen_estimate(const gpcgen_controller *ctl)
+const gpcgen_real *gpcgen_estimate(const gpcgen_controller *ctl)
 {
     return ctl != NULL ? ctl->state[ctl->active].xhat : NULL;
 }
 
-const double *gpcgen_prior(const gpcgen_controller *ctl)
+const gpcgen_real *gpcgen_prior(const gpcgen_controller *ctl)
 {
     return ctl != NULL ? ctl->state[ctl->active].xp : NULL;
 }
 
-const double *gpcgen_move(const gpcgen_controller *ctl)
+const gpcgen_real *gpcgen_move(const gpcgen_controller *ctl)
 {
     return ctl != NULL ? ctl->state[ctl->active].move : NULL;
 }
 
-const double *gpcgen_input(const gpcgen_controller *ctl)
+const gpcgen_real *gpcgen_input(const gpcgen_controller *ctl)
 {
     return ctl != NULL ? ctl->state[ctl->active].u : NULL;
 }
 
-const double *gpcgen_filter_gain(const gpcgen_controller *ctl)
+const gpcgen_real *gpcgen_filter_gain(const gpcgen_controller *ctl)
 {
     return ctl != NULL ? ctl->state[ctl->active].kfg : NULL;
 }
 
-const double *gpcgen_covariance_factor(const gpcgen_controller *ctl)
+const gpcgen_real *gpcgen_covariance_factor(const gpcgen_controller *ctl)
 {
     return ctl != NULL ? ctl->state[ctl->active].S : NULL;
 }
 
-const double *gpcgen_initial_factor(const gpcgen_controller *ctl)
+const gpcgen_real *gpcgen_initial_factor(const gpcgen_controller *ctl)
 {
     return ctl != NULL ? ctl->S_init[ctl->init_active] : NULL;
 }
 
-const double *gpcgen_model_matrices(const gpcgen_controller *ctl, const double **B,
-                                    const double **e)
+const gpcgen_real *gpcgen_model_matrices(const gpcgen_controller *ctl, const gpcgen_real **B,
+                                    const gpcgen_real **e)
 {
     const gg_state *st;
     if (ctl == NULL) {

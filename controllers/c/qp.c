@@ -17,19 +17,29 @@
 
 #include "gpcgen_internal.h"
 
-#define QP_PRIMAL_RTOL 1e-11   /* controllers.qp.PRIMAL_RTOL */
-#define QP_DEPENDENT_RTOL 1e-12 /* controllers.qp.DEPENDENT_RTOL */
+/* controllers.qp.PRIMAL_RTOL and DEPENDENT_RTOL in double (45036 and 4504 eps); in single the
+ * same share of float's digits (eps_single^p for eps_double^p = the double value: 114 and 41 eps,
+ * 1.4e-5 and 4.9e-6), since float's rounding of a step is a few eps times the data's size and
+ * the double values would ask a float for more digits than it has, or, scaled by eps alone
+ * (5.4e-3 and 5.4e-4), accept violations far above that rounding (gpcgen.h, the real type). */
+#ifdef GPCGEN_SINGLE
+#define QP_PRIMAL_RTOL (GG_R(114.0) * GPCGEN_EPS)
+#define QP_DEPENDENT_RTOL (GG_R(41.0) * GPCGEN_EPS)
+#else
+#define QP_PRIMAL_RTOL 1e-11
+#define QP_DEPENDENT_RTOL 1e-12
+#endif
 
 size_t gpcgen_qp_worksize(int nv, int m)
 {
     const size_t n = (size_t)nv, r = (size_t)m;
     /* J, T; lam, v, d, z, r, y, xu; Axu, Mv, absMv, norms; ints: rows, sides, in_set */
-    return (2 * n * n + 7 * n + 4 * r) * sizeof(double) + (2 * n + r) * sizeof(int);
+    return (2 * n * n + 7 * n + 4 * r) * sizeof(gpcgen_real) + (2 * n + r) * sizeof(int);
 }
 
 void gpcgen_qp_init(gpcgen_qp *q, int nv, int m, void *work)
 {
-    double *p = (double *)work;
+    gpcgen_real *p = (gpcgen_real *)work;
     int *ip;
     const size_t n = (size_t)nv;
     q->nv = nv;
@@ -53,21 +63,21 @@ void gpcgen_qp_init(gpcgen_qp *q, int nv, int m, void *work)
     q->in_set = ip;
 }
 
-static void givens(double a, double b, double *c, double *s, double *r)
+static void givens(gpcgen_real a, gpcgen_real b, gpcgen_real *c, gpcgen_real *s, gpcgen_real *r)
 {
-    if (b == 0.0) {
+    if (b == GG_R(0.0)) {
         *c = 1.0;
         *s = 0.0;
         *r = a;
         return;
     }
-    *r = hypot(a, b);
+    *r = GG_HYPOT(a, b);
     *c = a / *r;
     *s = b / *r;
 }
 
 /* d = J^T nvec */
-static void project(const gpcgen_qp *q, const double *nvec, double *d)
+static void project(const gpcgen_qp *q, const gpcgen_real *nvec, gpcgen_real *d)
 {
     const int n = q->nv;
     int i;
@@ -76,25 +86,25 @@ static void project(const gpcgen_qp *q, const double *nvec, double *d)
     }
 }
 
-static void rot_cols(double *J, int n, int a, int b, double c, double s)
+static void rot_cols(gpcgen_real *J, int n, int a, int b, gpcgen_real c, gpcgen_real s)
 {
-    double *ja = J + (size_t)a * n, *jb = J + (size_t)b * n;
+    gpcgen_real *ja = J + (size_t)a * n, *jb = J + (size_t)b * n;
     int i;
     for (i = 0; i < n; ++i) {
-        const double t = ja[i];
+        const gpcgen_real t = ja[i];
         ja[i] = c * t + s * jb[i];
         jb[i] = -s * t + c * jb[i];
     }
 }
 
-static void add(gpcgen_qp *q, double *d, int row, int side, double lam)
+static void add(gpcgen_qp *q, gpcgen_real *d, int row, int side, gpcgen_real lam)
 {
     const int n = q->nv, k0 = q->q;
     int k, i;
     for (k = n - 1; k > k0; --k) {
-        double c, s, r;
+        gpcgen_real c, s, r;
         givens(d[k - 1], d[k], &c, &s, &r);
-        if (s == 0.0) {
+        if (s == GG_R(0.0)) {
             continue;
         }
         d[k - 1] = r;
@@ -113,22 +123,22 @@ static void add(gpcgen_qp *q, double *d, int row, int side, double lam)
 static void drop(gpcgen_qp *q, int k)
 {
     const int n = q->nv, nq = q->q;
-    double *T = q->T;
+    gpcgen_real *T = q->T;
     int j, i;
     for (j = k; j < nq - 1; ++j) {
-        memcpy(T + (size_t)j * n, T + (size_t)(j + 1) * n, (size_t)n * sizeof(double));
+        memcpy(T + (size_t)j * n, T + (size_t)(j + 1) * n, (size_t)n * sizeof(gpcgen_real));
         q->lam[j] = q->lam[j + 1];
         q->rows[j] = q->rows[j + 1];
         q->sides[j] = q->sides[j + 1];
     }
-    memset(T + (size_t)(nq - 1) * n, 0, (size_t)n * sizeof(double));
+    memset(T + (size_t)(nq - 1) * n, 0, (size_t)n * sizeof(gpcgen_real));
     q->lam[nq - 1] = 0.0;
     for (j = k; j < nq - 1; ++j) {
-        double c, s, r;
+        gpcgen_real c, s, r;
         givens(T[j + (size_t)j * n], T[j + 1 + (size_t)j * n], &c, &s, &r);
-        if (s != 0.0) {
+        if (s != GG_R(0.0)) {
             for (i = j + 1; i < nq - 1; ++i) {
-                const double t = T[j + (size_t)i * n];
+                const gpcgen_real t = T[j + (size_t)i * n];
                 T[j + (size_t)i * n] = c * t + s * T[j + 1 + (size_t)i * n];
                 T[j + 1 + (size_t)i * n] = -s * t + c * T[j + 1 + (size_t)i * n];
             }
@@ -141,12 +151,12 @@ static void drop(gpcgen_qp *q, int k)
 }
 
 /* r = T^-1 d (q entries) */
-static void solve_T(const gpcgen_qp *q, const double *d, double *r)
+static void solve_T(const gpcgen_qp *q, const gpcgen_real *d, gpcgen_real *r)
 {
     const int n = q->nv, nq = q->q;
     int i, k;
     for (i = nq - 1; i >= 0; --i) {
-        double s = d[i];
+        gpcgen_real s = d[i];
         for (k = i + 1; k < nq; ++k) {
             s -= q->T[i + (size_t)k * n] * r[k];
         }
@@ -155,12 +165,12 @@ static void solve_T(const gpcgen_qp *q, const double *d, double *r)
 }
 
 /* y = T^-T b (q entries) */
-static void solve_Tt(const gpcgen_qp *q, const double *b, double *y)
+static void solve_Tt(const gpcgen_qp *q, const gpcgen_real *b, gpcgen_real *y)
 {
     const int n = q->nv, nq = q->q;
     int i, k;
     for (i = 0; i < nq; ++i) {
-        double s = b[i];
+        gpcgen_real s = b[i];
         for (k = 0; k < i; ++k) {
             s -= q->T[k + (size_t)i * n] * y[k];
         }
@@ -169,52 +179,52 @@ static void solve_Tt(const gpcgen_qp *q, const double *b, double *y)
 }
 
 /* side < 0: lower, n = M_i, b = lo_i - A_i x_u; side > 0: upper, n = -M_i, b = A_i x_u - hi_i */
-static void normal(const gpcgen_qp *q, const double *M, int row, int side, double *out)
+static void normal(const gpcgen_qp *q, const gpcgen_real *M, int row, int side, gpcgen_real *out)
 {
     const int n = q->nv, m = q->m;
     int i;
     for (i = 0; i < n; ++i) {
-        const double v = M[row + (size_t)i * m];
+        const gpcgen_real v = M[row + (size_t)i * m];
         out[i] = side < 0 ? v : -v;
     }
 }
 
-static double bound(const gpcgen_qp *q, const double *lo, const double *hi, int row, int side)
+static gpcgen_real bound(const gpcgen_qp *q, const gpcgen_real *lo, const gpcgen_real *hi, int row, int side)
 {
     return side < 0 ? lo[row] - q->Axu[row] : q->Axu[row] - hi[row];
 }
 
-gpcgen_qp_status gpcgen_qp_solve(gpcgen_qp *q, const double *R, const double *c, const double *A,
-                                 const double *M, const double *lo, const double *hi,
-                                 int *working, int max_iter, double *x, double *mult,
+gpcgen_qp_status gpcgen_qp_solve(gpcgen_qp *q, const gpcgen_real *R, const gpcgen_real *c, const gpcgen_real *A,
+                                 const gpcgen_real *M, const gpcgen_real *lo, const gpcgen_real *hi,
+                                 int *working, int max_iter, gpcgen_real *x, gpcgen_real *mult,
                                  int *iterations)
 {
     const int n = q->nv, m = q->m;
-    double *nv = q->zd; /* the normal of the candidate, kept while z is formed in x */
+    gpcgen_real *nv = q->zd; /* the normal of the candidate, kept while z is formed in x */
     gpcgen_qp_status status = GPCGEN_QP_OPTIMAL;
     int it = 0, i, k, j;
 
     /* x_u = R^-1 c, A x_u, row norms of M */
-    memcpy(q->xu, c, (size_t)n * sizeof(double));
+    memcpy(q->xu, c, (size_t)n * sizeof(gpcgen_real));
     if (gpcgen_qp_back(n, R, q->xu)) {
         return GPCGEN_QP_INFEASIBLE;
     }
     for (i = 0; i < m; ++i) {
-        double s = 0.0, t = 0.0;
+        gpcgen_real s = 0.0, t = 0.0;
         for (k = 0; k < n; ++k) {
             s += A[i + (size_t)k * m] * q->xu[k];
             t += M[i + (size_t)k * m] * M[i + (size_t)k * m];
         }
         q->Axu[i] = s;
-        q->norms[i] = t > 0.0 ? sqrt(t) : 1.0;
+        q->norms[i] = t > GG_R(0.0) ? GG_SQRT(t) : GG_R(1.0);
         q->in_set[i] = 0;
     }
-    memset(q->J, 0, (size_t)n * n * sizeof(double));
+    memset(q->J, 0, (size_t)n * n * sizeof(gpcgen_real));
     for (i = 0; i < n; ++i) {
         q->J[i + (size_t)i * n] = 1.0;
     }
-    memset(q->T, 0, (size_t)n * n * sizeof(double));
-    memset(q->v, 0, (size_t)n * sizeof(double));
+    memset(q->T, 0, (size_t)n * n * sizeof(gpcgen_real));
+    memset(q->v, 0, (size_t)n * sizeof(gpcgen_real));
     q->q = 0;
 
     /* warm start: the working set's sides, skipping infinite and dependent ones, then dual
@@ -222,7 +232,7 @@ gpcgen_qp_status gpcgen_qp_solve(gpcgen_qp *q, const double *R, const double *c,
     if (working != NULL) {
         for (i = 0; i < m; ++i) {
             const int side = working[i];
-            double nn, n2;
+            gpcgen_real nn, n2;
             if (side == 0 || !isfinite(side < 0 ? lo[i] : hi[i]) || q->q >= n) {
                 continue;
             }
@@ -247,10 +257,10 @@ gpcgen_qp_status gpcgen_qp_solve(gpcgen_qp *q, const double *R, const double *c,
                     k = j;
                 }
             }
-            if (q->r[k] >= 0.0) {
-                memcpy(q->lam, q->r, (size_t)q->q * sizeof(double));
+            if (q->r[k] >= GG_R(0.0)) {
+                memcpy(q->lam, q->r, (size_t)q->q * sizeof(gpcgen_real));
                 for (i = 0; i < n; ++i) {
-                    double s = 0.0;
+                    gpcgen_real s = 0.0;
                     for (j = 0; j < q->q; ++j) {
                         s += q->J[i + (size_t)j * n] * q->y[j];
                     }
@@ -259,11 +269,11 @@ gpcgen_qp_status gpcgen_qp_solve(gpcgen_qp *q, const double *R, const double *c,
                 break;
             }
             if (it >= max_iter) { /* the cap inside the warm start: start cold, stop there */
-                memset(q->J, 0, (size_t)n * n * sizeof(double));
+                memset(q->J, 0, (size_t)n * n * sizeof(gpcgen_real));
                 for (i = 0; i < n; ++i) {
                     q->J[i + (size_t)i * n] = 1.0;
                 }
-                memset(q->T, 0, (size_t)n * n * sizeof(double));
+                memset(q->T, 0, (size_t)n * n * sizeof(gpcgen_real));
                 q->q = 0;
                 break;
             }
@@ -277,24 +287,24 @@ gpcgen_qp_status gpcgen_qp_solve(gpcgen_qp *q, const double *R, const double *c,
 
     for (;;) {
         int p = -1, side = 0, added = 0;
-        double best = -HUGE_VAL, bp, lam_p = 0.0;
+        gpcgen_real best = -GG_INF, bp, lam_p = 0.0;
         for (i = 0; i < m; ++i) {
-            double s = 0.0, t = 0.0;
+            gpcgen_real s = 0.0, t = 0.0;
             for (k = 0; k < n; ++k) {
                 s += M[i + (size_t)k * m] * q->v[k];
-                t += fabs(M[i + (size_t)k * m]) * fabs(q->v[k]);
+                t += GG_FABS(M[i + (size_t)k * m]) * GG_FABS(q->v[k]);
             }
             q->Mv[i] = s;
             q->absMv[i] = t;
         }
         for (i = 0; i < m; ++i) {
-            double viol, dist;
+            gpcgen_real viol, dist;
             if (q->in_set[i] != 0) {
                 continue;
             }
             if (isfinite(lo[i])) {
                 viol = (lo[i] - q->Axu[i]) - q->Mv[i];
-                if (viol > QP_PRIMAL_RTOL * (fabs(lo[i]) + fabs(q->Axu[i]) + q->absMv[i])) {
+                if (viol > QP_PRIMAL_RTOL * (GG_FABS(lo[i]) + GG_FABS(q->Axu[i]) + q->absMv[i])) {
                     dist = viol / q->norms[i];
                     if (dist > best) {
                         best = dist;
@@ -305,7 +315,7 @@ gpcgen_qp_status gpcgen_qp_solve(gpcgen_qp *q, const double *R, const double *c,
             }
             if (isfinite(hi[i])) {
                 viol = (q->Axu[i] - hi[i]) + q->Mv[i];
-                if (viol > QP_PRIMAL_RTOL * (fabs(hi[i]) + fabs(q->Axu[i]) + q->absMv[i])) {
+                if (viol > QP_PRIMAL_RTOL * (GG_FABS(hi[i]) + GG_FABS(q->Axu[i]) + q->absMv[i])) {
                     dist = viol / q->norms[i];
                     if (dist > best) {
                         best = dist;
@@ -326,7 +336,7 @@ gpcgen_qp_status gpcgen_qp_solve(gpcgen_qp *q, const double *R, const double *c,
         bp = bound(q, lo, hi, p, side);
         while (!added) {
             const int nq = q->q;
-            double t1 = HUGE_VAL, t2 = HUGE_VAL, n2, nn, d2sq = 0.0;
+            gpcgen_real t1 = GG_INF, t2 = GG_INF, n2, nn, d2sq = 0.0;
             int dependent, kb = -1;
             project(q, nv, q->d);
             solve_T(q, q->d, q->r);
@@ -335,7 +345,7 @@ gpcgen_qp_status gpcgen_qp_solve(gpcgen_qp *q, const double *R, const double *c,
             dependent = n2 <= QP_DEPENDENT_RTOL * nn;
             if (!dependent) {
                 for (i = 0; i < n; ++i) { /* z = J2 d2, kept in x */
-                    double s = 0.0;
+                    gpcgen_real s = 0.0;
                     for (j = nq; j < n; ++j) {
                         s += q->J[i + (size_t)j * n] * q->d[j];
                     }
@@ -347,12 +357,12 @@ gpcgen_qp_status gpcgen_qp_solve(gpcgen_qp *q, const double *R, const double *c,
                 t1 = (bp - gpcgen_la_dot(n, nv, q->v)) / d2sq;
             }
             for (j = 0; j < nq; ++j) {
-                if (q->r[j] > 0.0 && q->lam[j] / q->r[j] < t2) {
+                if (q->r[j] > GG_R(0.0) && q->lam[j] / q->r[j] < t2) {
                     t2 = q->lam[j] / q->r[j];
                     kb = j;
                 }
             }
-            if (t1 == HUGE_VAL && t2 == HUGE_VAL) {
+            if (t1 == GG_INF && t2 == GG_INF) {
                 status = GPCGEN_QP_INFEASIBLE;
                 break;
             }
@@ -403,7 +413,7 @@ gpcgen_qp_status gpcgen_qp_solve(gpcgen_qp *q, const double *R, const double *c,
         }
     }
     for (j = 0; j < q->q; ++j) {
-        mult[q->rows[j]] = 2.0 * q->lam[j] * q->sides[j];
+        mult[q->rows[j]] = GG_R(2.0) * q->lam[j] * q->sides[j];
         if (working != NULL) {
             working[q->rows[j]] = q->sides[j];
         }
@@ -412,12 +422,12 @@ gpcgen_qp_status gpcgen_qp_solve(gpcgen_qp *q, const double *R, const double *c,
     return status;
 }
 
-int gpcgen_qp_back(int n, const double *R, double *b)
+int gpcgen_qp_back(int n, const gpcgen_real *R, gpcgen_real *b)
 {
     int i, k;
     for (i = n - 1; i >= 0; --i) {
-        double s = b[i];
-        if (R[i + (size_t)i * n] == 0.0) {
+        gpcgen_real s = b[i];
+        if (R[i + (size_t)i * n] == GG_R(0.0)) {
             return 1;
         }
         for (k = i + 1; k < n; ++k) {

@@ -23,23 +23,34 @@
 
 #include "gpcgen_internal.h"
 
-/* Pade coefficients b_0..b_m (Higham 2005, and scipy.linalg.expm). */
-static const double PADE3[4] = {120.0, 60.0, 12.0, 1.0};
-static const double PADE5[6] = {30240.0, 15120.0, 3360.0, 420.0, 30.0, 1.0};
-static const double PADE7[8] = {17297280.0, 8648640.0, 1995840.0, 277200.0, 25200.0, 1512.0,
-                                56.0, 1.0};
-static const double PADE9[10] = {17643225600.0, 8821612800.0, 2075673600.0, 302702400.0,
-                                 30270240.0, 2162160.0, 110880.0, 3960.0, 90.0, 1.0};
-static const double PADE13[14] = {64764752532480000.0, 32382376266240000.0,
-                                  7771770303897600.0, 1187353796428800.0, 129060195264000.0,
-                                  10559470521600.0, 670442572800.0, 33522128640.0,
-                                  1323241920.0, 40840800.0, 960960.0, 16380.0, 182.0, 1.0};
-/* theta_m of Higham 2005, Table 2.3 */
-static const double THETA3 = 1.495585217958292e-2;
-static const double THETA5 = 2.539398330063230e-1;
-static const double THETA7 = 9.504178996162932e-1;
-static const double THETA9 = 2.097847961257068e0;
-static const double THETA13 = 5.371920351148152e0;
+/* Pade coefficients b_0..b_m (Higham 2005, and scipy.linalg.expm); in single precision the
+ * nearest floats (the largest ones are not exact: a relative change of at most FLT_EPSILON / 2,
+ * far below the approximant's own error at the degree it is used for). */
+static const gpcgen_real PADE3[4] = {GG_R(120.0), GG_R(60.0), GG_R(12.0), GG_R(1.0)};
+static const gpcgen_real PADE5[6] = {GG_R(30240.0), GG_R(15120.0), GG_R(3360.0), GG_R(420.0),
+                                     GG_R(30.0), GG_R(1.0)};
+static const gpcgen_real PADE7[8] = {GG_R(17297280.0), GG_R(8648640.0), GG_R(1995840.0),
+                                     GG_R(277200.0), GG_R(25200.0), GG_R(1512.0), GG_R(56.0),
+                                     GG_R(1.0)};
+static const gpcgen_real PADE9[10] = {GG_R(17643225600.0), GG_R(8821612800.0),
+                                      GG_R(2075673600.0), GG_R(302702400.0), GG_R(30270240.0),
+                                      GG_R(2162160.0), GG_R(110880.0), GG_R(3960.0), GG_R(90.0),
+                                      GG_R(1.0)};
+static const gpcgen_real PADE13[14] = {GG_R(64764752532480000.0), GG_R(32382376266240000.0),
+                                       GG_R(7771770303897600.0), GG_R(1187353796428800.0),
+                                       GG_R(129060195264000.0), GG_R(10559470521600.0),
+                                       GG_R(670442572800.0), GG_R(33522128640.0),
+                                       GG_R(1323241920.0), GG_R(40840800.0), GG_R(960960.0),
+                                       GG_R(16380.0), GG_R(182.0), GG_R(1.0)};
+/* theta_m of Higham 2005, Table 2.3, for double precision: the largest ||Z||_1 at which the
+ * degree-m approximant is exact to the unit roundoff of double. Single precision keeps them (its
+ * own thetas are larger): the approximant is then exact far beyond float's rounding, at the cost
+ * of a squaring or a degree more than float needs. */
+static const gpcgen_real THETA3 = GG_R(1.495585217958292e-2);
+static const gpcgen_real THETA5 = GG_R(2.539398330063230e-1);
+static const gpcgen_real THETA7 = GG_R(9.504178996162932e-1);
+static const gpcgen_real THETA9 = GG_R(2.097847961257068e0);
+static const gpcgen_real THETA13 = GG_R(5.371920351148152e0);
 #define ZOH_MAX_SQUARINGS 64
 
 /* number of nx x n "top" matrices in the work area, plus the nx x nx LU factor */
@@ -48,14 +59,14 @@ static const double THETA13 = 5.371920351148152e0;
 size_t gpcgen_zoh_worksize(int nx, int nb)
 {
     size_t n = (size_t)nx + (size_t)nb;
-    return (ZOH_TOPS * (size_t)nx * n + (size_t)nx * (size_t)nx) * sizeof(double)
-           + (size_t)nx * sizeof(int) + sizeof(double);
+    return (ZOH_TOPS * (size_t)nx * n + (size_t)nx * (size_t)nx) * sizeof(gpcgen_real)
+           + (size_t)nx * sizeof(int) + sizeof(gpcgen_real);
 }
 
 /* P = X Y for X with c = 0: top(P) = X1 top(Y), where the first p columns of X1 are zero and X1
  * maps the first p columns of top(Y) to zero (they are zero, or multiples of e_j): then the first
  * p columns of P are zero and P[:, p:] = X1[:, p:] top(Y)[p:, p:]. */
-static void mulp(int nx, int n, int p, const double *X, const double *Y, double *P)
+static void mulp(int nx, int n, int p, const gpcgen_real *X, const gpcgen_real *Y, gpcgen_real *P)
 {
     size_t i;
     for (i = 0; i < (size_t)nx * (size_t)p; ++i) {
@@ -66,7 +77,7 @@ static void mulp(int nx, int n, int p, const double *X, const double *Y, double 
 }
 
 /* D += a * I (top rows: a on the diagonal of the left block) */
-static void add_eye(int nx, double a, double *D)
+static void add_eye(int nx, gpcgen_real a, gpcgen_real *D)
 {
     int i;
     for (i = 0; i < nx; ++i) {
@@ -75,12 +86,12 @@ static void add_eye(int nx, double a, double *D)
 }
 
 /* D = sum of coefficient * matrix over up to four terms (NULL matrix: skipped) */
-static void lincomb(size_t len, double *D, double a1, const double *X1, double a2,
-                    const double *X2, double a3, const double *X3, double a4, const double *X4)
+static void lincomb(size_t len, gpcgen_real *D, gpcgen_real a1, const gpcgen_real *X1, gpcgen_real a2,
+                    const gpcgen_real *X2, gpcgen_real a3, const gpcgen_real *X3, gpcgen_real a4, const gpcgen_real *X4)
 {
     size_t i;
     for (i = 0; i < len; ++i) {
-        double s = a1 * X1[i];
+        gpcgen_real s = a1 * X1[i];
         if (X2 != NULL) {
             s += a2 * X2[i];
         }
@@ -94,15 +105,15 @@ static void lincomb(size_t len, double *D, double a1, const double *X1, double a
     }
 }
 
-gpcgen_status gpcgen_zoh(int nx, int nb, const double *Ac, const double *Bc, double Ts,
-                         double *A, double *Bd, void *work)
+gpcgen_status gpcgen_zoh(int nx, int nb, const gpcgen_real *Ac, const gpcgen_real *Bc, gpcgen_real Ts,
+                         gpcgen_real *A, gpcgen_real *Bd, void *work)
 {
     int n;
     size_t len, q;
-    double *Z, *Z2, *Z4, *Z6, *Z8, *U, *V, *T, *Q, *D1;
+    gpcgen_real *Z, *Z2, *Z4, *Z6, *Z8, *U, *V, *T, *Q, *D1;
     int *piv;
-    const double *b;
-    double norm = 0.0;
+    const gpcgen_real *b;
+    gpcgen_real norm = 0.0;
     int i, j, p, s = 0, degree;
 
     if (nx < 1 || nb < 0 || Ac == NULL || A == NULL || work == NULL
@@ -115,11 +126,11 @@ gpcgen_status gpcgen_zoh(int nx, int nb, const double *Ac, const double *Bc, dou
     }
     n = nx + nb;
     len = (size_t)nx * (size_t)n;
-    if (!(isfinite(Ts) && Ts > 0.0) || !gpcgen_la_finite(nx * nx, Ac)
+    if (!(isfinite(Ts) && Ts > GG_R(0.0)) || !gpcgen_la_finite(nx * nx, Ac)
         || !gpcgen_la_finite(nx * nb, Bc)) {
         return GPCGEN_ERR_MODEL_NONFINITE;
     }
-    Z = (double *)work;
+    Z = (gpcgen_real *)work;
     Z2 = Z + len;
     Z4 = Z2 + len;
     Z6 = Z4 + len;
@@ -133,11 +144,11 @@ gpcgen_status gpcgen_zoh(int nx, int nb, const double *Ac, const double *Bc, dou
 
     /* Z = [Ac, Bc] Ts (top rows) and its 1-norm (the bottom rows are zero) */
     for (j = 0; j < n; ++j) {
-        double colsum = 0.0;
+        gpcgen_real colsum = 0.0;
         for (i = 0; i < nx; ++i) {
-            double v = (j < nx ? Ac[i + (size_t)j * nx] : Bc[i + (size_t)(j - nx) * nx]) * Ts;
+            gpcgen_real v = (j < nx ? Ac[i + (size_t)j * nx] : Bc[i + (size_t)(j - nx) * nx]) * Ts;
             Z[i + (size_t)j * nx] = v;
-            colsum += fabs(v);
+            colsum += GG_FABS(v);
         }
         if (colsum > norm) {
             norm = colsum;
@@ -148,7 +159,7 @@ gpcgen_status gpcgen_zoh(int nx, int nb, const double *Ac, const double *Bc, dou
     }
     /* leading zero columns of Z: p */
     for (p = 0; p < nx; ++p) {
-        for (i = 0; i < nx && Z[i + (size_t)p * nx] == 0.0; ++i) {
+        for (i = 0; i < nx && Z[i + (size_t)p * nx] == GG_R(0.0); ++i) {
         }
         if (i < nx) {
             break;
@@ -164,7 +175,7 @@ gpcgen_status gpcgen_zoh(int nx, int nb, const double *Ac, const double *Bc, dou
         degree = 9;
     } else {
         degree = 13;
-        s = (int)ceil(log2(norm / THETA13));
+        s = (int)GG_CEIL(GG_LOG2(norm / THETA13));
         if (s < 0) {
             s = 0;
         }
@@ -173,7 +184,7 @@ gpcgen_status gpcgen_zoh(int nx, int nb, const double *Ac, const double *Bc, dou
         }
         if (s > 0) {
             for (q = 0; q < len; ++q) {
-                Z[q] = ldexp(Z[q], -s);
+                Z[q] = GG_LDEXP(Z[q], -s);
             }
         }
     }
@@ -229,7 +240,7 @@ gpcgen_status gpcgen_zoh(int nx, int nb, const double *Ac, const double *Bc, dou
         Q[q] = V[q] + U[q];
     }
     for (q = (size_t)nx * nx; q < len; ++q) {
-        Q[q] = 2.0 * U[q]; /* N2 - D2, exactly */
+        Q[q] = GG_R(2.0) * U[q]; /* N2 - D2, exactly */
     }
     if (gpcgen_la_lu(nx, D1, nx, piv)) {
         return GPCGEN_ERR_MODEL_NONFINITE;
@@ -241,14 +252,14 @@ gpcgen_status gpcgen_zoh(int nx, int nb, const double *Ac, const double *Bc, dou
         for (q = (size_t)nx * nx; q < len; ++q) {
             T[q] += Q[q];
         }
-        memcpy(Q, T, len * sizeof(double));
+        memcpy(Q, T, len * sizeof(gpcgen_real));
     }
     if (!gpcgen_la_finite((int)len, Q)) {
         return GPCGEN_ERR_MODEL_NONFINITE;
     }
-    memcpy(A, Q, (size_t)nx * nx * sizeof(double));
+    memcpy(A, Q, (size_t)nx * nx * sizeof(gpcgen_real));
     if (nb > 0) {
-        memcpy(Bd, Q + (size_t)nx * nx, (size_t)nx * nb * sizeof(double));
+        memcpy(Bd, Q + (size_t)nx * nx, (size_t)nx * nb * sizeof(gpcgen_real));
     }
     return GPCGEN_OK;
 }
