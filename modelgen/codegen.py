@@ -7,7 +7,8 @@ function. Nothing in the output depends on time, host or path, so regenerating f
 robot file and versions gives identical bytes, which :func:`check` verifies.
 
 Calling convention of every generated function (CasADi's): ``int f(const double **arg, double **res,
-long long *iw, double *w, int mem)`` with ``arg``/``res`` arrays of pointers, one per named input and
+long long *iw, double *w, int mem)`` (``float`` for code rendered by :func:`render_functions` with
+``real="float"``) with ``arg``/``res`` arrays of pointers, one per named input and
 output, each a dense column-major array (all inputs and outputs are dense); work arrays of the
 sizes ``f_work()`` reports (also in the manifest); a non-zero return is an evaluation error.
 """
@@ -72,17 +73,77 @@ def silence_unused_parameters(source: str) -> str:
     return _RELEASE.sub(r"\1\n  (void)mem;", source)
 
 
-def render(model: RobotModel) -> dict[str, bytes]:
-    """Generate the C source, header and manifest of a model; returns file name -> bytes."""
-    prefix = model.prefix
+#: The real types :func:`render_functions` generates for (CasADi's ``casadi_real``).
+REAL_TYPES = ("double", "float")
+
+#: The C math functions CasADi's generated code calls; for ``float`` each becomes its ``f`` variant.
+_MATH = ("sin", "cos", "tan", "asin", "acos", "atan", "atan2", "sinh", "cosh", "tanh", "asinh", "acosh",
+         "atanh", "exp", "expm1", "log", "log1p", "log10", "pow", "sqrt", "cbrt", "fabs", "floor", "ceil",
+         "fmin", "fmax", "fmod", "erf", "erfc", "copysign", "hypot", "round", "trunc")
+_MATH_CALL = re.compile(r"(?<![\w.])(" + "|".join(_MATH) + r")\(")
+_LITERAL = re.compile(r"(?<![\w.])(\d+\.\d*(?:[eE][-+]?\d+)?|\d+[eE][-+]?\d+)(?![\w.])")
+
+
+def single_precision(source: str) -> str:
+    """Make CasADi's code for ``casadi_real`` float compute in float only.
+
+    CasADi's ``"casadi_real": "float"`` changes the type of the data, not the arithmetic of the
+    bodies: their constants stay double literals (``1.0000000000000001e-01``) and their calls
+    the double functions (``sin``), so every such term is computed in double, which a
+    single-precision FPU does in software. Each floating literal gets the ``f`` suffix (the
+    nearest float of the decimal) and each call of a C math function its ``f`` variant
+    (``sinf``); CasADi's own helpers (``casadi_*``) are left alone. The rewrite is textual and
+    deterministic, so the output stays reproducible byte for byte.
+    """
+    source = _LITERAL.sub(r"\1f", source)
+    return _MATH_CALL.sub(lambda m: f"{m.group(1)}f(", source)
+
+
+def render_functions(functions, prefix: str, real: str = "double") -> dict[str, bytes]:
+    """C source and header of chosen CasADi Functions, for a chosen real type.
+
+    Parameters
+    ----------
+    functions : sequence of casadi.Function
+        The Functions to generate, in this order (e.g. only those the loop calls).
+    prefix : str
+        File names ``<prefix>.c`` and ``<prefix>.h``.
+    real : {"double", "float"}
+        CasADi's ``casadi_real`` (``gpcgen_real`` of the loop, ``-DGPCGEN_SINGLE`` for float);
+        for float the bodies are rewritten to compute in float (:func:`single_precision`).
+
+    Returns
+    -------
+    dict
+        File name -> bytes; no timestamp, host or path in them, so the same Functions and CasADi
+        version give the same bytes.
+
+    Raises
+    ------
+    ValueError
+        ``real`` not one of :data:`REAL_TYPES`, or no Functions.
+    """
+    if real not in REAL_TYPES:
+        raise ValueError(f"real: expected one of {REAL_TYPES}, got {real!r}")
+    functions = list(functions)
+    if not functions:
+        raise ValueError("functions: expected at least one CasADi Function, got none")
     with tempfile.TemporaryDirectory() as tmp:
-        gen = ca.CodeGenerator(f"{prefix}.c", CODEGEN_OPTIONS)
-        for quantity in FUNCTION_NAMES:
-            gen.add(model.functions[quantity])
+        gen = ca.CodeGenerator(f"{prefix}.c", {**CODEGEN_OPTIONS, "casadi_real": real})
+        for f in functions:
+            gen.add(f)
         gen.generate(tmp + "/")
         files = {p.name: p.read_bytes() for p in sorted(Path(tmp).iterdir())}
     source = f"{prefix}.c"
-    files[source] = silence_unused_parameters(files[source].decode()).encode()
+    text = silence_unused_parameters(files[source].decode())
+    files[source] = (single_precision(text) if real == "float" else text).encode()
+    return files
+
+
+def render(model: RobotModel) -> dict[str, bytes]:
+    """Generate the C source, header and manifest of a model; returns file name -> bytes."""
+    prefix = model.prefix
+    files = render_functions([model.functions[quantity] for quantity in FUNCTION_NAMES], prefix)
 
     functions = {}
     for quantity in FUNCTION_NAMES:
