@@ -34,7 +34,8 @@ from controllers.engine.log import SimulationLog
 from controllers.engine.output import write_text
 from controllers.loop_model import LoopError, LoopSettings, ModelSpec, generate_functions
 
-__all__ = ["NoiseGenerator", "HarnessResult", "FuzzResult", "lti_plant", "build_harness", "harness_config",
+__all__ = ["NoiseGenerator", "HarnessResult", "FuzzResult", "PRECISIONS", "lti_plant", "single_precision_sources",
+           "build_harness", "harness_config",
            "write_config", "run_harness", "run_fuzz", "first_sample_at", "log_from_result"]
 
 _MASK = (1 << 64) - 1
@@ -94,9 +95,48 @@ def lti_plant(name: str, A, B, out_dir: Path):
     return f, generate_functions([f], name, out_dir)
 
 
+#: The precisions of the compiled loop :func:`build_harness` builds (``gpcgen_real``).
+PRECISIONS = ("double", "single")
+
+
+def single_precision_sources(model: ModelSpec, plant, out_dir: Path) -> list[Path]:
+    """The C a single-precision harness links: the model's functions for ``casadi_real`` float, the plant's in double.
+
+    The functions the loop calls (linearization, input map, force offset, output offset) are
+    rendered by :func:`modelgen.codegen.render_functions` with ``real="float"``; the plant, the
+    truth the harness simulates, stays double. Written under ``out_dir/single/<hash>/`` (the hash
+    of the rendered bytes), never into ``generated/``.
+    """
+    import hashlib
+
+    from modelgen.codegen import render_functions
+
+    import re
+
+    roles = ("linearization", "input_map", "force_offset", "output_offset")
+    functions = [getattr(model, r) for r in roles if getattr(model, r) is not None]
+    stem = re.sub(r"\W", "_", model.name)  # a C identifier (CasADi's file prefix must be one)
+    rendered = {**render_functions(functions, f"{stem}_single", "float"),
+                **render_functions([plant], f"{stem}_plant_double", "double")}
+    h = hashlib.sha256()
+    for name in sorted(rendered):
+        h.update(name.encode())
+        h.update(rendered[name])
+    folder = Path(out_dir) / "single" / h.hexdigest()[:16]
+    folder.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for name, data in sorted(rendered.items()):
+        path = folder / name
+        if not path.is_file() or path.read_bytes() != data:
+            write_text(path, data.decode())
+        if name.endswith(".c"):
+            paths.append(path)
+    return paths
+
+
 def build_harness(model: ModelSpec, plant, plant_sources: Sequence[Path] = (), out_dir: Path | None = None,
                   opt: str = "-O2", extra: Sequence[str] = (), main: str = "harness.c",
-                  object_dir: Path | None = None, shared: bool = False) -> Path:
+                  object_dir: Path | None = None, shared: bool = False, precision: str = "double") -> Path:
     """Compile the harness for ``model`` and the plant Function ``plant`` (cached by content).
 
     Parameters
@@ -115,12 +155,28 @@ def build_harness(model: ModelSpec, plant, plant_sources: Sequence[Path] = (), o
     shared : bool
         Link the loop, the model and the plant as a shared library (:func:`controllers.c.build.build_library`)
         instead of into the program, so that its functions can be interposed (``LD_PRELOAD``).
+    precision : {"double", "single"}
+        The loop's real type: ``"single"`` compiles it with ``-DGPCGEN_SINGLE`` and links the
+        model's functions rendered for float (:func:`single_precision_sources`; the plant stays
+        double, ``plant_sources`` and the model's own sources are not used). Not with ``shared``.
+
+    Raises
+    ------
+    LoopError
+        An unknown ``precision``, or ``"single"`` with ``shared``.
     """
-    generated = []
-    for s in (*model.sources, *plant_sources):
-        if Path(s) not in generated:
-            generated.append(Path(s))
+    if precision not in PRECISIONS:
+        raise LoopError(f"precision: expected one of {PRECISIONS}, got {precision!r}")
+    if precision == "single" and shared:
+        raise LoopError("precision: expected 'double' with shared=True (the shared library is the ctypes one)")
     out_dir = Path(out_dir) if out_dir is not None else default_build_dir()
+    if precision == "single":
+        generated = single_precision_sources(model, plant, out_dir)
+    else:
+        generated = []
+        for s in (*model.sources, *plant_sources):
+            if Path(s) not in generated:
+                generated.append(Path(s))
     if shared:
         lib = build_library([model], out_dir, opt=opt, extra=extra, object_dir=object_dir,
                             extra_sources=plant_sources)
@@ -138,6 +194,8 @@ def build_harness(model: ModelSpec, plant, plant_sources: Sequence[Path] = (), o
         defines.append("GG_DISCRETE")
     if model.affine:
         defines.append("GG_AFFINE")
+    if precision == "single":
+        defines.append("GPCGEN_SINGLE")
     exe = out_dir / f"{Path(main).stem}-{digest(sources, (opt, *extra, *defines))}"
     if not exe.is_file():
         compile_executable(sources, exe, opt=opt, extra=extra, defines=defines)

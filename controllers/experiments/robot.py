@@ -188,18 +188,21 @@ def _gpc_python(prep: Prepared, name: str, progress):
                                    f"{exc.cause}") from None
 
 
-def _gpc_c(prep: Prepared, name: str, progress, work: Path):
+def _gpc_c(prep: Prepared, name: str, progress, work: Path, precision: str = "double"):
     from controllers.c import harness
+    from controllers.c.precision import single_settings
     from controllers.loop_model import robot_model
 
     sc = prep.scenario
     kind = sc.gpc[name].model
     spec = robot_model(prep.model, kind, source=generated_source(prep.model))
     settings = loop_settings(prep, name, spec)
+    if precision == "single":  # a float cannot meet a double Kalman tolerance
+        settings = single_settings(settings)
     plant_sources = () if prep.plant is prep.model else (generated_source(prep.plant),)
     f = _plant_function(prep.plant, kind)
-    _echo(progress, f"gpc-{name} (c): compiling the harness ...")
-    exe = harness.build_harness(spec, f, plant_sources)
+    _echo(progress, f"gpc-{name} (c, {precision}): compiling the harness ...")
+    exe = harness.build_harness(spec, f, plant_sources, precision=precision)
     n = sc.samples
     X0 = _plant_x0(prep, kind)
     i = prep.plant.dof
@@ -314,8 +317,14 @@ def _echo(progress, msg):
         progress(msg)
 
 
-def run_controller(prep: Prepared, name: str, backend: str, progress=None, work: Path | None = None):
-    """One controller's run: ``(ControllerRun, pid_gains or None)``."""
+def run_controller(prep: Prepared, name: str, backend: str, progress=None, work: Path | None = None,
+                   precision: str = "double"):
+    """One controller's run: ``(ControllerRun, pid_gains or None)``.
+
+    ``precision`` ``"single"`` runs a plain GPC's C harness with the loop in float
+    (:func:`controllers.c.harness.build_harness`; the Kalman tolerance by
+    :func:`controllers.c.precision.single_settings`); the other runs ignore it.
+    """
     sc = prep.scenario
     i = prep.plant.dof
     n = sc.samples
@@ -336,10 +345,10 @@ def run_controller(prep: Prepared, name: str, backend: str, progress=None, work:
         elif backend == "python":
             log = _gpc_python(prep, gname, progress)
         elif work is not None:
-            log = _gpc_c(prep, gname, progress, work)
+            log = _gpc_c(prep, gname, progress, work, precision)
         else:                                   # the harness's files go with the folder
             with tempfile.TemporaryDirectory(prefix=f"{sc.name}-") as tmp:
-                log = _gpc_c(prep, gname, progress, Path(tmp))
+                log = _gpc_c(prep, gname, progress, Path(tmp), precision)
         if record is None:
             U = log.u
         drives = sc.gpc[gname].model == "global"
@@ -356,7 +365,7 @@ def run_controller(prep: Prepared, name: str, backend: str, progress=None, work:
 
 def run_experiment(sc: RobotScenario, out_dir: str | Path | None = None, backend: str = "c",
                    figures: bool = True, progress: Callable[[str], None] | None = None,
-                   controllers: tuple | None = None) -> report.ExperimentResult:
+                   controllers: tuple | None = None, precision: str = "double") -> report.ExperimentResult:
     """Run the controllers of a robot scenario; write CSV logs, ``summary.json`` and figures.
 
     Parameters
@@ -374,9 +383,14 @@ def run_experiment(sc: RobotScenario, out_dir: str | Path | None = None, backend
     controllers : tuple of str, optional
         A subset of the scenario's controllers (``pid`` and ``gpc-<name>`` of every ``[gpc.<name>]``
         table; all by default; the paper's claims need all three of ``robot-s-curve``).
+    precision : {"double", "single"}
+        The C backend's loop for the plain GPCs: double, or float (``-DGPCGEN_SINGLE``).
     """
     if backend not in BACKENDS:
         raise RobotExperimentError(sc.file, "(backend)", f"expected one of {', '.join(BACKENDS)}, got {backend!r}")
+    if precision not in ("double", "single") or (precision == "single" and backend != "c"):
+        raise RobotExperimentError(sc.file, "(precision)", f"expected 'double', or 'single' with the c backend, "
+                                   f"got {precision!r} with {backend!r}")
     names = report.scenario_controllers(sc)
     controllers = names if controllers is None else tuple(controllers)
     unknown = [c for c in controllers if c not in names]
@@ -393,7 +407,8 @@ def run_experiment(sc: RobotScenario, out_dir: str | Path | None = None, backend
     for name in names:
         if name not in controllers:
             continue
-        run, gains, drives = run_controller(prep, name, backend, progress, None if out is None else out / "c-harness")
+        run, gains, drives = run_controller(prep, name, backend, progress, None if out is None else out / "c-harness",
+                                            precision)
         pid_gains = gains if gains is not None else pid_gains
         runs[name] = run
         if out is not None:
