@@ -80,8 +80,9 @@ void gpcgen_gpc_init(gpcgen_gpc *g)
     }
 }
 
-gpcgen_status gpcgen_gpc_factor(gpcgen_gpc *g, const gpcgen_real *A, const gpcgen_real *B, const gpcgen_real *C,
-                                gpcgen_real *M, gpcgen_real *tau, gpcgen_real *sign)
+gpcgen_status gpcgen_gpc_factor(gpcgen_gpc *g, const gpcgen_real *A, const gpcgen_real *B,
+                                const gpcgen_real *C, gpcgen_real *M, gpcgen_real *tau,
+                                gpcgen_real *sign)
 {
     const int nx = g->nx, nu = g->nu, ny = g->ny, N = g->N, Nu = g->Nu;
     const int n = g->n;
@@ -175,9 +176,10 @@ gpcgen_status gpcgen_gpc_factor(gpcgen_gpc *g, const gpcgen_real *A, const gpcge
     return GPCGEN_OK;
 }
 
-gpcgen_status gpcgen_gpc_solve(gpcgen_gpc *g, const gpcgen_real *A, const gpcgen_real *B, const gpcgen_real *e,
-                               const gpcgen_real *C, const gpcgen_real *M, const gpcgen_real *tau,
-                               const gpcgen_real *sign, const gpcgen_real *X, const gpcgen_real *w)
+gpcgen_status gpcgen_gpc_solve(gpcgen_gpc *g, const gpcgen_real *A, const gpcgen_real *B,
+                               const gpcgen_real *e, const gpcgen_real *C, const gpcgen_real *M,
+                               const gpcgen_real *tau, const gpcgen_real *sign,
+                               const gpcgen_real *X, const gpcgen_real *w)
 {
     const int nx = g->nx, nu = g->nu, ny = g->ny, N = g->N, Nu = g->Nu;
     const int m = g->m, n = g->n;

@@ -112,8 +112,8 @@ const char *gpcgen_status_message(gpcgen_status status);
 /* CasADi's casadi_int (its default, long long int). The generated code must use the default. */
 typedef long long gpcgen_int;
 
-typedef int (*gpcgen_eval_fn)(const gpcgen_real **arg, gpcgen_real **res, gpcgen_int *iw, gpcgen_real *w,
-                              int mem);
+typedef int (*gpcgen_eval_fn)(const gpcgen_real **arg, gpcgen_real **res, gpcgen_int *iw,
+                              gpcgen_real *w, int mem);
 typedef int (*gpcgen_work_fn)(gpcgen_int *sz_arg, gpcgen_int *sz_res, gpcgen_int *sz_iw,
                               gpcgen_int *sz_w);
 typedef const gpcgen_int *(*gpcgen_sparsity_fn)(gpcgen_int i);
@@ -152,7 +152,7 @@ typedef struct {
     gpcgen_function input_map;     /* optional: x (np) -> T (nf x nu); the input matrix is Bc T */
     gpcgen_function force_offset;  /* optional: x (np) -> F0 (nf); adds Bc F0 to the affine term */
     gpcgen_function output_offset; /* optional: X (nx) -> v0 (nu), added to the applied input */
-    const gpcgen_real *C;               /* ny x nx output matrix (copied at create) */
+    const gpcgen_real *C;          /* ny x nx output matrix (copied at create) */
 } gpcgen_model;
 
 /* ------------------------------------------------------------------------------------------ */
@@ -196,15 +196,18 @@ typedef struct {
     const gpcgen_real *Sr;          /* ny x nr, any factor of Rv = Sr Sr^T */
     const gpcgen_real *x0;          /* nxp initial estimate X(0|-1); NULL: zeros */
     const gpcgen_real *u0;          /* nu model input before k = 0; NULL: zeros */
-    const gpcgen_real *S0;          /* nxp x nxp lower-triangular initial covariance factor S_init
-                                  (finite, zero above the diagonal; copied at create, used by
-                                  every reset too); NULL: the iteration from S = 0 at x0 */
-    int kalman_sweeps;         /* combined updates per sample, >= 0 (0: the gain of S_init is
-                                  kept: one update from S_init at create gives it, S stays S_init) */
-    int kalman_max_iter;       /* budget of the iteration from S = 0 at create and reset, >= 1 */
+    const gpcgen_real *S0;          /* nxp x nxp lower-triangular initial covariance factor
+                                       S_init (finite, zero above the diagonal; copied at
+                                       create, used by every reset too); NULL: the iteration
+                                       from S = 0 at x0 */
+    int kalman_sweeps;              /* combined updates per sample, >= 0, fewer when one meets
+                                       kalman_tol (0: the gain of S_init is kept: one update
+                                       from S_init at create gives it, S stays S_init) */
+    int kalman_max_iter;            /* budget of the iteration from S = 0 at create and reset,
+                                       >= 1 */
     gpcgen_real kalman_tol;         /* stop when ||S_next - S||_F <= tol ||S_next||_F, > 0 */
     gpcgen_real rank_rtol;          /* |R_jj| <= rank_rtol * max column norm: singular, >= 0 */
-    gpcgen_clock_fn clock;     /* optional, for the phase times of gpcgen_stats */
+    gpcgen_clock_fn clock;          /* optional, for the phase times of gpcgen_stats */
     void *clock_data;
     /* Hard bounds (dims.constrained = 1), each nu entries or NULL (no bound); -inf / +inf entries
      * are no bound. u_min <= u(k+j) <= u_max and du_min <= du(k+j) <= du_max for j = 0..Nu-1,
@@ -212,12 +215,13 @@ typedef struct {
      * du_min <= 0 <= du_max. Solved on the GPC's QR factor by a dual active-set method warm-started
      * from the last step's active set (controllers/qp.py, controllers/gpc.py are the numpy twins). */
     const gpcgen_real *u_min, *u_max, *du_min, *du_max;
-    int qp_max_iter;           /* cap on the active-set changes of one step, >= 1 */
+    int qp_max_iter;                /* cap on the active-set changes of one step, >= 1 */
     /* Soft bounds on z = Cz X over the steps k+N0+1..k+N (dims.nz outputs): z_min - s_lo <= z <=
      * z_max + s_hi, s >= 0, one slack per output and side shared over the horizon, penalised by
      * soft_weight s + soft_weight / (100 scale) s^2 (an exact penalty, controllers.gpc). */
     const gpcgen_real *Cz;          /* nz x nx; NULL: C (then nz = ny) */
-    const gpcgen_real *z_min, *z_max; /* nz each or NULL; +-inf entries: no bound */
+    const gpcgen_real *z_min;       /* nz or NULL; +-inf entries: no bound */
+    const gpcgen_real *z_max;       /* nz or NULL; +-inf entries: no bound */
     const gpcgen_real *soft_weight; /* nz, > 0; NULL: 1e6 each */
 } gpcgen_settings;
 
@@ -279,13 +283,14 @@ gpcgen_status gpcgen_reset(gpcgen_controller *ctl, const gpcgen_real *x0, const 
 typedef struct {
     long steps;              /* successful steps since create or reset */
     int nxp;                 /* length of the estimated state */
-    int kalman_iterations;   /* combined updates in the last successful step: kalman_sweeps in
-                                every step (and after create or reset, in their preparation) */
+    int kalman_iterations;   /* combined updates in the last successful step (after create or
+                                reset: in their preparation): kalman_sweeps at most, fewer when
+                                one meets kalman_tol, in every step alike */
     int kalman_init_iterations; /* updates of the iteration from S = 0 at the last create or
                                    reset (0 when S0 was given) */
     int kalman_converged;    /* whether the last of them met kalman_tol */
-    gpcgen_real kalman_change;    /* ||S_next - S||_F / ||S_next||_F of the last update */
-    gpcgen_real cost;             /* criterion value at the applied sequence (eq 14: ||c_z||^2 without
+    gpcgen_real kalman_change; /* ||S_next - S||_F / ||S_next||_F of the last update */
+    gpcgen_real cost;        /* criterion value at the applied sequence (eq 14: ||c_z||^2 without
                                 active bounds) */
     int qp_iterations;       /* active-set changes of the constrained solver in the last step */
     int qp_active;           /* bounds in its final working set */
@@ -302,20 +307,24 @@ void gpcgen_get_stats(const gpcgen_controller *ctl, gpcgen_stats *stats);
 
 /* Read-only views into the controller, valid until the next step or reset. "Prepared" means
  * made at the end of the last step for the next one (at the prior), see the top of this file. */
-const gpcgen_real *gpcgen_estimate(const gpcgen_controller *ctl);  /* nxp: used for control at k */
-const gpcgen_real *gpcgen_prior(const gpcgen_controller *ctl);     /* nxp: X(k+1|k) for the next step */
-const gpcgen_real *gpcgen_move(const gpcgen_controller *ctl);      /* nu: first move, u or du */
-const gpcgen_real *gpcgen_input(const gpcgen_controller *ctl);     /* nu: model input u(k) */
-const gpcgen_real *gpcgen_filter_gain(const gpcgen_controller *ctl); /* nxp x ny: prepared kfg (eq 27)
-                                                                  for y(k+1) */
-const gpcgen_real *gpcgen_covariance_factor(const gpcgen_controller *ctl); /* nxp x nxp, lower: the
-                                                                        prepared S */
-const gpcgen_real *gpcgen_initial_factor(const gpcgen_controller *ctl); /* nxp x nxp, lower: S_init of
-                                                                     the last create or reset,
-                                                                     valid until the next reset */
+/* nxp: the estimate used for control at k */
+const gpcgen_real *gpcgen_estimate(const gpcgen_controller *ctl);
+/* nxp: X(k+1|k), the prior of the next step */
+const gpcgen_real *gpcgen_prior(const gpcgen_controller *ctl);
+/* nu: the first move, u or du */
+const gpcgen_real *gpcgen_move(const gpcgen_controller *ctl);
+/* nu: the model input u(k) */
+const gpcgen_real *gpcgen_input(const gpcgen_controller *ctl);
+/* nxp x ny: the prepared filter gain kfg (eq 27) for y(k+1) */
+const gpcgen_real *gpcgen_filter_gain(const gpcgen_controller *ctl);
+/* nxp x nxp, lower: the prepared covariance factor S */
+const gpcgen_real *gpcgen_covariance_factor(const gpcgen_controller *ctl);
+/* nxp x nxp, lower: S_init of the last create or reset (valid until the next reset), the S0 that
+ * makes another controller of the same design start exactly as this one */
+const gpcgen_real *gpcgen_initial_factor(const gpcgen_controller *ctl);
+/* the prepared A (nx x nx), and B (nx x nu), e (nx) through the pointers that are not NULL */
 const gpcgen_real *gpcgen_model_matrices(const gpcgen_controller *ctl, const gpcgen_real **B,
-                                    const gpcgen_real **e); /* prepared A (nx x nx), B (nx x nu),
-                                                          e (nx) */
+                                         const gpcgen_real **e);
 
 /* ------------------------------------------------------------------------------------------ */
 /* zero-order hold (also used by the loop)                                                     */
@@ -330,8 +339,8 @@ size_t gpcgen_zoh_worksize(int nx, int nb);
  * for gpcgen_real. Returns GPCGEN_ERR_DIMENSIONS when nx (nx + nb) exceeds INT_MAX (its counts are
  * ints), GPCGEN_ERR_MODEL_NONFINITE for non-finite input, a norm that needs more than 64
  * squarings, or a singular Pade denominator. */
-gpcgen_status gpcgen_zoh(int nx, int nb, const gpcgen_real *Ac, const gpcgen_real *Bc, gpcgen_real Ts,
-                         gpcgen_real *A, gpcgen_real *Bd, void *work);
+gpcgen_status gpcgen_zoh(int nx, int nb, const gpcgen_real *Ac, const gpcgen_real *Bc,
+                         gpcgen_real Ts, gpcgen_real *A, gpcgen_real *Bd, void *work);
 
 #ifdef __cplusplus
 }

@@ -58,7 +58,8 @@ gpcgen_real gpcgen_la_dot(int n, const gpcgen_real *restrict x, const gpcgen_rea
 
 /* C (m x n, ldc) = A (m x k, lda) B (k x n, ldb), or C += A B when accumulate is 1. */
 void gpcgen_la_gemm(int m, int n, int k, const gpcgen_real *restrict A, int lda,
-                    const gpcgen_real *restrict B, int ldb, gpcgen_real *restrict C, int ldc, int accumulate);
+                    const gpcgen_real *restrict B, int ldb, gpcgen_real *restrict C, int ldc,
+                    int accumulate);
 
 /* Householder QR in place, n columns in profile storage (see above), LAPACK dlarfg reflectors
  * H = I - tau v v^T with v[k] = 1 implicit, then row k negated where needed so that
@@ -73,7 +74,8 @@ void gpcgen_la_apply_qt(int n, const gpcgen_real *restrict M, const size_t *off,
 
 /* Back substitution R x = b with the upper triangle of the profile factor; b is overwritten.
  * Returns 1 (and leaves b partly overwritten) if a diagonal element is zero. */
-int gpcgen_la_solve_upper(int n, const gpcgen_real *restrict M, const size_t *off, gpcgen_real *restrict b);
+int gpcgen_la_solve_upper(int n, const gpcgen_real *restrict M, const size_t *off,
+                          gpcgen_real *restrict b);
 
 /* LU with partial pivoting of A (n x n, lda) in place; returns 1 on an exact zero pivot. */
 int gpcgen_la_lu(int n, gpcgen_real *A, int lda, int *piv);
@@ -103,8 +105,8 @@ typedef struct {
 /* One combined update (paper 000, eqs 24-26): pre-array [[Sr, C A S, C G Sq], [0, A S, G Sq]]
  * triangularised from the right into [[Re, 0, 0], [Kb, S_next, 0]]. S and S_next are nxp x nxp
  * lower triangular (S may be zero). R factor kept in W for gpcgen_kf_gain. */
-void gpcgen_kf_update(gpcgen_kf *kf, const gpcgen_real *A, const gpcgen_real *C, const gpcgen_real *S,
-                      gpcgen_real *S_next);
+void gpcgen_kf_update(gpcgen_kf *kf, const gpcgen_real *A, const gpcgen_real *C,
+                      const gpcgen_real *S, gpcgen_real *S_next);
 
 /* kfg = Kb Re^-1 (eq 27) from the last update; GPCGEN_ERR_SINGULAR when a diagonal element of
  * Re is below 10 (ny + nxp) eps top_scale (controllers.kalman._gain). kfg: nxp x ny. */
@@ -145,16 +147,18 @@ void gpcgen_gpc_init(gpcgen_gpc *g);
 /* Prediction matrices of the model A (nx x nx), B (nx x nu), C (ny x nx) and the factorisation of
  * the stacked matrix [Qy G; Qu] (eqs 8, 12-14) into M, tau, sign (profile storage, n each);
  * GPCGEN_ERR_SINGULAR when it has no full column rank. Depends on the model only. */
-gpcgen_status gpcgen_gpc_factor(gpcgen_gpc *g, const gpcgen_real *A, const gpcgen_real *B, const gpcgen_real *C,
-                                gpcgen_real *M, gpcgen_real *tau, gpcgen_real *sign);
+gpcgen_status gpcgen_gpc_factor(gpcgen_gpc *g, const gpcgen_real *A, const gpcgen_real *B,
+                                const gpcgen_real *C, gpcgen_real *M, gpcgen_real *tau,
+                                gpcgen_real *sign);
 
 /* Free response from the estimate X (nxp) with the affine term e (nx), right-hand side for the
  * reference w (N ny), Q^T and back substitution with a factorisation of gpcgen_gpc_factor.
  * Leaves the decision sequence in g->z (Nu nu: u or du, block j for step k+j) and the cost in
  * g->cost. */
-gpcgen_status gpcgen_gpc_solve(gpcgen_gpc *g, const gpcgen_real *A, const gpcgen_real *B, const gpcgen_real *e,
-                               const gpcgen_real *C, const gpcgen_real *M, const gpcgen_real *tau,
-                               const gpcgen_real *sign, const gpcgen_real *X, const gpcgen_real *w);
+gpcgen_status gpcgen_gpc_solve(gpcgen_gpc *g, const gpcgen_real *A, const gpcgen_real *B,
+                               const gpcgen_real *e, const gpcgen_real *C, const gpcgen_real *M,
+                               const gpcgen_real *tau, const gpcgen_real *sign,
+                               const gpcgen_real *X, const gpcgen_real *w);
 
 /* ---- qp.c -------------------------------------------------------------------------------- */
 
@@ -188,10 +192,10 @@ void gpcgen_qp_init(gpcgen_qp *q, int nv, int m, void *work);
  * A, M: m x nv (column-major). working (m, or NULL): in, the warm-start sides (+1, -1, 0); out, the
  * final working set. x (nv) the minimiser (the last iterate unless optimal), mult (m) the
  * multipliers of J (grad J + A^T mult = 0), *iterations additions plus removals. */
-gpcgen_qp_status gpcgen_qp_solve(gpcgen_qp *q, const gpcgen_real *R, const gpcgen_real *c, const gpcgen_real *A,
-                                 const gpcgen_real *M, const gpcgen_real *lo, const gpcgen_real *hi,
-                                 int *working, int max_iter, gpcgen_real *x, gpcgen_real *mult,
-                                 int *iterations);
+gpcgen_qp_status gpcgen_qp_solve(gpcgen_qp *q, const gpcgen_real *R, const gpcgen_real *c,
+                                 const gpcgen_real *A, const gpcgen_real *M, const gpcgen_real *lo,
+                                 const gpcgen_real *hi, int *working, int max_iter, gpcgen_real *x,
+                                 gpcgen_real *mult, int *iterations);
 
 /* Back substitution R x = b (R: n x n upper, column-major), b overwritten; 1 on a zero pivot. */
 int gpcgen_qp_back(int n, const gpcgen_real *R, gpcgen_real *b);

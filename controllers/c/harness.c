@@ -290,7 +290,9 @@ static int fuzz(gpcgen_controller *ctl, int nu, int ny, int nxp, int N, const do
         const int plausible = uniform01(&st) < 0.5;
         gpcgen_status status;
         for (j = 0; j < ny; ++j) {
-            y[j] = (gpcgen_real)(plausible ? centre[j] + 1e-3 * normal(&st) : fuzz_value(&st, centre[j]));
+            const double yj = plausible ? centre[j] + 1e-3 * normal(&st)
+                                        : fuzz_value(&st, centre[j]);
+            y[j] = (gpcgen_real)yj;
         }
         for (i = 0; i < N; ++i) {
             for (j = 0; j < ny; ++j) {

@@ -13,8 +13,8 @@
 
 #include "gpcgen_internal.h"
 
-void gpcgen_kf_update(gpcgen_kf *kf, const gpcgen_real *A, const gpcgen_real *C, const gpcgen_real *S,
-                      gpcgen_real *S_next)
+void gpcgen_kf_update(gpcgen_kf *kf, const gpcgen_real *A, const gpcgen_real *C,
+                      const gpcgen_real *S, gpcgen_real *S_next)
 {
     const int nxp = kf->nxp, ny = kf->ny, nr = kf->nr, nq = kf->nq, mW = kf->mW;
     gpcgen_real *AS = kf->AS, *CAS = kf->CAS, *W = kf->W;

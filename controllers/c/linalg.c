@@ -106,7 +106,8 @@ static void axpy(int n, gpcgen_real a, const gpcgen_real *restrict x, gpcgen_rea
 /* C = A B (or C += A B) in 4 x 2 register blocks: one load per multiply-add and no stores in
  * the inner loop, which is what the scalar code of -O2 needs to keep the multipliers busy */
 void gpcgen_la_gemm(int m, int n, int k, const gpcgen_real *restrict A, int lda,
-                    const gpcgen_real *restrict B, int ldb, gpcgen_real *restrict C, int ldc, int accumulate)
+                    const gpcgen_real *restrict B, int ldb, gpcgen_real *restrict C, int ldc,
+                    int accumulate)
 {
     const gpcgen_real keep = accumulate ? 1.0 : 0.0;
     int i, j, l;
@@ -261,8 +262,8 @@ void gpcgen_la_gemm(int m, int n, int k, const gpcgen_real *restrict A, int lda,
 
 /* apply H = I - tau v v^T (v[0] = 1 implicit, v[1..len] = x) to two columns c, d (rows
  * 0..len): dot products and updates by pairs of rows, v loaded once for both columns */
-static void reflect2(int len, const gpcgen_real *restrict x, gpcgen_real tau, gpcgen_real *restrict c,
-                     gpcgen_real *restrict d)
+static void reflect2(int len, const gpcgen_real *restrict x, gpcgen_real tau,
+                     gpcgen_real *restrict c, gpcgen_real *restrict d)
 {
     gpcgen_real a0 = c[0], a1 = 0.0, b0 = d[0], b1 = 0.0, sa, sb;
     int i;
@@ -331,7 +332,8 @@ static void reflect2(int len, const gpcgen_real *restrict x, gpcgen_real tau, gp
     }
 }
 
-static void reflect1(int len, const gpcgen_real *restrict x, gpcgen_real tau, gpcgen_real *restrict c)
+static void reflect1(int len, const gpcgen_real *restrict x, gpcgen_real tau,
+                     gpcgen_real *restrict c)
 {
     const gpcgen_real s = tau * (c[0] + gpcgen_la_dot(len, x, c + 1));
     c[0] -= s;
@@ -401,7 +403,8 @@ void gpcgen_la_apply_qt(int n, const gpcgen_real *restrict M, const size_t *off,
     }
 }
 
-int gpcgen_la_solve_upper(int n, const gpcgen_real *restrict M, const size_t *off, gpcgen_real *restrict b)
+int gpcgen_la_solve_upper(int n, const gpcgen_real *restrict M, const size_t *off,
+                          gpcgen_real *restrict b)
 {
     int i, j;
     for (j = n - 1; j >= 0; --j) {

@@ -99,8 +99,9 @@ typedef struct {
     gpcgen_real *tau;   /* Nu nu */
     gpcgen_real *sign;  /* Nu nu */
     /* constrained (sizes for nv = Nu nu + ns unknowns and mq rows, see the controller): */
-    gpcgen_real *Rd;    /* nv x nv: blockdiag(R_1, diag(rho)), R_1 the dense triangle (stack order) */
-    gpcgen_real *Acon;  /* mq x nv: the constraint rows (the soft output rows depend on the model) */
+    gpcgen_real *Rd;   /* nv x nv: blockdiag(R_1, diag(rho)), R_1 the dense triangle (stack
+                          order) */
+    gpcgen_real *Acon; /* mq x nv: the constraint rows (the soft output rows depend on the model) */
     gpcgen_real *Mq;    /* mq x nv: Acon Rd^-1 (least-distance rows) */
     int *working;  /* mq: the final working set (warm start of the next step) */
     int ld_ready;  /* Rd and Mq built for this preparation (built on the first solve that needs them) */
@@ -125,7 +126,7 @@ struct gpcgen_controller {
     gpcgen_real *x0, *u0;      /* nxp, nu: of the last create or reset */
     int has_S0;           /* 1: settings.S0 given, copied into S0 */
     gpcgen_real *S0;           /* nxp x nxp lower: the given initial factor */
-    gpcgen_real *S_init[2];    /* nxp x nxp lower: S_init of the last create or reset, and a spare */
+    gpcgen_real *S_init[2]; /* nxp x nxp lower: S_init of the last create or reset, and a spare */
     int init_active;      /* which of S_init is current */
     /* model evaluation */
     const gpcgen_real **arg;
@@ -550,7 +551,8 @@ static gpcgen_status eval(gpcgen_controller *ctl, const gpcgen_function *f, cons
 
 /* ---- create ------------------------------------------------------------------------------ */
 
-static gpcgen_status initialise(gpcgen_controller *ctl, const gpcgen_real *x0, const gpcgen_real *u0);
+static gpcgen_status initialise(gpcgen_controller *ctl, const gpcgen_real *x0,
+                                const gpcgen_real *u0);
 
 void gpcgen_default_settings(gpcgen_settings *s)
 {
@@ -587,7 +589,8 @@ static void cold_working(const gpcgen_controller *ctl, int *working)
 }
 
 /* The state st as created: prior x0, input u0 (NULL: zeros), nothing prepared yet. */
-static void clear_state(gpcgen_controller *ctl, gg_state *st, const gpcgen_real *x0, const gpcgen_real *u0)
+static void clear_state(gpcgen_controller *ctl, gg_state *st, const gpcgen_real *x0,
+                        const gpcgen_real *u0)
 {
     const int nxp = ctl->nxp, nu = ctl->dims.nu, ny = ctl->dims.ny, nx = ctl->dims.nx;
     int i;
@@ -676,7 +679,9 @@ static gpcgen_status setup_bounds(gpcgen_controller *ctl, const gpcgen_settings 
         gpcgen_real scale = 0.0;
         if (isfinite(lo0) && GG_FABS(lo0) > scale) scale = GG_FABS(lo0);
         if (isfinite(hi0) && GG_FABS(hi0) > scale) scale = GG_FABS(hi0);
-        if (isfinite(lo0) && isfinite(hi0) && GG_FABS(hi0 - lo0) > scale) scale = GG_FABS(hi0 - lo0);
+        if (isfinite(lo0) && isfinite(hi0) && GG_FABS(hi0 - lo0) > scale) {
+            scale = GG_FABS(hi0 - lo0);
+        }
         if (scale == GG_R(0.0)) scale = GG_R(1.0);
         ctl->rho[a] = GG_SQRT(w / (GG_R(100.0) * scale));
         ctl->cslack[a] = -w / (GG_R(2.0) * ctl->rho[a]);
@@ -1271,7 +1276,8 @@ static gpcgen_status prepare(gpcgen_controller *ctl, const gg_state *prev, gpcge
 /* Create and reset: the spare state as created at x0, u0 (NULL: zeros) and prepared there, the
  * initial factor into the spare S_init; both become current only when all of it succeeded with
  * finite values, so a failed reset leaves the controller as it was. */
-static gpcgen_status initialise(gpcgen_controller *ctl, const gpcgen_real *x0, const gpcgen_real *u0)
+static gpcgen_status initialise(gpcgen_controller *ctl, const gpcgen_real *x0,
+                                const gpcgen_real *u0)
 {
     gg_state *nw = &ctl->state[1 - ctl->active];
     gpcgen_real *S_init = ctl->S_init[1 - ctl->init_active];

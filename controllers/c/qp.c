@@ -189,15 +189,16 @@ static void normal(const gpcgen_qp *q, const gpcgen_real *M, int row, int side, 
     }
 }
 
-static gpcgen_real bound(const gpcgen_qp *q, const gpcgen_real *lo, const gpcgen_real *hi, int row, int side)
+static gpcgen_real bound(const gpcgen_qp *q, const gpcgen_real *lo, const gpcgen_real *hi, int row,
+                         int side)
 {
     return side < 0 ? lo[row] - q->Axu[row] : q->Axu[row] - hi[row];
 }
 
-gpcgen_qp_status gpcgen_qp_solve(gpcgen_qp *q, const gpcgen_real *R, const gpcgen_real *c, const gpcgen_real *A,
-                                 const gpcgen_real *M, const gpcgen_real *lo, const gpcgen_real *hi,
-                                 int *working, int max_iter, gpcgen_real *x, gpcgen_real *mult,
-                                 int *iterations)
+gpcgen_qp_status gpcgen_qp_solve(gpcgen_qp *q, const gpcgen_real *R, const gpcgen_real *c,
+                                 const gpcgen_real *A, const gpcgen_real *M, const gpcgen_real *lo,
+                                 const gpcgen_real *hi, int *working, int max_iter, gpcgen_real *x,
+                                 gpcgen_real *mult, int *iterations)
 {
     const int n = q->nv, m = q->m;
     gpcgen_real *nv = q->zd; /* the normal of the candidate, kept while z is formed in x */

@@ -86,8 +86,9 @@ static void add_eye(int nx, gpcgen_real a, gpcgen_real *D)
 }
 
 /* D = sum of coefficient * matrix over up to four terms (NULL matrix: skipped) */
-static void lincomb(size_t len, gpcgen_real *D, gpcgen_real a1, const gpcgen_real *X1, gpcgen_real a2,
-                    const gpcgen_real *X2, gpcgen_real a3, const gpcgen_real *X3, gpcgen_real a4, const gpcgen_real *X4)
+static void lincomb(size_t len, gpcgen_real *D, gpcgen_real a1, const gpcgen_real *X1,
+                    gpcgen_real a2, const gpcgen_real *X2, gpcgen_real a3, const gpcgen_real *X3,
+                    gpcgen_real a4, const gpcgen_real *X4)
 {
     size_t i;
     for (i = 0; i < len; ++i) {
@@ -105,8 +106,8 @@ static void lincomb(size_t len, gpcgen_real *D, gpcgen_real a1, const gpcgen_rea
     }
 }
 
-gpcgen_status gpcgen_zoh(int nx, int nb, const gpcgen_real *Ac, const gpcgen_real *Bc, gpcgen_real Ts,
-                         gpcgen_real *A, gpcgen_real *Bd, void *work)
+gpcgen_status gpcgen_zoh(int nx, int nb, const gpcgen_real *Ac, const gpcgen_real *Bc,
+                         gpcgen_real Ts, gpcgen_real *A, gpcgen_real *Bd, void *work)
 {
     int n;
     size_t len, q;
