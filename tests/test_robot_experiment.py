@@ -332,7 +332,7 @@ def test_c_backend_without_output_folder_leaves_nothing_behind(data, tmp_path, m
 
     folders = []
 
-    def fake_c(prep, kind, progress, work):
+    def fake_c(prep, kind, progress, work, precision="double"):
         work.mkdir(parents=True, exist_ok=True)
         (work / f"gpc-{kind}.csv").write_text("t\n", encoding="utf-8")
         folders.append(work)

@@ -40,6 +40,10 @@ __all__ = ["BACKENDS", "RunResult", "ScenarioResult", "run_scenario", "format_ta
 
 #: The implementations an LTI scenario runs on.
 BACKENDS = ("c", "python")
+#: Relative closeness to the largest observer difference that counts as reaching it (the time of
+#: the largest difference is the first sample within it): far above rounding, far below any change
+#: of the signal itself.
+PLATEAU_RTOL = 1e-9
 
 
 @dataclass
@@ -249,7 +253,10 @@ def _summary(scenario: Scenario, designs: dict, runs: list[RunResult]) -> dict:
             a, b = obs[0], obs[1]
             dy = np.abs(a.log.y - b.log.y)
             du = np.abs(a.log.u - b.log.u)
-            k = int(np.argmax(np.max(dy, axis=1)))
+            # the first sample within rounding of the largest difference: the difference often ends
+            # on a plateau, where the plain argmax is decided by the last digits
+            peak = np.max(dy, axis=1)
+            k = int(np.argmax(peak >= peak.max() * (1.0 - PLATEAU_RTOL)))
             differences[f"{c.name}-{case.name}"] = {
                 "observers": [a.observer, b.observer],
                 "max_output_difference": float(dy.max()),
