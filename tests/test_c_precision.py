@@ -88,8 +88,8 @@ def test_build_harness_refuses_unknown_precision():
 #: Measured on fivebar-global over the case's 2 s (single against double, each relative to the
 #: signal's peak): tracking error max 3.4e-3, rms 1.2e-3; u max 6.9e-3, rms 2.0e-3; xhat max 8.8e-3,
 #: rms 2.5e-3. The float rounding of the measurement alone (1e-8 m at 0.2 m) moves u by 6e-4 in a
-#: double run: the closed loop's gain from measurement to input (Qy = 1e3), not an error of the
-#: single build, sets these figures. The bounds are 10 times the measured ones.
+#: double run: the closed loop's gain from measurement to input (Qy = 1e3) sets the order of these
+#: figures. The bounds are 10 times the measured ones.
 BOUND_MAX = {"tracking_error": 0.034, "u": 0.069, "xhat": 0.088}
 BOUND_RMS = {"tracking_error": 0.012, "u": 0.020, "xhat": 0.025}
 
