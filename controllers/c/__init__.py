@@ -6,5 +6,6 @@
   :class:`~controllers.c.binding.CLoop`, the loop stepped from Python;
 * :mod:`controllers.c.harness`: the closed loop written in C (``harness.c``) against a generated
   plant, the ``--backend c`` of the simulation engine;
-* :mod:`controllers.c.bench`: ``gpcgen bench controller --backend c``.
+* :mod:`controllers.c.bench`: ``gpcgen bench controller --backend c``;
+* :mod:`controllers.c.precision`: the loop in single against double precision on a robot case.
 """
