@@ -3,7 +3,7 @@
 * ZOH (``gpcgen_zoh``) against ``scipy.linalg.expm`` of the augmented matrix, every Pade degree
   and many squarings;
 * one GPC step against ``numpy.linalg.lstsq`` on the stacked system built element by element here;
-* the first sample's square-root Kalman iteration against ``scipy.linalg.solve_discrete_are``;
+* the square-root Kalman iteration at create against ``scipy.linalg.solve_discrete_are``;
 * whole closed-loop runs of the SISO and MIMO scenario files: inputs and estimates at every sample
   against :func:`controllers.experiments.lti.run_scenario` (the numpy GPC and observers), through ctypes
   and through the C harness;
