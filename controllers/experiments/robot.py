@@ -60,7 +60,7 @@ from controllers.robot_noise import robot_process_noise
 from . import robot_report as report
 from .robot_scenario import Prepared, RobotExperimentError, RobotScenario, load_robot_scenario, prepare, with_robot
 
-__all__ = ["BACKENDS", "CONTROLLERS", "loop_settings", "generated_source", "run_controller", "run_experiment",
+__all__ = ["BACKENDS", "CONTROLLERS", "loop_settings", "generated_source", "harness_inputs", "run_controller", "run_experiment",
            "reproduce", "reproduce_scenario"]
 
 BACKENDS = ("c", "python")
@@ -188,7 +188,14 @@ def _gpc_python(prep: Prepared, name: str, progress):
                                    f"{exc.cause}") from None
 
 
-def _gpc_c(prep: Prepared, name: str, progress, work: Path):
+def harness_inputs(prep: Prepared, name: str) -> tuple:
+    """What the C harness runs for the plain GPC ``[gpc.<name>]``: ``(spec, settings, plant, plant_sources,
+    entries)``, the loop's model and settings, the plant Function ``(X, u, Ts) -> X_next`` with its
+    generated C, and the harness configuration (:func:`controllers.c.harness.harness_config`).
+
+    ``gpcgen export`` writes its folder from the same values, so that the exported example and
+    ``gpcgen simulate --backend c`` run the same loop on the same data.
+    """
     from controllers.c import harness
     from controllers.loop_model import robot_model
 
@@ -198,8 +205,6 @@ def _gpc_c(prep: Prepared, name: str, progress, work: Path):
     settings = loop_settings(prep, name, spec)
     plant_sources = () if prep.plant is prep.model else (generated_source(prep.plant),)
     f = _plant_function(prep.plant, kind)
-    _echo(progress, f"gpc-{name} (c): compiling the harness ...")
-    exe = harness.build_harness(spec, f, plant_sources)
     n = sc.samples
     X0 = _plant_x0(prep, kind)
     i = prep.plant.dof
@@ -207,6 +212,18 @@ def _gpc_c(prep: Prepared, name: str, progress, work: Path):
     C[:, :i] = np.eye(i)
     entries = harness.harness_config(spec, settings, samples=n, W=prep.W[: n + settings.N], preview=True,
                                      plant_x0=X0, plant_C=C, noise=prep.pose_noise)
+    return spec, settings, f, plant_sources, entries
+
+
+def _gpc_c(prep: Prepared, name: str, progress, work: Path):
+    from controllers.c import harness
+
+    sc = prep.scenario
+    spec, _, f, plant_sources, entries = harness_inputs(prep, name)
+    _echo(progress, f"gpc-{name} (c): compiling the harness ...")
+    exe = harness.build_harness(spec, f, plant_sources)
+    n = sc.samples
+    X0 = entries["plant_x0"].ravel()
     _echo(progress, f"gpc-{name} (c): running {n} samples ...")
     res = harness.run_harness(exe, entries, work, name=f"gpc-{name}", timing=True)
     if res.returncode != 0 or res.table is None or res.table.shape[0] != n:
