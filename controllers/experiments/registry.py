@@ -3,7 +3,8 @@
 ``gpcgen simulate FILE`` and ``gpcgen reproduce NAME`` both come here: :func:`load` reads the file
 once (:func:`controllers.experiments.scenario_file.read_scenario_file`), takes its ``kind`` and
 hands the tables to that kind's reader; :func:`run` runs the result with the kind's runner. A kind
-is a :class:`Kind`: its name, what it reproduces, its reader, its runner and the backends it has.
+is a :class:`Kind`: its name, what it reproduces, its reader, its runner, the backends it has and,
+for a kind with a GPC, how one of its controllers is exported (``gpcgen export``, :func:`export_case`).
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ from modelgen.tomltable import ScenarioError
 
 from .scenario_file import KINDS, read_scenario_file
 
-__all__ = ["Kind", "REGISTRY", "load", "run", "backends"]
+__all__ = ["Kind", "REGISTRY", "load", "run", "backends", "export_case"]
 
 
 @dataclass(frozen=True)
@@ -36,6 +37,9 @@ class Kind:
         prints its table.
     backends : tuple of str
         The implementations it runs on (the first is the default).
+    export : callable or None
+        ``(spec, controller, build_dir) -> controllers.export.case.ExportCase``: one of its GPC
+        controllers as ``gpcgen export`` writes it; None for a kind without a GPC.
     """
 
     name: str
@@ -43,6 +47,7 @@ class Kind:
     parse: Callable
     reproduce: Callable
     backends: tuple[str, ...]
+    export: Callable | None = None
 
 
 def _lti_parse(data, file):
@@ -89,6 +94,18 @@ def _mapc_run(spec, out, backend, echo, progress, **options):
     return mapc.reproduce(spec, out, echo=echo, progress=progress)
 
 
+def _lti_export(spec, controller, build_dir):
+    from .export_cases import lti_case
+
+    return lti_case(spec, controller, build_dir)
+
+
+def _robot_export(spec, controller, build_dir):
+    from .export_cases import robot_case
+
+    return robot_case(spec, controller, build_dir)
+
+
 def _no_options(kind: str, options: dict) -> None:
     given = [k for k, v in options.items() if v is not None]
     if given:
@@ -99,9 +116,10 @@ def _no_options(kind: str, options: dict) -> None:
 #: Every scenario kind by name, in :data:`controllers.experiments.scenario_file.KINDS` order.
 REGISTRY: dict[str, Kind] = {
     k.name: k for k in (
-        Kind("lti", "an LTI plant under GPC with a Kalman observer (paper 000)", _lti_parse, _lti_run, ("c", "python")),
+        Kind("lti", "an LTI plant under GPC with a Kalman observer (paper 000)", _lti_parse, _lti_run, ("c", "python"),
+             _lti_export),
         Kind("robot", "a robot on an S-curve under PID and GPC (paper 001)", _robot_parse, _robot_run,
-             ("c", "python")),
+             ("c", "python"), _robot_export),
         Kind("mapc", "SISO adaptive predictive control (paper 002)", _mapc_parse, _mapc_run, ("python",)),
     )
 }
@@ -155,3 +173,21 @@ def run(name_or_path, out=None, backend: str | None = None, echo=print, progress
                             f"{kind.name} scenarios have no {backend.upper() if backend == 'c' else backend} backend; "
                             f"they run on {' or '.join(kind.backends)}")
     return kind.reproduce(spec, out, backend, echo, progress, **options)
+
+
+def export_case(name_or_path, controller: str | None, build_dir):
+    """Read a scenario and build the :class:`~controllers.export.case.ExportCase` of one of its GPCs.
+
+    Raises
+    ------
+    ScenarioError
+        A bad file, or a kind without a GPC (MAPC).
+    controllers.export.case.ExportError
+        ``controller`` missing (with several), unknown, or not exportable; the message lists the names.
+    """
+    kind, spec = load(name_or_path)
+    if kind.export is None:
+        exportable = ", ".join(k.name for k in REGISTRY.values() if k.export is not None)
+        raise ScenarioError(getattr(spec, "file", name_or_path), "kind",
+                            f"{kind.name} scenarios have no GPC to export; gpcgen export takes {exportable} scenarios")
+    return kind.export(spec, controller, build_dir)

@@ -1,0 +1,69 @@
+"""The scenario kinds' side of ``gpcgen export``: one run of a scenario as an :class:`~controllers.export.case.ExportCase`.
+
+Each kind with a GPC builds the case from exactly what its C backend gives the harness: the LTI
+kind from :mod:`controllers.experiments.lti_c` (model, plant, settings, reference, noise and
+disturbances of one ``<controller>-<observer>-<case>`` run), the robot kind from
+:func:`controllers.experiments.robot.harness_inputs` (one plain or constrained ``gpc-<name>``).
+The MAPC kind has no GPC and no export (:mod:`controllers.experiments.registry`).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from controllers.export.case import ExportCase, choose
+
+__all__ = ["lti_case", "robot_case"]
+
+
+def lti_case(spec, controller: str | None, build_dir: Path) -> ExportCase:
+    """One run of an LTI scenario, named ``<controller>-<observer>-<case>`` as in its summary.
+
+    Parameters
+    ----------
+    spec : controllers.experiments.lti_scenario.Scenario
+    controller : str or None
+        The run's name; may be None when the scenario has one run only.
+    build_dir : Path
+        Where the model's and the plant's C are generated.
+    """
+    from .lti import build_controller
+    from .lti_c import scenario_case_config, scenario_model, scenario_plant, scenario_settings
+
+    runs = {f"{c.name}-{o}-{case.name}": (c, o, case) for c, o, case in spec.runs()}
+    name = choose(spec.file, list(runs), controller, {n: None for n in runs})
+    settings, observer, case = runs[name]
+    build_controller(spec, settings)          # the scenario's refusals (rank, Kalman convergence) first
+    model = scenario_model(spec, build_dir)
+    plant, _, plant_C = scenario_plant(spec, build_dir)
+    loop = scenario_settings(spec, model, settings, observer)
+    entries = scenario_case_config(spec, model, loop, case, plant_C)
+    about = (f"{settings.algorithm} GPC '{settings.name}' with the {observer} observer, disturbance case "
+             f"'{case.name}'")
+    return ExportCase(scenario=spec.name, file=str(spec.file), kind="lti", name=name, model=model, settings=loop,
+                      plant=plant, entries=entries, about=about)
+
+
+def robot_case(spec, controller: str | None, build_dir: Path) -> ExportCase:
+    """One GPC of a robot scenario, ``gpc-<name>`` as in its summary (the PID has no export).
+
+    A GPC clipped before the plant (``clip``) is not exported: the clip is no part of the loop.
+    ``build_dir`` is unused (a robot's C is the checked-in or cached generation).
+    """
+    from .robot import harness_inputs
+    from .robot_scenario import prepare
+
+    del build_dir
+    names = [f"gpc-{n}" for n in spec.gpc]
+    reasons = {f"gpc-{n}": (None if g.clip is None else "its input is clipped outside the controller")
+               for n, g in spec.gpc.items()}
+    reasons["pid"] = "a PID, not a GPC"
+    name = choose(spec.file, ["pid", *names], controller, reasons)
+    gname = name.removeprefix("gpc-")
+    prep = prepare(spec)
+    model, settings, plant, _, entries = harness_inputs(prep, gname)
+    g = spec.gpc[gname]
+    about = (f"incremental GPC on the {g.model} model of {prep.model.name} ({g.observer} observer), plant "
+             f"{prep.plant.name}")
+    return ExportCase(scenario=spec.name, file=str(spec.file), kind="robot", name=name, model=model,
+                      settings=settings, plant=plant, entries=entries, about=about)
