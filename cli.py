@@ -300,6 +300,38 @@ def reproduce_cmd(name: str, out: str | None, backend: str | None, robot: str | 
     _run(scenario_path(name), out, backend, robot)
 
 
+@main.command("export")
+@click.argument("scenario_file", type=click.Path(dir_okay=False))
+@click.option("--out", type=click.Path(path_type=pathlib.Path), required=True,
+              help="The folder to write (created; replaced whole with --force).")
+@click.option("--controller", default=None, metavar="NAME",
+              help="The GPC to export, by the name the scenario's summary uses (an LTI run "
+                   "<controller>-<observer>-<case>, a robot gpc-<name>); may be left out when there is one.")
+@click.option("--precision", type=click.Choice(["double", "single"]), default="double", show_default=True,
+              help="The C type of the controller's data and model code.")
+@click.option("--force", is_flag=True, help="Replace a non-empty --out folder.")
+@user_errors
+def export_cmd(scenario_file: str, out: pathlib.Path, controller: str | None, precision: str, force: bool) -> None:
+    """Write one GPC of a scenario (LTI or robot) as a folder that builds with a C99 compiler alone.
+
+    The folder holds the loop's sources, the generated model functions the loop calls, the
+    settings as static const data with a static memory (controller_config.h/.c), CMakeLists.txt
+    and a plain Makefile, and example/main.c: the closed loop against the generated plant, whose
+    CSV log is the one of 'gpcgen simulate --backend c'. See docs/export.md.
+    """
+    from controllers.export.folder import check_out, export
+
+    check_out(out, force)          # before any work
+    result = export(pathlib.Path(scenario_file), out, controller=controller, precision=precision, force=force)
+    m = result.manifest
+    click.echo(f"exported {m['scenario']} / {m['controller']} ({m['precision']}) to {result.folder}/")
+    click.echo(f"  controller memory {m['memsize']} bytes (static), model functions {', '.join(m['model_functions'])}")
+    for rel, size in m["sizes"]["model"].items():
+        click.echo(f"  {rel:<48} {size['total']:>8} bytes")
+    if m["stack"]:
+        click.echo("  stack: " + ", ".join(f"{k} {v} bytes" for k, v in m["stack"].items()))
+
+
 @main.command("validate")
 @click.argument("robots", nargs=-1, required=True, metavar="ROBOT|FILE...")
 @click.option("--json", "json_file", type=click.Path(dir_okay=False), default=None,

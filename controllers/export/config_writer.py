@@ -1,0 +1,177 @@
+"""``controller_config.h/.c`` and ``example/example_data.h/.c`` of an export, from its templates.
+
+The templates are files of this package (``controllers/export/templates/``) with ``@NAME@``
+placeholders; :func:`fill` replaces every one and refuses a placeholder it has no value for (or
+a value no placeholder takes), so a template and its writer cannot drift apart silently.
+
+Everything the controller is set up with comes from the :class:`~controllers.export.case.ExportCase`:
+the model's dimensions and functions, the loop settings (``controllers.loop_model.LoopSettings``,
+written field by field into ``gpcgen_settings`` as :class:`controllers.c.binding.CLoop` hands them
+to ``gpcgen_create``), and the harness configuration of the run for the example's data.
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import numpy as np
+
+from .case import ExportCase, ExportError
+from .cdata import c_array, c_literal, c_matrix
+
+__all__ = ["TEMPLATES", "template", "fill", "controller_config", "example_data"]
+
+#: The folder of the templates.
+TEMPLATES = Path(__file__).resolve().parent / "templates"
+_PLACEHOLDER = re.compile(r"@([A-Z][A-Z0-9_]*)@")
+
+
+def template(name: str) -> str:
+    """The text of the template ``name``."""
+    return (TEMPLATES / name).read_text(encoding="utf-8")
+
+
+def fill(text: str, values: dict, name: str = "template") -> str:
+    """``text`` with every ``@KEY@`` replaced by ``values[KEY]``.
+
+    Raises
+    ------
+    ExportError
+        A placeholder without a value, or a value without a placeholder (naming the template).
+    """
+    used = set(_PLACEHOLDER.findall(text))
+    missing = sorted(used - set(values))
+    unused = sorted(set(values) - used)
+    if missing or unused:
+        raise ExportError(f"{name}: placeholders without a value {missing}, values without a placeholder {unused}")
+    return _PLACEHOLDER.sub(lambda m: str(values[m.group(1)]), text)
+
+
+def _common(case: ExportCase) -> dict:
+    return {"SCENARIO": case.scenario, "CONTROLLER": case.name}
+
+
+_ROLES = ("linearization", "input_map", "force_offset", "output_offset")
+
+
+def controller_config(case: ExportCase, memsize: int, S0: np.ndarray | None = None,
+                      real: str = "double") -> dict[str, str]:
+    """``controller_config.h`` and ``controller_config.c`` of ``case``.
+
+    Parameters
+    ----------
+    case : ExportCase
+    memsize : int
+        ``gpcgen_memsize`` of the controller's dims on the exporting host (bytes): the size of
+        the static memory.
+    S0 : ndarray (nxp, nxp) or None
+        The initial covariance factor (lower triangular) the project's loop computes at create;
+        None when the loop does not take one (the first step then iterates from ``S = 0``).
+    real : {"double", "float"}
+        The C type of the data.
+    """
+    m, s = case.model, case.settings
+    nxp = case.nxp
+    header = fill(template("controller_config.h"), {
+        **_common(case), "SCENARIO_FILE": Path(case.file).name, "ABOUT": case.about,
+        "NX": m.nx, "NU": m.nu, "NY": m.ny, "NXP": nxp, "N": s.N, "NU_HORIZON": s.Nu, "N0": s.N0,
+        "INCREMENTAL": int(s.incremental), "TS": c_literal(s.Ts), "MEMSIZE": memsize,
+        "MEMSIZE_HOST": f"{memsize} bytes on the exporting host",
+    }, "controller_config.h")
+
+    functions = m.functions()
+    includes = "".join(f'#include "{f.name()}.h"\n' for f in functions.values())
+    fdefs = "".join(f"static const gpcgen_function gpcgen_config_{role} = GPCGEN_CONFIG_FUNCTION({f.name()});\n"
+                    for role, f in functions.items())
+    data = [c_matrix("gpcgen_config_C", m.C, real, "C, y = C X (ny x nx)")]
+    model_lines = [f"model->time = {'GPCGEN_CONTINUOUS' if m.time == 'continuous' else 'GPCGEN_DISCRETE'};",
+                   f"model->nx = {m.nx};", f"model->nu = {m.nu};", f"model->ny = {m.ny};", f"model->nf = {m.nf};",
+                   f"model->np = {m.np};", f"model->affine = {int(m.affine)};"]
+    model_lines += [f"model->{role} = gpcgen_config_{role};" for role in functions]
+    model_lines.append("model->C = gpcgen_config_C;")
+
+    nw = nxp if s.G is None else s.G.shape[1]
+    nz = 0
+    if s.soft:
+        nz = m.ny if s.Cz is None else np.atleast_2d(s.Cz).shape[0]
+    dims_lines = [f"dims->N = {s.N};", f"dims->Nu = {s.Nu};", f"dims->N0 = {s.N0};",
+                  f"dims->incremental = {int(s.incremental)};", f"dims->nw = {nw};", f"dims->nq = {s.Sq.shape[1]};",
+                  f"dims->nr = {s.Sr.shape[1]};", f"dims->constrained = {int(s.constrained)};", f"dims->nz = {nz};"]
+
+    observer = "GPCGEN_CORRECTOR_PREDICTOR" if s.observer == "corrector-predictor" else "GPCGEN_PREDICTOR"
+    set_lines = [f"settings.Ts = {c_literal(s.Ts)};", f"settings.observer = {observer};"]
+    matrices = [("Qy", s.Qy, "per-step square-root output weight (ny x ny)"),
+                ("Qu", s.Qu, "per-step square-root weight of " + ("du" if s.incremental else "u") + " (nu x nu)"),
+                ("G", s.G, "process-noise input (nxp x nw)"), ("Sq", s.Sq, "process-noise factor, Qw = Sq Sq^T"),
+                ("Sr", s.Sr, "measurement-noise factor, Rv = Sr Sr^T"),
+                ("x0", None if s.x0 is None else s.x0.reshape(-1, 1), "initial estimate X(0|-1) (nxp)"),
+                ("u0", None if s.u0 is None else s.u0.reshape(-1, 1), "model input before k = 0 (nu)")]
+    for key in ("u_min", "u_max", "du_min", "du_max"):
+        v = getattr(s, key)
+        matrices.append((key, None if v is None else np.asarray(v, dtype=float).reshape(-1, 1),
+                         f"hard bound {key} (nu; +-HUGE_VAL: none)"))
+    if s.soft:
+        matrices.append(("Cz", s.Cz, "soft-bounded outputs z = Cz X (nz x nx)"))
+        for key in ("z_min", "z_max", "soft_weight"):
+            v = getattr(s, key)
+            matrices.append((key, None if v is None else
+                             np.broadcast_to(np.asarray(v, dtype=float), (nz,)).reshape(-1, 1), f"soft bound {key} (nz)"))
+    if S0 is not None:
+        matrices.append(("S0", np.tril(S0), "initial covariance factor S(0) (nxp x nxp, lower), computed at export"))
+    for key, value, what in matrices:
+        if value is None:
+            continue
+        data.append(c_matrix(f"gpcgen_config_{key}", value, real, what))
+        set_lines.append(f"settings.{key} = gpcgen_config_{key};")
+    set_lines += [f"settings.kalman_sweeps = {s.kalman_sweeps};", f"settings.kalman_max_iter = {s.kalman_max_iter};",
+                  f"settings.kalman_tol = {c_literal(s.kalman_tol)};", f"settings.rank_rtol = {c_literal(s.rank_rtol)};"]
+    if s.constrained:
+        set_lines.append(f"settings.qp_max_iter = {s.qp_max_iter};")
+
+    source = fill(template("controller_config.c"), {
+        **_common(case), "INCLUDES": includes, "FUNCTIONS": fdefs, "DATA": "\n".join(data),
+        "MODEL": "".join(f"    {ln}\n" for ln in model_lines), "DIMS": "".join(f"    {ln}\n" for ln in dims_lines),
+        "SETTINGS": "".join(f"    {ln}\n" for ln in set_lines),
+    }, "controller_config.c")
+    return {"controller_config.h": header, "controller_config.c": source}
+
+
+def example_data(case: ExportCase) -> dict[str, str]:
+    """``example/example_data.h`` and ``example/example_data.c``: the run's data, compiled in.
+
+    The example's data stay double whatever the controller's precision: they stand for the plant.
+    """
+    e = case.entries
+    ny, nu = case.model.ny, case.model.nu
+    samples = case.samples
+    W = np.asarray(e["w"], dtype=float)
+    if W.shape != (samples + case.settings.N, ny):
+        raise ExportError(f"w: expected ({samples + case.settings.N}, {ny}) setpoints, got {W.shape}")
+    plant_x0 = np.asarray(e["plant_x0"], dtype=float).ravel()
+    plant_C = np.asarray(e["plant_C"], dtype=float).reshape(ny, plant_x0.size)
+    noise = e.get("noise")
+    data = [c_array("example_w", W.ravel(), comment=f"setpoints, {W.shape[0]} x {ny}, row k at [k * NY]", static=False)]
+    if noise is not None:
+        noise = np.asarray(noise, dtype=float)
+        data.append(c_array("example_noise", noise.ravel(), comment=f"measurement noise, {samples} x {ny}, row k at "
+                            "[k * NY]", static=False))
+    else:
+        data.append(c_array("example_noise", [0.0], comment="no measurement noise", static=False))
+    rows = {}
+    for key, size in (("dist_input", nu), ("dist_output", ny)):
+        d = e.get(key)
+        d = np.zeros((0, 1 + size)) if d is None else np.asarray(d, dtype=float).reshape(-1, 1 + size)
+        rows[key] = d.shape[0]
+        data.append(c_array(f"example_{key}", d.ravel() if d.size else [0.0],
+                            comment=f"rows [k_start, value (1 x {size})], {d.shape[0]} of them", static=False))
+    data.append(c_array("example_plant_x0", plant_x0, comment=f"plant initial state ({plant_x0.size})", static=False))
+    data.append(c_matrix("example_plant_C", plant_C, what="plant output matrix", static=False))
+    plant = case.plant.name()
+    preview = int(np.asarray(e["preview"]).ravel()[0])
+    header = fill(template("example_data.h"), {
+        **_common(case), "SAMPLES": samples, "NPX": plant_x0.size, "PREVIEW": preview,
+        "NOISE": int(noise is not None), "DIST_INPUT": rows["dist_input"], "DIST_OUTPUT": rows["dist_output"],
+        "PLANT": plant}, "example_data.h")
+    source = fill(template("example_data.c"), {"PLANT": plant, "DATA": "\n".join(data)}, "example_data.c")
+    return {"example/example_data.h": header, "example/example_data.c": source}

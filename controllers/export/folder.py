@@ -1,0 +1,282 @@
+"""``gpcgen export``: one GPC of a scenario as a folder that builds with nothing but a C99 compiler.
+
+The folder (``docs/export.md``)::
+
+    README.md  manifest.json  CMakeLists.txt  Makefile
+    controller_config.h  controller_config.c     the settings as static const data, the memory
+    gpcgen/      the loop's header and sources (copied from controllers/c)
+    model/       the generated model functions the loop calls, one file each
+    example/     main.c, example_data.h/.c, the generated plant step function
+
+:func:`export` reads the scenario, builds its :class:`~controllers.export.case.ExportCase`
+through the scenario kind (:func:`controllers.experiments.registry.export_case`), creates the
+controller once with the project's compiled loop (:class:`controllers.c.binding.CLoop`) for its
+memory size, renders the files, compiles each of them to measure its code size and stack
+(:mod:`controllers.export.measure`), and moves the folder into place whole. Nothing in it depends
+on time, host paths or the order of a directory listing, so a second export of the same scenario
+is byte-identical (the measured sizes depend on the compiler, which the manifest names).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import re
+import shutil
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+from controllers.c.build import C_DIR, LIBRARY_SOURCES
+from controllers.engine.output import usable_folder
+
+from .case import ExportCase, ExportError
+from .config_writer import controller_config, example_data, fill, template
+
+__all__ = ["PRECISIONS", "ExportResult", "check_out", "export", "render_function"]
+
+#: The precisions ``--precision`` takes.
+PRECISIONS = ("double", "single")
+LIBRARY = "gpcgen_controller"
+#: The harness entries the example reproduces; any other would be silently dropped, so refused.
+_ENTRIES = {"samples", "Ts", "N", "Nu", "N0", "incremental", "observer", "kalman_sweeps", "kalman_max_iter",
+            "kalman_tol", "rank_rtol", "preview", "C", "Qy", "Qu", "Sq", "Sr", "G", "x0", "u0", "w", "plant_x0",
+            "plant_C", "noise", "dist_input", "dist_output", "u_min", "u_max", "du_min", "du_max", "qp_max_iter",
+            "z_min", "z_max", "soft_weight", "Cz"}
+
+
+@dataclass(frozen=True)
+class ExportResult:
+    """What :func:`export` wrote: the folder, the case, and the manifest's figures."""
+
+    folder: Path
+    case: ExportCase
+    manifest: dict
+
+
+def check_out(out, force: bool) -> Path:
+    """``--out`` if the export may write there, checked before any work.
+
+    Raises
+    ------
+    OutputError
+        A file, or a folder that cannot be written (:func:`controllers.engine.output.usable_folder`).
+    ExportError
+        A folder that is not empty, without ``force``.
+    """
+    out = usable_folder(out, "--out")
+    if out.is_dir() and any(out.iterdir()) and not force:
+        raise ExportError(f"--out: {out} is not empty; give --force to replace it")
+    return out
+
+
+def render_function(f, work: Path) -> dict[str, bytes]:
+    """One generated CasADi Function on its own: ``<name>.c`` and ``<name>.h`` (strict-clean, no timestamps)."""
+    from controllers.loop_model import generate_functions
+
+    name = f.name()
+    generate_functions([f], name, work)
+    return {f"{name}.c": (work / f"{name}.c").read_bytes(), f"{name}.h": (work / f"{name}.h").read_bytes()}
+
+
+def _status_rows() -> str:
+    """The ``gpcgen_status`` table of the loop: names (``gpcgen.h``) and messages (``loop.c``)."""
+    from controllers.c.binding import STATUS_NAMES
+
+    body = re.search(r"STATUS_MESSAGES\[GPCGEN_STATUS_COUNT\]\s*=\s*\{(.*?)\};", (C_DIR / "loop.c").read_text(), re.S)
+    messages, current = [], []
+    for m in re.finditer(r'"((?:[^"\\]|\\.)*)"|,', body.group(1)):
+        if m.group(0) == ",":                       # adjacent literals join; a comma ends an entry
+            messages.append("".join(current))
+            current = []
+        else:
+            current.append(m.group(1))
+    if current:
+        messages.append("".join(current))
+    if len(messages) != len(STATUS_NAMES):
+        raise ExportError(f"loop.c: expected {len(STATUS_NAMES)} status messages, found {len(messages)}")
+    return "".join(f"| `{n}` | {m} |\n" for n, m in zip(STATUS_NAMES, messages))
+
+
+def _loop_memory(case: ExportCase) -> tuple[int, object]:
+    """``gpcgen_memsize`` of the case's controller on this host, and the compiled controller itself."""
+    from controllers.c.binding import CLibrary, CLoop
+    from controllers.c.build import build_library
+
+    loop = CLoop(CLibrary(build_library([case.model])), case.model, case.settings)
+    return loop.memsize, loop
+
+
+def _initial_factor(loop) -> object:
+    """The covariance factor the project's loop computes at create, or None when it has none to give."""
+    getter = getattr(loop, "initial_factor", None)
+    return None if getter is None else getter()
+
+
+def _tables(files: dict, measured: dict) -> tuple[str, str]:
+    rows = []
+    for group, sizes in measured["sizes"].items():
+        for rel, s in sizes.items():
+            rows.append(f"| `{rel}` | {s['text']} | {s['data']} | {s['bss']} | {s['total']} |\n")
+    about = {"README.md": "this file", "manifest.json": "versions, sha256 of every file, the figures below",
+             "CMakeLists.txt": "CMake: the library target and the example", "Makefile": "the same with plain make",
+             "controller_config.h": "dimensions, memory size, setup API", "controller_config.c":
+             "settings as static const data, the static memory, gpcgen_config_setup()",
+             "example/main.c": "the closed loop as a timer interrupt runs it; the CSV log on stdout",
+             "example/example_data.h": "the run's data: sizes and declarations",
+             "example/example_data.c": "setpoints, noise, disturbances, plant x0 and C, the plant step"}
+    listed = []
+    for rel in sorted(files):
+        what = about.get(rel)
+        if what is None:
+            folder = rel.split("/")[0]
+            what = {"gpcgen": "the loop (copied from the project)", "model": "generated model function (loop)",
+                    "example": "generated plant function (example only)"}.get(folder, "")
+        listed.append(f"| `{rel}` | {what} |\n")
+    return "".join(listed), "".join(rows)
+
+
+def _memory_text(memsize: int, measured: dict) -> str:
+    lines = [f"- Controller memory: `GPCGEN_CONFIG_MEMSIZE` = {memsize} bytes, one static buffer in "
+             "`controller_config.c`, checked against `gpcgen_memsize` at setup. Nothing is allocated after it.\n"]
+    stack = measured["stack"]
+    if stack is None:
+        lines.append("- Stack: not measured (the compiler has no `-fstack-usage -fcallgraph-info=su`).\n")
+    else:
+        for entry, n in stack.items():
+            lines.append(f"- Stack of `{entry}`: at most {n} bytes (its worst call chain, model functions included; "
+                         "GCC `-fstack-usage`, -O2).\n")
+    return "".join(lines)
+
+
+def export(scenario, out, controller: str | None = None, precision: str = "double", force: bool = False,
+           build_dir: Path | None = None) -> ExportResult:
+    """Write the firmware folder of one GPC of ``scenario`` into ``out``.
+
+    Parameters
+    ----------
+    scenario : str or Path
+        A scenario file (or a shipped scenario's name) of a kind with a GPC (LTI, robot).
+    out : path
+        The folder; created, or replaced whole with ``force``.
+    controller : str, optional
+        The controller as the scenario's summary names it; may be left out when there is one.
+    precision : {"double", "single"}
+        The C type of the controller's data and model code.
+    force : bool
+        Replace a non-empty ``out``.
+    build_dir : Path, optional
+        Where intermediate code is generated (default the build folder).
+
+    Raises
+    ------
+    ExportError, OutputError, ScenarioError
+        One line naming the bad input.
+    """
+    from controllers.c.build import default_build_dir
+    from controllers.experiments import registry
+
+    if precision not in PRECISIONS:
+        raise ExportError(f"--precision: expected one of {', '.join(PRECISIONS)}, got {precision!r}")
+    if precision == "single":
+        raise ExportError("--precision single: the loop of this version has only a double build")
+    out = check_out(out, force)
+    build = Path(build_dir) if build_dir is not None else default_build_dir()
+    case = registry.export_case(scenario, controller, build / "export")
+    extra = sorted(set(case.entries) - _ENTRIES)
+    if extra:
+        raise ExportError(f"{case.file}: {case.name}: the example cannot reproduce the harness entries {extra}")
+    memsize, loop = _loop_memory(case)
+    S0 = _initial_factor(loop)
+
+    files: dict[str, bytes] = {}
+    for name in ("gpcgen.h", "gpcgen_internal.h", *LIBRARY_SOURCES):
+        files[f"gpcgen/{name}"] = (C_DIR / name).read_bytes()
+    with tempfile.TemporaryDirectory(prefix="gpcgen-export-") as tmp:
+        for f in case.model.functions().values():
+            for name, data in render_function(f, Path(tmp)).items():
+                files[f"model/{name}"] = data
+        for name, data in render_function(case.plant, Path(tmp)).items():
+            files[f"example/{name}"] = data
+    for name, text in {**controller_config(case, memsize, S0), **example_data(case)}.items():
+        files[name] = text.encode()
+    files["example/main.c"] = template("example_main.c").encode()
+
+    loop_sources = [f"gpcgen/{n}" for n in LIBRARY_SOURCES]
+    model_sources = sorted(n for n in files if n.startswith("model/") and n.endswith(".c"))
+    example_sources = ["example/main.c", "example/example_data.c", f"example/{case.plant.name()}.c"]
+    lib_sources = [*loop_sources, *model_sources, "controller_config.c"]
+    headers = sorted(n for n in files if n.endswith(".h"))
+    from modelgen.cbuild import STRICT_FLAGS
+
+    defines: list[str] = []
+    project = f"{case.scenario}_{case.name}".replace("-", "_")
+    files["CMakeLists.txt"] = fill(template("CMakeLists.txt"), {
+        "PROJECT": project, "LIBRARY": LIBRARY, "STRICT_FLAGS": " ".join(STRICT_FLAGS),
+        "LIBRARY_SOURCES": "".join(f"  {s}\n" for s in lib_sources).rstrip("\n"),
+        "EXAMPLE_SOURCES": "".join(f"  {s}\n" for s in example_sources).rstrip("\n"),
+        "DEFINES": " ".join(defines) if defines else "GPCGEN_EXPORTED=1"}, "CMakeLists.txt").encode()
+    cont = " \\\n\t"
+    files["Makefile"] = fill(template("Makefile"), {
+        "LIBRARY": LIBRARY, "STRICT_FLAGS": " ".join(STRICT_FLAGS),
+        "MAKE_DEFINES": " ".join(f"-D{d}" for d in (defines or ["GPCGEN_EXPORTED=1"])),
+        "LIBRARY_SOURCES": cont.join(lib_sources), "EXAMPLE_SOURCES": cont.join(example_sources),
+        "HEADERS": cont.join(headers)}, "Makefile").encode()
+
+    out.parent.mkdir(parents=True, exist_ok=True)
+    stage = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.absolute().parent))
+    try:
+        for rel, data in files.items():
+            (stage / rel).parent.mkdir(parents=True, exist_ok=True)
+            (stage / rel).write_bytes(data)
+        from .measure import measure_folder
+
+        indirect = [f.name() for f in case.model.functions().values()]
+        measured = measure_folder(stage, {"loop": loop_sources, "model": model_sources,
+                                          "config": ["controller_config.c"], "example": example_sources},
+                                  [".", "gpcgen", "model", "example"], defines, indirect=indirect)
+        listed, sizes = _tables({**files, "README.md": b"", "manifest.json": b""}, measured)
+        s0_note = ("The initial covariance factor `S0` was computed at export, at the initial estimate, by "
+                   "the project's own loop: every step, the first included, does the same bounded work."
+                   if S0 is not None else
+                   "The first step iterates the square-root Kalman filter from `S = 0` to convergence "
+                   "(at most `kalman_max_iter` updates): budget for it, or make it before the drives are on.")
+        import casadi as ca
+
+        from modelgen.codegen import tool_version
+
+        readme = fill(template("README.md"), {
+            "SCENARIO": case.scenario, "CONTROLLER": case.name, "ABOUT": case.about[:1].upper() + case.about[1:],
+            "GPCGEN_VERSION": tool_version(), "CASADI_VERSION": ca.__version__,
+            "SCENARIO_FILE": Path(case.file).name, "PRECISION": precision, "FILES": listed, "LIBRARY": LIBRARY,
+            "S0_NOTE": s0_note, "STATUSES": _status_rows(), "MEMORY": _memory_text(memsize, measured),
+            "SIZE_FLAGS": " ".join(f"`{x}`" for x in measured["flags"]), "SIZES": sizes}, "README.md")
+        (stage / "README.md").write_text(readme, encoding="utf-8")
+        files["README.md"] = readme.encode()
+        manifest = {
+            "scenario": case.scenario, "scenario_file": Path(case.file).name, "kind": case.kind,
+            "controller": case.name, "precision": precision, "gpcgen_version": tool_version(),
+            "casadi_version": ca.__version__, "memsize": memsize, "initial_factor": S0 is not None,
+            "samples": case.samples,
+            "model_functions": indirect, "plant_function": case.plant.name(),
+            "sizes": measured["sizes"], "stack": measured["stack"], "size_flags": measured["flags"],
+            "files": {rel: hashlib.sha256(files[rel]).hexdigest() for rel in sorted(files)},
+        }
+        (stage / "manifest.json").write_text(json.dumps(manifest, indent=2, sort_keys=True) + "\n", encoding="utf-8")
+        _replace(stage, out)
+    finally:
+        if stage.exists():
+            shutil.rmtree(stage, ignore_errors=True)
+    return ExportResult(folder=out, case=case, manifest=manifest)
+
+
+def _replace(stage: Path, out: Path) -> None:
+    """Move ``stage`` to ``out``, replacing an old folder whole (renames only)."""
+    old = None
+    if out.exists():
+        old = Path(tempfile.mkdtemp(prefix=f".{out.name}.old.", dir=out.absolute().parent))
+        os.replace(out, old / "folder")
+    os.replace(stage, out)
+    if old is not None:
+        shutil.rmtree(old, ignore_errors=True)

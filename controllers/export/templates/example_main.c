@@ -1,0 +1,151 @@
+/*
+ * example/main.c - the exported controller in closed loop against the generated plant (written
+ * by gpcgen export; do not edit).
+ *
+ * The controller runs as a sampling timer's interrupt would run it: read the measurement, step,
+ * write the input (control_interrupt below). Here the "sensors" and "actuators" are two arrays
+ * and the plant is the generated step function, advanced by main between two interrupts; with
+ * the compiled-in setpoints, noise and disturbances of the scenario this is the run of
+ * gpcgen simulate --backend c, and the CSV log on stdout is the one it writes:
+ * t, w0.., y0.., u0.., du0.., xhat0.. (every number as %.17g).
+ *
+ * Exit status: 0 done; 2 the controller's setup failed; 3 a plant step or a controller step
+ * failed (the message on stderr names the sample and the status).
+ */
+#include <stdio.h>
+#include <string.h>
+
+#include "controller_config.h"
+#include "example_data.h"
+
+enum { NY = GPCGEN_CONFIG_NY, NU = GPCGEN_CONFIG_NU, NXP = GPCGEN_CONFIG_NXP, N = GPCGEN_CONFIG_N };
+
+/* the I/O "registers": what the sensors measured at k, what the actuators apply from k on */
+static double sensor_y[NY];
+static double actuator_u[NU];
+
+static gpcgen_controller *controller;
+static long sample;                 /* k, counted by the interrupt */
+static gpcgen_status step_status;   /* of the last interrupt */
+
+/* the reference over the horizon at sample k: rows k+1..k+N (preview) or w(k) held */
+static void reference(long k, double *w)
+{
+    int i, j;
+    for (i = 0; i < N; ++i) {
+        const long row = EXAMPLE_PREVIEW ? k + 1 + i : k;
+        for (j = 0; j < NY; ++j) {
+            w[i * NY + j] = example_w[row * NY + j];
+        }
+    }
+}
+
+/* the sampling timer's interrupt: read y(k), step, write u(k); bounded work, no allocation */
+static void control_interrupt(void)
+{
+    double y[NY], w[N * NY], u[NU];
+    memcpy(y, sensor_y, sizeof(y));
+    reference(sample, w);
+    step_status = gpcgen_step(controller, y, w, u);
+    memcpy(actuator_u, u, sizeof(u)); /* on failure the input of the last good step, always finite */
+    ++sample;
+}
+
+/* y(k) = C X + output disturbance + noise, summed in this order */
+static void measure(long k, const double *X)
+{
+    int i, j;
+    for (j = 0; j < NY; ++j) {
+        double s = 0.0;
+        for (i = 0; i < EXAMPLE_NPX; ++i) {
+            s += example_plant_C[j + i * NY] * X[i];
+        }
+        sensor_y[j] = s;
+    }
+    for (i = 0; i < EXAMPLE_DIST_OUTPUT; ++i) {
+        if (k >= (long)example_dist_output[i * (1 + NY)]) {
+            for (j = 0; j < NY; ++j) {
+                sensor_y[j] += example_dist_output[i * (1 + NY) + 1 + j];
+            }
+        }
+    }
+    for (j = 0; j < NY; ++j) {
+        sensor_y[j] += EXAMPLE_NOISE ? example_noise[k * NY + j] : 0.0;
+    }
+}
+
+/* the plant over [k-1, k): u(k-1) plus the input disturbances active at k-1 */
+static int plant_step(long k, double *X)
+{
+    double up[NU], Xn[EXAMPLE_NPX];
+    int i, j;
+    for (j = 0; j < NU; ++j) {
+        up[j] = actuator_u[j];
+    }
+    for (i = 0; i < EXAMPLE_DIST_INPUT; ++i) {
+        if (k - 1 >= (long)example_dist_input[i * (1 + NU)]) {
+            for (j = 0; j < NU; ++j) {
+                up[j] += example_dist_input[i * (1 + NU) + 1 + j];
+            }
+        }
+    }
+    if (example_plant_step(X, up, GPCGEN_CONFIG_TS, Xn) != 0) {
+        return 1;
+    }
+    memcpy(X, Xn, sizeof(Xn));
+    return 0;
+}
+
+int main(void)
+{
+    double X[EXAMPLE_NPX], u_prev[NU] = {0};
+    gpcgen_status create_status;
+    gpcgen_config_status setup;
+    long k;
+    int j;
+
+    setup = gpcgen_config_setup(&controller, &create_status);
+    if (setup != GPCGEN_CONFIG_OK) {
+        fprintf(stderr, "example: setup: %s; %s (%s); memory %lu bytes given, %lu needed\n",
+                gpcgen_config_status_message(setup), gpcgen_status_name(create_status),
+                gpcgen_status_message(create_status), (unsigned long)GPCGEN_CONFIG_MEMSIZE,
+                (unsigned long)gpcgen_config_memsize_needed());
+        return 2;
+    }
+    memcpy(X, example_plant_x0, sizeof(X));
+
+    printf("t");
+    for (j = 0; j < NY; ++j) printf(",w%d", j);
+    for (j = 0; j < NY; ++j) printf(",y%d", j);
+    for (j = 0; j < NU; ++j) printf(",u%d", j);
+    for (j = 0; j < NU; ++j) printf(",du%d", j);
+    for (j = 0; j < NXP; ++j) printf(",xhat%d", j);
+    printf("\n");
+
+    for (k = 0; k < EXAMPLE_SAMPLES; ++k) {
+        const double *xhat;
+        if (k > 0 && plant_step(k, X) != 0) {
+            fprintf(stderr, "example: sample %ld: the plant step failed\n", k);
+            return 3;
+        }
+        measure(k, X);
+        control_interrupt();
+        if (step_status != GPCGEN_OK && step_status != GPCGEN_WARN_QP_NOT_SOLVED) {
+            fprintf(stderr, "example: sample %ld: gpcgen_step: %s (%s)\n", k, gpcgen_status_name(step_status),
+                    gpcgen_status_message(step_status));
+            return 3;
+        }
+        xhat = gpcgen_estimate(controller);
+        printf("%.17g", (double)((int)k * GPCGEN_CONFIG_TS));
+        for (j = 0; j < NY; ++j) printf(",%.17g", example_w[k * NY + j]);
+        for (j = 0; j < NY; ++j) printf(",%.17g", sensor_y[j]);
+        for (j = 0; j < NU; ++j) printf(",%.17g", actuator_u[j]);
+        for (j = 0; j < NU; ++j) {
+            printf(",%.17g", GPCGEN_CONFIG_INCREMENTAL ? gpcgen_move(controller)[j] : actuator_u[j] - u_prev[j]);
+        }
+        for (j = 0; j < NXP; ++j) printf(",%.17g", xhat[j]);
+        printf("\n");
+        memcpy(u_prev, actuator_u, sizeof(u_prev));
+    }
+    return 0;
+}
