@@ -1,0 +1,416 @@
+"""``gpcgen export``: the folder builds alone, strictly, and its example is ``simulate --backend c``.
+
+* An LTI run (siso-offset, incremental, input disturbance) and a robot GPC (a short S-curve of
+  fivebar's global model, a scenario file written here) are exported through the command line;
+  each folder is copied into an empty temporary directory, away from the project's files, and
+  built there with CMake, with the plain Makefile and with the project's compiler driver, every
+  file with the strict flags and warnings as errors. The example's CSV log is compared with the
+  log ``gpcgen simulate --backend c`` writes of the same scenario and controller (the reference:
+  the project's harness, built from the project's tree).
+* A second export is byte-identical; the exported controller carries only the model functions the
+  loop calls (checked on the library's symbols with ``nm``); the static memory's run-time check
+  refuses a too small buffer with its status; the stack bound is checked on a made-up call graph.
+* Refusals: an unknown option, a MAPC scenario, an unknown or missing --controller, --out onto a
+  file or onto a non-empty folder without --force: exit status 2 and one line naming the input.
+"""
+
+from __future__ import annotations
+
+import re
+import shutil
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+import cli
+from controllers.export.measure import worst_stack
+from modelgen.cbuild import STRICT_FLAGS, compile_program
+
+from conftest import require_tool
+
+ROOT = Path(__file__).resolve().parent.parent
+SCENARIOS = ROOT / "scenarios"
+LTI_RUN = "incremental-corrector-predictor-input"
+ROBOT_GPC = "gpc-global"
+
+#: The exported loop and the harness are the same C sources compiled with the same flags by the
+#: same compiler, and the example reads the same data (written as round-trip decimals), so the
+#: logs agree bit for bit; 1e-12 relative leaves room only for a different instruction choice of
+#: the compiler between two builds, far below any controller behaviour.
+RTOL = 1e-12
+
+ROBOT_SCENARIO = """kind = "robot"
+
+[scenario]
+name = "fivebar-short"
+title = "fivebar on a short S-curve (export test)"
+Ts = 0.001
+duration = 0.15
+robot = "fivebar"
+plant = "fivebar"
+
+[trajectory]
+kind = "s-curve"
+center = [0.0, 0.30]
+half_width = 0.01
+amplitude = 0.005
+t_start = 0.02
+duration = 0.1
+
+[noise]
+pose_std = [1e-5, 1e-5, 1e-4]
+joint_std = 1e-4
+seed = 1
+
+[pid]
+w0 = 50.0
+n_filter = 10.0
+
+[kalman]
+state_noise = [1e-6, 1e-3]
+input_noise = [0.1, 0.1, 0.01]
+measurement_noise = [1e-5, 1e-5, 1e-4]
+tol = 1e-9
+max_iter = 10000
+
+[gpc.mechanical]
+N = 10
+Nu = 5
+N0 = 0
+Qy = [1000.0, 1000.0, 100.0]
+lambda = 0.1
+observer = "corrector-predictor"
+kalman_sweeps = 1
+
+[gpc.global]
+N = 10
+Nu = 5
+N0 = 0
+Qy = [1000.0, 1000.0, 100.0]
+lambda = 0.1
+observer = "corrector-predictor"
+kalman_sweeps = 1
+"""
+
+
+def _invoke(args):
+    return CliRunner().invoke(cli.main, [str(a) for a in args])
+
+
+def _export(scenario, out, *extra):
+    result = _invoke(["export", scenario, "--out", out, *extra])
+    assert result.exit_code == 0, result.output
+    return Path(out)
+
+
+def _read_csv(path: Path) -> tuple[list[str], np.ndarray]:
+    with path.open() as fh:
+        head = fh.readline().strip().split(",")
+    return head, np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+
+
+def _isolated_copy(folder: Path, tmp: Path) -> Path:
+    """The folder copied alone into a fresh directory (nothing of the project around it)."""
+    target = tmp / "alone" / folder.name
+    shutil.copytree(folder, target)
+    assert not (target.parent / "controllers").exists() and ROOT not in target.parents
+    return target
+
+
+def _make(folder: Path, cflags: str = "-O2") -> Path:
+    require_tool("make")
+    proc = subprocess.run(["make", f"CFLAGS={cflags}"], cwd=folder, capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    return folder / "closed_loop"
+
+
+def _cmake(folder: Path, cflags: str = "") -> Path:
+    cmake = require_tool("cmake")
+    build = folder / "build"
+    proc = subprocess.run([cmake, "-S", str(folder), "-B", str(build), f"-DCMAKE_C_FLAGS={cflags}"],
+                          capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    proc = subprocess.run([cmake, "--build", str(build)], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    return build / "closed_loop"
+
+
+def _run(exe: Path, log: Path) -> tuple[list[str], np.ndarray]:
+    with log.open("w") as fh:
+        proc = subprocess.run([str(exe)], stdout=fh, stderr=subprocess.PIPE, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    return _read_csv(log)
+
+
+def _close(a: np.ndarray, b: np.ndarray) -> None:
+    assert a.shape == b.shape
+    assert np.all(np.abs(a - b) <= RTOL * (1.0 + np.abs(b))), float(np.max(np.abs(a - b)))
+
+
+# ---------------------------------------------------------------------------------------------
+# fixtures: one export and one simulation per scenario
+# ---------------------------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def lti(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("lti")
+    folder = _export(SCENARIOS / "siso-offset.toml", tmp / "export", "--controller", LTI_RUN)
+    sim = tmp / "sim"
+    result = _invoke(["simulate", SCENARIOS / "siso-offset.toml", "--backend", "c", "--out", sim])
+    assert result.exit_code == 0, result.output
+    return folder, _read_csv(sim / f"{LTI_RUN}.csv")
+
+
+@pytest.fixture(scope="module")
+def robot(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("robot")
+    scenario = tmp / "fivebar-short.toml"
+    scenario.write_text(ROBOT_SCENARIO)
+    folder = _export(scenario, tmp / "export", "--controller", ROBOT_GPC)
+    sim = tmp / "sim"
+    result = _invoke(["simulate", scenario, "--backend", "c", "--out", sim])
+    assert result.exit_code == 0, result.output
+    return scenario, folder, _read_csv(sim / f"{ROBOT_GPC}.csv")
+
+
+# ---------------------------------------------------------------------------------------------
+# the LTI export
+# ---------------------------------------------------------------------------------------------
+
+
+def test_lti_export_builds_alone_with_make_and_its_log_is_simulate_c(lti, tmp_path):
+    folder, (ref_head, ref) = lti
+    alone = _isolated_copy(folder, tmp_path)
+    head, log = _run(_make(alone), tmp_path / "make.csv")
+    assert head == ref_head                      # t, w0, y0, u0, du0, xhat0..xhat2
+    _close(log, ref)
+    assert log.shape[0] == 401 and np.ptp(log[:, head.index("u0")]) > 0.1   # a run that does something
+
+
+def test_lti_export_builds_alone_with_cmake_and_logs_the_same(lti, tmp_path):
+    folder, (_, ref) = lti
+    alone = _isolated_copy(folder, tmp_path)
+    _, log = _run(_cmake(alone), tmp_path / "cmake.csv")
+    _close(log, ref)
+
+
+def test_lti_export_builds_with_the_project_compiler_driver(lti, tmp_path):
+    folder, (_, ref) = lti
+    alone = _isolated_copy(folder, tmp_path)
+    sources = sorted(p for p in alone.rglob("*.c"))
+    exe = compile_program(sources, tmp_path / "closed_loop",
+                          include=(alone, alone / "gpcgen", alone / "model", alone / "example"))
+    _, log = _run(exe, tmp_path / "driver.csv")
+    _close(log, ref)
+
+
+_SIGNED_STATUS_CHECK = re.compile(r"\(int\)status < 0")
+
+
+@pytest.mark.xfail(condition=bool(_SIGNED_STATUS_CHECK.search((ROOT / "controllers/c/loop.c").read_text())),
+                   strict=True, reason="loop.c's (int)status < 0 is always false with -fshort-enums, which "
+                   "-Wtype-limits (in -Wextra) makes an error; a fix in the loop's sources makes this pass")
+def test_export_builds_with_short_enums(lti, tmp_path):
+    folder, (_, ref) = lti
+    alone = _isolated_copy(folder, tmp_path)
+    _, log = _run(_make(alone, "-O2 -fshort-enums"), tmp_path / "short.csv")
+    _close(log, ref)
+
+
+def test_the_folder_names_the_strict_flags_in_both_build_files(lti):
+    folder, _ = lti
+    for name in ("CMakeLists.txt", "Makefile"):
+        text = (folder / name).read_text()
+        assert " ".join(STRICT_FLAGS) in text, name
+
+
+def test_a_second_export_is_byte_identical(lti, tmp_path):
+    folder, _ = lti
+    again = _export(SCENARIOS / "siso-offset.toml", tmp_path / "again", "--controller", LTI_RUN)
+    files = sorted(p.relative_to(folder).as_posix() for p in folder.rglob("*") if p.is_file())
+    assert files == sorted(p.relative_to(again).as_posix() for p in again.rglob("*") if p.is_file())
+    differing = [f for f in files if (folder / f).read_bytes() != (again / f).read_bytes()]
+    assert not differing
+
+
+def test_no_path_of_the_exporting_machine_in_the_folder(lti):
+    folder, _ = lti
+    for path in folder.rglob("*"):
+        if path.is_file():
+            text = path.read_text(encoding="utf-8")
+            assert str(ROOT) not in text and str(folder) not in text, path.name
+
+
+def test_a_too_small_static_memory_is_refused_with_its_status(lti, tmp_path):
+    folder, _ = lti
+    alone = _isolated_copy(folder, tmp_path)
+    exe = _make(alone, "-O2 -DGPCGEN_CONFIG_MEMSIZE=64")
+    proc = subprocess.run([str(exe)], capture_output=True, text=True)
+    assert proc.returncode == 2
+    assert "GPCGEN_CONFIG_MEMSIZE" in proc.stderr and "64 bytes given" in proc.stderr
+    memsize = int(re.search(r"#define GPCGEN_CONFIG_MEMSIZE (\d+)", (folder / "controller_config.h").read_text())[1])
+    assert f"{memsize} needed" in proc.stderr
+
+
+# ---------------------------------------------------------------------------------------------
+# the robot export
+# ---------------------------------------------------------------------------------------------
+
+
+def test_robot_export_builds_alone_and_its_log_is_simulate_c(robot, tmp_path):
+    _, folder, (ref_head, ref) = robot
+    alone = _isolated_copy(folder, tmp_path)
+    head, log = _run(_make(alone), tmp_path / "make.csv")
+    # simulate's robot CSV names the same signals differently (and adds the plant's true state)
+    pairs = [("t", "t"), ("w0", "w_x"), ("w1", "w_y"), ("y0", "ymeas_x"), ("y1", "ymeas_y"), ("u0", "u1_V"),
+             ("u1", "u2_V")]
+    ours = np.column_stack([log[:, head.index(a)] for a, _ in pairs])
+    theirs = np.column_stack([ref[:, ref_head.index(b)] for _, b in pairs])
+    _close(ours, theirs)
+    assert log.shape[0] == 150 and np.ptp(log[:, head.index("u0")]) > 0.0
+
+
+def test_robot_export_logs_every_harness_column(robot, tmp_path):
+    """xhat and du are not in simulate's robot CSV: the harness's own log of the same run has them."""
+    from controllers.c import harness
+    from controllers.experiments.robot import harness_inputs
+    from controllers.experiments.robot_scenario import load_robot_scenario, prepare
+
+    scenario, folder, _ = robot
+    prep = prepare(load_robot_scenario(scenario))
+    spec, _, plant, plant_sources, entries = harness_inputs(prep, ROBOT_GPC.removeprefix("gpc-"))
+    res = harness.run_harness(harness.build_harness(spec, plant, plant_sources), entries, tmp_path / "h")
+    assert res.returncode == 0, res.stderr
+    alone = _isolated_copy(folder, tmp_path)
+    head, log = _run(_cmake(alone), tmp_path / "cmake.csv")
+    assert head == res.columns
+    _close(log, res.table)
+
+
+def test_robot_export_carries_only_the_functions_the_loop_calls(robot, tmp_path):
+    _, folder, _ = robot
+    nm = require_tool("nm")
+    models = sorted(p.stem for p in (folder / "model").glob("*.c"))
+    assert models == ["fivebar_back_emf", "fivebar_global_linearization"]    # the global model's two
+    assert sorted(p.name for p in (folder / "example").glob("fivebar_*.c")) == ["fivebar_plant_step_drives.c"]
+    alone = _isolated_copy(folder, tmp_path)
+    _make(alone)
+    out = subprocess.run([nm, "--defined-only", "-g", str(next(alone.glob("lib*.a")))], capture_output=True,
+                         text=True, check=True).stdout
+    symbols = {line.split()[-1] for line in out.splitlines() if len(line.split()) == 3}
+    generated = {s for s in symbols if s.startswith("fivebar_")}
+    assert generated and all(s.split("_SZ")[0].startswith(tuple(models)) for s in generated)
+    assert not any("plant_step" in s or "exact_linearization" in s for s in symbols)
+
+
+def test_robot_manifest_reports_the_size_of_every_model_function(robot):
+    import json
+
+    _, folder, _ = robot
+    manifest = json.loads((folder / "manifest.json").read_text())
+    readme = (folder / "README.md").read_text()
+    sizes = manifest["sizes"]["model"]
+    assert sorted(sizes) == ["model/fivebar_back_emf.c", "model/fivebar_global_linearization.c"]
+    for rel, s in sizes.items():
+        assert s["total"] == s["text"] + s["data"] + s["bss"] > 0
+        assert f"| `{rel}` | {s['text']} | {s['data']} | {s['bss']} | {s['total']} |" in readme
+    # the linearisation of the whole robot is far larger than the back-EMF voltage
+    assert sizes["model/fivebar_global_linearization.c"]["text"] > 2 * sizes["model/fivebar_back_emf.c"]["text"]
+    assert manifest["stack"]["gpcgen_step"] > 0 and f"{manifest['memsize']} bytes" in readme
+
+
+# ---------------------------------------------------------------------------------------------
+# the stack bound
+# ---------------------------------------------------------------------------------------------
+
+
+def _ci(path: Path, nodes, edges) -> Path:
+    lines = ['graph: { title: "x.c"']
+    for title, name, size in nodes:
+        extra = f"\\n{size} bytes (static)" if size is not None else ""
+        lines.append(f'node: {{ title: "{title}" label: "{name}\\nx.c:1:1{extra}" }}')
+    for src, dst in edges:
+        lines.append(f'edge: {{ sourcename: "{src}" targetname: "{dst}" }}')
+    path.write_text("\n".join(lines) + "\n}\n")
+    return path
+
+
+def test_worst_stack_follows_the_deepest_chain_and_the_pointer_calls(tmp_path):
+    loop = _ci(tmp_path / "loop.ci", [("step", "step", 100), ("x.c:helper", "helper", 40), ("x.c:small", "small", 8)],
+               [("step", "x.c:helper"), ("step", "x.c:small"), ("x.c:helper", "__indirect_call")])
+    model = _ci(tmp_path / "model.ci", [("fa", "fa", 16), ("fb", "fb", 200), ("y.c:inner", "inner", 24)],
+                [("fa", "y.c:inner")])
+    # step -> helper -> (pointer) -> fb: 100 + 40 + 200, deeper than fa -> inner (16 + 24)
+    assert worst_stack([loop, model], ["step"], ["fa", "fb"]) == {"step": 340}
+    assert worst_stack([loop, model], ["step"], ["fa"]) == {"step": 180}
+
+
+def test_worst_stack_refuses_recursion(tmp_path):
+    from controllers.export.case import ExportError
+
+    ci = _ci(tmp_path / "r.ci", [("a", "a", 10), ("b", "b", 10)], [("a", "b"), ("b", "a")])
+    with pytest.raises(ExportError, match="recursive"):
+        worst_stack([ci], ["a"], [])
+
+
+# ---------------------------------------------------------------------------------------------
+# refusals
+# ---------------------------------------------------------------------------------------------
+
+
+def _refused(args, *words):
+    result = _invoke(args)
+    assert result.exit_code == 2, result.output
+    text = result.output.strip()
+    assert "Traceback" not in text
+    for w in words:
+        assert w in text, text
+    return text
+
+
+def test_an_unknown_option_is_refused(tmp_path):
+    _refused(["export", SCENARIOS / "siso-offset.toml", "--out", tmp_path / "x", "--bogus"], "--bogus")
+
+
+def test_a_scenario_without_a_gpc_is_refused(tmp_path):
+    text = _refused(["export", SCENARIOS / "mapc-tracking.toml", "--out", tmp_path / "x"], "mapc", "no GPC")
+    assert len(text.splitlines()) == 1 and not (tmp_path / "x").exists()
+
+
+def test_an_unknown_controller_is_refused_with_the_names(tmp_path):
+    text = _refused(["export", SCENARIOS / "siso-offset.toml", "--out", tmp_path / "x", "--controller", "nope"],
+                    "'nope'", LTI_RUN, "absolute-predictor-output")
+    assert len(text.splitlines()) == 1
+
+
+def test_a_missing_controller_is_refused_with_the_names(tmp_path):
+    text = _refused(["export", SCENARIOS / "siso-offset.toml", "--out", tmp_path / "x"], "--controller", LTI_RUN)
+    assert len(text.splitlines()) == 1
+
+
+def test_the_pid_and_a_clipped_gpc_are_refused(tmp_path):
+    scenario = SCENARIOS / "robot-s-curve-limits.toml"
+    _refused(["export", scenario, "--out", tmp_path / "x", "--controller", "pid"], "a PID, not a GPC")
+    _refused(["export", scenario, "--out", tmp_path / "x", "--controller", "gpc-global-clipped"], "clipped")
+
+
+def test_out_onto_a_file_is_refused(tmp_path):
+    target = tmp_path / "file"
+    target.write_text("keep")
+    text = _refused(["export", SCENARIOS / "siso-offset.toml", "--out", target, "--controller", LTI_RUN], "--out")
+    assert len(text.splitlines()) == 1 and target.read_text() == "keep"
+
+
+def test_a_non_empty_folder_needs_force(tmp_path):
+    target = tmp_path / "folder"
+    target.mkdir()
+    (target / "old.txt").write_text("keep")
+    text = _refused(["export", SCENARIOS / "siso-offset.toml", "--out", target, "--controller", LTI_RUN],
+                    "--force")
+    assert len(text.splitlines()) == 1 and (target / "old.txt").read_text() == "keep"
+    _export(SCENARIOS / "siso-offset.toml", target, "--controller", LTI_RUN, "--force")
+    assert not (target / "old.txt").exists() and (target / "controller_config.c").is_file()
