@@ -245,6 +245,32 @@ def test_no_path_of_the_exporting_machine_in_the_folder(lti):
             assert str(ROOT) not in text and str(folder) not in text, path.name
 
 
+def _c_array(source: str, name: str) -> np.ndarray:
+    body = re.search(rf"{name}\[(\d+)\] = \{{(.*?)\}};", source, re.S)
+    values = np.array([float(v) for v in body[2].replace("\n", " ").split(",")])
+    assert values.size == int(body[1])
+    return values
+
+
+def test_the_initial_factor_is_the_project_loops_bit_for_bit(lti):
+    """S0 in the folder is what the project's loop computes at create for the same settings, so that
+    the exported controller iterates nothing at setup and starts as the project's does."""
+    from controllers.c.binding import CLibrary, CLoop
+    from controllers.c.build import build_library
+    from controllers.experiments.export_cases import lti_case
+    from controllers.experiments.lti_scenario import load_scenario
+
+    folder, _ = lti
+    source = (folder / "controller_config.c").read_text()
+    assert "settings.S0 = gpcgen_config_S0;" in source
+    S0 = _c_array(source, "gpcgen_config_S0")
+    case = lti_case(load_scenario(SCENARIOS / "siso-offset.toml"), LTI_RUN, Path(folder.parent / "gen"))
+    loop = CLoop(CLibrary(build_library([case.model])), case.model, case.settings)
+    expected = loop.initial_factor
+    assert np.array_equal(S0, expected.ravel(order="F"))         # written to round trip: equal, not close
+    assert np.all(np.triu(expected, 1) == 0) and np.all(np.diag(expected) > 0)
+
+
 def test_a_too_small_static_memory_is_refused_with_its_status(lti, tmp_path):
     folder, _ = lti
     alone = _isolated_copy(folder, tmp_path)

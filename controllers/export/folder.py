@@ -11,7 +11,8 @@ The folder (``docs/export.md``)::
 :func:`export` reads the scenario, builds its :class:`~controllers.export.case.ExportCase`
 through the scenario kind (:func:`controllers.experiments.registry.export_case`), creates the
 controller once with the project's compiled loop (:class:`controllers.c.binding.CLoop`) for its
-memory size, renders the files, compiles each of them to measure its code size and stack
+memory size and its initial covariance factor (made at create, at the initial estimate; written as
+the setting ``S0``, so that no exported step iterates from ``S = 0``), renders the files, compiles each of them to measure its code size and stack
 (:mod:`controllers.export.measure`), and moves the folder into place whole. Nothing in it depends
 on time, host paths or the order of a directory listing, so a second export of the same scenario
 is byte-identical (the measured sizes depend on the compiler, which the manifest names).
@@ -27,6 +28,8 @@ import shutil
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
+
+import numpy as np
 
 from controllers.c.build import C_DIR, LIBRARY_SOURCES
 from controllers.engine.output import usable_folder
@@ -108,10 +111,11 @@ def _loop_memory(case: ExportCase) -> tuple[int, object]:
     return loop.memsize, loop
 
 
-def _initial_factor(loop) -> object:
-    """The covariance factor the project's loop computes at create, or None when it has none to give."""
-    getter = getattr(loop, "initial_factor", None)
-    return None if getter is None else getter()
+def _initial_factor(loop):
+    """``S_init`` (nxp, nxp), lower: the initial covariance factor the project's loop computed at create
+    (at the initial estimate ``x0``), read through ``gpcgen_initial_factor``; written as the setting
+    ``S0``, it makes the exported controller start exactly as the project's does."""
+    return np.array(loop.initial_factor, dtype=float)
 
 
 def _tables(files: dict, measured: dict) -> tuple[str, str]:
@@ -237,11 +241,10 @@ def export(scenario, out, controller: str | None = None, precision: str = "doubl
                                           "config": ["controller_config.c"], "example": example_sources},
                                   [".", "gpcgen", "model", "example"], defines, indirect=indirect)
         listed, sizes = _tables({**files, "README.md": b"", "manifest.json": b""}, measured)
-        s0_note = ("The initial covariance factor `S0` was computed at export, at the initial estimate, by "
-                   "the project's own loop: every step, the first included, does the same bounded work."
-                   if S0 is not None else
-                   "The first step iterates the square-root Kalman filter from `S = 0` to convergence "
-                   "(at most `kalman_max_iter` updates): budget for it, or make it before the drives are on.")
+        s0_note = ("The initial covariance factor `S0` was computed at export by the project's own loop, at "
+                   "the initial estimate, and is compiled in: setup does no iteration from `S = 0`, and every "
+                   f"step, the first included, makes the same bounded work ({case.settings.kalman_sweeps} Kalman "
+                   "update(s) per step).")
         import casadi as ca
 
         from modelgen.codegen import tool_version
@@ -261,6 +264,7 @@ def export(scenario, out, controller: str | None = None, precision: str = "doubl
             "samples": case.samples,
             "model_functions": indirect, "plant_function": case.plant.name(),
             "sizes": measured["sizes"], "stack": measured["stack"], "size_flags": measured["flags"],
+            "compiler": measured["compiler"],
             "files": {rel: hashlib.sha256(files[rel]).hexdigest() for rel in sorted(files)},
         }
         (stage / "manifest.json").write_text(json.dumps(manifest, indent=2, sort_keys=True) + "\n", encoding="utf-8")

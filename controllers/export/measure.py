@@ -21,11 +21,11 @@ import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
-from modelgen.cbuild import STRICT_FLAGS, CompileError, run_compiler
+from modelgen.cbuild import STRICT_FLAGS, CompileError, compiler, run_compiler
 
 from .case import ExportError
 
-__all__ = ["ObjectSize", "object_size", "measure_folder", "worst_stack"]
+__all__ = ["ObjectSize", "object_size", "measure_folder", "worst_stack", "compiler_version"]
 
 
 @dataclass(frozen=True)
@@ -135,7 +135,7 @@ def measure_folder(folder: Path, sources: dict[str, list[str]], includes: list[s
     -------
     dict
         ``{"sizes": {group: {file: {text, data, bss, total}}}, "stack": {entry: bytes} or None,
-        "flags": [...]}``.
+        "flags": [...], "compiler": str}``.
     """
     folder = Path(folder)
     flags = [*STRICT_FLAGS, "-O2", *[f"-I{folder / d}" for d in includes], *[f"-D{d}" for d in defines]]
@@ -162,4 +162,11 @@ def measure_folder(folder: Path, sources: dict[str, list[str]], includes: list[s
                 sizes[group][rel] = {"text": sz.text, "data": sz.data, "bss": sz.bss, "total": sz.total}
         if ci_files:
             stack = worst_stack(ci_files, entries, indirect)
-    return {"sizes": sizes, "stack": stack, "flags": ["-O2", *STRICT_FLAGS]}
+    return {"sizes": sizes, "stack": stack, "flags": ["-O2", *STRICT_FLAGS], "compiler": compiler_version()}
+
+
+def compiler_version() -> str:
+    """The first line of ``<compiler> --version``: which compiler the sizes are of."""
+    proc = subprocess.run([*compiler(), "--version"], capture_output=True, text=True)
+    lines = proc.stdout.strip().splitlines()
+    return lines[0] if proc.returncode == 0 and lines else " ".join(compiler())
