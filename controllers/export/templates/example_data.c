@@ -2,7 +2,6 @@
  * example_data.c - the example run's data and plant (written by gpcgen export; do not edit).
  */
 #include "example_data.h"
-#include "controller_config.h"
 #include "@PLANT@.h"
 
 @DATA@
