@@ -48,8 +48,9 @@ def c_literal(value: float, real: str = "double") -> str:
     return text if real == "double" else text + "f"
 
 
-def c_array(name: str, values, real: str = "double", comment: str = "", static: bool = True) -> str:
-    """``static const <real> name[n] = {...};`` with ``values`` flattened as given (at least one).
+def c_array(name: str, values, real: str = "double", comment: str = "", static: bool = True,
+            ctype: str | None = None) -> str:
+    """``static const <ctype> name[n] = {...};`` with ``values`` flattened as given (at least one).
 
     Parameters
     ----------
@@ -62,19 +63,22 @@ def c_array(name: str, values, real: str = "double", comment: str = "", static: 
         Written above the array (one line).
     static : bool
         ``static`` (file scope of the configuration) or an external definition (the example's data).
+    ctype : str, optional
+        The array's C type (``gpcgen_real``); default ``real``. The literals are of ``real``.
     """
     flat = [c_literal(v, real) for v in np.asarray(values, dtype=float).ravel()]
     if not flat:
         raise ExportError(f"{name}: an empty array has no C form")
     lines = [", ".join(flat[i:i + _PER_LINE]) for i in range(0, len(flat), _PER_LINE)]
-    head = f"{'static ' if static else ''}const {real} {name}[{len(flat)}] = {{"
+    head = f"{'static ' if static else ''}const {ctype or real} {name}[{len(flat)}] = {{"
     body = ",\n".join(f"    {ln}" for ln in lines)
     note = f"/* {comment} */\n" if comment else ""
     return f"{note}{head}\n{body}\n}};\n"
 
 
-def c_matrix(name: str, M, real: str = "double", what: str = "", static: bool = True) -> str:
+def c_matrix(name: str, M, real: str = "double", what: str = "", static: bool = True,
+             ctype: str | None = None) -> str:
     """A matrix as a column-major :func:`c_array`, its shape in the comment."""
     M = np.atleast_2d(np.asarray(M, dtype=float))
     comment = f"{what + ': ' if what else ''}{M.shape[0]} x {M.shape[1]}, column-major"
-    return c_array(name, M.ravel(order="F"), real, comment, static)
+    return c_array(name, M.ravel(order="F"), real, comment, static, ctype)

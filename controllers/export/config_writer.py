@@ -69,14 +69,18 @@ def controller_config(case: ExportCase, memsize: int, S0: np.ndarray | None = No
         The initial covariance factor (lower triangular) the project's loop computes at create;
         None when the loop does not take one (the first step then iterates from ``S = 0``).
     real : {"double", "float"}
-        The C type of the data.
+        The precision of the data: ``gpcgen_real`` arrays with ``double`` or ``float`` literals
+        (the loop built with ``-DGPCGEN_SINGLE`` for ``float``). In ``float`` the tolerances
+        ``kalman_tol`` and ``rank_rtol`` are left at the single build's defaults
+        (``gpcgen_default_settings``: the same share of float's digits as the double defaults
+        of double's), since a double tolerance cannot be met in float.
     """
     m, s = case.model, case.settings
     nxp = case.nxp
     header = fill(template("controller_config.h"), {
         **_common(case), "SCENARIO_FILE": Path(case.file).name, "ABOUT": case.about,
         "NX": m.nx, "NU": m.nu, "NY": m.ny, "NXP": nxp, "N": s.N, "NU_HORIZON": s.Nu, "N0": s.N0,
-        "INCREMENTAL": int(s.incremental), "TS": c_literal(s.Ts), "MEMSIZE": memsize,
+        "INCREMENTAL": int(s.incremental), "TS": c_literal(s.Ts), "MEMSIZE": memsize, "SINGLE": int(real == "float"),
         "MEMSIZE_HOST": f"{memsize} bytes on the exporting host",
     }, "controller_config.h")
 
@@ -84,7 +88,7 @@ def controller_config(case: ExportCase, memsize: int, S0: np.ndarray | None = No
     includes = "".join(f'#include "{f.name()}.h"\n' for f in functions.values())
     fdefs = "".join(f"static const gpcgen_function gpcgen_config_{role} = GPCGEN_CONFIG_FUNCTION({f.name()});\n"
                     for role, f in functions.items())
-    data = [c_matrix("gpcgen_config_C", m.C, real, "C, y = C X (ny x nx)")]
+    data = [c_matrix("gpcgen_config_C", m.C, real, "C, y = C X (ny x nx)", ctype="gpcgen_real")]
     model_lines = [f"model->time = {'GPCGEN_CONTINUOUS' if m.time == 'continuous' else 'GPCGEN_DISCRETE'};",
                    f"model->nx = {m.nx};", f"model->nu = {m.nu};", f"model->ny = {m.ny};", f"model->nf = {m.nf};",
                    f"model->np = {m.np};", f"model->affine = {int(m.affine)};"]
@@ -100,7 +104,7 @@ def controller_config(case: ExportCase, memsize: int, S0: np.ndarray | None = No
                   f"dims->nr = {s.Sr.shape[1]};", f"dims->constrained = {int(s.constrained)};", f"dims->nz = {nz};"]
 
     observer = "GPCGEN_CORRECTOR_PREDICTOR" if s.observer == "corrector-predictor" else "GPCGEN_PREDICTOR"
-    set_lines = [f"settings.Ts = {c_literal(s.Ts)};", f"settings.observer = {observer};"]
+    set_lines = [f"settings.Ts = {c_literal(s.Ts, real)};", f"settings.observer = {observer};"]
     matrices = [("Qy", s.Qy, "per-step square-root output weight (ny x ny)"),
                 ("Qu", s.Qu, "per-step square-root weight of " + ("du" if s.incremental else "u") + " (nu x nu)"),
                 ("G", s.G, "process-noise input (nxp x nw)"), ("Sq", s.Sq, "process-noise factor, Qw = Sq Sq^T"),
@@ -122,10 +126,11 @@ def controller_config(case: ExportCase, memsize: int, S0: np.ndarray | None = No
     for key, value, what in matrices:
         if value is None:
             continue
-        data.append(c_matrix(f"gpcgen_config_{key}", value, real, what))
+        data.append(c_matrix(f"gpcgen_config_{key}", value, real, what, ctype="gpcgen_real"))
         set_lines.append(f"settings.{key} = gpcgen_config_{key};")
-    set_lines += [f"settings.kalman_sweeps = {s.kalman_sweeps};", f"settings.kalman_max_iter = {s.kalman_max_iter};",
-                  f"settings.kalman_tol = {c_literal(s.kalman_tol)};", f"settings.rank_rtol = {c_literal(s.rank_rtol)};"]
+    set_lines += [f"settings.kalman_sweeps = {s.kalman_sweeps};", f"settings.kalman_max_iter = {s.kalman_max_iter};"]
+    if real == "double":
+        set_lines += [f"settings.kalman_tol = {c_literal(s.kalman_tol)};", f"settings.rank_rtol = {c_literal(s.rank_rtol)};"]
     if s.constrained:
         set_lines.append(f"settings.qp_max_iter = {s.qp_max_iter};")
 

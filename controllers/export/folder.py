@@ -74,13 +74,22 @@ def check_out(out, force: bool) -> Path:
     return out
 
 
-def render_function(f, work: Path) -> dict[str, bytes]:
-    """One generated CasADi Function on its own: ``<name>.c`` and ``<name>.h`` (strict-clean, no timestamps)."""
+def render_function(f, real: str = "double") -> dict[str, bytes]:
+    """One generated CasADi Function on its own: ``<name>.c`` and ``<name>.h`` (strict-clean, no
+    timestamps), its ``casadi_real`` ``real`` (:func:`modelgen.codegen.render_functions`)."""
+    from modelgen import codegen
+
+    if hasattr(codegen, "render_functions"):
+        return codegen.render_functions([f], f.name(), real)
+    if real != "double":
+        raise ExportError("--precision single: this version's code generator renders double only")
     from controllers.loop_model import generate_functions
 
-    name = f.name()
-    generate_functions([f], name, work)
-    return {f"{name}.c": (work / f"{name}.c").read_bytes(), f"{name}.h": (work / f"{name}.h").read_bytes()}
+    with tempfile.TemporaryDirectory(prefix="gpcgen-export-") as tmp:
+        work = Path(tmp)
+        generate_functions([f], f.name(), work)
+        return {f"{f.name()}.c": (work / f"{f.name()}.c").read_bytes(),
+                f"{f.name()}.h": (work / f"{f.name()}.h").read_bytes()}
 
 
 def _status_rows() -> str:
@@ -102,13 +111,29 @@ def _status_rows() -> str:
     return "".join(f"| `{n}` | {m} |\n" for n, m in zip(STATUS_NAMES, messages))
 
 
-def _loop_memory(case: ExportCase) -> tuple[int, object]:
-    """``gpcgen_memsize`` of the case's controller on this host, and the compiled controller itself."""
+def _loop_memory(case: ExportCase, single: bool) -> tuple[int, object]:
+    """``gpcgen_memsize`` of the case's controller on this host, and the (double) compiled controller.
+
+    The controller is created by the project's loop in double (:class:`controllers.c.binding.CLoop`);
+    for a single-precision export the size is that of the loop compiled with ``-DGPCGEN_SINGLE``,
+    asked with the same dimensions (the work sizes of CasADi's functions do not depend on the real
+    type).
+    """
+    import ctypes
+
     from controllers.c.binding import CLibrary, CLoop
     from controllers.c.build import build_library
 
     loop = CLoop(CLibrary(build_library([case.model])), case.model, case.settings)
-    return loop.memsize, loop
+    if not single:
+        return loop.memsize, loop
+    lib = ctypes.CDLL(str(build_library((), extra=("-DGPCGEN_SINGLE",))))
+    lib.gpcgen_memsize.restype = ctypes.c_size_t
+    lib.gpcgen_memsize.argtypes = [ctypes.c_void_p]
+    size = int(lib.gpcgen_memsize(ctypes.byref(loop._cdims)))
+    if size == 0:
+        raise ExportError(f"{case.name}: the single-precision loop refuses the dimensions (gpcgen_memsize = 0)")
+    return size, loop
 
 
 def _initial_factor(loop):
@@ -183,27 +208,26 @@ def export(scenario, out, controller: str | None = None, precision: str = "doubl
 
     if precision not in PRECISIONS:
         raise ExportError(f"--precision: expected one of {', '.join(PRECISIONS)}, got {precision!r}")
-    if precision == "single":
-        raise ExportError("--precision single: the loop of this version has only a double build")
     out = check_out(out, force)
     build = Path(build_dir) if build_dir is not None else default_build_dir()
     case = registry.export_case(scenario, controller, build / "export")
     extra = sorted(set(case.entries) - _ENTRIES)
     if extra:
         raise ExportError(f"{case.file}: {case.name}: the example cannot reproduce the harness entries {extra}")
-    memsize, loop = _loop_memory(case)
+    single = precision == "single"
+    real = "float" if single else "double"
+    memsize, loop = _loop_memory(case, single)
     S0 = _initial_factor(loop)
 
     files: dict[str, bytes] = {}
     for name in ("gpcgen.h", "gpcgen_internal.h", *LIBRARY_SOURCES):
         files[f"gpcgen/{name}"] = (C_DIR / name).read_bytes()
-    with tempfile.TemporaryDirectory(prefix="gpcgen-export-") as tmp:
-        for f in case.model.functions().values():
-            for name, data in render_function(f, Path(tmp)).items():
-                files[f"model/{name}"] = data
-        for name, data in render_function(case.plant, Path(tmp)).items():
-            files[f"example/{name}"] = data
-    for name, text in {**controller_config(case, memsize, S0), **example_data(case)}.items():
+    for f in case.model.functions().values():
+        for name, data in render_function(f, real).items():
+            files[f"model/{name}"] = data
+    for name, data in render_function(case.plant).items():     # the plant is the truth: double
+        files[f"example/{name}"] = data
+    for name, text in {**controller_config(case, memsize, S0, real), **example_data(case)}.items():
         files[name] = text.encode()
     files["example/main.c"] = template("example_main.c").encode()
 
@@ -214,7 +238,7 @@ def export(scenario, out, controller: str | None = None, precision: str = "doubl
     headers = sorted(n for n in files if n.endswith(".h"))
     from modelgen.cbuild import STRICT_FLAGS
 
-    defines: list[str] = []
+    defines: list[str] = ["GPCGEN_SINGLE"] if single else []
     project = f"{case.scenario}_{case.name}".replace("-", "_")
     files["CMakeLists.txt"] = fill(template("CMakeLists.txt"), {
         "PROJECT": project, "LIBRARY": LIBRARY, "STRICT_FLAGS": " ".join(STRICT_FLAGS),

@@ -21,6 +21,15 @@
 extern "C" {
 #endif
 
+/* the precision the data and the model functions were written in */
+#define GPCGEN_CONFIG_SINGLE @SINGLE@
+#if GPCGEN_CONFIG_SINGLE && !defined(GPCGEN_SINGLE)
+#error "exported in single precision: compile everything with -DGPCGEN_SINGLE"
+#endif
+#if !GPCGEN_CONFIG_SINGLE && defined(GPCGEN_SINGLE)
+#error "exported in double precision: compile without -DGPCGEN_SINGLE"
+#endif
+
 #define GPCGEN_CONFIG_NX @NX@          /* model states */
 #define GPCGEN_CONFIG_NU @NU@          /* inputs u (the values written to the actuators) */
 #define GPCGEN_CONFIG_NY @NY@          /* measured outputs y */

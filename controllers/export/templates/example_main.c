@@ -29,25 +29,31 @@ static long sample;                 /* k, counted by the interrupt */
 static gpcgen_status step_status;   /* of the last interrupt */
 
 /* the reference over the horizon at sample k: rows k+1..k+N (preview) or w(k) held */
-static void reference(long k, double *w)
+static void reference(long k, gpcgen_real *w)
 {
     int i, j;
     for (i = 0; i < N; ++i) {
         const long row = EXAMPLE_PREVIEW ? k + 1 + i : k;
         for (j = 0; j < NY; ++j) {
-            w[i * NY + j] = example_w[row * NY + j];
+            w[i * NY + j] = (gpcgen_real)example_w[row * NY + j];
         }
     }
 }
 
-/* the sampling timer's interrupt: read y(k), step, write u(k); bounded work, no allocation */
+/* the sampling timer's interrupt: read y(k), step, write u(k); bounded work, no allocation.
+ * The controller computes in gpcgen_real (float with -DGPCGEN_SINGLE); the I/O stays double. */
 static void control_interrupt(void)
 {
-    double y[NY], w[N * NY], u[NU];
-    memcpy(y, sensor_y, sizeof(y));
+    gpcgen_real y[NY], w[N * NY], u[NU];
+    int j;
+    for (j = 0; j < NY; ++j) {
+        y[j] = (gpcgen_real)sensor_y[j];
+    }
     reference(sample, w);
     step_status = gpcgen_step(controller, y, w, u);
-    memcpy(actuator_u, u, sizeof(u)); /* on failure the input of the last good step, always finite */
+    for (j = 0; j < NU; ++j) { /* on failure the input of the last good step, always finite */
+        actuator_u[j] = (double)u[j];
+    }
     ++sample;
 }
 
@@ -123,7 +129,7 @@ int main(void)
     printf("\n");
 
     for (k = 0; k < EXAMPLE_SAMPLES; ++k) {
-        const double *xhat;
+        const gpcgen_real *xhat;
         if (k > 0 && plant_step(k, X) != 0) {
             fprintf(stderr, "example: sample %ld: the plant step failed\n", k);
             return 3;
@@ -141,9 +147,9 @@ int main(void)
         for (j = 0; j < NY; ++j) printf(",%.17g", sensor_y[j]);
         for (j = 0; j < NU; ++j) printf(",%.17g", actuator_u[j]);
         for (j = 0; j < NU; ++j) {
-            printf(",%.17g", GPCGEN_CONFIG_INCREMENTAL ? gpcgen_move(controller)[j] : actuator_u[j] - u_prev[j]);
+            printf(",%.17g", GPCGEN_CONFIG_INCREMENTAL ? (double)gpcgen_move(controller)[j] : actuator_u[j] - u_prev[j]);
         }
-        for (j = 0; j < NXP; ++j) printf(",%.17g", xhat[j]);
+        for (j = 0; j < NXP; ++j) printf(",%.17g", (double)xhat[j]);
         printf("\n");
         memcpy(u_prev, actuator_u, sizeof(u_prev));
     }
