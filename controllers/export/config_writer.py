@@ -70,10 +70,8 @@ def controller_config(case: ExportCase, memsize: int, S0: np.ndarray | None = No
         None when the loop does not take one (the first step then iterates from ``S = 0``).
     real : {"double", "float"}
         The precision of the data: ``gpcgen_real`` arrays with ``double`` or ``float`` literals
-        (the loop built with ``-DGPCGEN_SINGLE`` for ``float``). In ``float`` the tolerances
-        ``kalman_tol`` and ``rank_rtol`` are left at the single build's defaults
-        (``gpcgen_default_settings``: the same share of float's digits as the double defaults
-        of double's), since a double tolerance cannot be met in float.
+        (the loop built with ``-DGPCGEN_SINGLE`` for ``float``; its settings, ``kalman_tol``
+        included, are the caller's: :func:`controllers.c.precision.single_settings`).
     """
     m, s = case.model, case.settings
     nxp = case.nxp
@@ -128,9 +126,9 @@ def controller_config(case: ExportCase, memsize: int, S0: np.ndarray | None = No
             continue
         data.append(c_matrix(f"gpcgen_config_{key}", value, real, what, ctype="gpcgen_real"))
         set_lines.append(f"settings.{key} = gpcgen_config_{key};")
-    set_lines += [f"settings.kalman_sweeps = {s.kalman_sweeps};", f"settings.kalman_max_iter = {s.kalman_max_iter};"]
-    if real == "double":
-        set_lines += [f"settings.kalman_tol = {c_literal(s.kalman_tol)};", f"settings.rank_rtol = {c_literal(s.rank_rtol)};"]
+    set_lines += [f"settings.kalman_sweeps = {s.kalman_sweeps};", f"settings.kalman_max_iter = {s.kalman_max_iter};",
+                  f"settings.kalman_tol = {c_literal(s.kalman_tol, real)};",
+                  f"settings.rank_rtol = {c_literal(s.rank_rtol, real)};"]
     if s.constrained:
         set_lines.append(f"settings.qp_max_iter = {s.qp_max_iter};")
 

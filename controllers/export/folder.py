@@ -20,6 +20,7 @@ is byte-identical (the measured sizes depend on the compiler, which the manifest
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import os
@@ -77,19 +78,9 @@ def check_out(out, force: bool) -> Path:
 def render_function(f, real: str = "double") -> dict[str, bytes]:
     """One generated CasADi Function on its own: ``<name>.c`` and ``<name>.h`` (strict-clean, no
     timestamps), its ``casadi_real`` ``real`` (:func:`modelgen.codegen.render_functions`)."""
-    from modelgen import codegen
+    from modelgen.codegen import render_functions
 
-    if hasattr(codegen, "render_functions"):
-        return codegen.render_functions([f], f.name(), real)
-    if real != "double":
-        raise ExportError("--precision single: this version's code generator renders double only")
-    from controllers.loop_model import generate_functions
-
-    with tempfile.TemporaryDirectory(prefix="gpcgen-export-") as tmp:
-        work = Path(tmp)
-        generate_functions([f], f.name(), work)
-        return {f"{f.name()}.c": (work / f"{f.name()}.c").read_bytes(),
-                f"{f.name()}.h": (work / f"{f.name()}.h").read_bytes()}
+    return render_functions([f], f.name(), real)
 
 
 def _status_rows() -> str:
@@ -167,15 +158,17 @@ def _tables(files: dict, measured: dict) -> tuple[str, str]:
 
 
 def _memory_text(memsize: int, measured: dict) -> str:
-    lines = [f"- Controller memory: `GPCGEN_CONFIG_MEMSIZE` = {memsize} bytes, one static buffer in "
-             "`controller_config.c`, checked against `gpcgen_memsize` at setup. Nothing is allocated after it.\n"]
+    lines = [f"- Controller memory: `GPCGEN_CONFIG_MEMSIZE` = {memsize} bytes (`gpcgen_memsize` on the exporting "
+             "host), one static buffer in `controller_config.c`, checked against `gpcgen_memsize` at setup. Nothing "
+             "is allocated after it.\n"]
     stack = measured["stack"]
     if stack is None:
         lines.append("- Stack: not measured (the compiler has no `-fstack-usage -fcallgraph-info=su`).\n")
     else:
         for entry, n in stack.items():
-            lines.append(f"- Stack of `{entry}`: at most {n} bytes (its worst call chain, model functions included; "
-                         "GCC `-fstack-usage`, -O2).\n")
+            lines.append(f"- Stack of `{entry}`: at most {n} bytes on the exporting host (its worst call chain, model "
+                         "functions included; GCC `-fstack-usage -fcallgraph-info=su`, the flags of the code size "
+                         "below).\n")
     return "".join(lines)
 
 
@@ -216,6 +209,10 @@ def export(scenario, out, controller: str | None = None, precision: str = "doubl
         raise ExportError(f"{case.file}: {case.name}: the example cannot reproduce the harness entries {extra}")
     single = precision == "single"
     real = "float" if single else "double"
+    if single:                      # the settings of the project's single-precision loop
+        from controllers.c.precision import single_settings
+
+        case = dataclasses.replace(case, settings=single_settings(case.settings))
     memsize, loop = _loop_memory(case, single)
     S0 = _initial_factor(loop)
 
@@ -266,9 +263,11 @@ def export(scenario, out, controller: str | None = None, precision: str = "doubl
                                   [".", "gpcgen", "model", "example"], defines, indirect=indirect)
         listed, sizes = _tables({**files, "README.md": b"", "manifest.json": b""}, measured)
         s0_note = ("The initial covariance factor `S0` was computed at export by the project's own loop, at "
-                   "the initial estimate, and is compiled in: setup does no iteration from `S = 0`, and every "
-                   f"step, the first included, makes the same bounded work ({case.settings.kalman_sweeps} Kalman "
-                   "update(s) per step).")
+                   "the initial estimate" + (" (in double, rounded to float here)" if single else "") +
+                   ", and is compiled in: setup does no iteration from `S = 0`, and every step, the first "
+                   f"included, makes the same bounded work ({case.settings.kalman_sweeps} Kalman update(s) per "
+                   "step)." + (" Compile everything with `-DGPCGEN_SINGLE` (both build files do); `kalman_tol` is "
+                               "at least the single-precision floor of the project's loop." if single else ""))
         import casadi as ca
 
         from modelgen.codegen import tool_version

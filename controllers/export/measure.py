@@ -162,7 +162,8 @@ def measure_folder(folder: Path, sources: dict[str, list[str]], includes: list[s
                 sizes[group][rel] = {"text": sz.text, "data": sz.data, "bss": sz.bss, "total": sz.total}
         if ci_files:
             stack = worst_stack(ci_files, entries, indirect)
-    return {"sizes": sizes, "stack": stack, "flags": ["-O2", *STRICT_FLAGS], "compiler": compiler_version()}
+    return {"sizes": sizes, "stack": stack, "flags": ["-O2", *STRICT_FLAGS, *[f"-D{d}" for d in defines]],
+            "compiler": compiler_version()}
 
 
 def compiler_version() -> str:
