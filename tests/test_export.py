@@ -349,6 +349,38 @@ def test_robot_manifest_reports_the_size_of_every_model_function(robot):
     assert manifest["stack"]["gpcgen_step"] > 0 and f"{manifest['memsize']} bytes" in readme
 
 
+#: Flags that reject any silent double arithmetic in a single build (a float promoted to double,
+#: a double narrowed to float without a cast), on top of the strict set.
+FLOAT_FLAGS = "-Wdouble-promotion -Wfloat-conversion"
+
+
+def test_single_precision_export_builds_strictly_and_runs_stably(robot, tmp_path):
+    """The robot GPC in float: float model code, float data, the loop built with -DGPCGEN_SINGLE."""
+    scenario, folder, _ = robot
+    single = _export(scenario, tmp_path / "single", "--controller", ROBOT_GPC, "--precision", "single")
+    config = (single / "controller_config.c").read_text()
+    assert re.search(r"gpcgen_config_Qy\[\d+\] = \{\s*1000\.0f", config)
+    for src in (single / "model").glob("*.c"):
+        text = src.read_text()
+        assert "#define casadi_real float" in text and not re.search(r"(?<![\w.])(sin|cos|sqrt)\(", text), src.name
+    assert "-DGPCGEN_SINGLE" in (single / "Makefile").read_text()
+    assert "GPCGEN_SINGLE" in (single / "CMakeLists.txt").read_text()
+    alone = _isolated_copy(single, tmp_path)
+    head, log = _run(_make(alone, f"-O2 -fshort-enums {FLOAT_FLAGS}"), tmp_path / "single.csv")
+    _, log_cmake = _run(_cmake(alone, f"-fshort-enums {FLOAT_FLAGS}"), tmp_path / "single-cmake.csv")
+    assert np.array_equal(log, log_cmake)
+    _, ref = _run(_make(_isolated_copy(folder, tmp_path / "d")), tmp_path / "double.csv")
+    assert np.all(np.isfinite(log)) and log.shape == ref.shape
+    pose = [head.index("y0"), head.index("y1")]
+    inputs = [head.index("u0"), head.index("u1")]
+    # Stable and equivalent at the control level: the measured pose stays within a tenth of the
+    # measurement noise (std 1e-5 m) of the double run over the whole move (float's resolution at
+    # the 0.3 m pose is 1.8e-8 m; the loop amplifies its rounding, but by far less than this), and
+    # the voltages within 0.1 % of their range.
+    assert np.max(np.abs(log[:, pose] - ref[:, pose])) < 1e-6
+    assert np.max(np.abs(log[:, inputs] - ref[:, inputs])) < 1e-3 * np.ptp(ref[:, inputs])
+
+
 # ---------------------------------------------------------------------------------------------
 # the stack bound
 # ---------------------------------------------------------------------------------------------
