@@ -4,10 +4,12 @@
   fivebar's global model, a scenario file written here) are exported through the command line;
   each folder is copied into an empty temporary directory, away from the project's files, and
   built there with CMake, with the plain Makefile and with the project's compiler driver, every
-  file with the strict flags and warnings as errors. The example's CSV log is compared with the
+  file with the strict flags and warnings as errors (and with an embedded target's
+  ``-fshort-enums -ffp-contract=off``). The example's CSV log is compared with the
   log ``gpcgen simulate --backend c`` writes of the same scenario and controller (the reference:
   the project's harness, built from the project's tree).
-* A second export is byte-identical; the exported controller carries only the model functions the
+* A single-precision export builds strictly (also under -Wdouble-promotion -Wfloat-conversion) and
+  follows the double one closely. A second export is byte-identical; the exported controller carries only the model functions the
   loop calls (checked on the library's symbols with ``nm``); the static memory's run-time check
   refuses a too small buffer with its status; the stack bound is checked on a made-up call graph.
 * Refusals: an unknown option, a MAPC scenario, an unknown or missing --controller, --out onto a
@@ -208,16 +210,17 @@ def test_lti_export_builds_with_the_project_compiler_driver(lti, tmp_path):
     _close(log, ref)
 
 
-_SIGNED_STATUS_CHECK = re.compile(r"\(int\)status < 0")
+#: The flags of an embedded target's build, as the loop's own precision tests use them: the ARM
+#: EABI's short enums, and no fused multiply-add contraction (so a target with FMA rounds as the host).
+EMBEDDED_FLAGS = "-fshort-enums -ffp-contract=off"
 
 
-@pytest.mark.xfail(condition=bool(_SIGNED_STATUS_CHECK.search((ROOT / "controllers/c/loop.c").read_text())),
-                   strict=True, reason="loop.c's (int)status < 0 is always false with -fshort-enums, which "
-                   "-Wtype-limits (in -Wextra) makes an error; a fix in the loop's sources makes this pass")
-def test_export_builds_with_short_enums(lti, tmp_path):
+def test_export_builds_with_the_embedded_flags(lti, tmp_path):
     folder, (_, ref) = lti
     alone = _isolated_copy(folder, tmp_path)
-    _, log = _run(_make(alone, "-O2 -fshort-enums"), tmp_path / "short.csv")
+    _, log = _run(_make(alone, f"-O2 {EMBEDDED_FLAGS}"), tmp_path / "make.csv")
+    _close(log, ref)
+    _, log = _run(_cmake(alone, EMBEDDED_FLAGS), tmp_path / "cmake.csv")
     _close(log, ref)
 
 
@@ -366,8 +369,8 @@ def test_single_precision_export_builds_strictly_and_runs_stably(robot, tmp_path
     assert "-DGPCGEN_SINGLE" in (single / "Makefile").read_text()
     assert "GPCGEN_SINGLE" in (single / "CMakeLists.txt").read_text()
     alone = _isolated_copy(single, tmp_path)
-    head, log = _run(_make(alone, f"-O2 -fshort-enums {FLOAT_FLAGS}"), tmp_path / "single.csv")
-    _, log_cmake = _run(_cmake(alone, f"-fshort-enums {FLOAT_FLAGS}"), tmp_path / "single-cmake.csv")
+    head, log = _run(_make(alone, f"-O2 {EMBEDDED_FLAGS} {FLOAT_FLAGS}"), tmp_path / "single.csv")
+    _, log_cmake = _run(_cmake(alone, f"{EMBEDDED_FLAGS} {FLOAT_FLAGS}"), tmp_path / "single-cmake.csv")
     assert np.array_equal(log, log_cmake)
     _, ref = _run(_make(_isolated_copy(folder, tmp_path / "d")), tmp_path / "double.csv")
     assert np.all(np.isfinite(log)) and log.shape == ref.shape
