@@ -172,6 +172,27 @@ def _memory_text(memsize: int, measured: dict) -> str:
     return "".join(lines)
 
 
+def _build_files(case: ExportCase, lib_sources, example_sources, headers, defines) -> dict[str, bytes]:
+    """``CMakeLists.txt`` and ``Makefile``: the library of the loop, the model and the configuration,
+    and the example, every file with the project's strict flags and ``defines``
+    (``GPCGEN_EXPORTED=1`` marks the exported build when there is no other)."""
+    from modelgen.cbuild import STRICT_FLAGS
+
+    defines = list(defines) or ["GPCGEN_EXPORTED=1"]
+    project = f"{case.scenario}_{case.name}".replace("-", "_")
+    cmake = fill(template("CMakeLists.txt"), {
+        "PROJECT": project, "LIBRARY": LIBRARY, "STRICT_FLAGS": " ".join(STRICT_FLAGS),
+        "LIBRARY_SOURCES": "".join(f"  {s}\n" for s in lib_sources).rstrip("\n"),
+        "EXAMPLE_SOURCES": "".join(f"  {s}\n" for s in example_sources).rstrip("\n"),
+        "DEFINES": " ".join(defines)}, "CMakeLists.txt")
+    cont = " \\\n\t"
+    make = fill(template("Makefile"), {
+        "LIBRARY": LIBRARY, "STRICT_FLAGS": " ".join(STRICT_FLAGS), "MAKE_DEFINES": " ".join(f"-D{d}" for d in defines),
+        "LIBRARY_SOURCES": cont.join(lib_sources), "EXAMPLE_SOURCES": cont.join(example_sources),
+        "HEADERS": cont.join(headers)}, "Makefile")
+    return {"CMakeLists.txt": cmake.encode(), "Makefile": make.encode()}
+
+
 def export(scenario, out, controller: str | None = None, precision: str = "double", force: bool = False,
            build_dir: Path | None = None) -> ExportResult:
     """Write the firmware folder of one GPC of ``scenario`` into ``out``.
@@ -233,21 +254,8 @@ def export(scenario, out, controller: str | None = None, precision: str = "doubl
     example_sources = ["example/main.c", "example/example_data.c", f"example/{case.plant.name()}.c"]
     lib_sources = [*loop_sources, *model_sources, "controller_config.c"]
     headers = sorted(n for n in files if n.endswith(".h"))
-    from modelgen.cbuild import STRICT_FLAGS
-
     defines: list[str] = ["GPCGEN_SINGLE"] if single else []
-    project = f"{case.scenario}_{case.name}".replace("-", "_")
-    files["CMakeLists.txt"] = fill(template("CMakeLists.txt"), {
-        "PROJECT": project, "LIBRARY": LIBRARY, "STRICT_FLAGS": " ".join(STRICT_FLAGS),
-        "LIBRARY_SOURCES": "".join(f"  {s}\n" for s in lib_sources).rstrip("\n"),
-        "EXAMPLE_SOURCES": "".join(f"  {s}\n" for s in example_sources).rstrip("\n"),
-        "DEFINES": " ".join(defines) if defines else "GPCGEN_EXPORTED=1"}, "CMakeLists.txt").encode()
-    cont = " \\\n\t"
-    files["Makefile"] = fill(template("Makefile"), {
-        "LIBRARY": LIBRARY, "STRICT_FLAGS": " ".join(STRICT_FLAGS),
-        "MAKE_DEFINES": " ".join(f"-D{d}" for d in (defines or ["GPCGEN_EXPORTED=1"])),
-        "LIBRARY_SOURCES": cont.join(lib_sources), "EXAMPLE_SOURCES": cont.join(example_sources),
-        "HEADERS": cont.join(headers)}, "Makefile").encode()
+    files.update(_build_files(case, lib_sources, example_sources, headers, defines))
 
     out.parent.mkdir(parents=True, exist_ok=True)
     stage = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.absolute().parent))
