@@ -287,7 +287,7 @@ static int fuzz(gpcgen_controller *ctl, int nu, int ny, int nxp, int N, const do
             }
         }
         status = gpcgen_step(ctl, y, w, u);
-        if ((int)status < 0 || status >= GPCGEN_STATUS_COUNT) {
+        if ((unsigned)status >= (unsigned)GPCGEN_STATUS_COUNT) {
             fprintf(stderr, "harness: fuzz step %ld: status %d out of range\n", k, (int)status);
             ++bad;
             continue;

@@ -63,7 +63,7 @@ static const char *const STATUS_MESSAGES[GPCGEN_STATUS_COUNT] = {
 
 const char *gpcgen_status_name(gpcgen_status status)
 {
-    if ((int)status < 0 || status >= GPCGEN_STATUS_COUNT) {
+    if ((unsigned)status >= (unsigned)GPCGEN_STATUS_COUNT) {
         return "GPCGEN_STATUS_UNKNOWN";
     }
     return STATUS_NAMES[status];
@@ -71,7 +71,7 @@ const char *gpcgen_status_name(gpcgen_status status)
 
 const char *gpcgen_status_message(gpcgen_status status)
 {
-    if ((int)status < 0 || status >= GPCGEN_STATUS_COUNT) {
+    if ((unsigned)status >= (unsigned)GPCGEN_STATUS_COUNT) {
         return "unknown status code";
     }
     return STATUS_MESSAGES[status];
