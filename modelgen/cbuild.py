@@ -50,10 +50,12 @@ def build_root() -> Path:
     return Path(override) if override else Path(__file__).resolve().parent.parent / "build"
 
 
-def run_compiler(args: Sequence[str], output: Path) -> Path:
+def run_compiler(args: Sequence[str], output: Path, cc: Sequence[str] | None = None) -> Path:
     """Run the compiler with ``args`` (everything after the compiler command) writing ``output``.
 
     The compiler writes to a temporary file next to ``output``, which is then renamed over it.
+    ``cc`` is the compiler command (default :func:`compiler`), for example a cross compiler
+    (:mod:`controllers.embedded`).
 
     Raises
     ------
@@ -64,7 +66,7 @@ def run_compiler(args: Sequence[str], output: Path) -> Path:
     output.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{output.name}.", suffix=".tmp", dir=output.parent)
     os.close(fd)
-    cmd = [*compiler(), *[str(a) for a in args], "-o", tmp]
+    cmd = [*(compiler() if cc is None else cc), *[str(a) for a in args], "-o", tmp]
     try:
         proc = subprocess.run(cmd, capture_output=True, text=True)
         if proc.returncode != 0:
