@@ -1,0 +1,393 @@
+"""Embedded targets: cross-compile the loop for ARM, read its sizes, check it for heap use, run it under qemu.
+
+Three targets (:data:`TARGETS`, docs/embedded.md section 1):
+
+* ``cortex-m7``: a Cortex-M7 with the double-precision FPU (``arm-none-eabi-gcc``, newlib);
+* ``cortex-m4f``: a Cortex-M4F, whose FPU has single precision only (the single build);
+* ``arm-linux``: 32-bit ARM Linux (``arm-linux-gnueabihf-gcc``, linked statically), run on the
+  host under ``qemu-arm``, so that its log can be compared with the host build's.
+
+Every source is compiled with the project's strict flags (:data:`modelgen.cbuild.STRICT_FLAGS`),
+``-O2`` and ``-ffp-contract=off`` (:data:`COMMON_FLAGS`), plus ``-Wdouble-promotion`` in single
+precision. The bare-metal builds are linked (newlib, ``--specs=nosys.specs``, the toolchain's
+default startup code and linker script) to read their sizes, not to run: the point is that the
+controller links without an operating system, without a heap, and fits.
+
+A build is described by a :class:`SourceSet`: the library (the loop's C and the generated model
+functions, the code that goes into firmware), the example (a ``main`` and, for a closed loop, the
+plant) and the name of the static memory buffer. :func:`loop_sources` makes one from the loop's
+sources in ``controllers/c``; an exported folder brings its own.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import shutil
+import subprocess
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Sequence
+
+from modelgen.cbuild import STRICT_FLAGS, build_root, run_compiler
+from modelgen.errors import GpcgenError
+
+__all__ = ["EmbeddedError", "Target", "TARGETS", "PRECISIONS", "COMMON_FLAGS", "HEAP_SYMBOLS", "MEMORY_SYMBOL",
+           "SourceSet", "CrossBuild", "get_target", "target_flags", "single_supported", "model_defines",
+           "bare_metal_defines", "loop_sources",
+           "cross_build", "section_sizes", "symbol_size", "heap_references", "run_qemu", "build_figures"]
+
+
+class EmbeddedError(GpcgenError, ValueError):
+    """A bad target, precision or source set, a missing tool or symbol, a failed run under qemu."""
+
+
+PRECISIONS = ("double", "single")
+
+#: Flags of every target after the strict ones. ``-ffp-contract=off``: the compiler must not fuse
+#: ``a * b + c`` into one fused multiply-add (the Cortex-M7's and M4F's FPUs have one, the host's
+#: x86-64 build without ``-mfma`` has none), so that host and target round every operation alike
+#: and their logs can be compared sample by sample. ``-ffunction-sections -fdata-sections`` with
+#: ``--gc-sections`` at the link drop the generated functions the controller does not call.
+COMMON_FLAGS = ("-O2", "-ffp-contract=off", "-ffunction-sections", "-fdata-sections")
+
+#: The C library's heap functions; the library objects must not reference any of them.
+HEAP_SYMBOLS = ("malloc", "calloc", "realloc", "free")
+
+#: The static memory buffer of the loop's own bare-metal example (``controllers/c/embedded_main.c``).
+MEMORY_SYMBOL = "gpcgen_memory"
+
+
+@dataclass(frozen=True)
+class Target:
+    """One cross target.
+
+    Attributes
+    ----------
+    name : str
+        Its key in :data:`TARGETS`.
+    title : str
+        A one-line description.
+    prefix : str
+        The toolchain's prefix: ``<prefix>gcc``, ``<prefix>size``, ``<prefix>nm``.
+    cpu_flags : tuple of str
+        Architecture, FPU and float ABI.
+    link_flags : tuple of str
+        Added at the link.
+    precisions : tuple of str
+        The precisions the target builds (the M4F's FPU has no double).
+    runner : tuple of str
+        The command that runs its programs on the host (empty: bare metal, not run).
+    """
+
+    name: str
+    title: str
+    prefix: str
+    cpu_flags: tuple
+    link_flags: tuple
+    precisions: tuple
+    runner: tuple = ()
+
+    def tool(self, name: str) -> str:
+        """The toolchain's ``name`` (``gcc``, ``size``, ``nm``) as a command."""
+        return f"{self.prefix}{name}"
+
+    def tools(self) -> tuple:
+        """Every executable the target needs: compiler, size, nm, and the runner."""
+        return (self.tool("gcc"), self.tool("size"), self.tool("nm"), *self.runner[:1])
+
+
+_BARE_METAL_LINK = ("--specs=nosys.specs", "-Wl,--gc-sections")
+
+#: The targets by name (docs/embedded.md section 1).
+TARGETS = {
+    t.name: t for t in (
+        Target("cortex-m7", "Cortex-M7, double-precision FPU (fpv5-d16), bare metal, newlib",
+               "arm-none-eabi-", ("-mcpu=cortex-m7", "-mfpu=fpv5-d16", "-mfloat-abi=hard", "-mthumb"),
+               _BARE_METAL_LINK, ("double", "single")),
+        Target("cortex-m4f", "Cortex-M4F, single-precision FPU (fpv4-sp-d16), bare metal, newlib",
+               "arm-none-eabi-", ("-mcpu=cortex-m4", "-mfpu=fpv4-sp-d16", "-mfloat-abi=hard", "-mthumb"),
+               _BARE_METAL_LINK, ("single",)),
+        Target("arm-linux", "32-bit ARM Linux (armhf, glibc), linked statically, run under qemu-arm",
+               "arm-linux-gnueabihf-", (), ("-static", "-Wl,--gc-sections"), ("double", "single"),
+               ("qemu-arm", "-L", "/usr/arm-linux-gnueabihf")),
+    )
+}
+
+
+def get_target(name: str) -> Target:
+    """The target called ``name``.
+
+    Raises
+    ------
+    EmbeddedError
+        ``name`` is not one of :data:`TARGETS`.
+    """
+    if name not in TARGETS:
+        raise EmbeddedError(f"target: expected one of {', '.join(TARGETS)}, got {name!r}")
+    return TARGETS[name]
+
+
+def _check_precision(target: Target, precision: str) -> None:
+    if precision not in PRECISIONS:
+        raise EmbeddedError(f"precision: expected one of {', '.join(PRECISIONS)}, got {precision!r}")
+    if precision not in target.precisions:
+        raise EmbeddedError(f"precision: target {target.name} builds {', '.join(target.precisions)}, "
+                            f"got {precision!r}")
+
+
+def target_flags(target: Target, precision: str = "double") -> list[str]:
+    """Compiler flags of ``target`` in ``precision``: strict, common, CPU, and the single build's.
+
+    Single precision adds ``-DGPCGEN_SINGLE`` (the loop's ``gpcgen_real`` is then ``float``) and
+    ``-Wdouble-promotion``, so that a ``double`` computation left in the single build (a constant
+    without ``f``, a call of ``exp`` for ``expf``) is an error, not a silent software double on an FPU
+    that has none.
+    """
+    _check_precision(target, precision)
+    single = ("-DGPCGEN_SINGLE", "-Wdouble-promotion") if precision == "single" else ()
+    return [*STRICT_FLAGS, *COMMON_FLAGS, *target.cpu_flags, *single]
+
+
+def single_supported(header: Path) -> bool:
+    """Whether the loop's header ``header`` (``gpcgen.h``) has the single-precision build (``gpcgen_real``)."""
+    return "gpcgen_real" in Path(header).read_text(encoding="utf-8")
+
+
+@dataclass
+class SourceSet:
+    """What to cross-compile.
+
+    Attributes
+    ----------
+    library : list of Path
+        The controller: the loop's C and the generated model functions (checked for heap use,
+        measured as the firmware's code).
+    example : list of Path
+        The ``main`` and anything else only the example needs (a plant, a CSV writer).
+    include : list of Path
+        Header folders.
+    defines : list of str
+        ``NAME=value`` macros of every source.
+    memory_symbol : str
+        The static memory buffer whose size is the controller's static RAM.
+    """
+
+    library: list
+    example: list
+    include: list = field(default_factory=list)
+    defines: list = field(default_factory=list)
+    memory_symbol: str = MEMORY_SYMBOL
+
+
+def model_defines(spec) -> list[str]:
+    """The macros naming a model's functions (``GG_LINEARIZATION=...``), as the harness takes them.
+
+    Parameters
+    ----------
+    spec : controllers.loop_model.ModelSpec
+    """
+    defines = [f"GG_LINEARIZATION={spec.linearization.name()}"]
+    for role, macro in (("input_map", "GG_INPUT_MAP"), ("force_offset", "GG_FORCE_OFFSET"),
+                        ("output_offset", "GG_OUTPUT_OFFSET")):
+        f = getattr(spec, role)
+        if f is not None:
+            defines.append(f"{macro}={f.name()}")
+    if spec.time == "discrete":
+        defines.append("GG_DISCRETE")
+    if spec.affine:
+        defines.append("GG_AFFINE")
+    return defines
+
+
+def bare_metal_defines(spec, settings, memsize: int) -> list[str]:
+    """The macros of ``controllers/c/embedded_main.c`` for a model and its settings.
+
+    Parameters
+    ----------
+    spec : controllers.loop_model.ModelSpec
+    settings : controllers.loop_model.LoopSettings
+        Its horizons, algorithm and sampling period.
+    memsize : int
+        Bytes of the static buffer: ``gpcgen_memsize`` of the dims (the host's figure, an upper
+        bound on a 32-bit target's, whose pointers are shorter; the program checks it).
+    """
+    if memsize < 1:
+        raise EmbeddedError(f"memsize: expected a positive number of bytes, got {memsize!r}")
+    s = settings
+    return [*model_defines(spec), f"GG_NX={spec.nx}", f"GG_NU={spec.nu}", f"GG_NY={spec.ny}",
+            f"GG_NF={spec.nf}", f"GG_NP={spec.np}", f"GG_N={s.N}", f"GG_NC={s.Nu}", f"GG_N0={s.N0}",
+            f"GG_INCREMENTAL={int(bool(s.incremental))}", f"GG_TS={float(s.Ts)!r}", f"GG_MEMSIZE={int(memsize)}"]
+
+
+def loop_sources(model_sources: Sequence[Path], example: Sequence[Path], defines: Sequence[str] = (),
+                 memory_symbol: str = MEMORY_SYMBOL) -> SourceSet:
+    """The loop's sources in ``controllers/c`` with generated ``model_sources`` and an ``example``.
+
+    Parameters
+    ----------
+    model_sources : sequence of Path
+        Generated C of the model functions (and of a plant, when the example needs one).
+    example : sequence of Path
+        The main: ``controllers/c/embedded_main.c`` (bare metal) or ``controllers/c/harness.c``.
+    defines : sequence of str
+        The example's configuration macros (``GG_LINEARIZATION=...``).
+    """
+    from controllers.c.build import C_DIR, library_sources
+
+    models = [Path(s) for s in model_sources]
+    return SourceSet(library=[*library_sources(), *models], example=[Path(s) for s in example],
+                     include=[C_DIR, *sorted({m.parent for m in models})], defines=list(defines),
+                     memory_symbol=memory_symbol)
+
+
+@dataclass
+class CrossBuild:
+    """A linked cross build: the target, the precision, the program and the objects it was linked from."""
+
+    target: Target
+    precision: str
+    program: Path
+    library_objects: list
+    example_objects: list
+    memory_symbol: str
+
+
+def _require(tool: str) -> str:
+    path = shutil.which(tool)
+    if path is None:
+        raise EmbeddedError(f"{tool}: not installed (docs/embedded.md section 3 says how to install it)")
+    return path
+
+
+def _digest(*parts) -> str:
+    h = hashlib.sha256()
+    for part in parts:
+        h.update(part if isinstance(part, bytes) else repr(part).encode())
+    return h.hexdigest()[:16]
+
+
+def _compile_object(target: Target, flags: Sequence[str], source: Path, headers: Sequence[Path], cache: Path) -> Path:
+    """``source`` compiled to an object in ``cache``, named by its content, the headers' and the flags."""
+    key = _digest(source.read_bytes(), *[h.read_bytes() for h in headers], tuple(flags), target.tool("gcc"))
+    obj = cache / f"{source.stem}-{key}.o"
+    if not obj.is_file():
+        run_compiler([*flags, "-c", str(source)], obj, cc=[target.tool("gcc")])
+    return obj
+
+
+def cross_build(target: Target | str, sources: SourceSet, precision: str = "double",
+                out_dir: Path | None = None) -> CrossBuild:
+    """Compile ``sources`` for ``target`` in ``precision`` and link the example.
+
+    Objects are cached by content in ``out_dir`` (default ``build/embedded``), so a second build of
+    the same sources recompiles nothing.
+
+    Raises
+    ------
+    EmbeddedError
+        An unknown target or precision, a missing tool, single precision asked of sources without it.
+    modelgen.cbuild.CompileError
+        A warning or an error of the cross compiler (the strict flags make every warning one).
+    """
+    target = get_target(target) if isinstance(target, str) else target
+    flags = target_flags(target, precision)
+    for tool in target.tools():
+        _require(tool)
+    headers = sorted({h for d in sources.include for h in Path(d).glob("*.h")})
+    if precision == "single" and not any(h.name == "gpcgen.h" and single_supported(h) for h in headers):
+        raise EmbeddedError("precision: 'single' needs a gpcgen.h with gpcgen_real (the single-precision "
+                            "build of the loop); these sources have none")
+    flags += [f"-I{d}" for d in sources.include] + [f"-D{d}" for d in sources.defines]
+    out = Path(out_dir) if out_dir is not None else build_root() / "embedded"
+    cache = out / "obj" / f"{target.name}-{precision}"
+    lib = [_compile_object(target, flags, Path(s), headers, cache) for s in sources.library]
+    ex = [_compile_object(target, flags, Path(s), headers, cache) for s in sources.example]
+    link = [*target_flags(target, precision), *target.link_flags]
+    name = Path(sources.example[0]).stem if sources.example else "program"
+    program = out / f"{name}-{target.name}-{precision}-{_digest(*[o.name for o in (*lib, *ex)], tuple(link))}.elf"
+    if not program.is_file():
+        run_compiler([*link, *map(str, ex), *map(str, lib), "-lm"], program, cc=[target.tool("gcc")])
+    return CrossBuild(target, precision, program, lib, ex, sources.memory_symbol)
+
+
+def _tool_output(cmd: Sequence[str]) -> str:
+    proc = subprocess.run(list(cmd), capture_output=True, text=True)
+    if proc.returncode != 0:
+        raise EmbeddedError(f"{' '.join(map(str, cmd))}: exit status {proc.returncode}: {proc.stderr.strip()}")
+    return proc.stdout
+
+
+def section_sizes(target: Target, files: Sequence[Path]) -> dict:
+    """``text``, ``data`` and ``bss`` bytes of ``files`` (objects or a program), summed.
+
+    ``<prefix>size -B`` (Berkeley format): ``text`` counts code and read-only data (what goes into
+    flash), ``data`` the initialised variables (copied from flash to RAM at start-up), ``bss`` the
+    zeroed ones (RAM only).
+    """
+    out = _tool_output([target.tool("size"), "-B", *map(str, files)])
+    totals = {"text": 0, "data": 0, "bss": 0}
+    for line in out.splitlines()[1:]:
+        parts = line.split()
+        if len(parts) >= 3 and parts[0].isdigit():
+            for key, value in zip(("text", "data", "bss"), parts[:3]):
+                totals[key] += int(value)
+    return totals
+
+
+def symbol_size(target: Target, program: Path, symbol: str) -> int:
+    """Bytes of ``symbol`` in ``program`` (``<prefix>nm -S --size-sort``).
+
+    Raises
+    ------
+    EmbeddedError
+        ``symbol`` is not in ``program`` with a size.
+    """
+    for line in _tool_output([target.tool("nm"), "-S", "--size-sort", str(program)]).splitlines():
+        parts = line.split()
+        if len(parts) == 4 and parts[3] == symbol:
+            return int(parts[1], 16)
+    raise EmbeddedError(f"symbol: expected the static memory buffer {symbol!r} in {Path(program).name}, "
+                        "found no such symbol with a size")
+
+
+def heap_references(target: Target, objects: Sequence[Path]) -> dict:
+    """Object name -> the heap functions (:data:`HEAP_SYMBOLS`) it references (``nm -u``); empty: none."""
+    found = {}
+    for obj in objects:
+        undefined = {line.split()[-1] for line in _tool_output([target.tool("nm"), "-u", str(obj)]).splitlines()
+                     if line.strip()}
+        hits = sorted(undefined.intersection(HEAP_SYMBOLS))
+        if hits:
+            found[Path(obj).name] = hits
+    return found
+
+
+def run_qemu(build: CrossBuild, args: Sequence[str], cwd: Path | None = None,
+             timeout: float = 600.0) -> subprocess.CompletedProcess:
+    """Run the build's program with ``args`` under the target's runner (``qemu-arm``).
+
+    Raises
+    ------
+    EmbeddedError
+        The target is bare metal (nothing runs it here), or the runner is not installed.
+    """
+    if not build.target.runner:
+        raise EmbeddedError(f"target: {build.target.name} is bare metal, its programs are linked, not run; "
+                            f"expected a target with a runner ({', '.join(t for t in TARGETS if TARGETS[t].runner)})")
+    _require(build.target.runner[0])
+    return subprocess.run([*build.target.runner, str(build.program), *map(str, args)], cwd=cwd,
+                          capture_output=True, text=True, timeout=timeout)
+
+
+def build_figures(build: CrossBuild) -> dict:
+    """The figures of a build: sizes of the program and of the library, static RAM, heap references."""
+    t = build.target
+    return {
+        "target": t.name, "precision": build.precision, "compiler": t.tool("gcc"),
+        "flags": [*target_flags(t, build.precision)],
+        "program": section_sizes(t, [build.program]),
+        "library": section_sizes(t, build.library_objects),
+        "static_ram": symbol_size(t, build.program, build.memory_symbol),
+        "memory_symbol": build.memory_symbol,
+        "heap_references": heap_references(t, build.library_objects),
+    }
