@@ -1,0 +1,176 @@
+"""The embedded targets (:mod:`controllers.embedded`): strict cross builds that link, fit and use no heap,
+and the ARM Linux build's log under qemu equal to the host build's.
+
+The case is platform-4rrr's global model at N = 10 / Nu = 5 (:func:`controllers.embedded.embedded_case`).
+The checks that need a cross toolchain are marked ``embedded`` (``make test-embedded``, not in
+``make test``); each skips with a one-line reason when its toolchain is missing and fails under
+``GPCGEN_REQUIRE_TOOLS=1``. The figures they measure (sizes per target, static RAM, the qemu
+runs' deviation from the host's) are written to ``build/embedded/figures.json``;
+``gpcgen bench export`` measures and prints them with its targets.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from controllers import embedded as em
+from controllers.c.build import C_DIR
+from modelgen.cbuild import CompileError, build_root
+from conftest import require_tool
+
+#: Double: the qemu log against the host's, per sample and column relative to the column's largest value.
+DOUBLE_RTOL = 1e-9
+#: Single: the qemu single build against the host single build (the same float operations; only
+#: the C libraries' exp, sin, cos may round differently).
+SINGLE_RTOL = 1e-4
+
+SINGLE = em.single_supported(C_DIR / "gpcgen.h")
+needs_single = pytest.mark.skipif(not SINGLE, reason="the loop has no single-precision build yet "
+                                                     "(no gpcgen_real in controllers/c/gpcgen.h)")
+
+
+def _tools(target: str) -> None:
+    for tool in em.get_target(target).tools():
+        require_tool(tool)
+
+
+# ---------------------------------------------------------------------------------------------
+# without a toolchain: the targets' descriptions and the refusals
+# ---------------------------------------------------------------------------------------------
+
+
+def test_every_target_is_strict_and_rounds_like_the_host():
+    for target in em.TARGETS.values():
+        for precision in target.precisions:
+            flags = em.target_flags(target, precision)
+            for flag in ("-std=c99", "-pedantic", "-Wall", "-Wextra", "-Werror", "-O2", "-ffp-contract=off"):
+                assert flag in flags, f"{target.name} {precision}: {flag} missing"
+            assert ("-Wdouble-promotion" in flags) == (precision == "single")
+    assert "-mfpu=fpv5-d16" in em.TARGETS["cortex-m7"].cpu_flags
+    assert "-mfpu=fpv4-sp-d16" in em.TARGETS["cortex-m4f"].cpu_flags
+    assert em.TARGETS["arm-linux"].runner[0] == "qemu-arm"
+
+
+@pytest.mark.parametrize("call, words", [
+    (lambda: em.get_target("cortex-m3"), ("target", "cortex-m3", "cortex-m7")),
+    (lambda: em.target_flags(em.TARGETS["cortex-m4f"], "double"), ("precision", "cortex-m4f", "'double'")),
+    (lambda: em.target_flags(em.TARGETS["cortex-m7"], "half"), ("precision", "'half'")),
+    (lambda: em.log_deviation(np.zeros((3, 2)), np.zeros((4, 2))), ("log", "(4, 2)", "(3, 2)")),
+    (lambda: em.bare_metal_defines(None, None, 0), ("memsize", "0")),
+])
+def test_bad_input_is_refused_by_name(call, words):
+    with pytest.raises(em.EmbeddedError) as info:
+        call()
+    for word in words:
+        assert word in str(info.value)
+
+
+def test_log_deviation_is_relative_to_each_column():
+    ref = np.array([[0.0, 100.0], [0.0, -200.0]])
+    assert em.log_deviation(ref, ref) == 0.0
+    assert em.log_deviation(ref + [[0.0, 2e-6]], ref) == pytest.approx(1e-8)
+    assert em.log_deviation(ref + [[3e-7, 0.0]], ref) == pytest.approx(3e-7)  # a zero column: absolute
+
+
+# ---------------------------------------------------------------------------------------------
+# cross builds
+# ---------------------------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def setup():
+    from controllers.experiments.robot_cases import robot_setup
+
+    return robot_setup(em.embedded_case(), build_root() / "embedded")
+
+
+@pytest.fixture(scope="module")
+def figures():
+    """Collects the measured figures; written to build/embedded/figures.json after the module."""
+    found: dict = {}
+    yield found
+    if found:
+        path = build_root() / "embedded" / "figures.json"
+        path.parent.mkdir(parents=True, exist_ok=True)
+        old = json.loads(path.read_text()) if path.is_file() else {}
+        old.update(found)
+        path.write_text(json.dumps(old, indent=2, sort_keys=True) + "\n")
+
+
+@pytest.mark.embedded
+def test_heap_check_finds_a_malloc(tmp_path):
+    """Negative control of the heap check: an object that calls malloc is reported."""
+    _tools("cortex-m7")
+    src = tmp_path / "uses_heap.c"
+    src.write_text("#include <stdlib.h>\nvoid *grab(size_t n) { return malloc(n); }\n")
+    source_set = em.SourceSet(library=[src], example=[], include=[tmp_path])
+    target = em.TARGETS["cortex-m7"]
+    flags = em.target_flags(target, "double")
+    from modelgen.cbuild import run_compiler
+
+    obj = run_compiler([*flags, "-c", str(source_set.library[0])], tmp_path / "uses_heap.o", cc=[target.tool("gcc")])
+    assert em.heap_references(target, [obj]) == {"uses_heap.o": ["malloc"]}
+
+
+@pytest.mark.embedded
+def test_strict_flags_fail_on_a_warning(tmp_path):
+    """A warning of the cross compiler is an error (an unused variable under -Wall -Werror)."""
+    _tools("cortex-m7")
+    main = tmp_path / "warns.c"
+    main.write_text("int main(void) { int unused; return 0; }\n")
+    with pytest.raises(CompileError, match="unused"):
+        em.cross_build("cortex-m7", em.SourceSet(library=[], example=[main]), "double", tmp_path)
+
+
+@pytest.mark.embedded
+@pytest.mark.parametrize("target, precision", [
+    ("cortex-m7", "double"),
+    pytest.param("cortex-m7", "single", marks=needs_single),
+    pytest.param("cortex-m4f", "single", marks=needs_single),
+])
+def test_bare_metal_build_links_fits_and_uses_no_heap(target, precision, setup, figures):
+    """Strict flags under -fshort-enums, linked with newlib; sizes read; the buffer is the static RAM."""
+    _tools(target)
+    memsize = em.host_memsize(setup)
+    build = em.cross_build(target, em.bare_metal_sources(setup, memsize), precision)
+    fig = em.build_figures(build)
+    assert fig["heap_references"] == {}, f"the library references the heap: {fig['heap_references']}"
+    assert fig["static_ram"] == memsize
+    assert fig["program"]["text"] > 0 and fig["program"]["bss"] >= memsize
+    figures[f"{target}-{precision}"] = fig
+
+
+def _host_and_qemu(setup, precision: str, tmp_path):
+    from controllers.c.harness import harness_config
+    from controllers.experiments.robot_cases import run_robot_c
+
+    extra = ["-DGPCGEN_SINGLE"] if precision == "single" else []
+    host = run_robot_c(setup, tmp_path / "host", extra=extra)
+    assert host.returncode == 0, host.stderr
+    build = em.cross_build("arm-linux", em.harness_sources(setup), precision)
+    sc = setup.scenario
+    entries = harness_config(setup.spec, setup.settings, samples=sc.samples, W=setup.W[:sc.samples + setup.settings.N],
+                             preview=True, plant_x0=setup.X0, plant_C=setup.spec.C,
+                             noise_std=np.full(setup.spec.ny, sc.plant_noise), noise_seed=sc.seed,
+                             dist_input=setup.dist_input)
+    columns, table = em.run_harness_qemu(build, entries, tmp_path / "qemu")
+    assert columns == host.columns
+    return build, host.table, table
+
+
+@pytest.mark.embedded
+@pytest.mark.parametrize("precision, rtol", [
+    ("double", DOUBLE_RTOL),
+    pytest.param("single", SINGLE_RTOL, marks=needs_single),
+])
+def test_arm_linux_log_under_qemu_equals_the_host_log(precision, rtol, setup, figures, tmp_path):
+    _tools("arm-linux")
+    build, host, qemu = _host_and_qemu(setup, precision, tmp_path)
+    assert em.heap_references(build.target, build.library_objects) == {}
+    deviation = em.log_deviation(qemu, host)
+    assert deviation <= rtol, f"qemu log {precision}: {deviation:.3g} from the host's (at most {rtol:g})"
+    figures[f"arm-linux-{precision}"] = {"samples": int(host.shape[0]), "deviation": deviation, "rtol": rtol,
+                                         "program": em.section_sizes(build.target, [build.program])}
