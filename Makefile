@@ -6,7 +6,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test test-slow bench clean
+.PHONY: demo test test-slow test-embedded bench clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -18,11 +18,15 @@ demo: $(STAMP)
 	$(BIN)/gpcgen demo
 
 test: $(STAMP)
-	$(BIN)/python -m pytest -q -m "not slow"
+	$(BIN)/python -m pytest -q -m "not slow and not embedded"
 
 # pytest exits 5 when nothing is collected: that is a failure here (the slow checks went missing)
 test-slow: $(STAMP)
 	$(BIN)/python -m pytest -q -m slow
+
+# the ARM cross builds and the qemu runs (docs/embedded.md): the toolchains are Debian packages
+test-embedded: $(STAMP)
+	$(BIN)/python -m pytest -q -m embedded tests/test_embedded.py
 
 bench: $(STAMP)
 	$(BIN)/gpcgen bench model
