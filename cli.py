@@ -519,5 +519,31 @@ def _bench_controller_c(json_file: str | None, quick: bool, which: str = "all") 
         click.echo(f"wrote {json_file}")
 
 
+@bench.command("export")
+@click.option("--json", "json_file", type=click.Path(), default=None,
+              help="Also write the figures to this JSON file.")
+@click.option("--quick", is_flag=True, help="A shorter run and one timing run (a smoke run; the times are noisy).")
+@user_errors
+def bench_export_cmd(json_file: str | None, quick: bool) -> None:
+    """Host step times, ARM code and data sizes, static RAM and deviations of the exported controller.
+
+    platform-4rrr, global model, N = 10, Nu = 5, in double and single precision; needs the ARM
+    toolchains and qemu-arm (docs/embedded.md).
+    """
+    from controllers.export_bench import format_export_bench, run_export_bench
+
+    if json_file:
+        from controllers.engine.output import usable_file
+
+        usable_file(json_file)  # before minutes of building, not after
+    result = run_export_bench(quick=quick, progress=lambda msg: click.echo(msg, err=True))
+    click.echo(format_export_bench(result))
+    if json_file:
+        from controllers.engine.output import write_json
+
+        write_json(json_file, result, strict=False)
+        click.echo(f"wrote {json_file}")
+
+
 if __name__ == "__main__":  # pragma: no cover
     main()
