@@ -26,7 +26,7 @@ test-slow: $(STAMP)
 
 # the ARM cross builds and the qemu runs (docs/embedded.md): the toolchains are Debian packages
 test-embedded: $(STAMP)
-	$(BIN)/python -m pytest -q -m embedded tests/test_embedded.py
+	$(BIN)/python -m pytest -q -m embedded
 
 bench: $(STAMP)
 	$(BIN)/gpcgen bench model
