@@ -33,7 +33,8 @@ from modelgen.errors import GpcgenError
 
 __all__ = ["EmbeddedError", "Target", "TARGETS", "PRECISIONS", "COMMON_FLAGS", "HEAP_SYMBOLS", "MEMORY_SYMBOL",
            "SourceSet", "CrossBuild", "get_target", "target_flags", "single_supported", "model_defines",
-           "bare_metal_defines", "loop_sources",
+           "bare_metal_defines", "loop_sources", "harness_sources", "bare_metal_sources", "run_harness_qemu",
+           "log_deviation", "embedded_case", "host_memsize",
            "cross_build", "section_sizes", "symbol_size", "heap_references", "run_qemu", "build_figures"]
 
 
@@ -379,14 +380,112 @@ def run_qemu(build: CrossBuild, args: Sequence[str], cwd: Path | None = None,
                           capture_output=True, text=True, timeout=timeout)
 
 
+def embedded_case(duration: float = 0.8):
+    """The robot case of the embedded checks: platform-4rrr, global model, N = 10, Nu = 5 (the RAM target's).
+
+    A move from 0.1 s to 0.5 s, then a constant drive disturbance from 0.6 s, over ``duration`` s at 1 kHz.
+    """
+    from controllers.experiments.robot_cases import RobotCase
+
+    return RobotCase(name="embedded-platform-4rrr-global", robot="platform-4rrr", kind="global", N=10, Nu=5,
+                     duration=duration, disturbance_time=0.6, disturbance=0.5)
+
+
+def host_memsize(setup, build_dir: Path | None = None) -> int:
+    """``gpcgen_memsize`` of a robot case's controller on the host (through :class:`controllers.c.binding.CLoop`)."""
+    from controllers.c.binding import CLibrary, CLoop
+    from controllers.c.build import build_library
+
+    lib = CLibrary(build_library([setup.spec], build_dir))
+    return int(CLoop(lib, setup.spec, setup.settings).memsize)
+
+
+def harness_sources(setup) -> SourceSet:
+    """The closed loop of a robot case on the C harness (``controllers/c/harness.c``): loop, model and plant.
+
+    Parameters
+    ----------
+    setup : controllers.experiments.robot_cases.RobotSetup
+    """
+    from controllers.c.build import C_DIR
+
+    return loop_sources([*setup.spec.sources, *setup.plant_sources], [C_DIR / "harness.c"],
+                        [*model_defines(setup.spec), f"GG_PLANT_STEP={setup.plant.name()}"])
+
+
+def bare_metal_sources(setup, memsize: int) -> SourceSet:
+    """The loop and a robot case's model in ``controllers/c/embedded_main.c`` (a static buffer of ``memsize``)."""
+    from controllers.c.build import C_DIR
+
+    return loop_sources(setup.spec.sources, [C_DIR / "embedded_main.c"],
+                        bare_metal_defines(setup.spec, setup.settings, memsize))
+
+
+def run_harness_qemu(build: CrossBuild, entries: dict, workdir: Path, name: str = "run"):
+    """Run a cross-built harness (:func:`harness_sources`) on the configuration ``entries`` under qemu.
+
+    Returns
+    -------
+    (list of str, ndarray)
+        The log's column names and values.
+
+    Raises
+    ------
+    EmbeddedError
+        The harness failed; the message has its exit status and error output.
+    """
+    import numpy as np
+
+    from controllers.c.harness import write_config
+
+    workdir = Path(workdir)
+    workdir.mkdir(parents=True, exist_ok=True)
+    write_config(entries, workdir / f"{name}.cfg")
+    proc = run_qemu(build, [f"{name}.cfg", f"{name}.csv"], cwd=workdir)
+    log = workdir / f"{name}.csv"
+    if proc.returncode != 0 or not log.is_file():
+        raise EmbeddedError(f"{build.program.name}: exit status {proc.returncode} under "
+                            f"{build.target.runner[0]}: {proc.stderr.strip()}")
+    with log.open() as fh:
+        columns = fh.readline().strip().split(",")
+    return columns, np.loadtxt(log, delimiter=",", skiprows=1, ndmin=2)
+
+
+def log_deviation(log, reference) -> float:
+    """Largest ``|log - reference|`` over the samples, each column relative to its largest ``|reference|``.
+
+    A column that is zero throughout is taken absolutely. Both are (samples, columns) arrays of the
+    same shape (two CSV logs of one run).
+
+    Raises
+    ------
+    EmbeddedError
+        The shapes differ (the runs stopped at different samples).
+    """
+    import numpy as np
+
+    a, b = np.asarray(log, dtype=float), np.asarray(reference, dtype=float)
+    if a.shape != b.shape:
+        raise EmbeddedError(f"log: expected the reference's shape {b.shape}, got {a.shape}")
+    if a.size == 0:
+        return 0.0
+    scale = np.max(np.abs(b), axis=0)
+    scale[scale == 0] = 1.0
+    return float(np.max(np.abs(a - b) / scale))
+
+
 def build_figures(build: CrossBuild) -> dict:
-    """The figures of a build: sizes of the program and of the library, static RAM, heap references."""
+    """The figures of a build: the linked program's sizes, the static RAM, the library's heap references.
+
+    The sizes are those of the linked program (unused generated functions dropped by
+    ``--gc-sections``): for the bare-metal targets the firmware's, C library start-up included; for
+    ARM Linux a static glibc program, far larger than the controller.
+    """
     t = build.target
     return {
         "target": t.name, "precision": build.precision, "compiler": t.tool("gcc"),
         "flags": [*target_flags(t, build.precision)],
         "program": section_sizes(t, [build.program]),
-        "library": section_sizes(t, build.library_objects),
         "static_ram": symbol_size(t, build.program, build.memory_symbol),
         "memory_symbol": build.memory_symbol,
         "heap_references": heap_references(t, build.library_objects),

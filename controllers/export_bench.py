@@ -7,8 +7,8 @@ For each precision the loop builds in (double; single once the loop has ``gpcgen
 * host step time: median, 99th percentile and maximum of ``gpcgen_step`` over the closed-loop run,
   the first step (which iterates the Kalman filter from ``S = 0``) included in the maximum and also
   reported on its own, from the C harness built with its step clock, pinned to one core with
-  ``taskset -c 0`` when taskset is installed; the least disturbed of a few runs (other processes
-  share the cores);
+  ``taskset -c 0`` when taskset is installed; the run with the smallest maximum of five (other
+  processes share the cores);
 * for each ARM target (:data:`controllers.embedded.TARGETS`): the linked program's ``text``,
   ``data``, ``bss``, the controller's static RAM (its memory buffer) and the library's heap
   references (bare metal: ``controllers/c/embedded_main.c``; ARM Linux: the harness, run under
@@ -46,7 +46,11 @@ TARGET_NAMES = ("first step", "max step", "static RAM", "M7 text")
 
 
 def _step_times(setup, workdir: Path, precision: str, repeats: int) -> tuple[dict, np.ndarray]:
-    """Step time figures (microseconds) of the least disturbed of ``repeats`` harness runs, and its log."""
+    """Step time figures (microseconds) of the least disturbed of ``repeats`` harness runs, and its log.
+
+    Least disturbed: the smallest maximum step. The loop's work is the same every sample (no
+    bounds, a fixed number of Kalman sweeps), so a larger maximum is another process's time slice.
+    """
     from controllers.experiments.robot_cases import run_robot_c
 
     prefix = ["taskset", "-c", "0"] if shutil.which("taskset") else []
@@ -57,7 +61,7 @@ def _step_times(setup, workdir: Path, precision: str, repeats: int) -> tuple[dic
         if r.returncode != 0:
             raise em.EmbeddedError(f"{setup.scenario.name} {precision}: the harness failed: {r.stderr.strip()}")
         runs.append(r)
-    best = min(runs, key=lambda r: float(np.median(r.times[:, 6])))
+    best = min(runs, key=lambda r: float(r.times[:, 6].max()))  # a preempted step shows in the maximum
     total = best.times[:, 6] * 1e6  # step, model, discretize, kalman, gpc, feedback, total (s)
     return ({"samples": int(total.size), "median_us": float(np.median(total)),
              "p99_us": float(np.percentile(total, 99)), "max_us": float(total.max()), "first_us": float(total[0]),
@@ -82,7 +86,7 @@ def run_export_bench(quick: bool = False, build_dir: Path | None = None, progres
     Parameters
     ----------
     quick : bool
-        A shorter run (0.8 s instead of 2 s) and one timing run instead of three (noisier times).
+        A shorter run (0.8 s instead of 2 s) and one timing run instead of five (noisier times).
     build_dir : Path, optional
         Default ``build/embedded``.
     progress : callable, optional
@@ -109,7 +113,7 @@ def run_export_bench(quick: bool = False, build_dir: Path | None = None, progres
     logs = {}
     for precision in precisions:
         say(f"host {precision}: timing the closed loop ...")
-        out["host"][precision], logs[precision] = _step_times(setup, build / "bench", precision, 1 if quick else 3)
+        out["host"][precision], logs[precision] = _step_times(setup, build / "bench", precision, 1 if quick else 5)
     if single:
         out["single_deviation"] = em.log_deviation(logs["single"], logs["double"])
     for target, precision in BUILDS:
