@@ -1,4 +1,4 @@
-"""Embedded targets: cross-compile the loop for ARM, read its sizes, check it for heap use, run it under qemu.
+"""Embedded targets: cross-compile an exported controller for ARM, read its sizes, check it for heap use, run it under qemu.
 
 Three targets (:data:`TARGETS`, docs/embedded.md section 1):
 
@@ -13,29 +13,31 @@ precision. The bare-metal builds are linked (newlib, ``--specs=nosys.specs``, th
 default startup code and linker script) to read their sizes, not to run: the point is that the
 controller links without an operating system, without a heap, and fits.
 
-A build is described by a :class:`SourceSet`: the library (the loop's C and the generated model
-functions, the code that goes into firmware), the example (a ``main`` and, for a closed loop, the
-plant) and the name of the static memory buffer. :func:`loop_sources` makes one from the loop's
-sources in ``controllers/c``; an exported folder brings its own.
+A build is described by a :class:`SourceSet`: the library (the loop's C, the generated model
+functions and the controller's configuration, the code that goes into firmware), the example (a
+``main`` and, for a closed loop, the plant) and the name of the static memory buffer.
+:func:`exported_sources` makes one from a folder written by ``gpcgen export``: with its example
+(the closed loop, CSV log on stdout) for ARM Linux and the host, with :data:`FIRMWARE_MAIN` (set
+up and step, nothing else) for bare metal, so that the sizes are the controller's.
 """
 
 from __future__ import annotations
 
 import hashlib
+import re
 import shutil
 import subprocess
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Sequence
 
-from modelgen.cbuild import STRICT_FLAGS, build_root, run_compiler
+from modelgen.cbuild import STRICT_FLAGS, build_root, compiler, run_compiler
 from modelgen.errors import GpcgenError
 
-__all__ = ["EmbeddedError", "Target", "TARGETS", "PRECISIONS", "COMMON_FLAGS", "HEAP_SYMBOLS", "MEMORY_SYMBOL",
-           "SourceSet", "CrossBuild", "get_target", "target_flags", "single_supported", "model_defines",
-           "bare_metal_defines", "loop_sources", "harness_sources", "bare_metal_sources", "run_harness_qemu",
-           "log_deviation", "embedded_case", "host_memsize",
-           "cross_build", "section_sizes", "symbol_size", "heap_references", "run_qemu", "build_figures"]
+__all__ = ["EmbeddedError", "Target", "TARGETS", "HOST", "PRECISIONS", "COMMON_FLAGS", "HEAP_SYMBOLS", "MEMORY_SYMBOL",
+           "FIRMWARE_MAIN", "STEP_TIMER", "SourceSet", "CrossBuild", "get_target", "target_flags", "single_supported",
+           "exported_sources", "cross_build", "section_sizes", "symbol_size", "heap_references", "run_program",
+           "read_log", "log_deviation", "build_figures"]
 
 
 class EmbeddedError(GpcgenError, ValueError):
@@ -54,8 +56,13 @@ COMMON_FLAGS = ("-O2", "-ffp-contract=off", "-ffunction-sections", "-fdata-secti
 #: The C library's heap functions; the library objects must not reference any of them.
 HEAP_SYMBOLS = ("malloc", "calloc", "realloc", "free")
 
-#: The static memory buffer of the loop's own bare-metal example (``controllers/c/embedded_main.c``).
-MEMORY_SYMBOL = "gpcgen_memory"
+#: The static memory buffer of an exported controller (its ``controller_config.c``).
+MEMORY_SYMBOL = "gpcgen_config_memory"
+#: The firmware's main for an exported folder: set up, a few steps, no heap, no I/O.
+FIRMWARE_MAIN = Path(__file__).resolve().parent / "c" / "firmware_main.c"
+#: Times every ``gpcgen_step`` of an example compiled with ``-Dgpcgen_step=gpcgen_timed_step``; writes
+#: the times (s), one a line, to the file ``$GPCGEN_STEP_TIMES`` at exit.
+STEP_TIMER = Path(__file__).resolve().parent / "c" / "step_timer.c"
 
 
 @dataclass(frozen=True)
@@ -77,7 +84,9 @@ class Target:
     precisions : tuple of str
         The precisions the target builds (the M4F's FPU has no double).
     runner : tuple of str
-        The command that runs its programs on the host (empty: bare metal, not run).
+        The command that runs its programs on the host (empty: run directly, or not at all).
+    bare_metal : bool
+        Linked only, never run here.
     """
 
     name: str
@@ -87,14 +96,19 @@ class Target:
     link_flags: tuple
     precisions: tuple
     runner: tuple = ()
+    bare_metal: bool = False
 
     def tool(self, name: str) -> str:
         """The toolchain's ``name`` (``gcc``, ``size``, ``nm``) as a command."""
         return f"{self.prefix}{name}"
 
+    def compiler(self) -> list[str]:
+        """The compiler command: ``<prefix>gcc``; the host's is :func:`modelgen.cbuild.compiler` (``$CC`` or cc)."""
+        return compiler() if self.name == "host" else [self.tool("gcc")]
+
     def tools(self) -> tuple:
         """Every executable the target needs: compiler, size, nm, and the runner."""
-        return (self.tool("gcc"), self.tool("size"), self.tool("nm"), *self.runner[:1])
+        return (self.compiler()[0], self.tool("size"), self.tool("nm"), *self.runner[:1])
 
 
 _BARE_METAL_LINK = ("--specs=nosys.specs", "-Wl,--gc-sections")
@@ -104,15 +118,19 @@ TARGETS = {
     t.name: t for t in (
         Target("cortex-m7", "Cortex-M7, double-precision FPU (fpv5-d16), bare metal, newlib",
                "arm-none-eabi-", ("-mcpu=cortex-m7", "-mfpu=fpv5-d16", "-mfloat-abi=hard", "-mthumb"),
-               _BARE_METAL_LINK, ("double", "single")),
+               _BARE_METAL_LINK, ("double", "single"), bare_metal=True),
         Target("cortex-m4f", "Cortex-M4F, single-precision FPU (fpv4-sp-d16), bare metal, newlib",
                "arm-none-eabi-", ("-mcpu=cortex-m4", "-mfpu=fpv4-sp-d16", "-mfloat-abi=hard", "-mthumb"),
-               _BARE_METAL_LINK, ("single",)),
+               _BARE_METAL_LINK, ("single",), bare_metal=True),
         Target("arm-linux", "32-bit ARM Linux (armhf, glibc), linked statically, run under qemu-arm",
                "arm-linux-gnueabihf-", (), ("-static", "-Wl,--gc-sections"), ("double", "single"),
                ("qemu-arm", "-L", "/usr/arm-linux-gnueabihf")),
     )
 }
+
+
+#: This machine, built with the same flags as the targets: the reference of the qemu runs and the timing.
+HOST = Target("host", "this machine's C compiler ($CC or cc)", "", (), ("-Wl,--gc-sections",), ("double", "single"))
 
 
 def get_target(name: str) -> Target:
@@ -123,8 +141,10 @@ def get_target(name: str) -> Target:
     EmbeddedError
         ``name`` is not one of :data:`TARGETS`.
     """
+    if name == HOST.name:
+        return HOST
     if name not in TARGETS:
-        raise EmbeddedError(f"target: expected one of {', '.join(TARGETS)}, got {name!r}")
+        raise EmbeddedError(f"target: expected one of {', '.join(TARGETS)} or host, got {name!r}")
     return TARGETS[name]
 
 
@@ -171,6 +191,8 @@ class SourceSet:
         ``NAME=value`` macros of every source.
     memory_symbol : str
         The static memory buffer whose size is the controller's static RAM.
+    example_defines : list of str
+        Macros of the example's sources only (``gpcgen_step=gpcgen_timed_step``, :data:`STEP_TIMER`).
     """
 
     library: list
@@ -178,67 +200,47 @@ class SourceSet:
     include: list = field(default_factory=list)
     defines: list = field(default_factory=list)
     memory_symbol: str = MEMORY_SYMBOL
+    example_defines: list = field(default_factory=list)
 
 
-def model_defines(spec) -> list[str]:
-    """The macros naming a model's functions (``GG_LINEARIZATION=...``), as the harness takes them.
-
-    Parameters
-    ----------
-    spec : controllers.loop_model.ModelSpec
-    """
-    defines = [f"GG_LINEARIZATION={spec.linearization.name()}"]
-    for role, macro in (("input_map", "GG_INPUT_MAP"), ("force_offset", "GG_FORCE_OFFSET"),
-                        ("output_offset", "GG_OUTPUT_OFFSET")):
-        f = getattr(spec, role)
-        if f is not None:
-            defines.append(f"{macro}={f.name()}")
-    if spec.time == "discrete":
-        defines.append("GG_DISCRETE")
-    if spec.affine:
-        defines.append("GG_AFFINE")
-    return defines
-
-
-def bare_metal_defines(spec, settings, memsize: int) -> list[str]:
-    """The macros of ``controllers/c/embedded_main.c`` for a model and its settings.
+def exported_sources(folder: Path, firmware: bool = False, timing: bool = False) -> SourceSet:
+    """The sources of a folder written by ``gpcgen export``.
 
     Parameters
     ----------
-    spec : controllers.loop_model.ModelSpec
-    settings : controllers.loop_model.LoopSettings
-        Its horizons, algorithm and sampling period.
-    memsize : int
-        Bytes of the static buffer: ``gpcgen_memsize`` of the dims (the host's figure, an upper
-        bound on a 32-bit target's, whose pointers are shorter; the program checks it).
+    folder : Path
+        The exported folder: ``controller_config.c``, ``gpcgen/``, ``model/``, ``example/`` and
+        the ``Makefile`` whose ``DEFINES`` every source is compiled with.
+    firmware : bool
+        The example is :data:`FIRMWARE_MAIN` (set up, a few steps, no I/O: the firmware's own code
+        and nothing else) instead of the folder's ``example/`` (the closed loop against the
+        generated plant, its CSV log on stdout).
+    timing : bool
+        Add :data:`STEP_TIMER` to the example, which then times its every ``gpcgen_step``.
+
+    Raises
+    ------
+    EmbeddedError
+        ``folder`` is not an exported folder.
     """
-    if memsize < 1:
-        raise EmbeddedError(f"memsize: expected a positive number of bytes, got {memsize!r}")
-    s = settings
-    return [*model_defines(spec), f"GG_NX={spec.nx}", f"GG_NU={spec.nu}", f"GG_NY={spec.ny}",
-            f"GG_NF={spec.nf}", f"GG_NP={spec.np}", f"GG_N={s.N}", f"GG_NC={s.Nu}", f"GG_N0={s.N0}",
-            f"GG_INCREMENTAL={int(bool(s.incremental))}", f"GG_TS={float(s.Ts)!r}", f"GG_MEMSIZE={int(memsize)}"]
-
-
-def loop_sources(model_sources: Sequence[Path], example: Sequence[Path], defines: Sequence[str] = (),
-                 memory_symbol: str = MEMORY_SYMBOL) -> SourceSet:
-    """The loop's sources in ``controllers/c`` with generated ``model_sources`` and an ``example``.
-
-    Parameters
-    ----------
-    model_sources : sequence of Path
-        Generated C of the model functions (and of a plant, when the example needs one).
-    example : sequence of Path
-        The main: ``controllers/c/embedded_main.c`` (bare metal) or ``controllers/c/harness.c``.
-    defines : sequence of str
-        The example's configuration macros (``GG_LINEARIZATION=...``).
-    """
-    from controllers.c.build import C_DIR, library_sources
-
-    models = [Path(s) for s in model_sources]
-    return SourceSet(library=[*library_sources(), *models], example=[Path(s) for s in example],
-                     include=[C_DIR, *sorted({m.parent for m in models})], defines=list(defines),
-                     memory_symbol=memory_symbol)
+    folder = Path(folder)
+    config = folder / "controller_config.c"
+    if not config.is_file() or not (folder / "gpcgen" / "gpcgen.h").is_file():
+        raise EmbeddedError(f"folder: expected a folder written by gpcgen export (controller_config.c, "
+                            f"gpcgen/gpcgen.h), got {folder}")
+    defines = []
+    makefile = folder / "Makefile"
+    for line in (makefile.read_text(encoding="utf-8").splitlines() if makefile.is_file() else ()):
+        if re.match(r"DEFINES\s*=", line):
+            defines = [d[2:] for d in line.split("=", 1)[1].split() if d.startswith("-D")]
+    library = [config, *sorted((folder / "gpcgen").glob("*.c")), *sorted((folder / "model").glob("*.c"))]
+    example = [FIRMWARE_MAIN] if firmware else sorted((folder / "example").glob("*.c"))
+    if timing:
+        example.append(STEP_TIMER)
+    return SourceSet(library=library, example=example,
+                     include=[folder, folder / "gpcgen", folder / "model", folder / "example"],
+                     defines=defines, memory_symbol=MEMORY_SYMBOL,
+                     example_defines=["gpcgen_step=gpcgen_timed_step"] if timing else [])
 
 
 @dataclass
@@ -269,10 +271,10 @@ def _digest(*parts) -> str:
 
 def _compile_object(target: Target, flags: Sequence[str], source: Path, headers: Sequence[Path], cache: Path) -> Path:
     """``source`` compiled to an object in ``cache``, named by its content, the headers' and the flags."""
-    key = _digest(source.read_bytes(), *[h.read_bytes() for h in headers], tuple(flags), target.tool("gcc"))
+    key = _digest(source.read_bytes(), *[h.read_bytes() for h in headers], tuple(flags), target.compiler())
     obj = cache / f"{source.stem}-{key}.o"
     if not obj.is_file():
-        run_compiler([*flags, "-c", str(source)], obj, cc=[target.tool("gcc")])
+        run_compiler([*flags, "-c", str(source)], obj, cc=target.compiler())
     return obj
 
 
@@ -302,12 +304,13 @@ def cross_build(target: Target | str, sources: SourceSet, precision: str = "doub
     out = Path(out_dir) if out_dir is not None else build_root() / "embedded"
     cache = out / "obj" / f"{target.name}-{precision}"
     lib = [_compile_object(target, flags, Path(s), headers, cache) for s in sources.library]
-    ex = [_compile_object(target, flags, Path(s), headers, cache) for s in sources.example]
+    ex_flags = [*flags, *[f"-D{d}" for d in sources.example_defines]]
+    ex = [_compile_object(target, ex_flags, Path(s), headers, cache) for s in sources.example]
     link = [*target_flags(target, precision), *target.link_flags]
     name = Path(sources.example[0]).stem if sources.example else "program"
     program = out / f"{name}-{target.name}-{precision}-{_digest(*[o.name for o in (*lib, *ex)], tuple(link))}.elf"
     if not program.is_file():
-        run_compiler([*link, *map(str, ex), *map(str, lib), "-lm"], program, cc=[target.tool("gcc")])
+        run_compiler([*link, *map(str, ex), *map(str, lib), "-lm"], program, cc=target.compiler())
     return CrossBuild(target, precision, program, lib, ex, sources.memory_symbol)
 
 
@@ -363,92 +366,46 @@ def heap_references(target: Target, objects: Sequence[Path]) -> dict:
     return found
 
 
-def run_qemu(build: CrossBuild, args: Sequence[str], cwd: Path | None = None,
-             timeout: float = 600.0) -> subprocess.CompletedProcess:
-    """Run the build's program with ``args`` under the target's runner (``qemu-arm``).
+def run_program(build: CrossBuild, args: Sequence[str] = (), cwd: Path | None = None, env: dict | None = None,
+                prefix: Sequence[str] = (), timeout: float = 600.0) -> subprocess.CompletedProcess:
+    """Run the build's program: on the host directly, for ARM Linux under qemu-arm.
+
+    ``prefix`` goes before the command (``taskset -c 0``).
 
     Raises
     ------
     EmbeddedError
-        The target is bare metal (nothing runs it here), or the runner is not installed.
+        The target is bare metal (nothing runs it here), or its runner is not installed.
     """
-    if not build.target.runner:
+    if build.target.bare_metal:
+        runs = ", ".join(t.name for t in (*TARGETS.values(), HOST) if not t.bare_metal)
         raise EmbeddedError(f"target: {build.target.name} is bare metal, its programs are linked, not run; "
-                            f"expected a target with a runner ({', '.join(t for t in TARGETS if TARGETS[t].runner)})")
-    _require(build.target.runner[0])
-    return subprocess.run([*build.target.runner, str(build.program), *map(str, args)], cwd=cwd,
+                            f"expected one of {runs}")
+    if build.target.runner:
+        _require(build.target.runner[0])
+    return subprocess.run([*prefix, *build.target.runner, str(build.program), *map(str, args)], cwd=cwd, env=env,
                           capture_output=True, text=True, timeout=timeout)
 
 
-def embedded_case(duration: float = 0.8):
-    """The robot case of the embedded checks: platform-4rrr, global model, N = 10, Nu = 5 (the RAM target's).
-
-    A move from 0.1 s to 0.5 s, then a constant drive disturbance from 0.6 s, over ``duration`` s at 1 kHz.
-    """
-    from controllers.experiments.robot_cases import RobotCase
-
-    return RobotCase(name="embedded-platform-4rrr-global", robot="platform-4rrr", kind="global", N=10, Nu=5,
-                     duration=duration, disturbance_time=0.6, disturbance=0.5)
-
-
-def host_memsize(setup, build_dir: Path | None = None) -> int:
-    """``gpcgen_memsize`` of a robot case's controller on the host (through :class:`controllers.c.binding.CLoop`)."""
-    from controllers.c.binding import CLibrary, CLoop
-    from controllers.c.build import build_library
-
-    lib = CLibrary(build_library([setup.spec], build_dir))
-    return int(CLoop(lib, setup.spec, setup.settings).memsize)
-
-
-def harness_sources(setup) -> SourceSet:
-    """The closed loop of a robot case on the C harness (``controllers/c/harness.c``): loop, model and plant.
-
-    Parameters
-    ----------
-    setup : controllers.experiments.robot_cases.RobotSetup
-    """
-    from controllers.c.build import C_DIR
-
-    return loop_sources([*setup.spec.sources, *setup.plant_sources], [C_DIR / "harness.c"],
-                        [*model_defines(setup.spec), f"GG_PLANT_STEP={setup.plant.name()}"])
-
-
-def bare_metal_sources(setup, memsize: int) -> SourceSet:
-    """The loop and a robot case's model in ``controllers/c/embedded_main.c`` (a static buffer of ``memsize``)."""
-    from controllers.c.build import C_DIR
-
-    return loop_sources(setup.spec.sources, [C_DIR / "embedded_main.c"],
-                        bare_metal_defines(setup.spec, setup.settings, memsize))
-
-
-def run_harness_qemu(build: CrossBuild, entries: dict, workdir: Path, name: str = "run"):
-    """Run a cross-built harness (:func:`harness_sources`) on the configuration ``entries`` under qemu.
-
-    Returns
-    -------
-    (list of str, ndarray)
-        The log's column names and values.
+def read_log(text: str):
+    """A CSV log (a header line, then numbers) as ``(columns, (samples, columns) array)``.
 
     Raises
     ------
     EmbeddedError
-        The harness failed; the message has its exit status and error output.
+        No header, or a row of another length.
     """
     import numpy as np
 
-    from controllers.c.harness import write_config
-
-    workdir = Path(workdir)
-    workdir.mkdir(parents=True, exist_ok=True)
-    write_config(entries, workdir / f"{name}.cfg")
-    proc = run_qemu(build, [f"{name}.cfg", f"{name}.csv"], cwd=workdir)
-    log = workdir / f"{name}.csv"
-    if proc.returncode != 0 or not log.is_file():
-        raise EmbeddedError(f"{build.program.name}: exit status {proc.returncode} under "
-                            f"{build.target.runner[0]}: {proc.stderr.strip()}")
-    with log.open() as fh:
-        columns = fh.readline().strip().split(",")
-    return columns, np.loadtxt(log, delimiter=",", skiprows=1, ndmin=2)
+    lines = [ln for ln in text.splitlines() if ln.strip()]
+    if not lines:
+        raise EmbeddedError("log: expected a CSV header line, got no output")
+    columns = lines[0].split(",")
+    rows = [ln.split(",") for ln in lines[1:]]
+    bad = [i + 2 for i, r in enumerate(rows) if len(r) != len(columns)]
+    if bad:
+        raise EmbeddedError(f"log: line {bad[0]}: expected {len(columns)} values, got {len(rows[bad[0] - 2])}")
+    return columns, np.array(rows, dtype=float).reshape(len(rows), len(columns))
 
 
 def log_deviation(log, reference) -> float:
@@ -483,7 +440,7 @@ def build_figures(build: CrossBuild) -> dict:
     """
     t = build.target
     return {
-        "target": t.name, "precision": build.precision, "compiler": t.tool("gcc"),
+        "target": t.name, "precision": build.precision, "compiler": t.compiler()[0],
         "flags": [*target_flags(t, build.precision)],
         "program": section_sizes(t, [build.program]),
         "static_ram": symbol_size(t, build.program, build.memory_symbol),

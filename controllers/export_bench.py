@@ -1,18 +1,20 @@
 """``gpcgen bench export``: the exported controller's step times on the host and its sizes on the ARM targets.
 
-The case is :func:`controllers.embedded.embedded_case`: platform-4rrr, global model (the DC drives),
-N = 10, Nu = 5, incremental GPC, corrector-predictor, 1 kHz, the horizon of the issue's RAM target.
-For each precision the loop builds in (double; single once the loop has ``gpcgen_real``):
+The case is the global GPC of ``scenarios/robot-s-curve.toml`` (platform-4rrr with its DC drives,
+incremental GPC, corrector-predictor, 1 kHz) at N = 10, Nu = 5, the horizons of the issue's RAM
+target (:func:`scenario_variant`), exported with ``gpcgen export`` (:func:`export_folder`) in each
+precision the loop builds (double; single once the loop has ``gpcgen_real``):
 
-* host step time: median, 99th percentile and maximum of ``gpcgen_step`` over the closed-loop run,
-  the first step (which iterates the Kalman filter from ``S = 0``) included in the maximum and also
-  reported on its own, from the C harness built with its step clock, pinned to one core with
-  ``taskset -c 0`` when taskset is installed; the run with the smallest maximum of five (other
-  processes share the cores);
+* host step time: median, 99th percentile and maximum of ``gpcgen_step`` over the exported
+  example's closed-loop run, the first step included in the maximum and also reported on its own,
+  from the example built with ``controllers/c/step_timer.c`` (every call of ``gpcgen_step`` timed,
+  the example unchanged), pinned to one core with ``taskset -c 0`` when taskset is installed; the
+  run with the smallest maximum of five (other processes share the cores);
 * for each ARM target (:data:`controllers.embedded.TARGETS`): the linked program's ``text``,
-  ``data``, ``bss``, the controller's static RAM (its memory buffer) and the library's heap
-  references (bare metal: ``controllers/c/embedded_main.c``; ARM Linux: the harness, run under
-  qemu-arm and its log compared with the host's);
+  ``data``, ``bss`` and the library's heap references; bare metal: the firmware
+  (``controllers/c/firmware_main.c`` on the folder's library) and its static RAM, the memory
+  buffer of ``controller_config.c``; ARM Linux: the folder's example, run under qemu-arm, its log
+  compared with the host build's;
 * the single build's largest deviation from the double build's log (per column, relative to the
   column's largest value: :func:`controllers.embedded.log_deviation`).
 
@@ -24,6 +26,7 @@ build's text within :data:`TEXT_LIMIT`. Times are figures, never asserted by a t
 
 from __future__ import annotations
 
+import json
 import shutil
 from pathlib import Path
 
@@ -31,7 +34,8 @@ import numpy as np
 
 from controllers import embedded as em
 
-__all__ = ["FIRST_FACTOR", "MAX_FACTOR", "RAM_LIMIT", "TEXT_LIMIT", "BUILDS", "TARGET_NAMES", "run_export_bench",
+__all__ = ["FIRST_FACTOR", "MAX_FACTOR", "RAM_LIMIT", "TEXT_LIMIT", "BUILDS", "TARGET_NAMES", "SCENARIO", "CONTROLLER",
+           "HORIZONS", "scenario_variant", "export_folder", "host_run", "qemu_run", "run_export_bench",
            "evaluate_targets", "format_export_bench"]
 
 FIRST_FACTOR = 3.0
@@ -45,39 +49,104 @@ BUILDS = (("cortex-m7", "double"), ("cortex-m7", "single"), ("cortex-m4f", "sing
 TARGET_NAMES = ("first step", "max step", "static RAM", "M7 text")
 
 
-def _step_times(setup, workdir: Path, precision: str, repeats: int) -> tuple[dict, np.ndarray]:
-    """Step time figures (microseconds) of the least disturbed of ``repeats`` harness runs, and its log.
+#: The scenario whose global GPC is exported, and the horizons of the RAM target.
+SCENARIO = "robot-s-curve"
+CONTROLLER = "gpc-global"
+HORIZONS = (10, 5)
+
+
+def scenario_variant(out: Path, N: int = HORIZONS[0], Nu: int = HORIZONS[1], quick: bool = False) -> Path:
+    """``scenarios/robot-s-curve.toml`` with the global GPC's horizons ``N``, ``Nu``, written to ``out``.
+
+    ``quick`` shortens the run to 0.8 s (the S-curve over 0.6 s). The plant's robot file is named
+    by its absolute path, so the copy may live anywhere.
+    """
+    from controllers.experiments.scenario_file import SCENARIO_DIR
+
+    source = Path(SCENARIO_DIR) / f"{SCENARIO}.toml"
+    edits = {("scenario", "name"): f'"{SCENARIO}-n{N}-nu{Nu}"', ("gpc.global", "N"): str(N),
+             ("gpc.global", "Nu"): str(Nu)}
+    if quick:
+        edits.update({("scenario", "duration"): "0.8", ("trajectory", "duration"): "0.6"})
+    section, lines = "", []
+    for line in source.read_text(encoding="utf-8").splitlines():
+        stripped = line.strip()
+        if stripped.startswith("[") and stripped.endswith("]"):
+            section = stripped.strip("[]")
+        key = stripped.split("=", 1)[0].strip() if "=" in stripped and not stripped.startswith("#") else None
+        if (section, key) in edits:
+            line = f"{key} = {edits.pop((section, key))}"
+        elif section == "scenario" and key == "plant":
+            value = stripped.split("=", 1)[1].strip().strip('"')
+            line = f'plant = "{(source.parent / value).resolve().as_posix()}"'
+        lines.append(line)
+    if edits:
+        raise em.EmbeddedError(f"{source.name}: expected the keys {sorted(edits)}, found no such lines")
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    return out
+
+
+def export_folder(precision: str, quick: bool = False, build_dir: Path | None = None) -> Path:
+    """The exported folder of :func:`scenario_variant`'s global GPC in ``precision`` (``gpcgen export``)."""
+    from controllers.export.folder import export
+    from modelgen.cbuild import build_root
+
+    build = Path(build_dir) if build_dir is not None else build_root() / "embedded"
+    tag = f"{SCENARIO}-n{HORIZONS[0]}-nu{HORIZONS[1]}{'-quick' if quick else ''}"
+    scenario = scenario_variant(build / "scenarios" / f"{tag}.toml", quick=quick)
+    return export(scenario, build / "exports" / f"{tag}-{precision}", controller=CONTROLLER, precision=precision,
+                  force=True, build_dir=build).folder
+
+
+def host_run(folder: Path, precision: str, workdir: Path, timing: bool = False, pin: bool = False):
+    """Build the folder's example on the host (the targets' flags) and run it.
+
+    Returns
+    -------
+    (ndarray, ndarray or None)
+        The CSV log, and with ``timing`` the time of every ``gpcgen_step`` in seconds.
+    """
+    workdir = Path(workdir)
+    workdir.mkdir(parents=True, exist_ok=True)
+    build = em.cross_build(em.HOST, em.exported_sources(folder, timing=timing), precision, workdir / "build")
+    env, times = None, workdir / "step-times.txt"
+    if timing:
+        import os
+
+        env = {**os.environ, "GPCGEN_STEP_TIMES": str(times)}
+    prefix = ["taskset", "-c", "0"] if pin and shutil.which("taskset") else []
+    proc = em.run_program(build, env=env, prefix=prefix)
+    if proc.returncode != 0:
+        raise em.EmbeddedError(f"{folder.name}: the example exited {proc.returncode}: {proc.stderr.strip()}")
+    _, log = em.read_log(proc.stdout)
+    return log, (np.loadtxt(times, ndmin=1) if timing else None)
+
+
+def _step_times(folder: Path, precision: str, workdir: Path, repeats: int) -> tuple[dict, np.ndarray]:
+    """Step time figures (microseconds) of the least disturbed of ``repeats`` timed runs, and the log.
 
     Least disturbed: the smallest maximum step. The loop's work is the same every sample (no
     bounds, a fixed number of Kalman sweeps), so a larger maximum is another process's time slice.
     """
-    from controllers.experiments.robot_cases import run_robot_c
-
-    prefix = ["taskset", "-c", "0"] if shutil.which("taskset") else []
-    extra = ["-DGPCGEN_SINGLE"] if precision == "single" else []
-    runs = []
-    for _ in range(repeats):
-        r = run_robot_c(setup, workdir, timing=True, profile=False, prefix=prefix, extra=extra)
-        if r.returncode != 0:
-            raise em.EmbeddedError(f"{setup.scenario.name} {precision}: the harness failed: {r.stderr.strip()}")
-        runs.append(r)
-    best = min(runs, key=lambda r: float(r.times[:, 6].max()))  # a preempted step shows in the maximum
-    total = best.times[:, 6] * 1e6  # step, model, discretize, kalman, gpc, feedback, total (s)
+    pinned = bool(shutil.which("taskset"))
+    runs = [host_run(folder, precision, workdir, timing=True, pin=True) for _ in range(repeats)]
+    log, times = min(runs, key=lambda r: float(r[1].max()))
+    total = times * 1e6
     return ({"samples": int(total.size), "median_us": float(np.median(total)),
              "p99_us": float(np.percentile(total, 99)), "max_us": float(total.max()), "first_us": float(total[0]),
-             "pinned": bool(prefix)}, best.table)
+             "pinned": pinned}, log)
 
 
-def _qemu_deviation(setup, build: em.CrossBuild, host_log: np.ndarray, workdir: Path) -> float:
-    from controllers.c.harness import harness_config
-
-    sc = setup.scenario
-    entries = harness_config(setup.spec, setup.settings, samples=sc.samples, W=setup.W[:sc.samples + setup.settings.N],
-                             preview=True, plant_x0=setup.X0, plant_C=setup.spec.C,
-                             noise_std=np.full(setup.spec.ny, sc.plant_noise), noise_seed=sc.seed,
-                             dist_input=setup.dist_input)
-    _, table = em.run_harness_qemu(build, entries, workdir, name=f"{sc.name}-{build.precision}")
-    return em.log_deviation(table, host_log)
+def qemu_run(folder: Path, precision: str, build_dir: Path) -> tuple[em.CrossBuild, np.ndarray]:
+    """The folder's example built for ARM Linux and run under qemu-arm: the build and its CSV log."""
+    build = em.cross_build("arm-linux", em.exported_sources(folder), precision, build_dir)
+    proc = em.run_program(build)
+    if proc.returncode != 0:
+        raise em.EmbeddedError(f"{folder.name}: the example exited {proc.returncode} under qemu-arm: "
+                               f"{proc.stderr.strip()}")
+    return build, em.read_log(proc.stdout)[1]
 
 
 def run_export_bench(quick: bool = False, build_dir: Path | None = None, progress=None) -> dict:
@@ -86,7 +155,7 @@ def run_export_bench(quick: bool = False, build_dir: Path | None = None, progres
     Parameters
     ----------
     quick : bool
-        A shorter run (0.8 s instead of 2 s) and one timing run instead of five (noisier times).
+        A shorter run (0.8 s instead of 2.5 s) and one timing run instead of five (noisier times).
     build_dir : Path, optional
         Default ``build/embedded``.
     progress : callable, optional
@@ -97,38 +166,38 @@ def run_export_bench(quick: bool = False, build_dir: Path | None = None, progres
     EmbeddedError
         A missing toolchain (every ARM target is needed), a failed run.
     """
-    from controllers.experiments.robot_cases import robot_setup
     from modelgen.cbuild import build_root
 
     say = progress or (lambda _msg: None)
     build = Path(build_dir) if build_dir is not None else build_root() / "embedded"
-    case = em.embedded_case(duration=0.8 if quick else 2.0)
-    setup = robot_setup(case, build)
-    single = em.single_supported(_gpcgen_header())
-    precisions = ("double", "single") if single else ("double",)
-    memsize = em.host_memsize(setup)
-    out = {"case": {"robot": case.robot, "kind": case.kind, "N": case.N, "Nu": case.Nu, "samples": case.samples,
-                    "Ts": case.Ts},
-           "precisions": list(precisions), "host": {}, "builds": [], "qemu": {}, "single_deviation": None}
-    logs = {}
+    precisions = ("double", "single") if em.single_supported(_gpcgen_header()) else ("double",)
+    out = {"case": {}, "precisions": list(precisions), "host": {}, "builds": [], "qemu": {}, "single_deviation": None}
+    logs, folders = {}, {}
     for precision in precisions:
-        say(f"host {precision}: timing the closed loop ...")
-        out["host"][precision], logs[precision] = _step_times(setup, build / "bench", precision, 1 if quick else 5)
-    if single:
+        say(f"{precision}: gpcgen export {SCENARIO} --controller {CONTROLLER} (N, Nu = {HORIZONS}) ...")
+        folders[precision] = export_folder(precision, quick, build)
+        say(f"host {precision}: timing the exported example ...")
+        out["host"][precision], logs[precision] = _step_times(folders[precision], precision,
+                                                              build / "bench" / precision, 1 if quick else 5)
+    manifest = json.loads((folders["double"] / "manifest.json").read_text(encoding="utf-8"))
+    out["case"] = {"scenario": SCENARIO, "controller": CONTROLLER, "N": HORIZONS[0], "Nu": HORIZONS[1],
+                   "samples": int(manifest["samples"]), "memsize": int(manifest["memsize"])}
+    if "single" in logs:
         out["single_deviation"] = em.log_deviation(logs["single"], logs["double"])
     for target, precision in BUILDS:
         if precision not in precisions:
             continue
-        say(f"{target} {precision}: cross-compiling ...")
         t = em.get_target(target)
-        sources = em.harness_sources(setup) if t.runner else em.bare_metal_sources(setup, memsize)
-        cross = em.cross_build(t, sources, precision, build)
+        if t.bare_metal:
+            say(f"{target} {precision}: cross-compiling the firmware ...")
+            cross = em.cross_build(t, em.exported_sources(folders[precision], firmware=True), precision, build)
+        else:
+            say(f"{target} {precision}: cross-compiling the example, running it under {t.runner[0]} ...")
+            cross, log = qemu_run(folders[precision], precision, build)
+            out["qemu"][precision] = em.log_deviation(log, logs[precision])
         entry = {"target": target, "precision": precision, "program": em.section_sizes(t, [cross.program]),
                  "heap_references": em.heap_references(t, cross.library_objects)}
-        if t.runner:
-            say(f"{target} {precision}: running under {t.runner[0]} ...")
-            out["qemu"][precision] = _qemu_deviation(setup, cross, logs[precision], build / "bench")
-        else:
+        if t.bare_metal:
             entry["static_ram"] = em.symbol_size(t, cross.program, cross.memory_symbol)
         out["builds"].append(entry)
     out["targets"] = evaluate_targets(out)
@@ -180,10 +249,11 @@ def _verdict(met) -> str:
 def format_export_bench(result: dict) -> str:
     """The tables (host times, ARM sizes), the deviations and the verdicts, as printed by the command."""
     c = result["case"]
-    lines = [f"exported controller: {c['robot']} {c['kind']} model, N = {c['N']}, Nu = {c['Nu']}, "
-             f"{c['samples']} samples at Ts = {1e3 * c['Ts']:g} ms"]
+    lines = [f"exported controller: {c['scenario']} {c['controller']}, N = {c['N']}, Nu = {c['Nu']}, "
+             f"{c['samples']} samples, memory {c['memsize']} bytes"]
     head = f"{'precision':<9} {'median':>9} {'p99':>9} {'max':>9} {'first':>9}"
-    lines += ["", "host step time (gpcgen_step, us, first step included in max)", head, "-" * len(head)]
+    lines += ["", "host step time of the exported example (gpcgen_step, us, first step included in max)", head,
+              "-" * len(head)]
     for precision, h in result["host"].items():
         lines.append(f"{precision:<9} {h['median_us']:8.1f}u {h['p99_us']:8.1f}u {h['max_us']:8.1f}u "
                      f"{h['first_us']:8.1f}u")

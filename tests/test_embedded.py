@@ -1,12 +1,12 @@
-"""The embedded targets (:mod:`controllers.embedded`): strict cross builds that link, fit and use no heap,
-and the ARM Linux build's log under qemu equal to the host build's.
+"""The embedded targets (:mod:`controllers.embedded`) on an exported controller: strict cross builds that
+link, fit and use no heap, and the exported example under qemu-arm logging what the host build logs.
 
-The case is platform-4rrr's global model at N = 10 / Nu = 5 (:func:`controllers.embedded.embedded_case`).
-The checks that need a cross toolchain are marked ``embedded`` (``make test-embedded``, not in
-``make test``); each skips with a one-line reason when its toolchain is missing and fails under
-``GPCGEN_REQUIRE_TOOLS=1``. The figures they measure (sizes per target, static RAM, the qemu
-runs' deviation from the host's) are written to ``build/embedded/figures.json``;
-``gpcgen bench export`` measures and prints them with its targets.
+The folder is ``gpcgen export`` of robot-s-curve's global GPC at N = 10 / Nu = 5, shortened to
+0.8 s (:func:`controllers.export_bench.export_folder`). The checks that need a cross toolchain
+are marked ``embedded`` (``make test-embedded``, not in ``make test``); each skips with a one-line
+reason when its toolchain is missing and fails under ``GPCGEN_REQUIRE_TOOLS=1``. The figures they
+measure (sizes per target, static RAM, the qemu runs' deviation from the host's) are written to
+``build/embedded/figures.json``; ``gpcgen bench export`` measures and prints them with its targets.
 """
 
 from __future__ import annotations
@@ -59,7 +59,9 @@ def test_every_target_is_strict_and_rounds_like_the_host():
     (lambda: em.target_flags(em.TARGETS["cortex-m4f"], "double"), ("precision", "cortex-m4f", "'double'")),
     (lambda: em.target_flags(em.TARGETS["cortex-m7"], "half"), ("precision", "'half'")),
     (lambda: em.log_deviation(np.zeros((3, 2)), np.zeros((4, 2))), ("log", "(4, 2)", "(3, 2)")),
-    (lambda: em.bare_metal_defines(None, None, 0), ("memsize", "0")),
+    (lambda: em.exported_sources(C_DIR), ("folder", "gpcgen export", str(C_DIR))),
+    (lambda: em.read_log("t,y0\n0,1\n1\n"), ("log", "line 3", "2 values")),
+    (lambda: em.read_log(""), ("log", "header")),
 ])
 def test_bad_input_is_refused_by_name(call, words):
     with pytest.raises(em.EmbeddedError) as info:
@@ -80,11 +82,22 @@ def test_log_deviation_is_relative_to_each_column():
 # ---------------------------------------------------------------------------------------------
 
 
-@pytest.fixture(scope="module")
-def setup():
-    from controllers.experiments.robot_cases import robot_setup
+_FOLDERS: dict = {}
 
-    return robot_setup(em.embedded_case(), build_root() / "embedded")
+
+def exported(precision: str):
+    """The exported folder in ``precision``, made once per session."""
+    from controllers.export_bench import export_folder
+
+    if precision not in _FOLDERS:
+        _FOLDERS[precision] = export_folder(precision, quick=True)
+    return _FOLDERS[precision]
+
+
+def test_read_log_reads_the_header_and_the_rows():
+    columns, table = em.read_log("t,y0,u0\n0,1.5,-2\n0.001,1e-3,3\n")
+    assert columns == ["t", "y0", "u0"]
+    assert table.tolist() == [[0.0, 1.5, -2.0], [0.001, 1e-3, 3.0]]
 
 
 @pytest.fixture(scope="module")
@@ -131,11 +144,12 @@ def test_strict_flags_fail_on_a_warning(tmp_path):
     pytest.param("cortex-m7", "single", marks=needs_single),
     pytest.param("cortex-m4f", "single", marks=needs_single),
 ])
-def test_bare_metal_build_links_fits_and_uses_no_heap(target, precision, setup, figures):
-    """Strict flags under -fshort-enums, linked with newlib; sizes read; the buffer is the static RAM."""
+def test_bare_metal_firmware_links_fits_and_uses_no_heap(target, precision, figures):
+    """Strict flags under -fshort-enums, linked with newlib; sizes read; the config's buffer is the static RAM."""
     _tools(target)
-    memsize = em.host_memsize(setup)
-    build = em.cross_build(target, em.bare_metal_sources(setup, memsize), precision)
+    folder = exported(precision)
+    memsize = json.loads((folder / "manifest.json").read_text())["memsize"]
+    build = em.cross_build(target, em.exported_sources(folder, firmware=True), precision)
     fig = em.build_figures(build)
     assert fig["heap_references"] == {}, f"the library references the heap: {fig['heap_references']}"
     assert fig["static_ram"] == memsize
@@ -143,22 +157,12 @@ def test_bare_metal_build_links_fits_and_uses_no_heap(target, precision, setup, 
     figures[f"{target}-{precision}"] = fig
 
 
-def _host_and_qemu(setup, precision: str, tmp_path):
-    from controllers.c.harness import harness_config
-    from controllers.experiments.robot_cases import run_robot_c
-
-    extra = ["-DGPCGEN_SINGLE"] if precision == "single" else []
-    host = run_robot_c(setup, tmp_path / "host", extra=extra)
-    assert host.returncode == 0, host.stderr
-    build = em.cross_build("arm-linux", em.harness_sources(setup), precision)
-    sc = setup.scenario
-    entries = harness_config(setup.spec, setup.settings, samples=sc.samples, W=setup.W[:sc.samples + setup.settings.N],
-                             preview=True, plant_x0=setup.X0, plant_C=setup.spec.C,
-                             noise_std=np.full(setup.spec.ny, sc.plant_noise), noise_seed=sc.seed,
-                             dist_input=setup.dist_input)
-    columns, table = em.run_harness_qemu(build, entries, tmp_path / "qemu")
-    assert columns == host.columns
-    return build, host.table, table
+@pytest.mark.embedded
+def test_the_exported_example_links_for_bare_metal_too():
+    """The folder's own example (plant, data, printf) links with newlib's stub system calls."""
+    _tools("cortex-m7")
+    build = em.cross_build("cortex-m7", em.exported_sources(exported("double")), "double")
+    assert em.section_sizes(build.target, [build.program])["text"] > 0
 
 
 @pytest.mark.embedded
@@ -166,9 +170,13 @@ def _host_and_qemu(setup, precision: str, tmp_path):
     ("double", DOUBLE_RTOL),
     pytest.param("single", SINGLE_RTOL, marks=needs_single),
 ])
-def test_arm_linux_log_under_qemu_equals_the_host_log(precision, rtol, setup, figures, tmp_path):
+def test_exported_example_under_qemu_logs_what_the_host_build_logs(precision, rtol, figures, tmp_path):
+    from controllers.export_bench import host_run, qemu_run
+
     _tools("arm-linux")
-    build, host, qemu = _host_and_qemu(setup, precision, tmp_path)
+    folder = exported(precision)
+    host, _ = host_run(folder, precision, tmp_path)
+    build, qemu = qemu_run(folder, precision, build_root() / "embedded")
     assert em.heap_references(build.target, build.library_objects) == {}
     deviation = em.log_deviation(qemu, host)
     assert deviation <= rtol, f"qemu log {precision}: {deviation:.3g} from the host's (at most {rtol:g})"

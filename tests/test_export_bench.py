@@ -30,7 +30,8 @@ def _result(median=15.0, first=40.0, peak=60.0, ram=40_000, text=70_000, single=
         if target != "arm-linux":
             b["static_ram"] = ram if precision == "single" else 2 * ram
         builds.append(b)
-    out = {"case": {"robot": "platform-4rrr", "kind": "global", "N": 10, "Nu": 5, "samples": 801, "Ts": 1e-3},
+    out = {"case": {"scenario": "robot-s-curve", "controller": "gpc-global", "N": 10, "Nu": 5, "samples": 801,
+                    "memsize": 2 * ram},
            "precisions": precisions, "host": host, "builds": builds,
            "qemu": {p: 1e-12 for p in precisions}, "single_deviation": 1e-5 if single else None}
     out["targets"] = eb.evaluate_targets(out)
@@ -40,9 +41,9 @@ def _result(median=15.0, first=40.0, peak=60.0, ram=40_000, text=70_000, single=
 def check_format(text: str) -> dict:
     """Parse the printed report; returns ``{(target name, precision): verdict}`` after checking every line."""
     lines = text.splitlines()
-    assert re.fullmatch(r"exported controller: \S+ \w+ model, N = \d+, Nu = \d+, \d+ samples at Ts = \S+ ms",
+    assert re.fullmatch(r"exported controller: \S+ \S+, N = \d+, Nu = \d+, \d+ samples, memory \d+ bytes",
                         lines[0]), lines[0]
-    start = lines.index("host step time (gpcgen_step, us, first step included in max)")
+    start = lines.index("host step time of the exported example (gpcgen_step, us, first step included in max)")
     assert re.fullmatch(r"precision\s+median\s+p99\s+max\s+first", lines[start + 1])
     i = start + 3
     while lines[i].startswith(("double", "single")):
