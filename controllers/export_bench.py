@@ -170,12 +170,24 @@ def run_export_bench(quick: bool = False, build_dir: Path | None = None, progres
 
     say = progress or (lambda _msg: None)
     build = Path(build_dir) if build_dir is not None else build_root() / "embedded"
-    precisions = ("double", "single") if em.single_supported(_gpcgen_header()) else ("double",)
-    out = {"case": {}, "precisions": list(precisions), "host": {}, "builds": [], "qemu": {}, "single_deviation": None}
+    from controllers.export.case import ExportError
+
+    out = {"case": {}, "precisions": [], "host": {}, "builds": [], "qemu": {}, "single_deviation": None,
+           "not_measured": {}}
     logs, folders = {}, {}
-    for precision in precisions:
+    for precision in ("double", "single"):
+        if precision == "single" and not em.single_supported(_gpcgen_header()):
+            out["not_measured"][precision] = "the loop has no single-precision build (gpcgen_real)"
+            continue
         say(f"{precision}: gpcgen export {SCENARIO} --controller {CONTROLLER} (N, Nu = {HORIZONS}) ...")
-        folders[precision] = export_folder(precision, quick, build)
+        try:
+            folders[precision] = export_folder(precision, quick, build)
+        except ExportError as exc:
+            if precision == "double" or "--precision single" not in str(exc):
+                raise
+            out["not_measured"][precision] = f"gpcgen export refuses it ({exc})"
+            continue
+        out["precisions"].append(precision)
         say(f"host {precision}: timing the exported example ...")
         out["host"][precision], logs[precision] = _step_times(folders[precision], precision,
                                                               build / "bench" / precision, 1 if quick else 5)
@@ -185,7 +197,7 @@ def run_export_bench(quick: bool = False, build_dir: Path | None = None, progres
     if "single" in logs:
         out["single_deviation"] = em.log_deviation(logs["single"], logs["double"])
     for target, precision in BUILDS:
-        if precision not in precisions:
+        if precision not in out["precisions"]:
             continue
         t = em.get_target(target)
         if t.bare_metal:
@@ -233,7 +245,7 @@ def evaluate_targets(result: dict) -> list[dict]:
         double = [b["static_ram"] for b in result["builds"] if "static_ram" in b]
         note = f"; double: {max(double)} B = {max(double) / 1024:.1f} KiB" if double else ""
         verdicts.append({"name": "static RAM", "precision": "single", "want": f"<= {RAM_LIMIT // 1024} KiB",
-                         "value": f"not measured (no single-precision build){note}", "met": None})
+                         "value": f"not measured (no single-precision export){note}", "met": None})
     m7 = _build(result, "cortex-m7", "double")
     verdicts.append({"name": "M7 text", "precision": "double", "want": f"<= {TEXT_LIMIT // 1024} KiB",
                      "value": "not measured" if m7 is None else
@@ -271,7 +283,9 @@ def format_export_bench(result: dict) -> str:
     for precision, dev in result["qemu"].items():
         lines.append(f"  arm-linux under qemu-arm vs host, {precision}: {dev:.3g}")
     dev = result["single_deviation"]
-    lines.append(f"  single vs double (host): {'not measured (no single-precision build)' if dev is None else f'{dev:.3g}'}")
+    lines.append(f"  single vs double (host): {'not measured' if dev is None else f'{dev:.3g}'}")
+    for precision, why in result.get("not_measured", {}).items():
+        lines.append(f"  {precision} not measured: {why}")
     lines += ["", "targets:"]
     for v in result["targets"]:
         lines.append(f"  {v['name']} ({v['precision']}): {v['want']}: {v['value']}: {_verdict(v['met'])}")

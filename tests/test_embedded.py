@@ -89,8 +89,18 @@ def exported(precision: str):
     """The exported folder in ``precision``, made once per session."""
     from controllers.export_bench import export_folder
 
+    from controllers.export.case import ExportError
+
     if precision not in _FOLDERS:
-        _FOLDERS[precision] = export_folder(precision, quick=True)
+        try:
+            _FOLDERS[precision] = export_folder(precision, quick=True)
+        except ExportError as exc:
+            if precision == "single" and "--precision single" in str(exc):  # the export's own refusal
+                _FOLDERS[precision] = f"gpcgen export refuses single precision: {exc}"
+            else:
+                raise
+    if isinstance(_FOLDERS[precision], str):
+        pytest.skip(_FOLDERS[precision])
     return _FOLDERS[precision]
 
 
