@@ -36,7 +36,7 @@ from modelgen.errors import GpcgenError
 
 __all__ = ["EmbeddedError", "Target", "TARGETS", "HOST", "PRECISIONS", "COMMON_FLAGS", "HEAP_SYMBOLS", "MEMORY_SYMBOL",
            "FIRMWARE_MAIN", "STEP_TIMER", "SourceSet", "CrossBuild", "get_target", "target_flags", "single_supported",
-           "exported_sources", "cross_build", "section_sizes", "symbol_size", "heap_references", "run_program",
+           "exported_sources", "compile_library", "cross_build", "section_sizes", "symbol_size", "heap_references", "run_program",
            "read_log", "log_deviation", "build_figures"]
 
 
@@ -278,6 +278,35 @@ def _compile_object(target: Target, flags: Sequence[str], source: Path, headers:
     return obj
 
 
+def compile_library(target: Target | str, sources: SourceSet, precision: str = "double",
+                    out_dir: Path | None = None) -> list[Path]:
+    """Compile the library of ``sources`` for ``target`` in ``precision``, without linking.
+
+    Objects are cached by content in ``out_dir`` (default ``build/embedded``).
+
+    Raises
+    ------
+    EmbeddedError, modelgen.cbuild.CompileError
+        As :func:`cross_build`.
+    """
+    target, flags, headers, cache = _prepare(target, sources, precision, out_dir)
+    return [_compile_object(target, flags, Path(s), headers, cache) for s in sources.library]
+
+
+def _prepare(target, sources: SourceSet, precision: str, out_dir):
+    target = get_target(target) if isinstance(target, str) else target
+    flags = target_flags(target, precision)
+    for tool in target.tools():
+        _require(tool)
+    headers = sorted({h for d in sources.include for h in Path(d).glob("*.h")})
+    if precision == "single" and not any(h.name == "gpcgen.h" and single_supported(h) for h in headers):
+        raise EmbeddedError("precision: 'single' needs a gpcgen.h with gpcgen_real (the single-precision "
+                            "build of the loop); these sources have none")
+    flags += [f"-I{d}" for d in sources.include] + [f"-D{d}" for d in sources.defines]
+    out = Path(out_dir) if out_dir is not None else build_root() / "embedded"
+    return target, flags, headers, out / "obj" / f"{target.name}-{precision}"
+
+
 def cross_build(target: Target | str, sources: SourceSet, precision: str = "double",
                 out_dir: Path | None = None) -> CrossBuild:
     """Compile ``sources`` for ``target`` in ``precision`` and link the example.
@@ -292,22 +321,13 @@ def cross_build(target: Target | str, sources: SourceSet, precision: str = "doub
     modelgen.cbuild.CompileError
         A warning or an error of the cross compiler (the strict flags make every warning one).
     """
-    target = get_target(target) if isinstance(target, str) else target
-    flags = target_flags(target, precision)
-    for tool in target.tools():
-        _require(tool)
-    headers = sorted({h for d in sources.include for h in Path(d).glob("*.h")})
-    if precision == "single" and not any(h.name == "gpcgen.h" and single_supported(h) for h in headers):
-        raise EmbeddedError("precision: 'single' needs a gpcgen.h with gpcgen_real (the single-precision "
-                            "build of the loop); these sources have none")
-    flags += [f"-I{d}" for d in sources.include] + [f"-D{d}" for d in sources.defines]
-    out = Path(out_dir) if out_dir is not None else build_root() / "embedded"
-    cache = out / "obj" / f"{target.name}-{precision}"
+    target, flags, headers, cache = _prepare(target, sources, precision, out_dir)
     lib = [_compile_object(target, flags, Path(s), headers, cache) for s in sources.library]
     ex_flags = [*flags, *[f"-D{d}" for d in sources.example_defines]]
     ex = [_compile_object(target, ex_flags, Path(s), headers, cache) for s in sources.example]
     link = [*target_flags(target, precision), *target.link_flags]
     name = Path(sources.example[0]).stem if sources.example else "program"
+    out = cache.parent.parent
     program = out / f"{name}-{target.name}-{precision}-{_digest(*[o.name for o in (*lib, *ex)], tuple(link))}.elf"
     if not program.is_file():
         run_compiler([*link, *map(str, ex), *map(str, lib), "-lm"], program, cc=target.compiler())

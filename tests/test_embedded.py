@@ -168,6 +168,22 @@ def test_bare_metal_firmware_links_fits_and_uses_no_heap(target, precision, figu
 
 
 @pytest.mark.embedded
+@pytest.mark.parametrize("target, precision", [("cortex-m7", "double"), ("cortex-m7", "single"),
+                                               ("cortex-m4f", "single")])
+def test_the_loop_compiles_strictly_for_bare_metal_and_uses_no_heap(target, precision, figures):
+    """The loop's own sources (controllers/c), -Wdouble-promotion in single: no double left in the float build."""
+    from controllers.c.build import library_sources
+
+    _tools(target)
+    if precision == "single" and not SINGLE:
+        pytest.skip("the loop has no single-precision build (no gpcgen_real in controllers/c/gpcgen.h)")
+    t = em.get_target(target)
+    objects = em.compile_library(t, em.SourceSet(library=library_sources(), example=[], include=[C_DIR]), precision)
+    assert em.heap_references(t, objects) == {}
+    figures[f"loop-{target}-{precision}"] = {"objects": em.section_sizes(t, objects)}
+
+
+@pytest.mark.embedded
 def test_the_exported_example_links_for_bare_metal_too():
     """The folder's own example (plant, data, printf) links with newlib's stub system calls."""
     _tools("cortex-m7")
