@@ -192,6 +192,7 @@ def test_output_folders_that_cannot_be_used_are_refused(place):
     refused(place, ["generate", "fivebar", "--out", "afile"], "--out", "not a folder")
     refused(place, ["bench", "model", "fivebar", "--json", "afile/x.json"], "--json", "which is a file")
     refused(place, ["bench", "controller", "--json", str(work)], "--json", "is a folder")
+    refused(place, ["bench", "export", "--json", str(work)], "--json", "is a folder")
 
 
 @pytest.mark.skipif(os.geteuid() == 0, reason="root may write into any folder: no unwritable folder to test")
