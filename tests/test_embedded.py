@@ -86,7 +86,7 @@ _FOLDERS: dict = {}
 
 
 def exported(precision: str):
-    """The exported folder in ``precision``, made once per session."""
+    """The exported folder in ``precision``, made once per test run."""
     from controllers.export_bench import export_folder
 
     from controllers.export.case import ExportError
