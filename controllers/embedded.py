@@ -56,7 +56,8 @@ COMMON_FLAGS = ("-O2", "-ffp-contract=off", "-ffunction-sections", "-fdata-secti
 #: The C library's heap functions; the library objects must not reference any of them.
 HEAP_SYMBOLS = ("malloc", "calloc", "realloc", "free")
 
-#: The static memory buffer of an exported controller (its ``controller_config.c``).
+#: The static memory buffer of an exported controller as ``gpcgen export`` names it; the name
+#: :func:`exported_sources` uses is read from the folder's ``controller_config.c``.
 MEMORY_SYMBOL = "gpcgen_config_memory"
 #: The firmware's main for an exported folder: set up, a few steps, no heap, no I/O.
 FIRMWARE_MAIN = Path(__file__).resolve().parent / "c" / "firmware_main.c"
@@ -233,13 +234,17 @@ def exported_sources(folder: Path, firmware: bool = False, timing: bool = False)
     for line in (makefile.read_text(encoding="utf-8").splitlines() if makefile.is_file() else ()):
         if re.match(r"DEFINES\s*=", line):
             defines = [d[2:] for d in line.split("=", 1)[1].split() if d.startswith("-D")]
+    buffer = re.search(r"\b(\w+)\s*\[\s*GPCGEN_CONFIG_MEMSIZE\s*\]", config.read_text(encoding="utf-8"))
+    if buffer is None:
+        raise EmbeddedError(f"folder: expected the memory buffer '<name>[GPCGEN_CONFIG_MEMSIZE]' in {config}, "
+                            "found none")
     library = [config, *sorted((folder / "gpcgen").glob("*.c")), *sorted((folder / "model").glob("*.c"))]
     example = [FIRMWARE_MAIN] if firmware else sorted((folder / "example").glob("*.c"))
     if timing:
         example.append(STEP_TIMER)
     return SourceSet(library=library, example=example,
                      include=[folder, folder / "gpcgen", folder / "model", folder / "example"],
-                     defines=defines, memory_symbol=MEMORY_SYMBOL,
+                     defines=defines, memory_symbol=buffer.group(1),
                      example_defines=["gpcgen_step=gpcgen_timed_step"] if timing else [])
 
 

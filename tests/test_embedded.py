@@ -162,7 +162,7 @@ def test_bare_metal_firmware_links_fits_and_uses_no_heap(target, precision, figu
     build = em.cross_build(target, em.exported_sources(folder, firmware=True), precision)
     fig = em.build_figures(build)
     assert fig["heap_references"] == {}, f"the library references the heap: {fig['heap_references']}"
-    assert fig["static_ram"] == memsize
+    assert fig["static_ram"] == memsize and fig["memory_symbol"] == em.MEMORY_SYMBOL
     assert fig["program"]["text"] > 0 and fig["program"]["bss"] >= memsize
     figures[f"{target}-{precision}"] = fig
 
