@@ -36,7 +36,7 @@ from modelgen.errors import GpcgenError
 
 __all__ = ["EmbeddedError", "Target", "TARGETS", "HOST", "PRECISIONS", "COMMON_FLAGS", "HEAP_SYMBOLS", "MEMORY_SYMBOL",
            "FIRMWARE_MAIN", "STEP_TIMER", "SourceSet", "CrossBuild", "get_target", "target_flags", "single_supported",
-           "exported_sources", "compile_library", "cross_build", "section_sizes", "symbol_size", "heap_references", "run_program",
+           "exported_sources", "compile_library", "cross_build", "cmake_library", "section_sizes", "symbol_size", "heap_references", "run_program",
            "read_log", "log_deviation", "build_figures"]
 
 
@@ -337,6 +337,43 @@ def cross_build(target: Target | str, sources: SourceSet, precision: str = "doub
     if not program.is_file():
         run_compiler([*link, *map(str, ex), *map(str, lib), "-lm"], program, cc=target.compiler())
     return CrossBuild(target, precision, program, lib, ex, sources.memory_symbol)
+
+
+def cmake_library(target: Target | str, folder: Path, out_dir: Path | None = None) -> Path:
+    """Build an exported folder's library with the folder's own ``CMakeLists.txt``, cross-compiled.
+
+    CMake is pointed at the target's compiler and CPU flags (``CMAKE_SYSTEM_NAME`` Generic for bare
+    metal, so that it tries no program link without start-up code); the folder's strict flags and
+    precision define come from its ``CMakeLists.txt``. Returns the static library.
+
+    Raises
+    ------
+    EmbeddedError
+        A missing tool, a folder without an ``add_library``, a failed configure or build (with
+        CMake's output).
+    """
+    target = get_target(target) if isinstance(target, str) else target
+    folder = Path(folder)
+    lists = folder / "CMakeLists.txt"
+    name = re.search(r"add_library\(\s*(\w+)", lists.read_text(encoding="utf-8")) if lists.is_file() else None
+    if name is None:
+        raise EmbeddedError(f"folder: expected a CMakeLists.txt with an add_library in {folder}, found none")
+    for tool in (*target.tools(), "cmake"):
+        _require(tool)
+    out = (Path(out_dir) if out_dir is not None else build_root() / "embedded") / "cmake" / f"{folder.name}-{target.name}"
+    configure = ["cmake", "-S", str(folder), "-B", str(out), f"-DCMAKE_C_COMPILER={target.compiler()[0]}",
+                 f"-DCMAKE_C_FLAGS={' '.join([*target.cpu_flags, *COMMON_FLAGS[1:]])}"]
+    if target is not HOST:
+        configure += [f"-DCMAKE_SYSTEM_NAME={'Generic' if target.bare_metal else 'Linux'}", "-DCMAKE_SYSTEM_PROCESSOR=arm",
+                      "-DCMAKE_TRY_COMPILE_TARGET_TYPE=STATIC_LIBRARY"]
+    for cmd in (configure, ["cmake", "--build", str(out), "--target", name.group(1)]):
+        proc = subprocess.run(cmd, capture_output=True, text=True)
+        if proc.returncode != 0:
+            raise EmbeddedError(f"{' '.join(cmd)}: exit status {proc.returncode}\n{proc.stdout}{proc.stderr}")
+    libraries = sorted(out.glob(f"lib{name.group(1)}.a"))
+    if not libraries:
+        raise EmbeddedError(f"{folder.name}: cmake built no lib{name.group(1)}.a in {out}")
+    return libraries[0]
 
 
 def _tool_output(cmd: Sequence[str]) -> str:

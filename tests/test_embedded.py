@@ -184,6 +184,19 @@ def test_the_loop_compiles_strictly_for_bare_metal_and_uses_no_heap(target, prec
 
 
 @pytest.mark.embedded
+@pytest.mark.parametrize("target, precision", [("cortex-m7", "double"), ("cortex-m4f", "single")])
+def test_the_exported_cmake_project_cross_builds_its_library(target, precision):
+    """The folder's own CMakeLists.txt with the target's compiler: its strict flags hold, no heap."""
+    _tools(target)
+    require_tool("cmake")
+    folder = exported(precision)
+    library = em.cmake_library(target, folder)
+    t = em.get_target(target)
+    assert em.heap_references(t, [library]) == {}
+    assert em.section_sizes(t, [library])["text"] > 0
+
+
+@pytest.mark.embedded
 def test_the_exported_example_links_for_bare_metal_too():
     """The folder's own example (plant, data, printf) links with newlib's stub system calls."""
     _tools("cortex-m7")
