@@ -64,3 +64,36 @@ def test_simulate_backends_write_the_same_summary(tmp_path):
 def test_paper_002_experiments_refuse_the_c_backend():
     result = CliRunner().invoke(cli.main, ["reproduce", "mapc-tracking", "--backend", "c"])
     assert result.exit_code == 2 and "no C backend" in result.output
+
+
+def _every_command(group, path=()):
+    """(path, command) of every leaf command of the CLI."""
+    import click
+
+    for name, command in sorted(group.commands.items()):
+        if isinstance(command, click.Group):
+            yield from _every_command(command, (*path, name))
+        else:
+            yield (*path, name), command
+
+
+def test_usage_errors_are_one_line_with_status_2_on_every_command():
+    runner = CliRunner()
+    leaves = list(_every_command(cli.main))
+    assert len(leaves) >= 10  # models, inspect, generate, validate, simulate, reproduce, demo, export, bench ...
+    for path, _ in leaves:
+        result = runner.invoke(cli.main, [*path, "--no-such-option"])
+        assert result.exit_code == 2, (path, result.output)
+        lines = result.output.strip().splitlines()
+        assert len(lines) == 1 and "--no-such-option" in lines[0], (path, result.output)
+        assert lines[0].startswith("error: ") and " ".join(path) in lines[0], (path, lines[0])
+    unknown = runner.invoke(cli.main, ["no-such-command"])
+    assert unknown.exit_code == 2 and len(unknown.output.strip().splitlines()) == 1, unknown.output
+
+
+def test_help_and_version_still_exit_0():
+    runner = CliRunner()
+    assert runner.invoke(cli.main, ["--help"]).exit_code == 0
+    assert runner.invoke(cli.main, ["export", "--help"]).exit_code == 0
+    version = runner.invoke(cli.main, ["--version"])
+    assert version.exit_code == 0 and "version" in version.output

@@ -434,7 +434,8 @@ def _refused(args, *words):
 
 
 def test_an_unknown_option_is_refused(tmp_path):
-    _refused(["export", SCENARIOS / "siso-offset.toml", "--out", tmp_path / "x", "--bogus"], "--bogus")
+    text = _refused(["export", SCENARIOS / "siso-offset.toml", "--out", tmp_path / "x", "--bogus"], "--bogus")
+    assert len(text.splitlines()) == 1 and not (tmp_path / "x").exists()
 
 
 def test_a_scenario_without_a_gpc_is_refused(tmp_path):
