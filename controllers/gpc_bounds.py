@@ -219,19 +219,7 @@ def solve_bounded(g: "GPC", arrays: _ModelArrays, X: np.ndarray, c: np.ndarray, 
     inc = g._incremental
     lo = np.full(con.m, -np.inf)
     hi = np.full(con.m, np.inf)
-    # first-step interval of the applied input: u(k) must meet the input and the rate bounds
-    if base is not None and con.has_du and con.has_u:
-        first_lo = np.maximum(con.u_min, base + con.du_min)
-        first_hi = np.minimum(con.u_max, base + con.du_max)
-        if np.any(first_lo > first_hi):
-            i = np.flatnonzero(first_lo > first_hi)
-            name = "u_prev" if given else "X[nx:] (u(k-1); no u_prev given)"
-            raise GPCError(
-                f"{name}: expected u(k-1) within reach of [u_min, u_max] in one step of the rate "
-                f"bounds, got u(k-1) = {base[i].tolist()} for inputs {i.tolist()} with u_min = "
-                f"{con.u_min[i].tolist()}, u_max = {con.u_max[i].tolist()}, du_min = "
-                f"{con.du_min[i].tolist()}, du_max = {con.du_max[i].tolist()}"
-            )
+    check_first_step(g, base, given)
     if con.has_du:
         lo[con.sl_du] = np.tile(con.du_min, Nu)
         hi[con.sl_du] = np.tile(con.du_max, Nu)
@@ -285,6 +273,22 @@ def solve_bounded(g: "GPC", arrays: _ModelArrays, X: np.ndarray, c: np.ndarray, 
     )
     slack.flags.writeable = False
     return z, move_fix, extra
+
+def check_first_step(g: "GPC", base: np.ndarray | None, given: bool) -> None:
+    """Refuse a ``u(k-1)`` from which no ``u(k)`` meets both the input and the rate bounds."""
+    con = g._con
+    if base is not None and con.has_du and con.has_u:
+        first_lo = np.maximum(con.u_min, base + con.du_min)
+        first_hi = np.minimum(con.u_max, base + con.du_max)
+        if np.any(first_lo > first_hi):
+            i = np.flatnonzero(first_lo > first_hi)
+            name = "u_prev" if given else "X[nx:] (u(k-1); no u_prev given)"
+            raise GPCError(
+                f"{name}: expected u(k-1) within reach of [u_min, u_max] in one step of the rate "
+                f"bounds, got u(k-1) = {base[i].tolist()} for inputs {i.tolist()} with u_min = "
+                f"{con.u_min[i].tolist()}, u_max = {con.u_max[i].tolist()}, du_min = "
+                f"{con.du_min[i].tolist()}, du_max = {con.du_max[i].tolist()}"
+            )
 
 def project_first(g: "GPC", move: np.ndarray, base: np.ndarray | None) -> np.ndarray:
     """The first move moved into the hard input and rate bounds of the first step (finite)."""
