@@ -55,6 +55,8 @@ from controllers import gpc_bounds as _bounds
 from controllers.gpc_bounds import SLACK_REF, ActiveBounds
 from controllers.gpc_checks import GPCError, GPCRankError, _finite_array, _integer, _model, _vector, _weight, check_size
 from controllers.prediction import _forced, _markov, prediction_matrices
+from controllers import ipm as _ipm
+from controllers import riccati as _ric
 
 __all__ = ["GPC", "GPCError", "GPCRankError", "GPCSolution", "ActiveBounds", "prediction_matrices", "SLACK_REF"]
 
@@ -126,14 +128,15 @@ class _ModelArrays:
     small temporaries.
     """
 
-    def __init__(self, nxp: int, nu: int, ny: int, N: int, Nu: int, m: int) -> None:
+    def __init__(self, nxp: int, nu: int, ny: int, N: int, Nu: int, m: int, full: bool = True) -> None:
         self.A = np.zeros((nxp, nxp))
         self.B = np.zeros((nxp, nu))
         self.C = np.zeros((ny, nxp))
-        self.F = np.zeros((N * ny, nxp))
-        self.H = np.zeros((N, ny, nu))  # Markov parameters C_p A_p^i B_p
-        self.G = np.zeros((N * ny, Nu * nu))  # upper blocks stay zero for ever
-        self.M = np.zeros((m, Nu * nu))  # [Qy G; Qu], then its compact QR factors
+        # solver "riccati" (full = False): allocated on demand by controllers.riccati.condensed
+        self.F = np.zeros((N * ny, nxp)) if full else None
+        self.H = np.zeros((N, ny, nu)) if full else None  # Markov parameters C_p A_p^i B_p
+        self.G = np.zeros((N * ny, Nu * nu)) if full else None  # upper blocks stay zero for ever
+        self.M = np.zeros((m, Nu * nu)) if full else None  # [Qy G; Qu], then its compact QR factors
         self.tau = np.zeros(Nu * nu)
         self.sign = np.zeros(Nu * nu)
         self.con_A = None  # constraint rows over [z; s] (model-dependent soft rows), (m, n + ns)
@@ -141,6 +144,8 @@ class _ModelArrays:
         self.R_ext = None  # blockdiag(R, diag(rho)), (n + ns, n + ns)
         self.Fz = None  # ((N - N0)*nz, nx_pred): free response of z over the criterion steps
         self.Gz = None  # ((N - N0)*nz, Nu*nu)
+        self.condensed = False  # F, G (and M) filled: always for "condensed", on demand for "riccati"
+        self.stage = None  # solver "riccati": the stage model and factors (controllers.riccati.build)
 
 
 class GPC:
@@ -199,6 +204,16 @@ class GPC:
         ``N = 10, Nu = 5`` and 134 at ``N = 20, Nu = 19`` with ``|du| <= 8 V``, ``|u| <= 24 V``;
         22 and 164 with ``|du| <= 2 V``, ``|u| <= 6 V`` (up to 42 bounds active at once). The
         count grows with the number of bounds that become active, at most a few times ``Nu nu``.
+        With ``solver="riccati"``: the cap on interior-point iterations (:mod:`controllers.ipm`).
+    solver : {"condensed", "riccati", "auto"}, default "condensed"
+        ``"condensed"``: Householder QR of ``[Qy G; Qu]`` (eqs 12-15) and, with bounds, the dual
+        active-set method; work ``O((N ny + Nu nu) (Nu nu)^2)`` per model. ``"riccati"``: the
+        same criterion stage-wise, backward square-root Riccati recursion and forward pass
+        (:mod:`controllers.riccati`) and, with bounds, the interior-point method of
+        :mod:`controllers.ipm` (warm-started from the previous solve's interior point); work
+        ``O(N (nx + 2 nu)^3)``, and accurate where the condensed stack is ill-conditioned.
+        ``"auto"``: the one that :func:`controllers.riccati.prefer_riccati` predicts faster for
+        ``N, Nu, nx, nu, ny`` (a measured crossover, docs/solvers.md section 4).
 
     Attributes
     ----------
@@ -250,7 +265,7 @@ class GPC:
 
     def __init__(self, A, B, C, N, Nu, N0=0, Qy=1.0, Qu=0.0, incremental=False, *, u_min=None, u_max=None,
                  du_min=None, du_max=None, Cz=None, z_min=None, z_max=None, soft_weight=1e6,
-                 max_iter=1000) -> None:
+                 max_iter=1000, solver="condensed") -> None:
         A, B, C = _model(A, B, C)
         N = _integer("N", N)
         Nu = _integer("Nu", Nu)
@@ -270,14 +285,17 @@ class GPC:
         self._Qu = _weight("Qu", Qu, self._nu, "input")
         self._Qy.flags.writeable = False
         self._Qu.flags.writeable = False
+        self._solver = _ric.resolve_solver(solver, N, Nu, self._nx, self._nu, self._ny)
 
         nxp = self._nx + (self._nu if self._incremental else 0)
-        check_size(N, Nu, nxp, self._nu, self._ny)
+        if self._solver == "condensed":
+            check_size(N, Nu, nxp, self._nu, self._ny)
         self._nxp = nxp
         self._n_out_rows = (N - N0) * self._ny
         m = self._n_out_rows + Nu * self._nu
-        self._active = _ModelArrays(nxp, self._nu, self._ny, N, Nu, m)
-        self._spare = _ModelArrays(nxp, self._nu, self._ny, N, Nu, m)
+        full = self._solver == "condensed"
+        self._active = _ModelArrays(nxp, self._nu, self._ny, N, Nu, m, full)
+        self._spare = _ModelArrays(nxp, self._nu, self._ny, N, Nu, m, full)
         for arrays in (self._active, self._spare):
             if self._incremental:  # the constant blocks of eq 5
                 arrays.A[self._nx :, self._nx :] = np.eye(self._nu)
@@ -286,6 +304,7 @@ class GPC:
         con = _bounds._Constraints(self, u_min, u_max, du_min, du_max, Cz, z_min, z_max, soft_weight, max_iter)
         self._con = con if con.any else None
         self._working = None  # warm start: the last constrained solve's working set
+        self._ipm_start = None  # the interior-point method's warm start (solver "riccati")
         self._build(self._active, A, B, C)
 
     # -- properties ----------------------------------------------------------------------------
@@ -298,6 +317,7 @@ class GPC:
     N0 = property(lambda self: self._N0, doc="Initial insensitivity horizon.")
     incremental = property(lambda self: self._incremental, doc="True for the incremental algorithm.")
     nx_pred = property(lambda self: self._nxp, doc="Length of the state X that solve() takes.")
+    solver = property(lambda self: self._solver, doc='"condensed" or "riccati" (``"auto"`` resolved).')
     Qy_step = property(lambda self: self._Qy, doc="Per-step square-root output weight (ny, ny).")
     Qu_step = property(lambda self: self._Qu, doc="Per-step square-root decision weight (nu, nu).")
 
@@ -307,16 +327,16 @@ class GPC:
                       doc="Prediction input matrix (nx_pred, nu): ``B`` or ``B_g`` (eq 5).")
     C_pred = property(lambda self: _readonly_copy(self._active.C),
                       doc="Prediction output matrix (ny, nx_pred): ``C`` or ``C_g`` (eq 5).")
-    F = property(lambda self: _readonly_copy(self._active.F),
+    F = property(lambda self: _readonly_copy(_ric.condensed(self, self._active).F),
                  doc="Free-response matrix (N*ny, nx_pred), ``f = F X`` (eq 8).")
-    G = property(lambda self: _readonly_copy(self._active.G),
+    G = property(lambda self: _readonly_copy(_ric.condensed(self, self._active).G),
                  doc="Forced-response matrix (N*ny, Nu*nu) over the decision variable (eq 8).")
 
     def __repr__(self) -> str:
         kind = "incremental" if self._incremental else "absolute"
         return (
             f"GPC({kind}, nx={self._nx}, nu={self._nu}, ny={self._ny}, N={self._N}, Nu={self._Nu}, "
-            f"N0={self._N0})"
+            f"N0={self._N0}, solver={self._solver!r})"
         )
 
     # -- model -----------------------------------------------------------------------------------
@@ -356,6 +376,10 @@ class GPC:
         arrays.C[:, :nx] = C
         if self._incremental:
             arrays.A[:nx, nx:] = B
+        if self._solver == "riccati":  # stage-wise: no condensed matrices (F, G on demand)
+            _ric.build(self, arrays, A, B, C)
+            return
+        arrays.condensed = True
         # eqs 7-8: F and the Markov parameters H_i = C_p A_p^i B_p
         _markov(arrays.A, arrays.B, arrays.C, N, arrays.F, arrays.H)
         # G over the decision variable, move blocking included
@@ -390,8 +414,9 @@ class GPC:
             _bounds.build_constraint_rows(self, arrays)
 
     def reset_warm_start(self) -> None:
-        """Forget the working set kept from the last :meth:`solve`; the next one starts cold."""
+        """Forget the working set (or interior point) kept from the last :meth:`solve`; the next one starts cold."""
         self._working = None
+        self._ipm_start = None
 
     @property
     def warm_start(self) -> np.ndarray | None:
@@ -505,7 +530,24 @@ class GPC:
                 "u_prev: expected the input applied at k-1 (shape (nu,)): the rate bounds of the "
                 "absolute algorithm bound u(k) - u_prev, got None"
             )
+        base = u_prev if u_prev is not None else (X[nx:] if self._incremental else None)
+        if z_offset is not None and (con is None or not con.ns):
+            raise GPCError("z_offset: expected None without soft output bounds (there is no z to offset)")
         arrays = self._active
+        given = u_prev is not None
+        if self._solver == "riccati":  # stage-wise recursion, bounds by the interior-point method
+            z, cost, predicted, move_fix, extra = _ipm.solve_stagewise(self, arrays, X, W, base, given, z_offset)
+        else:
+            z, cost, predicted, move_fix, extra = self._solve_condensed(arrays, X, W, base, given, z_offset)
+        sequence = z.reshape(Nu, nu)
+        move = sequence[0].copy() if move_fix is None else move_fix
+        u = base + move if self._incremental else move.copy()  # eq 16
+        for arr in (sequence, move, u, predicted):
+            arr.flags.writeable = False
+        return GPCSolution(sequence=sequence, move=move, u=u, cost=cost, predicted=predicted, **extra)
+
+    def _solve_condensed(self, arrays, X, W, base, given, z_offset):
+        nu, ny, N, N0, Nu, con = self._nu, self._ny, self._N, self._N0, self._Nu, self._con
         f = arrays.F @ X  # free response, eq 8
         b = self._rhs
         for i in range(N0, N):  # right-hand side of eq 12: [Qy (w - f); 0]
@@ -517,32 +559,14 @@ class GPC:
         z = solve_upper_triangular(arrays.M[:n, :], b[:n])  # eq 15: R_1 u = c_1, back substitution
         cz = b[n:]
         cost = float(cz @ cz)  # eq 14: J = c_z^T c_z
-        base = None
-        if self._incremental:
-            base = u_prev if u_prev is not None else X[nx:]
-        elif rate_abs:
-            base = u_prev
-        extra = {}
-        if z_offset is not None and (con is None or not con.ns):
-            raise GPCError("z_offset: expected None without soft output bounds (there is no z to offset)")
+        extra, move_fix = {}, None
         if con is not None:
             z_unc = z
-            z, move_fix, extra = _bounds.solve_bounded(self, arrays, X, b, z, base, u_prev is not None, z_offset)
+            z, move_fix, extra = _bounds.solve_bounded(self, arrays, X, b, z, base, given, z_offset)
             if z is not z_unc:  # the solver ran: the criterion at its sequence
                 e = np.triu(arrays.M[:n, :]) @ z - b[:n]
                 cost = float(e @ e) + cost
-        sequence = z.reshape(Nu, nu)
-        move = sequence[0].copy()
-        if con is not None and move_fix is not None:
-            move = move_fix
-        if self._incremental:
-            u = base + move  # eq 16
-        else:
-            u = move.copy()
-        predicted = (f + arrays.G @ z).reshape(N, ny)
-        for arr in (sequence, move, u, predicted):
-            arr.flags.writeable = False
-        return GPCSolution(sequence=sequence, move=move, u=u, cost=cost, predicted=predicted, **extra)
+        return z, cost, (f + arrays.G @ z).reshape(N, ny), move_fix, extra
 
 
 def _readonly(a: np.ndarray) -> np.ndarray:
