@@ -29,6 +29,13 @@ __all__ = ["LoopError", "OBSERVERS", "MODEL_KINDS", "ModelSpec", "LoopSettings",
            "generate_functions", "default_generated_dir", "step_arguments", "initial_factor"]
 
 OBSERVERS = ("predictor", "corrector-predictor")
+#: The GPC solvers of the loop, in the order of ``gpcgen_solver`` (controllers/c/gpcgen.h).
+SOLVERS = ("condensed", "riccati", "auto")
+#: ``"auto"`` takes the Riccati recursion, without bounds, when ``(Nu nu)^2 (N ny + Nu nu) >=
+#: RICCATI_RATIO N (c^2 (c + ny) + RICCATI_STAGE)``, ``c = nx + 2 nu`` (``GPCGEN_RICCATI_RATIO``,
+#: ``GPCGEN_RICCATI_STAGE`` of controllers/c/gpcgen.h; docs/solvers.md section 6).
+RICCATI_RATIO = 10
+RICCATI_STAGE = 200
 
 
 class LoopError(GpcgenError, ValueError):
@@ -347,6 +354,9 @@ class LoopSettings:
     S0 : ndarray (nxp, nxp) or None
         The initial covariance factor ``S_init`` (lower triangular) the loop starts from at create
         and reset; None: the iteration from ``S = 0`` to convergence at ``x0``.
+    solver : {"condensed", "riccati", "auto"}
+        The GPC's solver (``gpcgen_settings.solver``, docs/solvers.md): the compiled loop has the
+        Riccati recursion without bounds only; ``"auto"`` resolves as :attr:`gpc_solver` says.
     """
 
     N: int
@@ -376,6 +386,19 @@ class LoopSettings:
     z_max: np.ndarray | None = None
     soft_weight: np.ndarray | None = None
     S0: np.ndarray | None = None
+    solver: str = "condensed"
+
+    @property
+    def gpc_solver(self) -> str:
+        """The solver the loop uses: ``"auto"`` resolved by the rule of :data:`RICCATI_RATIO`."""
+        if self.solver != "auto":
+            return self.solver
+        nu, ny = self.Qu.shape[0], self.Qy.shape[0]
+        nx = self.x0.shape[0] - (nu if self.incremental else 0)
+        n, c = self.Nu * nu, nx + 2 * nu
+        condensed = n * n * (self.N * ny + n)
+        riccati = self.N * (c * c * (c + ny) + RICCATI_STAGE)
+        return "riccati" if not self.constrained and condensed >= RICCATI_RATIO * riccati else "condensed"
 
     @property
     def soft(self) -> bool:
@@ -391,7 +414,7 @@ class LoopSettings:
     def make(cls, model: ModelSpec, *, N, Nu, N0=0, incremental=False, Ts, observer="predictor", Qy=1.0,
              Qu=0.0, G=None, Sq, Sr, x0=None, u0=None, kalman_sweeps=1, kalman_max_iter=10_000,
              kalman_tol=1e-12, rank_rtol=1e-10, u_min=None, u_max=None, du_min=None, du_max=None,
-             qp_max_iter=1000, S0=None) -> "LoopSettings":
+             qp_max_iter=1000, S0=None, solver="condensed") -> "LoopSettings":
         """Checked settings for ``model``; arguments as the attributes (weights also as scalars or vectors).
 
         Raises
@@ -454,8 +477,11 @@ class LoopSettings:
                 (bounds["du_max"] is not None and np.any(bounds["du_max"] < 0)):
             raise LoopError("du_min, du_max: expected du_min <= 0 <= du_max (a zero increment must be allowed)")
         qp_max_iter = _integer("qp_max_iter", qp_max_iter, 1)
+        if not isinstance(solver, str) or solver not in SOLVERS:
+            raise LoopError(f"solver: expected one of {SOLVERS}, got {solver!r}")
         if S0 is not None:
             S0 = initial_factor(S0, nxp)
         return cls(N=N, Nu=Nu, N0=N0, incremental=bool(incremental), Ts=Ts, observer=observer, Qy=Qy, Qu=Qu, G=G,
                    Sq=Sq, Sr=Sr, x0=x0, u0=u0, kalman_sweeps=kalman_sweeps, kalman_max_iter=kalman_max_iter,
-                   kalman_tol=kalman_tol, rank_rtol=rank_rtol, qp_max_iter=qp_max_iter, S0=S0, **bounds)
+                   kalman_tol=kalman_tol, rank_rtol=rank_rtol, qp_max_iter=qp_max_iter, S0=S0, solver=solver,
+                   **bounds)

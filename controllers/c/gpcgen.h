@@ -184,6 +184,19 @@ typedef enum {
     GPCGEN_CORRECTOR_PREDICTOR = 1  /* eqs 29-30: control uses X(k|k) */
 } gpcgen_observer;
 
+/* GPCGEN_SOLVER_AUTO takes the Riccati recursion, without bounds, when the condensed QR's work
+ * (Nu nu)^2 (N ny + Nu nu) is at least GPCGEN_RICCATI_RATIO times the recursion's
+ * N (c^2 (c + ny) + GPCGEN_RICCATI_STAGE), c = nx + 2 nu: the crossover of gpcgen_step's time
+ * measured on random LTI models, nx = 2..14, N = 5..80 (docs/solvers.md section 6). */
+#define GPCGEN_RICCATI_RATIO 10
+#define GPCGEN_RICCATI_STAGE 200
+
+typedef enum {
+    GPCGEN_SOLVER_CONDENSED = 0, /* Householder QR of the stacked [Qy G; Qu] (eqs 12-15) */
+    GPCGEN_SOLVER_RICCATI = 1,   /* stage-wise square-root Riccati recursion and forward pass */
+    GPCGEN_SOLVER_AUTO = 2       /* the faster one for the dims (see gpcgen_settings.solver) */
+} gpcgen_solver;
+
 typedef double (*gpcgen_clock_fn)(void *data); /* seconds, any origin (double in both precisions) */
 
 typedef struct {
@@ -219,6 +232,11 @@ typedef struct {
     const gpcgen_real *Cz;          /* nz x nx; NULL: C (then nz = ny) */
     const gpcgen_real *z_min, *z_max; /* nz each or NULL; +-inf entries: no bound */
     const gpcgen_real *soft_weight; /* nz, > 0; NULL: 1e6 each */
+    /* The GPC's solver (docs/solvers.md): GPCGEN_SOLVER_CONDENSED, the QR of [Qy G; Qu]; or
+     * GPCGEN_SOLVER_RICCATI, the criterion stage by stage by a square-root Riccati recursion, work
+     * linear in N (without bounds only: dims.constrained = 0); or GPCGEN_SOLVER_AUTO, the one that
+     * is faster for the dims (GPCGEN_RICCATI_RATIO). */
+    gpcgen_solver solver;
 } gpcgen_settings;
 
 /* The default tolerances. Double: kalman_tol 1e-12 (4504 eps), rank_rtol 1e-10 (4.5e5 eps).

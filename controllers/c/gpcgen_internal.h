@@ -156,6 +156,51 @@ gpcgen_status gpcgen_gpc_solve(gpcgen_gpc *g, const gpcgen_real *A, const gpcgen
                                const gpcgen_real *C, const gpcgen_real *M, const gpcgen_real *tau,
                                const gpcgen_real *sign, const gpcgen_real *X, const gpcgen_real *w);
 
+/* ---- riccati.c --------------------------------------------------------------------------- */
+
+typedef struct {
+    int nx, nu, ny, N, Nu, N0, incremental;
+    int n, cols, rows, pmax; /* n = nx + nu stage state, cols = nu + n, stage array rows, P rows */
+    gpcgen_real rank_rtol;
+    const gpcgen_real *Qy;      /* ny x ny */
+    const gpcgen_real *Qu;      /* nu x nu */
+    gpcgen_real *Ad, *At;       /* n x n: stage transitions with and without a decision */
+    gpcgen_real *Bs;            /* n x nu: [B; I] */
+    gpcgen_real *Cs;            /* ny x n: [C, 0] */
+    gpcgen_real *P;             /* pmax x n: the cost to go's factor */
+    size_t *off;           /* cols: dense column offsets of a stage array */
+    int *row_end;          /* cols, all rows */
+    gpcgen_real *b;             /* rows: a stage's targets */
+    gpcgen_real *p;             /* pmax */
+    gpcgen_real *cv;            /* Nu nu: c_j of every decision stage */
+    gpcgen_real *fe;            /* N ny: free response of the affine term */
+    gpcgen_real *wq;            /* N ny: Qy (w - fe) */
+    gpcgen_real *x, *xn;        /* nx */
+    gpcgen_real *xs, *xsn;      /* n */
+    gpcgen_real *d, *yq;        /* max(nu, ny), ny */
+    gpcgen_real *z;             /* Nu nu: the decisions, block j for step k+j (the GPC's z) */
+    gpcgen_real cost;
+} gpcgen_ric;
+
+/* Reals of the N stage arrays (the prepared factorisation), and the tau / sign entries: N cols. */
+size_t gpcgen_ric_size(int nx, int nu, int ny, int N);
+
+/* Sizes and the dense column layout (off, row_end must point to cols entries). */
+void gpcgen_ric_init(gpcgen_ric *r);
+
+/* Stage model of A (nx x nx), B (nx x nu), C (ny x nx) and the backward recursion's stage arrays
+ * into W (gpcgen_ric_size reals), tau, sign (N cols each); GPCGEN_ERR_SINGULAR when a decision
+ * block has a diagonal element at most rank_rtol times the largest decision column norm. */
+gpcgen_status gpcgen_ric_factor(gpcgen_ric *r, const gpcgen_real *A, const gpcgen_real *B,
+                                const gpcgen_real *C, gpcgen_real *W, gpcgen_real *tau, gpcgen_real *sign);
+
+/* Targets for the estimate X (nxp) and the reference w (N ny) shifted by the free response of
+ * the affine term e (nx) of A, backward pass over them, forward pass: the decisions in r->z and
+ * the criterion at them (eq 9) in r->cost. */
+gpcgen_status gpcgen_ric_solve(gpcgen_ric *r, const gpcgen_real *A, const gpcgen_real *e, const gpcgen_real *C,
+                               const gpcgen_real *W, const gpcgen_real *tau, const gpcgen_real *sign,
+                               const gpcgen_real *X, const gpcgen_real *w);
+
 /* ---- qp.c -------------------------------------------------------------------------------- */
 
 typedef enum {

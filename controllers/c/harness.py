@@ -32,7 +32,7 @@ from controllers.c.build import (
 )
 from controllers.engine.log import SimulationLog
 from controllers.engine.output import write_text
-from controllers.loop_model import LoopError, LoopSettings, ModelSpec, generate_functions
+from controllers.loop_model import SOLVERS, LoopError, LoopSettings, ModelSpec, generate_functions
 
 __all__ = ["NoiseGenerator", "HarnessResult", "FuzzResult", "lti_plant", "build_harness", "harness_config",
            "write_config", "run_harness", "run_fuzz", "first_sample_at", "log_from_result"]
@@ -200,6 +200,8 @@ def harness_config(model: ModelSpec, settings: LoopSettings, *, samples: int, W,
         out[k] = np.array(v, dtype=float).reshape(-1, 1)
     if bounds or s.soft:
         out["qp_max_iter"] = np.array([[float(s.qp_max_iter)]])
+    if s.solver != "condensed":  # gpcgen_settings.solver, in the order of gpcgen_solver
+        out["solver"] = np.array([[float(SOLVERS.index(s.solver))]])
     if s.soft:  # soft output bounds: z = Cz X (Cz absent: C)
         nz = ny if s.Cz is None else np.atleast_2d(s.Cz).shape[0]
         for k in ("z_min", "z_max", "soft_weight"):

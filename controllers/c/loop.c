@@ -95,9 +95,9 @@ typedef struct {
     gpcgen_real *e;     /* nx affine term */
     gpcgen_real *S;     /* nxp x nxp lower: covariance factor after the Kalman sweeps */
     gpcgen_real *kfg;   /* nxp x ny: filter gain for the next measurement */
-    gpcgen_real *Mg;    /* the GPC stack's factorisation, profile storage */
-    gpcgen_real *tau;   /* Nu nu */
-    gpcgen_real *sign;  /* Nu nu */
+    gpcgen_real *Mg;    /* the GPC stack's factorisation, profile storage; or the Riccati stage arrays */
+    gpcgen_real *tau;   /* Nu nu (Riccati: N (nx + 2 nu)) */
+    gpcgen_real *sign;  /* likewise */
     /* constrained (sizes for nv = Nu nu + ns unknowns and mq rows, see the controller): */
     gpcgen_real *Rd;    /* nv x nv: blockdiag(R_1, diag(rho)), R_1 the dense triangle (stack order) */
     gpcgen_real *Acon;  /* mq x nv: the constraint rows (the soft output rows depend on the model) */
@@ -146,6 +146,8 @@ struct gpcgen_controller {
     gpcgen_real *xf;           /* nxp */
     /* GPC */
     gpcgen_gpc gpc;
+    gpcgen_solver solver; /* resolved: condensed or riccati */
+    gpcgen_ric ric;
     /* constraints (dims.constrained): rows du(k+j)[l] at j nu + l, then u(k+j)[l] at n + j nu + l;
      * columns in the stack's order, decision (j, l) at (Nu - 1 - j) nu + l */
     int constrained, has_u, has_du, qp_max_iter;
@@ -251,6 +253,12 @@ static void layout(const gpcgen_dims *d, gg_arena *a, gpcgen_controller *ctl)
     /* constrained: at most 2 nz slacks and 2 (N - N0) nz soft rows */
     const size_t nz = (size_t)d->nz, nv = n + 2 * nz;
     const size_t mq = 2 * n + 2 * (size_t)(d->N - d->N0) * nz + 2 * nz;
+    /* Riccati: stage state rn = nx + nu, columns rc = nu + rn, P rows rp = max(rn, ny); its stage
+     * arrays share the states' Mg, tau and sign with the condensed factorisation (either solver) */
+    const size_t rn = nx + nu, rc = nu + rn, rp = rn > ny ? rn : ny;
+    const size_t prof = gpcgen_gpc_profile_size(d->nu, d->ny, d->N, d->Nu, d->N0);
+    const size_t ric = gpcgen_ric_size(d->nx, d->nu, d->ny, d->N);
+    const size_t nt = n > N * rc ? n : N * rc;
     int s;
     gpcgen_controller tmp;
     gpcgen_controller *c = ctl != NULL ? ctl : &tmp;
@@ -309,6 +317,25 @@ static void layout(const gpcgen_dims *d, gg_arena *a, gpcgen_controller *ctl)
     c->gpc.rhs = TAKE_D(a, m);
     c->gpc.z = TAKE_D(a, n);
     c->gpc.c1 = d->constrained ? TAKE_D(a, n) : NULL;
+    /* the Riccati solver's work (stage arrays in the states' Mg, tau, sign) */
+    c->ric.Ad = TAKE_D(a, rn * rn);
+    c->ric.At = TAKE_D(a, rn * rn);
+    c->ric.Bs = TAKE_D(a, rn * nu);
+    c->ric.Cs = TAKE_D(a, ny * rn);
+    c->ric.P = TAKE_D(a, rp * rn);
+    c->ric.off = TAKE_Z(a, rc);
+    c->ric.row_end = TAKE_I(a, rc);
+    c->ric.b = TAKE_D(a, nu + ny + rp);
+    c->ric.p = TAKE_D(a, rp);
+    c->ric.cv = TAKE_D(a, n);
+    c->ric.fe = TAKE_D(a, N * ny);
+    c->ric.wq = TAKE_D(a, N * ny);
+    c->ric.x = TAKE_D(a, nx);
+    c->ric.xn = TAKE_D(a, nx);
+    c->ric.xs = TAKE_D(a, rn);
+    c->ric.xsn = TAKE_D(a, rn);
+    c->ric.d = TAKE_D(a, nu > ny ? nu : ny);
+    c->ric.yq = TAKE_D(a, ny);
     if (d->constrained) {
         c->u_min = TAKE_D(a, nu);
         c->u_max = TAKE_D(a, nu);
@@ -350,9 +377,9 @@ static void layout(const gpcgen_dims *d, gg_arena *a, gpcgen_controller *ctl)
         st->e = TAKE_D(a, nx);
         st->S = TAKE_D(a, nxp * nxp);
         st->kfg = TAKE_D(a, nxp * ny);
-        st->Mg = TAKE_D(a, gpcgen_gpc_profile_size(d->nu, d->ny, d->N, d->Nu, d->N0));
-        st->tau = TAKE_D(a, n);
-        st->sign = TAKE_D(a, n);
+        st->Mg = TAKE_D(a, prof > ric ? prof : ric);
+        st->tau = TAKE_D(a, nt);
+        st->sign = TAKE_D(a, nt);
         if (d->constrained) {
             st->Rd = TAKE_D(a, nv * nv);
             st->Acon = TAKE_D(a, mq * nv);
@@ -737,6 +764,17 @@ static gpcgen_status setup_bounds(gpcgen_controller *ctl, const gpcgen_settings 
     return GPCGEN_OK;
 }
 
+/* GPCGEN_SOLVER_AUTO: the rule of gpcgen.h (GPCGEN_RICCATI_RATIO), in exact integers (dims_ok
+ * bounds every dimension, so no product overflows a long long) */
+static gpcgen_solver auto_solver(const gpcgen_dims *d)
+{
+    const long long n = (long long)d->Nu * d->nu, c = (long long)d->nx + 2LL * d->nu;
+    const long long condensed = n * n * ((long long)d->N * d->ny + n);
+    const long long riccati = (long long)d->N * (c * c * (c + d->ny) + GPCGEN_RICCATI_STAGE);
+    return !d->constrained && condensed >= GPCGEN_RICCATI_RATIO * riccati ? GPCGEN_SOLVER_RICCATI
+                                                                          : GPCGEN_SOLVER_CONDENSED;
+}
+
 gpcgen_status gpcgen_create(const gpcgen_dims *dims, const gpcgen_model *model,
                             const gpcgen_settings *settings, void *mem,
                             gpcgen_controller **out)
@@ -878,6 +916,26 @@ gpcgen_status gpcgen_create(const gpcgen_dims *dims, const gpcgen_model *model,
     ctl->gpc.Qy = ctl->Qy;
     ctl->gpc.Qu = ctl->Qu;
     gpcgen_gpc_init(&ctl->gpc);
+    ctl->ric.nx = nx;
+    ctl->ric.nu = nu;
+    ctl->ric.ny = ny;
+    ctl->ric.N = d.N;
+    ctl->ric.Nu = d.Nu;
+    ctl->ric.N0 = d.N0;
+    ctl->ric.incremental = d.incremental;
+    ctl->ric.rank_rtol = s->rank_rtol;
+    ctl->ric.Qy = ctl->Qy;
+    ctl->ric.Qu = ctl->Qu;
+    ctl->ric.z = ctl->gpc.z;
+    gpcgen_ric_init(&ctl->ric);
+    if (s->solver != GPCGEN_SOLVER_CONDENSED && s->solver != GPCGEN_SOLVER_RICCATI
+        && s->solver != GPCGEN_SOLVER_AUTO) {
+        return GPCGEN_ERR_SETTINGS;
+    }
+    ctl->solver = s->solver == GPCGEN_SOLVER_AUTO ? auto_solver(&d) : s->solver;
+    if (ctl->solver == GPCGEN_SOLVER_RICCATI && d.constrained) {
+        return GPCGEN_ERR_SETTINGS; /* no interior-point method in the loop yet: bounds need condensed */
+    }
     st = setup_bounds(ctl, s);
     if (st != GPCGEN_OK) {
         return st;
@@ -1260,7 +1318,11 @@ static gpcgen_status prepare(gpcgen_controller *ctl, const gg_state *prev, gpcge
     }
     t1 = now(ctl);
     stats->time_kalman += t1 - t0;
-    st = gpcgen_gpc_factor(&ctl->gpc, nw->A, nw->B, ctl->C, nw->Mg, nw->tau, nw->sign);
+    if (ctl->solver == GPCGEN_SOLVER_RICCATI) {
+        st = gpcgen_ric_factor(&ctl->ric, nw->A, nw->B, ctl->C, nw->Mg, nw->tau, nw->sign);
+    } else {
+        st = gpcgen_gpc_factor(&ctl->gpc, nw->A, nw->B, ctl->C, nw->Mg, nw->tau, nw->sign);
+    }
     if (st == GPCGEN_OK && ctl->constrained) {
         constraint_rows(ctl, nw);
     }
@@ -1488,8 +1550,14 @@ gpcgen_status gpcgen_step(gpcgen_controller *ctl, const gpcgen_real *y, const gp
 
     /* GPC with the prepared factorisation (eqs 8, 12-15) and the input (eq 16) */
     t1 = now(ctl);
-    st = gpcgen_gpc_solve(&ctl->gpc, cur->A, cur->B, cur->e, ctl->C, cur->Mg, cur->tau,
-                          cur->sign, nw->xhat, w);
+    if (ctl->solver == GPCGEN_SOLVER_RICCATI) {
+        st = gpcgen_ric_solve(&ctl->ric, cur->A, cur->e, ctl->C, cur->Mg, cur->tau, cur->sign,
+                              nw->xhat, w);
+        ctl->gpc.cost = ctl->ric.cost;
+    } else {
+        st = gpcgen_gpc_solve(&ctl->gpc, cur->A, cur->B, cur->e, ctl->C, cur->Mg, cur->tau,
+                              cur->sign, nw->xhat, w);
+    }
     if (st != GPCGEN_OK) {
         goto fail;
     }

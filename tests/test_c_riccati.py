@@ -1,0 +1,182 @@
+"""The compiled loop with the Riccati solver (``gpcgen_settings.solver``) against the numpy twin.
+
+* Closed-loop LTI runs of the scenario files through ctypes: the C loop with
+  ``GPCGEN_SOLVER_RICCATI`` against :class:`controllers.loop.ReferenceLoop` with the same solver
+  (controllers/riccati.py), and against the reference runs of the condensed solver, u and the
+  estimate at every sample.
+* A robot run (C harness against the numpy loop), both with the recursion, and against the
+  condensed C run.
+* Refusals (unknown solver, the recursion with bounds), the ``"auto"`` rule shared by both sides,
+  no heap allocation during a step and a clean run under ``-fsanitize=address,undefined``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import re
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from controllers import loop_model
+from controllers.c import binding, harness
+from controllers.c import build as loopbuild
+from controllers.engine.plants import LTIPlant, StepDisturbance, discretise_system
+from controllers.experiments import lti_c, robot_cases
+from controllers.experiments.lti import run_scenario
+from controllers.experiments.lti_scenario import load_scenario
+from controllers.experiments.scenario_file import scenario_path
+from controllers.loop import ReferenceLoop
+from modelgen import cbuild
+from test_c_loop import LOOP_RTOL, SCENARIOS, _close, _worst
+from test_c_memory import INTERPOSER, SANITIZE, SHORT, _sanitizer_env, _short_config
+from test_c_robot import _check_agreement
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+@pytest.fixture(scope="session")
+def build(tmp_path_factory):
+    return tmp_path_factory.getbasetemp() / "cloop-build"
+
+
+@pytest.fixture(scope="session")
+def lti(build):
+    specs = {name: lti_c.scenario_model(load_scenario(scenario_path(name)), build / "lti") for name in SCENARIOS}
+    return binding.CLibrary(loopbuild.build_library(list(specs.values()), build)), specs
+
+
+@pytest.fixture(scope="session")
+def reference_runs():
+    return {name: run_scenario(load_scenario(scenario_path(name)), None, figures=False) for name in SCENARIOS}
+
+
+def _closed_loop(ctl, sc, settings, case):
+    p = sc.plant
+    A, B, C = discretise_system(p.system.form, p.system.A, p.system.B, p.system.C, sc.Ts)
+    plant = LTIPlant(A, B, C, sc.Ts, x0=p.x0, measurement_noise=p.measurement_noise, seed=p.seed,
+                     disturbances=[StepDisturbance(d.at, d.time, d.value) for d in case.disturbances])
+    W = lti_c.scenario_reference(sc, settings.N)
+    us, xs, applied = [], [], None
+    for k in range(sc.samples):
+        y = plant.step(applied)
+        applied = np.array(ctl.step(y, W[k + 1:k + 1 + settings.N] if sc.preview else W[k]))
+        us.append(applied)
+        xs.append(np.array(ctl.estimate if hasattr(ctl, "estimate") else ctl.xhat))
+    return np.array(us), np.array(xs)
+
+
+@pytest.mark.parametrize("name", SCENARIOS)
+def test_lti_closed_loop_with_the_recursion_matches_the_numpy_twin(lti, reference_runs, name):
+    lib, specs = lti
+    sc = load_scenario(scenario_path(name))
+    spec = specs[name]
+    for run in reference_runs[name].runs:
+        ctrl = next(c for c in sc.controllers if c.name == run.controller)
+        case = next(c for c in sc.cases if c.name == run.case)
+        s = dataclasses.replace(lti_c.scenario_settings(sc, spec, ctrl, run.observer, 0), solver="riccati")
+        u_c, x_c = _closed_loop(binding.CLoop(lib, spec, s), sc, ctrl, case)
+        u_p, x_p = _closed_loop(ReferenceLoop(spec, s), sc, ctrl, case)
+        for label, c, r in (("u", u_c, u_p), ("xhat", x_c, x_p), ("u, condensed", u_c, run.log.u),
+                            ("xhat, condensed", x_c, run.log.xhat)):
+            assert _close(c, r).all(), (run.name, label, _worst(c, r))
+
+
+def test_robot_run_with_the_recursion_on_both_backends(build, tmp_path):
+    setup = robot_cases.robot_setup(robot_cases.ROBOT_CASES["fivebar-global"], build)
+    condensed = harness.log_from_result(robot_cases.run_robot_c(setup, tmp_path / "condensed", build_dir=build))
+    setup.settings = dataclasses.replace(setup.settings, solver="riccati")
+    res = robot_cases.run_robot_c(setup, tmp_path / "riccati", build_dir=build)
+    assert res.returncode == 0, res.stderr
+    log_c = harness.log_from_result(res)
+    _check_agreement(setup, res, log_c, robot_cases.run_robot_python(setup))
+    # the two solvers of the compiled loop: the same sequence to rounding, sample by sample
+    for label in ("u", "xhat"):
+        c, r = getattr(log_c, label), getattr(condensed, label)
+        scale = np.max(np.abs(r), axis=0, keepdims=True)
+        assert np.all(np.abs(c - r) <= LOOP_RTOL * (np.abs(r) + scale)), label
+
+
+def test_refusals(lti):
+    lib, specs = lti
+    sc = load_scenario(scenario_path(SCENARIOS[0]))
+    spec = specs[SCENARIOS[0]]
+    ctrl = sc.controllers[0]
+    s = lti_c.scenario_settings(sc, spec, ctrl, "predictor", 0)
+    with pytest.raises(loop_model.LoopError, match="GPCGEN_ERR_SETTINGS"):
+        binding.CLoop(lib, spec, s, settings_override={"solver": 3})
+    bounded = dataclasses.replace(s, solver="riccati", u_min=np.full(spec.nu, -1.0), u_max=np.full(spec.nu, 1.0))
+    with pytest.raises(loop_model.LoopError, match="GPCGEN_ERR_SETTINGS"):
+        binding.CLoop(lib, spec, bounded)
+    binding.CLoop(lib, spec, dataclasses.replace(bounded, solver="condensed"))
+    with pytest.raises(loop_model.LoopError, match="solver: expected one of"):
+        loop_model.LoopSettings.make(spec, N=5, Nu=2, Ts=sc.Ts, Sq=np.eye(spec.nx), Sr=np.eye(spec.ny), solver="qr")
+
+
+def test_auto_rule_is_the_header_s():
+    header = (ROOT / "controllers" / "c" / "gpcgen.h").read_text()
+    for name in ("RATIO", "STAGE"):
+        m = re.search(rf"#define GPCGEN_RICCATI_{name} (\d+)", header)
+        assert m and int(m.group(1)) == getattr(loop_model, f"RICCATI_{name}")
+
+
+@pytest.mark.parametrize("N, Nu", [(10, 9), (80, 79)])
+def test_auto_resolves_as_the_numpy_twin_says(lti, N, Nu):
+    lib, specs = lti
+    sc = load_scenario(scenario_path(SCENARIOS[1]))
+    spec = specs[SCENARIOS[1]]
+    s = dataclasses.replace(lti_c.scenario_settings(sc, spec, sc.controllers[0], "predictor", 0), N=N, Nu=Nu,
+                            solver="auto")
+    # the measured crossover: condensed at N = 10, the recursion at N = 80 (docs/solvers.md section 6)
+    want = "riccati" if N == 80 else "condensed"
+    assert s.gpc_solver == want
+    fixed = binding.CLoop(lib, spec, dataclasses.replace(s, solver=want))
+    auto = binding.CLoop(lib, spec, s)
+    W = np.ones((N, spec.ny))
+    for k in range(5):
+        y = np.full(spec.ny, 0.1 * k)
+        np.testing.assert_array_equal(auto.step(y, W), fixed.step(y, W))  # the same code path
+
+
+# ---------------------------------------------------------------------------------------------
+# memory discipline
+# ---------------------------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="session")
+def robot(build):
+    return robot_cases.robot_setup(robot_cases.ROBOT_CASES["fivebar-mechanical"], build)
+
+
+def _riccati_config(robot):
+    cfg = _short_config(robot)
+    cfg["solver"] = np.array([[1.0]])
+    return cfg
+
+
+def test_no_heap_allocation_during_a_riccati_step(build, robot, tmp_path):
+    exe = harness.build_harness(robot.spec, robot.plant, robot.plant_sources, out_dir=build, shared=True)
+    src = tmp_path / "count_alloc.c"
+    src.write_text(INTERPOSER)
+    lib = tmp_path / "libcountalloc.so"
+    subprocess.run([*cbuild.compiler(), "-O2", "-fPIC", "-shared", str(src), "-o", str(lib), "-ldl"], check=True)
+    res = harness.run_harness(exe, _riccati_config(robot), tmp_path, env=dict(os.environ, LD_PRELOAD=str(lib)))
+    assert res.returncode == 0, res.stderr
+    m = re.search(r"alloc-count steps (\d+) in-step (\d+) opens (\d+) in-fopen (\d+)", res.stderr)
+    assert m and int(m.group(1)) == SHORT and int(m.group(2)) == 0 and int(m.group(4)) > 0, res.stderr
+
+
+def test_sanitizers_on_a_riccati_robot_run_and_random_inputs(build, robot, tmp_path):
+    exe = harness.build_harness(robot.spec, robot.plant, robot.plant_sources, out_dir=build, opt="-O1",
+                                extra=SANITIZE)
+    res = harness.run_harness(exe, _riccati_config(robot), tmp_path / "run", env=_sanitizer_env())
+    assert res.returncode == 0, res.stderr[-3000:]
+    assert "runtime error" not in res.stderr and "ERROR: AddressSanitizer" not in res.stderr
+    assert res.table.shape[0] == SHORT
+    fz = harness.run_fuzz(exe, _riccati_config(robot), tmp_path / "fuzz", steps=2000, seed=13, env=_sanitizer_env())
+    assert fz.returncode == 0, fz.stderr[-3000:]
+    assert fz.nonfinite == 0 and fz.counts["GPCGEN_OK"] > 0
+    assert "runtime error" not in fz.stderr and "ERROR: AddressSanitizer" not in fz.stderr
