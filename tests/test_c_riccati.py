@@ -4,8 +4,8 @@
   ``GPCGEN_SOLVER_RICCATI`` against :class:`controllers.loop.ReferenceLoop` with the same solver
   (controllers/riccati.py), and against the reference runs of the condensed solver, u and the
   estimate at every sample.
-* A robot run (C harness against the numpy loop), both with the recursion, and against the
-  condensed C run.
+* Robot runs (C harness against the numpy loop), both with the recursion: fivebar at N = 10, also
+  against the condensed C run, and platform-4rrr at N = 60.
 * Refusals (unknown solver, the recursion with bounds), the ``"auto"`` rule shared by both sides,
   no heap allocation during a step and a clean run under ``-fsanitize=address,undefined``.
 """
@@ -180,3 +180,17 @@ def test_sanitizers_on_a_riccati_robot_run_and_random_inputs(build, robot, tmp_p
     assert fz.returncode == 0, fz.stderr[-3000:]
     assert fz.nonfinite == 0 and fz.counts["GPCGEN_OK"] > 0
     assert "runtime error" not in fz.stderr and "ERROR: AddressSanitizer" not in fz.stderr
+
+
+def test_long_horizon_robot_run_with_the_recursion(build, tmp_path):
+    # platform-4rrr global model at N = 60, Nu = 59 (condition of the condensed Hessian 6.8e8 at home),
+    # the move started at once and 0.2 s of it: C against the numpy twin, both by the recursion
+    case = dataclasses.replace(robot_cases.ROBOT_CASES["platform-4rrr-global"], name="long-riccati", N=60,
+                               duration=0.2, move_start=0.0, move_time=0.2)
+    setup = robot_cases.robot_setup(case, build)
+    setup.settings = dataclasses.replace(setup.settings, solver="riccati")
+    res = robot_cases.run_robot_c(setup, tmp_path, build_dir=build)
+    assert res.returncode == 0, res.stderr
+    log_c = harness.log_from_result(res)
+    _check_agreement(setup, res, log_c, robot_cases.run_robot_python(setup))
+    assert np.max(np.abs(log_c.u)) > 0.1  # the move does drive the inputs
