@@ -33,6 +33,13 @@ d)`` (by an adjoint pass over the stages), and complementarity row by row, eithe
 (1 + d)`` (its force is negligible). When these measures stop falling after reaching
 :data:`TOL_STALL` (the barrier weights ``lambda / t`` grow to where rounding dominates), the best
 iterate is returned. The iteration cap ``max_iter`` of the controller counts iterations here.
+
+Statuses: ``"optimal"`` or ``"max_iter"``. ``"infeasible"`` cannot occur: the soft bounds always
+have a feasible slack, and once the first step's input is reachable (checked before, as by the
+condensed solver) holding it meets the input and the rate bounds over the whole control horizon
+(``du_min <= 0 <= du_max``). Whatever the status, the first move is projected onto the first
+step's hard bounds (:func:`controllers.gpc_bounds.project_first`), so ``u`` is finite and inside
+them.
 """
 
 from __future__ import annotations
@@ -51,6 +58,9 @@ TOL = 1e-11
 TOL_STALL = 1e-8
 #: Fraction of the step to the boundary that is taken.
 STEP_FRACTION = 0.995
+#: Warm start: the previous solve's ``t`` and ``lambda`` raised to at least this share of
+#: ``1 + |h|`` and of ``1 + max lambda`` (taken as they are, they sit on the boundary and the
+#: iteration stalled on the robot; docs/solvers.md section 5 has the measurement).
 WARM_SHIFT = 1e-1
 
 
@@ -302,7 +312,6 @@ def solve_bounded(g, model, L, e, x0, X, base, given, z_offset, v_unc, xs_unc):
     np.add.at(mult, rows, sides * lam)
     on = lam > t  # strictly complementary at the solution: the bound holds with equality
     active[rows[on]] = sides[on]
-    nu = g._nu
     s = xs[0, model.Ad.shape[0] - model.ns :].copy()
     move_fix = _bounds.project_first(g, v[0], base)
     extra = dict(active=_bounds.layout(g, active, np.int8), multipliers=_bounds.layout(g, mult, float),

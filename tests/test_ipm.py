@@ -135,7 +135,7 @@ def test_robot_matches_active_set_and_quadprog(models, N, Nu):
     assert max(res.values()) <= RTOL_KKT, res
 
 
-def test_warm_start_keeps_the_answer():
+def test_warm_start_keeps_the_answer_and_saves_iterations():
     rng = np.random.default_rng(11)
     from test_gpc_constraints import _system
     A, B, C = _system(rng, 4, 2, 2)
@@ -143,6 +143,7 @@ def test_warm_start_keeps_the_answer():
               u_min=-0.4, u_max=0.4, du_min=-0.15, du_max=0.15, solver="riccati")
     warm, cold = GPC(A, B, C, **kw), GPC(A, B, C, **kw)
     x, u = np.zeros(4), np.zeros(2)
+    it_warm = it_cold = 0
     for k in range(30):
         w = np.array([2.0, -1.5]) if k < 15 else np.array([-1.0, 1.0])
         Xg = np.concatenate([x, u])
@@ -151,7 +152,10 @@ def test_warm_start_keeps_the_answer():
         sc = cold.solve(Xg, w, u_prev=u)
         assert sw.status == sc.status == "optimal"
         np.testing.assert_allclose(sw.sequence, sc.sequence, rtol=0, atol=RTOL_SOL * max(1.0, np.max(np.abs(sc.sequence))))
+        it_warm += sw.iterations
+        it_cold += sc.iterations
         x, u = A @ x + B @ sw.u, sw.u
+    assert it_warm < it_cold  # measured 218 against 288 (docs/solvers.md section 5)
 
 
 @pytest.mark.parametrize("incremental", [False, True])
