@@ -239,7 +239,8 @@ typedef struct {
     /* The GPC's solver (docs/solvers.md): GPCGEN_SOLVER_CONDENSED, the QR of [Qy G; Qu]; or
      * GPCGEN_SOLVER_RICCATI, the criterion stage by stage by a square-root Riccati recursion, work
      * linear in N (without bounds only: dims.constrained = 0); or GPCGEN_SOLVER_AUTO, the one that
-     * is faster for the dims (GPCGEN_RICCATI_RATIO). */
+     * is faster for the dims (GPCGEN_RICCATI_RATIO). gpcgen_memsize covers either solver (the
+     * stage arrays and the condensed factorisation share the memory of the prepared state). */
     gpcgen_solver solver;
 } gpcgen_settings;
 
