@@ -194,3 +194,19 @@ def test_long_horizon_robot_run_with_the_recursion(build, tmp_path):
     log_c = harness.log_from_result(res)
     _check_agreement(setup, res, log_c, robot_cases.run_robot_python(setup))
     assert np.max(np.abs(log_c.u)) > 0.1  # the move does drive the inputs
+
+
+def test_a_move_the_criterion_does_not_fix_is_singular_for_both_solvers(build):
+    # input 1 reaches nothing and is not weighted: neither solver can fix it (GPCGEN_ERR_SINGULAR)
+    rng = np.random.default_rng(3)
+    A = 0.5 * np.eye(3) + 0.1 * rng.standard_normal((3, 3))
+    B = np.column_stack([rng.standard_normal(3), np.zeros(3)])
+    C = rng.standard_normal((2, 3))
+    spec = loop_model.lti_model("test_ric_dead_input", A, B, C, "discrete", build / "lti-dead")
+    lib = binding.CLibrary(loopbuild.build_library([spec], build / "lti-dead"))
+    for solver in ("condensed", "riccati"):
+        s = loop_model.LoopSettings.make(spec, N=6, Nu=3, Ts=1.0, Qy=1.0, Qu=0.0, Sq=0.1 * np.eye(3),
+                                         Sr=0.1 * np.eye(2), solver=solver)
+        with pytest.raises(loop_model.LoopError, match="GPCGEN_ERR_SINGULAR"):
+            binding.CLoop(lib, spec, s)
+        binding.CLoop(lib, spec, dataclasses.replace(s, Qu=np.diag([0.0, 0.1])))  # weighted: fixed
