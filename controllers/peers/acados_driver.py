@@ -4,6 +4,7 @@ Run with the python of a virtual environment that has the PyPI package ``comma-d
 vendors its own CasADi, so it never shares an environment with the project)::
 
     python acados_driver.py PROBLEM.json WORKDIR [--repeats R]
+    python acados_driver.py --check
 
 It reads the problem the benchmark wrote (:func:`load_problem`), poses it as an acados optimal
 control problem (:func:`stage_layout`), builds the solver in ``WORKDIR``, solves it ``R`` times
@@ -287,17 +288,31 @@ def solve(p: dict, workdir: Path, repeats: int) -> dict:
         iters.append(int(np.sum(solver.get_stats("qp_iter"))))
         statuses.append(int(status))
     seq = np.array([solver.get(i, "u") for i in range(p["Nu"])])
-    return {"time_tot_us": [1e6 * t for t in times[1:]], "qp_iter": iters[1:], "status": statuses[1:],
+    states = np.array([solver.get(i, "x") for i in range(p["N"] + 1)])
+    # the stand-in bounds must never bind: the largest |du| and |u(k-1) part| as a fraction of BIG
+    reach = max(float(np.max(np.abs(seq))), float(np.max(np.abs(states[:, lay["nx"]:])))) / BIG
+    return {"big_fraction": reach, "time_tot_us": [1e6 * t for t in times[1:]], "qp_iter": iters[1:], "status": statuses[1:],
             "move": seq[0].tolist(), "sequence": seq.tolist(), "build_s": build_s,
             "posing": "du = 0 bounds on nodes Nu..N-1" if p["Nu"] < p["N"] else "horizon N, no blocking"}
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("problem", type=Path, help="problem JSON written by the benchmark")
-    ap.add_argument("workdir", type=Path, help="folder for the generated solver")
+    ap.add_argument("problem", type=Path, nargs="?", help="problem JSON written by the benchmark")
+    ap.add_argument("workdir", type=Path, nargs="?", help="folder for the generated solver")
     ap.add_argument("--repeats", type=int, default=200, help="timed solves (default 200)")
+    ap.add_argument("--check", action="store_true", help="only load acados and print its CasADi's version")
     args = ap.parse_args(argv)
+    if args.check:
+        _load_acados()
+        import casadi
+
+        from acados.acados_template import AcadosOcpSolver  # noqa: F401  (the template imports)
+
+        print(json.dumps({"casadi": casadi.__version__}))
+        return 0
+    if args.problem is None or args.workdir is None:
+        ap.error("PROBLEM and WORKDIR: expected both (or --check)")
     if args.repeats < 1:
         ap.error(f"--repeats: expected an integer >= 1, got {args.repeats}")
     p = load_problem(json.loads(args.problem.read_text()))
