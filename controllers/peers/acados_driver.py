@@ -24,17 +24,19 @@ with ``Qy``, ``Qu`` per-step square-root weights, ``X_g(k) = x0`` (the estimate)
 ``j < Nu``, ``u_prev`` being the input applied at ``k-1``.
 
 The acados posing (discrete dynamics, LINEAR_LS cost, SQP_RTI with Gauss-Newton, one QP for this
-linear problem, HPIPM with partial condensing and the classical Riccati recursion): shooting nodes
-``i = 0..N``, state ``X_g(k+i)``, control ``du(k+i)``; horizon length ``tf = N`` so that every
-interval is 1 (acados multiplies the stage costs, not the terminal one, by the interval). Stage
-``i < N`` has the residual ``[C_g x; du]`` with weight ``blkdiag(Qy^T Qy [i > N0], Qu^T Qu)``
-(acados halves every term alike, which leaves the minimiser unchanged), the terminal node
-``C_g x`` with ``Qy^T Qy``. acados cannot shorten the control horizon within one phase, so
-``Nu < N`` is posed as the bounds ``0 <= du(k+i) <= 0`` on the nodes ``i >= Nu`` (and, when the
-problem has no increment bounds, ``|du| <= BIG`` on the others, since every node has the same
-bound indices). The input bounds are bounds on the ``u(k-1)`` part of the state at nodes
-``1..Nu``, shifted by ``x0[nx:] - u_prev`` (the state carries the estimated effective input, the
-bound is on the applied one), and ``|.| <= BIG`` at the nodes after ``Nu``, where they are implied.
+linear problem, HPIPM with partial condensing and the classical Riccati recursion): acados has no
+control horizon shorter than its horizon within one phase, and bounds ``du = 0`` on the nodes after
+``Nu`` would turn every problem into an interior-point solve, so the increments after ``Nu``, which
+are zero, are eliminated: shooting nodes ``i = 0..Nu``, state ``X_g(k+i)``, control ``du(k+i)``,
+horizon length ``tf = Nu`` so that every interval is 1 (acados multiplies the stage costs, not the
+terminal one, by the interval). Node ``i < Nu`` has the residual ``[C_g x; du]`` with weight
+``blkdiag(Qy^T Qy [i > N0], Qu^T Qu)`` (acados halves every term alike, which leaves the minimiser
+unchanged); the terminal node ``Nu`` carries the outputs ``y(k+Nu+j) = C_g (A_g^j x + sum_{i<j}
+A_g^i e_g)``, ``j = 0..N-Nu``, of the held input, weighted by ``Qy^T Qy`` (0 for a step ``<= N0``).
+The same QP, exactly. The increment bounds are bounds on the controls of the nodes ``0..Nu-1``, the
+input bounds bounds on the ``u(k-1)`` part of the state at nodes ``1..Nu``, shifted by
+``x0[nx:] - u_prev`` (the state carries the estimated effective input, the bound is on the applied
+one).
 """
 
 from __future__ import annotations
@@ -50,8 +52,6 @@ import numpy as np
 
 #: The ``format`` field of a problem file this driver reads.
 FORMAT = "gpcgen-gpc-problem-1"
-#: Bound standing for "none" where acados needs one (same indices on every node).
-BIG = 1e3
 _MATRICES = ("A", "B", "C", "Qy", "Qu", "w")
 _VECTORS = ("e", "x0", "u_prev")
 _BOUNDS = ("du_min", "du_max", "u_min", "u_max")
@@ -146,37 +146,48 @@ def stage_layout(p: dict) -> dict:
     Returns
     -------
     dict
-        ``Ag, Bg, Cg, eg``: the prediction model; ``W`` (N, ny + nu, ny + nu) and ``yref``
-        (N, ny + nu): stage ``i``'s weight and reference of the residual ``[C_g x; du]``; ``W_e``,
-        ``yref_e``: the terminal node's; ``lbu, ubu`` (N, nu) or None: bounds of ``du`` at the nodes
-        ``0..N-1`` (None: no bound at any node); ``lbx, ubx`` (N, nu) or None: bounds of the
-        ``u(k-1)`` part of the state at nodes ``1..N`` (row ``i - 1`` for node ``i``).
+        ``Ag, Bg, Cg, eg``: the prediction model; ``W`` (Nu, ny + nu, ny + nu) and ``yref``
+        (Nu, ny + nu): node ``i``'s weight and reference of the residual ``[C_g x; du]``;
+        ``Vx_e`` ((N - Nu + 1) ny, nx + nu), ``W_e``, ``yref_e``: the terminal node's residual
+        ``Vx_e x - yref_e``, the outputs ``y(k+Nu+j)``, ``j = 0..N-Nu``, with the input held;
+        ``lbu, ubu`` (Nu, nu) or None: bounds of ``du`` at the nodes ``0..Nu-1``; ``lbx, ubx``
+        (Nu, nu) or None: bounds of the ``u(k-1)`` part of the state at nodes ``1..Nu`` (row
+        ``i - 1`` for node ``i``); ``nx``.
     """
     N, N0, Nu = p["N"], p["N0"], p["Nu"]
     Ag, Bg, Cg, eg = augmented(p)
     ny, nu = Cg.shape[0], Bg.shape[1]
     nx = Ag.shape[0] - nu
     Wy, Wu = p["Qy"].T @ p["Qy"], p["Qu"].T @ p["Qu"]
-    W = np.zeros((N, ny + nu, ny + nu))
-    yref = np.zeros((N, ny + nu))
-    for i in range(N):
+    W = np.zeros((Nu, ny + nu, ny + nu))
+    yref = np.zeros((Nu, ny + nu))
+    for i in range(Nu):
         if i > N0:
             W[i, :ny, :ny] = Wy
         W[i, ny:, ny:] = Wu
         if i >= 1:
             yref[i, :ny] = p["w"][i - 1]
+    tail = N - Nu + 1
+    Vx_e = np.zeros((tail * ny, Ag.shape[0]))
+    yref_e = np.zeros(tail * ny)
+    W_e = np.zeros((tail * ny, tail * ny))
+    power, drift = np.eye(Ag.shape[0]), np.zeros(Ag.shape[0])  # A_g^j and sum_{i<j} A_g^i e_g
+    for j in range(tail):
+        step, rows = Nu + j, slice(j * ny, (j + 1) * ny)
+        Vx_e[rows] = Cg @ power
+        yref_e[rows] = p["w"][step - 1] - Cg @ drift
+        if step > N0:
+            W_e[rows, rows] = Wy
+        drift = Ag @ drift + eg
+        power = Ag @ power
     lbu = ubu = lbx = ubx = None
-    if Nu < N or p["du_min"] is not None:
-        lo = p["du_min"] if p["du_min"] is not None else np.full(nu, -BIG)
-        hi = p["du_max"] if p["du_max"] is not None else np.full(nu, BIG)
-        lbu = np.array([lo if i < Nu else np.zeros(nu) for i in range(N)])
-        ubu = np.array([hi if i < Nu else np.zeros(nu) for i in range(N)])
+    if p["du_min"] is not None:
+        lbu, ubu = np.tile(p["du_min"], (Nu, 1)), np.tile(p["du_max"], (Nu, 1))
     if p["u_min"] is not None:
         shift = p["x0"][nx:] - p["u_prev"]
-        lbx = np.array([p["u_min"] + shift if i <= Nu else np.full(nu, -BIG) for i in range(1, N + 1)])
-        ubx = np.array([p["u_max"] + shift if i <= Nu else np.full(nu, BIG) for i in range(1, N + 1)])
-    return {"Ag": Ag, "Bg": Bg, "Cg": Cg, "eg": eg, "W": W, "yref": yref, "W_e": Wy, "yref_e": p["w"][N - 1],
-            "lbu": lbu, "ubu": ubu, "lbx": lbx, "ubx": ubx, "nx": nx}
+        lbx, ubx = np.tile(p["u_min"] + shift, (Nu, 1)), np.tile(p["u_max"] + shift, (Nu, 1))
+    return {"Ag": Ag, "Bg": Bg, "Cg": Cg, "eg": eg, "W": W, "yref": yref, "Vx_e": Vx_e, "W_e": W_e,
+            "yref_e": yref_e, "lbu": lbu, "ubu": ubu, "lbx": lbx, "ubx": ubx, "nx": nx}
 
 
 # ---------------------------------------------------------------------------------------------
@@ -205,7 +216,7 @@ def _ocp(p: dict, lay: dict, workdir: Path):
 
     Ag, Bg, Cg, eg = lay["Ag"], lay["Bg"], lay["Cg"], lay["eg"]
     nxg, nu, ny = Ag.shape[0], Bg.shape[1], Cg.shape[0]
-    N = p["N"]
+    Nu = p["Nu"]
     model = AcadosModel()
     model.name = "gpc"
     x, u = ca.SX.sym("x", nxg), ca.SX.sym("u", nu)
@@ -213,7 +224,7 @@ def _ocp(p: dict, lay: dict, workdir: Path):
     model.disc_dyn_expr = ca.mtimes(ca.DM(Ag), x) + ca.mtimes(ca.DM(Bg), u) + ca.DM(eg)
     ocp = AcadosOcp()
     ocp.model = model
-    ocp.dims.N = N
+    ocp.dims.N = Nu
     ocp.code_export_directory = str(workdir / "c_generated_code")
     ocp.cost.cost_type_0 = ocp.cost.cost_type = "LINEAR_LS"
     ocp.cost.cost_type_e = "LINEAR_LS"
@@ -221,9 +232,9 @@ def _ocp(p: dict, lay: dict, workdir: Path):
     Vu = np.vstack([np.zeros((ny, nu)), np.eye(nu)])
     ocp.cost.Vx_0 = ocp.cost.Vx = Vx
     ocp.cost.Vu_0 = ocp.cost.Vu = Vu
-    ocp.cost.W_0, ocp.cost.W = lay["W"][0], lay["W"][min(1, N - 1)]
-    ocp.cost.yref_0, ocp.cost.yref = lay["yref"][0], lay["yref"][min(1, N - 1)]
-    ocp.cost.Vx_e, ocp.cost.W_e, ocp.cost.yref_e = Cg, lay["W_e"], lay["yref_e"]
+    ocp.cost.W_0, ocp.cost.W = lay["W"][0], lay["W"][min(1, Nu - 1)]
+    ocp.cost.yref_0, ocp.cost.yref = lay["yref"][0], lay["yref"][min(1, Nu - 1)]
+    ocp.cost.Vx_e, ocp.cost.W_e, ocp.cost.yref_e = lay["Vx_e"], lay["W_e"], lay["yref_e"]
     ocp.constraints.x0 = p["x0"]
     if lay["lbu"] is not None:
         ocp.constraints.idxbu = np.arange(nu)
@@ -234,7 +245,7 @@ def _ocp(p: dict, lay: dict, workdir: Path):
         ocp.constraints.lbx, ocp.constraints.ubx = lay["lbx"][0], lay["ubx"][0]
         ocp.constraints.lbx_e, ocp.constraints.ubx_e = lay["lbx"][-1], lay["ubx"][-1]
     so = ocp.solver_options
-    so.tf = float(N)  # intervals of 1: the stage costs are not scaled
+    so.tf = float(Nu)  # intervals of 1: the stage costs are not scaled
     so.integrator_type = "DISCRETE"
     so.nlp_solver_type = "SQP_RTI"
     so.hessian_approx = "GAUSS_NEWTON"
@@ -248,15 +259,15 @@ def _ocp(p: dict, lay: dict, workdir: Path):
 
 
 def _set_stages(solver, p: dict, lay: dict) -> None:
-    N = p["N"]
-    for i in range(N):
+    Nu = p["Nu"]
+    for i in range(Nu):
         solver.cost_set(i, "W", lay["W"][i])
         solver.cost_set(i, "yref", lay["yref"][i])
         if lay["lbu"] is not None:
             solver.constraints_set(i, "lbu", lay["lbu"][i])
             solver.constraints_set(i, "ubu", lay["ubu"][i])
     if lay["lbx"] is not None:
-        for i in range(1, N + 1):
+        for i in range(1, Nu + 1):
             solver.constraints_set(i, "lbx", lay["lbx"][i - 1])
             solver.constraints_set(i, "ubx", lay["ubx"][i - 1])
     solver.constraints_set(0, "lbx", p["x0"])
@@ -288,12 +299,9 @@ def solve(p: dict, workdir: Path, repeats: int) -> dict:
         iters.append(int(np.sum(solver.get_stats("qp_iter"))))
         statuses.append(int(status))
     seq = np.array([solver.get(i, "u") for i in range(p["Nu"])])
-    states = np.array([solver.get(i, "x") for i in range(p["N"] + 1)])
-    # the stand-in bounds must never bind: the largest |du| and |u(k-1) part| as a fraction of BIG
-    reach = max(float(np.max(np.abs(seq))), float(np.max(np.abs(states[:, lay["nx"]:])))) / BIG
-    return {"big_fraction": reach, "time_tot_us": [1e6 * t for t in times[1:]], "qp_iter": iters[1:], "status": statuses[1:],
+    return {"time_tot_us": [1e6 * t for t in times[1:]], "qp_iter": iters[1:], "status": statuses[1:],
             "move": seq[0].tolist(), "sequence": seq.tolist(), "build_s": build_s,
-            "posing": "du = 0 bounds on nodes Nu..N-1" if p["Nu"] < p["N"] else "horizon N, no blocking"}
+            "posing": f"{p['Nu']} intervals, outputs k+{p['Nu']}..k+{p['N']} as the terminal cost"}
 
 
 def main(argv=None) -> int:

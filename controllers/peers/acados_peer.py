@@ -58,8 +58,6 @@ class AcadosResult:
         Code generation and compilation of the solver (s).
     posing : str
         How the control horizon was posed.
-    big_fraction : float
-        The largest ``|du|`` or ``|u(k-1)|`` of the solution over the driver's stand-in bound.
     """
 
     time_tot_us: np.ndarray
@@ -69,7 +67,6 @@ class AcadosResult:
     sequence: np.ndarray
     build_s: float
     posing: str
-    big_fraction: float
 
     @property
     def median_us(self) -> float:
@@ -153,7 +150,7 @@ def run_acados(python: Path, problem: dict, workdir: Path, repeats: int, cpu: in
     out = json.loads(proc.stdout.strip().splitlines()[-1])
     return AcadosResult(time_tot_us=np.array(out["time_tot_us"]), qp_iter=np.array(out["qp_iter"]),
                         status=out["status"], move=np.array(out["move"]), sequence=np.array(out["sequence"]),
-                        build_s=float(out["build_s"]), posing=out["posing"], big_fraction=float(out["big_fraction"]))
+                        build_s=float(out["build_s"]), posing=out["posing"])
 
 
 def sample_problem(spec, settings, sample) -> dict:
