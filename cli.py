@@ -427,10 +427,16 @@ def bench_model_cmd(robots: tuple[str, ...], json_file: str | None) -> None:
 @click.option("--quick", is_flag=True, help="Few repetitions (a smoke run; the medians are noisy).")
 @click.option("--robot/--no-robot", default=True, show_default=True,
               help="Also run robot-s-curve and report the control-loop time per sample against Ts.")
-@click.option("--rows", type=click.Choice(["all", "unconstrained", "constrained"]), default="all", show_default=True,
-              help="Backend c: which rows to time (constrained: platform-4rrr with bounds, DAQP and OSQP).")
+@click.option("--rows", type=click.Choice(["all", "unconstrained", "constrained", "horizons"]), default="all",
+              show_default=True,
+              help="Backend c: which rows to time (constrained: platform-4rrr with bounds, DAQP and OSQP; horizons: "
+                   "platform-4rrr at N up to 200 per solver, with acados).")
+@click.option("--acados/--no-acados", default=True, show_default=True,
+              help="Backend c, horizons: also time acados (installed on first use into its own environment under "
+                   "the build folder, about 100 MB).")
 @user_errors
-def bench_controller_cmd(backend: str, json_file: str | None, quick: bool, robot: bool, rows: str) -> None:
+def bench_controller_cmd(backend: str, json_file: str | None, quick: bool, robot: bool, rows: str,
+                         acados: bool) -> None:
     """Median time of GPC solve + observer step and of the Kalman steady state, with reference ratios.
 
     With --robot (the default) the robot-s-curve run of paper 001 follows: the control step's time
@@ -443,7 +449,7 @@ def bench_controller_cmd(backend: str, json_file: str | None, quick: bool, robot
 
         usable_file(json_file)  # before minutes of timing, not after
     if backend == "c":
-        _bench_controller_c(json_file, quick, rows)
+        _bench_controller_c(json_file, quick, rows, acados)
     else:
         _bench_controller_python(json_file, quick)
     if robot:
@@ -485,9 +491,10 @@ def _bench_controller_python(json_file: str | None, quick: bool) -> None:
         click.echo(f"wrote {json_file}")
 
 
-def _bench_controller_c(json_file: str | None, quick: bool, which: str = "all") -> None:
-    """The constrained rows of platform-4rrr (N = 10 / Nu = 5, N = 20 / Nu = 19) with DAQP and OSQP, then
-    gpcgen_step on every shipped robot (mechanical and global model), N = 10, 20, 40, Nu = N-1 and 5."""
+def _bench_controller_c(json_file: str | None, quick: bool, which: str = "all", acados: bool = True) -> None:
+    """The constrained rows of platform-4rrr (N = 10 / Nu = 5, N = 20 / Nu = 19) with DAQP and OSQP, the long
+    horizons of platform-4rrr (N up to 200, per solver, with acados), then gpcgen_step on every shipped
+    robot (mechanical and global model), N = 10, 20, 40, Nu = N-1 and 5."""
     from controllers.c.bench import format_c_rows, rows_as_dicts, run_c_benchmarks
     from controllers.c.qp_bench import format_qp_rows, qp_as_dict, run_qp_benchmarks
 
@@ -504,6 +511,17 @@ def _bench_controller_c(json_file: str | None, quick: bool, which: str = "all") 
         click.echo("backend c, constrained GPC (platform-4rrr, global model; bounds on the voltages and their increments)")
         click.echo(format_qp_rows(qp))
         payload["constrained"] = qp_as_dict(qp)
+        if which == "all":
+            click.echo("")
+    if which in ("all", "horizons"):
+        from controllers.c.horizon_bench import run_horizon_benchmarks
+        from controllers.c.horizon_report import format_horizon, horizon_as_dict
+
+        click.echo("backend c, long horizons: platform-4rrr per solver, against acados ...", err=True)
+        hb = run_horizon_benchmarks(quick=quick, acados=acados, progress=lambda msg: click.echo(msg, err=True))
+        click.echo("backend c, long horizons (platform-4rrr, global model; per solver, without and with bounds)")
+        click.echo(format_horizon(hb))
+        payload["horizons"] = horizon_as_dict(hb)
         if which == "all":
             click.echo("")
     if which in ("all", "unconstrained"):  # the same print-a-table steps as the constrained rows above
