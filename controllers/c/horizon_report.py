@@ -74,8 +74,7 @@ def format_horizon(b: HorizonBench) -> str:
         "the move without bounds, the sample with the most active bounds with them; acados = median time_tot",
         "(SQP_RTI, one QP: building, partial condensing and HPIPM with the classical Riccati recursion, tolerances",
         "1e-10, from a zero iterate), it = its QP iterations; DAQP/OSQP own = their reported setup + solve of the",
-        "condensed QP (built in numpy, not timed), cold; step/acados = the whole step of the "
-        f"{b.solvers[0]} solver / acados.",
+        f"condensed QP (built in numpy, not timed), cold; step/acados = the whole step of the {b.solvers[0]} solver / acados.",
     ]
     if any(p.acados_posing for p in b.peers):
         lines.append("acados has no control horizon shorter than its horizon in one phase: it is given the same QP with")
