@@ -176,7 +176,8 @@ def test_bench_controller_c_quick_prints_its_table_and_verdicts():
     from controllers.c.bench import MEMORY, P99_FACTOR, SPEEDUP, TARGETS
     from modelgen.description import shipped_robots
 
-    result = CliRunner().invoke(cli.main, ["bench", "controller", "--backend", "c", "--quick", "--no-robot"])
+    result = CliRunner().invoke(cli.main, ["bench", "controller", "--backend", "c", "--quick", "--no-robot",
+                                           "--no-acados"])
     assert result.exit_code == 0, result.output
     lines = result.stdout.splitlines()  # the progress messages go to stderr
     start = lines.index("backend c (compiled GPC + square-root Kalman loop, incremental, corrector-predictor, 1 kHz)")
