@@ -20,8 +20,9 @@ most active bounds among the first ones with them), recorded from the compiled l
 (:func:`controllers.c.qp_bench._closed_loop`) with the condensed solver: acados
 (:mod:`controllers.peers.acados_peer`; its ``time_tot``, which includes building and condensing the
 QP, so it compares with the whole step) and, with bounds, DAQP and OSQP on the condensed QP of the
-numpy GPC (:func:`controllers.c.qp_bench._peers`, up to :data:`PEER_QP_N`). Their first moves are
-compared with the loop's.
+numpy GPC (:func:`controllers.c.qp_bench._peers`; DAQP up to :data:`PEER_QP_N`, OSQP up to
+:data:`PEER_OSQP_N`, so that they add a minute, not ten). Their first moves are compared with the
+loop's.
 
 Targets, printed as met or SHORT: the GPC phase growing at most like ``N^1.2`` with the Riccati
 solver (without bounds); at N = 100 / Nu = 99 the whole step faster than acados' ``time_tot`` on the
@@ -52,8 +53,10 @@ GROWTH = 1.2
 AUTO_FACTOR = 1.10
 TARGET_SIZE = (100, 99)
 AGREEMENT = 1e-6
-#: DAQP and OSQP take the condensed QP up to this N (DAQP needs 40 ms a solve at N = 100).
+#: DAQP takes the condensed QP up to this N (its solve grows like N^3: tens of ms at N = 100).
 PEER_QP_N = 100
+#: OSQP (ADMM to eps 1e-9, cold) takes it up to this N only: beyond, one solve takes seconds.
+PEER_OSQP_N = 20
 
 
 @dataclass
@@ -220,7 +223,7 @@ def _peer_sample(setup, case, N, Nu, build, samples, acados_py, acados_repeats, 
     if case == "bounds" and peers_ok and N <= PEER_QP_N:
         from controllers.c.qp_bench import _export_qp, _peers
 
-        p = _peers([(*_export_qp(setup, s, rec), move_c)], qp_repeats)
+        p = _peers([(*_export_qp(setup, s, rec), move_c)], qp_repeats, osqp_too=N <= PEER_OSQP_N)
         out.daqp_us, out.osqp_us = p["daqp_own"], p["osqp_own"]
         out.daqp_diff, out.osqp_diff = p["diff_daqp"], p["diff_osqp"]
     return out

@@ -6,8 +6,8 @@ from dataclasses import asdict
 
 import numpy as np
 
-from controllers.c.horizon_bench import (AGREEMENT, AUTO_FACTOR, BOUNDS, GROWTH, MEMORY_LIMIT, TARGET_SIZE,
-                                         HorizonBench)
+from controllers.c.horizon_bench import (AGREEMENT, AUTO_FACTOR, BOUNDS, GROWTH, MEMORY_LIMIT, PEER_OSQP_N,
+                                         PEER_QP_N, TARGET_SIZE, HorizonBench)
 from controllers.c.qp_bench import CASES
 
 __all__ = ["format_horizon", "horizon_as_dict", "verdict"]
@@ -74,7 +74,8 @@ def format_horizon(b: HorizonBench) -> str:
         "the move without bounds, the sample with the most active bounds with them; acados = median time_tot",
         "(SQP_RTI, one QP: building, partial condensing and HPIPM with the classical Riccati recursion, tolerances",
         "1e-10, from a zero iterate), it = its QP iterations; DAQP/OSQP own = their reported setup + solve of the",
-        f"condensed QP (built in numpy, not timed), cold; step/acados = the whole step of the {b.solvers[0]} solver / acados.",
+        f"condensed QP (built in numpy, not timed), cold, DAQP up to N = {PEER_QP_N}, OSQP up to N = {PEER_OSQP_N} (beyond, a",
+        f"solve to eps 1e-9 takes seconds); step/acados = the whole step of the {b.solvers[0]} solver / acados.",
     ]
     if any(p.acados_posing for p in b.peers):
         lines.append("acados has no control horizon shorter than its horizon in one phase: it is given the same QP with")

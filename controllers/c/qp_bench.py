@@ -213,8 +213,11 @@ def _median_time(fn, repeats: int) -> tuple[float, list]:
     return statistics.median(ts) / 1e3, out
 
 
-def _peers(qps, repeats: int) -> dict:
-    """DAQP and OSQP on each exported QP: median times (us), iterations, the largest disagreement."""
+def _peers(qps, repeats: int, osqp_too: bool = True) -> dict:
+    """DAQP and OSQP on each exported QP: median times (us), iterations, the largest disagreement.
+
+    ``osqp_too`` false runs DAQP alone (OSQP's figures are then nan).
+    """
     import daqp
     import osqp
     from scipy import sparse
@@ -238,6 +241,12 @@ def _peers(qps, repeats: int) -> dict:
         res["daqp_own"].append(statistics.median((o[3]["setup_time"] + o[3]["solve_time"]) * 1e6 for o in out))
         res["daqp_it"].append(info["iterations"])
         diff_d = max(diff_d, float(np.max(np.abs(np.asarray(x) - ours))))
+        diff_c = max(diff_c, float(np.max(np.abs(first - move_c))))
+        if not osqp_too:
+            for k in ("osqp_call", "osqp_own", "osqp_solve"):
+                res[k].append(float("nan"))
+            diff_o = float("nan")
+            continue
         P = sparse.triu(sparse.csc_matrix(H), format="csc")
         Aos = sparse.csc_matrix(np.vstack([np.eye(n), L]))
 
@@ -253,7 +262,6 @@ def _peers(qps, repeats: int) -> dict:
         res["osqp_own"].append(statistics.median((o.info.setup_time + o.info.solve_time) * 1e6 for o in out))
         res["osqp_solve"].append(statistics.median(o.info.solve_time * 1e6 for o in out))
         diff_o = max(diff_o, float(np.max(np.abs(np.asarray(r.x) - ours))))
-        diff_c = max(diff_c, float(np.max(np.abs(first - move_c))))
     out = {k: float(statistics.median(v)) for k, v in res.items()}
     out.update(diff_daqp=diff_d, diff_osqp=diff_o, diff_c=diff_c)
     return out
