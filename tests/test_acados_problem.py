@@ -135,3 +135,26 @@ def test_the_posing_has_no_bounds_without_the_problems():
     lay = stage_layout(load_problem(_problem(8, 3, bounded=False)))
     assert lay["lbu"] is None and lay["lbx"] is None
     assert lay["W"].shape[0] == 3 and lay["Vx_e"].shape[0] == (8 - 3 + 1) * 2
+
+
+def test_the_driver_refuses_bad_arguments_before_loading_acados(tmp_path, capsys):
+    from controllers.peers.acados_driver import main
+
+    path = tmp_path / "p.json"
+    path.write_text(json.dumps({**_problem(8, 3, bounded=False), "Nu": 0}))
+    with pytest.raises(SystemExit):
+        main([str(path), str(tmp_path), "--repeats", "0"])
+    assert "--repeats: expected an integer >= 1, got 0" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main([str(path)])
+    assert "PROBLEM and WORKDIR" in capsys.readouterr().err
+    with pytest.raises(ProblemError, match="N, N0, Nu"):
+        main([str(path), str(tmp_path)])
+
+
+def test_a_missing_environment_is_a_one_line_reason(tmp_path):
+    from controllers.peers.acados_peer import PeerUnavailable, acados_python
+
+    with pytest.raises(PeerUnavailable) as info:
+        acados_python(tmp_path / "no-venv", install=False)
+    assert "\n" not in str(info.value) and "not installed" in str(info.value)
