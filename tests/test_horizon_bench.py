@@ -96,7 +96,10 @@ def test_a_tiny_run_prints_every_row_and_target(tiny):
     expected = [(s, c, N, Nu) for N in (6, 12) for Nu in control_horizons(N) for c in ("unconstrained", "bounds")
                 for s in solvers()]
     assert [(s, c, int(N), int(Nu)) for s, c, N, Nu, _ in rows] == expected
-    for *_, rest in rows:
+    for solver, case, _, _, rest in rows:
+        if solver == "riccati" and case == "bounds":  # the loop's recursion takes no bounds (yet)
+            assert rest.startswith("skipped: refused by gpcgen_create: "), rest
+            continue
         figures = re.fullmatch(r"\s*([0-9.]+)u\s+([0-9.]+)u\s+([0-9.]+)u\s+([0-9.]+)u\s+([0-9.]+)Ki\s+(\d+)/(\d+)\s*", rest)
         assert figures, rest
         median, p99, top = (float(figures[i]) for i in (1, 2, 3))

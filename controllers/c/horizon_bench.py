@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import re
 import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -164,8 +165,16 @@ def _at_bound(table, columns, settings) -> int:
 def _time_row(setup, solver, case, N, Nu, build, samples, repeats) -> HorizonRow:
     from controllers.experiments.robot_cases import run_robot_c
 
+    from controllers.loop_model import LoopError
+
     s = _settings(setup, solver, case)
-    mem = _memsize(setup, s, build)
+    try:
+        mem = _memsize(setup, s, build)
+    except LoopError as exc:  # a combination the loop refuses (riccati with bounds): a row that says so
+        status = re.search(r"got (GPCGEN_\w+)", str(exc))
+        why = " (the loop's riccati solver takes no bounds)" if solver == "riccati" and case == "bounds" else ""
+        return HorizonRow(solver=solver, case=case, N=N, Nu=Nu, memory_bytes=0,
+                          skipped=f"refused by gpcgen_create: {status[1] if status else str(exc)[:80]}{why}")
     row = HorizonRow(solver=solver, case=case, N=N, Nu=Nu, memory_bytes=mem)
     if mem > MEMORY_LIMIT:
         row.skipped = f"memory {mem / 2**20:.1f} MiB > {MEMORY_LIMIT / 2**20:g} MiB"
@@ -300,8 +309,10 @@ def horizon_targets(b: HorizonBench) -> list:
         out.append((text, False, "riccati solver not available"))
     else:
         e = b.exponents.get(("riccati", "unconstrained", "gpc"), float("nan"))
-        out.append((f"{text} (N = {', '.join(map(str, Ns))}: {e:.2f})", bool(e <= GROWTH) if np.isfinite(e) else False,
-                    "" if np.isfinite(e) else "fewer than two horizons"))
+        if np.isfinite(e):
+            out.append((f"{text} (N = {', '.join(map(str, Ns))}: {e:.2f})", bool(e <= GROWTH), ""))
+        else:
+            out.append((text, False, "fewer than two horizons ran"))
     N, Nu = TARGET_SIZE
     for case in ("unconstrained", "bounds"):
         peer = next((p for p in b.peers if (p.case, p.N, p.Nu) == (case, N, Nu)), None)

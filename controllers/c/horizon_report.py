@@ -55,7 +55,8 @@ def format_horizon(b: HorizonBench) -> str:
         Ns = sorted({r.N for r in b.rows if (r.solver, r.case) == (solver, case) and r.Nu == r.N - 1
                      and not r.skipped})
         shown = f"{e:.2f}" if np.isfinite(e) else "-"
-        lines.append(f"  {solver:<10} {case:<13} {what + ':':<5} {shown:>5}  (N = {', '.join(map(str, Ns))})")
+        over = f"N = {', '.join(map(str, Ns))}" if Ns else "no row ran"
+        lines.append(f"  {solver:<10} {case:<13} {what + ':':<5} {shown:>5}  ({over})")
     lines.append("")
     head = (f"{'bounds':<13} {'N':>3} {'Nu':>3} {'sample':>6} {'active':>6} {'acados':>10} {'p99':>10} {'it':>4} "
             f"{'DAQP own':>10} {'OSQP own':>10} {'step/acados':>11}")
