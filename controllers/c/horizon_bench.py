@@ -13,7 +13,8 @@ phase (prediction, factorisation, QP: from a run with the phase clock) and ``gpc
 configuration whose memory exceeds :data:`MEMORY_LIMIT` is not run; its row says so.
 
 The growth exponent of a solver is the least-squares slope of ``log time`` against ``log N`` over
-its rows with ``Nu = N - 1`` (of the whole step and of the GPC phase).
+its rows with ``Nu = N - 1`` (of the whole step and of the GPC phase). The solvers' runs of a
+configuration are interleaved in rounds, so that the machine's slow spells hit them alike.
 
 Peers, at one sample of each configuration (during the move without bounds; the sample with the
 most active bounds among the first ones with them), recorded from the compiled loop
@@ -162,9 +163,8 @@ def _at_bound(table, columns, settings) -> int:
     return int(np.count_nonzero(hit[1:]))
 
 
-def _time_row(setup, solver, case, N, Nu, build, samples, repeats) -> HorizonRow:
-    from controllers.experiments.robot_cases import run_robot_c
-
+def _new_row(setup, solver, case, N, Nu, build) -> tuple[HorizonRow, object]:
+    """The row and settings of one configuration; a row already ``skipped`` when it is refused or too big."""
     from controllers.loop_model import LoopError
 
     s = _settings(setup, solver, case)
@@ -174,30 +174,45 @@ def _time_row(setup, solver, case, N, Nu, build, samples, repeats) -> HorizonRow
         status = re.search(r"got (GPCGEN_\w+)", str(exc))
         why = " (the loop's riccati solver takes no bounds)" if solver == "riccati" and case == "bounds" else ""
         return HorizonRow(solver=solver, case=case, N=N, Nu=Nu, memory_bytes=0,
-                          skipped=f"refused by gpcgen_create: {status[1] if status else str(exc)[:80]}{why}")
+                          skipped=f"refused by gpcgen_create: {status[1] if status else str(exc)[:80]}{why}"), s
     row = HorizonRow(solver=solver, case=case, N=N, Nu=Nu, memory_bytes=mem)
     if mem > MEMORY_LIMIT:
         row.skipped = f"memory {mem / 2**20:.1f} MiB > {MEMORY_LIMIT / 2**20:g} MiB"
-        return row
+    return row, s
+
+
+def _time_rows(setup, case, N, Nu, build, samples, repeats, names) -> list[HorizonRow]:
+    """One row per solver; their runs interleaved in rounds, so that a slow spell of the machine hits all alike."""
+    from controllers.experiments.robot_cases import run_robot_c
+
+    made = [_new_row(setup, solver, case, N, Nu, build) for solver in names]
+    live = [(row, s) for row, s in made if not row.skipped]
     sc = dataclasses.replace(setup.scenario, duration=(samples - 1) * setup.scenario.Ts)
-    run_setup = dataclasses.replace(setup, scenario=sc, settings=s)
     cpu = _cpu()
     prefix = ["taskset", "-c", str(cpu)] if cpu is not None and shutil.which("taskset") else []
-    runs = [run_robot_c(run_setup, build / "bench", build_dir=build, timing=True, profile=False, prefix=prefix)
-            for _ in range(repeats)]
-    prof = run_robot_c(run_setup, build / "bench", build_dir=build, timing=True, prefix=prefix)
-    for r in (*runs, prof):
+
+    def run(row, s, profile):
+        r = run_robot_c(dataclasses.replace(setup, scenario=sc, settings=s), build / "bench", build_dir=build,
+                        timing=True, profile=profile, prefix=prefix)
         if r.returncode != 0:
-            raise RuntimeError(f"{solver} {case} N={N} Nu={Nu}: the harness failed: {r.stderr.strip()}")
-    plain = min(runs, key=lambda r: float(np.median(r.times[1:, 6])))
-    total = plain.times[1:, 6]
-    row.samples = int(total.size)
-    row.median_us = float(np.median(total)) * 1e6
-    row.p99_us = float(np.percentile(total, 99)) * 1e6
-    row.max_us = float(total.max()) * 1e6
-    row.gpc_us = float(np.median(prof.times[1:, 4])) * 1e6
-    row.at_bound = _at_bound(plain.table, plain.columns, s)
-    return row
+            raise RuntimeError(f"{row.solver} {case} N={N} Nu={Nu}: the harness failed: {r.stderr.strip()}")
+        return r
+
+    plain = {id(row): [] for row, _ in live}
+    for _ in range(repeats):
+        for row, s in live:
+            plain[id(row)].append(run(row, s, False))
+    for row, s in live:
+        prof = run(row, s, True)
+        best = min(plain[id(row)], key=lambda r: float(np.median(r.times[1:, 6])))
+        total = best.times[1:, 6]
+        row.samples = int(total.size)
+        row.median_us = float(np.median(total)) * 1e6
+        row.p99_us = float(np.percentile(total, 99)) * 1e6
+        row.max_us = float(total.max()) * 1e6
+        row.gpc_us = float(np.median(prof.times[1:, 4])) * 1e6
+        row.at_bound = _at_bound(best.table, best.columns, s)
+    return [row for row, _ in made]
 
 
 def _record(setup, case, build, samples):
@@ -271,11 +286,10 @@ def run_horizon_benchmarks(quick: bool = False, horizons=None, build_dir: Path |
         for Nu in control_horizons(N):
             setup = _setup("platform-4rrr", "global", N, Nu, build)
             for case in ("unconstrained", "bounds"):
-                for solver in names:
-                    row = _time_row(setup, solver, case, N, Nu, build, n, repeats)
+                for row in _time_rows(setup, case, N, Nu, build, n, repeats, names):
                     bench.rows.append(row)
                     if progress is not None:
-                        progress(f"  {solver} {case} N={N} Nu={Nu}: "
+                        progress(f"  {row.solver} {case} N={N} Nu={Nu}: "
                                  + (row.skipped or f"median {row.median_us:.1f} us, GPC {row.gpc_us:.1f} us"))
                 ran = [r for r in bench.rows if (r.case, r.N, r.Nu) == (case, N, Nu) and not r.skipped]
                 if not ran or (acados_py is None and (case != "bounds" or missing)):
