@@ -61,7 +61,8 @@ def format_horizon(b: HorizonBench) -> str:
     head = (f"{'bounds':<13} {'N':>3} {'Nu':>3} {'sample':>6} {'active':>6} {'acados':>10} {'p99':>10} {'it':>4} "
             f"{'DAQP own':>10} {'OSQP own':>10} {'step/acados':>11}")
     lines += [head, "-" * len(head)]
-    first = {(r.case, r.N, r.Nu): r for r in b.rows if r.solver == b.solvers[0] and not r.skipped}
+    mine = "auto" if "auto" in b.solvers else b.solvers[0]  # what a user of the loop gets
+    first = {(r.case, r.N, r.Nu): r for r in b.rows if r.solver == mine and not r.skipped}
     for p in b.peers:
         r = first.get((p.case, p.N, p.Nu))
         ratio = r.median_us / p.acados_us if r is not None and np.isfinite(p.acados_us) else float("nan")
@@ -76,7 +77,7 @@ def format_horizon(b: HorizonBench) -> str:
         "(SQP_RTI, one QP: building, partial condensing and HPIPM with the classical Riccati recursion, tolerances",
         "1e-10, from a zero iterate), it = its QP iterations; DAQP/OSQP own = their reported setup + solve of the",
         f"condensed QP (built in numpy, not timed), cold, DAQP up to N = {PEER_QP_N}, OSQP up to N = {PEER_OSQP_N} (beyond, a",
-        f"solve to eps 1e-9 takes seconds); step/acados = the whole step of the {b.solvers[0]} solver / acados.",
+        f"solve to eps 1e-9 takes seconds); step/acados = the whole step of the {mine} solver / acados.",
     ]
     if any(p.acados_posing for p in b.peers):
         lines.append("acados has no control horizon shorter than its horizon in one phase: it is given the same QP with")
