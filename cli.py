@@ -13,6 +13,7 @@ import sys
 
 import click
 
+
 def user_errors(func):
     """Turn the project's errors (:class:`modelgen.errors.GpcgenError`) into one line and exit status 2."""
 
@@ -96,7 +97,7 @@ def inspect_cmd(robot: str, as_json: bool, at: str | None, no_model: bool) -> No
     import json
 
     from modelgen.description import load_description
-    from modelgen.inspection import describe
+    from modelgen.inspection import describe, description_lines, model_lines
 
     if no_model and at is not None:
         raise click.UsageError("--at evaluates the model at a pose; it cannot be combined with --no-model")
@@ -118,36 +119,11 @@ def inspect_cmd(robot: str, as_json: bool, at: str | None, no_model: bool) -> No
     if as_json:
         click.echo(json.dumps(info if model_part is None else {**info, **model_part}, indent=2))
         return
-    _echo_description(info)
+    for line in description_lines(info):
+        click.echo(line)
     if model_part is not None:
-        _echo_model(model_part)
-
-
-def _echo_matrix(name: str, value, unit: str = "") -> None:
-    import numpy as np
-
-    arr = np.atleast_2d(np.asarray(value, dtype=float))
-    click.echo(f"{name} ({arr.shape[0]} x {arr.shape[1]}){' ' + unit if unit else ''}:")
-    for row in arr:
-        click.echo("    " + " ".join(f"{v:11.4g}" for v in row))
-
-
-def _echo_model(part: dict) -> None:
-    m = part["model"]
-    click.echo(f"model: nx = {m['nx']} (X = {' '.join(m['coordinates']['X'])}), "
-               f"nxg = {m['nxg']} (+ {' '.join(m['coordinates']['Xg'][m['nx']:])}), "
-               f"{m['n_physical']} physical coordinates, linearisation '{m['linearization_form']}'")
-    click.echo("functions (SX instructions, work sizes w / iw):")
-    for quantity, f in part["functions"].items():
-        size = f"{f['instructions']:>6}" if "instructions" in f else "   (MX)"
-        click.echo(f"    {f['symbol']:<42}{size}   w {f['sz_w']:>5}  iw {f['sz_iw']:>4}")
-    at = part["at"]
-    click.echo(f"at pose {', '.join(f'{v:.6g}' for v in at['pose'])} (zero velocity):")
-    _echo_matrix("M(s)", at["M"])
-    _echo_matrix("R(x) = ds/dx", at["R"])
-    _echo_matrix("R^T T", at["RtT"])
-    _echo_matrix("Ac", at["Ac"])
-    _echo_matrix("Bc", at["Bc"])
+        for line in model_lines(model_part):
+            click.echo(line)
 
 
 @main.command("generate")
@@ -215,64 +191,6 @@ def generate_cmd(robots: tuple[str, ...], all_robots: bool, out: pathlib.Path | 
 
 
 # Units of the description's numbers, for the text form of ``inspect``.
-_DRIVE_UNITS = {
-    "resistance": "ohm", "inductance": "H", "torque_constant": "Nm/A", "speed_constant": "V s/rad",
-    "rotor_inertia": "kg m^2", "gear_ratio": "", "efficiency": "", "max_voltage": "V",
-    "max_current": "A", "reflected_rotor_inertia": "kg m^2", "electrical_time_constant": "s",
-    "joint_torque_at_max_current": "Nm",
-}
-
-
-def _g(value) -> str:
-    if isinstance(value, (list, tuple)):
-        return "[" + ", ".join(_g(v) for v in value) + "]"
-    return f"{value:.6g}" if isinstance(value, float) else str(value)
-
-
-def _echo_description(info: dict) -> None:
-    """Text form of :func:`modelgen.inspection.describe`; keys it does not know are shown as JSON."""
-    import json
-
-    shown = {"name", "summary", "schema", "file", "sha256", "dof", "n_arms", "n_drives", "driven_arms",
-             "gravity", "coordinates", "platform", "arms", "drives", "home"}
-    kind = "point platform" if info["dof"] == 2 else "rigid platform"
-    driven = ", ".join(str(k) for k in info["driven_arms"])
-    click.echo(f"{info['name']}: {info['summary']}")
-    click.echo(f"  file     {info['file']}")
-    click.echo(f"  sha256   {info['sha256']}")
-    click.echo(f"  schema   {info['schema']}")
-    click.echo(f"  dof      {info['dof']} ({kind}); {info['n_arms']} arms, {info['n_drives']} driven "
-               f"(arms {driven})")
-    click.echo(f"  gravity  {_g(info['gravity'])} m/s^2")
-    click.echo(f"  s        {' '.join(info['coordinates']['s'])}")
-    click.echo(f"  x        {' '.join(info['coordinates']['x'])}")
-    home = ", ".join(f"{c} = {_g(v)}" for c, v in zip(info["coordinates"]["x"], info["home"]))
-    click.echo(f"  home     {home}  ({'m' if info['dof'] == 2 else 'm, m, rad'})")
-    p = info["platform"]
-    extra = f", inertia {_g(p['inertia'])} kg m^2, com {_g(p['com'])} m" if "inertia" in p else ""
-    click.echo(f"platform: mass {_g(p['mass'])} kg{extra}")
-    for arm in info["arms"]:
-        drive = arm["drive"] if arm["drive"] is not None else "none (passive)"
-        click.echo(f"arm {arm['number']} ({', '.join(arm['coordinates'])}): base {_g(arm['base'])} m, "
-                   f"attach {_g(arm['attach'])} m, elbow {arm['elbow']:+d}, drive {drive}")
-        for part in ("proximal", "distal"):
-            link = arm[part]
-            click.echo(f"    {part:<9}length {_g(link['length'])} m, mass {_g(link['mass'])} kg, "
-                       f"com {_g(link['com'])} m, inertia {_g(link['inertia'])} kg m^2")
-        lo, hi = arm["reach_range"]
-        click.echo(f"    reach at home {_g(arm['reach_home'])} m, range ({_g(lo)}, {_g(hi)}) m")
-    for key, d in info["drives"].items():
-        used = ", ".join(str(k) for k in d["arms"]) or "no arm"
-        click.echo(f"drive {key} (arms {used}):")
-        values = [f"{k} {_g(v)} {_DRIVE_UNITS.get(k, '')}".rstrip()
-                  for k, v in d.items() if k != "arms" and v is not None]
-        for start in range(0, len(values), 3):
-            click.echo("    " + ", ".join(values[start:start + 3]))
-    for key, value in info.items():
-        if key not in shown:
-            click.echo(f"{key}: {json.dumps(value)}")
-
-
 # ---------------------------------------------------------------------------------------------
 # closed-loop scenarios (controllers.experiments)
 # ---------------------------------------------------------------------------------------------

@@ -146,3 +146,98 @@ def describe(desc: RobotDescription) -> dict[str, Any]:
 
 def _link_dict(link: Link) -> dict[str, float]:
     return {"length": link.length, "mass": link.mass, "com": link.com, "inertia": link.inertia}
+
+
+# ---- text form (gpcgen inspect) ------------------------------------------------------------
+
+
+def _matrix_lines(name: str, value, unit: str = "") -> list[str]:
+    out: list[str] = []
+    arr = np.atleast_2d(np.asarray(value, dtype=float))
+    out.append(f"{name} ({arr.shape[0]} x {arr.shape[1]}){' ' + unit if unit else ''}:")
+    for row in arr:
+        out.append("    " + " ".join(f"{v:11.4g}" for v in row))
+    return out
+
+
+def model_lines(part: dict) -> list[str]:
+    """Text form of :func:`model_info` (``gpcgen inspect``), one string a line."""
+    out: list[str] = []
+    m = part["model"]
+    out.append(f"model: nx = {m['nx']} (X = {' '.join(m['coordinates']['X'])}), "
+               f"nxg = {m['nxg']} (+ {' '.join(m['coordinates']['Xg'][m['nx']:])}), "
+               f"{m['n_physical']} physical coordinates, linearisation '{m['linearization_form']}'")
+    out.append("functions (SX instructions, work sizes w / iw):")
+    for f in part["functions"].values():
+        size = f"{f['instructions']:>6}" if "instructions" in f else "   (MX)"
+        out.append(f"    {f['symbol']:<42}{size}   w {f['sz_w']:>5}  iw {f['sz_iw']:>4}")
+    at = part["at"]
+    out.append(f"at pose {', '.join(f'{v:.6g}' for v in at['pose'])} (zero velocity):")
+    out += _matrix_lines("M(s)", at["M"])
+    out += _matrix_lines("R(x) = ds/dx", at["R"])
+    out += _matrix_lines("R^T T", at["RtT"])
+    out += _matrix_lines("Ac", at["Ac"])
+    out += _matrix_lines("Bc", at["Bc"])
+    return out
+
+
+_DRIVE_UNITS = {
+    "resistance": "ohm", "inductance": "H", "torque_constant": "Nm/A", "speed_constant": "V s/rad",
+    "rotor_inertia": "kg m^2", "gear_ratio": "", "efficiency": "", "max_voltage": "V",
+    "max_current": "A", "reflected_rotor_inertia": "kg m^2", "electrical_time_constant": "s",
+    "joint_torque_at_max_current": "Nm",
+}
+
+
+def _g(value) -> str:
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(_g(v) for v in value) + "]"
+    return f"{value:.6g}" if isinstance(value, float) else str(value)
+
+
+def description_lines(info: dict) -> list[str]:
+    """Text form of :func:`describe` (``gpcgen inspect``), one string a line; keys it does not know
+    are shown as JSON."""
+    import json
+
+    out: list[str] = []
+
+    shown = {"name", "summary", "schema", "file", "sha256", "dof", "n_arms", "n_drives", "driven_arms",
+             "gravity", "coordinates", "platform", "arms", "drives", "home"}
+    kind = "point platform" if info["dof"] == 2 else "rigid platform"
+    driven = ", ".join(str(k) for k in info["driven_arms"])
+    out.append(f"{info['name']}: {info['summary']}")
+    out.append(f"  file     {info['file']}")
+    out.append(f"  sha256   {info['sha256']}")
+    out.append(f"  schema   {info['schema']}")
+    out.append(f"  dof      {info['dof']} ({kind}); {info['n_arms']} arms, {info['n_drives']} driven "
+               f"(arms {driven})")
+    out.append(f"  gravity  {_g(info['gravity'])} m/s^2")
+    out.append(f"  s        {' '.join(info['coordinates']['s'])}")
+    out.append(f"  x        {' '.join(info['coordinates']['x'])}")
+    home = ", ".join(f"{c} = {_g(v)}" for c, v in zip(info["coordinates"]["x"], info["home"]))
+    out.append(f"  home     {home}  ({'m' if info['dof'] == 2 else 'm, m, rad'})")
+    p = info["platform"]
+    extra = f", inertia {_g(p['inertia'])} kg m^2, com {_g(p['com'])} m" if "inertia" in p else ""
+    out.append(f"platform: mass {_g(p['mass'])} kg{extra}")
+    for arm in info["arms"]:
+        drive = arm["drive"] if arm["drive"] is not None else "none (passive)"
+        out.append(f"arm {arm['number']} ({', '.join(arm['coordinates'])}): base {_g(arm['base'])} m, "
+                   f"attach {_g(arm['attach'])} m, elbow {arm['elbow']:+d}, drive {drive}")
+        for part in ("proximal", "distal"):
+            link = arm[part]
+            out.append(f"    {part:<9}length {_g(link['length'])} m, mass {_g(link['mass'])} kg, "
+                       f"com {_g(link['com'])} m, inertia {_g(link['inertia'])} kg m^2")
+        lo, hi = arm["reach_range"]
+        out.append(f"    reach at home {_g(arm['reach_home'])} m, range ({_g(lo)}, {_g(hi)}) m")
+    for key, d in info["drives"].items():
+        used = ", ".join(str(k) for k in d["arms"]) or "no arm"
+        out.append(f"drive {key} (arms {used}):")
+        values = [f"{k} {_g(v)} {_DRIVE_UNITS.get(k, '')}".rstrip()
+                  for k, v in d.items() if k != "arms" and v is not None]
+        for start in range(0, len(values), 3):
+            out.append("    " + ", ".join(values[start:start + 3]))
+    for key, value in info.items():
+        if key not in shown:
+            out.append(f"{key}: {json.dumps(value)}")
+    return out
