@@ -355,8 +355,9 @@ class LoopSettings:
         The initial covariance factor ``S_init`` (lower triangular) the loop starts from at create
         and reset; None: the iteration from ``S = 0`` to convergence at ``x0``.
     solver : {"condensed", "riccati", "auto"}
-        The GPC's solver (``gpcgen_settings.solver``, docs/solvers.md): the compiled loop has the
-        Riccati recursion without bounds only; ``"auto"`` resolves as :attr:`gpc_solver` says.
+        The GPC's solver (``gpcgen_dims.solver``, docs/solvers.md; it decides the controller's
+        memory): the compiled loop has the Riccati recursion without bounds only; ``"auto"``
+        resolves as :attr:`gpc_solver` says.
     """
 
     N: int

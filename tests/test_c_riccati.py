@@ -1,4 +1,4 @@
-"""The compiled loop with the Riccati solver (``gpcgen_settings.solver``) against the numpy twin.
+"""The compiled loop with the Riccati solver (``gpcgen_dims.solver``) against the numpy twin.
 
 * Closed-loop LTI runs of the scenario files through ctypes: the C loop with
   ``GPCGEN_SOLVER_RICCATI`` against :class:`controllers.loop.ReferenceLoop` with the same solver
@@ -12,10 +12,13 @@
 
 from __future__ import annotations
 
+import ctypes
 import dataclasses
+import math
 import os
 import re
 import subprocess
+import types
 from pathlib import Path
 
 import numpy as np
@@ -106,8 +109,12 @@ def test_refusals(lti):
     spec = specs[SCENARIOS[0]]
     ctrl = sc.controllers[0]
     s = lti_c.scenario_settings(sc, spec, ctrl, "predictor", 0)
-    with pytest.raises(loop_model.LoopError, match="GPCGEN_ERR_SETTINGS"):
-        binding.CLoop(lib, spec, s, settings_override={"solver": 3})
+    # the solver is part of the dims (it decides the memory): an unknown one is refused there
+    assert lib.lib.gpcgen_memsize(ctypes.byref(_dims(nx=2, nu=1, ny=1, N=5, Nu=2, solver=3))) == 0
+    with pytest.raises(loop_model.LoopError, match="GPCGEN_ERR_DIMENSIONS"):
+        binding.CLoop(lib, spec, s, dims_override={"solver": 3})
+    with pytest.raises(loop_model.LoopError, match="settings_override: expected keys"):
+        binding.CLoop(lib, spec, s, settings_override={"solver": 1})
     bounded = dataclasses.replace(s, solver="riccati", u_min=np.full(spec.nu, -1.0), u_max=np.full(spec.nu, 1.0))
     with pytest.raises(loop_model.LoopError, match="GPCGEN_ERR_SETTINGS"):
         binding.CLoop(lib, spec, bounded)
@@ -144,6 +151,61 @@ def test_auto_resolves_as_the_numpy_twin_says(lti, N, Nu):
 # ---------------------------------------------------------------------------------------------
 # memory discipline
 # ---------------------------------------------------------------------------------------------
+
+
+def _dims(nx, nu, ny, N, Nu, N0=1, solver=0, constrained=0):
+    d = binding._Dims(nx=nx, nu=nu, ny=ny, nf=nu, np=0, N=N, Nu=Nu, N0=N0, incremental=1, nw=nx + nu, nq=nx + nu,
+                      nr=ny, constrained=constrained, nz=0, solver=solver)
+    d.sz_arg, d.sz_res, d.sz_iw, d.sz_w = 3, 3, 0, 10
+    return d
+
+
+def _solver_bytes(nx, nu, ny, N, Nu, N0=1, constrained=0):
+    """Bytes of the arrays only one solver takes (loop.c's layout, each array from a 64-byte boundary),
+    from the sizes of gpcgen_internal.h: (condensed, riccati). Real, size_t 8 bytes, int 4."""
+    def blocks(arrays):
+        return sum(64 * math.ceil(b / 64) for b in arrays)
+    n, m = Nu * nu, (N - N0) * ny + Nu * nu
+    rows, hi = 0, N - 1
+    prof = 0
+    for p in range(Nu):  # gpcgen_gpc_profile_size: the stack's columns, last decision first
+        lo = max(Nu - 1 - p, N0)
+        if lo <= hi:
+            rows, hi = rows + (hi - lo + 1) * ny, lo - 1
+        rows += nu
+        prof += nu * rows
+    rn, rc, rp = nx + nu, 2 * nu + nx, max(nx + nu, ny)
+    srows = nu + ny + rp  # a stage array's rows (gpcgen_ric_size): the input, output and cost-to-go rows
+    condensed = blocks(8 * r for r in (ny * nx, ny * nx, nx * nx, nu * nx, ny * ny, ny * nu, N * ny * nu,
+                                       N * ny * nu, N * ny, nx, nx, n, m) + (n if constrained else 0,))
+    condensed += blocks((4 * n, 4 * m, 4 * m)) + 2 * blocks((8 * prof, 8 * n, 8 * n))
+    riccati = blocks(8 * r for r in (rn * rn, rn * rn, rn * nu, ny * rn, rp * rn, rc, nu + ny + rp, rp, n, N * ny,
+                                     N * ny, nx, nx, rn, rn, max(nu, ny), ny))
+    riccati += blocks((4 * rc,)) + 2 * blocks((8 * N * srows * rc, 8 * N * rc, 8 * N * rc))
+    return condensed, riccati
+
+
+@pytest.mark.parametrize("nx, nu, ny, N, Nu", [(10, 4, 3, 10, 5), (10, 4, 3, 40, 39), (2, 1, 1, 30, 3),
+                                               (6, 2, 4, 100, 99)])
+def test_memsize_reserves_the_arrays_of_the_resolved_solver_only(lti, nx, nu, ny, N, Nu):
+    lib = lti[0].lib
+    size = {s: lib.gpcgen_memsize(ctypes.byref(_dims(nx, nu, ny, N, Nu, solver=s))) for s in (0, 1, 2)}
+    condensed, riccati = _solver_bytes(nx, nu, ny, N, Nu)
+    # everything else is the same for both: the difference is that of the solvers' own arrays, to the
+    # rounding of the last array to its 64-byte boundary (under 64 bytes); a shared reservation of
+    # both solvers' arrays (the size of the larger for either) fails it by kilobytes
+    assert abs((size[0] - size[1]) - (condensed - riccati)) < 64, (size, condensed, riccati)
+    fields = types.SimpleNamespace(solver="auto", constrained=False, incremental=True, N=N, Nu=Nu, Qu=np.eye(nu),
+                                   Qy=np.eye(ny), x0=np.zeros(nx + nu))  # what LoopSettings.gpc_solver reads
+    auto = 1 if loop_model.LoopSettings.gpc_solver.fget(fields) == "riccati" else 0
+    assert size[2] == size[auto]  # "auto" resolved from the dims alone, and reserved as that solver
+    # the docs' claim: the condensed factorisation is the smaller at short horizons, the larger at long ones
+    if N <= 10:
+        assert size[0] < size[1]
+    if N == Nu + 1 and N >= 40:
+        assert size[0] > size[1]
+
+
 
 
 @pytest.fixture(scope="session")

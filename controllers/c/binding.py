@@ -55,7 +55,7 @@ class _Model(ctypes.Structure):
 
 class _Dims(ctypes.Structure):
     _fields_ = [(n, ctypes.c_int) for n in ("nx", "nu", "ny", "nf", "np", "N", "Nu", "N0", "incremental",
-                                             "nw", "nq", "nr", "constrained", "nz")] + \
+                                             "nw", "nq", "nr", "constrained", "nz", "solver")] + \
                [(n, ctypes.c_long) for n in ("sz_arg", "sz_res", "sz_iw", "sz_w")]
 
 
@@ -66,7 +66,7 @@ class _Settings(ctypes.Structure):
                 ("kalman_tol", ctypes.c_double), ("rank_rtol", ctypes.c_double),
                 ("clock", ctypes.c_void_p), ("clock_data", ctypes.c_void_p)] + \
                [(n, _c_double_p) for n in BOUNDS] + [("qp_max_iter", ctypes.c_int)] + \
-               [(n, _c_double_p) for n in SOFT] + [("solver", ctypes.c_int)]
+               [(n, _c_double_p) for n in SOFT]
 
 
 class _Stats(ctypes.Structure):
@@ -201,6 +201,7 @@ class CLoop:
         dims.nw = self.nxp if s.G is None else s.G.shape[1]
         dims.nq, dims.nr = s.Sq.shape[1], s.Sr.shape[1]
         dims.constrained = int(s.constrained)
+        dims.solver = SOLVERS.index(s.solver)  # gpcgen_dims.solver: "auto" is resolved by the library
         if s.soft:
             dims.nz = model.ny if s.Cz is None else np.atleast_2d(s.Cz).shape[0]
         for key, value in (dims_override or {}).items():
@@ -209,14 +210,14 @@ class CLoop:
                       for name in ("Qy", "Qu", "G", "Sq", "Sr", "x0", "u0", "S0", *BOUNDS, *SOFT)}
         cs = _Settings(Ts=s.Ts, observer=OBSERVERS.index(s.observer), kalman_sweeps=s.kalman_sweeps,
                        kalman_max_iter=s.kalman_max_iter, kalman_tol=s.kalman_tol, rank_rtol=s.rank_rtol,
-                       clock=None, clock_data=None, qp_max_iter=s.qp_max_iter, solver=SOLVERS.index(s.solver),
+                       clock=None, clock_data=None, qp_max_iter=s.qp_max_iter,
                        **{k: _ptr(v) for k, v in self._keep.items()})
         for key, value in (settings_override or {}).items():
             if key in self._keep:
                 self._keep[key] = None if value is None else np.asfortranarray(value, dtype=float)
                 setattr(cs, key, _ptr(self._keep[key]))
             elif key in ("Ts", "observer", "kalman_sweeps", "kalman_max_iter", "kalman_tol", "rank_rtol",
-                         "qp_max_iter", "solver"):
+                         "qp_max_iter"):
                 setattr(cs, key, value)
             else:
                 raise LoopError(f"settings_override: expected keys of gpcgen_settings, got {key!r}")

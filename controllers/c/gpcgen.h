@@ -159,6 +159,19 @@ typedef struct {
 /* dimensions and settings                                                                     */
 /* ------------------------------------------------------------------------------------------ */
 
+/* GPCGEN_SOLVER_AUTO takes the Riccati recursion, without bounds, when the condensed QR's work
+ * (Nu nu)^2 (N ny + Nu nu) is at least GPCGEN_RICCATI_RATIO times the recursion's
+ * N (c^2 (c + ny) + GPCGEN_RICCATI_STAGE), c = nx + 2 nu: the crossover of gpcgen_step's time
+ * measured on random LTI models, nx = 2..14, N = 5..80 (docs/solvers.md section 6). */
+#define GPCGEN_RICCATI_RATIO 10
+#define GPCGEN_RICCATI_STAGE 200
+
+typedef enum {
+    GPCGEN_SOLVER_CONDENSED = 0, /* Householder QR of the stacked [Qy G; Qu] (eqs 12-15) */
+    GPCGEN_SOLVER_RICCATI = 1,   /* stage-wise square-root Riccati recursion and forward pass */
+    GPCGEN_SOLVER_AUTO = 2       /* the faster one for the dims (see gpcgen_dims.solver) */
+} gpcgen_solver;
+
 /* Everything the memory size depends on. nxp = nx + nu (incremental) or nx (absolute) is the
  * length of the estimated state. */
 typedef struct {
@@ -172,30 +185,26 @@ typedef struct {
     int nr;                  /* columns of Sr (ny x nr), Rv = Sr Sr^T */
     int constrained;         /* 1: room for the bounds of the settings, 0: none */
     int nz;                  /* soft-bounded outputs z = Cz X (0: none; needs constrained = 1) */
+    /* The GPC's solver (docs/solvers.md): GPCGEN_SOLVER_CONDENSED (0, what a zeroed dims says), the
+     * QR of [Qy G; Qu]; GPCGEN_SOLVER_RICCATI, the criterion stage by stage by a square-root
+     * Riccati recursion, work linear in N (without bounds only: constrained = 0); or
+     * GPCGEN_SOLVER_AUTO, resolved from these dims alone by the rule of GPCGEN_RICCATI_RATIO (the
+     * same dims always give the same solver). gpcgen_memsize reserves what the resolved solver
+     * needs only: the condensed factorisation (and, constrained, the room of its active-set
+     * method), or the stage arrays of the recursion. */
+    gpcgen_solver solver;
     long sz_arg, sz_res, sz_iw, sz_w; /* work of the model functions (gpcgen_dims_from_model) */
 } gpcgen_dims;
 
 /* Fill nx, nu, ny, nf, np and the work sizes of dims from a model (maximum over its functions).
- * The horizons, the algorithm and the noise sizes are left as they are. */
+ * The horizons, the algorithm, the noise sizes, the bounds' sizes and the solver are left as
+ * they are. */
 gpcgen_status gpcgen_dims_from_model(const gpcgen_model *model, gpcgen_dims *dims);
 
 typedef enum {
     GPCGEN_PREDICTOR = 0,           /* eq 28: control uses X(k|k-1) */
     GPCGEN_CORRECTOR_PREDICTOR = 1  /* eqs 29-30: control uses X(k|k) */
 } gpcgen_observer;
-
-/* GPCGEN_SOLVER_AUTO takes the Riccati recursion, without bounds, when the condensed QR's work
- * (Nu nu)^2 (N ny + Nu nu) is at least GPCGEN_RICCATI_RATIO times the recursion's
- * N (c^2 (c + ny) + GPCGEN_RICCATI_STAGE), c = nx + 2 nu: the crossover of gpcgen_step's time
- * measured on random LTI models, nx = 2..14, N = 5..80 (docs/solvers.md section 6). */
-#define GPCGEN_RICCATI_RATIO 10
-#define GPCGEN_RICCATI_STAGE 200
-
-typedef enum {
-    GPCGEN_SOLVER_CONDENSED = 0, /* Householder QR of the stacked [Qy G; Qu] (eqs 12-15) */
-    GPCGEN_SOLVER_RICCATI = 1,   /* stage-wise square-root Riccati recursion and forward pass */
-    GPCGEN_SOLVER_AUTO = 2       /* the faster one for the dims (see gpcgen_settings.solver) */
-} gpcgen_solver;
 
 typedef double (*gpcgen_clock_fn)(void *data); /* seconds, any origin (double in both precisions) */
 
@@ -236,12 +245,6 @@ typedef struct {
     const gpcgen_real *z_min;       /* nz or NULL; +-inf entries: no bound */
     const gpcgen_real *z_max;       /* nz or NULL; +-inf entries: no bound */
     const gpcgen_real *soft_weight; /* nz, > 0; NULL: 1e6 each */
-    /* The GPC's solver (docs/solvers.md): GPCGEN_SOLVER_CONDENSED, the QR of [Qy G; Qu]; or
-     * GPCGEN_SOLVER_RICCATI, the criterion stage by stage by a square-root Riccati recursion, work
-     * linear in N (without bounds only: dims.constrained = 0); or GPCGEN_SOLVER_AUTO, the one that
-     * is faster for the dims (GPCGEN_RICCATI_RATIO). gpcgen_memsize covers either solver (the
-     * stage arrays and the condensed factorisation share the memory of the prepared state). */
-    gpcgen_solver solver;
 } gpcgen_settings;
 
 /* The default tolerances. Double: kalman_tol 1e-12 (4504 eps), rank_rtol 1e-10 (4.5e5 eps).
@@ -272,7 +275,8 @@ void gpcgen_default_settings(gpcgen_settings *settings);
 typedef struct gpcgen_controller gpcgen_controller;
 
 /* Bytes of memory gpcgen_create needs for these dims (alignment slack included, so any
- * pointer will do); 0 when dims are inconsistent. */
+ * pointer will do): the arrays of the solver dims.solver resolves to, and no other's; 0 when dims
+ * are inconsistent (dims.solver not a gpcgen_solver among them). */
 size_t gpcgen_memsize(const gpcgen_dims *dims);
 
 /* Lay out a controller in mem (gpcgen_memsize(dims) bytes, owned by the caller and kept alive

@@ -550,9 +550,9 @@ int main(int argc, char **argv)
         if (eb != NULL) {
             set.qp_max_iter = (int)eb->v[0];
         }
-        eb = need(&cfg, "solver", 1, 1, 1); /* optional: gpcgen_solver (0 condensed, 1 riccati, 2 auto) */
+        eb = need(&cfg, "solver", 1, 1, 1); /* optional: dims.solver (0 condensed, 1 riccati, 2 auto) */
         if (eb != NULL) {
-            set.solver = (gpcgen_solver)(int)eb->v[0];
+            dims.solver = (gpcgen_solver)(int)eb->v[0];
         }
         /* optional soft output bounds: z_min, z_max, soft_weight (nz x 1), Cz (nz x nx; absent: C) */
         {

@@ -258,7 +258,7 @@ def harness_config(model: ModelSpec, settings: LoopSettings, *, samples: int, W,
         out[k] = np.array(v, dtype=float).reshape(-1, 1)
     if bounds or s.soft:
         out["qp_max_iter"] = np.array([[float(s.qp_max_iter)]])
-    if s.solver != "condensed":  # gpcgen_settings.solver, in the order of gpcgen_solver
+    if s.solver != "condensed":  # gpcgen_dims.solver, in the order of gpcgen_solver
         out["solver"] = np.array([[float(SOLVERS.index(s.solver))]])
     if s.soft:  # soft output bounds: z = Cz X (Cz absent: C)
         nz = ny if s.Cz is None else np.atleast_2d(s.Cz).shape[0]

@@ -147,7 +147,7 @@ struct gpcgen_controller {
     gpcgen_real *xf;           /* nxp */
     /* GPC */
     gpcgen_gpc gpc;
-    gpcgen_solver solver; /* resolved: condensed or riccati */
+    gpcgen_solver solver; /* dims.solver resolved: condensed or riccati */
     gpcgen_ric ric;
     /* constraints (dims.constrained): rows du(k+j)[l] at j nu + l, then u(k+j)[l] at n + j nu + l;
      * columns in the stack's order, decision (j, l) at (Nu - 1 - j) nu + l */
@@ -206,6 +206,10 @@ static int dims_ok(const gpcgen_dims *d)
     if (d->nw < 0 || d->nq < 0 || d->nr < 0) {
         return 0;
     }
+    if (d->solver != GPCGEN_SOLVER_CONDENSED && d->solver != GPCGEN_SOLVER_RICCATI
+        && d->solver != GPCGEN_SOLVER_AUTO) {
+        return 0;
+    }
     if (d->sz_arg < 0 || d->sz_res < 0 || d->sz_iw < 0 || d->sz_w < 0) {
         return 0;
     }
@@ -240,6 +244,21 @@ static int dims_ok(const gpcgen_dims *d)
     return 1;
 }
 
+/* The solver of the dims, GPCGEN_SOLVER_AUTO resolved by the rule of gpcgen.h
+ * (GPCGEN_RICCATI_RATIO) in exact integers (dims_ok bounds every dimension, so no product
+ * overflows a long long): a function of the dims alone, so memsize and create agree. */
+static gpcgen_solver auto_solver(const gpcgen_dims *d)
+{
+    const long long n = (long long)d->Nu * d->nu, c = (long long)d->nx + 2LL * d->nu;
+    const long long condensed = n * n * ((long long)d->N * d->ny + n);
+    const long long riccati = (long long)d->N * (c * c * (c + d->ny) + GPCGEN_RICCATI_STAGE);
+    if (d->solver != GPCGEN_SOLVER_AUTO) {
+        return d->solver;
+    }
+    return !d->constrained && condensed >= GPCGEN_RICCATI_RATIO * riccati ? GPCGEN_SOLVER_RICCATI
+                                                                          : GPCGEN_SOLVER_CONDENSED;
+}
+
 /* Lay out every array; with a->base == NULL only the size is computed. */
 static void layout(const gpcgen_dims *d, gg_arena *a, gpcgen_controller *ctl)
 {
@@ -254,12 +273,14 @@ static void layout(const gpcgen_dims *d, gg_arena *a, gpcgen_controller *ctl)
     /* constrained: at most 2 nz slacks and 2 (N - N0) nz soft rows */
     const size_t nz = (size_t)d->nz, nv = n + 2 * nz;
     const size_t mq = 2 * n + 2 * (size_t)(d->N - d->N0) * nz + 2 * nz;
-    /* Riccati: stage state rn = nx + nu, columns rc = nu + rn, P rows rp = max(rn, ny); its stage
-     * arrays share the states' Mg, tau and sign with the condensed factorisation (either solver) */
+    /* Riccati: stage state rn = nx + nu, columns rc = nu + rn, P rows rp = max(rn, ny). Only the
+     * resolved solver's arrays are taken: its prepared factorisation in the states' Mg, tau and
+     * sign (the condensed profile and n reflectors, or N stage arrays of rc reflectors each) */
+    const int riccati = auto_solver(d) == GPCGEN_SOLVER_RICCATI;
     const size_t rn = nx + nu, rc = nu + rn, rp = rn > ny ? rn : ny;
-    const size_t prof = gpcgen_gpc_profile_size(d->nu, d->ny, d->N, d->Nu, d->N0);
-    const size_t ric = gpcgen_ric_size(d->nx, d->nu, d->ny, d->N);
-    const size_t nt = n > N * rc ? n : N * rc;
+    const size_t fac = riccati ? gpcgen_ric_size(d->nx, d->nu, d->ny, d->N)
+                               : gpcgen_gpc_profile_size(d->nu, d->ny, d->N, d->Nu, d->N0);
+    const size_t nt = riccati ? N * rc : n;
     int s;
     gpcgen_controller tmp;
     gpcgen_controller *c = ctl != NULL ? ctl : &tmp;
@@ -300,43 +321,45 @@ static void layout(const gpcgen_dims *d, gg_arena *a, gpcgen_controller *ctl)
     c->S_b = TAKE_D(a, nxp * nxp);
     c->innov = TAKE_D(a, ny);
     c->xf = TAKE_D(a, nxp);
-    c->gpc.Tc = TAKE_D(a, ny * nx);
-    c->gpc.Tn = TAKE_D(a, ny * nx);
-    c->gpc.At = TAKE_D(a, nx * nx);
-    c->gpc.Bt = TAKE_D(a, nu * nx);
-    c->gpc.QyT = TAKE_D(a, ny * ny);
-    c->gpc.h = TAKE_D(a, ny * nu);
-    c->gpc.Qh = TAKE_D(a, N * ny * nu);
-    c->gpc.Qs = TAKE_D(a, N * ny * nu);
-    c->gpc.f = TAKE_D(a, N * ny);
-    c->gpc.x = TAKE_D(a, nx);
-    c->gpc.xn = TAKE_D(a, nx);
-    c->gpc.off = TAKE_Z(a, n);
-    c->gpc.row_end = TAKE_I(a, n);
-    c->gpc.row_step = TAKE_I(a, m);
-    c->gpc.row_index = TAKE_I(a, m);
-    c->gpc.rhs = TAKE_D(a, m);
-    c->gpc.z = TAKE_D(a, n);
-    c->gpc.c1 = d->constrained ? TAKE_D(a, n) : NULL;
-    /* the Riccati solver's work (stage arrays in the states' Mg, tau, sign) */
-    c->ric.Ad = TAKE_D(a, rn * rn);
-    c->ric.At = TAKE_D(a, rn * rn);
-    c->ric.Bs = TAKE_D(a, rn * nu);
-    c->ric.Cs = TAKE_D(a, ny * rn);
-    c->ric.P = TAKE_D(a, rp * rn);
-    c->ric.off = TAKE_Z(a, rc);
-    c->ric.row_end = TAKE_I(a, rc);
-    c->ric.b = TAKE_D(a, nu + ny + rp);
-    c->ric.p = TAKE_D(a, rp);
-    c->ric.cv = TAKE_D(a, n);
-    c->ric.fe = TAKE_D(a, N * ny);
-    c->ric.wq = TAKE_D(a, N * ny);
-    c->ric.x = TAKE_D(a, nx);
-    c->ric.xn = TAKE_D(a, nx);
-    c->ric.xs = TAKE_D(a, rn);
-    c->ric.xsn = TAKE_D(a, rn);
-    c->ric.d = TAKE_D(a, nu > ny ? nu : ny);
-    c->ric.yq = TAKE_D(a, ny);
+    c->gpc.z = TAKE_D(a, n); /* the decisions of either solver (ric.z points here) */
+    if (!riccati) {
+        c->gpc.Tc = TAKE_D(a, ny * nx);
+        c->gpc.Tn = TAKE_D(a, ny * nx);
+        c->gpc.At = TAKE_D(a, nx * nx);
+        c->gpc.Bt = TAKE_D(a, nu * nx);
+        c->gpc.QyT = TAKE_D(a, ny * ny);
+        c->gpc.h = TAKE_D(a, ny * nu);
+        c->gpc.Qh = TAKE_D(a, N * ny * nu);
+        c->gpc.Qs = TAKE_D(a, N * ny * nu);
+        c->gpc.f = TAKE_D(a, N * ny);
+        c->gpc.x = TAKE_D(a, nx);
+        c->gpc.xn = TAKE_D(a, nx);
+        c->gpc.off = TAKE_Z(a, n);
+        c->gpc.row_end = TAKE_I(a, n);
+        c->gpc.row_step = TAKE_I(a, m);
+        c->gpc.row_index = TAKE_I(a, m);
+        c->gpc.rhs = TAKE_D(a, m);
+        c->gpc.c1 = d->constrained ? TAKE_D(a, n) : NULL;
+    } else {
+        c->ric.Ad = TAKE_D(a, rn * rn);
+        c->ric.At = TAKE_D(a, rn * rn);
+        c->ric.Bs = TAKE_D(a, rn * nu);
+        c->ric.Cs = TAKE_D(a, ny * rn);
+        c->ric.P = TAKE_D(a, rp * rn);
+        c->ric.off = TAKE_Z(a, rc);
+        c->ric.row_end = TAKE_I(a, rc);
+        c->ric.b = TAKE_D(a, nu + ny + rp);
+        c->ric.p = TAKE_D(a, rp);
+        c->ric.cv = TAKE_D(a, n);
+        c->ric.fe = TAKE_D(a, N * ny);
+        c->ric.wq = TAKE_D(a, N * ny);
+        c->ric.x = TAKE_D(a, nx);
+        c->ric.xn = TAKE_D(a, nx);
+        c->ric.xs = TAKE_D(a, rn);
+        c->ric.xsn = TAKE_D(a, rn);
+        c->ric.d = TAKE_D(a, nu > ny ? nu : ny);
+        c->ric.yq = TAKE_D(a, ny);
+    }
     if (d->constrained) {
         c->u_min = TAKE_D(a, nu);
         c->u_max = TAKE_D(a, nu);
@@ -378,7 +401,7 @@ static void layout(const gpcgen_dims *d, gg_arena *a, gpcgen_controller *ctl)
         st->e = TAKE_D(a, nx);
         st->S = TAKE_D(a, nxp * nxp);
         st->kfg = TAKE_D(a, nxp * ny);
-        st->Mg = TAKE_D(a, prof > ric ? prof : ric);
+        st->Mg = TAKE_D(a, fac);
         st->tau = TAKE_D(a, nt);
         st->sign = TAKE_D(a, nt);
         if (d->constrained) {
@@ -769,17 +792,6 @@ static gpcgen_status setup_bounds(gpcgen_controller *ctl, const gpcgen_settings 
     return GPCGEN_OK;
 }
 
-/* GPCGEN_SOLVER_AUTO: the rule of gpcgen.h (GPCGEN_RICCATI_RATIO), in exact integers (dims_ok
- * bounds every dimension, so no product overflows a long long) */
-static gpcgen_solver auto_solver(const gpcgen_dims *d)
-{
-    const long long n = (long long)d->Nu * d->nu, c = (long long)d->nx + 2LL * d->nu;
-    const long long condensed = n * n * ((long long)d->N * d->ny + n);
-    const long long riccati = (long long)d->N * (c * c * (c + d->ny) + GPCGEN_RICCATI_STAGE);
-    return !d->constrained && condensed >= GPCGEN_RICCATI_RATIO * riccati ? GPCGEN_SOLVER_RICCATI
-                                                                          : GPCGEN_SOLVER_CONDENSED;
-}
-
 gpcgen_status gpcgen_create(const gpcgen_dims *dims, const gpcgen_model *model,
                             const gpcgen_settings *settings, void *mem,
                             gpcgen_controller **out)
@@ -920,7 +932,15 @@ gpcgen_status gpcgen_create(const gpcgen_dims *dims, const gpcgen_model *model,
     ctl->gpc.rank_rtol = s->rank_rtol;
     ctl->gpc.Qy = ctl->Qy;
     ctl->gpc.Qu = ctl->Qu;
-    gpcgen_gpc_init(&ctl->gpc);
+    ctl->solver = auto_solver(&d);
+    if (ctl->solver == GPCGEN_SOLVER_RICCATI && d.constrained) {
+        return GPCGEN_ERR_SETTINGS; /* no interior-point method in the loop yet: bounds need condensed */
+    }
+    ctl->gpc.n = d.Nu * nu; /* the decisions' count, for the bounds of either solver */
+    ctl->gpc.m = (d.N - d.N0) * ny + d.Nu * nu;
+    if (ctl->solver == GPCGEN_SOLVER_CONDENSED) {
+        gpcgen_gpc_init(&ctl->gpc);
+    }
     ctl->ric.nx = nx;
     ctl->ric.nu = nu;
     ctl->ric.ny = ny;
@@ -932,14 +952,8 @@ gpcgen_status gpcgen_create(const gpcgen_dims *dims, const gpcgen_model *model,
     ctl->ric.Qy = ctl->Qy;
     ctl->ric.Qu = ctl->Qu;
     ctl->ric.z = ctl->gpc.z;
-    gpcgen_ric_init(&ctl->ric);
-    if (s->solver != GPCGEN_SOLVER_CONDENSED && s->solver != GPCGEN_SOLVER_RICCATI
-        && s->solver != GPCGEN_SOLVER_AUTO) {
-        return GPCGEN_ERR_SETTINGS;
-    }
-    ctl->solver = s->solver == GPCGEN_SOLVER_AUTO ? auto_solver(&d) : s->solver;
-    if (ctl->solver == GPCGEN_SOLVER_RICCATI && d.constrained) {
-        return GPCGEN_ERR_SETTINGS; /* no interior-point method in the loop yet: bounds need condensed */
+    if (ctl->solver == GPCGEN_SOLVER_RICCATI) {
+        gpcgen_ric_init(&ctl->ric);
     }
     st = setup_bounds(ctl, s);
     if (st != GPCGEN_OK) {
