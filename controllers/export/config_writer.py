@@ -6,8 +6,9 @@ a value no placeholder takes), so a template and its writer cannot drift apart s
 
 Everything the controller is set up with comes from the :class:`~controllers.export.case.ExportCase`:
 the model's dimensions and functions, the loop settings (``controllers.loop_model.LoopSettings``,
-written field by field into ``gpcgen_settings`` as :class:`controllers.c.binding.CLoop` hands them
-to ``gpcgen_create``), and the harness configuration of the run for the example's data.
+written field by field into ``gpcgen_dims`` (the horizons, the bounds' sizes and the solver, which
+decide the memory) and ``gpcgen_settings`` as :class:`controllers.c.binding.CLoop` hands them to
+``gpcgen_create``), and the harness configuration of the run for the example's data.
 """
 
 from __future__ import annotations
@@ -79,7 +80,7 @@ def controller_config(case: ExportCase, memsize: int, S0: np.ndarray | None = No
         **_common(case), "SCENARIO_FILE": Path(case.file).name, "ABOUT": case.about,
         "NX": m.nx, "NU": m.nu, "NY": m.ny, "NXP": nxp, "N": s.N, "NU_HORIZON": s.Nu, "N0": s.N0,
         "INCREMENTAL": int(s.incremental), "TS": c_literal(s.Ts), "MEMSIZE": memsize, "SINGLE": int(real == "float"),
-        "MEMSIZE_HOST": f"{memsize} bytes on the exporting host",
+        "MEMSIZE_HOST": f"{memsize} bytes on the exporting host", "SOLVER": f"GPCGEN_SOLVER_{s.gpc_solver.upper()}",
     }, "controller_config.h")
 
     functions = m.functions()
@@ -99,7 +100,8 @@ def controller_config(case: ExportCase, memsize: int, S0: np.ndarray | None = No
         nz = m.ny if s.Cz is None else np.atleast_2d(s.Cz).shape[0]
     dims_lines = [f"dims->N = {s.N};", f"dims->Nu = {s.Nu};", f"dims->N0 = {s.N0};",
                   f"dims->incremental = {int(s.incremental)};", f"dims->nw = {nw};", f"dims->nq = {s.Sq.shape[1]};",
-                  f"dims->nr = {s.Sr.shape[1]};", f"dims->constrained = {int(s.constrained)};", f"dims->nz = {nz};"]
+                  f"dims->nr = {s.Sr.shape[1]};", f"dims->constrained = {int(s.constrained)};", f"dims->nz = {nz};",
+                  "dims->solver = GPCGEN_CONFIG_SOLVER;"]  # memsize reserves this solver's arrays only
 
     observer = "GPCGEN_CORRECTOR_PREDICTOR" if s.observer == "corrector-predictor" else "GPCGEN_PREDICTOR"
     set_lines = [f"settings.Ts = {c_literal(s.Ts, real)};", f"settings.observer = {observer};"]

@@ -5,9 +5,10 @@
  * @ABOUT@.
  *
  * Everything the controller needs is compiled in: the dimensions below, and in
- * controller_config.c the horizons, weights, noise factors, sampling period, bounds, C, Cz, the
- * initial estimate and the initial covariance factor as static const data, and the controller's
- * memory as a static buffer of GPCGEN_CONFIG_MEMSIZE bytes. Call gpcgen_config_setup() once at
+ * controller_config.c the horizons, the solver, weights, noise factors, sampling period, bounds,
+ * C, Cz, the initial estimate and the initial covariance factor as static const data, and the
+ * controller's memory as a static buffer of GPCGEN_CONFIG_MEMSIZE bytes (the arrays of that solver
+ * only: gpcgen_dims.solver). Call gpcgen_config_setup() once at
  * start; then gpcgen_step(ctl, y, w, u) once per sample (README.md).
  */
 #ifndef CONTROLLER_CONFIG_H
@@ -39,6 +40,7 @@ extern "C" {
 #define GPCGEN_CONFIG_N0 @N0@          /* initial insensitivity */
 #define GPCGEN_CONFIG_INCREMENTAL @INCREMENTAL@ /* 1: incremental GPC (gpcgen_move gives du), 0: absolute */
 #define GPCGEN_CONFIG_TS @TS@ /* sampling period (s) */
+#define GPCGEN_CONFIG_SOLVER @SOLVER@ /* the GPC's solver (gpcgen_dims.solver) */
 
 /* Bytes of the controller's static memory: gpcgen_memsize() of these dimensions when exported
  * (@MEMSIZE_HOST@). A target whose types are larger needs more: gpcgen_config_setup() then
