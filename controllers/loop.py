@@ -141,7 +141,9 @@ class ReferenceLoop:
                       soft_weight=1e6 if s.soft_weight is None else s.soft_weight, solver=s.gpc_solver)
         except GPCRankError as exc:
             raise LoopStepError("GPCGEN_ERR_SINGULAR", str(exc)) from None
-        if previous is not None and s.constrained:  # the working set of this sample warm-starts the next
+        # the working set of this sample warm-starts the next; the interior-point method (solver riccati)
+        # starts cold every sample, here as in the compiled loop (controllers/c/ipm.c)
+        if previous is not None and s.constrained:
             gpc.warm_start = previous["gpc"].warm_start
         Ap, Cp = gpc.A_pred, gpc.C_pred
         init_iters = previous["init_iterations"] if previous is not None else 0

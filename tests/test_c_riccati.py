@@ -6,7 +6,7 @@
   estimate at every sample.
 * Robot runs (C harness against the numpy loop), both with the recursion: fivebar at N = 10, also
   against the condensed C run, and platform-4rrr at N = 60.
-* Refusals (unknown solver, the recursion with bounds), the ``"auto"`` rule shared by both sides,
+* Refusals (unknown solver, the recursion with soft bounds), the ``"auto"`` rule shared by both sides,
   no heap allocation during a step and a clean run under ``-fsanitize=address,undefined``.
 """
 
@@ -115,10 +115,12 @@ def test_refusals(lti):
         binding.CLoop(lib, spec, s, dims_override={"solver": 3})
     with pytest.raises(loop_model.LoopError, match="settings_override: expected keys"):
         binding.CLoop(lib, spec, s, settings_override={"solver": 1})
+    # hard bounds: the interior-point method (tests/test_c_ipm.py); soft ones: the condensed solver only
     bounded = dataclasses.replace(s, solver="riccati", u_min=np.full(spec.nu, -1.0), u_max=np.full(spec.nu, 1.0))
-    with pytest.raises(loop_model.LoopError, match="GPCGEN_ERR_SETTINGS"):
-        binding.CLoop(lib, spec, bounded)
-    binding.CLoop(lib, spec, dataclasses.replace(bounded, solver="condensed"))
+    binding.CLoop(lib, spec, bounded)
+    with pytest.raises(loop_model.LoopError, match="GPCGEN_ERR_DIMENSIONS"):
+        binding.CLoop(lib, spec, dataclasses.replace(bounded, z_max=np.full(spec.ny, 1.0)))
+    binding.CLoop(lib, spec, dataclasses.replace(bounded, z_max=np.full(spec.ny, 1.0), solver="condensed"))
     with pytest.raises(loop_model.LoopError, match="solver: expected one of"):
         loop_model.LoopSettings.make(spec, N=5, Nu=2, Ts=sc.Ts, Sq=np.eye(spec.nx), Sr=np.eye(spec.ny), solver="qr")
 

@@ -187,11 +187,13 @@ typedef struct {
     int nz;                  /* soft-bounded outputs z = Cz X (0: none; needs constrained = 1) */
     /* The GPC's solver (docs/solvers.md): GPCGEN_SOLVER_CONDENSED (0, what a zeroed dims says), the
      * QR of [Qy G; Qu]; GPCGEN_SOLVER_RICCATI, the criterion stage by stage by a square-root
-     * Riccati recursion, work linear in N (without bounds only: constrained = 0); or
-     * GPCGEN_SOLVER_AUTO, resolved from these dims alone by the rule of GPCGEN_RICCATI_RATIO (the
-     * same dims always give the same solver). gpcgen_memsize reserves what the resolved solver
-     * needs only: the condensed factorisation (and, constrained, the room of its active-set
-     * method), or the stage arrays of the recursion. */
+     * Riccati recursion, work linear in N (with hard bounds by an interior-point method; soft
+     * bounds, nz > 0, are the condensed solver's only: inconsistent dims); or GPCGEN_SOLVER_AUTO,
+     * resolved from these dims alone by the rule of GPCGEN_RICCATI_RATIO (the same dims always
+     * give the same solver; with constrained = 1 the condensed one). gpcgen_memsize reserves what
+     * the resolved solver needs only: the condensed factorisation (and, constrained, the room of
+     * its active-set method), or the stage arrays of the recursion (and, constrained, those of
+     * its interior-point method). */
     gpcgen_solver solver;
     long sz_arg, sz_res, sz_iw, sz_w; /* work of the model functions (gpcgen_dims_from_model) */
 } gpcgen_dims;
@@ -234,10 +236,14 @@ typedef struct {
     /* Hard bounds (dims.constrained = 1), each nu entries or NULL (no bound); -inf / +inf entries
      * are no bound. u_min <= u(k+j) <= u_max and du_min <= du(k+j) <= du_max for j = 0..Nu-1,
      * with du(k) = u(k) - u(k-1) and u(k-1) the model input of the last step (u0 at the first),
-     * du_min <= 0 <= du_max. Solved on the GPC's QR factor by a dual active-set method warm-started
-     * from the last step's active set (controllers/qp.py, controllers/gpc.py are the numpy twins). */
+     * du_min <= 0 <= du_max. The condensed solver solves them on the GPC's QR factor by a dual
+     * active-set method warm-started from the last step's active set (controllers/qp.py,
+     * controllers/gpc.py are the numpy twins); the Riccati solver by Mehrotra's primal-dual
+     * interior-point method, its Newton steps by the recursion with barrier-weighted bound rows,
+     * started cold every step (controllers/ipm.py is the numpy twin, docs/solvers.md section 5). */
     const gpcgen_real *u_min, *u_max, *du_min, *du_max;
-    int qp_max_iter;                /* cap on the active-set changes of one step, >= 1 */
+    int qp_max_iter;                /* cap on the active-set changes (condensed) or the
+                                       interior-point iterations (riccati) of one step, >= 1 */
     /* Soft bounds on z = Cz X over the steps k+N0+1..k+N (dims.nz outputs): z_min - s_lo <= z <=
      * z_max + s_hi, s >= 0, one slack per output and side shared over the horizon, penalised by
      * soft_weight s + soft_weight / (100 scale) s^2 (an exact penalty, controllers.gpc). */
@@ -315,9 +321,12 @@ typedef struct {
     gpcgen_real kalman_change; /* ||S_next - S||_F / ||S_next||_F of the last update */
     gpcgen_real cost;        /* criterion value at the applied sequence (eq 14: ||c_z||^2 without
                                 active bounds) */
-    int qp_iterations;       /* active-set changes of the constrained solver in the last step */
-    int qp_active;           /* bounds in its final working set */
-    int qp_status;           /* 0 optimal, 1 iteration cap, 2 no feasible step (rounding) */
+    int qp_iterations;       /* active-set changes (condensed) or interior-point iterations
+                                (riccati) of the constrained solver in the last step */
+    int qp_active;           /* bounds in its final working set (riccati: bounds whose multiplier
+                                exceeds their slack) */
+    int qp_status;           /* 0 optimal, 1 iteration cap, 2 no feasible step (rounding; the
+                                active set only) */
     double time_model;       /* seconds in the last step (only with a clock): model functions */
     double time_discretize;  /* zero-order hold */
     double time_kalman;      /* combined updates and gain */

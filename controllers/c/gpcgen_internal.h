@@ -205,13 +205,61 @@ gpcgen_status gpcgen_ric_solve(gpcgen_ric *r, const gpcgen_real *A, const gpcgen
                                const gpcgen_real *W, const gpcgen_real *tau, const gpcgen_real *sign,
                                const gpcgen_real *X, const gpcgen_real *w);
 
-/* ---- qp.c -------------------------------------------------------------------------------- */
+/* ---- ipm.c ------------------------------------------------------------------------------- */
 
 typedef enum {
     GPCGEN_QP_OPTIMAL = 0,   /* every side holds to rounding, multipliers dual feasible */
     GPCGEN_QP_MAX_ITER = 1,  /* the iteration cap was reached (the iterate is dual feasible) */
     GPCGEN_QP_INFEASIBLE = 2 /* a violated side that no step can satisfy */
 } gpcgen_qp_status;
+
+typedef struct {
+    int nx, nu, ny, N, Nu, N0, incremental;
+    int n, cols, rows, pmax; /* stage state nx + nu, stage array columns nu + n and rows, P rows */
+    int mc, m;               /* room for bound rows (4 nu Nu), rows of this solve */
+    int ran;                 /* the last solve iterated (the unconstrained sequence broke a bound) */
+    gpcgen_real *W, *tau, *sign; /* Nu stage arrays rows x cols (dense), Nu cols reflectors each */
+    size_t *off;             /* cols: column offsets of a stage array */
+    int *row_end;            /* cols, all rows */
+    gpcgen_real *P;          /* pmax x n: the cost to go's factor */
+    gpcgen_real *b, *p;      /* rows each: a stage's targets, the cost to go's */
+    gpcgen_real *cv, *v, *dv, *bv, *gv, *xu, *ru, *dxu; /* Nu nu: c_j, point, step, best point,
+                                                          gradient, u(k+j-1) of point and step,
+                                                          input rows' residuals */
+    gpcgen_real *xs, *dxs;   /* (N + 1) n: stage states of the point and of the step */
+    gpcgen_real *mu, *mun;   /* n: adjoint */
+    gpcgen_real *tmp;        /* pmax */
+    gpcgen_real *ry;         /* ny */
+    gpcgen_real *h, *t, *lam, *dt, *dl, *dta, *dla, *rp, *gx, *sq, *tg, *bt, *bl, *sd; /* mc each */
+    int *cj, *cl, *cb;       /* mc: stage, input and u(k+j-1) coefficient of a bound row */
+    int *first;              /* Nu + 1: first bound row of each stage */
+} gpcgen_ipm;
+
+/* Bytes of work of the interior-point method (aligned for gpcgen_real). */
+size_t gpcgen_ipm_worksize(int nx, int nu, int ny, int N, int Nu);
+
+/* Lay out its arrays in work (gpcgen_ipm_worksize bytes). */
+void gpcgen_ipm_init(gpcgen_ipm *ip, int nx, int nu, int ny, int N, int Nu, int N0, int incremental,
+                     void *work);
+
+/* The criterion of the Riccati solver r (after gpcgen_ric_solve: its stage model and weighted
+ * targets) under the hard bounds (nu each, +-inf: none; du_min <= 0 <= du_max) over the Nu
+ * moves, by Mehrotra's predictor-corrector (controllers/ipm.py), started cold. Wp, taup, signp:
+ * the prepared stage arrays of gpcgen_ric_factor. X: the estimate (nx, and its u part for the
+ * incremental algorithm), base: u(k-1). z (Nu nu): in, the unconstrained decisions; out, the last
+ * iterate (unchanged when it meets every bound: then 0 iterations). *iterations, *active (bounds
+ * whose multiplier exceeds its slack) and *cost (the criterion at z, eq 9). GPCGEN_QP_OPTIMAL, or
+ * GPCGEN_QP_MAX_ITER at the cap (or when rounding breaks a step). */
+gpcgen_qp_status gpcgen_ipm_solve(gpcgen_ipm *ip, const gpcgen_ric *r, const gpcgen_real *Wp,
+                                  const gpcgen_real *taup, const gpcgen_real *signp,
+                                  const gpcgen_real *u_min, const gpcgen_real *u_max,
+                                  const gpcgen_real *du_min, const gpcgen_real *du_max, int has_u,
+                                  int has_du, const gpcgen_real *X, const gpcgen_real *base,
+                                  int max_iter, gpcgen_real *z, int *iterations, int *active,
+                                  gpcgen_real *cost);
+
+/* ---- qp.c -------------------------------------------------------------------------------- */
+
 
 typedef struct {
     int nv, m;             /* unknowns, constraint rows */

@@ -169,6 +169,8 @@ struct gpcgen_controller {
     gpcgen_real *xq, *cext, *Az; /* nv, nv, mq */
     gpcgen_qp qp;
     void *qp_work;
+    gpcgen_ipm ipm;       /* the Riccati solver's interior-point method (its bounds) */
+    void *ipm_work;
     gg_state state[2];
     int active;
 };
@@ -209,6 +211,9 @@ static int dims_ok(const gpcgen_dims *d)
     if (d->solver != GPCGEN_SOLVER_CONDENSED && d->solver != GPCGEN_SOLVER_RICCATI
         && d->solver != GPCGEN_SOLVER_AUTO) {
         return 0;
+    }
+    if (d->solver == GPCGEN_SOLVER_RICCATI && d->nz > 0) {
+        return 0; /* soft output bounds: the condensed solver's only (its interior-point method has none) */
     }
     if (d->sz_arg < 0 || d->sz_res < 0 || d->sz_iw < 0 || d->sz_w < 0) {
         return 0;
@@ -365,6 +370,11 @@ static void layout(const gpcgen_dims *d, gg_arena *a, gpcgen_controller *ctl)
         c->u_max = TAKE_D(a, nu);
         c->du_min = TAKE_D(a, nu);
         c->du_max = TAKE_D(a, nu);
+    }
+    if (d->constrained && riccati) {
+        c->ipm_work = take(a, gpcgen_ipm_worksize(d->nx, d->nu, d->ny, d->N, d->Nu));
+    }
+    if (d->constrained && !riccati) {
         c->zlo = TAKE_I(a, nz + 1);
         c->zhi = TAKE_I(a, nz + 1);
         c->Cz = TAKE_D(a, nz * nx);
@@ -404,7 +414,7 @@ static void layout(const gpcgen_dims *d, gg_arena *a, gpcgen_controller *ctl)
         st->Mg = TAKE_D(a, fac);
         st->tau = TAKE_D(a, nt);
         st->sign = TAKE_D(a, nt);
-        if (d->constrained) {
+        if (d->constrained && !riccati) {
             st->Rd = TAKE_D(a, nv * nv);
             st->Acon = TAKE_D(a, mq * nv);
             st->Mq = TAKE_D(a, mq * nv);
@@ -658,7 +668,7 @@ static void clear_state(gpcgen_controller *ctl, gg_state *st, const gpcgen_real 
     memset(st->e, 0, (size_t)nx * sizeof(gpcgen_real));
     memset(st->S, 0, (size_t)nxp * nxp * sizeof(gpcgen_real));
     memset(st->kfg, 0, (size_t)nxp * ny * sizeof(gpcgen_real));
-    if (ctl->constrained) {
+    if (ctl->constrained && ctl->solver != GPCGEN_SOLVER_RICCATI) {
         cold_working(ctl, st->working);
     }
     st->steps = 0;
@@ -758,6 +768,11 @@ static gpcgen_status setup_bounds(gpcgen_controller *ctl, const gpcgen_settings 
         ctl->du_max[l] = d;
         ctl->has_u |= isfinite(a) || isfinite(b);
         ctl->has_du |= isfinite(c) || isfinite(d);
+    }
+    if (ctl->solver == GPCGEN_SOLVER_RICCATI) { /* hard bounds only (dims_ok): the stage rows are made per solve */
+        gpcgen_ipm_init(&ctl->ipm, nx, nu, ctl->dims.ny, ctl->dims.N, Nu, ctl->dims.N0, ctl->dims.incremental,
+                        ctl->ipm_work);
+        return GPCGEN_OK;
     }
     memset(ctl->Acon0, 0, (size_t)m * nv * sizeof(gpcgen_real));
     for (j = 0; j < Nu; ++j) {
@@ -933,9 +948,6 @@ gpcgen_status gpcgen_create(const gpcgen_dims *dims, const gpcgen_model *model,
     ctl->gpc.Qy = ctl->Qy;
     ctl->gpc.Qu = ctl->Qu;
     ctl->solver = auto_solver(&d);
-    if (ctl->solver == GPCGEN_SOLVER_RICCATI && d.constrained) {
-        return GPCGEN_ERR_SETTINGS; /* no interior-point method in the loop yet: bounds need condensed */
-    }
     ctl->gpc.n = d.Nu * nu; /* the decisions' count, for the bounds of either solver */
     ctl->gpc.m = (d.N - d.N0) * ny + d.Nu * nu;
     if (ctl->solver == GPCGEN_SOLVER_CONDENSED) {
@@ -1342,7 +1354,7 @@ static gpcgen_status prepare(gpcgen_controller *ctl, const gg_state *prev, gpcge
     } else {
         st = gpcgen_gpc_factor(&ctl->gpc, nw->A, nw->B, ctl->C, nw->Mg, nw->tau, nw->sign);
     }
-    if (st == GPCGEN_OK && ctl->constrained) {
+    if (st == GPCGEN_OK && ctl->constrained && ctl->solver != GPCGEN_SOLVER_RICCATI) {
         constraint_rows(ctl, nw);
     }
     stats->time_gpc += now(ctl) - t1;
@@ -1383,6 +1395,31 @@ static gpcgen_real clampd(gpcgen_real v, gpcgen_real lo, gpcgen_real hi)
     return v < lo ? lo : (v > hi ? hi : v);
 }
 
+/* The first move into the first step's hard bounds: the iterate's when the solver stopped early;
+ * after a solve, a change of the rounding the solver's tolerance allows (which grows with the
+ * data: huge references) so that u(k) always meets the bounds. */
+static void project_first(const gpcgen_controller *ctl, const gpcgen_real *base, gpcgen_real *z)
+{
+    int l;
+    for (l = 0; l < ctl->dims.nu; ++l) {
+        gpcgen_real mv = isfinite(z[l]) ? z[l] : GG_R(0.0), u;
+        if (ctl->dims.incremental) {
+            mv = clampd(mv, ctl->du_min[l], ctl->du_max[l]);
+            u = clampd(base[l] + mv, ctl->u_min[l], ctl->u_max[l]);
+            if (ctl->has_du) {
+                u = clampd(u, base[l] + ctl->du_min[l], base[l] + ctl->du_max[l]);
+            }
+            z[l] = u - base[l];
+        } else {
+            u = clampd(mv, ctl->u_min[l], ctl->u_max[l]);
+            if (ctl->has_du) {
+                u = clampd(u, base[l] + ctl->du_min[l], base[l] + ctl->du_max[l]);
+            }
+            z[l] = u;
+        }
+    }
+}
+
 /* The bounds on the sequence of this step: the unconstrained one if it meets them, else the
  * constrained solver's, warm-started from cur->working (controllers.gpc.GPC._constrained).
  * Overwrites ctl->gpc.z and ctl->gpc.cost; *warn = 1 when the solver stopped early. */
@@ -1409,6 +1446,21 @@ static gpcgen_status bounded_step(gpcgen_controller *ctl, gg_state *cur, gg_stat
                 return GPCGEN_ERR_INFEASIBLE_INPUT;
             }
         }
+    }
+    if (ctl->solver == GPCGEN_SOLVER_RICCATI) { /* the interior-point method on the stage arrays */
+        gpcgen_real cost = 0.0;
+        qs = gpcgen_ipm_solve(&ctl->ipm, &ctl->ric, cur->Mg, cur->tau, cur->sign, ctl->u_min, ctl->u_max,
+                              ctl->du_min, ctl->du_max, ctl->has_u, ctl->has_du, nw->xhat, base,
+                              ctl->qp_max_iter, g->z, &it, &active, &cost);
+        if (ctl->ipm.ran) {
+            g->cost = cost;
+            *warn = qs != GPCGEN_QP_OPTIMAL;
+            project_first(ctl, base, g->z);
+        }
+        nw->stats.qp_iterations = it;
+        nw->stats.qp_active = active;
+        nw->stats.qp_status = (int)qs;
+        return GPCGEN_OK;
     }
     for (j = 0; j < Nu; ++j) {
         for (l = 0; l < nu; ++l) {
@@ -1494,29 +1546,8 @@ static gpcgen_status bounded_step(gpcgen_controller *ctl, gg_state *cur, gg_stat
         for (r = 0; r < m - ctl->ns; ++r) { /* the bounds, not the slacks' s >= 0 */
             active += nw->working[r] != 0;
         }
-        /* the first move into the first step's hard bounds: the iterate's when the solver stopped
-         * early; after a solve, a change of the rounding the solver's tolerance allows (which
-         * grows with the data: huge references) so that u(k) always meets the bounds */
         *warn = qs != GPCGEN_QP_OPTIMAL;
-        {
-            for (l = 0; l < nu; ++l) {
-                gpcgen_real mv = isfinite(g->z[l]) ? g->z[l] : GG_R(0.0), u;
-                if (inc) {
-                    mv = clampd(mv, ctl->du_min[l], ctl->du_max[l]);
-                    u = clampd(base[l] + mv, ctl->u_min[l], ctl->u_max[l]);
-                    if (ctl->has_du) {
-                        u = clampd(u, base[l] + ctl->du_min[l], base[l] + ctl->du_max[l]);
-                    }
-                    g->z[l] = u - base[l];
-                } else {
-                    u = clampd(mv, ctl->u_min[l], ctl->u_max[l]);
-                    if (ctl->has_du) {
-                        u = clampd(u, base[l] + ctl->du_min[l], base[l] + ctl->du_max[l]);
-                    }
-                    g->z[l] = u;
-                }
-            }
-        }
+        project_first(ctl, base, g->z);
     }
     nw->stats.qp_iterations = it;
     nw->stats.qp_active = active;

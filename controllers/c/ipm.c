@@ -1,0 +1,692 @@
+/*
+ * ipm.c - the interior-point method of the Riccati solver with hard input and rate bounds
+ * (controllers/ipm.py is the numpy twin; docs/solvers.md section 5).
+ *
+ * Mehrotra's predictor-corrector on G v + t = h, t, lambda >= 0, where the rows of G are the
+ * finite sides of u_min <= u(k+j) <= u_max and du_min <= du(k+j) <= du_max, j < Nu. Each row
+ * lives at one stage j: it takes v_j[l] and, for the incremental algorithm's u rows and the
+ * absolute algorithm's du rows, the stage state's u(k+j-1)[l]. A Newton step minimises the
+ * criterion's stage rows at the point plus the step, and the barrier rows sqrt(w_i / 2) g_i
+ * (w = lambda / t) appended at their stages: one backward square-root Riccati recursion over
+ * the Nu decision stages per iteration (the stages from Nu on carry no bound: their arrays are
+ * those of the prepared factorisation), two solves on it. Nothing is allocated: every array is
+ * laid out by the loop (gpcgen_ipm_worksize bytes).
+ */
+#include <string.h>
+
+#include "gpcgen_internal.h"
+
+/* The stopping tolerances of controllers/ipm.py (TOL 1e-11, TOL_STALL 1e-8) and, in single
+ * precision, the same share of the type's digits (gpcgen.h's rule: eps_single^p where
+ * eps_double^p is the double value): 114 eps = 1.4e-5 and 2300 eps = 2.7e-4. */
+#ifdef GPCGEN_SINGLE
+#define GG_IPM_TOL (114.0f * FLT_EPSILON)
+#define GG_IPM_TOL_STALL (2300.0f * FLT_EPSILON)
+#else
+#define GG_IPM_TOL 1e-11
+#define GG_IPM_TOL_STALL 1e-8
+#endif
+#define GG_IPM_STEP_FRACTION GG_R(0.995)
+
+static size_t al(size_t bytes)
+{
+    return (bytes + 63u) & ~(size_t)63u;
+}
+
+static void sizes(int nx, int nu, int ny, int Nu, int *n, int *cols, int *rows, int *pmax, int *mc)
+{
+    *n = nx + nu;
+    *cols = nu + *n;
+    *pmax = *n > ny ? *n : ny;
+    *rows = nu + ny + 4 * nu + *pmax; /* Qu, outputs, at most four bound sides per input, P */
+    *mc = 4 * nu * Nu;
+}
+
+size_t gpcgen_ipm_worksize(int nx, int nu, int ny, int N, int Nu)
+{
+    int n, cols, rows, pmax, mc;
+    const size_t R = sizeof(gpcgen_real);
+    sizes(nx, nu, ny, Nu, &n, &cols, &rows, &pmax, &mc);
+    return al((size_t)Nu * rows * cols * R) + 2 * al((size_t)Nu * cols * R) + al((size_t)cols * sizeof(size_t))
+           + al((size_t)cols * sizeof(int)) + al((size_t)pmax * n * R) + al((size_t)rows * R) + al((size_t)rows * R)
+           + al((size_t)Nu * nu * R) * 6 + 2 * al((size_t)(N + 1) * n * R) + 2 * al((size_t)n * R)
+           + al((size_t)pmax * R) + al((size_t)ny * R) + 2 * al((size_t)Nu * nu * R) + 14 * al((size_t)mc * R)
+           + 3 * al((size_t)mc * sizeof(int)) + al((size_t)(Nu + 1) * sizeof(int));
+}
+
+static void *cut(char **p, size_t bytes)
+{
+    void *out = *p;
+    *p += al(bytes);
+    return out;
+}
+
+void gpcgen_ipm_init(gpcgen_ipm *ip, int nx, int nu, int ny, int N, int Nu, int N0, int incremental,
+                     void *work)
+{
+    char *p = (char *)work;
+    const size_t R = sizeof(gpcgen_real);
+    int c;
+    ip->nx = nx;
+    ip->nu = nu;
+    ip->ny = ny;
+    ip->N = N;
+    ip->Nu = Nu;
+    ip->N0 = N0;
+    ip->incremental = incremental;
+    sizes(nx, nu, ny, Nu, &ip->n, &ip->cols, &ip->rows, &ip->pmax, &ip->mc);
+    ip->W = (gpcgen_real *)cut(&p, (size_t)Nu * ip->rows * ip->cols * R);
+    ip->tau = (gpcgen_real *)cut(&p, (size_t)Nu * ip->cols * R);
+    ip->sign = (gpcgen_real *)cut(&p, (size_t)Nu * ip->cols * R);
+    ip->off = (size_t *)cut(&p, (size_t)ip->cols * sizeof(size_t));
+    ip->row_end = (int *)cut(&p, (size_t)ip->cols * sizeof(int));
+    ip->P = (gpcgen_real *)cut(&p, (size_t)ip->pmax * ip->n * R);
+    ip->b = (gpcgen_real *)cut(&p, (size_t)ip->rows * R);
+    ip->p = (gpcgen_real *)cut(&p, (size_t)ip->rows * R);
+    ip->cv = (gpcgen_real *)cut(&p, (size_t)Nu * nu * R);
+    ip->v = (gpcgen_real *)cut(&p, (size_t)Nu * nu * R);
+    ip->dv = (gpcgen_real *)cut(&p, (size_t)Nu * nu * R);
+    ip->bv = (gpcgen_real *)cut(&p, (size_t)Nu * nu * R);
+    ip->gv = (gpcgen_real *)cut(&p, (size_t)Nu * nu * R);
+    ip->xu = (gpcgen_real *)cut(&p, (size_t)Nu * nu * R);
+    ip->xs = (gpcgen_real *)cut(&p, (size_t)(N + 1) * ip->n * R);
+    ip->dxs = (gpcgen_real *)cut(&p, (size_t)(N + 1) * ip->n * R);
+    ip->mu = (gpcgen_real *)cut(&p, (size_t)ip->n * R);
+    ip->mun = (gpcgen_real *)cut(&p, (size_t)ip->n * R);
+    ip->tmp = (gpcgen_real *)cut(&p, (size_t)ip->pmax * R); /* n or ny entries */
+    ip->ry = (gpcgen_real *)cut(&p, (size_t)ny * R);
+    ip->ru = (gpcgen_real *)cut(&p, (size_t)Nu * nu * R);
+    ip->dxu = (gpcgen_real *)cut(&p, (size_t)Nu * nu * R);
+    ip->h = (gpcgen_real *)cut(&p, (size_t)ip->mc * R);
+    ip->t = (gpcgen_real *)cut(&p, (size_t)ip->mc * R);
+    ip->lam = (gpcgen_real *)cut(&p, (size_t)ip->mc * R);
+    ip->dt = (gpcgen_real *)cut(&p, (size_t)ip->mc * R);
+    ip->dl = (gpcgen_real *)cut(&p, (size_t)ip->mc * R);
+    ip->dta = (gpcgen_real *)cut(&p, (size_t)ip->mc * R);
+    ip->dla = (gpcgen_real *)cut(&p, (size_t)ip->mc * R);
+    ip->rp = (gpcgen_real *)cut(&p, (size_t)ip->mc * R);
+    ip->gx = (gpcgen_real *)cut(&p, (size_t)ip->mc * R);
+    ip->sq = (gpcgen_real *)cut(&p, (size_t)ip->mc * R);
+    ip->tg = (gpcgen_real *)cut(&p, (size_t)ip->mc * R);
+    ip->bt = (gpcgen_real *)cut(&p, (size_t)ip->mc * R);
+    ip->bl = (gpcgen_real *)cut(&p, (size_t)ip->mc * R);
+    ip->sd = (gpcgen_real *)cut(&p, (size_t)ip->mc * R);
+    ip->cj = (int *)cut(&p, (size_t)ip->mc * sizeof(int));
+    ip->cl = (int *)cut(&p, (size_t)ip->mc * sizeof(int));
+    ip->cb = (int *)cut(&p, (size_t)ip->mc * sizeof(int));
+    ip->first = (int *)cut(&p, (size_t)(Nu + 1) * sizeof(int));
+    for (c = 0; c < ip->cols; ++c) {
+        ip->off[c] = (size_t)c * (size_t)ip->rows;
+        ip->row_end[c] = ip->rows;
+    }
+    ip->m = 0;
+}
+
+/* The rows: for each stage j < Nu and input l, du (upper then lower side), then u, finite sides
+ * only (the order of controllers.ipm._StageConstraints). side: +1 g = e, -1 g = -e; cb: the
+ * coefficient (0, +1, -1, before the side) of the stage state's u(k+j-1)[l]. X: the estimate
+ * (its u part for the incremental algorithm), base: u(k-1). */
+static void rows_of_bounds(gpcgen_ipm *ip, const gpcgen_real *u_min, const gpcgen_real *u_max,
+                           const gpcgen_real *du_min, const gpcgen_real *du_max, int has_u,
+                           int has_du, const gpcgen_real *X, const gpcgen_real *base)
+{
+    const int nu = ip->nu, inc = ip->incremental;
+    int j, l, m = 0;
+    for (j = 0; j < ip->Nu; ++j) {
+        if (has_du) {
+            for (l = 0; l < nu; ++l) {
+                const int b = inc ? 0 : -1;
+                if (isfinite(du_max[l])) {
+                    ip->cj[m] = j, ip->cl[m] = l, ip->cb[m] = b, ip->h[m] = du_max[l], ip->sq[m] = GG_R(1.0);
+                    ++m;
+                }
+                if (isfinite(du_min[l])) {
+                    ip->cj[m] = j, ip->cl[m] = l, ip->cb[m] = b, ip->h[m] = -du_min[l], ip->sq[m] = GG_R(-1.0);
+                    ++m;
+                }
+            }
+        }
+        if (has_u) {
+            for (l = 0; l < nu; ++l) {
+                const int b = inc ? 1 : 0;
+                const gpcgen_real off = inc ? base[l] - X[ip->nx + l] : GG_R(0.0);
+                if (isfinite(u_max[l])) {
+                    ip->cj[m] = j, ip->cl[m] = l, ip->cb[m] = b, ip->h[m] = u_max[l] - off, ip->sq[m] = GG_R(1.0);
+                    ++m;
+                }
+                if (isfinite(u_min[l])) {
+                    ip->cj[m] = j, ip->cl[m] = l, ip->cb[m] = b, ip->h[m] = -(u_min[l] - off);
+                    ip->sq[m] = GG_R(-1.0);
+                    ++m;
+                }
+            }
+        }
+    }
+    ip->m = m;
+    /* the sides (sq takes the weights later) */
+    memcpy(ip->sd, ip->sq, (size_t)m * sizeof(gpcgen_real));
+    for (j = 0, l = 0; j <= ip->Nu; ++j) { /* first[j]: the first row of stage j */
+        while (l < m && ip->cj[l] < j) {
+            ++l;
+        }
+        ip->first[j] = l;
+    }
+}
+
+/* u(k+j-1) of the stage states j < Nu for the decisions v (Nu nu): xu0 the first (base for the
+ * absolute algorithm, the estimate's u part for the incremental one; zero for a step) */
+static void state_inputs(const gpcgen_ipm *ip, const gpcgen_real *v, const gpcgen_real *xu0,
+                         gpcgen_real *xu)
+{
+    const int nu = ip->nu;
+    int j, l;
+    for (l = 0; l < nu; ++l) {
+        xu[l] = xu0 != NULL ? xu0[l] : GG_R(0.0);
+    }
+    for (j = 1; j < ip->Nu; ++j) {
+        for (l = 0; l < nu; ++l) {
+            xu[(size_t)j * nu + l] = ip->incremental ? xu[(size_t)(j - 1) * nu + l] + v[(size_t)(j - 1) * nu + l]
+                                                     : v[(size_t)(j - 1) * nu + l];
+        }
+    }
+}
+
+/* G [v; xu] row by row into out */
+static void values(const gpcgen_ipm *ip, const gpcgen_real *v, const gpcgen_real *xu, gpcgen_real *out)
+{
+    int i;
+    for (i = 0; i < ip->m; ++i) {
+        const size_t k = (size_t)ip->cj[i] * ip->nu + (size_t)ip->cl[i];
+        gpcgen_real g = v[k];
+        if (ip->cb[i] != 0) {
+            g += (gpcgen_real)ip->cb[i] * xu[k];
+        }
+        out[i] = ip->sd[i] * g;
+    }
+}
+
+/* forward simulation of the stage states from xs_0 (n entries already in xs) under v */
+static void simulate(const gpcgen_ipm *ip, const gpcgen_ric *r, const gpcgen_real *v, gpcgen_real *xs)
+{
+    const int n = ip->n, nu = ip->nu;
+    int j;
+    for (j = 0; j < ip->N; ++j) {
+        gpcgen_real *x = xs + (size_t)j * n, *xn = xs + (size_t)(j + 1) * n;
+        if (j < ip->Nu) {
+            gpcgen_la_gemm(n, 1, n, r->Ad, n, x, n, xn, n, 0);
+            gpcgen_la_gemm(n, 1, nu, r->Bs, n, v + (size_t)j * nu, nu, xn, n, 1);
+        } else {
+            gpcgen_la_gemm(n, 1, n, r->At, n, x, n, xn, n, 0);
+        }
+    }
+}
+
+/* the output residual of stage j (> N0) at the point: Qy (w - fe)_{j-1} - Qy Cs xs_j, into ry */
+static void output_residual(const gpcgen_ipm *ip, const gpcgen_ric *r, int j, gpcgen_real *ry)
+{
+    const int ny = ip->ny, n = ip->n;
+    int q;
+    gpcgen_la_gemm(ny, 1, n, r->Cs, ny, ip->xs + (size_t)j * n, n, ip->tmp, ny, 0);
+    gpcgen_la_gemm(ny, 1, ny, r->Qy, ny, ip->tmp, ny, ry, ny, 0);
+    for (q = 0; q < ny; ++q) {
+        ry[q] = r->wq[(size_t)(j - 1) * ny + q] - ry[q];
+    }
+}
+
+/* Stage arrays of the Newton system for the barrier weights sq (sqrt(w / 2) times the side) over
+ * the decision stages: P_Nu from the prepared arrays Wp (or Qy Cs when Nu = N). */
+static void factor(gpcgen_ipm *ip, const gpcgen_ric *r, const gpcgen_real *Wp)
+{
+    const int nu = ip->nu, ny = ip->ny, n = ip->n, N = ip->N, Nu = ip->Nu, N0 = ip->N0;
+    const int rows = ip->rows, cols = ip->cols, pmax = ip->pmax, prow = r->rows;
+    const size_t size = (size_t)rows * (size_t)cols, psize = (size_t)r->rows * (size_t)r->cols;
+    int pr, j, i, c;
+
+    if (Nu == N) {
+        gpcgen_la_gemm(ny, n, ny, r->Qy, ny, r->Cs, ny, ip->P, pmax, 0);
+        pr = ny;
+    } else {
+        const gpcgen_real *Wn = Wp + (size_t)Nu * psize; /* stage Nu: no decision, R is P_Nu */
+        for (c = 0; c < n; ++c) {
+            for (i = 0; i < pmax; ++i) {
+                ip->P[i + (size_t)c * pmax] = i <= c && i < n ? Wn[i + (size_t)c * prow] : GG_R(0.0);
+            }
+        }
+        pr = n;
+    }
+    for (j = Nu - 1; j >= 0; --j) {
+        gpcgen_real *Wj = ip->W + (size_t)j * size;
+        int row = nu;
+        memset(Wj, 0, size * sizeof(gpcgen_real));
+        for (c = 0; c < nu; ++c) {
+            for (i = 0; i < nu; ++i) {
+                Wj[i + (size_t)c * rows] = r->Qu[i + (size_t)c * nu];
+            }
+        }
+        if (j > N0) {
+            gpcgen_la_gemm(ny, n, ny, r->Qy, ny, r->Cs, ny, Wj + row + (size_t)nu * rows, rows, 0);
+            row += ny;
+        }
+        for (i = ip->first[j]; i < ip->first[j + 1]; ++i) { /* this stage's bound rows */
+            const int l = ip->cl[i];
+            Wj[row + (size_t)l * rows] = ip->sq[i];
+            if (ip->cb[i] != 0) {
+                Wj[row + (size_t)(nu + ip->nx + l) * rows] = (gpcgen_real)ip->cb[i] * ip->sq[i];
+            }
+            ++row;
+        }
+        gpcgen_la_gemm(pr, nu, n, ip->P, pmax, r->Bs, n, Wj + row, rows, 0);
+        gpcgen_la_gemm(pr, n, n, ip->P, pmax, r->Ad, n, Wj + row + (size_t)nu * rows, rows, 0);
+        gpcgen_la_qr(cols, Wj, ip->off, ip->row_end, ip->tau + (size_t)j * cols, ip->sign + (size_t)j * cols);
+        for (c = 0; c < n; ++c) {
+            for (i = 0; i < pmax; ++i) {
+                ip->P[i + (size_t)c * pmax] = i <= c && i < n ? Wj[nu + i + (size_t)(nu + c) * rows] : GG_R(0.0);
+            }
+        }
+        pr = n;
+    }
+}
+
+/* The Newton step for the barrier targets tg (sqrt(w / 2) tau, per row): the criterion's
+ * residuals at the point (ru, and the outputs from xs) and the barrier rows, backward over the
+ * prepared stages (Wp, taup, signp) from N - 1 to Nu and over the decision stages, then forward
+ * from dxs_0 = 0: dv and dxs. 1 on a zero pivot. */
+static int newton(gpcgen_ipm *ip, const gpcgen_ric *r, const gpcgen_real *Wp, const gpcgen_real *taup,
+                  const gpcgen_real *signp)
+{
+    const int nu = ip->nu, ny = ip->ny, n = ip->n, N = ip->N, Nu = ip->Nu, N0 = ip->N0;
+    const int rows = ip->rows, cols = ip->cols;
+    const size_t size = (size_t)rows * (size_t)cols, psize = (size_t)r->rows * (size_t)r->cols;
+    int pr, j, i, c;
+
+    output_residual(ip, r, N, ip->p); /* p_N: stage N's output rows (N > N0) */
+    pr = ny;
+    for (j = N - 1; j >= Nu; --j) {
+        int row = 0;
+        memset(ip->b, 0, (size_t)r->rows * sizeof(gpcgen_real));
+        if (j > N0) {
+            output_residual(ip, r, j, ip->b);
+            row = ny;
+        }
+        memcpy(ip->b + row, ip->p, (size_t)pr * sizeof(gpcgen_real));
+        gpcgen_la_apply_qt(n, Wp + (size_t)j * psize, r->off, r->row_end, taup + (size_t)j * r->cols,
+                           signp + (size_t)j * r->cols, ip->b);
+        memcpy(ip->p, ip->b, (size_t)n * sizeof(gpcgen_real));
+        pr = n;
+    }
+    for (j = Nu - 1; j >= 0; --j) {
+        int row = nu;
+        memset(ip->b, 0, (size_t)rows * sizeof(gpcgen_real));
+        memcpy(ip->b, ip->ru + (size_t)j * nu, (size_t)nu * sizeof(gpcgen_real));
+        if (j > N0) {
+            output_residual(ip, r, j, ip->b + row);
+            row += ny;
+        }
+        for (i = ip->first[j]; i < ip->first[j + 1]; ++i) {
+            ip->b[row++] = ip->tg[i];
+        }
+        memcpy(ip->b + row, ip->p, (size_t)pr * sizeof(gpcgen_real));
+        gpcgen_la_apply_qt(cols, ip->W + (size_t)j * size, ip->off, ip->row_end, ip->tau + (size_t)j * cols,
+                           ip->sign + (size_t)j * cols, ip->b);
+        memcpy(ip->cv + (size_t)j * nu, ip->b, (size_t)nu * sizeof(gpcgen_real));
+        memcpy(ip->p, ip->b + nu, (size_t)n * sizeof(gpcgen_real));
+        pr = n;
+    }
+    /* forward from dxs_0 = 0 */
+    memset(ip->dxs, 0, (size_t)n * sizeof(gpcgen_real));
+    for (j = 0; j < Nu; ++j) {
+        const gpcgen_real *Wj = ip->W + (size_t)j * size;
+        const gpcgen_real *x = ip->dxs + (size_t)j * n;
+        gpcgen_real *dv = ip->dv + (size_t)j * nu;
+        for (i = nu - 1; i >= 0; --i) {
+            gpcgen_real s = ip->cv[(size_t)j * nu + i];
+            for (c = 0; c < n; ++c) {
+                s -= Wj[i + (size_t)(nu + c) * rows] * x[c];
+            }
+            for (c = i + 1; c < nu; ++c) {
+                s -= Wj[i + (size_t)c * rows] * dv[c];
+            }
+            if (Wj[i + (size_t)i * rows] == GG_R(0.0)) {
+                return 1;
+            }
+            dv[i] = s / Wj[i + (size_t)i * rows];
+        }
+        gpcgen_la_gemm(n, 1, n, r->Ad, n, x, n, ip->dxs + (size_t)(j + 1) * n, n, 0);
+        gpcgen_la_gemm(n, 1, nu, r->Bs, n, dv, nu, ip->dxs + (size_t)(j + 1) * n, n, 1);
+    }
+    for (j = Nu; j < N; ++j) {
+        gpcgen_la_gemm(n, 1, n, r->At, n, ip->dxs + (size_t)j * n, n, ip->dxs + (size_t)(j + 1) * n, n, 0);
+    }
+    return 0;
+}
+
+/* The criterion's residuals of the u rows at the point: -Qu v_j (target 0) */
+static void input_residuals(gpcgen_ipm *ip, const gpcgen_ric *r)
+{
+    const int nu = ip->nu;
+    int j, q;
+    for (j = 0; j < ip->Nu; ++j) {
+        gpcgen_la_gemm(nu, 1, nu, r->Qu, nu, ip->v + (size_t)j * nu, nu, ip->ru + (size_t)j * nu, nu, 0);
+        for (q = 0; q < nu; ++q) {
+            ip->ru[(size_t)j * nu + q] = -ip->ru[(size_t)j * nu + q];
+        }
+    }
+}
+
+/* grad Phi over v by an adjoint pass (controllers.ipm._gradient), into gv; returns its largest
+ * magnitude. Needs ru (input_residuals) and the point's xs. */
+static gpcgen_real gradient(gpcgen_ipm *ip, const gpcgen_ric *r)
+{
+    const int nu = ip->nu, ny = ip->ny, n = ip->n, N = ip->N, Nu = ip->Nu, N0 = ip->N0;
+    gpcgen_real big = GG_R(0.0), *t;
+    int j, q;
+    memset(ip->mu, 0, (size_t)n * sizeof(gpcgen_real));
+    for (j = N; j >= 0; --j) {
+        /* mun = A^T mu (of the stage after), then the output rows: -2 (Qy Cs)^T ry */
+        if (j < N) {
+            const gpcgen_real *A = j < Nu ? r->Ad : r->At;
+            int a, b;
+            for (a = 0; a < n; ++a) {
+                gpcgen_real s = GG_R(0.0);
+                for (b = 0; b < n; ++b) {
+                    s += A[b + (size_t)a * n] * ip->mu[b];
+                }
+                ip->mun[a] = s;
+            }
+            if (j < Nu) { /* gv_j = -2 Qu^T ru_j + Bs^T mu_{j+1} */
+                for (a = 0; a < nu; ++a) {
+                    gpcgen_real s = GG_R(0.0), u = GG_R(0.0);
+                    for (b = 0; b < n; ++b) {
+                        s += r->Bs[b + (size_t)a * n] * ip->mu[b];
+                    }
+                    for (b = 0; b < nu; ++b) {
+                        u += r->Qu[b + (size_t)a * nu] * ip->ru[(size_t)j * nu + b];
+                    }
+                    ip->gv[(size_t)j * nu + a] = GG_R(-2.0) * u + s;
+                    if (GG_FABS(ip->gv[(size_t)j * nu + a]) > big) {
+                        big = GG_FABS(ip->gv[(size_t)j * nu + a]);
+                    }
+                }
+            }
+        } else {
+            memset(ip->mun, 0, (size_t)n * sizeof(gpcgen_real));
+        }
+        if (j > N0) {
+            int a, b;
+            output_residual(ip, r, j, ip->ry);
+            /* (Qy Cs)^T ry = Cs^T (Qy^T ry) */
+            for (a = 0; a < ny; ++a) {
+                gpcgen_real s = GG_R(0.0);
+                for (b = 0; b < ny; ++b) {
+                    s += r->Qy[b + (size_t)a * ny] * ip->ry[b];
+                }
+                ip->tmp[a] = s;
+            }
+            for (a = 0; a < n; ++a) {
+                gpcgen_real s = GG_R(0.0);
+                for (q = 0; q < ny; ++q) {
+                    s += r->Cs[q + (size_t)a * ny] * ip->tmp[q];
+                }
+                ip->mun[a] += GG_R(-2.0) * s;
+            }
+        }
+        t = ip->mu;
+        ip->mu = ip->mun;
+        ip->mun = t;
+    }
+    return big;
+}
+
+static gpcgen_real step_length(int m, const gpcgen_real *x, const gpcgen_real *dx)
+{
+    gpcgen_real a = GG_R(1.0);
+    int i;
+    for (i = 0; i < m; ++i) {
+        if (dx[i] < GG_R(0.0) && -x[i] / dx[i] < a) {
+            a = -x[i] / dx[i];
+        }
+    }
+    return a;
+}
+
+static gpcgen_real maxr(gpcgen_real a, gpcgen_real b)
+{
+    return a > b ? a : b;
+}
+
+/* the barrier rows' weights sqrt(lambda / (2 t)) times the side, into sq */
+static void weights(gpcgen_ipm *ip)
+{
+    int i;
+    for (i = 0; i < ip->m; ++i) {
+        ip->sq[i] = ip->sd[i] * GG_SQRT(ip->lam[i] / ip->t[i] / GG_R(2.0));
+    }
+}
+
+/* The step for tau (per row in tg, overwritten by the barrier rows' targets sqrt(w / 2) tau):
+ * dv, dxs, and the inequality slacks' dt = -r_p - G dv. 1 on a zero pivot. */
+static int step(gpcgen_ipm *ip, const gpcgen_ric *r, const gpcgen_real *Wp, const gpcgen_real *taup,
+                const gpcgen_real *signp, gpcgen_real *dt)
+{
+    int i;
+    for (i = 0; i < ip->m; ++i) {
+        /* sq holds sqrt(w/2) * side: the row is side * g, its target sqrt(w/2) tau */
+        ip->tg[i] = GG_FABS(ip->sq[i]) * ip->tg[i];
+    }
+    if (newton(ip, r, Wp, taup, signp)) {
+        return 1;
+    }
+    state_inputs(ip, ip->dv, NULL, ip->dxu);
+    values(ip, ip->dv, ip->dxu, ip->gx);
+    for (i = 0; i < ip->m; ++i) {
+        dt[i] = -ip->rp[i] - ip->gx[i];
+    }
+    return 0;
+}
+
+gpcgen_qp_status gpcgen_ipm_solve(gpcgen_ipm *ip, const gpcgen_ric *r, const gpcgen_real *Wp,
+                                  const gpcgen_real *taup, const gpcgen_real *signp,
+                                  const gpcgen_real *u_min, const gpcgen_real *u_max,
+                                  const gpcgen_real *du_min, const gpcgen_real *du_max, int has_u,
+                                  int has_du, const gpcgen_real *X, const gpcgen_real *base,
+                                  int max_iter, gpcgen_real *z, int *iterations, int *active,
+                                  gpcgen_real *cost)
+{
+    const int nu = ip->nu, n = ip->n, nx = ip->nx, Nu = ip->Nu, N = ip->N, N0 = ip->N0;
+    const int nv = Nu * nu;
+    gpcgen_qp_status status = GPCGEN_QP_MAX_ITER;
+    gpcgen_real best = GG_INF, a, mu, sigma, sum;
+    int m, i, it, best_it = 0, j, stalled = 0;
+    const gpcgen_real *xu0;
+
+    *iterations = 0;
+    *active = 0;
+    ip->ran = 0;
+    rows_of_bounds(ip, u_min, u_max, du_min, du_max, has_u, has_du, X, base);
+    m = ip->m;
+    xu0 = ip->incremental ? X + nx : base;
+    /* the point: the unconstrained sequence and its stage states from [X; u(k-1)] */
+    memcpy(ip->v, z, (size_t)nv * sizeof(gpcgen_real));
+    memcpy(ip->xs, X, (size_t)nx * sizeof(gpcgen_real));
+    memcpy(ip->xs + nx, xu0, (size_t)nu * sizeof(gpcgen_real));
+    simulate(ip, r, ip->v, ip->xs);
+    state_inputs(ip, ip->v, xu0, ip->xu);
+    values(ip, ip->v, ip->xu, ip->gx);
+    for (i = 0; i < m; ++i) {
+        if (!(ip->gx[i] <= ip->h[i])) {
+            break;
+        }
+    }
+    if (i == m) { /* the unconstrained sequence meets every bound */
+        return GPCGEN_QP_OPTIMAL;
+    }
+    ip->ran = 1;
+    input_residuals(ip, r);
+    /* starting point (Nocedal and Wright, section 16.6): an affine step from t = lambda = 1,
+     * shifted into the positive orthant (a cold start every sample, as controllers.loop does) */
+    for (i = 0; i < m; ++i) {
+        ip->t[i] = ip->lam[i] = GG_R(1.0);
+        ip->rp[i] = ip->gx[i] + ip->t[i] - ip->h[i];
+        ip->tg[i] = -ip->rp[i];
+    }
+    weights(ip);
+    factor(ip, r, Wp);
+    if (step(ip, r, Wp, taup, signp, ip->dt)) {
+        return GPCGEN_QP_MAX_ITER; /* no pivot is zero after gpcgen_ric_factor: rounding only */
+    }
+    for (i = 0; i < m; ++i) {
+        const gpcgen_real dl = -ip->lam[i] - ip->lam[i] * ip->dt[i] / ip->t[i];
+        ip->t[i] = maxr(GG_R(1.0), GG_FABS(ip->t[i] + ip->dt[i]));
+        ip->lam[i] = maxr(GG_R(1.0), GG_FABS(ip->lam[i] + dl));
+    }
+    for (it = 1; it <= max_iter; ++it) {
+        gpcgen_real pmax = GG_R(0.0), dmax = GG_R(0.0), cmax = GG_R(0.0), dscale, merit, gmax;
+        values(ip, ip->v, ip->xu, ip->gx);
+        input_residuals(ip, r);
+        gmax = gradient(ip, r);
+        /* the dual residual grad Phi + G^T lambda, and the scale max |G_j|^T |lambda_j| */
+        dscale = GG_R(0.0);
+        for (i = 0; i < m; ++i) {
+            const size_t k = (size_t)ip->cj[i] * nu + (size_t)ip->cl[i];
+            ip->gv[k] += ip->sd[i] * ip->lam[i];
+            if (ip->cb[i] != 0) { /* the stage state's u(k+j-1): v_{j-1} (absolute), all v_{i<j} (incremental) */
+                int jj;
+                for (jj = ip->cj[i] - 1; jj >= 0; --jj) {
+                    ip->gv[(size_t)jj * nu + (size_t)ip->cl[i]] += (gpcgen_real)ip->cb[i] * ip->sd[i] * ip->lam[i];
+                    if (!ip->incremental) {
+                        break;
+                    }
+                }
+            }
+        }
+        for (j = 0; j < Nu; ++j) { /* per stage and input: the sum of |lambda| of its rows */
+            int l, e;
+            for (l = 0; l < nu; ++l) {
+                sum = GG_R(0.0);
+                for (e = ip->first[j]; e < ip->first[j + 1]; ++e) {
+                    sum += ip->cl[e] == l ? ip->lam[e] : GG_R(0.0);
+                }
+                dscale = maxr(dscale, sum);
+            }
+        }
+        dscale = maxr(dscale, gmax);
+        for (i = 0; i < m; ++i) {
+            ip->rp[i] = ip->gx[i] + ip->t[i] - ip->h[i];
+            pmax = maxr(pmax, GG_FABS(ip->rp[i]) / (GG_R(1.0) + GG_FABS(ip->h[i])));
+            {
+                const gpcgen_real ct = ip->t[i] / (GG_R(1.0) + GG_FABS(ip->h[i]));
+                const gpcgen_real cl = ip->lam[i] / (GG_R(1.0) + dscale);
+                cmax = maxr(cmax, ct < cl ? ct : cl);
+            }
+        }
+        for (i = 0; i < nv; ++i) {
+            dmax = maxr(dmax, GG_FABS(ip->gv[i]));
+        }
+        merit = maxr(maxr(pmax, dmax / (GG_R(1.0) + dscale)), cmax);
+        if (!isfinite(merit)) {
+            break;
+        }
+        if (merit <= GG_R(GG_IPM_TOL)) {
+            status = GPCGEN_QP_OPTIMAL;
+            it -= 1;
+            break;
+        }
+        if (merit < best) {
+            best = merit;
+            best_it = it - 1;
+            memcpy(ip->bv, ip->v, (size_t)nv * sizeof(gpcgen_real));
+            memcpy(ip->bt, ip->t, (size_t)m * sizeof(gpcgen_real));
+            memcpy(ip->bl, ip->lam, (size_t)m * sizeof(gpcgen_real));
+        } else if (best <= GG_R(GG_IPM_TOL_STALL)) { /* rounding stops the progress: the best iterate */
+            stalled = 1;
+            status = GPCGEN_QP_OPTIMAL;
+            break;
+        }
+        mu = GG_R(0.0);
+        for (i = 0; i < m; ++i) {
+            mu += ip->t[i] * ip->lam[i];
+        }
+        mu /= (gpcgen_real)m;
+        weights(ip);
+        factor(ip, r, Wp);
+        /* predictor: tau = -r_p */
+        for (i = 0; i < m; ++i) {
+            ip->tg[i] = -ip->rp[i];
+        }
+        if (step(ip, r, Wp, taup, signp, ip->dta)) {
+            break;
+        }
+        for (i = 0; i < m; ++i) {
+            ip->dla[i] = -ip->lam[i] - ip->lam[i] * ip->dta[i] / ip->t[i];
+        }
+        a = step_length(m, ip->t, ip->dta);
+        {
+            const gpcgen_real b = step_length(m, ip->lam, ip->dla);
+            a = a < b ? a : b;
+        }
+        sum = GG_R(0.0);
+        for (i = 0; i < m; ++i) {
+            sum += (ip->t[i] + a * ip->dta[i]) * (ip->lam[i] + a * ip->dla[i]);
+        }
+        sigma = sum / (gpcgen_real)m / mu;
+        sigma = sigma * sigma * sigma;
+        /* corrector: r_c = t lambda + dt_a dlambda_a - sigma mu, tau = -r_p - t + r_c / lambda */
+        for (i = 0; i < m; ++i) {
+            ip->dl[i] = ip->t[i] * ip->lam[i] + ip->dta[i] * ip->dla[i] - sigma * mu;
+            ip->tg[i] = -ip->rp[i] - ip->t[i] + ip->dl[i] / ip->lam[i];
+        }
+        if (step(ip, r, Wp, taup, signp, ip->dt)) {
+            break;
+        }
+        for (i = 0; i < m; ++i) {
+            ip->dl[i] = (-ip->dl[i] - ip->lam[i] * ip->dt[i]) / ip->t[i];
+        }
+        a = step_length(m, ip->t, ip->dt);
+        {
+            const gpcgen_real b = step_length(m, ip->lam, ip->dl);
+            a = a < b ? a : b;
+        }
+        a = GG_IPM_STEP_FRACTION * a;
+        if (a > GG_R(1.0)) {
+            a = GG_R(1.0);
+        }
+        for (i = 0; i < nv; ++i) {
+            ip->v[i] += a * ip->dv[i];
+        }
+        for (i = 0; i < (N + 1) * n; ++i) {
+            ip->xs[i] += a * ip->dxs[i];
+        }
+        for (i = 0; i < m; ++i) {
+            ip->t[i] += a * ip->dt[i];
+            ip->lam[i] += a * ip->dl[i];
+        }
+        state_inputs(ip, ip->v, xu0, ip->xu);
+    }
+    if (it > max_iter) {
+        it = max_iter;
+    }
+    if (stalled) {
+        memcpy(ip->v, ip->bv, (size_t)nv * sizeof(gpcgen_real));
+        memcpy(ip->t, ip->bt, (size_t)m * sizeof(gpcgen_real));
+        memcpy(ip->lam, ip->bl, (size_t)m * sizeof(gpcgen_real));
+        it = best_it;
+        memcpy(ip->xs, X, (size_t)nx * sizeof(gpcgen_real));
+        memcpy(ip->xs + nx, xu0, (size_t)nu * sizeof(gpcgen_real));
+        simulate(ip, r, ip->v, ip->xs);
+    }
+    *iterations = it;
+    for (i = 0; i < m; ++i) {
+        *active += ip->lam[i] > ip->t[i];
+    }
+    memcpy(z, ip->v, (size_t)nv * sizeof(gpcgen_real));
+    /* the criterion at the iterate (eq 9): ||Qu v_j||^2 and the output rows */
+    sum = GG_R(0.0);
+    input_residuals(ip, r);
+    sum += gpcgen_la_sumsq(nv, ip->ru);
+    for (j = N0 + 1; j <= N; ++j) {
+        output_residual(ip, r, j, ip->ry);
+        sum += gpcgen_la_sumsq(ip->ny, ip->ry);
+    }
+    *cost = sum;
+    return status;
+}

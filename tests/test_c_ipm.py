@@ -1,0 +1,272 @@
+"""The compiled loop's interior-point method (controllers/c/ipm.c): the Riccati solver with bounds.
+
+* Closed-loop LTI runs of the MIMO scenario (absolute and incremental GPC, both observers) with
+  input and rate bounds the unconstrained run exceeds: the C loop with ``GPCGEN_SOLVER_RICCATI``
+  against :class:`controllers.loop.ReferenceLoop` with the same solver (controllers/ipm.py) at
+  every sample, and against the C loop's active set (the condensed solver).
+* Single bounded steps from random states, references and bounds: the first move of the
+  interior-point method against the active set's to 1e-8 relative.
+* A robot run with the bounds active (fivebar, mechanical model) on both backends.
+* The iteration cap (``GPCGEN_WARN_QP_NOT_SOLVED``, the move projected), the refusal of soft
+  bounds with the recursion, no heap allocation in a step, ``-fsanitize=address,undefined``, and
+  random inputs with random bounds.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import re
+import subprocess
+
+import numpy as np
+import pytest
+
+from controllers import loop_model
+from controllers.c import binding, harness
+from controllers.experiments import lti_c, robot_cases
+from controllers.loop import ReferenceLoop
+from modelgen import cbuild
+from test_c_constraints import NAME, _cases, _plant, _run, lti  # noqa: F401  (the module fixture)
+from test_c_fuzz import _bounds_cases, _check
+from test_c_memory import INTERPOSER, SANITIZE, SHORT, _sanitizer_env, _short_config
+from test_c_robot import _both
+
+#: C against numpy, both by the interior-point method, and against the C loop's active set, per
+#: sample and entry: |c - r| <= RTOL (|r| + peak of the signal). The interior-point method stops
+#: when its scaled residuals are below controllers.ipm.TOL = 1e-11, each backend at its own
+#: rounding of them (an iteration more or fewer on a few samples), and the closed loop carries the
+#: difference on. Measured worst: 2.3e-10 (numpy) and 2.8e-10 (active set) over the four LTI runs,
+#: 9.8e-11 and 1.1e-9 on the robot run; 1e-8 is 9 to 100 times that.
+RTOL = 1e-8
+#: One bounded step, the first move against the active set's: ||a - b|| <= MOVE_RTOL ||b||.
+#: Measured worst 1.3e-10 over the 40 problems below (7 to 14 iterations each).
+MOVE_RTOL = 1e-8
+
+
+def _near(c, r, rtol=RTOL):
+    c, r = np.asarray(c), np.asarray(r)
+    return np.abs(c - r) <= rtol * (np.abs(r) + np.max(np.abs(r), axis=0, keepdims=True))
+
+
+def _bounded(lib, spec, sc, ctrl, observer, case, samples):
+    base = lti_c.scenario_settings(sc, spec, ctrl, observer, 0)
+    free = _run(binding.CLoop(lib, spec, base), sc, case, ctrl.N, samples)
+    du_free = np.diff(np.vstack([np.zeros(spec.nu), free["u"]]), axis=0)
+    # bounds that the unconstrained run exceeds: half its input range, a quarter of its largest step
+    u_max = 0.5 * np.max(np.abs(free["u"]), axis=0)
+    du_max = 0.25 * np.max(np.abs(du_free), axis=0)
+    return free, dataclasses.replace(base, u_min=-u_max, u_max=u_max, du_min=-du_max, du_max=du_max), u_max, du_max
+
+
+@pytest.mark.parametrize("index", range(4))
+def test_ipm_closed_loop_matches_the_numpy_twin_and_the_active_set(lti, index):  # noqa: F811
+    lib, spec, sc = lti
+    ctrl, observer, case = _cases(sc)[index]
+    samples = 300
+    free, bounded, u_max, du_max = _bounded(lib, spec, sc, ctrl, observer, case, samples)
+    settings = dataclasses.replace(bounded, solver="riccati")
+    c = _run(binding.CLoop(lib, spec, settings), sc, case, ctrl.N, samples)
+    r = _run(ReferenceLoop(spec, settings), sc, case, ctrl.N, samples)
+    active_set = _run(binding.CLoop(lib, spec, bounded), sc, case, ctrl.N, samples)
+    for label in ("u", "xhat", "move"):
+        ok = _near(c[label], r[label])
+        assert ok.all(), (label, np.argwhere(~ok)[:3])
+        ok = _near(c[label], active_set[label])  # the same problem solved by the other method
+        assert ok.all(), (label, "active set", np.argwhere(~ok)[:3])
+    # the same iteration at nearly every sample (the stopping test sees each side's rounding)
+    assert np.count_nonzero(c["iterations"] != r["iterations"]) <= 0.05 * samples
+    assert np.max(np.abs(c["iterations"] - r["iterations"])) <= 2
+    assert np.count_nonzero(c["iterations"]) >= 20 and np.count_nonzero(c["active"]) >= 20
+    # every applied input meets the bounds: the first move is projected onto them
+    tol = 1e-12 * float(np.max(u_max))
+    assert np.all(np.abs(c["u"]) <= u_max + tol)
+    du = np.diff(np.vstack([np.zeros(spec.nu), c["u"]]), axis=0)
+    assert np.all(np.abs(du) <= du_max + tol)
+    assert not np.allclose(c["u"], free["u"])
+
+
+def test_first_move_equals_the_active_set_s_on_random_bounded_problems(lti):  # noqa: F811
+    lib, spec, sc = lti
+    rng = np.random.default_rng(5)
+    ran = 0
+    for trial in range(40):
+        ctrl = sc.controllers[trial % len(sc.controllers)]
+        base = lti_c.scenario_settings(sc, spec, ctrl, "predictor", 0)
+        nxp = base.x0.shape[0]
+        lim = rng.uniform(0.05, 1.0, spec.nu)
+        rate = rng.uniform(0.01, 0.5, spec.nu)
+        u0 = rng.uniform(-1.0, 1.0, spec.nu) * lim  # inside the bounds: the first step is reachable
+        s = dataclasses.replace(base, x0=rng.standard_normal(nxp), u0=u0, u_min=-lim, u_max=lim,
+                                du_min=-rate, du_max=rate)
+        a = binding.CLoop(lib, spec, s)
+        b = binding.CLoop(lib, spec, dataclasses.replace(s, solver="riccati"))
+        y = rng.standard_normal(spec.ny)
+        w = rng.uniform(-3.0, 3.0, (ctrl.N, spec.ny))
+        a.step(y, w)
+        b.step(y, w)
+        assert a.last_status == b.last_status == 0
+        ma, mb = np.array(a.move), np.array(b.move)
+        assert np.linalg.norm(mb - ma) <= MOVE_RTOL * np.linalg.norm(ma), (trial, ma, mb)
+        ran += b.stats()["qp_iterations"] > 0
+    assert ran >= 30  # the bounds bind in most of them (all 40 when measured): the method did run
+
+
+def test_the_iteration_cap_warns_and_projects_the_move(lti):  # noqa: F811
+    lib, spec, sc = lti
+    ctrl = next(c for c in sc.controllers if c.incremental)
+    bounds = dict(u_min=np.full(2, -0.3), u_max=np.full(2, 0.3), du_min=np.full(2, -0.05), du_max=np.full(2, 0.05))
+    s = dataclasses.replace(lti_c.scenario_settings(sc, spec, ctrl, "predictor", 0), **bounds, qp_max_iter=1,
+                            solver="riccati")
+    loop, twin = binding.CLoop(lib, spec, s), ReferenceLoop(spec, s)
+    plant = _plant(sc, sc.cases[0])
+    W = lti_c.scenario_reference(sc, ctrl.N)
+    applied, prev, warned = None, np.zeros(2), 0
+    for k in range(60):
+        y = plant.step(applied)
+        u = loop.step(y, W[k + 1:k + 1 + ctrl.N])
+        ur = twin.step(y, W[k + 1:k + 1 + ctrl.N])
+        st = loop.stats()
+        if loop.last_status == binding.WARN_QP_NOT_SOLVED:
+            warned += 1
+            assert st["qp_status"] == 1 and st["qp_iterations"] == 1 and st["steps"] == k + 1
+            assert twin.qp_status == "max_iter"
+        else:
+            assert loop.last_status == 0 and twin.qp_status != "max_iter"
+        # the projection puts u(k) inside the first step's bounds exactly (to the rounding of u(k-1) + du)
+        tol = 4 * np.finfo(float).eps
+        assert np.all(np.abs(u) <= 0.3 + tol) and np.all(np.abs(u - prev) <= 0.05 + tol)
+        assert _near(u, ur).all(), (k, u, ur)
+        prev = applied = u
+    assert warned >= 5
+
+
+def test_soft_bounds_need_the_condensed_solver(lti):  # noqa: F811
+    lib, spec, sc = lti
+    s = dataclasses.replace(lti_c.scenario_settings(sc, spec, sc.controllers[0], "predictor", 0),
+                            z_max=np.array([1.0, np.inf]), solver="riccati")
+    with pytest.raises(loop_model.LoopError, match="GPCGEN_ERR_DIMENSIONS"):
+        binding.CLoop(lib, spec, s)
+    binding.CLoop(lib, spec, dataclasses.replace(s, solver="condensed"))
+    binding.CLoop(lib, spec, dataclasses.replace(s, solver="auto"))  # auto takes the condensed with bounds
+
+
+@pytest.fixture(scope="session")
+def build(tmp_path_factory):
+    return tmp_path_factory.getbasetemp() / "cloop-build"
+
+
+def test_robot_run_with_active_bounds_on_both_backends(build, tmp_path):
+    setup, _, log_c, _ = _both("fivebar-mechanical", build, tmp_path / "free")
+    du = np.diff(np.vstack([np.zeros(setup.spec.nu), log_c.u]), axis=0)
+    u_max = 0.8 * np.max(np.abs(log_c.u), axis=0)
+    du_max = 0.5 * np.max(np.abs(du), axis=0)
+    settings = dataclasses.replace(setup.settings, u_min=-u_max, u_max=u_max, du_min=-du_max, du_max=du_max,
+                                   solver="riccati")
+    bounded = dataclasses.replace(setup, settings=settings)
+    res = robot_cases.run_robot_c(bounded, tmp_path / "ipm", build_dir=build)
+    assert res.returncode == 0, res.stderr
+    log_ipm, log_p = harness.log_from_result(res), robot_cases.run_robot_python(bounded)
+    active_set = dataclasses.replace(setup, settings=dataclasses.replace(settings, solver="condensed"))
+    res_as = robot_cases.run_robot_c(active_set, tmp_path / "as", build_dir=build)
+    log_as = harness.log_from_result(res_as)
+    for label in ("u", "du", "xhat"):
+        c = getattr(log_ipm, label)
+        for other, ref in (("numpy", log_p), ("active set", log_as)):
+            ok = _near(c, getattr(ref, label))
+            assert ok.all(), (label, other, np.argwhere(~ok)[:3])
+    at = (np.isclose(np.abs(log_ipm.u), u_max, rtol=1e-9, atol=0.0)
+          | np.isclose(np.abs(np.diff(np.vstack([np.zeros(setup.spec.nu), log_ipm.u]), axis=0)), du_max,
+                       rtol=1e-9, atol=0.0)).any(axis=1)
+    assert np.count_nonzero(at) >= 20  # samples with a bound reached
+    assert not np.allclose(log_ipm.u, log_c.u)
+
+
+# ---------------------------------------------------------------------------------------------
+# memory discipline
+# ---------------------------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="session")
+def robot(build):
+    return robot_cases.robot_setup(robot_cases.ROBOT_CASES["fivebar-mechanical"], build)
+
+
+@pytest.fixture(scope="session")
+def ipm_config(build, robot, tmp_path_factory):
+    """The short run's config with hard bounds at half its peak input and step, by the recursion
+    (the default cap: an interior-point iterate stopped early lies inside the bounds, not on them)."""
+    exe = harness.build_harness(robot.spec, robot.plant, robot.plant_sources, out_dir=build)
+    free = harness.run_harness(exe, _short_config(robot), tmp_path_factory.mktemp("free"))
+    assert free.returncode == 0, free.stderr
+    u = free.column_block("u")
+    du = np.diff(np.vstack([np.zeros(u.shape[1]), u]), axis=0)
+    u_max, du_max = 0.5 * np.max(np.abs(u), axis=0), 0.5 * np.max(np.abs(du), axis=0)
+    cfg = _short_config(robot)
+    cfg.update(u_min=-u_max.reshape(-1, 1), u_max=u_max.reshape(-1, 1), du_min=-du_max.reshape(-1, 1),
+               du_max=du_max.reshape(-1, 1), solver=np.array([[1.0]]))
+    return cfg, u_max
+
+
+def _binds(res, u_max):
+    """Samples with an input at its bound, to the interior-point method's stopping tolerance (the
+    residuals scaled by 1 + |bound|: 1e-11, and a thousand times that for the closed loop)."""
+    u = res.column_block("u")
+    return int(np.count_nonzero(np.isclose(np.abs(u), u_max, rtol=1e-8, atol=0.0).any(axis=1)))
+
+
+def test_no_heap_allocation_during_an_ipm_step(build, robot, ipm_config, tmp_path):
+    cfg, u_max = ipm_config
+    exe = harness.build_harness(robot.spec, robot.plant, robot.plant_sources, out_dir=build, shared=True)
+    src = tmp_path / "count_alloc.c"
+    src.write_text(INTERPOSER)
+    lib = tmp_path / "libcountalloc.so"
+    subprocess.run([*cbuild.compiler(), "-O2", "-fPIC", "-shared", str(src), "-o", str(lib), "-ldl"], check=True)
+    res = harness.run_harness(exe, cfg, tmp_path, env=dict(os.environ, LD_PRELOAD=str(lib)))
+    assert res.returncode == 0, res.stderr
+    m = re.search(r"alloc-count steps (\d+) in-step (\d+) opens (\d+) in-fopen (\d+)", res.stderr)
+    assert m and int(m.group(1)) == SHORT and int(m.group(2)) == 0 and int(m.group(4)) > 0, res.stderr
+    assert _binds(res, u_max) >= 20
+
+
+def test_sanitizers_on_an_ipm_robot_run_and_random_inputs(build, robot, ipm_config, tmp_path):
+    cfg, u_max = ipm_config
+    exe = harness.build_harness(robot.spec, robot.plant, robot.plant_sources, out_dir=build, opt="-O1",
+                                extra=SANITIZE)
+    res = harness.run_harness(exe, cfg, tmp_path / "run", env=_sanitizer_env())
+    assert res.returncode == 0, res.stderr[-3000:]
+    assert "runtime error" not in res.stderr and "ERROR: AddressSanitizer" not in res.stderr
+    assert res.table.shape[0] == SHORT and _binds(res, u_max) >= 20
+    fz = harness.run_fuzz(exe, cfg, tmp_path / "fuzz", steps=2000, seed=17, env=_sanitizer_env())
+    assert fz.returncode == 0, fz.stderr[-3000:]
+    assert fz.nonfinite == 0 and fz.counts["GPCGEN_OK"] > 0
+    assert "runtime error" not in fz.stderr and "ERROR: AddressSanitizer" not in fz.stderr
+
+
+HARD = [c for c in _bounds_cases() if not any(k.startswith("z_") for k in c[1])]
+
+
+@pytest.mark.parametrize("name, bounds, valid", HARD, ids=[c[0] for c in HARD])
+def test_random_inputs_with_random_bounds_into_the_ipm(build, tmp_path, name, bounds, valid):
+    from controllers.experiments.lti_scenario import load_scenario
+    from controllers.experiments.scenario_file import scenario_path
+
+    sc = load_scenario(scenario_path("siso-offset"))
+    spec = lti_c.scenario_model(sc, build / "lti")
+    plant, plant_src, plant_C = lti_c.scenario_plant(sc, build / "lti")
+    exe = harness.build_harness(spec, plant, [plant_src], out_dir=build)
+    settings = next(c for c in sc.controllers if c.incremental)
+    cfg = lti_c.scenario_case_config(sc, spec, lti_c.scenario_settings(sc, spec, settings, "corrector-predictor", 1),
+                                     sc.cases[0], plant_C)
+    cfg["plant_x0"] = np.array([[0.3], [0.0]])
+    for key, value in bounds.items():  # raw values, past the Python checks: C must refuse or cope
+        cfg[key] = np.array(value, dtype=float).reshape(-1, 1)
+    cfg["qp_max_iter"] = np.array([[4.0]])
+    cfg["solver"] = np.array([[1.0]])
+    steps = 10_000
+    res = harness.run_fuzz(exe, cfg, tmp_path, steps, seed=8)
+    if not valid:
+        assert res.returncode == 2 and "GPCGEN_ERR_BOUNDS" in res.stderr, res.stderr[-2000:]
+        return
+    _check(res, steps)
+    assert res.counts["GPCGEN_ERR_INFEASIBLE_INPUT"] == 0
