@@ -6,7 +6,8 @@
   every sample, and against the C loop's active set (the condensed solver).
 * Single bounded steps from random states, references and bounds: the first move of the
   interior-point method against the active set's to 1e-8 relative.
-* A robot run with the bounds active (fivebar, mechanical model) on both backends.
+* A robot run with the bounds active (fivebar, mechanical model) on both backends, and one of the
+  global model in single precision against double.
 * The iteration cap (``GPCGEN_WARN_QP_NOT_SOLVED``, the move projected), the refusal of soft
   bounds with the recursion, no heap allocation in a step, ``-fsanitize=address,undefined``, and
   random inputs with random bounds.
@@ -270,3 +271,39 @@ def test_random_inputs_with_random_bounds_into_the_ipm(build, tmp_path, name, bo
         return
     _check(res, steps)
     assert res.counts["GPCGEN_ERR_INFEASIBLE_INPUT"] == 0
+
+
+def test_single_precision_ipm_robot_run(build, tmp_path):
+    """The global five-bar model with the drive-voltage bounds binding (rate 0.5 V per sample), in
+    single precision (-DGPCGEN_SINGLE, the single tolerances of ipm.c) against double: the same
+    closeness as the unconstrained loop's (tests/test_c_precision.py: its bounds, 10 times what it
+    measured there; measured here 2.7e-2 (u) and 3.3e-2 (xhat) of the peaks, the active set's
+    single run 2.2e-2 and 2.8e-2)."""
+    from controllers.c.precision import single_settings
+    from test_c_precision import BOUND_MAX
+
+    rc = robot_cases.ROBOT_CASES["fivebar-global"]
+    setup = robot_cases.robot_setup(rc, build)
+    bounds = dict(u_min=np.full(2, -5.0), u_max=np.full(2, 5.0), du_min=np.full(2, -0.5), du_max=np.full(2, 0.5))
+    logs = {}
+    for precision in ("double", "single", "free"):
+        s = dataclasses.replace(setup.settings, **bounds, solver="riccati") if precision != "free" else setup.settings
+        s = single_settings(s) if precision == "single" else s
+        precision, name = ("double", "free") if precision == "free" else (precision, precision)
+        exe = harness.build_harness(setup.spec, setup.plant, setup.plant_sources, out_dir=build, precision=precision)
+        cfg = harness.harness_config(setup.spec, s, samples=rc.samples, W=setup.W[: rc.samples + s.N], preview=True,
+                                     plant_x0=setup.X0, plant_C=setup.spec.C,
+                                     noise_std=np.full(setup.spec.ny, rc.plant_noise), noise_seed=rc.seed,
+                                     dist_input=setup.dist_input)
+        res = harness.run_harness(exe, cfg, tmp_path / name, name=name)
+        assert res.returncode == 0 and res.table.shape[0] == rc.samples, res.stderr[-2000:]
+        logs[name] = res
+    d, s = logs["double"], logs["single"]
+    for block in ("u", "xhat"):
+        a, b = d.column_block(block), s.column_block(block)
+        assert np.all(np.isfinite(b))
+        assert np.max(np.abs(b - a)) <= BOUND_MAX[block] * np.max(np.abs(a)), block
+    # the bounds bind: the unconstrained run's model input takes larger steps (the logged input
+    # carries the back-EMF offset besides, so the steps are compared, not the bound itself)
+    free = logs["free"].column_block("u")
+    assert np.max(np.abs(np.diff(free, axis=0))) > 1.5 * np.max(np.abs(np.diff(d.column_block("u"), axis=0)))
