@@ -32,6 +32,7 @@ bench: $(STAMP)
 	$(BIN)/gpcgen bench model
 	$(BIN)/gpcgen bench controller --backend python --no-robot
 	$(BIN)/gpcgen bench controller --backend c
+	$(BIN)/gpcgen bench export
 
 clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache
