@@ -448,13 +448,16 @@ def test_unreachable_pose(models):
     assert err.value.status == "GPCGEN_ERR_MODEL_NONFINITE"
 
 
-def test_singular_input_map(models):
+@pytest.mark.parametrize("solver", ["condensed", "riccati"])
+def test_singular_input_map(models, solver):
     """The second input's column of B vanishes where |x2| > 5; with Qu = 0 the stacked system
-    loses rank there. A measurement x2 = 50 drags the prior there: the step refuses."""
+    loses rank there. A measurement x2 = 50 drags the prior there: the step refuses, and the
+    steps after it equal those of a run that never saw it (with either solver: the Riccati
+    recursion's stage model, built from the failed step's model, must not outlive the failure)."""
     lib, specs, _ = models
     spec = specs["switch"]
     settings = loop_model.LoopSettings.make(spec, N=6, Nu=3, Ts=1.0, observer="corrector-predictor", Qy=1.0, Qu=0.0,
-                                       Sq=0.1 * np.eye(3), Sr=0.1 * np.eye(3), kalman_sweeps=1)
+                                       Sq=0.1 * np.eye(3), Sr=0.1 * np.eye(3), kalman_sweeps=1, solver=solver)
 
     def data(k):
         rng = np.random.default_rng(7 + k)
@@ -475,6 +478,31 @@ def test_singular_input_map(models):
     with pytest.raises(LoopStepError) as err:
         ReferenceLoop(spec, settings, check=False).reset(x0)
     assert err.value.status == "GPCGEN_ERR_SINGULAR"
+
+
+@pytest.mark.parametrize("solver", ["condensed", "riccati"])
+def test_failed_reset_leaves_the_controller_as_it_was(models, solver):
+    """A reset to a pose where the criterion loses rank (the switching model at |x2| > 5, Qu = 0)
+    fails; the controller's next steps equal those of a twin that was never reset."""
+    lib, specs, _ = models
+    spec = specs["switch"]
+    settings = loop_model.LoopSettings.make(spec, N=6, Nu=3, Ts=1.0, observer="corrector-predictor", Qy=1.0, Qu=0.0,
+                                       Sq=0.1 * np.eye(3), Sr=0.1 * np.eye(3), kalman_sweeps=1, solver=solver)
+    a = binding.CLoop(lib, spec, settings)
+    b = binding.CLoop(lib, spec, settings)
+    w = np.full((6, 3), 0.5)
+    rng = np.random.default_rng(11)
+    for _ in range(STEPS_BEFORE):
+        y = rng.normal(size=3)
+        np.testing.assert_array_equal(a.step(y, w), b.step(y, w))
+    state = _snapshot(a)
+    with pytest.raises(loop_model.LoopError, match="gpcgen_reset: .*GPCGEN_ERR_SINGULAR"):
+        a.reset(np.array([0.0, 0.0, 10.0]))
+    _assert_same_state(state, _snapshot(a))
+    for _ in range(STEPS_AFTER):
+        y = rng.normal(size=3)
+        np.testing.assert_array_equal(a.step(y, w), b.step(y, w))
+        _assert_same_state(_snapshot(b), _snapshot(a))
 
 
 def test_singular_innovation_covariance(models):

@@ -192,6 +192,12 @@ size_t gpcgen_ric_size(int nx, int nu, int ny, int N);
 /* Sizes and the dense column layout (off, row_end must point to cols entries). */
 void gpcgen_ric_init(gpcgen_ric *r);
 
+/* The stage model of the recursion, At, Ad, Bs, Cs, from A (nx x nx), B (nx x nu), C (ny x nx):
+ * gpcgen_ric_factor builds it first; it is one copy, not part of the loop's double-buffered
+ * state, so the loop rebuilds it from the state that stays current when a preparation fails. */
+void gpcgen_ric_stage_model(gpcgen_ric *r, const gpcgen_real *A, const gpcgen_real *B,
+                            const gpcgen_real *C);
+
 /* Stage model of A (nx x nx), B (nx x nu), C (ny x nx) and the backward recursion's stage arrays
  * into W (gpcgen_ric_size reals), tau, sign (N cols each); GPCGEN_ERR_SINGULAR when a decision
  * block has a diagonal element at most rank_rtol times the largest decision column norm. */

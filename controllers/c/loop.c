@@ -989,15 +989,30 @@ gpcgen_status gpcgen_create(const gpcgen_dims *dims, const gpcgen_model *model,
     return GPCGEN_OK;
 }
 
+/* A failed preparation may have left the Riccati recursion's stage model at the failed model
+ * (gpcgen_ric_stage_model): rebuild it from the state that stays current. */
+static void keep_stage_model(gpcgen_controller *ctl, const gg_state *cur)
+{
+    if (ctl->solver == GPCGEN_SOLVER_RICCATI) {
+        gpcgen_ric_stage_model(&ctl->ric, cur->A, cur->B, ctl->C);
+    }
+}
+
 gpcgen_status gpcgen_reset(gpcgen_controller *ctl, const gpcgen_real *x0, const gpcgen_real *u0)
 {
+    gpcgen_status st;
+
     if (ctl == NULL) {
         return GPCGEN_ERR_NULL_ARGUMENT;
     }
     if (!finite_or_null(ctl->nxp, x0) || !finite_or_null(ctl->dims.nu, u0)) {
         return GPCGEN_ERR_SETTINGS;
     }
-    return initialise(ctl, x0, u0);
+    st = initialise(ctl, x0, u0);
+    if (st != GPCGEN_OK) {
+        keep_stage_model(ctl, &ctl->state[ctl->active]);
+    }
+    return st;
 }
 
 /* ---- one sample -------------------------------------------------------------------------- */
@@ -1687,6 +1702,7 @@ gpcgen_status gpcgen_step(gpcgen_controller *ctl, const gpcgen_real *y, const gp
     return warn ? GPCGEN_WARN_QP_NOT_SOLVED : GPCGEN_OK;
 
 fail:
+    keep_stage_model(ctl, cur);
     memcpy(u_out, cur->u_out, (size_t)nu * sizeof(gpcgen_real));
     return st;
 }

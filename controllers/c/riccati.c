@@ -51,7 +51,7 @@ void gpcgen_ric_init(gpcgen_ric *r)
 }
 
 /* Ad, At (n x n), Bs (n x nu), Cs (ny x n), column-major */
-static void stage_model(gpcgen_ric *r, const gpcgen_real *A, const gpcgen_real *B, const gpcgen_real *C)
+void gpcgen_ric_stage_model(gpcgen_ric *r, const gpcgen_real *A, const gpcgen_real *B, const gpcgen_real *C)
 {
     const int nx = r->nx, nu = r->nu, ny = r->ny, n = r->n;
     int i, c;
@@ -93,7 +93,7 @@ gpcgen_status gpcgen_ric_factor(gpcgen_ric *r, const gpcgen_real *A, const gpcge
     gpcgen_real scale = GG_R(0.0);
     int pr, j, i, c;
 
-    stage_model(r, A, B, C);
+    gpcgen_ric_stage_model(r, A, B, C);
     /* P_N = Qy Cs: the outputs of step k+N (N > N0 always) */
     gpcgen_la_gemm(ny, n, ny, r->Qy, ny, r->Cs, ny, r->P, pmax, 0);
     pr = ny;
