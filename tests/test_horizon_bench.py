@@ -96,10 +96,7 @@ def test_a_tiny_run_prints_every_row_and_target(tiny):
     expected = [(s, c, N, Nu) for N in (6, 12) for Nu in control_horizons(N) for c in ("unconstrained", "bounds")
                 for s in solvers()]
     assert [(s, c, int(N), int(Nu)) for s, c, N, Nu, _ in rows] == expected
-    for solver, case, _, _, rest in rows:
-        if solver == "riccati" and case == "bounds":  # the loop's recursion takes no bounds (yet)
-            assert rest.startswith("skipped: refused by gpcgen_create: "), rest
-            continue
+    for solver, case, _, _, rest in rows:  # every row runs: the recursion takes bounds by its interior point
         figures = re.fullmatch(r"\s*([0-9.]+)u\s+([0-9.]+)u\s+([0-9.]+)u\s+([0-9.]+)u\s+([0-9.]+)Ki\s+(\d+)/(\d+)\s*", rest)
         assert figures, rest
         median, p99, top = (float(figures[i]) for i in (1, 2, 3))
