@@ -204,6 +204,15 @@ void gpcgen_ric_stage_model(gpcgen_ric *r, const gpcgen_real *A, const gpcgen_re
 gpcgen_status gpcgen_ric_factor(gpcgen_ric *r, const gpcgen_real *A, const gpcgen_real *B,
                                 const gpcgen_real *C, gpcgen_real *W, gpcgen_real *tau, gpcgen_real *sign);
 
+/* out (pr rows, leading dimension ldo) = P [Bs, Ad] (dec) or P At: pr x (nu + n) or pr x n, from
+ * the blocks of r's stage model; tri: P (leading dimension ldp) is upper triangular. */
+void gpcgen_ric_products(const gpcgen_ric *r, const gpcgen_real *P, int ldp, int pr, int tri, int dec,
+                         gpcgen_real *out, int ldo);
+
+/* xsn = Ad xs + Bs v (dec) or At xs (n entries each, distinct), by the stage model's blocks. */
+void gpcgen_ric_advance(const gpcgen_ric *r, int dec, const gpcgen_real *xs, const gpcgen_real *v,
+                        gpcgen_real *xsn);
+
 /* Targets for the estimate X (nxp) and the reference w (N ny) shifted by the free response of
  * the affine term e (nx) of A, backward pass over them, forward pass: the decisions in r->z and
  * the criterion at them (eq 9) in r->cost. */
@@ -222,13 +231,17 @@ typedef enum {
 typedef struct {
     int nx, nu, ny, N, Nu, N0, incremental;
     int n, cols, rows, pmax; /* stage state nx + nu, stage array columns nu + n and rows, P rows */
+    int rt, ct;              /* room of a stage's bound block: rows 3 nu, columns 2 nu */
     int mc, m;               /* room for bound rows (4 nu Nu), rows of this solve */
+    int mk, nb, coupled;     /* merged rows of this solve, per stage, any with a u(k+j-1) part */
     int ran;                 /* the last solve iterated (the unconstrained sequence broke a bound) */
-    gpcgen_real *W, *tau, *sign; /* Nu stage arrays rows x cols (dense), Nu cols reflectors each */
-    size_t *off;             /* cols: column offsets of a stage array */
-    int *row_end;            /* cols, all rows */
+    int warm;                /* a start is kept (gpcgen_ipm_keep) for the next solve */
+    gpcgen_real *W, *tau, *sign; /* Nu stage arrays rows x cols, Nu cols reflectors each */
+    gpcgen_real *WT, *tauT, *signT; /* Nu bound blocks rt x ct, Nu ct reflectors each */
+    size_t *off, *offT;      /* cols, ct: column offsets of a stage array, of a bound block */
+    int *row_end, *row_endT; /* cols, ct: the column profiles */
     gpcgen_real *P;          /* pmax x n: the cost to go's factor */
-    gpcgen_real *b, *p;      /* rows each: a stage's targets, the cost to go's */
+    gpcgen_real *b, *bT, *p; /* rows, rt, pmax: a stage's targets, its bound block's, the cost to go's */
     gpcgen_real *cv, *v, *dv, *bv, *gv, *xu, *ru, *dxu; /* Nu nu: c_j, point, step, best point,
                                                           gradient, u(k+j-1) of point and step,
                                                           input rows' residuals */
@@ -236,9 +249,13 @@ typedef struct {
     gpcgen_real *mu, *mun;   /* n: adjoint */
     gpcgen_real *tmp;        /* pmax */
     gpcgen_real *ry;         /* ny */
-    gpcgen_real *h, *t, *lam, *dt, *dl, *dta, *dla, *rp, *gx, *sq, *tg, *bt, *bl, *sd; /* mc each */
+    gpcgen_real *h, *t, *lam, *dt, *dl, *dta, *dla, *rp, *gx, *w, *tg, *bt, *bl, *sd; /* mc each */
+    gpcgen_real *tk, *lk;    /* mc: the start kept for the next solve */
+    gpcgen_real *ms, *mt;    /* 2 nu Nu: weight and target of each merged row */
     int *cj, *cl, *cb;       /* mc: stage, input and u(k+j-1) coefficient of a bound row */
     int *first;              /* Nu + 1: first bound row of each stage */
+    int *kl, *kcb, *kup, *klo; /* 2 nu Nu: a merged row's input, u(k+j-1) coefficient, upper and
+                                  lower bound row (-1: none) */
 } gpcgen_ipm;
 
 /* Bytes of work of the interior-point method (aligned for gpcgen_real). */
@@ -248,9 +265,15 @@ size_t gpcgen_ipm_worksize(int nx, int nu, int ny, int N, int Nu);
 void gpcgen_ipm_init(gpcgen_ipm *ip, int nx, int nu, int ny, int N, int Nu, int N0, int incremental,
                      void *work);
 
+/* Keep the last solve's t and lambda as the start of the next one (the loop calls it when a step
+ * succeeds; a solve that did not iterate keeps none), or forget the kept start. */
+void gpcgen_ipm_keep(gpcgen_ipm *ip);
+void gpcgen_ipm_forget(gpcgen_ipm *ip);
+
 /* The criterion of the Riccati solver r (after gpcgen_ric_solve: its stage model and weighted
  * targets) under the hard bounds (nu each, +-inf: none; du_min <= 0 <= du_max) over the Nu
- * moves, by Mehrotra's predictor-corrector (controllers/ipm.py), started cold. Wp, taup, signp:
+ * moves, by Mehrotra's predictor-corrector (controllers/ipm.py), started from the kept start
+ * (gpcgen_ipm_keep) or cold. Wp, taup, signp:
  * the prepared stage arrays of gpcgen_ric_factor. X: the estimate (nx, and its u part for the
  * incremental algorithm), base: u(k-1). z (Nu nu): in, the unconstrained decisions; out, the last
  * iterate (unchanged when it meets every bound: then 0 iterations). *iterations, *active (bounds

@@ -9,8 +9,22 @@
  * criterion's stage rows at the point plus the step, and the barrier rows sqrt(w_i / 2) g_i
  * (w = lambda / t) appended at their stages: one backward square-root Riccati recursion over
  * the Nu decision stages per iteration (the stages from Nu on carry no bound: their arrays are
- * those of the prepared factorisation), two solves on it. Nothing is allocated: every array is
- * laid out by the loop (gpcgen_ipm_worksize bytes).
+ * those of the prepared factorisation), two solves on it.
+ *
+ * The two sides of a bound have one row g up to the sign, so their barrier rows merge into one,
+ * sqrt((w_up + w_lo) / 2) g with the target (w_up tau_up - w_lo tau_lo) / (2 sqrt((w_up + w_lo) / 2)):
+ * the same sum of squares up to a constant. A stage's merged rows and its Qu rows live on the
+ * columns [v_j, u(k+j-1)] only; their QR (the bound block, 2 nu columns) comes first, and its
+ * triangle takes their place in the stage array
+ *
+ *     [ Rvv      0      Rvu ]   nu rows    (v_j | x(k+j) | u(k+j-1))
+ *     [ P Bs    P Ad        ]   n rows
+ *     [ 0      Qy C     0   ]   ny rows    (N0 < j; zero rows else)
+ *     [ 0       0       Ruu ]   nu rows    (only when a row takes u(k+j-1))
+ *
+ * whose QR follows the profile: the v columns end below the P rows, the x columns below the
+ * output rows. Nothing is allocated: every array is laid out by the loop (gpcgen_ipm_worksize
+ * bytes).
  */
 #include <string.h>
 
@@ -38,20 +52,22 @@ static void sizes(int nx, int nu, int ny, int Nu, int *n, int *cols, int *rows, 
     *n = nx + nu;
     *cols = nu + *n;
     *pmax = *n > ny ? *n : ny;
-    *rows = nu + ny + 4 * nu + *pmax; /* Qu, outputs, at most four bound sides per input, P */
+    *rows = nu + *n + ny + nu; /* Rvv, P rows, outputs, Ruu */
     *mc = 4 * nu * Nu;
 }
 
 size_t gpcgen_ipm_worksize(int nx, int nu, int ny, int N, int Nu)
 {
     int n, cols, rows, pmax, mc;
-    const size_t R = sizeof(gpcgen_real);
+    const size_t R = sizeof(gpcgen_real), I = sizeof(int);
+    const size_t rt = (size_t)3 * nu, ct = (size_t)2 * nu, mk = (size_t)2 * nu * Nu;
     sizes(nx, nu, ny, Nu, &n, &cols, &rows, &pmax, &mc);
-    return al((size_t)Nu * rows * cols * R) + 2 * al((size_t)Nu * cols * R) + al((size_t)cols * sizeof(size_t))
-           + al((size_t)cols * sizeof(int)) + al((size_t)pmax * n * R) + al((size_t)rows * R) + al((size_t)rows * R)
-           + al((size_t)Nu * nu * R) * 6 + 2 * al((size_t)(N + 1) * n * R) + 2 * al((size_t)n * R)
-           + al((size_t)pmax * R) + al((size_t)ny * R) + 2 * al((size_t)Nu * nu * R) + 14 * al((size_t)mc * R)
-           + 3 * al((size_t)mc * sizeof(int)) + al((size_t)(Nu + 1) * sizeof(int));
+    return al((size_t)Nu * rows * cols * R) + 2 * al((size_t)Nu * cols * R) + al((size_t)Nu * rt * ct * R)
+           + 2 * al((size_t)Nu * ct * R) + al((size_t)cols * sizeof(size_t)) + al(ct * sizeof(size_t))
+           + al((size_t)cols * I) + al(ct * I) + al((size_t)pmax * n * R) + al((size_t)rows * R) + al(rt * R)
+           + al((size_t)pmax * R) + al((size_t)Nu * nu * R) * 8 + 2 * al((size_t)(N + 1) * n * R)
+           + 2 * al((size_t)n * R) + al((size_t)pmax * R) + al((size_t)ny * R) + 16 * al((size_t)mc * R)
+           + 2 * al(mk * R) + 3 * al((size_t)mc * I) + al((size_t)(Nu + 1) * I) + 4 * al(mk * I);
 }
 
 static void *cut(char **p, size_t bytes)
@@ -65,7 +81,8 @@ void gpcgen_ipm_init(gpcgen_ipm *ip, int nx, int nu, int ny, int N, int Nu, int 
                      void *work)
 {
     char *p = (char *)work;
-    const size_t R = sizeof(gpcgen_real);
+    const size_t R = sizeof(gpcgen_real), I = sizeof(int);
+    size_t mk;
     int c;
     ip->nx = nx;
     ip->nu = nu;
@@ -75,28 +92,37 @@ void gpcgen_ipm_init(gpcgen_ipm *ip, int nx, int nu, int ny, int N, int Nu, int 
     ip->N0 = N0;
     ip->incremental = incremental;
     sizes(nx, nu, ny, Nu, &ip->n, &ip->cols, &ip->rows, &ip->pmax, &ip->mc);
+    ip->rt = 3 * nu;
+    ip->ct = 2 * nu;
+    mk = (size_t)2 * nu * Nu;
     ip->W = (gpcgen_real *)cut(&p, (size_t)Nu * ip->rows * ip->cols * R);
     ip->tau = (gpcgen_real *)cut(&p, (size_t)Nu * ip->cols * R);
     ip->sign = (gpcgen_real *)cut(&p, (size_t)Nu * ip->cols * R);
+    ip->WT = (gpcgen_real *)cut(&p, (size_t)Nu * ip->rt * ip->ct * R);
+    ip->tauT = (gpcgen_real *)cut(&p, (size_t)Nu * ip->ct * R);
+    ip->signT = (gpcgen_real *)cut(&p, (size_t)Nu * ip->ct * R);
     ip->off = (size_t *)cut(&p, (size_t)ip->cols * sizeof(size_t));
-    ip->row_end = (int *)cut(&p, (size_t)ip->cols * sizeof(int));
+    ip->offT = (size_t *)cut(&p, (size_t)ip->ct * sizeof(size_t));
+    ip->row_end = (int *)cut(&p, (size_t)ip->cols * I);
+    ip->row_endT = (int *)cut(&p, (size_t)ip->ct * I);
     ip->P = (gpcgen_real *)cut(&p, (size_t)ip->pmax * ip->n * R);
     ip->b = (gpcgen_real *)cut(&p, (size_t)ip->rows * R);
-    ip->p = (gpcgen_real *)cut(&p, (size_t)ip->rows * R);
+    ip->bT = (gpcgen_real *)cut(&p, (size_t)ip->rt * R);
+    ip->p = (gpcgen_real *)cut(&p, (size_t)ip->pmax * R);
     ip->cv = (gpcgen_real *)cut(&p, (size_t)Nu * nu * R);
     ip->v = (gpcgen_real *)cut(&p, (size_t)Nu * nu * R);
     ip->dv = (gpcgen_real *)cut(&p, (size_t)Nu * nu * R);
     ip->bv = (gpcgen_real *)cut(&p, (size_t)Nu * nu * R);
     ip->gv = (gpcgen_real *)cut(&p, (size_t)Nu * nu * R);
     ip->xu = (gpcgen_real *)cut(&p, (size_t)Nu * nu * R);
+    ip->ru = (gpcgen_real *)cut(&p, (size_t)Nu * nu * R);
+    ip->dxu = (gpcgen_real *)cut(&p, (size_t)Nu * nu * R);
     ip->xs = (gpcgen_real *)cut(&p, (size_t)(N + 1) * ip->n * R);
     ip->dxs = (gpcgen_real *)cut(&p, (size_t)(N + 1) * ip->n * R);
     ip->mu = (gpcgen_real *)cut(&p, (size_t)ip->n * R);
     ip->mun = (gpcgen_real *)cut(&p, (size_t)ip->n * R);
     ip->tmp = (gpcgen_real *)cut(&p, (size_t)ip->pmax * R); /* n or ny entries */
     ip->ry = (gpcgen_real *)cut(&p, (size_t)ny * R);
-    ip->ru = (gpcgen_real *)cut(&p, (size_t)Nu * nu * R);
-    ip->dxu = (gpcgen_real *)cut(&p, (size_t)Nu * nu * R);
     ip->h = (gpcgen_real *)cut(&p, (size_t)ip->mc * R);
     ip->t = (gpcgen_real *)cut(&p, (size_t)ip->mc * R);
     ip->lam = (gpcgen_real *)cut(&p, (size_t)ip->mc * R);
@@ -106,70 +132,131 @@ void gpcgen_ipm_init(gpcgen_ipm *ip, int nx, int nu, int ny, int N, int Nu, int 
     ip->dla = (gpcgen_real *)cut(&p, (size_t)ip->mc * R);
     ip->rp = (gpcgen_real *)cut(&p, (size_t)ip->mc * R);
     ip->gx = (gpcgen_real *)cut(&p, (size_t)ip->mc * R);
-    ip->sq = (gpcgen_real *)cut(&p, (size_t)ip->mc * R);
+    ip->w = (gpcgen_real *)cut(&p, (size_t)ip->mc * R);
     ip->tg = (gpcgen_real *)cut(&p, (size_t)ip->mc * R);
     ip->bt = (gpcgen_real *)cut(&p, (size_t)ip->mc * R);
     ip->bl = (gpcgen_real *)cut(&p, (size_t)ip->mc * R);
     ip->sd = (gpcgen_real *)cut(&p, (size_t)ip->mc * R);
-    ip->cj = (int *)cut(&p, (size_t)ip->mc * sizeof(int));
-    ip->cl = (int *)cut(&p, (size_t)ip->mc * sizeof(int));
-    ip->cb = (int *)cut(&p, (size_t)ip->mc * sizeof(int));
-    ip->first = (int *)cut(&p, (size_t)(Nu + 1) * sizeof(int));
+    ip->tk = (gpcgen_real *)cut(&p, (size_t)ip->mc * R);
+    ip->lk = (gpcgen_real *)cut(&p, (size_t)ip->mc * R);
+    ip->ms = (gpcgen_real *)cut(&p, mk * R);
+    ip->mt = (gpcgen_real *)cut(&p, mk * R);
+    ip->cj = (int *)cut(&p, (size_t)ip->mc * I);
+    ip->cl = (int *)cut(&p, (size_t)ip->mc * I);
+    ip->cb = (int *)cut(&p, (size_t)ip->mc * I);
+    ip->first = (int *)cut(&p, (size_t)(Nu + 1) * I);
+    ip->kl = (int *)cut(&p, mk * I);
+    ip->kcb = (int *)cut(&p, mk * I);
+    ip->kup = (int *)cut(&p, mk * I);
+    ip->klo = (int *)cut(&p, mk * I);
     for (c = 0; c < ip->cols; ++c) {
         ip->off[c] = (size_t)c * (size_t)ip->rows;
-        ip->row_end[c] = ip->rows;
     }
-    ip->m = 0;
+    for (c = 0; c < ip->ct; ++c) {
+        ip->offT[c] = (size_t)c * (size_t)ip->rt;
+    }
+    ip->m = ip->mk = ip->nb = ip->coupled = 0;
+    ip->ran = ip->warm = 0;
+}
+
+void gpcgen_ipm_keep(gpcgen_ipm *ip)
+{
+    ip->warm = ip->ran;
+    if (ip->ran) {
+        memcpy(ip->tk, ip->t, (size_t)ip->m * sizeof(gpcgen_real));
+        memcpy(ip->lk, ip->lam, (size_t)ip->m * sizeof(gpcgen_real));
+    }
+}
+
+void gpcgen_ipm_forget(gpcgen_ipm *ip)
+{
+    ip->warm = 0;
+}
+
+/* One bound row: stage j, input l, u(k+j-1) coefficient b, bound hv, side sd. */
+static void add_row(gpcgen_ipm *ip, int j, int l, int b, gpcgen_real hv, gpcgen_real sd)
+{
+    const int m = ip->m;
+    ip->cj[m] = j, ip->cl[m] = l, ip->cb[m] = b, ip->h[m] = hv, ip->sd[m] = sd;
+    ip->m = m + 1;
+}
+
+/* The merged row of the bound rows from `from` on (at most two, the sides of one bound). */
+static void merge_rows(gpcgen_ipm *ip, int from)
+{
+    const int k = ip->mk;
+    int i;
+    if (from == ip->m) {
+        return;
+    }
+    ip->kl[k] = ip->cl[from];
+    ip->kcb[k] = ip->cb[from];
+    ip->kup[k] = ip->klo[k] = -1;
+    for (i = from; i < ip->m; ++i) {
+        if (ip->sd[i] > GG_R(0.0)) {
+            ip->kup[k] = i;
+        } else {
+            ip->klo[k] = i;
+        }
+    }
+    ip->coupled |= ip->kcb[k] != 0;
+    ip->mk = k + 1;
 }
 
 /* The rows: for each stage j < Nu and input l, du (upper then lower side), then u, finite sides
- * only (the order of controllers.ipm._StageConstraints). side: +1 g = e, -1 g = -e; cb: the
- * coefficient (0, +1, -1, before the side) of the stage state's u(k+j-1)[l]. X: the estimate
- * (its u part for the incremental algorithm), base: u(k-1). */
+ * only (the order of controllers.ipm._StageConstraints). side sd: +1 g = e, -1 g = -e; cb: the
+ * coefficient (0, +1, -1, before the side) of the stage state's u(k+j-1)[l]. Then the merged
+ * rows, one per bound with a finite side, and the profiles of the arrays. X: the estimate (its u
+ * part for the incremental algorithm), base: u(k-1). */
 static void rows_of_bounds(gpcgen_ipm *ip, const gpcgen_real *u_min, const gpcgen_real *u_max,
                            const gpcgen_real *du_min, const gpcgen_real *du_max, int has_u,
                            int has_du, const gpcgen_real *X, const gpcgen_real *base)
 {
     const int nu = ip->nu, inc = ip->incremental;
-    int j, l, m = 0;
+    int j, l, c, rt;
+    ip->m = ip->mk = ip->coupled = 0;
     for (j = 0; j < ip->Nu; ++j) {
         if (has_du) {
             for (l = 0; l < nu; ++l) {
-                const int b = inc ? 0 : -1;
+                const int b = inc ? 0 : -1, from = ip->m;
                 if (isfinite(du_max[l])) {
-                    ip->cj[m] = j, ip->cl[m] = l, ip->cb[m] = b, ip->h[m] = du_max[l], ip->sq[m] = GG_R(1.0);
-                    ++m;
+                    add_row(ip, j, l, b, du_max[l], GG_R(1.0));
                 }
                 if (isfinite(du_min[l])) {
-                    ip->cj[m] = j, ip->cl[m] = l, ip->cb[m] = b, ip->h[m] = -du_min[l], ip->sq[m] = GG_R(-1.0);
-                    ++m;
+                    add_row(ip, j, l, b, -du_min[l], GG_R(-1.0));
                 }
+                merge_rows(ip, from);
             }
         }
         if (has_u) {
             for (l = 0; l < nu; ++l) {
-                const int b = inc ? 1 : 0;
+                const int b = inc ? 1 : 0, from = ip->m;
                 const gpcgen_real off = inc ? base[l] - X[ip->nx + l] : GG_R(0.0);
                 if (isfinite(u_max[l])) {
-                    ip->cj[m] = j, ip->cl[m] = l, ip->cb[m] = b, ip->h[m] = u_max[l] - off, ip->sq[m] = GG_R(1.0);
-                    ++m;
+                    add_row(ip, j, l, b, u_max[l] - off, GG_R(1.0));
                 }
                 if (isfinite(u_min[l])) {
-                    ip->cj[m] = j, ip->cl[m] = l, ip->cb[m] = b, ip->h[m] = -(u_min[l] - off);
-                    ip->sq[m] = GG_R(-1.0);
-                    ++m;
+                    add_row(ip, j, l, b, -(u_min[l] - off), GG_R(-1.0));
                 }
+                merge_rows(ip, from);
             }
         }
     }
-    ip->m = m;
-    /* the sides (sq takes the weights later) */
-    memcpy(ip->sd, ip->sq, (size_t)m * sizeof(gpcgen_real));
     for (j = 0, l = 0; j <= ip->Nu; ++j) { /* first[j]: the first row of stage j */
-        while (l < m && ip->cj[l] < j) {
+        while (l < ip->m && ip->cj[l] < j) {
             ++l;
         }
         ip->first[j] = l;
+    }
+    /* every stage has the same bounds: nb merged rows each */
+    ip->nb = ip->mk / ip->Nu;
+    rt = nu + (ip->nb > (ip->coupled ? nu : 0) ? ip->nb : (ip->coupled ? nu : 0));
+    for (c = 0; c < ip->ct; ++c) {
+        ip->row_endT[c] = rt;
+    }
+    for (c = 0; c < ip->cols; ++c) { /* v: Rvv and P rows; x: and the outputs; u: and Ruu */
+        const int nxr = nu + ip->n + ip->ny;
+        ip->row_end[c] = c < nu ? nu + ip->n : (c < nu + ip->nx ? nxr : nxr + (ip->coupled ? nu : 0));
     }
 }
 
@@ -211,13 +298,8 @@ static void simulate(const gpcgen_ipm *ip, const gpcgen_ric *r, const gpcgen_rea
     const int n = ip->n, nu = ip->nu;
     int j;
     for (j = 0; j < ip->N; ++j) {
-        gpcgen_real *x = xs + (size_t)j * n, *xn = xs + (size_t)(j + 1) * n;
-        if (j < ip->Nu) {
-            gpcgen_la_gemm(n, 1, n, r->Ad, n, x, n, xn, n, 0);
-            gpcgen_la_gemm(n, 1, nu, r->Bs, n, v + (size_t)j * nu, nu, xn, n, 1);
-        } else {
-            gpcgen_la_gemm(n, 1, n, r->At, n, x, n, xn, n, 0);
-        }
+        const int dec = j < ip->Nu;
+        gpcgen_ric_advance(r, dec, xs + (size_t)j * n, dec ? v + (size_t)j * nu : NULL, xs + (size_t)(j + 1) * n);
     }
 }
 
@@ -233,18 +315,22 @@ static void output_residual(const gpcgen_ipm *ip, const gpcgen_ric *r, int j, gp
     }
 }
 
-/* Stage arrays of the Newton system for the barrier weights sq (sqrt(w / 2) times the side) over
- * the decision stages: P_Nu from the prepared arrays Wp (or Qy Cs when Nu = N). */
+/* Stage arrays of the Newton system for the merged rows' weights ms over the decision stages:
+ * each stage's bound block [Qu, 0; merged rows] (columns v_j, u(k+j-1)) triangularised, then its
+ * stage array; P_Nu from the prepared arrays Wp (or Qy Cs when Nu = N). */
 static void factor(gpcgen_ipm *ip, const gpcgen_ric *r, const gpcgen_real *Wp)
 {
-    const int nu = ip->nu, ny = ip->ny, n = ip->n, N = ip->N, Nu = ip->Nu, N0 = ip->N0;
-    const int rows = ip->rows, cols = ip->cols, pmax = ip->pmax, prow = r->rows;
+    const int nx = ip->nx, nu = ip->nu, ny = ip->ny, n = ip->n, N = ip->N, Nu = ip->Nu, N0 = ip->N0;
+    const int rows = ip->rows, cols = ip->cols, pmax = ip->pmax, prow = r->rows, rt = ip->rt, ct = ip->ct;
+    const int cT = ip->coupled ? ct : nu; /* columns of a bound block */
     const size_t size = (size_t)rows * (size_t)cols, psize = (size_t)r->rows * (size_t)r->cols;
-    int pr, j, i, c;
+    const size_t sizeT = (size_t)rt * (size_t)ct;
+    int pr, j, i, c, tri;
 
     if (Nu == N) {
         gpcgen_la_gemm(ny, n, ny, r->Qy, ny, r->Cs, ny, ip->P, pmax, 0);
         pr = ny;
+        tri = 0;
     } else {
         const gpcgen_real *Wn = Wp + (size_t)Nu * psize; /* stage Nu: no decision, R is P_Nu */
         for (c = 0; c < n; ++c) {
@@ -253,30 +339,43 @@ static void factor(gpcgen_ipm *ip, const gpcgen_ric *r, const gpcgen_real *Wp)
             }
         }
         pr = n;
+        tri = 1;
     }
     for (j = Nu - 1; j >= 0; --j) {
-        gpcgen_real *Wj = ip->W + (size_t)j * size;
-        int row = nu;
-        memset(Wj, 0, size * sizeof(gpcgen_real));
+        gpcgen_real *Wj = ip->W + (size_t)j * size, *Tj = ip->WT + (size_t)j * sizeT;
+        const int k0 = j * ip->nb;
+        memset(Tj, 0, sizeT * sizeof(gpcgen_real));
         for (c = 0; c < nu; ++c) {
-            for (i = 0; i < nu; ++i) {
-                Wj[i + (size_t)c * rows] = r->Qu[i + (size_t)c * nu];
+            for (i = 0; i <= c; ++i) {
+                Tj[i + (size_t)c * rt] = r->Qu[i + (size_t)c * nu];
             }
         }
+        for (i = 0; i < ip->nb; ++i) { /* this stage's merged rows */
+            const int k = k0 + i, l = ip->kl[k];
+            Tj[nu + i + (size_t)l * rt] = ip->ms[k];
+            if (ip->kcb[k] != 0) {
+                Tj[nu + i + (size_t)(nu + l) * rt] = (gpcgen_real)ip->kcb[k] * ip->ms[k];
+            }
+        }
+        gpcgen_la_qr(cT, Tj, ip->offT, ip->row_endT, ip->tauT + (size_t)j * ct, ip->signT + (size_t)j * ct);
+        memset(Wj, 0, size * sizeof(gpcgen_real));
+        for (c = 0; c < nu; ++c) { /* [Rvv, Rvu] and Ruu from the block's triangle */
+            for (i = 0; i <= c; ++i) {
+                Wj[i + (size_t)c * rows] = Tj[i + (size_t)c * rt];
+            }
+            if (ip->coupled) {
+                for (i = 0; i < nu; ++i) {
+                    Wj[i + (size_t)(nu + nx + c) * rows] = Tj[i + (size_t)(nu + c) * rt];
+                }
+                for (i = 0; i <= c; ++i) {
+                    Wj[nu + n + ny + i + (size_t)(nu + nx + c) * rows] = Tj[nu + i + (size_t)(nu + c) * rt];
+                }
+            }
+        }
+        gpcgen_ric_products(r, ip->P, pmax, pr, tri, 1, Wj + nu, rows);
         if (j > N0) {
-            gpcgen_la_gemm(ny, n, ny, r->Qy, ny, r->Cs, ny, Wj + row + (size_t)nu * rows, rows, 0);
-            row += ny;
+            gpcgen_la_gemm(ny, nx, ny, r->Qy, ny, r->Cs, ny, Wj + nu + n + (size_t)nu * rows, rows, 0);
         }
-        for (i = ip->first[j]; i < ip->first[j + 1]; ++i) { /* this stage's bound rows */
-            const int l = ip->cl[i];
-            Wj[row + (size_t)l * rows] = ip->sq[i];
-            if (ip->cb[i] != 0) {
-                Wj[row + (size_t)(nu + ip->nx + l) * rows] = (gpcgen_real)ip->cb[i] * ip->sq[i];
-            }
-            ++row;
-        }
-        gpcgen_la_gemm(pr, nu, n, ip->P, pmax, r->Bs, n, Wj + row, rows, 0);
-        gpcgen_la_gemm(pr, n, n, ip->P, pmax, r->Ad, n, Wj + row + (size_t)nu * rows, rows, 0);
         gpcgen_la_qr(cols, Wj, ip->off, ip->row_end, ip->tau + (size_t)j * cols, ip->sign + (size_t)j * cols);
         for (c = 0; c < n; ++c) {
             for (i = 0; i < pmax; ++i) {
@@ -284,21 +383,35 @@ static void factor(gpcgen_ipm *ip, const gpcgen_ric *r, const gpcgen_real *Wp)
             }
         }
         pr = n;
+        tri = 1;
     }
 }
 
-/* The Newton step for the barrier targets tg (sqrt(w / 2) tau, per row): the criterion's
- * residuals at the point (ru, and the outputs from xs) and the barrier rows, backward over the
- * prepared stages (Wp, taup, signp) from N - 1 to Nu and over the decision stages, then forward
- * from dxs_0 = 0: dv and dxs. 1 on a zero pivot. */
+/* The Newton step for the barrier targets tg (tau, per bound row): the criterion's residuals at
+ * the point (ru, and the outputs from xs) and the merged barrier rows' targets, backward over the
+ * prepared stages (Wp, taup, signp) from N - 1 to Nu and over the decision stages (the bound
+ * block, then the stage array), then forward from dxs_0 = 0: dv and dxs. 1 on a zero pivot. */
 static int newton(gpcgen_ipm *ip, const gpcgen_ric *r, const gpcgen_real *Wp, const gpcgen_real *taup,
                   const gpcgen_real *signp)
 {
     const int nu = ip->nu, ny = ip->ny, n = ip->n, N = ip->N, Nu = ip->Nu, N0 = ip->N0;
-    const int rows = ip->rows, cols = ip->cols;
+    const int rows = ip->rows, cols = ip->cols, rt = ip->rt, ct = ip->ct;
+    const int cT = ip->coupled ? ct : nu;
     const size_t size = (size_t)rows * (size_t)cols, psize = (size_t)r->rows * (size_t)r->cols;
+    const size_t sizeT = (size_t)rt * (size_t)ct;
     int pr, j, i, c;
 
+    for (i = 0; i < ip->mk; ++i) { /* the merged rows' targets */
+        const int up = ip->kup[i], lo = ip->klo[i];
+        gpcgen_real s = GG_R(0.0);
+        if (up >= 0) {
+            s += ip->w[up] * ip->tg[up];
+        }
+        if (lo >= 0) {
+            s -= ip->w[lo] * ip->tg[lo];
+        }
+        ip->mt[i] = s / (GG_R(2.0) * ip->ms[i]);
+    }
     output_residual(ip, r, N, ip->p); /* p_N: stage N's output rows (N > N0) */
     pr = ny;
     for (j = N - 1; j >= Nu; --j) {
@@ -315,17 +428,20 @@ static int newton(gpcgen_ipm *ip, const gpcgen_ric *r, const gpcgen_real *Wp, co
         pr = n;
     }
     for (j = Nu - 1; j >= 0; --j) {
-        int row = nu;
+        memset(ip->bT, 0, (size_t)rt * sizeof(gpcgen_real));
+        memcpy(ip->bT, ip->ru + (size_t)j * nu, (size_t)nu * sizeof(gpcgen_real));
+        memcpy(ip->bT + nu, ip->mt + (size_t)j * ip->nb, (size_t)ip->nb * sizeof(gpcgen_real));
+        gpcgen_la_apply_qt(cT, ip->WT + (size_t)j * sizeT, ip->offT, ip->row_endT, ip->tauT + (size_t)j * ct,
+                           ip->signT + (size_t)j * ct, ip->bT);
         memset(ip->b, 0, (size_t)rows * sizeof(gpcgen_real));
-        memcpy(ip->b, ip->ru + (size_t)j * nu, (size_t)nu * sizeof(gpcgen_real));
+        memcpy(ip->b, ip->bT, (size_t)nu * sizeof(gpcgen_real));
+        memcpy(ip->b + nu, ip->p, (size_t)pr * sizeof(gpcgen_real));
         if (j > N0) {
-            output_residual(ip, r, j, ip->b + row);
-            row += ny;
+            output_residual(ip, r, j, ip->b + nu + n);
         }
-        for (i = ip->first[j]; i < ip->first[j + 1]; ++i) {
-            ip->b[row++] = ip->tg[i];
+        if (ip->coupled) {
+            memcpy(ip->b + nu + n + ny, ip->bT + nu, (size_t)nu * sizeof(gpcgen_real));
         }
-        memcpy(ip->b + row, ip->p, (size_t)pr * sizeof(gpcgen_real));
         gpcgen_la_apply_qt(cols, ip->W + (size_t)j * size, ip->off, ip->row_end, ip->tau + (size_t)j * cols,
                            ip->sign + (size_t)j * cols, ip->b);
         memcpy(ip->cv + (size_t)j * nu, ip->b, (size_t)nu * sizeof(gpcgen_real));
@@ -351,11 +467,10 @@ static int newton(gpcgen_ipm *ip, const gpcgen_ric *r, const gpcgen_real *Wp, co
             }
             dv[i] = s / Wj[i + (size_t)i * rows];
         }
-        gpcgen_la_gemm(n, 1, n, r->Ad, n, x, n, ip->dxs + (size_t)(j + 1) * n, n, 0);
-        gpcgen_la_gemm(n, 1, nu, r->Bs, n, dv, nu, ip->dxs + (size_t)(j + 1) * n, n, 1);
+        gpcgen_ric_advance(r, 1, x, dv, ip->dxs + (size_t)(j + 1) * n);
     }
     for (j = Nu; j < N; ++j) {
-        gpcgen_la_gemm(n, 1, n, r->At, n, ip->dxs + (size_t)j * n, n, ip->dxs + (size_t)(j + 1) * n, n, 0);
+        gpcgen_ric_advance(r, 0, ip->dxs + (size_t)j * n, NULL, ip->dxs + (size_t)(j + 1) * n);
     }
     return 0;
 }
@@ -454,25 +569,31 @@ static gpcgen_real maxr(gpcgen_real a, gpcgen_real b)
     return a > b ? a : b;
 }
 
-/* the barrier rows' weights sqrt(lambda / (2 t)) times the side, into sq */
+/* the barrier weights w = lambda / t per bound row, and each merged row's sqrt((w_up + w_lo) / 2) */
 static void weights(gpcgen_ipm *ip)
 {
     int i;
     for (i = 0; i < ip->m; ++i) {
-        ip->sq[i] = ip->sd[i] * GG_SQRT(ip->lam[i] / ip->t[i] / GG_R(2.0));
+        ip->w[i] = ip->lam[i] / ip->t[i];
+    }
+    for (i = 0; i < ip->mk; ++i) {
+        gpcgen_real s = GG_R(0.0);
+        if (ip->kup[i] >= 0) {
+            s += ip->w[ip->kup[i]];
+        }
+        if (ip->klo[i] >= 0) {
+            s += ip->w[ip->klo[i]];
+        }
+        ip->ms[i] = GG_SQRT(s / GG_R(2.0));
     }
 }
 
-/* The step for tau (per row in tg, overwritten by the barrier rows' targets sqrt(w / 2) tau):
- * dv, dxs, and the inequality slacks' dt = -r_p - G dv. 1 on a zero pivot. */
+/* The step for tau (per row in tg): dv, dxs, and the inequality slacks' dt = -r_p - G dv. 1 on a
+ * zero pivot. */
 static int step(gpcgen_ipm *ip, const gpcgen_ric *r, const gpcgen_real *Wp, const gpcgen_real *taup,
                 const gpcgen_real *signp, gpcgen_real *dt)
 {
     int i;
-    for (i = 0; i < ip->m; ++i) {
-        /* sq holds sqrt(w/2) * side: the row is side * g, its target sqrt(w/2) tau */
-        ip->tg[i] = GG_FABS(ip->sq[i]) * ip->tg[i];
-    }
     if (newton(ip, r, Wp, taup, signp)) {
         return 1;
     }
@@ -546,15 +667,22 @@ gpcgen_qp_status gpcgen_ipm_solve(gpcgen_ipm *ip, const gpcgen_ric *r, const gpc
         gmax = gradient(ip, r);
         /* the dual residual grad Phi + G^T lambda, and the scale max |G_j|^T |lambda_j| */
         dscale = GG_R(0.0);
-        for (i = 0; i < m; ++i) {
-            const size_t k = (size_t)ip->cj[i] * nu + (size_t)ip->cl[i];
-            ip->gv[k] += ip->sd[i] * ip->lam[i];
-            if (ip->cb[i] != 0) { /* the stage state's u(k+j-1): v_{j-1} (absolute), all v_{i<j} (incremental) */
-                int jj;
-                for (jj = ip->cj[i] - 1; jj >= 0; --jj) {
-                    ip->gv[(size_t)jj * nu + (size_t)ip->cl[i]] += (gpcgen_real)ip->cb[i] * ip->sd[i] * ip->lam[i];
-                    if (!ip->incremental) {
-                        break;
+        /* the stage state's u(k+j-1) of a row at stage j is v_{j-1} (absolute) or u(k-1) plus all
+         * v_{i<j} (incremental): its force goes to v_{j-1}, or is summed from the last stage back */
+        memset(ip->tmp, 0, (size_t)nu * sizeof(gpcgen_real));
+        for (j = Nu - 1; j >= 0; --j) {
+            int l;
+            for (l = 0; l < nu && ip->incremental; ++l) {
+                ip->gv[(size_t)j * nu + l] += ip->tmp[l];
+            }
+            for (i = ip->first[j]; i < ip->first[j + 1]; ++i) {
+                const gpcgen_real f = ip->sd[i] * ip->lam[i];
+                ip->gv[(size_t)j * nu + (size_t)ip->cl[i]] += f;
+                if (ip->cb[i] != 0) {
+                    if (ip->incremental) {
+                        ip->tmp[ip->cl[i]] += (gpcgen_real)ip->cb[i] * f;
+                    } else if (j > 0) {
+                        ip->gv[(size_t)(j - 1) * nu + (size_t)ip->cl[i]] += (gpcgen_real)ip->cb[i] * f;
                     }
                 }
             }

@@ -340,6 +340,18 @@ static void reflect1(int len, const gpcgen_real *restrict x, gpcgen_real tau,
     axpy(len, -s, x, c + 1);
 }
 
+/* sqrt(a^2 + b^2): the plain formula where its sum is safe (as in gpcgen_la_nrm2; within an ulp
+ * of hypot, which is several times slower and was a tenth of the interior-point method's time),
+ * hypot where it may overflow or underflow. */
+static gpcgen_real hypot_safe(gpcgen_real a, gpcgen_real b)
+{
+    const gpcgen_real s = a * a + b * b;
+    if (isfinite(s) && s > NRM2_SAFE) {
+        return GG_SQRT(s);
+    }
+    return GG_HYPOT(a, b);
+}
+
 void gpcgen_la_qr(int n, gpcgen_real *M, const size_t *off, const int *row_end, gpcgen_real *tau,
                   gpcgen_real *sign)
 {
@@ -356,7 +368,7 @@ void gpcgen_la_qr(int n, gpcgen_real *M, const size_t *off, const int *row_end, 
             tau[k] = 0.0;
             beta = alpha;
         } else {
-            const gpcgen_real t = -GG_COPYSIGN(GG_HYPOT(alpha, xnorm), alpha);
+            const gpcgen_real t = -GG_COPYSIGN(hypot_safe(alpha, xnorm), alpha);
             const gpcgen_real d = alpha - t;
             beta = t;
             tau[k] = (beta - alpha) / beta;

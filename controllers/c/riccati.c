@@ -84,6 +84,78 @@ void gpcgen_ric_stage_model(gpcgen_ric *r, const gpcgen_real *A, const gpcgen_re
     }
 }
 
+/* out (pr rows, leading dimension ldo) = P [Bs, Ad] (dec) or P At (no decision), from the blocks
+ * of the stage model: with P = [Px, Pu] (nx and nu columns), P Bs = Px B + Pu and
+ * P At = [Px A, Px B + Pu]; Ad = At (incremental) or [[A, 0], [0, 0]] (absolute). tri: P is the
+ * upper triangle of a stage factor (Px's rows from nx on are zero and its row i starts at column i),
+ * which halves the product; else P is dense (the first stage's Qy Cs). nx^2 (nx + nu) multiplies
+ * where the dense products take n^2 (n + nu). */
+void gpcgen_ric_products(const gpcgen_ric *r, const gpcgen_real *P, int ldp, int pr, int tri, int dec,
+                         gpcgen_real *out, int ldo)
+{
+    const int nx = r->nx, nu = r->nu, n = r->n;
+    const int cv = dec ? nu : 0; /* the first x column of out */
+    const gpcgen_real *A = r->At, *B = r->At + (size_t)nx * n;
+    int i, k, c;
+    for (c = 0; c < nx + nu; ++c) { /* column c of [A, B]: row i of Px against it */
+        const gpcgen_real *a = c < nx ? A + (size_t)c * n : B + (size_t)(c - nx) * n;
+        /* Px A into the x columns; Px B into the v columns (dec) or the u columns (no decision) */
+        gpcgen_real *o = out + (size_t)(c < nx ? cv + c : (dec ? c - nx : c)) * ldo;
+        for (i = 0; i < pr; ++i) {
+            const gpcgen_real *pi = P + i;
+            gpcgen_real s0 = GG_R(0.0), s1 = GG_R(0.0);
+            k = tri ? i : 0;
+            for (; k + 2 <= nx; k += 2) {
+                s0 += pi[(size_t)k * ldp] * a[k];
+                s1 += pi[(size_t)(k + 1) * ldp] * a[k + 1];
+            }
+            if (k < nx) {
+                s0 += pi[(size_t)k * ldp] * a[k];
+            }
+            o[i] = s0 + s1;
+        }
+    }
+    /* Px B + Pu: into the v columns, copied to the u columns (incremental); or in the u columns */
+    for (c = 0; c < nu; ++c) {
+        const gpcgen_real *pu = P + (size_t)(nx + c) * ldp;
+        gpcgen_real *o = out + (size_t)c * ldo, *ou = out + (size_t)(cv + nx + c) * ldo;
+        if (dec) {
+            for (i = 0; i < pr; ++i) {
+                o[i] += pu[i];
+            }
+            for (i = 0; i < pr; ++i) {
+                ou[i] = r->incremental ? o[i] : GG_R(0.0);
+            }
+        } else {
+            for (i = 0; i < pr; ++i) {
+                ou[i] += pu[i];
+            }
+        }
+    }
+}
+
+/* xsn = Ad xs + Bs v (dec) or At xs, by the blocks: x' = A x + B u', u' = u + v (incremental), v
+ * (absolute) or u (no decision). xs and xsn are n entries each, distinct. */
+void gpcgen_ric_advance(const gpcgen_ric *r, int dec, const gpcgen_real *xs, const gpcgen_real *v,
+                        gpcgen_real *xsn)
+{
+    const int nx = r->nx, nu = r->nu, n = r->n;
+    int i, c;
+    for (c = 0; c < nu; ++c) {
+        xsn[nx + c] = !dec ? xs[nx + c] : (r->incremental ? xs[nx + c] + v[c] : v[c]);
+    }
+    for (i = 0; i < nx; ++i) {
+        xsn[i] = GG_R(0.0);
+    }
+    for (c = 0; c < n; ++c) { /* columns of [A, B] against [x; u'] */
+        const gpcgen_real *a = r->At + (size_t)c * n;
+        const gpcgen_real xc = c < nx ? xs[c] : xsn[c];
+        for (i = 0; i < nx; ++i) {
+            xsn[i] += a[i] * xc;
+        }
+    }
+}
+
 gpcgen_status gpcgen_ric_factor(gpcgen_ric *r, const gpcgen_real *A, const gpcgen_real *B,
                                 const gpcgen_real *C, gpcgen_real *W, gpcgen_real *tau, gpcgen_real *sign)
 {
@@ -114,11 +186,7 @@ gpcgen_status gpcgen_ric_factor(gpcgen_ric *r, const gpcgen_real *A, const gpcge
             gpcgen_la_gemm(ny, n, ny, r->Qy, ny, r->Cs, ny, Wj + row + (size_t)nv * rows, rows, 0);
             row += ny;
         }
-        if (dec) {
-            gpcgen_la_gemm(pr, nu, n, r->P, pmax, r->Bs, n, Wj + row, rows, 0);
-        }
-        gpcgen_la_gemm(pr, n, n, r->P, pmax, dec ? r->Ad : r->At, n, Wj + row + (size_t)nv * rows,
-                       rows, 0);
+        gpcgen_ric_products(r, r->P, pmax, pr, j < N - 1, dec, Wj + row, rows);
         for (c = 0; c < nv; ++c) {
             const gpcgen_real norm = gpcgen_la_nrm2(rows, Wj + (size_t)c * rows);
             if (norm > scale) {
@@ -223,10 +291,9 @@ gpcgen_status gpcgen_ric_solve(gpcgen_ric *r, const gpcgen_real *A, const gpcgen
             }
             gpcgen_la_gemm(nu, 1, nu, r->Qu, nu, v, nu, r->d, nu, 0);
             cost += gpcgen_la_sumsq(nu, r->d);
-            gpcgen_la_gemm(n, 1, n, r->Ad, n, r->xs, n, r->xsn, n, 0);
-            gpcgen_la_gemm(n, 1, nu, r->Bs, n, v, nu, r->xsn, n, 1);
+            gpcgen_ric_advance(r, 1, r->xs, v, r->xsn);
         } else {
-            gpcgen_la_gemm(n, 1, n, r->At, n, r->xs, n, r->xsn, n, 0);
+            gpcgen_ric_advance(r, 0, r->xs, NULL, r->xsn);
         }
         t = r->xs;
         r->xs = r->xsn;
