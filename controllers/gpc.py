@@ -438,6 +438,31 @@ class GPC:
             raise GPCError(f"warm_start: expected None or shape ({m},) with entries -1, 0, +1, got {value!r}")
         self._working = arr.astype(np.int8)
 
+    @property
+    def interior_start(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """The interior-point method's start for the next :meth:`solve` (``solver="riccati"`` with bounds).
+
+        The inequality slacks ``t`` and multipliers ``lambda`` of the last solve that iterated, one
+        entry per finite bound side (copies; None: the next solve starts cold). Set it to another
+        controller's ``interior_start`` with the same bounds and horizons, as for :attr:`warm_start`.
+        """
+        return None if self._ipm_start is None else (self._ipm_start[0].copy(), self._ipm_start[1].copy())
+
+    @interior_start.setter
+    def interior_start(self, value) -> None:
+        if value is None:
+            self._ipm_start = None
+            return
+        try:
+            t, lam = (np.array(a, dtype=float) for a in value)
+        except (TypeError, ValueError):
+            raise GPCError(f"interior_start: expected None or a pair (t, lambda) of arrays, got {value!r}") from None
+        if t.ndim != 1 or t.shape != lam.shape or not (np.all(t > 0) and np.all(lam > 0)) \
+                or not (np.all(np.isfinite(t)) and np.all(np.isfinite(lam))):
+            raise GPCError("interior_start: expected two 1-D arrays of one length with finite positive entries, "
+                           f"got shapes {t.shape} and {lam.shape}")
+        self._ipm_start = (t, lam)
+
     # -- control -------------------------------------------------------------------------------
 
     def _reference(self, w) -> np.ndarray:

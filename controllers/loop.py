@@ -141,10 +141,11 @@ class ReferenceLoop:
                       soft_weight=1e6 if s.soft_weight is None else s.soft_weight, solver=s.gpc_solver)
         except GPCRankError as exc:
             raise LoopStepError("GPCGEN_ERR_SINGULAR", str(exc)) from None
-        # the working set of this sample warm-starts the next; the interior-point method (solver riccati)
-        # starts cold every sample, here as in the compiled loop (controllers/c/ipm.c)
+        # the working set (solver condensed) or the interior point (solver riccati) of this sample
+        # warm-starts the next, here as in the compiled loop (controllers/c/ipm.c)
         if previous is not None and s.constrained:
             gpc.warm_start = previous["gpc"].warm_start
+            gpc.interior_start = previous["gpc"].interior_start
         Ap, Cp = gpc.A_pred, gpc.C_pred
         init_iters = previous["init_iterations"] if previous is not None else 0
         S_init = previous["S_init"] if previous is not None else None

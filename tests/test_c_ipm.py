@@ -87,6 +87,39 @@ def test_ipm_closed_loop_matches_the_numpy_twin_and_the_active_set(lti, index): 
     assert not np.allclose(c["u"], free["u"])
 
 
+def test_the_warm_start_saves_iterations_and_a_reset_forgets_it(lti, monkeypatch):  # noqa: F811
+    """Both loops start each solve from the last one's point (checked above: the same iterations),
+    which takes fewer iterations than a cold start every sample; after a reset the first solve is
+    cold again, as in a new loop."""
+    from controllers.gpc import GPC
+
+    lib, spec, sc = lti
+    ctrl, observer, case = _cases(sc)[1]
+    samples = 200
+    _, bounded, _, _ = _bounded(lib, spec, sc, ctrl, observer, case, samples)
+    settings = dataclasses.replace(bounded, solver="riccati")
+    loop = binding.CLoop(lib, spec, settings)
+    warm = _run(loop, sc, case, ctrl.N, samples)
+    with monkeypatch.context() as m:  # the numpy twin without carrying the interior point over
+        m.setattr(GPC, "interior_start", property(lambda self: None, lambda self, value: None))
+        cold = _run(ReferenceLoop(spec, settings), sc, case, ctrl.N, samples)
+    ran = cold["iterations"] > 0
+    assert np.array_equal(warm["iterations"] > 0, ran)
+    # the solves after the first of a run of bounded samples start warm
+    follow = ran & np.roll(ran, 1)
+    assert np.count_nonzero(follow) >= 20
+    print("iterations warm / cold", np.sum(warm["iterations"][follow]), np.sum(cold["iterations"][follow]))
+    assert np.sum(warm["iterations"][follow]) < 0.9 * np.sum(cold["iterations"][follow])
+    # stop the loop right after a solve that iterated (it keeps a start), then reset
+    n1 = int(np.flatnonzero(ran)[len(np.flatnonzero(ran)) // 2]) + 1
+    loop.reset(settings.x0, settings.u0)
+    _run(loop, sc, case, ctrl.N, n1)
+    loop.reset(settings.x0, settings.u0)
+    again = _run(loop, sc, case, ctrl.N, samples)
+    assert np.array_equal(again["iterations"], warm["iterations"])
+    assert np.array_equal(again["u"], warm["u"])
+
+
 def test_first_move_equals_the_active_set_s_on_random_bounded_problems(lti):  # noqa: F811
     lib, spec, sc = lti
     rng = np.random.default_rng(5)

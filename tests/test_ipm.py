@@ -158,6 +158,33 @@ def test_warm_start_keeps_the_answer_and_saves_iterations():
     assert it_warm < it_cold  # measured 218 against 288 (docs/solvers.md section 5)
 
 
+def test_interior_start_carries_the_point_to_a_new_controller_and_refuses_bad_values():
+    from controllers.gpc_checks import GPCError
+    from test_gpc_constraints import _system
+
+    rng = np.random.default_rng(11)
+    A, B, C = _system(rng, 4, 2, 2)
+    kw = dict(N=30, Nu=20, N0=1, Qy=1.0, Qu=0.2, incremental=True,
+              u_min=-0.4, u_max=0.4, du_min=-0.15, du_max=0.15, solver="riccati")
+    first, X, w = GPC(A, B, C, **kw), np.zeros(6), np.array([2.0, -1.5])
+    assert first.interior_start is None
+    first.solve(X, w, u_prev=np.zeros(2))
+    t, lam = first.interior_start
+    assert t.shape == lam.shape == (2 * 2 * 2 * 20,) and np.all(t > 0) and np.all(lam > 0)
+    # a controller per sample (a changing model) carries the point over: the same as one kept
+    kept, fresh = GPC(A, B, C, **kw), GPC(A, B, C, **kw)
+    kept.interior_start = first.interior_start
+    kept.solve(X, w, u_prev=np.zeros(2))
+    first.solve(X, w, u_prev=np.zeros(2))
+    fresh.interior_start = None
+    cold = fresh.solve(X, w, u_prev=np.zeros(2))
+    assert kept.interior_start[0].tolist() == first.interior_start[0].tolist()
+    assert cold.iterations > 0
+    for bad in ((t, lam[:-1]), (-t, lam), (t, np.full_like(lam, np.nan)), "start", (t,)):
+        with pytest.raises(GPCError, match="interior_start"):
+            fresh.interior_start = bad
+
+
 @pytest.mark.parametrize("incremental", [False, True])
 def test_iteration_cap_returns_its_status_and_an_input_within_the_hard_bounds(incremental):
     rng = np.random.default_rng(5)

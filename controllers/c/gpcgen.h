@@ -240,7 +240,8 @@ typedef struct {
      * active-set method warm-started from the last step's active set (controllers/qp.py,
      * controllers/gpc.py are the numpy twins); the Riccati solver by Mehrotra's primal-dual
      * interior-point method, its Newton steps by the recursion with barrier-weighted bound rows,
-     * started cold every step (controllers/ipm.py is the numpy twin, docs/solvers.md section 5). */
+     * warm-started from the last step's point (controllers/ipm.py is the numpy twin,
+     * docs/solvers.md sections 5-6). */
     const gpcgen_real *u_min, *u_max, *du_min, *du_max;
     int qp_max_iter;                /* cap on the active-set changes (condensed) or the
                                        interior-point iterations (riccati) of one step, >= 1 */

@@ -41,6 +41,7 @@
 #define GG_IPM_TOL_STALL 1e-8
 #endif
 #define GG_IPM_STEP_FRACTION GG_R(0.995)
+#define GG_IPM_WARM_SHIFT GG_R(0.1)
 
 static size_t al(size_t bytes)
 {
@@ -643,22 +644,33 @@ gpcgen_qp_status gpcgen_ipm_solve(gpcgen_ipm *ip, const gpcgen_ric *r, const gpc
     }
     ip->ran = 1;
     input_residuals(ip, r);
-    /* starting point (Nocedal and Wright, section 16.6): an affine step from t = lambda = 1,
-     * shifted into the positive orthant (a cold start every sample, as controllers.loop does) */
-    for (i = 0; i < m; ++i) {
-        ip->t[i] = ip->lam[i] = GG_R(1.0);
-        ip->rp[i] = ip->gx[i] + ip->t[i] - ip->h[i];
-        ip->tg[i] = -ip->rp[i];
-    }
-    weights(ip);
-    factor(ip, r, Wp);
-    if (step(ip, r, Wp, taup, signp, ip->dt)) {
-        return GPCGEN_QP_MAX_ITER; /* no pivot is zero after gpcgen_ric_factor: rounding only */
-    }
-    for (i = 0; i < m; ++i) {
-        const gpcgen_real dl = -ip->lam[i] - ip->lam[i] * ip->dt[i] / ip->t[i];
-        ip->t[i] = maxr(GG_R(1.0), GG_FABS(ip->t[i] + ip->dt[i]));
-        ip->lam[i] = maxr(GG_R(1.0), GG_FABS(ip->lam[i] + dl));
+    if (ip->warm) { /* the kept start, moved into the interior (controllers.ipm.WARM_SHIFT) */
+        gpcgen_real lmax = GG_R(0.0);
+        for (i = 0; i < m; ++i) {
+            lmax = maxr(lmax, ip->lk[i]);
+        }
+        for (i = 0; i < m; ++i) {
+            ip->t[i] = maxr(ip->tk[i], GG_IPM_WARM_SHIFT * (GG_R(1.0) + GG_FABS(ip->h[i])));
+            ip->lam[i] = maxr(ip->lk[i], GG_IPM_WARM_SHIFT * (GG_R(1.0) + lmax));
+        }
+    } else {
+        /* cold (Nocedal and Wright, section 16.6): an affine step from t = lambda = 1, shifted
+         * into the positive orthant */
+        for (i = 0; i < m; ++i) {
+            ip->t[i] = ip->lam[i] = GG_R(1.0);
+            ip->rp[i] = ip->gx[i] + ip->t[i] - ip->h[i];
+            ip->tg[i] = -ip->rp[i];
+        }
+        weights(ip);
+        factor(ip, r, Wp);
+        if (step(ip, r, Wp, taup, signp, ip->dt)) {
+            return GPCGEN_QP_MAX_ITER; /* no pivot is zero after gpcgen_ric_factor: rounding only */
+        }
+        for (i = 0; i < m; ++i) {
+            const gpcgen_real dl = -ip->lam[i] - ip->lam[i] * ip->dt[i] / ip->t[i];
+            ip->t[i] = maxr(GG_R(1.0), GG_FABS(ip->t[i] + ip->dt[i]));
+            ip->lam[i] = maxr(GG_R(1.0), GG_FABS(ip->lam[i] + dl));
+        }
     }
     for (it = 1; it <= max_iter; ++it) {
         gpcgen_real pmax = GG_R(0.0), dmax = GG_R(0.0), cmax = GG_R(0.0), dscale, merit, gmax;

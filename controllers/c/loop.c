@@ -1011,6 +1011,8 @@ gpcgen_status gpcgen_reset(gpcgen_controller *ctl, const gpcgen_real *x0, const 
     st = initialise(ctl, x0, u0);
     if (st != GPCGEN_OK) {
         keep_stage_model(ctl, &ctl->state[ctl->active]);
+    } else if (ctl->constrained && ctl->solver == GPCGEN_SOLVER_RICCATI) {
+        gpcgen_ipm_forget(&ctl->ipm); /* the first solve after a reset starts cold */
     }
     return st;
 }
@@ -1692,6 +1694,9 @@ gpcgen_status gpcgen_step(gpcgen_controller *ctl, const gpcgen_real *y, const gp
     }
 
     /* commit */
+    if (ctl->constrained && ctl->solver == GPCGEN_SOLVER_RICCATI) {
+        gpcgen_ipm_keep(&ctl->ipm); /* this solve's point starts the next */
+    }
     nw->steps = cur->steps + 1;
     nw->stats.kalman_init_iterations = cur->stats.kalman_init_iterations;
     nw->stats.steps = nw->steps;
