@@ -31,10 +31,13 @@ __all__ = ["LoopError", "OBSERVERS", "MODEL_KINDS", "ModelSpec", "LoopSettings",
 OBSERVERS = ("predictor", "corrector-predictor")
 #: The GPC solvers of the loop, in the order of ``gpcgen_solver`` (controllers/c/gpcgen.h).
 SOLVERS = ("condensed", "riccati", "auto")
-#: ``"auto"`` takes the Riccati recursion, without bounds, when ``(Nu nu)^2 (N ny + Nu nu) >=
-#: RICCATI_RATIO N (c^2 (c + ny) + RICCATI_STAGE)``, ``c = nx + 2 nu`` (``GPCGEN_RICCATI_RATIO``,
-#: ``GPCGEN_RICCATI_STAGE`` of controllers/c/gpcgen.h; docs/solvers.md section 6).
+#: ``"auto"`` takes the Riccati recursion when ``(Nu nu)^2 (N ny + Nu nu) >= ratio N (c^2 (c + ny) +
+#: RICCATI_STAGE)``, ``c = nx + 2 nu``, with ``ratio = RICCATI_RATIO`` without bounds and
+#: ``RICCATI_RATIO_BOUNDED`` with hard bounds only (soft output bounds: the condensed solver);
+#: ``GPCGEN_RICCATI_RATIO``, ``GPCGEN_RICCATI_RATIO_BOUNDED``, ``GPCGEN_RICCATI_STAGE`` of
+#: controllers/c/gpcgen.h, measured by ``python -m controllers.c.solver_rule`` (docs/solvers.md section 6).
 RICCATI_RATIO = 10
+RICCATI_RATIO_BOUNDED = 28
 RICCATI_STAGE = 200
 
 
@@ -391,7 +394,7 @@ class LoopSettings:
 
     @property
     def gpc_solver(self) -> str:
-        """The solver the loop uses: ``"auto"`` resolved by the rule of :data:`RICCATI_RATIO`."""
+        """The solver the loop uses: ``"auto"`` resolved by the rule of :data:`RICCATI_RATIO` and :data:`RICCATI_RATIO_BOUNDED`."""
         if self.solver != "auto":
             return self.solver
         nu, ny = self.Qu.shape[0], self.Qy.shape[0]
@@ -399,7 +402,10 @@ class LoopSettings:
         n, c = self.Nu * nu, nx + 2 * nu
         condensed = n * n * (self.N * ny + n)
         riccati = self.N * (c * c * (c + ny) + RICCATI_STAGE)
-        return "riccati" if not self.constrained and condensed >= RICCATI_RATIO * riccati else "condensed"
+        if self.soft:
+            return "condensed"
+        ratio = RICCATI_RATIO_BOUNDED if self.constrained else RICCATI_RATIO
+        return "riccati" if condensed >= ratio * riccati else "condensed"
 
     @property
     def soft(self) -> bool:

@@ -182,7 +182,7 @@ def test_soft_bounds_need_the_condensed_solver(lti):  # noqa: F811
     with pytest.raises(loop_model.LoopError, match="GPCGEN_ERR_DIMENSIONS"):
         binding.CLoop(lib, spec, s)
     binding.CLoop(lib, spec, dataclasses.replace(s, solver="condensed"))
-    binding.CLoop(lib, spec, dataclasses.replace(s, solver="auto"))  # auto takes the condensed with bounds
+    binding.CLoop(lib, spec, dataclasses.replace(s, solver="auto"))  # auto takes the condensed with soft bounds
 
 
 @pytest.fixture(scope="session")

@@ -127,7 +127,7 @@ def test_refusals(lti):
 
 def test_auto_rule_is_the_header_s():
     header = (ROOT / "controllers" / "c" / "gpcgen.h").read_text()
-    for name in ("RATIO", "STAGE"):
+    for name in ("RATIO", "RATIO_BOUNDED", "STAGE"):
         m = re.search(rf"#define GPCGEN_RICCATI_{name} (\d+)", header)
         assert m and int(m.group(1)) == getattr(loop_model, f"RICCATI_{name}")
 
@@ -148,6 +148,21 @@ def test_auto_resolves_as_the_numpy_twin_says(lti, N, Nu):
     for k in range(5):
         y = np.full(spec.ny, 0.1 * k)
         np.testing.assert_array_equal(auto.step(y, W), fixed.step(y, W))  # the same code path
+
+
+@pytest.mark.parametrize("N, Nu, want", [(40, 39, 0), (100, 99, 1), (100, 5, 0)])
+def test_auto_with_hard_bounds_follows_the_bounded_crossover(lti, N, Nu, want):
+    """With hard bounds the interior point wins from longer horizons on than the recursion without
+    them (the active set against it: GPCGEN_RICCATI_RATIO_BOUNDED); both sides resolve alike."""
+    lib = lti[0].lib
+    nx, nu, ny = 10, 4, 3  # the platform-4rrr global model's sizes
+    size = {s: lib.gpcgen_memsize(ctypes.byref(_dims(nx, nu, ny, N, Nu, solver=s, constrained=1))) for s in (0, 1, 2)}
+    assert size[0] != size[1] and size[2] == size[want]
+    fields = types.SimpleNamespace(solver="auto", constrained=True, soft=False, incremental=True, N=N, Nu=Nu,
+                                   Qu=np.eye(nu), Qy=np.eye(ny), x0=np.zeros(nx + nu))
+    assert loop_model.LoopSettings.gpc_solver.fget(fields) == ("condensed", "riccati")[want]
+    soft = types.SimpleNamespace(**{**vars(fields), "soft": True})
+    assert loop_model.LoopSettings.gpc_solver.fget(soft) == "condensed"
 
 
 # ---------------------------------------------------------------------------------------------
@@ -197,8 +212,8 @@ def test_memsize_reserves_the_arrays_of_the_resolved_solver_only(lti, nx, nu, ny
     # rounding of the last array to its 64-byte boundary (under 64 bytes); a shared reservation of
     # both solvers' arrays (the size of the larger for either) fails it by kilobytes
     assert abs((size[0] - size[1]) - (condensed - riccati)) < 64, (size, condensed, riccati)
-    fields = types.SimpleNamespace(solver="auto", constrained=False, incremental=True, N=N, Nu=Nu, Qu=np.eye(nu),
-                                   Qy=np.eye(ny), x0=np.zeros(nx + nu))  # what LoopSettings.gpc_solver reads
+    fields = types.SimpleNamespace(solver="auto", constrained=False, soft=False, incremental=True, N=N, Nu=Nu,
+                                   Qu=np.eye(nu), Qy=np.eye(ny), x0=np.zeros(nx + nu))  # what gpc_solver reads
     auto = 1 if loop_model.LoopSettings.gpc_solver.fget(fields) == "riccati" else 0
     assert size[2] == size[auto]  # "auto" resolved from the dims alone, and reserved as that solver
     # the docs' claim: the condensed factorisation is the smaller at short horizons, the larger at long ones

@@ -36,7 +36,7 @@ def test_a_tiny_grid_gives_finite_times_and_agreeing_moves(measured):
         for t in (r.condensed_us, r.riccati_us):
             assert math.isfinite(t) and t > 0, r
         # MOVE_RTOL: the interior-point method stops at scaled residuals below 1e-11
-        # (controllers.ipm.TOL); 1e-8 of the peak |du| is the tolerance of tests/test_c_ipm.py
+        # (controllers.ipm.TOL); MOVE_RTOL is the agreement asked of it with the active set
         assert r.move_peak > 0 and r.move_diff <= sr.MOVE_RTOL * r.move_peak, r
         assert r.warnings == 0
         if r.case == "unconstrained":
@@ -74,7 +74,8 @@ def test_the_default_rule_is_the_loop_settings_rule(incremental):
             pick = sr.rule_picks(N, Nu, nx, nu, ny, s.constrained)
             assert pick == s.gpc_solver, (N, Nu, nx, nu, ny, bounds)
             picked.add((pick, bool(bounds)))
-    assert picked == {("condensed", False), ("riccati", False), ("condensed", True)}
+    # each rule takes each solver somewhere on this grid (the bounded one from longer horizons on)
+    assert picked == {("condensed", False), ("riccati", False), ("condensed", True), ("riccati", True)}
 
 
 def _synthetic(ratio, stage, case="bounds"):
@@ -97,11 +98,12 @@ def test_the_fit_recovers_a_known_threshold():
     # the fitted ratio as the bounded rule of rule_picks does as well
     ev = sr.evaluate(rows, lambda *a: sr.rule_picks(*a, bounded_ratio=f["ratio"]))
     assert ev["right"] == len(rows)
-    # the current rule (condensed whenever there are bounds) misses every row where the recursion wins
-    cur = sr.evaluate(rows)
+    # a rule that takes the condensed solver whenever there are bounds misses every row where the
+    # recursion wins
+    cur = sr.evaluate(rows, lambda *a: sr.rule_picks(*a, bounded_ratio=1e300))
     assert cur["right"] == len(rows) - sum(p == "riccati" for p in f["picks"]) and cur["worst"] > 1.0
     # on all samples every row is a tie (1.0 / 1.0): condensed is "faster" (not strictly slower)
-    assert sr.evaluate(rows, metric="all")["right"] == len(rows)
+    assert sr.evaluate(rows, lambda *a: sr.rule_picks(*a, bounded_ratio=1e300), metric="all")["right"] == len(rows)
 
 
 def test_the_fit_of_ratio_and_stage_recovers_another_stage():
@@ -114,8 +116,11 @@ def test_the_fit_of_ratio_and_stage_recovers_another_stage():
 
 
 def test_rule_picks_with_a_bounded_ratio():
-    assert sr.rule_picks(80, 79, 14, 4, 4, True) == "condensed"
-    assert sr.rule_picks(80, 79, 14, 4, 4, True, bounded_ratio=0.5) == "riccati"
+    # the measured crossover with bounds: condensed at N = 40, Nu = 39, the recursion at N = 80, Nu = 79
+    assert sr.rule_picks(40, 39, 14, 4, 4, True) == "condensed"
+    assert sr.rule_picks(80, 79, 14, 4, 4, True) == "riccati"
+    assert sr.rule_picks(40, 39, 14, 4, 4, True, bounded_ratio=0.5) == "riccati"
+    assert sr.rule_picks(80, 79, 14, 4, 4, True, bounded_ratio=1e3) == "condensed"
     assert sr.rule_picks(10, 5, 2, 1, 1, True, bounded_ratio=0.5) == "condensed"
     assert sr.rule_picks(80, 79, 14, 4, 4, False, ratio=1e9) == "condensed"
 

@@ -159,11 +159,14 @@ typedef struct {
 /* dimensions and settings                                                                     */
 /* ------------------------------------------------------------------------------------------ */
 
-/* GPCGEN_SOLVER_AUTO takes the Riccati recursion, without bounds, when the condensed QR's work
- * (Nu nu)^2 (N ny + Nu nu) is at least GPCGEN_RICCATI_RATIO times the recursion's
- * N (c^2 (c + ny) + GPCGEN_RICCATI_STAGE), c = nx + 2 nu: the crossover of gpcgen_step's time
- * measured on random LTI models, nx = 2..14, N = 5..80 (docs/solvers.md section 6). */
+/* GPCGEN_SOLVER_AUTO takes the Riccati recursion when the condensed QR's work
+ * (Nu nu)^2 (N ny + Nu nu) is at least GPCGEN_RICCATI_RATIO (without bounds) or
+ * GPCGEN_RICCATI_RATIO_BOUNDED (with hard bounds: the active set against the interior point)
+ * times the recursion's N (c^2 (c + ny) + GPCGEN_RICCATI_STAGE), c = nx + 2 nu: the crossovers
+ * of gpcgen_step's time measured on random LTI models, nx = 2..14, N = 5..100 (python -m
+ * controllers.c.solver_rule; docs/solvers.md section 6). Soft output bounds: the condensed QR. */
 #define GPCGEN_RICCATI_RATIO 10
+#define GPCGEN_RICCATI_RATIO_BOUNDED 28
 #define GPCGEN_RICCATI_STAGE 200
 
 typedef enum {

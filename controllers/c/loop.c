@@ -250,7 +250,7 @@ static int dims_ok(const gpcgen_dims *d)
 }
 
 /* The solver of the dims, GPCGEN_SOLVER_AUTO resolved by the rule of gpcgen.h
- * (GPCGEN_RICCATI_RATIO) in exact integers (dims_ok bounds every dimension, so no product
+ * (GPCGEN_RICCATI_RATIO, GPCGEN_RICCATI_RATIO_BOUNDED) in exact integers (dims_ok bounds every dimension, so no product
  * overflows a long long): a function of the dims alone, so memsize and create agree. */
 static gpcgen_solver auto_solver(const gpcgen_dims *d)
 {
@@ -260,8 +260,12 @@ static gpcgen_solver auto_solver(const gpcgen_dims *d)
     if (d->solver != GPCGEN_SOLVER_AUTO) {
         return d->solver;
     }
-    return !d->constrained && condensed >= GPCGEN_RICCATI_RATIO * riccati ? GPCGEN_SOLVER_RICCATI
-                                                                          : GPCGEN_SOLVER_CONDENSED;
+    if (d->constrained && d->nz > 0) {
+        return GPCGEN_SOLVER_CONDENSED;
+    }
+    return condensed >= (d->constrained ? GPCGEN_RICCATI_RATIO_BOUNDED : GPCGEN_RICCATI_RATIO) * riccati
+               ? GPCGEN_SOLVER_RICCATI
+               : GPCGEN_SOLVER_CONDENSED;
 }
 
 /* Lay out every array; with a->base == NULL only the size is computed. */

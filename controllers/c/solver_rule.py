@@ -71,10 +71,9 @@ def rule_picks(N: int, Nu: int, nx: int, nu: int, ny: int, constrained: bool, *,
     """The solver ``"auto"`` takes: ``"riccati"`` when condensed work ``>= ratio`` riccati work, else ``"condensed"``.
 
     By default the rule of :attr:`controllers.loop_model.LoopSettings.gpc_solver` (``ratio =
-    RICCATI_RATIO``, ``stage = RICCATI_STAGE`` of :mod:`controllers.loop_model`; with bounds
-    always ``"condensed"``). ``bounded_ratio`` (and ``bounded_stage``, default ``stage``) give the
-    bounded case a rule of its own of the same form (hard bounds only: soft ones need the condensed
-    solver whatever this says).
+    RICCATI_RATIO``, ``stage = RICCATI_STAGE`` of :mod:`controllers.loop_model`; with hard bounds
+    the ratio ``RICCATI_RATIO_BOUNDED``). ``bounded_ratio`` (and ``bounded_stage``, default
+    ``stage``) replace the bounded case's (hard bounds only: soft ones take the condensed solver).
 
     Parameters
     ----------
@@ -85,11 +84,10 @@ def rule_picks(N: int, Nu: int, nx: int, nu: int, ny: int, constrained: bool, *,
     constrained : bool
         Whether hard bounds are given.
     """
-    from controllers.loop_model import RICCATI_RATIO
+    from controllers.loop_model import RICCATI_RATIO, RICCATI_RATIO_BOUNDED
 
     if constrained:
-        if bounded_ratio is None:
-            return "condensed"
+        bounded_ratio = RICCATI_RATIO_BOUNDED if bounded_ratio is None else bounded_ratio
         fc, fr = features(N, Nu, nx, nu, ny, stage if bounded_stage is None else bounded_stage)
         return "riccati" if fc >= bounded_ratio * fr else "condensed"
     fc, fr = features(N, Nu, nx, nu, ny, stage)
@@ -245,7 +243,7 @@ def analyse(rows) -> dict:
 
 def format_report(rows, info: dict) -> str:
     """Both cases' tables, the move agreement, the current rule's score and the fitted bounded rule."""
-    from controllers.loop_model import RICCATI_RATIO, RICCATI_STAGE
+    from controllers.loop_model import RICCATI_RATIO, RICCATI_RATIO_BOUNDED, RICCATI_STAGE
 
     an = analyse(rows)
     lines = []
@@ -267,7 +265,8 @@ def format_report(rows, info: dict) -> str:
               f"{info['du_fraction']:g} x peak |du| of the unconstrained run; move diff relative to peak |du|; "
               f"auto = the current rule."), ""]
     form = "riccati when (Nu nu)^2 (N ny + Nu nu) >= ratio N (c^2 (c + ny) + stage), c = nx + 2 nu"
-    lines.append(f"current rule ({form}; ratio {RICCATI_RATIO}, stage {RICCATI_STAGE}, with bounds condensed):")
+    lines.append(f"current rule ({form}; ratio {RICCATI_RATIO}, with hard bounds {RICCATI_RATIO_BOUNDED}, "
+                 f"stage {RICCATI_STAGE}):")
     if "unconstrained" in an:
         lines.append("  " + _score("unconstrained", an["unconstrained"]["current"]))
         f = an["unconstrained"]["fit"]["ratio_only"]

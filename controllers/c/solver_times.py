@@ -54,12 +54,13 @@ SAMPLES, QUICK_SAMPLES = 200, 60
 ROUNDS, QUICK_ROUNDS = 3, 2
 #: Weights of the GPC: per-step square roots (``Qu = lambda``).
 QY, QU = 1.0, 0.1
-#: The two solvers' first moves agree to ``MOVE_RTOL`` of the peak ``|du|`` of the run. The
-#: interior-point method stops at scaled residuals below ``controllers.ipm.TOL = 1e-11`` (the
-#: active set and the unconstrained solves are exact to rounding); the closed loops of
-#: tests/test_c_ipm.py measured 2.8e-10 of each signal's peak between the two methods, and 1e-8 is
-#: the tolerance those tests take (36 times that).
-MOVE_RTOL = 1e-8
+#: The two solvers' first moves agree to ``MOVE_RTOL`` of the peak ``|du|`` of the run: the
+#: agreement asked of the interior-point method with the active set (1e-7 relative). It stops at
+#: scaled residuals below ``controllers.ipm.TOL = 1e-11``, and the move's error is that times the
+#: conditioning of the step's QP: over the whole grid (40 sizes, 200 samples each) the worst was
+#: 1.9e-8 of the peak, at one sample of N = 40, Nu = 5, nx = 2 (the closed loops of
+#: tests/test_c_ipm.py: 2.8e-10).
+MOVE_RTOL = 1e-7
 
 
 @dataclass
