@@ -23,7 +23,8 @@
  *     [ 0       0       Ruu ]   nu rows    (only when a row takes u(k+j-1))
  *
  * whose QR follows the profile: the v columns end below the P rows, the x columns below the
- * output rows. Nothing is allocated: every array is laid out by the loop (gpcgen_ipm_worksize
+ * output rows. A solve starts from the t and lambda the loop kept of the last one (gpcgen_ipm_keep,
+ * moved into the interior by WARM_SHIFT) or cold. Nothing is allocated: every array is laid out by the loop (gpcgen_ipm_worksize
  * bytes).
  */
 #include <string.h>
