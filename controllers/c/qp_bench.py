@@ -149,11 +149,17 @@ def _closed_loop(lib, setup, settings, samples: int, record: bool):
 
 def _call_overhead(lib, setup, settings, calls: int = 20000) -> float:
     """Median ns of a ``gpcgen_step`` call that returns at once (``y = NULL``): the ctypes cost."""
+    return call_overhead_ns(lib, setup.spec, settings, calls)
+
+
+def call_overhead_ns(lib, spec, settings, calls: int) -> float:
+    """Median ns of ``calls`` calls of ``gpcgen_step`` that return at once (``y = NULL``) on a loop of
+    ``spec`` and ``settings``: the cost of a ctypes call, subtracted from measured step times."""
     from controllers.c.binding import CLoop, _ptr
 
-    cl = CLoop(lib, setup.spec, settings)
-    w = np.zeros((settings.N, setup.spec.ny))
-    u = np.zeros(setup.spec.nu)
+    cl = CLoop(lib, spec, settings)
+    w = np.zeros((settings.N, spec.ny))
+    u = np.zeros(spec.nu)
     step, ctl, wp, up = lib.lib.gpcgen_step, cl._ctl, _ptr(w), _ptr(u)
     clock = time.perf_counter_ns
     t = np.zeros(calls, dtype=np.int64)

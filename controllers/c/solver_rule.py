@@ -243,7 +243,11 @@ def analyse(rows) -> dict:
 
 def format_report(rows, info: dict) -> str:
     """Both cases' tables, the move agreement, the current rule's score and the fitted bounded rule."""
-    from controllers.loop_model import RICCATI_RATIO, RICCATI_RATIO_BOUNDED, RICCATI_STAGE
+    from controllers.loop_model import (
+        RICCATI_RATIO,
+        RICCATI_RATIO_BOUNDED,
+        RICCATI_STAGE,
+    )
 
     an = analyse(rows)
     lines = []

@@ -184,19 +184,9 @@ def _closed_loop(lib, spec, plant, settings, w: np.ndarray, samples: int) -> dic
 
 def _call_overhead(lib, spec, calls: int = 5000) -> float:
     """Median ns of a ``gpcgen_step`` call that returns at once (``y = NULL``): the ctypes cost."""
-    from controllers.c.binding import CLoop, _ptr
+    from controllers.c.qp_bench import call_overhead_ns
 
-    s = _settings(spec, 2, 1, "condensed")
-    cl = CLoop(lib, spec, s)
-    w, u = np.zeros((2, spec.ny)), np.zeros(spec.nu)
-    step, ctl, wp, up = lib.lib.gpcgen_step, cl._ctl, _ptr(w), _ptr(u)
-    clock = time.perf_counter_ns
-    t = np.zeros(calls, dtype=np.int64)
-    for i in range(calls):
-        t0 = clock()
-        step(ctl, None, wp, up)
-        t[i] = clock() - t0
-    return float(np.median(t))
+    return call_overhead_ns(lib, spec, _settings(spec, 2, 1, "condensed"), calls)
 
 
 def _pin() -> tuple[set | None, int | None]:
