@@ -369,11 +369,18 @@ void gpcgen_la_qr(int n, gpcgen_real *M, const size_t *off, const int *row_end, 
             beta = alpha;
         } else {
             const gpcgen_real t = -GG_COPYSIGN(hypot_safe(alpha, xnorm), alpha);
-            const gpcgen_real d = alpha - t;
+            const gpcgen_real d = alpha - t; /* |d| = |alpha| + |t| >= xnorm > 0 */
             beta = t;
             tau[k] = (beta - alpha) / beta;
-            for (i = k + 1; i < re; ++i) {
-                ck[i] /= d; /* essential part of v, v[k] = 1 implicit */
+            if (GG_FABS(d) > NRM2_SAFE) { /* its reciprocal is finite: one division, not len */
+                const gpcgen_real rd = GG_R(1.0) / d;
+                for (i = k + 1; i < re; ++i) {
+                    ck[i] *= rd; /* essential part of v, v[k] = 1 implicit */
+                }
+            } else {
+                for (i = k + 1; i < re; ++i) {
+                    ck[i] /= d;
+                }
             }
             for (j = k + 1; j + 2 <= n; j += 2) {
                 reflect2(len, ck + k + 1, tau[k], M + off[j] + k, M + off[j + 1] + k);

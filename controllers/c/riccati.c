@@ -101,18 +101,22 @@ void gpcgen_ric_products(const gpcgen_ric *r, const gpcgen_real *P, int ldp, int
         const gpcgen_real *a = c < nx ? A + (size_t)c * n : B + (size_t)(c - nx) * n;
         /* Px A into the x columns; Px B into the v columns (dec) or the u columns (no decision) */
         gpcgen_real *o = out + (size_t)(c < nx ? cv + c : (dec ? c - nx : c)) * ldo;
-        for (i = 0; i < pr; ++i) {
-            const gpcgen_real *pi = P + i;
+        for (i = 0; i + 2 <= pr; i += 2) { /* rows i, i + 1 (P's entry (i + 1, i) is zero when tri) */
+            const gpcgen_real *pk = P + i;
             gpcgen_real s0 = GG_R(0.0), s1 = GG_R(0.0);
-            k = tri ? i : 0;
-            for (; k + 2 <= nx; k += 2) {
-                s0 += pi[(size_t)k * ldp] * a[k];
-                s1 += pi[(size_t)(k + 1) * ldp] * a[k + 1];
+            for (k = tri ? i : 0; k < nx; ++k) {
+                s0 += pk[(size_t)k * ldp] * a[k];
+                s1 += pk[(size_t)k * ldp + 1] * a[k];
             }
-            if (k < nx) {
-                s0 += pi[(size_t)k * ldp] * a[k];
+            o[i] = s0;
+            o[i + 1] = s1;
+        }
+        for (; i < pr; ++i) {
+            gpcgen_real s0 = GG_R(0.0);
+            for (k = tri ? i : 0; k < nx; ++k) {
+                s0 += P[i + (size_t)k * ldp] * a[k];
             }
-            o[i] = s0 + s1;
+            o[i] = s0;
         }
     }
     /* Px B + Pu: into the v columns, copied to the u columns (incremental); or in the u columns */
