@@ -53,7 +53,8 @@ from controllers.linalg import (
 )
 from controllers import gpc_bounds as _bounds
 from controllers.gpc_bounds import SLACK_REF, ActiveBounds
-from controllers.gpc_checks import GPCError, GPCRankError, _finite_array, _integer, _model, _vector, _weight, check_size
+from controllers.gpc_checks import (GPCError, GPCRankError, _finite_array, _integer, _interior_point, _model, _vector,
+                                    _weight, check_size)
 from controllers.prediction import _forced, _markov, prediction_matrices
 from controllers import ipm as _ipm
 from controllers import riccati as _ric
@@ -450,18 +451,7 @@ class GPC:
 
     @interior_start.setter
     def interior_start(self, value) -> None:
-        if value is None:
-            self._ipm_start = None
-            return
-        try:
-            t, lam = (np.array(a, dtype=float) for a in value)
-        except (TypeError, ValueError):
-            raise GPCError(f"interior_start: expected None or a pair (t, lambda) of arrays, got {value!r}") from None
-        if t.ndim != 1 or t.shape != lam.shape or not (np.all(t > 0) and np.all(lam > 0)) \
-                or not (np.all(np.isfinite(t)) and np.all(np.isfinite(lam))):
-            raise GPCError("interior_start: expected two 1-D arrays of one length with finite positive entries, "
-                           f"got shapes {t.shape} and {lam.shape}")
-        self._ipm_start = (t, lam)
+        self._ipm_start = None if value is None else _interior_point("interior_start", value)
 
     # -- control -------------------------------------------------------------------------------
 

@@ -103,6 +103,19 @@ def _weight(name: str, value, n: int, what: str) -> np.ndarray:
 MAX_STACK_BYTES = 1024**3
 
 
+def _interior_point(name: str, value) -> tuple[np.ndarray, np.ndarray]:
+    """A pair ``(t, lambda)`` of 1-D arrays of one length with finite positive entries (an interior point)."""
+    try:
+        t, lam = (np.array(a, dtype=float) for a in value)
+    except (TypeError, ValueError):
+        raise GPCError(f"{name}: expected None or a pair (t, lambda) of arrays, got {value!r}") from None
+    if t.ndim != 1 or t.shape != lam.shape or not (np.all(t > 0) and np.all(lam > 0)) \
+            or not (np.all(np.isfinite(t)) and np.all(np.isfinite(lam))):
+        raise GPCError(f"{name}: expected two 1-D arrays of one length with finite positive entries, "
+                       f"got shapes {t.shape} and {lam.shape}")
+    return t, lam
+
+
 def stack_bytes(N: int, Nu: int, nxp: int, nu: int, ny: int) -> int:
     """Bytes of the GPC's stacked arrays: ``[Qy G; Qu]`` (``(N ny + Nu nu) x Nu nu``), ``F`` and the Markov blocks."""
     return 8 * ((N * ny + Nu * nu) * Nu * nu + N * ny * nxp + N * ny * nu)
