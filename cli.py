@@ -413,9 +413,11 @@ def bench_model_cmd(robots: tuple[str, ...], json_file: str | None) -> None:
 @click.option("--acados/--no-acados", default=True, show_default=True,
               help="Backend c, horizons: also time acados (installed on first use into its own environment under "
                    "the build folder, about 100 MB).")
+@click.option("--horizons", "horizons", default=None, metavar="N,N,...",
+              help="Backend c, horizons: these prediction horizons instead of 10, 20, 40, 100, 200.")
 @user_errors
 def bench_controller_cmd(backend: str, json_file: str | None, quick: bool, robot: bool, rows: str,
-                         acados: bool) -> None:
+                         acados: bool, horizons: str | None) -> None:
     """Median time of GPC solve + observer step and of the Kalman steady state, with reference ratios.
 
     With --robot (the default) the robot-s-curve run of paper 001 follows: the control step's time
@@ -427,8 +429,11 @@ def bench_controller_cmd(backend: str, json_file: str | None, quick: bool, robot
         from controllers.engine.output import usable_file
 
         usable_file(json_file)  # before minutes of timing, not after
+    chosen = _horizons(horizons)
+    if chosen is not None and (backend != "c" or rows not in ("all", "horizons")):
+        raise click.BadParameter("only with --backend c and --rows horizons or all", param_hint="--horizons")
     if backend == "c":
-        _bench_controller_c(json_file, quick, rows, acados)
+        _bench_controller_c(json_file, quick, rows, acados, chosen)
     else:
         _bench_controller_python(json_file, quick)
     if robot:
@@ -470,7 +475,22 @@ def _bench_controller_python(json_file: str | None, quick: bool) -> None:
         click.echo(f"wrote {json_file}")
 
 
-def _bench_controller_c(json_file: str | None, quick: bool, which: str = "all", acados: bool = True) -> None:
+def _horizons(text: str | None) -> tuple[int, ...] | None:
+    """``--horizons 10,40,100``: distinct prediction horizons >= 2, in the order given."""
+    if text is None:
+        return None
+    try:
+        out = tuple(int(t) for t in text.split(","))
+    except ValueError:
+        raise click.BadParameter(f"expected integers separated by commas, got {text!r}", param_hint="--horizons") \
+            from None
+    if not out or min(out) < 2 or len(set(out)) != len(out):
+        raise click.BadParameter(f"expected distinct horizons >= 2, got {text!r}", param_hint="--horizons")
+    return out
+
+
+def _bench_controller_c(json_file: str | None, quick: bool, which: str = "all", acados: bool = True,
+                        horizons: tuple[int, ...] | None = None) -> None:
     """The constrained rows of platform-4rrr (N = 10 / Nu = 5, N = 20 / Nu = 19) with DAQP and OSQP, the long
     horizons of platform-4rrr (N up to 200, per solver, with acados), then gpcgen_step on every shipped
     robot (mechanical and global model), N = 10, 20, 40, Nu = N-1 and 5."""
@@ -497,7 +517,8 @@ def _bench_controller_c(json_file: str | None, quick: bool, which: str = "all", 
         from controllers.c.horizon_report import format_horizon, horizon_as_dict
 
         click.echo("backend c, long horizons: platform-4rrr per solver, against acados ...", err=True)
-        hb = run_horizon_benchmarks(quick=quick, acados=acados, progress=lambda msg: click.echo(msg, err=True))
+        hb = run_horizon_benchmarks(quick=quick, horizons=horizons, acados=acados,
+                                    progress=lambda msg: click.echo(msg, err=True))
         click.echo("backend c, long horizons (platform-4rrr, global model; per solver, without and with bounds)")
         click.echo(format_horizon(hb))
         payload["horizons"] = horizon_as_dict(hb)

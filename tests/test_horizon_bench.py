@@ -128,3 +128,37 @@ def test_acados_agrees_with_the_loop_at_a_small_size(tmp_path):
     assert p.active > 0  # the last one has bounds, and they bind at its sample
     text = format_horizon(b)
     assert "agreement bounds N=8 Nu=7" in text and "(<= 1e-06: yes)" in text and "NO" not in text
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--horizons", "10,x"], "expected integers separated by commas"),
+    (["--horizons", "10,1"], "expected distinct horizons >= 2"),
+    (["--horizons", "10,10"], "expected distinct horizons >= 2"),
+    (["--horizons", "10", "--rows", "constrained"], "only with --backend c and --rows horizons or all"),
+])
+def test_the_horizons_option_refuses_bad_values_in_one_line(args, message):
+    from click.testing import CliRunner
+
+    import cli
+
+    res = CliRunner().invoke(cli.main, ["bench", "controller", "--backend", "c", *args])
+    assert res.exit_code == 2 and message in res.output, res.output
+
+
+def test_the_horizons_option_reaches_the_benchmark(monkeypatch):
+    from click.testing import CliRunner
+
+    import cli
+    from controllers.c import horizon_bench
+
+    seen = {}
+
+    def fake(**kw):
+        seen.update(kw)
+        raise SystemExit(0)  # the arguments are what is checked, not a run
+
+    monkeypatch.setattr(horizon_bench, "run_horizon_benchmarks", fake)
+    res = CliRunner().invoke(cli.main, ["bench", "controller", "--backend", "c", "--rows", "horizons",
+                                        "--no-acados", "--horizons", "10,40,100"])
+    assert res.exit_code == 0, res.output
+    assert seen["horizons"] == (10, 40, 100) and seen["acados"] is False
