@@ -87,36 +87,25 @@ void gpcgen_ric_stage_model(gpcgen_ric *r, const gpcgen_real *A, const gpcgen_re
 /* out (pr rows, leading dimension ldo) = P [Bs, Ad] (dec) or P At (no decision), from the blocks
  * of the stage model: with P = [Px, Pu] (nx and nu columns), P Bs = Px B + Pu and
  * P At = [Px A, Px B + Pu]; Ad = At (incremental) or [[A, 0], [0, 0]] (absolute). tri: P is the
- * upper triangle of a stage factor (Px's rows from nx on are zero and its row i starts at column i),
- * which halves the product; else P is dense (the first stage's Qy Cs). nx^2 (nx + nu) multiplies
- * where the dense products take n^2 (n + nu). */
+ * upper triangle of a stage factor (Px's rows from nx on are zero: the blocked product takes its
+ * first nx rows); else P is dense (the first stage's Qy Cs). nx^2 (nx + nu) multiplies where the
+ * products with the whole stage model take n^2 (n + nu). */
 void gpcgen_ric_products(const gpcgen_ric *r, const gpcgen_real *P, int ldp, int pr, int tri, int dec,
                          gpcgen_real *out, int ldo)
 {
     const int nx = r->nx, nu = r->nu, n = r->n;
     const int cv = dec ? nu : 0; /* the first x column of out */
     const gpcgen_real *A = r->At, *B = r->At + (size_t)nx * n;
-    int i, k, c;
-    for (c = 0; c < nx + nu; ++c) { /* column c of [A, B]: row i of Px against it */
-        const gpcgen_real *a = c < nx ? A + (size_t)c * n : B + (size_t)(c - nx) * n;
-        /* Px A into the x columns; Px B into the v columns (dec) or the u columns (no decision) */
-        gpcgen_real *o = out + (size_t)(c < nx ? cv + c : (dec ? c - nx : c)) * ldo;
-        for (i = 0; i + 2 <= pr; i += 2) { /* rows i, i + 1 (P's entry (i + 1, i) is zero when tri) */
-            const gpcgen_real *pk = P + i;
-            gpcgen_real s0 = GG_R(0.0), s1 = GG_R(0.0);
-            for (k = tri ? i : 0; k < nx; ++k) {
-                s0 += pk[(size_t)k * ldp] * a[k];
-                s1 += pk[(size_t)k * ldp + 1] * a[k];
-            }
-            o[i] = s0;
-            o[i + 1] = s1;
-        }
-        for (; i < pr; ++i) {
-            gpcgen_real s0 = GG_R(0.0);
-            for (k = tri ? i : 0; k < nx; ++k) {
-                s0 += P[i + (size_t)k * ldp] * a[k];
-            }
-            o[i] = s0;
+    int i, c;
+    /* Px [A, B] by the blocked product: only the first nx rows of a triangular Px are nonzero */
+    const int m = tri && pr > nx ? nx : pr;
+    gpcgen_real *ox = out + (size_t)cv * ldo, *ob = out + (size_t)(dec ? 0 : nx) * ldo;
+    gpcgen_la_gemm(m, nx, nx, P, ldp, A, n, ox, ldo, 0);
+    gpcgen_la_gemm(m, nu, nx, P, ldp, B, n, ob, ldo, 0);
+    for (c = 0; c < n && m < pr; ++c) {
+        gpcgen_real *o = c < nx ? ox + (size_t)c * ldo : ob + (size_t)(c - nx) * ldo;
+        for (i = m; i < pr; ++i) {
+            o[i] = GG_R(0.0);
         }
     }
     /* Px B + Pu: into the v columns, copied to the u columns (incremental); or in the u columns */
