@@ -264,8 +264,18 @@ def solve(f: Factors, e: list, x0: np.ndarray) -> tuple[np.ndarray, np.ndarray, 
     xs[0, : n - ns] = x0
     s = np.zeros(ns)
     if ns:  # the slack block's Schur complement: min_s ||P0 [x0; s] - p0||
+        # by the QR of the slack columns and a back substitution, accurate entry by entry when
+        # the slacks' weights are graded (in the interior-point method a slack held at zero has
+        # a barrier weight of 1e19 and more beside one of weight 10): the SVD of lstsq gave the
+        # small ones the rounding of the large one (docs/solvers.md section 6). lstsq only for a
+        # rank-deficient block: the unconstrained criterion has no slack rows (the slacks 0).
         P0 = f.P0
-        s = np.linalg.lstsq(P0[:, n - ns :], p - P0[:, : n - ns] @ x0, rcond=None)[0]
+        rhs = p - P0[:, : n - ns] @ x0
+        Q, R = np.linalg.qr(P0[:, n - ns :])
+        if np.all(np.diagonal(R) != 0.0):
+            s = _back(R, Q.T @ rhs)
+        else:
+            s = np.linalg.lstsq(P0[:, n - ns :], rhs, rcond=None)[0]
         xs[0, n - ns :] = s
     v = np.zeros((Nu, nu))
     for j in range(N):

@@ -8,9 +8,10 @@
   interior-point method against the active set's to 1e-8 relative.
 * A robot run with the bounds active (fivebar, mechanical model) on both backends, and one of the
   global model in single precision against double.
-* The iteration cap (``GPCGEN_WARN_QP_NOT_SOLVED``, the move projected), the refusal of soft
-  bounds with the recursion, no heap allocation in a step, ``-fsanitize=address,undefined``, and
-  random inputs with random bounds.
+* The iteration cap (``GPCGEN_WARN_QP_NOT_SOLVED``, the move projected), no heap allocation in a
+  step, ``-fsanitize=address,undefined``, and random inputs with random bounds.
+
+Soft output bounds with the recursion: tests/test_c_ipm_soft.py.
 """
 
 from __future__ import annotations
@@ -23,7 +24,6 @@ import subprocess
 import numpy as np
 import pytest
 
-from controllers import loop_model
 from controllers.c import binding, harness
 from controllers.experiments import lti_c, robot_cases
 from controllers.loop import ReferenceLoop
@@ -173,16 +173,6 @@ def test_the_iteration_cap_warns_and_projects_the_move(lti):  # noqa: F811
         assert _near(u, ur).all(), (k, u, ur)
         prev = applied = u
     assert warned >= 5
-
-
-def test_soft_bounds_need_the_condensed_solver(lti):  # noqa: F811
-    lib, spec, sc = lti
-    s = dataclasses.replace(lti_c.scenario_settings(sc, spec, sc.controllers[0], "predictor", 0),
-                            z_max=np.array([1.0, np.inf]), solver="riccati")
-    with pytest.raises(loop_model.LoopError, match="GPCGEN_ERR_DIMENSIONS"):
-        binding.CLoop(lib, spec, s)
-    binding.CLoop(lib, spec, dataclasses.replace(s, solver="condensed"))
-    binding.CLoop(lib, spec, dataclasses.replace(s, solver="auto"))  # auto takes the condensed with soft bounds
 
 
 @pytest.fixture(scope="session")

@@ -190,8 +190,8 @@ typedef struct {
     int nz;                  /* soft-bounded outputs z = Cz X (0: none; needs constrained = 1) */
     /* The GPC's solver (docs/solvers.md): GPCGEN_SOLVER_CONDENSED (0, what a zeroed dims says), the
      * QR of [Qy G; Qu]; GPCGEN_SOLVER_RICCATI, the criterion stage by stage by a square-root
-     * Riccati recursion, work linear in N (with hard bounds by an interior-point method; soft
-     * bounds, nz > 0, are the condensed solver's only: inconsistent dims); or GPCGEN_SOLVER_AUTO,
+     * Riccati recursion, work linear in N (with bounds, hard and soft, by an interior-point
+     * method); or GPCGEN_SOLVER_AUTO,
      * resolved from these dims alone by the rule of GPCGEN_RICCATI_RATIO (the same dims always
      * give the same solver; with constrained = 1 the condensed one). gpcgen_memsize reserves what
      * the resolved solver needs only: the condensed factorisation (and, constrained, the room of

@@ -228,42 +228,68 @@ typedef enum {
     GPCGEN_QP_INFEASIBLE = 2 /* a violated side that no step can satisfy */
 } gpcgen_qp_status;
 
+/* Soft output bounds z_min - s_lo <= z <= z_max + s_hi (z = Cz x(k+j) + off_j, N0 < j <= N), one
+ * slack per finite side shared over the horizon, penalised by ||rho s - cslack||^2 (the exact
+ * penalty soft_weight s + soft_weight / s_ref s^2 up to a constant), s >= 0. */
+typedef struct {
+    int nz, nlo, nhi;                 /* outputs; finite z_min, z_max entries (ns = nlo + nhi) */
+    const int *zlo, *zhi;             /* nlo, nhi: the outputs of the lower, upper slacks */
+    const gpcgen_real *Cz;            /* nz x nx */
+    const gpcgen_real *z_min, *z_max; /* nz */
+    const gpcgen_real *rho, *cslack;  /* ns: the penalty rows and their targets */
+    const gpcgen_real *off;           /* N nz: offset of z(k+j) in row j - 1 (the affine term's
+                                         free response) */
+} gpcgen_ipm_soft;
+
 typedef struct {
     int nx, nu, ny, N, Nu, N0, incremental;
     int n, cols, rows, pmax; /* stage state nx + nu, stage array columns nu + n and rows, P rows */
     int rt, ct;              /* room of a stage's bound block: rows 3 nu, columns 2 nu */
-    int mc, m;               /* room for bound rows (4 nu Nu), rows of this solve */
+    int mc, m;               /* room for bound rows (4 nu Nu + 2 nz (N + 1)), rows of this solve */
     int mk, nb, coupled;     /* merged rows of this solve, per stage, any with a u(k+j-1) part */
     int ran;                 /* the last solve iterated (the unconstrained sequence broke a bound) */
     int warm;                /* a start is kept (gpcgen_ipm_keep) for the next solve */
-    gpcgen_real *W, *tau, *sign; /* Nu stage arrays rows x cols, Nu cols reflectors each */
+    /* soft bounds (ns > 0): stage arrays of all N stages over [v_j | s | x | u], rs rows, cs
+     * columns (nu + ns + n), P over [s | x | u] with ps = ns + pmax rows */
+    int ns, rs, cs, ps;
+    const gpcgen_ipm_soft *soft; /* the soft bounds of this solve (ns > 0) */
+    gpcgen_real *W, *tau, *sign; /* Nu stage arrays rows x cols, Nu cols reflectors each (soft: N
+                                    arrays rs x cs, N cs reflectors each) */
     gpcgen_real *WT, *tauT, *signT; /* Nu bound blocks rt x ct, Nu ct reflectors each */
     size_t *off, *offT;      /* cols, ct: column offsets of a stage array, of a bound block */
     int *row_end, *row_endT; /* cols, ct: the column profiles */
-    gpcgen_real *P;          /* pmax x n: the cost to go's factor */
-    gpcgen_real *b, *bT, *p; /* rows, rt, pmax: a stage's targets, its bound block's, the cost to go's */
+    size_t *offS, *offN;     /* cs: column offsets of a soft stage array with and without v_j */
+    int *row_endS, *row_endN; /* cs: their profiles */
+    gpcgen_real *P;          /* pmax x n (soft: ps x (ns + n)): the cost to go's factor */
+    gpcgen_real *b, *bT, *p; /* rows (soft: rs), rt, pmax (soft: ps): a stage's targets, its bound
+                                block's, the cost to go's */
     gpcgen_real *cv, *v, *dv, *bv, *gv, *xu, *ru, *dxu; /* Nu nu: c_j, point, step, best point,
                                                           gradient, u(k+j-1) of point and step,
                                                           input rows' residuals */
+    gpcgen_real *s, *ds, *bs, *gs, *as; /* 2 nz: slacks of the point, of the step, of the best
+                                           point, their gradient, stage 0's slack row weights */
     gpcgen_real *xs, *dxs;   /* (N + 1) n: stage states of the point and of the step */
     gpcgen_real *mu, *mun;   /* n: adjoint */
     gpcgen_real *tmp;        /* pmax */
     gpcgen_real *ry;         /* ny */
     gpcgen_real *h, *t, *lam, *dt, *dl, *dta, *dla, *rp, *gx, *w, *tg, *bt, *bl, *sd; /* mc each */
+    gpcgen_real *sq;         /* mc: sqrt(w / 2) of each row */
     gpcgen_real *tk, *lk;    /* mc: the start kept for the next solve */
     gpcgen_real *ms, *mt;    /* 2 nu Nu: weight and target of each merged row */
-    int *cj, *cl, *cb;       /* mc: stage, input and u(k+j-1) coefficient of a bound row */
-    int *first;              /* Nu + 1: first bound row of each stage */
+    int *cj, *cl, *cb;       /* mc: stage, input (z row: output) and u(k+j-1) coefficient of a row */
+    int *ck, *ca;            /* mc: kind (0 hard, 1 z row, 2 s >= 0) and slack of a row */
+    int *first;              /* N + 2: first row of each stage */
     int *kl, *kcb, *kup, *klo; /* 2 nu Nu: a merged row's input, u(k+j-1) coefficient, upper and
                                   lower bound row (-1: none) */
 } gpcgen_ipm;
 
-/* Bytes of work of the interior-point method (aligned for gpcgen_real). */
-size_t gpcgen_ipm_worksize(int nx, int nu, int ny, int N, int Nu);
+/* Bytes of work of the interior-point method (aligned for gpcgen_real), with room for nz soft
+ * bounded outputs (2 nz slacks). */
+size_t gpcgen_ipm_worksize(int nx, int nu, int ny, int N, int Nu, int nz);
 
-/* Lay out its arrays in work (gpcgen_ipm_worksize bytes). */
+/* Lay out its arrays in work (gpcgen_ipm_worksize bytes) for ns <= 2 nz slacks. */
 void gpcgen_ipm_init(gpcgen_ipm *ip, int nx, int nu, int ny, int N, int Nu, int N0, int incremental,
-                     void *work);
+                     int ns, void *work);
 
 /* Keep the last solve's t and lambda as the start of the next one (the loop calls it when a step
  * succeeds; a solve that did not iterate keeps none), or forget the kept start. */
@@ -272,20 +298,23 @@ void gpcgen_ipm_forget(gpcgen_ipm *ip);
 
 /* The criterion of the Riccati solver r (after gpcgen_ric_solve: its stage model and weighted
  * targets) under the hard bounds (nu each, +-inf: none; du_min <= 0 <= du_max) over the Nu
- * moves, by Mehrotra's predictor-corrector (controllers/ipm.py), started from the kept start
+ * moves and the soft bounds soft (NULL when ns = 0: none) over the steps N0 < j <= N, by
+ * Mehrotra's predictor-corrector (controllers/ipm.py), started from the kept start
  * (gpcgen_ipm_keep) or cold. Wp, taup, signp:
- * the prepared stage arrays of gpcgen_ric_factor. X: the estimate (nx, and its u part for the
- * incremental algorithm), base: u(k-1). z (Nu nu): in, the unconstrained decisions; out, the last
- * iterate (unchanged when it meets every bound: then 0 iterations). *iterations, *active (bounds
- * whose multiplier exceeds its slack) and *cost (the criterion at z, eq 9). GPCGEN_QP_OPTIMAL, or
- * GPCGEN_QP_MAX_ITER at the cap (or when rounding breaks a step). */
+ * the prepared stage arrays of gpcgen_ric_factor (without soft bounds). X: the estimate (nx, and
+ * its u part for the incremental algorithm), base: u(k-1). z (Nu nu): in, the unconstrained
+ * decisions; out, the last iterate (unchanged when it meets every bound: then 0 iterations).
+ * *iterations, *active (bounds whose multiplier exceeds its slack, the slacks' s >= 0 not
+ * counted) and *cost (the criterion at z, eq 9, without the slack penalty). The slacks of the
+ * iterate are in ip->s. GPCGEN_QP_OPTIMAL, or GPCGEN_QP_MAX_ITER at the cap (or when rounding
+ * breaks a step). */
 gpcgen_qp_status gpcgen_ipm_solve(gpcgen_ipm *ip, const gpcgen_ric *r, const gpcgen_real *Wp,
                                   const gpcgen_real *taup, const gpcgen_real *signp,
                                   const gpcgen_real *u_min, const gpcgen_real *u_max,
                                   const gpcgen_real *du_min, const gpcgen_real *du_max, int has_u,
-                                  int has_du, const gpcgen_real *X, const gpcgen_real *base,
-                                  int max_iter, gpcgen_real *z, int *iterations, int *active,
-                                  gpcgen_real *cost);
+                                  int has_du, const gpcgen_ipm_soft *soft, const gpcgen_real *X,
+                                  const gpcgen_real *base, int max_iter, gpcgen_real *z,
+                                  int *iterations, int *active, gpcgen_real *cost);
 
 /* ---- qp.c -------------------------------------------------------------------------------- */
 

@@ -212,9 +212,6 @@ static int dims_ok(const gpcgen_dims *d)
         && d->solver != GPCGEN_SOLVER_AUTO) {
         return 0;
     }
-    if (d->solver == GPCGEN_SOLVER_RICCATI && d->nz > 0) {
-        return 0; /* soft output bounds: the condensed solver's only (its interior-point method has none) */
-    }
     if (d->sz_arg < 0 || d->sz_res < 0 || d->sz_iw < 0 || d->sz_w < 0) {
         return 0;
     }
@@ -376,7 +373,19 @@ static void layout(const gpcgen_dims *d, gg_arena *a, gpcgen_controller *ctl)
         c->du_max = TAKE_D(a, nu);
     }
     if (d->constrained && riccati) {
-        c->ipm_work = take(a, gpcgen_ipm_worksize(d->nx, d->nu, d->ny, d->N, d->Nu));
+        c->ipm_work = take(a, gpcgen_ipm_worksize(d->nx, d->nu, d->ny, d->N, d->Nu, d->nz));
+    }
+    if (d->constrained && riccati && nz > 0) { /* the soft bounds and the z offsets of the stage rows */
+        c->zlo = TAKE_I(a, nz);
+        c->zhi = TAKE_I(a, nz);
+        c->Cz = TAKE_D(a, nz * nx);
+        c->z_min = TAKE_D(a, nz);
+        c->z_max = TAKE_D(a, nz);
+        c->rho = TAKE_D(a, 2 * nz);
+        c->cslack = TAKE_D(a, 2 * nz);
+        c->fz = TAKE_D(a, N * nz);
+        c->xs = TAKE_D(a, nx);
+        c->xsn = TAKE_D(a, nx);
     }
     if (d->constrained && !riccati) {
         c->zlo = TAKE_I(a, nz + 1);
@@ -773,9 +782,9 @@ static gpcgen_status setup_bounds(gpcgen_controller *ctl, const gpcgen_settings 
         ctl->has_u |= isfinite(a) || isfinite(b);
         ctl->has_du |= isfinite(c) || isfinite(d);
     }
-    if (ctl->solver == GPCGEN_SOLVER_RICCATI) { /* hard bounds only (dims_ok): the stage rows are made per solve */
+    if (ctl->solver == GPCGEN_SOLVER_RICCATI) { /* the stage rows of the bounds are made per solve */
         gpcgen_ipm_init(&ctl->ipm, nx, nu, ctl->dims.ny, ctl->dims.N, Nu, ctl->dims.N0, ctl->dims.incremental,
-                        ctl->ipm_work);
+                        ctl->ns, ctl->ipm_work);
         return GPCGEN_OK;
     }
     memset(ctl->Acon0, 0, (size_t)m * nv * sizeof(gpcgen_real));
@@ -1470,9 +1479,38 @@ static gpcgen_status bounded_step(gpcgen_controller *ctl, gg_state *cur, gg_stat
     }
     if (ctl->solver == GPCGEN_SOLVER_RICCATI) { /* the interior-point method on the stage arrays */
         gpcgen_real cost = 0.0;
+        gpcgen_ipm_soft soft;
+        if (ctl->ns > 0) {
+            /* the stage states carry the estimate: the z rows' offsets are the free response of
+             * the affine term alone, x_{i+1} = A x_i + e from x_0 = 0, z = Cz x */
+            gpcgen_real *t;
+            int i;
+            memset(ctl->xs, 0, (size_t)nx * sizeof(gpcgen_real));
+            for (i = 0; i < N; ++i) {
+                gpcgen_la_gemm(nx, 1, nx, cur->A, nx, ctl->xs, nx, ctl->xsn, nx, 0);
+                for (k = 0; k < nx; ++k) {
+                    ctl->xsn[k] += cur->e[k];
+                }
+                gpcgen_la_gemm(nz, 1, nx, ctl->Cz, nz, ctl->xsn, nx, ctl->fz + (size_t)i * nz, nz, 0);
+                t = ctl->xs;
+                ctl->xs = ctl->xsn;
+                ctl->xsn = t;
+            }
+            soft.nz = nz;
+            soft.nlo = ctl->nlo;
+            soft.nhi = ctl->nhi;
+            soft.zlo = ctl->zlo;
+            soft.zhi = ctl->zhi;
+            soft.Cz = ctl->Cz;
+            soft.z_min = ctl->z_min;
+            soft.z_max = ctl->z_max;
+            soft.rho = ctl->rho;
+            soft.cslack = ctl->cslack;
+            soft.off = ctl->fz;
+        }
         qs = gpcgen_ipm_solve(&ctl->ipm, &ctl->ric, cur->Mg, cur->tau, cur->sign, ctl->u_min, ctl->u_max,
-                              ctl->du_min, ctl->du_max, ctl->has_u, ctl->has_du, nw->xhat, base,
-                              ctl->qp_max_iter, g->z, &it, &active, &cost);
+                              ctl->du_min, ctl->du_max, ctl->has_u, ctl->has_du, ctl->ns > 0 ? &soft : NULL,
+                              nw->xhat, base, ctl->qp_max_iter, g->z, &it, &active, &cost);
         if (ctl->ipm.ran) {
             g->cost = cost;
             *warn = qs != GPCGEN_QP_OPTIMAL;
