@@ -5,23 +5,32 @@
   states of their own (``Cz``), beside input and rate bounds that bind: the C loop with
   ``GPCGEN_SOLVER_RICCATI`` against :class:`controllers.loop.ReferenceLoop` with the same solver
   (controllers/ipm.py) and against the C loop's condensed solver (the active set), at every sample.
-* Random inputs with random soft bounds into the interior-point method (the refusals of bad soft
-  bounds are the condensed solver's).
+* A robot run (fivebar, mechanical model: an affine term, so the z rows' offsets) with a soft
+  bound on a joint velocity that binds during the move, on both backends and both solvers.
+* No heap allocation in a soft step, ``-fsanitize=address,undefined`` on a soft robot run and
+  random inputs, and random inputs with random soft bounds (the refusals of bad soft bounds are
+  the condensed solver's).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import os
+import re
+import subprocess
 
 import numpy as np
 import pytest
 
 from controllers.c import binding, harness
-from controllers.experiments import lti_c
+from controllers.experiments import lti_c, robot_cases
 from controllers.loop import ReferenceLoop
+from modelgen import cbuild
 from test_c_constraints import _cases, _run, lti  # noqa: F401  (the module fixture)
 from test_c_fuzz import _bounds_cases, _check
 from test_c_ipm import _near
+from test_c_memory import INTERPOSER, SANITIZE, SHORT, _sanitizer_env, _short_config
+from test_c_robot import _both
 
 #: C against numpy, both by the interior-point method, and against the condensed solver, per sample
 #: and entry: |c - r| <= SOFT_RTOL (|r| + peak of the signal). The soft weight (1e4 here) is the
@@ -30,6 +39,11 @@ from test_c_ipm import _near
 #: stop at their own rounding of it. Measured worst over the eight runs below: 3.9e-8 (numpy) and
 #: 6.1e-8 (condensed); 3e-7 is five times that.
 SOFT_RTOL = 3e-7
+#: The robot run: the three solvers' answers per sample differ by what their stopping tests allow
+#: on a soft bound over the whole horizon (rows of one slack that bind together), carried on by a
+#: closed loop with a state-dependent model. Measured worst 1.6e-6 (C and numpy, riccati) and
+#: 1.5e-6 (C riccati and condensed); 2e-5 is twelve times that.
+ROBOT_SOFT_RTOL = 2e-5
 
 KINDS = ("soft", "soft+hard")
 
@@ -112,6 +126,95 @@ def test_soft_bounds_take_the_recursion(lti):  # noqa: F811
 @pytest.fixture(scope="session")
 def build(tmp_path_factory):
     return tmp_path_factory.getbasetemp() / "cloop-build"
+
+
+#: The soft bound of the robot runs: the third state (a joint velocity) at most VELOCITY_SHARE of
+#: its peak in the unconstrained run, soft weight 1e3.
+VELOCITY_SHARE = 0.7
+
+
+def test_robot_run_with_a_soft_velocity_bound_on_both_backends(build, tmp_path):
+    setup, _, log_c, _ = _both("fivebar-mechanical", build, tmp_path / "free")
+    nx = setup.spec.nx
+    Cz = np.zeros((1, nx))
+    Cz[0, 2] = 1.0
+    top = float(np.max(log_c.xhat[:, 2]))
+    settings = dataclasses.replace(setup.settings, Cz=Cz, z_max=np.array([VELOCITY_SHARE * top]),
+                                   soft_weight=np.array([1e3]), solver="riccati")
+    soft = dataclasses.replace(setup, settings=settings)
+    res = robot_cases.run_robot_c(soft, tmp_path / "ipm", build_dir=build)
+    assert res.returncode == 0, res.stderr
+    log_ipm, log_p = harness.log_from_result(res), robot_cases.run_robot_python(soft)
+    condensed = dataclasses.replace(soft, settings=dataclasses.replace(settings, solver="condensed"))
+    res_c = robot_cases.run_robot_c(condensed, tmp_path / "condensed", build_dir=build)
+    assert res_c.returncode == 0, res_c.stderr
+    log_cond = harness.log_from_result(res_c)
+    for label in ("u", "du", "xhat"):
+        c = getattr(log_ipm, label)
+        for other, ref in (("numpy", log_p), ("condensed", log_cond)):
+            r = getattr(ref, label)
+            worst = np.max(np.abs(c - r) / (np.abs(r) + np.max(np.abs(r), axis=0, keepdims=True)))
+            print(label, other, f"{worst:.2g}")
+            ok = _near(c, r, ROBOT_SOFT_RTOL)
+            assert ok.all(), (label, other, np.argwhere(~ok)[:3])
+    assert np.max(np.abs(log_ipm.u - log_c.u)) > 0.1 * np.max(np.abs(log_c.u))  # the soft bound binds
+
+
+@pytest.fixture(scope="session")
+def robot(build):
+    return robot_cases.robot_setup(robot_cases.ROBOT_CASES["fivebar-mechanical"], build)
+
+
+@pytest.fixture(scope="session")
+def soft_config(build, robot, tmp_path_factory):
+    """The short run's config by the recursion with the soft velocity bound and an input bound at
+    0.8 of the run's peak input."""
+    exe = harness.build_harness(robot.spec, robot.plant, robot.plant_sources, out_dir=build)
+    free = harness.run_harness(exe, _short_config(robot), tmp_path_factory.mktemp("free"))
+    assert free.returncode == 0, free.stderr
+    u = free.column_block("u")
+    top = float(np.max(free.column_block("xhat")[:, 2]))
+    u_max = 0.8 * np.max(np.abs(u), axis=0)
+    Cz = np.zeros((1, robot.spec.nx))
+    Cz[0, 2] = 1.0
+    cfg = _short_config(robot)
+    cfg.update(Cz=Cz, z_max=np.array([[VELOCITY_SHARE * top]]), soft_weight=np.array([[1e3]]),
+               u_min=-u_max.reshape(-1, 1), u_max=u_max.reshape(-1, 1), solver=np.array([[1.0]]))
+    return cfg, u
+
+
+def _changed(res, u_free):
+    """Samples whose input differs from the unconstrained run's by more than 1e-6 of its peak."""
+    u = res.column_block("u")
+    return int(np.count_nonzero(np.any(np.abs(u - u_free) > 1e-6 * np.max(np.abs(u_free)), axis=1)))
+
+
+def test_no_heap_allocation_during_a_soft_ipm_step(build, robot, soft_config, tmp_path):
+    cfg, u_free = soft_config
+    exe = harness.build_harness(robot.spec, robot.plant, robot.plant_sources, out_dir=build, shared=True)
+    src = tmp_path / "count_alloc.c"
+    src.write_text(INTERPOSER)
+    lib = tmp_path / "libcountalloc.so"
+    subprocess.run([*cbuild.compiler(), "-O2", "-fPIC", "-shared", str(src), "-o", str(lib), "-ldl"], check=True)
+    res = harness.run_harness(exe, cfg, tmp_path, env=dict(os.environ, LD_PRELOAD=str(lib)))
+    assert res.returncode == 0, res.stderr
+    m = re.search(r"alloc-count steps (\d+) in-step (\d+) opens (\d+) in-fopen (\d+)", res.stderr)
+    assert m and int(m.group(1)) == SHORT and int(m.group(2)) == 0 and int(m.group(4)) > 0, res.stderr
+    assert _changed(res, u_free) >= 20
+
+
+def test_sanitizers_on_a_soft_ipm_robot_run_and_random_inputs(build, robot, soft_config, tmp_path):
+    cfg, u_free = soft_config
+    exe = harness.build_harness(robot.spec, robot.plant, robot.plant_sources, out_dir=build, opt="-O1",
+                                extra=SANITIZE)
+    res = harness.run_harness(exe, cfg, tmp_path / "run", env=_sanitizer_env())
+    assert res.returncode == 0, res.stderr[-3000:]
+    assert "runtime error" not in res.stderr and "ERROR: AddressSanitizer" not in res.stderr
+    assert res.table.shape[0] == SHORT and _changed(res, u_free) >= 20
+    fz = harness.run_fuzz(exe, cfg, tmp_path / "fuzz", steps=2000, seed=17, env=_sanitizer_env())
+    assert fz.returncode == 0, fz.stderr[-3000:]
+    assert fz.nonfinite == 0 and fz.counts["GPCGEN_OK"] > 0
+    assert "runtime error" not in fz.stderr and "ERROR: AddressSanitizer" not in fz.stderr
 
 
 SOFT = [c for c in _bounds_cases() if any(k.startswith("z_") for k in c[1])]
