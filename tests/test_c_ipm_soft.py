@@ -8,8 +8,8 @@
 * A robot run (fivebar, mechanical model: an affine term, so the z rows' offsets) with a soft
   bound on a joint velocity that binds during the move, on both backends and both solvers.
 * No heap allocation in a soft step, ``-fsanitize=address,undefined`` on a soft robot run and
-  random inputs, and random inputs with random soft bounds (the refusals of bad soft bounds are
-  the condensed solver's).
+  random inputs, random inputs with random soft bounds (the refusals of bad soft bounds are the
+  condensed solver's), and a soft robot run in single precision against double.
 """
 
 from __future__ import annotations
@@ -244,3 +244,40 @@ def test_random_inputs_with_random_soft_bounds_into_the_ipm(build, tmp_path, nam
         return
     _check(res, steps)
     assert res.counts["GPCGEN_ERR_INFEASIBLE_INPUT"] == 0
+
+
+def test_single_precision_soft_ipm_robot_run(build, tmp_path):
+    """The global five-bar model with the soft velocity bound binding, in single precision
+    (-DGPCGEN_SINGLE, the single tolerances of ipm.c) against double: the closeness of the
+    unconstrained loop's (tests/test_c_precision.py: its bounds; measured here 2.7e-2 (u) and
+    3.4e-2 (xhat) of the peaks, as with hard bounds in tests/test_c_ipm.py)."""
+    from controllers.c.precision import single_settings
+    from test_c_precision import BOUND_MAX
+
+    rc = robot_cases.ROBOT_CASES["fivebar-global"]
+    setup = robot_cases.robot_setup(rc, build)
+
+    def run(settings, precision, name):
+        exe = harness.build_harness(setup.spec, setup.plant, setup.plant_sources, out_dir=build, precision=precision)
+        cfg = harness.harness_config(setup.spec, settings, samples=rc.samples, W=setup.W[: rc.samples + settings.N],
+                                     preview=True, plant_x0=setup.X0, plant_C=setup.spec.C,
+                                     noise_std=np.full(setup.spec.ny, rc.plant_noise), noise_seed=rc.seed,
+                                     dist_input=setup.dist_input)
+        res = harness.run_harness(exe, cfg, tmp_path / name, name=name)
+        assert res.returncode == 0 and res.table.shape[0] == rc.samples, res.stderr[-2000:]
+        return res
+
+    free = run(setup.settings, "double", "free")
+    Cz = np.zeros((1, setup.spec.nx))
+    Cz[0, 2] = 1.0
+    top = float(np.max(free.column_block("xhat")[:, 2]))
+    s = dataclasses.replace(setup.settings, Cz=Cz, z_max=np.array([VELOCITY_SHARE * top]),
+                            soft_weight=np.array([1e3]), solver="riccati")
+    d, sg = run(s, "double", "double"), run(single_settings(s), "single", "single")
+    for block in ("u", "xhat"):
+        a, b = d.column_block(block), sg.column_block(block)
+        assert np.all(np.isfinite(b))
+        print(block, f"{np.max(np.abs(b - a)) / np.max(np.abs(a)):.2g}")
+        assert np.max(np.abs(b - a)) <= BOUND_MAX[block] * np.max(np.abs(a)), block
+    u_free = free.column_block("u")
+    assert np.max(np.abs(d.column_block("u") - u_free)) > 0.1 * np.max(np.abs(u_free))  # the soft bound binds
