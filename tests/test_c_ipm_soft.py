@@ -9,7 +9,9 @@
   bound on a joint velocity that binds during the move, on both backends and both solvers.
 * No heap allocation in a soft step, ``-fsanitize=address,undefined`` on a soft robot run and
   random inputs, random inputs with random soft bounds (the refusals of bad soft bounds are the
-  condensed solver's), and a soft robot run in single precision against double.
+  condensed solver's) and with soft bounds on both sides of every output under the sanitizers
+  (the most slacks the loop has room for), and a soft robot run in single precision against
+  double.
 """
 
 from __future__ import annotations
@@ -281,3 +283,29 @@ def test_single_precision_soft_ipm_robot_run(build, tmp_path):
         assert np.max(np.abs(b - a)) <= BOUND_MAX[block] * np.max(np.abs(a)), block
     u_free = free.column_block("u")
     assert np.max(np.abs(d.column_block("u") - u_free)) > 0.1 * np.max(np.abs(u_free))  # the soft bound binds
+
+
+@pytest.mark.parametrize("name", ["siso-offset", "mimo-offset"])
+def test_sanitizers_on_random_inputs_with_both_soft_sides(build, tmp_path, name):
+    """Soft bounds on both sides of every output (2 nz slacks: the room the loop reserves) with
+    input and rate bounds, random inputs under -fsanitize=address,undefined."""
+    from controllers.experiments.lti_scenario import load_scenario
+    from controllers.experiments.scenario_file import scenario_path
+
+    sc = load_scenario(scenario_path(name))
+    spec = lti_c.scenario_model(sc, build / "lti")
+    plant, plant_src, plant_C = lti_c.scenario_plant(sc, build / "lti")
+    exe = harness.build_harness(spec, plant, [plant_src], out_dir=build, opt="-O1", extra=SANITIZE)
+    settings = next(c for c in sc.controllers if c.incremental)
+    cfg = lti_c.scenario_case_config(sc, spec, lti_c.scenario_settings(sc, spec, settings, "corrector-predictor", 1),
+                                     sc.cases[0], plant_C)
+    ny, nu = spec.ny, spec.nu
+    cfg["plant_x0"] = np.full((spec.nx, 1), 0.3 / spec.nx)
+    for key, value in dict(z_min=[-0.3] * ny, z_max=[0.35] * ny, soft_weight=[1e3] * ny, u_min=[-1.0] * nu,
+                           u_max=[1.0] * nu, du_max=[0.2] * nu, du_min=[-0.2] * nu).items():
+        cfg[key] = np.array(value, dtype=float).reshape(-1, 1)
+    cfg["solver"] = np.array([[1.0]])
+    res = harness.run_fuzz(exe, cfg, tmp_path, 3000 if name == "siso-offset" else 800, seed=23, env=_sanitizer_env())
+    assert res.returncode == 0, res.stderr[-3000:]
+    assert "runtime error" not in res.stderr and "ERROR: AddressSanitizer" not in res.stderr
+    assert res.nonfinite == 0 and res.counts["GPCGEN_OK"] > 0
