@@ -359,8 +359,8 @@ class LoopSettings:
         and reset; None: the iteration from ``S = 0`` to convergence at ``x0``.
     solver : {"condensed", "riccati", "auto"}
         The GPC's solver (``gpcgen_dims.solver``, docs/solvers.md; it decides the controller's
-        memory): the compiled loop's Riccati recursion takes hard bounds (its interior-point
-        method), soft ones need ``"condensed"``; ``"auto"`` resolves as :attr:`gpc_solver` says.
+        memory): the compiled loop's Riccati recursion takes hard and soft bounds (its
+        interior-point method); ``"auto"`` resolves as :attr:`gpc_solver` says.
     """
 
     N: int

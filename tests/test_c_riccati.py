@@ -115,11 +115,10 @@ def test_refusals(lti):
         binding.CLoop(lib, spec, s, dims_override={"solver": 3})
     with pytest.raises(loop_model.LoopError, match="settings_override: expected keys"):
         binding.CLoop(lib, spec, s, settings_override={"solver": 1})
-    # hard bounds: the interior-point method (tests/test_c_ipm.py); soft ones: the condensed solver only
+    # bounds, hard and soft: the interior-point method (tests/test_c_ipm.py, tests/test_c_ipm_soft.py)
     bounded = dataclasses.replace(s, solver="riccati", u_min=np.full(spec.nu, -1.0), u_max=np.full(spec.nu, 1.0))
     binding.CLoop(lib, spec, bounded)
-    with pytest.raises(loop_model.LoopError, match="GPCGEN_ERR_DIMENSIONS"):
-        binding.CLoop(lib, spec, dataclasses.replace(bounded, z_max=np.full(spec.ny, 1.0)))
+    binding.CLoop(lib, spec, dataclasses.replace(bounded, z_max=np.full(spec.ny, 1.0)))
     binding.CLoop(lib, spec, dataclasses.replace(bounded, z_max=np.full(spec.ny, 1.0), solver="condensed"))
     with pytest.raises(loop_model.LoopError, match="solver: expected one of"):
         loop_model.LoopSettings.make(spec, N=5, Nu=2, Ts=sc.Ts, Sq=np.eye(spec.nx), Sr=np.eye(spec.ny), solver="qr")
