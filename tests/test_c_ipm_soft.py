@@ -309,3 +309,39 @@ def test_sanitizers_on_random_inputs_with_both_soft_sides(build, tmp_path, name)
     assert res.returncode == 0, res.stderr[-3000:]
     assert "runtime error" not in res.stderr and "ERROR: AddressSanitizer" not in res.stderr
     assert res.nonfinite == 0 and res.counts["GPCGEN_OK"] > 0
+
+
+@pytest.mark.parametrize("Nu", [5, 4])
+@pytest.mark.parametrize("kind", ["hard", "soft"])
+def test_more_outputs_than_stage_states(build, kind, Nu):
+    """ny > nx + nu: the cost to go of the last stage, Qy Cs, has more rows than the stage state,
+    which the stage arrays of both paths make room for (with hard bounds and Nu = N the P rows had
+    nx + nu rows only: the Newton steps were wrong, 1000 iterations per sample, and the loop's
+    input off by its own size). The recursion with bounds against the condensed solver: measured
+    1.8e-9 and 2.6e-9 with the input bound, 4.4e-7 with the soft bounds beside it (the numpy
+    twin's interior point is as far from the condensed answer there, and 3.9e-7 from the C one:
+    what the stopping test allows at that soft weight)."""
+    from controllers.c import solver_times as st
+    from controllers.c.build import build_library
+    from controllers.loop_model import lti_model
+
+    A, B, C = st._random_model(np.random.default_rng(3), 1, 1, 4)
+    spec = lti_model("ipm_tall_1_1_4", A, B, C, "discrete", build / "tall")
+    lib = binding.CLibrary(build_library([spec], build / "tall"))
+    N, samples = 5, 60
+    w = st._reference(np.random.default_rng(1), samples, N, spec.ny)
+    free = st._closed_loop(lib, spec, (A, B, C), st._settings(spec, N, Nu, "condensed"), w, samples)
+    u_max = 0.5 * np.max(np.abs(free["u"]), axis=0)
+    peak = np.max(np.abs(free["u"]) @ np.abs(B.T) @ np.abs(C.T))  # a scale of the outputs
+    runs = {}
+    for solver in ("condensed", "riccati"):
+        s = st._settings(spec, N, Nu, solver, dict(u_min=-u_max, u_max=u_max))
+        if kind == "soft":  # two of the four outputs bounded above
+            s = dataclasses.replace(s, z_max=np.array([0.3 * peak, np.inf, np.inf, 0.3 * peak]),
+                                    soft_weight=np.full(4, 1e3))
+        runs[solver] = st._closed_loop(lib, spec, (A, B, C), s, w, samples)
+    ric, cond = runs["riccati"], runs["condensed"]
+    assert ric["warn"] == 0 and np.count_nonzero(ric["its"]) >= 4
+    worst = np.max(np.abs(ric["u"] - cond["u"])) / np.max(np.abs(cond["u"]))
+    print(kind, Nu, f"{worst:.2g}")
+    assert worst <= (1e-7 if kind == "hard" else 5e-6)

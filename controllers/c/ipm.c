@@ -20,7 +20,7 @@
  * triangle takes their place in the stage array
  *
  *     [ Rvv      0      Rvu ]   nu rows    (v_j | x(k+j) | u(k+j-1))
- *     [ P Bs    P Ad        ]   n rows
+ *     [ P Bs    P Ad        ]   max(n, ny) rows (P_N = Qy Cs has ny when Nu = N)
  *     [ 0      Qy C     0   ]   ny rows    (N0 < j; zero rows else)
  *     [ 0       0       Ruu ]   nu rows    (only when a row takes u(k+j-1))
  *
@@ -65,7 +65,7 @@ static void sizes(int nx, int nu, int ny, int Nu, int *n, int *cols, int *rows, 
     *n = nx + nu;
     *cols = nu + *n;
     *pmax = *n > ny ? *n : ny;
-    *rows = nu + *n + ny + nu; /* Rvv, P rows, outputs, Ruu */
+    *rows = nu + *pmax + ny + nu; /* Rvv, P rows (ny of Qy Cs when Nu = N), outputs, Ruu */
     *mc = 4 * nu * Nu;
 }
 
@@ -355,8 +355,8 @@ static void rows_of_bounds(gpcgen_ipm *ip, const gpcgen_real *u_min, const gpcge
         ip->row_endT[c] = rt;
     }
     for (c = 0; c < ip->cols; ++c) { /* v: Rvv and P rows; x: and the outputs; u: and Ruu */
-        const int nxr = nu + ip->n + ip->ny;
-        ip->row_end[c] = c < nu ? nu + ip->n : (c < nu + ip->nx ? nxr : nxr + (ip->coupled ? nu : 0));
+        const int nxr = nu + ip->pmax + ip->ny;
+        ip->row_end[c] = c < nu ? nu + ip->pmax : (c < nu + ip->nx ? nxr : nxr + (ip->coupled ? nu : 0));
     }
     if (ns > 0) { /* v: Rvv and P rows; s: and the z rows; x: and the outputs; u: and Ruu */
         const int n = ip->n, ps = ip->ps, ny = ip->ny;
@@ -494,13 +494,13 @@ static void factor(gpcgen_ipm *ip, const gpcgen_ric *r, const gpcgen_real *Wp)
                     Wj[i + (size_t)(nu + nx + c) * rows] = Tj[i + (size_t)(nu + c) * rt];
                 }
                 for (i = 0; i <= c; ++i) {
-                    Wj[nu + n + ny + i + (size_t)(nu + nx + c) * rows] = Tj[nu + i + (size_t)(nu + c) * rt];
+                    Wj[nu + pmax + ny + i + (size_t)(nu + nx + c) * rows] = Tj[nu + i + (size_t)(nu + c) * rt];
                 }
             }
         }
         gpcgen_ric_products(r, ip->P, pmax, pr, tri, 1, Wj + nu, rows);
         if (j > N0) {
-            gpcgen_la_gemm(ny, nx, ny, r->Qy, ny, r->Cs, ny, Wj + nu + n + (size_t)nu * rows, rows, 0);
+            gpcgen_la_gemm(ny, nx, ny, r->Qy, ny, r->Cs, ny, Wj + nu + pmax + (size_t)nu * rows, rows, 0);
         }
         gpcgen_la_qr(cols, Wj, ip->off, ip->row_end, ip->tau + (size_t)j * cols, ip->sign + (size_t)j * cols);
         for (c = 0; c < n; ++c) {
@@ -563,10 +563,10 @@ static int newton(gpcgen_ipm *ip, const gpcgen_ric *r, const gpcgen_real *Wp, co
         memcpy(ip->b, ip->bT, (size_t)nu * sizeof(gpcgen_real));
         memcpy(ip->b + nu, ip->p, (size_t)pr * sizeof(gpcgen_real));
         if (j > N0) {
-            output_residual(ip, r, j, ip->b + nu + n);
+            output_residual(ip, r, j, ip->b + nu + ip->pmax);
         }
         if (ip->coupled) {
-            memcpy(ip->b + nu + n + ny, ip->bT + nu, (size_t)nu * sizeof(gpcgen_real));
+            memcpy(ip->b + nu + ip->pmax + ny, ip->bT + nu, (size_t)nu * sizeof(gpcgen_real));
         }
         gpcgen_la_apply_qt(cols, ip->W + (size_t)j * size, ip->off, ip->row_end, ip->tau + (size_t)j * cols,
                            ip->sign + (size_t)j * cols, ip->b);
