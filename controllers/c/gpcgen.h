@@ -192,8 +192,9 @@ typedef struct {
      * QR of [Qy G; Qu]; GPCGEN_SOLVER_RICCATI, the criterion stage by stage by a square-root
      * Riccati recursion, work linear in N (with bounds, hard and soft, by an interior-point
      * method); or GPCGEN_SOLVER_AUTO,
-     * resolved from these dims alone by the rule of GPCGEN_RICCATI_RATIO (the same dims always
-     * give the same solver; with constrained = 1 the condensed one). gpcgen_memsize reserves what
+     * resolved from these dims alone by the rule of GPCGEN_RICCATI_RATIO and, with constrained = 1,
+     * GPCGEN_RICCATI_RATIO_BOUNDED (the same dims always give the same solver; with nz > 0 the
+     * condensed one). gpcgen_memsize reserves what
      * the resolved solver needs only: the condensed factorisation (and, constrained, the room of
      * its active-set method), or the stage arrays of the recursion (and, constrained, those of
      * its interior-point method). */
