@@ -335,34 +335,9 @@ static void reflect2(int len, const gpcgen_real *restrict x, gpcgen_real tau,
 static void reflect1(int len, const gpcgen_real *restrict x, gpcgen_real tau,
                      gpcgen_real *restrict c)
 {
-#if GG_SSE2
-    /* one column of reflect2, its sums lane by lane as there */
-    __m128d va = _mm_setzero_pd(), ta;
-    gpcgen_real a0 = c[0], t[2], sa;
-    int i;
-    c += 1;
-    for (i = 0; i + 2 <= len; i += 2) {
-        va = _mm_add_pd(va, _mm_mul_pd(_mm_loadu_pd(x + i), _mm_loadu_pd(c + i)));
-    }
-    _mm_storeu_pd(t, va);
-    a0 += t[0];
-    for (; i < len; ++i) {
-        a0 += x[i] * c[i];
-    }
-    sa = tau * (a0 + t[1]);
-    c[-1] -= sa;
-    ta = _mm_set1_pd(sa);
-    for (i = 0; i + 2 <= len; i += 2) {
-        _mm_storeu_pd(c + i, _mm_sub_pd(_mm_loadu_pd(c + i), _mm_mul_pd(ta, _mm_loadu_pd(x + i))));
-    }
-    for (; i < len; ++i) {
-        c[i] -= sa * x[i];
-    }
-#else
     const gpcgen_real s = tau * (c[0] + gpcgen_la_dot(len, x, c + 1));
     c[0] -= s;
     axpy(len, -s, x, c + 1);
-#endif
 }
 
 /* sqrt(a^2 + b^2): the plain formula where its sum is safe (as in gpcgen_la_nrm2; within an ulp
@@ -443,9 +418,15 @@ void gpcgen_la_apply_qt(int n, const gpcgen_real *restrict M, const size_t *off,
 {
     int k;
     for (k = 0; k < n; ++k) {
-        if (tau[k] != GG_R(0.0)) {
-            reflect1(row_end[k] - k - 1, M + off[k] + k + 1, tau[k], b + k);
+        const gpcgen_real *ck = M + off[k];
+        const int len = row_end[k] - k - 1;
+        gpcgen_real s;
+        if (tau[k] == GG_R(0.0)) {
+            continue;
         }
+        s = tau[k] * (b[k] + gpcgen_la_dot(len, ck + k + 1, b + k + 1));
+        b[k] -= s;
+        axpy(len, -s, ck + k + 1, b + k + 1);
     }
     for (k = 0; k < n; ++k) {
         b[k] *= sign[k];
