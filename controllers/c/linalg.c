@@ -368,21 +368,10 @@ void gpcgen_la_qr(int n, gpcgen_real *M, const size_t *off, const int *row_end, 
             tau[k] = 0.0;
             beta = alpha;
         } else {
-            /* beta = +||[alpha; x]|| where that is safe (as LAPACK's dlarfgp): the diagonal comes
-             * out non-negative, with no row to negate afterwards. d = alpha - beta without
-             * cancellation: for alpha > 0 as -xnorm^2 / (alpha + beta), which may underflow when
-             * xnorm << alpha; then beta = -||.|| and the row is negated below. */
-            const gpcgen_real norm = hypot_safe(alpha, xnorm);
-            gpcgen_real d = alpha - norm;
-            beta = norm;
-            if (alpha > GG_R(0.0)) {
-                d = -(xnorm / (alpha + norm)) * xnorm;
-                if (!(GG_FABS(d) > NRM2_SAFE)) {
-                    d = alpha + norm;
-                    beta = -norm;
-                }
-            }
-            tau[k] = -d / beta; /* (beta - alpha) / beta, from the d without cancellation */
+            const gpcgen_real t = -GG_COPYSIGN(hypot_safe(alpha, xnorm), alpha);
+            const gpcgen_real d = alpha - t; /* |d| = |alpha| + |t| >= xnorm > 0 */
+            beta = t;
+            tau[k] = (beta - alpha) / beta;
             if (GG_FABS(d) > NRM2_SAFE) { /* its reciprocal is finite: one division, not len */
                 const gpcgen_real rd = GG_R(1.0) / d;
                 for (i = k + 1; i < re; ++i) {
