@@ -330,3 +330,19 @@ def test_single_precision_ipm_robot_run(build, tmp_path):
     # carries the back-EMF offset besides, so the steps are compared, not the bound itself)
     free = logs["free"].column_block("u")
     assert np.max(np.abs(np.diff(free, axis=0))) > 1.5 * np.max(np.abs(np.diff(d.column_block("u"), axis=0)))
+
+
+@pytest.mark.parametrize("bounded", [False, True], ids=["riccati", "riccati-bounds"])
+def test_valgrind_on_a_riccati_robot_run(build, robot, ipm_config, tmp_path, bounded):
+    """memcheck on the recursion's run, unconstrained and with the interior point: no error, no leak."""
+    from test_c_memory import _valgrind
+
+    exe = harness.build_harness(robot.spec, robot.plant, robot.plant_sources, out_dir=build, extra=["-g"])
+    cfg, u_max = ipm_config
+    if not bounded:
+        cfg = dict(_short_config(robot), solver=np.array([[1.0]]))
+    res = harness.run_harness(exe, cfg, tmp_path, prefix=_valgrind())
+    assert res.returncode == 0, res.stderr[-3000:]
+    assert res.table.shape[0] == SHORT
+    assert "ERROR SUMMARY" not in res.stderr or "ERROR SUMMARY: 0 errors" in res.stderr
+    assert (_binds(res, u_max) >= 20) == bounded

@@ -345,3 +345,15 @@ def test_more_outputs_than_stage_states(build, kind, Nu):
     worst = np.max(np.abs(ric["u"] - cond["u"])) / np.max(np.abs(cond["u"]))
     print(kind, Nu, f"{worst:.2g}")
     assert worst <= (1e-7 if kind == "hard" else 5e-6)
+
+
+def test_valgrind_on_a_soft_ipm_robot_run(build, robot, soft_config, tmp_path):
+    """memcheck on the recursion's run with the soft velocity bound and the input bound: no error, no leak."""
+    from test_c_memory import _valgrind
+
+    exe = harness.build_harness(robot.spec, robot.plant, robot.plant_sources, out_dir=build, extra=["-g"])
+    cfg, u_free = soft_config
+    res = harness.run_harness(exe, cfg, tmp_path, prefix=_valgrind())
+    assert res.returncode == 0, res.stderr[-3000:]
+    assert res.table.shape[0] == SHORT and _changed(res, u_free) >= 20
+    assert "ERROR SUMMARY" not in res.stderr or "ERROR SUMMARY: 0 errors" in res.stderr
