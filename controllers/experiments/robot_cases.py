@@ -146,7 +146,9 @@ def robot_setup(sc: RobotCase, build_dir: Path | None = None) -> RobotSetup:
                                      platform=dataclasses.replace(desc.platform, mass=desc.platform.mass * sc.payload))
     plant_robot = mm.build(plant_desc)
     plant = plant_robot.functions[quantity]
-    plant_src = generate_functions([plant], plant_robot.prefix, build / "generated" / plant_desc.name)
+    # a folder per kind: the mechanical and the drives' plant are different functions of one name
+    # prefix, and a setup of the other kind in the same build folder must not overwrite this one's
+    plant_src = generate_functions([plant], plant_robot.prefix, build / "generated" / f"{plant_desc.name}-{sc.kind}")
 
     incremental = sc.incremental
     nxp = nx + (nu if incremental else 0)
