@@ -69,11 +69,23 @@ def test_verdicts_follow_the_figures():
             == "SHORT"
         assert verdicts[f"N=100 Nu=99 {case}, riccati: whole step faster than acados time_tot (500.0 us vs 700.0 us)"] \
             == "met"
-    auto = next(k for k in verdicts if k.startswith("auto within"))
+    auto = next(k for k in verdicts if k.startswith("auto's choice within"))
     assert verdicts[auto] == "met" and "1.08 x" in auto and f"{AUTO_FACTOR:g} x" in auto
     assert re.search(r"^condensed\s+bounds\s+200\s+199 skipped: memory 90.0 MiB > 32 MiB$", text, re.M)
     slow = _made_up(names, {"condensed": 10.0, "riccati": 5.0, "auto": 5.6}, {s: 1.0 for s in names}, 700.0)
-    assert "auto within" in slow.targets[-1][0] and slow.targets[-1][1] is False
+    assert "auto's choice within" in slow.targets[-1][0] and slow.targets[-1][1] is False
+
+
+def test_the_auto_target_judges_the_solver_auto_takes():
+    """auto's own row runs the code of the solver it resolves to; the target takes that solver's time,
+    so two runs of one configuration differing by the machine's noise do not decide it."""
+    names = ("condensed", "riccati", "auto")
+    for takes, noisy, met, ratio in (("riccati", 6.0, True, "1.00 x"), ("condensed", 5.0, False, "2.00 x")):
+        b = _made_up(names, {"condensed": 10.0, "riccati": 5.0, "auto": noisy}, {s: 1.0 for s in names}, 700.0)
+        for r in b.rows:
+            r.takes = takes if r.solver == "auto" else r.solver
+        text, verdict, _ = horizon_targets(b)[-1]
+        assert verdict is met and ratio in text and f"(takes {takes})" in text, text
 
 
 def test_without_riccati_its_targets_are_short_with_the_reason():
