@@ -1450,6 +1450,34 @@ static void project_first(const gpcgen_controller *ctl, const gpcgen_real *base,
     }
 }
 
+/* The free response of z over the horizon into ctl->fz (N nz): x_{i+1} = A x_i (+ B u) + e from
+ * x_0 = X (zero when NULL), u held (none when NULL), z_i = Cz x_{i+1}. */
+static void z_free_response(gpcgen_controller *ctl, const gg_state *cur, const gpcgen_real *X,
+                            const gpcgen_real *u)
+{
+    const int nx = ctl->dims.nx, nu = ctl->dims.nu, nz = ctl->nz, N = ctl->dims.N;
+    gpcgen_real *t;
+    int i, k;
+    if (X != NULL) {
+        memcpy(ctl->xs, X, (size_t)nx * sizeof(gpcgen_real));
+    } else {
+        memset(ctl->xs, 0, (size_t)nx * sizeof(gpcgen_real));
+    }
+    for (i = 0; i < N; ++i) {
+        gpcgen_la_gemm(nx, 1, nx, cur->A, nx, ctl->xs, nx, ctl->xsn, nx, 0);
+        if (u != NULL) {
+            gpcgen_la_gemm(nx, 1, nu, cur->B, nx, u, nu, ctl->xsn, nx, 1);
+        }
+        for (k = 0; k < nx; ++k) {
+            ctl->xsn[k] += cur->e[k];
+        }
+        gpcgen_la_gemm(nz, 1, nx, ctl->Cz, nz, ctl->xsn, nx, ctl->fz + (size_t)i * nz, nz, 0);
+        t = ctl->xs;
+        ctl->xs = ctl->xsn;
+        ctl->xsn = t;
+    }
+}
+
 /* The bounds on the sequence of this step: the unconstrained one if it meets them, else the
  * constrained solver's, warm-started from cur->working (controllers.gpc.GPC._constrained).
  * Overwrites ctl->gpc.z and ctl->gpc.cost; *warn = 1 when the solver stopped early. */
@@ -1482,20 +1510,8 @@ static gpcgen_status bounded_step(gpcgen_controller *ctl, gg_state *cur, gg_stat
         gpcgen_ipm_soft soft;
         if (ctl->ns > 0) {
             /* the stage states carry the estimate: the z rows' offsets are the free response of
-             * the affine term alone, x_{i+1} = A x_i + e from x_0 = 0, z = Cz x */
-            gpcgen_real *t;
-            int i;
-            memset(ctl->xs, 0, (size_t)nx * sizeof(gpcgen_real));
-            for (i = 0; i < N; ++i) {
-                gpcgen_la_gemm(nx, 1, nx, cur->A, nx, ctl->xs, nx, ctl->xsn, nx, 0);
-                for (k = 0; k < nx; ++k) {
-                    ctl->xsn[k] += cur->e[k];
-                }
-                gpcgen_la_gemm(nz, 1, nx, ctl->Cz, nz, ctl->xsn, nx, ctl->fz + (size_t)i * nz, nz, 0);
-                t = ctl->xs;
-                ctl->xs = ctl->xsn;
-                ctl->xsn = t;
-            }
+             * the affine term alone */
+            z_free_response(ctl, cur, NULL, NULL);
             soft.nz = nz;
             soft.nlo = ctl->nlo;
             soft.nhi = ctl->nhi;
@@ -1537,22 +1553,8 @@ static gpcgen_status bounded_step(gpcgen_controller *ctl, gg_state *cur, gg_stat
     if (ctl->ns > 0) {
         /* free response of z: x_{i+1} = A x_i (+ B u(k-1)) + e from the estimate, z = Cz x */
         const gpcgen_real *X = nw->xhat;
-        gpcgen_real *t;
         int i, a;
-        memcpy(ctl->xs, X, (size_t)nx * sizeof(gpcgen_real));
-        for (i = 0; i < N; ++i) {
-            gpcgen_la_gemm(nx, 1, nx, cur->A, nx, ctl->xs, nx, ctl->xsn, nx, 0);
-            if (inc) {
-                gpcgen_la_gemm(nx, 1, nu, cur->B, nx, X + nx, nu, ctl->xsn, nx, 1);
-            }
-            for (k = 0; k < nx; ++k) {
-                ctl->xsn[k] += cur->e[k];
-            }
-            gpcgen_la_gemm(nz, 1, nx, ctl->Cz, nz, ctl->xsn, nx, ctl->fz + (size_t)i * nz, nz, 0);
-            t = ctl->xs;
-            ctl->xs = ctl->xsn;
-            ctl->xsn = t;
-        }
+        z_free_response(ctl, cur, X, inc ? X + nx : NULL);
         for (i = 0; i < steps; ++i) {
             const gpcgen_real *f = ctl->fz + (size_t)(N0 + i) * nz;
             for (a = 0; a < ctl->nlo; ++a) {
