@@ -441,6 +441,32 @@ static void output_residual(const gpcgen_ipm *ip, const gpcgen_ric *r, int j, gp
     }
 }
 
+/* A stage's bound block (its Qu rows and merged rows on [v_j, u(k+j-1)]) triangularised into Tj
+ * (the bound block of stage j) */
+static void bound_block(gpcgen_ipm *ip, const gpcgen_ric *r, int j)
+{
+    const int nu = ip->nu, rt = ip->rt, ct = ip->ct;
+    const int cT = ip->coupled ? ct : nu;
+    const size_t sizeT = (size_t)rt * (size_t)ct;
+    gpcgen_real *Tj = ip->WT + (size_t)j * sizeT;
+    const int k0 = j * ip->nb;
+    int i, c;
+    memset(Tj, 0, sizeT * sizeof(gpcgen_real));
+    for (c = 0; c < nu; ++c) {
+        for (i = 0; i <= c; ++i) {
+            Tj[i + (size_t)c * rt] = r->Qu[i + (size_t)c * nu];
+        }
+    }
+    for (i = 0; i < ip->nb; ++i) { /* this stage's merged rows */
+        const int k = k0 + i, l = ip->kl[k];
+        Tj[nu + i + (size_t)l * rt] = ip->ms[k];
+        if (ip->kcb[k] != 0) {
+            Tj[nu + i + (size_t)(nu + l) * rt] = (gpcgen_real)ip->kcb[k] * ip->ms[k];
+        }
+    }
+    gpcgen_la_qr(cT, Tj, ip->offT, ip->row_endT, ip->tauT + (size_t)j * ct, ip->signT + (size_t)j * ct);
+}
+
 /* Stage arrays of the Newton system for the merged rows' weights ms over the decision stages:
  * each stage's bound block [Qu, 0; merged rows] (columns v_j, u(k+j-1)) triangularised, then its
  * stage array; P_Nu from the prepared arrays Wp (or Qy Cs when Nu = N). */
@@ -448,7 +474,6 @@ static void factor(gpcgen_ipm *ip, const gpcgen_ric *r, const gpcgen_real *Wp)
 {
     const int nx = ip->nx, nu = ip->nu, ny = ip->ny, n = ip->n, N = ip->N, Nu = ip->Nu, N0 = ip->N0;
     const int rows = ip->rows, cols = ip->cols, pmax = ip->pmax, prow = r->rows, rt = ip->rt, ct = ip->ct;
-    const int cT = ip->coupled ? ct : nu; /* columns of a bound block */
     const size_t size = (size_t)rows * (size_t)cols, psize = (size_t)r->rows * (size_t)r->cols;
     const size_t sizeT = (size_t)rt * (size_t)ct;
     int pr, j, i, c, tri;
@@ -468,22 +493,9 @@ static void factor(gpcgen_ipm *ip, const gpcgen_ric *r, const gpcgen_real *Wp)
         tri = 1;
     }
     for (j = Nu - 1; j >= 0; --j) {
-        gpcgen_real *Wj = ip->W + (size_t)j * size, *Tj = ip->WT + (size_t)j * sizeT;
-        const int k0 = j * ip->nb;
-        memset(Tj, 0, sizeT * sizeof(gpcgen_real));
-        for (c = 0; c < nu; ++c) {
-            for (i = 0; i <= c; ++i) {
-                Tj[i + (size_t)c * rt] = r->Qu[i + (size_t)c * nu];
-            }
-        }
-        for (i = 0; i < ip->nb; ++i) { /* this stage's merged rows */
-            const int k = k0 + i, l = ip->kl[k];
-            Tj[nu + i + (size_t)l * rt] = ip->ms[k];
-            if (ip->kcb[k] != 0) {
-                Tj[nu + i + (size_t)(nu + l) * rt] = (gpcgen_real)ip->kcb[k] * ip->ms[k];
-            }
-        }
-        gpcgen_la_qr(cT, Tj, ip->offT, ip->row_endT, ip->tauT + (size_t)j * ct, ip->signT + (size_t)j * ct);
+        gpcgen_real *Wj = ip->W + (size_t)j * size;
+        const gpcgen_real *Tj = ip->WT + (size_t)j * sizeT;
+        bound_block(ip, r, j);
         memset(Wj, 0, size * sizeof(gpcgen_real));
         for (c = 0; c < nu; ++c) { /* [Rvv, Rvu] and Ruu from the block's triangle */
             for (i = 0; i <= c; ++i) {
@@ -599,32 +611,6 @@ static int newton(gpcgen_ipm *ip, const gpcgen_ric *r, const gpcgen_real *Wp, co
         gpcgen_ric_advance(r, 0, ip->dxs + (size_t)j * n, NULL, ip->dxs + (size_t)(j + 1) * n);
     }
     return 0;
-}
-
-/* A stage's bound block (its Qu rows and merged rows on [v_j, u(k+j-1)]) triangularised into Tj
- * (the bound block of stage j) */
-static void bound_block(gpcgen_ipm *ip, const gpcgen_ric *r, int j)
-{
-    const int nu = ip->nu, rt = ip->rt, ct = ip->ct;
-    const int cT = ip->coupled ? ct : nu;
-    const size_t sizeT = (size_t)rt * (size_t)ct;
-    gpcgen_real *Tj = ip->WT + (size_t)j * sizeT;
-    const int k0 = j * ip->nb;
-    int i, c;
-    memset(Tj, 0, sizeT * sizeof(gpcgen_real));
-    for (c = 0; c < nu; ++c) {
-        for (i = 0; i <= c; ++i) {
-            Tj[i + (size_t)c * rt] = r->Qu[i + (size_t)c * nu];
-        }
-    }
-    for (i = 0; i < ip->nb; ++i) { /* this stage's merged rows */
-        const int k = k0 + i, l = ip->kl[k];
-        Tj[nu + i + (size_t)l * rt] = ip->ms[k];
-        if (ip->kcb[k] != 0) {
-            Tj[nu + i + (size_t)(nu + l) * rt] = (gpcgen_real)ip->kcb[k] * ip->ms[k];
-        }
-    }
-    gpcgen_la_qr(cT, Tj, ip->offT, ip->row_endT, ip->tauT + (size_t)j * ct, ip->signT + (size_t)j * ct);
 }
 
 /* Soft bounds: the stage arrays of all N stages for the weights of this iteration. Stage j's
