@@ -525,6 +525,23 @@ static void factor(gpcgen_ipm *ip, const gpcgen_ric *r, const gpcgen_real *Wp)
     }
 }
 
+/* The merged rows' targets (w_up tau_up - w_lo tau_lo) / (2 ms) from the rows' tau in tg */
+static void merged_targets(gpcgen_ipm *ip)
+{
+    int i;
+    for (i = 0; i < ip->mk; ++i) {
+        const int up = ip->kup[i], lo = ip->klo[i];
+        gpcgen_real t = GG_R(0.0);
+        if (up >= 0) {
+            t += ip->w[up] * ip->tg[up];
+        }
+        if (lo >= 0) {
+            t -= ip->w[lo] * ip->tg[lo];
+        }
+        ip->mt[i] = t / (GG_R(2.0) * ip->ms[i]);
+    }
+}
+
 /* The Newton step for the barrier targets tg (tau, per bound row): the criterion's residuals at
  * the point (ru, and the outputs from xs) and the merged barrier rows' targets, backward over the
  * prepared stages (Wp, taup, signp) from N - 1 to Nu and over the decision stages (the bound
@@ -539,17 +556,7 @@ static int newton(gpcgen_ipm *ip, const gpcgen_ric *r, const gpcgen_real *Wp, co
     const size_t sizeT = (size_t)rt * (size_t)ct;
     int pr, j, i, c;
 
-    for (i = 0; i < ip->mk; ++i) { /* the merged rows' targets */
-        const int up = ip->kup[i], lo = ip->klo[i];
-        gpcgen_real s = GG_R(0.0);
-        if (up >= 0) {
-            s += ip->w[up] * ip->tg[up];
-        }
-        if (lo >= 0) {
-            s -= ip->w[lo] * ip->tg[lo];
-        }
-        ip->mt[i] = s / (GG_R(2.0) * ip->ms[i]);
-    }
+    merged_targets(ip);
     output_residual(ip, r, N, ip->p); /* p_N: stage N's output rows (N > N0) */
     pr = ny;
     for (j = N - 1; j >= Nu; --j) {
@@ -724,17 +731,7 @@ static int newton_soft(gpcgen_ipm *ip, const gpcgen_ric *r)
     const size_t size = (size_t)rs * (size_t)cs, sizeT = (size_t)rt * (size_t)ct;
     int pr, j, i, c;
 
-    for (i = 0; i < ip->mk; ++i) { /* the merged rows' targets */
-        const int up = ip->kup[i], lo = ip->klo[i];
-        gpcgen_real t = GG_R(0.0);
-        if (up >= 0) {
-            t += ip->w[up] * ip->tg[up];
-        }
-        if (lo >= 0) {
-            t -= ip->w[lo] * ip->tg[lo];
-        }
-        ip->mt[i] = t / (GG_R(2.0) * ip->ms[i]);
-    }
+    merged_targets(ip);
     memset(ip->p, 0, (size_t)ps * sizeof(gpcgen_real));
     for (i = ip->first[N]; i < ip->first[N + 1]; ++i) {
         ip->p[ip->ca[i]] = ip->sq[i] * ip->tg[i];
