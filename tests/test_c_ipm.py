@@ -17,9 +17,6 @@ Soft output bounds with the recursion: tests/test_c_ipm_soft.py.
 from __future__ import annotations
 
 import dataclasses
-import os
-import re
-import subprocess
 
 import numpy as np
 import pytest
@@ -27,10 +24,9 @@ import pytest
 from controllers.c import binding, harness
 from controllers.experiments import lti_c, robot_cases
 from controllers.loop import ReferenceLoop
-from modelgen import cbuild
 from test_c_constraints import NAME, _cases, _plant, _run, lti  # noqa: F401  (the module fixture)
 from test_c_fuzz import _bounds_cases, _check
-from test_c_memory import INTERPOSER, SANITIZE, SHORT, _sanitizer_env, _short_config
+from test_c_memory import SANITIZE, SHORT, _sanitizer_env, _short_config, counted_run
 from test_c_robot import _both
 
 #: C against numpy, both by the interior-point method, and against the C loop's active set, per
@@ -241,15 +237,8 @@ def _binds(res, u_max):
 
 def test_no_heap_allocation_during_an_ipm_step(build, robot, ipm_config, tmp_path):
     cfg, u_max = ipm_config
-    exe = harness.build_harness(robot.spec, robot.plant, robot.plant_sources, out_dir=build, shared=True)
-    src = tmp_path / "count_alloc.c"
-    src.write_text(INTERPOSER)
-    lib = tmp_path / "libcountalloc.so"
-    subprocess.run([*cbuild.compiler(), "-O2", "-fPIC", "-shared", str(src), "-o", str(lib), "-ldl"], check=True)
-    res = harness.run_harness(exe, cfg, tmp_path, env=dict(os.environ, LD_PRELOAD=str(lib)))
-    assert res.returncode == 0, res.stderr
-    m = re.search(r"alloc-count steps (\d+) in-step (\d+) opens (\d+) in-fopen (\d+)", res.stderr)
-    assert m and int(m.group(1)) == SHORT and int(m.group(2)) == 0 and int(m.group(4)) > 0, res.stderr
+    res, (steps, in_step, _, in_fopen) = counted_run(robot, build, cfg, tmp_path)
+    assert steps == SHORT and in_step == 0 and in_fopen > 0, res.stderr  # the counter sees allocations
     assert _binds(res, u_max) >= 20
 
 

@@ -191,8 +191,9 @@ def test_no_heap_allocation_during_step(build, robot, tmp_path):
     assert opens >= 2 and in_fopen > 0 and elsewhere > 0  # the counter does see allocations
 
 
-def test_no_heap_allocation_during_a_constrained_step(build, robot, bounded, tmp_path):
-    cfg, u_max = bounded
+def counted_run(robot, build, cfg, tmp_path):
+    """The harness run of ``cfg`` with the allocation counter preloaded: the result and its counts
+    (steps, allocations inside a step, fopen calls, allocations inside fopen)."""
     exe = harness.build_harness(robot.spec, robot.plant, robot.plant_sources, out_dir=build, shared=True)
     src = tmp_path / "count_alloc.c"
     src.write_text(INTERPOSER)
@@ -200,8 +201,15 @@ def test_no_heap_allocation_during_a_constrained_step(build, robot, bounded, tmp
     subprocess.run([*cbuild.compiler(), "-O2", "-fPIC", "-shared", str(src), "-o", str(lib), "-ldl"], check=True)
     res = harness.run_harness(exe, cfg, tmp_path, env=dict(os.environ, LD_PRELOAD=str(lib)))
     assert res.returncode == 0, res.stderr
-    m = re.search(r"alloc-count steps (\d+) in-step (\d+)", res.stderr)
-    assert m and int(m.group(1)) == SHORT and int(m.group(2)) == 0, res.stderr
+    m = re.search(r"alloc-count steps (\d+) in-step (\d+) opens (\d+) in-fopen (\d+)", res.stderr)
+    assert m, res.stderr
+    return res, tuple(int(g) for g in m.groups())
+
+
+def test_no_heap_allocation_during_a_constrained_step(build, robot, bounded, tmp_path):
+    cfg, u_max = bounded
+    res, (steps, in_step, _, _) = counted_run(robot, build, cfg, tmp_path)
+    assert steps == SHORT and in_step == 0, res.stderr
     assert _binds(res, u_max) >= 20
 
 
