@@ -256,11 +256,9 @@ def test_sanitizers_on_an_ipm_robot_run_and_random_inputs(build, robot, ipm_conf
     assert "runtime error" not in fz.stderr and "ERROR: AddressSanitizer" not in fz.stderr
 
 
-HARD = [c for c in _bounds_cases() if not any(k.startswith("z_") for k in c[1])]
-
-
-@pytest.mark.parametrize("name, bounds, valid", HARD, ids=[c[0] for c in HARD])
+@pytest.mark.parametrize("name, bounds, valid", _bounds_cases(), ids=[c[0] for c in _bounds_cases()])
 def test_random_inputs_with_random_bounds_into_the_ipm(build, tmp_path, name, bounds, valid):
+    """Hard and soft bound cases (the z_ keys), valid and refused, into the recursion's loop."""
     from controllers.experiments.lti_scenario import load_scenario
     from controllers.experiments.scenario_file import scenario_path
 

@@ -8,8 +8,8 @@
 * A robot run (fivebar, mechanical model: an affine term, so the z rows' offsets) with a soft
   bound on a joint velocity that binds during the move, on both backends and both solvers.
 * No heap allocation in a soft step, ``-fsanitize=address,undefined`` on a soft robot run and
-  random inputs, random inputs with random soft bounds (the refusals of bad soft bounds are the
-  condensed solver's) and with soft bounds on both sides of every output under the sanitizers
+  random inputs (random soft bounds into the recursion: tests/test_c_ipm.py, with the hard ones)
+  and with soft bounds on both sides of every output under the sanitizers
   (the most slacks the loop has room for), and a soft robot run in single precision against
   double.
 """
@@ -25,7 +25,6 @@ from controllers.c import binding, harness
 from controllers.experiments import lti_c, robot_cases
 from controllers.loop import ReferenceLoop
 from test_c_constraints import _cases, _run, lti  # noqa: F401  (the module fixture)
-from test_c_fuzz import _bounds_cases, _check
 from test_c_ipm import _near
 from test_c_memory import SANITIZE, SHORT, _sanitizer_env, _short_config, counted_run
 from test_c_robot import _both
@@ -206,35 +205,6 @@ def test_sanitizers_on_a_soft_ipm_robot_run_and_random_inputs(build, robot, soft
     assert fz.returncode == 0, fz.stderr[-3000:]
     assert fz.nonfinite == 0 and fz.counts["GPCGEN_OK"] > 0
     assert "runtime error" not in fz.stderr and "ERROR: AddressSanitizer" not in fz.stderr
-
-
-SOFT = [c for c in _bounds_cases() if any(k.startswith("z_") for k in c[1])]
-
-
-@pytest.mark.parametrize("name, bounds, valid", SOFT, ids=[c[0] for c in SOFT])
-def test_random_inputs_with_random_soft_bounds_into_the_ipm(build, tmp_path, name, bounds, valid):
-    from controllers.experiments.lti_scenario import load_scenario
-    from controllers.experiments.scenario_file import scenario_path
-
-    sc = load_scenario(scenario_path("siso-offset"))
-    spec = lti_c.scenario_model(sc, build / "lti")
-    plant, plant_src, plant_C = lti_c.scenario_plant(sc, build / "lti")
-    exe = harness.build_harness(spec, plant, [plant_src], out_dir=build)
-    settings = next(c for c in sc.controllers if c.incremental)
-    cfg = lti_c.scenario_case_config(sc, spec, lti_c.scenario_settings(sc, spec, settings, "corrector-predictor", 1),
-                                     sc.cases[0], plant_C)
-    cfg["plant_x0"] = np.array([[0.3], [0.0]])
-    for key, value in bounds.items():  # raw values, past the Python checks: C must refuse or cope
-        cfg[key] = np.array(value, dtype=float).reshape(-1, 1)
-    cfg["qp_max_iter"] = np.array([[4.0]])
-    cfg["solver"] = np.array([[1.0]])
-    steps = 10_000
-    res = harness.run_fuzz(exe, cfg, tmp_path, steps, seed=8)
-    if not valid:
-        assert res.returncode == 2 and "GPCGEN_ERR_BOUNDS" in res.stderr, res.stderr[-2000:]
-        return
-    _check(res, steps)
-    assert res.counts["GPCGEN_ERR_INFEASIBLE_INPUT"] == 0
 
 
 def test_single_precision_soft_ipm_robot_run(build, tmp_path):
