@@ -30,18 +30,21 @@ from controllers.qp import PRIMAL_RTOL
 
 # the criterion of tests/test_c_loop.py: every entry to 1e-9 of itself, with an absolute floor of
 # 64 eps times the signal's peak where it crosses zero. With active bounds the floor is
-# kappa eps times the peak when the stack's condition number kappa is larger: the C loop solves
-# the constrained problem on the factor of the column-reversed stack, the numpy twin on the
-# factor in the original order, and each solve carries its own rounding of order eps kappa
-# (measured here: 82 eps of the peak at a zero crossing, with kappa = 190).
+# KAPPA_SAFETY kappa eps times the peak when that is larger, kappa the stack's condition number:
+# the C loop solves the constrained problem on the factor of the column-reversed stack, the numpy
+# twin on the factor in the original order, and each solve carries its own rounding of order
+# eps kappa. That order is a bound up to a constant, not a measurement: measured 82 eps of the
+# peak at a zero crossing on one CPU and 194 eps on another (kappa = 190, so 0.4 to 1.0 kappa eps);
+# other BLAS kernels sum in other orders, hence the order of magnitude above kappa eps.
 LOOP_RTOL = 1e-9
 FLOOR_EPS = 64.0
+KAPPA_SAFETY = 10.0
 NAME = "mimo-offset"
 
 
-def _close(c, r, kappa=FLOOR_EPS):
+def _close(c, r, kappa=0.0):
     c, r = np.asarray(c), np.asarray(r)
-    floor = max(FLOOR_EPS, kappa) * np.finfo(float).eps * np.max(np.abs(r), axis=0, keepdims=True)
+    floor = max(FLOOR_EPS, KAPPA_SAFETY * kappa) * np.finfo(float).eps * np.max(np.abs(r), axis=0, keepdims=True)
     return np.abs(c - r) <= LOOP_RTOL * np.abs(r) + floor
 
 
@@ -117,6 +120,9 @@ def test_constrained_closed_loop_matches_the_numpy_twin(lti, index):
     twin = ReferenceLoop(spec, settings)
     r = _run(twin, sc, case, ctrl.N, samples)
     kappa = _kappa(twin)  # an LTI model: the same stack at every sample
+    # the floor with its safety factor stays far below the 1e-9 relative criterion: it relaxes
+    # only entries near a zero crossing
+    assert KAPPA_SAFETY * kappa * np.finfo(float).eps < 1e-3 * LOOP_RTOL
     for label in ("u", "xhat", "move"):
         ok = _close(c[label], r[label], kappa)
         assert ok.all(), (label, np.argwhere(~ok)[:3])
