@@ -15,8 +15,18 @@ Figures printed, never asserted. For each problem:
 
 Problems: the SISO plant of paper 000 (eq 31, Ts = 0.1 s, incremental, N = 10, N0 = 1, Nu = 9)
 and random stable systems with nx = 14, nu = 4, ny = 3 (incremental, N0 = 1, Nu = N - 1) at
-N = 10, 20, 40, Kalman noise as :func:`_disturbance_model` says. The ratio is ours / reference
-(above 1: slower than the reference).
+N = 10, 20, 40, Kalman noise as :func:`_disturbance_model` says, and one square system with
+nx = 14, nu = ny = 3 at N = 20. The ratio is ours / reference (above 1: slower than the reference).
+
+A peer is timed only on a problem it is meant to solve, and a peer that refuses one is a row with
+its reason, not an error. With more inputs than outputs the augmented model has an input direction
+the outputs never see (the null space of the DC gain), with an integrator on the unit circle that
+no noise drives: the Riccati equation then has no unique stabilising solution, and
+``solve_discrete_are`` (a symplectic-pencil method) refuses such a pencil on some CPUs and
+accepts it, to rounding, on others. The square-root iteration is defined there (that direction
+keeps its initial covariance). So the redundant rows compare the Kalman iteration with the peers
+only where the peer accepts the problem, and the square problem gives a well-posed comparison on
+every machine.
 """
 
 from __future__ import annotations
@@ -90,6 +100,23 @@ def _disturbance_model(A, B, C):
     return G, np.diag(np.r_[np.full(nx, 0.01), np.full(ny, 0.1)])
 
 
+def _peer_time(fn, repeats: int) -> tuple[float | None, str | None]:
+    """Median time of a peer's call, or ``(None, reason)`` when the peer refuses the problem."""
+    try:
+        return _median_time(fn, repeats), None
+    except (ValueError, np.linalg.LinAlgError, ArithmeticError) as exc:
+        reason = " ".join(str(exc).split()) or type(exc).__name__
+        return None, f"peer refused: {reason}"
+
+
+def _peer_row(name: str, operation: str, ours: float, repeats: int, reference: str,
+              timed: tuple[float | None, str | None], note: str) -> BenchRow:
+    t_ref, refused = timed
+    if t_ref is None:
+        return BenchRow(name, operation, ours, repeats, reference, None, None, note=f"{note}; {refused}")
+    return BenchRow(name, operation, ours, repeats, reference, t_ref, ours / t_ref, note=note)
+
+
 def _problem_rows(name: str, A, B, C, N: int, repeats: int, kalman_repeats: int, control_mod) -> list[BenchRow]:
     import scipy.linalg
 
@@ -138,16 +165,16 @@ def _problem_rows(name: str, A, B, C, N: int, repeats: int, kalman_repeats: int,
         P = scipy.linalg.solve_discrete_are(Ag.T, Cg.T, Qn, Rn)
         np.linalg.solve(Cg @ P @ Cg.T + Rn, Cg @ P)
 
-    t_dare = _median_time(dare, kalman_repeats * 4)
-    rows.append(BenchRow(name, "steady_state", t_kal, kalman_repeats, "scipy solve_discrete_are + gain", t_dare,
-                         t_kal / t_dare, note=f"{gain.iterations} iterations"))
+    timed_dare = _peer_time(dare, kalman_repeats * 4)
+    iters = f"{gain.iterations} iterations"
+    rows.append(_peer_row(name, "steady_state", t_kal, kalman_repeats, "scipy solve_discrete_are + gain",
+                          timed_dare, iters))
     if control_mod is not None:
-        t_dlqe = _median_time(lambda: control_mod.dlqe(Ag, G, Cg, Sq @ Sq.T, Rn), kalman_repeats * 4)
-        rows.append(BenchRow(name, "steady_state", t_kal, kalman_repeats, "control.dlqe", t_dlqe, t_kal / t_dlqe,
-                             note=f"{gain.iterations} iterations"))
+        timed = _peer_time(lambda: control_mod.dlqe(Ag, G, Cg, Sq @ Sq.T, Rn), kalman_repeats * 4)
+        rows.append(_peer_row(name, "steady_state", t_kal, kalman_repeats, "control.dlqe", timed, iters))
     warm = _median_time(lambda: steady_state(Ag, Cg, Sq, Sr, G=G, S0=gain.S, max_iter=3), repeats)
-    rows.append(BenchRow(name, "steady_state warm x3", warm, repeats, "scipy solve_discrete_are + gain", t_dare,
-                         warm / t_dare, note="3 combined updates from the previous factor"))
+    rows.append(_peer_row(name, "steady_state warm x3", warm, repeats, "scipy solve_discrete_are + gain",
+                          timed_dare, "3 combined updates from the previous factor"))
     return rows
 
 
@@ -167,6 +194,8 @@ def run_benchmarks(quick: bool = False) -> tuple[list[BenchRow], str | None]:
     A, B, C = _random_system(14, 4, 3, seed=14)
     for N in (10, 20, 40):
         rows += _problem_rows(f"nx14 nu4 ny3 N={N}", A, B, C, N, repeats, kalman_repeats, control_mod)
+    A, B, C = _random_system(14, 3, 3, seed=14)
+    rows += _problem_rows("nx14 nu3 ny3 N=20", A, B, C, 20, repeats, kalman_repeats, control_mod)
     return rows, note
 
 

@@ -265,10 +265,17 @@ def test_bench_controller_quick_writes_json(tmp_path):
     assert result.exit_code == 0, result.output
     payload = json.loads(path.read_text())
     problems = {r["problem"] for r in payload["rows"]}
-    assert problems == {"siso eq31 N=10", "nx14 nu4 ny3 N=10", "nx14 nu4 ny3 N=20", "nx14 nu4 ny3 N=40"}
+    assert problems == {"siso eq31 N=10", "nx14 nu4 ny3 N=10", "nx14 nu4 ny3 N=20", "nx14 nu4 ny3 N=40",
+                        "nx14 nu3 ny3 N=20"}
     refs = {r["reference"] for r in payload["rows"]}
     assert "numpy.linalg.lstsq (move only)" in refs and "scipy solve_discrete_are + gain" in refs
     for r in payload["rows"]:
         assert r["median_s"] > 0
         if r["reference_median_s"] is not None:
             assert r["ratio"] == pytest.approx(r["median_s"] / r["reference_median_s"])
+        elif r["reference"] is not None:  # a peer that refused its problem says why, in its row
+            assert "peer refused: " in r["note"], r
+    # the well-posed problems (square, or SISO) are solved by scipy's DARE on every machine
+    for r in payload["rows"]:
+        if r["problem"] in ("siso eq31 N=10", "nx14 nu3 ny3 N=20") and r["reference"] == "scipy solve_discrete_are + gain":
+            assert r["reference_median_s"] is not None, r
