@@ -381,7 +381,7 @@ def bench() -> None:
 @user_errors
 def bench_model_cmd(robots: tuple[str, ...], json_file: str | None) -> None:
     """Build, generation and compile times, and per-call times of the model in C and via CasADi."""
-    from modelgen import benchmark
+    from controllers.bench import model as benchmark
 
     if json_file:
         from controllers.engine.output import usable_file
@@ -460,7 +460,7 @@ def _bench_robot_loop(backend: str) -> None:
 
 def _bench_controller_python(json_file: str | None, quick: bool) -> None:
     """The numpy reference against scipy, python-control and lstsq."""
-    from controllers.benchmark import format_rows, rows_as_dicts, run_benchmarks
+    from controllers.bench.python_controller import format_rows, rows_as_dicts, run_benchmarks
 
     rows, note = run_benchmarks(quick=quick)
     click.echo("backend python (numpy reference); ratio = ours / reference")
@@ -494,8 +494,8 @@ def _bench_controller_c(json_file: str | None, quick: bool, which: str = "all", 
     """The constrained rows of platform-4rrr (N = 10 / Nu = 5, N = 20 / Nu = 19) with DAQP and OSQP, the long
     horizons of platform-4rrr (N up to 200, per solver, with acados), then gpcgen_step on every shipped
     robot (mechanical and global model), N = 10, 20, 40, Nu = N-1 and 5."""
-    from controllers.c.bench import format_c_rows, rows_as_dicts, run_c_benchmarks
-    from controllers.c.qp_bench import format_qp_rows, qp_as_dict, run_qp_benchmarks
+    from controllers.bench.compiled_loop import format_c_rows, rows_as_dicts, run_c_benchmarks
+    from controllers.bench.qp_peers import format_qp_rows, qp_as_dict, run_qp_benchmarks
 
     def progress(r):
         click.echo(f"  {r.robot} {r.kind} N={r.N} Nu={r.Nu}: median {r.median_us:.1f} us", err=True)
@@ -513,8 +513,8 @@ def _bench_controller_c(json_file: str | None, quick: bool, which: str = "all", 
         if which == "all":
             click.echo("")
     if which in ("all", "horizons"):
-        from controllers.c.horizon_bench import run_horizon_benchmarks
-        from controllers.c.horizon_report import format_horizon, horizon_as_dict
+        from controllers.bench.horizons import run_horizon_benchmarks
+        from controllers.bench.horizon_report import format_horizon, horizon_as_dict
 
         click.echo("backend c, long horizons: platform-4rrr per solver, against acados ...", err=True)
         hb = run_horizon_benchmarks(quick=quick, horizons=horizons, acados=acados,
@@ -548,7 +548,7 @@ def bench_export_cmd(json_file: str | None, quick: bool) -> None:
     platform-4rrr, global model, N = 10, Nu = 5, in double and single precision; needs the ARM
     toolchains and qemu-arm (docs/embedded.md).
     """
-    from controllers.export_bench import format_export_bench, run_export_bench
+    from controllers.bench.export_folder import format_export_bench, run_export_bench
 
     if json_file:
         from controllers.engine.output import usable_file

@@ -4,9 +4,9 @@
 ``modelgen.discretize(Ac, Bc, Ts)`` is the zero-order hold.
 """
 
-from .description import RobotFileError, load_description, shipped_robots
-from .discretize import discretize
-from .model import PoseError, RobotModel, build, load
+from modelgen.description import RobotFileError, load_description, shipped_robots
+from modelgen.discretize import discretize
+from modelgen.model import PoseError, RobotModel, build, load
 
 __all__ = ["RobotFileError", "PoseError", "RobotModel", "build", "discretize", "load",
            "load_description", "shipped_robots"]

@@ -18,7 +18,7 @@ import tempfile
 from pathlib import Path
 from typing import Sequence
 
-from .errors import GpcgenError
+from modelgen.errors import GpcgenError
 
 __all__ = ["STRICT_FLAGS", "BUILD_DIR_VARIABLE", "CompileError", "compiler", "build_root", "run_compiler", "compile_shared",
            "compile_objects", "compile_cached_object", "compile_program"]
@@ -55,7 +55,7 @@ def run_compiler(args: Sequence[str], output: Path, cc: Sequence[str] | None = N
 
     The compiler writes to a temporary file next to ``output``, which is then renamed over it.
     ``cc`` is the compiler command (default :func:`compiler`), for example a cross compiler
-    (:mod:`controllers.embedded`).
+    (:mod:`controllers.export.embedded`).
 
     Raises
     ------

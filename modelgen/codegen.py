@@ -27,8 +27,8 @@ from pathlib import Path
 
 import casadi as ca
 
-from .description import RobotDescription, shipped_robots
-from .model import FUNCTION_NAMES, RobotModel, build
+from modelgen.description import RobotDescription, shipped_robots
+from modelgen.model import FUNCTION_NAMES, RobotModel, build
 
 #: Where ``gpcgen generate`` writes by default: ``generated/`` at the project's top.
 DEFAULT_OUT = Path(__file__).resolve().parent.parent / "generated"
@@ -230,6 +230,6 @@ def check(model: RobotModel, out: Path = DEFAULT_OUT) -> CheckResult:
 
 def generate_robot(name_or_path, out: Path = DEFAULT_OUT) -> Path:
     """Load, build and write one robot; convenience for scripts and tests."""
-    from .description import load_description
+    from modelgen.description import load_description
 
     return write(build(load_description(name_or_path)), out)

@@ -45,10 +45,10 @@ import hashlib
 import pathlib
 from dataclasses import dataclass, field
 
-from .errors import GpcgenError
-from .geometry import REACH_RTOL, _reach_problem, arm_reach, attachment_point
-from .names import name_problem
-from .tomltable import TomlTable, decode_toml, read_bytes
+from modelgen.errors import GpcgenError
+from modelgen.geometry import REACH_RTOL, _reach_problem, arm_reach, attachment_point
+from modelgen.names import name_problem
+from modelgen.tomltable import TomlTable, decode_toml, read_bytes
 
 __all__ = [
     "SCHEMA",

@@ -19,7 +19,7 @@ import numbers
 import casadi as ca
 import numpy as np
 
-from .errors import GpcgenError
+from modelgen.errors import GpcgenError
 
 # Coefficients b_0..b_13 of the degree-13 diagonal Pade approximant of exp (Higham 2005, Table 10.4).
 PADE13 = (

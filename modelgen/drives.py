@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import casadi as ca
 
-from .description import RobotDescription
+from modelgen.description import RobotDescription
 
 
 @dataclass(frozen=True)

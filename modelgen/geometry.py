@@ -13,7 +13,7 @@ import math
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:  # for the annotations only: description imports this module
-    from .description import RobotDescription
+    from modelgen.description import RobotDescription
 
 __all__ = ["REACH_RTOL", "attachment_point", "arm_reach"]
 

@@ -6,9 +6,9 @@ from typing import Any
 
 import numpy as np
 
-from .description import Link, RobotDescription
-from .geometry import arm_reach
-from .model import FUNCTION_NAMES, RobotModel
+from modelgen.description import Link, RobotDescription
+from modelgen.geometry import arm_reach
+from modelgen.model import FUNCTION_NAMES, RobotModel
 
 
 def parse_pose(text: str, dof: int) -> np.ndarray:

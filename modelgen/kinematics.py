@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import casadi as ca
 
-from .description import RobotDescription
+from modelgen.description import RobotDescription
 
 
 def rotation(phi):

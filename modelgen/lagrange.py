@@ -14,8 +14,8 @@ from dataclasses import dataclass
 
 import casadi as ca
 
-from .description import RobotDescription
-from .kinematics import body_points
+from modelgen.description import RobotDescription
+from modelgen.kinematics import body_points
 
 
 @dataclass(frozen=True)

@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import casadi as ca
 
-from .projection import ProjectedModel
+from modelgen.projection import ProjectedModel
 
 FORMS = ("difference", "half-velocity")
 DEFAULT_THRESHOLD = 1e-7

@@ -20,15 +20,15 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from . import description as _description
-from .description import RobotDescription
-from .discretize import zoh_function
-from .drives import drive_parameters
-from .errors import GpcgenError
-from .kinematics import constraints
-from .lagrange import physical_model
-from .linearize import DEFAULT_THRESHOLD, FORMS, state_matrix, velocity_block
-from .projection import project
+from modelgen import description as _description
+from modelgen.description import RobotDescription
+from modelgen.discretize import zoh_function
+from modelgen.drives import drive_parameters
+from modelgen.errors import GpcgenError
+from modelgen.kinematics import constraints
+from modelgen.lagrange import physical_model
+from modelgen.linearize import DEFAULT_THRESHOLD, FORMS, state_matrix, velocity_block
+from modelgen.projection import project
 
 #: RK4 substeps of :attr:`RobotModel.plant_step` (mechanical plant) per call.
 PLANT_SUBSTEPS = 4

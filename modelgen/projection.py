@@ -18,9 +18,9 @@ from dataclasses import dataclass
 
 import casadi as ca
 
-from .description import RobotDescription
-from .kinematics import inverse_kinematics, null_space_blocks
-from .lagrange import PhysicalModel
+from modelgen.description import RobotDescription
+from modelgen.kinematics import inverse_kinematics, null_space_blocks
+from modelgen.lagrange import PhysicalModel
 
 
 @dataclass(frozen=True)

@@ -36,7 +36,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import GpcgenError
+from modelgen.errors import GpcgenError
 
 __all__ = ["REQUIRED", "ScenarioError", "TomlTable", "typename", "close_match", "decode_toml", "read_bytes",
            "read_toml"]

@@ -17,12 +17,12 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from . import codegen
-from .cbuild import compile_shared
-from .description import load_description
-from .kinematics import constraints
-from .lagrange import physical_model
-from .model import FUNCTION_NAMES, PoseError, RobotModel, build
+from modelgen import codegen
+from modelgen.cbuild import compile_shared
+from modelgen.description import load_description
+from modelgen.kinematics import constraints
+from modelgen.lagrange import physical_model
+from modelgen.model import FUNCTION_NAMES, PoseError, RobotModel, build
 
 CHECKS = (
     ("c_vs_casadi", "generated C vs CasADi (rel)"),

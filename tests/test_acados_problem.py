@@ -1,10 +1,10 @@
 """The problem the benchmark gives acados: its JSON round trip and its posing, checked without acados.
 
-The driver (:mod:`controllers.peers.acados_driver`) poses the incremental GPC problem as an optimal
+The driver (:mod:`controllers.bench.peers.acados_driver`) poses the incremental GPC problem as an optimal
 control problem with ``Nu`` shooting intervals and the outputs after ``Nu`` as a terminal cost
 (the zero increments after the control horizon eliminated). Here that posing is condensed by hand
 (the states as affine functions of the increments) and solved densely, with quadprog when it has
-bounds, and its sequence is compared with the numpy GPC's (:class:`controllers.gpc.GPC`) on the
+bounds, and its sequence is compared with the numpy GPC's (:class:`controllers.gpc.controller.GPC`) on the
 same model with an affine term, which must be the same QP exactly.
 """
 
@@ -15,8 +15,8 @@ import json
 import numpy as np
 import pytest
 
-from controllers.gpc import GPC
-from controllers.peers.acados_driver import FIELDS, ProblemError, load_problem, problem_dict, stage_layout
+from controllers.gpc.controller import GPC
+from controllers.bench.peers.acados_driver import FIELDS, ProblemError, load_problem, problem_dict, stage_layout
 
 
 def _problem(N: int, Nu: int, bounded: bool, seed: int = 3) -> dict:
@@ -138,7 +138,7 @@ def test_the_posing_has_no_bounds_without_the_problems():
 
 
 def test_the_driver_refuses_bad_arguments_before_loading_acados(tmp_path, capsys):
-    from controllers.peers.acados_driver import main
+    from controllers.bench.peers.acados_driver import main
 
     path = tmp_path / "p.json"
     path.write_text(json.dumps({**_problem(8, 3, bounded=False), "Nu": 0}))
@@ -153,7 +153,7 @@ def test_the_driver_refuses_bad_arguments_before_loading_acados(tmp_path, capsys
 
 
 def test_a_missing_environment_is_a_one_line_reason(tmp_path):
-    from controllers.peers.acados_peer import PeerUnavailable, acados_python
+    from controllers.bench.peers.acados_peer import PeerUnavailable, acados_python
 
     with pytest.raises(PeerUnavailable) as info:
         acados_python(tmp_path / "no-venv", install=False)

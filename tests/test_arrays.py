@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from controllers.arrays import finite_matrix, finite_vector
+from controllers.numerics.arrays import finite_matrix, finite_vector
 
 
 class OwnError(ValueError):

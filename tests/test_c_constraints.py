@@ -2,7 +2,7 @@
 
 * closed-loop runs of the MIMO scenario (absolute and incremental GPC, both observers) with bounds
   that the unconstrained run exceeds: the C loop (``gpcgen_dims.constrained``) and
-  :class:`controllers.loop.ReferenceLoop` (the numpy :class:`controllers.gpc.GPC` with bounds) at
+  :class:`controllers.loop.reference.ReferenceLoop` (the numpy :class:`controllers.gpc.controller.GPC` with bounds) at
   every sample to the criterion of the unconstrained loop (``tests/test_c_loop.py``), the bounds
   met by every applied input, and the bounds active on many samples;
 * every new status provoked: ``GPCGEN_ERR_BOUNDS`` at create, ``GPCGEN_ERR_INFEASIBLE_INPUT`` at a
@@ -17,16 +17,16 @@ import dataclasses
 import numpy as np
 import pytest
 
-from controllers import loop_model
-from controllers.c import binding
-from controllers.c import build as loopbuild
+from controllers.loop import model as loop_model
+from controllers.loop import binding
+from controllers.loop import build as loopbuild
 from controllers.engine.plants import LTIPlant, StepDisturbance, discretise_system
 from controllers.experiments import lti_c
 from controllers.experiments.lti_scenario import load_scenario
 from controllers.experiments.scenario_file import scenario_path
-from controllers.gpc import SLACK_REF
-from controllers.loop import LoopStepError, ReferenceLoop
-from controllers.qp import PRIMAL_RTOL
+from controllers.gpc.controller import SLACK_REF
+from controllers.loop.reference import LoopStepError, ReferenceLoop
+from controllers.gpc.qp import PRIMAL_RTOL
 
 # the criterion of tests/test_c_loop.py: every entry to 1e-9 of itself, with an absolute floor of
 # 64 eps times the signal's peak where it crosses zero. With active bounds the floor is
@@ -284,7 +284,7 @@ def test_bad_soft_bounds_are_refused_at_create(lti, override, dims, status):
 
 
 def test_z_offset_is_checked():
-    from controllers.gpc import GPC, GPCError
+    from controllers.gpc.controller import GPC, GPCError
 
     A, B, C = np.eye(2) * 0.9, np.eye(2), np.eye(2)
     g = GPC(A, B, C, N=4, Nu=2, Qu=0.1, z_max=1.0)

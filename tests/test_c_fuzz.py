@@ -14,9 +14,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from controllers.c import harness
+from controllers.engine import harness
 from controllers.experiments import lti_c
-from controllers.experiments import robot_cases
+from controllers.bench import robot_cases
 
 STEPS = 100_000
 

@@ -6,7 +6,7 @@
 * a controller created with ``S0`` = the initial factor of another (``gpcgen_initial_factor``)
   gives the same log bit for bit, through ctypes and through the harness on a robot;
 * a bad ``S0`` is refused (non-finite, not lower triangular, of the wrong shape);
-* ``S_init`` against the DARE and against :func:`controllers.kalman.steady_state`.
+* ``S_init`` against the DARE and against :func:`controllers.estimation.kalman.steady_state`.
 """
 
 from __future__ import annotations
@@ -17,12 +17,13 @@ import numpy as np
 import pytest
 import scipy.linalg
 
-from controllers import loop_model
-from controllers.c import binding, harness
-from controllers.c import build as loopbuild
-from controllers.experiments import robot_cases
-from controllers.kalman import steady_state
-from controllers.loop import ReferenceLoop
+from controllers.loop import model as loop_model
+from controllers.loop import binding
+from controllers.engine import harness
+from controllers.loop import build as loopbuild
+from controllers.bench import robot_cases
+from controllers.estimation.kalman import steady_state
+from controllers.loop.reference import ReferenceLoop
 
 #: Kalman tolerance of the designs below.
 TOL = 1e-12
@@ -142,7 +143,7 @@ def test_numpy_twin_takes_the_same_initial_factor(lti):
 
 def test_initial_factor_is_the_steady_state(lti):
     """S_init S_init^T against the filtered covariance of the DARE, and S_init against the numpy
-    steady state of :func:`controllers.kalman.steady_state` on the same prediction model."""
+    steady state of :func:`controllers.estimation.kalman.steady_state` on the same prediction model."""
     lib, spec = lti
     settings = _settings(spec)
     loop = binding.CLoop(lib, spec, settings)
@@ -156,7 +157,7 @@ def test_initial_factor_is_the_steady_state(lti):
     P = scipy.linalg.solve_discrete_are(Ap.T, Cp.T, Q, R)
     Sigma = P - P @ Cp.T @ np.linalg.solve(Cp @ P @ Cp.T + R, Cp @ P)
     # the iteration stops when ||dS|| <= tol ||S||; the error left is about tol rho^2 / (1 - rho^2)
-    # relative (controllers.kalman.steady_state), rho the spectral radius of the estimator's
+    # relative (controllers.estimation.kalman.steady_state), rho the spectral radius of the estimator's
     # closed loop (0.47 here), doubled from S to S S^T, and at least tol; times 10 for the DARE
     # solver's own rounding: 2e-11, where 1.6e-13 is measured
     rho = np.max(np.abs(np.linalg.eigvals(Ap - Ap @ loop.filter_gain @ Cp)))

@@ -1,8 +1,8 @@
-"""The compiled loop's interior-point method (controllers/c/ipm.c): the Riccati solver with bounds.
+"""The compiled loop's interior-point method (controllers/clib/ipm.c): the Riccati solver with bounds.
 
 * Closed-loop LTI runs of the MIMO scenario (absolute and incremental GPC, both observers) with
   input and rate bounds the unconstrained run exceeds: the C loop with ``GPCGEN_SOLVER_RICCATI``
-  against :class:`controllers.loop.ReferenceLoop` with the same solver (controllers/ipm.py) at
+  against :class:`controllers.loop.reference.ReferenceLoop` with the same solver (controllers/gpc/ipm.py) at
   every sample, and against the C loop's active set (the condensed solver).
 * Single bounded steps from random states, references and bounds: the first move of the
   interior-point method against the active set's to 1e-8 relative.
@@ -21,9 +21,11 @@ import dataclasses
 import numpy as np
 import pytest
 
-from controllers.c import binding, harness
-from controllers.experiments import lti_c, robot_cases
-from controllers.loop import ReferenceLoop
+from controllers.loop import binding
+from controllers.engine import harness
+from controllers.experiments import lti_c
+from controllers.bench import robot_cases
+from controllers.loop.reference import ReferenceLoop
 from test_c_constraints import NAME, _cases, _plant, _run, lti  # noqa: F401  (the module fixture)
 from test_c_fuzz import _bounds_cases, _check
 from test_c_memory import SANITIZE, SHORT, _sanitizer_env, _short_config, counted_run
@@ -31,7 +33,7 @@ from test_c_robot import _both
 
 #: C against numpy, both by the interior-point method, and against the C loop's active set, per
 #: sample and entry: |c - r| <= RTOL (|r| + peak of the signal). The interior-point method stops
-#: when its scaled residuals are below controllers.ipm.TOL = 1e-11, each backend at its own
+#: when its scaled residuals are below controllers.gpc.ipm.TOL = 1e-11, each backend at its own
 #: rounding of them (an iteration more or fewer on a few samples), and the closed loop carries the
 #: difference on. Measured worst: 2.3e-10 (numpy) and 2.8e-10 (active set) over the four LTI runs,
 #: 9.8e-11 and 1.1e-9 on the robot run; 1e-8 is 9 to 100 times that.
@@ -87,7 +89,7 @@ def test_the_warm_start_saves_iterations_and_a_reset_forgets_it(lti, monkeypatch
     """Both loops start each solve from the last one's point (checked above: the same iterations),
     which takes fewer iterations than a cold start every sample; after a reset the first solve is
     cold again, as in a new loop."""
-    from controllers.gpc import GPC
+    from controllers.gpc.controller import GPC
 
     lib, spec, sc = lti
     ctrl, observer, case = _cases(sc)[1]
@@ -289,7 +291,7 @@ def test_single_precision_ipm_robot_run(build, tmp_path):
     closeness as the unconstrained loop's (tests/test_c_precision.py: its bounds, 10 times what it
     measured there; measured here 2.7e-2 (u) and 3.3e-2 (xhat) of the peaks, the active set's
     single run 2.2e-2 and 2.8e-2)."""
-    from controllers.c.precision import single_settings
+    from controllers.loop.precision import single_settings
     from test_c_precision import BOUND_MAX
 
     rc = robot_cases.ROBOT_CASES["fivebar-global"]

@@ -1,10 +1,10 @@
-"""Soft output bounds in the compiled loop's Riccati solver (controllers/c/ipm.c, ``dims.nz > 0``).
+"""Soft output bounds in the compiled loop's Riccati solver (controllers/clib/ipm.c, ``dims.nz > 0``).
 
 * Closed-loop LTI runs of the MIMO scenario (absolute and incremental GPC, both observers) with
   soft bounds on the outputs that the unconstrained run's estimates cross, alone and, on two
   states of their own (``Cz``), beside input and rate bounds that bind: the C loop with
-  ``GPCGEN_SOLVER_RICCATI`` against :class:`controllers.loop.ReferenceLoop` with the same solver
-  (controllers/ipm.py) and against the C loop's condensed solver (the active set), at every sample.
+  ``GPCGEN_SOLVER_RICCATI`` against :class:`controllers.loop.reference.ReferenceLoop` with the same solver
+  (controllers/gpc/ipm.py) and against the C loop's condensed solver (the active set), at every sample.
 * A robot run (fivebar, mechanical model: an affine term, so the z rows' offsets) with a soft
   bound on a joint velocity that binds during the move, on both backends and both solvers.
 * No heap allocation in a soft step, ``-fsanitize=address,undefined`` on a soft robot run and
@@ -21,9 +21,11 @@ import dataclasses
 import numpy as np
 import pytest
 
-from controllers.c import binding, harness
-from controllers.experiments import lti_c, robot_cases
-from controllers.loop import ReferenceLoop
+from controllers.loop import binding
+from controllers.engine import harness
+from controllers.experiments import lti_c
+from controllers.bench import robot_cases
+from controllers.loop.reference import ReferenceLoop
 from test_c_constraints import _cases, _run, lti  # noqa: F401  (the module fixture)
 from test_c_ipm import _near
 from test_c_memory import SANITIZE, SHORT, _sanitizer_env, _short_config, counted_run
@@ -96,7 +98,7 @@ def test_soft_closed_loop_matches_the_numpy_twin_and_the_condensed_solver(lti, i
     else:
         # soft bounds alone: a slack held at zero (its side not reached) gets a barrier weight
         # lambda / t of 1e19 and more, and the rounding of its step grows the dual residual in
-        # the last iterations until both backends stop at their best iterate (controllers.ipm.
+        # the last iterations until both backends stop at their best iterate (controllers.gpc.ipm.
         # TOL_STALL), each in its own iteration; their answers stay within SOFT_RTOL
         assert np.max(np.abs(c["iterations"] - r["iterations"])) <= 6
     assert np.count_nonzero(c["iterations"]) >= 20 and np.count_nonzero(c["active"]) >= 20
@@ -212,7 +214,7 @@ def test_single_precision_soft_ipm_robot_run(build, tmp_path):
     (-DGPCGEN_SINGLE, the single tolerances of ipm.c) against double: the closeness of the
     unconstrained loop's (tests/test_c_precision.py: its bounds; measured here 2.7e-2 (u) and
     3.4e-2 (xhat) of the peaks, as with hard bounds in tests/test_c_ipm.py)."""
-    from controllers.c.precision import single_settings
+    from controllers.loop.precision import single_settings
     from test_c_precision import BOUND_MAX
 
     rc = robot_cases.ROBOT_CASES["fivebar-global"]
@@ -280,9 +282,9 @@ def test_more_outputs_than_stage_states(build, kind, Nu):
     1.8e-9 and 2.6e-9 with the input bound, 4.4e-7 with the soft bounds beside it (the numpy
     twin's interior point is as far from the condensed answer there, and 3.9e-7 from the C one:
     what the stopping test allows at that soft weight)."""
-    from controllers.c import solver_times as st
-    from controllers.c.build import build_library
-    from controllers.loop_model import lti_model
+    from controllers.bench import solver_times as st
+    from controllers.loop.build import build_library
+    from controllers.loop.model import lti_model
 
     A, B, C = st._random_model(np.random.default_rng(3), 1, 1, 4)
     spec = lti_model("ipm_tall_1_1_4", A, B, C, "discrete", build / "tall")

@@ -7,7 +7,7 @@
 * whole closed-loop runs of the SISO and MIMO scenario files: inputs and estimates at every sample
   against :func:`controllers.experiments.lti.run_scenario` (the numpy GPC and observers), through ctypes
   and through the C harness;
-* the numpy twin of the loop (:class:`controllers.loop.ReferenceLoop`) against the same runs.
+* the numpy twin of the loop (:class:`controllers.loop.reference.ReferenceLoop`) against the same runs.
 
 The C code is compiled once per pytest run (a fixture of the widest scope; the build is cached
 by content in pytest's temporary directory).
@@ -19,11 +19,11 @@ import numpy as np
 import pytest
 import scipy.linalg
 
-from controllers import loop_model
-from controllers.c import binding
-from controllers.c import build as loopbuild
+from controllers.loop import model as loop_model
+from controllers.loop import binding
+from controllers.loop import build as loopbuild
 from controllers.experiments import lti_c
-from controllers.loop import ReferenceLoop
+from controllers.loop.reference import ReferenceLoop
 from controllers.engine.plants import LTIPlant, StepDisturbance, discretise_system
 from controllers.experiments.lti import run_scenario
 from controllers.experiments.lti_scenario import load_scenario

@@ -23,10 +23,10 @@ import subprocess
 
 import pytest
 
-from controllers.c import build as loopbuild
-from controllers.c import harness
+from controllers.loop import build as loopbuild
+from controllers.engine import harness
 from controllers.experiments import lti_c
-from controllers.experiments import robot_cases
+from controllers.bench import robot_cases
 from modelgen import cbuild
 
 from conftest import require_tool

@@ -6,7 +6,7 @@
   arithmetic); so does the model code rendered for float;
 * :func:`modelgen.codegen.render_functions` is reproducible and its float code calls no double
   math function;
-* a robot case in the harness in single against double (:func:`controllers.c.precision.compare_precisions`):
+* a robot case in the harness in single against double (:func:`controllers.bench.precision.compare_precisions`):
   the single run is stable, computed in float, and within a bound set from the measurement.
 """
 
@@ -18,10 +18,10 @@ import subprocess
 import numpy as np
 import pytest
 
-from controllers.c import harness
-from controllers.c.build import C_DIR, LIBRARY_SOURCES
-from controllers.c.precision import SIGNALS, compare_precisions
-from controllers.loop_model import LoopError
+from controllers.engine import harness
+from controllers.loop.build import C_DIR, LIBRARY_SOURCES
+from controllers.bench.precision import SIGNALS, compare_precisions
+from controllers.loop.model import LoopError
 from modelgen.cbuild import STRICT_FLAGS, compiler
 from modelgen.codegen import render_functions
 

@@ -1,8 +1,8 @@
 """The compiled loop with the Riccati solver (``gpcgen_dims.solver``) against the numpy twin.
 
 * Closed-loop LTI runs of the scenario files through ctypes: the C loop with
-  ``GPCGEN_SOLVER_RICCATI`` against :class:`controllers.loop.ReferenceLoop` with the same solver
-  (controllers/riccati.py), and against the reference runs of the condensed solver, u and the
+  ``GPCGEN_SOLVER_RICCATI`` against :class:`controllers.loop.reference.ReferenceLoop` with the same solver
+  (controllers/gpc/riccati.py), and against the reference runs of the condensed solver, u and the
   estimate at every sample.
 * Robot runs (C harness against the numpy loop), both with the recursion: fivebar at N = 10, also
   against the condensed C run, and platform-4rrr at N = 60.
@@ -24,15 +24,17 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from controllers import loop_model
-from controllers.c import binding, harness
-from controllers.c import build as loopbuild
+from controllers.loop import model as loop_model
+from controllers.loop import binding
+from controllers.engine import harness
+from controllers.loop import build as loopbuild
 from controllers.engine.plants import LTIPlant, StepDisturbance, discretise_system
-from controllers.experiments import lti_c, robot_cases
+from controllers.experiments import lti_c
+from controllers.bench import robot_cases
 from controllers.experiments.lti import run_scenario
 from controllers.experiments.lti_scenario import load_scenario
 from controllers.experiments.scenario_file import scenario_path
-from controllers.loop import ReferenceLoop
+from controllers.loop.reference import ReferenceLoop
 from modelgen import cbuild
 from test_c_loop import LOOP_RTOL, SCENARIOS, _close, _worst
 from test_c_memory import INTERPOSER, SANITIZE, SHORT, _sanitizer_env, _short_config

@@ -13,8 +13,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from controllers.c import harness
-from controllers.experiments import robot_cases
+from controllers.engine import harness
+from controllers.bench import robot_cases
 from controllers.engine.log import SimulationLog
 
 #: As in tests/test_c_loop.py: |c - r| <= RTOL |r| + RTOL max|r| per sample and entry.

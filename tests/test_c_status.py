@@ -20,10 +20,10 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from controllers import loop_model
-from controllers.c import binding
-from controllers.c import build as loopbuild
-from controllers.loop import LoopStepError, ReferenceLoop
+from controllers.loop import model as loop_model
+from controllers.loop import binding
+from controllers.loop import build as loopbuild
+from controllers.loop.reference import LoopStepError, ReferenceLoop
 
 STEPS_BEFORE = 12
 STEPS_AFTER = 15
@@ -265,7 +265,7 @@ def test_wrong_dimensions_at_create(models, override):
 UBSAN_SIZES = r"""
 import ctypes, sys
 
-from controllers.c import binding
+from controllers.loop import binding
 
 lib = binding.CLibrary(sys.argv[1])
 for ny, nq, nf, nu in ((100000, 1, 1, 1), (40000, 100000, 1, 1), (1, 1, 100000, 30000)):
@@ -305,7 +305,7 @@ UBSAN_ZOH = r"""
 import ctypes, sys
 import numpy as np
 
-from controllers.c import binding
+from controllers.loop import binding
 
 lib = binding.CLibrary(sys.argv[1])
 one = np.ones(1)

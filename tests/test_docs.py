@@ -184,14 +184,14 @@ def test_checker_reports_dangling_references():
         "docs/example.md:3: §4: no heading '## 4 ...' here"]
     # relative to the referring file: docs/README.md may name conventions.md
     assert dangling_references("conventions.md section 8", "docs/README.md") == []
-    assert dangling_references("conventions.md section 8", "controllers/gpc.py") == [
-        "controllers/gpc.py:1: conventions.md names no file of the repository"]
+    assert dangling_references("conventions.md section 8", "controllers/gpc/controller.py") == [
+        "controllers/gpc/controller.py:1: conventions.md names no file of the repository"]
 
 
 def test_scan_covers_code_docs_and_headers():
     """The scan sees the kinds of file the references live in (a guard against scanning nothing)."""
     files = set(repository_files())
-    for name in ("README.md", "controllers/gpc.py", "controllers/c/gpcgen.h", "modelgen/description.py",
+    for name in ("README.md", "controllers/gpc/controller.py", "controllers/clib/gpcgen.h", "modelgen/description.py",
                  "docs/conventions.md", "docs/embedding.md", "pyproject.toml"):
         assert name in files, name
     assert not any(f.startswith("generated/") for f in files)
@@ -258,7 +258,7 @@ def test_python_example_runs(page, number, code, tmp_path):
 @pytest.mark.parametrize("page, number, code", C_BLOCKS, ids=_ids(C_BLOCKS))
 def test_c_example_compiles_and_runs(page, number, code, tmp_path):
     """Strict flags, the loop's sources and the generated robot the example includes; exit status 0."""
-    from controllers.c import build as loopbuild
+    from controllers.loop import build as loopbuild
 
     headers = [h for h in re.findall(r'#include\s+"([\w-]+)\.h"', code) if not h.startswith("gpcgen")]
     sources = [src for h in headers for src in (ROOT / "generated").glob(f"*/{h}.c")]
@@ -364,7 +364,7 @@ def dangling_code_references(text: str, root: Path = ROOT) -> list[str]:
 def test_code_checker_reports_dangling_paths_and_names():
     text = ("see controllers/cloop.py and `controllers.simulate.simulate`, but controllers/engine/simulate.py, "
             "scenarios/NAME.toml, :func:`controllers.engine.simulate.simulate`, ``modelgen.errors.GpcgenError`` "
-            "and :attr:`controllers.mapc.MAPC.kalman_unconverged_samples` are fine")
+            "and :attr:`controllers.adaptive.mapc.MAPC.kalman_unconverged_samples` are fine")
     assert dangling_code_references(text) == ["controllers/cloop.py", "controllers.simulate.simulate"]
 
 

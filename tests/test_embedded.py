@@ -1,8 +1,8 @@
-"""The embedded targets (:mod:`controllers.embedded`) on an exported controller: strict cross builds that
+"""The embedded targets (:mod:`controllers.export.embedded`) on an exported controller: strict cross builds that
 link, fit and use no heap, and the exported example under qemu-arm logging what the host build logs.
 
 The folder is ``gpcgen export`` of robot-s-curve's global GPC at N = 10 / Nu = 5, shortened to
-0.8 s (:func:`controllers.export_bench.export_folder`). The checks that need a cross toolchain
+0.8 s (:func:`controllers.bench.export_folder.export_folder`). The checks that need a cross toolchain
 are marked ``embedded`` (``make test-embedded``, not in ``make test``); each skips with a one-line
 reason when its toolchain is missing and fails under ``GPCGEN_REQUIRE_TOOLS=1``. The figures they
 measure (sizes per target, static RAM, the qemu runs' deviation from the host's) are written to
@@ -16,8 +16,8 @@ import json
 import numpy as np
 import pytest
 
-from controllers import embedded as em
-from controllers.c.build import C_DIR
+from controllers.export import embedded as em
+from controllers.loop.build import C_DIR
 from modelgen.cbuild import CompileError, build_root
 from conftest import require_tool
 
@@ -29,7 +29,7 @@ SINGLE_RTOL = 1e-4
 
 SINGLE = em.single_supported(C_DIR / "gpcgen.h")
 needs_single = pytest.mark.skipif(not SINGLE, reason="the loop has no single-precision build yet "
-                                                     "(no gpcgen_real in controllers/c/gpcgen.h)")
+                                                     "(no gpcgen_real in controllers/clib/gpcgen.h)")
 
 
 def _tools(target: str) -> None:
@@ -87,7 +87,7 @@ _FOLDERS: dict = {}
 
 def exported(precision: str):
     """The exported folder in ``precision``, made once per test run."""
-    from controllers.export_bench import export_folder
+    from controllers.bench.export_folder import export_folder
 
     from controllers.export.case import ExportError
 
@@ -171,12 +171,12 @@ def test_bare_metal_firmware_links_fits_and_uses_no_heap(target, precision, figu
 @pytest.mark.parametrize("target, precision", [("cortex-m7", "double"), ("cortex-m7", "single"),
                                                ("cortex-m4f", "single")])
 def test_the_loop_compiles_strictly_for_bare_metal_and_uses_no_heap(target, precision, figures):
-    """The loop's own sources (controllers/c), -Wdouble-promotion in single: no double left in the float build."""
-    from controllers.c.build import library_sources
+    """The loop's own sources (controllers/clib), -Wdouble-promotion in single: no double left in the float build."""
+    from controllers.loop.build import library_sources
 
     _tools(target)
     if precision == "single" and not SINGLE:
-        pytest.skip("the loop has no single-precision build (no gpcgen_real in controllers/c/gpcgen.h)")
+        pytest.skip("the loop has no single-precision build (no gpcgen_real in controllers/clib/gpcgen.h)")
     t = em.get_target(target)
     objects = em.compile_library(t, em.SourceSet(library=library_sources(), example=[], include=[C_DIR]), precision)
     assert em.heap_references(t, objects) == {}
@@ -210,7 +210,7 @@ def test_the_exported_example_links_for_bare_metal_too():
     pytest.param("single", SINGLE_RTOL, marks=needs_single),
 ])
 def test_exported_example_under_qemu_logs_what_the_host_build_logs(precision, rtol, figures, tmp_path):
-    from controllers.export_bench import host_run, qemu_run
+    from controllers.bench.export_folder import host_run, qemu_run
 
     _tools("arm-linux")
     folder = exported(precision)

@@ -17,9 +17,9 @@ import controllers.engine.simulate as engine
 from controllers.engine.control import JointPID, LoopController, ObservedGPC, ScalarController, kalman_design
 from controllers.engine.plants import LTIPlant, RobotPlant, SimulationError, StepDisturbance, selector_output
 from controllers.engine.simulate import StepFailure, simulate
-from controllers.gpc import GPC
-from controllers.loop import ReferenceLoop
-from controllers.loop_model import LoopSettings, lti_model
+from controllers.gpc.controller import GPC
+from controllers.loop.reference import ReferenceLoop
+from controllers.loop.model import LoopSettings, lti_model
 
 A = np.array([[1.0, 0.1], [-0.05, 0.9]])
 B = np.array([[0.0], [0.1]])
@@ -95,8 +95,8 @@ def test_numpy_twin_of_the_c_loop_on_lti_plant(tmp_path):
 
 
 def test_compiled_loop_on_lti_plant(tmp_path):
-    from controllers.c.binding import CLibrary, CLoop
-    from controllers.c.build import build_library
+    from controllers.loop.binding import CLibrary, CLoop
+    from controllers.loop.build import build_library
 
     spec, settings = _lti_loop(tmp_path)
     lib = CLibrary(build_library([spec], tmp_path))
@@ -114,7 +114,7 @@ def test_compiled_loop_on_lti_plant(tmp_path):
 
 @pytest.fixture(scope="module")
 def fivebar_cases(tmp_path_factory):
-    from controllers.experiments.robot_cases import RobotCase, robot_setup
+    from controllers.bench.robot_cases import RobotCase, robot_setup
 
     build = tmp_path_factory.mktemp("engine-robot")
     out = {}
@@ -144,8 +144,8 @@ def test_numpy_twin_on_robot_plant(fivebar_cases, kind):
 
 
 def test_compiled_loop_on_robot_plant(fivebar_cases):
-    from controllers.c.binding import CLibrary, CLoop
-    from controllers.c.build import build_library
+    from controllers.loop.binding import CLibrary, CLoop
+    from controllers.loop.build import build_library
 
     build, setups = fivebar_cases
     setup = setups["mechanical"]
@@ -157,7 +157,7 @@ def test_compiled_loop_on_robot_plant(fivebar_cases):
 
 
 def test_pid_on_robot_plant_with_drives(fivebar_cases):
-    from controllers.pid import DecentralisedPID, tune_drive_pid
+    from controllers.robot.pid import DecentralisedPID, tune_drive_pid
 
     _, setups = fivebar_cases
     setup = setups["global"]

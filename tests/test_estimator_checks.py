@@ -1,8 +1,8 @@
 """Settings with no steady-state Kalman filter are refused the same way by both paths.
 
-``controllers.kalman.steady_state`` (the numpy filter) and the creation of the state-dependent loop
-(``controllers.loop.ReferenceLoop`` and the compiled ``CLoop`` both run
-``controllers.loop.check_estimable`` before any step) must refuse a
+``controllers.estimation.kalman.steady_state`` (the numpy filter) and the creation of the state-dependent loop
+(``controllers.loop.reference.ReferenceLoop`` and the compiled ``CLoop`` both run
+``controllers.loop.reference.check_estimable`` before any step) must refuse a
 singular measurement noise, a non-detectable ``(A, C)`` and a non-stabilisable ``(A, G Sq)`` with
 the same message; a detectable case still converges to scipy's DARE solution. Run with
 ``-W error::RuntimeWarning``: no numpy warning may escape.
@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 import scipy.linalg as sla
 
-from controllers.kalman import KalmanError, steady_state
-from controllers.loop_model import LoopError, LoopSettings, lti_model
+from controllers.estimation.kalman import KalmanError, steady_state
+from controllers.loop.model import LoopError, LoopSettings, lti_model
 
 pytestmark = pytest.mark.filterwarnings("error::RuntimeWarning")
 
@@ -40,7 +40,7 @@ REFUSED = [
 
 def _loop_settings(tmp_path, label, A, C, G, Sq, Sr):
     """The settings of a loop on this model, and the loop created from them (where the check runs)."""
-    from controllers.loop import ReferenceLoop
+    from controllers.loop.reference import ReferenceLoop
 
     name = "m_" + "".join(ch if ch.isalnum() else "_" for ch in label)
     spec = lti_model(name, A, np.ones((A.shape[0], 1)), C, "discrete", tmp_path)

@@ -258,8 +258,8 @@ def _c_array(source: str, name: str) -> np.ndarray:
 def test_the_initial_factor_is_the_project_loops_bit_for_bit(lti):
     """S0 in the folder is what the project's loop computes at create for the same settings, so that
     the exported controller iterates nothing at setup and starts as the project's does."""
-    from controllers.c.binding import CLibrary, CLoop
-    from controllers.c.build import build_library
+    from controllers.loop.binding import CLibrary, CLoop
+    from controllers.loop.build import build_library
     from controllers.experiments.export_cases import lti_case
     from controllers.experiments.lti_scenario import load_scenario
 
@@ -305,7 +305,7 @@ def test_robot_export_builds_alone_and_its_log_is_simulate_c(robot, tmp_path):
 
 def test_robot_export_logs_every_harness_column(robot, tmp_path):
     """xhat and du are not in simulate's robot CSV: the harness's own log of the same run has them."""
-    from controllers.c import harness
+    from controllers.engine import harness
     from controllers.experiments.robot import harness_inputs
     from controllers.experiments.robot_scenario import load_robot_scenario, prepare
 

@@ -12,7 +12,7 @@ import pytest
 from click.testing import CliRunner
 
 import cli
-from controllers import export_bench as eb
+from controllers.bench import export_folder as eb
 
 _NUMBER = r"\d+(?:\.\d+)?"
 
@@ -95,7 +95,7 @@ def test_report_without_a_single_build_says_what_is_not_measured():
 @pytest.mark.embedded
 def test_bench_export_quick_prints_its_tables_and_verdicts():
     from conftest import require_tool
-    from controllers import embedded as em
+    from controllers.export import embedded as em
 
     for target in em.TARGETS.values():
         for tool in target.tools():

@@ -1,4 +1,4 @@
-"""State-space GPC (controllers.gpc) against references built element by element in this file.
+"""State-space GPC (controllers.gpc.controller) against references built element by element in this file.
 
 The reference criterion is written from paper 000, eq 9, by stepping the *original* model
 forward with the decision vector (move blocking or integrated increments done by hand, no
@@ -15,7 +15,7 @@ import scipy.linalg
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from controllers.gpc import GPC, GPCError, GPCRankError, GPCSolution, prediction_matrices
+from controllers.gpc.controller import GPC, GPCError, GPCRankError, GPCSolution, prediction_matrices
 
 # prediction matrices against a simulation: same operations in another order; the error is
 # measured at 3e-15 of the largest entry (300 random systems, unstable ones included), so

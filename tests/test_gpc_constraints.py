@@ -1,4 +1,4 @@
-"""Constrained GPC (controllers.gpc with bounds, controllers.qp) against independent references.
+"""Constrained GPC (controllers.gpc.controller with bounds, controllers.gpc.qp) against independent references.
 
 The reference QP is built here without any code of the controller: the prediction by simulating
 the model for each unit decision vector (superposition), the inputs and increments by evaluating
@@ -16,8 +16,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from scipy.optimize import linprog
 
-from controllers.gpc import GPC, SLACK_REF, GPCError
-from controllers.qp import QPError, QPStatus, solve_box_ls
+from controllers.gpc.controller import GPC, SLACK_REF, GPCError
+from controllers.gpc.qp import QPError, QPStatus, solve_box_ls
 
 # Agreement with the independent solver: the criterion Hessians here have condition numbers below
 # about 1e5 (Qu >= 0.1 against unit-scale Markov parameters), so both solutions carry errors of

@@ -17,10 +17,10 @@ import re
 import numpy as np
 import pytest
 
-from controllers.c.horizon_bench import (AUTO_FACTOR, GROWTH, HorizonBench, HorizonRow, PeerSample,
+from controllers.bench.horizons import (AUTO_FACTOR, GROWTH, HorizonBench, HorizonRow, PeerSample,
                                          control_horizons, growth_exponent, horizon_targets, run_horizon_benchmarks,
                                          solvers)
-from controllers.c.horizon_report import format_horizon
+from controllers.bench.horizon_report import format_horizon
 
 _ROW = re.compile(r"^(condensed|riccati|auto)\s+(unconstrained|bounds)\s+(\d+)\s+(\d+)\s+(.*)$", re.M)
 _VERDICT = re.compile(r"^  (.+): (met|SHORT|SHORT: .+)$", re.M)
@@ -48,7 +48,7 @@ def _made_up(names, step, gpc, acados_us) -> HorizonBench:
                         acados_diff=1e-12, acados_posing="99 intervals")
              for case in ("unconstrained", "bounds")]
     b = HorizonBench(rows=rows, peers=peers, solvers=tuple(names))
-    from controllers.c.horizon_bench import _exponents
+    from controllers.bench.horizons import _exponents
 
     b.exponents = _exponents(b)
     b.targets = horizon_targets(b)
@@ -124,7 +124,7 @@ def test_a_tiny_run_prints_every_row_and_target(tiny):
 
 @pytest.mark.slow
 def test_acados_agrees_with_the_loop_at_a_small_size(tmp_path):
-    from controllers.peers.acados_peer import PeerUnavailable, acados_python
+    from controllers.bench.peers.acados_peer import PeerUnavailable, acados_python
 
     try:
         acados_python()
@@ -161,7 +161,7 @@ def test_the_horizons_option_reaches_the_benchmark(monkeypatch):
     from click.testing import CliRunner
 
     import cli
-    from controllers.c import horizon_bench
+    from controllers.bench import horizons as horizon_bench
 
     seen = {}
 

@@ -5,14 +5,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from controllers.identification import (
+from controllers.adaptive.rls import (
     BallProjection,
     IdentificationError,
     RecursiveLeastSquares,
     StableRegionProjection,
 )
-from controllers.identifiers import ExtendedLeastSquares, ProcessIdentifier, ResidualModel
-from controllers.polynomial import Polynomial
+from controllers.adaptive.estimators import ExtendedLeastSquares, ProcessIdentifier, ResidualModel
+from controllers.numerics.polynomial import Polynomial
 
 # Tolerances (atol + rtol * |ref|), one per comparison kind.
 EPS = np.finfo(float).eps

@@ -1,8 +1,8 @@
-"""The interior-point method (controllers.ipm, bounds with ``solver="riccati"``) against references.
+"""The interior-point method (controllers.gpc.ipm, bounds with ``solver="riccati"``) against references.
 
 References: the dense QP of tests/test_gpc_constraints.py (built there by superposition of
 simulations, no code of the controller) solved by quadprog, and the dual active-set method of
-the condensed controller (:mod:`controllers.qp`, another algorithm); the KKT conditions are checked
+the condensed controller (:mod:`controllers.gpc.qp`, another algorithm); the KKT conditions are checked
 with the multipliers the interior-point method reports, on the reference's matrices.
 """
 
@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from controllers.gpc import GPC
+from controllers.gpc.controller import GPC
 from test_gpc_constraints import Reference, _problem, _soft_problem, _soft_reference, _solve_qp
 from test_riccati import robot_model
 
@@ -159,7 +159,7 @@ def test_warm_start_keeps_the_answer_and_saves_iterations():
 
 
 def test_interior_start_carries_the_point_to_a_new_controller_and_refuses_bad_values():
-    from controllers.gpc_checks import GPCError
+    from controllers.gpc.checks import GPCError
     from test_gpc_constraints import _system
 
     rng = np.random.default_rng(11)

@@ -1,4 +1,4 @@
-"""Square-root Kalman filter (controllers.kalman) against independent references.
+"""Square-root Kalman filter (controllers.estimation.kalman) against independent references.
 
 References: ``scipy.linalg.solve_discrete_are`` for the steady state, the conventional Riccati step
 written out here with ``numpy.linalg.solve`` and ``numpy.linalg.cholesky``, exact rational
@@ -16,7 +16,7 @@ import scipy.linalg
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
-from controllers.kalman import (
+from controllers.estimation.kalman import (
     CorrectorPredictorObserver,
     KalmanError,
     KalmanGain,

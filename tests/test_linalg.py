@@ -1,4 +1,4 @@
-"""Householder QR with positive diagonal and triangular solves (controllers.linalg).
+"""Householder QR with positive diagonal and triangular solves (controllers.numerics.linalg).
 
 References are independent: numpy's LAPACK QR (sign-normalised), numpy.linalg.lstsq,
 scipy.linalg.solve_triangular and the defining identities Q^T Q = I, Q R = A.
@@ -12,7 +12,7 @@ import scipy.linalg
 from hypothesis import assume, given
 from hypothesis import strategies as st
 
-from controllers.linalg import (
+from controllers.numerics.linalg import (
     RANK_RTOL,
     LinalgError,
     SingularMatrixError,

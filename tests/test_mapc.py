@@ -12,9 +12,9 @@ import pytest
 from scipy.linalg import solve_discrete_are
 from scipy.signal import lfilter
 
-from controllers.classical_gpc import diophantine, gpc_predictor
-from controllers.classical_gpc import ClassicalGPC, classical_gpc_gain
-from controllers.mapc import (
+from controllers.adaptive.classical_gpc import diophantine, gpc_predictor
+from controllers.adaptive.classical_gpc import ClassicalGPC, classical_gpc_gain
+from controllers.adaptive.mapc import (
     MAPC,
     Adaptation,
     Commissioning,
@@ -25,7 +25,7 @@ from controllers.mapc import (
     reference_trajectory,
     step_response,
 )
-from controllers.polynomial import DELTA, Polynomial
+from controllers.numerics.polynomial import DELTA, Polynomial
 
 # Tolerances (atol + rtol * |ref|), one per comparison kind.
 SIM_RTOL, SIM_ATOL = 1e-10, 1e-10  # realisation / prediction vs direct simulation of the same model

@@ -7,7 +7,7 @@ import pytest
 from scipy.signal import lfilter
 
 import modelgen
-from controllers.pid import DecentralisedPID, PIDError, PIDGains, joint_inertia, tune_drive_pid
+from controllers.robot.pid import DecentralisedPID, PIDError, PIDGains, joint_inertia, tune_drive_pid
 
 RTOL = 1e-12
 ATOL = 1e-12

@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.signal import lfilter
 
-from controllers.polynomial import DELTA, ONE, Polynomial, PolynomialError, as_polynomial
+from controllers.numerics.polynomial import DELTA, ONE, Polynomial, PolynomialError, as_polynomial
 
 # Tolerances, one per comparison kind: atol + rtol * |ref|, or a rounding bound built in the test.
 EPS = np.finfo(float).eps

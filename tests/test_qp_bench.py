@@ -15,7 +15,7 @@ import pytest
 from click.testing import CliRunner
 
 import cli
-from controllers.c.qp_bench import AGREEMENT, CASES, SIZES
+from controllers.bench.qp_peers import AGREEMENT, CASES, SIZES
 
 missing = [name for name in ("daqp", "osqp") if importlib.util.find_spec(name) is None]
 pytestmark = pytest.mark.skipif(bool(missing), reason=f"{', '.join(missing)} not installed (the bench extra)")

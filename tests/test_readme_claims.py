@@ -113,7 +113,7 @@ def test_printed_figure_helpers():
 
 
 def test_bench_model_prints_its_tables_and_verdicts():
-    from modelgen.benchmark import TARGET_GEN_COMPILE_S, TIMED
+    from controllers.bench.model import TARGET_GEN_COMPILE_S, TIMED
 
     result = CliRunner().invoke(cli.main, ["bench", "model", "fivebar"])
     assert result.exit_code == 0, result.output
@@ -173,7 +173,7 @@ def test_bench_controller_python_quick_prints_its_table_and_ratios():
 
 @pytest.mark.slow
 def test_bench_controller_c_quick_prints_its_table_and_verdicts():
-    from controllers.c.bench import MEMORY, P99_FACTOR, SPEEDUP, TARGETS
+    from controllers.bench.compiled_loop import MEMORY, P99_FACTOR, SPEEDUP, TARGETS
     from modelgen.description import shipped_robots
 
     result = CliRunner().invoke(cli.main, ["bench", "controller", "--backend", "c", "--quick", "--no-robot",

@@ -240,8 +240,8 @@ def test_a_user_robot_named_like_a_shipped_one_never_replaces_its_code(place, mo
 def test_gpc_horizons_that_would_hang_are_refused_with_the_limit():
     import numpy as np
 
-    from controllers.gpc import GPC, GPCError
-    from controllers.gpc_checks import MAX_STACK_BYTES
+    from controllers.gpc.controller import GPC, GPCError
+    from controllers.gpc.checks import MAX_STACK_BYTES
 
     with pytest.raises(GPCError, match=r"^N: horizons N = 1000000000.* GiB allowed"):
         GPC(np.eye(2), np.ones((2, 1)), np.ones((1, 2)), N=10**9, Nu=1)
@@ -258,7 +258,7 @@ def test_complex_arrays_are_refused_not_cut_to_their_real_part(where, tmp_path):
     with warnings.catch_warnings():
         warnings.simplefilter("error")               # no ComplexWarning may be the only sign
         if where == "gpc":
-            from controllers.gpc import GPC, GPCError
+            from controllers.gpc.controller import GPC, GPCError
 
             with pytest.raises(GPCError, match="^A: expected real numbers"):
                 GPC(A, np.ones((2, 1)), np.ones((1, 2)), N=3, Nu=1)
@@ -268,7 +268,7 @@ def test_complex_arrays_are_refused_not_cut_to_their_real_part(where, tmp_path):
             with pytest.raises(SimulationError, match="^A: expected real numbers"):
                 LTIPlant(A, np.ones((2, 1)), np.ones((1, 2)), 0.1)
         else:
-            from controllers.loop_model import LoopError, lti_model
+            from controllers.loop.model import LoopError, lti_model
 
             with pytest.raises(LoopError, match="^A: expected real numbers"):
                 lti_model("cplx", A, np.ones((2, 1)), np.ones((1, 2)), "discrete", tmp_path)
@@ -277,10 +277,10 @@ def test_complex_arrays_are_refused_not_cut_to_their_real_part(where, tmp_path):
 def test_a_step_with_arguments_of_the_wrong_shape_names_them(tmp_path):
     import numpy as np
 
-    from controllers.c.binding import CLibrary, CLoop
-    from controllers.c.build import build_library
-    from controllers.loop import ReferenceLoop
-    from controllers.loop_model import LoopError, LoopSettings, lti_model
+    from controllers.loop.binding import CLibrary, CLoop
+    from controllers.loop.build import build_library
+    from controllers.loop.reference import ReferenceLoop
+    from controllers.loop.model import LoopError, LoopSettings, lti_model
 
     spec = lti_model("shape_test", [[0.9]], [[0.1]], [[1.0]], "discrete", tmp_path)
     settings = LoopSettings.make(spec, N=4, Nu=2, Ts=0.1, Qu=0.1, Sq=np.eye(1), Sr=np.eye(1))

@@ -1,4 +1,4 @@
-"""The stage-wise solver (controllers.riccati, ``GPC(..., solver="riccati")``) against references.
+"""The stage-wise solver (controllers.gpc.riccati, ``GPC(..., solver="riccati")``) against references.
 
 References: the element-by-element criterion of tests/test_gpc.py minimised by numpy lstsq, the
 condensed QR of the same controller class (another algorithm on the same criterion), and for
@@ -15,8 +15,8 @@ import numpy as np
 import pytest
 from mpmath import mp, mpf
 
-from controllers import riccati
-from controllers.gpc import GPC, GPCError, GPCRankError
+from controllers.gpc import riccati
+from controllers.gpc.controller import GPC, GPCError, GPCRankError
 from modelgen.discretize import discretize
 from test_gpc import (COST_ATOL, COST_RTOL, RANDOM_LS_BOUND_FACTOR, ls_error_and_bound, random_system,
                       simulate_criterion)

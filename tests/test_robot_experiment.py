@@ -19,7 +19,7 @@ from controllers.experiments.robot_report import CONFLICT_FRACTION, antagonistic
 from controllers.experiments.robot_report import claims as _claims
 from controllers.experiments.robot_scenario import RobotExperimentError, parse_robot_scenario
 from controllers.experiments.scenario_file import SCENARIO_DIR
-from controllers.robot_noise import force_to_input
+from controllers.robot.noise import force_to_input
 
 FILE = SCENARIO_DIR / "robot-s-curve.toml"
 ATOL = 1e-12

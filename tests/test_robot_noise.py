@@ -1,4 +1,4 @@
-"""The robot's Kalman noise design (controllers.robot_noise) against an independent construction.
+"""The robot's Kalman noise design (controllers.robot.noise) against an independent construction.
 
 The random walk on the generalised force ``F_w`` must enter the input part of the state as the
 input that produces ``F_w`` in steady state. The reference here does not use the datasheet
@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from controllers.robot_noise import RobotNoiseError, force_to_input, robot_process_noise
+from controllers.robot.noise import RobotNoiseError, force_to_input, robot_process_noise
 
 ROBOTS = ("fivebar", "fivebar-redundant", "platform-4rrr")
 

@@ -1,6 +1,6 @@
 """Single robot steps of the loop against the criterion built element by element, and robots in the loop.
 
-The numpy twin of the compiled loop (:class:`controllers.loop.ReferenceLoop`) is held, one sample
+The numpy twin of the compiled loop (:class:`controllers.loop.reference.ReferenceLoop`) is held, one sample
 at a time, to a reference that shares no code with it: the generalised mass matrix, gravity force
 and input map come from energies written body by body from the robot file
 (``robot_reference.py``), the drives' electrical rows and the back-EMF voltage from the file's
@@ -25,10 +25,10 @@ import numpy as np
 import pytest
 import scipy.linalg
 
-from controllers.c import harness
-from controllers.experiments import robot_cases
-from controllers.loop_model import LoopSettings, robot_model
-from controllers.loop import ReferenceLoop
+from controllers.engine import harness
+from controllers.bench import robot_cases
+from controllers.loop.model import LoopSettings, robot_model
+from controllers.loop.reference import ReferenceLoop
 from modelgen.description import load_description
 from modelgen.model import build
 

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 import scipy.linalg
 
-from controllers.gpc import GPC
+from controllers.gpc.controller import GPC
 from controllers.engine.control import ObservedGPC, kalman_design, make_observer
 from controllers.engine.plants import LTIPlant, SimulationError, StepDisturbance, discretise_system
 from controllers.engine.simulate import simulate

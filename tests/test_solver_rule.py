@@ -1,8 +1,8 @@
-"""controllers/c/solver_rule.py: the measurement behind the compiled loop's ``solver="auto"``.
+"""controllers/bench/solver_rule.py: the measurement behind the compiled loop's ``solver="auto"``.
 
 * A tiny grid runs, unconstrained and with binding bounds: finite positive times for both solvers,
   bounds binding at some samples, the two solvers' first moves agreeing.
-* The default :func:`rule_picks` is :attr:`controllers.loop_model.LoopSettings.gpc_solver`.
+* The default :func:`rule_picks` is :attr:`controllers.loop.model.LoopSettings.gpc_solver`.
 * The fit recovers a known threshold from synthetic rows; the report and the CLI run, unknown
   options are refused.
 """
@@ -15,8 +15,8 @@ import math
 import numpy as np
 import pytest
 
-from controllers.c import solver_rule as sr
-from controllers.loop_model import LoopSettings, ModelSpec
+from controllers.bench import solver_rule as sr
+from controllers.loop.model import LoopSettings, ModelSpec
 
 TINY = [(10, 5, 2, 1, 1), (10, 9, 6, 2, 2)]
 
@@ -36,7 +36,7 @@ def test_a_tiny_grid_gives_finite_times_and_agreeing_moves(measured):
         for t in (r.condensed_us, r.riccati_us):
             assert math.isfinite(t) and t > 0, r
         # MOVE_RTOL: the interior-point method stops at scaled residuals below 1e-11
-        # (controllers.ipm.TOL); MOVE_RTOL is the agreement asked of it with the active set
+        # (controllers.gpc.ipm.TOL); MOVE_RTOL is the agreement asked of it with the active set
         assert r.move_peak > 0 and r.move_diff <= sr.MOVE_RTOL * r.move_peak, r
         assert r.warnings == 0
         if r.case == "unconstrained":

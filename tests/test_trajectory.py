@@ -7,7 +7,7 @@ import pytest
 from scipy.integrate import quad
 
 import modelgen
-from controllers.trajectory import SCurve, TrajectoryError, quintic
+from controllers.robot.trajectory import SCurve, TrajectoryError, quintic
 from modelgen.model import PoseError
 
 EPS = np.finfo(float).eps

@@ -8,11 +8,11 @@ the setpoint ``w(k)`` alone. After a step, ``info()`` gives what the log keeps b
 the increment ``du`` (``u(k) - u(k-1)``, or the incremental GPC's own move), the estimate
 ``xhat`` the law used and the criterion's ``cost`` (NaN when there is none).
 
-* :class:`ObservedGPC`: :class:`controllers.gpc.GPC` with the steady-state square-root Kalman
+* :class:`ObservedGPC`: :class:`controllers.gpc.controller.GPC` with the steady-state square-root Kalman
   observer (paper 000: eq 28 or eqs 29-30), the LTI loop of the numpy reference;
 * :class:`LoopController`: the state-dependent loop of one sample, the numpy twin
-  :class:`controllers.loop.ReferenceLoop` or the compiled :class:`controllers.c.binding.CLoop`;
-* :class:`JointPID`: the decentralised PID of :mod:`controllers.pid`, which follows joint
+  :class:`controllers.loop.reference.ReferenceLoop` or the compiled :class:`controllers.loop.binding.CLoop`;
+* :class:`JointPID`: the decentralised PID of :mod:`controllers.robot.pid`, which follows joint
   references from the inverse kinematics of the controllers' model;
 * :class:`ScalarController`: a SISO law ``step(y, w) -> float`` (MAPC, classical GPC).
 
@@ -25,9 +25,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from controllers.arrays import finite_vector
-from controllers.gpc import GPC
-from controllers.kalman import CorrectorPredictorObserver, PredictorObserver, steady_state
+from controllers.numerics.arrays import finite_vector
+from controllers.gpc.controller import GPC
+from controllers.estimation.kalman import CorrectorPredictorObserver, PredictorObserver, steady_state
 from controllers.engine.plants import SimulationError
 
 __all__ = ["OBSERVER_CLASSES", "Move", "GPCController", "ObservedGPC", "LoopController", "JointPID",
@@ -54,7 +54,7 @@ class Move:
 
 
 class GPCController:
-    """A :class:`controllers.gpc.GPC` as a loop component.
+    """A :class:`controllers.gpc.controller.GPC` as a loop component.
 
     ``step(X_hat, w, u_prev)``: ``X_hat`` the estimate of the prediction state (``X`` or the
     augmented ``X_g``), ``w`` the reference over the horizon (``(N, ny)``, rows ``k+1..k+N``) or a
@@ -118,11 +118,11 @@ class ObservedGPC:
 
     Parameters
     ----------
-    gpc : controllers.gpc.GPC
+    gpc : controllers.gpc.controller.GPC
     structure : {"predictor", "corrector-predictor"}
         The observer (paper 000, eq 28 or eqs 29-30), on ``gpc``'s prediction model (augmented,
         eq 5, for the incremental algorithm).
-    gain : controllers.kalman.KalmanGain or array_like (nxp, ny)
+    gain : controllers.estimation.kalman.KalmanGain or array_like (nxp, ny)
         The steady-state filter gain (:func:`kalman_design`).
     x0 : array_like (nxp,), optional
         The prior ``X(0|-1)``; zeros by default.
@@ -154,7 +154,7 @@ class ObservedGPC:
 
 
 class LoopController:
-    """The state-dependent loop of one sample: :class:`controllers.loop.ReferenceLoop` or a compiled ``CLoop``.
+    """The state-dependent loop of one sample: :class:`controllers.loop.reference.ReferenceLoop` or a compiled ``CLoop``.
 
     Both take ``step(y, w)`` with ``w`` the ``(N, ny)`` horizon and keep the estimate and the move;
     this adapter reads them for the log (``du``: the move of the incremental algorithm, else
@@ -202,7 +202,7 @@ class JointPID:
 
     Parameters
     ----------
-    pid : controllers.pid.DecentralisedPID
+    pid : controllers.robot.pid.DecentralisedPID
     model : modelgen.model.RobotModel
         The controllers' model.
     """

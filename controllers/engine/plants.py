@@ -24,8 +24,8 @@ from typing import Callable
 
 import numpy as np
 
-from controllers.arrays import finite_matrix, finite_vector
-from controllers.polynomial import Polynomial
+from controllers.numerics.arrays import finite_matrix, finite_vector
+from controllers.numerics.polynomial import Polynomial
 from modelgen.errors import GpcgenError
 
 __all__ = ["SimulationError", "discretise_system", "StepDisturbance", "LTIPlant", "RobotPlant", "PolynomialPlant",

@@ -19,7 +19,7 @@ from typing import Callable
 
 import numpy as np
 
-from controllers.arrays import finite_matrix, finite_vector
+from controllers.numerics.arrays import finite_matrix, finite_vector
 from controllers.engine.log import SimulationLog
 from controllers.engine.plants import SimulationError
 from modelgen.errors import GpcgenError

@@ -10,6 +10,6 @@ A scenario file says its kind (:mod:`controllers.experiments.scenario_file`); th
 * ``mapc`` (paper 002): :mod:`~controllers.experiments.mapc_scenario`,
   :mod:`~controllers.experiments.mapc`, :mod:`~controllers.experiments.mapc_claims`.
 
-:mod:`~controllers.experiments.robot_cases` holds the short robot runs defined in code that the
+:mod:`~controllers.bench.robot_cases` holds the short robot runs defined in code that the
 tests and the benchmark use.
 """

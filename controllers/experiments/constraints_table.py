@@ -14,9 +14,9 @@ One reader for both scenario kinds (``[controller.constraints]`` of an LTI scena
 
 An entry may also be a name (robot scenarios: ``"max_voltage"``, ``"-max_current"``, ...), kept
 as text here and resolved with :func:`resolve` against the robot file's values; the checks of
-:func:`check` then run on the numbers. These are the arguments of :class:`controllers.gpc.GPC`
+:func:`check` then run on the numbers. These are the arguments of :class:`controllers.gpc.controller.GPC`
 (``u_min, u_max, du_min, du_max, Cz, z_min, z_max, soft_weight, max_iter``) and of
-:class:`controllers.loop_model.LoopSettings` (``qp_max_iter`` for ``max_iter``).
+:class:`controllers.loop.model.LoopSettings` (``qp_max_iter`` for ``max_iter``).
 """
 
 from __future__ import annotations
@@ -31,13 +31,13 @@ from modelgen.tomltable import TomlTable, typename
 
 __all__ = ["BOUND_KEYS", "Constraints", "read_entries", "read_constraints", "resolve", "check"]
 
-#: The bound keys, in the order of :class:`controllers.gpc.GPC`'s arguments.
+#: The bound keys, in the order of :class:`controllers.gpc.controller.GPC`'s arguments.
 BOUND_KEYS = ("u_min", "u_max", "du_min", "du_max", "z_min", "z_max")
 
 
 @dataclass(frozen=True)
 class Constraints:
-    """Checked bounds of one controller (the arguments of :class:`controllers.gpc.GPC`).
+    """Checked bounds of one controller (the arguments of :class:`controllers.gpc.controller.GPC`).
 
     ``u_min, u_max, du_min, du_max`` (nu,) or None (inputs in the model's units; ``+-inf``
     entries: no bound); ``Cz`` (nz, nx) or None (then ``z`` is the measured output); ``z_min,
@@ -60,7 +60,7 @@ class Constraints:
         return self.z_min is not None or self.z_max is not None
 
     def gpc_kwargs(self) -> dict:
-        """Keyword arguments of :class:`controllers.gpc.GPC` (defaults where a key was not given)."""
+        """Keyword arguments of :class:`controllers.gpc.controller.GPC` (defaults where a key was not given)."""
         out = {k: getattr(self, k) for k in ("u_min", "u_max", "du_min", "du_max", "Cz", "z_min", "z_max")}
         if self.soft_weight is not None:
             out["soft_weight"] = self.soft_weight
@@ -69,7 +69,7 @@ class Constraints:
         return out
 
     def loop_settings(self, settings):
-        """``settings`` (:class:`controllers.loop_model.LoopSettings`, unconstrained) with these bounds.
+        """``settings`` (:class:`controllers.loop.model.LoopSettings`, unconstrained) with these bounds.
 
         The hard bounds and the cap go through ``LoopSettings.make``'s checks (the caller passes
         them there, see :meth:`make_kwargs`); the soft ones are set here.

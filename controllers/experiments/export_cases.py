@@ -27,8 +27,8 @@ def lti_case(spec, controller: str | None, build_dir: Path) -> ExportCase:
     build_dir : Path
         Where the model's and the plant's C are generated.
     """
-    from .lti import build_controller
-    from .lti_c import scenario_case_config, scenario_model, scenario_plant, scenario_settings
+    from controllers.experiments.lti import build_controller
+    from controllers.experiments.lti_c import scenario_case_config, scenario_model, scenario_plant, scenario_settings
 
     runs = {f"{c.name}-{o}-{case.name}": (c, o, case) for c, o, case in spec.runs()}
     name = choose(spec.file, list(runs), controller, {n: None for n in runs})
@@ -50,8 +50,8 @@ def robot_case(spec, controller: str | None, build_dir: Path) -> ExportCase:
     A GPC clipped before the plant (``clip``) is not exported: the clip is no part of the loop.
     ``build_dir`` is unused (a robot's C is the checked-in or cached generation).
     """
-    from .robot import harness_inputs
-    from .robot_scenario import prepare
+    from controllers.experiments.robot import harness_inputs
+    from controllers.experiments.robot_scenario import prepare
 
     del build_dir
     names = [f"gpc-{n}" for n in spec.gpc]

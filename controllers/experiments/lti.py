@@ -30,10 +30,10 @@ from controllers.engine.output import figures as draw_figures
 from controllers.engine.output import inside, save_figure, write_json
 from controllers.engine.plants import LTIPlant, StepDisturbance, discretise_system
 from controllers.engine.simulate import simulate
-from controllers.gpc import GPC, GPCError
-from controllers.kalman import KalmanError
+from controllers.gpc.controller import GPC, GPCError
+from controllers.estimation.kalman import KalmanError
 
-from .lti_scenario import Case, ControllerSettings, Scenario, ScenarioError, load_scenario
+from controllers.experiments.lti_scenario import Case, ControllerSettings, Scenario, ScenarioError, load_scenario
 
 __all__ = ["BACKENDS", "RunResult", "ScenarioResult", "run_scenario", "format_table", "build_controller",
            "case_plant", "metrics", "reproduce"]
@@ -195,7 +195,7 @@ def run_scenario(scenario: Scenario, out_dir: str | Path | None = None, figures:
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
     if backend == "c":
-        from .lti_c import run_logs_c
+        from controllers.experiments.lti_c import run_logs_c
 
         logs = run_logs_c(scenario, build_dir=build_dir, kalman_sweeps=kalman_sweeps)
     else:

@@ -1,6 +1,6 @@
 """The C backend of the LTI scenario kind: the scenario's model, plant, noise and runs on the harness.
 
-The harness (:mod:`controllers.c.harness`) runs the whole loop in C against a generated step
+The harness (:mod:`controllers.engine.harness`) runs the whole loop in C against a generated step
 function of the scenario's plant; everything it is given here is what the Python backend uses
 (:mod:`controllers.experiments.lti`), so the two backends' logs agree to rounding.
 """
@@ -12,12 +12,12 @@ from pathlib import Path
 
 import numpy as np
 
-from controllers.c.build import default_build_dir
-from controllers.c.harness import build_harness, first_sample_at, harness_config, log_from_result, lti_plant, run_harness
+from controllers.loop.build import default_build_dir
+from controllers.engine.harness import build_harness, first_sample_at, harness_config, log_from_result, lti_plant, run_harness
 from controllers.engine.plants import discretise_system
-from controllers.loop_model import LoopSettings, ModelSpec, lti_model
+from controllers.loop.model import LoopSettings, ModelSpec, lti_model
 
-from .lti_scenario import ScenarioError
+from controllers.experiments.lti_scenario import ScenarioError
 
 __all__ = ["c_name", "ensure_dir", "scenario_model", "scenario_settings", "scenario_reference", "scenario_plant",
            "scenario_noise", "scenario_case_config", "run_logs_c"]

@@ -86,8 +86,8 @@ import numpy as np
 
 from modelgen.tomltable import ScenarioError, TomlTable, typename
 
-from .constraints_table import Constraints, read_constraints
-from .scenario_file import check_horizon, check_kind, check_log_size, check_samples, read_name, read_scenario_file
+from controllers.experiments.constraints_table import Constraints, read_constraints
+from controllers.experiments.scenario_file import check_horizon, check_kind, check_log_size, check_samples, read_name, read_scenario_file
 
 __all__ = [
     "ScenarioError",

@@ -33,11 +33,11 @@ from controllers.engine.output import figures as draw_figures
 from controllers.engine.output import finite_json, inside, save_figure, write_csv, write_json
 from controllers.engine.plants import LagsPlant, PolynomialPlant
 from controllers.engine.simulate import Progress, simulate
-from controllers.mapc import MAPC
+from controllers.adaptive.mapc import MAPC
 
-from .mapc_claims import (BOUND_FACTOR, CLAIMS, MATCH_RATIO, RUN_FRACTION, SETTLE_FRACTION, SETTLE_SAMPLES, Z95,
+from controllers.experiments.mapc_claims import (BOUND_FACTOR, CLAIMS, MATCH_RATIO, RUN_FRACTION, SETTLE_FRACTION, SETTLE_SAMPLES, Z95,
                           sae_of, stats)
-from .mapc_scenario import ControllerSpec, ExperimentError, ExperimentSpec, PlantSpec, load_experiment, make_controller
+from controllers.experiments.mapc_scenario import ControllerSpec, ExperimentError, ExperimentSpec, PlantSpec, load_experiment, make_controller
 
 __all__ = ["RunLog", "ExperimentResult", "make_plant", "run_experiment", "format_report", "reproduce",
            "ExperimentError", "CLAIMS"]
@@ -69,7 +69,7 @@ class RunLog:
     """One closed-loop run: signals (shape (samples,)) and counters.
 
     ``kalman_unconverged_samples``: MAPC case 2 with the steady-state gain, samples whose gain came
-    from an iteration stopped at ``kalman_sweeps`` (:attr:`controllers.mapc.MAPC.kalman_unconverged_samples`).
+    from an iteration stopped at ``kalman_sweeps`` (:attr:`controllers.adaptive.mapc.MAPC.kalman_unconverged_samples`).
     """
 
     controller: str

@@ -24,7 +24,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from .mapc_scenario import ExperimentSpec
+from controllers.experiments.mapc_scenario import ExperimentSpec
 
 __all__ = ["CLAIMS", "sae_of", "stats", "plateau_report", "Z95", "MATCH_RATIO", "SETTLE_SAMPLES", "SETTLE_FRACTION",
            "BOUND_FACTOR", "RUN_FRACTION", "TRACKING_ADAPTATION", "PAPER_SAE_MAPC", "PAPER_SAE_GPC"]

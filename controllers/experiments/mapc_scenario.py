@@ -28,12 +28,12 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 
-from controllers.classical_gpc import ClassicalGPC
-from controllers.mapc import MAPC, Adaptation, Commissioning, DisturbanceModel
-from controllers.polynomial import Polynomial
+from controllers.adaptive.classical_gpc import ClassicalGPC
+from controllers.adaptive.mapc import MAPC, Adaptation, Commissioning, DisturbanceModel
+from controllers.numerics.polynomial import Polynomial
 from modelgen.tomltable import REQUIRED, ScenarioError, TomlTable
 
-from .scenario_file import check_horizon, check_kind, check_log_size, check_samples, read_name, read_scenario_file
+from controllers.experiments.scenario_file import check_horizon, check_kind, check_log_size, check_samples, read_name, read_scenario_file
 
 __all__ = ["KIND", "ExperimentError", "PlantSpec", "SetpointSpec", "ControllerSpec", "ExperimentSpec",
            "parse_experiment", "load_experiment", "make_controller"]

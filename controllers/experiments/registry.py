@@ -15,7 +15,7 @@ from typing import Callable
 
 from modelgen.tomltable import ScenarioError
 
-from .scenario_file import KINDS, read_scenario_file
+from controllers.experiments.scenario_file import KINDS, read_scenario_file
 
 __all__ = ["Kind", "REGISTRY", "load", "run", "backends", "export_case"]
 
@@ -51,13 +51,13 @@ class Kind:
 
 
 def _lti_parse(data, file):
-    from .lti_scenario import parse_scenario
+    from controllers.experiments.lti_scenario import parse_scenario
 
     return parse_scenario(data, file)
 
 
 def _lti_run(spec, out, backend, echo, progress, **options):
-    from . import lti
+    from controllers.experiments import lti
 
     _no_options("lti", options)
     out_dir = Path(out) if out is not None else Path("out") / spec.name
@@ -69,39 +69,39 @@ def _lti_run(spec, out, backend, echo, progress, **options):
 
 
 def _robot_parse(data, file):
-    from .robot_scenario import parse_robot_scenario
+    from controllers.experiments.robot_scenario import parse_robot_scenario
 
     return parse_robot_scenario(data, file)
 
 
 def _robot_run(spec, out, backend, echo, progress, robot=None, **options):
-    from . import robot as experiment
+    from controllers.experiments import robot as experiment
 
     _no_options("robot", options)
     return experiment.reproduce_scenario(spec, out, backend=backend, echo=echo, progress=progress, robot=robot)
 
 
 def _mapc_parse(data, file):
-    from .mapc_scenario import parse_experiment
+    from controllers.experiments.mapc_scenario import parse_experiment
 
     return parse_experiment(data, file)
 
 
 def _mapc_run(spec, out, backend, echo, progress, **options):
-    from . import mapc
+    from controllers.experiments import mapc
 
     _no_options("mapc", options)
     return mapc.reproduce(spec, out, echo=echo, progress=progress)
 
 
 def _lti_export(spec, controller, build_dir):
-    from .export_cases import lti_case
+    from controllers.experiments.export_cases import lti_case
 
     return lti_case(spec, controller, build_dir)
 
 
 def _robot_export(spec, controller, build_dir):
-    from .export_cases import robot_case
+    from controllers.experiments.export_cases import robot_case
 
     return robot_case(spec, controller, build_dir)
 

@@ -2,10 +2,10 @@
 
 ``gpcgen reproduce robot-s-curve`` reads ``scenarios/robot-s-curve.toml``
 (:mod:`controllers.experiments.robot_scenario`) and runs three controllers on the same S-shaped
-platform trajectory (:mod:`controllers.trajectory`), the same plant and the same measurement noise:
+platform trajectory (:mod:`controllers.robot.trajectory`), the same plant and the same measurement noise:
 
 ``pid``
-    decentralised PID/PSD per drive (:mod:`controllers.pid`, the paper's "setSISO" baseline) on the
+    decentralised PID/PSD per drive (:mod:`controllers.robot.pid`, the paper's "setSISO" baseline) on the
     plant with drives: terminal voltages from the joint-angle errors, joint references from the
     inverse kinematics of the controllers' model.
 ``gpc-mechanical``
@@ -18,10 +18,10 @@ platform trajectory (:mod:`controllers.trajectory`), the same plant and the same
     voltages ``u_r`` plus the back-EMF ``u_e`` of the estimated state, to the plant with drives.
 
 Every run goes through the one engine (:func:`controllers.engine.simulate.simulate`): the GPCs are
-:class:`controllers.loop.ReferenceLoop` (``--backend python``), or the whole loop runs in the C
-harness (:mod:`controllers.c.harness`, ``--backend c``), which returns the same log. Both are the
+:class:`controllers.loop.reference.ReferenceLoop` (``--backend python``), or the whole loop runs in the C
+harness (:mod:`controllers.engine.harness`, ``--backend c``), which returns the same log. Both are the
 incremental algorithm with the square-root Kalman filter on the augmented state, with the noise
-design of :mod:`controllers.robot_noise` (a random walk on the generalised force). The PID runs in
+design of :mod:`controllers.robot.noise` (a random walk on the generalised force). The PID runs in
 Python with either backend.
 
 Plant and measurement
@@ -55,10 +55,10 @@ from controllers.engine.output import figures as run_figures
 from controllers.engine.output import inside, write_json
 from controllers.engine.plants import RobotPlant, selector_output
 from controllers.engine.simulate import StepFailure, simulate
-from controllers.robot_noise import robot_process_noise
+from controllers.robot.noise import robot_process_noise
 
-from . import robot_report as report
-from .robot_scenario import Prepared, RobotExperimentError, RobotScenario, load_robot_scenario, prepare, with_robot
+from controllers.experiments import robot_report as report
+from controllers.experiments.robot_scenario import Prepared, RobotExperimentError, RobotScenario, load_robot_scenario, prepare, with_robot
 
 __all__ = ["BACKENDS", "CONTROLLERS", "loop_settings", "generated_source", "harness_inputs", "run_controller", "run_experiment",
            "reproduce", "reproduce_scenario"]
@@ -74,7 +74,7 @@ def generated_source(model) -> Path:
     import os
     import shutil
 
-    from controllers.loop_model import default_generated_dir
+    from controllers.loop.model import default_generated_dir
     from modelgen import codegen
     from modelgen.description import ROBOTS_DIR
 
@@ -97,10 +97,10 @@ def generated_source(model) -> Path:
 
 
 def loop_settings(prep: Prepared, name: str, spec):
-    """:class:`controllers.loop_model.LoopSettings` of the GPC ``[gpc.<name>]`` (on its model,
+    """:class:`controllers.loop.model.LoopSettings` of the GPC ``[gpc.<name>]`` (on its model,
     "mechanical" or "global", with its resolved constraints when it has them).
 
-    Noise model of the augmented state ``[X; u(k-1)]``: :func:`controllers.robot_noise.robot_process_noise`
+    Noise model of the augmented state ``[X; u(k-1)]``: :func:`controllers.robot.noise.robot_process_noise`
     at the start pose with ``kalman.state_noise`` = (position, velocity) standard deviations, none
     on the drive torques, and the random walk of ``kalman.input_noise`` on the generalised force.
 
@@ -110,7 +110,7 @@ def loop_settings(prep: Prepared, name: str, spec):
     creeps on at a relative change near 1e-8 after its observable part has converged. The
     scenario's ``kalman.tol`` (1e-9 in the shipped file) is the stopping rule for that reason.
     """
-    from controllers.loop_model import LoopSettings
+    from controllers.loop.model import LoopSettings
 
     sc = prep.scenario
     g = sc.gpc[name]
@@ -172,8 +172,8 @@ def _joint_plant(prep: Prepared) -> RobotPlant:
 
 
 def _gpc_python(prep: Prepared, name: str, progress):
-    from controllers.loop import ReferenceLoop
-    from controllers.loop_model import robot_model
+    from controllers.loop.reference import ReferenceLoop
+    from controllers.loop.model import robot_model
 
     sc = prep.scenario
     kind = sc.gpc[name].model
@@ -191,16 +191,16 @@ def _gpc_python(prep: Prepared, name: str, progress):
 def harness_inputs(prep: Prepared, name: str, precision: str = "double") -> tuple:
     """What the C harness runs for the plain GPC ``[gpc.<name>]``: ``(spec, settings, plant, plant_sources,
     entries)``, the loop's model and settings, the plant Function ``(X, u, Ts) -> X_next`` with its
-    generated C, and the harness configuration (:func:`controllers.c.harness.harness_config`).
+    generated C, and the harness configuration (:func:`controllers.engine.harness.harness_config`).
 
     With ``precision="single"`` the settings are those of a single-precision loop
-    (:func:`controllers.c.precision.single_settings`). ``gpcgen export`` writes its folder from the
+    (:func:`controllers.loop.precision.single_settings`). ``gpcgen export`` writes its folder from the
     same values, so that the exported example and ``gpcgen simulate --backend c`` run the same loop
     on the same data.
     """
-    from controllers.c import harness
-    from controllers.c.precision import single_settings
-    from controllers.loop_model import robot_model
+    from controllers.engine import harness
+    from controllers.loop.precision import single_settings
+    from controllers.loop.model import robot_model
 
     sc = prep.scenario
     kind = sc.gpc[name].model
@@ -221,7 +221,7 @@ def harness_inputs(prep: Prepared, name: str, precision: str = "double") -> tupl
 
 
 def _gpc_c(prep: Prepared, name: str, progress, work: Path, precision: str = "double"):
-    from controllers.c import harness
+    from controllers.engine import harness
 
     sc = prep.scenario
     spec, _, f, plant_sources, entries = harness_inputs(prep, name, precision)
@@ -252,7 +252,7 @@ class _ClippedPlant:
 
 
 class _RecordedLoop:
-    """A loop (:class:`controllers.loop.ReferenceLoop` or a compiled ``CLoop``) that keeps, per sample,
+    """A loop (:class:`controllers.loop.reference.ReferenceLoop` or a compiled ``CLoop``) that keeps, per sample,
     the constrained solver's iterations, active-set size (C only; NaN in numpy), whether the
     iteration cap ended the solve, and the model input ``u_r`` (without the output offset)."""
 
@@ -290,8 +290,8 @@ class _RecordedLoop:
 def _gpc_engine(prep: Prepared, name: str, backend: str, progress):
     """A clipped or constrained GPC through the engine: the numpy loop or the compiled one (ctypes)
     against the Python plant; returns the log, the loop's record and the applied inputs."""
-    from controllers.loop import ReferenceLoop
-    from controllers.loop_model import robot_model
+    from controllers.loop.reference import ReferenceLoop
+    from controllers.loop.model import robot_model
 
     sc = prep.scenario
     kind = sc.gpc[name].model
@@ -300,8 +300,8 @@ def _gpc_engine(prep: Prepared, name: str, backend: str, progress):
     if backend == "python":
         loop = ReferenceLoop(spec, settings)
     else:
-        from controllers.c.binding import CLibrary, CLoop
-        from controllers.c.build import build_library
+        from controllers.loop.binding import CLibrary, CLoop
+        from controllers.loop.build import build_library
 
         _echo(progress, f"gpc-{name} (c): compiling the loop ...")
         loop = CLoop(CLibrary(build_library([spec])), spec, settings)
@@ -321,7 +321,7 @@ def _gpc_engine(prep: Prepared, name: str, backend: str, progress):
 
 
 def _pid(prep: Prepared, progress):
-    from controllers.pid import DecentralisedPID, tune_drive_pid
+    from controllers.robot.pid import DecentralisedPID, tune_drive_pid
 
     sc = prep.scenario
     gains = tune_drive_pid(prep.model, sc.pid_w0, n_filter=sc.pid_n_filter)
@@ -341,8 +341,8 @@ def run_controller(prep: Prepared, name: str, backend: str, progress=None, work:
     """One controller's run: ``(ControllerRun, pid_gains or None)``.
 
     ``precision`` ``"single"`` runs a plain GPC's C harness with the loop in float
-    (:func:`controllers.c.harness.build_harness`; the Kalman tolerance by
-    :func:`controllers.c.precision.single_settings`); the other runs ignore it.
+    (:func:`controllers.engine.harness.build_harness`; the Kalman tolerance by
+    :func:`controllers.loop.precision.single_settings`); the other runs ignore it.
     """
     sc = prep.scenario
     i = prep.plant.dof

@@ -303,7 +303,7 @@ def claims(runs: dict, redundant: bool = True) -> list[dict]:
 def summary(prep, backend: str, runs: dict, pid_gains) -> dict:
     """``summary.json`` of a run: settings, every controller's figures of merit and the claims."""
     sc = prep.scenario
-    from .limits_report import gpc_extra, limits_summary
+    from controllers.experiments.limits_report import gpc_extra, limits_summary
 
     gp = {k: {"N": g.N, "Nu": g.Nu, "N0": g.N0, "Qy": list(g.Qy), "lambda": g.lam, "observer": g.observer,
               "kalman_sweeps": g.kalman_sweeps, "algorithm": "incremental", **gpc_extra(prep, k)}
@@ -330,7 +330,7 @@ def summary(prep, backend: str, runs: dict, pid_gains) -> dict:
         "pid": None if pid_gains is None else {
             "w0": sc.pid_w0, "n_filter": sc.pid_n_filter, "Kp": pid_gains.Kp.tolist(), "Ki": pid_gains.Ki.tolist(),
             "Kd": pid_gains.Kd.tolist(), "Tf": pid_gains.Tf.tolist(), "limit": pid_gains.limit.tolist(),
-            "rule": "triple pole at -w0 of J theta'' + b theta' = K v per drive (controllers.pid)"},
+            "rule": "triple pole at -w0 of J theta'' + b theta' = K v per drive (controllers.robot.pid)"},
         "controllers": {n: {**r.metrics, "rms_error_over_path_length": r.metrics["rms_error_m"] / prep.path_length}
                         for n, r in runs.items()},
         "claims": claims(runs, redundant=prep.plant.n_drives > prep.plant.dof) if paper_controllers(sc) else [],
@@ -447,7 +447,7 @@ def draw_figures(plt, prep, runs: dict, out: Path) -> list[Path]:
     axes[-1, 0].set_xlabel("t (s)")
     files.append(save_figure(fig, out / "torques.png", bbox_inches="tight"))
     if not paper_controllers(prep.scenario):
-        from .limits_report import draw_limit_figures
+        from controllers.experiments.limits_report import draw_limit_figures
 
         files += draw_limit_figures(plt, prep, runs, out)
     return files

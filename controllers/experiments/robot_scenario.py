@@ -1,6 +1,6 @@
 """Robot scenario files (``kind = "robot"``): the paper-001 experiment's settings, checked before any run.
 
-A robot scenario moves a robot's platform along an S-shaped path (:class:`controllers.trajectory.SCurve`)
+A robot scenario moves a robot's platform along an S-shaped path (:class:`controllers.robot.trajectory.SCurve`)
 under three controllers (:mod:`controllers.experiments.robot`). The file (every key checked; the
 format with an example: ``docs/scenarios.md``)::
 
@@ -42,10 +42,10 @@ from pathlib import Path
 
 import numpy as np
 
-from controllers.trajectory import SCurve, TrajectoryError
+from controllers.robot.trajectory import SCurve, TrajectoryError
 from modelgen.tomltable import ScenarioError, TomlTable
 
-from .scenario_file import SCENARIO_DIR, check_horizon, check_kind, check_samples, read_name, read_scenario_file
+from controllers.experiments.scenario_file import SCENARIO_DIR, check_horizon, check_kind, check_samples, read_name, read_scenario_file
 
 __all__ = ["KIND", "MODELS", "RobotExperimentError", "GPCSettings", "drive_limits", "current_selector",
            "resolve_constraints", "resolve_clip", "RobotScenario", "Prepared", "parse_robot_scenario",
@@ -99,7 +99,7 @@ CURRENT_NAMES = ("max_current", "-max_current")
 
 def _read_gpc_constraints(t: TomlTable, model: str) -> dict:
     """The entries of ``[gpc.<name>.constraints]`` as read (numbers or names, not yet per drive)."""
-    from .constraints_table import read_entries
+    from controllers.experiments.constraints_table import read_entries
 
     names = BOUND_NAMES[model]
     out = {k: read_entries(t, k, None, names) for k in ("u_min", "u_max", "du_min", "du_max")}
@@ -299,7 +299,7 @@ def drive_limits(model) -> dict:
     ``max_voltage`` (V), ``max_current`` (A), ``max_torque = ratio eta k_t max_current`` (Nm, the
     joint torque at the current limit), and their negatives ``-max_...``.
     """
-    from .robot_report import drive_arrays
+    from controllers.experiments.robot_report import drive_arrays
 
     d = drive_arrays(model)
     pos = {"max_voltage": d["vmax"], "max_current": d["imax"], "max_torque": d["N"] * d["kt"] * d["imax"]}
@@ -308,7 +308,7 @@ def drive_limits(model) -> dict:
 
 def current_selector(model) -> np.ndarray:
     """``Cz`` (m, 2i + m) of the global model's state ``[x; x'; M_k]``: the drive currents ``M_k / k_t``."""
-    from .robot_report import drive_arrays
+    from controllers.experiments.robot_report import drive_arrays
 
     i, m = model.dof, model.n_drives
     Cz = np.zeros((m, 2 * i + m))
@@ -325,7 +325,7 @@ def resolve_constraints(sc: RobotScenario, name: str, model):
     RobotExperimentError
         A name whose value a drive of the robot file lacks, or contradictory bounds, naming the key.
     """
-    from .constraints_table import Constraints, check, resolve
+    from controllers.experiments.constraints_table import Constraints, check, resolve
 
     g = sc.gpc[name]
     if g.constraints is None:
@@ -344,7 +344,7 @@ def resolve_constraints(sc: RobotScenario, name: str, model):
 
 def resolve_clip(sc: RobotScenario, name: str, model) -> np.ndarray | None:
     """The voltage limits (m,) at which ``[gpc.<name>]`` is clipped (None without ``clip``)."""
-    from .constraints_table import resolve
+    from controllers.experiments.constraints_table import resolve
 
     if sc.gpc[name].clip is None:
         return None

@@ -2,7 +2,7 @@
 
 An :class:`ExportCase` is built by the scenario kind (``controllers.experiments.export_cases``,
 registered in :mod:`controllers.experiments.registry`) from the same values its C backend hands
-to the harness (:func:`controllers.c.harness.harness_config`), so the exported example and
+to the harness (:func:`controllers.engine.harness.harness_config`), so the exported example and
 ``gpcgen simulate --backend c`` run the same loop on the same data.
 """
 
@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from controllers.loop_model import LoopSettings, ModelSpec
+from controllers.loop.model import LoopSettings, ModelSpec
 from modelgen.errors import GpcgenError
 
 __all__ = ["ExportError", "ExportCase", "choose"]

@@ -12,7 +12,7 @@ import math
 
 import numpy as np
 
-from .case import ExportError
+from controllers.export.case import ExportError
 
 __all__ = ["REALS", "c_literal", "c_array", "c_matrix"]
 

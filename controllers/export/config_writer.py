@@ -5,9 +5,9 @@ placeholders; :func:`fill` replaces every one and refuses a placeholder it has n
 a value no placeholder takes), so a template and its writer cannot drift apart silently.
 
 Everything the controller is set up with comes from the :class:`~controllers.export.case.ExportCase`:
-the model's dimensions and functions, the loop settings (``controllers.loop_model.LoopSettings``,
+the model's dimensions and functions, the loop settings (``controllers.loop.model.LoopSettings``,
 written field by field into ``gpcgen_dims`` (the horizons, the bounds' sizes and the solver, which
-decide the memory) and ``gpcgen_settings`` as :class:`controllers.c.binding.CLoop` hands them to
+decide the memory) and ``gpcgen_settings`` as :class:`controllers.loop.binding.CLoop` hands them to
 ``gpcgen_create``), and the harness configuration of the run for the example's data.
 """
 
@@ -18,8 +18,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .case import ExportCase, ExportError
-from .cdata import c_array, c_literal, c_matrix
+from controllers.export.case import ExportCase, ExportError
+from controllers.export.cdata import c_array, c_literal, c_matrix
 
 __all__ = ["TEMPLATES", "template", "fill", "controller_config", "example_data"]
 
@@ -72,7 +72,7 @@ def controller_config(case: ExportCase, memsize: int, S0: np.ndarray | None = No
     real : {"double", "float"}
         The precision of the data: ``gpcgen_real`` arrays with ``double`` or ``float`` literals
         (the loop built with ``-DGPCGEN_SINGLE`` for ``float``; its settings, ``kalman_tol``
-        included, are the caller's: :func:`controllers.c.precision.single_settings`).
+        included, are the caller's: :func:`controllers.loop.precision.single_settings`).
     """
     m, s = case.model, case.settings
     nxp = case.nxp

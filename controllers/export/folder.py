@@ -4,13 +4,13 @@ The folder (``docs/export.md``)::
 
     README.md  manifest.json  CMakeLists.txt  Makefile
     controller_config.h  controller_config.c     the settings as static const data, the memory
-    gpcgen/      the loop's header and sources (copied from controllers/c)
+    gpcgen/      the loop's header and sources (copied from controllers/clib)
     model/       the generated model functions the loop calls, one file each
     example/     main.c, example_data.h/.c, the generated plant step function
 
 :func:`export` reads the scenario, builds its :class:`~controllers.export.case.ExportCase`
 through the scenario kind (:func:`controllers.experiments.registry.export_case`), creates the
-controller once with the project's compiled loop (:class:`controllers.c.binding.CLoop`) for its
+controller once with the project's compiled loop (:class:`controllers.loop.binding.CLoop`) for its
 memory size and its initial covariance factor (made at create, at the initial estimate; written as
 the setting ``S0``, so that no exported step iterates from ``S = 0``), renders the files, compiles each of them to measure its code size and stack
 (:mod:`controllers.export.measure`), and moves the folder into place whole. Nothing in it depends
@@ -32,11 +32,11 @@ from pathlib import Path
 
 import numpy as np
 
-from controllers.c.build import C_DIR, LIBRARY_SOURCES
+from controllers.loop.build import C_DIR, LIBRARY_SOURCES
 from controllers.engine.output import usable_folder
 
-from .case import ExportCase, ExportError
-from .config_writer import controller_config, example_data, fill, template
+from controllers.export.case import ExportCase, ExportError
+from controllers.export.config_writer import controller_config, example_data, fill, template
 
 __all__ = ["PRECISIONS", "ExportResult", "check_out", "export", "render_function"]
 
@@ -85,7 +85,7 @@ def render_function(f, real: str = "double") -> dict[str, bytes]:
 
 def _status_rows() -> str:
     """The ``gpcgen_status`` table of the loop: names (``gpcgen.h``) and messages (``loop.c``)."""
-    from controllers.c.binding import STATUS_NAMES
+    from controllers.loop.binding import STATUS_NAMES
 
     body = re.search(r"STATUS_MESSAGES\[GPCGEN_STATUS_COUNT\]\s*=\s*\{(.*?)\};", (C_DIR / "loop.c").read_text(), re.S)
     messages, current = [], []
@@ -105,15 +105,15 @@ def _status_rows() -> str:
 def _loop_memory(case: ExportCase, single: bool) -> tuple[int, object]:
     """``gpcgen_memsize`` of the case's controller on this host, and the (double) compiled controller.
 
-    The controller is created by the project's loop in double (:class:`controllers.c.binding.CLoop`);
+    The controller is created by the project's loop in double (:class:`controllers.loop.binding.CLoop`);
     for a single-precision export the size is that of the loop compiled with ``-DGPCGEN_SINGLE``,
     asked with the same dimensions (the work sizes of CasADi's functions do not depend on the real
     type).
     """
     import ctypes
 
-    from controllers.c.binding import CLibrary, CLoop
-    from controllers.c.build import build_library
+    from controllers.loop.binding import CLibrary, CLoop
+    from controllers.loop.build import build_library
 
     loop = CLoop(CLibrary(build_library([case.model])), case.model, case.settings)
     if not single:
@@ -217,7 +217,7 @@ def export(scenario, out, controller: str | None = None, precision: str = "doubl
     ExportError, OutputError, ScenarioError
         One line naming the bad input.
     """
-    from controllers.c.build import default_build_dir
+    from controllers.loop.build import default_build_dir
     from controllers.experiments import registry
 
     if precision not in PRECISIONS:
@@ -231,7 +231,7 @@ def export(scenario, out, controller: str | None = None, precision: str = "doubl
     single = precision == "single"
     real = "float" if single else "double"
     if single:                      # the settings of the project's single-precision loop
-        from controllers.c.precision import single_settings
+        from controllers.loop.precision import single_settings
 
         case = dataclasses.replace(case, settings=single_settings(case.settings))
     memsize, loop = _loop_memory(case, single)
@@ -263,7 +263,7 @@ def export(scenario, out, controller: str | None = None, precision: str = "doubl
         for rel, data in files.items():
             (stage / rel).parent.mkdir(parents=True, exist_ok=True)
             (stage / rel).write_bytes(data)
-        from .measure import measure_folder
+        from controllers.export.measure import measure_folder
 
         indirect = [f.name() for f in case.model.functions().values()]
         measured = measure_folder(stage, {"loop": loop_sources, "model": model_sources,

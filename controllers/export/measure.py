@@ -23,7 +23,7 @@ from pathlib import Path
 
 from modelgen.cbuild import STRICT_FLAGS, CompileError, compiler, run_compiler
 
-from .case import ExportError
+from controllers.export.case import ExportError
 
 __all__ = ["ObjectSize", "object_size", "measure_folder", "worst_stack", "compiler_version"]
 

@@ -1,0 +1,354 @@
+/*
+ * gpcgen_internal.h - private declarations of the loop's building blocks (not installed for
+ * users: include gpcgen.h). Exported symbols carry the gpcgen_ prefix all the same.
+ *
+ * Storage: dense column-major, or "profile" storage for the GPC stack: column j starts at
+ * M + off[j] and holds rows 0 .. row_end[j]-1; rows at and beyond row_end[j] are structurally
+ * zero. Householder QR keeps a profile whose row_end is non-decreasing in j (every reflector's
+ * support lies inside the profile of the columns it is applied to), so no fill-in escapes it.
+ */
+#ifndef GPCGEN_INTERNAL_H
+#define GPCGEN_INTERNAL_H
+
+#include <math.h>
+#include <stddef.h>
+
+#include "gpcgen.h"
+
+/* ---- the real type's arithmetic ------------------------------------------------------------ */
+
+/* The math functions of gpcgen_real (the f variants in single precision, so that no double
+ * arithmetic enters a single-precision build), its infinity, and GG_R(c) for a constant c of
+ * the code: written once as a double literal, converted at compile time (exactly the literal in
+ * double, the nearest float in single). */
+#ifdef GPCGEN_SINGLE
+#define GG_SQRT sqrtf
+#define GG_FABS fabsf
+#define GG_HYPOT hypotf
+#define GG_COPYSIGN copysignf
+#define GG_CEIL ceilf
+#define GG_LOG2 log2f
+#define GG_LDEXP ldexpf
+#define GG_INF HUGE_VALF
+#else
+#define GG_SQRT sqrt
+#define GG_FABS fabs
+#define GG_HYPOT hypot
+#define GG_COPYSIGN copysign
+#define GG_CEIL ceil
+#define GG_LOG2 log2
+#define GG_LDEXP ldexp
+#define GG_INF HUGE_VAL
+#endif
+#define GG_R(c) ((gpcgen_real)(c))
+
+/* ---- linalg.c ---------------------------------------------------------------------------- */
+
+/* 1 if all n entries are finite. */
+int gpcgen_la_finite(int n, const gpcgen_real *x);
+
+/* Euclidean norm without overflow or harmful underflow (scaled when the plain sum of squares
+ * is not safe). */
+gpcgen_real gpcgen_la_nrm2(int n, const gpcgen_real *x);
+
+/* Sum of squares (no scaling). */
+gpcgen_real gpcgen_la_sumsq(int n, const gpcgen_real *x);
+
+gpcgen_real gpcgen_la_dot(int n, const gpcgen_real *restrict x, const gpcgen_real *restrict y);
+
+/* C (m x n, ldc) = A (m x k, lda) B (k x n, ldb), or C += A B when accumulate is 1. */
+void gpcgen_la_gemm(int m, int n, int k, const gpcgen_real *restrict A, int lda,
+                    const gpcgen_real *restrict B, int ldb, gpcgen_real *restrict C, int ldc,
+                    int accumulate);
+
+/* Householder QR in place, n columns in profile storage (see above), LAPACK dlarfg reflectors
+ * H = I - tau v v^T with v[k] = 1 implicit, then row k negated where needed so that
+ * R[k][k] >= 0: Q^T = diag(sign) H_{n-1} ... H_0 (controllers.numerics.linalg, the numpy twin).
+ * Requires row_end[k] > k and row_end non-decreasing. */
+void gpcgen_la_qr(int n, gpcgen_real *M, const size_t *off, const int *row_end, gpcgen_real *tau,
+                  gpcgen_real *sign);
+
+/* b <- Q^T b for a factorisation by gpcgen_la_qr (b has row_end[n-1] entries at least). */
+void gpcgen_la_apply_qt(int n, const gpcgen_real *restrict M, const size_t *off, const int *row_end,
+                        const gpcgen_real *tau, const gpcgen_real *sign, gpcgen_real *restrict b);
+
+/* Back substitution R x = b with the upper triangle of the profile factor; b is overwritten.
+ * Returns 1 (and leaves b partly overwritten) if a diagonal element is zero. */
+int gpcgen_la_solve_upper(int n, const gpcgen_real *restrict M, const size_t *off,
+                          gpcgen_real *restrict b);
+
+/* LU with partial pivoting of A (n x n, lda) in place; returns 1 on an exact zero pivot. */
+int gpcgen_la_lu(int n, gpcgen_real *A, int lda, int *piv);
+
+/* B (n x nrhs, ldb) <- A^-1 B with the factors of gpcgen_la_lu. */
+void gpcgen_la_lu_solve(int n, int nrhs, const gpcgen_real *restrict A, int lda, const int *piv,
+                        gpcgen_real *restrict B, int ldb);
+
+/* ---- kalman.c ---------------------------------------------------------------------------- */
+
+typedef struct {
+    int nxp, ny, nr, nq;
+    int mW, nW;            /* pre-array transposed: mW = max(nr + nxp + nq, ny + nxp) rows */
+    const gpcgen_real *Sr;      /* ny x nr */
+    const gpcgen_real *GQ;      /* nxp x nq: G Sq */
+    const gpcgen_real *CGQ;     /* ny x nq: C G Sq */
+    gpcgen_real sumsq_fixed;    /* ||Sr||_F^2 + ||C G Sq||_F^2 */
+    gpcgen_real *W;             /* mW x nW, column-major */
+    size_t *off;           /* nW column offsets of W */
+    int *row_end;          /* nW, all mW */
+    gpcgen_real *tau, *sign;    /* nW */
+    gpcgen_real *AS;            /* nxp x nxp */
+    gpcgen_real *CAS;           /* ny x nxp */
+    gpcgen_real top_scale;      /* Frobenius norm of the pre-array's first block row, last update */
+} gpcgen_kf;
+
+/* One combined update (paper 000, eqs 24-26): pre-array [[Sr, C A S, C G Sq], [0, A S, G Sq]]
+ * triangularised from the right into [[Re, 0, 0], [Kb, S_next, 0]]. S and S_next are nxp x nxp
+ * lower triangular (S may be zero). R factor kept in W for gpcgen_kf_gain. */
+void gpcgen_kf_update(gpcgen_kf *kf, const gpcgen_real *A, const gpcgen_real *C,
+                      const gpcgen_real *S, gpcgen_real *S_next);
+
+/* kfg = Kb Re^-1 (eq 27) from the last update; GPCGEN_ERR_SINGULAR when a diagonal element of
+ * Re is below 10 (ny + nxp) eps top_scale (controllers.estimation.kalman._gain). kfg: nxp x ny. */
+gpcgen_status gpcgen_kf_gain(const gpcgen_kf *kf, gpcgen_real *kfg);
+
+/* ---- gpc.c ------------------------------------------------------------------------------- */
+
+typedef struct {
+    int nx, nu, ny, N, Nu, N0, incremental;
+    int m, n;              /* stacked system: m = (N - N0) ny + Nu nu rows, n = Nu nu columns */
+    gpcgen_real rank_rtol;
+    const gpcgen_real *Qy;      /* ny x ny */
+    const gpcgen_real *Qu;      /* nu x nu */
+    gpcgen_real *Tc, *Tn;       /* nx x ny: (C A^i)^T */
+    gpcgen_real *At, *Bt, *QyT; /* nx x nx, nu x nx, ny x ny: transposes */
+    gpcgen_real *h;             /* nu x ny: (C A^i B)^T */
+    gpcgen_real *Qh;            /* N blocks nu x ny: (Qy C A^i B)^T */
+    gpcgen_real *Qs;            /* N blocks nu x ny: (Qy sum_{t<=i} C A^t B)^T (step response) */
+    gpcgen_real *f;             /* N ny: free response */
+    gpcgen_real *x, *xn;        /* nx: free-response simulation */
+    size_t *off;           /* n: column offsets of the stack's profile storage */
+    int *row_end;          /* n */
+    int *row_step;         /* m: output rows: step i >= 0; weight rows: -1 - block */
+    int *row_index;        /* m: output index o, or input index l */
+    gpcgen_real *rhs;           /* m */
+    gpcgen_real *z;             /* n, in original order */
+    gpcgen_real *c1;            /* n or NULL: receives c_1 of Q^T b (the stack's column order) */
+    gpcgen_real cost;
+} gpcgen_gpc;
+
+/* Storage of the stack in profile form: sum of row_end over the columns (doubles). */
+size_t gpcgen_gpc_profile_size(int nu, int ny, int N, int Nu, int N0);
+
+/* Lay out the row order and profile (done once, at create): row_step, row_index, row_end, off
+ * must point to arrays of m, m, n, n entries. */
+void gpcgen_gpc_init(gpcgen_gpc *g);
+
+/* Prediction matrices of the model A (nx x nx), B (nx x nu), C (ny x nx) and the factorisation of
+ * the stacked matrix [Qy G; Qu] (eqs 8, 12-14) into M, tau, sign (profile storage, n each);
+ * GPCGEN_ERR_SINGULAR when it has no full column rank. Depends on the model only. */
+gpcgen_status gpcgen_gpc_factor(gpcgen_gpc *g, const gpcgen_real *A, const gpcgen_real *B,
+                                const gpcgen_real *C, gpcgen_real *M, gpcgen_real *tau,
+                                gpcgen_real *sign);
+
+/* Free response from the estimate X (nxp) with the affine term e (nx), right-hand side for the
+ * reference w (N ny), Q^T and back substitution with a factorisation of gpcgen_gpc_factor.
+ * Leaves the decision sequence in g->z (Nu nu: u or du, block j for step k+j) and the cost in
+ * g->cost. */
+gpcgen_status gpcgen_gpc_solve(gpcgen_gpc *g, const gpcgen_real *A, const gpcgen_real *B,
+                               const gpcgen_real *e, const gpcgen_real *C, const gpcgen_real *M,
+                               const gpcgen_real *tau, const gpcgen_real *sign,
+                               const gpcgen_real *X, const gpcgen_real *w);
+
+/* ---- riccati.c --------------------------------------------------------------------------- */
+
+typedef struct {
+    int nx, nu, ny, N, Nu, N0, incremental;
+    int n, cols, rows, pmax; /* n = nx + nu stage state, cols = nu + n, stage array rows, P rows */
+    gpcgen_real rank_rtol;
+    const gpcgen_real *Qy;      /* ny x ny */
+    const gpcgen_real *Qu;      /* nu x nu */
+    gpcgen_real *Ad, *At;       /* n x n: stage transitions with and without a decision */
+    gpcgen_real *Bs;            /* n x nu: [B; I] */
+    gpcgen_real *Cs;            /* ny x n: [C, 0] */
+    gpcgen_real *P;             /* pmax x n: the cost to go's factor */
+    size_t *off;           /* cols: dense column offsets of a stage array */
+    int *row_end;          /* cols, all rows */
+    gpcgen_real *b;             /* rows: a stage's targets */
+    gpcgen_real *p;             /* pmax */
+    gpcgen_real *cv;            /* Nu nu: c_j of every decision stage */
+    gpcgen_real *fe;            /* N ny: free response of the affine term */
+    gpcgen_real *wq;            /* N ny: Qy (w - fe) */
+    gpcgen_real *x, *xn;        /* nx */
+    gpcgen_real *xs, *xsn;      /* n */
+    gpcgen_real *d, *yq;        /* max(nu, ny), ny */
+    gpcgen_real *z;             /* Nu nu: the decisions, block j for step k+j (the GPC's z) */
+    gpcgen_real cost;
+} gpcgen_ric;
+
+/* Reals of the N stage arrays (the prepared factorisation), and the tau / sign entries: N cols. */
+size_t gpcgen_ric_size(int nx, int nu, int ny, int N);
+
+/* Sizes and the dense column layout (off, row_end must point to cols entries). */
+void gpcgen_ric_init(gpcgen_ric *r);
+
+/* The stage model of the recursion, At, Ad, Bs, Cs, from A (nx x nx), B (nx x nu), C (ny x nx):
+ * gpcgen_ric_factor builds it first; it is one copy, not part of the loop's double-buffered
+ * state, so the loop rebuilds it from the state that stays current when a preparation fails. */
+void gpcgen_ric_stage_model(gpcgen_ric *r, const gpcgen_real *A, const gpcgen_real *B,
+                            const gpcgen_real *C);
+
+/* Stage model of A (nx x nx), B (nx x nu), C (ny x nx) and the backward recursion's stage arrays
+ * into W (gpcgen_ric_size reals), tau, sign (N cols each); GPCGEN_ERR_SINGULAR when a decision
+ * block has a diagonal element at most rank_rtol times the largest decision column norm. */
+gpcgen_status gpcgen_ric_factor(gpcgen_ric *r, const gpcgen_real *A, const gpcgen_real *B,
+                                const gpcgen_real *C, gpcgen_real *W, gpcgen_real *tau, gpcgen_real *sign);
+
+/* out (pr rows, leading dimension ldo) = P [Bs, Ad] (dec) or P At: pr x (nu + n) or pr x n, from
+ * the blocks of r's stage model; tri: P (leading dimension ldp) is upper triangular. */
+void gpcgen_ric_products(const gpcgen_ric *r, const gpcgen_real *P, int ldp, int pr, int tri, int dec,
+                         gpcgen_real *out, int ldo);
+
+/* xsn = Ad xs + Bs v (dec) or At xs (n entries each, distinct), by the stage model's blocks. */
+void gpcgen_ric_advance(const gpcgen_ric *r, int dec, const gpcgen_real *xs, const gpcgen_real *v,
+                        gpcgen_real *xsn);
+
+/* Targets for the estimate X (nxp) and the reference w (N ny) shifted by the free response of
+ * the affine term e (nx) of A, backward pass over them, forward pass: the decisions in r->z and
+ * the criterion at them (eq 9) in r->cost. */
+gpcgen_status gpcgen_ric_solve(gpcgen_ric *r, const gpcgen_real *A, const gpcgen_real *e, const gpcgen_real *C,
+                               const gpcgen_real *W, const gpcgen_real *tau, const gpcgen_real *sign,
+                               const gpcgen_real *X, const gpcgen_real *w);
+
+/* ---- ipm.c ------------------------------------------------------------------------------- */
+
+typedef enum {
+    GPCGEN_QP_OPTIMAL = 0,   /* every side holds to rounding, multipliers dual feasible */
+    GPCGEN_QP_MAX_ITER = 1,  /* the iteration cap was reached (the iterate is dual feasible) */
+    GPCGEN_QP_INFEASIBLE = 2 /* a violated side that no step can satisfy */
+} gpcgen_qp_status;
+
+/* Soft output bounds z_min - s_lo <= z <= z_max + s_hi (z = Cz x(k+j) + off_j, N0 < j <= N), one
+ * slack per finite side shared over the horizon, penalised by ||rho s - cslack||^2 (the exact
+ * penalty soft_weight s + soft_weight / s_ref s^2 up to a constant), s >= 0. */
+typedef struct {
+    int nz, nlo, nhi;                 /* outputs; finite z_min, z_max entries (ns = nlo + nhi) */
+    const int *zlo, *zhi;             /* nlo, nhi: the outputs of the lower, upper slacks */
+    const gpcgen_real *Cz;            /* nz x nx */
+    const gpcgen_real *z_min, *z_max; /* nz */
+    const gpcgen_real *rho, *cslack;  /* ns: the penalty rows and their targets */
+    const gpcgen_real *off;           /* N nz: offset of z(k+j) in row j - 1 (the affine term's
+                                         free response) */
+} gpcgen_ipm_soft;
+
+typedef struct {
+    int nx, nu, ny, N, Nu, N0, incremental;
+    int n, cols, rows, pmax; /* stage state nx + nu, stage array columns nu + n and rows, P rows */
+    int rt, ct;              /* room of a stage's bound block: rows 3 nu, columns 2 nu */
+    int mc, m;               /* room for bound rows (4 nu Nu + 2 nz (N + 1)), rows of this solve */
+    int mk, nb, coupled;     /* merged rows of this solve, per stage, any with a u(k+j-1) part */
+    int ran;                 /* the last solve iterated (the unconstrained sequence broke a bound) */
+    int warm;                /* a start is kept (gpcgen_ipm_keep) for the next solve */
+    /* soft bounds (ns > 0): stage arrays of all N stages over [v_j | s | x | u], rs rows, cs
+     * columns (nu + ns + n), P over [s | x | u] with ps = ns + pmax rows */
+    int ns, rs, cs, ps;
+    const gpcgen_ipm_soft *soft; /* the soft bounds of this solve (ns > 0) */
+    gpcgen_real *W, *tau, *sign; /* Nu stage arrays rows x cols, Nu cols reflectors each (soft: N
+                                    arrays rs x cs, N cs reflectors each) */
+    gpcgen_real *WT, *tauT, *signT; /* Nu bound blocks rt x ct, Nu ct reflectors each */
+    size_t *off, *offT;      /* cols, ct: column offsets of a stage array, of a bound block */
+    int *row_end, *row_endT; /* cols, ct: the column profiles */
+    size_t *offS, *offN;     /* cs: column offsets of a soft stage array with and without v_j */
+    int *row_endS, *row_endN; /* cs: their profiles */
+    gpcgen_real *P;          /* pmax x n (soft: ps x (ns + n)): the cost to go's factor */
+    gpcgen_real *b, *bT, *p; /* rows (soft: rs), rt, pmax (soft: ps): a stage's targets, its bound
+                                block's, the cost to go's */
+    gpcgen_real *cv, *v, *dv, *bv, *gv, *xu, *ru, *dxu; /* Nu nu: c_j, point, step, best point,
+                                                          gradient, u(k+j-1) of point and step,
+                                                          input rows' residuals */
+    gpcgen_real *s, *ds, *bs, *gs, *as; /* 2 nz: slacks of the point, of the step, of the best
+                                           point, their gradient, stage 0's slack row weights */
+    gpcgen_real *xs, *dxs;   /* (N + 1) n: stage states of the point and of the step */
+    gpcgen_real *mu, *mun;   /* n: adjoint */
+    gpcgen_real *tmp;        /* pmax */
+    gpcgen_real *ry;         /* ny */
+    gpcgen_real *h, *t, *lam, *dt, *dl, *dta, *dla, *rp, *gx, *w, *tg, *bt, *bl, *sd; /* mc each */
+    gpcgen_real *sq;         /* mc: sqrt(w / 2) of each row */
+    gpcgen_real *tk, *lk;    /* mc: the start kept for the next solve */
+    gpcgen_real *ms, *mt;    /* 2 nu Nu: weight and target of each merged row */
+    int *cj, *cl, *cb;       /* mc: stage, input (z row: output) and u(k+j-1) coefficient of a row */
+    int *ck, *ca;            /* mc: kind (0 hard, 1 z row, 2 s >= 0) and slack of a row */
+    int *first;              /* N + 2: first row of each stage */
+    int *kl, *kcb, *kup, *klo; /* 2 nu Nu: a merged row's input, u(k+j-1) coefficient, upper and
+                                  lower bound row (-1: none) */
+} gpcgen_ipm;
+
+/* Bytes of work of the interior-point method (aligned for gpcgen_real), with room for nz soft
+ * bounded outputs (2 nz slacks). */
+size_t gpcgen_ipm_worksize(int nx, int nu, int ny, int N, int Nu, int nz);
+
+/* Lay out its arrays in work (gpcgen_ipm_worksize bytes) for ns <= 2 nz slacks. */
+void gpcgen_ipm_init(gpcgen_ipm *ip, int nx, int nu, int ny, int N, int Nu, int N0, int incremental,
+                     int ns, void *work);
+
+/* Keep the last solve's t and lambda as the start of the next one (the loop calls it when a step
+ * succeeds; a solve that did not iterate keeps none), or forget the kept start. */
+void gpcgen_ipm_keep(gpcgen_ipm *ip);
+void gpcgen_ipm_forget(gpcgen_ipm *ip);
+
+/* The criterion of the Riccati solver r (after gpcgen_ric_solve: its stage model and weighted
+ * targets) under the hard bounds (nu each, +-inf: none; du_min <= 0 <= du_max) over the Nu
+ * moves and the soft bounds soft (NULL when ns = 0: none) over the steps N0 < j <= N, by
+ * Mehrotra's predictor-corrector (controllers/gpc/ipm.py), started from the kept start
+ * (gpcgen_ipm_keep) or cold. Wp, taup, signp:
+ * the prepared stage arrays of gpcgen_ric_factor (without soft bounds). X: the estimate (nx, and
+ * its u part for the incremental algorithm), base: u(k-1). z (Nu nu): in, the unconstrained
+ * decisions; out, the last iterate (unchanged when it meets every bound: then 0 iterations).
+ * *iterations, *active (bounds whose multiplier exceeds its slack, the slacks' s >= 0 not
+ * counted) and *cost (the criterion at z, eq 9, without the slack penalty). The slacks of the
+ * iterate are in ip->s. GPCGEN_QP_OPTIMAL, or GPCGEN_QP_MAX_ITER at the cap (or when rounding
+ * breaks a step). */
+gpcgen_qp_status gpcgen_ipm_solve(gpcgen_ipm *ip, const gpcgen_ric *r, const gpcgen_real *Wp,
+                                  const gpcgen_real *taup, const gpcgen_real *signp,
+                                  const gpcgen_real *u_min, const gpcgen_real *u_max,
+                                  const gpcgen_real *du_min, const gpcgen_real *du_max, int has_u,
+                                  int has_du, const gpcgen_ipm_soft *soft, const gpcgen_real *X,
+                                  const gpcgen_real *base, int max_iter, gpcgen_real *z,
+                                  int *iterations, int *active, gpcgen_real *cost);
+
+/* ---- qp.c -------------------------------------------------------------------------------- */
+
+
+typedef struct {
+    int nv, m;             /* unknowns, constraint rows */
+    int q;                 /* active normals */
+    gpcgen_real *J, *T;         /* nv x nv: orthogonal factor and triangle (J^T N = [T; 0]) */
+    gpcgen_real *lam;           /* nv: multipliers of the active normals (least-distance form) */
+    gpcgen_real *v;             /* nv: the iterate v = R x - c */
+    gpcgen_real *d, *zd, *r, *y; /* nv each: J^T n, candidate normal, T^-1 d, warm-start solve */
+    gpcgen_real *xu;            /* nv: R^-1 c */
+    gpcgen_real *Axu, *Mv, *absMv, *norms; /* m each */
+    int *rows, *sides;     /* nv: row and side (+1 upper, -1 lower) of each active normal */
+    int *in_set;           /* m: side of the row in the working set, 0 if none */
+} gpcgen_qp;
+
+/* Bytes of work for nv unknowns and m rows (aligned for gpcgen_real). */
+size_t gpcgen_qp_worksize(int nv, int m);
+
+/* Lay out the solver's arrays in work (gpcgen_qp_worksize bytes). */
+void gpcgen_qp_init(gpcgen_qp *q, int nv, int m, void *work);
+
+/* min ||R x - c||^2 s.t. lo <= A x <= hi (infinite sides: no bound) by the dual active-set method
+ * on the least-distance form with M = A R^-1 (controllers/gpc/qp.py). R: nv x nv upper (column-major),
+ * A, M: m x nv (column-major). working (m, or NULL): in, the warm-start sides (+1, -1, 0); out, the
+ * final working set. x (nv) the minimiser (the last iterate unless optimal), mult (m) the
+ * multipliers of J (grad J + A^T mult = 0), *iterations additions plus removals. */
+gpcgen_qp_status gpcgen_qp_solve(gpcgen_qp *q, const gpcgen_real *R, const gpcgen_real *c,
+                                 const gpcgen_real *A, const gpcgen_real *M, const gpcgen_real *lo,
+                                 const gpcgen_real *hi, int *working, int max_iter, gpcgen_real *x,
+                                 gpcgen_real *mult, int *iterations);
+
+/* Back substitution R x = b (R: n x n upper, column-major), b overwritten; 1 on a zero pivot. */
+int gpcgen_qp_back(int n, const gpcgen_real *R, gpcgen_real *b);
+
+#endif /* GPCGEN_INTERNAL_H */

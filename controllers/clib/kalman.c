@@ -1,0 +1,98 @@
+/*
+ * kalman.c - the square-root combined update of the Kalman filter (paper 000, eqs 24-27).
+ *
+ * The pre-array of eq 25, M = [[Sr, C A S, C G Sq], [0, A S, G Sq]] ((ny + nxp) x (nr + nxp +
+ * nq)), is triangularised by an orthogonal transformation from the right: Householder QR of its
+ * transpose W = M^T (zero rows appended when W has fewer rows than columns), W = Q [R; 0], so
+ * that L = R^T = [[Re, 0], [Kb, S_next]] (eq 26) with a non-negative diagonal. The filter gain is
+ * kfg = Kb Re^-1 (eq 27), by back substitution on Re^T kfg^T = Kb^T. This is
+ * controllers.estimation.kalman.sqrt_update / steady_state step for step.
+ */
+#include <float.h>
+#include <math.h>
+
+#include "gpcgen_internal.h"
+
+void gpcgen_kf_update(gpcgen_kf *kf, const gpcgen_real *A, const gpcgen_real *C,
+                      const gpcgen_real *S, gpcgen_real *S_next)
+{
+    const int nxp = kf->nxp, ny = kf->ny, nr = kf->nr, nq = kf->nq, mW = kf->mW;
+    gpcgen_real *AS = kf->AS, *CAS = kf->CAS, *W = kf->W;
+    int i, j, l;
+
+    /* A S with S lower triangular: column l of S is zero above row l */
+    for (l = 0; l < nxp; ++l) {
+        gpcgen_la_gemm(nxp, 1, nxp - l, A + (size_t)l * nxp, nxp, S + l + (size_t)l * nxp, nxp,
+                       AS + (size_t)l * nxp, nxp, 0);
+    }
+    gpcgen_la_gemm(ny, nxp, nxp, C, ny, AS, nxp, CAS, ny, 0);
+    kf->top_scale = GG_SQRT(kf->sumsq_fixed + gpcgen_la_sumsq(ny * nxp, CAS));
+
+    /* W = M^T: columns 0..ny-1 are the rows of [Sr, C A S, C G Sq], the others those of
+     * [0, A S, G Sq]; rows beyond nr + nxp + nq are the zero padding */
+    for (j = 0; j < ny; ++j) {
+        gpcgen_real *w = W + (size_t)j * mW;
+        for (i = 0; i < nr; ++i) {
+            w[i] = kf->Sr[j + (size_t)i * ny];
+        }
+        for (l = 0; l < nxp; ++l) {
+            w[nr + l] = CAS[j + (size_t)l * ny];
+        }
+        for (l = 0; l < nq; ++l) {
+            w[nr + nxp + l] = kf->CGQ[j + (size_t)l * ny];
+        }
+        for (i = nr + nxp + nq; i < mW; ++i) {
+            w[i] = 0.0;
+        }
+    }
+    /* the second block row of the pre-array, [0, A S, G Sq], laid out as the first above */
+    for (j = 0; j < nxp; ++j) {
+        gpcgen_real *w = W + (size_t)(ny + j) * mW;
+        for (i = 0; i < nr; ++i) {
+            w[i] = 0.0;
+        }
+        for (l = 0; l < nxp; ++l) {
+            w[nr + l] = AS[j + (size_t)l * nxp];
+        }
+        for (l = 0; l < nq; ++l) {
+            w[nr + nxp + l] = kf->GQ[j + (size_t)l * nxp];
+        }
+        for (i = nr + nxp + nq; i < mW; ++i) {
+            w[i] = 0.0;
+        }
+    }
+    gpcgen_la_qr(kf->nW, W, kf->off, kf->row_end, kf->tau, kf->sign);
+
+    /* S_next = (R[ny:, ny:])^T, lower triangular */
+    for (j = 0; j < nxp; ++j) {
+        for (i = 0; i < nxp; ++i) {
+            S_next[i + (size_t)j * nxp] = i >= j ? W[(ny + j) + (size_t)(ny + i) * mW] : GG_R(0.0);
+        }
+    }
+}
+
+gpcgen_status gpcgen_kf_gain(const gpcgen_kf *kf, gpcgen_real *kfg)
+{
+    const int nxp = kf->nxp, ny = kf->ny, mW = kf->mW;
+    const gpcgen_real *W = kf->W;
+    const gpcgen_real threshold = GG_R(10.0) * (gpcgen_real)(ny + nxp) * GPCGEN_EPS * kf->top_scale;
+    int o, q, c;
+
+    for (o = 0; o < ny; ++o) {
+        if (!(W[o + (size_t)o * mW] > threshold)) {
+            return GPCGEN_ERR_SINGULAR; /* Rv + C P C^T is singular: no gain exists */
+        }
+    }
+    /* Re^T = R[0:ny, 0:ny] (upper), Kb^T = R[0:ny, ny:]: R11 kfg^T = R12, column by column */
+    for (c = 0; c < nxp; ++c) {
+        const gpcgen_real *r12 = W + (size_t)(ny + c) * mW;
+        for (o = ny - 1; o >= 0; --o) {
+            gpcgen_real s = r12[o];
+            for (q = o + 1; q < ny; ++q) {
+                s -= W[o + (size_t)q * mW] * kfg[c + (size_t)q * nxp];
+            }
+            kfg[c + (size_t)o * nxp] = s / W[o + (size_t)o * mW];
+        }
+    }
+    return GPCGEN_OK;
+}

@@ -1,0 +1,440 @@
+/*
+ * qp.c - dual active-set solver of min ||R x - c||^2 s.t. lo <= A x <= hi on the triangular
+ * factor R (controllers/gpc/qp.py is the numpy twin; the iteration is the same, step for step).
+ *
+ * With v = R x - c and x_u = R^-1 c the problem is the least-distance programme
+ * min 1/2 ||v||^2 s.t. lo - A x_u <= M v <= hi - A x_u, M = A R^-1 (DAQP's form), solved by the
+ * dual method of Goldfarb and Idnani with H = I: start at v = 0 (or at the minimiser on a
+ * warm-start working set made dual feasible by dropping the most negative multiplier, one at a
+ * time), add the most violated side (its violation divided by ||M_i||), take partial steps that
+ * drop a constraint whose multiplier would change sign, stop when nothing is violated. The
+ * factors J (nv x nv orthogonal, J^T N = [T; 0] for the active normals N) and T are updated by
+ * Givens rotations. Every addition and every removal is one iteration. Nothing is allocated:
+ * the work arrays are laid out by the caller (gpcgen_qp_worksize).
+ */
+#include <math.h>
+#include <string.h>
+
+#include "gpcgen_internal.h"
+
+/* controllers.gpc.qp.PRIMAL_RTOL and DEPENDENT_RTOL in double (45036 and 4504 eps); in single the
+ * same share of float's digits (eps_single^p for eps_double^p = the double value: 114 and 41 eps,
+ * 1.4e-5 and 4.9e-6), since float's rounding of a step is a few eps times the data's size and
+ * the double values would ask a float for more digits than it has, or, scaled by eps alone
+ * (5.4e-3 and 5.4e-4), accept violations far above that rounding (gpcgen.h, the real type). */
+#ifdef GPCGEN_SINGLE
+#define QP_PRIMAL_RTOL (GG_R(114.0) * GPCGEN_EPS)
+#define QP_DEPENDENT_RTOL (GG_R(41.0) * GPCGEN_EPS)
+#else
+#define QP_PRIMAL_RTOL 1e-11
+#define QP_DEPENDENT_RTOL 1e-12
+#endif
+
+size_t gpcgen_qp_worksize(int nv, int m)
+{
+    const size_t n = (size_t)nv, r = (size_t)m;
+    /* J, T; lam, v, d, z, r, y, xu; Axu, Mv, absMv, norms; ints: rows, sides, in_set */
+    return (2 * n * n + 7 * n + 4 * r) * sizeof(gpcgen_real) + (2 * n + r) * sizeof(int);
+}
+
+void gpcgen_qp_init(gpcgen_qp *q, int nv, int m, void *work)
+{
+    gpcgen_real *p = (gpcgen_real *)work;
+    int *ip;
+    const size_t n = (size_t)nv;
+    q->nv = nv;
+    q->m = m;
+    q->J = p; p += n * n;
+    q->T = p; p += n * n;
+    q->lam = p; p += n;
+    q->v = p; p += n;
+    q->d = p; p += n;
+    q->zd = p; p += n;
+    q->r = p; p += n;
+    q->y = p; p += n;
+    q->xu = p; p += n;
+    q->Axu = p; p += m;
+    q->Mv = p; p += m;
+    q->absMv = p; p += m;
+    q->norms = p; p += m;
+    ip = (int *)p;
+    q->rows = ip; ip += n;
+    q->sides = ip; ip += n;
+    q->in_set = ip;
+}
+
+static void givens(gpcgen_real a, gpcgen_real b, gpcgen_real *c, gpcgen_real *s, gpcgen_real *r)
+{
+    if (b == GG_R(0.0)) {
+        *c = 1.0;
+        *s = 0.0;
+        *r = a;
+        return;
+    }
+    *r = GG_HYPOT(a, b);
+    *c = a / *r;
+    *s = b / *r;
+}
+
+/* d = J^T nvec */
+static void project(const gpcgen_qp *q, const gpcgen_real *nvec, gpcgen_real *d)
+{
+    const int n = q->nv;
+    int i;
+    for (i = 0; i < n; ++i) {
+        d[i] = gpcgen_la_dot(n, q->J + (size_t)i * n, nvec);
+    }
+}
+
+static void rot_cols(gpcgen_real *J, int n, int a, int b, gpcgen_real c, gpcgen_real s)
+{
+    gpcgen_real *ja = J + (size_t)a * n, *jb = J + (size_t)b * n;
+    int i;
+    for (i = 0; i < n; ++i) {
+        const gpcgen_real t = ja[i];
+        ja[i] = c * t + s * jb[i];
+        jb[i] = -s * t + c * jb[i];
+    }
+}
+
+static void add(gpcgen_qp *q, gpcgen_real *d, int row, int side, gpcgen_real lam)
+{
+    const int n = q->nv, k0 = q->q;
+    int k, i;
+    for (k = n - 1; k > k0; --k) {
+        gpcgen_real c, s, r;
+        givens(d[k - 1], d[k], &c, &s, &r);
+        if (s == GG_R(0.0)) {
+            continue;
+        }
+        d[k - 1] = r;
+        d[k] = 0.0;
+        rot_cols(q->J, n, k - 1, k, c, s);
+    }
+    for (i = 0; i <= k0; ++i) {
+        q->T[i + (size_t)k0 * n] = d[i];
+    }
+    q->lam[k0] = lam;
+    q->rows[k0] = row;
+    q->sides[k0] = side;
+    q->q = k0 + 1;
+}
+
+static void drop(gpcgen_qp *q, int k)
+{
+    const int n = q->nv, nq = q->q;
+    gpcgen_real *T = q->T;
+    int j, i;
+    for (j = k; j < nq - 1; ++j) {
+        memcpy(T + (size_t)j * n, T + (size_t)(j + 1) * n, (size_t)n * sizeof(gpcgen_real));
+        q->lam[j] = q->lam[j + 1];
+        q->rows[j] = q->rows[j + 1];
+        q->sides[j] = q->sides[j + 1];
+    }
+    memset(T + (size_t)(nq - 1) * n, 0, (size_t)n * sizeof(gpcgen_real));
+    q->lam[nq - 1] = 0.0;
+    for (j = k; j < nq - 1; ++j) {
+        gpcgen_real c, s, r;
+        givens(T[j + (size_t)j * n], T[j + 1 + (size_t)j * n], &c, &s, &r);
+        if (s != GG_R(0.0)) {
+            for (i = j + 1; i < nq - 1; ++i) {
+                const gpcgen_real t = T[j + (size_t)i * n];
+                T[j + (size_t)i * n] = c * t + s * T[j + 1 + (size_t)i * n];
+                T[j + 1 + (size_t)i * n] = -s * t + c * T[j + 1 + (size_t)i * n];
+            }
+            rot_cols(q->J, n, j, j + 1, c, s);
+        }
+        T[j + (size_t)j * n] = r;
+        T[j + 1 + (size_t)j * n] = 0.0;
+    }
+    q->q = nq - 1;
+}
+
+/* r = T^-1 d (q entries) */
+static void solve_T(const gpcgen_qp *q, const gpcgen_real *d, gpcgen_real *r)
+{
+    const int n = q->nv, nq = q->q;
+    int i, k;
+    for (i = nq - 1; i >= 0; --i) {
+        gpcgen_real s = d[i];
+        for (k = i + 1; k < nq; ++k) {
+            s -= q->T[i + (size_t)k * n] * r[k];
+        }
+        r[i] = s / q->T[i + (size_t)i * n];
+    }
+}
+
+/* y = T^-T b (q entries) */
+static void solve_Tt(const gpcgen_qp *q, const gpcgen_real *b, gpcgen_real *y)
+{
+    const int n = q->nv, nq = q->q;
+    int i, k;
+    for (i = 0; i < nq; ++i) {
+        gpcgen_real s = b[i];
+        for (k = 0; k < i; ++k) {
+            s -= q->T[k + (size_t)i * n] * y[k];
+        }
+        y[i] = s / q->T[i + (size_t)i * n];
+    }
+}
+
+/* side < 0: lower, n = M_i, b = lo_i - A_i x_u; side > 0: upper, n = -M_i, b = A_i x_u - hi_i */
+static void normal(const gpcgen_qp *q, const gpcgen_real *M, int row, int side, gpcgen_real *out)
+{
+    const int n = q->nv, m = q->m;
+    int i;
+    for (i = 0; i < n; ++i) {
+        const gpcgen_real v = M[row + (size_t)i * m];
+        out[i] = side < 0 ? v : -v;
+    }
+}
+
+static gpcgen_real bound(const gpcgen_qp *q, const gpcgen_real *lo, const gpcgen_real *hi, int row,
+                         int side)
+{
+    return side < 0 ? lo[row] - q->Axu[row] : q->Axu[row] - hi[row];
+}
+
+gpcgen_qp_status gpcgen_qp_solve(gpcgen_qp *q, const gpcgen_real *R, const gpcgen_real *c,
+                                 const gpcgen_real *A, const gpcgen_real *M, const gpcgen_real *lo,
+                                 const gpcgen_real *hi, int *working, int max_iter, gpcgen_real *x,
+                                 gpcgen_real *mult, int *iterations)
+{
+    const int n = q->nv, m = q->m;
+    gpcgen_real *nv = q->zd; /* the normal of the candidate, kept while z is formed in x */
+    gpcgen_qp_status status = GPCGEN_QP_OPTIMAL;
+    int it = 0, i, k, j;
+
+    /* x_u = R^-1 c, A x_u, row norms of M */
+    memcpy(q->xu, c, (size_t)n * sizeof(gpcgen_real));
+    if (gpcgen_qp_back(n, R, q->xu)) {
+        return GPCGEN_QP_INFEASIBLE;
+    }
+    for (i = 0; i < m; ++i) {
+        gpcgen_real s = 0.0, t = 0.0;
+        for (k = 0; k < n; ++k) {
+            s += A[i + (size_t)k * m] * q->xu[k];
+            t += M[i + (size_t)k * m] * M[i + (size_t)k * m];
+        }
+        q->Axu[i] = s;
+        q->norms[i] = t > GG_R(0.0) ? GG_SQRT(t) : GG_R(1.0);
+        q->in_set[i] = 0;
+    }
+    memset(q->J, 0, (size_t)n * n * sizeof(gpcgen_real));
+    for (i = 0; i < n; ++i) {
+        q->J[i + (size_t)i * n] = 1.0;
+    }
+    memset(q->T, 0, (size_t)n * n * sizeof(gpcgen_real));
+    memset(q->v, 0, (size_t)n * sizeof(gpcgen_real));
+    q->q = 0;
+
+    /* warm start: the working set's sides, skipping infinite and dependent ones, then dual
+     * feasibility by dropping the most negative multiplier */
+    if (working != NULL) {
+        for (i = 0; i < m; ++i) {
+            const int side = working[i];
+            gpcgen_real nn, n2;
+            if (side == 0 || !isfinite(side < 0 ? lo[i] : hi[i]) || q->q >= n) {
+                continue;
+            }
+            normal(q, M, i, side, x);
+            project(q, x, q->d);
+            nn = gpcgen_la_nrm2(n, x);
+            n2 = gpcgen_la_nrm2(n - q->q, q->d + q->q);
+            if (n2 <= QP_DEPENDENT_RTOL * nn) {
+                continue;
+            }
+            add(q, q->d, i, side, 0.0);
+        }
+        while (q->q > 0) {
+            for (j = 0; j < q->q; ++j) {
+                q->d[j] = bound(q, lo, hi, q->rows[j], q->sides[j]);
+            }
+            solve_Tt(q, q->d, q->y);
+            solve_T(q, q->y, q->r);
+            k = 0;
+            for (j = 1; j < q->q; ++j) {
+                if (q->r[j] < q->r[k]) {
+                    k = j;
+                }
+            }
+            if (q->r[k] >= GG_R(0.0)) {
+                memcpy(q->lam, q->r, (size_t)q->q * sizeof(gpcgen_real));
+                for (i = 0; i < n; ++i) {
+                    gpcgen_real s = 0.0;
+                    for (j = 0; j < q->q; ++j) {
+                        s += q->J[i + (size_t)j * n] * q->y[j];
+                    }
+                    q->v[i] = s;
+                }
+                break;
+            }
+            if (it >= max_iter) { /* the cap inside the warm start: start cold, stop there */
+                memset(q->J, 0, (size_t)n * n * sizeof(gpcgen_real));
+                for (i = 0; i < n; ++i) {
+                    q->J[i + (size_t)i * n] = 1.0;
+                }
+                memset(q->T, 0, (size_t)n * n * sizeof(gpcgen_real));
+                q->q = 0;
+                break;
+            }
+            drop(q, k);
+            ++it;
+        }
+        for (j = 0; j < q->q; ++j) {
+            q->in_set[q->rows[j]] = q->sides[j];
+        }
+    }
+
+    for (;;) {
+        int p = -1, side = 0, added = 0;
+        gpcgen_real best = -GG_INF, bp, lam_p = 0.0;
+        for (i = 0; i < m; ++i) {
+            gpcgen_real s = 0.0, t = 0.0;
+            for (k = 0; k < n; ++k) {
+                s += M[i + (size_t)k * m] * q->v[k];
+                t += GG_FABS(M[i + (size_t)k * m]) * GG_FABS(q->v[k]);
+            }
+            q->Mv[i] = s;
+            q->absMv[i] = t;
+        }
+        for (i = 0; i < m; ++i) {
+            gpcgen_real viol, dist;
+            if (q->in_set[i] != 0) {
+                continue;
+            }
+            if (isfinite(lo[i])) {
+                viol = (lo[i] - q->Axu[i]) - q->Mv[i];
+                if (viol > QP_PRIMAL_RTOL * (GG_FABS(lo[i]) + GG_FABS(q->Axu[i]) + q->absMv[i])) {
+                    dist = viol / q->norms[i];
+                    if (dist > best) {
+                        best = dist;
+                        p = i;
+                        side = -1;
+                    }
+                }
+            }
+            if (isfinite(hi[i])) {
+                viol = (q->Axu[i] - hi[i]) + q->Mv[i];
+                if (viol > QP_PRIMAL_RTOL * (GG_FABS(hi[i]) + GG_FABS(q->Axu[i]) + q->absMv[i])) {
+                    dist = viol / q->norms[i];
+                    if (dist > best) {
+                        best = dist;
+                        p = i;
+                        side = 1;
+                    }
+                }
+            }
+        }
+        if (p < 0) {
+            break;
+        }
+        if (it >= max_iter) {
+            status = GPCGEN_QP_MAX_ITER;
+            break;
+        }
+        normal(q, M, p, side, nv);
+        bp = bound(q, lo, hi, p, side);
+        while (!added) {
+            const int nq = q->q;
+            gpcgen_real t1 = GG_INF, t2 = GG_INF, n2, nn, d2sq = 0.0;
+            int dependent, kb = -1;
+            project(q, nv, q->d);
+            solve_T(q, q->d, q->r);
+            n2 = gpcgen_la_nrm2(n - nq, q->d + nq);
+            nn = gpcgen_la_nrm2(n, nv);
+            dependent = n2 <= QP_DEPENDENT_RTOL * nn;
+            if (!dependent) {
+                for (i = 0; i < n; ++i) { /* z = J2 d2, kept in x */
+                    gpcgen_real s = 0.0;
+                    for (j = nq; j < n; ++j) {
+                        s += q->J[i + (size_t)j * n] * q->d[j];
+                    }
+                    x[i] = s;
+                }
+                for (j = nq; j < n; ++j) {
+                    d2sq += q->d[j] * q->d[j];
+                }
+                t1 = (bp - gpcgen_la_dot(n, nv, q->v)) / d2sq;
+            }
+            for (j = 0; j < nq; ++j) {
+                if (q->r[j] > GG_R(0.0) && q->lam[j] / q->r[j] < t2) {
+                    t2 = q->lam[j] / q->r[j];
+                    kb = j;
+                }
+            }
+            if (t1 == GG_INF && t2 == GG_INF) {
+                status = GPCGEN_QP_INFEASIBLE;
+                break;
+            }
+            if (it >= max_iter) {
+                status = GPCGEN_QP_MAX_ITER;
+                break;
+            }
+            ++it;
+            if (t2 < t1) { /* partial step: kb leaves */
+                if (!dependent) {
+                    for (i = 0; i < n; ++i) {
+                        q->v[i] += t2 * x[i];
+                    }
+                }
+                for (j = 0; j < nq; ++j) {
+                    q->lam[j] -= t2 * q->r[j];
+                }
+                lam_p += t2;
+                q->in_set[q->rows[kb]] = 0;
+                drop(q, kb);
+            } else { /* full step: p enters */
+                for (i = 0; i < n; ++i) {
+                    q->v[i] += t1 * x[i];
+                }
+                for (j = 0; j < nq; ++j) {
+                    q->lam[j] -= t1 * q->r[j];
+                }
+                lam_p += t1;
+                add(q, q->d, p, side, lam_p);
+                q->in_set[p] = side;
+                added = 1;
+            }
+        }
+        if (!added) {
+            break;
+        }
+    }
+
+    /* x = R^-1 (c + v), the working set and the multipliers of J = ||R x - c||^2 */
+    for (i = 0; i < n; ++i) {
+        x[i] = c[i] + q->v[i];
+    }
+    (void)gpcgen_qp_back(n, R, x);
+    for (i = 0; i < m; ++i) {
+        mult[i] = 0.0;
+        if (working != NULL) {
+            working[i] = 0;
+        }
+    }
+    for (j = 0; j < q->q; ++j) {
+        mult[q->rows[j]] = GG_R(2.0) * q->lam[j] * q->sides[j];
+        if (working != NULL) {
+            working[q->rows[j]] = q->sides[j];
+        }
+    }
+    *iterations = it;
+    return status;
+}
+
+int gpcgen_qp_back(int n, const gpcgen_real *R, gpcgen_real *b)
+{
+    int i, k;
+    for (i = n - 1; i >= 0; --i) {
+        gpcgen_real s = b[i];
+        if (R[i + (size_t)i * n] == GG_R(0.0)) {
+            return 1;
+        }
+        for (k = i + 1; k < n; ++k) {
+            s -= R[i + (size_t)k * n] * b[k];
+        }
+        b[i] = s / R[i + (size_t)i * n];
+    }
+    return 0;
+}

@@ -1,0 +1,850 @@
+/*
+ * harness.c - closed-loop test harness: a generated nonlinear plant, the compiled loop as the
+ * controller, and the CSV log of controllers.engine.log (t, w.., y.., u.., du.., xhat..).
+ *
+ *   harness CONFIG LOG.csv [TIMES.csv]     run the closed loop, write the log (and step times)
+ *   harness --fuzz CONFIG STEPS SEED        feed the controller STEPS random measurements and
+ *                                           references (finite, huge, NaN, Inf), check that every
+ *                                           output stays finite; prints the count per status
+ *                                           (and resets the controller after 100 failures in a row)
+ *
+ * The plant and model functions are named at compile time (controllers/engine/harness.py builds it):
+ *   -DGG_LINEARIZATION=<fn>   model linearization (required)
+ *   -DGG_INPUT_MAP=<fn>       optional input map      -DGG_FORCE_OFFSET=<fn>  optional force offset
+ *   -DGG_OUTPUT_OFFSET=<fn>   optional output offset  -DGG_PLANT_STEP=<fn>    plant (X, u, Ts) -> X+
+ *   -DGG_DISCRETE             the model is discrete (default continuous)
+ *   -DGG_AFFINE               the linearization has the affine output c
+ * each <fn> being a CasADi-generated function with its _work and _sparsity_* entry points.
+ *
+ * CONFIG is text: entries "name rows cols v_00 v_10 ..." (values column-major), in any order:
+ *   samples, Ts, N, Nu, N0, incremental, observer (0 predictor, 1 corrector-predictor),
+ *   kalman_sweeps, kalman_max_iter, kalman_tol, rank_rtol, preview (1 1 scalars); profile
+ *   (optional 1 1 scalar, default 1: 0 leaves the phase clock off, TIMES then holds totals only);
+ *   C (ny x nx), Qy, Qu, Sq, Sr, G (optional), x0 (optional, nxp x 1), u0 (optional),
+ *   S0 (optional, nxp x nxp: the initial covariance factor, gpcgen_settings.S0);
+ *   plant_x0 (npx x 1), plant_C (ny x npx);
+ *   w ((samples + N) x ny): the setpoint at each sample;
+ *   noise (samples x ny, optional): measurement noise added to y(k); or noise_std (ny x 1) and
+ *   noise_seed (1 x 1): normal noise from the generator below;
+ *   dist_input (n x (1 + nu)), dist_output (n x (1 + ny)), optional: rows [k_start, value..],
+ *   a constant disturbance added to the plant input (over [k, k+1)) or to y(k) from k_start on.
+ *
+ * Noise generator (deterministic, the same in controllers/engine/harness.py): splitmix64 from the seed,
+ * uniforms u = (x >> 11) * 2^-53 from the top 53 bits, normal by Box-Muller
+ * z = sqrt(-2 ln(1 - u1)) cos(2 pi u2), one pair of draws per value.
+ *
+ * Precision: the loop's gpcgen_real (-DGPCGEN_SINGLE: float, with the model functions generated
+ * for casadi_real float); the config is read in double and converted, the plant step, the
+ * measurement and its noise stay double (the plant is the truth, not part of the controller),
+ * and the log is written from the loop's numbers converted back to double.
+ *
+ * Exit status: 0 done; 1 bad usage, config or file; 2 gpcgen_create failed; 3 a step failed
+ * (the message names the sample and the status); 4 (fuzz) a non-finite output or estimate, or a
+ * status out of range.
+ */
+#define _POSIX_C_SOURCE 199309L
+
+#include <math.h>
+#include <stdint.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <time.h>
+
+#include "gpcgen.h"
+
+#define GG_CAT_(a, b) a##b
+#define GG_CAT(a, b) GG_CAT_(a, b)
+#define GG_DECLARE_T(name, real)                                                             \
+    int name(const real **arg, real **res, gpcgen_int *iw, real *w, int mem);                \
+    int GG_CAT(name, _work)(gpcgen_int *sz_arg, gpcgen_int *sz_res, gpcgen_int *sz_iw,       \
+                            gpcgen_int *sz_w);                                               \
+    const gpcgen_int *GG_CAT(name, _sparsity_in)(gpcgen_int i);                              \
+    const gpcgen_int *GG_CAT(name, _sparsity_out)(gpcgen_int i);
+#define GG_DECLARE(name) GG_DECLARE_T(name, gpcgen_real)
+#define GG_FUNCTION(name)                                                                    \
+    {                                                                                        \
+        name, GG_CAT(name, _work), GG_CAT(name, _sparsity_in), GG_CAT(name, _sparsity_out)   \
+    }
+
+#ifndef GG_LINEARIZATION
+#error "GG_LINEARIZATION must name the model's linearization function"
+#endif
+#ifndef GG_PLANT_STEP
+#error "GG_PLANT_STEP must name the plant's step function"
+#endif
+GG_DECLARE(GG_LINEARIZATION)
+GG_DECLARE_T(GG_PLANT_STEP, double) /* the plant is the truth: double in both precisions */
+#ifdef GG_INPUT_MAP
+GG_DECLARE(GG_INPUT_MAP)
+#endif
+#ifdef GG_FORCE_OFFSET
+GG_DECLARE(GG_FORCE_OFFSET)
+#endif
+#ifdef GG_OUTPUT_OFFSET
+GG_DECLARE(GG_OUTPUT_OFFSET)
+#endif
+
+/* ---- config ------------------------------------------------------------------------------ */
+
+#define MAX_ENTRIES 64
+
+typedef struct {
+    char name[32];
+    int rows, cols;
+    double *v;        /* as read */
+    gpcgen_real *r;   /* the same values in the loop's real type (for its settings) */
+} entry;
+
+typedef struct {
+    entry e[MAX_ENTRIES];
+    int n;
+} config;
+
+static void config_free(config *c)
+{
+    int i;
+    for (i = 0; i < c->n; ++i) {
+        free(c->e[i].v);
+        free(c->e[i].r);
+    }
+    c->n = 0;
+}
+
+static int config_read(const char *path, config *c)
+{
+    FILE *f = fopen(path, "r");
+    char name[32];
+    c->n = 0;
+    if (f == NULL) {
+        fprintf(stderr, "harness: cannot open config %s\n", path);
+        return 1;
+    }
+    while (fscanf(f, "%31s", name) == 1) {
+        entry *e;
+        long k, count;
+        if (c->n == MAX_ENTRIES) {
+            fprintf(stderr, "harness: %s: more than %d entries\n", path, MAX_ENTRIES);
+            fclose(f);
+            return 1;
+        }
+        e = &c->e[c->n];
+        if (fscanf(f, "%d %d", &e->rows, &e->cols) != 2 || e->rows < 0 || e->cols < 0) {
+            fprintf(stderr, "harness: %s: entry %s: expected rows and cols\n", path, name);
+            fclose(f);
+            return 1;
+        }
+        count = (long)e->rows * e->cols;
+        e->v = (double *)malloc((size_t)(count > 0 ? count : 1) * sizeof(double));
+        e->r = (gpcgen_real *)malloc((size_t)(count > 0 ? count : 1) * sizeof(gpcgen_real));
+        if (e->v == NULL || e->r == NULL) {
+            free(e->v);
+            free(e->r);
+            fclose(f);
+            return 1;
+        }
+        strcpy(e->name, name);
+        ++c->n;
+        for (k = 0; k < count; ++k) {
+            if (fscanf(f, "%lf", &e->v[k]) != 1) {
+                fprintf(stderr, "harness: %s: entry %s: expected %ld numbers\n", path, name, count);
+                fclose(f);
+                return 1;
+            }
+            e->r[k] = (gpcgen_real)e->v[k];
+        }
+    }
+    fclose(f);
+    return 0;
+}
+
+static const entry *find(const config *c, const char *name)
+{
+    int i;
+    for (i = 0; i < c->n; ++i) {
+        if (strcmp(c->e[i].name, name) == 0) {
+            return &c->e[i];
+        }
+    }
+    return NULL;
+}
+
+/* entry of the given shape (rows/cols < 0: any); NULL and a message when missing or ill-shaped */
+static const entry *need(const config *c, const char *name, int rows, int cols, int optional)
+{
+    const entry *e = find(c, name);
+    if (e == NULL) {
+        if (!optional) {
+            fprintf(stderr, "harness: config: missing entry %s\n", name);
+        }
+        return NULL;
+    }
+    if ((rows >= 0 && e->rows != rows) || (cols >= 0 && e->cols != cols)) {
+        fprintf(stderr, "harness: config: entry %s: expected %d x %d, got %d x %d\n", name, rows,
+                cols, e->rows, e->cols);
+        return NULL;
+    }
+    return e;
+}
+
+static int scalar(const config *c, const char *name, double *out)
+{
+    const entry *e = need(c, name, 1, 1, 0);
+    if (e == NULL) {
+        return 1;
+    }
+    *out = e->v[0];
+    return 0;
+}
+
+/* ---- noise ------------------------------------------------------------------------------- */
+
+static uint64_t splitmix64(uint64_t *state)
+{
+    uint64_t z = (*state += 0x9E3779B97F4A7C15ULL);
+    z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ULL;
+    z = (z ^ (z >> 27)) * 0x94D049BB133111EBULL;
+    return z ^ (z >> 31);
+}
+
+static double uniform01(uint64_t *state)
+{
+    return (double)(splitmix64(state) >> 11) * (1.0 / 9007199254740992.0);
+}
+
+static double normal(uint64_t *state)
+{
+    const double u1 = uniform01(state);
+    const double u2 = uniform01(state);
+    return sqrt(-2.0 * log(1.0 - u1)) * cos(6.283185307179586 * u2);
+}
+
+/* ---- timing ------------------------------------------------------------------------------ */
+
+static double seconds(void *unused)
+{
+    struct timespec ts;
+    (void)unused;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
+}
+
+/* ---- fuzz ------------------------------------------------------------------------------- */
+
+/* one random value: plausible (around centre), moderately large, huge, tiny, zero or non-finite */
+static double fuzz_value(uint64_t *st, double centre)
+{
+    const double r = uniform01(st);
+    const double sgn = uniform01(st) < 0.5 ? -1.0 : 1.0;
+    if (r < 0.55) {
+        return centre + 1e-3 * normal(st);
+    }
+    if (r < 0.70) {
+        return sgn * pow(10.0, 4.0 * uniform01(st));
+    }
+    if (r < 0.80) {
+        return sgn * pow(10.0, 300.0 * uniform01(st));
+    }
+    if (r < 0.85) {
+        return sgn * pow(10.0, -300.0 * uniform01(st));
+    }
+    if (r < 0.90) {
+        return 0.0;
+    }
+    if (r < 0.95) {
+        return sgn * HUGE_VAL;
+    }
+    return nan("");
+}
+
+static int all_finite(int n, const gpcgen_real *x)
+{
+    int i;
+    for (i = 0; i < n; ++i) {
+        if (!isfinite(x[i])) {
+            return 0;
+        }
+    }
+    return 1;
+}
+
+static int fuzz(gpcgen_controller *ctl, int nu, int ny, int nxp, int N, const double *centre,
+                const gpcgen_real *x0, const gpcgen_real *u0, long steps, uint64_t seed)
+{
+    long counts[GPCGEN_STATUS_COUNT];
+    long k, code, bad = 0, resets = 0, failing = 0;
+    int i, j;
+    gpcgen_real *y = (gpcgen_real *)malloc((size_t)ny * sizeof(gpcgen_real));
+    gpcgen_real *w = (gpcgen_real *)malloc((size_t)N * ny * sizeof(gpcgen_real));
+    gpcgen_real *u = (gpcgen_real *)malloc((size_t)nu * sizeof(gpcgen_real));
+    uint64_t st = seed;
+    if (y == NULL || w == NULL || u == NULL) {
+        free(y);
+        free(w);
+        free(u);
+        return 1;
+    }
+    memset(counts, 0, sizeof(counts));
+    for (k = 0; k < steps; ++k) {
+        /* most samples entirely plausible, so that the loop keeps running between the bad ones */
+        const int plausible = uniform01(&st) < 0.5;
+        gpcgen_status status;
+        for (j = 0; j < ny; ++j) {
+            const double yj = plausible ? centre[j] + 1e-3 * normal(&st)
+                                        : fuzz_value(&st, centre[j]);
+            y[j] = (gpcgen_real)yj;
+        }
+        for (i = 0; i < N; ++i) {
+            for (j = 0; j < ny; ++j) {
+                w[(size_t)i * ny + j] = (gpcgen_real)(plausible || uniform01(&st) < 0.9
+                                                          ? centre[j] + 1e-3 * normal(&st)
+                                                          : fuzz_value(&st, centre[j]));
+            }
+        }
+        status = gpcgen_step(ctl, y, w, u);
+        code = (long)status; /* a long: with -fshort-enums the enum may be unsigned */
+        if (code < 0 || code >= (long)GPCGEN_STATUS_COUNT) {
+            fprintf(stderr, "harness: fuzz step %ld: status %ld out of range\n", k, code);
+            ++bad;
+            continue;
+        }
+        ++counts[status];
+        if (!all_finite(nu, u) || !all_finite(nxp, gpcgen_estimate(ctl))
+            || !all_finite(nxp, gpcgen_prior(ctl))) {
+            fprintf(stderr, "harness: fuzz step %ld: a non-finite output (status %s)\n", k,
+                    gpcgen_status_name(status));
+            ++bad;
+        }
+        /* a huge but finite reference is followed faithfully, and the estimate it leads to can
+         * make every later step fail (the model there is not finite): start again, as an
+         * application would on a run of failures */
+        failing = status == GPCGEN_OK || status == GPCGEN_WARN_QP_NOT_SOLVED ? 0 : failing + 1;
+        if (failing == 100) {
+            gpcgen_reset(ctl, x0, u0);
+            failing = 0;
+            ++resets;
+        }
+    }
+    printf("fuzz steps %ld non-finite %ld resets %ld\n", steps, bad, resets);
+    for (i = 0; i < GPCGEN_STATUS_COUNT; ++i) {
+        printf("%s %ld\n", gpcgen_status_name((gpcgen_status)i), counts[i]);
+    }
+    free(y);
+    free(w);
+    free(u);
+    return bad > 0 ? 4 : 0;
+}
+
+/* ---- main -------------------------------------------------------------------------------- */
+
+static const gpcgen_int *sp_in(gpcgen_int i)
+{
+    return GG_CAT(GG_PLANT_STEP, _sparsity_in)(i);
+}
+
+int main(int argc, char **argv)
+{
+    config cfg;
+    gpcgen_model model;
+    gpcgen_dims dims;
+    gpcgen_settings set;
+    gpcgen_controller *ctl = NULL;
+    const entry *eC, *eQy, *eQu, *eSq, *eSr, *eG, *ex0, *eu0, *epx0, *epC, *ew, *enoise;
+    const entry *estd, *eseed, *edi, *edo, *eS0;
+    double v, Ts, preview;
+    int samples, nx, nu, ny, nxp, npx, N, k, i, j, status = 0, rc = 0;
+    void *mem = NULL;
+    double *X = NULL, *Xn = NULL, *y = NULL, *up = NULL, *noise_buf = NULL;
+    gpcgen_real *yr = NULL, *u = NULL, *uprev = NULL, *du = NULL, *wh = NULL;
+    gpcgen_int sz_arg = 0, sz_res = 0, sz_iw = 0, sz_w = 0;
+    const double **parg = NULL;
+    double **pres = NULL;
+    gpcgen_int *piw = NULL;
+    double *pw = NULL;
+    uint64_t seed_state = 0;
+    FILE *log = NULL, *times = NULL;
+    gpcgen_function none = {NULL, NULL, NULL, NULL};
+    const char *config_path = NULL;
+    double *lrows = NULL, *trows = NULL;
+    long done_steps = 0;
+    int ncol = 0;
+    long fuzz_steps = 0;
+    uint64_t fuzz_seed = 0;
+
+    if (argc == 5 && strcmp(argv[1], "--fuzz") == 0) {
+        fuzz_steps = atol(argv[3]);
+        fuzz_seed = (uint64_t)strtoull(argv[4], NULL, 10);
+        config_path = argv[2];
+        if (fuzz_steps < 1) {
+            fprintf(stderr, "harness: --fuzz: expected a positive number of steps, got %s\n", argv[3]);
+            return 1;
+        }
+    } else if (argc == 3 || argc == 4) {
+        config_path = argv[1];
+    } else {
+        fprintf(stderr, "usage: %s CONFIG LOG.csv [TIMES.csv]\n       %s --fuzz CONFIG STEPS SEED\n",
+                argv[0], argv[0]);
+        return 1;
+    }
+    if (config_read(config_path, &cfg)) {
+        config_free(&cfg);
+        return 1;
+    }
+
+    /* the model */
+    memset(&model, 0, sizeof(model));
+#ifdef GG_DISCRETE
+    model.time = GPCGEN_DISCRETE;
+#else
+    model.time = GPCGEN_CONTINUOUS;
+#endif
+#ifdef GG_AFFINE
+    model.affine = 1;
+#endif
+    {
+        gpcgen_function lin = GG_FUNCTION(GG_LINEARIZATION);
+        const gpcgen_int *s_in = lin.sparsity_in(0);
+        const gpcgen_int *s_b = lin.sparsity_out(1);
+        model.linearization = lin;
+        model.nx = (int)s_in[0];
+        model.nf = (int)s_b[1];
+    }
+    model.input_map = none;
+    model.force_offset = none;
+    model.output_offset = none;
+    model.nu = model.nf;
+#ifdef GG_INPUT_MAP
+    {
+        gpcgen_function f = GG_FUNCTION(GG_INPUT_MAP);
+        model.input_map = f;
+        model.np = (int)f.sparsity_in(0)[0];
+        model.nu = (int)f.sparsity_out(0)[1];
+    }
+#endif
+#ifdef GG_FORCE_OFFSET
+    {
+        gpcgen_function f = GG_FUNCTION(GG_FORCE_OFFSET);
+        model.force_offset = f;
+        model.np = (int)f.sparsity_in(0)[0];
+    }
+#endif
+#ifdef GG_OUTPUT_OFFSET
+    {
+        gpcgen_function f = GG_FUNCTION(GG_OUTPUT_OFFSET);
+        model.output_offset = f;
+    }
+#endif
+    nx = model.nx;
+    nu = model.nu;
+    eC = need(&cfg, "C", -1, nx, 0);
+    if (eC == NULL) {
+        rc = 1;
+        goto done;
+    }
+    ny = eC->rows;
+    model.ny = ny;
+    model.C = eC->r;
+
+    /* dims and settings */
+    memset(&dims, 0, sizeof(dims));
+    gpcgen_dims_from_model(&model, &dims);
+    gpcgen_default_settings(&set);
+    if (scalar(&cfg, "samples", &v)) { rc = 1; goto done; }
+    samples = (int)v;
+    if (scalar(&cfg, "Ts", &Ts) || scalar(&cfg, "preview", &preview)) { rc = 1; goto done; }
+    set.Ts = (gpcgen_real)Ts;
+    if (scalar(&cfg, "N", &v)) { rc = 1; goto done; }
+    dims.N = N = (int)v;
+    if (scalar(&cfg, "Nu", &v)) { rc = 1; goto done; }
+    dims.Nu = (int)v;
+    if (scalar(&cfg, "N0", &v)) { rc = 1; goto done; }
+    dims.N0 = (int)v;
+    if (scalar(&cfg, "incremental", &v)) { rc = 1; goto done; }
+    dims.incremental = (int)v;
+    if (scalar(&cfg, "observer", &v)) { rc = 1; goto done; }
+    set.observer = (int)v == 1 ? GPCGEN_CORRECTOR_PREDICTOR : GPCGEN_PREDICTOR;
+    if (scalar(&cfg, "kalman_sweeps", &v)) { rc = 1; goto done; }
+    set.kalman_sweeps = (int)v;
+    if (scalar(&cfg, "kalman_max_iter", &v)) { rc = 1; goto done; }
+    set.kalman_max_iter = (int)v;
+    {
+        double tol, rtol;
+        if (scalar(&cfg, "kalman_tol", &tol) || scalar(&cfg, "rank_rtol", &rtol)) {
+            rc = 1;
+            goto done;
+        }
+        set.kalman_tol = (gpcgen_real)tol;
+        set.rank_rtol = (gpcgen_real)rtol;
+    }
+    nxp = nx + (dims.incremental ? nu : 0);
+    eQy = need(&cfg, "Qy", ny, ny, 0);
+    eQu = need(&cfg, "Qu", nu, nu, 0);
+    eG = need(&cfg, "G", nxp, -1, 1);
+    eSq = need(&cfg, "Sq", eG != NULL ? eG->cols : nxp, -1, 0);
+    eSr = need(&cfg, "Sr", ny, -1, 0);
+    ex0 = need(&cfg, "x0", nxp, 1, 1);
+    eu0 = need(&cfg, "u0", nu, 1, 1);
+    eS0 = need(&cfg, "S0", nxp, nxp, 1);
+    epx0 = need(&cfg, "plant_x0", -1, 1, 0);
+    ew = need(&cfg, "w", samples + N, ny, 0);
+    if (eQy == NULL || eQu == NULL || eSq == NULL || eSr == NULL || epx0 == NULL || ew == NULL) {
+        rc = 1;
+        goto done;
+    }
+    npx = epx0->rows;
+    epC = need(&cfg, "plant_C", ny, npx, 0);
+    enoise = need(&cfg, "noise", samples, ny, 1);
+    estd = need(&cfg, "noise_std", ny, 1, 1);
+    eseed = need(&cfg, "noise_seed", 1, 1, 1);
+    edi = need(&cfg, "dist_input", -1, 1 + nu, 1);
+    edo = need(&cfg, "dist_output", -1, 1 + ny, 1);
+    if (epC == NULL || (find(&cfg, "dist_input") != NULL && edi == NULL)
+        || (find(&cfg, "dist_output") != NULL && edo == NULL)
+        || (find(&cfg, "noise") != NULL && enoise == NULL)
+        || (find(&cfg, "S0") != NULL && eS0 == NULL)
+        || ((estd == NULL) != (eseed == NULL)) || (enoise != NULL && estd != NULL)) {
+        rc = 1;
+        goto done;
+    }
+    if (sp_in(0)[0] != npx || sp_in(1)[0] != nu) {
+        fprintf(stderr, "harness: plant_x0 has %d entries and the model %d inputs; the plant "
+                        "step takes %lld states and %lld inputs\n",
+                npx, nu, (long long)sp_in(0)[0], (long long)sp_in(1)[0]);
+        rc = 1;
+        goto done;
+    }
+    dims.nw = eG != NULL ? eG->cols : nxp;
+    dims.nq = eSq->cols;
+    dims.nr = eSr->cols;
+    set.Qy = eQy->r;
+    set.Qu = eQu->r;
+    set.G = eG != NULL ? eG->r : NULL;
+    set.Sq = eSq->r;
+    set.Sr = eSr->r;
+    set.x0 = ex0 != NULL ? ex0->r : NULL;
+    set.u0 = eu0 != NULL ? eu0->r : NULL;
+    set.S0 = eS0 != NULL ? eS0->r : NULL;
+    {
+        /* optional hard bounds (nu x 1 each) and the solver's cap: any of them makes the
+         * controller constrained */
+        static const char *const names[4] = {"u_min", "u_max", "du_min", "du_max"};
+        const gpcgen_real **dst[4];
+        const entry *eb;
+        int b;
+        dst[0] = &set.u_min;
+        dst[1] = &set.u_max;
+        dst[2] = &set.du_min;
+        dst[3] = &set.du_max;
+        for (b = 0; b < 4; ++b) {
+            eb = need(&cfg, names[b], nu, 1, 1);
+            if (find(&cfg, names[b]) != NULL && eb == NULL) {
+                rc = 1;
+                goto done;
+            }
+            if (eb != NULL) {
+                *dst[b] = eb->r;
+                dims.constrained = 1;
+            }
+        }
+        eb = need(&cfg, "qp_max_iter", 1, 1, 1);
+        if (eb != NULL) {
+            set.qp_max_iter = (int)eb->v[0];
+        }
+        eb = need(&cfg, "solver", 1, 1, 1); /* optional: dims.solver (0 condensed, 1 riccati, 2 auto) */
+        if (eb != NULL) {
+            dims.solver = (gpcgen_solver)(int)eb->v[0];
+        }
+        /* optional soft output bounds: z_min, z_max, soft_weight (nz x 1), Cz (nz x nx; absent: C) */
+        {
+            static const char *const soft[3] = {"z_min", "z_max", "soft_weight"};
+            const gpcgen_real **sdst[3];
+            const entry *ez = find(&cfg, "z_min") != NULL ? find(&cfg, "z_min") : find(&cfg, "z_max");
+            sdst[0] = &set.z_min;
+            sdst[1] = &set.z_max;
+            sdst[2] = &set.soft_weight;
+            if (ez != NULL) {
+                const int nz = ez->rows;
+                const entry *ecz = need(&cfg, "Cz", nz, nx, 1);
+                if (find(&cfg, "Cz") != NULL && ecz == NULL) {
+                    rc = 1;
+                    goto done;
+                }
+                set.Cz = ecz != NULL ? ecz->r : NULL;
+                dims.nz = nz;
+                dims.constrained = 1;
+                /* read like the hard bounds above: an entry present but of the wrong size fails */
+                for (b = 0; b < 3; ++b) {
+                    eb = need(&cfg, soft[b], nz, 1, 1);
+                    if (find(&cfg, soft[b]) != NULL && eb == NULL) {
+                        rc = 1;
+                        goto done;
+                    }
+                    if (eb != NULL) {
+                        *sdst[b] = eb->r;
+                    }
+                }
+            }
+        }
+    }
+    {
+        /* phase times need the library's clock (about a dozen clock reads per step); "profile 1 1 0"
+         * leaves it off, so that TIMES holds only the step's total, undisturbed */
+        const entry *ep = need(&cfg, "profile", 1, 1, 1);
+        if (argc == 4 && fuzz_steps == 0 && (ep == NULL || ep->v[0] != 0.0)) {
+            set.clock = seconds;
+        }
+    }
+
+    mem = malloc(gpcgen_memsize(&dims) + 1);
+    if (mem == NULL) {
+        rc = 1;
+        goto done;
+    }
+    status = gpcgen_create(&dims, &model, &set, mem, &ctl);
+    if (status != GPCGEN_OK) {
+        fprintf(stderr, "harness: gpcgen_create: %s (%s)\n",
+                gpcgen_status_name((gpcgen_status)status),
+                gpcgen_status_message((gpcgen_status)status));
+        rc = 2;
+        goto done;
+    }
+
+    if (fuzz_steps > 0) {
+        /* centre of the plausible measurements: the plant's initial output */
+        double *centre = (double *)malloc((size_t)ny * sizeof(double));
+        if (centre == NULL) {
+            rc = 1;
+            goto done;
+        }
+        for (j = 0; j < ny; ++j) {
+            centre[j] = 0.0;
+            for (i = 0; i < npx; ++i) {
+                centre[j] += epC->v[j + (size_t)i * ny] * epx0->v[i];
+            }
+        }
+        rc = fuzz(ctl, nu, ny, nxp, N, centre, ex0 != NULL ? ex0->r : NULL,
+                  eu0 != NULL ? eu0->r : NULL, fuzz_steps, fuzz_seed);
+        free(centre);
+        goto done;
+    }
+
+    /* the plant */
+    GG_CAT(GG_PLANT_STEP, _work)(&sz_arg, &sz_res, &sz_iw, &sz_w);
+    parg = (const double **)malloc((size_t)(sz_arg + 1) * sizeof(double *));
+    pres = (double **)malloc((size_t)(sz_res + 1) * sizeof(double *));
+    piw = (gpcgen_int *)malloc((size_t)(sz_iw + 1) * sizeof(gpcgen_int));
+    pw = (double *)malloc((size_t)(sz_w + 1) * sizeof(double));
+    X = (double *)malloc((size_t)npx * sizeof(double));
+    Xn = (double *)malloc((size_t)npx * sizeof(double));
+    y = (double *)malloc((size_t)ny * sizeof(double));
+    yr = (gpcgen_real *)malloc((size_t)ny * sizeof(gpcgen_real));
+    noise_buf = (double *)malloc((size_t)ny * sizeof(double));
+    u = (gpcgen_real *)calloc((size_t)nu, sizeof(gpcgen_real));
+    up = (double *)calloc((size_t)nu, sizeof(double));
+    uprev = (gpcgen_real *)calloc((size_t)nu, sizeof(gpcgen_real));
+    du = (gpcgen_real *)calloc((size_t)nu, sizeof(gpcgen_real));
+    wh = (gpcgen_real *)malloc((size_t)N * ny * sizeof(gpcgen_real));
+    if (parg == NULL || pres == NULL || piw == NULL || pw == NULL || X == NULL || Xn == NULL
+        || y == NULL || yr == NULL || noise_buf == NULL || u == NULL || up == NULL
+        || uprev == NULL || du == NULL || wh == NULL) {
+        rc = 1;
+        goto done;
+    }
+    memcpy(X, epx0->v, (size_t)npx * sizeof(double));
+    if (eseed != NULL) {
+        seed_state = (uint64_t)eseed->v[0];
+    }
+
+    ncol = 1 + 2 * ny + 2 * nu + nxp;
+    lrows = (double *)malloc((size_t)samples * ncol * sizeof(double) + 1);
+    trows = (double *)malloc((size_t)samples * 6 * sizeof(double) + 1);
+    if (lrows == NULL || trows == NULL) {
+        rc = 1;
+        goto done;
+    }
+    log = fopen(argv[2], "w");
+    if (log == NULL) {
+        fprintf(stderr, "harness: cannot write %s\n", argv[2]);
+        rc = 1;
+        goto done;
+    }
+    fprintf(log, "t");
+    for (j = 0; j < ny; ++j) fprintf(log, ",w%d", j);
+    for (j = 0; j < ny; ++j) fprintf(log, ",y%d", j);
+    for (j = 0; j < nu; ++j) fprintf(log, ",u%d", j);
+    for (j = 0; j < nu; ++j) fprintf(log, ",du%d", j);
+    for (j = 0; j < nxp; ++j) fprintf(log, ",xhat%d", j);
+    fprintf(log, "\n");
+    if (argc == 4) {
+        times = fopen(argv[3], "w");
+        if (times == NULL) {
+            fprintf(stderr, "harness: cannot write %s\n", argv[3]);
+            rc = 1;
+            goto done;
+        }
+        fprintf(times, "step,model,discretize,kalman,gpc,feedback,total\n");
+    }
+
+    for (k = 0; k < samples; ++k) {
+        double t0 = 0.0, t1 = 0.0;
+        const gpcgen_real *xhat;
+        /* plant: apply u(k-1) (+ input disturbance of k-1) over [k-1, k) */
+        if (k > 0) {
+            const double *args[3];
+            double *ress[1];
+            double Tsv = Ts;
+            for (j = 0; j < nu; ++j) {
+                up[j] = (double)u[j];
+            }
+            if (edi != NULL) {
+                for (i = 0; i < edi->rows; ++i) {
+                    if (k - 1 >= (int)edi->v[i]) {
+                        for (j = 0; j < nu; ++j) {
+                            up[j] += edi->v[i + (size_t)(1 + j) * edi->rows];
+                        }
+                    }
+                }
+            }
+            args[0] = X;
+            args[1] = up;
+            args[2] = &Tsv;
+            for (j = 0; j < 3; ++j) {
+                parg[j] = args[j];
+            }
+            ress[0] = Xn;
+            pres[0] = ress[0];
+            if (GG_PLANT_STEP(parg, pres, piw, pw, 0) != 0) {
+                fprintf(stderr, "harness: sample %d: the plant step failed\n", k);
+                rc = 3;
+                goto done;
+            }
+            memcpy(X, Xn, (size_t)npx * sizeof(double));
+        }
+        /* measurement y(k) = C X + output disturbance + noise */
+        for (j = 0; j < ny; ++j) {
+            double s = 0.0;
+            for (i = 0; i < npx; ++i) {
+                s += epC->v[j + (size_t)i * ny] * X[i];
+            }
+            noise_buf[j] = 0.0;
+            if (enoise != NULL) {
+                noise_buf[j] = enoise->v[k + (size_t)j * samples];
+            }
+            y[j] = s;
+        }
+        if (edo != NULL) {
+            for (i = 0; i < edo->rows; ++i) {
+                if (k >= (int)edo->v[i]) {
+                    for (j = 0; j < ny; ++j) {
+                        y[j] += edo->v[i + (size_t)(1 + j) * edo->rows];
+                    }
+                }
+            }
+        }
+        if (estd != NULL) {
+            for (j = 0; j < ny; ++j) {
+                noise_buf[j] = estd->v[j] * normal(&seed_state);
+            }
+        }
+        for (j = 0; j < ny; ++j) {
+            y[j] += noise_buf[j];
+        }
+        /* reference over the horizon */
+        for (i = 0; i < N; ++i) {
+            const int row = preview != 0.0 ? k + 1 + i : k;
+            for (j = 0; j < ny; ++j) {
+                wh[(size_t)i * ny + j] = ew->r[row + (size_t)j * ew->rows];
+            }
+        }
+        if (times != NULL) {
+            t0 = seconds(NULL);
+        }
+        for (j = 0; j < ny; ++j) {
+            yr[j] = (gpcgen_real)y[j];
+        }
+        status = gpcgen_step(ctl, yr, wh, u);
+        if (times != NULL) {
+            t1 = seconds(NULL);
+        }
+        if (status != GPCGEN_OK && status != GPCGEN_WARN_QP_NOT_SOLVED) { /* the warning: made */
+            fprintf(stderr, "harness: sample %d: gpcgen_step: %s (%s)\n", k,
+                    gpcgen_status_name((gpcgen_status)status),
+                    gpcgen_status_message((gpcgen_status)status));
+            rc = 3;
+            goto done;
+        }
+        if (times != NULL) {
+            gpcgen_stats st;
+            gpcgen_get_stats(ctl, &st);
+            double *row = trows + (size_t)k * 6;
+            row[0] = st.time_model;
+            row[1] = st.time_discretize;
+            row[2] = st.time_kalman;
+            row[3] = st.time_gpc;
+            row[4] = st.time_feedback;
+            row[5] = t1 - t0;
+        }
+        if (dims.incremental) {
+            memcpy(du, gpcgen_move(ctl), (size_t)nu * sizeof(gpcgen_real));
+        } else {
+            for (j = 0; j < nu; ++j) {
+                du[j] = u[j] - uprev[j];
+            }
+        }
+        memcpy(uprev, u, (size_t)nu * sizeof(gpcgen_real));
+        xhat = gpcgen_estimate(ctl);
+        {
+            /* kept in memory and written at the end: no stdio between the steps */
+            double *row = lrows + (size_t)k * ncol;
+            int c = 0;
+            row[c++] = k * Ts;
+            for (j = 0; j < ny; ++j) row[c++] = ew->v[k + (size_t)j * ew->rows];
+            for (j = 0; j < ny; ++j) row[c++] = y[j];
+            for (j = 0; j < nu; ++j) row[c++] = (double)u[j];
+            for (j = 0; j < nu; ++j) row[c++] = (double)du[j];
+            for (j = 0; j < nxp; ++j) row[c++] = (double)xhat[j];
+        }
+        ++done_steps;
+    }
+
+done:
+    if (log != NULL) {
+        long r;
+        for (r = 0; r < done_steps; ++r) {
+            const double *row = lrows + (size_t)r * ncol;
+            for (j = 0; j < ncol; ++j) {
+                fprintf(log, j == 0 ? "%.17g" : ",%.17g", row[j]);
+            }
+            fprintf(log, "\n");
+        }
+        fclose(log);
+    }
+    if (times != NULL) {
+        long r;
+        for (r = 0; r < done_steps; ++r) {
+            const double *row = trows + (size_t)r * 6;
+            fprintf(times, "%ld,%.9e,%.9e,%.9e,%.9e,%.9e,%.9e\n", r, row[0], row[1], row[2], row[3],
+                    row[4], row[5]);
+        }
+        fclose(times);
+    }
+    free(lrows);
+    free(trows);
+    free(mem);
+    free(parg);
+    free(pres);
+    free(piw);
+    free(pw);
+    free(X);
+    free(Xn);
+    free(y);
+    free(yr);
+    free(noise_buf);
+    free(u);
+    free(up);
+    free(uprev);
+    free(du);
+    free(wh);
+    config_free(&cfg);
+    return rc;
+}

@@ -1,0 +1,322 @@
+"""Input, rate and soft output bounds of the state-space GPC (:class:`controllers.gpc.controller.GPC`).
+
+The layout of the constrained problem (which rows, which slacks), its model-dependent rows and
+least-distance matrix, and one constrained step: the bounds of the sample, the feasibility check
+of the unconstrained sequence, the dual active-set solve of :mod:`controllers.gpc.qp` on the GPC's QR
+factor, the projection of the first move onto the first step's hard bounds, and the per-bound
+layout of the solver's working set and multipliers. The mathematics is documented on
+:class:`controllers.gpc.controller.GPC`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from controllers.numerics.arrays import real_array
+from controllers.gpc import qp as _qp
+from controllers.gpc.checks import GPCError, _finite_array, _integer, _matrix
+from controllers.gpc.prediction import _forced, _markov
+
+if TYPE_CHECKING:
+    from controllers.gpc.controller import GPC, _ModelArrays
+
+__all__ = ["SLACK_REF", "ActiveBounds"]
+
+
+# ---------------------------------------------------------------------------------------------
+# constraints
+# ---------------------------------------------------------------------------------------------
+
+#: The soft bounds' slack ``s`` of output ``l`` costs ``soft_weight * s + (soft_weight / s_ref) s^2``
+#: with ``s_ref = SLACK_REF * scale_l`` and ``scale_l`` the largest magnitude among the output's
+#: finite bounds and their difference (1 if that is 0). The quadratic part is needed for strict
+#: convexity (the dual method needs it); at a violation ``s`` it is ``s / s_ref`` of the linear one,
+#: below 0.1 % up to violations of ``0.1 * scale_l``. It does not change the exactness: at ``s = 0``
+#: its gradient vanishes.
+SLACK_REF = 100.0
+
+
+@dataclass(frozen=True)
+class ActiveBounds:
+    """Per-bound values in the layout of the constraints (activity flags or multipliers).
+
+    Attributes
+    ----------
+    u : ndarray, shape (Nu, nu)
+        Input bounds ``u_min <= u(k+j) <= u_max``, row ``j`` for step ``k+j``.
+    du : ndarray, shape (Nu, nu)
+        Rate bounds ``du_min <= du(k+j) <= du_max``.
+    z : ndarray, shape (N - N0, nz)
+        Soft output bounds on ``z(k+N0+1+i) = Cz X(k+N0+1+i)``, row ``i``; the lower and upper
+        values are summed (both are non-zero only when ``z_min = z_max``).
+
+    Activity is ``+1`` (upper), ``-1`` (lower) or ``0``; multipliers carry the same sign.
+    Groups without any finite bound are all zeros.
+    """
+
+    u: np.ndarray
+    du: np.ndarray
+    z: np.ndarray
+
+
+def _bound(name: str, value, n: int, what: str, default: float) -> np.ndarray:
+    """A bound vector of ``n`` entries from None (no bound), a scalar or an array; inf allowed."""
+    if value is None:
+        return np.full(n, default)
+    arr = real_array(name, value, GPCError, "a number or an array of numbers")
+    if arr.ndim == 0:
+        arr = np.full(n, float(arr))
+    if arr.shape != (n,):
+        raise GPCError(f"{name}: expected a scalar or shape ({n},) (one per {what}), got shape {arr.shape}")
+    if np.any(np.isnan(arr)):
+        raise GPCError(f"{name}: expected numbers or +-inf (no bound), got NaN at {np.flatnonzero(np.isnan(arr)).tolist()}")
+    if np.any(arr == -default):
+        raise GPCError(
+            f"{name}: expected a finite bound or {default:+} (no bound), got {-default:+} at "
+            f"{np.flatnonzero(arr == -default).tolist()}, which no value satisfies"
+        )
+    return arr
+
+
+def _bound_pair(lo_name: str, lo, hi_name: str, hi, n: int, what: str) -> tuple[np.ndarray, np.ndarray]:
+    lo = _bound(lo_name, lo, n, what, -np.inf)
+    hi = _bound(hi_name, hi, n, what, np.inf)
+    if np.any(lo > hi):
+        i = np.flatnonzero(lo > hi)
+        raise GPCError(
+            f"{lo_name}, {hi_name}: expected {lo_name} <= {hi_name}, got {lo[i].tolist()} > {hi[i].tolist()} "
+            f"for {what}s {i.tolist()}"
+        )
+    return lo, hi
+
+
+class _Constraints:
+    """The constant layout of the constrained problem (fixed at construction).
+
+    Decision ``x = [z; s]``: the ``Nu*nu`` decision entries of the unconstrained law, then one
+    slack per finite ``z_min`` entry and one per finite ``z_max`` entry. Rows, in this order:
+    rate bounds (``Nu*nu``, if any rate bound is finite), input bounds (``Nu*nu``, likewise), soft
+    lower output rows (``(N-N0) * len(zlo)``), soft upper output rows (``(N-N0) * len(zhi)``), and
+    the slacks' ``s >= 0``.
+    """
+
+    def __init__(self, g: "GPC", u_min, u_max, du_min, du_max, Cz, z_min, z_max, soft_weight, max_iter) -> None:
+        nu, Nu, N, N0 = g._nu, g._Nu, g._N, g._N0
+        self.u_min, self.u_max = _bound_pair("u_min", u_min, "u_max", u_max, nu, "input")
+        self.du_min, self.du_max = _bound_pair("du_min", du_min, "du_max", du_max, nu, "input")
+        if np.any(self.du_min > 0.0) or np.any(self.du_max < 0.0):
+            raise GPCError(
+                f"du_min, du_max: expected du_min <= 0 <= du_max (the input is held after the control "
+                f"horizon, a zero increment must be allowed), got du_min = {self.du_min.tolist()}, "
+                f"du_max = {self.du_max.tolist()}"
+            )
+        soft = z_min is not None or z_max is not None
+        if Cz is None:
+            self.Cz = None
+            nz = g._ny
+        else:
+            self.Cz = _matrix("Cz", Cz, None, g._nx)
+            nz = self.Cz.shape[0]
+            if not soft:
+                raise GPCError("Cz: expected z_min or z_max with it (Cz only selects the soft-bounded outputs)")
+        self.nz = nz
+        self.z_min, self.z_max = _bound_pair("z_min", z_min, "z_max", z_max, nz, "constrained output")
+        self.zlo = np.flatnonzero(np.isfinite(self.z_min))
+        self.zhi = np.flatnonzero(np.isfinite(self.z_max))
+        self.ns = self.zlo.size + self.zhi.size
+        w = _finite_array("soft_weight", soft_weight)
+        if w.ndim == 0:
+            w = np.full(nz, float(w))
+        if w.shape != (nz,) or np.any(w <= 0.0):
+            raise GPCError(f"soft_weight: expected a positive scalar or shape ({nz},), got {soft_weight!r}")
+        self.soft_weight = w
+        mi = _integer("max_iter", max_iter)
+        if mi < 1:
+            raise GPCError(f"max_iter: expected an iteration cap >= 1, got {mi}")
+        self.max_iter = mi
+        bounds = np.vstack([self.z_min, self.z_max, self.z_max - self.z_min])
+        scale = np.max(np.where(np.isfinite(bounds), np.abs(bounds), 0.0), axis=0)
+        scale[scale == 0.0] = 1.0
+        s_ref = SLACK_REF * scale
+        ws = np.concatenate([w[self.zlo], w[self.zhi]])
+        self.rho = np.sqrt(ws / np.concatenate([s_ref[self.zlo], s_ref[self.zhi]]))
+        self.c_slack = -ws / (2.0 * self.rho)  # ||rho s - c_s||^2 = ws s + rho^2 s^2 + const
+        self.has_du = bool(np.any(np.isfinite(self.du_min) | np.isfinite(self.du_max)))
+        self.has_u = bool(np.any(np.isfinite(self.u_min) | np.isfinite(self.u_max)))
+        self.any = self.has_du or self.has_u or self.ns > 0
+        n = Nu * nu
+        self.n = n
+        steps = N - N0
+        r = 0
+        self.sl_du = slice(r, r + (n if self.has_du else 0)); r = self.sl_du.stop
+        self.sl_u = slice(r, r + (n if self.has_u else 0)); r = self.sl_u.stop
+        self.sl_zlo = slice(r, r + steps * self.zlo.size); r = self.sl_zlo.stop
+        self.sl_zhi = slice(r, r + steps * self.zhi.size); r = self.sl_zhi.stop
+        self.sl_s = slice(r, r + self.ns); r = self.sl_s.stop
+        self.m = r
+        # the constant rows
+        A = np.zeros((self.m, n + self.ns))
+        eye = np.eye(n)
+        if self.has_du:
+            D = eye.copy()
+            if not g._incremental:  # du(k+j) = u(k+j) - u(k+j-1)
+                D[nu:, :-nu] -= eye[nu:, nu:]
+            A[self.sl_du, :n] = D
+        if self.has_u:
+            # absolute: the input itself; incremental: u(k-1) + du(k) + ... + du(k+j)
+            A[self.sl_u, :n] = eye if not g._incremental else np.kron(np.tril(np.ones((Nu, Nu))), np.eye(nu))
+        nlo = self.zlo.size
+        for i in range(steps):  # the slack columns of the soft rows
+            for a, l in enumerate(self.zlo):
+                A[self.sl_zlo.start + i * nlo + a, n + a] = 1.0
+            for a, l in enumerate(self.zhi):
+                A[self.sl_zhi.start + i * self.zhi.size + a, n + nlo + a] = -1.0
+        A[self.sl_s, n:] = np.eye(self.ns)
+        self.A_const = A
+        self.cold = np.zeros(self.m, dtype=np.int8)
+        self.cold[self.sl_s] = -1  # the slacks start at their bound s = 0 (dual feasible: soft_weight > 0)
+
+
+def build_constraint_rows(g: "GPC", arrays: _ModelArrays) -> None:
+    con = g._con
+    n, N, N0, nu = con.n, g._N, g._N0, g._nu
+    steps = N - N0
+    A = con.A_const.copy()
+    if con.ns:
+        nz, nxp = con.nz, g._nxp
+        Cp = np.zeros((nz, nxp))
+        Cp[:, : g._nx] = _cz_original(g, arrays)
+        Fz = np.empty((N * nz, nxp))
+        Hz = np.empty((N, nz, nu))
+        _markov(arrays.A, arrays.B, Cp, N, Fz, Hz)
+        Gz = np.zeros((N * nz, n))
+        _forced(Hz, Gz, N, g._Nu, not g._incremental)
+        arrays.Fz = Fz[N0 * nz :].copy()
+        arrays.Gz = Gz[N0 * nz :].copy()
+        Gzs = arrays.Gz.reshape(steps, nz, n)
+        A[con.sl_zlo, :n] = Gzs[:, con.zlo, :].reshape(-1, n)
+        A[con.sl_zhi, :n] = Gzs[:, con.zhi, :].reshape(-1, n)
+    R_ext = np.zeros((n + con.ns, n + con.ns))
+    R_ext[:n, :n] = np.triu(arrays.M[:n, :])
+    R_ext[n:, n:] = np.diag(con.rho)
+    arrays.con_A = A
+    arrays.R_ext = R_ext
+    arrays.con_M = _qp.ldp_matrix(R_ext, A)
+
+def _cz_original(g: "GPC", arrays: _ModelArrays) -> np.ndarray:
+    """``Cz`` on the original state (``C`` when no ``Cz`` was given)."""
+    return g._con.Cz if g._con.Cz is not None else arrays.C[:, : g._nx]
+
+
+def solve_bounded(g: "GPC", arrays: _ModelArrays, X: np.ndarray, c: np.ndarray, z_unc: np.ndarray,
+                 base: np.ndarray | None, given: bool, z_offset=None):
+    """The constrained sequence, the projected first move if the solver stopped early, the extras."""
+    con, nu, n = g._con, g._nu, g._con.n
+    Nu, steps = g._Nu, g._N - g._N0
+    inc = g._incremental
+    lo = np.full(con.m, -np.inf)
+    hi = np.full(con.m, np.inf)
+    check_first_step(g, base, given)
+    if con.has_du:
+        lo[con.sl_du] = np.tile(con.du_min, Nu)
+        hi[con.sl_du] = np.tile(con.du_max, Nu)
+        if not inc:  # du(k) = u(k) - u_prev
+            lo[con.sl_du.start : con.sl_du.start + nu] += base
+            hi[con.sl_du.start : con.sl_du.start + nu] += base
+    if con.has_u:
+        shift = np.tile(base, Nu) if inc else 0.0
+        lo[con.sl_u] = np.tile(con.u_min, Nu) - shift
+        hi[con.sl_u] = np.tile(con.u_max, Nu) - shift
+    if con.ns:
+        fz = (arrays.Fz @ X).reshape(steps, con.nz)
+        if z_offset is not None:
+            off = _finite_array("z_offset", z_offset)
+            if off.shape != (g._N, con.nz):
+                raise GPCError(f"z_offset: expected shape ({g._N}, {con.nz}) (N, nz), got {off.shape}")
+            fz = fz + off[g._N0 :]
+        lo[con.sl_zlo] = (con.z_min[con.zlo] - fz[:, con.zlo]).reshape(-1)
+        hi[con.sl_zhi] = (con.z_max[con.zhi] - fz[:, con.zhi]).reshape(-1)
+        lo[con.sl_s] = 0.0
+    # feasibility check of the unconstrained sequence (slacks at zero): no solve needed
+    Az = arrays.con_A[:, :n] @ z_unc
+    if np.all(Az >= lo) and np.all(Az <= hi):
+        g._working = None
+        res_active = np.zeros(con.m, dtype=np.int8)
+        res_mult = np.zeros(con.m)
+        x = None
+        iterations, status = 0, "optimal"
+    else:
+        c_ext = np.concatenate([c[:n], con.c_slack])
+        working = g._working if g._working is not None else con.cold
+        res = _qp.solve_box_ls(arrays.R_ext, c_ext, arrays.con_A, lo, hi, M=arrays.con_M,
+                               working=working, max_iter=con.max_iter)
+        g._working = np.array(res.active)
+        x, res_active, res_mult = res.x, res.active, res.multipliers
+        iterations, status = res.iterations, res.status.value
+    z = z_unc if x is None else x[:n].copy()  # the unconstrained sequence itself when feasible
+    move_fix = None
+    if x is not None:
+        # the first move into the first step's hard bounds: the iterate's when the solver
+        # stopped early; after a solve, a change within the rounding its tolerance allows
+        # (which grows with the data) so that u(k) always meets the bounds
+        move_fix = project_first(g, z[:nu], base)
+    slack = np.zeros(con.ns) if x is None else x[n:].copy()
+    extra = dict(
+        active=layout(g, res_active, np.int8),
+        multipliers=layout(g, res_mult, float),
+        iterations=int(iterations),
+        slack=slack,
+        status=status,
+    )
+    slack.flags.writeable = False
+    return z, move_fix, extra
+
+def check_first_step(g: "GPC", base: np.ndarray | None, given: bool) -> None:
+    """Refuse a ``u(k-1)`` from which no ``u(k)`` meets both the input and the rate bounds."""
+    con = g._con
+    if base is not None and con.has_du and con.has_u:
+        first_lo = np.maximum(con.u_min, base + con.du_min)
+        first_hi = np.minimum(con.u_max, base + con.du_max)
+        if np.any(first_lo > first_hi):
+            i = np.flatnonzero(first_lo > first_hi)
+            name = "u_prev" if given else "X[nx:] (u(k-1); no u_prev given)"
+            raise GPCError(
+                f"{name}: expected u(k-1) within reach of [u_min, u_max] in one step of the rate "
+                f"bounds, got u(k-1) = {base[i].tolist()} for inputs {i.tolist()} with u_min = "
+                f"{con.u_min[i].tolist()}, u_max = {con.u_max[i].tolist()}, du_min = "
+                f"{con.du_min[i].tolist()}, du_max = {con.du_max[i].tolist()}"
+            )
+
+def project_first(g: "GPC", move: np.ndarray, base: np.ndarray | None) -> np.ndarray:
+    """The first move moved into the hard input and rate bounds of the first step (finite)."""
+    con = g._con
+    move = np.where(np.isfinite(move), move, 0.0)
+    if g._incremental:
+        du = np.clip(move, con.du_min, con.du_max)
+        u = np.clip(base + du, con.u_min, con.u_max)
+        if con.has_du:
+            u = np.clip(u, base + con.du_min, base + con.du_max)
+        return u - base
+    u = np.clip(move, con.u_min, con.u_max)
+    if con.has_du:
+        u = np.clip(u, base + con.du_min, base + con.du_max)
+    return u
+
+def layout(g: "GPC", values: np.ndarray, dtype) -> ActiveBounds:
+    con, Nu, nu, steps = g._con, g._Nu, g._nu, g._N - g._N0
+    u = np.zeros((Nu, nu), dtype=dtype)
+    du = np.zeros((Nu, nu), dtype=dtype)
+    zz = np.zeros((steps, con.nz), dtype=dtype)
+    if con.has_du:
+        du[...] = values[con.sl_du].reshape(Nu, nu)
+    if con.has_u:
+        u[...] = values[con.sl_u].reshape(Nu, nu)
+    if con.ns:
+        zz[:, con.zlo] += values[con.sl_zlo].reshape(steps, con.zlo.size).astype(dtype)
+        zz[:, con.zhi] += values[con.sl_zhi].reshape(steps, con.zhi.size).astype(dtype)
+    for arr in (u, du, zz):
+        arr.flags.writeable = False
+    return ActiveBounds(u=u, du=du, z=zz)

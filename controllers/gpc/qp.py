@@ -1,0 +1,392 @@
+"""Dual active-set solver for box-constrained least squares on a triangular factor.
+
+The constrained GPC step (see :class:`controllers.gpc.controller.GPC`) is the quadratic programme::
+
+    minimise    J(x) = ||R x - c||^2
+    subject to  lo <= A x <= hi                      (row by row; infinite sides are no bound)
+
+with ``R`` the upper triangular factor of the stacked criterion matrix that the unconstrained law
+already computes (paper 000, eqs 12-15: ``[Qy G; Qu] = Q [R; 0]``), so ``H = 2 R^T R`` is never
+formed. With ``v = R x - c`` and the unconstrained minimiser ``x_u = R^-1 c`` the problem is the
+least-distance programme of DAQP (Arnstroem, Bemporad and Axehill, 2022)::
+
+    minimise 1/2 ||v||^2  subject to  lo - A x_u <= M v <= hi - A x_u,   M = A R^-1,
+
+which is solved by the dual active-set method of Goldfarb and Idnani (1983) with ``H = I``: the
+iteration starts at the unconstrained minimiser ``v = 0`` (or at the equality-constrained minimiser
+of a warm-start working set made dual feasible), adds the most violated constraint (violation
+measured as a distance in ``v``, i.e. divided by ``||M_i||``), takes partial steps that drop a
+constraint whose multiplier would change sign, and stops when no constraint is violated. The
+orthogonal factor ``J`` (``J^T N = [T; 0]`` for the matrix ``N`` of active normals) and the
+triangular ``T`` are updated by Givens rotations, never refactorised; every addition and every
+removal counts as one iteration.
+
+Multipliers are reported for ``J`` itself: ``grad J(x) + A^T mu = 0`` at the solution, ``mu_i >= 0``
+when the upper side of row ``i`` is active, ``mu_i <= 0`` when its lower side is, ``0`` otherwise.
+
+Errors are :class:`QPError` (a :class:`controllers.gpc.controller.GPCError`, hence a ``ValueError``); the
+message names the argument at fault.
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass
+
+import numpy as np
+
+from controllers.numerics.arrays import real_array
+from controllers.gpc.checks import GPCError
+
+__all__ = ["QPError", "QPStatus", "QPResult", "ldp_matrix", "solve_box_ls", "PRIMAL_RTOL", "DEPENDENT_RTOL"]
+
+
+class QPError(GPCError):
+    """A constrained least-squares argument cannot be used; the message names it."""
+
+
+class QPStatus(enum.Enum):
+    """Outcome of :func:`solve_box_ls`."""
+
+    #: every constraint holds to :data:`PRIMAL_RTOL` and the multipliers are dual feasible
+    OPTIMAL = "optimal"
+    #: the iteration cap was reached; the iterate is dual feasible but may violate constraints
+    MAX_ITER = "max_iter"
+    #: a violated constraint that no step can satisfy: the constraints have no common point
+    INFEASIBLE = "infeasible"
+
+
+#: A side is violated when it misses its bound by more than this times the magnitude of the terms
+#: compared (``|b_i| + |n_i| |v|``): rounding in forming ``M v`` is ``eps`` times that magnitude,
+#: amplified by the conditioning of the active normals; 1e-11 leaves four orders of magnitude above
+#: ``eps`` for that and keeps a constraint that the solution meets to rounding from re-entering.
+PRIMAL_RTOL = 1e-11
+
+#: A normal is linearly dependent on the active ones when its component orthogonal to them is below
+#: this times its norm (the component is then rounding, ``eps`` times the conditioning).
+DEPENDENT_RTOL = 1e-12
+
+
+@dataclass(frozen=True)
+class QPResult:
+    """Solution of :func:`solve_box_ls`.
+
+    Attributes
+    ----------
+    x : ndarray, shape (n,)
+        The minimiser (the last iterate unless ``status`` is ``OPTIMAL``).
+    active : ndarray of int8, shape (m,)
+        ``+1`` upper side of row ``i`` in the final working set, ``-1`` lower side, ``0`` inactive.
+    multipliers : ndarray, shape (m,)
+        ``mu`` with ``grad J(x) + A^T mu = 0``, signed as in the module docstring.
+    iterations : int
+        Constraint additions plus removals.
+    status : QPStatus
+    """
+
+    x: np.ndarray
+    active: np.ndarray
+    multipliers: np.ndarray
+    iterations: int
+    status: QPStatus
+
+
+def ldp_matrix(R: np.ndarray, A: np.ndarray) -> np.ndarray:
+    """``M = A R^-1`` by forward substitution with ``R^T`` (``R^T M^T = A^T``), shape (m, n).
+
+    Parameters
+    ----------
+    R : ndarray, shape (n, n)
+        Upper triangular with a non-zero diagonal (only the upper triangle is read).
+    A : ndarray, shape (m, n)
+    """
+    n = R.shape[0]
+    Mt = np.array(A, dtype=float).T.copy()  # (n, m), solved in place row by row
+    for i in range(n):
+        if i > 0:
+            Mt[i] -= R[:i, i] @ Mt[:i]
+        Mt[i] /= R[i, i]
+    return Mt.T.copy()
+
+
+def _givens(a: float, b: float) -> tuple[float, float, float]:
+    """``(c, s, r)`` with ``[c s; -s c] [a; b] = [r; 0]``."""
+    if b == 0.0:
+        return 1.0, 0.0, a
+    r = float(np.hypot(a, b))
+    return a / r, b / r, r
+
+
+class _Working:
+    """Factorisation ``J^T N = [T; 0]`` of the active normals ``N`` (n x q), updated by rotations."""
+
+    def __init__(self, n: int) -> None:
+        self.n = n
+        self.J = np.eye(n)
+        self.T = np.zeros((n, n))
+        self.q = 0
+        self.rows: list[int] = []  # constraint row index of each active normal
+        self.sides: list[int] = []  # +1 upper, -1 lower
+        self.lam = np.zeros(n)  # GI multipliers (>= 0) of the active normals
+
+    def project(self, nvec: np.ndarray) -> np.ndarray:
+        return self.J.T @ nvec
+
+    def add(self, d: np.ndarray, row: int, side: int, lam: float) -> None:
+        """Append a normal whose ``J^T n`` is ``d`` (overwritten); ``d[q:]`` must not vanish."""
+        J, q = self.J, self.q
+        for k in range(self.n - 1, q, -1):  # rotate d[k] into d[k-1], from the bottom up
+            c, s, r = _givens(d[k - 1], d[k])
+            if s == 0.0:
+                continue
+            d[k - 1], d[k] = r, 0.0
+            jk1 = J[:, k - 1].copy()
+            J[:, k - 1] = c * jk1 + s * J[:, k]
+            J[:, k] = -s * jk1 + c * J[:, k]
+        self.T[: q + 1, q] = d[: q + 1]
+        self.lam[q] = lam
+        self.rows.append(row)
+        self.sides.append(side)
+        self.q = q + 1
+
+    def drop(self, k: int) -> None:
+        """Remove active normal ``k`` and restore the triangle by rotations of rows ``k..q-1``."""
+        T, J, q = self.T, self.J, self.q
+        T[:, k : q - 1] = T[:, k + 1 : q]
+        T[:, q - 1] = 0.0
+        self.lam[k : q - 1] = self.lam[k + 1 : q]
+        self.lam[q - 1] = 0.0
+        del self.rows[k]
+        del self.sides[k]
+        for j in range(k, q - 1):
+            c, s, r = _givens(T[j, j], T[j + 1, j])
+            if s != 0.0:
+                tj = T[j, j + 1 : q - 1].copy()
+                T[j, j + 1 : q - 1] = c * tj + s * T[j + 1, j + 1 : q - 1]
+                T[j + 1, j + 1 : q - 1] = -s * tj + c * T[j + 1, j + 1 : q - 1]
+                jj = J[:, j].copy()
+                J[:, j] = c * jj + s * J[:, j + 1]
+                J[:, j + 1] = -s * jj + c * J[:, j + 1]
+            T[j, j], T[j + 1, j] = r, 0.0
+        self.q = q - 1
+
+    def solve_T(self, d1: np.ndarray) -> np.ndarray:
+        """``T^-1 d1`` by back substitution (``q`` entries)."""
+        q, T = self.q, self.T
+        r = d1[:q].copy()
+        for i in range(q - 1, -1, -1):
+            if i + 1 < q:
+                r[i] -= T[i, i + 1 : q] @ r[i + 1 : q]
+            r[i] /= T[i, i]
+        return r
+
+    def solve_Tt(self, b: np.ndarray) -> np.ndarray:
+        """``T^-T b`` by forward substitution (``q`` entries)."""
+        q, T = self.q, self.T
+        y = b[:q].copy()
+        for i in range(q):
+            if i > 0:
+                y[i] -= T[:i, i] @ y[:i]
+            y[i] /= T[i, i]
+        return y
+
+
+def _vector(name: str, value, n: int, allow_inf: bool) -> np.ndarray:
+    arr = real_array(name, value, QPError)
+    if arr.shape != (n,):
+        raise QPError(f"{name}: expected shape ({n},), got {arr.shape}")
+    bad = np.isnan(arr) if allow_inf else ~np.isfinite(arr)
+    if np.any(bad):
+        raise QPError(f"{name}: expected {'no NaN' if allow_inf else 'finite numbers'}, got {int(np.sum(bad))} bad entries")
+    return arr
+
+
+def solve_box_ls(R, c, A, lo, hi, *, M=None, working=None, max_iter=1000) -> QPResult:
+    """Minimise ``||R x - c||^2`` subject to ``lo <= A x <= hi`` by the dual active-set method.
+
+    Parameters
+    ----------
+    R : array_like, shape (n, n)
+        Upper triangular factor with a non-zero diagonal (only the upper triangle is read).
+    c : array_like, shape (n,)
+    A : array_like, shape (m, n)
+        Constraint rows.
+    lo, hi : array_like, shape (m,)
+        Bounds; ``-inf`` / ``+inf`` mean no bound on that side; ``lo <= hi`` row by row.
+    M : array_like, shape (m, n), optional
+        ``A R^-1`` if the caller has it (:func:`ldp_matrix`), else computed here.
+    working : array_like of int, shape (m,), optional
+        Warm-start working set, ``+1`` / ``-1`` / ``0`` per row (the ``active`` of an earlier
+        result). Sides that are infinite or whose normal depends on earlier ones are skipped;
+        then the most negative multiplier is dropped, one at a time (each drop is an iteration),
+        until the set is dual feasible; if the cap is reached there, the solver starts cold and
+        stops at the unconstrained minimiser (status ``MAX_ITER`` if that violates a bound).
+        ``None``: start from the unconstrained minimiser.
+    max_iter : int, default 1000
+        Cap on additions plus removals.
+
+    Returns
+    -------
+    QPResult
+
+    Raises
+    ------
+    QPError
+        Shapes that do not fit, NaN or non-finite entries where they are not allowed, ``lo > hi``,
+        a zero on the diagonal of ``R``, a negative ``max_iter``, a bad ``working`` entry.
+    """
+    R = np.asarray(R, dtype=float)
+    if R.ndim != 2 or R.shape[0] != R.shape[1] or not np.all(np.isfinite(R)):
+        raise QPError(f"R: expected a finite square matrix, got shape {R.shape}")
+    n = R.shape[0]
+    if np.any(np.diagonal(R) == 0.0):
+        raise QPError(f"R: expected a non-zero diagonal, got zeros at {np.flatnonzero(np.diagonal(R) == 0.0).tolist()}")
+    c = _vector("c", c, n, allow_inf=False)
+    A = np.asarray(A, dtype=float)
+    if A.ndim != 2 or A.shape[1] != n or not np.all(np.isfinite(A)):
+        raise QPError(f"A: expected a finite matrix with {n} columns, got shape {A.shape}")
+    m = A.shape[0]
+    lo = _vector("lo", lo, m, allow_inf=True)
+    hi = _vector("hi", hi, m, allow_inf=True)
+    if np.any(lo > hi):
+        bad = np.flatnonzero(lo > hi)
+        raise QPError(f"lo, hi: expected lo <= hi, got lo > hi in rows {bad.tolist()}")
+    if M is None:
+        M = ldp_matrix(R, A)
+    else:
+        M = np.asarray(M, dtype=float)
+        if M.shape != (m, n):
+            raise QPError(f"M: expected shape ({m}, {n}) (A R^-1), got {M.shape}")
+    if isinstance(max_iter, bool) or not isinstance(max_iter, (int, np.integer)) or max_iter < 0:
+        raise QPError(f"max_iter: expected a non-negative integer, got {max_iter!r}")
+    if working is not None:
+        working = np.asarray(working)
+        if working.shape != (m,) or not np.all(np.isin(working, (-1, 0, 1))):
+            raise QPError(f"working: expected shape ({m},) with entries -1, 0, +1, got {working!r}")
+
+    xu = _back(R, c)
+    Axu = A @ xu
+    # one-sided form n^T v >= b: lower side n = M_i, b = lo_i - A_i x_u; upper n = -M_i, b = A_i x_u - hi_i
+    b_lo = lo - Axu
+    b_hi = Axu - hi
+    mag_lo = np.abs(lo) + np.abs(Axu)
+    mag_hi = np.abs(hi) + np.abs(Axu)
+    absM = np.abs(M)
+    norms = np.sqrt(np.sum(M * M, axis=1))
+    norms[norms == 0.0] = 1.0
+
+    W = _Working(n)
+    v = np.zeros(n)
+    iterations = 0
+
+    def normal(row: int, side: int) -> np.ndarray:
+        return M[row] if side < 0 else -M[row]
+
+    def bound(row: int, side: int) -> float:
+        return float(b_lo[row] if side < 0 else b_hi[row])
+
+    if working is not None:
+        for row in np.flatnonzero(working):
+            side = int(working[row])
+            if not np.isfinite(lo[row] if side < 0 else hi[row]):
+                continue
+            nv = normal(row, side)
+            d = W.project(nv)
+            if np.linalg.norm(d[W.q :]) <= DEPENDENT_RTOL * np.linalg.norm(nv):
+                continue
+            W.add(d, int(row), side, 0.0)
+        while W.q:
+            bW = np.array([bound(r, s) for r, s in zip(W.rows, W.sides)])
+            y = W.solve_Tt(bW)
+            lam = W.solve_T(y)
+            k = int(np.argmin(lam))
+            if lam[k] >= 0.0:
+                W.lam[: W.q] = lam
+                v = W.J[:, : W.q] @ y
+                break
+            if iterations >= max_iter:  # the cap inside the warm start: start cold, and stop there
+                W = _Working(n)
+                break
+            W.drop(k)
+            iterations += 1
+
+    status = QPStatus.OPTIMAL
+    in_set = np.zeros(m, dtype=np.int8)
+    for r, s in zip(W.rows, W.sides):
+        in_set[r] = s
+    while True:
+        Mv = M @ v
+        absMv = absM @ np.abs(v)
+        viol_lo = np.where(np.isfinite(lo), b_lo - Mv, -np.inf)
+        viol_hi = np.where(np.isfinite(hi), b_hi + Mv, -np.inf)
+        viol_lo[(viol_lo <= PRIMAL_RTOL * (mag_lo + absMv)) | (in_set != 0)] = -np.inf
+        viol_hi[(viol_hi <= PRIMAL_RTOL * (mag_hi + absMv)) | (in_set != 0)] = -np.inf
+        dist_lo, dist_hi = viol_lo / norms, viol_hi / norms
+        i_lo, i_hi = int(np.argmax(dist_lo)), int(np.argmax(dist_hi))
+        if dist_lo[i_lo] == -np.inf and dist_hi[i_hi] == -np.inf:
+            break
+        if iterations >= max_iter:
+            status = QPStatus.MAX_ITER
+            break
+        p, side = (i_lo, -1) if dist_lo[i_lo] >= dist_hi[i_hi] else (i_hi, 1)
+        nv = normal(p, side)
+        bp = bound(p, side)
+        lam_p = 0.0
+        added = False
+        while not added:
+            d = W.project(nv)
+            q = W.q
+            d2 = d[q:]
+            r = W.solve_T(d[:q])
+            dependent = np.linalg.norm(d2) <= DEPENDENT_RTOL * np.linalg.norm(nv)
+            t1 = np.inf
+            if not dependent:
+                z = W.J[:, q:] @ d2
+                t1 = (bp - float(nv @ v)) / float(d2 @ d2)
+            t2, k = np.inf, -1
+            for j in range(q):
+                if r[j] > 0.0 and W.lam[j] / r[j] < t2:
+                    t2, k = W.lam[j] / r[j], j
+            if t1 == np.inf and t2 == np.inf:
+                status = QPStatus.INFEASIBLE
+                break
+            if iterations >= max_iter:
+                status = QPStatus.MAX_ITER
+                break
+            iterations += 1
+            if t2 < t1:  # partial step: constraint k leaves the working set
+                if not dependent:
+                    v = v + t2 * z
+                W.lam[:q] -= t2 * r
+                lam_p += t2
+                in_set[W.rows[k]] = 0
+                W.drop(k)
+            else:  # full step: p becomes active
+                v = v + t1 * z
+                W.lam[:q] -= t1 * r
+                lam_p += t1
+                W.add(d, p, side, lam_p)
+                in_set[p] = side
+                added = True
+        if not added:
+            break
+
+    x = _back(R, c + v)
+    active = np.zeros(m, dtype=np.int8)
+    mult = np.zeros(m)
+    for j, (row, side) in enumerate(zip(W.rows, W.sides)):
+        active[row] = side
+        mult[row] = 2.0 * W.lam[j] * side  # J = ||.||^2 is twice the LDP objective
+    for arr in (x, active, mult):
+        arr.flags.writeable = False
+    return QPResult(x=x, active=active, multipliers=mult, iterations=iterations, status=status)
+
+
+def _back(R: np.ndarray, b: np.ndarray) -> np.ndarray:
+    n = R.shape[0]
+    x = np.array(b, dtype=float)
+    for i in range(n - 1, -1, -1):
+        if i + 1 < n:
+            x[i] -= R[i, i + 1 :] @ x[i + 1 :]
+        x[i] /= R[i, i]
+    return x
