@@ -163,8 +163,8 @@ typedef struct {
  * (Nu nu)^2 (N ny + Nu nu) is at least GPCGEN_RICCATI_RATIO (without bounds) or
  * GPCGEN_RICCATI_RATIO_BOUNDED (with hard bounds: the active set against the interior point)
  * times the recursion's N (c^2 (c + ny) + GPCGEN_RICCATI_STAGE), c = nx + 2 nu: the crossovers
- * of gpcgen_step's time measured on random LTI models, nx = 2..14, N = 5..100 (python -m
- * controllers.bench.solver_rule; docs/solvers.md section 6). Soft output bounds: the condensed QR. */
+ * of gpcgen_step's time measured on random LTI models, nx = 2..14, N = 5..100 (docs/solvers.md
+ * section 6). Soft output bounds: the condensed QR. */
 #define GPCGEN_RICCATI_RATIO 10
 #define GPCGEN_RICCATI_RATIO_BOUNDED 28
 #define GPCGEN_RICCATI_STAGE 200
@@ -241,17 +241,16 @@ typedef struct {
      * are no bound. u_min <= u(k+j) <= u_max and du_min <= du(k+j) <= du_max for j = 0..Nu-1,
      * with du(k) = u(k) - u(k-1) and u(k-1) the model input of the last step (u0 at the first),
      * du_min <= 0 <= du_max. The condensed solver solves them on the GPC's QR factor by a dual
-     * active-set method warm-started from the last step's active set (controllers/gpc/qp.py,
-     * controllers/gpc/controller.py are the numpy twins); the Riccati solver by Mehrotra's primal-dual
-     * interior-point method, its Newton steps by the recursion with barrier-weighted bound rows,
-     * warm-started from the last step's point (controllers/gpc/ipm.py is the numpy twin,
-     * docs/solvers.md sections 5-6). */
+     * active-set method warm-started from the last step's active set; the Riccati solver by
+     * Mehrotra's primal-dual interior-point method, its Newton steps by the recursion with
+     * barrier-weighted bound rows, warm-started from the last step's point (docs/solvers.md
+     * sections 5-6; docs/embedding.md section 4 names their reference implementations). */
     const gpcgen_real *u_min, *u_max, *du_min, *du_max;
     int qp_max_iter;                /* cap on the active-set changes (condensed) or the
                                        interior-point iterations (riccati) of one step, >= 1 */
     /* Soft bounds on z = Cz X over the steps k+N0+1..k+N (dims.nz outputs): z_min - s_lo <= z <=
      * z_max + s_hi, s >= 0, one slack per output and side shared over the horizon, penalised by
-     * soft_weight s + soft_weight / (100 scale) s^2 (an exact penalty, controllers.gpc.controller). */
+     * soft_weight s + soft_weight / (100 scale) s^2 (an exact penalty, docs/solvers.md). */
     const gpcgen_real *Cz;          /* nz x nx; NULL: C (then nz = ny) */
     const gpcgen_real *z_min;       /* nz or NULL; +-inf entries: no bound */
     const gpcgen_real *z_max;       /* nz or NULL; +-inf entries: no bound */
