@@ -57,6 +57,7 @@ __all__ = [
     "Link",
     "Drive",
     "Arm",
+    "DrivenJoint",
     "Platform",
     "RobotDescription",
     "shipped_robots",
@@ -189,6 +190,36 @@ class Arm:
 
 
 @dataclass(frozen=True)
+class DrivenJoint:
+    """The base joint of an arm that has a drive: one input of the model.
+
+    Attributes
+    ----------
+    arm : int
+        Index (from 0) of the arm in :attr:`RobotDescription.arms` (``arm[arm + 1]`` in messages).
+    index : int
+        Index of the joint's angle, the arm's proximal angle ``th<arm + 1>p``, in the physical
+        coordinates ``s`` (:attr:`RobotDescription.coordinates_s`): the entry of the inverse
+        kinematics' result, and the row of the null-space matrix ``R`` (``s' = R x'``) and of the
+        input matrix ``T``, that belongs to this joint.
+    drive : Drive
+        The drive at the joint (its datasheet values: gear ratio, constants, limits).
+
+    Examples
+    --------
+    The driven joints' angles and rates at a pose ``x`` with velocity ``xd``::
+
+        idx = list(desc.driven_joint_indices)
+        theta = np.asarray(model.inverse_kinematics(x)).ravel()[idx]
+        theta_dot = (np.asarray(model.null_space(x)) @ xd)[idx]
+    """
+
+    arm: int
+    index: int
+    drive: Drive
+
+
+@dataclass(frozen=True)
 class Platform:
     """The moving platform.
 
@@ -259,6 +290,17 @@ class RobotDescription:
     def driven(self) -> tuple[int, ...]:
         """Indices (from 0) of the arms that have a drive, in file order; the order of the inputs."""
         return tuple(i for i, arm in enumerate(self.arms) if arm.drive is not None)
+
+    @property
+    def driven_joints(self) -> tuple[DrivenJoint, ...]:
+        """The driven joints, one per driven arm in the order of :attr:`driven` (of the inputs)."""
+        return tuple(DrivenJoint(arm=a, index=2 * a, drive=self.arms[a].drive) for a in self.driven)
+
+    @property
+    def driven_joint_indices(self) -> tuple[int, ...]:
+        """Indices of the driven joints' angles in the physical coordinates ``s``, in input order
+        (:attr:`DrivenJoint.index` of each of :attr:`driven_joints`)."""
+        return tuple(j.index for j in self.driven_joints)
 
     @property
     def n_drives(self) -> int:

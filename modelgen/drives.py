@@ -47,7 +47,7 @@ class DriveParameters:
 
 def drive_parameters(desc: RobotDescription) -> DriveParameters:
     """Collect the datasheet values of the driven arms' drives (docs/robot-format.md section 2)."""
-    drives = [desc.arms[a].drive for a in desc.driven]
+    drives = [j.drive for j in desc.driven_joints]
     return DriveParameters(
         pole=ca.diag(ca.DM([d.resistance / d.inductance for d in drives])),
         gain=ca.diag(ca.DM([d.torque_constant / d.inductance for d in drives])),

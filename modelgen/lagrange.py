@@ -72,7 +72,7 @@ def physical_model(desc: RobotDescription) -> PhysicalModel:
     g0 = ca.gradient(kinetic, s) - Md_sd
 
     T = ca.DM.zeros(n, len(desc.driven))
-    for col, a in enumerate(desc.driven):
-        T[2 * a, col] = 1.0
+    for col, index in enumerate(desc.driven_joint_indices):
+        T[index, col] = 1.0
     return PhysicalModel(s=s, sd=sd, M=M, g0=g0, g_r=g_r, T=T,
                          kinetic=kinetic, potential=potential)

@@ -227,7 +227,7 @@ def _dynamic_checks(model: RobotModel, heavy: RobotModel, rng, samples: int) -> 
     Xs = ca.SX.sym("X", model.nx)
     kin, pot = heavy.energy(Xs)
     grad = ca.Function("energy_gradient", [Xs], [ca.gradient(kin + pot, Xs)])
-    driven = [2 * a for a in desc.driven]
+    driven = list(desc.driven_joint_indices)
     for X in states:
         x, xd = X[:model.dof], X[model.dof:]
         tau = rng.standard_normal(model.n_drives)
