@@ -212,7 +212,7 @@ class JointPID:
     def __init__(self, pid, model):
         self.pid = pid
         self.model = model
-        self.joints = [2 * a for a in model.description.driven]
+        self.joints = list(model.description.driven_joint_indices)
         self.nu = model.n_drives
         self._u_prev = np.zeros(self.nu)
         self._info = None

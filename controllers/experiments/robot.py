@@ -161,7 +161,7 @@ def _pose_plant(prep: Prepared, kind: str) -> RobotPlant:
 
 def _joint_plant(prep: Prepared) -> RobotPlant:
     plant = prep.plant
-    idx = [2 * a for a in plant.description.driven]
+    idx = list(plant.description.driven_joint_indices)
     i = plant.dof
 
     def joints(X):

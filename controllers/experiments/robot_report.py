@@ -89,8 +89,7 @@ def antagonistic_torque(RtT, tau) -> np.ndarray:
 
 def drive_arrays(robot) -> dict:
     """Per driven arm: ``N`` = ratio eta, ``kt``, ``ke_ratio`` = k_e ratio, ``R``, and the limits (NaN if none)."""
-    desc = robot.description
-    drives = [desc.arms[a].drive for a in desc.driven]
+    drives = [j.drive for j in robot.description.driven_joints]
     return {
         "N": np.array([d.gear_ratio * d.efficiency for d in drives]),
         "kt": np.array([d.torque_constant for d in drives]),
@@ -151,7 +150,7 @@ def run_metrics(plant, Ts: float, W, X, U, drives_plant: bool) -> tuple[dict, di
     """
     i, m = plant.dof, plant.n_drives
     d = drive_arrays(plant)
-    idx = [2 * a for a in plant.description.driven]
+    idx = list(plant.description.driven_joint_indices)
     n = X.shape[0]
     RtT = np.empty((n, i, m))
     theta_d = np.empty((n, m))

@@ -114,7 +114,7 @@ def joint_inertia(robot, x) -> np.ndarray:
     s = np.array(robot.inverse_kinematics(x)).ravel()
     M = np.array(robot.mass_matrix(s))
     R = np.array(robot.null_space(x))
-    idx = [2 * a for a in robot.description.driven]
+    idx = list(robot.description.driven_joint_indices)
     J = R[idx, :]                              # T^T R: driven proximal angles (m x i)
     P = np.linalg.pinv(J)
     Jq = P.T @ (R.T @ M @ R) @ P
@@ -144,8 +144,7 @@ def tune_drive_pid(robot, w0: float, n_filter: float = 10.0, limit=None) -> PIDG
         raise PIDError(f"w0: expected a positive pole in rad/s, got {w0!r}")
     if isinstance(n_filter, bool) or not isinstance(n_filter, (int, float)) or not n_filter > 0:
         raise PIDError(f"n_filter: expected a positive number, got {n_filter!r}")
-    desc = robot.description
-    drives = [desc.arms[a].drive for a in desc.driven]
+    drives = [j.drive for j in robot.description.driven_joints]
     J = joint_inertia(robot, robot.home)
     K = np.array([d.gear_ratio * d.efficiency * d.torque_constant / d.resistance for d in drives])
     b = np.array([d.gear_ratio**2 * d.efficiency * d.torque_constant * d.speed_constant / d.resistance
