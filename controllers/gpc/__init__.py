@@ -3,6 +3,7 @@
 * :mod:`controllers.gpc.controller`: :class:`~controllers.gpc.controller.GPC`, absolute and
   incremental, its prediction matrices and the orthogonal-triangular solve of the unconstrained
   criterion;
+* :mod:`controllers.gpc.problem`: the model-dependent arrays the controller shares with its solvers;
 * :mod:`controllers.gpc.prediction`: the prediction matrices ``F``, ``G`` of the stacked outputs;
 * :mod:`controllers.gpc.checks`: validation of weights, horizons and bounds;
 * :mod:`controllers.gpc.bounds`: input, rate and soft output bounds as a least-distance problem;

@@ -21,7 +21,8 @@ from controllers.gpc.checks import GPCError, _finite_array, _integer, _matrix
 from controllers.gpc.prediction import _forced, _markov
 
 if TYPE_CHECKING:
-    from controllers.gpc.controller import GPC, _ModelArrays
+    from controllers.gpc.controller import GPC
+    from controllers.gpc.problem import ModelArrays
 
 __all__ = ["SLACK_REF", "ActiveBounds"]
 
@@ -180,7 +181,7 @@ class _Constraints:
         self.cold[self.sl_s] = -1  # the slacks start at their bound s = 0 (dual feasible: soft_weight > 0)
 
 
-def build_constraint_rows(g: "GPC", arrays: _ModelArrays) -> None:
+def build_constraint_rows(g: "GPC", arrays: ModelArrays) -> None:
     con = g._con
     n, N, N0, nu = con.n, g._N, g._N0, g._nu
     steps = N - N0
@@ -206,12 +207,12 @@ def build_constraint_rows(g: "GPC", arrays: _ModelArrays) -> None:
     arrays.R_ext = R_ext
     arrays.con_M = _qp.ldp_matrix(R_ext, A)
 
-def _cz_original(g: "GPC", arrays: _ModelArrays) -> np.ndarray:
+def _cz_original(g: "GPC", arrays: ModelArrays) -> np.ndarray:
     """``Cz`` on the original state (``C`` when no ``Cz`` was given)."""
     return g._con.Cz if g._con.Cz is not None else arrays.C[:, : g._nx]
 
 
-def solve_bounded(g: "GPC", arrays: _ModelArrays, X: np.ndarray, c: np.ndarray, z_unc: np.ndarray,
+def solve_bounded(g: "GPC", arrays: ModelArrays, X: np.ndarray, c: np.ndarray, z_unc: np.ndarray,
                  base: np.ndarray | None, given: bool, z_offset=None):
     """The constrained sequence, the projected first move if the solver stopped early, the extras."""
     con, nu, n = g._con, g._nu, g._con.n

@@ -56,6 +56,7 @@ from controllers.gpc.bounds import SLACK_REF, ActiveBounds
 from controllers.gpc.checks import (GPCError, GPCRankError, _finite_array, _integer, _interior_point, _model, _vector,
                                     _weight, check_size)
 from controllers.gpc.prediction import _forced, _markov, prediction_matrices
+from controllers.gpc.problem import ModelArrays
 from controllers.gpc import ipm as _ipm
 from controllers.gpc import riccati as _ric
 
@@ -119,34 +120,6 @@ class GPCSolution:
     iterations: int = 0
     slack: np.ndarray = field(default_factory=lambda: _readonly(np.zeros((0,))))
     status: str = "optimal"
-
-
-class _ModelArrays:
-    """Everything that depends on the model: prediction model, F, G and the factorised stack.
-
-    Two instances are kept; :meth:`GPC.update` fills the spare one and swaps only on success, so a
-    failed update leaves the controller as it was, and nothing is allocated per update apart from
-    small temporaries.
-    """
-
-    def __init__(self, nxp: int, nu: int, ny: int, N: int, Nu: int, m: int, full: bool = True) -> None:
-        self.A = np.zeros((nxp, nxp))
-        self.B = np.zeros((nxp, nu))
-        self.C = np.zeros((ny, nxp))
-        # solver "riccati" (full = False): allocated on demand by controllers.gpc.riccati.condensed
-        self.F = np.zeros((N * ny, nxp)) if full else None
-        self.H = np.zeros((N, ny, nu)) if full else None  # Markov parameters C_p A_p^i B_p
-        self.G = np.zeros((N * ny, Nu * nu)) if full else None  # upper blocks stay zero for ever
-        self.M = np.zeros((m, Nu * nu)) if full else None  # [Qy G; Qu], then its compact QR factors
-        self.tau = np.zeros(Nu * nu)
-        self.sign = np.zeros(Nu * nu)
-        self.con_A = None  # constraint rows over [z; s] (model-dependent soft rows), (m, n + ns)
-        self.con_M = None  # con_A R_ext^-1, the least-distance constraint matrix
-        self.R_ext = None  # blockdiag(R, diag(rho)), (n + ns, n + ns)
-        self.Fz = None  # ((N - N0)*nz, nx_pred): free response of z over the criterion steps
-        self.Gz = None  # ((N - N0)*nz, Nu*nu)
-        self.condensed = False  # F, G (and M) filled: always for "condensed", on demand for "riccati"
-        self.stage = None  # solver "riccati": the stage model and factors (controllers.gpc.riccati.build)
 
 
 class GPC:
@@ -295,8 +268,8 @@ class GPC:
         self._n_out_rows = (N - N0) * self._ny
         m = self._n_out_rows + Nu * self._nu
         full = self._solver == "condensed"
-        self._active = _ModelArrays(nxp, self._nu, self._ny, N, Nu, m, full)
-        self._spare = _ModelArrays(nxp, self._nu, self._ny, N, Nu, m, full)
+        self._active = ModelArrays(nxp, self._nu, self._ny, N, Nu, m, full)
+        self._spare = ModelArrays(nxp, self._nu, self._ny, N, Nu, m, full)
         for arrays in (self._active, self._spare):
             if self._incremental:  # the constant blocks of eq 5
                 arrays.A[self._nx :, self._nx :] = np.eye(self._nu)
@@ -368,7 +341,7 @@ class GPC:
         self._build(self._spare, A, B, C)
         self._active, self._spare = self._spare, self._active
 
-    def _build(self, arrays: _ModelArrays, A: np.ndarray, B: np.ndarray, C: np.ndarray) -> None:
+    def _build(self, arrays: ModelArrays, A: np.ndarray, B: np.ndarray, C: np.ndarray) -> None:
         nx, nu, ny = self._nx, self._nu, self._ny
         N, Nu, N0 = self._N, self._Nu, self._N0
         # prediction model (eq 3 or eq 5); the constant blocks of eq 5 were set at allocation

@@ -1,0 +1,95 @@
+"""The prediction problem of the state-space GPC, shared by the controller and its solvers.
+
+:class:`controllers.gpc.controller.GPC` validates its arguments, builds the problem objects of this
+module and owns them; the solver modules (:mod:`controllers.gpc.bounds`, :mod:`controllers.gpc.riccati`,
+:mod:`controllers.gpc.ipm`) take them as arguments and read their public attributes:
+
+* :class:`ModelArrays`: everything that depends on the model ``(A, B, C)`` (paper 000, eq 3), the
+  prediction model (eq 5), the prediction matrices ``F``, ``G`` (eqs 7-8), the factorised stack
+  ``[Qy G; Qu]`` (eqs 12-14), the model-dependent constraint rows, and the stage model of the
+  Riccati recursion. Rebuilt by :meth:`~controllers.gpc.controller.GPC.update`.
+
+Row ``j`` (0-based) of a horizon array is step ``k+1+j`` for outputs and step ``k+j`` for inputs
+(docs/conventions.md section 7).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["ModelArrays"]
+
+
+class ModelArrays:
+    """Everything that depends on the model: prediction model, F, G and the factorised stack.
+
+    The controller keeps two instances; :meth:`controllers.gpc.controller.GPC.update` fills the
+    spare one and swaps only on success, so a failed update leaves the controller as it was, and
+    nothing is allocated per update apart from small temporaries.
+
+    Parameters
+    ----------
+    nxp, nu, ny : int
+        Prediction state length ``nx_pred`` (``nx``, or ``nx + nu`` for the incremental
+        algorithm), inputs, outputs.
+    N, Nu : int
+        Prediction and control horizons.
+    m : int
+        Rows of the stacked matrix ``[Qy G; Qu]``: ``(N - N0) ny + Nu nu``.
+    full : bool, default True
+        Allocate the condensed matrices ``F``, ``H``, ``G``, ``M`` (solver ``"condensed"``); for the
+        solver ``"riccati"`` they are allocated on demand by :func:`controllers.gpc.riccati.condensed`.
+
+    Attributes
+    ----------
+    A, B, C : ndarray, shapes (nxp, nxp), (nxp, nu), (ny, nxp)
+        The prediction model: ``A, B, C`` (absolute) or ``A_g, B_g, C_g`` of eq 5 (incremental).
+    F : ndarray, shape (N*ny, nxp), or None
+        Free-response matrix, ``f = F X`` (eq 8).
+    H : ndarray, shape (N, ny, nu), or None
+        Markov parameters ``C_p A_p^i B_p``, ``i = 0..N-1`` (eq 7).
+    G : ndarray, shape (N*ny, Nu*nu), or None
+        Forced-response matrix over the decision variable (eq 8), move blocking included; its
+        upper blocks stay zero.
+    M : ndarray, shape (m, Nu*nu), or None
+        The stack ``[Qy G; Qu]`` of eq 12 over the criterion rows, then its compact Householder
+        factors (eqs 13-14): ``R`` in the upper triangle, the reflectors below.
+    tau, sign : ndarray, shape (Nu*nu,)
+        The reflectors' scalars and the signs that make the diagonal of ``R`` positive
+        (:func:`controllers.numerics.linalg.householder_factor`).
+    con_A : ndarray, shape (m_con, Nu*nu + ns), or None
+        Constraint rows over ``[z; s]`` (:mod:`controllers.gpc.bounds`), the
+        model-dependent soft output rows filled in; None without bounds.
+    con_M : ndarray, shape (m_con, Nu*nu + ns), or None
+        ``con_A R_ext^-1``, the least-distance constraint matrix (:mod:`controllers.gpc.qp`).
+    R_ext : ndarray, shape (Nu*nu + ns, Nu*nu + ns), or None
+        ``blockdiag(R, diag(rho))``: the factor ``R`` of the stack and the slacks' weights.
+    Fz : ndarray, shape ((N - N0)*nz, nxp), or None
+        Free response of the constrained outputs ``z`` over the criterion steps.
+    Gz : ndarray, shape ((N - N0)*nz, Nu*nu), or None
+        Forced response of ``z`` over the decision variable, criterion steps only.
+    condensed : bool
+        ``F``, ``G`` (and ``M``) are filled: always for ``"condensed"``, on demand for ``"riccati"``.
+    stage : tuple or None
+        Solver ``"riccati"``: ``(model, L, factors)``, the stage model, the criterion's stage rows
+        and their backward recursion (:func:`controllers.gpc.riccati.build`).
+    """
+
+    def __init__(self, nxp: int, nu: int, ny: int, N: int, Nu: int, m: int, full: bool = True) -> None:
+        self.A = np.zeros((nxp, nxp))
+        self.B = np.zeros((nxp, nu))
+        self.C = np.zeros((ny, nxp))
+        # solver "riccati" (full = False): allocated on demand by controllers.gpc.riccati.condensed
+        self.F = np.zeros((N * ny, nxp)) if full else None
+        self.H = np.zeros((N, ny, nu)) if full else None  # Markov parameters C_p A_p^i B_p
+        self.G = np.zeros((N * ny, Nu * nu)) if full else None  # upper blocks stay zero for ever
+        self.M = np.zeros((m, Nu * nu)) if full else None  # [Qy G; Qu], then its compact QR factors
+        self.tau = np.zeros(Nu * nu)
+        self.sign = np.zeros(Nu * nu)
+        self.con_A = None  # constraint rows over [z; s] (model-dependent soft rows), (m, n + ns)
+        self.con_M = None  # con_A R_ext^-1, the least-distance constraint matrix
+        self.R_ext = None  # blockdiag(R, diag(rho)), (n + ns, n + ns)
+        self.Fz = None  # ((N - N0)*nz, nx_pred): free response of z over the criterion steps
+        self.Gz = None  # ((N - N0)*nz, Nu*nu)
+        self.condensed = False  # F, G (and M) filled: always for "condensed", on demand for "riccati"
+        self.stage = None  # solver "riccati": the stage model and factors (controllers.gpc.riccati.build)
