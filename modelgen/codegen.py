@@ -6,6 +6,10 @@ versions, the sha256 of the robot file and of every generated file, and the work
 function. Nothing in the output depends on time, host or path, so regenerating from the same
 robot file and versions gives identical bytes, which :func:`check` verifies.
 
+:func:`generated_source` is the one way the rest of gpcgen finds a model's generated C: the
+checked-in file of a shipped robot, else a generation kept in the build folder by the robot
+file's hash.
+
 Calling convention of every generated function (CasADi's): ``int f(const double **arg, double **res,
 long long *iw, double *w, int mem)`` (``float`` for code rendered by :func:`render_functions` with
 ``real="float"``) with ``arg``/``res`` arrays of pointers, one per named input and
@@ -27,13 +31,18 @@ from pathlib import Path
 
 import casadi as ca
 
-from modelgen.description import RobotDescription, shipped_robots
+from modelgen.cbuild import build_root
+from modelgen.description import ROBOTS_DIR, RobotDescription, shipped_robots
 from modelgen.model import FUNCTION_NAMES, RobotModel, build
 
 #: Where ``gpcgen generate`` writes by default: ``generated/`` at the project's top.
 DEFAULT_OUT = Path(__file__).resolve().parent.parent / "generated"
 
 CODEGEN_OPTIONS = {"with_header": True, "verbose": False}
+
+#: Where :func:`generated_source` keeps the generations of robots that are not shipped, below
+#: :func:`modelgen.cbuild.build_root` (the folder of the compiled loop's own generations).
+CACHE_SUBDIR = Path("cloop") / "generated"
 
 
 def tool_version() -> str:
@@ -233,3 +242,42 @@ def generate_robot(name_or_path, out: Path = DEFAULT_OUT) -> Path:
     from modelgen.description import load_description
 
     return write(build(load_description(name_or_path)), out)
+
+
+def generated_source(model: RobotModel) -> Path:
+    """The generated C file ``<prefix>.c`` of a model, generating it once when it is not at hand.
+
+    A shipped robot (its file in ``modelgen/robots/``) uses the checked-in
+    ``generated/<name>/<prefix>.c`` (:data:`DEFAULT_OUT`) when that exists. Any other robot, and a
+    shipped one whose checked-in code is missing, is generated into the build folder
+    (:func:`modelgen.cbuild.build_root`, then :data:`CACHE_SUBDIR`) under the first 16 hex digits
+    of the robot file's sha256, so that a user's robot never picks up the code of a shipped robot of
+    the same name and an edited file gets fresh code. The generation is written into a temporary
+    folder and renamed into place whole; when another run got there first, its (identical) folder
+    is kept.
+
+    Parameters
+    ----------
+    model : RobotModel
+
+    Returns
+    -------
+    pathlib.Path
+        The ``.c`` file; its header ``<prefix>.h`` is beside it.
+    """
+    desc = model.description
+    shipped = desc.path is not None and Path(desc.path).resolve().parent == ROBOTS_DIR.resolve()
+    source = DEFAULT_OUT / model.name / f"{model.prefix}.c"
+    if shipped and source.is_file():
+        return source
+    root = build_root() / CACHE_SUBDIR / desc.sha256[:16]
+    source = root / model.name / f"{model.prefix}.c"
+    if not source.is_file():
+        root.parent.mkdir(parents=True, exist_ok=True)
+        tmp = Path(tempfile.mkdtemp(prefix=".gen-", dir=root.parent))
+        write(model, tmp)
+        try:
+            os.rename(tmp, root)
+        except OSError:                         # another run wrote the same content first
+            shutil.rmtree(tmp, ignore_errors=True)
+    return source

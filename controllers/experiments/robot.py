@@ -56,44 +56,16 @@ from controllers.engine.output import inside, write_json
 from controllers.engine.plants import RobotPlant, selector_output
 from controllers.engine.simulate import StepFailure, simulate
 from controllers.robot.noise import robot_process_noise
+from modelgen.codegen import generated_source
 
 from controllers.experiments import robot_report as report
 from controllers.experiments.robot_scenario import Prepared, RobotExperimentError, RobotScenario, load_robot_scenario, prepare, with_robot
 
-__all__ = ["BACKENDS", "CONTROLLERS", "loop_settings", "generated_source", "harness_inputs", "run_controller", "run_experiment",
+__all__ = ["BACKENDS", "CONTROLLERS", "loop_settings", "harness_inputs", "run_controller", "run_experiment",
            "reproduce", "reproduce_scenario"]
 
 BACKENDS = ("c", "python")
 CONTROLLERS = report.CONTROLLERS
-
-
-def generated_source(model) -> Path:
-    """The generated C of ``model``: the checked-in ``generated/<name>/`` for a shipped robot, else
-    a generation in the build folder named by the robot file's hash (so that a user's robot never
-    picks up the code of a shipped robot of the same name), written once and moved into place whole."""
-    import os
-    import shutil
-
-    from controllers.loop.model import default_generated_dir
-    from modelgen import codegen
-    from modelgen.description import ROBOTS_DIR
-
-    desc = model.description
-    shipped = desc.path is not None and Path(desc.path).resolve().parent == ROBOTS_DIR.resolve()
-    source = codegen.DEFAULT_OUT / model.name / f"{model.prefix}.c"
-    if shipped and source.is_file():
-        return source
-    root = default_generated_dir() / desc.sha256[:16]
-    source = root / model.name / f"{model.prefix}.c"
-    if not source.is_file():
-        root.parent.mkdir(parents=True, exist_ok=True)
-        tmp = Path(tempfile.mkdtemp(prefix=".gen-", dir=root.parent))
-        codegen.write(model, tmp)
-        try:
-            os.rename(tmp, root)
-        except OSError:                         # another run wrote the same content first
-            shutil.rmtree(tmp, ignore_errors=True)
-    return source
 
 
 def loop_settings(prep: Prepared, name: str, spec):
