@@ -21,10 +21,9 @@ from controllers.gpc.checks import GPCError, _finite_array, _integer, _matrix
 from controllers.gpc.prediction import _forced, _markov
 
 if TYPE_CHECKING:
-    from controllers.gpc.controller import GPC
-    from controllers.gpc.problem import ModelArrays
+    from controllers.gpc.problem import ModelArrays, PredictionProblem, WarmStart
 
-__all__ = ["SLACK_REF", "ActiveBounds"]
+__all__ = ["SLACK_REF", "ActiveBounds", "Constraints"]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -94,8 +93,12 @@ def _bound_pair(lo_name: str, lo, hi_name: str, hi, n: int, what: str) -> tuple[
     return lo, hi
 
 
-class _Constraints:
+class Constraints:
     """The constant layout of the constrained problem (fixed at construction).
+
+    Built from the validated bound arguments of :class:`controllers.gpc.controller.GPC` and the
+    dimensions of its :class:`controllers.gpc.problem.PredictionProblem` ``p`` (its ``constraints``
+    are not read).
 
     Decision ``x = [z; s]``: the ``Nu*nu`` decision entries of the unconstrained law, then one
     slack per finite ``z_min`` entry and one per finite ``z_max`` entry. Rows, in this order:
@@ -104,8 +107,9 @@ class _Constraints:
     the slacks' ``s >= 0``.
     """
 
-    def __init__(self, g: "GPC", u_min, u_max, du_min, du_max, Cz, z_min, z_max, soft_weight, max_iter) -> None:
-        nu, Nu, N, N0 = g._nu, g._Nu, g._N, g._N0
+    def __init__(self, p: "PredictionProblem", u_min, u_max, du_min, du_max, Cz, z_min, z_max, soft_weight,
+                 max_iter) -> None:
+        nu, Nu, N, N0 = p.nu, p.Nu, p.N, p.N0
         self.u_min, self.u_max = _bound_pair("u_min", u_min, "u_max", u_max, nu, "input")
         self.du_min, self.du_max = _bound_pair("du_min", du_min, "du_max", du_max, nu, "input")
         if np.any(self.du_min > 0.0) or np.any(self.du_max < 0.0):
@@ -117,9 +121,9 @@ class _Constraints:
         soft = z_min is not None or z_max is not None
         if Cz is None:
             self.Cz = None
-            nz = g._ny
+            nz = p.ny
         else:
-            self.Cz = _matrix("Cz", Cz, None, g._nx)
+            self.Cz = _matrix("Cz", Cz, None, p.nx)
             nz = self.Cz.shape[0]
             if not soft:
                 raise GPCError("Cz: expected z_min or z_max with it (Cz only selects the soft-bounded outputs)")
@@ -163,12 +167,12 @@ class _Constraints:
         eye = np.eye(n)
         if self.has_du:
             D = eye.copy()
-            if not g._incremental:  # du(k+j) = u(k+j) - u(k+j-1)
+            if not p.incremental:  # du(k+j) = u(k+j) - u(k+j-1)
                 D[nu:, :-nu] -= eye[nu:, nu:]
             A[self.sl_du, :n] = D
         if self.has_u:
             # absolute: the input itself; incremental: u(k-1) + du(k) + ... + du(k+j)
-            A[self.sl_u, :n] = eye if not g._incremental else np.kron(np.tril(np.ones((Nu, Nu))), np.eye(nu))
+            A[self.sl_u, :n] = eye if not p.incremental else np.kron(np.tril(np.ones((Nu, Nu))), np.eye(nu))
         nlo = self.zlo.size
         for i in range(steps):  # the slack columns of the soft rows
             for a, l in enumerate(self.zlo):
@@ -181,20 +185,21 @@ class _Constraints:
         self.cold[self.sl_s] = -1  # the slacks start at their bound s = 0 (dual feasible: soft_weight > 0)
 
 
-def build_constraint_rows(g: "GPC", arrays: ModelArrays) -> None:
-    con = g._con
-    n, N, N0, nu = con.n, g._N, g._N0, g._nu
+def build_constraint_rows(p: "PredictionProblem", arrays: "ModelArrays") -> None:
+    """Fill the model-dependent constraint rows of ``arrays`` (``con_A``, ``R_ext``, ``con_M``, ``Fz``, ``Gz``)."""
+    con = p.constraints
+    n, N, N0, nu = con.n, p.N, p.N0, p.nu
     steps = N - N0
     A = con.A_const.copy()
     if con.ns:
-        nz, nxp = con.nz, g._nxp
+        nz, nxp = con.nz, p.nx_pred
         Cp = np.zeros((nz, nxp))
-        Cp[:, : g._nx] = _cz_original(g, arrays)
+        Cp[:, : p.nx] = _cz_original(p, arrays)
         Fz = np.empty((N * nz, nxp))
         Hz = np.empty((N, nz, nu))
         _markov(arrays.A, arrays.B, Cp, N, Fz, Hz)
         Gz = np.zeros((N * nz, n))
-        _forced(Hz, Gz, N, g._Nu, not g._incremental)
+        _forced(Hz, Gz, N, p.Nu, not p.incremental)
         arrays.Fz = Fz[N0 * nz :].copy()
         arrays.Gz = Gz[N0 * nz :].copy()
         Gzs = arrays.Gz.reshape(steps, nz, n)
@@ -207,20 +212,23 @@ def build_constraint_rows(g: "GPC", arrays: ModelArrays) -> None:
     arrays.R_ext = R_ext
     arrays.con_M = _qp.ldp_matrix(R_ext, A)
 
-def _cz_original(g: "GPC", arrays: ModelArrays) -> np.ndarray:
+def _cz_original(p: "PredictionProblem", arrays: "ModelArrays") -> np.ndarray:
     """``Cz`` on the original state (``C`` when no ``Cz`` was given)."""
-    return g._con.Cz if g._con.Cz is not None else arrays.C[:, : g._nx]
+    return p.constraints.Cz if p.constraints.Cz is not None else arrays.C[:, : p.nx]
 
 
-def solve_bounded(g: "GPC", arrays: ModelArrays, X: np.ndarray, c: np.ndarray, z_unc: np.ndarray,
-                 base: np.ndarray | None, given: bool, z_offset=None):
-    """The constrained sequence, the projected first move if the solver stopped early, the extras."""
-    con, nu, n = g._con, g._nu, g._con.n
-    Nu, steps = g._Nu, g._N - g._N0
-    inc = g._incremental
+def solve_bounded(p: "PredictionProblem", arrays: "ModelArrays", warm: "WarmStart", X: np.ndarray, c: np.ndarray,
+                  z_unc: np.ndarray, base: np.ndarray | None, given: bool, z_offset=None):
+    """The constrained sequence, the projected first move if the solver stopped early, the extras.
+
+    Starts from the working set ``warm.working`` (cold when None) and leaves the final one there.
+    """
+    con, nu, n = p.constraints, p.nu, p.constraints.n
+    Nu, steps = p.Nu, p.N - p.N0
+    inc = p.incremental
     lo = np.full(con.m, -np.inf)
     hi = np.full(con.m, np.inf)
-    check_first_step(g, base, given)
+    check_first_step(p, base, given)
     if con.has_du:
         lo[con.sl_du] = np.tile(con.du_min, Nu)
         hi[con.sl_du] = np.tile(con.du_max, Nu)
@@ -235,26 +243,26 @@ def solve_bounded(g: "GPC", arrays: ModelArrays, X: np.ndarray, c: np.ndarray, z
         fz = (arrays.Fz @ X).reshape(steps, con.nz)
         if z_offset is not None:
             off = _finite_array("z_offset", z_offset)
-            if off.shape != (g._N, con.nz):
-                raise GPCError(f"z_offset: expected shape ({g._N}, {con.nz}) (N, nz), got {off.shape}")
-            fz = fz + off[g._N0 :]
+            if off.shape != (p.N, con.nz):
+                raise GPCError(f"z_offset: expected shape ({p.N}, {con.nz}) (N, nz), got {off.shape}")
+            fz = fz + off[p.N0 :]
         lo[con.sl_zlo] = (con.z_min[con.zlo] - fz[:, con.zlo]).reshape(-1)
         hi[con.sl_zhi] = (con.z_max[con.zhi] - fz[:, con.zhi]).reshape(-1)
         lo[con.sl_s] = 0.0
     # feasibility check of the unconstrained sequence (slacks at zero): no solve needed
     Az = arrays.con_A[:, :n] @ z_unc
     if np.all(Az >= lo) and np.all(Az <= hi):
-        g._working = None
+        warm.working = None
         res_active = np.zeros(con.m, dtype=np.int8)
         res_mult = np.zeros(con.m)
         x = None
         iterations, status = 0, "optimal"
     else:
         c_ext = np.concatenate([c[:n], con.c_slack])
-        working = g._working if g._working is not None else con.cold
+        working = warm.working if warm.working is not None else con.cold
         res = _qp.solve_box_ls(arrays.R_ext, c_ext, arrays.con_A, lo, hi, M=arrays.con_M,
                                working=working, max_iter=con.max_iter)
-        g._working = np.array(res.active)
+        warm.working = np.array(res.active)
         x, res_active, res_mult = res.x, res.active, res.multipliers
         iterations, status = res.iterations, res.status.value
     z = z_unc if x is None else x[:n].copy()  # the unconstrained sequence itself when feasible
@@ -263,11 +271,11 @@ def solve_bounded(g: "GPC", arrays: ModelArrays, X: np.ndarray, c: np.ndarray, z
         # the first move into the first step's hard bounds: the iterate's when the solver
         # stopped early; after a solve, a change within the rounding its tolerance allows
         # (which grows with the data) so that u(k) always meets the bounds
-        move_fix = project_first(g, z[:nu], base)
+        move_fix = project_first(p, z[:nu], base)
     slack = np.zeros(con.ns) if x is None else x[n:].copy()
     extra = dict(
-        active=layout(g, res_active, np.int8),
-        multipliers=layout(g, res_mult, float),
+        active=layout(p, res_active, np.int8),
+        multipliers=layout(p, res_mult, float),
         iterations=int(iterations),
         slack=slack,
         status=status,
@@ -275,9 +283,9 @@ def solve_bounded(g: "GPC", arrays: ModelArrays, X: np.ndarray, c: np.ndarray, z
     slack.flags.writeable = False
     return z, move_fix, extra
 
-def check_first_step(g: "GPC", base: np.ndarray | None, given: bool) -> None:
+def check_first_step(p: "PredictionProblem", base: np.ndarray | None, given: bool) -> None:
     """Refuse a ``u(k-1)`` from which no ``u(k)`` meets both the input and the rate bounds."""
-    con = g._con
+    con = p.constraints
     if base is not None and con.has_du and con.has_u:
         first_lo = np.maximum(con.u_min, base + con.du_min)
         first_hi = np.minimum(con.u_max, base + con.du_max)
@@ -291,11 +299,11 @@ def check_first_step(g: "GPC", base: np.ndarray | None, given: bool) -> None:
                 f"{con.du_min[i].tolist()}, du_max = {con.du_max[i].tolist()}"
             )
 
-def project_first(g: "GPC", move: np.ndarray, base: np.ndarray | None) -> np.ndarray:
+def project_first(p: "PredictionProblem", move: np.ndarray, base: np.ndarray | None) -> np.ndarray:
     """The first move moved into the hard input and rate bounds of the first step (finite)."""
-    con = g._con
+    con = p.constraints
     move = np.where(np.isfinite(move), move, 0.0)
-    if g._incremental:
+    if p.incremental:
         du = np.clip(move, con.du_min, con.du_max)
         u = np.clip(base + du, con.u_min, con.u_max)
         if con.has_du:
@@ -306,8 +314,9 @@ def project_first(g: "GPC", move: np.ndarray, base: np.ndarray | None) -> np.nda
         u = np.clip(u, base + con.du_min, base + con.du_max)
     return u
 
-def layout(g: "GPC", values: np.ndarray, dtype) -> ActiveBounds:
-    con, Nu, nu, steps = g._con, g._Nu, g._nu, g._N - g._N0
+def layout(p: "PredictionProblem", values: np.ndarray, dtype) -> ActiveBounds:
+    """Per-constraint-row ``values`` (activity or multipliers) in the per-bound layout of :class:`ActiveBounds`."""
+    con, Nu, nu, steps = p.constraints, p.Nu, p.nu, p.N - p.N0
     u = np.zeros((Nu, nu), dtype=dtype)
     du = np.zeros((Nu, nu), dtype=dtype)
     zz = np.zeros((steps, con.nz), dtype=dtype)

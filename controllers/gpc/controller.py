@@ -40,7 +40,7 @@ the expected and the actual; a stacked matrix without full column rank raises
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -56,7 +56,7 @@ from controllers.gpc.bounds import SLACK_REF, ActiveBounds
 from controllers.gpc.checks import (GPCError, GPCRankError, _finite_array, _integer, _interior_point, _model, _vector,
                                     _weight, check_size)
 from controllers.gpc.prediction import _forced, _markov, prediction_matrices
-from controllers.gpc.problem import ModelArrays
+from controllers.gpc.problem import ModelArrays, PredictionProblem, WarmStart
 from controllers.gpc import ipm as _ipm
 from controllers.gpc import riccati as _ric
 
@@ -252,48 +252,45 @@ class GPC:
             raise GPCError(f"N0: expected an initial insensitivity horizon with 0 <= N0 < N = {N}, got {N0}")
         if not isinstance(incremental, (bool, np.bool_)):
             raise GPCError(f"incremental: expected True or False, got {incremental!r}")
-        self._nx, self._nu, self._ny = A.shape[0], B.shape[1], C.shape[0]
-        self._N, self._Nu, self._N0 = N, Nu, N0
-        self._incremental = bool(incremental)
-        self._Qy = _weight("Qy", Qy, self._ny, "output")
-        self._Qu = _weight("Qu", Qu, self._nu, "input")
-        self._Qy.flags.writeable = False
-        self._Qu.flags.writeable = False
-        self._solver = _ric.resolve_solver(solver, N, Nu, self._nx, self._nu, self._ny)
+        nx, nu, ny = A.shape[0], B.shape[1], C.shape[0]
+        Qy = _weight("Qy", Qy, ny, "output")
+        Qu = _weight("Qu", Qu, nu, "input")
+        Qy.flags.writeable = False
+        Qu.flags.writeable = False
+        solver = _ric.resolve_solver(solver, N, Nu, nx, nu, ny)
+        p = PredictionProblem(nx=nx, nu=nu, ny=ny, N=N, Nu=Nu, N0=N0, incremental=bool(incremental), Qy=Qy,
+                              Qu=Qu, solver=solver)
 
-        nxp = self._nx + (self._nu if self._incremental else 0)
-        if self._solver == "condensed":
-            check_size(N, Nu, nxp, self._nu, self._ny)
-        self._nxp = nxp
-        self._n_out_rows = (N - N0) * self._ny
-        m = self._n_out_rows + Nu * self._nu
-        full = self._solver == "condensed"
-        self._active = ModelArrays(nxp, self._nu, self._ny, N, Nu, m, full)
-        self._spare = ModelArrays(nxp, self._nu, self._ny, N, Nu, m, full)
+        nxp = p.nx_pred
+        if solver == "condensed":
+            check_size(N, Nu, nxp, nu, ny)
+        m = p.n_out_rows + Nu * nu
+        full = solver == "condensed"
+        self._active = ModelArrays(nxp, nu, ny, N, Nu, m, full)
+        self._spare = ModelArrays(nxp, nu, ny, N, Nu, m, full)
         for arrays in (self._active, self._spare):
-            if self._incremental:  # the constant blocks of eq 5
-                arrays.A[self._nx :, self._nx :] = np.eye(self._nu)
-                arrays.B[self._nx :, :] = np.eye(self._nu)
+            if p.incremental:  # the constant blocks of eq 5
+                arrays.A[nx:, nx:] = np.eye(nu)
+                arrays.B[nx:, :] = np.eye(nu)
         self._rhs = np.zeros(m)
-        con = _bounds._Constraints(self, u_min, u_max, du_min, du_max, Cz, z_min, z_max, soft_weight, max_iter)
-        self._con = con if con.any else None
-        self._working = None  # warm start: the last constrained solve's working set
-        self._ipm_start = None  # the interior-point method's warm start (solver "riccati")
+        con = _bounds.Constraints(p, u_min, u_max, du_min, du_max, Cz, z_min, z_max, soft_weight, max_iter)
+        self._problem = replace(p, constraints=con if con.any else None)
+        self._warm = WarmStart()  # the last bounded solve's working set or interior point
         self._build(self._active, A, B, C)
 
     # -- properties ----------------------------------------------------------------------------
 
-    nx = property(lambda self: self._nx, doc="Number of states of the original model.")
-    nu = property(lambda self: self._nu, doc="Number of inputs.")
-    ny = property(lambda self: self._ny, doc="Number of outputs.")
-    N = property(lambda self: self._N, doc="Prediction horizon.")
-    Nu = property(lambda self: self._Nu, doc="Control horizon.")
-    N0 = property(lambda self: self._N0, doc="Initial insensitivity horizon.")
-    incremental = property(lambda self: self._incremental, doc="True for the incremental algorithm.")
-    nx_pred = property(lambda self: self._nxp, doc="Length of the state X that solve() takes.")
-    solver = property(lambda self: self._solver, doc='"condensed" or "riccati" (``"auto"`` resolved).')
-    Qy_step = property(lambda self: self._Qy, doc="Per-step square-root output weight (ny, ny).")
-    Qu_step = property(lambda self: self._Qu, doc="Per-step square-root decision weight (nu, nu).")
+    nx = property(lambda self: self._problem.nx, doc="Number of states of the original model.")
+    nu = property(lambda self: self._problem.nu, doc="Number of inputs.")
+    ny = property(lambda self: self._problem.ny, doc="Number of outputs.")
+    N = property(lambda self: self._problem.N, doc="Prediction horizon.")
+    Nu = property(lambda self: self._problem.Nu, doc="Control horizon.")
+    N0 = property(lambda self: self._problem.N0, doc="Initial insensitivity horizon.")
+    incremental = property(lambda self: self._problem.incremental, doc="True for the incremental algorithm.")
+    nx_pred = property(lambda self: self._problem.nx_pred, doc="Length of the state X that solve() takes.")
+    solver = property(lambda self: self._problem.solver, doc='"condensed" or "riccati" (``"auto"`` resolved).')
+    Qy_step = property(lambda self: self._problem.Qy, doc="Per-step square-root output weight (ny, ny).")
+    Qu_step = property(lambda self: self._problem.Qu, doc="Per-step square-root decision weight (nu, nu).")
 
     A_pred = property(lambda self: _readonly_copy(self._active.A),
                       doc="Prediction state matrix (nx_pred, nx_pred): ``A`` or ``A_g`` (eq 5).")
@@ -301,16 +298,17 @@ class GPC:
                       doc="Prediction input matrix (nx_pred, nu): ``B`` or ``B_g`` (eq 5).")
     C_pred = property(lambda self: _readonly_copy(self._active.C),
                       doc="Prediction output matrix (ny, nx_pred): ``C`` or ``C_g`` (eq 5).")
-    F = property(lambda self: _readonly_copy(_ric.condensed(self, self._active).F),
+    F = property(lambda self: _readonly_copy(_ric.condensed(self._problem, self._active).F),
                  doc="Free-response matrix (N*ny, nx_pred), ``f = F X`` (eq 8).")
-    G = property(lambda self: _readonly_copy(_ric.condensed(self, self._active).G),
+    G = property(lambda self: _readonly_copy(_ric.condensed(self._problem, self._active).G),
                  doc="Forced-response matrix (N*ny, Nu*nu) over the decision variable (eq 8).")
 
     def __repr__(self) -> str:
-        kind = "incremental" if self._incremental else "absolute"
+        p = self._problem
+        kind = "incremental" if p.incremental else "absolute"
         return (
-            f"GPC({kind}, nx={self._nx}, nu={self._nu}, ny={self._ny}, N={self._N}, Nu={self._Nu}, "
-            f"N0={self._N0}, solver={self._solver!r})"
+            f"GPC({kind}, nx={p.nx}, nu={p.nu}, ny={p.ny}, N={p.N}, Nu={p.Nu}, "
+            f"N0={p.N0}, solver={p.solver!r})"
         )
 
     # -- model -----------------------------------------------------------------------------------
@@ -337,37 +335,39 @@ class GPC:
         take effect only if everything succeeds; after an exception the controller is unchanged.
         The result is bit for bit that of a controller constructed with the new model.
         """
-        A, B, C = _model(A, B, C, (self._nx, self._nu, self._ny))
+        p = self._problem
+        A, B, C = _model(A, B, C, (p.nx, p.nu, p.ny))
         self._build(self._spare, A, B, C)
         self._active, self._spare = self._spare, self._active
 
     def _build(self, arrays: ModelArrays, A: np.ndarray, B: np.ndarray, C: np.ndarray) -> None:
-        nx, nu, ny = self._nx, self._nu, self._ny
-        N, Nu, N0 = self._N, self._Nu, self._N0
+        p = self._problem
+        nx, nu, ny = p.nx, p.nu, p.ny
+        N, Nu, N0 = p.N, p.Nu, p.N0
         # prediction model (eq 3 or eq 5); the constant blocks of eq 5 were set at allocation
         arrays.A[:nx, :nx] = A
         arrays.B[:nx, :] = B
         arrays.C[:, :nx] = C
-        if self._incremental:
+        if p.incremental:
             arrays.A[:nx, nx:] = B
-        if self._solver == "riccati":  # stage-wise: no condensed matrices (F, G on demand)
-            _ric.build(self, arrays, A, B, C)
+        if p.solver == "riccati":  # stage-wise: no condensed matrices (F, G on demand)
+            _ric.build(p, arrays, A, B, C)
             return
         arrays.condensed = True
         # eqs 7-8: F and the Markov parameters H_i = C_p A_p^i B_p
         _markov(arrays.A, arrays.B, arrays.C, N, arrays.F, arrays.H)
         # G over the decision variable, move blocking included
         G = arrays.G
-        _forced(arrays.H, G, N, Nu, not self._incremental)
+        _forced(arrays.H, G, N, Nu, not p.incremental)
         # stacked matrix [Qy G; Qu] of eq 12, criterion rows only (steps k+N0+1..k+N)
         M = arrays.M
         for i in range(N0, N):
             r = (i - N0) * ny
-            M[r : r + ny, :] = self._Qy @ G[i * ny : (i + 1) * ny, :]
-        M[self._n_out_rows :, :] = 0.0
+            M[r : r + ny, :] = p.Qy @ G[i * ny : (i + 1) * ny, :]
+        M[p.n_out_rows :, :] = 0.0
         for j in range(Nu):
-            r = self._n_out_rows + j * nu
-            M[r : r + nu, j * nu : (j + 1) * nu] = self._Qu
+            r = p.n_out_rows + j * nu
+            M[r : r + nu, j * nu : (j + 1) * nu] = p.Qu
         scale = float(np.max(np.sqrt(np.sum(M * M, axis=0))))
         householder_factor(M, arrays.tau, arrays.sign)  # eqs 13-14
         n = Nu * nu
@@ -376,7 +376,7 @@ class GPC:
         else:
             bad = rank_deficient_columns(M[:n, :], scale, RANK_RTOL)
         if bad.size:
-            names = ", ".join(f"{'du' if self._incremental else 'u'}(k+{c // nu})[{c % nu}]" for c in bad)
+            names = ", ".join(f"{'du' if p.incremental else 'u'}(k+{c // nu})[{c % nu}]" for c in bad)
             diag = np.abs(np.diagonal(M[:n, :]))[bad]
             raise GPCRankError(
                 f"[Qy G; Qu]: expected full column rank {n} (Nu*nu), got negligible pivots for {names} "
@@ -384,13 +384,13 @@ class GPC:
                 f"outputs of steps k+{N0 + 1}..k+{N} do not determine them and Qu does not penalise "
                 f"them; give those inputs a weight Qu > 0, or change N0, Nu or the outputs C"
             )
-        if self._con is not None:
-            _bounds.build_constraint_rows(self, arrays)
+        if p.constraints is not None:
+            _bounds.build_constraint_rows(p, arrays)
 
     def reset_warm_start(self) -> None:
         """Forget the working set (or interior point) kept from the last :meth:`solve`; the next one starts cold."""
-        self._working = None
-        self._ipm_start = None
+        self._warm.working = None
+        self._warm.interior = None
 
     @property
     def warm_start(self) -> np.ndarray | None:
@@ -399,18 +399,19 @@ class GPC:
         Set it to another controller's ``warm_start`` with the same bounds and horizons (a loop
         that builds a controller per sample for a changing model carries it over that way).
         """
-        return None if self._working is None else self._working.copy()
+        return None if self._warm.working is None else self._warm.working.copy()
 
     @warm_start.setter
     def warm_start(self, value) -> None:
         if value is None:
-            self._working = None
+            self._warm.working = None
             return
         arr = np.array(value)
-        m = 0 if self._con is None else self._con.m
+        con = self._problem.constraints
+        m = 0 if con is None else con.m
         if arr.shape != (m,) or not np.all(np.isin(arr, (-1, 0, 1))):
             raise GPCError(f"warm_start: expected None or shape ({m},) with entries -1, 0, +1, got {value!r}")
-        self._working = arr.astype(np.int8)
+        self._warm.working = arr.astype(np.int8)
 
     @property
     def interior_start(self) -> tuple[np.ndarray, np.ndarray] | None:
@@ -420,16 +421,17 @@ class GPC:
         entry per finite bound side (copies; None: the next solve starts cold). Set it to another
         controller's ``interior_start`` with the same bounds and horizons, as for :attr:`warm_start`.
         """
-        return None if self._ipm_start is None else (self._ipm_start[0].copy(), self._ipm_start[1].copy())
+        start = self._warm.interior
+        return None if start is None else (start[0].copy(), start[1].copy())
 
     @interior_start.setter
     def interior_start(self, value) -> None:
-        self._ipm_start = None if value is None else _interior_point("interior_start", value)
+        self._warm.interior = None if value is None else _interior_point("interior_start", value)
 
     # -- control -------------------------------------------------------------------------------
 
     def _reference(self, w) -> np.ndarray:
-        N, ny = self._N, self._ny
+        N, ny = self._problem.N, self._problem.ny
         arr = _finite_array("w", w)
         if arr.shape == (N, ny):
             return arr
@@ -501,13 +503,14 @@ class GPC:
         With bounds, ``cost`` is the criterion ``J`` at the returned sequence (without the slack
         penalty), ``||R_1 z - c_1||^2 + ||c_z||^2``.
         """
-        nx, nu, ny, N, N0, Nu = self._nx, self._nu, self._ny, self._N, self._N0, self._Nu
-        X = _vector("X", X, self._nxp, "nx + nu: [X(k); u(k-1)]" if self._incremental else "nx: X(k)")
+        p = self._problem
+        nx, nu, ny, N, N0, Nu = p.nx, p.nu, p.ny, p.N, p.N0, p.Nu
+        X = _vector("X", X, p.nx_pred, "nx + nu: [X(k); u(k-1)]" if p.incremental else "nx: X(k)")
         W = self._reference(w)
-        con = self._con
-        rate_abs = con is not None and con.has_du and not self._incremental
+        con = p.constraints
+        rate_abs = con is not None and con.has_du and not p.incremental
         if u_prev is not None:
-            if not self._incremental and not rate_abs:
+            if not p.incremental and not rate_abs:
                 raise GPCError(
                     "u_prev: expected None for the absolute algorithm without rate bounds (its "
                     f"decision variable is the input itself, u(k-1) is not used), got {u_prev!r}"
@@ -518,30 +521,32 @@ class GPC:
                 "u_prev: expected the input applied at k-1 (shape (nu,)): the rate bounds of the "
                 "absolute algorithm bound u(k) - u_prev, got None"
             )
-        base = u_prev if u_prev is not None else (X[nx:] if self._incremental else None)
+        base = u_prev if u_prev is not None else (X[nx:] if p.incremental else None)
         if z_offset is not None and (con is None or not con.ns):
             raise GPCError("z_offset: expected None without soft output bounds (there is no z to offset)")
         arrays = self._active
         given = u_prev is not None
-        if self._solver == "riccati":  # stage-wise recursion, bounds by the interior-point method
-            z, cost, predicted, move_fix, extra = _ipm.solve_stagewise(self, arrays, X, W, base, given, z_offset)
+        if p.solver == "riccati":  # stage-wise recursion, bounds by the interior-point method
+            z, cost, predicted, move_fix, extra = _ipm.solve_stagewise(p, arrays, self._warm, X, W, base, given,
+                                                                       z_offset)
         else:
             z, cost, predicted, move_fix, extra = self._solve_condensed(arrays, X, W, base, given, z_offset)
         sequence = z.reshape(Nu, nu)
         move = sequence[0].copy() if move_fix is None else move_fix
-        u = base + move if self._incremental else move.copy()  # eq 16
+        u = base + move if p.incremental else move.copy()  # eq 16
         for arr in (sequence, move, u, predicted):
             arr.flags.writeable = False
         return GPCSolution(sequence=sequence, move=move, u=u, cost=cost, predicted=predicted, **extra)
 
     def _solve_condensed(self, arrays, X, W, base, given, z_offset):
-        nu, ny, N, N0, Nu, con = self._nu, self._ny, self._N, self._N0, self._Nu, self._con
+        p = self._problem
+        nu, ny, N, N0, Nu, con = p.nu, p.ny, p.N, p.N0, p.Nu, p.constraints
         f = arrays.F @ X  # free response, eq 8
         b = self._rhs
         for i in range(N0, N):  # right-hand side of eq 12: [Qy (w - f); 0]
             r = (i - N0) * ny
-            b[r : r + ny] = self._Qy @ (W[i] - f[i * ny : (i + 1) * ny])
-        b[self._n_out_rows :] = 0.0
+            b[r : r + ny] = p.Qy @ (W[i] - f[i * ny : (i + 1) * ny])
+        b[p.n_out_rows :] = 0.0
         householder_apply_qt(arrays.M, arrays.tau, arrays.sign, b)  # eq 13: c = Q^T b
         n = Nu * nu
         z = solve_upper_triangular(arrays.M[:n, :], b[:n])  # eq 15: R_1 u = c_1, back substitution
@@ -550,7 +555,7 @@ class GPC:
         extra, move_fix = {}, None
         if con is not None:
             z_unc = z
-            z, move_fix, extra = _bounds.solve_bounded(self, arrays, X, b, z, base, given, z_offset)
+            z, move_fix, extra = _bounds.solve_bounded(p, arrays, self._warm, X, b, z, base, given, z_offset)
             if z is not z_unc:  # the solver ran: the criterion at its sequence
                 e = np.triu(arrays.M[:n, :]) @ z - b[:n]
                 cost = float(e @ e) + cost

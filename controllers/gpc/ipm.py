@@ -67,13 +67,13 @@ WARM_SHIFT = 1e-1
 class _StageConstraints:
     """Rows ``G_j``, bounds ``h_j`` and (con row, side) of every finite bound side, per stage."""
 
-    def __init__(self, g, model, X, base, z_offset) -> None:
-        con, nu, nx, N, N0, Nu = g._con, g._nu, g._nx, g._N, g._N0, g._Nu
+    def __init__(self, p, arrays, model, X, base, z_offset) -> None:
+        con, nu, nx, N, N0, Nu = p.constraints, p.nu, p.nx, p.N, p.N0, p.Nu
         n = model.Ad.shape[0]
         nxu = nx + nu
-        inc = g._incremental
+        inc = p.incremental
         self.G, self.h, self.row, self.side = [], [], [], []
-        Cz = _bounds._cz_original(g, g._active)
+        Cz = _bounds._cz_original(p, arrays)
         off_u = (base - X[nx:]) if inc else None  # the bounds' u(k-1) against the prediction's
         nlo = con.zlo.size
         for j in range(N + 1):
@@ -219,42 +219,47 @@ def _newton(model, L, e, Gc, w, v, xs):
     return solve
 
 
-def solve_stagewise(g, arrays, X: np.ndarray, W: np.ndarray, base, given: bool, z_offset):
+def solve_stagewise(p, arrays, warm, X: np.ndarray, W: np.ndarray, base, given: bool, z_offset):
     """:meth:`controllers.gpc.controller.GPC.solve` for ``solver="riccati"``: the recursion, and with bounds this method.
 
+    ``p``, ``arrays`` and ``warm`` are the controller's :class:`controllers.gpc.problem.PredictionProblem`,
+    :class:`~controllers.gpc.problem.ModelArrays` and :class:`~controllers.gpc.problem.WarmStart`.
     Returns the decision vector ``(Nu*nu,)``, the criterion ``J`` at it (eq 9, without the slack
     penalty), the predicted outputs ``(N, ny)``, the projected first move (None without bounds)
     and the extra fields of :class:`controllers.gpc.controller.GPCSolution`.
     """
     model, L, f = arrays.stage
-    x0 = X if g._incremental else np.concatenate([X, base if base is not None else np.zeros(g._nu)])
-    e = _ric.criterion_targets(model, g._Qy, W, g._N0)
+    x0 = X if p.incremental else np.concatenate([X, base if base is not None else np.zeros(p.nu)])
+    e = _ric.criterion_targets(model, p.Qy, W, p.N0)
     v, xs, _ = _ric.solve(f, e, x0)
     move_fix, extra = None, {}
-    if g._con is not None:
-        v, xs, move_fix, extra = solve_bounded(g, model, L, e, x0, X, base, given, z_offset, v, xs)
-    cost, y = _ric.criterion(model, g._Qy, g._Qu, g._N0, W, v, xs)
+    if p.constraints is not None:
+        v, xs, move_fix, extra = solve_bounded(p, arrays, warm, model, L, e, x0, X, base, given, z_offset, v, xs)
+    cost, y = _ric.criterion(model, p.Qy, p.Qu, p.N0, W, v, xs)
     return v.ravel(), cost, y, move_fix, extra
 
 
-def solve_bounded(g, model, L, e, x0, X, base, given, z_offset, v_unc, xs_unc):
-    """The bounded step by the interior-point method; returns ``v, xs, move_fix, extra`` (see :mod:`controllers.gpc.bounds`)."""
+def solve_bounded(p, arrays, warm, model, L, e, x0, X, base, given, z_offset, v_unc, xs_unc):
+    """The bounded step by the interior-point method; returns ``v, xs, move_fix, extra`` (see :mod:`controllers.gpc.bounds`).
+
+    Starts from the interior point ``warm.interior`` (cold when None) and leaves the final one there.
+    """
     from controllers.gpc.checks import GPCError, _finite_array
 
-    con = g._con
-    _bounds.check_first_step(g, base, given)
+    con = p.constraints
+    _bounds.check_first_step(p, base, given)
     if z_offset is not None:
         z_offset = _finite_array("z_offset", z_offset)
-        if z_offset.shape != (g._N, con.nz):
-            raise GPCError(f"z_offset: expected shape ({g._N}, {con.nz}) (N, nz), got {z_offset.shape}")
-    Gc = _StageConstraints(g, model, X, base, z_offset)
+        if z_offset.shape != (p.N, con.nz):
+            raise GPCError(f"z_offset: expected shape ({p.N}, {con.nz}) (N, nz), got {z_offset.shape}")
+    Gc = _StageConstraints(p, arrays, model, X, base, z_offset)
     h = Gc.hv
     gx = Gc.values(v_unc, xs_unc)
     if np.all(gx <= h):  # the unconstrained sequence (slacks at zero) meets every bound
-        g._ipm_start = None
+        warm.interior = None
         zero = np.zeros(con.m)
-        extra = dict(active=_bounds.layout(g, zero.astype(np.int8), np.int8),
-                     multipliers=_bounds.layout(g, zero, float), iterations=0,
+        extra = dict(active=_bounds.layout(p, zero.astype(np.int8), np.int8),
+                     multipliers=_bounds.layout(p, zero, float), iterations=0,
                      slack=_readonly(np.zeros(con.ns)), status="optimal")
         return v_unc, xs_unc, None, extra
     Lo, eo = _objective(model, L, e, con)
@@ -262,7 +267,7 @@ def solve_bounded(g, model, L, e, x0, X, base, given, z_offset, v_unc, xs_unc):
     v, xs = v_unc, xs_unc
     # starting point (Nocedal and Wright, section 16.6): an affine step from t = lambda = 1,
     # shifted into the positive orthant; or the previous sample's t, lambda
-    start = g._ipm_start
+    start = warm.interior
     if start is not None and start[0].shape == (m,):
         t = np.maximum(start[0], WARM_SHIFT * (1.0 + np.abs(h)))
         lam = np.maximum(start[1], WARM_SHIFT * (1.0 + float(np.max(start[1]))))
@@ -305,7 +310,7 @@ def solve_bounded(g, model, L, e, x0, X, base, given, z_offset, v_unc, xs_unc):
         a = min(1.0, STEP_FRACTION * min(_step_length(t, dt), _step_length(lam, dl)))
         v, xs = v + a * dv, xs + a * dx
         t, lam = t + a * dt, lam + a * dl
-    g._ipm_start = (t.copy(), lam.copy())
+    warm.interior = (t.copy(), lam.copy())
     mult = np.zeros(con.m)
     active = np.zeros(con.m, dtype=np.int8)
     rows, sides = np.concatenate(Gc.row), np.concatenate(Gc.side)
@@ -313,8 +318,8 @@ def solve_bounded(g, model, L, e, x0, X, base, given, z_offset, v_unc, xs_unc):
     on = lam > t  # strictly complementary at the solution: the bound holds with equality
     active[rows[on]] = sides[on]
     s = xs[0, model.Ad.shape[0] - model.ns :].copy()
-    move_fix = _bounds.project_first(g, v[0], base)
-    extra = dict(active=_bounds.layout(g, active, np.int8), multipliers=_bounds.layout(g, mult, float),
+    move_fix = _bounds.project_first(p, v[0], base)
+    extra = dict(active=_bounds.layout(p, active, np.int8), multipliers=_bounds.layout(p, mult, float),
                  iterations=int(it), slack=_readonly(s), status=status)
     return v, xs, move_fix, extra
 

@@ -4,10 +4,14 @@
 module and owns them; the solver modules (:mod:`controllers.gpc.bounds`, :mod:`controllers.gpc.riccati`,
 :mod:`controllers.gpc.ipm`) take them as arguments and read their public attributes:
 
+* :class:`PredictionProblem`: what is fixed at construction, the dimensions, horizons, the
+  algorithm, the square-root weights of the criterion (eqs 9-11), the solver and the layout of the
+  bounds;
 * :class:`ModelArrays`: everything that depends on the model ``(A, B, C)`` (paper 000, eq 3), the
   prediction model (eq 5), the prediction matrices ``F``, ``G`` (eqs 7-8), the factorised stack
   ``[Qy G; Qu]`` (eqs 12-14), the model-dependent constraint rows, and the stage model of the
-  Riccati recursion. Rebuilt by :meth:`~controllers.gpc.controller.GPC.update`.
+  Riccati recursion. Rebuilt by :meth:`~controllers.gpc.controller.GPC.update`;
+* :class:`WarmStart`: what a solve leaves for the next one (the active set, the interior point).
 
 Row ``j`` (0-based) of a horizon array is step ``k+1+j`` for outputs and step ``k+j`` for inputs
 (docs/conventions.md section 7).
@@ -15,9 +19,90 @@ Row ``j`` (0-based) of a horizon array is step ``k+1+j`` for outputs and step ``
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
 import numpy as np
 
-__all__ = ["ModelArrays"]
+if TYPE_CHECKING:
+    from controllers.gpc.bounds import Constraints
+
+__all__ = ["PredictionProblem", "ModelArrays", "WarmStart"]
+
+
+@dataclass(frozen=True)
+class PredictionProblem:
+    """The constant part of the GPC problem (paper 000, eqs 3-11), fixed at construction.
+
+    Built by :class:`controllers.gpc.controller.GPC` from its validated arguments; the solver
+    modules read it, nothing changes it.
+
+    Attributes
+    ----------
+    nx, nu, ny : int
+        States, inputs and outputs of the original model ``X(k+1) = A X(k) + B u(k)``,
+        ``y(k) = C X(k)`` (eq 3).
+    N, Nu, N0 : int
+        Prediction horizon (``N >= 1``), control horizon (``1 <= Nu <= N``) and initial
+        insensitivity steps (``0 <= N0 < N``): the criterion covers the outputs of steps
+        ``k+N0+1..k+N`` and the decisions of steps ``k..k+Nu-1`` (eq 9).
+    incremental : bool
+        Incremental algorithm (eqs 4-6, 16: decision ``du``, augmented state ``[X; u(k-1)]``)
+        rather than the absolute one (decision ``u``, the last input held after ``Nu``).
+    Qy : ndarray, shape (ny, ny), read-only
+        Per-step square-root output weight: the criterion has ``||Qy (y_hat - w)||^2`` per step
+        (eqs 9-11), units of the criterion's square root per unit of ``y``.
+    Qu : ndarray, shape (nu, nu), read-only
+        Per-step square-root weight of the decision variable (``u`` or ``du``): ``Qu = lambda``
+        penalises ``lambda^2 u^2``.
+    solver : str
+        ``"condensed"`` (QR of the stack ``[Qy G; Qu]``, eqs 12-15) or ``"riccati"`` (the
+        stage-wise recursion, :mod:`controllers.gpc.riccati`); ``"auto"`` is resolved before.
+    constraints : Constraints or None
+        The layout of the input, rate and soft output bounds (:class:`controllers.gpc.bounds.Constraints`);
+        None when no bound is finite.
+    """
+
+    nx: int
+    nu: int
+    ny: int
+    N: int
+    Nu: int
+    N0: int
+    incremental: bool
+    Qy: np.ndarray
+    Qu: np.ndarray
+    solver: str
+    constraints: "Constraints | None" = None
+
+    @property
+    def nx_pred(self) -> int:
+        """Length of the prediction state: ``nx`` (absolute) or ``nx + nu`` (incremental, eq 5)."""
+        return self.nx + (self.nu if self.incremental else 0)
+
+    @property
+    def n_out_rows(self) -> int:
+        """Output rows of the criterion, ``(N - N0) ny``: the first rows of the stack (eq 12)."""
+        return (self.N - self.N0) * self.ny
+
+
+@dataclass
+class WarmStart:
+    """What one solve leaves for the next (the controller owns one; the bounded solvers update it).
+
+    Attributes
+    ----------
+    working : ndarray, shape (m_con,), int8, or None
+        The dual active-set solver's final working set (``+1`` upper, ``-1`` lower, ``0`` none, per
+        constraint row of :class:`controllers.gpc.bounds.Constraints`); None: the next solve
+        starts cold.
+    interior : tuple of two ndarrays, or None
+        The interior-point method's inequality slacks ``t`` and multipliers ``lambda`` (one entry
+        per finite bound side, :mod:`controllers.gpc.ipm`); None: cold start.
+    """
+
+    working: "np.ndarray | None" = None
+    interior: "tuple[np.ndarray, np.ndarray] | None" = None
 
 
 class ModelArrays:
@@ -58,7 +143,7 @@ class ModelArrays:
         The reflectors' scalars and the signs that make the diagonal of ``R`` positive
         (:func:`controllers.numerics.linalg.householder_factor`).
     con_A : ndarray, shape (m_con, Nu*nu + ns), or None
-        Constraint rows over ``[z; s]`` (:mod:`controllers.gpc.bounds`), the
+        Constraint rows over ``[z; s]`` (:class:`controllers.gpc.bounds.Constraints`), the
         model-dependent soft output rows filled in; None without bounds.
     con_M : ndarray, shape (m_con, Nu*nu + ns), or None
         ``con_A R_ext^-1``, the least-distance constraint matrix (:mod:`controllers.gpc.qp`).

@@ -312,25 +312,29 @@ def resolve_solver(solver, N: int, Nu: int, nx: int, nu: int, ny: int) -> str:
     return "riccati" if prefer_riccati(N, Nu, nx, nu, ny) else "condensed"
 
 
-def build(g, arrays, A: np.ndarray, B: np.ndarray, C: np.ndarray) -> None:
-    """Stage model, criterion rows and their factorisation for the model ``(A, B, C)`` of ``g``."""
-    ns = g._con.ns if g._con is not None else 0
-    model = stage_model(A, B, C, g._N, g._Nu, g._incremental, ns)
-    L = criterion_rows(model, g._Qy, g._Qu, g._N0)
-    name = "du" if g._incremental else "u"
+def build(p, arrays, A: np.ndarray, B: np.ndarray, C: np.ndarray) -> None:
+    """Stage model, criterion rows and their factorisation for the model ``(A, B, C)``, into ``arrays.stage``.
+
+    ``p`` is the :class:`controllers.gpc.problem.PredictionProblem`, ``arrays`` the
+    :class:`controllers.gpc.problem.ModelArrays` to fill.
+    """
+    ns = p.constraints.ns if p.constraints is not None else 0
+    model = stage_model(A, B, C, p.N, p.Nu, p.incremental, ns)
+    L = criterion_rows(model, p.Qy, p.Qu, p.N0)
+    name = "du" if p.incremental else "u"
     arrays.stage = (model, L, factor(model, L, lambda j, i: f"{name}(k+{j})[{i}]"))
     arrays.condensed = False
 
 
-def condensed(g, arrays):
+def condensed(p, arrays):
     """``arrays`` with ``F`` and ``G`` (eq 8) filled, computed on first use for the solver "riccati"."""
     if not arrays.condensed:
-        N, Nu, nu, ny = g._N, g._Nu, g._nu, g._ny
-        arrays.F = np.zeros((N * ny, g._nxp))
+        N, Nu, nu, ny = p.N, p.Nu, p.nu, p.ny
+        arrays.F = np.zeros((N * ny, p.nx_pred))
         arrays.H = np.zeros((N, ny, nu))
         arrays.G = np.zeros((N * ny, Nu * nu))
         _markov(arrays.A, arrays.B, arrays.C, N, arrays.F, arrays.H)
-        _forced(arrays.H, arrays.G, N, Nu, not g._incremental)
+        _forced(arrays.H, arrays.G, N, Nu, not p.incremental)
         arrays.condensed = True
     return arrays
 
