@@ -55,7 +55,7 @@ from controllers.numerics.linalg import RANK_RTOL
 from controllers.gpc.prediction import _forced, _markov
 
 __all__ = ["StageModel", "Factors", "stage_model", "criterion_rows", "criterion_targets", "criterion", "factor",
-           "solve", "SOLVERS", "resolve_solver", "model_times", "prefer_riccati", "CROSSOVER"]
+           "solve", "GPC_SOLVERS", "resolve_solver", "model_times", "prefer_riccati", "CROSSOVER"]
 
 
 @dataclass(frozen=True)
@@ -299,13 +299,13 @@ def _back(R: np.ndarray, b: np.ndarray) -> np.ndarray:
 # the GPC's solver "riccati" (controllers.gpc.controller.GPC)
 # ---------------------------------------------------------------------------------------------
 
-#: The solvers of :class:`controllers.gpc.controller.GPC`.
-SOLVERS = ("condensed", "riccati", "auto")
+#: The solver options of the numpy :class:`controllers.gpc.controller.GPC` (its ``solver`` argument).
+GPC_SOLVERS = ("condensed", "riccati", "auto")
 
 
 def resolve_solver(solver, N: int, Nu: int, nx: int, nu: int, ny: int) -> str:
     """``"condensed"`` or ``"riccati"`` for the option ``solver``; ``"auto"`` by :func:`prefer_riccati`."""
-    if not isinstance(solver, str) or solver not in SOLVERS:
+    if not isinstance(solver, str) or solver not in GPC_SOLVERS:
         raise GPCError(f"solver: expected one of 'condensed', 'riccati', 'auto', got {solver!r}")
     if solver != "auto":
         return solver
