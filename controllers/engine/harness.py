@@ -31,7 +31,7 @@ from controllers.loop.build import (
 )
 from controllers.engine.log import SimulationLog
 from controllers.engine.output import write_text
-from controllers.loop.model import SOLVERS, LoopError, LoopSettings, ModelSpec, generate_functions
+from controllers.loop.model import LOOP_SOLVERS, LoopError, LoopSettings, ModelSpec, generate_functions
 
 #: The folder of the harness's C main (``harness.c``), beside this module.
 ENGINE_DIR = Path(__file__).resolve().parent
@@ -261,7 +261,7 @@ def harness_config(model: ModelSpec, settings: LoopSettings, *, samples: int, W,
     if bounds or s.soft:
         out["qp_max_iter"] = np.array([[float(s.qp_max_iter)]])
     if s.solver != "condensed":  # gpcgen_dims.solver, in the order of gpcgen_solver
-        out["solver"] = np.array([[float(SOLVERS.index(s.solver))]])
+        out["solver"] = np.array([[float(LOOP_SOLVERS.index(s.solver))]])
     if s.soft:  # soft output bounds: z = Cz X (Cz absent: C)
         nz = ny if s.Cz is None else np.atleast_2d(s.Cz).shape[0]
         for k in ("z_min", "z_max", "soft_weight"):

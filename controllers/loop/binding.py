@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from controllers.loop.model import OBSERVERS, SOLVERS, LoopError, LoopSettings, ModelSpec, step_arguments
+from controllers.loop.model import LOOP_SOLVERS, OBSERVERS, LoopError, LoopSettings, ModelSpec, step_arguments
 
 __all__ = ["STATUS_NAMES", "WARN_QP_NOT_SOLVED", "CLibrary", "CLoop"]
 
@@ -201,7 +201,7 @@ class CLoop:
         dims.nw = self.nxp if s.G is None else s.G.shape[1]
         dims.nq, dims.nr = s.Sq.shape[1], s.Sr.shape[1]
         dims.constrained = int(s.constrained)
-        dims.solver = SOLVERS.index(s.solver)  # gpcgen_dims.solver: "auto" is resolved by the library
+        dims.solver = LOOP_SOLVERS.index(s.solver)  # gpcgen_dims.solver: "auto" is resolved by the library
         if s.soft:
             dims.nz = model.ny if s.Cz is None else np.atleast_2d(s.Cz).shape[0]
         for key, value in (dims_override or {}).items():

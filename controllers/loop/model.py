@@ -30,7 +30,7 @@ __all__ = ["LoopError", "OBSERVERS", "MODEL_KINDS", "ModelSpec", "LoopSettings",
 
 OBSERVERS = ("predictor", "corrector-predictor")
 #: The GPC solvers of the loop, in the order of ``gpcgen_solver`` (controllers/clib/gpcgen.h).
-SOLVERS = ("condensed", "riccati", "auto")
+LOOP_SOLVERS = ("condensed", "riccati", "auto")
 #: ``"auto"`` takes the Riccati recursion when ``(Nu nu)^2 (N ny + Nu nu) >= ratio N (c^2 (c + ny) +
 #: RICCATI_STAGE)``, ``c = nx + 2 nu``, with ``ratio = RICCATI_RATIO`` without bounds and
 #: ``RICCATI_RATIO_BOUNDED`` with hard bounds only (soft output bounds: the condensed solver);
@@ -484,8 +484,8 @@ class LoopSettings:
                 (bounds["du_max"] is not None and np.any(bounds["du_max"] < 0)):
             raise LoopError("du_min, du_max: expected du_min <= 0 <= du_max (a zero increment must be allowed)")
         qp_max_iter = _integer("qp_max_iter", qp_max_iter, 1)
-        if not isinstance(solver, str) or solver not in SOLVERS:
-            raise LoopError(f"solver: expected one of {SOLVERS}, got {solver!r}")
+        if not isinstance(solver, str) or solver not in LOOP_SOLVERS:
+            raise LoopError(f"solver: expected one of {LOOP_SOLVERS}, got {solver!r}")
         if S0 is not None:
             S0 = initial_factor(S0, nxp)
         return cls(N=N, Nu=Nu, N0=N0, incremental=bool(incremental), Ts=Ts, observer=observer, Qy=Qy, Qu=Qu, G=G,
