@@ -201,6 +201,78 @@ def _vector(name: str, value, n: int, allow_inf: bool) -> np.ndarray:
     return arr
 
 
+def _checked(R, c, A, lo, hi, M, working, max_iter):
+    """The arguments of :func:`solve_box_ls` as float arrays (``M`` computed if None), or :class:`QPError`."""
+    R = np.asarray(R, dtype=float)
+    if R.ndim != 2 or R.shape[0] != R.shape[1] or not np.all(np.isfinite(R)):
+        raise QPError(f"R: expected a finite square matrix, got shape {R.shape}")
+    n = R.shape[0]
+    if np.any(np.diagonal(R) == 0.0):
+        raise QPError(f"R: expected a non-zero diagonal, got zeros at {np.flatnonzero(np.diagonal(R) == 0.0).tolist()}")
+    c = _vector("c", c, n, allow_inf=False)
+    A = np.asarray(A, dtype=float)
+    if A.ndim != 2 or A.shape[1] != n or not np.all(np.isfinite(A)):
+        raise QPError(f"A: expected a finite matrix with {n} columns, got shape {A.shape}")
+    m = A.shape[0]
+    lo = _vector("lo", lo, m, allow_inf=True)
+    hi = _vector("hi", hi, m, allow_inf=True)
+    if np.any(lo > hi):
+        bad = np.flatnonzero(lo > hi)
+        raise QPError(f"lo, hi: expected lo <= hi, got lo > hi in rows {bad.tolist()}")
+    if M is None:
+        M = ldp_matrix(R, A)
+    else:
+        M = np.asarray(M, dtype=float)
+        if M.shape != (m, n):
+            raise QPError(f"M: expected shape ({m}, {n}) (A R^-1), got {M.shape}")
+    if isinstance(max_iter, bool) or not isinstance(max_iter, (int, np.integer)) or max_iter < 0:
+        raise QPError(f"max_iter: expected a non-negative integer, got {max_iter!r}")
+    if working is not None:
+        working = np.asarray(working)
+        if working.shape != (m,) or not np.all(np.isin(working, (-1, 0, 1))):
+            raise QPError(f"working: expected shape ({m},) with entries -1, 0, +1, got {working!r}")
+    return R, c, A, lo, hi, M, working
+
+
+def _warm_start(n: int, working, lo: np.ndarray, hi: np.ndarray, normal, bound, max_iter: int):
+    """The working set, dual point ``v`` and iterations after the warm start of :func:`solve_box_ls`.
+
+    ``normal(row, side)`` and ``bound(row, side)`` give a side's one-sided form ``n^T v >= b``.
+    Without ``working``: the empty set at ``v = 0``. Otherwise the finite, independent sides of
+    ``working`` are added, then the most negative multiplier is dropped until the set is dual
+    feasible; at the cap the empty set again (the solver starts cold and stops there).
+    """
+    W = _Working(n)
+    v = np.zeros(n)
+    iterations = 0
+    if working is None:
+        return W, v, iterations
+    for row in np.flatnonzero(working):
+        side = int(working[row])
+        if not np.isfinite(lo[row] if side < 0 else hi[row]):
+            continue
+        nv = normal(row, side)
+        d = W.project(nv)
+        if np.linalg.norm(d[W.q :]) <= DEPENDENT_RTOL * np.linalg.norm(nv):
+            continue
+        W.add(d, int(row), side, 0.0)
+    while W.q:
+        bW = np.array([bound(r, s) for r, s in zip(W.rows, W.sides)])
+        y = W.solve_Tt(bW)
+        lam = W.solve_T(y)
+        k = int(np.argmin(lam))
+        if lam[k] >= 0.0:
+            W.lam[: W.q] = lam
+            v = W.J[:, : W.q] @ y
+            break
+        if iterations >= max_iter:  # the cap inside the warm start: start cold, and stop there
+            W = _Working(n)
+            break
+        W.drop(k)
+        iterations += 1
+    return W, v, iterations
+
+
 def solve_box_ls(R, c, A, lo, hi, *, M=None, working=None, max_iter=1000) -> QPResult:
     """Minimise ``||R x - c||^2`` subject to ``lo <= A x <= hi`` by the dual active-set method.
 
@@ -235,34 +307,8 @@ def solve_box_ls(R, c, A, lo, hi, *, M=None, working=None, max_iter=1000) -> QPR
         Shapes that do not fit, NaN or non-finite entries where they are not allowed, ``lo > hi``,
         a zero on the diagonal of ``R``, a negative ``max_iter``, a bad ``working`` entry.
     """
-    R = np.asarray(R, dtype=float)
-    if R.ndim != 2 or R.shape[0] != R.shape[1] or not np.all(np.isfinite(R)):
-        raise QPError(f"R: expected a finite square matrix, got shape {R.shape}")
-    n = R.shape[0]
-    if np.any(np.diagonal(R) == 0.0):
-        raise QPError(f"R: expected a non-zero diagonal, got zeros at {np.flatnonzero(np.diagonal(R) == 0.0).tolist()}")
-    c = _vector("c", c, n, allow_inf=False)
-    A = np.asarray(A, dtype=float)
-    if A.ndim != 2 or A.shape[1] != n or not np.all(np.isfinite(A)):
-        raise QPError(f"A: expected a finite matrix with {n} columns, got shape {A.shape}")
-    m = A.shape[0]
-    lo = _vector("lo", lo, m, allow_inf=True)
-    hi = _vector("hi", hi, m, allow_inf=True)
-    if np.any(lo > hi):
-        bad = np.flatnonzero(lo > hi)
-        raise QPError(f"lo, hi: expected lo <= hi, got lo > hi in rows {bad.tolist()}")
-    if M is None:
-        M = ldp_matrix(R, A)
-    else:
-        M = np.asarray(M, dtype=float)
-        if M.shape != (m, n):
-            raise QPError(f"M: expected shape ({m}, {n}) (A R^-1), got {M.shape}")
-    if isinstance(max_iter, bool) or not isinstance(max_iter, (int, np.integer)) or max_iter < 0:
-        raise QPError(f"max_iter: expected a non-negative integer, got {max_iter!r}")
-    if working is not None:
-        working = np.asarray(working)
-        if working.shape != (m,) or not np.all(np.isin(working, (-1, 0, 1))):
-            raise QPError(f"working: expected shape ({m},) with entries -1, 0, +1, got {working!r}")
+    R, c, A, lo, hi, M, working = _checked(R, c, A, lo, hi, M, working, max_iter)
+    n, m = R.shape[0], A.shape[0]
 
     xu = _back(R, c)
     Axu = A @ xu
@@ -275,40 +321,13 @@ def solve_box_ls(R, c, A, lo, hi, *, M=None, working=None, max_iter=1000) -> QPR
     norms = np.sqrt(np.sum(M * M, axis=1))
     norms[norms == 0.0] = 1.0
 
-    W = _Working(n)
-    v = np.zeros(n)
-    iterations = 0
-
     def normal(row: int, side: int) -> np.ndarray:
         return M[row] if side < 0 else -M[row]
 
     def bound(row: int, side: int) -> float:
         return float(b_lo[row] if side < 0 else b_hi[row])
 
-    if working is not None:
-        for row in np.flatnonzero(working):
-            side = int(working[row])
-            if not np.isfinite(lo[row] if side < 0 else hi[row]):
-                continue
-            nv = normal(row, side)
-            d = W.project(nv)
-            if np.linalg.norm(d[W.q :]) <= DEPENDENT_RTOL * np.linalg.norm(nv):
-                continue
-            W.add(d, int(row), side, 0.0)
-        while W.q:
-            bW = np.array([bound(r, s) for r, s in zip(W.rows, W.sides)])
-            y = W.solve_Tt(bW)
-            lam = W.solve_T(y)
-            k = int(np.argmin(lam))
-            if lam[k] >= 0.0:
-                W.lam[: W.q] = lam
-                v = W.J[:, : W.q] @ y
-                break
-            if iterations >= max_iter:  # the cap inside the warm start: start cold, and stop there
-                W = _Working(n)
-                break
-            W.drop(k)
-            iterations += 1
+    W, v, iterations = _warm_start(n, working, lo, hi, normal, bound, max_iter)
 
     status = QPStatus.OPTIMAL
     in_set = np.zeros(m, dtype=np.int8)
