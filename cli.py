@@ -266,10 +266,13 @@ def export_cmd(scenario_file: str, out: pathlib.Path, controller: str | None, pr
     and a plain Makefile, and example/main.c: the closed loop against the generated plant, whose
     CSV log is the one of 'gpcgen simulate --backend c'. See docs/export.md.
     """
+    from controllers.experiments.registry import export_case
     from controllers.export.folder import check_out, export
+    from controllers.loop.build import default_build_dir
 
     check_out(out, force)          # before any work
-    result = export(pathlib.Path(scenario_file), out, controller=controller, precision=precision, force=force)
+    case = export_case(pathlib.Path(scenario_file), controller, default_build_dir() / "export")
+    result = export(case, out, precision=precision, force=force)
     m = result.manifest
     click.echo(f"exported {m['scenario']} / {m['controller']} ({m['precision']}) to {result.folder}/")
     click.echo(f"  controller memory {m['memsize']} bytes (static), model functions {', '.join(m['model_functions'])}")

@@ -90,14 +90,15 @@ def scenario_variant(out: Path, N: int = HORIZONS[0], Nu: int = HORIZONS[1], qui
 
 def export_folder(precision: str, quick: bool = False, build_dir: Path | None = None) -> Path:
     """The exported folder of :func:`scenario_variant`'s global GPC in ``precision`` (``gpcgen export``)."""
+    from controllers.experiments.registry import export_case
     from controllers.export.folder import export
     from modelgen.cbuild import build_root
 
     build = Path(build_dir) if build_dir is not None else build_root() / "embedded"
     tag = f"{SCENARIO}-n{HORIZONS[0]}-nu{HORIZONS[1]}{'-quick' if quick else ''}"
     scenario = scenario_variant(build / "scenarios" / f"{tag}.toml", quick=quick)
-    return export(scenario, build / "exports" / f"{tag}-{precision}", controller=CONTROLLER, precision=precision,
-                  force=True, build_dir=build).folder
+    case = export_case(scenario, CONTROLLER, build / "export")
+    return export(case, build / "exports" / f"{tag}-{precision}", precision=precision, force=True).folder
 
 
 def host_run(folder: Path, precision: str, workdir: Path, timing: bool = False, pin: bool = False):

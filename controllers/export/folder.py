@@ -8,8 +8,9 @@ The folder (``docs/export.md``)::
     model/       the generated model functions the loop calls, one file each
     example/     main.c, example_data.h/.c, the generated plant step function
 
-:func:`export` reads the scenario, builds its :class:`~controllers.export.case.ExportCase`
-through the scenario kind (:func:`controllers.experiments.registry.export_case`), creates the
+:func:`export` takes the :class:`~controllers.export.case.ExportCase` of one controller (the
+caller builds it from a scenario through its kind,
+:func:`controllers.experiments.registry.export_case`: export knows no scenario kind), creates the
 controller once with the project's compiled loop (:class:`controllers.loop.binding.CLoop`) for its
 memory size and its initial covariance factor (made at create, at the initial estimate; written as
 the setting ``S0``, so that no exported step iterates from ``S = 0``), renders the files, compiles each of them to measure its code size and stack
@@ -193,38 +194,29 @@ def _build_files(case: ExportCase, lib_sources, example_sources, headers, define
     return {"CMakeLists.txt": cmake.encode(), "Makefile": make.encode()}
 
 
-def export(scenario, out, controller: str | None = None, precision: str = "double", force: bool = False,
-           build_dir: Path | None = None) -> ExportResult:
-    """Write the firmware folder of one GPC of ``scenario`` into ``out``.
+def export(case: ExportCase, out, precision: str = "double", force: bool = False) -> ExportResult:
+    """Write the firmware folder of the controller ``case`` into ``out``.
 
     Parameters
     ----------
-    scenario : str or Path
-        A scenario file (or a shipped scenario's name) of a kind with a GPC (LTI, robot).
+    case : ExportCase
+        One GPC of a scenario of a kind with a GPC (LTI, robot), as
+        :func:`controllers.experiments.registry.export_case` builds it.
     out : path
         The folder; created, or replaced whole with ``force``.
-    controller : str, optional
-        The controller as the scenario's summary names it; may be left out when there is one.
     precision : {"double", "single"}
         The C type of the controller's data and model code.
     force : bool
         Replace a non-empty ``out``.
-    build_dir : Path, optional
-        Where intermediate code is generated (default the build folder).
 
     Raises
     ------
-    ExportError, OutputError, ScenarioError
+    ExportError, OutputError
         One line naming the bad input.
     """
-    from controllers.loop.build import default_build_dir
-    from controllers.experiments import registry
-
     if precision not in PRECISIONS:
         raise ExportError(f"--precision: expected one of {', '.join(PRECISIONS)}, got {precision!r}")
     out = check_out(out, force)
-    build = Path(build_dir) if build_dir is not None else default_build_dir()
-    case = registry.export_case(scenario, controller, build / "export")
     extra = sorted(set(case.entries) - _ENTRIES)
     if extra:
         raise ExportError(f"{case.file}: {case.name}: the example cannot reproduce the harness entries {extra}")
