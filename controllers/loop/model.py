@@ -23,6 +23,7 @@ import numpy as np
 
 from controllers.numerics.arrays import real_array
 from modelgen.cbuild import build_root
+from modelgen.codegen import CACHE_SUBDIR
 from modelgen.errors import GpcgenError
 
 __all__ = ["LoopError", "OBSERVERS", "MODEL_KINDS", "ModelSpec", "LoopSettings", "lti_model", "robot_model",
@@ -67,7 +68,7 @@ def step_arguments(y, w, ny: int, N: int, error=None) -> tuple[np.ndarray, np.nd
 
 def default_generated_dir() -> Path:
     """Where models generated for the loop go when no folder is given (``build/cloop/generated``)."""
-    return build_root() / "cloop" / "generated"
+    return build_root() / CACHE_SUBDIR
 
 
 # ---------------------------------------------------------------------------------------------

@@ -42,8 +42,7 @@ class RobotNoiseError(GpcgenError, ValueError):
 
 
 def _drives(model):
-    desc = model.description
-    return [desc.arms[a].drive for a in desc.driven]
+    return [joint.drive for joint in model.description.driven_joints]
 
 
 def force_to_input(model, kind: str, pose) -> np.ndarray:
