@@ -31,7 +31,6 @@ from controllers.loop import build as loopbuild
 from controllers.engine.plants import LTIPlant, StepDisturbance, discretise_system
 from controllers.experiments import lti_c
 from controllers.bench import robot_cases
-from controllers.experiments.lti import run_scenario
 from controllers.experiments.lti_scenario import load_scenario
 from controllers.experiments.scenario_file import scenario_path
 from controllers.loop.reference import ReferenceLoop
@@ -39,24 +38,21 @@ from modelgen import cbuild
 from test_c_loop import LOOP_RTOL, SCENARIOS, _close, _worst
 from test_c_memory import INTERPOSER, SANITIZE, SHORT, _sanitizer_env, _short_config
 from test_c_robot import _check_agreement
+from conftest import shared_robot_setup
 
 ROOT = Path(__file__).resolve().parent.parent
 
 
 @pytest.fixture(scope="session")
-def build(tmp_path_factory):
-    return tmp_path_factory.getbasetemp() / "cloop-build"
+def lti(lti_library):
+    """The session's LTI library (tests/conftest.py) and the scenario models' specs."""
+    lib, specs = lti_library
+    return lib, {name: specs[name] for name in SCENARIOS}
 
 
 @pytest.fixture(scope="session")
-def lti(build):
-    specs = {name: lti_c.scenario_model(load_scenario(scenario_path(name)), build / "lti") for name in SCENARIOS}
-    return binding.CLibrary(loopbuild.build_library(list(specs.values()), build)), specs
-
-
-@pytest.fixture(scope="session")
-def reference_runs():
-    return {name: run_scenario(load_scenario(scenario_path(name)), None, figures=False) for name in SCENARIOS}
+def reference_runs(lti_reference_runs):
+    return lti_reference_runs
 
 
 def _closed_loop(ctl, sc, settings, case):
@@ -91,7 +87,7 @@ def test_lti_closed_loop_with_the_recursion_matches_the_numpy_twin(lti, referenc
 
 
 def test_robot_run_with_the_recursion_on_both_backends(build, tmp_path):
-    setup = robot_cases.robot_setup(robot_cases.ROBOT_CASES["fivebar-global"], build)
+    setup = shared_robot_setup("fivebar-global", build)
     condensed = harness.log_from_result(robot_cases.run_robot_c(setup, tmp_path / "condensed", build_dir=build))
     setup.settings = dataclasses.replace(setup.settings, solver="riccati")
     res = robot_cases.run_robot_c(setup, tmp_path / "riccati", build_dir=build)
@@ -127,7 +123,7 @@ def test_refusals(lti):
 
 
 def test_auto_rule_is_the_header_s():
-    header = (ROOT / "controllers" / "c" / "gpcgen.h").read_text()
+    header = (ROOT / "controllers" / "clib" / "gpcgen.h").read_text()
     for name in ("RATIO", "RATIO_BOUNDED", "STAGE"):
         m = re.search(rf"#define GPCGEN_RICCATI_{name} (\d+)", header)
         assert m and int(m.group(1)) == getattr(loop_model, f"RICCATI_{name}")
@@ -228,7 +224,7 @@ def test_memsize_reserves_the_arrays_of_the_resolved_solver_only(lti, nx, nu, ny
 
 @pytest.fixture(scope="session")
 def robot(build):
-    return robot_cases.robot_setup(robot_cases.ROBOT_CASES["fivebar-mechanical"], build)
+    return shared_robot_setup("fivebar-mechanical", build)
 
 
 def _riccati_config(robot):
