@@ -103,6 +103,160 @@ static void axpy(int n, gpcgen_real a, const gpcgen_real *restrict x, gpcgen_rea
     }
 }
 
+/* Two columns of C = A B (or C += A B, keep = 1): c0, c1 from b0, b1, in 4 x 2 register blocks */
+static void gemm_pair(int m, int k, const gpcgen_real *restrict A, int lda, const gpcgen_real *restrict b0,
+                      const gpcgen_real *restrict b1, gpcgen_real *restrict c0, gpcgen_real *restrict c1,
+                      gpcgen_real keep)
+{
+    int i, l;
+#if GG_SSE2
+    for (i = 0; i + 4 <= m; i += 4) {
+        __m128d s0a = _mm_setzero_pd(), s0b = _mm_setzero_pd();
+        __m128d s1a = _mm_setzero_pd(), s1b = _mm_setzero_pd();
+        const gpcgen_real *a = A + i;
+        for (l = 0; l < k; ++l, a += lda) {
+            const __m128d xa = _mm_loadu_pd(a), xb = _mm_loadu_pd(a + 2);
+            const __m128d y0 = _mm_set1_pd(b0[l]), y1 = _mm_set1_pd(b1[l]);
+            s0a = _mm_add_pd(s0a, _mm_mul_pd(xa, y0));
+            s0b = _mm_add_pd(s0b, _mm_mul_pd(xb, y0));
+            s1a = _mm_add_pd(s1a, _mm_mul_pd(xa, y1));
+            s1b = _mm_add_pd(s1b, _mm_mul_pd(xb, y1));
+        }
+        if (keep != 0.0) {
+            s0a = _mm_add_pd(s0a, _mm_loadu_pd(c0 + i));
+            s0b = _mm_add_pd(s0b, _mm_loadu_pd(c0 + i + 2));
+            s1a = _mm_add_pd(s1a, _mm_loadu_pd(c1 + i));
+            s1b = _mm_add_pd(s1b, _mm_loadu_pd(c1 + i + 2));
+        }
+        _mm_storeu_pd(c0 + i, s0a);
+        _mm_storeu_pd(c0 + i + 2, s0b);
+        _mm_storeu_pd(c1 + i, s1a);
+        _mm_storeu_pd(c1 + i + 2, s1b);
+    }
+    for (; i + 2 <= m; i += 2) {
+        __m128d s0 = _mm_setzero_pd(), s1 = _mm_setzero_pd();
+        const gpcgen_real *a = A + i;
+        for (l = 0; l < k; ++l, a += lda) {
+            const __m128d x = _mm_loadu_pd(a);
+            s0 = _mm_add_pd(s0, _mm_mul_pd(x, _mm_set1_pd(b0[l])));
+            s1 = _mm_add_pd(s1, _mm_mul_pd(x, _mm_set1_pd(b1[l])));
+        }
+        if (keep != 0.0) {
+            s0 = _mm_add_pd(s0, _mm_loadu_pd(c0 + i));
+            s1 = _mm_add_pd(s1, _mm_loadu_pd(c1 + i));
+        }
+        _mm_storeu_pd(c0 + i, s0);
+        _mm_storeu_pd(c1 + i, s1);
+    }
+#else
+    i = 0;
+#endif
+    for (; i + 4 <= m; i += 4) {
+        gpcgen_real s00 = 0.0, s10 = 0.0, s20 = 0.0, s30 = 0.0;
+        gpcgen_real s01 = 0.0, s11 = 0.0, s21 = 0.0, s31 = 0.0;
+        const gpcgen_real *a = A + i;
+        for (l = 0; l < k; ++l, a += lda) {
+            const gpcgen_real x0 = a[0], x1 = a[1], x2 = a[2], x3 = a[3];
+            const gpcgen_real y0 = b0[l], y1 = b1[l];
+            s00 += x0 * y0;
+            s10 += x1 * y0;
+            s20 += x2 * y0;
+            s30 += x3 * y0;
+            s01 += x0 * y1;
+            s11 += x1 * y1;
+            s21 += x2 * y1;
+            s31 += x3 * y1;
+        }
+        /* accumulate or assign, unrolled by hand like the loop above (the two-column and the
+           one-column kernels below repeat this shape on purpose: it is the inner loop) */
+        if (keep != GG_R(0.0)) {
+            c0[i] += s00;
+            c0[i + 1] += s10;
+            c0[i + 2] += s20;
+            c0[i + 3] += s30;
+            c1[i] += s01;
+            c1[i + 1] += s11;
+            c1[i + 2] += s21;
+            c1[i + 3] += s31;
+        } else {
+            c0[i] = s00;
+            c0[i + 1] = s10;
+            c0[i + 2] = s20;
+            c0[i + 3] = s30;
+            c1[i] = s01;
+            c1[i + 1] = s11;
+            c1[i + 2] = s21;
+            c1[i + 3] = s31;
+        }
+    }
+    for (; i < m; ++i) {
+        gpcgen_real s0 = 0.0, s1 = 0.0;
+        const gpcgen_real *a = A + i;
+        for (l = 0; l < k; ++l, a += lda) {
+            s0 += a[0] * b0[l];
+            s1 += a[0] * b1[l];
+        }
+        c0[i] = keep != GG_R(0.0) ? c0[i] + s0 : s0;
+        c1[i] = keep != GG_R(0.0) ? c1[i] + s1 : s1;
+    }
+}
+
+/* One column of C = A B (or C += A B, keep = 1): c0 from b0, in 4 x 1 register blocks */
+static void gemm_one(int m, int k, const gpcgen_real *restrict A, int lda, const gpcgen_real *restrict b0,
+                     gpcgen_real *restrict c0, gpcgen_real keep)
+{
+    int i, l;
+#if GG_SSE2
+    for (i = 0; i + 4 <= m; i += 4) {
+        __m128d sa = _mm_setzero_pd(), sb = _mm_setzero_pd();
+        const gpcgen_real *a = A + i;
+        for (l = 0; l < k; ++l, a += lda) {
+            const __m128d y = _mm_set1_pd(b0[l]);
+            sa = _mm_add_pd(sa, _mm_mul_pd(_mm_loadu_pd(a), y));
+            sb = _mm_add_pd(sb, _mm_mul_pd(_mm_loadu_pd(a + 2), y));
+        }
+        if (keep != 0.0) {
+            sa = _mm_add_pd(sa, _mm_loadu_pd(c0 + i));
+            sb = _mm_add_pd(sb, _mm_loadu_pd(c0 + i + 2));
+        }
+        _mm_storeu_pd(c0 + i, sa);
+        _mm_storeu_pd(c0 + i + 2, sb);
+    }
+#else
+    i = 0;
+#endif
+    for (; i + 4 <= m; i += 4) {
+        gpcgen_real s0 = 0.0, s1 = 0.0, s2 = 0.0, s3 = 0.0;
+        const gpcgen_real *a = A + i;
+        for (l = 0; l < k; ++l, a += lda) {
+            const gpcgen_real y = b0[l];
+            s0 += a[0] * y;
+            s1 += a[1] * y;
+            s2 += a[2] * y;
+            s3 += a[3] * y;
+        }
+        if (keep != GG_R(0.0)) {
+            c0[i] += s0;
+            c0[i + 1] += s1;
+            c0[i + 2] += s2;
+            c0[i + 3] += s3;
+        } else {
+            c0[i] = s0;
+            c0[i + 1] = s1;
+            c0[i + 2] = s2;
+            c0[i + 3] = s3;
+        }
+    }
+    for (; i < m; ++i) {
+        gpcgen_real s = 0.0;
+        const gpcgen_real *a = A + i;
+        for (l = 0; l < k; ++l, a += lda) {
+            s += a[0] * b0[l];
+        }
+        c0[i] = keep != GG_R(0.0) ? c0[i] + s : s;
+    }
+}
+
 /* C = A B (or C += A B) in 4 x 2 register blocks: one load per multiply-add and no stores in
  * the inner loop, which is what the scalar code of -O2 needs to keep the multipliers busy */
 void gpcgen_la_gemm(int m, int n, int k, const gpcgen_real *restrict A, int lda,
@@ -110,153 +264,13 @@ void gpcgen_la_gemm(int m, int n, int k, const gpcgen_real *restrict A, int lda,
                     int accumulate)
 {
     const gpcgen_real keep = accumulate ? 1.0 : 0.0;
-    int i, j, l;
+    int j;
     for (j = 0; j + 2 <= n; j += 2) {
-        const gpcgen_real *b0 = B + (size_t)j * ldb, *b1 = b0 + ldb;
-        gpcgen_real *c0 = C + (size_t)j * ldc, *c1 = c0 + ldc;
-#if GG_SSE2
-        for (i = 0; i + 4 <= m; i += 4) {
-            __m128d s0a = _mm_setzero_pd(), s0b = _mm_setzero_pd();
-            __m128d s1a = _mm_setzero_pd(), s1b = _mm_setzero_pd();
-            const gpcgen_real *a = A + i;
-            for (l = 0; l < k; ++l, a += lda) {
-                const __m128d xa = _mm_loadu_pd(a), xb = _mm_loadu_pd(a + 2);
-                const __m128d y0 = _mm_set1_pd(b0[l]), y1 = _mm_set1_pd(b1[l]);
-                s0a = _mm_add_pd(s0a, _mm_mul_pd(xa, y0));
-                s0b = _mm_add_pd(s0b, _mm_mul_pd(xb, y0));
-                s1a = _mm_add_pd(s1a, _mm_mul_pd(xa, y1));
-                s1b = _mm_add_pd(s1b, _mm_mul_pd(xb, y1));
-            }
-            if (keep != 0.0) {
-                s0a = _mm_add_pd(s0a, _mm_loadu_pd(c0 + i));
-                s0b = _mm_add_pd(s0b, _mm_loadu_pd(c0 + i + 2));
-                s1a = _mm_add_pd(s1a, _mm_loadu_pd(c1 + i));
-                s1b = _mm_add_pd(s1b, _mm_loadu_pd(c1 + i + 2));
-            }
-            _mm_storeu_pd(c0 + i, s0a);
-            _mm_storeu_pd(c0 + i + 2, s0b);
-            _mm_storeu_pd(c1 + i, s1a);
-            _mm_storeu_pd(c1 + i + 2, s1b);
-        }
-        for (; i + 2 <= m; i += 2) {
-            __m128d s0 = _mm_setzero_pd(), s1 = _mm_setzero_pd();
-            const gpcgen_real *a = A + i;
-            for (l = 0; l < k; ++l, a += lda) {
-                const __m128d x = _mm_loadu_pd(a);
-                s0 = _mm_add_pd(s0, _mm_mul_pd(x, _mm_set1_pd(b0[l])));
-                s1 = _mm_add_pd(s1, _mm_mul_pd(x, _mm_set1_pd(b1[l])));
-            }
-            if (keep != 0.0) {
-                s0 = _mm_add_pd(s0, _mm_loadu_pd(c0 + i));
-                s1 = _mm_add_pd(s1, _mm_loadu_pd(c1 + i));
-            }
-            _mm_storeu_pd(c0 + i, s0);
-            _mm_storeu_pd(c1 + i, s1);
-        }
-#else
-        i = 0;
-#endif
-        for (; i + 4 <= m; i += 4) {
-            gpcgen_real s00 = 0.0, s10 = 0.0, s20 = 0.0, s30 = 0.0;
-            gpcgen_real s01 = 0.0, s11 = 0.0, s21 = 0.0, s31 = 0.0;
-            const gpcgen_real *a = A + i;
-            for (l = 0; l < k; ++l, a += lda) {
-                const gpcgen_real x0 = a[0], x1 = a[1], x2 = a[2], x3 = a[3];
-                const gpcgen_real y0 = b0[l], y1 = b1[l];
-                s00 += x0 * y0;
-                s10 += x1 * y0;
-                s20 += x2 * y0;
-                s30 += x3 * y0;
-                s01 += x0 * y1;
-                s11 += x1 * y1;
-                s21 += x2 * y1;
-                s31 += x3 * y1;
-            }
-            /* accumulate or assign, unrolled by hand like the loop above (the two-column and the
-               one-column kernels below repeat this shape on purpose: it is the inner loop) */
-            if (keep != GG_R(0.0)) {
-                c0[i] += s00;
-                c0[i + 1] += s10;
-                c0[i + 2] += s20;
-                c0[i + 3] += s30;
-                c1[i] += s01;
-                c1[i + 1] += s11;
-                c1[i + 2] += s21;
-                c1[i + 3] += s31;
-            } else {
-                c0[i] = s00;
-                c0[i + 1] = s10;
-                c0[i + 2] = s20;
-                c0[i + 3] = s30;
-                c1[i] = s01;
-                c1[i + 1] = s11;
-                c1[i + 2] = s21;
-                c1[i + 3] = s31;
-            }
-        }
-        for (; i < m; ++i) {
-            gpcgen_real s0 = 0.0, s1 = 0.0;
-            const gpcgen_real *a = A + i;
-            for (l = 0; l < k; ++l, a += lda) {
-                s0 += a[0] * b0[l];
-                s1 += a[0] * b1[l];
-            }
-            c0[i] = keep != GG_R(0.0) ? c0[i] + s0 : s0;
-            c1[i] = keep != GG_R(0.0) ? c1[i] + s1 : s1;
-        }
+        gemm_pair(m, k, A, lda, B + (size_t)j * ldb, B + (size_t)(j + 1) * ldb, C + (size_t)j * ldc,
+                  C + (size_t)(j + 1) * ldc, keep);
     }
     for (; j < n; ++j) {
-        const gpcgen_real *b0 = B + (size_t)j * ldb;
-        gpcgen_real *c0 = C + (size_t)j * ldc;
-#if GG_SSE2
-        for (i = 0; i + 4 <= m; i += 4) {
-            __m128d sa = _mm_setzero_pd(), sb = _mm_setzero_pd();
-            const gpcgen_real *a = A + i;
-            for (l = 0; l < k; ++l, a += lda) {
-                const __m128d y = _mm_set1_pd(b0[l]);
-                sa = _mm_add_pd(sa, _mm_mul_pd(_mm_loadu_pd(a), y));
-                sb = _mm_add_pd(sb, _mm_mul_pd(_mm_loadu_pd(a + 2), y));
-            }
-            if (keep != 0.0) {
-                sa = _mm_add_pd(sa, _mm_loadu_pd(c0 + i));
-                sb = _mm_add_pd(sb, _mm_loadu_pd(c0 + i + 2));
-            }
-            _mm_storeu_pd(c0 + i, sa);
-            _mm_storeu_pd(c0 + i + 2, sb);
-        }
-#else
-        i = 0;
-#endif
-        for (; i + 4 <= m; i += 4) {
-            gpcgen_real s0 = 0.0, s1 = 0.0, s2 = 0.0, s3 = 0.0;
-            const gpcgen_real *a = A + i;
-            for (l = 0; l < k; ++l, a += lda) {
-                const gpcgen_real y = b0[l];
-                s0 += a[0] * y;
-                s1 += a[1] * y;
-                s2 += a[2] * y;
-                s3 += a[3] * y;
-            }
-            if (keep != GG_R(0.0)) {
-                c0[i] += s0;
-                c0[i + 1] += s1;
-                c0[i + 2] += s2;
-                c0[i + 3] += s3;
-            } else {
-                c0[i] = s0;
-                c0[i + 1] = s1;
-                c0[i + 2] = s2;
-                c0[i + 3] = s3;
-            }
-        }
-        for (; i < m; ++i) {
-            gpcgen_real s = 0.0;
-            const gpcgen_real *a = A + i;
-            for (l = 0; l < k; ++l, a += lda) {
-                s += a[0] * b0[l];
-            }
-            c0[i] = keep != GG_R(0.0) ? c0[i] + s : s;
-        }
+        gemm_one(m, k, A, lda, B + (size_t)j * ldb, C + (size_t)j * ldc, keep);
     }
 }
 
