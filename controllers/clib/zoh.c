@@ -106,6 +106,54 @@ static void lincomb(size_t len, gpcgen_real *D, gpcgen_real a1, const gpcgen_rea
     }
 }
 
+/* The Pade polynomials of the degree for Z (nx x n, p leading zero columns): U_in without its
+ * identity part (c = b1) into T, V (c = b0) into V, the powers of Z in Z2 .. Z8, U and Q scratch;
+ * returns the coefficients b. */
+static const gpcgen_real *pade(int nx, int n, int p, int degree, size_t len, const gpcgen_real *Z,
+                               gpcgen_real *Z2, gpcgen_real *Z4, gpcgen_real *Z6, gpcgen_real *Z8,
+                               gpcgen_real *U, gpcgen_real *T, gpcgen_real *V, gpcgen_real *Q)
+{
+    const gpcgen_real *b;
+    /* powers with c = 0 */
+    mulp(nx, n, p, Z, Z, Z2);
+    if (degree == 3) {
+        b = PADE3;
+        lincomb(len, T, b[3], Z2, 0.0, NULL, 0.0, NULL, 0.0, NULL);
+        lincomb(len, V, b[2], Z2, 0.0, NULL, 0.0, NULL, 0.0, NULL);
+    } else if (degree == 5) {
+        b = PADE5;
+        mulp(nx, n, p, Z2, Z2, Z4);
+        lincomb(len, T, b[5], Z4, b[3], Z2, 0.0, NULL, 0.0, NULL);
+        lincomb(len, V, b[4], Z4, b[2], Z2, 0.0, NULL, 0.0, NULL);
+    } else if (degree == 7) {
+        b = PADE7;
+        mulp(nx, n, p, Z2, Z2, Z4);
+        mulp(nx, n, p, Z4, Z2, Z6);
+        lincomb(len, T, b[7], Z6, b[5], Z4, b[3], Z2, 0.0, NULL);
+        lincomb(len, V, b[6], Z6, b[4], Z4, b[2], Z2, 0.0, NULL);
+    } else if (degree == 9) {
+        b = PADE9;
+        mulp(nx, n, p, Z2, Z2, Z4);
+        mulp(nx, n, p, Z4, Z2, Z6);
+        mulp(nx, n, p, Z4, Z4, Z8);
+        lincomb(len, T, b[9], Z8, b[7], Z6, b[5], Z4, b[3], Z2);
+        lincomb(len, V, b[8], Z8, b[6], Z6, b[4], Z4, b[2], Z2);
+    } else {
+        b = PADE13;
+        mulp(nx, n, p, Z2, Z2, Z4);
+        mulp(nx, n, p, Z4, Z2, Z6);
+        /* U_in = Z6 (b13 Z6 + b11 Z4 + b9 Z2) + b7 Z6 + b5 Z4 + b3 Z2 + b1 I */
+        lincomb(len, Q, b[13], Z6, b[11], Z4, b[9], Z2, 0.0, NULL);
+        mulp(nx, n, p, Z6, Q, U);
+        lincomb(len, T, 1.0, U, b[7], Z6, b[5], Z4, b[3], Z2);
+        /* V = Z6 (b12 Z6 + b10 Z4 + b8 Z2) + b6 Z6 + b4 Z4 + b2 Z2 + b0 I */
+        lincomb(len, Q, b[12], Z6, b[10], Z4, b[8], Z2, 0.0, NULL);
+        mulp(nx, n, p, Z6, Q, U);
+        lincomb(len, V, 1.0, U, b[6], Z6, b[4], Z4, b[2], Z2);
+    }
+    return b;
+}
+
 gpcgen_status gpcgen_zoh(int nx, int nb, const gpcgen_real *Ac, const gpcgen_real *Bc,
                          gpcgen_real Ts, gpcgen_real *A, gpcgen_real *Bd, void *work)
 {
@@ -190,43 +238,7 @@ gpcgen_status gpcgen_zoh(int nx, int nb, const gpcgen_real *Ac, const gpcgen_rea
         }
     }
 
-    /* U_in (c = b1) into T, V (c = b0) into V; powers with c = 0 */
-    mulp(nx, n, p, Z, Z, Z2);
-    if (degree == 3) {
-        b = PADE3;
-        lincomb(len, T, b[3], Z2, 0.0, NULL, 0.0, NULL, 0.0, NULL);
-        lincomb(len, V, b[2], Z2, 0.0, NULL, 0.0, NULL, 0.0, NULL);
-    } else if (degree == 5) {
-        b = PADE5;
-        mulp(nx, n, p, Z2, Z2, Z4);
-        lincomb(len, T, b[5], Z4, b[3], Z2, 0.0, NULL, 0.0, NULL);
-        lincomb(len, V, b[4], Z4, b[2], Z2, 0.0, NULL, 0.0, NULL);
-    } else if (degree == 7) {
-        b = PADE7;
-        mulp(nx, n, p, Z2, Z2, Z4);
-        mulp(nx, n, p, Z4, Z2, Z6);
-        lincomb(len, T, b[7], Z6, b[5], Z4, b[3], Z2, 0.0, NULL);
-        lincomb(len, V, b[6], Z6, b[4], Z4, b[2], Z2, 0.0, NULL);
-    } else if (degree == 9) {
-        b = PADE9;
-        mulp(nx, n, p, Z2, Z2, Z4);
-        mulp(nx, n, p, Z4, Z2, Z6);
-        mulp(nx, n, p, Z4, Z4, Z8);
-        lincomb(len, T, b[9], Z8, b[7], Z6, b[5], Z4, b[3], Z2);
-        lincomb(len, V, b[8], Z8, b[6], Z6, b[4], Z4, b[2], Z2);
-    } else {
-        b = PADE13;
-        mulp(nx, n, p, Z2, Z2, Z4);
-        mulp(nx, n, p, Z4, Z2, Z6);
-        /* U_in = Z6 (b13 Z6 + b11 Z4 + b9 Z2) + b7 Z6 + b5 Z4 + b3 Z2 + b1 I */
-        lincomb(len, Q, b[13], Z6, b[11], Z4, b[9], Z2, 0.0, NULL);
-        mulp(nx, n, p, Z6, Q, U);
-        lincomb(len, T, 1.0, U, b[7], Z6, b[5], Z4, b[3], Z2);
-        /* V = Z6 (b12 Z6 + b10 Z4 + b8 Z2) + b6 Z6 + b4 Z4 + b2 Z2 + b0 I */
-        lincomb(len, Q, b[12], Z6, b[10], Z4, b[8], Z2, 0.0, NULL);
-        mulp(nx, n, p, Z6, Q, U);
-        lincomb(len, V, 1.0, U, b[6], Z6, b[4], Z4, b[2], Z2);
-    }
+    b = pade(nx, n, p, degree, len, Z, Z2, Z4, Z6, Z8, U, T, V, Q);
     add_eye(nx, b[1], T);
     add_eye(nx, b[0], V);
     /* U = Z U_in: top = Z1 top(U_in) + b1 [0, Z_B] (Z_B: the input columns) (U_in has c = b1);
