@@ -195,20 +195,17 @@ static gpcgen_real bound(const gpcgen_qp *q, const gpcgen_real *lo, const gpcgen
     return side < 0 ? lo[row] - q->Axu[row] : q->Axu[row] - hi[row];
 }
 
-gpcgen_qp_status gpcgen_qp_solve(gpcgen_qp *q, const gpcgen_real *R, const gpcgen_real *c,
-                                 const gpcgen_real *A, const gpcgen_real *M, const gpcgen_real *lo,
-                                 const gpcgen_real *hi, int *working, int max_iter, gpcgen_real *x,
-                                 gpcgen_real *mult, int *iterations)
+/* The start of a solve: x_u = R^-1 c, A x_u, the row norms of M, J = I, no active normal. 1 on a
+ * zero pivot of R. */
+static int start(gpcgen_qp *q, const gpcgen_real *R, const gpcgen_real *c, const gpcgen_real *A,
+                 const gpcgen_real *M)
 {
     const int n = q->nv, m = q->m;
-    gpcgen_real *nv = q->zd; /* the normal of the candidate, kept while z is formed in x */
-    gpcgen_qp_status status = GPCGEN_QP_OPTIMAL;
-    int it = 0, i, k, j;
-
+    int i, k;
     /* x_u = R^-1 c, A x_u, row norms of M */
     memcpy(q->xu, c, (size_t)n * sizeof(gpcgen_real));
     if (gpcgen_qp_back(n, R, q->xu)) {
-        return GPCGEN_QP_INFEASIBLE;
+        return 1;
     }
     for (i = 0; i < m; ++i) {
         gpcgen_real s = 0.0, t = 0.0;
@@ -227,105 +224,143 @@ gpcgen_qp_status gpcgen_qp_solve(gpcgen_qp *q, const gpcgen_real *R, const gpcge
     memset(q->T, 0, (size_t)n * n * sizeof(gpcgen_real));
     memset(q->v, 0, (size_t)n * sizeof(gpcgen_real));
     q->q = 0;
+    return 0;
+}
 
-    /* warm start: the working set's sides, skipping infinite and dependent ones, then dual
-     * feasibility by dropping the most negative multiplier */
-    if (working != NULL) {
-        for (i = 0; i < m; ++i) {
-            const int side = working[i];
-            gpcgen_real nn, n2;
-            if (side == 0 || !isfinite(side < 0 ? lo[i] : hi[i]) || q->q >= n) {
-                continue;
-            }
-            normal(q, M, i, side, x);
-            project(q, x, q->d);
-            nn = gpcgen_la_nrm2(n, x);
-            n2 = gpcgen_la_nrm2(n - q->q, q->d + q->q);
-            if (n2 <= QP_DEPENDENT_RTOL * nn) {
-                continue;
-            }
-            add(q, q->d, i, side, 0.0);
+/* The warm start: the working set's sides, skipping infinite and dependent ones, then dual
+ * feasibility by dropping the most negative multiplier (x: scratch). Returns the drops (each an
+ * iteration). */
+static int warm_start(gpcgen_qp *q, const gpcgen_real *M, const gpcgen_real *lo, const gpcgen_real *hi,
+                      const int *working, int max_iter, gpcgen_real *x)
+{
+    const int n = q->nv, m = q->m;
+    int it = 0, i, k, j;
+    for (i = 0; i < m; ++i) {
+        const int side = working[i];
+        gpcgen_real nn, n2;
+        if (side == 0 || !isfinite(side < 0 ? lo[i] : hi[i]) || q->q >= n) {
+            continue;
         }
-        while (q->q > 0) {
-            for (j = 0; j < q->q; ++j) {
-                q->d[j] = bound(q, lo, hi, q->rows[j], q->sides[j]);
-            }
-            solve_Tt(q, q->d, q->y);
-            solve_T(q, q->y, q->r);
-            k = 0;
-            for (j = 1; j < q->q; ++j) {
-                if (q->r[j] < q->r[k]) {
-                    k = j;
-                }
-            }
-            if (q->r[k] >= GG_R(0.0)) {
-                memcpy(q->lam, q->r, (size_t)q->q * sizeof(gpcgen_real));
-                for (i = 0; i < n; ++i) {
-                    gpcgen_real s = 0.0;
-                    for (j = 0; j < q->q; ++j) {
-                        s += q->J[i + (size_t)j * n] * q->y[j];
-                    }
-                    q->v[i] = s;
-                }
-                break;
-            }
-            if (it >= max_iter) { /* the cap inside the warm start: start cold, stop there */
-                memset(q->J, 0, (size_t)n * n * sizeof(gpcgen_real));
-                for (i = 0; i < n; ++i) {
-                    q->J[i + (size_t)i * n] = 1.0;
-                }
-                memset(q->T, 0, (size_t)n * n * sizeof(gpcgen_real));
-                q->q = 0;
-                break;
-            }
-            drop(q, k);
-            ++it;
+        normal(q, M, i, side, x);
+        project(q, x, q->d);
+        nn = gpcgen_la_nrm2(n, x);
+        n2 = gpcgen_la_nrm2(n - q->q, q->d + q->q);
+        if (n2 <= QP_DEPENDENT_RTOL * nn) {
+            continue;
         }
+        add(q, q->d, i, side, 0.0);
+    }
+    while (q->q > 0) {
         for (j = 0; j < q->q; ++j) {
-            q->in_set[q->rows[j]] = q->sides[j];
+            q->d[j] = bound(q, lo, hi, q->rows[j], q->sides[j]);
         }
+        solve_Tt(q, q->d, q->y);
+        solve_T(q, q->y, q->r);
+        k = 0;
+        for (j = 1; j < q->q; ++j) {
+            if (q->r[j] < q->r[k]) {
+                k = j;
+            }
+        }
+        if (q->r[k] >= GG_R(0.0)) {
+            memcpy(q->lam, q->r, (size_t)q->q * sizeof(gpcgen_real));
+            for (i = 0; i < n; ++i) {
+                gpcgen_real s = 0.0;
+                for (j = 0; j < q->q; ++j) {
+                    s += q->J[i + (size_t)j * n] * q->y[j];
+                }
+                q->v[i] = s;
+            }
+            break;
+        }
+        if (it >= max_iter) { /* the cap inside the warm start: start cold, stop there */
+            memset(q->J, 0, (size_t)n * n * sizeof(gpcgen_real));
+            for (i = 0; i < n; ++i) {
+                q->J[i + (size_t)i * n] = 1.0;
+            }
+            memset(q->T, 0, (size_t)n * n * sizeof(gpcgen_real));
+            q->q = 0;
+            break;
+        }
+        drop(q, k);
+        ++it;
+    }
+    for (j = 0; j < q->q; ++j) {
+        q->in_set[q->rows[j]] = q->sides[j];
+    }
+    return it;
+}
+
+/* The most violated side of a row outside the working set at v (scaled by the row norm of M):
+ * its row (-1: none) and *side. */
+static int most_violated(gpcgen_qp *q, const gpcgen_real *M, const gpcgen_real *lo, const gpcgen_real *hi,
+                         int *side_out)
+{
+    const int n = q->nv, m = q->m;
+    int p = -1, side = 0, i, k;
+    gpcgen_real best = -GG_INF;
+    for (i = 0; i < m; ++i) {
+        gpcgen_real s = 0.0, t = 0.0;
+        for (k = 0; k < n; ++k) {
+            s += M[i + (size_t)k * m] * q->v[k];
+            t += GG_FABS(M[i + (size_t)k * m]) * GG_FABS(q->v[k]);
+        }
+        q->Mv[i] = s;
+        q->absMv[i] = t;
+    }
+    for (i = 0; i < m; ++i) {
+        gpcgen_real viol, dist;
+        if (q->in_set[i] != 0) {
+            continue;
+        }
+        if (isfinite(lo[i])) {
+            viol = (lo[i] - q->Axu[i]) - q->Mv[i];
+            if (viol > QP_PRIMAL_RTOL * (GG_FABS(lo[i]) + GG_FABS(q->Axu[i]) + q->absMv[i])) {
+                dist = viol / q->norms[i];
+                if (dist > best) {
+                    best = dist;
+                    p = i;
+                    side = -1;
+                }
+            }
+        }
+        if (isfinite(hi[i])) {
+            viol = (q->Axu[i] - hi[i]) + q->Mv[i];
+            if (viol > QP_PRIMAL_RTOL * (GG_FABS(hi[i]) + GG_FABS(q->Axu[i]) + q->absMv[i])) {
+                dist = viol / q->norms[i];
+                if (dist > best) {
+                    best = dist;
+                    p = i;
+                    side = 1;
+                }
+            }
+        }
+    }
+    *side_out = side;
+    return p;
+}
+
+gpcgen_qp_status gpcgen_qp_solve(gpcgen_qp *q, const gpcgen_real *R, const gpcgen_real *c,
+                                 const gpcgen_real *A, const gpcgen_real *M, const gpcgen_real *lo,
+                                 const gpcgen_real *hi, int *working, int max_iter, gpcgen_real *x,
+                                 gpcgen_real *mult, int *iterations)
+{
+    const int n = q->nv, m = q->m;
+    gpcgen_real *nv = q->zd; /* the normal of the candidate, kept while z is formed in x */
+    gpcgen_qp_status status = GPCGEN_QP_OPTIMAL;
+    int it = 0, i, j;
+
+    if (start(q, R, c, A, M)) {
+        return GPCGEN_QP_INFEASIBLE;
+    }
+    if (working != NULL) {
+        it = warm_start(q, M, lo, hi, working, max_iter, x);
     }
 
     for (;;) {
-        int p = -1, side = 0, added = 0;
-        gpcgen_real best = -GG_INF, bp, lam_p = 0.0;
-        for (i = 0; i < m; ++i) {
-            gpcgen_real s = 0.0, t = 0.0;
-            for (k = 0; k < n; ++k) {
-                s += M[i + (size_t)k * m] * q->v[k];
-                t += GG_FABS(M[i + (size_t)k * m]) * GG_FABS(q->v[k]);
-            }
-            q->Mv[i] = s;
-            q->absMv[i] = t;
-        }
-        for (i = 0; i < m; ++i) {
-            gpcgen_real viol, dist;
-            if (q->in_set[i] != 0) {
-                continue;
-            }
-            if (isfinite(lo[i])) {
-                viol = (lo[i] - q->Axu[i]) - q->Mv[i];
-                if (viol > QP_PRIMAL_RTOL * (GG_FABS(lo[i]) + GG_FABS(q->Axu[i]) + q->absMv[i])) {
-                    dist = viol / q->norms[i];
-                    if (dist > best) {
-                        best = dist;
-                        p = i;
-                        side = -1;
-                    }
-                }
-            }
-            if (isfinite(hi[i])) {
-                viol = (q->Axu[i] - hi[i]) + q->Mv[i];
-                if (viol > QP_PRIMAL_RTOL * (GG_FABS(hi[i]) + GG_FABS(q->Axu[i]) + q->absMv[i])) {
-                    dist = viol / q->norms[i];
-                    if (dist > best) {
-                        best = dist;
-                        p = i;
-                        side = 1;
-                    }
-                }
-            }
-        }
+        int p, side = 0, added = 0;
+        gpcgen_real bp, lam_p = 0.0;
+        p = most_violated(q, M, lo, hi, &side);
         if (p < 0) {
             break;
         }
