@@ -296,25 +296,52 @@ void gpcgen_ipm_init(gpcgen_ipm *ip, int nx, int nu, int ny, int N, int Nu, int 
 void gpcgen_ipm_keep(gpcgen_ipm *ip);
 void gpcgen_ipm_forget(gpcgen_ipm *ip);
 
-/* The criterion of the Riccati solver r (after gpcgen_ric_solve: its stage model and weighted
- * targets) under the hard bounds (nu each, +-inf: none; du_min <= 0 <= du_max) over the Nu
- * moves and the soft bounds soft (NULL when ns = 0: none) over the steps N0 < j <= N, by
- * Mehrotra's predictor-corrector (controllers/gpc/ipm.py), started from the kept start
- * (gpcgen_ipm_keep) or cold. Wp, taup, signp:
- * the prepared stage arrays of gpcgen_ric_factor (without soft bounds). X: the estimate (nx, and
- * its u part for the incremental algorithm), base: u(k-1). z (Nu nu): in, the unconstrained
- * decisions; out, the last iterate (unchanged when it meets every bound: then 0 iterations).
- * *iterations, *active (bounds whose multiplier exceeds its slack, the slacks' s >= 0 not
- * counted) and *cost (the criterion at z, eq 9, without the slack penalty). The slacks of the
- * iterate are in ip->s. GPCGEN_QP_OPTIMAL, or GPCGEN_QP_MAX_ITER at the cap (or when rounding
- * breaks a step). */
-gpcgen_qp_status gpcgen_ipm_solve(gpcgen_ipm *ip, const gpcgen_ric *r, const gpcgen_real *Wp,
-                                  const gpcgen_real *taup, const gpcgen_real *signp,
-                                  const gpcgen_real *u_min, const gpcgen_real *u_max,
-                                  const gpcgen_real *du_min, const gpcgen_real *du_max, int has_u,
-                                  int has_du, const gpcgen_ipm_soft *soft, const gpcgen_real *X,
-                                  const gpcgen_real *base, int max_iter, gpcgen_real *z,
-                                  int *iterations, int *active, gpcgen_real *cost);
+/* The problem of one solve: the Riccati solver r (after gpcgen_ric_solve: its stage model and
+ * weighted targets) with the prepared stage arrays Wp, taup, signp of gpcgen_ric_factor (without
+ * soft bounds); the hard bounds (nu each, +-inf: none; du_min <= 0 <= du_max) over the Nu moves
+ * and the soft bounds soft (NULL when ns = 0: none) over the steps N0 < j <= N; X the estimate
+ * (nx, and its u part for the incremental algorithm), base u(k-1); the iteration cap. */
+typedef struct {
+    const gpcgen_ric *r;
+    const gpcgen_real *Wp, *taup, *signp;
+    const gpcgen_real *u_min, *u_max, *du_min, *du_max;
+    int has_u, has_du;
+    const gpcgen_ipm_soft *soft;
+    const gpcgen_real *X, *base;
+    int max_iter;
+} gpcgen_ipm_problem;
+
+/* What a solve reports: its iterations, the bounds whose multiplier exceeds its slack (the
+ * slacks' s >= 0 not counted) and the criterion at the iterate (eq 9, without the slack penalty). */
+typedef struct {
+    int iterations, active;
+    gpcgen_real cost;
+} gpcgen_ipm_result;
+
+/* The criterion of pb under its bounds by Mehrotra's predictor-corrector (docs/solvers.md section
+ * 5), started from the kept start (gpcgen_ipm_keep) or cold. z (Nu nu): in, the unconstrained
+ * decisions; out, the last iterate (unchanged when it meets every bound: then 0 iterations, and
+ * out->cost untouched). The slacks of the iterate are in ip->s. GPCGEN_QP_OPTIMAL, or
+ * GPCGEN_QP_MAX_ITER at the cap (or when rounding breaks a step). */
+gpcgen_qp_status gpcgen_ipm_solve(gpcgen_ipm *ip, const gpcgen_ipm_problem *pb, gpcgen_real *z,
+                                  gpcgen_ipm_result *out);
+
+/* The parts of the method in ipm_rows.c (the rows of a solve: from pb, G [v; xu; xs; s] row by row
+ * into out, u(k+j-1) of the stage states for the decisions v from xu0, the barrier weights, the
+ * merged rows' targets) and ipm_soft.c (the soft bounds' stage arrays, Newton step and forces),
+ * and those of ipm.c they use (a stage's output residual into ry, its bound block). */
+void gpcgen_ipm_rows(gpcgen_ipm *ip, const gpcgen_ipm_problem *pb);
+void gpcgen_ipm_values(const gpcgen_ipm *ip, const gpcgen_real *v, const gpcgen_real *xu, const gpcgen_real *xs,
+                       const gpcgen_real *s, gpcgen_real *out);
+void gpcgen_ipm_state_inputs(const gpcgen_ipm *ip, const gpcgen_real *v, const gpcgen_real *xu0,
+                             gpcgen_real *xu);
+void gpcgen_ipm_weights(gpcgen_ipm *ip);
+void gpcgen_ipm_merged_targets(gpcgen_ipm *ip);
+void gpcgen_ipm_output_residual(const gpcgen_ipm *ip, const gpcgen_ric *r, int j, gpcgen_real *ry);
+void gpcgen_ipm_bound_block(gpcgen_ipm *ip, const gpcgen_ric *r, int j);
+void gpcgen_ipm_factor_soft(gpcgen_ipm *ip, const gpcgen_ric *r);
+int gpcgen_ipm_newton_soft(gpcgen_ipm *ip, const gpcgen_ric *r);
+gpcgen_real gpcgen_ipm_soft_forces(gpcgen_ipm *ip, const gpcgen_ric *r);
 
 /* ---- qp.c -------------------------------------------------------------------------------- */
 

@@ -1,7 +1,6 @@
 /*
  * ipm.c - the interior-point method of the Riccati solver with input and rate bounds and soft
- * output bounds
- * (controllers/gpc/ipm.py is the numpy twin; docs/solvers.md section 5).
+ * output bounds (docs/solvers.md section 5).
  *
  * Mehrotra's predictor-corrector on G v + t = h, t, lambda >= 0, where the rows of G are the
  * finite sides of u_min <= u(k+j) <= u_max and du_min <= du(k+j) <= du_max, j < Nu (and the soft
@@ -28,15 +27,9 @@
  * output rows. A solve starts from the t and lambda the loop kept of the last one (gpcgen_ipm_keep,
  * moved into the interior by WARM_SHIFT) or cold.
  *
- * Soft output bounds (ns > 0 slacks, one per output and side shared over the horizon): the rows
- * z_min - s_lo <= Cz x(k+j) + off_j <= z_max + s_hi at N0 < j <= N and s >= 0 at stage 0, and the
- * penalty rows rho s (target cslack) at stage 0. The slacks are constant states in front of the
- * stage state, and every one of the N stages gets an array of its own each iteration (the z rows
- * live beyond Nu too), columns [v_j | s | x | u] (factor_soft): at stage 0, with x(k) and u(k-1)
- * fixed, the slack step is the back substitution on P_0's leading ns x ns triangle (the Schur
- * complement of the slack block, controllers/gpc/riccati.py), and the penalty row and the barrier row
- * of s_k >= 0 are one row sqrt(rho_k^2 + w_k / 2) on s_k. Nothing is allocated: every array is
- * laid out by the loop (gpcgen_ipm_worksize bytes).
+ * Soft output bounds (ns > 0 slacks) take stage arrays of their own (ipm_soft.c); the rows of a
+ * solve, their values, weights and merged rows are ipm_rows.c's. Nothing is allocated: every
+ * array is laid out by the loop (gpcgen_ipm_worksize bytes).
  */
 #include <string.h>
 
@@ -243,181 +236,6 @@ void gpcgen_ipm_forget(gpcgen_ipm *ip)
     ip->warm = 0;
 }
 
-/* One bound row: stage j, input l, u(k+j-1) coefficient b, bound hv, side sd. */
-static void add_row(gpcgen_ipm *ip, int j, int l, int b, gpcgen_real hv, gpcgen_real sd)
-{
-    const int m = ip->m;
-    ip->cj[m] = j, ip->cl[m] = l, ip->cb[m] = b, ip->h[m] = hv, ip->sd[m] = sd;
-    ip->ck[m] = 0, ip->ca[m] = -1;
-    ip->m = m + 1;
-}
-
-/* One soft row at stage j: kind k (1: z row of output l, 2: s >= 0), slack a, bound hv, side sd. */
-static void add_soft_row(gpcgen_ipm *ip, int j, int k, int l, int a, gpcgen_real hv, gpcgen_real sd)
-{
-    add_row(ip, j, l, 0, hv, sd);
-    ip->ck[ip->m - 1] = k;
-    ip->ca[ip->m - 1] = a;
-}
-
-/* The merged row of the bound rows from `from` on (at most two, the sides of one bound). */
-static void merge_rows(gpcgen_ipm *ip, int from)
-{
-    const int k = ip->mk;
-    int i;
-    if (from == ip->m) {
-        return;
-    }
-    ip->kl[k] = ip->cl[from];
-    ip->kcb[k] = ip->cb[from];
-    ip->kup[k] = ip->klo[k] = -1;
-    for (i = from; i < ip->m; ++i) {
-        if (ip->sd[i] > GG_R(0.0)) {
-            ip->kup[k] = i;
-        } else {
-            ip->klo[k] = i;
-        }
-    }
-    ip->coupled |= ip->kcb[k] != 0;
-    ip->mk = k + 1;
-}
-
-/* The rows, stage by stage (the order of controllers.gpc.ipm._StageConstraints): for j < Nu and each
- * input l, du (upper then lower side), then u, finite sides only; for N0 < j <= N the soft rows,
- * -Cz_l x - s_lo <= off - z_min per lower slack, then Cz_l x - s_hi <= z_max - off per upper one;
- * at stage 0 -s <= 0 per slack. side sd: +1 g = e, -1 g = -e; cb: the coefficient (0, +1, -1,
- * before the side) of the stage state's u(k+j-1)[l]. Then the merged rows, one per hard bound with
- * a finite side, and the profiles of the arrays. X: the estimate (its u part for the incremental
- * algorithm), base: u(k-1). */
-static void rows_of_bounds(gpcgen_ipm *ip, const gpcgen_real *u_min, const gpcgen_real *u_max,
-                           const gpcgen_real *du_min, const gpcgen_real *du_max, int has_u,
-                           int has_du, const gpcgen_real *X, const gpcgen_real *base)
-{
-    const int nu = ip->nu, inc = ip->incremental, ns = ip->ns, last = ns > 0 ? ip->N : ip->Nu - 1;
-    const gpcgen_ipm_soft *sf = ip->soft;
-    int j, l, c, rt;
-    ip->m = ip->mk = ip->coupled = 0;
-    for (j = 0; j <= last; ++j) {
-        if (j < ip->Nu && has_du) {
-            for (l = 0; l < nu; ++l) {
-                const int b = inc ? 0 : -1, from = ip->m;
-                if (isfinite(du_max[l])) {
-                    add_row(ip, j, l, b, du_max[l], GG_R(1.0));
-                }
-                if (isfinite(du_min[l])) {
-                    add_row(ip, j, l, b, -du_min[l], GG_R(-1.0));
-                }
-                merge_rows(ip, from);
-            }
-        }
-        if (j < ip->Nu && has_u) {
-            for (l = 0; l < nu; ++l) {
-                const int b = inc ? 1 : 0, from = ip->m;
-                const gpcgen_real off = inc ? base[l] - X[ip->nx + l] : GG_R(0.0);
-                if (isfinite(u_max[l])) {
-                    add_row(ip, j, l, b, u_max[l] - off, GG_R(1.0));
-                }
-                if (isfinite(u_min[l])) {
-                    add_row(ip, j, l, b, -(u_min[l] - off), GG_R(-1.0));
-                }
-                merge_rows(ip, from);
-            }
-        }
-        if (ns > 0 && j > ip->N0) {
-            const gpcgen_real *f = sf->off + (size_t)(j - 1) * sf->nz;
-            int a;
-            for (a = 0; a < sf->nlo; ++a) {
-                l = sf->zlo[a];
-                add_soft_row(ip, j, 1, l, a, f[l] - sf->z_min[l], GG_R(-1.0));
-            }
-            for (a = 0; a < sf->nhi; ++a) {
-                l = sf->zhi[a];
-                add_soft_row(ip, j, 1, l, sf->nlo + a, sf->z_max[l] - f[l], GG_R(1.0));
-            }
-        }
-        if (ns > 0 && j == 0) {
-            int a;
-            for (a = 0; a < ns; ++a) {
-                add_soft_row(ip, j, 2, -1, a, GG_R(0.0), GG_R(-1.0));
-            }
-        }
-    }
-    for (j = 0, l = 0; j <= ip->N + 1; ++j) { /* first[j]: the first row of stage j */
-        while (l < ip->m && ip->cj[l] < j) {
-            ++l;
-        }
-        ip->first[j] = l;
-    }
-    /* every stage has the same bounds: nb merged rows each */
-    ip->nb = ip->mk / ip->Nu;
-    rt = nu + (ip->nb > (ip->coupled ? nu : 0) ? ip->nb : (ip->coupled ? nu : 0));
-    for (c = 0; c < ip->ct; ++c) {
-        ip->row_endT[c] = rt;
-    }
-    for (c = 0; c < ip->cols; ++c) { /* v: Rvv and P rows; x: and the outputs; u: and Ruu */
-        const int nxr = nu + ip->pmax + ip->ny;
-        ip->row_end[c] = c < nu ? nu + ip->pmax : (c < nu + ip->nx ? nxr : nxr + (ip->coupled ? nu : 0));
-    }
-    if (ns > 0) { /* v: Rvv and P rows; s: and the z rows; x: and the outputs; u: and Ruu */
-        const int n = ip->n, ps = ip->ps, ny = ip->ny;
-        for (c = 0; c < ip->cs; ++c) {
-            ip->row_endS[c] = c < nu ? nu + ps
-                                     : (c < nu + ns ? nu + ps + ns
-                                                    : (c < nu + ns + ip->nx || !ip->coupled ? nu + ps + ns + ny
-                                                                                            : nu + ps + ns + ny + nu));
-            if (c < ns + n) {
-                ip->row_endN[c] = c < ns ? ps + ns : ps + ns + ny;
-            }
-        }
-    }
-}
-
-/* u(k+j-1) of the stage states j < Nu for the decisions v (Nu nu): xu0 the first (base for the
- * absolute algorithm, the estimate's u part for the incremental one; zero for a step) */
-static void state_inputs(const gpcgen_ipm *ip, const gpcgen_real *v, const gpcgen_real *xu0,
-                         gpcgen_real *xu)
-{
-    const int nu = ip->nu;
-    int j, l;
-    for (l = 0; l < nu; ++l) {
-        xu[l] = xu0 != NULL ? xu0[l] : GG_R(0.0);
-    }
-    for (j = 1; j < ip->Nu; ++j) {
-        for (l = 0; l < nu; ++l) {
-            xu[(size_t)j * nu + l] = ip->incremental ? xu[(size_t)(j - 1) * nu + l] + v[(size_t)(j - 1) * nu + l]
-                                                     : v[(size_t)(j - 1) * nu + l];
-        }
-    }
-}
-
-/* G [v; xu; xs; s] row by row into out (xs: (N + 1) n stage states, s: the slacks) */
-static void values(const gpcgen_ipm *ip, const gpcgen_real *v, const gpcgen_real *xu, const gpcgen_real *xs,
-                   const gpcgen_real *s, gpcgen_real *out)
-{
-    int i;
-    for (i = 0; i < ip->m; ++i) {
-        if (ip->ck[i] == 0) {
-            const size_t k = (size_t)ip->cj[i] * ip->nu + (size_t)ip->cl[i];
-            gpcgen_real g = v[k];
-            if (ip->cb[i] != 0) {
-                g += (gpcgen_real)ip->cb[i] * xu[k];
-            }
-            out[i] = ip->sd[i] * g;
-        } else if (ip->ck[i] == 1) { /* sd Cz_l x_j - s_a */
-            const gpcgen_ipm_soft *sf = ip->soft;
-            const gpcgen_real *x = xs + (size_t)ip->cj[i] * ip->n;
-            gpcgen_real g = GG_R(0.0);
-            int c;
-            for (c = 0; c < ip->nx; ++c) {
-                g += sf->Cz[ip->cl[i] + (size_t)c * sf->nz] * x[c];
-            }
-            out[i] = ip->sd[i] * g - s[ip->ca[i]];
-        } else {
-            out[i] = -s[ip->ca[i]];
-        }
-    }
-}
-
 /* forward simulation of the stage states from xs_0 (n entries already in xs) under v */
 static void simulate(const gpcgen_ipm *ip, const gpcgen_ric *r, const gpcgen_real *v, gpcgen_real *xs)
 {
@@ -430,7 +248,7 @@ static void simulate(const gpcgen_ipm *ip, const gpcgen_ric *r, const gpcgen_rea
 }
 
 /* the output residual of stage j (> N0) at the point: Qy (w - fe)_{j-1} - Qy Cs xs_j, into ry */
-static void output_residual(const gpcgen_ipm *ip, const gpcgen_ric *r, int j, gpcgen_real *ry)
+void gpcgen_ipm_output_residual(const gpcgen_ipm *ip, const gpcgen_ric *r, int j, gpcgen_real *ry)
 {
     const int ny = ip->ny, n = ip->n;
     int q;
@@ -443,7 +261,7 @@ static void output_residual(const gpcgen_ipm *ip, const gpcgen_ric *r, int j, gp
 
 /* A stage's bound block (its Qu rows and merged rows on [v_j, u(k+j-1)]) triangularised into Tj
  * (the bound block of stage j) */
-static void bound_block(gpcgen_ipm *ip, const gpcgen_ric *r, int j)
+void gpcgen_ipm_bound_block(gpcgen_ipm *ip, const gpcgen_ric *r, int j)
 {
     const int nu = ip->nu, rt = ip->rt, ct = ip->ct;
     const int cT = ip->coupled ? ct : nu;
@@ -495,7 +313,7 @@ static void factor(gpcgen_ipm *ip, const gpcgen_ric *r, const gpcgen_real *Wp)
     for (j = Nu - 1; j >= 0; --j) {
         gpcgen_real *Wj = ip->W + (size_t)j * size;
         const gpcgen_real *Tj = ip->WT + (size_t)j * sizeT;
-        bound_block(ip, r, j);
+        gpcgen_ipm_bound_block(ip, r, j);
         memset(Wj, 0, size * sizeof(gpcgen_real));
         for (c = 0; c < nu; ++c) { /* [Rvv, Rvu] and Ruu from the block's triangle */
             for (i = 0; i <= c; ++i) {
@@ -525,23 +343,6 @@ static void factor(gpcgen_ipm *ip, const gpcgen_ric *r, const gpcgen_real *Wp)
     }
 }
 
-/* The merged rows' targets (w_up tau_up - w_lo tau_lo) / (2 ms) from the rows' tau in tg */
-static void merged_targets(gpcgen_ipm *ip)
-{
-    int i;
-    for (i = 0; i < ip->mk; ++i) {
-        const int up = ip->kup[i], lo = ip->klo[i];
-        gpcgen_real t = GG_R(0.0);
-        if (up >= 0) {
-            t += ip->w[up] * ip->tg[up];
-        }
-        if (lo >= 0) {
-            t -= ip->w[lo] * ip->tg[lo];
-        }
-        ip->mt[i] = t / (GG_R(2.0) * ip->ms[i]);
-    }
-}
-
 /* The Newton step for the barrier targets tg (tau, per bound row): the criterion's residuals at
  * the point (ru, and the outputs from xs) and the merged barrier rows' targets, backward over the
  * prepared stages (Wp, taup, signp) from N - 1 to Nu and over the decision stages (the bound
@@ -556,14 +357,14 @@ static int newton(gpcgen_ipm *ip, const gpcgen_ric *r, const gpcgen_real *Wp, co
     const size_t sizeT = (size_t)rt * (size_t)ct;
     int pr, j, i, c;
 
-    merged_targets(ip);
-    output_residual(ip, r, N, ip->p); /* p_N: stage N's output rows (N > N0) */
+    gpcgen_ipm_merged_targets(ip);
+    gpcgen_ipm_output_residual(ip, r, N, ip->p); /* p_N: stage N's output rows (N > N0) */
     pr = ny;
     for (j = N - 1; j >= Nu; --j) {
         int row = 0;
         memset(ip->b, 0, (size_t)r->rows * sizeof(gpcgen_real));
         if (j > N0) {
-            output_residual(ip, r, j, ip->b);
+            gpcgen_ipm_output_residual(ip, r, j, ip->b);
             row = ny;
         }
         memcpy(ip->b + row, ip->p, (size_t)pr * sizeof(gpcgen_real));
@@ -582,7 +383,7 @@ static int newton(gpcgen_ipm *ip, const gpcgen_ric *r, const gpcgen_real *Wp, co
         memcpy(ip->b, ip->bT, (size_t)nu * sizeof(gpcgen_real));
         memcpy(ip->b + nu, ip->p, (size_t)pr * sizeof(gpcgen_real));
         if (j > N0) {
-            output_residual(ip, r, j, ip->b + nu + ip->pmax);
+            gpcgen_ipm_output_residual(ip, r, j, ip->b + nu + ip->pmax);
         }
         if (ip->coupled) {
             memcpy(ip->b + nu + ip->pmax + ny, ip->bT + nu, (size_t)nu * sizeof(gpcgen_real));
@@ -611,209 +412,6 @@ static int newton(gpcgen_ipm *ip, const gpcgen_ric *r, const gpcgen_real *Wp, co
                 return 1;
             }
             dv[i] = s / Wj[i + (size_t)i * rows];
-        }
-        gpcgen_ric_advance(r, 1, x, dv, ip->dxs + (size_t)(j + 1) * n);
-    }
-    for (j = Nu; j < N; ++j) {
-        gpcgen_ric_advance(r, 0, ip->dxs + (size_t)j * n, NULL, ip->dxs + (size_t)(j + 1) * n);
-    }
-    return 0;
-}
-
-/* Soft bounds: the stage arrays of all N stages for the weights of this iteration. Stage j's
- * array, columns [v_j | s | x | u] (no v_j from Nu on) and rows (from row 0 without v_j)
- *
- *     [ Rvv      0       0      Rvu ]   nu rows: the bound block's triangle (j < Nu)
- *     [ P Bs    P_s     P Ad        ]   ps rows: P_{j+1} over [s | x u] (P At without v_j)
- *     [ 0     -sq I   sq sd Cz   0  ]   ns rows: the z rows (N0 < j), or at stage 0 the slack
- *                                                rows a_k = sqrt(rho_k^2 + w_k / 2) on s_k
- *     [ 0       0      Qy C      0  ]   ny rows (N0 < j)
- *     [ 0       0       0       Ruu ]   nu rows (j < Nu, a row takes u(k+j-1))
- *
- * and P_N = [z rows of stage N; Qy Cs]: the recursion carries the slacks as constant states in
- * front of the stage state, so that P_0's leading ns x ns triangle is the Schur complement of
- * the slack block. */
-static void factor_soft(gpcgen_ipm *ip, const gpcgen_ric *r)
-{
-    const int nx = ip->nx, nu = ip->nu, ny = ip->ny, n = ip->n, N = ip->N, Nu = ip->Nu, N0 = ip->N0;
-    const int ns = ip->ns, rs = ip->rs, cs = ip->cs, ps = ip->ps, rt = ip->rt;
-    const gpcgen_ipm_soft *sf = ip->soft;
-    const size_t size = (size_t)rs * (size_t)cs;
-    gpcgen_real *Pxu = ip->P + (size_t)ns * ps;
-    int pr, tri, j, i, c;
-
-    memset(ip->P, 0, (size_t)ps * (ns + n) * sizeof(gpcgen_real));
-    for (i = ip->first[N]; i < ip->first[N + 1]; ++i) { /* the z rows of stage N */
-        const int q = ip->ca[i];
-        ip->P[q + (size_t)q * ps] = -ip->sq[i];
-        for (c = 0; c < nx; ++c) {
-            Pxu[q + (size_t)c * ps] = ip->sq[i] * ip->sd[i] * sf->Cz[ip->cl[i] + (size_t)c * sf->nz];
-        }
-    }
-    gpcgen_la_gemm(ny, n, ny, r->Qy, ny, r->Cs, ny, Pxu + ns, ps, 0);
-    pr = ns + ny;
-    tri = 0;
-    for (j = N - 1; j >= 0; --j) {
-        const int dec = j < Nu, r0 = dec ? nu : 0;
-        const int rC = r0 + ps, rD = rC + ns, rE = rD + ny;
-        const size_t *off = dec ? ip->offS : ip->offN;
-        gpcgen_real *Wj = ip->W + (size_t)j * size;
-        memset(Wj, 0, size * sizeof(gpcgen_real));
-        if (dec) { /* [Rvv, Rvu] and Ruu from the bound block's triangle */
-            const gpcgen_real *Tj = ip->WT + (size_t)j * (size_t)rt * (size_t)ip->ct;
-            bound_block(ip, r, j);
-            for (c = 0; c < nu; ++c) {
-                for (i = 0; i <= c; ++i) {
-                    Wj[i + off[c]] = Tj[i + (size_t)c * rt];
-                }
-                if (ip->coupled) {
-                    for (i = 0; i < nu; ++i) {
-                        Wj[i + off[nu + ns + nx + c]] = Tj[i + (size_t)(nu + c) * rt];
-                    }
-                    for (i = 0; i <= c; ++i) {
-                        Wj[rE + i + off[nu + ns + nx + c]] = Tj[nu + i + (size_t)(nu + c) * rt];
-                    }
-                }
-            }
-        }
-        /* P_{j+1} [Bs, Ad] (or At) into the stored columns [v | x u], P's slack columns as they are */
-        if (tri) { /* P's first ns rows are dense over x u, the rest a triangle */
-            gpcgen_ric_products(r, Pxu, ps, ns, 0, dec, Wj + r0, rs);
-            gpcgen_ric_products(r, Pxu + ns, ps, pr - ns, 1, dec, Wj + r0 + ns, rs);
-        } else {
-            gpcgen_ric_products(r, Pxu, ps, pr, 0, dec, Wj + r0, rs);
-        }
-        for (c = 0; c < ns; ++c) {
-            for (i = 0; i < pr; ++i) {
-                Wj[r0 + i + off[r0 + c]] = ip->P[i + (size_t)c * ps];
-            }
-        }
-        if (j > N0) {
-            for (i = ip->first[j]; i < ip->first[j + 1]; ++i) {
-                if (ip->ck[i] == 1) {
-                    const int q = ip->ca[i];
-                    Wj[rC + q + off[r0 + q]] = -ip->sq[i];
-                    for (c = 0; c < nx; ++c) {
-                        Wj[rC + q + off[r0 + ns + c]] = ip->sq[i] * ip->sd[i] * sf->Cz[ip->cl[i] + (size_t)c * sf->nz];
-                    }
-                }
-            }
-            gpcgen_la_gemm(ny, nx, ny, r->Qy, ny, r->Cs, ny, Wj + rD + off[r0 + ns], rs, 0);
-        }
-        if (j == 0) { /* the penalty rows rho s and the barrier rows of s >= 0, one row per slack */
-            const int s0 = ip->first[1] - ns; /* stage 0's rows end with the slacks' */
-            for (c = 0; c < ns; ++c) {
-                const gpcgen_real sq = ip->sq[s0 + c];
-                ip->as[c] = GG_SQRT(sf->rho[c] * sf->rho[c] + sq * sq);
-                Wj[rC + c + off[r0 + c]] = ip->as[c];
-            }
-        }
-        gpcgen_la_qr(r0 + ns + n, Wj, off, dec ? ip->row_endS : ip->row_endN, ip->tau + (size_t)j * cs,
-                     ip->sign + (size_t)j * cs);
-        for (c = 0; c < ns + n; ++c) {
-            for (i = 0; i < ps; ++i) {
-                ip->P[i + (size_t)c * ps] = i <= c && i < ns + n ? Wj[r0 + i + off[r0 + c]] : GG_R(0.0);
-            }
-        }
-        pr = ns + n;
-        tri = 1;
-    }
-}
-
-/* Soft bounds: the Newton step for the targets tg on the arrays of factor_soft: backward over all
- * stages, the slack step from stage 0's triangle (dxs_0 = 0), then forward. 1 on a zero pivot. */
-static int newton_soft(gpcgen_ipm *ip, const gpcgen_ric *r)
-{
-    const int nu = ip->nu, ny = ip->ny, n = ip->n, N = ip->N, Nu = ip->Nu, N0 = ip->N0;
-    const int ns = ip->ns, rs = ip->rs, cs = ip->cs, ps = ip->ps, rt = ip->rt, ct = ip->ct;
-    const int cT = ip->coupled ? ct : nu;
-    const gpcgen_ipm_soft *sf = ip->soft;
-    const size_t size = (size_t)rs * (size_t)cs, sizeT = (size_t)rt * (size_t)ct;
-    int pr, j, i, c;
-
-    merged_targets(ip);
-    memset(ip->p, 0, (size_t)ps * sizeof(gpcgen_real));
-    for (i = ip->first[N]; i < ip->first[N + 1]; ++i) {
-        ip->p[ip->ca[i]] = ip->sq[i] * ip->tg[i];
-    }
-    output_residual(ip, r, N, ip->p + ns);
-    pr = ns + ny;
-    for (j = N - 1; j >= 0; --j) {
-        const int dec = j < Nu, r0 = dec ? nu : 0;
-        const int rC = r0 + ps, rD = rC + ns, rE = rD + ny;
-        memset(ip->b, 0, (size_t)rs * sizeof(gpcgen_real));
-        if (dec) {
-            memset(ip->bT, 0, (size_t)rt * sizeof(gpcgen_real));
-            memcpy(ip->bT, ip->ru + (size_t)j * nu, (size_t)nu * sizeof(gpcgen_real));
-            memcpy(ip->bT + nu, ip->mt + (size_t)j * ip->nb, (size_t)ip->nb * sizeof(gpcgen_real));
-            gpcgen_la_apply_qt(cT, ip->WT + (size_t)j * sizeT, ip->offT, ip->row_endT, ip->tauT + (size_t)j * ct,
-                               ip->signT + (size_t)j * ct, ip->bT);
-            memcpy(ip->b, ip->bT, (size_t)nu * sizeof(gpcgen_real));
-            if (ip->coupled) {
-                memcpy(ip->b + rE, ip->bT + nu, (size_t)nu * sizeof(gpcgen_real));
-            }
-        }
-        memcpy(ip->b + r0, ip->p, (size_t)pr * sizeof(gpcgen_real));
-        if (j > N0) {
-            for (i = ip->first[j]; i < ip->first[j + 1]; ++i) {
-                if (ip->ck[i] == 1) {
-                    ip->b[rC + ip->ca[i]] = ip->sq[i] * ip->tg[i];
-                }
-            }
-            output_residual(ip, r, j, ip->b + rD);
-        }
-        if (j == 0) { /* (rho (c_s - rho s) - w / 2 tau) / a: the penalty and barrier rows merged */
-            const int s0 = ip->first[1] - ns;
-            for (c = 0; c < ns; ++c) {
-                const gpcgen_real res = sf->cslack[c] - sf->rho[c] * ip->s[c];
-                ip->b[rC + c] = (sf->rho[c] * res - GG_R(0.5) * ip->w[s0 + c] * ip->tg[s0 + c]) / ip->as[c];
-            }
-        }
-        gpcgen_la_apply_qt(r0 + ns + n, ip->W + (size_t)j * size, dec ? ip->offS : ip->offN,
-                           dec ? ip->row_endS : ip->row_endN, ip->tau + (size_t)j * cs, ip->sign + (size_t)j * cs,
-                           ip->b);
-        if (dec) {
-            memcpy(ip->cv + (size_t)j * nu, ip->b, (size_t)nu * sizeof(gpcgen_real));
-        }
-        memcpy(ip->p, ip->b + r0, (size_t)(ns + n) * sizeof(gpcgen_real));
-        pr = ns + n;
-    }
-    /* the slack step: P_0 [ds; 0] = p_0 in its first ns rows, a triangle */
-    {
-        const gpcgen_real *W0 = ip->W;
-        for (i = ns - 1; i >= 0; --i) {
-            gpcgen_real t = ip->p[i];
-            const gpcgen_real d = W0[nu + i + ip->offS[nu + i]];
-            for (c = i + 1; c < ns; ++c) {
-                t -= W0[nu + i + ip->offS[nu + c]] * ip->ds[c];
-            }
-            if (d == GG_R(0.0)) {
-                return 1;
-            }
-            ip->ds[i] = t / d;
-        }
-    }
-    /* forward from dxs_0 = 0 */
-    memset(ip->dxs, 0, (size_t)n * sizeof(gpcgen_real));
-    for (j = 0; j < Nu; ++j) {
-        const gpcgen_real *Wj = ip->W + (size_t)j * size;
-        const gpcgen_real *x = ip->dxs + (size_t)j * n;
-        gpcgen_real *dv = ip->dv + (size_t)j * nu;
-        for (i = nu - 1; i >= 0; --i) {
-            gpcgen_real t = ip->cv[(size_t)j * nu + i];
-            for (c = 0; c < ns; ++c) {
-                t -= Wj[i + ip->offS[nu + c]] * ip->ds[c];
-            }
-            for (c = 0; c < n; ++c) {
-                t -= Wj[i + ip->offS[nu + ns + c]] * x[c];
-            }
-            for (c = i + 1; c < nu; ++c) {
-                t -= Wj[i + ip->offS[c]] * dv[c];
-            }
-            if (Wj[i + ip->offS[i]] == GG_R(0.0)) {
-                return 1;
-            }
-            dv[i] = t / Wj[i + ip->offS[i]];
         }
         gpcgen_ric_advance(r, 1, x, dv, ip->dxs + (size_t)(j + 1) * n);
     }
@@ -876,7 +474,7 @@ static gpcgen_real gradient(gpcgen_ipm *ip, const gpcgen_ric *r)
         }
         if (j > N0) {
             int a, b;
-            output_residual(ip, r, j, ip->ry);
+            gpcgen_ipm_output_residual(ip, r, j, ip->ry);
             /* (Qy Cs)^T ry = Cs^T (Qy^T ry) */
             for (a = 0; a < ny; ++a) {
                 gpcgen_real s = GG_R(0.0);
@@ -900,70 +498,6 @@ static gpcgen_real gradient(gpcgen_ipm *ip, const gpcgen_ric *r)
     return big;
 }
 
-/* Soft bounds: the z rows' forces G^T lambda on v by an adjoint pass (added to gv) and on the
- * slacks with the penalty's gradient 2 rho (rho s - c_s) (into gs); returns the scale of the
- * dual residual they add: the largest |G_j|^T lambda_j entry of their columns and the largest
- * |grad| of the penalty. */
-static gpcgen_real soft_forces(gpcgen_ipm *ip, const gpcgen_ric *r)
-{
-    const int nx = ip->nx, nu = ip->nu, n = ip->n, N = ip->N, Nu = ip->Nu, ns = ip->ns;
-    const gpcgen_ipm_soft *sf = ip->soft;
-    gpcgen_real big = GG_R(0.0), *t;
-    int j, i, a, b;
-    for (a = 0; a < ns; ++a) {
-        const gpcgen_real g = GG_R(2.0) * sf->rho[a] * (sf->rho[a] * ip->s[a] - sf->cslack[a]);
-        big = maxr(big, GG_FABS(g));
-        ip->gs[a] = g;
-    }
-    memset(ip->mu, 0, (size_t)n * sizeof(gpcgen_real));
-    for (j = N; j >= 0; --j) {
-        if (j < N) {
-            const gpcgen_real *A = j < Nu ? r->Ad : r->At;
-            for (a = 0; a < n; ++a) {
-                gpcgen_real s = GG_R(0.0);
-                for (b = 0; b < n; ++b) {
-                    s += A[b + (size_t)a * n] * ip->mu[b];
-                }
-                ip->mun[a] = s;
-            }
-            if (j < Nu) {
-                for (a = 0; a < nu; ++a) {
-                    gpcgen_real s = GG_R(0.0);
-                    for (b = 0; b < n; ++b) {
-                        s += r->Bs[b + (size_t)a * n] * ip->mu[b];
-                    }
-                    ip->gv[(size_t)j * nu + a] += s;
-                }
-            }
-        } else {
-            memset(ip->mun, 0, (size_t)n * sizeof(gpcgen_real));
-        }
-        memset(ip->tmp, 0, (size_t)nx * sizeof(gpcgen_real)); /* |G_j|^T lambda_j over x */
-        for (i = ip->first[j]; i < ip->first[j + 1]; ++i) {
-            if (ip->ck[i] == 0) {
-                continue;
-            }
-            ip->gs[ip->ca[i]] -= ip->lam[i];
-            big = maxr(big, GG_FABS(ip->lam[i])); /* its slack column: one row per stage */
-            if (ip->ck[i] == 1) {
-                const gpcgen_real f = ip->sd[i] * ip->lam[i];
-                for (a = 0; a < nx; ++a) {
-                    const gpcgen_real cz = sf->Cz[ip->cl[i] + (size_t)a * sf->nz];
-                    ip->mun[a] += f * cz;
-                    ip->tmp[a] += GG_FABS(cz) * GG_FABS(ip->lam[i]);
-                }
-            }
-        }
-        for (a = 0; a < nx; ++a) {
-            big = maxr(big, ip->tmp[a]);
-        }
-        t = ip->mu;
-        ip->mu = ip->mun;
-        ip->mun = t;
-    }
-    return big;
-}
-
 static gpcgen_real step_length(int m, const gpcgen_real *x, const gpcgen_real *dx)
 {
     gpcgen_real a = GG_R(1.0);
@@ -976,76 +510,287 @@ static gpcgen_real step_length(int m, const gpcgen_real *x, const gpcgen_real *d
     return a;
 }
 
-/* the barrier weights w = lambda / t per bound row with sqrt(w / 2), and each merged row's
- * sqrt((w_up + w_lo) / 2) */
-static void weights(gpcgen_ipm *ip)
-{
-    int i;
-    for (i = 0; i < ip->m; ++i) {
-        ip->w[i] = ip->lam[i] / ip->t[i];
-        ip->sq[i] = GG_SQRT(ip->w[i] / GG_R(2.0)); /* the soft rows' barrier rows */
-    }
-    for (i = 0; i < ip->mk; ++i) {
-        gpcgen_real s = GG_R(0.0);
-        if (ip->kup[i] >= 0) {
-            s += ip->w[ip->kup[i]];
-        }
-        if (ip->klo[i] >= 0) {
-            s += ip->w[ip->klo[i]];
-        }
-        ip->ms[i] = GG_SQRT(s / GG_R(2.0));
-    }
-}
-
 /* The step for tau (per row in tg): dv, dxs, and the inequality slacks' dt = -r_p - G dv. 1 on a
  * zero pivot. */
 static int step(gpcgen_ipm *ip, const gpcgen_ric *r, const gpcgen_real *Wp, const gpcgen_real *taup,
                 const gpcgen_real *signp, gpcgen_real *dt)
 {
     int i;
-    if (ip->ns > 0 ? newton_soft(ip, r) : newton(ip, r, Wp, taup, signp)) {
+    if (ip->ns > 0 ? gpcgen_ipm_newton_soft(ip, r) : newton(ip, r, Wp, taup, signp)) {
         return 1;
     }
-    state_inputs(ip, ip->dv, NULL, ip->dxu);
-    values(ip, ip->dv, ip->dxu, ip->dxs, ip->ds, ip->gx);
+    gpcgen_ipm_state_inputs(ip, ip->dv, NULL, ip->dxu);
+    gpcgen_ipm_values(ip, ip->dv, ip->dxu, ip->dxs, ip->ds, ip->gx);
     for (i = 0; i < ip->m; ++i) {
         dt[i] = -ip->rp[i] - ip->gx[i];
     }
     return 0;
 }
 
-gpcgen_qp_status gpcgen_ipm_solve(gpcgen_ipm *ip, const gpcgen_ric *r, const gpcgen_real *Wp,
-                                  const gpcgen_real *taup, const gpcgen_real *signp,
-                                  const gpcgen_real *u_min, const gpcgen_real *u_max,
-                                  const gpcgen_real *du_min, const gpcgen_real *du_max, int has_u,
-                                  int has_du, const gpcgen_ipm_soft *soft, const gpcgen_real *X,
-                                  const gpcgen_real *base, int max_iter, gpcgen_real *z,
-                                  int *iterations, int *active, gpcgen_real *cost)
+/* The cold start (Nocedal and Wright, section 16.6): an affine step from t = lambda = 1, shifted
+ * into the positive orthant. 1 when the step breaks (no pivot is zero after gpcgen_ric_factor:
+ * rounding only). */
+static int cold_start(gpcgen_ipm *ip, const gpcgen_ipm_problem *pb)
 {
-    const int nu = ip->nu, n = ip->n, nx = ip->nx, Nu = ip->Nu, N = ip->N, N0 = ip->N0;
-    const int nv = Nu * nu;
+    const int m = ip->m;
+    int i;
+    for (i = 0; i < m; ++i) {
+        ip->t[i] = ip->lam[i] = GG_R(1.0);
+        ip->rp[i] = ip->gx[i] + ip->t[i] - ip->h[i];
+        ip->tg[i] = -ip->rp[i];
+    }
+    gpcgen_ipm_weights(ip);
+    if (ip->ns > 0) {
+        gpcgen_ipm_factor_soft(ip, pb->r);
+    } else {
+        factor(ip, pb->r, pb->Wp);
+    }
+    if (step(ip, pb->r, pb->Wp, pb->taup, pb->signp, ip->dt)) {
+        return 1;
+    }
+    for (i = 0; i < m; ++i) {
+        const gpcgen_real dl = -ip->lam[i] - ip->lam[i] * ip->dt[i] / ip->t[i];
+        ip->t[i] = maxr(GG_R(1.0), GG_FABS(ip->t[i] + ip->dt[i]));
+        ip->lam[i] = maxr(GG_R(1.0), GG_FABS(ip->lam[i] + dl));
+    }
+    return 0;
+}
+
+/* The kept start, moved into the interior (controllers.gpc.ipm.WARM_SHIFT) */
+static void warm_start(gpcgen_ipm *ip)
+{
+    const int m = ip->m;
+    gpcgen_real lmax = GG_R(0.0);
+    int i;
+    for (i = 0; i < m; ++i) {
+        lmax = maxr(lmax, ip->lk[i]);
+    }
+    for (i = 0; i < m; ++i) {
+        ip->t[i] = maxr(ip->tk[i], GG_IPM_WARM_SHIFT * (GG_R(1.0) + GG_FABS(ip->h[i])));
+        ip->lam[i] = maxr(ip->lk[i], GG_IPM_WARM_SHIFT * (GG_R(1.0) + lmax));
+    }
+}
+
+/* The hard rows' forces G^T lambda on v (added to gv) and the scale of the dual residual
+ * max_j,l sum |lambda| of stage j's rows on input l. */
+static gpcgen_real hard_forces(gpcgen_ipm *ip)
+{
+    const int nu = ip->nu, Nu = ip->Nu;
+    gpcgen_real dscale = GG_R(0.0), sum;
+    int i, j;
+    /* the stage state's u(k+j-1) of a row at stage j is v_{j-1} (absolute) or u(k-1) plus all
+     * v_{i<j} (incremental): its force goes to v_{j-1}, or is summed from the last stage back */
+    memset(ip->tmp, 0, (size_t)nu * sizeof(gpcgen_real));
+    for (j = Nu - 1; j >= 0; --j) {
+        int l;
+        for (l = 0; l < nu && ip->incremental; ++l) {
+            ip->gv[(size_t)j * nu + l] += ip->tmp[l];
+        }
+        for (i = ip->first[j]; i < ip->first[j + 1]; ++i) {
+            const gpcgen_real f = ip->sd[i] * ip->lam[i];
+            if (ip->ck[i] != 0) {
+                continue;
+            }
+            ip->gv[(size_t)j * nu + (size_t)ip->cl[i]] += f;
+            if (ip->cb[i] != 0) {
+                if (ip->incremental) {
+                    ip->tmp[ip->cl[i]] += (gpcgen_real)ip->cb[i] * f;
+                } else if (j > 0) {
+                    ip->gv[(size_t)(j - 1) * nu + (size_t)ip->cl[i]] += (gpcgen_real)ip->cb[i] * f;
+                }
+            }
+        }
+    }
+    for (j = 0; j < Nu; ++j) { /* per stage and input: the sum of |lambda| of its rows */
+        int l, e;
+        for (l = 0; l < nu; ++l) {
+            sum = GG_R(0.0);
+            for (e = ip->first[j]; e < ip->first[j + 1]; ++e) {
+                sum += ip->ck[e] == 0 && ip->cl[e] == l ? ip->lam[e] : GG_R(0.0);
+            }
+            dscale = maxr(dscale, sum);
+        }
+    }
+    return dscale;
+}
+
+/* The merit of the point: the largest of the scaled primal residual r_p = G v + t - h (into rp),
+ * the dual residual grad Phi + G^T lambda over max |G_j|^T |lambda_j| and the complementarity. */
+static gpcgen_real merit_of(gpcgen_ipm *ip, const gpcgen_ric *r)
+{
+    const int m = ip->m, nv = ip->Nu * ip->nu;
+    gpcgen_real pmax = GG_R(0.0), dmax = GG_R(0.0), cmax = GG_R(0.0), dscale, gmax;
+    int i;
+    gpcgen_ipm_values(ip, ip->v, ip->xu, ip->xs, ip->s, ip->gx);
+    input_residuals(ip, r);
+    gmax = gradient(ip, r);
+    dscale = hard_forces(ip);
+    dscale = maxr(dscale, gmax);
+    if (ip->ns > 0) { /* the soft rows' forces and the slacks' residuals */
+        dscale = maxr(dscale, gpcgen_ipm_soft_forces(ip, r));
+        for (i = 0; i < ip->ns; ++i) {
+            dmax = maxr(dmax, GG_FABS(ip->gs[i]));
+        }
+    }
+    for (i = 0; i < m; ++i) {
+        ip->rp[i] = ip->gx[i] + ip->t[i] - ip->h[i];
+        pmax = maxr(pmax, GG_FABS(ip->rp[i]) / (GG_R(1.0) + GG_FABS(ip->h[i])));
+        {
+            const gpcgen_real ct = ip->t[i] / (GG_R(1.0) + GG_FABS(ip->h[i]));
+            const gpcgen_real cl = ip->lam[i] / (GG_R(1.0) + dscale);
+            cmax = maxr(cmax, ct < cl ? ct : cl);
+        }
+    }
+    for (i = 0; i < nv; ++i) {
+        dmax = maxr(dmax, GG_FABS(ip->gv[i]));
+    }
+    return maxr(maxr(pmax, dmax / (GG_R(1.0) + dscale)), cmax);
+}
+
+/* One predictor-corrector iteration from the point (rp of merit_of): the new weights and arrays,
+ * the affine step, the centring, the corrected step, the step to the fraction of the boundary.
+ * 1 when a step breaks (rounding). */
+static int iterate(gpcgen_ipm *ip, const gpcgen_ipm_problem *pb, const gpcgen_real *xu0)
+{
+    const gpcgen_ric *r = pb->r;
+    const int m = ip->m, nv = ip->Nu * ip->nu, n = ip->n, N = ip->N;
+    gpcgen_real a, mu, sigma, sum;
+    int i;
+    mu = GG_R(0.0);
+    for (i = 0; i < m; ++i) {
+        mu += ip->t[i] * ip->lam[i];
+    }
+    mu /= (gpcgen_real)m;
+    gpcgen_ipm_weights(ip);
+    if (ip->ns > 0) {
+        gpcgen_ipm_factor_soft(ip, r);
+    } else {
+        factor(ip, r, pb->Wp);
+    }
+    /* predictor: tau = -r_p */
+    for (i = 0; i < m; ++i) {
+        ip->tg[i] = -ip->rp[i];
+    }
+    if (step(ip, r, pb->Wp, pb->taup, pb->signp, ip->dta)) {
+        return 1;
+    }
+    for (i = 0; i < m; ++i) {
+        ip->dla[i] = -ip->lam[i] - ip->lam[i] * ip->dta[i] / ip->t[i];
+    }
+    a = step_length(m, ip->t, ip->dta);
+    {
+        const gpcgen_real b = step_length(m, ip->lam, ip->dla);
+        a = a < b ? a : b;
+    }
+    sum = GG_R(0.0);
+    for (i = 0; i < m; ++i) {
+        sum += (ip->t[i] + a * ip->dta[i]) * (ip->lam[i] + a * ip->dla[i]);
+    }
+    sigma = sum / (gpcgen_real)m / mu;
+    sigma = sigma * sigma * sigma;
+    /* corrector: r_c = t lambda + dt_a dlambda_a - sigma mu, tau = -r_p - t + r_c / lambda */
+    for (i = 0; i < m; ++i) {
+        ip->dl[i] = ip->t[i] * ip->lam[i] + ip->dta[i] * ip->dla[i] - sigma * mu;
+        ip->tg[i] = -ip->rp[i] - ip->t[i] + ip->dl[i] / ip->lam[i];
+    }
+    if (step(ip, r, pb->Wp, pb->taup, pb->signp, ip->dt)) {
+        return 1;
+    }
+    for (i = 0; i < m; ++i) {
+        ip->dl[i] = (-ip->dl[i] - ip->lam[i] * ip->dt[i]) / ip->t[i];
+    }
+    a = step_length(m, ip->t, ip->dt);
+    {
+        const gpcgen_real b = step_length(m, ip->lam, ip->dl);
+        a = a < b ? a : b;
+    }
+    a = GG_IPM_STEP_FRACTION * a;
+    if (a > GG_R(1.0)) {
+        a = GG_R(1.0);
+    }
+    for (i = 0; i < nv; ++i) {
+        ip->v[i] += a * ip->dv[i];
+    }
+    for (i = 0; i < (N + 1) * n; ++i) {
+        ip->xs[i] += a * ip->dxs[i];
+    }
+    for (i = 0; i < ip->ns; ++i) {
+        ip->s[i] += a * ip->ds[i];
+    }
+    for (i = 0; i < m; ++i) {
+        ip->t[i] += a * ip->dt[i];
+        ip->lam[i] += a * ip->dl[i];
+    }
+    gpcgen_ipm_state_inputs(ip, ip->v, xu0, ip->xu);
+    return 0;
+}
+
+/* The point, the stage states from [X; u(k-1)] under v, into xs */
+static void start_states(gpcgen_ipm *ip, const gpcgen_ipm_problem *pb, const gpcgen_real *xu0)
+{
+    memcpy(ip->xs, pb->X, (size_t)ip->nx * sizeof(gpcgen_real));
+    memcpy(ip->xs + ip->nx, xu0, (size_t)ip->nu * sizeof(gpcgen_real));
+    simulate(ip, pb->r, ip->v, ip->xs);
+}
+
+/* Keep the point as the best iterate so far (or, restore = 1, return to it). */
+static void best_point(gpcgen_ipm *ip, int restore)
+{
+    const size_t nv = (size_t)ip->Nu * ip->nu, m = (size_t)ip->m, ns = (size_t)ip->ns;
+    const size_t R = sizeof(gpcgen_real);
+    if (restore) {
+        memcpy(ip->v, ip->bv, nv * R);
+        memcpy(ip->t, ip->bt, m * R);
+        memcpy(ip->lam, ip->bl, m * R);
+        memcpy(ip->s, ip->bs, ns * R);
+    } else {
+        memcpy(ip->bv, ip->v, nv * R);
+        memcpy(ip->bt, ip->t, m * R);
+        memcpy(ip->bl, ip->lam, m * R);
+        memcpy(ip->bs, ip->s, ns * R);
+    }
+}
+
+/* The criterion at the iterate (eq 9): ||Qu v_j||^2 and the output rows */
+static gpcgen_real criterion(gpcgen_ipm *ip, const gpcgen_ric *r)
+{
+    const int nv = ip->Nu * ip->nu;
+    gpcgen_real sum = GG_R(0.0);
+    int j;
+    input_residuals(ip, r);
+    sum += gpcgen_la_sumsq(nv, ip->ru);
+    for (j = ip->N0 + 1; j <= ip->N; ++j) {
+        gpcgen_ipm_output_residual(ip, r, j, ip->ry);
+        sum += gpcgen_la_sumsq(ip->ny, ip->ry);
+    }
+    return sum;
+}
+
+gpcgen_qp_status gpcgen_ipm_solve(gpcgen_ipm *ip, const gpcgen_ipm_problem *pb, gpcgen_real *z,
+                                  gpcgen_ipm_result *out)
+{
+    const int nu = ip->nu, nx = ip->nx, Nu = ip->Nu;
+    const int nv = Nu * nu, max_iter = pb->max_iter;
     gpcgen_qp_status status = GPCGEN_QP_MAX_ITER;
-    gpcgen_real best = GG_INF, a, mu, sigma, sum;
-    int m, i, it, best_it = 0, j, stalled = 0;
+    gpcgen_real best = GG_INF;
+    int m, i, it, best_it = 0, stalled = 0;
     const gpcgen_real *xu0;
 
-    *iterations = 0;
-    *active = 0;
+    out->iterations = 0;
+    out->active = 0;
     ip->ran = 0;
-    ip->soft = ip->ns > 0 ? soft : NULL;
+    ip->soft = ip->ns > 0 ? pb->soft : NULL;
     if (ip->ns > 0) {
         memset(ip->s, 0, (size_t)ip->ns * sizeof(gpcgen_real));
     }
-    rows_of_bounds(ip, u_min, u_max, du_min, du_max, has_u, has_du, X, base);
+    gpcgen_ipm_rows(ip, pb);
     m = ip->m;
-    xu0 = ip->incremental ? X + nx : base;
+    xu0 = ip->incremental ? pb->X + nx : pb->base;
     /* the point: the unconstrained sequence and its stage states from [X; u(k-1)] */
     memcpy(ip->v, z, (size_t)nv * sizeof(gpcgen_real));
-    memcpy(ip->xs, X, (size_t)nx * sizeof(gpcgen_real));
-    memcpy(ip->xs + nx, xu0, (size_t)nu * sizeof(gpcgen_real));
-    simulate(ip, r, ip->v, ip->xs);
-    state_inputs(ip, ip->v, xu0, ip->xu);
-    values(ip, ip->v, ip->xu, ip->xs, ip->s, ip->gx); /* the slacks at zero */
+    start_states(ip, pb, xu0);
+    gpcgen_ipm_state_inputs(ip, ip->v, xu0, ip->xu);
+    gpcgen_ipm_values(ip, ip->v, ip->xu, ip->xs, ip->s, ip->gx); /* the slacks at zero */
     for (i = 0; i < m; ++i) {
         if (!(ip->gx[i] <= ip->h[i])) {
             break;
@@ -1055,99 +800,14 @@ gpcgen_qp_status gpcgen_ipm_solve(gpcgen_ipm *ip, const gpcgen_ric *r, const gpc
         return GPCGEN_QP_OPTIMAL;
     }
     ip->ran = 1;
-    input_residuals(ip, r);
-    if (ip->warm) { /* the kept start, moved into the interior (controllers.gpc.ipm.WARM_SHIFT) */
-        gpcgen_real lmax = GG_R(0.0);
-        for (i = 0; i < m; ++i) {
-            lmax = maxr(lmax, ip->lk[i]);
-        }
-        for (i = 0; i < m; ++i) {
-            ip->t[i] = maxr(ip->tk[i], GG_IPM_WARM_SHIFT * (GG_R(1.0) + GG_FABS(ip->h[i])));
-            ip->lam[i] = maxr(ip->lk[i], GG_IPM_WARM_SHIFT * (GG_R(1.0) + lmax));
-        }
-    } else {
-        /* cold (Nocedal and Wright, section 16.6): an affine step from t = lambda = 1, shifted
-         * into the positive orthant */
-        for (i = 0; i < m; ++i) {
-            ip->t[i] = ip->lam[i] = GG_R(1.0);
-            ip->rp[i] = ip->gx[i] + ip->t[i] - ip->h[i];
-            ip->tg[i] = -ip->rp[i];
-        }
-        weights(ip);
-        if (ip->ns > 0) {
-            factor_soft(ip, r);
-        } else {
-            factor(ip, r, Wp);
-        }
-        if (step(ip, r, Wp, taup, signp, ip->dt)) {
-            return GPCGEN_QP_MAX_ITER; /* no pivot is zero after gpcgen_ric_factor: rounding only */
-        }
-        for (i = 0; i < m; ++i) {
-            const gpcgen_real dl = -ip->lam[i] - ip->lam[i] * ip->dt[i] / ip->t[i];
-            ip->t[i] = maxr(GG_R(1.0), GG_FABS(ip->t[i] + ip->dt[i]));
-            ip->lam[i] = maxr(GG_R(1.0), GG_FABS(ip->lam[i] + dl));
-        }
+    input_residuals(ip, pb->r);
+    if (ip->warm) {
+        warm_start(ip);
+    } else if (cold_start(ip, pb)) {
+        return GPCGEN_QP_MAX_ITER;
     }
     for (it = 1; it <= max_iter; ++it) {
-        gpcgen_real pmax = GG_R(0.0), dmax = GG_R(0.0), cmax = GG_R(0.0), dscale, merit, gmax;
-        values(ip, ip->v, ip->xu, ip->xs, ip->s, ip->gx);
-        input_residuals(ip, r);
-        gmax = gradient(ip, r);
-        /* the dual residual grad Phi + G^T lambda, and the scale max |G_j|^T |lambda_j| */
-        dscale = GG_R(0.0);
-        /* the stage state's u(k+j-1) of a row at stage j is v_{j-1} (absolute) or u(k-1) plus all
-         * v_{i<j} (incremental): its force goes to v_{j-1}, or is summed from the last stage back */
-        memset(ip->tmp, 0, (size_t)nu * sizeof(gpcgen_real));
-        for (j = Nu - 1; j >= 0; --j) {
-            int l;
-            for (l = 0; l < nu && ip->incremental; ++l) {
-                ip->gv[(size_t)j * nu + l] += ip->tmp[l];
-            }
-            for (i = ip->first[j]; i < ip->first[j + 1]; ++i) {
-                const gpcgen_real f = ip->sd[i] * ip->lam[i];
-                if (ip->ck[i] != 0) {
-                    continue;
-                }
-                ip->gv[(size_t)j * nu + (size_t)ip->cl[i]] += f;
-                if (ip->cb[i] != 0) {
-                    if (ip->incremental) {
-                        ip->tmp[ip->cl[i]] += (gpcgen_real)ip->cb[i] * f;
-                    } else if (j > 0) {
-                        ip->gv[(size_t)(j - 1) * nu + (size_t)ip->cl[i]] += (gpcgen_real)ip->cb[i] * f;
-                    }
-                }
-            }
-        }
-        for (j = 0; j < Nu; ++j) { /* per stage and input: the sum of |lambda| of its rows */
-            int l, e;
-            for (l = 0; l < nu; ++l) {
-                sum = GG_R(0.0);
-                for (e = ip->first[j]; e < ip->first[j + 1]; ++e) {
-                    sum += ip->ck[e] == 0 && ip->cl[e] == l ? ip->lam[e] : GG_R(0.0);
-                }
-                dscale = maxr(dscale, sum);
-            }
-        }
-        dscale = maxr(dscale, gmax);
-        if (ip->ns > 0) { /* the soft rows' forces and the slacks' residuals */
-            dscale = maxr(dscale, soft_forces(ip, r));
-            for (i = 0; i < ip->ns; ++i) {
-                dmax = maxr(dmax, GG_FABS(ip->gs[i]));
-            }
-        }
-        for (i = 0; i < m; ++i) {
-            ip->rp[i] = ip->gx[i] + ip->t[i] - ip->h[i];
-            pmax = maxr(pmax, GG_FABS(ip->rp[i]) / (GG_R(1.0) + GG_FABS(ip->h[i])));
-            {
-                const gpcgen_real ct = ip->t[i] / (GG_R(1.0) + GG_FABS(ip->h[i]));
-                const gpcgen_real cl = ip->lam[i] / (GG_R(1.0) + dscale);
-                cmax = maxr(cmax, ct < cl ? ct : cl);
-            }
-        }
-        for (i = 0; i < nv; ++i) {
-            dmax = maxr(dmax, GG_FABS(ip->gv[i]));
-        }
-        merit = maxr(maxr(pmax, dmax / (GG_R(1.0) + dscale)), cmax);
+        const gpcgen_real merit = merit_of(ip, pb->r);
         if (!isfinite(merit)) {
             break;
         }
@@ -1159,108 +819,29 @@ gpcgen_qp_status gpcgen_ipm_solve(gpcgen_ipm *ip, const gpcgen_ric *r, const gpc
         if (merit < best) {
             best = merit;
             best_it = it - 1;
-            memcpy(ip->bv, ip->v, (size_t)nv * sizeof(gpcgen_real));
-            memcpy(ip->bt, ip->t, (size_t)m * sizeof(gpcgen_real));
-            memcpy(ip->bl, ip->lam, (size_t)m * sizeof(gpcgen_real));
-            memcpy(ip->bs, ip->s, (size_t)ip->ns * sizeof(gpcgen_real));
+            best_point(ip, 0);
         } else if (best <= GG_R(GG_IPM_TOL_STALL)) { /* rounding stops the progress: the best iterate */
             stalled = 1;
             status = GPCGEN_QP_OPTIMAL;
             break;
         }
-        mu = GG_R(0.0);
-        for (i = 0; i < m; ++i) {
-            mu += ip->t[i] * ip->lam[i];
-        }
-        mu /= (gpcgen_real)m;
-        weights(ip);
-        if (ip->ns > 0) {
-            factor_soft(ip, r);
-        } else {
-            factor(ip, r, Wp);
-        }
-        /* predictor: tau = -r_p */
-        for (i = 0; i < m; ++i) {
-            ip->tg[i] = -ip->rp[i];
-        }
-        if (step(ip, r, Wp, taup, signp, ip->dta)) {
+        if (iterate(ip, pb, xu0)) {
             break;
         }
-        for (i = 0; i < m; ++i) {
-            ip->dla[i] = -ip->lam[i] - ip->lam[i] * ip->dta[i] / ip->t[i];
-        }
-        a = step_length(m, ip->t, ip->dta);
-        {
-            const gpcgen_real b = step_length(m, ip->lam, ip->dla);
-            a = a < b ? a : b;
-        }
-        sum = GG_R(0.0);
-        for (i = 0; i < m; ++i) {
-            sum += (ip->t[i] + a * ip->dta[i]) * (ip->lam[i] + a * ip->dla[i]);
-        }
-        sigma = sum / (gpcgen_real)m / mu;
-        sigma = sigma * sigma * sigma;
-        /* corrector: r_c = t lambda + dt_a dlambda_a - sigma mu, tau = -r_p - t + r_c / lambda */
-        for (i = 0; i < m; ++i) {
-            ip->dl[i] = ip->t[i] * ip->lam[i] + ip->dta[i] * ip->dla[i] - sigma * mu;
-            ip->tg[i] = -ip->rp[i] - ip->t[i] + ip->dl[i] / ip->lam[i];
-        }
-        if (step(ip, r, Wp, taup, signp, ip->dt)) {
-            break;
-        }
-        for (i = 0; i < m; ++i) {
-            ip->dl[i] = (-ip->dl[i] - ip->lam[i] * ip->dt[i]) / ip->t[i];
-        }
-        a = step_length(m, ip->t, ip->dt);
-        {
-            const gpcgen_real b = step_length(m, ip->lam, ip->dl);
-            a = a < b ? a : b;
-        }
-        a = GG_IPM_STEP_FRACTION * a;
-        if (a > GG_R(1.0)) {
-            a = GG_R(1.0);
-        }
-        for (i = 0; i < nv; ++i) {
-            ip->v[i] += a * ip->dv[i];
-        }
-        for (i = 0; i < (N + 1) * n; ++i) {
-            ip->xs[i] += a * ip->dxs[i];
-        }
-        for (i = 0; i < ip->ns; ++i) {
-            ip->s[i] += a * ip->ds[i];
-        }
-        for (i = 0; i < m; ++i) {
-            ip->t[i] += a * ip->dt[i];
-            ip->lam[i] += a * ip->dl[i];
-        }
-        state_inputs(ip, ip->v, xu0, ip->xu);
     }
     if (it > max_iter) {
         it = max_iter;
     }
     if (stalled) {
-        memcpy(ip->v, ip->bv, (size_t)nv * sizeof(gpcgen_real));
-        memcpy(ip->t, ip->bt, (size_t)m * sizeof(gpcgen_real));
-        memcpy(ip->lam, ip->bl, (size_t)m * sizeof(gpcgen_real));
-        memcpy(ip->s, ip->bs, (size_t)ip->ns * sizeof(gpcgen_real));
+        best_point(ip, 1);
         it = best_it;
-        memcpy(ip->xs, X, (size_t)nx * sizeof(gpcgen_real));
-        memcpy(ip->xs + nx, xu0, (size_t)nu * sizeof(gpcgen_real));
-        simulate(ip, r, ip->v, ip->xs);
+        start_states(ip, pb, xu0);
     }
-    *iterations = it;
+    out->iterations = it;
     for (i = 0; i < m; ++i) {
-        *active += ip->ck[i] != 2 && ip->lam[i] > ip->t[i]; /* not the slacks' s >= 0 */
+        out->active += ip->ck[i] != 2 && ip->lam[i] > ip->t[i]; /* not the slacks' s >= 0 */
     }
     memcpy(z, ip->v, (size_t)nv * sizeof(gpcgen_real));
-    /* the criterion at the iterate (eq 9): ||Qu v_j||^2 and the output rows */
-    sum = GG_R(0.0);
-    input_residuals(ip, r);
-    sum += gpcgen_la_sumsq(nv, ip->ru);
-    for (j = N0 + 1; j <= N; ++j) {
-        output_residual(ip, r, j, ip->ry);
-        sum += gpcgen_la_sumsq(ip->ny, ip->ry);
-    }
-    *cost = sum;
+    out->cost = criterion(ip, pb->r);
     return status;
 }

@@ -1508,6 +1508,8 @@ static gpcgen_status bounded_step(gpcgen_controller *ctl, gg_state *cur, gg_stat
     if (ctl->solver == GPCGEN_SOLVER_RICCATI) { /* the interior-point method on the stage arrays */
         gpcgen_real cost = 0.0;
         gpcgen_ipm_soft soft;
+        gpcgen_ipm_problem pb;
+        gpcgen_ipm_result out;
         if (ctl->ns > 0) {
             /* the stage states carry the estimate: the z rows' offsets are the free response of
              * the affine term alone */
@@ -1524,9 +1526,25 @@ static gpcgen_status bounded_step(gpcgen_controller *ctl, gg_state *cur, gg_stat
             soft.cslack = ctl->cslack;
             soft.off = ctl->fz;
         }
-        qs = gpcgen_ipm_solve(&ctl->ipm, &ctl->ric, cur->Mg, cur->tau, cur->sign, ctl->u_min, ctl->u_max,
-                              ctl->du_min, ctl->du_max, ctl->has_u, ctl->has_du, ctl->ns > 0 ? &soft : NULL,
-                              nw->xhat, base, ctl->qp_max_iter, g->z, &it, &active, &cost);
+        pb.r = &ctl->ric;
+        pb.Wp = cur->Mg;
+        pb.taup = cur->tau;
+        pb.signp = cur->sign;
+        pb.u_min = ctl->u_min;
+        pb.u_max = ctl->u_max;
+        pb.du_min = ctl->du_min;
+        pb.du_max = ctl->du_max;
+        pb.has_u = ctl->has_u;
+        pb.has_du = ctl->has_du;
+        pb.soft = ctl->ns > 0 ? &soft : NULL;
+        pb.X = nw->xhat;
+        pb.base = base;
+        pb.max_iter = ctl->qp_max_iter;
+        out.cost = cost;
+        qs = gpcgen_ipm_solve(&ctl->ipm, &pb, g->z, &out);
+        it = out.iterations;
+        active = out.active;
+        cost = out.cost;
         if (ctl->ipm.ran) {
             g->cost = cost;
             *warn = qs != GPCGEN_QP_OPTIMAL;

@@ -20,7 +20,8 @@ __all__ = ["C_DIR", "LIBRARY_SOURCES", "library_sources", "default_build_dir", "
 #: The hand-written C of the loop (this package's folder).
 C_DIR = Path(__file__).resolve().parents[1] / "clib"
 #: Library sources, in link order (the harness and benchmark mains are separate).
-LIBRARY_SOURCES = ("linalg.c", "zoh.c", "kalman.c", "gpc.c", "riccati.c", "qp.c", "ipm.c", "loop.c")
+LIBRARY_SOURCES = ("linalg.c", "zoh.c", "kalman.c", "gpc.c", "riccati.c", "qp.c", "ipm.c", "ipm_rows.c", "ipm_soft.c",
+                   "loop.c")
 
 
 def library_sources() -> list[Path]:
