@@ -6,6 +6,18 @@
  * M + off[j] and holds rows 0 .. row_end[j]-1; rows at and beyond row_end[j] are structurally
  * zero. Householder QR keeps a profile whose row_end is non-decreasing in j (every reflector's
  * support lies inside the profile of the columns it is applied to), so no fill-in escapes it.
+ *
+ * Workspace: the solvers (riccati.c, qp.c, ipm.c with ipm_rows.c and ipm_soft.c, bounds.c) take
+ * caller-owned memory one way. gpcgen_<solver>_worksize(dims...) returns the bytes of its work,
+ * and gpcgen_<solver>_init(state, mem, dims...) sets the state's dims and sizes and carves its
+ * arrays out of mem (at least worksize bytes, aligned to 64 bytes; every array aligned for
+ * gpcgen_real, in riccati.c, ipm.c and bounds.c each from a 64-byte boundary). Nothing else is
+ * owned: the state holds pointers into mem only, init may be called again on the same memory,
+ * and no function allocates, prints or exits. The loop takes each block from the controller's
+ * memory (loop.c) and calls init at create (bounds.c calls those of qp.c and ipm.c from
+ * its own block). What lives across steps in the loop's double-buffered state (a prepared
+ * factorisation: gpcgen_ric_size, gpcgen_gpc_profile_size; the condensed bound rows:
+ * gpcgen_bounds_rows_worksize) is sized by its own function and laid out by the loop.
  */
 #ifndef GPCGEN_INTERNAL_H
 #define GPCGEN_INTERNAL_H
@@ -189,8 +201,11 @@ typedef struct {
 /* Reals of the N stage arrays (the prepared factorisation), and the tau / sign entries: N cols. */
 size_t gpcgen_ric_size(int nx, int nu, int ny, int N);
 
-/* Sizes and the dense column layout (off, row_end must point to cols entries). */
-void gpcgen_ric_init(gpcgen_ric *r);
+/* Bytes of the recursion's work (gpcgen_internal.h's convention); gpcgen_ric_init lays it out and
+ * sets the dims, the sizes and the dense column layout. rank_rtol, Qy, Qu and z (Nu nu, the
+ * loop's decisions) are the caller's to set. */
+size_t gpcgen_ric_worksize(int nx, int nu, int ny, int N, int Nu);
+void gpcgen_ric_init(gpcgen_ric *r, void *mem, int nx, int nu, int ny, int N, int Nu, int N0, int incremental);
 
 /* The stage model of the recursion, At, Ad, Bs, Cs, from A (nx x nx), B (nx x nu), C (ny x nx):
  * gpcgen_ric_factor builds it first; it is one copy, not part of the loop's double-buffered
@@ -288,8 +303,8 @@ typedef struct {
 size_t gpcgen_ipm_worksize(int nx, int nu, int ny, int N, int Nu, int nz);
 
 /* Lay out its arrays in work (gpcgen_ipm_worksize bytes) for ns <= 2 nz slacks. */
-void gpcgen_ipm_init(gpcgen_ipm *ip, int nx, int nu, int ny, int N, int Nu, int N0, int incremental,
-                     int ns, void *work);
+void gpcgen_ipm_init(gpcgen_ipm *ip, void *work, int nx, int nu, int ny, int N, int Nu, int N0,
+                     int incremental, int ns);
 
 /* Keep the last solve's t and lambda as the start of the next one (the loop calls it when a step
  * succeeds; a solve that did not iterate keeps none), or forget the kept start. */
@@ -363,10 +378,10 @@ typedef struct {
 size_t gpcgen_qp_worksize(int nv, int m);
 
 /* Lay out the solver's arrays in work (gpcgen_qp_worksize bytes). */
-void gpcgen_qp_init(gpcgen_qp *q, int nv, int m, void *work);
+void gpcgen_qp_init(gpcgen_qp *q, void *work, int nv, int m);
 
 /* min ||R x - c||^2 s.t. lo <= A x <= hi (infinite sides: no bound) by the dual active-set method
- * on the least-distance form with M = A R^-1 (controllers/gpc/qp.py). R: nv x nv upper (column-major),
+ * on the least-distance form with M = A R^-1 (docs/solvers.md section 4). R: nv x nv upper (column-major),
  * A, M: m x nv (column-major). working (m, or NULL): in, the warm-start sides (+1, -1, 0); out, the
  * final working set. x (nv) the minimiser (the last iterate unless optimal), mult (m) the
  * multipliers of J (grad J + A^T mult = 0), *iterations additions plus removals. */
@@ -377,5 +392,97 @@ gpcgen_qp_status gpcgen_qp_solve(gpcgen_qp *q, const gpcgen_real *R, const gpcge
 
 /* Back substitution R x = b (R: n x n upper, column-major), b overwritten; 1 on a zero pivot. */
 int gpcgen_qp_back(int n, const gpcgen_real *R, gpcgen_real *b);
+
+/* ---- bounds.c ----------------------------------------------------------------------------- */
+
+/* The condensed rows of one preparation (double-buffered with the rest of the loop's state). */
+typedef struct {
+    gpcgen_real *Rd;   /* nv x nv: blockdiag(R_1, diag(rho)), R_1 the dense triangle (stack order) */
+    gpcgen_real *Acon; /* mq x nv: the constraint rows (the soft output rows depend on the model) */
+    gpcgen_real *Mq;   /* mq x nv: Acon Rd^-1 (least-distance rows) */
+    int *working;      /* mq: the final working set (warm start of the next step) */
+    int ld_ready;      /* Rd and Mq built for this preparation (on the first solve that needs them) */
+} gpcgen_bounds_rows;
+
+/* The bounds of the settings and the work of their solvers (bounds.c's header comment): the
+ * condensed formulation (ipm = 0) or the Riccati solver's interior-point method (ipm = 1). */
+typedef struct {
+    int nx, nu, ny, N, Nu, N0, incremental, nzmax, ipm;
+    int n;                 /* Nu nu moves */
+    int has_u, has_du, qp_max_iter;
+    gpcgen_real *u_min, *u_max, *du_min, *du_max; /* nu each, +-inf: no bound */
+    /* soft output bounds on z = Cz X over the criterion steps: nz outputs, one slack per finite
+     * z_min entry (zlo) then per finite z_max entry (zhi); nv unknowns, mq condensed rows */
+    int nz, ns, nlo, nhi, nv, mq;
+    int *zlo, *zhi;             /* nz each */
+    gpcgen_real *Cz;            /* nz x nx */
+    gpcgen_real *z_min, *z_max; /* nz */
+    gpcgen_real *rho, *cslack;  /* 2 nz: sqrt(w / s_ref) and -w / (2 rho) */
+    gpcgen_real *Tz, *Tzn, *Hz, *Sz; /* nz x nx twice, N nz x nu, nz x nu: Markov parameters of z */
+    gpcgen_real *fz, *xs, *xsn; /* N nz, nx, nx: free response of z */
+    gpcgen_real *Acon0;         /* mq x nv: the constant rows */
+    gpcgen_real *Rinv;          /* n x n */
+    gpcgen_real *lo, *hi, *mult; /* mq */
+    gpcgen_real *xq, *cext, *Az; /* nv, nv, mq */
+    gpcgen_qp qp;
+    void *qp_work;
+    gpcgen_ipm ipm_state;
+    void *ipm_work;
+} gpcgen_bounds;
+
+/* What the bounds of a step read of the prepared state. */
+typedef struct {
+    const gpcgen_real *A, *B, *e;      /* the discrete model: nx x nx, nx x nu, nx */
+    const gpcgen_real *M, *tau, *sign; /* its prepared factorisation (gpc.c's or riccati.c's) */
+    const gpcgen_real *u;              /* u(k-1), the model input of the last step */
+    const gpcgen_gpc *gpc;             /* condensed: the unconstrained solution (rhs), c1, off */
+    const gpcgen_ric *ric;             /* riccati: the recursion after gpcgen_ric_solve */
+} gpcgen_bounds_model;
+
+/* What the bounds of a step report. */
+typedef struct {
+    int iterations, active, warn; /* warn: the solver stopped early */
+    gpcgen_qp_status status;
+} gpcgen_bounds_result;
+
+/* Bytes of the bounds' work for nz soft outputs; gpcgen_bounds_init lays it out. */
+size_t gpcgen_bounds_worksize(int nx, int nu, int ny, int N, int Nu, int N0, int incremental, int nz,
+                              int ipm);
+void gpcgen_bounds_init(gpcgen_bounds *b, void *mem, int nx, int nu, int ny, int N, int Nu, int N0,
+                        int incremental, int nz, int ipm);
+
+/* Bytes of one preparation's condensed rows (0 for ipm = 1); gpcgen_bounds_rows_init lays them out. */
+size_t gpcgen_bounds_rows_worksize(int nu, int N, int Nu, int N0, int nz, int ipm);
+void gpcgen_bounds_rows_init(gpcgen_bounds_rows *rows, void *mem, int nu, int N, int Nu, int N0, int nz,
+                             int ipm);
+
+/* Settings without dims.constrained: GPCGEN_ERR_BOUNDS when they give any bound. */
+gpcgen_status gpcgen_bounds_none(const gpcgen_settings *s);
+
+/* Check and copy the bounds of the settings (C: the outputs' map, Cz's default), lay out the
+ * constant rows (condensed) or the interior-point method (riccati). */
+gpcgen_status gpcgen_bounds_setup(gpcgen_bounds *b, const gpcgen_settings *s, const gpcgen_real *C);
+
+/* The cold working set of the condensed rows: the slacks at their bound s = 0. */
+void gpcgen_bounds_cold(const gpcgen_bounds *b, gpcgen_bounds_rows *rows);
+
+/* The condensed rows of the model A, B (the hard rows constant, the soft rows from the model). */
+void gpcgen_bounds_rows_prepare(gpcgen_bounds *b, const gpcgen_real *A, const gpcgen_real *B,
+                                gpcgen_bounds_rows *rows);
+
+/* The bounds on the decisions z (Nu nu, the unconstrained sequence on entry) of this step at the
+ * estimate X: unchanged when it meets them, else the solver's, its first move projected onto
+ * the first step's hard bounds, and *cost its criterion. rows: the condensed rows of cur's
+ * preparation (their least-distance form built on demand), next: the working set of the next
+ * step (condensed; unused by the Riccati solver's, whose start the interior-point method keeps).
+ * GPCGEN_ERR_INFEASIBLE_INPUT when u(k-1) cannot reach [u_min, u_max] in one move. */
+gpcgen_status gpcgen_bounds_step_condensed(gpcgen_bounds *b, const gpcgen_bounds_model *cur,
+                                           const gpcgen_real *X, gpcgen_bounds_rows *rows,
+                                           gpcgen_bounds_rows *next, gpcgen_real *z, gpcgen_real *cost,
+                                           gpcgen_bounds_result *res);
+gpcgen_status gpcgen_bounds_step_riccati(gpcgen_bounds *b, const gpcgen_bounds_model *cur,
+                                         const gpcgen_real *X, gpcgen_bounds_rows *rows,
+                                         gpcgen_bounds_rows *next, gpcgen_real *z, gpcgen_real *cost,
+                                         gpcgen_bounds_result *res);
 
 #endif /* GPCGEN_INTERNAL_H */

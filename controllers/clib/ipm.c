@@ -29,7 +29,7 @@
  *
  * Soft output bounds (ns > 0 slacks) take stage arrays of their own (ipm_soft.c); the rows of a
  * solve, their values, weights and merged rows are ipm_rows.c's. Nothing is allocated: every
- * array is laid out by the loop (gpcgen_ipm_worksize bytes).
+ * array is laid out by the caller (gpcgen_ipm_worksize bytes, gpcgen_internal.h's convention).
  */
 #include <string.h>
 
@@ -111,8 +111,8 @@ static void *cut(char **p, size_t bytes)
     return out;
 }
 
-void gpcgen_ipm_init(gpcgen_ipm *ip, int nx, int nu, int ny, int N, int Nu, int N0, int incremental,
-                     int ns, void *work)
+void gpcgen_ipm_init(gpcgen_ipm *ip, void *work, int nx, int nu, int ny, int N, int Nu, int N0,
+                     int incremental, int ns)
 {
     char *p = (char *)work;
     const size_t R = sizeof(gpcgen_real), I = sizeof(int), Z = sizeof(size_t);

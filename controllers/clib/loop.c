@@ -98,13 +98,9 @@ typedef struct {
     gpcgen_real *Mg;    /* the GPC stack's factorisation, profile storage; or the Riccati stage arrays */
     gpcgen_real *tau;   /* Nu nu (Riccati: N (nx + 2 nu)) */
     gpcgen_real *sign;  /* likewise */
-    /* constrained (sizes for nv = Nu nu + ns unknowns and mq rows, see the controller): */
-    gpcgen_real *Rd;   /* nv x nv: blockdiag(R_1, diag(rho)), R_1 the dense triangle (stack
-                          order) */
-    gpcgen_real *Acon; /* mq x nv: the constraint rows (the soft output rows depend on the model) */
-    gpcgen_real *Mq;    /* mq x nv: Acon Rd^-1 (least-distance rows) */
-    int *working;  /* mq: the final working set (warm start of the next step) */
-    int ld_ready;  /* Rd and Mq built for this preparation (built on the first solve that needs them) */
+    /* constrained, condensed: the bounds' rows of this preparation (bounds.c) */
+    gpcgen_bounds_rows rows;
+    void *rows_work;
     long steps;
     gpcgen_stats stats;
 } gg_state;
@@ -147,30 +143,13 @@ struct gpcgen_controller {
     gpcgen_real *xf;           /* nxp */
     /* GPC */
     gpcgen_gpc gpc;
-    gpcgen_solver solver; /* dims.solver resolved: condensed or riccati */
+    const struct gg_solver *solver; /* dims.solver resolved: the table entry of its functions */
     gpcgen_ric ric;
-    /* constraints (dims.constrained): rows du(k+j)[l] at j nu + l, then u(k+j)[l] at n + j nu + l;
-     * columns in the stack's order, decision (j, l) at (Nu - 1 - j) nu + l */
-    int constrained, has_u, has_du, qp_max_iter;
-    gpcgen_real *u_min, *u_max, *du_min, *du_max; /* nu each, +-inf: no bound */
-    /* soft output bounds on z = Cz X over the criterion steps (dims.nz outputs): one slack per
-     * finite z_min entry (zlo) then per finite z_max entry (zhi), columns n.. of the unknowns;
-     * rows after the 2n hard ones: (N - N0) nlo lower rows, (N - N0) nhi upper rows, ns slacks */
-    int nz, ns, nlo, nhi, nv, mq;
-    int *zlo, *zhi;       /* nz each */
-    gpcgen_real *Cz;           /* nz x nx */
-    gpcgen_real *z_min, *z_max; /* nz */
-    gpcgen_real *rho, *cslack; /* 2 nz: GG_SQRT(w / s_ref) and -w / (2 rho) (controllers.gpc.controller) */
-    gpcgen_real *Tz, *Tzn, *Hz, *Sz; /* nz x nx twice, nz x nu twice: Markov parameters of z */
-    gpcgen_real *fz, *xs, *xsn; /* N nz, nx, nx: free response of z */
-    gpcgen_real *Acon0;        /* mq x nv: the constant rows */
-    gpcgen_real *Rinv;         /* n x n */
-    gpcgen_real *lo, *hi, *mult; /* mq */
-    gpcgen_real *xq, *cext, *Az; /* nv, nv, mq */
-    gpcgen_qp qp;
-    void *qp_work;
-    gpcgen_ipm ipm;       /* the Riccati solver's interior-point method (its bounds) */
-    void *ipm_work;
+    void *ric_work;
+    /* bounds (dims.constrained): bounds.c */
+    int constrained;
+    gpcgen_bounds bounds;
+    void *bounds_work;
     gg_state state[2];
     int active;
 };
@@ -265,6 +244,161 @@ static gpcgen_solver auto_solver(const gpcgen_dims *d)
                : GPCGEN_SOLVER_CONDENSED;
 }
 
+/* ---- the solvers ------------------------------------------------------------------------- */
+
+/* The functions of one solver of the GPC criterion: the table below is indexed by the resolved
+ * gpcgen_solver, and it is the one place the loop branches on the solver (auto_solver resolves
+ * GPCGEN_SOLVER_AUTO from the dims). */
+typedef struct gg_solver {
+    int ipm; /* the bounds' formulation (bounds.c): the interior-point method on the recursion (1)
+                or the condensed rows of the active-set method (0) */
+    /* its own arrays, and the sizes of the prepared factorisation in a state: *fac reals of Mg,
+     * *nt of tau and sign (a->base NULL: only count) */
+    void (*layout)(const gpcgen_dims *d, gg_arena *a, gpcgen_controller *c, size_t *fac, size_t *nt);
+    void (*init)(gpcgen_controller *ctl);
+    /* the factorisation of the model of nw (and, constrained, what the bounds prepare of it) */
+    gpcgen_status (*factor)(gpcgen_controller *ctl, gg_state *nw);
+    /* the unconstrained decisions into ctl->gpc.z and their cost into ctl->gpc.cost */
+    gpcgen_status (*solve)(gpcgen_controller *ctl, const gg_state *cur, gg_state *nw, const gpcgen_real *w);
+    /* constrained: the bounds of a step (bounds.c), a state's bound rows as created, and the
+     * warm start of the interior-point method kept after a step or forgotten at a reset */
+    gpcgen_status (*bounded)(gpcgen_bounds *b, const gpcgen_bounds_model *cur, const gpcgen_real *X,
+                             gpcgen_bounds_rows *rows, gpcgen_bounds_rows *next, gpcgen_real *z,
+                             gpcgen_real *cost, gpcgen_bounds_result *res);
+    void (*clear)(gpcgen_controller *ctl, gg_state *st);
+    void (*committed)(gpcgen_controller *ctl);
+    void (*reset)(gpcgen_controller *ctl);
+    /* after a failed preparation: what of the solver is not in the state, rebuilt from cur */
+    void (*restore)(gpcgen_controller *ctl, const gg_state *cur);
+} gg_solver;
+
+/* the condensed QR: the GPC's stack and its arrays (gpc.c) */
+static void condensed_layout(const gpcgen_dims *d, gg_arena *a, gpcgen_controller *c, size_t *fac, size_t *nt)
+{
+    const size_t nx = (size_t)d->nx, nu = (size_t)d->nu, ny = (size_t)d->ny, N = (size_t)d->N;
+    const size_t n = (size_t)d->Nu * nu, m = (size_t)(d->N - d->N0) * ny + (size_t)d->Nu * nu;
+    c->gpc.Tc = TAKE_D(a, ny * nx);
+    c->gpc.Tn = TAKE_D(a, ny * nx);
+    c->gpc.At = TAKE_D(a, nx * nx);
+    c->gpc.Bt = TAKE_D(a, nu * nx);
+    c->gpc.QyT = TAKE_D(a, ny * ny);
+    c->gpc.h = TAKE_D(a, ny * nu);
+    c->gpc.Qh = TAKE_D(a, N * ny * nu);
+    c->gpc.Qs = TAKE_D(a, N * ny * nu);
+    c->gpc.f = TAKE_D(a, N * ny);
+    c->gpc.x = TAKE_D(a, nx);
+    c->gpc.xn = TAKE_D(a, nx);
+    c->gpc.off = TAKE_Z(a, n);
+    c->gpc.row_end = TAKE_I(a, n);
+    c->gpc.row_step = TAKE_I(a, m);
+    c->gpc.row_index = TAKE_I(a, m);
+    c->gpc.rhs = TAKE_D(a, m);
+    c->gpc.c1 = d->constrained ? TAKE_D(a, n) : NULL;
+    *fac = gpcgen_gpc_profile_size(d->nu, d->ny, d->N, d->Nu, d->N0);
+    *nt = n;
+}
+
+static void condensed_init(gpcgen_controller *ctl)
+{
+    gpcgen_gpc_init(&ctl->gpc);
+}
+
+static gpcgen_status condensed_factor(gpcgen_controller *ctl, gg_state *nw)
+{
+    const gpcgen_status st = gpcgen_gpc_factor(&ctl->gpc, nw->A, nw->B, ctl->C, nw->Mg, nw->tau, nw->sign);
+    if (st == GPCGEN_OK && ctl->constrained) { /* the bound rows of the model (bounds.c) */
+        gpcgen_bounds_rows_prepare(&ctl->bounds, nw->A, nw->B, &nw->rows);
+    }
+    return st;
+}
+
+static gpcgen_status condensed_solve(gpcgen_controller *ctl, const gg_state *cur, gg_state *nw,
+                                     const gpcgen_real *w)
+{
+    return gpcgen_gpc_solve(&ctl->gpc, cur->A, cur->B, cur->e, ctl->C, cur->Mg, cur->tau, cur->sign,
+                            nw->xhat, w);
+}
+
+static void condensed_clear(gpcgen_controller *ctl, gg_state *st)
+{
+    gpcgen_bounds_cold(&ctl->bounds, &st->rows);
+}
+
+/* the condensed solver keeps all it prepares, and its warm start, in the state */
+static void condensed_none(gpcgen_controller *ctl)
+{
+    (void)ctl;
+}
+
+static void condensed_restore(gpcgen_controller *ctl, const gg_state *cur)
+{
+    (void)ctl;
+    (void)cur;
+}
+
+/* the Riccati recursion: its stage arrays and work (riccati.c) */
+static void riccati_layout(const gpcgen_dims *d, gg_arena *a, gpcgen_controller *c, size_t *fac, size_t *nt)
+{
+    c->ric_work = take(a, gpcgen_ric_worksize(d->nx, d->nu, d->ny, d->N, d->Nu));
+    *fac = gpcgen_ric_size(d->nx, d->nu, d->ny, d->N);
+    *nt = (size_t)d->N * ((size_t)d->nx + 2 * (size_t)d->nu);
+}
+
+static void riccati_init(gpcgen_controller *ctl)
+{
+    const gpcgen_dims *d = &ctl->dims;
+    gpcgen_ric_init(&ctl->ric, ctl->ric_work, d->nx, d->nu, d->ny, d->N, d->Nu, d->N0, d->incremental);
+}
+
+static gpcgen_status riccati_factor(gpcgen_controller *ctl, gg_state *nw)
+{
+    return gpcgen_ric_factor(&ctl->ric, nw->A, nw->B, ctl->C, nw->Mg, nw->tau, nw->sign);
+}
+
+static gpcgen_status riccati_solve(gpcgen_controller *ctl, const gg_state *cur, gg_state *nw,
+                                   const gpcgen_real *w)
+{
+    const gpcgen_status st = gpcgen_ric_solve(&ctl->ric, cur->A, cur->e, ctl->C, cur->Mg, cur->tau,
+                                              cur->sign, nw->xhat, w);
+    ctl->gpc.cost = ctl->ric.cost;
+    return st;
+}
+
+static void riccati_clear(gpcgen_controller *ctl, gg_state *st)
+{
+    (void)ctl;
+    (void)st;
+}
+
+static void riccati_committed(gpcgen_controller *ctl)
+{
+    gpcgen_ipm_keep(&ctl->bounds.ipm_state); /* this solve's point starts the next */
+}
+
+static void riccati_reset(gpcgen_controller *ctl)
+{
+    gpcgen_ipm_forget(&ctl->bounds.ipm_state); /* the first solve after a reset starts cold */
+}
+
+/* A failed preparation may have left the recursion's stage model at the failed model
+ * (gpcgen_ric_stage_model): rebuild it from the state that stays current. */
+static void riccati_restore(gpcgen_controller *ctl, const gg_state *cur)
+{
+    gpcgen_ric_stage_model(&ctl->ric, cur->A, cur->B, ctl->C);
+}
+
+static const gg_solver SOLVERS[2] = {
+    [GPCGEN_SOLVER_CONDENSED] = {0, condensed_layout, condensed_init, condensed_factor, condensed_solve, gpcgen_bounds_step_condensed,
+     condensed_clear, condensed_none, condensed_none, condensed_restore},
+    [GPCGEN_SOLVER_RICCATI] = {1, riccati_layout, riccati_init, riccati_factor, riccati_solve, gpcgen_bounds_step_riccati,
+     riccati_clear, riccati_committed, riccati_reset, riccati_restore},
+};
+
+static const gg_solver *solver_of(const gpcgen_dims *d)
+{
+    return &SOLVERS[auto_solver(d)];
+}
+
 /* Lay out every array; with a->base == NULL only the size is computed. */
 static void layout(const gpcgen_dims *d, gg_arena *a, gpcgen_controller *ctl)
 {
@@ -272,21 +406,14 @@ static void layout(const gpcgen_dims *d, gg_arena *a, gpcgen_controller *ctl)
     const size_t nx = (size_t)d->nx, nu = (size_t)d->nu, ny = (size_t)d->ny, nf = (size_t)d->nf;
     const size_t nxp = nx + (d->incremental ? nu : 0);
     const size_t nb = nf + 1;
-    const size_t nq = (size_t)d->nq, nr = (size_t)d->nr, N = (size_t)d->N;
+    const size_t nq = (size_t)d->nq, nr = (size_t)d->nr;
     const size_t mW0 = nr + nxp + nq, nW = ny + nxp;
     const size_t mW = mW0 > nW ? mW0 : nW;
-    const size_t n = (size_t)d->Nu * nu, m = (size_t)(d->N - d->N0) * ny + (size_t)d->Nu * nu;
-    /* constrained: at most 2 nz slacks and 2 (N - N0) nz soft rows */
-    const size_t nz = (size_t)d->nz, nv = n + 2 * nz;
-    const size_t mq = 2 * n + 2 * (size_t)(d->N - d->N0) * nz + 2 * nz;
-    /* Riccati: stage state rn = nx + nu, columns rc = nu + rn, P rows rp = max(rn, ny). Only the
-     * resolved solver's arrays are taken: its prepared factorisation in the states' Mg, tau and
-     * sign (the condensed profile and n reflectors, or N stage arrays of rc reflectors each) */
-    const int riccati = auto_solver(d) == GPCGEN_SOLVER_RICCATI;
-    const size_t rn = nx + nu, rc = nu + rn, rp = rn > ny ? rn : ny;
-    const size_t fac = riccati ? gpcgen_ric_size(d->nx, d->nu, d->ny, d->N)
-                               : gpcgen_gpc_profile_size(d->nu, d->ny, d->N, d->Nu, d->N0);
-    const size_t nt = riccati ? N * rc : n;
+    const size_t n = (size_t)d->Nu * nu;
+    /* only the resolved solver's arrays are taken: its prepared factorisation in the states' Mg,
+     * tau and sign (fac and nt entries) */
+    const gg_solver *sv = solver_of(d);
+    size_t fac, nt;
     int s;
     gpcgen_controller tmp;
     gpcgen_controller *c = ctl != NULL ? ctl : &tmp;
@@ -328,89 +455,10 @@ static void layout(const gpcgen_dims *d, gg_arena *a, gpcgen_controller *ctl)
     c->innov = TAKE_D(a, ny);
     c->xf = TAKE_D(a, nxp);
     c->gpc.z = TAKE_D(a, n); /* the decisions of either solver (ric.z points here) */
-    if (!riccati) {
-        c->gpc.Tc = TAKE_D(a, ny * nx);
-        c->gpc.Tn = TAKE_D(a, ny * nx);
-        c->gpc.At = TAKE_D(a, nx * nx);
-        c->gpc.Bt = TAKE_D(a, nu * nx);
-        c->gpc.QyT = TAKE_D(a, ny * ny);
-        c->gpc.h = TAKE_D(a, ny * nu);
-        c->gpc.Qh = TAKE_D(a, N * ny * nu);
-        c->gpc.Qs = TAKE_D(a, N * ny * nu);
-        c->gpc.f = TAKE_D(a, N * ny);
-        c->gpc.x = TAKE_D(a, nx);
-        c->gpc.xn = TAKE_D(a, nx);
-        c->gpc.off = TAKE_Z(a, n);
-        c->gpc.row_end = TAKE_I(a, n);
-        c->gpc.row_step = TAKE_I(a, m);
-        c->gpc.row_index = TAKE_I(a, m);
-        c->gpc.rhs = TAKE_D(a, m);
-        c->gpc.c1 = d->constrained ? TAKE_D(a, n) : NULL;
-    } else {
-        c->ric.Ad = TAKE_D(a, rn * rn);
-        c->ric.At = TAKE_D(a, rn * rn);
-        c->ric.Bs = TAKE_D(a, rn * nu);
-        c->ric.Cs = TAKE_D(a, ny * rn);
-        c->ric.P = TAKE_D(a, rp * rn);
-        c->ric.off = TAKE_Z(a, rc);
-        c->ric.row_end = TAKE_I(a, rc);
-        c->ric.b = TAKE_D(a, nu + ny + rp);
-        c->ric.p = TAKE_D(a, rp);
-        c->ric.cv = TAKE_D(a, n);
-        c->ric.fe = TAKE_D(a, N * ny);
-        c->ric.wq = TAKE_D(a, N * ny);
-        c->ric.x = TAKE_D(a, nx);
-        c->ric.xn = TAKE_D(a, nx);
-        c->ric.xs = TAKE_D(a, rn);
-        c->ric.xsn = TAKE_D(a, rn);
-        c->ric.d = TAKE_D(a, nu > ny ? nu : ny);
-        c->ric.yq = TAKE_D(a, ny);
-    }
+    sv->layout(d, a, c, &fac, &nt);
     if (d->constrained) {
-        c->u_min = TAKE_D(a, nu);
-        c->u_max = TAKE_D(a, nu);
-        c->du_min = TAKE_D(a, nu);
-        c->du_max = TAKE_D(a, nu);
-    }
-    if (d->constrained && riccati) {
-        c->ipm_work = take(a, gpcgen_ipm_worksize(d->nx, d->nu, d->ny, d->N, d->Nu, d->nz));
-    }
-    if (d->constrained && riccati && nz > 0) { /* the soft bounds and the z offsets of the stage rows */
-        c->zlo = TAKE_I(a, nz);
-        c->zhi = TAKE_I(a, nz);
-        c->Cz = TAKE_D(a, nz * nx);
-        c->z_min = TAKE_D(a, nz);
-        c->z_max = TAKE_D(a, nz);
-        c->rho = TAKE_D(a, 2 * nz);
-        c->cslack = TAKE_D(a, 2 * nz);
-        c->fz = TAKE_D(a, N * nz);
-        c->xs = TAKE_D(a, nx);
-        c->xsn = TAKE_D(a, nx);
-    }
-    if (d->constrained && !riccati) {
-        c->zlo = TAKE_I(a, nz + 1);
-        c->zhi = TAKE_I(a, nz + 1);
-        c->Cz = TAKE_D(a, nz * nx);
-        c->z_min = TAKE_D(a, nz);
-        c->z_max = TAKE_D(a, nz);
-        c->rho = TAKE_D(a, 2 * nz);
-        c->cslack = TAKE_D(a, 2 * nz);
-        c->Tz = TAKE_D(a, nz * nx);
-        c->Tzn = TAKE_D(a, nz * nx);
-        c->Hz = TAKE_D(a, N * nz * nu);
-        c->Sz = TAKE_D(a, nz * nu);
-        c->fz = TAKE_D(a, N * nz);
-        c->xs = TAKE_D(a, nx);
-        c->xsn = TAKE_D(a, nx);
-        c->Acon0 = TAKE_D(a, mq * nv);
-        c->Rinv = TAKE_D(a, n * n);
-        c->lo = TAKE_D(a, mq);
-        c->hi = TAKE_D(a, mq);
-        c->mult = TAKE_D(a, mq);
-        c->xq = TAKE_D(a, nv);
-        c->cext = TAKE_D(a, nv);
-        c->Az = TAKE_D(a, mq);
-        c->qp_work = take(a, gpcgen_qp_worksize((int)nv, (int)mq));
+        c->bounds_work = take(a, gpcgen_bounds_worksize(d->nx, d->nu, d->ny, d->N, d->Nu, d->N0,
+                                                        d->incremental, d->nz, sv->ipm));
     }
     for (s = 0; s < 2; ++s) {
         gg_state *st = &c->state[s];
@@ -427,11 +475,8 @@ static void layout(const gpcgen_dims *d, gg_arena *a, gpcgen_controller *ctl)
         st->Mg = TAKE_D(a, fac);
         st->tau = TAKE_D(a, nt);
         st->sign = TAKE_D(a, nt);
-        if (d->constrained && !riccati) {
-            st->Rd = TAKE_D(a, nv * nv);
-            st->Acon = TAKE_D(a, mq * nv);
-            st->Mq = TAKE_D(a, mq * nv);
-            st->working = TAKE_I(a, mq);
+        if (d->constrained) {
+            st->rows_work = take(a, gpcgen_bounds_rows_worksize(d->nu, d->N, d->Nu, d->N0, d->nz, sv->ipm));
         }
     }
     c->kf.mW = (int)mW;
@@ -652,15 +697,6 @@ static int finite_or_null(int n, const gpcgen_real *x)
     return x == NULL || gpcgen_la_finite(n, x);
 }
 
-/* The cold working set: the slacks at their bound s = 0 (dual feasible: soft_weight > 0). */
-static void cold_working(const gpcgen_controller *ctl, int *working)
-{
-    int r;
-    for (r = 0; r < ctl->mq; ++r) {
-        working[r] = r >= ctl->mq - ctl->ns ? -1 : 0;
-    }
-}
-
 /* The state st as created: prior x0, input u0 (NULL: zeros), nothing prepared yet. */
 static void clear_state(gpcgen_controller *ctl, gg_state *st, const gpcgen_real *x0,
                         const gpcgen_real *u0)
@@ -681,143 +717,12 @@ static void clear_state(gpcgen_controller *ctl, gg_state *st, const gpcgen_real 
     memset(st->e, 0, (size_t)nx * sizeof(gpcgen_real));
     memset(st->S, 0, (size_t)nxp * nxp * sizeof(gpcgen_real));
     memset(st->kfg, 0, (size_t)nxp * ny * sizeof(gpcgen_real));
-    if (ctl->constrained && ctl->solver != GPCGEN_SOLVER_RICCATI) {
-        cold_working(ctl, st->working);
+    if (ctl->constrained) {
+        ctl->solver->clear(ctl, st);
     }
     st->steps = 0;
     memset(&st->stats, 0, sizeof(st->stats));
     st->stats.nxp = nxp;
-}
-
-/* 1 if v is a usable lower (upper = 0) or upper (upper = 1) bound: not NaN, not the infinity on
- * the wrong side */
-static int bound_ok(gpcgen_real v, int upper)
-{
-    if (isnan(v)) {
-        return 0;
-    }
-    return upper ? v != -GG_INF : v != GG_INF;
-}
-
-/* Copy and check the bounds of the settings, lay out the constant constraint rows. */
-static gpcgen_status setup_bounds(gpcgen_controller *ctl, const gpcgen_settings *s)
-{
-    const int nu = ctl->dims.nu, Nu = ctl->dims.Nu, n = ctl->gpc.n, nx = ctl->dims.nx;
-    const int nz = ctl->dims.nz, steps = ctl->dims.N - ctl->dims.N0;
-    const int any = s->u_min != NULL || s->u_max != NULL || s->du_min != NULL || s->du_max != NULL;
-    const int soft = s->z_min != NULL || s->z_max != NULL;
-    int l, j, i, m, nv, a;
-    ctl->constrained = ctl->dims.constrained;
-    if (!ctl->constrained) {
-        return any || soft || s->Cz != NULL ? GPCGEN_ERR_BOUNDS : GPCGEN_OK;
-    }
-    /* soft output bounds: nz outputs z = Cz X (Cz NULL: C, nz = ny) */
-    if ((soft && nz < 1) || (!soft && (nz > 0 || s->Cz != NULL)) || (s->Cz == NULL && soft && nz != ctl->dims.ny)) {
-        return GPCGEN_ERR_DIMENSIONS;
-    }
-    ctl->nz = soft ? nz : 0;
-    ctl->nlo = ctl->nhi = 0;
-    for (l = 0; l < ctl->nz; ++l) {
-        const gpcgen_real a0 = s->z_min != NULL ? s->z_min[l] : -GG_INF;
-        const gpcgen_real b0 = s->z_max != NULL ? s->z_max[l] : GG_INF;
-        const gpcgen_real w = s->soft_weight != NULL ? s->soft_weight[l] : GG_R(1e6);
-        if (!bound_ok(a0, 0) || !bound_ok(b0, 1) || a0 > b0) {
-            return GPCGEN_ERR_BOUNDS;
-        }
-        if (!(isfinite(w) && w > GG_R(0.0))) {
-            return GPCGEN_ERR_SETTINGS;
-        }
-        ctl->z_min[l] = a0;
-        ctl->z_max[l] = b0;
-        if (isfinite(a0)) {
-            ctl->zlo[ctl->nlo++] = l;
-        }
-        if (isfinite(b0)) {
-            ctl->zhi[ctl->nhi++] = l;
-        }
-    }
-    if (ctl->nz > 0) {
-        const gpcgen_real *Cz = s->Cz != NULL ? s->Cz : ctl->C;
-        if (!gpcgen_la_finite(ctl->nz * nx, Cz)) {
-            return GPCGEN_ERR_SETTINGS;
-        }
-        memcpy(ctl->Cz, Cz, (size_t)ctl->nz * nx * sizeof(gpcgen_real));
-    }
-    ctl->ns = ctl->nlo + ctl->nhi;
-    /* slack s of output l costs w s + w / s_ref s^2, s_ref = 100 scale_l (controllers.gpc.controller.SLACK_REF) */
-    for (a = 0; a < ctl->ns; ++a) {
-        const int lz = a < ctl->nlo ? ctl->zlo[a] : ctl->zhi[a - ctl->nlo];
-        const gpcgen_real lo0 = ctl->z_min[lz], hi0 = ctl->z_max[lz];
-        const gpcgen_real w = s->soft_weight != NULL ? s->soft_weight[lz] : GG_R(1e6);
-        gpcgen_real scale = 0.0;
-        if (isfinite(lo0) && GG_FABS(lo0) > scale) scale = GG_FABS(lo0);
-        if (isfinite(hi0) && GG_FABS(hi0) > scale) scale = GG_FABS(hi0);
-        if (isfinite(lo0) && isfinite(hi0) && GG_FABS(hi0 - lo0) > scale) {
-            scale = GG_FABS(hi0 - lo0);
-        }
-        if (scale == GG_R(0.0)) scale = GG_R(1.0);
-        ctl->rho[a] = GG_SQRT(w / (GG_R(100.0) * scale));
-        ctl->cslack[a] = -w / (GG_R(2.0) * ctl->rho[a]);
-    }
-    nv = ctl->nv = n + ctl->ns;
-    m = ctl->mq = 2 * n + steps * ctl->ns + ctl->ns;
-    if (s->qp_max_iter < 1) {
-        return GPCGEN_ERR_SETTINGS;
-    }
-    ctl->qp_max_iter = s->qp_max_iter;
-    ctl->has_u = ctl->has_du = 0;
-    for (l = 0; l < nu; ++l) {
-        const gpcgen_real a = s->u_min != NULL ? s->u_min[l] : -GG_INF;
-        const gpcgen_real b = s->u_max != NULL ? s->u_max[l] : GG_INF;
-        const gpcgen_real c = s->du_min != NULL ? s->du_min[l] : -GG_INF;
-        const gpcgen_real d = s->du_max != NULL ? s->du_max[l] : GG_INF;
-        if (!bound_ok(a, 0) || !bound_ok(b, 1) || !bound_ok(c, 0) || !bound_ok(d, 1) || a > b
-            || c > GG_R(0.0) || d < GG_R(0.0)) {
-            return GPCGEN_ERR_BOUNDS;
-        }
-        ctl->u_min[l] = a;
-        ctl->u_max[l] = b;
-        ctl->du_min[l] = c;
-        ctl->du_max[l] = d;
-        ctl->has_u |= isfinite(a) || isfinite(b);
-        ctl->has_du |= isfinite(c) || isfinite(d);
-    }
-    if (ctl->solver == GPCGEN_SOLVER_RICCATI) { /* the stage rows of the bounds are made per solve */
-        gpcgen_ipm_init(&ctl->ipm, nx, nu, ctl->dims.ny, ctl->dims.N, Nu, ctl->dims.N0, ctl->dims.incremental,
-                        ctl->ns, ctl->ipm_work);
-        return GPCGEN_OK;
-    }
-    memset(ctl->Acon0, 0, (size_t)m * nv * sizeof(gpcgen_real));
-    for (j = 0; j < Nu; ++j) {
-        for (l = 0; l < nu; ++l) {
-            const int r = j * nu + l, col = (Nu - 1 - j) * nu + l;
-            ctl->Acon0[r + (size_t)col * m] = 1.0; /* du(k+j): du itself, or u(k+j) - u(k+j-1) */
-            if (!ctl->dims.incremental && j > 0) {
-                ctl->Acon0[r + (size_t)(col + nu) * m] = -1.0;
-            }
-            if (ctl->dims.incremental) { /* u(k+j) = u(k-1) + du(k) + ... + du(k+j) */
-                for (i = 0; i <= j; ++i) {
-                    ctl->Acon0[n + r + (size_t)((Nu - 1 - i) * nu + l) * m] = 1.0;
-                }
-            } else {
-                ctl->Acon0[n + r + (size_t)col * m] = 1.0;
-            }
-        }
-    }
-    /* the slack columns of the soft rows (z + s_lo >= z_min, z - s_hi <= z_max) and s >= 0 */
-    for (i = 0; i < steps; ++i) {
-        for (a = 0; a < ctl->nlo; ++a) {
-            ctl->Acon0[2 * n + i * ctl->nlo + a + (size_t)(n + a) * m] = 1.0;
-        }
-        for (a = 0; a < ctl->nhi; ++a) {
-            ctl->Acon0[2 * n + steps * ctl->nlo + i * ctl->nhi + a + (size_t)(n + ctl->nlo + a) * m] = -1.0;
-        }
-    }
-    for (a = 0; a < ctl->ns; ++a) {
-        ctl->Acon0[2 * n + steps * ctl->ns + a + (size_t)(n + a) * m] = 1.0;
-    }
-    gpcgen_qp_init(&ctl->qp, nv, m, ctl->qp_work);
-    return GPCGEN_OK;
 }
 
 gpcgen_status gpcgen_create(const gpcgen_dims *dims, const gpcgen_model *model,
@@ -960,27 +865,26 @@ gpcgen_status gpcgen_create(const gpcgen_dims *dims, const gpcgen_model *model,
     ctl->gpc.rank_rtol = s->rank_rtol;
     ctl->gpc.Qy = ctl->Qy;
     ctl->gpc.Qu = ctl->Qu;
-    ctl->solver = auto_solver(&d);
-    ctl->gpc.n = d.Nu * nu; /* the decisions' count, for the bounds of either solver */
+    ctl->solver = solver_of(&d);
+    ctl->gpc.n = d.Nu * nu; /* the decisions' count */
     ctl->gpc.m = (d.N - d.N0) * ny + d.Nu * nu;
-    if (ctl->solver == GPCGEN_SOLVER_CONDENSED) {
-        gpcgen_gpc_init(&ctl->gpc);
-    }
-    ctl->ric.nx = nx;
-    ctl->ric.nu = nu;
-    ctl->ric.ny = ny;
-    ctl->ric.N = d.N;
-    ctl->ric.Nu = d.Nu;
-    ctl->ric.N0 = d.N0;
-    ctl->ric.incremental = d.incremental;
     ctl->ric.rank_rtol = s->rank_rtol;
     ctl->ric.Qy = ctl->Qy;
     ctl->ric.Qu = ctl->Qu;
+    ctl->solver->init(ctl);
     ctl->ric.z = ctl->gpc.z;
-    if (ctl->solver == GPCGEN_SOLVER_RICCATI) {
-        gpcgen_ric_init(&ctl->ric);
+    ctl->constrained = d.constrained;
+    if (ctl->constrained) { /* the bounds' work and a state's rows (bounds.c), then the bounds */
+        gpcgen_bounds_init(&ctl->bounds, ctl->bounds_work, nx, nu, ny, d.N, d.Nu, d.N0, d.incremental, d.nz,
+                           ctl->solver->ipm);
+        for (i = 0; i < 2; ++i) {
+            gpcgen_bounds_rows_init(&ctl->state[i].rows, ctl->state[i].rows_work, nu, d.N, d.Nu, d.N0, d.nz,
+                                    ctl->solver->ipm);
+        }
+        st = gpcgen_bounds_setup(&ctl->bounds, s, ctl->C);
+    } else {
+        st = gpcgen_bounds_none(s);
     }
-    st = setup_bounds(ctl, s);
     if (st != GPCGEN_OK) {
         return st;
     }
@@ -1002,15 +906,6 @@ gpcgen_status gpcgen_create(const gpcgen_dims *dims, const gpcgen_model *model,
     return GPCGEN_OK;
 }
 
-/* A failed preparation may have left the Riccati recursion's stage model at the failed model
- * (gpcgen_ric_stage_model): rebuild it from the state that stays current. */
-static void keep_stage_model(gpcgen_controller *ctl, const gg_state *cur)
-{
-    if (ctl->solver == GPCGEN_SOLVER_RICCATI) {
-        gpcgen_ric_stage_model(&ctl->ric, cur->A, cur->B, ctl->C);
-    }
-}
-
 gpcgen_status gpcgen_reset(gpcgen_controller *ctl, const gpcgen_real *x0, const gpcgen_real *u0)
 {
     gpcgen_status st;
@@ -1023,9 +918,9 @@ gpcgen_status gpcgen_reset(gpcgen_controller *ctl, const gpcgen_real *x0, const 
     }
     st = initialise(ctl, x0, u0);
     if (st != GPCGEN_OK) {
-        keep_stage_model(ctl, &ctl->state[ctl->active]);
-    } else if (ctl->constrained && ctl->solver == GPCGEN_SOLVER_RICCATI) {
-        gpcgen_ipm_forget(&ctl->ipm); /* the first solve after a reset starts cold */
+        ctl->solver->restore(ctl, &ctl->state[ctl->active]);
+    } else if (ctl->constrained) {
+        ctl->solver->reset(ctl);
     }
     return st;
 }
@@ -1226,120 +1121,6 @@ static gpcgen_status kalman_step(gpcgen_controller *ctl, const gpcgen_real *S_wa
     return GPCGEN_OK;
 }
 
-/* The rows of z = Cz X over the criterion steps as functions of the moves (stack column order):
- * Markov parameters Cz A^i B, their step response for the incremental algorithm (eq 5) and for
- * the held last input of the absolute one (controllers.gpc.controller._forced), into the soft rows of Acon. */
-static void soft_rows(gpcgen_controller *ctl, const gg_state *nw)
-{
-    const int nx = ctl->dims.nx, nu = ctl->dims.nu, N = ctl->dims.N, N0 = ctl->dims.N0;
-    const int Nu = ctl->dims.Nu, nz = ctl->nz, n = ctl->gpc.n, m = ctl->mq, steps = N - N0;
-    const int inc = ctl->dims.incremental;
-    gpcgen_real *T = ctl->Tz, *Tn = ctl->Tzn, *t, *A = nw->Acon;
-    int i, j, l, o, a, q;
-    memcpy(T, ctl->Cz, (size_t)nz * nx * sizeof(gpcgen_real));
-    for (i = 0; i < N; ++i) { /* Hz_i = Cz A^i B (nz x nu), T = Cz A^i */
-        gpcgen_la_gemm(nz, nu, nx, T, nz, nw->B, nx, ctl->Hz + (size_t)i * nz * nu, nz, 0);
-        gpcgen_la_gemm(nz, nx, nx, T, nz, nw->A, nx, Tn, nz, 0);
-        t = T;
-        T = Tn;
-        Tn = t;
-    }
-    for (i = N0; i < N; ++i) {
-        for (j = 0; j < Nu && j <= i; ++j) {
-            /* block (i, j): H_{i-j} (absolute, j < Nu - 1), else the step response up to i - j */
-            const int held = inc || j == Nu - 1;
-            for (q = 0; q < nz * nu; ++q) {
-                gpcgen_real v = 0.0;
-                if (held) {
-                    int tt;
-                    for (tt = 0; tt <= i - j; ++tt) {
-                        v += ctl->Hz[(size_t)tt * nz * nu + q];
-                    }
-                } else {
-                    v = ctl->Hz[(size_t)(i - j) * nz * nu + q];
-                }
-                ctl->Sz[q] = v;
-            }
-            for (l = 0; l < nu; ++l) {
-                const size_t col = (size_t)((Nu - 1 - j) * nu + l) * m;
-                for (a = 0; a < ctl->nlo; ++a) {
-                    o = ctl->zlo[a];
-                    A[2 * n + (i - N0) * ctl->nlo + a + col] = ctl->Sz[o + (size_t)l * nz];
-                }
-                for (a = 0; a < ctl->nhi; ++a) {
-                    o = ctl->zhi[a];
-                    A[2 * n + steps * ctl->nlo + (i - N0) * ctl->nhi + a + col] = ctl->Sz[o + (size_t)l * nz];
-                }
-            }
-        }
-    }
-}
-
-/* The constraint rows of the prepared model (the hard rows are constant; the soft rows follow
- * the model): all that the feasibility check of the unconstrained solution needs. */
-static void constraint_rows(gpcgen_controller *ctl, gg_state *nw)
-{
-    memcpy(nw->Acon, ctl->Acon0, (size_t)ctl->mq * ctl->nv * sizeof(gpcgen_real));
-    if (ctl->ns > 0) {
-        soft_rows(ctl, nw);
-    }
-    nw->ld_ready = 0;
-}
-
-/* The dense blockdiag(R_1, diag(rho)) of the prepared factorisation and the least-distance rows
- * Mq = Acon Rd^-1 (by R_1^-1, upper triangular, and the sparse hard rows): built only when the
- * unconstrained solution breaks a bound and the solver runs, so that a step whose bounds are
- * inactive costs the unconstrained step plus the feasibility check. A pure function of the
- * prepared state, so building it late changes no number. */
-static void least_distance_rows(gpcgen_controller *ctl, gg_state *nw)
-{
-    const int n = ctl->gpc.n, m = ctl->mq, nv = ctl->nv;
-    gpcgen_real *R = nw->Rd, *Ri = ctl->Rinv;
-    int c, i, k, r;
-    if (nw->ld_ready) {
-        return;
-    }
-    memset(R, 0, (size_t)nv * nv * sizeof(gpcgen_real));
-    for (c = 0; c < n; ++c) {
-        memcpy(R + (size_t)c * nv, nw->Mg + ctl->gpc.off[c], (size_t)(c + 1) * sizeof(gpcgen_real));
-    }
-    for (c = n; c < nv; ++c) {
-        R[c + (size_t)c * nv] = ctl->rho[c - n];
-    }
-    /* R_1^-1 column by column: R x = e_c, x[i] = 0 for i > c */
-    memset(Ri, 0, (size_t)n * n * sizeof(gpcgen_real));
-    for (c = 0; c < n; ++c) {
-        gpcgen_real *x = Ri + (size_t)c * n;
-        x[c] = GG_R(1.0) / R[c + (size_t)c * nv];
-        for (i = c - 1; i >= 0; --i) {
-            gpcgen_real s = 0.0;
-            for (k = i + 1; k <= c; ++k) {
-                s += R[i + (size_t)k * nv] * x[k];
-            }
-            x[i] = -s / R[i + (size_t)i * nv];
-        }
-    }
-    /* Mq[r, :n] = sum_k Acon[r, k] Ri[k, :], Mq[r, n + a] = Acon[r, n + a] / rho_a */
-    memset(nw->Mq, 0, (size_t)m * nv * sizeof(gpcgen_real));
-    for (k = 0; k < n; ++k) {
-        for (r = 0; r < m; ++r) {
-            const gpcgen_real a = nw->Acon[r + (size_t)k * m];
-            if (a == GG_R(0.0)) {
-                continue;
-            }
-            for (c = k; c < n; ++c) {
-                nw->Mq[r + (size_t)c * m] += a * Ri[k + (size_t)c * n];
-            }
-        }
-    }
-    for (c = n; c < nv; ++c) {
-        for (r = 0; r < m; ++r) {
-            nw->Mq[r + (size_t)c * m] = nw->Acon[r + (size_t)c * m] / ctl->rho[c - n];
-        }
-    }
-    nw->ld_ready = 1;
-}
-
 /* Everything that depends on the model, at the prior nw->xp, into nw: prev is the state whose
  * factor warm-starts the Kalman sweeps, or NULL for the preparation at create and reset, which
  * first makes the initial factor into S_init (and counts its updates in
@@ -1379,14 +1160,7 @@ static gpcgen_status prepare(gpcgen_controller *ctl, const gg_state *prev, gpcge
     }
     t1 = now(ctl);
     stats->time_kalman += t1 - t0;
-    if (ctl->solver == GPCGEN_SOLVER_RICCATI) {
-        st = gpcgen_ric_factor(&ctl->ric, nw->A, nw->B, ctl->C, nw->Mg, nw->tau, nw->sign);
-    } else {
-        st = gpcgen_gpc_factor(&ctl->gpc, nw->A, nw->B, ctl->C, nw->Mg, nw->tau, nw->sign);
-    }
-    if (st == GPCGEN_OK && ctl->constrained && ctl->solver != GPCGEN_SOLVER_RICCATI) {
-        constraint_rows(ctl, nw);
-    }
+    st = ctl->solver->factor(ctl, nw);
     stats->time_gpc += now(ctl) - t1;
     return st;
 }
@@ -1420,217 +1194,32 @@ static gpcgen_status initialise(gpcgen_controller *ctl, const gpcgen_real *x0,
     return GPCGEN_OK;
 }
 
-static gpcgen_real clampd(gpcgen_real v, gpcgen_real lo, gpcgen_real hi)
+/* The bounds on the sequence of this step (bounds.c): the unconstrained one if it meets them, else
+ * the constrained solver's. Overwrites ctl->gpc.z and ctl->gpc.cost; *warn = 1 when the solver
+ * stopped early. */
+static gpcgen_status bounded_step(gpcgen_controller *ctl, gg_state *cur, gg_state *nw, int *warn)
 {
-    return v < lo ? lo : (v > hi ? hi : v);
-}
-
-/* The first move into the first step's hard bounds: the iterate's when the solver stopped early;
- * after a solve, a change of the rounding the solver's tolerance allows (which grows with the
- * data: huge references) so that u(k) always meets the bounds. */
-static void project_first(const gpcgen_controller *ctl, const gpcgen_real *base, gpcgen_real *z)
-{
-    int l;
-    for (l = 0; l < ctl->dims.nu; ++l) {
-        gpcgen_real mv = isfinite(z[l]) ? z[l] : GG_R(0.0), u;
-        if (ctl->dims.incremental) {
-            mv = clampd(mv, ctl->du_min[l], ctl->du_max[l]);
-            u = clampd(base[l] + mv, ctl->u_min[l], ctl->u_max[l]);
-            if (ctl->has_du) {
-                u = clampd(u, base[l] + ctl->du_min[l], base[l] + ctl->du_max[l]);
-            }
-            z[l] = u - base[l];
-        } else {
-            u = clampd(mv, ctl->u_min[l], ctl->u_max[l]);
-            if (ctl->has_du) {
-                u = clampd(u, base[l] + ctl->du_min[l], base[l] + ctl->du_max[l]);
-            }
-            z[l] = u;
-        }
+    gpcgen_bounds_model m;
+    gpcgen_bounds_result res;
+    gpcgen_status st;
+    m.A = cur->A;
+    m.B = cur->B;
+    m.e = cur->e;
+    m.M = cur->Mg;
+    m.tau = cur->tau;
+    m.sign = cur->sign;
+    m.u = cur->u;
+    m.gpc = &ctl->gpc;
+    m.ric = &ctl->ric;
+    st = ctl->solver->bounded(&ctl->bounds, &m, nw->xhat, &cur->rows, &nw->rows, ctl->gpc.z, &ctl->gpc.cost,
+                              &res);
+    if (st != GPCGEN_OK) {
+        return st;
     }
-}
-
-/* The free response of z over the horizon into ctl->fz (N nz): x_{i+1} = A x_i (+ B u) + e from
- * x_0 = X (zero when NULL), u held (none when NULL), z_i = Cz x_{i+1}. */
-static void z_free_response(gpcgen_controller *ctl, const gg_state *cur, const gpcgen_real *X,
-                            const gpcgen_real *u)
-{
-    const int nx = ctl->dims.nx, nu = ctl->dims.nu, nz = ctl->nz, N = ctl->dims.N;
-    gpcgen_real *t;
-    int i, k;
-    if (X != NULL) {
-        memcpy(ctl->xs, X, (size_t)nx * sizeof(gpcgen_real));
-    } else {
-        memset(ctl->xs, 0, (size_t)nx * sizeof(gpcgen_real));
-    }
-    for (i = 0; i < N; ++i) {
-        gpcgen_la_gemm(nx, 1, nx, cur->A, nx, ctl->xs, nx, ctl->xsn, nx, 0);
-        if (u != NULL) {
-            gpcgen_la_gemm(nx, 1, nu, cur->B, nx, u, nu, ctl->xsn, nx, 1);
-        }
-        for (k = 0; k < nx; ++k) {
-            ctl->xsn[k] += cur->e[k];
-        }
-        gpcgen_la_gemm(nz, 1, nx, ctl->Cz, nz, ctl->xsn, nx, ctl->fz + (size_t)i * nz, nz, 0);
-        t = ctl->xs;
-        ctl->xs = ctl->xsn;
-        ctl->xsn = t;
-    }
-}
-
-/* The bounds on the sequence of this step: the unconstrained one if it meets them, else the
- * constrained solver's, warm-started from cur->working (controllers.gpc.controller.GPC._constrained).
- * Overwrites ctl->gpc.z and ctl->gpc.cost; *warn = 1 when the solver stopped early. */
-static gpcgen_status bounded_step(gpcgen_controller *ctl, gg_state *cur, gg_state *nw,
-                                  int *warn)
-{
-    gpcgen_gpc *g = &ctl->gpc;
-    const int nu = ctl->dims.nu, Nu = ctl->dims.Nu, n = g->n, m = ctl->mq, nv = ctl->nv;
-    const int nx = ctl->dims.nx, nz = ctl->nz, N = ctl->dims.N, N0 = ctl->dims.N0;
-    const int steps = N - N0, inc = ctl->dims.incremental;
-    const gpcgen_real *base = cur->u; /* u(k-1): the model input of the last step */
-    const gpcgen_real *zp = g->rhs;   /* the unconstrained solution, stack column order */
-    int j, l, r, k, feasible = 1, it = 0, active = 0;
-    gpcgen_qp_status qs = GPCGEN_QP_OPTIMAL;
-
-    *warn = 0;
-    if (ctl->has_u && ctl->has_du) {
-        for (l = 0; l < nu; ++l) {
-            const gpcgen_real a = ctl->u_min[l] > base[l] + ctl->du_min[l] ? ctl->u_min[l]
-                                                                      : base[l] + ctl->du_min[l];
-            const gpcgen_real b = ctl->u_max[l] < base[l] + ctl->du_max[l] ? ctl->u_max[l]
-                                                                      : base[l] + ctl->du_max[l];
-            if (a > b) {
-                return GPCGEN_ERR_INFEASIBLE_INPUT;
-            }
-        }
-    }
-    if (ctl->solver == GPCGEN_SOLVER_RICCATI) { /* the interior-point method on the stage arrays */
-        gpcgen_real cost = 0.0;
-        gpcgen_ipm_soft soft;
-        gpcgen_ipm_problem pb;
-        gpcgen_ipm_result out;
-        if (ctl->ns > 0) {
-            /* the stage states carry the estimate: the z rows' offsets are the free response of
-             * the affine term alone */
-            z_free_response(ctl, cur, NULL, NULL);
-            soft.nz = nz;
-            soft.nlo = ctl->nlo;
-            soft.nhi = ctl->nhi;
-            soft.zlo = ctl->zlo;
-            soft.zhi = ctl->zhi;
-            soft.Cz = ctl->Cz;
-            soft.z_min = ctl->z_min;
-            soft.z_max = ctl->z_max;
-            soft.rho = ctl->rho;
-            soft.cslack = ctl->cslack;
-            soft.off = ctl->fz;
-        }
-        pb.r = &ctl->ric;
-        pb.Wp = cur->Mg;
-        pb.taup = cur->tau;
-        pb.signp = cur->sign;
-        pb.u_min = ctl->u_min;
-        pb.u_max = ctl->u_max;
-        pb.du_min = ctl->du_min;
-        pb.du_max = ctl->du_max;
-        pb.has_u = ctl->has_u;
-        pb.has_du = ctl->has_du;
-        pb.soft = ctl->ns > 0 ? &soft : NULL;
-        pb.X = nw->xhat;
-        pb.base = base;
-        pb.max_iter = ctl->qp_max_iter;
-        out.cost = cost;
-        qs = gpcgen_ipm_solve(&ctl->ipm, &pb, g->z, &out);
-        it = out.iterations;
-        active = out.active;
-        cost = out.cost;
-        if (ctl->ipm.ran) {
-            g->cost = cost;
-            *warn = qs != GPCGEN_QP_OPTIMAL;
-            project_first(ctl, base, g->z);
-        }
-        nw->stats.qp_iterations = it;
-        nw->stats.qp_active = active;
-        nw->stats.qp_status = (int)qs;
-        return GPCGEN_OK;
-    }
-    for (j = 0; j < Nu; ++j) {
-        for (l = 0; l < nu; ++l) {
-            r = j * nu + l;
-            ctl->lo[r] = ctl->du_min[l];
-            ctl->hi[r] = ctl->du_max[l];
-            if (!inc && j == 0) {
-                ctl->lo[r] += base[l];
-                ctl->hi[r] += base[l];
-            }
-            ctl->lo[n + r] = inc ? ctl->u_min[l] - base[l] : ctl->u_min[l];
-            ctl->hi[n + r] = inc ? ctl->u_max[l] - base[l] : ctl->u_max[l];
-        }
-    }
-    if (ctl->ns > 0) {
-        /* free response of z: x_{i+1} = A x_i (+ B u(k-1)) + e from the estimate, z = Cz x */
-        const gpcgen_real *X = nw->xhat;
-        int i, a;
-        z_free_response(ctl, cur, X, inc ? X + nx : NULL);
-        for (i = 0; i < steps; ++i) {
-            const gpcgen_real *f = ctl->fz + (size_t)(N0 + i) * nz;
-            for (a = 0; a < ctl->nlo; ++a) {
-                r = 2 * n + i * ctl->nlo + a;
-                ctl->lo[r] = ctl->z_min[ctl->zlo[a]] - f[ctl->zlo[a]];
-                ctl->hi[r] = GG_INF;
-            }
-            for (a = 0; a < ctl->nhi; ++a) {
-                r = 2 * n + steps * ctl->nlo + i * ctl->nhi + a;
-                ctl->lo[r] = -GG_INF;
-                ctl->hi[r] = ctl->z_max[ctl->zhi[a]] - f[ctl->zhi[a]];
-            }
-        }
-        for (a = 0; a < ctl->ns; ++a) {
-            r = m - ctl->ns + a;
-            ctl->lo[r] = 0.0;
-            ctl->hi[r] = GG_INF;
-        }
-    }
-    gpcgen_la_gemm(m, 1, n, cur->Acon, m, zp, n, ctl->Az, m, 0); /* the slacks at zero */
-    for (r = 0; r < m; ++r) {
-        if (!(ctl->Az[r] >= ctl->lo[r]) || !(ctl->Az[r] <= ctl->hi[r])) {
-            feasible = 0;
-            break;
-        }
-    }
-    if (feasible) {
-        cold_working(ctl, nw->working);
-    } else {
-        gpcgen_real cost = 0.0;
-        least_distance_rows(ctl, cur);
-        memcpy(nw->working, cur->working, (size_t)m * sizeof(int));
-        memcpy(ctl->cext, g->c1, (size_t)n * sizeof(gpcgen_real));
-        memcpy(ctl->cext + n, ctl->cslack, (size_t)ctl->ns * sizeof(gpcgen_real));
-        qs = gpcgen_qp_solve(&ctl->qp, cur->Rd, ctl->cext, cur->Acon, cur->Mq, ctl->lo, ctl->hi,
-                             nw->working, ctl->qp_max_iter, ctl->xq, ctl->mult, &it);
-        for (j = 0; j < Nu; ++j) {
-            for (l = 0; l < nu; ++l) {
-                g->z[j * nu + l] = ctl->xq[(Nu - 1 - j) * nu + l];
-            }
-        }
-        for (r = 0; r < n; ++r) { /* J = ||R_1 x - c_1||^2 + ||c_z||^2 */
-            gpcgen_real e = -g->c1[r];
-            for (k = r; k < n; ++k) {
-                e += cur->Rd[r + (size_t)k * nv] * ctl->xq[k];
-            }
-            cost += e * e;
-        }
-        g->cost += cost;
-        for (r = 0; r < m - ctl->ns; ++r) { /* the bounds, not the slacks' s >= 0 */
-            active += nw->working[r] != 0;
-        }
-        *warn = qs != GPCGEN_QP_OPTIMAL;
-        project_first(ctl, base, g->z);
-    }
-    nw->stats.qp_iterations = it;
-    nw->stats.qp_active = active;
-    nw->stats.qp_status = (int)qs;
+    *warn = res.warn;
+    nw->stats.qp_iterations = res.iterations;
+    nw->stats.qp_active = res.active;
+    nw->stats.qp_status = (int)res.status;
     return GPCGEN_OK;
 }
 
@@ -1680,14 +1269,7 @@ gpcgen_status gpcgen_step(gpcgen_controller *ctl, const gpcgen_real *y, const gp
 
     /* GPC with the prepared factorisation (eqs 8, 12-15) and the input (eq 16) */
     t1 = now(ctl);
-    if (ctl->solver == GPCGEN_SOLVER_RICCATI) {
-        st = gpcgen_ric_solve(&ctl->ric, cur->A, cur->e, ctl->C, cur->Mg, cur->tau, cur->sign,
-                              nw->xhat, w);
-        ctl->gpc.cost = ctl->ric.cost;
-    } else {
-        st = gpcgen_gpc_solve(&ctl->gpc, cur->A, cur->B, cur->e, ctl->C, cur->Mg, cur->tau,
-                              cur->sign, nw->xhat, w);
-    }
+    st = ctl->solver->solve(ctl, cur, nw, w);
     if (st != GPCGEN_OK) {
         goto fail;
     }
@@ -1756,8 +1338,8 @@ gpcgen_status gpcgen_step(gpcgen_controller *ctl, const gpcgen_real *y, const gp
     }
 
     /* commit */
-    if (ctl->constrained && ctl->solver == GPCGEN_SOLVER_RICCATI) {
-        gpcgen_ipm_keep(&ctl->ipm); /* this solve's point starts the next */
+    if (ctl->constrained) {
+        ctl->solver->committed(ctl);
     }
     nw->steps = cur->steps + 1;
     nw->stats.kalman_init_iterations = cur->stats.kalman_init_iterations;
@@ -1769,7 +1351,7 @@ gpcgen_status gpcgen_step(gpcgen_controller *ctl, const gpcgen_real *y, const gp
     return warn ? GPCGEN_WARN_QP_NOT_SOLVED : GPCGEN_OK;
 
 fail:
-    keep_stage_model(ctl, cur);
+    ctl->solver->restore(ctl, cur);
     memcpy(u_out, cur->u_out, (size_t)nu * sizeof(gpcgen_real));
     return st;
 }
@@ -1837,3 +1419,4 @@ const gpcgen_real *gpcgen_model_matrices(const gpcgen_controller *ctl, const gpc
     }
     return st->A;
 }
+

@@ -37,7 +37,7 @@ size_t gpcgen_qp_worksize(int nv, int m)
     return (2 * n * n + 7 * n + 4 * r) * sizeof(gpcgen_real) + (2 * n + r) * sizeof(int);
 }
 
-void gpcgen_qp_init(gpcgen_qp *q, int nv, int m, void *work)
+void gpcgen_qp_init(gpcgen_qp *q, void *work, int nv, int m)
 {
     gpcgen_real *p = (gpcgen_real *)work;
     int *ip;

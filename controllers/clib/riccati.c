@@ -37,16 +37,82 @@ size_t gpcgen_ric_size(int nx, int nu, int ny, int N)
     return (size_t)N * (size_t)rows_of(nu, ny, nx) * (size_t)(2 * nu + nx);
 }
 
-void gpcgen_ric_init(gpcgen_ric *r)
+typedef struct {
+    char *base; /* NULL: only count */
+    size_t used;
+} gg_cut;
+
+static void *cut(gg_cut *c, size_t bytes)
 {
-    int c;
+    const size_t start = (c->used + 63u) & ~(size_t)63u;
+    c->used = start + bytes;
+    return c->base != NULL ? (void *)(c->base + start) : NULL;
+}
+
+#define CUT_D(c, n) ((gpcgen_real *)cut((c), (size_t)(n) * sizeof(gpcgen_real)))
+
+/* The work arrays of r (its dims set), each from a 64-byte boundary; c->base NULL: only count. */
+static void carve(gpcgen_ric *r, gg_cut *c)
+{
+    const size_t nx = (size_t)r->nx, nu = (size_t)r->nu, ny = (size_t)r->ny, N = (size_t)r->N;
+    const size_t rn = nx + nu, rc = nu + rn, rp = rn > ny ? rn : ny, n = (size_t)r->Nu * nu;
+    r->Ad = CUT_D(c, rn * rn);
+    r->At = CUT_D(c, rn * rn);
+    r->Bs = CUT_D(c, rn * nu);
+    r->Cs = CUT_D(c, ny * rn);
+    r->P = CUT_D(c, rp * rn);
+    r->off = (size_t *)cut(c, rc * sizeof(size_t));
+    r->row_end = (int *)cut(c, rc * sizeof(int));
+    r->b = CUT_D(c, nu + ny + rp);
+    r->p = CUT_D(c, rp);
+    r->cv = CUT_D(c, n);
+    r->fe = CUT_D(c, N * ny);
+    r->wq = CUT_D(c, N * ny);
+    r->x = CUT_D(c, nx);
+    r->xn = CUT_D(c, nx);
+    r->xs = CUT_D(c, rn);
+    r->xsn = CUT_D(c, rn);
+    r->d = CUT_D(c, nu > ny ? nu : ny);
+    r->yq = CUT_D(c, ny);
+}
+
+static void set_dims(gpcgen_ric *r, int nx, int nu, int ny, int N, int Nu, int N0, int incremental)
+{
+    r->nx = nx;
+    r->nu = nu;
+    r->ny = ny;
+    r->N = N;
+    r->Nu = Nu;
+    r->N0 = N0;
+    r->incremental = incremental;
+}
+
+size_t gpcgen_ric_worksize(int nx, int nu, int ny, int N, int Nu)
+{
+    gpcgen_ric r;
+    gg_cut c;
+    set_dims(&r, nx, nu, ny, N, Nu, 0, 0);
+    c.base = NULL;
+    c.used = 0;
+    carve(&r, &c);
+    return (c.used + 63u) & ~(size_t)63u;
+}
+
+void gpcgen_ric_init(gpcgen_ric *r, void *mem, int nx, int nu, int ny, int N, int Nu, int N0, int incremental)
+{
+    gg_cut c;
+    int k;
+    set_dims(r, nx, nu, ny, N, Nu, N0, incremental);
+    c.base = (char *)mem;
+    c.used = 0;
+    carve(r, &c);
     r->n = r->nx + r->nu;
     r->cols = r->nu + r->n;
     r->rows = rows_of(r->nu, r->ny, r->nx);
     r->pmax = r->n > r->ny ? r->n : r->ny;
-    for (c = 0; c < r->cols; ++c) {
-        r->off[c] = (size_t)c * (size_t)r->rows;
-        r->row_end[c] = r->rows;
+    for (k = 0; k < r->cols; ++k) {
+        r->off[k] = (size_t)k * (size_t)r->rows;
+        r->row_end[k] = r->rows;
     }
 }
 

@@ -1,0 +1,687 @@
+/*
+ * bounds.c - the bounds of the loop: hard bounds on u and du over the Nu moves, soft bounds on
+ * z = Cz X over the criterion steps (docs/solvers.md sections 4-5).
+ *
+ * The settings' bounds are checked and copied once (gpcgen_bounds_setup). The condensed solver's
+ * formulation lives here: its constraint rows over the unknowns [moves in the stack's column
+ * order | slacks] (the hard rows constant, the soft rows from the model of each preparation), the
+ * feasibility check of the unconstrained solution, the least-distance rows of the active-set
+ * method (qp.c) built only when a bound is broken, and the objective at its solution. The Riccati
+ * solver's bounds go to its interior-point method (ipm.c) with the z offsets of the affine term.
+ * Either way the first move is projected onto the first step's hard bounds.
+ *
+ * Rows of the condensed formulation: du(k+j)[l] at j nu + l, then u(k+j)[l] at n + j nu + l; then
+ * (N - N0) nlo lower soft rows, (N - N0) nhi upper soft rows and the ns rows s >= 0. Columns in
+ * the stack's order, decision (j, l) at (Nu - 1 - j) nu + l, then the slacks: one per finite
+ * z_min entry (zlo), then per finite z_max entry (zhi).
+ */
+#include <math.h>
+#include <string.h>
+
+#include "gpcgen_internal.h"
+
+/* ---- workspace ----------------------------------------------------------------------------- */
+
+typedef struct {
+    char *base; /* NULL: only count */
+    size_t used;
+} gg_cut;
+
+static void *cut(gg_cut *c, size_t bytes)
+{
+    const size_t start = (c->used + 63u) & ~(size_t)63u;
+    c->used = start + bytes;
+    return c->base != NULL ? (void *)(c->base + start) : NULL;
+}
+
+#define CUT_D(c, n) ((gpcgen_real *)cut((c), (size_t)(n) * sizeof(gpcgen_real)))
+#define CUT_I(c, n) ((int *)cut((c), (size_t)(n) * sizeof(int)))
+
+/* The arrays of the bounds (b->ipm: the Riccati solver's, else the condensed formulation's), for
+ * at most 2 nz slacks and 2 (N - N0) nz soft rows; with c->base NULL only the size. */
+static void carve(gpcgen_bounds *b, gg_cut *c)
+{
+    const size_t nx = (size_t)b->nx, nu = (size_t)b->nu, N = (size_t)b->N, nz = (size_t)b->nzmax;
+    const size_t n = (size_t)b->Nu * nu, nv = n + 2 * nz;
+    const size_t mq = 2 * n + 2 * (size_t)(b->N - b->N0) * nz + 2 * nz;
+    b->u_min = CUT_D(c, nu);
+    b->u_max = CUT_D(c, nu);
+    b->du_min = CUT_D(c, nu);
+    b->du_max = CUT_D(c, nu);
+    if (b->ipm) {
+        b->ipm_work = cut(c, gpcgen_ipm_worksize(b->nx, b->nu, b->ny, b->N, b->Nu, b->nzmax));
+        if (nz > 0) { /* the soft bounds and the z offsets of the stage rows */
+            b->zlo = CUT_I(c, nz);
+            b->zhi = CUT_I(c, nz);
+            b->Cz = CUT_D(c, nz * nx);
+            b->z_min = CUT_D(c, nz);
+            b->z_max = CUT_D(c, nz);
+            b->rho = CUT_D(c, 2 * nz);
+            b->cslack = CUT_D(c, 2 * nz);
+            b->fz = CUT_D(c, N * nz);
+            b->xs = CUT_D(c, nx);
+            b->xsn = CUT_D(c, nx);
+        }
+        return;
+    }
+    b->zlo = CUT_I(c, nz + 1);
+    b->zhi = CUT_I(c, nz + 1);
+    b->Cz = CUT_D(c, nz * nx);
+    b->z_min = CUT_D(c, nz);
+    b->z_max = CUT_D(c, nz);
+    b->rho = CUT_D(c, 2 * nz);
+    b->cslack = CUT_D(c, 2 * nz);
+    b->Tz = CUT_D(c, nz * nx);
+    b->Tzn = CUT_D(c, nz * nx);
+    b->Hz = CUT_D(c, N * nz * nu);
+    b->Sz = CUT_D(c, nz * nu);
+    b->fz = CUT_D(c, N * nz);
+    b->xs = CUT_D(c, nx);
+    b->xsn = CUT_D(c, nx);
+    b->Acon0 = CUT_D(c, mq * nv);
+    b->Rinv = CUT_D(c, n * n);
+    b->lo = CUT_D(c, mq);
+    b->hi = CUT_D(c, mq);
+    b->mult = CUT_D(c, mq);
+    b->xq = CUT_D(c, nv);
+    b->cext = CUT_D(c, nv);
+    b->Az = CUT_D(c, mq);
+    b->qp_work = cut(c, gpcgen_qp_worksize((int)nv, (int)mq));
+}
+
+static void set_dims(gpcgen_bounds *b, int nx, int nu, int ny, int N, int Nu, int N0, int incremental,
+                     int nz, int ipm)
+{
+    memset(b, 0, sizeof(*b));
+    b->nx = nx;
+    b->nu = nu;
+    b->ny = ny;
+    b->N = N;
+    b->Nu = Nu;
+    b->N0 = N0;
+    b->incremental = incremental;
+    b->nzmax = nz;
+    b->ipm = ipm;
+    b->n = Nu * nu;
+}
+
+size_t gpcgen_bounds_worksize(int nx, int nu, int ny, int N, int Nu, int N0, int incremental, int nz,
+                              int ipm)
+{
+    gpcgen_bounds b;
+    gg_cut c;
+    set_dims(&b, nx, nu, ny, N, Nu, N0, incremental, nz, ipm);
+    c.base = NULL;
+    c.used = 0;
+    carve(&b, &c);
+    return (c.used + 63u) & ~(size_t)63u;
+}
+
+void gpcgen_bounds_init(gpcgen_bounds *b, void *mem, int nx, int nu, int ny, int N, int Nu, int N0,
+                        int incremental, int nz, int ipm)
+{
+    gg_cut c;
+    set_dims(b, nx, nu, ny, N, Nu, N0, incremental, nz, ipm);
+    c.base = (char *)mem;
+    c.used = 0;
+    carve(b, &c);
+}
+
+size_t gpcgen_bounds_rows_worksize(int nu, int N, int Nu, int N0, int nz, int ipm)
+{
+    const size_t n = (size_t)Nu * (size_t)nu, z = (size_t)nz, nv = n + 2 * z;
+    const size_t mq = 2 * n + 2 * (size_t)(N - N0) * z + 2 * z;
+    gg_cut c;
+    if (ipm) {
+        return 0; /* the interior-point method keeps its start in its own work */
+    }
+    c.base = NULL;
+    c.used = 0;
+    (void)CUT_D(&c, nv * nv);
+    (void)CUT_D(&c, mq * nv);
+    (void)CUT_D(&c, mq * nv);
+    (void)CUT_I(&c, mq);
+    return (c.used + 63u) & ~(size_t)63u;
+}
+
+void gpcgen_bounds_rows_init(gpcgen_bounds_rows *rows, void *mem, int nu, int N, int Nu, int N0, int nz,
+                             int ipm)
+{
+    const size_t n = (size_t)Nu * (size_t)nu, z = (size_t)nz, nv = n + 2 * z;
+    const size_t mq = 2 * n + 2 * (size_t)(N - N0) * z + 2 * z;
+    gg_cut c;
+    if (ipm) {
+        memset(rows, 0, sizeof(*rows));
+        return;
+    }
+    c.base = (char *)mem;
+    c.used = 0;
+    rows->Rd = CUT_D(&c, nv * nv);
+    rows->Acon = CUT_D(&c, mq * nv);
+    rows->Mq = CUT_D(&c, mq * nv);
+    rows->working = CUT_I(&c, mq);
+    rows->ld_ready = 0;
+}
+
+/* ---- the settings ---------------------------------------------------------------------------- */
+
+gpcgen_status gpcgen_bounds_none(const gpcgen_settings *s)
+{
+    const int any = s->u_min != NULL || s->u_max != NULL || s->du_min != NULL || s->du_max != NULL;
+    const int soft = s->z_min != NULL || s->z_max != NULL;
+    return any || soft || s->Cz != NULL ? GPCGEN_ERR_BOUNDS : GPCGEN_OK;
+}
+
+/* 1 if v is a usable lower (upper = 0) or upper (upper = 1) bound: not NaN, not the infinity on
+ * the wrong side */
+static int bound_ok(gpcgen_real v, int upper)
+{
+    if (isnan(v)) {
+        return 0;
+    }
+    return upper ? v != -GG_INF : v != GG_INF;
+}
+
+/* The soft output bounds of the settings: nz outputs z = Cz X (Cz NULL: C, nz = ny), the slacks'
+ * outputs and their penalty rows. */
+static gpcgen_status setup_soft(gpcgen_bounds *b, const gpcgen_settings *s, const gpcgen_real *C)
+{
+    const int nz = b->nzmax, nx = b->nx;
+    const int soft = s->z_min != NULL || s->z_max != NULL;
+    int l, a;
+    if ((soft && nz < 1) || (!soft && (nz > 0 || s->Cz != NULL)) || (s->Cz == NULL && soft && nz != b->ny)) {
+        return GPCGEN_ERR_DIMENSIONS;
+    }
+    b->nz = soft ? nz : 0;
+    b->nlo = b->nhi = 0;
+    for (l = 0; l < b->nz; ++l) {
+        const gpcgen_real a0 = s->z_min != NULL ? s->z_min[l] : -GG_INF;
+        const gpcgen_real b0 = s->z_max != NULL ? s->z_max[l] : GG_INF;
+        const gpcgen_real w = s->soft_weight != NULL ? s->soft_weight[l] : GG_R(1e6);
+        if (!bound_ok(a0, 0) || !bound_ok(b0, 1) || a0 > b0) {
+            return GPCGEN_ERR_BOUNDS;
+        }
+        if (!(isfinite(w) && w > GG_R(0.0))) {
+            return GPCGEN_ERR_SETTINGS;
+        }
+        b->z_min[l] = a0;
+        b->z_max[l] = b0;
+        if (isfinite(a0)) {
+            b->zlo[b->nlo++] = l;
+        }
+        if (isfinite(b0)) {
+            b->zhi[b->nhi++] = l;
+        }
+    }
+    if (b->nz > 0) {
+        const gpcgen_real *Cz = s->Cz != NULL ? s->Cz : C;
+        if (!gpcgen_la_finite(b->nz * nx, Cz)) {
+            return GPCGEN_ERR_SETTINGS;
+        }
+        memcpy(b->Cz, Cz, (size_t)b->nz * nx * sizeof(gpcgen_real));
+    }
+    b->ns = b->nlo + b->nhi;
+    /* slack s of output l costs w s + w / s_ref s^2, s_ref = 100 scale_l (docs/solvers.md) */
+    for (a = 0; a < b->ns; ++a) {
+        const int lz = a < b->nlo ? b->zlo[a] : b->zhi[a - b->nlo];
+        const gpcgen_real lo0 = b->z_min[lz], hi0 = b->z_max[lz];
+        const gpcgen_real w = s->soft_weight != NULL ? s->soft_weight[lz] : GG_R(1e6);
+        gpcgen_real scale = 0.0;
+        if (isfinite(lo0) && GG_FABS(lo0) > scale) scale = GG_FABS(lo0);
+        if (isfinite(hi0) && GG_FABS(hi0) > scale) scale = GG_FABS(hi0);
+        if (isfinite(lo0) && isfinite(hi0) && GG_FABS(hi0 - lo0) > scale) {
+            scale = GG_FABS(hi0 - lo0);
+        }
+        if (scale == GG_R(0.0)) scale = GG_R(1.0);
+        b->rho[a] = GG_SQRT(w / (GG_R(100.0) * scale));
+        b->cslack[a] = -w / (GG_R(2.0) * b->rho[a]);
+    }
+    return GPCGEN_OK;
+}
+
+/* The constant rows of the condensed formulation: the hard rows, the slack columns of the soft
+ * rows (z + s_lo >= z_min, z - s_hi <= z_max) and s >= 0. */
+static void constant_rows(gpcgen_bounds *b)
+{
+    const int nu = b->nu, Nu = b->Nu, n = b->n, m = b->mq, nv = b->nv, steps = b->N - b->N0;
+    int j, l, i, a;
+    memset(b->Acon0, 0, (size_t)m * nv * sizeof(gpcgen_real));
+    for (j = 0; j < Nu; ++j) {
+        for (l = 0; l < nu; ++l) {
+            const int r = j * nu + l, col = (Nu - 1 - j) * nu + l;
+            b->Acon0[r + (size_t)col * m] = 1.0; /* du(k+j): du itself, or u(k+j) - u(k+j-1) */
+            if (!b->incremental && j > 0) {
+                b->Acon0[r + (size_t)(col + nu) * m] = -1.0;
+            }
+            if (b->incremental) { /* u(k+j) = u(k-1) + du(k) + ... + du(k+j) */
+                for (i = 0; i <= j; ++i) {
+                    b->Acon0[n + r + (size_t)((Nu - 1 - i) * nu + l) * m] = 1.0;
+                }
+            } else {
+                b->Acon0[n + r + (size_t)col * m] = 1.0;
+            }
+        }
+    }
+    for (i = 0; i < steps; ++i) {
+        for (a = 0; a < b->nlo; ++a) {
+            b->Acon0[2 * n + i * b->nlo + a + (size_t)(n + a) * m] = 1.0;
+        }
+        for (a = 0; a < b->nhi; ++a) {
+            b->Acon0[2 * n + steps * b->nlo + i * b->nhi + a + (size_t)(n + b->nlo + a) * m] = -1.0;
+        }
+    }
+    for (a = 0; a < b->ns; ++a) {
+        b->Acon0[2 * n + steps * b->ns + a + (size_t)(n + a) * m] = 1.0;
+    }
+}
+
+gpcgen_status gpcgen_bounds_setup(gpcgen_bounds *b, const gpcgen_settings *s, const gpcgen_real *C)
+{
+    const int nu = b->nu, n = b->n, steps = b->N - b->N0;
+    gpcgen_status st;
+    int l;
+    st = setup_soft(b, s, C);
+    if (st != GPCGEN_OK) {
+        return st;
+    }
+    b->nv = n + b->ns;
+    b->mq = 2 * n + steps * b->ns + b->ns;
+    if (s->qp_max_iter < 1) {
+        return GPCGEN_ERR_SETTINGS;
+    }
+    b->qp_max_iter = s->qp_max_iter;
+    b->has_u = b->has_du = 0;
+    for (l = 0; l < nu; ++l) {
+        const gpcgen_real a = s->u_min != NULL ? s->u_min[l] : -GG_INF;
+        const gpcgen_real bu = s->u_max != NULL ? s->u_max[l] : GG_INF;
+        const gpcgen_real c = s->du_min != NULL ? s->du_min[l] : -GG_INF;
+        const gpcgen_real d = s->du_max != NULL ? s->du_max[l] : GG_INF;
+        if (!bound_ok(a, 0) || !bound_ok(bu, 1) || !bound_ok(c, 0) || !bound_ok(d, 1) || a > bu
+            || c > GG_R(0.0) || d < GG_R(0.0)) {
+            return GPCGEN_ERR_BOUNDS;
+        }
+        b->u_min[l] = a;
+        b->u_max[l] = bu;
+        b->du_min[l] = c;
+        b->du_max[l] = d;
+        b->has_u |= isfinite(a) || isfinite(bu);
+        b->has_du |= isfinite(c) || isfinite(d);
+    }
+    if (b->ipm) { /* the stage rows of the bounds are made per solve */
+        gpcgen_ipm_init(&b->ipm_state, b->ipm_work, b->nx, nu, b->ny, b->N, b->Nu, b->N0, b->incremental,
+                        b->ns);
+        return GPCGEN_OK;
+    }
+    constant_rows(b);
+    gpcgen_qp_init(&b->qp, b->qp_work, b->nv, b->mq);
+    return GPCGEN_OK;
+}
+
+/* ---- the condensed rows of a preparation ----------------------------------------------------- */
+
+void gpcgen_bounds_cold(const gpcgen_bounds *b, gpcgen_bounds_rows *rows)
+{
+    int r;
+    for (r = 0; r < b->mq; ++r) { /* the slacks at their bound s = 0 (dual feasible: soft_weight > 0) */
+        rows->working[r] = r >= b->mq - b->ns ? -1 : 0;
+    }
+}
+
+/* The rows of z = Cz X over the criterion steps as functions of the moves (stack column order):
+ * Markov parameters Cz A^i B, their step response for the incremental algorithm (eq 5) and for
+ * the held last input of the absolute one, into the soft rows of Acon. */
+static void soft_rows(gpcgen_bounds *b, const gpcgen_real *Am, const gpcgen_real *Bm, gpcgen_real *A)
+{
+    const int nx = b->nx, nu = b->nu, N = b->N, N0 = b->N0;
+    const int Nu = b->Nu, nz = b->nz, n = b->n, m = b->mq, steps = N - N0;
+    const int inc = b->incremental;
+    gpcgen_real *T = b->Tz, *Tn = b->Tzn, *t;
+    int i, j, l, o, a, q;
+    memcpy(T, b->Cz, (size_t)nz * nx * sizeof(gpcgen_real));
+    for (i = 0; i < N; ++i) { /* Hz_i = Cz A^i B (nz x nu), T = Cz A^i */
+        gpcgen_la_gemm(nz, nu, nx, T, nz, Bm, nx, b->Hz + (size_t)i * nz * nu, nz, 0);
+        gpcgen_la_gemm(nz, nx, nx, T, nz, Am, nx, Tn, nz, 0);
+        t = T;
+        T = Tn;
+        Tn = t;
+    }
+    for (i = N0; i < N; ++i) {
+        for (j = 0; j < Nu && j <= i; ++j) {
+            /* block (i, j): H_{i-j} (absolute, j < Nu - 1), else the step response up to i - j */
+            const int held = inc || j == Nu - 1;
+            for (q = 0; q < nz * nu; ++q) {
+                gpcgen_real v = 0.0;
+                if (held) {
+                    int tt;
+                    for (tt = 0; tt <= i - j; ++tt) {
+                        v += b->Hz[(size_t)tt * nz * nu + q];
+                    }
+                } else {
+                    v = b->Hz[(size_t)(i - j) * nz * nu + q];
+                }
+                b->Sz[q] = v;
+            }
+            for (l = 0; l < nu; ++l) {
+                const size_t col = (size_t)((Nu - 1 - j) * nu + l) * m;
+                for (a = 0; a < b->nlo; ++a) {
+                    o = b->zlo[a];
+                    A[2 * n + (i - N0) * b->nlo + a + col] = b->Sz[o + (size_t)l * nz];
+                }
+                for (a = 0; a < b->nhi; ++a) {
+                    o = b->zhi[a];
+                    A[2 * n + steps * b->nlo + (i - N0) * b->nhi + a + col] = b->Sz[o + (size_t)l * nz];
+                }
+            }
+        }
+    }
+}
+
+void gpcgen_bounds_rows_prepare(gpcgen_bounds *b, const gpcgen_real *A, const gpcgen_real *B,
+                                gpcgen_bounds_rows *rows)
+{
+    memcpy(rows->Acon, b->Acon0, (size_t)b->mq * b->nv * sizeof(gpcgen_real));
+    if (b->ns > 0) {
+        soft_rows(b, A, B, rows->Acon);
+    }
+    rows->ld_ready = 0;
+}
+
+/* The dense blockdiag(R_1, diag(rho)) of the prepared factorisation M (profile storage, column
+ * offsets off) and the least-distance rows Mq = Acon Rd^-1 (by R_1^-1, upper triangular, and the
+ * sparse hard rows): built only when the unconstrained solution breaks a bound and the solver
+ * runs, so that a step whose bounds are inactive costs the unconstrained step plus the
+ * feasibility check. A pure function of the prepared state, so building it late changes no
+ * number. */
+static void least_distance_rows(gpcgen_bounds *b, const gpcgen_real *M, const size_t *off,
+                                gpcgen_bounds_rows *rows)
+{
+    const int n = b->n, m = b->mq, nv = b->nv;
+    gpcgen_real *R = rows->Rd, *Ri = b->Rinv;
+    int c, i, k, r;
+    if (rows->ld_ready) {
+        return;
+    }
+    memset(R, 0, (size_t)nv * nv * sizeof(gpcgen_real));
+    for (c = 0; c < n; ++c) {
+        memcpy(R + (size_t)c * nv, M + off[c], (size_t)(c + 1) * sizeof(gpcgen_real));
+    }
+    for (c = n; c < nv; ++c) {
+        R[c + (size_t)c * nv] = b->rho[c - n];
+    }
+    /* R_1^-1 column by column: R x = e_c, x[i] = 0 for i > c */
+    memset(Ri, 0, (size_t)n * n * sizeof(gpcgen_real));
+    for (c = 0; c < n; ++c) {
+        gpcgen_real *x = Ri + (size_t)c * n;
+        x[c] = GG_R(1.0) / R[c + (size_t)c * nv];
+        for (i = c - 1; i >= 0; --i) {
+            gpcgen_real s = 0.0;
+            for (k = i + 1; k <= c; ++k) {
+                s += R[i + (size_t)k * nv] * x[k];
+            }
+            x[i] = -s / R[i + (size_t)i * nv];
+        }
+    }
+    /* Mq[r, :n] = sum_k Acon[r, k] Ri[k, :], Mq[r, n + a] = Acon[r, n + a] / rho_a */
+    memset(rows->Mq, 0, (size_t)m * nv * sizeof(gpcgen_real));
+    for (k = 0; k < n; ++k) {
+        for (r = 0; r < m; ++r) {
+            const gpcgen_real a = rows->Acon[r + (size_t)k * m];
+            if (a == GG_R(0.0)) {
+                continue;
+            }
+            for (c = k; c < n; ++c) {
+                rows->Mq[r + (size_t)c * m] += a * Ri[k + (size_t)c * n];
+            }
+        }
+    }
+    for (c = n; c < nv; ++c) {
+        for (r = 0; r < m; ++r) {
+            rows->Mq[r + (size_t)c * m] = rows->Acon[r + (size_t)c * m] / b->rho[c - n];
+        }
+    }
+    rows->ld_ready = 1;
+}
+
+/* ---- one step -------------------------------------------------------------------------------- */
+
+static gpcgen_real clampd(gpcgen_real v, gpcgen_real lo, gpcgen_real hi)
+{
+    return v < lo ? lo : (v > hi ? hi : v);
+}
+
+/* The first move into the first step's hard bounds: the iterate's when the solver stopped early;
+ * after a solve, a change of the rounding the solver's tolerance allows (which grows with the
+ * data: huge references) so that u(k) always meets the bounds. */
+static void project_first(const gpcgen_bounds *b, const gpcgen_real *base, gpcgen_real *z)
+{
+    int l;
+    for (l = 0; l < b->nu; ++l) {
+        gpcgen_real mv = isfinite(z[l]) ? z[l] : GG_R(0.0), u;
+        if (b->incremental) {
+            mv = clampd(mv, b->du_min[l], b->du_max[l]);
+            u = clampd(base[l] + mv, b->u_min[l], b->u_max[l]);
+            if (b->has_du) {
+                u = clampd(u, base[l] + b->du_min[l], base[l] + b->du_max[l]);
+            }
+            z[l] = u - base[l];
+        } else {
+            u = clampd(mv, b->u_min[l], b->u_max[l]);
+            if (b->has_du) {
+                u = clampd(u, base[l] + b->du_min[l], base[l] + b->du_max[l]);
+            }
+            z[l] = u;
+        }
+    }
+}
+
+/* The free response of z over the horizon into b->fz (N nz): x_{i+1} = A x_i (+ B u) + e from
+ * x_0 = X (zero when NULL), u held (none when NULL), z_i = Cz x_{i+1}. */
+static void z_free_response(gpcgen_bounds *b, const gpcgen_bounds_model *cur, const gpcgen_real *X,
+                            const gpcgen_real *u)
+{
+    const int nx = b->nx, nu = b->nu, nz = b->nz, N = b->N;
+    gpcgen_real *t;
+    int i, k;
+    if (X != NULL) {
+        memcpy(b->xs, X, (size_t)nx * sizeof(gpcgen_real));
+    } else {
+        memset(b->xs, 0, (size_t)nx * sizeof(gpcgen_real));
+    }
+    for (i = 0; i < N; ++i) {
+        gpcgen_la_gemm(nx, 1, nx, cur->A, nx, b->xs, nx, b->xsn, nx, 0);
+        if (u != NULL) {
+            gpcgen_la_gemm(nx, 1, nu, cur->B, nx, u, nu, b->xsn, nx, 1);
+        }
+        for (k = 0; k < nx; ++k) {
+            b->xsn[k] += cur->e[k];
+        }
+        gpcgen_la_gemm(nz, 1, nx, b->Cz, nz, b->xsn, nx, b->fz + (size_t)i * nz, nz, 0);
+        t = b->xs;
+        b->xs = b->xsn;
+        b->xsn = t;
+    }
+}
+
+/* GPCGEN_ERR_INFEASIBLE_INPUT when u(k-1) = base lies outside [u_min, u_max] by more than the
+ * rate bounds can bring back in one step. */
+static gpcgen_status reachable(const gpcgen_bounds *b, const gpcgen_real *base)
+{
+    int l;
+    if (b->has_u && b->has_du) {
+        for (l = 0; l < b->nu; ++l) {
+            const gpcgen_real a = b->u_min[l] > base[l] + b->du_min[l] ? b->u_min[l]
+                                                                     : base[l] + b->du_min[l];
+            const gpcgen_real c = b->u_max[l] < base[l] + b->du_max[l] ? b->u_max[l]
+                                                                     : base[l] + b->du_max[l];
+            if (a > c) {
+                return GPCGEN_ERR_INFEASIBLE_INPUT;
+            }
+        }
+    }
+    return GPCGEN_OK;
+}
+
+gpcgen_status gpcgen_bounds_step_riccati(gpcgen_bounds *b, const gpcgen_bounds_model *cur,
+                                         const gpcgen_real *X, gpcgen_bounds_rows *rows,
+                                         gpcgen_bounds_rows *next, gpcgen_real *z, gpcgen_real *cost,
+                                         gpcgen_bounds_result *res)
+{
+    const gpcgen_real *base = cur->u; /* u(k-1): the model input of the last step */
+    gpcgen_ipm_problem pb;
+    gpcgen_ipm_result out;
+    gpcgen_ipm_soft soft;
+    gpcgen_status st = reachable(b, base);
+    (void)rows;
+    (void)next;
+    if (st != GPCGEN_OK) {
+        return st;
+    }
+    if (b->ns > 0) {
+        /* the stage states carry the estimate: the z rows' offsets are the free response of
+         * the affine term alone */
+        z_free_response(b, cur, NULL, NULL);
+        soft.nz = b->nz;
+        soft.nlo = b->nlo;
+        soft.nhi = b->nhi;
+        soft.zlo = b->zlo;
+        soft.zhi = b->zhi;
+        soft.Cz = b->Cz;
+        soft.z_min = b->z_min;
+        soft.z_max = b->z_max;
+        soft.rho = b->rho;
+        soft.cslack = b->cslack;
+        soft.off = b->fz;
+    }
+    pb.r = cur->ric;
+    pb.Wp = cur->M;
+    pb.taup = cur->tau;
+    pb.signp = cur->sign;
+    pb.u_min = b->u_min;
+    pb.u_max = b->u_max;
+    pb.du_min = b->du_min;
+    pb.du_max = b->du_max;
+    pb.has_u = b->has_u;
+    pb.has_du = b->has_du;
+    pb.soft = b->ns > 0 ? &soft : NULL;
+    pb.X = X;
+    pb.base = base;
+    pb.max_iter = b->qp_max_iter;
+    out.cost = 0.0;
+    res->status = gpcgen_ipm_solve(&b->ipm_state, &pb, z, &out);
+    res->warn = 0;
+    if (b->ipm_state.ran) {
+        *cost = out.cost;
+        res->warn = res->status != GPCGEN_QP_OPTIMAL;
+        project_first(b, base, z);
+    }
+    res->iterations = out.iterations;
+    res->active = out.active;
+    return GPCGEN_OK;
+}
+
+/* The bounds of the condensed rows for the prior u(k-1) = base and the estimate X: lo <= Acon x
+ * <= hi. */
+static void sides(gpcgen_bounds *b, const gpcgen_bounds_model *cur, const gpcgen_real *X)
+{
+    const int nu = b->nu, Nu = b->Nu, n = b->n, m = b->mq;
+    const int nx = b->nx, nz = b->nz, N = b->N, N0 = b->N0;
+    const int steps = N - N0, inc = b->incremental;
+    const gpcgen_real *base = cur->u;
+    int j, l, r;
+    for (j = 0; j < Nu; ++j) {
+        for (l = 0; l < nu; ++l) {
+            r = j * nu + l;
+            b->lo[r] = b->du_min[l];
+            b->hi[r] = b->du_max[l];
+            if (!inc && j == 0) {
+                b->lo[r] += base[l];
+                b->hi[r] += base[l];
+            }
+            b->lo[n + r] = inc ? b->u_min[l] - base[l] : b->u_min[l];
+            b->hi[n + r] = inc ? b->u_max[l] - base[l] : b->u_max[l];
+        }
+    }
+    if (b->ns > 0) {
+        /* free response of z: x_{i+1} = A x_i (+ B u(k-1)) + e from the estimate, z = Cz x */
+        int i, a;
+        z_free_response(b, cur, X, inc ? X + nx : NULL);
+        for (i = 0; i < steps; ++i) {
+            const gpcgen_real *f = b->fz + (size_t)(N0 + i) * nz;
+            for (a = 0; a < b->nlo; ++a) {
+                r = 2 * n + i * b->nlo + a;
+                b->lo[r] = b->z_min[b->zlo[a]] - f[b->zlo[a]];
+                b->hi[r] = GG_INF;
+            }
+            for (a = 0; a < b->nhi; ++a) {
+                r = 2 * n + steps * b->nlo + i * b->nhi + a;
+                b->lo[r] = -GG_INF;
+                b->hi[r] = b->z_max[b->zhi[a]] - f[b->zhi[a]];
+            }
+        }
+        for (a = 0; a < b->ns; ++a) {
+            r = m - b->ns + a;
+            b->lo[r] = 0.0;
+            b->hi[r] = GG_INF;
+        }
+    }
+}
+
+gpcgen_status gpcgen_bounds_step_condensed(gpcgen_bounds *b, const gpcgen_bounds_model *cur,
+                                           const gpcgen_real *X, gpcgen_bounds_rows *rows,
+                                           gpcgen_bounds_rows *next, gpcgen_real *z, gpcgen_real *cost,
+                                           gpcgen_bounds_result *res)
+{
+    const gpcgen_gpc *g = cur->gpc;
+    const int nu = b->nu, Nu = b->Nu, n = b->n, m = b->mq, nv = b->nv;
+    const gpcgen_real *base = cur->u; /* u(k-1): the model input of the last step */
+    const gpcgen_real *zp = g->rhs;   /* the unconstrained solution, stack column order */
+    int j, l, r, k, feasible = 1, it = 0, active = 0;
+    gpcgen_qp_status qs = GPCGEN_QP_OPTIMAL;
+    gpcgen_status st = reachable(b, base);
+
+    res->warn = 0;
+    if (st != GPCGEN_OK) {
+        return st;
+    }
+    sides(b, cur, X);
+    gpcgen_la_gemm(m, 1, n, rows->Acon, m, zp, n, b->Az, m, 0); /* the slacks at zero */
+    for (r = 0; r < m; ++r) {
+        if (!(b->Az[r] >= b->lo[r]) || !(b->Az[r] <= b->hi[r])) {
+            feasible = 0;
+            break;
+        }
+    }
+    if (feasible) {
+        gpcgen_bounds_cold(b, next);
+    } else {
+        gpcgen_real c = 0.0;
+        least_distance_rows(b, cur->M, g->off, rows);
+        memcpy(next->working, rows->working, (size_t)m * sizeof(int));
+        memcpy(b->cext, g->c1, (size_t)n * sizeof(gpcgen_real));
+        memcpy(b->cext + n, b->cslack, (size_t)b->ns * sizeof(gpcgen_real));
+        qs = gpcgen_qp_solve(&b->qp, rows->Rd, b->cext, rows->Acon, rows->Mq, b->lo, b->hi,
+                             next->working, b->qp_max_iter, b->xq, b->mult, &it);
+        for (j = 0; j < Nu; ++j) {
+            for (l = 0; l < nu; ++l) {
+                z[j * nu + l] = b->xq[(Nu - 1 - j) * nu + l];
+            }
+        }
+        for (r = 0; r < n; ++r) { /* J = ||R_1 x - c_1||^2 + ||c_z||^2 */
+            gpcgen_real e = -g->c1[r];
+            for (k = r; k < n; ++k) {
+                e += rows->Rd[r + (size_t)k * nv] * b->xq[k];
+            }
+            c += e * e;
+        }
+        *cost += c;
+        for (r = 0; r < m - b->ns; ++r) { /* the bounds, not the slacks' s >= 0 */
+            active += next->working[r] != 0;
+        }
+        res->warn = qs != GPCGEN_QP_OPTIMAL;
+        project_first(b, base, z);
+    }
+    res->iterations = it;
+    res->active = active;
+    res->status = qs;
+    return GPCGEN_OK;
+}
