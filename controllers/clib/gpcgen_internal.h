@@ -14,7 +14,7 @@
  * gpcgen_real, in riccati.c, ipm.c and bounds.c each from a 64-byte boundary). Nothing else is
  * owned: the state holds pointers into mem only, init may be called again on the same memory,
  * and no function allocates, prints or exits. The loop takes each block from the controller's
- * memory (loop.c) and calls init at create (bounds.c calls those of qp.c and ipm.c from
+ * memory (loop_layout.c) and calls init at create (bounds.c calls those of qp.c and ipm.c from
  * its own block). What lives across steps in the loop's double-buffered state (a prepared
  * factorisation: gpcgen_ric_size, gpcgen_gpc_profile_size; the condensed bound rows:
  * gpcgen_bounds_rows_worksize) is sized by its own function and laid out by the loop.
@@ -484,5 +484,149 @@ gpcgen_status gpcgen_bounds_step_riccati(gpcgen_bounds *b, const gpcgen_bounds_m
                                          const gpcgen_real *X, gpcgen_bounds_rows *rows,
                                          gpcgen_bounds_rows *next, gpcgen_real *z, gpcgen_real *cost,
                                          gpcgen_bounds_result *res);
+
+/* ---- the controller (loop.c; loop_layout.c, loop_model.c, loop_kalman.c) ------------------- */
+
+/* The layout of gpcgen_controller, private to the library: loop.c is the controller's create,
+ * reset and step and the table of the two solvers; loop_layout.c its memory, loop_model.c the
+ * model functions, loop_kalman.c the Kalman sweeps. */
+
+#define GG_ALIGN 64
+#define GG_MAX_DIM 100000 /* guard against size overflow, far above any use */
+
+typedef struct {
+    gpcgen_real *xp;    /* nxp: X(k|k-1), the prior of the next step */
+    gpcgen_real *u;     /* nu: model input of the last step, u(k-1) for the next one */
+    gpcgen_real *u_out; /* nu: applied input of the last step (with the output offset) */
+    gpcgen_real *xhat;  /* nxp: estimate used for control at the last step */
+    gpcgen_real *move;  /* nu: first move of the last step */
+    /* prepared for the next step, at xp: */
+    gpcgen_real *A;     /* nx x nx discrete model */
+    gpcgen_real *B;     /* nx x nu */
+    gpcgen_real *e;     /* nx affine term */
+    gpcgen_real *S;     /* nxp x nxp lower: covariance factor after the Kalman sweeps */
+    gpcgen_real *kfg;   /* nxp x ny: filter gain for the next measurement */
+    gpcgen_real *Mg;    /* the GPC stack's factorisation, profile storage; or the Riccati stage arrays */
+    gpcgen_real *tau;   /* Nu nu (Riccati: N (nx + 2 nu)) */
+    gpcgen_real *sign;  /* likewise */
+    /* constrained, condensed: the bounds' rows of this preparation (bounds.c) */
+    gpcgen_bounds_rows rows;
+    void *rows_work;
+    long steps;
+    gpcgen_stats stats;
+} gpcgen_loop_state;
+
+struct gpcgen_controller {
+    gpcgen_dims dims;
+    gpcgen_model model;
+    int nxp, nb;          /* estimated state; columns of the ZOH input block */
+    gpcgen_real Ts;
+    gpcgen_observer observer;
+    int sweeps, max_iter;
+    gpcgen_real tol;
+    gpcgen_clock_fn clock;
+    void *clock_data;
+    gpcgen_real *C;            /* ny x nx */
+    gpcgen_real *Cp;           /* ny x nxp */
+    gpcgen_real *Qy, *Qu;      /* ny x ny, nu x nu */
+    gpcgen_real *GQ, *CGQ, *Sr; /* nxp x nq, ny x nq, ny x nr */
+    gpcgen_real *x0, *u0;      /* nxp, nu: of the last create or reset */
+    int has_S0;           /* 1: settings.S0 given, copied into S0 */
+    gpcgen_real *S0;           /* nxp x nxp lower: the given initial factor */
+    gpcgen_real *S_init[2]; /* nxp x nxp lower: S_init of the last create or reset, and a spare */
+    int init_active;      /* which of S_init is current */
+    /* model evaluation */
+    const gpcgen_real **arg;
+    gpcgen_real **res;
+    gpcgen_int *iw;
+    gpcgen_real *w;
+    gpcgen_real *Ac, *Bc, *c;  /* nx x nx, nx x (nf + 1): [Bc, c_total], nx */
+    gpcgen_real *T, *F0, *v0;  /* nf x nu, nf, nu */
+    gpcgen_real *Bd;           /* nx x (nf + 1) */
+    void *zoh_work;
+    /* prediction model of the filter, A_g = [[A, B], [0, I]] (eq 5) */
+    gpcgen_real *Ap;           /* nxp x nxp */
+    /* Kalman */
+    gpcgen_kf kf;
+    gpcgen_real *S_a, *S_b;    /* nxp x nxp, iteration buffers */
+    /* correction and time update */
+    gpcgen_real *innov;        /* ny */
+    gpcgen_real *xf;           /* nxp */
+    /* GPC */
+    gpcgen_gpc gpc;
+    const struct gpcgen_loop_solver *solver; /* dims.solver resolved: the table entry of its functions */
+    gpcgen_ric ric;
+    void *ric_work;
+    /* bounds (dims.constrained): bounds.c */
+    int constrained;
+    gpcgen_bounds bounds;
+    void *bounds_work;
+    gpcgen_loop_state state[2];
+    int active;
+};
+
+typedef struct {
+    char *base; /* NULL: only count */
+    size_t used;
+} gpcgen_arena;
+
+/* The next block of the arena, from a GG_ALIGN boundary (NULL when only counting). */
+void *gpcgen_take(gpcgen_arena *a, size_t bytes);
+
+#define TAKE_D(a, n) ((gpcgen_real *)gpcgen_take((a), (size_t)(n) * sizeof(gpcgen_real)))
+#define TAKE_I(a, n) ((int *)gpcgen_take((a), (size_t)(n) * sizeof(int)))
+#define TAKE_Z(a, n) ((size_t *)gpcgen_take((a), (size_t)(n) * sizeof(size_t)))
+
+/* The functions of one solver of the GPC criterion: the table below is indexed by the resolved
+ * gpcgen_solver, and it is the one place the loop branches on the solver (auto_solver resolves
+ * GPCGEN_SOLVER_AUTO from the dims). */
+typedef struct gpcgen_loop_solver {
+    int ipm; /* the bounds' formulation (bounds.c): the interior-point method on the recursion (1)
+                or the condensed rows of the active-set method (0) */
+    /* its own arrays, and the sizes of the prepared factorisation in a state: *fac reals of Mg,
+     * *nt of tau and sign (a->base NULL: only count) */
+    void (*layout)(const gpcgen_dims *d, gpcgen_arena *a, gpcgen_controller *c, size_t *fac, size_t *nt);
+    void (*init)(gpcgen_controller *ctl);
+    /* the factorisation of the model of nw (and, constrained, what the bounds prepare of it) */
+    gpcgen_status (*factor)(gpcgen_controller *ctl, gpcgen_loop_state *nw);
+    /* the unconstrained decisions into ctl->gpc.z and their cost into ctl->gpc.cost */
+    gpcgen_status (*solve)(gpcgen_controller *ctl, const gpcgen_loop_state *cur, gpcgen_loop_state *nw, const gpcgen_real *w);
+    /* constrained: the bounds of a step (bounds.c), a state's bound rows as created, and the
+     * warm start of the interior-point method kept after a step or forgotten at a reset */
+    gpcgen_status (*bounded)(gpcgen_bounds *b, const gpcgen_bounds_model *cur, const gpcgen_real *X,
+                             gpcgen_bounds_rows *rows, gpcgen_bounds_rows *next, gpcgen_real *z,
+                             gpcgen_real *cost, gpcgen_bounds_result *res);
+    void (*clear)(gpcgen_controller *ctl, gpcgen_loop_state *st);
+    void (*committed)(gpcgen_controller *ctl);
+    void (*reset)(gpcgen_controller *ctl);
+    /* after a failed preparation: what of the solver is not in the state, rebuilt from cur */
+    void (*restore)(gpcgen_controller *ctl, const gpcgen_loop_state *cur);
+} gpcgen_loop_solver;
+
+/* loop.c: the table entry of the solver the dims resolve to. */
+const gpcgen_loop_solver *gpcgen_loop_solver_of(const gpcgen_dims *d);
+
+/* loop_layout.c: 1 if the dims are consistent and in range; every array laid out in a (a->base
+ * NULL: only the size is computed, ctl may be NULL). */
+int gpcgen_loop_dims_ok(const gpcgen_dims *d);
+void gpcgen_loop_layout(const gpcgen_dims *d, gpcgen_arena *a, gpcgen_controller *ctl);
+
+/* loop_model.c: the clock (0 without one); 1 if a model function is given; the model's functions
+ * against the dims; f(x) into out (n_out outputs of out_len entries, checked finite); the
+ * discrete model at X into nw (the model functions' and the hold's times added to stats). */
+double gpcgen_loop_now(const gpcgen_controller *ctl);
+int gpcgen_loop_given(const gpcgen_function *f);
+gpcgen_status gpcgen_loop_check_model(const gpcgen_model *mo, const gpcgen_dims *d);
+gpcgen_status gpcgen_loop_eval(gpcgen_controller *ctl, const gpcgen_function *f, const gpcgen_real *x,
+                               int n_out, gpcgen_real *const *out, const int *out_len);
+gpcgen_status gpcgen_loop_model_step(gpcgen_controller *ctl, const gpcgen_real *X, gpcgen_loop_state *nw,
+                                     gpcgen_stats *stats);
+
+/* loop_kalman.c: the initial factor S_init on the model in ctl->Ap (the given S0, or the
+ * iteration from S = 0), and the sweeps of a preparation warm-started from S_warm (prev NULL: at
+ * create and reset). */
+gpcgen_status gpcgen_loop_initial_factor(gpcgen_controller *ctl, gpcgen_real *S_init, int *iterations);
+gpcgen_status gpcgen_loop_kalman_step(gpcgen_controller *ctl, const gpcgen_real *S_warm,
+                                      const gpcgen_loop_state *prev, gpcgen_loop_state *nw, gpcgen_stats *stats);
 
 #endif /* GPCGEN_INTERNAL_H */

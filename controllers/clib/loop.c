@@ -20,9 +20,6 @@
 
 #include "gpcgen_internal.h"
 
-#define GG_ALIGN 64
-#define GG_MAX_DIM 100000 /* guard against size overflow, far above any use */
-
 /* ---- status ------------------------------------------------------------------------------ */
 
 static const char *const STATUS_NAMES[GPCGEN_STATUS_COUNT] = {
@@ -81,150 +78,6 @@ const char *gpcgen_status_message(gpcgen_status status)
     return i < 0 ? "unknown status code" : STATUS_MESSAGES[i];
 }
 
-/* ---- the controller ---------------------------------------------------------------------- */
-
-typedef struct {
-    gpcgen_real *xp;    /* nxp: X(k|k-1), the prior of the next step */
-    gpcgen_real *u;     /* nu: model input of the last step, u(k-1) for the next one */
-    gpcgen_real *u_out; /* nu: applied input of the last step (with the output offset) */
-    gpcgen_real *xhat;  /* nxp: estimate used for control at the last step */
-    gpcgen_real *move;  /* nu: first move of the last step */
-    /* prepared for the next step, at xp: */
-    gpcgen_real *A;     /* nx x nx discrete model */
-    gpcgen_real *B;     /* nx x nu */
-    gpcgen_real *e;     /* nx affine term */
-    gpcgen_real *S;     /* nxp x nxp lower: covariance factor after the Kalman sweeps */
-    gpcgen_real *kfg;   /* nxp x ny: filter gain for the next measurement */
-    gpcgen_real *Mg;    /* the GPC stack's factorisation, profile storage; or the Riccati stage arrays */
-    gpcgen_real *tau;   /* Nu nu (Riccati: N (nx + 2 nu)) */
-    gpcgen_real *sign;  /* likewise */
-    /* constrained, condensed: the bounds' rows of this preparation (bounds.c) */
-    gpcgen_bounds_rows rows;
-    void *rows_work;
-    long steps;
-    gpcgen_stats stats;
-} gg_state;
-
-struct gpcgen_controller {
-    gpcgen_dims dims;
-    gpcgen_model model;
-    int nxp, nb;          /* estimated state; columns of the ZOH input block */
-    gpcgen_real Ts;
-    gpcgen_observer observer;
-    int sweeps, max_iter;
-    gpcgen_real tol;
-    gpcgen_clock_fn clock;
-    void *clock_data;
-    gpcgen_real *C;            /* ny x nx */
-    gpcgen_real *Cp;           /* ny x nxp */
-    gpcgen_real *Qy, *Qu;      /* ny x ny, nu x nu */
-    gpcgen_real *GQ, *CGQ, *Sr; /* nxp x nq, ny x nq, ny x nr */
-    gpcgen_real *x0, *u0;      /* nxp, nu: of the last create or reset */
-    int has_S0;           /* 1: settings.S0 given, copied into S0 */
-    gpcgen_real *S0;           /* nxp x nxp lower: the given initial factor */
-    gpcgen_real *S_init[2]; /* nxp x nxp lower: S_init of the last create or reset, and a spare */
-    int init_active;      /* which of S_init is current */
-    /* model evaluation */
-    const gpcgen_real **arg;
-    gpcgen_real **res;
-    gpcgen_int *iw;
-    gpcgen_real *w;
-    gpcgen_real *Ac, *Bc, *c;  /* nx x nx, nx x (nf + 1): [Bc, c_total], nx */
-    gpcgen_real *T, *F0, *v0;  /* nf x nu, nf, nu */
-    gpcgen_real *Bd;           /* nx x (nf + 1) */
-    void *zoh_work;
-    /* prediction model of the filter, A_g = [[A, B], [0, I]] (eq 5) */
-    gpcgen_real *Ap;           /* nxp x nxp */
-    /* Kalman */
-    gpcgen_kf kf;
-    gpcgen_real *S_a, *S_b;    /* nxp x nxp, iteration buffers */
-    /* correction and time update */
-    gpcgen_real *innov;        /* ny */
-    gpcgen_real *xf;           /* nxp */
-    /* GPC */
-    gpcgen_gpc gpc;
-    const struct gg_solver *solver; /* dims.solver resolved: the table entry of its functions */
-    gpcgen_ric ric;
-    void *ric_work;
-    /* bounds (dims.constrained): bounds.c */
-    int constrained;
-    gpcgen_bounds bounds;
-    void *bounds_work;
-    gg_state state[2];
-    int active;
-};
-
-/* ---- memory layout ----------------------------------------------------------------------- */
-
-typedef struct {
-    char *base; /* NULL: only count */
-    size_t used;
-} gg_arena;
-
-static void *take(gg_arena *a, size_t bytes)
-{
-    size_t start = (a->used + (GG_ALIGN - 1)) & ~(size_t)(GG_ALIGN - 1);
-    a->used = start + bytes;
-    return a->base != NULL ? (void *)(a->base + start) : NULL;
-}
-
-#define TAKE_D(a, n) ((gpcgen_real *)take((a), (size_t)(n) * sizeof(gpcgen_real)))
-#define TAKE_I(a, n) ((int *)take((a), (size_t)(n) * sizeof(int)))
-#define TAKE_Z(a, n) ((size_t *)take((a), (size_t)(n) * sizeof(size_t)))
-
-static int dims_ok(const gpcgen_dims *d)
-{
-    if (d->nx < 1 || d->nu < 1 || d->ny < 1 || d->nf < 1 || d->np < 0 || d->np > d->nx) {
-        return 0;
-    }
-    if (d->N < 1 || d->Nu < 1 || d->Nu > d->N || d->N0 < 0 || d->N0 >= d->N) {
-        return 0;
-    }
-    if ((d->incremental != 0 && d->incremental != 1) || (d->constrained != 0 && d->constrained != 1)
-        || d->nz < 0 || d->nz > GG_MAX_DIM || (d->nz > 0 && !d->constrained)) {
-        return 0;
-    }
-    if (d->nw < 0 || d->nq < 0 || d->nr < 0) {
-        return 0;
-    }
-    if (d->solver != GPCGEN_SOLVER_CONDENSED && d->solver != GPCGEN_SOLVER_RICCATI
-        && d->solver != GPCGEN_SOLVER_AUTO) {
-        return 0;
-    }
-    if (d->sz_arg < 0 || d->sz_res < 0 || d->sz_iw < 0 || d->sz_w < 0) {
-        return 0;
-    }
-    if (d->nx > GG_MAX_DIM || d->nu > GG_MAX_DIM || d->ny > GG_MAX_DIM || d->nf > GG_MAX_DIM
-        || d->N > GG_MAX_DIM || d->nw > GG_MAX_DIM || d->nq > GG_MAX_DIM || d->nr > GG_MAX_DIM
-        || d->sz_arg > GG_MAX_DIM || d->sz_res > GG_MAX_DIM || d->sz_iw > 100 * GG_MAX_DIM
-        || d->sz_w > 100 * GG_MAX_DIM) {
-        return 0;
-    }
-    /* the derived sizes are ints: keep every product of two dimensions, and the stack, in range
-     * (in exact integers: each factor is at most GG_MAX_DIM, so no product below overflows) */
-    {
-        typedef long long gg_ll;
-        const gg_ll nxp = (gg_ll)d->nx + (d->incremental ? (gg_ll)d->nu : 0);
-        const gg_ll n = (gg_ll)d->Nu * d->nu, m = (gg_ll)(d->N - d->N0) * d->ny + n;
-        const gg_ll big = 100000000LL;
-        const gg_ll v[8] = {(gg_ll)d->nx, nxp, (gg_ll)d->nu, (gg_ll)d->ny, (gg_ll)d->nf + 1,
-                            (gg_ll)d->nw, (gg_ll)d->nq, (gg_ll)d->nr};
-        int i, j;
-        for (i = 0; i < 8; ++i) { /* every pair, squares included (ny ny, ny nq, nf nu, ...) */
-            for (j = i; j < 8; ++j) {
-                if (v[i] * v[j] > big) {
-                    return 0;
-                }
-            }
-        }
-        if (nxp * (d->ny + nxp + d->nr + d->nq) > big || m * n > big
-            || (gg_ll)d->N * d->ny * d->nu > big || (gg_ll)d->nx * (d->nx + d->nf + 1) > big) {
-            return 0;
-        }
-    }
-    return 1;
-}
-
 /* The solver of the dims, GPCGEN_SOLVER_AUTO resolved by the rule of gpcgen.h
  * (GPCGEN_RICCATI_RATIO, GPCGEN_RICCATI_RATIO_BOUNDED) in exact integers (dims_ok bounds every dimension, so no product
  * overflows a long long): a function of the dims alone, so memsize and create agree. */
@@ -246,34 +99,8 @@ static gpcgen_solver auto_solver(const gpcgen_dims *d)
 
 /* ---- the solvers ------------------------------------------------------------------------- */
 
-/* The functions of one solver of the GPC criterion: the table below is indexed by the resolved
- * gpcgen_solver, and it is the one place the loop branches on the solver (auto_solver resolves
- * GPCGEN_SOLVER_AUTO from the dims). */
-typedef struct gg_solver {
-    int ipm; /* the bounds' formulation (bounds.c): the interior-point method on the recursion (1)
-                or the condensed rows of the active-set method (0) */
-    /* its own arrays, and the sizes of the prepared factorisation in a state: *fac reals of Mg,
-     * *nt of tau and sign (a->base NULL: only count) */
-    void (*layout)(const gpcgen_dims *d, gg_arena *a, gpcgen_controller *c, size_t *fac, size_t *nt);
-    void (*init)(gpcgen_controller *ctl);
-    /* the factorisation of the model of nw (and, constrained, what the bounds prepare of it) */
-    gpcgen_status (*factor)(gpcgen_controller *ctl, gg_state *nw);
-    /* the unconstrained decisions into ctl->gpc.z and their cost into ctl->gpc.cost */
-    gpcgen_status (*solve)(gpcgen_controller *ctl, const gg_state *cur, gg_state *nw, const gpcgen_real *w);
-    /* constrained: the bounds of a step (bounds.c), a state's bound rows as created, and the
-     * warm start of the interior-point method kept after a step or forgotten at a reset */
-    gpcgen_status (*bounded)(gpcgen_bounds *b, const gpcgen_bounds_model *cur, const gpcgen_real *X,
-                             gpcgen_bounds_rows *rows, gpcgen_bounds_rows *next, gpcgen_real *z,
-                             gpcgen_real *cost, gpcgen_bounds_result *res);
-    void (*clear)(gpcgen_controller *ctl, gg_state *st);
-    void (*committed)(gpcgen_controller *ctl);
-    void (*reset)(gpcgen_controller *ctl);
-    /* after a failed preparation: what of the solver is not in the state, rebuilt from cur */
-    void (*restore)(gpcgen_controller *ctl, const gg_state *cur);
-} gg_solver;
-
 /* the condensed QR: the GPC's stack and its arrays (gpc.c) */
-static void condensed_layout(const gpcgen_dims *d, gg_arena *a, gpcgen_controller *c, size_t *fac, size_t *nt)
+static void condensed_layout(const gpcgen_dims *d, gpcgen_arena *a, gpcgen_controller *c, size_t *fac, size_t *nt)
 {
     const size_t nx = (size_t)d->nx, nu = (size_t)d->nu, ny = (size_t)d->ny, N = (size_t)d->N;
     const size_t n = (size_t)d->Nu * nu, m = (size_t)(d->N - d->N0) * ny + (size_t)d->Nu * nu;
@@ -303,7 +130,7 @@ static void condensed_init(gpcgen_controller *ctl)
     gpcgen_gpc_init(&ctl->gpc);
 }
 
-static gpcgen_status condensed_factor(gpcgen_controller *ctl, gg_state *nw)
+static gpcgen_status condensed_factor(gpcgen_controller *ctl, gpcgen_loop_state *nw)
 {
     const gpcgen_status st = gpcgen_gpc_factor(&ctl->gpc, nw->A, nw->B, ctl->C, nw->Mg, nw->tau, nw->sign);
     if (st == GPCGEN_OK && ctl->constrained) { /* the bound rows of the model (bounds.c) */
@@ -312,14 +139,14 @@ static gpcgen_status condensed_factor(gpcgen_controller *ctl, gg_state *nw)
     return st;
 }
 
-static gpcgen_status condensed_solve(gpcgen_controller *ctl, const gg_state *cur, gg_state *nw,
+static gpcgen_status condensed_solve(gpcgen_controller *ctl, const gpcgen_loop_state *cur, gpcgen_loop_state *nw,
                                      const gpcgen_real *w)
 {
     return gpcgen_gpc_solve(&ctl->gpc, cur->A, cur->B, cur->e, ctl->C, cur->Mg, cur->tau, cur->sign,
                             nw->xhat, w);
 }
 
-static void condensed_clear(gpcgen_controller *ctl, gg_state *st)
+static void condensed_clear(gpcgen_controller *ctl, gpcgen_loop_state *st)
 {
     gpcgen_bounds_cold(&ctl->bounds, &st->rows);
 }
@@ -330,16 +157,16 @@ static void condensed_none(gpcgen_controller *ctl)
     (void)ctl;
 }
 
-static void condensed_restore(gpcgen_controller *ctl, const gg_state *cur)
+static void condensed_restore(gpcgen_controller *ctl, const gpcgen_loop_state *cur)
 {
     (void)ctl;
     (void)cur;
 }
 
 /* the Riccati recursion: its stage arrays and work (riccati.c) */
-static void riccati_layout(const gpcgen_dims *d, gg_arena *a, gpcgen_controller *c, size_t *fac, size_t *nt)
+static void riccati_layout(const gpcgen_dims *d, gpcgen_arena *a, gpcgen_controller *c, size_t *fac, size_t *nt)
 {
-    c->ric_work = take(a, gpcgen_ric_worksize(d->nx, d->nu, d->ny, d->N, d->Nu));
+    c->ric_work = gpcgen_take(a, gpcgen_ric_worksize(d->nx, d->nu, d->ny, d->N, d->Nu));
     *fac = gpcgen_ric_size(d->nx, d->nu, d->ny, d->N);
     *nt = (size_t)d->N * ((size_t)d->nx + 2 * (size_t)d->nu);
 }
@@ -350,12 +177,12 @@ static void riccati_init(gpcgen_controller *ctl)
     gpcgen_ric_init(&ctl->ric, ctl->ric_work, d->nx, d->nu, d->ny, d->N, d->Nu, d->N0, d->incremental);
 }
 
-static gpcgen_status riccati_factor(gpcgen_controller *ctl, gg_state *nw)
+static gpcgen_status riccati_factor(gpcgen_controller *ctl, gpcgen_loop_state *nw)
 {
     return gpcgen_ric_factor(&ctl->ric, nw->A, nw->B, ctl->C, nw->Mg, nw->tau, nw->sign);
 }
 
-static gpcgen_status riccati_solve(gpcgen_controller *ctl, const gg_state *cur, gg_state *nw,
+static gpcgen_status riccati_solve(gpcgen_controller *ctl, const gpcgen_loop_state *cur, gpcgen_loop_state *nw,
                                    const gpcgen_real *w)
 {
     const gpcgen_status st = gpcgen_ric_solve(&ctl->ric, cur->A, cur->e, ctl->C, cur->Mg, cur->tau,
@@ -364,7 +191,7 @@ static gpcgen_status riccati_solve(gpcgen_controller *ctl, const gg_state *cur, 
     return st;
 }
 
-static void riccati_clear(gpcgen_controller *ctl, gg_state *st)
+static void riccati_clear(gpcgen_controller *ctl, gpcgen_loop_state *st)
 {
     (void)ctl;
     (void)st;
@@ -382,289 +209,21 @@ static void riccati_reset(gpcgen_controller *ctl)
 
 /* A failed preparation may have left the recursion's stage model at the failed model
  * (gpcgen_ric_stage_model): rebuild it from the state that stays current. */
-static void riccati_restore(gpcgen_controller *ctl, const gg_state *cur)
+static void riccati_restore(gpcgen_controller *ctl, const gpcgen_loop_state *cur)
 {
     gpcgen_ric_stage_model(&ctl->ric, cur->A, cur->B, ctl->C);
 }
 
-static const gg_solver SOLVERS[2] = {
+static const gpcgen_loop_solver SOLVERS[2] = {
     [GPCGEN_SOLVER_CONDENSED] = {0, condensed_layout, condensed_init, condensed_factor, condensed_solve, gpcgen_bounds_step_condensed,
      condensed_clear, condensed_none, condensed_none, condensed_restore},
     [GPCGEN_SOLVER_RICCATI] = {1, riccati_layout, riccati_init, riccati_factor, riccati_solve, gpcgen_bounds_step_riccati,
      riccati_clear, riccati_committed, riccati_reset, riccati_restore},
 };
 
-static const gg_solver *solver_of(const gpcgen_dims *d)
+const gpcgen_loop_solver *gpcgen_loop_solver_of(const gpcgen_dims *d)
 {
     return &SOLVERS[auto_solver(d)];
-}
-
-/* Lay out every array; with a->base == NULL only the size is computed. */
-static void layout(const gpcgen_dims *d, gg_arena *a, gpcgen_controller *ctl)
-{
-    /* sizes in size_t: a product of two of them cannot wrap whatever dims_ok lets through */
-    const size_t nx = (size_t)d->nx, nu = (size_t)d->nu, ny = (size_t)d->ny, nf = (size_t)d->nf;
-    const size_t nxp = nx + (d->incremental ? nu : 0);
-    const size_t nb = nf + 1;
-    const size_t nq = (size_t)d->nq, nr = (size_t)d->nr;
-    const size_t mW0 = nr + nxp + nq, nW = ny + nxp;
-    const size_t mW = mW0 > nW ? mW0 : nW;
-    const size_t n = (size_t)d->Nu * nu;
-    /* only the resolved solver's arrays are taken: its prepared factorisation in the states' Mg,
-     * tau and sign (fac and nt entries) */
-    const gg_solver *sv = solver_of(d);
-    size_t fac, nt;
-    int s;
-    gpcgen_controller tmp;
-    gpcgen_controller *c = ctl != NULL ? ctl : &tmp;
-
-    c->C = TAKE_D(a, ny * nx);
-    c->Cp = TAKE_D(a, ny * nxp);
-    c->Qy = TAKE_D(a, ny * ny);
-    c->Qu = TAKE_D(a, nu * nu);
-    c->GQ = TAKE_D(a, nxp * nq);
-    c->CGQ = TAKE_D(a, ny * nq);
-    c->Sr = TAKE_D(a, ny * nr);
-    c->x0 = TAKE_D(a, nxp);
-    c->u0 = TAKE_D(a, nu);
-    c->S0 = TAKE_D(a, nxp * nxp);
-    c->S_init[0] = TAKE_D(a, nxp * nxp);
-    c->S_init[1] = TAKE_D(a, nxp * nxp);
-    c->arg = (const gpcgen_real **)take(a, (size_t)(d->sz_arg + 1) * sizeof(const gpcgen_real *));
-    c->res = (gpcgen_real **)take(a, (size_t)(d->sz_res + 1) * sizeof(gpcgen_real *));
-    c->iw = (gpcgen_int *)take(a, (size_t)(d->sz_iw + 1) * sizeof(gpcgen_int));
-    c->w = TAKE_D(a, d->sz_w + 1);
-    c->Ac = TAKE_D(a, nx * nx);
-    c->Bc = TAKE_D(a, nx * nb);
-    c->c = TAKE_D(a, nx);
-    c->T = TAKE_D(a, nf * nu);
-    c->F0 = TAKE_D(a, nf);
-    c->v0 = TAKE_D(a, nu);
-    c->Bd = TAKE_D(a, nx * nb);
-    c->zoh_work = take(a, gpcgen_zoh_worksize(d->nx, d->nf + 1));
-    c->Ap = TAKE_D(a, nxp * nxp);
-    c->kf.W = TAKE_D(a, mW * nW);
-    c->kf.off = TAKE_Z(a, nW);
-    c->kf.row_end = TAKE_I(a, nW);
-    c->kf.tau = TAKE_D(a, nW);
-    c->kf.sign = TAKE_D(a, nW);
-    c->kf.AS = TAKE_D(a, nxp * nxp);
-    c->kf.CAS = TAKE_D(a, ny * nxp);
-    c->S_a = TAKE_D(a, nxp * nxp);
-    c->S_b = TAKE_D(a, nxp * nxp);
-    c->innov = TAKE_D(a, ny);
-    c->xf = TAKE_D(a, nxp);
-    c->gpc.z = TAKE_D(a, n); /* the decisions of either solver (ric.z points here) */
-    sv->layout(d, a, c, &fac, &nt);
-    if (d->constrained) {
-        c->bounds_work = take(a, gpcgen_bounds_worksize(d->nx, d->nu, d->ny, d->N, d->Nu, d->N0,
-                                                        d->incremental, d->nz, sv->ipm));
-    }
-    for (s = 0; s < 2; ++s) {
-        gg_state *st = &c->state[s];
-        st->xp = TAKE_D(a, nxp);
-        st->u = TAKE_D(a, nu);
-        st->u_out = TAKE_D(a, nu);
-        st->xhat = TAKE_D(a, nxp);
-        st->move = TAKE_D(a, nu);
-        st->A = TAKE_D(a, nx * nx);
-        st->B = TAKE_D(a, nx * nu);
-        st->e = TAKE_D(a, nx);
-        st->S = TAKE_D(a, nxp * nxp);
-        st->kfg = TAKE_D(a, nxp * ny);
-        st->Mg = TAKE_D(a, fac);
-        st->tau = TAKE_D(a, nt);
-        st->sign = TAKE_D(a, nt);
-        if (d->constrained) {
-            st->rows_work = take(a, gpcgen_bounds_rows_worksize(d->nu, d->N, d->Nu, d->N0, d->nz, sv->ipm));
-        }
-    }
-    c->kf.mW = (int)mW;
-    c->kf.nW = (int)nW;
-}
-
-size_t gpcgen_memsize(const gpcgen_dims *dims)
-{
-    gg_arena a;
-    if (dims == NULL || !dims_ok(dims)) {
-        return 0;
-    }
-    a.base = NULL;
-    a.used = 0;
-    (void)take(&a, sizeof(gpcgen_controller));
-    layout(dims, &a, NULL);
-    return a.used + GG_ALIGN; /* slack to align an arbitrary pointer */
-}
-
-/* ---- model functions --------------------------------------------------------------------- */
-
-static int given(const gpcgen_function *f)
-{
-    return f->eval != NULL;
-}
-
-/* dense rows x cols? CasADi's compressed sparsity is {nrow, ncol, 1} for a dense pattern (a
- * column offset array starts with 0, so the 1 is unambiguous), else {nrow, ncol, colind[ncol + 1],
- * row[nnz]} */
-static int is_dense(const gpcgen_int *sp, int rows, int cols)
-{
-    if (sp == NULL || sp[0] != rows || sp[1] != cols) {
-        return 0;
-    }
-    if (sp[2] == 1) {
-        return 1;
-    }
-    return sp[2] == 0 && sp[2 + cols] == (gpcgen_int)rows * cols;
-}
-
-/* check a function's inputs and outputs (dense, with these sizes) and its work sizes */
-static gpcgen_status check_function(const gpcgen_function *f, const gpcgen_dims *d, int n_in,
-                                    const int *in_rows, int n_out, const int *out_rows,
-                                    const int *out_cols)
-{
-    gpcgen_int sz_arg = 0, sz_res = 0, sz_iw = 0, sz_w = 0;
-    int k;
-    if (f->work == NULL || f->sparsity_in == NULL || f->sparsity_out == NULL) {
-        return GPCGEN_ERR_NULL_ARGUMENT;
-    }
-    for (k = 0; k < n_in; ++k) {
-        if (!is_dense(f->sparsity_in(k), in_rows[k], 1)) {
-            return GPCGEN_ERR_DIMENSIONS;
-        }
-    }
-    if (f->sparsity_in(n_in) != NULL) {
-        return GPCGEN_ERR_DIMENSIONS;
-    }
-    for (k = 0; k < n_out; ++k) {
-        if (!is_dense(f->sparsity_out(k), out_rows[k], out_cols[k])) {
-            return GPCGEN_ERR_DIMENSIONS;
-        }
-    }
-    if (f->sparsity_out(n_out) != NULL) {
-        return GPCGEN_ERR_DIMENSIONS;
-    }
-    if (f->work(&sz_arg, &sz_res, &sz_iw, &sz_w) != 0) {
-        return GPCGEN_ERR_MODEL_FAILED;
-    }
-    if (sz_arg > d->sz_arg || sz_res > d->sz_res || sz_iw > d->sz_iw || sz_w > d->sz_w
-        || sz_arg < n_in || sz_res < n_out) {
-        return GPCGEN_ERR_DIMENSIONS;
-    }
-    return GPCGEN_OK;
-}
-
-static void work_max(const gpcgen_function *f, gpcgen_dims *d)
-{
-    gpcgen_int a = 0, r = 0, i = 0, w = 0;
-    if (!given(f) || f->work == NULL || f->work(&a, &r, &i, &w) != 0) {
-        return;
-    }
-    if (a > d->sz_arg) d->sz_arg = (long)a;
-    if (r > d->sz_res) d->sz_res = (long)r;
-    if (i > d->sz_iw) d->sz_iw = (long)i;
-    if (w > d->sz_w) d->sz_w = (long)w;
-}
-
-gpcgen_status gpcgen_dims_from_model(const gpcgen_model *model, gpcgen_dims *dims)
-{
-    if (model == NULL || dims == NULL) {
-        return GPCGEN_ERR_NULL_ARGUMENT;
-    }
-    dims->nx = model->nx;
-    dims->nu = model->nu;
-    dims->ny = model->ny;
-    dims->nf = model->nf;
-    dims->np = model->np;
-    dims->sz_arg = dims->sz_res = dims->sz_iw = dims->sz_w = 0;
-    work_max(&model->linearization, dims);
-    work_max(&model->input_map, dims);
-    work_max(&model->force_offset, dims);
-    work_max(&model->output_offset, dims);
-    return GPCGEN_OK;
-}
-
-static gpcgen_status check_model(const gpcgen_model *mo, const gpcgen_dims *d)
-{
-    int in_rows[1], out_rows[3], out_cols[3];
-    gpcgen_status st;
-    if (mo->nx != d->nx || mo->nu != d->nu || mo->ny != d->ny || mo->nf != d->nf
-        || mo->np != d->np) {
-        return GPCGEN_ERR_DIMENSIONS;
-    }
-    if ((mo->time != GPCGEN_CONTINUOUS && mo->time != GPCGEN_DISCRETE)
-        || (mo->affine != 0 && mo->affine != 1)) {
-        return GPCGEN_ERR_SETTINGS;
-    }
-    if (!given(&mo->linearization) || mo->C == NULL) {
-        return GPCGEN_ERR_NULL_ARGUMENT;
-    }
-    in_rows[0] = d->nx;
-    out_rows[0] = d->nx;
-    out_cols[0] = d->nx;
-    out_rows[1] = d->nx;
-    out_cols[1] = d->nf;
-    out_rows[2] = d->nx;
-    out_cols[2] = 1;
-    st = check_function(&mo->linearization, d, 1, in_rows, 2 + mo->affine, out_rows, out_cols);
-    if (st != GPCGEN_OK) {
-        return st;
-    }
-    if (given(&mo->input_map)) {
-        in_rows[0] = d->np;
-        out_rows[0] = d->nf;
-        out_cols[0] = d->nu;
-        if (d->np < 1) {
-            return GPCGEN_ERR_DIMENSIONS;
-        }
-        st = check_function(&mo->input_map, d, 1, in_rows, 1, out_rows, out_cols);
-        if (st != GPCGEN_OK) {
-            return st;
-        }
-    } else if (d->nf != d->nu) {
-        return GPCGEN_ERR_DIMENSIONS; /* without a map, Bc has one column per input */
-    }
-    if (given(&mo->force_offset)) {
-        in_rows[0] = d->np;
-        out_rows[0] = d->nf;
-        out_cols[0] = 1;
-        if (d->np < 1) {
-            return GPCGEN_ERR_DIMENSIONS;
-        }
-        st = check_function(&mo->force_offset, d, 1, in_rows, 1, out_rows, out_cols);
-        if (st != GPCGEN_OK) {
-            return st;
-        }
-    }
-    if (given(&mo->output_offset)) {
-        in_rows[0] = d->nx;
-        out_rows[0] = d->nu;
-        out_cols[0] = 1;
-        st = check_function(&mo->output_offset, d, 1, in_rows, 1, out_rows, out_cols);
-        if (st != GPCGEN_OK) {
-            return st;
-        }
-    }
-    return GPCGEN_OK;
-}
-
-/* evaluate f(x) -> outputs, and check that the outputs are finite */
-static gpcgen_status eval(gpcgen_controller *ctl, const gpcgen_function *f, const gpcgen_real *x,
-                          int n_out, gpcgen_real *const *out, const int *out_len)
-{
-    int k;
-    ctl->arg[0] = x;
-    for (k = 0; k < n_out; ++k) {
-        ctl->res[k] = out[k];
-    }
-    if (f->eval(ctl->arg, ctl->res, ctl->iw, ctl->w, 0) != 0) {
-        return GPCGEN_ERR_MODEL_FAILED;
-    }
-    for (k = 0; k < n_out; ++k) {
-        if (!gpcgen_la_finite(out_len[k], out[k])) {
-            return GPCGEN_ERR_MODEL_NONFINITE;
-        }
-    }
-    return GPCGEN_OK;
 }
 
 /* ---- create ------------------------------------------------------------------------------ */
@@ -698,7 +257,7 @@ static int finite_or_null(int n, const gpcgen_real *x)
 }
 
 /* The state st as created: prior x0, input u0 (NULL: zeros), nothing prepared yet. */
-static void clear_state(gpcgen_controller *ctl, gg_state *st, const gpcgen_real *x0,
+static void clear_state(gpcgen_controller *ctl, gpcgen_loop_state *st, const gpcgen_real *x0,
                         const gpcgen_real *u0)
 {
     const int nxp = ctl->nxp, nu = ctl->dims.nu, ny = ctl->dims.ny, nx = ctl->dims.nx;
@@ -725,35 +284,13 @@ static void clear_state(gpcgen_controller *ctl, gg_state *st, const gpcgen_real 
     st->stats.nxp = nxp;
 }
 
-gpcgen_status gpcgen_create(const gpcgen_dims *dims, const gpcgen_model *model,
-                            const gpcgen_settings *settings, void *mem,
-                            gpcgen_controller **out)
+/* The settings against the dims and the model (checked before anything is laid out). */
+static gpcgen_status check_settings(const gpcgen_dims *dp, const gpcgen_model *model, const gpcgen_settings *s,
+                                    int nxp)
 {
-    const gpcgen_settings *s = settings;
-    gpcgen_controller *ctl;
-    gg_arena a;
-    gpcgen_dims d;
-    gpcgen_status st;
-    int nx, nu, ny, nxp, i, j;
-
-    if (out != NULL) {
-        *out = NULL;
-    }
-    if (dims == NULL || model == NULL || settings == NULL || mem == NULL || out == NULL) {
-        return GPCGEN_ERR_NULL_ARGUMENT;
-    }
-    d = *dims;
-    if (!dims_ok(&d)) {
-        return GPCGEN_ERR_DIMENSIONS;
-    }
-    nx = d.nx;
-    nu = d.nu;
-    ny = d.ny;
-    nxp = nx + (d.incremental ? nu : 0);
-    st = check_model(model, &d);
-    if (st != GPCGEN_OK) {
-        return st;
-    }
+    const gpcgen_dims d = *dp;
+    const int nx = d.nx, nu = d.nu, ny = d.ny;
+    int i, j;
     if (s->Qy == NULL || s->Qu == NULL || s->Sq == NULL || s->Sr == NULL) {
         return GPCGEN_ERR_NULL_ARGUMENT;
     }
@@ -787,6 +324,84 @@ gpcgen_status gpcgen_create(const gpcgen_dims *dims, const gpcgen_model *model,
             }
         }
     }
+    return GPCGEN_OK;
+}
+
+/* The GPC's solver (the table entry of the dims) and the bounds of the settings. */
+static gpcgen_status setup_solver(gpcgen_controller *ctl, const gpcgen_settings *s)
+{
+    const gpcgen_dims d = ctl->dims;
+    const int nx = d.nx, nu = d.nu, ny = d.ny;
+    gpcgen_status st;
+    int i;
+
+    /* GPC */
+    ctl->gpc.nx = nx;
+    ctl->gpc.nu = nu;
+    ctl->gpc.ny = ny;
+    ctl->gpc.N = d.N;
+    ctl->gpc.Nu = d.Nu;
+    ctl->gpc.N0 = d.N0;
+    ctl->gpc.incremental = d.incremental;
+    ctl->gpc.rank_rtol = s->rank_rtol;
+    ctl->gpc.Qy = ctl->Qy;
+    ctl->gpc.Qu = ctl->Qu;
+    ctl->solver = gpcgen_loop_solver_of(&d);
+    ctl->gpc.n = d.Nu * nu; /* the decisions' count */
+    ctl->gpc.m = (d.N - d.N0) * ny + d.Nu * nu;
+    ctl->ric.rank_rtol = s->rank_rtol;
+    ctl->ric.Qy = ctl->Qy;
+    ctl->ric.Qu = ctl->Qu;
+    ctl->solver->init(ctl);
+    ctl->ric.z = ctl->gpc.z;
+    ctl->constrained = d.constrained;
+    if (ctl->constrained) { /* the bounds' work and a state's rows (bounds.c), then the bounds */
+        gpcgen_bounds_init(&ctl->bounds, ctl->bounds_work, nx, nu, ny, d.N, d.Nu, d.N0, d.incremental, d.nz,
+                           ctl->solver->ipm);
+        for (i = 0; i < 2; ++i) {
+            gpcgen_bounds_rows_init(&ctl->state[i].rows, ctl->state[i].rows_work, nu, d.N, d.Nu, d.N0, d.nz,
+                                    ctl->solver->ipm);
+        }
+        st = gpcgen_bounds_setup(&ctl->bounds, s, ctl->C);
+    } else {
+        st = gpcgen_bounds_none(s);
+    }
+    return st;
+}
+
+gpcgen_status gpcgen_create(const gpcgen_dims *dims, const gpcgen_model *model,
+                            const gpcgen_settings *settings, void *mem,
+                            gpcgen_controller **out)
+{
+    const gpcgen_settings *s = settings;
+    gpcgen_controller *ctl;
+    gpcgen_arena a;
+    gpcgen_dims d;
+    gpcgen_status st;
+    int nx, nu, ny, nxp, i, j;
+
+    if (out != NULL) {
+        *out = NULL;
+    }
+    if (dims == NULL || model == NULL || settings == NULL || mem == NULL || out == NULL) {
+        return GPCGEN_ERR_NULL_ARGUMENT;
+    }
+    d = *dims;
+    if (!gpcgen_loop_dims_ok(&d)) {
+        return GPCGEN_ERR_DIMENSIONS;
+    }
+    nx = d.nx;
+    nu = d.nu;
+    ny = d.ny;
+    nxp = nx + (d.incremental ? nu : 0);
+    st = gpcgen_loop_check_model(model, &d);
+    if (st != GPCGEN_OK) {
+        return st;
+    }
+    st = check_settings(&d, model, s, nxp);
+    if (st != GPCGEN_OK) {
+        return st;
+    }
 
     /* lay out */
     {
@@ -795,9 +410,9 @@ gpcgen_status gpcgen_create(const gpcgen_dims *dims, const gpcgen_model *model,
         a.base = (char *)p;
     }
     a.used = 0;
-    ctl = (gpcgen_controller *)take(&a, sizeof(gpcgen_controller));
+    ctl = (gpcgen_controller *)gpcgen_take(&a, sizeof(gpcgen_controller));
     memset(ctl, 0, sizeof(*ctl));
-    layout(&d, &a, ctl);
+    gpcgen_loop_layout(&d, &a, ctl);
     ctl->dims = d;
     ctl->model = *model;
     ctl->nxp = nxp;
@@ -854,37 +469,7 @@ gpcgen_status gpcgen_create(const gpcgen_dims *dims, const gpcgen_model *model,
         ctl->Ap[i + (size_t)i * nxp] = 1.0;
     }
 
-    /* GPC */
-    ctl->gpc.nx = nx;
-    ctl->gpc.nu = nu;
-    ctl->gpc.ny = ny;
-    ctl->gpc.N = d.N;
-    ctl->gpc.Nu = d.Nu;
-    ctl->gpc.N0 = d.N0;
-    ctl->gpc.incremental = d.incremental;
-    ctl->gpc.rank_rtol = s->rank_rtol;
-    ctl->gpc.Qy = ctl->Qy;
-    ctl->gpc.Qu = ctl->Qu;
-    ctl->solver = solver_of(&d);
-    ctl->gpc.n = d.Nu * nu; /* the decisions' count */
-    ctl->gpc.m = (d.N - d.N0) * ny + d.Nu * nu;
-    ctl->ric.rank_rtol = s->rank_rtol;
-    ctl->ric.Qy = ctl->Qy;
-    ctl->ric.Qu = ctl->Qu;
-    ctl->solver->init(ctl);
-    ctl->ric.z = ctl->gpc.z;
-    ctl->constrained = d.constrained;
-    if (ctl->constrained) { /* the bounds' work and a state's rows (bounds.c), then the bounds */
-        gpcgen_bounds_init(&ctl->bounds, ctl->bounds_work, nx, nu, ny, d.N, d.Nu, d.N0, d.incremental, d.nz,
-                           ctl->solver->ipm);
-        for (i = 0; i < 2; ++i) {
-            gpcgen_bounds_rows_init(&ctl->state[i].rows, ctl->state[i].rows_work, nu, d.N, d.Nu, d.N0, d.nz,
-                                    ctl->solver->ipm);
-        }
-        st = gpcgen_bounds_setup(&ctl->bounds, s, ctl->C);
-    } else {
-        st = gpcgen_bounds_none(s);
-    }
+    st = setup_solver(ctl, s);
     if (st != GPCGEN_OK) {
         return st;
     }
@@ -925,215 +510,19 @@ gpcgen_status gpcgen_reset(gpcgen_controller *ctl, const gpcgen_real *x0, const 
     return st;
 }
 
-/* ---- one sample -------------------------------------------------------------------------- */
-
-static double now(const gpcgen_controller *ctl)
-{
-    return ctl->clock != NULL ? ctl->clock(ctl->clock_data) : 0.0;
-}
-
-/* Model at X (its first nx entries): discrete A, B, e into the state nw. */
-static gpcgen_status model_step(gpcgen_controller *ctl, const gpcgen_real *X, gg_state *nw,
-                                gpcgen_stats *stats)
-{
-    const gpcgen_model *mo = &ctl->model;
-    const int nx = ctl->dims.nx, nu = ctl->dims.nu, nf = ctl->dims.nf;
-    gpcgen_real *outs[3];
-    int lens[3];
-    gpcgen_status st;
-    int i;
-    double t0 = now(ctl), t1;
-
-    /* linearization: Ac, Bc [, c]; c_total = c + Bc F0 is kept as column nf of Bc */
-    outs[0] = ctl->Ac;
-    outs[1] = ctl->Bc;
-    outs[2] = ctl->c;
-    lens[0] = nx * nx;
-    lens[1] = nx * nf;
-    lens[2] = nx;
-    st = eval(ctl, &mo->linearization, X, 2 + mo->affine, outs, lens);
-    if (st != GPCGEN_OK) {
-        return st;
-    }
-    {
-        gpcgen_real *ct = ctl->Bc + (size_t)nx * nf;
-        for (i = 0; i < nx; ++i) {
-            ct[i] = mo->affine ? ctl->c[i] : GG_R(0.0);
-        }
-        if (given(&mo->force_offset)) {
-            outs[0] = ctl->F0;
-            lens[0] = nf;
-            st = eval(ctl, &mo->force_offset, X, 1, outs, lens);
-            if (st != GPCGEN_OK) {
-                return st;
-            }
-            gpcgen_la_gemm(nx, 1, nf, ctl->Bc, nx, ctl->F0, nf, ct, nx, 1);
-        }
-    }
-    if (given(&mo->input_map)) {
-        outs[0] = ctl->T;
-        lens[0] = nf * nu;
-        st = eval(ctl, &mo->input_map, X, 1, outs, lens);
-        if (st != GPCGEN_OK) {
-            return st;
-        }
-    }
-    t1 = now(ctl);
-    stats->time_model += t1 - t0;
-
-    /* zero-order hold of [Ac, Bc, c_total], or the discrete model as it is */
-    if (mo->time == GPCGEN_CONTINUOUS) {
-        st = gpcgen_zoh(nx, ctl->nb, ctl->Ac, ctl->Bc, ctl->Ts, nw->A, ctl->Bd, ctl->zoh_work);
-        if (st != GPCGEN_OK) {
-            return st;
-        }
-    } else {
-        memcpy(nw->A, ctl->Ac, (size_t)nx * nx * sizeof(gpcgen_real));
-        memcpy(ctl->Bd, ctl->Bc, (size_t)nx * ctl->nb * sizeof(gpcgen_real));
-    }
-    /* B = Bd T (or Bd), e = the last column */
-    if (given(&mo->input_map)) {
-        gpcgen_la_gemm(nx, nu, nf, ctl->Bd, nx, ctl->T, nf, nw->B, nx, 0);
-    } else {
-        memcpy(nw->B, ctl->Bd, (size_t)nx * nu * sizeof(gpcgen_real));
-    }
-    memcpy(nw->e, ctl->Bd + (size_t)nx * nf, (size_t)nx * sizeof(gpcgen_real));
-    stats->time_discretize += now(ctl) - t1;
-    if (!gpcgen_la_finite(nx * nx, nw->A) || !gpcgen_la_finite(nx * nu, nw->B)
-        || !gpcgen_la_finite(nx, nw->e)) {
-        return GPCGEN_ERR_MODEL_NONFINITE;
-    }
-    return GPCGEN_OK;
-}
-
-/* Up to budget combined updates on the model in ctl->Ap from S0 (NULL: S = 0), stopping early
- * when one meets kalman_tol; *S_out points at the last factor (one of ctl->S_a, ctl->S_b), the
- * R factor of the last update is left in the Kalman workspace for gpcgen_kf_gain. */
-static gpcgen_status kalman_sweeps(gpcgen_controller *ctl, const gpcgen_real *S0, int budget,
-                                   const gpcgen_real **S_out, int *iterations, int *converged,
-                                   gpcgen_real *change)
-{
-    const size_t sz = (size_t)ctl->nxp * ctl->nxp;
-    gpcgen_real *S = ctl->S_a, *Sn = ctl->S_b, *t;
-    int it;
-
-    if (S0 != NULL) {
-        memcpy(S, S0, sz * sizeof(gpcgen_real));
-    } else {
-        memset(S, 0, sz * sizeof(gpcgen_real));
-    }
-    *converged = 0;
-    *change = 0.0;
-    for (it = 1; it <= budget; ++it) {
-        gpcgen_real size, diff = 0.0;
-        size_t q;
-        gpcgen_kf_update(&ctl->kf, ctl->Ap, ctl->Cp, S, Sn);
-        size = GG_SQRT(gpcgen_la_sumsq((int)sz, Sn));
-        for (q = 0; q < sz; ++q) {
-            gpcgen_real dq = Sn[q] - S[q];
-            diff += dq * dq;
-        }
-        diff = GG_SQRT(diff);
-        *change = size > GG_R(0.0) ? diff / size : (diff == GG_R(0.0) ? GG_R(0.0) : GG_INF);
-        t = S;
-        S = Sn;
-        Sn = t;
-        if (!isfinite(size) || !isfinite(diff)) {
-            return GPCGEN_ERR_NONFINITE_RESULT;
-        }
-        if (diff <= ctl->tol * size) {
-            *converged = 1;
-            break;
-        }
-    }
-    *iterations = it > budget ? budget : it;
-    *S_out = S;
-    return GPCGEN_OK;
-}
-
-/* The initial factor S_init on the model in ctl->Ap: the given S0, or the iteration from S = 0
- * to kalman_tol within kalman_max_iter updates (their count in *iterations). */
-static gpcgen_status initial_factor(gpcgen_controller *ctl, gpcgen_real *S_init, int *iterations)
-{
-    const size_t sz = (size_t)ctl->nxp * ctl->nxp;
-    const gpcgen_real *S;
-    int converged;
-    gpcgen_real change;
-    gpcgen_status st;
-
-    *iterations = 0;
-    if (ctl->has_S0) {
-        memcpy(S_init, ctl->S0, sz * sizeof(gpcgen_real));
-        return GPCGEN_OK;
-    }
-    st = kalman_sweeps(ctl, NULL, ctl->max_iter, &S, iterations, &converged, &change);
-    if (st != GPCGEN_OK) {
-        return st;
-    }
-    if (!converged) {
-        return GPCGEN_ERR_KALMAN_NOT_CONVERGED;
-    }
-    if (!gpcgen_la_finite((int)sz, S)) {
-        return GPCGEN_ERR_NONFINITE_RESULT;
-    }
-    memcpy(S_init, S, sz * sizeof(gpcgen_real));
-    return GPCGEN_OK;
-}
-
-/* Kalman on the model in ctl->Ap: kalman_sweeps updates warm-started from S_warm (prev->S at a
- * step, S_init at create and reset), the gain from the last of them. With kalman_sweeps = 0 a
- * step keeps prev's factor and gain; the preparation at create (prev == NULL) keeps S_init and
- * takes the gain from one update from it (its factor discarded), so the gain is that of S_init. */
-static gpcgen_status kalman_step(gpcgen_controller *ctl, const gpcgen_real *S_warm,
-                                 const gg_state *prev, gg_state *nw, gpcgen_stats *stats)
-{
-    const int nxp = ctl->nxp, ny = ctl->dims.ny;
-    const size_t sz = (size_t)nxp * nxp;
-    const gpcgen_real *S;
-    int it, converged;
-    gpcgen_real change;
-    gpcgen_status st;
-
-    if (prev != NULL && ctl->sweeps == 0) {
-        memcpy(nw->S, prev->S, sz * sizeof(gpcgen_real));
-        memcpy(nw->kfg, prev->kfg, (size_t)nxp * ny * sizeof(gpcgen_real));
-        stats->kalman_converged = prev->stats.kalman_converged;
-        stats->kalman_change = prev->stats.kalman_change;
-        return GPCGEN_OK;
-    }
-    st = kalman_sweeps(ctl, S_warm, ctl->sweeps > 0 ? ctl->sweeps : 1, &S, &it, &converged,
-                       &change);
-    if (st != GPCGEN_OK) {
-        return st;
-    }
-    st = gpcgen_kf_gain(&ctl->kf, nw->kfg);
-    if (st != GPCGEN_OK) {
-        return st;
-    }
-    if (ctl->sweeps > 0) {
-        memcpy(nw->S, S, sz * sizeof(gpcgen_real));
-        stats->kalman_iterations += it;
-    } else {
-        memcpy(nw->S, S_warm, sz * sizeof(gpcgen_real));
-    }
-    stats->kalman_converged = converged;
-    stats->kalman_change = change;
-    return GPCGEN_OK;
-}
-
 /* Everything that depends on the model, at the prior nw->xp, into nw: prev is the state whose
  * factor warm-starts the Kalman sweeps, or NULL for the preparation at create and reset, which
  * first makes the initial factor into S_init (and counts its updates in
  * stats->kalman_init_iterations); times and Kalman figures are added to stats. */
-static gpcgen_status prepare(gpcgen_controller *ctl, const gg_state *prev, gpcgen_real *S_init,
-                             gg_state *nw, gpcgen_stats *stats)
+static gpcgen_status prepare(gpcgen_controller *ctl, const gpcgen_loop_state *prev, gpcgen_real *S_init,
+                             gpcgen_loop_state *nw, gpcgen_stats *stats)
 {
     const int nx = ctl->dims.nx, nu = ctl->dims.nu, nxp = ctl->nxp;
     gpcgen_status st;
     double t0, t1;
     int l;
 
-    st = model_step(ctl, nw->xp, nw, stats);
+    st = gpcgen_loop_model_step(ctl, nw->xp, nw, stats);
     if (st != GPCGEN_OK) {
         return st;
     }
@@ -1147,21 +536,21 @@ static gpcgen_status prepare(gpcgen_controller *ctl, const gg_state *prev, gpcge
                    (size_t)nx * sizeof(gpcgen_real));
         }
     }
-    t0 = now(ctl);
+    t0 = gpcgen_loop_now(ctl);
     if (prev == NULL) {
-        st = initial_factor(ctl, S_init, &stats->kalman_init_iterations);
+        st = gpcgen_loop_initial_factor(ctl, S_init, &stats->kalman_init_iterations);
         if (st != GPCGEN_OK) {
             return st;
         }
     }
-    st = kalman_step(ctl, prev != NULL ? prev->S : S_init, prev, nw, stats);
+    st = gpcgen_loop_kalman_step(ctl, prev != NULL ? prev->S : S_init, prev, nw, stats);
     if (st != GPCGEN_OK) {
         return st;
     }
-    t1 = now(ctl);
+    t1 = gpcgen_loop_now(ctl);
     stats->time_kalman += t1 - t0;
     st = ctl->solver->factor(ctl, nw);
-    stats->time_gpc += now(ctl) - t1;
+    stats->time_gpc += gpcgen_loop_now(ctl) - t1;
     return st;
 }
 
@@ -1171,14 +560,14 @@ static gpcgen_status prepare(gpcgen_controller *ctl, const gg_state *prev, gpcge
 static gpcgen_status initialise(gpcgen_controller *ctl, const gpcgen_real *x0,
                                 const gpcgen_real *u0)
 {
-    gg_state *nw = &ctl->state[1 - ctl->active];
+    gpcgen_loop_state *nw = &ctl->state[1 - ctl->active];
     gpcgen_real *S_init = ctl->S_init[1 - ctl->init_active];
     const int nxp = ctl->nxp, ny = ctl->dims.ny;
     double t0;
     gpcgen_status st;
 
     clear_state(ctl, nw, x0, u0);
-    t0 = now(ctl);
+    t0 = gpcgen_loop_now(ctl);
     st = prepare(ctl, NULL, S_init, nw, &nw->stats);
     if (st != GPCGEN_OK) {
         return st;
@@ -1186,7 +575,7 @@ static gpcgen_status initialise(gpcgen_controller *ctl, const gpcgen_real *x0,
     if (!gpcgen_la_finite(nxp * nxp, nw->S) || !gpcgen_la_finite(nxp * ny, nw->kfg)) {
         return GPCGEN_ERR_NONFINITE_RESULT;
     }
-    nw->stats.time_total = now(ctl) - t0;
+    nw->stats.time_total = gpcgen_loop_now(ctl) - t0;
     memcpy(ctl->x0, nw->xp, (size_t)nxp * sizeof(gpcgen_real));
     memcpy(ctl->u0, nw->u, (size_t)ctl->dims.nu * sizeof(gpcgen_real));
     ctl->active = 1 - ctl->active;
@@ -1197,7 +586,7 @@ static gpcgen_status initialise(gpcgen_controller *ctl, const gpcgen_real *x0,
 /* The bounds on the sequence of this step (bounds.c): the unconstrained one if it meets them, else
  * the constrained solver's. Overwrites ctl->gpc.z and ctl->gpc.cost; *warn = 1 when the solver
  * stopped early. */
-static gpcgen_status bounded_step(gpcgen_controller *ctl, gg_state *cur, gg_state *nw, int *warn)
+static gpcgen_status bounded_step(gpcgen_controller *ctl, gpcgen_loop_state *cur, gpcgen_loop_state *nw, int *warn)
 {
     gpcgen_bounds_model m;
     gpcgen_bounds_result res;
@@ -1233,7 +622,7 @@ static void clear_times(gpcgen_stats *s)
 gpcgen_status gpcgen_step(gpcgen_controller *ctl, const gpcgen_real *y, const gpcgen_real *w,
                           gpcgen_real *u_out)
 {
-    gg_state *cur, *nw;
+    gpcgen_loop_state *cur, *nw;
     int nx, nu, ny, nxp, i, l, warn = 0;
     gpcgen_status st;
     double t0, t1;
@@ -1247,7 +636,7 @@ gpcgen_status gpcgen_step(gpcgen_controller *ctl, const gpcgen_real *y, const gp
     nu = ctl->dims.nu;
     ny = ctl->dims.ny;
     nxp = ctl->nxp;
-    t0 = now(ctl);
+    t0 = gpcgen_loop_now(ctl);
     clear_times(&nw->stats);
     if (y == NULL || w == NULL) {
         st = GPCGEN_ERR_NULL_ARGUMENT;
@@ -1268,7 +657,7 @@ gpcgen_status gpcgen_step(gpcgen_controller *ctl, const gpcgen_real *y, const gp
            (size_t)nxp * sizeof(gpcgen_real));
 
     /* GPC with the prepared factorisation (eqs 8, 12-15) and the input (eq 16) */
-    t1 = now(ctl);
+    t1 = gpcgen_loop_now(ctl);
     st = ctl->solver->solve(ctl, cur, nw, w);
     if (st != GPCGEN_OK) {
         goto fail;
@@ -1284,25 +673,25 @@ gpcgen_status gpcgen_step(gpcgen_controller *ctl, const gpcgen_real *y, const gp
         nw->move[l] = ctl->gpc.z[l];
         nw->u[l] = ctl->dims.incremental ? cur->u[l] + nw->move[l] : nw->move[l];
     }
-    nw->stats.time_gpc += now(ctl) - t1;
-    if (given(&ctl->model.output_offset)) {
+    nw->stats.time_gpc += gpcgen_loop_now(ctl) - t1;
+    if (gpcgen_loop_given(&ctl->model.output_offset)) {
         gpcgen_real *outs[1];
         int lens[1];
-        t1 = now(ctl);
+        t1 = gpcgen_loop_now(ctl);
         outs[0] = ctl->v0;
         lens[0] = nu;
-        st = eval(ctl, &ctl->model.output_offset, nw->xhat, 1, outs, lens);
+        st = gpcgen_loop_eval(ctl, &ctl->model.output_offset, nw->xhat, 1, outs, lens);
         if (st != GPCGEN_OK) {
             goto fail;
         }
         for (l = 0; l < nu; ++l) {
             nw->u_out[l] = nw->u[l] + ctl->v0[l];
         }
-        nw->stats.time_model += now(ctl) - t1;
+        nw->stats.time_model += gpcgen_loop_now(ctl) - t1;
     } else {
         memcpy(nw->u_out, nw->u, (size_t)nu * sizeof(gpcgen_real));
     }
-    nw->stats.time_feedback = now(ctl) - t0;
+    nw->stats.time_feedback = gpcgen_loop_now(ctl) - t0;
 
     /* time update X(k+1|k) = A_g X(k|k) + B_g v + [e; 0], v = u or du (eqs 28, 30) */
     {
@@ -1345,7 +734,7 @@ gpcgen_status gpcgen_step(gpcgen_controller *ctl, const gpcgen_real *y, const gp
     nw->stats.kalman_init_iterations = cur->stats.kalman_init_iterations;
     nw->stats.steps = nw->steps;
     nw->stats.nxp = nxp;
-    nw->stats.time_total = now(ctl) - t0;
+    nw->stats.time_total = gpcgen_loop_now(ctl) - t0;
     ctl->active = 1 - ctl->active;
     memcpy(u_out, nw->u_out, (size_t)nu * sizeof(gpcgen_real));
     return warn ? GPCGEN_WARN_QP_NOT_SOLVED : GPCGEN_OK;
@@ -1406,7 +795,7 @@ const gpcgen_real *gpcgen_initial_factor(const gpcgen_controller *ctl)
 const gpcgen_real *gpcgen_model_matrices(const gpcgen_controller *ctl, const gpcgen_real **B,
                                     const gpcgen_real **e)
 {
-    const gg_state *st;
+    const gpcgen_loop_state *st;
     if (ctl == NULL) {
         return NULL;
     }
