@@ -66,7 +66,7 @@ def _bound(name: str, value, n: int, what: str, default: float) -> np.ndarray:
     """A bound vector of ``n`` entries from None (no bound), a scalar or an array; inf allowed."""
     if value is None:
         return np.full(n, default)
-    arr = real_array(name, value, GPCError, "a number or an array of numbers")
+    arr = real_array(name, value, GPCError, "numbers")  # refuses str, bool, None entries
     if arr.ndim == 0:
         arr = np.full(n, float(arr))
     if arr.shape != (n,):

@@ -58,13 +58,21 @@ def _vector(name: str, value, n: int, what: str) -> np.ndarray:
     return arr
 
 
+#: What a horizon or a count takes, said in its refusals.
+_INTEGER_RULE = "a Python or numpy integer; a bool is no integer and a float is refused even when integral"
+
+
 def _integer(name: str, value) -> int:
+    """A horizon or a count: an ``int`` or a numpy integer (anything with ``__index__``), never a bool or a float."""
     if isinstance(value, (bool, np.bool_)):
-        raise GPCError(f"{name}: expected an integer, got the boolean {value!r}")
+        raise GPCError(f"{name}: expected an integer, got the boolean {bool(value)!r} ({_INTEGER_RULE})")
+    if isinstance(value, np.ndarray) and value.dtype.kind == "b":
+        raise GPCError(f"{name}: expected an integer, got a numpy array of booleans ({_INTEGER_RULE})")
     try:
         return operator.index(value)
     except TypeError:
-        raise GPCError(f"{name}: expected an integer, got {value!r} of type {type(value).__name__}") from None
+        raise GPCError(f"{name}: expected an integer, got {value!r} of type {type(value).__name__} "
+                       f"({_INTEGER_RULE})") from None
 
 
 def _model(A, B, C, dims: tuple[int, int, int] | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
