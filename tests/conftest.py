@@ -75,3 +75,82 @@ def random_states(model, rng, count, speed=1.0):
     """Mechanical states ``X = [x; xd]`` at reachable poses with velocities of order ``speed``."""
     return [np.concatenate([x, speed * rng.standard_normal(model.dof)])
             for x in random_poses(model, rng, count)]
+
+
+# ---------------------------------------------------------------------------------------------
+# compiled C and robot set-ups shared by the test files
+# ---------------------------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="session")
+def build(tmp_path_factory):
+    """The session's one build folder for the compiled loop, the harnesses and the generated C.
+
+    Every build function names its output by content (``controllers.loop.build.build_library``,
+    ``controllers.engine.harness.build_harness``), so a library or harness that several test files
+    need is compiled once per session when they all build into this folder.
+    """
+    return tmp_path_factory.getbasetemp() / "cloop-build"
+
+
+_ROBOT_SETUPS: dict = {}
+
+
+def shared_robot_setup(name: str, build) -> "object":
+    """``robot_cases.robot_setup`` of the scenario ``name`` in ``build``, generated once per session.
+
+    A shallow copy each call, so that a test replacing a field (``setup.settings = ...``) leaves
+    the other tests' set-up as it was.
+    """
+    from controllers.bench import robot_cases
+
+    key = (name, str(build))
+    if key not in _ROBOT_SETUPS:
+        _ROBOT_SETUPS[key] = robot_cases.robot_setup(robot_cases.ROBOT_CASES[name], build)
+    return dataclasses.replace(_ROBOT_SETUPS[key])
+
+
+#: The LTI scenarios the compiled-loop tests run (``tests/test_c_loop.py`` SCENARIOS).
+LTI_SCENARIOS = ("siso-offset", "mimo-offset")
+
+
+def random_lti_models(seed):
+    """Random discrete LTI models ``(A, B, C)``, stable and not, for the one-step tests."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for nx, nu, ny in ((3, 1, 1), (5, 2, 2), (6, 3, 2)):
+        A = rng.normal(size=(nx, nx))
+        A *= rng.uniform(0.6, 1.2) / np.max(np.abs(np.linalg.eigvals(A)))
+        out.append((A, rng.normal(size=(nx, nu)), rng.normal(size=(ny, nx))))
+    return out
+
+
+@pytest.fixture(scope="session")
+def lti_library(build):
+    """One compiled loop with the LTI scenario models and the random one-step models (seed 7):
+    the library and the model specs by key (scenario name, ``rand0`` to ``rand2``). The compiled
+    LTI tests of every file share it."""
+    from controllers.experiments import lti_c
+    from controllers.experiments.lti_scenario import load_scenario
+    from controllers.experiments.scenario_file import scenario_path
+    from controllers.loop import binding
+    from controllers.loop import build as loopbuild
+    from controllers.loop import model as loop_model
+
+    specs = {}
+    for name in LTI_SCENARIOS:
+        specs[name] = lti_c.scenario_model(load_scenario(scenario_path(name)), build / "lti")
+    for i, (A, B, C) in enumerate(random_lti_models(7)):
+        specs[f"rand{i}"] = loop_model.lti_model(f"test_rand{i}", A, B, C, "discrete", build / "lti")
+    return binding.CLibrary(loopbuild.build_library(list(specs.values()), build)), specs
+
+
+@pytest.fixture(scope="session")
+def lti_reference_runs():
+    """The Python backend's runs of the LTI scenarios of ``tests/test_c_loop.py``, once per session."""
+    from controllers.experiments.lti import run_scenario
+    from controllers.experiments.lti_scenario import load_scenario
+    from controllers.experiments.scenario_file import scenario_path
+
+    return {name: run_scenario(load_scenario(scenario_path(name)), None, figures=False)
+            for name in LTI_SCENARIOS}

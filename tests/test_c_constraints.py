@@ -19,7 +19,6 @@ import pytest
 
 from controllers.loop import model as loop_model
 from controllers.loop import binding
-from controllers.loop import build as loopbuild
 from controllers.engine.plants import LTIPlant, StepDisturbance, discretise_system
 from controllers.experiments import lti_c
 from controllers.experiments.lti_scenario import load_scenario
@@ -57,12 +56,10 @@ def _kappa(twin):
 
 
 @pytest.fixture(scope="module")
-def lti(tmp_path_factory):
-    build = tmp_path_factory.getbasetemp() / "cloop-build"
-    sc = load_scenario(scenario_path(NAME))
-    spec = lti_c.scenario_model(sc, build / "lti")
-    lib = binding.CLibrary(loopbuild.build_library([spec], build))
-    return lib, spec, sc
+def lti(lti_library):
+    """The session's LTI library (tests/conftest.py), the MIMO scenario's spec and the scenario."""
+    lib, specs = lti_library
+    return lib, specs[NAME], load_scenario(scenario_path(NAME))
 
 
 def _plant(sc, case):

@@ -17,13 +17,9 @@ import pytest
 from controllers.engine import harness
 from controllers.experiments import lti_c
 from controllers.bench import robot_cases
+from conftest import shared_robot_setup
 
 STEPS = 100_000
-
-
-@pytest.fixture(scope="session")
-def build(tmp_path_factory):
-    return tmp_path_factory.getbasetemp() / "cloop-build"
 
 
 def _check(res, steps=STEPS):
@@ -40,7 +36,7 @@ def _check(res, steps=STEPS):
 
 @pytest.mark.parametrize("name", ["fivebar-mechanical", "fivebar-global"])
 def test_random_inputs_into_a_robot_loop(build, tmp_path, name):
-    setup = robot_cases.robot_setup(robot_cases.ROBOT_CASES[name], build)
+    setup = shared_robot_setup(name, build)
     exe = harness.build_harness(setup.spec, setup.plant, setup.plant_sources, out_dir=build)
     sc = setup.scenario
     cfg = harness.harness_config(setup.spec, setup.settings, samples=sc.samples, W=setup.W, preview=True,

@@ -31,11 +31,6 @@ TOL = 1e-12
 SAME_RECURSION = 1e-14
 
 
-@pytest.fixture(scope="session")
-def build(tmp_path_factory):
-    return tmp_path_factory.getbasetemp() / "cloop-build"
-
-
 def _plant():
     """A stable, lightly damped 3-state discrete model with two inputs and two outputs."""
     rng = np.random.default_rng(11)

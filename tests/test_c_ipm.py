@@ -30,6 +30,7 @@ from test_c_constraints import NAME, _cases, _plant, _run, lti  # noqa: F401  (t
 from test_c_fuzz import _bounds_cases, _check
 from test_c_memory import SANITIZE, SHORT, _sanitizer_env, _short_config, counted_run
 from test_c_robot import _both
+from conftest import shared_robot_setup
 
 #: C against numpy, both by the interior-point method, and against the C loop's active set, per
 #: sample and entry: |c - r| <= RTOL (|r| + peak of the signal). The interior-point method stops
@@ -173,11 +174,6 @@ def test_the_iteration_cap_warns_and_projects_the_move(lti):  # noqa: F811
     assert warned >= 5
 
 
-@pytest.fixture(scope="session")
-def build(tmp_path_factory):
-    return tmp_path_factory.getbasetemp() / "cloop-build"
-
-
 def test_robot_run_with_active_bounds_on_both_backends(build, tmp_path):
     setup, _, log_c, _ = _both("fivebar-mechanical", build, tmp_path / "free")
     du = np.diff(np.vstack([np.zeros(setup.spec.nu), log_c.u]), axis=0)
@@ -211,7 +207,7 @@ def test_robot_run_with_active_bounds_on_both_backends(build, tmp_path):
 
 @pytest.fixture(scope="session")
 def robot(build):
-    return robot_cases.robot_setup(robot_cases.ROBOT_CASES["fivebar-mechanical"], build)
+    return shared_robot_setup("fivebar-mechanical", build)
 
 
 @pytest.fixture(scope="session")
@@ -295,7 +291,7 @@ def test_single_precision_ipm_robot_run(build, tmp_path):
     from test_c_precision import BOUND_MAX
 
     rc = robot_cases.ROBOT_CASES["fivebar-global"]
-    setup = robot_cases.robot_setup(rc, build)
+    setup = shared_robot_setup("fivebar-global", build)
     bounds = dict(u_min=np.full(2, -5.0), u_max=np.full(2, 5.0), du_min=np.full(2, -0.5), du_max=np.full(2, 0.5))
     logs = {}
     for precision in ("double", "single", "free"):

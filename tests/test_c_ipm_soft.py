@@ -30,6 +30,7 @@ from test_c_constraints import _cases, _run, lti  # noqa: F401  (the module fixt
 from test_c_ipm import _near
 from test_c_memory import SANITIZE, SHORT, _sanitizer_env, _short_config, counted_run
 from test_c_robot import _both
+from conftest import shared_robot_setup
 
 #: C against numpy, both by the interior-point method, and against the condensed solver, per sample
 #: and entry: |c - r| <= SOFT_RTOL (|r| + peak of the signal). The soft weight (1e4 here) is the
@@ -122,11 +123,6 @@ def test_soft_bounds_take_the_recursion(lti):  # noqa: F811
     assert np.array_equal(again["u"], first["u"])
 
 
-@pytest.fixture(scope="session")
-def build(tmp_path_factory):
-    return tmp_path_factory.getbasetemp() / "cloop-build"
-
-
 #: The soft bound of the robot runs: the third state (a joint velocity) at most VELOCITY_SHARE of
 #: its peak in the unconstrained run, soft weight 1e3.
 VELOCITY_SHARE = 0.7
@@ -161,7 +157,7 @@ def test_robot_run_with_a_soft_velocity_bound_on_both_backends(build, tmp_path):
 
 @pytest.fixture(scope="session")
 def robot(build):
-    return robot_cases.robot_setup(robot_cases.ROBOT_CASES["fivebar-mechanical"], build)
+    return shared_robot_setup("fivebar-mechanical", build)
 
 
 @pytest.fixture(scope="session")
@@ -218,7 +214,7 @@ def test_single_precision_soft_ipm_robot_run(build, tmp_path):
     from test_c_precision import BOUND_MAX
 
     rc = robot_cases.ROBOT_CASES["fivebar-global"]
-    setup = robot_cases.robot_setup(rc, build)
+    setup = shared_robot_setup("fivebar-global", build)
 
     def run(settings, precision, name):
         exe = harness.build_harness(setup.spec, setup.plant, setup.plant_sources, out_dir=build, precision=precision)

@@ -28,6 +28,7 @@ from controllers.engine.plants import LTIPlant, StepDisturbance, discretise_syst
 from controllers.experiments.lti import run_scenario
 from controllers.experiments.lti_scenario import load_scenario
 from controllers.experiments.scenario_file import scenario_path
+from conftest import LTI_SCENARIOS, random_lti_models as _rng_models
 
 #: Closed-loop agreement of C and numpy, per sample and entry: |c - r| <= RTOL |r| + FLOOR, a
 #: relative error of 1e-9 at every sample.
@@ -51,7 +52,7 @@ GPC_RTOL = 1e-13
 #: Kalman factor and gains against the DARE solution (the iteration stops at tol = 1e-12).
 KALMAN_RTOL = 1e-9
 
-SCENARIOS = ("siso-offset", "mimo-offset")
+SCENARIOS = LTI_SCENARIOS
 
 
 def _floor(r):
@@ -89,38 +90,16 @@ def test_agreement_is_relative_at_every_sample():
     assert _close(c, r).all()
 
 
-def _rng_models(seed):
-    """Random discrete LTI models, stable and not, for the one-step tests."""
-    rng = np.random.default_rng(seed)
-    out = []
-    for nx, nu, ny in ((3, 1, 1), (5, 2, 2), (6, 3, 2)):
-        A = rng.normal(size=(nx, nx))
-        A *= rng.uniform(0.6, 1.2) / np.max(np.abs(np.linalg.eigvals(A)))
-        out.append((A, rng.normal(size=(nx, nu)), rng.normal(size=(ny, nx))))
-    return out
+@pytest.fixture(scope="session")
+def lti(lti_library):
+    """Library with the scenario models and the random one-step models; the model specs by key
+    (the session's shared build, tests/conftest.py)."""
+    return lti_library
 
 
 @pytest.fixture(scope="session")
-def build(tmp_path_factory):
-    return tmp_path_factory.getbasetemp() / "cloop-build"
-
-
-@pytest.fixture(scope="session")
-def lti(build):
-    """Library with the scenario models and the random one-step models; the model specs by key."""
-    specs = {}
-    for name in SCENARIOS:
-        sc = load_scenario(scenario_path(name))
-        specs[name] = lti_c.scenario_model(sc, build / "lti")
-    for i, (A, B, C) in enumerate(_rng_models(7)):
-        specs[f"rand{i}"] = loop_model.lti_model(f"test_rand{i}", A, B, C, "discrete", build / "lti")
-    lib = binding.CLibrary(loopbuild.build_library(list(specs.values()), build))
-    return lib, specs
-
-
-@pytest.fixture(scope="session")
-def reference_runs():
-    return {name: run_scenario(load_scenario(scenario_path(name)), None, figures=False) for name in SCENARIOS}
+def reference_runs(lti_reference_runs):
+    return lti_reference_runs
 
 
 # ---------------------------------------------------------------------------------------------

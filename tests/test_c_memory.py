@@ -30,6 +30,7 @@ from controllers.bench import robot_cases
 from modelgen import cbuild
 
 from conftest import require_tool
+from conftest import shared_robot_setup
 
 ROBOT = "fivebar-mechanical"
 SHORT = 300  # samples of a checked run
@@ -106,14 +107,8 @@ ALLOWED_UNDEFINED = {"sqrt", "hypot", "copysign", "log2", "ceil", "ldexp", "fabs
 
 
 @pytest.fixture(scope="session")
-def build(tmp_path_factory):
-    return tmp_path_factory.getbasetemp() / "cloop-build"
-
-
-@pytest.fixture(scope="session")
 def robot(build):
-    sc = robot_cases.ROBOT_CASES[ROBOT]
-    return robot_cases.robot_setup(sc, build)
+    return shared_robot_setup(ROBOT, build)
 
 
 def _short_config(setup, samples=SHORT):

@@ -16,6 +16,7 @@ import pytest
 from controllers.engine import harness
 from controllers.bench import robot_cases
 from controllers.engine.log import SimulationLog
+from conftest import shared_robot_setup
 
 #: As in tests/test_c_loop.py: |c - r| <= RTOL |r| + RTOL max|r| per sample and entry.
 LOOP_RTOL = 1e-9
@@ -29,13 +30,8 @@ def _close(c, r, rtol=LOOP_RTOL):
     return np.abs(c - r) <= rtol * np.abs(r) + rtol * scale
 
 
-@pytest.fixture(scope="session")
-def build(tmp_path_factory):
-    return tmp_path_factory.getbasetemp() / "cloop-build"
-
-
 def _both(name, build, tmp_path):
-    setup = robot_cases.robot_setup(robot_cases.ROBOT_CASES[name], build)
+    setup = shared_robot_setup(name, build)
     res = robot_cases.run_robot_c(setup, tmp_path, build_dir=build)
     assert res.returncode == 0, res.stderr
     return setup, res, harness.log_from_result(res), robot_cases.run_robot_python(setup)
@@ -93,7 +89,7 @@ def test_noise_generator_matches_the_harness(build, tmp_path):
     significant digits, which round-trips a double). A table with a single draw out of step is
     told apart (positive control).
     """
-    setup = robot_cases.robot_setup(robot_cases.ROBOT_CASES["fivebar-mechanical"], build)
+    setup = shared_robot_setup("fivebar-mechanical", build)
     sc, ny = setup.scenario, setup.spec.ny
     n = 300
     exe = harness.build_harness(setup.spec, setup.plant, setup.plant_sources, out_dir=build)

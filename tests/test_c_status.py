@@ -29,11 +29,6 @@ STEPS_BEFORE = 12
 STEPS_AFTER = 15
 
 
-@pytest.fixture(scope="session")
-def build(tmp_path_factory):
-    return tmp_path_factory.getbasetemp() / "cloop-build"
-
-
 def _siso_model(build):
     """y'' + 2 y' + y = u (paper 000, eq 31), continuous."""
     return loop_model.lti_model("status_siso", [[0.0, 1.0], [-1.0, -2.0]], [[0.0], [1.0]], [[1.0, 0.0]], "continuous",

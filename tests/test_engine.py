@@ -113,10 +113,11 @@ def test_compiled_loop_on_lti_plant(tmp_path):
 
 
 @pytest.fixture(scope="module")
-def fivebar_cases(tmp_path_factory):
+def fivebar_cases(build):
+    """Short five-bar cases in the session's build folder (tests/conftest.py), whose compiled
+    five-bar loop the other files' tests link as well."""
     from controllers.bench.robot_cases import RobotCase, robot_setup
 
-    build = tmp_path_factory.mktemp("engine-robot")
     out = {}
     for kind in ("mechanical", "global"):
         case = RobotCase(f"engine-{kind}", "fivebar", kind, N=8, duration=0.06, move_start=0.0, move_time=0.05)

@@ -244,11 +244,11 @@ LOOP_RTOL = 1e-9
 
 @pytest.mark.parametrize("name", ["fivebar-redundant", "platform-4rrr"])
 @pytest.mark.parametrize("kind", ["mechanical", "global"])
-def test_redundant_robot_in_the_loop_on_both_backends(name, kind, tmp_path, out_dir):
+def test_redundant_robot_in_the_loop_on_both_backends(name, kind, tmp_path, build):
     sc = robot_cases.RobotCase(f"{name}-{kind}-short", name, kind, N=10, duration=0.3, move_start=0.02,
                                 move_time=0.2, disturbance_time=0.25)
-    setup = robot_cases.robot_setup(sc, out_dir / "loop")
-    res = robot_cases.run_robot_c(setup, tmp_path, build_dir=out_dir / "loop")
+    setup = robot_cases.robot_setup(sc, build)  # the session's build folder: harnesses shared with other files
+    res = robot_cases.run_robot_c(setup, tmp_path, build_dir=build)
     assert res.returncode == 0, res.stderr
     log_c, log_p = harness.log_from_result(res), robot_cases.run_robot_python(setup)
     assert log_c.u.shape == (sc.samples, setup.spec.nu)
