@@ -30,11 +30,23 @@ def _close(c, r, rtol=LOOP_RTOL):
     return np.abs(c - r) <= rtol * np.abs(r) + rtol * scale
 
 
+#: The runs of :func:`_both` by scenario and build folder: the unconstrained five-bar runs are
+#: the starting point of this file's tests and of tests/test_c_ipm.py and tests/test_c_ipm_soft.py,
+#: and the numpy twin's run is the slow part of each, so each is made once per session.
+_BOTH: dict = {}
+
+
 def _both(name, build, tmp_path):
-    setup = shared_robot_setup(name, build)
-    res = robot_cases.run_robot_c(setup, tmp_path, build_dir=build)
-    assert res.returncode == 0, res.stderr
-    return setup, res, harness.log_from_result(res), robot_cases.run_robot_python(setup)
+    """The scenario ``name`` on the C harness (run in ``tmp_path`` the first time) and on the numpy
+    twin: the set-up (a fresh copy), the harness result and both logs."""
+    key = (name, str(build))
+    if key not in _BOTH:
+        setup = shared_robot_setup(name, build)
+        res = robot_cases.run_robot_c(setup, tmp_path, build_dir=build)
+        assert res.returncode == 0, res.stderr
+        _BOTH[key] = (res, harness.log_from_result(res), robot_cases.run_robot_python(setup))
+    res, log_c, log_p = _BOTH[key]
+    return shared_robot_setup(name, build), res, log_c, log_p
 
 
 def _check_agreement(setup, res, log_c, log_p):
