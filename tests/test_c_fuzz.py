@@ -34,6 +34,10 @@ def _check(res, steps=STEPS):
         assert res.counts[code] == 0
 
 
+# slow: 100 000 robot steps per case; the default run fuzzes the same harness path with
+# test_random_inputs_into_an_lti_loop (this file's checks) and the five-bar robot loop with
+# tests/test_c_memory.py::test_sanitizers_on_random_inputs
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["fivebar-mechanical", "fivebar-global"])
 def test_random_inputs_into_a_robot_loop(build, tmp_path, name):
     setup = shared_robot_setup(name, build)

@@ -258,6 +258,11 @@ def test_sanitizers_on_a_riccati_robot_run_and_random_inputs(build, robot, tmp_p
     assert "runtime error" not in fz.stderr and "ERROR: AddressSanitizer" not in fz.stderr
 
 
+# slow: the platform at N = 60 on both backends; the default run covers the recursion on a robot
+# against the numpy twin with test_robot_run_with_the_recursion_on_both_backends (the same
+# harness, twin and checks on the five-bar), and steps of the recursion at N = 80 with
+# test_auto_resolves_as_the_numpy_twin_says
+@pytest.mark.slow
 def test_long_horizon_robot_run_with_the_recursion(build, tmp_path):
     # platform-4rrr global model at N = 60, Nu = 59 (condition of the condensed Hessian 6.8e8 at home),
     # the move started at once and 0.2 s of it: C against the numpy twin, both by the recursion
