@@ -116,12 +116,60 @@ def _square_weight(name: str, value, n: int) -> np.ndarray:
     return arr
 
 
+#: The largest value of the loop's integer settings and dims: they are C ``int``s, which ctypes
+#: would wrap without a word (2**32 becomes 0).
+C_INT_MAX = 2**31 - 1
+
+
 def _integer(name: str, value, minimum: int) -> int:
+    """A horizon or a count: an ``int`` or a numpy integer in ``[minimum, C_INT_MAX]``, never a bool or a float."""
     if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
-        raise LoopError(f"{name}: expected an integer >= {minimum}, got {value!r}")
+        raise LoopError(f"{name}: expected an integer >= {minimum}, got {value!r} of type {type(value).__name__} "
+                        "(a Python or numpy integer; a bool is no integer and a float is refused even when integral)")
     if value < minimum:
         raise LoopError(f"{name}: expected an integer >= {minimum}, got {value}")
+    if value > C_INT_MAX:
+        raise LoopError(f"{name}: expected an integer <= {C_INT_MAX} (a C int of the compiled loop), got {value}")
     return int(value)
+
+
+def _bound(name: str, value, n: int, wrong: float) -> np.ndarray | None:
+    """A hard bound of ``n`` entries (one per input) from None, a scalar or a vector; ``wrong`` is the infinity refused."""
+    if value is None:
+        return None
+    arr = real_array(name, value, LoopError, "numbers")  # refuses str, bool, None entries
+    if arr.ndim == 0:
+        arr = np.full(n, float(arr))
+    if arr.shape != (n,):
+        raise LoopError(f"{name}: expected a scalar or shape ({n},) (one per input), got shape {arr.shape}")
+    if np.any(np.isnan(arr)) or np.any(arr == wrong):
+        raise LoopError(f"{name}: expected numbers or {-wrong:+} (no bound), got {arr.tolist()}")
+    return arr
+
+
+def _model_checks(model: "ModelSpec") -> None:
+    """What ``gpcgen_create`` refuses of the model as ``GPCGEN_ERR_SETTINGS``: its time, ``affine``, a non-finite ``C``."""
+    if model.time not in ("continuous", "discrete"):
+        raise LoopError(f"model.time: expected 'continuous' or 'discrete', got {model.time!r}")
+    if not isinstance(model.affine, (bool, np.bool_)):
+        raise LoopError(f"model.affine: expected True or False, got {model.affine!r}")
+    _finite("model.C", model.C, (model.ny, model.nx))
+
+
+def _noise_products(G, Sq: np.ndarray, C: np.ndarray) -> None:
+    """Refuse noise factors whose constant products ``G Sq`` and ``C G Sq`` overflow.
+
+    ``gpcgen_create`` forms both once and refuses a non-finite one with ``GPCGEN_ERR_SETTINGS``
+    (controllers/clib/loop.c), which finite entries alone do not rule out (1e200 * 1e200).
+    """
+    with np.errstate(over="ignore", invalid="ignore"):
+        GQ = Sq if G is None else G @ Sq
+        CGQ = C @ GQ[: C.shape[1]]   # C_g = [C, 0]: the u(k-1) rows of the incremental state drop out
+    if not (np.all(np.isfinite(GQ)) and np.all(np.isfinite(CGQ))):
+        which = "Sq" if G is None else "G, Sq"
+        product = "C Sq" if G is None else "G Sq and C G Sq"
+        raise LoopError(f"{which}: expected a process-noise factor whose products {product} are finite (the "
+                        f"loop forms them at create), got an overflow to inf or NaN")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -439,8 +487,9 @@ class LoopSettings:
             raise LoopError(f"N0: expected 0 <= N0 < N = {N}, got {N0}")
         if not isinstance(incremental, (bool, np.bool_)):
             raise LoopError(f"incremental: expected True or False, got {incremental!r}")
-        if observer not in OBSERVERS:
+        if not isinstance(observer, str) or observer not in OBSERVERS:
             raise LoopError(f"observer: expected one of {OBSERVERS}, got {observer!r}")
+        _model_checks(model)
         Ts = float(_finite("Ts", Ts, ()))
         if model.time == "continuous" and not Ts > 0:
             raise LoopError(f"Ts: expected a positive sampling period, got {Ts}")
@@ -458,6 +507,7 @@ class LoopSettings:
         Sr = _finite("Sr", Sr)
         if Sr.ndim != 2 or Sr.shape[0] != model.ny:
             raise LoopError(f"Sr: expected shape ({model.ny}, r) (one row per output), got {Sr.shape}")
+        _noise_products(G, Sq, np.asarray(model.C, dtype=float))
         x0 = np.zeros(nxp) if x0 is None else _finite("x0", x0, (nxp,))
         u0 = np.zeros(model.nu) if u0 is None else _finite("u0", u0, (model.nu,))
         kalman_sweeps = _integer("kalman_sweeps", kalman_sweeps, 0)
@@ -468,16 +518,9 @@ class LoopSettings:
         rank_rtol = float(_finite("rank_rtol", rank_rtol, ()))
         if rank_rtol < 0:
             raise LoopError(f"rank_rtol: expected a non-negative threshold, got {rank_rtol}")
-        bounds = {}
-        for name, value, wrong in (("u_min", u_min, np.inf), ("u_max", u_max, -np.inf), ("du_min", du_min, np.inf),
-                                   ("du_max", du_max, -np.inf)):
-            if value is None:
-                bounds[name] = None
-                continue
-            arr = np.array(np.broadcast_to(np.asarray(value, dtype=float), (model.nu,)))
-            if np.any(np.isnan(arr)) or np.any(arr == wrong):
-                raise LoopError(f"{name}: expected numbers or {-wrong:+} (no bound), got {arr.tolist()}")
-            bounds[name] = arr
+        bounds = {name: _bound(name, value, model.nu, wrong)
+                  for name, value, wrong in (("u_min", u_min, np.inf), ("u_max", u_max, -np.inf),
+                                             ("du_min", du_min, np.inf), ("du_max", du_max, -np.inf))}
         for lo, hi in (("u_min", "u_max"), ("du_min", "du_max")):
             if bounds[lo] is not None and bounds[hi] is not None and np.any(bounds[lo] > bounds[hi]):
                 raise LoopError(f"{lo}, {hi}: expected {lo} <= {hi}, got {bounds[lo].tolist()} > {bounds[hi].tolist()}")
