@@ -9,13 +9,15 @@ from __future__ import annotations
 
 import functools
 import pathlib
+import signal
 import sys
 
 import click
 
 
 def user_errors(func):
-    """Turn the project's errors (:class:`modelgen.errors.GpcgenError`) into one line and exit status 2."""
+    """Turn the project's errors (:class:`modelgen.errors.GpcgenError`) and the operating system's
+    (:class:`OSError`, a write that fails after the checks) into one line and exit status 2."""
 
     @functools.wraps(func)
     def wrapper(*args, **kwargs):
@@ -26,8 +28,17 @@ def user_errors(func):
         except GpcgenError as exc:
             click.echo(f"error: {one_line(exc)}", err=True)
             sys.exit(2)
+        except OSError as exc:      # a write refused after the checks: the disk filled, a folder went away
+            where = exc.filename if exc.filename is not None else "output"
+            click.echo(f"error: {where}: {exc.strerror or exc}", err=True)
+            sys.exit(2)
 
     return wrapper
+
+
+def _terminated(signum, frame):
+    """SIGTERM handler: stop as Ctrl-C does, so that temporary folders and partial outputs are removed."""
+    raise KeyboardInterrupt
 
 
 class OneLineGroup(click.Group):
@@ -41,6 +52,7 @@ class OneLineGroup(click.Group):
     def main(self, args=None, prog_name=None, complete_var=None, standalone_mode=True, **extra):
         if not standalone_mode:
             return super().main(args, prog_name, complete_var, standalone_mode, **extra)
+        signal.signal(signal.SIGTERM, _terminated)   # as Ctrl-C: every cleanup runs, then "aborted"
         try:
             code = super().main(args, prog_name, complete_var, standalone_mode=False, **extra)
         except click.exceptions.NoArgsIsHelpError as exc:  # no command at all: the help, as click shows it
@@ -216,11 +228,13 @@ def _run_options(func):
 
 
 def _run(scenario: pathlib.Path, out: str | None, backend: str | None, robot: str | None) -> None:
-    from controllers.engine.output import usable_folder
+    from controllers.engine.output import no_empty_folders_left, usable_folder
     from controllers.experiments import registry
 
+
     usable_folder(out if out is not None else "out")
-    registry.run(scenario, out, backend, echo=click.echo, progress=_progress, robot=robot)
+    with no_empty_folders_left(out if out is not None else "out"):
+        registry.run(scenario, out, backend, echo=click.echo, progress=_progress, robot=robot)
 
 
 @main.command("simulate")
@@ -249,8 +263,9 @@ def reproduce_cmd(name: str, out: str | None, backend: str | None, robot: str | 
 
 @main.command("export")
 @click.argument("scenario_file", type=click.Path(dir_okay=False))
-@click.option("--out", type=click.Path(path_type=pathlib.Path), required=True,
-              help="The folder to write (created; replaced whole with --force).")
+@click.option("--out", type=str, required=True,
+              help="The folder to write (created; replaced whole with --force: an empty folder or a previous "
+                   "export only).")
 @click.option("--controller", default=None, metavar="NAME",
               help="The GPC to export, by the name the scenario's summary uses (an LTI run "
                    "<controller>-<observer>-<case>, a robot gpc-<name>); may be left out when there is one.")
@@ -258,7 +273,7 @@ def reproduce_cmd(name: str, out: str | None, backend: str | None, robot: str | 
               help="The C type of the controller's data and model code.")
 @click.option("--force", is_flag=True, help="Replace a non-empty --out folder.")
 @user_errors
-def export_cmd(scenario_file: str, out: pathlib.Path, controller: str | None, precision: str, force: bool) -> None:
+def export_cmd(scenario_file: str, out: str, controller: str | None, precision: str, force: bool) -> None:
     """Write one GPC of a scenario (LTI or robot) as a folder that builds with a C99 compiler alone.
 
     The folder holds the loop's sources, the generated model functions the loop calls, the
@@ -270,9 +285,12 @@ def export_cmd(scenario_file: str, out: pathlib.Path, controller: str | None, pr
     from controllers.export.folder import check_out, export
     from controllers.loop.build import default_build_dir
 
-    check_out(out, force)          # before any work
+    from controllers.engine.output import no_empty_folders_left
+
+    out = check_out(out, force)    # before any work
     case = export_case(pathlib.Path(scenario_file), controller, default_build_dir() / "export")
-    result = export(case, out, precision=precision, force=force)
+    with no_empty_folders_left(out):
+        result = export(case, out, precision=precision, force=force)
     m = result.manifest
     click.echo(f"exported {m['scenario']} / {m['controller']} ({m['precision']}) to {result.folder}/")
     click.echo(f"  controller memory {m['memsize']} bytes (static), model functions {', '.join(m['model_functions'])}")

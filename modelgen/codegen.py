@@ -34,6 +34,7 @@ import casadi as ca
 from modelgen.cbuild import build_root
 from modelgen.description import ROBOTS_DIR, RobotDescription, shipped_robots
 from modelgen.model import FUNCTION_NAMES, RobotModel, build
+from modelgen.permissions import publish
 
 #: Where ``gpcgen generate`` writes by default: ``generated/`` at the project's top.
 DEFAULT_OUT = Path(__file__).resolve().parent.parent / "generated"
@@ -209,7 +210,7 @@ def write(model: RobotModel, out: Path = DEFAULT_OUT) -> Path:
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     target = out / model.name
-    tmp = Path(tempfile.mkdtemp(prefix=f".{model.name}.", dir=out))
+    tmp = publish(Path(tempfile.mkdtemp(prefix=f".{model.name}.", dir=out)), folder=True)
     try:
         for name, data in files.items():
             (tmp / name).write_bytes(data)

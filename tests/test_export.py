@@ -474,5 +474,12 @@ def test_a_non_empty_folder_needs_force(tmp_path):
     text = _refused(["export", SCENARIOS / "siso-offset.toml", "--out", target, "--controller", LTI_RUN],
                     "--force")
     assert len(text.splitlines()) == 1 and (target / "old.txt").read_text() == "keep"
+    # --force replaces an empty folder or a previous export, never a file no export wrote
+    text = _refused(["export", SCENARIOS / "siso-offset.toml", "--out", target, "--controller", LTI_RUN,
+                     "--force"], "old.txt")
+    assert len(text.splitlines()) == 1 and (target / "old.txt").read_text() == "keep"
+    (target / "old.txt").unlink()
     _export(SCENARIOS / "siso-offset.toml", target, "--controller", LTI_RUN, "--force")
-    assert not (target / "old.txt").exists() and (target / "controller_config.c").is_file()
+    assert (target / "controller_config.c").is_file()
+    _export(SCENARIOS / "siso-offset.toml", target, "--controller", LTI_RUN, "--force")
+    assert (target / "controller_config.c").is_file()

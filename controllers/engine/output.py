@@ -13,6 +13,7 @@ run never leaves a truncated log or summary behind.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
@@ -23,8 +24,9 @@ from typing import Callable, Sequence
 import numpy as np
 
 from modelgen.errors import GpcgenError
+from modelgen.permissions import publish
 
-__all__ = ["OutputError", "usable_folder", "usable_file", "inside", "write_text", "write_csv", "write_json",
+__all__ = ["OutputError", "usable_folder", "usable_file", "no_empty_folders_left", "inside", "write_text", "write_csv", "write_json",
            "finite_json", "figure_backend", "save_figure", "figures", "format_number"]
 
 
@@ -58,7 +60,19 @@ def usable_folder(path: str | Path, what: str = "--out") -> Path:
         raise OutputError(f"{what}: {path} lies under {base}, which is a file, not a folder")
     if not os.access(base, os.W_OK | os.X_OK):
         raise OutputError(f"{what}: {path} cannot be written ({base} is not writable)")
+    _probe(base, path, what)
     return path
+
+
+def _probe(base: Path, path: Path, what: str) -> None:
+    """Create and remove a file in ``base``: the permission bits do not tell everything (a superuser
+    passes every access check, a read-only or virtual file system refuses what they allow)."""
+    try:
+        fd, probe = tempfile.mkstemp(prefix=".gpcgen-probe-", dir=base)
+    except OSError as exc:
+        raise OutputError(f"{what}: {path} cannot be written ({base}: {exc.strerror})") from None
+    os.close(fd)
+    os.unlink(probe)
 
 
 def usable_file(path: str | Path, what: str = "--json") -> Path:
@@ -73,6 +87,30 @@ def usable_file(path: str | Path, what: str = "--json") -> Path:
         raise OutputError(f"{what}: {path} lies under {base}, which is a file, not a folder")
     usable_folder(path.parent if str(path.parent) else Path("."), what)
     return path
+
+
+@contextlib.contextmanager
+def no_empty_folders_left(folder: str | Path):
+    """Around a run that writes below ``folder``: if it stops (an error, Ctrl-C, SIGTERM), the folders
+    it created there and that are still empty are removed, so that no empty ``out/`` is left.
+
+    A folder that existed before, and anything a run wrote, is kept.
+    """
+    folder = Path(folder).absolute()
+    created = [p for p in (folder, *folder.parents) if not p.exists()]      # the deepest first
+    before = {p for p in folder.iterdir() if p.is_dir()} if folder.is_dir() else set()
+    try:
+        yield
+    except BaseException:
+        new = [p for p in folder.iterdir() if p.is_dir() and p not in before] if folder.is_dir() else []
+        for child in new:
+            for root, _, _ in os.walk(child, topdown=False):    # the deepest first
+                with contextlib.suppress(OSError):
+                    os.rmdir(root)                              # only when empty
+        for d in created:
+            with contextlib.suppress(OSError):
+                d.rmdir()
+        raise
 
 
 def inside(folder: str | Path, name: str) -> Path:
@@ -92,12 +130,18 @@ def inside(folder: str | Path, name: str) -> Path:
 def write_text(path: str | Path, text: str) -> Path:
     """Write ``text`` (UTF-8) to ``path`` atomically: a temporary file in the same folder, then a rename."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    except OSError as exc:
+        raise OutputError(f"{path}: cannot be written ({exc.strerror or exc})") from None
     try:
         with os.fdopen(fd, "w", encoding="utf-8", newline="") as fh:
             fh.write(text)
+        publish(tmp, folder=False)
         os.replace(tmp, path)
+    except OSError as exc:                       # a full disk, a folder removed under the run
+        raise OutputError(f"{path}: cannot be written ({exc.strerror or exc})") from None
     finally:
         if os.path.exists(tmp):
             os.unlink(tmp)
@@ -178,11 +222,18 @@ def save_figure(fig, path: str | Path, dpi: int = 110, **options) -> Path:
     import matplotlib.pyplot as plt
 
     path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".png", dir=path.parent)
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".png", dir=path.parent)
+    except OSError as exc:
+        plt.close(fig)
+        raise OutputError(f"{path}: cannot be written ({exc.strerror or exc})") from None
     os.close(fd)
     try:
         fig.savefig(tmp, dpi=dpi, metadata={"Software": None}, **options)
+        publish(tmp, folder=False)
         os.replace(tmp, path)
+    except OSError as exc:
+        raise OutputError(f"{path}: cannot be written ({exc.strerror or exc})") from None
     finally:
         plt.close(fig)
         if os.path.exists(tmp):

@@ -38,6 +38,7 @@ from controllers.engine.output import usable_folder
 
 from controllers.export.case import ExportCase, ExportError
 from controllers.export.config_writer import controller_config, example_data, fill, template
+from modelgen.permissions import publish
 
 __all__ = ["PRECISIONS", "ExportResult", "check_out", "export", "render_function"]
 
@@ -60,20 +61,72 @@ class ExportResult:
     manifest: dict
 
 
+#: The project's own folders, beside the packages: an export never writes over them or into them.
+PROJECT_ROOT = Path(__file__).resolve().parents[2]
+PROJECT_FOLDERS = ("controllers", "modelgen", "generated", "scenarios", "docs", "tests", ".git", ".ci")
+
+
 def check_out(out, force: bool) -> Path:
     """``--out`` if the export may write there, checked before any work.
+
+    Refused: an empty path; a symbolic link (dangling or not: the folder is replaced by renames,
+    which would replace the link, not its target); the current folder or one of its parents; the
+    project's own folders (:data:`PROJECT_FOLDERS`, the project root and its parents); a non-empty
+    folder without ``force``; and with ``force``, a folder holding anything a previous export did
+    not write (its ``manifest.json`` lists every file it wrote), named in the message.
 
     Raises
     ------
     OutputError
         A file, or a folder that cannot be written (:func:`controllers.engine.output.usable_folder`).
     ExportError
-        A folder that is not empty, without ``force``.
+        The refusals above.
     """
+    if str(out) == "":
+        raise ExportError("--out: an empty path; name the folder to write")
+    raw = Path(out)
+    if raw.is_symlink():
+        what = "a symbolic link to nothing" if not raw.exists() else "a symbolic link"
+        raise ExportError(f"--out: {out} is {what}; name the folder itself")
+    target = raw.resolve()
+    here = Path.cwd().resolve()
+    if target == here or target in here.parents:
+        raise ExportError(f"--out: {out} is the current folder or one of its parents; name a folder of its own")
+    if target == PROJECT_ROOT or target in PROJECT_ROOT.parents or any(
+            target == PROJECT_ROOT / f or PROJECT_ROOT / f in target.parents for f in PROJECT_FOLDERS):
+        raise ExportError(f"--out: {out} is a folder of the project itself; name a folder outside it, "
+                          "or one under out/ or build/")
     out = usable_folder(out, "--out")
-    if out.is_dir() and any(out.iterdir()) and not force:
-        raise ExportError(f"--out: {out} is not empty; give --force to replace it")
+    if out.is_dir() and any(out.iterdir()):
+        if not force:
+            raise ExportError(f"--out: {out} is not empty; give --force to replace it")
+        stray = _not_exported(out)
+        if stray is not None:
+            raise ExportError(f"--out: {out} holds {stray}, which no export wrote; --force replaces only "
+                              "an empty folder or a previous export")
     return out
+
+
+def _not_exported(folder: Path) -> str | None:
+    """The first path in ``folder`` that its ``manifest.json`` does not list (None: every one is listed)."""
+    listed: set[str] = set()
+    try:
+        manifest = json.loads((folder / "manifest.json").read_text(encoding="utf-8"))
+        files = manifest["files"] if isinstance(manifest, dict) else None
+        if isinstance(files, dict) and "controller_config.c" in files:
+            listed = {str(k) for k in files} | {"manifest.json"}
+    except (OSError, ValueError, KeyError):
+        pass
+    parents = {str(Path(f).parent.as_posix()) for f in listed}
+    for path in sorted(folder.rglob("*")):
+        rel = path.relative_to(folder).as_posix()
+        if path.is_dir() and not path.is_symlink():
+            if rel in parents or any(p.startswith(rel + "/") for p in parents):
+                continue
+            return rel + "/"
+        if rel not in listed:
+            return rel
+    return None
 
 
 def render_function(f, real: str = "double") -> dict[str, bytes]:
@@ -250,7 +303,7 @@ def export(case: ExportCase, out, precision: str = "double", force: bool = False
     files.update(_build_files(case, lib_sources, example_sources, headers, defines))
 
     out.parent.mkdir(parents=True, exist_ok=True)
-    stage = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.absolute().parent))
+    stage = publish(Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.absolute().parent)), folder=True)
     try:
         for rel, data in files.items():
             (stage / rel).parent.mkdir(parents=True, exist_ok=True)
