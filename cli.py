@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import functools
 import pathlib
+import shlex
 import signal
 import sys
 
@@ -197,8 +198,11 @@ def generate_cmd(robots: tuple[str, ...], all_robots: bool, out: pathlib.Path | 
             target = codegen.write(model, folder)
             click.echo(f"wrote       {target}/ ({', '.join(sorted(p.name for p in target.iterdir()))})")
     if stale:
+        given = {model.name: name for name, (model, _, _) in zip(names, jobs)}
+        command = " ".join(["gpcgen generate", *(shlex.quote(given.get(r.robot, r.robot)) for r in stale),
+                            *(["--out", shlex.quote(str(out))] if out is not None else [])])
         click.echo(f"error: generated code is stale for {', '.join(r.robot for r in stale)}; "
-                   "run 'gpcgen generate' to refresh it", err=True)
+                   f"run '{command}' to refresh it", err=True)
         sys.exit(1)
 
 

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import re
+import shlex
 import shutil
 import subprocess
 
@@ -105,6 +107,15 @@ def test_generation_is_reproducible_and_check_names_stale_files(tmp_path, models
     assert result.exit_code == 1
     assert "fivebar.c" in result.output and "notes.txt" in result.output
     assert "manifest.json" not in result.output
+    # the hint names a command that works: run as printed, it makes --check pass
+    hint = re.search(r"run '(gpcgen [^']+)' to refresh it", result.output)
+    assert hint, result.output
+    argv = shlex.split(hint.group(1))[1:]
+    assert argv == ["generate", "fivebar", "--out", str(tmp_path)]
+    assert runner.invoke(cli.main, argv).exit_code == 0
+    (tmp_path / "fivebar" / "notes.txt").write_text("stray")
+    result = runner.invoke(cli.main, ["generate", "fivebar", "--out", str(tmp_path), "--check"])
+    assert result.exit_code == 1 and "notes.txt" in result.output
     shutil.rmtree(tmp_path / "fivebar")
     result = runner.invoke(cli.main, ["generate", "fivebar", "--out", str(tmp_path), "--check"])
     assert result.exit_code == 1 and "missing" in result.output
