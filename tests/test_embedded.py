@@ -221,3 +221,32 @@ def test_exported_example_under_qemu_logs_what_the_host_build_logs(precision, rt
     assert deviation <= rtol, f"qemu log {precision}: {deviation:.3g} from the host's (at most {rtol:g})"
     figures[f"arm-linux-{precision}"] = {"samples": int(host.shape[0]), "deviation": deviation, "rtol": rtol,
                                          "program": em.section_sizes(build.target, [build.program])}
+
+
+def _documented_recipe() -> str:
+    """The ``sh`` block of docs/embedded.md that builds an exported folder ``fw`` by hand."""
+    import re
+    from pathlib import Path
+
+    text = (Path(__file__).resolve().parents[1] / "docs" / "embedded.md").read_text(encoding="utf-8")
+    by_hand = text[text.index("By hand, an exported folder cross-builds"):]
+    return re.search(r"```sh\n(.*?)```", by_hand, flags=re.S).group(1)
+
+
+@pytest.mark.embedded
+@needs_single
+def test_the_documented_by_hand_builds_work(tmp_path):
+    """docs/embedded.md's make and CMake commands, run as written on a Cortex-M4F single export."""
+    import shutil
+    import subprocess
+
+    _tools("cortex-m4f")
+    require_tool("cmake")
+    shutil.copytree(exported("single"), tmp_path / "fw")
+    proc = subprocess.run(["bash", "-euo", "pipefail", "-c", _documented_recipe()], cwd=tmp_path,
+                          capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    for program in (tmp_path / "fw" / "closed_loop", tmp_path / "fw" / "build-m4f" / "closed_loop"):
+        assert program.is_file(), program
+        header = program.read_bytes()[:20]
+        assert header[:4] == b"\x7fELF" and header[18] == 40, program   # e_machine 40: ARM
