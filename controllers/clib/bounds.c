@@ -1,6 +1,7 @@
 /*
  * bounds.c - the bounds of the loop: hard bounds on u and du over the Nu moves, soft bounds on
- * z = Cz X over the criterion steps (docs/solvers.md sections 4-5).
+ * z = Cz X over the criterion steps (docs/solvers.md sections 4-5; controllers/gpc/bounds.py is the
+ * numpy twin of the condensed formulation).
  *
  * The settings' bounds are checked and copied once (gpcgen_bounds_setup). The condensed solver's
  * formulation lives here: its constraint rows over the unknowns [moves in the stack's column
