@@ -18,9 +18,10 @@ import subprocess
 import numpy as np
 import pytest
 
-from controllers.engine import harness
-from controllers.loop.build import C_DIR, LIBRARY_SOURCES
 from controllers.bench.precision import SIGNALS, compare_precisions
+from controllers.engine import harness
+from controllers.engine.harness import ENGINE_DIR
+from controllers.loop.build import C_DIR, LIBRARY_SOURCES
 from controllers.loop.model import LoopError
 from modelgen.cbuild import STRICT_FLAGS, compiler
 from modelgen.codegen import render_functions
@@ -43,9 +44,11 @@ def _compile(source, flags, tmp_path):
 @pytest.mark.parametrize("name", [*LIBRARY_SOURCES, "harness.c"])
 def test_loop_compiles_strictly_with_short_enums(name, precision, tmp_path):
     flags = SINGLE_FLAGS if precision == "single" else ()
-    if name == "harness.c":
+    source = C_DIR / name
+    if name == "harness.c":                 # the engine's compiled backend, beside its driver
         flags = (*flags, *HARNESS_DEFINES)
-    _compile(C_DIR / name, flags, tmp_path)
+        source = ENGINE_DIR / name
+    _compile(source, flags, tmp_path)
 
 
 @pytest.fixture(scope="module")
