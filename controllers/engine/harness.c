@@ -336,41 +336,532 @@ static int fuzz(gpcgen_controller *ctl, int nu, int ny, int nxp, int N, const do
 }
 
 /* ---- main -------------------------------------------------------------------------------- */
+/* ---- main -------------------------------------------------------------------------------- */
 
+/* the sparsity of the plant step's input i (its size: sp_in(i)[0]) */
 static const gpcgen_int *sp_in(gpcgen_int i)
 {
     return GG_CAT(GG_PLANT_STEP, _sparsity_in)(i);
 }
 
-int main(int argc, char **argv)
-{
+/* one run: the config, the controller, the entries the loop reads, its buffers and log rows */
+typedef struct {
     config cfg;
     gpcgen_model model;
     gpcgen_dims dims;
     gpcgen_settings set;
-    gpcgen_controller *ctl = NULL;
-    const entry *eC, *eQy, *eQu, *eSq, *eSr, *eG, *ex0, *eu0, *epx0, *epC, *ew, *enoise;
-    const entry *estd, *eseed, *edi, *edo, *eS0;
-    double v, Ts, preview;
-    int samples, nx, nu, ny, nxp, npx, N, k, i, j, status = 0, rc = 0;
-    void *mem = NULL;
-    double *X = NULL, *Xn = NULL, *y = NULL, *up = NULL, *noise_buf = NULL;
-    gpcgen_real *yr = NULL, *u = NULL, *uprev = NULL, *du = NULL, *wh = NULL;
-    gpcgen_int sz_arg = 0, sz_res = 0, sz_iw = 0, sz_w = 0;
-    const double **parg = NULL;
-    double **pres = NULL;
-    gpcgen_int *piw = NULL;
-    double *pw = NULL;
-    uint64_t seed_state = 0;
-    FILE *log = NULL, *times = NULL;
+    gpcgen_controller *ctl;
+    void *mem;
+    const entry *ex0, *eu0, *epx0, *epC, *ew, *enoise, *estd, *eseed, *edi, *edo;
+    double Ts, preview;
+    int samples, nx, nu, ny, nxp, npx, N, ncol;
+    const double **parg;
+    double **pres;
+    gpcgen_int *piw;
+    double *pw, *X, *Xn, *y, *up, *noise_buf, *lrows, *trows;
+    gpcgen_real *yr, *u, *uprev, *du, *wh;
+    uint64_t seed_state;
+    FILE *log, *times;
+    long done_steps;
+} run;
+
+/* the model from the functions named at compile time (its C and ny come from the config) */
+static void model_init(gpcgen_model *model)
+{
     gpcgen_function none = {NULL, NULL, NULL, NULL};
+    memset(model, 0, sizeof(*model));
+#ifdef GG_DISCRETE
+    model->time = GPCGEN_DISCRETE;
+#else
+    model->time = GPCGEN_CONTINUOUS;
+#endif
+#ifdef GG_AFFINE
+    model->affine = 1;
+#endif
+    {
+        gpcgen_function lin = GG_FUNCTION(GG_LINEARIZATION);
+        const gpcgen_int *s_in = lin.sparsity_in(0);
+        const gpcgen_int *s_b = lin.sparsity_out(1);
+        model->linearization = lin;
+        model->nx = (int)s_in[0];
+        model->nf = (int)s_b[1];
+    }
+    model->input_map = none;
+    model->force_offset = none;
+    model->output_offset = none;
+    model->nu = model->nf;
+#ifdef GG_INPUT_MAP
+    {
+        gpcgen_function f = GG_FUNCTION(GG_INPUT_MAP);
+        model->input_map = f;
+        model->np = (int)f.sparsity_in(0)[0];
+        model->nu = (int)f.sparsity_out(0)[1];
+    }
+#endif
+#ifdef GG_FORCE_OFFSET
+    {
+        gpcgen_function f = GG_FUNCTION(GG_FORCE_OFFSET);
+        model->force_offset = f;
+        model->np = (int)f.sparsity_in(0)[0];
+    }
+#endif
+#ifdef GG_OUTPUT_OFFSET
+    {
+        gpcgen_function f = GG_FUNCTION(GG_OUTPUT_OFFSET);
+        model->output_offset = f;
+    }
+#endif
+}
+
+/* C and the scalar entries: the model's ny and C, the dims, settings and sizes; 0, or 1 */
+static int read_settings(run *r)
+{
+    const config *cfg = &r->cfg;
+    gpcgen_dims *dims = &r->dims;
+    gpcgen_settings *set = &r->set;
+    const entry *eC;
+    double v, tol, rtol;
+    r->nx = r->model.nx;
+    r->nu = r->model.nu;
+    eC = need(cfg, "C", -1, r->nx, 0);
+    if (eC == NULL) {
+        return 1;
+    }
+    r->ny = eC->rows;
+    r->model.ny = r->ny;
+    r->model.C = eC->r;
+    memset(dims, 0, sizeof(*dims));
+    gpcgen_dims_from_model(&r->model, dims);
+    gpcgen_default_settings(set);
+    if (scalar(cfg, "samples", &v)) { return 1; }
+    r->samples = (int)v;
+    if (scalar(cfg, "Ts", &r->Ts) || scalar(cfg, "preview", &r->preview)) { return 1; }
+    set->Ts = (gpcgen_real)r->Ts;
+    if (scalar(cfg, "N", &v)) { return 1; }
+    dims->N = r->N = (int)v;
+    if (scalar(cfg, "Nu", &v)) { return 1; }
+    dims->Nu = (int)v;
+    if (scalar(cfg, "N0", &v)) { return 1; }
+    dims->N0 = (int)v;
+    if (scalar(cfg, "incremental", &v)) { return 1; }
+    dims->incremental = (int)v;
+    if (scalar(cfg, "observer", &v)) { return 1; }
+    set->observer = (int)v == 1 ? GPCGEN_CORRECTOR_PREDICTOR : GPCGEN_PREDICTOR;
+    if (scalar(cfg, "kalman_sweeps", &v)) { return 1; }
+    set->kalman_sweeps = (int)v;
+    if (scalar(cfg, "kalman_max_iter", &v)) { return 1; }
+    set->kalman_max_iter = (int)v;
+    if (scalar(cfg, "kalman_tol", &tol) || scalar(cfg, "rank_rtol", &rtol)) { return 1; }
+    set->kalman_tol = (gpcgen_real)tol;
+    set->rank_rtol = (gpcgen_real)rtol;
+    r->nxp = r->nx + (dims->incremental ? r->nu : 0);
+    return 0;
+}
+
+/* the weights, the initial state and the plant's entries (w, noise, disturbances), checked
+ * against the sizes and the plant step; 0, or 1 */
+static int read_entries(run *r)
+{
+    const config *cfg = &r->cfg;
+    const int nu = r->nu, ny = r->ny, nxp = r->nxp;
+    const entry *eQy, *eQu, *eSq, *eSr, *eG, *eS0;
+    eQy = need(cfg, "Qy", ny, ny, 0);
+    eQu = need(cfg, "Qu", nu, nu, 0);
+    eG = need(cfg, "G", nxp, -1, 1);
+    eSq = need(cfg, "Sq", eG != NULL ? eG->cols : nxp, -1, 0);
+    eSr = need(cfg, "Sr", ny, -1, 0);
+    r->ex0 = need(cfg, "x0", nxp, 1, 1);
+    r->eu0 = need(cfg, "u0", nu, 1, 1);
+    eS0 = need(cfg, "S0", nxp, nxp, 1);
+    r->epx0 = need(cfg, "plant_x0", -1, 1, 0);
+    r->ew = need(cfg, "w", r->samples + r->N, ny, 0);
+    if (eQy == NULL || eQu == NULL || eSq == NULL || eSr == NULL || r->epx0 == NULL
+        || r->ew == NULL) {
+        return 1;
+    }
+    r->npx = r->epx0->rows;
+    r->epC = need(cfg, "plant_C", ny, r->npx, 0);
+    r->enoise = need(cfg, "noise", r->samples, ny, 1);
+    r->estd = need(cfg, "noise_std", ny, 1, 1);
+    r->eseed = need(cfg, "noise_seed", 1, 1, 1);
+    r->edi = need(cfg, "dist_input", -1, 1 + nu, 1);
+    r->edo = need(cfg, "dist_output", -1, 1 + ny, 1);
+    if (r->epC == NULL || (find(cfg, "dist_input") != NULL && r->edi == NULL)
+        || (find(cfg, "dist_output") != NULL && r->edo == NULL)
+        || (find(cfg, "noise") != NULL && r->enoise == NULL)
+        || (find(cfg, "S0") != NULL && eS0 == NULL)
+        || ((r->estd == NULL) != (r->eseed == NULL)) || (r->enoise != NULL && r->estd != NULL)) {
+        return 1;
+    }
+    if (sp_in(0)[0] != r->npx || sp_in(1)[0] != nu) {
+        fprintf(stderr, "harness: plant_x0 has %d entries and the model %d inputs; the plant "
+                        "step takes %lld states and %lld inputs\n",
+                r->npx, nu, (long long)sp_in(0)[0], (long long)sp_in(1)[0]);
+        return 1;
+    }
+    r->dims.nw = eG != NULL ? eG->cols : nxp;
+    r->dims.nq = eSq->cols;
+    r->dims.nr = eSr->cols;
+    r->set.Qy = eQy->r;
+    r->set.Qu = eQu->r;
+    r->set.G = eG != NULL ? eG->r : NULL;
+    r->set.Sq = eSq->r;
+    r->set.Sr = eSr->r;
+    r->set.x0 = r->ex0 != NULL ? r->ex0->r : NULL;
+    r->set.u0 = r->eu0 != NULL ? r->eu0->r : NULL;
+    r->set.S0 = eS0 != NULL ? eS0->r : NULL;
+    return 0;
+}
+
+/* the optional hard and soft bounds (any makes it constrained) and solver entries; 0, or 1 */
+static int read_bounds(run *r)
+{
+    static const char *const names[4] = {"u_min", "u_max", "du_min", "du_max"};
+    static const char *const soft[3] = {"z_min", "z_max", "soft_weight"};
+    const config *cfg = &r->cfg;
+    gpcgen_settings *set = &r->set;
+    const gpcgen_real **dst[4] = {&set->u_min, &set->u_max, &set->du_min, &set->du_max};
+    const gpcgen_real **sdst[3] = {&set->z_min, &set->z_max, &set->soft_weight};
+    const entry *eb, *ez;
+    int b;
+    for (b = 0; b < 4; ++b) {
+        eb = need(cfg, names[b], r->nu, 1, 1);
+        if (find(cfg, names[b]) != NULL && eb == NULL) {
+            return 1;
+        }
+        if (eb != NULL) {
+            *dst[b] = eb->r;
+            r->dims.constrained = 1;
+        }
+    }
+    eb = need(cfg, "qp_max_iter", 1, 1, 1);
+    if (eb != NULL) {
+        set->qp_max_iter = (int)eb->v[0];
+    }
+    eb = need(cfg, "solver", 1, 1, 1); /* optional: dims.solver (0 condensed, 1 riccati, 2 auto) */
+    if (eb != NULL) {
+        r->dims.solver = (gpcgen_solver)(int)eb->v[0];
+    }
+    /* optional soft output bounds: z_min, z_max, soft_weight (nz x 1), Cz (nz x nx; absent: C) */
+    ez = find(cfg, "z_min") != NULL ? find(cfg, "z_min") : find(cfg, "z_max");
+    if (ez != NULL) {
+        const int nz = ez->rows;
+        const entry *ecz = need(cfg, "Cz", nz, r->nx, 1);
+        if (find(cfg, "Cz") != NULL && ecz == NULL) {
+            return 1;
+        }
+        set->Cz = ecz != NULL ? ecz->r : NULL;
+        r->dims.nz = nz;
+        r->dims.constrained = 1;
+        /* read like the hard bounds above: an entry present but of the wrong size fails */
+        for (b = 0; b < 3; ++b) {
+            eb = need(cfg, soft[b], nz, 1, 1);
+            if (find(cfg, soft[b]) != NULL && eb == NULL) {
+                return 1;
+            }
+            if (eb != NULL) {
+                *sdst[b] = eb->r;
+            }
+        }
+    }
+    return 0;
+}
+
+/* the controller in its own memory; 0, 1 (no memory) or 2 (gpcgen_create failed) */
+static int create_controller(run *r, int timed)
+{
+    /* phase times need the library's clock (about a dozen clock reads per step); "profile 1 1 0"
+     * leaves it off, so that TIMES holds only the step's total, undisturbed */
+    const entry *ep = need(&r->cfg, "profile", 1, 1, 1);
+    int status;
+    if (timed && (ep == NULL || ep->v[0] != 0.0)) {
+        r->set.clock = seconds;
+    }
+    r->mem = malloc(gpcgen_memsize(&r->dims) + 1);
+    if (r->mem == NULL) {
+        return 1;
+    }
+    status = gpcgen_create(&r->dims, &r->model, &r->set, r->mem, &r->ctl);
+    if (status != GPCGEN_OK) {
+        fprintf(stderr, "harness: gpcgen_create: %s (%s)\n",
+                gpcgen_status_name((gpcgen_status)status),
+                gpcgen_status_message((gpcgen_status)status));
+        return 2;
+    }
+    return 0;
+}
+
+/* --fuzz: the random steps around the plant's initial output; fuzz's status, or 1 */
+static int run_fuzz(run *r, long steps, uint64_t seed)
+{
+    double *centre = (double *)malloc((size_t)r->ny * sizeof(double));
+    int i, j, rc;
+    if (centre == NULL) {
+        return 1;
+    }
+    for (j = 0; j < r->ny; ++j) {
+        centre[j] = 0.0;
+        for (i = 0; i < r->npx; ++i) {
+            centre[j] += r->epC->v[j + (size_t)i * r->ny] * r->epx0->v[i];
+        }
+    }
+    rc = fuzz(r->ctl, r->nu, r->ny, r->nxp, r->N, centre, r->ex0 != NULL ? r->ex0->r : NULL,
+              r->eu0 != NULL ? r->eu0->r : NULL, steps, seed);
+    free(centre);
+    return rc;
+}
+
+/* the plant's work space and state, the buffers (u(-1) = 0), noise seed and log rows; 0, or 1 */
+static int alloc_buffers(run *r)
+{
+    const int nu = r->nu, ny = r->ny;
+    gpcgen_int sz_arg = 0, sz_res = 0, sz_iw = 0, sz_w = 0;
+    GG_CAT(GG_PLANT_STEP, _work)(&sz_arg, &sz_res, &sz_iw, &sz_w);
+    r->parg = (const double **)malloc((size_t)(sz_arg + 1) * sizeof(double *));
+    r->pres = (double **)malloc((size_t)(sz_res + 1) * sizeof(double *));
+    r->piw = (gpcgen_int *)malloc((size_t)(sz_iw + 1) * sizeof(gpcgen_int));
+    r->pw = (double *)malloc((size_t)(sz_w + 1) * sizeof(double));
+    r->X = (double *)malloc((size_t)r->npx * sizeof(double));
+    r->Xn = (double *)malloc((size_t)r->npx * sizeof(double));
+    r->y = (double *)malloc((size_t)ny * sizeof(double));
+    r->yr = (gpcgen_real *)malloc((size_t)ny * sizeof(gpcgen_real));
+    r->noise_buf = (double *)malloc((size_t)ny * sizeof(double));
+    r->u = (gpcgen_real *)calloc((size_t)nu, sizeof(gpcgen_real));
+    r->up = (double *)calloc((size_t)nu, sizeof(double));
+    r->uprev = (gpcgen_real *)calloc((size_t)nu, sizeof(gpcgen_real));
+    r->du = (gpcgen_real *)calloc((size_t)nu, sizeof(gpcgen_real));
+    r->wh = (gpcgen_real *)malloc((size_t)r->N * ny * sizeof(gpcgen_real));
+    if (r->parg == NULL || r->pres == NULL || r->piw == NULL || r->pw == NULL || r->X == NULL
+        || r->Xn == NULL || r->y == NULL || r->yr == NULL || r->noise_buf == NULL || r->u == NULL
+        || r->up == NULL || r->uprev == NULL || r->du == NULL || r->wh == NULL) {
+        return 1;
+    }
+    memcpy(r->X, r->epx0->v, (size_t)r->npx * sizeof(double));
+    if (r->eseed != NULL) {
+        r->seed_state = (uint64_t)r->eseed->v[0];
+    }
+    r->ncol = 1 + 2 * ny + 2 * nu + r->nxp;
+    r->lrows = (double *)malloc((size_t)r->samples * r->ncol * sizeof(double) + 1);
+    r->trows = (double *)malloc((size_t)r->samples * 6 * sizeof(double) + 1);
+    return r->lrows == NULL || r->trows == NULL;
+}
+
+/* open LOG (argv[2]) and TIMES (argv[3], when given) and write their headers; 0, or 1 */
+static int open_logs(run *r, int argc, char **argv)
+{
+    int j;
+    r->log = fopen(argv[2], "w");
+    if (r->log == NULL) {
+        fprintf(stderr, "harness: cannot write %s\n", argv[2]);
+        return 1;
+    }
+    fprintf(r->log, "t");
+    for (j = 0; j < r->ny; ++j) fprintf(r->log, ",w%d", j);
+    for (j = 0; j < r->ny; ++j) fprintf(r->log, ",y%d", j);
+    for (j = 0; j < r->nu; ++j) fprintf(r->log, ",u%d", j);
+    for (j = 0; j < r->nu; ++j) fprintf(r->log, ",du%d", j);
+    for (j = 0; j < r->nxp; ++j) fprintf(r->log, ",xhat%d", j);
+    fprintf(r->log, "\n");
+    if (argc == 4) {
+        r->times = fopen(argv[3], "w");
+        if (r->times == NULL) {
+            fprintf(stderr, "harness: cannot write %s\n", argv[3]);
+            return 1;
+        }
+        fprintf(r->times, "step,model,discretize,kalman,gpc,feedback,total\n");
+    }
+    return 0;
+}
+
+/* plant: apply u(k-1) (+ input disturbance of k-1) over [k-1, k); 0, or 3 after a message */
+static int plant_step(run *r, int k)
+{
+    const entry *edi = r->edi;
+    double Tsv = r->Ts;
+    int i, j;
+    for (j = 0; j < r->nu; ++j) {
+        r->up[j] = (double)r->u[j];
+    }
+    if (edi != NULL) {
+        for (i = 0; i < edi->rows; ++i) {
+            if (k - 1 >= (int)edi->v[i]) {
+                for (j = 0; j < r->nu; ++j) {
+                    r->up[j] += edi->v[i + (size_t)(1 + j) * edi->rows];
+                }
+            }
+        }
+    }
+    r->parg[0] = r->X;
+    r->parg[1] = r->up;
+    r->parg[2] = &Tsv;
+    r->pres[0] = r->Xn;
+    if (GG_PLANT_STEP(r->parg, r->pres, r->piw, r->pw, 0) != 0) {
+        fprintf(stderr, "harness: sample %d: the plant step failed\n", k);
+        return 3;
+    }
+    memcpy(r->X, r->Xn, (size_t)r->npx * sizeof(double));
+    return 0;
+}
+
+/* measurement y(k) = C X + output disturbance + noise (given, or drawn from the generator) */
+static void measure(run *r, int k)
+{
+    const entry *edo = r->edo;
+    const int ny = r->ny;
+    int i, j;
+    for (j = 0; j < ny; ++j) {
+        double s = 0.0;
+        for (i = 0; i < r->npx; ++i) {
+            s += r->epC->v[j + (size_t)i * ny] * r->X[i];
+        }
+        r->noise_buf[j] = 0.0;
+        if (r->enoise != NULL) {
+            r->noise_buf[j] = r->enoise->v[k + (size_t)j * r->samples];
+        }
+        r->y[j] = s;
+    }
+    if (edo != NULL) {
+        for (i = 0; i < edo->rows; ++i) {
+            if (k >= (int)edo->v[i]) {
+                for (j = 0; j < ny; ++j) {
+                    r->y[j] += edo->v[i + (size_t)(1 + j) * edo->rows];
+                }
+            }
+        }
+    }
+    if (r->estd != NULL) {
+        for (j = 0; j < ny; ++j) {
+            r->noise_buf[j] = r->estd->v[j] * normal(&r->seed_state);
+        }
+    }
+    for (j = 0; j < ny; ++j) {
+        r->y[j] += r->noise_buf[j];
+    }
+}
+
+/* step k on y(k) and w over the horizon; the phase times and the log row kept in memory (no stdio
+ * between the steps); 0, or 3 */
+static int control_step(run *r, int k)
+{
+    const int nu = r->nu, ny = r->ny;
+    double t0 = 0.0, t1 = 0.0;
+    const gpcgen_real *xhat;
+    double *row;
+    int i, j, c = 0, status;
+    for (i = 0; i < r->N; ++i) {
+        const int wrow = r->preview != 0.0 ? k + 1 + i : k;
+        for (j = 0; j < ny; ++j) {
+            r->wh[(size_t)i * ny + j] = r->ew->r[wrow + (size_t)j * r->ew->rows];
+        }
+    }
+    if (r->times != NULL) {
+        t0 = seconds(NULL);
+    }
+    for (j = 0; j < ny; ++j) {
+        r->yr[j] = (gpcgen_real)r->y[j];
+    }
+    status = gpcgen_step(r->ctl, r->yr, r->wh, r->u);
+    if (r->times != NULL) {
+        t1 = seconds(NULL);
+    }
+    if (status != GPCGEN_OK && status != GPCGEN_WARN_QP_NOT_SOLVED) { /* the warning: made */
+        fprintf(stderr, "harness: sample %d: gpcgen_step: %s (%s)\n", k,
+                gpcgen_status_name((gpcgen_status)status),
+                gpcgen_status_message((gpcgen_status)status));
+        return 3;
+    }
+    if (r->times != NULL) {
+        gpcgen_stats st;
+        gpcgen_get_stats(r->ctl, &st);
+        row = r->trows + (size_t)k * 6;
+        row[0] = st.time_model;
+        row[1] = st.time_discretize;
+        row[2] = st.time_kalman;
+        row[3] = st.time_gpc;
+        row[4] = st.time_feedback;
+        row[5] = t1 - t0;
+    }
+    if (r->dims.incremental) {
+        memcpy(r->du, gpcgen_move(r->ctl), (size_t)nu * sizeof(gpcgen_real));
+    } else {
+        for (j = 0; j < nu; ++j) {
+            r->du[j] = r->u[j] - r->uprev[j];
+        }
+    }
+    memcpy(r->uprev, r->u, (size_t)nu * sizeof(gpcgen_real));
+    xhat = gpcgen_estimate(r->ctl);
+    row = r->lrows + (size_t)k * r->ncol;
+    row[c++] = k * r->Ts;
+    for (j = 0; j < ny; ++j) row[c++] = r->ew->v[k + (size_t)j * r->ew->rows];
+    for (j = 0; j < ny; ++j) row[c++] = r->y[j];
+    for (j = 0; j < nu; ++j) row[c++] = (double)r->u[j];
+    for (j = 0; j < nu; ++j) row[c++] = (double)r->du[j];
+    for (j = 0; j < r->nxp; ++j) row[c++] = (double)xhat[j];
+    return 0;
+}
+
+/* the closed loop over the samples, counting the steps done; 0, or 3 at the first failure */
+static int run_samples(run *r)
+{
+    int k, rc;
+    for (k = 0; k < r->samples; ++k) {
+        if (k > 0 && (rc = plant_step(r, k)) != 0) {
+            return rc;
+        }
+        measure(r, k);
+        if ((rc = control_step(r, k)) != 0) {
+            return rc;
+        }
+        ++r->done_steps;
+    }
+    return 0;
+}
+
+/* write the rows of the steps done to LOG and TIMES (those opened) and close them */
+static void write_logs(run *r)
+{
+    long s;
+    int j;
+    if (r->log != NULL) {
+        for (s = 0; s < r->done_steps; ++s) {
+            const double *row = r->lrows + (size_t)s * r->ncol;
+            for (j = 0; j < r->ncol; ++j) {
+                fprintf(r->log, j == 0 ? "%.17g" : ",%.17g", row[j]);
+            }
+            fprintf(r->log, "\n");
+        }
+        fclose(r->log);
+    }
+    if (r->times != NULL) {
+        for (s = 0; s < r->done_steps; ++s) {
+            const double *row = r->trows + (size_t)s * 6;
+            fprintf(r->times, "%ld,%.9e,%.9e,%.9e,%.9e,%.9e,%.9e\n", s, row[0], row[1], row[2],
+                    row[3], row[4], row[5]);
+        }
+        fclose(r->times);
+    }
+}
+
+/* free the run's memory (the controller's included) and its config */
+static void run_free(run *r)
+{
+    void *bufs[] = {r->lrows, r->trows, r->mem, r->parg, r->pres, r->piw, r->pw, r->X, r->Xn,
+                    r->y, r->yr, r->noise_buf, r->u, r->up, r->uprev, r->du, r->wh};
+    size_t i;
+    for (i = 0; i < sizeof(bufs) / sizeof(bufs[0]); ++i) {
+        free(bufs[i]);
+    }
+    config_free(&r->cfg);
+}
+
+/* the command line (see the top of the file), the run and its exit status */
+int main(int argc, char **argv)
+{
+    run r;
     const char *config_path = NULL;
-    double *lrows = NULL, *trows = NULL;
-    long done_steps = 0;
-    int ncol = 0;
     long fuzz_steps = 0;
     uint64_t fuzz_seed = 0;
-
+    int rc;
     if (argc == 5 && strcmp(argv[1], "--fuzz") == 0) {
         fuzz_steps = atol(argv[3]);
         fuzz_seed = (uint64_t)strtoull(argv[4], NULL, 10);
@@ -386,465 +877,22 @@ int main(int argc, char **argv)
                 argv[0], argv[0]);
         return 1;
     }
-    if (config_read(config_path, &cfg)) {
-        config_free(&cfg);
+    memset(&r, 0, sizeof(r));
+    if (config_read(config_path, &r.cfg)) {
+        config_free(&r.cfg);
         return 1;
     }
-
-    /* the model */
-    memset(&model, 0, sizeof(model));
-#ifdef GG_DISCRETE
-    model.time = GPCGEN_DISCRETE;
-#else
-    model.time = GPCGEN_CONTINUOUS;
-#endif
-#ifdef GG_AFFINE
-    model.affine = 1;
-#endif
-    {
-        gpcgen_function lin = GG_FUNCTION(GG_LINEARIZATION);
-        const gpcgen_int *s_in = lin.sparsity_in(0);
-        const gpcgen_int *s_b = lin.sparsity_out(1);
-        model.linearization = lin;
-        model.nx = (int)s_in[0];
-        model.nf = (int)s_b[1];
+    model_init(&r.model);
+    rc = read_settings(&r) || read_entries(&r) || read_bounds(&r) ? 1 : 0;
+    if (rc == 0) {
+        rc = create_controller(&r, argc == 4 && fuzz_steps == 0);
     }
-    model.input_map = none;
-    model.force_offset = none;
-    model.output_offset = none;
-    model.nu = model.nf;
-#ifdef GG_INPUT_MAP
-    {
-        gpcgen_function f = GG_FUNCTION(GG_INPUT_MAP);
-        model.input_map = f;
-        model.np = (int)f.sparsity_in(0)[0];
-        model.nu = (int)f.sparsity_out(0)[1];
+    if (rc == 0 && fuzz_steps > 0) {
+        rc = run_fuzz(&r, fuzz_steps, fuzz_seed);
+    } else if (rc == 0 && (rc = alloc_buffers(&r)) == 0 && (rc = open_logs(&r, argc, argv)) == 0) {
+        rc = run_samples(&r);
     }
-#endif
-#ifdef GG_FORCE_OFFSET
-    {
-        gpcgen_function f = GG_FUNCTION(GG_FORCE_OFFSET);
-        model.force_offset = f;
-        model.np = (int)f.sparsity_in(0)[0];
-    }
-#endif
-#ifdef GG_OUTPUT_OFFSET
-    {
-        gpcgen_function f = GG_FUNCTION(GG_OUTPUT_OFFSET);
-        model.output_offset = f;
-    }
-#endif
-    nx = model.nx;
-    nu = model.nu;
-    eC = need(&cfg, "C", -1, nx, 0);
-    if (eC == NULL) {
-        rc = 1;
-        goto done;
-    }
-    ny = eC->rows;
-    model.ny = ny;
-    model.C = eC->r;
-
-    /* dims and settings */
-    memset(&dims, 0, sizeof(dims));
-    gpcgen_dims_from_model(&model, &dims);
-    gpcgen_default_settings(&set);
-    if (scalar(&cfg, "samples", &v)) { rc = 1; goto done; }
-    samples = (int)v;
-    if (scalar(&cfg, "Ts", &Ts) || scalar(&cfg, "preview", &preview)) { rc = 1; goto done; }
-    set.Ts = (gpcgen_real)Ts;
-    if (scalar(&cfg, "N", &v)) { rc = 1; goto done; }
-    dims.N = N = (int)v;
-    if (scalar(&cfg, "Nu", &v)) { rc = 1; goto done; }
-    dims.Nu = (int)v;
-    if (scalar(&cfg, "N0", &v)) { rc = 1; goto done; }
-    dims.N0 = (int)v;
-    if (scalar(&cfg, "incremental", &v)) { rc = 1; goto done; }
-    dims.incremental = (int)v;
-    if (scalar(&cfg, "observer", &v)) { rc = 1; goto done; }
-    set.observer = (int)v == 1 ? GPCGEN_CORRECTOR_PREDICTOR : GPCGEN_PREDICTOR;
-    if (scalar(&cfg, "kalman_sweeps", &v)) { rc = 1; goto done; }
-    set.kalman_sweeps = (int)v;
-    if (scalar(&cfg, "kalman_max_iter", &v)) { rc = 1; goto done; }
-    set.kalman_max_iter = (int)v;
-    {
-        double tol, rtol;
-        if (scalar(&cfg, "kalman_tol", &tol) || scalar(&cfg, "rank_rtol", &rtol)) {
-            rc = 1;
-            goto done;
-        }
-        set.kalman_tol = (gpcgen_real)tol;
-        set.rank_rtol = (gpcgen_real)rtol;
-    }
-    nxp = nx + (dims.incremental ? nu : 0);
-    eQy = need(&cfg, "Qy", ny, ny, 0);
-    eQu = need(&cfg, "Qu", nu, nu, 0);
-    eG = need(&cfg, "G", nxp, -1, 1);
-    eSq = need(&cfg, "Sq", eG != NULL ? eG->cols : nxp, -1, 0);
-    eSr = need(&cfg, "Sr", ny, -1, 0);
-    ex0 = need(&cfg, "x0", nxp, 1, 1);
-    eu0 = need(&cfg, "u0", nu, 1, 1);
-    eS0 = need(&cfg, "S0", nxp, nxp, 1);
-    epx0 = need(&cfg, "plant_x0", -1, 1, 0);
-    ew = need(&cfg, "w", samples + N, ny, 0);
-    if (eQy == NULL || eQu == NULL || eSq == NULL || eSr == NULL || epx0 == NULL || ew == NULL) {
-        rc = 1;
-        goto done;
-    }
-    npx = epx0->rows;
-    epC = need(&cfg, "plant_C", ny, npx, 0);
-    enoise = need(&cfg, "noise", samples, ny, 1);
-    estd = need(&cfg, "noise_std", ny, 1, 1);
-    eseed = need(&cfg, "noise_seed", 1, 1, 1);
-    edi = need(&cfg, "dist_input", -1, 1 + nu, 1);
-    edo = need(&cfg, "dist_output", -1, 1 + ny, 1);
-    if (epC == NULL || (find(&cfg, "dist_input") != NULL && edi == NULL)
-        || (find(&cfg, "dist_output") != NULL && edo == NULL)
-        || (find(&cfg, "noise") != NULL && enoise == NULL)
-        || (find(&cfg, "S0") != NULL && eS0 == NULL)
-        || ((estd == NULL) != (eseed == NULL)) || (enoise != NULL && estd != NULL)) {
-        rc = 1;
-        goto done;
-    }
-    if (sp_in(0)[0] != npx || sp_in(1)[0] != nu) {
-        fprintf(stderr, "harness: plant_x0 has %d entries and the model %d inputs; the plant "
-                        "step takes %lld states and %lld inputs\n",
-                npx, nu, (long long)sp_in(0)[0], (long long)sp_in(1)[0]);
-        rc = 1;
-        goto done;
-    }
-    dims.nw = eG != NULL ? eG->cols : nxp;
-    dims.nq = eSq->cols;
-    dims.nr = eSr->cols;
-    set.Qy = eQy->r;
-    set.Qu = eQu->r;
-    set.G = eG != NULL ? eG->r : NULL;
-    set.Sq = eSq->r;
-    set.Sr = eSr->r;
-    set.x0 = ex0 != NULL ? ex0->r : NULL;
-    set.u0 = eu0 != NULL ? eu0->r : NULL;
-    set.S0 = eS0 != NULL ? eS0->r : NULL;
-    {
-        /* optional hard bounds (nu x 1 each) and the solver's cap: any of them makes the
-         * controller constrained */
-        static const char *const names[4] = {"u_min", "u_max", "du_min", "du_max"};
-        const gpcgen_real **dst[4];
-        const entry *eb;
-        int b;
-        dst[0] = &set.u_min;
-        dst[1] = &set.u_max;
-        dst[2] = &set.du_min;
-        dst[3] = &set.du_max;
-        for (b = 0; b < 4; ++b) {
-            eb = need(&cfg, names[b], nu, 1, 1);
-            if (find(&cfg, names[b]) != NULL && eb == NULL) {
-                rc = 1;
-                goto done;
-            }
-            if (eb != NULL) {
-                *dst[b] = eb->r;
-                dims.constrained = 1;
-            }
-        }
-        eb = need(&cfg, "qp_max_iter", 1, 1, 1);
-        if (eb != NULL) {
-            set.qp_max_iter = (int)eb->v[0];
-        }
-        eb = need(&cfg, "solver", 1, 1, 1); /* optional: dims.solver (0 condensed, 1 riccati, 2 auto) */
-        if (eb != NULL) {
-            dims.solver = (gpcgen_solver)(int)eb->v[0];
-        }
-        /* optional soft output bounds: z_min, z_max, soft_weight (nz x 1), Cz (nz x nx; absent: C) */
-        {
-            static const char *const soft[3] = {"z_min", "z_max", "soft_weight"};
-            const gpcgen_real **sdst[3];
-            const entry *ez = find(&cfg, "z_min") != NULL ? find(&cfg, "z_min") : find(&cfg, "z_max");
-            sdst[0] = &set.z_min;
-            sdst[1] = &set.z_max;
-            sdst[2] = &set.soft_weight;
-            if (ez != NULL) {
-                const int nz = ez->rows;
-                const entry *ecz = need(&cfg, "Cz", nz, nx, 1);
-                if (find(&cfg, "Cz") != NULL && ecz == NULL) {
-                    rc = 1;
-                    goto done;
-                }
-                set.Cz = ecz != NULL ? ecz->r : NULL;
-                dims.nz = nz;
-                dims.constrained = 1;
-                /* read like the hard bounds above: an entry present but of the wrong size fails */
-                for (b = 0; b < 3; ++b) {
-                    eb = need(&cfg, soft[b], nz, 1, 1);
-                    if (find(&cfg, soft[b]) != NULL && eb == NULL) {
-                        rc = 1;
-                        goto done;
-                    }
-                    if (eb != NULL) {
-                        *sdst[b] = eb->r;
-                    }
-                }
-            }
-        }
-    }
-    {
-        /* phase times need the library's clock (about a dozen clock reads per step); "profile 1 1 0"
-         * leaves it off, so that TIMES holds only the step's total, undisturbed */
-        const entry *ep = need(&cfg, "profile", 1, 1, 1);
-        if (argc == 4 && fuzz_steps == 0 && (ep == NULL || ep->v[0] != 0.0)) {
-            set.clock = seconds;
-        }
-    }
-
-    mem = malloc(gpcgen_memsize(&dims) + 1);
-    if (mem == NULL) {
-        rc = 1;
-        goto done;
-    }
-    status = gpcgen_create(&dims, &model, &set, mem, &ctl);
-    if (status != GPCGEN_OK) {
-        fprintf(stderr, "harness: gpcgen_create: %s (%s)\n",
-                gpcgen_status_name((gpcgen_status)status),
-                gpcgen_status_message((gpcgen_status)status));
-        rc = 2;
-        goto done;
-    }
-
-    if (fuzz_steps > 0) {
-        /* centre of the plausible measurements: the plant's initial output */
-        double *centre = (double *)malloc((size_t)ny * sizeof(double));
-        if (centre == NULL) {
-            rc = 1;
-            goto done;
-        }
-        for (j = 0; j < ny; ++j) {
-            centre[j] = 0.0;
-            for (i = 0; i < npx; ++i) {
-                centre[j] += epC->v[j + (size_t)i * ny] * epx0->v[i];
-            }
-        }
-        rc = fuzz(ctl, nu, ny, nxp, N, centre, ex0 != NULL ? ex0->r : NULL,
-                  eu0 != NULL ? eu0->r : NULL, fuzz_steps, fuzz_seed);
-        free(centre);
-        goto done;
-    }
-
-    /* the plant */
-    GG_CAT(GG_PLANT_STEP, _work)(&sz_arg, &sz_res, &sz_iw, &sz_w);
-    parg = (const double **)malloc((size_t)(sz_arg + 1) * sizeof(double *));
-    pres = (double **)malloc((size_t)(sz_res + 1) * sizeof(double *));
-    piw = (gpcgen_int *)malloc((size_t)(sz_iw + 1) * sizeof(gpcgen_int));
-    pw = (double *)malloc((size_t)(sz_w + 1) * sizeof(double));
-    X = (double *)malloc((size_t)npx * sizeof(double));
-    Xn = (double *)malloc((size_t)npx * sizeof(double));
-    y = (double *)malloc((size_t)ny * sizeof(double));
-    yr = (gpcgen_real *)malloc((size_t)ny * sizeof(gpcgen_real));
-    noise_buf = (double *)malloc((size_t)ny * sizeof(double));
-    u = (gpcgen_real *)calloc((size_t)nu, sizeof(gpcgen_real));
-    up = (double *)calloc((size_t)nu, sizeof(double));
-    uprev = (gpcgen_real *)calloc((size_t)nu, sizeof(gpcgen_real));
-    du = (gpcgen_real *)calloc((size_t)nu, sizeof(gpcgen_real));
-    wh = (gpcgen_real *)malloc((size_t)N * ny * sizeof(gpcgen_real));
-    if (parg == NULL || pres == NULL || piw == NULL || pw == NULL || X == NULL || Xn == NULL
-        || y == NULL || yr == NULL || noise_buf == NULL || u == NULL || up == NULL
-        || uprev == NULL || du == NULL || wh == NULL) {
-        rc = 1;
-        goto done;
-    }
-    memcpy(X, epx0->v, (size_t)npx * sizeof(double));
-    if (eseed != NULL) {
-        seed_state = (uint64_t)eseed->v[0];
-    }
-
-    ncol = 1 + 2 * ny + 2 * nu + nxp;
-    lrows = (double *)malloc((size_t)samples * ncol * sizeof(double) + 1);
-    trows = (double *)malloc((size_t)samples * 6 * sizeof(double) + 1);
-    if (lrows == NULL || trows == NULL) {
-        rc = 1;
-        goto done;
-    }
-    log = fopen(argv[2], "w");
-    if (log == NULL) {
-        fprintf(stderr, "harness: cannot write %s\n", argv[2]);
-        rc = 1;
-        goto done;
-    }
-    fprintf(log, "t");
-    for (j = 0; j < ny; ++j) fprintf(log, ",w%d", j);
-    for (j = 0; j < ny; ++j) fprintf(log, ",y%d", j);
-    for (j = 0; j < nu; ++j) fprintf(log, ",u%d", j);
-    for (j = 0; j < nu; ++j) fprintf(log, ",du%d", j);
-    for (j = 0; j < nxp; ++j) fprintf(log, ",xhat%d", j);
-    fprintf(log, "\n");
-    if (argc == 4) {
-        times = fopen(argv[3], "w");
-        if (times == NULL) {
-            fprintf(stderr, "harness: cannot write %s\n", argv[3]);
-            rc = 1;
-            goto done;
-        }
-        fprintf(times, "step,model,discretize,kalman,gpc,feedback,total\n");
-    }
-
-    for (k = 0; k < samples; ++k) {
-        double t0 = 0.0, t1 = 0.0;
-        const gpcgen_real *xhat;
-        /* plant: apply u(k-1) (+ input disturbance of k-1) over [k-1, k) */
-        if (k > 0) {
-            const double *args[3];
-            double *ress[1];
-            double Tsv = Ts;
-            for (j = 0; j < nu; ++j) {
-                up[j] = (double)u[j];
-            }
-            if (edi != NULL) {
-                for (i = 0; i < edi->rows; ++i) {
-                    if (k - 1 >= (int)edi->v[i]) {
-                        for (j = 0; j < nu; ++j) {
-                            up[j] += edi->v[i + (size_t)(1 + j) * edi->rows];
-                        }
-                    }
-                }
-            }
-            args[0] = X;
-            args[1] = up;
-            args[2] = &Tsv;
-            for (j = 0; j < 3; ++j) {
-                parg[j] = args[j];
-            }
-            ress[0] = Xn;
-            pres[0] = ress[0];
-            if (GG_PLANT_STEP(parg, pres, piw, pw, 0) != 0) {
-                fprintf(stderr, "harness: sample %d: the plant step failed\n", k);
-                rc = 3;
-                goto done;
-            }
-            memcpy(X, Xn, (size_t)npx * sizeof(double));
-        }
-        /* measurement y(k) = C X + output disturbance + noise */
-        for (j = 0; j < ny; ++j) {
-            double s = 0.0;
-            for (i = 0; i < npx; ++i) {
-                s += epC->v[j + (size_t)i * ny] * X[i];
-            }
-            noise_buf[j] = 0.0;
-            if (enoise != NULL) {
-                noise_buf[j] = enoise->v[k + (size_t)j * samples];
-            }
-            y[j] = s;
-        }
-        if (edo != NULL) {
-            for (i = 0; i < edo->rows; ++i) {
-                if (k >= (int)edo->v[i]) {
-                    for (j = 0; j < ny; ++j) {
-                        y[j] += edo->v[i + (size_t)(1 + j) * edo->rows];
-                    }
-                }
-            }
-        }
-        if (estd != NULL) {
-            for (j = 0; j < ny; ++j) {
-                noise_buf[j] = estd->v[j] * normal(&seed_state);
-            }
-        }
-        for (j = 0; j < ny; ++j) {
-            y[j] += noise_buf[j];
-        }
-        /* reference over the horizon */
-        for (i = 0; i < N; ++i) {
-            const int row = preview != 0.0 ? k + 1 + i : k;
-            for (j = 0; j < ny; ++j) {
-                wh[(size_t)i * ny + j] = ew->r[row + (size_t)j * ew->rows];
-            }
-        }
-        if (times != NULL) {
-            t0 = seconds(NULL);
-        }
-        for (j = 0; j < ny; ++j) {
-            yr[j] = (gpcgen_real)y[j];
-        }
-        status = gpcgen_step(ctl, yr, wh, u);
-        if (times != NULL) {
-            t1 = seconds(NULL);
-        }
-        if (status != GPCGEN_OK && status != GPCGEN_WARN_QP_NOT_SOLVED) { /* the warning: made */
-            fprintf(stderr, "harness: sample %d: gpcgen_step: %s (%s)\n", k,
-                    gpcgen_status_name((gpcgen_status)status),
-                    gpcgen_status_message((gpcgen_status)status));
-            rc = 3;
-            goto done;
-        }
-        if (times != NULL) {
-            gpcgen_stats st;
-            gpcgen_get_stats(ctl, &st);
-            double *row = trows + (size_t)k * 6;
-            row[0] = st.time_model;
-            row[1] = st.time_discretize;
-            row[2] = st.time_kalman;
-            row[3] = st.time_gpc;
-            row[4] = st.time_feedback;
-            row[5] = t1 - t0;
-        }
-        if (dims.incremental) {
-            memcpy(du, gpcgen_move(ctl), (size_t)nu * sizeof(gpcgen_real));
-        } else {
-            for (j = 0; j < nu; ++j) {
-                du[j] = u[j] - uprev[j];
-            }
-        }
-        memcpy(uprev, u, (size_t)nu * sizeof(gpcgen_real));
-        xhat = gpcgen_estimate(ctl);
-        {
-            /* kept in memory and written at the end: no stdio between the steps */
-            double *row = lrows + (size_t)k * ncol;
-            int c = 0;
-            row[c++] = k * Ts;
-            for (j = 0; j < ny; ++j) row[c++] = ew->v[k + (size_t)j * ew->rows];
-            for (j = 0; j < ny; ++j) row[c++] = y[j];
-            for (j = 0; j < nu; ++j) row[c++] = (double)u[j];
-            for (j = 0; j < nu; ++j) row[c++] = (double)du[j];
-            for (j = 0; j < nxp; ++j) row[c++] = (double)xhat[j];
-        }
-        ++done_steps;
-    }
-
-done:
-    if (log != NULL) {
-        long r;
-        for (r = 0; r < done_steps; ++r) {
-            const double *row = lrows + (size_t)r * ncol;
-            for (j = 0; j < ncol; ++j) {
-                fprintf(log, j == 0 ? "%.17g" : ",%.17g", row[j]);
-            }
-            fprintf(log, "\n");
-        }
-        fclose(log);
-    }
-    if (times != NULL) {
-        long r;
-        for (r = 0; r < done_steps; ++r) {
-            const double *row = trows + (size_t)r * 6;
-            fprintf(times, "%ld,%.9e,%.9e,%.9e,%.9e,%.9e,%.9e\n", r, row[0], row[1], row[2], row[3],
-                    row[4], row[5]);
-        }
-        fclose(times);
-    }
-    free(lrows);
-    free(trows);
-    free(mem);
-    free(parg);
-    free(pres);
-    free(piw);
-    free(pw);
-    free(X);
-    free(Xn);
-    free(y);
-    free(yr);
-    free(noise_buf);
-    free(u);
-    free(up);
-    free(uprev);
-    free(du);
-    free(wh);
-    config_free(&cfg);
+    write_logs(&r);
+    run_free(&r);
     return rc;
 }
