@@ -21,8 +21,8 @@ The wording is the same for every kind of file:
 * a wrong type: ``expected a number, got a string ('0.2')``, with the value for a scalar;
 * a range: ``expected a number > 0, got 0``, ``expected a number >= 0, got -1``;
 * an entry of an array: its own key, ``base[1]: expected a finite number, got inf``;
-* a file that is not text or not TOML: the keys ``(encoding)`` and ``(syntax)``; a file that
-  cannot be read: ``(file)``.
+* a file that is not text or not TOML: the keys ``(encoding)`` and ``(syntax)`` (also arrays and
+  inline tables nested deeper than :data:`MAX_NESTING`); a file that cannot be read: ``(file)``.
 """
 
 from __future__ import annotations
@@ -39,7 +39,7 @@ import numpy as np
 from modelgen.errors import GpcgenError
 
 __all__ = ["REQUIRED", "ScenarioError", "TomlTable", "typename", "close_match", "decode_toml", "read_bytes",
-           "read_toml"]
+           "read_toml", "MAX_NESTING"]
 
 #: The ``default`` of a read that makes the key required (the default of every read).
 REQUIRED = object()
@@ -451,6 +451,33 @@ class TomlTable:
 #: The UTF-8 byte-order mark; TOML files must not start with it.
 BOM = b"\xef\xbb\xbf"
 
+#: The deepest arrays and inline tables may nest (the shipped files: 3); ``tomllib`` recurses.
+MAX_NESTING = 64
+
+# What can hold a bracket that is not one: strings (multi-line first) and comments; then brackets.
+_NESTING_TOKEN = re.compile(r'"""(?:[^\\]|\\[\s\S])*?"""(?!")|\'\'\'[\s\S]*?\'\'\'(?!\')'
+                            r'|"(?:[^"\\\n]|\\.)*"|\'[^\'\n]*\'|#[^\n]*|[\[{]|[\]}]')
+
+
+def _too_deep(text: str) -> tuple[int, int] | None:
+    """``(line, depth)`` where arrays and inline tables first nest deeper than :data:`MAX_NESTING`, or None.
+
+    A lexical scan, without recursion: brackets in strings and comments do not count; a table
+    header (``[[arm]]``) counts as two levels.
+    """
+    if text.count("[") + text.count("{") <= MAX_NESTING:
+        return None
+    depth = 0
+    for m in _NESTING_TOKEN.finditer(text):
+        ch = m.group()
+        if ch in "[{":
+            depth += 1
+            if depth > MAX_NESTING:
+                return text.count("\n", 0, m.start()) + 1, depth
+        elif ch in "]}":
+            depth = max(depth - 1, 0)
+    return None
+
 
 def decode_toml(data: bytes, file, error=ScenarioError, syntax_key: str = "(syntax)",
                 encoding_key: str = "(encoding)") -> dict:
@@ -481,11 +508,16 @@ def decode_toml(data: bytes, file, error=ScenarioError, syntax_key: str = "(synt
         text = data.decode("utf-8")
     except UnicodeDecodeError as exc:
         raise error(file, encoding_key, f"not UTF-8 text (byte {exc.start} is 0x{data[exc.start]:02x})") from None
+    deep = _too_deep(text)
+    if deep is not None:
+        raise error(file, syntax_key, f"expected arrays and inline tables nested at most {MAX_NESTING} levels "
+                                      f"deep, got more at line {deep[0]}")
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise error(file, syntax_key, f"not valid TOML: {exc}") from None
-
+    except RecursionError:  # pragma: no cover - _too_deep refuses such a file first
+        raise error(file, syntax_key, f"expected nesting at most {MAX_NESTING} levels deep, got more") from None
 
 def read_bytes(path, error=ScenarioError, file=None) -> bytes:
     """The bytes of the file ``path``, or one error naming the file.
