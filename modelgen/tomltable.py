@@ -22,14 +22,17 @@ The wording is the same for every kind of file:
 * a range: ``expected a number > 0, got 0``, ``expected a number >= 0, got -1``;
 * an entry of an array: its own key, ``base[1]: expected a finite number, got inf``;
 * a file that is not text or not TOML: the keys ``(encoding)`` and ``(syntax)`` (also arrays and
-  inline tables nested deeper than :data:`MAX_NESTING`); a file that cannot be read: ``(file)``.
+  inline tables nested deeper than :data:`MAX_NESTING`); a file that cannot be read or is not a
+  regular file: ``(file)``.
 """
 
 from __future__ import annotations
 
 import difflib
 import math
+import os
 import re
+import stat
 import tomllib
 from collections.abc import Callable, Iterable
 from pathlib import Path
@@ -39,7 +42,7 @@ import numpy as np
 from modelgen.errors import GpcgenError
 
 __all__ = ["REQUIRED", "ScenarioError", "TomlTable", "typename", "close_match", "decode_toml", "read_bytes",
-           "read_toml", "MAX_NESTING"]
+           "read_toml", "file_problem", "MAX_FILE_BYTES", "MAX_NESTING"]
 
 #: The ``default`` of a read that makes the key required (the default of every read).
 REQUIRED = object()
@@ -519,6 +522,30 @@ def decode_toml(data: bytes, file, error=ScenarioError, syntax_key: str = "(synt
     except RecursionError:  # pragma: no cover - _too_deep refuses such a file first
         raise error(file, syntax_key, f"expected nesting at most {MAX_NESTING} levels deep, got more") from None
 
+#: The largest robot or scenario file read (bytes); the shipped ones are below 10 kB.
+MAX_FILE_BYTES = 16 * 1024 * 1024
+
+_FILE_TYPES = ((stat.S_ISDIR, "a directory"), (stat.S_ISCHR, "a character device"), (stat.S_ISBLK, "a block device"),
+               (stat.S_ISFIFO, "a FIFO"), (stat.S_ISSOCK, "a socket"))
+
+
+def file_problem(path) -> str | None:
+    """Why ``path`` cannot be read as a robot or scenario file, or None when it is a regular file.
+
+    Decided on ``os.stat`` before anything opens it: ``/dev/zero`` would be read forever and a FIFO
+    would block the open. The reason is ``not a regular file (a FIFO)`` (a directory, a character
+    or block device, a socket) or ``cannot read: ...`` (``No such file or directory``, a permission).
+    """
+    try:
+        st = os.stat(path)
+    except OSError as exc:
+        return f"cannot read: {exc.strerror or exc}"
+    if stat.S_ISREG(st.st_mode):
+        return None
+    what = next((name for test, name in _FILE_TYPES if test(st.st_mode)), "a special file")
+    return f"not a regular file ({what})"
+
+
 def read_bytes(path, error=ScenarioError, file=None) -> bytes:
     """The bytes of the file ``path``, or one error naming the file.
 
@@ -533,16 +560,22 @@ def read_bytes(path, error=ScenarioError, file=None) -> bytes:
     Raises
     ------
     Exception of class ``error``
-        The file is a directory or cannot be read (key ``(file)``).
+        The file is missing, not a regular file (a directory, a device such as ``/dev/zero``, a
+        FIFO), larger than :data:`MAX_FILE_BYTES` or cannot be read (key ``(file)``).
     """
     path = Path(path)
     shown = path if file is None else file
+    problem = file_problem(path)
+    if problem is not None:
+        raise error(shown, "(file)", problem)
     try:
-        return path.read_bytes()
-    except IsADirectoryError:
-        raise error(shown, "(file)", "is a directory, not a file") from None
+        with open(path, "rb") as f:
+            data = f.read(MAX_FILE_BYTES + 1)
     except OSError as exc:
         raise error(shown, "(file)", f"cannot read: {exc.strerror or exc}") from None
+    if len(data) > MAX_FILE_BYTES:
+        raise error(shown, "(file)", f"expected a file of at most {MAX_FILE_BYTES:,} bytes, got a larger one")
+    return data
 
 
 # read_toml's parameters are read_bytes', documented again on purpose: each is a public entry point

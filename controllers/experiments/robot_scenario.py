@@ -37,6 +37,7 @@ robot's workspace (``gpcgen reproduce robot-s-curve --robot FILE``).
 from __future__ import annotations
 
 import dataclasses
+import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -160,16 +161,32 @@ class RobotScenario:
         return int(round(self.duration / self.Ts))
 
 
-def _resolve_robot(value: str, base: Path) -> str:
-    """A shipped robot name, or a path relative to the scenario file's folder."""
+def _resolve_robot(table: TomlTable, key: str, base: Path) -> str:
+    """A shipped robot name, or a path relative to the scenario file's folder.
+
+    A path to something that is there but is not a regular file (a directory, ``/dev/zero``, a
+    FIFO) is refused here, naming the key; a missing file is refused when the robot is loaded.
+    """
     from modelgen.description import shipped_robots
 
+    value = table.string(key)
     if value in shipped_robots():
         return value
     path = Path(value)
     if not path.is_absolute():
         path = base / path
+    _check_robot_file(path, lambda reason: table.error(key, f"{value}: {reason}"))
     return str(path)
+
+
+def _check_robot_file(path: Path, error) -> None:
+    """Raise ``error(reason)`` when ``path`` exists but is not a regular file (reading it would hang or fail)."""
+    from modelgen.tomltable import file_problem
+
+    if os.path.lexists(path):
+        problem = file_problem(path)
+        if problem is not None:
+            raise error(problem)
 
 
 def parse_robot_scenario(data: dict, file: str | Path = "<scenario>") -> RobotScenario:
@@ -190,8 +207,8 @@ def parse_robot_scenario(data: dict, file: str | Path = "<scenario>") -> RobotSc
         Ts = sc.number("Ts", positive=True)
         duration = sc.number("duration", positive=True)
         check_samples(sc, "duration", duration / Ts + 1)
-        robot = _resolve_robot(sc.string("robot"), base)
-        plant = _resolve_robot(sc.string("plant"), base)
+        robot = _resolve_robot(sc, "robot", base)
+        plant = _resolve_robot(sc, "plant", base)
         notes = sc.raw("notes", [])
         if not isinstance(notes, list) or not all(isinstance(n, str) for n in notes):
             raise sc.error("notes", "expected a list of strings")
@@ -405,8 +422,10 @@ def with_robot(sc: RobotScenario, robot: str) -> RobotScenario:
         The robot file does not load, or no scaled path fits its workspace (:func:`fit_trajectory`).
     """
     import modelgen
-    from modelgen.description import RobotFileError
+    from modelgen.description import RobotFileError, shipped_robots
 
+    if not (isinstance(robot, str) and robot in shipped_robots()):
+        _check_robot_file(Path(robot), lambda reason: RobotExperimentError(sc.file, "--robot", f"{robot}: {reason}"))
     try:
         model = modelgen.load(robot)
     except RobotFileError as exc:
