@@ -13,6 +13,7 @@ rest of the file is read; the file's name never does. Formats: ``docs/scenarios.
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 from modelgen.names import name_problem
@@ -132,7 +133,8 @@ def read_name(table: TomlTable, key: str = "name") -> str:
 def check_samples(table: TomlTable, key: str, samples: float) -> int:
     """``samples`` as an int, refused (naming ``key``) beyond :data:`MAX_SAMPLES` before anything is allocated."""
     if not samples <= MAX_SAMPLES:
-        raise table.error(key, f"expected a run of at most {MAX_SAMPLES:,} samples, got {samples:.4g}")
+        got = f"{round(samples):,}" if math.isfinite(samples) else "more than any float holds"
+        raise table.error(key, f"expected a run of at most {MAX_SAMPLES:,} samples, got {got}")
     return int(round(samples))
 
 
