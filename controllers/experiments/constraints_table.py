@@ -29,7 +29,7 @@ import numpy as np
 
 from modelgen.tomltable import TomlTable, typename
 
-__all__ = ["BOUND_KEYS", "Constraints", "read_entries", "read_constraints", "resolve", "check"]
+__all__ = ["BOUND_KEYS", "Constraints", "read_entries", "read_max_iter", "read_constraints", "resolve", "check"]
 
 #: The bound keys, in the order of :class:`controllers.gpc.controller.GPC`'s arguments.
 BOUND_KEYS = ("u_min", "u_max", "du_min", "du_max", "z_min", "z_max")
@@ -193,6 +193,13 @@ def check(file: str, prefix: str, c: Constraints, nu: int, nx: int, ny: int, err
     return c
 
 
+def read_max_iter(t: TomlTable) -> int | None:
+    """``max_iter`` of a constraints table (None when missing): ``>= 1``, and a C ``int``."""
+    from controllers.experiments.scenario_file import read_c_int
+
+    return read_c_int(t, "max_iter", "active-set changes per sample")
+
+
 def read_constraints(t: TomlTable, nu: int, nx: int, ny: int) -> Constraints:
     """Read and check a numeric ``[constraints]`` table (LTI scenarios); unknown keys are errors.
 
@@ -213,7 +220,7 @@ def read_constraints(t: TomlTable, nu: int, nx: int, ny: int) -> Constraints:
         sw = t.vector("soft_weight", nz, what=" (one per z)")
         if np.any(sw <= 0):
             raise t.error("soft_weight", f"expected positive weights, got {sw.tolist()}")
-    max_iter = t.integer("max_iter", default=None, minimum=1)
+    max_iter = read_max_iter(t)
     t.done()
     arrays = {k: (None if v is None else np.array(v, dtype=float)) for k, v in vals.items()}
     c = Constraints(Cz=Cz, soft_weight=sw, max_iter=max_iter, **arrays)

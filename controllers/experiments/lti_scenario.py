@@ -87,7 +87,8 @@ import numpy as np
 from modelgen.tomltable import ScenarioError, TomlTable, typename
 
 from controllers.experiments.constraints_table import Constraints, read_constraints
-from controllers.experiments.scenario_file import check_horizon, check_kind, check_log_size, check_samples, read_name, read_scenario_file
+from controllers.experiments.scenario_file import (check_horizon, check_kind, check_log_size, check_samples, read_c_int,
+                                                   read_name, read_scenario_file)
 
 __all__ = [
     "ScenarioError",
@@ -339,7 +340,7 @@ def parse_scenario(data: dict, file: str | Path = "<scenario>") -> Scenario:
         input_noise=k.vector("input_noise", nu, default=0.0, what=" (one per input)", nonnegative=True),
         measurement_noise=k.vector("measurement_noise", ny, what=" (one per output)", nonnegative=True),
         tol=k.number("tol", default=1e-12, positive=True),
-        max_iter=k.integer("max_iter", default=10_000, minimum=1),
+        max_iter=read_c_int(k, "max_iter", "iterations", default=10_000),
     )
     k.done()
 

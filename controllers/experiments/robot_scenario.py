@@ -44,9 +44,10 @@ from pathlib import Path
 import numpy as np
 
 from controllers.robot.trajectory import SCurve, TrajectoryError
-from modelgen.tomltable import ScenarioError, TomlTable
+from modelgen.tomltable import REQUIRED, ScenarioError, TomlTable
 
-from controllers.experiments.scenario_file import SCENARIO_DIR, check_horizon, check_kind, check_samples, read_name, read_scenario_file
+from controllers.experiments.scenario_file import (SCENARIO_DIR, check_horizon, check_kind, check_samples, read_c_int,
+                                                   read_name, read_scenario_file)
 
 __all__ = ["KIND", "MODELS", "RobotExperimentError", "GPCSettings", "drive_limits", "current_selector",
            "resolve_constraints", "resolve_clip", "RobotScenario", "Prepared", "parse_robot_scenario",
@@ -100,7 +101,7 @@ CURRENT_NAMES = ("max_current", "-max_current")
 
 def _read_gpc_constraints(t: TomlTable, model: str) -> dict:
     """The entries of ``[gpc.<name>.constraints]`` as read (numbers or names, not yet per drive)."""
-    from controllers.experiments.constraints_table import read_entries
+    from controllers.experiments.constraints_table import read_entries, read_max_iter
 
     names = BOUND_NAMES[model]
     out = {k: read_entries(t, k, None, names) for k in ("u_min", "u_max", "du_min", "du_max")}
@@ -126,7 +127,7 @@ def _read_gpc_constraints(t: TomlTable, model: str) -> dict:
         if not np.all(np.isfinite(vals) & (vals > 0)):
             raise t.error("soft_weight", f"expected positive finite weights, got {vals.tolist()}")
     out["soft_weight"] = sw
-    out["max_iter"] = t.integer("max_iter", default=None, minimum=1)
+    out["max_iter"] = read_max_iter(t)
     t.done()
     return out
 
@@ -244,7 +245,7 @@ def parse_robot_scenario(data: dict, file: str | Path = "<scenario>") -> RobotSc
         if not all(v > 0 for v in k_meas):
             raise ka.error("measurement_noise", f"expected positive standard deviations, got {list(k_meas)}")
         k_tol = ka.number("tol", positive=True)
-        k_max_iter = ka.integer("max_iter", minimum=1)
+        k_max_iter = read_c_int(ka, "max_iter", "iterations", default=REQUIRED)
         ka.done()
         gt = top.table("gpc")
         gpc = {}
@@ -272,8 +273,9 @@ def parse_robot_scenario(data: dict, file: str | Path = "<scenario>") -> RobotSc
             gpc[gname] = GPCSettings(N=N, Nu=Nu, N0=N0, Qy=tuple(g.vector("Qy", 3, nonnegative=True)),
                                      lam=g.number("lambda", positive=True),
                                      observer=g.string("observer", choices=("predictor", "corrector-predictor")),
-                                     kalman_sweeps=g.integer("kalman_sweeps", minimum=0), model=model, clip=clip,
-                                     constraints=cons)
+                                     kalman_sweeps=read_c_int(g, "kalman_sweeps", "updates per sample",
+                                                              default=REQUIRED, minimum=0),
+                                     model=model, clip=clip, constraints=cons)
             g.done()
         gt.done()
         top.done()

@@ -19,9 +19,9 @@ from pathlib import Path
 from modelgen.names import name_problem
 from modelgen.tomltable import ScenarioError, TomlTable, read_toml, typename
 
-__all__ = ["KINDS", "SCENARIO_DIR", "MAX_SAMPLES", "MAX_HORIZON", "MAX_LOG_BYTES", "shipped_scenarios",
+__all__ = ["KINDS", "SCENARIO_DIR", "MAX_SAMPLES", "MAX_HORIZON", "MAX_LOG_BYTES", "C_INT_MAX", "shipped_scenarios",
            "scenario_path", "resolve_scenario", "file_kind", "check_kind", "read_scenario_file", "read_name",
-           "check_samples", "check_horizon", "check_log_size"]
+           "check_samples", "check_horizon", "check_log_size", "read_c_int"]
 
 #: The longest run a scenario may ask for (samples): 2.8 hours at 1 kHz.
 MAX_SAMPLES = 10_000_000
@@ -29,6 +29,10 @@ MAX_SAMPLES = 10_000_000
 MAX_HORIZON = 1000
 #: The most memory the logs of one scenario may take (bytes), estimated before anything runs.
 MAX_LOG_BYTES = 2 * 1024**3
+#: The largest count the compiled loop can hold: its caps and sweeps are C ``int``s
+#: (``kalman_max_iter``, ``kalman_sweeps``, ``qp_max_iter`` of ``gpcgen_settings``), 32 bits on
+#: every target gpcgen builds for.
+C_INT_MAX = 2**31 - 1
 
 #: The scenario kinds, in the order the documentation lists them.
 KINDS = ("lti", "robot", "mapc")
@@ -142,6 +146,19 @@ def check_horizon(table: TomlTable, key: str, value: int) -> int:
     """A horizon, refused (naming ``key``) beyond :data:`MAX_HORIZON` samples."""
     if value > MAX_HORIZON:
         raise table.error(key, f"expected a horizon of at most {MAX_HORIZON} samples, got {value}")
+    return value
+
+
+def read_c_int(table: TomlTable, key: str, units: str, default=None, minimum: int = 1) -> int | None:
+    """An integer the C loop keeps in an ``int``, refused (naming ``key``, in ``units``) above :data:`C_INT_MAX`.
+
+    Both backends take the same settings, so the numpy one refuses it too. ``default`` as for
+    :meth:`modelgen.tomltable.TomlTable.integer` (``None``: ``None`` for a missing key).
+    """
+    value = table.integer(key, default=default, minimum=minimum)
+    if value is not None and value > C_INT_MAX:
+        raise table.error(key, f"expected at most {C_INT_MAX:,} {units} (the C loop keeps it in an int), "
+                               f"got {value:,}")
     return value
 
 
