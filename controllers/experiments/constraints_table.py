@@ -154,12 +154,14 @@ def resolve(file: str, key: str, entries, size: int, values: dict, error) -> np.
     return out
 
 
-def check(file: str, prefix: str, c: Constraints, nu: int, nx: int, ny: int, error) -> Constraints:
+def check(file: str, prefix: str, c: Constraints, nu: int, nx: int, ny: int, error, u0=None) -> Constraints:
     """Refuse contradictory bounds, naming the key (``prefix`` + key).
 
     ``u_min > u_max``, ``du_min > 0`` or ``du_max < 0`` (a zero increment must be allowed: the
-    input is held after the control horizon), ``z_min > z_max``, ``+inf`` as a lower or ``-inf``
-    as an upper bound, a ``Cz`` of the wrong width or ``Cz`` / ``soft_weight`` without soft bounds.
+    input is held after the control horizon), bounds no first input can meet (:func:`_check_first_input`,
+    with ``u0`` the input before the first sample, ``u(-1)``, zeros by default as in every scenario
+    kind), ``z_min > z_max``, ``+inf`` as a lower or ``-inf`` as an upper bound, a ``Cz`` of the
+    wrong width or ``Cz`` / ``soft_weight`` without soft bounds.
     """
     nz = ny if c.Cz is None else c.Cz.shape[0]
     if c.Cz is not None and c.Cz.shape[1] != nx:
@@ -179,6 +181,7 @@ def check(file: str, prefix: str, c: Constraints, nu: int, nx: int, ny: int, err
     if c.du_max is not None and np.any(c.du_max < 0):
         raise error(file, prefix + "du_max", f"expected du_max >= 0 (a zero increment must be allowed: the input is "
                                              f"held after the control horizon), got {c.du_max.tolist()}")
+    _check_first_input(file, prefix, c, np.zeros(nu) if u0 is None else np.asarray(u0, dtype=float), error)
     if not c.soft:
         for k in ("Cz", "soft_weight"):
             if getattr(c, k) is not None:
@@ -191,6 +194,29 @@ def check(file: str, prefix: str, c: Constraints, nu: int, nx: int, ny: int, err
         if v is not None and v.shape != (nz,):
             raise error(file, prefix + k, f"expected one number or {nz} entries (one per z), got {v.size}")
     return c
+
+
+def _check_first_input(file: str, prefix: str, c: Constraints, u0: np.ndarray, error) -> None:
+    """Refuse hard bounds that no first input ``u(0)`` meets: ``u_min <= u(0) <= u_max`` and
+    ``du_min <= u(0) - u(-1) <= du_max`` with ``u(-1) = u0``, i.e. ``u_min > u0 + du_max`` or
+    ``u_max < u0 + du_min``. Both loops would refuse the first sample (the C loop's
+    ``GPCGEN_ERR_INFEASIBLE_INPUT``), after the runs before it had written their logs.
+    """
+    if c.du_min is None and c.du_max is None:
+        return
+    inf = np.full(u0.shape, np.inf)
+    u_min = -inf if c.u_min is None else c.u_min
+    u_max = inf if c.u_max is None else c.u_max
+    reach_lo = u0 + (-inf if c.du_min is None else c.du_min)
+    reach_hi = u0 + (inf if c.du_max is None else c.du_max)
+    for key, bad, bound, edge, rate in (("u_min", u_min > reach_hi, u_min, reach_hi, "du_max"),
+                                        ("u_max", u_max < reach_lo, u_max, reach_lo, "du_min")):
+        if np.any(bad):
+            j = int(np.flatnonzero(bad)[0])
+            sign = ">" if key == "u_min" else "<"
+            raise error(file, prefix + key, f"expected a bound the first input can meet from u(-1) = {u0[j]:g} in one "
+                                            f"step of the rate bounds, got {key}[{j}] = {bound[j]:g} {sign} u(-1) + "
+                                            f"{rate}[{j}] = {edge[j]:g}")
 
 
 def read_max_iter(t: TomlTable) -> int | None:
