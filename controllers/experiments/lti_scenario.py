@@ -87,8 +87,8 @@ import numpy as np
 from modelgen.tomltable import ScenarioError, TomlTable, typename
 
 from controllers.experiments.constraints_table import Constraints, read_constraints
-from controllers.experiments.scenario_file import (check_horizon, check_kind, check_log_size, check_samples, read_c_int,
-                                                   read_name, read_scenario_file)
+from controllers.experiments.scenario_file import (check_horizon, check_kind, check_log_size, check_samples, check_signal,
+                                                   read_c_int, read_name, read_scenario_file)
 
 __all__ = [
     "ScenarioError",
@@ -310,7 +310,7 @@ def parse_scenario(data: dict, file: str | Path = "<scenario>") -> Scenario:
             raise m.error("C", f"expected {ny} rows (the plant's outputs), got {model.ny}")
 
     r = top.table("reference")
-    initial = r.vector("initial", ny, default=[0.0] * ny, what=" (one per output)")
+    initial = check_signal(r, "initial", r.vector("initial", ny, default=[0.0] * ny, what=" (one per output)"))
     ref_steps = []
     last = -math.inf
     for st in r.tables("step", required=False):
@@ -320,7 +320,7 @@ def parse_scenario(data: dict, file: str | Path = "<scenario>") -> Scenario:
         if time > duration:
             raise st.error("time", f"expected a time within the duration {duration:g} s, got {time:g} s")
         last = time
-        ref_steps.append((time, st.vector("value", ny, what=" (one per output)")))
+        ref_steps.append((time, check_signal(st, "value", st.vector("value", ny, what=" (one per output)"))))
         st.done()
     r.done()
     reference = ReferenceSettings(initial=initial, steps=tuple(ref_steps))
@@ -383,7 +383,7 @@ def parse_scenario(data: dict, file: str | Path = "<scenario>") -> Scenario:
             if time > duration:
                 raise d.error("time", f"expected a time within the duration {duration:g} s, got {time:g} s")
             size = nu if at == "input" else ny
-            value = d.vector("value", size, what=f" (one per {at})")
+            value = check_signal(d, "value", d.vector("value", size, what=f" (one per {at})"), "a disturbance")
             d.done()
             dists.append(Disturbance(at=at, time=time, value=value))
         c.done()

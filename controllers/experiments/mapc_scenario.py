@@ -33,7 +33,8 @@ from controllers.adaptive.mapc import MAPC, Adaptation, Commissioning, Disturban
 from controllers.numerics.polynomial import Polynomial
 from modelgen.tomltable import REQUIRED, ScenarioError, TomlTable
 
-from controllers.experiments.scenario_file import check_horizon, check_kind, check_log_size, check_samples, read_name, read_scenario_file
+from controllers.experiments.scenario_file import (check_horizon, check_kind, check_log_size, check_samples, check_signal,
+                                                   read_name, read_scenario_file)
 
 __all__ = ["KIND", "ExperimentError", "PlantSpec", "SetpointSpec", "ControllerSpec", "ExperimentSpec",
            "parse_experiment", "load_experiment", "make_controller"]
@@ -186,9 +187,10 @@ def _plant(s: TomlTable) -> PlantSpec:
 def _setpoint(s: TomlTable) -> SetpointSpec:
     kind = s.string("kind", choices=("square", "constant"))
     if kind == "square":
-        spec = SetpointSpec(kind, high=s.number("high"), low=s.number("low"), half_period=s.integer("half_period", minimum=1))
+        spec = SetpointSpec(kind, high=check_signal(s, "high", s.number("high")),
+                            low=check_signal(s, "low", s.number("low")), half_period=s.integer("half_period", minimum=1))
     else:
-        spec = SetpointSpec(kind, value=s.number("value"))
+        spec = SetpointSpec(kind, value=check_signal(s, "value", s.number("value")))
     s.done()
     return spec
 

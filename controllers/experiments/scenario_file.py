@@ -16,12 +16,14 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
+import numpy as np
+
 from modelgen.names import name_problem
 from modelgen.tomltable import ScenarioError, TomlTable, read_toml, typename
 
 __all__ = ["KINDS", "SCENARIO_DIR", "MAX_SAMPLES", "MAX_HORIZON", "MAX_LOG_BYTES", "C_INT_MAX", "shipped_scenarios",
            "scenario_path", "resolve_scenario", "file_kind", "check_kind", "read_scenario_file", "read_name",
-           "check_samples", "check_horizon", "check_log_size", "read_c_int"]
+           "check_samples", "check_horizon", "check_log_size", "read_c_int", "MAX_SIGNAL", "check_signal"]
 
 #: The longest run a scenario may ask for (samples): 2.8 hours at 1 kHz.
 MAX_SAMPLES = 10_000_000
@@ -33,6 +35,11 @@ MAX_LOG_BYTES = 2 * 1024**3
 #: (``kalman_max_iter``, ``kalman_sweeps``, ``qp_max_iter`` of ``gpcgen_settings``), 32 bits on
 #: every target gpcgen builds for.
 C_INT_MAX = 2**31 - 1
+#: The largest magnitude of a setpoint or a disturbance (in the units of its output or input). Far
+#: above any physical value, and far below where the squares of the GPC's criterion overflow (a
+#: double holds 1.8e308, its square root 1.3e154): a setpoint of 1e300 would give NaN on one backend
+#: and numpy's overflow warnings on the other.
+MAX_SIGNAL = 1e12
 
 #: The scenario kinds, in the order the documentation lists them.
 KINDS = ("lti", "robot", "mapc")
@@ -160,6 +167,21 @@ def read_c_int(table: TomlTable, key: str, units: str, default=None, minimum: in
         raise table.error(key, f"expected at most {C_INT_MAX:,} {units} (the C loop keeps it in an int), "
                                f"got {value:,}")
     return value
+
+
+def check_signal(table: TomlTable, key: str, values, what: str = "a setpoint"):
+    """``values`` (a number or a vector read from ``key``), refused beyond :data:`MAX_SIGNAL` in magnitude.
+
+    An entry of a vector is named by its own key (``reference.step[0].value[1]``).
+    """
+    arr = np.atleast_1d(np.asarray(values, dtype=float))
+    big = np.flatnonzero(~(np.abs(arr) <= MAX_SIGNAL))
+    if big.size:
+        j = int(big[0])
+        full = table.key(key) + (f"[{j}]" if np.ndim(values) else "")
+        raise table.error_class(table.file, full, f"expected {what} of magnitude at most {MAX_SIGNAL:g}, "
+                                                  f"got {arr[j]:g}")
+    return values
 
 
 def check_log_size(table: TomlTable, key: str, samples: int, values_per_sample: int, runs: int) -> None:
