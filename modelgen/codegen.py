@@ -19,6 +19,8 @@ sizes ``f_work()`` reports (also in the manifest); a non-zero return is an evalu
 
 from __future__ import annotations
 
+import dataclasses
+import functools
 import hashlib
 import json
 import os
@@ -32,7 +34,7 @@ from pathlib import Path
 import casadi as ca
 
 from modelgen.cbuild import build_root
-from modelgen.description import ROBOTS_DIR, RobotDescription, shipped_robots
+from modelgen.description import ROBOTS_DIR, RobotDescription, RobotFileError, shipped_robots
 from modelgen.model import FUNCTION_NAMES, RobotModel, build
 from modelgen.permissions import publish
 
@@ -199,13 +201,71 @@ class CheckResult:
         return not (self.differing or self.missing or self.extra)
 
 
+#: The gravity of the validation's dynamic checks for a robot whose file has none (m/s^2, in the
+#: robot plane): a horizontal robot is also checked with gravity, so that its gravity terms are.
+CHECK_GRAVITY = (0.0, -9.81)
+
+
+def check_gravity(desc: RobotDescription, gravity=None) -> tuple[float, float]:
+    """The gravity of the validation's dynamic checks: ``gravity`` when given, else the file's, else
+    :data:`CHECK_GRAVITY` for a horizontal robot."""
+    if gravity is not None:
+        return tuple(float(g) for g in gravity)
+    if any(g != 0.0 for g in desc.gravity):
+        return tuple(desc.gravity)
+    return CHECK_GRAVITY
+
+
+def validation_models(model: RobotModel, gravity=None) -> tuple[RobotModel, RobotModel]:
+    """The two models the validation builds beside ``model``: under :func:`check_gravity`, and without gravity.
+
+    Each is built as ``model`` was, so each is refused as it would be (a model not finite at rest
+    at home, :func:`modelgen.model.build`); where one equals ``model``'s description it is ``model``.
+    Kept for the last few descriptions, so that generating after validating (or the reverse)
+    builds them once.
+
+    Raises
+    ------
+    RobotFileError
+        Key ``(model)``: one of them is not finite at rest at home; the message says with which gravity.
+    """
+    heavy, free = _variant_models(model.description, model.form, check_gravity(model.description, gravity))
+    return (model if heavy is None else heavy), (model if free is None else free)
+
+
+@functools.lru_cache(maxsize=4)
+def _variant_models(desc: RobotDescription, form: str, gravity: tuple[float, float]):
+    def made(g):
+        d = dataclasses.replace(desc, gravity=g)
+        if d == desc:
+            return None
+        try:
+            return build(d, form)
+        except RobotFileError as exc:
+            raise RobotFileError(exc.file, exc.key, f"{exc.reason} (with the gravity ({g[0]:g}, {g[1]:g}) m/s^2 "
+                                                    "of the validation's dynamic checks)") from None
+    return made(gravity), made((0.0, 0.0))
+
+
+def check_before_writing(model: RobotModel) -> None:
+    """The checks of ``gpcgen generate`` before any code is written: those of ``gpcgen validate``.
+
+    ``model`` was built from its file, so it is finite at rest at home; the models the validation
+    builds beside it (:func:`validation_models`) must be too, or validate would refuse the robot
+    that generate wrote the code of (a mass of 1e308 overflows under gravity).
+    """
+    validation_models(model)
+
+
 def write(model: RobotModel, out: Path = DEFAULT_OUT) -> Path:
     """Write ``out/<name>/`` afresh (removing stale files) and return the directory.
 
     The files are written into a temporary folder beside it, which then replaces the old folder
     by renames: an interrupted generation leaves the old folder or the new one, never a mix or a
     truncated file, and two generations of the same robot at once do not write into each other.
+    :func:`check_before_writing` runs first: a robot the validation refuses gets no code.
     """
+    check_before_writing(model)
     files = render(model)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -228,7 +288,9 @@ def write(model: RobotModel, out: Path = DEFAULT_OUT) -> Path:
 
 
 def check(model: RobotModel, out: Path = DEFAULT_OUT) -> CheckResult:
-    """Compare ``out/<name>/`` with a fresh generation, file by file, byte by byte."""
+    """Compare ``out/<name>/`` with a fresh generation, file by file, byte by byte (after
+    :func:`check_before_writing`, as :func:`write`)."""
+    check_before_writing(model)
     files = render(model)
     target = Path(out) / model.name
     present = {p.name for p in target.iterdir()} if target.is_dir() else set()

@@ -10,7 +10,6 @@ asserts the same properties with its own references; this module reports them.
 
 from __future__ import annotations
 
-import dataclasses
 import tempfile
 from pathlib import Path
 
@@ -135,14 +134,6 @@ def _dae_xdd(model: RobotModel, x, xd, tau) -> np.ndarray:
     return sol[len(s) - model.dof:len(s)]
 
 
-def _test_gravity(desc, gravity) -> tuple[float, float]:
-    if gravity is not None:
-        return tuple(float(g) for g in gravity)
-    if any(g != 0.0 for g in desc.gravity):
-        return tuple(desc.gravity)
-    return (0.0, -9.81)
-
-
 def validate(name_or_path, samples: int = 5, seed: int = 0, gravity=None) -> dict:
     """Largest error of each check for one robot.
 
@@ -169,8 +160,7 @@ def validate(name_or_path, samples: int = 5, seed: int = 0, gravity=None) -> dic
     """
     desc = load_description(name_or_path)
     model = build(desc)
-    heavy = build(dataclasses.replace(desc, gravity=_test_gravity(desc, gravity)))
-    free = model if all(g == 0.0 for g in desc.gravity) else build(dataclasses.replace(desc, gravity=(0.0, 0.0)))
+    heavy, free = codegen.validation_models(model, gravity)   # the models generate checks too
     rng = np.random.default_rng(seed)
     out = {"robot": desc.name}
     with np.errstate(all="ignore"):   # a non-finite number becomes a NaN figure, not a warning
