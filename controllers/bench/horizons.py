@@ -42,11 +42,17 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["HORIZONS", "QUICK_HORIZONS", "MEMORY_LIMIT", "BOUNDS", "HorizonRow", "PeerSample", "HorizonBench",
-           "solvers", "control_horizons", "growth_exponent", "run_horizon_benchmarks", "horizon_targets"]
+from controllers.experiments.scenario_file import MAX_HORIZON as SCENARIO_MAX_HORIZON
+from modelgen.errors import GpcgenError
+
+__all__ = ["HORIZONS", "QUICK_HORIZONS", "MAX_HORIZON", "MEMORY_LIMIT", "BOUNDS", "HorizonError", "HorizonRow",
+           "PeerSample", "HorizonBench", "solvers", "control_horizons", "growth_exponent", "check_horizons",
+           "run_horizon_benchmarks", "horizon_targets"]
 
 HORIZONS = (10, 20, 40, 100, 200)
 QUICK_HORIZONS = (10, 20)
+#: The longest prediction horizon ``--horizons`` may ask for (samples): the scenarios' limit.
+MAX_HORIZON = SCENARIO_MAX_HORIZON
 #: A configuration that needs more memory (gpcgen_memsize) is not run: no embedded target has it.
 MEMORY_LIMIT = 32 * 1024 * 1024
 #: The bound case of :data:`controllers.bench.qp_peers.CASES` of the rows with bounds.
@@ -108,6 +114,26 @@ class HorizonBench:
     targets: list = field(default_factory=list)     # (text, met, reason)
     acados_note: str = ""
     peers_note: str = ""
+
+
+class HorizonError(GpcgenError, ValueError):
+    """Horizons the benchmark refuses before it runs (or installs) anything: names ``--horizons``."""
+
+
+def check_horizons(horizons) -> tuple[int, ...]:
+    """``horizons`` as a tuple, refused (key ``--horizons``) when one is not an integer in ``2 .. MAX_HORIZON``.
+
+    Decided before anything runs or is installed: a horizon of 100000 would otherwise build and
+    time for hours before its row said anything.
+    """
+    out = tuple(horizons)
+    for N in out:
+        if isinstance(N, bool) or not isinstance(N, (int, np.integer)) or N < 2:
+            raise HorizonError(f"--horizons: expected prediction horizons >= 2 (integers), got {N!r}")
+        if N > MAX_HORIZON:
+            raise HorizonError(f"--horizons: expected prediction horizons of at most {MAX_HORIZON:,} samples, "
+                               f"got {N:,}")
+    return out
 
 
 def solvers() -> tuple[str, ...]:
@@ -259,8 +285,8 @@ def run_horizon_benchmarks(quick: bool = False, horizons=None, build_dir: Path |
                            samples: int | None = None, progress=None) -> HorizonBench:
     """Time every (solver, case, N, Nu); ``quick`` runs :data:`QUICK_HORIZONS` with fewer samples.
 
-    ``horizons`` replaces the horizons, ``samples`` the samples per run (tests use tiny ones);
-    ``acados`` false leaves acados out (its note says so).
+    ``horizons`` replaces the horizons (checked first, :func:`check_horizons`), ``samples`` the
+    samples per run (tests use tiny ones); ``acados`` false leaves acados out (its note says so).
     """
     from controllers.bench.compiled_loop import _setup
     from controllers.loop.build import default_build_dir
@@ -268,7 +294,7 @@ def run_horizon_benchmarks(quick: bool = False, horizons=None, build_dir: Path |
     from controllers.bench.peers.acados_peer import PeerUnavailable, acados_python
 
     build = Path(build_dir) if build_dir is not None else default_build_dir()
-    horizons = tuple(horizons) if horizons is not None else (QUICK_HORIZONS if quick else HORIZONS)
+    horizons = check_horizons(horizons) if horizons is not None else (QUICK_HORIZONS if quick else HORIZONS)
     repeats = 1 if quick else 3
     names = solvers()
     bench = HorizonBench(rows=[], peers=[], solvers=names)
