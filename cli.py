@@ -167,6 +167,7 @@ def generate_cmd(robots: tuple[str, ...], all_robots: bool, out: pathlib.Path | 
     jobs = []                                           # (model, the folder it goes to), all checked first
     for name in names:
         model = build(load_description(name))
+        codegen.check_before_writing(model)             # what validate refuses, before any code is written
         is_shipped = name in shipped
         folder = out if out is not None else (codegen.DEFAULT_OUT if is_shipped else pathlib.Path("generated"))
         target = (folder / model.name).resolve()
@@ -330,7 +331,10 @@ def validate_cmd(robots: tuple[str, ...], json_file: str | None, samples: int, s
 
         usable_file(json_file)
     for name in robots:          # every file read and checked before any work
-        load_description(name)
+        from modelgen import codegen
+        from modelgen.model import build
+
+        codegen.check_before_writing(build(load_description(name)))
     results = []
     for name in robots:
         click.echo(f"validating {name}: generate C, compile, compare against the references ...", err=True)
@@ -511,7 +515,9 @@ def _horizons(text: str | None) -> tuple[int, ...] | None:
             from None
     if not out or min(out) < 2 or len(set(out)) != len(out):
         raise click.BadParameter(f"expected distinct horizons >= 2, got {text!r}", param_hint="--horizons")
-    return out
+    from controllers.bench.horizons import check_horizons
+
+    return check_horizons(out)              # the limit, before any row runs or anything is installed
 
 
 def _bench_controller_c(json_file: str | None, quick: bool, which: str = "all", acados: bool = True,

@@ -42,13 +42,14 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
+import os
 import pathlib
 from dataclasses import dataclass, field
 
 from modelgen.errors import GpcgenError
 from modelgen.geometry import REACH_RTOL, _reach_problem, arm_reach, attachment_point
 from modelgen.names import name_problem
-from modelgen.tomltable import TomlTable, decode_toml, read_bytes
+from modelgen.tomltable import TomlTable, decode_toml, file_problem, read_bytes
 
 __all__ = [
     "SCHEMA",
@@ -359,7 +360,12 @@ def robot_path(name_or_path) -> pathlib.Path:
     if path.is_file():
         return path
     shipped = ", ".join(shipped_robots()) or "none"
-    what = "is a directory, not a robot file" if path.is_dir() else "no such file"
+    if path.is_dir():
+        what = "is a directory, not a robot file"
+    elif os.path.lexists(path):             # a device, a FIFO, a dangling link: say which
+        what = file_problem(path) or "not a regular file"
+    else:
+        what = "no such file"
     raise RobotFileError(str(name_or_path), "(file)",
                          f"{what}, and not the name of a shipped robot (shipped robots: {shipped})")
 

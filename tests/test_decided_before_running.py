@@ -116,9 +116,9 @@ def test_benchmark_horizons_over_the_limit_are_refused_before_running(place, hor
     res = CliRunner().invoke(cli.main, ["bench", "controller", "--backend", "c", "--rows", "horizons", "--horizons",
                                         horizons, "--no-acados", "--no-robot"])
     assert res.exit_code == 2, res.output
-    last = [ln for ln in res.output.splitlines() if ln.strip()][-1]
-    assert last.startswith("error: --horizons: ") and f"at most {MAX_HORIZON:,} samples" in last, res.output
-    assert "Traceback" not in res.output and "median" not in res.output
+    lines = [ln for ln in res.output.splitlines() if ln.strip()]
+    assert len(lines) == 1, res.output                 # refused before any row or progress line
+    assert lines[0].startswith("error: --horizons: ") and f"at most {MAX_HORIZON:,} samples" in lines[0]
     assert snapshot(work, build) == before
 
 
@@ -138,14 +138,20 @@ def test_generate_refuses_what_validate_refuses_before_writing(place):
     path = _robot(place[0], "robot", [("mass = 0.10 ", "mass = 1e308 ")])
     line = refused(place, ["generate", str(path), "--out", "gen"], str(path), "(model)", "not finite")
     assert not (place[0] / "gen").exists()
-    res = CliRunner().invoke(cli.main, ["validate", str(path)])
-    assert res.exit_code == 2 and res.output.splitlines()[-1] == line, res.output
+    # validate says the same, in the same one line, before its progress line
+    assert refused(place, ["validate", str(path)]) == line
 
 
 def test_generate_check_refuses_it_too(place):
     path = _robot(place[0], "robot", [("mass = 0.10 ", "mass = 1e308 ")])
-    res = CliRunner().invoke(cli.main, ["generate", str(path), "--out", "gen", "--check"])
-    assert res.exit_code == 2 and "(model)" in res.output and "not finite" in res.output, res.output
+    refused(place, ["generate", str(path), "--out", "gen", "--check"], "(model)", "not finite")
+    assert not (place[0] / "gen").exists()
+
+
+def test_a_bad_robot_among_good_ones_leaves_every_output_unwritten(place):
+    good = _robot(place[0], "good", [('name = "fivebar"', 'name = "goodbar"')])
+    bad = _robot(place[0], "bad", [('name = "fivebar"', 'name = "badbar"'), ("mass = 0.10 ", "mass = 1e308 ")])
+    refused(place, ["generate", str(good), str(bad), "--out", "gen"], str(bad), "not finite")
     assert not (place[0] / "gen").exists()
 
 
@@ -269,6 +275,14 @@ def test_a_robot_that_is_not_a_regular_file_says_so(place, what, reason):
     refused(place, ["simulate", str(path), "--robot", robot, "--out", "o"], "--robot", f"not a regular file ({reason})")
     plant = _robot_scenario(work, "p", [('plant = "robots/platform-4rrr-mismatch.toml"', f'plant = "{robot}"')])
     refused(place, ["simulate", str(plant), "--out", "o"], "scenario.plant", f"not a regular file ({reason})")
+
+
+@pytest.mark.parametrize("what,reason", [("device", "not a regular file (a character device)"),
+                                         ("fifo", "not a regular file (a FIFO)")])
+def test_a_robot_file_argument_that_is_not_a_regular_file_says_so(place, what, reason):
+    robot = _special(place[0], what)
+    for command in (["inspect", robot], ["generate", robot, "--out", "gen"], ["validate", robot]):
+        refused(place, command, robot, reason)
 
 
 def test_a_run_over_the_limit_is_counted_in_samples(place):

@@ -224,7 +224,7 @@ def test_exported_example_under_qemu_logs_what_the_host_build_logs(precision, rt
 
 
 def _documented_recipe() -> str:
-    """The ``sh`` block of docs/embedded.md that builds an exported folder ``fw`` by hand."""
+    """The ``sh`` block of ``docs/embedded.md`` section 2 that builds an exported folder ``fw`` by hand."""
     import re
     from pathlib import Path
 
@@ -236,7 +236,8 @@ def _documented_recipe() -> str:
 @pytest.mark.embedded
 @needs_single
 def test_the_documented_by_hand_builds_work(tmp_path):
-    """docs/embedded.md's make and CMake commands, run as written on a Cortex-M4F single export."""
+    """The make and CMake commands of ``docs/embedded.md`` section 2, run as written on a Cortex-M4F
+    single export."""
     import shutil
     import subprocess
 
