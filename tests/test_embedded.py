@@ -228,7 +228,7 @@ def _documented_recipe() -> str:
     import re
     from pathlib import Path
 
-    text = (Path(__file__).resolve().parents[1] / "docs" / "embedded.md").read_text(encoding="utf-8")
+    text = (Path(__file__).resolve().parents[1] / "docs/embedded.md").read_text(encoding="utf-8")
     by_hand = text[text.index("By hand, an exported folder cross-builds"):]
     return re.search(r"```sh\n(.*?)```", by_hand, flags=re.S).group(1)
 
