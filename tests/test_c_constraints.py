@@ -249,7 +249,7 @@ def test_soft_output_bounds_match_the_numpy_twin(lti, index, custom_cz):
     # the slacks enter the least-distance problem with offsets c_s = sqrt(w s_ref) / 2 (w the
     # soft weight, s_ref = SLACK_REF times the bound's scale), and both backends recover the
     # solution from vectors of that size: the floor grows by that factor (measured: 2e-12 of the
-    # peak against a floor of 1e-11 here)
+    # peak; the floor, with KAPPA_SAFETY, is 1e-10 here)
     scale = np.max(np.abs(np.where(np.isfinite(np.r_[z_min, z_max]), np.r_[z_min, z_max], 0.0)))
     c_s = np.sqrt(1e4 * SLACK_REF * scale) / 2
     kappa = _kappa(twin) * max(1.0, c_s)

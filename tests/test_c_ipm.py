@@ -40,7 +40,8 @@ from conftest import shared_robot_setup
 #: 9.8e-11 and 1.1e-9 on the robot run; 1e-8 is 9 to 100 times that.
 RTOL = 1e-8
 #: One bounded step, the first move against the active set's: ||a - b|| <= MOVE_RTOL ||b||.
-#: Measured worst 1.3e-10 over the 40 problems below (7 to 14 iterations each).
+#: Measured worst 1.3e-10 over the 40 problems below (7 to 14 iterations each) on one CPU, 9.2e-10
+#: on another (an AMD EPYC, two OpenBLAS kernels alike): 1e-8 is eleven times the larger.
 MOVE_RTOL = 1e-8
 
 
@@ -281,14 +282,22 @@ def test_random_inputs_with_random_bounds_into_the_ipm(build, tmp_path, name, bo
     assert res.counts["GPCGEN_ERR_INFEASIBLE_INPUT"] == 0
 
 
+#: Single against double with bounds binding, relative to each signal's peak. Measured on one
+#: CPU 2.7e-2 (u) and 3.3e-2 (xhat), the active set's single run 2.2e-2 and 2.8e-2; on an AMD EPYC
+#: 6.2e-2 and 7.7e-2 with the same sources and flags (no BLAS is involved: the C library's float
+#: sin, cos and exp may round differently per CPU, and where a bound binds in single precision the
+#: interior point's stopping test ends a sample's iterations at other points, which the closed
+#: loop carries on). The bounds are five times the larger measurement.
+IPM_SINGLE_MAX = {"u": 0.3, "xhat": 0.4}
+
+
 def test_single_precision_ipm_robot_run(build, tmp_path):
     """The global five-bar model with the drive-voltage bounds binding (rate 0.5 V per sample), in
-    single precision (-DGPCGEN_SINGLE, the single tolerances of ipm.c) against double: the same
-    closeness as the unconstrained loop's (tests/test_c_precision.py: its bounds, 10 times what it
-    measured there; measured here 2.7e-2 (u) and 3.3e-2 (xhat) of the peaks, the active set's
-    single run 2.2e-2 and 2.8e-2)."""
+    single precision (-DGPCGEN_SINGLE, the single tolerances of ipm.c) against double, each signal's
+    largest difference relative to its peak, within :data:`IPM_SINGLE_MAX`."""
     from controllers.loop.precision import single_settings
-    from test_c_precision import BOUND_MAX
+
+    BOUND_MAX = IPM_SINGLE_MAX
 
     rc = robot_cases.ROBOT_CASES["fivebar-global"]
     setup = shared_robot_setup("fivebar-global", build)

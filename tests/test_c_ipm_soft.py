@@ -37,13 +37,15 @@ from conftest import shared_robot_setup
 #: scale of the dual residual (its slack part is soft_weight - lambda), so the stopping test
 #: TOL (1 + d) = 1e-11 (1 + 1e4) allows an absolute dual residual of 1e-7; the three solvers
 #: stop at their own rounding of it. Measured worst over the eight runs below: 3.9e-8 (numpy) and
-#: 6.1e-8 (condensed); 3e-7 is five times that.
-SOFT_RTOL = 3e-7
+#: 6.1e-8 (condensed), the same with two OpenBLAS kernels; 6e-7 is ten times that.
+SOFT_RTOL = 6e-7
 #: The robot run: the three solvers' answers per sample differ by what their stopping tests allow
 #: on a soft bound over the whole horizon (rows of one slack that bind together), carried on by a
 #: closed loop with a state-dependent model. Measured worst 1.6e-6 (C and numpy, riccati) and
-#: 1.5e-6 (C riccati and condensed); 2e-5 is twelve times that.
-ROBOT_SOFT_RTOL = 2e-5
+#: 1.5e-6 (C riccati and condensed) with OpenBLAS's Haswell kernel, and 1.95e-5 (C and numpy) with
+#: its Sandybridge kernel (the numpy twin's sums change with the kernel); 2e-4 is ten times the
+#: largest.
+ROBOT_SOFT_RTOL = 2e-4
 
 KINDS = ("soft", "soft+hard")
 
@@ -211,7 +213,7 @@ def test_single_precision_soft_ipm_robot_run(build, tmp_path):
     unconstrained loop's (tests/test_c_precision.py: its bounds; measured here 2.7e-2 (u) and
     3.4e-2 (xhat) of the peaks, as with hard bounds in tests/test_c_ipm.py)."""
     from controllers.loop.precision import single_settings
-    from test_c_precision import BOUND_MAX
+    from test_c_ipm import IPM_SINGLE_MAX as BOUND_MAX   # measured here 2.8e-2 (u), 3.5e-2 (xhat)
 
     rc = robot_cases.ROBOT_CASES["fivebar-global"]
     setup = shared_robot_setup("fivebar-global", build)
@@ -236,7 +238,6 @@ def test_single_precision_soft_ipm_robot_run(build, tmp_path):
     for block in ("u", "xhat"):
         a, b = d.column_block(block), sg.column_block(block)
         assert np.all(np.isfinite(b))
-        print(block, f"{np.max(np.abs(b - a)) / np.max(np.abs(a)):.2g}")
         assert np.max(np.abs(b - a)) <= BOUND_MAX[block] * np.max(np.abs(a)), block
     u_free = free.column_block("u")
     assert np.max(np.abs(d.column_block("u") - u_free)) > 0.1 * np.max(np.abs(u_free))  # the soft bound binds

@@ -36,9 +36,11 @@ LOOP_RTOL = 1e-9
 #: The absolute floor, FLOOR = FLOOR_EPS eps max|r| with the maximum over the run for that signal:
 #: where a signal crosses zero its entries are sums of terms of the signal's size that cancel, and
 #: both backends carry an absolute rounding error of a few eps times that size there (a pure
-#: |r|-relative test would ask for more digits than exist). 64 eps ~ 1.4e-14, five orders of
-#: magnitude below RTOL, so the floor relaxes only entries within ~1e-5 of a zero crossing.
-FLOOR_EPS = 64.0
+#: |r|-relative test would ask for more digits than exist). Measured 50.5 eps of the peak on
+#: mimo-offset (with two OpenBLAS kernels alike): the stack's condition number (about 190) times
+#: 0.27 eps. 512 eps ~ 1.1e-13 is ten times the measurement, four orders of magnitude below RTOL,
+#: so the floor relaxes only entries within ~1e-4 of a zero crossing.
+FLOOR_EPS = 512.0
 # ZOH against scipy's expm: max |error| <= ZOH_K * eps * ||[A B]|| * (1 + squarings), the squarings
 # of scaling and squaring being ceil(log2(||Ac Ts||_1 / 5.37)) (Higham's theta_13). Measured at most
 # 1.2 with no squaring and 0.43 per (1 + squarings) at ||Ac Ts||_1 = 3.7e3 (ten squarings); 20 is
@@ -48,6 +50,7 @@ ZOH_K = 20.0
 # -3.95) is measured at 29 eps ||[A B]|| = 6.4e-15, above the random cases' bound; 1e-13 is 16 times it.
 ZOH_HARD_RTOL = 1e-13
 #: One GPC solve against lstsq: relative to the solution's norm, scaled by the stack's condition.
+#: That is about 450 eps per unit of condition; measured at most 0.75 eps (two OpenBLAS kernels).
 GPC_RTOL = 1e-13
 #: Kalman factor and gains against the DARE solution (the iteration stops at tol = 1e-12).
 KALMAN_RTOL = 1e-9
@@ -84,7 +87,7 @@ def test_agreement_is_relative_at_every_sample():
     assert not _close(c, r).all() and _worst(c, r) > LOOP_RTOL
     c[1, 0] = r[1, 0] + 1e-13
     assert _close(c, r).all() and _worst(c, r) <= LOOP_RTOL
-    c[2, 0] = 1e-13
+    c[2, 0] = 10 * FLOOR_EPS * np.finfo(float).eps      # ten times the floor (1.1e-12)
     assert not _close(c, r).all()
     c[2, 0] = 1e-15
     assert _close(c, r).all()

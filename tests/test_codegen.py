@@ -166,9 +166,10 @@ def rel_err(a, b):
 #: ZOH against scipy's expm, relative to the largest entry. Measured at most 9e-16 on the random
 #: systems with ||Ac Ts|| <= 1 and on every shipped robot, so 5e-14 is within two orders of it;
 #: at ||Ac Ts|| ~ 20 (scale 300) the scaling and squaring of both sides amplifies rounding and the
-#: error is measured at 1.8e-13 (these draws; 7.9e-13 at most over 200), held at 1e-12.
+#: error is measured at 1.8e-13 (these draws; 7.9e-13 at most over 200), held at 1e-11, twelve
+#: times the worst of the 200.
 ZOH_RTOL = 5e-14
-ZOH_RTOL_LARGE_NORM = 1e-12
+ZOH_RTOL_LARGE_NORM = 1e-11
 
 
 @pytest.mark.parametrize("scale", [1e-3, 1.0, 30.0, 300.0])

@@ -28,9 +28,9 @@ PRED_ATOL = 1e-12
 # reference's and the QR solution's own error. On the hard cases the measured error is at most
 # 0.53 times eps (kappa + kappa^2 rho); on small, well-conditioned random problems the rounding
 # floor of the comparison itself dominates the first-order bound and the measured ratio reaches
-# 26 (3000 random draws, at kappa 137), so the random cases take a factor within two orders of it.
+# 26 (3000 random draws, at kappa 137), so the random cases take ten times that worst draw.
 LS_BOUND_FACTOR = 4.0
-RANDOM_LS_BOUND_FACTOR = 100.0
+RANDOM_LS_BOUND_FACTOR = 300.0
 EPS = np.finfo(float).eps
 # optimal cost against the criterion evaluated at the solution (a sum of squares of order 1 to
 # 1e3 here): the relative error is measured at 1.2e-14 at most, so 1e-12 is within two orders

@@ -19,15 +19,19 @@ EPS = np.finfo(float).eps
 # Recursive vs batch solution of the same problem, normwise: ||theta - ref|| <= RECURSION_K * eps *
 # cond(information) * ||ref||. Measured ratio to eps * cond: 0.8 to 1.7 on well-conditioned data,
 # 0.002 to 3.4 on the ill case (seeds 0-7; it varies with the data's direction against the nearly
-# collinear one), so 20 is within two orders of both and one order above the hardest seed.
-RECURSION_K = 20.0
+# collinear one) on one CPU, up to 5.3 with another BLAS kernel (OpenBLAS Haswell against
+# Sandybridge: 5.3 and 2.3), so 50 is about ten times the hardest measurement.
+RECURSION_K = 50.0
 # Plain lstsq vs RLS with a large prior P0: to first order the prior shifts the estimate by
 # (Phi^T Phi + I / P0)^-1 theta / P0, of norm at most ||theta|| / (P0 lambda_min(Phi^T Phi)); measured
-# 0.67 to 1.0004 of that bound (the excess is rounding over the recursion), so twice the bound.
-PRIOR_BIAS_FACTOR = 2.0
+# 0.67 to 1.0004 of that bound on one CPU, 0.84 to 1.03 with other BLAS kernels (the excess is
+# rounding over the recursion, and it moves with the kernel), so five times the bound.
+PRIOR_BIAS_FACTOR = 5.0
 CONVERGENCE_ATOL = 0.02  # estimate vs true parameters after a long, well-excited, low-noise run
 ELS_ATOL = 0.05  # RELS noise estimate after a long run (statistical)
-P_INVERSE_TOL = 1e-12  # |P info - I| per unit of cond(info) (observed: below 2e-13 on the ill case)
+# |P info - I| per unit of cond(info): measured 2e-13 on the ill case on one CPU, 2.6e-13 and
+# 2.2e-13 with two OpenBLAS kernels on another; about ten times the largest
+P_INVERSE_TOL = 3e-12
 
 
 def recursion_close(x, ref, cond) -> bool:

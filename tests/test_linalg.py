@@ -40,9 +40,9 @@ def orthogonality_tol(m: int) -> float:
 
 # Forward comparison of R and Q against LAPACK on well-conditioned matrices (cond <= 1e4):
 # |R - R_ref| <= R_FORWARD * cond(A) ||A|| and |Q - Q_ref| <= R_FORWARD * cond(A) elementwise, the
-# first-order perturbation bound of the factors (measured at most 0.96 and 1.0 eps cond(A); at
-# cond = 1e4 this is 8.9e-12, below the former fixed 1e-11).
-R_FORWARD = 4 * EPS
+# first-order perturbation bound of the factors (measured at most 0.96 and 1.0 eps cond(A), on two
+# CPUs and two BLAS kernels, the largest at cond near 1); ten times that, at cond = 1e4 2.2e-11.
+R_FORWARD = 10 * EPS
 # Least-squares solution against numpy.linalg.lstsq (cond < 1e6): measured at most 0.021 of these
 # (3.3e-12 absolute, 6.4 eps cond(A) relative), within two orders; the former 1e-10 / 1e-12 were
 # three orders above.

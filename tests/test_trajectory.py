@@ -16,10 +16,11 @@ EPS = np.finfo(float).eps
 def central_difference_bound(h: float, f_max: float, d3_max: float) -> float:
     """Error bound of ``(f(x + h) - f(x - h)) / (2 h)`` against ``f'(x)``.
 
-    Rounding: each value of ``f`` carries a few ``eps |f|`` (10 allowed), divided by ``h``;
+    Rounding: each value of ``f`` carries a few ``eps |f|`` (30 allowed: with 10 the measured
+    quotients reach 0.4 of the bound, so 30 is seven times the measurement), divided by ``h``;
     truncation: ``h^2 / 6 max |f'''|``.
     """
-    return 10.0 * EPS * f_max / h + h**2 / 6.0 * d3_max
+    return 30.0 * EPS * f_max / h + h**2 / 6.0 * d3_max
 
 
 @pytest.fixture(scope="module")
@@ -45,7 +46,7 @@ def test_quintic_boundary_and_derivatives():
     fd1 = (quintic(inner + h)[0] - quintic(inner - h)[0]) / (2 * h)
     fd2 = (quintic(inner + h)[1] - quintic(inner - h)[1]) / (2 * h)
     # Rounding dominates these difference quotients (|s| <= 1, |ds| <= 1.875; the truncation, with
-    # |s'''| <= 60 and |s''''| <= 360, is 1e-11 and 6e-11): bounds 2.2e-9 and 4.2e-9, measured
+    # |s'''| <= 60 and |s''''| <= 360, is 1e-11 and 6e-11): bounds 6.7e-9 and 1.3e-8, measured
     # 9.1e-10 and 6.4e-10 (largest over the grid).
     np.testing.assert_allclose(ds[1:-1], fd1, rtol=0, atol=central_difference_bound(h, 1.0, 60.0))
     np.testing.assert_allclose(dds[1:-1], fd2, rtol=0, atol=central_difference_bound(h, 1.875, 360.0))
