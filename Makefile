@@ -19,15 +19,15 @@ demo: $(STAMP)
 
 # --durations=15: every run (and so CI's log) ends with the 15 slowest tests, to see where the time goes
 test: $(STAMP)
-	$(BIN)/python -m pytest -q --durations=15 -m "not slow and not embedded"
+	$(BIN)/python -m pytest -q -n 2 --dist loadfile --durations=15 -m "not slow and not embedded"
 
 # pytest exits 5 when nothing is collected: that is a failure here (the slow checks went missing)
 test-slow: $(STAMP)
-	$(BIN)/python -m pytest -q --durations=15 -m slow
+	$(BIN)/python -m pytest -q -n 2 --dist loadfile --durations=15 -m slow
 
 # the ARM cross builds and the qemu runs (docs/embedded.md): the toolchains are Debian packages
 test-embedded: $(STAMP)
-	$(BIN)/python -m pytest -q --durations=15 -m embedded
+	$(BIN)/python -m pytest -q -n 2 --dist loadfile --durations=15 -m embedded
 
 bench: $(STAMP)
 	$(BIN)/gpcgen bench model

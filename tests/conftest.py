@@ -88,9 +88,16 @@ def build(tmp_path_factory):
 
     Every build function names its output by content (``controllers.loop.build.build_library``,
     ``controllers.engine.harness.build_harness``), so a library or harness that several test files
-    need is compiled once per session when they all build into this folder.
+    need is compiled once per session when they all build into this folder. With several workers
+    (``pytest -n 2``, pytest-xdist) each has a temporary folder of its own under one parent, and
+    the folder is that parent's, so the workers share what one of them compiled (every build
+    writes under a temporary name and renames into place, so two workers may build the same
+    output at once).
     """
-    return tmp_path_factory.getbasetemp() / "cloop-build"
+    base = tmp_path_factory.getbasetemp()
+    if os.environ.get("PYTEST_XDIST_WORKER"):
+        base = base.parent
+    return base / "cloop-build"
 
 
 _ROBOT_SETUPS: dict = {}

@@ -185,9 +185,9 @@ def test_outputs_have_the_modes_of_the_umask(place, mask):
 
 def test_sigterm_stops_a_run_without_leaving_an_empty_output_folder(tmp_path):
     """A robot run on the numpy backend, stopped by SIGTERM at its first progress line."""
-    env = {**os.environ, BUILD_DIR_VARIABLE: os.environ.get(BUILD_DIR_VARIABLE, str(PROJECT_ROOT / "build"))}
-    build = Path(env[BUILD_DIR_VARIABLE])
-    before = set(os.listdir(build)) if build.is_dir() else set()
+    build = tmp_path / "build"                      # a build folder of its own: nothing else writes there
+    build.mkdir()
+    env = {**os.environ, BUILD_DIR_VARIABLE: str(build)}
     out = tmp_path / "out" / "run"
     proc = subprocess.Popen([sys.executable, "-c", "import cli; cli.main()", "reproduce", "robot-s-curve",
                              "--backend", "python", "--out", str(out)], cwd=str(PROJECT_ROOT), env=env,
@@ -204,6 +204,6 @@ def test_sigterm_stops_a_run_without_leaving_an_empty_output_folder(tmp_path):
             proc.kill()
     assert rc == 1 and "aborted" in rest, (rc, rest)
     assert not (tmp_path / "out").exists()
-    if build.is_dir():                       # nothing half-made left in the build folder either
-        new = set(os.listdir(build)) - before
-        assert not {n for n in new if n.startswith(".")}, new
+    # nothing half-made left in the build folder either: no temporary file or folder anywhere
+    left = [os.path.join(r, n) for r, dirs, files in os.walk(build) for n in (*dirs, *files) if n.startswith(".")]
+    assert not left, left
