@@ -16,6 +16,23 @@ from controllers.export.case import ExportCase, choose
 __all__ = ["lti_case", "robot_case"]
 
 
+def _settings_entries(entries: dict, settings) -> dict:
+    """The harness entries of a case without ``solver``: the folder sets the solver from the settings.
+
+    The harness takes a solver other than the condensed one as an entry; the exported folder
+    writes ``settings.gpc_solver`` as ``GPCGEN_CONFIG_SOLVER`` (``controller_config.h``, set as
+    ``dims->solver`` in ``controller_config.c``), so the example runs that solver without the entry.
+    """
+    from controllers.loop.model import LOOP_SOLVERS
+
+    if "solver" not in entries:
+        return entries
+    given = LOOP_SOLVERS[int(round(float(entries["solver"].ravel()[0])))]
+    if given != settings.solver:  # the entry is written from these settings; anything else is a bug
+        raise AssertionError(f"harness solver entry {given!r} is not the settings' {settings.solver!r}")
+    return {k: v for k, v in entries.items() if k != "solver"}
+
+
 def lti_case(spec, controller: str | None, build_dir: Path) -> ExportCase:
     """One run of an LTI scenario, named ``<controller>-<observer>-<case>`` as in its summary.
 
@@ -37,7 +54,7 @@ def lti_case(spec, controller: str | None, build_dir: Path) -> ExportCase:
     model = scenario_model(spec, build_dir)
     plant, _, plant_C = scenario_plant(spec, build_dir)
     loop = scenario_settings(spec, model, settings, observer)
-    entries = scenario_case_config(spec, model, loop, case, plant_C)
+    entries = _settings_entries(scenario_case_config(spec, model, loop, case, plant_C), loop)
     about = (f"{settings.algorithm} GPC '{settings.name}' with the {observer} observer, disturbance case "
              f"'{case.name}'")
     return ExportCase(scenario=spec.name, file=str(spec.file), kind="lti", name=name, model=model, settings=loop,
@@ -62,6 +79,7 @@ def robot_case(spec, controller: str | None, build_dir: Path) -> ExportCase:
     gname = name.removeprefix("gpc-")
     prep = prepare(spec)
     model, settings, plant, _, entries = harness_inputs(prep, gname)
+    entries = _settings_entries(entries, settings)
     g = spec.gpc[gname]
     about = (f"incremental GPC on the {g.model} model of {prep.model.name} ({g.observer} observer), plant "
              f"{prep.plant.name}")

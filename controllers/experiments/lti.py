@@ -83,7 +83,7 @@ def build_controller(scenario: Scenario, settings: ControllerSettings):
     try:
         gpc = GPC(
             A, B, C, N=settings.N, Nu=settings.Nu, N0=settings.N0, Qy=settings.Qy, Qu=settings.lam,
-            incremental=settings.incremental,
+            incremental=settings.incremental, solver=settings.solver,
             **({} if settings.constraints is None else settings.constraints.gpc_kwargs()),
         )
     except GPCError as exc:
@@ -274,7 +274,8 @@ def _summary(scenario: Scenario, designs: dict, runs: list[RunResult]) -> dict:
         "samples": scenario.samples,
         "preview": scenario.preview,
         "controllers": {
-            c.name: {"algorithm": c.algorithm, "N": c.N, "Nu": c.Nu, "N0": c.N0, "lambda": c.lam, "Qy": c.Qy.tolist()}
+            c.name: {"algorithm": c.algorithm, "N": c.N, "Nu": c.Nu, "N0": c.N0, "lambda": c.lam, "Qy": c.Qy.tolist(),
+                     "solver": c.solver}
             for c in scenario.controllers
         },
         "cases": {

@@ -52,7 +52,7 @@ def scenario_settings(scenario, spec: ModelSpec, settings, observer: str, kalman
     initial factor iterated from ``S = 0`` at create with the scenario's ``tol`` and ``max_iter``
     (the steady state of :func:`controllers.engine.control.kalman_design`), and ``kalman_sweeps`` per
     sample from it (0: keep the gain of that factor, as the Python backend does for a fixed model); the bounds
-    of its ``[controller.constraints]`` table when it has one.
+    of its ``[controller.constraints]`` table when it has one; its ``solver``.
     """
     k = scenario.kalman
     noise = np.concatenate([k.state_noise, k.input_noise]) if settings.incremental else k.state_noise
@@ -60,7 +60,7 @@ def scenario_settings(scenario, spec: ModelSpec, settings, observer: str, kalman
     loop = LoopSettings.make(spec, N=settings.N, Nu=settings.Nu, N0=settings.N0, incremental=settings.incremental,
                              Ts=scenario.Ts, observer=observer, Qy=settings.Qy, Qu=settings.lam, Sq=np.diag(noise),
                              Sr=np.diag(k.measurement_noise), kalman_sweeps=kalman_sweeps, kalman_max_iter=k.max_iter,
-                             kalman_tol=k.tol, **({} if c is None else c.make_kwargs()))
+                             kalman_tol=k.tol, solver=settings.solver, **({} if c is None else c.make_kwargs()))
     return loop if c is None else c.loop_settings(loop)
 
 

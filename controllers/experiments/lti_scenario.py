@@ -54,6 +54,7 @@ File format (every key is checked; an unknown key, a wrong type or an inconsiste
     N0 = 0                        # optional, default 0
     lambda = 0.01                 # square-root input weight Qu = lambda (penalty lambda^2)
     Qy = 1.0                      # optional square-root output weight, scalar or per output
+    solver = "condensed"          # optional (default "condensed"): "condensed", "riccati" or "auto"
     [controller.constraints]      # optional: the constrained GPC (controllers.experiments.constraints_table)
     u_min = -1.0                  # hard input bounds, one number or one per input; inf / -inf: none
     u_max = 1.0
@@ -87,8 +88,9 @@ import numpy as np
 from modelgen.tomltable import ScenarioError, TomlTable, typename
 
 from controllers.experiments.constraints_table import Constraints, read_constraints
-from controllers.experiments.scenario_file import (check_horizon, check_kind, check_log_size, check_samples, check_signal,
-                                                   read_c_int, read_name, read_scenario_file)
+from controllers.experiments.scenario_file import (DEFAULT_SOLVER, check_horizon, check_kind, check_log_size,
+                                                   check_samples, check_signal, read_c_int, read_name,
+                                                   read_scenario_file, read_solver)
 
 __all__ = [
     "ScenarioError",
@@ -183,6 +185,7 @@ class ControllerSettings:
     lam: float
     Qy: np.ndarray  # (ny,)
     constraints: Constraints | None = None  # the [controller.constraints] table, None without one
+    solver: str = DEFAULT_SOLVER  # "condensed", "riccati" or "auto" (controllers.experiments.scenario_file.SOLVERS)
 
     @property
     def incremental(self) -> bool:
@@ -357,13 +360,14 @@ def parse_scenario(data: dict, file: str | Path = "<scenario>") -> Scenario:
             raise c.error("N0", f"expected an initial insensitivity 0 <= N0 < N = {N}, got {N0}")
         lam = c.number("lambda", nonnegative=True)
         Qy = c.vector("Qy", ny, default=1.0, what=" (one per output)", nonnegative=True)
+        solver = read_solver(c)
         ct = c.table("constraints", default=None)
         constraints = None if ct is None else read_constraints(ct, nu, model.nx, ny)
         c.done()
         if any(x.name == cname for x in controllers):
             raise c.error("name", f"expected a name not used by another controller, got {cname!r}")
         controllers.append(ControllerSettings(name=cname, algorithm=algorithm, N=N, Nu=Nu, N0=N0, lam=lam, Qy=Qy,
-                                              constraints=constraints))
+                                              constraints=constraints, solver=solver))
     if any(c.incremental for c in controllers) and not np.any(kalman.input_noise > 0):
         raise k.error(
             "input_noise",

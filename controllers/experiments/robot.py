@@ -70,7 +70,7 @@ CONTROLLERS = report.CONTROLLERS
 
 def loop_settings(prep: Prepared, name: str, spec):
     """:class:`controllers.loop.model.LoopSettings` of the GPC ``[gpc.<name>]`` (on its model,
-    "mechanical" or "global", with its resolved constraints when it has them).
+    "mechanical" or "global", with its resolved constraints when it has them, and its ``solver``).
 
     Noise model of the augmented state ``[X; u(k-1)]``: :func:`controllers.robot.noise.robot_process_noise`
     at the start pose with ``kalman.state_noise`` = (position, velocity) standard deviations, none
@@ -98,7 +98,8 @@ def loop_settings(prep: Prepared, name: str, spec):
                              Qy=np.diag(g.Qy[:i]), Qu=g.lam, G=G, Sq=Sq,
                              Sr=np.diag(sc.kalman_measurement_noise[:i]), x0=x0, u0=np.zeros(m),
                              kalman_sweeps=g.kalman_sweeps, kalman_tol=sc.kalman_tol,
-                             kalman_max_iter=sc.kalman_max_iter, **({} if cons is None else cons.make_kwargs()))
+                             kalman_max_iter=sc.kalman_max_iter, solver=g.solver,
+                             **({} if cons is None else cons.make_kwargs()))
     return settings if cons is None else cons.loop_settings(settings)
 
 

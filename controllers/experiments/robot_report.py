@@ -305,7 +305,8 @@ def summary(prep, backend: str, runs: dict, pid_gains) -> dict:
     from controllers.experiments.limits_report import gpc_extra, limits_summary
 
     gp = {k: {"N": g.N, "Nu": g.Nu, "N0": g.N0, "Qy": list(g.Qy), "lambda": g.lam, "observer": g.observer,
-              "kalman_sweeps": g.kalman_sweeps, "algorithm": "incremental", **gpc_extra(prep, k)}
+              "kalman_sweeps": g.kalman_sweeps, "algorithm": "incremental", "solver": g.solver,
+              **gpc_extra(prep, k)}
           for k, g in sc.gpc.items()}
     out = {
         "scenario": sc.name,

@@ -12,7 +12,8 @@ format with an example: ``docs/scenarios.md``)::
     [kalman]     state_noise = [position, velocity], input_noise = [Fx, Fy, Mphi], measurement_noise, tol, max_iter
     [gpc.<name>] ...  N, Nu, N0, Qy = [x, y, phi], lambda, observer, kalman_sweeps,
                       model = "mechanical" | "global" (default: <name> when it is one of them),
-                      clip = "max_voltage" (optional, global model)
+                      clip = "max_voltage" (optional, global model),
+                      solver = "condensed" | "riccati" | "auto" (optional, default "condensed")
     [gpc.<name>.constraints]  u_min, u_max, du_min, du_max, z = "current", z_min, z_max,
                       soft_weight, max_iter (optional; controllers.experiments.constraints_table)
 
@@ -46,8 +47,9 @@ import numpy as np
 from controllers.robot.trajectory import SCurve, TrajectoryError
 from modelgen.tomltable import REQUIRED, ScenarioError, TomlTable
 
-from controllers.experiments.scenario_file import (SCENARIO_DIR, check_horizon, check_kind, check_samples, read_c_int,
-                                                   read_name, read_scenario_file)
+from controllers.experiments.scenario_file import (DEFAULT_SOLVER, SCENARIO_DIR, check_horizon, check_kind,
+                                                   check_samples, read_c_int, read_name, read_scenario_file,
+                                                   read_solver)
 
 __all__ = ["KIND", "MODELS", "RobotExperimentError", "GPCSettings", "drive_limits", "current_selector",
            "resolve_constraints", "resolve_clip", "RobotScenario", "Prepared", "parse_robot_scenario",
@@ -72,7 +74,8 @@ class GPCSettings:
     ``Qy`` (ny,) per-output square-root weights (1/m, 1/m, 1/rad); ``lam`` the square-root input
     weight (``lambda``, on the increments of the incremental algorithm; 1/Nm or 1/V); ``model``
     "mechanical" or "global"; ``clip`` None or "max_voltage"; ``constraints`` None or the table's
-    entries as read (``{key: entries}``, names unresolved: :func:`resolve_constraints`).
+    entries as read (``{key: entries}``, names unresolved: :func:`resolve_constraints`); ``solver``
+    the loop's GPC solver, "condensed", "riccati" or "auto" (``LoopSettings.solver``).
     """
 
     N: int
@@ -85,6 +88,7 @@ class GPCSettings:
     model: str = ""
     clip: str | None = None
     constraints: dict | None = None
+    solver: str = DEFAULT_SOLVER
 
     @property
     def plain(self) -> bool:
@@ -275,7 +279,7 @@ def parse_robot_scenario(data: dict, file: str | Path = "<scenario>") -> RobotSc
                                      observer=g.string("observer", choices=("predictor", "corrector-predictor")),
                                      kalman_sweeps=read_c_int(g, "kalman_sweeps", "updates per sample",
                                                               default=REQUIRED, minimum=0),
-                                     model=model, clip=clip, constraints=cons)
+                                     model=model, clip=clip, constraints=cons, solver=read_solver(g))
             g.done()
         gt.done()
         top.done()

@@ -18,12 +18,14 @@ from pathlib import Path
 
 import numpy as np
 
+from controllers.loop.model import LOOP_SOLVERS
 from modelgen.names import name_problem
 from modelgen.tomltable import ScenarioError, TomlTable, read_toml, typename
 
 __all__ = ["KINDS", "SCENARIO_DIR", "MAX_SAMPLES", "MAX_HORIZON", "MAX_LOG_BYTES", "C_INT_MAX", "shipped_scenarios",
            "scenario_path", "resolve_scenario", "file_kind", "check_kind", "read_scenario_file", "read_name",
-           "check_samples", "check_horizon", "check_log_size", "read_c_int", "MAX_SIGNAL", "check_signal"]
+           "check_samples", "check_horizon", "check_log_size", "read_c_int", "MAX_SIGNAL", "check_signal", "SOLVERS",
+           "DEFAULT_SOLVER", "read_solver"]
 
 #: The longest run a scenario may ask for (samples): 2.8 hours at 1 kHz.
 MAX_SAMPLES = 10_000_000
@@ -40,6 +42,13 @@ C_INT_MAX = 2**31 - 1
 #: double holds 1.8e308, its square root 1.3e154): a setpoint of 1e300 would give NaN on one backend
 #: and numpy's overflow warnings on the other.
 MAX_SIGNAL = 1e12
+
+#: The GPC solvers a controller entry may choose (``solver``): the compiled loop's, which are also
+#: the numpy GPC's (:data:`controllers.gpc.riccati.GPC_SOLVERS`).
+SOLVERS = LOOP_SOLVERS
+#: The solver of an entry without ``solver``: the condensed one, which every shipped scenario's
+#: results were made with.
+DEFAULT_SOLVER = "condensed"
 
 #: The scenario kinds, in the order the documentation lists them.
 KINDS = ("lti", "robot", "mapc")
@@ -167,6 +176,16 @@ def read_c_int(table: TomlTable, key: str, units: str, default=None, minimum: in
         raise table.error(key, f"expected at most {C_INT_MAX:,} {units} (the C loop keeps it in an int), "
                                f"got {value:,}")
     return value
+
+
+def read_solver(table: TomlTable) -> str:
+    """The optional key ``solver`` of a GPC entry: one of :data:`SOLVERS`, default :data:`DEFAULT_SOLVER`.
+
+    ``"condensed"`` (the condensed criterion, bounds by the dual active set), ``"riccati"`` (the
+    stage-wise Riccati recursion, bounds by the interior-point method) or ``"auto"`` (the one the
+    implementation that runs predicts faster for the entry's sizes); docs/solvers.md.
+    """
+    return table.string("solver", default=DEFAULT_SOLVER, choices=SOLVERS)
 
 
 def check_signal(table: TomlTable, key: str, values, what: str = "a setpoint"):
