@@ -1,5 +1,6 @@
-"""The GPC solver chosen in a scenario file (``solver``, LTI and robot kinds), through the command line:
-accepted, refused in one line, reaching both backends and ``gpcgen export``.
+"""Two things a new user trips over, through the command line: the GPC solver chosen in a scenario
+file (``solver``, LTI and robot kinds, both backends and ``gpcgen export``), and the LTI kind's
+progress lines on stderr (both backends, the robot kind's format).
 """
 
 from __future__ import annotations
@@ -194,3 +195,33 @@ def test_robot_export_case_carries_the_solver(tmp_path):
     case = robot_case(parse_robot_scenario(data, ROBOT_FILE), "gpc-global", tmp_path)
     assert case.settings.solver == case.settings.gpc_solver == "riccati"
     assert "solver" not in case.entries  # the folder writes it from the settings (GPCGEN_CONFIG_SOLVER)
+
+
+# -- LTI progress on stderr ----------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("backend", ["python", "c"])
+def test_lti_progress_lines_on_stderr(backend, tmp_path, monkeypatch):
+    import controllers.engine.simulate as engine
+
+    monkeypatch.setattr(engine, "PROGRESS_AFTER_S", 0.0)  # report these short runs as a long scenario's
+    res = CliRunner().invoke(cli.main, ["reproduce", "siso-offset", "--backend", backend, "--out", str(tmp_path)])
+    assert res.exit_code == 0, res.output
+    lines = [line for line in res.stderr.splitlines() if " % (" in line]
+    runs = [f"{c}-{o}-{case}" for case in ("input", "output") for c in ("absolute", "incremental")
+            for o in ("predictor", "corrector-predictor")]
+    for name in runs:  # every run ends with its 100 % line, once, in the robot kind's format
+        assert lines.count(f"{name}: 100 % (401/401 samples)") == 1, lines
+    assert all(re.fullmatch(r"[\w-]+: +\d+ % \(\d+/401 samples\)", line) for line in lines), lines
+    if backend == "python":  # the engine's lines about every 10 % of each run
+        assert "absolute-predictor-input:  19 % (80/401 samples)" in lines
+    assert " % (" not in res.stdout  # progress goes to stderr only
+
+
+def test_lti_progress_stays_quiet_on_a_quick_scenario(tmp_path, monkeypatch):
+    import controllers.engine.simulate as engine
+
+    monkeypatch.setattr(engine, "PROGRESS_AFTER_S", 3600.0)
+    res = CliRunner().invoke(cli.main, ["reproduce", "siso-offset", "--backend", "python", "--out", str(tmp_path)])
+    assert res.exit_code == 0, res.output
+    assert " % (" not in res.stderr

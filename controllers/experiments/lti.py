@@ -19,6 +19,7 @@ Outputs in the output folder (``out/<scenario>/`` by default):
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -33,6 +34,7 @@ from controllers.engine.simulate import simulate
 from controllers.gpc.controller import GPC, GPCError
 from controllers.estimation.kalman import KalmanError
 
+from controllers.experiments.lti_c import report_run_end
 from controllers.experiments.lti_scenario import Case, ControllerSettings, Scenario, ScenarioError, load_scenario
 
 __all__ = ["BACKENDS", "RunResult", "ScenarioResult", "run_scenario", "format_table", "build_controller",
@@ -181,7 +183,11 @@ def run_scenario(scenario: Scenario, out_dir: str | Path | None = None, figures:
         C backend: Kalman updates per sample (0 keeps the gain of the initial factor made at create,
         as the numpy reference keeps its steady-state gain).
     progress : callable ``str -> None``, optional
-        Progress lines of long runs.
+        Progress lines in the format of the robot kind's (:class:`controllers.engine.simulate.Progress`):
+        once the scenario's runs have taken a few seconds, ``<run name>: 100 % (401/401 samples)``
+        as each run ends, on both backends; a run that itself takes a few seconds also reports
+        about every 10 % on the ``python`` backend (``<run name>:  20 % (81/401 samples)``; the
+        ``c`` harness runs a whole run in one call).
 
     Returns
     -------
@@ -190,6 +196,7 @@ def run_scenario(scenario: Scenario, out_dir: str | Path | None = None, figures:
     """
     if backend not in BACKENDS:
         raise ScenarioError(scenario.file, "(backend)", f"expected one of {', '.join(BACKENDS)}, got {backend!r}")
+    started = time.perf_counter()
     designs = {c.name: build_controller(scenario, c) for c in scenario.controllers}  # refusals before any file
     out = Path(out_dir) if out_dir is not None else None
     if out is not None:
@@ -197,15 +204,24 @@ def run_scenario(scenario: Scenario, out_dir: str | Path | None = None, figures:
     if backend == "c":
         from controllers.experiments.lti_c import run_logs_c
 
-        logs = run_logs_c(scenario, build_dir=build_dir, kalman_sweeps=kalman_sweeps)
+        logs = run_logs_c(scenario, build_dir=build_dir, kalman_sweeps=kalman_sweeps, progress=progress,
+                          started=started)
     else:
         logs = {}
         for settings, structure, case in scenario.runs():
             gpc, gain = designs[settings.name]
             name = f"{settings.name}-{structure}-{case.name}"
+            said: list[str] = []  # the lines this run gave (a long run reports every 10 %)
+
+            def relay(line: str) -> None:
+                said.append(line)
+                progress(line)
+
             logs[name] = simulate(case_plant(scenario, case), observed_gpc(gpc, structure, gain, settings),
                                   lambda k: scenario.reference.at(k * scenario.Ts, scenario.Ts), scenario.samples,
-                                  preview=scenario.preview, progress=progress, label=name)
+                                  preview=scenario.preview, progress=None if progress is None else relay,
+                                  label=name)
+            report_run_end(progress, name, scenario.samples, started, said=bool(said) and " 100 % (" in said[-1])
     runs: list[RunResult] = []
     for settings, structure, case in scenario.runs():
         name = f"{settings.name}-{structure}-{case.name}"

@@ -8,6 +8,7 @@ function of the scenario's plant; everything it is given here is what the Python
 from __future__ import annotations
 
 import tempfile
+import time
 from pathlib import Path
 
 import numpy as np
@@ -15,12 +16,14 @@ import numpy as np
 from controllers.loop.build import default_build_dir
 from controllers.engine.harness import build_harness, first_sample_at, harness_config, log_from_result, lti_plant, run_harness
 from controllers.engine.plants import discretise_system
+from controllers.engine import simulate as simulate_module
+from controllers.engine.simulate import Progress
 from controllers.loop.model import LoopSettings, ModelSpec, lti_model
 
 from controllers.experiments.lti_scenario import ScenarioError
 
 __all__ = ["c_name", "ensure_dir", "scenario_model", "scenario_settings", "scenario_reference", "scenario_plant",
-           "scenario_noise", "scenario_case_config", "run_logs_c"]
+           "scenario_noise", "scenario_case_config", "report_run_end", "run_logs_c"]
 
 
 def ensure_dir(path: Path) -> Path:
@@ -95,18 +98,38 @@ def scenario_case_config(scenario, spec: ModelSpec, loop_settings: LoopSettings,
                           noise=scenario_noise(scenario), dist_input=dist_in, dist_output=dist_out)
 
 
-def run_logs_c(scenario, build_dir: Path | None = None, kalman_sweeps: int = 0) -> dict:
+def report_run_end(progress, name: str, samples: int, started: float, said: bool = False) -> None:
+    """The progress line of an LTI run that has ended: ``<name>: 100 % (<samples>/<samples> samples)``.
+
+    The format is :class:`controllers.engine.simulate.Progress`'s (the robot kind's lines); it is
+    given once the scenario's runs have taken its quiet period (``PROGRESS_AFTER_S``, read at the
+    call) since ``started``, so that a scenario of many short runs reports as a long run does.
+    ``said``: the run has already given that line (a long run of the Python backend).
+    """
+    if progress is None or said or time.perf_counter() - started < simulate_module.PROGRESS_AFTER_S:
+        return
+    Progress(progress, name, samples, after=0.0)(samples - 1)
+
+
+def run_logs_c(scenario, build_dir: Path | None = None, kalman_sweeps: int = 0, progress=None,
+               started: float | None = None) -> dict:
     """Every (controller, observer, case) of an LTI scenario on the C harness: ``{run name: SimulationLog}``.
 
     The plant (the scenario's, discretised by :func:`controllers.engine.plants.discretise_system`),
     its noise (the draws of ``LTIPlant``) and disturbances are those of the Python backend, so the
     logs agree with it to rounding. The C loop repeats the Python Kalman design when it is created.
 
+    ``progress`` (``str -> None``) gets the line of :func:`report_run_end` when each run ends
+    (the harness runs a whole run in one call), once the scenario has run for the quiet period
+    of :class:`controllers.engine.simulate.Progress` since ``started`` (a ``time.perf_counter()``
+    reading; default: the call).
+
     Raises
     ------
     ScenarioError
         When the harness reports a failed step.
     """
+    started = time.perf_counter() if started is None else started
     build = Path(build_dir) if build_dir is not None else default_build_dir()
     spec = scenario_model(scenario, build / "lti")
     plant, plant_src, plant_C = scenario_plant(scenario, build / "lti")
@@ -122,4 +145,5 @@ def run_logs_c(scenario, build_dir: Path | None = None, kalman_sweeps: int = 0) 
                 raise ScenarioError(scenario.file, f"controller {settings.name!r}",
                                     f"the C loop failed in run {name}: {res.stderr.strip()}")
             logs[name] = log_from_result(res)
+            report_run_end(progress, name, scenario.samples, started)
     return logs
