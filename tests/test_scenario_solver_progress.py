@@ -1,6 +1,6 @@
-"""Two things a new user trips over, through the command line: the GPC solver chosen in a scenario
-file (``solver``, LTI and robot kinds, both backends and ``gpcgen export``), and the LTI kind's
-progress lines on stderr (both backends, the robot kind's format).
+"""Three things a new user trips over, through the command line: the GPC solver chosen in a scenario
+file (``solver``, LTI and robot kinds, both backends and ``gpcgen export``), the LTI kind's progress
+lines on stderr (both backends, the robot kind's format), and the title of a ``--robot`` run.
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ import cli
 from controllers.experiments import lti
 from controllers.experiments.lti_c import scenario_model, scenario_settings
 from controllers.experiments.lti_scenario import parse_scenario
-from controllers.experiments.robot_scenario import parse_robot_scenario
+from controllers.experiments.robot_scenario import parse_robot_scenario, robot_title, with_robot
 from controllers.experiments.scenario_file import DEFAULT_SOLVER, SCENARIO_DIR, SOLVERS
 from controllers.gpc.riccati import GPC_SOLVERS
 from controllers.loop.model import LOOP_SOLVERS
@@ -225,3 +225,35 @@ def test_lti_progress_stays_quiet_on_a_quick_scenario(tmp_path, monkeypatch):
     res = CliRunner().invoke(cli.main, ["reproduce", "siso-offset", "--backend", "python", "--out", str(tmp_path)])
     assert res.exit_code == 0, res.output
     assert " % (" not in res.stderr
+
+
+# -- the title of a --robot run --------------------------------------------------------------------------
+
+
+def test_robot_title_replaces_the_scenarios_robots_by_whole_words():
+    names = ("platform-4rrr", "platform-4rrr-mismatch")
+    assert robot_title("platform-4rrr on an S-curve", names, "fivebar") == "fivebar on an S-curve"
+    assert robot_title("plant platform-4rrr-mismatch, model platform-4rrr.", names, "fivebar") == \
+        "plant fivebar, model fivebar."
+    assert robot_title("platform-4rrrx on an S-curve", names, "fivebar") == "platform-4rrrx on an S-curve (on fivebar)"
+    assert robot_title("an S-curve", names, "my-scara") == "an S-curve (on my-scara)"
+
+
+def test_with_robot_titles_the_scenario_with_that_robot():
+    sc = parse_robot_scenario(tomllib.loads(ROBOT_FILE.read_text()), ROBOT_FILE)
+    assert "platform-4rrr" in sc.title
+    moved = with_robot(sc, "fivebar")
+    assert moved.title == sc.title.replace("platform-4rrr", "fivebar") and "platform-4rrr" not in moved.title
+
+
+def test_robot_option_run_is_titled_with_the_robot_run(tmp_path):
+    path = tmp_path / "short.toml"
+    path.write_text(_short_robot_text(), encoding="utf-8")
+    out = tmp_path / "o"
+    res = CliRunner().invoke(cli.main, ["simulate", str(path), "--robot", "fivebar", "--backend", "python",
+                                        "--out", str(out)])
+    assert res.exit_code == 0, res.output
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["robot"] == summary["plant"] == "fivebar"
+    assert summary["title"].startswith("Paper 001: fivebar on an S-curve") and "4rrr" not in summary["title"]
+    assert f"{summary['title']}  (Ts = 0.001 s, 100 samples, backend python)" in res.stdout.splitlines()

@@ -53,7 +53,7 @@ from controllers.experiments.scenario_file import (DEFAULT_SOLVER, SCENARIO_DIR,
 
 __all__ = ["KIND", "MODELS", "RobotExperimentError", "GPCSettings", "drive_limits", "current_selector",
            "resolve_constraints", "resolve_clip", "RobotScenario", "Prepared", "parse_robot_scenario",
-           "load_robot_scenario", "prepare", "fit_trajectory", "with_robot", "FIT_MARGIN", "MIN_SCALE"]
+           "load_robot_scenario", "prepare", "fit_trajectory", "with_robot", "robot_title", "FIT_MARGIN", "MIN_SCALE"]
 
 #: The scenario kind this module reads.
 KIND = "robot"
@@ -438,7 +438,41 @@ def with_robot(sc: RobotScenario, robot: str) -> RobotScenario:
         raise RobotExperimentError(sc.file, "--robot", str(exc)) from None
     traj = fit_trajectory(sc, model)
     return dataclasses.replace(sc, robot=str(robot), plant=str(robot), trajectory=traj,
+                               title=robot_title(sc.title, _robot_names(sc), model.name),
                                notes=(*sc.notes, f"run on {model.name}: {fit_note(sc.trajectory, traj)}"))
+
+
+def _robot_names(sc: RobotScenario) -> tuple[str, ...]:
+    """The names a title may call the scenario's own robots by: ``scenario.robot`` and
+    ``scenario.plant`` as written (a shipped name) and the robot files' ``name``."""
+    from modelgen.description import load_description
+    from modelgen.errors import GpcgenError
+
+    names = []
+    for given in (sc.robot, sc.plant):
+        names.append(Path(given).stem)
+        try:
+            names.append(load_description(given).name)
+        except (GpcgenError, OSError):  # a file that no longer reads: its file name alone
+            pass
+    return tuple(dict.fromkeys(n for n in names if n))
+
+
+def robot_title(title: str, names, robot: str) -> str:
+    """``title`` on ``robot``: each of ``names`` (the scenario's robots) that it mentions as a whole word
+    replaced by ``robot``; a title that mentions none of them gets `` (on <robot>)``.
+
+    The longest names are replaced first, so that ``platform-4rrr-mismatch`` is not read as
+    ``platform-4rrr`` followed by ``-mismatch``.
+    """
+    import re
+
+    out, hit = title, False
+    for name in sorted(set(names), key=len, reverse=True):
+        pattern = re.compile(rf"(?<![\w-]){re.escape(name)}(?![\w-])")
+        out, n = pattern.subn(robot, out)
+        hit = hit or n > 0
+    return out if hit else f"{title} (on {robot})"
 
 
 def fit_note(original: SCurve, fitted: SCurve) -> str:
