@@ -615,8 +615,9 @@ static gpcgen_real hard_forces(gpcgen_ipm *ip)
 }
 
 /* The merit of the point: the largest of the scaled primal residual r_p = G v + t - h (into rp),
- * the dual residual grad Phi + G^T lambda over max |G_j|^T |lambda_j| and the complementarity. */
-static gpcgen_real merit_of(gpcgen_ipm *ip, const gpcgen_ric *r)
+ * the dual residual grad Phi + G^T lambda over max |G_j|^T |lambda_j| and the complementarity;
+ * into *pc the larger of the primal residual and the complementarity alone. */
+static gpcgen_real merit_of(gpcgen_ipm *ip, const gpcgen_ric *r, gpcgen_real *pc)
 {
     const int m = ip->m, nv = ip->Nu * ip->nu;
     gpcgen_real pmax = GG_R(0.0), dmax = GG_R(0.0), cmax = GG_R(0.0), dscale, gmax;
@@ -644,6 +645,7 @@ static gpcgen_real merit_of(gpcgen_ipm *ip, const gpcgen_ric *r)
     for (i = 0; i < nv; ++i) {
         dmax = maxr(dmax, GG_FABS(ip->gv[i]));
     }
+    *pc = maxr(pmax, cmax);
     return maxr(maxr(pmax, dmax / (GG_R(1.0) + dscale)), cmax);
 }
 
@@ -772,7 +774,7 @@ gpcgen_qp_status gpcgen_ipm_solve(gpcgen_ipm *ip, const gpcgen_ipm_problem *pb, 
     const int nu = ip->nu, nx = ip->nx, Nu = ip->Nu;
     const int nv = Nu * nu, max_iter = pb->max_iter;
     gpcgen_qp_status status = GPCGEN_QP_MAX_ITER;
-    gpcgen_real best = GG_INF;
+    gpcgen_real best = GG_INF, pc;
     int m, i, it, best_it = 0, stalled = 0;
     const gpcgen_real *xu0;
 
@@ -807,8 +809,9 @@ gpcgen_qp_status gpcgen_ipm_solve(gpcgen_ipm *ip, const gpcgen_ipm_problem *pb, 
         return GPCGEN_QP_MAX_ITER;
     }
     for (it = 1; it <= max_iter; ++it) {
-        const gpcgen_real merit = merit_of(ip, pb->r);
-        if (!isfinite(merit)) {
+        const gpcgen_real merit = merit_of(ip, pb->r, &pc);
+        if (!isfinite(merit)) { /* the barrier weights overflowed: the best iterate, if any */
+            stalled = best < GG_INF;
             break;
         }
         if (merit <= GG_R(GG_IPM_TOL)) {
@@ -823,6 +826,12 @@ gpcgen_qp_status gpcgen_ipm_solve(gpcgen_ipm *ip, const gpcgen_ipm_problem *pb, 
         } else if (best <= GG_R(GG_IPM_TOL_STALL)) { /* rounding stops the progress: the best iterate */
             stalled = 1;
             status = GPCGEN_QP_OPTIMAL;
+            break;
+        } else if (pc <= GG_R(GG_IPM_TOL)) {
+            /* only the dual residual is left, above TOL_STALL, and it stopped falling: the rounding
+             * of the gradient over a long horizon; the iterations would only shrink t and grow the
+             * weights lambda / t until they overflow. The best iterate, not solved to TOL_STALL. */
+            stalled = 1;
             break;
         }
         if (iterate(ip, pb, xu0)) {

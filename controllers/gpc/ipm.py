@@ -32,7 +32,11 @@ d)`` (by an adjoint pass over the stages), and complementarity row by row, eithe
 ``t_i <= TOL (1 + |h_i|)`` (the bound holds with equality to that accuracy) or ``lambda_i <= TOL
 (1 + d)`` (its force is negligible). When these measures stop falling after reaching
 :data:`TOL_STALL` (the barrier weights ``lambda / t`` grow to where rounding dominates), the best
-iterate is returned. The iteration cap ``max_iter`` of the controller counts iterations here.
+iterate is returned. When they stop falling above it while the primal residual and the
+complementarity are below ``TOL`` (only the dual residual is left: over a long horizon the rounding
+of the gradient's adjoint sum, docs/solvers.md section 5), or when they are not finite, the best
+iterate is returned with the status ``"max_iter"``: further iterations would only grow the barrier
+weights until they overflow. The iteration cap ``max_iter`` of the controller counts iterations here.
 
 Statuses: ``"optimal"`` or ``"max_iter"``. ``"infeasible"`` cannot occur: the soft bounds always
 have a feasible slack, and once the first step's input is reachable (checked before, as by the
@@ -284,8 +288,13 @@ def solve_bounded(p, arrays, warm, model, L, e, x0, X, base, given, z_offset, v_
         gx = Gc.values(v, xs)
         rp = gx + t - h
         rd, dscale = _gradient(model, Lo, eo, Gc, Gc.split(lam), v, xs)
-        merit = max(float(np.max(np.abs(rp) / (1.0 + np.abs(h)))), float(np.max(np.abs(rd))) / (1.0 + dscale),
-                    float(np.max(np.minimum(t / (1.0 + np.abs(h)), lam / (1.0 + dscale)))))
+        pc = max(float(np.max(np.abs(rp) / (1.0 + np.abs(h)))),
+                 float(np.max(np.minimum(t / (1.0 + np.abs(h)), lam / (1.0 + dscale)))))
+        merit = max(pc, float(np.max(np.abs(rd))) / (1.0 + dscale))
+        if not np.isfinite(merit):  # the barrier weights overflowed: the best iterate, if any
+            if np.isfinite(best[0]):
+                _, v, xs, t, lam, it = best
+            break
         if merit <= TOL:
             status, it = "optimal", it - 1
             break
@@ -294,6 +303,12 @@ def solve_bounded(p, arrays, warm, model, L, e, x0, X, base, given, z_offset, v_
         elif best[0] <= TOL_STALL:  # rounding stops the progress: the best iterate is the answer
             _, v, xs, t, lam, it = best
             status = "optimal"
+            break
+        elif pc <= TOL:
+            # only the dual residual is left, above TOL_STALL, and it stopped falling (the rounding
+            # of the gradient over a long horizon): the iterations would only shrink t and grow the
+            # weights lambda / t until they overflow. The best iterate, not solved to TOL_STALL.
+            _, v, xs, t, lam, it = best
             break
         mu = float(t @ lam) / m
         newton = _newton(model, Lo, eo, Gc, lam / t, v, xs)
