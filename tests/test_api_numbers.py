@@ -304,3 +304,36 @@ def test_the_c_loop_refuses_the_same(c_lti, key, override, model_change, changes
     with pytest.raises(LoopError) as excinfo:
         LoopSettings.make(bad_spec, **{**LOOP_BASE, "u_max": 5.0, **changes})
     _assert_named(excinfo, LoopError, key)
+
+
+#: Soft bounds set on the settings after make (as the scenarios set them): (key, the replaced
+#: fields, the same refusal given to gpcgen_create past the Python check, the status it returns).
+SOFT_CASES = [
+    ("soft_weight", dict(soft_weight=np.array([0.0, 1.0])), dict(soft_weight=np.array([0.0, 1.0])), "SETTINGS"),
+    ("soft_weight", dict(soft_weight=np.array([np.inf, 1.0])), dict(soft_weight=np.array([np.inf, 1.0])),
+     "SETTINGS"),
+    ("Cz", dict(Cz=np.array([[np.nan, 0.0, 0.0]]), z_max=np.array([1.0])), dict(Cz=np.array([[np.nan, 0.0, 0.0]])),
+     "SETTINGS"),
+    ("z_min", dict(z_min=np.array([2.0, 0.0])), dict(z_min=np.array([2.0, 0.0])), "BOUNDS"),
+    ("z_max", dict(z_max=np.array([-np.inf, 1.0])), dict(z_max=np.array([-np.inf, 1.0])), "BOUNDS"),
+    ("z_max", dict(z_max=np.array(["1", "2"], dtype=object)), None, None),
+    ("z_max", dict(z_max=np.array([1.0, 2.0, 3.0])), None, None),
+    ("Cz", dict(Cz=np.ones((1, 2)), z_max=np.array([1.0])), None, None),
+    ("Cz", dict(Cz=np.ones((1, 3)), z_max=None), None, None),
+]
+
+
+@pytest.mark.parametrize("key, fields, override, status", SOFT_CASES, ids=[f"{c[0]}-{i}" for i, c in enumerate(SOFT_CASES)])
+def test_soft_bounds_set_after_make_are_refused_by_key(c_lti, key, fields, override, status):
+    binding, lib, spec = c_lti
+    good = dataclasses.replace(LoopSettings.make(spec, **LOOP_BASE, u_max=5.0), z_max=np.array([1.0, 1.0]),
+                               soft_weight=np.array([1e3, 1e3]))
+    binding.CLoop(lib, spec, good)                            # the good soft settings are taken
+    with pytest.raises(LoopError) as excinfo:
+        binding.CLoop(lib, spec, dataclasses.replace(good, **fields))
+    _assert_named(excinfo, LoopError, key)
+    if override is not None:                                  # the library refuses the same values
+        base = good if "Cz" not in override else dataclasses.replace(good, z_max=np.array([1.0]), soft_weight=None,
+                                                                      Cz=np.ones((1, 3)))
+        with pytest.raises(LoopError, match=f"^gpcgen_create: .*GPCGEN_ERR_{status}"):
+            binding.CLoop(lib, spec, base, settings_override=override)

@@ -14,7 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
-from controllers.loop.model import LOOP_SOLVERS, OBSERVERS, LoopError, LoopSettings, ModelSpec, step_arguments
+from controllers.loop.model import (LOOP_SOLVERS, OBSERVERS, LoopError, LoopSettings, ModelSpec, check_soft,
+                                    step_arguments)
 
 __all__ = ["STATUS_NAMES", "WARN_QP_NOT_SOLVED", "CLibrary", "CLoop"]
 
@@ -202,6 +203,7 @@ class CLoop:
         dims.nq, dims.nr = s.Sq.shape[1], s.Sr.shape[1]
         dims.constrained = int(s.constrained)
         dims.solver = LOOP_SOLVERS.index(s.solver)  # gpcgen_dims.solver: "auto" is resolved by the library
+        check_soft(s, model)        # set after LoopSettings.make by scenarios: checked here, by key
         if s.soft:
             dims.nz = model.ny if s.Cz is None else np.atleast_2d(s.Cz).shape[0]
         for key, value in (dims_override or {}).items():

@@ -26,7 +26,7 @@ from modelgen.cbuild import build_root
 from modelgen.codegen import CACHE_SUBDIR
 from modelgen.errors import GpcgenError
 
-__all__ = ["LoopError", "OBSERVERS", "MODEL_KINDS", "ModelSpec", "LoopSettings", "lti_model", "robot_model",
+__all__ = ["LoopError", "check_soft", "OBSERVERS", "MODEL_KINDS", "ModelSpec", "LoopSettings", "lti_model", "robot_model",
            "generate_functions", "default_generated_dir", "step_arguments", "initial_factor"]
 
 OBSERVERS = ("predictor", "corrector-predictor")
@@ -145,6 +145,52 @@ def _bound(name: str, value, n: int, wrong: float) -> np.ndarray | None:
     if np.any(np.isnan(arr)) or np.any(arr == wrong):
         raise LoopError(f"{name}: expected numbers or {-wrong:+} (no bound), got {arr.tolist()}")
     return arr
+
+
+def check_soft(settings: "LoopSettings", model: "ModelSpec") -> None:
+    """The soft output bounds of ``settings`` as ``gpcgen_create`` checks them, refused by key.
+
+    They are not arguments of :meth:`LoopSettings.make` (a scenario sets them on its settings
+    afterwards), so the binding calls this before the library sees them: ``Cz`` ``(nz, nx)`` of
+    finite numbers (None: ``C``, ``nz = ny``); ``z_min``, ``z_max`` ``(nz,)`` of numbers, ``-inf``
+    and ``+inf`` for no bound, ``z_min <= z_max``; ``soft_weight`` ``(nz,)`` positive and finite
+    (None: 1e6); ``Cz`` without ``z_min`` or ``z_max`` is refused.
+    """
+    s = settings
+    if not s.soft:
+        if s.Cz is not None:
+            raise LoopError("Cz: expected none without z_min or z_max (no soft bound is given)")
+        return
+    if s.Cz is None:
+        nz = model.ny
+    else:
+        Cz = _finite("Cz", s.Cz)
+        if Cz.ndim != 2 or Cz.shape[1] != model.nx or Cz.shape[0] < 1:
+            raise LoopError(f"Cz: expected shape (nz, {model.nx}) with nz >= 1, got {Cz.shape}")
+        nz = Cz.shape[0]
+    lo = {}
+    for name, wrong in (("z_min", np.inf), ("z_max", -np.inf)):
+        value = getattr(s, name)
+        if value is None:
+            lo[name] = np.full(nz, -wrong)
+            continue
+        arr = real_array(name, value, LoopError, "numbers")
+        if arr.shape != (nz,):
+            raise LoopError(f"{name}: expected shape ({nz},) (one per soft output), got {arr.shape}")
+        if np.any(np.isnan(arr)) or np.any(arr == wrong):
+            raise LoopError(f"{name}: expected numbers or {-wrong:+} (no bound), got {arr.tolist()}")
+        lo[name] = arr
+    bad = np.flatnonzero(lo["z_min"] > lo["z_max"])
+    if bad.size:
+        j = int(bad[0])
+        raise LoopError(f"z_min: expected z_min <= z_max, got z_min[{j}] = {lo['z_min'][j]} > z_max[{j}] = "
+                        f"{lo['z_max'][j]}")
+    if s.soft_weight is not None:
+        w = _finite("soft_weight", s.soft_weight)
+        if w.shape != (nz,):
+            raise LoopError(f"soft_weight: expected shape ({nz},) (one per soft output), got {w.shape}")
+        if np.any(w <= 0):
+            raise LoopError(f"soft_weight: expected positive weights, got {w.tolist()}")
 
 
 def _model_checks(model: "ModelSpec") -> None:
