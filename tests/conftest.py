@@ -12,7 +12,8 @@ from hypothesis import settings
 
 import modelgen
 from modelgen.description import load_description, shipped_robots
-from modelgen.model import PoseError, build
+from modelgen.model import PoseError
+from modelgen.model import build as build_model
 
 ROBOTS = shipped_robots()
 
@@ -54,7 +55,7 @@ def gravity_models():
     out = {}
     for name in ROBOTS:
         desc = dataclasses.replace(load_description(name), gravity=(0.0, -9.81))
-        out[name] = build(desc)
+        out[name] = build_model(desc)
     return out
 
 
