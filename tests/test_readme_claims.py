@@ -151,7 +151,7 @@ def test_bench_controller_python_quick_prints_its_table_and_ratios():
         per_problem = 5  # solve+observer, update, steady_state (scipy and python-control), warm start
     except ImportError:
         per_problem = 4
-    problems = ["siso eq31 N=10"] + [f"nx14 nu4 ny3 N={N}" for N in (10, 20, 40)]
+    problems = ["siso eq31 N=10"] + [f"nx14 nu4 ny3 N={N}" for N in (10, 20, 40)] + ["nx14 nu3 ny3 N=20"]
     rows = lines[3:3 + per_problem * len(problems)]
     seen = {}
     for line in rows:
@@ -161,6 +161,9 @@ def test_bench_controller_python_quick_prints_its_table_and_ratios():
         seen.setdefault(problem, []).append(operation)
         if reference == "-":  # no reference: no ratio
             assert m.group(5) == "-" and m.group(6) == "-", line
+        elif m.group(5) == "-":  # a peer that refused the problem: no time, no ratio, and the reason
+            assert m.group(6) == "-" and "peer refused: " in line, line
+            assert problem.startswith("nx14 nu4 ny3"), line   # the well-posed problems are solved everywhere
         else:
             assert m.group(6) != "-", line
             assert _ratio_agrees(m.group(6), m.group(3), m.group(5)[:-2]), line
