@@ -21,73 +21,58 @@
 
 #include "gpcgen_internal.h"
 
-/* ---- workspace ----------------------------------------------------------------------------- */
-
-typedef struct {
-    char *base; /* NULL: only count */
-    size_t used;
-} gg_cut;
-
-static void *cut(gg_cut *c, size_t bytes)
-{
-    const size_t start = (c->used + 63u) & ~(size_t)63u;
-    c->used = start + bytes;
-    return c->base != NULL ? (void *)(c->base + start) : NULL;
-}
-
-#define CUT_D(c, n) ((gpcgen_real *)cut((c), (size_t)(n) * sizeof(gpcgen_real)))
-#define CUT_I(c, n) ((int *)cut((c), (size_t)(n) * sizeof(int)))
+/* ---- workspace (the library's arena, gpcgen_take) ------------------------------------------ */
 
 /* The arrays of the bounds (b->ipm: the Riccati solver's, else the condensed formulation's), for
  * at most 2 nz slacks and 2 (N - N0) nz soft rows; with c->base NULL only the size. */
-static void carve(gpcgen_bounds *b, gg_cut *c)
+static void carve(gpcgen_bounds *b, gpcgen_arena *c)
 {
     const size_t nx = (size_t)b->nx, nu = (size_t)b->nu, N = (size_t)b->N, nz = (size_t)b->nzmax;
     const size_t n = (size_t)b->Nu * nu, nv = n + 2 * nz;
     const size_t mq = 2 * n + 2 * (size_t)(b->N - b->N0) * nz + 2 * nz;
-    b->u_min = CUT_D(c, nu);
-    b->u_max = CUT_D(c, nu);
-    b->du_min = CUT_D(c, nu);
-    b->du_max = CUT_D(c, nu);
+    b->u_min = TAKE_D(c, nu);
+    b->u_max = TAKE_D(c, nu);
+    b->du_min = TAKE_D(c, nu);
+    b->du_max = TAKE_D(c, nu);
     if (b->ipm) {
-        b->ipm_work = cut(c, gpcgen_ipm_worksize(b->nx, b->nu, b->ny, b->N, b->Nu, b->nzmax));
+        b->ipm_work = gpcgen_take(c, gpcgen_ipm_worksize(b->nx, b->nu, b->ny, b->N, b->Nu, b->nzmax));
         if (nz > 0) { /* the soft bounds and the z offsets of the stage rows */
-            b->zlo = CUT_I(c, nz);
-            b->zhi = CUT_I(c, nz);
-            b->Cz = CUT_D(c, nz * nx);
-            b->z_min = CUT_D(c, nz);
-            b->z_max = CUT_D(c, nz);
-            b->rho = CUT_D(c, 2 * nz);
-            b->cslack = CUT_D(c, 2 * nz);
-            b->fz = CUT_D(c, N * nz);
-            b->xs = CUT_D(c, nx);
-            b->xsn = CUT_D(c, nx);
+            b->zlo = TAKE_I(c, nz);
+            b->zhi = TAKE_I(c, nz);
+            b->Cz = TAKE_D(c, nz * nx);
+            b->z_min = TAKE_D(c, nz);
+            b->z_max = TAKE_D(c, nz);
+            b->rho = TAKE_D(c, 2 * nz);
+            b->cslack = TAKE_D(c, 2 * nz);
+            b->fz = TAKE_D(c, N * nz);
+            b->xs = TAKE_D(c, nx);
+            b->xsn = TAKE_D(c, nx);
         }
         return;
     }
-    b->zlo = CUT_I(c, nz + 1);
-    b->zhi = CUT_I(c, nz + 1);
-    b->Cz = CUT_D(c, nz * nx);
-    b->z_min = CUT_D(c, nz);
-    b->z_max = CUT_D(c, nz);
-    b->rho = CUT_D(c, 2 * nz);
-    b->cslack = CUT_D(c, 2 * nz);
-    b->Tz = CUT_D(c, nz * nx);
-    b->Tzn = CUT_D(c, nz * nx);
-    b->Hz = CUT_D(c, N * nz * nu);
-    b->Sz = CUT_D(c, nz * nu);
-    b->fz = CUT_D(c, N * nz);
-    b->xs = CUT_D(c, nx);
-    b->xsn = CUT_D(c, nx);
-    b->Acon0 = CUT_D(c, mq * nv);
-    b->Rinv = CUT_D(c, n * n);
-    b->lo = CUT_D(c, mq);
-    b->hi = CUT_D(c, mq);
-    b->mult = CUT_D(c, mq);
-    b->xq = CUT_D(c, nv);
-    b->cext = CUT_D(c, nv);
-    b->Az = CUT_D(c, mq);
-    b->qp_work = cut(c, gpcgen_qp_worksize((int)nv, (int)mq));
+    b->zlo = TAKE_I(c, nz + 1);
+    b->zhi = TAKE_I(c, nz + 1);
+    b->Cz = TAKE_D(c, nz * nx);
+    b->z_min = TAKE_D(c, nz);
+    b->z_max = TAKE_D(c, nz);
+    b->rho = TAKE_D(c, 2 * nz);
+    b->cslack = TAKE_D(c, 2 * nz);
+    b->Tz = TAKE_D(c, nz * nx);
+    b->Tzn = TAKE_D(c, nz * nx);
+    b->Hz = TAKE_D(c, N * nz * nu);
+    b->Sz = TAKE_D(c, nz * nu);
+    b->fz = TAKE_D(c, N * nz);
+    b->xs = TAKE_D(c, nx);
+    b->xsn = TAKE_D(c, nx);
+    b->Acon0 = TAKE_D(c, mq * nv);
+    b->Rinv = TAKE_D(c, n * n);
+    b->lo = TAKE_D(c, mq);
+    b->hi = TAKE_D(c, mq);
+    b->mult = TAKE_D(c, mq);
+    b->xq = TAKE_D(c, nv);
+    b->cext = TAKE_D(c, nv);
+    b->Az = TAKE_D(c, mq);
+    b->qp_work = gpcgen_take(c, gpcgen_qp_worksize((int)nv, (int)mq));
 }
 
 static void set_dims(gpcgen_bounds *b, int nx, int nu, int ny, int N, int Nu, int N0, int incremental,
@@ -110,18 +95,18 @@ size_t gpcgen_bounds_worksize(int nx, int nu, int ny, int N, int Nu, int N0, int
                               int ipm)
 {
     gpcgen_bounds b;
-    gg_cut c;
+    gpcgen_arena c;
     set_dims(&b, nx, nu, ny, N, Nu, N0, incremental, nz, ipm);
     c.base = NULL;
     c.used = 0;
     carve(&b, &c);
-    return (c.used + 63u) & ~(size_t)63u;
+    return (c.used + (GG_ALIGN - 1)) & ~(size_t)(GG_ALIGN - 1);
 }
 
 void gpcgen_bounds_init(gpcgen_bounds *b, void *mem, int nx, int nu, int ny, int N, int Nu, int N0,
                         int incremental, int nz, int ipm)
 {
-    gg_cut c;
+    gpcgen_arena c;
     set_dims(b, nx, nu, ny, N, Nu, N0, incremental, nz, ipm);
     c.base = (char *)mem;
     c.used = 0;
@@ -132,17 +117,17 @@ size_t gpcgen_bounds_rows_worksize(int nu, int N, int Nu, int N0, int nz, int ip
 {
     const size_t n = (size_t)Nu * (size_t)nu, z = (size_t)nz, nv = n + 2 * z;
     const size_t mq = 2 * n + 2 * (size_t)(N - N0) * z + 2 * z;
-    gg_cut c;
+    gpcgen_arena c;
     if (ipm) {
         return 0; /* the interior-point method keeps its start in its own work */
     }
     c.base = NULL;
     c.used = 0;
-    (void)CUT_D(&c, nv * nv);
-    (void)CUT_D(&c, mq * nv);
-    (void)CUT_D(&c, mq * nv);
-    (void)CUT_I(&c, mq);
-    return (c.used + 63u) & ~(size_t)63u;
+    (void)TAKE_D(&c, nv * nv);
+    (void)TAKE_D(&c, mq * nv);
+    (void)TAKE_D(&c, mq * nv);
+    (void)TAKE_I(&c, mq);
+    return (c.used + (GG_ALIGN - 1)) & ~(size_t)(GG_ALIGN - 1);
 }
 
 void gpcgen_bounds_rows_init(gpcgen_bounds_rows *rows, void *mem, int nu, int N, int Nu, int N0, int nz,
@@ -150,17 +135,17 @@ void gpcgen_bounds_rows_init(gpcgen_bounds_rows *rows, void *mem, int nu, int N,
 {
     const size_t n = (size_t)Nu * (size_t)nu, z = (size_t)nz, nv = n + 2 * z;
     const size_t mq = 2 * n + 2 * (size_t)(N - N0) * z + 2 * z;
-    gg_cut c;
+    gpcgen_arena c;
     if (ipm) {
         memset(rows, 0, sizeof(*rows));
         return;
     }
     c.base = (char *)mem;
     c.used = 0;
-    rows->Rd = CUT_D(&c, nv * nv);
-    rows->Acon = CUT_D(&c, mq * nv);
-    rows->Mq = CUT_D(&c, mq * nv);
-    rows->working = CUT_I(&c, mq);
+    rows->Rd = TAKE_D(&c, nv * nv);
+    rows->Acon = TAKE_D(&c, mq * nv);
+    rows->Mq = TAKE_D(&c, mq * nv);
+    rows->working = TAKE_I(&c, mq);
     rows->ld_ready = 0;
 }
 

@@ -37,43 +37,29 @@ size_t gpcgen_ric_size(int nx, int nu, int ny, int N)
     return (size_t)N * (size_t)rows_of(nu, ny, nx) * (size_t)(2 * nu + nx);
 }
 
-typedef struct {
-    char *base; /* NULL: only count */
-    size_t used;
-} gg_cut;
-
-static void *cut(gg_cut *c, size_t bytes)
-{
-    const size_t start = (c->used + 63u) & ~(size_t)63u;
-    c->used = start + bytes;
-    return c->base != NULL ? (void *)(c->base + start) : NULL;
-}
-
-#define CUT_D(c, n) ((gpcgen_real *)cut((c), (size_t)(n) * sizeof(gpcgen_real)))
-
 /* The work arrays of r (its dims set), each from a 64-byte boundary; c->base NULL: only count. */
-static void carve(gpcgen_ric *r, gg_cut *c)
+static void carve(gpcgen_ric *r, gpcgen_arena *c)
 {
     const size_t nx = (size_t)r->nx, nu = (size_t)r->nu, ny = (size_t)r->ny, N = (size_t)r->N;
     const size_t rn = nx + nu, rc = nu + rn, rp = rn > ny ? rn : ny, n = (size_t)r->Nu * nu;
-    r->Ad = CUT_D(c, rn * rn);
-    r->At = CUT_D(c, rn * rn);
-    r->Bs = CUT_D(c, rn * nu);
-    r->Cs = CUT_D(c, ny * rn);
-    r->P = CUT_D(c, rp * rn);
-    r->off = (size_t *)cut(c, rc * sizeof(size_t));
-    r->row_end = (int *)cut(c, rc * sizeof(int));
-    r->b = CUT_D(c, nu + ny + rp);
-    r->p = CUT_D(c, rp);
-    r->cv = CUT_D(c, n);
-    r->fe = CUT_D(c, N * ny);
-    r->wq = CUT_D(c, N * ny);
-    r->x = CUT_D(c, nx);
-    r->xn = CUT_D(c, nx);
-    r->xs = CUT_D(c, rn);
-    r->xsn = CUT_D(c, rn);
-    r->d = CUT_D(c, nu > ny ? nu : ny);
-    r->yq = CUT_D(c, ny);
+    r->Ad = TAKE_D(c, rn * rn);
+    r->At = TAKE_D(c, rn * rn);
+    r->Bs = TAKE_D(c, rn * nu);
+    r->Cs = TAKE_D(c, ny * rn);
+    r->P = TAKE_D(c, rp * rn);
+    r->off = TAKE_Z(c, rc);
+    r->row_end = (int *)gpcgen_take(c, rc * sizeof(int));
+    r->b = TAKE_D(c, nu + ny + rp);
+    r->p = TAKE_D(c, rp);
+    r->cv = TAKE_D(c, n);
+    r->fe = TAKE_D(c, N * ny);
+    r->wq = TAKE_D(c, N * ny);
+    r->x = TAKE_D(c, nx);
+    r->xn = TAKE_D(c, nx);
+    r->xs = TAKE_D(c, rn);
+    r->xsn = TAKE_D(c, rn);
+    r->d = TAKE_D(c, nu > ny ? nu : ny);
+    r->yq = TAKE_D(c, ny);
 }
 
 static void set_dims(gpcgen_ric *r, int nx, int nu, int ny, int N, int Nu, int N0, int incremental)
@@ -90,17 +76,17 @@ static void set_dims(gpcgen_ric *r, int nx, int nu, int ny, int N, int Nu, int N
 size_t gpcgen_ric_worksize(int nx, int nu, int ny, int N, int Nu)
 {
     gpcgen_ric r;
-    gg_cut c;
+    gpcgen_arena c;
     set_dims(&r, nx, nu, ny, N, Nu, 0, 0);
     c.base = NULL;
     c.used = 0;
     carve(&r, &c);
-    return (c.used + 63u) & ~(size_t)63u;
+    return (c.used + (GG_ALIGN - 1)) & ~(size_t)(GG_ALIGN - 1);
 }
 
 void gpcgen_ric_init(gpcgen_ric *r, void *mem, int nx, int nu, int ny, int N, int Nu, int N0, int incremental)
 {
-    gg_cut c;
+    gpcgen_arena c;
     int k;
     set_dims(r, nx, nu, ny, N, Nu, N0, incremental);
     c.base = (char *)mem;
