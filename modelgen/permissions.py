@@ -21,20 +21,16 @@ def umask() -> int:
     return mask
 
 
-def publish(path: str | Path, folder: bool | None = None, executable: bool = False) -> Path:
+def publish(path: str | Path, folder: bool) -> Path:
     """Give ``path`` the mode the umask gives a new file (0666) or folder (0777); returns ``path``.
 
     Parameters
     ----------
     path : str or Path
         A file or folder this process created.
-    folder : bool, optional
-        Whether ``path`` is a folder; default: as it is on disk. Only ``path`` itself is changed,
-        not what it holds.
-    executable : bool
-        A file that is a program: the mode of a new folder (0777 under the umask).
+    folder : bool
+        Whether ``path`` is a folder. Only ``path`` itself is changed, not what it holds.
     """
     path = Path(path)
-    is_dir = path.is_dir() if folder is None else folder
-    os.chmod(path, (0o777 if is_dir or executable else 0o666) & ~umask())
+    os.chmod(path, (0o777 if folder else 0o666) & ~umask())
     return path

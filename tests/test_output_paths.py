@@ -30,6 +30,7 @@ import cli
 from controllers.export.folder import PROJECT_ROOT
 from controllers.experiments.scenario_file import SCENARIO_DIR
 from modelgen.cbuild import BUILD_DIR_VARIABLE
+from test_refusals import snapshot
 
 LTI_RUN = "incremental-corrector-predictor-input"
 SISO = str(SCENARIO_DIR / "siso-offset.toml")
@@ -37,20 +38,6 @@ SISO = str(SCENARIO_DIR / "siso-offset.toml")
 UNWRITABLE = "/proc/gpcgen-cannot-be-here"
 
 pytestmark = pytest.mark.skipif(not Path("/proc/self").is_dir(), reason="needs Linux's /proc")
-
-
-def snapshot(*folders) -> dict:
-    """Every file and folder below ``folders``, with size and modification time."""
-    out = {}
-    for folder in folders:
-        for root, dirs, files in os.walk(folder):
-            for f in files:
-                p = os.path.join(root, f)
-                st = os.lstat(p)
-                out[p] = (st.st_size, st.st_mtime_ns)
-            for d in dirs:
-                out[os.path.join(root, d)] = "dir"
-    return out
 
 
 @pytest.fixture
@@ -101,7 +88,7 @@ def test_an_output_that_cannot_be_written_is_refused_before_any_work(place, comm
 def test_a_write_that_fails_after_the_checks_is_one_line(place, monkeypatch):
     import controllers.engine.output as output
 
-    def full(path, folder=None, executable=False):
+    def full(path, folder):
         raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(path))
 
     monkeypatch.setattr(output, "publish", full)

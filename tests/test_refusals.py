@@ -32,7 +32,7 @@ def snapshot(*folders) -> dict:
         for root, dirs, files in os.walk(folder):
             for f in files:
                 p = os.path.join(root, f)
-                st_ = os.stat(p)
+                st_ = os.lstat(p)      # a symbolic link as itself: a dangling one has no target
                 out[p] = (st_.st_size, st_.st_mtime_ns)
             for d in dirs:
                 out[os.path.join(root, d)] = "dir"
