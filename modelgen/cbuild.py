@@ -50,25 +50,27 @@ def build_root() -> Path:
     return Path(override) if override else Path(__file__).resolve().parent.parent / "build"
 
 
-def run_compiler(args: Sequence[str], output: Path, cc: Sequence[str] | None = None) -> Path:
+def run_compiler(args: Sequence[str], output: Path, cc: Sequence[str] | None = None,
+                 cwd: Path | None = None) -> Path:
     """Run the compiler with ``args`` (everything after the compiler command) writing ``output``.
 
     The compiler writes to a temporary file next to ``output``, which is then renamed over it.
     ``cc`` is the compiler command (default :func:`compiler`), for example a cross compiler
-    (:mod:`controllers.export.embedded`).
+    (:mod:`controllers.export.embedded`). ``cwd`` is the folder the compiler runs in (relative
+    paths in ``args`` are relative to it; ``output`` is taken as given, relative to the caller's).
 
     Raises
     ------
     CompileError
         With the command line and the compiler's output.
     """
-    output = Path(output)
+    output = Path(output).absolute()
     output.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{output.name}.", suffix=".tmp", dir=output.parent)
     os.close(fd)
     cmd = [*(compiler() if cc is None else cc), *[str(a) for a in args], "-o", tmp]
     try:
-        proc = subprocess.run(cmd, capture_output=True, text=True)
+        proc = subprocess.run(cmd, capture_output=True, text=True, cwd=cwd)
         if proc.returncode != 0:
             raise CompileError(f"{' '.join(cmd)}\n{proc.stdout}{proc.stderr}")
         os.replace(tmp, output)

@@ -14,6 +14,9 @@ without these options gives no stack figures (``None``), not wrong ones.
 
 from __future__ import annotations
 
+import hashlib
+import json
+import os
 import re
 import shutil
 import subprocess
@@ -21,11 +24,11 @@ import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
-from modelgen.cbuild import STRICT_FLAGS, CompileError, compiler, run_compiler
+from modelgen.cbuild import STRICT_FLAGS, CompileError, build_root, compiler, run_compiler
 
 from controllers.export.case import ExportError
 
-__all__ = ["ObjectSize", "object_size", "measure_folder", "worst_stack", "compiler_version"]
+__all__ = ["ObjectSize", "object_size", "measure_cache_dir", "measure_folder", "worst_stack", "compiler_version"]
 
 
 @dataclass(frozen=True)
@@ -114,9 +117,77 @@ def worst_stack(ci_files, entries, indirect) -> dict[str, int]:
     return {name: depth(node_of(name)) for name in entries}
 
 
+#: ``#include "name"``: the folder's own headers (system headers are the compiler's, in its identity).
+_INCLUDE = re.compile(r'^\s*#\s*include\s*"([^"]+)"', re.MULTILINE)
+#: The stack options; an object compiled with them is the object compiled without them.
+_STACK_FLAGS = ("-fstack-usage", "-fcallgraph-info=su")
+
+
+def _local_headers(folder: Path, rel: str, includes: list[str]) -> list[str]:
+    """The folder's headers that ``rel`` includes, directly or not, as paths relative to ``folder``.
+
+    Resolved as the compiler resolves quoted includes: the including file's folder first, then the
+    ``-I`` folders in order. A name found nowhere in the folder (a header of the compiler) is left
+    out.
+    """
+    seen: list[str] = []
+    todo = [rel]
+    while todo:
+        current = todo.pop()
+        text = (folder / current).read_text(encoding="utf-8", errors="replace")
+        for name in _INCLUDE.findall(text):
+            for base in (str(Path(current).parent), *includes):
+                cand = (Path(base) / name).as_posix()
+                if (folder / cand).is_file():
+                    cand = Path(cand).as_posix()
+                    if cand not in seen:
+                        seen.append(cand)
+                        todo.append(cand)
+                    break
+    return sorted(seen)
+
+
+def _measure_key(folder: Path, rel: str, includes: list[str], flags: list[str], identity: str) -> str:
+    """sha256 of what an object's sizes and call graph depend on: the compiler, the flags, the
+    source (named as compiled) and every header of the folder it includes."""
+    h = hashlib.sha256(repr((identity, compiler(), flags, rel)).encode())
+    for name in [rel, *_local_headers(folder, rel, includes)]:
+        h.update(name.encode() + b"\0" + (folder / name).read_bytes() + b"\0")
+    return h.hexdigest()
+
+
+def _measure_file(folder: Path, rel: str, flags: list[str], work: Path, stack: bool) -> tuple[ObjectSize, str | None]:
+    """Compile ``rel`` once (with the stack options when ``stack``): its sizes and its call graph."""
+    obj = work / (hashlib.sha256(rel.encode()).hexdigest()[:16] + ".o")
+    if stack:
+        try:
+            run_compiler([*flags, *_STACK_FLAGS, "-c", rel], obj, cwd=folder)
+        except CompileError:
+            stack = False                  # a compiler without the stack options (or a real error, raised below)
+    if not stack:
+        run_compiler([*flags, "-c", rel], obj, cwd=folder)
+        return object_size(obj), None
+    ci = sorted(work.glob("*.ci"))           # this compilation's only: each is removed once read
+    text = ci[0].read_text(encoding="utf-8", errors="replace") if len(ci) == 1 else None
+    for f in [*ci, *work.glob("*.su")]:
+        f.unlink()
+    return object_size(obj), text
+
+
+def measure_cache_dir() -> Path:
+    """Where measured files are kept by content (``build/measure``, see :func:`modelgen.cbuild.build_root`)."""
+    return build_root() / "measure"
+
+
 def measure_folder(folder: Path, sources: dict[str, list[str]], includes: list[str], defines=(),
-                   entries=("gpcgen_create", "gpcgen_step"), indirect=()) -> dict:
+                   entries=("gpcgen_create", "gpcgen_step"), indirect=(), cache: Path | None = None) -> dict:
     """Compile every source of ``folder`` on its own; sizes per file and the worst stacks.
+
+    Each file is compiled once, with the stack options (they add the ``.su`` and ``.ci`` outputs
+    and leave the object unchanged), from inside ``folder`` so that the call graph names files by
+    their path in the folder. A file's sizes and call graph are kept in ``cache`` under the sha256
+    of the compiler, the flags, the file and the folder's headers it includes, so an export that
+    carries the same loop sources as an earlier one compiles only what differs.
 
     Parameters
     ----------
@@ -130,6 +201,8 @@ def measure_folder(folder: Path, sources: dict[str, list[str]], includes: list[s
         ``NAME`` or ``NAME=value``.
     entries, indirect : sequences of str
         Entry points and pointer targets of :func:`worst_stack`.
+    cache : Path, optional
+        Default :func:`measure_cache_dir`.
 
     Returns
     -------
@@ -137,33 +210,49 @@ def measure_folder(folder: Path, sources: dict[str, list[str]], includes: list[s
         ``{"sizes": {group: {file: {text, data, bss, total}}}, "stack": {entry: bytes} or None,
         "flags": [...], "compiler": str}``.
     """
-    folder = Path(folder)
-    flags = [*STRICT_FLAGS, "-O2", *[f"-I{folder / d}" for d in includes], *[f"-D{d}" for d in defines]]
+    folder = Path(folder).absolute()
+    cache = Path(cache) if cache is not None else measure_cache_dir()
+    flags = [*STRICT_FLAGS, "-O2", *[f"-I{d}" for d in includes], *[f"-D{d}" for d in defines]]
+    identity = compiler_version()
     sizes: dict[str, dict] = {}
-    stack = None
+    graphs: list[str | None] = []
+    stack = True
     with tempfile.TemporaryDirectory(prefix="gpcgen-measure-") as tmp:
         work = Path(tmp)
-        ci_files = []
-        try:
-            probe = work / "probe"
-            probe.mkdir()
-            for group, files in sources.items():
-                for rel in files:
-                    obj = probe / (Path(rel).stem + ".o")
-                    run_compiler([*flags, "-fstack-usage", "-fcallgraph-info=su", "-c", str(folder / rel)], obj)
-            ci_files = sorted(probe.glob("*.ci"))
-        except CompileError:
-            ci_files = []                 # a compiler without the stack options: sizes only
         for group, files in sources.items():
             sizes[group] = {}
             for rel in files:
-                obj = run_compiler([*flags, "-c", str(folder / rel)], work / group / (Path(rel).stem + ".o"))
-                sz = object_size(obj)
+                entry = cache / f"{_measure_key(folder, rel, includes, flags, identity)}.json"
+                try:
+                    found = json.loads(entry.read_text(encoding="utf-8"))
+                    sz, ci = ObjectSize(found["text"], found["data"], found["bss"]), found["ci"]
+                except (OSError, ValueError, KeyError, TypeError):
+                    sz, ci = _measure_file(folder, rel, flags, work, stack)
+                    _keep(entry, {"text": sz.text, "data": sz.data, "bss": sz.bss, "ci": ci})
+                stack = stack and ci is not None
+                graphs.append(ci)
                 sizes[group][rel] = {"text": sz.text, "data": sz.data, "bss": sz.bss, "total": sz.total}
-        if ci_files:
-            stack = worst_stack(ci_files, entries, indirect)
-    return {"sizes": sizes, "stack": stack, "flags": ["-O2", *STRICT_FLAGS, *[f"-D{d}" for d in defines]],
-            "compiler": compiler_version()}
+        worst = None
+        if stack:
+            ci_files = []
+            for i, text in enumerate(graphs):
+                ci_files.append(work / f"graph{i}.ci")
+                ci_files[-1].write_text(text, encoding="utf-8")
+            worst = worst_stack(ci_files, entries, indirect)
+    return {"sizes": sizes, "stack": worst, "flags": ["-O2", *STRICT_FLAGS, *[f"-D{d}" for d in defines]],
+            "compiler": identity}
+
+
+def _keep(path: Path, value: dict) -> None:
+    """Write ``value`` as JSON to ``path`` by rename (runs started together may share the cache)."""
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+        with os.fdopen(fd, "w", encoding="utf-8") as f:
+            json.dump(value, f)
+        os.replace(tmp, path)
+    except OSError:
+        pass                               # a cache that cannot be written is only slower
 
 
 def compiler_version() -> str:
