@@ -23,7 +23,7 @@ test: $(STAMP)
 
 # pytest exits 5 when nothing is collected: that is a failure here (the slow checks went missing)
 test-slow: $(STAMP)
-	$(BIN)/python -m pytest -q --durations=15 -m slow
+	$(BIN)/python -m pytest -q -n 2 --dist loadfile --durations=15 -m slow
 
 # the ARM cross builds and the qemu runs (docs/embedded.md): the toolchains are Debian packages
 test-embedded: $(STAMP)

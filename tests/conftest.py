@@ -25,6 +25,21 @@ settings.register_profile("gpcgen", max_examples=60, deadline=None, derandomize=
 settings.register_profile("explore", max_examples=500, deadline=None)
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "gpcgen"))
 
+def slow_beyond(values, keep, ids=None) -> list:
+    """``values`` as parameters of which only those in ``keep`` run by default: the others are marked
+    slow (``make test-slow``, in CI), so the default run takes one or two cases of a family whose
+    every member exercises the same code.
+
+    ``ids`` (a function of a value, or None for pytest's own) names the cases as before.
+    """
+    out = []
+    for v in values:
+        marks = () if v in keep else (pytest.mark.slow,)
+        out.append(pytest.param(*(v if isinstance(v, tuple) else (v,)), marks=marks,
+                                id=None if ids is None else ids(v)))
+    return out
+
+
 #: Set (to 1) by the CI entry point: a test that needs an external tool fails instead of skipping.
 REQUIRE_TOOLS = "GPCGEN_REQUIRE_TOOLS"
 

@@ -30,7 +30,7 @@ from test_c_constraints import NAME, _cases, _plant, _run, lti  # noqa: F401  (t
 from test_c_fuzz import _bounds_cases, _check
 from test_c_memory import SANITIZE, SHORT, _sanitizer_env, _short_config, counted_run
 from test_c_robot import _both
-from conftest import shared_robot_setup
+from conftest import shared_robot_setup, slow_beyond
 
 #: C against numpy, both by the interior-point method, and against the C loop's active set, per
 #: sample and entry: |c - r| <= RTOL (|r| + peak of the signal). The interior-point method stops
@@ -60,7 +60,7 @@ def _bounded(lib, spec, sc, ctrl, observer, case, samples):
     return free, dataclasses.replace(base, u_min=-u_max, u_max=u_max, du_min=-du_max, du_max=du_max), u_max, du_max
 
 
-@pytest.mark.parametrize("index", range(4))
+@pytest.mark.parametrize("index", slow_beyond(range(4), keep=[0, 2, 3]))
 def test_ipm_closed_loop_matches_the_numpy_twin_and_the_active_set(lti, index):  # noqa: F811
     lib, spec, sc = lti
     ctrl, observer, case = _cases(sc)[index]
@@ -175,6 +175,7 @@ def test_the_iteration_cap_warns_and_projects_the_move(lti):  # noqa: F811
     assert warned >= 5
 
 
+@pytest.mark.slow   # the default run: the robot's bounded recursion in test_c_riccati and under valgrind below
 def test_robot_run_with_active_bounds_on_both_backends(build, tmp_path):
     setup, _, log_c, _ = _both("fivebar-mechanical", build, tmp_path / "free")
     du = np.diff(np.vstack([np.zeros(setup.spec.nu), log_c.u]), axis=0)
@@ -291,6 +292,7 @@ def test_random_inputs_with_random_bounds_into_the_ipm(build, tmp_path, name, bo
 IPM_SINGLE_MAX = {"u": 0.3, "xhat": 0.4}
 
 
+@pytest.mark.slow   # the default run: single precision in test_c_precision
 def test_single_precision_ipm_robot_run(build, tmp_path):
     """The global five-bar model with the drive-voltage bounds binding (rate 0.5 V per sample), in
     single precision (-DGPCGEN_SINGLE, the single tolerances of ipm.c) against double, each signal's

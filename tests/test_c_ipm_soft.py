@@ -30,7 +30,7 @@ from test_c_constraints import _cases, _run, lti  # noqa: F401  (the module fixt
 from test_c_ipm import _near
 from test_c_memory import SANITIZE, SHORT, _sanitizer_env, _short_config, counted_run
 from test_c_robot import _both
-from conftest import shared_robot_setup
+from conftest import shared_robot_setup, slow_beyond
 
 #: C against numpy, both by the interior-point method, and against the condensed solver, per sample
 #: and entry: |c - r| <= SOFT_RTOL (|r| + peak of the signal). The soft weight (1e4 here) is the
@@ -69,8 +69,9 @@ def _soft(lib, spec, sc, ctrl, observer, case, kind, samples):
     return free, dataclasses.replace(base, **bounds, solver="riccati"), hard
 
 
-@pytest.mark.parametrize("kind", KINDS)
-@pytest.mark.parametrize("index", range(4))
+# the default run: the absolute GPC with soft bounds alone and the incremental one beside hard bounds
+@pytest.mark.parametrize("index, kind", slow_beyond([(i, k) for k in KINDS for i in range(4)],
+                                                   keep=[(0, "soft"), (3, "soft+hard")], ids=lambda v: f"{v[0]}-{v[1]}"))
 def test_soft_closed_loop_matches_the_numpy_twin_and_the_condensed_solver(lti, index, kind):  # noqa: F811
     lib, spec, sc = lti
     ctrl, observer, case = _cases(sc)[index]
@@ -130,6 +131,7 @@ def test_soft_bounds_take_the_recursion(lti):  # noqa: F811
 VELOCITY_SHARE = 0.7
 
 
+@pytest.mark.slow   # the default run: the soft robot runs under the sanitizers and valgrind below
 def test_robot_run_with_a_soft_velocity_bound_on_both_backends(build, tmp_path):
     setup, _, log_c, _ = _both("fivebar-mechanical", build, tmp_path / "free")
     nx = setup.spec.nx
@@ -243,7 +245,7 @@ def test_single_precision_soft_ipm_robot_run(build, tmp_path):
     assert np.max(np.abs(d.column_block("u") - u_free)) > 0.1 * np.max(np.abs(u_free))  # the soft bound binds
 
 
-@pytest.mark.parametrize("name", ["siso-offset", "mimo-offset"])
+@pytest.mark.parametrize("name", slow_beyond(["siso-offset", "mimo-offset"], keep=["siso-offset"]))
 def test_sanitizers_on_random_inputs_with_both_soft_sides(build, tmp_path, name):
     """Soft bounds on both sides of every output (2 nz slacks: the room the loop reserves) with
     input and rate bounds, random inputs under -fsanitize=address,undefined."""

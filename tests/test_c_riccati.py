@@ -38,7 +38,7 @@ from modelgen import cbuild
 from test_c_loop import LOOP_RTOL, SCENARIOS, _close, _worst
 from test_c_memory import INTERPOSER, SANITIZE, SHORT, _sanitizer_env, _short_config
 from test_c_robot import _check_agreement
-from conftest import shared_robot_setup
+from conftest import shared_robot_setup, slow_beyond
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -70,7 +70,7 @@ def _closed_loop(ctl, sc, settings, case):
     return np.array(us), np.array(xs)
 
 
-@pytest.mark.parametrize("name", SCENARIOS)
+@pytest.mark.parametrize("name", slow_beyond(SCENARIOS, keep=["siso-offset"]))
 def test_lti_closed_loop_with_the_recursion_matches_the_numpy_twin(lti, reference_runs, name):
     lib, specs = lti
     sc = load_scenario(scenario_path(name))

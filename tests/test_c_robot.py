@@ -16,7 +16,7 @@ import pytest
 from controllers.engine import harness
 from controllers.bench import robot_cases
 from controllers.engine.log import SimulationLog
-from conftest import shared_robot_setup
+from conftest import shared_robot_setup, slow_beyond
 
 #: As in tests/test_c_loop.py: |c - r| <= RTOL |r| + RTOL max|r| per sample and entry.
 LOOP_RTOL = 1e-9
@@ -150,7 +150,7 @@ def test_redundant_platform_on_both_backends(build, tmp_path, name):
     assert final < 8 * setup.scenario.plant_noise
 
 
-@pytest.mark.parametrize("name", ["fivebar-mechanical", "fivebar-global"])
+@pytest.mark.parametrize("name", slow_beyond(["fivebar-mechanical", "fivebar-global"], keep=["fivebar-global"]))
 def test_constrained_loop_on_both_backends(build, tmp_path, name):
     """Input and rate bounds that the unconstrained run exceeds, on the state-dependent model:
     the C loop and the numpy twin agree to the same criterion, and every input meets the bounds."""

@@ -14,6 +14,7 @@ import pytest
 from controllers.gpc.controller import GPC
 from test_gpc_constraints import Reference, _problem, _soft_problem, _soft_reference, _solve_qp
 from test_riccati import robot_model
+from conftest import slow_beyond
 
 # Agreement of the three solutions: the interior-point iteration stops at scaled residuals of
 # ipm.TOL = 1e-11 (or at its stall level 1e-8); the measured differences to quadprog and to the
@@ -108,7 +109,7 @@ def test_soft_bounds_match_the_independent_soft_qp(seed):
     assert largest > 1e-4  # the soft bounds do bind (at the low weights; the high one may be exact)
 
 
-@pytest.mark.parametrize("N, Nu", [(20, 19), (60, 59)])
+@pytest.mark.parametrize("N, Nu", slow_beyond([(20, 19), (60, 59)], keep=[(20, 19)], ids=lambda v: f"{v[0]}-{v[1]}"))
 def test_robot_matches_active_set_and_quadprog(models, N, Nu):
     # platform-4rrr global model at home, the bench's design, a 5 mm step under |du| <= 2 V,
     # |u| <= 6 V and a soft bound on x that the free step would cross

@@ -31,6 +31,7 @@ from controllers.export.folder import PROJECT_ROOT
 from controllers.experiments.scenario_file import SCENARIO_DIR
 from modelgen.cbuild import BUILD_DIR_VARIABLE
 from test_refusals import snapshot
+from conftest import slow_beyond
 
 LTI_RUN = "incremental-corrector-predictor-input"
 SISO = str(SCENARIO_DIR / "siso-offset.toml")
@@ -152,7 +153,7 @@ def test_force_replaces_an_empty_folder_or_a_previous_export_only(place):
     assert (work / "mine" / "thesis.tex").read_text() == "mine"
 
 
-@pytest.mark.parametrize("mask", [0o022, 0o077, 0o002])
+@pytest.mark.parametrize("mask", slow_beyond([0o022, 0o077, 0o002], keep=[0o077]))
 def test_outputs_have_the_modes_of_the_umask(place, mask):
     work, _ = place
     old = os.umask(mask)

@@ -353,6 +353,7 @@ def _nominal(data):
     return d
 
 
+@pytest.mark.slow   # a 2 s robot run; the default run has the short runs above
 def test_global_gpc_without_mismatch_or_noise_tracks_within_the_datasheet(data):
     """Shipped trajectory, plant = model, no noise: RMS error < 0.1 % of the path, limits kept."""
     result = run_experiment(_parse(_nominal(data)), None, backend="python", controllers=("gpc-global",))

@@ -33,6 +33,7 @@ from modelgen.description import load_description
 from modelgen.model import build
 
 from robot_reference import ReferenceRobot
+from conftest import slow_beyond
 
 EPS = np.finfo(float).eps
 #: The step's move against lstsq: |u - u_ref| <= STEP_FACTOR eps kappa (1 + kappa rho) |u_ref|-scale,
@@ -242,8 +243,10 @@ def test_robot_step_equals_the_criterion_solved_by_least_squares(name, kind, inc
 LOOP_RTOL = 1e-9
 
 
-@pytest.mark.parametrize("name", ["fivebar-redundant", "platform-4rrr"])
-@pytest.mark.parametrize("kind", ["mechanical", "global"])
+@pytest.mark.parametrize("kind, name", slow_beyond([(k, n) for n in ("fivebar-redundant", "platform-4rrr")
+                                                  for k in ("mechanical", "global")],
+                                                 keep=[("mechanical", "fivebar-redundant"), ("global", "fivebar-redundant")],
+                                                 ids=lambda v: f"{v[0]}-{v[1]}"))
 def test_redundant_robot_in_the_loop_on_both_backends(name, kind, tmp_path, build):
     sc = robot_cases.RobotCase(f"{name}-{kind}-short", name, kind, N=10, duration=0.3, move_start=0.02,
                                 move_time=0.2, disturbance_time=0.25)

@@ -21,6 +21,7 @@ from controllers.experiments.robot_scenario import parse_robot_scenario, robot_t
 from controllers.experiments.scenario_file import DEFAULT_SOLVER, SCENARIO_DIR, SOLVERS
 from controllers.gpc.riccati import GPC_SOLVERS
 from controllers.loop.model import LOOP_SOLVERS
+from conftest import slow_beyond
 
 LTI_FILE = SCENARIO_DIR / "siso-offset.toml"
 ROBOT_FILE = SCENARIO_DIR / "robot-s-curve.toml"
@@ -83,7 +84,7 @@ def test_the_choices_are_both_implementations_and_the_default_is_todays():
     assert all(g.solver == "condensed" for g in rs.gpc.values())
 
 
-@pytest.mark.parametrize("solver", SOLVERS)
+@pytest.mark.parametrize("solver", slow_beyond(SOLVERS, keep=["riccati"]))
 def test_lti_solver_accepted_reaches_both_backends(solver, tmp_path):
     sc = parse_scenario(_lti_data(solver), LTI_FILE)
     assert [c.solver for c in sc.controllers] == [solver, solver]
@@ -169,6 +170,7 @@ def test_riccati_gives_the_condensed_logs(backend):
 # -- export ----------------------------------------------------------------------------------------------
 
 
+@pytest.mark.slow   # the default run: the case carries the solver (test_robot_export_case_carries_the_solver)
 def test_export_carries_the_riccati_solver(tmp_path):
     path = _write_lti(tmp_path, '"riccati"')
     out = tmp_path / "firmware"
@@ -200,7 +202,7 @@ def test_robot_export_case_carries_the_solver(tmp_path):
 # -- LTI progress on stderr ----------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("backend", ["python", "c"])
+@pytest.mark.parametrize("backend", slow_beyond(["python", "c"], keep=["c"]))
 def test_lti_progress_lines_on_stderr(backend, tmp_path, monkeypatch):
     import controllers.engine.simulate as engine
 

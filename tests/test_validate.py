@@ -130,6 +130,7 @@ def test_nan_is_not_dropped_by_the_running_maximum():
     assert math.isnan(_rel(np.array([1.0]), np.array([np.inf])))
 
 
+@pytest.mark.slow   # the default run: every shipped robot's figures in test_readme_claims, the CLI's refusals here
 def test_shipped_robots_pass():
     result = _invoke(*ROBOTS)
     assert result.exit_code == 0, result.output
