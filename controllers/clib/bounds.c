@@ -34,6 +34,10 @@ static void carve(gpcgen_bounds *b, gpcgen_arena *c)
     b->u_max = TAKE_D(c, nu);
     b->du_min = TAKE_D(c, nu);
     b->du_max = TAKE_D(c, nu);
+    b->us_min = TAKE_D(c, nu);
+    b->us_max = TAKE_D(c, nu);
+    b->uo_min = TAKE_D(c, nu);
+    b->uo_max = TAKE_D(c, nu);
     if (b->ipm) {
         b->ipm_work = gpcgen_take(c, gpcgen_ipm_worksize(b->nx, b->nu, b->ny, b->N, b->Nu, b->nzmax));
         if (nz > 0) { /* the soft bounds and the z offsets of the stage rows */
@@ -151,9 +155,29 @@ void gpcgen_bounds_rows_init(gpcgen_bounds_rows *rows, void *mem, int nu, int N,
 
 /* ---- the settings ---------------------------------------------------------------------------- */
 
+void gpcgen_bounds_offset(gpcgen_bounds *b, const gpcgen_real *v0)
+{
+    int l;
+    if (!b->has_uo) {
+        return;
+    }
+    for (l = 0; l < b->nu; ++l) {
+        const gpcgen_real v = v0 != NULL ? v0[l] : GG_R(0.0);
+        const gpcgen_real oa = b->uo_min[l] - v, ob = b->uo_max[l] - v; /* +-inf stay infinite */
+        gpcgen_real lo = b->us_min[l] > oa ? b->us_min[l] : oa;
+        gpcgen_real hi = b->us_max[l] < ob ? b->us_max[l] : ob;
+        if (lo > hi) { /* no common point: the u_out interval's point nearest [u_min, u_max] */
+            lo = hi = b->us_min[l] > ob ? ob : oa;
+        }
+        b->u_min[l] = lo;
+        b->u_max[l] = hi;
+    }
+}
+
 gpcgen_status gpcgen_bounds_none(const gpcgen_settings *s)
 {
-    const int any = s->u_min != NULL || s->u_max != NULL || s->du_min != NULL || s->du_max != NULL;
+    const int any = s->u_min != NULL || s->u_max != NULL || s->du_min != NULL || s->du_max != NULL
+                    || s->u_out_min != NULL || s->u_out_max != NULL;
     const int soft = s->z_min != NULL || s->z_max != NULL;
     return any || soft || s->Cz != NULL ? GPCGEN_ERR_BOUNDS : GPCGEN_OK;
 }
@@ -276,21 +300,26 @@ gpcgen_status gpcgen_bounds_setup(gpcgen_bounds *b, const gpcgen_settings *s, co
         return GPCGEN_ERR_SETTINGS;
     }
     b->qp_max_iter = s->qp_max_iter;
-    b->has_u = b->has_du = 0;
+    b->has_u = b->has_du = b->has_uo = 0;
     for (l = 0; l < nu; ++l) {
         const gpcgen_real a = s->u_min != NULL ? s->u_min[l] : -GG_INF;
         const gpcgen_real bu = s->u_max != NULL ? s->u_max[l] : GG_INF;
         const gpcgen_real c = s->du_min != NULL ? s->du_min[l] : -GG_INF;
         const gpcgen_real d = s->du_max != NULL ? s->du_max[l] : GG_INF;
+        const gpcgen_real oa = s->u_out_min != NULL ? s->u_out_min[l] : -GG_INF;
+        const gpcgen_real ob = s->u_out_max != NULL ? s->u_out_max[l] : GG_INF;
         if (!bound_ok(a, 0) || !bound_ok(bu, 1) || !bound_ok(c, 0) || !bound_ok(d, 1) || a > bu
-            || c > GG_R(0.0) || d < GG_R(0.0)) {
+            || c > GG_R(0.0) || d < GG_R(0.0) || !bound_ok(oa, 0) || !bound_ok(ob, 1) || oa > ob) {
             return GPCGEN_ERR_BOUNDS;
         }
-        b->u_min[l] = a;
-        b->u_max[l] = bu;
+        b->u_min[l] = b->us_min[l] = a;
+        b->u_max[l] = b->us_max[l] = bu;
+        b->uo_min[l] = oa;
+        b->uo_max[l] = ob;
         b->du_min[l] = c;
         b->du_max[l] = d;
-        b->has_u |= isfinite(a) || isfinite(bu);
+        b->has_uo |= isfinite(oa) || isfinite(ob);
+        b->has_u |= isfinite(a) || isfinite(bu) || isfinite(oa) || isfinite(ob);
         b->has_du |= isfinite(c) || isfinite(d);
     }
     if (b->ipm) { /* the stage rows of the bounds are made per solve */

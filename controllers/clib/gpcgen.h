@@ -246,6 +246,14 @@ typedef struct {
      * barrier-weighted bound rows, warm-started from the last step's point (docs/solvers.md
      * sections 5-6; docs/embedding.md section 4 names their reference implementations). */
     const gpcgen_real *u_min, *u_max, *du_min, *du_max;
+    /* Hard bounds on the applied input u_out = u + v0 that gpcgen_step writes (v0 the model's
+     * output offset at the estimate, e.g. a drive's back-EMF compensation: then u_out is the
+     * terminal voltage), nu entries each or NULL; +-inf entries are no bound. The step's v0 is
+     * exact at k and held over the later steps: u_out_min - v0 <= u(k+j) <= u_out_max - v0 joins
+     * [u_min, u_max] input by input (the tighter side holds; where the two intervals do not
+     * meet, the point of the u_out interval nearest [u_min, u_max]). Without an output offset
+     * v0 = 0. */
+    const gpcgen_real *u_out_min, *u_out_max;
     int qp_max_iter;                /* cap on the active-set changes (condensed) or the
                                        interior-point iterations (riccati) of one step, >= 1 */
     /* Soft bounds on z = Cz X over the steps k+N0+1..k+N (dims.nz outputs): z_min - s_lo <= z <=

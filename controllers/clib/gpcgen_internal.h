@@ -409,8 +409,10 @@ typedef struct {
 typedef struct {
     int nx, nu, ny, N, Nu, N0, incremental, nzmax, ipm;
     int n;                 /* Nu nu moves */
-    int has_u, has_du, qp_max_iter;
-    gpcgen_real *u_min, *u_max, *du_min, *du_max; /* nu each, +-inf: no bound */
+    int has_u, has_du, has_uo, qp_max_iter;
+    gpcgen_real *u_min, *u_max, *du_min, *du_max; /* nu each, +-inf: no bound; u_min, u_max
+                                                     those of the step (gpcgen_bounds_offset) */
+    gpcgen_real *us_min, *us_max, *uo_min, *uo_max; /* nu each: the settings' u and u_out bounds */
     /* soft output bounds on z = Cz X over the criterion steps: nz outputs, one slack per finite
      * z_min entry (zlo) then per finite z_max entry (zhi); nv unknowns, mq condensed rows */
     int nz, ns, nlo, nhi, nv, mq;
@@ -455,6 +457,10 @@ void gpcgen_bounds_init(gpcgen_bounds *b, void *mem, int nx, int nu, int ny, int
 size_t gpcgen_bounds_rows_worksize(int nu, int N, int Nu, int N0, int nz, int ipm);
 void gpcgen_bounds_rows_init(gpcgen_bounds_rows *rows, void *mem, int nu, int N, int Nu, int N0, int nz,
                              int ipm);
+
+/* The step's input bounds u_min, u_max from the settings' u and u_out bounds and the output
+ * offset v0 (nu; NULL: zeros) of this step's estimate (gpcgen.h, u_out_min). */
+void gpcgen_bounds_offset(gpcgen_bounds *b, const gpcgen_real *v0);
 
 /* Settings without dims.constrained: GPCGEN_ERR_BOUNDS when they give any bound. */
 gpcgen_status gpcgen_bounds_none(const gpcgen_settings *s);

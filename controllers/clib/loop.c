@@ -246,7 +246,7 @@ void gpcgen_default_settings(gpcgen_settings *s)
     s->rank_rtol = GPCGEN_DEFAULT_RANK_RTOL;
     s->clock = NULL;
     s->clock_data = NULL;
-    s->u_min = s->u_max = s->du_min = s->du_max = NULL;
+    s->u_min = s->u_max = s->du_min = s->du_max = s->u_out_min = s->u_out_max = NULL;
     s->qp_max_iter = 1000;
     s->Cz = s->z_min = s->z_max = s->soft_weight = NULL;
 }
@@ -600,6 +600,7 @@ static gpcgen_status bounded_step(gpcgen_controller *ctl, gpcgen_loop_state *cur
     m.u = cur->u;
     m.gpc = &ctl->gpc;
     m.ric = &ctl->ric;
+    gpcgen_bounds_offset(&ctl->bounds, gpcgen_loop_given(&ctl->model.output_offset) ? ctl->v0 : NULL);
     st = ctl->solver->bounded(&ctl->bounds, &m, nw->xhat, &cur->rows, &nw->rows, ctl->gpc.z, &ctl->gpc.cost,
                               &res);
     if (st != GPCGEN_OK) {
@@ -656,6 +657,20 @@ gpcgen_status gpcgen_step(gpcgen_controller *ctl, const gpcgen_real *y, const gp
     memcpy(nw->xhat, ctl->observer == GPCGEN_CORRECTOR_PREDICTOR ? ctl->xf : cur->xp,
            (size_t)nxp * sizeof(gpcgen_real));
 
+    /* the output offset v0 at the estimate (the u_out bounds of the step need it) */
+    if (gpcgen_loop_given(&ctl->model.output_offset)) {
+        gpcgen_real *outs[1];
+        int lens[1];
+        t1 = gpcgen_loop_now(ctl);
+        outs[0] = ctl->v0;
+        lens[0] = nu;
+        st = gpcgen_loop_eval(ctl, &ctl->model.output_offset, nw->xhat, 1, outs, lens);
+        if (st != GPCGEN_OK) {
+            goto fail;
+        }
+        nw->stats.time_model += gpcgen_loop_now(ctl) - t1;
+    }
+
     /* GPC with the prepared factorisation (eqs 8, 12-15) and the input (eq 16) */
     t1 = gpcgen_loop_now(ctl);
     st = ctl->solver->solve(ctl, cur, nw, w);
@@ -675,19 +690,9 @@ gpcgen_status gpcgen_step(gpcgen_controller *ctl, const gpcgen_real *y, const gp
     }
     nw->stats.time_gpc += gpcgen_loop_now(ctl) - t1;
     if (gpcgen_loop_given(&ctl->model.output_offset)) {
-        gpcgen_real *outs[1];
-        int lens[1];
-        t1 = gpcgen_loop_now(ctl);
-        outs[0] = ctl->v0;
-        lens[0] = nu;
-        st = gpcgen_loop_eval(ctl, &ctl->model.output_offset, nw->xhat, 1, outs, lens);
-        if (st != GPCGEN_OK) {
-            goto fail;
-        }
         for (l = 0; l < nu; ++l) {
             nw->u_out[l] = nw->u[l] + ctl->v0[l];
         }
-        nw->stats.time_model += gpcgen_loop_now(ctl) - t1;
     } else {
         memcpy(nw->u_out, nw->u, (size_t)nu * sizeof(gpcgen_real));
     }

@@ -516,15 +516,16 @@ static int read_entries(run *r)
 /* the optional hard and soft bounds (any makes it constrained) and solver entries; 0, or 1 */
 static int read_bounds(run *r)
 {
-    static const char *const names[4] = {"u_min", "u_max", "du_min", "du_max"};
+    static const char *const names[6] = {"u_min", "u_max", "du_min", "du_max", "u_out_min", "u_out_max"};
     static const char *const soft[3] = {"z_min", "z_max", "soft_weight"};
     const config *cfg = &r->cfg;
     gpcgen_settings *set = &r->set;
-    const gpcgen_real **dst[4] = {&set->u_min, &set->u_max, &set->du_min, &set->du_max};
+    const gpcgen_real **dst[6] = {&set->u_min, &set->u_max, &set->du_min, &set->du_max, &set->u_out_min,
+                                  &set->u_out_max};
     const gpcgen_real **sdst[3] = {&set->z_min, &set->z_max, &set->soft_weight};
     const entry *eb, *ez;
     int b;
-    for (b = 0; b < 4; ++b) {
+    for (b = 0; b < 6; ++b) {
         eb = need(cfg, names[b], r->nu, 1, 1);
         if (find(cfg, names[b]) != NULL && eb == NULL) {
             return 1;

@@ -255,7 +255,8 @@ def harness_config(model: ModelSpec, settings: LoopSettings, *, samples: int, W,
         out["G"] = s.G
     if s.S0 is not None:  # the initial covariance factor (gpcgen_settings.S0)
         out["S0"] = s.S0
-    bounds = {k: getattr(s, k) for k in ("u_min", "u_max", "du_min", "du_max") if getattr(s, k, None) is not None}
+    bounds = {k: getattr(s, k) for k in ("u_min", "u_max", "du_min", "du_max", "u_out_min", "u_out_max")
+              if getattr(s, k, None) is not None}
     for k, v in bounds.items():  # hard bounds (+-inf: none), written as %.17g reads back
         out[k] = np.array(v, dtype=float).reshape(-1, 1)
     if bounds or s.soft:

@@ -10,6 +10,7 @@ layout of the solver's working set and multipliers. The mathematics is documente
 
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -23,7 +24,7 @@ from controllers.gpc.prediction import _forced, _markov
 if TYPE_CHECKING:
     from controllers.gpc.problem import ModelArrays, PredictionProblem, WarmStart
 
-__all__ = ["SLACK_REF", "ActiveBounds", "Constraints"]
+__all__ = ["SLACK_REF", "ActiveBounds", "Constraints", "offset_bounds"]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -108,9 +109,11 @@ class Constraints:
     """
 
     def __init__(self, p: "PredictionProblem", u_min, u_max, du_min, du_max, Cz, z_min, z_max, soft_weight,
-                 max_iter) -> None:
+                 max_iter, u_out_min=None, u_out_max=None) -> None:
         nu, Nu, N, N0 = p.nu, p.Nu, p.N, p.N0
         self.u_min, self.u_max = _bound_pair("u_min", u_min, "u_max", u_max, nu, "input")
+        self.uo_min, self.uo_max = _bound_pair("u_out_min", u_out_min, "u_out_max", u_out_max, nu, "input")
+        self.has_uo = bool(np.any(np.isfinite(self.uo_min) | np.isfinite(self.uo_max)))
         self.du_min, self.du_max = _bound_pair("du_min", du_min, "du_max", du_max, nu, "input")
         if np.any(self.du_min > 0.0) or np.any(self.du_max < 0.0):
             raise GPCError(
@@ -150,7 +153,7 @@ class Constraints:
         self.rho = np.sqrt(ws / np.concatenate([s_ref[self.zlo], s_ref[self.zhi]]))
         self.c_slack = -ws / (2.0 * self.rho)  # ||rho s - c_s||^2 = ws s + rho^2 s^2 + const
         self.has_du = bool(np.any(np.isfinite(self.du_min) | np.isfinite(self.du_max)))
-        self.has_u = bool(np.any(np.isfinite(self.u_min) | np.isfinite(self.u_max)))
+        self.has_u = bool(np.any(np.isfinite(self.u_min) | np.isfinite(self.u_max))) or self.has_uo
         self.any = self.has_du or self.has_u or self.ns > 0
         n = Nu * nu
         self.n = n
@@ -183,6 +186,29 @@ class Constraints:
         self.A_const = A
         self.cold = np.zeros(self.m, dtype=np.int8)
         self.cold[self.sl_s] = -1  # the slacks start at their bound s = 0 (dual feasible: soft_weight > 0)
+
+
+def offset_bounds(con: Constraints, v0) -> Constraints:
+    """``con`` with the input bounds of one step: ``[u_min, u_max]`` joined with the applied-input
+    bounds ``u_out_min - v0 <= u <= u_out_max - v0`` input by input (the tighter side holds; where
+    the two intervals do not meet, the point of the ``u_out`` interval nearest ``[u_min, u_max]``),
+    as ``gpcgen_bounds_offset`` of controllers/clib/bounds.c. ``con`` itself without ``u_out`` bounds.
+
+    Parameters
+    ----------
+    con : Constraints
+    v0 : ndarray, shape (nu,)
+        The output offset at the step's estimate (the applied input is ``u + v0``).
+    """
+    if not con.has_uo:
+        return con
+    oa, ob = con.uo_min - v0, con.uo_max - v0
+    lo, hi = np.maximum(con.u_min, oa), np.minimum(con.u_max, ob)
+    apart = lo > hi
+    near = np.where(con.u_min > ob, ob, oa)
+    out = copy.copy(con)
+    out.u_min, out.u_max = np.where(apart, near, lo), np.where(apart, near, hi)
+    return out
 
 
 def build_constraint_rows(p: "PredictionProblem", arrays: "ModelArrays") -> None:

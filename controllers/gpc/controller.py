@@ -157,6 +157,12 @@ class GPC:
     du_min, du_max : float or array_like (nu,), optional
         Hard bounds on the increments ``du(k+j) = u(k+j) - u(k+j-1)``, ``j = 0..Nu-1``; with
         ``du_min <= 0 <= du_max``. The absolute algorithm then needs ``u_prev`` in :meth:`solve`.
+    u_out_min, u_out_max : float or array_like (nu,), optional
+        Hard bounds on the input as applied, ``u(k+j) + v0``, with the offset ``v0`` of a
+        :meth:`solve` (``u_offset``: e.g. a drive's back-EMF compensation, so that the bound is on
+        the terminal voltage) held over the horizon. They join ``u_min``, ``u_max`` input by
+        input: the tighter side holds, and where the two intervals do not meet, the point of
+        ``[u_out_min - v0, u_out_max - v0]`` nearest ``[u_min, u_max]``.
     Cz : array_like (nz, nx), optional
         Constrained outputs ``z = Cz X`` of the original state; default ``C``.
     z_min, z_max : float or array_like (nz,), optional
@@ -239,7 +245,7 @@ class GPC:
 
     def __init__(self, A, B, C, N, Nu, N0=0, Qy=1.0, Qu=0.0, incremental=False, *, u_min=None, u_max=None,
                  du_min=None, du_max=None, Cz=None, z_min=None, z_max=None, soft_weight=1e6,
-                 max_iter=1000, solver="condensed") -> None:
+                 max_iter=1000, solver="condensed", u_out_min=None, u_out_max=None) -> None:
         A, B, C = _model(A, B, C)
         N = _integer("N", N)
         Nu = _integer("Nu", Nu)
@@ -273,7 +279,8 @@ class GPC:
                 arrays.A[nx:, nx:] = np.eye(nu)
                 arrays.B[nx:, :] = np.eye(nu)
         self._rhs = np.zeros(m)
-        con = _bounds.Constraints(p, u_min, u_max, du_min, du_max, Cz, z_min, z_max, soft_weight, max_iter)
+        con = _bounds.Constraints(p, u_min, u_max, du_min, du_max, Cz, z_min, z_max, soft_weight, max_iter,
+                                  u_out_min, u_out_max)
         self._problem = replace(p, constraints=con if con.any else None)
         self._warm = WarmStart()  # the last bounded solve's working set or interior point
         self._build(self._active, A, B, C)
@@ -445,7 +452,7 @@ class GPC:
             f"setpoint of shape ({ny},){scalar}, got shape {arr.shape}"
         )
 
-    def solve(self, X, w, u_prev=None, z_offset=None) -> GPCSolution:
+    def solve(self, X, w, u_prev=None, z_offset=None, u_offset=None) -> GPCSolution:
         """Minimise the criterion at sample ``k`` (paper 000, eqs 8-16).
 
         Parameters
@@ -466,6 +473,10 @@ class GPC:
             Soft output bounds only: a free response of ``z`` added to the model's (row ``j`` for
             step ``k+1+j``), e.g. that of an affine term of the model, which the model ``(A, B)``
             does not carry. Default zeros.
+        u_offset : array_like, shape (nu,), optional
+            Bounds on the applied input only (``u_out_min``, ``u_out_max``): the offset ``v0`` that
+            makes ``u + v0`` the applied input at this step (the loop's output offset at ``X``),
+            held over the horizon. Default zeros.
 
         Returns
         -------
@@ -524,13 +535,19 @@ class GPC:
         base = u_prev if u_prev is not None else (X[nx:] if p.incremental else None)
         if z_offset is not None and (con is None or not con.ns):
             raise GPCError("z_offset: expected None without soft output bounds (there is no z to offset)")
+        if u_offset is not None:
+            if con is None or not con.has_uo:
+                raise GPCError("u_offset: expected None without u_out_min or u_out_max (there is no applied input to offset)")
+            u_offset = _vector("u_offset", u_offset, nu, "nu: the output offset of this step")
+        if con is not None and con.has_uo:
+            p = replace(p, constraints=_bounds.offset_bounds(con, np.zeros(nu) if u_offset is None else u_offset))
         arrays = self._active
         given = u_prev is not None
         if p.solver == "riccati":  # stage-wise recursion, bounds by the interior-point method
             z, cost, predicted, move_fix, extra = _ipm.solve_stagewise(p, arrays, self._warm, X, W, base, given,
                                                                        z_offset)
         else:
-            z, cost, predicted, move_fix, extra = self._solve_condensed(arrays, X, W, base, given, z_offset)
+            z, cost, predicted, move_fix, extra = self._solve_condensed(p, arrays, X, W, base, given, z_offset)
         sequence = z.reshape(Nu, nu)
         move = sequence[0].copy() if move_fix is None else move_fix
         u = base + move if p.incremental else move.copy()  # eq 16
@@ -538,8 +555,7 @@ class GPC:
             arr.flags.writeable = False
         return GPCSolution(sequence=sequence, move=move, u=u, cost=cost, predicted=predicted, **extra)
 
-    def _solve_condensed(self, arrays, X, W, base, given, z_offset):
-        p = self._problem
+    def _solve_condensed(self, p, arrays, X, W, base, given, z_offset):
         nu, ny, N, N0, Nu, con = p.nu, p.ny, p.N, p.N0, p.Nu, p.constraints
         f = arrays.F @ X  # free response, eq 8
         b = self._rhs

@@ -34,7 +34,7 @@ STATUS_NAMES = _status_names()
 #: ``GPCGEN_WARN_QP_NOT_SOLVED``: the step is made, the constrained solver stopped early.
 WARN_QP_NOT_SOLVED = STATUS_NAMES.index("GPCGEN_WARN_QP_NOT_SOLVED")
 #: The bound settings of ``gpcgen_settings``, in order.
-BOUNDS = ("u_min", "u_max", "du_min", "du_max")
+BOUNDS = ("u_min", "u_max", "du_min", "du_max", "u_out_min", "u_out_max")
 #: The soft output bound settings, in order.
 SOFT = ("Cz", "z_min", "z_max", "soft_weight")
 

@@ -444,6 +444,11 @@ class LoopSettings:
         Hard bounds on the inputs and increments over the control horizon (``+-inf`` entries: no
         bound; None: none), as :class:`controllers.gpc.controller.GPC` takes them; any of them makes the
         controller constrained (``gpcgen_dims.constrained``).
+    u_out_min, u_out_max : ndarray (nu,) or None
+        Hard bounds on the applied input ``u + v0`` (``v0`` the model's output offset at the
+        estimate, e.g. the back-EMF compensation: the drives' terminal voltage), exact at the
+        first step and with ``v0`` held over the horizon; they join ``u_min``, ``u_max`` input by
+        input (``gpcgen_settings.u_out_min`` in gpcgen.h says how).
     qp_max_iter : int
         Cap on the constrained solver's active-set changes per sample.
     Cz : ndarray (nz, nx) or None; z_min, z_max, soft_weight : ndarray (nz,) or None
@@ -479,6 +484,8 @@ class LoopSettings:
     u_max: np.ndarray | None = None
     du_min: np.ndarray | None = None
     du_max: np.ndarray | None = None
+    u_out_min: np.ndarray | None = None
+    u_out_max: np.ndarray | None = None
     qp_max_iter: int = 1000
     Cz: np.ndarray | None = None
     z_min: np.ndarray | None = None
@@ -510,13 +517,14 @@ class LoopSettings:
     @property
     def constrained(self) -> bool:
         """Whether any bound is given."""
-        return self.soft or any(b is not None for b in (self.u_min, self.u_max, self.du_min, self.du_max))
+        return self.soft or any(b is not None for b in (self.u_min, self.u_max, self.du_min, self.du_max,
+                                                        self.u_out_min, self.u_out_max))
 
     @classmethod
     def make(cls, model: ModelSpec, *, N, Nu, N0=0, incremental=False, Ts, observer="predictor", Qy=1.0,
              Qu=0.0, G=None, Sq, Sr, x0=None, u0=None, kalman_sweeps=1, kalman_max_iter=10_000,
              kalman_tol=1e-12, rank_rtol=1e-10, u_min=None, u_max=None, du_min=None, du_max=None,
-             qp_max_iter=1000, S0=None, solver="condensed") -> "LoopSettings":
+             u_out_min=None, u_out_max=None, qp_max_iter=1000, S0=None, solver="condensed") -> "LoopSettings":
         """Checked settings for ``model``; arguments as the attributes (weights also as scalars or vectors).
 
         Raises
@@ -566,8 +574,9 @@ class LoopSettings:
             raise LoopError(f"rank_rtol: expected a non-negative threshold, got {rank_rtol}")
         bounds = {name: _bound(name, value, model.nu, wrong)
                   for name, value, wrong in (("u_min", u_min, np.inf), ("u_max", u_max, -np.inf),
-                                             ("du_min", du_min, np.inf), ("du_max", du_max, -np.inf))}
-        for lo, hi in (("u_min", "u_max"), ("du_min", "du_max")):
+                                             ("du_min", du_min, np.inf), ("du_max", du_max, -np.inf),
+                                             ("u_out_min", u_out_min, np.inf), ("u_out_max", u_out_max, -np.inf))}
+        for lo, hi in (("u_min", "u_max"), ("du_min", "du_max"), ("u_out_min", "u_out_max")):
             if bounds[lo] is not None and bounds[hi] is not None and np.any(bounds[lo] > bounds[hi]):
                 raise LoopError(f"{lo}, {hi}: expected {lo} <= {hi}, got {bounds[lo].tolist()} > {bounds[hi].tolist()}")
         if (bounds["du_min"] is not None and np.any(bounds["du_min"] > 0)) or \

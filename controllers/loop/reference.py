@@ -137,6 +137,7 @@ class ReferenceLoop:
             # a fresh GPC each time: a failed preparation must leave the prepared one untouched
             gpc = GPC(A, B, self.C, N=s.N, Nu=s.Nu, N0=s.N0, Qy=s.Qy, Qu=s.Qu, incremental=s.incremental,
                       u_min=s.u_min, u_max=s.u_max, du_min=s.du_min, du_max=s.du_max, max_iter=s.qp_max_iter,
+                      u_out_min=s.u_out_min, u_out_max=s.u_out_max,
                       Cz=s.Cz, z_min=s.z_min, z_max=s.z_max,
                       soft_weight=1e6 if s.soft_weight is None else s.soft_weight, solver=s.gpc_solver)
         except GPCRankError as exc:
@@ -219,18 +220,21 @@ class ReferenceLoop:
             for i in range(s.N):
                 x = A @ x + e
                 fez[i] = Cz @ x
-        try:
-            # u(k-1) = the model input of the last step (the C loop's too)
-            sol = gpc.solve(xhat, w - fe, u_prev=self.u if s.incremental or rate_abs else None, z_offset=fez)
-        except GPCError as exc:  # the bounds cannot be met from this u(k-1)
-            raise LoopStepError("GPCGEN_ERR_INFEASIBLE_INPUT", str(exc)) from None
-        u = np.array(sol.u)
-        move = np.array(sol.move)
+        # the output offset at the estimate, before the GPC (the u_out bounds of the step need it)
         v0 = np.zeros(nu)
         if self.model.output_offset is not None:
             v0 = _evaluate(self.model.output_offset, xhat[:nx])[0].reshape(nu)
             if not np.all(np.isfinite(v0)):
                 raise LoopStepError("GPCGEN_ERR_MODEL_NONFINITE", "the output offset is not finite")
+        applied = s.u_out_min is not None or s.u_out_max is not None
+        try:
+            # u(k-1) = the model input of the last step (the C loop's too)
+            sol = gpc.solve(xhat, w - fe, u_prev=self.u if s.incremental or rate_abs else None, z_offset=fez,
+                            u_offset=v0 if applied else None)
+        except GPCError as exc:  # the bounds cannot be met from this u(k-1)
+            raise LoopStepError("GPCGEN_ERR_INFEASIBLE_INPUT", str(exc)) from None
+        u = np.array(sol.u)
+        move = np.array(sol.move)
         u_out = u + v0
         v = move if s.incremental else u
         ep = np.concatenate([e, np.zeros(self.nxp - nx)])
