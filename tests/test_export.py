@@ -1,13 +1,18 @@
 """``gpcgen export``: the folder builds alone, strictly, and its example is ``simulate --backend c``.
 
-* An LTI run (siso-offset, incremental, input disturbance) and a robot GPC (a short S-curve of
-  fivebar's global model, a scenario file written here) are exported through the command line;
+* An LTI run (siso-offset, incremental, input disturbance) and robot GPCs (a short S-curve of
+  fivebar, a scenario file written here: the global model on the plant with drives, and a
+  constrained GPC on the mechanical plant) are exported through the command line;
   each folder is copied into an empty temporary directory, away from the project's files, and
   built there with CMake, with the plain Makefile and with the project's compiler driver, every
   file with the strict flags and warnings as errors (and with an embedded target's
   ``-fshort-enums -ffp-contract=off``). The example's CSV log is compared with the
-  log ``gpcgen simulate --backend c`` writes of the same scenario and controller (the reference:
-  the project's harness, built from the project's tree).
+  log ``gpcgen simulate --backend c`` writes of the same scenario and controller, header and
+  every column (the reference: the project's harness, built from the project's tree, and for a
+  robot the signals :mod:`controllers.experiments.robot_report` computes from the plant's state);
+  a robot example's ``--harness-log`` with the harness's own log. The example's antagonistic
+  torque (a Householder QR in its C) is checked against numpy's SVD on the input maps of the
+  redundant robots.
 * A single-precision export builds strictly (also under -Wdouble-promotion -Wfloat-conversion) and
   follows the double one closely. A second export is byte-identical; the exported controller carries only the model functions the
   loop calls (checked on the library's symbols with ``nm``); the static memory's run-time check
@@ -95,6 +100,21 @@ Qy = [1000.0, 1000.0, 100.0]
 lambda = 0.1
 observer = "corrector-predictor"
 kalman_sweeps = 1
+
+# torques bounded at 1 Nm, below the 3.5 Nm the unconstrained GPC asks for: active on most samples
+[gpc.mechanical-constrained]
+model = "mechanical"
+N = 10
+Nu = 5
+N0 = 0
+Qy = [1000.0, 1000.0, 100.0]
+lambda = 0.1
+observer = "corrector-predictor"
+kalman_sweeps = 1
+
+[gpc.mechanical-constrained.constraints]
+u_min = -1.0
+u_max = 1.0
 """
 
 
@@ -140,16 +160,20 @@ def _cmake(folder: Path, cflags: str = "") -> Path:
     return build / "closed_loop"
 
 
-def _run(exe: Path, log: Path) -> tuple[list[str], np.ndarray]:
+def _run(exe: Path, log: Path, *args: str) -> tuple[list[str], np.ndarray]:
     with log.open("w") as fh:
-        proc = subprocess.run([str(exe)], stdout=fh, stderr=subprocess.PIPE, text=True, timeout=300)
+        proc = subprocess.run([str(exe), *args], stdout=fh, stderr=subprocess.PIPE, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr
     return _read_csv(log)
 
 
-def _close(a: np.ndarray, b: np.ndarray) -> None:
+def _close(a: np.ndarray, b: np.ndarray, head: list[str] | None = None) -> None:
+    """Every entry within RTOL relative (and absolute near zero); the message names the worst column."""
     assert a.shape == b.shape
-    assert np.all(np.abs(a - b) <= RTOL * (1.0 + np.abs(b))), float(np.max(np.abs(a - b)))
+    excess = np.abs(a - b) - RTOL * (1.0 + np.abs(b))
+    worst = int(np.argmax(np.max(excess, axis=0)))
+    name = head[worst] if head is not None else f"column {worst}"
+    assert np.all(excess <= 0), f"{name}: {float(np.max(np.abs(a[:, worst] - b[:, worst])))}"
 
 
 # ---------------------------------------------------------------------------------------------
@@ -176,7 +200,7 @@ def robot(tmp_path_factory):
     sim = tmp / "sim"
     result = _invoke(["simulate", scenario, "--backend", "c", "--out", sim])
     assert result.exit_code == 0, result.output
-    return scenario, folder, _read_csv(sim / f"{ROBOT_GPC}.csv")
+    return scenario, folder, _read_csv(sim / f"{ROBOT_GPC}.csv"), sim
 
 
 # ---------------------------------------------------------------------------------------------
@@ -290,42 +314,83 @@ def test_a_too_small_static_memory_is_refused_with_its_status(lti, tmp_path):
 # ---------------------------------------------------------------------------------------------
 
 
+#: The columns of simulate's CSV of fivebar's global GPC (controllers.experiments.robot_report.write_run_csv).
+ROBOT_COLUMNS = ["t", "w_x", "w_y", "x_x", "x_y", "ymeas_x", "ymeas_y", "u1_V", "u2_V", "tau1", "tau2", "i1", "i2",
+                 "v1", "v2", "antagonistic", "error"]
+
+
 def test_robot_export_builds_alone_and_its_log_is_simulate_c(robot, tmp_path):
-    _, folder, (ref_head, ref) = robot
+    """The header and every column of simulate's CSV: the loop's signals, and what the example
+    computes from the plant's state as run_metrics does (torques, currents, voltages of the drive
+    plant; the antagonistic torque, at rounding level on fivebar's square input map; the error)."""
+    _, folder, (ref_head, ref), _ = robot
     alone = _isolated_copy(folder, tmp_path)
     head, log = _run(_make(alone), tmp_path / "make.csv")
-    # simulate's robot CSV names the same signals differently (and adds the plant's true state)
-    pairs = [("t", "t"), ("w0", "w_x"), ("w1", "w_y"), ("y0", "ymeas_x"), ("y1", "ymeas_y"), ("u0", "u1_V"),
-             ("u1", "u2_V")]
-    ours = np.column_stack([log[:, head.index(a)] for a, _ in pairs])
-    theirs = np.column_stack([ref[:, ref_head.index(b)] for _, b in pairs])
-    _close(ours, theirs)
-    assert log.shape[0] == 150 and np.ptp(log[:, head.index("u0")]) > 0.0
+    assert head == ref_head == ROBOT_COLUMNS
+    _close(log, ref, head)
+    assert log.shape[0] == 150 and np.ptp(log[:, head.index("u1_V")]) > 0.0 and np.ptp(log[:, head.index("i1")]) > 0
+
+
+def test_constrained_mechanical_export_logs_simulates_columns_and_the_solvers_record(robot, tmp_path):
+    """The mechanical plant (joint torques in: the static voltage needs the plant's null space) and
+    a constrained GPC, whose CSV adds the controller's command, its model input and the solver's
+    iterations, working set and cap flag (gpcgen_get_stats, gpcgen_input)."""
+    scenario, _, _, sim = robot
+    name = "gpc-mechanical-constrained"
+    folder = _export(scenario, tmp_path / "export", "--controller", name)
+    assert sorted(p.name for p in (folder / "example").glob("fivebar_*.c")) == [
+        "fivebar_plant_input_map.c", "fivebar_plant_null_space.c", "fivebar_plant_step.c"]
+    # built with an embedded target's flags: the robot log is strict-clean with them too
+    head, log = _run(_make(_isolated_copy(folder, tmp_path), f"-O2 {EMBEDDED_FLAGS}"), tmp_path / "make.csv")
+    ref_head, ref = _read_csv(sim / f"{name}.csv")
+    assert head == ref_head
+    assert head[7:9] == ["u1_Nm", "u2_Nm"] and head[-7:] == [
+        "cmd1_Nm", "cmd2_Nm", "ur1_Nm", "ur2_Nm", "qp_iterations", "qp_active", "qp_capped"]
+    _close(log, ref, head)
+    # a run where the bounds act: the torques reach 1 Nm and the solver works on many samples
+    assert np.max(np.abs(log[:, head.index("u1_Nm")])) == pytest.approx(1.0)
+    assert np.sum(log[:, head.index("qp_active")] > 0) > 50 and np.max(log[:, head.index("qp_iterations")]) > 1
+
+
+@pytest.mark.slow
+def test_plain_mechanical_export_logs_simulates_columns(robot, tmp_path):
+    """gpc-mechanical (simulate runs it in the harness, the plant replayed in Python): the same check."""
+    scenario, _, _, sim = robot
+    folder = _export(scenario, tmp_path / "export", "--controller", "gpc-mechanical")
+    head, log = _run(_make(_isolated_copy(folder, tmp_path)), tmp_path / "make.csv")
+    ref_head, ref = _read_csv(sim / "gpc-mechanical.csv")
+    assert head == ref_head and "qp_iterations" not in head
+    _close(log, ref, head)
 
 
 def test_robot_export_logs_every_harness_column(robot, tmp_path):
-    """xhat and du are not in simulate's robot CSV: the harness's own log of the same run has them."""
+    """xhat and du are not in simulate's robot CSV: the example's --harness-log is the harness's own
+    log of the same run, which has them."""
     from controllers.engine import harness
     from controllers.experiments.robot import harness_inputs
     from controllers.experiments.robot_scenario import load_robot_scenario, prepare
 
-    scenario, folder, _ = robot
+    scenario, folder, _, _ = robot
     prep = prepare(load_robot_scenario(scenario))
     spec, _, plant, plant_sources, entries = harness_inputs(prep, ROBOT_GPC.removeprefix("gpc-"))
     res = harness.run_harness(harness.build_harness(spec, plant, plant_sources), entries, tmp_path / "h")
     assert res.returncode == 0, res.stderr
     alone = _isolated_copy(folder, tmp_path)
-    head, log = _run(_cmake(alone), tmp_path / "cmake.csv")
+    head, log = _run(_cmake(alone), tmp_path / "cmake.csv", "--harness-log")
     assert head == res.columns
-    _close(log, res.table)
+    _close(log, res.table, head)
+    proc = subprocess.run([str(alone / "build" / "closed_loop"), "--bogus"], capture_output=True, text=True)
+    assert proc.returncode == 1 and "usage" in proc.stderr and proc.stdout == ""
 
 
 def test_robot_export_carries_only_the_functions_the_loop_calls(robot, tmp_path):
-    _, folder, _ = robot
+    _, folder, _, _ = robot
     nm = require_tool("nm")
     models = sorted(p.stem for p in (folder / "model").glob("*.c"))
     assert models == ["fivebar_back_emf", "fivebar_global_linearization"]    # the global model's two
-    assert sorted(p.name for p in (folder / "example").glob("fivebar_*.c")) == ["fivebar_plant_step_drives.c"]
+    # the example's plant: its step, and the input map of the log (the drive plant needs no null space)
+    assert sorted(p.name for p in (folder / "example").glob("fivebar_*.c")) == [
+        "fivebar_plant_input_map.c", "fivebar_plant_step_drives.c"]
     alone = _isolated_copy(folder, tmp_path)
     _make(alone)
     out = subprocess.run([nm, "--defined-only", "-g", str(next(alone.glob("lib*.a")))], capture_output=True,
@@ -339,7 +404,7 @@ def test_robot_export_carries_only_the_functions_the_loop_calls(robot, tmp_path)
 def test_robot_manifest_reports_the_size_of_every_model_function(robot):
     import json
 
-    _, folder, _ = robot
+    _, folder, _, _ = robot
     manifest = json.loads((folder / "manifest.json").read_text())
     readme = (folder / "README.md").read_text()
     sizes = manifest["sizes"]["model"]
@@ -352,6 +417,100 @@ def test_robot_manifest_reports_the_size_of_every_model_function(robot):
     assert manifest["stack"]["gpcgen_step"] > 0 and f"{manifest['memsize']} bytes" in readme
 
 
+# ---------------------------------------------------------------------------------------------
+# the robot log's antagonistic torque against numpy's
+# ---------------------------------------------------------------------------------------------
+
+_QR_DRIVER = """#include <stdio.h>
+
+#include "example_data.h"
+#include "robot_log.h"
+
+/* the rest of what robot_log.c refers to (never called here) */
+const double example_gear[1] = {0.0}, example_kt[1] = {0.0}, example_ke_ratio[1] = {0.0};
+const double example_resistance[1] = {0.0};
+const int example_driven[1] = {0};
+int example_input_map(const double *x, double *RtT) { (void)x; (void)RtT; return 1; }
+const gpcgen_real *gpcgen_input(const gpcgen_controller *ctl) { (void)ctl; return NULL; }
+void gpcgen_get_stats(const gpcgen_controller *ctl, gpcgen_stats *stats) { (void)ctl; (void)stats; }
+
+@DATA@
+int main(void)
+{
+    int c;
+    for (c = 0; c < @CASES@; ++c) {
+        printf("%.17g\\n", robot_antagonistic(&maps[c * EXAMPLE_DOF * EXAMPLE_DRIVES], &taus[c * EXAMPLE_DRIVES]));
+    }
+    return 0;
+}
+"""
+
+#: The tolerance of the antagonistic torque over its first-order bound. Both computations are
+#: backward stable (Householder QR here, numpy's SVD there): each finds the row space of an A + E
+#: with |E| of order i m eps |A|, which turns the projection by |E| / s_r (Wedin), so the two
+#: |tau_a| agree to about i m (s_1 / s_r + 1) eps |tau|, s_r the smallest nonzero singular value.
+#: Safety factor 10 on that bound (the largest ratio measured here is reported on failure).
+QR_SAFETY = 10.0
+
+
+def _antagonistic_cases(name: str, rng) -> tuple[np.ndarray, np.ndarray]:
+    """Input maps of a redundant robot at poses around home, and torques: random ones, ones nearly
+    in the row space (|tau_a| 1e-6 of |tau|), and rank-deficient maps (a zero row, all zero)."""
+    import modelgen
+    from conftest import random_poses
+
+    model = modelgen.load(name)
+    maps, taus = [], []
+    for x in random_poses(model, rng, 12):
+        A = np.array(model.input_map(x), dtype=float)
+        null = np.linalg.svd(A)[2][-1]
+        for tau in (rng.standard_normal(A.shape[1]), A.T @ rng.standard_normal(A.shape[0]) + 1e-6 * null):
+            maps.append(A)
+            taus.append(tau)
+        deficient = A.copy()
+        deficient[rng.integers(A.shape[0])] = 0.0
+        maps += [deficient, np.zeros_like(A)]
+        taus += [rng.standard_normal(A.shape[1])] * 2
+    return np.array(maps), np.array(taus)
+
+
+@pytest.mark.parametrize("name", ["fivebar-redundant", "platform-4rrr"])
+def test_the_logs_antagonistic_torque_is_numpys_on_redundant_robots(robot, name, tmp_path):
+    """robot_log.c's Householder QR with its rank rule against run_metrics' SVD (numpy's rank rule)."""
+    from controllers.experiments.robot_report import antagonistic_torque
+    from controllers.export.cdata import c_array
+
+    _, folder, _, _ = robot
+    maps, taus = _antagonistic_cases(name, np.random.default_rng(3))
+    i, m = maps.shape[1:]
+    for rel in ("example/robot_log.c", "example/robot_log.h", "gpcgen/gpcgen.h"):
+        shutil.copy(folder / rel, tmp_path / Path(rel).name)
+    sizes = {"EXAMPLE_DOF": i, "EXAMPLE_DRIVES": m, "GPCGEN_CONFIG_NY": i, "GPCGEN_CONFIG_NU": m}
+    for rel in ("example/example_data.h", "controller_config.h"):    # the folder's, at this robot's sizes
+        text = (folder / rel).read_text()
+        for macro, value in sizes.items():
+            text = re.sub(rf"#define {macro} \d+", f"#define {macro} {value}", text)
+        (tmp_path / Path(rel).name).write_text(text)
+    data = (c_array("maps", np.transpose(maps, (0, 2, 1)).ravel()) + c_array("taus", taus.ravel()))
+    driver = _QR_DRIVER.replace("@DATA@", data).replace("@CASES@", str(len(maps)))
+    (tmp_path / "driver.c").write_text(driver)
+    exe = compile_program([tmp_path / "driver.c", tmp_path / "robot_log.c"], tmp_path / "driver",
+                          extra=EMBEDDED_FLAGS.split(), include=[tmp_path])
+    ours = np.array(subprocess.run([str(exe)], capture_output=True, text=True, check=True).stdout.split(), float)
+    theirs = antagonistic_torque(maps, taus)
+    eps = np.finfo(float).eps
+    bound = np.empty(len(maps))
+    for k, (A, tau) in enumerate(zip(maps, taus)):
+        sv = np.linalg.svd(A, compute_uv=False)
+        r = int(np.sum(sv > sv[0] * max(A.shape) * eps)) if sv[0] > 0 else 0
+        bound[k] = i * m * ((sv[0] / sv[r - 1] if r else 0.0) + 1.0) * eps * np.linalg.norm(tau)
+    ratio = np.abs(ours - theirs) / bound
+    assert np.all(ratio <= QR_SAFETY), f"largest |difference| / bound {ratio.max():.3g}"
+    # the rank-deficient maps: the same rank as numpy's rule, and all of tau antagonistic at rank 0
+    assert np.allclose(ours[3::4], np.linalg.norm(taus[3::4], axis=1), rtol=4 * eps, atol=0.0)
+    assert np.all(theirs[0::4] > 0.01 * np.linalg.norm(taus[0::4], axis=1))   # cases with a null space to find
+
+
 #: Flags that reject any silent double arithmetic in a single build (a float promoted to double,
 #: a double narrowed to float without a cast), on top of the strict set.
 FLOAT_FLAGS = "-Wdouble-promotion -Wfloat-conversion"
@@ -359,7 +518,7 @@ FLOAT_FLAGS = "-Wdouble-promotion -Wfloat-conversion"
 
 def test_single_precision_export_builds_strictly_and_runs_stably(robot, tmp_path):
     """The robot GPC in float: float model code, float data, the loop built with -DGPCGEN_SINGLE."""
-    scenario, folder, _ = robot
+    scenario, folder, _, _ = robot
     single = _export(scenario, tmp_path / "single", "--controller", ROBOT_GPC, "--precision", "single")
     config = (single / "controller_config.c").read_text()
     assert re.search(r"gpcgen_config_Qy\[\d+\] = \{\s*1000\.0f", config)
@@ -374,8 +533,8 @@ def test_single_precision_export_builds_strictly_and_runs_stably(robot, tmp_path
     assert np.array_equal(log, log_cmake)
     _, ref = _run(_make(_isolated_copy(folder, tmp_path / "d")), tmp_path / "double.csv")
     assert np.all(np.isfinite(log)) and log.shape == ref.shape
-    pose = [head.index("y0"), head.index("y1")]
-    inputs = [head.index("u0"), head.index("u1")]
+    pose = [head.index("ymeas_x"), head.index("ymeas_y")]
+    inputs = [head.index("u1_V"), head.index("u2_V")]
     # Stable and equivalent at the control level: the measured pose stays within a tenth of the
     # measurement noise (std 1e-5 m) of the double run over the whole move (float's resolution at
     # the 0.3 m pose is 1.8e-8 m; the loop amplifies its rounding, but by far less than this), and

@@ -11,9 +11,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from controllers.export.case import ExportCase, choose
+from controllers.export.case import ExportCase, RobotColumns, choose
 
-__all__ = ["lti_case", "robot_case"]
+__all__ = ["lti_case", "robot_case", "robot_columns"]
 
 
 def _settings_entries(entries: dict, settings) -> dict:
@@ -61,6 +61,32 @@ def lti_case(spec, controller: str | None, build_dir: Path) -> ExportCase:
                       plant=plant, entries=entries, about=about)
 
 
+def _example_function(f, name: str):
+    """The CasADi Function ``f`` under the name ``name``: the same expression graph, so that the
+    example's copy of a plant function cannot clash with a model function of the loop (the
+    mechanical model's ``<robot>_input_map`` is one) when plant and model are the same robot."""
+    import casadi as ca
+
+    return ca.Function(name, f.sx_in(), f.call(f.sx_in()), f.name_in(), f.name_out(), {"cse": True})
+
+
+def robot_columns(prep, gname: str) -> RobotColumns:
+    """What the example needs to write the simulate log of ``[gpc.<gname>]``: the plant's input map
+    (and null space for the mechanical plant) and its drive constants
+    (:func:`controllers.experiments.robot_report.run_metrics` computes the same signals)."""
+    from controllers.experiments.robot_report import drive_arrays
+
+    plant = prep.plant
+    g = prep.scenario.gpc[gname]
+    drive_plant = g.model == "global"
+    d = drive_arrays(plant)
+    return RobotColumns(
+        drive_plant=drive_plant, input_map=_example_function(plant.input_map, f"{plant.prefix}_plant_input_map"),
+        null_space=None if drive_plant else _example_function(plant.null_space, f"{plant.prefix}_plant_null_space"),
+        driven=tuple(int(j) for j in plant.description.driven_joint_indices), gear=d["N"], kt=d["kt"],
+        ke_ratio=d["ke_ratio"], resistance=d["R"], record=not g.plain)
+
+
 def robot_case(spec, controller: str | None, build_dir: Path) -> ExportCase:
     """One GPC of a robot scenario, ``gpc-<name>`` as in its summary (the PID has no export).
 
@@ -84,4 +110,4 @@ def robot_case(spec, controller: str | None, build_dir: Path) -> ExportCase:
     about = (f"incremental GPC on the {g.model} model of {prep.model.name} ({g.observer} observer), plant "
              f"{prep.plant.name}")
     return ExportCase(scenario=spec.name, file=str(spec.file), kind="robot", name=name, model=model,
-                      settings=settings, plant=plant, entries=entries, about=about)
+                      settings=settings, plant=plant, entries=entries, about=about, robot=robot_columns(prep, gname))

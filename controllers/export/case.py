@@ -15,11 +15,51 @@ import numpy as np
 from controllers.loop.model import LoopSettings, ModelSpec
 from modelgen.errors import GpcgenError
 
-__all__ = ["ExportError", "ExportCase", "choose"]
+__all__ = ["ExportError", "RobotColumns", "ExportCase", "choose"]
 
 
 class ExportError(GpcgenError, ValueError):
     """A scenario, controller or output folder that cannot be exported (the message names it)."""
+
+
+@dataclass(frozen=True)
+class RobotColumns:
+    """What a robot scenario's simulate log adds to the loop's signals, for the example to compute.
+
+    ``gpcgen simulate --backend c`` of a robot GPC writes ``t, w_*, x_*, ymeas_*, u{j}_<unit>,
+    tau{j}, i{j}, v{j}, antagonistic, error`` and, for a constrained GPC, ``cmd{j}_<unit>,
+    ur{j}_<unit>, qp_iterations, qp_active, qp_capped``
+    (:func:`controllers.experiments.robot_report.write_run_csv`); the example computes the same
+    signals from the plant's state with these functions and constants.
+
+    Attributes
+    ----------
+    drive_plant : bool
+        The plant with DC drives (terminal voltages in, unit ``V``); else the mechanical plant
+        with ideal drives (joint torques in, unit ``Nm``).
+    input_map : casadi.Function
+        The plant's ``x (i) -> R^T T (i x m)``, named for the example (not the loop's model's name).
+    null_space : casadi.Function or None
+        The plant's ``x (i) -> R (joints x i)``; the mechanical plant's static voltage needs the
+        driven joints' velocities ``(R xd)[driven]``. None for the drive plant.
+    driven : tuple of int
+        The rows of ``R`` that are the driven joints, in drive order.
+    gear, kt, ke_ratio, resistance : ndarray (m,)
+        Per drive: ratio eta, torque constant, speed constant times ratio, armature resistance
+        (:func:`controllers.experiments.robot_report.drive_arrays`).
+    record : bool
+        A constrained GPC: the solver's record columns follow.
+    """
+
+    drive_plant: bool
+    input_map: object
+    null_space: object
+    driven: tuple
+    gear: np.ndarray
+    kt: np.ndarray
+    ke_ratio: np.ndarray
+    resistance: np.ndarray
+    record: bool
 
 
 @dataclass(frozen=True)
@@ -49,6 +89,9 @@ class ExportCase:
         optional), ``dist_input`` / ``dist_output`` (rows ``[k_start, value..]``, optional).
     about : str
         One line on what the run is.
+    robot : RobotColumns or None
+        A robot scenario's log columns (None: an LTI scenario, whose simulate log is the
+        harness's ``t, w, y, u, du, xhat``).
     """
 
     scenario: str
@@ -60,6 +103,7 @@ class ExportCase:
     plant: object
     entries: dict
     about: str
+    robot: RobotColumns | None = None
 
     @property
     def samples(self) -> int:

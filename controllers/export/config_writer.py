@@ -174,9 +174,52 @@ def example_data(case: ExportCase) -> dict[str, str]:
     data.append(c_matrix("example_plant_C", plant_C, what="plant output matrix", static=False))
     plant = case.plant.name()
     preview = int(np.asarray(e["preview"]).ravel()[0])
+    robot, includes, functions = _robot_data(case)
+    data += robot["data"]
     header = fill(template("example_data.h"), {
         **_common(case), "SAMPLES": samples, "NPX": plant_x0.size, "PREVIEW": preview,
         "NOISE": int(noise is not None), "DIST_INPUT": rows["dist_input"], "DIST_OUTPUT": rows["dist_output"],
-        "PLANT": plant}, "example_data.h")
-    source = fill(template("example_data.c"), {"PLANT": plant, "DATA": "\n".join(data)}, "example_data.c")
+        "PLANT": plant, **robot["defines"]}, "example_data.h")
+    source = fill(template("example_data.c"), {"PLANT": plant, "DATA": "\n".join(data), "INCLUDES": includes,
+                                               "FUNCTIONS": functions}, "example_data.c")
     return {"example/example_data.h": header, "example/example_data.c": source}
+
+
+def _wrapper(c_name: str, f, args: str, inputs: list[str], outputs: list[str]) -> str:
+    """``int c_name(args)``: the generated Function ``f`` called with work arrays of its sizes."""
+    n = f.name()
+    lines = [f"int {c_name}({args})", "{", f"    static const casadi_real *arg[{n}_SZ_ARG + 1];",
+             f"    static casadi_real *res[{n}_SZ_RES + 1];", f"    static casadi_int iw[{n}_SZ_IW + 1];",
+             f"    static casadi_real w[{n}_SZ_W + 1];"]
+    lines += [f"    arg[{i}] = {a};" for i, a in enumerate(inputs)]
+    lines += [f"    res[{i}] = {r};" for i, r in enumerate(outputs)]
+    lines += [f"    return {n}(arg, res, iw, w, 0);", "}"]
+    return "\n" + "\n".join(lines) + "\n"
+
+
+def _robot_data(case: ExportCase) -> tuple[dict, str, str]:
+    """A robot case's part of the example's data: the ``EXAMPLE_*`` values of ``example_data.h``,
+    the drives' constants, and the wrappers of the plant's input map and null space; an LTI
+    case's ``EXAMPLE_ROBOT 0`` (and zeros for the robot's sizes, which it never reads)."""
+    r = case.robot
+    if r is None:
+        return {"defines": {"ROBOT": 0, "DOF": 0, "DRIVES": 0, "JOINTS": 0, "DRIVE_PLANT": 0, "RECORD": 0},
+                "data": []}, "", ""
+    dof, drives = case.model.ny, case.model.nu
+    joints = 0 if r.null_space is None else int(r.null_space.size1_out(0))
+    defines = {"ROBOT": 1, "DOF": dof, "DRIVES": drives, "JOINTS": joints, "DRIVE_PLANT": int(r.drive_plant),
+               "RECORD": int(r.record)}
+    data = [c_array("example_gear", r.gear, comment="ratio eta per drive", static=False),
+            c_array("example_kt", r.kt, comment="torque constant k_t per drive (Nm/A)", static=False),
+            c_array("example_ke_ratio", r.ke_ratio, comment="speed constant k_e times ratio per drive (V s/rad)",
+                    static=False),
+            c_array("example_resistance", r.resistance, comment="armature resistance R_a per drive (Ohm)",
+                    static=False),
+            "/* the row of the null space R of each drive's joint */\n"
+            f"const int example_driven[{drives}] = {{{', '.join(str(j) for j in r.driven)}}};\n"]
+    functions = [r.input_map] + ([] if r.null_space is None else [r.null_space])
+    includes = "".join(f'#include "{f.name()}.h"\n' for f in functions)
+    text = _wrapper("example_input_map", r.input_map, "const double *x, double *RtT", ["x"], ["RtT"])
+    if r.null_space is not None:
+        text += _wrapper("example_null_space", r.null_space, "const double *x, double *R", ["x"], ["R"])
+    return {"defines": defines, "data": data}, includes, text

@@ -137,6 +137,13 @@ def render_function(f, real: str = "double") -> dict[str, bytes]:
     return render_functions([f], f.name(), real)
 
 
+def _plant_functions(case: ExportCase) -> list:
+    """The plant's generated functions of the example: its step, and for a robot scenario's log
+    the input map (and the null space the mechanical plant's voltage needs)."""
+    r = case.robot
+    return [case.plant] + ([] if r is None else [r.input_map] + ([] if r.null_space is None else [r.null_space]))
+
+
 def _status_rows() -> str:
     """The ``gpcgen_status`` table of the loop: names (``gpcgen.h``) and messages (``loop.c``)."""
     from controllers.loop.binding import STATUS_NAMES
@@ -199,7 +206,10 @@ def _tables(files: dict, measured: dict) -> tuple[str, str]:
              "settings as static const data, the static memory, gpcgen_config_setup()",
              "example/main.c": "the closed loop as a timer interrupt runs it; the CSV log on stdout",
              "example/example_data.h": "the run's data: sizes and declarations",
-             "example/example_data.c": "setpoints, noise, disturbances, plant x0 and C, the plant step"}
+             "example/example_data.c": "setpoints, noise, disturbances, plant x0 and C (a robot's drive "
+                                       "constants), the calls of the plant's functions",
+             "example/robot_log.c": "simulate's robot log: torques, currents, voltages, antagonistic torque, error",
+             "example/robot_log.h": "the robot log's functions"}
     listed = []
     for rel in sorted(files):
         what = about.get(rel)
@@ -288,15 +298,22 @@ def export(case: ExportCase, out, precision: str = "double", force: bool = False
     for f in case.model.functions().values():
         for name, data in render_function(f, real).items():
             files[f"model/{name}"] = data
-    for name, data in render_function(case.plant).items():     # the plant is the truth: double
-        files[f"example/{name}"] = data
+    plant_functions = _plant_functions(case)
+    for f in plant_functions:                                   # the plant is the truth: double
+        for name, data in render_function(f).items():
+            files[f"example/{name}"] = data
     for name, text in {**controller_config(case, memsize, S0, real), **example_data(case)}.items():
         files[name] = text.encode()
     files["example/main.c"] = template("example_main.c").encode()
+    robot_log = [] if case.robot is None else ["example/robot_log.c"]
+    if case.robot is not None:    # the robot scenario's simulate log (example_main.c)
+        files["example/robot_log.c"] = template("example_robot_log.c").encode()
+        files["example/robot_log.h"] = template("example_robot_log.h").encode()
 
     loop_sources = [f"gpcgen/{n}" for n in LIBRARY_SOURCES]
     model_sources = sorted(n for n in files if n.startswith("model/") and n.endswith(".c"))
-    example_sources = ["example/main.c", "example/example_data.c", f"example/{case.plant.name()}.c"]
+    example_sources = ["example/main.c", "example/example_data.c", *robot_log,
+                       *(f"example/{f.name()}.c" for f in plant_functions)]
     lib_sources = [*loop_sources, *model_sources, "controller_config.c"]
     headers = sorted(n for n in files if n.endswith(".h"))
     defines: list[str] = ["GPCGEN_SINGLE"] if single else []

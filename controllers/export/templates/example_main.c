@@ -6,17 +6,31 @@
  * write the input (control_interrupt below). Here the "sensors" and "actuators" are two arrays
  * and the plant is the generated step function, advanced by main between two interrupts; with
  * the compiled-in setpoints, noise and disturbances of the scenario this is the run of
- * gpcgen simulate --backend c, and the CSV log on stdout is the one it writes:
- * t, w0.., y0.., u0.., du0.., xhat0.. (every number as %.17g).
+ * gpcgen simulate --backend c, and the CSV log on stdout is the one it writes of this controller,
+ * every number as %.17g:
+ *   an LTI scenario:  t, w0.., y0.., u0.., du0.., xhat0..
+ *   a robot scenario: t, w_x, w_y[, w_phi], x_*, ymeas_*, u1_V.. (u1_Nm.. on the mechanical
+ *                     plant), tau1.., i1.., v1.., antagonistic, error, and for a constrained GPC
+ *                     cmd1_*.., ur1_*.., qp_iterations, qp_active, qp_capped (robot_log.c says
+ *                     what each is and how it is computed from the plant's state).
  *
- * Exit status: 0 done; 2 the controller's setup failed; 3 a plant step or a controller step
- * failed (the message on stderr names the sample and the status).
+ * Usage: closed_loop [--harness-log]
+ *   --harness-log  print the log of the project's C harness instead, t, w0.., y0.., u0.., du0..,
+ *                  xhat0.. (the estimate and the move, which a robot's simulate log does not
+ *                  have; an LTI scenario's simulate log is this one).
+ *
+ * Exit status: 0 done; 1 an unknown argument (the usage on stderr); 2 the controller's setup
+ * failed; 3 a plant step, a plant function of the log or a controller step failed (the message
+ * on stderr names the sample and the status).
  */
 #include <stdio.h>
 #include <string.h>
 
 #include "controller_config.h"
 #include "example_data.h"
+#if EXAMPLE_ROBOT
+#include "robot_log.h"
+#endif
 
 enum { NY = GPCGEN_CONFIG_NY, NU = GPCGEN_CONFIG_NU, NXP = GPCGEN_CONFIG_NXP, N = GPCGEN_CONFIG_N };
 
@@ -102,14 +116,47 @@ static int plant_step(long k, double *X)
     return 0;
 }
 
-int main(void)
+/* the harness's log: t, w, y, u, du (the move, or the change of u), xhat */
+static void harness_header(void)
+{
+    int j;
+    printf("t");
+    for (j = 0; j < NY; ++j) printf(",w%d", j);
+    for (j = 0; j < NY; ++j) printf(",y%d", j);
+    for (j = 0; j < NU; ++j) printf(",u%d", j);
+    for (j = 0; j < NU; ++j) printf(",du%d", j);
+    for (j = 0; j < NXP; ++j) printf(",xhat%d", j);
+    printf("\n");
+}
+
+static void harness_row(long k, const double *u_prev)
+{
+    const gpcgen_real *xhat = gpcgen_estimate(controller);
+    int j;
+    printf("%.17g", (double)((int)k * GPCGEN_CONFIG_TS));
+    for (j = 0; j < NY; ++j) printf(",%.17g", example_w[k * NY + j]);
+    for (j = 0; j < NY; ++j) printf(",%.17g", sensor_y[j]);
+    for (j = 0; j < NU; ++j) printf(",%.17g", actuator_u[j]);
+    for (j = 0; j < NU; ++j) {
+        printf(",%.17g", GPCGEN_CONFIG_INCREMENTAL ? (double)gpcgen_move(controller)[j] : actuator_u[j] - u_prev[j]);
+    }
+    for (j = 0; j < NXP; ++j) printf(",%.17g", (double)xhat[j]);
+    printf("\n");
+}
+
+int main(int argc, char **argv)
 {
     double X[EXAMPLE_NPX], u_prev[NU] = {0};
     gpcgen_status create_status;
     gpcgen_config_status setup;
+    int harness_log;
     long k;
-    int j;
 
+    if (argc > 2 || (argc == 2 && strcmp(argv[1], "--harness-log") != 0)) {
+        fprintf(stderr, "usage: %s [--harness-log]\n", argc > 0 ? argv[0] : "closed_loop");
+        return 1;
+    }
+    harness_log = !EXAMPLE_ROBOT || argc == 2;   /* an LTI scenario's simulate log is the harness's */
     setup = gpcgen_config_setup(&controller, &create_status);
     if (setup != GPCGEN_CONFIG_OK) {
         fprintf(stderr, "example: setup: %s; %s (%s); memory %lu bytes given, %lu needed\n",
@@ -120,16 +167,16 @@ int main(void)
     }
     memcpy(X, example_plant_x0, sizeof(X));
 
-    printf("t");
-    for (j = 0; j < NY; ++j) printf(",w%d", j);
-    for (j = 0; j < NY; ++j) printf(",y%d", j);
-    for (j = 0; j < NU; ++j) printf(",u%d", j);
-    for (j = 0; j < NU; ++j) printf(",du%d", j);
-    for (j = 0; j < NXP; ++j) printf(",xhat%d", j);
-    printf("\n");
+    if (harness_log) {
+        harness_header();
+    }
+#if EXAMPLE_ROBOT
+    else {
+        robot_log_header();
+    }
+#endif
 
     for (k = 0; k < EXAMPLE_SAMPLES; ++k) {
-        const gpcgen_real *xhat;
         if (k > 0 && plant_step(k, X) != 0) {
             fprintf(stderr, "example: sample %ld: the plant step failed\n", k);
             return 3;
@@ -141,16 +188,15 @@ int main(void)
                     gpcgen_status_message(step_status));
             return 3;
         }
-        xhat = gpcgen_estimate(controller);
-        printf("%.17g", (double)((int)k * GPCGEN_CONFIG_TS));
-        for (j = 0; j < NY; ++j) printf(",%.17g", example_w[k * NY + j]);
-        for (j = 0; j < NY; ++j) printf(",%.17g", sensor_y[j]);
-        for (j = 0; j < NU; ++j) printf(",%.17g", actuator_u[j]);
-        for (j = 0; j < NU; ++j) {
-            printf(",%.17g", GPCGEN_CONFIG_INCREMENTAL ? (double)gpcgen_move(controller)[j] : actuator_u[j] - u_prev[j]);
+        if (harness_log) {
+            harness_row(k, u_prev);
         }
-        for (j = 0; j < NXP; ++j) printf(",%.17g", (double)xhat[j]);
-        printf("\n");
+#if EXAMPLE_ROBOT
+        else if (robot_log_row(k, X, &example_w[k * NY], sensor_y, actuator_u, controller) != 0) {
+            fprintf(stderr, "example: sample %ld: a plant function of the log failed\n", k);
+            return 3;
+        }
+#endif
         memcpy(u_prev, actuator_u, sizeof(u_prev));
     }
     return 0;
