@@ -15,6 +15,11 @@ precision the loop builds (double; single once the loop has ``gpcgen_real``):
   (``controllers/export/firmware_main.c`` on the folder's library) and its static RAM, the memory
   buffer of ``controller_config.c``; ARM Linux: the folder's example, run under qemu-arm, its log
   compared with the host build's;
+* every log is the example's ``--harness-log`` (:data:`LOG_ARGS`: the loop's signals, the
+  estimate included), the columns the deviations of ``docs/embedded.md`` section 5 were measured
+  on; the robot's simulate log, the example's default, adds derived columns such as the tracking
+  error, whose peak of tens of micrometres would weigh the single build's pose deviation against
+  itself;
 * the single build's largest deviation from the double build's log (per column, relative to the
   column's largest value: :func:`controllers.export.embedded.log_deviation`).
 
@@ -33,6 +38,9 @@ from pathlib import Path
 import numpy as np
 
 from controllers.export import embedded as em
+
+#: The arguments of every run of the example: the harness's log (``example/main.c``).
+LOG_ARGS = ("--harness-log",)
 
 __all__ = ["FIRST_FACTOR", "MAX_FACTOR", "RAM_LIMIT", "TEXT_LIMIT", "BUILDS", "TARGET_NAMES", "SCENARIO", "CONTROLLER",
            "HORIZONS", "scenario_variant", "export_folder", "host_run", "qemu_run", "run_export_bench",
@@ -118,7 +126,7 @@ def host_run(folder: Path, precision: str, workdir: Path, timing: bool = False, 
 
         env = {**os.environ, "GPCGEN_STEP_TIMES": str(times)}
     prefix = ["taskset", "-c", "0"] if pin and shutil.which("taskset") else []
-    proc = em.run_program(build, env=env, prefix=prefix)
+    proc = em.run_program(build, LOG_ARGS, env=env, prefix=prefix)
     if proc.returncode != 0:
         raise em.EmbeddedError(f"{folder.name}: the example exited {proc.returncode}: {proc.stderr.strip()}")
     _, log = em.read_log(proc.stdout)
@@ -143,7 +151,7 @@ def _step_times(folder: Path, precision: str, workdir: Path, repeats: int) -> tu
 def qemu_run(folder: Path, precision: str, build_dir: Path) -> tuple[em.CrossBuild, np.ndarray]:
     """The folder's example built for ARM Linux and run under qemu-arm: the build and its CSV log."""
     build = em.cross_build("arm-linux", em.exported_sources(folder), precision, build_dir)
-    proc = em.run_program(build)
+    proc = em.run_program(build, LOG_ARGS)
     if proc.returncode != 0:
         raise em.EmbeddedError(f"{folder.name}: the example exited {proc.returncode} under qemu-arm: "
                                f"{proc.stderr.strip()}")
