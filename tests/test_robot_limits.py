@@ -45,7 +45,8 @@ def test_hard_bounds_hold_at_every_sample_and_are_active(short):
     imax = np.array(runs["gpc-global-clipped"].metrics["max_current_A"])
     mech = runs["gpc-mechanical-constrained"]
     del imax
-    tmax = drive_limits(modelgen.load("platform-4rrr"))["max_torque"]
+    margin = short.scenario.gpc["mechanical-constrained"].limits["margin"]
+    tmax = drive_limits(modelgen.load("platform-4rrr"))["max_torque"] * (1 - margin)
     # mechanical: the applied torque is the model input itself
     assert np.max(np.abs(mech.U) - tmax) <= ROUNDING_EPS * EPS * tmax.max()
     assert np.max(np.abs(mech.U) - tmax) > -ROUNDING_EPS * EPS * tmax.max()   # on the bound somewhere
@@ -64,11 +65,29 @@ def test_hard_bounds_hold_at_every_sample_and_are_active(short):
     assert np.max(np.abs(runs["pid"].U)) <= vmax.max()
 
 
-def test_soft_current_bound_reduces_the_excess(short):
-    """The soft current bound acts: the constrained GPC's largest current excess is below the clipped one's."""
-    lim = short.summary["limits"]["controllers"]
+def test_the_drives_limits_hold_on_the_plant(short):
+    """The limits tables hold where the motor sees them: the plant's armature currents and terminal
+    voltages of every drive at every sample within the datasheet's, where the unconstrained GPC's
+    currents leave them; the summary's claim says so, and the bounds act (on them somewhere)."""
+    runs, s = short.runs, short.summary["limits"]
+    lim = s["controllers"]
     assert lim["gpc-global-clipped"]["current_excess_A"] > 0
-    assert lim["gpc-global-constrained"]["current_excess_A"] < lim["gpc-global-clipped"]["current_excess_A"]
+    for n in ("gpc-global-constrained", "gpc-mechanical-constrained"):
+        r = runs[n]
+        imax, vmax = np.array(r.metrics["max_current_A"]), np.array(r.metrics["max_voltage_V"])
+        assert np.all(np.abs(r.signals["current"]) <= imax), n          # the plant's, not the model's
+        assert np.all(np.abs(r.signals["voltage"]) <= vmax), n
+        assert s["claim"]["per_controller"][n] is True
+    assert s["claim"]["verdict"] is True
+    # the global GPC's current limit is its hard bound on u_r = R_a I_max (1 - margin), reached
+    glob = runs["gpc-global-constrained"]
+    c = short.summary["gpc"]["global-constrained"]["constraints"]
+    u_max = np.array(c["u_max"])
+    assert np.max(np.abs(glob.record["model_input"]) - u_max) <= ROUNDING_EPS * EPS * u_max.max()
+    assert np.max(np.abs(glob.record["model_input"]) - u_max) > -ROUNDING_EPS * EPS * u_max.max()
+    # the margin covers what the sampling does not see: the plant's departure from u_r / R_a
+    margin = short.scenario.gpc["global-constrained"].limits["margin"]
+    assert lim["gpc-global-constrained"]["current_departure_share"] < margin
 
 
 def test_statements_are_computed_from_the_logs(short):

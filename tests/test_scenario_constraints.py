@@ -128,8 +128,19 @@ def test_lti_scenario_with_constraints_agrees_on_both_backends(lti_data):
 
 
 def _robot(data, name="global-constrained", **cons):
+    """The shipped file with ``cons`` as the constraints table of ``[gpc.<name>]`` (and no limits table)."""
     d = copy.deepcopy(data)
+    d["gpc"][name].pop("limits", None)
     d["gpc"][name]["constraints"] = cons
+    return d
+
+
+def _limits(data, name="global-constrained", constraints=None, **limits):
+    """The shipped file with ``limits`` as the limits table of ``[gpc.<name>]``."""
+    d = copy.deepcopy(data)
+    d["gpc"][name]["limits"] = limits
+    if constraints is not None:
+        d["gpc"][name]["constraints"] = constraints
     return d
 
 
@@ -145,20 +156,73 @@ def test_shipped_limits_scenario_resolves_from_the_robot_file(robot_data):
     tmax = np.array([d.gear_ratio * d.efficiency * d.torque_constant * d.max_current for d in drives])
     kt = np.array([d.torque_constant for d in drives])
     np.testing.assert_array_equal(prep.clip["global-clipped"], vmax)
+    margin = robot_data["gpc"]["global-constrained"]["limits"]["margin"]
+    R = np.array([d.resistance for d in drives])
     g = prep.constraints["global-constrained"]
-    np.testing.assert_array_equal(g.u_min, -vmax)
-    np.testing.assert_array_equal(g.u_max, vmax)
-    np.testing.assert_array_equal(g.z_min, -imax)
-    np.testing.assert_array_equal(g.z_max, imax)
+    # the RE 25's L / R_a (0.10 ms) settles within Ts = 1 ms: the current is a hard bound on u_r
+    np.testing.assert_allclose(g.u_max, R * imax * (1 - margin), rtol=2 * np.finfo(float).eps)
+    np.testing.assert_array_equal(g.u_min, -g.u_max)
+    np.testing.assert_allclose(g.u_out_max, vmax * (1 - margin), rtol=2 * np.finfo(float).eps)
+    np.testing.assert_array_equal(g.u_out_min, -g.u_out_max)
+    assert g.Cz is None and g.z_min is None and g.z_max is None
+    notes = prep.limit_notes["global-constrained"]
+    assert notes[0].startswith("current: hard bounds |u_r| <= R_a I_max") and notes[1].startswith("voltage:")
+    mc = prep.constraints["mechanical-constrained"]
+    mc_margin = robot_data["gpc"]["mechanical-constrained"]["limits"]["margin"]
+    np.testing.assert_allclose(mc.u_max, tmax * (1 - mc_margin), rtol=4 * np.finfo(float).eps)
+    np.testing.assert_array_equal(mc.u_min, -mc.u_max)
+    assert mc.Cz is None and mc.z_max is None and mc.u_out_max is None
+    del kt
+
+
+def test_a_slow_armature_gets_soft_current_rows(robot_data):
+    """At Ts = 0.5 ms the RE 25's transient keeps exp(-0.5 / 0.1026) = 7.6e-3 of its start after a
+    sample, more than SETTLED: the current is bounded softly, as the model's drive-current states."""
+    from controllers.experiments.limits_table import SETTLED
+
+    d = _limits(robot_data, current="max_current", margin=0.05)
+    d["scenario"]["Ts"] = 0.0005
+    prep = prepare(parse_robot_scenario(d, ROBOT_FILE))
+    g = prep.constraints["global-constrained"]
+    drives = [prep.model.description.arms[a].drive for a in prep.model.description.driven]
+    imax = np.array([dr.max_current for dr in drives])
+    kt = np.array([dr.torque_constant for dr in drives])
+    assert np.exp(-0.0005 * drives[0].resistance / drives[0].inductance) > SETTLED
+    assert g.u_max is None and g.u_out_max is None
+    np.testing.assert_allclose(g.z_max, 0.95 * imax, rtol=2 * np.finfo(float).eps)
     i, m = prep.model.dof, prep.model.n_drives
     # z = Cz X of the global state [x; x'; M_k] is the current M_k / k_t, drive by drive
     Mk = np.arange(1.0, m + 1)
     X = np.concatenate([np.zeros(2 * i), Mk])
     np.testing.assert_allclose(g.Cz @ X, Mk / kt, rtol=4 * np.finfo(float).eps)
-    mc = prep.constraints["mechanical-constrained"]
-    np.testing.assert_array_equal(mc.u_max, tmax)
-    np.testing.assert_array_equal(mc.u_min, -tmax)
-    assert mc.Cz is None and mc.z_max is None
+    assert prep.limit_notes["global-constrained"][0].startswith("current: soft bounds")
+
+
+@pytest.mark.parametrize("name, limits, constraints, key, reason", [
+    ("global-constrained", {"current": "max_currnt"}, None, "limits.current", "'max_current'"),
+    ("global-constrained", {"current": -1.0}, None, "limits.current", "positive"),
+    ("global-constrained", {"voltage": 0.0}, None, "limits.voltage", "positive"),
+    ("mechanical-constrained", {"voltage": "max_voltage"}, None, "limits.voltage", "no terminal voltage"),
+    ("global-constrained", {"margin": 0.1}, None, "limits", "current or voltage"),
+    ("global-constrained", {"current": "max_current", "margin": 0.5}, None, "limits.margin", "below 0.5"),
+    ("global-constrained", {"current": "max_current", "margin": -0.1}, None, "limits.margin", ">= 0"),
+    ("global-constrained", {"current": "max_current", "curent": 1.0}, None, "limits.curent", "current"),
+    ("global-constrained", {"current": "max_current"}, {"u_max": 1.0}, "constraints.u_max", "limits give them"),
+])
+def test_limits_refusals_at_parse(robot_data, name, limits, constraints, key, reason):
+    with pytest.raises(RobotExperimentError) as exc:
+        parse_robot_scenario(_limits(robot_data, name, constraints, **limits), ROBOT_FILE)
+    assert exc.value.key.startswith(f"gpc.{name}.{key}")
+    assert reason in exc.value.reason
+
+
+def test_limits_beside_rate_bounds(robot_data):
+    prep = prepare(parse_robot_scenario(_limits(robot_data, current=[1.0, 1.0, 1.0, 0.5],
+                                                constraints={"du_min": -0.5, "du_max": 0.5}), ROBOT_FILE))
+    g = prep.constraints["global-constrained"]
+    assert g.du_max.tolist() == [0.5] * 4 and g.u_out_max is None
+    R = prep.model.description.arms[prep.model.description.driven[0]].drive.resistance
+    np.testing.assert_allclose(g.u_max, R * np.array([1.0, 1.0, 1.0, 0.5]), rtol=2 * np.finfo(float).eps)
 
 
 def test_robot_constraints_numbers_per_drive_and_every_key(robot_data):
@@ -251,5 +315,5 @@ def test_a_drive_without_the_named_value_is_an_error_naming_the_key(robot_data, 
     sc = parse_robot_scenario(d, ROBOT_FILE)
     with pytest.raises(RobotExperimentError) as exc:
         prepare(sc)
-    assert exc.value.key == "gpc.global-constrained.constraints.z_min"
+    assert exc.value.key == "gpc.global-constrained.limits.current"
     assert "drive 3" in exc.value.reason and "max_current" in exc.value.reason

@@ -40,7 +40,8 @@ class Constraints:
     """Checked bounds of one controller (the arguments of :class:`controllers.gpc.controller.GPC`).
 
     ``u_min, u_max, du_min, du_max`` (nu,) or None (inputs in the model's units; ``+-inf``
-    entries: no bound); ``Cz`` (nz, nx) or None (then ``z`` is the measured output); ``z_min,
+    entries: no bound); ``u_out_min, u_out_max`` (nu,) or None, bounds on the applied input ``u +
+    v0`` (the terminal voltage of a drive model); ``Cz`` (nz, nx) or None (then ``z`` is the measured output); ``z_min,
     z_max`` (nz,) or None; ``soft_weight`` (nz,) or None (the GPC's default 1e6);
     ``max_iter`` int or None (the default 1000).
     """
@@ -49,6 +50,8 @@ class Constraints:
     u_max: np.ndarray | None = None
     du_min: np.ndarray | None = None
     du_max: np.ndarray | None = None
+    u_out_min: np.ndarray | None = None
+    u_out_max: np.ndarray | None = None
     Cz: np.ndarray | None = None
     z_min: np.ndarray | None = None
     z_max: np.ndarray | None = None
@@ -62,6 +65,7 @@ class Constraints:
     def gpc_kwargs(self) -> dict:
         """Keyword arguments of :class:`controllers.gpc.controller.GPC` (defaults where a key was not given)."""
         out = {k: getattr(self, k) for k in ("u_min", "u_max", "du_min", "du_max", "Cz", "z_min", "z_max")}
+        out.update({k: getattr(self, k) for k in ("u_out_min", "u_out_max") if getattr(self, k) is not None})
         if self.soft_weight is not None:
             out["soft_weight"] = self.soft_weight
         if self.max_iter is not None:
@@ -82,6 +86,7 @@ class Constraints:
     def make_kwargs(self) -> dict:
         """The keyword arguments of ``LoopSettings.make`` (hard bounds and ``qp_max_iter``)."""
         out = {k: getattr(self, k) for k in ("u_min", "u_max", "du_min", "du_max")}
+        out.update({k: getattr(self, k) for k in ("u_out_min", "u_out_max") if getattr(self, k) is not None})
         if self.max_iter is not None:
             out["qp_max_iter"] = self.max_iter
         return out
@@ -166,7 +171,7 @@ def check(file: str, prefix: str, c: Constraints, nu: int, nx: int, ny: int, err
     nz = ny if c.Cz is None else c.Cz.shape[0]
     if c.Cz is not None and c.Cz.shape[1] != nx:
         raise error(file, prefix + "Cz", f"expected {nx} columns (one per model state), got {c.Cz.shape[1]}")
-    for lo, hi in (("u_min", "u_max"), ("du_min", "du_max"), ("z_min", "z_max")):
+    for lo, hi in (("u_min", "u_max"), ("du_min", "du_max"), ("u_out_min", "u_out_max"), ("z_min", "z_max")):
         a, b = getattr(c, lo), getattr(c, hi)
         if a is not None and np.any(a == np.inf):
             raise error(file, prefix + lo, f"expected numbers or -inf (no bound), got {a.tolist()}")

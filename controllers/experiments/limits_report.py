@@ -8,6 +8,14 @@ model, whose terminal voltage is ``v = u_r + u_e`` with the back-EMF ``u_e`` of 
 joint torque of the mechanical model) and its solver's iterations, for a clipped GPC the samples
 the clip acted on; then the tracking error of each constrained GPC against the clipped
 (otherwise unconstrained) one, and sentences stating all of it with the numbers.
+
+A GPC with a limits table (:mod:`controllers.experiments.limits_table`) also gets the sentences
+saying which form each limit took, its terminal-voltage bound checked on the applied voltages, and,
+where the current is a hard bound on ``u_r``, the measured departure of the plant's current from
+``u_r / R_a`` (the back-EMF compensation's error and what the sampling does not see: what a margin
+must cover). ``summary["limits"]["claim"]`` judges "the constrained GPC keeps the plant within its
+drives' limits" on the plant's currents and terminal voltages at every sample, for every GPC with a
+limits table.
 """
 
 from __future__ import annotations
@@ -34,12 +42,16 @@ def gpc_extra(prep, name: str) -> dict:
         out["clip"] = {"at": g.clip, "limit": prep.clip[name].tolist()}
     c = prep.constraints.get(name)
     if c is not None:
-        cons = {k: getattr(c, k).tolist() for k in ("u_min", "u_max", "du_min", "du_max", "z_min", "z_max",
-                                                     "soft_weight") if getattr(c, k) is not None}
+        cons = {k: getattr(c, k).tolist() for k in ("u_min", "u_max", "du_min", "du_max", "u_out_min", "u_out_max",
+                                                     "z_min", "z_max", "soft_weight") if getattr(c, k) is not None}
         if c.Cz is not None:
             cons["z"] = "current"
         cons["max_iter"] = c.max_iter if c.max_iter is not None else 1000
         out["constraints"] = cons
+    if g.limits is not None:
+        out["limits"] = {"table": {k: (list(v) if isinstance(v, tuple) else v) for k, v in g.limits.items()
+                                   if v is not None},
+                         "formulation": list(prep.limit_notes.get(name, []))}
     return out
 
 
@@ -88,6 +100,10 @@ def limits_summary(prep, runs: dict) -> dict:
             act = r.record["active"]
             if np.all(np.isfinite(act)):
                 e["qp_active"] = {"max": int(np.max(act)), "samples_active": int(np.count_nonzero(act > 0))}
+            if c.u_out_max is not None:      # the terminal voltage: the applied input
+                e["terminal_bound_excess_V"] = float(np.max(np.maximum(r.U - c.u_out_max, c.u_out_min - r.U)))
+            if g.limits is not None:
+                e.update(_current_departure(prep, g, c, r))
         per[n] = e
     out = {"controllers": per, "baseline": baseline}
     if baseline is not None:
@@ -97,7 +113,28 @@ def limits_summary(prep, runs: dict) -> dict:
                 "peak_error_ratio": r.metrics["peak_error_m"] / b["peak_error_m"]}
             for n, r in runs.items() if n != baseline}
     out["statements"] = _statements(runs, per, out)
+    judged = [n for n in runs if n != "pid" and sc.gpc[n.removeprefix("gpc-")].limits is not None]
+    for n in judged:
+        out["statements"].append(f"{n}: its limits table: " + "; ".join(prep.limit_notes.get(n.removeprefix("gpc-"), [])))
+    if judged:
+        within = {n: bool(per[n]["current_excess_A"] <= 0 and per[n]["voltage_excess_V"] <= 0) for n in judged}
+        out["claim"] = {"statement": "the constrained GPC keeps the plant within its drives' limits (every sample, "
+                                     "every drive, the plant's current and terminal voltage against the datasheet)",
+                        "per_controller": within, "verdict": all(within.values())}
     return out
+
+
+def _current_departure(prep, g, c, r) -> dict:
+    """Where the current is a hard bound on ``u_r`` (global model): how far the plant's current of a
+    sample departs from the input's ``u_r / R_a``, largest over samples and drives (A, and as a
+    share of the limit)."""
+    if g.model != "global" or g.limits.get("current") is None or c.u_max is None:
+        return {}
+    R = np.array([j.drive.resistance for j in prep.model.description.driven_joints])  # the bound's R_a
+    ur = r.record["model_input"]
+    dep = np.abs(r.signals["current"][1:] - ur[:-1] / R)
+    limit = np.array(r.metrics["max_current_A"], dtype=float)
+    return {"current_departure_A": float(np.max(dep)), "current_departure_share": float(np.max(dep / limit))}
 
 
 def _statements(runs, per, out) -> list[str]:
@@ -123,6 +160,12 @@ def _statements(runs, per, out) -> list[str]:
             q = e["qp_iterations"]
             head += (f"; QP iterations max {q['max']}, mean {q['mean']:.3g}, cap reached on {q['samples_capped']} "
                      f"samples")
+        if "terminal_bound_excess_V" in e:
+            head += (f"; its terminal-voltage bound: {'within it' if e['terminal_bound_excess_V'] <= 0 else 'OUTSIDE it'}"
+                     f" (largest excess {e['terminal_bound_excess_V']:.3g} V)")
+        if "current_departure_A" in e:
+            head += (f"; the plant's current departs from u_r / R_a by at most {1e3 * e['current_departure_A']:.3g} mA "
+                     f"({100 * e['current_departure_share']:.3g} % of the limit)")
         if base is not None and n != base:
             t = out["tracking_against_baseline"][n]
             head += (f"; RMS tracking error {1e3 * m['rms_error_m']:.4g} mm = {t['rms_error_ratio']:.4g} x "

@@ -16,6 +16,8 @@ format with an example: ``docs/scenarios.md``)::
                       solver = "condensed" | "riccati" | "auto" (optional, default "condensed")
     [gpc.<name>.constraints]  u_min, u_max, du_min, du_max, z = "current", z_min, z_max,
                       soft_weight, max_iter (optional; controllers.experiments.constraints_table)
+    [gpc.<name>.limits]  current, voltage, margin (optional; the drives' physical limits,
+                      controllers.experiments.limits_table)
 
 The GPC controllers are the ``[gpc.<name>]`` tables in file order, named ``gpc-<name>`` in the
 logs. ``clip = "max_voltage"`` clips the (unconstrained) GPC's output at the drives' voltage
@@ -47,6 +49,7 @@ import numpy as np
 from controllers.robot.trajectory import SCurve, TrajectoryError
 from modelgen.tomltable import REQUIRED, ScenarioError, TomlTable
 
+from controllers.experiments.limits_table import current_selector, drive_limits, read_limits, resolve_limits
 from controllers.experiments.scenario_file import (DEFAULT_SOLVER, SCENARIO_DIR, check_horizon, check_kind,
                                                    check_samples, read_c_int, read_name, read_scenario_file,
                                                    read_solver)
@@ -74,7 +77,8 @@ class GPCSettings:
     ``Qy`` (ny,) per-output square-root weights (1/m, 1/m, 1/rad); ``lam`` the square-root input
     weight (``lambda``, on the increments of the incremental algorithm; 1/Nm or 1/V); ``model``
     "mechanical" or "global"; ``clip`` None or "max_voltage"; ``constraints`` None or the table's
-    entries as read (``{key: entries}``, names unresolved: :func:`resolve_constraints`); ``solver``
+    entries as read (``{key: entries}``, names unresolved: :func:`resolve_constraints`); ``limits``
+    None or the limits table as read (:func:`controllers.experiments.limits_table.read_limits`); ``solver``
     the loop's GPC solver, "condensed", "riccati" or "auto" (``LoopSettings.solver``).
     """
 
@@ -89,11 +93,12 @@ class GPCSettings:
     clip: str | None = None
     constraints: dict | None = None
     solver: str = DEFAULT_SOLVER
+    limits: dict | None = None
 
     @property
     def plain(self) -> bool:
         """Neither clipped nor constrained (the GPC of paper 001)."""
-        return self.clip is None and self.constraints is None
+        return self.clip is None and self.constraints is None and self.limits is None
 
 
 #: The GPC models a ``[gpc.<name>]`` table may name.
@@ -272,14 +277,23 @@ def parse_robot_scenario(data: dict, file: str | Path = "<scenario>") -> RobotSc
                 raise g.error("clip", f"expected no clip for the {model} model (its inputs are joint torques)")
             ct = g.table("constraints", default=None)
             cons = None if ct is None else _read_gpc_constraints(ct, model)
-            if clip is not None and cons is not None:
-                raise g.error("clip", "expected either clip (an unconstrained GPC, clipped) or constraints, not both")
+            lt = g.table("limits", default=None)
+            limits = None if lt is None else read_limits(lt, model)
+            if clip is not None and (cons is not None or limits is not None):
+                raise g.error("clip", "expected either clip (an unconstrained GPC, clipped) or constraints and "
+                                      "limits, not both")
+            if limits is not None and cons is not None:
+                for k in ("u_min", "u_max", "z"):
+                    if cons[k] is not None:
+                        raise ct.error(k, "expected no input or current bounds beside a limits table (the "
+                                          "limits give them); rate bounds may stay")
             gpc[gname] = GPCSettings(N=N, Nu=Nu, N0=N0, Qy=tuple(g.vector("Qy", 3, nonnegative=True)),
                                      lam=g.number("lambda", positive=True),
                                      observer=g.string("observer", choices=("predictor", "corrector-predictor")),
                                      kalman_sweeps=read_c_int(g, "kalman_sweeps", "updates per sample",
                                                               default=REQUIRED, minimum=0),
-                                     model=model, clip=clip, constraints=cons, solver=read_solver(g))
+                                     model=model, clip=clip, constraints=cons, solver=read_solver(g),
+                                     limits=limits)
             g.done()
         gt.done()
         top.done()
@@ -313,35 +327,14 @@ class Prepared:
     x_start: np.ndarray           # (i,) start pose
     path_length: float
     constraints: dict = dataclasses.field(default_factory=dict)  # gpc name -> Constraints or None
+    limit_notes: dict = dataclasses.field(default_factory=dict)  # gpc name -> the limits' sentences
     clip: dict = dataclasses.field(default_factory=dict)         # gpc name -> (m,) voltage limit or None
-
-
-def drive_limits(model) -> dict:
-    """The names a constraints entry may take, per drive of ``model`` (NaN where the file has none).
-
-    ``max_voltage`` (V), ``max_current`` (A), ``max_torque = ratio eta k_t max_current`` (Nm, the
-    joint torque at the current limit), and their negatives ``-max_...``.
-    """
-    from controllers.experiments.robot_report import drive_arrays
-
-    d = drive_arrays(model)
-    pos = {"max_voltage": d["vmax"], "max_current": d["imax"], "max_torque": d["N"] * d["kt"] * d["imax"]}
-    return {**pos, **{f"-{k}": -v for k, v in pos.items()}}
-
-
-def current_selector(model) -> np.ndarray:
-    """``Cz`` (m, 2i + m) of the global model's state ``[x; x'; M_k]``: the drive currents ``M_k / k_t``."""
-    from controllers.experiments.robot_report import drive_arrays
-
-    i, m = model.dof, model.n_drives
-    Cz = np.zeros((m, 2 * i + m))
-    Cz[:, 2 * i:] = np.diag(1.0 / drive_arrays(model)["kt"])
-    return Cz
 
 
 def resolve_constraints(sc: RobotScenario, name: str, model):
     """The numeric :class:`~controllers.experiments.constraints_table.Constraints` of ``[gpc.<name>]``
-    on the controllers' robot ``model`` (None without a constraints table).
+    on the controllers' robot ``model`` and the sentences of its limits table: ``(None, [])``
+    without a constraints or a limits table.
 
     Raises
     ------
@@ -351,18 +344,29 @@ def resolve_constraints(sc: RobotScenario, name: str, model):
     from controllers.experiments.constraints_table import Constraints, check, resolve
 
     g = sc.gpc[name]
-    if g.constraints is None:
-        return None
-    raw, m = g.constraints, model.n_drives
+    if g.constraints is None and g.limits is None:
+        return None, []
+    m = model.n_drives
     values = drive_limits(model)
     prefix = f"gpc.{name}.constraints."
-    nums = {k: resolve(sc.file, prefix + k, raw[k], m, values, RobotExperimentError) for k in
-            ("u_min", "u_max", "du_min", "du_max", "z_min", "z_max")}
-    soft = raw["z"] is not None
-    sw = resolve(sc.file, prefix + "soft_weight", raw["soft_weight"], m, {}, RobotExperimentError)
-    c = Constraints(Cz=current_selector(model) if soft else None, soft_weight=sw, max_iter=raw["max_iter"], **nums)
+    nums: dict = {}
+    if g.constraints is not None:
+        raw = g.constraints
+        nums = {k: resolve(sc.file, prefix + k, raw[k], m, values, RobotExperimentError) for k in
+                ("u_min", "u_max", "du_min", "du_max", "z_min", "z_max")}
+        nums["Cz"] = current_selector(model) if raw["z"] is not None else None
+        nums["soft_weight"] = resolve(sc.file, prefix + "soft_weight", raw["soft_weight"], m, {}, RobotExperimentError)
+        nums["max_iter"] = raw["max_iter"]
+    notes: list = []
+    if g.limits is not None:
+        found, notes = resolve_limits(sc.file, f"gpc.{name}.limits.", g.limits, g.model, model, sc.Ts,
+                                      RobotExperimentError)
+        nums.update(found)
+        if g.constraints is None:
+            prefix = f"gpc.{name}.limits."
+    c = Constraints(**{k: v for k, v in nums.items() if v is not None})
     nx = 2 * model.dof + (m if g.model == "global" else 0)
-    return check(sc.file, prefix, c, m, nx, model.dof, RobotExperimentError)
+    return check(sc.file, prefix, c, m, nx, model.dof, RobotExperimentError), notes
 
 
 def resolve_clip(sc: RobotScenario, name: str, model) -> np.ndarray | None:
@@ -406,11 +410,12 @@ def prepare(sc: RobotScenario) -> Prepared:
     i = model.dof
     pose_noise = rng.standard_normal((sc.samples, i)) * np.array(sc.pose_std[:i])
     joint_noise = rng.standard_normal((sc.samples, model.n_drives)) * sc.joint_std
-    constraints = {n: resolve_constraints(sc, n, model) for n in sc.gpc}
+    resolved = {n: resolve_constraints(sc, n, model) for n in sc.gpc}
     clip = {n: resolve_clip(sc, n, model) for n in sc.gpc}
     return Prepared(scenario=sc, model=model, plant=plant, W=W, pose_noise=pose_noise,
                     joint_noise=joint_noise, x_start=W[0].copy(), path_length=sc.trajectory.path_length(),
-                    constraints=constraints, clip=clip)
+                    constraints={n: c for n, (c, _) in resolved.items()},
+                    limit_notes={n: notes for n, (_, notes) in resolved.items() if notes}, clip=clip)
 
 
 def with_robot(sc: RobotScenario, robot: str) -> RobotScenario:
