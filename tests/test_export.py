@@ -485,7 +485,8 @@ def test_the_logs_antagonistic_torque_is_numpys_on_redundant_robots(robot, name,
     i, m = maps.shape[1:]
     for rel in ("example/robot_log.c", "example/robot_log.h", "gpcgen/gpcgen.h"):
         shutil.copy(folder / rel, tmp_path / Path(rel).name)
-    sizes = {"EXAMPLE_DOF": i, "EXAMPLE_DRIVES": m, "GPCGEN_CONFIG_NY": i, "GPCGEN_CONFIG_NU": m}
+    sizes = {"EXAMPLE_DOF": i, "EXAMPLE_DRIVES": m, "GPCGEN_CONFIG_NY": i, "GPCGEN_CONFIG_NU": m,
+             "EXAMPLE_DRIVE_PLANT": 1, "EXAMPLE_RECORD": 0}      # the driver stubs the drive plant's functions
     for rel in ("example/example_data.h", "controller_config.h"):    # the folder's, at this robot's sizes
         text = (folder / rel).read_text()
         for macro, value in sizes.items():
