@@ -643,3 +643,38 @@ def test_a_non_empty_folder_needs_force(tmp_path):
     assert (target / "controller_config.c").is_file()
     _export(SCENARIOS / "siso-offset.toml", target, "--controller", LTI_RUN, "--force")
     assert (target / "controller_config.c").is_file()
+
+
+@pytest.mark.slow
+def test_a_terminal_voltage_limit_reaches_the_export(tmp_path):
+    """A limits table's terminal-voltage bound (gpcgen_settings.u_out_min, u_out_max) is compiled into
+    the folder, and its example logs simulate's run: the applied voltage at the bound, never above."""
+    limited = ROBOT_SCENARIO + """
+# the terminal voltage limited to 12 V, below the 16.7 V and 19.1 V the unconstrained GPC applies
+[gpc.global-limited]
+model = "global"
+N = 10
+Nu = 5
+N0 = 0
+Qy = [1000.0, 1000.0, 100.0]
+lambda = 0.1
+observer = "corrector-predictor"
+kalman_sweeps = 1
+
+[gpc.global-limited.limits]
+voltage = 12.0
+"""
+    scenario = tmp_path / "fivebar-limited.toml"
+    scenario.write_text(limited)
+    name = "gpc-global-limited"
+    folder = _export(scenario, tmp_path / "export", "--controller", name)
+    config = (folder / "controller_config.c").read_text()
+    assert "settings.u_out_min = gpcgen_config_u_out_min;" in config and "settings.u_out_max" in config
+    result = _invoke(["simulate", scenario, "--backend", "c", "--out", tmp_path / "sim"])
+    assert result.exit_code == 0, result.output
+    ref_head, ref = _read_csv(tmp_path / "sim" / f"{name}.csv")
+    head, log = _run(_make(_isolated_copy(folder, tmp_path)), tmp_path / "make.csv")
+    assert head == ref_head
+    _close(log, ref, head)
+    v = np.abs(log[:, [head.index("v1"), head.index("v2")]])
+    assert np.max(v) <= 12.0 * (1 + 16 * np.finfo(float).eps) and np.max(v) > 12.0 * (1 - 1e-9)

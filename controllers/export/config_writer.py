@@ -111,10 +111,11 @@ def controller_config(case: ExportCase, memsize: int, S0: np.ndarray | None = No
                 ("Sr", s.Sr, "measurement-noise factor, Rv = Sr Sr^T"),
                 ("x0", None if s.x0 is None else s.x0.reshape(-1, 1), "initial estimate X(0|-1) (nxp)"),
                 ("u0", None if s.u0 is None else s.u0.reshape(-1, 1), "model input before k = 0 (nu)")]
-    for key in ("u_min", "u_max", "du_min", "du_max"):
+    for key in ("u_min", "u_max", "du_min", "du_max", "u_out_min", "u_out_max"):
         v = getattr(s, key)
+        what = "on the applied input u + v0" if key.startswith("u_out") else key
         matrices.append((key, None if v is None else np.asarray(v, dtype=float).reshape(-1, 1),
-                         f"hard bound {key} (nu; +-HUGE_VAL: none)"))
+                         f"hard bound {what} (nu; +-HUGE_VAL: none)"))
     if s.soft:
         matrices.append(("Cz", s.Cz, "soft-bounded outputs z = Cz X (nz x nx)"))
         for key in ("z_min", "z_max", "soft_weight"):
