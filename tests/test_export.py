@@ -517,6 +517,7 @@ def test_the_logs_antagonistic_torque_is_numpys_on_redundant_robots(robot, name,
 FLOAT_FLAGS = "-Wdouble-promotion -Wfloat-conversion"
 
 
+@pytest.mark.slow   # the default run: single precision in test_c_precision; the embedded run builds it for the M4F
 def test_single_precision_export_builds_strictly_and_runs_stably(robot, tmp_path):
     """The robot GPC in float: float model code, float data, the loop built with -DGPCGEN_SINGLE."""
     scenario, folder, _, _ = robot
