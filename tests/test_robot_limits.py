@@ -132,3 +132,44 @@ def test_full_experiment_summary_matches_its_logs(tmp_path):
     # the premise of the file: the unconstrained global GPC leaves the current limit
     assert summary["limits"]["controllers"]["gpc-global-clipped"]["samples_over_current"] > 0
     assert any("gpc-global-constrained:" in x for x in lines)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("backend", ["c", "python"])
+@pytest.mark.parametrize("name", ["robot-s-curve-limits", "robot-s-curve-limits-nominal", "robot-s-curve-limits-quiet"])
+def test_the_plant_stays_within_the_stated_limits_on_the_shipped_runs(name, backend):
+    """The whole runs: with the mismatched plant, with the plant equal to the model, and without
+    noise on a motion whose limits bind by themselves (one GPC on a 2.5 V supply, whose voltage
+    binds): every controller with a limits table keeps the plant's armature current and terminal
+    voltage of every drive, at every sample, within the limits its table states."""
+    from controllers.experiments.robot_scenario import load_robot_scenario
+
+    res = run_experiment(load_robot_scenario(name), None, backend=backend, figures=False)
+    s = res.summary["limits"]
+    limited = [n for n in res.runs if n != "pid" and res.scenario.gpc[n.removeprefix("gpc-")].limits is not None]
+    assert limited and s["claim"]["verdict"] is True
+    for n in limited:
+        r, e = res.runs[n], s["controllers"][n]
+        for key, unit in (("current", "A"), ("voltage", "V")):
+            if f"stated_{key}_limit_{unit}" in e:
+                assert np.all(np.abs(r.signals[key]) <= np.array(e[f"stated_{key}_limit_{unit}"])), (n, key)
+    if name == "robot-s-curve-limits-quiet":       # the 2.5 V supply binds: the voltage sits on its bound
+        e = s["controllers"]["gpc-global-low-supply"]
+        assert e["terminal_bound_excess_V"] > -1e-9
+    # the premise of each file: the unconstrained GPC leaves the current rating
+    assert s["controllers"]["gpc-global-clipped"]["samples_over_current"] > 0
+
+
+@pytest.mark.slow
+def test_without_noise_the_shipped_motion_stays_under_the_rating(data):
+    """The shipped file's note: without measurement noise the unconstrained global GPC's peak current
+    on the 1.5 s motion is under the 1.16 A rating, at the value the note states (to its digits)."""
+    import re
+
+    d = copy.deepcopy(data)
+    d["noise"].update(pose_std=[0.0, 0.0, 0.0], joint_std=0.0)
+    res = run_experiment(parse_robot_scenario(d, FILE), None, backend="c", figures=False,
+                         controllers=("gpc-global-clipped",))
+    peak = res.runs["gpc-global-clipped"].metrics["peak_current_A"]
+    stated = float(re.search(r"peaks at ([0-9.]+) A", data["scenario"]["notes"][0]).group(1))
+    assert peak < 1.16 and round(peak, 3) == stated

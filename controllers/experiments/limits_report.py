@@ -102,8 +102,16 @@ def limits_summary(prep, runs: dict) -> dict:
                 e["qp_active"] = {"max": int(np.max(act)), "samples_active": int(np.count_nonzero(act > 0))}
             if c.u_out_max is not None:      # the terminal voltage: the applied input
                 e["terminal_bound_excess_V"] = float(np.max(np.maximum(r.U - c.u_out_max, c.u_out_min - r.U)))
+                # u + v0 is summed in floating point: an input on its bound lands within an eps of it
+                e["terminal_bound_rounding"] = float(ROUNDING_EPS * np.finfo(float).eps
+                                                     * np.max(np.abs(np.concatenate([c.u_out_min, c.u_out_max]))))
             if g.limits is not None:
                 e.update(_current_departure(prep, g, c, r))
+                st = prep.stated_limits.get(gname, {})
+                for key, sig, unit in (("current", "current", "A"), ("voltage", "voltage", "V")):
+                    if st.get(key) is not None:
+                        e[f"stated_{key}_limit_{unit}"] = st[key].tolist()
+                        e[f"stated_{key}_excess_{unit}"] = _excess(r.signals[sig], st[key])[0]
         per[n] = e
     out = {"controllers": per, "baseline": baseline}
     if baseline is not None:
@@ -117,9 +125,11 @@ def limits_summary(prep, runs: dict) -> dict:
     for n in judged:
         out["statements"].append(f"{n}: its limits table: " + "; ".join(prep.limit_notes.get(n.removeprefix("gpc-"), [])))
     if judged:
-        within = {n: bool(per[n]["current_excess_A"] <= 0 and per[n]["voltage_excess_V"] <= 0) for n in judged}
+        within = {n: bool(all(per[n].get(f"stated_{k}", -1.0) <= 0 for k in ("current_excess_A", "voltage_excess_V")))
+                  for n in judged}
         out["claim"] = {"statement": "the constrained GPC keeps the plant within its drives' limits (every sample, "
-                                     "every drive, the plant's current and terminal voltage against the datasheet)",
+                                     "every drive, the plant's current and terminal voltage against the limits its "
+                                     "table states)",
                         "per_controller": within, "verdict": all(within.values())}
     return out
 
@@ -161,8 +171,15 @@ def _statements(runs, per, out) -> list[str]:
             head += (f"; QP iterations max {q['max']}, mean {q['mean']:.3g}, cap reached on {q['samples_capped']} "
                      f"samples")
         if "terminal_bound_excess_V" in e:
-            head += (f"; its terminal-voltage bound: {'within it' if e['terminal_bound_excess_V'] <= 0 else 'OUTSIDE it'}"
-                     f" (largest excess {e['terminal_bound_excess_V']:.3g} V)")
+            x = e["terminal_bound_excess_V"]
+            ok = ("within it" if x <= 0 else "within it to rounding" if x <= e["terminal_bound_rounding"]
+                  else "OUTSIDE it")
+            head += f"; its terminal-voltage bound: {ok} (largest excess {x:.3g} V)"
+        for key, unit in (("current", "A"), ("voltage", "V")):
+            if f"stated_{key}_excess_{unit}" in e:
+                x = e[f"stated_{key}_excess_{unit}"]
+                head += (f"; against its stated {key} limit {_fmt_list(e[f'stated_{key}_limit_{unit}'])} {unit}: "
+                         + ("within it at every sample" if x <= 0 else f"OVER it by up to {x:.3g} {unit}"))
         if "current_departure_A" in e:
             head += (f"; the plant's current departs from u_r / R_a by at most {1e3 * e['current_departure_A']:.3g} mA "
                      f"({100 * e['current_departure_share']:.3g} % of the limit)")
@@ -172,6 +189,10 @@ def _statements(runs, per, out) -> list[str]:
                      f"{base}'s, peak {t['peak_error_ratio']:.4g} x")
         lines.append(head)
     return lines
+
+
+def _fmt_list(values) -> str:
+    return f"{values[0]:g}" if len(set(values)) == 1 else "[" + ", ".join(f"{v:g}" for v in values) + "]"
 
 
 def draw_limit_figures(plt, prep, runs: dict, out: Path) -> list[Path]:

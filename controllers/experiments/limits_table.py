@@ -106,7 +106,8 @@ def read_limits(t, model: str) -> dict:
     return out
 
 
-def resolve_limits(file: str, prefix: str, limits: dict, kind: str, model, Ts: float, error) -> tuple[dict, list]:
+def resolve_limits(file: str, prefix: str, limits: dict, kind: str, model, Ts: float,
+                   error) -> tuple[dict, list, dict]:
     """The bounds of a limits table on the controllers' robot ``model`` and the sentences saying how.
 
     Parameters
@@ -130,6 +131,9 @@ def resolve_limits(file: str, prefix: str, limits: dict, kind: str, model, Ts: f
         (m,) or (m, nx) or absent.
     notes : list of str
         One sentence per limit.
+    stated : dict
+        The limits as the table states them, before the margin: ``current`` (A) and ``voltage``
+        (V), each (m,) or None (what the plant is judged against).
     """
     from controllers.experiments.constraints_table import resolve
     from controllers.experiments.robot_report import drive_arrays
@@ -140,9 +144,11 @@ def resolve_limits(file: str, prefix: str, limits: dict, kind: str, model, Ts: f
     d = drive_arrays(model)
     bounds: dict = {}
     notes: list = []
+    stated: dict = {"current": None, "voltage": None}
     pct = f"{100 * limits['margin']:g} %"
     if limits["current"] is not None:
-        imax = resolve(file, prefix + "current", limits["current"], m, values, error) * keep
+        stated["current"] = resolve(file, prefix + "current", limits["current"], m, values, error)
+        imax = stated["current"] * keep
         if kind == "mechanical":
             t_max = d["N"] * d["kt"] * imax
             bounds.update(u_min=-t_max, u_max=t_max)
@@ -164,11 +170,12 @@ def resolve_limits(file: str, prefix: str, limits: dict, kind: str, model, Ts: f
                              f"{_fmt(imax)} A, since the electrical time constants L / R_a = {_fmt(1e3 * tau_e)} ms "
                              f"leave {np.max(left):.2g} of a transient after one sample (more than {SETTLED:g})")
     if limits["voltage"] is not None:
-        vmax = resolve(file, prefix + "voltage", limits["voltage"], m, values, error) * keep
+        stated["voltage"] = resolve(file, prefix + "voltage", limits["voltage"], m, values, error)
+        vmax = stated["voltage"] * keep
         bounds.update(u_out_min=-vmax, u_out_max=vmax)
         notes.append(f"voltage: hard bounds on the terminal voltage |u_r + back-EMF| <= V_max (1 - {pct}) = "
                      f"{_fmt(vmax)} V, the back-EMF of the estimate exact at the first step and held over the horizon")
-    return bounds, notes
+    return bounds, notes, stated
 
 
 def _fmt(values) -> str:

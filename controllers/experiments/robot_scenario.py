@@ -328,12 +328,14 @@ class Prepared:
     path_length: float
     constraints: dict = dataclasses.field(default_factory=dict)  # gpc name -> Constraints or None
     limit_notes: dict = dataclasses.field(default_factory=dict)  # gpc name -> the limits' sentences
+    stated_limits: dict = dataclasses.field(default_factory=dict)  # gpc name -> {current, voltage} as stated
     clip: dict = dataclasses.field(default_factory=dict)         # gpc name -> (m,) voltage limit or None
 
 
 def resolve_constraints(sc: RobotScenario, name: str, model):
     """The numeric :class:`~controllers.experiments.constraints_table.Constraints` of ``[gpc.<name>]``
-    on the controllers' robot ``model`` and the sentences of its limits table: ``(None, [])``
+    on the controllers' robot ``model``, the sentences of its limits table and the limits as it
+    states them (:func:`controllers.experiments.limits_table.resolve_limits`): ``(None, [], {})``
     without a constraints or a limits table.
 
     Raises
@@ -345,7 +347,7 @@ def resolve_constraints(sc: RobotScenario, name: str, model):
 
     g = sc.gpc[name]
     if g.constraints is None and g.limits is None:
-        return None, []
+        return None, [], {}
     m = model.n_drives
     values = drive_limits(model)
     prefix = f"gpc.{name}.constraints."
@@ -358,15 +360,16 @@ def resolve_constraints(sc: RobotScenario, name: str, model):
         nums["soft_weight"] = resolve(sc.file, prefix + "soft_weight", raw["soft_weight"], m, {}, RobotExperimentError)
         nums["max_iter"] = raw["max_iter"]
     notes: list = []
+    stated: dict = {}
     if g.limits is not None:
-        found, notes = resolve_limits(sc.file, f"gpc.{name}.limits.", g.limits, g.model, model, sc.Ts,
+        found, notes, stated = resolve_limits(sc.file, f"gpc.{name}.limits.", g.limits, g.model, model, sc.Ts,
                                       RobotExperimentError)
         nums.update(found)
         if g.constraints is None:
             prefix = f"gpc.{name}.limits."
     c = Constraints(**{k: v for k, v in nums.items() if v is not None})
     nx = 2 * model.dof + (m if g.model == "global" else 0)
-    return check(sc.file, prefix, c, m, nx, model.dof, RobotExperimentError), notes
+    return check(sc.file, prefix, c, m, nx, model.dof, RobotExperimentError), notes, stated
 
 
 def resolve_clip(sc: RobotScenario, name: str, model) -> np.ndarray | None:
@@ -414,8 +417,9 @@ def prepare(sc: RobotScenario) -> Prepared:
     clip = {n: resolve_clip(sc, n, model) for n in sc.gpc}
     return Prepared(scenario=sc, model=model, plant=plant, W=W, pose_noise=pose_noise,
                     joint_noise=joint_noise, x_start=W[0].copy(), path_length=sc.trajectory.path_length(),
-                    constraints={n: c for n, (c, _) in resolved.items()},
-                    limit_notes={n: notes for n, (_, notes) in resolved.items() if notes}, clip=clip)
+                    constraints={n: c for n, (c, _, _) in resolved.items()},
+                    limit_notes={n: notes for n, (_, notes, _) in resolved.items() if notes},
+                    stated_limits={n: st for n, (_, _, st) in resolved.items() if st}, clip=clip)
 
 
 def with_robot(sc: RobotScenario, robot: str) -> RobotScenario:
