@@ -9,8 +9,12 @@
  * time), add the most violated side (its violation divided by ||M_i||), take partial steps that
  * drop a constraint whose multiplier would change sign, stop when nothing is violated. The
  * factors J (nv x nv orthogonal, J^T N = [T; 0] for the active normals N) and T are updated by
- * Givens rotations. Every addition and every removal is one iteration. Nothing is allocated:
- * the work arrays are laid out by the caller (gpcgen_qp_worksize).
+ * Givens rotations. Every addition and every removal is one iteration. A violated side whose
+ * normal depends on the active ones (n_p = N r, z = 0) is left out until the working set changes
+ * when b_p - r^T b_W, which no step changes, is met to the tolerance of it and the sides it
+ * combines (met); otherwise a dual step drops the active side that limits it, and with no r_j > 0
+ * it is infeasible. Nothing is allocated: the work arrays are laid out by the caller
+ * (gpcgen_qp_worksize).
  */
 #include <math.h>
 #include <string.h>
@@ -29,6 +33,10 @@
 #define QP_PRIMAL_RTOL 1e-11
 #define QP_DEPENDENT_RTOL 1e-12
 #endif
+
+/* in_set of a row whose violated side is dependent on the working set and met to the tolerance of
+ * the sides it depends on (met): left out of the choice until the working set changes. */
+#define QP_MET 2
 
 size_t gpcgen_qp_worksize(int nv, int m)
 {
@@ -291,53 +299,74 @@ static int warm_start(gpcgen_qp *q, const gpcgen_real *M, const gpcgen_real *lo,
     return it;
 }
 
+/* The violation b - n^T v of a side at the v of the last choice (q->Mv), and the magnitude of its
+ * terms that QP_PRIMAL_RTOL scales (|bound| + |A_i x_u| + |M_i| |v|). */
+static gpcgen_real side_violation(const gpcgen_qp *q, const gpcgen_real *lo, const gpcgen_real *hi, int row,
+                                  int side)
+{
+    return side < 0 ? (lo[row] - q->Axu[row]) - q->Mv[row] : (q->Axu[row] - hi[row]) + q->Mv[row];
+}
+
+static gpcgen_real side_magnitude(const gpcgen_qp *q, const gpcgen_real *lo, const gpcgen_real *hi, int row,
+                                  int side)
+{
+    return GG_FABS(side < 0 ? lo[row] : hi[row]) + GG_FABS(q->Axu[row]) + q->absMv[row];
+}
+
 /* The most violated side of a row outside the working set at v (scaled by the row norm of M):
  * its row (-1: none) and *side. */
 static int most_violated(gpcgen_qp *q, const gpcgen_real *M, const gpcgen_real *lo, const gpcgen_real *hi,
                          int *side_out)
 {
     const int n = q->nv, m = q->m;
-    int p = -1, side = 0, i, k;
+    int p = -1, side = 0, i, k, s;
     gpcgen_real best = -GG_INF;
     for (i = 0; i < m; ++i) {
-        gpcgen_real s = 0.0, t = 0.0;
+        gpcgen_real sum = 0.0, t = 0.0;
         for (k = 0; k < n; ++k) {
-            s += M[i + (size_t)k * m] * q->v[k];
+            sum += M[i + (size_t)k * m] * q->v[k];
             t += GG_FABS(M[i + (size_t)k * m]) * GG_FABS(q->v[k]);
         }
-        q->Mv[i] = s;
+        q->Mv[i] = sum;
         q->absMv[i] = t;
     }
     for (i = 0; i < m; ++i) {
-        gpcgen_real viol, dist;
         if (q->in_set[i] != 0) {
             continue;
         }
-        if (isfinite(lo[i])) {
-            viol = (lo[i] - q->Axu[i]) - q->Mv[i];
-            if (viol > QP_PRIMAL_RTOL * (GG_FABS(lo[i]) + GG_FABS(q->Axu[i]) + q->absMv[i])) {
-                dist = viol / q->norms[i];
-                if (dist > best) {
-                    best = dist;
-                    p = i;
-                    side = -1;
-                }
+        for (s = -1; s <= 1; s += 2) {
+            gpcgen_real viol, dist;
+            if (!isfinite(s < 0 ? lo[i] : hi[i])) {
+                continue;
             }
-        }
-        if (isfinite(hi[i])) {
-            viol = (q->Axu[i] - hi[i]) + q->Mv[i];
-            if (viol > QP_PRIMAL_RTOL * (GG_FABS(hi[i]) + GG_FABS(q->Axu[i]) + q->absMv[i])) {
+            viol = side_violation(q, lo, hi, i, s);
+            if (viol > QP_PRIMAL_RTOL * side_magnitude(q, lo, hi, i, s)) {
                 dist = viol / q->norms[i];
                 if (dist > best) {
                     best = dist;
                     p = i;
-                    side = 1;
+                    side = s;
                 }
             }
         }
     }
     *side_out = side;
     return p;
+}
+
+/* Whether side `side` of row p, whose normal is N r (dependent on the working set, r in q->r), is
+ * met to rounding: no step changes b_p - r^T b_W (b_W the working set's bounds), estimated as the
+ * violation of p less the r-weighted violations of the active sides (the rounding of r cancels
+ * against that of v), against the tolerance of p plus the |r|-weighted ones of the active sides. */
+static int met(const gpcgen_qp *q, const gpcgen_real *lo, const gpcgen_real *hi, int p, int side)
+{
+    gpcgen_real excess = side_violation(q, lo, hi, p, side), tol = side_magnitude(q, lo, hi, p, side);
+    int j;
+    for (j = 0; j < q->q; ++j) {
+        excess -= q->r[j] * side_violation(q, lo, hi, q->rows[j], q->sides[j]);
+        tol += GG_FABS(q->r[j]) * side_magnitude(q, lo, hi, q->rows[j], q->sides[j]);
+    }
+    return excess <= QP_PRIMAL_RTOL * tol;
 }
 
 gpcgen_qp_status gpcgen_qp_solve(gpcgen_qp *q, const gpcgen_real *R, const gpcgen_real *c,
@@ -358,7 +387,7 @@ gpcgen_qp_status gpcgen_qp_solve(gpcgen_qp *q, const gpcgen_real *R, const gpcge
     }
 
     for (;;) {
-        int p, side = 0, added = 0;
+        int p, side = 0, added = 0, fresh = 1;
         gpcgen_real bp, lam_p = 0.0;
         p = most_violated(q, M, lo, hi, &side);
         if (p < 0) {
@@ -379,6 +408,11 @@ gpcgen_qp_status gpcgen_qp_solve(gpcgen_qp *q, const gpcgen_real *R, const gpcge
             n2 = gpcgen_la_nrm2(n - nq, q->d + nq);
             nn = gpcgen_la_nrm2(n, nv);
             dependent = n2 <= QP_DEPENDENT_RTOL * nn;
+            if (dependent && fresh && met(q, lo, hi, p, side)) {
+                q->in_set[p] = QP_MET; /* satisfied to rounding given the working set: not added */
+                break;
+            }
+            fresh = 0;
             if (!dependent) {
                 for (i = 0; i < n; ++i) { /* z = J2 d2, kept in x */
                     gpcgen_real s = 0.0;
@@ -407,6 +441,11 @@ gpcgen_qp_status gpcgen_qp_solve(gpcgen_qp *q, const gpcgen_real *R, const gpcge
                 break;
             }
             ++it;
+            for (i = 0; i < m; ++i) { /* the working set changes: every side is measured again */
+                if (q->in_set[i] == QP_MET) {
+                    q->in_set[i] = 0;
+                }
+            }
             if (t2 < t1) { /* partial step: kb leaves */
                 if (!dependent) {
                     for (i = 0; i < n; ++i) {
@@ -432,7 +471,7 @@ gpcgen_qp_status gpcgen_qp_solve(gpcgen_qp *q, const gpcgen_real *R, const gpcge
                 added = 1;
             }
         }
-        if (!added) {
+        if (!added && q->in_set[p] != QP_MET) {
             break;
         }
     }

@@ -21,6 +21,18 @@ orthogonal factor ``J`` (``J^T N = [T; 0]`` for the matrix ``N`` of active norma
 triangular ``T`` are updated by Givens rotations, never refactorised; every addition and every
 removal counts as one iteration.
 
+Dependent sides. A side chosen as violated whose normal depends on the active ones (its
+component orthogonal to them below :data:`DEPENDENT_RTOL`: the primal step ``z = 0``) is
+``n_p = N r``, and no step changes ``b_p - r^T b_W`` (``b_W`` the active sides' bounds). That is
+estimated as the side's violation less the ``r``-weighted violations of the active sides (their
+own rounding shows through in a dependent side, above its tolerance when its terms are small, and
+cancels there) and compared with :data:`PRIMAL_RTOL` times the magnitude of its terms plus the
+``|r|``-weighted magnitudes of the active sides'. Met, the side is left out of the choice until
+the working set changes: it binds together with them, as an amplitude and a rate bound of one
+input that meet do. Violated, a partial step in the dual space drops the active side that limits
+it (the smallest ``lam_j / r_j`` over ``r_j > 0``) and the iteration goes on as for an
+independent side; with no ``r_j > 0`` no step can make it hold, the one ``INFEASIBLE`` outcome.
+
 Multipliers are reported for ``J`` itself: ``grad J(x) + A^T mu = 0`` at the solution, ``mu_i >= 0``
 when the upper side of row ``i`` is active, ``mu_i <= 0`` when its lower side is, ``0`` otherwise.
 
@@ -65,6 +77,10 @@ PRIMAL_RTOL = 1e-11
 #: A normal is linearly dependent on the active ones when its component orthogonal to them is below
 #: this times its norm (the component is then rounding, ``eps`` times the conditioning).
 DEPENDENT_RTOL = 1e-12
+
+#: ``in_set`` of a row whose violated side is dependent on the working set and met to the
+#: tolerance of the sides it depends on: left out of the choice until the working set changes.
+_MET = 2
 
 
 @dataclass(frozen=True)
@@ -336,8 +352,9 @@ def solve_box_ls(R, c, A, lo, hi, *, M=None, working=None, max_iter=1000) -> QPR
     while True:
         Mv = M @ v
         absMv = absM @ np.abs(v)
-        viol_lo = np.where(np.isfinite(lo), b_lo - Mv, -np.inf)
-        viol_hi = np.where(np.isfinite(hi), b_hi + Mv, -np.inf)
+        raw_lo, raw_hi = b_lo - Mv, b_hi + Mv
+        viol_lo = np.where(np.isfinite(lo), raw_lo, -np.inf)
+        viol_hi = np.where(np.isfinite(hi), raw_hi, -np.inf)
         viol_lo[(viol_lo <= PRIMAL_RTOL * (mag_lo + absMv)) | (in_set != 0)] = -np.inf
         viol_hi[(viol_hi <= PRIMAL_RTOL * (mag_hi + absMv)) | (in_set != 0)] = -np.inf
         dist_lo, dist_hi = viol_lo / norms, viol_hi / norms
@@ -351,13 +368,17 @@ def solve_box_ls(R, c, A, lo, hi, *, M=None, working=None, max_iter=1000) -> QPR
         nv = normal(p, side)
         bp = bound(p, side)
         lam_p = 0.0
-        added = False
+        added, fresh = False, True
         while not added:
             d = W.project(nv)
             q = W.q
             d2 = d[q:]
             r = W.solve_T(d[:q])
             dependent = np.linalg.norm(d2) <= DEPENDENT_RTOL * np.linalg.norm(nv)
+            if dependent and fresh and _met(raw_lo, raw_hi, mag_lo + absMv, mag_hi + absMv, p, side, r, W):
+                in_set[p] = _MET  # satisfied to rounding given the working set: not added
+                break
+            fresh = False
             t1 = np.inf
             if not dependent:
                 z = W.J[:, q:] @ d2
@@ -373,6 +394,7 @@ def solve_box_ls(R, c, A, lo, hi, *, M=None, working=None, max_iter=1000) -> QPR
                 status = QPStatus.MAX_ITER
                 break
             iterations += 1
+            in_set[in_set == _MET] = 0  # the working set changes: every side is measured again
             if t2 < t1:  # partial step: constraint k leaves the working set
                 if not dependent:
                     v = v + t2 * z
@@ -387,7 +409,7 @@ def solve_box_ls(R, c, A, lo, hi, *, M=None, working=None, max_iter=1000) -> QPR
                 W.add(d, p, side, lam_p)
                 in_set[p] = side
                 added = True
-        if not added:
+        if not added and in_set[p] != _MET:
             break
 
     x = _back(R, c + v)
@@ -399,6 +421,27 @@ def solve_box_ls(R, c, A, lo, hi, *, M=None, working=None, max_iter=1000) -> QPR
     for arr in (x, active, mult):
         arr.flags.writeable = False
     return QPResult(x=x, active=active, multipliers=mult, iterations=iterations, status=status)
+
+
+def _met(raw_lo, raw_hi, tol_lo, tol_hi, p: int, side: int, r: np.ndarray, W: _Working) -> bool:
+    """Whether side ``side`` of row ``p``, whose normal is ``N r`` (dependent), is met to rounding.
+
+    ``raw_*`` are the sides' violations ``b - n^T v`` at ``v``, ``tol_*`` the magnitudes the
+    choice of the violated side scales :data:`PRIMAL_RTOL` by. No step can change
+    ``b_p - r^T b_W`` (``b_W`` the working set's bounds): estimated as the violation of ``p`` less
+    the ``r``-weighted violations of the active sides (which cancels the rounding of ``r`` against
+    that of ``v``), it is compared with the tolerance of ``p`` plus the ``|r|``-weighted ones of
+    the active sides.
+    """
+    def pick(a_lo, a_hi, row, s):
+        return float(a_lo[row] if s < 0 else a_hi[row])
+
+    excess = pick(raw_lo, raw_hi, p, side)
+    tol = pick(tol_lo, tol_hi, p, side)
+    for rj, row, s in zip(r, W.rows, W.sides):
+        excess -= rj * pick(raw_lo, raw_hi, row, s)
+        tol += abs(rj) * pick(tol_lo, tol_hi, row, s)
+    return excess <= PRIMAL_RTOL * tol
 
 
 def _back(R: np.ndarray, b: np.ndarray) -> np.ndarray:
