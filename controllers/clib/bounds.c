@@ -38,6 +38,7 @@ static void carve(gpcgen_bounds *b, gpcgen_arena *c)
     b->us_max = TAKE_D(c, nu);
     b->uo_min = TAKE_D(c, nu);
     b->uo_max = TAKE_D(c, nu);
+    b->dz = TAKE_D(c, nu);
     if (b->ipm) {
         b->ipm_work = gpcgen_take(c, gpcgen_ipm_worksize(b->nx, b->nu, b->ny, b->N, b->Nu, b->nzmax));
         if (nz > 0) { /* the soft bounds and the z offsets of the stage rows */
@@ -178,7 +179,7 @@ gpcgen_status gpcgen_bounds_none(const gpcgen_settings *s)
 {
     const int any = s->u_min != NULL || s->u_max != NULL || s->du_min != NULL || s->du_max != NULL
                     || s->u_out_min != NULL || s->u_out_max != NULL;
-    const int soft = s->z_min != NULL || s->z_max != NULL;
+    const int soft = s->z_min != NULL || s->z_max != NULL || s->z_applied != 0;
     return any || soft || s->Cz != NULL ? GPCGEN_ERR_BOUNDS : GPCGEN_OK;
 }
 
@@ -300,6 +301,10 @@ gpcgen_status gpcgen_bounds_setup(gpcgen_bounds *b, const gpcgen_settings *s, co
         return GPCGEN_ERR_SETTINGS;
     }
     b->qp_max_iter = s->qp_max_iter;
+    if (s->z_applied != 0 && (s->z_applied != 1 || !b->incremental || b->ns == 0)) {
+        return GPCGEN_ERR_SETTINGS; /* a flag, for the incremental loop's soft bounds only */
+    }
+    b->z_applied = s->z_applied;
     b->has_u = b->has_du = b->has_uo = 0;
     for (l = 0; l < nu; ++l) {
         const gpcgen_real a = s->u_min != NULL ? s->u_min[l] : -GG_INF;
@@ -553,8 +558,15 @@ gpcgen_status gpcgen_bounds_step_riccati(gpcgen_bounds *b, const gpcgen_bounds_m
     }
     if (b->ns > 0) {
         /* the stage states carry the estimate: the z rows' offsets are the free response of
-         * the affine term alone */
-        z_free_response(b, cur, NULL, NULL);
+         * the affine term alone, and with z_applied that of u(k-1) - X[nx:] held (the stage
+         * states' input part is the estimate's) */
+        if (b->z_applied) {
+            int l;
+            for (l = 0; l < b->nu; ++l) {
+                b->dz[l] = base[l] - X[b->nx + l];
+            }
+        }
+        z_free_response(b, cur, NULL, b->z_applied ? b->dz : NULL);
         soft.nz = b->nz;
         soft.nlo = b->nlo;
         soft.nhi = b->nhi;
@@ -619,7 +631,7 @@ static void sides(gpcgen_bounds *b, const gpcgen_bounds_model *cur, const gpcgen
     if (b->ns > 0) {
         /* free response of z: x_{i+1} = A x_i (+ B u(k-1)) + e from the estimate, z = Cz x */
         int i, a;
-        z_free_response(b, cur, X, inc ? X + nx : NULL);
+        z_free_response(b, cur, X, inc ? (b->z_applied ? base : X + nx) : NULL);
         for (i = 0; i < steps; ++i) {
             const gpcgen_real *f = b->fz + (size_t)(N0 + i) * nz;
             for (a = 0; a < b->nlo; ++a) {

@@ -263,6 +263,11 @@ typedef struct {
     const gpcgen_real *z_min;       /* nz or NULL; +-inf entries: no bound */
     const gpcgen_real *z_max;       /* nz or NULL; +-inf entries: no bound */
     const gpcgen_real *soft_weight; /* nz, > 0; NULL: 1e6 each */
+    int z_applied;                  /* incremental: 1 predicts z from u(k-1) as applied (the model
+                                       input of the last step), 0 (default) from the estimate's
+                                       input part X[nx:], which carries an input disturbance d: a
+                                       drive current is (u(k-1) + d) / R_a there, u(k-1) / R_a in
+                                       the motor */
 } gpcgen_settings;
 
 /* The default tolerances. Double: kalman_tol 1e-12 (4504 eps), rank_rtol 1e-10 (4.5e5 eps).

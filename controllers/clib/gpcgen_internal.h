@@ -409,10 +409,11 @@ typedef struct {
 typedef struct {
     int nx, nu, ny, N, Nu, N0, incremental, nzmax, ipm;
     int n;                 /* Nu nu moves */
-    int has_u, has_du, has_uo, qp_max_iter;
+    int has_u, has_du, has_uo, qp_max_iter, z_applied;
     gpcgen_real *u_min, *u_max, *du_min, *du_max; /* nu each, +-inf: no bound; u_min, u_max
                                                      those of the step (gpcgen_bounds_offset) */
     gpcgen_real *us_min, *us_max, *uo_min, *uo_max; /* nu each: the settings' u and u_out bounds */
+    gpcgen_real *dz;            /* nu: u(k-1) - X[nx:] (z_applied, riccati) */
     /* soft output bounds on z = Cz X over the criterion steps: nz outputs, one slack per finite
      * z_min entry (zlo) then per finite z_max entry (zhi); nv unknowns, mq condensed rows */
     int nz, ns, nlo, nhi, nv, mq;

@@ -543,8 +543,7 @@ static int read_bounds(run *r)
     if (eb != NULL) {
         r->dims.solver = (gpcgen_solver)(int)eb->v[0];
     }
-    /* optional soft output bounds: z_min, z_max, soft_weight (nz x 1), Cz (nz x nx; absent: C) */
-    ez = find(cfg, "z_min") != NULL ? find(cfg, "z_min") : find(cfg, "z_max");
+    ez = find(cfg, "z_min") != NULL ? find(cfg, "z_min") : find(cfg, "z_max"); /* soft: nz x 1; Cz nz x nx */
     if (ez != NULL) {
         const int nz = ez->rows;
         const entry *ecz = need(cfg, "Cz", nz, r->nx, 1);
@@ -565,6 +564,8 @@ static int read_bounds(run *r)
             }
         }
     }
+    eb = need(cfg, "z_applied", 1, 1, 1); /* optional: gpcgen_settings.z_applied (0 or 1) */
+    set->z_applied = eb != NULL ? (int)eb->v[0] : 0;
     return 0;
 }
 

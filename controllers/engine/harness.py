@@ -270,6 +270,8 @@ def harness_config(model: ModelSpec, settings: LoopSettings, *, samples: int, W,
                 out[k] = np.broadcast_to(np.asarray(getattr(s, k), dtype=float), (nz,)).reshape(-1, 1)
         if s.Cz is not None:
             out["Cz"] = np.array(s.Cz, dtype=float)
+        if s.z_applied:  # gpcgen_settings.z_applied
+            out["z_applied"] = np.array([[1.0]])
     if noise is not None:
         noise = np.array(noise, dtype=float)
         if noise.shape != (samples, ny):

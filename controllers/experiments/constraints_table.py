@@ -57,6 +57,7 @@ class Constraints:
     z_max: np.ndarray | None = None
     soft_weight: np.ndarray | None = None
     max_iter: int | None = None
+    z_applied: bool = False
 
     @property
     def soft(self) -> bool:
@@ -70,6 +71,8 @@ class Constraints:
             out["soft_weight"] = self.soft_weight
         if self.max_iter is not None:
             out["max_iter"] = self.max_iter
+        if self.z_applied:
+            out["z_applied"] = True
         return out
 
     def loop_settings(self, settings):
@@ -81,7 +84,7 @@ class Constraints:
         if not self.soft:
             return settings
         return dataclasses.replace(settings, Cz=self.Cz, z_min=self.z_min, z_max=self.z_max,
-                                   soft_weight=self.soft_weight)
+                                   soft_weight=self.soft_weight, z_applied=self.z_applied)
 
     def make_kwargs(self) -> dict:
         """The keyword arguments of ``LoopSettings.make`` (hard bounds and ``qp_max_iter``)."""

@@ -165,9 +165,10 @@ def resolve_limits(file: str, prefix: str, limits: dict, kind: str, model, Ts: f
                              f"{np.max(left):.2g} of a transient after one sample of {1e3 * Ts:g} ms (at most "
                              f"{SETTLED:g}): the current of a sample is its input over R_a")
             else:
-                bounds.update(Cz=current_selector(model), z_min=-imax, z_max=imax)
+                bounds.update(Cz=current_selector(model), z_min=-imax, z_max=imax, z_applied=True)
                 notes.append(f"current: soft bounds on the model's drive currents at I_max (1 - {pct}) = "
-                             f"{_fmt(imax)} A, since the electrical time constants L / R_a = {_fmt(1e3 * tau_e)} ms "
+                             f"{_fmt(imax)} A, predicted from the input applied (not the estimate's input "
+                             f"part, which carries the offset-free disturbance), since the electrical time constants L / R_a = {_fmt(1e3 * tau_e)} ms "
                              f"leave {np.max(left):.2g} of a transient after one sample (more than {SETTLED:g})")
     if limits["voltage"] is not None:
         stated["voltage"] = resolve(file, prefix + "voltage", limits["voltage"], m, values, error)

@@ -134,6 +134,8 @@ def controller_config(case: ExportCase, memsize: int, S0: np.ndarray | None = No
                   f"settings.rank_rtol = {c_literal(s.rank_rtol, real)};"]
     if s.constrained:
         set_lines.append(f"settings.qp_max_iter = {s.qp_max_iter};")
+    if s.z_applied:
+        set_lines.append("settings.z_applied = 1;  /* z predicted from u(k-1) as applied */")
 
     source = fill(template("controller_config.c"), {
         **_common(case), "INCLUDES": includes, "FUNCTIONS": fdefs, "DATA": "\n".join(data),

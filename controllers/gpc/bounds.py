@@ -211,6 +211,19 @@ def offset_bounds(con: Constraints, v0) -> Constraints:
     return out
 
 
+def held_input_response(p: "PredictionProblem", arrays: "ModelArrays", delta: np.ndarray) -> np.ndarray:
+    """``(N, nz)``: the response of ``z`` to the input ``delta`` (nu,) held from ``k`` on, from a zero
+    state (the shift of the soft rows' free response for ``z_applied``)."""
+    nx = p.nx
+    A, B, Cz = arrays.A[:nx, :nx], arrays.B[:nx, :], _cz_original(p, arrays)
+    out = np.empty((p.N, p.constraints.nz))
+    x = np.zeros(nx)
+    for i in range(p.N):
+        x = A @ x + B @ delta
+        out[i] = Cz @ x
+    return out
+
+
 def build_constraint_rows(p: "PredictionProblem", arrays: "ModelArrays") -> None:
     """Fill the model-dependent constraint rows of ``arrays`` (``con_A``, ``R_ext``, ``con_M``, ``Fz``, ``Gz``)."""
     con = p.constraints

@@ -158,11 +158,13 @@ class GPC:
         Hard bounds on the increments ``du(k+j) = u(k+j) - u(k+j-1)``, ``j = 0..Nu-1``; with
         ``du_min <= 0 <= du_max``. The absolute algorithm then needs ``u_prev`` in :meth:`solve`.
     u_out_min, u_out_max : float or array_like (nu,), optional
-        Hard bounds on the input as applied, ``u(k+j) + v0``, with the offset ``v0`` of a
-        :meth:`solve` (``u_offset``: e.g. a drive's back-EMF compensation, so that the bound is on
-        the terminal voltage) held over the horizon. They join ``u_min``, ``u_max`` input by
-        input: the tighter side holds, and where the two intervals do not meet, the point of
-        ``[u_out_min - v0, u_out_max - v0]`` nearest ``[u_min, u_max]``.
+        Hard bounds on the input as applied, ``u(k+j) + v0``, ``v0`` the ``u_offset`` of a
+        :meth:`solve` (a drive's back-EMF compensation: the terminal voltage) held over the
+        horizon; joined with ``u_min``, ``u_max`` as :func:`controllers.gpc.bounds.offset_bounds` says.
+    z_applied : bool, optional
+        Incremental, soft bounds: predict ``z`` from the applied ``u_prev``, not the estimate's
+        input part ``X[nx:]``, whose input disturbance ``d`` may not act on ``z`` (a drive
+        current, ``d`` standing for a model error elsewhere): the response to ``u_prev - X[nx:]``.
     Cz : array_like (nz, nx), optional
         Constrained outputs ``z = Cz X`` of the original state; default ``C``.
     z_min, z_max : float or array_like (nz,), optional
@@ -245,7 +247,7 @@ class GPC:
 
     def __init__(self, A, B, C, N, Nu, N0=0, Qy=1.0, Qu=0.0, incremental=False, *, u_min=None, u_max=None,
                  du_min=None, du_max=None, Cz=None, z_min=None, z_max=None, soft_weight=1e6,
-                 max_iter=1000, solver="condensed", u_out_min=None, u_out_max=None) -> None:
+                 max_iter=1000, solver="condensed", u_out_min=None, u_out_max=None, z_applied=False) -> None:
         A, B, C = _model(A, B, C)
         N = _integer("N", N)
         Nu = _integer("Nu", Nu)
@@ -281,6 +283,11 @@ class GPC:
         self._rhs = np.zeros(m)
         con = _bounds.Constraints(p, u_min, u_max, du_min, du_max, Cz, z_min, z_max, soft_weight, max_iter,
                                   u_out_min, u_out_max)
+        if not isinstance(z_applied, (bool, np.bool_)):
+            raise GPCError(f"z_applied: expected True or False, got {z_applied!r}")
+        if z_applied and not (con.ns and p.incremental):
+            raise GPCError("z_applied: expected soft bounds (z_min or z_max) and the incremental algorithm with it")
+        self._z_applied = bool(z_applied)
         self._problem = replace(p, constraints=con if con.any else None)
         self._warm = WarmStart()  # the last bounded solve's working set or interior point
         self._build(self._active, A, B, C)
@@ -541,6 +548,9 @@ class GPC:
             u_offset = _vector("u_offset", u_offset, nu, "nu: the output offset of this step")
         if con is not None and con.has_uo:
             p = replace(p, constraints=_bounds.offset_bounds(con, np.zeros(nu) if u_offset is None else u_offset))
+        if self._z_applied and u_prev is not None:
+            shift = _bounds.held_input_response(self._problem, self._active, u_prev - X[nx:])
+            z_offset = shift if z_offset is None else _finite_array("z_offset", z_offset) + shift
         arrays = self._active
         given = u_prev is not None
         if p.solver == "riccati":  # stage-wise recursion, bounds by the interior-point method

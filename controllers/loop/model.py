@@ -154,9 +154,14 @@ def check_soft(settings: "LoopSettings", model: "ModelSpec") -> None:
     afterwards), so the binding calls this before the library sees them: ``Cz`` ``(nz, nx)`` of
     finite numbers (None: ``C``, ``nz = ny``); ``z_min``, ``z_max`` ``(nz,)`` of numbers, ``-inf``
     and ``+inf`` for no bound, ``z_min <= z_max``; ``soft_weight`` ``(nz,)`` positive and finite
-    (None: 1e6); ``Cz`` without ``z_min`` or ``z_max`` is refused.
+    (None: 1e6); ``Cz`` or ``z_applied`` without ``z_min`` or ``z_max`` are refused (``z_applied`` on
+    the absolute algorithm too).
     """
     s = settings
+    if not isinstance(s.z_applied, (bool, np.bool_)):
+        raise LoopError(f"z_applied: expected True or False, got {s.z_applied!r}")
+    if s.z_applied and not (s.soft and s.incremental):
+        raise LoopError("z_applied: expected soft bounds (z_min or z_max) and the incremental algorithm with it")
     if not s.soft:
         if s.Cz is not None:
             raise LoopError("Cz: expected none without z_min or z_max (no soft bound is given)")
@@ -445,15 +450,15 @@ class LoopSettings:
         bound; None: none), as :class:`controllers.gpc.controller.GPC` takes them; any of them makes the
         controller constrained (``gpcgen_dims.constrained``).
     u_out_min, u_out_max : ndarray (nu,) or None
-        Hard bounds on the applied input ``u + v0`` (``v0`` the model's output offset at the
-        estimate, e.g. the back-EMF compensation: the drives' terminal voltage), exact at the
-        first step and with ``v0`` held over the horizon; they join ``u_min``, ``u_max`` input by
-        input (``gpcgen_settings.u_out_min`` in gpcgen.h says how).
+        Hard bounds on the applied input ``u + v0``, ``v0`` the output offset at the estimate (a
+        drive's terminal voltage), held over the horizon (``gpcgen_settings.u_out_min``).
     qp_max_iter : int
         Cap on the constrained solver's active-set changes per sample.
     Cz : ndarray (nz, nx) or None; z_min, z_max, soft_weight : ndarray (nz,) or None
         Soft bounds on ``z = Cz X`` (``Cz`` None: ``C``) as :class:`controllers.gpc.controller.GPC` takes
         them (``soft_weight`` None: 1e6).
+    z_applied : bool
+        Predict ``z`` from ``u(k-1)`` as applied, not the estimate's input part (``gpcgen_settings``).
     S0 : ndarray (nxp, nxp) or None
         The initial covariance factor ``S_init`` (lower triangular) the loop starts from at create
         and reset; None: the iteration from ``S = 0`` to convergence at ``x0``.
@@ -491,6 +496,7 @@ class LoopSettings:
     z_min: np.ndarray | None = None
     z_max: np.ndarray | None = None
     soft_weight: np.ndarray | None = None
+    z_applied: bool = False
     S0: np.ndarray | None = None
     solver: str = "condensed"
 
