@@ -242,6 +242,7 @@ def test_no_heap_allocation_during_an_ipm_step(build, robot, ipm_config, tmp_pat
     assert _binds(res, u_max) >= 20
 
 
+@pytest.mark.slow   # the default run: the soft interior point's robot run under the sanitizers (test_c_ipm_soft)
 def test_sanitizers_on_an_ipm_robot_run_and_random_inputs(build, robot, ipm_config, tmp_path):
     cfg, u_max = ipm_config
     exe = harness.build_harness(robot.spec, robot.plant, robot.plant_sources, out_dir=build, opt="-O1",

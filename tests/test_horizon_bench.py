@@ -102,6 +102,7 @@ def tiny(tmp_path_factory):
     return run_horizon_benchmarks(horizons=(6, 12), samples=40, acados=False)
 
 
+@pytest.mark.slow   # a real run of the benchmark; the default run checks its verdicts and options above and below
 def test_a_tiny_run_prints_every_row_and_target(tiny):
     text = format_horizon(tiny)
     rows = _ROW.findall(text)

@@ -21,6 +21,9 @@ missing = [name for name in ("daqp", "osqp") if importlib.util.find_spec(name) i
 pytestmark = pytest.mark.skipif(bool(missing), reason=f"{', '.join(missing)} not installed (the bench extra)")
 
 
+#: a real run of the benchmark (about 20 s): in test-slow, with the other benchmark runs
+pytestmark = pytest.mark.slow
+
 @pytest.fixture(scope="module")
 def output() -> str:
     result = CliRunner().invoke(cli.main, ["bench", "controller", "--backend", "c", "--quick", "--no-robot",

@@ -16,7 +16,7 @@ import cli
 from controllers.experiments.scenario_file import SCENARIO_DIR
 from modelgen.validation import CHECKS, validate
 
-from conftest import ROBOTS
+from conftest import ROBOTS, slow_beyond
 
 #: The validation figures the README prints are at most 2.3e-15 (relative); 1e-13 is within two
 #: orders of them.
@@ -49,7 +49,7 @@ def test_mimo_plant_diverges_with_a_long_control_horizon(tmp_path):
         assert not np.isfinite(e) or e > 5e5, e
 
 
-@pytest.mark.parametrize("robot", ROBOTS)
+@pytest.mark.parametrize("robot", slow_beyond(ROBOTS, keep=["fivebar"]))   # the others in test-slow
 def test_validation_figures_of_every_shipped_robot(robot):
     figures = validate(robot, samples=2)
     for key, _ in CHECKS:
