@@ -24,10 +24,10 @@ import numpy as np
 from controllers.loop.build import (
     build_library,
     compile_executable,
+    compile_loop_objects,
     compile_model_objects,
     default_build_dir,
     digest,
-    library_sources,
 )
 from controllers.engine.log import SimulationLog
 from controllers.engine.output import write_text
@@ -185,7 +185,9 @@ def build_harness(model: ModelSpec, plant, plant_sources: Sequence[Path] = (), o
         sources = [ENGINE_DIR / main, lib]
         extra = [*extra, f"-Wl,-rpath,{lib.parent}"]
     else:
-        sources = library_sources() + [ENGINE_DIR / main] + compile_model_objects(generated, object_dir)
+        loop_flags = [*extra, "-DGPCGEN_SINGLE"] if precision == "single" else list(extra)
+        sources = [*compile_loop_objects(opt, loop_flags, object_dir), ENGINE_DIR / main,
+                   *compile_model_objects(generated, object_dir)]
     defines = [f"GG_LINEARIZATION={model.linearization.name()}", f"GG_PLANT_STEP={plant.name()}"]
     for role, macro in (("input_map", "GG_INPUT_MAP"), ("force_offset", "GG_FORCE_OFFSET"),
                         ("output_offset", "GG_OUTPUT_OFFSET")):

@@ -12,10 +12,11 @@ import hashlib
 from pathlib import Path
 from typing import Sequence
 
-from modelgen.cbuild import build_root, compile_cached_object, compile_program, compile_shared, compiler
+from modelgen.cbuild import (STRICT_FLAGS, build_root, compile_cached_object, compile_program, compile_shared,
+                             compiler, run_compiler)
 
 __all__ = ["C_DIR", "LIBRARY_SOURCES", "library_sources", "default_build_dir", "object_cache_dir", "digest",
-           "compile_model_objects", "model_sources", "build_library", "compile_executable"]
+           "compile_model_objects", "compile_loop_objects", "model_sources", "build_library", "compile_executable"]
 
 #: The hand-written C of the loop (this package's folder).
 C_DIR = Path(__file__).resolve().parents[1] / "clib"
@@ -64,6 +65,25 @@ def compile_model_objects(sources: Sequence[Path], cache_dir: Path | None = None
     return [compile_cached_object(src, cache, opt) for src in sources]
 
 
+def compile_loop_objects(opt: str = "-O2", extra: Sequence[str] = (), cache_dir: Path | None = None) -> list[Path]:
+    """The loop's sources as position-independent objects, compiled once per content and flags.
+
+    One folder of objects per digest of the sources, the loop's headers, ``opt``, ``extra`` and the
+    compiler (:func:`digest`), so every library and program built with the same flags (the ctypes
+    libraries of every model, the harnesses, the benchmarks) links the same objects and only the
+    link is redone for another model.
+    """
+    folder = (Path(cache_dir) if cache_dir is not None else object_cache_dir()) / \
+        f"loop-{digest(library_sources(), (opt, *extra))}"
+    objects = []
+    for src in library_sources():
+        obj = folder / (src.stem + ".o")
+        if not obj.is_file():
+            run_compiler([*STRICT_FLAGS, opt, "-fPIC", f"-I{C_DIR}", *extra, "-c", str(src)], obj)
+        objects.append(obj)
+    return objects
+
+
 def model_sources(models) -> list[Path]:
     """The generated sources of the models (:class:`controllers.loop.model.ModelSpec`), each once, in order."""
     out: list[Path] = []
@@ -89,7 +109,7 @@ def build_library(models: Sequence = (), out_dir: Path | None = None, opt: str =
         Optimisation flag and extra compiler arguments of the loop's sources, after the strict flags
         of :mod:`modelgen.cbuild`.
     object_dir : Path, optional
-        Cache of the model objects (default :func:`object_cache_dir`).
+        Cache of the model objects and the loop's (default :func:`object_cache_dir`).
     extra_sources : sequence of Path
         More generated sources to link in (a plant's step function, for a harness linked with the
         shared library).
@@ -107,8 +127,9 @@ def build_library(models: Sequence = (), out_dir: Path | None = None, opt: str =
     sources = library_sources()
     out_dir = Path(out_dir) if out_dir is not None else default_build_dir()
     out = out_dir / f"libgpcgen-{digest([*sources, *objs], (opt, *extra))}.so"
-    if not out.is_file():
-        compile_shared([*sources, *objs], out, opt=opt, extra=[f"-I{C_DIR}", *extra])
+    if not out.is_file():   # the loop's objects, compiled once for these flags, and a link
+        loop = compile_loop_objects(opt, extra, object_dir)
+        compile_shared([*loop, *objs], out, opt=opt, extra=[f"-I{C_DIR}", *extra])
     return out
 
 
