@@ -32,12 +32,15 @@ RTOL_C = 4 * np.finfo(float).eps
 
 @pytest.fixture(scope="session")
 def compiled(tmp_path_factory, models):
-    """Each shipped robot's checked-in generated C, compiled with the strict flags into a .so."""
+    """Each shipped robot's checked-in generated C, compiled with the strict flags into a .so (the
+    object from the loop's cache of generated code, the one every library of the robot links)."""
+    from controllers.loop.build import compile_model_objects
+
     libs = {}
     for name in ROBOTS:
         prefix = models[name].prefix
         source = codegen.DEFAULT_OUT / name / f"{prefix}.c"
-        libs[name] = compile_shared([source], tmp_path_factory.mktemp(prefix) / f"lib{prefix}.so")
+        libs[name] = compile_shared(compile_model_objects([source]), tmp_path_factory.mktemp(prefix) / f"lib{prefix}.so")
     return libs
 
 

@@ -32,7 +32,9 @@ def _fast(data, duration=0.2):
     return parse_robot_scenario(d, FILE)
 
 
-@pytest.fixture(scope="module", params=["python", "c"])
+# the default run: the compiled loop; the numpy twin's run of the same file in test-slow (both
+# backends agree on the short run below, and the whole runs on both backends are slow tests)
+@pytest.fixture(scope="module", params=[pytest.param("python", marks=pytest.mark.slow), "c"])
 def short(request, data):
     return run_experiment(_fast(data), None, backend=request.param, figures=False)
 
