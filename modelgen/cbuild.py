@@ -10,6 +10,7 @@ truncated object or program behind.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import os
 import shlex
@@ -21,7 +22,7 @@ from typing import Sequence
 from modelgen.errors import GpcgenError
 
 __all__ = ["STRICT_FLAGS", "BUILD_DIR_VARIABLE", "CompileError", "compiler", "build_root", "run_compiler", "compile_shared",
-           "compile_objects", "compile_cached_object", "compile_program"]
+           "compile_objects", "compile_cached_object", "compile_program", "building"]
 
 STRICT_FLAGS = ("-std=c99", "-pedantic", "-Wall", "-Wextra", "-Werror")
 
@@ -92,6 +93,29 @@ def compile_objects(sources, workdir: Path, opt: str = "-O2", extra=()) -> list[
             for src in sources]
 
 
+@contextlib.contextmanager
+def building(output: Path):
+    """Hold an exclusive lock on ``output``'s build while the block runs (POSIX ``flock``).
+
+    Runs started together that need the same cached file then compile it once: the second waits
+    for the first and finds the file built. Where ``fcntl`` is missing the block runs unlocked
+    (outputs are renamed into place, so that is only slower).
+    """
+    try:
+        import fcntl
+    except ImportError:                    # not POSIX
+        yield
+        return
+    output = Path(output)
+    output.parent.mkdir(parents=True, exist_ok=True)
+    with open(output.parent / f".{output.name}.lock", "w") as fh:
+        fcntl.flock(fh, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(fh, fcntl.LOCK_UN)
+
+
 def compile_cached_object(source: Path, cache: Path, opt: str = "-O2") -> Path:
     """A position-independent object of ``source`` in ``cache``, compiled once per content.
 
@@ -105,7 +129,9 @@ def compile_cached_object(source: Path, cache: Path, opt: str = "-O2") -> Path:
     h.update(repr((flags, compiler())).encode())
     obj = Path(cache) / f"{source.stem}-{h.hexdigest()[:16]}.o"
     if not obj.is_file():
-        run_compiler([*flags, "-c", str(source)], obj)
+        with building(obj):
+            if not obj.is_file():          # another run may have built it while this one waited
+                run_compiler([*flags, "-c", str(source)], obj)
     return obj
 
 

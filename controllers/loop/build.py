@@ -12,8 +12,8 @@ import hashlib
 from pathlib import Path
 from typing import Sequence
 
-from modelgen.cbuild import (STRICT_FLAGS, build_root, compile_cached_object, compile_program, compile_shared,
-                             compiler, run_compiler)
+from modelgen.cbuild import (STRICT_FLAGS, build_root, building, compile_cached_object, compile_program,
+                             compile_shared, compiler, run_compiler)
 
 __all__ = ["C_DIR", "LIBRARY_SOURCES", "library_sources", "default_build_dir", "object_cache_dir", "digest",
            "compile_model_objects", "compile_loop_objects", "model_sources", "build_library", "compile_executable"]
@@ -75,12 +75,12 @@ def compile_loop_objects(opt: str = "-O2", extra: Sequence[str] = (), cache_dir:
     """
     folder = (Path(cache_dir) if cache_dir is not None else object_cache_dir()) / \
         f"loop-{digest(library_sources(), (opt, *extra))}"
-    objects = []
-    for src in library_sources():
-        obj = folder / (src.stem + ".o")
-        if not obj.is_file():
-            run_compiler([*STRICT_FLAGS, opt, "-fPIC", f"-I{C_DIR}", *extra, "-c", str(src)], obj)
-        objects.append(obj)
+    objects = [folder / (src.stem + ".o") for src in library_sources()]
+    if not all(obj.is_file() for obj in objects):
+        with building(folder):             # runs started together compile the set once
+            for src, obj in zip(library_sources(), objects):
+                if not obj.is_file():
+                    run_compiler([*STRICT_FLAGS, opt, "-fPIC", f"-I{C_DIR}", *extra, "-c", str(src)], obj)
     return objects
 
 
