@@ -60,7 +60,7 @@ def _bounded(lib, spec, sc, ctrl, observer, case, samples):
     return free, dataclasses.replace(base, u_min=-u_max, u_max=u_max, du_min=-du_max, du_max=du_max), u_max, du_max
 
 
-@pytest.mark.parametrize("index", slow_beyond(range(4), keep=[0, 2, 3]))
+@pytest.mark.parametrize("index", slow_beyond(range(4), keep=[2, 3]))
 def test_ipm_closed_loop_matches_the_numpy_twin_and_the_active_set(lti, index):  # noqa: F811
     lib, spec, sc = lti
     ctrl, observer, case = _cases(sc)[index]
@@ -87,6 +87,7 @@ def test_ipm_closed_loop_matches_the_numpy_twin_and_the_active_set(lti, index): 
     assert not np.allclose(c["u"], free["u"])
 
 
+@pytest.mark.slow   # the warm start's saving is measured by the benchmark; the twins' runs use it by default
 def test_the_warm_start_saves_iterations_and_a_reset_forgets_it(lti, monkeypatch):  # noqa: F811
     """Both loops start each solve from the last one's point (checked above: the same iterations),
     which takes fewer iterations than a cold start every sample; after a reset the first solve is
@@ -329,7 +330,7 @@ def test_single_precision_ipm_robot_run(build, tmp_path):
     assert np.max(np.abs(np.diff(free, axis=0))) > 1.5 * np.max(np.abs(np.diff(d.column_block("u"), axis=0)))
 
 
-@pytest.mark.parametrize("bounded", [False, True], ids=["riccati", "riccati-bounds"])
+@pytest.mark.parametrize("bounded", slow_beyond([False, True], keep=[True], ids=lambda b: "riccati-bounds" if b else "riccati"))
 def test_valgrind_on_a_riccati_robot_run(build, robot, ipm_config, tmp_path, bounded):
     """memcheck on the recursion's run, unconstrained and with the interior point: no error, no leak."""
     from test_c_memory import _valgrind

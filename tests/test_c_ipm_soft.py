@@ -69,9 +69,9 @@ def _soft(lib, spec, sc, ctrl, observer, case, kind, samples):
     return free, dataclasses.replace(base, **bounds, solver="riccati"), hard
 
 
-# the default run: the absolute GPC with soft bounds alone and the incremental one beside hard bounds
+# the default run: the incremental GPC with soft bounds beside hard bounds
 @pytest.mark.parametrize("index, kind", slow_beyond([(i, k) for k in KINDS for i in range(4)],
-                                                   keep=[(0, "soft"), (3, "soft+hard")], ids=lambda v: f"{v[0]}-{v[1]}"))
+                                                   keep=[(3, "soft+hard")], ids=lambda v: f"{v[0]}-{v[1]}"))
 def test_soft_closed_loop_matches_the_numpy_twin_and_the_condensed_solver(lti, index, kind):  # noqa: F811
     lib, spec, sc = lti
     ctrl, observer, case = _cases(sc)[index]

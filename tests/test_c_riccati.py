@@ -245,6 +245,7 @@ def test_no_heap_allocation_during_a_riccati_step(build, robot, tmp_path):
     assert m and int(m.group(1)) == SHORT and int(m.group(2)) == 0 and int(m.group(4)) > 0, res.stderr
 
 
+@pytest.mark.slow   # the default run: the soft interior point's robot run under the sanitizers (test_c_ipm_soft)
 def test_sanitizers_on_a_riccati_robot_run_and_random_inputs(build, robot, tmp_path):
     exe = harness.build_harness(robot.spec, robot.plant, robot.plant_sources, out_dir=build, opt="-O1",
                                 extra=SANITIZE)

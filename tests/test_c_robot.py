@@ -150,7 +150,8 @@ def test_redundant_platform_on_both_backends(build, tmp_path, name):
     assert final < 8 * setup.scenario.plant_noise
 
 
-@pytest.mark.parametrize("name", slow_beyond(["fivebar-mechanical", "fivebar-global"], keep=["fivebar-global"]))
+# the default run: hard bounds on the same model in tests/test_applied_input_bounds.py
+@pytest.mark.parametrize("name", slow_beyond(["fivebar-mechanical", "fivebar-global"], keep=[]))
 def test_constrained_loop_on_both_backends(build, tmp_path, name):
     """Input and rate bounds that the unconstrained run exceeds, on the state-dependent model:
     the C loop and the numpy twin agree to the same criterion, and every input meets the bounds."""
@@ -184,6 +185,7 @@ def test_constrained_loop_on_both_backends(build, tmp_path, name):
     assert not np.allclose(log_cb.u, log_c.u)
 
 
+@pytest.mark.slow   # the default run: soft drive bounds on the same model in tests/test_applied_z.py
 def test_soft_drive_torque_bounds_on_both_backends(build, tmp_path):
     """The global five-bar model with soft bounds on its drive states (the motor torques M_k) and
     the affine term of the model in their prediction: both backends agree to the same criterion."""

@@ -19,6 +19,7 @@ from controllers.experiments.scenario_file import C_INT_MAX, MAX_HORIZON, MAX_SA
 from modelgen.names import RESERVED_WORDS
 from modelgen.tomltable import MAX_NESTING
 from test_refusals import _robot, _scenario, place, refused, snapshot  # noqa: F401  (place: the fixture)
+from conftest import slow_beyond
 
 BACKENDS = ("c", "python")
 
@@ -58,7 +59,8 @@ REACH_CASES = [
 ]
 
 
-@pytest.mark.parametrize("case,kind,table,key,reason", REACH_CASES, ids=[c[0] for c in REACH_CASES])
+@pytest.mark.parametrize("case,kind,table,key,reason", slow_beyond(REACH_CASES, keep=[c for c in REACH_CASES if c[0] != "robot-mechanical"],
+                                                             ids=lambda c: c[0]))
 def test_bounds_no_first_input_meets_are_refused(place, case, kind, table, key, reason):
     if kind == "lti":
         path = _scenario(place[0], "s", [(LTI_CONTROLLER, LTI_CONTROLLER + table)])

@@ -224,6 +224,7 @@ def test_lti_export_builds_alone_with_cmake_and_logs_the_same(lti, tmp_path):
     _close(log, ref)
 
 
+@pytest.mark.slow   # the default run builds the folder with make and CMake
 def test_lti_export_builds_with_the_project_compiler_driver(lti, tmp_path):
     folder, (_, ref) = lti
     alone = _isolated_copy(folder, tmp_path)
@@ -239,6 +240,7 @@ def test_lti_export_builds_with_the_project_compiler_driver(lti, tmp_path):
 EMBEDDED_FLAGS = "-fshort-enums -ffp-contract=off"
 
 
+@pytest.mark.slow   # the default run: the constrained robot export is built with these flags
 def test_export_builds_with_the_embedded_flags(lti, tmp_path):
     folder, (_, ref) = lti
     alone = _isolated_copy(folder, tmp_path)
@@ -363,6 +365,7 @@ def test_plain_mechanical_export_logs_simulates_columns(robot, tmp_path):
     _close(log, ref, head)
 
 
+@pytest.mark.slow   # --harness-log against the harness; the default run checks simulate's columns
 def test_robot_export_logs_every_harness_column(robot, tmp_path):
     """xhat and du are not in simulate's robot CSV: the example's --harness-log is the harness's own
     log of the same run, which has them."""

@@ -186,7 +186,11 @@ CASES = [
 ]
 
 
-@pytest.mark.parametrize("name, kind, incremental, observer, gravity", CASES)
+# the default run: platform-4rrr's global model with the absolute algorithm only (its incremental
+# cases take 6 to 10 s each; the other robots' incremental global cases run)
+@pytest.mark.parametrize("name, kind, incremental, observer, gravity",
+                         slow_beyond(CASES, keep=[c for c in CASES if c[:3] != ("platform-4rrr", "global", True)],
+                                     ids=lambda c: "-".join(str(x) for x in c)))
 def test_robot_step_equals_the_criterion_solved_by_least_squares(name, kind, incremental, observer, gravity,
                                                                  out_dir):
     robot, spec, s = _setup(name, kind, incremental, observer, gravity, out_dir)

@@ -21,6 +21,7 @@ import modelgen
 from controllers.experiments.robot_scenario import FIT_MARGIN, fit_trajectory, load_robot_scenario
 from controllers.experiments.scenario_file import SCENARIO_DIR
 from modelgen.description import ROBOTS_DIR
+from conftest import slow_beyond
 
 SHORT = {"duration = 2.5": "duration = 0.35", "t_start = 0.1": "t_start = 0.02", "duration = 2.0": "duration = 0.3"}
 
@@ -57,7 +58,7 @@ def test_fit_centres_the_path_at_home_and_keeps_a_margin(user_files):
         model, 5 * sc.Ts, sc.samples // 5 + 2)
 
 
-@pytest.mark.parametrize("backend", ["python", "c"])
+@pytest.mark.parametrize("backend", slow_beyond(["python", "c"], keep=["c"]))   # both agree: the next test
 def test_user_robot_runs_on_both_backends(user_files, backend, tmp_path):
     out = tmp_path / backend
     res = CliRunner().invoke(cli.main, ["simulate", str(user_files / "short.toml"), "--robot",
