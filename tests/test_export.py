@@ -653,21 +653,10 @@ def test_a_non_empty_folder_needs_force(tmp_path):
 def test_a_terminal_voltage_limit_reaches_the_export(tmp_path):
     """A limits table's terminal-voltage bound (gpcgen_settings.u_out_min, u_out_max) is compiled into
     the folder, and its example logs simulate's run: the applied voltage at the bound, never above."""
-    limited = ROBOT_SCENARIO + """
-# the terminal voltage limited to 12 V, below the 16.7 V and 19.1 V the unconstrained GPC applies
-[gpc.global-limited]
-model = "global"
-N = 10
-Nu = 5
-N0 = 0
-Qy = [1000.0, 1000.0, 100.0]
-lambda = 0.1
-observer = "corrector-predictor"
-kalman_sweeps = 1
-
-[gpc.global-limited.limits]
-voltage = 12.0
-"""
+    # gpc-global's settings, the terminal voltage limited to 12 V: below the 16.7 V and 19.1 V it applies
+    block = ROBOT_SCENARIO[ROBOT_SCENARIO.index("[gpc.global]"):ROBOT_SCENARIO.index("# torques bounded")]
+    limited = (ROBOT_SCENARIO + "\n" + block.replace("[gpc.global]", '[gpc.global-limited]\nmodel = "global"')
+               + "[gpc.global-limited.limits]\nvoltage = 12.0\n")
     scenario = tmp_path / "fivebar-limited.toml"
     scenario.write_text(limited)
     name = "gpc-global-limited"
