@@ -74,6 +74,7 @@ def test_refusals():
         GPC(A, B, C, N=5, Nu=2, incremental=True, Cz=Cz, z_max=1.0, z_applied=1)
 
 
+@pytest.mark.slow   # the default run: the LTI twins below, both solvers
 def test_soft_drive_bounds_from_the_applied_input_on_both_backends(build, tmp_path):
     """fivebar's global model, soft bounds on its drive states M_k at 70 % of the free run's peak,
     predicted from the applied input; the run has a constant input disturbance, so d != 0.

@@ -195,6 +195,7 @@ def test_no_heap_allocation_during_a_soft_ipm_step(build, robot, soft_config, tm
     assert _changed(res, u_free) >= 20
 
 
+@pytest.mark.slow   # the default run: the interior point on random inputs under the sanitizers below
 def test_sanitizers_on_a_soft_ipm_robot_run_and_random_inputs(build, robot, soft_config, tmp_path):
     cfg, u_free = soft_config
     exe = harness.build_harness(robot.spec, robot.plant, robot.plant_sources, out_dir=build, opt="-O1",

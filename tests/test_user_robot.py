@@ -58,7 +58,7 @@ def test_fit_centres_the_path_at_home_and_keeps_a_margin(user_files):
         model, 5 * sc.Ts, sc.samples // 5 + 2)
 
 
-@pytest.mark.parametrize("backend", slow_beyond(["python", "c"], keep=["c"]))   # both agree: the next test
+@pytest.mark.parametrize("backend", slow_beyond(["python", "c"], keep=[]))   # the default run: the next test runs both
 def test_user_robot_runs_on_both_backends(user_files, backend, tmp_path):
     out = tmp_path / backend
     res = CliRunner().invoke(cli.main, ["simulate", str(user_files / "short.toml"), "--robot",
