@@ -49,6 +49,16 @@ ROBOT_GPC = "gpc-global"
 #: the compiler between two builds, far below any controller behaviour.
 RTOL = 1e-12
 
+#: The settings every GPC of the robot scenario below shares.
+GPC_SETTINGS = """N = 10
+Nu = 5
+N0 = 0
+Qy = [1000.0, 1000.0, 100.0]
+lambda = 0.1
+observer = "corrector-predictor"
+kalman_sweeps = 1
+"""
+
 ROBOT_SCENARIO = """kind = "robot"
 
 [scenario]
@@ -84,38 +94,17 @@ tol = 1e-9
 max_iter = 10000
 
 [gpc.mechanical]
-N = 10
-Nu = 5
-N0 = 0
-Qy = [1000.0, 1000.0, 100.0]
-lambda = 0.1
-observer = "corrector-predictor"
-kalman_sweeps = 1
-
+{GPC}
 [gpc.global]
-N = 10
-Nu = 5
-N0 = 0
-Qy = [1000.0, 1000.0, 100.0]
-lambda = 0.1
-observer = "corrector-predictor"
-kalman_sweeps = 1
-
+{GPC}
 # torques bounded at 1 Nm, below the 3.5 Nm the unconstrained GPC asks for: active on most samples
 [gpc.mechanical-constrained]
 model = "mechanical"
-N = 10
-Nu = 5
-N0 = 0
-Qy = [1000.0, 1000.0, 100.0]
-lambda = 0.1
-observer = "corrector-predictor"
-kalman_sweeps = 1
-
+{GPC}
 [gpc.mechanical-constrained.constraints]
 u_min = -1.0
 u_max = 1.0
-"""
+""".replace("{GPC}", GPC_SETTINGS)
 
 
 def _invoke(args):
