@@ -26,7 +26,7 @@ import numpy as np
 
 from controllers.engine.output import save_figure
 
-__all__ = ["ROUNDING_EPS", "gpc_extra", "limits_summary", "draw_limit_figures"]
+__all__ = ["ROUNDING_EPS", "gpc_extra", "limits_summary", "draw_limit_figures", "per_drive"]
 
 #: A hard bound holds "to rounding" when no sample exceeds it by more than this many eps of the bound.
 ROUNDING_EPS = 16
@@ -86,11 +86,7 @@ def limits_summary(prep, runs: dict) -> dict:
             lo = -np.inf if c.u_min is None else c.u_min
             hi = np.inf if c.u_max is None else c.u_max
             e["input_bound_excess"] = float(np.max(np.maximum(ur - hi, lo - ur)))
-            finite = np.concatenate([np.abs(b[np.isfinite(b)]) for b in (np.atleast_1d(lo), np.atleast_1d(hi))])
-            # "to rounding": an input on its bound comes out of the active-set solve within a few
-            # eps of it (measured: 0.12 eps |bound|); 16 eps |bound| is the allowance
-            e["input_bound_rounding"] = float(ROUNDING_EPS * np.finfo(float).eps * (np.max(finite) if finite.size
-                                                                                    else 0.0))
+            e["input_bound_rounding"] = _rounding(lo, hi)
             e["input_bound_unit"] = "V (u_r)" if g.model == "global" else "Nm"
             e["peak_model_input"] = float(np.max(np.abs(ur)))
             it = r.record["iterations"]
@@ -102,9 +98,7 @@ def limits_summary(prep, runs: dict) -> dict:
                 e["qp_active"] = {"max": int(np.max(act)), "samples_active": int(np.count_nonzero(act > 0))}
             if c.u_out_max is not None:      # the terminal voltage: the applied input
                 e["terminal_bound_excess_V"] = float(np.max(np.maximum(r.U - c.u_out_max, c.u_out_min - r.U)))
-                # u + v0 is summed in floating point: an input on its bound lands within an eps of it
-                e["terminal_bound_rounding"] = float(ROUNDING_EPS * np.finfo(float).eps
-                                                     * np.max(np.abs(np.concatenate([c.u_out_min, c.u_out_max]))))
+                e["terminal_bound_rounding"] = _rounding(c.u_out_min, c.u_out_max)  # u + v0: summed in floating point
             if g.limits is not None:
                 e.update(_current_departure(prep, g, c, r))
                 st = prep.stated_limits.get(gname, {})
@@ -132,6 +126,22 @@ def limits_summary(prep, runs: dict) -> dict:
                                      "table states)",
                         "per_controller": within, "verdict": all(within.values())}
     return out
+
+
+def per_drive(values, spec: str = ".4g") -> str:
+    """One number when every drive's is the same, else the list, each formatted by ``spec``."""
+    v = np.atleast_1d(np.asarray(values, dtype=float))
+    return f"{v[0]:{spec}}" if np.all(v == v[0]) else "[" + ", ".join(f"{x:{spec}}" for x in v) + "]"
+
+
+def _rounding(lo, hi) -> float:
+    """What "within a bound to rounding" allows: :data:`ROUNDING_EPS` eps of the largest finite bound.
+
+    An input on its bound comes out of the active-set solve within a few eps of it (measured: 0.12
+    eps |bound|), and an applied input ``u + v0`` on its bound within an eps of the sum.
+    """
+    finite = np.concatenate([np.abs(b[np.isfinite(b)]) for b in (np.atleast_1d(lo), np.atleast_1d(hi))])
+    return float(ROUNDING_EPS * np.finfo(float).eps * (np.max(finite) if finite.size else 0.0))
 
 
 def _current_departure(prep, g, c, r) -> dict:
@@ -178,7 +188,7 @@ def _statements(runs, per, out) -> list[str]:
         for key, unit in (("current", "A"), ("voltage", "V")):
             if f"stated_{key}_excess_{unit}" in e:
                 x = e[f"stated_{key}_excess_{unit}"]
-                head += (f"; against its stated {key} limit {_fmt_list(e[f'stated_{key}_limit_{unit}'])} {unit}: "
+                head += (f"; against its stated {key} limit {per_drive(e[f'stated_{key}_limit_{unit}'], 'g')} {unit}: "
                          + ("within it at every sample" if x <= 0 else f"OVER it by up to {x:.3g} {unit}"))
         if "current_departure_A" in e:
             head += (f"; the plant's current departs from u_r / R_a by at most {1e3 * e['current_departure_A']:.3g} mA "
@@ -189,10 +199,6 @@ def _statements(runs, per, out) -> list[str]:
                      f"{base}'s, peak {t['peak_error_ratio']:.4g} x")
         lines.append(head)
     return lines
-
-
-def _fmt_list(values) -> str:
-    return f"{values[0]:g}" if len(set(values)) == 1 else "[" + ", ".join(f"{v:g}" for v in values) + "]"
 
 
 def draw_limit_figures(plt, prep, runs: dict, out: Path) -> list[Path]:

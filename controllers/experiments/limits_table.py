@@ -36,6 +36,8 @@ import math
 
 import numpy as np
 
+from controllers.experiments.limits_report import per_drive
+
 __all__ = ["LIMIT_KEYS", "SETTLED", "current_selector", "drive_limits", "read_limits", "resolve_limits"]
 
 #: The keys of a limits table.
@@ -153,32 +155,27 @@ def resolve_limits(file: str, prefix: str, limits: dict, kind: str, model, Ts: f
             t_max = d["N"] * d["kt"] * imax
             bounds.update(u_min=-t_max, u_max=t_max)
             notes.append(f"current: hard bounds on the joint torques at ratio eta k_t I_max (1 - {pct}) = "
-                         f"{_fmt(t_max)} Nm (ideal drives: the torque is the current's)")
+                         f"{per_drive(t_max)} Nm (ideal drives: the torque is the current's)")
         else:
             tau_e = np.array([j.drive.inductance / j.drive.resistance for j in model.description.driven_joints])
             left = np.exp(-Ts / tau_e)
             if np.all(left <= SETTLED):
                 u_max = d["R"] * imax
                 bounds.update(u_min=-u_max, u_max=u_max)
-                notes.append(f"current: hard bounds |u_r| <= R_a I_max (1 - {pct}) = {_fmt(u_max)} V, since the "
-                             f"electrical time constants L / R_a = {_fmt(1e3 * tau_e)} ms leave at most "
+                notes.append(f"current: hard bounds |u_r| <= R_a I_max (1 - {pct}) = {per_drive(u_max)} V, since the "
+                             f"electrical time constants L / R_a = {per_drive(1e3 * tau_e)} ms leave at most "
                              f"{np.max(left):.2g} of a transient after one sample of {1e3 * Ts:g} ms (at most "
                              f"{SETTLED:g}): the current of a sample is its input over R_a")
             else:
                 bounds.update(Cz=current_selector(model), z_min=-imax, z_max=imax, z_applied=True)
                 notes.append(f"current: soft bounds on the model's drive currents at I_max (1 - {pct}) = "
-                             f"{_fmt(imax)} A, predicted from the input applied (not the estimate's input "
-                             f"part, which carries the offset-free disturbance), since the electrical time constants L / R_a = {_fmt(1e3 * tau_e)} ms "
+                             f"{per_drive(imax)} A, predicted from the input applied (not the estimate's input "
+                             f"part, which carries the offset-free disturbance), since the electrical time constants L / R_a = {per_drive(1e3 * tau_e)} ms "
                              f"leave {np.max(left):.2g} of a transient after one sample (more than {SETTLED:g})")
     if limits["voltage"] is not None:
         stated["voltage"] = resolve(file, prefix + "voltage", limits["voltage"], m, values, error)
         vmax = stated["voltage"] * keep
         bounds.update(u_out_min=-vmax, u_out_max=vmax)
         notes.append(f"voltage: hard bounds on the terminal voltage |u_r + back-EMF| <= V_max (1 - {pct}) = "
-                     f"{_fmt(vmax)} V, the back-EMF of the estimate exact at the first step and held over the horizon")
+                     f"{per_drive(vmax)} V, the back-EMF of the estimate exact at the first step and held over the horizon")
     return bounds, notes, stated
-
-
-def _fmt(values) -> str:
-    v = np.atleast_1d(values)
-    return f"{v[0]:.4g}" if np.allclose(v, v[0]) else "[" + ", ".join(f"{x:.4g}" for x in v) + "]"

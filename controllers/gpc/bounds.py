@@ -188,6 +188,24 @@ class Constraints:
         self.cold[self.sl_s] = -1  # the slacks start at their bound s = 0 (dual feasible: soft_weight > 0)
 
 
+def check_offsets(con: Constraints | None, N: int, nu: int, z_offset, u_offset) -> tuple:
+    """``z_offset`` (N, nz) and ``u_offset`` (nu,) of :meth:`controllers.gpc.controller.GPC.solve` as
+    arrays (None stays None), refused without the bounds they offset or in another shape."""
+    if z_offset is not None:
+        if con is None or not con.ns:
+            raise GPCError("z_offset: expected None without soft output bounds (there is no z to offset)")
+        z_offset = _finite_array("z_offset", z_offset)
+        if z_offset.shape != (N, con.nz):
+            raise GPCError(f"z_offset: expected shape ({N}, {con.nz}) (N, nz), got {z_offset.shape}")
+    if u_offset is not None:
+        if con is None or not con.has_uo:
+            raise GPCError("u_offset: expected None without u_out_min or u_out_max (there is no applied input to offset)")
+        u_offset = _finite_array("u_offset", u_offset)
+        if u_offset.shape != (nu,):
+            raise GPCError(f"u_offset: expected shape ({nu},) (nu: the output offset of this step), got {u_offset.shape}")
+    return z_offset, u_offset
+
+
 def offset_bounds(con: Constraints, v0) -> Constraints:
     """``con`` with the input bounds of one step: ``[u_min, u_max]`` joined with the applied-input
     bounds ``u_out_min - v0 <= u <= u_out_max - v0`` input by input (the tighter side holds; where
@@ -280,11 +298,8 @@ def solve_bounded(p: "PredictionProblem", arrays: "ModelArrays", warm: "WarmStar
         hi[con.sl_u] = np.tile(con.u_max, Nu) - shift
     if con.ns:
         fz = (arrays.Fz @ X).reshape(steps, con.nz)
-        if z_offset is not None:
-            off = _finite_array("z_offset", z_offset)
-            if off.shape != (p.N, con.nz):
-                raise GPCError(f"z_offset: expected shape ({p.N}, {con.nz}) (N, nz), got {off.shape}")
-            fz = fz + off[p.N0 :]
+        if z_offset is not None:  # (N, nz), checked by GPC.solve
+            fz = fz + z_offset[p.N0 :]
         lo[con.sl_zlo] = (con.z_min[con.zlo] - fz[:, con.zlo]).reshape(-1)
         hi[con.sl_zhi] = (con.z_max[con.zhi] - fz[:, con.zhi]).reshape(-1)
         lo[con.sl_s] = 0.0

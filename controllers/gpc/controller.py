@@ -540,17 +540,12 @@ class GPC:
                 "absolute algorithm bound u(k) - u_prev, got None"
             )
         base = u_prev if u_prev is not None else (X[nx:] if p.incremental else None)
-        if z_offset is not None and (con is None or not con.ns):
-            raise GPCError("z_offset: expected None without soft output bounds (there is no z to offset)")
-        if u_offset is not None:
-            if con is None or not con.has_uo:
-                raise GPCError("u_offset: expected None without u_out_min or u_out_max (there is no applied input to offset)")
-            u_offset = _vector("u_offset", u_offset, nu, "nu: the output offset of this step")
+        z_offset, u_offset = _bounds.check_offsets(con, N, nu, z_offset, u_offset)
         if con is not None and con.has_uo:
             p = replace(p, constraints=_bounds.offset_bounds(con, np.zeros(nu) if u_offset is None else u_offset))
-        if self._z_applied and u_prev is not None:
-            shift = _bounds.held_input_response(self._problem, self._active, u_prev - X[nx:])
-            z_offset = shift if z_offset is None else _finite_array("z_offset", z_offset) + shift
+        if self._z_applied:  # z from u(k-1) as applied: the response of u(k-1) - X[nx:] held
+            shift = _bounds.held_input_response(self._problem, self._active, base - X[nx:])
+            z_offset = shift if z_offset is None else z_offset + shift
         arrays = self._active
         given = u_prev is not None
         if p.solver == "riccati":  # stage-wise recursion, bounds by the interior-point method

@@ -248,14 +248,8 @@ def solve_bounded(p, arrays, warm, model, L, e, x0, X, base, given, z_offset, v_
 
     Starts from the interior point ``warm.interior`` (cold when None) and leaves the final one there.
     """
-    from controllers.gpc.checks import GPCError, _finite_array
-
     con = p.constraints
     _bounds.check_first_step(p, base, given)
-    if z_offset is not None:
-        z_offset = _finite_array("z_offset", z_offset)
-        if z_offset.shape != (p.N, con.nz):
-            raise GPCError(f"z_offset: expected shape ({p.N}, {con.nz}) (N, nz), got {z_offset.shape}")
     Gc = _StageConstraints(p, arrays, model, X, base, z_offset)
     h = Gc.hv
     gx = Gc.values(v_unc, xs_unc)
