@@ -175,3 +175,56 @@ def test_without_noise_the_shipped_motion_stays_under_the_rating(data):
     peak = res.runs["gpc-global-clipped"].metrics["peak_current_A"]
     stated = float(re.search(r"peaks at ([0-9.]+) A", data["scenario"]["notes"][0]).group(1))
     assert peak < 1.16 and round(peak, 3) == stated
+
+
+def _readme_limits() -> str:
+    """The README's drive-limits paragraph, whitespace collapsed (the lines wrap anywhere)."""
+    from pathlib import Path
+
+    text = (Path(__file__).resolve().parent.parent / "README.md").read_text(encoding="utf-8")
+    start = text.index("- **Drive limits**")
+    return " ".join(text[start:text.index("- **Paper 002**", start)].split())
+
+
+def _readme_figures(name: str, res) -> list[str]:
+    """The phrases of the README's paragraph that state ``name``'s figures, computed from its run."""
+    m = {n: r.metrics for n, r in res.runs.items()}
+    lim = res.summary["limits"]["controllers"]
+    clip, glob = m["gpc-global-clipped"], m["gpc-global-constrained"]
+    ratio = glob["rms_error_m"] / clip["rms_error_m"]
+    if name == "robot-s-curve-limits":
+        pid, mech = m["pid"], m["gpc-mechanical-constrained"]
+        c = res.summary["gpc"]["global-constrained"]["constraints"]
+        e = lim["gpc-global-constrained"]
+        return [f"peak {clip['peak_voltage_V']:.3g} V) draws {clip['peak_current_A']:.3g} A",
+                f"on {lim['gpc-global-clipped']['samples_over_current']} of {e['samples']} samples",
+                f"(1 - margin) = {c['u_max'][0]:.3g} V",
+                f"peak {glob['peak_current_A']:.3g} A and {glob['peak_voltage_V']:.3g} V",
+                f"({1e3 * glob['rms_error_m']:.4f} mm, {ratio:.4g} times)",
+                f"by at most {1e3 * e['current_departure_A']:.2g} mA ({100 * e['current_departure_share']:.2g} %",
+                f"peaks at {mech['peak_current_A']:.3g} A at {mech['rms_error_m'] / clip['rms_error_m']:.3g} times",
+                f"({1e3 * mech['rms_error_m']:.4f} mm, on its ideal-drive plant)",
+                f"never reaches 24 V ({pid['peak_voltage_V']:.3g} V)",
+                f"draws {pid['peak_current_A']:.2g} A, over the rating on {lim['pid']['samples_over_current']} samples, "
+                f"at {pid['rms_error_m'] / clip['rms_error_m']:.2g} times the error"]
+    if name == "robot-s-curve-limits-nominal":
+        return [f"(clipped {clip['peak_current_A']:.2f} A; constrained {glob['peak_current_A']:.2f} A, "
+                f"{glob['peak_voltage_V']:.3g} V, at {ratio:.4g} times the error)"]
+    low = m["gpc-global-low-supply"]
+    return [f"unconstrained GPC draws {clip['peak_current_A']:.3g} A",
+            f"({max(glob['peak_current_A'], m['gpc-mechanical-constrained']['peak_current_A']):.3g} A; "
+            f"{low['peak_voltage_V']:.3g} V on the 2.5 V supply)",
+            f"{1e3 * glob['rms_error_m']:.2g} mm RMS ({1e3 * glob['peak_error_m']:.2g} mm peak) and "
+            f"{1e3 * low['rms_error_m']:.2g} mm RMS on the low supply, against {1e3 * clip['rms_error_m']:.2g} mm"]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["robot-s-curve-limits", "robot-s-curve-limits-nominal", "robot-s-curve-limits-quiet"])
+def test_the_readme_states_the_limits_runs_figures(name):
+    """The README's drive-limits paragraph states the figures these runs give (compiled loop)."""
+    from controllers.experiments.robot_scenario import load_robot_scenario
+
+    res = run_experiment(load_robot_scenario(name), None, backend="c", figures=False)
+    text = _readme_limits()
+    for phrase in _readme_figures(name, res):
+        assert phrase in text, phrase
