@@ -44,18 +44,13 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from controllers.numerics.linalg import (
-    RANK_RTOL,
-    householder_apply_qt,
-    householder_factor,
-    rank_deficient_columns,
-    solve_upper_triangular,
-)
+from controllers.numerics.linalg import householder_apply_qt, solve_upper_triangular
 from controllers.gpc import bounds as _bounds
 from controllers.gpc.bounds import SLACK_REF, ActiveBounds
 from controllers.gpc.checks import (GPCError, GPCRankError, _finite_array, _integer, _interior_point, _model, _vector,
                                     _weight, check_size)
-from controllers.gpc.prediction import _forced, _markov, prediction_matrices
+from controllers.gpc import prediction as _prediction
+from controllers.gpc.prediction import prediction_matrices
 from controllers.gpc.problem import ModelArrays, PredictionProblem, WarmStart
 from controllers.gpc import ipm as _ipm
 from controllers.gpc import riccati as _ric
@@ -356,8 +351,7 @@ class GPC:
 
     def _build(self, arrays: ModelArrays, A: np.ndarray, B: np.ndarray, C: np.ndarray) -> None:
         p = self._problem
-        nx, nu, ny = p.nx, p.nu, p.ny
-        N, Nu, N0 = p.N, p.Nu, p.N0
+        nx = p.nx
         # prediction model (eq 3 or eq 5); the constant blocks of eq 5 were set at allocation
         arrays.A[:nx, :nx] = A
         arrays.B[:nx, :] = B
@@ -367,37 +361,7 @@ class GPC:
         if p.solver == "riccati":  # stage-wise: no condensed matrices (F, G on demand)
             _ric.build(p, arrays, A, B, C)
             return
-        arrays.condensed = True
-        # eqs 7-8: F and the Markov parameters H_i = C_p A_p^i B_p
-        _markov(arrays.A, arrays.B, arrays.C, N, arrays.F, arrays.H)
-        # G over the decision variable, move blocking included
-        G = arrays.G
-        _forced(arrays.H, G, N, Nu, not p.incremental)
-        # stacked matrix [Qy G; Qu] of eq 12, criterion rows only (steps k+N0+1..k+N)
-        M = arrays.M
-        for i in range(N0, N):
-            r = (i - N0) * ny
-            M[r : r + ny, :] = p.Qy @ G[i * ny : (i + 1) * ny, :]
-        M[p.n_out_rows :, :] = 0.0
-        for j in range(Nu):
-            r = p.n_out_rows + j * nu
-            M[r : r + nu, j * nu : (j + 1) * nu] = p.Qu
-        scale = float(np.max(np.sqrt(np.sum(M * M, axis=0))))
-        householder_factor(M, arrays.tau, arrays.sign)  # eqs 13-14
-        n = Nu * nu
-        if scale == 0.0:
-            bad = np.arange(n)
-        else:
-            bad = rank_deficient_columns(M[:n, :], scale, RANK_RTOL)
-        if bad.size:
-            names = ", ".join(f"{'du' if p.incremental else 'u'}(k+{c // nu})[{c % nu}]" for c in bad)
-            diag = np.abs(np.diagonal(M[:n, :]))[bad]
-            raise GPCRankError(
-                f"[Qy G; Qu]: expected full column rank {n} (Nu*nu), got negligible pivots for {names} "
-                f"(|R_jj| = {np.array2string(diag, precision=3)} <= {RANK_RTOL:g} * {scale:.3g}): the "
-                f"outputs of steps k+{N0 + 1}..k+{N} do not determine them and Qu does not penalise "
-                f"them; give those inputs a weight Qu > 0, or change N0, Nu or the outputs C"
-            )
+        _prediction.factor_condensed(p, arrays)
         if p.constraints is not None:
             _bounds.build_constraint_rows(p, arrays)
 

@@ -10,7 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from controllers.gpc.checks import GPCError, _integer, _model
+from controllers.gpc.checks import GPCError, GPCRankError, _integer, _model
+from controllers.numerics.linalg import RANK_RTOL, householder_factor, rank_deficient_columns
 
 __all__ = ["prediction_matrices"]
 
@@ -85,3 +86,48 @@ def prediction_matrices(A, B, C, N) -> tuple[np.ndarray, np.ndarray]:
         for j in range(i + 1):
             G[i * ny : (i + 1) * ny, j * nu : (j + 1) * nu] = H[i - j]
     return F, G
+
+
+def factor_condensed(p, arrays) -> None:
+    """The condensed criterion of a model already in ``arrays`` (``A``, ``B``, ``C`` of the prediction
+    model): ``F``, the Markov parameters, ``G`` (eq 8) and the Householder factors of ``[Qy G; Qu]``
+    (eqs 12-14) in ``arrays.M``, ``tau``, ``sign``.
+
+    Raises
+    ------
+    GPCRankError
+        ``[Qy G; Qu]`` has no full column rank.
+    """
+    nu, ny = p.nu, p.ny
+    N, Nu, N0 = p.N, p.Nu, p.N0
+    arrays.condensed = True
+    # eqs 7-8: F and the Markov parameters H_i = C_p A_p^i B_p
+    _markov(arrays.A, arrays.B, arrays.C, N, arrays.F, arrays.H)
+    # G over the decision variable, move blocking included
+    G = arrays.G
+    _forced(arrays.H, G, N, Nu, not p.incremental)
+    # stacked matrix [Qy G; Qu] of eq 12, criterion rows only (steps k+N0+1..k+N)
+    M = arrays.M
+    for i in range(N0, N):
+        r = (i - N0) * ny
+        M[r : r + ny, :] = p.Qy @ G[i * ny : (i + 1) * ny, :]
+    M[p.n_out_rows :, :] = 0.0
+    for j in range(Nu):
+        r = p.n_out_rows + j * nu
+        M[r : r + nu, j * nu : (j + 1) * nu] = p.Qu
+    scale = float(np.max(np.sqrt(np.sum(M * M, axis=0))))
+    householder_factor(M, arrays.tau, arrays.sign)  # eqs 13-14
+    n = Nu * nu
+    if scale == 0.0:
+        bad = np.arange(n)
+    else:
+        bad = rank_deficient_columns(M[:n, :], scale, RANK_RTOL)
+    if bad.size:
+        names = ", ".join(f"{'du' if p.incremental else 'u'}(k+{c // nu})[{c % nu}]" for c in bad)
+        diag = np.abs(np.diagonal(M[:n, :]))[bad]
+        raise GPCRankError(
+            f"[Qy G; Qu]: expected full column rank {n} (Nu*nu), got negligible pivots for {names} "
+            f"(|R_jj| = {np.array2string(diag, precision=3)} <= {RANK_RTOL:g} * {scale:.3g}): the "
+            f"outputs of steps k+{N0 + 1}..k+{N} do not determine them and Qu does not penalise "
+            f"them; give those inputs a weight Qu > 0, or change N0, Nu or the outputs C"
+        )
