@@ -21,6 +21,7 @@ from dataclasses import dataclass
 import casadi as ca
 
 from modelgen.description import RobotDescription
+from modelgen.kinematics import column
 
 
 @dataclass(frozen=True)
@@ -49,8 +50,8 @@ def drive_parameters(desc: RobotDescription) -> DriveParameters:
     """Collect the datasheet values of the driven arms' drives (docs/robot-format.md section 2)."""
     drives = [j.drive for j in desc.driven_joints]
     return DriveParameters(
-        pole=ca.diag(ca.DM([d.resistance / d.inductance for d in drives])),
-        gain=ca.diag(ca.DM([d.torque_constant / d.inductance for d in drives])),
-        torque_ratio=ca.diag(ca.DM([d.gear_ratio * d.efficiency for d in drives])),
-        back_emf=ca.diag(ca.DM([d.speed_constant * d.gear_ratio for d in drives])),
+        pole=ca.diag(column([d.resistance / d.inductance for d in drives])),
+        gain=ca.diag(column([d.torque_constant / d.inductance for d in drives])),
+        torque_ratio=ca.diag(column([d.gear_ratio * d.efficiency for d in drives])),
+        back_emf=ca.diag(column([d.speed_constant * d.gear_ratio for d in drives])),
     )

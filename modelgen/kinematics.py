@@ -8,7 +8,9 @@ Coordinates follow ``docs/conventions.md`` section 2:
 - independent ``x`` (i = dof): the platform pose.
 
 Everything here builds CasADi SX expressions; the numbers come from a
-:class:`modelgen.description.RobotDescription`.
+:class:`modelgen.description.RobotDescription`. A description whose numbers are SX symbols (a
+parametric model, :mod:`modelgen.parameters`) gives the same expressions with those symbols in
+place of the numbers.
 """
 
 from __future__ import annotations
@@ -16,6 +18,23 @@ from __future__ import annotations
 import casadi as ca
 
 from modelgen.description import RobotDescription
+
+
+def column(values):
+    """A column (len(values) x 1) of numbers or SX parameters.
+
+    Numbers give the ``DM`` they always gave (so a numeric model's expressions, and its generated
+    code, are unchanged); a parameter kept symbolic (:mod:`modelgen.parameters`) makes it ``SX``.
+    """
+    values = list(values)
+    if all(isinstance(v, (int, float)) for v in values):
+        return ca.DM(values)
+    return ca.vertcat(*values)
+
+
+def is_structurally_zero(value) -> bool:
+    """True for the number zero; False for any other number or any SX parameter."""
+    return isinstance(value, (int, float)) and value == 0.0
 
 
 def rotation(phi):
@@ -37,7 +56,7 @@ def attachment_point(desc: RobotDescription, arm_index: int, x):
     """
     p = x[0:2]
     if desc.dof == 3:
-        p = p + rotation(x[2]) @ ca.DM(desc.arms[arm_index].attach)
+        p = p + rotation(x[2]) @ column(desc.arms[arm_index].attach)
     return p
 
 
@@ -50,7 +69,7 @@ def constraints(desc: RobotDescription, s):
     x = s[2 * n_arms:]
     rows = []
     for a, arm in enumerate(desc.arms):
-        tip = (ca.DM(arm.base) + arm.proximal.length * unit(s[2 * a])
+        tip = (column(arm.base) + arm.proximal.length * unit(s[2 * a])
                + arm.distal.length * unit(s[2 * a + 1]))
         rows.append(tip - attachment_point(desc, a, x))
     return ca.vertcat(*rows)
@@ -72,13 +91,13 @@ def inverse_kinematics(desc: RobotDescription, x):
     for a, arm in enumerate(desc.arms):
         lp, ld = arm.proximal.length, arm.distal.length
         p = attachment_point(desc, a, x)
-        d = p - ca.DM(arm.base)
+        d = p - column(arm.base)
         dist2 = ca.dot(d, d)
         dist = ca.sqrt(dist2)
         alpha = ca.atan2(d[1], d[0])
         beta = ca.acos((lp**2 + dist2 - ld**2) / (2 * lp * dist))
         theta_p = alpha - arm.elbow * beta
-        elbow_pt = ca.DM(arm.base) + lp * unit(theta_p)
+        elbow_pt = column(arm.base) + lp * unit(theta_p)
         e = p - elbow_pt
         theta_d = ca.atan2(e[1], e[0])
         angles += [theta_p, theta_d]
@@ -125,7 +144,7 @@ def body_points(desc: RobotDescription, s):
     bodies = []
     for a, arm in enumerate(desc.arms):
         tp, td = s[2 * a], s[2 * a + 1]
-        base = ca.DM(arm.base)
+        base = column(arm.base)
         inertia_p = arm.proximal.inertia
         if arm.drive is not None:
             inertia_p += arm.drive.gear_ratio**2 * arm.drive.rotor_inertia
@@ -134,7 +153,7 @@ def body_points(desc: RobotDescription, s):
         bodies.append((arm.distal.mass, arm.distal.inertia, elbow + arm.distal.com * unit(td), td))
     x = s[2 * n_arms:]
     if desc.dof == 3:
-        com = x[0:2] + rotation(x[2]) @ ca.DM(desc.platform.com)
+        com = x[0:2] + rotation(x[2]) @ column(desc.platform.com)
         bodies.append((desc.platform.mass, desc.platform.inertia, com, x[2]))
     else:
         bodies.append((desc.platform.mass, 0.0, x[0:2], None))

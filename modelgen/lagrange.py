@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import casadi as ca
 
 from modelgen.description import RobotDescription
-from modelgen.kinematics import body_points
+from modelgen.kinematics import body_points, column, is_structurally_zero
 
 
 @dataclass(frozen=True)
@@ -53,7 +53,7 @@ def physical_model(desc: RobotDescription) -> PhysicalModel:
     n = 2 * len(desc.arms) + desc.dof
     s = ca.SX.sym("s", n)
     sd = ca.SX.sym("sd", n)
-    gravity = ca.DM(desc.gravity)
+    gravity = column(desc.gravity)
 
     M = ca.SX.zeros(n, n)
     g_r = ca.SX.zeros(n, 1)
@@ -61,7 +61,7 @@ def physical_model(desc: RobotDescription) -> PhysicalModel:
     for mass, inertia, com, angle in body_points(desc, s):
         Jp = ca.jacobian(com, s)
         M += mass * (Jp.T @ Jp)
-        if angle is not None and inertia != 0.0:
+        if angle is not None and not is_structurally_zero(inertia):
             Ja = ca.jacobian(angle, s)
             M += inertia * (Ja.T @ Ja)
         g_r += mass * (Jp.T @ gravity)

@@ -22,13 +22,10 @@ import numpy as np
 
 from modelgen import description as _description
 from modelgen.description import RobotDescription
+from modelgen.derivation import coordinate_names, derive
 from modelgen.discretize import zoh_function
-from modelgen.drives import drive_parameters
 from modelgen.errors import GpcgenError
-from modelgen.kinematics import constraints
-from modelgen.lagrange import physical_model
-from modelgen.linearize import DEFAULT_THRESHOLD, FORMS, state_matrix, velocity_block
-from modelgen.projection import project
+from modelgen.linearize import DEFAULT_THRESHOLD, FORMS
 
 #: RK4 substeps of :attr:`RobotModel.plant_step` (mechanical plant) per call.
 PLANT_SUBSTEPS = 4
@@ -81,6 +78,8 @@ class RobotModel:
         Exact-linearisation form, ``"difference"`` (paper) or ``"half-velocity"``.
     functions : dict[str, casadi.Function]
         All Functions by quantity name; each is also an attribute (``model.mass_matrix``).
+    threshold : float
+        Velocity (m/s or rad/s) below which the difference form's quotient is replaced by its limit.
     """
 
     name: str
@@ -91,6 +90,7 @@ class RobotModel:
     description: RobotDescription
     form: str
     functions: dict = field(repr=False)
+    threshold: float = DEFAULT_THRESHOLD
 
     def __getattr__(self, item):
         functions = self.__dict__.get("functions", {})
@@ -196,68 +196,16 @@ def _build(desc: RobotDescription, form: str = "difference",
     p = c_prefix(desc.name)
     i = desc.dof
     m = len(desc.driven)
-    phys = physical_model(desc)
-    proj = project(desc, phys)
-    x, xd = proj.x, proj.xd
-    X = ca.vertcat(x, xd)
-    fn = {}
-
-    s_sym = phys.s
-    fn["inverse_kinematics"] = _function(p, "inverse_kinematics", [x], [proj.s], ["x"], ["s"])
-    phi = ca.jacobian(constraints(desc, s_sym), s_sym)
-    fn["constraint_jacobian"] = _function(p, "constraint_jacobian", [s_sym], [phi], ["s"], ["Phi"])
-    fn["null_space"] = _function(p, "null_space", [x], [proj.R], ["x"], ["R"])
-    fn["mass_matrix"] = _function(p, "mass_matrix", [s_sym], [phys.M], ["s"], ["M"])
-
-    f2 = proj.velocity_terms(xd)
-    tau = ca.SX.sym("tau", m)
-    xdd = ca.solve(proj.Mr, proj.q(x, xd) + proj.Fg + proj.RtT @ tau)
-    fn["forward_dynamics"] = _function(p, "forward_dynamics", [x, xd, tau], [xdd],
-                                       ["x", "xd", "tau"], ["xdd"])
-    Bc = ca.vertcat(ca.SX.zeros(i, i), ca.inv(proj.Mr) if i <= 3 else ca.solve(proj.Mr, ca.SX.eye(i)))
-    fn["state_function"] = _function(p, "state_function", [X], [ca.vertcat(xd, f2)], ["X"], ["f"])
-    fn["input_matrix"] = _function(p, "input_matrix", [X], [Bc], ["X"], ["Bc"])
-    fn["input_map"] = _function(p, "input_map", [x], [proj.RtT], ["x"], ["RtT"])
-    fn["gravity_force"] = _function(p, "gravity_force", [x], [proj.Fg], ["x"], ["Fg"])
-
-    A22 = velocity_block(proj, form, threshold)
-    Ac = state_matrix(proj, A22)
-    fn["exact_linearization"] = _function(p, "exact_linearization", [X], [Ac, Bc],
-                                          ["X"], ["Ac", "Bc"])
-
-    # Global model with drives (eqs 22-25).
-    dp = drive_parameters(desc)
-    Mk = ca.SX.sym("Mk", m)
-    Xg = ca.vertcat(x, xd, Mk)
-    u_r = ca.SX.sym("u_r", m)
-    Minv_RtTN = ca.solve(proj.Mr, proj.RtT @ dp.torque_ratio)
-    Ag = ca.vertcat(
-        ca.horzcat(ca.SX.zeros(i, i), ca.SX.eye(i), ca.SX.zeros(i, m)),
-        ca.horzcat(ca.SX.zeros(i, i), A22, Minv_RtTN),
-        ca.horzcat(ca.SX.zeros(m, 2 * i), -dp.pole),
-    )
-    Bg = ca.vertcat(ca.SX.zeros(2 * i, m), dp.gain)
-    cg = ca.vertcat(ca.SX.zeros(i, 1), ca.solve(proj.Mr, proj.Fg), ca.SX.zeros(m, 1))
-    fn["global_linearization"] = _function(p, "global_linearization", [Xg], [Ag, Bg, cg],
-                                           ["Xg"], ["Ac", "Bc", "c"])
-    xdd_g = ca.solve(proj.Mr, proj.q(x, xd) + proj.Fg + proj.RtT @ (dp.torque_ratio @ Mk))
-    Xg_dot = ca.vertcat(xd, xdd_g, -dp.pole @ Mk + dp.gain @ u_r)
-    fn["global_dynamics"] = _function(p, "global_dynamics", [Xg, u_r], [Xg_dot],
-                                      ["Xg", "u_r"], ["Xg_dot"])
-    theta_driven = phys.T.T @ (proj.R @ xd)
-    ue = dp.back_emf @ theta_driven
-    fn["back_emf"] = _function(p, "back_emf", [Xg], [ue], ["Xg"], ["ue"])
-
-    kinetic = 0.5 * ca.dot(xd, proj.Mr @ xd)
-    potential_of = ca.Function("V_of", [s_sym], [phys.potential])
-    fn["energy"] = _function(p, "energy", [X], [kinetic, potential_of(proj.s)],
-                             ["X"], ["kinetic", "potential"])
+    der = derive(desc, form, threshold)
+    fn = {name: _function(p, name, list(spec.inputs), list(spec.outputs), list(spec.in_names),
+                          list(spec.out_names)) for name, spec in der.specs.items()}
 
     # Nonlinear plants: fixed-substep RK4, the dynamics called as functions (not inlined).
-    dyn = ca.Function(f"{p}_plant_rhs", [X, tau], [ca.vertcat(xd, xdd)], ["X", "tau"], ["Xdot"])
+    X, xd, Xg, Mk, dp = der.X, der.proj.xd, der.Xg, der.Mk, der.drives
+    dyn = ca.Function(f"{p}_plant_rhs", [X, der.tau], [ca.vertcat(xd, der.xdd)], ["X", "tau"], ["Xdot"])
     v_term = ca.SX.sym("v", m)
     dyn_g = ca.Function(f"{p}_plant_drives_rhs", [Xg, v_term],
-                        [ca.vertcat(xd, xdd_g, -dp.pole @ Mk + dp.gain @ (v_term - ue))],
+                        [ca.vertcat(xd, der.xdd_g, -dp.pole @ Mk + dp.gain @ (v_term - der.ue))],
                         ["Xg", "v"], ["Xg_dot"])
     fn["plant_step"] = _rk4(f"{p}_plant_step", dyn, 2 * i, m, PLANT_SUBSTEPS, ["X", "tau", "Ts"],
                             ["X_next"])
@@ -265,17 +213,10 @@ def _build(desc: RobotDescription, form: str = "difference",
                                    PLANT_DRIVE_SUBSTEPS, ["Xg", "v", "Ts"], ["Xg_next"])
     fn["discretize"] = zoh_function(f"{p}_discretize", 2 * i, i)
     fn["discretize_global"] = zoh_function(f"{p}_discretize_global", 2 * i + m, m, affine=True)
-
-    coords = {
-        "s": list(desc.coordinates_s),
-        "x": list(desc.coordinates_x),
-        "X": list(desc.coordinates_x) + [c + "_dot" for c in desc.coordinates_x],
-        "tau": [f"tau{a + 1}" for a in desc.driven],
-        "u_r": [f"u_r{a + 1}" for a in desc.driven],
-    }
-    coords["Xg"] = coords["X"] + [f"Mk{a + 1}" for a in desc.driven]
+    fn = {name: fn[name] for name in FUNCTION_NAMES}
+    coords = coordinate_names(desc)
     model = RobotModel(name=desc.name, prefix=p, dof=i, n_drives=m, coordinates=coords,
-                       description=desc, form=form, functions=fn)
+                       description=desc, form=form, functions=fn, threshold=threshold)
     file = str(desc.path) if desc.path is not None else "<string>"
     try:
         model.check_pose(desc.home)
