@@ -18,7 +18,7 @@ import casadi as ca
 
 from modelgen.description import RobotDescription
 from modelgen.drives import DriveParameters, drive_parameters
-from modelgen.kinematics import constraints
+from modelgen.kinematics import FREE, constraints
 from modelgen.lagrange import PhysicalModel, physical_model
 from modelgen.linearize import DEFAULT_THRESHOLD, state_matrix, velocity_block
 from modelgen.projection import ProjectedModel, project
@@ -152,7 +152,7 @@ def derive(desc: RobotDescription, form: str = "difference", threshold: float = 
     add("back_emf", [Xg], [ue], ["Xg"], ["ue"])
 
     kinetic = 0.5 * ca.dot(xd, proj.Mr @ xd)
-    potential_of = ca.Function("V_of", [s_sym], [phys.potential])
+    potential_of = ca.Function("V_of", [s_sym], [phys.potential], FREE)
     add("energy", [X], [kinetic, potential_of(proj.s)], ["X"], ["kinetic", "potential"])
     return Derivation(phys=phys, proj=proj, drives=dp, X=X, tau=tau, Mk=Mk, Xg=Xg, u_r=u_r,
                       xdd=xdd, xdd_g=xdd_g, ue=ue, specs=spec)

@@ -20,6 +20,11 @@ import casadi as ca
 from modelgen.description import RobotDescription
 
 
+#: Options of the helper Functions the derivation calls on expressions (``M_of_s``, ``q``, ...): a
+#: parameter kept symbolic is a free variable of them, and stays one in their results.
+FREE = {"allow_free": True}
+
+
 def column(values):
     """A column (len(values) x 1) of numbers or SX parameters.
 

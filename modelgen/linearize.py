@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import casadi as ca
 
+from modelgen.kinematics import FREE
 from modelgen.projection import ProjectedModel
 
 FORMS = ("difference", "half-velocity")
@@ -39,14 +40,14 @@ def velocity_block(proj: ProjectedModel, form: str = "difference", threshold: fl
     i = v.numel()
     if form == "half-velocity":
         w = ca.SX.sym("w", i)
-        dq = ca.Function("dq", [x, w], [ca.jacobian(proj.q(x, w), w)])
+        dq = ca.Function("dq", [x, w], [ca.jacobian(proj.q(x, w), w)], FREE)
         return ca.solve(proj.Mr, dq(x, v / 2))
 
     # Paper's difference quotients (eq 17); v_prefix[j] = v^(j).
     prefixes = [ca.vertcat(ca.SX.zeros(j, 1), v[j:]) for j in range(i + 1)]
     q_at = [proj.q(x, p) for p in prefixes]
     w = ca.SX.sym("w", i)
-    dq_fun = ca.Function("dq", [x, w], [ca.jacobian(proj.q(x, w), w)])
+    dq_fun = ca.Function("dq", [x, w], [ca.jacobian(proj.q(x, w), w)], FREE)
     cols = []
     for j in range(i):
         quotient = (q_at[j] - q_at[j + 1]) / v[j]

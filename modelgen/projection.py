@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import casadi as ca
 
 from modelgen.description import RobotDescription
-from modelgen.kinematics import inverse_kinematics, null_space_blocks
+from modelgen.kinematics import FREE, inverse_kinematics, null_space_blocks
 from modelgen.lagrange import PhysicalModel
 
 
@@ -68,17 +68,17 @@ def project(desc: RobotDescription, phys: PhysicalModel) -> ProjectedModel:
     s = inverse_kinematics(desc, x)
 
     s_sym = phys.s
-    R_of_s = ca.Function("R_of_s", [s_sym], [null_space_blocks(desc, s_sym)])
-    M_of_s = ca.Function("M_of_s", [s_sym], [phys.M])
-    g0_of = ca.Function("g0_of", [s_sym, phys.sd], [phys.g0])
-    gr_of = ca.Function("gr_of", [s_sym], [phys.g_r])
+    R_of_s = ca.Function("R_of_s", [s_sym], [null_space_blocks(desc, s_sym)], FREE)
+    M_of_s = ca.Function("M_of_s", [s_sym], [phys.M], FREE)
+    g0_of = ca.Function("g0_of", [s_sym, phys.sd], [phys.g0], FREE)
+    gr_of = ca.Function("gr_of", [s_sym], [phys.g_r], FREE)
 
     R = R_of_s(s)
     M = M_of_s(s)
     v = ca.SX.sym("v", i)
     Rdot_v = ca.jacobian(R @ v, x) @ v            # R'(x, v) v
     q_expr = R.T @ (g0_of(s, R @ v) - M @ Rdot_v)
-    q = ca.Function("q", [x, v], [q_expr])
+    q = ca.Function("q", [x, v], [q_expr], FREE)
     return ProjectedModel(
         x=x, xd=xd, s=s, R=R, Mr=R.T @ M @ R, q=q,
         RtT=R.T @ phys.T, Fg=R.T @ gr_of(s),
