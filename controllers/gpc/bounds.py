@@ -51,7 +51,7 @@ class ActiveBounds:
     du : ndarray, shape (Nu, nu)
         Rate bounds ``du_min <= du(k+j) <= du_max``.
     z : ndarray, shape (N - N0, nz)
-        Soft output bounds on ``z(k+N0+1+i) = Cz X(k+N0+1+i)``, row ``i``; the lower and upper
+        Soft output bounds on ``z(k+N0+1+i) = Cz X(k+N0+1+i) + Dz u(k+N0+i)``, row ``i``; the lower and upper
         values are summed (both are non-zero only when ``z_min = z_max``).
 
     Activity is ``+1`` (upper), ``-1`` (lower) or ``0``; multipliers carry the same sign.
@@ -109,7 +109,7 @@ class Constraints:
     """
 
     def __init__(self, p: "PredictionProblem", u_min, u_max, du_min, du_max, Cz, z_min, z_max, soft_weight,
-                 max_iter, u_out_min=None, u_out_max=None) -> None:
+                 max_iter, u_out_min=None, u_out_max=None, Dz=None) -> None:
         nu, Nu, N, N0 = p.nu, p.Nu, p.N, p.N0
         self.u_min, self.u_max = _bound_pair("u_min", u_min, "u_max", u_max, nu, "input")
         self.uo_min, self.uo_max = _bound_pair("u_out_min", u_out_min, "u_out_max", u_out_max, nu, "input")
@@ -131,6 +131,12 @@ class Constraints:
             if not soft:
                 raise GPCError("Cz: expected z_min or z_max with it (Cz only selects the soft-bounded outputs)")
         self.nz = nz
+        if Dz is None:
+            self.Dz = None
+        else:
+            if not soft:
+                raise GPCError("Dz: expected z_min or z_max with it (Dz is the input's part of the soft-bounded outputs)")
+            self.Dz = _matrix("Dz", Dz, nz, nu)
         self.z_min, self.z_max = _bound_pair("z_min", z_min, "z_max", z_max, nz, "constrained output")
         self.zlo = np.flatnonzero(np.isfinite(self.z_min))
         self.zhi = np.flatnonzero(np.isfinite(self.z_max))
@@ -257,6 +263,8 @@ def build_constraint_rows(p: "PredictionProblem", arrays: "ModelArrays") -> None
         _markov(arrays.A, arrays.B, Cp, N, Fz, Hz)
         Gz = np.zeros((N * nz, n))
         _forced(Hz, Gz, N, p.Nu, not p.incremental)
+        if con.Dz is not None:
+            _input_part(Gz, con.Dz, N, p.Nu, p.incremental)
         arrays.Fz = Fz[N0 * nz :].copy()
         arrays.Gz = Gz[N0 * nz :].copy()
         Gzs = arrays.Gz.reshape(steps, nz, n)
@@ -269,8 +277,25 @@ def build_constraint_rows(p: "PredictionProblem", arrays: "ModelArrays") -> None
     arrays.R_ext = R_ext
     arrays.con_M = _qp.ldp_matrix(R_ext, A)
 
+def _input_part(Gz: np.ndarray, Dz: np.ndarray, N: int, Nu: int, incremental: bool) -> None:
+    """Add ``Dz u(k+i)`` to the rows of ``z(k+1+i)`` in ``Gz`` (N*nz, Nu*nu), ``i = 0..N-1``.
+
+    Absolute: the decision block ``min(i, Nu - 1)`` (the last input held); incremental: the blocks
+    ``0..min(i, Nu - 1)`` (``u(k+i) = u(k-1) + du(k) + ... + du(k+i)``; the constant ``Dz u(k-1)`` is
+    added to the free response at the step).
+    """
+    nz, nu = Dz.shape
+    for i in range(N):
+        last = min(i, Nu - 1)
+        for j in range(last if not incremental else 0, last + 1):
+            Gz[i * nz : (i + 1) * nz, j * nu : (j + 1) * nu] += Dz
+
+
 def _cz_original(p: "PredictionProblem", arrays: "ModelArrays") -> np.ndarray:
-    """``Cz`` on the original state (``C`` when no ``Cz`` was given)."""
+    """``Cz`` on the original state of the model in ``arrays``: the one given to its update, else the
+    constructor's (``C`` when no ``Cz`` was given)."""
+    if arrays.Cz is not None:
+        return arrays.Cz
     return p.constraints.Cz if p.constraints.Cz is not None else arrays.C[:, : p.nx]
 
 
@@ -300,6 +325,8 @@ def solve_bounded(p: "PredictionProblem", arrays: "ModelArrays", warm: "WarmStar
         fz = (arrays.Fz @ X).reshape(steps, con.nz)
         if z_offset is not None:  # (N, nz), checked by GPC.solve
             fz = fz + z_offset[p.N0 :]
+        if con.Dz is not None and inc:  # Dz u(k-1) of u(k+i) = u(k-1) + du(k) + ... + du(k+i)
+            fz = fz + con.Dz @ base
         lo[con.sl_zlo] = (con.z_min[con.zlo] - fz[:, con.zlo]).reshape(-1)
         hi[con.sl_zhi] = (con.z_max[con.zhi] - fz[:, con.zhi]).reshape(-1)
         lo[con.sl_s] = 0.0

@@ -47,8 +47,8 @@ import numpy as np
 from controllers.numerics.linalg import householder_apply_qt, solve_upper_triangular
 from controllers.gpc import bounds as _bounds
 from controllers.gpc.bounds import SLACK_REF, ActiveBounds
-from controllers.gpc.checks import (GPCError, GPCRankError, _finite_array, _integer, _interior_point, _model, _vector,
-                                    _weight, check_size)
+from controllers.gpc.checks import (GPCError, GPCRankError, _finite_array, _integer, _interior_point, _matrix, _model,
+                                    _vector, _weight, check_size)
 from controllers.gpc import prediction as _prediction
 from controllers.gpc.prediction import prediction_matrices
 from controllers.gpc.problem import ModelArrays, PredictionProblem, WarmStart
@@ -161,7 +161,12 @@ class GPC:
         input part ``X[nx:]``, whose input disturbance ``d`` may not act on ``z`` (a drive
         current, ``d`` standing for a model error elsewhere): the response to ``u_prev - X[nx:]``.
     Cz : array_like (nz, nx), optional
-        Constrained outputs ``z = Cz X`` of the original state; default ``C``.
+        Constrained outputs ``z = Cz X`` of the original state; default ``C``. :meth:`update` may
+        give each model its own.
+    Dz : array_like (nz, nu), optional
+        The input's part of the constrained outputs: ``z(k+j) = Cz X(k+j) + Dz u(k+j-1)``, the
+        state of a step with the input held over the sample into it (the input as the hard bounds
+        see it: incremental, ``u(k-1)`` of eq 16 plus the increments). Default none.
     z_min, z_max : float or array_like (nz,), optional
         Soft bounds on ``z`` over the criterion steps ``k+N0+1..k+N``:
         ``z_min - s_lo <= z <= z_max + s_hi``, ``s >= 0``.
@@ -242,7 +247,8 @@ class GPC:
 
     def __init__(self, A, B, C, N, Nu, N0=0, Qy=1.0, Qu=0.0, incremental=False, *, u_min=None, u_max=None,
                  du_min=None, du_max=None, Cz=None, z_min=None, z_max=None, soft_weight=1e6,
-                 max_iter=1000, solver="condensed", u_out_min=None, u_out_max=None, z_applied=False) -> None:
+                 max_iter=1000, solver="condensed", u_out_min=None, u_out_max=None, z_applied=False,
+                 Dz=None) -> None:
         A, B, C = _model(A, B, C)
         N = _integer("N", N)
         Nu = _integer("Nu", Nu)
@@ -277,7 +283,7 @@ class GPC:
                 arrays.B[nx:, :] = np.eye(nu)
         self._rhs = np.zeros(m)
         con = _bounds.Constraints(p, u_min, u_max, du_min, du_max, Cz, z_min, z_max, soft_weight, max_iter,
-                                  u_out_min, u_out_max)
+                                  u_out_min, u_out_max, Dz)
         if not isinstance(z_applied, (bool, np.bool_)):
             raise GPCError(f"z_applied: expected True or False, got {z_applied!r}")
         if z_applied and not (con.ns and p.incremental):
@@ -322,7 +328,7 @@ class GPC:
 
     # -- model -----------------------------------------------------------------------------------
 
-    def update(self, A, B, C) -> None:
+    def update(self, A, B, C, Cz=None) -> None:
         """Replace the model between samples (time-varying or state-dependent models).
 
         Parameters
@@ -330,6 +336,9 @@ class GPC:
         A, B, C : array_like
             The new original (non-augmented) model, with the shapes given at construction:
             ``(nx, nx)``, ``(nx, nu)``, ``(ny, nx)``.
+        Cz : array_like, shape (nz, nx), optional
+            Soft output bounds only: the constrained outputs' ``Cz`` of this model (a map that
+            depends on the state, as the back-EMF's on the pose); default the constructor's.
 
         Raises
         ------
@@ -346,6 +355,11 @@ class GPC:
         """
         p = self._problem
         A, B, C = _model(A, B, C, (p.nx, p.nu, p.ny))
+        if Cz is not None:
+            if p.constraints is None or not p.constraints.ns:
+                raise GPCError("Cz: expected None without soft output bounds (there is no z to map)")
+            Cz = _matrix("Cz", Cz, p.constraints.nz, p.nx)
+        self._spare.Cz = Cz
         self._build(self._spare, A, B, C)
         self._active, self._spare = self._spare, self._active
 

@@ -12,7 +12,8 @@ With ``x = (v, s)`` (the decisions and the slacks) the problem is
 ``z_j = [v_j; xs_j]`` (stage state ``xs_j = [x(k+j); u(k+j-1); s]`` of :mod:`controllers.gpc.riccati`),
 ``L_j, e_j`` are the criterion's rows plus, at stage 0, the slack penalty rows
 ``||rho s - c_s||^2``, and the rows of ``G_j`` are the finite sides of the bounds at stage ``j``:
-``du(k+j)``, ``u(k+j)`` for ``j < Nu``, ``z(k+j) = Cz x(k+j)`` minus or plus its slack for
+``du(k+j)``, ``u(k+j)`` for ``j < Nu``, ``z(k+j) = Cz x(k+j) + Dz u(k+j-1)`` (the stage state
+``xs_j`` alone) minus or plus its slack for
 ``N0 < j <= N``, and ``-s <= 0`` at stage 0.
 
 Mehrotra's predictor-corrector (Nocedal and Wright, Numerical Optimization, 2nd ed., algorithm
@@ -108,16 +109,21 @@ class _StageConstraints:
                 add(a, lo, hi, con.sl_u.start + j * nu + np.arange(nu))
             if j > N0 and con.ns:
                 off = np.zeros(con.nz) if z_offset is None else z_offset[j - 1]
+                Dz = np.zeros((con.nz, nu)) if con.Dz is None else con.Dz  # on u(k+j-1), xs_j's input part
+                if inc:  # the bounds' u(k-1) against the prediction's
+                    off = off + Dz @ off_u
                 i = j - 1 - N0
                 for a_idx, l in enumerate(con.zlo):  # z_min - s_lo <= z
                     a = np.zeros(width)
                     a[c0 : c0 + nx] = -Cz[l]
+                    a[c0 + nx : c0 + nxu] = -Dz[l]
                     a[c0 + nxu + a_idx] = -1.0
                     Gs.append(a); hs.append(off[l] - con.z_min[l])
                     rs.append(con.sl_zlo.start + i * nlo + a_idx); ss.append(-1)
                 for b_idx, l in enumerate(con.zhi):  # z <= z_max + s_hi
                     a = np.zeros(width)
                     a[c0 : c0 + nx] = Cz[l]
+                    a[c0 + nx : c0 + nxu] = Dz[l]
                     a[c0 + nxu + nlo + b_idx] = -1.0
                     Gs.append(a); hs.append(con.z_max[l] - off[l])
                     rs.append(con.sl_zhi.start + i * con.zhi.size + b_idx); ss.append(1)

@@ -153,6 +153,9 @@ class ModelArrays:
         Free response of the constrained outputs ``z`` over the criterion steps.
     Gz : ndarray, shape ((N - N0)*nz, Nu*nu), or None
         Forced response of ``z`` over the decision variable, criterion steps only.
+    Cz : ndarray, shape (nz, nx), or None
+        The soft rows' ``Cz`` of this model when :meth:`controllers.gpc.controller.GPC.update` was given
+        one; None: the constructor's.
     condensed : bool
         ``F``, ``G`` (and ``M``) are filled: always for ``"condensed"``, on demand for ``"riccati"``.
     stage : tuple or None
@@ -175,6 +178,7 @@ class ModelArrays:
         self.con_M = None  # con_A R_ext^-1, the least-distance constraint matrix
         self.R_ext = None  # blockdiag(R, diag(rho)), (n + ns, n + ns)
         self.Fz = None  # ((N - N0)*nz, nx_pred): free response of z over the criterion steps
+        self.Cz = None  # (nz, nx): the soft rows' Cz given to this model's update (None: the constructor's)
         self.Gz = None  # ((N - N0)*nz, Nu*nu)
         self.condensed = False  # F, G (and M) filled: always for "condensed", on demand for "riccati"
         self.stage = None  # solver "riccati": the stage model and factors (controllers.gpc.riccati.build)
