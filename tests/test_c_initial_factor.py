@@ -77,9 +77,10 @@ def test_every_step_makes_the_same_sweeps(lti, sweeps):
     loop = binding.CLoop(lib, spec, settings)
     init = loop.stats()["kalman_init_iterations"]
     assert init > sweeps  # the iteration from S = 0 runs at create
-    # the sweeps stop early once an update meets kalman_tol: from the converged S_init of an LTI
-    # model that is the first of them, at create and at every step alike
-    expected = 1
+    # the sweeps stop early once an update meets kalman_tol, a test on the gains of two updates of
+    # the same call: from the converged S_init of an LTI model that is the second of them, at
+    # create and at every step alike (one sweep: the one allowed)
+    expected = min(sweeps, 2)
     assert loop.stats()["kalman_iterations"] == expected and loop.stats()["steps"] == 0
     for *_, stats in _run(loop, 10):
         assert stats["kalman_iterations"] == expected
@@ -109,7 +110,7 @@ def test_given_initial_factor_is_bit_identical(lti, sweeps):
     for ra, rb in zip(_run(a), _run(b)):
         for xa, xb in zip(ra[:4], rb[:4]):
             np.testing.assert_array_equal(xa, xb)
-        assert ra[4]["kalman_iterations"] == rb[4]["kalman_iterations"] == min(sweeps, 1)
+        assert ra[4]["kalman_iterations"] == rb[4]["kalman_iterations"] == min(sweeps, 2)
     a.reset(settings.x0, settings.u0)
     b.reset(settings.x0, settings.u0)
     np.testing.assert_array_equal(a.initial_factor, S_init)

@@ -150,7 +150,10 @@ def test_steady_state_matches_dare(sys):
     assert close(gain.P, P_ref, RTOL_DARE, ATOL_DARE), np.linalg.norm(gain.P - P_ref) / np.linalg.norm(P_ref)
     assert close(gain.filter_gain, K_ref, RTOL_DARE, ATOL_DARE)
     assert close(gain.predictor_gain, A @ K_ref, RTOL_DARE, ATOL_DARE)
-    assert close(gain.S @ gain.S.T, Sigma_ref, RTOL_DARE, ATOL_DARE)
+    # the filtered covariance is P - Kb Kb^T: its error is that of P, measured against the size of
+    # P (the iteration stops on the gain; Sigma may be far smaller than P, 340 times on one draw)
+    assert close(gain.S @ gain.S.T, Sigma_ref, RTOL_DARE * float(np.linalg.norm(P_ref)) / float(np.linalg.norm(Sigma_ref)),
+                 ATOL_DARE)
     assert close(gain.Re @ gain.Re.T, C @ P_ref @ C.T + Sr @ Sr.T, RTOL_DARE, ATOL_DARE)
     # the factors are lower triangular with a non-negative diagonal
     assert np.array_equal(gain.S, np.tril(gain.S)) and np.all(np.diagonal(gain.S) >= 0)

@@ -53,7 +53,7 @@ import numpy as np
 
 from controllers.estimation import estimability as _estimability
 from controllers.numerics.arrays import finite_matrix, finite_vector
-from controllers.numerics.linalg import householder_triangularise, solve_upper_triangular
+from controllers.numerics.linalg import LinalgError, householder_triangularise, solve_upper_triangular
 from modelgen.errors import GpcgenError
 
 __all__ = [
@@ -131,7 +131,8 @@ def _triangularise(W: np.ndarray) -> np.ndarray:
 
 
 def _combined(A, C, G, Sq, Sr, S):
-    """Pre-array of eq 25 triangularised (eq 26); returns the blocks ``Re, Kb, S_next``."""
+    """Pre-array of eq 25 triangularised (eq 26); returns the blocks ``Re, Kb, S_next`` and the
+    Frobenius norm of the pre-array's first block row (the scale ``Re`` is measured on)."""
     ny = C.shape[0]
     AS = A @ S
     GQ = G @ Sq
@@ -141,8 +142,9 @@ def _combined(A, C, G, Sq, Sr, S):
             [np.zeros((A.shape[0], Sr.shape[1])), AS, GQ],
         ]
     )
+    scale = float(np.sqrt(np.sum(M[:ny] * M[:ny])))
     L = _lower_factor(M)
-    return L[:ny, :ny], L[ny:, :ny], L[ny:, ny:]
+    return L[:ny, :ny], L[ny:, :ny], L[ny:, ny:], scale
 
 
 def _gain(Re: np.ndarray, Kb: np.ndarray, scale: float) -> np.ndarray:
@@ -217,14 +219,8 @@ def sqrt_update(A, C, G, Sq, Sr, S):
     """
     A, C, G, Sq, Sr = _model(A, C, G, Sq, Sr)
     S = _matrix("S", S, rows=A.shape[0])
-    Re, Kb, S_next = _combined(A, C, G, Sq, Sr, S)
-    scale = _top_scale(C, Sr, A @ S, G @ Sq)
+    Re, Kb, S_next, scale = _combined(A, C, G, Sq, Sr, S)
     return S_next, Re, _gain(Re, Kb, scale)
-
-
-def _top_scale(C, Sr, AS, GQ) -> float:
-    """Frobenius norm of the first block row of the pre-array: the scale ``Re`` is measured on."""
-    return float(np.sqrt(np.sum(Sr * Sr) + np.sum((C @ AS) ** 2) + np.sum((C @ GQ) ** 2)))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -255,9 +251,11 @@ class KalmanGain:
     iterations : int
         Combined updates performed.
     converged : bool
-        Whether the stopping test ``||S_next - S||_F <= tol ||S_next||_F`` was met.
+        Whether the stopping test of :func:`steady_state`, ``||K_j - K_(j-1)||_F <= tol ||K_j||_F``
+        on the filter gains of the last two updates, was met.
     change : float
-        ``||S_next - S||_F / ||S_next||_F`` of the last update (0 when both are zero).
+        ``||K_j - K_(j-1)||_F / ||K_j||_F`` of the last update (0 when both are zero; ``inf`` after a
+        single update, which has no gain to compare with).
     """
 
     filter_gain: np.ndarray
@@ -273,13 +271,30 @@ class KalmanGain:
 def steady_state(A, C, Sq, Sr, G=None, S0=None, tol: float = 1e-12, max_iter: int = 10_000) -> KalmanGain:
     """Steady-state Kalman gain by repeated square-root combined updates (paper 000, eqs 25-27).
 
-    Iterates :func:`sqrt_update` with ``S <- S_next`` until
-    ``||S_next - S||_F <= tol * ||S_next||_F`` (the paper's ``S_{k+1} = S_k``; bitwise equality is
-    not reliable in floating point) or ``max_iter`` updates. Starting from ``S0 = 0`` this is the
-    Riccati recursion from ``P(1|0) = G Qw G^T``, which converges to the stabilising DARE solution
-    whenever ``(C, A)`` is detectable and ``(A, G Sq)`` has no uncontrollable mode on the unit
-    circle. The error left at the stop is about ``tol * rho^2 / (1 - rho^2)`` relative, with
-    ``rho`` the spectral radius of ``A - A kfg C``.
+    Iterates :func:`sqrt_update` with ``S <- S_next``, each update ``j`` giving the filter gain
+    ``K_j`` of its predicted covariance, and stops at the first update ``j >= 2`` of this call with
+
+        ||K_j - K_(j-1)||_F <= tol ||K_j||_F
+
+    (the paper's ``S_{k+1} = S_k``, tested on the quantity the filter uses), or after ``max_iter``
+    updates. The first update of a call has no gain to compare with and never stops it. Starting
+    from ``S0 = 0`` this is the Riccati recursion from ``P(1|0) = G Qw G^T``, which converges to the
+    stabilising DARE solution whenever ``(C, A)`` is detectable and ``(A, G Sq)`` has no
+    uncontrollable mode on the unit circle.
+
+    Error left at the stop: near the fixed point the gain's change shrinks by ``r = rho^2`` per
+    update, ``rho`` the spectral radius of the estimator's closed loop ``A - A kfg C`` on the part
+    of the state that ``C`` sees (the part that enters the gain), so the gain returned is within
+    about ``tol r / (1 - r)`` of the steady-state gain, relative in the Frobenius norm.
+
+    Why the test does not hang on rounding: the gain is ``Kb Re^-1`` from a backward-stable QR,
+    so its rounding is a few epsilons of its size (3e-16 measured on the shipped robots) however
+    long the iteration runs, far below any usable ``tol`` (the default is 4500 epsilons), and the
+    stop is decided by the geometric decay of the change, which rounding shifts by about one
+    part in 1e4 of its size at ``tol = 1e-12``. The factor ``S`` is not a usable test: it also
+    carries the covariance of modes that ``C`` does not see and nothing damps (an integrator of
+    the augmented robot model that moves no output), where rounding accumulates as a random walk,
+    so its relative change can stay near 1e-8 after the gain has converged to rounding.
 
     A small ``max_iter`` with ``S0`` the previous sample's ``S`` is the iteration "spread in time"
     of a time-varying model (paper 000, Fig 5 note and conclusions): a few sweeps per sample, the
@@ -298,9 +313,9 @@ def steady_state(A, C, Sq, Sr, G=None, S0=None, tol: float = 1e-12, max_iter: in
     S0 : array_like, shape (nx, s), optional
         Initial filtered covariance factor (warm start); default zero.
     tol : float, optional
-        Relative stopping tolerance on the factor, positive.
+        Relative stopping tolerance on the change of the filter gain between two updates, positive.
     max_iter : int, optional
-        Maximum number of combined updates, at least 1.
+        Maximum number of combined updates, at least 1 (at least 2 for the test to be made).
 
     Returns
     -------
@@ -316,7 +331,7 @@ def steady_state(A, C, Sq, Sr, G=None, S0=None, tol: float = 1e-12, max_iter: in
         detectable, ``(A, G Sq)`` not stabilisable); a covariance that is not finite at the end.
     """
     A, C, G, Sq, Sr = _model(A, C, G, Sq, Sr)
-    nx, ny = A.shape[0], C.shape[0]
+    nx = A.shape[0]
     S = np.zeros((nx, nx)) if S0 is None else _matrix("S0", S0, rows=nx)
     if isinstance(tol, bool) or not isinstance(tol, (int, float)) or not (np.isfinite(tol) and tol > 0):
         raise KalmanError(f"tol: expected a positive finite number, got {tol!r}")
@@ -328,19 +343,7 @@ def steady_state(A, C, Sq, Sr, G=None, S0=None, tol: float = 1e-12, max_iter: in
         if reason is not None:
             raise KalmanError(reason)
     with np.errstate(all="ignore"):   # an overflow is reported below as a non-finite covariance
-        GQ = G @ Sq
-        converged = False
-        change = np.inf
-        for iterations in range(1, int(max_iter) + 1):
-            Re, Kb, S_next = _combined(A, C, G, Sq, Sr, S)
-            size = float(np.linalg.norm(S_next))
-            diff = float(np.linalg.norm(S_next - S)) if S.shape == S_next.shape else np.inf
-            change = diff / size if size > 0.0 else (0.0 if diff == 0.0 else np.inf)
-            S_prev, S = S, S_next
-            if diff <= tol * size:
-                converged = True
-                break
-        kfg = _gain(Re, Kb, _top_scale(C, Sr, A @ S_prev, GQ))
+        iterations, converged, change, kfg, Re, Kb, S = _iterate(A, C, G, Sq, Sr, S, float(tol), int(max_iter))
         post = np.hstack([Kb, S])
         P = post @ post.T
         P = 0.5 * (P + P.T)
@@ -357,6 +360,47 @@ def steady_state(A, C, Sq, Sr, G=None, S0=None, tol: float = 1e-12, max_iter: in
         converged=converged,
         change=float(change),
     )
+
+
+def _gain_test(kfg: np.ndarray, previous: np.ndarray | None, tol: float) -> tuple[bool, float]:
+    """The stopping test of :func:`steady_state` on one update: ``(met, change)``.
+
+    ``kfg`` (nx, ny) is the update's gain, ``previous`` that of the update before it in the same
+    call, or ``None`` for the first (not met, change ``inf``: nothing to compare with). ``met`` is
+    ``||kfg - previous||_F <= tol ||kfg||_F``; ``change`` the ratio of the two norms (0 when both
+    are zero).
+    """
+    if previous is None:
+        return False, np.inf
+    size = float(np.sqrt(np.sum(kfg * kfg)))
+    d = kfg - previous
+    diff = float(np.sqrt(np.sum(d * d)))
+    change = diff / size if size > 0.0 else (0.0 if diff == 0.0 else np.inf)
+    return diff <= tol * size, change
+
+
+def _iterate(A, C, G, Sq, Sr, S, tol: float, max_iter: int):
+    """The updates of :func:`steady_state` from ``S``: ``(iterations, converged, change, kfg, Re, Kb, S)``.
+
+    The same loop as the compiled library's (``controllers/clib/loop_kalman.c``): after each update
+    the factor's finiteness, then its gain and the test against the previous update's gain.
+    """
+    converged, change, previous = False, np.inf, None
+    for iterations in range(1, max_iter + 1):
+        try:
+            Re, Kb, S, scale = _combined(A, C, G, Sq, Sr, S)
+        except LinalgError:   # the pre-array overflowed: reported by the caller as not finite
+            S = np.full_like(S, np.nan)
+        if not np.all(np.isfinite(S)):
+            kfg = np.full((A.shape[0], C.shape[0]), np.nan)
+            Re, Kb = np.full((C.shape[0],) * 2, np.nan), kfg
+            break
+        kfg = _gain(Re, Kb, scale)
+        converged, change = _gain_test(kfg, previous, tol)
+        if converged:
+            break
+        previous = kfg
+    return iterations, converged, change, kfg, Re, Kb, S
 
 
 # ---------------------------------------------------------------------------------------------
