@@ -18,7 +18,7 @@ drive      per driven arm: ``Ra_k``, ``L_k``, ``kt_k``, ``ke_k``,       ohm, H, 
 
 A drive's parameters are per driven arm (two arms with the same drive key get two sets), so that
 ``ratio_1`` reads as the gear of arm 1. :func:`symbolic_description` replaces the chosen numbers of a
-description by SX symbols of these names; the model's derivation (:mod:`modelgen.derivation`) then
+description by SX symbols of these names (:func:`with_values` by any values); the model's derivation (:mod:`modelgen.derivation`) then
 gives expressions in them. The numeric model and its generated code never see these symbols.
 """
 
@@ -33,7 +33,7 @@ from modelgen.description import Link, RobotDescription
 from modelgen.errors import GpcgenError
 
 __all__ = ["GROUPS", "EquationError", "Parameter", "parameter_table", "resolve_symbols",
-           "symbolic_description"]
+           "symbolic_description", "with_values"]
 
 #: The parameter groups, as ``--symbols`` takes them (besides single names and ``all``).
 GROUPS = ("mass", "inertia", "length", "com", "base", "attach", "gravity", "drive")
@@ -153,9 +153,32 @@ def symbolic_description(desc: RobotDescription, names) -> tuple[RobotDescriptio
     """
     names = set(names)
     symbols = {p.name: ca.SX.sym(p.name) for p in parameter_table(desc) if p.name in names}
+    return with_values(desc, symbols), symbols
+
+
+def with_values(desc: RobotDescription, values: dict) -> RobotDescription:
+    """A copy of ``desc`` with the parameters named in ``values`` set to those values.
+
+    Parameters
+    ----------
+    desc : RobotDescription
+    values : dict of str to float or casadi.SX
+        Parameter names of :func:`parameter_table` and their new values (numbers, or SX symbols as
+        :func:`symbolic_description` gives them), in the parameters' units.
+
+    Raises
+    ------
+    EquationError
+        For a name that is not a parameter of this robot.
+    """
+    known = {p.name for p in parameter_table(desc)}
+    unknown = sorted(set(values) - known)
+    if unknown:
+        raise EquationError(f"unknown parameter(s) {', '.join(unknown)} for robot {desc.name!r}; valid: "
+                            f"{', '.join(p.name for p in parameter_table(desc))}")
 
     def val(name, number):
-        return symbols.get(name, number)
+        return values.get(name, number)
 
     def link(link_: Link, k: int, tag: str) -> Link:
         return Link(length=val(f"l_{k}{tag}", link_.length), mass=val(f"m_{k}{tag}", link_.mass),
@@ -179,5 +202,5 @@ def symbolic_description(desc: RobotDescription, names) -> tuple[RobotDescriptio
     else:
         platform = dataclasses.replace(platform, mass=val("m_platform", platform.mass))
     gravity = (val("g_x", desc.gravity[0]), val("g_y", desc.gravity[1]))
-    return dataclasses.replace(desc, arms=tuple(arms), platform=platform, gravity=gravity), symbols
+    return dataclasses.replace(desc, arms=tuple(arms), platform=platform, gravity=gravity)
 
