@@ -45,6 +45,7 @@ static void carve(gpcgen_bounds *b, gpcgen_arena *c)
             b->zlo = TAKE_I(c, nz);
             b->zhi = TAKE_I(c, nz);
             b->Cz = TAKE_D(c, nz * nx);
+            b->Dz = TAKE_D(c, nz * nu);
             b->z_min = TAKE_D(c, nz);
             b->z_max = TAKE_D(c, nz);
             b->rho = TAKE_D(c, 2 * nz);
@@ -58,6 +59,7 @@ static void carve(gpcgen_bounds *b, gpcgen_arena *c)
     b->zlo = TAKE_I(c, nz + 1);
     b->zhi = TAKE_I(c, nz + 1);
     b->Cz = TAKE_D(c, nz * nx);
+    b->Dz = TAKE_D(c, nz * nu);
     b->z_min = TAKE_D(c, nz);
     b->z_max = TAKE_D(c, nz);
     b->rho = TAKE_D(c, 2 * nz);
@@ -180,7 +182,7 @@ gpcgen_status gpcgen_bounds_none(const gpcgen_settings *s)
     const int any = s->u_min != NULL || s->u_max != NULL || s->du_min != NULL || s->du_max != NULL
                     || s->u_out_min != NULL || s->u_out_max != NULL;
     const int soft = s->z_min != NULL || s->z_max != NULL || s->z_applied != 0;
-    return any || soft || s->Cz != NULL ? GPCGEN_ERR_BOUNDS : GPCGEN_OK;
+    return any || soft || s->Cz != NULL || s->Dz != NULL ? GPCGEN_ERR_BOUNDS : GPCGEN_OK;
 }
 
 /* 1 if v is a usable lower (upper = 0) or upper (upper = 1) bound: not NaN, not the infinity on
@@ -193,14 +195,15 @@ static int bound_ok(gpcgen_real v, int upper)
     return upper ? v != -GG_INF : v != GG_INF;
 }
 
-/* The soft output bounds of the settings: nz outputs z = Cz X (Cz NULL: C, nz = ny), the slacks'
- * outputs and their penalty rows. */
+/* The soft output bounds of the settings: nz outputs z = Cz X + Dz u (Cz NULL: C, nz = ny; Dz
+ * NULL: none), the slacks' outputs and their penalty rows. */
 static gpcgen_status setup_soft(gpcgen_bounds *b, const gpcgen_settings *s, const gpcgen_real *C)
 {
     const int nz = b->nzmax, nx = b->nx;
     const int soft = s->z_min != NULL || s->z_max != NULL;
     int l, a;
-    if ((soft && nz < 1) || (!soft && (nz > 0 || s->Cz != NULL)) || (s->Cz == NULL && soft && nz != b->ny)) {
+    if ((soft && nz < 1) || (!soft && (nz > 0 || s->Cz != NULL || s->Dz != NULL))
+        || (s->Cz == NULL && soft && nz != b->ny)) {
         return GPCGEN_ERR_DIMENSIONS;
     }
     b->nz = soft ? nz : 0;
@@ -230,7 +233,16 @@ static gpcgen_status setup_soft(gpcgen_bounds *b, const gpcgen_settings *s, cons
             return GPCGEN_ERR_SETTINGS;
         }
         memcpy(b->Cz, Cz, (size_t)b->nz * nx * sizeof(gpcgen_real));
+        if (s->Dz != NULL && !gpcgen_la_finite(b->nz * b->nu, s->Dz)) {
+            return GPCGEN_ERR_SETTINGS;
+        }
+        if (s->Dz != NULL) {
+            memcpy(b->Dz, s->Dz, (size_t)b->nz * b->nu * sizeof(gpcgen_real));
+        } else {
+            memset(b->Dz, 0, (size_t)b->nz * b->nu * sizeof(gpcgen_real));
+        }
     }
+    b->has_dz = b->nz > 0 && s->Dz != NULL;
     b->ns = b->nlo + b->nhi;
     /* slack s of output l costs w s + w / s_ref s^2, s_ref = 100 scale_l (docs/solvers.md) */
     for (a = 0; a < b->ns; ++a) {
@@ -347,9 +359,11 @@ void gpcgen_bounds_cold(const gpcgen_bounds *b, gpcgen_bounds_rows *rows)
     }
 }
 
-/* The rows of z = Cz X over the criterion steps as functions of the moves (stack column order):
- * Markov parameters Cz A^i B, their step response for the incremental algorithm (eq 5) and for
- * the held last input of the absolute one, into the soft rows of Acon. */
+/* The rows of z = Cz X + Dz u over the criterion steps as functions of the moves (stack column
+ * order): Markov parameters Cz A^i B, their step response for the incremental algorithm (eq 5)
+ * and for the held last input of the absolute one, into the soft rows of Acon; Dz on the blocks
+ * that make u(k+i), the input over the sample into step i + 1 (absolute: block min(i, Nu - 1);
+ * incremental: blocks 0..min(i, Nu - 1), the constant Dz u(k-1) goes to the sides). */
 static void soft_rows(gpcgen_bounds *b, const gpcgen_real *Am, const gpcgen_real *Bm, gpcgen_real *A)
 {
     const int nx = b->nx, nu = b->nu, N = b->N, N0 = b->N0;
@@ -378,6 +392,9 @@ static void soft_rows(gpcgen_bounds *b, const gpcgen_real *Am, const gpcgen_real
                     }
                 } else {
                     v = b->Hz[(size_t)(i - j) * nz * nu + q];
+                }
+                if (b->has_dz && (inc || j == (i < Nu - 1 ? i : Nu - 1))) {
+                    v += b->Dz[q];
                 }
                 b->Sz[q] = v;
             }
@@ -522,6 +539,17 @@ static void z_free_response(gpcgen_bounds *b, const gpcgen_bounds_model *cur, co
     }
 }
 
+/* Add Dz u to every step's z in b->fz (nothing without settings.Dz). */
+static void add_input_part(gpcgen_bounds *b, const gpcgen_real *u)
+{
+    int i;
+    if (b->has_dz) {
+        for (i = 0; i < b->N; ++i) {
+            gpcgen_la_gemm(b->nz, 1, b->nu, b->Dz, b->nz, u, b->nu, b->fz + (size_t)i * b->nz, b->nz, 1);
+        }
+    }
+}
+
 /* GPCGEN_ERR_INFEASIBLE_INPUT when u(k-1) = base lies outside [u_min, u_max] by more than the
  * rate bounds can bring back in one step. */
 static gpcgen_status reachable(const gpcgen_bounds *b, const gpcgen_real *base)
@@ -560,19 +588,23 @@ gpcgen_status gpcgen_bounds_step_riccati(gpcgen_bounds *b, const gpcgen_bounds_m
         /* the stage states carry the estimate: the z rows' offsets are the free response of
          * the affine term alone, and with z_applied that of u(k-1) - X[nx:] held (the stage
          * states' input part is the estimate's) */
-        if (b->z_applied) {
-            int l;
+        int l;
+        if (b->incremental) {
             for (l = 0; l < b->nu; ++l) {
                 b->dz[l] = base[l] - X[b->nx + l];
             }
         }
         z_free_response(b, cur, NULL, b->z_applied ? b->dz : NULL);
+        if (b->incremental) { /* the stage states' input part against u(k-1) of the hard bounds */
+            add_input_part(b, b->dz);
+        }
         soft.nz = b->nz;
         soft.nlo = b->nlo;
         soft.nhi = b->nhi;
         soft.zlo = b->zlo;
         soft.zhi = b->zhi;
         soft.Cz = b->Cz;
+        soft.Dz = b->has_dz ? b->Dz : NULL;
         soft.z_min = b->z_min;
         soft.z_max = b->z_max;
         soft.rho = b->rho;
@@ -632,6 +664,9 @@ static void sides(gpcgen_bounds *b, const gpcgen_bounds_model *cur, const gpcgen
         /* free response of z: x_{i+1} = A x_i (+ B u(k-1)) + e from the estimate, z = Cz x */
         int i, a;
         z_free_response(b, cur, X, inc ? (b->z_applied ? base : X + nx) : NULL);
+        if (inc) { /* Dz u(k-1) of u(k+i) = u(k-1) + du(k) + ... + du(k+i) */
+            add_input_part(b, base);
+        }
         for (i = 0; i < steps; ++i) {
             const gpcgen_real *f = b->fz + (size_t)(N0 + i) * nz;
             for (a = 0; a < b->nlo; ++a) {

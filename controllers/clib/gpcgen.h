@@ -256,10 +256,13 @@ typedef struct {
     const gpcgen_real *u_out_min, *u_out_max;
     int qp_max_iter;                /* cap on the active-set changes (condensed) or the
                                        interior-point iterations (riccati) of one step, >= 1 */
-    /* Soft bounds on z = Cz X over the steps k+N0+1..k+N (dims.nz outputs): z_min - s_lo <= z <=
-     * z_max + s_hi, s >= 0, one slack per output and side shared over the horizon, penalised by
-     * soft_weight s + soft_weight / (100 scale) s^2 (an exact penalty, docs/solvers.md). */
+    /* Soft bounds on z(k+j) = Cz X(k+j) + Dz u(k+j-1) over the steps j = N0+1..N (dims.nz
+     * outputs; u(k+j-1) the input held over the sample into step j, as the hard input bounds see
+     * it): z_min - s_lo <= z <= z_max + s_hi, s >= 0, one slack per output and side shared over
+     * the horizon, penalised by soft_weight s + soft_weight / (100 scale) s^2 (an exact penalty,
+     * docs/solvers.md). */
     const gpcgen_real *Cz;          /* nz x nx; NULL: C (then nz = ny) */
+    const gpcgen_real *Dz;          /* nz x nu; NULL: none (z = Cz X) */
     const gpcgen_real *z_min;       /* nz or NULL; +-inf entries: no bound */
     const gpcgen_real *z_max;       /* nz or NULL; +-inf entries: no bound */
     const gpcgen_real *soft_weight; /* nz, > 0; NULL: 1e6 each */

@@ -250,11 +250,16 @@ typedef struct {
     int nz, nlo, nhi;                 /* outputs; finite z_min, z_max entries (ns = nlo + nhi) */
     const int *zlo, *zhi;             /* nlo, nhi: the outputs of the lower, upper slacks */
     const gpcgen_real *Cz;            /* nz x nx */
+    const gpcgen_real *Dz;            /* nz x nu on the stage state's u(k+j-1), or NULL */
     const gpcgen_real *z_min, *z_max; /* nz */
     const gpcgen_real *rho, *cslack;  /* ns: the penalty rows and their targets */
     const gpcgen_real *off;           /* N nz: offset of z(k+j) in row j - 1 (the affine term's
                                          free response) */
 } gpcgen_ipm_soft;
+
+/* The coefficient of the stage state's entry c (x(k+j) for c < nx, then u(k+j-1)) in soft
+ * output l's z: Cz[l, c], then Dz[l, c - nx] (zero without Dz). */
+gpcgen_real gpcgen_ipm_zcoef(const gpcgen_ipm_soft *sf, int l, int c, int nx);
 
 typedef struct {
     int nx, nu, ny, N, Nu, N0, incremental;
@@ -419,6 +424,8 @@ typedef struct {
     int nz, ns, nlo, nhi, nv, mq;
     int *zlo, *zhi;             /* nz each */
     gpcgen_real *Cz;            /* nz x nx */
+    gpcgen_real *Dz;            /* nz x nu: z's input part (zero without settings.Dz) */
+    int has_dz;                 /* settings.Dz given */
     gpcgen_real *z_min, *z_max; /* nz */
     gpcgen_real *rho, *cslack;  /* 2 nz: sqrt(w / s_ref) and -w / (2 rho) */
     gpcgen_real *Tz, *Tzn, *Hz, *Sz; /* nz x nx twice, N nz x nu, nz x nu: Markov parameters of z */

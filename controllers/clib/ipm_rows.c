@@ -48,7 +48,8 @@ static void merge_rows(gpcgen_ipm *ip, int from)
 
 /* The rows, stage by stage (the order of the numpy twin's stage constraints): for j < Nu and each
  * input l, du (upper then lower side), then u, finite sides only; for N0 < j <= N the soft rows,
- * -Cz_l x - s_lo <= off - z_min per lower slack, then Cz_l x - s_hi <= z_max - off per upper one;
+ * -z_l - s_lo <= off - z_min per lower slack, then z_l - s_hi <= z_max - off per upper one
+ * (z_l = Cz_l x + Dz_l u over the stage state);
  * at stage 0 -s <= 0 per slack. side sd: +1 g = e, -1 g = -e; cb: the coefficient (0, +1, -1,
  * before the side) of the stage state's u(k+j-1)[l]. Then the merged rows, one per hard bound with
  * a finite side, and the profiles of the arrays; the bounds, the estimate X (its u part for the
@@ -155,6 +156,14 @@ void gpcgen_ipm_state_inputs(const gpcgen_ipm *ip, const gpcgen_real *v, const g
     }
 }
 
+gpcgen_real gpcgen_ipm_zcoef(const gpcgen_ipm_soft *sf, int l, int c, int nx)
+{
+    if (c < nx) {
+        return sf->Cz[l + (size_t)c * sf->nz];
+    }
+    return sf->Dz != NULL ? sf->Dz[l + (size_t)(c - nx) * sf->nz] : GG_R(0.0);
+}
+
 /* G [v; xu; xs; s] row by row into out (xs: (N + 1) n stage states, s: the slacks) */
 void gpcgen_ipm_values(const gpcgen_ipm *ip, const gpcgen_real *v, const gpcgen_real *xu, const gpcgen_real *xs,
                    const gpcgen_real *s, gpcgen_real *out)
@@ -168,13 +177,14 @@ void gpcgen_ipm_values(const gpcgen_ipm *ip, const gpcgen_real *v, const gpcgen_
                 g += (gpcgen_real)ip->cb[i] * xu[k];
             }
             out[i] = ip->sd[i] * g;
-        } else if (ip->ck[i] == 1) { /* sd Cz_l x_j - s_a */
+        } else if (ip->ck[i] == 1) { /* sd (Cz_l x_j + Dz_l u_j) - s_a over the stage state */
             const gpcgen_ipm_soft *sf = ip->soft;
             const gpcgen_real *x = xs + (size_t)ip->cj[i] * ip->n;
+            const int nc = sf->Dz != NULL ? ip->n : ip->nx;
             gpcgen_real g = GG_R(0.0);
             int c;
-            for (c = 0; c < ip->nx; ++c) {
-                g += sf->Cz[ip->cl[i] + (size_t)c * sf->nz] * x[c];
+            for (c = 0; c < nc; ++c) {
+                g += gpcgen_ipm_zcoef(sf, ip->cl[i], c, ip->nx) * x[c];
             }
             out[i] = ip->sd[i] * g - s[ip->ca[i]];
         } else {

@@ -3,7 +3,7 @@
  * section 5).
  *
  * Soft output bounds (ns > 0 slacks, one per output and side shared over the horizon): the rows
- * z_min - s_lo <= Cz x(k+j) + off_j <= z_max + s_hi at N0 < j <= N and s >= 0 at stage 0, and the
+ * z_min - s_lo <= Cz x(k+j) + Dz u(k+j-1) + off_j <= z_max + s_hi at N0 < j <= N and s >= 0 at stage 0, and the
  * penalty rows rho s (target cslack) at stage 0. The slacks are constant states in front of the
  * stage state, and every one of the N stages gets an array of its own each iteration (the z rows
  * live beyond Nu too), columns [v_j | s | x | u] (gpcgen_ipm_factor_soft): at stage 0, with x(k)
@@ -38,6 +38,7 @@ void gpcgen_ipm_factor_soft(gpcgen_ipm *ip, const gpcgen_ric *r)
     const int nx = ip->nx, nu = ip->nu, ny = ip->ny, n = ip->n, N = ip->N, Nu = ip->Nu, N0 = ip->N0;
     const int ns = ip->ns, rs = ip->rs, cs = ip->cs, ps = ip->ps, rt = ip->rt;
     const gpcgen_ipm_soft *sf = ip->soft;
+    const int nzc = sf->Dz != NULL ? n : nx; /* the stage state's columns of z: x, and u with Dz */
     const size_t size = (size_t)rs * (size_t)cs;
     gpcgen_real *Pxu = ip->P + (size_t)ns * ps;
     int pr, tri, j, i, c;
@@ -46,8 +47,8 @@ void gpcgen_ipm_factor_soft(gpcgen_ipm *ip, const gpcgen_ric *r)
     for (i = ip->first[N]; i < ip->first[N + 1]; ++i) { /* the z rows of stage N */
         const int q = ip->ca[i];
         ip->P[q + (size_t)q * ps] = -ip->sq[i];
-        for (c = 0; c < nx; ++c) {
-            Pxu[q + (size_t)c * ps] = ip->sq[i] * ip->sd[i] * sf->Cz[ip->cl[i] + (size_t)c * sf->nz];
+        for (c = 0; c < nzc; ++c) {
+            Pxu[q + (size_t)c * ps] = ip->sq[i] * ip->sd[i] * gpcgen_ipm_zcoef(sf, ip->cl[i], c, nx);
         }
     }
     gpcgen_la_gemm(ny, n, ny, r->Qy, ny, r->Cs, ny, Pxu + ns, ps, 0);
@@ -93,8 +94,8 @@ void gpcgen_ipm_factor_soft(gpcgen_ipm *ip, const gpcgen_ric *r)
                 if (ip->ck[i] == 1) {
                     const int q = ip->ca[i];
                     Wj[rC + q + off[r0 + q]] = -ip->sq[i];
-                    for (c = 0; c < nx; ++c) {
-                        Wj[rC + q + off[r0 + ns + c]] = ip->sq[i] * ip->sd[i] * sf->Cz[ip->cl[i] + (size_t)c * sf->nz];
+                    for (c = 0; c < nzc; ++c) {
+                        Wj[rC + q + off[r0 + ns + c]] = ip->sq[i] * ip->sd[i] * gpcgen_ipm_zcoef(sf, ip->cl[i], c, nx);
                     }
                 }
             }
@@ -231,6 +232,7 @@ gpcgen_real gpcgen_ipm_soft_forces(gpcgen_ipm *ip, const gpcgen_ric *r)
 {
     const int nx = ip->nx, nu = ip->nu, n = ip->n, N = ip->N, Nu = ip->Nu, ns = ip->ns;
     const gpcgen_ipm_soft *sf = ip->soft;
+    const int nzc = sf->Dz != NULL ? n : nx; /* the stage state's columns of z */
     gpcgen_real big = GG_R(0.0), *t;
     int j, i, a, b;
     for (a = 0; a < ns; ++a) {
@@ -261,7 +263,7 @@ gpcgen_real gpcgen_ipm_soft_forces(gpcgen_ipm *ip, const gpcgen_ric *r)
         } else {
             memset(ip->mun, 0, (size_t)n * sizeof(gpcgen_real));
         }
-        memset(ip->tmp, 0, (size_t)nx * sizeof(gpcgen_real)); /* |G_j|^T lambda_j over x */
+        memset(ip->tmp, 0, (size_t)nzc * sizeof(gpcgen_real)); /* |G_j|^T lambda_j over x (u) */
         for (i = ip->first[j]; i < ip->first[j + 1]; ++i) {
             if (ip->ck[i] == 0) {
                 continue;
@@ -270,14 +272,14 @@ gpcgen_real gpcgen_ipm_soft_forces(gpcgen_ipm *ip, const gpcgen_ric *r)
             big = maxr(big, GG_FABS(ip->lam[i])); /* its slack column: one row per stage */
             if (ip->ck[i] == 1) {
                 const gpcgen_real f = ip->sd[i] * ip->lam[i];
-                for (a = 0; a < nx; ++a) {
-                    const gpcgen_real cz = sf->Cz[ip->cl[i] + (size_t)a * sf->nz];
+                for (a = 0; a < nzc; ++a) {
+                    const gpcgen_real cz = gpcgen_ipm_zcoef(sf, ip->cl[i], a, nx);
                     ip->mun[a] += f * cz;
                     ip->tmp[a] += GG_FABS(cz) * GG_FABS(ip->lam[i]);
                 }
             }
         }
-        for (a = 0; a < nx; ++a) {
+        for (a = 0; a < nzc; ++a) {
             big = maxr(big, ip->tmp[a]);
         }
         t = ip->mu;

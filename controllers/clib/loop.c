@@ -248,7 +248,7 @@ void gpcgen_default_settings(gpcgen_settings *s)
     s->clock_data = NULL;
     s->u_min = s->u_max = s->du_min = s->du_max = s->u_out_min = s->u_out_max = NULL;
     s->qp_max_iter = 1000;
-    s->Cz = s->z_min = s->z_max = s->soft_weight = NULL;
+    s->Cz = s->Dz = s->z_min = s->z_max = s->soft_weight = NULL;
     s->z_applied = 0;
 }
 

@@ -20,10 +20,9 @@
  *   samples, Ts, N, Nu, N0, incremental, observer (0 predictor, 1 corrector-predictor),
  *   kalman_sweeps, kalman_max_iter, kalman_tol, rank_rtol, preview (1 1 scalars); profile
  *   (optional 1 1 scalar, default 1: 0 leaves the phase clock off, TIMES then holds totals only);
- *   C (ny x nx), Qy, Qu, Sq, Sr, G (optional), x0 (optional, nxp x 1), u0 (optional),
- *   S0 (optional, nxp x nxp: the initial covariance factor, gpcgen_settings.S0);
- *   plant_x0 (npx x 1), plant_C (ny x npx);
- *   w ((samples + N) x ny): the setpoint at each sample;
+ *   C (ny x nx), Qy, Qu, Sq, Sr, G (optional), x0 (optional, nxp x 1), u0 (optional), S0 (optional,
+ *   nxp x nxp: the initial covariance factor, gpcgen_settings.S0); plant_x0 (npx x 1), plant_C
+ *   (ny x npx); w ((samples + N) x ny): the setpoint at each sample;
  *   noise (samples x ny, optional): measurement noise added to y(k); or noise_std (ny x 1) and
  *   noise_seed (1 x 1): normal noise from the generator below;
  *   dist_input (n x (1 + nu)), dist_output (n x (1 + ny)), optional: rows [k_start, value..],
@@ -543,14 +542,15 @@ static int read_bounds(run *r)
     if (eb != NULL) {
         r->dims.solver = (gpcgen_solver)(int)eb->v[0];
     }
-    ez = find(cfg, "z_min") != NULL ? find(cfg, "z_min") : find(cfg, "z_max"); /* soft: nz x 1; Cz nz x nx */
+    ez = find(cfg, "z_min") != NULL ? find(cfg, "z_min") : find(cfg, "z_max"); /* nz x 1; Cz, Dz nz x nx, nu */
     if (ez != NULL) {
         const int nz = ez->rows;
-        const entry *ecz = need(cfg, "Cz", nz, r->nx, 1);
-        if (find(cfg, "Cz") != NULL && ecz == NULL) {
+        const entry *ecz = need(cfg, "Cz", nz, r->nx, 1), *edz = need(cfg, "Dz", nz, r->nu, 1);
+        if ((find(cfg, "Cz") != NULL && ecz == NULL) || (find(cfg, "Dz") != NULL && edz == NULL)) {
             return 1;
         }
         set->Cz = ecz != NULL ? ecz->r : NULL;
+        set->Dz = edz != NULL ? edz->r : NULL;
         r->dims.nz = nz;
         r->dims.constrained = 1;
         /* read like the hard bounds above: an entry present but of the wrong size fails */

@@ -270,8 +270,9 @@ def harness_config(model: ModelSpec, settings: LoopSettings, *, samples: int, W,
         for k in ("z_min", "z_max", "soft_weight"):
             if getattr(s, k) is not None:
                 out[k] = np.broadcast_to(np.asarray(getattr(s, k), dtype=float), (nz,)).reshape(-1, 1)
-        if s.Cz is not None:
-            out["Cz"] = np.array(s.Cz, dtype=float)
+        for k in ("Cz", "Dz"):
+            if getattr(s, k) is not None:
+                out[k] = np.array(getattr(s, k), dtype=float)
         if s.z_applied:  # gpcgen_settings.z_applied
             out["z_applied"] = np.array([[1.0]])
     if noise is not None:

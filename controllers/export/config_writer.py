@@ -117,7 +117,8 @@ def controller_config(case: ExportCase, memsize: int, S0: np.ndarray | None = No
         matrices.append((key, None if v is None else np.asarray(v, dtype=float).reshape(-1, 1),
                          f"hard bound {what} (nu; +-HUGE_VAL: none)"))
     if s.soft:
-        matrices.append(("Cz", s.Cz, "soft-bounded outputs z = Cz X (nz x nx)"))
+        matrices.append(("Cz", s.Cz, "soft-bounded outputs z = Cz X + Dz u (nz x nx)"))
+        matrices.append(("Dz", s.Dz, "input part of the soft-bounded outputs (nz x nu)"))
         for key in ("z_min", "z_max", "soft_weight"):
             v = getattr(s, key)
             matrices.append((key, None if v is None else

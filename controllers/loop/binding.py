@@ -14,8 +14,9 @@ from pathlib import Path
 
 import numpy as np
 
-from controllers.loop.model import (LOOP_SOLVERS, OBSERVERS, LoopError, LoopSettings, ModelSpec, check_soft,
+from controllers.loop.model import (LOOP_SOLVERS, OBSERVERS, LoopError, LoopSettings, ModelSpec,
                                     step_arguments)
+from controllers.loop.soft import check_soft
 
 __all__ = ["STATUS_NAMES", "WARN_QP_NOT_SOLVED", "CLibrary", "CLoop"]
 
@@ -36,7 +37,7 @@ WARN_QP_NOT_SOLVED = STATUS_NAMES.index("GPCGEN_WARN_QP_NOT_SOLVED")
 #: The bound settings of ``gpcgen_settings``, in order.
 BOUNDS = ("u_min", "u_max", "du_min", "du_max", "u_out_min", "u_out_max")
 #: The soft output bound settings, in order.
-SOFT = ("Cz", "z_min", "z_max", "soft_weight")
+SOFT = ("Cz", "Dz", "z_min", "z_max", "soft_weight")
 
 
 _c_double_p = ctypes.POINTER(ctypes.c_double)
