@@ -24,6 +24,7 @@ from modelgen import description as _description
 from modelgen.description import RobotDescription
 from modelgen.derivation import coordinate_names, derive
 from modelgen.discretize import zoh_function
+from modelgen.equations import equations as _equations
 from modelgen.errors import GpcgenError
 from modelgen.linearize import DEFAULT_THRESHOLD, FORMS
 
@@ -97,6 +98,24 @@ class RobotModel:
         if item in functions:
             return functions[item]
         raise AttributeError(item)
+
+    def equations(self, name=None, symbols=None, format: str = "text", **options):  # noqa: A002
+        """The model's equations in the robot's own symbols (:func:`modelgen.equations.equations`).
+
+        Parameters
+        ----------
+        name : str or list of str or None
+            Quantities of :data:`modelgen.equations.QUANTITIES` (``"mass_matrix"``, ...); None for the
+            building blocks :data:`modelgen.equations.DEFAULT_WHAT`.
+        symbols : str or list of str or None
+            Parameters to keep symbolic (``"mass,length"``, ``"m_1p"``, ``"all"``).
+        format : {"text", "markdown", "latex", "python", "structured"}
+            A printed form (str), or the structured form (:class:`modelgen.equations.Equations`).
+        **options
+            ``max_lines``, ``standalone`` of the printed forms.
+        """
+        return _equations(self.description, name, symbols=symbols, format=format, form=self.form,
+                          threshold=self.threshold, **options)
 
     @property
     def nx(self) -> int:
