@@ -138,7 +138,8 @@ def _gain_bound(tol: float, rho: float, sigma: float, n: int, noise: float = EPS
     gain's change per update; steady_state's docstring). Rounding (or a perturbation of relative
     size ``noise`` per update) is damped at the same rate and amplified by how weakly the output
     sees the weakest observable mode: ``n noise / ((1 - r) sigma)``. Measured against this
-    estimate (without SAFETY) on the 18 cases: 0.03 to 0.9 of it.
+    estimate (without SAFETY) on the 18 cases at kalman_tol 1e-12 and 1e-9, numpy and C: 0.008 to
+    1.4 of it, so SAFETY leaves a margin of 7 at least.
     """
     r = rho**2
     return SAFETY * (tol * r / (1 - r) + n * noise / ((1 - r) * sigma))
