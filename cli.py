@@ -96,47 +96,57 @@ def models_cmd() -> None:
 
 @main.command("inspect")
 @click.argument("robot")
-@click.option("--json", "as_json", is_flag=True, help="Print everything as JSON.")
+@click.option("--json", "as_json", is_flag=True, help="Print everything as JSON (with --symbolic: the structured form).")
 @click.option("--at", "at", metavar="x,y[,phi]", default=None,
               help="Pose (m, m[, rad]) at which to evaluate M, R, Ac, Bc; the home pose by default.")
 @click.option("--no-model", is_flag=True, help="Show only the description; do not build the model.")
+@click.option("--symbolic", is_flag=True, help="The model's equations in the robot's symbols (docs/equations.md).")
+@click.option("--what", metavar="NAME[,NAME...]", default=None,
+              help="--symbolic: the quantities to print (default: the model's building blocks).")
+@click.option("--format", "fmt", type=click.Choice(["text", "markdown", "latex", "python"]), default=None,
+              help="--symbolic: the printed form (default: text).")
+@click.option("--symbols", metavar="NAME[,NAME...]", default=None,
+              help="--symbolic: parameters kept symbolic, by group (mass, inertia, length, com, base, attach, "
+                   "gravity, drive), by name (m_1p) or all.")
+@click.option("--out", type=click.Path(dir_okay=False), default=None,
+              help="--symbolic: write the equations to this file instead of printing them.")
+@click.option("--standalone", is_flag=True, help="--symbolic --format latex --out: a whole LaTeX document.")
+@click.option("--figures", type=click.Path(file_okay=False), default=None,
+              help="--symbolic: write the outputs' sparsity and dependency PNGs into this folder.")
 @user_errors
-def inspect_cmd(robot: str, as_json: bool, at: str | None, no_model: bool) -> None:
+def inspect_cmd(robot: str, as_json: bool, at: str | None, no_model: bool, symbolic: bool, **options) -> None:
     """Show a robot: ROBOT is a shipped robot's name or a robot file.
 
     Prints the description (coordinates, arms, drives, home pose) and, unless --no-model, the
     model's dimensions, expression and work sizes, and the numeric M, R, R^T T, Ac, Bc at a pose.
+    With --symbolic, the model's equations instead: positions, constraints, M(s), R(x), Mr, the
+    drives, Ac(X), Bc, ... as named intermediate quantities and entries, each with its operations.
     """
-    import json
-
     from modelgen.description import load_description
-    from modelgen.inspection import describe, description_lines, model_lines
+    from modelgen.inspection import inspect_lines, parse_pose
 
+    if symbolic:
+        if at is not None or no_model:
+            raise click.UsageError("--symbolic prints the equations, not values: it takes neither --at nor --no-model")
+        from modelgen.equations_report import symbolic_inspection
+
+        for line in symbolic_inspection(robot, as_json=as_json, **options):
+            click.echo(line)
+        return
+    given = [name for name, value in options.items() if value not in (None, False)]
+    if given:
+        raise click.UsageError(f"--{given[0].replace('fmt', 'format')} belongs to --symbolic; give --symbolic too")
     if no_model and at is not None:
         raise click.UsageError("--at evaluates the model at a pose; it cannot be combined with --no-model")
     desc = load_description(robot)
-    info = describe(desc)
-    model_part = None
-    if not no_model:
-        from modelgen.inspection import model_info, parse_pose
-        from modelgen.model import build
-
-        model = build(desc)
-        pose = None
-        if at is not None:
-            try:
-                pose = parse_pose(at, desc.dof)
-            except ValueError as exc:
-                raise click.BadParameter(str(exc).removeprefix("--at: "), param_hint="--at") from None
-        model_part = model_info(model, pose)
-    if as_json:
-        click.echo(json.dumps(info if model_part is None else {**info, **model_part}, indent=2))
-        return
-    for line in description_lines(info):
+    pose = None
+    if at is not None:
+        try:
+            pose = parse_pose(at, desc.dof)
+        except ValueError as exc:
+            raise click.BadParameter(str(exc).removeprefix("--at: "), param_hint="--at") from None
+    for line in inspect_lines(desc, as_json, not no_model, pose):
         click.echo(line)
-    if model_part is not None:
-        for line in model_lines(model_part):
-            click.echo(line)
 
 
 @main.command("generate")
@@ -207,7 +217,6 @@ def generate_cmd(robots: tuple[str, ...], all_robots: bool, out: pathlib.Path | 
         sys.exit(1)
 
 
-# Units of the description's numbers, for the text form of ``inspect``.
 # ---------------------------------------------------------------------------------------------
 # closed-loop scenarios (controllers.experiments)
 # ---------------------------------------------------------------------------------------------
@@ -525,42 +534,9 @@ def _bench_controller_c(json_file: str | None, quick: bool, which: str = "all", 
     """The constrained rows of platform-4rrr (N = 10 / Nu = 5, N = 20 / Nu = 19) with DAQP and OSQP, the long
     horizons of platform-4rrr (N up to 200, per solver, with acados), then gpcgen_step on every shipped
     robot (mechanical and global model), N = 10, 20, 40, Nu = N-1 and 5."""
-    from controllers.bench.compiled_loop import format_c_rows, rows_as_dicts, run_c_benchmarks
-    from controllers.bench.qp_peers import format_qp_rows, qp_as_dict, run_qp_benchmarks
+    from controllers.bench.controller_c import run_rows
 
-    def progress(r):
-        click.echo(f"  {r.robot} {r.kind} N={r.N} Nu={r.Nu}: median {r.median_us:.1f} us", err=True)
-
-    def qp_progress(r):
-        click.echo(f"  platform-4rrr global N={r.N} Nu={r.Nu} {r.case}: median {r.median_us:.1f} us", err=True)
-
-    payload = {"backend": "c", "quick": quick}
-    if which in ("all", "constrained"):
-        click.echo("backend c, constrained: platform-4rrr with bounds, against DAQP and OSQP ...", err=True)
-        qp = run_qp_benchmarks(quick=quick, progress=qp_progress)
-        click.echo("backend c, constrained GPC (platform-4rrr, global model; bounds on the voltages and their increments)")
-        click.echo(format_qp_rows(qp))
-        payload["constrained"] = qp_as_dict(qp)
-        if which == "all":
-            click.echo("")
-    if which in ("all", "horizons"):
-        from controllers.bench.horizons import run_horizon_benchmarks
-        from controllers.bench.horizon_report import format_horizon, horizon_as_dict
-
-        click.echo("backend c, long horizons: platform-4rrr per solver, against acados ...", err=True)
-        hb = run_horizon_benchmarks(quick=quick, horizons=horizons, acados=acados,
-                                    progress=lambda msg: click.echo(msg, err=True))
-        click.echo("backend c, long horizons (platform-4rrr, global model; per solver, without and with bounds)")
-        click.echo(format_horizon(hb))
-        payload["horizons"] = horizon_as_dict(hb)
-        if which == "all":
-            click.echo("")
-    if which in ("all", "unconstrained"):  # the same print-a-table steps as the constrained rows above
-        click.echo("backend c (compiled loop, -O2); building and timing, this takes a few minutes ...", err=True)
-        rows = run_c_benchmarks(quick=quick, progress=progress)
-        click.echo("backend c (compiled GPC + square-root Kalman loop, incremental, corrector-predictor, 1 kHz)")
-        click.echo(format_c_rows(rows))
-        payload["rows"] = rows_as_dicts(rows)
+    payload = run_rows(quick, which, acados, horizons, echo=click.echo, progress=_progress)
     if json_file:
         from controllers.engine.output import write_json
 
