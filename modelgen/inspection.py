@@ -8,7 +8,7 @@ import numpy as np
 
 from modelgen.description import Link, RobotDescription
 from modelgen.geometry import arm_reach
-from modelgen.model import FUNCTION_NAMES, RobotModel
+from modelgen.model import FUNCTION_NAMES, RobotModel, build
 
 
 def parse_pose(text: str, dof: int) -> np.ndarray:
@@ -72,6 +72,18 @@ def model_info(model: RobotModel, pose=None) -> dict:
             "global_c": np.asarray(cg, dtype=float).ravel().tolist(),
         },
     }
+
+
+def inspect_lines(desc: RobotDescription, as_json: bool = False, with_model: bool = True, pose=None) -> list[str]:
+    """What ``gpcgen inspect`` prints: the description and, ``with_model``, the model at ``pose`` (home
+    by default), as text lines or as one JSON document."""
+    import json
+
+    info = describe(desc)
+    part = model_info(build(desc), pose) if with_model else None
+    if as_json:
+        return [json.dumps(info if part is None else {**info, **part}, indent=2)]
+    return description_lines(info) + (model_lines(part) if part is not None else [])
 
 
 def describe(desc: RobotDescription) -> dict[str, Any]:
