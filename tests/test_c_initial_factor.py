@@ -152,8 +152,8 @@ def test_initial_factor_is_the_steady_state(lti):
     Q, R = G @ Sq @ Sq.T @ G.T, Sr @ Sr.T
     P = scipy.linalg.solve_discrete_are(Ap.T, Cp.T, Q, R)
     Sigma = P - P @ Cp.T @ np.linalg.solve(Cp @ P @ Cp.T + R, Cp @ P)
-    # the iteration stops when ||dS|| <= tol ||S||; the error left is about tol rho^2 / (1 - rho^2)
-    # relative (controllers.estimation.kalman.steady_state), rho the spectral radius of the estimator's
+    # the iteration stops when the gain changes by <= tol relative; the error left is about
+    # tol rho^2 / (1 - rho^2) relative (controllers.estimation.kalman.steady_state), rho the spectral radius of the estimator's
     # closed loop (0.47 here), doubled from S to S S^T, and at least tol; times 10 for the DARE
     # solver's own rounding: 2e-11, where 1.6e-13 is measured
     rho = np.max(np.abs(np.linalg.eigvals(Ap - Ap @ loop.filter_gain @ Cp)))

@@ -287,18 +287,13 @@ def steady_state(A, C, Sq, Sr, G=None, S0=None, tol: float = 1e-12, max_iter: in
     of the state that ``C`` sees (the part that enters the gain), so the gain returned is within
     about ``tol r / (1 - r)`` of the steady-state gain, relative in the Frobenius norm.
 
-    Why the test does not hang on rounding: the gain is ``Kb Re^-1`` from a backward-stable QR,
-    so its rounding is a few epsilons of its size (3e-16 measured on the shipped robots) however
-    long the iteration runs, far below any usable ``tol`` (the default is 4500 epsilons), and the
-    stop is decided by the geometric decay of the change, which rounding shifts by about one
-    part in 1e4 of its size at ``tol = 1e-12``. The factor ``S`` is not a usable test: it also
-    carries the covariance of modes that ``C`` does not see and nothing damps (an integrator of
-    the augmented robot model that moves no output), where rounding accumulates as a random walk,
-    so its relative change can stay near 1e-8 after the gain has converged to rounding.
+    Why the test does not hang on rounding: the gain's own rounding stays at a few epsilons of
+    it (3e-16 measured on the shipped robots), far below any usable ``tol``, while the factor also
+    carries the covariance of modes ``C`` does not see and nothing damps, where rounding
+    accumulates as a random walk (docs/conventions.md section 8).
 
     A small ``max_iter`` with ``S0`` the previous sample's ``S`` is the iteration "spread in time"
-    of a time-varying model (paper 000, Fig 5 note and conclusions): a few sweeps per sample, the
-    result reported as not converged rather than raised.
+    (paper 000, Fig 5 note): a few sweeps per sample, reported as not converged rather than raised.
 
     Parameters
     ----------
@@ -380,11 +375,8 @@ def _gain_test(kfg: np.ndarray, previous: np.ndarray | None, tol: float) -> tupl
 
 
 def _iterate(A, C, G, Sq, Sr, S, tol: float, max_iter: int):
-    """The updates of :func:`steady_state` from ``S``: ``(iterations, converged, change, kfg, Re, Kb, S)``.
-
-    The same loop as the compiled library's (``controllers/clib/loop_kalman.c``): after each update
-    the factor's finiteness, then its gain and the test against the previous update's gain.
-    """
+    """The updates of :func:`steady_state` from ``S``: ``(iterations, converged, change, kfg, Re, Kb, S)``,
+    in the order of ``controllers/clib/loop_kalman.c``: the factor's finiteness, the gain, the test."""
     converged, change, previous = False, np.inf, None
     for iterations in range(1, max_iter + 1):
         try:
