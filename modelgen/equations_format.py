@@ -144,7 +144,7 @@ def latex_symbol(name: str) -> str:
         return f"{head}_{{{sub}{m[2]}}}"
     m = re.fullmatch(r"(\w+?)_(\d+)_(\d+)", name)
     if m:
-        return f"{{{latex_output(m[1])}}}_{{{m[2]},{m[3]}}}"
+        return _indexed(latex_output(m[1]), f"{m[2]},{m[3]}")
     head, sep, tail = name.partition("_")
     if not sep:
         return name if len(name) == 1 else rf"\mathrm{{{name}}}"
@@ -164,12 +164,16 @@ def latex_output(name: str) -> str:
 
 
 def latex_entry(output: str, row: int, col: int, shape) -> str:
-    """LaTeX of an entry: ``M_{1,2}``, ``{A_c}_{3,4}``, ``f_{3}`` of a column, the name of a 1 x 1."""
+    """LaTeX of an entry: ``M_{1,2}``, ``(A_c)_{3,4}``, ``f_{3}`` of a column, the name of a 1 x 1."""
     base = latex_output(output)
     if tuple(shape) == (1, 1):
         return base
-    index = f"{row}" if shape[1] == 1 else f"{row},{col}"
-    return f"{{{base}}}_{{{index}}}" if "_" in base or "^" in base else f"{base}_{{{index}}}"
+    return _indexed(base, f"{row}" if shape[1] == 1 else f"{row},{col}")
+
+
+def _indexed(base: str, index: str) -> str:
+    """``M_{1,2}``; a name with a sub- or superscript of its own in parentheses, ``(A_c)_{1,2}``."""
+    return rf"\left({base}\right)_{{{index}}}" if "_" in base or "^" in base else f"{base}_{{{index}}}"
 
 
 def latex_expr(tree, entry_latex) -> str:
