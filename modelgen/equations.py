@@ -147,9 +147,7 @@ def quantity(desc: RobotDescription, name: str, symbols=None, form: str = "diffe
 
 def _quantities(desc, names, symbols, form, threshold) -> list[Equations]:
     """The structured forms of ``names``, from one derivation."""
-    parameters = resolve_symbols(desc, symbols)
-    sym_desc, params = symbolic_description(desc, parameters)
-    derivation = derive(sym_desc, form=form, threshold=threshold)
+    sym_desc, params, derivation = _derived(desc, symbols, form, threshold)
     out = []
     for name in names:
         inputs, outputs, definitions = _parts(sym_desc, derivation, name)
@@ -169,12 +167,17 @@ def quantity_function(desc: RobotDescription, name: str, symbols=None, form: str
                       threshold: float = DEFAULT_THRESHOLD) -> ca.Function:
     """The CasADi Function of quantity ``name``: its arguments, then (with ``symbols``) the vector of
     the parameters kept symbolic in :func:`modelgen.parameters.resolve_symbols` order."""
-    parameters = resolve_symbols(desc, symbols)
-    sym_desc, params = symbolic_description(desc, parameters)
-    derivation = derive(sym_desc, form=form, threshold=threshold)
+    sym_desc, params, derivation = _derived(desc, symbols, form, threshold)
     inputs, outputs, _ = _parts(sym_desc, derivation, resolve_what(name)[0])
     args = [expr for _, expr, _ in inputs] + ([ca.vertcat(*params.values())] if params else [])
     return ca.Function(name, args, [ca.densify(ca.SX(e)) for _, e in outputs])
+
+
+def _derived(desc, symbols, form, threshold):
+    """The description with the parameters ``symbols`` asks for as SX symbols, those symbols by name,
+    and its derivation."""
+    sym_desc, params = symbolic_description(desc, resolve_symbols(desc, symbols))
+    return sym_desc, params, derive(sym_desc, form=form, threshold=threshold)
 
 
 def _parts(desc, d, name):

@@ -73,23 +73,37 @@ def py_expr(tree, entry_name) -> str:
     return _py(tree, entry_name)[0]
 
 
-def _py(t, entry_name):  # noqa: C901 - one case per operation
+def _walk(t, entry_name, number, symbol, paren, compose):
+    """Print tree ``t`` bottom-up as ``(text, precedence)``: the leaves here, each operation by ``compose``.
+
+    ``number`` and ``symbol`` spell a number and a name, ``paren`` wraps a text in parentheses, and
+    ``compose(op, tree, args, wrap)`` writes an operation from its printed arguments.
+    """
     op = t[0]
     if op == "num":
-        text = py_number(t[1])
+        text = number(t[1])
         return text, (_NEG if text.startswith("-") else _ATOM)
     if op in ("sym", "ref"):
-        return t[1], _ATOM
+        return symbol(t[1]), _ATOM
     if op == "entry":
         return entry_name(*t[1:]), _ATOM
-    args = [_py(c, entry_name) for c in t[1:]]
+    args = [_walk(c, entry_name, number, symbol, paren, compose) for c in t[1:]]
+    if op in ("add", "sub") and t[2][0] == "num" and t[2][1] < 0:   # a - (-b) is a + b exactly, and back
+        args[1] = (number(-t[2][1]), _ATOM)
+        op = "sub" if op == "add" else "add"
 
     def wrap(arg, level):
-        return arg[0] if arg[1] >= level else f"({arg[0]})"
+        return arg[0] if arg[1] >= level else paren(arg[0])
 
-    if op in ("add", "sub") and t[2][0] == "num" and t[2][1] < 0:   # a - (-b) is a + b exactly, and back
-        args[1] = (py_number(-t[2][1]), _ATOM)
-        op = "sub" if op == "add" else "add"
+    return compose(op, t, args, wrap)
+
+
+def _py(t, entry_name):
+    return _walk(t, entry_name, py_number, str, lambda text: f"({text})", _py_op)
+
+
+def _py_op(op, t, args, wrap):
+    """One operation in Python, from its printed arguments."""
     if op in _BINARY:
         sym, level = _BINARY[op]
         return wrap(args[0], level) + sym + wrap(args[1], level + 1), level
@@ -181,23 +195,12 @@ def latex_expr(tree, entry_latex) -> str:
     return _tex(tree, entry_latex)[0]
 
 
-def _tex(t, entry_latex):  # noqa: C901 - one case per operation
-    op = t[0]
-    if op == "num":
-        text = latex_number(t[1])
-        return text, (_NEG if text.startswith("-") else _ATOM)
-    if op in ("sym", "ref"):
-        return latex_symbol(t[1]), _ATOM
-    if op == "entry":
-        return entry_latex(*t[1:]), _ATOM
-    args = [_tex(c, entry_latex) for c in t[1:]]
+def _tex(t, entry_latex):
+    return _walk(t, entry_latex, latex_number, latex_symbol, lambda text: rf"\left({text}\right)", _tex_op)
 
-    def wrap(arg, level):
-        return arg[0] if arg[1] >= level else rf"\left({arg[0]}\right)"
 
-    if op in ("add", "sub") and t[2][0] == "num" and t[2][1] < 0:
-        args[1] = (latex_number(-t[2][1]), _ATOM)
-        op = "sub" if op == "add" else "add"
+def _tex_op(op, t, args, wrap):  # noqa: C901 - one case per operation
+    """One operation in LaTeX, from its printed arguments."""
     if op in ("add", "sub"):
         return wrap(args[0], _ADD) + (" + " if op == "add" else " - ") + wrap(args[1], _ADD + 1), _ADD
     if op == "mul":
