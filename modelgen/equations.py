@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import casadi as ca
 
-from modelgen.derivation import coordinate_names, derive
+from modelgen.derivation import SX_FUNCTIONS, coordinate_names, derive
 from modelgen.description import RobotDescription
 from modelgen.equations_graph import cut
 from modelgen.kinematics import FREE, attachment_point, column, constraints, null_space_blocks, unit
@@ -61,12 +61,6 @@ DEFAULT_WHAT = ("positions", "constraints", "constraint_jacobian", "mass_matrix"
                 "projected_mass_matrix", "drives", "input_matrix", "exact_linearization")
 #: The printed forms, and ``structured`` for :class:`Equations` itself.
 FORMATS = ("text", "markdown", "latex", "python", "structured")
-#: Quantities whose expressions are a model Function's (:data:`modelgen.derivation.SX_FUNCTIONS`).
-_FUNCTIONS = ("inverse_kinematics", "constraint_jacobian", "mass_matrix", "null_space", "input_map",
-              "gravity_force", "back_emf", "state_function", "input_matrix", "exact_linearization",
-              "forward_dynamics", "global_linearization", "global_dynamics", "energy")
-
-
 @dataclass(frozen=True)
 class Equations:
     """The structured form of one quantity's equations.
@@ -156,7 +150,7 @@ def _quantities(desc, names, symbols, form, threshold) -> list[Equations]:
         symbols_ += list(params.items())
         graph = cut(symbols_, outputs, definitions, reserved=(name,))
         out.append(Equations(
-            robot=desc.name, name=name, summary=QUANTITIES[name], function=name if name in _FUNCTIONS else None,
+            robot=desc.name, name=name, summary=QUANTITIES[name], function=name if name in SX_FUNCTIONS else None,
             inputs=tuple((a, tuple(n)) for a, n in coords), parameters=tuple(params),
             outputs=tuple((o, *ca.SX(e).shape) for o, e in outputs), lines=graph.lines, entries=graph.entries,
             operations=graph.operations, line_depends=graph.line_depends))
