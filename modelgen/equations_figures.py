@@ -80,11 +80,15 @@ def write_figures(eqs, folder) -> list[Path]:
             labels, symbols, table = dependency(eq, output)
             if not labels:
                 continue
-            fig, ax = plt.subplots(figsize=(1.5 + 0.3 * len(symbols), 1.2 + 0.22 * len(labels)))
+            fig, ax = plt.subplots(figsize=(max(3.0, 1.5 + 0.3 * len(symbols)), 1.4 + 0.22 * len(labels)))
             ax.imshow(table, cmap=ListedColormap(["white", "#08519c"]), vmin=0, vmax=1, aspect="auto")
             ax.set_xticks(range(len(symbols)), symbols, rotation=90, fontsize=7)
             ax.set_yticks(range(len(labels)), labels, fontsize=7)
-            ax.set_title(f"{eq.robot} {output}: what each entry depends on", fontsize=8)
+            ax.set_xticks(np.arange(-0.5, len(symbols)), minor=True)
+            ax.set_yticks(np.arange(-0.5, len(labels)), minor=True)
+            ax.grid(which="minor", color="white", linewidth=1)
+            ax.tick_params(which="minor", length=0)
+            ax.set_title(f"{eq.robot} {output}:\nwhat each entry depends on", fontsize=8)
             written.append(_save(plt, fig, stem.with_name(stem.name + "-dependency.png")))
     return written
 
