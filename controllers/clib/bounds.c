@@ -46,6 +46,8 @@ static void carve(gpcgen_bounds *b, gpcgen_arena *c)
             b->zhi = TAKE_I(c, nz);
             b->Cz = TAKE_D(c, nz * nx);
             b->Dz = TAKE_D(c, nz * nu);
+            b->zmap = TAKE_D(c, nu * nx);
+            b->zprobe = TAKE_D(c, nx);
             b->z_min = TAKE_D(c, nz);
             b->z_max = TAKE_D(c, nz);
             b->rho = TAKE_D(c, 2 * nz);
@@ -60,6 +62,8 @@ static void carve(gpcgen_bounds *b, gpcgen_arena *c)
     b->zhi = TAKE_I(c, nz + 1);
     b->Cz = TAKE_D(c, nz * nx);
     b->Dz = TAKE_D(c, nz * nu);
+    b->zmap = TAKE_D(c, nu * nx);
+    b->zprobe = TAKE_D(c, nx);
     b->z_min = TAKE_D(c, nz);
     b->z_max = TAKE_D(c, nz);
     b->rho = TAKE_D(c, 2 * nz);
@@ -120,40 +124,59 @@ void gpcgen_bounds_init(gpcgen_bounds *b, void *mem, int nx, int nu, int ny, int
     carve(b, &c);
 }
 
-size_t gpcgen_bounds_rows_worksize(int nu, int N, int Nu, int N0, int nz, int ipm)
+/* One preparation's rows (the interior-point method keeps its start in its own work: only the
+ * soft rows' state map); with c->base NULL only the size. */
+static void carve_rows(gpcgen_bounds_rows *rows, gpcgen_arena *c, int nx, int nu, int N, int Nu, int N0, int nz,
+                       int ipm)
 {
     const size_t n = (size_t)Nu * (size_t)nu, z = (size_t)nz, nv = n + 2 * z;
     const size_t mq = 2 * n + 2 * (size_t)(N - N0) * z + 2 * z;
-    gpcgen_arena c;
-    if (ipm) {
-        return 0; /* the interior-point method keeps its start in its own work */
+    memset(rows, 0, sizeof(*rows));
+    if (nz > 0) {
+        rows->Cz = TAKE_D(c, z * (size_t)nx);
     }
+    if (!ipm) {
+        rows->Rd = TAKE_D(c, nv * nv);
+        rows->Acon = TAKE_D(c, mq * nv);
+        rows->Mq = TAKE_D(c, mq * nv);
+        rows->working = TAKE_I(c, mq);
+    }
+}
+
+size_t gpcgen_bounds_rows_worksize(int nx, int nu, int N, int Nu, int N0, int nz, int ipm)
+{
+    gpcgen_bounds_rows rows;
+    gpcgen_arena c;
     c.base = NULL;
     c.used = 0;
-    (void)TAKE_D(&c, nv * nv);
-    (void)TAKE_D(&c, mq * nv);
-    (void)TAKE_D(&c, mq * nv);
-    (void)TAKE_I(&c, mq);
+    carve_rows(&rows, &c, nx, nu, N, Nu, N0, nz, ipm);
     return (c.used + (GG_ALIGN - 1)) & ~(size_t)(GG_ALIGN - 1);
 }
 
-void gpcgen_bounds_rows_init(gpcgen_bounds_rows *rows, void *mem, int nu, int N, int Nu, int N0, int nz,
+void gpcgen_bounds_rows_init(gpcgen_bounds_rows *rows, void *mem, int nx, int nu, int N, int Nu, int N0, int nz,
                              int ipm)
 {
-    const size_t n = (size_t)Nu * (size_t)nu, z = (size_t)nz, nv = n + 2 * z;
-    const size_t mq = 2 * n + 2 * (size_t)(N - N0) * z + 2 * z;
     gpcgen_arena c;
-    if (ipm) {
-        memset(rows, 0, sizeof(*rows));
-        return;
-    }
     c.base = (char *)mem;
     c.used = 0;
-    rows->Rd = TAKE_D(&c, nv * nv);
-    rows->Acon = TAKE_D(&c, mq * nv);
-    rows->Mq = TAKE_D(&c, mq * nv);
-    rows->working = TAKE_I(&c, mq);
-    rows->ld_ready = 0;
+    carve_rows(rows, &c, nx, nu, N, Nu, N0, nz, ipm);
+}
+
+void gpcgen_bounds_rows_cz(const gpcgen_bounds *b, gpcgen_bounds_rows *rows)
+{
+    const int nx = b->nx, nu = b->nu, nz = b->nz;
+    int l, c;
+    if (nz == 0) {
+        return;
+    }
+    memcpy(rows->Cz, b->Cz, (size_t)nz * nx * sizeof(gpcgen_real));
+    if (b->z_output_offset) {
+        for (c = 0; c < nx; ++c) {
+            for (l = 0; l < nu; ++l) {
+                rows->Cz[l + (size_t)c * nz] += b->zmap[l + (size_t)c * nu];
+            }
+        }
+    }
 }
 
 /* ---- the settings ---------------------------------------------------------------------------- */
@@ -181,7 +204,7 @@ gpcgen_status gpcgen_bounds_none(const gpcgen_settings *s)
 {
     const int any = s->u_min != NULL || s->u_max != NULL || s->du_min != NULL || s->du_max != NULL
                     || s->u_out_min != NULL || s->u_out_max != NULL;
-    const int soft = s->z_min != NULL || s->z_max != NULL || s->z_applied != 0;
+    const int soft = s->z_min != NULL || s->z_max != NULL || s->z_applied != 0 || s->z_output_offset != 0;
     return any || soft || s->Cz != NULL || s->Dz != NULL ? GPCGEN_ERR_BOUNDS : GPCGEN_OK;
 }
 
@@ -317,6 +340,10 @@ gpcgen_status gpcgen_bounds_setup(gpcgen_bounds *b, const gpcgen_settings *s, co
         return GPCGEN_ERR_SETTINGS; /* a flag, for the incremental loop's soft bounds only */
     }
     b->z_applied = s->z_applied;
+    if (s->z_output_offset != 0 && (s->z_output_offset != 1 || b->ns == 0 || b->nz < nu)) {
+        return GPCGEN_ERR_SETTINGS; /* a flag, for soft rows whose first nu are the offset's */
+    }
+    b->z_output_offset = s->z_output_offset;
     b->has_u = b->has_du = b->has_uo = 0;
     for (l = 0; l < nu; ++l) {
         const gpcgen_real a = s->u_min != NULL ? s->u_min[l] : -GG_INF;
@@ -364,14 +391,15 @@ void gpcgen_bounds_cold(const gpcgen_bounds *b, gpcgen_bounds_rows *rows)
  * and for the held last input of the absolute one, into the soft rows of Acon; Dz on the blocks
  * that make u(k+i), the input over the sample into step i + 1 (absolute: block min(i, Nu - 1);
  * incremental: blocks 0..min(i, Nu - 1), the constant Dz u(k-1) goes to the sides). */
-static void soft_rows(gpcgen_bounds *b, const gpcgen_real *Am, const gpcgen_real *Bm, gpcgen_real *A)
+static void soft_rows(gpcgen_bounds *b, const gpcgen_real *Cz, const gpcgen_real *Am, const gpcgen_real *Bm,
+                      gpcgen_real *A)
 {
     const int nx = b->nx, nu = b->nu, N = b->N, N0 = b->N0;
     const int Nu = b->Nu, nz = b->nz, n = b->n, m = b->mq, steps = N - N0;
     const int inc = b->incremental;
     gpcgen_real *T = b->Tz, *Tn = b->Tzn, *t;
     int i, j, l, o, a, q;
-    memcpy(T, b->Cz, (size_t)nz * nx * sizeof(gpcgen_real));
+    memcpy(T, Cz, (size_t)nz * nx * sizeof(gpcgen_real));
     for (i = 0; i < N; ++i) { /* Hz_i = Cz A^i B (nz x nu), T = Cz A^i */
         gpcgen_la_gemm(nz, nu, nx, T, nz, Bm, nx, b->Hz + (size_t)i * nz * nu, nz, 0);
         gpcgen_la_gemm(nz, nx, nx, T, nz, Am, nx, Tn, nz, 0);
@@ -418,7 +446,7 @@ void gpcgen_bounds_rows_prepare(gpcgen_bounds *b, const gpcgen_real *A, const gp
 {
     memcpy(rows->Acon, b->Acon0, (size_t)b->mq * b->nv * sizeof(gpcgen_real));
     if (b->ns > 0) {
-        soft_rows(b, A, B, rows->Acon);
+        soft_rows(b, rows->Cz, A, B, rows->Acon);
     }
     rows->ld_ready = 0;
 }
@@ -513,8 +541,8 @@ static void project_first(const gpcgen_bounds *b, const gpcgen_real *base, gpcge
 
 /* The free response of z over the horizon into b->fz (N nz): x_{i+1} = A x_i (+ B u) + e from
  * x_0 = X (zero when NULL), u held (none when NULL), z_i = Cz x_{i+1}. */
-static void z_free_response(gpcgen_bounds *b, const gpcgen_bounds_model *cur, const gpcgen_real *X,
-                            const gpcgen_real *u)
+static void z_free_response(gpcgen_bounds *b, const gpcgen_real *Cz, const gpcgen_bounds_model *cur,
+                            const gpcgen_real *X, const gpcgen_real *u)
 {
     const int nx = b->nx, nu = b->nu, nz = b->nz, N = b->N;
     gpcgen_real *t;
@@ -532,7 +560,7 @@ static void z_free_response(gpcgen_bounds *b, const gpcgen_bounds_model *cur, co
         for (k = 0; k < nx; ++k) {
             b->xsn[k] += cur->e[k];
         }
-        gpcgen_la_gemm(nz, 1, nx, b->Cz, nz, b->xsn, nx, b->fz + (size_t)i * nz, nz, 0);
+        gpcgen_la_gemm(nz, 1, nx, Cz, nz, b->xsn, nx, b->fz + (size_t)i * nz, nz, 0);
         t = b->xs;
         b->xs = b->xsn;
         b->xsn = t;
@@ -579,7 +607,6 @@ gpcgen_status gpcgen_bounds_step_riccati(gpcgen_bounds *b, const gpcgen_bounds_m
     gpcgen_ipm_result out;
     gpcgen_ipm_soft soft;
     gpcgen_status st = reachable(b, base);
-    (void)rows;
     (void)next;
     if (st != GPCGEN_OK) {
         return st;
@@ -594,7 +621,7 @@ gpcgen_status gpcgen_bounds_step_riccati(gpcgen_bounds *b, const gpcgen_bounds_m
                 b->dz[l] = base[l] - X[b->nx + l];
             }
         }
-        z_free_response(b, cur, NULL, b->z_applied ? b->dz : NULL);
+        z_free_response(b, rows->Cz, cur, NULL, b->z_applied ? b->dz : NULL);
         if (b->incremental) { /* the stage states' input part against u(k-1) of the hard bounds */
             add_input_part(b, b->dz);
         }
@@ -603,7 +630,7 @@ gpcgen_status gpcgen_bounds_step_riccati(gpcgen_bounds *b, const gpcgen_bounds_m
         soft.nhi = b->nhi;
         soft.zlo = b->zlo;
         soft.zhi = b->zhi;
-        soft.Cz = b->Cz;
+        soft.Cz = rows->Cz;
         soft.Dz = b->has_dz ? b->Dz : NULL;
         soft.z_min = b->z_min;
         soft.z_max = b->z_max;
@@ -640,7 +667,7 @@ gpcgen_status gpcgen_bounds_step_riccati(gpcgen_bounds *b, const gpcgen_bounds_m
 
 /* The bounds of the condensed rows for the prior u(k-1) = base and the estimate X: lo <= Acon x
  * <= hi. */
-static void sides(gpcgen_bounds *b, const gpcgen_bounds_model *cur, const gpcgen_real *X)
+static void sides(gpcgen_bounds *b, const gpcgen_real *Cz, const gpcgen_bounds_model *cur, const gpcgen_real *X)
 {
     const int nu = b->nu, Nu = b->Nu, n = b->n, m = b->mq;
     const int nx = b->nx, nz = b->nz, N = b->N, N0 = b->N0;
@@ -663,7 +690,7 @@ static void sides(gpcgen_bounds *b, const gpcgen_bounds_model *cur, const gpcgen
     if (b->ns > 0) {
         /* free response of z: x_{i+1} = A x_i (+ B u(k-1)) + e from the estimate, z = Cz x */
         int i, a;
-        z_free_response(b, cur, X, inc ? (b->z_applied ? base : X + nx) : NULL);
+        z_free_response(b, Cz, cur, X, inc ? (b->z_applied ? base : X + nx) : NULL);
         if (inc) { /* Dz u(k-1) of u(k+i) = u(k-1) + du(k) + ... + du(k+i) */
             add_input_part(b, base);
         }
@@ -705,7 +732,7 @@ gpcgen_status gpcgen_bounds_step_condensed(gpcgen_bounds *b, const gpcgen_bounds
     if (st != GPCGEN_OK) {
         return st;
     }
-    sides(b, cur, X);
+    sides(b, rows->Cz, cur, X);
     gpcgen_la_gemm(m, 1, n, rows->Acon, m, zp, n, b->Az, m, 0); /* the slacks at zero */
     for (r = 0; r < m; ++r) {
         if (!(b->Az[r] >= b->lo[r]) || !(b->Az[r] <= b->hi[r])) {

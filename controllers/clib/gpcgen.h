@@ -233,7 +233,9 @@ typedef struct {
                                        from S_init at create gives it, S stays S_init) */
     int kalman_max_iter;            /* budget of the iteration from S = 0 at create and reset,
                                        >= 1 */
-    gpcgen_real kalman_tol;         /* stop when ||S_next - S||_F <= tol ||S_next||_F, > 0 */
+    gpcgen_real kalman_tol;         /* stop at the first update j >= 2 of a call with
+                                       ||K_j - K_j-1||_F <= tol ||K_j||_F (the filter gain's
+                                       change, docs/conventions.md section 8), > 0 */
     gpcgen_real rank_rtol;          /* |R_jj| <= rank_rtol * max column norm: singular, >= 0 */
     gpcgen_clock_fn clock;          /* optional, for the phase times of gpcgen_stats */
     void *clock_data;
@@ -271,6 +273,13 @@ typedef struct {
                                        input part X[nx:], which carries an input disturbance d: a
                                        drive current is (u(k-1) + d) / R_a there, u(k-1) / R_a in
                                        the motor */
+    int z_output_offset;            /* 1: the first nu rows of Cz add Cv, the state map of the
+                                       model's output offset at the prepared pose (v0(X) = Cv X
+                                       for v0 linear in X[np:] at a fixed pose X[:np], as a
+                                       drive's back-EMF is), updated with the model every sample:
+                                       with Cz = 0 and Dz = I on those rows, z is the terminal
+                                       voltage u + back-EMF over the horizon (needs an
+                                       output_offset, nz >= nu, np < nx); 0 (default): none */
 } gpcgen_settings;
 
 /* The default tolerances. Double: kalman_tol 1e-12 (4504 eps), rank_rtol 1e-10 (4.5e5 eps).
@@ -338,7 +347,8 @@ typedef struct {
     int kalman_init_iterations; /* updates of the iteration from S = 0 at the last create or
                                    reset (0 when S0 was given) */
     int kalman_converged;    /* whether the last of them met kalman_tol */
-    gpcgen_real kalman_change; /* ||S_next - S||_F / ||S_next||_F of the last update */
+    gpcgen_real kalman_change; /* ||K_j - K_j-1||_F / ||K_j||_F of the last update (inf after a
+                                  single update: it has no gain to compare with) */
     gpcgen_real cost;        /* criterion value at the applied sequence (eq 14: ||c_z||^2 without
                                 active bounds) */
     int qp_iterations;       /* active-set changes (condensed) or interior-point iterations

@@ -407,6 +407,8 @@ typedef struct {
     gpcgen_real *Mq;   /* mq x nv: Acon Rd^-1 (least-distance rows) */
     int *working;      /* mq: the final working set (warm start of the next step) */
     int ld_ready;      /* Rd and Mq built for this preparation (on the first solve that needs them) */
+    gpcgen_real *Cz;   /* nz x nx: the soft rows' state map of this preparation (settings' Cz, plus
+                          the output offset's map with z_output_offset); NULL without soft rows */
 } gpcgen_bounds_rows;
 
 /* The bounds of the settings and the work of their solvers (bounds.c's header comment): the
@@ -426,6 +428,8 @@ typedef struct {
     gpcgen_real *Cz;            /* nz x nx */
     gpcgen_real *Dz;            /* nz x nu: z's input part (zero without settings.Dz) */
     int has_dz;                 /* settings.Dz given */
+    int z_output_offset;        /* settings.z_output_offset */
+    gpcgen_real *zmap, *zprobe; /* nu x nx, nx: the output offset's map and its probe state */
     gpcgen_real *z_min, *z_max; /* nz */
     gpcgen_real *rho, *cslack;  /* 2 nz: sqrt(w / s_ref) and -w / (2 rho) */
     gpcgen_real *Tz, *Tzn, *Hz, *Sz; /* nz x nx twice, N nz x nu, nz x nu: Markov parameters of z */
@@ -462,9 +466,13 @@ void gpcgen_bounds_init(gpcgen_bounds *b, void *mem, int nx, int nu, int ny, int
                         int incremental, int nz, int ipm);
 
 /* Bytes of one preparation's condensed rows (0 for ipm = 1); gpcgen_bounds_rows_init lays them out. */
-size_t gpcgen_bounds_rows_worksize(int nu, int N, int Nu, int N0, int nz, int ipm);
-void gpcgen_bounds_rows_init(gpcgen_bounds_rows *rows, void *mem, int nu, int N, int Nu, int N0, int nz,
+size_t gpcgen_bounds_rows_worksize(int nx, int nu, int N, int Nu, int N0, int nz, int ipm);
+void gpcgen_bounds_rows_init(gpcgen_bounds_rows *rows, void *mem, int nx, int nu, int N, int Nu, int N0, int nz,
                              int ipm);
+
+/* The soft rows' state map of a preparation: the settings' Cz, plus b->zmap on its first nu rows
+ * with z_output_offset (the caller has filled b->zmap at the prepared point). */
+void gpcgen_bounds_rows_cz(const gpcgen_bounds *b, gpcgen_bounds_rows *rows);
 
 /* The step's input bounds u_min, u_max from the settings' u and u_out bounds and the output
  * offset v0 (nu; NULL: zeros) of this step's estimate (gpcgen.h, u_out_min). */
@@ -635,6 +643,10 @@ gpcgen_status gpcgen_loop_eval(gpcgen_controller *ctl, const gpcgen_function *f,
                                int n_out, gpcgen_real *const *out, const int *out_len);
 gpcgen_status gpcgen_loop_model_step(gpcgen_controller *ctl, const gpcgen_real *X, gpcgen_loop_state *nw,
                                      gpcgen_stats *stats);
+/* The state map of the output offset at the pose X[:np] into map (nu x nx): column c >= np is
+ * v0 at [X[:np]; e_c], the columns of the pose are zero; probe (nx) is work. */
+gpcgen_status gpcgen_loop_output_map(gpcgen_controller *ctl, const gpcgen_real *X, gpcgen_real *map,
+                                     gpcgen_real *probe);
 
 /* loop_kalman.c: the initial factor S_init on the model in ctl->Ap (the given S0, or the
  * iteration from S = 0), and the sweeps of a preparation warm-started from S_warm (prev NULL: at

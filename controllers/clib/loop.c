@@ -250,6 +250,7 @@ void gpcgen_default_settings(gpcgen_settings *s)
     s->qp_max_iter = 1000;
     s->Cz = s->Dz = s->z_min = s->z_max = s->soft_weight = NULL;
     s->z_applied = 0;
+    s->z_output_offset = 0;
 }
 
 static int finite_or_null(int n, const gpcgen_real *x)
@@ -360,10 +361,14 @@ static gpcgen_status setup_solver(gpcgen_controller *ctl, const gpcgen_settings 
         gpcgen_bounds_init(&ctl->bounds, ctl->bounds_work, nx, nu, ny, d.N, d.Nu, d.N0, d.incremental, d.nz,
                            ctl->solver->ipm);
         for (i = 0; i < 2; ++i) {
-            gpcgen_bounds_rows_init(&ctl->state[i].rows, ctl->state[i].rows_work, nu, d.N, d.Nu, d.N0, d.nz,
+            gpcgen_bounds_rows_init(&ctl->state[i].rows, ctl->state[i].rows_work, nx, nu, d.N, d.Nu, d.N0, d.nz,
                                     ctl->solver->ipm);
         }
         st = gpcgen_bounds_setup(&ctl->bounds, s, ctl->C);
+        if (st == GPCGEN_OK && s->z_output_offset
+            && (!gpcgen_loop_given(&ctl->model.output_offset) || d.np >= nx)) {
+            st = GPCGEN_ERR_SETTINGS; /* the output offset's map needs the offset and a non-pose part */
+        }
     } else {
         st = gpcgen_bounds_none(s);
     }
@@ -524,8 +529,14 @@ static gpcgen_status prepare(gpcgen_controller *ctl, const gpcgen_loop_state *pr
     int l;
 
     st = gpcgen_loop_model_step(ctl, nw->xp, nw, stats);
+    if (st == GPCGEN_OK && ctl->constrained && ctl->bounds.z_output_offset) {
+        st = gpcgen_loop_output_map(ctl, nw->xp, ctl->bounds.zmap, ctl->bounds.zprobe);
+    }
     if (st != GPCGEN_OK) {
         return st;
+    }
+    if (ctl->constrained) { /* the soft rows' state map of this preparation */
+        gpcgen_bounds_rows_cz(&ctl->bounds, &nw->rows);
     }
     /* A_g = [[A, B], [0, I]] (eq 5); the constant blocks were set at create */
     for (l = 0; l < nx; ++l) {

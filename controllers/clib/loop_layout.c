@@ -145,7 +145,7 @@ void gpcgen_loop_layout(const gpcgen_dims *d, gpcgen_arena *a, gpcgen_controller
         st->tau = TAKE_D(a, nt);
         st->sign = TAKE_D(a, nt);
         if (d->constrained) {
-            st->rows_work = gpcgen_take(a, gpcgen_bounds_rows_worksize(d->nu, d->N, d->Nu, d->N0, d->nz, sv->ipm));
+            st->rows_work = gpcgen_take(a, gpcgen_bounds_rows_worksize(d->nx, d->nu, d->N, d->Nu, d->N0, d->nz, sv->ipm));
         }
     }
     c->kf.mW = (int)mW;

@@ -259,3 +259,23 @@ gpcgen_status gpcgen_loop_model_step(gpcgen_controller *ctl, const gpcgen_real *
     return GPCGEN_OK;
 }
 
+gpcgen_status gpcgen_loop_output_map(gpcgen_controller *ctl, const gpcgen_real *X, gpcgen_real *map,
+                                     gpcgen_real *probe)
+{
+    const int nx = ctl->dims.nx, nu = ctl->dims.nu, np = ctl->dims.np;
+    gpcgen_status st = GPCGEN_OK;
+    int c;
+    memset(map, 0, (size_t)nu * nx * sizeof(gpcgen_real));
+    memcpy(probe, X, (size_t)np * sizeof(gpcgen_real));
+    memset(probe + np, 0, (size_t)(nx - np) * sizeof(gpcgen_real));
+    for (c = np; c < nx && st == GPCGEN_OK; ++c) {
+        gpcgen_real *outs[1];
+        int lens[1];
+        outs[0] = map + (size_t)c * nu;
+        lens[0] = nu;
+        probe[c] = GG_R(1.0);
+        st = gpcgen_loop_eval(ctl, &ctl->model.output_offset, probe, 1, outs, lens);
+        probe[c] = GG_R(0.0);
+    }
+    return st;
+}

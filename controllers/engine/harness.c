@@ -258,13 +258,11 @@ static double fuzz_value(uint64_t *st, double centre)
 
 static int all_finite(int n, const gpcgen_real *x)
 {
-    int i;
-    for (i = 0; i < n; ++i) {
-        if (!isfinite(x[i])) {
-            return 0;
-        }
+    int i = 0;
+    while (i < n && isfinite(x[i])) {
+        ++i;
     }
-    return 1;
+    return i == n;
 }
 
 static int fuzz(gpcgen_controller *ctl, int nu, int ny, int nxp, int N, const double *centre,
@@ -334,7 +332,6 @@ static int fuzz(gpcgen_controller *ctl, int nu, int ny, int nxp, int N, const do
     return bad > 0 ? 4 : 0;
 }
 
-/* ---- main -------------------------------------------------------------------------------- */
 /* ---- main -------------------------------------------------------------------------------- */
 
 /* the sparsity of the plant step's input i (its size: sp_in(i)[0]) */
@@ -566,6 +563,8 @@ static int read_bounds(run *r)
     }
     eb = need(cfg, "z_applied", 1, 1, 1); /* optional: gpcgen_settings.z_applied (0 or 1) */
     set->z_applied = eb != NULL ? (int)eb->v[0] : 0;
+    eb = need(cfg, "z_output_offset", 1, 1, 1); /* optional: gpcgen_settings.z_output_offset */
+    set->z_output_offset = eb != NULL ? (int)eb->v[0] : 0;
     return 0;
 }
 

@@ -275,6 +275,8 @@ def harness_config(model: ModelSpec, settings: LoopSettings, *, samples: int, W,
                 out[k] = np.array(getattr(s, k), dtype=float)
         if s.z_applied:  # gpcgen_settings.z_applied
             out["z_applied"] = np.array([[1.0]])
+        if s.z_output_offset:  # gpcgen_settings.z_output_offset
+            out["z_output_offset"] = np.array([[1.0]])
     if noise is not None:
         noise = np.array(noise, dtype=float)
         if noise.shape != (samples, ny):

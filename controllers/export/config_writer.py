@@ -137,6 +137,8 @@ def controller_config(case: ExportCase, memsize: int, S0: np.ndarray | None = No
         set_lines.append(f"settings.qp_max_iter = {s.qp_max_iter};")
     if s.z_applied:
         set_lines.append("settings.z_applied = 1;  /* z predicted from u(k-1) as applied */")
+    if s.z_output_offset:
+        set_lines.append("settings.z_output_offset = 1;  /* z's first nu rows add the output offset's state map */")
 
     source = fill(template("controller_config.c"), {
         **_common(case), "INCLUDES": includes, "FUNCTIONS": fdefs, "DATA": "\n".join(data),

@@ -49,7 +49,8 @@ LIBRARY = "gpcgen_controller"
 _ENTRIES = {"samples", "Ts", "N", "Nu", "N0", "incremental", "observer", "kalman_sweeps", "kalman_max_iter",
             "kalman_tol", "rank_rtol", "preview", "C", "Qy", "Qu", "Sq", "Sr", "G", "x0", "u0", "w", "plant_x0",
             "plant_C", "noise", "dist_input", "dist_output", "u_min", "u_max", "du_min", "du_max", "u_out_min",
-            "u_out_max", "qp_max_iter", "z_min", "z_max", "soft_weight", "Cz", "Dz", "z_applied"}
+            "u_out_max", "qp_max_iter", "z_min", "z_max", "soft_weight", "Cz", "Dz", "z_applied",
+            "z_output_offset"}
 
 
 @dataclass(frozen=True)

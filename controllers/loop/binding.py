@@ -68,7 +68,7 @@ class _Settings(ctypes.Structure):
                 ("kalman_tol", ctypes.c_double), ("rank_rtol", ctypes.c_double),
                 ("clock", ctypes.c_void_p), ("clock_data", ctypes.c_void_p)] + \
                [(n, _c_double_p) for n in BOUNDS] + [("qp_max_iter", ctypes.c_int)] + \
-               [(n, _c_double_p) for n in SOFT] + [("z_applied", ctypes.c_int)]
+               [(n, _c_double_p) for n in SOFT] + [("z_applied", ctypes.c_int), ("z_output_offset", ctypes.c_int)]
 
 
 class _Stats(ctypes.Structure):
@@ -214,13 +214,14 @@ class CLoop:
         cs = _Settings(Ts=s.Ts, observer=OBSERVERS.index(s.observer), kalman_sweeps=s.kalman_sweeps,
                        kalman_max_iter=s.kalman_max_iter, kalman_tol=s.kalman_tol, rank_rtol=s.rank_rtol,
                        clock=None, clock_data=None, qp_max_iter=s.qp_max_iter, z_applied=int(s.z_applied),
+                       z_output_offset=int(s.z_output_offset),
                        **{k: _ptr(v) for k, v in self._keep.items()})
         for key, value in (settings_override or {}).items():
             if key in self._keep:
                 self._keep[key] = None if value is None else np.asfortranarray(value, dtype=float)
                 setattr(cs, key, _ptr(self._keep[key]))
             elif key in ("Ts", "observer", "kalman_sweeps", "kalman_max_iter", "kalman_tol", "rank_rtol",
-                         "qp_max_iter", "z_applied"):
+                         "qp_max_iter", "z_applied", "z_output_offset"):
                 setattr(cs, key, value)
             else:
                 raise LoopError(f"settings_override: expected keys of gpcgen_settings, got {key!r}")

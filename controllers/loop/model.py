@@ -406,6 +406,10 @@ class LoopSettings:
     Cz : ndarray (nz, nx) or None; Dz : ndarray (nz, nu) or None; z_min, z_max, soft_weight : ndarray (nz,) or None
         Soft bounds on ``z = Cz X + Dz u`` (``Cz`` None: ``C``; ``Dz`` None: none) as
         :class:`controllers.gpc.controller.GPC` takes them (``soft_weight`` None: 1e6).
+    z_output_offset : bool
+        Add the output offset's state map at the prepared pose to the first ``nu`` rows of ``Cz``
+        (``gpcgen_settings.z_output_offset``: with ``Cz`` rows 0 and ``Dz = I`` there, the terminal
+        voltage of a drive model over the horizon).
     z_applied : bool
         Predict ``z`` from ``u(k-1)`` as applied, not the estimate's input part (``gpcgen_settings``).
     S0 : ndarray (nxp, nxp) or None
@@ -447,6 +451,7 @@ class LoopSettings:
     z_max: np.ndarray | None = None
     soft_weight: np.ndarray | None = None
     z_applied: bool = False
+    z_output_offset: bool = False
     S0: np.ndarray | None = None
     solver: str = "condensed"
 

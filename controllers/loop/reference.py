@@ -43,7 +43,7 @@ from controllers.gpc.controller import GPC, GPCError, GPCRankError
 from controllers.estimation.kalman import KalmanError, steady_state
 from modelgen.errors import GpcgenError
 
-__all__ = ["LoopStepError", "ReferenceLoop", "discrete_model", "check_estimable"]
+__all__ = ["LoopStepError", "ReferenceLoop", "discrete_model", "check_estimable", "output_map"]
 
 
 class LoopStepError(GpcgenError, ValueError):
@@ -59,6 +59,32 @@ def _evaluate(f, x) -> list[np.ndarray]:
     if not isinstance(out, (list, tuple)):
         out = [out]
     return [np.array(o, dtype=float) for o in out]
+
+
+def output_map(model: ModelSpec, X) -> np.ndarray:
+    """The state map ``Cv`` (nu, nx) of ``model``'s output offset at the pose ``X[:np]``.
+
+    Column ``c >= np`` is the offset at ``[X[:np]; e_c]``, the pose's columns are zero, so that
+    ``v0(X') = Cv X'`` for every state ``X'`` of that pose when the offset is linear in ``X[np:]``
+    at a fixed pose, as a drive's back-EMF ``k_e N theta'(x, x')`` is (the compiled loop's
+    ``gpcgen_loop_output_map``, ``gpcgen_settings.z_output_offset``).
+
+    Raises
+    ------
+    LoopStepError
+        ``GPCGEN_ERR_MODEL_NONFINITE`` when the offset is not finite at a probe.
+    """
+    nx, nu, npose = model.nx, model.nu, model.np
+    Cv = np.zeros((nu, nx))
+    probe = np.zeros(nx)
+    probe[:npose] = np.asarray(X, dtype=float)[:npose]
+    for c in range(npose, nx):
+        probe[c] = 1.0
+        Cv[:, c] = _evaluate(model.output_offset, probe)[0].reshape(nu)
+        probe[c] = 0.0
+    if not np.all(np.isfinite(Cv)):
+        raise LoopStepError("GPCGEN_ERR_MODEL_NONFINITE", "the output offset is not finite")
+    return Cv
 
 
 class ReferenceLoop:
@@ -133,12 +159,13 @@ class ReferenceLoop:
         preparation at ``x0``, warm-started from ``S_init`` (``S0``, or the iteration from ``S = 0``)."""
         s = self.s
         A, B, e = self._discrete_model(X)
+        Cz = self._soft_map(X)
         try:
             # a fresh GPC each time: a failed preparation must leave the prepared one untouched
             gpc = GPC(A, B, self.C, N=s.N, Nu=s.Nu, N0=s.N0, Qy=s.Qy, Qu=s.Qu, incremental=s.incremental,
                       u_min=s.u_min, u_max=s.u_max, du_min=s.du_min, du_max=s.du_max, max_iter=s.qp_max_iter,
                       u_out_min=s.u_out_min, u_out_max=s.u_out_max, z_applied=s.z_applied,
-                      Cz=s.Cz, Dz=s.Dz, z_min=s.z_min, z_max=s.z_max,
+                      Cz=Cz, Dz=s.Dz, z_min=s.z_min, z_max=s.z_max,
                       soft_weight=1e6 if s.soft_weight is None else s.soft_weight, solver=s.gpc_solver)
         except GPCRankError as exc:
             raise LoopStepError("GPCGEN_ERR_SINGULAR", str(exc)) from None
@@ -173,7 +200,18 @@ class ReferenceLoop:
         if not (np.all(np.isfinite(S)) and np.all(np.isfinite(kfg))):
             raise LoopStepError("GPCGEN_ERR_NONFINITE_RESULT", "the covariance factor or the gain is not finite")
         return {"A": A, "B": B, "e": e, "gpc": gpc, "kfg": np.array(kfg), "S": np.array(S), "iterations": iters,
-                "S_init": S_init, "init_iterations": init_iters}
+                "S_init": S_init, "init_iterations": init_iters, "Cz": Cz}
+
+    def _soft_map(self, X):
+        """The soft rows' ``Cz`` (nz, nx) of a preparation at ``X`` (the settings' with
+        ``z_output_offset`` the output offset's map :func:`output_map` added to its first ``nu``
+        rows; else the settings' as they are, None for ``C``)."""
+        s = self.s
+        if not s.z_output_offset:
+            return s.Cz
+        Cz = (self.C if s.Cz is None else np.asarray(s.Cz, dtype=float)).copy()
+        Cz[: self.nu] += output_map(self.model, X)
+        return Cz
 
     A = property(lambda self: self._prepared_part("A"), doc="Discrete ``A`` prepared for the next sample (at the prior).")
     B = property(lambda self: self._prepared_part("B"), doc="Discrete ``B`` prepared for the next sample.")
@@ -214,7 +252,7 @@ class ReferenceLoop:
         rate_abs = s.du_min is not None or s.du_max is not None
         fez = None
         if s.soft:  # the affine term's free response of z, as the C loop simulates it
-            Cz = self.C if s.Cz is None else np.asarray(s.Cz)
+            Cz = cur["Cz"] if cur["Cz"] is not None else self.C
             fez = np.zeros((s.N, Cz.shape[0]))
             x = np.zeros(nx)
             for i in range(s.N):

@@ -26,14 +26,21 @@ def check_soft(settings: "LoopSettings", model: "ModelSpec") -> None:
     afterwards), so the binding calls this before the library sees them: ``Cz`` ``(nz, nx)`` of
     finite numbers (None: ``C``, ``nz = ny``); ``z_min``, ``z_max`` ``(nz,)`` of numbers, ``-inf``
     and ``+inf`` for no bound, ``z_min <= z_max``; ``soft_weight`` ``(nz,)`` positive and finite
-    (None: 1e6); ``Dz`` ``(nz, nu)`` of finite numbers (None: none); ``Cz``, ``Dz`` or ``z_applied``
-    without ``z_min`` or ``z_max`` are refused (``z_applied`` on the absolute algorithm too).
+    (None: 1e6); ``Dz`` ``(nz, nu)`` of finite numbers (None: none); ``Cz``, ``Dz``, ``z_applied`` or
+    ``z_output_offset`` without ``z_min`` or ``z_max`` are refused (``z_applied`` on the absolute
+    algorithm too; ``z_output_offset`` on a model without an output offset, or with fewer than
+    ``nu`` soft outputs).
     """
     s = settings
     if not isinstance(s.z_applied, (bool, np.bool_)):
         raise LoopError(f"z_applied: expected True or False, got {s.z_applied!r}")
     if s.z_applied and not (s.soft and s.incremental):
         raise LoopError("z_applied: expected soft bounds (z_min or z_max) and the incremental algorithm with it")
+    if not isinstance(s.z_output_offset, (bool, np.bool_)):
+        raise LoopError(f"z_output_offset: expected True or False, got {s.z_output_offset!r}")
+    if s.z_output_offset and (not s.soft or model.output_offset is None or model.np >= model.nx):
+        raise LoopError("z_output_offset: expected soft bounds (z_min or z_max) and a model with an output offset "
+                        f"and states beyond its pose (model {model.name!r})")
     if not s.soft:
         for name in ("Cz", "Dz"):
             if getattr(s, name) is not None:
@@ -46,6 +53,9 @@ def check_soft(settings: "LoopSettings", model: "ModelSpec") -> None:
         if Cz.ndim != 2 or Cz.shape[1] != model.nx or Cz.shape[0] < 1:
             raise LoopError(f"Cz: expected shape (nz, {model.nx}) with nz >= 1, got {Cz.shape}")
         nz = Cz.shape[0]
+    if s.z_output_offset and nz < s.Qu.shape[0]:
+        raise LoopError(f"z_output_offset: expected at least nu = {s.Qu.shape[0]} soft outputs (its rows are the "
+                        f"first nu), got nz = {nz}")
     if s.Dz is not None:
         Dz = _finite("Dz", s.Dz)
         nu = s.Qu.shape[0]
