@@ -164,7 +164,13 @@ def test_shipped_limits_scenario_resolves_from_the_robot_file(robot_data):
     np.testing.assert_array_equal(g.u_min, -g.u_max)
     np.testing.assert_allclose(g.u_out_max, vmax * (1 - margin), rtol=2 * np.finfo(float).eps)
     np.testing.assert_array_equal(g.u_out_min, -g.u_out_max)
-    assert g.Cz is None and g.z_min is None and g.z_max is None
+    # over the horizon the terminal voltage as soft rows u_r + Cv X: Cz zero (the loop adds the
+    # back-EMF's map), Dz the identity, at the same bound
+    m = len(drives)
+    assert g.z_output_offset and np.all(g.Cz == 0) and g.Cz.shape == (m, prep.model.nxg)
+    np.testing.assert_array_equal(g.Dz, np.eye(m))
+    np.testing.assert_array_equal(g.z_max, g.u_out_max)
+    np.testing.assert_array_equal(g.z_min, g.u_out_min)
     notes = prep.limit_notes["global-constrained"]
     assert notes[0].startswith("current: hard bounds |u_r| <= R_a I_max") and notes[1].startswith("voltage:")
     mc = prep.constraints["mechanical-constrained"]
@@ -196,6 +202,24 @@ def test_a_slow_armature_gets_soft_current_rows(robot_data):
     X = np.concatenate([np.zeros(2 * i), Mk])
     np.testing.assert_allclose(g.Cz @ X, Mk / kt, rtol=4 * np.finfo(float).eps)
     assert prep.limit_notes["global-constrained"][0].startswith("current: soft bounds")
+
+
+def test_soft_current_rows_follow_the_voltage_rows(robot_data):
+    """Both limits with a slow armature (Ts = 0.5 ms): z holds the terminal voltages first (the rows
+    the loop's back-EMF map is added to), then the drive currents."""
+    d = _limits(robot_data, current="max_current", voltage="max_voltage", margin=0.05)
+    d["scenario"]["Ts"] = 0.0005
+    prep = prepare(parse_robot_scenario(d, ROBOT_FILE))
+    g = prep.constraints["global-constrained"]
+    drives = [prep.model.description.arms[a].drive for a in prep.model.description.driven]
+    m = len(drives)
+    vmax = 0.95 * np.array([dr.max_voltage for dr in drives])
+    imax = 0.95 * np.array([dr.max_current for dr in drives])
+    assert g.z_output_offset and g.z_applied and g.Cz.shape == (2 * m, prep.model.nxg)
+    assert np.all(g.Cz[:m] == 0)
+    np.testing.assert_array_equal(g.Dz, np.vstack([np.eye(m), np.zeros((m, m))]))
+    np.testing.assert_allclose(g.z_max, np.concatenate([vmax, imax]), rtol=2 * np.finfo(float).eps)
+    np.testing.assert_array_equal(g.z_min, -g.z_max)
 
 
 @pytest.mark.parametrize("name, limits, constraints, key, reason", [

@@ -43,7 +43,9 @@ class Constraints:
     entries: no bound); ``u_out_min, u_out_max`` (nu,) or None, bounds on the applied input ``u +
     v0`` (the terminal voltage of a drive model); ``Cz`` (nz, nx) or None (then ``z`` is the measured output); ``z_min,
     z_max`` (nz,) or None; ``soft_weight`` (nz,) or None (the GPC's default 1e6);
-    ``max_iter`` int or None (the default 1000).
+    ``max_iter`` int or None (the default 1000); ``Dz`` (nz, nu) or None, the input's part of ``z``;
+    ``z_output_offset``: the first ``nu`` rows of ``Cz`` add the output offset's state map (a
+    drive model's terminal voltage, :mod:`controllers.experiments.limits_table`).
     """
 
     u_min: np.ndarray | None = None
@@ -58,6 +60,8 @@ class Constraints:
     soft_weight: np.ndarray | None = None
     max_iter: int | None = None
     z_applied: bool = False
+    Dz: np.ndarray | None = None
+    z_output_offset: bool = False
 
     @property
     def soft(self) -> bool:
@@ -73,6 +77,10 @@ class Constraints:
             out["max_iter"] = self.max_iter
         if self.z_applied:
             out["z_applied"] = True
+        if self.Dz is not None:
+            out["Dz"] = self.Dz
+        if self.z_output_offset:  # the map is the compiled loop's and its twin's (controllers.loop)
+            raise ValueError("z_output_offset: expected a controller of the loop (a robot scenario), not a GPC alone")
         return out
 
     def loop_settings(self, settings):
@@ -83,8 +91,9 @@ class Constraints:
         """
         if not self.soft:
             return settings
-        return dataclasses.replace(settings, Cz=self.Cz, z_min=self.z_min, z_max=self.z_max,
-                                   soft_weight=self.soft_weight, z_applied=self.z_applied)
+        return dataclasses.replace(settings, Cz=self.Cz, Dz=self.Dz, z_min=self.z_min, z_max=self.z_max,
+                                   soft_weight=self.soft_weight, z_applied=self.z_applied,
+                                   z_output_offset=self.z_output_offset)
 
     def make_kwargs(self) -> dict:
         """The keyword arguments of ``LoopSettings.make`` (hard bounds and ``qp_max_iter``)."""

@@ -44,7 +44,10 @@ def gpc_extra(prep, name: str) -> dict:
     if c is not None:
         cons = {k: getattr(c, k).tolist() for k in ("u_min", "u_max", "du_min", "du_max", "u_out_min", "u_out_max",
                                                      "z_min", "z_max", "soft_weight") if getattr(c, k) is not None}
-        if c.Cz is not None:
+        if c.z_output_offset:  # the terminal voltage's rows, then any soft current rows
+            m = c.Dz.shape[1]
+            cons["z"] = ["voltage"] * m + ["current"] * (c.Dz.shape[0] - m)
+        elif c.Cz is not None:
             cons["z"] = "current"
         cons["max_iter"] = c.max_iter if c.max_iter is not None else 1000
         out["constraints"] = cons

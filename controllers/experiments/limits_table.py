@@ -22,9 +22,11 @@ What each becomes (:func:`resolve_limits`; docs/scenarios.md has the reasoning):
 * **current, mechanical model** (ideal drives, joint torques in): ``|tau| <= ratio eta k_t I_max
   (1 - margin)``, the torque at the current limit.
 * **voltage, global model.** The terminal voltage ``v = u_r + v0`` with ``v0`` the back-EMF
-  compensation the loop adds: ``|u_r + v0| <= V_max (1 - margin)``, exact at the first step and
-  with ``v0`` held over the horizon (``gpcgen_settings.u_out_min``). The mechanical model has no
-  voltage.
+  compensation the loop adds: ``|u_r + v0| <= V_max (1 - margin)``, a hard bound at the first step
+  (``gpcgen_settings.u_out_min``, ``v0`` of the estimate known) and soft rows over the horizon,
+  ``u_r(k+j-1) + Cv X(k+j)`` with ``Cv`` the back-EMF's map from the predicted velocity at the
+  estimate's pose (:func:`voltage_rows`, ``gpcgen_settings.z_output_offset``). The mechanical model
+  has no voltage.
 
 :func:`resolve_limits` returns the bounds and one sentence per limit saying which form was taken
 and why, with the numbers; the run's summary carries them.
@@ -38,7 +40,7 @@ import numpy as np
 
 from controllers.experiments.limits_report import per_drive
 
-__all__ = ["LIMIT_KEYS", "SETTLED", "current_selector", "drive_limits", "read_limits", "resolve_limits"]
+__all__ = ["LIMIT_KEYS", "SETTLED", "current_selector", "drive_limits", "read_limits", "resolve_limits", "voltage_rows"]
 
 #: The keys of a limits table.
 LIMIT_KEYS = ("current", "voltage", "margin")
@@ -176,6 +178,33 @@ def resolve_limits(file: str, prefix: str, limits: dict, kind: str, model, Ts: f
         stated["voltage"] = resolve(file, prefix + "voltage", limits["voltage"], m, values, error)
         vmax = stated["voltage"] * keep
         bounds.update(u_out_min=-vmax, u_out_max=vmax)
-        notes.append(f"voltage: hard bounds on the terminal voltage |u_r + back-EMF| <= V_max (1 - {pct}) = "
-                     f"{per_drive(vmax)} V, the back-EMF of the estimate exact at the first step and held over the horizon")
+        bounds.update(voltage_rows(model, vmax, bounds))
+        notes.append(f"voltage: the terminal voltage |u_r + back-EMF| <= V_max (1 - {pct}) = {per_drive(vmax)} V, "
+                     "a hard bound at the first step (the back-EMF of the estimate, which the loop adds, is known) "
+                     "and soft rows u_r(k+j-1) + back-EMF(k+j) over the horizon, the back-EMF from the predicted "
+                     "velocity through the drives' map at the estimate's pose")
     return bounds, notes, stated
+
+
+def voltage_rows(model, vmax: np.ndarray, bounds: dict) -> dict:
+    """Soft rows of the terminal voltage over the horizon, before any soft current rows in ``bounds``.
+
+    ``z(k+j) = Cv X(k+j) + u_r(k+j-1)``, ``Cv`` the back-EMF's state map at the prepared pose
+    (``z_output_offset``; ``Cz`` rows zero, ``Dz = I``): the voltage the loop would apply to
+    compensate the back-EMF at the end of each sample. The one applied over the sample compensates
+    the back-EMF at its start; the two differ by one sample's change of the back-EMF, which the
+    margin covers (docs/scenarios.md gives the measured size).
+
+    Returns
+    -------
+    dict
+        ``Cz`` (m + nz, nx), ``Dz`` (m + nz, m), ``z_min``, ``z_max`` (m + nz,) and ``z_output_offset``.
+    """
+    m, nx = model.n_drives, 2 * model.dof + model.n_drives
+    Cz, Dz = np.zeros((m, nx)), np.eye(m)
+    z_min, z_max = -vmax, vmax
+    if "Cz" in bounds:  # soft current rows follow
+        Cz = np.vstack([Cz, bounds["Cz"]])
+        Dz = np.vstack([Dz, np.zeros((bounds["Cz"].shape[0], m))])
+        z_min, z_max = np.concatenate([z_min, bounds["z_min"]]), np.concatenate([z_max, bounds["z_max"]])
+    return {"Cz": Cz, "Dz": Dz, "z_min": z_min, "z_max": z_max, "z_output_offset": True}
