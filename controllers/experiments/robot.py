@@ -78,9 +78,10 @@ def loop_settings(prep: Prepared, name: str, spec):
 
     The augmented global model has an unobservable integrator (a voltage in the null space of
     ``R^T T N``, with the drive torque it causes, moves nothing); rounding couples the observable
-    covariance into it at about 1e-11 per sample, so the iteration from ``S = 0`` at create
-    creeps on at a relative change near 1e-8 after its observable part has converged. The
-    scenario's ``kalman.tol`` (1e-9 in the shipped file) is the stopping rule for that reason.
+    covariance into it, so the covariance factor keeps changing at about 1e-8 relative after its
+    observable part has converged. The iteration's stopping rule looks at the filter gain, which
+    that integrator does not reach (docs/conventions.md section 8); the scenario's ``kalman.tol``
+    (1e-9 in the shipped files) is the gain's relative change at the stop.
     """
     from controllers.loop.model import LoopSettings
 
