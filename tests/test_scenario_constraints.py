@@ -204,6 +204,17 @@ def test_a_slow_armature_gets_soft_current_rows(robot_data):
     assert prep.limit_notes["global-constrained"][0].startswith("current: soft bounds")
 
 
+def test_voltage_horizon_false_keeps_the_first_step_bound_alone(robot_data):
+    prep = prepare(parse_robot_scenario(_limits(robot_data, current="max_current", voltage="max_voltage",
+                                                margin=0.01, voltage_horizon=False), ROBOT_FILE))
+    g = prep.constraints["global-constrained"]
+    assert g.Cz is None and g.Dz is None and g.z_max is None and not g.z_output_offset
+    assert g.u_out_max is not None
+    assert "held over the later steps" in prep.limit_notes["global-constrained"][1]
+    with pytest.raises(RobotExperimentError, match="voltage_horizon: expected a voltage limit with it"):
+        parse_robot_scenario(_limits(robot_data, current="max_current", voltage_horizon=False), ROBOT_FILE)
+
+
 def test_soft_current_rows_follow_the_voltage_rows(robot_data):
     """Both limits with a slow armature (Ts = 0.5 ms): z holds the terminal voltages first (the rows
     the loop's back-EMF map is added to), then the drive currents."""

@@ -7,6 +7,7 @@ quantities, and the margin it keeps below them::
     current = "max_current"     # armature current, A: the name, or numbers (one, or one per drive)
     voltage = "max_voltage"     # terminal voltage, V (global model only)
     margin = 0.01               # the controller's bounds are the limits times (1 - margin); default 0
+    voltage_horizon = true      # the voltage over the horizon too (soft rows); false: first step only
 
 What each becomes (:func:`resolve_limits`; docs/scenarios.md has the reasoning):
 
@@ -43,7 +44,7 @@ from controllers.experiments.limits_report import per_drive
 __all__ = ["LIMIT_KEYS", "SETTLED", "current_selector", "drive_limits", "read_limits", "resolve_limits", "voltage_rows"]
 
 #: The keys of a limits table.
-LIMIT_KEYS = ("current", "voltage", "margin")
+LIMIT_KEYS = ("current", "voltage", "margin", "voltage_horizon")
 #: A drive's current is a function of its sample's input when the transient of one sample has at
 #: most this share of its start left, ``exp(-Ts R_a / L) <= SETTLED`` (``Ts >= 6.9 L / R_a``).
 SETTLED = 1e-3
@@ -106,6 +107,9 @@ def read_limits(t, model: str) -> dict:
     if margin >= MAX_MARGIN:
         raise t.error("margin", f"expected a share of the limit below {MAX_MARGIN}, got {margin:g}")
     out["margin"] = margin
+    out["voltage_horizon"] = t.boolean("voltage_horizon", default=True)
+    if t.has("voltage_horizon") and out["voltage"] is None:
+        raise t.error("voltage_horizon", "expected a voltage limit with it (it says how the voltage is bounded)")
     t.done()
     return out
 
@@ -178,11 +182,14 @@ def resolve_limits(file: str, prefix: str, limits: dict, kind: str, model, Ts: f
         stated["voltage"] = resolve(file, prefix + "voltage", limits["voltage"], m, values, error)
         vmax = stated["voltage"] * keep
         bounds.update(u_out_min=-vmax, u_out_max=vmax)
-        bounds.update(voltage_rows(model, vmax, bounds))
-        notes.append(f"voltage: the terminal voltage |u_r + back-EMF| <= V_max (1 - {pct}) = {per_drive(vmax)} V, "
-                     "a hard bound at the first step (the back-EMF of the estimate, which the loop adds, is known) "
-                     "and soft rows u_r(k+j-1) + back-EMF(k+j) over the horizon, the back-EMF from the predicted "
-                     "velocity through the drives' map at the estimate's pose")
+        first = (f"voltage: the terminal voltage |u_r + back-EMF| <= V_max (1 - {pct}) = {per_drive(vmax)} V, "
+                 "a hard bound at the first step (the back-EMF of the estimate, which the loop adds, is known)")
+        if limits.get("voltage_horizon", True):
+            bounds.update(voltage_rows(model, vmax, bounds))
+            notes.append(first + " and soft rows u_r(k+j-1) + back-EMF(k+j) over the horizon, the back-EMF from "
+                                 "the predicted velocity through the drives' map at the estimate's pose")
+        else:
+            notes.append(first + ", the back-EMF held over the later steps (voltage_horizon = false)")
     return bounds, notes, stated
 
 
