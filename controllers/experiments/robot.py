@@ -43,6 +43,7 @@ available; the figures of merit and the claims: :mod:`controllers.experiments.ro
 
 from __future__ import annotations
 
+import dataclasses
 import tempfile
 import time
 from collections.abc import Callable
@@ -55,6 +56,7 @@ from controllers.engine.output import figures as run_figures
 from controllers.engine.output import inside, write_json
 from controllers.engine.plants import RobotPlant, selector_output
 from controllers.engine.simulate import StepFailure, simulate
+from controllers.loop.force_model import force_state_noise
 from controllers.robot.noise import robot_process_noise
 from modelgen.codegen import generated_source
 
@@ -91,8 +93,14 @@ def loop_settings(prep: Prepared, name: str, spec):
     cons = prep.constraints.get(name)
     model = prep.model
     i, m = model.dof, model.n_drives
-    G, Sq = robot_process_noise(model, kind, prep.x_start, sc.kalman_state_noise[0], sc.kalman_state_noise[1],
-                                np.array(sc.kalman_input_noise[:i]))
+    if sc.kalman_disturbance == "force":  # the random walk on the force states of the model
+        G, Sq = force_state_noise(model, sc.kalman_state_noise[0], sc.kalman_state_noise[1],
+                                  np.array(sc.kalman_input_noise[:i]))
+        if cons is not None and cons.Cz is not None and cons.Cz.shape[1] < spec.nx:  # rows on [x; x'; M_k]
+            cons = dataclasses.replace(cons, Cz=np.hstack([cons.Cz, np.zeros((cons.Cz.shape[0], spec.nx - cons.Cz.shape[1]))]))
+    else:
+        G, Sq = robot_process_noise(model, kind, prep.x_start, sc.kalman_state_noise[0], sc.kalman_state_noise[1],
+                                    np.array(sc.kalman_input_noise[:i]))
     x0 = np.zeros(spec.nx + m)
     x0[:i] = prep.x_start
     settings = LoopSettings.make(spec, N=g.N, Nu=g.Nu, N0=g.N0, incremental=True, Ts=sc.Ts, observer=g.observer,
@@ -102,6 +110,18 @@ def loop_settings(prep: Prepared, name: str, spec):
                              kalman_max_iter=sc.kalman_max_iter, solver=g.solver,
                              **({} if cons is None else cons.make_kwargs()))
     return settings if cons is None else cons.loop_settings(settings)
+
+
+def _spec(prep: Prepared, kind: str):
+    """The loop's model of a ``kind`` GPC: the generated robot model, or with ``kalman.disturbance =
+    "force"`` the global model with generalised-force states (:mod:`controllers.loop.force_model`)."""
+    from controllers.loop.model import default_generated_dir, robot_model
+
+    if prep.scenario.kalman_disturbance == "force":
+        from controllers.loop.force_model import force_disturbance_model
+
+        return force_disturbance_model(prep.model, default_generated_dir() / f"{prep.model.name}-force")
+    return robot_model(prep.model, kind, source=generated_source(prep.model))
 
 
 def _plant_function(robot, kind: str):
@@ -147,11 +167,10 @@ def _joint_plant(prep: Prepared) -> RobotPlant:
 
 def _gpc_python(prep: Prepared, name: str, progress):
     from controllers.loop.reference import ReferenceLoop
-    from controllers.loop.model import robot_model
 
     sc = prep.scenario
     kind = sc.gpc[name].model
-    spec = robot_model(prep.model, kind, source=generated_source(prep.model))
+    spec = _spec(prep, kind)
     settings = loop_settings(prep, name, spec)
     label = f"gpc-{name} (python)"
     try:
@@ -174,11 +193,10 @@ def harness_inputs(prep: Prepared, name: str, precision: str = "double") -> tupl
     """
     from controllers.engine import harness
     from controllers.loop.precision import single_settings
-    from controllers.loop.model import robot_model
 
     sc = prep.scenario
     kind = sc.gpc[name].model
-    spec = robot_model(prep.model, kind, source=generated_source(prep.model))
+    spec = _spec(prep, kind)
     settings = loop_settings(prep, name, spec)
     if precision == "single":  # a float cannot meet a double Kalman tolerance
         settings = single_settings(settings)
@@ -265,11 +283,10 @@ def _gpc_engine(prep: Prepared, name: str, backend: str, progress):
     """A clipped or constrained GPC through the engine: the numpy loop or the compiled one (ctypes)
     against the Python plant; returns the log, the loop's record and the applied inputs."""
     from controllers.loop.reference import ReferenceLoop
-    from controllers.loop.model import robot_model
 
     sc = prep.scenario
     kind = sc.gpc[name].model
-    spec = robot_model(prep.model, kind, source=generated_source(prep.model))
+    spec = _spec(prep, kind)
     settings = loop_settings(prep, name, spec)
     if backend == "python":
         loop = ReferenceLoop(spec, settings)

@@ -9,7 +9,9 @@ format with an example: ``docs/scenarios.md``)::
     [trajectory] kind = "s-curve", center, half_width, amplitude, phi (3 DOF only), t_start, duration
     [noise]      pose_std = [x, y, phi], joint_std, seed
     [pid]        w0, n_filter
-    [kalman]     state_noise = [position, velocity], input_noise = [Fx, Fy, Mphi], measurement_noise, tol, max_iter
+    [kalman]     state_noise = [position, velocity], input_noise = [Fx, Fy, Mphi], measurement_noise, tol, max_iter,
+                 disturbance = "input" (default: the random walk on u(k-1)) or "force" (global GPCs: a
+                 generalised-force state, controllers.loop.force_model)
     [gpc.<name>] ...  N, Nu, N0, Qy = [x, y, phi], lambda, observer, kalman_sweeps,
                       model = "mechanical" | "global" (default: <name> when it is one of them),
                       clip = "max_voltage" (optional, global model),
@@ -103,6 +105,9 @@ class GPCSettings:
 
 #: The GPC models a ``[gpc.<name>]`` table may name.
 MODELS = ("mechanical", "global")
+#: Where the Kalman design puts the offset-free disturbance: a random walk on the input part
+#: ``u(k-1)`` (the default), or a generalised-force state of the global model.
+DISTURBANCES = ("input", "force")
 #: Names a constraints entry may take, per model (resolved from the robot file's drives).
 BOUND_NAMES = {"global": ("max_voltage", "-max_voltage"), "mechanical": ("max_torque", "-max_torque")}
 CURRENT_NAMES = ("max_current", "-max_current")
@@ -165,6 +170,7 @@ class RobotScenario:
     kalman_max_iter: int
     gpc: dict
     notes: tuple = ()
+    kalman_disturbance: str = "input"   # the offset-free disturbance: DISTURBANCES
 
     @property
     def samples(self) -> int:
@@ -255,6 +261,7 @@ def parse_robot_scenario(data: dict, file: str | Path = "<scenario>") -> RobotSc
             raise ka.error("measurement_noise", f"expected positive standard deviations, got {list(k_meas)}")
         k_tol = ka.number("tol", positive=True)
         k_max_iter = read_c_int(ka, "max_iter", "iterations", default=REQUIRED)
+        k_dist = ka.string("disturbance", default="input", choices=DISTURBANCES)
         ka.done()
         gt = top.table("gpc")
         gpc = {}
@@ -296,6 +303,10 @@ def parse_robot_scenario(data: dict, file: str | Path = "<scenario>") -> RobotSc
                                      limits=limits)
             g.done()
         gt.done()
+        mech = [n for n, s in gpc.items() if s.model == "mechanical"]
+        if k_dist == "force" and mech:
+            raise ka.error("disturbance", f"expected \"input\" with the mechanical GPC {mech[0]!r}: the force "
+                                          "state is the global model's (controllers.loop.force_model)")
         top.done()
     except RobotExperimentError:
         raise
@@ -305,7 +316,7 @@ def parse_robot_scenario(data: dict, file: str | Path = "<scenario>") -> RobotSc
                          trajectory=traj, pose_std=pose_std, joint_std=joint_std, seed=seed, pid_w0=w0,
                          pid_n_filter=n_filter, kalman_state_noise=k_state, kalman_input_noise=k_input,
                          kalman_measurement_noise=k_meas, kalman_tol=k_tol, kalman_max_iter=k_max_iter, gpc=gpc,
-                         notes=tuple(notes))
+                         notes=tuple(notes), kalman_disturbance=k_dist)
 
 
 def load_robot_scenario(name_or_path: str | Path) -> RobotScenario:
