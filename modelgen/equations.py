@@ -145,13 +145,11 @@ def _quantities(desc, names, symbols, form, threshold) -> list[Equations]:
     out = []
     for name in names:
         inputs, outputs, definitions = _parts(sym_desc, derivation, name)
-        coords = [(arg, names_) for arg, _, names_ in inputs]
-        symbols_ = [(n, expr[k]) for _, expr, names_ in inputs for k, n in enumerate(names_)]
-        symbols_ += list(params.items())
-        graph = cut(symbols_, outputs, definitions, reserved=(name,))
+        free = [(coord, expr[k]) for _, expr, coords in inputs for k, coord in enumerate(coords)]
+        graph = cut(free + list(params.items()), outputs, definitions, reserved=(name,))
         out.append(Equations(
             robot=desc.name, name=name, summary=QUANTITIES[name], function=name if name in SX_FUNCTIONS else None,
-            inputs=tuple((a, tuple(n)) for a, n in coords), parameters=tuple(params),
+            inputs=tuple((arg, tuple(coords)) for arg, _, coords in inputs), parameters=tuple(params),
             outputs=tuple((o, *ca.SX(e).shape) for o, e in outputs), lines=graph.lines, entries=graph.entries,
             operations=graph.operations, line_depends=graph.line_depends))
     return out
