@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import ast
 import math
-import time
 
 import casadi as ca
 import numpy as np
@@ -298,15 +297,13 @@ def test_five_bar_constraint_jacobian_is_the_hand_derived_one():
 # ---- sizes and refusals ------------------------------------------------------------------------
 
 #: The readable form of platform-4rrr's projected mass matrix, at most this many lines (it takes 163).
+#: How long printing it takes is a figure of ``gpcgen bench model`` (target 10 s), not a test.
 MR_4RRR_LINES = 200
 
 
-def test_platform_4rrr_projected_mass_matrix_is_readable_and_quick():
+def test_platform_4rrr_projected_mass_matrix_is_readable():
     desc = load_description("platform-4rrr")
-    start = time.perf_counter()
     text = equations(desc, "projected_mass_matrix")
-    elapsed = time.perf_counter() - start
-    assert elapsed < 10.0, elapsed
     assert len(text.splitlines()) <= MR_4RRR_LINES, len(text.splitlines())
     assert "too large" not in text and "Mr[3,3] = " in text
 

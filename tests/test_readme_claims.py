@@ -119,8 +119,8 @@ def test_bench_model_prints_its_tables_and_verdicts():
     assert result.exit_code == 0, result.output
     lines = result.stdout.splitlines()  # the progress messages go to stderr
     assert lines[0].startswith("machine: ")
-    assert re.fullmatch(r"robot\s+build s\s+gen s\s+cc s", lines[2]), lines[2]
-    assert re.fullmatch(rf"fivebar\s+{_NUMBER}\s+{_NUMBER}\s+{_NUMBER}", lines[3]), lines[3]
+    assert re.fullmatch(r"robot\s+build s\s+gen s\s+cc s\s+Mr printed s", lines[2]), lines[2]
+    assert re.fullmatch(rf"fivebar\s+{_NUMBER}\s+{_NUMBER}\s+{_NUMBER}\s+{_NUMBER}", lines[3]), lines[3]
     head = lines.index(next(line for line in lines if line.startswith("robot") and "function" in line))
     assert re.fullmatch(r"robot\s+function\s+C us\s+CasADi us\s+ratio", lines[head]), lines[head]
     rows = lines[head + 1:head + 1 + len(TIMED)]

@@ -4,8 +4,10 @@ For each shipped robot: the time to build the symbolic model, to generate its C,
 (``-O2``, strict flags), and the median time per call of ``exact_linearization``,
 ``global_linearization``, ``discretize_global`` and ``plant_step`` in compiled C (a small C driver
 that calls the generated function in a loop and times batches with ``CLOCK_MONOTONIC``) and
-through CasADi from Python (``Function.call``), with the ratio. Targets of the issue are printed
-as met or short; nothing here is a test.
+through CasADi from Python (``Function.call``), with the ratio, and the time to print the
+readable form of the projected mass matrix (``inspect --symbolic --what projected_mass_matrix``,
+from the description, derivation included). Targets are printed as met or short; nothing here
+is a test.
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ import numpy as np
 from modelgen import codegen
 from modelgen.cbuild import STRICT_FLAGS, compiler
 from modelgen.description import load_description, shipped_robots
+from modelgen.equations import equations
 from modelgen.model import RobotModel, build
 
 TIMED = ("exact_linearization", "global_linearization", "discretize_global", "plant_step")
@@ -32,6 +35,7 @@ TARGETS_US = {  # platform-4rrr, compiled C, median per call
     "global_linearization+discretize_global": 15.0,
 }
 TARGET_GEN_COMPILE_S = 60.0
+TARGET_EQUATIONS_S = 10.0  # platform-4rrr's projected mass matrix printed readable
 
 _DRIVER = r"""
 #define _POSIX_C_SOURCE 199309L
@@ -108,6 +112,7 @@ class ModelBench:
     compile_s: float
     c_us: dict
     casadi_us: dict
+    equations_s: float
 
     def ratio(self, quantity: str) -> float:
         return self.casadi_us[quantity] / self.c_us[quantity]
@@ -185,7 +190,10 @@ def bench_robot(name: str, progress=None) -> ModelBench:
         inputs = _inputs(model)
         c_us, compile_s = _time_c(model, directory, inputs)
     casadi_us = {q: _time_casadi(model.functions[q], inputs[q]) * 1e6 for q in TIMED}
-    return ModelBench(name, build_s, generate_s, compile_s, c_us, casadi_us)
+    t0 = time.perf_counter()
+    equations(desc, "projected_mass_matrix")
+    equations_s = time.perf_counter() - t0
+    return ModelBench(name, build_s, generate_s, compile_s, c_us, casadi_us, equations_s)
 
 
 def run(robots=None, progress=None) -> list[ModelBench]:
@@ -212,9 +220,9 @@ def machine() -> str:
 def report(results: list[ModelBench]) -> list[str]:
     """The printed table and the targets, as lines."""
     lines = [f"machine: {machine()}", ""]
-    lines.append(f"{'robot':<20}{'build s':>9}{'gen s':>8}{'cc s':>8}")
+    lines.append(f"{'robot':<20}{'build s':>9}{'gen s':>8}{'cc s':>8}{'Mr printed s':>14}")
     for r in results:
-        lines.append(f"{r.robot:<20}{r.build_s:>9.2f}{r.generate_s:>8.2f}{r.compile_s:>8.2f}")
+        lines.append(f"{r.robot:<20}{r.build_s:>9.2f}{r.generate_s:>8.2f}{r.compile_s:>8.2f}{r.equations_s:>14.2f}")
     lines.append("")
     lines.append(f"{'robot':<20}{'function':<24}{'C us':>10}{'CasADi us':>12}{'ratio':>9}")
     for r in results:
@@ -230,6 +238,8 @@ def report(results: list[ModelBench]) -> list[str]:
         value = r.c_us["global_linearization"] + r.c_us["discretize_global"]
         lines.append(_target("platform-4rrr global_linearization + discretisation in C", value,
                              TARGETS_US["global_linearization+discretize_global"], "us"))
+        lines.append(_target("platform-4rrr projected mass matrix printed readable", r.equations_s,
+                             TARGET_EQUATIONS_S, "s"))
     total = sum(r.generate_s + r.compile_s for r in results)
     lines.append(_target(f"generation + compilation of {len(results)} robots", total, TARGET_GEN_COMPILE_S, "s"))
     return lines
