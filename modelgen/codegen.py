@@ -35,6 +35,7 @@ import casadi as ca
 
 from modelgen.cbuild import build_root
 from modelgen.description import ROBOTS_DIR, RobotDescription, RobotFileError, shipped_robots
+from modelgen.friction import without_friction
 from modelgen.model import FUNCTION_NAMES, RobotModel, build
 from modelgen.permissions import publish
 
@@ -217,7 +218,8 @@ def check_gravity(desc: RobotDescription, gravity=None) -> tuple[float, float]:
 
 
 def validation_models(model: RobotModel, gravity=None) -> tuple[RobotModel, RobotModel]:
-    """The two models the validation builds beside ``model``: under :func:`check_gravity`, and without gravity.
+    """The two models the validation builds beside ``model``: under :func:`check_gravity`, and without
+    gravity and the drives' friction (for the energy drift of free motion).
 
     Each is built as ``model`` was, so each is refused as it would be (a model not finite at rest
     at home, :func:`modelgen.model.build`); where one equals ``model``'s description it is ``model``.
@@ -235,8 +237,9 @@ def validation_models(model: RobotModel, gravity=None) -> tuple[RobotModel, Robo
 
 @functools.lru_cache(maxsize=4)
 def _variant_models(desc: RobotDescription, form: str, gravity: tuple[float, float]):
-    def made(g):
+    def made(g, free=False):
         d = dataclasses.replace(desc, gravity=g)
+        d = without_friction(d) if free else d
         if d == desc:
             return None
         try:
@@ -244,7 +247,7 @@ def _variant_models(desc: RobotDescription, form: str, gravity: tuple[float, flo
         except RobotFileError as exc:
             raise RobotFileError(exc.file, exc.key, f"{exc.reason} (with the gravity ({g[0]:g}, {g[1]:g}) m/s^2 "
                                                     "of the validation's dynamic checks)") from None
-    return made(gravity), made((0.0, 0.0))
+    return made(gravity), made((0.0, 0.0), free=True)
 
 
 def check_before_writing(model: RobotModel) -> None:

@@ -18,6 +18,7 @@ import casadi as ca
 
 from modelgen.description import RobotDescription
 from modelgen.drives import DriveParameters, drive_parameters
+from modelgen.friction import damping_matrix, generalised_force, has_friction
 from modelgen.kinematics import FREE, constraints
 from modelgen.lagrange import PhysicalModel, physical_model
 from modelgen.linearize import DEFAULT_THRESHOLD, state_matrix, velocity_block
@@ -68,6 +69,9 @@ class Derivation:
         and compensated voltages (m, V).
     xdd, xdd_g, ue : casadi.SX
         Platform acceleration of the mechanical (i) and of the global model (i), back-EMF voltage (m).
+    xdd_plant, xdd_g_plant : casadi.SX
+        The same accelerations with the plant's Coulomb friction ``sgn(w)`` in place of the model's
+        smooth form (:mod:`modelgen.friction`); the same expressions as ``xdd``, ``xdd_g`` without friction.
     specs : dict of str to FunctionSpec
         The inputs and outputs of every Function of :data:`SX_FUNCTIONS`.
     """
@@ -84,6 +88,8 @@ class Derivation:
     xdd_g: ca.SX
     ue: ca.SX
     specs: dict
+    xdd_plant: ca.SX
+    xdd_g_plant: ca.SX
 
 
 def derive(desc: RobotDescription, form: str = "difference", threshold: float = DEFAULT_THRESHOLD) -> Derivation:
@@ -116,9 +122,20 @@ def derive(desc: RobotDescription, form: str = "difference", threshold: float = 
     add("null_space", [x], [proj.R], ["x"], ["R"])
     add("mass_matrix", [s_sym], [phys.M], ["s"], ["M"])
 
-    f2 = proj.velocity_terms(xd)
+    # The drives' friction (docs/conventions.md section 3): the model's smooth form as D(X) x', the
+    # plant's with the sign; nothing at all without friction, so that the expressions are unchanged.
+    friction = has_friction(desc)
+    D = damping_matrix(desc, proj.RtT, xd) if friction else None
+
+    def velocity_force(plant: bool = False):     # q (+ F_f), called afresh as before friction was
+        if not friction:
+            return proj.q(x, xd)
+        return proj.q(x, xd) + (generalised_force(desc, proj.RtT, xd, smooth=False) if plant else D @ xd)
+
+    f2 = ca.solve(proj.Mr, velocity_force()) if friction else proj.velocity_terms(xd)
     tau = ca.SX.sym("tau", m)
-    xdd = ca.solve(proj.Mr, proj.q(x, xd) + proj.Fg + proj.RtT @ tau)
+    xdd = ca.solve(proj.Mr, velocity_force() + proj.Fg + proj.RtT @ tau)
+    xdd_plant = ca.solve(proj.Mr, velocity_force(True) + proj.Fg + proj.RtT @ tau) if friction else xdd
     add("forward_dynamics", [x, xd, tau], [xdd], ["x", "xd", "tau"], ["xdd"])
     Bc = ca.vertcat(ca.SX.zeros(i, i), ca.inv(proj.Mr) if i <= 3 else ca.solve(proj.Mr, ca.SX.eye(i)))
     add("state_function", [X], [ca.vertcat(xd, f2)], ["X"], ["f"])
@@ -126,7 +143,7 @@ def derive(desc: RobotDescription, form: str = "difference", threshold: float = 
     add("input_map", [x], [proj.RtT], ["x"], ["RtT"])
     add("gravity_force", [x], [proj.Fg], ["x"], ["Fg"])
 
-    A22 = velocity_block(proj, form, threshold)
+    A22 = velocity_block(proj, form, threshold, damping=D)
     Ac = state_matrix(proj, A22)
     add("exact_linearization", [X], [Ac, Bc], ["X"], ["Ac", "Bc"])
 
@@ -144,7 +161,9 @@ def derive(desc: RobotDescription, form: str = "difference", threshold: float = 
     Bg = ca.vertcat(ca.SX.zeros(2 * i, m), dp.gain)
     cg = ca.vertcat(ca.SX.zeros(i, 1), ca.solve(proj.Mr, proj.Fg), ca.SX.zeros(m, 1))
     add("global_linearization", [Xg], [Ag, Bg, cg], ["Xg"], ["Ac", "Bc", "c"])
-    xdd_g = ca.solve(proj.Mr, proj.q(x, xd) + proj.Fg + proj.RtT @ (dp.torque_ratio @ Mk))
+    xdd_g = ca.solve(proj.Mr, velocity_force() + proj.Fg + proj.RtT @ (dp.torque_ratio @ Mk))
+    xdd_g_plant = (ca.solve(proj.Mr, velocity_force(True) + proj.Fg + proj.RtT @ (dp.torque_ratio @ Mk))
+                   if friction else xdd_g)
     Xg_dot = ca.vertcat(xd, xdd_g, -dp.pole @ Mk + dp.gain @ u_r)
     add("global_dynamics", [Xg, u_r], [Xg_dot], ["Xg", "u_r"], ["Xg_dot"])
     theta_driven = phys.T.T @ (proj.R @ xd)
@@ -155,7 +174,7 @@ def derive(desc: RobotDescription, form: str = "difference", threshold: float = 
     potential_of = ca.Function("V_of", [s_sym], [phys.potential], FREE)
     add("energy", [X], [kinetic, potential_of(proj.s)], ["X"], ["kinetic", "potential"])
     return Derivation(phys=phys, proj=proj, drives=dp, X=X, tau=tau, Mk=Mk, Xg=Xg, u_r=u_r,
-                      xdd=xdd, xdd_g=xdd_g, ue=ue, specs=spec)
+                      xdd=xdd, xdd_g=xdd_g, ue=ue, specs=spec, xdd_plant=xdd_plant, xdd_g_plant=xdd_g_plant)
 
 
 def coordinate_names(desc: RobotDescription) -> dict:

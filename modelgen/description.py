@@ -27,6 +27,8 @@ Conventions fixed here (``docs/robot-format.md`` repeats them):
   are errors, like unknown keys.
 * Numbers: integers are accepted where a float is expected; booleans are not numbers; ``nan`` and
   ``inf`` are refused everywhere. ``schema``, ``dof`` and ``elbow`` must be integers.
+* A drive's friction keys (``motor_/joint_`` ``viscous_/coulomb_friction``, ``coulomb_smoothing``)
+  are optional: coefficients ``>= 0``, default 0, the smoothing ``> 0`` (:mod:`modelgen.friction`).
 * A drive table that no arm uses is allowed (a file may keep a small library of drives);
   ``drives`` holds all of them, ``n_drives`` counts the driven arms.
 * The home pose must be reachable by every arm, strictly inside the open interval
@@ -46,6 +48,7 @@ import os
 import pathlib
 from dataclasses import dataclass, field
 
+from modelgen import friction as _friction
 from modelgen.errors import GpcgenError
 from modelgen.geometry import REACH_RTOL, _reach_problem, arm_reach, attachment_point
 from modelgen.names import name_problem
@@ -151,6 +154,11 @@ class Drive:
         Gearhead efficiency ``eta``, 0 < eta <= 1; joint torque ``tau = ratio * eta * k_t * i``.
     max_voltage, max_current : float or None
         Limits, V and A, > 0, or None when not given.
+    motor_viscous_friction, motor_coulomb_friction, joint_viscous_friction, joint_coulomb_friction : float
+        Friction at the motor shaft (Nm s/rad, Nm) and at the joint (Nm s/rad, Nm), >= 0, default 0.
+    coulomb_smoothing : float
+        ``v_s`` of the model's smooth Coulomb friction ``tanh(w / v_s)``, rad/s at the joint, > 0
+        (:mod:`modelgen.friction`).
     """
 
     name: str
@@ -163,6 +171,11 @@ class Drive:
     efficiency: float = 1.0
     max_voltage: float | None = None
     max_current: float | None = None
+    motor_viscous_friction: float = 0.0
+    motor_coulomb_friction: float = 0.0
+    joint_viscous_friction: float = 0.0
+    joint_coulomb_friction: float = 0.0
+    coulomb_smoothing: float = _friction.DEFAULT_SMOOTHING
 
 
 @dataclass(frozen=True)
@@ -484,7 +497,7 @@ def _drives(table: TomlTable) -> dict[str, Drive]:
         t = table.table(key)
         t.expect(required=("resistance", "inductance", "torque_constant", "speed_constant",
                            "rotor_inertia", "gear_ratio"),
-                 optional=("efficiency", "max_voltage", "max_current"))
+                 optional=("efficiency", "max_voltage", "max_current", *_friction.KEYS))
         efficiency = t.number("efficiency", default=1.0)
         if not 0.0 < efficiency <= 1.0:
             raise t.error("efficiency", f"expected a number in (0, 1], got {efficiency:g}")
@@ -498,7 +511,7 @@ def _drives(table: TomlTable) -> dict[str, Drive]:
             gear_ratio=t.number("gear_ratio", positive=True),
             efficiency=efficiency,
             max_voltage=t.number("max_voltage", default=None, positive=True),
-            max_current=t.number("max_current", default=None, positive=True))
+            max_current=t.number("max_current", default=None, positive=True), **_friction.read_friction(t))
         t.done()
     table.done()
     return drives

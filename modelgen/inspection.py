@@ -6,6 +6,7 @@ from typing import Any
 
 import numpy as np
 
+from modelgen import friction
 from modelgen.description import Link, RobotDescription
 from modelgen.geometry import arm_reach
 from modelgen.model import FUNCTION_NAMES, RobotModel, build
@@ -97,7 +98,9 @@ def describe(desc: RobotDescription) -> dict[str, Any]:
     ``(|l1 - l2|, l1 + l2)``. Each drive has its datasheet values plus the derived
     ``reflected_rotor_inertia = ratio^2 J`` (added to the proximal link, docs/conventions.md section 3),
     ``electrical_time_constant = L / R`` and, when ``max_current`` is given, the joint torque it
-    gives, ``ratio * eta * k_t * max_current`` (paper 001, eqs 22-25).
+    gives, ``ratio * eta * k_t * max_current`` (paper 001, eqs 22-25); a drive with friction also its
+    five friction keys and the totals at the joint, ``joint_viscous_friction_total = b`` and
+    ``joint_coulomb_friction_total = c`` (:mod:`modelgen.friction`).
     """
     arms = []
     for i, arm in enumerate(desc.arms):
@@ -133,6 +136,10 @@ def describe(desc: RobotDescription) -> dict[str, Any]:
             "arms": [i + 1 for i, arm in enumerate(desc.arms)
                      if arm.drive is not None and arm.drive.name == key],
         }
+        if any(getattr(d, name) != 0.0 for name in friction.KEYS if name != "coulomb_smoothing"):
+            b, c, _ = friction.joint_coefficients(d)
+            entry.update({name: getattr(d, name) for name in friction.KEYS},
+                         joint_viscous_friction_total=b, joint_coulomb_friction_total=c)
         drives[key] = entry
     platform = {"mass": desc.platform.mass}
     if desc.dof == 3:
@@ -197,7 +204,9 @@ _DRIVE_UNITS = {
     "resistance": "ohm", "inductance": "H", "torque_constant": "Nm/A", "speed_constant": "V s/rad",
     "rotor_inertia": "kg m^2", "gear_ratio": "", "efficiency": "", "max_voltage": "V",
     "max_current": "A", "reflected_rotor_inertia": "kg m^2", "electrical_time_constant": "s",
-    "joint_torque_at_max_current": "Nm",
+    "joint_torque_at_max_current": "Nm", "motor_viscous_friction": "Nm s/rad", "motor_coulomb_friction": "Nm",
+    "joint_viscous_friction": "Nm s/rad", "joint_coulomb_friction": "Nm", "coulomb_smoothing": "rad/s",
+    "joint_viscous_friction_total": "Nm s/rad", "joint_coulomb_friction_total": "Nm",
 }
 
 

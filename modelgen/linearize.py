@@ -18,7 +18,10 @@
     dependence on the velocity order.
 
 Both are built on the generalised velocity force ``q(x, v)`` of
-:class:`modelgen.projection.ProjectedModel`, and one solve with ``Mr`` serves all columns.
+:class:`modelgen.projection.ProjectedModel`, and one solve with ``Mr`` serves all columns. A force
+that is already written as a matrix times the velocity, ``D(X) x'`` (the drives' smooth friction,
+:func:`modelgen.friction.damping_matrix`), adds its matrix ``D`` to the columns before that solve:
+``A22 = Mr^-1 (Q + D)`` with ``Q x' = q``, so ``A22 x' = Mr^-1 (q + D x')`` stays exact in both forms.
 """
 
 from __future__ import annotations
@@ -32,8 +35,17 @@ FORMS = ("difference", "half-velocity")
 DEFAULT_THRESHOLD = 1e-7
 
 
-def velocity_block(proj: ProjectedModel, form: str = "difference", threshold: float = DEFAULT_THRESHOLD):
-    """The velocity block ``A22(x, xd)`` (i x i) with ``A22 xd = f2(x, xd)``."""
+def velocity_block(proj: ProjectedModel, form: str = "difference", threshold: float = DEFAULT_THRESHOLD,
+                   damping=None):
+    """The velocity block ``A22(x, xd)`` (i x i) with ``A22 xd = f2(x, xd)``.
+
+    ``damping``: None, or an i x i SX matrix ``D(X)`` of a velocity force ``D x'`` in ``f2``
+    (friction), added to the columns of ``q`` before the solve with ``Mr``.
+    """
+
+    def solved(columns):
+        return ca.solve(proj.Mr, columns if damping is None else columns + damping)
+
     if form not in FORMS:
         raise ValueError(f"form: expected one of {FORMS}, got {form!r}")
     x, v = proj.x, proj.xd
@@ -41,7 +53,7 @@ def velocity_block(proj: ProjectedModel, form: str = "difference", threshold: fl
     if form == "half-velocity":
         w = ca.SX.sym("w", i)
         dq = ca.Function("dq", [x, w], [ca.jacobian(proj.q(x, w), w)], FREE)
-        return ca.solve(proj.Mr, dq(x, v / 2))
+        return solved(dq(x, v / 2))
 
     # Paper's difference quotients (eq 17); v_prefix[j] = v^(j).
     prefixes = [ca.vertcat(ca.SX.zeros(j, 1), v[j:]) for j in range(i + 1)]
@@ -54,7 +66,7 @@ def velocity_block(proj: ProjectedModel, form: str = "difference", threshold: fl
         midpoint = prefixes[j + 1] + ca.vertcat(ca.SX.zeros(j, 1), v[j] / 2, ca.SX.zeros(i - j - 1, 1))
         limit = dq_fun(x, midpoint)[:, j]
         cols.append(ca.if_else(ca.fabs(v[j]) < threshold, limit, quotient))
-    return ca.solve(proj.Mr, ca.horzcat(*cols))
+    return solved(ca.horzcat(*cols))
 
 
 def state_matrix(proj: ProjectedModel, A22):

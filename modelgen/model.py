@@ -81,6 +81,10 @@ class RobotModel:
         All Functions by quantity name; each is also an attribute (``model.mass_matrix``).
     threshold : float
         Velocity (m/s or rad/s) below which the difference form's quotient is replaced by its limit.
+    plant_rhs : dict[str, casadi.Function]
+        The right-hand sides the plants integrate, by plant: ``"plant_step"``: ``(X, tau) -> X'``,
+        ``"plant_step_drives"``: ``(Xg, v) -> Xg'``; with the drives' Coulomb friction as ``sgn(w)``,
+        where the model's Functions have its smooth form (:mod:`modelgen.friction`). Not generated.
     """
 
     name: str
@@ -92,6 +96,7 @@ class RobotModel:
     form: str
     functions: dict = field(repr=False)
     threshold: float = DEFAULT_THRESHOLD
+    plant_rhs: dict = field(default_factory=dict, repr=False)
 
     def __getattr__(self, item):
         functions = self.__dict__.get("functions", {})
@@ -219,12 +224,13 @@ def _build(desc: RobotDescription, form: str = "difference",
     fn = {name: _function(p, name, list(spec.inputs), list(spec.outputs), list(spec.in_names),
                           list(spec.out_names)) for name, spec in der.specs.items()}
 
-    # Nonlinear plants: fixed-substep RK4, the dynamics called as functions (not inlined).
+    # Nonlinear plants: fixed-substep RK4, the dynamics called as functions (not inlined); the
+    # drives' Coulomb friction with its sign (see _rk4 for the discontinuity).
     X, xd, Xg, Mk, dp = der.X, der.proj.xd, der.Xg, der.Mk, der.drives
-    dyn = ca.Function(f"{p}_plant_rhs", [X, der.tau], [ca.vertcat(xd, der.xdd)], ["X", "tau"], ["Xdot"])
+    dyn = ca.Function(f"{p}_plant_rhs", [X, der.tau], [ca.vertcat(xd, der.xdd_plant)], ["X", "tau"], ["Xdot"])
     v_term = ca.SX.sym("v", m)
     dyn_g = ca.Function(f"{p}_plant_drives_rhs", [Xg, v_term],
-                        [ca.vertcat(xd, der.xdd_g, -dp.pole @ Mk + dp.gain @ (v_term - der.ue))],
+                        [ca.vertcat(xd, der.xdd_g_plant, -dp.pole @ Mk + dp.gain @ (v_term - der.ue))],
                         ["Xg", "v"], ["Xg_dot"])
     fn["plant_step"] = _rk4(f"{p}_plant_step", dyn, 2 * i, m, PLANT_SUBSTEPS, ["X", "tau", "Ts"],
                             ["X_next"])
@@ -235,7 +241,8 @@ def _build(desc: RobotDescription, form: str = "difference",
     fn = {name: fn[name] for name in FUNCTION_NAMES}
     coords = coordinate_names(desc)
     model = RobotModel(name=desc.name, prefix=p, dof=i, n_drives=m, coordinates=coords,
-                       description=desc, form=form, functions=fn, threshold=threshold)
+                       description=desc, form=form, functions=fn, threshold=threshold,
+                       plant_rhs={"plant_step": dyn, "plant_step_drives": dyn_g})
     file = str(desc.path) if desc.path is not None else "<string>"
     try:
         model.check_pose(desc.home)
@@ -266,7 +273,19 @@ def _check_finite_at_home(model: RobotModel, file: str) -> None:
 
 
 def _rk4(name, rhs, nx, nu, substeps, in_names, out_names):
-    """``name(X, u, Ts) -> X_next``: ``substeps`` classical RK4 steps of ``rhs`` with ``u`` held."""
+    """``name(X, u, Ts) -> X_next``: ``substeps`` classical RK4 steps of ``rhs`` with ``u`` held.
+
+    The drives' Coulomb friction makes ``rhs`` discontinuous where a joint speed ``w`` changes sign
+    (``sgn(w)``, :mod:`modelgen.friction`). The integrator does not locate the switch: each stage
+    evaluates the sign where it lands, so a substep in which a speed changes sign is accurate to
+    first order only (an error of about ``h c / J`` in that speed, ``h = Ts / substeps``, ``J`` the
+    joint's effective inertia), and the substeps on either side keep their fourth order. A joint
+    held by its Coulomb friction (a load below ``c``) does not stick exactly: its speed chatters
+    about zero from substep to substep within ``h |G| c`` (``G = T^T R Mr^-1 R^T T``, the joints'
+    inverse inertia; 0.4 of it measured on a five-bar), so the robot creeps at most at that speed,
+    the discrete form of stiction (``tests/test_friction.py``). Without friction ``rhs`` is smooth
+    and nothing of this applies.
+    """
     X0 = ca.MX.sym(in_names[0], nx)
     u = ca.MX.sym(in_names[1], nu)
     Ts = ca.MX.sym(in_names[2])

@@ -4,7 +4,8 @@
 over random reachable states near home: compiled C against the CasADi Functions, the reduced model
 against the full-coordinate DAE, ``Ac X - f``, the global model's affine form, the ZOH against
 scipy's ``expm`` (when scipy is installed), kinetic-energy drift in 1 s of free motion, and the
-power balance ``dE/dt = tau . theta'``. ``gpcgen demo`` prints these per robot. The test suite
+power balance ``dE/dt = tau . theta'`` (less the power of the drives' friction, in the model's smooth
+form, which the DAE's joint torques include too; the energy drift runs without friction). ``gpcgen demo`` prints these per robot. The test suite
 asserts the same properties with its own references; this module reports them.
 """
 
@@ -19,6 +20,7 @@ import numpy as np
 from modelgen import codegen
 from modelgen.cbuild import compile_shared
 from modelgen.description import load_description
+from modelgen.friction import joint_torque
 from modelgen.kinematics import constraints
 from modelgen.lagrange import physical_model
 from modelgen.model import FUNCTION_NAMES, PoseError, RobotModel, build
@@ -124,6 +126,8 @@ def _dae_xdd(model: RobotModel, x, xd, tau) -> np.ndarray:
     M, g, Ph, gamma = (np.asarray(v, dtype=float) for v in terms(s, sd))
     r = Ph.shape[0]
     kkt = np.block([[M, Ph.T], [Ph, np.zeros((r, r))]])
+    driven = list(desc.driven_joint_indices)
+    tau = np.asarray(tau, dtype=float) + joint_torque(desc, sd[driven])     # the model's smooth friction
     rhs = np.concatenate([g.ravel() + np.asarray(phys.T) @ tau, -gamma.ravel()])
     if not (np.all(np.isfinite(kkt)) and np.all(np.isfinite(rhs))):
         return np.full(model.dof, np.nan)
@@ -234,7 +238,8 @@ def _dynamic_checks(model: RobotModel, heavy: RobotModel, rng, samples: int) -> 
         # dE/dt = grad E . X' against the power of the drive torques; relative to the largest
         # term of the sum, so that the figure is a rounding level whatever the robot's scale
         terms = np.asarray(grad(X), dtype=float).ravel() * np.concatenate([xd, xdd])
-        p = float(tau @ (np.asarray(model.null_space(x), dtype=float) @ xd)[driven])
+        w = (np.asarray(model.null_space(x), dtype=float) @ xd)[driven]
+        p = float((tau + joint_torque(desc, w)) @ w)       # less the friction's power
         scale = max(1.0, abs(p), float(np.max(np.abs(terms))))
         power = _worst(power, abs(float(np.sum(terms)) - p) / scale if np.isfinite(scale) else nan)
         if sla is not None:

@@ -176,3 +176,105 @@ class ReferenceRobot:
             d = self.desc.arms[a].drive
             out.append((d.resistance, d.inductance, d.torque_constant, d.speed_constant, d.gear_ratio, d.efficiency))
         return out
+
+
+#: A robot written for the tests, unlike the shipped ones: a rigid platform held by three driven arms
+#: and a passive fourth, vertical (gravity along -y), a platform centre of mass off its joint centre, a
+#: proximal counterweight (com behind the base joint), two drive kinds of which one has every
+#: friction key.
+TEST_ROBOT = """
+schema = 1
+name = "test-3rrr-passive"
+summary = "test robot: 3 DOF platform, 3 driven arms and a passive one, vertical, with friction"
+dof = 3
+gravity = [0.0, -9.81]
+
+[platform]
+mass = 0.35
+inertia = 9.0e-4
+com = [0.012, -0.007]
+
+[[arm]]
+base = [-0.30, -0.30]
+attach = [-0.05, -0.04]
+elbow = 1
+proximal = { length = 0.25, mass = 0.30, com = -0.02, inertia = 1.6e-3 }
+distal   = { length = 0.30, mass = 0.21, com = 0.16, inertia = 1.5e-3 }
+drive = "geared"
+
+[[arm]]
+base = [0.30, -0.30]
+attach = [0.06, -0.05]
+elbow = 1
+proximal = { length = 0.24, mass = 0.26, com = 0.11, inertia = 1.3e-3 }
+distal   = { length = 0.31, mass = 0.25, com = 0.14, inertia = 1.9e-3 }
+drive = "direct"
+
+[[arm]]
+base = [0.30, 0.30]
+attach = [0.05, 0.05]
+elbow = 1
+proximal = { length = 0.25, mass = 0.27, com = 0.125, inertia = 1.44e-3 }
+distal   = { length = 0.30, mass = 0.243, com = 0.15, inertia = 1.84e-3 }
+drive = "geared"
+
+[[arm]]
+base = [-0.30, 0.30]
+attach = [-0.05, 0.05]
+elbow = 1
+proximal = { length = 0.25, mass = 0.27, com = 0.125, inertia = 1.44e-3 }
+distal   = { length = 0.30, mass = 0.243, com = 0.15, inertia = 1.84e-3 }
+
+[drives.geared]
+resistance = 2.32
+inductance = 0.238e-3
+torque_constant = 23.4e-3
+speed_constant = 23.405e-3
+rotor_inertia = 11.6e-7
+gear_ratio = 23.04
+efficiency = 0.8
+motor_viscous_friction = 3.0e-6
+motor_coulomb_friction = 1.2e-3
+joint_viscous_friction = 0.004
+joint_coulomb_friction = 0.015
+coulomb_smoothing = 0.02
+
+[drives.direct]
+resistance = 0.6
+inductance = 0.1e-3
+torque_constant = 0.05
+speed_constant = 0.05
+rotor_inertia = 2.0e-5
+gear_ratio = 1.0
+
+[workspace]
+home = [0.01, -0.02, 0.05]
+"""
+
+
+def friction_torque(desc, w, smooth):
+    """Friction torques (m, Nm) of the driven joints at joint speeds ``w`` (rad/s), from the drive keys.
+
+    ``-(b w + c shape(w))`` with ``b = b_j + ratio^2 b_m``, ``c = c_j + ratio c_m`` and ``shape`` the
+    plant's sign (``smooth=False``) or the model's ``tanh(w / v_s)``, as ``docs/robot-format.md``
+    section 3 states them.
+    """
+    out = []
+    for a, wk in zip(desc.driven, np.asarray(w, dtype=float).ravel()):
+        d = desc.arms[a].drive
+        b = d.joint_viscous_friction + d.gear_ratio ** 2 * d.motor_viscous_friction
+        c = d.joint_coulomb_friction + d.gear_ratio * d.motor_coulomb_friction
+        shape = np.tanh(wk / d.coulomb_smoothing) if smooth else np.sign(wk)
+        out.append(-(b * wk + c * shape))
+    return np.array(out)
+
+
+def with_friction(desc, scale=1.0):
+    """``desc`` with every drive given friction (``scale`` times a fixed set of coefficients)."""
+    import dataclasses
+
+    keys = dict(motor_viscous_friction=2e-6 * scale, motor_coulomb_friction=1.5e-3 * scale,
+                joint_viscous_friction=0.01 * scale, joint_coulomb_friction=0.02 * scale, coulomb_smoothing=0.05)
+    drives = {k: dataclasses.replace(d, **keys) for k, d in desc.drives.items()}
+    arms = tuple(a if a.drive is None else dataclasses.replace(a, drive=drives[a.drive.name]) for a in desc.arms)
+    return dataclasses.replace(desc, arms=arms, drives=drives)

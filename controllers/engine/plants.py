@@ -12,7 +12,9 @@ merit, never seen by a controller); ``Ts``, ``nu`` and ``ny`` give the sampling 
 * :class:`RobotPlant`: a generated nonlinear robot step function ``(X, u, Ts) -> X_next``
   (``plant_step``: joint torques to the mechanical robot, ideal drives; ``plant_step_drives``:
   terminal voltages to the robot with its DC drives), measured through a function of the state
-  (the platform pose, or the joint angles a drive's encoder reads) plus a table of noise;
+  (the platform pose, or the joint angles a drive's encoder reads) plus a table of noise; the
+  drives' Coulomb friction acts in it with its sign, integrated by fixed-substep RK4 without
+  locating the switch (``modelgen.model._rk4`` says what that costs at a reversal and at rest);
 * :class:`PolynomialPlant`, :class:`LagsPlant`: the plants of paper 002 (``A y = B u + C e``
   with its disturbance filters, and first-order lags in series).
 """
