@@ -286,8 +286,12 @@ def reproduce_cmd(name: str, out: str | None, backend: str | None, robot: str | 
 @click.option("--precision", type=click.Choice(["double", "single"]), default="double", show_default=True,
               help="The C type of the controller's data and model code.")
 @click.option("--force", is_flag=True, help="Replace a non-empty --out folder.")
+@click.option("--target", "board_class", default=None, metavar="BOARD",
+              help="A board class (cortex-m4f: 128 KiB of RAM, cortex-m7: 320 KiB): the summary and the manifest "
+                   "hold the controller memory against its RAM, with a warning line when it exceeds it.")
 @user_errors
-def export_cmd(scenario_file: str, out: str, controller: str | None, precision: str, force: bool) -> None:
+def export_cmd(scenario_file: str, out: str, controller: str | None, precision: str, force: bool,
+               board_class: str | None) -> None:
     """Write one GPC of a scenario (LTI or robot) as a folder that builds with a C99 compiler alone.
 
     The folder holds the loop's sources, the generated model functions the loop calls, the
@@ -301,10 +305,14 @@ def export_cmd(scenario_file: str, out: str, controller: str | None, precision: 
 
     from controllers.engine.output import no_empty_folders_left
 
-    out = check_out(out, force)    # before any work
+    if board_class is not None:    # before any work
+        from controllers.export.board import board
+
+        board(board_class, precision)
+    out = check_out(out, force)
     case = export_case(pathlib.Path(scenario_file), controller, default_build_dir() / "export")
     with no_empty_folders_left(out):
-        result = export(case, out, precision=precision, force=force)
+        result = export(case, out, precision=precision, force=force, target=board_class)
     m = result.manifest
     click.echo(f"exported {m['scenario']} / {m['controller']} ({m['precision']}) to {result.folder}/")
     click.echo(f"  controller memory {m['memsize']} bytes (static), model functions {', '.join(m['model_functions'])}")
@@ -312,6 +320,11 @@ def export_cmd(scenario_file: str, out: str, controller: str | None, precision: 
         click.echo(f"  {rel:<48} {size['total']:>8} bytes")
     if m["stack"]:
         click.echo("  stack: " + ", ".join(f"{k} {v} bytes" for k, v in m["stack"].items()))
+    if board_class is not None:
+        from controllers.export.board import board_fit
+
+        for line in board_fit(board_class, precision, m["memsize"]).lines():
+            click.echo(line, err=line.startswith("warning:"))
 
 
 @main.command("validate")

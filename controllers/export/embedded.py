@@ -88,6 +88,11 @@ class Target:
         The command that runs its programs on the host (empty: run directly, or not at all).
     bare_metal : bool
         Linked only, never run here.
+    ram : int
+        The RAM (bytes) of a typical board of the class, which ``gpcgen export --target`` holds the
+        controller's memory against (0: not a board class, no check).
+    ram_board : str
+        The board that ``ram`` is read from.
     """
 
     name: str
@@ -98,6 +103,8 @@ class Target:
     precisions: tuple
     runner: tuple = ()
     bare_metal: bool = False
+    ram: int = 0
+    ram_board: str = ""
 
     def tool(self, name: str) -> str:
         """The toolchain's ``name`` (``gcc``, ``size``, ``nm``) as a command."""
@@ -119,10 +126,12 @@ TARGETS = {
     t.name: t for t in (
         Target("cortex-m7", "Cortex-M7, double-precision FPU (fpv5-d16), bare metal, newlib",
                "arm-none-eabi-", ("-mcpu=cortex-m7", "-mfpu=fpv5-d16", "-mfloat-abi=hard", "-mthumb"),
-               _BARE_METAL_LINK, ("double", "single"), bare_metal=True),
+               _BARE_METAL_LINK, ("double", "single"), bare_metal=True,
+               ram=320 * 1024, ram_board="the STM32F746's 320 KiB of SRAM"),
         Target("cortex-m4f", "Cortex-M4F, single-precision FPU (fpv4-sp-d16), bare metal, newlib",
                "arm-none-eabi-", ("-mcpu=cortex-m4", "-mfpu=fpv4-sp-d16", "-mfloat-abi=hard", "-mthumb"),
-               _BARE_METAL_LINK, ("single",), bare_metal=True),
+               _BARE_METAL_LINK, ("single",), bare_metal=True,
+               ram=128 * 1024, ram_board="the STM32F405's 128 KiB of main SRAM (its 64 KiB CCM aside)"),
         Target("arm-linux", "32-bit ARM Linux (armhf, glibc), linked statically, run under qemu-arm",
                "arm-linux-gnueabihf-", (), ("-static", "-Wl,--gc-sections"), ("double", "single"),
                ("qemu-arm", "-L", "/usr/arm-linux-gnueabihf")),

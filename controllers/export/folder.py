@@ -258,7 +258,8 @@ def _build_files(case: ExportCase, lib_sources, example_sources, headers, define
     return {"CMakeLists.txt": cmake.encode(), "Makefile": make.encode()}
 
 
-def export(case: ExportCase, out, precision: str = "double", force: bool = False) -> ExportResult:
+def export(case: ExportCase, out, precision: str = "double", force: bool = False,
+           target: str | None = None) -> ExportResult:
     """Write the firmware folder of the controller ``case`` into ``out``.
 
     Parameters
@@ -272,6 +273,9 @@ def export(case: ExportCase, out, precision: str = "double", force: bool = False
         The C type of the controller's data and model code.
     force : bool
         Replace a non-empty ``out``.
+    target : str, optional
+        A board class (:data:`controllers.export.board.BOARDS`): the manifest's ``target`` entry
+        holds the controller's memory against the class's RAM.
 
     Raises
     ------
@@ -280,6 +284,10 @@ def export(case: ExportCase, out, precision: str = "double", force: bool = False
     """
     if precision not in PRECISIONS:
         raise ExportError(f"--precision: expected one of {', '.join(PRECISIONS)}, got {precision!r}")
+    if target is not None:              # before any work
+        from controllers.export.board import board
+
+        board(target, precision)
     out = check_out(out, force)
     extra = sorted(set(case.entries) - _ENTRIES)
     if extra:
@@ -361,6 +369,10 @@ def export(case: ExportCase, out, precision: str = "double", force: bool = False
             "compiler": measured["compiler"],
             "files": {rel: hashlib.sha256(files[rel]).hexdigest() for rel in sorted(files)},
         }
+        if target is not None:
+            from controllers.export.board import board_fit
+
+            manifest["target"] = board_fit(target, precision, memsize).as_json()
         (stage / "manifest.json").write_text(json.dumps(manifest, indent=2, sort_keys=True) + "\n", encoding="utf-8")
         _replace(stage, out)
     finally:
