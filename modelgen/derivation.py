@@ -23,12 +23,13 @@ from modelgen.kinematics import FREE, constraints
 from modelgen.lagrange import PhysicalModel, physical_model
 from modelgen.linearize import DEFAULT_THRESHOLD, state_matrix, velocity_block
 from modelgen.projection import ProjectedModel, project
+from modelgen.regressor import parameter_names, regressor
 
 #: The Functions built from SX expressions, in the order they are generated.
 SX_FUNCTIONS = (
     "inverse_kinematics", "constraint_jacobian", "null_space", "mass_matrix", "forward_dynamics",
     "state_function", "input_matrix", "input_map", "gravity_force", "exact_linearization",
-    "global_linearization", "global_dynamics", "back_emf", "energy",
+    "global_linearization", "global_dynamics", "back_emf", "energy", "regressor",
 )
 
 
@@ -173,12 +174,17 @@ def derive(desc: RobotDescription, form: str = "difference", threshold: float = 
     kinetic = 0.5 * ca.dot(xd, proj.Mr @ xd)
     potential_of = ca.Function("V_of", [s_sym], [phys.potential], FREE)
     add("energy", [X], [kinetic, potential_of(proj.s)], ["X"], ["kinetic", "potential"])
+    # The regressor Y(x, x', x'') of Y theta = R^T T tau, from the same Lagrangian (docs/conventions.md
+    # section 11); its own pose symbols, as its bodies are another physical model.
+    xr, xdr, xddr, Y = regressor(desc)
+    add("regressor", [xr, xdr, xddr], [Y], ["x", "xd", "xdd"], ["Y"])
     return Derivation(phys=phys, proj=proj, drives=dp, X=X, tau=tau, Mk=Mk, Xg=Xg, u_r=u_r,
                       xdd=xdd, xdd_g=xdd_g, ue=ue, specs=spec, xdd_plant=xdd_plant, xdd_g_plant=xdd_g_plant)
 
 
 def coordinate_names(desc: RobotDescription) -> dict:
-    """Names of the entries of ``s``, ``x``, ``X``, ``tau``, ``u_r`` and ``Xg`` (docs/conventions.md section 2)."""
+    """Names of the entries of ``s``, ``x``, ``X``, ``tau``, ``u_r`` and ``Xg`` (docs/conventions.md section 2),
+    and of the regressor's parameters ``theta`` (section 11)."""
     coords = {
         "s": list(desc.coordinates_s),
         "x": list(desc.coordinates_x),
@@ -187,4 +193,5 @@ def coordinate_names(desc: RobotDescription) -> dict:
         "u_r": [f"u_r{a + 1}" for a in desc.driven],
     }
     coords["Xg"] = coords["X"] + [f"Mk{a + 1}" for a in desc.driven]
+    coords["theta"] = list(parameter_names(desc))
     return coords

@@ -48,8 +48,17 @@ class PhysicalModel:
     potential: ca.SX
 
 
-def physical_model(desc: RobotDescription) -> PhysicalModel:
-    """Build ``M``, ``g0``, ``g_r`` and ``T`` of eq 2 for a robot description."""
+def physical_model(desc: RobotDescription, bodies=None) -> PhysicalModel:
+    """Build ``M``, ``g0``, ``g_r`` and ``T`` of eq 2 for a robot description.
+
+    Parameters
+    ----------
+    desc : RobotDescription
+    bodies : callable ``(desc, s) -> list of (mass, inertia, com (2 x 1), angle or None)``, optional
+        The rigid bodies whose energies make the Lagrangian, as :func:`modelgen.kinematics.body_points`
+        gives them (the default); the regressor (:mod:`modelgen.regressor`) passes bodies whose masses
+        and inertias are symbolic parameters.
+    """
     n = 2 * len(desc.arms) + desc.dof
     s = ca.SX.sym("s", n)
     sd = ca.SX.sym("sd", n)
@@ -58,7 +67,7 @@ def physical_model(desc: RobotDescription) -> PhysicalModel:
     M = ca.SX.zeros(n, n)
     g_r = ca.SX.zeros(n, 1)
     potential = 0
-    for mass, inertia, com, angle in body_points(desc, s):
+    for mass, inertia, com, angle in (body_points if bodies is None else bodies)(desc, s):
         Jp = ca.jacobian(com, s)
         M += mass * (Jp.T @ Jp)
         if angle is not None and not is_structurally_zero(inertia):

@@ -40,7 +40,7 @@ FUNCTION_NAMES = (
     "inverse_kinematics", "constraint_jacobian", "null_space", "mass_matrix", "forward_dynamics",
     "state_function", "input_matrix", "input_map", "gravity_force", "exact_linearization",
     "global_linearization", "global_dynamics", "back_emf", "energy",
-    "plant_step", "plant_step_drives", "discretize", "discretize_global",
+    "plant_step", "plant_step_drives", "discretize", "discretize_global", "regressor",
 )
 
 
@@ -72,7 +72,7 @@ class RobotModel:
     n_drives : int
         Number of driven arms m.
     coordinates : dict
-        Names of the entries of ``s``, ``x``, ``X``, ``Xg``, ``tau`` and ``u_r``.
+        Names of the entries of ``s``, ``x``, ``X``, ``Xg``, ``tau``, ``u_r`` and the regressor's ``theta``.
     description : RobotDescription
         The loaded robot file.
     form : str

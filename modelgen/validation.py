@@ -188,7 +188,7 @@ def _c_vs_casadi(model: RobotModel, rng, samples: int) -> float:
             Xg = np.concatenate([X, 0.01 * rng.standard_normal(model.n_drives)])
             Ag, Bg, cg = (np.asarray(v) for v in model.global_linearization(Xg))
             Ac, Bc = (np.asarray(v) for v in model.exact_linearization(X))
-            values = {"x": x, "xd": X[model.dof:], "X": X, "Xg": Xg,
+            values = {"x": x, "xd": X[model.dof:], "xdd": rng.standard_normal(model.dof), "X": X, "Xg": Xg,
                       "s": np.asarray(model.inverse_kinematics(x)).ravel(),
                       "tau": rng.standard_normal(model.n_drives), "u_r": rng.standard_normal(model.n_drives),
                       "v": rng.standard_normal(model.n_drives), "Ts": 1e-3}

@@ -62,12 +62,15 @@ def closure_residual(desc, s):
     return ca.vertcat(*rows)
 
 
-def energies(desc, s, sd):
+def energies(desc, s, sd, offsets=None):
     """Kinetic and potential energy (J) of every body in physical coordinates, written link by link.
 
     Centre-of-mass velocities are the time derivatives of the positions written here (by CasADi's
-    ``jtimes``); a driven arm's rotor spins at ``ratio * theta_p'``.
+    ``jtimes``); a driven arm's rotor spins at ``ratio * theta_p'``. ``offsets`` (for the regressor's
+    tests) moves link centres of mass off the link's line: ``{(arm index from 0, "p" or "d"): metres}``
+    counter-clockwise perpendicular to the link, which no robot file can say.
     """
+    offsets = offsets or {}
     g = ca.vertcat(*desc.gravity)
     kinetic, potential = 0, 0
 
@@ -79,9 +82,11 @@ def energies(desc, s, sd):
         P, D = arm.proximal, arm.distal
         base = ca.vertcat(*arm.base)
         tp, td = s[2 * a], s[2 * a + 1]
-        k, v = body(P.mass, P.inertia, base + P.com * _e(tp), sd[2 * a])
+        k, v = body(P.mass, P.inertia, base + P.com * _e(tp) + offsets.get((a, "p"), 0.0) * _e(tp + np.pi / 2),
+                    sd[2 * a])
         kinetic, potential = kinetic + k, potential + v
-        k, v = body(D.mass, D.inertia, base + P.length * _e(tp) + D.com * _e(td), sd[2 * a + 1])
+        k, v = body(D.mass, D.inertia, base + P.length * _e(tp) + D.com * _e(td)
+                    + offsets.get((a, "d"), 0.0) * _e(td + np.pi / 2), sd[2 * a + 1])
         kinetic, potential = kinetic + k, potential + v
         if arm.drive is not None:
             kinetic = kinetic + 0.5 * arm.drive.rotor_inertia * (arm.drive.gear_ratio * sd[2 * a]) ** 2
@@ -98,10 +103,11 @@ def energies(desc, s, sd):
 class ReferenceRobot:
     """Numeric reference quantities of a robot description, from the constructions of this module.
 
-    Methods evaluate at a pose ``x`` (i,) or physical coordinates ``s`` (n,).
+    Methods evaluate at a pose ``x`` (i,) or physical coordinates ``s`` (n,). ``offsets``: link centres
+    of mass off the links' lines, as :func:`energies` takes them.
     """
 
-    def __init__(self, desc):
+    def __init__(self, desc, offsets=None):
         self.desc = desc
         self.dof = i = desc.dof
         self.n = n = 2 * len(desc.arms) + i
@@ -114,7 +120,7 @@ class ReferenceRobot:
         J = ca.jacobian(s_of_x, x)
         self._ik = ca.Function("ik", [x], [s_of_x, J])
         self._ik_accel = ca.Function("ik_accel", [x, xd], [ca.jtimes(J @ xd, x, xd)])
-        kin_s, pot_s = energies(desc, s, sd)
+        kin_s, pot_s = energies(desc, s, sd, offsets)
         # Lagrange's equations in full coordinates: M s'' = Q(s, s') + T tau + Phi^T lambda
         M = ca.hessian(kin_s, sd)[0]
         p = ca.gradient(kin_s, sd)
@@ -278,3 +284,29 @@ def with_friction(desc, scale=1.0):
     drives = {k: dataclasses.replace(d, **keys) for k, d in desc.drives.items()}
     arms = tuple(a if a.drive is None else dataclasses.replace(a, drive=drives[a.drive.name]) for a in desc.arms)
     return dataclasses.replace(desc, arms=arms, drives=drives)
+
+
+def inverse_dynamics_force(ref, x, xd, xdd, friction=True):
+    """The generalised force ``(d theta_drv / dx)^T tau`` (i) of the driven joints' torques that make the
+    motion ``(x, x', x'')``, from the full-coordinate DAE solved for the torques.
+
+    ``M s'' - Q - T tau_f = T tau + Phi^T lambda`` at ``s(x)``, ``s' = J x'``, ``s'' = J x'' + J' x'``
+    (``J`` the Jacobian of the law-of-cosines inverse kinematics): a consistent linear system in
+    ``(tau, lambda)``, solved by least squares (for a redundant robot its minimum-norm solution; every
+    solution has the same generalised force, since ``J^T Phi^T = 0``). ``tau_f`` are the plant's friction
+    torques (the sign), or none. Returns the force and the torques (m).
+    """
+    s = ref.s(x)
+    J = ref.ik_jacobian(x)
+    sd = J @ xd
+    sdd = J @ xdd + ref.ik_velocity_product(x, xd)
+    M, Q, Phi, _ = ref.full(s, sd)
+    m = len(ref.driven)
+    T = np.zeros((ref.n, m))
+    T[ref.driven, np.arange(m)] = 1.0
+    rhs = M @ sdd - Q
+    if friction:
+        rhs = rhs - T @ friction_torque(ref.desc, sd[ref.driven], smooth=False)
+    sol = np.linalg.lstsq(np.hstack([T, Phi.T]), rhs, rcond=None)[0]
+    tau = sol[:m]
+    return ref.reduced(x)[2] @ tau, tau

@@ -52,7 +52,8 @@ def sample_inputs(model, f, rng):
     Ac, Bc = (np.asarray(v) for v in model.exact_linearization(X))
     Ag, Bg, cg = (np.asarray(v) for v in model.global_linearization(Xg))
     values = {
-        "x": x, "xd": X[model.dof:], "X": X, "Xg": Xg, "s": np.asarray(model.inverse_kinematics(x)).ravel(),
+        "x": x, "xd": X[model.dof:], "xdd": rng.standard_normal(model.dof), "X": X, "Xg": Xg,
+        "s": np.asarray(model.inverse_kinematics(x)).ravel(),
         "tau": rng.standard_normal(model.n_drives), "u_r": rng.standard_normal(model.n_drives),
         "v": rng.standard_normal(model.n_drives), "Ts": 1e-3,
     }

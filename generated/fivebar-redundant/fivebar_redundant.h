@@ -341,6 +341,24 @@ int fivebar_redundant_discretize_global_work_bytes(casadi_int *sz_arg, casadi_in
 #define fivebar_redundant_discretize_global_SZ_RES 7
 #define fivebar_redundant_discretize_global_SZ_IW 0
 #define fivebar_redundant_discretize_global_SZ_W 693
+int fivebar_redundant_regressor(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int fivebar_redundant_regressor_checkout(void);
+void fivebar_redundant_regressor_release(int mem);
+void fivebar_redundant_regressor_incref(void);
+void fivebar_redundant_regressor_decref(void);
+casadi_int fivebar_redundant_regressor_n_in(void);
+casadi_int fivebar_redundant_regressor_n_out(void);
+casadi_real fivebar_redundant_regressor_default_in(casadi_int i);
+const char* fivebar_redundant_regressor_name_in(casadi_int i);
+const char* fivebar_redundant_regressor_name_out(casadi_int i);
+const casadi_int* fivebar_redundant_regressor_sparsity_in(casadi_int i);
+const casadi_int* fivebar_redundant_regressor_sparsity_out(casadi_int i);
+int fivebar_redundant_regressor_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int fivebar_redundant_regressor_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define fivebar_redundant_regressor_SZ_ARG 3
+#define fivebar_redundant_regressor_SZ_RES 1
+#define fivebar_redundant_regressor_SZ_IW 0
+#define fivebar_redundant_regressor_SZ_W 0
 void fivebar_redundant_casadi_version(int* major, int* minor, int* patch);
 int fivebar_redundant_casadi_int_size(void);
 int fivebar_redundant_casadi_real_size(void);

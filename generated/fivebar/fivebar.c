@@ -58,6 +58,7 @@ extern "C" {
 #define casadi_f28 CASADI_PREFIX(f28)
 #define casadi_f29 CASADI_PREFIX(f29)
 #define casadi_f3 CASADI_PREFIX(f3)
+#define casadi_f30 CASADI_PREFIX(f30)
 #define casadi_f4 CASADI_PREFIX(f4)
 #define casadi_f5 CASADI_PREFIX(f5)
 #define casadi_f6 CASADI_PREFIX(f6)
@@ -68,6 +69,7 @@ extern "C" {
 #define casadi_fmax CASADI_PREFIX(fmax)
 #define casadi_s0 CASADI_PREFIX(s0)
 #define casadi_s1 CASADI_PREFIX(s1)
+#define casadi_s10 CASADI_PREFIX(s10)
 #define casadi_s2 CASADI_PREFIX(s2)
 #define casadi_s3 CASADI_PREFIX(s3)
 #define casadi_s4 CASADI_PREFIX(s4)
@@ -76,6 +78,7 @@ extern "C" {
 #define casadi_s7 CASADI_PREFIX(s7)
 #define casadi_s8 CASADI_PREFIX(s8)
 #define casadi_s9 CASADI_PREFIX(s9)
+#define casadi_sign CASADI_PREFIX(sign)
 #define casadi_sq CASADI_PREFIX(sq)
 #define casadi_zeros CASADI_PREFIX(zeros)
 
@@ -131,6 +134,8 @@ casadi_real casadi_fmax(casadi_real x, casadi_real y) {
 
 #define casadi_to_int(x) ((casadi_int) x)
 
+casadi_real casadi_sign(casadi_real x) { return x<0 ? -1 : x>0 ? 1 : x;}
+
 #ifndef casadi_nan
   #define casadi_nan NAN
 #endif
@@ -154,6 +159,7 @@ static const casadi_int casadi_s6[3] = {4, 2, 1};
 static const casadi_int casadi_s7[3] = {2, 2, 1};
 static const casadi_int casadi_s8[3] = {4, 4, 1};
 static const casadi_int casadi_s9[3] = {1, 1, 1};
+static const casadi_int casadi_s10[3] = {2, 23, 1};
 
 static const casadi_real casadi_c0[16] = 
   {casadi_nan, casadi_nan, casadi_nan, casadi_nan, casadi_nan, casadi_nan, casadi_nan, casadi_nan,
@@ -19567,6 +19573,876 @@ CASADI_SYMBOL_EXPORT int fivebar_discretize_global_work_bytes(casadi_int *sz_arg
   if (sz_res) *sz_res = 7*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
   if (sz_w) *sz_w = 503*sizeof(casadi_real);
+  return 0;
+}
+
+/* fivebar_regressor:(x[2],xd[2],xdd[2])->(Y[2x23]) */
+static int casadi_f30(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
+  casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
+  casadi_real a36, a37, a38, a39, a40, a41, a42, a43, a44, a45, a46, a47;
+  casadi_real a48, a49, a50, a51, a52, a53, a54, a55, a56, a57, a58, a59;
+  casadi_real a60, a61, a62, a63, a64, a65, a66, a67, a68, a69, a70, a71;
+  casadi_real a72, a73;
+  a00=0.;
+  if (res[0]!=0) res[0][0]=a00;
+  if (res[0]!=0) res[0][1]=a00;
+  if (res[0]!=0) res[0][2]=a00;
+  if (res[0]!=0) res[0][3]=a00;
+  if (res[0]!=0) res[0][4]=a00;
+  if (res[0]!=0) res[0][5]=a00;
+  a01=arg[1]? arg[1][0] : 0;
+  a02=2.5000000000000000e-01;
+  a03=arg[0]? arg[0][1] : 0;
+  a04=2.0000000000000001e-01;
+  a05=arg[0]? arg[0][0] : 0;
+  a06=-1.0000000000000001e-01;
+  a07=(a05-a06);
+  a08=atan2(a03,a07);
+  a09=4.0000000000000008e-02;
+  a10=casadi_sq(a07);
+  a11=casadi_sq(a03);
+  a12=(a10+a11);
+  a13=(a09+a12);
+  a14=6.2500000000000000e-02;
+  a13=(a13-a14);
+  a15=4.0000000000000002e-01;
+  a12=sqrt(a12);
+  a16=(a15*a12);
+  a13=(a13/a16);
+  a17=acos(a13);
+  a08=(a08+a17);
+  a17=sin(a08);
+  a18=(a04*a17);
+  a19=(a03-a18);
+  a20=cos(a08);
+  a21=(a04*a20);
+  a06=(a06+a21);
+  a06=(a05-a06);
+  a22=atan2(a19,a06);
+  a23=sin(a22);
+  a24=casadi_sq(a19);
+  a25=casadi_sq(a06);
+  a24=(a24+a25);
+  a06=(a06/a24);
+  a25=-1.;
+  a26=1.;
+  a27=casadi_sq(a13);
+  a27=(a26-a27);
+  a27=sqrt(a27);
+  a27=(a25/a27);
+  a28=(2.*a07);
+  a28=(a28/a16);
+  a13=(a13/a16);
+  a29=(a07/a12);
+  a29=(a15*a29);
+  a29=(a13*a29);
+  a28=(a28-a29);
+  a28=(a27*a28);
+  a10=(a11+a10);
+  a29=(a03/a10);
+  a28=(a28-a29);
+  a29=(a20*a28);
+  a30=(a04*a29);
+  a30=(a06*a30);
+  a19=(a19/a24);
+  a24=(a17*a28);
+  a31=(a04*a24);
+  a31=(a26+a31);
+  a31=(a19*a31);
+  a30=(a30+a31);
+  a31=(a23*a30);
+  a31=(a02*a31);
+  a32=5.0000000000000003e-02;
+  a08=(a22-a08);
+  a33=sin(a08);
+  a33=(a32*a33);
+  a31=(a31/a33);
+  a22=cos(a22);
+  a34=(a02*a22);
+  a34=(a34/a33);
+  a35=(a34/a33);
+  a08=cos(a08);
+  a28=(a30+a28);
+  a28=(a08*a28);
+  a28=(a32*a28);
+  a36=(a35*a28);
+  a31=(a31+a36);
+  a31=(a01*a31);
+  a36=arg[1]? arg[1][1] : 0;
+  a37=(a02*a23);
+  a37=(a37/a33);
+  a38=(a37/a33);
+  a39=(a38*a28);
+  a30=(a22*a30);
+  a30=(a02*a30);
+  a30=(a30/a33);
+  a39=(a39-a30);
+  a39=(a36*a39);
+  a31=(a31+a39);
+  a31=(a31*a01);
+  a07=(a07/a10);
+  a10=(2.*a03);
+  a16=(a10/a16);
+  a12=(a03/a12);
+  a12=(a15*a12);
+  a13=(a13*a12);
+  a16=(a16-a13);
+  a27=(a27*a16);
+  a07=(a07+a27);
+  a27=(a20*a07);
+  a16=(a04*a27);
+  a16=(a26-a16);
+  a06=(a06*a16);
+  a16=(a17*a07);
+  a13=(a04*a16);
+  a19=(a19*a13);
+  a06=(a06-a19);
+  a19=(a22*a06);
+  a19=(a02*a19);
+  a19=(a19/a33);
+  a07=(a06-a07);
+  a08=(a08*a07);
+  a08=(a32*a08);
+  a38=(a38*a08);
+  a19=(a19-a38);
+  a19=(a36*a19);
+  a06=(a23*a06);
+  a06=(a02*a06);
+  a06=(a06/a33);
+  a35=(a35*a08);
+  a06=(a06+a35);
+  a06=(a01*a06);
+  a19=(a19-a06);
+  a19=(a19*a36);
+  a31=(a31+a19);
+  a19=(a31*a34);
+  a06=arg[2]? arg[2][1] : 0;
+  a35=(a37*a06);
+  a38=arg[2]? arg[2][0] : 0;
+  a07=(a34*a38);
+  a35=(a35+a07);
+  a07=(a34*a35);
+  a19=(a19+a07);
+  if (res[0]!=0) res[0][6]=a19;
+  a07=(a37*a35);
+  a13=(a31*a37);
+  a07=(a07+a13);
+  if (res[0]!=0) res[0][7]=a07;
+  a13=(a15*a17);
+  a12=(a13*a21);
+  a39=(a15*a20);
+  a30=(a39*a18);
+  a12=(a12-a30);
+  a30=(a34*a01);
+  a40=(a37*a36);
+  a30=(a30+a40);
+  a40=(a30*a34);
+  a41=(a30*a40);
+  a41=(a12*a41);
+  a42=5.0000000000000000e-01;
+  a43=(a42*a30);
+  a44=(a30*a43);
+  a45=(a17*a34);
+  a45=(a04*a45);
+  a46=(a39*a45);
+  a47=(a20*a34);
+  a47=(a04*a47);
+  a48=(a13*a47);
+  a46=(a46-a48);
+  a46=(a44*a46);
+  a48=(a41+a46);
+  a49=casadi_sq(a18);
+  a50=casadi_sq(a21);
+  a49=(a49+a50);
+  a50=(a49*a19);
+  a48=(a48+a50);
+  if (res[0]!=0) res[0][8]=a48;
+  a51=(a30*a37);
+  a52=(a30*a51);
+  a12=(a12*a52);
+  a52=(a17*a37);
+  a52=(a04*a52);
+  a39=(a39*a52);
+  a53=(a20*a37);
+  a53=(a04*a53);
+  a13=(a13*a53);
+  a39=(a39-a13);
+  a44=(a44*a39);
+  a39=(a12+a44);
+  a49=(a49*a07);
+  a39=(a39+a49);
+  if (res[0]!=0) res[0][9]=a39;
+  a13=(a18*a22);
+  a54=(a21*a23);
+  a13=(a13-a54);
+  a54=-2.0000000000000001e-01;
+  a20=(a54*a20);
+  a20=(a20/a33);
+  a55=(a20*a01);
+  a17=(a54*a17);
+  a17=(a17/a33);
+  a56=(a17*a36);
+  a55=(a55+a56);
+  a56=(a55*a20);
+  a56=(a30*a56);
+  a57=(a13*a56);
+  a58=(a23*a21);
+  a59=(a22*a18);
+  a60=(a58-a59);
+  a61=(a30*a20);
+  a61=(a30*a61);
+  a62=(a60*a61);
+  a57=(a57+a62);
+  a62=(a55*a34);
+  a62=(a55*a62);
+  a63=(a13*a62);
+  a57=(a57+a63);
+  a63=(a55*a40);
+  a64=(a60*a63);
+  a57=(a57+a64);
+  a57=(a57+a41);
+  a57=(a57+a46);
+  a43=(a55*a43);
+  a64=(a23*a20);
+  a65=(a21*a64);
+  a66=(a22*a20);
+  a67=(a18*a66);
+  a65=(a65-a67);
+  a67=(a23*a47);
+  a65=(a65-a67);
+  a67=(a22*a45);
+  a65=(a65+a67);
+  a67=(a43*a65);
+  a57=(a57+a67);
+  a67=(a42*a55);
+  a67=(a30*a67);
+  a65=(a67*a65);
+  a57=(a57+a65);
+  a65=(a18*a23);
+  a68=(a21*a22);
+  a65=(a65+a68);
+  a68=(a20/a33);
+  a69=(a68*a28);
+  a24=(a54*a24);
+  a24=(a24/a33);
+  a69=(a69-a24);
+  a69=(a01*a69);
+  a29=(a54*a29);
+  a29=(a29/a33);
+  a24=(a17/a33);
+  a28=(a24*a28);
+  a29=(a29+a28);
+  a29=(a36*a29);
+  a69=(a69+a29);
+  a69=(a69*a01);
+  a27=(a54*a27);
+  a27=(a27/a33);
+  a24=(a24*a08);
+  a27=(a27-a24);
+  a27=(a36*a27);
+  a16=(a54*a16);
+  a16=(a16/a33);
+  a68=(a68*a08);
+  a16=(a16+a68);
+  a16=(a01*a16);
+  a27=(a27-a16);
+  a27=(a27*a36);
+  a69=(a69+a27);
+  a27=(a69*a34);
+  a16=(a17*a06);
+  a68=(a20*a38);
+  a16=(a16+a68);
+  a68=(a34*a16);
+  a27=(a27+a68);
+  a68=(a65*a27);
+  a57=(a57+a68);
+  a68=(a23*a18);
+  a08=(a22*a21);
+  a33=(a68+a08);
+  a24=(a31*a20);
+  a29=(a20*a35);
+  a24=(a24+a29);
+  a29=(a33*a24);
+  a57=(a57+a29);
+  a57=(a57+a50);
+  a57=(a57-a48);
+  if (res[0]!=0) res[0][10]=a57;
+  a57=(a55*a17);
+  a57=(a30*a57);
+  a29=(a13*a57);
+  a28=(a30*a17);
+  a28=(a30*a28);
+  a70=(a60*a28);
+  a29=(a29+a70);
+  a70=(a55*a37);
+  a70=(a55*a70);
+  a71=(a13*a70);
+  a29=(a29+a71);
+  a55=(a55*a51);
+  a60=(a60*a55);
+  a29=(a29+a60);
+  a29=(a29+a12);
+  a29=(a29+a44);
+  a60=(a23*a17);
+  a71=(a21*a60);
+  a72=(a22*a17);
+  a73=(a18*a72);
+  a71=(a71-a73);
+  a73=(a23*a53);
+  a71=(a71-a73);
+  a73=(a22*a52);
+  a71=(a71+a73);
+  a73=(a43*a71);
+  a29=(a29+a73);
+  a71=(a67*a71);
+  a29=(a29+a71);
+  a71=(a37*a16);
+  a73=(a69*a37);
+  a71=(a71+a73);
+  a73=(a65*a71);
+  a29=(a29+a73);
+  a35=(a17*a35);
+  a31=(a31*a17);
+  a35=(a35+a31);
+  a33=(a33*a35);
+  a29=(a29+a33);
+  a29=(a29+a49);
+  a29=(a29-a39);
+  if (res[0]!=0) res[0][11]=a29;
+  a08=(a08+a68);
+  a61=(a08*a61);
+  a56=(a65*a56);
+  a61=(a61-a56);
+  a62=(a65*a62);
+  a61=(a61-a62);
+  a63=(a08*a63);
+  a61=(a61+a63);
+  a61=(a61+a41);
+  a61=(a61+a46);
+  a64=(a18*a64);
+  a66=(a21*a66);
+  a64=(a64+a66);
+  a45=(a23*a45);
+  a64=(a64-a45);
+  a47=(a22*a47);
+  a64=(a64-a47);
+  a47=(a43*a64);
+  a61=(a61+a47);
+  a64=(a67*a64);
+  a61=(a61+a64);
+  a27=(a13*a27);
+  a61=(a61+a27);
+  a59=(a59-a58);
+  a24=(a59*a24);
+  a61=(a61+a24);
+  a61=(a61+a50);
+  a61=(a61-a48);
+  if (res[0]!=0) res[0][12]=a61;
+  a28=(a08*a28);
+  a57=(a65*a57);
+  a28=(a28-a57);
+  a65=(a65*a70);
+  a28=(a28-a65);
+  a08=(a08*a55);
+  a28=(a28+a08);
+  a28=(a28+a12);
+  a28=(a28+a44);
+  a18=(a18*a60);
+  a21=(a21*a72);
+  a18=(a18+a21);
+  a23=(a23*a52);
+  a18=(a18-a23);
+  a22=(a22*a53);
+  a18=(a18-a22);
+  a43=(a43*a18);
+  a28=(a28+a43);
+  a67=(a67*a18);
+  a28=(a28+a67);
+  a13=(a13*a71);
+  a28=(a28+a13);
+  a59=(a59*a35);
+  a28=(a28+a59);
+  a28=(a28+a49);
+  a28=(a28-a39);
+  if (res[0]!=0) res[0][13]=a28;
+  a28=(a69*a20);
+  a20=(a20*a16);
+  a28=(a28+a20);
+  if (res[0]!=0) res[0][14]=a28;
+  a16=(a17*a16);
+  a69=(a69*a17);
+  a16=(a16+a69);
+  if (res[0]!=0) res[0][15]=a16;
+  if (res[0]!=0) res[0][16]=a19;
+  if (res[0]!=0) res[0][17]=a07;
+  if (res[0]!=0) res[0][18]=a40;
+  if (res[0]!=0) res[0][19]=a51;
+  a30=casadi_sign(a30);
+  a34=(a30*a34);
+  if (res[0]!=0) res[0][20]=a34;
+  a30=(a30*a37);
+  if (res[0]!=0) res[0][21]=a30;
+  if (res[0]!=0) res[0][22]=a00;
+  if (res[0]!=0) res[0][23]=a00;
+  if (res[0]!=0) res[0][24]=a00;
+  if (res[0]!=0) res[0][25]=a00;
+  if (res[0]!=0) res[0][26]=a00;
+  if (res[0]!=0) res[0][27]=a00;
+  a00=1.0000000000000001e-01;
+  a30=(a05-a00);
+  a37=atan2(a03,a30);
+  a34=casadi_sq(a30);
+  a51=(a34+a11);
+  a09=(a09+a51);
+  a09=(a09-a14);
+  a51=sqrt(a51);
+  a14=(a15*a51);
+  a09=(a09/a14);
+  a40=acos(a09);
+  a37=(a37-a40);
+  a40=sin(a37);
+  a07=(a04*a40);
+  a19=(a03-a07);
+  a16=cos(a37);
+  a69=(a04*a16);
+  a00=(a00+a69);
+  a05=(a05-a00);
+  a00=atan2(a19,a05);
+  a17=cos(a00);
+  a28=casadi_sq(a19);
+  a20=casadi_sq(a05);
+  a28=(a28+a20);
+  a05=(a05/a28);
+  a11=(a11+a34);
+  a34=(a03/a11);
+  a20=casadi_sq(a09);
+  a20=(a26-a20);
+  a20=sqrt(a20);
+  a25=(a25/a20);
+  a20=(2.*a30);
+  a20=(a20/a14);
+  a09=(a09/a14);
+  a39=(a30/a51);
+  a39=(a15*a39);
+  a39=(a09*a39);
+  a20=(a20-a39);
+  a20=(a25*a20);
+  a34=(a34+a20);
+  a20=(a16*a34);
+  a39=(a04*a20);
+  a39=(a05*a39);
+  a19=(a19/a28);
+  a28=(a40*a34);
+  a49=(a04*a28);
+  a49=(a26-a49);
+  a49=(a19*a49);
+  a39=(a39-a49);
+  a49=(a17*a39);
+  a49=(a02*a49);
+  a37=(a00-a37);
+  a59=sin(a37);
+  a59=(a32*a59);
+  a49=(a49/a59);
+  a00=sin(a00);
+  a35=(a02*a00);
+  a35=(a35/a59);
+  a13=(a35/a59);
+  a37=cos(a37);
+  a34=(a39+a34);
+  a34=(a37*a34);
+  a34=(a32*a34);
+  a71=(a13*a34);
+  a49=(a49-a71);
+  a49=(a36*a49);
+  a39=(a00*a39);
+  a39=(a02*a39);
+  a39=(a39/a59);
+  a71=(a02*a17);
+  a71=(a71/a59);
+  a67=(a71/a59);
+  a18=(a67*a34);
+  a39=(a39+a18);
+  a39=(a01*a39);
+  a49=(a49-a39);
+  a49=(a49*a01);
+  a30=(a30/a11);
+  a10=(a10/a14);
+  a03=(a03/a51);
+  a03=(a15*a03);
+  a09=(a09*a03);
+  a10=(a10-a09);
+  a25=(a25*a10);
+  a30=(a30-a25);
+  a25=(a16*a30);
+  a10=(a04*a25);
+  a26=(a26-a10);
+  a05=(a05*a26);
+  a26=(a40*a30);
+  a10=(a04*a26);
+  a19=(a19*a10);
+  a05=(a05-a19);
+  a19=(a17*a05);
+  a19=(a02*a19);
+  a19=(a19/a59);
+  a30=(a05-a30);
+  a37=(a37*a30);
+  a32=(a32*a37);
+  a13=(a13*a32);
+  a19=(a19-a13);
+  a19=(a36*a19);
+  a05=(a00*a05);
+  a02=(a02*a05);
+  a02=(a02/a59);
+  a67=(a67*a32);
+  a02=(a02+a67);
+  a02=(a01*a02);
+  a19=(a19-a02);
+  a19=(a19*a36);
+  a49=(a49+a19);
+  a19=(a49*a71);
+  a02=(a35*a06);
+  a67=(a71*a38);
+  a02=(a02+a67);
+  a67=(a71*a02);
+  a19=(a19+a67);
+  if (res[0]!=0) res[0][28]=a19;
+  a67=(a35*a02);
+  a05=(a49*a35);
+  a67=(a67+a05);
+  if (res[0]!=0) res[0][29]=a67;
+  a05=(a15*a40);
+  a13=(a05*a69);
+  a15=(a15*a16);
+  a37=(a15*a07);
+  a13=(a13-a37);
+  a37=(a71*a01);
+  a30=(a35*a36);
+  a37=(a37+a30);
+  a30=(a37*a71);
+  a10=(a37*a30);
+  a10=(a13*a10);
+  a09=(a42*a37);
+  a03=(a37*a09);
+  a51=(a40*a71);
+  a51=(a04*a51);
+  a14=(a15*a51);
+  a11=(a16*a71);
+  a11=(a04*a11);
+  a39=(a05*a11);
+  a14=(a14-a39);
+  a14=(a03*a14);
+  a39=(a10+a14);
+  a18=casadi_sq(a07);
+  a43=casadi_sq(a69);
+  a18=(a18+a43);
+  a43=(a18*a19);
+  a39=(a39+a43);
+  if (res[0]!=0) res[0][30]=a39;
+  a22=(a37*a35);
+  a53=(a37*a22);
+  a13=(a13*a53);
+  a53=(a40*a35);
+  a53=(a04*a53);
+  a15=(a15*a53);
+  a23=(a16*a35);
+  a04=(a04*a23);
+  a05=(a05*a04);
+  a15=(a15-a05);
+  a03=(a03*a15);
+  a15=(a13+a03);
+  a18=(a18*a67);
+  a15=(a15+a18);
+  if (res[0]!=0) res[0][31]=a15;
+  a05=(a07*a17);
+  a23=(a69*a00);
+  a05=(a05-a23);
+  a16=(a54*a16);
+  a16=(a16/a59);
+  a23=(a16*a01);
+  a40=(a54*a40);
+  a40=(a40/a59);
+  a52=(a40*a36);
+  a23=(a23+a52);
+  a52=(a23*a16);
+  a52=(a37*a52);
+  a21=(a05*a52);
+  a72=(a00*a69);
+  a60=(a17*a07);
+  a44=(a72-a60);
+  a12=(a37*a16);
+  a12=(a37*a12);
+  a08=(a44*a12);
+  a21=(a21+a08);
+  a08=(a23*a71);
+  a08=(a23*a08);
+  a55=(a05*a08);
+  a21=(a21+a55);
+  a55=(a23*a30);
+  a65=(a44*a55);
+  a21=(a21+a65);
+  a21=(a21+a10);
+  a21=(a21+a14);
+  a09=(a23*a09);
+  a65=(a00*a16);
+  a70=(a69*a65);
+  a57=(a17*a16);
+  a61=(a07*a57);
+  a70=(a70-a61);
+  a61=(a00*a11);
+  a70=(a70-a61);
+  a61=(a17*a51);
+  a70=(a70+a61);
+  a61=(a09*a70);
+  a21=(a21+a61);
+  a42=(a42*a23);
+  a42=(a37*a42);
+  a70=(a42*a70);
+  a21=(a21+a70);
+  a70=(a07*a00);
+  a61=(a69*a17);
+  a70=(a70+a61);
+  a28=(a54*a28);
+  a28=(a28/a59);
+  a61=(a16/a59);
+  a48=(a61*a34);
+  a28=(a28-a48);
+  a28=(a01*a28);
+  a20=(a54*a20);
+  a20=(a20/a59);
+  a48=(a40/a59);
+  a34=(a48*a34);
+  a20=(a20+a34);
+  a20=(a36*a20);
+  a28=(a28-a20);
+  a28=(a28*a01);
+  a25=(a54*a25);
+  a25=(a25/a59);
+  a48=(a48*a32);
+  a25=(a25-a48);
+  a25=(a36*a25);
+  a54=(a54*a26);
+  a54=(a54/a59);
+  a61=(a61*a32);
+  a54=(a54+a61);
+  a01=(a01*a54);
+  a25=(a25-a01);
+  a25=(a25*a36);
+  a28=(a28+a25);
+  a25=(a28*a71);
+  a36=(a40*a06);
+  a01=(a16*a38);
+  a36=(a36+a01);
+  a01=(a71*a36);
+  a25=(a25+a01);
+  a01=(a70*a25);
+  a21=(a21+a01);
+  a01=(a00*a07);
+  a54=(a17*a69);
+  a61=(a01+a54);
+  a32=(a49*a16);
+  a59=(a16*a02);
+  a32=(a32+a59);
+  a59=(a61*a32);
+  a21=(a21+a59);
+  a21=(a21+a43);
+  a21=(a21-a39);
+  if (res[0]!=0) res[0][32]=a21;
+  a21=(a23*a40);
+  a21=(a37*a21);
+  a59=(a05*a21);
+  a26=(a37*a40);
+  a26=(a37*a26);
+  a48=(a44*a26);
+  a59=(a59+a48);
+  a48=(a23*a35);
+  a48=(a23*a48);
+  a20=(a05*a48);
+  a59=(a59+a20);
+  a23=(a23*a22);
+  a44=(a44*a23);
+  a59=(a59+a44);
+  a59=(a59+a13);
+  a59=(a59+a03);
+  a44=(a00*a40);
+  a20=(a69*a44);
+  a34=(a17*a40);
+  a50=(a07*a34);
+  a20=(a20-a50);
+  a50=(a00*a04);
+  a20=(a20-a50);
+  a50=(a17*a53);
+  a20=(a20+a50);
+  a50=(a09*a20);
+  a59=(a59+a50);
+  a20=(a42*a20);
+  a59=(a59+a20);
+  a20=(a35*a36);
+  a50=(a28*a35);
+  a20=(a20+a50);
+  a50=(a70*a20);
+  a59=(a59+a50);
+  a02=(a40*a02);
+  a49=(a49*a40);
+  a02=(a02+a49);
+  a61=(a61*a02);
+  a59=(a59+a61);
+  a59=(a59+a18);
+  a59=(a59-a15);
+  if (res[0]!=0) res[0][33]=a59;
+  a54=(a54+a01);
+  a12=(a54*a12);
+  a52=(a70*a52);
+  a12=(a12-a52);
+  a08=(a70*a08);
+  a12=(a12-a08);
+  a55=(a54*a55);
+  a12=(a12+a55);
+  a12=(a12+a10);
+  a12=(a12+a14);
+  a65=(a07*a65);
+  a57=(a69*a57);
+  a65=(a65+a57);
+  a51=(a00*a51);
+  a65=(a65-a51);
+  a11=(a17*a11);
+  a65=(a65-a11);
+  a11=(a09*a65);
+  a12=(a12+a11);
+  a65=(a42*a65);
+  a12=(a12+a65);
+  a25=(a05*a25);
+  a12=(a12+a25);
+  a60=(a60-a72);
+  a32=(a60*a32);
+  a12=(a12+a32);
+  a12=(a12+a43);
+  a12=(a12-a39);
+  if (res[0]!=0) res[0][34]=a12;
+  a26=(a54*a26);
+  a21=(a70*a21);
+  a26=(a26-a21);
+  a70=(a70*a48);
+  a26=(a26-a70);
+  a54=(a54*a23);
+  a26=(a26+a54);
+  a26=(a26+a13);
+  a26=(a26+a03);
+  a07=(a07*a44);
+  a69=(a69*a34);
+  a07=(a07+a69);
+  a00=(a00*a53);
+  a07=(a07-a00);
+  a17=(a17*a04);
+  a07=(a07-a17);
+  a09=(a09*a07);
+  a26=(a26+a09);
+  a42=(a42*a07);
+  a26=(a26+a42);
+  a05=(a05*a20);
+  a26=(a26+a05);
+  a60=(a60*a02);
+  a26=(a26+a60);
+  a26=(a26+a18);
+  a26=(a26-a15);
+  if (res[0]!=0) res[0][35]=a26;
+  a26=(a28*a16);
+  a16=(a16*a36);
+  a26=(a26+a16);
+  if (res[0]!=0) res[0][36]=a26;
+  a36=(a40*a36);
+  a28=(a28*a40);
+  a36=(a36+a28);
+  if (res[0]!=0) res[0][37]=a36;
+  if (res[0]!=0) res[0][38]=a19;
+  if (res[0]!=0) res[0][39]=a67;
+  if (res[0]!=0) res[0][40]=a30;
+  if (res[0]!=0) res[0][41]=a22;
+  a37=casadi_sign(a37);
+  a71=(a37*a71);
+  if (res[0]!=0) res[0][42]=a71;
+  a37=(a37*a35);
+  if (res[0]!=0) res[0][43]=a37;
+  if (res[0]!=0) res[0][44]=a38;
+  if (res[0]!=0) res[0][45]=a06;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int fivebar_regressor(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f30(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int fivebar_regressor_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void fivebar_regressor_release(int mem) {
+  (void)mem;
+}
+
+CASADI_SYMBOL_EXPORT void fivebar_regressor_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void fivebar_regressor_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int fivebar_regressor_n_in(void) { return 3;}
+
+CASADI_SYMBOL_EXPORT casadi_int fivebar_regressor_n_out(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_real fivebar_regressor_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* fivebar_regressor_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "x";
+    case 1: return "xd";
+    case 2: return "xdd";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* fivebar_regressor_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "Y";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* fivebar_regressor_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s0;
+    case 2: return casadi_s0;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* fivebar_regressor_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s10;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int fivebar_regressor_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 3;
+  if (sz_res) *sz_res = 1;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int fivebar_regressor_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 3*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 1*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
   return 0;
 }
 

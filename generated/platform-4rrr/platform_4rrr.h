@@ -341,6 +341,24 @@ int platform_4rrr_discretize_global_work_bytes(casadi_int *sz_arg, casadi_int* s
 #define platform_4rrr_discretize_global_SZ_RES 7
 #define platform_4rrr_discretize_global_SZ_IW 0
 #define platform_4rrr_discretize_global_SZ_W 1369
+int platform_4rrr_regressor(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int platform_4rrr_regressor_checkout(void);
+void platform_4rrr_regressor_release(int mem);
+void platform_4rrr_regressor_incref(void);
+void platform_4rrr_regressor_decref(void);
+casadi_int platform_4rrr_regressor_n_in(void);
+casadi_int platform_4rrr_regressor_n_out(void);
+casadi_real platform_4rrr_regressor_default_in(casadi_int i);
+const char* platform_4rrr_regressor_name_in(casadi_int i);
+const char* platform_4rrr_regressor_name_out(casadi_int i);
+const casadi_int* platform_4rrr_regressor_sparsity_in(casadi_int i);
+const casadi_int* platform_4rrr_regressor_sparsity_out(casadi_int i);
+int platform_4rrr_regressor_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int platform_4rrr_regressor_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define platform_4rrr_regressor_SZ_ARG 3
+#define platform_4rrr_regressor_SZ_RES 1
+#define platform_4rrr_regressor_SZ_IW 0
+#define platform_4rrr_regressor_SZ_W 0
 void platform_4rrr_casadi_version(int* major, int* minor, int* patch);
 int platform_4rrr_casadi_int_size(void);
 int platform_4rrr_casadi_real_size(void);
