@@ -100,6 +100,8 @@ def models_cmd() -> None:
 @click.option("--at", "at", metavar="x,y[,phi]", default=None,
               help="Pose (m, m[, rad]) at which to evaluate M, R, Ac, Bc; the home pose by default.")
 @click.option("--no-model", is_flag=True, help="Show only the description; do not build the model.")
+@click.option("--base-parameters", "base", is_flag=True,
+              help="The identifiable combinations of the regressor's parameters (docs/conventions.md section 11).")
 @click.option("--symbolic", is_flag=True, help="The model's equations in the robot's symbols (docs/equations.md).")
 @click.option("--what", metavar="NAME[,NAME...]", default=None,
               help="--symbolic: the quantities to print (default: the model's building blocks).")
@@ -114,17 +116,27 @@ def models_cmd() -> None:
 @click.option("--figures", type=click.Path(file_okay=False), default=None,
               help="--symbolic: write the outputs' sparsity and dependency PNGs into this folder.")
 @user_errors
-def inspect_cmd(robot: str, as_json: bool, at: str | None, no_model: bool, symbolic: bool, **options) -> None:
+def inspect_cmd(robot: str, as_json: bool, at: str | None, no_model: bool, base: bool, symbolic: bool,
+                **options) -> None:
     """Show a robot: ROBOT is a shipped robot's name or a robot file.
 
     Prints the description (coordinates, arms, drives, home pose) and, unless --no-model, the
     model's dimensions, expression and work sizes, and the numeric M, R, R^T T, Ac, Bc at a pose.
     With --symbolic, the model's equations instead: positions, constraints, M(s), R(x), Mr, the
     drives, Ac(X), Bc, ... as named intermediate quantities and entries, each with its operations.
+    With --base-parameters, the regressor's base parameters as named combinations, with their values.
     """
     from modelgen.description import load_description
     from modelgen.inspection import inspect_lines, parse_pose
 
+    if base:
+        if symbolic or at is not None or no_model or any(v not in (None, False) for v in options.values()):
+            raise click.UsageError("--base-parameters takes none of --symbolic (and its options), --at, --no-model")
+        from modelgen.base_parameters import report_lines
+
+        for line in report_lines(load_description(robot), as_json):
+            click.echo(line)
+        return
     if symbolic:
         if at is not None or no_model:
             raise click.UsageError("--symbolic prints the equations, not values: it takes neither --at nor --no-model")

@@ -1,0 +1,152 @@
+"""The base parameters (modelgen/base_parameters.py) against independent checks.
+
+- the regressor stacked at other random states has numpy's rank (its own threshold) equal to the
+  number of base parameters, and ``Y_b theta_b = Y theta`` there for random ``theta``;
+- the textbook regroupings, derived by hand: a rotor turns with its proximal link (``Jm_k`` enters
+  ``Io_kpR`` with coefficient 1), a distal link's mass at the elbow acts as ``l_kp^2`` of inertia on
+  the proximal angle, a mass on a fixed joint has no effect, and gravity makes a proximal first
+  moment identifiable;
+- the pivoted QR against scipy's, and the refusal of an unclear rank;
+- ``gpcgen inspect ROBOT --base-parameters`` as text and JSON, and its refused combinations.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+import cli
+from modelgen.base_parameters import (BaseParameterError, base_parameters, from_regressor_matrix,
+                                      ordered_pivoted_qr)
+from modelgen.description import load_description, parse_description
+from modelgen.model import build
+from modelgen.regressor import RegressorParameter, parameter_names
+
+from conftest import ROBOTS, random_states
+from robot_reference import TEST_ROBOT, with_friction
+
+EPS = np.finfo(float).eps
+# Y_b (K theta) against Y theta at states the base parameters were not computed from, in units of
+# eps times the sums of the terms' magnitudes, |Y_b| |theta_b| + |Y| |theta| (the cancellation in a
+# combination such as m_platform - 200 Io_platform makes a plain relative error meaningless): K's
+# coefficients carry the rounding of R11^-1 R12 (relative 1.5e-14 on the coefficient 200 of
+# platform-4rrr) into the sum; measured up to 10.5, the tolerance two orders above.
+ULPS = 1000.0
+
+
+def _cases():
+    out = {name: load_description(name) for name in ROBOTS}
+    for name in ROBOTS:
+        out[f"{name}+gravity+friction"] = with_friction(dataclasses.replace(load_description(name), gravity=(0.0, -9.81)))
+    out["test-3rrr-passive"] = parse_description(TEST_ROBOT)
+    return out
+
+
+CASES = _cases()
+
+
+_FOUND: dict = {}
+
+
+def _found(case):
+    """The model and base parameters of a case, computed once per module."""
+    if case not in _FOUND:
+        model = build(CASES[case])
+        _FOUND[case] = (model, base_parameters(model))
+    return _FOUND[case]
+
+
+@pytest.mark.parametrize("case", list(CASES))
+def test_rank_and_base_regressor_at_other_states(case):
+    model, bp = _found(case)
+    rng = np.random.default_rng(77)                       # not the states the base parameters came from
+    Ys = [np.asarray(model.regressor(X[:model.dof], X[model.dof:], rng.standard_normal(model.dof)))
+          for X in random_states(model, rng, 3 * len(bp.names) // model.dof)]
+    W = np.vstack(Ys)
+    norms = np.linalg.norm(W, axis=0)
+    scaled = W[:, norms > 0] / norms[norms > 0]
+    assert np.linalg.matrix_rank(scaled) == bp.rank
+    assert {bp.names[j] for j in np.nonzero(norms == 0)[0]} == set(bp.no_effect)
+    for _ in range(3):
+        theta = rng.standard_normal(len(bp.names))
+        theta_b = bp.K @ theta
+        for Y in Ys[:5]:
+            ref = Y @ theta
+            Yb = bp.base_regressor(Y)
+            scale = np.max(np.abs(Yb) @ np.abs(theta_b) + np.abs(Y) @ np.abs(theta))
+            assert np.max(np.abs(Yb @ theta_b - ref)) <= ULPS * EPS * scale
+        # the comparison can fail: one coefficient of K off by 1e-6 is seen
+        K = bp.K.copy()
+        row, col = next((r, c) for r in range(bp.rank) for c in range(len(bp.names))
+                        if K[r, c] != 0 and c != bp.columns[r])
+        K[row, col] *= 1 + 1e-6
+        errors = [np.max(np.abs(bp.base_regressor(Y) @ (K @ theta) - Y @ theta)) for Y in Ys[:5]]
+        assert max(errors) > 1e3 * ULPS * EPS * np.max(np.abs(Ys[0]) @ np.abs(theta))
+    # and the base regressor has full rank: no combination is redundant
+    assert np.linalg.matrix_rank(np.vstack([bp.base_regressor(Y) for Y in Ys]) / norms[list(bp.columns)]) == bp.rank
+
+
+def _terms(bp, name):
+    return dict(next(b for b in bp.base if b.terms[0][0] == name).terms)
+
+
+@pytest.mark.parametrize("case", ["fivebar", "platform-4rrr+gravity+friction", "test-3rrr-passive"])
+def test_textbook_regroupings(case):
+    model, bp = _found(case)
+    desc = model.description
+    for k in (a + 1 for a in desc.driven):
+        terms = _terms(bp, f"Io_{k}p")
+        assert abs(terms[f"Jm_{k}"] - 1.0) <= 1e-12
+        assert abs(terms[f"m_{k}d"] - desc.arms[k - 1].proximal.length ** 2) <= 1e-12
+    names = set(bp.no_effect)
+    assert {f"m_{k}p" for k in range(1, len(desc.arms) + 1)} <= names
+    vertical = any(desc.gravity)
+    assert ("mx_1p" in names) is not vertical        # gravity's torque sees the proximal first moment
+    # every parameter with an effect is in some combination
+    used = {n for b in bp.base for n, _ in b.terms}
+    assert used | names == set(parameter_names(desc))
+
+
+def test_ordered_pivoted_qr_against_scipy():
+    sla = pytest.importorskip("scipy.linalg")
+    rng = np.random.default_rng(4)
+    B = rng.standard_normal((40, 5))
+    A = np.column_stack([B[:, 0], B[:, 0] * 2.0, B[:, 1:], B[:, 1] - B[:, 2], B[:, 3] * 0.5])   # rank 5 of 8
+    R, order, r = ordered_pivoted_qr(A)
+    assert r == 5 == np.linalg.matrix_rank(A)
+    assert order[:r] == [0, 2, 3, 4, 5]                    # the first independent columns, in their order
+    Rs = sla.qr(A[:, order[:r]], mode="r")[0][:r]
+    assert np.allclose(np.abs(np.diag(R[:, :r])), np.abs(np.diag(Rs)), rtol=1e-13, atol=0)
+    beta = np.linalg.solve(R[:, :r], R[:, r:])
+    assert np.max(np.abs(A[:, order[:r]] @ beta - A[:, order[r:]])) <= 1e-13 * np.max(np.abs(A))
+
+
+def test_an_unclear_rank_is_refused_in_one_line():
+    rng = np.random.default_rng(2)
+    U, _ = np.linalg.qr(rng.standard_normal((30, 4)))
+    W = U @ np.diag([1.0, 0.5, 1e-3, 1e-9]) @ np.linalg.qr(rng.standard_normal((4, 4)))[0]
+    table = [RegressorParameter(f"p{j}", "kg", 1.0, "") for j in range(4)]
+    with pytest.raises(BaseParameterError) as info:
+        from_regressor_matrix(W, table)
+    assert "\n" not in str(info.value) and "not clear" in str(info.value)
+    # a clean gap is accepted
+    W[:, 3] = W[:, 0] + W[:, 1]
+    assert from_regressor_matrix(W, table).rank == 3
+
+
+def test_inspect_base_parameters_text_and_json():
+    runner = CliRunner()
+    result = runner.invoke(cli.main, ["inspect", "fivebar", "--base-parameters"])
+    assert result.exit_code == 0, result.output
+    assert "base parameters of fivebar: 11 of 23 parameters" in result.output
+    assert "Io_1pR = Io_1p + 0.04 m_1d + Jm_1" in result.output
+    result = runner.invoke(cli.main, ["inspect", "fivebar", "--base-parameters", "--json"])
+    data = json.loads(result.output)
+    assert data["robot"] == "fivebar" and data["rank"] == len(data["base"]) == 11
+    for bad in (["--symbolic"], ["--at", "0,0.3"], ["--no-model"], ["--what", "mass_matrix"]):
+        result = runner.invoke(cli.main, ["inspect", "fivebar", "--base-parameters", *bad])
+        assert result.exit_code == 2 and "--base-parameters" in result.output, (bad, result.output)
