@@ -245,3 +245,17 @@ def test_plant_held_by_coulomb_friction_comes_to_rest_within_the_chatter_bound()
         Xf = np.asarray(step_f(Xf, tau, Ts)).ravel()
     wf = (np.asarray(free.null_space(Xf[:2])) @ Xf[2:])[idx]
     assert np.max(np.abs(wf)) > 100 * np.max(bound)
+
+
+@pytest.mark.slow   # generates, compiles and checks a whole model (about 10 s)
+def test_the_validation_chain_passes_for_the_tests_robot_with_friction(tmp_path):
+    """``gpcgen validate`` on the tests' robot (friction, a passive arm, gravity): its generated C (the
+    sign, tanh and the series switch, the regressor) against CasADi, the DAE and the power balance
+    with the friction, the energy drift without it, every figure within its tolerance."""
+    from modelgen.validation import TOLERANCES, validate
+
+    path = tmp_path / "test-3rrr-passive.toml"
+    path.write_text(TEST_ROBOT)
+    result = validate(path)
+    for key, tol in TOLERANCES.items():
+        assert result[key] is not None and 0.0 <= result[key] <= tol, (key, result[key])
