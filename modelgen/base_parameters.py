@@ -52,6 +52,8 @@ GAP = (1e-12, 1e-5)
 ZERO_RTOL = 1e-12
 #: Coefficients of the scaled combinations at most this are rounding and are set to zero.
 COEFF_RTOL = 1e-10
+#: A base parameter's value within this many eps of the sum of its terms' magnitudes is rounding: 0.
+VALUE_ULPS = 16
 #: States per parameter and degree of freedom: ``W`` has ``4 p`` rows and ``p`` columns.
 DEFAULT_SAMPLES_PER_PARAMETER = 4
 #: Half-width (m, and rad for phi) of the box around home the random poses are drawn from.
@@ -244,7 +246,9 @@ def from_regressor_matrix(W, table) -> BaseParameters:
         terms = [(names[lead], 1.0)] + [(names[j], float(row[j])) for j in range(len(names))
                                         if j != lead and row[j] != 0.0]
         name = names[lead] + ("R" if len(terms) > 1 else "")
-        base.append(BaseParameter(name=name, terms=tuple(terms), unit=table[lead].unit, value=float(row @ values)))
+        value = float(row @ values)        # a combination that cancels (a symmetric robot) is 0, not rounding
+        value = 0.0 if abs(value) <= VALUE_ULPS * np.finfo(float).eps * float(np.abs(row) @ np.abs(values)) else value
+        base.append(BaseParameter(name=name, terms=tuple(terms), unit=table[lead].unit, value=value))
     no_effect = tuple(names[j] for j in range(len(names)) if j not in set(effect))
     return BaseParameters(names=names, base=tuple(base), K=K, columns=tuple(int(c) for c in chosen),
                           no_effect=no_effect, singular_values=sv, rows=W.shape[0])

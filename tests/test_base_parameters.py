@@ -150,3 +150,13 @@ def test_inspect_base_parameters_text_and_json():
     for bad in (["--symbolic"], ["--at", "0,0.3"], ["--no-model"], ["--what", "mass_matrix"]):
         result = runner.invoke(cli.main, ["inspect", "fivebar", "--base-parameters", *bad])
         assert result.exit_code == 2 and "--base-parameters" in result.output, (bad, result.output)
+
+
+def test_a_combination_that_cancels_is_reported_as_zero():
+    """platform-4rrr is symmetric: Io_2dR = Io_2d - Io_4d + 0.9 (mx - my)_platform cancels exactly, and
+    its value is 0, not the rounding of the sum (a few 1e-17 kg m^2)."""
+    model, bp = _found("platform-4rrr")
+    (b,) = [b for b in bp.base if b.name == "Io_2dR"]
+    assert dict(b.terms)["Io_4d"] == pytest.approx(-1.0, abs=1e-12)
+    assert b.value == 0.0
+    assert all(abs(other.value) > 1e-6 for other in bp.base if other.name.startswith("Io_1p"))
