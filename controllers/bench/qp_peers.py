@@ -27,7 +27,10 @@ solutions are compared with the numpy GPC's sequence, and that with the compiled
 Targets, printed as met or short: no bound active, the median step within 10 % of the
 unconstrained one; bounds active at N = 20 / Nu = 19, the median over the samples whose QP ran
 at most twice the unconstrained median; the QP part faster than DAQP's own setup plus solve at
-both sizes.
+both sizes. Memory targets (``gpcgen_memsize``, no time): the loop with the bounds at N = 20 /
+Nu = 19 within :data:`MEMORY_FACTOR` times the unconstrained loop's, and the constrained global GPC
+of :data:`EXPORT_CASE` as ``gpcgen export --precision single`` sizes it within
+:data:`EXPORT_MEMORY` bytes.
 """
 
 from __future__ import annotations
@@ -48,6 +51,11 @@ SIZES = ((10, 5), (20, 19))
 INACTIVE_FACTOR = 1.10
 ACTIVE_FACTOR = 2.0
 AGREEMENT = 1e-6
+#: The loop's memory with bounds at most this times the unconstrained loop's (N = 20, Nu = 19).
+MEMORY_FACTOR = 1.5
+#: (scenario, controller) exported in single precision, and its controller memory's limit (bytes).
+EXPORT_CASE = ("robot-s-curve-limits", "gpc-global-constrained")
+EXPORT_MEMORY = 64 * 1024
 
 
 @dataclass
@@ -96,6 +104,8 @@ class QPBench:
     overhead_us: float
     targets: list = field(default_factory=list)
     note: str = ""
+    memory: list = field(default_factory=list)  # (N, Nu, unconstrained bytes, with the bounds' bytes)
+    export_memory: int = 0                       # gpcgen_memsize of EXPORT_CASE in single precision
 
 
 def peers_missing() -> str:
@@ -273,6 +283,17 @@ def _peers(qps, repeats: int, osqp_too: bool = True) -> dict:
     return out
 
 
+def export_memory() -> int:
+    """``gpcgen_memsize`` of :data:`EXPORT_CASE`'s controller in single precision, as ``gpcgen export`` sizes it."""
+    from controllers.experiments.registry import export_case
+    from controllers.experiments.scenario_file import scenario_path
+    from controllers.export.folder import _loop_memory
+    from controllers.loop.build import default_build_dir
+
+    case = export_case(scenario_path(EXPORT_CASE[0]), EXPORT_CASE[1], default_build_dir() / "export")
+    return _loop_memory(case, True)[0]
+
+
 def _row(N, Nu, case, t_best, its, act, qp_part, unc_median):
     solved = (its > 0) | (act > 0)
     ran = solved if case not in (None, "none") else np.ones(its.size, dtype=bool)
@@ -293,7 +314,7 @@ def _row(N, Nu, case, t_best, its, act, qp_part, unc_median):
 def run_qp_benchmarks(quick: bool = False, build_dir: Path | None = None, progress=None) -> QPBench:
     """The constrained rows and the peers; ``quick`` runs fewer samples, rounds and peer repeats."""
     from controllers.bench.compiled_loop import _setup
-    from controllers.loop.binding import CLibrary
+    from controllers.loop.binding import CLibrary, CLoop
     from controllers.loop.build import build_library, default_build_dir
 
     build = Path(build_dir) if build_dir is not None else default_build_dir()
@@ -301,12 +322,14 @@ def run_qp_benchmarks(quick: bool = False, build_dir: Path | None = None, progre
     rounds = 1 if quick else 5
     n_qps = 3 if quick else 20
     repeats = 20 if quick else 200
-    rows, peers, overhead = [], [], []
+    rows, peers, overhead, memory = [], [], [], []
     missing = peers_missing()
     for N, Nu in SIZES:
         setup = _setup("platform-4rrr", "global", N, Nu, build)
         lib = CLibrary(build_library([setup.spec], build))
         overhead.append(_call_overhead(lib, setup, setup.settings, 2000 if quick else 20000))
+        memory.append((N, Nu, CLoop(lib, setup.spec, setup.settings).memsize,
+                       CLoop(lib, setup.spec, _settings(setup, "many")).memsize))  # every case: the same
         cases = (None, *CASES)
         times = {c: [] for c in cases}
         stats, recs = {}, {}
@@ -342,7 +365,8 @@ def run_qp_benchmarks(quick: bool = False, build_dir: Path | None = None, progre
                                  osqp_solve_us=p["osqp_solve"], diff_daqp=p["diff_daqp"],
                                  diff_osqp=p["diff_osqp"], diff_c=p["diff_c"]))
     bench = QPBench(rows=rows, peers=peers, overhead_us=float(np.median(overhead)) / 1e3,
-                    note=f"peers not run: {missing} not installed (pip install -e '.[bench]')" if missing else "")
+                    note=f"peers not run: {missing} not installed (pip install -e '.[bench]')" if missing else "",
+                    memory=memory, export_memory=export_memory())
     bench.targets = _targets(bench)
     return bench
 
@@ -365,6 +389,14 @@ def _targets(b: QPBench) -> list:
         for p in ps:
             out.append((f"N={N} Nu={Nu} ({p.case}): QP part faster than DAQP setup + solve "
                         f"({p.ours_us:.1f} us vs {p.daqp_own_us:.1f} us)", p.ours_us < p.daqp_own_us))
+    for N, Nu, free, bounded in b.memory:
+        if (N, Nu) == (20, 19):
+            out.append((f"memory N={N} Nu={Nu} with the bounds: <= {MEMORY_FACTOR:g} x unconstrained "
+                        f"({bounded} B = {bounded / free:.2f} x {free} B)", bounded <= MEMORY_FACTOR * free))
+    if b.export_memory:
+        v = b.export_memory
+        out.append((f"memory {EXPORT_CASE[0]} {EXPORT_CASE[1]}, exported in single precision: "
+                    f"<= {EXPORT_MEMORY // 1024} KiB ({v} B = {v / 1024:.1f} KiB)", v <= EXPORT_MEMORY))
     return out
 
 
@@ -387,6 +419,8 @@ def format_qp_rows(b: QPBench) -> str:
         "disturbed round; ratio = median / unconstrained median; QP part = median of the paired per-sample",
         "difference constrained - unconstrained step (each the least over the rounds); active = bounds in the",
         "final working set (of 2 Nu nu), iterations = active-set changes, over the samples whose QP ran.",
+        "memory (gpcgen_memsize, double): " + ", ".join(f"N={N} Nu={Nu} {free} B unconstrained, {bounded} B with "
+                                                         f"the bounds" for N, Nu, free, bounded in b.memory),
         "",
     ]
     head = (f"{'N':>3} {'Nu':>3} {'bounds':<6} {'QPs':>4} {'ours':>8} {'DAQP call':>10} {'DAQP own':>9} {'it':>4} "
@@ -419,4 +453,6 @@ def format_qp_rows(b: QPBench) -> str:
 
 def qp_as_dict(b: QPBench) -> dict:
     return {"rows": [asdict(r) for r in b.rows], "peers": [asdict(p) for p in b.peers],
-            "overhead_us": b.overhead_us, "note": b.note, "targets": [{"target": t, "met": m} for t, m in b.targets]}
+            "overhead_us": b.overhead_us, "note": b.note, "targets": [{"target": t, "met": m} for t, m in b.targets],
+            "memory": [{"N": N, "Nu": Nu, "unconstrained": f, "bounded": c} for N, Nu, f, c in b.memory],
+            "export_memory": b.export_memory}
