@@ -5,9 +5,11 @@
  *
  * The settings' bounds are checked and copied once (gpcgen_bounds_setup). The condensed solver's
  * formulation lives here: its constraint rows over the unknowns [moves in the stack's column
- * order | slacks] (the hard rows constant, the soft rows from the model of each preparation), the
- * feasibility check of the unconstrained solution, the least-distance rows of the active-set
- * method (qp.c) built only when a bound is broken, and the objective at its solution. The Riccati
+ * order | slacks], none of them stored (the hard rows by their structure, the soft rows from the
+ * Markov parameters of z of each preparation), the feasibility check A x of the unconstrained
+ * solution, the rows as the active-set method (qp.c) reads them (A x, one least-distance row
+ * R^-T a_i, R^-1 x on the prepared factor's profile storage), and the objective at its solution;
+ * the memory of the rows is O(N nz nu + mq) per preparation (docs/solvers.md section 6). The Riccati
  * solver's bounds go to its interior-point method (ipm.c) with the z offsets of the affine term.
  * Either way the first move is projected onto the first step's hard bounds.
  *
@@ -28,8 +30,8 @@
 static void carve(gpcgen_bounds *b, gpcgen_arena *c)
 {
     const size_t nx = (size_t)b->nx, nu = (size_t)b->nu, N = (size_t)b->N, nz = (size_t)b->nzmax;
-    const size_t n = (size_t)b->Nu * nu, nv = n + 2 * nz;
-    const size_t mq = 2 * n + 2 * (size_t)(b->N - b->N0) * nz + 2 * nz;
+    const size_t nv = (size_t)b->Nu * nu + 2 * nz;
+    const size_t mq = 2 * (size_t)b->Nu * nu + 2 * (size_t)(b->N - b->N0) * nz + 2 * nz;
     b->u_min = TAKE_D(c, nu);
     b->u_max = TAKE_D(c, nu);
     b->du_min = TAKE_D(c, nu);
@@ -70,24 +72,24 @@ static void carve(gpcgen_bounds *b, gpcgen_arena *c)
     b->cslack = TAKE_D(c, 2 * nz);
     b->Tz = TAKE_D(c, nz * nx);
     b->Tzn = TAKE_D(c, nz * nx);
-    b->Hz = TAKE_D(c, N * nz * nu);
-    b->Sz = TAKE_D(c, nz * nu);
     b->fz = TAKE_D(c, N * nz);
     b->xs = TAKE_D(c, nx);
     b->xsn = TAKE_D(c, nx);
-    b->Acon0 = TAKE_D(c, mq * nv);
-    b->Rinv = TAKE_D(c, n * n);
     b->lo = TAKE_D(c, mq);
     b->hi = TAKE_D(c, mq);
-    b->mult = TAKE_D(c, mq);
     b->xq = TAKE_D(c, nv);
     b->cext = TAKE_D(c, nv);
     b->Az = TAKE_D(c, mq);
-    b->qp_work = gpcgen_take(c, gpcgen_qp_worksize((int)nv, (int)mq));
+    {
+        const size_t cap = b->qp_cap > 0 && (size_t)b->qp_cap < nv ? (size_t)b->qp_cap : nv;
+        b->qp_spare_T = cap * (cap + 1) / 2 <= b->spare; /* always without soft bounds: the factor
+                                                              holds R_1, n (n + 1) / 2 reals */
+        b->qp_work = gpcgen_take(c, gpcgen_qp_worksize_cap((int)nv, (int)mq, (int)cap, !b->qp_spare_T));
+    }
 }
 
 static void set_dims(gpcgen_bounds *b, int nx, int nu, int ny, int N, int Nu, int N0, int incremental,
-                     int nz, int ipm)
+                     int nz, int ipm, int qp_cap, size_t spare)
 {
     memset(b, 0, sizeof(*b));
     b->nx = nx;
@@ -100,14 +102,16 @@ static void set_dims(gpcgen_bounds *b, int nx, int nu, int ny, int N, int Nu, in
     b->nzmax = nz;
     b->ipm = ipm;
     b->n = Nu * nu;
+    b->qp_cap = qp_cap; /* 0: the unknowns */
+    b->spare = ipm ? 0 : spare;
 }
 
 size_t gpcgen_bounds_worksize(int nx, int nu, int ny, int N, int Nu, int N0, int incremental, int nz,
-                              int ipm)
+                              int ipm, int qp_cap, size_t spare)
 {
     gpcgen_bounds b;
     gpcgen_arena c;
-    set_dims(&b, nx, nu, ny, N, Nu, N0, incremental, nz, ipm);
+    set_dims(&b, nx, nu, ny, N, Nu, N0, incremental, nz, ipm, qp_cap, spare);
     c.base = NULL;
     c.used = 0;
     carve(&b, &c);
@@ -115,10 +119,10 @@ size_t gpcgen_bounds_worksize(int nx, int nu, int ny, int N, int Nu, int N0, int
 }
 
 void gpcgen_bounds_init(gpcgen_bounds *b, void *mem, int nx, int nu, int ny, int N, int Nu, int N0,
-                        int incremental, int nz, int ipm)
+                        int incremental, int nz, int ipm, int qp_cap, size_t spare)
 {
     gpcgen_arena c;
-    set_dims(b, nx, nu, ny, N, Nu, N0, incremental, nz, ipm);
+    set_dims(b, nx, nu, ny, N, Nu, N0, incremental, nz, ipm, qp_cap, spare);
     c.base = (char *)mem;
     c.used = 0;
     carve(b, &c);
@@ -129,16 +133,17 @@ void gpcgen_bounds_init(gpcgen_bounds *b, void *mem, int nx, int nu, int ny, int
 static void carve_rows(gpcgen_bounds_rows *rows, gpcgen_arena *c, int nx, int nu, int N, int Nu, int N0, int nz,
                        int ipm)
 {
-    const size_t n = (size_t)Nu * (size_t)nu, z = (size_t)nz, nv = n + 2 * z;
+    const size_t n = (size_t)Nu * (size_t)nu, z = (size_t)nz;
     const size_t mq = 2 * n + 2 * (size_t)(N - N0) * z + 2 * z;
     memset(rows, 0, sizeof(*rows));
     if (nz > 0) {
         rows->Cz = TAKE_D(c, z * (size_t)nx);
     }
     if (!ipm) {
-        rows->Rd = TAKE_D(c, nv * nv);
-        rows->Acon = TAKE_D(c, mq * nv);
-        rows->Mq = TAKE_D(c, mq * nv);
+        if (nz > 0) { /* the soft rows' Markov parameters and step response */
+            rows->Hz = TAKE_D(c, (size_t)N * z * (size_t)nu);
+            rows->Hs = TAKE_D(c, (size_t)N * z * (size_t)nu);
+        }
         rows->working = TAKE_I(c, mq);
     }
 }
@@ -285,42 +290,6 @@ static gpcgen_status setup_soft(gpcgen_bounds *b, const gpcgen_settings *s, cons
     return GPCGEN_OK;
 }
 
-/* The constant rows of the condensed formulation: the hard rows, the slack columns of the soft
- * rows (z + s_lo >= z_min, z - s_hi <= z_max) and s >= 0. */
-static void constant_rows(gpcgen_bounds *b)
-{
-    const int nu = b->nu, Nu = b->Nu, n = b->n, m = b->mq, nv = b->nv, steps = b->N - b->N0;
-    int j, l, i, a;
-    memset(b->Acon0, 0, (size_t)m * nv * sizeof(gpcgen_real));
-    for (j = 0; j < Nu; ++j) {
-        for (l = 0; l < nu; ++l) {
-            const int r = j * nu + l, col = (Nu - 1 - j) * nu + l;
-            b->Acon0[r + (size_t)col * m] = 1.0; /* du(k+j): du itself, or u(k+j) - u(k+j-1) */
-            if (!b->incremental && j > 0) {
-                b->Acon0[r + (size_t)(col + nu) * m] = -1.0;
-            }
-            if (b->incremental) { /* u(k+j) = u(k-1) + du(k) + ... + du(k+j) */
-                for (i = 0; i <= j; ++i) {
-                    b->Acon0[n + r + (size_t)((Nu - 1 - i) * nu + l) * m] = 1.0;
-                }
-            } else {
-                b->Acon0[n + r + (size_t)col * m] = 1.0;
-            }
-        }
-    }
-    for (i = 0; i < steps; ++i) {
-        for (a = 0; a < b->nlo; ++a) {
-            b->Acon0[2 * n + i * b->nlo + a + (size_t)(n + a) * m] = 1.0;
-        }
-        for (a = 0; a < b->nhi; ++a) {
-            b->Acon0[2 * n + steps * b->nlo + i * b->nhi + a + (size_t)(n + b->nlo + a) * m] = -1.0;
-        }
-    }
-    for (a = 0; a < b->ns; ++a) {
-        b->Acon0[2 * n + steps * b->ns + a + (size_t)(n + a) * m] = 1.0;
-    }
-}
-
 gpcgen_status gpcgen_bounds_setup(gpcgen_bounds *b, const gpcgen_settings *s, const gpcgen_real *C)
 {
     const int nu = b->nu, n = b->n, steps = b->N - b->N0;
@@ -371,8 +340,10 @@ gpcgen_status gpcgen_bounds_setup(gpcgen_bounds *b, const gpcgen_settings *s, co
                         b->ns);
         return GPCGEN_OK;
     }
-    constant_rows(b);
-    gpcgen_qp_init(&b->qp, b->qp_work, b->nv, b->mq);
+    if (b->qp_cap > b->nv || b->qp_cap == 0) { /* 0: the unknowns; no more can be independent */
+        b->qp_cap = b->nv;
+    }
+    gpcgen_qp_init_cap(&b->qp, b->qp_work, b->nv, b->mq, b->qp_cap, !b->qp_spare_T);
     return GPCGEN_OK;
 }
 
@@ -386,57 +357,31 @@ void gpcgen_bounds_cold(const gpcgen_bounds *b, gpcgen_bounds_rows *rows)
     }
 }
 
-/* The rows of z = Cz X + Dz u over the criterion steps as functions of the moves (stack column
- * order): Markov parameters Cz A^i B, their step response for the incremental algorithm (eq 5)
- * and for the held last input of the absolute one, into the soft rows of Acon; Dz on the blocks
- * that make u(k+i), the input over the sample into step i + 1 (absolute: block min(i, Nu - 1);
- * incremental: blocks 0..min(i, Nu - 1), the constant Dz u(k-1) goes to the sides). */
-static void soft_rows(gpcgen_bounds *b, const gpcgen_real *Cz, const gpcgen_real *Am, const gpcgen_real *Bm,
-                      gpcgen_real *A)
+/* The soft rows of z = Cz X + Dz u over the criterion steps as functions of the moves, kept as
+ * the Markov parameters Hz_i = Cz A^i B of the preparation and their step response Hs_i (sum of
+ * Hz_0..Hz_i); block (i, j) of the rows is soft_block (the rows are made from them on demand,
+ * never stored). */
+static void soft_markov(gpcgen_bounds *b, const gpcgen_real *Cz, const gpcgen_real *Am, const gpcgen_real *Bm,
+                        gpcgen_bounds_rows *rows)
 {
-    const int nx = b->nx, nu = b->nu, N = b->N, N0 = b->N0;
-    const int Nu = b->Nu, nz = b->nz, n = b->n, m = b->mq, steps = N - N0;
-    const int inc = b->incremental;
+    const int nx = b->nx, nu = b->nu, N = b->N, nz = b->nz;
+    const size_t blk = (size_t)nz * nu;
     gpcgen_real *T = b->Tz, *Tn = b->Tzn, *t;
-    int i, j, l, o, a, q;
+    size_t q;
+    int i;
     memcpy(T, Cz, (size_t)nz * nx * sizeof(gpcgen_real));
     for (i = 0; i < N; ++i) { /* Hz_i = Cz A^i B (nz x nu), T = Cz A^i */
-        gpcgen_la_gemm(nz, nu, nx, T, nz, Bm, nx, b->Hz + (size_t)i * nz * nu, nz, 0);
+        gpcgen_la_gemm(nz, nu, nx, T, nz, Bm, nx, rows->Hz + (size_t)i * blk, nz, 0);
         gpcgen_la_gemm(nz, nx, nx, T, nz, Am, nx, Tn, nz, 0);
         t = T;
         T = Tn;
         Tn = t;
     }
-    for (i = N0; i < N; ++i) {
-        for (j = 0; j < Nu && j <= i; ++j) {
-            /* block (i, j): H_{i-j} (absolute, j < Nu - 1), else the step response up to i - j */
-            const int held = inc || j == Nu - 1;
-            for (q = 0; q < nz * nu; ++q) {
-                gpcgen_real v = 0.0;
-                if (held) {
-                    int tt;
-                    for (tt = 0; tt <= i - j; ++tt) {
-                        v += b->Hz[(size_t)tt * nz * nu + q];
-                    }
-                } else {
-                    v = b->Hz[(size_t)(i - j) * nz * nu + q];
-                }
-                if (b->has_dz && (inc || j == (i < Nu - 1 ? i : Nu - 1))) {
-                    v += b->Dz[q];
-                }
-                b->Sz[q] = v;
-            }
-            for (l = 0; l < nu; ++l) {
-                const size_t col = (size_t)((Nu - 1 - j) * nu + l) * m;
-                for (a = 0; a < b->nlo; ++a) {
-                    o = b->zlo[a];
-                    A[2 * n + (i - N0) * b->nlo + a + col] = b->Sz[o + (size_t)l * nz];
-                }
-                for (a = 0; a < b->nhi; ++a) {
-                    o = b->zhi[a];
-                    A[2 * n + steps * b->nlo + (i - N0) * b->nhi + a + col] = b->Sz[o + (size_t)l * nz];
-                }
-            }
+    for (q = 0; q < blk; ++q) {
+        gpcgen_real v = 0.0;
+        for (i = 0; i < N; ++i) {
+            v += rows->Hz[(size_t)i * blk + q];
+            rows->Hs[(size_t)i * blk + q] = v;
         }
     }
 }
@@ -444,67 +389,158 @@ static void soft_rows(gpcgen_bounds *b, const gpcgen_real *Cz, const gpcgen_real
 void gpcgen_bounds_rows_prepare(gpcgen_bounds *b, const gpcgen_real *A, const gpcgen_real *B,
                                 gpcgen_bounds_rows *rows)
 {
-    memcpy(rows->Acon, b->Acon0, (size_t)b->mq * b->nv * sizeof(gpcgen_real));
     if (b->ns > 0) {
-        soft_rows(b, rows->Cz, A, B, rows->Acon);
+        soft_markov(b, rows->Cz, A, B, rows);
     }
-    rows->ld_ready = 0;
 }
 
-/* The dense blockdiag(R_1, diag(rho)) of the prepared factorisation M (profile storage, column
- * offsets off) and the least-distance rows Mq = Acon Rd^-1 (by R_1^-1, upper triangular, and the
- * sparse hard rows): built only when the unconstrained solution breaks a bound and the solver
- * runs, so that a step whose bounds are inactive costs the unconstrained step plus the
- * feasibility check. A pure function of the prepared state, so building it late changes no
- * number. */
-static void least_distance_rows(gpcgen_bounds *b, const gpcgen_real *M, const size_t *off,
-                                gpcgen_bounds_rows *rows)
+/* ---- the rows as the active set reads them (qp.c's gpcgen_qp_rows) ------------------------------ */
+
+/* The rows of a step: the bounds, the preparation's soft blocks and its factor R_1 (profile
+ * storage, column c at M + off[c], rows 0..c), with R = blockdiag(R_1, diag(rho)). */
+typedef struct {
+    const gpcgen_bounds *b;
+    const gpcgen_bounds_rows *rows;
+    const gpcgen_real *M;
+    const size_t *off;
+} step_rows;
+
+/* Entry (o, l) of the soft rows' block (i, j): z at step i + 1 against move j, H_{i-j} (absolute,
+ * j < Nu - 1), else the step response up to i - j; Dz on the blocks that make u(k+i), the input
+ * over the sample into step i + 1 (absolute: block min(i, Nu - 1); incremental: blocks
+ * 0..min(i, Nu - 1), the constant Dz u(k-1) goes to the sides). j <= i. */
+static gpcgen_real soft_entry(const gpcgen_bounds *b, const gpcgen_bounds_rows *rows, int i, int j, int o, int l)
 {
-    const int n = b->n, m = b->mq, nv = b->nv;
-    gpcgen_real *R = rows->Rd, *Ri = b->Rinv;
-    int c, i, k, r;
-    if (rows->ld_ready) {
-        return;
+    const int nz = b->nz, Nu = b->Nu, inc = b->incremental;
+    const size_t at = (size_t)(i - j) * nz * b->nu + o + (size_t)l * nz;
+    gpcgen_real v = inc || j == Nu - 1 ? rows->Hs[at] : rows->Hz[at];
+    if (b->has_dz && (inc || j == (i < Nu - 1 ? i : Nu - 1))) {
+        v += b->Dz[o + (size_t)l * nz];
     }
-    memset(R, 0, (size_t)nv * nv * sizeof(gpcgen_real));
-    for (c = 0; c < n; ++c) {
-        memcpy(R + (size_t)c * nv, M + off[c], (size_t)(c + 1) * sizeof(gpcgen_real));
+    return v;
+}
+
+/* The soft row r (2 n <= r < mq - ns): its step i (from 0), output o and slack column sc (the
+ * slack's coefficient +1 lower, -1 upper in *sgn). */
+static void soft_row(const gpcgen_bounds *b, int r, int *i, int *o, int *sc, gpcgen_real *sgn)
+{
+    const int steps = b->N - b->N0, k = r - 2 * b->n;
+    if (k < steps * b->nlo) {
+        *i = k / b->nlo;
+        *o = b->zlo[k % b->nlo];
+        *sc = b->n + k % b->nlo;
+        *sgn = 1.0;
+    } else {
+        const int h = k - steps * b->nlo;
+        *i = h / b->nhi;
+        *o = b->zhi[h % b->nhi];
+        *sc = b->n + b->nlo + h % b->nhi;
+        *sgn = -1.0;
     }
-    for (c = n; c < nv; ++c) {
-        R[c + (size_t)c * nv] = b->rho[c - n];
-    }
-    /* R_1^-1 column by column: R x = e_c, x[i] = 0 for i > c */
-    memset(Ri, 0, (size_t)n * n * sizeof(gpcgen_real));
-    for (c = 0; c < n; ++c) {
-        gpcgen_real *x = Ri + (size_t)c * n;
-        x[c] = GG_R(1.0) / R[c + (size_t)c * nv];
-        for (i = c - 1; i >= 0; --i) {
-            gpcgen_real s = 0.0;
-            for (k = i + 1; k <= c; ++k) {
-                s += R[i + (size_t)k * nv] * x[k];
-            }
-            x[i] = -s / R[i + (size_t)i * nv];
+}
+
+/* Ax = A x for the unknowns x (nv): the hard rows by their structure (du itself or the difference
+ * of two moves, u the cumulative sum or the move), the soft rows by their blocks. */
+static void rows_times(const void *ctx, const gpcgen_real *x, gpcgen_real *Ax)
+{
+    const step_rows *sr = (const step_rows *)ctx;
+    const gpcgen_bounds *b = sr->b;
+    const int nu = b->nu, Nu = b->Nu, n = b->n, m = b->mq, N0 = b->N0;
+    int j, l, r;
+    for (l = 0; l < nu; ++l) {
+        gpcgen_real acc = 0.0;
+        for (j = 0; j < Nu; ++j) {
+            const int col = (Nu - 1 - j) * nu + l;
+            acc += x[col];
+            Ax[j * nu + l] = !b->incremental && j > 0 ? x[col] - x[col + nu] : x[col];
+            Ax[n + j * nu + l] = b->incremental ? acc : x[col];
         }
     }
-    /* Mq[r, :n] = sum_k Acon[r, k] Ri[k, :], Mq[r, n + a] = Acon[r, n + a] / rho_a */
-    memset(rows->Mq, 0, (size_t)m * nv * sizeof(gpcgen_real));
-    for (k = 0; k < n; ++k) {
-        for (r = 0; r < m; ++r) {
-            const gpcgen_real a = rows->Acon[r + (size_t)k * m];
-            if (a == GG_R(0.0)) {
-                continue;
-            }
-            for (c = k; c < n; ++c) {
-                rows->Mq[r + (size_t)c * m] += a * Ri[k + (size_t)c * n];
+    for (r = 2 * n; r < m - b->ns; ++r) {
+        int i, o, sc, jj;
+        gpcgen_real sgn, s = 0.0;
+        soft_row(b, r, &i, &o, &sc, &sgn);
+        i += N0;
+        for (jj = 0; jj < Nu && jj <= i; ++jj) {
+            for (l = 0; l < nu; ++l) {
+                s += soft_entry(b, sr->rows, i, jj, o, l) * x[(Nu - 1 - jj) * nu + l];
             }
         }
+        Ax[r] = s + sgn * x[sc];
     }
-    for (c = n; c < nv; ++c) {
-        for (r = 0; r < m; ++r) {
-            rows->Mq[r + (size_t)c * m] = rows->Acon[r + (size_t)c * m] / b->rho[c - n];
+    for (r = m - b->ns; r < m; ++r) {
+        Ax[r] = x[n + r - (m - b->ns)];
+    }
+}
+
+/* Mi = R^-T a_r: the row a_r, then R_1^T y = a_r[:n] by forward substitution from its first
+ * nonzero (the columns of R_1 are the rows of R_1^T), the slacks' entries over rho. */
+static void rows_ldrow(const void *ctx, int r, gpcgen_real *Mi)
+{
+    const step_rows *sr = (const step_rows *)ctx;
+    const gpcgen_bounds *b = sr->b;
+    const int nu = b->nu, Nu = b->Nu, n = b->n, m = b->mq, nv = b->nv;
+    int k, f = n;
+    memset(Mi, 0, (size_t)nv * sizeof(gpcgen_real));
+    if (r < n) { /* du(k+j)[l]: du itself, or u(k+j) - u(k+j-1) */
+        const int j = r / nu, col = (Nu - 1 - j) * nu + r % nu;
+        Mi[col] = 1.0;
+        if (!b->incremental && j > 0) {
+            Mi[col + nu] = -1.0;
+        }
+        f = col;
+    } else if (r < 2 * n) { /* u(k+j)[l]: u(k-1) + du(k) + ... + du(k+j), or the move itself */
+        const int j = (r - n) / nu, col = (Nu - 1 - j) * nu + (r - n) % nu;
+        int i;
+        for (i = 0; i <= (b->incremental ? j : 0); ++i) {
+            Mi[col + i * nu] = 1.0;
+        }
+        f = col;
+    } else if (r < m - b->ns) {
+        int i, o, sc, jj, l;
+        gpcgen_real sgn;
+        soft_row(b, r, &i, &o, &sc, &sgn);
+        i += b->N0;
+        for (jj = 0; jj < Nu && jj <= i; ++jj) {
+            for (l = 0; l < nu; ++l) {
+                Mi[(Nu - 1 - jj) * nu + l] = soft_entry(b, sr->rows, i, jj, o, l);
+            }
+        }
+        Mi[sc] = sgn;
+        f = (Nu - 1 - (i < Nu - 1 ? i : Nu - 1)) * nu;
+    } else {
+        Mi[n + r - (m - b->ns)] = 1.0;
+    }
+    for (k = f; k < n; ++k) {
+        const gpcgen_real *Rk = sr->M + sr->off[k];
+        Mi[k] = (Mi[k] - gpcgen_la_dot(k - f, Rk + f, Mi + f)) / Rk[k];
+    }
+    for (k = n; k < nv; ++k) {
+        Mi[k] /= b->rho[k - n];
+    }
+}
+
+/* x = R^-1 x: back substitution by columns of R_1, the slacks over rho; 1 on a zero pivot. */
+static int rows_solve(const void *ctx, gpcgen_real *x)
+{
+    const step_rows *sr = (const step_rows *)ctx;
+    const gpcgen_bounds *b = sr->b;
+    const int n = b->n;
+    int k, i;
+    for (k = n - 1; k >= 0; --k) {
+        const gpcgen_real *Rk = sr->M + sr->off[k];
+        if (Rk[k] == GG_R(0.0)) {
+            return 1;
+        }
+        x[k] /= Rk[k];
+        for (i = 0; i < k; ++i) {
+            x[i] -= Rk[i] * x[k];
         }
     }
-    rows->ld_ready = 1;
+    for (k = n; k < b->nv; ++k) {
+        x[k] /= b->rho[k - n];
+    }
+    return 0;
 }
 
 /* ---- one step -------------------------------------------------------------------------------- */
@@ -721,19 +757,31 @@ gpcgen_status gpcgen_bounds_step_condensed(gpcgen_bounds *b, const gpcgen_bounds
                                            gpcgen_bounds_result *res)
 {
     const gpcgen_gpc *g = cur->gpc;
-    const int nu = b->nu, Nu = b->Nu, n = b->n, m = b->mq, nv = b->nv;
+    const int nu = b->nu, Nu = b->Nu, n = b->n, m = b->mq;
     const gpcgen_real *base = cur->u; /* u(k-1): the model input of the last step */
     const gpcgen_real *zp = g->rhs;   /* the unconstrained solution, stack column order */
     int j, l, r, k, feasible = 1, it = 0, active = 0;
     gpcgen_qp_status qs = GPCGEN_QP_OPTIMAL;
     gpcgen_status st = reachable(b, base);
+    step_rows sr;
+    gpcgen_qp_rows ops;
 
     res->warn = 0;
     if (st != GPCGEN_OK) {
         return st;
     }
+    sr.b = b;
+    sr.rows = rows;
+    sr.M = cur->M;
+    sr.off = g->off;
+    ops.ctx = &sr;
+    ops.times = rows_times;
+    ops.ldrow = rows_ldrow;
+    ops.solve = rows_solve;
     sides(b, rows->Cz, cur, X);
-    gpcgen_la_gemm(m, 1, n, rows->Acon, m, zp, n, b->Az, m, 0); /* the slacks at zero */
+    memcpy(b->xq, zp, (size_t)n * sizeof(gpcgen_real)); /* the slacks at zero */
+    memset(b->xq + n, 0, (size_t)b->ns * sizeof(gpcgen_real));
+    rows_times(&sr, b->xq, b->Az);
     for (r = 0; r < m; ++r) {
         if (!(b->Az[r] >= b->lo[r]) || !(b->Az[r] <= b->hi[r])) {
             feasible = 0;
@@ -744,12 +792,15 @@ gpcgen_status gpcgen_bounds_step_condensed(gpcgen_bounds *b, const gpcgen_bounds
         gpcgen_bounds_cold(b, next);
     } else {
         gpcgen_real c = 0.0;
-        least_distance_rows(b, cur->M, g->off, rows);
         memcpy(next->working, rows->working, (size_t)m * sizeof(int));
         memcpy(b->cext, g->c1, (size_t)n * sizeof(gpcgen_real));
         memcpy(b->cext + n, b->cslack, (size_t)b->ns * sizeof(gpcgen_real));
-        qs = gpcgen_qp_solve(&b->qp, rows->Rd, b->cext, rows->Acon, rows->Mq, b->lo, b->hi,
-                             next->working, b->qp_max_iter, b->xq, b->mult, &it);
+        if (b->qp_spare_T) { /* the triangle in the spare state's factor storage, free until the
+                                preparation at the end of the step */
+            b->qp.T = cur->spare;
+        }
+        qs = gpcgen_qp_solve_rows(&b->qp, &ops, b->cext, b->lo, b->hi, next->working, b->qp_max_iter, b->xq,
+                                  NULL, &it);
         for (j = 0; j < Nu; ++j) {
             for (l = 0; l < nu; ++l) {
                 z[j * nu + l] = b->xq[(Nu - 1 - j) * nu + l];
@@ -758,7 +809,7 @@ gpcgen_status gpcgen_bounds_step_condensed(gpcgen_bounds *b, const gpcgen_bounds
         for (r = 0; r < n; ++r) { /* J = ||R_1 x - c_1||^2 + ||c_z||^2 */
             gpcgen_real e = -g->c1[r];
             for (k = r; k < n; ++k) {
-                e += rows->Rd[r + (size_t)k * nv] * b->xq[k];
+                e += cur->M[g->off[k] + (size_t)r] * b->xq[k];
             }
             c += e * e;
         }

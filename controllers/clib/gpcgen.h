@@ -188,6 +188,15 @@ typedef struct {
     int nr;                  /* columns of Sr (ny x nr), Rv = Sr Sr^T */
     int constrained;         /* 1: room for the bounds of the settings, 0: none */
     int nz;                  /* soft-bounded outputs z = Cz X (0: none; needs constrained = 1) */
+    /* The condensed solver's active set holds at most qp_cap bounds (0, what a zeroed dims says:
+     * the unknowns, Nu nu moves and a slack per finite soft bound, the most that can be
+     * independent; else 1 .. Nu nu + 2 nz). Its memory is (Nu nu + 2 nz)^2 reals (the orthogonal
+     * factor), qp_cap (qp_cap + 1) / 2 for the working set's triangle (in the spare prepared
+     * state's factor storage when it fits there, always without soft bounds) and a few per bound
+     * row: no row of the bounds is stored. A bound that would enter a full set ends the solve
+     * (gpcgen_stats.qp_status 3, GPCGEN_WARN_QP_NOT_SOLVED). The interior point (riccati) does not
+     * read it. */
+    int qp_cap;
     /* The GPC's solver (docs/solvers.md): GPCGEN_SOLVER_CONDENSED (0, what a zeroed dims says), the
      * QR of [Qy G; Qu]; GPCGEN_SOLVER_RICCATI, the criterion stage by stage by a square-root
      * Riccati recursion, work linear in N (with bounds, hard and soft, by an interior-point
@@ -356,7 +365,8 @@ typedef struct {
     int qp_active;           /* bounds in its final working set (riccati: bounds whose multiplier
                                 exceeds their slack) */
     int qp_status;           /* 0 optimal, 1 iteration cap, 2 no feasible step (rounding; the
-                                active set only) */
+                                active set only), 3 the working set at dims.qp_cap (the active
+                                set only) */
     double time_model;       /* seconds in the last step (only with a clock): model functions */
     double time_discretize;  /* zero-order hold */
     double time_kalman;      /* combined updates and gain */

@@ -240,7 +240,9 @@ gpcgen_status gpcgen_ric_solve(gpcgen_ric *r, const gpcgen_real *A, const gpcgen
 typedef enum {
     GPCGEN_QP_OPTIMAL = 0,   /* every side holds to rounding, multipliers dual feasible */
     GPCGEN_QP_MAX_ITER = 1,  /* the iteration cap was reached (the iterate is dual feasible) */
-    GPCGEN_QP_INFEASIBLE = 2 /* a violated side that no step can satisfy */
+    GPCGEN_QP_INFEASIBLE = 2, /* a violated side that no step can satisfy */
+    GPCGEN_QP_CAP = 3         /* a side would enter a working set at its cap (dims.qp_cap; the
+                                 active set only; the iterate is dual feasible) */
 } gpcgen_qp_status;
 
 /* Soft output bounds z_min - s_lo <= z <= z_max + s_hi (z = Cz x(k+j) + off_j, N0 < j <= N), one
@@ -368,28 +370,54 @@ gpcgen_real gpcgen_ipm_soft_forces(gpcgen_ipm *ip, const gpcgen_ric *r);
 
 typedef struct {
     int nv, m;             /* unknowns, constraint rows */
+    int cap;               /* the most active normals (<= nv) */
     int q;                 /* active normals */
-    gpcgen_real *J, *T;         /* nv x nv: orthogonal factor and triangle (J^T N = [T; 0]) */
-    gpcgen_real *lam;           /* nv: multipliers of the active normals (least-distance form) */
+    gpcgen_real *J;             /* nv x nv: orthogonal factor (J^T N = [T; 0]) */
+    gpcgen_real *T;             /* cap (cap + 1) / 2: the triangle T, packed by columns (in the
+                                   work, or the caller's when laid out without it) */
+    gpcgen_real *lam;           /* cap: multipliers of the active normals (least-distance form) */
+    gpcgen_real *r, *y;         /* cap each: T^-1 d, warm-start solve */
     gpcgen_real *v;             /* nv: the iterate v = R x - c */
-    gpcgen_real *d, *zd, *r, *y; /* nv each: J^T n, candidate normal, T^-1 d, warm-start solve */
-    gpcgen_real *xu;            /* nv: R^-1 c */
-    gpcgen_real *Axu, *Mv, *absMv, *norms; /* m each */
-    int *rows, *sides;     /* nv: row and side (+1 upper, -1 lower) of each active normal */
+    gpcgen_real *d, *zd;        /* nv each: J^T n, candidate normal */
+    gpcgen_real *xu, *yv;       /* nv each: R^-1 c, R^-1 v */
+    gpcgen_real vnorm;          /* ||v|| at the last choice */
+    gpcgen_real *Axu, *Mv, *norms; /* m each: A x_u, M v, ||M_i|| */
+    int *rows, *sides;     /* cap: row and side (+1 upper, -1 lower) of each active normal */
     int *in_set;           /* m: side of the row in the working set, 0 if none */
 } gpcgen_qp;
 
-/* Bytes of work for nv unknowns and m rows (aligned for gpcgen_real). */
+/* The constraint rows as the solver reads them, none stored by it: times, A x (m) for x (nv);
+ * ldrow, the least-distance row M_i = R^-T a_i (nv); solve, x = R^-1 x in place (1 on a zero
+ * pivot). bounds.c makes them from the structure of its rows; gpcgen_qp_solve from dense arrays. */
+typedef struct {
+    const void *ctx;
+    void (*times)(const void *ctx, const gpcgen_real *x, gpcgen_real *Ax);
+    void (*ldrow)(const void *ctx, int i, gpcgen_real *Mi);
+    int (*solve)(const void *ctx, gpcgen_real *x);
+} gpcgen_qp_rows;
+
+/* Bytes of work for nv unknowns, m rows and at most cap active normals (1 <= cap <= nv; aligned
+ * for gpcgen_real): nv^2 (+ cap (cap + 1) / 2 with own_T: the triangle) reals and O(nv + m);
+ * gpcgen_qp_worksize: cap = nv, own_T = 1. */
+size_t gpcgen_qp_worksize_cap(int nv, int m, int cap, int own_T);
 size_t gpcgen_qp_worksize(int nv, int m);
 
-/* Lay out the solver's arrays in work (gpcgen_qp_worksize bytes). */
+/* Lay out the solver's arrays in work (gpcgen_qp_worksize_cap bytes; gpcgen_qp_init: cap = nv,
+ * own_T = 1). Without own_T, q->T is NULL: the caller points it at cap (cap + 1) / 2 reals of
+ * its own before each solve. */
+void gpcgen_qp_init_cap(gpcgen_qp *q, void *work, int nv, int m, int cap, int own_T);
 void gpcgen_qp_init(gpcgen_qp *q, void *work, int nv, int m);
 
 /* min ||R x - c||^2 s.t. lo <= A x <= hi (infinite sides: no bound) by the dual active-set method
- * on the least-distance form with M = A R^-1 (docs/solvers.md section 4). R: nv x nv upper (column-major),
- * A, M: m x nv (column-major). working (m, or NULL): in, the warm-start sides (+1, -1, 0); out, the
- * final working set. x (nv) the minimiser (the last iterate unless optimal), mult (m) the
- * multipliers of J (grad J + A^T mult = 0), *iterations additions plus removals. */
+ * on the least-distance form with M = A R^-1 (docs/solvers.md section 4), the rows given by ops.
+ * working (m, or NULL): in, the warm-start sides (+1, -1, 0); out, the final working set. x (nv)
+ * the minimiser (the last iterate unless optimal), mult (m, or NULL) the multipliers of J
+ * (grad J + A^T mult = 0), *iterations additions plus removals. */
+gpcgen_qp_status gpcgen_qp_solve_rows(gpcgen_qp *q, const gpcgen_qp_rows *ops, const gpcgen_real *c,
+                                      const gpcgen_real *lo, const gpcgen_real *hi, int *working, int max_iter,
+                                      gpcgen_real *x, gpcgen_real *mult, int *iterations);
+
+/* The same on dense rows: R nv x nv upper (column-major), A, M = A R^-1: m x nv (column-major). */
 gpcgen_qp_status gpcgen_qp_solve(gpcgen_qp *q, const gpcgen_real *R, const gpcgen_real *c,
                                  const gpcgen_real *A, const gpcgen_real *M, const gpcgen_real *lo,
                                  const gpcgen_real *hi, int *working, int max_iter, gpcgen_real *x,
@@ -402,11 +430,9 @@ int gpcgen_qp_back(int n, const gpcgen_real *R, gpcgen_real *b);
 
 /* The condensed rows of one preparation (double-buffered with the rest of the loop's state). */
 typedef struct {
-    gpcgen_real *Rd;   /* nv x nv: blockdiag(R_1, diag(rho)), R_1 the dense triangle (stack order) */
-    gpcgen_real *Acon; /* mq x nv: the constraint rows (the soft output rows depend on the model) */
-    gpcgen_real *Mq;   /* mq x nv: Acon Rd^-1 (least-distance rows) */
+    gpcgen_real *Hz, *Hs; /* N nz x nu each (soft rows): the Markov parameters Cz A^i B of z and
+                             their step response, of which the soft rows are made on demand */
     int *working;      /* mq: the final working set (warm start of the next step) */
-    int ld_ready;      /* Rd and Mq built for this preparation (on the first solve that needs them) */
     gpcgen_real *Cz;   /* nz x nx: the soft rows' state map of this preparation (settings' Cz, plus
                           the output offset's map with z_output_offset); NULL without soft rows */
 } gpcgen_bounds_rows;
@@ -417,6 +443,9 @@ typedef struct {
     int nx, nu, ny, N, Nu, N0, incremental, nzmax, ipm;
     int n;                 /* Nu nu moves */
     int has_u, has_du, has_uo, qp_max_iter, z_applied;
+    int qp_cap;            /* the active set's most normals (dims.qp_cap; nv when 0 or above) */
+    size_t spare;          /* reals of the spare state's factor storage the triangle may use (0: its own) */
+    int qp_spare_T;        /* 1: the active set's triangle lives in the spare state's factor storage */
     gpcgen_real *u_min, *u_max, *du_min, *du_max; /* nu each, +-inf: no bound; u_min, u_max
                                                      those of the step (gpcgen_bounds_offset) */
     gpcgen_real *us_min, *us_max, *uo_min, *uo_max; /* nu each: the settings' u and u_out bounds */
@@ -432,11 +461,9 @@ typedef struct {
     gpcgen_real *zmap, *zprobe; /* nu x nx, nx: the output offset's map and its probe state */
     gpcgen_real *z_min, *z_max; /* nz */
     gpcgen_real *rho, *cslack;  /* 2 nz: sqrt(w / s_ref) and -w / (2 rho) */
-    gpcgen_real *Tz, *Tzn, *Hz, *Sz; /* nz x nx twice, N nz x nu, nz x nu: Markov parameters of z */
+    gpcgen_real *Tz, *Tzn;      /* nz x nx twice: Cz A^i while the Markov parameters are made */
     gpcgen_real *fz, *xs, *xsn; /* N nz, nx, nx: free response of z */
-    gpcgen_real *Acon0;         /* mq x nv: the constant rows */
-    gpcgen_real *Rinv;          /* n x n */
-    gpcgen_real *lo, *hi, *mult; /* mq */
+    gpcgen_real *lo, *hi;       /* mq */
     gpcgen_real *xq, *cext, *Az; /* nv, nv, mq */
     gpcgen_qp qp;
     void *qp_work;
@@ -451,6 +478,8 @@ typedef struct {
     const gpcgen_real *u;              /* u(k-1), the model input of the last step */
     const gpcgen_gpc *gpc;             /* condensed: the unconstrained solution (rhs), c1, off */
     const gpcgen_ric *ric;             /* riccati: the recursion after gpcgen_ric_solve */
+    gpcgen_real *spare;                /* the spare state's factor storage, free until the step's
+                                          preparation (the active set's triangle, qp_spare_T) */
 } gpcgen_bounds_model;
 
 /* What the bounds of a step report. */
@@ -460,10 +489,13 @@ typedef struct {
 } gpcgen_bounds_result;
 
 /* Bytes of the bounds' work for nz soft outputs; gpcgen_bounds_init lays it out. */
+/* spare: the reals of a prepared state's factor storage (gpcgen_loop_state.Mg), which a step does
+ * not use in the spare state until its preparation: the active set's triangle is laid out there
+ * when it fits (gpcgen_bounds_model.spare), else in the bounds' work. */
 size_t gpcgen_bounds_worksize(int nx, int nu, int ny, int N, int Nu, int N0, int incremental, int nz,
-                              int ipm);
+                              int ipm, int qp_cap, size_t spare);
 void gpcgen_bounds_init(gpcgen_bounds *b, void *mem, int nx, int nu, int ny, int N, int Nu, int N0,
-                        int incremental, int nz, int ipm);
+                        int incremental, int nz, int ipm, int qp_cap, size_t spare);
 
 /* Bytes of one preparation's condensed rows (0 for ipm = 1); gpcgen_bounds_rows_init lays them out. */
 size_t gpcgen_bounds_rows_worksize(int nx, int nu, int N, int Nu, int N0, int nz, int ipm);
@@ -488,14 +520,15 @@ gpcgen_status gpcgen_bounds_setup(gpcgen_bounds *b, const gpcgen_settings *s, co
 /* The cold working set of the condensed rows: the slacks at their bound s = 0. */
 void gpcgen_bounds_cold(const gpcgen_bounds *b, gpcgen_bounds_rows *rows);
 
-/* The condensed rows of the model A, B (the hard rows constant, the soft rows from the model). */
+/* The condensed rows of the model A, B: the soft rows' Markov parameters (the hard rows need
+ * nothing). */
 void gpcgen_bounds_rows_prepare(gpcgen_bounds *b, const gpcgen_real *A, const gpcgen_real *B,
                                 gpcgen_bounds_rows *rows);
 
 /* The bounds on the decisions z (Nu nu, the unconstrained sequence on entry) of this step at the
  * estimate X: unchanged when it meets them, else the solver's, its first move projected onto
  * the first step's hard bounds, and *cost its criterion. rows: the condensed rows of cur's
- * preparation (their least-distance form built on demand), next: the working set of the next
+ * preparation (their least-distance rows made on demand), next: the working set of the next
  * step (condensed; unused by the Riccati solver's, whose start the interior-point method keeps).
  * GPCGEN_ERR_INFEASIBLE_INPUT when u(k-1) cannot reach [u_min, u_max] in one move. */
 gpcgen_status gpcgen_bounds_step_condensed(gpcgen_bounds *b, const gpcgen_bounds_model *cur,

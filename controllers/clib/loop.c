@@ -359,7 +359,8 @@ static gpcgen_status setup_solver(gpcgen_controller *ctl, const gpcgen_settings 
     ctl->constrained = d.constrained;
     if (ctl->constrained) { /* the bounds' work and a state's rows (bounds.c), then the bounds */
         gpcgen_bounds_init(&ctl->bounds, ctl->bounds_work, nx, nu, ny, d.N, d.Nu, d.N0, d.incremental, d.nz,
-                           ctl->solver->ipm);
+                           ctl->solver->ipm, d.qp_cap,
+                           ctl->solver->ipm ? 0 : gpcgen_gpc_profile_size(nu, ny, d.N, d.Nu, d.N0));
         for (i = 0; i < 2; ++i) {
             gpcgen_bounds_rows_init(&ctl->state[i].rows, ctl->state[i].rows_work, nx, nu, d.N, d.Nu, d.N0, d.nz,
                                     ctl->solver->ipm);
@@ -612,6 +613,7 @@ static gpcgen_status bounded_step(gpcgen_controller *ctl, gpcgen_loop_state *cur
     m.u = cur->u;
     m.gpc = &ctl->gpc;
     m.ric = &ctl->ric;
+    m.spare = nw->Mg; /* prepared only after the bounds (prepare below) */
     gpcgen_bounds_offset(&ctl->bounds, gpcgen_loop_given(&ctl->model.output_offset) ? ctl->v0 : NULL);
     st = ctl->solver->bounded(&ctl->bounds, &m, nw->xhat, &cur->rows, &nw->rows, ctl->gpc.z, &ctl->gpc.cost,
                               &res);

@@ -27,6 +27,9 @@ int gpcgen_loop_dims_ok(const gpcgen_dims *d)
         || d->nz < 0 || d->nz > GG_MAX_DIM || (d->nz > 0 && !d->constrained)) {
         return 0;
     }
+    if (d->qp_cap < 0 || (long long)d->qp_cap > (long long)d->Nu * d->nu + 2LL * d->nz) {
+        return 0;
+    }
     if (d->nw < 0 || d->nq < 0 || d->nr < 0) {
         return 0;
     }
@@ -127,7 +130,8 @@ void gpcgen_loop_layout(const gpcgen_dims *d, gpcgen_arena *a, gpcgen_controller
     sv->layout(d, a, c, &fac, &nt);
     if (d->constrained) {
         c->bounds_work = gpcgen_take(a, gpcgen_bounds_worksize(d->nx, d->nu, d->ny, d->N, d->Nu, d->N0,
-                                                        d->incremental, d->nz, sv->ipm));
+                                                        d->incremental, d->nz, sv->ipm, d->qp_cap,
+                                                        sv->ipm ? 0 : fac)); /* the spare state's factor */
     }
     for (s = 0; s < 2; ++s) {
         gpcgen_loop_state *st = &c->state[s];

@@ -13,8 +13,14 @@
  * normal depends on the active ones (n_p = N r, z = 0) is left out until the working set changes
  * when b_p - r^T b_W, which no step changes, is met to the tolerance of it and the sides it
  * combines (met); otherwise a dual step drops the active side that limits it, and with no r_j > 0
- * it is infeasible. Nothing is allocated: the work arrays are laid out by the caller
- * (gpcgen_qp_worksize).
+ * it is infeasible.
+ *
+ * Memory proportional to what is active: the rows are read through gpcgen_qp_rows, never stored
+ * here. A least-distance row M_i = R^-T a_i is made (one triangular solve) when its side is chosen
+ * or enters from the warm start, and for its norm at the start of a solve; M v for the choice is
+ * A (R^-1 v). The working set holds at most cap normals (T packed, cap (cap + 1) / 2 reals): a
+ * side that would enter a full set stops the solve with GPCGEN_QP_CAP. Nothing is allocated: the
+ * work arrays are laid out by the caller (gpcgen_qp_worksize_cap).
  */
 #include <math.h>
 #include <string.h>
@@ -38,37 +44,57 @@
  * the sides it depends on (met): left out of the choice until the working set changes. */
 #define QP_MET 2
 
+/* T(i, k) of the packed triangle: column k holds rows 0..k from k (k + 1) / 2 */
+#define TP(q, i, k) ((q)->T[(size_t)(k) * ((size_t)(k) + 1) / 2 + (size_t)(i)])
+
+size_t gpcgen_qp_worksize_cap(int nv, int m, int cap, int own_T)
+{
+    const size_t n = (size_t)nv, r = (size_t)m, c = (size_t)cap;
+    /* J; T packed (own_T); lam, r, y (cap); v, d, zd, xu, yv (nv); Axu, Mv, norms (m); ints:
+     * rows, sides (cap), in_set (m) */
+    const size_t t = own_T ? c * (c + 1) / 2 : 0;
+    return (n * n + t + 3 * c + 5 * n + 3 * r) * sizeof(gpcgen_real) + (2 * c + r) * sizeof(int);
+}
+
 size_t gpcgen_qp_worksize(int nv, int m)
 {
-    const size_t n = (size_t)nv, r = (size_t)m;
-    /* J, T; lam, v, d, z, r, y, xu; Axu, Mv, absMv, norms; ints: rows, sides, in_set */
-    return (2 * n * n + 7 * n + 4 * r) * sizeof(gpcgen_real) + (2 * n + r) * sizeof(int);
+    return gpcgen_qp_worksize_cap(nv, m, nv, 1);
+}
+
+void gpcgen_qp_init_cap(gpcgen_qp *q, void *work, int nv, int m, int cap, int own_T)
+{
+    gpcgen_real *p = (gpcgen_real *)work;
+    int *ip;
+    const size_t n = (size_t)nv, c = (size_t)cap;
+    q->nv = nv;
+    q->m = m;
+    q->cap = cap;
+    q->J = p; p += n * n;
+    q->T = NULL;
+    if (own_T) {
+        q->T = p;
+        p += c * (c + 1) / 2;
+    }
+    q->lam = p; p += c;
+    q->r = p; p += c;
+    q->y = p; p += c;
+    q->v = p; p += n;
+    q->d = p; p += n;
+    q->zd = p; p += n;
+    q->xu = p; p += n;
+    q->yv = p; p += n;
+    q->Axu = p; p += m;
+    q->Mv = p; p += m;
+    q->norms = p; p += m;
+    ip = (int *)p;
+    q->rows = ip; ip += c;
+    q->sides = ip; ip += c;
+    q->in_set = ip;
 }
 
 void gpcgen_qp_init(gpcgen_qp *q, void *work, int nv, int m)
 {
-    gpcgen_real *p = (gpcgen_real *)work;
-    int *ip;
-    const size_t n = (size_t)nv;
-    q->nv = nv;
-    q->m = m;
-    q->J = p; p += n * n;
-    q->T = p; p += n * n;
-    q->lam = p; p += n;
-    q->v = p; p += n;
-    q->d = p; p += n;
-    q->zd = p; p += n;
-    q->r = p; p += n;
-    q->y = p; p += n;
-    q->xu = p; p += n;
-    q->Axu = p; p += m;
-    q->Mv = p; p += m;
-    q->absMv = p; p += m;
-    q->norms = p; p += m;
-    ip = (int *)p;
-    q->rows = ip; ip += n;
-    q->sides = ip; ip += n;
-    q->in_set = ip;
+    gpcgen_qp_init_cap(q, work, nv, m, nv, 1);
 }
 
 static void givens(gpcgen_real a, gpcgen_real b, gpcgen_real *c, gpcgen_real *s, gpcgen_real *r)
@@ -105,6 +131,7 @@ static void rot_cols(gpcgen_real *J, int n, int a, int b, gpcgen_real c, gpcgen_
     }
 }
 
+/* Append the normal whose J^T n is d (overwritten); q < cap. */
 static void add(gpcgen_qp *q, gpcgen_real *d, int row, int side, gpcgen_real lam)
 {
     const int n = q->nv, k0 = q->q;
@@ -120,7 +147,7 @@ static void add(gpcgen_qp *q, gpcgen_real *d, int row, int side, gpcgen_real lam
         rot_cols(q->J, n, k - 1, k, c, s);
     }
     for (i = 0; i <= k0; ++i) {
-        q->T[i + (size_t)k0 * n] = d[i];
+        TP(q, i, k0) = d[i];
     }
     q->lam[k0] = lam;
     q->rows[k0] = row;
@@ -128,32 +155,32 @@ static void add(gpcgen_qp *q, gpcgen_real *d, int row, int side, gpcgen_real lam
     q->q = k0 + 1;
 }
 
+/* Remove active normal k: the columns after it move one to the left, and the rotation of rows j,
+ * j + 1 that clears the subdiagonal of (new) column j is applied to the later columns in their
+ * old places before they move (the packed columns have no room for the subdiagonal). */
 static void drop(gpcgen_qp *q, int k)
 {
     const int n = q->nv, nq = q->q;
-    gpcgen_real *T = q->T;
     int j, i;
     for (j = k; j < nq - 1; ++j) {
-        memcpy(T + (size_t)j * n, T + (size_t)(j + 1) * n, (size_t)n * sizeof(gpcgen_real));
         q->lam[j] = q->lam[j + 1];
         q->rows[j] = q->rows[j + 1];
         q->sides[j] = q->sides[j + 1];
     }
-    memset(T + (size_t)(nq - 1) * n, 0, (size_t)n * sizeof(gpcgen_real));
     q->lam[nq - 1] = 0.0;
-    for (j = k; j < nq - 1; ++j) {
+    for (j = k; j < nq - 1; ++j) { /* new column j is old column j + 1 (rows 0..j + 1) */
         gpcgen_real c, s, r;
-        givens(T[j + (size_t)j * n], T[j + 1 + (size_t)j * n], &c, &s, &r);
+        givens(TP(q, j, j + 1), TP(q, j + 1, j + 1), &c, &s, &r);
         if (s != GG_R(0.0)) {
-            for (i = j + 1; i < nq - 1; ++i) {
-                const gpcgen_real t = T[j + (size_t)i * n];
-                T[j + (size_t)i * n] = c * t + s * T[j + 1 + (size_t)i * n];
-                T[j + 1 + (size_t)i * n] = -s * t + c * T[j + 1 + (size_t)i * n];
+            for (i = j + 2; i < nq; ++i) { /* old columns j + 2.. = new columns j + 1.. */
+                const gpcgen_real t = TP(q, j, i);
+                TP(q, j, i) = c * t + s * TP(q, j + 1, i);
+                TP(q, j + 1, i) = -s * t + c * TP(q, j + 1, i);
             }
             rot_cols(q->J, n, j, j + 1, c, s);
         }
-        T[j + (size_t)j * n] = r;
-        T[j + 1 + (size_t)j * n] = 0.0;
+        TP(q, j, j + 1) = r;
+        memmove(&TP(q, 0, j), &TP(q, 0, j + 1), (size_t)(j + 1) * sizeof(gpcgen_real));
     }
     q->q = nq - 1;
 }
@@ -161,39 +188,41 @@ static void drop(gpcgen_qp *q, int k)
 /* r = T^-1 d (q entries) */
 static void solve_T(const gpcgen_qp *q, const gpcgen_real *d, gpcgen_real *r)
 {
-    const int n = q->nv, nq = q->q;
+    const int nq = q->q;
     int i, k;
     for (i = nq - 1; i >= 0; --i) {
         gpcgen_real s = d[i];
         for (k = i + 1; k < nq; ++k) {
-            s -= q->T[i + (size_t)k * n] * r[k];
+            s -= TP(q, i, k) * r[k];
         }
-        r[i] = s / q->T[i + (size_t)i * n];
+        r[i] = s / TP(q, i, i);
     }
 }
 
 /* y = T^-T b (q entries) */
 static void solve_Tt(const gpcgen_qp *q, const gpcgen_real *b, gpcgen_real *y)
 {
-    const int n = q->nv, nq = q->q;
+    const int nq = q->q;
     int i, k;
     for (i = 0; i < nq; ++i) {
         gpcgen_real s = b[i];
         for (k = 0; k < i; ++k) {
-            s -= q->T[k + (size_t)i * n] * y[k];
+            s -= TP(q, k, i) * y[k];
         }
-        y[i] = s / q->T[i + (size_t)i * n];
+        y[i] = s / TP(q, i, i);
     }
 }
 
-/* side < 0: lower, n = M_i, b = lo_i - A_i x_u; side > 0: upper, n = -M_i, b = A_i x_u - hi_i */
-static void normal(const gpcgen_qp *q, const gpcgen_real *M, int row, int side, gpcgen_real *out)
+/* side < 0: lower, n = M_i, b = lo_i - A_i x_u; side > 0: upper, n = -M_i, b = A_i x_u - hi_i.
+ * M_i = R^-T a_i is made by the rows (one triangular solve), never stored. */
+static void normal(const gpcgen_qp *q, const gpcgen_qp_rows *ops, int row, int side, gpcgen_real *out)
 {
-    const int n = q->nv, m = q->m;
     int i;
-    for (i = 0; i < n; ++i) {
-        const gpcgen_real v = M[row + (size_t)i * m];
-        out[i] = side < 0 ? v : -v;
+    ops->ldrow(ops->ctx, row, out);
+    if (side > 0) {
+        for (i = 0; i < q->nv; ++i) {
+            out[i] = -out[i];
+        }
     }
 }
 
@@ -203,42 +232,44 @@ static gpcgen_real bound(const gpcgen_qp *q, const gpcgen_real *lo, const gpcgen
     return side < 0 ? lo[row] - q->Axu[row] : q->Axu[row] - hi[row];
 }
 
-/* The start of a solve: x_u = R^-1 c, A x_u, the row norms of M, J = I, no active normal. 1 on a
- * zero pivot of R. */
-static int start(gpcgen_qp *q, const gpcgen_real *R, const gpcgen_real *c, const gpcgen_real *A,
-                 const gpcgen_real *M)
+static void clear_working(gpcgen_qp *q)
 {
-    const int n = q->nv, m = q->m;
-    int i, k;
-    /* x_u = R^-1 c, A x_u, row norms of M */
-    memcpy(q->xu, c, (size_t)n * sizeof(gpcgen_real));
-    if (gpcgen_qp_back(n, R, q->xu)) {
-        return 1;
-    }
-    for (i = 0; i < m; ++i) {
-        gpcgen_real s = 0.0, t = 0.0;
-        for (k = 0; k < n; ++k) {
-            s += A[i + (size_t)k * m] * q->xu[k];
-            t += M[i + (size_t)k * m] * M[i + (size_t)k * m];
-        }
-        q->Axu[i] = s;
-        q->norms[i] = t > GG_R(0.0) ? GG_SQRT(t) : GG_R(1.0);
-        q->in_set[i] = 0;
-    }
+    const int n = q->nv;
+    int i;
     memset(q->J, 0, (size_t)n * n * sizeof(gpcgen_real));
     for (i = 0; i < n; ++i) {
         q->J[i + (size_t)i * n] = 1.0;
     }
-    memset(q->T, 0, (size_t)n * n * sizeof(gpcgen_real));
-    memset(q->v, 0, (size_t)n * sizeof(gpcgen_real));
     q->q = 0;
+}
+
+/* The start of a solve: x_u = R^-1 c, A x_u, the norms of the least-distance rows (each made and
+ * forgotten), J = I, no active normal. 1 on a zero pivot of R. */
+static int start(gpcgen_qp *q, const gpcgen_qp_rows *ops, const gpcgen_real *c)
+{
+    const int n = q->nv, m = q->m;
+    int i;
+    memcpy(q->xu, c, (size_t)n * sizeof(gpcgen_real));
+    if (ops->solve(ops->ctx, q->xu)) {
+        return 1;
+    }
+    ops->times(ops->ctx, q->xu, q->Axu);
+    for (i = 0; i < m; ++i) {
+        gpcgen_real t;
+        ops->ldrow(ops->ctx, i, q->d);
+        t = gpcgen_la_nrm2(n, q->d);
+        q->norms[i] = t > GG_R(0.0) ? t : GG_R(1.0);
+        q->in_set[i] = 0;
+    }
+    clear_working(q);
+    memset(q->v, 0, (size_t)n * sizeof(gpcgen_real));
     return 0;
 }
 
-/* The warm start: the working set's sides, skipping infinite and dependent ones, then dual
- * feasibility by dropping the most negative multiplier (x: scratch). Returns the drops (each an
- * iteration). */
-static int warm_start(gpcgen_qp *q, const gpcgen_real *M, const gpcgen_real *lo, const gpcgen_real *hi,
+/* The warm start: the working set's sides, skipping infinite and dependent ones and those beyond
+ * the cap, then dual feasibility by dropping the most negative multiplier (x: scratch). Returns
+ * the drops (each an iteration). */
+static int warm_start(gpcgen_qp *q, const gpcgen_qp_rows *ops, const gpcgen_real *lo, const gpcgen_real *hi,
                       const int *working, int max_iter, gpcgen_real *x)
 {
     const int n = q->nv, m = q->m;
@@ -246,10 +277,10 @@ static int warm_start(gpcgen_qp *q, const gpcgen_real *M, const gpcgen_real *lo,
     for (i = 0; i < m; ++i) {
         const int side = working[i];
         gpcgen_real nn, n2;
-        if (side == 0 || !isfinite(side < 0 ? lo[i] : hi[i]) || q->q >= n) {
+        if (side == 0 || !isfinite(side < 0 ? lo[i] : hi[i]) || q->q >= n || q->q >= q->cap) {
             continue;
         }
-        normal(q, M, i, side, x);
+        normal(q, ops, i, side, x);
         project(q, x, q->d);
         nn = gpcgen_la_nrm2(n, x);
         n2 = gpcgen_la_nrm2(n - q->q, q->d + q->q);
@@ -282,12 +313,7 @@ static int warm_start(gpcgen_qp *q, const gpcgen_real *M, const gpcgen_real *lo,
             break;
         }
         if (it >= max_iter) { /* the cap inside the warm start: start cold, stop there */
-            memset(q->J, 0, (size_t)n * n * sizeof(gpcgen_real));
-            for (i = 0; i < n; ++i) {
-                q->J[i + (size_t)i * n] = 1.0;
-            }
-            memset(q->T, 0, (size_t)n * n * sizeof(gpcgen_real));
-            q->q = 0;
+            clear_working(q);
             break;
         }
         drop(q, k);
@@ -300,7 +326,7 @@ static int warm_start(gpcgen_qp *q, const gpcgen_real *M, const gpcgen_real *lo,
 }
 
 /* The violation b - n^T v of a side at the v of the last choice (q->Mv), and the magnitude of its
- * terms that QP_PRIMAL_RTOL scales (|bound| + |A_i x_u| + |M_i| |v|). */
+ * terms that QP_PRIMAL_RTOL scales (|bound| + |A_i x_u| + ||M_i|| ||v||). */
 static gpcgen_real side_violation(const gpcgen_qp *q, const gpcgen_real *lo, const gpcgen_real *hi, int row,
                                   int side)
 {
@@ -310,26 +336,21 @@ static gpcgen_real side_violation(const gpcgen_qp *q, const gpcgen_real *lo, con
 static gpcgen_real side_magnitude(const gpcgen_qp *q, const gpcgen_real *lo, const gpcgen_real *hi, int row,
                                   int side)
 {
-    return GG_FABS(side < 0 ? lo[row] : hi[row]) + GG_FABS(q->Axu[row]) + q->absMv[row];
+    return GG_FABS(side < 0 ? lo[row] : hi[row]) + GG_FABS(q->Axu[row]) + q->norms[row] * q->vnorm;
 }
 
 /* The most violated side of a row outside the working set at v (scaled by the row norm of M):
- * its row (-1: none) and *side. */
-static int most_violated(gpcgen_qp *q, const gpcgen_real *M, const gpcgen_real *lo, const gpcgen_real *hi,
+ * its row (-1: none) and *side. M v = A (R^-1 v): one triangular solve and the rows' product. */
+static int most_violated(gpcgen_qp *q, const gpcgen_qp_rows *ops, const gpcgen_real *lo, const gpcgen_real *hi,
                          int *side_out)
 {
     const int n = q->nv, m = q->m;
-    int p = -1, side = 0, i, k, s;
+    int p = -1, side = 0, i, s;
     gpcgen_real best = -GG_INF;
-    for (i = 0; i < m; ++i) {
-        gpcgen_real sum = 0.0, t = 0.0;
-        for (k = 0; k < n; ++k) {
-            sum += M[i + (size_t)k * m] * q->v[k];
-            t += GG_FABS(M[i + (size_t)k * m]) * GG_FABS(q->v[k]);
-        }
-        q->Mv[i] = sum;
-        q->absMv[i] = t;
-    }
+    memcpy(q->yv, q->v, (size_t)n * sizeof(gpcgen_real));
+    (void)ops->solve(ops->ctx, q->yv); /* R's pivots were checked at the start */
+    ops->times(ops->ctx, q->yv, q->Mv);
+    q->vnorm = gpcgen_la_nrm2(n, q->v);
     for (i = 0; i < m; ++i) {
         if (q->in_set[i] != 0) {
             continue;
@@ -369,27 +390,112 @@ static int met(const gpcgen_qp *q, const gpcgen_real *lo, const gpcgen_real *hi,
     return excess <= QP_PRIMAL_RTOL * tol;
 }
 
-gpcgen_qp_status gpcgen_qp_solve(gpcgen_qp *q, const gpcgen_real *R, const gpcgen_real *c,
-                                 const gpcgen_real *A, const gpcgen_real *M, const gpcgen_real *lo,
-                                 const gpcgen_real *hi, int *working, int max_iter, gpcgen_real *x,
-                                 gpcgen_real *mult, int *iterations)
+/* One side p entering: dual steps that drop the limiting active side (partial) until p enters
+ * (full step), or it is met as dependent (in_set QP_MET), or the solve stops with *status.
+ * nv: p's normal, x: scratch (z). Returns 1 if p entered. */
+static int enter(gpcgen_qp *q, const gpcgen_real *lo, const gpcgen_real *hi, int p, int side, const gpcgen_real *nv,
+                 int max_iter, int *it, gpcgen_real *x, gpcgen_qp_status *status)
+{
+    const int n = q->nv, m = q->m;
+    const gpcgen_real bp = bound(q, lo, hi, p, side);
+    gpcgen_real lam_p = 0.0;
+    int fresh = 1, i, j;
+    for (;;) {
+        const int nq = q->q;
+        gpcgen_real t1 = GG_INF, t2 = GG_INF, n2, nn, d2sq = 0.0;
+        int dependent, kb = -1;
+        project(q, nv, q->d);
+        solve_T(q, q->d, q->r);
+        n2 = gpcgen_la_nrm2(n - nq, q->d + nq);
+        nn = gpcgen_la_nrm2(n, nv);
+        dependent = n2 <= QP_DEPENDENT_RTOL * nn;
+        if (dependent && fresh && met(q, lo, hi, p, side)) {
+            q->in_set[p] = QP_MET; /* satisfied to rounding given the working set: not added */
+            return 0;
+        }
+        fresh = 0;
+        if (!dependent) {
+            for (i = 0; i < n; ++i) { /* z = J2 d2, kept in x */
+                gpcgen_real s = 0.0;
+                for (j = nq; j < n; ++j) {
+                    s += q->J[i + (size_t)j * n] * q->d[j];
+                }
+                x[i] = s;
+            }
+            for (j = nq; j < n; ++j) {
+                d2sq += q->d[j] * q->d[j];
+            }
+            t1 = (bp - gpcgen_la_dot(n, nv, q->v)) / d2sq;
+        }
+        for (j = 0; j < nq; ++j) {
+            if (q->r[j] > GG_R(0.0) && q->lam[j] / q->r[j] < t2) {
+                t2 = q->lam[j] / q->r[j];
+                kb = j;
+            }
+        }
+        if (t1 == GG_INF && t2 == GG_INF) {
+            *status = GPCGEN_QP_INFEASIBLE;
+            return 0;
+        }
+        if (!(t2 < t1) && nq >= q->cap) { /* p would enter a full working set */
+            *status = GPCGEN_QP_CAP;
+            return 0;
+        }
+        if (*it >= max_iter) {
+            *status = GPCGEN_QP_MAX_ITER;
+            return 0;
+        }
+        ++*it;
+        for (i = 0; i < m; ++i) { /* the working set changes: every side is measured again */
+            if (q->in_set[i] == QP_MET) {
+                q->in_set[i] = 0;
+            }
+        }
+        if (t2 < t1) { /* partial step: kb leaves */
+            if (!dependent) {
+                for (i = 0; i < n; ++i) {
+                    q->v[i] += t2 * x[i];
+                }
+            }
+            for (j = 0; j < nq; ++j) {
+                q->lam[j] -= t2 * q->r[j];
+            }
+            lam_p += t2;
+            q->in_set[q->rows[kb]] = 0;
+            drop(q, kb);
+        } else { /* full step: p enters */
+            for (i = 0; i < n; ++i) {
+                q->v[i] += t1 * x[i];
+            }
+            for (j = 0; j < nq; ++j) {
+                q->lam[j] -= t1 * q->r[j];
+            }
+            lam_p += t1;
+            add(q, q->d, p, side, lam_p);
+            q->in_set[p] = side;
+            return 1;
+        }
+    }
+}
+
+gpcgen_qp_status gpcgen_qp_solve_rows(gpcgen_qp *q, const gpcgen_qp_rows *ops, const gpcgen_real *c,
+                                      const gpcgen_real *lo, const gpcgen_real *hi, int *working, int max_iter,
+                                      gpcgen_real *x, gpcgen_real *mult, int *iterations)
 {
     const int n = q->nv, m = q->m;
     gpcgen_real *nv = q->zd; /* the normal of the candidate, kept while z is formed in x */
     gpcgen_qp_status status = GPCGEN_QP_OPTIMAL;
     int it = 0, i, j;
 
-    if (start(q, R, c, A, M)) {
+    if (start(q, ops, c)) {
         return GPCGEN_QP_INFEASIBLE;
     }
     if (working != NULL) {
-        it = warm_start(q, M, lo, hi, working, max_iter, x);
+        it = warm_start(q, ops, lo, hi, working, max_iter, x);
     }
-
     for (;;) {
-        int p, side = 0, added = 0, fresh = 1;
-        gpcgen_real bp, lam_p = 0.0;
-        p = most_violated(q, M, lo, hi, &side);
+        int p, side = 0;
+        p = most_violated(q, ops, lo, hi, &side);
         if (p < 0) {
             break;
         }
@@ -397,81 +503,8 @@ gpcgen_qp_status gpcgen_qp_solve(gpcgen_qp *q, const gpcgen_real *R, const gpcge
             status = GPCGEN_QP_MAX_ITER;
             break;
         }
-        normal(q, M, p, side, nv);
-        bp = bound(q, lo, hi, p, side);
-        while (!added) {
-            const int nq = q->q;
-            gpcgen_real t1 = GG_INF, t2 = GG_INF, n2, nn, d2sq = 0.0;
-            int dependent, kb = -1;
-            project(q, nv, q->d);
-            solve_T(q, q->d, q->r);
-            n2 = gpcgen_la_nrm2(n - nq, q->d + nq);
-            nn = gpcgen_la_nrm2(n, nv);
-            dependent = n2 <= QP_DEPENDENT_RTOL * nn;
-            if (dependent && fresh && met(q, lo, hi, p, side)) {
-                q->in_set[p] = QP_MET; /* satisfied to rounding given the working set: not added */
-                break;
-            }
-            fresh = 0;
-            if (!dependent) {
-                for (i = 0; i < n; ++i) { /* z = J2 d2, kept in x */
-                    gpcgen_real s = 0.0;
-                    for (j = nq; j < n; ++j) {
-                        s += q->J[i + (size_t)j * n] * q->d[j];
-                    }
-                    x[i] = s;
-                }
-                for (j = nq; j < n; ++j) {
-                    d2sq += q->d[j] * q->d[j];
-                }
-                t1 = (bp - gpcgen_la_dot(n, nv, q->v)) / d2sq;
-            }
-            for (j = 0; j < nq; ++j) {
-                if (q->r[j] > GG_R(0.0) && q->lam[j] / q->r[j] < t2) {
-                    t2 = q->lam[j] / q->r[j];
-                    kb = j;
-                }
-            }
-            if (t1 == GG_INF && t2 == GG_INF) {
-                status = GPCGEN_QP_INFEASIBLE;
-                break;
-            }
-            if (it >= max_iter) {
-                status = GPCGEN_QP_MAX_ITER;
-                break;
-            }
-            ++it;
-            for (i = 0; i < m; ++i) { /* the working set changes: every side is measured again */
-                if (q->in_set[i] == QP_MET) {
-                    q->in_set[i] = 0;
-                }
-            }
-            if (t2 < t1) { /* partial step: kb leaves */
-                if (!dependent) {
-                    for (i = 0; i < n; ++i) {
-                        q->v[i] += t2 * x[i];
-                    }
-                }
-                for (j = 0; j < nq; ++j) {
-                    q->lam[j] -= t2 * q->r[j];
-                }
-                lam_p += t2;
-                q->in_set[q->rows[kb]] = 0;
-                drop(q, kb);
-            } else { /* full step: p enters */
-                for (i = 0; i < n; ++i) {
-                    q->v[i] += t1 * x[i];
-                }
-                for (j = 0; j < nq; ++j) {
-                    q->lam[j] -= t1 * q->r[j];
-                }
-                lam_p += t1;
-                add(q, q->d, p, side, lam_p);
-                q->in_set[p] = side;
-                added = 1;
-            }
-        }
-        if (!added && q->in_set[p] != QP_MET) {
+        normal(q, ops, p, side, nv);
+        if (!enter(q, lo, hi, p, side, nv, max_iter, &it, x, &status) && q->in_set[p] != QP_MET) {
             break;
         }
     }
@@ -480,21 +513,72 @@ gpcgen_qp_status gpcgen_qp_solve(gpcgen_qp *q, const gpcgen_real *R, const gpcge
     for (i = 0; i < n; ++i) {
         x[i] = c[i] + q->v[i];
     }
-    (void)gpcgen_qp_back(n, R, x);
+    (void)ops->solve(ops->ctx, x);
     for (i = 0; i < m; ++i) {
-        mult[i] = 0.0;
+        if (mult != NULL) {
+            mult[i] = 0.0;
+        }
         if (working != NULL) {
             working[i] = 0;
         }
     }
     for (j = 0; j < q->q; ++j) {
-        mult[q->rows[j]] = GG_R(2.0) * q->lam[j] * q->sides[j];
+        if (mult != NULL) {
+            mult[q->rows[j]] = GG_R(2.0) * q->lam[j] * q->sides[j];
+        }
         if (working != NULL) {
             working[q->rows[j]] = q->sides[j];
         }
     }
     *iterations = it;
     return status;
+}
+
+/* ---- dense rows: R (nv x nv upper), A and M = A R^-1 (m x nv), column-major ---------------- */
+
+typedef struct {
+    int nv, m;
+    const gpcgen_real *R, *A, *M;
+} dense_rows;
+
+static void dense_times(const void *ctx, const gpcgen_real *x, gpcgen_real *out)
+{
+    const dense_rows *d = (const dense_rows *)ctx;
+    gpcgen_la_gemm(d->m, 1, d->nv, d->A, d->m, x, d->nv, out, d->m, 0);
+}
+
+static void dense_ldrow(const void *ctx, int i, gpcgen_real *out)
+{
+    const dense_rows *d = (const dense_rows *)ctx;
+    int k;
+    for (k = 0; k < d->nv; ++k) {
+        out[k] = d->M[i + (size_t)k * d->m];
+    }
+}
+
+static int dense_solve(const void *ctx, gpcgen_real *x)
+{
+    const dense_rows *d = (const dense_rows *)ctx;
+    return gpcgen_qp_back(d->nv, d->R, x);
+}
+
+gpcgen_qp_status gpcgen_qp_solve(gpcgen_qp *q, const gpcgen_real *R, const gpcgen_real *c,
+                                 const gpcgen_real *A, const gpcgen_real *M, const gpcgen_real *lo,
+                                 const gpcgen_real *hi, int *working, int max_iter, gpcgen_real *x,
+                                 gpcgen_real *mult, int *iterations)
+{
+    dense_rows d;
+    gpcgen_qp_rows ops;
+    d.nv = q->nv;
+    d.m = q->m;
+    d.R = R;
+    d.A = A;
+    d.M = M;
+    ops.ctx = &d;
+    ops.times = dense_times;
+    ops.ldrow = dense_ldrow;
+    ops.solve = dense_solve;
+    return gpcgen_qp_solve_rows(q, &ops, c, lo, hi, working, max_iter, x, mult, iterations);
 }
 
 int gpcgen_qp_back(int n, const gpcgen_real *R, gpcgen_real *b)

@@ -535,6 +535,7 @@ static int read_bounds(run *r)
     if (eb != NULL) {
         set->qp_max_iter = (int)eb->v[0];
     }
+    r->dims.qp_cap = (eb = need(cfg, "qp_cap", 1, 1, 1)) != NULL ? (int)eb->v[0] : 0; /* optional, 0: nv */
     eb = need(cfg, "solver", 1, 1, 1); /* optional: dims.solver (0 condensed, 1 riccati, 2 auto) */
     if (eb != NULL) {
         r->dims.solver = (gpcgen_solver)(int)eb->v[0];

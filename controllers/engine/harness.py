@@ -263,6 +263,8 @@ def harness_config(model: ModelSpec, settings: LoopSettings, *, samples: int, W,
         out[k] = np.array(v, dtype=float).reshape(-1, 1)
     if bounds or s.soft:
         out["qp_max_iter"] = np.array([[float(s.qp_max_iter)]])
+    if s.qp_cap:  # gpcgen_dims.qp_cap (0, the default: the unknowns)
+        out["qp_cap"] = np.array([[float(s.qp_cap)]])
     if s.solver != "condensed":  # gpcgen_dims.solver, in the order of gpcgen_solver
         out["solver"] = np.array([[float(LOOP_SOLVERS.index(s.solver))]])
     if s.soft:  # soft output bounds: z = Cz X (Cz absent: C)

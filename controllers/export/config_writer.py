@@ -102,6 +102,8 @@ def controller_config(case: ExportCase, memsize: int, S0: np.ndarray | None = No
                   f"dims->incremental = {int(s.incremental)};", f"dims->nw = {nw};", f"dims->nq = {s.Sq.shape[1]};",
                   f"dims->nr = {s.Sr.shape[1]};", f"dims->constrained = {int(s.constrained)};", f"dims->nz = {nz};",
                   "dims->solver = GPCGEN_CONFIG_SOLVER;"]  # memsize reserves this solver's arrays only
+    if s.qp_cap:  # the active set's cap (0, the default: the unknowns)
+        dims_lines.append(f"dims->qp_cap = {s.qp_cap};")
 
     observer = "GPCGEN_CORRECTOR_PREDICTOR" if s.observer == "corrector-predictor" else "GPCGEN_PREDICTOR"
     set_lines = [f"settings.Ts = {c_literal(s.Ts, real)};", f"settings.observer = {observer};"]

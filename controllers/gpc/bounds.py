@@ -109,7 +109,7 @@ class Constraints:
     """
 
     def __init__(self, p: "PredictionProblem", u_min, u_max, du_min, du_max, Cz, z_min, z_max, soft_weight,
-                 max_iter, u_out_min=None, u_out_max=None, Dz=None) -> None:
+                 max_iter, u_out_min=None, u_out_max=None, Dz=None, max_active=None) -> None:
         nu, Nu, N, N0 = p.nu, p.Nu, p.N, p.N0
         self.u_min, self.u_max = _bound_pair("u_min", u_min, "u_max", u_max, nu, "input")
         self.uo_min, self.uo_max = _bound_pair("u_out_min", u_out_min, "u_out_max", u_out_max, nu, "input")
@@ -151,6 +151,9 @@ class Constraints:
         if mi < 1:
             raise GPCError(f"max_iter: expected an iteration cap >= 1, got {mi}")
         self.max_iter = mi
+        cap = 0 if max_active is None else _integer("max_active", max_active)
+        if cap < 0:
+            raise GPCError(f"max_active: expected None, 0 (the unknowns) or a positive cap, got {cap}")
         bounds = np.vstack([self.z_min, self.z_max, self.z_max - self.z_min])
         scale = np.max(np.where(np.isfinite(bounds), np.abs(bounds), 0.0), axis=0)
         scale[scale == 0.0] = 1.0
@@ -163,6 +166,7 @@ class Constraints:
         self.any = self.has_du or self.has_u or self.ns > 0
         n = Nu * nu
         self.n = n
+        self.max_active = n + self.ns if cap == 0 else min(cap, n + self.ns)  # more cannot be independent
         steps = N - N0
         r = 0
         self.sl_du = slice(r, r + (n if self.has_du else 0)); r = self.sl_du.stop
@@ -248,8 +252,33 @@ def held_input_response(p: "PredictionProblem", arrays: "ModelArrays", delta: np
     return out
 
 
+class BoundRows:
+    """The constraint rows of one model as the active set reads them (:func:`controllers.gpc.qp.solve_rows`).
+
+    ``A`` the rows over ``[z; s]``, ``R`` the factor ``R_ext``, ``norms`` the least-distance rows'
+    norms ``||R^-T a_i||`` (1 for a zero row), made once per model; a least-distance row itself is
+    made by a forward substitution when the solver asks for it, never all of them.
+    """
+
+    def __init__(self, A: np.ndarray, R: np.ndarray, norms: np.ndarray) -> None:
+        self.A, self.R, self.norms = A, R, norms
+        self.m, self.n = A.shape
+
+    def times(self, x: np.ndarray) -> np.ndarray:
+        """``A x``."""
+        return self.A @ x
+
+    def ldrow(self, i: int) -> np.ndarray:
+        """``M_i = R^-T a_i`` (``R^T M_i = a_i`` by forward substitution)."""
+        return _qp.ldp_matrix(self.R, self.A[i : i + 1])[0]
+
+    def solve(self, b: np.ndarray) -> np.ndarray:
+        """``R^-1 b``."""
+        return _qp._back(self.R, b)
+
+
 def build_constraint_rows(p: "PredictionProblem", arrays: "ModelArrays") -> None:
-    """Fill the model-dependent constraint rows of ``arrays`` (``con_A``, ``R_ext``, ``con_M``, ``Fz``, ``Gz``)."""
+    """Fill the model-dependent constraint rows of ``arrays`` (``con_A``, ``R_ext``, ``con_rows``, ``Fz``, ``Gz``)."""
     con = p.constraints
     n, N, N0, nu = con.n, p.N, p.N0, p.nu
     steps = N - N0
@@ -275,7 +304,9 @@ def build_constraint_rows(p: "PredictionProblem", arrays: "ModelArrays") -> None
     R_ext[n:, n:] = np.diag(con.rho)
     arrays.con_A = A
     arrays.R_ext = R_ext
-    arrays.con_M = _qp.ldp_matrix(R_ext, A)
+    norms = np.sqrt(np.sum(_qp.ldp_matrix(R_ext, A) ** 2, axis=1))  # the norms alone are kept
+    norms[norms == 0.0] = 1.0
+    arrays.con_rows = BoundRows(A, R_ext, norms)
 
 def _input_part(Gz: np.ndarray, Dz: np.ndarray, N: int, Nu: int, incremental: bool) -> None:
     """Add ``Dz u(k+i)`` to the rows of ``z(k+1+i)`` in ``Gz`` (N*nz, Nu*nu), ``i = 0..N-1``.
@@ -341,8 +372,8 @@ def solve_bounded(p: "PredictionProblem", arrays: "ModelArrays", warm: "WarmStar
     else:
         c_ext = np.concatenate([c[:n], con.c_slack])
         working = warm.working if warm.working is not None else con.cold
-        res = _qp.solve_box_ls(arrays.R_ext, c_ext, arrays.con_A, lo, hi, M=arrays.con_M,
-                               working=working, max_iter=con.max_iter)
+        res = _qp.solve_rows(arrays.con_rows, c_ext, lo, hi, working=working, max_iter=con.max_iter,
+                             max_active=con.max_active)
         warm.working = np.array(res.active)
         x, res_active, res_mult = res.x, res.active, res.multipliers
         iterations, status = res.iterations, res.status.value

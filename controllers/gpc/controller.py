@@ -99,7 +99,8 @@ class GPCSolution:
         ``"optimal"``; ``"max_iter"`` when the iteration cap stopped the solver (then ``move``
         and ``u`` are the last iterate's first move projected onto the hard input and rate
         bounds, and ``sequence`` is that iterate, which may violate bounds); ``"infeasible"``
-        when the solver found no point meeting the constraints to rounding (projected likewise).
+        when the solver found no point meeting the constraints to rounding, ``"cap"`` when a bound
+        would have entered a working set at ``max_active`` (both projected likewise).
         After any solve ``move`` and ``u`` are projected so, which changes an optimal first move
         by no more than the solver's tolerance: ``u`` meets the first step's hard bounds exactly
         (up to the rounding of ``u(k-1) + du``).
@@ -187,6 +188,9 @@ class GPC:
         22 and 164 with ``|du| <= 2 V``, ``|u| <= 6 V`` (up to 42 bounds active at once). The
         count grows with the number of bounds that become active, at most a few times ``Nu nu``.
         With ``solver="riccati"``: the cap on interior-point iterations (:mod:`controllers.gpc.ipm`).
+    max_active : int, optional
+        The most bounds in the active set (None or 0: the unknowns, ``Nu nu + ns``); a bound that
+        would enter a full set ends the solve (status ``"cap"``). The compiled loop's ``qp_cap``.
     solver : {"condensed", "riccati", "auto"}, default "condensed"
         ``"condensed"``: Householder QR of ``[Qy G; Qu]`` (eqs 12-15) and, with bounds, the dual
         active-set method; work ``O((N ny + Nu nu) (Nu nu)^2)`` per model. ``"riccati"``: the
@@ -240,15 +244,16 @@ class GPC:
     Constraints: with any finite bound, :meth:`solve` minimises the same criterion (plus the slack
     penalty) subject to the bounds, as the least-squares problem ``||R_ext x - c_ext||^2`` on the
     factor ``R`` computed here (``R_ext = blockdiag(R, diag(rho))`` for the slacks), by the dual
-    active-set method of :mod:`controllers.gpc.qp`. ``G^T G`` is never formed. The constraint matrix
-    in least-distance form, ``A R_ext^-1``, depends on the model only and is computed here and in
-    :meth:`update`. A step whose unconstrained sequence meets every bound returns it unchanged.
+    active-set method of :mod:`controllers.gpc.qp`. ``G^T G`` is never formed. The least-distance
+    rows ``A R_ext^-1`` are made one at a time when the solver asks for them; their norms depend
+    on the model only and are computed here and in :meth:`update`. A step whose unconstrained
+    sequence meets every bound returns it unchanged.
     """
 
     def __init__(self, A, B, C, N, Nu, N0=0, Qy=1.0, Qu=0.0, incremental=False, *, u_min=None, u_max=None,
                  du_min=None, du_max=None, Cz=None, z_min=None, z_max=None, soft_weight=1e6,
                  max_iter=1000, solver="condensed", u_out_min=None, u_out_max=None, z_applied=False,
-                 Dz=None) -> None:
+                 Dz=None, max_active=None) -> None:
         A, B, C = _model(A, B, C)
         N = _integer("N", N)
         Nu = _integer("Nu", Nu)
@@ -283,7 +288,7 @@ class GPC:
                 arrays.B[nx:, :] = np.eye(nu)
         self._rhs = np.zeros(m)
         con = _bounds.Constraints(p, u_min, u_max, du_min, du_max, Cz, z_min, z_max, soft_weight, max_iter,
-                                  u_out_min, u_out_max, Dz)
+                                  u_out_min, u_out_max, Dz, max_active)
         if not isinstance(z_applied, (bool, np.bool_)):
             raise GPCError(f"z_applied: expected True or False, got {z_applied!r}")
         if z_applied and not (con.ns and p.incremental):

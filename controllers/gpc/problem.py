@@ -145,8 +145,9 @@ class ModelArrays:
     con_A : ndarray, shape (m_con, Nu*nu + ns), or None
         Constraint rows over ``[z; s]`` (:class:`controllers.gpc.bounds.Constraints`), the
         model-dependent soft output rows filled in; None without bounds.
-    con_M : ndarray, shape (m_con, Nu*nu + ns), or None
-        ``con_A R_ext^-1``, the least-distance constraint matrix (:mod:`controllers.gpc.qp`).
+    con_rows : controllers.gpc.bounds.BoundRows or None
+        The rows as the active set reads them: ``con_A``, ``R_ext`` and the norms of the
+        least-distance rows ``con_A R_ext^-1`` (:mod:`controllers.gpc.qp`), which are never stored.
     R_ext : ndarray, shape (Nu*nu + ns, Nu*nu + ns), or None
         ``blockdiag(R, diag(rho))``: the factor ``R`` of the stack and the slacks' weights.
     Fz : ndarray, shape ((N - N0)*nz, nxp), or None
@@ -175,7 +176,7 @@ class ModelArrays:
         self.tau = np.zeros(Nu * nu)
         self.sign = np.zeros(Nu * nu)
         self.con_A = None  # constraint rows over [z; s] (model-dependent soft rows), (m, n + ns)
-        self.con_M = None  # con_A R_ext^-1, the least-distance constraint matrix
+        self.con_rows = None  # con_A, R_ext and the norms of the least-distance rows
         self.R_ext = None  # blockdiag(R, diag(rho)), (n + ns, n + ns)
         self.Fz = None  # ((N - N0)*nz, nx_pred): free response of z over the criterion steps
         self.Cz = None  # (nz, nx): the soft rows' Cz given to this model's update (None: the constructor's)

@@ -33,6 +33,14 @@ input that meet do. Violated, a partial step in the dual space drops the active 
 it (the smallest ``lam_j / r_j`` over ``r_j > 0``) and the iteration goes on as for an
 independent side; with no ``r_j > 0`` no step can make it hold, the one ``INFEASIBLE`` outcome.
 
+Memory proportional to what is active: :func:`solve_rows` reads the rows through an object
+(``times``: ``A x``; ``ldrow``: one least-distance row ``M_i = R^-T a_i``; ``solve``: ``R^-1 b``;
+``norms``: ``||M_i||``) and stores none of them: a least-distance row is made when its side is
+chosen or enters from the warm start, ``M v`` for the choice is ``A (R^-1 v)``, and the magnitude
+of ``M_i v`` that :data:`PRIMAL_RTOL` scales is ``||M_i|| ||v||``. The working set holds at most
+``max_active`` sides (the compiled loop's ``gpcgen_dims.qp_cap``); a side that would enter a full
+set ends the solve with :attr:`QPStatus.CAP`. :func:`solve_box_ls` is the same on dense arrays.
+
 Multipliers are reported for ``J`` itself: ``grad J(x) + A^T mu = 0`` at the solution, ``mu_i >= 0``
 when the upper side of row ``i`` is active, ``mu_i <= 0`` when its lower side is, ``0`` otherwise.
 
@@ -50,7 +58,8 @@ import numpy as np
 from controllers.numerics.arrays import real_array
 from controllers.gpc.checks import GPCError
 
-__all__ = ["QPError", "QPStatus", "QPResult", "ldp_matrix", "solve_box_ls", "PRIMAL_RTOL", "DEPENDENT_RTOL"]
+__all__ = ["QPError", "QPStatus", "QPResult", "DenseRows", "ldp_matrix", "solve_box_ls", "solve_rows", "PRIMAL_RTOL",
+           "DEPENDENT_RTOL"]
 
 
 class QPError(GPCError):
@@ -66,10 +75,13 @@ class QPStatus(enum.Enum):
     MAX_ITER = "max_iter"
     #: a violated constraint that no step can satisfy: the constraints have no common point
     INFEASIBLE = "infeasible"
+    #: a violated constraint would enter a working set at its cap (``max_active``); the iterate is
+    #: dual feasible but may violate constraints
+    CAP = "cap"
 
 
 #: A side is violated when it misses its bound by more than this times the magnitude of the terms
-#: compared (``|b_i| + |n_i| |v|``): rounding in forming ``M v`` is ``eps`` times that magnitude,
+#: compared (``|b_i| + ||n_i|| ||v||``): rounding in forming ``M v`` is ``eps`` times that magnitude,
 #: amplified by the conditioning of the active normals; 1e-11 leaves four orders of magnitude above
 #: ``eps`` for that and keeps a constraint that the solution meets to rounding from re-entering.
 PRIMAL_RTOL = 1e-11
@@ -250,12 +262,12 @@ def _checked(R, c, A, lo, hi, M, working, max_iter):
     return R, c, A, lo, hi, M, working
 
 
-def _warm_start(n: int, working, lo: np.ndarray, hi: np.ndarray, normal, bound, max_iter: int):
+def _warm_start(n: int, working, lo: np.ndarray, hi: np.ndarray, normal, bound, max_iter: int, cap: int):
     """The working set, dual point ``v`` and iterations after the warm start of :func:`solve_box_ls`.
 
     ``normal(row, side)`` and ``bound(row, side)`` give a side's one-sided form ``n^T v >= b``.
     Without ``working``: the empty set at ``v = 0``. Otherwise the finite, independent sides of
-    ``working`` are added, then the most negative multiplier is dropped until the set is dual
+    ``working`` are added (at most ``cap``), then the most negative multiplier is dropped until the set is dual
     feasible; at the cap the empty set again (the solver starts cold and stops there).
     """
     W = _Working(n)
@@ -265,7 +277,7 @@ def _warm_start(n: int, working, lo: np.ndarray, hi: np.ndarray, normal, bound, 
         return W, v, iterations
     for row in np.flatnonzero(working):
         side = int(working[row])
-        if not np.isfinite(lo[row] if side < 0 else hi[row]):
+        if not np.isfinite(lo[row] if side < 0 else hi[row]) or W.q >= min(n, cap):
             continue
         nv = normal(row, side)
         d = W.project(nv)
@@ -289,7 +301,39 @@ def _warm_start(n: int, working, lo: np.ndarray, hi: np.ndarray, normal, bound, 
     return W, v, iterations
 
 
-def solve_box_ls(R, c, A, lo, hi, *, M=None, working=None, max_iter=1000) -> QPResult:
+class DenseRows:
+    """Constraint rows given as dense arrays, as :func:`solve_rows` reads them.
+
+    Parameters
+    ----------
+    R : ndarray, shape (n, n)
+        Upper triangular with a non-zero diagonal.
+    A : ndarray, shape (m, n)
+    M : ndarray, shape (m, n)
+        ``A R^-1`` (:func:`ldp_matrix`).
+    """
+
+    def __init__(self, R: np.ndarray, A: np.ndarray, M: np.ndarray) -> None:
+        self.R, self.A, self.M = R, A, M
+        self.n, self.m = R.shape[0], A.shape[0]
+        norms = np.sqrt(np.sum(M * M, axis=1))
+        norms[norms == 0.0] = 1.0
+        self.norms = norms
+
+    def times(self, x: np.ndarray) -> np.ndarray:
+        """``A x``."""
+        return self.A @ x
+
+    def ldrow(self, i: int) -> np.ndarray:
+        """The least-distance row ``M_i = R^-T a_i``."""
+        return self.M[i].copy()
+
+    def solve(self, b: np.ndarray) -> np.ndarray:
+        """``R^-1 b``."""
+        return _back(self.R, b)
+
+
+def solve_box_ls(R, c, A, lo, hi, *, M=None, working=None, max_iter=1000, max_active=None) -> QPResult:
     """Minimise ``||R x - c||^2`` subject to ``lo <= A x <= hi`` by the dual active-set method.
 
     Parameters
@@ -312,6 +356,9 @@ def solve_box_ls(R, c, A, lo, hi, *, M=None, working=None, max_iter=1000) -> QPR
         ``None``: start from the unconstrained minimiser.
     max_iter : int, default 1000
         Cap on additions plus removals.
+    max_active : int, optional
+        The most sides in the working set (None: ``n``); a side that would enter a full set ends
+        the solve with status ``CAP``.
 
     Returns
     -------
@@ -321,37 +368,58 @@ def solve_box_ls(R, c, A, lo, hi, *, M=None, working=None, max_iter=1000) -> QPR
     ------
     QPError
         Shapes that do not fit, NaN or non-finite entries where they are not allowed, ``lo > hi``,
-        a zero on the diagonal of ``R``, a negative ``max_iter``, a bad ``working`` entry.
+        a zero on the diagonal of ``R``, a negative ``max_iter``, a bad ``working`` entry or
+        ``max_active``.
     """
     R, c, A, lo, hi, M, working = _checked(R, c, A, lo, hi, M, working, max_iter)
-    n, m = R.shape[0], A.shape[0]
+    return solve_rows(DenseRows(R, A, M), c, lo, hi, working=working, max_iter=max_iter,
+                      max_active=_cap(max_active, R.shape[0]))
 
-    xu = _back(R, c)
-    Axu = A @ xu
+
+def _cap(max_active, n: int) -> int:
+    if max_active is None:
+        return n
+    if isinstance(max_active, bool) or not isinstance(max_active, (int, np.integer)) or not 1 <= max_active <= n:
+        raise QPError(f"max_active: expected an integer 1 <= max_active <= {n} (the unknowns), got {max_active!r}")
+    return int(max_active)
+
+
+def solve_rows(rows, c: np.ndarray, lo: np.ndarray, hi: np.ndarray, *, working=None, max_iter: int = 1000,
+               max_active: int | None = None) -> QPResult:
+    """:func:`solve_box_ls` on rows read through ``rows``, none of them stored here (checked arguments).
+
+    ``rows`` has ``n``, ``m``, ``norms`` (``||M_i||``, 1 for a zero row), ``times(x)`` (``A x``),
+    ``ldrow(i)`` (``M_i = R^-T a_i``, made when its side is chosen or enters from the warm start)
+    and ``solve(b)`` (``R^-1 b``); ``M v`` for the choice is ``A (R^-1 v)``. At most
+    ``max_active`` sides (None: ``n``) are active at once.
+    """
+    n, m = rows.n, rows.m
+    cap = n if max_active is None else int(max_active)
+    xu = rows.solve(c)
+    Axu = rows.times(xu)
     # one-sided form n^T v >= b: lower side n = M_i, b = lo_i - A_i x_u; upper n = -M_i, b = A_i x_u - hi_i
     b_lo = lo - Axu
     b_hi = Axu - hi
     mag_lo = np.abs(lo) + np.abs(Axu)
     mag_hi = np.abs(hi) + np.abs(Axu)
-    absM = np.abs(M)
-    norms = np.sqrt(np.sum(M * M, axis=1))
-    norms[norms == 0.0] = 1.0
+    norms = rows.norms
 
     def normal(row: int, side: int) -> np.ndarray:
-        return M[row] if side < 0 else -M[row]
+        Mi = rows.ldrow(row)
+        return Mi if side < 0 else -Mi
 
     def bound(row: int, side: int) -> float:
         return float(b_lo[row] if side < 0 else b_hi[row])
 
-    W, v, iterations = _warm_start(n, working, lo, hi, normal, bound, max_iter)
+    W, v, iterations = _warm_start(n, working, lo, hi, normal, bound, max_iter, cap)
 
     status = QPStatus.OPTIMAL
     in_set = np.zeros(m, dtype=np.int8)
     for r, s in zip(W.rows, W.sides):
         in_set[r] = s
     while True:
-        Mv = M @ v
-        absMv = absM @ np.abs(v)
+        Mv = rows.times(rows.solve(v))
+        absMv = norms * np.linalg.norm(v)  # ||M_i|| ||v||: the magnitude of M_i v, M never stored
         raw_lo, raw_hi = b_lo - Mv, b_hi + Mv
         viol_lo = np.where(np.isfinite(lo), raw_lo, -np.inf)
         viol_hi = np.where(np.isfinite(hi), raw_hi, -np.inf)
@@ -390,6 +458,9 @@ def solve_box_ls(R, c, A, lo, hi, *, M=None, working=None, max_iter=1000) -> QPR
             if t1 == np.inf and t2 == np.inf:
                 status = QPStatus.INFEASIBLE
                 break
+            if not t2 < t1 and q >= cap:  # p would enter a full working set
+                status = QPStatus.CAP
+                break
             if iterations >= max_iter:
                 status = QPStatus.MAX_ITER
                 break
@@ -412,7 +483,7 @@ def solve_box_ls(R, c, A, lo, hi, *, M=None, working=None, max_iter=1000) -> QPR
         if not added and in_set[p] != _MET:
             break
 
-    x = _back(R, c + v)
+    x = rows.solve(c + v)
     active = np.zeros(m, dtype=np.int8)
     mult = np.zeros(m)
     for j, (row, side) in enumerate(zip(W.rows, W.sides)):

@@ -57,7 +57,7 @@ class _Model(ctypes.Structure):
 
 class _Dims(ctypes.Structure):
     _fields_ = [(n, ctypes.c_int) for n in ("nx", "nu", "ny", "nf", "np", "N", "Nu", "N0", "incremental",
-                                             "nw", "nq", "nr", "constrained", "nz", "solver")] + \
+                                             "nw", "nq", "nr", "constrained", "nz", "qp_cap", "solver")] + \
                [(n, ctypes.c_long) for n in ("sz_arg", "sz_res", "sz_iw", "sz_w")]
 
 
@@ -203,6 +203,7 @@ class CLoop:
         dims.nw = self.nxp if s.G is None else s.G.shape[1]
         dims.nq, dims.nr = s.Sq.shape[1], s.Sr.shape[1]
         dims.constrained = int(s.constrained)
+        dims.qp_cap = s.qp_cap  # gpcgen_dims.qp_cap: the active set's most bounds (0: the unknowns)
         dims.solver = LOOP_SOLVERS.index(s.solver)  # gpcgen_dims.solver: "auto" is resolved by the library
         check_soft(s, model)        # set after LoopSettings.make by scenarios: checked here, by key
         if s.soft:

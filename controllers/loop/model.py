@@ -403,6 +403,10 @@ class LoopSettings:
         drive's terminal voltage), held over the horizon (``gpcgen_settings.u_out_min``).
     qp_max_iter : int
         Cap on the constrained solver's active-set changes per sample.
+    qp_cap : int
+        The most bounds in the condensed solver's active set (``gpcgen_dims.qp_cap``, it decides
+        the memory; 0: the number of unknowns, ``Nu nu`` plus a slack per finite soft bound). A
+        bound that would enter a full set ends the solve (status ``"cap"``).
     Cz : ndarray (nz, nx) or None; Dz : ndarray (nz, nu) or None; z_min, z_max, soft_weight : ndarray (nz,) or None
         Soft bounds on ``z = Cz X + Dz u`` (``Cz`` None: ``C``; ``Dz`` None: none) as
         :class:`controllers.gpc.controller.GPC` takes them (``soft_weight`` None: 1e6).
@@ -445,6 +449,7 @@ class LoopSettings:
     u_out_min: np.ndarray | None = None
     u_out_max: np.ndarray | None = None
     qp_max_iter: int = 1000
+    qp_cap: int = 0
     Cz: np.ndarray | None = None
     Dz: np.ndarray | None = None
     z_min: np.ndarray | None = None
@@ -485,7 +490,7 @@ class LoopSettings:
     def make(cls, model: ModelSpec, *, N, Nu, N0=0, incremental=False, Ts, observer="predictor", Qy=1.0,
              Qu=0.0, G=None, Sq, Sr, x0=None, u0=None, kalman_sweeps=1, kalman_max_iter=10_000,
              kalman_tol=1e-12, rank_rtol=1e-10, u_min=None, u_max=None, du_min=None, du_max=None,
-             u_out_min=None, u_out_max=None, qp_max_iter=1000, S0=None, solver="condensed") -> "LoopSettings":
+             u_out_min=None, u_out_max=None, qp_max_iter=1000, qp_cap=0, S0=None, solver="condensed") -> "LoopSettings":
         """Checked settings for ``model``; arguments as the attributes (weights also as scalars or vectors).
 
         Raises
@@ -544,11 +549,12 @@ class LoopSettings:
                 (bounds["du_max"] is not None and np.any(bounds["du_max"] < 0)):
             raise LoopError("du_min, du_max: expected du_min <= 0 <= du_max (a zero increment must be allowed)")
         qp_max_iter = _integer("qp_max_iter", qp_max_iter, 1)
+        qp_cap = _integer("qp_cap", qp_cap, 0)  # at most the unknowns: gpcgen_memsize refuses more
         if not isinstance(solver, str) or solver not in LOOP_SOLVERS:
             raise LoopError(f"solver: expected one of {LOOP_SOLVERS}, got {solver!r}")
         if S0 is not None:
             S0 = initial_factor(S0, nxp)
         return cls(N=N, Nu=Nu, N0=N0, incremental=bool(incremental), Ts=Ts, observer=observer, Qy=Qy, Qu=Qu, G=G,
                    Sq=Sq, Sr=Sr, x0=x0, u0=u0, kalman_sweeps=kalman_sweeps, kalman_max_iter=kalman_max_iter,
-                   kalman_tol=kalman_tol, rank_rtol=rank_rtol, qp_max_iter=qp_max_iter, S0=S0, solver=solver,
+                   kalman_tol=kalman_tol, rank_rtol=rank_rtol, qp_max_iter=qp_max_iter, qp_cap=qp_cap, S0=S0, solver=solver,
                    **bounds)

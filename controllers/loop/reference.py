@@ -163,7 +163,7 @@ class ReferenceLoop:
         try:
             # a fresh GPC each time: a failed preparation must leave the prepared one untouched
             gpc = GPC(A, B, self.C, N=s.N, Nu=s.Nu, N0=s.N0, Qy=s.Qy, Qu=s.Qu, incremental=s.incremental,
-                      u_min=s.u_min, u_max=s.u_max, du_min=s.du_min, du_max=s.du_max, max_iter=s.qp_max_iter,
+                      u_min=s.u_min, u_max=s.u_max, du_min=s.du_min, du_max=s.du_max, max_iter=s.qp_max_iter, max_active=s.qp_cap or None,
                       u_out_min=s.u_out_min, u_out_max=s.u_out_max, z_applied=s.z_applied,
                       Cz=Cz, Dz=s.Dz, z_min=s.z_min, z_max=s.z_max,
                       soft_weight=1e6 if s.soft_weight is None else s.soft_weight, solver=s.gpc_solver)
