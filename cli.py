@@ -492,81 +492,20 @@ def bench_controller_cmd(backend: str, json_file: str | None, quick: bool, robot
         from controllers.engine.output import usable_file
 
         usable_file(json_file)  # before minutes of timing, not after
-    chosen = _horizons(horizons)
+    from controllers.bench import commands
+
+    try:
+        chosen = commands.parse_horizons(horizons)
+    except commands.HorizonsOptionError as exc:
+        raise click.BadParameter(str(exc), param_hint="--horizons") from None
     if chosen is not None and (backend != "c" or rows not in ("all", "horizons")):
         raise click.BadParameter("only with --backend c and --rows horizons or all", param_hint="--horizons")
     if backend == "c":
-        _bench_controller_c(json_file, quick, rows, acados, chosen)
+        commands.bench_controller_c(json_file, quick, rows, acados, chosen, echo=click.echo, progress=_progress)
     else:
-        _bench_controller_python(json_file, quick)
+        commands.bench_controller_python(json_file, quick, echo=click.echo)
     if robot:
-        _bench_robot_loop(backend)
-
-
-def _bench_robot_loop(backend: str) -> None:
-    """Control-loop time per sample of the robot-s-curve run, against its sampling period."""
-    import tempfile
-
-    from controllers.experiments.robot import run_experiment
-    from controllers.experiments.robot_report import format_timing
-    from controllers.experiments.robot_scenario import load_robot_scenario
-
-    sc = load_robot_scenario("robot-s-curve")
-    click.echo("")
-    click.echo(f"robot-s-curve ({sc.samples} samples at Ts = {1e3 * sc.Ts:g} ms, backend {backend}):")
-    with tempfile.TemporaryDirectory() as tmp:
-        result = run_experiment(sc, tmp, backend=backend, figures=False,
-                                progress=lambda msg: click.echo(msg, err=True))
-    for line in format_timing(result):
-        click.echo("  " + line)
-
-
-def _bench_controller_python(json_file: str | None, quick: bool) -> None:
-    """The numpy reference against scipy, python-control and lstsq."""
-    from controllers.bench.python_controller import format_rows, rows_as_dicts, run_benchmarks
-
-    rows, note = run_benchmarks(quick=quick)
-    click.echo("backend python (numpy reference); ratio = ours / reference")
-    click.echo(format_rows(rows))
-    if note:
-        click.echo(note)
-    if json_file:
-        from controllers.engine.output import write_json
-
-        payload = {"backend": "python", "quick": quick, "rows": rows_as_dicts(rows), "note": note}
-        write_json(json_file, payload, strict=False)
-        click.echo(f"wrote {json_file}")
-
-
-def _horizons(text: str | None) -> tuple[int, ...] | None:
-    """``--horizons 10,40,100``: distinct prediction horizons >= 2, in the order given."""
-    if text is None:
-        return None
-    try:
-        out = tuple(int(t) for t in text.split(","))
-    except ValueError:
-        raise click.BadParameter(f"expected integers separated by commas, got {text!r}", param_hint="--horizons") \
-            from None
-    if not out or min(out) < 2 or len(set(out)) != len(out):
-        raise click.BadParameter(f"expected distinct horizons >= 2, got {text!r}", param_hint="--horizons")
-    from controllers.bench.horizons import check_horizons
-
-    return check_horizons(out)              # the limit, before any row runs or anything is installed
-
-
-def _bench_controller_c(json_file: str | None, quick: bool, which: str = "all", acados: bool = True,
-                        horizons: tuple[int, ...] | None = None) -> None:
-    """The constrained rows of platform-4rrr (N = 10 / Nu = 5, N = 20 / Nu = 19) with DAQP and OSQP, the long
-    horizons of platform-4rrr (N up to 200, per solver, with acados), then gpcgen_step on every shipped
-    robot (mechanical and global model), N = 10, 20, 40, Nu = N-1 and 5."""
-    from controllers.bench.controller_c import run_rows
-
-    payload = run_rows(quick, which, acados, horizons, echo=click.echo, progress=_progress)
-    if json_file:
-        from controllers.engine.output import write_json
-
-        write_json(json_file, payload, strict=False)
-        click.echo(f"wrote {json_file}")
+        commands.bench_robot_loop(backend, echo=click.echo, progress=_progress)
 
 
 @bench.command("export")

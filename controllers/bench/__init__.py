@@ -1,5 +1,7 @@
 """Every benchmark of the project and its fixtures: figures printed, never asserted.
 
+* :mod:`controllers.bench.commands`: the bodies of ``gpcgen bench controller`` (its ``--horizons``, its
+  rows, the robot run after them), which the command line calls;
 * :mod:`controllers.bench.model`: ``gpcgen bench model``, build, generation, compile and call times;
 * :mod:`controllers.bench.python_controller`: ``gpcgen bench controller --backend python``;
 * :mod:`controllers.bench.compiled_loop`: ``gpcgen bench controller --backend c``, the step of the
