@@ -16,19 +16,27 @@ How they are found (:func:`base_parameters`), numerically, from the robot's gene
 2. a column of norm at most :data:`ZERO_RTOL` times the largest is a parameter without effect; the
    others are scaled to unit norm, so that the rank does not depend on the parameters' units;
 3. the rank ``r`` is the number of singular values of the scaled ``W`` above :data:`RANK_RTOL`
-   times the largest. On the shipped robots and the tests' robot the kept ones are at least 5e-3 of
-   the largest and the dropped ones at most 2e-16 (rounding): the threshold sits between them, and a
+   times the largest. On the shipped robots and the tests' robot, with and without gravity and
+   friction, the kept ones are at least 4.4e-3 of the largest and the dropped ones at most 2e-16 (rounding): the threshold sits between them, and a
    matrix with a singular value in the gap ``(GAP[0], GAP[1])`` is refused as of uncertain rank;
-4. QR with column pivoting picks the ``r`` independent columns: Householder steps in which the pivot
-   is the first remaining column, in ``theta``'s order, whose norm orthogonal to the columns already
-   chosen exceeds :data:`RANK_RTOL` (:func:`ordered_pivoted_qr`). A dependent column is skipped and
-   stays dependent, so the chosen set is the first independent one in ``theta``'s order: a
-   combination is named after its leading parameter, the first of it in that order (``Io_1p``
-   leads ``Io_1p + Jm_1 + l_1p^2 m_1d``), the regrouping towards the base of the classical tables;
-   the pivoted QR must find the rank of step 3, or the matrix is refused;
+4. QR with threshold column pivoting picks the ``r`` independent columns: Householder steps in
+   which the pivot is the first remaining column, in ``theta``'s order, whose share of its norm
+   orthogonal to the columns already chosen is at least :data:`PIVOT_SHARE` of the largest such
+   share and above :data:`RANK_RTOL` (:func:`ordered_pivoted_qr`). A dependent column is skipped and
+   stays dependent; among the independent ones the order decides unless a column is nearly
+   dependent on those chosen (plain first-in-order pivoting would take it, and the chosen columns
+   would be ill conditioned: a condition of 3e3 to 4e4 where largest-norm pivoting has 20 to 300;
+   with the share the chosen columns have 36 to 507, and the same set at every seed).
+   A combination is named after its leading parameter (``Io_1p`` leads
+   ``Io_1p + Jm_1 + l_1p^2 m_1d``), the regrouping towards the base of the classical tables. The
+   pivoted QR must find the rank of step 3, and the chosen scaled columns' condition number
+   (reported) must be at most :data:`MAX_CONDITION`, or the matrix is refused;
 5. with ``R = [R11, R12]`` the dependent columns are ``W_d = W_c R11^-1 R12``, so
    ``theta_b = theta_c + R11^-1 R12 theta_d`` (unscaled), coefficients below :data:`COEFF_RTOL` of the
-   scaled problem set to zero (rounding leaves them near 1e-15).
+   scaled problem set to zero (rounding leaves them near 1e-15); a base parameter whose value is
+   at most :data:`VALUE_RTOL` of the sum of its terms' magnitudes is reported as 0 (a combination
+   that cancels by the robot's symmetry; the rounding of the coefficients leaves up to 1.5e-14 of
+   that sum, measured on platform-4rrr).
 """
 
 from __future__ import annotations
@@ -41,7 +49,8 @@ from modelgen.errors import GpcgenError
 from modelgen.regressor import parameters
 
 __all__ = ["BaseParameter", "BaseParameters", "BaseParameterError", "base_parameters", "ordered_pivoted_qr",
-           "from_regressor_matrix", "RANK_RTOL", "GAP", "ZERO_RTOL", "COEFF_RTOL"]
+           "from_regressor_matrix", "RANK_RTOL", "GAP", "ZERO_RTOL", "COEFF_RTOL", "PIVOT_SHARE",
+           "MAX_CONDITION", "VALUE_RTOL"]
 
 #: Relative singular value (and pivot norm) below which a direction of the scaled regressor is rounding.
 RANK_RTOL = 1e-8
@@ -52,8 +61,17 @@ GAP = (1e-12, 1e-5)
 ZERO_RTOL = 1e-12
 #: Coefficients of the scaled combinations at most this are rounding and are set to zero.
 COEFF_RTOL = 1e-10
-#: A base parameter's value within this many eps of the sum of its terms' magnitudes is rounding: 0.
-VALUE_ULPS = 16
+#: A pivot's share of its norm orthogonal to the chosen columns is at least this times the largest.
+#: Measured over 8 seeds on the shipped robots (with and without gravity and friction) and the
+#: tests' robot: 0.01 chooses one set per robot, of condition number at most 507; 0.1 and 0.03
+#: choose up to 5 different sets as the samples change, 1e-3 conditions up to 4.5e4.
+PIVOT_SHARE = 0.01
+#: The largest condition number of the chosen scaled columns: 1 / GAP[1], the conditioning the rank
+#: decision itself admits.
+MAX_CONDITION = 1e5
+#: A base parameter's value at most this times the sum of its terms' magnitudes is rounding: 0
+#: (the coefficients' rounding, up to 1.5e-14 of that sum, with a factor of about 70).
+VALUE_RTOL = 1e-12
 #: States per parameter and degree of freedom: ``W`` has ``4 p`` rows and ``p`` columns.
 DEFAULT_SAMPLES_PER_PARAMETER = 4
 #: Half-width (m, and rad for phi) of the box around home the random poses are drawn from.
@@ -115,6 +133,8 @@ class BaseParameters:
         Of the column-scaled ``W``, relative to the largest, descending.
     rows : int
         Rows of ``W``.
+    condition : float
+        The condition number of the chosen columns of the column-scaled ``W`` (``R11``'s).
     """
 
     names: tuple
@@ -124,6 +144,7 @@ class BaseParameters:
     no_effect: tuple
     singular_values: np.ndarray
     rows: int
+    condition: float
 
     @property
     def rank(self) -> int:
@@ -138,7 +159,7 @@ class BaseParameters:
         """JSON-serialisable: names, rank, the combinations with coefficients, values and units."""
         sv = self.singular_values
         return {"parameters": list(self.names), "rank": self.rank, "rows": self.rows,
-                "threshold": RANK_RTOL, "no_effect": list(self.no_effect),
+                "threshold": RANK_RTOL, "condition": self.condition, "no_effect": list(self.no_effect),
                 "singular_values": sv.tolist(),
                 "base": [{"name": b.name, "expression": b.expression(), "unit": b.unit, "value": b.value,
                           "terms": [[n, c] for n, c in b.terms]} for b in self.base]}
@@ -150,7 +171,8 @@ class BaseParameters:
         out = [f"base parameters of {robot}: {self.rank} of {len(self.names)} parameters, the rank of the "
                f"regressor stacked at random states near home ({self.rows} rows)",
                f"  singular values of the column-scaled regressor, relative to the largest: smallest kept "
-               f"{kept[-1]:.1e}, largest dropped {dropped[0] if dropped.size else 0.0:.1e} (threshold {RANK_RTOL:g})"]
+               f"{kept[-1]:.1e}, largest dropped {dropped[0] if dropped.size else 0.0:.1e} (threshold {RANK_RTOL:g}); "
+               f"condition number of the chosen columns {self.condition:.3g}"]
         if self.no_effect:
             out.append(f"  without effect on the dynamics: {', '.join(self.no_effect)}")
         width = max(len(f"{b.name} = {b.expression()}") for b in self.base)
@@ -159,17 +181,20 @@ class BaseParameters:
         return out
 
 
-def ordered_pivoted_qr(A, tol: float = RANK_RTOL):
-    """Householder QR with column pivoting in priority order: ``A[:, order] = Q R``.
+def ordered_pivoted_qr(A, tol: float = RANK_RTOL, pivot_share: float = PIVOT_SHARE):
+    """Householder QR with threshold column pivoting in priority order: ``A[:, order] = Q R``.
 
-    At each step the pivot is the first remaining column (in the current order, which keeps the
-    original order of the columns not yet chosen) whose norm orthogonal to the chosen columns exceeds
-    ``tol`` times its original norm; the step stops when no column does.
+    At each step, with ``share_j`` the norm of column j orthogonal to the chosen columns over its
+    original norm, the pivot is the first remaining column (in the current order, which keeps the
+    original order of the columns not yet chosen) with ``share_j > tol`` and
+    ``share_j >= pivot_share * max share``; the step stops when no share exceeds ``tol``.
 
     Parameters
     ----------
     A : array_like, (rows, n)
     tol : float
+    pivot_share : float
+        In (0, 1]: 1 is largest-share pivoting, near 0 the first independent column in order.
 
     Returns
     -------
@@ -186,10 +211,10 @@ def ordered_pivoted_qr(A, tol: float = RANK_RTOL):
     order = list(range(n))
     k = 0
     while k < min(rows, n):
-        residual = np.linalg.norm(A[k:, k:], axis=0)
-        candidates = np.nonzero(residual > tol * norms[order[k:]])[0]
-        if candidates.size == 0:
+        share = np.linalg.norm(A[k:, k:], axis=0) / np.where(norms[order[k:]] > 0.0, norms[order[k:]], 1.0)
+        if not np.any(share > tol):
             break
+        candidates = np.nonzero((share > tol) & (share >= pivot_share * share.max()))[0]
         j = k + int(candidates[0])
         A[:, k:j + 1] = np.roll(A[:, k:j + 1], 1, axis=1)        # column j to k, the others keep their order
         order[k:j + 1] = [order[j]] + order[k:j]
@@ -231,9 +256,13 @@ def from_regressor_matrix(W, table) -> BaseParameters:
             f"the regressor's rank is not clear from its samples: relative singular values "
             f"{', '.join(f'{v:.1e}' for v in unclear)} lie between {GAP[0]:g} (rounding) and {GAP[1]:g}")
     rank = int(np.sum(sv > RANK_RTOL))
-    R, order, r = ordered_pivoted_qr(scaled)
+    R, order, r = ordered_pivoted_qr(scaled, RANK_RTOL, PIVOT_SHARE)
     if r != rank:
         raise BaseParameterError(f"the pivoted QR finds rank {r}, the singular values {rank}: the rank is not clear")
+    condition = float(np.linalg.cond(R[:, :r])) if r else 1.0
+    if condition > MAX_CONDITION:
+        raise BaseParameterError(f"the chosen columns of the regressor are ill conditioned (condition number "
+                                 f"{condition:.1e} above {MAX_CONDITION:g}): the rank is not clear")
     beta = np.linalg.solve(R[:, :r], R[:, r:])                   # scaled: W_d = W_c beta
     beta[np.abs(beta) <= COEFF_RTOL] = 0.0
     chosen, dependent = effect[order[:r]], effect[order[r:]]
@@ -247,11 +276,11 @@ def from_regressor_matrix(W, table) -> BaseParameters:
                                         if j != lead and row[j] != 0.0]
         name = names[lead] + ("R" if len(terms) > 1 else "")
         value = float(row @ values)        # a combination that cancels (a symmetric robot) is 0, not rounding
-        value = 0.0 if abs(value) <= VALUE_ULPS * np.finfo(float).eps * float(np.abs(row) @ np.abs(values)) else value
+        value = 0.0 if abs(value) <= VALUE_RTOL * float(np.abs(row) @ np.abs(values)) else value
         base.append(BaseParameter(name=name, terms=tuple(terms), unit=table[lead].unit, value=value))
     no_effect = tuple(names[j] for j in range(len(names)) if j not in set(effect))
     return BaseParameters(names=names, base=tuple(base), K=K, columns=tuple(int(c) for c in chosen),
-                          no_effect=no_effect, singular_values=sv, rows=W.shape[0])
+                          no_effect=no_effect, singular_values=sv, rows=W.shape[0], condition=condition)
 
 
 def regressor_samples(model, count: int, seed: int = 0) -> np.ndarray:

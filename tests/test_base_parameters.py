@@ -20,7 +20,8 @@ import pytest
 from click.testing import CliRunner
 
 import cli
-from modelgen.base_parameters import (BaseParameterError, base_parameters, from_regressor_matrix,
+import modelgen.base_parameters as base_module
+from modelgen.base_parameters import (MAX_CONDITION, BaseParameterError, base_parameters, from_regressor_matrix,
                                       ordered_pivoted_qr)
 from modelgen.description import load_description, parse_description
 from modelgen.model import build
@@ -32,10 +33,10 @@ from robot_reference import TEST_ROBOT, with_friction
 EPS = np.finfo(float).eps
 # Y_b (K theta) against Y theta at states the base parameters were not computed from, in units of
 # eps times the sums of the terms' magnitudes, |Y_b| |theta_b| + |Y| |theta| (the cancellation in a
-# combination such as m_platform - 200 Io_platform makes a plain relative error meaningless): K's
-# coefficients carry the rounding of R11^-1 R12 (relative 1.5e-14 on the coefficient 200 of
-# platform-4rrr) into the sum; measured up to 10.5, the tolerance two orders above.
-ULPS = 1000.0
+# combination such as Io_1p + 0.0625 m_1d + 0.69 Io_4d - 0.625 mx_platform makes a plain relative
+# error meaningless): K's coefficients carry the rounding of R11^-1 R12 into the sum; measured up to
+# 4.05 (platform-4rrr with gravity and friction, the tests' robot), the tolerance two orders above.
+ULPS = 400.0
 
 
 def _cases():
@@ -152,11 +153,53 @@ def test_inspect_base_parameters_text_and_json():
         assert result.exit_code == 2 and "--base-parameters" in result.output, (bad, result.output)
 
 
-def test_a_combination_that_cancels_is_reported_as_zero():
+@pytest.mark.parametrize("seed", [0, 1, 2, 3, 4, 5])
+def test_a_combination_that_cancels_is_reported_as_zero(seed):
     """platform-4rrr is symmetric: Io_2dR = Io_2d - Io_4d + 0.9 (mx - my)_platform cancels exactly, and
-    its value is 0, not the rounding of the sum (a few 1e-17 kg m^2)."""
-    model, bp = _found("platform-4rrr")
+    its value is 0, not the rounding of the sum (a few 1e-17 kg m^2), whatever the random states."""
+    model = _found("platform-4rrr")[0]
+    bp = base_parameters(model, seed=seed)
     (b,) = [b for b in bp.base if b.name == "Io_2dR"]
     assert dict(b.terms)["Io_4d"] == pytest.approx(-1.0, abs=1e-12)
     assert b.value == 0.0
     assert all(abs(other.value) > 1e-6 for other in bp.base if other.name.startswith("Io_1p"))
+
+
+# The chosen columns' condition number over seeds 0-7 is at most 507 (tests' robot and platform-4rrr
+# with gravity and friction); the bound is ten times that.
+CONDITION_BOUND = 5e3
+
+
+@pytest.mark.parametrize("case", ["platform-4rrr", "platform-4rrr+gravity+friction", "test-3rrr-passive"])
+def test_the_same_well_conditioned_set_at_every_seed(case):
+    model, bp = _found(case)
+    for seed in (1, 2, 3):
+        other = base_parameters(model, seed=seed)
+        assert other.columns == bp.columns and [b.name for b in other.base] == [b.name for b in bp.base]
+        assert other.condition <= CONDITION_BOUND
+    assert bp.condition <= CONDITION_BOUND and f"condition number of the chosen columns {bp.condition:.3g}" in \
+        "\n".join(bp.lines(case))
+
+
+def _nearly_dependent_pair(eps):
+    """Columns a, a + eps b, b: rank 2 with clean singular values, but a and a + eps b nearly parallel."""
+    rng = np.random.default_rng(9)
+    a, b = np.linalg.qr(rng.standard_normal((30, 2)))[0].T
+    return np.column_stack([a, a + eps * b, b]), [RegressorParameter(f"p{j}", "kg", 1.0, "") for j in range(3)]
+
+
+def test_a_nearly_dependent_column_is_not_a_pivot():
+    W, table = _nearly_dependent_pair(1e-3)
+    _, order, r = ordered_pivoted_qr(W)
+    assert r == 2 and order[:2] == [0, 2]                     # b, not a + 1e-3 b, joins a
+    _, order_first, _ = ordered_pivoted_qr(W, pivot_share=1e-9)   # first in order: the ill-conditioned pair
+    assert order_first[:2] == [0, 1]
+    found = from_regressor_matrix(W, table)
+    assert found.columns == (0, 2) and found.condition == pytest.approx(1.0, abs=1e-12)   # orthonormal a, b
+
+
+def test_ill_conditioned_chosen_columns_are_refused(monkeypatch):
+    W, table = _nearly_dependent_pair(1e-6)
+    monkeypatch.setattr(base_module, "PIVOT_SHARE", 1e-9)        # plain first-in-order pivoting
+    with pytest.raises(BaseParameterError, match=rf"ill conditioned \(condition number .* above {MAX_CONDITION:g}\)"):
+        from_regressor_matrix(W, table)
