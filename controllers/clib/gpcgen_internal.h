@@ -388,12 +388,15 @@ typedef struct {
 
 /* The constraint rows as the solver reads them, none stored by it: times, A x (m) for x (nv);
  * ldrow, the least-distance row M_i = R^-T a_i (nv); solve, x = R^-1 x in place (1 on a zero
- * pivot). bounds.c makes them from the structure of its rows; gpcgen_qp_solve from dense arrays. */
+ * pivot); norms (or NULL: from ldrow row by row), ||M_i|| of every row into out (m), with two
+ * scratch vectors of nv. bounds.c makes them from the structure of its rows; gpcgen_qp_solve from
+ * dense arrays. */
 typedef struct {
     const void *ctx;
     void (*times)(const void *ctx, const gpcgen_real *x, gpcgen_real *Ax);
     void (*ldrow)(const void *ctx, int i, gpcgen_real *Mi);
     int (*solve)(const void *ctx, gpcgen_real *x);
+    void (*norms)(const void *ctx, gpcgen_real *out, gpcgen_real *s1, gpcgen_real *s2);
 } gpcgen_qp_rows;
 
 /* Bytes of work for nv unknowns, m rows and at most cap active normals (1 <= cap <= nv; aligned

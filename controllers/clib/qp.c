@@ -254,10 +254,16 @@ static int start(gpcgen_qp *q, const gpcgen_qp_rows *ops, const gpcgen_real *c)
         return 1;
     }
     ops->times(ops->ctx, q->xu, q->Axu);
+    if (ops->norms != NULL) {
+        ops->norms(ops->ctx, q->norms, q->d, q->zd);
+    }
     for (i = 0; i < m; ++i) {
         gpcgen_real t;
-        ops->ldrow(ops->ctx, i, q->d);
-        t = gpcgen_la_nrm2(n, q->d);
+        if (ops->norms == NULL) {
+            ops->ldrow(ops->ctx, i, q->d);
+            q->norms[i] = gpcgen_la_nrm2(n, q->d);
+        }
+        t = q->norms[i];
         q->norms[i] = t > GG_R(0.0) ? t : GG_R(1.0);
         q->in_set[i] = 0;
     }
@@ -578,6 +584,7 @@ gpcgen_qp_status gpcgen_qp_solve(gpcgen_qp *q, const gpcgen_real *R, const gpcge
     ops.times = dense_times;
     ops.ldrow = dense_ldrow;
     ops.solve = dense_solve;
+    ops.norms = NULL;
     return gpcgen_qp_solve_rows(q, &ops, c, lo, hi, working, max_iter, x, mult, iterations);
 }
 
