@@ -4,6 +4,7 @@
 - zero friction gives exactly the Functions (and so the generated code) of a robot without the keys;
 - the model's forward dynamics (smooth Coulomb) and the plant's (the sign) against the
   full-coordinate DAE of ``robot_reference.py`` with the friction torques computed there from the keys;
+- the model against the DAE at tiny joint speeds, on both sides of the series switch;
 - the exact linearisation stays exact with friction, in both forms, at rest, at tiny and at large speeds;
 - the plant's energy balance with dissipation, ``dE/dt = tau . w - sum(b w^2 + c |w|)``;
 - the plant under a load below the Coulomb level comes to rest within the stated chatter bound.
@@ -142,11 +143,36 @@ def test_model_and_plant_with_friction_equal_the_full_coordinate_dae(name, frict
     assert np.max(np.abs(np.asarray(model.forward_dynamics(x, xd, tau)).ravel() - free)) > 1e3 * RTOL_DAE * np.max(np.abs(free))
 
 
+@pytest.mark.parametrize("name", [*ROBOTS, "test-3rrr-passive"])
+def test_model_at_tiny_joint_speeds_equals_the_dae(name, friction_models):
+    """The model's smooth Coulomb term where a driven joint's speed w is tiny, below and above the
+    series switch (z = w / v_s from 1e-9 to 2 SERIES_BELOW), against the DAE with numpy's tanh: the
+    series branch inside the whole dynamics, not only in isolation."""
+    model = friction_models[name]
+    desc = model.description
+    ref = ReferenceRobot(desc)
+    rng = np.random.default_rng(6)
+    v_s = desc.arms[desc.driven[0]].drive.coulomb_smoothing
+    for X in random_states(model, rng, 2):
+        x, v = X[:model.dof], X[model.dof:]
+        J0 = (ref.ik_jacobian(x))[ref.driven[0]]            # the first driven joint's speed, w0 = J0 x'
+        for z in (1e-9, 1e-4, 0.5 * SERIES_BELOW, 2.0 * SERIES_BELOW):
+            xd = v - (J0 @ v) / (J0 @ J0) * J0 + z * v_s * J0 / (J0 @ J0)
+            assert abs(J0 @ xd - z * v_s) <= 1e-12 * v_s
+            tau = rng.standard_normal(model.n_drives)
+            err, scale = _dae_check(model, ref, x, xd, tau, True,
+                                    lambda x, xd, t: np.asarray(model.forward_dynamics(x, xd, t)).ravel())
+            assert err <= RTOL_DAE * scale, (z, err, scale)
+
+
 @pytest.mark.parametrize("form", ["difference", "half-velocity"])
 @pytest.mark.parametrize("name", [*ROBOTS, "test-3rrr-passive"])
 def test_exact_linearization_stays_exact_with_friction(name, form):
-    """``A_c(X) X = f(X)`` with friction: random, partly zero, tiny (both sides of the series switch)
-    and zero velocities; and the global model's affine form."""
+    """``A_c(X) X = f(X)`` with friction: random, one platform speed zero, platform speeds scaled down
+    to 0.3 and 3 times the series switch of the smoothing speed and to 1e-9 of it, and zero; and the
+    global model's affine form. The joint speeds follow from the platform's, so only the 1e-9 and the
+    zero cases are sure to be below the switch at every joint; ``f`` uses the same ``D(X) x'`` as
+    ``A_c``, so this checks the factorisation, and the test above checks the series against the DAE."""
     desc = _robots()[name]
     model = build(desc, form=form)
     rng = np.random.default_rng(9)
