@@ -7,7 +7,9 @@
   optimum at it;
 * ``gpcgen_memsize``: the cap decides the working set's vectors only (its triangle lives in the
   spare state's factor storage), and no bound row is stored (the bounds' memory beyond the
-  orthogonal factor is a few reals per row).
+  orthogonal factor is a few reals per row);
+* a triangle too large for the spare state's factor (soft bounds on a short horizon) in the
+  bounds' own work, the loop and its twin alike with it.
 """
 
 from __future__ import annotations
@@ -23,7 +25,8 @@ from controllers.loop import model as loop_model
 from controllers.experiments import lti_c
 from controllers.loop.reference import ReferenceLoop
 
-from tests.test_c_constraints import _close, _kappa, _plant, _settings, lti  # noqa: F401  (the fixture)
+from controllers.gpc.controller import SLACK_REF
+from tests.test_c_constraints import _cases, _close, _kappa, _plant, _run, _settings, lti  # noqa: F401  (the fixture)
 
 BOUNDS = dict(u_min=np.full(2, -0.3), u_max=np.full(2, 0.3), du_min=np.full(2, -0.05), du_max=np.full(2, 0.05))
 
@@ -94,3 +97,35 @@ def test_the_cap_decides_the_triangle_and_no_bound_row_is_stored(lti):  # noqa: 
     assert 0 < rest <= 16 * (nv + rows) * real + 40 * 64
     with pytest.raises(loop_model.LoopError, match="GPCGEN_ERR_DIMENSIONS"):
         binding.CLoop(lib, spec, settings, dims_override={"qp_cap": nv + 1})
+
+
+def test_a_triangle_that_does_not_fit_the_spare_factor_has_its_own_room(lti):  # noqa: F811
+    """N = 3, Nu = 1 with soft bounds: the factor holds 16 reals, the triangle of the 6 unknowns
+    (Nu nu + 2 nz) 21, so the bounds' work holds it; the loop still follows its numpy twin."""
+    lib, spec, sc = lti
+    ctrl, observer, case = _cases(sc)[1]
+    base = dataclasses.replace(lti_c.scenario_settings(sc, spec, ctrl, observer, 0), N=3, Nu=1, N0=0)
+    samples = 300
+    free = _run(binding.CLoop(lib, spec, base), sc, case, 3, samples)
+    z = free["xhat"][:, :spec.nx] @ np.asarray(spec.C).T
+    soft = dict(z_max=np.array([0.3 * np.max(z[:, 0]), np.inf]), z_min=np.array([-np.inf, 0.3 * np.min(z[:, 1])]),
+                soft_weight=np.array([1e4, 1e4]))
+    settings = dataclasses.replace(base, **soft)
+    nv, real = 1 * spec.nu + 2 * 2, 8
+    sizes = {cap: binding.CLoop(lib, spec, dataclasses.replace(settings, qp_cap=cap)).memsize for cap in (0, 1)}
+    drop = (nv * (nv + 1) // 2 - 1 + 3 * (nv - 1)) * real + 2 * (nv - 1) * 4
+    assert abs((sizes[0] - sizes[1]) - drop) <= 6 * 64
+    c = _run(binding.CLoop(lib, spec, settings), sc, case, 3, samples)
+    twin = ReferenceLoop(spec, settings)
+    r = _run(twin, sc, case, 3, samples)
+    # the criterion of the soft-bounds test of tests/test_c_constraints.py, its slack offsets'
+    # factor included
+    scale = np.max(np.abs(np.where(np.isfinite(np.r_[soft["z_min"], soft["z_max"]]),
+                                   np.r_[soft["z_min"], soft["z_max"]], 0.0)))
+    kappa = _kappa(twin) * max(1.0, np.sqrt(1e4 * SLACK_REF * scale) / 2)
+    for label in ("u", "xhat", "move"):
+        ok = _close(c[label], r[label], kappa)
+        assert ok.all(), (label, np.argwhere(~ok)[:3])
+    np.testing.assert_array_equal(c["iterations"], r["iterations"])
+    solved = (np.asarray(c["iterations"]) > 0) | (np.asarray(c["active"]) > 0)
+    assert np.count_nonzero(solved) >= 10  # the soft rows bind (the solver ran on the own triangle)
