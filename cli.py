@@ -339,6 +339,36 @@ def export_cmd(scenario_file: str, out: str, controller: str | None, precision: 
             click.echo(line, err=line.startswith("warning:"))
 
 
+@main.command("excite")
+@click.argument("robot", metavar="ROBOT|FILE")
+@click.option("--plant", required=True, metavar="ROBOT|FILE", help="The plant the excitation runs on (its physics).")
+@click.option("--duration", type=float, required=True, help="Seconds of excitation (the period is 4 s).")
+@click.option("--noise", type=click.Choice(["none", "default"]), default="default", show_default=True,
+              help="Measurement noise: none, or robot-s-curve's on the pose and encoders with 2 mA on the currents.")
+@click.option("--seed", type=click.IntRange(0, 2**32 - 1), default=None, help="Seed of the noise (default: robot-s-curve's).")
+@_BACKEND_OPTION
+@click.option("--out", required=True, type=click.Path(dir_okay=False), help="The log to write (CSV; a JSON beside it).")
+@user_errors
+def excite_cmd(robot: str, plant: str, duration: float, noise: str, seed: int | None, backend: str | None,
+               out: str) -> None:
+    """Run the excitation trajectory on PLANT with ROBOT's global GPC and write the identification log.
+
+    The trajectory is a periodic Fourier series within the workspace, speed and drive limits, chosen
+    to make ROBOT's base regressor well conditioned (docs/identification.md); its condition number is
+    printed. The log has the time, the measured pose and joint angles, the applied voltages and the
+    measured currents.
+    """
+    from controllers.engine.output import usable_file
+    from controllers.experiments.excite import excite, write_log
+
+    usable_file(out, "--out")
+    run = excite(robot, plant, duration, noise=noise, seed=seed, backend=backend or "c", progress=_progress)
+    for line in run.design.lines():
+        click.echo(line)
+    csv, side = write_log(run, out)
+    click.echo(f"wrote {csv} ({run.t.size} samples, columns {', '.join(run.settings['columns'])}) and {side}")
+
+
 @main.command("validate")
 @click.argument("robots", nargs=-1, required=True, metavar="ROBOT|FILE...")
 @click.option("--json", "json_file", type=click.Path(dir_okay=False), default=None,
