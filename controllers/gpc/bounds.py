@@ -255,14 +255,24 @@ def held_input_response(p: "PredictionProblem", arrays: "ModelArrays", delta: np
 class BoundRows:
     """The constraint rows of one model as the active set reads them (:func:`controllers.gpc.qp.solve_rows`).
 
-    ``A`` the rows over ``[z; s]``, ``R`` the factor ``R_ext``, ``norms`` the least-distance rows'
-    norms ``||R^-T a_i||`` (1 for a zero row), made once per model; a least-distance row itself is
-    made by a forward substitution when the solver asks for it, never all of them.
+    ``A`` the rows over ``[z; s]``, ``R`` the factor ``R_ext``, :attr:`norms` the least-distance
+    rows' norms, made at the model's first solve; a least-distance row itself is made by a forward
+    substitution when the solver asks for it.
     """
 
-    def __init__(self, A: np.ndarray, R: np.ndarray, norms: np.ndarray) -> None:
-        self.A, self.R, self.norms = A, R, norms
+    def __init__(self, A: np.ndarray, R: np.ndarray) -> None:
+        self.A, self.R = A, R
         self.m, self.n = A.shape
+        self._norms = None
+
+    @property
+    def norms(self) -> np.ndarray:
+        """``||R^-T a_i||`` (1 for a zero row), from the whole ``A R^-1``, formed for them and dropped."""
+        if self._norms is None:
+            norms = np.sqrt(np.sum(_qp.ldp_matrix(self.R, self.A) ** 2, axis=1))
+            norms[norms == 0.0] = 1.0
+            self._norms = norms
+        return self._norms
 
     def times(self, x: np.ndarray) -> np.ndarray:
         """``A x``."""
@@ -304,9 +314,7 @@ def build_constraint_rows(p: "PredictionProblem", arrays: "ModelArrays") -> None
     R_ext[n:, n:] = np.diag(con.rho)
     arrays.con_A = A
     arrays.R_ext = R_ext
-    norms = np.sqrt(np.sum(_qp.ldp_matrix(R_ext, A) ** 2, axis=1))  # the norms alone are kept
-    norms[norms == 0.0] = 1.0
-    arrays.con_rows = BoundRows(A, R_ext, norms)
+    arrays.con_rows = BoundRows(A, R_ext)
 
 def _input_part(Gz: np.ndarray, Dz: np.ndarray, N: int, Nu: int, incremental: bool) -> None:
     """Add ``Dz u(k+i)`` to the rows of ``z(k+1+i)`` in ``Gz`` (N*nz, Nu*nu), ``i = 0..N-1``.
