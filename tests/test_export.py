@@ -639,19 +639,23 @@ def test_a_non_empty_folder_needs_force(tmp_path):
 
 
 @pytest.mark.slow
-def test_a_terminal_voltage_limit_reaches_the_export(tmp_path):
-    """A limits table's terminal-voltage bound (gpcgen_settings.u_out_min, u_out_max) is compiled into
-    the folder, and its example logs simulate's run: the applied voltage at the bound, never above."""
+@pytest.mark.parametrize("horizon", [False, True])
+def test_a_terminal_voltage_limit_reaches_the_export(tmp_path, horizon):
+    """A limits table's terminal-voltage bound (gpcgen_settings.u_out_min, u_out_max; with the horizon's
+    rows also the soft rows' Cz, Dz) is compiled into the folder, and its example logs simulate's run:
+    the applied voltage never above the bound, and at it when the first step's bound acts alone (the
+    horizon's rows make the controller slow down before it: 11.95 V)."""
     # gpc-global's settings, the terminal voltage limited to 12 V: below the 16.7 V and 19.1 V it applies
     block = ROBOT_SCENARIO[ROBOT_SCENARIO.index("[gpc.global]"):ROBOT_SCENARIO.index("# torques bounded")]
     limited = (ROBOT_SCENARIO + "\n" + block.replace("[gpc.global]", '[gpc.global-limited]\nmodel = "global"')
-               + "[gpc.global-limited.limits]\nvoltage = 12.0\n")
+               + f"[gpc.global-limited.limits]\nvoltage = 12.0\nvoltage_horizon = {str(horizon).lower()}\n")
     scenario = tmp_path / "fivebar-limited.toml"
     scenario.write_text(limited)
     name = "gpc-global-limited"
     folder = _export(scenario, tmp_path / "export", "--controller", name)
     config = (folder / "controller_config.c").read_text()
     assert "settings.u_out_min = gpcgen_config_u_out_min;" in config and "settings.u_out_max" in config
+    assert ("gpcgen_config_Dz[" in config) is horizon
     result = _invoke(["simulate", scenario, "--backend", "c", "--out", tmp_path / "sim"])
     assert result.exit_code == 0, result.output
     ref_head, ref = _read_csv(tmp_path / "sim" / f"{name}.csv")
@@ -659,4 +663,6 @@ def test_a_terminal_voltage_limit_reaches_the_export(tmp_path):
     assert head == ref_head
     _close(log, ref, head)
     v = np.abs(log[:, [head.index("v1"), head.index("v2")]])
-    assert np.max(v) <= 12.0 * (1 + 16 * np.finfo(float).eps) and np.max(v) > 12.0 * (1 - 1e-9)
+    assert np.max(v) <= 12.0 * (1 + 16 * np.finfo(float).eps)
+    if not horizon:
+        assert np.max(v) > 12.0 * (1 - 1e-9)

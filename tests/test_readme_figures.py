@@ -134,7 +134,7 @@ def test_paper_001_figures(run):
     assert_as_printed(rest, 1e3 * error[at_rest].mean())
     [pole] = quoted(r"triple pole at (-[\d.]+) rad/s")
     assert float(pole) == -s["pid"]["w0"]
-    [tol] = quoted(r"Kalman iteration of the global model stops at a relative change of (\S+):")
+    [tol] = quoted(r"Kalman iteration stops when the filter gain changes by less than (\S+) relative")
     assert float(tol) == s["kalman"]["tol"]
 
 
