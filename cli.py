@@ -369,6 +369,30 @@ def excite_cmd(robot: str, plant: str, duration: float, noise: str, seed: int | 
     click.echo(f"wrote {csv} ({run.t.size} samples, columns {', '.join(run.settings['columns'])}) and {side}")
 
 
+@main.command("identify")
+@click.argument("robot", metavar="ROBOT|FILE")
+@click.option("--data", required=True, type=click.Path(dir_okay=False), help="The log (gpcgen excite's columns).")
+@click.option("--out", type=click.Path(dir_okay=False), default=None,
+              help="The identified robot file (default ROBOT-identified.toml; a JSON beside it).")
+@user_errors
+def identify_cmd(robot: str, data: str, out: str | None) -> None:
+    """Identify ROBOT's base parameters from a log and write a robot file with them.
+
+    Velocity and acceleration by a zero-phase Gaussian-derivative filter, weighted least squares
+    with standard deviations and the residual, the physical parameters of one consistent solution
+    (checked: positive masses, inertias consistent with them). See docs/identification.md.
+    """
+    from controllers.engine.output import usable_file
+    from controllers.experiments.identify import default_out, identify_log
+
+    target = out if out is not None else str(default_out(robot))
+    usable_file(target, "--out")
+    result = identify_log(robot, data, target, progress=_progress)
+    for line in result.lines():
+        click.echo(line)
+    click.echo(f"wrote {result.robot_file} and {result.json_file}")
+
+
 @main.command("validate")
 @click.argument("robots", nargs=-1, required=True, metavar="ROBOT|FILE...")
 @click.option("--json", "json_file", type=click.Path(dir_okay=False), default=None,

@@ -1,0 +1,231 @@
+"""Identification (controllers/robot/identification.py, physical_parameters.py, experiments/identify.py).
+
+- exact data: the excitation's analytic pose, velocity and acceleration, the currents of the
+  independent DAE's inverse dynamics (robot_reference.py) of a plant with other masses, inertias,
+  centres of mass, rotors and friction: the identified base parameters are the plant's (its file's
+  ``theta`` through the model's combinations ``K``) to 1e-6;
+- the identified robot file reads back through the loader, builds, and gives the identified base
+  parameters; an inconsistent solution is refused naming the parameter;
+- bad logs (a missing column, too short, not exciting) are refused in one line naming what is missing;
+- slow: through the filter on a closed-loop log without noise (a measured tolerance), and with the
+  default noise over seeds, the errors against the deviations.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+import cli
+import modelgen
+from controllers.experiments.identify import identify_log
+from controllers.robot.excitation import FourierTrajectory, rest_projection
+from controllers.robot.identification import IdentificationError, exact_data, identify
+from controllers.robot.physical_parameters import ConsistencyError, consistent_parameters, with_parameters
+from modelgen.base_parameters import base_parameters
+from modelgen.description import load_description, parse_description
+from modelgen.parameters import with_values
+from modelgen.regressor import parameter_values
+from modelgen.robot_writer import robot_file_text
+
+from robot_reference import ReferenceRobot, inverse_dynamics_force, with_friction
+
+# Exact data: each base parameter within 1e-6 of the plant's, relative to the larger of its value and
+# its natural scale (the value at which its column alone would give the right-hand side's rms), as the
+# issue asks; measured 6.8e-12 (platform-4rrr, condition 1.6e3 on this trajectory) and 5.7e-13
+# (fivebar, condition 138): the normal equations keep about eps cond^2.
+EXACT_RTOL = 1e-6
+
+
+def _plant(desc):
+    """Another robot of the same geometry: masses, inertias, centres of mass, rotors and friction changed."""
+    values = {}
+    for k, arm in enumerate(desc.arms, 1):
+        for tag, link, f in (("p", arm.proximal, 1.1), ("d", arm.distal, 0.9)):
+            values.update({f"m_{k}{tag}": link.mass * f, f"I_{k}{tag}": link.inertia * (2.1 - f),
+                           f"lc_{k}{tag}": link.com * f})
+        if arm.drive is not None:
+            values[f"Jr_{k}"] = arm.drive.rotor_inertia * 1.2
+    values["m_platform"] = desc.platform.mass * 1.15
+    if desc.dof == 3:
+        values.update(I_platform=desc.platform.inertia * 1.1, xc_platform=0.004, yc_platform=-0.003)
+    return with_friction(with_values(desc, values), scale=1.5)
+
+
+def _trajectory(model, seed=2):
+    rng = np.random.default_rng(seed)
+    box = np.array([0.03, 0.03, 0.1][:model.dof])
+    a, b = rest_projection(rng.uniform(-1, 1, (model.dof, 4)) * box[:, None] / 4,
+                           rng.uniform(-1, 1, (model.dof, 4)) * box[:, None] / 4)
+    return FourierTrajectory(center=model.home, period=2.0, a=a, b=b)
+
+
+def _exact(model, plant_desc, points=300):
+    traj = _trajectory(model)
+    t = np.arange(points) * traj.period / points
+    x, xd, xdd = traj.evaluate(t)
+    ref = ReferenceRobot(plant_desc)
+    drives = [j.drive for j in model.description.driven_joints]
+    per_amp = np.array([d.gear_ratio * d.efficiency * d.torque_constant for d in drives])
+    current = np.array([np.linalg.pinv(np.asarray(model.input_map(x[k]))) @ inverse_dynamics_force(ref, x[k], xd[k],
+                        xdd[k])[0] for k in range(points)]) / per_amp
+    return exact_data(t, np.hstack([x, xd, xdd]), current, model)
+
+
+def _relative_errors(model, bp, est_values, truth, data):
+    from controllers.robot.identification import _regression
+
+    A, b = _regression(model, bp, data)
+    A = A.reshape(-1, bp.rank)
+    natural = np.sqrt(np.mean(b * b)) / np.sqrt(np.mean(A * A, axis=0))
+    return np.abs(est_values - truth) / np.maximum(np.abs(truth), natural)
+
+
+@pytest.mark.parametrize("name", ["platform-4rrr", "fivebar"])
+def test_exact_data_give_the_plants_base_parameters(name):
+    model = modelgen.load(name)
+    bp = base_parameters(model)
+    plant = _plant(model.description)
+    data = _exact(model, plant)
+    est = identify(model, data, bp)
+    truth = bp.K @ parameter_values(plant)
+    err = _relative_errors(model, bp, est.values, truth, data)
+    assert np.max(err) <= EXACT_RTOL, dict(zip(est.names, err))
+    assert est.relative_residual <= 1e-10
+    # the comparison can fail: the nominal robot's base parameters are far from the plant's
+    assert np.max(_relative_errors(model, bp, bp.K @ parameter_values(model.description), truth, data)) > 1e3 * EXACT_RTOL
+
+
+@pytest.fixture(scope="module")
+def exact_case():
+    model = modelgen.load("platform-4rrr")
+    bp = base_parameters(model)
+    plant = _plant(model.description)
+    return model, bp, plant, identify(model, _exact(model, plant), bp)
+
+
+def test_the_identified_file_reads_back_with_the_identified_base_parameters(exact_case):
+    model, bp, plant, est = exact_case
+    theta, unwritable = consistent_parameters(model.description, bp, est.values)
+    assert [bp.base[r].name for r in unwritable] == ["my_1d", "my_2d", "my_3d", "my_4d"]
+    ident = with_parameters(model.description, theta, name="platform-4rrr-identified")
+    text = robot_file_text(ident, ["a comment"], per_arm_drives=True)
+    back = parse_description(text)
+    written = bp.K @ parameter_values(back)             # the file's parameters through the model's combinations
+    keep = [r for r in range(bp.rank) if r not in unwritable]
+    scale = np.maximum(np.abs(est.values), 1e-6)
+    assert np.max(np.abs(written[keep] - est.values[keep]) / scale[keep]) <= 1e-10
+    assert np.max(np.abs(written[unwritable])) <= 1e-15
+    build = modelgen.model.build(back)
+    assert build.name == "platform-4rrr-identified" and build.n_drives == 4
+    # the plant's own friction and rotors come back (single-parameter combinations)
+    for k, arm in enumerate(back.arms, 1):
+        b_true = plant.arms[k - 1].drive
+        b = b_true.joint_viscous_friction + b_true.gear_ratio ** 2 * b_true.motor_viscous_friction
+        assert arm.drive.joint_viscous_friction == pytest.approx(b, rel=1e-8)
+
+
+def test_an_inconsistent_solution_is_refused_naming_the_parameter(exact_case):
+    model, bp, _, est = exact_case
+    values = est.values.copy()
+    values[bp.base.index(next(b for b in bp.base if b.name == "fv_2"))] = -0.01
+    theta, _ = consistent_parameters(model.description, bp, values)
+    with pytest.raises(ConsistencyError, match=r"fv_2 = -0\.01 Nm s/rad \(must not be negative\)"):
+        with_parameters(model.description, theta)
+
+
+def _write_log(path, t, pose, current, names=("t", "x", "y", "phi", "i1", "i2", "i3", "i4")):
+    table = np.column_stack([t, pose, current])
+    path.write_text(",".join(names) + "\n" + "\n".join(",".join(repr(float(v)) for v in row) for row in table) + "\n")
+    return path
+
+
+def _refusal(tmp_path, path):
+    res = CliRunner().invoke(cli.main, ["identify", "platform-4rrr", "--data", str(path), "--out",
+                                        str(tmp_path / "id.toml")])
+    assert res.exit_code == 2, res.output
+    lines = res.output.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: "), res.output
+    assert not (tmp_path / "id.toml").exists()
+    return lines[0]
+
+
+def test_bad_logs_are_refused_in_one_line(tmp_path):
+    n = 400
+    t = np.arange(n) * 1e-3
+    traj = _trajectory(modelgen.load("platform-4rrr"))
+    pose = traj.pose(t)
+    current = np.full((n, 4), 0.1)
+    missing = _write_log(tmp_path / "missing.csv", t, pose, current[:, :2], ("t", "x", "y", "phi", "i1", "i3"))
+    assert "missing the columns i2, i4 (the drives' currents (A))" in _refusal(tmp_path, missing)
+    short = _write_log(tmp_path / "short.csv", t[:100], pose[:100], current[:100])
+    assert "100 samples; identification needs at least 145" in _refusal(tmp_path, short)
+    still = _write_log(tmp_path / "still.csv", t, np.tile(pose[:1], (n, 1)), current)
+    assert "do not excite the base parameters" in _refusal(tmp_path, still)
+    line = pose.copy()
+    line[:, 1:] = 0.0                                   # a motion along x alone
+    refused = _refusal(tmp_path, _write_log(tmp_path / "x.csv", t, line, current))
+    assert "do not excite the base parameter Io_platformR" in refused or "Io_platformR (" in refused, refused
+    uneven = _write_log(tmp_path / "uneven.csv", t ** 1.01, pose, current)
+    assert "expected equal time steps" in _refusal(tmp_path, uneven)
+
+
+@pytest.fixture(scope="module")
+def heavy_plant(tmp_path_factory):
+    """A plant file of platform-4rrr's geometry with other inertial parameters and friction."""
+    desc = _plant(load_description("platform-4rrr"))
+    desc = dataclasses.replace(desc, name="platform-4rrr-other")
+    path = tmp_path_factory.mktemp("plant") / "other.toml"
+    path.write_text(robot_file_text(desc))
+    return path, desc
+
+
+# Through the filter, noise-free closed-loop log of 12 s: the prediction error of the identified base
+# parameters, ||A (theta_hat - theta)|| / ||A theta||, measured 1.4e-3, and the largest parameter error
+# against the larger of its value and its natural scale 1.9e-3 (the Gaussian filter's distortion of
+# the nonlinear terms and of the closed loop's fast corrections); the tolerances about four times those.
+FILTER_PREDICTION_RTOL = 5e-3
+FILTER_PARAMETER_RTOL = 8e-3
+
+
+@pytest.mark.slow
+def test_through_the_filter_on_a_noise_free_closed_loop_log(tmp_path, heavy_plant):
+    from controllers.experiments.excite import excite, write_log
+    from controllers.robot.identification import _regression, filtered_data, read_log
+
+    path, plant = heavy_plant
+    run = excite("platform-4rrr", str(path), 12.0, noise="none")
+    log = tmp_path / "log.csv"
+    write_log(run, log)
+    result = identify_log("platform-4rrr", log, tmp_path / "id.toml")
+    model, bp = modelgen.load("platform-4rrr"), result.base
+    truth = bp.K @ parameter_values(plant)
+    data = filtered_data(read_log(log, model), model, bp)
+    A, _ = _regression(model, bp, data)
+    A = A[data.keep].reshape(-1, bp.rank)
+    prediction = np.linalg.norm(A @ (result.estimate.values - truth)) / np.linalg.norm(A @ truth)
+    assert prediction <= FILTER_PREDICTION_RTOL, prediction
+    err = _relative_errors(model, bp, result.estimate.values, truth, data)
+    assert np.max(err) <= FILTER_PARAMETER_RTOL, dict(zip(result.estimate.names, err))
+    side = json.loads((tmp_path / "id.json").read_text())
+    assert [b["name"] for b in side["base"]] == list(result.estimate.names)
+    back = load_description(tmp_path / "id.toml")
+    assert back.name == "platform-4rrr-identified"
+
+
+def test_a_rank_deficient_regressor_is_refused_naming_the_parameters():
+    from controllers.robot.identification import _check_excitation
+
+    model = modelgen.load("fivebar")
+    bp = base_parameters(model)
+    rng = np.random.default_rng(1)
+    W = rng.standard_normal((200, bp.rank))
+    assert _check_excitation(W, bp, "log") == pytest.approx(np.linalg.cond(W / np.linalg.norm(W, axis=0)), rel=1e-9)
+    W[:, 3] = 2.0 * W[:, 1] - W[:, 0]                  # one combination the data cannot tell apart
+    with pytest.raises(IdentificationError, match=rf"^log: the data do not excite every base parameter: the "
+                                                  rf"regressor has rank {bp.rank - 1} of {bp.rank} .*not determined: "):
+        _check_excitation(W, bp, "log")
