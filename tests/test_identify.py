@@ -110,8 +110,10 @@ def exact_case():
 
 def test_the_identified_file_reads_back_with_the_identified_base_parameters(exact_case):
     model, bp, plant, est = exact_case
-    theta, unwritable = consistent_parameters(model.description, bp, est.values)
+    theta, notes = consistent_parameters(model.description, bp, est.values)
+    unwritable = notes["unwritable"]
     assert [bp.base[r].name for r in unwritable] == ["my_1d", "my_2d", "my_3d", "my_4d"]
+    assert notes["clipped"] == [] and notes["kept"] == []
     ident = with_parameters(model.description, theta, name="platform-4rrr-identified")
     text = robot_file_text(ident, ["a comment"], per_arm_drives=True)
     back = parse_description(text)
@@ -129,13 +131,34 @@ def test_the_identified_file_reads_back_with_the_identified_base_parameters(exac
         assert arm.drive.joint_viscous_friction == pytest.approx(b, rel=1e-8)
 
 
-def test_an_inconsistent_solution_is_refused_naming_the_parameter(exact_case):
+def test_consistency_by_the_active_set_and_its_refusal(exact_case):
     model, bp, _, est = exact_case
+    names = [b.name for b in bp.base]
     values = est.values.copy()
-    values[bp.base.index(next(b for b in bp.base if b.name == "fv_2"))] = -0.01
-    theta, _ = consistent_parameters(model.description, bp, values)
-    with pytest.raises(ConsistencyError, match=r"fv_2 = -0\.01 Nm s/rad \(must not be negative\)"):
+    values[names.index("fv_2")] = -0.01                 # zero friction within the noise: written as 0
+    values[names.index("Io_2dR")] -= 0.004              # more than arm 2's distal link can give alone
+    theta, notes = consistent_parameters(model.description, bp, values)
+    assert [names[r] for r in notes["clipped"]] == ["fv_2"] and notes["kept"] == ["2d", "2p"]
+    desc = with_parameters(model.description, theta)    # consistent: it does not raise
+    assert desc.arms[1].drive.joint_viscous_friction == 0.0
+    file_link, link = model.description.arms[1].distal, desc.arms[1].distal   # its com and inertia kept
+    assert link.com == pytest.approx(file_link.com, rel=1e-9) and link.inertia == pytest.approx(file_link.inertia, rel=1e-6)
+    keep = [r for r in range(bp.rank) if r not in notes["unwritable"] + notes["clipped"]]
+    assert np.allclose((bp.K @ parameter_values(desc))[keep], values[keep], rtol=1e-9, atol=1e-15)
+    # a base parameter no consistent body set can give is refused, naming it
+    values[names.index("Io_2dR")] -= 0.006
+    with pytest.raises(ConsistencyError, match=r"no physically consistent solution .*Io_2dR"):
+        consistent_parameters(model.description, bp, values)
+    # and with_parameters names the parameter of an inconsistent theta
+    theta[parameter_names_index(model, "Jm_3")] = -1e-4
+    with pytest.raises(ConsistencyError, match=r"Jm_3 = -0\.0001 kg m\^2 \(must not be negative\)"):
         with_parameters(model.description, theta)
+
+
+def parameter_names_index(model, name):
+    from modelgen.regressor import parameter_names
+
+    return parameter_names(model.description).index(name)
 
 
 def _write_log(path, t, pose, current, names=("t", "x", "y", "phi", "i1", "i2", "i3", "i4")):
@@ -229,3 +252,15 @@ def test_a_rank_deficient_regressor_is_refused_naming_the_parameters():
     with pytest.raises(IdentificationError, match=rf"^log: the data do not excite every base parameter: the "
                                                   rf"regressor has rank {bp.rank - 1} of {bp.rank} .*not determined: "):
         _check_excitation(W, bp, "log")
+
+
+@pytest.mark.slow
+def test_the_identified_file_passes_validate(tmp_path, exact_case):
+    model, bp, _, est = exact_case
+    theta, _ = consistent_parameters(model.description, bp, est.values)
+    path = tmp_path / "identified.toml"
+    path.write_text(robot_file_text(with_parameters(model.description, theta, name="platform-4rrr-identified"),
+                                    per_arm_drives=True))
+    res = CliRunner().invoke(cli.main, ["validate", str(path)])
+    assert res.exit_code == 0, res.output
+    assert "FAIL" not in res.output and res.output.count(" ok") == 7

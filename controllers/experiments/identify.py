@@ -52,6 +52,11 @@ class IdentifyResult:
                f"  {'base parameter':<16} {'value':>13} {'std':>10} {'written':>13}  unit"]
         for b, v, s, w in zip(self.base.base, est.values, est.std, self.written_base):
             out.append(f"  {b.name:<16} {v:>13.6g} {s:>10.2g} {w:>13.6g}  {b.unit}")
+        for key, text in (("clipped_to_zero", "friction identified negative, written as 0"),
+                          ("kept_at_file_values", "bodies kept at the robot file's centre of mass and inertia "
+                                                  "(their solution was inconsistent)")):
+            if self.summary[key]:
+                out.append(f"  {text}: {', '.join(self.summary[key])}")
         if self.unwritable:
             out.append(f"  written as 0 (a link's centre of mass off its line has no key in the robot format): "
                        f"{', '.join(self.base.base[r].name for r in self.unwritable)}")
@@ -113,7 +118,8 @@ def identify_log(robot: str, data: str | Path, out: str | Path | None = None, wr
     if progress is not None and len(log["t"]) >= PROGRESS_SAMPLES:
         progress(f"identify: filtering {len(log['t'])} samples and fitting {base.rank} base parameters ...")
     est = identify(model, filtered_data(log, model, base, source=str(data)), base)
-    theta, unwritable = consistent_parameters(desc, base, est.values)
+    theta, notes = consistent_parameters(desc, base, est.values)
+    unwritable = notes["unwritable"]
     ident = with_parameters(desc, theta, name=f"{desc.name}-identified",
                             summary=f"{desc.name} with its inertial parameters and friction identified")
     written = base.K @ theta
@@ -131,6 +137,8 @@ def identify_log(robot: str, data: str | Path, out: str | Path | None = None, wr
                          "std": float(s), "written": float(w)}
                         for b, v, s, w in zip(base.base, est.values, est.std, written)],
                "unwritable": [base.base[r].name for r in unwritable],
+               "clipped_to_zero": [base.base[r].name for r in notes["clipped"]],
+               "kept_at_file_values": list(notes["kept"]),
                "theta": dict(zip(parameter_names(desc), map(float, theta)))}
     robot_file = json_file = None
     if write:
