@@ -41,7 +41,7 @@ def _lti(data, absolute=None, incremental=None):
 
 def test_lti_constraints_every_key(lti_data):
     cons = {"u_min": -math.inf, "u_max": 2.0, "du_min": -0.5, "du_max": 0.5, "Cz": [[0.0, 1.0]],
-            "z_min": -1.0, "z_max": [0.6], "soft_weight": 1e4, "max_iter": 7}
+            "z_min": -1.0, "z_max": [0.6], "soft_weight": 1e4, "max_iter": 7, "max_active": 3}
     sc = parse_scenario(_lti(lti_data, absolute=cons), LTI_FILE)
     c = sc.controllers[0].constraints
     assert sc.controllers[1].constraints is None
@@ -51,6 +51,7 @@ def test_lti_constraints_every_key(lti_data):
     assert c.soft_weight.tolist() == [1e4] and c.max_iter == 7
     kw = c.gpc_kwargs()
     assert kw["max_iter"] == 7 and kw["soft_weight"].tolist() == [1e4] and kw["Cz"] is c.Cz
+    assert c.max_active == 3 and kw["max_active"] == 3 and c.make_kwargs()["qp_cap"] == 3
 
 
 def test_lti_constraints_absent_keys_are_none(lti_data):
@@ -58,7 +59,7 @@ def test_lti_constraints_absent_keys_are_none(lti_data):
     c = sc.controllers[1].constraints
     assert c.u_max.tolist() == [1.0]
     assert all(getattr(c, k) is None for k in ("u_min", "du_min", "du_max", "Cz", "z_min", "z_max", "soft_weight",
-                                              "max_iter"))
+                                              "max_iter", "max_active"))
     assert not c.soft and c.make_kwargs() == {"u_min": None, "u_max": c.u_max, "du_min": None, "du_max": None}
 
 
@@ -81,6 +82,9 @@ def test_lti_constraints_absent_keys_are_none(lti_data):
     ({"z_max": [1.0, 2.0]}, "controller[0].constraints.z_max", "1 entries"),
     ({"max_iter": 0}, "controller[0].constraints.max_iter", ">= 1"),
     ({"max_iter": 2.5}, "controller[0].constraints.max_iter", "integer"),
+    ({"max_active": 0}, "controller[0].constraints.max_active", ">= 1"),
+    ({"max_active": 2.5}, "controller[0].constraints.max_active", "integer"),
+    ({"max_active": 2**31}, "controller[0].constraints.max_active", "bounds in the active set"),
 ])
 def test_lti_constraints_refusals_name_the_key(lti_data, cons, key, reason):
     with pytest.raises(ScenarioError) as exc:
@@ -121,6 +125,24 @@ def test_lti_scenario_with_constraints_agrees_on_both_backends(lti_data):
             assert np.max(np.abs(f.log.du[1:])) > 0.5
         else:
             assert np.min(a.log.u) >= -1.0 * (1 + 1e-12)
+            assert np.max(a.log.du) <= 0.3 * (1 + 1e-12)
+
+
+def test_lti_max_active_caps_the_working_set_on_both_backends(lti_data):
+    """``max_active = 1`` where the uncapped solve holds more bounds at once: the backends agree (as
+    above: 1e-9 against the 3e-12 measured there), the capped run differs from the uncapped one, and
+    the first move keeps the hard bounds (the projection of the cap's policy)."""
+    capped = dict(BOUNDED_INC, max_active=1)
+    sc = parse_scenario(_lti(lti_data, incremental=capped), LTI_FILE)
+    rp = lti.run_scenario(sc, None, backend="python", figures=False)
+    rc = lti.run_scenario(sc, None, backend="c", figures=False)
+    full = lti.run_scenario(parse_scenario(_lti(lti_data, incremental=BOUNDED_INC), LTI_FILE), None,
+                            backend="python", figures=False)
+    for a, b, f in zip(rp.runs, rc.runs, full.runs):
+        np.testing.assert_allclose(a.log.u, b.log.u, rtol=0, atol=1e-9)
+        if a.controller == "incremental":
+            assert np.max(np.abs(a.log.u - f.log.u)) > 1e-6         # the cap acts
+            assert np.min(a.log.u) >= -1.0 * (1 + 1e-12) and np.max(a.log.u) <= 1.8 * (1 + 1e-12)
             assert np.max(a.log.du) <= 0.3 * (1 + 1e-12)
 
 
@@ -253,9 +275,10 @@ def test_limits_refusals_at_parse(robot_data, name, limits, constraints, key, re
 
 def test_limits_beside_rate_bounds(robot_data):
     prep = prepare(parse_robot_scenario(_limits(robot_data, current=[1.0, 1.0, 1.0, 0.5],
-                                                constraints={"du_min": -0.5, "du_max": 0.5}), ROBOT_FILE))
+                                                constraints={"du_min": -0.5, "du_max": 0.5, "max_active": 4}),
+                                        ROBOT_FILE))
     g = prep.constraints["global-constrained"]
-    assert g.du_max.tolist() == [0.5] * 4 and g.u_out_max is None
+    assert g.du_max.tolist() == [0.5] * 4 and g.u_out_max is None and g.max_active == 4
     R = prep.model.description.arms[prep.model.description.driven[0]].drive.resistance
     np.testing.assert_allclose(g.u_max, R * np.array([1.0, 1.0, 1.0, 0.5]), rtol=2 * np.finfo(float).eps)
 
@@ -263,12 +286,12 @@ def test_limits_beside_rate_bounds(robot_data):
 def test_robot_constraints_numbers_per_drive_and_every_key(robot_data):
     sc = parse_robot_scenario(_robot(robot_data, u_min=[-1.0, -2.0, -math.inf, -4.0], u_max="max_voltage",
                                      du_min=-0.5, du_max=[0.5, 0.5, 0.5, math.inf], z="current", z_max=1.0,
-                                     soft_weight=[1.0, 2.0, 3.0, 4.0], max_iter=9), ROBOT_FILE)
+                                     soft_weight=[1.0, 2.0, 3.0, 4.0], max_iter=9, max_active=5), ROBOT_FILE)
     c = prepare(sc).constraints["global-constrained"]
     assert c.u_min.tolist() == [-1.0, -2.0, -math.inf, -4.0] and c.u_max.tolist() == [24.0] * 4
     assert c.du_min.tolist() == [-0.5] * 4 and c.du_max.tolist() == [0.5, 0.5, 0.5, math.inf]
     assert c.z_min is None and c.z_max.tolist() == [1.0] * 4
-    assert c.soft_weight.tolist() == [1.0, 2.0, 3.0, 4.0] and c.max_iter == 9
+    assert c.soft_weight.tolist() == [1.0, 2.0, 3.0, 4.0] and c.max_iter == 9 and c.max_active == 5
 
 
 def test_gpc_model_defaults_to_the_table_name_and_is_required_otherwise(robot_data):
@@ -293,6 +316,7 @@ def test_gpc_model_defaults_to_the_table_name_and_is_required_otherwise(robot_da
     ("global-constrained", {"soft_weight": 5.0}, "soft_weight", 'z = "current"'),
     ("global-constrained", {"z": "current", "z_max": 1.0, "soft_weight": -1.0}, "soft_weight", "positive"),
     ("global-constrained", {"max_iter": 0}, "max_iter", ">= 1"),
+    ("global-constrained", {"max_active": -2}, "max_active", ">= 1"),
     ("global-constrained", {"u_maxx": 1.0}, "u_maxx", "u_max"),
 ])
 def test_robot_constraints_refusals_at_parse(robot_data, name, cons, key, reason):

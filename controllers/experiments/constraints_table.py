@@ -11,12 +11,15 @@ One reader for both scenario kinds (``[controller.constraints]`` of an LTI scena
     z_min, z_max      soft bounds on z (one number or one per row of Cz)
     soft_weight       exact-penalty weight of the slacks (a positive number or one per z)
     max_iter          cap on the active-set changes per sample (>= 1)
+    max_active        cap on the bounds the active set holds at once (>= 1; default: the unknowns,
+                      a larger value is that default; the interior point has no working set)
 
 An entry may also be a name (robot scenarios: ``"max_voltage"``, ``"-max_current"``, ...), kept
 as text here and resolved with :func:`resolve` against the robot file's values; the checks of
 :func:`check` then run on the numbers. These are the arguments of :class:`controllers.gpc.controller.GPC`
-(``u_min, u_max, du_min, du_max, Cz, z_min, z_max, soft_weight, max_iter``) and of
-:class:`controllers.loop.model.LoopSettings` (``qp_max_iter`` for ``max_iter``).
+(``u_min, u_max, du_min, du_max, Cz, z_min, z_max, soft_weight, max_iter, max_active``) and of
+:class:`controllers.loop.model.LoopSettings` (``qp_max_iter`` for ``max_iter``, ``qp_cap`` for
+``max_active``).
 """
 
 from __future__ import annotations
@@ -29,7 +32,8 @@ import numpy as np
 
 from modelgen.tomltable import TomlTable, typename
 
-__all__ = ["BOUND_KEYS", "Constraints", "read_entries", "read_max_iter", "read_constraints", "resolve", "check"]
+__all__ = ["BOUND_KEYS", "Constraints", "read_entries", "read_max_iter", "read_max_active", "read_constraints",
+           "resolve", "check"]
 
 #: The bound keys, in the order of :class:`controllers.gpc.controller.GPC`'s arguments.
 BOUND_KEYS = ("u_min", "u_max", "du_min", "du_max", "z_min", "z_max")
@@ -43,7 +47,8 @@ class Constraints:
     entries: no bound); ``u_out_min, u_out_max`` (nu,) or None, bounds on the applied input ``u +
     v0`` (the terminal voltage of a drive model); ``Cz`` (nz, nx) or None (then ``z`` is the measured output); ``z_min,
     z_max`` (nz,) or None; ``soft_weight`` (nz,) or None (the GPC's default 1e6);
-    ``max_iter`` int or None (the default 1000); ``Dz`` (nz, nu) or None, the input's part of ``z``;
+    ``max_iter`` int or None (the default 1000); ``max_active`` int or None (the default: the
+    unknowns); ``Dz`` (nz, nu) or None, the input's part of ``z``;
     ``z_output_offset``: the first ``nu`` rows of ``Cz`` add the output offset's state map (a
     drive model's terminal voltage, :mod:`controllers.experiments.limits_table`).
     """
@@ -59,6 +64,7 @@ class Constraints:
     z_max: np.ndarray | None = None
     soft_weight: np.ndarray | None = None
     max_iter: int | None = None
+    max_active: int | None = None
     z_applied: bool = False
     Dz: np.ndarray | None = None
     z_output_offset: bool = False
@@ -75,6 +81,8 @@ class Constraints:
             out["soft_weight"] = self.soft_weight
         if self.max_iter is not None:
             out["max_iter"] = self.max_iter
+        if self.max_active is not None:
+            out["max_active"] = self.max_active
         if self.z_applied:
             out["z_applied"] = True
         if self.Dz is not None:
@@ -96,11 +104,13 @@ class Constraints:
                                    z_output_offset=self.z_output_offset)
 
     def make_kwargs(self) -> dict:
-        """The keyword arguments of ``LoopSettings.make`` (hard bounds and ``qp_max_iter``)."""
+        """The keyword arguments of ``LoopSettings.make`` (hard bounds, ``qp_max_iter`` and ``qp_cap``)."""
         out = {k: getattr(self, k) for k in ("u_min", "u_max", "du_min", "du_max")}
         out.update({k: getattr(self, k) for k in ("u_out_min", "u_out_max") if getattr(self, k) is not None})
         if self.max_iter is not None:
             out["qp_max_iter"] = self.max_iter
+        if self.max_active is not None:
+            out["qp_cap"] = self.max_active
         return out
 
 
@@ -243,6 +253,13 @@ def read_max_iter(t: TomlTable) -> int | None:
     return read_c_int(t, "max_iter", "active-set changes per sample")
 
 
+def read_max_active(t: TomlTable) -> int | None:
+    """``max_active`` of a constraints table (None when missing): ``>= 1``, and a C ``int``."""
+    from controllers.experiments.scenario_file import read_c_int
+
+    return read_c_int(t, "max_active", "bounds in the active set at once")
+
+
 def read_constraints(t: TomlTable, nu: int, nx: int, ny: int) -> Constraints:
     """Read and check a numeric ``[constraints]`` table (LTI scenarios); unknown keys are errors.
 
@@ -264,7 +281,8 @@ def read_constraints(t: TomlTable, nu: int, nx: int, ny: int) -> Constraints:
         if np.any(sw <= 0):
             raise t.error("soft_weight", f"expected positive weights, got {sw.tolist()}")
     max_iter = read_max_iter(t)
+    max_active = read_max_active(t)
     t.done()
     arrays = {k: (None if v is None else np.array(v, dtype=float)) for k, v in vals.items()}
-    c = Constraints(Cz=Cz, soft_weight=sw, max_iter=max_iter, **arrays)
+    c = Constraints(Cz=Cz, soft_weight=sw, max_iter=max_iter, max_active=max_active, **arrays)
     return check(t.file, f"{t.path}.", c, nu, nx, ny, t.error_class)

@@ -50,6 +50,8 @@ def gpc_extra(prep, name: str) -> dict:
         elif c.Cz is not None:
             cons["z"] = "current"
         cons["max_iter"] = c.max_iter if c.max_iter is not None else 1000
+        if c.max_active is not None:     # else the decision variables (the default)
+            cons["max_active"] = c.max_active
         out["constraints"] = cons
     if g.limits is not None:
         out["limits"] = {"table": {k: (list(v) if isinstance(v, tuple) else v) for k, v in g.limits.items()

@@ -65,6 +65,7 @@ File format (every key is checked; an unknown key, a wrong type or an inconsiste
     z_max = 2.0
     soft_weight = 1e6             # exact-penalty weight of the slacks, one number or one per z
     max_iter = 1000               # cap on the active-set changes per sample
+    max_active = 2                # optional cap on the bounds the active set holds (default: the unknowns)
 
     [[case]]                      # one or more disturbance cases
     name = "input"

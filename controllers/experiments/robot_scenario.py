@@ -17,7 +17,7 @@ format with an example: ``docs/scenarios.md``)::
                       clip = "max_voltage" (optional, global model),
                       solver = "condensed" | "riccati" | "auto" (optional, default "condensed")
     [gpc.<name>.constraints]  u_min, u_max, du_min, du_max, z = "current", z_min, z_max,
-                      soft_weight, max_iter (optional; controllers.experiments.constraints_table)
+                      soft_weight, max_iter, max_active (optional; controllers.experiments.constraints_table)
     [gpc.<name>.limits]  current, voltage, margin (optional; the drives' physical limits,
                       controllers.experiments.limits_table)
 
@@ -115,7 +115,7 @@ CURRENT_NAMES = ("max_current", "-max_current")
 
 def _read_gpc_constraints(t: TomlTable, model: str) -> dict:
     """The entries of ``[gpc.<name>.constraints]`` as read (numbers or names, not yet per drive)."""
-    from controllers.experiments.constraints_table import read_entries, read_max_iter
+    from controllers.experiments.constraints_table import read_entries, read_max_active, read_max_iter
 
     names = BOUND_NAMES[model]
     out = {k: read_entries(t, k, None, names) for k in ("u_min", "u_max", "du_min", "du_max")}
@@ -142,6 +142,7 @@ def _read_gpc_constraints(t: TomlTable, model: str) -> dict:
             raise t.error("soft_weight", f"expected positive finite weights, got {vals.tolist()}")
     out["soft_weight"] = sw
     out["max_iter"] = read_max_iter(t)
+    out["max_active"] = read_max_active(t)
     t.done()
     return out
 
@@ -370,6 +371,7 @@ def resolve_constraints(sc: RobotScenario, name: str, model):
         nums["Cz"] = current_selector(model) if raw["z"] is not None else None
         nums["soft_weight"] = resolve(sc.file, prefix + "soft_weight", raw["soft_weight"], m, {}, RobotExperimentError)
         nums["max_iter"] = raw["max_iter"]
+        nums["max_active"] = raw["max_active"]
     notes: list = []
     stated: dict = {}
     if g.limits is not None:
