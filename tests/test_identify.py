@@ -264,3 +264,40 @@ def test_the_identified_file_passes_validate(tmp_path, exact_case):
     res = CliRunner().invoke(cli.main, ["validate", str(path)])
     assert res.exit_code == 0, res.output
     assert "FAIL" not in res.output and res.output.count(" ok") == 7
+
+
+# With the default noise over seeds 1-6 (12 s logs of the plant above), measured: 97.9 % of the 144
+# errors within three of their stated deviations, the largest 4.4 of them; the deviations' own check,
+# the spread of the six estimates against the mean stated deviation, a median ratio of 1.07 over the
+# 24 base parameters (from 0.38 to 2.2: six samples give a spread of the sample deviation of about
+# 30 %). The excess over the 0.3 % outside three deviations of a normal error is a bias: the seeds'
+# mean error reaches 2 deviations on some parameters, the filter's treatment of the closed loop's
+# noise-driven corrections (on noise-free data it is 0.8 deviation). The bounds: at least 95 % within
+# three deviations, none beyond 6, the median ratio within 0.7 to 1.5.
+NOISE_WITHIN_3 = 0.95
+NOISE_MAX_Z = 6.0
+STD_RATIO = (0.7, 1.5)
+
+
+@pytest.mark.slow
+def test_with_noise_the_errors_against_the_deviations_over_seeds(tmp_path, heavy_plant):
+    from controllers.experiments.excite import excite, write_log
+    from controllers.robot.excitation import design_excitation
+
+    path, plant = heavy_plant
+    model = modelgen.load("platform-4rrr")
+    design = design_excitation(model)
+    values, stds = [], []
+    for seed in range(1, 7):
+        log = tmp_path / f"log{seed}.csv"
+        write_log(excite("platform-4rrr", str(path), 12.0, noise="default", seed=seed, design=design), log)
+        result = identify_log("platform-4rrr", log, tmp_path / f"id{seed}.toml")
+        values.append(result.estimate.values)
+        stds.append(result.estimate.std)
+    truth = result.base.K @ parameter_values(plant)
+    V, S = np.array(values), np.array(stds)
+    z = (V - truth) / S
+    assert np.mean(np.abs(z) <= 3) >= NOISE_WITHIN_3, np.abs(z).max(axis=1)
+    assert np.max(np.abs(z)) <= NOISE_MAX_Z
+    ratio = V.std(axis=0, ddof=1) / S.mean(axis=0)
+    assert STD_RATIO[0] <= np.median(ratio) <= STD_RATIO[1], ratio
