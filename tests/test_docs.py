@@ -177,8 +177,8 @@ def test_checker_reports_dangling_references():
     # and not one the checker reads; the forms it reads are held to the headings:
     assert dangling_references("docs/conventions.md sections 2 and 77", "x.py") == [
         "x.py:1: docs/conventions.md section 77: no heading '## 77 ...' in docs/conventions.md"]
-    assert dangling_references("docs/scenarios.md sections 3-5", "x.py") == [
-        "x.py:1: docs/scenarios.md section 5: no heading '## 5 ...' in docs/scenarios.md"]
+    assert dangling_references("docs/scenarios.md sections 4-6", "x.py") == [
+        "x.py:1: docs/scenarios.md section 6: no heading '## 6 ...' in docs/scenarios.md"]
     # a docs file's own sections, by §
     assert dangling_references("# T\n## 1 One\nsee §1 and §4\n", "docs/example.md") == [
         "docs/example.md:3: §4: no heading '## 4 ...' here"]

@@ -18,7 +18,7 @@ import cli
 from controllers.experiments.scenario_file import KINDS, SCENARIO_DIR
 
 #: A shipped file of each kind.
-SHIPPED = {"lti": "siso-offset", "robot": "robot-s-curve", "mapc": "mapc-tracking"}
+SHIPPED = {"lti": "siso-offset", "robot": "robot-s-curve", "mapc": "mapc-tracking", "identify": "robot-identify"}
 
 
 def _copy(tmp_path, kind, name=None):
@@ -47,7 +47,7 @@ def test_every_shipped_scenario_declares_its_kind():
 
     for path in sorted(SCENARIO_DIR.glob("*.toml")):
         first = next(ln for ln in path.read_text(encoding="utf-8").splitlines() if ln.strip() and not ln.startswith("#"))
-        assert re.fullmatch(r'kind = "(lti|robot|mapc)"', first), (path.name, first)
+        assert re.fullmatch(r'kind = "(lti|robot|mapc|identify)"', first), (path.name, first)
         assert tomllib.loads(path.read_text(encoding="utf-8"))["kind"] in KINDS
 
 
@@ -62,7 +62,7 @@ def test_missing_kind_is_refused(tmp_path, kind):
 def test_unknown_kind_is_refused(tmp_path, kind):
     path = _copy(tmp_path, kind)
     path.write_text(path.read_text(encoding="utf-8").replace(f'kind = "{kind}"', 'kind = "nmpc"', 1))
-    _refused(["simulate", str(path)], str(path), "kind: expected one of lti, robot, mapc, got a string ('nmpc')")
+    _refused(["simulate", str(path)], str(path), "kind: expected one of lti, robot, mapc, identify, got a string ('nmpc')")
 
 
 @pytest.mark.parametrize("kind,other", [("lti", "robot"), ("robot", "mapc"), ("mapc", "lti")])

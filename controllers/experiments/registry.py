@@ -94,6 +94,19 @@ def _mapc_run(spec, out, backend, echo, progress, **options):
     return mapc.reproduce(spec, out, echo=echo, progress=progress)
 
 
+def _identify_parse(data, file):
+    from controllers.experiments.identify_scenario import parse_identify_scenario
+
+    return parse_identify_scenario(data, file)
+
+
+def _identify_run(spec, out, backend, echo, progress, **options):
+    from controllers.experiments import identify_scenario
+
+    _no_options("identify", options)
+    return identify_scenario.reproduce(spec, out, backend=backend, echo=echo, progress=progress)
+
+
 def _lti_export(spec, controller, build_dir):
     from controllers.experiments.export_cases import lti_case
 
@@ -121,6 +134,8 @@ REGISTRY: dict[str, Kind] = {
         Kind("robot", "a robot on an S-curve under PID and GPC (paper 001)", _robot_parse, _robot_run,
              ("c", "python"), _robot_export),
         Kind("mapc", "SISO adaptive predictive control (paper 002)", _mapc_parse, _mapc_run, ("python",)),
+        Kind("identify", "a robot scenario's plant excited and identified, then its GPC on the identified model",
+             _identify_parse, _identify_run, ("c", "python")),
     )
 }
 assert tuple(REGISTRY) == KINDS

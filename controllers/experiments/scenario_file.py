@@ -2,7 +2,7 @@
 
 Every scenario file begins with its kind, a top-level key before any table::
 
-    kind = "lti"      # or "robot", or "mapc"
+    kind = "lti"      # or "robot", "mapc", "identify"
 
 ``lti``: an LTI plant under GPC with a Kalman observer and disturbance cases (paper 000,
 :mod:`controllers.experiments.lti_scenario`); ``robot``: a robot following a trajectory under
@@ -51,7 +51,7 @@ SOLVERS = LOOP_SOLVERS
 DEFAULT_SOLVER = "condensed"
 
 #: The scenario kinds, in the order the documentation lists them.
-KINDS = ("lti", "robot", "mapc")
+KINDS = ("lti", "robot", "mapc", "identify")
 
 #: The scenario files shipped with the project (``scenarios/`` at the project's top).
 SCENARIO_DIR = Path(__file__).resolve().parents[2] / "scenarios"
