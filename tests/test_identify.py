@@ -113,7 +113,7 @@ def test_the_identified_file_reads_back_with_the_identified_base_parameters(exac
     theta, notes = consistent_parameters(model.description, bp, est.values)
     unwritable = notes["unwritable"]
     assert [bp.base[r].name for r in unwritable] == ["my_1d", "my_2d", "my_3d", "my_4d"]
-    assert notes["clipped"] == [] and notes["kept"] == []
+    assert notes["clipped"] == [] and notes["constrained"] == []
     ident = with_parameters(model.description, theta, name="platform-4rrr-identified")
     text = robot_file_text(ident, ["a comment"], per_arm_drives=True)
     back = parse_description(text)
@@ -131,28 +131,46 @@ def test_the_identified_file_reads_back_with_the_identified_base_parameters(exac
         assert arm.drive.joint_viscous_friction == pytest.approx(b, rel=1e-8)
 
 
-def test_consistency_by_the_active_set_and_its_refusal(exact_case):
+def test_consistency_by_the_constrained_solve_and_its_refusal(exact_case):
+    from controllers.robot.physical_parameters import FLOOR
+
     model, bp, _, est = exact_case
     names = [b.name for b in bp.base]
     values = est.values.copy()
     values[names.index("fv_2")] = -0.01                 # zero friction within the noise: written as 0
-    values[names.index("Io_2dR")] -= 0.004              # more than arm 2's distal link can give alone
+    free, _ = consistent_parameters(model.description, bp, est.values)
+    values[names.index("Io_2dR")] -= 0.004              # more than the closest solution gives consistently
     theta, notes = consistent_parameters(model.description, bp, values)
-    assert [names[r] for r in notes["clipped"]] == ["fv_2"] and notes["kept"] == ["2d", "2p"]
+    assert [names[r] for r in notes["clipped"]] == ["fv_2"] and notes["constrained"]
     desc = with_parameters(model.description, theta)    # consistent: it does not raise
     assert desc.arms[1].drive.joint_viscous_friction == 0.0
-    file_link, link = model.description.arms[1].distal, desc.arms[1].distal   # its com and inertia kept
-    assert link.com == pytest.approx(file_link.com, rel=1e-9) and link.inertia == pytest.approx(file_link.inertia, rel=1e-6)
+    # every body at or above its floor, to the penalty's last weight: measured 4.6e-6 below it at most
+    for arm, ref in zip(desc.arms, model.description.arms):
+        for link, r in ((arm.proximal, ref.proximal), (arm.distal, ref.distal)):
+            assert link.mass >= FLOOR * r.mass * (1 - 1e-4) and link.inertia >= FLOOR * r.inertia * (1 - 1e-4)
     keep = [r for r in range(bp.rank) if r not in notes["unwritable"] + notes["clipped"]]
-    assert np.allclose((bp.K @ parameter_values(desc))[keep], values[keep], rtol=1e-9, atol=1e-15)
-    # a base parameter no consistent body set can give is refused, naming it
-    values[names.index("Io_2dR")] -= 0.006
-    with pytest.raises(ConsistencyError, match=r"no physically consistent solution .*Io_2dR"):
+    assert np.allclose((bp.K @ parameter_values(desc))[keep], values[keep], rtol=1e-8, atol=1e-14)
+    # the constraint can fail: the closest solution without it is inconsistent
+    D = np.abs(parameter_values(model.description))
+    from controllers.robot.physical_parameters import _bodies, _inconsistent
+
+    K = bp.K[keep]
+    plain = free + np.linalg.pinv(K * np.where(D > 0, D, 1.0)) @ (values[keep] - K @ free) * np.where(D > 0, D, 1.0)
+    assert _inconsistent(parameters_of(model), plain, _bodies(parameters_of(model)))
+    # a base parameter no consistent solution can give is refused, naming the bodies
+    values[names.index("Io_2dR")] -= 1.0
+    with pytest.raises(ConsistencyError, match=r"no physically consistent solution .*bodies \S+"):
         consistent_parameters(model.description, bp, values)
     # and with_parameters names the parameter of an inconsistent theta
     theta[parameter_names_index(model, "Jm_3")] = -1e-4
     with pytest.raises(ConsistencyError, match=r"Jm_3 = -0\.0001 kg m\^2 \(must not be negative\)"):
         with_parameters(model.description, theta)
+
+
+def parameters_of(model):
+    from modelgen.regressor import parameters
+
+    return parameters(model.description)
 
 
 def parameter_names_index(model, name):
@@ -301,3 +319,36 @@ def test_with_noise_the_errors_against_the_deviations_over_seeds(tmp_path, heavy
     assert np.max(np.abs(z)) <= NOISE_MAX_Z
     ratio = V.std(axis=0, ddof=1) / S.mean(axis=0)
     assert STD_RATIO[0] <= np.median(ratio) <= STD_RATIO[1], ratio
+
+
+def test_the_command_identifies_a_log_and_writes_a_robot_file_that_loads(tmp_path):
+    """A log of exact fivebar data (the DAE's inverse dynamics on the analytic trajectory) through the filter."""
+    from controllers.robot.excitation import design_excitation
+
+    model = modelgen.load("fivebar")
+    plant = _plant(model.description)
+    traj = design_excitation(model, candidates=10, refine=20).trajectory
+    t = np.arange(4000) * 1e-3
+    x, xd, xdd = traj.evaluate(t)
+    ref = ReferenceRobot(plant)
+    drives = [j.drive for j in model.description.driven_joints]
+    per_amp = np.array([d.gear_ratio * d.efficiency * d.torque_constant for d in drives])
+    current = np.array([np.linalg.pinv(np.asarray(model.input_map(x[k]))) @ inverse_dynamics_force(ref, x[k], xd[k],
+                        xdd[k])[0] for k in range(t.size)]) / per_amp
+    log = _write_log(tmp_path / "log.csv", t, x, current, ("t", "x", "y", "i1", "i2"))
+    out = tmp_path / "fivebar-identified.toml"
+    res = CliRunner().invoke(cli.main, ["identify", "fivebar", "--data", str(log), "--out", str(out)])
+    assert res.exit_code == 0, res.output
+    assert res.stdout.splitlines()[0].startswith("identified 11 base parameters of fivebar")
+    back = load_description(out)
+    side = json.loads(out.with_suffix(".json").read_text())
+    assert back.name == "fivebar-identified" and len(side["base"]) == 11
+    bp = base_parameters(model)
+    truth = bp.K @ parameter_values(plant)
+    got = np.array([b["value"] for b in side["base"]])
+    # through the filter on exact data of the excitation: relative to the larger of the value and 5 % of
+    # the largest, measured 7.1e-3 at most (mx_2dR; the Gaussian's distortion of the nonlinear terms), the
+    # tolerance four times that
+    scale = np.maximum(np.abs(truth), np.max(np.abs(truth)) * 0.05)
+    assert np.max(np.abs(got - truth) / scale) <= 3e-2, np.abs(got - truth) / scale
+    assert modelgen.model.build(back).n_drives == 2

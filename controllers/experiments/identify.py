@@ -53,8 +53,8 @@ class IdentifyResult:
         for b, v, s, w in zip(self.base.base, est.values, est.std, self.written_base):
             out.append(f"  {b.name:<16} {v:>13.6g} {s:>10.2g} {w:>13.6g}  {b.unit}")
         for key, text in (("clipped_to_zero", "friction identified negative, written as 0"),
-                          ("kept_at_file_values", "bodies kept at the robot file's centre of mass and inertia "
-                                                  "(their solution was inconsistent)")):
+                          ("consistency_active", "bodies held at their consistency floor (1 % of the file's mass "
+                                                 "or inertia about the centre of mass)")):
             if self.summary[key]:
                 out.append(f"  {text}: {', '.join(self.summary[key])}")
         if self.unwritable:
@@ -138,7 +138,7 @@ def identify_log(robot: str, data: str | Path, out: str | Path | None = None, wr
                         for b, v, s, w in zip(base.base, est.values, est.std, written)],
                "unwritable": [base.base[r].name for r in unwritable],
                "clipped_to_zero": [base.base[r].name for r in notes["clipped"]],
-               "kept_at_file_values": list(notes["kept"]),
+               "consistency_active": list(notes["constrained"]),
                "theta": dict(zip(parameter_names(desc), map(float, theta)))}
     robot_file = json_file = None
     if write:

@@ -143,7 +143,7 @@ def reproduce(spec: IdentifyScenario, out=None, backend: str = "c", echo=print, 
                               "condition_number": run.design.condition},
                "identification": {"samples": est.samples, "relative_residual": est.relative_residual,
                                   "condition_number": est.condition,
-                                  "kept_at_file_values": ident.summary["kept_at_file_values"],
+                                  "consistency_active": ident.summary["consistency_active"],
                                   "clipped_to_zero": ident.summary["clipped_to_zero"]},
                "base_parameters": [{"name": n, "plant": float(t), "identified": float(v), "std": float(s),
                                     "error": float(v - t), "error_over_std": float((v - t) / s)}

@@ -13,16 +13,15 @@ subject to
 It is the least-norm solution ``theta = theta_0 + D (C D)^+ (d - C theta_0)``; parameters without
 effect (a proximal link's mass on its fixed joint) keep the file's values.
 
-Physical consistency (a body's mass positive, its inertia about the centre of mass
-``Io - (mx^2 + my^2) / m`` and a rotor's inertia not negative, a friction coefficient not negative) is
-reached by a **constrained solve on an active set of bodies**: a friction coefficient identified
-negative (zero friction within the noise) is written as 0; a body whose solution is inconsistent
-keeps the robot file's centre of mass and inertia about it (two or three linear constraints on its
-``m, mx, my, Io``, its mass left free; its mass too if that is not enough; a rotor keeps its inertia),
-and the solve is repeated with the other parameters taking up the base parameters, until every body
-is consistent. When the base parameters can
-no longer be met, :class:`ConsistencyError` says which; :func:`with_parameters` checks the result
-again, naming every parameter that breaks consistency with its value. The friction is written at the joint
+Physical consistency is **imposed by a constrained solve**: a friction coefficient identified
+negative (zero friction within the noise) is written as 0; when the closest solution has a body that
+is not consistent, the solve minimises the same distance subject to ``m >= FLOOR m_0`` and
+``Io - (mx^2 + my^2) / m >= FLOOR I_c0`` for every body (``m_0``, ``I_c0`` the file's mass and inertia
+about the centre of mass; a rotor's inertia ``>= 0``) by Gauss-Newton on a quadratic penalty of the
+violated conditions in the null space of the equality constraints, the penalty raised to ``1e12``.
+When no consistent solution meets the base parameters, :class:`ConsistencyError` names the bodies
+that stay inconsistent; :func:`with_parameters` checks the result again, naming every parameter that
+breaks consistency with its value. The friction is written at the joint
 (``joint_viscous_friction = fv_k``, ``joint_coulomb_friction = fc_k``, the motor's set to zero: only the sum
 reaches the dynamics), the rotor inertia as ``Jm_k / ratio^2``.
 """
@@ -86,27 +85,71 @@ def _inconsistent(table, theta, bodies) -> list[str]:
     return bad
 
 
-def _row(p: int, entries: dict) -> np.ndarray:
-    out = np.zeros(p)
-    for j, c in entries.items():
-        out[j] += c
+#: A consistent body keeps at least this fraction of the robot file's mass and of its inertia about the
+#: centre of mass; a rotor's inertia is not negative.
+FLOOR = 1e-2
+#: Penalty weights of the constrained solve, increasing (relative to the unit-scaled distance).
+PENALTIES = tuple(10.0 ** k for k in range(2, 13, 2))
+
+
+def _margins(table, theta, bodies, theta0):
+    """Per consistency condition: ``(g(theta) - floor, gradient of g, body)`` (module docstring)."""
+    v = {q.name: j for j, q in enumerate(table)}
+    out = []
+    for tag, idx in bodies.items():
+        if tag.startswith("rotor"):
+            j = idx[0]
+            grad = np.zeros(len(table))
+            grad[j] = 1.0
+            out.append((theta[j], grad, tag))
+            continue
+        jm = v[f"m_{tag}"]
+        grad = np.zeros(len(table))
+        grad[jm] = 1.0
+        out.append((theta[jm] - FLOOR * theta0[jm], grad, tag))
+        if f"Io_{tag}" not in v or not theta[jm] > 0:      # the inertia's condition once the mass is positive
+            continue
+        jx, jy, jo = v[f"mx_{tag}"], v[f"my_{tag}"], v[f"Io_{tag}"]
+        m, mx, my, Io = theta[jm], theta[jx], theta[jy], theta[jo]
+        m0 = theta0[jm]
+        ic0 = theta0[jo] - (theta0[jx] ** 2 + theta0[jy] ** 2) / m0
+        mm = m
+        grad = np.zeros(len(table))
+        grad[[jm, jx, jy, jo]] = [(mx * mx + my * my) / mm**2, -2 * mx / mm, -2 * my / mm, 1.0]
+        out.append((Io - (mx * mx + my * my) / mm - FLOOR * max(ic0, 0.0), grad, tag))
     return out
 
 
-def _keep_rows(table, theta0, bodies, tag, count: int) -> list:
-    """Constraints ``(row, value)`` that keep body ``tag`` at the file's centre of mass and inertia about
-    it, its mass free (``count`` 1), or its mass too (``count`` 2); a rotor keeps its inertia."""
-    p = len(table)
-    idx = {table[j].name.partition("_")[0]: j for j in bodies[tag]}
-    if tag.startswith("rotor"):
-        return [(_row(p, {idx["Jm"]: 1.0}), theta0[idx["Jm"]])]
-    m0 = theta0[idx["m"]]
-    if count > 1 or "mx" not in idx:
-        return [(_row(p, {j: 1.0}), theta0[j]) for j in idx.values()]
-    cx, cy = theta0[idx["mx"]] / m0, theta0[idx["my"]] / m0
-    ic = theta0[idx["Io"]] - m0 * (cx * cx + cy * cy)
-    return [(_row(p, {idx["mx"]: 1.0, idx["m"]: -cx}), 0.0), (_row(p, {idx["my"]: 1.0, idx["m"]: -cy}), 0.0),
-            (_row(p, {idx["Io"]: 1.0, idx["m"]: -(cx * cx + cy * cy)}), ic)]
+def _constrained(C, d, theta0, D, table, bodies):
+    """The closest ``theta`` (scaled norm) with ``C theta = d`` and every consistency margin >= 0:
+    Gauss-Newton on a quadratic penalty of the violated margins, in the null space of ``C``, with the
+    penalty weight raised through :data:`PENALTIES`. Returns ``theta`` and the bodies whose condition is
+    active (held at its floor) at the end."""
+    CD = C * D
+    u_p = np.linalg.pinv(CD) @ (d - C @ theta0)
+    _, sv, Vt = np.linalg.svd(CD)
+    rank = int(np.sum(sv > 1e-12 * sv[0]))
+    N = Vt[rank:].T                                     # orthonormal null space of C D
+    z = np.zeros(N.shape[1])
+    for rho in PENALTIES:
+        for _ in range(30):
+            theta = theta0 + D * (u_p + N @ z)
+            viol = [(g, grad) for g, grad, _ in _margins(table, theta, bodies, theta0) if g < 0]
+            if not viol:
+                break
+            J = np.array([(grad * D) @ N for _, grad in viol])
+            r = -np.array([g for g, _ in viol])
+            if not (np.all(np.isfinite(J)) and np.all(np.isfinite(r))):
+                break                                   # a body driven to no mass: no consistent step
+            dz = np.linalg.lstsq(np.eye(N.shape[1]) + rho * J.T @ J, -(N.T @ u_p + z) + rho * J.T @ r,
+                                 rcond=None)[0]
+            z = z + dz
+            if np.linalg.norm(dz) <= 1e-14 * max(1.0, np.linalg.norm(z)):
+                break
+    theta = theta0 + D * (u_p + N @ z)
+    margins = _margins(table, theta, bodies, theta0)
+    active = sorted({tag for g, _, tag in margins if g < 1e-9 * max(abs(g), 1.0) + 1e-12})
+    return theta, active, margins
 
 
 def consistent_parameters(desc, base, theta_b) -> tuple[np.ndarray, dict]:
@@ -118,16 +161,15 @@ def consistent_parameters(desc, base, theta_b) -> tuple[np.ndarray, dict]:
     theta : numpy.ndarray
     notes : dict
         ``unwritable``: base parameters (indices into ``base.base``) of link ``my`` alone, left out;
-        ``clipped``: friction coefficients identified negative, written as 0; ``kept``: the bodies kept
-        at the robot file's centre of mass and inertia about it.
+        ``clipped``: friction coefficients identified negative, written as 0; ``constrained``: the bodies
+        whose consistency condition holds the solution at its floor.
 
     Raises
     ------
     ConsistencyError
-        With the inconsistent bodies kept so, the base parameters cannot be met.
+        No consistent solution meets the base parameters (the bodies still inconsistent named).
     """
     table = parameters(desc)
-    p = len(table)
     names = [q.name for q in table]
     theta0 = np.array([q.value for q in table], dtype=float)
     theta_b = np.asarray(theta_b, dtype=float)
@@ -135,38 +177,28 @@ def consistent_parameters(desc, base, theta_b) -> tuple[np.ndarray, dict]:
     my = _link_my(table)
     K = np.asarray(base.K, dtype=float)
     unwritable = [r for r in range(K.shape[0]) if set(np.nonzero(K[r])[0]) <= set(my)]
-    fixed = [(_row(p, {j: 1.0}), 0.0) for j in my]
+    pinned = list(my)
     clipped = []
     for r in range(K.shape[0]):
         single = np.nonzero(K[r])[0]
         if single.size == 1 and names[single[0]].startswith(("fv_", "fc_")) and theta_b[r] < 0:
             clipped.append(r)
-            fixed.append((_row(p, {int(single[0]): 1.0}), 0.0))
-    bodies = _bodies(table)
-    kept: dict = {}
+            pinned.append(int(single[0]))
     rows = [r for r in range(K.shape[0]) if r not in unwritable and r not in clipped]
-    for _ in range(2 * len(bodies) + 1):
-        extra = fixed + [c for tag, n in kept.items() for c in _keep_rows(table, theta0, bodies, tag, n)]
-        C = np.vstack([K[rows]] + [a for a, _ in extra])
-        d = np.concatenate([theta_b[rows], [v for _, v in extra]])
-        theta = theta0 + D * (np.linalg.pinv(C * D) @ (d - C @ theta0))
-        for a, v in extra:                  # a pinned parameter exactly, not its rounding
-            if np.count_nonzero(a) == 1:
-                theta[int(np.nonzero(a)[0][0])] = v
-        miss = np.abs(K[rows] @ theta - theta_b[rows])
-        if np.any(miss > 1e-9 * np.maximum(np.abs(K[rows]) @ np.abs(theta), 1e-300)):
-            worst = [base.base[rows[j]].name for j in np.argsort(-miss)[:3] if miss[j] > 0]
-            raise ConsistencyError(f"the identified base parameters have no physically consistent solution near "
-                                   f"the robot file's parameters: with {', '.join(kept)} kept at the file's centre "
-                                   f"of mass and inertia (their solution was inconsistent) {', '.join(worst)} "
-                                   f"cannot be met")
-        bad = _inconsistent(table, theta, bodies)
-        if not bad:
-            return theta, {"unwritable": unwritable, "clipped": clipped, "kept": list(kept)}
-        for tag in bad:                     # first its centre of mass and inertia, then its mass too
-            kept[tag] = kept.get(tag, 0) + 1
-    raise ConsistencyError("the identified base parameters have no physically consistent solution near the robot "
-                           f"file's parameters (bodies {', '.join(kept)} inconsistent)")
+    E = np.zeros((len(pinned), len(table)))
+    E[np.arange(len(pinned)), pinned] = 1.0
+    C = np.vstack([K[rows], E])
+    d = np.concatenate([theta_b[rows], np.zeros(len(pinned))])
+    theta, active, margins = _constrained(C, d, theta0, D, table, _bodies(table))
+    theta[pinned] = 0.0                                 # exactly, not their rounding
+    miss = np.abs(K[rows] @ theta - theta_b[rows])
+    bad = _inconsistent(table, theta, _bodies(table))
+    if bad or np.any(miss > 1e-8 * np.maximum(np.abs(K[rows]) @ np.abs(theta), 1e-300)):
+        worst = [base.base[rows[j]].name for j in np.argsort(-miss)[:3]]
+        raise ConsistencyError("the identified base parameters have no physically consistent solution near the "
+                               f"robot file's parameters: bodies {', '.join(bad) or 'none'} stay inconsistent "
+                               f"while {', '.join(worst)} are met")
+    return theta, {"unwritable": unwritable, "clipped": clipped, "constrained": active}
 
 
 def with_parameters(desc, theta, name: str | None = None, summary: str | None = None):
