@@ -12,7 +12,7 @@ import pytest
 from controllers.experiments.limits_report import ROUNDING_EPS
 from controllers.experiments.robot import run_experiment
 import modelgen
-from controllers.experiments.robot_scenario import drive_limits, parse_robot_scenario
+from controllers.experiments.robot_scenario import drive_limits, parse_robot_scenario, prepare
 from controllers.experiments.scenario_file import SCENARIO_DIR
 
 FILE = SCENARIO_DIR / "robot-s-curve-limits.toml"
@@ -231,3 +231,41 @@ def test_the_readme_states_the_limits_runs_figures(name):
     text = _readme_limits()
     for phrase in _readme_figures(name, res):
         assert phrase in text, phrase
+
+
+#: Parts each sample interval is re-integrated in to see the current between the samples.
+WITHIN_SAMPLE_PARTS = 20
+
+
+@pytest.mark.slow
+def test_the_margin_covers_the_current_within_a_sample(data):
+    """What the samples do not see: each sample interval of the shipped constrained run re-integrated
+    in WITHIN_SAMPLE_PARTS parts from the plant's state at its start under the voltage applied. The
+    current's largest excess between the samples over its larger end value, plus the summary's
+    departure from u_r / R_a, stays within the file's margin; docs/scenarios.md states the excess."""
+    import re
+    from pathlib import Path
+
+    from controllers.experiments.robot_report import drive_arrays
+
+    name = "gpc-global-constrained"
+    sc = parse_robot_scenario(data, FILE)
+    res = run_experiment(sc, None, backend="c", figures=False, controllers=(name,))
+    plant = prepare(sc).plant
+    i, run = plant.dof, res.runs[name]
+    kt = drive_arrays(plant)["kt"]
+    X, U, h = run.X, run.U, sc.Ts / WITHIN_SAMPLE_PARTS
+    excess = 0.0
+    for k in range(X.shape[0] - 1):
+        ends = max(np.max(np.abs(X[k, 2 * i:] / kt)), np.max(np.abs(X[k + 1, 2 * i:] / kt)))
+        x = X[k]
+        for _ in range(WITHIN_SAMPLE_PARTS - 1):        # the last part ends at the next sample
+            x = np.array(plant.plant_step_drives(x, U[k], h)).ravel()
+            excess = max(excess, float(np.max(np.abs(x[2 * i:] / kt))) - ends)
+    e = res.summary["limits"]["controllers"][name]
+    limit = min(drive_limits(plant)["max_current"])
+    margin = data["gpc"]["global-constrained"]["limits"]["margin"]
+    assert excess / limit + e["current_departure_share"] <= margin, (excess, e["current_departure_share"])
+    page = (Path(__file__).resolve().parent.parent / "docs/scenarios.md").read_text().replace("\n", " ")
+    stated = re.search(r"between the samples by at most ([0-9.]+) mA", page)
+    assert stated and float(stated.group(1)) == float(f"{1e3 * excess:.2g}"), (stated, excess)
