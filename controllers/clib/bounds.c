@@ -563,16 +563,9 @@ static int rows_solve(const void *ctx, gpcgen_real *x)
     const step_rows *sr = (const step_rows *)ctx;
     const gpcgen_bounds *b = sr->b;
     const int n = b->n;
-    int k, i;
-    for (k = n - 1; k >= 0; --k) {
-        const gpcgen_real *Rk = sr->M + sr->off[k];
-        if (Rk[k] == GG_R(0.0)) {
-            return 1;
-        }
-        x[k] /= Rk[k];
-        for (i = 0; i < k; ++i) {
-            x[i] -= Rk[i] * x[k];
-        }
+    int k;
+    if (gpcgen_la_solve_upper(n, sr->M, sr->off, x)) {
+        return 1;
     }
     for (k = n; k < b->nv; ++k) {
         x[k] /= b->rho[k - n];

@@ -404,16 +404,16 @@ static int enter(gpcgen_qp *q, const gpcgen_real *lo, const gpcgen_real *hi, int
 {
     const int n = q->nv, m = q->m;
     const gpcgen_real bp = bound(q, lo, hi, p, side);
+    const gpcgen_real nn = gpcgen_la_nrm2(n, nv); /* p's normal is fixed over the call */
     gpcgen_real lam_p = 0.0;
     int fresh = 1, i, j;
     for (;;) {
         const int nq = q->q;
-        gpcgen_real t1 = GG_INF, t2 = GG_INF, n2, nn, d2sq = 0.0;
+        gpcgen_real t1 = GG_INF, t2 = GG_INF, n2, d2sq = 0.0;
         int dependent, kb = -1;
         project(q, nv, q->d);
         solve_T(q, q->d, q->r);
         n2 = gpcgen_la_nrm2(n - nq, q->d + nq);
-        nn = gpcgen_la_nrm2(n, nv);
         dependent = n2 <= QP_DEPENDENT_RTOL * nn;
         if (dependent && fresh && met(q, lo, hi, p, side)) {
             q->in_set[p] = QP_MET; /* satisfied to rounding given the working set: not added */
