@@ -163,7 +163,7 @@ def resolve_limits(file: str, prefix: str, limits: dict, kind: str, model, Ts: f
             notes.append(f"current: hard bounds on the joint torques at ratio eta k_t I_max (1 - {pct}) = "
                          f"{per_drive(t_max)} Nm (ideal drives: the torque is the current's)")
         else:
-            tau_e = np.array([j.drive.inductance / j.drive.resistance for j in model.description.driven_joints])
+            tau_e = d["L"] / d["R"]
             left = np.exp(-Ts / tau_e)
             if np.all(left <= SETTLED):
                 u_max = d["R"] * imax

@@ -88,13 +88,14 @@ def antagonistic_torque(RtT, tau) -> np.ndarray:
 
 
 def drive_arrays(robot) -> dict:
-    """Per driven arm: ``N`` = ratio eta, ``kt``, ``ke_ratio`` = k_e ratio, ``R``, and the limits (NaN if none)."""
+    """Per driven arm: ``N`` = ratio eta, ``kt``, ``ke_ratio`` = k_e ratio, ``R``, ``L``, and the limits (NaN if none)."""
     drives = [j.drive for j in robot.description.driven_joints]
     return {
         "N": np.array([d.gear_ratio * d.efficiency for d in drives]),
         "kt": np.array([d.torque_constant for d in drives]),
         "ke_ratio": np.array([d.speed_constant * d.gear_ratio for d in drives]),
         "R": np.array([d.resistance for d in drives]),
+        "L": np.array([d.inductance for d in drives]),
         "vmax": np.array([np.nan if d.max_voltage is None else d.max_voltage for d in drives]),
         "imax": np.array([np.nan if d.max_current is None else d.max_current for d in drives]),
     }
