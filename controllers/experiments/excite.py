@@ -80,7 +80,6 @@ class ExciteRun:
     design: object
     settings: dict
     plant: object
-    model: object
 
 
 def excite(robot: str, plant: str, duration: float, noise: str = "default", seed: int | None = None,
@@ -159,7 +158,7 @@ def excite(robot: str, plant: str, duration: float, noise: str = "default", seed
                 "columns": log_columns(model)}
     return ExciteRun(t=np.asarray(run.t, dtype=float), pose=np.asarray(run.Y, dtype=float), joints=joints,
                      voltage=np.asarray(run.U, dtype=float), current=current, X=X, design=design,
-                     settings=settings, plant=pm, model=model)
+                     settings=settings, plant=pm)
 
 
 def log_columns(model) -> dict:

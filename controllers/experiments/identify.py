@@ -117,7 +117,8 @@ def identify_log(robot: str, data: str | Path, out: str | Path | None = None, wr
     log = read_log(data, model)
     if progress is not None and len(log["t"]) >= PROGRESS_SAMPLES:
         progress(f"identify: filtering {len(log['t'])} samples and fitting {base.rank} base parameters ...")
-    est = identify(model, filtered_data(log, model, base, source=str(data)), base)
+    filtered = filtered_data(log, model, base, source=str(data))
+    est = identify(model, filtered, base)
     theta, notes = consistent_parameters(desc, base, est.values)
     unwritable = notes["unwritable"]
     ident = with_parameters(desc, theta, name=f"{desc.name}-identified",
@@ -131,7 +132,7 @@ def identify_log(robot: str, data: str | Path, out: str | Path | None = None, wr
                "filter": {"kind": "gaussian derivatives", "sigma_s": DEFAULT_SIGMA, "truncation_sigmas": TRUNCATION,
                           "reversal_exclusion": "samples within 2 h of a driven joint's speed reversal left out"},
                "weighting": "per degree of freedom, 1 / residual std of the ordinary fit",
-               "covariance": f"Newey-West, lag {2 * int(np.ceil(TRUNCATION * DEFAULT_SIGMA / float(np.median(np.diff(log['t'])))))} samples",
+               "covariance": f"Newey-West, lag {filtered.lag} samples",
                **est.as_dict(),
                "base": [{"name": b.name, "expression": b.expression(), "unit": b.unit, "value": float(v),
                          "std": float(s), "written": float(w)}
