@@ -79,7 +79,7 @@ def test_every_step_makes_the_same_sweeps(lti, sweeps):
     assert init > sweeps  # the iteration from S = 0 runs at create
     # the sweeps stop early once an update meets kalman_tol, a test on the gains of two updates of
     # the same call: from the converged S_init of an LTI model that is the second of them, at
-    # create and at every step alike (one sweep: the one allowed)
+    # create and at every step alike: two updates where two or more are allowed, one where one is
     expected = min(sweeps, 2)
     assert loop.stats()["kalman_iterations"] == expected and loop.stats()["steps"] == 0
     for *_, stats in _run(loop, 10):

@@ -666,3 +666,5 @@ def test_a_terminal_voltage_limit_reaches_the_export(tmp_path, horizon):
     assert np.max(v) <= 12.0 * (1 + 16 * np.finfo(float).eps)
     if not horizon:
         assert np.max(v) > 12.0 * (1 - 1e-9)
+    else:       # the rows bind too (the unlimited GPC applies 16.7 V): measured 0.38 % below, within 1 %
+        assert np.max(v) > 12.0 * (1 - 0.01)

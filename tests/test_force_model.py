@@ -96,4 +96,6 @@ def test_a_short_force_run_agrees_on_both_backends():
     a, b = (runs[k].runs["gpc-global-constrained"].metrics for k in ("python", "c"))
     for k in ("rms_error_m", "peak_error_m", "peak_current_A", "peak_voltage_V"):
         assert a[k] == pytest.approx(b[k], rel=1e-6)
-    assert a["peak_current_A"] <= 1.16
+    from controllers.experiments.robot_scenario import drive_limits, prepare
+
+    assert a["peak_current_A"] <= min(drive_limits(prepare(sc).plant)["max_current"])   # the rating
