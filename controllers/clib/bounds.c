@@ -384,6 +384,14 @@ static void soft_markov(gpcgen_bounds *b, const gpcgen_real *Cz, const gpcgen_re
             rows->Hs[(size_t)i * blk + q] = v;
         }
     }
+    if (b->has_dz) { /* Dz once per preparation, where soft_entry reads it: every Hs_i, and Hz_0 */
+        for (q = 0; q < blk; ++q) {
+            for (i = 0; i < N; ++i) {
+                rows->Hs[(size_t)i * blk + q] += b->Dz[q];
+            }
+            rows->Hz[q] += b->Dz[q];
+        }
+    }
 }
 
 void gpcgen_bounds_rows_prepare(gpcgen_bounds *b, const gpcgen_real *A, const gpcgen_real *B,
@@ -408,16 +416,12 @@ typedef struct {
 /* Entry (o, l) of the soft rows' block (i, j): z at step i + 1 against move j, H_{i-j} (absolute,
  * j < Nu - 1), else the step response up to i - j; Dz on the blocks that make u(k+i), the input
  * over the sample into step i + 1 (absolute: block min(i, Nu - 1); incremental: blocks
- * 0..min(i, Nu - 1), the constant Dz u(k-1) goes to the sides). j <= i. */
+ * 0..min(i, Nu - 1), the constant Dz u(k-1) goes to the sides). j <= i. Those blocks read
+ * exactly Hs_{i-j} or, absolute with j = i < Nu - 1, Hz_0, where soft_markov added Dz. */
 static gpcgen_real soft_entry(const gpcgen_bounds *b, const gpcgen_bounds_rows *rows, int i, int j, int o, int l)
 {
-    const int nz = b->nz, Nu = b->Nu, inc = b->incremental;
-    const size_t at = (size_t)(i - j) * nz * b->nu + o + (size_t)l * nz;
-    gpcgen_real v = inc || j == Nu - 1 ? rows->Hs[at] : rows->Hz[at];
-    if (b->has_dz && (inc || j == (i < Nu - 1 ? i : Nu - 1))) {
-        v += b->Dz[o + (size_t)l * nz];
-    }
-    return v;
+    const size_t at = (size_t)(i - j) * b->nz * b->nu + o + (size_t)l * b->nz;
+    return b->incremental || j == b->Nu - 1 ? rows->Hs[at] : rows->Hz[at];
 }
 
 /* The soft row r (2 n <= r < mq - ns): its step i (from 0), output o and slack column sc (the
