@@ -64,8 +64,16 @@ def test_the_command_writes_the_log_and_its_json(tmp_path):
     import modelgen
 
     assert header == list(log_columns(modelgen.load("fivebar"))) == list(side["columns"])
-    assert header == ["t", "x", "y", "th1p", "th2p", "v1", "v2", "i1", "i2"]
+    assert header == ["t", "x", "y", "x_ref", "y_ref", "th1p", "th2p", "v1", "v2", "i1", "i2"]
     assert len(out.read_text().splitlines()) == 201
+    from controllers.robot.excitation import FourierTrajectory
+
+    table = np.loadtxt(out, delimiter=",", skiprows=1)
+    ex = side["excitation"]
+    traj = FourierTrajectory(center=np.array(ex["center"]), a=np.array(ex["a"]), b=np.array(ex["b"]),
+                             period=ex["period"])
+    # the commanded pose is the excitation written in the JSON, to the CSV's round trip of a float
+    assert np.allclose(table[:, 3:5], traj.pose(table[:, 0]), rtol=0, atol=1e-15)
     assert side["excitation"]["condition_number"] > 1 and side["noise"] == "none"
 
 

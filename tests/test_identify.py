@@ -206,11 +206,20 @@ def test_bad_logs_are_refused_in_one_line(tmp_path):
     short = _write_log(tmp_path / "short.csv", t[:100], pose[:100], current[:100])
     assert "100 samples; identification needs at least 145" in _refusal(tmp_path, short)
     still = _write_log(tmp_path / "still.csv", t, np.tile(pose[:1], (n, 1)), current)
-    assert "do not excite the base parameters" in _refusal(tmp_path, still)
+    assert ("0 usable samples of 280 (away from the driven joints' speed reversals and stops) give 0 equations "
+            "for 24 base parameters; slower than 3 coulomb_smoothing most of the time: arms 1, 2, 3, 4"
+            in _refusal(tmp_path, still))
     line = pose.copy()
-    line[:, 1:] = 0.0                                   # a motion along x alone
-    refused = _refusal(tmp_path, _write_log(tmp_path / "x.csv", t, line, current))
+    line[:, 1:] = 0.0                                   # a motion along x alone: arms 1 and 3 hardly move
+    assert "most of the time: arms 1, 3" in _refusal(tmp_path, _write_log(tmp_path / "x.csv", t, line, current))
+    long_t = np.arange(3000) * 1e-3
+    flat = traj.pose(long_t)
+    flat[:, 2] = 0.0                                    # a translation: the platform does not turn
+    refused = _refusal(tmp_path, _write_log(tmp_path / "xy.csv", long_t, flat, np.full((3000, 4), 0.1)))
     assert "do not excite the base parameter Io_platformR" in refused or "Io_platformR (" in refused, refused
+    half = _write_log(tmp_path / "half.csv", t, np.hstack([pose, pose[:, :1]]), current,
+                      ("t", "x", "y", "phi", "x_ref", "i1", "i2", "i3", "i4"))
+    assert "missing the columns y_ref, phi_ref (the commanded pose)" in _refusal(tmp_path, half)
     uneven = _write_log(tmp_path / "uneven.csv", t ** 1.01, pose, current)
     assert "expected equal time steps" in _refusal(tmp_path, uneven)
 
@@ -225,10 +234,11 @@ def heavy_plant(tmp_path_factory):
     return path, desc
 
 
-# Through the filter, noise-free closed-loop log of 12 s: the prediction error of the identified base
-# parameters, ||A (theta_hat - theta)|| / ||A theta||, measured 1.4e-3, and the largest parameter error
-# against the larger of its value and its natural scale 1.9e-3 (the Gaussian filter's distortion of
-# the nonlinear terms and of the closed loop's fast corrections); the tolerances about four times those.
+# Through the filter, noise-free closed-loop log of 12 s (instrumental variables, the log has the
+# commanded pose): the prediction error of the identified base parameters, ||A (theta_hat - theta)|| /
+# ||A theta||, measured 1.5e-3, and the largest parameter error against the larger of its value and its
+# natural scale 1.6e-3 (the Gaussian filter's distortion of the nonlinear terms and of the closed
+# loop's fast corrections); the tolerances three and five times those.
 FILTER_PREDICTION_RTOL = 5e-3
 FILTER_PARAMETER_RTOL = 8e-3
 
@@ -258,6 +268,38 @@ def test_through_the_filter_on_a_noise_free_closed_loop_log(tmp_path, heavy_plan
     assert back.name == "platform-4rrr-identified"
 
 
+def test_instrumental_variables_against_two_stage_least_squares_and_an_explicit_sandwich():
+    """``_solve_iv`` and ``hac_covariance(Z=...)`` against 2SLS by ``lstsq`` and a loop over the lags.
+
+    The data have errors in variables that least squares cannot see through: the regressor is
+    measured with noise that also enters the right-hand side. The instruments are the true regressor
+    plus independent noise.
+    """
+    from controllers.robot.identification import _solve, _solve_iv, hac_covariance
+
+    rng = np.random.default_rng(3)
+    n, i, r, lag = 4000, 2, 3, 4
+    theta = np.array([1.0, -2.0, 0.5])
+    X = rng.standard_normal((n, i, r))
+    v = rng.standard_normal((n, i, r)) * 0.5
+    b = np.einsum("kir,r->ki", X, theta) - 0.8 * np.einsum("kir,r->ki", v, theta) + 0.1 * rng.standard_normal((n, i))
+    A, Z = X + v, X + 0.3 * rng.standard_normal((n, i, r))
+    fA, fZ, fb = A.reshape(-1, r), Z.reshape(-1, r), b.ravel()
+    first = np.linalg.lstsq(fZ, fA, rcond=None)[0]            # two-stage least squares: A on Z, then b
+    ref = np.linalg.lstsq(fZ @ first, fb, rcond=None)[0]
+    iv = _solve_iv(fZ, fA, fb)
+    # conditioning of Z^T A here is about 3: 1e-12 leaves two orders over the rounding of the products
+    assert np.allclose(iv, ref, rtol=1e-12, atol=0)
+    assert np.max(np.abs(iv - theta)) < 0.05 < np.max(np.abs(_solve(fA, fb) - theta))
+    e = b - np.einsum("kir,r->ki", A, iv)
+    s = np.einsum("kir,ki->kr", Z, e)
+    S = sum((1 - abs(l) / (lag + 1)) * (s[max(0, l):n + min(0, l)].T @ s[max(0, -l):n - max(0, l)])
+            for l in range(-lag, lag + 1))
+    G = fZ.T @ fA
+    expected = np.linalg.solve(G, np.linalg.solve(G, S.T).T)
+    assert np.allclose(hac_covariance(A, e, lag, Z), expected, rtol=1e-10, atol=0)
+
+
 def test_a_rank_deficient_regressor_is_refused_naming_the_parameters():
     from controllers.robot.identification import _check_excitation
 
@@ -284,16 +326,17 @@ def test_the_identified_file_passes_validate(tmp_path, exact_case):
     assert "FAIL" not in res.output and res.output.count(" ok") == 7
 
 
-# With the default noise over seeds 1-6 (12 s logs of the plant above), measured: 97.9 % of the 144
-# errors within three of their stated deviations, the largest 4.4 of them; the deviations' own check,
-# the spread of the six estimates against the mean stated deviation, a median ratio of 1.07 over the
-# 24 base parameters (from 0.38 to 2.2: six samples give a spread of the sample deviation of about
-# 30 %). The excess over the 0.3 % outside three deviations of a normal error is a bias: the seeds'
-# mean error reaches 2 deviations on some parameters, the filter's treatment of the closed loop's
-# noise-driven corrections (on noise-free data it is 0.8 deviation). The bounds: at least 95 % within
-# three deviations, none beyond 6, the median ratio within 0.7 to 1.5.
-NOISE_WITHIN_3 = 0.95
-NOISE_MAX_Z = 6.0
+# With the default noise over seeds 1-6 (12 s logs of the plant above, instrumental variables),
+# measured: all 144 errors within three of their stated deviations, the largest 2.5 of them; the
+# seeds' mean error at most 0.79 deviation (six seeds: the mean of unbiased errors has a deviation of
+# 0.41); the deviations' own check, the spread of the six estimates against the mean stated deviation,
+# a median ratio of 1.01 over the 24 base parameters (from 0.55 to 1.37: six samples give a spread of
+# the sample deviation of about 30 %). Least squares on the same logs (no commanded pose) had 93 % of
+# the errors within three deviations and a mean error up to 3.3. The bounds: at least 143 of the 144
+# within three deviations, none beyond 4, the seeds' mean within 1.5, the median ratio within 0.7 to 1.5.
+NOISE_WITHIN_3 = 143 / 144
+NOISE_MAX_Z = 4.0
+NOISE_MAX_MEAN_Z = 1.5
 STD_RATIO = (0.7, 1.5)
 
 
@@ -315,8 +358,10 @@ def test_with_noise_the_errors_against_the_deviations_over_seeds(tmp_path, heavy
     truth = result.base.K @ parameter_values(plant)
     V, S = np.array(values), np.array(stds)
     z = (V - truth) / S
+    assert result.estimate.estimator == "instrumental variables"
     assert np.mean(np.abs(z) <= 3) >= NOISE_WITHIN_3, np.abs(z).max(axis=1)
     assert np.max(np.abs(z)) <= NOISE_MAX_Z
+    assert np.max(np.abs(z.mean(axis=0))) <= NOISE_MAX_MEAN_Z, z.mean(axis=0)
     ratio = V.std(axis=0, ddof=1) / S.mean(axis=0)
     assert STD_RATIO[0] <= np.median(ratio) <= STD_RATIO[1], ratio
 

@@ -13,6 +13,8 @@ The log (:data:`LOG_COLUMNS` describes each), one row per sample ``k`` at ``t = 
 * ``t`` (s);
 * the measured platform pose ``x``, ``y`` (m) and, for a rigid platform, ``phi`` (rad): the plant's
   pose plus the measurement noise;
+* ``x_ref``, ``y_ref`` (and ``phi_ref``): the commanded pose, the excitation trajectory at ``t``
+  (identification's instruments, :mod:`controllers.robot.identification`);
 * ``th<k>p`` (rad) per driven arm ``k``: its driven joint's angle as the encoder reads it (the plant's
   inverse kinematics of its true pose, plus the encoder noise);
 * ``v<k>`` (V): the terminal voltage applied over ``[t, t + Ts)``;
@@ -166,6 +168,8 @@ def log_columns(model) -> dict:
     out = {"t": "time (s)"}
     for name, unit in zip(model.coordinates["x"], ("m", "m", "rad")):
         out[name] = f"measured platform {name} ({unit})"
+    for name, unit in zip(model.coordinates["x"], ("m", "m", "rad")):
+        out[f"{name}_ref"] = f"commanded platform {name}: the excitation trajectory ({unit})"
     arms = [j.arm + 1 for j in model.description.driven_joints]
     for kind, text in (("th{}p", "measured angle of arm {}'s driven joint (rad)"),
                        ("v{}", "terminal voltage of arm {}'s drive, applied over [t, t + Ts) (V)"),
@@ -180,7 +184,8 @@ def write_log(run: ExciteRun, path: str | Path) -> tuple[Path, Path]:
     from controllers.engine.output import write_csv, write_json
 
     path = Path(path)
-    table = np.hstack([run.t[:, None], run.pose, run.joints, run.voltage, run.current])
+    reference = np.asarray(run.design.trajectory.evaluate(run.t)[0], dtype=float).reshape(run.t.size, -1)
+    table = np.hstack([run.t[:, None], run.pose, reference, run.joints, run.voltage, run.current])
     csv = write_csv(path, list(run.settings["columns"]), table)
     side = write_json(path.with_suffix(".json"), run.settings, strict=False)
     return csv, side

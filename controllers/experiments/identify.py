@@ -4,10 +4,11 @@ The steps (each documented in its module):
 
 1. the log's time, pose and current columns (:func:`controllers.robot.identification.read_log`);
 2. the pose's velocity and acceleration and the smoothed currents by the Gaussian-derivative filter
-   (:mod:`controllers.robot.derivatives`), samples near joint-speed reversals left out
+   (:mod:`controllers.robot.derivatives`), samples near joint-speed reversals and stops left out
    (:func:`controllers.robot.identification.filtered_data`);
-3. weighted least squares of ``ROBOT``'s base parameters with their standard deviations and the
-   residual (:func:`controllers.robot.identification.identify`);
+3. ``ROBOT``'s base parameters by weighted instrumental variables (the commanded pose's regressor the
+   instruments, when the log has it) or weighted least squares, with their standard deviations and
+   the residual (:func:`controllers.robot.identification.identify`);
 4. the physical parameters closest to ``ROBOT``'s with those base parameters, checked for physical
    consistency (:mod:`controllers.robot.physical_parameters`);
 5. the robot file: ``ROBOT``'s geometry and drives with those parameters, each driven arm with a drive
@@ -46,7 +47,7 @@ class IdentifyResult:
         """The command's table: each base parameter's value, deviation and the value written."""
         est = self.estimate
         out = [f"identified {len(est.names)} base parameters of {self.summary['robot']} from {self.summary['log']} "
-               f"({est.samples} samples, condition number {est.condition:.4g}); residual "
+               f"({est.samples} samples, {est.estimator}, condition number {est.condition:.4g}); residual "
                f"{', '.join(f'{r:.3g}' for r in est.residual_rms)} (N, N, Nm rms), {est.relative_residual:.3g} "
                f"of the right-hand side",
                f"  {'base parameter':<16} {'value':>13} {'std':>10} {'written':>13}  unit"]
@@ -102,7 +103,7 @@ def identify_log(robot: str, data: str | Path, out: str | Path | None = None, wr
     """
     import modelgen
     from controllers.engine.output import write_json, write_text
-    from controllers.robot.derivatives import DEFAULT_SIGMA, TRUNCATION
+    from controllers.robot.derivatives import TRUNCATION
     from controllers.robot.identification import filtered_data, identify, read_log
     from controllers.robot.physical_parameters import consistent_parameters, with_parameters
     from modelgen.base_parameters import base_parameters
@@ -129,9 +130,10 @@ def identify_log(robot: str, data: str | Path, out: str | Path | None = None, wr
     check = parse_description(text, str(target))            # what the loader reads back
     build(check)
     summary = {"robot": desc.name, "log": str(data), "robot_file": str(target),
-               "filter": {"kind": "gaussian derivatives", "sigma_s": DEFAULT_SIGMA, "truncation_sigmas": TRUNCATION,
-                          "reversal_exclusion": "samples within 2 h of a driven joint's speed reversal left out"},
-               "weighting": "per degree of freedom, 1 / residual std of the ordinary fit",
+               "filter": {"kind": "gaussian derivatives", "sigma_s": filtered.sigma, "truncation_sigmas": TRUNCATION,
+                          "reversal_exclusion": "samples within 2 h of a driven joint's speed reversal or stop "
+                                                "left out"},
+               "weighting": "per degree of freedom, 1 / residual std of the first fit",
                "covariance": f"Newey-West, lag {filtered.lag} samples",
                **est.as_dict(),
                "base": [{"name": b.name, "expression": b.expression(), "unit": b.unit, "value": float(v),

@@ -1,38 +1,53 @@
-"""Identification of a robot's base parameters from a log: filtered derivatives and weighted least squares.
+"""Identification of a robot's base parameters from a log: filtered derivatives, instruments, weighted fits.
 
 The regression is the regressor's, ``Y_b(x, x', x'') theta_b = R^T T tau`` (docs/conventions.md
 section 11), written at every kept sample of the log:
 
 * ``x`` the measured platform pose smoothed, ``x'`` and ``x''`` its velocity and acceleration, all by
-  the Gaussian-derivative filter of :mod:`controllers.robot.derivatives` (zero phase, ``sigma`` 10 ms;
-  the first and last ``h`` = 60 samples dropped);
+  the Gaussian-derivative filter of :mod:`controllers.robot.derivatives` (zero phase; the first and
+  last ``h = 6 sigma / Ts`` samples dropped);
 * ``tau = ratio eta k_t i`` the driven joints' torques from the measured currents ``i`` and the
   robot file's drive data, the currents smoothed by the same kernel (the same low pass on both sides
   of the equation: the closed loop's fast corrections are in the currents and in the acceleration
   alike, and must be filtered alike);
 * ``R^T T`` at the smoothed pose, ``Y_b`` the regressor's base columns (:mod:`modelgen.base_parameters`);
-* samples within ``2 h`` of a reversal of a driven joint's (filtered) speed are left out: there the
-  smoothed Coulomb torque ``g * sgn(w)`` is not ``sgn(g * w)`` of the regressor, and a joint that
-  sticks for a moment has a friction torque between ``-c`` and ``c`` that no column describes. On the
-  excitation of :mod:`controllers.robot.excitation` this keeps about half the samples; the residual
-  of the true parameters on noise-free data falls from 4 % to 5e-4 of the right-hand side.
+* samples within ``2 h`` of a reversal of a driven joint's (filtered) speed, or of a joint slower than
+  :data:`STICK_SMOOTHINGS` of its drive's ``coulomb_smoothing``, are left out: there the smoothed
+  Coulomb torque ``g * sgn(w)`` is not ``sgn(g * w)`` of the regressor, and a joint that sticks for a
+  moment has a friction torque between ``-c`` and ``c`` that no column describes.
 
-The estimate (:func:`identify`) is weighted least squares in two passes: ordinary least squares, then
-each degree of freedom's rows weighted by the inverse of their residual's standard deviation (N, N,
-Nm differ in unit and in noise) and solved again (normal equations of the column-scaled rows). The standard deviations
-are those of a heteroskedasticity- and autocorrelation-consistent covariance (Newey-West, Bartlett
-weights, lag the kernel's width ``2 h``): the filtered residuals are correlated over the window, and
-the plain ``sigma^2 (A^T A)^-1`` would understate the deviations by about the square root of the
-window. The fit's residual is reported per degree of freedom, and relative to the right-hand side.
+The estimator (:func:`identify`):
+
+* **Instrumental variables** when the log has the commanded pose (``x_ref``, ...): ``theta_b =
+  (Z^T A)^-1 Z^T b`` with ``Z`` the regressor at the commanded pose filtered by the same kernel. The
+  regressor at the measured pose carries the measurement noise, and the closed loop puts the
+  controller's answer to that noise into the currents, so least squares is biased; the command is
+  free of the noise and close to the motion, so the instruments are correlated with the regressor and
+  not with the noise. The kernel is then :data:`IV_SIGMA` (5 ms): the noise a narrow kernel lets into
+  the acceleration costs variance only, and the nonlinear terms are less distorted.
+* **Least squares** otherwise, with ``sigma`` = 10 ms (a narrower kernel would let the noise bias it).
+
+Both are weighted in a second pass: each degree of freedom's rows by the inverse of the first fit's
+residual standard deviation (N, N, Nm differ in unit and in noise). The standard deviations are those
+of a heteroskedasticity- and autocorrelation-consistent covariance (Newey-West, Bartlett weights) of
+the estimator: the filtered residuals are correlated over the window, and the plain
+``sigma^2 (A^T A)^-1`` would understate the deviations. The lag is the kernel's width ``2 h`` for least
+squares and :data:`IV_LAG_WINDOWS` widths with instruments, where the residual is mostly noise through
+the kernel's second derivative: its autocorrelation's negative side lobes cancel its peak, and
+Bartlett's weights, which cut the lobes by about ``2 h / L``, need ``L`` an order above ``2 h`` for the
+cancellation to show. The fit's residual is reported per degree of freedom, and relative to the
+right-hand side.
 
 Refusals (:class:`IdentificationError`, one line each): a log without the columns the regression
-needs (``t``, the pose, the currents), with unequal time steps, too short for the filter's window and
-one kept sample per base parameter, or not exciting: the column-scaled regressor of the log has a singular
-value below :data:`EXCITATION_RTOL` of its largest (the parameters of those directions are named).
+needs (``t``, the pose, the currents; the commanded pose all or none), with unequal time steps, too
+short for the filter's window and one kept sample per base parameter, with too few samples away from
+reversals and stops, or not exciting: the column-scaled regressor (or instrument) of the log has a
+singular value below :data:`EXCITATION_RTOL` of its largest (the parameters of those directions are named).
 """
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -43,6 +58,18 @@ from modelgen.errors import GpcgenError
 __all__ = ["IdentificationError", "RegressionData", "BaseEstimate", "EXCITATION_RTOL", "read_log", "filtered_data",
            "exact_data", "identify", "hac_covariance"]
 
+#: The kernel's ``sigma`` (s) with instrumental variables: half the least-squares one, for less of the
+#: filter's distortion of the nonlinear terms; the noise this lets into the acceleration is what the
+#: instruments make harmless (module docstring).
+IV_SIGMA = 0.005
+#: The Newey-West lag with instrumental variables, in kernel widths ``2 h`` (module docstring).
+IV_LAG_WINDOWS = 10
+#: Fits after the first, each weighting every degree of freedom's rows by the inverse of the previous
+#: fit's residual standard deviation.
+WEIGHT_PASSES = 1
+#: A sample within ``2 h`` of a driven joint slower than this many of its ``coulomb_smoothing`` is
+#: left out: there the model's ``tanh`` is more than 0.5 % from the plant's sign, and the joint may stick.
+STICK_SMOOTHINGS = 3.0
 #: A direction of the column-scaled regressor with a singular value below this fraction of the largest
 #: is not excited by the data: its parameters would be fitted to rounding and noise.
 EXCITATION_RTOL = 1e-6
@@ -70,6 +97,11 @@ class RegressionData:
         What the data came from (a file's name), for messages.
     keep : numpy.ndarray or None
         (n,) bool: the samples the fit uses (None: all).
+    reference : tuple of numpy.ndarray or None
+        ``(x_r, x_r', x_r'')``, each (n, i): the commanded trajectory, filtered like the pose; the
+        regressor there is the instruments of the fit (None: least squares, no instruments).
+    sigma : float
+        The kernel's standard deviation (s); 0 for exact data.
     """
 
     t: np.ndarray
@@ -80,6 +112,8 @@ class RegressionData:
     lag: int
     source: str
     keep: np.ndarray | None = None
+    reference: tuple | None = None
+    sigma: float = 0.0
 
 
 def read_log(path, model) -> dict:
@@ -88,12 +122,14 @@ def read_log(path, model) -> dict:
     Returns
     -------
     dict
-        ``t`` (n,), ``pose`` (n, i), ``current`` (n, m) as floats.
+        ``t`` (n,), ``pose`` (n, i), ``current`` (n, m) as floats, and ``reference`` (n, i), the
+        commanded pose of the columns ``<coordinate>_ref``, or None when the log has none of them.
 
     Raises
     ------
     IdentificationError
-        The file cannot be read, or lacks a column (all missing ones named), or a value is not a number.
+        The file cannot be read, or lacks a column (all missing ones named; the reference's columns are
+        all there or none), or a value is not a number.
     """
     from pathlib import Path
 
@@ -107,6 +143,9 @@ def read_log(path, model) -> dict:
     arms = [j.arm + 1 for j in model.description.driven_joints]
     need = {"t": "time (s)", **{c: "the measured pose" for c in model.coordinates["x"]},
             **{f"i{k}": "the drives' currents (A)" for k in arms}}
+    ref = [f"{c}_ref" for c in model.coordinates["x"]]
+    if any(c in header for c in ref):
+        need.update({c: "the commanded pose" for c in ref})
     missing = [c for c in need if c not in header]
     if missing:
         what = sorted(set(need[c] for c in missing))
@@ -123,7 +162,8 @@ def read_log(path, model) -> dict:
         raise IdentificationError(f"{path}: a value is not finite (row {int(np.nonzero(~np.isfinite(table))[0][0]) + 2})")
     col = {c: j for j, c in enumerate(header)}
     return {"t": table[:, col["t"]], "pose": table[:, [col[c] for c in model.coordinates["x"]]],
-            "current": table[:, [col[f"i{k}"] for k in arms]]}
+            "current": table[:, [col[f"i{k}"] for k in arms]],
+            "reference": table[:, [col[c] for c in ref]] if ref[0] in col else None}
 
 
 def _torque_per_amp(model) -> np.ndarray:
@@ -131,8 +171,11 @@ def _torque_per_amp(model) -> np.ndarray:
                      for j in model.description.driven_joints])
 
 
-def filtered_data(log: dict, model, base, source: str = "log", sigma: float = DEFAULT_SIGMA) -> RegressionData:
+def filtered_data(log: dict, model, base, source: str = "log", sigma: float | None = None) -> RegressionData:
     """The regression's inputs from a log of :func:`read_log` by the Gaussian filter (module docstring).
+
+    ``sigma`` defaults to :data:`IV_SIGMA` when the log has the commanded pose (instrumental
+    variables) and to :data:`~controllers.robot.derivatives.DEFAULT_SIGMA` when it has not.
 
     Raises
     ------
@@ -140,6 +183,9 @@ def filtered_data(log: dict, model, base, source: str = "log", sigma: float = DE
         Unequal time steps, or fewer samples than the window ``2 h + 1`` plus one per base parameter.
     """
     t = np.asarray(log["t"], dtype=float)
+    reference = log.get("reference")
+    if sigma is None:
+        sigma = IV_SIGMA if reference is not None else DEFAULT_SIGMA
     n, r = t.size, base.rank
     steps = np.diff(t)
     Ts = float(np.median(steps)) if n > 1 else 0.0
@@ -156,12 +202,26 @@ def filtered_data(log: dict, model, base, source: str = "log", sigma: float = DE
     k = x.shape[0]
     RtT = np.asarray(model.input_map.map(k)(x.T)).reshape(model.dof, k, model.n_drives).transpose(1, 0, 2)
     w = np.einsum("kim,ki->km", RtT, xd)                                 # the driven joints' speeds
-    reversal = np.nonzero(np.any(np.diff(np.sign(w), axis=0) != 0, axis=1))[0]
+    slow = STICK_SMOOTHINGS * np.array([j.drive.coulomb_smoothing for j in model.description.driven_joints])
+    near = np.any(np.diff(np.sign(w), axis=0) != 0, axis=1) | np.any(np.abs(w[1:]) < slow, axis=1)
     keep = np.ones(k, dtype=bool)
-    for j in reversal:
+    for j in np.nonzero(near)[0]:
         keep[max(0, j - 2 * h):j + 2 * h + 2] = False
-    return RegressionData(t=t[h:n - h], x=x, xd=xd, xdd=xdd, tau=current * _torque_per_amp(model), lag=2 * h,
-                          source=source, keep=keep)
+    if np.count_nonzero(keep) * model.dof < r:
+        arms = [jt.arm + 1 for jt in model.description.driven_joints]
+        still = [a for a, c in zip(arms, np.mean(np.abs(w) < slow, axis=0)) if c > 0.5]
+        raise IdentificationError(f"{source}: {np.count_nonzero(keep)} usable samples of {k} (away from the driven "
+                                  f"joints' speed reversals and stops) give {np.count_nonzero(keep) * model.dof} "
+                                  f"equations for {r} base parameters"
+                                  + (f"; slower than {STICK_SMOOTHINGS:g} coulomb_smoothing most of the time: arm"
+                                     f"{'s' if len(still) > 1 else ''} {', '.join(map(str, still))}" if still else ""))
+    instruments = None
+    lag = 2 * h
+    if reference is not None:
+        instruments = gaussian_filter(reference, Ts, sigma)
+        lag = IV_LAG_WINDOWS * 2 * h
+    return RegressionData(t=t[h:n - h], x=x, xd=xd, xdd=xdd, tau=current * _torque_per_amp(model), lag=lag,
+                          source=source, keep=keep, reference=instruments, sigma=float(sigma))
 
 
 def exact_data(t, X, current, model, source: str = "states") -> RegressionData:
@@ -191,6 +251,8 @@ class BaseEstimate:
         Of the column-scaled regressor of the data.
     samples : int
         Samples in the fit (each gives i rows; those near joint-speed reversals left out).
+    estimator : str
+        ``"instrumental variables"`` (the log has the commanded pose) or ``"least squares"``.
     """
 
     names: tuple
@@ -201,11 +263,12 @@ class BaseEstimate:
     relative_residual: float
     condition: float
     samples: int
+    estimator: str = "least squares"
 
     def as_dict(self) -> dict:
         return {"names": list(self.names), "values": self.values.tolist(), "std": self.std.tolist(),
                 "residual_rms": self.residual_rms.tolist(), "relative_residual": self.relative_residual,
-                "condition_number": self.condition, "samples": self.samples}
+                "condition_number": self.condition, "samples": self.samples, "estimator": self.estimator}
 
 
 def _regression(model, base, data: RegressionData, chunk: int = 2000):
@@ -224,8 +287,8 @@ def _regression(model, base, data: RegressionData, chunk: int = 2000):
     return A, b
 
 
-def hac_covariance(A, e, lag: int) -> np.ndarray:
-    """Newey-West covariance of least squares ``A theta = b`` with residuals ``e``.
+def hac_covariance(A, e, lag: int, Z=None) -> np.ndarray:
+    """Newey-West covariance of least squares ``A theta = b`` (or of instrumental variables ``Z``) with residuals ``e``.
 
     Parameters
     ----------
@@ -235,17 +298,19 @@ def hac_covariance(A, e, lag: int) -> np.ndarray:
         (n, i).
     lag : int
         Samples over which the residuals may be correlated; Bartlett weights ``1 - l / (lag + 1)``.
+    Z : numpy.ndarray, optional
+        (n, i, r): the instruments of ``theta = (Z^T A)^-1 Z^T b`` (default ``A``: least squares).
 
     Returns
     -------
     numpy.ndarray
-        (r, r): ``G^-1 S G^-1``, ``G = A^T A``, ``S = sum_l w_l sum_k s_k s_{k+l}^T`` (both signs of ``l``)
-        with the scores ``s_k = A[k]^T e[k]``.
+        (r, r): ``G^-1 S G^-T``, ``G = Z^T A``, ``S = sum_l w_l sum_k s_k s_{k+l}^T`` (both signs of ``l``)
+        with the scores ``s_k = Z[k]^T e[k]``.
     """
+    Z = A if Z is None else Z
     n, i, r = A.shape
-    flat = A.reshape(n * i, r)
-    G = flat.T @ flat
-    s = np.einsum("kir,ki->kr", A, e)
+    G = Z.reshape(n * i, r).T @ A.reshape(n * i, r)
+    s = np.einsum("kir,ki->kr", Z, e)
     # Bartlett weights are the autocorrelation of a box of lag + 1 samples: with the box sums
     # B_m = s_m + ... + s_{m+lag} over the zero-padded scores, S = B^T B / (lag + 1) exactly
     L = max(0, int(lag))
@@ -254,7 +319,7 @@ def hac_covariance(A, e, lag: int) -> np.ndarray:
     B = c[L + 1:] - c[:-L - 1]
     S = B.T @ B / (L + 1.0)
     Gi = np.linalg.inv(G)
-    return Gi @ S @ Gi
+    return Gi @ S @ Gi.T
 
 
 def _solve(A, b) -> np.ndarray:
@@ -267,6 +332,13 @@ def _solve(A, b) -> np.ndarray:
     norms = np.linalg.norm(A, axis=0)
     As = A / norms
     return np.linalg.solve(As.T @ As, As.T @ b) / norms
+
+
+def _solve_iv(Z, A, b) -> np.ndarray:
+    """``(Z^T A)^-1 Z^T b`` with ``A``'s columns scaled to unit norm and ``Z``'s to ``A``'s scale."""
+    norms = np.linalg.norm(A, axis=0)
+    As, Zs = A / norms, Z / norms
+    return np.linalg.solve(Zs.T @ As, Zs.T @ b) / norms
 
 
 def _check_excitation(flat, base, source):
@@ -315,20 +387,35 @@ def identify(model, data: RegressionData, base=None) -> BaseEstimate:
     n, i, r = A.shape
     used = int(np.count_nonzero(keep))
     if used * i < r:
-        raise IdentificationError(f"{data.source}: {used} usable samples (away from joint-speed reversals) give "
+        raise IdentificationError(f"{data.source}: {used} usable samples (away from the driven joints' "
+                                  f"speed reversals and stops) give "
                                   f"{used * i} equations for {r} base parameters")
     flat = A.reshape(n * i, r)
     condition = _check_excitation(flat[np.repeat(keep, i)], base, data.source)
-    theta = _solve(flat, b.ravel())
-    e = b - np.einsum("kir,r->ki", A, theta)
+    Z = None
+    if data.reference is not None:
+        Z, _ = _regression(model, base, dataclasses.replace(data, x=data.reference[0], xd=data.reference[1],
+                                                            xdd=data.reference[2]))
+        Z[~keep] = 0.0
+        _check_excitation(Z.reshape(n * i, r)[np.repeat(keep, i)], base, f"{data.source} (the commanded pose)")
+
+    def fit(Aw, bw, Zw):
+        if Zw is None:
+            return _solve(Aw.reshape(n * i, r), bw.ravel())
+        return _solve_iv(Zw.reshape(n * i, r), Aw.reshape(n * i, r), bw.ravel())
+
+    theta = fit(A, b, Z)
     scale = np.sqrt(np.sum(b * b, axis=0) / used)
-    sigma = np.maximum(np.sqrt(np.sum(e * e, axis=0) / used), 1e-12 * np.maximum(scale, 1e-300))
-    Aw, bw = A / sigma[None, :, None], b / sigma
-    theta = _solve(Aw.reshape(n * i, r), bw.ravel())
+    for _ in range(WEIGHT_PASSES):
+        e = b - np.einsum("kir,r->ki", A, theta)
+        sigma = np.maximum(np.sqrt(np.sum(e * e, axis=0) / used), 1e-12 * np.maximum(scale, 1e-300))
+        Aw, bw = A / sigma[None, :, None], b / sigma
+        Zw = None if Z is None else Z / sigma[None, :, None]
+        theta = fit(Aw, bw, Zw)
     ew = bw - np.einsum("kir,r->ki", Aw, theta)
-    cov = hac_covariance(Aw, ew, data.lag)
+    cov = hac_covariance(Aw, ew, data.lag, Zw)
     e = b - np.einsum("kir,r->ki", A, theta)
     return BaseEstimate(names=tuple(p.name for p in base.base), values=theta, std=np.sqrt(np.diag(cov)),
                         covariance=cov, residual_rms=np.sqrt(np.sum(e * e, axis=0) / used),
                         relative_residual=float(np.linalg.norm(e) / np.linalg.norm(b)), condition=condition,
-                        samples=used)
+                        samples=used, estimator="least squares" if Z is None else "instrumental variables")
