@@ -21,7 +21,8 @@ Conventions fixed here (``docs/robot-format.md`` repeats them):
 * Unknown keys are refused before missing ones (a misspelt key is the usual cause of a missing
   one), with a "did you mean" hint and the keys the table takes.
 * A link's ``com`` may lie anywhere along the link's line, also outside ``[0, length]`` (a
-  counterweight behind the proximal joint is common); it must be finite.
+  counterweight behind the proximal joint is common); it must be finite. The optional
+  ``com_offset`` puts it off the line (counter-clockwise positive), default 0.
 * ``attach`` of an arm and ``inertia``/``com`` of the platform belong to a rigid platform
   (``dof = 3``) only; for ``dof = 2`` they are refused, also when zero: options that have no meaning
   are errors, like unknown keys.
@@ -122,12 +123,16 @@ class Link:
         Distance of its centre of mass from its proximal joint along the link, m (any finite value).
     inertia : float
         Moment of inertia about its centre of mass, kg m^2, >= 0.
+    com_offset : float
+        Distance of its centre of mass from the link's line, m, counter-clockwise positive (to the
+        left looking from the proximal to the distal joint); 0 when the file does not give it.
     """
 
     length: float
     mass: float
     com: float
     inertia: float
+    com_offset: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -559,9 +564,10 @@ def _arms(tables: list[TomlTable], dof: int, drives: dict[str, Drive]) -> tuple[
 
 
 def _link(t: TomlTable) -> Link:
-    t.expect(required=("length", "mass", "com", "inertia"))
+    t.expect(required=("length", "mass", "com", "inertia"), optional=("com_offset",))
     link = Link(length=t.number("length", positive=True), mass=t.number("mass", positive=True),
-                com=t.number("com"), inertia=t.number("inertia", nonnegative=True))
+                com=t.number("com"), inertia=t.number("inertia", nonnegative=True),
+                com_offset=t.number("com_offset", default=0.0))
     t.done()
     return link
 

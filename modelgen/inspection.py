@@ -164,7 +164,8 @@ def describe(desc: RobotDescription) -> dict[str, Any]:
 
 
 def _link_dict(link: Link) -> dict[str, float]:
-    return {"length": link.length, "mass": link.mass, "com": link.com, "inertia": link.inertia}
+    return {"length": link.length, "mass": link.mass, "com": link.com, "com_offset": link.com_offset,
+            "inertia": link.inertia}
 
 
 # ---- text form (gpcgen inspect) ------------------------------------------------------------

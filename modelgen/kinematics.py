@@ -137,6 +137,19 @@ def null_space_blocks(desc: RobotDescription, s):
     return ca.vertcat(*blocks, ca.SX.eye(desc.dof))
 
 
+def _along(link, angle):
+    """A link's centre of mass from its proximal joint: ``com`` along the line, ``com_offset`` across it.
+
+    A numeric zero offset adds no term, so that the expressions (and the generated code) of links on
+    their line are the ones without the key.
+    """
+    r = link.com * unit(angle)
+    off = link.com_offset
+    if isinstance(off, (int, float)) and off == 0.0:
+        return r
+    return r + off * ca.vertcat(-ca.sin(angle), ca.cos(angle))
+
+
 def body_points(desc: RobotDescription, s):
     """Centres of mass and angles of every rigid body, for the kinetic and potential energy.
 
@@ -153,9 +166,9 @@ def body_points(desc: RobotDescription, s):
         inertia_p = arm.proximal.inertia
         if arm.drive is not None:
             inertia_p += arm.drive.gear_ratio**2 * arm.drive.rotor_inertia
-        bodies.append((arm.proximal.mass, inertia_p, base + arm.proximal.com * unit(tp), tp))
+        bodies.append((arm.proximal.mass, inertia_p, base + _along(arm.proximal, tp), tp))
         elbow = base + arm.proximal.length * unit(tp)
-        bodies.append((arm.distal.mass, arm.distal.inertia, elbow + arm.distal.com * unit(td), td))
+        bodies.append((arm.distal.mass, arm.distal.inertia, elbow + _along(arm.distal, td), td))
     x = s[2 * n_arms:]
     if desc.dof == 3:
         com = x[0:2] + rotation(x[2]) @ column(desc.platform.com)

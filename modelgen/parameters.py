@@ -8,7 +8,8 @@ group      names (arm ``k`` from 1, link ``p`` proximal, ``d`` distal)  unit
 mass       ``m_kp``, ``m_kd``, ``m_platform``                          kg
 inertia    ``I_kp``, ``I_kd``, ``I_platform`` (rigid platform)         kg m^2
 length     ``l_kp``, ``l_kd``                                          m
-com        ``lc_kp``, ``lc_kd``; ``xc_platform``, ``yc_platform``      m
+com        ``lc_kp``, ``lc_kd`` (along), ``lo_kp``, ``lo_kd`` (across);  m
+           ``xc_platform``, ``yc_platform``
 base       ``bx_k``, ``by_k``                                          m
 attach     ``ax_k``, ``ay_k`` (rigid platform)                         m
 gravity    ``g_x``, ``g_y``                                            m/s^2
@@ -85,6 +86,7 @@ def parameter_table(desc: RobotDescription) -> list[Parameter]:
             add(f"I_{k}{tag}", "inertia", f"{where}.inertia", "kg m^2", link.inertia)
             add(f"l_{k}{tag}", "length", f"{where}.length", "m", link.length)
             add(f"lc_{k}{tag}", "com", f"{where}.com", "m", link.com)
+            add(f"lo_{k}{tag}", "com", f"{where}.com_offset", "m", link.com_offset)
         add(f"bx_{k}", "base", f"arm[{k}].base[0]", "m", arm.base[0])
         add(f"by_{k}", "base", f"arm[{k}].base[1]", "m", arm.base[1])
         if desc.dof == 3:
@@ -182,7 +184,8 @@ def with_values(desc: RobotDescription, values: dict) -> RobotDescription:
 
     def link(link_: Link, k: int, tag: str) -> Link:
         return Link(length=val(f"l_{k}{tag}", link_.length), mass=val(f"m_{k}{tag}", link_.mass),
-                    com=val(f"lc_{k}{tag}", link_.com), inertia=val(f"I_{k}{tag}", link_.inertia))
+                    com=val(f"lc_{k}{tag}", link_.com), inertia=val(f"I_{k}{tag}", link_.inertia),
+                    com_offset=val(f"lo_{k}{tag}", link_.com_offset))
 
     arms = []
     for k, arm in enumerate(desc.arms, 1):

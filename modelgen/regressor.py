@@ -9,7 +9,7 @@ friction coefficients. ``theta`` (:func:`parameters`) holds, in this order:
   (kg), the first moments ``mx_kp``, ``my_kp`` (kg m: the mass times the centre of mass in the
   link's frame) and the inertia about the frame's origin ``Io_kp`` (kg m^2, ``I + m |c|^2``); a
   link's frame has its origin at the link's proximal joint (the base joint, the elbow) and its x axis
-  along the link, so the file's ``com`` gives ``mx = m com`` and ``my = 0``;
+  along the link, so the file's ``com`` and ``com_offset`` give ``mx = m com`` and ``my = m com_offset``;
 * then, for a driven arm, the reflected rotor inertia ``Jm_k = ratio^2 J_rotor`` (kg m^2 at the
   joint) and the joint-side friction coefficients ``fv_k = b`` (Nm s/rad) and ``fc_k = c`` (Nm);
 * last the platform: ``m_platform`` (kg) and, for a rigid platform (dof 3), ``mx_platform``,
@@ -90,7 +90,8 @@ def parameters(desc: RobotDescription) -> tuple[RegressorParameter, ...]:
     out: list[RegressorParameter] = []
     for k, arm in enumerate(desc.arms, 1):
         for tag, part, link in (("p", "proximal", arm.proximal), ("d", "distal", arm.distal)):
-            out += _body(f"{k}{tag}", f"arm {k}'s {part} link", link.mass, (link.com, 0.0), link.inertia)
+            out += _body(f"{k}{tag}", f"arm {k}'s {part} link", link.mass, (link.com, link.com_offset),
+                            link.inertia)
         if arm.drive is not None:
             b, c, _ = joint_coefficients(arm.drive)
             out += [RegressorParameter(f"Jm_{k}", "kg m^2", arm.drive.gear_ratio ** 2 * arm.drive.rotor_inertia,

@@ -29,8 +29,9 @@ def _vec(v) -> str:
 
 
 def _link(link) -> str:
+    offset = f", com_offset = {_num(link.com_offset)}" if link.com_offset != 0.0 else ""
     return (f"{{ length = {_num(link.length)}, mass = {_num(link.mass)}, com = {_num(link.com)}, "
-            f"inertia = {_num(link.inertia)} }}")
+            f"inertia = {_num(link.inertia)}{offset} }}")
 
 
 def robot_file_text(desc, comments=(), per_arm_drives: bool = False) -> str:

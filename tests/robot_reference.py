@@ -66,9 +66,9 @@ def energies(desc, s, sd, offsets=None):
     """Kinetic and potential energy (J) of every body in physical coordinates, written link by link.
 
     Centre-of-mass velocities are the time derivatives of the positions written here (by CasADi's
-    ``jtimes``); a driven arm's rotor spins at ``ratio * theta_p'``. ``offsets`` (for the regressor's
-    tests) moves link centres of mass off the link's line: ``{(arm index from 0, "p" or "d"): metres}``
-    counter-clockwise perpendicular to the link, which no robot file can say.
+    ``jtimes``); a driven arm's rotor spins at ``ratio * theta_p'``. A link's ``com_offset`` and
+    ``offsets`` (for the regressor's tests: ``{(arm index from 0, "p" or "d"): metres}``, added to it)
+    move its centre of mass off the link's line, counter-clockwise perpendicular to the link.
     """
     offsets = offsets or {}
     g = ca.vertcat(*desc.gravity)
@@ -82,11 +82,11 @@ def energies(desc, s, sd, offsets=None):
         P, D = arm.proximal, arm.distal
         base = ca.vertcat(*arm.base)
         tp, td = s[2 * a], s[2 * a + 1]
-        k, v = body(P.mass, P.inertia, base + P.com * _e(tp) + offsets.get((a, "p"), 0.0) * _e(tp + np.pi / 2),
-                    sd[2 * a])
+        k, v = body(P.mass, P.inertia,
+                    base + P.com * _e(tp) + (P.com_offset + offsets.get((a, "p"), 0.0)) * _e(tp + np.pi / 2), sd[2 * a])
         kinetic, potential = kinetic + k, potential + v
         k, v = body(D.mass, D.inertia, base + P.length * _e(tp) + D.com * _e(td)
-                    + offsets.get((a, "d"), 0.0) * _e(td + np.pi / 2), sd[2 * a + 1])
+                    + (D.com_offset + offsets.get((a, "d"), 0.0)) * _e(td + np.pi / 2), sd[2 * a + 1])
         kinetic, potential = kinetic + k, potential + v
         if arm.drive is not None:
             kinetic = kinetic + 0.5 * arm.drive.rotor_inertia * (arm.drive.gear_ratio * sd[2 * a]) ** 2

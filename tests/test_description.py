@@ -204,7 +204,7 @@ REFUSALS = [
     ("unknown-platform", "P2", [("mass = 0.1\n", "mass = 0.1\nvolume = 1.0\n")], "platform.volume", r"unknown key"),
     ("unknown-arm", "P2", [("elbow = -1", "elbow = -1\nlift = 0.1")], "arm[1].lift", r"unknown key"),
     ("unknown-link", "P2", [("proximal = { length = 0.2,", "proximal = { lenght = 0.2,")],
-     "arm[1].proximal.lenght", r"unknown key \(did you mean 'length'\?\); expected one of: length, mass, com, inertia$"),
+     "arm[1].proximal.lenght", r"unknown key \(did you mean 'length'\?\); expected one of: length, mass, com, inertia, com_offset$"),
     ("unknown-drive-key-hint", "P2", [("gear_ratio = 23.04", "gear_raito = 23.04")], "drives.re25.gear_raito",
      r"unknown key \(did you mean 'gear_ratio'\?\); expected one of: resistance, inductance, "),
     ("quoted-drive-key", "P2", [("[drives.re30]", '[drives."re 30"]'), ('drive = "re30"', 'drive = "re 30"'),

@@ -42,12 +42,13 @@ EXACT_RTOL = 1e-6
 
 
 def _plant(desc):
-    """Another robot of the same geometry: masses, inertias, centres of mass, rotors and friction changed."""
+    """Another robot of the same geometry: masses, inertias, centres of mass (also off the links' lines),
+    rotors and friction changed."""
     values = {}
     for k, arm in enumerate(desc.arms, 1):
         for tag, link, f in (("p", arm.proximal, 1.1), ("d", arm.distal, 0.9)):
             values.update({f"m_{k}{tag}": link.mass * f, f"I_{k}{tag}": link.inertia * (2.1 - f),
-                           f"lc_{k}{tag}": link.com * f})
+                           f"lc_{k}{tag}": link.com * f, f"lo_{k}{tag}": 0.004 * (-1) ** k * (f - 1) / 0.1})
         if arm.drive is not None:
             values[f"Jr_{k}"] = arm.drive.rotor_inertia * 1.2
     values["m_platform"] = desc.platform.mass * 1.15
@@ -111,17 +112,20 @@ def exact_case():
 def test_the_identified_file_reads_back_with_the_identified_base_parameters(exact_case):
     model, bp, plant, est = exact_case
     theta, notes = consistent_parameters(model.description, bp, est.values)
-    unwritable = notes["unwritable"]
-    assert [bp.base[r].name for r in unwritable] == ["my_1d", "my_2d", "my_3d", "my_4d"]
     assert notes["clipped"] == [] and notes["constrained"] == []
     ident = with_parameters(model.description, theta, name="platform-4rrr-identified")
     text = robot_file_text(ident, ["a comment"], per_arm_drives=True)
     back = parse_description(text)
     written = bp.K @ parameter_values(back)             # the file's parameters through the model's combinations
-    keep = [r for r in range(bp.rank) if r not in unwritable]
     scale = np.maximum(np.abs(est.values), 1e-6)
-    assert np.max(np.abs(written[keep] - est.values[keep]) / scale[keep]) <= 1e-10
-    assert np.max(np.abs(written[unwritable])) <= 1e-15
+    assert np.max(np.abs(written - est.values) / scale) <= 1e-10
+    # the distal links' first moments across their lines come back (my_kd = m com_offset, base parameters
+    # alone; the mass itself is regrouped, so the offset is the written mass's)
+    assert [b.name for b in bp.base if b.name.startswith("my_")][:4] == ["my_1d", "my_2d", "my_3d", "my_4d"]
+    for arm, true in zip(back.arms, plant.arms):
+        assert true.distal.com_offset != 0.0
+        assert arm.distal.mass * arm.distal.com_offset == pytest.approx(true.distal.mass * true.distal.com_offset,
+                                                                        rel=1e-8)
     build = modelgen.model.build(back)
     assert build.name == "platform-4rrr-identified" and build.n_drives == 4
     # the plant's own friction and rotors come back (single-parameter combinations)
@@ -148,7 +152,7 @@ def test_consistency_by_the_constrained_solve_and_its_refusal(exact_case):
     for arm, ref in zip(desc.arms, model.description.arms):
         for link, r in ((arm.proximal, ref.proximal), (arm.distal, ref.distal)):
             assert link.mass >= FLOOR * r.mass * (1 - 1e-4) and link.inertia >= FLOOR * r.inertia * (1 - 1e-4)
-    keep = [r for r in range(bp.rank) if r not in notes["unwritable"] + notes["clipped"]]
+    keep = [r for r in range(bp.rank) if r not in notes["clipped"]]
     assert np.allclose((bp.K @ parameter_values(desc))[keep], values[keep], rtol=1e-8, atol=1e-14)
     # the constraint can fail: the closest solution without it is inconsistent
     D = np.abs(parameter_values(model.description))

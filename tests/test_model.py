@@ -379,3 +379,33 @@ def test_a_closed_chain_singularity_is_refused():
     assert text != desc.source
     with pytest.raises(RobotFileError, match="workspace.home.*singular configuration"):
         build(parse_description(text, "singular.toml"))
+
+
+def test_links_off_their_lines_equal_the_dae():
+    """``com_offset`` (a link's centre of mass beside its line) in a file written here, against the DAE.
+
+    The reference places each centre of mass from the link's numbers itself; the file goes through the
+    writer and the loader, so the key's round trip is covered too.
+    """
+    import dataclasses
+
+    from modelgen.robot_writer import robot_file_text
+
+    desc = dataclasses.replace(load_description("fivebar"), gravity=(0.0, -9.81))
+    arms = [dataclasses.replace(arm, proximal=dataclasses.replace(arm.proximal, com_offset=0.02 * (a + 1)),
+                                distal=dataclasses.replace(arm.distal, com_offset=-0.015 * (a + 1)))
+            for a, arm in enumerate(desc.arms)]
+    back = parse_description(robot_file_text(dataclasses.replace(desc, arms=tuple(arms))))
+    assert [(a.proximal.com_offset, a.distal.com_offset) for a in back.arms] == [(0.02, -0.015), (0.04, -0.03)]
+    model = build(back)
+    ref = ReferenceRobot(back)
+    plain = build(desc)
+    rng = np.random.default_rng(4)
+    for X in random_states(model, rng, 6):
+        x, xd = X[:model.dof], X[model.dof:]
+        tau = rng.standard_normal(model.n_drives)
+        sdd = ref.dae_acceleration(ref.s(x), ref.ik_jacobian(x) @ xd, tau)
+        xdd = np_(model.forward_dynamics(x, xd, tau)).ravel()
+        assert close(xdd, sdd[-model.dof:], RTOL_DAE), np.max(np.abs(xdd - sdd[-model.dof:]))
+        # the offsets matter here: the links on their lines move otherwise
+        assert not close(np_(plain.forward_dynamics(x, xd, tau)).ravel(), sdd[-model.dof:], 1e3 * RTOL_DAE)

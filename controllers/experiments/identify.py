@@ -38,7 +38,6 @@ class IdentifyResult:
     base: object
     description: object
     written_base: np.ndarray
-    unwritable: tuple
     robot_file: Path | None
     json_file: Path | None
     summary: dict
@@ -58,9 +57,6 @@ class IdentifyResult:
                                                  "or inertia about the centre of mass)")):
             if self.summary[key]:
                 out.append(f"  {text}: {', '.join(self.summary[key])}")
-        if self.unwritable:
-            out.append(f"  written as 0 (a link's centre of mass off its line has no key in the robot format): "
-                       f"{', '.join(self.base.base[r].name for r in self.unwritable)}")
         return out
 
 
@@ -121,7 +117,6 @@ def identify_log(robot: str, data: str | Path, out: str | Path | None = None, wr
     filtered = filtered_data(log, model, base, source=str(data))
     est = identify(model, filtered, base)
     theta, notes = consistent_parameters(desc, base, est.values)
-    unwritable = notes["unwritable"]
     ident = with_parameters(desc, theta, name=f"{desc.name}-identified",
                             summary=f"{desc.name} with its inertial parameters and friction identified")
     written = base.K @ theta
@@ -139,7 +134,6 @@ def identify_log(robot: str, data: str | Path, out: str | Path | None = None, wr
                "base": [{"name": b.name, "expression": b.expression(), "unit": b.unit, "value": float(v),
                          "std": float(s), "written": float(w)}
                         for b, v, s, w in zip(base.base, est.values, est.std, written)],
-               "unwritable": [base.base[r].name for r in unwritable],
                "clipped_to_zero": [base.base[r].name for r in notes["clipped"]],
                "consistency_active": list(notes["constrained"]),
                "theta": dict(zip(parameter_names(desc), map(float, theta)))}
@@ -148,4 +142,4 @@ def identify_log(robot: str, data: str | Path, out: str | Path | None = None, wr
         robot_file = write_text(target, text)
         json_file = write_json(target.with_suffix(".json"), summary, strict=False)
     return IdentifyResult(estimate=est, base=base, description=check, written_base=written,
-                          unwritable=tuple(unwritable), robot_file=robot_file, json_file=json_file, summary=summary)
+                          robot_file=robot_file, json_file=json_file, summary=summary)

@@ -3,12 +3,8 @@
 The base parameters ``theta_b = K theta`` do not fix ``theta``; :func:`consistent_parameters` takes
 the one closest to the robot file's own ``theta_0`` in the scaled norm ``||D^-1 (theta - theta_0)||``
 (``D`` the magnitudes of ``theta_0``, or of the parameters of the same unit where ``theta_0`` is zero)
-subject to
-
-* ``K theta = theta_b`` for the identified base parameters, and
-* ``my = 0`` for every link: the robot format puts a link's centre of mass on the line of its joints
-  (``docs/robot-format.md``). A base parameter made of link ``my`` alone (``my_1d``) cannot be written,
-  and is left out of the constraints (written as 0, its identified value and deviation reported beside).
+subject to ``K theta = theta_b`` for the identified base parameters. A link's ``my`` is written as
+its ``com_offset = my / m`` (``docs/robot-format.md``), so every base parameter is written as identified.
 
 It is the least-norm solution ``theta = theta_0 + D (C D)^+ (d - C theta_0)``; parameters without
 effect (a proximal link's mass on its fixed joint) keep the file's values.
@@ -53,10 +49,6 @@ def _scales(table) -> np.ndarray:
             if out[j] == 0:
                 out[j] = fill
     return out
-
-
-def _link_my(table) -> list[int]:
-    return [j for j, p in enumerate(table) if p.name.startswith("my_") and p.name != "my_platform"]
 
 
 def _bodies(table) -> dict:
@@ -153,15 +145,14 @@ def _constrained(C, d, theta0, D, table, bodies):
 
 
 def consistent_parameters(desc, base, theta_b) -> tuple[np.ndarray, dict]:
-    """``theta`` (p,) closest to the file's with ``K theta = theta_b``, link ``my = 0`` and every body
-    consistent (module docstring).
+    """``theta`` (p,) closest to the file's with ``K theta = theta_b`` and every body consistent (module
+    docstring).
 
     Returns
     -------
     theta : numpy.ndarray
     notes : dict
-        ``unwritable``: base parameters (indices into ``base.base``) of link ``my`` alone, left out;
-        ``clipped``: friction coefficients identified negative, written as 0; ``constrained``: the bodies
+        ``clipped`` (indices into ``base.base``): friction coefficients identified negative, written as 0; ``constrained``: the bodies
         whose consistency condition holds the solution at its floor.
 
     Raises
@@ -174,17 +165,14 @@ def consistent_parameters(desc, base, theta_b) -> tuple[np.ndarray, dict]:
     theta0 = np.array([q.value for q in table], dtype=float)
     theta_b = np.asarray(theta_b, dtype=float)
     D = _scales(table)
-    my = _link_my(table)
     K = np.asarray(base.K, dtype=float)
-    unwritable = [r for r in range(K.shape[0]) if set(np.nonzero(K[r])[0]) <= set(my)]
-    pinned = list(my)
-    clipped = []
+    pinned, clipped = [], []
     for r in range(K.shape[0]):
         single = np.nonzero(K[r])[0]
         if single.size == 1 and names[single[0]].startswith(("fv_", "fc_")) and theta_b[r] < 0:
             clipped.append(r)
             pinned.append(int(single[0]))
-    rows = [r for r in range(K.shape[0]) if r not in unwritable and r not in clipped]
+    rows = [r for r in range(K.shape[0]) if r not in clipped]
     E = np.zeros((len(pinned), len(table)))
     E[np.arange(len(pinned)), pinned] = 1.0
     C = np.vstack([K[rows], E])
@@ -198,7 +186,7 @@ def consistent_parameters(desc, base, theta_b) -> tuple[np.ndarray, dict]:
         raise ConsistencyError("the identified base parameters have no physically consistent solution near the "
                                f"robot file's parameters: bodies {', '.join(bad) or 'none'} stay inconsistent "
                                f"while {', '.join(worst)} are met")
-    return theta, {"unwritable": unwritable, "clipped": clipped, "constrained": active}
+    return theta, {"clipped": clipped, "constrained": active}
 
 
 def with_parameters(desc, theta, name: str | None = None, summary: str | None = None):
@@ -229,8 +217,8 @@ def with_parameters(desc, theta, name: str | None = None, summary: str | None = 
         links = []
         for tag, part, link in (("p", "proximal", arm.proximal), ("d", "distal", arm.distal)):
             t = f"{k}{tag}"
-            m, com, inertia = body(t, f"arm {k}'s {part} link", v[f"m_{t}"], v[f"mx_{t}"], 0.0, v[f"Io_{t}"])
-            links.append(dataclasses.replace(link, mass=m, com=com[0], inertia=inertia))
+            m, com, inertia = body(t, f"arm {k}'s {part} link", v[f"m_{t}"], v[f"mx_{t}"], v[f"my_{t}"], v[f"Io_{t}"])
+            links.append(dataclasses.replace(link, mass=m, com=com[0], com_offset=com[1], inertia=inertia))
         drive = arm.drive
         if drive is not None:
             Jm, fv, fc = v[f"Jm_{k}"], v[f"fv_{k}"], v[f"fc_{k}"]
