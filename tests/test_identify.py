@@ -36,7 +36,7 @@ from robot_reference import ReferenceRobot, inverse_dynamics_force, with_frictio
 
 # Exact data: each base parameter within 1e-6 of the plant's, relative to the larger of its value and
 # its natural scale (the value at which its column alone would give the right-hand side's rms), as the
-# issue asks; measured 6.8e-12 (platform-4rrr, condition 1.6e3 on this trajectory) and 5.7e-13
+# issue asks; measured 1.0e-12 (platform-4rrr, condition 1.6e3 on this trajectory) and 1.2e-13
 # (fivebar, condition 138): the normal equations keep about eps cond^2.
 EXACT_RTOL = 1e-6
 
@@ -241,8 +241,8 @@ def heavy_plant(tmp_path_factory):
 # Through the filter, noise-free closed-loop log of 12 s (instrumental variables, the log has the
 # commanded pose): the prediction error of the identified base parameters, ||A (theta_hat - theta)|| /
 # ||A theta||, measured 1.5e-3, and the largest parameter error against the larger of its value and its
-# natural scale 1.6e-3 (the Gaussian filter's distortion of the nonlinear terms and of the closed
-# loop's fast corrections); the tolerances three and five times those.
+# natural scale 1.7e-3 (the Gaussian filter's distortion of the nonlinear terms and of the closed
+# loop's fast corrections); the tolerances about three and four times those.
 FILTER_PREDICTION_RTOL = 5e-3
 FILTER_PARAMETER_RTOL = 8e-3
 
@@ -332,11 +332,11 @@ def test_the_identified_file_passes_validate(tmp_path, exact_case):
 
 # With the default noise over seeds 1-6 (12 s logs of the plant above, instrumental variables),
 # measured: all 144 errors within three of their stated deviations, the largest 2.5 of them; the
-# seeds' mean error at most 0.79 deviation (six seeds: the mean of unbiased errors has a deviation of
+# seeds' mean error at most 0.80 deviation (six seeds: the mean of unbiased errors has a deviation of
 # 0.41); the deviations' own check, the spread of the six estimates against the mean stated deviation,
-# a median ratio of 1.01 over the 24 base parameters (from 0.55 to 1.37: six samples give a spread of
-# the sample deviation of about 30 %). Least squares on the same logs (no commanded pose) had 93 % of
-# the errors within three deviations and a mean error up to 3.3. The bounds: at least 143 of the 144
+# a median ratio of 1.00 over the 24 base parameters (from 0.56 to 1.42: six samples give a spread of
+# the sample deviation of about 30 %). Least squares on the same logs (no commanded pose) had 92 % of
+# the errors within three deviations, the largest 3.9, and a mean error up to 3.3. The bounds: at least 143 of the 144
 # within three deviations, none beyond 4, the seeds' mean within 1.5, the median ratio within 0.7 to 1.5.
 NOISE_WITHIN_3 = 143 / 144
 NOISE_MAX_Z = 4.0

@@ -157,6 +157,52 @@ def test_robot_s_curve_table_block(run):
         assert line == readme_line or line.startswith(readme_line + ":"), (readme_line, line)
 
 
+# -- identification ----------------------------------------------------------------------------
+
+
+def test_identification_figures(run):
+    _, s, _ = run("robot-identify")
+    assert s["identification"]["estimator"] == "instrumental variables"
+    assert "The fit is by instrumental variables" in REPRODUCTIONS
+    base = s["base_parameters"]
+    within, total = quoted(r"(All|\d+ of the) (\d+) base parameters are within three of their stated deviations")
+    assert int(total) == len(base)
+    inside = sum(abs(b["error_over_std"]) <= 3 for b in base)
+    assert inside == (len(base) if within == "All" else int(within.split()[0]))
+    name, z = quoted(r"the largest `(\w+)` at ([\d.]+)")
+    worst = max(base, key=lambda b: abs(b["error_over_std"]))
+    assert worst["name"] == name
+    assert_as_printed(z, abs(worst["error_over_std"]))
+    lo, hi = quoted(r"friction coefficients within ([\d.]+) to ([\d.]+) %")
+    friction = [100 * abs(b["error"]) / b["plant"] for b in base if b["name"].startswith(("fv_", "fc_"))]
+    assert_as_printed(lo, min(friction))
+    assert_as_printed(hi, max(friction))
+    n, i = s["gpc_global"]["nominal"], s["gpc_global"]["identified"]
+    texts = quoted(r"RMS tracking error falls from ([\d.]+) mm to ([\d.]+) mm \(peak ([\d.]+) to ([\d.]+) mm\), "
+                   r"while its peak orientation error rises from ([\d.]+) to ([\d.]+) mrad, at ([\d.]+) % more RMS "
+                   r"current \(([\d.]+) to ([\d.]+) A; peak ([\d.]+) to ([\d.]+) A, within the ([\d.]+) A rating\) "
+                   r"and ([\d.]+) % more copper loss \(([\d.]+) to ([\d.]+) J\)")
+    values = (1e3 * n["rms_error_m"], 1e3 * i["rms_error_m"], 1e3 * n["peak_error_m"], 1e3 * i["peak_error_m"],
+              1e3 * n["peak_orientation_error_rad"], 1e3 * i["peak_orientation_error_rad"],
+              100 * (i["rms_current_A"] / n["rms_current_A"] - 1), n["rms_current_A"], i["rms_current_A"],
+              n["peak_current_A"], i["peak_current_A"])
+    for text, value in zip(texts, values):
+        assert_as_printed(text, value)
+    import modelgen
+
+    rating = {j.drive.max_current for j in modelgen.load("platform-4rrr").description.driven_joints}
+    assert rating == {float(texts[11])} and max(n["peak_current_A"], i["peak_current_A"]) <= float(texts[11])
+    for text, value in zip(texts[12:], (100 * (i["copper_loss_J"] / n["copper_loss_J"] - 1), n["copper_loss_J"],
+                                        i["copper_loss_J"])):
+        assert_as_printed(text, value)
+    (kept,) = quoted(r"The fit kept (\d+) of the log's samples")
+    assert int(kept) == s["identification"]["samples"]
+    held = s["identification"]["consistency_active"]
+    assert ("held no body at its floor" in REPRODUCTIONS) == (not held)
+    (cond,) = quoted(r"the excitation's condition number ([\d.]+)\)")
+    assert_as_printed(cond, s["excitation"]["condition_number"])
+
+
 # -- paper 002 ---------------------------------------------------------------------------------
 
 
