@@ -268,8 +268,21 @@ def test_through_the_filter_on_a_noise_free_closed_loop_log(tmp_path, heavy_plan
     assert np.max(err) <= FILTER_PARAMETER_RTOL, dict(zip(result.estimate.names, err))
     side = json.loads((tmp_path / "id.json").read_text())
     assert [b["name"] for b in side["base"]] == list(result.estimate.names)
+    assert side["signals"] == ["pose", "currents"]
     back = load_description(tmp_path / "id.toml")
     assert back.name == "platform-4rrr-identified"
+    # the same log without the pose and the currents: the encoders' angles and the voltages (the
+    # same errors measured, 1.5e-3 and 1.7e-3)
+    lines = log.read_text().splitlines()
+    header = lines[0].split(",")
+    drop = {"x", "y", "phi", "i1", "i2", "i3", "i4"}
+    cols = [j for j, c in enumerate(header) if c not in drop]
+    other = tmp_path / "encoders.csv"
+    other.write_text("\n".join(",".join(line.split(",")[j] for j in cols) for line in lines) + "\n")
+    second = identify_log("platform-4rrr", other, tmp_path / "id2.toml")
+    assert second.summary["signals"] == ["joint angles", "voltages"]
+    err = _relative_errors(model, bp, second.estimate.values, truth, data)
+    assert np.max(err) <= FILTER_PARAMETER_RTOL, dict(zip(result.estimate.names, err))
 
 
 def test_instrumental_variables_against_two_stage_least_squares_and_an_explicit_sandwich():
@@ -395,9 +408,20 @@ def test_the_command_identifies_a_log_and_writes_a_robot_file_that_loads(tmp_pat
     bp = base_parameters(model)
     truth = bp.K @ parameter_values(plant)
     got = np.array([b["value"] for b in side["base"]])
-    # through the filter on exact data of the excitation: relative to the larger of the value and 5 % of
-    # the largest, measured 7.1e-3 at most (mx_2dR; the Gaussian's distortion of the nonlinear terms), the
-    # tolerance four times that
+    # through the filter on exact data of the excitation (least squares: the log has no commanded pose):
+    # relative to the larger of the value and 5 % of the largest, measured 1.3e-2 at most (the
+    # Gaussian's distortion of the nonlinear terms), the tolerance about twice that
     scale = np.maximum(np.abs(truth), np.max(np.abs(truth)) * 0.05)
     assert np.max(np.abs(got - truth) / scale) <= 3e-2, np.abs(got - truth) / scale
     assert modelgen.model.build(back).n_drives == 2
+    # the encoders' angles instead of the pose give the same fit: the pose they give is the pose to
+    # rounding (tests/test_log_signals.py), and the fit's condition (about 140) keeps that: measured
+    # 1e-11 of the largest base parameter, the tolerance 1e-9
+    idx = list(model.description.driven_joint_indices)
+    joints = np.array([np.asarray(model.inverse_kinematics(p)).ravel()[idx] for p in x])
+    log2 = _write_log(tmp_path / "joints.csv", t, joints, current, ("t", "th1p", "th2p", "i1", "i2"))
+    res = CliRunner().invoke(cli.main, ["identify", "fivebar", "--data", str(log2), "--out", str(tmp_path / "j.toml")])
+    assert res.exit_code == 0, res.output
+    again = json.loads((tmp_path / "j.json").read_text())
+    assert again["signals"] == ["joint angles", "currents"]
+    assert np.allclose([b["value"] for b in again["base"]], got, rtol=0, atol=1e-9 * np.max(np.abs(truth)))

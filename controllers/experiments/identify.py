@@ -2,7 +2,8 @@
 
 The steps (each documented in its module):
 
-1. the log's time, pose and current columns (:func:`controllers.robot.identification.read_log`);
+1. the log's time, pose (or driven joints' angles) and current (or voltage) columns
+   (:func:`controllers.robot.identification.read_log`; :mod:`controllers.robot.log_signals`);
 2. the pose's velocity and acceleration and the smoothed currents by the Gaussian-derivative filter
    (:mod:`controllers.robot.derivatives`), samples near joint-speed reversals and stops left out
    (:func:`controllers.robot.identification.filtered_data`);
@@ -128,6 +129,7 @@ def identify_log(robot: str, data: str | Path, out: str | Path | None = None, wr
                "filter": {"kind": "gaussian derivatives", "sigma_s": filtered.sigma, "truncation_sigmas": TRUNCATION,
                           "reversal_exclusion": "samples within 2 h of a driven joint's speed reversal or stop "
                                                 "left out"},
+               "signals": list(filtered.signals),
                "weighting": "per degree of freedom, 1 / residual std of the first fit",
                "covariance": f"Newey-West, lag {filtered.lag} samples",
                **est.as_dict(),

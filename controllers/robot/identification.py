@@ -38,8 +38,12 @@ Bartlett's weights, which cut the lobes by about ``2 h / L``, need ``L`` an orde
 cancellation to show. The fit's residual is reported per degree of freedom, and relative to the
 right-hand side.
 
+The pose may come from the driven joints' angles and the currents from the terminal voltages
+(:mod:`controllers.robot.log_signals`) when the log lacks them.
+
 Refusals (:class:`IdentificationError`, one line each): a log without the columns the regression
-needs (``t``, the pose, the currents; the commanded pose all or none), with unequal time steps, too
+needs (``t``, the pose or the joint angles, the currents or the voltages; the commanded pose all or
+none), joint angles that no pose gives, with unequal time steps, too
 short for the filter's window and one kept sample per base parameter, with too few samples away from
 reversals and stops, or not exciting: the column-scaled regressor (or instrument) of the log has a
 singular value below :data:`EXCITATION_RTOL` of its largest (the parameters of those directions are named).
@@ -53,6 +57,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from controllers.robot.derivatives import DEFAULT_SIGMA, gaussian_filter, half_width
+from controllers.robot.log_signals import SignalError, current_from_voltage, pose_from_joints
 from modelgen.errors import GpcgenError
 
 __all__ = ["IdentificationError", "RegressionData", "BaseEstimate", "EXCITATION_RTOL", "read_log", "filtered_data",
@@ -102,6 +107,9 @@ class RegressionData:
         regressor there is the instruments of the fit (None: least squares, no instruments).
     sigma : float
         The kernel's standard deviation (s); 0 for exact data.
+    signals : tuple of str
+        Where the pose and the torques came from: ``"pose"`` or ``"joint angles"``, ``"currents"`` or
+        ``"voltages"`` (:mod:`controllers.robot.log_signals`).
     """
 
     t: np.ndarray
@@ -114,16 +122,22 @@ class RegressionData:
     keep: np.ndarray | None = None
     reference: tuple | None = None
     sigma: float = 0.0
+    signals: tuple = ("pose", "currents")
 
 
 def read_log(path, model) -> dict:
     """The columns of a log (CSV with a header row) that identification needs, checked.
 
+    The pose is read from the pose columns or, without them, from the driven joints' angles
+    ``th<k>p``; the torques from the currents ``i<k>`` or, without them, from the terminal voltages
+    ``v<k>`` (:mod:`controllers.robot.log_signals`).
+
     Returns
     -------
     dict
-        ``t`` (n,), ``pose`` (n, i), ``current`` (n, m) as floats, and ``reference`` (n, i), the
-        commanded pose of the columns ``<coordinate>_ref``, or None when the log has none of them.
+        ``t`` (n,); ``pose`` (n, i) or None and ``joints`` (n, m) or None (one of them given);
+        ``current`` (n, m) or None and ``voltage`` (n, m) or None (one given); ``reference`` (n, i),
+        the commanded pose of the columns ``<coordinate>_ref``, or None when the log has none of them.
 
     Raises
     ------
@@ -141,16 +155,25 @@ def read_log(path, model) -> dict:
     except (OSError, UnicodeDecodeError) as exc:
         raise IdentificationError(f"{path}: cannot be read: {getattr(exc, 'strerror', None) or exc}") from None
     arms = [j.arm + 1 for j in model.description.driven_joints]
-    need = {"t": "time (s)", **{c: "the measured pose" for c in model.coordinates["x"]},
-            **{f"i{k}": "the drives' currents (A)" for k in arms}}
+    pose, joints = list(model.coordinates["x"]), [f"th{k}p" for k in arms]
+    current, voltage = [f"i{k}" for k in arms], [f"v{k}" for k in arms]
     ref = [f"{c}_ref" for c in model.coordinates["x"]]
+    have = set(header)
+    use_pose = set(pose) <= have or not set(joints) <= have
+    use_current = set(current) <= have or not set(voltage) <= have
+    need = {"t": "time (s)", **{c: "the measured pose" for c in (pose if use_pose else joints)},
+            **{c: "the drives' currents (A)" for c in (current if use_current else voltage)}}
     if any(c in header for c in ref):
         need.update({c: "the commanded pose" for c in ref})
-    missing = [c for c in need if c not in header]
+    missing = [c for c in need if c not in have]
     if missing:
         what = sorted(set(need[c] for c in missing))
+        other = [f"the columns {', '.join(alt)} ({text})" for cols, alt, text in
+                 ((pose, joints, "the driven joints' angles"), (current, voltage, "the terminal voltages"))
+                 if any(c in missing for c in cols)]
         raise IdentificationError(f"{path}: missing the column{'s' if len(missing) > 1 else ''} "
-                                  f"{', '.join(missing)} ({'; '.join(what)}) that identification needs")
+                                  f"{', '.join(missing)} ({'; '.join(what)}) that identification needs"
+                                  + (f", or instead {' and '.join(other)}" if other else ""))
     rows = [line for line in body.splitlines() if line.strip()]
     try:
         table = np.array([[float(v) for v in line.split(",")] for line in rows], dtype=float).reshape(len(rows), -1)
@@ -161,9 +184,13 @@ def read_log(path, model) -> dict:
     if not np.all(np.isfinite(table)):
         raise IdentificationError(f"{path}: a value is not finite (row {int(np.nonzero(~np.isfinite(table))[0][0]) + 2})")
     col = {c: j for j, c in enumerate(header)}
-    return {"t": table[:, col["t"]], "pose": table[:, [col[c] for c in model.coordinates["x"]]],
-            "current": table[:, [col[f"i{k}"] for k in arms]],
-            "reference": table[:, [col[c] for c in ref]] if ref[0] in col else None}
+
+    def columns(names, use=True):
+        return table[:, [col[c] for c in names]] if use else None
+
+    return {"t": table[:, col["t"]], "pose": columns(pose, use_pose), "joints": columns(joints, not use_pose),
+            "current": columns(current, use_current), "voltage": columns(voltage, not use_current),
+            "reference": columns(ref, ref[0] in col)}
 
 
 def _torque_per_amp(model) -> np.ndarray:
@@ -197,11 +224,22 @@ def filtered_data(log: dict, model, base, source: str = "log", sigma: float | No
     if n < least:
         raise IdentificationError(f"{source}: {n} samples; identification needs at least {least} (the filter's "
                                   f"window of {2 * h + 1} and one sample per base parameter, {r})")
-    x, xd, xdd = gaussian_filter(log["pose"], Ts, sigma)
-    current = gaussian_filter(log["current"], Ts, sigma)[0]
+    pose = log.get("pose")
+    if pose is None:
+        try:
+            pose = pose_from_joints(model, log["joints"])
+        except SignalError as exc:
+            raise IdentificationError(f"{source}: {exc}") from None
+    x, xd, xdd = gaussian_filter(pose, Ts, sigma)
     k = x.shape[0]
     RtT = np.asarray(model.input_map.map(k)(x.T)).reshape(model.dof, k, model.n_drives).transpose(1, 0, 2)
     w = np.einsum("kim,ki->km", RtT, xd)                                 # the driven joints' speeds
+    if log.get("current") is not None:
+        current = gaussian_filter(log["current"], Ts, sigma)[0]
+    else:                                   # the voltage of row j is applied over [t_j, t_j + Ts): row k's current is v_{k-1}'s
+        held = np.vstack([log["voltage"][:1], log["voltage"][:-1]])
+        current = current_from_voltage(model, gaussian_filter(held, Ts, sigma)[0], w,
+                                       np.gradient(w, Ts, axis=0) if k > 1 else np.zeros_like(w))
     slow = STICK_SMOOTHINGS * np.array([j.drive.coulomb_smoothing for j in model.description.driven_joints])
     near = np.any(np.diff(np.sign(w), axis=0) != 0, axis=1) | np.any(np.abs(w[1:]) < slow, axis=1)
     keep = np.ones(k, dtype=bool)
@@ -221,7 +259,9 @@ def filtered_data(log: dict, model, base, source: str = "log", sigma: float | No
         instruments = gaussian_filter(reference, Ts, sigma)
         lag = IV_LAG_WINDOWS * 2 * h
     return RegressionData(t=t[h:n - h], x=x, xd=xd, xdd=xdd, tau=current * _torque_per_amp(model), lag=lag,
-                          source=source, keep=keep, reference=instruments, sigma=float(sigma))
+                          source=source, keep=keep, reference=instruments, sigma=float(sigma),
+                          signals=("pose" if log.get("pose") is not None else "joint angles",
+                                   "currents" if log.get("current") is not None else "voltages"))
 
 
 def exact_data(t, X, current, model, source: str = "states") -> RegressionData:
