@@ -1,7 +1,7 @@
 """The compiled C loop against the numpy reference and independent references, on LTI plants.
 
 * ZOH (``gpcgen_zoh``) against ``scipy.linalg.expm`` of the augmented matrix, every Pade degree
-  and many squarings;
+  and many squarings, and its split for drive states against the exponential in 30 digits (mpmath);
 * one GPC step against ``numpy.linalg.lstsq`` on the stacked system built element by element here;
 * the square-root Kalman iteration at create against ``scipy.linalg.solve_discrete_are``;
 * whole closed-loop runs of the SISO and MIMO scenario files: inputs and estimates at every sample
@@ -162,6 +162,113 @@ def test_zoh_hard_cases(lti):
         size = np.linalg.norm(np.hstack([A_ref, B_ref]))
         assert np.max(np.abs(A - A_ref)) <= ZOH_HARD_RTOL * size, np.max(np.abs(A - A_ref)) / size
         assert np.max(np.abs(Bd - B_ref)) <= ZOH_HARD_RTOL * size, np.max(np.abs(Bd - B_ref)) / size
+
+
+# The drive split (zoh.c, zoh_drives) against the whole augmented matrix's exponential in 30 digits
+# (mpmath: scipy's own error at a pole of 1e3 / Ts, nine squarings, is larger than the split's): its
+# errors are those of the mechanical block's exponential (no squaring) and of one solve with
+# (M - d I), whose condition is at most 3 by the split's own test; measured at most 0.44 eps
+# ||[A B]|| over the cases below (poles 1 to 1e3 over Ts, mechanics up to the pole's half). 20 eps
+# is 45 times that.
+ZOH_DRIVES_RTOL = 20 * np.finfo(float).eps
+
+
+def _zoh_exact(Ac, Bc, Ts):
+    import mpmath
+
+    nx, nb = Bc.shape
+    Z = np.zeros((nx + nb, nx + nb))
+    Z[:nx, :nx] = Ac * Ts
+    Z[:nx, nx:] = Bc * Ts
+    with mpmath.workdps(30):
+        E = np.array(mpmath.expm(mpmath.matrix(Z.tolist())).tolist(), dtype=float)
+    return E[:nx, :nx], E[:nx, nx:]
+
+
+def _drive_model(rng, nm, m, nb_extra, pole, mech):
+    """A global-model shape: mechanics [[0, I], [0, A22]] scaled to ``mech`` (1-norm of M Ts with Ts
+    = 1), m first-order drive states with poles ``pole`` (1/Ts) and gains, affine columns."""
+    half = nm // 2
+    M = np.zeros((nm, nm))
+    M[:half, half:] = np.eye(half)
+    M[half:, half:] = rng.normal(size=(half, half))
+    M *= mech / np.linalg.norm(M, 1)
+    Ac = np.zeros((nm + m, nm + m))
+    Ac[:nm, :nm] = M
+    Ac[half:nm, nm:] = rng.normal(size=(half, m)) * 0.3
+    Ac[nm:, nm:] = -np.diag(pole * rng.uniform(1.0, 1.5, m))
+    Bc = np.zeros((nm + m, m + nb_extra))
+    Bc[nm:, :m] = np.diag(rng.uniform(0.5, 2.0, m) * pole)
+    Bc[half:nm, m:] = rng.normal(size=(half, nb_extra))
+    return Ac, Bc
+
+
+@pytest.mark.parametrize("pole", [1.0, 3.9, 9.7, 60.0, 1e3])
+@pytest.mark.parametrize("mech", [1e-3, 0.2, 0.49])
+@pytest.mark.parametrize("seed", [0, 1])
+def test_zoh_of_drive_states_matches_the_exact_exponential(lti, pole, mech, seed):
+    """Models with trailing first-order drive states, as the robots' global model, in 30 digits; the
+    split applies where the pole is at least 1 / Ts and twice ||M Ts||_1 (every case here)."""
+    lib, _ = lti
+    rng = np.random.default_rng(seed)
+    Ac, Bc = _drive_model(rng, 6, 4, 1, pole, mech * pole if pole < 2 else mech)
+    st, A, Bd = lib.zoh(Ac, Bc, 1.0)
+    assert lib.status_name(st) == "GPCGEN_OK"
+    A_ref, B_ref = _zoh_exact(Ac, Bc, 1.0)
+    size = np.linalg.norm(np.hstack([A_ref, B_ref]))
+    err = max(np.max(np.abs(A - A_ref)), np.max(np.abs(Bd - B_ref)))
+    assert err <= ZOH_DRIVES_RTOL * size, err / (np.finfo(float).eps * size)
+
+
+def test_zoh_of_the_global_robot_model_against_the_general_path(lti):
+    """platform-4rrr's global model (drive states last) at random states: the split's error and the
+    general path's (the same model with the drive states put first, a permutation that expm commutes
+    with and that the split does not take), both against the exponential in 30 digits."""
+    import modelgen
+
+    lib, _ = lti
+    model = modelgen.load("platform-4rrr")
+    rng = np.random.default_rng(11)
+    i, m = model.dof, model.n_drives
+    nx = 2 * i + m
+    order = np.r_[2 * i:nx, 0:2 * i]                       # drives first
+    worst = {"split": 0.0, "general": 0.0}
+    for _ in range(3):
+        X = np.r_[model.home + rng.uniform(-0.01, 0.01, i), rng.uniform(-0.2, 0.2, i), rng.uniform(-0.3, 0.3, m)]
+        Ac, Bc, c = (np.asarray(v, dtype=float) for v in model.global_linearization(X))
+        Bc = np.hstack([Bc, c.reshape(-1, 1)])
+        A_ref, B_ref = _zoh_exact(Ac, Bc, 1e-3)
+        size = np.linalg.norm(np.hstack([A_ref, B_ref]))
+        st, A, Bd = lib.zoh(Ac, Bc, 1e-3)
+        assert st == 0
+        worst["split"] = max(worst["split"], max(np.max(np.abs(A - A_ref)), np.max(np.abs(Bd - B_ref))) / size)
+        st, Ap, Bp = lib.zoh(Ac[np.ix_(order, order)], Bc[order], 1e-3)
+        assert st == 0
+        back = np.argsort(order)
+        A2, B2 = Ap[np.ix_(back, back)], Bp[back]
+        worst["general"] = max(worst["general"], max(np.max(np.abs(A2 - A_ref)), np.max(np.abs(B2 - B_ref))) / size)
+    # measured 0.41 eps ||[A B]|| with the split, 0.82 eps by the general path (degree 13, one squaring)
+    eps = np.finfo(float).eps
+    assert worst["split"] <= ZOH_DRIVES_RTOL
+    assert worst["general"] <= ZOH_K * eps * 2                 # one squaring (||Z Ts||_1 about 10)
+
+
+def test_zoh_of_drive_states_beside_the_split(lti):
+    """Just outside the split's conditions (a pole below 1 / Ts, mechanics faster than half the pole,
+    a drive row with an off-diagonal entry) the general path answers, as accurately."""
+    lib, _ = lti
+    rng = np.random.default_rng(7)
+    slow = _drive_model(rng, 6, 2, 1, 0.9, 0.1)
+    fast = _drive_model(rng, 6, 2, 1, 2.0, 1.2)
+    coupled = _drive_model(rng, 6, 2, 1, 9.7, 0.2)
+    coupled[0][6, 7] = 0.5
+    for Ac, Bc in (slow, fast, coupled):
+        st, A, Bd = lib.zoh(Ac, Bc, 1.0)
+        assert st == 0
+        A_ref, B_ref = _zoh_reference(Ac, Bc, 1.0)
+        size = np.linalg.norm(np.hstack([A_ref, B_ref]))
+        bound = _zoh_bound(Ac, 1.0, size)
+        assert max(np.max(np.abs(A - A_ref)), np.max(np.abs(Bd - B_ref))) <= bound
 
 
 def test_zoh_refuses_what_it_cannot_do(lti):

@@ -41,6 +41,7 @@
 #define GG_CEIL ceilf
 #define GG_LOG2 log2f
 #define GG_LDEXP ldexpf
+#define GG_EXP expf
 #define GG_INF HUGE_VALF
 #else
 #define GG_SQRT sqrt
@@ -50,6 +51,7 @@
 #define GG_CEIL ceil
 #define GG_LOG2 log2
 #define GG_LDEXP ldexp
+#define GG_EXP exp
 #define GG_INF HUGE_VAL
 #endif
 #define GG_R(c) ((gpcgen_real)(c))

@@ -16,6 +16,22 @@
  * is an nx x nx times nx x n one. Leading zero columns of Ac (the position columns of a robot's
  * exact linearisation, paper 001 eq 18) stay zero in every power of Z and in U, and are left out
  * of the products; this skips only exact zeros, so the result does not change.
+ *
+ * Drive states (zoh_drives): when the last m states are first-order lags, rows of Ac that are
+ * zero but for a diagonal -p_k <= -DRIVE_POLE_MIN / Ts (a robot's armature currents, paper 001
+ * eq 24: the pole R_a / L is what makes ||Z||_1 large), the exponential splits exactly. With the
+ * mechanical block M (the first nm = nx - m states), its columns C on the drive states, the rows
+ * Bm and Gd of Bc on the mechanical and the drive states, and d_k = -p_k:
+ *   - expm(M Ts) and int_0^Ts expm(M r) dr [C, Bm]: one exponential of the mechanical block
+ *     alone, whose norm is small (a low Pade degree, no squaring);
+ *   - the drive rows: exp(d_k Ts) on the diagonal of A, Bd = (1 - exp(d_k Ts)) / p_k Gd;
+ *   - A's coupling column e_k (mechanical rows, drive column k): Z and expm(Z) commute, so
+ *     (M - d_k I) e_k = (expm(M Ts) - exp(d_k Ts) I) c_k, a linear system that is well
+ *     conditioned when p_k Ts exceeds twice ||M Ts||_1 (cond(M - d_k I) <= 3);
+ *   - the mechanical rows of Bd: int_0^Ts expm(M r) dr Bm plus, per drive, the response through
+ *     the lag, (int_0^Ts expm(M r) dr c_k - e_k) / p_k times row k of Gd (with p_k Ts >= 1 the
+ *     difference loses at most a factor 1 / (1 - (1 - e^-1)) of its relative accuracy).
+ * Other models, or a work area too small for the split, take the general path.
  */
 #include <limits.h>
 #include <math.h>
@@ -52,9 +68,18 @@ static const gpcgen_real THETA7 = GG_R(9.504178996162932e-1);
 static const gpcgen_real THETA9 = GG_R(2.097847961257068e0);
 static const gpcgen_real THETA13 = GG_R(5.371920351148152e0);
 #define ZOH_MAX_SQUARINGS 64
+/* at most this many halvings of an input column, so that 2^k and 2^-k are normal numbers (the
+ * scaling by them exact); a column left larger only costs a degree or a squaring */
+#ifdef GPCGEN_SINGLE
+#define ZOH_MAX_SHIFT 120
+#else
+#define ZOH_MAX_SHIFT 1000
+#endif
 
 /* number of nx x n "top" matrices in the work area, plus the nx x nx LU factor */
 #define ZOH_TOPS 9
+/* the drive split needs p_k Ts at least this and at least twice ||M Ts||_1 (see above) */
+#define DRIVE_POLE_MIN GG_R(1.0)
 
 size_t gpcgen_zoh_worksize(int nx, int nb)
 {
@@ -154,16 +179,162 @@ static const gpcgen_real *pade(int nx, int n, int p, int degree, size_t len, con
     return b;
 }
 
+static gpcgen_status zoh_general(int nx, int nb, const gpcgen_real *Ac, const gpcgen_real *Bc,
+                                 gpcgen_real Ts, gpcgen_real *A, gpcgen_real *Bd, void *work);
+
+/* The k >= 0 for which the input column b Ts 2^-k has a 1-norm of at most max(||Ac Ts||_1, theta_3)
+ * (anorm: ||Ac Ts||_1). Scaling the input columns by powers of two is a similarity of Z,
+ * diag(I, 2^k) Z diag(I, 2^-k), exact in floating point; expm commutes with it, so Bd is the
+ * scaled result times 2^k. Z^j = [[Ac^j, Ac^(j-1) B], [0, 0]] Ts^j grows with B only linearly, and
+ * without the scaling large input columns (a robot's torque-to-acceleration columns) would decide
+ * the Pade degree and the squarings that the dynamics do not need. */
+static int input_shift(int nx, const gpcgen_real *b, gpcgen_real Ts, gpcgen_real anorm)
+{
+    const gpcgen_real target = anorm > THETA3 ? anorm : THETA3;
+    gpcgen_real colsum = 0.0;
+    int i, k = 0;
+    for (i = 0; i < nx; ++i) {
+        colsum += GG_FABS(b[i] * Ts);
+    }
+    while (colsum > target && k < ZOH_MAX_SHIFT) {
+        colsum = GG_R(0.5) * colsum;
+        ++k;
+    }
+    return k;
+}
+
+/* The number m of trailing drive states of Ac (rows zero but for a diagonal entry <= 0), at most
+ * nx - 1 (a mechanical block remains). */
+static int drive_states(int nx, const gpcgen_real *Ac)
+{
+    int m = 0;
+    while (m < nx - 1) {
+        const int r = nx - 1 - m;
+        int c;
+        for (c = 0; c < nx && (c == r || Ac[r + (size_t)c * nx] == GG_R(0.0)); ++c) {
+        }
+        if (c < nx || !(Ac[r + (size_t)r * nx] <= GG_R(0.0))) {
+            break;
+        }
+        ++m;
+    }
+    return m;
+}
+
+/* Bytes of work zoh_drives needs: its arrays, then the mechanical block's own gpcgen_zoh work. */
+static size_t drives_worksize(int nm, int m, int nb)
+{
+    const size_t w = (size_t)m + (size_t)nb;
+    return (3 * (size_t)nm * nm + 2 * (size_t)nm * w + (size_t)nm) * sizeof(gpcgen_real)
+           + gpcgen_zoh_worksize(nm, (int)w) + (size_t)nm * sizeof(int);
+}
+
+/* The split of the file comment for a model with drive states; returns 0 when it does not apply
+ * (no drive states, a pole too slow, mechanics too fast, too little work), else 1 with *st set. */
+static int zoh_drives(int nx, int nb, const gpcgen_real *Ac, const gpcgen_real *Bc, gpcgen_real Ts,
+                      gpcgen_real *A, gpcgen_real *Bd, void *work, gpcgen_status *st)
+{
+    const int m = drive_states(nx, Ac), nm = nx - m, w = m + nb;
+    gpcgen_real *M, *CB, *Am, *Phi, *LU, *e, mnorm = 0.0, factored = GG_R(1.0);
+    void *sub;
+    int *piv;
+    int i, j, k;
+
+    if (m < 1 || drives_worksize(nm, m, nb) > gpcgen_zoh_worksize(nx, nb)) {
+        return 0;
+    }
+    for (j = 0; j < nm; ++j) {
+        gpcgen_real colsum = 0.0;
+        for (i = 0; i < nm; ++i) {
+            colsum += GG_FABS(Ac[i + (size_t)j * nx]) * Ts;
+        }
+        mnorm = colsum > mnorm ? colsum : mnorm;
+    }
+    for (k = 0; k < m; ++k) {
+        const gpcgen_real p = -Ac[(nm + k) + (size_t)(nm + k) * nx] * Ts;
+        if (!(p >= DRIVE_POLE_MIN && p >= GG_R(2.0) * mnorm)) {
+            return 0;
+        }
+    }
+    M = (gpcgen_real *)work;
+    CB = M + (size_t)nm * nm;
+    Am = CB + (size_t)nm * w;
+    Phi = Am + (size_t)nm * nm;
+    LU = Phi + (size_t)nm * w;
+    e = LU + (size_t)nm * nm;
+    sub = (void *)(e + nm);
+    piv = (int *)((char *)sub + gpcgen_zoh_worksize(nm, w));
+
+    /* the mechanical block and its inputs [C, Bm] */
+    for (j = 0; j < nm; ++j) {
+        memcpy(M + (size_t)j * nm, Ac + (size_t)j * nx, (size_t)nm * sizeof(gpcgen_real));
+    }
+    for (j = 0; j < w; ++j) {
+        const gpcgen_real *src = j < m ? Ac + (size_t)(nm + j) * nx : Bc + (size_t)(j - m) * nx;
+        memcpy(CB + (size_t)j * nm, src, (size_t)nm * sizeof(gpcgen_real));
+    }
+    *st = zoh_general(nm, w, M, CB, Ts, Am, Phi, sub);
+    if (*st != GPCGEN_OK) {
+        return 1;
+    }
+    memset(A, 0, (size_t)nx * nx * sizeof(gpcgen_real));
+    for (j = 0; j < nm; ++j) {
+        memcpy(A + (size_t)j * nx, Am + (size_t)j * nm, (size_t)nm * sizeof(gpcgen_real));
+    }
+    for (j = 0; j < nb; ++j) {
+        memcpy(Bd + (size_t)j * nx, Phi + (size_t)(m + j) * nm, (size_t)nm * sizeof(gpcgen_real));
+    }
+    for (k = 0; k < m; ++k) {
+        const int r = nm + k;
+        const gpcgen_real d = Ac[r + (size_t)r * nx], ed = GG_EXP(d * Ts);
+        const gpcgen_real *c = CB + (size_t)k * nm;
+        const gpcgen_real lag = (GG_R(1.0) - ed) / -d; /* int_0^Ts exp(d t) dt */
+        /* (M - d I) e = (expm(M Ts) - exp(d Ts) I) c; drives with the same pole share the factor
+         * (d < 0, so factored = 1 means none yet) */
+        if (d != factored) {
+            for (j = 0; j < nm; ++j) {
+                for (i = 0; i < nm; ++i) {
+                    LU[i + (size_t)j * nm] = M[i + (size_t)j * nm] - (i == j ? d : GG_R(0.0));
+                }
+            }
+            if (gpcgen_la_lu(nm, LU, nm, piv)) {
+                *st = GPCGEN_ERR_MODEL_NONFINITE;
+                return 1;
+            }
+            factored = d;
+        }
+        gpcgen_la_gemm(nm, 1, nm, Am, nm, c, nm, e, nm, 0);
+        for (i = 0; i < nm; ++i) {
+            e[i] -= ed * c[i];
+        }
+        gpcgen_la_lu_solve(nm, 1, LU, nm, piv, e, nm);
+        memcpy(A + (size_t)r * nx, e, (size_t)nm * sizeof(gpcgen_real));
+        A[r + (size_t)r * nx] = ed;
+        /* the mechanical response through the lag, and the lag's own row */
+        for (i = 0; i < nm; ++i) {
+            e[i] = (Phi[i + (size_t)k * nm] - e[i]) / -d;
+        }
+        for (j = 0; j < nb; ++j) {
+            const gpcgen_real g = Bc[r + (size_t)j * nx];
+            gpcgen_real *col = Bd + (size_t)j * nx;
+            if (g != GG_R(0.0)) {
+                for (i = 0; i < nm; ++i) {
+                    col[i] += e[i] * g;
+                }
+            }
+            col[r] = lag * g;
+        }
+    }
+    if (!gpcgen_la_finite(nx * nx, A) || !gpcgen_la_finite(nx * nb, Bd)) {
+        *st = GPCGEN_ERR_MODEL_NONFINITE;
+    }
+    return 1;
+}
+
 gpcgen_status gpcgen_zoh(int nx, int nb, const gpcgen_real *Ac, const gpcgen_real *Bc,
                          gpcgen_real Ts, gpcgen_real *A, gpcgen_real *Bd, void *work)
 {
-    int n;
-    size_t len, q;
-    gpcgen_real *Z, *Z2, *Z4, *Z6, *Z8, *U, *V, *T, *Q, *D1;
-    int *piv;
-    const gpcgen_real *b;
-    gpcgen_real norm = 0.0;
-    int i, j, p, s = 0, degree;
+    gpcgen_status split = GPCGEN_OK;
 
     if (nx < 1 || nb < 0 || Ac == NULL || A == NULL || work == NULL
         || (nb > 0 && (Bc == NULL || Bd == NULL))) {
@@ -173,12 +344,29 @@ gpcgen_status gpcgen_zoh(int nx, int nb, const gpcgen_real *Ac, const gpcgen_rea
     if (nb > INT_MAX - nx || (size_t)nx * ((size_t)nx + (size_t)nb) > (size_t)INT_MAX) {
         return GPCGEN_ERR_DIMENSIONS;
     }
-    n = nx + nb;
-    len = (size_t)nx * (size_t)n;
     if (!(isfinite(Ts) && Ts > GG_R(0.0)) || !gpcgen_la_finite(nx * nx, Ac)
         || !gpcgen_la_finite(nx * nb, Bc)) {
         return GPCGEN_ERR_MODEL_NONFINITE;
     }
+    if (zoh_drives(nx, nb, Ac, Bc, Ts, A, Bd, work, &split)) {
+        return split;
+    }
+    return zoh_general(nx, nb, Ac, Bc, Ts, A, Bd, work);
+}
+
+/* The one exponential of the file comment, for arguments gpcgen_zoh has checked. */
+static gpcgen_status zoh_general(int nx, int nb, const gpcgen_real *Ac, const gpcgen_real *Bc,
+                                 gpcgen_real Ts, gpcgen_real *A, gpcgen_real *Bd, void *work)
+{
+    const int n = nx + nb;
+    const size_t len = (size_t)nx * (size_t)n;
+    size_t q;
+    gpcgen_real *Z, *Z2, *Z4, *Z6, *Z8, *U, *V, *T, *Q, *D1;
+    int *piv;
+    const gpcgen_real *b;
+    gpcgen_real norm = 0.0, anorm;
+    int i, j, p, s = 0, degree;
+
     Z = (gpcgen_real *)work;
     Z2 = Z + len;
     Z4 = Z2 + len;
@@ -191,12 +379,29 @@ gpcgen_status gpcgen_zoh(int nx, int nb, const gpcgen_real *Ac, const gpcgen_rea
     D1 = Q + len;
     piv = (int *)(D1 + (size_t)nx * nx);
 
-    /* Z = [Ac, Bc] Ts (top rows) and its 1-norm (the bottom rows are zero) */
-    for (j = 0; j < n; ++j) {
+    /* Z = [Ac, Bc 2^-k] Ts (top rows) and its 1-norm (the bottom rows are zero), the input
+     * columns scaled (input_shift) */
+    for (j = 0; j < nx; ++j) {
         gpcgen_real colsum = 0.0;
         for (i = 0; i < nx; ++i) {
-            gpcgen_real v = (j < nx ? Ac[i + (size_t)j * nx] : Bc[i + (size_t)(j - nx) * nx]) * Ts;
+            gpcgen_real v = Ac[i + (size_t)j * nx] * Ts;
             Z[i + (size_t)j * nx] = v;
+            colsum += GG_FABS(v);
+        }
+        if (colsum > norm) {
+            norm = colsum;
+        }
+    }
+    if (!isfinite(norm)) {
+        return GPCGEN_ERR_MODEL_NONFINITE;
+    }
+    anorm = norm;
+    for (j = 0; j < nb; ++j) {
+        const gpcgen_real scale = GG_LDEXP(GG_R(1.0), -input_shift(nx, Bc + (size_t)j * nx, Ts, norm));
+        gpcgen_real colsum = 0.0;
+        for (i = 0; i < nx; ++i) {
+            gpcgen_real v = Bc[i + (size_t)j * nx] * Ts * scale;
+            Z[i + (size_t)(nx + j) * nx] = v;
             colsum += GG_FABS(v);
         }
         if (colsum > norm) {
@@ -232,8 +437,9 @@ gpcgen_status gpcgen_zoh(int nx, int nb, const gpcgen_real *Ac, const gpcgen_rea
             return GPCGEN_ERR_MODEL_NONFINITE;
         }
         if (s > 0) {
+            const gpcgen_real half_s = GG_LDEXP(GG_R(1.0), -s); /* s <= 64: a normal number */
             for (q = 0; q < len; ++q) {
-                Z[q] = GG_LDEXP(Z[q], -s);
+                Z[q] *= half_s;
             }
         }
     }
@@ -271,8 +477,14 @@ gpcgen_status gpcgen_zoh(int nx, int nb, const gpcgen_real *Ac, const gpcgen_rea
         return GPCGEN_ERR_MODEL_NONFINITE;
     }
     memcpy(A, Q, (size_t)nx * nx * sizeof(gpcgen_real));
-    if (nb > 0) {
-        memcpy(Bd, Q + (size_t)nx * nx, (size_t)nx * nb * sizeof(gpcgen_real));
+    for (j = 0; j < nb; ++j) {
+        const gpcgen_real scale = GG_LDEXP(GG_R(1.0), input_shift(nx, Bc + (size_t)j * nx, Ts, anorm));
+        for (i = 0; i < nx; ++i) {
+            Bd[i + (size_t)j * nx] = Q[i + (size_t)(nx + j) * nx] * scale;
+        }
+    }
+    if (!gpcgen_la_finite(nx * nb, Bd)) {
+        return GPCGEN_ERR_MODEL_NONFINITE;
     }
     return GPCGEN_OK;
 }
