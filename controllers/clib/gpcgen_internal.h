@@ -109,7 +109,7 @@ typedef struct {
     gpcgen_real sumsq_fixed;    /* ||Sr||_F^2 + ||C G Sq||_F^2 */
     gpcgen_real *W;             /* mW x nW, column-major */
     size_t *off;           /* nW column offsets of W */
-    int *row_end;          /* nW, all mW */
+    int *row_end;          /* nW: the rows of W each reflection touches (gpcgen_kf_profile) */
     gpcgen_real *tau, *sign;    /* nW */
     gpcgen_real *AS;            /* nxp x nxp */
     gpcgen_real *CAS;           /* ny x nxp */
@@ -121,6 +121,13 @@ typedef struct {
  * lower triangular (S may be zero). R factor kept in W for gpcgen_kf_gain. */
 void gpcgen_kf_update(gpcgen_kf *kf, const gpcgen_real *A, const gpcgen_real *C,
                       const gpcgen_real *S, gpcgen_real *S_next);
+
+/* Orders the columns of G Sq and C G Sq (nxp x nq and ny x nq, the noise inputs: any order gives
+ * the same M M^T) by the first nonzero entry of [C G Sq; G Sq], and sets the profile of the
+ * pre-array's QR from it: the rows of W that a noise input fills start at that column, and the
+ * reflections of the columns before it leave them out (they are zero there). kf's sizes, Sr and
+ * off must be set; GQ and CGQ are the arrays kf->GQ and kf->CGQ point at. */
+void gpcgen_kf_profile(gpcgen_kf *kf, gpcgen_real *GQ, gpcgen_real *CGQ);
 
 /* kfg = Kb Re^-1 (eq 27) from the last update; GPCGEN_ERR_SINGULAR when a diagonal element of
  * Re is below 10 (ny + nxp) eps top_scale (controllers.estimation.kalman._gain). kfg: nxp x ny. */

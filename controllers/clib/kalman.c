@@ -6,7 +6,12 @@
  * transpose W = M^T (zero rows appended when W has fewer rows than columns), W = Q [R; 0], so
  * that L = R^T = [[Re, 0], [Kb, S_next]] (eq 26) with a non-negative diagonal. The filter gain is
  * kfg = Kb Re^-1 (eq 27), by back substitution on Re^T kfg^T = Kb^T. This is
- * controllers.estimation.kalman.sqrt_update / steady_state step for step.
+ * controllers.estimation.kalman.sqrt_update / steady_state step for step, but for the order of
+ * the noise inputs and the QR's profile (gpcgen_kf_profile): the rows of W that the process noise
+ * fills are zero before the column of their first entry (a robot's velocity noise enters the
+ * velocity states only, the disturbance's noise the disturbance states), and the reflections of
+ * the earlier columns leave them out. L is unique (non-negative diagonal), so neither changes it
+ * beyond rounding.
  */
 #include <float.h>
 #include <math.h>
@@ -68,6 +73,62 @@ void gpcgen_kf_update(gpcgen_kf *kf, const gpcgen_real *A, const gpcgen_real *C,
         for (i = 0; i < nxp; ++i) {
             S_next[i + (size_t)j * nxp] = i >= j ? W[(ny + j) + (size_t)(ny + i) * mW] : GG_R(0.0);
         }
+    }
+}
+
+/* The column of W (0 .. ny + nxp - 1) where noise input l's row starts, ny + nxp if it is zero. */
+static int noise_start(const gpcgen_kf *kf, const gpcgen_real *GQ, const gpcgen_real *CGQ, int l)
+{
+    int i;
+    for (i = 0; i < kf->ny; ++i) {
+        if (CGQ[i + (size_t)l * kf->ny] != GG_R(0.0)) {
+            return i;
+        }
+    }
+    for (i = 0; i < kf->nxp; ++i) {
+        if (GQ[i + (size_t)l * kf->nxp] != GG_R(0.0)) {
+            return kf->ny + i;
+        }
+    }
+    return kf->ny + kf->nxp;
+}
+
+void gpcgen_kf_profile(gpcgen_kf *kf, gpcgen_real *GQ, gpcgen_real *CGQ)
+{
+    const int nxp = kf->nxp, ny = kf->ny, nq = kf->nq, dense = kf->nr + nxp;
+    int a, b, i, j, l = 0;
+
+    /* insertion sort of the noise inputs by their start (stable: equal starts keep their order) */
+    for (a = 1; a < nq; ++a) {
+        for (b = a; b > 0 && noise_start(kf, GQ, CGQ, b - 1) > noise_start(kf, GQ, CGQ, b); --b) {
+            for (i = 0; i < nxp; ++i) {
+                gpcgen_real t = GQ[i + (size_t)b * nxp];
+                GQ[i + (size_t)b * nxp] = GQ[i + (size_t)(b - 1) * nxp];
+                GQ[i + (size_t)(b - 1) * nxp] = t;
+            }
+            for (i = 0; i < ny; ++i) {
+                gpcgen_real t = CGQ[i + (size_t)b * ny];
+                CGQ[i + (size_t)b * ny] = CGQ[i + (size_t)(b - 1) * ny];
+                CGQ[i + (size_t)(b - 1) * ny] = t;
+            }
+        }
+    }
+    /* rows 0 .. nr + nxp - 1 of W ([Sr; C A S; A S]^T) may be nonzero in every column; noise row l
+     * from its start on. Column j's reflection reaches the rows that may be nonzero in columns
+     * 0 .. j, and at least row j + 1 (the QR's own zero padding when W is short of rows). */
+    for (j = 0; j < kf->nW; ++j) {
+        int end;
+        while (l < nq && noise_start(kf, GQ, CGQ, l) <= j) {
+            ++l;
+        }
+        end = dense + l;
+        if (end < j + 1) {
+            end = j + 1;
+        }
+        if (j > 0 && end < kf->row_end[j - 1]) {
+            end = kf->row_end[j - 1];
+        }
+        kf->row_end[j] = end > kf->mW ? kf->mW : end;
     }
 }
 

@@ -468,8 +468,8 @@ gpcgen_status gpcgen_create(const gpcgen_dims *dims, const gpcgen_model *model,
         gpcgen_la_sumsq(ny * d.nr, ctl->Sr) + gpcgen_la_sumsq(ny * d.nq, ctl->CGQ);
     for (j = 0; j < ctl->kf.nW; ++j) {
         ctl->kf.off[j] = (size_t)j * ctl->kf.mW;
-        ctl->kf.row_end[j] = ctl->kf.mW;
     }
+    gpcgen_kf_profile(&ctl->kf, ctl->GQ, ctl->CGQ);
     /* the constant blocks of A_g = [[A, B], [0, I]] (eq 5) */
     memset(ctl->Ap, 0, (size_t)nxp * nxp * sizeof(gpcgen_real));
     for (i = nx; i < nxp; ++i) {
