@@ -28,13 +28,21 @@
 
 int gpcgen_la_finite(int n, const gpcgen_real *x)
 {
-    int i;
-    for (i = 0; i < n; ++i) {
-        if (!isfinite(x[i])) {
-            return 0;
-        }
+    /* x * 0 is a zero for a finite x and NaN for an infinity or a NaN (IEEE 754; no compiler may
+     * fold it without -ffinite-math-only, which would fold isfinite too): the sums stay zero
+     * exactly when every entry is finite. Four sums and no branch, so that the loop pipelines. */
+    gpcgen_real z0 = 0.0, z1 = 0.0, z2 = 0.0, z3 = 0.0;
+    int i = 0;
+    for (; i + 4 <= n; i += 4) {
+        z0 += x[i] * GG_R(0.0);
+        z1 += x[i + 1] * GG_R(0.0);
+        z2 += x[i + 2] * GG_R(0.0);
+        z3 += x[i + 3] * GG_R(0.0);
     }
-    return 1;
+    for (; i < n; ++i) {
+        z0 += x[i] * GG_R(0.0);
+    }
+    return (z0 + z1) + (z2 + z3) == GG_R(0.0);
 }
 
 gpcgen_real gpcgen_la_dot(int n, const gpcgen_real *restrict x, const gpcgen_real *restrict y)
