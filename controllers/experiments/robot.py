@@ -245,18 +245,20 @@ class _ClippedPlant:
 
 class _RecordedLoop:
     """A loop (:class:`controllers.loop.reference.ReferenceLoop` or a compiled ``CLoop``) that keeps, per sample,
-    the constrained solver's iterations, active-set size (C only; NaN in numpy), whether the
-    iteration cap ended the solve, and the model input ``u_r`` (without the output offset)."""
+    the constrained solver's iterations, active-set size (C only; NaN in numpy), whether a cap (or
+    rounding) ended the solve early, its status (``gpcgen_stats.qp_status``: 0 optimal, 1 the
+    iteration cap, 2 no feasible step, 3 the working-set cap; numpy's status mapped alike), and the
+    model input ``u_r`` (without the output offset)."""
 
     def __init__(self, loop):
         self.loop = loop
-        self.iterations, self.active, self.capped, self.model_input = [], [], [], []
+        self.iterations, self.active, self.capped, self.status, self.model_input = [], [], [], [], []
 
     def __getattr__(self, name):
         return getattr(self.loop, name)
 
     def reset(self, x0=None, u0=None):
-        self.iterations, self.active, self.capped, self.model_input = [], [], [], []
+        self.iterations, self.active, self.capped, self.status, self.model_input = [], [], [], [], []
         return self.loop.reset(x0, u0)
 
     def step(self, y, w):
@@ -266,17 +268,24 @@ class _RecordedLoop:
             self.iterations.append(st["qp_iterations"])
             self.active.append(st["qp_active"])
             self.capped.append(st["qp_status"] != 0)
+            self.status.append(st["qp_status"])
             self.model_input.append(np.array(self.loop.input))
         else:
             self.iterations.append(self.loop.qp_iterations)
             self.active.append(np.nan)
             self.capped.append(self.loop.qp_status != "optimal")
+            self.status.append(_QP_STATUSES.index(self.loop.qp_status))
             self.model_input.append(np.array(self.loop.u))
         return u
 
     def record(self) -> dict:
         return {"iterations": np.array(self.iterations, dtype=float), "active": np.array(self.active, dtype=float),
-                "capped": np.array(self.capped, dtype=bool), "model_input": np.array(self.model_input)}
+                "capped": np.array(self.capped, dtype=bool), "status": np.array(self.status, dtype=int),
+                "model_input": np.array(self.model_input)}
+
+
+#: The numpy solvers' statuses in the order of the compiled loop's ``qp_status`` codes.
+_QP_STATUSES = ("optimal", "max_iter", "infeasible", "cap")
 
 
 def _gpc_engine(prep: Prepared, name: str, backend: str, progress):

@@ -115,7 +115,7 @@ class ControllerRun:
     step_times: np.ndarray   # (n,) s per control step
     wall_time: float
     csv: Path | None = None
-    record: dict | None = None       # clipped / constrained GPC: iterations, active, capped, model_input (n, ...)
+    record: dict | None = None       # clipped / constrained GPC: iterations, active, capped, status, model_input
     command: np.ndarray | None = None  # (n, m) the controller's output before any clip
 
 
