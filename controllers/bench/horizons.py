@@ -251,7 +251,7 @@ def _record(setup, case, build, samples):
 
     s = _settings(setup, "condensed", case)
     lib = CLibrary(build_library([setup.spec], build))
-    _, _, act, rec = _closed_loop(lib, setup, s, samples, record=True)
+    _, _, act, rec, _ = _closed_loop(lib, setup, s, samples, record=True)
     k = int(np.argmax(act)) if case == "bounds" else int(0.75 * (samples - 1))
     return k, int(act[k]), rec[k], s
 

@@ -7,8 +7,11 @@ the closed loop with the CasADi plant once without bounds and once per bound cas
 :data:`CASES` (loose bounds that never bind, bounds on the increments that bind at a few samples,
 tight bounds on inputs and increments that bind at many), in interleaved rounds. Only the ctypes
 call of ``gpcgen_step`` is timed (``time.perf_counter_ns``); the call's own cost, measured on a
-call that returns at once (``y = NULL``), is subtracted. Every step's ``qp_iterations`` and
-``qp_active`` come from ``gpcgen_stats``; the active-set sizes measured are printed.
+call that returns at once (``y = NULL``), is subtracted. Every step's ``qp_iterations``,
+``qp_active`` and ``qp_status`` come from ``gpcgen_stats``; the active-set sizes measured are printed,
+and each bounded run's per-sample figures are kept (:attr:`QPBench.samples`) for the worst case of
+:mod:`controllers.bench.worst_case`. A step that returns ``GPCGEN_WARN_QP_NOT_SOLVED`` (a cap reached)
+is made and counted, not an error.
 
 The QP part (everything the bounds add after the QR factor the unconstrained law computes anyway:
 the least-distance rows, the bound vectors, the feasibility check, the solve) is measured as the
@@ -106,6 +109,10 @@ class QPBench:
     note: str = ""
     memory: list = field(default_factory=list)  # (N, Nu, unconstrained bytes, with the bounds' bytes)
     export_memory: int = 0                       # gpcgen_memsize of EXPORT_CASE in single precision
+    #: (N, Nu, case) of each bounded run -> its per-sample figures: ``times_us`` (each sample's least
+    #: over the rounds, which repeat the same steps), ``iterations``, ``active``, ``status``
+    #: (``gpcgen_stats.qp_status``) and the loop's ``settings``
+    samples: dict = field(default_factory=dict)
 
 
 def peers_missing() -> str:
@@ -116,8 +123,9 @@ def peers_missing() -> str:
 
 
 def _closed_loop(lib, setup, settings, samples: int, record: bool):
-    """One closed-loop run with the compiled loop: step times (ns), stats, and with ``record`` the QP data."""
-    from controllers.loop.binding import CLoop, _ptr
+    """One closed-loop run with the compiled loop: step times (ns), iterations, active-set sizes, with
+    ``record`` the QP data, and each step's ``qp_status`` (a step at a cap is made, not an error)."""
+    from controllers.loop.binding import WARN_QP_NOT_SOLVED, CLoop, _ptr
     from controllers.engine.harness import NoiseGenerator
 
     sc, spec, N = setup.scenario, setup.spec, settings.N
@@ -134,6 +142,7 @@ def _closed_loop(lib, setup, settings, samples: int, record: bool):
     times = np.zeros(samples, dtype=np.int64)
     its = np.zeros(samples, dtype=int)
     act = np.zeros(samples, dtype=int)
+    qs = np.zeros(samples, dtype=int)
     rec = []
     clock = time.perf_counter_ns
     for k in range(samples):
@@ -148,13 +157,13 @@ def _closed_loop(lib, setup, settings, samples: int, record: bool):
         t0 = clock()
         status = step(ctl, yp, wp, up)
         times[k] = clock() - t0
-        if status != 0:
+        if status not in (0, WARN_QP_NOT_SOLVED):
             raise RuntimeError(f"gpcgen_step at sample {k}: {lib.status_name(status)}")
         st = cl.stats()
-        its[k], act[k] = st["qp_iterations"], st["qp_active"]
+        its[k], act[k], qs[k] = st["qp_iterations"], st["qp_active"], st["qp_status"]
         if record:
             rec.append((*before, cl.estimate, wk.copy(), cl.move))
-    return times, its, act, rec
+    return times, its, act, rec, qs
 
 
 def _call_overhead(lib, setup, settings, calls: int = 20000) -> float:
@@ -323,6 +332,7 @@ def run_qp_benchmarks(quick: bool = False, build_dir: Path | None = None, progre
     n_qps = 3 if quick else 20
     repeats = 20 if quick else 200
     rows, peers, overhead, memory = [], [], [], []
+    samples_of = {}
     missing = peers_missing()
     for N, Nu in SIZES:
         setup = _setup("platform-4rrr", "global", N, Nu, build)
@@ -332,13 +342,15 @@ def run_qp_benchmarks(quick: bool = False, build_dir: Path | None = None, progre
                        CLoop(lib, setup.spec, _settings(setup, "many")).memsize))  # every case: the same
         cases = (None, *CASES)
         times = {c: [] for c in cases}
-        stats, recs = {}, {}
+        stats, recs, status = {}, {}, {}
         for r in range(rounds):
             for c in cases:
-                t, its, act, rec = _closed_loop(lib, setup, _settings(setup, c), samples, record=(r == 0))
+                t, its, act, rec, qs = _closed_loop(lib, setup, _settings(setup, c), samples, record=(r == 0))
                 times[c].append(t[1:])
                 if r == 0:
-                    stats[c], recs[c] = (its[1:], act[1:]), rec[1:]
+                    stats[c], recs[c], status[c] = (its[1:], act[1:]), rec[1:], qs[1:]
+                elif not np.array_equal(its[1:], stats[c][0]):  # the per-sample least time needs the same steps
+                    raise RuntimeError(f"N={N} Nu={Nu} {c}: round {r} took other QP steps than round 0")
         o = statistics.median(overhead[-1:])
         best = {c: (np.min(np.array(times[c]), axis=0) - o) / 1e3 for c in cases}
         least = {c: (min(times[c], key=lambda a: float(np.median(a))) - o) / 1e3 for c in cases}
@@ -348,6 +360,9 @@ def run_qp_benchmarks(quick: bool = False, build_dir: Path | None = None, progre
             part = None if c is None else best[c] - best[None]
             row = _row(N, Nu, c, least[c], its, act, part, unc)
             rows.append(row)
+            if c is not None:
+                samples_of[(N, Nu, c)] = {"times_us": best[c], "iterations": its, "active": act,
+                                          "status": status[c], "settings": _settings(setup, c)}
             if progress is not None:
                 progress(row)
         for c in ("few", "many") if not missing else ():
@@ -366,7 +381,7 @@ def run_qp_benchmarks(quick: bool = False, build_dir: Path | None = None, progre
                                  diff_osqp=p["diff_osqp"], diff_c=p["diff_c"]))
     bench = QPBench(rows=rows, peers=peers, overhead_us=float(np.median(overhead)) / 1e3,
                     note=f"peers not run: {missing} not installed (pip install -e '.[bench]')" if missing else "",
-                    memory=memory, export_memory=export_memory())
+                    memory=memory, export_memory=export_memory(), samples=samples_of)
     bench.targets = _targets(bench)
     return bench
 
