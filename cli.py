@@ -525,7 +525,8 @@ def bench_model_cmd(robots: tuple[str, ...], json_file: str | None) -> None:
               help="Also run robot-s-curve and report the control-loop time per sample against Ts.")
 @click.option("--rows", type=click.Choice(["all", "unconstrained", "constrained", "horizons"]), default="all",
               show_default=True,
-              help="Backend c: which rows to time (constrained: platform-4rrr with bounds, DAQP and OSQP; horizons: "
+              help="Backend c: which rows to time (constrained: platform-4rrr with bounds, DAQP and OSQP, then the "
+                   "measured worst case over them and the shipped constrained scenarios; horizons: "
                    "platform-4rrr at N up to 200 per solver, with acados).")
 @click.option("--acados/--no-acados", default=True, show_default=True,
               help="Backend c, horizons: also time acados (installed on first use into its own environment under "

@@ -7,6 +7,8 @@
 * :mod:`controllers.bench.compiled_loop`: ``gpcgen bench controller --backend c``, the step of the
   compiled loop on every shipped robot;
 * :mod:`controllers.bench.qp_peers`: the bounded step against DAQP and OSQP;
+* :mod:`controllers.bench.worst_case`: the measured worst case (iterations, working set, step time)
+  of those bounded rows and of the shipped constrained scenarios, beside the caps;
 * :mod:`controllers.bench.horizons`, :mod:`controllers.bench.horizon_report`: long horizons per
   solver, against acados;
 * :mod:`controllers.bench.solver_times`, :mod:`controllers.bench.solver_rule`: the measurements

@@ -10,6 +10,9 @@ def run_rows(quick: bool, which: str = "all", acados: bool = True, horizons=None
              progress=print) -> dict:
     """Run and print the constrained, long-horizon and unconstrained rows that ``which`` selects.
 
+    The constrained rows end with the measured worst case over them and over every shipped
+    constrained scenario (:mod:`controllers.bench.worst_case`).
+
     Parameters
     ----------
     quick : bool
@@ -43,6 +46,13 @@ def run_rows(quick: bool, which: str = "all", acados: bool = True, horizons=None
         echo("backend c, constrained GPC (platform-4rrr, global model; bounds on the voltages and their increments)")
         echo(format_qp_rows(qp))
         payload["constrained"] = qp_as_dict(qp)
+        from controllers.bench.worst_case import collect, format_worst, worst_as_dict
+
+        progress("backend c, constrained: the worst case over these rows and the constrained scenarios ...")
+        worsts, notes = collect(qp, quick=quick, progress=progress)
+        echo("")
+        echo(format_worst(worsts, notes, quick))
+        payload["worst_case"] = worst_as_dict(worsts, notes)
         if which == "all":
             echo("")
     if which in ("all", "horizons"):
