@@ -176,7 +176,8 @@ def test_bench_controller_python_quick_prints_its_table_and_ratios():
 
 @pytest.mark.slow
 def test_bench_controller_c_quick_prints_its_table_and_verdicts():
-    from controllers.bench.compiled_loop import MEMORY, P99_FACTOR, SPEEDUP, TARGETS
+    from controllers.bench.compiled_loop import (MEMORY, MODEL_SHARE, P99_FACTOR, SPEEDUP, STEP_CASE, STEP_SPEEDUP,
+                                                 TARGETS)
     from modelgen.description import shipped_robots
 
     result = CliRunner().invoke(cli.main, ["bench", "controller", "--backend", "c", "--quick", "--no-robot",
@@ -194,27 +195,42 @@ def test_bench_controller_c_quick_prints_its_table_and_verdicts():
     marks = {}
     for key, line in zip(expected, rows):
         m = re.fullmatch(rf"(\S+)\s+(\w+)\s+(\d+)\s+(\d+)\s+({_NUMBER})u([ +!])\s+({_NUMBER})u([ +!])\s+({_NUMBER})u"
-                         rf"(?:\s+{_NUMBER}%){{4}}\s+({_NUMBER})Ki([ +!])\s+({_NUMBER})ms\s+({_NUMBER})x([ +!])", line)
+                         rf"\s+({_NUMBER})%\s+({_NUMBER})%\s+({_NUMBER})%\s+{_NUMBER}%\s+({_NUMBER})Ki([ +!])"
+                         rf"\s+({_NUMBER})ms\s+({_NUMBER})x([ +!])", line)
         assert m, line
         assert (m.group(1), m.group(2), int(m.group(3)), int(m.group(4))) == key, line
         # ratio = numpy step / C step, the C median in us and the numpy one in ms
-        assert _ratio_agrees(m.group(13), m.group(12) + "e3", m.group(5)), line
-        flagged = {g for g, i in (("median", 6), ("p99", 8), ("memory", 11), ("speedup", 14)) if m.group(i) != " "}
+        assert _ratio_agrees(m.group(16), m.group(15) + "e3", m.group(5)), line
+        flagged = {g for g, i in (("median", 6), ("p99", 8), ("memory", 14), ("speedup", 17)) if m.group(i) != " "}
         assert flagged == (set() if key not in TARGETS else {"median", "p99", "memory", "speedup"}), line
-        marks[key] = {g: m.group(i) for g, i in (("median", 6), ("p99", 8), ("memory", 11), ("speedup", 14))}
-        marks[key]["figures"] = m.group(5), m.group(7), m.group(10), m.group(13)
+        marks[key] = {g: m.group(i) for g, i in (("median", 6), ("p99", 8), ("memory", 14), ("speedup", 17))}
+        marks[key]["figures"] = m.group(5), m.group(7), m.group(13), m.group(16)
+        marks[key]["shares"] = m.group(10), m.group(11), m.group(12)
     assert lines[start + 3 + len(expected)] == ""
     block = lines.index("targets (platform-4rrr, global model, N = 10, Nu = 5 and N = 20, Nu = 19):")
     verdicts = lines[block + 1:]
-    assert len(verdicts) == 4 * len(TARGETS), verdicts
+    assert len(verdicts) == 4 * len(TARGETS) + 2, verdicts
     for line in verdicts:
-        m = re.fullmatch(r"  (\S+) (\w+) N=(\d+) Nu=(\d+) (median|p99|speedup|memory): (.+): (met|SHORT)", line)
+        m = re.fullmatch(r"  (\S+) (\w+) N=(\d+) Nu=(\d+) (median|p99|speedup|memory|model\+zoh\+kalman|speedup 150): "
+                         r"(.+): (met|SHORT)", line)
         assert m, line
         key = (m.group(1), m.group(2), int(m.group(3)), int(m.group(4)))
         assert key in TARGETS, line
         what, verdict = m.group(5), m.group(7)
-        assert marks[key][what] == ("+" if verdict == "met" else "!"), (line, marks[key])  # table and block agree
         median, p99, memory, ratio = marks[key]["figures"]
+        if what in ("model+zoh+kalman", "speedup 150"):
+            assert key == STEP_CASE, line
+            if what == "speedup 150":
+                assert m.group(6) == f">= {STEP_SPEEDUP:g} x numpy ({float(ratio):.0f} x)", line
+                assert _verdict_agrees(ratio, STEP_SPEEDUP, verdict, at_most=False), line
+            else:
+                # the three printed shares carry 0.05 % of rounding each
+                total = sum(float(v) for v in marks[key]["shares"])
+                assert m.group(6).startswith(f"<= {100 * MODEL_SHARE:g} % of the step ("), line
+                if abs(total - 100 * MODEL_SHARE) > 0.2:
+                    assert verdict == ("met" if total < 100 * MODEL_SHARE else "SHORT"), line
+            continue
+        assert marks[key][what] == ("+" if verdict == "met" else "!"), (line, marks[key])  # table and block agree
         if what == "median":
             assert m.group(6) == f"<= {TARGETS[key] * 1e6:g} us"
             assert _verdict_agrees(median, TARGETS[key] * 1e6, verdict), line

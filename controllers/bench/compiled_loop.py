@@ -19,7 +19,9 @@ with a clock, and the benchmark reports for ``gpcgen_step``:
 
 Targets (platform-4rrr, global model, at N = 10, Nu = 5 and at N = 20, Nu = 19), printed beside the
 figures as met (+) or short (!): a median of at most 20 us and 150 us; the 99th percentile within
-twice the median; at least 50 times faster than the numpy step; memory at most 256 KiB.
+twice the median; at least 50 times faster than the numpy step; memory at most 256 KiB. At N = 10,
+Nu = 5 also the unconstrained step's targets of the constrained-controller work: the model, ZOH and
+Kalman together at most 40 % of the step, and at least 150 times faster than the numpy step.
 """
 
 from __future__ import annotations
@@ -39,6 +41,10 @@ TARGETS = {("platform-4rrr", "global", 10, 5): 20e-6, ("platform-4rrr", "global"
 P99_FACTOR = 2.0
 SPEEDUP = 50.0
 MEMORY = 256 * 1024
+#: (robot, kind, N, Nu) of the step's own targets: the model + ZOH + Kalman share, the ratio to numpy
+STEP_CASE = ("platform-4rrr", "global", 10, 5)
+MODEL_SHARE = 0.40
+STEP_SPEEDUP = 150.0
 
 
 @dataclass
@@ -158,6 +164,12 @@ def _targets(row: CBenchRow) -> dict:
         out["p99"] = {"target": f"<= {P99_FACTOR:g} x median", "met": row.p99_us <= P99_FACTOR * row.median_us}
         out["speedup"] = {"target": f">= {SPEEDUP:g} x numpy", "met": row.ratio >= SPEEDUP}
         out["memory"] = {"target_bytes": MEMORY, "met": row.memory_bytes <= MEMORY}
+    if key == STEP_CASE:
+        share = row.share_model + row.share_discretize + row.share_kalman
+        out["model+zoh+kalman"] = {"target": f"<= {100 * MODEL_SHARE:g} % of the step ({100 * share:.1f} %)",
+                                   "met": share <= MODEL_SHARE}
+        out["speedup 150"] = {"target": f">= {STEP_SPEEDUP:g} x numpy ({row.ratio:.0f} x)",
+                              "met": row.ratio >= STEP_SPEEDUP}
     return out
 
 
