@@ -102,7 +102,7 @@ __attribute__((destructor)) static void report(void)
 """
 
 #: Library code may call these only (libm, and the compiler's memcpy/memset).
-ALLOWED_UNDEFINED = {"sqrt", "hypot", "copysign", "log2", "ceil", "ldexp", "fabs", "memcpy", "memset", "memmove",
+ALLOWED_UNDEFINED = {"sqrt", "hypot", "copysign", "log2", "ceil", "ldexp", "exp", "fabs", "memcpy", "memset", "memmove",
                      "_GLOBAL_OFFSET_TABLE_"}
 
 
