@@ -253,6 +253,21 @@ def test_zoh_of_the_global_robot_model_against_the_general_path(lti):
     assert worst["general"] <= ZOH_K * eps * 2                 # one squaring (||Z Ts||_1 about 10)
 
 
+def test_zoh_of_input_columns_too_large_to_scale_down_whole(lti):
+    """A column the power-of-two scaling cannot take below the target (1e301 over ||Ac Ts|| = 2e-3)
+    leaves the others' scaling as it was: each column is scaled and unscaled by the same power."""
+    lib, _ = lti
+    Ac = np.array([[0.0, 1e-3], [0.0, -1e-3]])
+    Bc = np.array([[0.0, 1.0], [1e301, 1.0]])
+    st, A, Bd = lib.zoh(Ac, Bc, 1.0)
+    assert st == 0
+    A_ref, B_ref = _zoh_exact(Ac, Bc, 1.0)
+    eps = np.finfo(float).eps
+    for j in range(2):                       # relative to each column's own size (they differ by 1e301)
+        assert np.max(np.abs(Bd[:, j] - B_ref[:, j])) <= ZOH_DRIVES_RTOL * np.max(np.abs(B_ref[:, j])), (j, Bd, B_ref)
+    assert np.max(np.abs(A - A_ref)) <= 2 * eps
+
+
 def test_zoh_of_drive_states_beside_the_split(lti):
     """Just outside the split's conditions (a pole below 1 / Ts, mechanics faster than half the pole,
     a drive row with an off-diagonal entry) the general path answers, as accurately."""

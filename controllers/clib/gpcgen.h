@@ -406,7 +406,10 @@ const gpcgen_real *gpcgen_model_matrices(const gpcgen_controller *ctl, const gpc
 size_t gpcgen_zoh_worksize(int nx, int nb);
 
 /* A = expm(Ac Ts), Bd = int_0^Ts expm(Ac t) dt Bc: one exponential of [[Ac, Bc], [0, 0]] Ts by
- * scaling and squaring of a diagonal Pade approximant of degree 3, 5, 7, 9 or 13 (Higham 2005).
+ * scaling and squaring of a diagonal Pade approximant of degree 3, 5, 7, 9 or 13 (Higham 2005),
+ * the input columns scaled by powers of two first; when the last states are first-order lags
+ * (rows of Ac zero but for a diagonal -p with p Ts >= 1 and >= twice the rest's 1-norm, a robot's
+ * drives), their part is split off exactly and only the rest's exponential is taken (zoh.c).
  * Ac: nx x nx, Bc: nx x nb, A: nx x nx, Bd: nx x nb, work: gpcgen_zoh_worksize bytes, aligned
  * for gpcgen_real. Returns GPCGEN_ERR_DIMENSIONS when nx (nx + nb) exceeds INT_MAX (its counts are
  * ints), GPCGEN_ERR_MODEL_NONFINITE for non-finite input, a norm that needs more than 64

@@ -397,7 +397,7 @@ static gpcgen_status zoh_general(int nx, int nb, const gpcgen_real *Ac, const gp
     }
     anorm = norm;
     for (j = 0; j < nb; ++j) {
-        const gpcgen_real scale = GG_LDEXP(GG_R(1.0), -input_shift(nx, Bc + (size_t)j * nx, Ts, norm));
+        const gpcgen_real scale = GG_LDEXP(GG_R(1.0), -input_shift(nx, Bc + (size_t)j * nx, Ts, anorm));
         gpcgen_real colsum = 0.0;
         for (i = 0; i < nx; ++i) {
             gpcgen_real v = Bc[i + (size_t)j * nx] * Ts * scale;
