@@ -13,6 +13,8 @@
  */
 #include <float.h>
 #include <math.h>
+#include <stdint.h>
+#include <string.h>
 
 #include "gpcgen_internal.h"
 
@@ -28,21 +30,25 @@
 
 int gpcgen_la_finite(int n, const gpcgen_real *x)
 {
-    /* x * 0 is a zero for a finite x and NaN for an infinity or a NaN (IEEE 754; no compiler may
-     * fold it without -ffinite-math-only, which would fold isfinite too): the sums stay zero
-     * exactly when every entry is finite. Four sums and no branch, so that the loop pipelines. */
-    gpcgen_real z0 = 0.0, z1 = 0.0, z2 = 0.0, z3 = 0.0;
-    int i = 0;
-    for (; i + 4 <= n; i += 4) {
-        z0 += x[i] * GG_R(0.0);
-        z1 += x[i + 1] * GG_R(0.0);
-        z2 += x[i + 2] * GG_R(0.0);
-        z3 += x[i + 3] * GG_R(0.0);
+    /* An IEEE 754 number is an infinity or a NaN exactly when its exponent bits are all ones. The
+     * bits are read as an integer (memcpy, which compilers make a plain load), so that no
+     * floating-point option (-ffast-math, -fno-signed-zeros) can change the test, and the loop
+     * has no branch per entry, so that it pipelines. */
+#ifdef GPCGEN_SINGLE
+    typedef uint32_t bits_t;
+    const bits_t mask = (bits_t)0x7F800000u;
+#else
+    typedef uint64_t bits_t;
+    const bits_t mask = (bits_t)0x7FF0000000000000u;
+#endif
+    bits_t bad = 0;
+    int i;
+    for (i = 0; i < n; ++i) {
+        bits_t b;
+        memcpy(&b, x + i, sizeof b);
+        bad |= (bits_t)((b & mask) == mask);
     }
-    for (; i < n; ++i) {
-        z0 += x[i] * GG_R(0.0);
-    }
-    return (z0 + z1) + (z2 + z3) == GG_R(0.0);
+    return bad == 0;
 }
 
 gpcgen_real gpcgen_la_dot(int n, const gpcgen_real *restrict x, const gpcgen_real *restrict y)
