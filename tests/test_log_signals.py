@@ -33,6 +33,13 @@ def test_the_pose_from_the_driven_joints_inverts_the_inverse_kinematics(name):
 
 
 def test_angles_no_pose_gives_are_refused_in_one_line():
+    # redundant arms that disagree: platform-4rrr's arm 1 turned 0.05 rad from where the others put it
+    model = modelgen.load("platform-4rrr")
+    idx = list(model.description.driven_joint_indices)
+    joints = np.tile(np.asarray(model.inverse_kinematics(model.home)).ravel()[idx], (4, 1))
+    joints[2, 0] += 0.05
+    with pytest.raises(SignalError, match=r"^joint angles of sample 2: the nearest pose misses them by .* rad"):
+        pose_from_joints(model, joints)
     model = modelgen.load("fivebar")
     x = model.home
     idx = list(model.description.driven_joint_indices)

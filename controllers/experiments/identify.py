@@ -131,7 +131,7 @@ def identify_log(robot: str, data: str | Path, out: str | Path | None = None, wr
                                                 "left out"},
                "signals": list(filtered.signals),
                "weighting": "per degree of freedom, 1 / residual std of the first fit",
-               "covariance": f"Newey-West, lag {filtered.lag} samples",
+               "covariance": f"Newey-West, lag {est.lag} samples",
                **est.as_dict(),
                "base": [{"name": b.name, "expression": b.expression(), "unit": b.unit, "value": float(v),
                          "std": float(s), "written": float(w)}

@@ -69,6 +69,8 @@ __all__ = ["IdentificationError", "RegressionData", "BaseEstimate", "EXCITATION_
 IV_SIGMA = 0.005
 #: The Newey-West lag with instrumental variables, in kernel widths ``2 h`` (module docstring).
 IV_LAG_WINDOWS = 10
+#: The Newey-West lag is at most the kept samples over this.
+MAX_LAG_SHARE = 4
 #: Fits after the first, each weighting every degree of freedom's rows by the inverse of the previous
 #: fit's residual standard deviation.
 WEIGHT_PASSES = 1
@@ -241,10 +243,13 @@ def filtered_data(log: dict, model, base, source: str = "log", sigma: float | No
         current = current_from_voltage(model, gaussian_filter(held, Ts, sigma)[0], w,
                                        np.gradient(w, Ts, axis=0) if k > 1 else np.zeros_like(w))
     slow = STICK_SMOOTHINGS * np.array([j.drive.coulomb_smoothing for j in model.description.driven_joints])
-    near = np.any(np.diff(np.sign(w), axis=0) != 0, axis=1) | np.any(np.abs(w[1:]) < slow, axis=1)
+    stopped = np.any(np.abs(w) < slow, axis=1)
+    near = np.any(np.diff(np.sign(w), axis=0) != 0, axis=1) | stopped[1:]    # between samples j and j + 1
     keep = np.ones(k, dtype=bool)
     for j in np.nonzero(near)[0]:
         keep[max(0, j - 2 * h):j + 2 * h + 2] = False
+    if stopped[0]:
+        keep[:2 * h + 1] = False
     if np.count_nonzero(keep) * model.dof < r:
         arms = [jt.arm + 1 for jt in model.description.driven_joints]
         still = [a for a, c in zip(arms, np.mean(np.abs(w) < slow, axis=0)) if c > 0.5]
@@ -293,6 +298,8 @@ class BaseEstimate:
         Samples in the fit (each gives i rows; those near joint-speed reversals left out).
     estimator : str
         ``"instrumental variables"`` (the log has the commanded pose) or ``"least squares"``.
+    lag : int
+        The Newey-West lag used (samples).
     """
 
     names: tuple
@@ -304,11 +311,13 @@ class BaseEstimate:
     condition: float
     samples: int
     estimator: str = "least squares"
+    lag: int = 0
 
     def as_dict(self) -> dict:
         return {"names": list(self.names), "values": self.values.tolist(), "std": self.std.tolist(),
                 "residual_rms": self.residual_rms.tolist(), "relative_residual": self.relative_residual,
-                "condition_number": self.condition, "samples": self.samples, "estimator": self.estimator}
+                "condition_number": self.condition, "samples": self.samples, "estimator": self.estimator,
+                "newey_west_lag": self.lag}
 
 
 def _regression(model, base, data: RegressionData, chunk: int = 2000):
@@ -445,6 +454,7 @@ def identify(model, data: RegressionData, base=None) -> BaseEstimate:
         return _solve_iv(Zw.reshape(n * i, r), Aw.reshape(n * i, r), bw.ravel())
 
     theta = fit(A, b, Z)
+    Aw, bw, Zw = A, b, Z
     scale = np.sqrt(np.sum(b * b, axis=0) / used)
     for _ in range(WEIGHT_PASSES):
         e = b - np.einsum("kir,r->ki", A, theta)
@@ -453,9 +463,13 @@ def identify(model, data: RegressionData, base=None) -> BaseEstimate:
         Zw = None if Z is None else Z / sigma[None, :, None]
         theta = fit(Aw, bw, Zw)
     ew = bw - np.einsum("kir,r->ki", Aw, theta)
-    cov = hac_covariance(Aw, ew, data.lag, Zw)
+    # the scores sum to zero at the solution, so a lag near the record's length would cancel them
+    # against each other: at most a quarter of the kept samples (every log of the tests has more)
+    lag = min(int(data.lag), used // MAX_LAG_SHARE)
+    cov = hac_covariance(Aw, ew, lag, Zw)
     e = b - np.einsum("kir,r->ki", A, theta)
     return BaseEstimate(names=tuple(p.name for p in base.base), values=theta, std=np.sqrt(np.diag(cov)),
                         covariance=cov, residual_rms=np.sqrt(np.sum(e * e, axis=0) / used),
                         relative_residual=float(np.linalg.norm(e) / np.linalg.norm(b)), condition=condition,
-                        samples=used, estimator="least squares" if Z is None else "instrumental variables")
+                        samples=used, estimator="least squares" if Z is None else "instrumental variables",
+                        lag=lag)

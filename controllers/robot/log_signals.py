@@ -11,7 +11,10 @@ into what the regression needs with the robot file's geometry and drive data:
   ``T`` selects the driven ones). Gauss-Newton, ``x <- x + (J^T J)^-1 J^T (theta_meas - theta_a(x))``,
   from the robot's home pose for every sample at once; with redundant actuation (more driven joints
   than pose coordinates) it is the least-squares pose, which averages the encoders' noise. It stops
-  when the largest step is below :data:`POSE_STEP_TOL`, and refuses after :data:`POSE_ITERATIONS`.
+  when the largest step is below :data:`POSE_STEP_TOL`, and refuses after :data:`POSE_ITERATIONS`,
+  or when the angles of the pose found miss the measured ones by more than
+  :data:`POSE_RESIDUAL_TOL` (angles of arms that cannot meet at one pose). Every sample starts
+  from the home pose: a robot whose motion leaves home's assembly mode needs its pose logged.
 * **The currents from the terminal voltages** (:func:`current_from_voltage`): the armature
   ``L i' + R_a i = v - k_e ratio w`` (``w`` the driven joint's speed) with ``v`` held over each
   sample interval. Its electrical time constant ``L / R_a`` is far below the sample time on the
@@ -29,12 +32,16 @@ import numpy as np
 
 from modelgen.errors import GpcgenError
 
-__all__ = ["SignalError", "POSE_ITERATIONS", "POSE_STEP_TOL", "pose_from_joints", "current_from_voltage"]
+__all__ = ["SignalError", "POSE_ITERATIONS", "POSE_STEP_TOL", "POSE_RESIDUAL_TOL", "pose_from_joints",
+           "current_from_voltage"]
 
 #: Gauss-Newton iterations before :func:`pose_from_joints` gives up.
 POSE_ITERATIONS = 30
 #: The pose is converged when its largest step is below this (m, rad): far below any pose sensor's noise.
 POSE_STEP_TOL = 1e-12
+#: A pose whose driven angles miss the measured ones by more than this (rad) is refused: ten times
+#: an encoder's noise in the shipped scenarios (0.1 mrad), far above what redundant arms' noise leaves.
+POSE_RESIDUAL_TOL = 1e-3
 
 
 class SignalError(GpcgenError, ValueError):
@@ -93,6 +100,11 @@ def pose_from_joints(model, joints, start=None) -> np.ndarray:
         bad = int(np.nonzero(active)[0][0])
         raise SignalError(f"joint angles of sample {bad}: the pose did not converge in {POSE_ITERATIONS} "
                           f"Gauss-Newton steps (unreachable angles or a singular pose)")
+    miss = np.max(np.abs((q - _driven_angles(model, x) + np.pi) % (2 * np.pi) - np.pi), axis=1)
+    if np.any(miss > POSE_RESIDUAL_TOL):
+        bad = int(np.argmax(miss > POSE_RESIDUAL_TOL))
+        raise SignalError(f"joint angles of sample {bad}: the nearest pose misses them by {miss[bad]:.3g} rad "
+                          f"(more than {POSE_RESIDUAL_TOL:g}): the arms cannot meet at one pose")
     return x
 
 
