@@ -288,6 +288,16 @@ def test_zoh_of_drive_states_beside_the_split(lti):
 
 def test_zoh_refuses_what_it_cannot_do(lti):
     lib, _ = lti
+    # one infinity or NaN anywhere in Ac (7 x 7: four-entry blocks and a tail) or Bc is found
+    rng = np.random.default_rng(5)
+    Ac0, Bc0 = rng.normal(size=(7, 7)) * 0.1, rng.normal(size=(7, 3))
+    for which, shape in (("A", Ac0.shape), ("B", Bc0.shape)):
+        for k in range(int(np.prod(shape))):
+            for bad in (np.inf, -np.inf, np.nan):
+                Ac, Bc = Ac0.copy(), Bc0.copy()
+                (Ac if which == "A" else Bc).flat[k] = bad
+                assert lib.status_name(lib.zoh(Ac, Bc, 0.1)[0]) == "GPCGEN_ERR_MODEL_NONFINITE", (which, k, bad)
+    assert lib.status_name(lib.zoh(Ac0, Bc0, 0.1)[0]) == "GPCGEN_OK"
     assert lib.status_name(lib.zoh(np.full((2, 2), np.nan), np.ones((2, 1)), 0.1)[0]) == "GPCGEN_ERR_MODEL_NONFINITE"
     assert lib.status_name(lib.zoh(np.eye(2) * 1e300, np.ones((2, 1)), 1.0)[0]) == "GPCGEN_ERR_MODEL_NONFINITE"
     assert lib.status_name(lib.zoh(np.eye(2), np.ones((2, 1)), -1.0)[0]) == "GPCGEN_ERR_MODEL_NONFINITE"
