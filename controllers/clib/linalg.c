@@ -33,8 +33,8 @@ int gpcgen_la_finite(int n, const gpcgen_real *x)
     /* An IEEE 754 number is an infinity or a NaN exactly when its exponent bits are all ones, that
      * is when adding one at the exponent's lowest bit carries into the sign bit. The bits are read
      * as an integer (memcpy, which compilers make a plain load), so that no floating-point option
-     * (-ffast-math, -fno-signed-zeros) can change the test; an OR of the sums, four entries at a
-     * time, has no branch and no compare per entry. */
+     * (-ffast-math, -fno-signed-zeros) can change the test; an OR of the sums has no branch and no
+     * compare per entry (two entries per SSE2 register). */
 #ifdef GPCGEN_SINGLE
     typedef uint32_t bits_t;
     const bits_t mask = (bits_t)0x7F800000u, low = (bits_t)0x00800000u, top = (bits_t)0x80000000u;
@@ -43,37 +43,27 @@ int gpcgen_la_finite(int n, const gpcgen_real *x)
     const bits_t mask = (bits_t)0x7FF0000000000000u, low = (bits_t)0x0010000000000000u,
                  top = (bits_t)0x8000000000000000u;
 #endif
-    bits_t acc0 = 0, acc1 = 0;
+    bits_t acc = 0;
     int i = 0;
 #if GG_SSE2
     {
         const __m128i vmask = _mm_set1_epi64x((long long)mask), vlow = _mm_set1_epi64x((long long)low);
-        __m128i v0 = _mm_setzero_si128(), v1 = _mm_setzero_si128();
-        bits_t lanes[4];
-        for (; i + 4 <= n; i += 4) {
-            v0 = _mm_or_si128(v0, _mm_add_epi64(_mm_and_si128(_mm_loadu_si128((const __m128i *)(const void *)(x + i)),
-                                                               vmask), vlow));
-            v1 = _mm_or_si128(v1, _mm_add_epi64(_mm_and_si128(_mm_loadu_si128((const __m128i *)(const void *)(x + i + 2)),
-                                                               vmask), vlow));
+        __m128i v = _mm_setzero_si128();
+        bits_t lanes[2];
+        for (; i + 2 <= n; i += 2) {
+            const __m128i b = _mm_loadu_si128((const __m128i *)(const void *)(x + i));
+            v = _mm_or_si128(v, _mm_add_epi64(_mm_and_si128(b, vmask), vlow));
         }
-        _mm_storeu_si128((__m128i *)(void *)lanes, v0);
-        _mm_storeu_si128((__m128i *)(void *)(lanes + 2), v1);
-        acc0 = lanes[0] | lanes[1];
-        acc1 = lanes[2] | lanes[3];
+        _mm_storeu_si128((__m128i *)(void *)lanes, v);
+        acc = lanes[0] | lanes[1];
     }
 #endif
-    for (; i + 4 <= n; i += 4) {
-        bits_t b[4];
-        memcpy(b, x + i, sizeof b);
-        acc0 |= ((b[0] & mask) + low) | ((b[1] & mask) + low);
-        acc1 |= ((b[2] & mask) + low) | ((b[3] & mask) + low);
-    }
     for (; i < n; ++i) {
         bits_t b;
         memcpy(&b, x + i, sizeof b);
-        acc0 |= (b & mask) + low;
+        acc |= (b & mask) + low;
     }
-    return ((acc0 | acc1) & top) == 0;
+    return (acc & top) == 0;
 }
 
 gpcgen_real gpcgen_la_dot(int n, const gpcgen_real *restrict x, const gpcgen_real *restrict y)

@@ -473,7 +473,7 @@ static gpcgen_status zoh_general(int nx, int nb, const gpcgen_real *Ac, const gp
         }
         memcpy(Q, T, len * sizeof(gpcgen_real));
     }
-    if (!gpcgen_la_finite((int)len, Q)) {
+    if (!gpcgen_la_finite(nx * nx, Q)) { /* A; Bd is checked once unscaled, below */
         return GPCGEN_ERR_MODEL_NONFINITE;
     }
     memcpy(A, Q, (size_t)nx * nx * sizeof(gpcgen_real));
