@@ -240,16 +240,14 @@ def filtered_data(log: dict, model, base, source: str = "log", sigma: float | No
         current = gaussian_filter(log["current"], Ts, sigma)[0]
     else:                                   # the voltage of row j is applied over [t_j, t_j + Ts): row k's current is v_{k-1}'s
         held = np.vstack([log["voltage"][:1], log["voltage"][:-1]])
-        current = current_from_voltage(model, gaussian_filter(held, Ts, sigma)[0], w,
-                                       np.gradient(w, Ts, axis=0) if k > 1 else np.zeros_like(w))
+        current = current_from_voltage(model, gaussian_filter(held, Ts, sigma)[0], w, np.gradient(w, Ts, axis=0))
     slow = STICK_SMOOTHINGS * np.array([j.drive.coulomb_smoothing for j in model.description.driven_joints])
     stopped = np.any(np.abs(w) < slow, axis=1)
-    near = np.any(np.diff(np.sign(w), axis=0) != 0, axis=1) | stopped[1:]    # between samples j and j + 1
+    # transitions j -> j + 1 with a reversal, and the one into each stopped sample (-1 for sample 0)
+    near = np.union1d(np.nonzero(np.any(np.diff(np.sign(w), axis=0) != 0, axis=1))[0], np.nonzero(stopped)[0] - 1)
     keep = np.ones(k, dtype=bool)
-    for j in np.nonzero(near)[0]:
+    for j in near:
         keep[max(0, j - 2 * h):j + 2 * h + 2] = False
-    if stopped[0]:
-        keep[:2 * h + 1] = False
     if np.count_nonzero(keep) * model.dof < r:
         arms = [jt.arm + 1 for jt in model.description.driven_joints]
         still = [a for a, c in zip(arms, np.mean(np.abs(w) < slow, axis=0)) if c > 0.5]

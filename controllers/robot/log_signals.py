@@ -125,8 +125,10 @@ def current_from_voltage(model, voltage_f, w, wd) -> np.ndarray:
     numpy.ndarray
         (n, m) A.
     """
-    drives = [j.drive for j in model.description.driven_joints]
-    Ra = np.array([d.resistance for d in drives])
-    tau_e = np.array([d.inductance / d.resistance for d in drives])
-    ke = np.array([d.speed_constant * d.gear_ratio for d in drives])
+    from modelgen.drives import drive_parameters
+
+    dp = drive_parameters(model.description)
+    Ra = np.array([j.drive.resistance for j in model.description.driven_joints])
+    tau_e = 1.0 / np.diag(np.asarray(dp.pole))                  # L / R_a
+    ke = np.diag(np.asarray(dp.back_emf))                       # k_e ratio
     return (np.asarray(voltage_f, dtype=float) - ke * (np.asarray(w) - tau_e * np.asarray(wd))) / Ra
