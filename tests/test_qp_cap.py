@@ -87,11 +87,11 @@ def test_the_cap_decides_the_triangle_and_no_bound_row_is_stored(lti):  # noqa: 
              for cap in (0, 1, nv)}
     assert sizes[0] == sizes[nv]
     # without soft bounds the working set's triangle lives in the spare state's factor storage,
-    # which a step uses only after the bounds: the cap decides three reals and two ints per
-    # normal, each block 64-byte aligned
-    drop = 3 * (nv - 1) * real + 2 * (nv - 1) * 4
+    # which a step uses only after the bounds: the cap decides a column of the orthonormal
+    # factor Q (nv reals), four more reals and two ints per normal, each block 64-byte aligned
+    drop = (nv + 4) * (nv - 1) * real + 2 * (nv - 1) * 4
     assert abs((sizes[nv] - sizes[1]) - drop) <= 5 * 64
-    # beyond the orthogonal factor J (nv^2): at most 16 reals per unknown and per row, and the
+    # beyond Q at the full cap (nv^2): at most 16 reals per unknown and per row, and the
     # blocks' alignment; dense rows (A, A R^-1, per prepared state) would be 5 rows nv reals, 128 KB
     rest = sizes[nv] - free - nv * nv * real
     assert 0 < rest <= 16 * (nv + rows) * real + 40 * 64

@@ -425,3 +425,39 @@ def test_dependent_rows_that_contradict_each_other_stay_infeasible(solvers, solv
     for seed in SEEDS:
         for R, c, A, lo, hi in _infeasible(np.random.default_rng(seed)):
             assert solvers[solver](R, c, A, lo, hi).status is QPStatus.INFEASIBLE
+
+
+def test_the_working_factor_stays_orthonormal_with_nearly_dependent_normals():
+    """``N = Q T`` of the active normals after additions and removals, the normals ten times above
+    the dependence tolerance from the span of the others (a hard case for Gram-Schmidt: one pass
+    leaves ``Q`` off orthogonal by about eps / 1e-11), against the normals themselves."""
+    from controllers.gpc.qp import DEPENDENT_RTOL, _Working
+
+    eps = np.finfo(float).eps
+    for seed in SEEDS:
+        rng = np.random.default_rng(seed)
+        n = int(rng.integers(6, 30))
+        W, normals = _Working(n), []
+        base = rng.standard_normal((n, 3))
+        for step in range(3 * n):
+            if W.q and (W.q == n or rng.random() < 0.3):
+                k = int(rng.integers(W.q))
+                W.drop(k)
+                del normals[k]
+                continue
+            if W.q >= 3 and rng.random() < 0.5:  # in the span of earlier normals, but for a 1e-11 part
+                nv = np.column_stack(normals) @ rng.standard_normal(W.q)
+                nv += 10.0 * DEPENDENT_RTOL * np.linalg.norm(nv) * rng.standard_normal(n) / np.sqrt(n)
+            else:
+                nv = base @ rng.standard_normal(3) + rng.standard_normal(n)
+            d, z, zn = W.project(nv)
+            if zn <= DEPENDENT_RTOL * np.linalg.norm(nv):
+                continue
+            W.add(d, z, zn, step, 1, 0.0)
+            normals.append(nv)
+            Q, T = W.Q[:, : W.q], W.T[: W.q, : W.q]
+            N = np.column_stack(normals)
+            # rounding of n-term sums, a few passes: n eps, with the usual order of magnitude above
+            assert np.max(np.abs(Q.T @ Q - np.eye(W.q))) <= 10.0 * n * eps
+            assert np.linalg.norm(N - Q @ T) <= 10.0 * n * eps * np.linalg.norm(N)
+            assert np.all(np.diag(T) > 0.0) and np.allclose(T, np.triu(T), rtol=0.0, atol=0.0)

@@ -524,43 +524,6 @@ static void rows_ldrow(const void *ctx, int r, gpcgen_real *Mi)
     }
 }
 
-/* ||M_r|| of every row into out: of the hard rows by pairs, one triangular solve each, since the
- * incremental amplitude row of (j, l) is the sum of the rate rows (0..j, l) and the absolute rate
- * row the difference of the amplitude rows (j, l) and (j - 1, l); the others row by row. */
-static void rows_norms(const void *ctx, gpcgen_real *out, gpcgen_real *Mi, gpcgen_real *acc)
-{
-    const step_rows *sr = (const step_rows *)ctx;
-    const gpcgen_bounds *b = sr->b;
-    const int nu = b->nu, Nu = b->Nu, n = b->n, nv = b->nv;
-    int j, l, k, r;
-    for (l = 0; l < nu; ++l) {
-        memset(acc, 0, (size_t)nv * sizeof(gpcgen_real));
-        for (j = 0; j < Nu; ++j) {
-            r = j * nu + l;
-            if (b->incremental) { /* Mi = M_du(j, l), acc = M_u(j, l) */
-                rows_ldrow(ctx, r, Mi);
-                for (k = 0; k < nv; ++k) {
-                    acc[k] += Mi[k];
-                }
-                out[r] = gpcgen_la_nrm2(nv, Mi);
-                out[n + r] = gpcgen_la_nrm2(nv, acc);
-            } else { /* Mi = M_u(j, l), acc = M_u(j - 1, l) turned into M_du(j, l) = Mi - acc */
-                rows_ldrow(ctx, n + r, Mi);
-                out[n + r] = gpcgen_la_nrm2(nv, Mi);
-                for (k = 0; k < nv; ++k) {
-                    acc[k] = Mi[k] - acc[k];
-                }
-                out[r] = gpcgen_la_nrm2(nv, acc);
-                memcpy(acc, Mi, (size_t)nv * sizeof(gpcgen_real));
-            }
-        }
-    }
-    for (r = 2 * n; r < b->mq; ++r) {
-        rows_ldrow(ctx, r, Mi);
-        out[r] = gpcgen_la_nrm2(nv, Mi);
-    }
-}
-
 /* x = R^-1 x: back substitution by columns of R_1, the slacks over rho; 1 on a zero pivot. */
 static int rows_solve(const void *ctx, gpcgen_real *x)
 {
@@ -812,7 +775,6 @@ gpcgen_status gpcgen_bounds_step_condensed(gpcgen_bounds *b, const gpcgen_bounds
     ops.times = rows_times;
     ops.ldrow = rows_ldrow;
     ops.solve = rows_solve;
-    ops.norms = rows_norms;
     sides(b, rows->Cz, cur, X);
     memcpy(b->xq, zp, (size_t)n * sizeof(gpcgen_real)); /* the slacks at zero */
     memset(b->xq + n, 0, (size_t)b->ns * sizeof(gpcgen_real));

@@ -381,35 +381,34 @@ typedef struct {
     int nv, m;             /* unknowns, constraint rows */
     int cap;               /* the most active normals (<= nv) */
     int q;                 /* active normals */
-    gpcgen_real *J;             /* nv x nv: orthogonal factor (J^T N = [T; 0]) */
+    gpcgen_real *Q;             /* nv x cap: orthonormal columns, N = Q T for the q active normals N */
     gpcgen_real *T;             /* cap (cap + 1) / 2: the triangle T, packed by columns (in the
                                    work, or the caller's when laid out without it) */
     gpcgen_real *lam;           /* cap: multipliers of the active normals (least-distance form) */
-    gpcgen_real *r, *y;         /* cap each: T^-1 d, warm-start solve */
+    gpcgen_real *r, *y, *e;     /* cap each: T^-1 d, warm-start solve, re-orthogonalisation */
     gpcgen_real *v;             /* nv: the iterate v = R x - c */
-    gpcgen_real *d, *zd;        /* nv each: J^T n, candidate normal */
+    gpcgen_real *d, *zd;        /* nv each: Q^T n (q entries; a least-distance row while the
+                                   norms are made), candidate normal */
     gpcgen_real *xu, *yv;       /* nv each: R^-1 c, R^-1 v */
     gpcgen_real vnorm;          /* ||v|| at the last choice */
-    gpcgen_real *Axu, *Mv, *norms; /* m each: A x_u, M v, ||M_i|| */
+    gpcgen_real *Axu, *Mv, *norms; /* m each: A x_u, M v, ||M_i|| (negative: not made yet) */
     int *rows, *sides;     /* cap: row and side (+1 upper, -1 lower) of each active normal */
     int *in_set;           /* m: side of the row in the working set, 0 if none */
 } gpcgen_qp;
 
 /* The constraint rows as the solver reads them, none stored by it: times, A x (m) for x (nv);
  * ldrow, the least-distance row M_i = R^-T a_i (nv); solve, x = R^-1 x in place (1 on a zero
- * pivot); norms (or NULL: from ldrow row by row), ||M_i|| of every row into out (m), with two
- * scratch vectors of nv. bounds.c makes them from the structure of its rows; gpcgen_qp_solve from
- * dense arrays. */
+ * pivot). bounds.c makes them from the structure of its rows; gpcgen_qp_solve from dense
+ * arrays. */
 typedef struct {
     const void *ctx;
     void (*times)(const void *ctx, const gpcgen_real *x, gpcgen_real *Ax);
     void (*ldrow)(const void *ctx, int i, gpcgen_real *Mi);
     int (*solve)(const void *ctx, gpcgen_real *x);
-    void (*norms)(const void *ctx, gpcgen_real *out, gpcgen_real *s1, gpcgen_real *s2);
 } gpcgen_qp_rows;
 
 /* Bytes of work for nv unknowns, m rows and at most cap active normals (1 <= cap <= nv; aligned
- * for gpcgen_real): nv^2 (+ cap (cap + 1) / 2 with own_T: the triangle) reals and O(nv + m);
+ * for gpcgen_real): nv cap (+ cap (cap + 1) / 2 with own_T: the triangle) reals and O(nv + m);
  * gpcgen_qp_worksize: cap = nv, own_T = 1. */
 size_t gpcgen_qp_worksize_cap(int nv, int m, int cap, int own_T);
 size_t gpcgen_qp_worksize(int nv, int m);

@@ -8,8 +8,12 @@
  * warm-start working set made dual feasible by dropping the most negative multiplier, one at a
  * time), add the most violated side (its violation divided by ||M_i||), take partial steps that
  * drop a constraint whose multiplier would change sign, stop when nothing is violated. The
- * factors J (nv x nv orthogonal, J^T N = [T; 0] for the active normals N) and T are updated by
- * Givens rotations. Every addition and every removal is one iteration. A violated side whose
+ * active normals N (nv x q) are kept as N = Q T, Q with q orthonormal columns and T upper
+ * triangular with a positive diagonal: a normal enters by classical Gram-Schmidt done twice (its
+ * part orthogonal to Q, the new column, is then orthogonal to rounding for every normal above the
+ * dependence tolerance), a normal leaves by Givens rotations of T's rows and Q's columns, so an
+ * iteration costs O(nv q), not O(nv^2) as a full orthogonal factor would.
+ * Every addition and every removal is one iteration. A violated side whose
  * normal depends on the active ones (n_p = N r, z = 0) is left out until the working set changes
  * when b_p - r^T b_W, which no step changes, is met to the tolerance of it and the sides it
  * combines (met); otherwise a dual step drops the active side that limits it, and with no r_j > 0
@@ -17,8 +21,10 @@
  *
  * Memory proportional to what is active: the rows are read through gpcgen_qp_rows, never stored
  * here. A least-distance row M_i = R^-T a_i is made (one triangular solve) when its side is chosen
- * or enters from the warm start, and for its norm at the start of a solve; M v for the choice is
- * A (R^-1 v). The working set holds at most cap normals (T packed, cap (cap + 1) / 2 reals): a
+ * or enters from the warm start, and for its norm ||M_i|| the first time in a solve that a side of
+ * the row misses its bound by more than the part of the tolerance that needs no norm (the choice
+ * divides by the norm, and only violated sides are compared); M v for the choice is A (R^-1 v).
+ * The working set holds at most cap normals (Q, nv cap reals; T packed, cap (cap + 1) / 2): a
  * side that would enter a full set stops the solve with GPCGEN_QP_CAP. Nothing is allocated: the
  * work arrays are laid out by the caller (gpcgen_qp_worksize_cap).
  */
@@ -50,10 +56,10 @@
 size_t gpcgen_qp_worksize_cap(int nv, int m, int cap, int own_T)
 {
     const size_t n = (size_t)nv, r = (size_t)m, c = (size_t)cap;
-    /* J; T packed (own_T); lam, r, y (cap); v, d, zd, xu, yv (nv); Axu, Mv, norms (m); ints:
+    /* Q; T packed (own_T); lam, r, y, e (cap); v, d, zd, xu, yv (nv); Axu, Mv, norms (m); ints:
      * rows, sides (cap), in_set (m) */
     const size_t t = own_T ? c * (c + 1) / 2 : 0;
-    return (n * n + t + 3 * c + 5 * n + 3 * r) * sizeof(gpcgen_real) + (2 * c + r) * sizeof(int);
+    return (n * c + t + 4 * c + 5 * n + 3 * r) * sizeof(gpcgen_real) + (2 * c + r) * sizeof(int);
 }
 
 size_t gpcgen_qp_worksize(int nv, int m)
@@ -69,7 +75,7 @@ void gpcgen_qp_init_cap(gpcgen_qp *q, void *work, int nv, int m, int cap, int ow
     q->nv = nv;
     q->m = m;
     q->cap = cap;
-    q->J = p; p += n * n;
+    q->Q = p; p += n * c;
     q->T = NULL;
     if (own_T) {
         q->T = p;
@@ -78,6 +84,7 @@ void gpcgen_qp_init_cap(gpcgen_qp *q, void *work, int nv, int m, int cap, int ow
     q->lam = p; p += c;
     q->r = p; p += c;
     q->y = p; p += c;
+    q->e = p; p += c;
     q->v = p; p += n;
     q->d = p; p += n;
     q->zd = p; p += n;
@@ -110,19 +117,37 @@ static void givens(gpcgen_real a, gpcgen_real b, gpcgen_real *c, gpcgen_real *s,
     *s = b / *r;
 }
 
-/* d = J^T nvec */
-static void project(const gpcgen_qp *q, const gpcgen_real *nvec, gpcgen_real *d)
+/* d = Q^T nvec (q entries) and z = nvec - Q d, its part orthogonal to the active normals, by
+ * classical Gram-Schmidt twice (the second pass removes what the first's rounding left along Q,
+ * and adds it to d). Returns ||z||. */
+static gpcgen_real project(const gpcgen_qp *q, const gpcgen_real *nvec, gpcgen_real *d, gpcgen_real *z)
 {
-    const int n = q->nv;
-    int i;
-    for (i = 0; i < n; ++i) {
-        d[i] = gpcgen_la_dot(n, q->J + (size_t)i * n, nvec);
+    const int n = q->nv, nq = q->q;
+    int i, j, pass;
+    memcpy(z, nvec, (size_t)n * sizeof(gpcgen_real));
+    for (j = 0; j < nq; ++j) {
+        d[j] = 0.0;
     }
+    for (pass = 0; pass < 2; ++pass) {
+        for (j = 0; j < nq; ++j) {
+            q->e[j] = gpcgen_la_dot(n, q->Q + (size_t)j * n, z);
+        }
+        for (j = 0; j < nq; ++j) {
+            const gpcgen_real *qj = q->Q + (size_t)j * n;
+            const gpcgen_real ej = q->e[j];
+            for (i = 0; i < n; ++i) {
+                z[i] -= ej * qj[i];
+            }
+            d[j] += ej;
+        }
+    }
+    return gpcgen_la_nrm2(n, z);
 }
 
-static void rot_cols(gpcgen_real *J, int n, int a, int b, gpcgen_real c, gpcgen_real s)
+/* columns a, b of the n-row matrix F rotated by (c, s) */
+static void rot_cols(gpcgen_real *F, int n, int a, int b, gpcgen_real c, gpcgen_real s)
 {
-    gpcgen_real *ja = J + (size_t)a * n, *jb = J + (size_t)b * n;
+    gpcgen_real *ja = F + (size_t)a * n, *jb = F + (size_t)b * n;
     int i;
     for (i = 0; i < n; ++i) {
         const gpcgen_real t = ja[i];
@@ -131,24 +156,20 @@ static void rot_cols(gpcgen_real *J, int n, int a, int b, gpcgen_real c, gpcgen_
     }
 }
 
-/* Append the normal whose J^T n is d (overwritten); q < cap. */
-static void add(gpcgen_qp *q, gpcgen_real *d, int row, int side, gpcgen_real lam)
+/* Append the normal whose projection (project) is d, z with ||z|| = zn > 0; q < cap. */
+static void add(gpcgen_qp *q, const gpcgen_real *d, const gpcgen_real *z, gpcgen_real zn, int row, int side,
+                gpcgen_real lam)
 {
     const int n = q->nv, k0 = q->q;
-    int k, i;
-    for (k = n - 1; k > k0; --k) {
-        gpcgen_real c, s, r;
-        givens(d[k - 1], d[k], &c, &s, &r);
-        if (s == GG_R(0.0)) {
-            continue;
-        }
-        d[k - 1] = r;
-        d[k] = 0.0;
-        rot_cols(q->J, n, k - 1, k, c, s);
+    gpcgen_real *qk = q->Q + (size_t)k0 * n;
+    int i;
+    for (i = 0; i < n; ++i) {
+        qk[i] = z[i] / zn;
     }
-    for (i = 0; i <= k0; ++i) {
+    for (i = 0; i < k0; ++i) {
         TP(q, i, k0) = d[i];
     }
+    TP(q, k0, k0) = zn;
     q->lam[k0] = lam;
     q->rows[k0] = row;
     q->sides[k0] = side;
@@ -177,7 +198,7 @@ static void drop(gpcgen_qp *q, int k)
                 TP(q, j, i) = c * t + s * TP(q, j + 1, i);
                 TP(q, j + 1, i) = -s * t + c * TP(q, j + 1, i);
             }
-            rot_cols(q->J, n, j, j + 1, c, s);
+            rot_cols(q->Q, n, j, j + 1, c, s);
         }
         TP(q, j, j + 1) = r;
         memmove(&TP(q, 0, j), &TP(q, 0, j + 1), (size_t)(j + 1) * sizeof(gpcgen_real));
@@ -234,17 +255,17 @@ static gpcgen_real bound(const gpcgen_qp *q, const gpcgen_real *lo, const gpcgen
 
 static void clear_working(gpcgen_qp *q)
 {
-    const int n = q->nv;
-    int i;
-    memset(q->J, 0, (size_t)n * n * sizeof(gpcgen_real));
-    for (i = 0; i < n; ++i) {
-        q->J[i + (size_t)i * n] = 1.0;
-    }
     q->q = 0;
 }
 
-/* The start of a solve: x_u = R^-1 c, A x_u, the norms of the least-distance rows (each made and
- * forgotten), J = I, no active normal. 1 on a zero pivot of R. */
+/* ||M_i|| of a row (1 for a zero row) from its norm nn */
+static void set_norm(gpcgen_qp *q, int row, gpcgen_real nn)
+{
+    q->norms[row] = nn > GG_R(0.0) ? nn : GG_R(1.0);
+}
+
+/* The start of a solve: x_u = R^-1 c, A x_u, no norm made, no active normal. 1 on a zero pivot
+ * of R. */
 static int start(gpcgen_qp *q, const gpcgen_qp_rows *ops, const gpcgen_real *c)
 {
     const int n = q->nv, m = q->m;
@@ -254,17 +275,8 @@ static int start(gpcgen_qp *q, const gpcgen_qp_rows *ops, const gpcgen_real *c)
         return 1;
     }
     ops->times(ops->ctx, q->xu, q->Axu);
-    if (ops->norms != NULL) {
-        ops->norms(ops->ctx, q->norms, q->d, q->zd);
-    }
     for (i = 0; i < m; ++i) {
-        gpcgen_real t;
-        if (ops->norms == NULL) {
-            ops->ldrow(ops->ctx, i, q->d);
-            q->norms[i] = gpcgen_la_nrm2(n, q->d);
-        }
-        t = q->norms[i];
-        q->norms[i] = t > GG_R(0.0) ? t : GG_R(1.0);
+        q->norms[i] = -1.0;
         q->in_set[i] = 0;
     }
     clear_working(q);
@@ -287,13 +299,13 @@ static int warm_start(gpcgen_qp *q, const gpcgen_qp_rows *ops, const gpcgen_real
             continue;
         }
         normal(q, ops, i, side, x);
-        project(q, x, q->d);
+        n2 = project(q, x, q->d, q->zd);
         nn = gpcgen_la_nrm2(n, x);
-        n2 = gpcgen_la_nrm2(n - q->q, q->d + q->q);
+        set_norm(q, i, nn);
         if (n2 <= QP_DEPENDENT_RTOL * nn) {
             continue;
         }
-        add(q, q->d, i, side, 0.0);
+        add(q, q->d, q->zd, n2, i, side, 0.0);
     }
     while (q->q > 0) {
         for (j = 0; j < q->q; ++j) {
@@ -312,7 +324,7 @@ static int warm_start(gpcgen_qp *q, const gpcgen_qp_rows *ops, const gpcgen_real
             for (i = 0; i < n; ++i) {
                 gpcgen_real s = 0.0;
                 for (j = 0; j < q->q; ++j) {
-                    s += q->J[i + (size_t)j * n] * q->y[j];
+                    s += q->Q[i + (size_t)j * n] * q->y[j];
                 }
                 q->v[i] = s;
             }
@@ -339,14 +351,18 @@ static gpcgen_real side_violation(const gpcgen_qp *q, const gpcgen_real *lo, con
     return side < 0 ? (lo[row] - q->Axu[row]) - q->Mv[row] : (q->Axu[row] - hi[row]) + q->Mv[row];
 }
 
+/* (norm: with the term of ||M_i||, made; else without it, a lower bound) */
 static gpcgen_real side_magnitude(const gpcgen_qp *q, const gpcgen_real *lo, const gpcgen_real *hi, int row,
-                                  int side)
+                                  int side, int norm)
 {
-    return GG_FABS(side < 0 ? lo[row] : hi[row]) + GG_FABS(q->Axu[row]) + q->norms[row] * q->vnorm;
+    const gpcgen_real t = GG_FABS(side < 0 ? lo[row] : hi[row]) + GG_FABS(q->Axu[row]);
+    return norm ? t + q->norms[row] * q->vnorm : t;
 }
 
 /* The most violated side of a row outside the working set at v (scaled by the row norm of M):
- * its row (-1: none) and *side. M v = A (R^-1 v): one triangular solve and the rows' product. */
+ * its row (-1: none) and *side. M v = A (R^-1 v): one triangular solve and the rows' product.
+ * A row's norm is made (into q->norms, q->d its scratch) when one of its sides misses its bound
+ * by more than the tolerance without the norm's term, a lower bound of the tolerance. */
 static int most_violated(gpcgen_qp *q, const gpcgen_qp_rows *ops, const gpcgen_real *lo, const gpcgen_real *hi,
                          int *side_out)
 {
@@ -367,7 +383,14 @@ static int most_violated(gpcgen_qp *q, const gpcgen_qp_rows *ops, const gpcgen_r
                 continue;
             }
             viol = side_violation(q, lo, hi, i, s);
-            if (viol > QP_PRIMAL_RTOL * side_magnitude(q, lo, hi, i, s)) {
+            if (!(viol > QP_PRIMAL_RTOL * side_magnitude(q, lo, hi, i, s, 0))) {
+                continue;
+            }
+            if (q->norms[i] < GG_R(0.0)) {
+                ops->ldrow(ops->ctx, i, q->d);
+                set_norm(q, i, gpcgen_la_nrm2(n, q->d));
+            }
+            if (viol > QP_PRIMAL_RTOL * side_magnitude(q, lo, hi, i, s, 1)) {
                 dist = viol / q->norms[i];
                 if (dist > best) {
                     best = dist;
@@ -387,11 +410,11 @@ static int most_violated(gpcgen_qp *q, const gpcgen_qp_rows *ops, const gpcgen_r
  * against that of v), against the tolerance of p plus the |r|-weighted ones of the active sides. */
 static int met(const gpcgen_qp *q, const gpcgen_real *lo, const gpcgen_real *hi, int p, int side)
 {
-    gpcgen_real excess = side_violation(q, lo, hi, p, side), tol = side_magnitude(q, lo, hi, p, side);
+    gpcgen_real excess = side_violation(q, lo, hi, p, side), tol = side_magnitude(q, lo, hi, p, side, 1);
     int j;
     for (j = 0; j < q->q; ++j) {
         excess -= q->r[j] * side_violation(q, lo, hi, q->rows[j], q->sides[j]);
-        tol += GG_FABS(q->r[j]) * side_magnitude(q, lo, hi, q->rows[j], q->sides[j]);
+        tol += GG_FABS(q->r[j]) * side_magnitude(q, lo, hi, q->rows[j], q->sides[j], 1);
     }
     return excess <= QP_PRIMAL_RTOL * tol;
 }
@@ -409,11 +432,10 @@ static int enter(gpcgen_qp *q, const gpcgen_real *lo, const gpcgen_real *hi, int
     int fresh = 1, i, j;
     for (;;) {
         const int nq = q->q;
-        gpcgen_real t1 = GG_INF, t2 = GG_INF, n2, d2sq = 0.0;
+        gpcgen_real t1 = GG_INF, t2 = GG_INF, n2;
         int dependent, kb = -1;
-        project(q, nv, q->d);
+        n2 = project(q, nv, q->d, x); /* z in x */
         solve_T(q, q->d, q->r);
-        n2 = gpcgen_la_nrm2(n - nq, q->d + nq);
         dependent = n2 <= QP_DEPENDENT_RTOL * nn;
         if (dependent && fresh && met(q, lo, hi, p, side)) {
             q->in_set[p] = QP_MET; /* satisfied to rounding given the working set: not added */
@@ -421,17 +443,7 @@ static int enter(gpcgen_qp *q, const gpcgen_real *lo, const gpcgen_real *hi, int
         }
         fresh = 0;
         if (!dependent) {
-            for (i = 0; i < n; ++i) { /* z = J2 d2, kept in x */
-                gpcgen_real s = 0.0;
-                for (j = nq; j < n; ++j) {
-                    s += q->J[i + (size_t)j * n] * q->d[j];
-                }
-                x[i] = s;
-            }
-            for (j = nq; j < n; ++j) {
-                d2sq += q->d[j] * q->d[j];
-            }
-            t1 = (bp - gpcgen_la_dot(n, nv, q->v)) / d2sq;
+            t1 = (bp - gpcgen_la_dot(n, nv, q->v)) / (n2 * n2);
         }
         for (j = 0; j < nq; ++j) {
             if (q->r[j] > GG_R(0.0) && q->lam[j] / q->r[j] < t2) {
@@ -477,7 +489,7 @@ static int enter(gpcgen_qp *q, const gpcgen_real *lo, const gpcgen_real *hi, int
                 q->lam[j] -= t1 * q->r[j];
             }
             lam_p += t1;
-            add(q, q->d, p, side, lam_p);
+            add(q, q->d, x, n2, p, side, lam_p);
             q->in_set[p] = side;
             return 1;
         }
@@ -584,7 +596,6 @@ gpcgen_qp_status gpcgen_qp_solve(gpcgen_qp *q, const gpcgen_real *R, const gpcge
     ops.times = dense_times;
     ops.ldrow = dense_ldrow;
     ops.solve = dense_solve;
-    ops.norms = NULL;
     return gpcgen_qp_solve_rows(q, &ops, c, lo, hi, working, max_iter, x, mult, iterations);
 }
 

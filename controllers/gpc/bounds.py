@@ -255,24 +255,14 @@ def held_input_response(p: "PredictionProblem", arrays: "ModelArrays", delta: np
 class BoundRows:
     """The constraint rows of one model as the active set reads them (:func:`controllers.gpc.qp.solve_rows`).
 
-    ``A`` the rows over ``[z; s]``, ``R`` the factor ``R_ext``, :attr:`norms` the least-distance
-    rows' norms, made at the model's first solve; a least-distance row itself is made by a forward
-    substitution when the solver asks for it.
+    ``A`` the rows over ``[z; s]``, ``R`` the factor ``R_ext``; a least-distance row is made by a
+    forward substitution when the solver asks for it (for a side it chooses or warm-starts, or for
+    the norm of a row it finds violated).
     """
 
     def __init__(self, A: np.ndarray, R: np.ndarray) -> None:
         self.A, self.R = A, R
         self.m, self.n = A.shape
-        self._norms = None
-
-    @property
-    def norms(self) -> np.ndarray:
-        """``||R^-T a_i||`` (1 for a zero row), from the whole ``A R^-1``, formed for them and dropped."""
-        if self._norms is None:
-            norms = np.sqrt(np.sum(_qp.ldp_matrix(self.R, self.A) ** 2, axis=1))
-            norms[norms == 0.0] = 1.0
-            self._norms = norms
-        return self._norms
 
     def times(self, x: np.ndarray) -> np.ndarray:
         """``A x``."""

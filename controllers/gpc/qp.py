@@ -17,9 +17,13 @@ iteration starts at the unconstrained minimiser ``v = 0`` (or at the equality-co
 of a warm-start working set made dual feasible), adds the most violated constraint (violation
 measured as a distance in ``v``, i.e. divided by ``||M_i||``), takes partial steps that drop a
 constraint whose multiplier would change sign, and stops when no constraint is violated. The
-orthogonal factor ``J`` (``J^T N = [T; 0]`` for the matrix ``N`` of active normals) and the
-triangular ``T`` are updated by Givens rotations, never refactorised; every addition and every
-removal counts as one iteration.
+matrix ``N`` (n x q) of active normals is kept as ``N = Q T``, ``Q`` with ``q`` orthonormal columns
+and ``T`` upper triangular with a positive diagonal, updated and never refactorised: a normal
+enters by classical Gram-Schmidt done twice (the second pass removes what the first's rounding
+left along ``Q``, so the new column is orthogonal to rounding for every normal above
+:data:`DEPENDENT_RTOL`), a normal leaves by Givens rotations of ``T``'s rows and ``Q``'s columns.
+An iteration so costs ``O(n q)``, where a full orthogonal factor of ``R^n`` would cost ``O(n^2)``.
+Every addition and every removal counts as one iteration.
 
 Dependent sides. A side chosen as violated whose normal depends on the active ones (its
 component orthogonal to them below :data:`DEPENDENT_RTOL`: the primal step ``z = 0``) is
@@ -34,10 +38,13 @@ it (the smallest ``lam_j / r_j`` over ``r_j > 0``) and the iteration goes on as 
 independent side; with no ``r_j > 0`` no step can make it hold, the one ``INFEASIBLE`` outcome.
 
 Memory proportional to what is active: :func:`solve_rows` reads the rows through an object
-(``times``: ``A x``; ``ldrow``: one least-distance row ``M_i = R^-T a_i``; ``solve``: ``R^-1 b``;
-``norms``: ``||M_i||``) and stores none of them: a least-distance row is made when its side is
-chosen or enters from the warm start, ``M v`` for the choice is ``A (R^-1 v)``, and the magnitude
-of ``M_i v`` that :data:`PRIMAL_RTOL` scales is ``||M_i|| ||v||``. The working set holds at most
+(``times``: ``A x``; ``ldrow``: one least-distance row ``M_i = R^-T a_i``; ``solve``: ``R^-1 b``)
+and stores none of them: a least-distance row is made when its side is chosen or enters from the
+warm start, ``M v`` for the choice is ``A (R^-1 v)``, and the magnitude of ``M_i v`` that
+:data:`PRIMAL_RTOL` scales is ``||M_i|| ||v||``. The norm ``||M_i||`` is made the first time in a
+solve that a side of row ``i`` misses its bound by more than the tolerance without that term (a
+lower bound of the tolerance): only violated sides are compared, each divided by its norm, so a
+row that is never violated never costs a triangular solve. The working set holds at most
 ``max_active`` sides (the compiled loop's ``gpcgen_dims.qp_cap``); a side that would enter a full
 set ends the solve with :attr:`QPStatus.CAP`. :func:`solve_box_ls` is the same on dense arrays.
 
@@ -146,32 +153,35 @@ def _givens(a: float, b: float) -> tuple[float, float, float]:
 
 
 class _Working:
-    """Factorisation ``J^T N = [T; 0]`` of the active normals ``N`` (n x q), updated by rotations."""
+    """Factorisation ``N = Q T`` of the active normals ``N`` (n x q), updated by Gram-Schmidt and rotations."""
 
-    def __init__(self, n: int) -> None:
+    def __init__(self, n: int, cap: int | None = None) -> None:
         self.n = n
-        self.J = np.eye(n)
-        self.T = np.zeros((n, n))
+        cap = n if cap is None else cap
+        self.Q = np.zeros((n, cap))
+        self.T = np.zeros((cap, cap))
         self.q = 0
         self.rows: list[int] = []  # constraint row index of each active normal
         self.sides: list[int] = []  # +1 upper, -1 lower
-        self.lam = np.zeros(n)  # GI multipliers (>= 0) of the active normals
+        self.lam = np.zeros(cap)  # GI multipliers (>= 0) of the active normals
 
-    def project(self, nvec: np.ndarray) -> np.ndarray:
-        return self.J.T @ nvec
+    def project(self, nvec: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+        """``(d, z, ||z||)``: ``d = Q^T n`` (q entries) and ``z = n - Q d``, by Gram-Schmidt twice."""
+        Q1 = self.Q[:, : self.q]
+        z = np.array(nvec, dtype=float)
+        d = np.zeros(self.q)
+        for _ in range(2):
+            e = Q1.T @ z
+            z -= Q1 @ e
+            d += e
+        return d, z, float(np.linalg.norm(z))
 
-    def add(self, d: np.ndarray, row: int, side: int, lam: float) -> None:
-        """Append a normal whose ``J^T n`` is ``d`` (overwritten); ``d[q:]`` must not vanish."""
-        J, q = self.J, self.q
-        for k in range(self.n - 1, q, -1):  # rotate d[k] into d[k-1], from the bottom up
-            c, s, r = _givens(d[k - 1], d[k])
-            if s == 0.0:
-                continue
-            d[k - 1], d[k] = r, 0.0
-            jk1 = J[:, k - 1].copy()
-            J[:, k - 1] = c * jk1 + s * J[:, k]
-            J[:, k] = -s * jk1 + c * J[:, k]
-        self.T[: q + 1, q] = d[: q + 1]
+    def add(self, d: np.ndarray, z: np.ndarray, zn: float, row: int, side: int, lam: float) -> None:
+        """Append a normal whose :meth:`project` is ``(d, z, zn)``, ``zn > 0``."""
+        q = self.q
+        self.Q[:, q] = z / zn
+        self.T[:q, q] = d
+        self.T[q, q] = zn
         self.lam[q] = lam
         self.rows.append(row)
         self.sides.append(side)
@@ -179,7 +189,7 @@ class _Working:
 
     def drop(self, k: int) -> None:
         """Remove active normal ``k`` and restore the triangle by rotations of rows ``k..q-1``."""
-        T, J, q = self.T, self.J, self.q
+        T, Q, q = self.T, self.Q, self.q
         T[:, k : q - 1] = T[:, k + 1 : q]
         T[:, q - 1] = 0.0
         self.lam[k : q - 1] = self.lam[k + 1 : q]
@@ -192,9 +202,9 @@ class _Working:
                 tj = T[j, j + 1 : q - 1].copy()
                 T[j, j + 1 : q - 1] = c * tj + s * T[j + 1, j + 1 : q - 1]
                 T[j + 1, j + 1 : q - 1] = -s * tj + c * T[j + 1, j + 1 : q - 1]
-                jj = J[:, j].copy()
-                J[:, j] = c * jj + s * J[:, j + 1]
-                J[:, j + 1] = -s * jj + c * J[:, j + 1]
+                qj = Q[:, j].copy()
+                Q[:, j] = c * qj + s * Q[:, j + 1]
+                Q[:, j + 1] = -s * qj + c * Q[:, j + 1]
             T[j, j], T[j + 1, j] = r, 0.0
         self.q = q - 1
 
@@ -262,15 +272,17 @@ def _checked(R, c, A, lo, hi, M, working, max_iter):
     return R, c, A, lo, hi, M, working
 
 
-def _warm_start(n: int, working, lo: np.ndarray, hi: np.ndarray, normal, bound, max_iter: int, cap: int):
+def _warm_start(n: int, working, lo: np.ndarray, hi: np.ndarray, normal, bound, max_iter: int, cap: int,
+                norms: np.ndarray):
     """The working set, dual point ``v`` and iterations after the warm start of :func:`solve_box_ls`.
 
     ``normal(row, side)`` and ``bound(row, side)`` give a side's one-sided form ``n^T v >= b``.
     Without ``working``: the empty set at ``v = 0``. Otherwise the finite, independent sides of
     ``working`` are added (at most ``cap``), then the most negative multiplier is dropped until the set is dual
-    feasible; at the cap the empty set again (the solver starts cold and stops there).
+    feasible; at the cap the empty set again (the solver starts cold and stops there). The norms of
+    the normals made go into ``norms``.
     """
-    W = _Working(n)
+    W = _Working(n, cap)
     v = np.zeros(n)
     iterations = 0
     if working is None:
@@ -280,10 +292,12 @@ def _warm_start(n: int, working, lo: np.ndarray, hi: np.ndarray, normal, bound, 
         if not np.isfinite(lo[row] if side < 0 else hi[row]) or W.q >= min(n, cap):
             continue
         nv = normal(row, side)
-        d = W.project(nv)
-        if np.linalg.norm(d[W.q :]) <= DEPENDENT_RTOL * np.linalg.norm(nv):
+        d, z, zn = W.project(nv)
+        nn = float(np.linalg.norm(nv))
+        norms[row] = nn if nn > 0.0 else 1.0
+        if zn <= DEPENDENT_RTOL * nn:
             continue
-        W.add(d, int(row), side, 0.0)
+        W.add(d, z, zn, int(row), side, 0.0)
     while W.q:
         bW = np.array([bound(r, s) for r, s in zip(W.rows, W.sides)])
         y = W.solve_Tt(bW)
@@ -291,10 +305,10 @@ def _warm_start(n: int, working, lo: np.ndarray, hi: np.ndarray, normal, bound, 
         k = int(np.argmin(lam))
         if lam[k] >= 0.0:
             W.lam[: W.q] = lam
-            v = W.J[:, : W.q] @ y
+            v = W.Q[:, : W.q] @ y
             break
         if iterations >= max_iter:  # the cap inside the warm start: start cold, and stop there
-            W = _Working(n)
+            W = _Working(n, cap)
             break
         W.drop(k)
         iterations += 1
@@ -316,9 +330,6 @@ class DenseRows:
     def __init__(self, R: np.ndarray, A: np.ndarray, M: np.ndarray) -> None:
         self.R, self.A, self.M = R, A, M
         self.n, self.m = R.shape[0], A.shape[0]
-        norms = np.sqrt(np.sum(M * M, axis=1))
-        norms[norms == 0.0] = 1.0
-        self.norms = norms
 
     def times(self, x: np.ndarray) -> np.ndarray:
         """``A x``."""
@@ -388,9 +399,9 @@ def solve_rows(rows, c: np.ndarray, lo: np.ndarray, hi: np.ndarray, *, working=N
                max_active: int | None = None) -> QPResult:
     """:func:`solve_box_ls` on rows read through ``rows``, none of them stored here (checked arguments).
 
-    ``rows`` has ``n``, ``m``, ``norms`` (``||M_i||``, 1 for a zero row), ``times(x)`` (``A x``),
-    ``ldrow(i)`` (``M_i = R^-T a_i``, made when its side is chosen or enters from the warm start)
-    and ``solve(b)`` (``R^-1 b``); ``M v`` for the choice is ``A (R^-1 v)``. At most
+    ``rows`` has ``n``, ``m``, ``times(x)`` (``A x``), ``ldrow(i)`` (``M_i = R^-T a_i``, made when
+    its side is chosen or enters from the warm start, and for its norm when a side of the row is
+    first violated) and ``solve(b)`` (``R^-1 b``); ``M v`` for the choice is ``A (R^-1 v)``. At most
     ``max_active`` sides (None: ``n``) are active at once.
     """
     n, m = rows.n, rows.m
@@ -402,7 +413,7 @@ def solve_rows(rows, c: np.ndarray, lo: np.ndarray, hi: np.ndarray, *, working=N
     b_hi = Axu - hi
     mag_lo = np.abs(lo) + np.abs(Axu)
     mag_hi = np.abs(hi) + np.abs(Axu)
-    norms = rows.norms
+    norms = np.full(m, -1.0)  # ||M_i|| (1 for a zero row); negative: not made yet
 
     def normal(row: int, side: int) -> np.ndarray:
         Mi = rows.ldrow(row)
@@ -411,7 +422,7 @@ def solve_rows(rows, c: np.ndarray, lo: np.ndarray, hi: np.ndarray, *, working=N
     def bound(row: int, side: int) -> float:
         return float(b_lo[row] if side < 0 else b_hi[row])
 
-    W, v, iterations = _warm_start(n, working, lo, hi, normal, bound, max_iter, cap)
+    W, v, iterations = _warm_start(n, working, lo, hi, normal, bound, max_iter, cap, norms)
 
     status = QPStatus.OPTIMAL
     in_set = np.zeros(m, dtype=np.int8)
@@ -419,13 +430,19 @@ def solve_rows(rows, c: np.ndarray, lo: np.ndarray, hi: np.ndarray, *, working=N
         in_set[r] = s
     while True:
         Mv = rows.times(rows.solve(v))
-        absMv = norms * np.linalg.norm(v)  # ||M_i|| ||v||: the magnitude of M_i v, M never stored
+        vn = float(np.linalg.norm(v))
         raw_lo, raw_hi = b_lo - Mv, b_hi + Mv
         viol_lo = np.where(np.isfinite(lo), raw_lo, -np.inf)
         viol_hi = np.where(np.isfinite(hi), raw_hi, -np.inf)
+        # the norms of rows violated beyond the tolerance without ||M_i|| ||v||, a lower bound of it
+        new = (norms < 0.0) & (in_set == 0) & ((viol_lo > PRIMAL_RTOL * mag_lo) | (viol_hi > PRIMAL_RTOL * mag_hi))
+        for i in np.flatnonzero(new):
+            nn = float(np.linalg.norm(rows.ldrow(int(i))))
+            norms[i] = nn if nn > 0.0 else 1.0
+        absMv = np.maximum(norms, 0.0) * vn  # ||M_i|| ||v||: the magnitude of M_i v, M never stored
         viol_lo[(viol_lo <= PRIMAL_RTOL * (mag_lo + absMv)) | (in_set != 0)] = -np.inf
         viol_hi[(viol_hi <= PRIMAL_RTOL * (mag_hi + absMv)) | (in_set != 0)] = -np.inf
-        dist_lo, dist_hi = viol_lo / norms, viol_hi / norms
+        dist_lo, dist_hi = viol_lo / np.abs(norms), viol_hi / np.abs(norms)
         i_lo, i_hi = int(np.argmax(dist_lo)), int(np.argmax(dist_hi))
         if dist_lo[i_lo] == -np.inf and dist_hi[i_hi] == -np.inf:
             break
@@ -438,19 +455,17 @@ def solve_rows(rows, c: np.ndarray, lo: np.ndarray, hi: np.ndarray, *, working=N
         lam_p = 0.0
         added, fresh = False, True
         while not added:
-            d = W.project(nv)
+            d, z, zn = W.project(nv)
             q = W.q
-            d2 = d[q:]
-            r = W.solve_T(d[:q])
-            dependent = np.linalg.norm(d2) <= DEPENDENT_RTOL * np.linalg.norm(nv)
+            r = W.solve_T(d)
+            dependent = zn <= DEPENDENT_RTOL * np.linalg.norm(nv)
             if dependent and fresh and _met(raw_lo, raw_hi, mag_lo + absMv, mag_hi + absMv, p, side, r, W):
                 in_set[p] = _MET  # satisfied to rounding given the working set: not added
                 break
             fresh = False
             t1 = np.inf
             if not dependent:
-                z = W.J[:, q:] @ d2
-                t1 = (bp - float(nv @ v)) / float(d2 @ d2)
+                t1 = (bp - float(nv @ v)) / (zn * zn)
             t2, k = np.inf, -1
             for j in range(q):
                 if r[j] > 0.0 and W.lam[j] / r[j] < t2:
@@ -477,7 +492,7 @@ def solve_rows(rows, c: np.ndarray, lo: np.ndarray, hi: np.ndarray, *, working=N
                 v = v + t1 * z
                 W.lam[:q] -= t1 * r
                 lam_p += t1
-                W.add(d, p, side, lam_p)
+                W.add(d, z, zn, p, side, lam_p)
                 in_set[p] = side
                 added = True
         if not added and in_set[p] != _MET:
