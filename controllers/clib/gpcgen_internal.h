@@ -69,6 +69,8 @@ gpcgen_real gpcgen_la_nrm2(int n, const gpcgen_real *x);
 gpcgen_real gpcgen_la_sumsq(int n, const gpcgen_real *x);
 
 gpcgen_real gpcgen_la_dot(int n, const gpcgen_real *restrict x, const gpcgen_real *restrict y);
+/* y += a x (n entries) */
+void gpcgen_la_axpy(int n, gpcgen_real a, const gpcgen_real *restrict x, gpcgen_real *restrict y);
 
 /* C (m x n, ldc) = A (m x k, lda) B (k x n, ldb), or C += A B when accumulate is 1. */
 void gpcgen_la_gemm(int m, int n, int k, const gpcgen_real *restrict A, int lda,

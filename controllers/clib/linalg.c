@@ -124,10 +124,18 @@ gpcgen_real gpcgen_la_nrm2(int n, const gpcgen_real *x)
     return scale * GG_SQRT(s);
 }
 
-static void axpy(int n, gpcgen_real a, const gpcgen_real *restrict x, gpcgen_real *restrict y)
+/* four at a time, which -O2 packs into vector registers (the plain loop it leaves scalar); each
+ * entry's rounding is that of the plain loop */
+void gpcgen_la_axpy(int n, gpcgen_real a, const gpcgen_real *restrict x, gpcgen_real *restrict y)
 {
     int i;
-    for (i = 0; i < n; ++i) {
+    for (i = 0; i + 4 <= n; i += 4) {
+        y[i] += a * x[i];
+        y[i + 1] += a * x[i + 1];
+        y[i + 2] += a * x[i + 2];
+        y[i + 3] += a * x[i + 3];
+    }
+    for (; i < n; ++i) {
         y[i] += a * x[i];
     }
 }
@@ -380,7 +388,7 @@ static void reflect1(int len, const gpcgen_real *restrict x, gpcgen_real tau,
 {
     const gpcgen_real s = tau * (c[0] + gpcgen_la_dot(len, x, c + 1));
     c[0] -= s;
-    axpy(len, -s, x, c + 1);
+    gpcgen_la_axpy(len, -s, x, c + 1);
 }
 
 /* sqrt(a^2 + b^2): the plain formula where its sum is safe (as in gpcgen_la_nrm2; within an ulp
@@ -458,7 +466,7 @@ void gpcgen_la_apply_qt(int n, const gpcgen_real *restrict M, const size_t *off,
         }
         s = tau[k] * (b[k] + gpcgen_la_dot(len, ck + k + 1, b + k + 1));
         b[k] -= s;
-        axpy(len, -s, ck + k + 1, b + k + 1);
+        gpcgen_la_axpy(len, -s, ck + k + 1, b + k + 1);
     }
     for (k = 0; k < n; ++k) {
         b[k] *= sign[k];
@@ -468,16 +476,16 @@ void gpcgen_la_apply_qt(int n, const gpcgen_real *restrict M, const size_t *off,
 int gpcgen_la_solve_upper(int n, const gpcgen_real *restrict M, const size_t *off,
                           gpcgen_real *restrict b)
 {
-    int i, j;
+    int j;
     for (j = n - 1; j >= 0; --j) {
         const gpcgen_real *cj = M + off[j];
+        gpcgen_real bj;
         if (cj[j] == GG_R(0.0)) {
             return 1;
         }
-        b[j] /= cj[j];
-        for (i = 0; i < j; ++i) {
-            b[i] -= cj[i] * b[j];
-        }
+        bj = b[j] / cj[j];
+        b[j] = bj;
+        gpcgen_la_axpy(j, -bj, cj, b);
     }
     return 0;
 }
@@ -514,7 +522,7 @@ int gpcgen_la_lu(int n, gpcgen_real *A, int lda, int *piv)
         }
         for (j = k + 1; j < n; ++j) {
             gpcgen_real *cj = A + (size_t)j * lda;
-            axpy(n - k - 1, -cj[k], ck + k + 1, cj + k + 1);
+            gpcgen_la_axpy(n - k - 1, -cj[k], ck + k + 1, cj + k + 1);
         }
     }
     return 0;
@@ -534,12 +542,12 @@ void gpcgen_la_lu_solve(int n, int nrhs, const gpcgen_real *restrict A, int lda,
             }
         }
         for (j = 0; j < n; ++j) { /* unit lower triangle */
-            axpy(n - j - 1, -b[j], A + (size_t)j * lda + j + 1, b + j + 1);
+            gpcgen_la_axpy(n - j - 1, -b[j], A + (size_t)j * lda + j + 1, b + j + 1);
         }
         for (j = n - 1; j >= 0; --j) { /* upper triangle */
             const gpcgen_real *cj = A + (size_t)j * lda;
             b[j] /= cj[j];
-            axpy(j, -b[j], cj, b);
+            gpcgen_la_axpy(j, -b[j], cj, b);
         }
     }
 }
