@@ -9,9 +9,10 @@
  * time), add the most violated side (its violation divided by ||M_i||), take partial steps that
  * drop a constraint whose multiplier would change sign, stop when nothing is violated. The
  * active normals N (nv x q) are kept as N = Q T, Q with q orthonormal columns and T upper
- * triangular with a positive diagonal: a normal enters by classical Gram-Schmidt done twice (its
- * part orthogonal to Q, the new column, is then orthogonal to rounding for every normal above the
- * dependence tolerance), a normal leaves by Givens rotations of T's rows and Q's columns, so an
+ * triangular with a positive diagonal: a normal enters by classical Gram-Schmidt, done twice when
+ * the first pass keeps less than half of its squared norm (its part orthogonal to Q, the new
+ * column, is then orthogonal to rounding for every normal above the dependence tolerance), a
+ * normal leaves by Givens rotations of T's rows and Q's columns, so an
  * iteration costs O(nv q), not O(nv^2) as a full orthogonal factor would.
  * Every addition and every removal is one iteration. A violated side whose
  * normal depends on the active ones (n_p = N r, z = 0) is left out until the working set changes
@@ -118,28 +119,32 @@ static void givens(gpcgen_real a, gpcgen_real b, gpcgen_real *c, gpcgen_real *s,
 }
 
 /* d = Q^T nvec (q entries) and z = nvec - Q d, its part orthogonal to the active normals, by
- * classical Gram-Schmidt twice (the second pass removes what the first's rounding left along Q,
- * and adds it to d). Returns ||z||. */
+ * classical Gram-Schmidt, with a second pass (which removes what the first's rounding left along
+ * Q, and adds it to d) when the first kept less than half of ||nvec||^2: above that, the first
+ * pass's z is orthogonal to Q to rounding (Daniel, Gragg, Kaufman and Stewart's criterion with
+ * 1 / sqrt(2)). Returns ||z||. */
 static gpcgen_real project(const gpcgen_qp *q, const gpcgen_real *nvec, gpcgen_real *d, gpcgen_real *z)
 {
     const int n = q->nv, nq = q->q;
-    int i, j, pass;
+    const gpcgen_real before = gpcgen_la_sumsq(n, nvec);
+    gpcgen_real after = before;
+    int j, pass;
     memcpy(z, nvec, (size_t)n * sizeof(gpcgen_real));
     for (j = 0; j < nq; ++j) {
         d[j] = 0.0;
     }
-    for (pass = 0; pass < 2; ++pass) {
+    for (pass = 0; pass < 2 && nq > 0; ++pass) {
+        if (pass == 1 && after > GG_R(0.5) * before) {
+            break;
+        }
         for (j = 0; j < nq; ++j) {
             q->e[j] = gpcgen_la_dot(n, q->Q + (size_t)j * n, z);
         }
         for (j = 0; j < nq; ++j) {
-            const gpcgen_real *qj = q->Q + (size_t)j * n;
-            const gpcgen_real ej = q->e[j];
-            for (i = 0; i < n; ++i) {
-                z[i] -= ej * qj[i];
-            }
-            d[j] += ej;
+            gpcgen_la_axpy(n, -q->e[j], q->Q + (size_t)j * n, z);
+            d[j] += q->e[j];
         }
+        after = gpcgen_la_sumsq(n, z);
     }
     return gpcgen_la_nrm2(n, z);
 }
@@ -374,7 +379,9 @@ static int most_violated(gpcgen_qp *q, const gpcgen_qp_rows *ops, const gpcgen_r
     ops->times(ops->ctx, q->yv, q->Mv);
     q->vnorm = gpcgen_la_nrm2(n, q->v);
     for (i = 0; i < m; ++i) {
-        if (q->in_set[i] != 0) {
+        /* a side whose violation is not positive meets its (non-negative) tolerance: most rows */
+        if (q->in_set[i] != 0 || (!((lo[i] - q->Axu[i]) - q->Mv[i] > GG_R(0.0)) &&
+                                  !((q->Axu[i] - hi[i]) + q->Mv[i] > GG_R(0.0)))) {
             continue;
         }
         for (s = -1; s <= 1; s += 2) {

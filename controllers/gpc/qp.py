@@ -19,9 +19,10 @@ measured as a distance in ``v``, i.e. divided by ``||M_i||``), takes partial ste
 constraint whose multiplier would change sign, and stops when no constraint is violated. The
 matrix ``N`` (n x q) of active normals is kept as ``N = Q T``, ``Q`` with ``q`` orthonormal columns
 and ``T`` upper triangular with a positive diagonal, updated and never refactorised: a normal
-enters by classical Gram-Schmidt done twice (the second pass removes what the first's rounding
-left along ``Q``, so the new column is orthogonal to rounding for every normal above
-:data:`DEPENDENT_RTOL`), a normal leaves by Givens rotations of ``T``'s rows and ``Q``'s columns.
+enters by classical Gram-Schmidt, done twice when the first pass keeps less than half of the
+normal's squared norm (the second pass removes what the first's rounding left along ``Q``, so
+the new column is orthogonal to rounding for every normal above :data:`DEPENDENT_RTOL`), a normal
+leaves by Givens rotations of ``T``'s rows and ``Q``'s columns.
 An iteration so costs ``O(n q)``, where a full orthogonal factor of ``R^n`` would cost ``O(n^2)``.
 Every addition and every removal counts as one iteration.
 
@@ -166,14 +167,24 @@ class _Working:
         self.lam = np.zeros(cap)  # GI multipliers (>= 0) of the active normals
 
     def project(self, nvec: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
-        """``(d, z, ||z||)``: ``d = Q^T n`` (q entries) and ``z = n - Q d``, by Gram-Schmidt twice."""
+        """``(d, z, ||z||)``: ``d = Q^T n`` (q entries) and ``z = n - Q d``, by classical Gram-Schmidt.
+
+        A second pass (which removes what the first's rounding left along ``Q`` and adds it to
+        ``d``) follows when the first kept less than half of ``||n||^2``: above that the first
+        pass's ``z`` is orthogonal to ``Q`` to rounding (the criterion of Daniel, Gragg, Kaufman and
+        Stewart, 1976, with ``1 / sqrt(2)``).
+        """
         Q1 = self.Q[:, : self.q]
         z = np.array(nvec, dtype=float)
         d = np.zeros(self.q)
-        for _ in range(2):
+        before = after = float(z @ z)
+        for k in range(2 if self.q else 0):
+            if k == 1 and after > 0.5 * before:
+                break
             e = Q1.T @ z
             z -= Q1 @ e
             d += e
+            after = float(z @ z)
         return d, z, float(np.linalg.norm(z))
 
     def add(self, d: np.ndarray, z: np.ndarray, zn: float, row: int, side: int, lam: float) -> None:
