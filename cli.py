@@ -523,14 +523,15 @@ def bench_model_cmd(robots: tuple[str, ...], json_file: str | None) -> None:
 @click.option("--quick", is_flag=True, help="Few repetitions (a smoke run; the medians are noisy).")
 @click.option("--robot/--no-robot", default=True, show_default=True,
               help="Also run robot-s-curve and report the control-loop time per sample against Ts.")
-@click.option("--rows", type=click.Choice(["all", "unconstrained", "constrained", "horizons"]), default="all",
-              show_default=True,
+@click.option("--rows", type=click.Choice(["all", "unconstrained", "constrained", "horizons", "stress"]),
+              default="all", show_default=True,
               help="Backend c: which rows to time (constrained: platform-4rrr with bounds, DAQP and OSQP, then the "
                    "measured worst case over them and the shipped constrained scenarios; horizons: "
-                   "platform-4rrr at N up to 200 per solver, with acados).")
+                   "platform-4rrr at N up to 200 per solver, with acados; stress: a 5 mm step at home that "
+                   "binds tens of bounds, N up to 100, against acados and DAQP).")
 @click.option("--acados/--no-acados", default=True, show_default=True,
-              help="Backend c, horizons: also time acados (installed on first use into its own environment under "
-                   "the build folder, about 100 MB).")
+              help="Backend c, horizons and stress: also time acados (installed on first use into its own "
+                   "environment under the build folder, about 100 MB).")
 @click.option("--horizons", "horizons", default=None, metavar="N,N,...",
               help="Backend c, horizons: these prediction horizons instead of 10, 20, 40, 100, 200.")
 @user_errors

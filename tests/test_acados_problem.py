@@ -110,6 +110,7 @@ def test_problem_round_trip_through_json():
     ({"u_max": None}, "u_min, u_max: expected both or neither"),
     ({"du_min": [1.0, 1.0]}, "du_min, du_max: expected du_min <= du_max"),
     ({"A": [[float("nan")] * 5] * 5}, "A: expected finite numbers"),
+    ({"condensing": "dense"}, "condensing: expected one of ['full', 'partial']"),
 ])
 def test_a_bad_problem_names_its_field(edit, field):
     d = {**_problem(8, 3, bounded=True), **edit}

@@ -17,9 +17,9 @@ def run_rows(quick: bool, which: str = "all", acados: bool = True, horizons=None
     ----------
     quick : bool
         Few repetitions (a smoke run).
-    which : {"all", "constrained", "horizons", "unconstrained"}
+    which : {"all", "constrained", "horizons", "stress", "unconstrained"}
     acados : bool
-        Long horizons: time acados too.
+        Long horizons and stress rows: time acados too.
     horizons : tuple of int or None
         Long horizons: these instead of the default ones.
     echo, progress : callable of str
@@ -64,6 +64,16 @@ def run_rows(quick: bool, which: str = "all", acados: bool = True, horizons=None
         echo("backend c, long horizons (platform-4rrr, global model; per solver, without and with bounds)")
         echo(format_horizon(hb))
         payload["horizons"] = horizon_as_dict(hb)
+        if which == "all":
+            echo("")
+    if which in ("all", "stress"):
+        from controllers.bench.stress import format_stress, run_stress_benchmarks, stress_as_dict
+
+        progress("backend c, stress: a step at home binding tens of bounds, against acados and DAQP ...")
+        sb = run_stress_benchmarks(quick=quick, acados=acados, progress=progress)
+        echo("backend c, stress (platform-4rrr, global model; a step that binds tens of bounds; per solver)")
+        echo(format_stress(sb))
+        payload["stress"] = stress_as_dict(sb)
         if which == "all":
             echo("")
     if which in ("all", "unconstrained"):  # the same print-a-table steps as the constrained rows above

@@ -56,7 +56,9 @@ _MATRICES = ("A", "B", "C", "Qy", "Qu", "w")
 _VECTORS = ("e", "x0", "u_prev")
 _BOUNDS = ("du_min", "du_max", "u_min", "u_max")
 _INTEGERS = ("N", "N0", "Nu")
-FIELDS = ("format", *_MATRICES, *_VECTORS, *_BOUNDS, *_INTEGERS)
+#: HPIPM's posing of the QP: the stages kept (partial condensing) or condensed into one dense QP (full).
+CONDENSING = {"partial": "PARTIAL_CONDENSING_HPIPM", "full": "FULL_CONDENSING_HPIPM"}
+FIELDS = ("format", *_MATRICES, *_VECTORS, *_BOUNDS, *_INTEGERS, "condensing")
 
 
 class ProblemError(ValueError):
@@ -64,9 +66,12 @@ class ProblemError(ValueError):
 
 
 def problem_dict(A, B, C, e, Qy, Qu, N, N0, Nu, x0, u_prev, w, du_min=None, du_max=None, u_min=None,
-                 u_max=None) -> dict:
-    """The JSON-ready problem (lists of floats); bounds ``None`` are absent. See :func:`load_problem`."""
-    out = {"format": FORMAT, "N": int(N), "N0": int(N0), "Nu": int(Nu)}
+                 u_max=None, condensing: str = "partial") -> dict:
+    """The JSON-ready problem (lists of floats); bounds ``None`` are absent. See :func:`load_problem`.
+
+    ``condensing`` is a key of :data:`CONDENSING`: HPIPM on the stages or on the condensed QP.
+    """
+    out = {"format": FORMAT, "N": int(N), "N0": int(N0), "Nu": int(Nu), "condensing": condensing}
     for name, value in (("A", A), ("B", B), ("C", C), ("e", e), ("Qy", Qy), ("Qu", Qu), ("x0", x0),
                         ("u_prev", u_prev), ("w", w), ("du_min", du_min), ("du_max", du_max), ("u_min", u_min),
                         ("u_max", u_max)):
@@ -89,7 +94,9 @@ def load_problem(data: dict) -> dict:
         raise ProblemError(f"problem: unknown fields {unknown} (expected {list(FIELDS)})")
     if data.get("format") != FORMAT:
         raise ProblemError(f"format: expected {FORMAT!r}, got {data.get('format')!r}")
-    out = {"format": FORMAT}
+    out = {"format": FORMAT, "condensing": data.get("condensing", "partial")}
+    if out["condensing"] not in CONDENSING:
+        raise ProblemError(f"condensing: expected one of {sorted(CONDENSING)}, got {out['condensing']!r}")
     for name in _INTEGERS:
         v = data.get(name)
         if isinstance(v, bool) or not isinstance(v, int):
@@ -249,7 +256,7 @@ def _ocp(p: dict, lay: dict, workdir: Path):
     so.integrator_type = "DISCRETE"
     so.nlp_solver_type = "SQP_RTI"
     so.hessian_approx = "GAUSS_NEWTON"
-    so.qp_solver = "PARTIAL_CONDENSING_HPIPM"
+    so.qp_solver = CONDENSING[p["condensing"]]
     so.qp_solver_ric_alg = 0
     so.qp_solver_iter_max = 200
     for tol in ("qp_solver_tol_stat", "qp_solver_tol_eq", "qp_solver_tol_ineq", "qp_solver_tol_comp"):
@@ -301,7 +308,8 @@ def solve(p: dict, workdir: Path, repeats: int) -> dict:
     seq = np.array([solver.get(i, "u") for i in range(p["Nu"])])
     return {"time_tot_us": [1e6 * t for t in times[1:]], "qp_iter": iters[1:], "status": statuses[1:],
             "move": seq[0].tolist(), "sequence": seq.tolist(), "build_s": build_s,
-            "posing": f"{p['Nu']} intervals, outputs k+{p['Nu']}..k+{p['N']} as the terminal cost"}
+            "posing": f"{p['Nu']} intervals, outputs k+{p['Nu']}..k+{p['N']} as the terminal cost, "
+                      f"{p['condensing']} condensing"}
 
 
 def main(argv=None) -> int:

@@ -153,13 +153,14 @@ def run_acados(python: Path, problem: dict, workdir: Path, repeats: int, cpu: in
                         build_s=float(out["build_s"]), posing=out["posing"])
 
 
-def sample_problem(spec, settings, sample) -> dict:
+def sample_problem(spec, settings, sample, condensing: str = "partial") -> dict:
     """The problem of one recorded sample of the compiled loop (as :mod:`controllers.bench.qp_peers` records it).
 
     ``sample`` is ``(A, B, e, u_prev, xhat, w, move)``: the model the step used, the input applied
-    before it, its estimate, its reference rows and its first move.
+    before it, its estimate, its reference rows and its first move; ``condensing`` HPIPM's posing
+    (:data:`~controllers.bench.peers.acados_driver.CONDENSING`).
     """
     A, B, e, u_prev, xhat, w, _ = sample
     s = settings
     return problem_dict(A, B, spec.C, e, s.Qy, s.Qu, s.N, s.N0, s.Nu, xhat, u_prev, w, s.du_min, s.du_max,
-                        s.u_min, s.u_max)
+                        s.u_min, s.u_max, condensing=condensing)
