@@ -18,11 +18,9 @@ import cli
 from controllers.bench.qp_peers import AGREEMENT, CASES, SIZES
 
 missing = [name for name in ("daqp", "osqp") if importlib.util.find_spec(name) is None]
-pytestmark = pytest.mark.skipif(bool(missing), reason=f"{', '.join(missing)} not installed (the bench extra)")
-
-
 #: a real run of the benchmark (about 20 s): in test-slow, with the other benchmark runs
-pytestmark = pytest.mark.slow
+pytestmark = [pytest.mark.skipif(bool(missing), reason=f"{', '.join(missing)} not installed (the bench extra)"),
+              pytest.mark.slow]
 
 @pytest.fixture(scope="module")
 def output() -> str:
