@@ -4,7 +4,8 @@
 GPC, corrector-predictor, 1 kHz) at home with a reference step of :data:`STEP` (m) reached within
 one sample, no disturbance, and the bounds ``|u| <= 24 V``, ``|du| <= 8 V`` (:data:`U_BOUND`,
 :data:`DU_BOUND`), at the sizes :data:`SIZES`. The bounds are far from the robot case's move, but
-the step drives the voltages into them over most of the horizon for tens of samples.
+the step drives the voltages into them over most of the horizon for tens of samples. The step
+comes at :data:`STEP_TIME`, after the longest horizon's preview.
 
 Per size, each solver of the compiled loop (condensed active set, the Riccati recursion's
 interior point, and ``auto``) runs the closed loop :data:`ROUNDS` times in this process (ctypes,
@@ -42,8 +43,10 @@ SIZES = ((10, 5), (20, 19), (40, 39), (100, 99))
 QUICK_SIZES = ((10, 5), (20, 19))
 #: The reference step from home (x, y, phi: m, m, rad), reached within one sample.
 STEP = (0.005, 0.0, 0.0)
-STEP_TIME = 0.02
-DURATION = 0.15
+#: The step's time (s): after the longest horizon's preview (100 samples), so that every loop starts
+#: at rest and the sample compared is never the first, cold one.
+STEP_TIME = 0.12
+DURATION = 0.25
 U_BOUND = 24.0
 DU_BOUND = 8.0
 ROUNDS = 5
@@ -119,6 +122,7 @@ def _runs(lib, setup, settings, samples: int, rounds: int, overhead_ns: float, r
 
 def _row(setup, N: int, Nu: int, lib, rounds: int, acados_py, acados_repeats: int, qp_repeats: int, build: Path,
          daqp_ok: bool, cpu) -> StressRow:
+    from controllers.bench.peers.acados_driver import QP_ITER_MAX
     from controllers.bench.peers.acados_peer import run_acados, sample_problem
     from controllers.bench.qp_peers import _export_qp, _peers, call_overhead_ns
 
@@ -127,7 +131,7 @@ def _row(setup, N: int, Nu: int, lib, rounds: int, acados_py, acados_repeats: in
     free = {s: float(np.median(_runs(lib, setup, _settings(setup, s, False), samples, rounds, over, False)[0][1:]))
             for s in ("condensed", "riccati")}
     cond_t, (its, act, rec) = _runs(lib, setup, _settings(setup, "condensed", True), samples, rounds, over, True)
-    k = int(np.argmax(act))
+    k = 1 + int(np.argmax(act[1:]))  # the first sample meets cold caches: never the one compared
     row = StressRow(N=N, Nu=Nu, sample=k, active=int(act[k]), binding=int(np.count_nonzero(act[1:])))
     row.ours_us["condensed"], row.iterations["condensed"] = float(cond_t[k]), int(its[k])
     for s in ("riccati", "auto"):
@@ -144,6 +148,8 @@ def _row(setup, N: int, Nu: int, lib, rounds: int, acados_py, acados_repeats: in
                              build / "peers" / f"acados-stress-{cond}-{N}-{Nu}", acados_repeats, cpu=cpu)
             if any(res.status):
                 row.note += f"acados {cond}: status {sorted(set(res.status))}; "
+            if np.max(res.qp_iter) >= QP_ITER_MAX:
+                row.note += f"acados {cond}: HPIPM at its iteration cap ({QP_ITER_MAX}); "
             row.acados_us[cond] = res.median_us
             row.acados_iterations[cond] = float(np.median(res.qp_iter))
             row.acados_diff[cond] = float(np.max(np.abs(res.move - move_c)))

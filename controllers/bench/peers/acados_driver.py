@@ -56,6 +56,8 @@ _MATRICES = ("A", "B", "C", "Qy", "Qu", "w")
 _VECTORS = ("e", "x0", "u_prev")
 _BOUNDS = ("du_min", "du_max", "u_min", "u_max")
 _INTEGERS = ("N", "N0", "Nu")
+#: HPIPM's iteration cap (``qp_solver_iter_max``).
+QP_ITER_MAX = 200
 #: HPIPM's posing of the QP: the stages kept (partial condensing) or condensed into one dense QP (full).
 CONDENSING = {"partial": "PARTIAL_CONDENSING_HPIPM", "full": "FULL_CONDENSING_HPIPM"}
 FIELDS = ("format", *_MATRICES, *_VECTORS, *_BOUNDS, *_INTEGERS, "condensing")
@@ -258,7 +260,7 @@ def _ocp(p: dict, lay: dict, workdir: Path):
     so.hessian_approx = "GAUSS_NEWTON"
     so.qp_solver = CONDENSING[p["condensing"]]
     so.qp_solver_ric_alg = 0
-    so.qp_solver_iter_max = 200
+    so.qp_solver_iter_max = QP_ITER_MAX
     for tol in ("qp_solver_tol_stat", "qp_solver_tol_eq", "qp_solver_tol_ineq", "qp_solver_tol_comp"):
         setattr(so, tol, 1e-10)
     so.print_level = 0
