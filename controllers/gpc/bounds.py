@@ -272,6 +272,10 @@ class BoundRows:
         """``M_i = R^-T a_i`` (``R^T M_i = a_i`` by forward substitution)."""
         return _qp.ldp_matrix(self.R, self.A[i : i + 1])[0]
 
+    def ldrows(self, idx: np.ndarray) -> np.ndarray:
+        """The rows ``M_i`` of ``idx`` at once, shape (len(idx), n)."""
+        return _qp.ldp_matrix(self.R, self.A[idx])
+
     def solve(self, b: np.ndarray) -> np.ndarray:
         """``R^-1 b``."""
         return _qp._back(self.R, b)

@@ -350,6 +350,10 @@ class DenseRows:
         """The least-distance row ``M_i = R^-T a_i``."""
         return self.M[i].copy()
 
+    def ldrows(self, idx: np.ndarray) -> np.ndarray:
+        """The least-distance rows ``M_i`` of the rows ``idx``, shape (len(idx), n)."""
+        return self.M[idx]
+
     def solve(self, b: np.ndarray) -> np.ndarray:
         """``R^-1 b``."""
         return _back(self.R, b)
@@ -411,8 +415,9 @@ def solve_rows(rows, c: np.ndarray, lo: np.ndarray, hi: np.ndarray, *, working=N
     """:func:`solve_box_ls` on rows read through ``rows``, none of them stored here (checked arguments).
 
     ``rows`` has ``n``, ``m``, ``times(x)`` (``A x``), ``ldrow(i)`` (``M_i = R^-T a_i``, made when
-    its side is chosen or enters from the warm start, and for its norm when a side of the row is
-    first violated) and ``solve(b)`` (``R^-1 b``); ``M v`` for the choice is ``A (R^-1 v)``. At most
+    its side is chosen or enters from the warm start), ``ldrows(idx)`` (those rows at once, for
+    their norms when a side of each is first violated) and ``solve(b)`` (``R^-1 b``); ``M v`` for
+    the choice is ``A (R^-1 v)``. At most
     ``max_active`` sides (None: ``n``) are active at once.
     """
     n, m = rows.n, rows.m
@@ -447,9 +452,10 @@ def solve_rows(rows, c: np.ndarray, lo: np.ndarray, hi: np.ndarray, *, working=N
         viol_hi = np.where(np.isfinite(hi), raw_hi, -np.inf)
         # the norms of rows violated beyond the tolerance without ||M_i|| ||v||, a lower bound of it
         new = (norms < 0.0) & (in_set == 0) & ((viol_lo > PRIMAL_RTOL * mag_lo) | (viol_hi > PRIMAL_RTOL * mag_hi))
-        for i in np.flatnonzero(new):
-            nn = float(np.linalg.norm(rows.ldrow(int(i))))
-            norms[i] = nn if nn > 0.0 else 1.0
+        if new.any():  # in one batch (the C twin makes them row by row)
+            idx = np.flatnonzero(new)
+            made = np.linalg.norm(rows.ldrows(idx), axis=1)
+            norms[idx] = np.where(made > 0.0, made, 1.0)
         absMv = np.maximum(norms, 0.0) * vn  # ||M_i|| ||v||: the magnitude of M_i v, M never stored
         viol_lo[(viol_lo <= PRIMAL_RTOL * (mag_lo + absMv)) | (in_set != 0)] = -np.inf
         viol_hi[(viol_hi <= PRIMAL_RTOL * (mag_hi + absMv)) | (in_set != 0)] = -np.inf
