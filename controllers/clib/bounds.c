@@ -775,6 +775,8 @@ gpcgen_status gpcgen_bounds_step_condensed(gpcgen_bounds *b, const gpcgen_bounds
     ops.times = rows_times;
     ops.ldrow = rows_ldrow;
     ops.solve = rows_solve;
+    ops.xu = NULL; /* with slacks x_u's slack part is c_s / rho, not the checked zero */
+    ops.Axu = NULL;
     sides(b, rows->Cz, cur, X);
     memcpy(b->xq, zp, (size_t)n * sizeof(gpcgen_real)); /* the slacks at zero */
     memset(b->xq + n, 0, (size_t)b->ns * sizeof(gpcgen_real));
@@ -788,6 +790,10 @@ gpcgen_status gpcgen_bounds_step_condensed(gpcgen_bounds *b, const gpcgen_bounds
     if (feasible) {
         gpcgen_bounds_cold(b, next);
     } else {
+        if (b->ns == 0) { /* x_u and A x_u: the unconstrained solution and the check's rows */
+            ops.xu = zp;
+            ops.Axu = b->Az;
+        }
         gpcgen_real c = 0.0;
         memcpy(next->working, rows->working, (size_t)m * sizeof(int));
         memcpy(b->cext, g->c1, (size_t)n * sizeof(gpcgen_real));
@@ -803,12 +809,16 @@ gpcgen_status gpcgen_bounds_step_condensed(gpcgen_bounds *b, const gpcgen_bounds
                 z[j * nu + l] = b->xq[(Nu - 1 - j) * nu + l];
             }
         }
-        for (r = 0; r < n; ++r) { /* J = ||R_1 x - c_1||^2 + ||c_z||^2 */
-            gpcgen_real e = -g->c1[r];
-            for (k = r; k < n; ++k) {
-                e += cur->M[g->off[k] + (size_t)r] * b->xq[k];
+        if (b->ns == 0) { /* J = ||R_1 x - c_1||^2 + ||c_z||^2, R_1 x - c_1 the solver's v */
+            c = gpcgen_la_sumsq(n, b->qp.v);
+        } else {
+            for (r = 0; r < n; ++r) {
+                gpcgen_real e = -g->c1[r];
+                for (k = r; k < n; ++k) {
+                    e += cur->M[g->off[k] + (size_t)r] * b->xq[k];
+                }
+                c += e * e;
             }
-            c += e * e;
         }
         *cost += c;
         for (r = 0; r < m - b->ns; ++r) { /* the bounds, not the slacks' s >= 0 */

@@ -400,13 +400,15 @@ typedef struct {
 
 /* The constraint rows as the solver reads them, none stored by it: times, A x (m) for x (nv);
  * ldrow, the least-distance row M_i = R^-T a_i (nv); solve, x = R^-1 x in place (1 on a zero
- * pivot). bounds.c makes them from the structure of its rows; gpcgen_qp_solve from dense
- * arrays. */
+ * pivot); xu, Axu (or NULL: made by the solver), the unconstrained minimiser R^-1 c (nv) and
+ * A of it (m) when the caller has them, R's pivots then non-zero. bounds.c makes them from the
+ * structure of its rows; gpcgen_qp_solve from dense arrays. */
 typedef struct {
     const void *ctx;
     void (*times)(const void *ctx, const gpcgen_real *x, gpcgen_real *Ax);
     void (*ldrow)(const void *ctx, int i, gpcgen_real *Mi);
     int (*solve)(const void *ctx, gpcgen_real *x);
+    const gpcgen_real *xu, *Axu;
 } gpcgen_qp_rows;
 
 /* Bytes of work for nv unknowns, m rows and at most cap active normals (1 <= cap <= nv; aligned

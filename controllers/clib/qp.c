@@ -118,6 +118,48 @@ static void givens(gpcgen_real a, gpcgen_real b, gpcgen_real *c, gpcgen_real *s,
     *s = b / *r;
 }
 
+/* e = Q^T z for the first nq columns of Q (n rows), four columns a pass over z */
+static void qt_times(const gpcgen_real *restrict Q, int n, int nq, const gpcgen_real *restrict z,
+                     gpcgen_real *restrict e)
+{
+    int i, j;
+    for (j = 0; j + 4 <= nq; j += 4) {
+        const gpcgen_real *q0 = Q + (size_t)j * n, *q1 = q0 + n, *q2 = q1 + n, *q3 = q2 + n;
+        gpcgen_real s0 = 0.0, s1 = 0.0, s2 = 0.0, s3 = 0.0;
+        for (i = 0; i < n; ++i) {
+            const gpcgen_real zi = z[i];
+            s0 += q0[i] * zi;
+            s1 += q1[i] * zi;
+            s2 += q2[i] * zi;
+            s3 += q3[i] * zi;
+        }
+        e[j] = s0;
+        e[j + 1] = s1;
+        e[j + 2] = s2;
+        e[j + 3] = s3;
+    }
+    for (; j < nq; ++j) {
+        e[j] = gpcgen_la_dot(n, Q + (size_t)j * n, z);
+    }
+}
+
+/* z -= Q e for the first nq columns of Q (n rows), four columns a pass over z */
+static void sub_q_times(const gpcgen_real *restrict Q, int n, int nq, const gpcgen_real *restrict e,
+                        gpcgen_real *restrict z)
+{
+    int i, j;
+    for (j = 0; j + 4 <= nq; j += 4) {
+        const gpcgen_real *q0 = Q + (size_t)j * n, *q1 = q0 + n, *q2 = q1 + n, *q3 = q2 + n;
+        const gpcgen_real e0 = e[j], e1 = e[j + 1], e2 = e[j + 2], e3 = e[j + 3];
+        for (i = 0; i < n; ++i) {
+            z[i] -= (e0 * q0[i] + e1 * q1[i]) + (e2 * q2[i] + e3 * q3[i]);
+        }
+    }
+    for (; j < nq; ++j) {
+        gpcgen_la_axpy(n, -e[j], Q + (size_t)j * n, z);
+    }
+}
+
 /* d = Q^T nvec (q entries) and z = nvec - Q d, its part orthogonal to the active normals, by
  * classical Gram-Schmidt, with a second pass (which removes what the first's rounding left along
  * Q, and adds it to d) when the first kept less than half of ||nvec||^2: above that, the first
@@ -137,11 +179,9 @@ static gpcgen_real project(const gpcgen_qp *q, const gpcgen_real *nvec, gpcgen_r
         if (pass == 1 && after > GG_R(0.5) * before) {
             break;
         }
+        qt_times(q->Q, n, nq, z, q->e);
+        sub_q_times(q->Q, n, nq, q->e, z);
         for (j = 0; j < nq; ++j) {
-            q->e[j] = gpcgen_la_dot(n, q->Q + (size_t)j * n, z);
-        }
-        for (j = 0; j < nq; ++j) {
-            gpcgen_la_axpy(n, -q->e[j], q->Q + (size_t)j * n, z);
             d[j] += q->e[j];
         }
         after = gpcgen_la_sumsq(n, z);
@@ -269,17 +309,22 @@ static void set_norm(gpcgen_qp *q, int row, gpcgen_real nn)
     q->norms[row] = nn > GG_R(0.0) ? nn : GG_R(1.0);
 }
 
-/* The start of a solve: x_u = R^-1 c, A x_u, no norm made, no active normal. 1 on a zero pivot
- * of R. */
+/* The start of a solve: x_u = R^-1 c, A x_u (the caller's when it has them), no norm made, no
+ * active normal. 1 on a zero pivot of R. */
 static int start(gpcgen_qp *q, const gpcgen_qp_rows *ops, const gpcgen_real *c)
 {
     const int n = q->nv, m = q->m;
     int i;
-    memcpy(q->xu, c, (size_t)n * sizeof(gpcgen_real));
-    if (ops->solve(ops->ctx, q->xu)) {
-        return 1;
+    if (ops->xu != NULL) {
+        memcpy(q->xu, ops->xu, (size_t)n * sizeof(gpcgen_real));
+        memcpy(q->Axu, ops->Axu, (size_t)m * sizeof(gpcgen_real));
+    } else {
+        memcpy(q->xu, c, (size_t)n * sizeof(gpcgen_real));
+        if (ops->solve(ops->ctx, q->xu)) {
+            return 1;
+        }
+        ops->times(ops->ctx, q->xu, q->Axu);
     }
-    ops->times(ops->ctx, q->xu, q->Axu);
     for (i = 0; i < m; ++i) {
         q->norms[i] = -1.0;
         q->in_set[i] = 0;
@@ -365,7 +410,8 @@ static gpcgen_real side_magnitude(const gpcgen_qp *q, const gpcgen_real *lo, con
 }
 
 /* The most violated side of a row outside the working set at v (scaled by the row norm of M):
- * its row (-1: none) and *side. M v = A (R^-1 v): one triangular solve and the rows' product.
+ * its row (-1: none) and *side. M v = A (R^-1 v): one triangular solve and the rows' product
+ * (none at v = 0), R^-1 v kept in q->yv.
  * A row's norm is made (into q->norms, q->d its scratch) when one of its sides misses its bound
  * by more than the tolerance without the norm's term, a lower bound of the tolerance. */
 static int most_violated(gpcgen_qp *q, const gpcgen_qp_rows *ops, const gpcgen_real *lo, const gpcgen_real *hi,
@@ -374,10 +420,15 @@ static int most_violated(gpcgen_qp *q, const gpcgen_qp_rows *ops, const gpcgen_r
     const int n = q->nv, m = q->m;
     int p = -1, side = 0, i, s;
     gpcgen_real best = -GG_INF;
-    memcpy(q->yv, q->v, (size_t)n * sizeof(gpcgen_real));
-    (void)ops->solve(ops->ctx, q->yv); /* R's pivots were checked at the start */
-    ops->times(ops->ctx, q->yv, q->Mv);
     q->vnorm = gpcgen_la_nrm2(n, q->v);
+    if (q->vnorm == GG_R(0.0)) { /* the unconstrained minimiser */
+        memset(q->yv, 0, (size_t)n * sizeof(gpcgen_real));
+        memset(q->Mv, 0, (size_t)m * sizeof(gpcgen_real));
+    } else {
+        memcpy(q->yv, q->v, (size_t)n * sizeof(gpcgen_real));
+        (void)ops->solve(ops->ctx, q->yv); /* R's pivots were checked at the start */
+        ops->times(ops->ctx, q->yv, q->Mv);
+    }
     for (i = 0; i < m; ++i) {
         /* a side whose violation is not positive meets its (non-negative) tolerance: most rows */
         if (q->in_set[i] != 0 || (!((lo[i] - q->Axu[i]) - q->Mv[i] > GG_R(0.0)) &&
@@ -510,7 +561,7 @@ gpcgen_qp_status gpcgen_qp_solve_rows(gpcgen_qp *q, const gpcgen_qp_rows *ops, c
     const int n = q->nv, m = q->m;
     gpcgen_real *nv = q->zd; /* the normal of the candidate, kept while z is formed in x */
     gpcgen_qp_status status = GPCGEN_QP_OPTIMAL;
-    int it = 0, i, j;
+    int it = 0, fresh = 0, i, j; /* fresh: q->yv is R^-1 v at the last v */
 
     if (start(q, ops, c)) {
         return GPCGEN_QP_INFEASIBLE;
@@ -521,6 +572,7 @@ gpcgen_qp_status gpcgen_qp_solve_rows(gpcgen_qp *q, const gpcgen_qp_rows *ops, c
     for (;;) {
         int p, side = 0;
         p = most_violated(q, ops, lo, hi, &side);
+        fresh = 1;
         if (p < 0) {
             break;
         }
@@ -528,17 +580,24 @@ gpcgen_qp_status gpcgen_qp_solve_rows(gpcgen_qp *q, const gpcgen_qp_rows *ops, c
             status = GPCGEN_QP_MAX_ITER;
             break;
         }
+        fresh = 0; /* enter may step */
         normal(q, ops, p, side, nv);
         if (!enter(q, lo, hi, p, side, nv, max_iter, &it, x, &status) && q->in_set[p] != QP_MET) {
             break;
         }
     }
 
-    /* x = R^-1 (c + v), the working set and the multipliers of J = ||R x - c||^2 */
-    for (i = 0; i < n; ++i) {
-        x[i] = c[i] + q->v[i];
+    /* x = R^-1 (c + v) = x_u + R^-1 v, the working set and the multipliers of J = ||R x - c||^2 */
+    if (fresh) {
+        for (i = 0; i < n; ++i) {
+            x[i] = q->xu[i] + q->yv[i];
+        }
+    } else {
+        for (i = 0; i < n; ++i) {
+            x[i] = c[i] + q->v[i];
+        }
+        (void)ops->solve(ops->ctx, x);
     }
-    (void)ops->solve(ops->ctx, x);
     for (i = 0; i < m; ++i) {
         if (mult != NULL) {
             mult[i] = 0.0;
@@ -603,6 +662,8 @@ gpcgen_qp_status gpcgen_qp_solve(gpcgen_qp *q, const gpcgen_real *R, const gpcge
     ops.times = dense_times;
     ops.ldrow = dense_ldrow;
     ops.solve = dense_solve;
+    ops.xu = NULL;
+    ops.Axu = NULL;
     return gpcgen_qp_solve_rows(q, &ops, c, lo, hi, working, max_iter, x, mult, iterations);
 }
 
