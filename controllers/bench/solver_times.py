@@ -37,7 +37,7 @@ from pathlib import Path
 import numpy as np
 
 __all__ = ["CASES", "DU_FRACTION", "HORIZONS", "MOVE_RTOL", "QUICK_HORIZONS", "QUICK_ROUNDS", "QUICK_SAMPLES",
-           "QUICK_SHAPES", "ROUNDS", "SAMPLES", "SHAPES", "U_FRACTION", "RuleRow", "grid", "measure"]
+           "QUICK_SHAPES", "ROUNDS", "SAMPLES", "SHAPES", "U_FRACTION", "RuleRow", "grid", "measure", "pin_one_core"]
 
 #: Prediction horizons of the full grid.
 HORIZONS = (10, 20, 40, 80, 100)
@@ -189,7 +189,7 @@ def _call_overhead(lib, spec, calls: int = 5000) -> float:
     return call_overhead_ns(lib, spec, _settings(spec, 2, 1, "condensed"), calls)
 
 
-def _pin() -> tuple[set | None, int | None]:
+def pin_one_core() -> tuple[set | None, int | None]:
     """Pin this process to one core (the highest it may use); returns the old affinity and the core."""
     if not hasattr(os, "sched_setaffinity"):
         return None, None
@@ -284,7 +284,7 @@ def measure(sizes=None, cases=CASES, samples: int = SAMPLES, rounds: int = ROUND
             models[(nx, nu, ny)] = (spec, (A, B, C))
     lib = CLibrary(build_library([m[0] for m in models.values()], build))
     rows = {case: [] for case in CASES}
-    old, cpu = _pin()
+    old, cpu = pin_one_core()
     try:
         overhead = _call_overhead(lib, next(iter(models.values()))[0])
         for i, size in enumerate(sizes):

@@ -98,15 +98,6 @@ def _settings(setup, solver: str, bounded: bool):
                                du_min=np.full(nu, -DU_BOUND), du_max=np.full(nu, DU_BOUND))
 
 
-def _pin():
-    if not hasattr(os, "sched_setaffinity"):
-        return None, None
-    old = os.sched_getaffinity(0)
-    cpu = max(old)
-    os.sched_setaffinity(0, {cpu})
-    return old, cpu
-
-
 def _runs(lib, setup, settings, samples: int, rounds: int, overhead_ns: float, record: bool):
     """Per-sample median step time (us) over ``rounds`` closed loops, and round 0's iterations, active sets, record."""
     from controllers.bench.qp_peers import _closed_loop
@@ -167,6 +158,7 @@ def run_stress_benchmarks(quick: bool = False, sizes=None, build_dir: Path | Non
     """
     from controllers.bench.peers.acados_peer import PeerUnavailable, acados_python
     from controllers.bench.qp_peers import peers_missing
+    from controllers.bench.solver_times import pin_one_core
     from controllers.loop.binding import CLibrary
     from controllers.loop.build import build_library, default_build_dir
 
@@ -187,7 +179,7 @@ def run_stress_benchmarks(quick: bool = False, sizes=None, build_dir: Path | Non
     if not daqp_ok:
         notes.append("DAQP skipped: not installed (pip install -e '.[bench]')")
     bench.note = "; ".join(notes)
-    old, cpu = _pin()
+    old, cpu = pin_one_core()
     try:
         for N, Nu in sizes:
             setup = _case(N, Nu, build)
@@ -247,8 +239,8 @@ def format_stress(b: StressBench) -> str:
             f"{r.daqp_us:8.1f}u {r.daqp_iterations:4.0f}")
     lines += [
         "",
-        f"platform-4rrr global model at home, a {1e3 * STEP[0]:g} mm step of x at {STEP_TIME:g} s, |u| <= {U_BOUND:g} V, "
-        f"|du| <= {DU_BOUND:g} V, 1 kHz, {DURATION:g} s;",
+        f"platform-4rrr global model at home, a {1e3 * STEP[0]:g} mm step of x at {STEP_TIME:g} s, "
+        f"|u| <= {U_BOUND:g} V, |du| <= {DU_BOUND:g} V, 1 kHz, {DURATION:g} s;",
         "sample = the one with the most active bounds in the condensed loop (bind = samples with a bound active);",
         "ours = gpcgen_step at that sample, median over the rounds, pinned, call overhead subtracted; it =",
         "QP iterations there (active-set changes / interior-point iterations); part = the step less the same",
