@@ -147,7 +147,7 @@ def test_auto_resolves_as_the_numpy_twin_says(lti, N, Nu):
         np.testing.assert_array_equal(auto.step(y, W), fixed.step(y, W))  # the same code path
 
 
-@pytest.mark.parametrize("N, Nu, want", [(40, 39, 0), (100, 99, 1), (100, 5, 0)])
+@pytest.mark.parametrize("N, Nu, want", [(40, 39, 0), (100, 99, 0), (200, 199, 1), (100, 5, 0)])
 def test_auto_with_hard_bounds_follows_the_bounded_crossover(lti, N, Nu, want):
     """With hard bounds the interior point wins from longer horizons on than the recursion without
     them (the active set against it: GPCGEN_RICCATI_RATIO_BOUNDED); both sides resolve alike."""

@@ -116,9 +116,11 @@ def test_the_fit_of_ratio_and_stage_recovers_another_stage():
 
 
 def test_rule_picks_with_a_bounded_ratio():
-    # the measured crossover with bounds: condensed at N = 40, Nu = 39, the recursion at N = 80, Nu = 79
+    # the measured crossover with bounds: condensed over the whole grid (N <= 100), the recursion
+    # beyond it (N = 200, Nu = 199: 395 times the recursion's work)
     assert sr.rule_picks(40, 39, 14, 4, 4, True) == "condensed"
-    assert sr.rule_picks(80, 79, 14, 4, 4, True) == "riccati"
+    assert sr.rule_picks(100, 99, 14, 4, 4, True) == "condensed"
+    assert sr.rule_picks(200, 199, 14, 4, 4, True) == "riccati"
     assert sr.rule_picks(40, 39, 14, 4, 4, True, bounded_ratio=0.5) == "riccati"
     assert sr.rule_picks(80, 79, 14, 4, 4, True, bounded_ratio=1e3) == "condensed"
     assert sr.rule_picks(10, 5, 2, 1, 1, True, bounded_ratio=0.5) == "condensed"

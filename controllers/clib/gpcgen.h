@@ -166,7 +166,7 @@ typedef struct {
  * of gpcgen_step's time measured on random LTI models, nx = 2..14, N = 5..100 (docs/solvers.md
  * section 6). Soft output bounds: the condensed QR. */
 #define GPCGEN_RICCATI_RATIO 10
-#define GPCGEN_RICCATI_RATIO_BOUNDED 28
+#define GPCGEN_RICCATI_RATIO_BOUNDED 223
 #define GPCGEN_RICCATI_STAGE 200
 
 typedef enum {

@@ -38,7 +38,7 @@ LOOP_SOLVERS = ("condensed", "riccati", "auto")
 #: ``GPCGEN_RICCATI_RATIO``, ``GPCGEN_RICCATI_RATIO_BOUNDED``, ``GPCGEN_RICCATI_STAGE`` of
 #: controllers/clib/gpcgen.h, measured by ``python -m controllers.bench.solver_rule`` (docs/solvers.md section 6).
 RICCATI_RATIO = 10
-RICCATI_RATIO_BOUNDED = 28
+RICCATI_RATIO_BOUNDED = 223
 RICCATI_STAGE = 200
 
 
