@@ -164,11 +164,12 @@ static void sub_q_times(const gpcgen_real *restrict Q, int n, int nq, const gpcg
  * classical Gram-Schmidt, with a second pass (which removes what the first's rounding left along
  * Q, and adds it to d) when the first kept less than half of ||nvec||^2: above that, the first
  * pass's z is orthogonal to Q to rounding (Daniel, Gragg, Kaufman and Stewart's criterion with
- * 1 / sqrt(2)). Returns ||z||. */
-static gpcgen_real project(const gpcgen_qp *q, const gpcgen_real *nvec, gpcgen_real *d, gpcgen_real *z)
+ * 1 / sqrt(2)). nn = ||nvec||, which the callers have. Returns ||z||. */
+static gpcgen_real project(const gpcgen_qp *q, const gpcgen_real *nvec, gpcgen_real nn, gpcgen_real *d,
+                           gpcgen_real *z)
 {
     const int n = q->nv, nq = q->q;
-    const gpcgen_real before = gpcgen_la_sumsq(n, nvec);
+    const gpcgen_real before = nn * nn;
     gpcgen_real after = before;
     int j, pass;
     memcpy(z, nvec, (size_t)n * sizeof(gpcgen_real));
@@ -184,7 +185,9 @@ static gpcgen_real project(const gpcgen_qp *q, const gpcgen_real *nvec, gpcgen_r
         for (j = 0; j < nq; ++j) {
             d[j] += q->e[j];
         }
-        after = gpcgen_la_sumsq(n, z);
+        if (pass == 0) { /* what the first pass kept decides the second */
+            after = gpcgen_la_sumsq(n, z);
+        }
     }
     return gpcgen_la_nrm2(n, z);
 }
@@ -349,8 +352,8 @@ static int warm_start(gpcgen_qp *q, const gpcgen_qp_rows *ops, const gpcgen_real
             continue;
         }
         normal(q, ops, i, side, x);
-        n2 = project(q, x, q->d, q->zd);
         nn = gpcgen_la_nrm2(n, x);
+        n2 = project(q, x, nn, q->d, q->zd);
         set_norm(q, i, nn);
         if (n2 <= QP_DEPENDENT_RTOL * nn) {
             continue;
@@ -395,8 +398,8 @@ static int warm_start(gpcgen_qp *q, const gpcgen_qp_rows *ops, const gpcgen_real
 
 /* The violation b - n^T v of a side at the v of the last choice (q->Mv), and the magnitude of its
  * terms that QP_PRIMAL_RTOL scales (|bound| + |A_i x_u| + ||M_i|| ||v||). */
-static gpcgen_real side_violation(const gpcgen_qp *q, const gpcgen_real *lo, const gpcgen_real *hi, int row,
-                                  int side)
+static inline gpcgen_real side_violation(const gpcgen_qp *q, const gpcgen_real *lo, const gpcgen_real *hi, int row,
+                                         int side)
 {
     return side < 0 ? (lo[row] - q->Axu[row]) - q->Mv[row] : (q->Axu[row] - hi[row]) + q->Mv[row];
 }
@@ -431,8 +434,8 @@ static int most_violated(gpcgen_qp *q, const gpcgen_qp_rows *ops, const gpcgen_r
     }
     for (i = 0; i < m; ++i) {
         /* a side whose violation is not positive meets its (non-negative) tolerance: most rows */
-        if (q->in_set[i] != 0 || (!((lo[i] - q->Axu[i]) - q->Mv[i] > GG_R(0.0)) &&
-                                  !((q->Axu[i] - hi[i]) + q->Mv[i] > GG_R(0.0)))) {
+        if (q->in_set[i] != 0 || (!(side_violation(q, lo, hi, i, -1) > GG_R(0.0)) &&
+                                  !(side_violation(q, lo, hi, i, 1) > GG_R(0.0)))) {
             continue;
         }
         for (s = -1; s <= 1; s += 2) {
@@ -492,7 +495,7 @@ static int enter(gpcgen_qp *q, const gpcgen_real *lo, const gpcgen_real *hi, int
         const int nq = q->q;
         gpcgen_real t1 = GG_INF, t2 = GG_INF, n2;
         int dependent, kb = -1;
-        n2 = project(q, nv, q->d, x); /* z in x */
+        n2 = project(q, nv, nn, q->d, x); /* z in x */
         solve_T(q, q->d, q->r);
         dependent = n2 <= QP_DEPENDENT_RTOL * nn;
         if (dependent && fresh && met(q, lo, hi, p, side)) {
