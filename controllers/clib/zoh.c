@@ -8,7 +8,9 @@
  * r_m = (V - U)^-1 (V + U) of degree m = 3, 5, 7 or 9 when ||Z||_1 <= theta_m, else degree 13
  * on Z / 2^s with ||Z / 2^s||_1 <= theta_13, squared s times. Each degree's approximant has a
  * backward error below the unit roundoff in its range, so the result agrees with
- * scipy.linalg.expm and modelgen.discretize.expm (always degree 13) to rounding.
+ * scipy.linalg.expm and modelgen.discretize.expm (always degree 13) to rounding. When ||Ac Ts||_1
+ * is at most the theta of the Taylor degree 9 (the common case at 1 kHz), the truncated Taylor
+ * series takes their place (taylor_psi: no solve, products of nx x nx arrays only).
  *
  * Structure: every matrix of the computation (powers of Z, U, V, E) has the form
  * [[X1, X2], [0, c I]] with the bottom block rows zero or a multiple of the identity, so only
@@ -67,6 +69,24 @@ static const gpcgen_real THETA5 = GG_R(2.539398330063230e-1);
 static const gpcgen_real THETA7 = GG_R(9.504178996162932e-1);
 static const gpcgen_real THETA9 = GG_R(2.097847961257068e0);
 static const gpcgen_real THETA13 = GG_R(5.371920351148152e0);
+/* Truncated Taylor series T_m, for Z of small norm (the common case: Ts ||Ac|| is small at 1 kHz).
+ * theta_m is the largest ||Z||_1 at which T_m(Z) = expm(Z + dZ) with ||dZ||_1 <= 2^-53 ||Z||_1: the
+ * root of sum_k |h_k| theta^(k-1) = 2^-53 for the series h(x) = log(e^-x T_m(x)) = sum_k h_k x^k (Al-Mohy
+ * and Higham, "Computing the action of the matrix exponential", SIAM J. Sci. Comput. 33, 2011,
+ * section 3, whose Table 3.1 gives them to three digits); computed again from the series in
+ * tests/test_zoh_taylor.py. Only the degrees that cost fewer products than the next are kept: 2, 3,
+ * 5, 7 and 9 take 1, 2, 3, 4 and 5 products of nx x nx arrays (Paterson-Stockmeyer), where the Pade
+ * approximant of degree 3 takes two of nx x (nx + nb) arrays and a solve with nx + nb right-hand
+ * sides. */
+static const int TAYLOR_DEGREES[5] = {2, 3, 5, 7, 9};
+static const gpcgen_real TAYLOR_THETA[5] = {GG_R(2.580956802971767e-8), GG_R(1.386347866119121e-5),
+                                            GG_R(2.400876357887273e-3), GG_R(2.384455532500273e-2),
+                                            GG_R(8.957760203223342e-2)};
+/* 1 / (k + 1)!, k = 0 .. 8: the coefficients of psi(X) = sum_k X^k / (k + 1)! */
+static const gpcgen_real PSI[9] = {GG_R(1.0), GG_R(1.0) / GG_R(2.0), GG_R(1.0) / GG_R(6.0),
+                                   GG_R(1.0) / GG_R(24.0), GG_R(1.0) / GG_R(120.0),
+                                   GG_R(1.0) / GG_R(720.0), GG_R(1.0) / GG_R(5040.0),
+                                   GG_R(1.0) / GG_R(40320.0), GG_R(1.0) / GG_R(362880.0)};
 #define ZOH_MAX_SQUARINGS 64
 /* at most this many halvings of an input column, so that 2^k and 2^-k are normal numbers (the
  * scaling by them exact); a column left larger only costs a degree or a squaring */
@@ -182,6 +202,73 @@ static const gpcgen_real *pade(int nx, int n, int p, int degree, size_t len, con
 static gpcgen_status zoh_general(int nx, int nb, const gpcgen_real *Ac, const gpcgen_real *Bc,
                                  gpcgen_real Ts, gpcgen_real *A, gpcgen_real *Bd, void *work);
 
+/* psi(X) = sum_(k < degree) X^k / (k + 1)! for X = Ac Ts (nx x nx, p leading zero columns), by
+ * Paterson-Stockmeyer: top(T_m(Z)) = [I + X psi, psi Bc Ts], the Taylor polynomial of degree m of
+ * the exponential of Z = [[X, Bc Ts], [0, 0]] (Z^k = [[X^k, X^(k-1) Bc Ts], [0, 0]]), so that the
+ * input columns enter one product at the end. X2, X3, P, Q: nx x nx scratch. The first p columns
+ * of psi are those of I, which X maps to zero (the products' condition in mulp). */
+static void taylor_psi(int nx, int p, int degree, const gpcgen_real *X, gpcgen_real *X2, gpcgen_real *X3,
+                       gpcgen_real *P, gpcgen_real *Q, gpcgen_real *Psi)
+{
+    const size_t len = (size_t)nx * (size_t)nx;
+    if (degree == 2) {
+        lincomb(len, Psi, PSI[1], X, 0.0, NULL, 0.0, NULL, 0.0, NULL);
+    } else {
+        mulp(nx, nx, p, X, X, X2);
+        if (degree == 3) {
+            lincomb(len, Psi, PSI[1], X, PSI[2], X2, 0.0, NULL, 0.0, NULL);
+        } else if (degree == 5) { /* I + X/2 + X2 (I/6 + X/24 + X2/120) */
+            lincomb(len, P, PSI[3], X, PSI[4], X2, 0.0, NULL, 0.0, NULL);
+            add_eye(nx, PSI[2], P);
+            mulp(nx, nx, p, X2, P, Psi);
+            lincomb(len, Psi, GG_R(1.0), Psi, PSI[1], X, 0.0, NULL, 0.0, NULL);
+        } else if (degree == 7) { /* I + X/2 + X2/6 + X3 (I/24 + X/120 + X2/720 + X3/5040) */
+            mulp(nx, nx, p, X2, X, X3);
+            lincomb(len, P, PSI[4], X, PSI[5], X2, PSI[6], X3, 0.0, NULL);
+            add_eye(nx, PSI[3], P);
+            mulp(nx, nx, p, X3, P, Psi);
+            lincomb(len, Psi, GG_R(1.0), Psi, PSI[1], X, PSI[2], X2, 0.0, NULL);
+        } else { /* 9: I + X/2 + X2/6 + X3 ((I/24 + X/120 + X2/720) + X3 (I/5040 + X/40320 + X2/362880)) */
+            mulp(nx, nx, p, X2, X, X3);
+            lincomb(len, P, PSI[7], X, PSI[8], X2, 0.0, NULL, 0.0, NULL);
+            add_eye(nx, PSI[6], P);
+            mulp(nx, nx, p, X3, P, Q);
+            lincomb(len, Q, GG_R(1.0), Q, PSI[4], X, PSI[5], X2, 0.0, NULL);
+            add_eye(nx, PSI[3], Q);
+            mulp(nx, nx, p, X3, Q, Psi);
+            lincomb(len, Psi, GG_R(1.0), Psi, PSI[1], X, PSI[2], X2, 0.0, NULL);
+        }
+    }
+    add_eye(nx, GG_R(1.0), Psi);
+}
+
+/* The lowest Taylor degree whose theta bounds ||Z||_1 after the input columns' scaling, 0 for
+ * none. The scaling of input_shift (a similarity by powers of two, exact) can take every input
+ * column to at most ||X||_1, unless a column is more than 2^ZOH_MAX_SHIFT times larger: the norm
+ * that decides is max(||X||_1, ||b_j Ts||_1 2^-ZOH_MAX_SHIFT). As for the Pade degrees, the scaled
+ * problem's backward error maps back to at most twice the unit roundoff relative to each column
+ * (the scaling leaves a column between half the target and the target). psi does not depend on
+ * the input columns, so the scaling itself is never carried out. */
+static int taylor_degree(int nx, int nb, const gpcgen_real *Bc, gpcgen_real Ts, gpcgen_real anorm)
+{
+    gpcgen_real norm = anorm;
+    int i, j;
+    for (j = 0; j < nb; ++j) {
+        gpcgen_real colsum = 0.0;
+        for (i = 0; i < nx; ++i) {
+            colsum += GG_FABS(Bc[i + (size_t)j * nx] * Ts);
+        }
+        colsum = GG_LDEXP(colsum, -ZOH_MAX_SHIFT);
+        norm = colsum > norm ? colsum : norm;
+    }
+    for (j = 0; j < 5; ++j) {
+        if (norm <= TAYLOR_THETA[j]) {
+            return TAYLOR_DEGREES[j];
+        }
+    }
+    return 0;
+}
+
 /* The k >= 0 for which the input column b Ts 2^-k has a 1-norm of at most max(||Ac Ts||_1, theta_3)
  * (anorm: ||Ac Ts||_1). Scaling the input columns by powers of two is a similarity of Z,
  * diag(I, 2^k) Z diag(I, 2^-k), exact in floating point; expm commutes with it, so Bd is the
@@ -225,7 +312,7 @@ static int drive_states(int nx, const gpcgen_real *Ac)
 static size_t drives_worksize(int nm, int m, int nb)
 {
     const size_t w = (size_t)m + (size_t)nb;
-    return (3 * (size_t)nm * nm + 2 * (size_t)nm * w + (size_t)nm) * sizeof(gpcgen_real)
+    return (3 * (size_t)nm * nm + 2 * (size_t)nm * w + ((size_t)nm + 1) * (size_t)m) * sizeof(gpcgen_real)
            + gpcgen_zoh_worksize(nm, (int)w) + (size_t)nm * sizeof(int);
 }
 
@@ -235,7 +322,7 @@ static int zoh_drives(int nx, int nb, const gpcgen_real *Ac, const gpcgen_real *
                       gpcgen_real *A, gpcgen_real *Bd, void *work, gpcgen_status *st)
 {
     const int m = drive_states(nx, Ac), nm = nx - m, w = m + nb;
-    gpcgen_real *M, *CB, *Am, *Phi, *LU, *e, mnorm = 0.0, factored = GG_R(1.0);
+    gpcgen_real *M, *CB, *Am, *Phi, *LU, *E, *ed, mnorm = 0.0;
     void *sub;
     int *piv;
     int i, j, k;
@@ -261,8 +348,9 @@ static int zoh_drives(int nx, int nb, const gpcgen_real *Ac, const gpcgen_real *
     Am = CB + (size_t)nm * w;
     Phi = Am + (size_t)nm * nm;
     LU = Phi + (size_t)nm * w;
-    e = LU + (size_t)nm * nm;
-    sub = (void *)(e + nm);
+    E = LU + (size_t)nm * nm;
+    ed = E + (size_t)nm * m;
+    sub = (void *)(ed + m);
     piv = (int *)((char *)sub + gpcgen_zoh_worksize(nm, w));
 
     /* the mechanical block and its inputs [C, Bm] */
@@ -284,32 +372,39 @@ static int zoh_drives(int nx, int nb, const gpcgen_real *Ac, const gpcgen_real *
     for (j = 0; j < nb; ++j) {
         memcpy(Bd + (size_t)j * nx, Phi + (size_t)(m + j) * nm, (size_t)nm * sizeof(gpcgen_real));
     }
+    /* the coupling columns: (M - d_k I) e_k = (expm(M Ts) - exp(d_k Ts) I) c_k, the right-hand
+     * sides in one product, one factor and one solve for each run of drives with the same pole */
+    gpcgen_la_gemm(nm, m, nm, Am, nm, CB, nm, E, nm, 0);
+    for (k = 0; k < m; ++k) {
+        const gpcgen_real *c = CB + (size_t)k * nm;
+        ed[k] = GG_EXP(Ac[(nm + k) + (size_t)(nm + k) * nx] * Ts);
+        for (i = 0; i < nm; ++i) {
+            E[i + (size_t)k * nm] -= ed[k] * c[i];
+        }
+    }
+    for (k = 0; k < m; k = j) {
+        const gpcgen_real d = Ac[(nm + k) + (size_t)(nm + k) * nx];
+        int c;
+        for (j = k + 1; j < m && Ac[(nm + j) + (size_t)(nm + j) * nx] == d; ++j) {
+        }
+        for (c = 0; c < nm; ++c) {
+            for (i = 0; i < nm; ++i) {
+                LU[i + (size_t)c * nm] = M[i + (size_t)c * nm] - (i == c ? d : GG_R(0.0));
+            }
+        }
+        if (gpcgen_la_lu(nm, LU, nm, piv)) {
+            *st = GPCGEN_ERR_MODEL_NONFINITE;
+            return 1;
+        }
+        gpcgen_la_lu_solve(nm, j - k, LU, nm, piv, E + (size_t)k * nm, nm);
+    }
     for (k = 0; k < m; ++k) {
         const int r = nm + k;
-        const gpcgen_real d = Ac[r + (size_t)r * nx], ed = GG_EXP(d * Ts);
-        const gpcgen_real *c = CB + (size_t)k * nm;
-        const gpcgen_real lag = (GG_R(1.0) - ed) / -d; /* int_0^Ts exp(d t) dt */
-        /* (M - d I) e = (expm(M Ts) - exp(d Ts) I) c; drives with the same pole share the factor
-         * (d < 0, so factored = 1 means none yet) */
-        if (d != factored) {
-            for (j = 0; j < nm; ++j) {
-                for (i = 0; i < nm; ++i) {
-                    LU[i + (size_t)j * nm] = M[i + (size_t)j * nm] - (i == j ? d : GG_R(0.0));
-                }
-            }
-            if (gpcgen_la_lu(nm, LU, nm, piv)) {
-                *st = GPCGEN_ERR_MODEL_NONFINITE;
-                return 1;
-            }
-            factored = d;
-        }
-        gpcgen_la_gemm(nm, 1, nm, Am, nm, c, nm, e, nm, 0);
-        for (i = 0; i < nm; ++i) {
-            e[i] -= ed * c[i];
-        }
-        gpcgen_la_lu_solve(nm, 1, LU, nm, piv, e, nm);
+        const gpcgen_real d = Ac[r + (size_t)r * nx];
+        const gpcgen_real lag = (GG_R(1.0) - ed[k]) / -d; /* int_0^Ts exp(d t) dt */
+        gpcgen_real *e = E + (size_t)k * nm;
         memcpy(A + (size_t)r * nx, e, (size_t)nm * sizeof(gpcgen_real));
-        A[r + (size_t)r * nx] = ed;
+        A[r + (size_t)r * nx] = ed[k];
         /* the mechanical response through the lag, and the lag's own row */
         for (i = 0; i < nm; ++i) {
             e[i] = (Phi[i + (size_t)k * nm] - e[i]) / -d;
@@ -354,6 +449,28 @@ gpcgen_status gpcgen_zoh(int nx, int nb, const gpcgen_real *Ac, const gpcgen_rea
     return zoh_general(nx, nb, Ac, Bc, Ts, A, Bd, work);
 }
 
+/* A = I + X psi and Bd = psi Bc Ts from taylor_psi's psi (X: nx x nx, p leading zero columns). */
+static gpcgen_status taylor_result(int nx, int nb, int p, const gpcgen_real *X, const gpcgen_real *Psi,
+                                   const gpcgen_real *Bc, gpcgen_real Ts, gpcgen_real *A, gpcgen_real *Bd)
+{
+    size_t q;
+    mulp(nx, nx, p, X, Psi, A);
+    add_eye(nx, GG_R(1.0), A);
+    if (!gpcgen_la_finite(nx * nx, A)) {
+        return GPCGEN_ERR_MODEL_NONFINITE;
+    }
+    if (nb > 0) {
+        gpcgen_la_gemm(nx, nb, nx, Psi, nx, Bc, nx, Bd, nx, 0);
+        for (q = 0; q < (size_t)nx * (size_t)nb; ++q) {
+            Bd[q] *= Ts;
+        }
+        if (!gpcgen_la_finite(nx * nb, Bd)) {
+            return GPCGEN_ERR_MODEL_NONFINITE;
+        }
+    }
+    return GPCGEN_OK;
+}
+
 /* The one exponential of the file comment, for arguments gpcgen_zoh has checked. */
 static gpcgen_status zoh_general(int nx, int nb, const gpcgen_real *Ac, const gpcgen_real *Bc,
                                  gpcgen_real Ts, gpcgen_real *A, gpcgen_real *Bd, void *work)
@@ -396,6 +513,19 @@ static gpcgen_status zoh_general(int nx, int nb, const gpcgen_real *Ac, const gp
         return GPCGEN_ERR_MODEL_NONFINITE;
     }
     anorm = norm;
+    /* leading zero columns of Z (and of X): p */
+    for (p = 0; p < nx; ++p) {
+        for (i = 0; i < nx && Z[i + (size_t)p * nx] == GG_R(0.0); ++i) {
+        }
+        if (i < nx) {
+            break;
+        }
+    }
+    degree = taylor_degree(nx, nb, Bc, Ts, anorm);
+    if (degree > 0) {
+        taylor_psi(nx, p, degree, Z, Z2, Z4, Z6, Z8, U);
+        return taylor_result(nx, nb, p, Z, U, Bc, Ts, A, Bd);
+    }
     for (j = 0; j < nb; ++j) {
         const gpcgen_real scale = GG_LDEXP(GG_R(1.0), -input_shift(nx, Bc + (size_t)j * nx, Ts, anorm));
         gpcgen_real colsum = 0.0;
@@ -411,14 +541,7 @@ static gpcgen_status zoh_general(int nx, int nb, const gpcgen_real *Ac, const gp
     if (!isfinite(norm)) {
         return GPCGEN_ERR_MODEL_NONFINITE;
     }
-    /* leading zero columns of Z: p */
-    for (p = 0; p < nx; ++p) {
-        for (i = 0; i < nx && Z[i + (size_t)p * nx] == GG_R(0.0); ++i) {
-        }
-        if (i < nx) {
-            break;
-        }
-    }
+    /* Pade: p, the leading zero columns, are those of X found above */
     if (norm <= THETA3) {
         degree = 3;
     } else if (norm <= THETA5) {
