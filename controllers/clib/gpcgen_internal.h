@@ -115,6 +115,7 @@ typedef struct {
     gpcgen_real *tau, *sign;    /* nW */
     gpcgen_real *AS;            /* nxp x nxp */
     gpcgen_real *CAS;           /* ny x nxp */
+    int *csel;             /* ny: the column of row i of C if every row is a unit row, else csel[0] = -1 */
     gpcgen_real top_scale;      /* Frobenius norm of the pre-array's first block row, last update */
 } gpcgen_kf;
 
@@ -130,6 +131,10 @@ void gpcgen_kf_update(gpcgen_kf *kf, const gpcgen_real *A, const gpcgen_real *C,
  * reflections of the columns before it leave them out (they are zero there). kf's sizes, Sr and
  * off must be set; GQ and CGQ are the arrays kf->GQ and kf->CGQ point at. */
 void gpcgen_kf_profile(gpcgen_kf *kf, gpcgen_real *GQ, gpcgen_real *CGQ);
+
+/* Sets kf->csel from C (ny x nxp): a measured-state selector (every row a unit row, as the
+ * robots' measured positions) makes C A S a copy of rows of A S in gpcgen_kf_update. */
+void gpcgen_kf_selector(gpcgen_kf *kf, const gpcgen_real *C);
 
 /* kfg = Kb Re^-1 (eq 27) from the last update; GPCGEN_ERR_SINGULAR when a diagonal element of
  * Re is below 10 (ny + nxp) eps top_scale (controllers.estimation.kalman._gain). kfg: nxp x ny. */

@@ -22,37 +22,53 @@ void gpcgen_kf_update(gpcgen_kf *kf, const gpcgen_real *A, const gpcgen_real *C,
                       const gpcgen_real *S, gpcgen_real *S_next)
 {
     const int nxp = kf->nxp, ny = kf->ny, nr = kf->nr, nq = kf->nq, mW = kf->mW;
-    gpcgen_real *AS = kf->AS, *CAS = kf->CAS, *W = kf->W;
+    const int pad = mW - (nr + nxp + nq);
+    const gpcgen_real *restrict Sr = kf->Sr, *restrict GQ = kf->GQ, *restrict CGQ = kf->CGQ;
+    gpcgen_real *restrict AS = kf->AS, *restrict CAS = kf->CAS, *restrict W = kf->W;
     int i, j, l;
 
-    /* A S with S lower triangular: column l of S is zero above row l */
-    for (l = 0; l < nxp; ++l) {
+    /* A S with S lower triangular: columns l, l + 1 from row l of S down (S[l, l + 1] is the zero
+     * above the diagonal that every factor here has), two columns per product for its 4 x 2
+     * register blocks */
+    for (l = 0; l + 2 <= nxp; l += 2) {
+        gpcgen_la_gemm(nxp, 2, nxp - l, A + (size_t)l * nxp, nxp, S + l + (size_t)l * nxp, nxp,
+                       AS + (size_t)l * nxp, nxp, 0);
+    }
+    if (l < nxp) {
         gpcgen_la_gemm(nxp, 1, nxp - l, A + (size_t)l * nxp, nxp, S + l + (size_t)l * nxp, nxp,
                        AS + (size_t)l * nxp, nxp, 0);
     }
-    gpcgen_la_gemm(ny, nxp, nxp, C, ny, AS, nxp, CAS, ny, 0);
+    if (kf->csel[0] >= 0) { /* C a selector: its products with A S are copies, exact */
+        for (l = 0; l < nxp; ++l) {
+            for (j = 0; j < ny; ++j) {
+                CAS[j + (size_t)l * ny] = AS[kf->csel[j] + (size_t)l * nxp];
+            }
+        }
+    } else {
+        gpcgen_la_gemm(ny, nxp, nxp, C, ny, AS, nxp, CAS, ny, 0);
+    }
     kf->top_scale = GG_SQRT(kf->sumsq_fixed + gpcgen_la_sumsq(ny * nxp, CAS));
 
     /* W = M^T: columns 0..ny-1 are the rows of [Sr, C A S, C G Sq], the others those of
      * [0, A S, G Sq]; rows beyond nr + nxp + nq are the zero padding */
     for (j = 0; j < ny; ++j) {
-        gpcgen_real *w = W + (size_t)j * mW;
+        gpcgen_real *restrict w = W + (size_t)j * mW;
         for (i = 0; i < nr; ++i) {
-            w[i] = kf->Sr[j + (size_t)i * ny];
+            w[i] = Sr[j + (size_t)i * ny];
         }
         for (l = 0; l < nxp; ++l) {
             w[nr + l] = CAS[j + (size_t)l * ny];
         }
         for (l = 0; l < nq; ++l) {
-            w[nr + nxp + l] = kf->CGQ[j + (size_t)l * ny];
+            w[nr + nxp + l] = CGQ[j + (size_t)l * ny];
         }
-        for (i = nr + nxp + nq; i < mW; ++i) {
-            w[i] = 0.0;
+        for (i = 0; i < pad; ++i) {
+            w[nr + nxp + nq + i] = 0.0;
         }
     }
     /* the second block row of the pre-array, [0, A S, G Sq], laid out as the first above */
     for (j = 0; j < nxp; ++j) {
-        gpcgen_real *w = W + (size_t)(ny + j) * mW;
+        gpcgen_real *restrict w = W + (size_t)(ny + j) * mW;
         for (i = 0; i < nr; ++i) {
             w[i] = 0.0;
         }
@@ -60,10 +76,10 @@ void gpcgen_kf_update(gpcgen_kf *kf, const gpcgen_real *A, const gpcgen_real *C,
             w[nr + l] = AS[j + (size_t)l * nxp];
         }
         for (l = 0; l < nq; ++l) {
-            w[nr + nxp + l] = kf->GQ[j + (size_t)l * nxp];
+            w[nr + nxp + l] = GQ[j + (size_t)l * nxp];
         }
-        for (i = nr + nxp + nq; i < mW; ++i) {
-            w[i] = 0.0;
+        for (i = 0; i < pad; ++i) {
+            w[nr + nxp + nq + i] = 0.0;
         }
     }
     gpcgen_la_qr(kf->nW, W, kf->off, kf->row_end, kf->tau, kf->sign);
@@ -129,6 +145,28 @@ void gpcgen_kf_profile(gpcgen_kf *kf, gpcgen_real *GQ, gpcgen_real *CGQ)
             end = kf->row_end[j - 1];
         }
         kf->row_end[j] = end > kf->mW ? kf->mW : end;
+    }
+}
+
+void gpcgen_kf_selector(gpcgen_kf *kf, const gpcgen_real *C)
+{
+    int i, j;
+    for (i = 0; i < kf->ny; ++i) {
+        int col = -1;
+        for (j = 0; j < kf->nxp; ++j) {
+            const gpcgen_real c = C[i + (size_t)j * kf->ny];
+            if (c == GG_R(1.0) && col < 0) {
+                col = j;
+            } else if (c != GG_R(0.0)) {
+                kf->csel[0] = -1;
+                return;
+            }
+        }
+        if (col < 0) {
+            kf->csel[0] = -1;
+            return;
+        }
+        kf->csel[i] = col;
     }
 }
 

@@ -122,6 +122,7 @@ void gpcgen_loop_layout(const gpcgen_dims *d, gpcgen_arena *a, gpcgen_controller
     c->kf.sign = TAKE_D(a, nW);
     c->kf.AS = TAKE_D(a, nxp * nxp);
     c->kf.CAS = TAKE_D(a, ny * nxp);
+    c->kf.csel = TAKE_I(a, ny);
     c->S_a = TAKE_D(a, nxp * nxp);
     c->S_b = TAKE_D(a, nxp * nxp);
     c->innov = TAKE_D(a, ny);
