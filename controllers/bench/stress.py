@@ -10,7 +10,7 @@ comes at :data:`STEP_TIME`, after the longest horizon's preview.
 Per size, each solver of the compiled loop (condensed active set, the Riccati recursion's
 interior point, and ``auto``) runs the closed loop :data:`ROUNDS` times in this process (ctypes,
 pinned to one core; its call overhead subtracted), and so does the unconstrained loop of the
-condensed and the Riccati solver. The sample compared is the one with the most active bounds in
+condensed and the Riccati solver, the rounds of the five loops taken in turn. The sample compared is the one with the most active bounds in
 the condensed loop's first round; its problem (model, estimate, reference, last input) is given
 to the peers:
 
@@ -98,17 +98,27 @@ def _settings(setup, solver: str, bounded: bool):
                                du_min=np.full(nu, -DU_BOUND), du_max=np.full(nu, DU_BOUND))
 
 
-def _runs(lib, setup, settings, samples: int, rounds: int, overhead_ns: float, record: bool):
-    """Per-sample median step time (us) over ``rounds`` closed loops, and round 0's iterations, active sets, record."""
+#: The loops a row times: (solver, bounded).
+CONFIGS = (("condensed", False), ("riccati", False), ("condensed", True), ("riccati", True), ("auto", True))
+
+
+def _runs(lib, setup, samples: int, rounds: int, overhead_ns: float):
+    """Per-sample median step time (us) over ``rounds`` closed loops of each of :data:`CONFIGS`, the
+    rounds taken in turn (a drift of the machine's speed then falls on every loop alike, not on the
+    bounded ones only), and round 0's iterations, active-set sizes and record of each (the record
+    of the bounded condensed loop only)."""
     from controllers.bench.qp_peers import _closed_loop
 
-    times, first = [], None
+    times = {c: [] for c in CONFIGS}
+    first = {}
     for r in range(rounds):
-        t, its, act, rec, _ = _closed_loop(lib, setup, settings, samples, record=record and r == 0)
-        times.append(t)
-        if r == 0:
-            first = (its, act, rec)
-    return (np.median(np.array(times), axis=0) - overhead_ns) / 1e3, first
+        for c in CONFIGS:
+            record = r == 0 and c == ("condensed", True)
+            t, its, act, rec, _ = _closed_loop(lib, setup, _settings(setup, *c), samples, record=record)
+            times[c].append(t)
+            if r == 0:
+                first[c] = (its, act, rec)
+    return {c: (np.median(np.array(t), axis=0) - overhead_ns) / 1e3 for c, t in times.items()}, first
 
 
 def _row(setup, N: int, Nu: int, lib, rounds: int, acados_py, acados_repeats: int, qp_repeats: int, build: Path,
@@ -119,15 +129,13 @@ def _row(setup, N: int, Nu: int, lib, rounds: int, acados_py, acados_repeats: in
 
     samples = setup.scenario.samples
     over = call_overhead_ns(lib, setup.spec, setup.settings, 5000)
-    free = {s: float(np.median(_runs(lib, setup, _settings(setup, s, False), samples, rounds, over, False)[0][1:]))
-            for s in ("condensed", "riccati")}
-    cond_t, (its, act, rec) = _runs(lib, setup, _settings(setup, "condensed", True), samples, rounds, over, True)
+    times, first = _runs(lib, setup, samples, rounds, over)
+    free = {s: float(np.median(times[(s, False)][1:])) for s in ("condensed", "riccati")}
+    its, act, rec = first[("condensed", True)]
     k = 1 + int(np.argmax(act[1:]))  # the first sample meets cold caches: never the one compared
     row = StressRow(N=N, Nu=Nu, sample=k, active=int(act[k]), binding=int(np.count_nonzero(act[1:])))
-    row.ours_us["condensed"], row.iterations["condensed"] = float(cond_t[k]), int(its[k])
-    for s in ("riccati", "auto"):
-        t, (its_s, _, _) = _runs(lib, setup, _settings(setup, s, True), samples, rounds, over, False)
-        row.ours_us[s], row.iterations[s] = float(t[k]), int(its_s[k])
+    for s in ("condensed", "riccati", "auto"):
+        row.ours_us[s], row.iterations[s] = float(times[(s, True)][k]), int(first[(s, True)][0][k])
     row.takes = _settings(setup, "auto", True).gpc_solver
     for s in ("condensed", "riccati"):
         row.part_us[s] = row.ours_us[s] - free[s]
