@@ -85,6 +85,8 @@ static void carve(gpcgen_bounds *b, gpcgen_arena *c)
         b->qp_spare_T = cap * (cap + 1) / 2 <= b->spare; /* always without soft bounds: the factor
                                                               holds R_1, n (n + 1) / 2 reals */
         b->qp_work = gpcgen_take(c, gpcgen_qp_worksize_cap((int)nv, (int)mq, (int)cap, !b->qp_spare_T));
+        b->inv_at = b->qp_spare_T ? cap * (cap + 1) / 2 : 0;
+        b->inv_fits = b->inv_at + (size_t)b->n * ((size_t)b->n + 3) / 2 <= b->spare;
     }
 }
 
@@ -402,144 +404,6 @@ void gpcgen_bounds_rows_prepare(gpcgen_bounds *b, const gpcgen_real *A, const gp
     }
 }
 
-/* ---- the rows as the active set reads them (qp.c's gpcgen_qp_rows) ------------------------------ */
-
-/* The rows of a step: the bounds, the preparation's soft blocks and its factor R_1 (profile
- * storage, column c at M + off[c], rows 0..c), with R = blockdiag(R_1, diag(rho)). */
-typedef struct {
-    const gpcgen_bounds *b;
-    const gpcgen_bounds_rows *rows;
-    const gpcgen_real *M;
-    const size_t *off;
-} step_rows;
-
-/* Entry (o, l) of the soft rows' block (i, j): z at step i + 1 against move j, H_{i-j} (absolute,
- * j < Nu - 1), else the step response up to i - j; Dz on the blocks that make u(k+i), the input
- * over the sample into step i + 1 (absolute: block min(i, Nu - 1); incremental: blocks
- * 0..min(i, Nu - 1), the constant Dz u(k-1) goes to the sides). j <= i. Those blocks read
- * exactly Hs_{i-j} or, absolute with j = i < Nu - 1, Hz_0, where soft_markov added Dz. */
-static gpcgen_real soft_entry(const gpcgen_bounds *b, const gpcgen_bounds_rows *rows, int i, int j, int o, int l)
-{
-    const size_t at = (size_t)(i - j) * b->nz * b->nu + o + (size_t)l * b->nz;
-    return b->incremental || j == b->Nu - 1 ? rows->Hs[at] : rows->Hz[at];
-}
-
-/* The soft row r (2 n <= r < mq - ns): its step i (from 0), output o and slack column sc (the
- * slack's coefficient +1 lower, -1 upper in *sgn). */
-static void soft_row(const gpcgen_bounds *b, int r, int *i, int *o, int *sc, gpcgen_real *sgn)
-{
-    const int steps = b->N - b->N0, k = r - 2 * b->n;
-    if (k < steps * b->nlo) {
-        *i = k / b->nlo;
-        *o = b->zlo[k % b->nlo];
-        *sc = b->n + k % b->nlo;
-        *sgn = 1.0;
-    } else {
-        const int h = k - steps * b->nlo;
-        *i = h / b->nhi;
-        *o = b->zhi[h % b->nhi];
-        *sc = b->n + b->nlo + h % b->nhi;
-        *sgn = -1.0;
-    }
-}
-
-/* Ax = A x for the unknowns x (nv): the hard rows by their structure (du itself or the difference
- * of two moves, u the cumulative sum or the move), the soft rows by their blocks. */
-static void rows_times(const void *ctx, const gpcgen_real *x, gpcgen_real *Ax)
-{
-    const step_rows *sr = (const step_rows *)ctx;
-    const gpcgen_bounds *b = sr->b;
-    const int nu = b->nu, Nu = b->Nu, n = b->n, m = b->mq, N0 = b->N0;
-    int j, l, r;
-    for (l = 0; l < nu; ++l) {
-        gpcgen_real acc = 0.0;
-        for (j = 0; j < Nu; ++j) {
-            const int col = (Nu - 1 - j) * nu + l;
-            acc += x[col];
-            Ax[j * nu + l] = !b->incremental && j > 0 ? x[col] - x[col + nu] : x[col];
-            Ax[n + j * nu + l] = b->incremental ? acc : x[col];
-        }
-    }
-    for (r = 2 * n; r < m - b->ns; ++r) {
-        int i, o, sc, jj;
-        gpcgen_real sgn, s = 0.0;
-        soft_row(b, r, &i, &o, &sc, &sgn);
-        i += N0;
-        for (jj = 0; jj < Nu && jj <= i; ++jj) {
-            for (l = 0; l < nu; ++l) {
-                s += soft_entry(b, sr->rows, i, jj, o, l) * x[(Nu - 1 - jj) * nu + l];
-            }
-        }
-        Ax[r] = s + sgn * x[sc];
-    }
-    for (r = m - b->ns; r < m; ++r) {
-        Ax[r] = x[n + r - (m - b->ns)];
-    }
-}
-
-/* Mi = R^-T a_r: the row a_r, then R_1^T y = a_r[:n] by forward substitution from its first
- * nonzero (the columns of R_1 are the rows of R_1^T), the slacks' entries over rho. */
-static void rows_ldrow(const void *ctx, int r, gpcgen_real *Mi)
-{
-    const step_rows *sr = (const step_rows *)ctx;
-    const gpcgen_bounds *b = sr->b;
-    const int nu = b->nu, Nu = b->Nu, n = b->n, m = b->mq, nv = b->nv;
-    int k, f = n;
-    memset(Mi, 0, (size_t)nv * sizeof(gpcgen_real));
-    if (r < n) { /* du(k+j)[l]: du itself, or u(k+j) - u(k+j-1) */
-        const int j = r / nu, col = (Nu - 1 - j) * nu + r % nu;
-        Mi[col] = 1.0;
-        if (!b->incremental && j > 0) {
-            Mi[col + nu] = -1.0;
-        }
-        f = col;
-    } else if (r < 2 * n) { /* u(k+j)[l]: u(k-1) + du(k) + ... + du(k+j), or the move itself */
-        const int j = (r - n) / nu, col = (Nu - 1 - j) * nu + (r - n) % nu;
-        int i;
-        for (i = 0; i <= (b->incremental ? j : 0); ++i) {
-            Mi[col + i * nu] = 1.0;
-        }
-        f = col;
-    } else if (r < m - b->ns) {
-        int i, o, sc, jj, l;
-        gpcgen_real sgn;
-        soft_row(b, r, &i, &o, &sc, &sgn);
-        i += b->N0;
-        for (jj = 0; jj < Nu && jj <= i; ++jj) {
-            for (l = 0; l < nu; ++l) {
-                Mi[(Nu - 1 - jj) * nu + l] = soft_entry(b, sr->rows, i, jj, o, l);
-            }
-        }
-        Mi[sc] = sgn;
-        f = (Nu - 1 - (i < Nu - 1 ? i : Nu - 1)) * nu;
-    } else {
-        Mi[n + r - (m - b->ns)] = 1.0;
-    }
-    for (k = f; k < n; ++k) {
-        const gpcgen_real *Rk = sr->M + sr->off[k];
-        Mi[k] = (Mi[k] - gpcgen_la_dot(k - f, Rk + f, Mi + f)) / Rk[k];
-    }
-    for (k = n; k < nv; ++k) {
-        Mi[k] /= b->rho[k - n];
-    }
-}
-
-/* x = R^-1 x: back substitution by columns of R_1, the slacks over rho; 1 on a zero pivot. */
-static int rows_solve(const void *ctx, gpcgen_real *x)
-{
-    const step_rows *sr = (const step_rows *)ctx;
-    const gpcgen_bounds *b = sr->b;
-    const int n = b->n;
-    int k;
-    if (gpcgen_la_solve_upper(n, sr->M, sr->off, x)) {
-        return 1;
-    }
-    for (k = n; k < b->nv; ++k) {
-        x[k] /= b->rho[k - n];
-    }
-    return 0;
-}
-
 /* ---- one step -------------------------------------------------------------------------------- */
 
 static gpcgen_real clampd(gpcgen_real v, gpcgen_real lo, gpcgen_real hi)
@@ -760,27 +624,19 @@ gpcgen_status gpcgen_bounds_step_condensed(gpcgen_bounds *b, const gpcgen_bounds
     int j, l, r, k, feasible = 1, it = 0, active = 0;
     gpcgen_qp_status qs = GPCGEN_QP_OPTIMAL;
     gpcgen_status st = reachable(b, base);
-    step_rows sr;
+    gpcgen_step_rows sr;
     gpcgen_qp_rows ops;
 
     res->warn = 0;
     if (st != GPCGEN_OK) {
         return st;
     }
-    sr.b = b;
-    sr.rows = rows;
-    sr.M = cur->M;
-    sr.off = g->off;
-    ops.ctx = &sr;
-    ops.times = rows_times;
-    ops.ldrow = rows_ldrow;
-    ops.solve = rows_solve;
-    ops.xu = NULL; /* with slacks x_u's slack part is c_s / rho, not the checked zero */
-    ops.Axu = NULL;
+    /* ops.xu stays NULL with slacks: x_u's slack part is c_s / rho, not the checked zero */
+    gpcgen_step_rows_init(&sr, &ops, b, rows, cur->M, g->off, b->inv_fits ? cur->spare + b->inv_at : NULL);
     sides(b, rows->Cz, cur, X);
     memcpy(b->xq, zp, (size_t)n * sizeof(gpcgen_real)); /* the slacks at zero */
     memset(b->xq + n, 0, (size_t)b->ns * sizeof(gpcgen_real));
-    rows_times(&sr, b->xq, b->Az);
+    ops.times(ops.ctx, b->xq, b->Az);
     for (r = 0; r < m; ++r) {
         if (!(b->Az[r] >= b->lo[r]) || !(b->Az[r] <= b->hi[r])) {
             feasible = 0;

@@ -466,6 +466,8 @@ typedef struct {
     int qp_cap;            /* the active set's most normals (dims.qp_cap; nv when 0 or above) */
     size_t spare;          /* reals of the spare state's factor storage the triangle may use (0: its own) */
     int qp_spare_T;        /* 1: the active set's triangle lives in the spare state's factor storage */
+    size_t inv_at;         /* where R_1^-1 (packed) and n reals of scratch may follow it there */
+    int inv_fits;          /* 1: the spare storage also holds them, n (n + 1) / 2 + n reals */
     gpcgen_real *u_min, *u_max, *du_min, *du_max; /* nu each, +-inf: no bound; u_min, u_max
                                                      those of the step (gpcgen_bounds_offset) */
     gpcgen_real *us_min, *us_max, *uo_min, *uo_max; /* nu each: the settings' u and u_out bounds */
@@ -490,6 +492,34 @@ typedef struct {
     gpcgen_ipm ipm_state;
     void *ipm_work;
 } gpcgen_bounds;
+
+/* ---- bounds_rows.c ------------------------------------------------------------------------- */
+
+/* The rows of a step: the bounds, the preparation's soft blocks and its factor R_1 (profile
+ * storage, column c at M + off[c], rows 0..c), with R = blockdiag(R_1, diag(rho)).
+ * Their triangular solves with R_1 (a least-distance row
+ * for a choice's norm or an entering side, R_1^-1 v for a choice) wait at every entry for the one
+ * before. With R_1^-1 at hand the hard rows' least-distance rows are its rows (du: one row; u, the
+ * sums of the moves: a sum of rows) and R_1^-1 v a product, whose entries do not wait on each
+ * other. The inverse costs n^3 / 6 multiply-adds; it is made once this step's solves have done
+ * that much work (packed by columns, in the spare state's factor storage after the triangle, when
+ * it fits), so a step costs at most about twice what the better of the two ways would, and a
+ * step with few solves never makes it. */
+typedef struct {
+    const gpcgen_bounds *b;
+    const gpcgen_bounds_rows *rows;
+    const gpcgen_real *M;
+    const size_t *off;
+    gpcgen_real *room;    /* n (n + 1) / 2 reals for R_1^-1 and n of scratch, or NULL */
+    gpcgen_real *inv;     /* R_1^-1 once made (= room), else NULL */
+    gpcgen_real work;     /* multiply-adds of this step's triangular solves so far */
+} gpcgen_step_rows;
+
+/* sr for one step's rows, and ops reading them (xu, Axu: NULL); room: n (n + 3) / 2 reals for
+ * R_1^-1 and its scratch, or NULL for none. */
+void gpcgen_step_rows_init(gpcgen_step_rows *sr, gpcgen_qp_rows *ops, const gpcgen_bounds *b,
+                           const gpcgen_bounds_rows *rows, const gpcgen_real *M, const size_t *off,
+                           gpcgen_real *room);
 
 /* What the bounds of a step read of the prepared state. */
 typedef struct {

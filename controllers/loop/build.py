@@ -22,7 +22,8 @@ __all__ = ["C_DIR", "LIBRARY_SOURCES", "library_sources", "default_build_dir", "
 C_DIR = Path(__file__).resolve().parents[1] / "clib"
 #: Library sources, in link order (the harness and benchmark mains are separate).
 LIBRARY_SOURCES = ("linalg.c", "zoh.c", "kalman.c", "gpc.c", "riccati.c", "qp.c", "ipm.c", "ipm_rows.c", "ipm_soft.c",
-                   "bounds.c", "loop_layout.c", "loop_model.c", "loop_kalman.c", "loop.c")
+                   "bounds.c", "bounds_rows.c",
+                   "loop_layout.c", "loop_model.c", "loop_kalman.c", "loop.c")
 
 
 def library_sources() -> list[Path]:

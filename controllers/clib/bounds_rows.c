@@ -1,0 +1,250 @@
+/*
+ * bounds_rows.c - the condensed rows of a step as the active set reads them (qp.c's
+ * gpcgen_qp_rows): A x from the rows' structure, the least-distance rows R^-T a_r one at a time,
+ * R^-1 x, and R_1^-1 once a step's triangular solves have cost as much as it (bounds.c's header
+ * comment; docs/solvers.md section 6).
+ */
+#include <string.h>
+
+#include "gpcgen_internal.h"
+
+/* (R_1^-1)(i, k), i <= k, of the packed inverse */
+#define RINV(P, i, k) ((P)[(size_t)(k) * ((size_t)(k) + 1) / 2 + (size_t)(i)])
+
+/* R_1^-1 into sr->room by columns: column j = -R^-1[0:j, 0:j] R[0:j, j] / R[j, j]. With a zero
+ * pivot none is made (and none tried again): the substitutions report it. */
+static void make_inverse(gpcgen_step_rows *sr)
+{
+    const int n = sr->b->n;
+    gpcgen_real *P = sr->room;
+    int i, j, k;
+    for (j = 0; j < n; ++j) {
+        if (sr->M[sr->off[j] + (size_t)j] == GG_R(0.0)) {
+            sr->room = NULL;
+            return;
+        }
+    }
+    for (j = 0; j < n; ++j) {
+        const gpcgen_real *Rj = sr->M + sr->off[j];
+        const gpcgen_real d = GG_R(1.0) / Rj[j];
+        gpcgen_real *t = &RINV(P, 0, j);
+        for (i = 0; i < j; ++i) {
+            t[i] = 0.0;
+        }
+        for (k = 0; k < j; ++k) {
+            gpcgen_la_axpy(k + 1, Rj[k], &RINV(P, 0, k), t);
+        }
+        for (i = 0; i < j; ++i) {
+            t[i] *= -d;
+        }
+        t[j] = d;
+    }
+    sr->inv = P;
+}
+
+/* Counts a triangular solve of order len; makes the inverse once they have cost as much. */
+static void count_solve(gpcgen_step_rows *sr, int len)
+{
+    const gpcgen_real n = (gpcgen_real)sr->b->n;
+    if (sr->inv == NULL && sr->room != NULL) {
+        sr->work += GG_R(0.5) * (gpcgen_real)len * (gpcgen_real)len;
+        if (sr->work >= n * n * n / GG_R(6.0)) {
+            make_inverse(sr);
+        }
+    }
+}
+
+/* Mi += w times row c of R_1^-1 (its entries c..n-1) */
+static void add_inverse_row(const gpcgen_step_rows *sr, int c, gpcgen_real w, gpcgen_real *Mi)
+{
+    const int n = sr->b->n;
+    int k;
+    for (k = c; k < n; ++k) {
+        Mi[k] += w * RINV(sr->inv, c, k);
+    }
+}
+
+/* The least-distance row of hard row r (< 2 n) from R_1^-1: R_1^-T a_r = the rows of R_1^-1 that
+ * a_r's unit entries pick, with their signs (no slack entries). */
+static void hard_ldrow(const gpcgen_step_rows *sr, int r, gpcgen_real *Mi)
+{
+    const gpcgen_bounds *b = sr->b;
+    const int nu = b->nu, Nu = b->Nu, n = b->n;
+    memset(Mi, 0, (size_t)b->nv * sizeof(gpcgen_real));
+    if (r < n) {
+        const int j = r / nu, col = (Nu - 1 - j) * nu + r % nu;
+        add_inverse_row(sr, col, GG_R(1.0), Mi);
+        if (!b->incremental && j > 0) {
+            add_inverse_row(sr, col + nu, GG_R(-1.0), Mi);
+        }
+    } else {
+        const int j = (r - n) / nu, col = (Nu - 1 - j) * nu + (r - n) % nu;
+        int i;
+        for (i = 0; i <= (b->incremental ? j : 0); ++i) {
+            add_inverse_row(sr, col + i * nu, GG_R(1.0), Mi);
+        }
+    }
+}
+
+/* Entry (o, l) of the soft rows' block (i, j): z at step i + 1 against move j, H_{i-j} (absolute,
+ * j < Nu - 1), else the step response up to i - j; Dz on the blocks that make u(k+i), the input
+ * over the sample into step i + 1 (absolute: block min(i, Nu - 1); incremental: blocks
+ * 0..min(i, Nu - 1), the constant Dz u(k-1) goes to the sides). j <= i. Those blocks read
+ * exactly Hs_{i-j} or, absolute with j = i < Nu - 1, Hz_0, where soft_markov added Dz. */
+static gpcgen_real soft_entry(const gpcgen_bounds *b, const gpcgen_bounds_rows *rows, int i, int j, int o, int l)
+{
+    const size_t at = (size_t)(i - j) * b->nz * b->nu + o + (size_t)l * b->nz;
+    return b->incremental || j == b->Nu - 1 ? rows->Hs[at] : rows->Hz[at];
+}
+
+/* The soft row r (2 n <= r < mq - ns): its step i (from 0), output o and slack column sc (the
+ * slack's coefficient +1 lower, -1 upper in *sgn). */
+static void soft_row(const gpcgen_bounds *b, int r, int *i, int *o, int *sc, gpcgen_real *sgn)
+{
+    const int steps = b->N - b->N0, k = r - 2 * b->n;
+    if (k < steps * b->nlo) {
+        *i = k / b->nlo;
+        *o = b->zlo[k % b->nlo];
+        *sc = b->n + k % b->nlo;
+        *sgn = 1.0;
+    } else {
+        const int h = k - steps * b->nlo;
+        *i = h / b->nhi;
+        *o = b->zhi[h % b->nhi];
+        *sc = b->n + b->nlo + h % b->nhi;
+        *sgn = -1.0;
+    }
+}
+
+/* Ax = A x for the unknowns x (nv): the hard rows by their structure (du itself or the difference
+ * of two moves, u the cumulative sum or the move), the soft rows by their blocks. */
+static void rows_times(const void *ctx, const gpcgen_real *x, gpcgen_real *Ax)
+{
+    const gpcgen_step_rows *sr = (const gpcgen_step_rows *)ctx;
+    const gpcgen_bounds *b = sr->b;
+    const int nu = b->nu, Nu = b->Nu, n = b->n, m = b->mq, N0 = b->N0;
+    int j, l, r;
+    for (l = 0; l < nu; ++l) {
+        gpcgen_real acc = 0.0;
+        for (j = 0; j < Nu; ++j) {
+            const int col = (Nu - 1 - j) * nu + l;
+            acc += x[col];
+            Ax[j * nu + l] = !b->incremental && j > 0 ? x[col] - x[col + nu] : x[col];
+            Ax[n + j * nu + l] = b->incremental ? acc : x[col];
+        }
+    }
+    for (r = 2 * n; r < m - b->ns; ++r) {
+        int i, o, sc, jj;
+        gpcgen_real sgn, s = 0.0;
+        soft_row(b, r, &i, &o, &sc, &sgn);
+        i += N0;
+        for (jj = 0; jj < Nu && jj <= i; ++jj) {
+            for (l = 0; l < nu; ++l) {
+                s += soft_entry(b, sr->rows, i, jj, o, l) * x[(Nu - 1 - jj) * nu + l];
+            }
+        }
+        Ax[r] = s + sgn * x[sc];
+    }
+    for (r = m - b->ns; r < m; ++r) {
+        Ax[r] = x[n + r - (m - b->ns)];
+    }
+}
+
+/* Mi = R^-T a_r: the row a_r, then R_1^T y = a_r[:n] by forward substitution from its first
+ * nonzero (the columns of R_1 are the rows of R_1^T), the slacks' entries over rho. */
+static void rows_ldrow(const void *ctx, int r, gpcgen_real *Mi)
+{
+    gpcgen_step_rows *sr = (gpcgen_step_rows *)ctx; /* bounds_step's own: it counts the work */
+    const gpcgen_bounds *b = sr->b;
+    const int nu = b->nu, Nu = b->Nu, n = b->n, m = b->mq, nv = b->nv;
+    int k, f = n;
+    if (sr->inv != NULL && r < 2 * n) {
+        hard_ldrow(sr, r, Mi);
+        return;
+    }
+    memset(Mi, 0, (size_t)nv * sizeof(gpcgen_real));
+    if (r < n) { /* du(k+j)[l]: du itself, or u(k+j) - u(k+j-1) */
+        const int j = r / nu, col = (Nu - 1 - j) * nu + r % nu;
+        Mi[col] = 1.0;
+        if (!b->incremental && j > 0) {
+            Mi[col + nu] = -1.0;
+        }
+        f = col;
+    } else if (r < 2 * n) { /* u(k+j)[l]: u(k-1) + du(k) + ... + du(k+j), or the move itself */
+        const int j = (r - n) / nu, col = (Nu - 1 - j) * nu + (r - n) % nu;
+        int i;
+        for (i = 0; i <= (b->incremental ? j : 0); ++i) {
+            Mi[col + i * nu] = 1.0;
+        }
+        f = col;
+    } else if (r < m - b->ns) {
+        int i, o, sc, jj, l;
+        gpcgen_real sgn;
+        soft_row(b, r, &i, &o, &sc, &sgn);
+        i += b->N0;
+        for (jj = 0; jj < Nu && jj <= i; ++jj) {
+            for (l = 0; l < nu; ++l) {
+                Mi[(Nu - 1 - jj) * nu + l] = soft_entry(b, sr->rows, i, jj, o, l);
+            }
+        }
+        Mi[sc] = sgn;
+        f = (Nu - 1 - (i < Nu - 1 ? i : Nu - 1)) * nu;
+    } else {
+        Mi[n + r - (m - b->ns)] = 1.0;
+    }
+    count_solve(sr, n - f);
+    if (sr->inv != NULL && r < 2 * n) { /* made just now */
+        hard_ldrow(sr, r, Mi);
+        return;
+    }
+    for (k = f; k < n; ++k) {
+        const gpcgen_real *Rk = sr->M + sr->off[k];
+        Mi[k] = (Mi[k] - gpcgen_la_dot(k - f, Rk + f, Mi + f)) / Rk[k];
+    }
+    for (k = n; k < nv; ++k) {
+        Mi[k] /= b->rho[k - n];
+    }
+}
+
+/* x = R^-1 x: back substitution by columns of R_1, the slacks over rho; 1 on a zero pivot. */
+static int rows_solve(const void *ctx, gpcgen_real *x)
+{
+    gpcgen_step_rows *sr = (gpcgen_step_rows *)ctx; /* as in rows_ldrow */
+    const gpcgen_bounds *b = sr->b;
+    const int n = b->n;
+    int k;
+    count_solve(sr, n);
+    if (sr->inv != NULL) { /* R_1^-1 x by its columns, into the scratch after it */
+        gpcgen_real *y = sr->room + (size_t)n * ((size_t)n + 1) / 2;
+        memset(y, 0, (size_t)n * sizeof(gpcgen_real));
+        for (k = 0; k < n; ++k) {
+            gpcgen_la_axpy(k + 1, x[k], &RINV(sr->inv, 0, k), y);
+        }
+        memcpy(x, y, (size_t)n * sizeof(gpcgen_real));
+    } else if (gpcgen_la_solve_upper(n, sr->M, sr->off, x)) {
+        return 1;
+    }
+    for (k = n; k < b->nv; ++k) {
+        x[k] /= b->rho[k - n];
+    }
+    return 0;
+}
+
+void gpcgen_step_rows_init(gpcgen_step_rows *sr, gpcgen_qp_rows *ops, const gpcgen_bounds *b,
+                           const gpcgen_bounds_rows *rows, const gpcgen_real *M, const size_t *off,
+                           gpcgen_real *room)
+{
+    sr->b = b;
+    sr->rows = rows;
+    sr->M = M;
+    sr->off = off;
+    sr->room = room;
+    sr->inv = NULL;
+    sr->work = 0.0;
+    ops->ctx = sr;
+    ops->times = rows_times;
+    ops->ldrow = rows_ldrow;
+    ops->solve = rows_solve;
+    ops->xu = NULL;
+    ops->Axu = NULL;
+}
