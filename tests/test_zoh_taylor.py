@@ -60,7 +60,7 @@ def _c_table():
 
 def test_the_leading_term_of_the_backward_error():
     """h(x) starts with -x^(m+1) / (m+1)!: the remainder of T_m times e^-x, to first order."""
-    for m in (2, 5, 9):
+    for m in (2, 5, 10):
         h = _backward_series(m, terms=m + 3)
         assert all(c == 0 for c in h[:m + 1])
         assert h[m + 1] == Fraction(-1, math.factorial(m + 1))
@@ -68,15 +68,13 @@ def test_the_leading_term_of_the_backward_error():
 
 def test_the_c_thetas_are_the_roots_of_the_bound():
     degrees, thetas = _c_table()
-    assert degrees == [2, 3, 5, 7, 9]
+    # the highest degree for 1 to 5 products of nx x nx arrays: Paterson-Stockmeyer of psi (degree
+    # m - 1 with X^2 and X^3 at hand: 0, 1, 2, 3 and 4 products) and one more for I + X psi
+    assert degrees == [2, 3, 5, 7, 10]
     for m, theta in zip(degrees, thetas):
         exact = _theta(m)
         assert theta <= exact, (m, theta, exact)            # the bound holds at the C constant
         assert theta >= exact * (1 - 1e-12), (m, theta, exact)  # typed to its 16 digits
-    # the degrees kept are those that cost fewer products than the next: Paterson-Stockmeyer of psi
-    # (degree m - 1) and one product more for I + X psi
-    products = {2: 1, 3: 2, 5: 3, 7: 4, 9: 5}
-    assert [products[m] for m in degrees] == sorted(products[m] for m in degrees)
 
 
 def test_the_thetas_against_scipys_table():
@@ -124,7 +122,69 @@ def test_the_taylor_path_against_30_digits_and_the_pade_method(lti_library, inde
         return np.array(col) / eps
 
     ours, pade = errors(A, Bd), errors(E[:nx, :nx], E[:nx, nx:])
-    # measured over these cases: at most 1.5 eps by the Taylor path, 1.6 to 11.2 eps by scipy's
-    # Pade method; 8 eps is five times the first
-    assert np.all(ours <= 8.0), (degrees[index], ours)
-    assert np.all(ours <= 8.0 * np.maximum(pade, 1.0)), (degrees[index], ours, pade)
+    # measured over these cases (one machine): at most 1.5 eps by the Taylor path, 1.6 to 11.2 eps
+    # by scipy's Pade method; 8 eps is five times the first
+    assert np.all(ours <= 8.0), (degrees[index], ours, pade)
+
+
+DRIVER = r'''
+#include <stdio.h>
+#include <string.h>
+#include "zoh.c"
+
+/* 1: the degree taylor_degree picks just inside and just outside each theta, with input columns
+ * 1e6 times ||X||_1 (the scaling keeps them from the choice); 2: gpcgen_zoh below the last theta
+ * gives the Taylor path's result itself (taylor_psi and taylor_result), bit for bit. */
+int main(void)
+{
+    static gpcgen_real work[4096];
+    gpcgen_real Ac[9] = {0.0, 0.0, 0.0, 0.3, -0.2, 0.1, 0.2, 0.5, -0.4}, Bc[6] = {0.0, 1.0, -2.0, 0.5, 0.0, 3.0};
+    gpcgen_real A[9], Bd[6], A2[9], Bd2[6], norm = 0.0, *Z = work, *Zs = work + 9 * 6;
+    int j, f, i, p;
+    for (j = 0; j < 5; ++j) {
+        for (f = 0; f < 2; ++f) {
+            const gpcgen_real x = TAYLOR_THETA[j] * (f == 0 ? 0.99 : 1.01);
+            gpcgen_real b[3] = {1e6 * x, 0.0, 0.0};
+            printf("degree %d %d %d\n", j, f, taylor_degree(3, 1, b, 1.0, x));
+        }
+    }
+    for (j = 0; j < 3; ++j) { /* ||Ac||_1 = half the last theta */
+        gpcgen_real s = 0.0;
+        for (i = 0; i < 3; ++i) {
+            s += Ac[i + 3 * j] < 0 ? -Ac[i + 3 * j] : Ac[i + 3 * j];
+        }
+        norm = s > norm ? s : norm;
+    }
+    for (i = 0; i < 9; ++i) {
+        Ac[i] *= 0.5 * TAYLOR_THETA[4] / norm;
+    }
+    if (gpcgen_zoh(3, 2, Ac, Bc, 1.0, A, Bd, work) != GPCGEN_OK) {
+        return 1;
+    }
+    memcpy(Z, Ac, sizeof(Ac)); /* Ts = 1; the first column is zero: p = 1 */
+    p = 1;
+    taylor_psi(3, p, taylor_degree(3, 2, Bc, 1.0, 0.5 * TAYLOR_THETA[4]), Z, Zs, Zs + 9, Zs + 18, Zs + 27, Zs + 36);
+    if (taylor_result(3, 2, p, Z, Zs + 36, Bc, 1.0, A2, Bd2, Zs + 45) != GPCGEN_OK) {
+        return 1;
+    }
+    printf("same %d\n", memcmp(A, A2, sizeof(A)) == 0 && memcmp(Bd, Bd2, sizeof(Bd)) == 0);
+    return 0;
+}
+'''
+
+
+def test_the_degree_and_the_path_gpcgen_zoh_takes(tmp_path):
+    import subprocess
+
+    from controllers.loop.build import C_DIR
+    from modelgen.cbuild import compile_program
+
+    (tmp_path / "driver.c").write_text(DRIVER)
+    exe = compile_program([tmp_path / "driver.c", C_DIR / "linalg.c"], tmp_path / "driver", include=[C_DIR])
+    out = subprocess.run([str(exe)], capture_output=True, text=True, check=True).stdout.split("\n")
+    degrees, _ = _c_table()
+    picked = {(int(a), int(b)): int(c) for _, a, b, c in (line.split() for line in out if line.startswith("degree"))}
+    for j, m in enumerate(degrees):
+        assert picked[(j, 0)] == m                               # just inside theta_m: m
+        assert picked[(j, 1)] == (degrees[j + 1] if j + 1 < len(degrees) else 0)  # outside: the next, or Pade
+    assert "same 1" in out

@@ -7,8 +7,9 @@
  *   1. evaluate the model functions at the prior estimate X(k|k-1): the continuous
  *      Ac(X), Bc(X) [, c(X)] of the exact linearisation (paper 001, eqs 13-20) or the global
  *      robot + drive model (eqs 22-27), an input map T(x) and a force offset F0(x) if given;
- *   2. discretise with a zero-order hold, one matrix exponential of the augmented matrix by
- *      scaling and squaring of a diagonal Pade approximant (docs/conventions.md section 6);
+ *   2. discretise with a zero-order hold, one matrix exponential of the augmented matrix by a
+ *      truncated Taylor series at small norms, else by scaling and squaring of a diagonal Pade
+ *      approximant (docs/conventions.md section 6);
  *   3. square-root Kalman: kalman_sweeps combined updates of the covariance factor (paper 000,
  *      eqs 24-27) per sample, warm-started from the last sample's factor (paper 000, Fig 5
  *      note), and the filter gain of the last of them;
@@ -406,8 +407,10 @@ const gpcgen_real *gpcgen_model_matrices(const gpcgen_controller *ctl, const gpc
 size_t gpcgen_zoh_worksize(int nx, int nb);
 
 /* A = expm(Ac Ts), Bd = int_0^Ts expm(Ac t) dt Bc: one exponential of [[Ac, Bc], [0, 0]] Ts by
- * scaling and squaring of a diagonal Pade approximant of degree 3, 5, 7, 9 or 13 (Higham 2005),
- * the input columns scaled by powers of two first; when the last states are first-order lags
+ * the truncated Taylor series of degree 2, 3, 5, 7 or 10 when ||Ac Ts||_1 is at most its theta
+ * (Al-Mohy and Higham 2011; at most 0.144), else by scaling and squaring of a diagonal Pade
+ * approximant of degree 3, 5, 7, 9 or 13 (Higham 2005), the input columns scaled by powers of two
+ * first; when the last states are first-order lags
  * (rows of Ac zero but for a diagonal -p with p Ts >= 1 and >= twice the rest's 1-norm, a robot's
  * drives), their part is split off exactly and only the rest's exponential is taken (zoh.c).
  * Ac: nx x nx, Bc: nx x nb, A: nx x nx, Bd: nx x nb, work: gpcgen_zoh_worksize bytes, aligned

@@ -9,7 +9,7 @@
  * on Z / 2^s with ||Z / 2^s||_1 <= theta_13, squared s times. Each degree's approximant has a
  * backward error below the unit roundoff in its range, so the result agrees with
  * scipy.linalg.expm and modelgen.discretize.expm (always degree 13) to rounding. When ||Ac Ts||_1
- * is at most the theta of the Taylor degree 9 (the common case at 1 kHz), the truncated Taylor
+ * is at most the theta of the Taylor degree 10 (the common case at 1 kHz), the truncated Taylor
  * series takes their place (taylor_psi: no solve, products of nx x nx arrays only).
  *
  * Structure: every matrix of the computation (powers of Z, U, V, E) has the form
@@ -74,19 +74,20 @@ static const gpcgen_real THETA13 = GG_R(5.371920351148152e0);
  * root of sum_k |h_k| theta^(k-1) = 2^-53 for the series h(x) = log(e^-x T_m(x)) = sum_k h_k x^k (Al-Mohy
  * and Higham, "Computing the action of the matrix exponential", SIAM J. Sci. Comput. 33, 2011,
  * section 3, whose Table 3.1 gives them to three digits); computed again from the series in
- * tests/test_zoh_taylor.py. Only the degrees that cost fewer products than the next are kept: 2, 3,
- * 5, 7 and 9 take 1, 2, 3, 4 and 5 products of nx x nx arrays (Paterson-Stockmeyer), where the Pade
- * approximant of degree 3 takes two of nx x (nx + nb) arrays and a solve with nx + nb right-hand
- * sides. */
-static const int TAYLOR_DEGREES[5] = {2, 3, 5, 7, 9};
+ * tests/test_zoh_taylor.py. Each degree kept is the highest that 1, 2, 3, 4 or 5 products of
+ * nx x nx arrays reach (Paterson-Stockmeyer of psi, of degree m - 1, with X^2 and X^3, and one
+ * product for I + X psi): 2, 3, 5, 7 and 10. The Pade approximant of degree 3 takes two products
+ * of nx x (nx + nb) arrays and a solve with nx + nb right-hand sides. */
+static const int TAYLOR_DEGREES[5] = {2, 3, 5, 7, 10};
 static const gpcgen_real TAYLOR_THETA[5] = {GG_R(2.580956802971767e-8), GG_R(1.386347866119121e-5),
                                             GG_R(2.400876357887273e-3), GG_R(2.384455532500273e-2),
-                                            GG_R(8.957760203223342e-2)};
-/* 1 / (k + 1)!, k = 0 .. 8: the coefficients of psi(X) = sum_k X^k / (k + 1)! */
-static const gpcgen_real PSI[9] = {GG_R(1.0), GG_R(1.0) / GG_R(2.0), GG_R(1.0) / GG_R(6.0),
-                                   GG_R(1.0) / GG_R(24.0), GG_R(1.0) / GG_R(120.0),
-                                   GG_R(1.0) / GG_R(720.0), GG_R(1.0) / GG_R(5040.0),
-                                   GG_R(1.0) / GG_R(40320.0), GG_R(1.0) / GG_R(362880.0)};
+                                            GG_R(1.441829761614377e-1)};
+/* 1 / (k + 1)!, k = 0 .. 9: the coefficients of psi(X) = sum_k X^k / (k + 1)! */
+static const gpcgen_real PSI[10] = {GG_R(1.0), GG_R(1.0) / GG_R(2.0), GG_R(1.0) / GG_R(6.0),
+                                    GG_R(1.0) / GG_R(24.0), GG_R(1.0) / GG_R(120.0),
+                                    GG_R(1.0) / GG_R(720.0), GG_R(1.0) / GG_R(5040.0),
+                                    GG_R(1.0) / GG_R(40320.0), GG_R(1.0) / GG_R(362880.0),
+                                    GG_R(1.0) / GG_R(3628800.0)};
 #define ZOH_MAX_SQUARINGS 64
 /* at most this many halvings of an input column, so that 2^k and 2^-k are normal numbers (the
  * scaling by them exact); a column left larger only costs a degree or a squaring */
@@ -228,9 +229,10 @@ static void taylor_psi(int nx, int p, int degree, const gpcgen_real *X, gpcgen_r
             add_eye(nx, PSI[3], P);
             mulp(nx, nx, p, X3, P, Psi);
             lincomb(len, Psi, GG_R(1.0), Psi, PSI[1], X, PSI[2], X2, 0.0, NULL);
-        } else { /* 9: I + X/2 + X2/6 + X3 ((I/24 + X/120 + X2/720) + X3 (I/5040 + X/40320 + X2/362880)) */
+        } else { /* 10: I + X/2 + X2/6 + X3 ((I/24 + X/120 + X2/720)
+                  *     + X3 (I/5040 + X/40320 + X2/362880 + X3/3628800)) */
             mulp(nx, nx, p, X2, X, X3);
-            lincomb(len, P, PSI[7], X, PSI[8], X2, 0.0, NULL, 0.0, NULL);
+            lincomb(len, P, PSI[7], X, PSI[8], X2, PSI[9], X3, 0.0, NULL);
             add_eye(nx, PSI[6], P);
             mulp(nx, nx, p, X3, P, Q);
             lincomb(len, Q, GG_R(1.0), Q, PSI[4], X, PSI[5], X2, 0.0, NULL);
@@ -449,9 +451,12 @@ gpcgen_status gpcgen_zoh(int nx, int nb, const gpcgen_real *Ac, const gpcgen_rea
     return zoh_general(nx, nb, Ac, Bc, Ts, A, Bd, work);
 }
 
-/* A = I + X psi and Bd = psi Bc Ts from taylor_psi's psi (X: nx x nx, p leading zero columns). */
+/* A = I + X psi and Bd = psi (Bc Ts) from taylor_psi's psi (X: nx x nx, p leading zero columns),
+ * Bc Ts in BT (nx x nb scratch): a product with Bc first could overflow where Bc Ts does not, and
+ * Bd may be Bc. */
 static gpcgen_status taylor_result(int nx, int nb, int p, const gpcgen_real *X, const gpcgen_real *Psi,
-                                   const gpcgen_real *Bc, gpcgen_real Ts, gpcgen_real *A, gpcgen_real *Bd)
+                                   const gpcgen_real *Bc, gpcgen_real Ts, gpcgen_real *A, gpcgen_real *Bd,
+                                   gpcgen_real *BT)
 {
     size_t q;
     mulp(nx, nx, p, X, Psi, A);
@@ -460,10 +465,10 @@ static gpcgen_status taylor_result(int nx, int nb, int p, const gpcgen_real *X, 
         return GPCGEN_ERR_MODEL_NONFINITE;
     }
     if (nb > 0) {
-        gpcgen_la_gemm(nx, nb, nx, Psi, nx, Bc, nx, Bd, nx, 0);
         for (q = 0; q < (size_t)nx * (size_t)nb; ++q) {
-            Bd[q] *= Ts;
+            BT[q] = Bc[q] * Ts;
         }
+        gpcgen_la_gemm(nx, nb, nx, Psi, nx, BT, nx, Bd, nx, 0);
         if (!gpcgen_la_finite(nx * nb, Bd)) {
             return GPCGEN_ERR_MODEL_NONFINITE;
         }
@@ -524,7 +529,7 @@ static gpcgen_status zoh_general(int nx, int nb, const gpcgen_real *Ac, const gp
     degree = taylor_degree(nx, nb, Bc, Ts, anorm);
     if (degree > 0) {
         taylor_psi(nx, p, degree, Z, Z2, Z4, Z6, Z8, U);
-        return taylor_result(nx, nb, p, Z, U, Bc, Ts, A, Bd);
+        return taylor_result(nx, nb, p, Z, U, Bc, Ts, A, Bd, Z + (size_t)nx * nx); /* Z's input columns */
     }
     for (j = 0; j < nb; ++j) {
         const gpcgen_real scale = GG_LDEXP(GG_R(1.0), -input_shift(nx, Bc + (size_t)j * nx, Ts, anorm));
