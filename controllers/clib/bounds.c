@@ -7,8 +7,9 @@
  * formulation lives here: its constraint rows over the unknowns [moves in the stack's column
  * order | slacks], none of them stored (the hard rows by their structure, the soft rows from the
  * Markov parameters of z of each preparation), the feasibility check A x of the unconstrained
- * solution, the rows as the active-set method (qp.c) reads them (A x, one least-distance row
- * R^-T a_i, R^-1 x on the prepared factor's profile storage), and the objective at its solution;
+ * solution, the active-set method (qp.c) on the rows as bounds_rows.c gives them (A x, one
+ * least-distance row R^-T a_i, R^-1 x on the prepared factor's profile storage, or on R_1^-1 once
+ * a step has made it), and the objective at its solution;
  * the memory of the rows is O(N nz nu + mq) per preparation (docs/solvers.md section 6). The Riccati
  * solver's bounds go to its interior-point method (ipm.c) with the z offsets of the affine term.
  * Either way the first move is projected onto the first step's hard bounds.
@@ -559,6 +560,7 @@ gpcgen_status gpcgen_bounds_step_riccati(gpcgen_bounds *b, const gpcgen_bounds_m
     }
     res->iterations = out.iterations;
     res->active = out.active;
+    res->inverse = 0;
     return GPCGEN_OK;
 }
 
@@ -685,6 +687,7 @@ gpcgen_status gpcgen_bounds_step_condensed(gpcgen_bounds *b, const gpcgen_bounds
     }
     res->iterations = it;
     res->active = active;
+    res->inverse = sr.inv != NULL;
     res->status = qs;
     return GPCGEN_OK;
 }

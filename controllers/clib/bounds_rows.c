@@ -1,8 +1,8 @@
 /*
  * bounds_rows.c - the condensed rows of a step as the active set reads them (qp.c's
  * gpcgen_qp_rows): A x from the rows' structure, the least-distance rows R^-T a_r one at a time,
- * R^-1 x, and R_1^-1 once a step's triangular solves have cost as much as it (bounds.c's header
- * comment; docs/solvers.md section 6).
+ * R^-1 x, and R_1^-1 once a step's triangular solves have cost as much as it (gpcgen_step_rows in
+ * gpcgen_internal.h; docs/solvers.md section 6).
  */
 #include <string.h>
 
@@ -11,8 +11,15 @@
 /* (R_1^-1)(i, k), i <= k, of the packed inverse */
 #define RINV(P, i, k) ((P)[(size_t)(k) * ((size_t)(k) + 1) / 2 + (size_t)(i)])
 
+/* The share of the inverse's cost that a step's substitutions must reach before it is made: 1 by
+ * the rule of gpcgen_step_rows (gpcgen_internal.h); 0 makes it at a step's first solve, a negative
+ * value never (the tests build each). */
+#ifndef GPCGEN_QP_INVERSE_FACTOR
+#define GPCGEN_QP_INVERSE_FACTOR 1.0
+#endif
+
 /* R_1^-1 into sr->room by columns: column j = -R^-1[0:j, 0:j] R[0:j, j] / R[j, j]. With a zero
- * pivot none is made (and none tried again): the substitutions report it. */
+ * pivot none is made (and none tried again); rows_solve's back substitution reports the pivot. */
 static void make_inverse(gpcgen_step_rows *sr)
 {
     const int n = sr->b->n;
@@ -46,9 +53,9 @@ static void make_inverse(gpcgen_step_rows *sr)
 static void count_solve(gpcgen_step_rows *sr, int len)
 {
     const gpcgen_real n = (gpcgen_real)sr->b->n;
-    if (sr->inv == NULL && sr->room != NULL) {
+    if (sr->inv == NULL && sr->room != NULL && GPCGEN_QP_INVERSE_FACTOR >= 0.0) {
         sr->work += GG_R(0.5) * (gpcgen_real)len * (gpcgen_real)len;
-        if (sr->work >= n * n * n / GG_R(6.0)) {
+        if (sr->work >= (gpcgen_real)GPCGEN_QP_INVERSE_FACTOR * n * n * n / GG_R(6.0)) {
             make_inverse(sr);
         }
     }

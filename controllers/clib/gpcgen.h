@@ -368,6 +368,8 @@ typedef struct {
     int qp_status;           /* 0 optimal, 1 iteration cap, 2 no feasible step (rounding; the
                                 active set only), 3 the working set at dims.qp_cap (the active
                                 set only) */
+    int qp_inverse;          /* 1 when the active set's triangular solves cost enough in the step
+                                for it to make R_1^-1 (docs/solvers.md section 6), else 0 */
     double time_model;       /* seconds in the last step (only with a clock): model functions */
     double time_discretize;  /* zero-order hold */
     double time_kalman;      /* combined updates and gain */

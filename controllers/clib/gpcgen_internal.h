@@ -535,6 +535,7 @@ typedef struct {
 /* What the bounds of a step report. */
 typedef struct {
     int iterations, active, warn; /* warn: the solver stopped early */
+    int inverse;                  /* the active set made R_1^-1 (bounds_rows.c) */
     gpcgen_qp_status status;
 } gpcgen_bounds_result;
 

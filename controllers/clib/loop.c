@@ -625,6 +625,7 @@ static gpcgen_status bounded_step(gpcgen_controller *ctl, gpcgen_loop_state *cur
     nw->stats.qp_iterations = res.iterations;
     nw->stats.qp_active = res.active;
     nw->stats.qp_status = (int)res.status;
+    nw->stats.qp_inverse = res.inverse;
     return GPCGEN_OK;
 }
 
@@ -692,7 +693,7 @@ gpcgen_status gpcgen_step(gpcgen_controller *ctl, const gpcgen_real *y, const gp
     if (st != GPCGEN_OK) {
         goto fail;
     }
-    nw->stats.qp_iterations = nw->stats.qp_active = nw->stats.qp_status = 0;
+    nw->stats.qp_iterations = nw->stats.qp_active = nw->stats.qp_status = nw->stats.qp_inverse = 0;
     if (ctl->constrained) {
         st = bounded_step(ctl, cur, nw, &warn);
         if (st != GPCGEN_OK) {

@@ -75,7 +75,7 @@ class _Stats(ctypes.Structure):
     _fields_ = [("steps", ctypes.c_long), ("nxp", ctypes.c_int), ("kalman_iterations", ctypes.c_int),
                 ("kalman_init_iterations", ctypes.c_int), ("kalman_converged", ctypes.c_int)] + \
                [(n, ctypes.c_double) for n in ("kalman_change", "cost")] + \
-               [(n, ctypes.c_int) for n in ("qp_iterations", "qp_active", "qp_status")] + \
+               [(n, ctypes.c_int) for n in ("qp_iterations", "qp_active", "qp_status", "qp_inverse")] + \
                [(n, ctypes.c_double) for n in ("time_model", "time_discretize",
                                                 "time_kalman", "time_gpc", "time_feedback", "time_total")]
 
