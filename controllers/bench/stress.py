@@ -10,9 +10,9 @@ comes at :data:`STEP_TIME`, after the longest horizon's preview.
 Per size, each solver of the compiled loop (condensed active set, the Riccati recursion's
 interior point, and ``auto``) runs the closed loop :data:`ROUNDS` times in this process (ctypes,
 pinned to one core; its call overhead subtracted), and so does the unconstrained loop of the
-condensed and the Riccati solver, the rounds of the five loops taken in turn. The sample compared is the one with the most active bounds in
-the condensed loop's first round; its problem (model, estimate, reference, last input) is given
-to the peers:
+condensed and the Riccati solver, the rounds of the five loops taken in turn. The sample compared
+is the one with the most active bounds in the condensed loop's first round; its problem (model,
+estimate, reference, last input) is given to the peers:
 
 * acados (:mod:`controllers.bench.peers.acados_peer`; SQP-RTI, HPIPM) with partial and with full
   condensing, its ``time_tot`` (building and condensing the QP included), median of its repeats;
