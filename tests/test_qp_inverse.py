@@ -1,7 +1,7 @@
 """The condensed active set with R_1^-1 (controllers/clib/bounds_rows.c, ``make_inverse``).
 
-Once a step's triangular solves with R_1 have cost the inverse's n^3 / 6 multiply-adds, the hard
-rows' least-distance rows come from rows of R_1^-1 and R_1^-1 v from a product
+Once a step's triangular solves with R_1 have cost the inverse's n^3 / 6 multiply-adds, the
+least-distance rows come from sums of rows of R_1^-1 and R_1^-1 v from a product
 (``gpcgen_stats.qp_inverse`` says that a step did). The numpy twin
 (:class:`controllers.loop.reference.ReferenceLoop`) never inverts, and the C loop follows it:
 

@@ -71,28 +71,6 @@ static void add_inverse_row(const gpcgen_step_rows *sr, int c, gpcgen_real w, gp
     }
 }
 
-/* The least-distance row of hard row r (< 2 n) from R_1^-1: R_1^-T a_r = the rows of R_1^-1 that
- * a_r's unit entries pick, with their signs (no slack entries). */
-static void hard_ldrow(const gpcgen_step_rows *sr, int r, gpcgen_real *Mi)
-{
-    const gpcgen_bounds *b = sr->b;
-    const int nu = b->nu, Nu = b->Nu, n = b->n;
-    memset(Mi, 0, (size_t)b->nv * sizeof(gpcgen_real));
-    if (r < n) {
-        const int j = r / nu, col = (Nu - 1 - j) * nu + r % nu;
-        add_inverse_row(sr, col, GG_R(1.0), Mi);
-        if (!b->incremental && j > 0) {
-            add_inverse_row(sr, col + nu, GG_R(-1.0), Mi);
-        }
-    } else {
-        const int j = (r - n) / nu, col = (Nu - 1 - j) * nu + (r - n) % nu;
-        int i;
-        for (i = 0; i <= (b->incremental ? j : 0); ++i) {
-            add_inverse_row(sr, col + i * nu, GG_R(1.0), Mi);
-        }
-    }
-}
-
 /* Entry (o, l) of the soft rows' block (i, j): z at step i + 1 against move j, H_{i-j} (absolute,
  * j < Nu - 1), else the step response up to i - j; Dz on the blocks that make u(k+i), the input
  * over the sample into step i + 1 (absolute: block min(i, Nu - 1); incremental: blocks
@@ -157,18 +135,16 @@ static void rows_times(const void *ctx, const gpcgen_real *x, gpcgen_real *Ax)
     }
 }
 
-/* Mi = R^-T a_r: the row a_r, then R_1^T y = a_r[:n] by forward substitution from its first
- * nonzero (the columns of R_1 are the rows of R_1^T), the slacks' entries over rho. */
+/* Mi = R^-T a_r: the row a_r, then R_1^T y = a_r[:n] from its first nonzero f, by forward
+ * substitution (the columns of R_1 are the rows of R_1^T) or, with the inverse, as the sum of the
+ * rows of R_1^-1 that a_r's nonzero entries weigh (a rate row: one row; an amplitude row: a sum of
+ * rows), the slacks' entries over rho. */
 static void rows_ldrow(const void *ctx, int r, gpcgen_real *Mi)
 {
     gpcgen_step_rows *sr = (gpcgen_step_rows *)ctx; /* bounds_step's own: it counts the work */
     const gpcgen_bounds *b = sr->b;
     const int nu = b->nu, Nu = b->Nu, n = b->n, m = b->mq, nv = b->nv;
     int k, f = n;
-    if (sr->inv != NULL && r < 2 * n) {
-        hard_ldrow(sr, r, Mi);
-        return;
-    }
     memset(Mi, 0, (size_t)nv * sizeof(gpcgen_real));
     if (r < n) { /* du(k+j)[l]: du itself, or u(k+j) - u(k+j-1) */
         const int j = r / nu, col = (Nu - 1 - j) * nu + r % nu;
@@ -200,13 +176,20 @@ static void rows_ldrow(const void *ctx, int r, gpcgen_real *Mi)
         Mi[n + r - (m - b->ns)] = 1.0;
     }
     count_solve(sr, n - f);
-    if (sr->inv != NULL && r < 2 * n) { /* made just now */
-        hard_ldrow(sr, r, Mi);
-        return;
-    }
-    for (k = f; k < n; ++k) {
-        const gpcgen_real *Rk = sr->M + sr->off[k];
-        Mi[k] = (Mi[k] - gpcgen_la_dot(k - f, Rk + f, Mi + f)) / Rk[k];
+    if (sr->inv != NULL) { /* a_r[f:n] into the scratch after the inverse */
+        gpcgen_real *a = sr->room + (size_t)n * ((size_t)n + 1) / 2;
+        memcpy(a + f, Mi + f, (size_t)(n - f) * sizeof(gpcgen_real));
+        memset(Mi + f, 0, (size_t)(n - f) * sizeof(gpcgen_real));
+        for (k = f; k < n; ++k) {
+            if (a[k] != GG_R(0.0)) {
+                add_inverse_row(sr, k, a[k], Mi);
+            }
+        }
+    } else {
+        for (k = f; k < n; ++k) {
+            const gpcgen_real *Rk = sr->M + sr->off[k];
+            Mi[k] = (Mi[k] - gpcgen_la_dot(k - f, Rk + f, Mi + f)) / Rk[k];
+        }
     }
     for (k = n; k < nv; ++k) {
         Mi[k] /= b->rho[k - n];

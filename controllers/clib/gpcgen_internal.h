@@ -497,9 +497,9 @@ typedef struct {
 
 /* The rows of a step: the bounds, the preparation's soft blocks and its factor R_1 (profile
  * storage, column c at M + off[c], rows 0..c), with R = blockdiag(R_1, diag(rho)).
- * Their triangular solves with R_1 (a least-distance row
- * for a choice's norm or an entering side, R_1^-1 v for a choice) wait at every entry for the one
- * before. With R_1^-1 at hand the hard rows' least-distance rows are its rows (du: one row; u, the
+ * Their triangular solves with R_1 (a least-distance row for a choice's norm or an entering side,
+ * R_1^-1 v for a choice) wait at every entry for the one before. With R_1^-1 at hand a
+ * least-distance row is the sum of its rows that the row's entries weigh (du: one row; u, the
  * sums of the moves: a sum of rows) and R_1^-1 v a product, whose entries do not wait on each
  * other. The inverse costs n^3 / 6 multiply-adds; it is made once this step's solves have done
  * that much work (packed by columns, in the spare state's factor storage after the triangle, when

@@ -22,21 +22,15 @@ void gpcgen_kf_update(gpcgen_kf *kf, const gpcgen_real *A, const gpcgen_real *C,
                       const gpcgen_real *S, gpcgen_real *S_next)
 {
     const int nxp = kf->nxp, ny = kf->ny, nr = kf->nr, nq = kf->nq, mW = kf->mW;
-    const int pad = mW - (nr + nxp + nq);
-    const gpcgen_real *restrict Sr = kf->Sr, *restrict GQ = kf->GQ, *restrict CGQ = kf->CGQ;
-    gpcgen_real *restrict AS = kf->AS, *restrict CAS = kf->CAS, *restrict W = kf->W;
+    gpcgen_real *AS = kf->AS, *CAS = kf->CAS, *W = kf->W;
     int i, j, l;
 
     /* A S with S lower triangular: columns l, l + 1 from row l of S down (S[l, l + 1] is the zero
      * above the diagonal that every factor here has), two columns per product for its 4 x 2
      * register blocks */
-    for (l = 0; l + 2 <= nxp; l += 2) {
-        gpcgen_la_gemm(nxp, 2, nxp - l, A + (size_t)l * nxp, nxp, S + l + (size_t)l * nxp, nxp,
-                       AS + (size_t)l * nxp, nxp, 0);
-    }
-    if (l < nxp) {
-        gpcgen_la_gemm(nxp, 1, nxp - l, A + (size_t)l * nxp, nxp, S + l + (size_t)l * nxp, nxp,
-                       AS + (size_t)l * nxp, nxp, 0);
+    for (l = 0; l < nxp; l += 2) {
+        gpcgen_la_gemm(nxp, l + 1 < nxp ? 2 : 1, nxp - l, A + (size_t)l * nxp, nxp, S + l + (size_t)l * nxp,
+                       nxp, AS + (size_t)l * nxp, nxp, 0);
     }
     if (kf->csel[0] >= 0) { /* C a selector: its products with A S are copies, exact */
         for (l = 0; l < nxp; ++l) {
@@ -52,23 +46,23 @@ void gpcgen_kf_update(gpcgen_kf *kf, const gpcgen_real *A, const gpcgen_real *C,
     /* W = M^T: columns 0..ny-1 are the rows of [Sr, C A S, C G Sq], the others those of
      * [0, A S, G Sq]; rows beyond nr + nxp + nq are the zero padding */
     for (j = 0; j < ny; ++j) {
-        gpcgen_real *restrict w = W + (size_t)j * mW;
+        gpcgen_real *w = W + (size_t)j * mW;
         for (i = 0; i < nr; ++i) {
-            w[i] = Sr[j + (size_t)i * ny];
+            w[i] = kf->Sr[j + (size_t)i * ny];
         }
         for (l = 0; l < nxp; ++l) {
             w[nr + l] = CAS[j + (size_t)l * ny];
         }
         for (l = 0; l < nq; ++l) {
-            w[nr + nxp + l] = CGQ[j + (size_t)l * ny];
+            w[nr + nxp + l] = kf->CGQ[j + (size_t)l * ny];
         }
-        for (i = 0; i < pad; ++i) {
-            w[nr + nxp + nq + i] = 0.0;
+        for (i = nr + nxp + nq; i < mW; ++i) {
+            w[i] = 0.0;
         }
     }
     /* the second block row of the pre-array, [0, A S, G Sq], laid out as the first above */
     for (j = 0; j < nxp; ++j) {
-        gpcgen_real *restrict w = W + (size_t)(ny + j) * mW;
+        gpcgen_real *w = W + (size_t)(ny + j) * mW;
         for (i = 0; i < nr; ++i) {
             w[i] = 0.0;
         }
@@ -76,10 +70,10 @@ void gpcgen_kf_update(gpcgen_kf *kf, const gpcgen_real *A, const gpcgen_real *C,
             w[nr + l] = AS[j + (size_t)l * nxp];
         }
         for (l = 0; l < nq; ++l) {
-            w[nr + nxp + l] = GQ[j + (size_t)l * nxp];
+            w[nr + nxp + l] = kf->GQ[j + (size_t)l * nxp];
         }
-        for (i = 0; i < pad; ++i) {
-            w[nr + nxp + nq + i] = 0.0;
+        for (i = nr + nxp + nq; i < mW; ++i) {
+            w[i] = 0.0;
         }
     }
     gpcgen_la_qr(kf->nW, W, kf->off, kf->row_end, kf->tau, kf->sign);

@@ -263,7 +263,7 @@ static int taylor_degree(int nx, int nb, const gpcgen_real *Bc, gpcgen_real Ts, 
         colsum = GG_LDEXP(colsum, -ZOH_MAX_SHIFT);
         norm = colsum > norm ? colsum : norm;
     }
-    for (j = 0; j < 5; ++j) {
+    for (j = 0; j < (int)(sizeof TAYLOR_THETA / sizeof TAYLOR_THETA[0]); ++j) {
         if (norm <= TAYLOR_THETA[j]) {
             return TAYLOR_DEGREES[j];
         }
