@@ -156,7 +156,7 @@ def test_warm_start_keeps_the_answer_and_saves_iterations():
         it_warm += sw.iterations
         it_cold += sc.iterations
         x, u = A @ x + B @ sw.u, sw.u
-    assert it_warm < it_cold  # measured 218 against 288 (docs/solvers.md section 5)
+    assert it_warm < it_cold  # measured 219 against 288 (docs/solvers.md section 5)
 
 
 def test_interior_start_carries_the_point_to_a_new_controller_and_refuses_bad_values():
@@ -170,8 +170,9 @@ def test_interior_start_carries_the_point_to_a_new_controller_and_refuses_bad_va
     first, X, w = GPC(A, B, C, **kw), np.zeros(6), np.array([2.0, -1.5])
     assert first.interior_start is None
     first.solve(X, w, u_prev=np.zeros(2))
-    t, lam = first.interior_start
+    t, lam, shift = first.interior_start
     assert t.shape == lam.shape == (2 * 2 * 2 * 20,) and np.all(t > 0) and np.all(lam > 0)
+    assert shift is False  # a cold solve has no start of its own to judge the shift by
     # a controller per sample (a changing model) carries the point over: the same as one kept
     kept, fresh = GPC(A, B, C, **kw), GPC(A, B, C, **kw)
     kept.interior_start = first.interior_start
@@ -181,7 +182,10 @@ def test_interior_start_carries_the_point_to_a_new_controller_and_refuses_bad_va
     cold = fresh.solve(X, w, u_prev=np.zeros(2))
     assert kept.interior_start[0].tolist() == first.interior_start[0].tolist()
     assert cold.iterations > 0
-    for bad in ((t, lam[:-1]), (-t, lam), (t, np.full_like(lam, np.nan)), "start", (t,)):
+    fresh.interior_start = (t, lam)  # a pair is taken as it is
+    assert fresh.interior_start[2] is False
+    for bad in ((t, lam[:-1]), (-t, lam), (t, np.full_like(lam, np.nan)), "start", (t,), (t, lam, "yes"),
+                (t, lam, True, 1)):
         with pytest.raises(GPCError, match="interior_start"):
             fresh.interior_start = bad
 

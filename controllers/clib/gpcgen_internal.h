@@ -287,6 +287,7 @@ typedef struct {
     int mk, nb, coupled;     /* merged rows of this solve, per stage, any with a u(k+j-1) part */
     int ran;                 /* the last solve iterated (the unconstrained sequence broke a bound) */
     int warm;                /* a start is kept (gpcgen_ipm_keep) for the next solve */
+    int shift;               /* the kept start is taken a stage on (gpcgen_ipm_keep's choice) */
     /* soft bounds (ns > 0): stage arrays of all N stages over [v_j | s | x | u], rs rows, cs
      * columns (nu + ns + n), P over [s | x | u] with ps = ns + pmax rows */
     int ns, rs, cs, ps;
@@ -333,6 +334,8 @@ void gpcgen_ipm_init(gpcgen_ipm *ip, void *work, int nx, int nu, int ny, int N, 
  * succeeds; a solve that did not iterate keeps none), or forget the kept start. */
 void gpcgen_ipm_keep(gpcgen_ipm *ip);
 void gpcgen_ipm_forget(gpcgen_ipm *ip);
+/* t and lambda of a solve from the kept start (ipm_rows.c), as it is or a stage on */
+void gpcgen_ipm_warm_start(gpcgen_ipm *ip);
 
 /* The problem of one solve: the Riccati solver r (after gpcgen_ric_solve: its stage model and
  * weighted targets) with the prepared stage arrays Wp, taup, signp of gpcgen_ric_factor (without

@@ -24,8 +24,8 @@
  *     [ 0       0       Ruu ]   nu rows    (only when a row takes u(k+j-1))
  *
  * whose QR follows the profile: the v columns end below the P rows, the x columns below the
- * output rows. A solve starts from the t and lambda the loop kept of the last one (gpcgen_ipm_keep,
- * moved into the interior by WARM_SHIFT) or cold.
+ * output rows. A solve starts from the t and lambda the loop kept of the last one, as they are or a
+ * stage on (gpcgen_ipm_keep and gpcgen_ipm_warm_start in ipm_rows.c), or cold.
  *
  * Soft output bounds (ns > 0 slacks) take stage arrays of their own (ipm_soft.c); the rows of a
  * solve, their values, weights and merged rows are ipm_rows.c's. Nothing is allocated: every
@@ -46,7 +46,6 @@
 #define GG_IPM_TOL_STALL 1e-8
 #endif
 #define GG_IPM_STEP_FRACTION GG_R(0.995)
-#define GG_IPM_WARM_SHIFT GG_R(0.1)
 
 static size_t al(size_t bytes)
 {
@@ -219,21 +218,7 @@ void gpcgen_ipm_init(gpcgen_ipm *ip, void *work, int nx, int nu, int ny, int N, 
         }
     }
     ip->m = ip->mk = ip->nb = ip->coupled = 0;
-    ip->ran = ip->warm = 0;
-}
-
-void gpcgen_ipm_keep(gpcgen_ipm *ip)
-{
-    ip->warm = ip->ran;
-    if (ip->ran) {
-        memcpy(ip->tk, ip->t, (size_t)ip->m * sizeof(gpcgen_real));
-        memcpy(ip->lk, ip->lam, (size_t)ip->m * sizeof(gpcgen_real));
-    }
-}
-
-void gpcgen_ipm_forget(gpcgen_ipm *ip)
-{
-    ip->warm = 0;
+    ip->ran = ip->warm = ip->shift = 0;
 }
 
 /* forward simulation of the stage states from xs_0 (n entries already in xs) under v */
@@ -556,21 +541,6 @@ static int cold_start(gpcgen_ipm *ip, const gpcgen_ipm_problem *pb)
     return 0;
 }
 
-/* The kept start, moved into the interior (controllers.gpc.ipm.WARM_SHIFT) */
-static void warm_start(gpcgen_ipm *ip)
-{
-    const int m = ip->m;
-    gpcgen_real lmax = GG_R(0.0);
-    int i;
-    for (i = 0; i < m; ++i) {
-        lmax = maxr(lmax, ip->lk[i]);
-    }
-    for (i = 0; i < m; ++i) {
-        ip->t[i] = maxr(ip->tk[i], GG_IPM_WARM_SHIFT * (GG_R(1.0) + GG_FABS(ip->h[i])));
-        ip->lam[i] = maxr(ip->lk[i], GG_IPM_WARM_SHIFT * (GG_R(1.0) + lmax));
-    }
-}
-
 /* The hard rows' forces G^T lambda on v (added to gv) and the scale of the dual residual
  * max_j,l sum |lambda| of stage j's rows on input l. */
 static gpcgen_real hard_forces(gpcgen_ipm *ip)
@@ -804,7 +774,7 @@ gpcgen_qp_status gpcgen_ipm_solve(gpcgen_ipm *ip, const gpcgen_ipm_problem *pb, 
     ip->ran = 1;
     input_residuals(ip, pb->r);
     if (ip->warm) {
-        warm_start(ip);
+        gpcgen_ipm_warm_start(ip);
     } else if (cold_start(ip, pb)) {
         return GPCGEN_QP_MAX_ITER;
     }

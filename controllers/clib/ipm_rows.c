@@ -1,11 +1,20 @@
 /*
  * ipm_rows.c - the bound rows of the Riccati solver's interior-point method (ipm.c): the rows of
  * one solve stage by stage, their values at a point, the barrier weights and the merged rows of
- * the two sides of a bound (docs/solvers.md section 5).
+ * the two sides of a bound (docs/solvers.md section 5), and the warm start from the last solve's
+ * point, as it is or a stage on.
  */
 #include <string.h>
 
 #include "gpcgen_internal.h"
+
+/* The warm start's move into the interior, controllers.gpc.ipm.WARM_SHIFT */
+#define GG_IPM_WARM_SHIFT GG_R(0.1)
+
+static gpcgen_real maxg(gpcgen_real a, gpcgen_real b)
+{
+    return a > b ? a : b;
+}
 
 /* One bound row: stage j, input l, u(k+j-1) coefficient b, bound hv, side sd. */
 static void add_row(gpcgen_ipm *ip, int j, int l, int b, gpcgen_real hv, gpcgen_real sd)
@@ -228,5 +237,82 @@ void gpcgen_ipm_weights(gpcgen_ipm *ip)
             s += ip->w[ip->klo[i]];
         }
         ip->ms[i] = GG_SQRT(s / GG_R(2.0));
+    }
+}
+
+/* 1 when stage j + 1 has the rows of stage j: their number and, row by row, kind, input or
+ * output, slack, u(k+j-1) coefficient and side (the bounds are those of every stage, so this
+ * holds where the same kinds of bound reach both stages). j < N. */
+static int same_rows(const gpcgen_ipm *ip, int j)
+{
+    const int a = ip->first[j], b = ip->first[j + 1], n = b - a;
+    int i;
+    if (ip->first[j + 2] - b != n) {
+        return 0;
+    }
+    for (i = 0; i < n; ++i) {
+        if (ip->ck[a + i] != ip->ck[b + i] || ip->cl[a + i] != ip->cl[b + i] || ip->ca[a + i] != ip->ca[b + i]
+            || ip->cb[a + i] != ip->cb[b + i] || ip->sd[a + i] != ip->sd[b + i]) {
+            return 0;
+        }
+    }
+    return 1;
+}
+
+/* How many rows on the kept entries of stage j's rows lie: a stage on (shift = 1) where the next
+ * stage has the same rows (same_rows), else none. */
+static int stage_offset(const gpcgen_ipm *ip, int j, int shift)
+{
+    return shift && j < ip->N && same_rows(ip, j) ? ip->first[j + 1] - ip->first[j] : 0;
+}
+
+/* Which start would have been nearer the point this solve ended at, made from the kept one it
+ * started from: the rows on which the kept point, as it is (0) or a stage on (1), says whether the
+ * bound holds (lambda > t) other than the end point does. 1 when a stage on misses fewer. */
+static int shift_predicts(const gpcgen_ipm *ip)
+{
+    int i, j, miss[2] = {0, 0};
+    for (j = 0; j <= ip->N; ++j) {
+        const int d = stage_offset(ip, j, 1);
+        for (i = ip->first[j]; i < ip->first[j + 1]; ++i) {
+            const int on = ip->lam[i] > ip->t[i];
+            miss[0] += on != (ip->lk[i] > ip->tk[i]);
+            miss[1] += on != (ip->lk[i + d] > ip->tk[i + d]);
+        }
+    }
+    return miss[1] < miss[0];
+}
+
+void gpcgen_ipm_keep(gpcgen_ipm *ip)
+{
+    ip->shift = ip->ran && ip->warm ? shift_predicts(ip) : 0;
+    ip->warm = ip->ran;
+    if (ip->ran) {
+        memcpy(ip->tk, ip->t, (size_t)ip->m * sizeof(gpcgen_real));
+        memcpy(ip->lk, ip->lam, (size_t)ip->m * sizeof(gpcgen_real));
+    }
+}
+
+void gpcgen_ipm_forget(gpcgen_ipm *ip)
+{
+    ip->warm = 0;
+}
+
+/* The kept start, as it is or a stage on (gpcgen_ipm_keep's choice, stage_offset), moved into the
+ * interior (controllers.gpc.ipm.WARM_SHIFT) */
+void gpcgen_ipm_warm_start(gpcgen_ipm *ip)
+{
+    const int m = ip->m;
+    gpcgen_real lmax = GG_R(0.0);
+    int i, j;
+    for (i = 0; i < m; ++i) {
+        lmax = maxg(lmax, ip->lk[i]);
+    }
+    for (j = 0; j <= ip->N; ++j) {
+        const int d = stage_offset(ip, j, ip->shift);
+        for (i = ip->first[j]; i < ip->first[j + 1]; ++i) {
+            ip->t[i] = maxg(ip->tk[i + d], GG_IPM_WARM_SHIFT * (GG_R(1.0) + GG_FABS(ip->h[i])));
+            ip->lam[i] = maxg(ip->lk[i + d], GG_IPM_WARM_SHIFT * (GG_R(1.0) + lmax));
+        }
     }
 }

@@ -111,17 +111,24 @@ def _weight(name: str, value, n: int, what: str) -> np.ndarray:
 MAX_STACK_BYTES = 1024**3
 
 
-def _interior_point(name: str, value) -> tuple[np.ndarray, np.ndarray]:
-    """A pair ``(t, lambda)`` of 1-D arrays of one length with finite positive entries (an interior point)."""
+def _interior_point(name: str, value) -> tuple[np.ndarray, np.ndarray, bool]:
+    """``(t, lambda)`` or ``(t, lambda, shift)``: 1-D arrays of one length with finite positive entries
+    (an interior point) and whether the next solve takes it a stage on (False when left out)."""
     try:
-        t, lam = (np.array(a, dtype=float) for a in value)
+        parts = tuple(value)
+        if len(parts) not in (2, 3):
+            raise ValueError
+        t, lam = (np.array(a, dtype=float) for a in parts[:2])
+        shift = parts[2] if len(parts) == 3 else False
     except (TypeError, ValueError):
-        raise GPCError(f"{name}: expected None or a pair (t, lambda) of arrays, got {value!r}") from None
+        raise GPCError(f"{name}: expected None, (t, lambda) or (t, lambda, shift), got {value!r}") from None
+    if not isinstance(shift, (bool, np.bool_)):
+        raise GPCError(f"{name}: shift: expected True or False, got {shift!r}")
     if t.ndim != 1 or t.shape != lam.shape or not (np.all(t > 0) and np.all(lam > 0)) \
             or not (np.all(np.isfinite(t)) and np.all(np.isfinite(lam))):
         raise GPCError(f"{name}: expected two 1-D arrays of one length with finite positive entries, "
                        f"got shapes {t.shape} and {lam.shape}")
-    return t, lam
+    return t, lam, bool(shift)
 
 
 def stack_bytes(N: int, Nu: int, nxp: int, nu: int, ny: int) -> int:

@@ -411,15 +411,17 @@ class GPC:
         self._warm.working = arr.astype(np.int8)
 
     @property
-    def interior_start(self) -> tuple[np.ndarray, np.ndarray] | None:
+    def interior_start(self) -> tuple[np.ndarray, np.ndarray, bool] | None:
         """The interior-point method's start for the next :meth:`solve` (``solver="riccati"`` with bounds).
 
-        The inequality slacks ``t`` and multipliers ``lambda`` of the last solve that iterated, one
-        entry per finite bound side (copies; None: the next solve starts cold). Set it to another
-        controller's ``interior_start`` with the same bounds and horizons, as for :attr:`warm_start`.
+        ``(t, lambda, shift)``: the inequality slacks ``t`` and multipliers ``lambda`` of the last
+        solve that iterated, one entry per finite bound side (copies), and whether the next solve
+        takes them a stage on (docs/solvers.md section 5); None: the next solve starts cold. Set it
+        to another controller's ``interior_start`` with the same bounds and horizons, as for
+        :attr:`warm_start`; a pair ``(t, lambda)`` is taken as it is.
         """
         start = self._warm.interior
-        return None if start is None else (start[0].copy(), start[1].copy())
+        return None if start is None else (start[0].copy(), start[1].copy(), start[2])
 
     @interior_start.setter
     def interior_start(self, value) -> None:

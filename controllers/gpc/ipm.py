@@ -70,35 +70,39 @@ WARM_SHIFT = 1e-1
 
 
 class _StageConstraints:
-    """Rows ``G_j``, bounds ``h_j`` and (con row, side) of every finite bound side, per stage."""
+    """Rows ``G_j``, bounds ``h_j`` and (con row, side) of every finite bound side, per stage.
+
+    ``kinds[j]`` names stage ``j``'s rows in order, ``(kind, index, side)`` with the kinds ``"du"``,
+    ``"u"`` (index: the input), ``"z"`` (the slack within its side) and ``"s"`` (``s >= 0``).
+    """
 
     def __init__(self, p, arrays, model, X, base, z_offset) -> None:
         con, nu, nx, N, N0, Nu = p.constraints, p.nu, p.nx, p.N, p.N0, p.Nu
         n = model.Ad.shape[0]
         nxu = nx + nu
         inc = p.incremental
-        self.G, self.h, self.row, self.side = [], [], [], []
+        self.G, self.h, self.row, self.side, self.kinds = [], [], [], [], []
         Cz = _bounds._cz_original(p, arrays)
         off_u = (base - X[nx:]) if inc else None  # the bounds' u(k-1) against the prediction's
         nlo = con.zlo.size
         for j in range(N + 1):
             width = n + (nu if j < Nu else 0)
             c0 = nu if j < Nu else 0
-            Gs, hs, rs, ss = [], [], [], []
+            Gs, hs, rs, ss, ks = [], [], [], [], []
 
-            def add(a, lo, hi, r):
-                for a_i, lo_i, hi_i, r_i in zip(a, lo, hi, r):
+            def add(a, lo, hi, r, kind):
+                for l, (a_i, lo_i, hi_i, r_i) in enumerate(zip(a, lo, hi, r)):
                     if np.isfinite(hi_i):
-                        Gs.append(a_i); hs.append(hi_i); rs.append(r_i); ss.append(1)
+                        Gs.append(a_i); hs.append(hi_i); rs.append(r_i); ss.append(1); ks.append((kind, l, 1))
                     if np.isfinite(lo_i):
-                        Gs.append(-a_i); hs.append(-lo_i); rs.append(r_i); ss.append(-1)
+                        Gs.append(-a_i); hs.append(-lo_i); rs.append(r_i); ss.append(-1); ks.append((kind, l, -1))
 
             if j < Nu and con.has_du:
                 a = np.zeros((nu, width))
                 a[:, :nu] = np.eye(nu)
                 if not inc:  # du = u(k+j) - u(k+j-1)
                     a[:, c0 + nx : c0 + nxu] = -np.eye(nu)
-                add(a, con.du_min, con.du_max, con.sl_du.start + j * nu + np.arange(nu))
+                add(a, con.du_min, con.du_max, con.sl_du.start + j * nu + np.arange(nu), "du")
             if j < Nu and con.has_u:
                 a = np.zeros((nu, width))
                 a[:, :nu] = np.eye(nu)
@@ -106,7 +110,7 @@ class _StageConstraints:
                 if inc:  # u(k+j) = u(k+j-1) + du(k+j), shifted to the bounds' u(k-1)
                     a[:, c0 + nx : c0 + nxu] = np.eye(nu)
                     lo, hi = lo - off_u, hi - off_u
-                add(a, lo, hi, con.sl_u.start + j * nu + np.arange(nu))
+                add(a, lo, hi, con.sl_u.start + j * nu + np.arange(nu), "u")
             if j > N0 and con.ns:
                 off = np.zeros(con.nz) if z_offset is None else z_offset[j - 1]
                 Dz = np.zeros((con.nz, nu)) if con.Dz is None else con.Dz  # on u(k+j-1), xs_j's input part
@@ -119,23 +123,24 @@ class _StageConstraints:
                     a[c0 + nx : c0 + nxu] = -Dz[l]
                     a[c0 + nxu + a_idx] = -1.0
                     Gs.append(a); hs.append(off[l] - con.z_min[l])
-                    rs.append(con.sl_zlo.start + i * nlo + a_idx); ss.append(-1)
+                    rs.append(con.sl_zlo.start + i * nlo + a_idx); ss.append(-1); ks.append(("z", a_idx, -1))
                 for b_idx, l in enumerate(con.zhi):  # z <= z_max + s_hi
                     a = np.zeros(width)
                     a[c0 : c0 + nx] = Cz[l]
                     a[c0 + nx : c0 + nxu] = Dz[l]
                     a[c0 + nxu + nlo + b_idx] = -1.0
                     Gs.append(a); hs.append(con.z_max[l] - off[l])
-                    rs.append(con.sl_zhi.start + i * con.zhi.size + b_idx); ss.append(1)
+                    rs.append(con.sl_zhi.start + i * con.zhi.size + b_idx); ss.append(1); ks.append(("z", b_idx, 1))
             if j == 0 and con.ns:  # s >= 0
                 for k in range(con.ns):
                     a = np.zeros(width)
                     a[c0 + nxu + k] = -1.0
-                    Gs.append(a); hs.append(0.0); rs.append(con.sl_s.start + k); ss.append(-1)
+                    Gs.append(a); hs.append(0.0); rs.append(con.sl_s.start + k); ss.append(-1); ks.append(("s", k, -1))
             self.G.append(np.array(Gs).reshape(len(Gs), width))
             self.h.append(np.array(hs, dtype=float))
             self.row.append(np.array(rs, dtype=int))
             self.side.append(np.array(ss, dtype=int))
+            self.kinds.append(tuple(ks))
         self.sizes = [h.size for h in self.h]
         self.m = sum(self.sizes)
         self.hv = np.concatenate(self.h)
@@ -148,6 +153,25 @@ class _StageConstraints:
 
     def split(self, a: np.ndarray) -> list:
         return np.split(a, np.cumsum(self.sizes)[:-1])
+
+    def shifted(self, a: np.ndarray) -> np.ndarray:
+        """``a`` (one entry per row, of the last solve) a stage on: stage ``j`` of this solve is the
+        time step of the last solve's stage ``j + 1``, so its rows take that stage's entries where
+        the two stages have the same rows (:attr:`kinds`), their own elsewhere (the last stage of
+        each kind of bound)."""
+        parts = self.split(a)
+        last = len(parts) - 1
+        return np.concatenate([parts[j + 1] if j < last and self.kinds[j] == self.kinds[j + 1] else parts[j]
+                               for j in range(len(parts))])
+
+    def shift_predicts(self, start, t: np.ndarray, lam: np.ndarray) -> bool:
+        """Whether ``start`` (the ``t, lambda`` a solve started from) a stage on would have been
+        nearer the point ``t, lam`` it ended at than as it is: it misses fewer rows' flag of whether
+        the bound holds (``lambda > t``)."""
+        on = lam > t
+        held = start[1] > start[0]
+        moved = self.shifted(start[1]) > self.shifted(start[0])
+        return bool(np.count_nonzero(on != moved) < np.count_nonzero(on != held))
 
 
 def _objective(model, L, e, con):
@@ -252,7 +276,9 @@ def solve_stagewise(p, arrays, warm, X: np.ndarray, W: np.ndarray, base, given: 
 def solve_bounded(p, arrays, warm, model, L, e, x0, X, base, given, z_offset, v_unc, xs_unc):
     """The bounded step by the interior-point method; returns ``v, xs, move_fix, extra`` (see :mod:`controllers.gpc.bounds`).
 
-    Starts from the interior point ``warm.interior`` (cold when None) and leaves the final one there.
+    Starts from the interior point ``warm.interior`` (``(t, lambda, shift)``, cold when None), a
+    stage on when ``shift``, and leaves the final one there with the choice for the next solve
+    (:meth:`_StageConstraints.shift_predicts`; docs/solvers.md section 5).
     """
     con = p.constraints
     _bounds.check_first_step(p, base, given)
@@ -272,10 +298,12 @@ def solve_bounded(p, arrays, warm, model, L, e, x0, X, base, given, z_offset, v_
     # starting point (Nocedal and Wright, section 16.6): an affine step from t = lambda = 1,
     # shifted into the positive orthant; or the previous sample's t, lambda
     start = warm.interior
-    if start is not None and start[0].shape == (m,):
-        t = np.maximum(start[0], WARM_SHIFT * (1.0 + np.abs(h)))
-        lam = np.maximum(start[1], WARM_SHIFT * (1.0 + float(np.max(start[1]))))
+    if start is not None and start[0].shape == (m,):  # as it is or a stage on, moved into the interior
+        t0, l0 = (Gc.shifted(start[0]), Gc.shifted(start[1])) if start[2] else start[:2]
+        t = np.maximum(t0, WARM_SHIFT * (1.0 + np.abs(h)))
+        lam = np.maximum(l0, WARM_SHIFT * (1.0 + float(np.max(start[1]))))
     else:
+        start = None
         t, lam = np.ones(m), np.ones(m)
         rp = Gc.values(v, xs) + t - h
         dva, dxa = _newton(model, Lo, eo, Gc, lam / t, v, xs)(-rp)
@@ -325,7 +353,8 @@ def solve_bounded(p, arrays, warm, model, L, e, x0, X, base, given, z_offset, v_
         a = min(1.0, STEP_FRACTION * min(_step_length(t, dt), _step_length(lam, dl)))
         v, xs = v + a * dv, xs + a * dx
         t, lam = t + a * dt, lam + a * dl
-    warm.interior = (t.copy(), lam.copy())
+    # the next solve starts from this point a stage on when that would have started this one nearer
+    warm.interior = (t.copy(), lam.copy(), start is not None and Gc.shift_predicts(start, t, lam))
     mult = np.zeros(con.m)
     active = np.zeros(con.m, dtype=np.int8)
     rows, sides = np.concatenate(Gc.row), np.concatenate(Gc.side)

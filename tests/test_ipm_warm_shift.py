@@ -1,0 +1,139 @@
+"""The interior point's warm start a stage on (controllers/gpc/ipm.py, controllers/clib/ipm.c).
+
+A solve's stage ``j`` is the time step of the last solve's stage ``j + 1``; the kept ``t`` and
+``lambda`` are taken a stage on (``_StageConstraints.shifted``) when that would have started the
+last solve nearer the point it ended at than the kept point as it is (``shift_predicts``):
+
+* ``shifted`` against the row layout written out here from the bounds' definition (hard rows at
+  the ``Nu`` decision stages, soft rows at ``N0 < j <= N``, the slacks' rows at stage 0): a stage
+  takes the next one's rows exactly where the two stages have rows of the same kinds;
+* ``shift_predicts`` on end points made to agree with one start or the other;
+* on the stress rows' closed loop (platform-4rrr's global model, a 5 mm step at home,
+  ``|u| <= 24 V``, ``|du| <= 8 V``, ``N = 10``, ``Nu = 5``), where the numpy twin takes both starts,
+  the compiled loop takes the same iterations at every sample.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from controllers.bench import stress
+from controllers.gpc import ipm
+from controllers.gpc.controller import GPC
+from controllers.loop import binding
+from controllers.loop.build import build_library
+from controllers.loop.reference import ReferenceLoop
+from test_gpc_constraints import _system
+from test_qp_inverse import _closed_loop
+
+
+def _stage_rows(monkeypatch, **kw):
+    """The stage rows of one bounded solve of a random system (nx = 4, nu = ny = 2)."""
+    seen = []
+    original = ipm._StageConstraints
+
+    def record(*args):
+        seen.append(original(*args))
+        return seen[-1]
+
+    monkeypatch.setattr(ipm, "_StageConstraints", record)
+    A, B, C = _system(np.random.default_rng(3), 4, 2, 2)
+    gpc = GPC(A, B, C, Qy=1.0, Qu=0.1, incremental=True, solver="riccati", **kw)
+    sol = gpc.solve(np.zeros(6), np.array([3.0, -2.0]), u_prev=np.zeros(2))
+    assert sol.iterations > 0
+    return seen[-1]
+
+
+def _expected(counts, kinds):
+    """Row indices a stage on: stage j's block from stage j + 1 where both have the same kinds."""
+    starts = np.concatenate([[0], np.cumsum(counts)])
+    out = []
+    for j, c in enumerate(counts):
+        src = j + 1 if j + 1 < len(counts) and kinds[j] == kinds[j + 1] else j
+        out.append(np.arange(starts[src], starts[src] + c))
+    return np.concatenate(out)
+
+
+def test_hard_rows_move_a_stage_on_but_the_last_decision_stage(monkeypatch):
+    N, Nu = 8, 5
+    rows = _stage_rows(monkeypatch, N=N, Nu=Nu, u_min=-0.5, u_max=0.5, du_min=-0.2, du_max=0.2)
+    # both sides of a rate and an input bound per input (nu = 2) at each decision stage
+    counts = [8] * Nu + [0] * (N + 1 - Nu)
+    kinds = ["hard"] * Nu + ["none"] * (N + 1 - Nu)
+    a = np.arange(rows.m, dtype=float)
+    assert rows.m == 8 * Nu
+    np.testing.assert_array_equal(rows.shifted(a), _expected(counts, kinds))
+    np.testing.assert_array_equal(rows.shifted(a)[: 8 * (Nu - 1)], a[8 : 8 * Nu])
+    np.testing.assert_array_equal(rows.shifted(a)[8 * (Nu - 1):], a[8 * (Nu - 1):])
+
+
+def test_soft_rows_and_the_slacks_move_only_to_a_stage_of_their_kinds(monkeypatch):
+    N, Nu, N0 = 7, 3, 0
+    rows = _stage_rows(monkeypatch, N=N, Nu=Nu, N0=N0, u_min=-0.5, u_max=0.5, z_min=-0.3, z_max=0.3)
+    # per stage: input bounds, 2 sides x 2 inputs (j < Nu); z rows, 2 sides x 2 outputs (j > N0);
+    # the 4 slacks' s >= 0 at stage 0
+    counts = [4 * (j < Nu) + 4 * (j > N0) + 4 * (j == 0) for j in range(N + 1)]
+    kinds = [(j < Nu, j > N0, j == 0) for j in range(N + 1)]
+    assert rows.m == sum(counts)
+    got = rows.shifted(np.arange(rows.m, dtype=float))
+    np.testing.assert_array_equal(got, _expected(counts, kinds))
+    # stage 0 (the slacks' rows) and the last stage with input bounds keep their own
+    assert got[0] == 0 and got[sum(counts[:Nu - 1])] == sum(counts[:Nu - 1])
+
+
+def test_the_shift_is_chosen_when_it_predicts_the_end_point_better(monkeypatch):
+    rows = _stage_rows(monkeypatch, N=8, Nu=5, u_min=-0.5, u_max=0.5, du_min=-0.2, du_max=0.2)
+    big, small = np.full(rows.m, 2.0), np.full(rows.m, 1e-3)
+
+    def end(flags):  # an end point whose bounds hold where flags says so
+        return np.where(flags, small, big), np.where(flags, big, small)
+
+    for seed in range(100):  # a start whose two readings differ on an even number of rows
+        rng = np.random.default_rng(seed)
+        start = (rng.uniform(0.1, 1.0, rows.m), rng.uniform(0.1, 1.0, rows.m))
+        held = start[1] > start[0]
+        moved = rows.shifted(start[1]) > rows.shifted(start[0])
+        differ = np.flatnonzero(held != moved)
+        if differ.size > 0 and differ.size % 2 == 0:
+            break
+    assert differ.size > 0 and differ.size % 2 == 0
+    assert rows.shift_predicts(start, *end(moved))
+    assert not rows.shift_predicts(start, *end(held))
+    # a tie keeps the start as it is: the end agrees with the one start on half the rows where
+    # the two differ, with the other on the other half
+    tie = held.copy()
+    tie[differ[: differ.size // 2]] = moved[differ[: differ.size // 2]]
+    assert np.count_nonzero(tie != held) == np.count_nonzero(tie != moved)
+    assert not rows.shift_predicts(start, *end(tie))
+    # one row more on the shift's side decides for it
+    tie[differ[differ.size // 2]] = moved[differ[differ.size // 2]]
+    assert rows.shift_predicts(start, *end(tie))
+
+
+@pytest.fixture(scope="module")
+def stress_case(build):
+    setup = stress._case(10, 5, build)
+    setup.settings = stress._settings(setup, "riccati", True)
+    return setup, binding.CLibrary(build_library([setup.spec], build))
+
+
+def test_the_compiled_loop_takes_the_twin_s_starts_on_the_stress_step(stress_case):
+    setup, lib = stress_case
+    samples = int(round(stress.STEP_TIME / setup.scenario.Ts)) + 40   # through the binding samples
+    c, _ = _closed_loop(binding.CLoop(lib, setup.spec, setup.settings), setup, samples)
+    twin = ReferenceLoop(setup.spec, setup.settings)
+    original = twin.step
+    shifts = []
+
+    def step(y, w):
+        u = original(y, w)
+        start = twin._prepared["gpc"].interior_start   # what the next sample starts from
+        shifts.append(None if start is None else start[2])
+        return u
+
+    twin.step = step
+    r, _ = _closed_loop(twin, setup, samples)
+    # the twin takes both starts, the one a stage on at several samples
+    assert shifts.count(True) >= 5 and shifts.count(False) >= 5
+    assert np.count_nonzero(c["iterations"]) >= 20
+    np.testing.assert_array_equal(c["iterations"], r["iterations"])
