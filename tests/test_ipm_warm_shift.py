@@ -1,4 +1,4 @@
-"""The interior point's warm start a stage on (controllers/gpc/ipm.py, controllers/clib/ipm.c).
+"""The interior point's warm start a stage on (controllers/gpc/ipm.py, controllers/clib/ipm_rows.c).
 
 A solve's stage ``j`` is the time step of the last solve's stage ``j + 1``; the kept ``t`` and
 ``lambda`` are taken a stage on (``_StageConstraints.shifted``) when that would have started the
@@ -10,7 +10,9 @@ last solve nearer the point it ended at than the kept point as it is (``shift_pr
 * ``shift_predicts`` on end points made to agree with one start or the other;
 * on the stress rows' closed loop (platform-4rrr's global model, a 5 mm step at home,
   ``|u| <= 24 V``, ``|du| <= 8 V``, ``N = 10``, ``Nu = 5``), where the numpy twin takes both starts,
-  the compiled loop takes the same iterations at every sample.
+  the compiled loop takes the same iterations at every sample;
+* a failed step of the numpy twin keeps the start of the last step that succeeded, as the
+  compiled loop does.
 """
 from __future__ import annotations
 
@@ -27,8 +29,9 @@ from test_gpc_constraints import _system
 from test_qp_inverse import _closed_loop
 
 
-def _stage_rows(monkeypatch, **kw):
-    """The stage rows of one bounded solve of a random system (nx = 4, nu = ny = 2)."""
+def _stage_rows(monkeypatch, iterate=True, **kw):
+    """The stage rows of one bounded solve of a random system (nx = 4, nu = ny = 2; incremental
+    unless said); with ``iterate`` the solve is checked to have iterated."""
     seen = []
     original = ipm._StageConstraints
 
@@ -38,9 +41,12 @@ def _stage_rows(monkeypatch, **kw):
 
     monkeypatch.setattr(ipm, "_StageConstraints", record)
     A, B, C = _system(np.random.default_rng(3), 4, 2, 2)
-    gpc = GPC(A, B, C, Qy=1.0, Qu=0.1, incremental=True, solver="riccati", **kw)
-    sol = gpc.solve(np.zeros(6), np.array([3.0, -2.0]), u_prev=np.zeros(2))
-    assert sol.iterations > 0
+    kw.setdefault("incremental", True)
+    gpc = GPC(A, B, C, Qy=1.0, Qu=0.1, solver="riccati", **kw)
+    X = np.zeros(6 if kw["incremental"] else 4)
+    uses_prev = kw["incremental"] or "du_min" in kw or "du_max" in kw
+    sol = gpc.solve(X, np.array([3.0, -2.0]), u_prev=np.zeros(2) if uses_prev else None)
+    assert sol.iterations > 0 or not iterate
     return seen[-1]
 
 
@@ -137,3 +143,38 @@ def test_the_compiled_loop_takes_the_twin_s_starts_on_the_stress_step(stress_cas
     assert shifts.count(True) >= 5 and shifts.count(False) >= 5
     assert np.count_nonzero(c["iterations"]) >= 20
     np.testing.assert_array_equal(c["iterations"], r["iterations"])
+
+
+def test_a_failed_step_of_the_twin_keeps_the_start_of_the_last_one_that_succeeded(stress_case, monkeypatch):
+    """As the compiled loop keeps its start only with a step it commits (gpcgen_ipm_keep), the numpy
+    twin's failed step leaves the start, and the choice of a stage on, as they were."""
+    from controllers.loop.reference import LoopStepError
+    from controllers.engine.harness import NoiseGenerator
+
+    setup, _ = stress_case
+    sc, spec, N = setup.scenario, setup.spec, setup.settings.N
+    twins = ReferenceLoop(spec, setup.settings), ReferenceLoop(spec, setup.settings)
+    noise = NoiseGenerator(sc.seed)
+    X, u = setup.X0.copy(), np.zeros(spec.nu)
+    fail_at = int(round(stress.STEP_TIME / sc.Ts)) + 5   # inside the samples that bind
+    for k in range(fail_at + 10):
+        if k > 0:
+            X = np.array(setup.plant(X, u, sc.Ts), dtype=float).ravel()
+        y = spec.C @ X + np.array([sc.plant_noise * noise.normal() for _ in range(spec.ny)])
+        w = setup.W[k + 1:k + 1 + N]
+        if k == fail_at:
+            twin = twins[1]
+            before = twin._prepared["gpc"].interior_start
+            assert before is not None
+            with monkeypatch.context() as m:
+                def fail(*args):
+                    raise LoopStepError("GPCGEN_ERR_KALMAN_NOT_CONVERGED", "made to fail")
+                m.setattr(twin, "_prepare", fail)
+                with pytest.raises(LoopStepError):
+                    twin.step(y, w)
+            after = twin._prepared["gpc"].interior_start
+            np.testing.assert_array_equal(after[0], before[0])
+            np.testing.assert_array_equal(after[1], before[1])
+            assert after[2] == before[2]
+        u = np.array(twins[0].step(y, w))
+        np.testing.assert_array_equal(np.array(twins[1].step(y, w)), u)   # as if it had not failed

@@ -264,22 +264,29 @@ class ReferenceLoop:
             v0 = _evaluate(self.model.output_offset, xhat[:nx])[0].reshape(nu)
             if not np.all(np.isfinite(v0)):
                 raise LoopStepError("GPCGEN_ERR_MODEL_NONFINITE", "the output offset is not finite")
-        applied = s.u_out_min is not None or s.u_out_max is not None
+        # a failed step leaves the solver's start as it was: the compiled loop keeps the start with the
+        # step it commits
+        kept = gpc.warm_start, gpc.interior_start
         try:
-            # u(k-1) = the model input of the last step (the C loop's too)
-            sol = gpc.solve(xhat, w - fe, u_prev=self.u if s.incremental or rate_abs else None, z_offset=fez,
-                            u_offset=v0 if applied else None)
-        except GPCError as exc:  # the bounds cannot be met from this u(k-1)
-            raise LoopStepError("GPCGEN_ERR_INFEASIBLE_INPUT", str(exc)) from None
-        u = np.array(sol.u)
-        move = np.array(sol.move)
-        u_out = u + v0
-        v = move if s.incremental else u
-        ep = np.concatenate([e, np.zeros(self.nxp - nx)])
-        xp = Ap @ xf + Bp @ v + ep
-        if not all(np.all(np.isfinite(a)) for a in (u_out, xp, xhat)):
-            raise LoopStepError("GPCGEN_ERR_NONFINITE_RESULT", "the result is not finite")
-        nxt = self._prepare(xp, cur)
+            applied = s.u_out_min is not None or s.u_out_max is not None
+            try:
+                # u(k-1) = the model input of the last step (the C loop's too)
+                sol = gpc.solve(xhat, w - fe, u_prev=self.u if s.incremental or rate_abs else None, z_offset=fez,
+                                u_offset=v0 if applied else None)
+            except GPCError as exc:  # the bounds cannot be met from this u(k-1)
+                raise LoopStepError("GPCGEN_ERR_INFEASIBLE_INPUT", str(exc)) from None
+            u = np.array(sol.u)
+            move = np.array(sol.move)
+            u_out = u + v0
+            v = move if s.incremental else u
+            ep = np.concatenate([e, np.zeros(self.nxp - nx)])
+            xp = Ap @ xf + Bp @ v + ep
+            if not all(np.all(np.isfinite(a)) for a in (u_out, xp, xhat)):
+                raise LoopStepError("GPCGEN_ERR_NONFINITE_RESULT", "the result is not finite")
+            nxt = self._prepare(xp, cur)
+        except LoopStepError:
+            gpc.warm_start, gpc.interior_start = kept
+            raise
 
         # commit
         self._prepared = nxt
