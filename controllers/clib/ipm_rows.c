@@ -295,7 +295,7 @@ void gpcgen_ipm_keep(gpcgen_ipm *ip)
 
 void gpcgen_ipm_forget(gpcgen_ipm *ip)
 {
-    ip->warm = 0;
+    ip->warm = ip->shift = 0;
 }
 
 /* The kept start, as it is or a stage on (gpcgen_ipm_keep's choice, stage_offset), moved into the

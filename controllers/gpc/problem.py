@@ -96,13 +96,14 @@ class WarmStart:
         The dual active-set solver's final working set (``+1`` upper, ``-1`` lower, ``0`` none, per
         constraint row of :class:`controllers.gpc.bounds.Constraints`); None: the next solve
         starts cold.
-    interior : tuple of two ndarrays, or None
+    interior : tuple (ndarray, ndarray, bool), or None
         The interior-point method's inequality slacks ``t`` and multipliers ``lambda`` (one entry
-        per finite bound side, :mod:`controllers.gpc.ipm`); None: cold start.
+        per finite bound side, :mod:`controllers.gpc.ipm`) and whether the next solve takes them a
+        stage on; None: cold start.
     """
 
     working: "np.ndarray | None" = None
-    interior: "tuple[np.ndarray, np.ndarray] | None" = None
+    interior: "tuple[np.ndarray, np.ndarray, bool] | None" = None
 
 
 class ModelArrays:
