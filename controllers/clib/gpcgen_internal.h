@@ -310,7 +310,9 @@ typedef struct {
     gpcgen_real *xs, *dxs;   /* (N + 1) n: stage states of the point and of the step */
     gpcgen_real *mu, *mun;   /* n: adjoint */
     gpcgen_real *tmp;        /* pmax */
-    gpcgen_real *ry;         /* ny */
+    gpcgen_real *ry;         /* (N + 1) ny: the point's output residuals at N0 < j <= N (the
+                                gradient's pass or the cold start makes them, the Newton steps
+                                of that point read them) */
     gpcgen_real *h, *t, *lam, *dt, *dl, *dta, *dla, *rp, *gx, *w, *tg, *bt, *bl, *sd; /* mc each */
     gpcgen_real *sq;         /* mc: sqrt(w / 2) of each row */
     gpcgen_real *tk, *lk;    /* mc: the start kept for the next solve */

@@ -94,7 +94,7 @@ size_t gpcgen_ipm_worksize(int nx, int nu, int ny, int N, int Nu, int nz)
            + al(maxz((size_t)pmax * n, (size_t)ps * (ns + n)) * R) + al(maxz((size_t)rows, (size_t)rs) * R)
            + al(rt * R) + al(maxz((size_t)pmax, (size_t)ps) * R) + al((size_t)Nu * nu * R) * 8
            + 5 * al(nS * R) + 2 * al((size_t)(N + 1) * n * R) + 2 * al((size_t)n * R)
-           + al((size_t)pmax * R) + al((size_t)ny * R) + 17 * al((size_t)mc * R) + 2 * al(mk * R)
+           + al((size_t)pmax * R) + al((size_t)(N + 1) * ny * R) + 17 * al((size_t)mc * R) + 2 * al(mk * R)
            + 5 * al((size_t)mc * I) + al((size_t)(N + 2) * I) + 4 * al(mk * I);
 }
 
@@ -169,7 +169,7 @@ void gpcgen_ipm_init(gpcgen_ipm *ip, void *work, int nx, int nu, int ny, int N, 
     ip->mu = (gpcgen_real *)cut(&p, (size_t)ip->n * R);
     ip->mun = (gpcgen_real *)cut(&p, (size_t)ip->n * R);
     ip->tmp = (gpcgen_real *)cut(&p, (size_t)ip->pmax * R); /* n or ny entries */
-    ip->ry = (gpcgen_real *)cut(&p, (size_t)ny * R);
+    ip->ry = (gpcgen_real *)cut(&p, (size_t)(N + 1) * ny * R);
     ip->h = (gpcgen_real *)cut(&p, (size_t)ip->mc * R);
     ip->t = (gpcgen_real *)cut(&p, (size_t)ip->mc * R);
     ip->lam = (gpcgen_real *)cut(&p, (size_t)ip->mc * R);
@@ -343,13 +343,13 @@ static int newton(gpcgen_ipm *ip, const gpcgen_ric *r, const gpcgen_real *Wp, co
     int pr, j, i, c;
 
     gpcgen_ipm_merged_targets(ip);
-    gpcgen_ipm_output_residual(ip, r, N, ip->p); /* p_N: stage N's output rows (N > N0) */
+    memcpy(ip->p, ip->ry + (size_t)N * ny, (size_t)ny * sizeof(gpcgen_real)); /* p_N: stage N's output rows */
     pr = ny;
     for (j = N - 1; j >= Nu; --j) {
         int row = 0;
         memset(ip->b, 0, (size_t)r->rows * sizeof(gpcgen_real));
         if (j > N0) {
-            gpcgen_ipm_output_residual(ip, r, j, ip->b);
+            memcpy(ip->b, ip->ry + (size_t)j * ny, (size_t)ny * sizeof(gpcgen_real));
             row = ny;
         }
         memcpy(ip->b + row, ip->p, (size_t)pr * sizeof(gpcgen_real));
@@ -368,7 +368,7 @@ static int newton(gpcgen_ipm *ip, const gpcgen_ric *r, const gpcgen_real *Wp, co
         memcpy(ip->b, ip->bT, (size_t)nu * sizeof(gpcgen_real));
         memcpy(ip->b + nu, ip->p, (size_t)pr * sizeof(gpcgen_real));
         if (j > N0) {
-            gpcgen_ipm_output_residual(ip, r, j, ip->b + nu + ip->pmax);
+            memcpy(ip->b + nu + ip->pmax, ip->ry + (size_t)j * ny, (size_t)ny * sizeof(gpcgen_real));
         }
         if (ip->coupled) {
             memcpy(ip->b + nu + ip->pmax + ny, ip->bT + nu, (size_t)nu * sizeof(gpcgen_real));
@@ -458,13 +458,14 @@ static gpcgen_real gradient(gpcgen_ipm *ip, const gpcgen_ric *r)
             memset(ip->mun, 0, (size_t)n * sizeof(gpcgen_real));
         }
         if (j > N0) {
+            gpcgen_real *ry = ip->ry + (size_t)j * ny;
             int a, b;
-            gpcgen_ipm_output_residual(ip, r, j, ip->ry);
+            gpcgen_ipm_output_residual(ip, r, j, ry); /* kept for this point's Newton steps */
             /* (Qy Cs)^T ry = Cs^T (Qy^T ry) */
             for (a = 0; a < ny; ++a) {
                 gpcgen_real s = GG_R(0.0);
                 for (b = 0; b < ny; ++b) {
-                    s += r->Qy[b + (size_t)a * ny] * ip->ry[b];
+                    s += r->Qy[b + (size_t)a * ny] * ry[b];
                 }
                 ip->tmp[a] = s;
             }
@@ -529,6 +530,9 @@ static int cold_start(gpcgen_ipm *ip, const gpcgen_ipm_problem *pb)
         gpcgen_ipm_factor_soft(ip, pb->r);
     } else {
         factor(ip, pb->r, pb->Wp);
+    }
+    for (i = ip->N0 + 1; i <= ip->N; ++i) { /* the point's output residuals, for the step */
+        gpcgen_ipm_output_residual(ip, pb->r, i, ip->ry + (size_t)i * ip->ny);
     }
     if (step(ip, pb->r, pb->Wp, pb->taup, pb->signp, ip->dt)) {
         return 1;
@@ -732,8 +736,9 @@ static gpcgen_real criterion(gpcgen_ipm *ip, const gpcgen_ric *r)
     input_residuals(ip, r);
     sum += gpcgen_la_sumsq(nv, ip->ru);
     for (j = ip->N0 + 1; j <= ip->N; ++j) {
-        gpcgen_ipm_output_residual(ip, r, j, ip->ry);
-        sum += gpcgen_la_sumsq(ip->ny, ip->ry);
+        gpcgen_real *ry = ip->ry + (size_t)j * ip->ny;
+        gpcgen_ipm_output_residual(ip, r, j, ry);
+        sum += gpcgen_la_sumsq(ip->ny, ry);
     }
     return sum;
 }

@@ -137,7 +137,7 @@ int gpcgen_ipm_newton_soft(gpcgen_ipm *ip, const gpcgen_ric *r)
     for (i = ip->first[N]; i < ip->first[N + 1]; ++i) {
         ip->p[ip->ca[i]] = ip->sq[i] * ip->tg[i];
     }
-    gpcgen_ipm_output_residual(ip, r, N, ip->p + ns);
+    memcpy(ip->p + ns, ip->ry + (size_t)N * ny, (size_t)ny * sizeof(gpcgen_real));
     pr = ns + ny;
     for (j = N - 1; j >= 0; --j) {
         const int dec = j < Nu, r0 = dec ? nu : 0;
@@ -161,7 +161,7 @@ int gpcgen_ipm_newton_soft(gpcgen_ipm *ip, const gpcgen_ric *r)
                     ip->b[rC + ip->ca[i]] = ip->sq[i] * ip->tg[i];
                 }
             }
-            gpcgen_ipm_output_residual(ip, r, j, ip->b + rD);
+            memcpy(ip->b + rD, ip->ry + (size_t)j * ny, (size_t)ny * sizeof(gpcgen_real));
         }
         if (j == 0) { /* (rho (c_s - rho s) - w / 2 tau) / a: the penalty and barrier rows merged */
             const int s0 = ip->first[1] - ns;
