@@ -56,6 +56,12 @@
 #endif
 #define GG_R(c) ((gpcgen_real)(c))
 
+/* The larger of a and b (b when either is NaN) */
+static inline gpcgen_real gg_max(gpcgen_real a, gpcgen_real b)
+{
+    return a > b ? a : b;
+}
+
 /* ---- linalg.c ---------------------------------------------------------------------------- */
 
 /* 1 if all n entries are finite. */

@@ -98,11 +98,6 @@ size_t gpcgen_ipm_worksize(int nx, int nu, int ny, int N, int Nu, int nz)
            + 5 * al((size_t)mc * I) + al((size_t)(N + 2) * I) + 4 * al(mk * I);
 }
 
-static gpcgen_real maxr(gpcgen_real a, gpcgen_real b)
-{
-    return a > b ? a : b;
-}
-
 static void *cut(char **p, size_t bytes)
 {
     void *out = *p;
@@ -539,8 +534,8 @@ static int cold_start(gpcgen_ipm *ip, const gpcgen_ipm_problem *pb)
     }
     for (i = 0; i < m; ++i) {
         const gpcgen_real dl = -ip->lam[i] - ip->lam[i] * ip->dt[i] / ip->t[i];
-        ip->t[i] = maxr(GG_R(1.0), GG_FABS(ip->t[i] + ip->dt[i]));
-        ip->lam[i] = maxr(GG_R(1.0), GG_FABS(ip->lam[i] + dl));
+        ip->t[i] = gg_max(GG_R(1.0), GG_FABS(ip->t[i] + ip->dt[i]));
+        ip->lam[i] = gg_max(GG_R(1.0), GG_FABS(ip->lam[i] + dl));
     }
     return 0;
 }
@@ -582,7 +577,7 @@ static gpcgen_real hard_forces(gpcgen_ipm *ip)
             for (e = ip->first[j]; e < ip->first[j + 1]; ++e) {
                 sum += ip->ck[e] == 0 && ip->cl[e] == l ? ip->lam[e] : GG_R(0.0);
             }
-            dscale = maxr(dscale, sum);
+            dscale = gg_max(dscale, sum);
         }
     }
     return dscale;
@@ -600,27 +595,27 @@ static gpcgen_real merit_of(gpcgen_ipm *ip, const gpcgen_ric *r, gpcgen_real *pc
     input_residuals(ip, r);
     gmax = gradient(ip, r);
     dscale = hard_forces(ip);
-    dscale = maxr(dscale, gmax);
+    dscale = gg_max(dscale, gmax);
     if (ip->ns > 0) { /* the soft rows' forces and the slacks' residuals */
-        dscale = maxr(dscale, gpcgen_ipm_soft_forces(ip, r));
+        dscale = gg_max(dscale, gpcgen_ipm_soft_forces(ip, r));
         for (i = 0; i < ip->ns; ++i) {
-            dmax = maxr(dmax, GG_FABS(ip->gs[i]));
+            dmax = gg_max(dmax, GG_FABS(ip->gs[i]));
         }
     }
     for (i = 0; i < m; ++i) {
         ip->rp[i] = ip->gx[i] + ip->t[i] - ip->h[i];
-        pmax = maxr(pmax, GG_FABS(ip->rp[i]) / (GG_R(1.0) + GG_FABS(ip->h[i])));
+        pmax = gg_max(pmax, GG_FABS(ip->rp[i]) / (GG_R(1.0) + GG_FABS(ip->h[i])));
         {
             const gpcgen_real ct = ip->t[i] / (GG_R(1.0) + GG_FABS(ip->h[i]));
             const gpcgen_real cl = ip->lam[i] / (GG_R(1.0) + dscale);
-            cmax = maxr(cmax, ct < cl ? ct : cl);
+            cmax = gg_max(cmax, ct < cl ? ct : cl);
         }
     }
     for (i = 0; i < nv; ++i) {
-        dmax = maxr(dmax, GG_FABS(ip->gv[i]));
+        dmax = gg_max(dmax, GG_FABS(ip->gv[i]));
     }
-    *pc = maxr(pmax, cmax);
-    return maxr(maxr(pmax, dmax / (GG_R(1.0) + dscale)), cmax);
+    *pc = gg_max(pmax, cmax);
+    return gg_max(gg_max(pmax, dmax / (GG_R(1.0) + dscale)), cmax);
 }
 
 /* One predictor-corrector iteration from the point (rp of merit_of): the new weights and arrays,

@@ -11,11 +11,6 @@
 /* The warm start's move into the interior, controllers.gpc.ipm.WARM_SHIFT */
 #define GG_IPM_WARM_SHIFT GG_R(0.1)
 
-static gpcgen_real maxg(gpcgen_real a, gpcgen_real b)
-{
-    return a > b ? a : b;
-}
-
 /* One bound row: stage j, input l, u(k+j-1) coefficient b, bound hv, side sd. */
 static void add_row(gpcgen_ipm *ip, int j, int l, int b, gpcgen_real hv, gpcgen_real sd)
 {
@@ -306,13 +301,13 @@ void gpcgen_ipm_warm_start(gpcgen_ipm *ip)
     gpcgen_real lmax = GG_R(0.0);
     int i, j;
     for (i = 0; i < m; ++i) {
-        lmax = maxg(lmax, ip->lk[i]);
+        lmax = gg_max(lmax, ip->lk[i]);
     }
     for (j = 0; j <= ip->N; ++j) {
         const int d = stage_offset(ip, j, ip->shift);
         for (i = ip->first[j]; i < ip->first[j + 1]; ++i) {
-            ip->t[i] = maxg(ip->tk[i + d], GG_IPM_WARM_SHIFT * (GG_R(1.0) + GG_FABS(ip->h[i])));
-            ip->lam[i] = maxg(ip->lk[i + d], GG_IPM_WARM_SHIFT * (GG_R(1.0) + lmax));
+            ip->t[i] = gg_max(ip->tk[i + d], GG_IPM_WARM_SHIFT * (GG_R(1.0) + GG_FABS(ip->h[i])));
+            ip->lam[i] = gg_max(ip->lk[i + d], GG_IPM_WARM_SHIFT * (GG_R(1.0) + lmax));
         }
     }
 }

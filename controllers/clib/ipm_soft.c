@@ -15,11 +15,6 @@
 
 #include "gpcgen_internal.h"
 
-static gpcgen_real maxr(gpcgen_real a, gpcgen_real b)
-{
-    return a > b ? a : b;
-}
-
 /* Soft bounds: the stage arrays of all N stages for the weights of this iteration. Stage j's
  * array, columns [v_j | s | x | u] (no v_j from Nu on) and rows (from row 0 without v_j)
  *
@@ -237,7 +232,7 @@ gpcgen_real gpcgen_ipm_soft_forces(gpcgen_ipm *ip, const gpcgen_ric *r)
     int j, i, a, b;
     for (a = 0; a < ns; ++a) {
         const gpcgen_real g = GG_R(2.0) * sf->rho[a] * (sf->rho[a] * ip->s[a] - sf->cslack[a]);
-        big = maxr(big, GG_FABS(g));
+        big = gg_max(big, GG_FABS(g));
         ip->gs[a] = g;
     }
     memset(ip->mu, 0, (size_t)n * sizeof(gpcgen_real));
@@ -269,7 +264,7 @@ gpcgen_real gpcgen_ipm_soft_forces(gpcgen_ipm *ip, const gpcgen_ric *r)
                 continue;
             }
             ip->gs[ip->ca[i]] -= ip->lam[i];
-            big = maxr(big, GG_FABS(ip->lam[i])); /* its slack column: one row per stage */
+            big = gg_max(big, GG_FABS(ip->lam[i])); /* its slack column: one row per stage */
             if (ip->ck[i] == 1) {
                 const gpcgen_real f = ip->sd[i] * ip->lam[i];
                 for (a = 0; a < nzc; ++a) {
@@ -280,7 +275,7 @@ gpcgen_real gpcgen_ipm_soft_forces(gpcgen_ipm *ip, const gpcgen_ric *r)
             }
         }
         for (a = 0; a < nzc; ++a) {
-            big = maxr(big, ip->tmp[a]);
+            big = gg_max(big, ip->tmp[a]);
         }
         t = ip->mu;
         ip->mu = ip->mun;
