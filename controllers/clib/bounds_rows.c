@@ -139,9 +139,9 @@ static void rows_times(const void *ctx, const gpcgen_real *x, gpcgen_real *Ax)
  * substitution (the columns of R_1 are the rows of R_1^T) or, with the inverse, as the sum of the
  * rows of R_1^-1 that a_r's nonzero entries weigh (a rate row: one row; an amplitude row: a sum of
  * rows), the slacks' entries over rho. */
-static void rows_ldrow(const void *ctx, int r, gpcgen_real *Mi)
+static void rows_ldrow(void *ctx, int r, gpcgen_real *Mi)
 {
-    gpcgen_step_rows *sr = (gpcgen_step_rows *)ctx; /* bounds_step's own: it counts the work */
+    gpcgen_step_rows *sr = (gpcgen_step_rows *)ctx;
     const gpcgen_bounds *b = sr->b;
     const int nu = b->nu, Nu = b->Nu, n = b->n, m = b->mq, nv = b->nv;
     int k, f = n;
@@ -197,9 +197,9 @@ static void rows_ldrow(const void *ctx, int r, gpcgen_real *Mi)
 }
 
 /* x = R^-1 x: back substitution by columns of R_1, the slacks over rho; 1 on a zero pivot. */
-static int rows_solve(const void *ctx, gpcgen_real *x)
+static int rows_solve(void *ctx, gpcgen_real *x)
 {
-    gpcgen_step_rows *sr = (gpcgen_step_rows *)ctx; /* as in rows_ldrow */
+    gpcgen_step_rows *sr = (gpcgen_step_rows *)ctx;
     const gpcgen_bounds *b = sr->b;
     const int n = b->n;
     int k;

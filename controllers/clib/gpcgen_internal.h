@@ -420,10 +420,11 @@ typedef struct {
  * A of it (m) when the caller has them, R's pivots then non-zero. bounds.c makes them from the
  * structure of its rows; gpcgen_qp_solve from dense arrays. */
 typedef struct {
-    const void *ctx;
+    void *ctx;             /* the rows' own state: ldrow and solve may update it (bounds_rows.c
+                              counts their work and makes R_1^-1), times only reads it */
     void (*times)(const void *ctx, const gpcgen_real *x, gpcgen_real *Ax);
-    void (*ldrow)(const void *ctx, int i, gpcgen_real *Mi);
-    int (*solve)(const void *ctx, gpcgen_real *x);
+    void (*ldrow)(void *ctx, int i, gpcgen_real *Mi);
+    int (*solve)(void *ctx, gpcgen_real *x);
     const gpcgen_real *xu, *Axu;
 } gpcgen_qp_rows;
 

@@ -634,7 +634,7 @@ static void dense_times(const void *ctx, const gpcgen_real *x, gpcgen_real *out)
     gpcgen_la_gemm(d->m, 1, d->nv, d->A, d->m, x, d->nv, out, d->m, 0);
 }
 
-static void dense_ldrow(const void *ctx, int i, gpcgen_real *out)
+static void dense_ldrow(void *ctx, int i, gpcgen_real *out)
 {
     const dense_rows *d = (const dense_rows *)ctx;
     int k;
@@ -643,7 +643,7 @@ static void dense_ldrow(const void *ctx, int i, gpcgen_real *out)
     }
 }
 
-static int dense_solve(const void *ctx, gpcgen_real *x)
+static int dense_solve(void *ctx, gpcgen_real *x)
 {
     const dense_rows *d = (const dense_rows *)ctx;
     return gpcgen_qp_back(d->nv, d->R, x);
