@@ -326,6 +326,8 @@ typedef struct {
     int *cj, *cl, *cb;       /* mc: stage, input (z row: output) and u(k+j-1) coefficient of a row */
     int *ck, *ca;            /* mc: kind (0 hard, 1 z row, 2 s >= 0) and slack of a row */
     int *first;              /* N + 2: first row of each stage */
+    int *same;               /* N + 1: 1 where stage j + 1 has the rows of stage j (the warm start
+                                takes its entries a stage on there) */
     int *kl, *kcb, *kup, *klo; /* 2 nu Nu: a merged row's input, u(k+j-1) coefficient, upper and
                                   lower bound row (-1: none) */
 } gpcgen_ipm;

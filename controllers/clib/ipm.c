@@ -95,7 +95,7 @@ size_t gpcgen_ipm_worksize(int nx, int nu, int ny, int N, int Nu, int nz)
            + al(rt * R) + al(maxz((size_t)pmax, (size_t)ps) * R) + al((size_t)Nu * nu * R) * 8
            + 5 * al(nS * R) + 2 * al((size_t)(N + 1) * n * R) + 2 * al((size_t)n * R)
            + al((size_t)pmax * R) + al((size_t)(N + 1) * ny * R) + 17 * al((size_t)mc * R) + 2 * al(mk * R)
-           + 5 * al((size_t)mc * I) + al((size_t)(N + 2) * I) + 4 * al(mk * I);
+           + 5 * al((size_t)mc * I) + al((size_t)(N + 2) * I) + al((size_t)(N + 1) * I) + 4 * al(mk * I);
 }
 
 static void *cut(char **p, size_t bytes)
@@ -190,6 +190,7 @@ void gpcgen_ipm_init(gpcgen_ipm *ip, void *work, int nx, int nu, int ny, int N, 
     ip->ck = (int *)cut(&p, (size_t)ip->mc * I);
     ip->ca = (int *)cut(&p, (size_t)ip->mc * I);
     ip->first = (int *)cut(&p, (size_t)(N + 2) * I);
+    ip->same = (int *)cut(&p, (size_t)(N + 1) * I);
     ip->kl = (int *)cut(&p, mk * I);
     ip->kcb = (int *)cut(&p, mk * I);
     ip->kup = (int *)cut(&p, mk * I);

@@ -50,14 +50,33 @@ static void merge_rows(gpcgen_ipm *ip, int from)
     ip->mk = k + 1;
 }
 
+/* 1 when stage j + 1 has the rows of stage j: their number and, row by row, kind, input or
+ * output, slack, u(k+j-1) coefficient and side (the bounds are those of every stage, so this
+ * holds where the same kinds of bound reach both stages). j < N. */
+static int same_rows(const gpcgen_ipm *ip, int j)
+{
+    const int a = ip->first[j], b = ip->first[j + 1], n = b - a;
+    int i;
+    if (ip->first[j + 2] - b != n) {
+        return 0;
+    }
+    for (i = 0; i < n; ++i) {
+        if (ip->ck[a + i] != ip->ck[b + i] || ip->cl[a + i] != ip->cl[b + i] || ip->ca[a + i] != ip->ca[b + i]
+            || ip->cb[a + i] != ip->cb[b + i] || ip->sd[a + i] != ip->sd[b + i]) {
+            return 0;
+        }
+    }
+    return 1;
+}
+
 /* The rows, stage by stage (the order of the numpy twin's stage constraints): for j < Nu and each
  * input l, du (upper then lower side), then u, finite sides only; for N0 < j <= N the soft rows,
  * -z_l - s_lo <= off - z_min per lower slack, then z_l - s_hi <= z_max - off per upper one
  * (z_l = Cz_l x + Dz_l u over the stage state);
  * at stage 0 -s <= 0 per slack. side sd: +1 g = e, -1 g = -e; cb: the coefficient (0, +1, -1,
- * before the side) of the stage state's u(k+j-1)[l]. Then the merged rows, one per hard bound with
- * a finite side, and the profiles of the arrays; the bounds, the estimate X (its u part for the
- * incremental algorithm) and base u(k-1) of pb. */
+ * before the side) of the stage state's u(k+j-1)[l]. Then which stages have the next one's rows,
+ * the merged rows, one per hard bound with a finite side, and the profiles of the arrays; from the
+ * bounds, the estimate X (its u part for the incremental algorithm) and base u(k-1) of pb. */
 void gpcgen_ipm_rows(gpcgen_ipm *ip, const gpcgen_ipm_problem *pb)
 {
     const gpcgen_real *u_min = pb->u_min, *u_max = pb->u_max, *du_min = pb->du_min, *du_max = pb->du_max;
@@ -117,6 +136,9 @@ void gpcgen_ipm_rows(gpcgen_ipm *ip, const gpcgen_ipm_problem *pb)
             ++l;
         }
         ip->first[j] = l;
+    }
+    for (j = 0; j <= ip->N; ++j) {
+        ip->same[j] = j < ip->N && same_rows(ip, j);
     }
     /* every stage has the same bounds: nb merged rows each */
     ip->nb = ip->mk / ip->Nu;
@@ -235,30 +257,11 @@ void gpcgen_ipm_weights(gpcgen_ipm *ip)
     }
 }
 
-/* 1 when stage j + 1 has the rows of stage j: their number and, row by row, kind, input or
- * output, slack, u(k+j-1) coefficient and side (the bounds are those of every stage, so this
- * holds where the same kinds of bound reach both stages). j < N. */
-static int same_rows(const gpcgen_ipm *ip, int j)
-{
-    const int a = ip->first[j], b = ip->first[j + 1], n = b - a;
-    int i;
-    if (ip->first[j + 2] - b != n) {
-        return 0;
-    }
-    for (i = 0; i < n; ++i) {
-        if (ip->ck[a + i] != ip->ck[b + i] || ip->cl[a + i] != ip->cl[b + i] || ip->ca[a + i] != ip->ca[b + i]
-            || ip->cb[a + i] != ip->cb[b + i] || ip->sd[a + i] != ip->sd[b + i]) {
-            return 0;
-        }
-    }
-    return 1;
-}
-
 /* How many rows on the kept entries of stage j's rows lie: a stage on (shift = 1) where the next
- * stage has the same rows (same_rows), else none. */
+ * stage has the same rows (ip->same), else none. */
 static int stage_offset(const gpcgen_ipm *ip, int j, int shift)
 {
-    return shift && j < ip->N && same_rows(ip, j) ? ip->first[j + 1] - ip->first[j] : 0;
+    return shift && ip->same[j] ? ip->first[j + 1] - ip->first[j] : 0;
 }
 
 /* Which start would have been nearer the point this solve ended at, made from the kept one it
