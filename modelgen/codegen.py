@@ -38,6 +38,7 @@ from modelgen.description import ROBOTS_DIR, RobotDescription, RobotFileError, s
 from modelgen.friction import without_friction
 from modelgen.model import FUNCTION_NAMES, RobotModel, build
 from modelgen.permissions import publish
+from modelgen.trig_algebra import algebraic_angles
 
 #: Where ``gpcgen generate`` writes by default: ``generated/`` at the project's top.
 DEFAULT_OUT = Path(__file__).resolve().parent.parent / "generated"
@@ -112,8 +113,16 @@ def single_precision(source: str) -> str:
     return _MATH_CALL.sub(lambda m: f"{m.group(1)}f(", source)
 
 
+def written(f: ca.Function) -> ca.Function:
+    """The form of ``f`` written to C: an SX Function with the sines and cosines of its inverse-
+    trigonometric angles made algebraic (:mod:`modelgen.trig_algebra`), any other as it is."""
+    return algebraic_angles(f) if f.is_a("SXFunction") else f
+
+
 def render_functions(functions, prefix: str, real: str = "double") -> dict[str, bytes]:
     """C source and header of chosen CasADi Functions, for a chosen real type.
+
+    Each Function is written in the form :func:`written` gives it.
 
     Parameters
     ----------
@@ -144,7 +153,7 @@ def render_functions(functions, prefix: str, real: str = "double") -> dict[str, 
     with tempfile.TemporaryDirectory() as tmp:
         gen = ca.CodeGenerator(f"{prefix}.c", {**CODEGEN_OPTIONS, "casadi_real": real})
         for f in functions:
-            gen.add(f)
+            gen.add(written(f))
         gen.generate(tmp + "/")
         files = {p.name: p.read_bytes() for p in sorted(Path(tmp).iterdir())}
     source = f"{prefix}.c"
@@ -156,11 +165,12 @@ def render_functions(functions, prefix: str, real: str = "double") -> dict[str, 
 def render(model: RobotModel) -> dict[str, bytes]:
     """Generate the C source, header and manifest of a model; returns file name -> bytes."""
     prefix = model.prefix
-    files = render_functions([model.functions[quantity] for quantity in FUNCTION_NAMES], prefix)
+    forms = {quantity: written(model.functions[quantity]) for quantity in FUNCTION_NAMES}
+    files = render_functions([forms[quantity] for quantity in FUNCTION_NAMES], prefix)
 
     functions = {}
     for quantity in FUNCTION_NAMES:
-        f = model.functions[quantity]
+        f = forms[quantity]
         sz_arg, sz_res, sz_iw, sz_w = f.sz_arg(), f.sz_res(), f.sz_iw(), f.sz_w()
         functions[quantity] = {
             "symbol": f.name(),

@@ -56,7 +56,10 @@ def fivebar_functions():
     import modelgen.model as mm
 
     robot = mm.load("fivebar")
-    return [robot.functions[q] for q in ("exact_linearization", "input_map", "gravity_force")]
+    # the inverse kinematics keeps atan2 and acos (its outputs are the angles), the mass matrix of
+    # the physical coordinates sin and cos; the others have them written as algebra
+    return [robot.functions[q] for q in ("exact_linearization", "input_map", "gravity_force", "inverse_kinematics",
+                                         "mass_matrix")]
 
 
 def test_render_functions_for_float(fivebar_functions, tmp_path):

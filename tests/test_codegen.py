@@ -22,7 +22,9 @@ from modelgen.model import FUNCTION_NAMES
 
 from conftest import ROBOTS, random_states, require_tool
 
-#: Generated C against the CasADi Function it was generated from, normwise relative. Both evaluate
+#: Generated C against the CasADi Function it was generated from (``codegen.written``: the model's
+#: Function with the sines and cosines of the arm angles as algebra, which tests/test_trig_algebra.py
+#: compares with the trigonometric one), normwise relative. Both evaluate
 #: the same expression graph in the same order with the same libm, and the strict flags (ISO C99)
 #: do not contract a*b + c into a fused multiply-add, so the outputs are bit-identical: measured
 #: 0.0 on all 225 outputs (every Function of every shipped robot, three draws each). A few roundings
@@ -69,7 +71,7 @@ def test_generated_c_equals_casadi_functions(name, models, compiled):
     model = models[name]
     rng = np.random.default_rng(11)
     for quantity in FUNCTION_NAMES:
-        f = model.functions[quantity]
+        f = codegen.written(model.functions[quantity])
         ext = ca.external(f.name(), str(compiled[name]))
         for _ in range(3):
             args = sample_inputs(model, f, rng)
