@@ -11,17 +11,29 @@ on a microcontroller without a double-precision unit, far more so. The identitie
   ``[0, pi]``, where the sine is not negative), and the mirror ones of ``asin``;
 - the sum and difference formulas, and ``cos(-a) = cos(a)``, ``sin(-a) = -sin(a)``,
 
-hold wherever the left sides are defined, and give the same value up to rounding. Out of an
-``acos``'s domain (an arm that cannot reach its attachment point) the square root is NaN as the
-``acos`` is, so every quantity that depends on the pose stays NaN there. At ``x = y = 0`` the
-``atan2`` form is 0/0; the inverse kinematics only meets it where its own ``acos`` already divides
-by a zero distance.
+hold wherever the left sides are defined, and give the same value up to rounding (near an arm's
+stretched or folded pose, where the ``acos`` argument nears 1 in magnitude, ``sqrt((1 - z)(1 + z))``
+keeps the sine to an ulp where ``sin(acos(z))`` does not). Where the left sides are not defined
+the right sides may be:
+
+- out of an ``acos``'s domain (``|z| > 1``: an arm that cannot reach its attachment point) the
+  sine's square root is NaN as the ``acos`` is, but ``cos(acos(z)) = z`` is finite. An arm angle
+  of the inverse kinematics is ``atan2(...) -+ acos(z)``, whose sine and cosine both take the
+  square root, so every quantity of an unreachable pose stays NaN (``tests/test_trig_algebra.py``
+  compares where the two forms are NaN);
+- at ``x = y = 0`` the ``atan2`` form is 0/0 where ``atan2`` gives 0, and below
+  ``|x|, |y| ~ 1e-154`` the square of ``r`` underflows. The inverse kinematics meets the first only
+  where its own ``acos`` divides by a zero distance, and its lengths are of a robot's size.
 
 :func:`algebraic_angles` replays a Function's instructions and applies these identities where a
 ``sin`` or ``cos`` takes such an angle; every other operation is kept as it is. The angles
-themselves stay where they are used as values. It is applied only to the Functions written to C
-(:func:`modelgen.codegen.render_functions`); the Python model keeps the trigonometric form, so
-that the tests comparing the generated C with the Python model check the identities too.
+themselves stay where they are used as values. (An arm's elbow sign times its elbow angle needs
+no rule of its own: CasADi makes ``-1 * b`` a negation and ``1 * b`` the node ``b`` itself.) It is
+applied only to the SX Functions written to C (:func:`modelgen.codegen.render_functions`); an MX
+Function, such as the plant's integrator steps ``plant_step`` and ``plant_step_drives``, is written
+as it is, with the trigonometric form of the SX Functions it calls. The Python model keeps the
+trigonometric form, so that the tests comparing the generated C with the Python model check the
+identities too.
 """
 
 from __future__ import annotations
@@ -56,13 +68,6 @@ class _Angles:
             self.recipe[value.element_hash()] = (op, *args)
         elif op == ca.OP_NEG and keys[0] in self.recipe:
             self.recipe[value.element_hash()] = (op, *args)
-        elif op == ca.OP_MUL:
-            # a sign times an angle (an arm's elbow, +-1, times its elbow angle)
-            for a, b in ((args[0], args[1]), (args[1], args[0])):
-                if a.is_constant() and float(a) in (1.0, -1.0) and b.element_hash() in self.recipe:
-                    self.recipe[value.element_hash()] = (ca.OP_NEG, b) if float(a) < 0 else self.recipe[
-                        b.element_hash()]
-                    break
 
     def pair(self, angle: ca.SX):
         """(cos, sin) of a recorded angle, or None when it is not one."""

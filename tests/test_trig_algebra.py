@@ -61,9 +61,13 @@ def test_every_written_function_equals_the_trigonometric_one(models, robot):
 @pytest.mark.parametrize("robot", ROBOTS)
 def test_the_written_code_calls_no_inverse_trigonometry_but_for_the_angles_themselves(models, robot):
     """Only the inverse kinematics, whose outputs are the angles, keeps atan2 and acos; the pose's
-    functions keep at most the sine and cosine of the platform's own angle."""
+    functions keep at most the sine and cosine of the platform's own angle. The MX Functions (the
+    plant's integrator steps, the discretisations) are written as they are."""
     model = models[robot]
     for name, f in model.functions.items():
+        if not f.is_a("SXFunction"):
+            assert written(f) is f, name              # the integrator steps, the discretisations
+            continue
         g = written(f)
         if g is f:
             continue
@@ -93,7 +97,8 @@ def test_the_identities_against_numpy():
     a, b, c = ca.atan2(y, x), ca.acos(z), ca.asin(w)
     exprs = [ca.sin(a), ca.cos(a), ca.sin(b), ca.cos(b), ca.sin(c), ca.cos(c),
              ca.sin(a - b), ca.cos(a - b), ca.sin(a + c), ca.cos(b + c), ca.sin(-b), ca.cos(-a),
-             ca.sin((a - b) - (c + a)), ca.sin(-1 * b), ca.cos(1 * b)]
+             ca.sin((a - b) - (c + a)),
+             ca.sin(-1 * b), ca.cos(1 * b)]        # CasADi makes these a negation and b itself
     f = ca.Function("f", [ca.vertcat(y, x, z, w)], [ca.vertcat(*exprs)], {"cse": True})
     g = algebraic_angles(f)
     assert angle_calls(g) == dict.fromkeys(("sin", "cos", "atan2", "acos", "asin"), 0)
