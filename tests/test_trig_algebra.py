@@ -58,6 +58,31 @@ def test_every_written_function_equals_the_trigonometric_one(models, robot):
     assert rewritten >= 10          # every quantity of the pose but the mass matrix and Jacobian
 
 
+def test_a_robot_with_offset_centres_of_mass_and_gravity():
+    """Links whose centre of mass lies off their line (the sine and cosine of an arm angle plus a
+    quarter turn) and gravity in the plane (the potential's sines): the same agreement."""
+    import dataclasses
+
+    from modelgen.description import load_description
+    from modelgen.model import build
+
+    desc = dataclasses.replace(load_description("fivebar"), gravity=(0.0, -9.81))
+    arms = tuple(dataclasses.replace(arm, proximal=dataclasses.replace(arm.proximal, com_offset=0.02 * (a + 1)),
+                                     distal=dataclasses.replace(arm.distal, com_offset=-0.015 * (a + 1)))
+                 for a, arm in enumerate(desc.arms))
+    model = build(dataclasses.replace(desc, arms=arms))
+    rng = np.random.default_rng(3)
+    poses = random_poses(model, rng, 6)
+    for name in ("forward_dynamics", "global_linearization", "exact_linearization", "gravity_force", "energy"):
+        f = model.functions[name]
+        g = written(f)
+        assert angle_calls(g)["atan2"] == angle_calls(g)["acos"] == 0, name
+        for x in poses:
+            args = _inputs(model, f, rng, x)
+            for ref, got in zip(_outputs(f, args), _outputs(g, args)):
+                assert np.max(np.abs(got - ref), initial=0.0) <= TOL * (1.0 + np.max(np.abs(ref), initial=0.0)), name
+
+
 @pytest.mark.parametrize("robot", ROBOTS)
 def test_the_written_code_calls_no_inverse_trigonometry_but_for_the_angles_themselves(models, robot):
     """Only the inverse kinematics, whose outputs are the angles, keeps atan2 and acos; the pose's
