@@ -385,85 +385,39 @@ static void reflect2(int len, const gpcgen_real *restrict x, gpcgen_real tau,
 
 /* apply H to four columns c[0..3] at once (rows 0..len): each column's sums and updates are
  * those of reflect2 (the same partial sums in the same order), with v loaded once for four
- * columns and four independent chains of additions in the products */
+ * columns and four independent chains of additions in the products; without SSE2, two
+ * reflect2 passes */
 static void reflect4(int len, const gpcgen_real *restrict x, gpcgen_real tau, gpcgen_real *restrict c0,
                      gpcgen_real *restrict c1, gpcgen_real *restrict c2, gpcgen_real *restrict c3)
 {
-    gpcgen_real a0 = c0[0], b0 = c1[0], e0 = c2[0], f0 = c3[0], a1 = 0.0, b1 = 0.0, e1 = 0.0, f1 = 0.0;
-    gpcgen_real sa, sb, se, sf;
+#if GG_SSE2
+    gpcgen_real a0 = c0[0], b0 = c1[0], e0 = c2[0], f0 = c3[0], a1, b1, e1, f1, sa, sb, se, sf, t[2];
+    __m128d va = _mm_setzero_pd(), vb = _mm_setzero_pd(), ve = _mm_setzero_pd(), vf = _mm_setzero_pd();
+    __m128d ta, tb, te, tf;
     int i;
     c0 += 1;
     c1 += 1;
     c2 += 1;
     c3 += 1;
-#if GG_SSE2
-    {
-        __m128d va = _mm_setzero_pd(), vb = _mm_setzero_pd(), ve = _mm_setzero_pd(), vf = _mm_setzero_pd();
-        __m128d ta, tb, te, tf;
-        gpcgen_real t[2];
-        for (i = 0; i + 2 <= len; i += 2) {
-            const __m128d xv = _mm_loadu_pd(x + i);
-            va = _mm_add_pd(va, _mm_mul_pd(xv, _mm_loadu_pd(c0 + i)));
-            vb = _mm_add_pd(vb, _mm_mul_pd(xv, _mm_loadu_pd(c1 + i)));
-            ve = _mm_add_pd(ve, _mm_mul_pd(xv, _mm_loadu_pd(c2 + i)));
-            vf = _mm_add_pd(vf, _mm_mul_pd(xv, _mm_loadu_pd(c3 + i)));
-        }
-        _mm_storeu_pd(t, va);
-        a0 += t[0];
-        a1 = t[1];
-        _mm_storeu_pd(t, vb);
-        b0 += t[0];
-        b1 = t[1];
-        _mm_storeu_pd(t, ve);
-        e0 += t[0];
-        e1 = t[1];
-        _mm_storeu_pd(t, vf);
-        f0 += t[0];
-        f1 = t[1];
-        for (; i < len; ++i) {
-            a0 += x[i] * c0[i];
-            b0 += x[i] * c1[i];
-            e0 += x[i] * c2[i];
-            f0 += x[i] * c3[i];
-        }
-        sa = tau * (a0 + a1);
-        sb = tau * (b0 + b1);
-        se = tau * (e0 + e1);
-        sf = tau * (f0 + f1);
-        c0[-1] -= sa;
-        c1[-1] -= sb;
-        c2[-1] -= se;
-        c3[-1] -= sf;
-        ta = _mm_set1_pd(sa);
-        tb = _mm_set1_pd(sb);
-        te = _mm_set1_pd(se);
-        tf = _mm_set1_pd(sf);
-        for (i = 0; i + 2 <= len; i += 2) {
-            const __m128d xv = _mm_loadu_pd(x + i);
-            _mm_storeu_pd(c0 + i, _mm_sub_pd(_mm_loadu_pd(c0 + i), _mm_mul_pd(ta, xv)));
-            _mm_storeu_pd(c1 + i, _mm_sub_pd(_mm_loadu_pd(c1 + i), _mm_mul_pd(tb, xv)));
-            _mm_storeu_pd(c2 + i, _mm_sub_pd(_mm_loadu_pd(c2 + i), _mm_mul_pd(te, xv)));
-            _mm_storeu_pd(c3 + i, _mm_sub_pd(_mm_loadu_pd(c3 + i), _mm_mul_pd(tf, xv)));
-        }
-        for (; i < len; ++i) {
-            c0[i] -= sa * x[i];
-            c1[i] -= sb * x[i];
-            c2[i] -= se * x[i];
-            c3[i] -= sf * x[i];
-        }
-        return;
-    }
-#endif
     for (i = 0; i + 2 <= len; i += 2) {
-        a0 += x[i] * c0[i];
-        a1 += x[i + 1] * c0[i + 1];
-        b0 += x[i] * c1[i];
-        b1 += x[i + 1] * c1[i + 1];
-        e0 += x[i] * c2[i];
-        e1 += x[i + 1] * c2[i + 1];
-        f0 += x[i] * c3[i];
-        f1 += x[i + 1] * c3[i + 1];
+        const __m128d xv = _mm_loadu_pd(x + i);
+        va = _mm_add_pd(va, _mm_mul_pd(xv, _mm_loadu_pd(c0 + i)));
+        vb = _mm_add_pd(vb, _mm_mul_pd(xv, _mm_loadu_pd(c1 + i)));
+        ve = _mm_add_pd(ve, _mm_mul_pd(xv, _mm_loadu_pd(c2 + i)));
+        vf = _mm_add_pd(vf, _mm_mul_pd(xv, _mm_loadu_pd(c3 + i)));
     }
+    _mm_storeu_pd(t, va);
+    a0 += t[0];
+    a1 = t[1];
+    _mm_storeu_pd(t, vb);
+    b0 += t[0];
+    b1 = t[1];
+    _mm_storeu_pd(t, ve);
+    e0 += t[0];
+    e1 = t[1];
+    _mm_storeu_pd(t, vf);
+    f0 += t[0];
+    f1 = t[1];
     for (; i < len; ++i) {
         a0 += x[i] * c0[i];
         b0 += x[i] * c1[i];
@@ -478,12 +432,27 @@ static void reflect4(int len, const gpcgen_real *restrict x, gpcgen_real tau, gp
     c1[-1] -= sb;
     c2[-1] -= se;
     c3[-1] -= sf;
-    for (i = 0; i < len; ++i) {
+    ta = _mm_set1_pd(sa);
+    tb = _mm_set1_pd(sb);
+    te = _mm_set1_pd(se);
+    tf = _mm_set1_pd(sf);
+    for (i = 0; i + 2 <= len; i += 2) {
+        const __m128d xv = _mm_loadu_pd(x + i);
+        _mm_storeu_pd(c0 + i, _mm_sub_pd(_mm_loadu_pd(c0 + i), _mm_mul_pd(ta, xv)));
+        _mm_storeu_pd(c1 + i, _mm_sub_pd(_mm_loadu_pd(c1 + i), _mm_mul_pd(tb, xv)));
+        _mm_storeu_pd(c2 + i, _mm_sub_pd(_mm_loadu_pd(c2 + i), _mm_mul_pd(te, xv)));
+        _mm_storeu_pd(c3 + i, _mm_sub_pd(_mm_loadu_pd(c3 + i), _mm_mul_pd(tf, xv)));
+    }
+    for (; i < len; ++i) {
         c0[i] -= sa * x[i];
         c1[i] -= sb * x[i];
         c2[i] -= se * x[i];
         c3[i] -= sf * x[i];
     }
+#else
+    reflect2(len, x, tau, c0, c1);
+    reflect2(len, x, tau, c2, c3);
+#endif
 }
 
 static void reflect1(int len, const gpcgen_real *restrict x, gpcgen_real tau,
