@@ -42,12 +42,12 @@ def test_every_written_function_equals_the_trigonometric_one(models, robot):
     model = models[robot]
     rng = np.random.default_rng(11)
     poses = random_poses(model, rng, 8)
-    rewritten = 0
+    rewritten = set()
     for name, f in model.functions.items():
         g = written(f)
         if g is f:
             continue
-        rewritten += 1
+        rewritten.add(name)
         assert g.name() == f.name() and g.name_in() == f.name_in() and g.name_out() == f.name_out()
         for x in poses:
             args = _inputs(model, f, rng, x)
@@ -55,7 +55,9 @@ def test_every_written_function_equals_the_trigonometric_one(models, robot):
                 assert got.shape == ref.shape
                 err = np.max(np.abs(got - ref), initial=0.0)
                 assert err <= TOL * (1.0 + np.max(np.abs(ref), initial=0.0)), (name, err)
-    assert rewritten >= 10          # every quantity of the pose but the mass matrix and Jacobian
+    # the model functions of the pose the compiled loop calls, the null space and the dynamics
+    assert {"null_space", "forward_dynamics", "exact_linearization", "global_linearization", "global_dynamics",
+            "back_emf", "input_map"} <= rewritten
 
 
 def test_a_robot_with_offset_centres_of_mass_and_gravity():
@@ -136,7 +138,8 @@ def test_the_identities_against_numpy():
                         np.sin(A - B), np.cos(A - B), np.sin(A + C), np.cos(B + C), np.sin(-B), np.cos(-A),
                         np.sin((A - B) - (C + A)), np.sin(-B), np.cos(B)])
         got = np.array(g([yy, xx, zz, ww])).ravel()
-        # values of at most 1 from a few roundings each (numpy's angle itself is rounded): 50 eps
+        # values of at most 1 from a few roundings each (numpy's angle itself is rounded): measured
+        # 4.3 eps at most over these draws, an order of magnitude of margin
         np.testing.assert_allclose(got, ref, rtol=0.0, atol=50 * np.finfo(float).eps)
 
 
