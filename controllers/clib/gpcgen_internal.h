@@ -71,12 +71,46 @@ int gpcgen_la_finite(int n, const gpcgen_real *x);
  * is not safe). */
 gpcgen_real gpcgen_la_nrm2(int n, const gpcgen_real *x);
 
-/* Sum of squares (no scaling). */
-gpcgen_real gpcgen_la_sumsq(int n, const gpcgen_real *x);
+/* x^T y (n entries), four partial sums added as (s0 + s2) + (s1 + s3). The vector kernels are
+ * inline: the solvers call them on short vectors (tens of entries), where a call costs as much
+ * as the arithmetic; each copy is the same code, so the same sums in the same order. */
+static inline gpcgen_real gpcgen_la_dot(int n, const gpcgen_real *restrict x, const gpcgen_real *restrict y)
+{
+    gpcgen_real s0 = 0.0, s1 = 0.0, s2 = 0.0, s3 = 0.0;
+    int i = 0;
+    for (; i + 4 <= n; i += 4) {
+        s0 += x[i] * y[i];
+        s1 += x[i + 1] * y[i + 1];
+        s2 += x[i + 2] * y[i + 2];
+        s3 += x[i + 3] * y[i + 3];
+    }
+    for (; i < n; ++i) {
+        s0 += x[i] * y[i];
+    }
+    return (s0 + s2) + (s1 + s3);
+}
 
-gpcgen_real gpcgen_la_dot(int n, const gpcgen_real *restrict x, const gpcgen_real *restrict y);
-/* y += a x (n entries) */
-void gpcgen_la_axpy(int n, gpcgen_real a, const gpcgen_real *restrict x, gpcgen_real *restrict y);
+/* Sum of squares (no scaling). */
+static inline gpcgen_real gpcgen_la_sumsq(int n, const gpcgen_real *x)
+{
+    return gpcgen_la_dot(n, x, x);
+}
+
+/* y += a x (n entries), four at a time, which -O2 packs into vector registers (the plain loop it
+ * leaves scalar); each entry is one product and one sum, as in the plain loop. */
+static inline void gpcgen_la_axpy(int n, gpcgen_real a, const gpcgen_real *restrict x, gpcgen_real *restrict y)
+{
+    int i;
+    for (i = 0; i + 4 <= n; i += 4) {
+        y[i] += a * x[i];
+        y[i + 1] += a * x[i + 1];
+        y[i + 2] += a * x[i + 2];
+        y[i + 3] += a * x[i + 3];
+    }
+    for (; i < n; ++i) {
+        y[i] += a * x[i];
+    }
+}
 
 /* C (m x n, ldc) = A (m x k, lda) B (k x n, ldb), or C += A B when accumulate is 1. */
 void gpcgen_la_gemm(int m, int n, int k, const gpcgen_real *restrict A, int lda,

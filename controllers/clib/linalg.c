@@ -66,27 +66,6 @@ int gpcgen_la_finite(int n, const gpcgen_real *x)
     return (acc & top) == 0;
 }
 
-gpcgen_real gpcgen_la_dot(int n, const gpcgen_real *restrict x, const gpcgen_real *restrict y)
-{
-    gpcgen_real s0 = 0.0, s1 = 0.0, s2 = 0.0, s3 = 0.0;
-    int i = 0;
-    for (; i + 4 <= n; i += 4) {
-        s0 += x[i] * y[i];
-        s1 += x[i + 1] * y[i + 1];
-        s2 += x[i + 2] * y[i + 2];
-        s3 += x[i + 3] * y[i + 3];
-    }
-    for (; i < n; ++i) {
-        s0 += x[i] * y[i];
-    }
-    return (s0 + s2) + (s1 + s3);
-}
-
-gpcgen_real gpcgen_la_sumsq(int n, const gpcgen_real *x)
-{
-    return gpcgen_la_dot(n, x, x);
-}
-
 /* Above this the plain sum of squares is safe: terms whose squares underflowed (below the
  * type's smallest normal number, DBL_MIN 2.2e-308 or FLT_MIN 1.2e-38) are then below eps of it.
  * It must exceed DBL_MIN / DBL_EPSILON (1e-292) or FLT_MIN / FLT_EPSILON (1e-31). */
@@ -122,22 +101,6 @@ gpcgen_real gpcgen_la_nrm2(int n, const gpcgen_real *x)
         s += t * t;
     }
     return scale * GG_SQRT(s);
-}
-
-/* four at a time, which -O2 packs into vector registers (the plain loop it leaves scalar); each
- * entry's rounding is that of the plain loop */
-void gpcgen_la_axpy(int n, gpcgen_real a, const gpcgen_real *restrict x, gpcgen_real *restrict y)
-{
-    int i;
-    for (i = 0; i + 4 <= n; i += 4) {
-        y[i] += a * x[i];
-        y[i + 1] += a * x[i + 1];
-        y[i + 2] += a * x[i + 2];
-        y[i + 3] += a * x[i + 3];
-    }
-    for (; i < n; ++i) {
-        y[i] += a * x[i];
-    }
 }
 
 /* Two columns of C = A B (or C += A B, keep = 1): c0, c1 from b0, b1, in 4 x 2 register blocks */
