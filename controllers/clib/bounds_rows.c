@@ -18,13 +18,45 @@
 #define GPCGEN_QP_INVERSE_FACTOR 1.0
 #endif
 
+/* y = P[0:n, 0:n] x for the packed upper triangle P (the inverse, or its leading part): the
+ * columns k of P times x[k] added into y in increasing k, four columns a pass over y. Each y[i]
+ * receives its terms one at a time in that order, as n axpys from y = 0 would add them, so the
+ * sums are those of the column-by-column product to the bit; the pass loads and stores y once
+ * per four columns. */
+static void inverse_times(const gpcgen_real *P, int n, const gpcgen_real *x, gpcgen_real *restrict y)
+{
+    int i, k;
+    for (i = 0; i < n; ++i) {
+        y[i] = 0.0;
+    }
+    for (k = 0; k + 4 <= n; k += 4) {
+        const gpcgen_real *restrict p0 = &RINV(P, 0, k), *restrict p1 = &RINV(P, 0, k + 1);
+        const gpcgen_real *restrict p2 = &RINV(P, 0, k + 2), *restrict p3 = &RINV(P, 0, k + 3);
+        const gpcgen_real a0 = x[k], a1 = x[k + 1], a2 = x[k + 2], a3 = x[k + 3];
+        for (i = 0; i + 2 <= k + 1; i += 2) { /* two rows a pass, one register at -O2 */
+            y[i] = (((y[i] + a0 * p0[i]) + a1 * p1[i]) + a2 * p2[i]) + a3 * p3[i];
+            y[i + 1] = (((y[i + 1] + a0 * p0[i + 1]) + a1 * p1[i + 1]) + a2 * p2[i + 1]) + a3 * p3[i + 1];
+        }
+        for (; i <= k; ++i) {
+            y[i] = (((y[i] + a0 * p0[i]) + a1 * p1[i]) + a2 * p2[i]) + a3 * p3[i];
+        }
+        /* rows k + 1 .. k + 3: the columns from their own on (y is zero before them) */
+        y[k + 1] = ((y[k + 1] + a1 * p1[k + 1]) + a2 * p2[k + 1]) + a3 * p3[k + 1];
+        y[k + 2] = (y[k + 2] + a2 * p2[k + 2]) + a3 * p3[k + 2];
+        y[k + 3] = y[k + 3] + a3 * p3[k + 3];
+    }
+    for (; k < n; ++k) {
+        gpcgen_la_axpy(k + 1, x[k], &RINV(P, 0, k), y);
+    }
+}
+
 /* R_1^-1 into sr->room by columns: column j = -R^-1[0:j, 0:j] R[0:j, j] / R[j, j]. With a zero
  * pivot none is made (and none tried again); rows_solve's back substitution reports the pivot. */
 static void make_inverse(gpcgen_step_rows *sr)
 {
     const int n = sr->b->n;
     gpcgen_real *P = sr->room;
-    int i, j, k;
+    int i, j;
     for (j = 0; j < n; ++j) {
         if (sr->M[sr->off[j] + (size_t)j] == GG_R(0.0)) {
             sr->room = NULL;
@@ -35,12 +67,7 @@ static void make_inverse(gpcgen_step_rows *sr)
         const gpcgen_real *Rj = sr->M + sr->off[j];
         const gpcgen_real d = GG_R(1.0) / Rj[j];
         gpcgen_real *t = &RINV(P, 0, j);
-        for (i = 0; i < j; ++i) {
-            t[i] = 0.0;
-        }
-        for (k = 0; k < j; ++k) {
-            gpcgen_la_axpy(k + 1, Rj[k], &RINV(P, 0, k), t);
-        }
+        inverse_times(P, j, Rj, t); /* the columns 0 .. j - 1 made so far */
         for (i = 0; i < j; ++i) {
             t[i] *= -d;
         }
@@ -206,10 +233,7 @@ static int rows_solve(void *ctx, gpcgen_real *x)
     count_solve(sr, n);
     if (sr->inv != NULL) { /* R_1^-1 x by its columns, into the scratch after it */
         gpcgen_real *y = sr->room + (size_t)n * ((size_t)n + 1) / 2;
-        memset(y, 0, (size_t)n * sizeof(gpcgen_real));
-        for (k = 0; k < n; ++k) {
-            gpcgen_la_axpy(k + 1, x[k], &RINV(sr->inv, 0, k), y);
-        }
+        inverse_times(sr->inv, n, x, y);
         memcpy(x, y, (size_t)n * sizeof(gpcgen_real));
     } else if (gpcgen_la_solve_upper(n, sr->M, sr->off, x)) {
         return 1;

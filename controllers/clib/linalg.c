@@ -512,19 +512,39 @@ void gpcgen_la_apply_qt(int n, const gpcgen_real *restrict M, const size_t *off,
     }
 }
 
+/* By columns, two a pass over b: entry j - 1 takes column j's term, then its own quotient, and
+ * the entries above take both columns' terms one after the other, in the order of one axpy per
+ * column, so that b is the same to the bit. */
 int gpcgen_la_solve_upper(int n, const gpcgen_real *restrict M, const size_t *off,
                           gpcgen_real *restrict b)
 {
-    int j;
-    for (j = n - 1; j >= 0; --j) {
-        const gpcgen_real *cj = M + off[j];
-        gpcgen_real bj;
-        if (cj[j] == GG_R(0.0)) {
+    int i, j;
+    for (j = n - 1; j >= 1; j -= 2) {
+        const gpcgen_real *c1 = M + off[j], *c0 = M + off[j - 1];
+        gpcgen_real b1, b0;
+        if (c1[j] == GG_R(0.0)) {
             return 1;
         }
-        bj = b[j] / cj[j];
-        b[j] = bj;
-        gpcgen_la_axpy(j, -bj, cj, b);
+        b1 = b[j] / c1[j];
+        b[j] = b1;
+        if (c0[j - 1] == GG_R(0.0)) {
+            return 1;
+        }
+        b0 = (b[j - 1] + -b1 * c1[j - 1]) / c0[j - 1];
+        b[j - 1] = b0;
+        for (i = 0; i + 2 <= j - 1; i += 2) { /* two rows a pass, one register at -O2 */
+            b[i] = (b[i] + -b1 * c1[i]) + -b0 * c0[i];
+            b[i + 1] = (b[i + 1] + -b1 * c1[i + 1]) + -b0 * c0[i + 1];
+        }
+        for (; i < j - 1; ++i) {
+            b[i] = (b[i] + -b1 * c1[i]) + -b0 * c0[i];
+        }
+    }
+    if (j == 0) {
+        if (M[off[0]] == GG_R(0.0)) {
+            return 1;
+        }
+        b[0] = b[0] / M[off[0]];
     }
     return 0;
 }

@@ -151,7 +151,11 @@ static void sub_q_times(const gpcgen_real *restrict Q, int n, int nq, const gpcg
     for (j = 0; j + 4 <= nq; j += 4) {
         const gpcgen_real *q0 = Q + (size_t)j * n, *q1 = q0 + n, *q2 = q1 + n, *q3 = q2 + n;
         const gpcgen_real e0 = e[j], e1 = e[j + 1], e2 = e[j + 2], e3 = e[j + 3];
-        for (i = 0; i < n; ++i) {
+        for (i = 0; i + 2 <= n; i += 2) { /* two rows a pass, which -O2 packs into one register */
+            z[i] -= (e0 * q0[i] + e1 * q1[i]) + (e2 * q2[i] + e3 * q3[i]);
+            z[i + 1] -= (e0 * q0[i + 1] + e1 * q1[i + 1]) + (e2 * q2[i + 1] + e3 * q3[i + 1]);
+        }
+        for (; i < n; ++i) {
             z[i] -= (e0 * q0[i] + e1 * q1[i]) + (e2 * q2[i] + e3 * q3[i]);
         }
     }
@@ -192,12 +196,19 @@ static gpcgen_real project(const gpcgen_qp *q, const gpcgen_real *nvec, gpcgen_r
     return gpcgen_la_nrm2(n, z);
 }
 
-/* columns a, b of the n-row matrix F rotated by (c, s) */
+/* columns a != b of the n-row matrix F rotated by (c, s), two rows a pass */
 static void rot_cols(gpcgen_real *F, int n, int a, int b, gpcgen_real c, gpcgen_real s)
 {
-    gpcgen_real *ja = F + (size_t)a * n, *jb = F + (size_t)b * n;
+    gpcgen_real *restrict ja = F + (size_t)a * n, *restrict jb = F + (size_t)b * n;
     int i;
-    for (i = 0; i < n; ++i) {
+    for (i = 0; i + 2 <= n; i += 2) {
+        const gpcgen_real t0 = ja[i], t1 = ja[i + 1];
+        ja[i] = c * t0 + s * jb[i];
+        ja[i + 1] = c * t1 + s * jb[i + 1];
+        jb[i] = -s * t0 + c * jb[i];
+        jb[i + 1] = -s * t1 + c * jb[i + 1];
+    }
+    for (; i < n; ++i) {
         const gpcgen_real t = ja[i];
         ja[i] = c * t + s * jb[i];
         jb[i] = -s * t + c * jb[i];
@@ -211,7 +222,11 @@ static void add(gpcgen_qp *q, const gpcgen_real *d, const gpcgen_real *z, gpcgen
     const int n = q->nv, k0 = q->q;
     gpcgen_real *qk = q->Q + (size_t)k0 * n;
     int i;
-    for (i = 0; i < n; ++i) {
+    for (i = 0; i + 2 <= n; i += 2) {
+        qk[i] = z[i] / zn;
+        qk[i + 1] = z[i + 1] / zn;
+    }
+    for (; i < n; ++i) {
         qk[i] = z[i] / zn;
     }
     for (i = 0; i < k0; ++i) {
@@ -532,9 +547,7 @@ static int enter(gpcgen_qp *q, const gpcgen_real *lo, const gpcgen_real *hi, int
         }
         if (t2 < t1) { /* partial step: kb leaves */
             if (!dependent) {
-                for (i = 0; i < n; ++i) {
-                    q->v[i] += t2 * x[i];
-                }
+                gpcgen_la_axpy(n, t2, x, q->v);
             }
             for (j = 0; j < nq; ++j) {
                 q->lam[j] -= t2 * q->r[j];
@@ -543,9 +556,7 @@ static int enter(gpcgen_qp *q, const gpcgen_real *lo, const gpcgen_real *hi, int
             q->in_set[q->rows[kb]] = 0;
             drop(q, kb);
         } else { /* full step: p enters */
-            for (i = 0; i < n; ++i) {
-                q->v[i] += t1 * x[i];
-            }
+            gpcgen_la_axpy(n, t1, x, q->v);
             for (j = 0; j < nq; ++j) {
                 q->lam[j] -= t1 * q->r[j];
             }
