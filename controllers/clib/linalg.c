@@ -460,8 +460,12 @@ void gpcgen_la_qr(int n, gpcgen_real *M, const size_t *off, const int *row_end, 
             tau[k] = (beta - alpha) / beta;
             if (GG_FABS(d) > NRM2_SAFE) { /* its reciprocal is finite: one division, not len */
                 const gpcgen_real rd = GG_R(1.0) / d;
-                for (i = k + 1; i < re; ++i) {
-                    ck[i] *= rd; /* essential part of v, v[k] = 1 implicit */
+                for (i = k + 1; i + 2 <= re; i += 2) { /* essential part of v, v[k] = 1 implicit */
+                    ck[i] *= rd;
+                    ck[i + 1] *= rd;
+                }
+                if (i < re) {
+                    ck[i] *= rd;
                 }
             } else {
                 for (i = k + 1; i < re; ++i) {

@@ -192,7 +192,22 @@ void gpcgen_ric_advance(const gpcgen_ric *r, int dec, const gpcgen_real *xs, con
     for (i = 0; i < nx; ++i) {
         xsn[i] = GG_R(0.0);
     }
-    for (c = 0; c < n; ++c) { /* columns of [A, B] against [x; u'] */
+    /* columns of [A, B] against [x; u'], four a pass over xsn[0:nx] (each entry takes its terms one
+     * at a time in the order of the columns, as a column at a time would add them) */
+    for (c = 0; c + 4 <= n; c += 4) {
+        const gpcgen_real *restrict a0 = r->At + (size_t)c * n, *restrict a1 = a0 + n, *restrict a2 = a1 + n,
+                                    *restrict a3 = a2 + n;
+        const gpcgen_real x0 = c < nx ? xs[c] : xsn[c], x1 = c + 1 < nx ? xs[c + 1] : xsn[c + 1];
+        const gpcgen_real x2 = c + 2 < nx ? xs[c + 2] : xsn[c + 2], x3 = c + 3 < nx ? xs[c + 3] : xsn[c + 3];
+        for (i = 0; i + 2 <= nx; i += 2) {
+            xsn[i] = (((xsn[i] + a0[i] * x0) + a1[i] * x1) + a2[i] * x2) + a3[i] * x3;
+            xsn[i + 1] = (((xsn[i + 1] + a0[i + 1] * x0) + a1[i + 1] * x1) + a2[i + 1] * x2) + a3[i + 1] * x3;
+        }
+        for (; i < nx; ++i) {
+            xsn[i] = (((xsn[i] + a0[i] * x0) + a1[i] * x1) + a2[i] * x2) + a3[i] * x3;
+        }
+    }
+    for (; c < n; ++c) {
         const gpcgen_real *a = r->At + (size_t)c * n;
         const gpcgen_real xc = c < nx ? xs[c] : xsn[c];
         for (i = 0; i < nx; ++i) {
