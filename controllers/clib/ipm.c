@@ -426,12 +426,26 @@ static gpcgen_real gradient(gpcgen_ipm *ip, const gpcgen_ric *r)
     for (j = N; j >= 0; --j) {
         /* mun = A^T mu (of the stage after), then the output rows: -2 (Qy Cs)^T ry */
         if (j < N) {
-            const gpcgen_real *A = j < Nu ? r->Ad : r->At;
+            const gpcgen_real *A = j < Nu ? r->Ad : r->At, *mu = ip->mu;
             int a, b;
-            for (a = 0; a < n; ++a) {
+            for (a = 0; a + 4 <= n; a += 4) { /* four columns a pass: four chains, each in order */
+                const gpcgen_real *c0 = A + (size_t)a * n, *c1 = c0 + n, *c2 = c1 + n, *c3 = c2 + n;
+                gpcgen_real s0 = GG_R(0.0), s1 = GG_R(0.0), s2 = GG_R(0.0), s3 = GG_R(0.0);
+                for (b = 0; b < n; ++b) {
+                    s0 += c0[b] * mu[b];
+                    s1 += c1[b] * mu[b];
+                    s2 += c2[b] * mu[b];
+                    s3 += c3[b] * mu[b];
+                }
+                ip->mun[a] = s0;
+                ip->mun[a + 1] = s1;
+                ip->mun[a + 2] = s2;
+                ip->mun[a + 3] = s3;
+            }
+            for (; a < n; ++a) {
                 gpcgen_real s = GG_R(0.0);
                 for (b = 0; b < n; ++b) {
-                    s += A[b + (size_t)a * n] * ip->mu[b];
+                    s += A[b + (size_t)a * n] * mu[b];
                 }
                 ip->mun[a] = s;
             }
