@@ -266,6 +266,18 @@ void gpcgen_ipm_bound_block(gpcgen_ipm *ip, const gpcgen_ric *r, int j)
     gpcgen_la_qr(cT, Tj, ip->offT, ip->row_endT, ip->tauT + (size_t)j * ct, ip->signT + (size_t)j * ct);
 }
 
+/* P (pmax x n, pmax >= n) = the upper triangle of the n x n array at T (leading dimension ldt),
+ * zeros below it and in the rows from n on: a copy of each column's top and a fill of the rest */
+static void upper_triangle(int n, int pmax, const gpcgen_real *T, int ldt, gpcgen_real *P)
+{
+    int c;
+    for (c = 0; c < n; ++c) {
+        gpcgen_real *pc = P + (size_t)c * pmax;
+        memcpy(pc, T + (size_t)c * ldt, (size_t)(c + 1) * sizeof(gpcgen_real));
+        memset(pc + c + 1, 0, (size_t)(pmax - c - 1) * sizeof(gpcgen_real));
+    }
+}
+
 /* Stage arrays of the Newton system for the merged rows' weights ms over the decision stages:
  * each stage's bound block [Qu, 0; merged rows] (columns v_j, u(k+j-1)) triangularised, then its
  * stage array; P_Nu from the prepared arrays Wp (or Qy Cs when Nu = N). */
@@ -283,11 +295,7 @@ static void factor(gpcgen_ipm *ip, const gpcgen_ric *r, const gpcgen_real *Wp)
         tri = 0;
     } else {
         const gpcgen_real *Wn = Wp + (size_t)Nu * psize; /* stage Nu: no decision, R is P_Nu */
-        for (c = 0; c < n; ++c) {
-            for (i = 0; i < pmax; ++i) {
-                ip->P[i + (size_t)c * pmax] = i <= c && i < n ? Wn[i + (size_t)c * prow] : GG_R(0.0);
-            }
-        }
+        upper_triangle(n, pmax, Wn, prow, ip->P);
         pr = n;
         tri = 1;
     }
@@ -314,11 +322,7 @@ static void factor(gpcgen_ipm *ip, const gpcgen_ric *r, const gpcgen_real *Wp)
             gpcgen_la_gemm(ny, nx, ny, r->Qy, ny, r->Cs, ny, Wj + nu + pmax + (size_t)nu * rows, rows, 0);
         }
         gpcgen_la_qr(cols, Wj, ip->off, ip->row_end, ip->tau + (size_t)j * cols, ip->sign + (size_t)j * cols);
-        for (c = 0; c < n; ++c) {
-            for (i = 0; i < pmax; ++i) {
-                ip->P[i + (size_t)c * pmax] = i <= c && i < n ? Wj[nu + i + (size_t)(nu + c) * rows] : GG_R(0.0);
-            }
-        }
+        upper_triangle(n, pmax, Wj + nu + (size_t)nu * rows, rows, ip->P);
         pr = n;
         tri = 1;
     }
