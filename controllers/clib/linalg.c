@@ -274,6 +274,24 @@ void gpcgen_la_gemm(int m, int n, int k, const gpcgen_real *restrict A, int lda,
     }
 }
 
+#if GG_SSE2
+/* the lanes of a pair of partial sums: the even rows' into *even (after its first entry), the
+ * odd rows' as *odd */
+static inline void lanes(__m128d v, gpcgen_real *even, gpcgen_real *odd)
+{
+    gpcgen_real t[2];
+    _mm_storeu_pd(t, v);
+    *even += t[0];
+    *odd = t[1];
+}
+
+/* c[0..1] -= s x[0..1], s in both lanes */
+static inline void sub_scaled(gpcgen_real *c, __m128d s, __m128d x)
+{
+    _mm_storeu_pd(c, _mm_sub_pd(_mm_loadu_pd(c), _mm_mul_pd(s, x)));
+}
+#endif
+
 /* apply H = I - tau v v^T (v[0] = 1 implicit, v[1..len] = x) to two columns c, d (rows
  * 0..len): dot products and updates by pairs of rows, v loaded once for both columns */
 static void reflect2(int len, const gpcgen_real *restrict x, gpcgen_real tau,
@@ -286,18 +304,13 @@ static void reflect2(int len, const gpcgen_real *restrict x, gpcgen_real tau,
 #if GG_SSE2
     {
         __m128d va = _mm_setzero_pd(), vb = _mm_setzero_pd(), ta, tb;
-        gpcgen_real t[2];
         for (i = 0; i + 2 <= len; i += 2) {
             const __m128d xv = _mm_loadu_pd(x + i);
             va = _mm_add_pd(va, _mm_mul_pd(xv, _mm_loadu_pd(c + i)));
             vb = _mm_add_pd(vb, _mm_mul_pd(xv, _mm_loadu_pd(d + i)));
         }
-        _mm_storeu_pd(t, va);
-        a0 += t[0];
-        a1 = t[1];
-        _mm_storeu_pd(t, vb);
-        b0 += t[0];
-        b1 = t[1];
+        lanes(va, &a0, &a1);
+        lanes(vb, &b0, &b1);
         for (; i < len; ++i) {
             a0 += x[i] * c[i];
             b0 += x[i] * d[i];
@@ -310,8 +323,8 @@ static void reflect2(int len, const gpcgen_real *restrict x, gpcgen_real tau,
         tb = _mm_set1_pd(sb);
         for (i = 0; i + 2 <= len; i += 2) {
             const __m128d xv = _mm_loadu_pd(x + i);
-            _mm_storeu_pd(c + i, _mm_sub_pd(_mm_loadu_pd(c + i), _mm_mul_pd(ta, xv)));
-            _mm_storeu_pd(d + i, _mm_sub_pd(_mm_loadu_pd(d + i), _mm_mul_pd(tb, xv)));
+            sub_scaled(c + i, ta, xv);
+            sub_scaled(d + i, tb, xv);
         }
         for (; i < len; ++i) {
             c[i] -= sa * x[i];
@@ -354,7 +367,7 @@ static void reflect4(int len, const gpcgen_real *restrict x, gpcgen_real tau, gp
                      gpcgen_real *restrict c1, gpcgen_real *restrict c2, gpcgen_real *restrict c3)
 {
 #if GG_SSE2
-    gpcgen_real a0 = c0[0], b0 = c1[0], e0 = c2[0], f0 = c3[0], a1, b1, e1, f1, sa, sb, se, sf, t[2];
+    gpcgen_real a0 = c0[0], b0 = c1[0], e0 = c2[0], f0 = c3[0], a1, b1, e1, f1, sa, sb, se, sf;
     __m128d va = _mm_setzero_pd(), vb = _mm_setzero_pd(), ve = _mm_setzero_pd(), vf = _mm_setzero_pd();
     __m128d ta, tb, te, tf;
     int i;
@@ -369,18 +382,10 @@ static void reflect4(int len, const gpcgen_real *restrict x, gpcgen_real tau, gp
         ve = _mm_add_pd(ve, _mm_mul_pd(xv, _mm_loadu_pd(c2 + i)));
         vf = _mm_add_pd(vf, _mm_mul_pd(xv, _mm_loadu_pd(c3 + i)));
     }
-    _mm_storeu_pd(t, va);
-    a0 += t[0];
-    a1 = t[1];
-    _mm_storeu_pd(t, vb);
-    b0 += t[0];
-    b1 = t[1];
-    _mm_storeu_pd(t, ve);
-    e0 += t[0];
-    e1 = t[1];
-    _mm_storeu_pd(t, vf);
-    f0 += t[0];
-    f1 = t[1];
+    lanes(va, &a0, &a1);
+    lanes(vb, &b0, &b1);
+    lanes(ve, &e0, &e1);
+    lanes(vf, &f0, &f1);
     for (; i < len; ++i) {
         a0 += x[i] * c0[i];
         b0 += x[i] * c1[i];
@@ -401,10 +406,10 @@ static void reflect4(int len, const gpcgen_real *restrict x, gpcgen_real tau, gp
     tf = _mm_set1_pd(sf);
     for (i = 0; i + 2 <= len; i += 2) {
         const __m128d xv = _mm_loadu_pd(x + i);
-        _mm_storeu_pd(c0 + i, _mm_sub_pd(_mm_loadu_pd(c0 + i), _mm_mul_pd(ta, xv)));
-        _mm_storeu_pd(c1 + i, _mm_sub_pd(_mm_loadu_pd(c1 + i), _mm_mul_pd(tb, xv)));
-        _mm_storeu_pd(c2 + i, _mm_sub_pd(_mm_loadu_pd(c2 + i), _mm_mul_pd(te, xv)));
-        _mm_storeu_pd(c3 + i, _mm_sub_pd(_mm_loadu_pd(c3 + i), _mm_mul_pd(tf, xv)));
+        sub_scaled(c0 + i, ta, xv);
+        sub_scaled(c1 + i, tb, xv);
+        sub_scaled(c2 + i, te, xv);
+        sub_scaled(c3 + i, tf, xv);
     }
     for (; i < len; ++i) {
         c0[i] -= sa * x[i];
