@@ -179,6 +179,12 @@ void gpcgen_ric_products(const gpcgen_ric *r, const gpcgen_real *P, int ldp, int
     }
 }
 
+/* entry c of [x; u'] in gpcgen_ric_advance: x from xs, u' from xsn (made first) */
+static inline gpcgen_real advance_entry(int nx, const gpcgen_real *xs, const gpcgen_real *xsn, int c)
+{
+    return c < nx ? xs[c] : xsn[c];
+}
+
 /* xsn = Ad xs + Bs v (dec) or At xs, by the blocks: x' = A x + B u', u' = u + v (incremental), v
  * (absolute) or u (no decision). xs and xsn are n entries each, distinct. */
 void gpcgen_ric_advance(const gpcgen_ric *r, int dec, const gpcgen_real *xs, const gpcgen_real *v,
@@ -197,8 +203,8 @@ void gpcgen_ric_advance(const gpcgen_ric *r, int dec, const gpcgen_real *xs, con
     for (c = 0; c + 4 <= n; c += 4) {
         const gpcgen_real *restrict a0 = r->At + (size_t)c * n, *restrict a1 = a0 + n, *restrict a2 = a1 + n,
                                     *restrict a3 = a2 + n;
-        const gpcgen_real x0 = c < nx ? xs[c] : xsn[c], x1 = c + 1 < nx ? xs[c + 1] : xsn[c + 1];
-        const gpcgen_real x2 = c + 2 < nx ? xs[c + 2] : xsn[c + 2], x3 = c + 3 < nx ? xs[c + 3] : xsn[c + 3];
+        const gpcgen_real x0 = advance_entry(nx, xs, xsn, c), x1 = advance_entry(nx, xs, xsn, c + 1);
+        const gpcgen_real x2 = advance_entry(nx, xs, xsn, c + 2), x3 = advance_entry(nx, xs, xsn, c + 3);
         for (i = 0; i + 2 <= nx; i += 2) {
             xsn[i] = (((xsn[i] + a0[i] * x0) + a1[i] * x1) + a2[i] * x2) + a3[i] * x3;
             xsn[i + 1] = (((xsn[i + 1] + a0[i + 1] * x0) + a1[i + 1] * x1) + a2[i + 1] * x2) + a3[i + 1] * x3;
@@ -209,7 +215,7 @@ void gpcgen_ric_advance(const gpcgen_ric *r, int dec, const gpcgen_real *xs, con
     }
     for (; c < n; ++c) {
         const gpcgen_real *a = r->At + (size_t)c * n;
-        const gpcgen_real xc = c < nx ? xs[c] : xsn[c];
+        const gpcgen_real xc = advance_entry(nx, xs, xsn, c);
         for (i = 0; i < nx; ++i) {
             xsn[i] += a[i] * xc;
         }
