@@ -318,6 +318,38 @@ static size_t drives_worksize(int nm, int m, int nb)
            + gpcgen_zoh_worksize(nm, (int)w) + (size_t)nm * sizeof(int);
 }
 
+/* 1 if the n entries of x are all zero */
+static int zero_column(int n, const gpcgen_real *x)
+{
+    int i;
+    for (i = 0; i < n && x[i] == GG_R(0.0); ++i) {
+    }
+    return i == n;
+}
+
+/* B (nm x nrhs) <- (M - d I)^-1 B for M whose first p columns are zero, with LU holding the factors
+ * of gpcgen_la_lu of the trailing block M22 - d I (rows and columns p..nm - 1; piv its pivots).
+ * M - d I = [[-d I, M12], [0, M22 - d I]] is block upper triangular: the trailing rows are that
+ * block's solve, then the leading rows b1 = (b1 - M12 x2) / -d. These are the operations of
+ * gpcgen_la_lu and gpcgen_la_lu_solve on the whole matrix less their terms with its exact zeros
+ * (the first p columns' multipliers): the leading rows take the same updates in the same order,
+ * column nm - 1 first, so the result is the same to the bit. */
+static void shifted_solve(int nm, int p, int nrhs, gpcgen_real d, const gpcgen_real *M, const gpcgen_real *LU,
+                          const int *piv, gpcgen_real *B)
+{
+    int r, c, i;
+    gpcgen_la_lu_solve(nm - p, nrhs, LU + p + (size_t)p * nm, nm, piv, B + p, nm);
+    for (r = 0; r < nrhs; ++r) {
+        gpcgen_real *b = B + (size_t)r * nm;
+        for (c = nm - 1; c >= p; --c) {
+            gpcgen_la_axpy(p, -b[c], M + (size_t)c * nm, b);
+        }
+        for (i = 0; i < p; ++i) {
+            b[i] /= -d;
+        }
+    }
+}
+
 /* The split of the file comment for a model with drive states; returns 0 when it does not apply
  * (no drive states, a pole too slow, mechanics too fast, too little work), else 1 with *st set. */
 static int zoh_drives(int nx, int nb, const gpcgen_real *Ac, const gpcgen_real *Bc, gpcgen_real Ts,
@@ -327,7 +359,7 @@ static int zoh_drives(int nx, int nb, const gpcgen_real *Ac, const gpcgen_real *
     gpcgen_real *M, *CB, *Am, *Phi, *LU, *E, *ed, mnorm = 0.0;
     void *sub;
     int *piv;
-    int i, j, k;
+    int i, j, k, p;
 
     if (m < 1 || drives_worksize(nm, m, nb) > gpcgen_zoh_worksize(nx, nb)) {
         return 0;
@@ -384,21 +416,23 @@ static int zoh_drives(int nx, int nb, const gpcgen_real *Ac, const gpcgen_real *
             E[i + (size_t)k * nm] -= ed[k] * c[i];
         }
     }
+    for (p = 0; p < nm && zero_column(nm, M + (size_t)p * nm); ++p) {
+    }
     for (k = 0; k < m; k = j) {
         const gpcgen_real d = Ac[(nm + k) + (size_t)(nm + k) * nx];
         int c;
         for (j = k + 1; j < m && Ac[(nm + j) + (size_t)(nm + j) * nx] == d; ++j) {
         }
-        for (c = 0; c < nm; ++c) {
-            for (i = 0; i < nm; ++i) {
+        for (c = p; c < nm; ++c) {
+            for (i = p; i < nm; ++i) {
                 LU[i + (size_t)c * nm] = M[i + (size_t)c * nm] - (i == c ? d : GG_R(0.0));
             }
         }
-        if (gpcgen_la_lu(nm, LU, nm, piv)) {
+        if (gpcgen_la_lu(nm - p, LU + p + (size_t)p * nm, nm, piv)) {
             *st = GPCGEN_ERR_MODEL_NONFINITE;
             return 1;
         }
-        gpcgen_la_lu_solve(nm, j - k, LU, nm, piv, E + (size_t)k * nm, nm);
+        shifted_solve(nm, p, j - k, d, M, LU, piv, E + (size_t)k * nm);
     }
     for (k = 0; k < m; ++k) {
         const int r = nm + k;
