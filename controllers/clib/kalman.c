@@ -18,6 +18,24 @@
 
 #include "gpcgen_internal.h"
 
+/* dst[0..n) = src[0], src[stride], ...: a row of a column-major array, four entries a pass */
+static inline void row_copy(int n, const gpcgen_real *restrict src, size_t stride, gpcgen_real *restrict dst)
+{
+    const size_t s2 = 2 * stride, s3 = 3 * stride, s4 = 4 * stride;
+    int i;
+    for (i = 0; i + 4 <= n; i += 4) {
+        dst[i] = src[0];
+        dst[i + 1] = src[stride];
+        dst[i + 2] = src[s2];
+        dst[i + 3] = src[s3];
+        src += s4;
+    }
+    for (; i < n; ++i) {
+        dst[i] = *src;
+        src += stride;
+    }
+}
+
 void gpcgen_kf_update(gpcgen_kf *kf, const gpcgen_real *A, const gpcgen_real *C,
                       const gpcgen_real *S, gpcgen_real *S_next)
 {
@@ -45,44 +63,33 @@ void gpcgen_kf_update(gpcgen_kf *kf, const gpcgen_real *A, const gpcgen_real *C,
 
     /* W = M^T: columns 0..ny-1 are the rows of [Sr, C A S, C G Sq], the others those of
      * [0, A S, G Sq]; rows beyond nr + nxp + nq are the zero padding */
-    for (j = 0; j < ny; ++j) {
+    for (j = 0; j < ny + nxp; ++j) {
         gpcgen_real *w = W + (size_t)j * mW;
-        for (i = 0; i < nr; ++i) {
-            w[i] = kf->Sr[j + (size_t)i * ny];
-        }
-        for (l = 0; l < nxp; ++l) {
-            w[nr + l] = CAS[j + (size_t)l * ny];
-        }
-        for (l = 0; l < nq; ++l) {
-            w[nr + nxp + l] = kf->CGQ[j + (size_t)l * ny];
-        }
-        for (i = nr + nxp + nq; i < mW; ++i) {
-            w[i] = 0.0;
-        }
-    }
-    /* the second block row of the pre-array, [0, A S, G Sq], laid out as the first above */
-    for (j = 0; j < nxp; ++j) {
-        gpcgen_real *w = W + (size_t)(ny + j) * mW;
-        for (i = 0; i < nr; ++i) {
-            w[i] = 0.0;
-        }
-        for (l = 0; l < nxp; ++l) {
-            w[nr + l] = AS[j + (size_t)l * nxp];
-        }
-        for (l = 0; l < nq; ++l) {
-            w[nr + nxp + l] = kf->GQ[j + (size_t)l * nxp];
+        if (j < ny) {
+            row_copy(nr, kf->Sr + j, (size_t)ny, w);
+            row_copy(nxp, CAS + j, (size_t)ny, w + nr);
+            row_copy(nq, kf->CGQ + j, (size_t)ny, w + nr + nxp);
+        } else {
+            for (i = 0; i < nr; ++i) {
+                w[i] = GG_R(0.0);
+            }
+            row_copy(nxp, AS + (j - ny), (size_t)nxp, w + nr);
+            row_copy(nq, kf->GQ + (j - ny), (size_t)nxp, w + nr + nxp);
         }
         for (i = nr + nxp + nq; i < mW; ++i) {
-            w[i] = 0.0;
+            w[i] = GG_R(0.0);
         }
     }
     gpcgen_la_qr(kf->nW, W, kf->off, kf->row_end, kf->tau, kf->sign);
 
-    /* S_next = (R[ny:, ny:])^T, lower triangular */
+    /* S_next = (R[ny:, ny:])^T, lower triangular: column j is row ny + j of R from its diagonal on */
     for (j = 0; j < nxp; ++j) {
-        for (i = 0; i < nxp; ++i) {
-            S_next[i + (size_t)j * nxp] = i >= j ? W[(ny + j) + (size_t)(ny + i) * mW] : GG_R(0.0);
+        gpcgen_real *col = S_next + (size_t)j * nxp;
+        const gpcgen_real *row = W + (ny + j) + (size_t)ny * mW;
+        for (i = 0; i < j; ++i) {
+            col[i] = GG_R(0.0);
         }
+        row_copy(nxp - j, row + (size_t)j * mW, (size_t)mW, col + j);
     }
 }
 
