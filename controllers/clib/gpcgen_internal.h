@@ -156,6 +156,7 @@ typedef struct {
     gpcgen_real *AS;            /* nxp x nxp */
     gpcgen_real *CAS;           /* ny x nxp */
     int *csel;             /* ny: the column of row i of C if every row is a unit row, else csel[0] = -1 */
+    int nunit;             /* the last nunit rows of A are the unit rows e_i^T (A_g's [0, I], eq 5) */
     gpcgen_real top_scale;      /* Frobenius norm of the pre-array's first block row, last update */
 } gpcgen_kf;
 

@@ -45,10 +45,16 @@ void gpcgen_kf_update(gpcgen_kf *kf, const gpcgen_real *A, const gpcgen_real *C,
 
     /* A S with S lower triangular: columns l, l + 1 from row l of S down (S[l, l + 1] is the zero
      * above the diagonal that every factor here has), two columns per product for its 4 x 2
-     * register blocks */
+     * register blocks; the rows of A that are unit rows give rows of S, copied (the product's
+     * other terms are exact zeros) */
     for (l = 0; l < nxp; l += 2) {
-        gpcgen_la_gemm(nxp, l + 1 < nxp ? 2 : 1, nxp - l, A + (size_t)l * nxp, nxp, S + l + (size_t)l * nxp,
-                       nxp, AS + (size_t)l * nxp, nxp, 0);
+        gpcgen_la_gemm(nxp - kf->nunit, l + 1 < nxp ? 2 : 1, nxp - l, A + (size_t)l * nxp, nxp,
+                       S + l + (size_t)l * nxp, nxp, AS + (size_t)l * nxp, nxp, 0);
+    }
+    for (l = 0; l < nxp; ++l) {
+        for (i = nxp - kf->nunit; i < nxp; ++i) {
+            AS[i + (size_t)l * nxp] = S[i + (size_t)l * nxp];
+        }
     }
     if (kf->csel[0] >= 0) { /* C a selector: its products with A S are copies, exact */
         for (l = 0; l < nxp; ++l) {

@@ -471,6 +471,7 @@ gpcgen_status gpcgen_create(const gpcgen_dims *dims, const gpcgen_model *model,
     }
     gpcgen_kf_profile(&ctl->kf, ctl->GQ, ctl->CGQ);
     gpcgen_kf_selector(&ctl->kf, ctl->Cp);
+    ctl->kf.nunit = nxp - nx;
     /* the constant blocks of A_g = [[A, B], [0, I]] (eq 5) */
     memset(ctl->Ap, 0, (size_t)nxp * nxp * sizeof(gpcgen_real));
     for (i = nx; i < nxp; ++i) {
