@@ -251,8 +251,8 @@ void gpcgen_ipm_bound_block(gpcgen_ipm *ip, const gpcgen_ric *r, int j)
     const int k0 = j * ip->nb;
     int i, c;
     memset(Tj, 0, sizeT * sizeof(gpcgen_real));
-    for (c = 0; c < nu; ++c) {
-        for (i = 0; i <= c; ++i) {
+    for (c = 0; c < nu; ++c) { /* Qu as it is: a square root of the weight, not always triangular */
+        for (i = 0; i < nu; ++i) {
             Tj[i + (size_t)c * rt] = r->Qu[i + (size_t)c * nu];
         }
     }
