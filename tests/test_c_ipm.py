@@ -87,19 +87,27 @@ def test_ipm_closed_loop_matches_the_numpy_twin_and_the_active_set(lti, index): 
     assert not np.allclose(c["u"], free["u"])
 
 
-def test_ipm_takes_the_whole_input_weight_not_its_upper_triangle(lti):  # noqa: F811
+def _rotated_weight(settings, nu, seed=5):
+    """The settings with Qu replaced by O Qu, O a random orthogonal matrix: the same weight of every
+    move, by a square root that is no triangle (every entry below the diagonal checked nonzero)."""
+    O, _ = np.linalg.qr(np.random.default_rng(seed).standard_normal((nu, nu)))
+    rotated = dataclasses.replace(settings, Qu=O @ settings.Qu)
+    assert np.min(np.abs(rotated.Qu[np.tril_indices(nu, -1)])) > 1e-3 * np.abs(rotated.Qu).max()
+    return rotated
+
+
+@pytest.mark.parametrize("index", [1, 3], ids=["absolute", "incremental"])
+def test_ipm_takes_the_whole_input_weight_not_its_upper_triangle(lti, index):  # noqa: F811
     """Qu is a square root of the weight, any one: O Qu with O orthogonal weighs every move as Qu
     does, so the bounded loop takes the same inputs with it, though O Qu is no triangle. Checked
     against the loop with Qu and against the numpy twin with O Qu (the bound block once read only
     Qu's upper triangle, and the loop solved another problem)."""
     lib, spec, sc = lti
-    ctrl, observer, case = _cases(sc)[3]
+    ctrl, observer, case = _cases(sc)[index]
     samples = 300
     _, bounded, _, _ = _bounded(lib, spec, sc, ctrl, observer, case, samples)
     settings = dataclasses.replace(bounded, solver="riccati")
-    O, _ = np.linalg.qr(np.random.default_rng(5).standard_normal((spec.nu, spec.nu)))
-    rotated = dataclasses.replace(settings, Qu=O @ settings.Qu)
-    assert np.min(np.abs(np.tril(rotated.Qu, -1)[np.tril_indices(spec.nu, -1)])) > 1e-3 * np.abs(rotated.Qu).max()
+    rotated = _rotated_weight(settings, spec.nu)
     c = _run(binding.CLoop(lib, spec, rotated), sc, case, ctrl.N, samples)
     plain = _run(binding.CLoop(lib, spec, settings), sc, case, ctrl.N, samples)
     r = _run(ReferenceLoop(spec, rotated), sc, case, ctrl.N, samples)

@@ -27,7 +27,7 @@ from controllers.experiments import lti_c
 from controllers.bench import robot_cases
 from controllers.loop.reference import ReferenceLoop
 from test_c_constraints import _cases, _run, lti  # noqa: F401  (the module fixture)
-from test_c_ipm import _near
+from test_c_ipm import _near, _rotated_weight
 from test_c_memory import SANITIZE, SHORT, _sanitizer_env, _short_config, counted_run
 from test_c_robot import _both
 from conftest import shared_robot_setup, slow_beyond
@@ -107,6 +107,25 @@ def test_soft_closed_loop_matches_the_numpy_twin_and_the_condensed_solver(lti, i
         assert np.max(np.abs(c["iterations"] - r["iterations"])) <= 6
     assert np.count_nonzero(c["iterations"]) >= 20 and np.count_nonzero(c["active"]) >= 20
     assert not np.allclose(c["u"], free["u"])  # the soft rows do bind
+
+
+def test_soft_ipm_takes_the_whole_input_weight(lti):  # noqa: F811
+    """The soft stage arrays take the bound block too: the moves weighed by O Qu (O orthogonal, the
+    same weight by a square root that is no triangle) give the inputs of the loop with Qu, and of
+    the numpy twin with O Qu (test_c_ipm.py has the hard bounds alone)."""
+    lib, spec, sc = lti
+    ctrl, observer, case = _cases(sc)[1]
+    samples = 200
+    _, settings, _ = _soft(lib, spec, sc, ctrl, observer, case, "soft+hard", samples)
+    rotated = _rotated_weight(settings, spec.nu)
+    c = _run(binding.CLoop(lib, spec, rotated), sc, case, ctrl.N, samples)
+    plain = _run(binding.CLoop(lib, spec, settings), sc, case, ctrl.N, samples)
+    r = _run(ReferenceLoop(spec, rotated), sc, case, ctrl.N, samples)
+    assert np.count_nonzero(c["active"]) >= 20
+    for label in ("u", "xhat", "move"):
+        for other, name in ((plain, "Qu"), (r, "numpy")):
+            ok = _near(c[label], other[label], SOFT_RTOL)
+            assert ok.all(), (label, name, np.argwhere(~ok)[:3])
 
 
 def test_soft_bounds_take_the_recursion(lti):  # noqa: F811
