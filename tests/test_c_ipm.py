@@ -87,13 +87,23 @@ def test_ipm_closed_loop_matches_the_numpy_twin_and_the_active_set(lti, index): 
     assert not np.allclose(c["u"], free["u"])
 
 
-def _rotated_weight(settings, nu, seed=5):
-    """The settings with Qu replaced by O Qu, O a random orthogonal matrix: the same weight of every
-    move, by a square root that is no triangle (every entry below the diagonal checked nonzero)."""
-    O, _ = np.linalg.qr(np.random.default_rng(seed).standard_normal((nu, nu)))
+def check_rotated_weight(lti, index, settings, samples, rtol=RTOL):  # noqa: F811
+    """The loop with Qu replaced by O Qu, O a random orthogonal matrix (the same weight of every
+    move, by a square root that is no triangle: every entry below the diagonal checked nonzero),
+    against the loop with Qu and against the numpy twin with O Qu, per sample and entry to rtol."""
+    lib, spec, sc = lti
+    ctrl, _, case = _cases(sc)[index]
+    O, _ = np.linalg.qr(np.random.default_rng(5).standard_normal((spec.nu, spec.nu)))
     rotated = dataclasses.replace(settings, Qu=O @ settings.Qu)
-    assert np.min(np.abs(rotated.Qu[np.tril_indices(nu, -1)])) > 1e-3 * np.abs(rotated.Qu).max()
-    return rotated
+    assert np.min(np.abs(rotated.Qu[np.tril_indices(spec.nu, -1)])) > 1e-3 * np.abs(rotated.Qu).max()
+    c = _run(binding.CLoop(lib, spec, rotated), sc, case, ctrl.N, samples)
+    plain = _run(binding.CLoop(lib, spec, settings), sc, case, ctrl.N, samples)
+    r = _run(ReferenceLoop(spec, rotated), sc, case, ctrl.N, samples)
+    assert np.count_nonzero(c["active"]) >= 20
+    for label in ("u", "xhat", "move"):
+        for other, name in ((plain, "Qu"), (r, "numpy")):
+            ok = _near(c[label], other[label], rtol)
+            assert ok.all(), (label, name, np.argwhere(~ok)[:3])
 
 
 @pytest.mark.parametrize("index", [1, 3], ids=["absolute", "incremental"])
@@ -106,16 +116,7 @@ def test_ipm_takes_the_whole_input_weight_not_its_upper_triangle(lti, index):  #
     ctrl, observer, case = _cases(sc)[index]
     samples = 300
     _, bounded, _, _ = _bounded(lib, spec, sc, ctrl, observer, case, samples)
-    settings = dataclasses.replace(bounded, solver="riccati")
-    rotated = _rotated_weight(settings, spec.nu)
-    c = _run(binding.CLoop(lib, spec, rotated), sc, case, ctrl.N, samples)
-    plain = _run(binding.CLoop(lib, spec, settings), sc, case, ctrl.N, samples)
-    r = _run(ReferenceLoop(spec, rotated), sc, case, ctrl.N, samples)
-    assert np.count_nonzero(c["active"]) >= 20
-    for label in ("u", "xhat", "move"):
-        for other, name in ((plain, "Qu"), (r, "numpy")):
-            ok = _near(c[label], other[label])
-            assert ok.all(), (label, name, np.argwhere(~ok)[:3])
+    check_rotated_weight(lti, index, dataclasses.replace(bounded, solver="riccati"), samples)
 
 
 @pytest.mark.slow   # the warm start's saving is measured by the benchmark; the twins' runs use it by default

@@ -27,7 +27,7 @@ from controllers.experiments import lti_c
 from controllers.bench import robot_cases
 from controllers.loop.reference import ReferenceLoop
 from test_c_constraints import _cases, _run, lti  # noqa: F401  (the module fixture)
-from test_c_ipm import _near, _rotated_weight
+from test_c_ipm import _near, check_rotated_weight
 from test_c_memory import SANITIZE, SHORT, _sanitizer_env, _short_config, counted_run
 from test_c_robot import _both
 from conftest import shared_robot_setup, slow_beyond
@@ -117,15 +117,7 @@ def test_soft_ipm_takes_the_whole_input_weight(lti):  # noqa: F811
     ctrl, observer, case = _cases(sc)[1]
     samples = 200
     _, settings, _ = _soft(lib, spec, sc, ctrl, observer, case, "soft+hard", samples)
-    rotated = _rotated_weight(settings, spec.nu)
-    c = _run(binding.CLoop(lib, spec, rotated), sc, case, ctrl.N, samples)
-    plain = _run(binding.CLoop(lib, spec, settings), sc, case, ctrl.N, samples)
-    r = _run(ReferenceLoop(spec, rotated), sc, case, ctrl.N, samples)
-    assert np.count_nonzero(c["active"]) >= 20
-    for label in ("u", "xhat", "move"):
-        for other, name in ((plain, "Qu"), (r, "numpy")):
-            ok = _near(c[label], other[label], SOFT_RTOL)
-            assert ok.all(), (label, name, np.argwhere(~ok)[:3])
+    check_rotated_weight(lti, 1, settings, samples, SOFT_RTOL)
 
 
 def test_soft_bounds_take_the_recursion(lti):  # noqa: F811
