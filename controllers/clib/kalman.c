@@ -15,6 +15,7 @@
  */
 #include <float.h>
 #include <math.h>
+#include <string.h>
 
 #include "gpcgen_internal.h"
 
@@ -52,9 +53,8 @@ void gpcgen_kf_update(gpcgen_kf *kf, const gpcgen_real *A, const gpcgen_real *C,
                        S + l + (size_t)l * nxp, nxp, AS + (size_t)l * nxp, nxp, 0);
     }
     for (l = 0; l < nxp; ++l) {
-        for (i = nxp - kf->nunit; i < nxp; ++i) {
-            AS[i + (size_t)l * nxp] = S[i + (size_t)l * nxp];
-        }
+        const size_t first = (size_t)(nxp - kf->nunit) + (size_t)l * nxp;
+        memcpy(AS + first, S + first, (size_t)kf->nunit * sizeof(gpcgen_real));
     }
     if (kf->csel[0] >= 0) { /* C a selector: its products with A S are copies, exact */
         for (l = 0; l < nxp; ++l) {

@@ -214,11 +214,7 @@ void gpcgen_ric_advance(const gpcgen_ric *r, int dec, const gpcgen_real *xs, con
         }
     }
     for (; c < n; ++c) {
-        const gpcgen_real *a = r->At + (size_t)c * n;
-        const gpcgen_real xc = advance_entry(nx, xs, xsn, c);
-        for (i = 0; i < nx; ++i) {
-            xsn[i] += a[i] * xc;
-        }
+        gpcgen_la_axpy(nx, advance_entry(nx, xs, xsn, c), r->At + (size_t)c * n, xsn);
     }
 }
 

@@ -553,12 +553,7 @@ static gpcgen_status zoh_general(int nx, int nb, const gpcgen_real *Ac, const gp
     }
     anorm = norm;
     /* leading zero columns of Z (and of X): p */
-    for (p = 0; p < nx; ++p) {
-        for (i = 0; i < nx && Z[i + (size_t)p * nx] == GG_R(0.0); ++i) {
-        }
-        if (i < nx) {
-            break;
-        }
+    for (p = 0; p < nx && zero_column(nx, Z + (size_t)p * nx); ++p) {
     }
     degree = taylor_degree(nx, nb, Bc, Ts, anorm);
     if (degree > 0) {
