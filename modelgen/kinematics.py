@@ -122,19 +122,28 @@ def null_space_blocks(desc: RobotDescription, s):
     """
     n_arms = len(desc.arms)
     phi = ca.jacobian(constraints(desc, s), s)
-    blocks = []
+    blocks = [-inv @ phi[2 * a:2 * a + 2, 2 * n_arms:] for a, inv in enumerate(angle_block_inverses(desc, s))]
+    return ca.vertcat(*blocks, ca.SX.eye(desc.dof))
+
+
+def angle_block_inverses(desc: RobotDescription, s) -> list:
+    """The inverses of the arms' 2 x 2 blocks of ``Phi_theta`` (:func:`null_space_blocks`), arm by arm.
+
+    Arm ``a``'s block ``[[-l_p s_p, -l_d s_d], [l_p c_p, l_d c_d]]`` is the derivative of its two
+    relations by its angles ``s[2a], s[2a + 1]``; its inverse is
+    ``[[l_d c_d, l_d s_d], [-l_p c_p, -l_p s_p]] / (l_p l_d sin(theta_d - theta_p))``.
+    Returns one 2 x 2 SX matrix per arm, of the physical coordinates ``s``.
+    """
+    inverses = []
     for a, arm in enumerate(desc.arms):
         lp, ld = arm.proximal.length, arm.distal.length
         tp, td = s[2 * a], s[2 * a + 1]
         det = lp * ld * ca.sin(td - tp)
-        # inverse of [[-lp sp, -ld sd], [lp cp, ld cd]]
-        inv = ca.vertcat(
+        inverses.append(ca.vertcat(
             ca.horzcat(ld * ca.cos(td), ld * ca.sin(td)),
             ca.horzcat(-lp * ca.cos(tp), -lp * ca.sin(tp)),
-        ) / det
-        phi_x = phi[2 * a:2 * a + 2, 2 * n_arms:]
-        blocks.append(-inv @ phi_x)
-    return ca.vertcat(*blocks, ca.SX.eye(desc.dof))
+        ) / det)
+    return inverses
 
 
 def _along(link, angle):
