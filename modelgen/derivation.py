@@ -21,7 +21,7 @@ from modelgen.drives import DriveParameters, drive_parameters
 from modelgen.friction import damping_matrix, generalised_force, has_friction
 from modelgen.kinematics import FREE, constraints
 from modelgen.lagrange import PhysicalModel, physical_model
-from modelgen.linearize import DEFAULT_THRESHOLD, state_matrix, velocity_block
+from modelgen.linearize import state_matrix, velocity_block
 from modelgen.projection import ProjectedModel, project
 from modelgen.regressor import parameter_names, regressor
 
@@ -93,7 +93,7 @@ class Derivation:
     xdd_g_plant: ca.SX
 
 
-def derive(desc: RobotDescription, form: str = "difference", threshold: float = DEFAULT_THRESHOLD) -> Derivation:
+def derive(desc: RobotDescription, form: str = "difference") -> Derivation:
     """Derive every SX expression of a description's model (paper 001, eqs 1-25).
 
     Parameters
@@ -102,8 +102,6 @@ def derive(desc: RobotDescription, form: str = "difference", threshold: float = 
         A robot description; its numbers may be SX symbols (a parametric model).
     form : {"difference", "half-velocity"}
         Exact-linearisation form (:mod:`modelgen.linearize`).
-    threshold : float
-        Velocity (m/s or rad/s) below which the difference quotient is replaced by its limit.
     """
     i = desc.dof
     m = len(desc.driven)
@@ -144,7 +142,7 @@ def derive(desc: RobotDescription, form: str = "difference", threshold: float = 
     add("input_map", [x], [proj.RtT], ["x"], ["RtT"])
     add("gravity_force", [x], [proj.Fg], ["x"], ["Fg"])
 
-    A22 = velocity_block(proj, form, threshold, damping=D)
+    A22 = velocity_block(proj, form, damping=D)
     Ac = state_matrix(proj, A22)
     add("exact_linearization", [X], [Ac, Bc], ["X"], ["Ac", "Bc"])
 

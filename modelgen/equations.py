@@ -26,7 +26,6 @@ from modelgen.derivation import SX_FUNCTIONS, coordinate_names, derive
 from modelgen.description import RobotDescription
 from modelgen.equations_graph import cut
 from modelgen.kinematics import FREE, attachment_point, column, constraints, null_space_blocks, unit
-from modelgen.linearize import DEFAULT_THRESHOLD
 from modelgen.parameters import EquationError, resolve_symbols, symbolic_description
 
 __all__ = ["DEFAULT_WHAT", "FORMATS", "QUANTITIES", "Equations", "EquationError", "equations", "quantity",
@@ -133,15 +132,14 @@ def resolve_what(what) -> tuple[str, ...]:
     return tuple(dict.fromkeys(items))
 
 
-def quantity(desc: RobotDescription, name: str, symbols=None, form: str = "difference",
-             threshold: float = DEFAULT_THRESHOLD) -> Equations:
+def quantity(desc: RobotDescription, name: str, symbols=None, form: str = "difference") -> Equations:
     """The structured form of quantity ``name`` of a robot (see :func:`equations`)."""
-    return _quantities(desc, resolve_what(name), symbols, form, threshold)[0]
+    return _quantities(desc, resolve_what(name), symbols, form)[0]
 
 
-def _quantities(desc, names, symbols, form, threshold) -> list[Equations]:
+def _quantities(desc, names, symbols, form) -> list[Equations]:
     """The structured forms of ``names``, from one derivation."""
-    sym_desc, params, derivation = _derived(desc, symbols, form, threshold)
+    sym_desc, params, derivation = _derived(desc, symbols, form)
     out = []
     for name in names:
         inputs, outputs, definitions = _parts(sym_desc, derivation, name)
@@ -155,21 +153,20 @@ def _quantities(desc, names, symbols, form, threshold) -> list[Equations]:
     return out
 
 
-def quantity_function(desc: RobotDescription, name: str, symbols=None, form: str = "difference",
-                      threshold: float = DEFAULT_THRESHOLD) -> ca.Function:
+def quantity_function(desc: RobotDescription, name: str, symbols=None, form: str = "difference") -> ca.Function:
     """The CasADi Function of quantity ``name``: its arguments, then (with ``symbols``) the vector of
     the parameters kept symbolic in :func:`modelgen.parameters.resolve_symbols` order."""
-    sym_desc, params, derivation = _derived(desc, symbols, form, threshold)
+    sym_desc, params, derivation = _derived(desc, symbols, form)
     inputs, outputs, _ = _parts(sym_desc, derivation, resolve_what(name)[0])
     args = [expr for _, expr, _ in inputs] + ([ca.vertcat(*params.values())] if params else [])
     return ca.Function(name, args, [ca.densify(ca.SX(e)) for _, e in outputs])
 
 
-def _derived(desc, symbols, form, threshold):
+def _derived(desc, symbols, form):
     """The description with the parameters ``symbols`` asks for as SX symbols, those symbols by name,
     and its derivation."""
     sym_desc, params = symbolic_description(desc, resolve_symbols(desc, symbols))
-    return sym_desc, params, derive(sym_desc, form=form, threshold=threshold)
+    return sym_desc, params, derive(sym_desc, form=form)
 
 
 def _parts(desc, d, name):
@@ -232,7 +229,7 @@ def _matrix_names(base, matrix):
 
 
 def equations(desc: RobotDescription, what=None, symbols=None, format: str = "text",  # noqa: A002
-              form: str = "difference", threshold: float = DEFAULT_THRESHOLD, **options):
+              form: str = "difference", **options):
     """A robot's equations: the structured form, or printed.
 
     Parameters
@@ -248,8 +245,8 @@ def equations(desc: RobotDescription, what=None, symbols=None, format: str = "te
     format : {"text", "markdown", "latex", "python", "structured"}
         ``structured`` returns the :class:`Equations` (one, when ``what`` names one quantity, else a
         list); the others a string (:func:`modelgen.equations_print.render`).
-    form, threshold
-        The exact linearisation's form and velocity threshold (:func:`modelgen.derivation.derive`).
+    form : {"difference", "half-velocity"}
+        The exact linearisation's form (:func:`modelgen.derivation.derive`).
     **options
         For the printed forms: ``max_lines`` (a quantity with more lines prints its structure),
         ``standalone`` (LaTeX: a whole document).
@@ -271,6 +268,6 @@ def equations(desc: RobotDescription, what=None, symbols=None, format: str = "te
         if options:
             raise EquationError(f"unknown option(s) {', '.join(sorted(options))} for the structured form; "
                                 f"it takes none")
-        result = _quantities(desc, names, symbols, form, threshold)
+        result = _quantities(desc, names, symbols, form)
         return result[0] if isinstance(what, str) and len(names) == 1 else result
-    return render(_quantities(desc, names, symbols, form, threshold), format, **options)
+    return render(_quantities(desc, names, symbols, form), format, **options)

@@ -26,7 +26,7 @@ from modelgen.derivation import coordinate_names, derive
 from modelgen.discretize import zoh_function
 from modelgen.equations import equations as _equations
 from modelgen.errors import GpcgenError
-from modelgen.linearize import DEFAULT_THRESHOLD, FORMS
+from modelgen.linearize import FORMS
 
 #: RK4 substeps of :attr:`RobotModel.plant_step` (mechanical plant) per call.
 PLANT_SUBSTEPS = 4
@@ -79,8 +79,6 @@ class RobotModel:
         Exact-linearisation form, ``"difference"`` (paper) or ``"half-velocity"``.
     functions : dict[str, casadi.Function]
         All Functions by quantity name; each is also an attribute (``model.mass_matrix``).
-    threshold : float
-        Velocity (m/s or rad/s) below which the difference form's quotient is replaced by its limit.
     plant_rhs : dict[str, casadi.Function]
         The right-hand sides the plants integrate, by plant: ``"plant_step"``: ``(X, tau) -> X'``,
         ``"plant_step_drives"``: ``(Xg, v) -> Xg'``; with the drives' Coulomb friction as ``sgn(w)``,
@@ -95,7 +93,6 @@ class RobotModel:
     description: RobotDescription
     form: str
     functions: dict = field(repr=False)
-    threshold: float = DEFAULT_THRESHOLD
     plant_rhs: dict = field(default_factory=dict, repr=False)
 
     def __getattr__(self, item):
@@ -120,7 +117,7 @@ class RobotModel:
             ``max_lines``, ``standalone`` of the printed forms.
         """
         return _equations(self.description, name, symbols=symbols, format=format, form=self.form,
-                          threshold=self.threshold, **options)
+                          **options)
 
     @property
     def nx(self) -> int:
@@ -183,8 +180,7 @@ def _function(prefix, quantity, inputs, outputs, in_names, out_names):
     return ca.Function(f"{prefix}_{quantity}", inputs, outputs, in_names, out_names, {"cse": True})
 
 
-def build(desc: RobotDescription, form: str = "difference",
-          threshold: float = DEFAULT_THRESHOLD) -> RobotModel:
+def build(desc: RobotDescription, form: str = "difference") -> RobotModel:
     """Derive every Function of a robot description (paper 001, eqs 1-25); see :func:`_build`.
 
     A value that passes the file's checks but overflows the derivation (a gear ratio of 1e300,
@@ -192,15 +188,14 @@ def build(desc: RobotDescription, form: str = "difference",
     model, not raised as Python's OverflowError.
     """
     try:
-        return _build(desc, form, threshold)
+        return _build(desc, form)
     except (OverflowError, ZeroDivisionError, FloatingPointError) as exc:
         file = str(desc.path) if desc.path is not None else "<string>"
         raise _description.RobotFileError(file, "(model)", f"a value is too large or too small for double "
                                           f"precision: deriving the model failed ({exc})") from None
 
 
-def _build(desc: RobotDescription, form: str = "difference",
-           threshold: float = DEFAULT_THRESHOLD) -> RobotModel:
+def _build(desc: RobotDescription, form: str = "difference") -> RobotModel:
     """Derive every Function of a robot description (paper 001, eqs 1-25).
 
     Parameters
@@ -209,18 +204,13 @@ def _build(desc: RobotDescription, form: str = "difference",
         A loaded robot file.
     form : {"difference", "half-velocity"}
         Exact-linearisation form (:mod:`modelgen.linearize`); the paper's is the default.
-    threshold : float
-        Velocity magnitude (m/s or rad/s) below which the difference quotient is replaced by its limit.
     """
     if form not in FORMS:
         raise ValueError(f"form: expected one of {FORMS}, got {form!r}")
-    if not (isinstance(threshold, (int, float)) and not isinstance(threshold, bool)
-            and math.isfinite(threshold) and threshold > 0):
-        raise ValueError(f"threshold: expected a positive finite velocity, got {threshold!r}")
     p = c_prefix(desc.name)
     i = desc.dof
     m = len(desc.driven)
-    der = derive(desc, form, threshold)
+    der = derive(desc, form)
     fn = {name: _function(p, name, list(spec.inputs), list(spec.outputs), list(spec.in_names),
                           list(spec.out_names)) for name, spec in der.specs.items()}
 
@@ -241,7 +231,7 @@ def _build(desc: RobotDescription, form: str = "difference",
     fn = {name: fn[name] for name in FUNCTION_NAMES}
     coords = coordinate_names(desc)
     model = RobotModel(name=desc.name, prefix=p, dof=i, n_drives=m, coordinates=coords,
-                       description=desc, form=form, functions=fn, threshold=threshold,
+                       description=desc, form=form, functions=fn,
                        plant_rhs={"plant_step": dyn, "plant_step_drives": dyn_g})
     file = str(desc.path) if desc.path is not None else "<string>"
     try:
@@ -303,9 +293,9 @@ def _rk4(name, rhs, nx, nu, substeps, in_names, out_names):
     return ca.Function(name, [X0, u, Ts], [Xk], in_names, out_names)
 
 
-def load(name_or_path, form: str = "difference", threshold: float = DEFAULT_THRESHOLD) -> RobotModel:
+def load(name_or_path, form: str = "difference") -> RobotModel:
     """Load a shipped robot by name, or a robot file by path, and build its model.
 
     Raises :class:`modelgen.description.RobotFileError` for a bad file.
     """
-    return build(_description.load_description(name_or_path), form=form, threshold=threshold)
+    return build(_description.load_description(name_or_path), form=form)

@@ -10,6 +10,20 @@ In state form ``X = [x; x']`` (eqs 10-12):
 ``X' = f(X) + B_c(X) F``,  ``f = [x'; Mr^-1 R^T (g0 - M R' x')]``,  ``B_c = [0; Mr^-1]``,
 ``F = R^T g_r + R^T T u`` (eq 11), with ``Mr = R^T M R``. ``f`` vanishes at zero velocity, for any
 pose, because gravity is carried by ``F`` (the paper's remark after eq 12).
+
+The exact linearisation needs the derivative of ``q`` along a velocity at other velocities
+(:mod:`modelgen.linearize`). It is built here a second way, from the structural relations rather
+than from ``R'``: differentiating ``Phi_s s' = 0`` (eq 3) in time gives
+``Phi_theta theta'' + Phi_x x'' + gamma(s, s') = 0`` with ``gamma = (Phi_s)' s'``, the relations'
+second derivative along ``s'``, so the angles' part of ``R' x'`` is ``-Phi_theta^-1 gamma(s, R x')``
+(the pose's part is zero) and
+
+``q(x, v) = R^T (g0(s, R v) + M [Phi_theta^-1 gamma(s, R v); 0])``.
+
+Its derivative along ``b`` at ``a`` (:attr:`ProjectedModel.dq`) takes the derivatives of ``g0`` and
+``gamma`` in the velocity only, which are cheap for planar links, where differentiating the
+expression of ``q`` through ``R'`` repeats the second derivatives of the inverse kinematics for
+every velocity it is evaluated at.
 """
 
 from __future__ import annotations
@@ -19,7 +33,7 @@ from dataclasses import dataclass
 import casadi as ca
 
 from modelgen.description import RobotDescription
-from modelgen.kinematics import FREE, inverse_kinematics, null_space_blocks
+from modelgen.kinematics import FREE, angle_block_inverses, constraints, inverse_kinematics, null_space_blocks
 from modelgen.lagrange import PhysicalModel
 
 
@@ -40,6 +54,11 @@ class ProjectedModel:
     q : casadi.Function
         ``q(x, v) = R^T (g0(s, R v) - M R'(v) v)``: the generalised velocity-product force (i),
         quadratic in ``v``; a Function so that it can be evaluated at other velocities.
+    dq : casadi.Function
+        ``dq(x, a, b) = d/de q(x, a + e b)`` at ``e = 0`` (i): the derivative of ``q`` along ``b``
+        (i) at the velocity ``a`` (i), from the relations' second derivatives (module docstring).
+        It is linear in ``a`` and in ``b`` and symmetric in them (``q`` is a quadratic form), and
+        ``dq(x, v, v) = 2 q(x, v)``.
     RtT : casadi.SX
         Input map ``R^T T`` (i x m): joint torques to generalised forces.
     Fg : casadi.SX
@@ -52,6 +71,7 @@ class ProjectedModel:
     R: ca.SX
     Mr: ca.SX
     q: ca.Function
+    dq: ca.Function
     RtT: ca.SX
     Fg: ca.SX
 
@@ -80,6 +100,39 @@ def project(desc: RobotDescription, phys: PhysicalModel) -> ProjectedModel:
     q_expr = R.T @ (g0_of(s, R @ v) - M @ Rdot_v)
     q = ca.Function("q", [x, v], [q_expr], FREE)
     return ProjectedModel(
-        x=x, xd=xd, s=s, R=R, Mr=R.T @ M @ R, q=q,
+        x=x, xd=xd, s=s, R=R, Mr=R.T @ M @ R, q=q, dq=_velocity_force_derivative(desc, phys, x, s, R, M),
         RtT=R.T @ phys.T, Fg=R.T @ gr_of(s),
     )
+
+
+def _velocity_force_derivative(desc: RobotDescription, phys: PhysicalModel, x, s, R, M) -> ca.Function:
+    """``dq(x, a, b)``, the derivative of ``q`` along ``b`` at ``a`` (module docstring), a Function.
+
+    Both velocity forces are quadratic forms whose coefficients depend on ``s`` only, and are
+    written with those coefficients, so that every velocity ``dq`` is evaluated at shares them:
+
+    - ``g0 = grad_s(s'^T M s' / 2) - M' s'`` (the kinetic energy is ``s'^T M s' / 2``,
+      :func:`modelgen.lagrange.physical_model`), whose derivative along ``b_s`` at ``a_s`` is
+      ``grad_s(a_s^T M b_s) - (dM.b_s) a_s - (dM.a_s) b_s`` with ``dM.u = sum_k u_k dM/ds_k``;
+    - ``gamma_r = s'^T H_r s'`` with ``H_r`` the Hessian of relation ``r``, derivative ``2 a_s^T H_r b_s``.
+    """
+    s_sym = phys.s
+    n = s_sym.numel()
+    a_s, b_s = ca.SX.sym("a_s", n), ca.SX.sym("b_s", n)
+    dM = [ca.reshape(ca.jacobian(ca.vec(phys.M), s_sym[k]), n, n) for k in range(n)]
+    moving = [k for k in range(n) if dM[k].nnz()]
+
+    def along(u):                                 # dM.u
+        return sum((u[k] * dM[k] for k in moving), ca.SX(n, n))
+
+    dg0 = (ca.vertcat(*[ca.bilin(dM[k], a_s, b_s) if k in moving else 0 for k in range(n)])
+           - along(b_s) @ a_s - along(a_s) @ b_s)
+    relations = constraints(desc, s_sym)
+    dgamma = ca.vertcat(*[2 * ca.bilin(ca.hessian(relations[r], s_sym)[0], a_s, b_s)
+                          for r in range(relations.numel())])
+    forces = ca.Function("velocity_forces", [s_sym, a_s, b_s], [dg0, dgamma], FREE)
+    a, b = ca.SX.sym("a", x.numel()), ca.SX.sym("b", x.numel())
+    dg0_x, dgamma_x = forces(s, R @ a, R @ b)
+    angles = [inv @ dgamma_x[2 * k:2 * k + 2] for k, inv in enumerate(angle_block_inverses(desc, s))]
+    return ca.Function("dq", [x, a, b], [R.T @ (dg0_x + M @ ca.vertcat(*angles, ca.SX.zeros(x.numel(), 1)))],
+                       FREE)

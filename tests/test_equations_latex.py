@@ -20,6 +20,7 @@ from conftest import ROBOTS, require_tool, slow_beyond
 from modelgen.description import load_description
 from modelgen.equations import DEFAULT_WHAT, QUANTITIES, equations
 from modelgen.equations_print import latex_rows
+from robot_reference import with_friction
 
 
 @pytest.fixture(scope="module")
@@ -49,12 +50,14 @@ def test_mathtext_refuses_bad_latex(mathtext):
 
 
 def test_latex_of_parameters_and_structure_renders(mathtext):
-    """A readable quantity with every parameter symbolic, and a quantity printed as its structure."""
+    """A readable quantity with every parameter symbolic, a quantity printed as its structure, and the
+    branches of the drives' friction near zero speed."""
     desc = load_description("fivebar")
     rows = _distinct_rows(equations(desc, ["projected_mass_matrix", "drives"], symbols="all", format="structured"))
     linearization = equations(desc, "exact_linearization", format="structured")
     structure = [(lhs, rhs) for lhs, rhs, _ in latex_rows(linearization, max_lines=50)]
-    branches = [(lhs, rhs) for lhs, rhs, _ in latex_rows(linearization) if r"\left[" in rhs][:3]
+    with_drag = equations(with_friction(desc), "exact_linearization", format="structured")
+    branches = [(lhs, rhs) for lhs, rhs, _ in latex_rows(with_drag) if r"\left[" in rhs][:3]
     assert len(structure) == 10 and structure[0][1] == "1" and len(branches) == 3   # Ac: two ones, four entries; Bc: four
     for lhs, rhs in rows + structure + branches:
         mathtext(lhs, rhs)

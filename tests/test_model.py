@@ -129,7 +129,7 @@ def velocity_patterns(dof, rng):
         w[j] = v[j]
         patterns.append(w)
         w = v.copy()
-        w[j] = 1e-9            # below the threshold: the limit branch
+        w[j] = 1e-9            # tiny beside the others: a quotient would lose its digits
         patterns.append(w)
         w = np.zeros(dof)
         w[j] = 1e-8            # a lone tiny velocity: f is tiny too, and must still be matched
@@ -171,6 +171,32 @@ def test_linearization_forms_agree_where_they_must(name, models):
         Ap = np_(paper.exact_linearization(X)[0])
         Ah = np_(half.exact_linearization(X)[0])
         assert close(Ap[:, paper.dof + j], Ah[:, paper.dof + j], RTOL_EXACT)
+
+
+@pytest.mark.parametrize("name", ROBOTS)
+def test_difference_columns_are_the_papers_quotients(name, models):
+    """Column j of the difference form is the paper's quotient ``[f2(v^(j)) - f2(v^(j+1))] / v_j``
+    (eq 17), formed here from the state function, whose ``q`` goes through ``R'``; the columns are
+    built from the relations' second derivatives instead (``modelgen.projection``)."""
+    model = models[name]
+    i = model.dof
+    eps = np.finfo(float).eps
+    rng = np.random.default_rng(5)
+    for x in random_poses(model, rng, 3):
+        v = rng.uniform(0.5, 2.0, i) * rng.choice([-1.0, 1.0], i)
+        A22 = np_(model.exact_linearization(np.concatenate([x, v]))[0])[i:, i:]
+
+        def f2(velocity):
+            return np_(model.state_function(np.concatenate([x, velocity]))).ravel()[i:]
+
+        for j in range(i):
+            upper = f2(np.concatenate([np.zeros(j), v[j:]]))
+            lower = f2(np.concatenate([np.zeros(j + 1), v[j + 1:]]))
+            quotient = (upper - lower) / v[j]
+            # The quotient's own rounding: eps of each f2's size, divided by v_j. The columns differ
+            # from it by up to 8.8 times this on these states; the bound is 100 times.
+            bound = 100 * eps * (np.max(np.abs(upper)) + np.max(np.abs(lower))) / abs(v[j])
+            assert np.max(np.abs(A22[:, j] - quotient)) <= bound, (name, x, v, j)
 
 
 @pytest.mark.parametrize("name", ROBOTS)
