@@ -66,7 +66,10 @@ class OneLineGroup(click.Group):
         except click.ClickException as exc:
             click.echo(f"error: {exc.format_message()}", err=True)
             sys.exit(exc.exit_code)
-        except click.exceptions.Abort:
+        except (click.exceptions.Abort, SystemError) as exc:
+            # a SystemError caused by a KeyboardInterrupt: Ctrl-C inside a C extension's call into Python
+            if isinstance(exc, SystemError) and not isinstance(exc.__cause__, KeyboardInterrupt):
+                raise
             click.echo("aborted", err=True)
             sys.exit(1)
         sys.exit(code if isinstance(code, int) else 0)
