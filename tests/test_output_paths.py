@@ -171,6 +171,31 @@ def test_outputs_have_the_modes_of_the_umask(place, mask):
         assert stat.S_IMODE(p.stat().st_mode) == want, (p, oct(p.stat().st_mode), oct(want))
 
 
+def test_an_interrupt_inside_a_c_extension_reads_aborted(capsys):
+    """Ctrl-C or SIGTERM that lands in a C extension's call back into Python (CasADi's DM to numpy)
+    reaches the command as a SystemError caused by the KeyboardInterrupt: it reads "aborted" as
+    any interrupt; a SystemError of another cause is not hidden."""
+    import click
+
+    @click.group(cls=cli.OneLineGroup)
+    def group():
+        pass
+
+    @group.command()
+    def interrupted():
+        raise SystemError("DM.__array__ returned a result with an exception set") from KeyboardInterrupt()
+
+    @group.command()
+    def broken():
+        raise SystemError("a fault of its own")
+
+    with pytest.raises(SystemExit) as stop:
+        group.main(["interrupted"], prog_name="gpcgen")
+    assert stop.value.code == 1 and capsys.readouterr().err.strip().endswith("aborted")
+    with pytest.raises(SystemError, match="a fault of its own"):
+        group.main(["broken"], prog_name="gpcgen")
+
+
 def test_sigterm_stops_a_run_without_leaving_an_empty_output_folder(tmp_path):
     """A robot run on the numpy backend, stopped by SIGTERM at its first progress line."""
     build = tmp_path / "build"                      # a build folder of its own: nothing else writes there
@@ -191,7 +216,11 @@ def test_sigterm_stops_a_run_without_leaving_an_empty_output_folder(tmp_path):
         if proc.poll() is None:
             proc.kill()
     assert rc == 1 and "aborted" in rest, (rc, rest)
-    assert not (tmp_path / "out").exists()
+    # no empty folder left: none at all when the signal came before the first result was written,
+    # else only the folders holding what the run wrote (the PID's table, when it ran so fast that
+    # its first progress line was also nearly its last)
+    empty = [root for root, dirs, files in os.walk(tmp_path / "out") if not dirs and not files]
+    assert not empty, empty
     # nothing half-made left in the build folder either: no temporary file or folder anywhere
     left = [os.path.join(r, n) for r, dirs, files in os.walk(build) for n in (*dirs, *files) if n.startswith(".")]
     assert not left, left
