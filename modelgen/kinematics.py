@@ -15,6 +15,8 @@ place of the numbers.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import casadi as ca
 
 from modelgen.description import RobotDescription
@@ -46,6 +48,33 @@ def rotation(phi):
     """Planar rotation matrix ``[[cos, -sin], [sin, cos]]`` (2 x 2) of an SX angle."""
     c, s = ca.cos(phi), ca.sin(phi)
     return ca.vertcat(ca.horzcat(c, -s), ca.horzcat(s, c))
+
+
+@dataclass(frozen=True)
+class PlanarPoint:
+    """A point of a planar mechanism, ``origin + sum_k Rot(angle_k) offset_k`` (2 x 1, m).
+
+    ``origin`` (2 x 1) moves by translation only (an arm's base, the platform's ``(x, y)``); each
+    term turns a constant offset (2 x 1: the description's numbers, or its parameters) by an
+    absolute angle (an SX scalar, one of the physical coordinates). Kept as terms, the dot products
+    of the point's velocity are known in closed form: ``(Rot(a) v) . (Rot(b) w) = cos(b - a) v.w -
+    sin(b - a) (v_1 w_2 - v_2 w_1)``, where the position alone would leave them as sums of products
+    of sines and cosines (:func:`modelgen.lagrange.physical_model`).
+    """
+
+    origin: object
+    terms: tuple = ()
+
+    def turned(self, angle, offset) -> "PlanarPoint":
+        """This point moved by ``Rot(angle) offset``."""
+        return PlanarPoint(self.origin, self.terms + ((angle, offset),))
+
+    def position(self):
+        """The point (2 x 1 SX)."""
+        p = self.origin
+        for angle, offset in self.terms:
+            p = p + rotation(angle) @ offset
+        return p
 
 
 def unit(angle):
@@ -146,24 +175,17 @@ def angle_block_inverses(desc: RobotDescription, s) -> list:
     return inverses
 
 
-def _along(link, angle):
-    """A link's centre of mass from its proximal joint: ``com`` along the line, ``com_offset`` across it.
-
-    A numeric zero offset adds no term, so that the expressions (and the generated code) of links on
-    their line are the ones without the key.
-    """
-    r = link.com * unit(angle)
-    off = link.com_offset
-    if isinstance(off, (int, float)) and off == 0.0:
-        return r
-    return r + off * ca.vertcat(-ca.sin(angle), ca.cos(angle))
+def _along(link):
+    """A link's centre of mass from its proximal joint in the link's own frame: ``com`` along the
+    line, ``com_offset`` across it (2 x 1)."""
+    return column([link.com, link.com_offset])
 
 
 def body_points(desc: RobotDescription, s):
     """Centres of mass and angles of every rigid body, for the kinetic and potential energy.
 
-    Returns a list of ``(mass, inertia, com_position (2 x 1), angle or None)`` in physical
-    coordinates ``s``: per arm the proximal and distal links, then the platform (its angle is
+    Returns a list of ``(mass, inertia, com, angle or None)`` in physical coordinates ``s``, ``com``
+    a :class:`PlanarPoint`: per arm the proximal and distal links, then the platform (its angle is
     ``phi`` for dof 3, None for a point mass). A driven arm's proximal inertia includes the
     drive's rotor inertia reflected through the gear, ``ratio^2 J_rotor`` (docs/conventions.md section 3).
     """
@@ -171,17 +193,17 @@ def body_points(desc: RobotDescription, s):
     bodies = []
     for a, arm in enumerate(desc.arms):
         tp, td = s[2 * a], s[2 * a + 1]
-        base = column(arm.base)
+        base = PlanarPoint(column(arm.base))
         inertia_p = arm.proximal.inertia
         if arm.drive is not None:
             inertia_p += arm.drive.gear_ratio**2 * arm.drive.rotor_inertia
-        bodies.append((arm.proximal.mass, inertia_p, base + _along(arm.proximal, tp), tp))
-        elbow = base + arm.proximal.length * unit(tp)
-        bodies.append((arm.distal.mass, arm.distal.inertia, elbow + _along(arm.distal, td), td))
+        bodies.append((arm.proximal.mass, inertia_p, base.turned(tp, _along(arm.proximal)), tp))
+        elbow = base.turned(tp, column([arm.proximal.length, 0.0]))
+        bodies.append((arm.distal.mass, arm.distal.inertia, elbow.turned(td, _along(arm.distal)), td))
     x = s[2 * n_arms:]
     if desc.dof == 3:
-        com = x[0:2] + rotation(x[2]) @ column(desc.platform.com)
+        com = PlanarPoint(x[0:2]).turned(x[2], column(desc.platform.com))
         bodies.append((desc.platform.mass, desc.platform.inertia, com, x[2]))
     else:
-        bodies.append((desc.platform.mass, 0.0, x[0:2], None))
+        bodies.append((desc.platform.mass, 0.0, PlanarPoint(x[0:2]), None))
     return bodies

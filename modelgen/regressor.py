@@ -46,7 +46,7 @@ import numpy as np
 
 from modelgen.description import RobotDescription
 from modelgen.friction import joint_coefficients
-from modelgen.kinematics import column, rotation, unit
+from modelgen.kinematics import PlanarPoint, column
 from modelgen.lagrange import physical_model
 from modelgen.projection import project
 
@@ -122,25 +122,24 @@ def _symbolic_bodies(desc: RobotDescription, theta: dict):
 
     def frame(tag, origin, angle):
         m, mx, my, Io = (theta[f"{q}_{tag}"] for q in ("m", "mx", "my", "Io"))
-        rot = rotation(angle)
         return [(m - mx - my, Io - mx - my, origin, angle),
-                (mx, 0.0, origin + rot[:, 0], angle),
-                (my, 0.0, origin + rot[:, 1], angle)]
+                (mx, 0.0, origin.turned(angle, column([1.0, 0.0])), angle),
+                (my, 0.0, origin.turned(angle, column([0.0, 1.0])), angle)]
 
     def bodies(desc_, s):
         out = []
         for a, arm in enumerate(desc_.arms):
             k, tp, td = a + 1, s[2 * a], s[2 * a + 1]
-            base = column(arm.base)
+            base = PlanarPoint(column(arm.base))
             out += frame(f"{k}p", base, tp)
-            out += frame(f"{k}d", base + arm.proximal.length * unit(tp), td)
+            out += frame(f"{k}d", base.turned(tp, column([arm.proximal.length, 0.0])), td)
             if arm.drive is not None:
                 out.append((0.0, theta[f"Jm_{k}"], base, tp))
         x = s[2 * len(desc_.arms):]
         if desc_.dof == 3:
-            out += frame("platform", x[0:2], x[2])
+            out += frame("platform", PlanarPoint(x[0:2]), x[2])
         else:
-            out.append((theta["m_platform"], 0.0, x[0:2], None))
+            out.append((theta["m_platform"], 0.0, PlanarPoint(x[0:2]), None))
         return out
 
     return bodies

@@ -56,10 +56,11 @@ def fivebar_functions():
     import modelgen.model as mm
 
     robot = mm.load("fivebar")
-    # the inverse kinematics keeps atan2 and acos (its outputs are the angles), the mass matrix of
-    # the physical coordinates sin and cos; the others have them written as algebra
+    # the inverse kinematics keeps atan2 and acos (its outputs are the angles), the mass matrix and
+    # the relations' Jacobian of the physical coordinates cos and sin; the others have them written
+    # as algebra
     return [robot.functions[q] for q in ("exact_linearization", "input_map", "gravity_force", "inverse_kinematics",
-                                         "mass_matrix")]
+                                         "mass_matrix", "constraint_jacobian")]
 
 
 def test_render_functions_for_float(fivebar_functions, tmp_path):
