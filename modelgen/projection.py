@@ -100,7 +100,7 @@ def project(desc: RobotDescription, phys: PhysicalModel) -> ProjectedModel:
     q_expr = R.T @ (g0_of(s, R @ v) - M @ Rdot_v)
     q = ca.Function("q", [x, v], [q_expr], FREE)
     return ProjectedModel(
-        x=x, xd=xd, s=s, R=R, Mr=R.T @ M @ R, q=q, dq=_velocity_force_derivative(desc, phys, x, s, R, M),
+        x=x, xd=xd, s=s, R=R, Mr=_congruence(R, M), q=q, dq=_velocity_force_derivative(desc, phys, x, s, R, M),
         RtT=R.T @ phys.T, Fg=R.T @ gr_of(s),
     )
 
@@ -111,22 +111,21 @@ def _velocity_force_derivative(desc: RobotDescription, phys: PhysicalModel, x, s
     Both velocity forces are quadratic forms whose coefficients depend on ``s`` only, and are
     written with those coefficients, so that every velocity ``dq`` is evaluated at shares them:
 
-    - ``g0 = grad_s(s'^T M s' / 2) - M' s'`` (the kinetic energy is ``s'^T M s' / 2``,
-      :func:`modelgen.lagrange.physical_model`), whose derivative along ``b_s`` at ``a_s`` is
-      ``grad_s(a_s^T M b_s) - (dM.b_s) a_s - (dM.a_s) b_s`` with ``dM.u = sum_k u_k dM/ds_k``;
+    - ``g0 = -Gamma(s', s')`` with the Christoffel symbols of ``M`` (the kinetic energy is
+      ``s'^T M s' / 2``, :func:`modelgen.lagrange.physical_model`),
+      ``Gamma_kij = (dM_ki/ds_j + dM_kj/ds_i - dM_ij/ds_k) / 2``, derivative ``-2 Gamma(a_s, b_s)``.
+      Each partial derivative of an entry of ``M`` is one expression, wherever it appears, so
+      that the symbols whose terms cancel (an arm's ``Gamma_p,pd``: ``(S - S) / 2``) are zero in
+      the expression too, and only the non-zero ones are written;
     - ``gamma_r = s'^T H_r s'`` with ``H_r`` the Hessian of relation ``r``, derivative ``2 a_s^T H_r b_s``.
     """
     s_sym = phys.s
     n = s_sym.numel()
     a_s, b_s = ca.SX.sym("a_s", n), ca.SX.sym("b_s", n)
-    dM = [ca.reshape(ca.jacobian(ca.vec(phys.M), s_sym[k]), n, n) for k in range(n)]
-    moving = [k for k in range(n) if dM[k].nnz()]
-
-    def along(u):                                 # dM.u
-        return sum((u[k] * dM[k] for k in moving), ca.SX(n, n))
-
-    dg0 = (ca.vertcat(*[ca.bilin(dM[k], a_s, b_s) if k in moving else 0 for k in range(n)])
-           - along(b_s) @ a_s - along(a_s) @ b_s)
+    dg0 = [0] * n
+    for k, (i, j), symbol in _christoffel(phys.M, s_sym):
+        dg0[k] = dg0[k] - 2 * symbol * (a_s[i] * b_s[j] + (a_s[j] * b_s[i] if i != j else 0))
+    dg0 = ca.vertcat(*dg0)
     relations = constraints(desc, s_sym)
     dgamma = ca.vertcat(*[2 * ca.bilin(ca.hessian(relations[r], s_sym)[0], a_s, b_s)
                           for r in range(relations.numel())])
@@ -136,3 +135,45 @@ def _velocity_force_derivative(desc: RobotDescription, phys: PhysicalModel, x, s
     angles = [inv @ dgamma_x[2 * k:2 * k + 2] for k, inv in enumerate(angle_block_inverses(desc, s))]
     return ca.Function("dq", [x, a, b], [R.T @ (dg0_x + M @ ca.vertcat(*angles, ca.SX.zeros(x.numel(), 1)))],
                        FREE)
+
+
+def _christoffel(M, s):
+    """The non-zero Christoffel symbols of ``M(s)`` (n x n): ``(k, (i, j), Gamma_kij)`` with ``i <= j``.
+
+    ``M`` is symmetric; its entry ``(i, j)`` is read from the upper triangle, so that each partial
+    derivative ``dM_ij/ds_k`` is one SX node and ``x - x`` of it is zero by construction.
+    """
+    n = s.numel()
+    pairs = [(i, j) for j in range(n) for i in range(j + 1) if not M[i, j].is_zero()]
+    J = ca.jacobian(ca.vertcat(*[M[i, j] for i, j in pairs]), s)
+    derivative = {}
+    for r, k in zip(*J.sparsity().get_triplet()):
+        derivative[(*pairs[r], k)] = J[r, k]
+
+    def d(i, j, k):                              # dM_ij/ds_k, 0 where it is structurally zero
+        return derivative.get((min(i, j), max(i, j), k), 0)
+
+    out = []
+    for k in range(n):
+        for j in range(n):
+            for i in range(j + 1):
+                terms = (d(k, i, j), d(k, j, i), d(i, j, k))
+                if all(isinstance(term, int) for term in terms):
+                    continue
+                symbol = 0.5 * (terms[0] + terms[1] - terms[2])
+                if not (isinstance(symbol, ca.SX) and symbol.is_zero()):
+                    out.append((k, (i, j), symbol))
+    return out
+
+
+def _congruence(R, M):
+    """``R^T M R`` (i x i) for a symmetric ``M``: each entry above the diagonal computed once and
+    mirrored, so that the result is symmetric to the bit and its lower triangle costs nothing."""
+    MR = M @ R
+    i = R.shape[1]
+    out = ca.SX(i, i)
+    for c in range(i):
+        for r in range(c + 1):
+            out[r, c] = ca.dot(R[:, r], MR[:, c])
+            out[c, r] = out[r, c]
+    return out

@@ -286,7 +286,7 @@ int fivebar_redundant_plant_step_work_bytes(casadi_int *sz_arg, casadi_int* sz_r
 #define fivebar_redundant_plant_step_SZ_ARG 8
 #define fivebar_redundant_plant_step_SZ_RES 3
 #define fivebar_redundant_plant_step_SZ_IW 0
-#define fivebar_redundant_plant_step_SZ_W 119
+#define fivebar_redundant_plant_step_SZ_W 118
 int fivebar_redundant_plant_step_drives(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int fivebar_redundant_plant_step_drives_checkout(void);
 void fivebar_redundant_plant_step_drives_release(int mem);
@@ -304,7 +304,7 @@ int fivebar_redundant_plant_step_drives_work_bytes(casadi_int *sz_arg, casadi_in
 #define fivebar_redundant_plant_step_drives_SZ_ARG 8
 #define fivebar_redundant_plant_step_drives_SZ_RES 3
 #define fivebar_redundant_plant_step_drives_SZ_IW 0
-#define fivebar_redundant_plant_step_drives_SZ_W 137
+#define fivebar_redundant_plant_step_drives_SZ_W 136
 int fivebar_redundant_discretize(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int fivebar_redundant_discretize_checkout(void);
 void fivebar_redundant_discretize_release(int mem);

@@ -286,7 +286,7 @@ int fivebar_plant_step_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
 #define fivebar_plant_step_SZ_ARG 8
 #define fivebar_plant_step_SZ_RES 3
 #define fivebar_plant_step_SZ_IW 0
-#define fivebar_plant_step_SZ_W 99
+#define fivebar_plant_step_SZ_W 98
 int fivebar_plant_step_drives(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int fivebar_plant_step_drives_checkout(void);
 void fivebar_plant_step_drives_release(int mem);
@@ -304,7 +304,7 @@ int fivebar_plant_step_drives_work_bytes(casadi_int *sz_arg, casadi_int* sz_res,
 #define fivebar_plant_step_drives_SZ_ARG 8
 #define fivebar_plant_step_drives_SZ_RES 3
 #define fivebar_plant_step_drives_SZ_IW 0
-#define fivebar_plant_step_drives_SZ_W 111
+#define fivebar_plant_step_drives_SZ_W 110
 int fivebar_discretize(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int fivebar_discretize_checkout(void);
 void fivebar_discretize_release(int mem);

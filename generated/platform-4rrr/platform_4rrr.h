@@ -286,7 +286,7 @@ int platform_4rrr_plant_step_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, 
 #define platform_4rrr_plant_step_SZ_ARG 8
 #define platform_4rrr_plant_step_SZ_RES 3
 #define platform_4rrr_plant_step_SZ_IW 0
-#define platform_4rrr_plant_step_SZ_W 180
+#define platform_4rrr_plant_step_SZ_W 177
 int platform_4rrr_plant_step_drives(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int platform_4rrr_plant_step_drives_checkout(void);
 void platform_4rrr_plant_step_drives_release(int mem);
@@ -304,7 +304,7 @@ int platform_4rrr_plant_step_drives_work_bytes(casadi_int *sz_arg, casadi_int* s
 #define platform_4rrr_plant_step_drives_SZ_ARG 8
 #define platform_4rrr_plant_step_drives_SZ_RES 3
 #define platform_4rrr_plant_step_drives_SZ_IW 0
-#define platform_4rrr_plant_step_drives_SZ_W 204
+#define platform_4rrr_plant_step_drives_SZ_W 201
 int platform_4rrr_discretize(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int platform_4rrr_discretize_checkout(void);
 void platform_4rrr_discretize_release(int mem);
