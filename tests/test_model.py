@@ -194,7 +194,7 @@ def test_difference_columns_are_the_papers_quotients(name, models):
             lower = f2(np.concatenate([np.zeros(j + 1), v[j + 1:]]))
             quotient = (upper - lower) / v[j]
             # The quotient's own rounding: eps of each f2's size, divided by v_j. The columns differ
-            # from it by up to 8.8 times this on these states; the bound is 100 times.
+            # from it by up to 7.1 times this on these states; the bound is 100 times.
             bound = 100 * eps * (np.max(np.abs(upper)) + np.max(np.abs(lower))) / abs(v[j])
             assert np.max(np.abs(A22[:, j] - quotient)) <= bound, (name, x, v, j)
 
