@@ -221,6 +221,7 @@ def test_sigterm_stops_a_run_without_leaving_an_empty_output_folder(tmp_path):
     # its first progress line was also nearly its last)
     empty = [root for root, dirs, files in os.walk(tmp_path / "out") if not dirs and not files]
     assert not empty, empty
-    # nothing half-made left in the build folder either: no temporary file or folder anywhere
-    left = [os.path.join(r, n) for r, dirs, files in os.walk(build) for n in (*dirs, *files) if n.startswith(".")]
+    # nothing half-made left in the output or the build folder: no temporary file or folder anywhere
+    left = [os.path.join(r, n) for top in (tmp_path / "out", build) for r, dirs, files in os.walk(top)
+            for n in (*dirs, *files) if n.startswith(".")]
     assert not left, left
