@@ -20,10 +20,10 @@ second derivative along ``s'``, so the angles' part of ``R' x'`` is ``-Phi_theta
 
 ``q(x, v) = R^T (g0(s, R v) + M [Phi_theta^-1 gamma(s, R v); 0])``.
 
-Its derivative along ``b`` at ``a`` (:attr:`ProjectedModel.dq`) takes the derivatives of ``g0`` and
-``gamma`` in the velocity only, which are cheap for planar links, where differentiating the
-expression of ``q`` through ``R'`` repeats the second derivatives of the inverse kinematics for
-every velocity it is evaluated at.
+Its derivative along ``b`` at ``a`` (:attr:`ProjectedModel.dq`) is written with the coefficients
+of these two quadratic forms, the Christoffel symbols of ``M`` and the relations' Hessians, which
+depend on the pose only; differentiating the expression of ``q`` through ``R'`` instead repeats the
+second derivatives of the inverse kinematics for every velocity it is evaluated at.
 """
 
 from __future__ import annotations
