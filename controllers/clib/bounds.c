@@ -358,6 +358,7 @@ void gpcgen_bounds_cold(const gpcgen_bounds *b, gpcgen_bounds_rows *rows)
     for (r = 0; r < b->mq; ++r) { /* the slacks at their bound s = 0 (dual feasible: soft_weight > 0) */
         rows->working[r] = r >= b->mq - b->ns ? -1 : 0;
     }
+    rows->warm = rows->shift = 0;
 }
 
 /* The soft rows of z = Cz X + Dz u over the criterion steps as functions of the moves, kept as
@@ -564,6 +565,46 @@ gpcgen_status gpcgen_bounds_step_riccati(gpcgen_bounds *b, const gpcgen_bounds_m
     return GPCGEN_OK;
 }
 
+/* The working set src of the last step a step on. The rows come in kinds, each a run of blocks of
+ * one width: rates and amplitudes (Nu blocks of nu), lower and upper soft rows (N - N0 blocks of
+ * nlo, nhi), the slacks' rows (one block of ns). Block j of a kind (a move, an output step) is the
+ * time step of the last step's block j + 1; the last block of each kind (the held move, the last
+ * output step) and the slacks' keep their own. Into dst; with end (dst unused), how many rows of
+ * end it misses, and in *as_is how many src misses as it is. */
+static int ahead(const gpcgen_bounds *b, const int *src, int *dst, const int *end, int *as_is)
+{
+    const int steps = b->N - b->N0;
+    const int blocks[5] = {b->Nu, b->Nu, steps, steps, 1}, width[5] = {b->nu, b->nu, b->nlo, b->nhi, b->ns};
+    int k, j, l, r = 0, on = 0, same = 0;
+    for (k = 0; k < 5; ++k) {
+        for (j = 0; j < blocks[k]; ++j, r += width[k]) {
+            const int *s = src + r + (j + 1 < blocks[k] ? width[k] : 0);
+            if (end == NULL) {
+                memcpy(dst + r, s, (size_t)width[k] * sizeof(int));
+                continue;
+            }
+            for (l = 0; l < width[k]; ++l) {
+                on += end[r + l] != s[l];
+                same += end[r + l] != src[r + l];
+            }
+        }
+    }
+    if (as_is != NULL) {
+        *as_is = same;
+    }
+    return on;
+}
+
+/* Whether the next step starts from the working set `end` that this step's solve ended at a step
+ * on: whether `kept`, the set it started from (taken as it was or a step on), read a step on
+ * misses fewer rows of end than read as it is (a tie keeps the choice `last`). */
+static int shift_predicts(const gpcgen_bounds *b, const int *kept, const int *end, int last)
+{
+    int as_is = 0;
+    const int on = ahead(b, kept, NULL, end, &as_is);
+    return on < as_is || (on == as_is && last);
+}
+
 /* The bounds of the condensed rows for the prior u(k-1) = base and the estimate X: lo <= Acon x
  * <= hi. */
 static void sides(gpcgen_bounds *b, const gpcgen_real *Cz, const gpcgen_bounds_model *cur, const gpcgen_real *X)
@@ -653,7 +694,11 @@ gpcgen_status gpcgen_bounds_step_condensed(gpcgen_bounds *b, const gpcgen_bounds
             ops.Axu = b->Az;
         }
         gpcgen_real c = 0.0;
-        memcpy(next->working, rows->working, (size_t)m * sizeof(int));
+        if (rows->shift) { /* the last step's final set, a step on or as it is */
+            (void)ahead(b, rows->working, next->working, NULL, NULL);
+        } else {
+            memcpy(next->working, rows->working, (size_t)m * sizeof(int));
+        }
         memcpy(b->cext, g->c1, (size_t)n * sizeof(gpcgen_real));
         memcpy(b->cext + n, b->cslack, (size_t)b->ns * sizeof(gpcgen_real));
         if (b->qp_spare_T) { /* the triangle in the spare state's factor storage, free until the
@@ -682,6 +727,8 @@ gpcgen_status gpcgen_bounds_step_condensed(gpcgen_bounds *b, const gpcgen_bounds
         for (r = 0; r < m - b->ns; ++r) { /* the bounds, not the slacks' s >= 0 */
             active += next->working[r] != 0;
         }
+        next->shift = rows->warm && shift_predicts(b, rows->working, next->working, rows->shift);
+        next->warm = 1;
         res->warn = qs != GPCGEN_QP_OPTIMAL;
         project_first(b, base, z);
     }

@@ -502,6 +502,8 @@ typedef struct {
     gpcgen_real *Hz, *Hs; /* N nz x nu each (soft rows): the Markov parameters Cz A^i B of z and
                              their step response, of which the soft rows are made on demand */
     int *working;      /* mq: the final working set (warm start of the next step) */
+    int warm;          /* working is a solve's final set (0: the cold set) */
+    int shift;         /* the next step starts from working a step on (bounds.c, shift_predicts) */
     gpcgen_real *Cz;   /* nz x nx: the soft rows' state map of this preparation (settings' Cz, plus
                           the output offset's map with z_output_offset); NULL without soft rows */
 } gpcgen_bounds_rows;

@@ -106,6 +106,11 @@ class Constraints:
     rate bounds (``Nu*nu``, if any rate bound is finite), input bounds (``Nu*nu``, likewise), soft
     lower output rows (``(N-N0) * len(zlo)``), soft upper output rows (``(N-N0) * len(zhi)``), and
     the slacks' ``s >= 0``.
+
+    ``ahead`` (shape ``(m,)``, int) is the warm start a step on: the next solve's row ``r`` starts
+    from the last solve's final side of row ``ahead[r]``. A block of a kind (the ``nu`` rows of one
+    move, the rows of one output step) is the time step of the last solve's next block; the last
+    block of each kind (the held move, the last output step) and the slacks' rows keep their own.
     """
 
     def __init__(self, p: "PredictionProblem", u_min, u_max, du_min, du_max, Cz, z_min, z_max, soft_weight,
@@ -175,6 +180,13 @@ class Constraints:
         self.sl_zhi = slice(r, r + steps * self.zhi.size); r = self.sl_zhi.stop
         self.sl_s = slice(r, r + self.ns); r = self.sl_s.stop
         self.m = r
+        # the warm start a step on: row i of a block of moves or output steps takes the entry of
+        # the next block's row i; the last block of each kind and the slacks' rows keep their own
+        self.ahead = np.arange(r)
+        kinds = ((self.sl_du, nu), (self.sl_u, nu), (self.sl_zlo, self.zlo.size), (self.sl_zhi, self.zhi.size))
+        for sl, width in kinds:
+            if sl.stop - sl.start > width:  # (an absent kind has no rows)
+                self.ahead[sl.start : sl.stop - width] += width
         # the constant rows
         A = np.zeros((self.m, n + self.ns))
         eye = np.eye(n)
@@ -336,7 +348,9 @@ def solve_bounded(p: "PredictionProblem", arrays: "ModelArrays", warm: "WarmStar
                   z_unc: np.ndarray, base: np.ndarray | None, given: bool, z_offset=None):
     """The constrained sequence, the projected first move if the solver stopped early, the extras.
 
-    Starts from the working set ``warm.working`` (cold when None) and leaves the final one there.
+    Starts from the working set ``warm.working`` (cold when None), a step on when ``warm.shift``
+    (:attr:`Constraints.ahead`), and leaves the final one there with the choice for the next solve
+    (:func:`shift_predicts`).
     """
     con, nu, n = p.constraints, p.nu, p.constraints.n
     Nu, steps = p.Nu, p.N - p.N0
@@ -366,17 +380,22 @@ def solve_bounded(p: "PredictionProblem", arrays: "ModelArrays", warm: "WarmStar
     # feasibility check of the unconstrained sequence (slacks at zero): no solve needed
     Az = arrays.con_A[:, :n] @ z_unc
     if np.all(Az >= lo) and np.all(Az <= hi):
-        warm.working = None
+        warm.working, warm.shift = None, False
         res_active = np.zeros(con.m, dtype=np.int8)
         res_mult = np.zeros(con.m)
         x = None
         iterations, status = 0, "optimal"
     else:
         c_ext = np.concatenate([c[:n], con.c_slack])
-        working = warm.working if warm.working is not None else con.cold
+        kept = warm.working
+        if kept is None:
+            working = con.cold
+        else:
+            working = kept[con.ahead] if warm.shift else kept
         res = _qp.solve_rows(arrays.con_rows, c_ext, lo, hi, working=working, max_iter=con.max_iter,
                              max_active=con.max_active)
         warm.working = np.array(res.active)
+        warm.shift = kept is not None and shift_predicts(con, kept, warm.working, warm.shift)
         x, res_active, res_mult = res.x, res.active, res.multipliers
         iterations, status = res.iterations, res.status.value
     z = z_unc if x is None else x[:n].copy()  # the unconstrained sequence itself when feasible
@@ -396,6 +415,16 @@ def solve_bounded(p: "PredictionProblem", arrays: "ModelArrays", warm: "WarmStar
     )
     slack.flags.writeable = False
     return z, move_fix, extra
+
+
+def shift_predicts(con: Constraints, kept: np.ndarray, final: np.ndarray, last: bool) -> bool:
+    """Whether the next solve starts from ``final`` a step on: whether ``kept`` (the working set the
+    last solve started from, taken as it was or a step on) read a step on misses fewer rows of
+    ``final``, the set that solve ended at, than read as it is (a tie keeps the choice ``last``)."""
+    on = int(np.count_nonzero(final != kept[con.ahead]))
+    as_is = int(np.count_nonzero(final != kept))
+    return on < as_is or (on == as_is and last)
+
 
 def check_first_step(p: "PredictionProblem", base: np.ndarray | None, given: bool) -> None:
     """Refuse a ``u(k-1)`` from which no ``u(k)`` meets both the input and the rate bounds."""

@@ -386,29 +386,41 @@ class GPC:
 
     def reset_warm_start(self) -> None:
         """Forget the working set (or interior point) kept from the last :meth:`solve`; the next one starts cold."""
-        self._warm.working = None
+        self._warm.working, self._warm.shift = None, False
         self._warm.interior = None
 
     @property
-    def warm_start(self) -> np.ndarray | None:
-        """The working set the next :meth:`solve` starts from (a copy; None: cold start).
+    def warm_start(self) -> tuple[np.ndarray, bool] | None:
+        """The last solve's final working set and whether the next :meth:`solve` starts from it a step on.
 
-        Set it to another controller's ``warm_start`` with the same bounds and horizons (a loop
-        that builds a controller per sample for a changing model carries it over that way).
+        ``(working, shift)`` (a copy; None: the next solve starts cold). A step on, move ``j`` and
+        output step ``j`` take the sides of the last solve's ``j + 1`` (the last move and output
+        step keep their own), since a solve's horizon is the last one's a sample on. The solve
+        before chooses: the set it started from, read a step on, missed fewer rows of the set it
+        ended at than read as it is (a tie keeps the last choice). Set it to another controller's
+        ``warm_start`` with the same bounds and horizons (a loop that builds a controller per sample
+        for a changing model carries it over that way); a working set alone is taken as it is.
         """
-        return None if self._warm.working is None else self._warm.working.copy()
+        w = self._warm
+        return None if w.working is None else (w.working.copy(), w.shift)
 
     @warm_start.setter
     def warm_start(self, value) -> None:
         if value is None:
-            self._warm.working = None
+            self._warm.working, self._warm.shift = None, False
             return
+        shift = False
+        if isinstance(value, tuple):
+            if len(value) != 2 or not isinstance(value[1], (bool, np.bool_)):
+                raise GPCError(f"warm_start: expected None, a working set or (working set, True or False), "
+                               f"got {value!r}")
+            value, shift = value
         arr = np.array(value)
         con = self._problem.constraints
         m = 0 if con is None else con.m
         if arr.shape != (m,) or not np.all(np.isin(arr, (-1, 0, 1))):
             raise GPCError(f"warm_start: expected None or shape ({m},) with entries -1, 0, +1, got {value!r}")
-        self._warm.working = arr.astype(np.int8)
+        self._warm.working, self._warm.shift = arr.astype(np.int8), bool(shift)
 
     @property
     def interior_start(self) -> tuple[np.ndarray, np.ndarray, bool] | None:
@@ -500,8 +512,8 @@ class GPC:
 
         The optimal cost is ``||c_z||^2`` (eq 14). Nothing of the controller changes in a call,
         except, with bounds, the warm start: the solver's final working set is kept and starts
-        the next call (:meth:`reset_warm_start` forgets it). The warm start changes the number
-        of iterations, not the solution.
+        the next call, a step on or as it is (:attr:`warm_start`; :meth:`reset_warm_start` forgets it). The
+        warm start changes the number of iterations, not the solution.
 
         With bounds, ``cost`` is the criterion ``J`` at the returned sequence (without the slack
         penalty), ``||R_1 z - c_1||^2 + ||c_z||^2``.

@@ -96,6 +96,9 @@ class WarmStart:
         The dual active-set solver's final working set (``+1`` upper, ``-1`` lower, ``0`` none, per
         constraint row of :class:`controllers.gpc.bounds.Constraints`); None: the next solve
         starts cold.
+    shift : bool
+        Whether the next solve starts from ``working`` a step on (``Constraints.ahead``; the choice
+        of :func:`controllers.gpc.bounds.shift_predicts`) or as it is.
     interior : tuple (ndarray, ndarray, bool), or None
         The interior-point method's inequality slacks ``t`` and multipliers ``lambda`` (one entry
         per finite bound side, :mod:`controllers.gpc.ipm`) and whether the next solve takes them a
@@ -103,6 +106,7 @@ class WarmStart:
     """
 
     working: "np.ndarray | None" = None
+    shift: bool = False
     interior: "tuple[np.ndarray, np.ndarray, bool] | None" = None
 
 
