@@ -355,8 +355,9 @@ gpcgen_status gpcgen_bounds_setup(gpcgen_bounds *b, const gpcgen_settings *s, co
 void gpcgen_bounds_cold(const gpcgen_bounds *b, gpcgen_bounds_rows *rows)
 {
     int r;
-    for (r = 0; r < b->mq; ++r) { /* the slacks at their bound s = 0 (dual feasible: soft_weight > 0) */
-        rows->working[r] = r >= b->mq - b->ns ? -1 : 0;
+    memset(rows->working, 0, (size_t)(b->mq - b->ns) * sizeof(int));
+    for (r = b->mq - b->ns; r < b->mq; ++r) { /* the slacks at their bound s = 0 (dual feasible: soft_weight > 0) */
+        rows->working[r] = -1;
     }
     rows->warm = rows->shift = 0;
 }
@@ -565,34 +566,47 @@ gpcgen_status gpcgen_bounds_step_riccati(gpcgen_bounds *b, const gpcgen_bounds_m
     return GPCGEN_OK;
 }
 
-/* The working set src of the last step a step on. The rows come in kinds, each a run of blocks of
- * one width: rates and amplitudes (Nu blocks of nu), lower and upper soft rows (N - N0 blocks of
- * nlo, nhi), the slacks' rows (one block of ns). Block j of a kind (a move, an output step) is the
- * time step of the last step's block j + 1; the last block of each kind (the held move, the last
- * output step) and the slacks' keep their own. Into dst; with end (dst unused), how many rows of
- * end it misses, and in *as_is how many src misses as it is. */
-static int ahead(const gpcgen_bounds *b, const int *src, int *dst, const int *end, int *as_is)
+/* The rows come in kinds, each a run of blocks of one width: rates and amplitudes (Nu blocks of
+ * nu), lower and upper soft rows (N - N0 blocks of nlo, nhi), then the slacks' rows. Block j of a
+ * kind (a move, an output step) is the time step of the last step's block j + 1; the last block of
+ * each kind (the held move, the last output step) and the slacks' rows keep their own. The four
+ * kinds' first rows in first[0..3] (first[4]: the slacks'), their widths in width. */
+static void kinds(const gpcgen_bounds *b, int *first, int *width)
 {
-    const int steps = b->N - b->N0;
-    const int blocks[5] = {b->Nu, b->Nu, steps, steps, 1}, width[5] = {b->nu, b->nu, b->nlo, b->nhi, b->ns};
-    int k, j, l, r = 0, on = 0, same = 0;
-    for (k = 0; k < 5; ++k) {
-        for (j = 0; j < blocks[k]; ++j, r += width[k]) {
-            const int *s = src + r + (j + 1 < blocks[k] ? width[k] : 0);
-            if (end == NULL) {
-                memcpy(dst + r, s, (size_t)width[k] * sizeof(int));
-                continue;
-            }
-            for (l = 0; l < width[k]; ++l) {
-                on += end[r + l] != s[l];
-                same += end[r + l] != src[r + l];
-            }
+    const int n = b->n, steps = b->N - b->N0;
+    first[0] = 0;
+    first[1] = n;
+    first[2] = 2 * n;
+    first[3] = 2 * n + steps * b->nlo;
+    first[4] = b->mq - b->ns;
+    width[0] = width[1] = b->nu;
+    width[2] = b->nlo;
+    width[3] = b->nhi;
+}
+
+/* dst = the working set src of the last step a step on (kinds); the cold set stays cold. */
+static void ahead(const gpcgen_bounds *b, const int *src, int *dst)
+{
+    int first[5], width[4], k;
+    kinds(b, first, width);
+    for (k = 0; k < 4; ++k) {
+        const int len = first[k + 1] - first[k], w = width[k];
+        if (len > 0) {
+            memcpy(dst + first[k], src + first[k] + w, (size_t)(len - w) * sizeof(int));
+            memcpy(dst + first[k + 1] - w, src + first[k + 1] - w, (size_t)w * sizeof(int));
         }
     }
-    if (as_is != NULL) {
-        *as_is = same;
+    memcpy(dst + first[4], src + first[4], (size_t)b->ns * sizeof(int));
+}
+
+/* the entries i < n where a and b differ */
+static int misses(const int *a, const int *b, int n)
+{
+    int i, c = 0;
+    for (i = 0; i < n; ++i) {
+        c += a[i] != b[i];
     }
-    return on;
+    return c;
 }
 
 /* Whether the next step starts from the working set `end` that this step's solve ended at a step
@@ -600,8 +614,17 @@ static int ahead(const gpcgen_bounds *b, const int *src, int *dst, const int *en
  * misses fewer rows of end than read as it is (a tie keeps the choice `last`). */
 static int shift_predicts(const gpcgen_bounds *b, const int *kept, const int *end, int last)
 {
-    int as_is = 0;
-    const int on = ahead(b, kept, NULL, end, &as_is);
+    int first[5], width[4], k, on = 0;
+    const int as_is = misses(end, kept, b->mq);
+    kinds(b, first, width);
+    for (k = 0; k < 4; ++k) {
+        const int len = first[k + 1] - first[k], w = width[k];
+        if (len > 0) {
+            on += misses(end + first[k], kept + first[k] + w, len - w);
+            on += misses(end + first[k + 1] - w, kept + first[k + 1] - w, w);
+        }
+    }
+    on += misses(end + first[4], kept + first[4], b->ns);
     return on < as_is || (on == as_is && last);
 }
 
@@ -614,18 +637,17 @@ static void sides(gpcgen_bounds *b, const gpcgen_real *Cz, const gpcgen_bounds_m
     const int steps = N - N0, inc = b->incremental;
     const gpcgen_real *base = cur->u;
     int j, l, r;
-    for (j = 0; j < Nu; ++j) {
-        for (l = 0; l < nu; ++l) {
-            r = j * nu + l;
-            b->lo[r] = b->du_min[l];
-            b->hi[r] = b->du_max[l];
-            if (!inc && j == 0) {
-                b->lo[r] += base[l];
-                b->hi[r] += base[l];
-            }
-            b->lo[n + r] = inc ? b->u_min[l] - base[l] : b->u_min[l];
-            b->hi[n + r] = inc ? b->u_max[l] - base[l] : b->u_max[l];
-        }
+    for (l = 0; l < nu; ++l) { /* the first move's block, then copies of the later moves' */
+        b->lo[l] = inc ? b->du_min[l] : b->du_min[l] + base[l];
+        b->hi[l] = inc ? b->du_max[l] : b->du_max[l] + base[l];
+        b->lo[n + l] = inc ? b->u_min[l] - base[l] : b->u_min[l];
+        b->hi[n + l] = inc ? b->u_max[l] - base[l] : b->u_max[l];
+    }
+    for (j = 1; j < Nu; ++j) {
+        memcpy(b->lo + j * nu, b->du_min, (size_t)nu * sizeof(gpcgen_real));
+        memcpy(b->hi + j * nu, b->du_max, (size_t)nu * sizeof(gpcgen_real));
+        memcpy(b->lo + n + j * nu, b->lo + n, (size_t)nu * sizeof(gpcgen_real));
+        memcpy(b->hi + n + j * nu, b->hi + n, (size_t)nu * sizeof(gpcgen_real));
     }
     if (b->ns > 0) {
         /* free response of z: x_{i+1} = A x_i (+ B u(k-1)) + e from the estimate, z = Cz x */
@@ -680,11 +702,8 @@ gpcgen_status gpcgen_bounds_step_condensed(gpcgen_bounds *b, const gpcgen_bounds
     memcpy(b->xq, zp, (size_t)n * sizeof(gpcgen_real)); /* the slacks at zero */
     memset(b->xq + n, 0, (size_t)b->ns * sizeof(gpcgen_real));
     ops.times(ops.ctx, b->xq, b->Az);
-    for (r = 0; r < m; ++r) {
-        if (!(b->Az[r] >= b->lo[r]) || !(b->Az[r] <= b->hi[r])) {
-            feasible = 0;
-            break;
-        }
+    for (r = 0; r < m; ++r) { /* without a branch per row (a NaN is outside) */
+        feasible &= (b->Az[r] >= b->lo[r]) & (b->Az[r] <= b->hi[r]);
     }
     if (feasible) {
         gpcgen_bounds_cold(b, next);
@@ -695,7 +714,7 @@ gpcgen_status gpcgen_bounds_step_condensed(gpcgen_bounds *b, const gpcgen_bounds
         }
         gpcgen_real c = 0.0;
         if (rows->shift) { /* the last step's final set, a step on or as it is */
-            (void)ahead(b, rows->working, next->working, NULL, NULL);
+            ahead(b, rows->working, next->working);
         } else {
             memcpy(next->working, rows->working, (size_t)m * sizeof(int));
         }

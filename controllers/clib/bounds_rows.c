@@ -136,13 +136,21 @@ static void rows_times(const void *ctx, const gpcgen_real *x, gpcgen_real *Ax)
     const gpcgen_bounds *b = sr->b;
     const int nu = b->nu, Nu = b->Nu, n = b->n, m = b->mq, N0 = b->N0;
     int j, l, r;
-    for (l = 0; l < nu; ++l) {
-        gpcgen_real acc = 0.0;
+    if (b->incremental) { /* du = the move, u = the moves' running sum */
         for (j = 0; j < Nu; ++j) {
-            const int col = (Nu - 1 - j) * nu + l;
-            acc += x[col];
-            Ax[j * nu + l] = !b->incremental && j > 0 ? x[col] - x[col + nu] : x[col];
-            Ax[n + j * nu + l] = b->incremental ? acc : x[col];
+            const gpcgen_real *xj = x + (size_t)(Nu - 1 - j) * nu;
+            for (l = 0; l < nu; ++l) {
+                Ax[j * nu + l] = xj[l];
+                Ax[n + j * nu + l] = j > 0 ? Ax[n + (j - 1) * nu + l] + xj[l] : xj[l];
+            }
+        }
+    } else { /* u = the move, du = its difference to the move before (the first: the move) */
+        for (j = 0; j < Nu; ++j) {
+            const gpcgen_real *xj = x + (size_t)(Nu - 1 - j) * nu;
+            for (l = 0; l < nu; ++l) {
+                Ax[j * nu + l] = j > 0 ? xj[l] - xj[l + nu] : xj[l];
+                Ax[n + j * nu + l] = xj[l];
+            }
         }
     }
     for (r = 2 * n; r < m - b->ns; ++r) {
