@@ -25,6 +25,8 @@
  * or enters from the warm start, and for its norm ||M_i|| the first time in a solve that a side of
  * the row misses its bound by more than the part of the tolerance that needs no norm (the choice
  * divides by the norm, and only violated sides are compared); M v for the choice is A (R^-1 v).
+ * A side within the tolerance with ||M_i|| ||v|| but beyond the part without it is measured with
+ * |M_i| |v| (abs_product: its row made again, not kept).
  * The working set holds at most cap normals (Q, nv cap reals; T packed, cap (cap + 1) / 2): a
  * side that would enter a full set stops the solve with GPCGEN_QP_CAP. Nothing is allocated: the
  * work arrays are laid out by the caller (gpcgen_qp_worksize_cap).
@@ -427,11 +429,27 @@ static gpcgen_real side_magnitude(const gpcgen_qp *q, const gpcgen_real *lo, con
     return norm ? t + q->norms[row] * q->vnorm : t;
 }
 
+/* |M_i| |v| (entry by entry) of row i, M_i made into q->d: the magnitude of M_i v's terms, at most
+ * ||M_i|| ||v||. Far smaller when the large entries of v are where M_i's are small, as with the
+ * slacks' targets and a soft row, whose slack entry is 1 / rho. */
+static gpcgen_real abs_product(const gpcgen_qp *q, const gpcgen_qp_rows *ops, int i)
+{
+    gpcgen_real t = 0.0;
+    int k;
+    ops->ldrow(ops->ctx, i, q->d);
+    for (k = 0; k < q->nv; ++k) {
+        t += GG_FABS(q->d[k]) * GG_FABS(q->v[k]);
+    }
+    return t;
+}
+
 /* The most violated side of a row outside the working set at v (scaled by the row norm of M):
  * its row (-1: none) and *side. M v = A (R^-1 v): one triangular solve and the rows' product
  * (none at v = 0), R^-1 v kept in q->yv.
  * A row's norm is made (into q->norms, q->d its scratch) when one of its sides misses its bound
- * by more than the tolerance without the norm's term, a lower bound of the tolerance. */
+ * by more than the tolerance without the norm's term, a lower bound of the tolerance. A side
+ * within the tolerance with ||M_i|| ||v|| is violated still when it misses by more than the one
+ * with |M_i| |v| (abs_product), the terms' magnitude itself. */
 static int most_violated(gpcgen_qp *q, const gpcgen_qp_rows *ops, const gpcgen_real *lo, const gpcgen_real *hi,
                          int *side_out)
 {
@@ -466,13 +484,15 @@ static int most_violated(gpcgen_qp *q, const gpcgen_qp_rows *ops, const gpcgen_r
                 ops->ldrow(ops->ctx, i, q->d);
                 set_norm(q, i, gpcgen_la_nrm2(n, q->d));
             }
-            if (viol > QP_PRIMAL_RTOL * side_magnitude(q, lo, hi, i, s, 1)) {
-                dist = viol / q->norms[i];
-                if (dist > best) {
-                    best = dist;
-                    p = i;
-                    side = s;
-                }
+            if (!(viol > QP_PRIMAL_RTOL * side_magnitude(q, lo, hi, i, s, 1)) &&
+                !(viol > QP_PRIMAL_RTOL * (side_magnitude(q, lo, hi, i, s, 0) + abs_product(q, ops, i)))) {
+                continue; /* met to the tolerance with ||M_i|| ||v||, and with |M_i| |v| */
+            }
+            dist = viol / q->norms[i];
+            if (dist > best) {
+                best = dist;
+                p = i;
+                side = s;
             }
         }
     }

@@ -45,7 +45,11 @@ warm start, ``M v`` for the choice is ``A (R^-1 v)``, and the magnitude of ``M_i
 :data:`PRIMAL_RTOL` scales is ``||M_i|| ||v||``. The norm ``||M_i||`` is made the first time in a
 solve that a side of row ``i`` misses its bound by more than the tolerance without that term (a
 lower bound of the tolerance): only violated sides are compared, each divided by its norm, so a
-row that is never violated never costs a triangular solve. The working set holds at most
+row that is never violated never costs a triangular solve. A side within the tolerance with
+``||M_i|| ||v||`` that misses by more than the one without it is measured again with ``|M_i| |v|``,
+entry by entry (its row made once more, not kept): the magnitude of the terms themselves, far
+below ``||M_i|| ||v||`` when ``v``'s large entries sit where ``M_i``'s are small. The slacks' targets
+at a large soft weight are such entries, and a soft row's slack entry is ``1 / rho``. The working set holds at most
 ``max_active`` sides (the compiled loop's ``gpcgen_dims.qp_cap``); a side that would enter a full
 set ends the solve with :attr:`QPStatus.CAP`. :func:`solve_box_ls` is the same on dense arrays.
 
@@ -89,7 +93,8 @@ class QPStatus(enum.Enum):
 
 
 #: A side is violated when it misses its bound by more than this times the magnitude of the terms
-#: compared (``|b_i| + ||n_i|| ||v||``): rounding in forming ``M v`` is ``eps`` times that magnitude,
+#: compared (``|b_i| + |A_i x_u|`` and ``|M_i| |v|``, bounded by ``||M_i|| ||v||`` where that
+#: decides): rounding in forming ``M v`` is ``eps`` times that magnitude,
 #: amplified by the conditioning of the active normals; 1e-11 leaves four orders of magnitude above
 #: ``eps`` for that and keeps a constraint that the solution meets to rounding from re-entering.
 PRIMAL_RTOL = 1e-11
@@ -457,8 +462,17 @@ def solve_rows(rows, c: np.ndarray, lo: np.ndarray, hi: np.ndarray, *, working=N
             made = np.linalg.norm(rows.ldrows(idx), axis=1)
             norms[idx] = np.where(made > 0.0, made, 1.0)
         absMv = np.maximum(norms, 0.0) * vn  # ||M_i|| ||v||: the magnitude of M_i v, M never stored
-        viol_lo[(viol_lo <= PRIMAL_RTOL * (mag_lo + absMv)) | (in_set != 0)] = -np.inf
-        viol_hi[(viol_hi <= PRIMAL_RTOL * (mag_hi + absMv)) | (in_set != 0)] = -np.inf
+        met_lo = viol_lo <= PRIMAL_RTOL * (mag_lo + absMv)
+        met_hi = viol_hi <= PRIMAL_RTOL * (mag_hi + absMv)
+        # within that bound but beyond the tolerance without its term: measured with |M_i| |v|
+        band = (in_set == 0) & ((met_lo & (viol_lo > PRIMAL_RTOL * mag_lo)) | (met_hi & (viol_hi > PRIMAL_RTOL * mag_hi)))
+        if band.any():
+            idx = np.flatnonzero(band)
+            terms = np.abs(rows.ldrows(idx)) @ np.abs(v)
+            met_lo[idx] &= viol_lo[idx] <= PRIMAL_RTOL * (mag_lo[idx] + terms)
+            met_hi[idx] &= viol_hi[idx] <= PRIMAL_RTOL * (mag_hi[idx] + terms)
+        viol_lo[met_lo | (in_set != 0)] = -np.inf
+        viol_hi[met_hi | (in_set != 0)] = -np.inf
         dist_lo, dist_hi = viol_lo / np.abs(norms), viol_hi / np.abs(norms)
         i_lo, i_hi = int(np.argmax(dist_lo)), int(np.argmax(dist_hi))
         if dist_lo[i_lo] == -np.inf and dist_hi[i_hi] == -np.inf:
