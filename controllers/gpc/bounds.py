@@ -107,10 +107,11 @@ class Constraints:
     lower output rows (``(N-N0) * len(zlo)``), soft upper output rows (``(N-N0) * len(zhi)``), and
     the slacks' ``s >= 0``.
 
-    ``ahead`` (shape ``(m,)``, int) is the warm start a step on: the next solve's row ``r`` starts
-    from the last solve's final side of row ``ahead[r]``. A block of a kind (the ``nu`` rows of one
-    move, the rows of one output step) is the time step of the last solve's next block; the last
-    block of each kind (the held move, the last output step) and the slacks' rows keep their own.
+    ``ahead`` (shape ``(m,)``, int) reads a working set a step on: row ``r`` of the next solve takes
+    the side of row ``ahead[r]`` of the last (used when :func:`shift_predicts` chose that start,
+    ``WarmStart.shift``). A block of a kind (the ``nu`` rows of one move, the rows of one output
+    step) is the time step of the last solve's next block; the last block of each kind (the held
+    move, the last output step) and the slacks' rows keep their own.
     """
 
     def __init__(self, p: "PredictionProblem", u_min, u_max, du_min, du_max, Cz, z_min, z_max, soft_weight,
