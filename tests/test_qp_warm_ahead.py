@@ -104,6 +104,8 @@ def test_warm_start_carries_the_choice_and_refuses_a_malformed_one():
     assert shift is True
     b.warm_start = working                                      # a set alone: as it is
     assert b.warm_start[1] is False
+    b.warm_start = tuple(int(w) for w in working)               # a tuple of sides is a set too
+    np.testing.assert_array_equal(b.warm_start[0], working)
     for bad in ((working, 1), (working, True, False), np.zeros(m + 1)):
         with pytest.raises(GPCError, match="warm_start"):
             b.warm_start = bad

@@ -410,15 +410,15 @@ class GPC:
             self._warm.working, self._warm.shift = None, False
             return
         shift = False
-        if isinstance(value, tuple):
-            if len(value) != 2 or not isinstance(value[1], (bool, np.bool_)):
-                raise GPCError(f"warm_start: expected None, a working set or (working set, True or False), "
-                               f"got {value!r}")
-            value, shift = value
-        arr = np.array(value)
+        if isinstance(value, tuple) and len(value) == 2 and isinstance(value[1], (bool, np.bool_)):
+            value, shift = value  # (working set, shift); anything else is read as a working set
+        try:
+            arr = np.array(value, dtype=float)
+        except (TypeError, ValueError):
+            arr = None  # not one array of numbers: refused below
         con = self._problem.constraints
         m = 0 if con is None else con.m
-        if arr.shape != (m,) or not np.all(np.isin(arr, (-1, 0, 1))):
+        if arr is None or arr.shape != (m,) or not np.all(np.isin(arr, (-1, 0, 1))):
             raise GPCError(f"warm_start: expected None or shape ({m},) with entries -1, 0, +1, got {value!r}")
         self._warm.working, self._warm.shift = arr.astype(np.int8), bool(shift)
 
