@@ -47,11 +47,12 @@ solve that a side of row ``i`` misses its bound by more than the tolerance witho
 lower bound of the tolerance): only violated sides are compared, each divided by its norm, so a
 row that is never violated never costs a triangular solve. A side within the tolerance with
 ``||M_i|| ||v||`` that misses by more than the one without it is measured again with ``|M_i| |v|``,
-entry by entry (its row made once more, not kept): the magnitude of the terms themselves, far
-below ``||M_i|| ||v||`` when ``v``'s large entries sit where ``M_i``'s are small. The slacks' targets
-at a large soft weight are such entries, and a soft row's slack entry is ``1 / rho``. The working set holds at most
-``max_active`` sides (the compiled loop's ``gpcgen_dims.qp_cap``); a side that would enter a full
-set ends the solve with :attr:`QPStatus.CAP`. :func:`solve_box_ls` is the same on dense arrays.
+entry by entry (its row made again at each choice while it stays there, not kept): the magnitude
+of the terms themselves, far below ``||M_i|| ||v||`` when ``v``'s large entries sit where
+``M_i``'s are small. The slacks' targets at a large soft weight are such entries, and a soft row's
+slack entry is ``1 / rho``. The working set holds at most ``max_active`` sides (the compiled
+loop's ``gpcgen_dims.qp_cap``); a side that would enter a full set ends the solve with
+:attr:`QPStatus.CAP`. :func:`solve_box_ls` is the same on dense arrays.
 
 Multipliers are reported for ``J`` itself: ``grad J(x) + A^T mu = 0`` at the solution, ``mu_i >= 0``
 when the upper side of row ``i`` is active, ``mu_i <= 0`` when its lower side is, ``0`` otherwise.
