@@ -429,14 +429,17 @@ static gpcgen_real side_magnitude(const gpcgen_qp *q, const gpcgen_real *lo, con
     return norm ? t + q->norms[row] * q->vnorm : t;
 }
 
-/* |M_i| |v| (entry by entry) of row i, M_i made into q->d: the magnitude of M_i v's terms, at most
- * ||M_i|| ||v||. Far smaller when the large entries of v are where M_i's are small, as with the
- * slacks' targets and a soft row, whose slack entry is 1 / rho. */
-static gpcgen_real abs_product(const gpcgen_qp *q, const gpcgen_qp_rows *ops, int i)
+/* |M_i| |v| (entry by entry) of row i, M_i in q->d (made there unless `made`: its norm was just
+ * made from it): the magnitude of M_i v's terms, at most ||M_i|| ||v||. Far smaller when the large
+ * entries of v are where M_i's are small, as with the slacks' targets and a soft row, whose slack
+ * entry is 1 / rho. */
+static gpcgen_real abs_product(const gpcgen_qp *q, const gpcgen_qp_rows *ops, int i, int made)
 {
     gpcgen_real t = 0.0;
     int k;
-    ops->ldrow(ops->ctx, i, q->d);
+    if (!made) {
+        ops->ldrow(ops->ctx, i, q->d);
+    }
     for (k = 0; k < q->nv; ++k) {
         t += GG_FABS(q->d[k]) * GG_FABS(q->v[k]);
     }
@@ -473,6 +476,7 @@ static int most_violated(gpcgen_qp *q, const gpcgen_qp_rows *ops, const gpcgen_r
         }
         for (s = -1; s <= 1; s += 2) {
             gpcgen_real viol, dist;
+            int made = 0; /* q->d holds M_i */
             if (!isfinite(s < 0 ? lo[i] : hi[i])) {
                 continue;
             }
@@ -483,9 +487,10 @@ static int most_violated(gpcgen_qp *q, const gpcgen_qp_rows *ops, const gpcgen_r
             if (q->norms[i] < GG_R(0.0)) {
                 ops->ldrow(ops->ctx, i, q->d);
                 set_norm(q, i, gpcgen_la_nrm2(n, q->d));
+                made = 1;
             }
             if (!(viol > QP_PRIMAL_RTOL * side_magnitude(q, lo, hi, i, s, 1)) &&
-                !(viol > QP_PRIMAL_RTOL * (side_magnitude(q, lo, hi, i, s, 0) + abs_product(q, ops, i)))) {
+                !(viol > QP_PRIMAL_RTOL * (side_magnitude(q, lo, hi, i, s, 0) + abs_product(q, ops, i, made)))) {
                 continue; /* met to the tolerance with ||M_i|| ||v||, and with |M_i| |v| */
             }
             dist = viol / q->norms[i];
