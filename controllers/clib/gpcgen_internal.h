@@ -447,8 +447,13 @@ typedef struct {
     gpcgen_real *xu, *yv;       /* nv each: R^-1 c, R^-1 v */
     gpcgen_real vnorm;          /* ||v|| at the last choice */
     gpcgen_real *Axu, *Mv, *norms; /* m each: A x_u, M v, ||M_i|| (negative: not made yet) */
+    gpcgen_real *clo, *chi;     /* m each: the sides' thresholds, b - PRIMAL_RTOL (|bound| + |A_i x_u|)
+                                   (-inf: no bound): clo - M v > 0 (chi + M v > 0) when the lower
+                                   (upper) side misses by more than the tolerance without the
+                                   norm's term */
     int *rows, *sides;     /* cap: row and side (+1 upper, -1 lower) of each active normal */
     int *in_set;           /* m: side of the row in the working set, 0 if none */
+    int nmet;              /* rows with in_set QP_MET (qp.c) */
 } gpcgen_qp;
 
 /* The constraint rows as the solver reads them, none stored by it: times, A x (m) for x (nv);

@@ -59,10 +59,10 @@
 size_t gpcgen_qp_worksize_cap(int nv, int m, int cap, int own_T)
 {
     const size_t n = (size_t)nv, r = (size_t)m, c = (size_t)cap;
-    /* Q; T packed (own_T); lam, r, y, e (cap); v, d, zd, xu, yv (nv); Axu, Mv, norms (m); ints:
-     * rows, sides (cap), in_set (m) */
+    /* Q; T packed (own_T); lam, r, y, e (cap); v, d, zd, xu, yv (nv); Axu, Mv, norms, clo, chi
+     * (m); ints: rows, sides (cap), in_set (m) */
     const size_t t = own_T ? c * (c + 1) / 2 : 0;
-    return (n * c + t + 4 * c + 5 * n + 3 * r) * sizeof(gpcgen_real) + (2 * c + r) * sizeof(int);
+    return (n * c + t + 4 * c + 5 * n + 5 * r) * sizeof(gpcgen_real) + (2 * c + r) * sizeof(int);
 }
 
 size_t gpcgen_qp_worksize(int nv, int m)
@@ -96,6 +96,8 @@ void gpcgen_qp_init_cap(gpcgen_qp *q, void *work, int nv, int m, int cap, int ow
     q->Axu = p; p += m;
     q->Mv = p; p += m;
     q->norms = p; p += m;
+    q->clo = p; p += m;
+    q->chi = p; p += m;
     ip = (int *)p;
     q->rows = ip; ip += c;
     q->sides = ip; ip += c;
@@ -329,9 +331,10 @@ static void set_norm(gpcgen_qp *q, int row, gpcgen_real nn)
     q->norms[row] = nn > GG_R(0.0) ? nn : GG_R(1.0);
 }
 
-/* The start of a solve: x_u = R^-1 c, A x_u (the caller's when it has them), no norm made, no
- * active normal. 1 on a zero pivot of R. */
-static int start(gpcgen_qp *q, const gpcgen_qp_rows *ops, const gpcgen_real *c)
+/* The start of a solve: x_u = R^-1 c, A x_u (the caller's when it has them), the sides'
+ * thresholds (clo, chi), no norm made, no active normal. 1 on a zero pivot of R. */
+static int start(gpcgen_qp *q, const gpcgen_qp_rows *ops, const gpcgen_real *c, const gpcgen_real *lo,
+                 const gpcgen_real *hi)
 {
     const int n = q->nv, m = q->m;
     int i;
@@ -346,10 +349,15 @@ static int start(gpcgen_qp *q, const gpcgen_qp_rows *ops, const gpcgen_real *c)
         ops->times(ops->ctx, q->xu, q->Axu);
     }
     for (i = 0; i < m; ++i) {
+        const gpcgen_real a = q->Axu[i], fa = GG_FABS(a);
         q->norms[i] = -1.0;
         q->in_set[i] = 0;
+        /* an infinite side's threshold is -inf (its bound's term is inf): never beyond it */
+        q->clo[i] = (lo[i] - a) - QP_PRIMAL_RTOL * (GG_FABS(lo[i]) + fa);
+        q->chi[i] = (a - hi[i]) - QP_PRIMAL_RTOL * (GG_FABS(hi[i]) + fa);
     }
     clear_working(q);
+    q->nmet = 0;
     memset(q->v, 0, (size_t)n * sizeof(gpcgen_real));
     return 0;
 }
@@ -469,21 +477,18 @@ static int most_violated(gpcgen_qp *q, const gpcgen_qp_rows *ops, const gpcgen_r
         ops->times(ops->ctx, q->yv, q->Mv);
     }
     for (i = 0; i < m; ++i) {
-        /* a side whose violation is not positive meets its (non-negative) tolerance: most rows */
-        if (q->in_set[i] != 0 || (!(side_violation(q, lo, hi, i, -1) > GG_R(0.0)) &&
-                                  !(side_violation(q, lo, hi, i, 1) > GG_R(0.0)))) {
+        const gpcgen_real mv = q->Mv[i];
+        /* most rows: both sides within the tolerance without the norm's term (a lower bound) */
+        if ((!(q->clo[i] - mv > GG_R(0.0)) && !(q->chi[i] + mv > GG_R(0.0))) || q->in_set[i] != 0) {
             continue;
         }
         for (s = -1; s <= 1; s += 2) {
             gpcgen_real viol, dist;
             int made = 0; /* q->d holds M_i */
-            if (!isfinite(s < 0 ? lo[i] : hi[i])) {
+            if (!((s < 0 ? q->clo[i] - mv : q->chi[i] + mv) > GG_R(0.0))) {
                 continue;
             }
             viol = side_violation(q, lo, hi, i, s);
-            if (!(viol > QP_PRIMAL_RTOL * side_magnitude(q, lo, hi, i, s, 0))) {
-                continue;
-            }
             if (q->norms[i] < GG_R(0.0)) {
                 ops->ldrow(ops->ctx, i, q->d);
                 set_norm(q, i, gpcgen_la_nrm2(n, q->d));
@@ -540,6 +545,7 @@ static int enter(gpcgen_qp *q, const gpcgen_real *lo, const gpcgen_real *hi, int
         dependent = n2 <= QP_DEPENDENT_RTOL * nn;
         if (dependent && fresh && met(q, lo, hi, p, side)) {
             q->in_set[p] = QP_MET; /* satisfied to rounding given the working set: not added */
+            ++q->nmet;
             return 0;
         }
         fresh = 0;
@@ -565,9 +571,10 @@ static int enter(gpcgen_qp *q, const gpcgen_real *lo, const gpcgen_real *hi, int
             return 0;
         }
         ++*it;
-        for (i = 0; i < m; ++i) { /* the working set changes: every side is measured again */
+        for (i = 0; q->nmet > 0 && i < m; ++i) { /* the working set changes: every side is measured again */
             if (q->in_set[i] == QP_MET) {
                 q->in_set[i] = 0;
+                --q->nmet;
             }
         }
         if (t2 < t1) { /* partial step: kb leaves */
@@ -602,7 +609,7 @@ gpcgen_qp_status gpcgen_qp_solve_rows(gpcgen_qp *q, const gpcgen_qp_rows *ops, c
     gpcgen_qp_status status = GPCGEN_QP_OPTIMAL;
     int it = 0, fresh = 0, i, j; /* fresh: q->yv is R^-1 v at the last v */
 
-    if (start(q, ops, c)) {
+    if (start(q, ops, c, lo, hi)) {
         return GPCGEN_QP_INFEASIBLE;
     }
     if (working != NULL) {
