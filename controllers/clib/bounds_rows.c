@@ -231,6 +231,71 @@ static void rows_ldrow(void *ctx, int r, gpcgen_real *Mi)
     }
 }
 
+/* ||M_r|| of every hard row and every slack row into norms (mq; a zero row: 1), the soft rows'
+ * left as they are, from R_1^-1 in one pass over its columns k (0 without the inverse). Row c of
+ * R_1^-1 (column c of the unknowns) is M of the rate row of that move in the incremental form and
+ * of its amplitude row in the absolute one; the incremental amplitude row of c is the sum of the
+ * rows c, c + nu, ... (its move and those before it), kept for column k in t; the absolute rate
+ * row is row c less row c + nu (the first move's, whose c + nu is past the last column: row c).
+ * The sums of squares go into norms by columns c (rates, then amplitudes), whose blocks of nu are
+ * the moves in reverse (c = (Nu - 1 - j) nu + l): the blocks are swapped into the rows' order. */
+static int rows_norms(void *ctx, gpcgen_real *norms)
+{
+    gpcgen_step_rows *sr = (gpcgen_step_rows *)ctx;
+    const gpcgen_bounds *b = sr->b;
+    const int nu = b->nu, Nu = b->Nu, n = b->n, m = b->mq;
+    gpcgen_real *restrict t, *restrict r2 = norms, *restrict a2 = norms + n;
+    int k, c, j, l, r;
+    if (sr->inv == NULL) {
+        return 0;
+    }
+    t = sr->room + (size_t)n * ((size_t)n + 1) / 2;
+    memset(norms, 0, (size_t)(2 * n) * sizeof(gpcgen_real));
+    for (k = 0; k < n; ++k) {
+        const gpcgen_real *restrict P = &RINV(sr->inv, 0, k); /* rows 0..k of column k */
+        if (b->incremental) {
+            for (c = k; c >= 0 && c + nu > k; --c) { /* no row c + nu in column k */
+                t[c] = P[c];
+                r2[c] += P[c] * P[c];
+                a2[c] += P[c] * P[c];
+            }
+            for (; c >= 0; --c) {
+                t[c] = P[c] + t[c + nu];
+                r2[c] += P[c] * P[c];
+                a2[c] += t[c] * t[c];
+            }
+        } else {
+            for (c = 0; c + nu <= k; ++c) {
+                const gpcgen_real dif = P[c] - P[c + nu];
+                r2[c] += dif * dif;
+                a2[c] += P[c] * P[c];
+            }
+            for (; c <= k; ++c) {
+                r2[c] += P[c] * P[c];
+                a2[c] += P[c] * P[c];
+            }
+        }
+    }
+    for (j = 0; 2 * j < Nu - 1; ++j) { /* block j <-> block Nu - 1 - j, in both halves */
+        for (l = 0; l < nu; ++l) {
+            for (r = 0; r <= n; r += n) {
+                const size_t x = (size_t)(r + j * nu + l), y = (size_t)(r + (Nu - 1 - j) * nu + l);
+                const gpcgen_real w = norms[x];
+                norms[x] = norms[y];
+                norms[y] = w;
+            }
+        }
+    }
+    for (r = 0; r < 2 * n; ++r) {
+        norms[r] = norms[r] > GG_R(0.0) ? GG_SQRT(norms[r]) : GG_R(1.0);
+    }
+    for (r = m - b->ns; r < m; ++r) {
+        const gpcgen_real w = GG_R(1.0) / b->rho[r - (m - b->ns)];
+        norms[r] = w > GG_R(0.0) ? w : GG_R(1.0);
+    }
+    return 1;
+}
+
 /* x = R^-1 x: back substitution by columns of R_1, the slacks over rho; 1 on a zero pivot. */
 static int rows_solve(void *ctx, gpcgen_real *x)
 {
@@ -267,6 +332,7 @@ void gpcgen_step_rows_init(gpcgen_step_rows *sr, gpcgen_qp_rows *ops, const gpcg
     ops->times = rows_times;
     ops->ldrow = rows_ldrow;
     ops->solve = rows_solve;
+    ops->norms = rows_norms;
     ops->xu = NULL;
     ops->Axu = NULL;
 }

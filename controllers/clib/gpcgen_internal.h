@@ -453,20 +453,24 @@ typedef struct {
                                    norm's term */
     int *rows, *sides;     /* cap: row and side (+1 upper, -1 lower) of each active normal */
     int *in_set;           /* m: side of the row in the working set, 0 if none */
+    int batched;           /* the rows' norms made at once in this solve (gpcgen_qp_rows.norms) */
     int nmet;              /* rows with in_set QP_MET (qp.c) */
 } gpcgen_qp;
 
 /* The constraint rows as the solver reads them, none stored by it: times, A x (m) for x (nv);
  * ldrow, the least-distance row M_i = R^-T a_i (nv); solve, x = R^-1 x in place (1 on a zero
  * pivot); xu, Axu (or NULL: made by the solver), the unconstrained minimiser R^-1 c (nv) and
- * A of it (m) when the caller has them, R's pivots then non-zero. bounds.c makes them from the
- * structure of its rows; gpcgen_qp_solve from dense arrays. */
+ * A of it (m) when the caller has them, R's pivots then non-zero; norms (or NULL), ||M_i|| of
+ * the rows it can make at once into norms (m; a zero row: 1; the other entries as they are), 1
+ * if it made them, 0 if not (yet), asked when a norm is needed until it answers 1. bounds.c
+ * makes them from the structure of its rows; gpcgen_qp_solve from dense arrays. */
 typedef struct {
     void *ctx;             /* the rows' own state: ldrow and solve may update it (bounds_rows.c
                               counts their work and makes R_1^-1), times only reads it */
     void (*times)(const void *ctx, const gpcgen_real *x, gpcgen_real *Ax);
     void (*ldrow)(void *ctx, int i, gpcgen_real *Mi);
     int (*solve)(void *ctx, gpcgen_real *x);
+    int (*norms)(void *ctx, gpcgen_real *norms);
     const gpcgen_real *xu, *Axu;
 } gpcgen_qp_rows;
 

@@ -357,6 +357,7 @@ static int start(gpcgen_qp *q, const gpcgen_qp_rows *ops, const gpcgen_real *c, 
         q->chi[i] = (a - hi[i]) - QP_PRIMAL_RTOL * (GG_FABS(hi[i]) + fa);
     }
     clear_working(q);
+    q->batched = 0;
     q->nmet = 0;
     memset(q->v, 0, (size_t)n * sizeof(gpcgen_real));
     return 0;
@@ -460,7 +461,8 @@ static gpcgen_real abs_product(const gpcgen_qp *q, const gpcgen_qp_rows *ops, in
  * A row's norm is made (into q->norms, q->d its scratch) when one of its sides misses its bound
  * by more than the tolerance without the norm's term, a lower bound of the tolerance. A side
  * within the tolerance with ||M_i|| ||v|| is violated still when it misses by more than the one
- * with |M_i| |v| (abs_product), the terms' magnitude itself. */
+ * with |M_i| |v| (abs_product), the terms' magnitude itself. A row that needs its norm first asks
+ * the rows for all norms at once (gpcgen_qp_rows.norms), until they make them. */
 static int most_violated(gpcgen_qp *q, const gpcgen_qp_rows *ops, const gpcgen_real *lo, const gpcgen_real *hi,
                          int *side_out)
 {
@@ -489,6 +491,9 @@ static int most_violated(gpcgen_qp *q, const gpcgen_qp_rows *ops, const gpcgen_r
                 continue;
             }
             viol = side_violation(q, lo, hi, i, s);
+            if (q->norms[i] < GG_R(0.0) && !q->batched && ops->norms != NULL) {
+                q->batched = ops->norms(ops->ctx, q->norms); /* the rows' batch, once they can */
+            }
             if (q->norms[i] < GG_R(0.0)) {
                 ops->ldrow(ops->ctx, i, q->d);
                 set_norm(q, i, gpcgen_la_nrm2(n, q->d));
@@ -708,6 +713,7 @@ gpcgen_qp_status gpcgen_qp_solve(gpcgen_qp *q, const gpcgen_real *R, const gpcge
     ops.times = dense_times;
     ops.ldrow = dense_ldrow;
     ops.solve = dense_solve;
+    ops.norms = NULL;
     ops.xu = NULL;
     ops.Axu = NULL;
     return gpcgen_qp_solve_rows(q, &ops, c, lo, hi, working, max_iter, x, mult, iterations);
