@@ -26,8 +26,6 @@ bound) stay infeasible in every solver.
 from __future__ import annotations
 
 import ctypes
-import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -35,9 +33,8 @@ import numpy as np
 import pytest
 import quadprog
 
+from c_harness import build_c_harness
 from controllers.gpc.qp import QPStatus, ldp_matrix, solve_box_ls
-from controllers.loop.build import C_DIR, digest
-from modelgen import cbuild
 
 # Tolerances against the reference. Both solvers' minimisers carry rounding errors of about
 # n eps kappa(H) times the size of what the solution cancels (the unconstrained minimiser x_u and
@@ -84,19 +81,7 @@ class Outcome:
 
 def _harness(build: Path, single: bool) -> ctypes.CDLL:
     """qp.c and linalg.c with the harness as a shared library in ``build``, named by content."""
-    sources = [C_DIR / "qp.c", C_DIR / "linalg.c"]
-    defines = ["-DGPCGEN_SINGLE"] if single else []
-    key = digest(sources, (HARNESS, *defines))
-    lib = build / f"qp-harness-{key}.so"
-    if not lib.is_file():
-        build.mkdir(parents=True, exist_ok=True)
-        src = build / f"qp-harness-{key}.c"
-        fd, tmp = tempfile.mkstemp(prefix=".qp-harness.", suffix=".c", dir=build)
-        with os.fdopen(fd, "w") as f:
-            f.write(HARNESS)
-        os.replace(tmp, src)  # written by rename: another worker may build the same file
-        cbuild.compile_shared([src, *sources], lib, extra=[f"-I{C_DIR}", *defines])
-    out = ctypes.CDLL(str(lib))
+    out = build_c_harness(build, "qp-harness", HARNESS, ["qp.c", "linalg.c"], single)
     out.qp_harness_worksize.restype = ctypes.c_size_t
     out.qp_harness_worksize.argtypes = [ctypes.c_int, ctypes.c_int]
     out.qp_harness_solve.restype = ctypes.c_int

@@ -18,15 +18,12 @@ behind a small harness, in double and in single precision, on random factors and
 from __future__ import annotations
 
 import ctypes
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from controllers.loop.build import C_DIR, digest
-from modelgen import cbuild
+from c_harness import build_c_harness
 
 HARNESS = r"""
 /* ctypes entry to bounds_rows.c's rows: their norms at once, before and after R_1^-1 is made,
@@ -83,19 +80,7 @@ LAYOUTS = [(1, 1), (1, 5), (2, 3), (4, 5), (3, 7)]   # (nu, Nu)
 
 
 def _harness(build: Path, single: bool) -> ctypes.CDLL:
-    sources = [C_DIR / "bounds_rows.c", C_DIR / "linalg.c"]
-    defines = ["-DGPCGEN_SINGLE"] if single else []
-    key = digest(sources, (HARNESS, *defines))
-    lib = build / f"norms-harness-{key}.so"
-    if not lib.is_file():
-        build.mkdir(parents=True, exist_ok=True)
-        src = build / f"norms-harness-{key}.c"
-        fd, tmp = tempfile.mkstemp(prefix=".norms-harness.", suffix=".c", dir=build)
-        with os.fdopen(fd, "w") as f:
-            f.write(HARNESS)
-        os.replace(tmp, src)  # written by rename: another worker may build the same file
-        cbuild.compile_shared([src, *sources], lib, extra=[f"-I{C_DIR}", *defines])
-    out = ctypes.CDLL(str(lib))
+    out = build_c_harness(build, "norms-harness", HARNESS, ["bounds_rows.c", "linalg.c"], single)
     out.norms_harness.restype = ctypes.c_int
     out.norms_harness.argtypes = [ctypes.c_int] * 5 + [ctypes.c_void_p] * 8
     return out
