@@ -575,8 +575,9 @@ def bench_controller_cmd(backend: str, json_file: str | None, quick: bool, robot
 def bench_export_cmd(json_file: str | None, quick: bool) -> None:
     """Host step times, ARM code and data sizes, static RAM and deviations of the exported controller.
 
-    platform-4rrr, global model, N = 10, Nu = 5, in double and single precision; needs the ARM
-    toolchains and qemu-arm (docs/embedded.md).
+    platform-4rrr, global model, N = 10, Nu = 5, in double and single precision; then
+    robot-s-curve-limits's constrained GPC in single precision, its controller memory and its
+    Cortex-M4F firmware's RAM. Needs the ARM toolchains and qemu-arm (docs/embedded.md).
     """
     from controllers.bench.export_folder import format_export_bench, run_export_bench
 

@@ -17,7 +17,8 @@ from controllers.bench import export_folder as eb
 _NUMBER = r"\d+(?:\.\d+)?"
 
 
-def _result(median=15.0, first=40.0, peak=60.0, ram=40_000, text=70_000, single=True) -> dict:
+def _result(median=15.0, first=40.0, peak=60.0, ram=40_000, text=70_000, single=True,
+            constrained=(50_000, 60_000)) -> dict:
     precisions = ["double", "single"] if single else ["double"]
     host = {p: {"samples": 801, "median_us": median, "p99_us": 1.2 * median, "max_us": peak, "first_us": first,
                 "pinned": True} for p in precisions}
@@ -34,6 +35,11 @@ def _result(median=15.0, first=40.0, peak=60.0, ram=40_000, text=70_000, single=
                     "memsize": 2 * ram},
            "precisions": precisions, "host": host, "builds": builds,
            "qemu": {p: 1e-12 for p in precisions}, "single_deviation": 1e-5 if single else None}
+    if constrained is not None:
+        memsize, total = constrained
+        out["constrained"] = {"scenario": eb.CONSTRAINED[0], "controller": eb.CONSTRAINED[1], "memsize": memsize,
+                              "program": {"text": text, "data": 1000, "bss": total - 1000}, "ram": total,
+                              "heap_references": {}}
     out["targets"] = eb.evaluate_targets(out)
     return out
 
@@ -61,10 +67,15 @@ def check_format(text: str) -> dict:
         seen.append((m.group(1), m.group(2)))
         i += 1
     assert seen == [b for b in eb.BUILDS if b in seen]
+    constrained = [line for line in lines if line.startswith("constrained export: ")]
+    for line in constrained:
+        assert re.fullmatch(r"constrained export: \S+ \S+, single, memory \d+ bytes; cortex-m4f firmware text \d+, "
+                            r"data \d+, bss \d+, RAM in all \d+ bytes, heap (none|USED)", line), line
     block = lines.index("targets:")
     verdicts = {}
     for line in lines[block + 1:]:
-        m = re.fullmatch(r"  (first step|max step|static RAM|M7 text) \((double|single)\): (<= .+?): (.+): "
+        m = re.fullmatch(r"  (first step|max step|static RAM|M7 text|constrained memory|constrained M4F RAM) "
+                         r"\((double|single)\): (<= .+?): (.+): "
                          r"(met|SHORT|n/a)", line)
         assert m, line
         verdicts[(m.group(1), m.group(2))] = m.group(5)
@@ -75,12 +86,12 @@ def check_format(text: str) -> dict:
 def test_report_of_a_case_that_meets_every_target():
     verdicts = check_format(eb.format_export_bench(_result()))
     assert set(verdicts.values()) == {"met"}, verdicts
-    assert len(verdicts) == 2 * 2 + 2  # first and max step per precision, RAM, text
+    assert len(verdicts) == 2 * 2 + 2 + 2  # first and max step per precision, RAM, text, the constrained two
 
 
 def test_report_of_a_case_short_of_every_target():
     r = _result(first=eb.FIRST_FACTOR * 15.0 + 1, peak=eb.MAX_FACTOR * 15.0 + 1, ram=eb.RAM_LIMIT + 1,
-                text=eb.TEXT_LIMIT + 1)
+                text=eb.TEXT_LIMIT + 1, constrained=(eb.CONSTRAINED_MEMORY_LIMIT + 1, eb.M4F_RAM_LIMIT + 1))
     verdicts = check_format(eb.format_export_bench(r))
     assert set(verdicts.values()) == {"SHORT"}, verdicts
 
@@ -104,3 +115,18 @@ def test_bench_export_quick_prints_its_tables_and_verdicts():
     assert result.exit_code == 0, result.output
     verdicts = check_format(result.stdout)
     assert verdicts[("M7 text", "double")] in ("met", "SHORT")
+    assert verdicts[("constrained M4F RAM", "single")] in ("met", "SHORT")  # the firmware was linked and sized
+
+
+def test_report_without_the_constrained_firmware_says_it_is_not_measured():
+    text = eb.format_export_bench(_result(constrained=None))
+    verdicts = check_format(text)
+    assert verdicts[("constrained memory", "single")] == verdicts[("constrained M4F RAM", "single")] == "n/a"
+    assert "constrained export: " not in text
+
+
+def test_the_constrained_limits_are_inclusive():
+    verdicts = check_format(eb.format_export_bench(_result(constrained=(eb.CONSTRAINED_MEMORY_LIMIT,
+                                                                         eb.M4F_RAM_LIMIT + 1))))
+    assert verdicts[("constrained memory", "single")] == "met"
+    assert verdicts[("constrained M4F RAM", "single")] == "SHORT"

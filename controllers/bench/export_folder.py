@@ -26,7 +26,12 @@ precision the loop builds (double; single once the loop has ``gpcgen_real``):
 Targets, printed as met or SHORT (n/a when the figure is not measured): the first step within
 :data:`FIRST_FACTOR` times the median; the maximum step within :data:`MAX_FACTOR` times the
 median; the controller's static RAM within :data:`RAM_LIMIT` in single precision; the Cortex-M7
-build's text within :data:`TEXT_LIMIT`. Times are figures, never asserted by a test.
+build's text within :data:`TEXT_LIMIT`; the constrained export of :data:`CONSTRAINED`
+(``scenarios/robot-s-curve-limits.toml``'s constrained global GPC, soft current bounds, exported in
+single precision, :func:`constrained_firmware`): its controller memory within
+:data:`CONSTRAINED_MEMORY_LIMIT`, and its Cortex-M4F firmware's RAM in all (the linked program's
+``data`` plus ``bss``: the controller's buffer, the model's and the loop's static data, newlib's)
+within :data:`M4F_RAM_LIMIT`. Times are figures, never asserted by a test.
 """
 
 from __future__ import annotations
@@ -43,8 +48,9 @@ from controllers.export import embedded as em
 LOG_ARGS = ("--harness-log",)
 
 __all__ = ["FIRST_FACTOR", "MAX_FACTOR", "RAM_LIMIT", "TEXT_LIMIT", "BUILDS", "TARGET_NAMES", "SCENARIO", "CONTROLLER",
-           "HORIZONS", "scenario_variant", "export_folder", "host_run", "qemu_run", "run_export_bench",
-           "evaluate_targets", "format_export_bench"]
+           "HORIZONS", "CONSTRAINED", "CONSTRAINED_MEMORY_LIMIT", "M4F_RAM_LIMIT", "scenario_variant",
+           "export_folder", "constrained_firmware", "host_run", "qemu_run", "run_export_bench", "evaluate_targets",
+           "format_export_bench"]
 
 FIRST_FACTOR = 3.0
 MAX_FACTOR = 5.0
@@ -54,7 +60,11 @@ TEXT_LIMIT = 128 * 1024
 BUILDS = (("cortex-m7", "double"), ("cortex-m7", "single"), ("cortex-m4f", "single"),
           ("arm-linux", "double"), ("arm-linux", "single"))
 #: The targets' names in the verdict block, in order.
-TARGET_NAMES = ("first step", "max step", "static RAM", "M7 text")
+TARGET_NAMES = ("first step", "max step", "static RAM", "M7 text", "constrained memory", "constrained M4F RAM")
+#: The constrained export sized for small boards: scenario and controller; its limits (bytes).
+CONSTRAINED = ("robot-s-curve-limits", "gpc-global-constrained")
+CONSTRAINED_MEMORY_LIMIT = 64 * 1024
+M4F_RAM_LIMIT = 96 * 1024
 
 
 #: The scenario whose global GPC is exported, and the horizons of the RAM target.
@@ -107,6 +117,29 @@ def export_folder(precision: str, quick: bool = False, build_dir: Path | None = 
     scenario = scenario_variant(build / "scenarios" / f"{tag}.toml", quick=quick)
     case = export_case(scenario, CONTROLLER, build / "export")
     return export(case, build / "exports" / f"{tag}-{precision}", precision=precision, force=True).folder
+
+
+def constrained_firmware(build: Path) -> dict:
+    """:data:`CONSTRAINED` exported in single precision and linked as Cortex-M4F firmware.
+
+    Returns ``{"scenario", "controller", "memsize", "program", "ram", "heap_references"}``: the
+    manifest's controller memory, the firmware's ``text``, ``data``, ``bss`` and its RAM in all
+    (``data + bss``), bytes.
+    """
+    from controllers.experiments.registry import export_case
+    from controllers.experiments.scenario_file import scenario_path
+    from controllers.export.folder import export
+
+    name, controller = CONSTRAINED
+    case = export_case(scenario_path(name), controller, build / "export")
+    folder = export(case, build / "exports" / f"{name}-{controller}-single", precision="single", force=True).folder
+    manifest = json.loads((folder / "manifest.json").read_text(encoding="utf-8"))
+    t = em.get_target("cortex-m4f")
+    cross = em.cross_build(t, em.exported_sources(folder, firmware=True), "single", build)
+    program = em.section_sizes(t, [cross.program])
+    return {"scenario": name, "controller": controller, "memsize": int(manifest["memsize"]), "program": program,
+            "ram": int(program["data"]) + int(program["bss"]),
+            "heap_references": em.heap_references(t, cross.library_objects)}
 
 
 def host_run(folder: Path, precision: str, workdir: Path, timing: bool = False, pin: bool = False):
@@ -221,6 +254,8 @@ def run_export_bench(quick: bool = False, build_dir: Path | None = None, progres
         if t.bare_metal:
             entry["static_ram"] = em.symbol_size(t, cross.program, cross.memory_symbol)
         out["builds"].append(entry)
+    say(f"cortex-m4f single: gpcgen export {CONSTRAINED[0]} --controller {CONSTRAINED[1]}, the firmware ...")
+    out["constrained"] = constrained_firmware(build)
     out["targets"] = evaluate_targets(out)
     return out
 
@@ -260,6 +295,12 @@ def evaluate_targets(result: dict) -> list[dict]:
                      "value": "not measured" if m7 is None else
                      f"{m7['program']['text']} B = {m7['program']['text'] / 1024:.1f} KiB",
                      "met": None if m7 is None else m7["program"]["text"] <= TEXT_LIMIT})
+    c = result.get("constrained")
+    for name, key, limit in (("constrained memory", "memsize", CONSTRAINED_MEMORY_LIMIT),
+                             ("constrained M4F RAM", "ram", M4F_RAM_LIMIT)):
+        verdicts.append({"name": name, "precision": "single", "want": f"<= {limit // 1024} KiB",
+                         "value": "not measured" if c is None else f"{c[key]} B = {c[key] / 1024:.1f} KiB",
+                         "met": None if c is None else c[key] <= limit})
     return verdicts
 
 
@@ -288,6 +329,12 @@ def format_export_bench(result: dict) -> str:
         heap = "none" if not b["heap_references"] else "USED"
         lines.append(f"{b['target']:<11} {b['precision']:<9} {p['text']:>9} {p['data']:>9} {p['bss']:>9} {ram} "
                      f"{heap:>5}")
+    c = result.get("constrained")
+    if c is not None:
+        p = c["program"]
+        lines += ["", f"constrained export: {c['scenario']} {c['controller']}, single, memory {c['memsize']} bytes; "
+                  f"cortex-m4f firmware text {p['text']}, data {p['data']}, bss {p['bss']}, RAM in all {c['ram']} "
+                  f"bytes, heap {'none' if not c['heap_references'] else 'USED'}"]
     lines += ["", "deviations (largest per sample, relative to each column's largest value)"]
     for precision, dev in result["qemu"].items():
         lines.append(f"  arm-linux under qemu-arm vs host, {precision}: {dev:.3g}")
