@@ -42,6 +42,7 @@ from pathlib import Path
 
 import numpy as np
 
+from controllers.bench.qp_peers import EXPORT_CASE, EXPORT_MEMORY
 from controllers.export import embedded as em
 
 #: The arguments of every run of the example: the harness's log (``example/main.c``).
@@ -61,9 +62,10 @@ BUILDS = (("cortex-m7", "double"), ("cortex-m7", "single"), ("cortex-m4f", "sing
           ("arm-linux", "double"), ("arm-linux", "single"))
 #: The targets' names in the verdict block, in order.
 TARGET_NAMES = ("first step", "max step", "static RAM", "M7 text", "constrained memory", "constrained M4F RAM")
-#: The constrained export sized for small boards: scenario and controller; its limits (bytes).
-CONSTRAINED = ("robot-s-curve-limits", "gpc-global-constrained")
-CONSTRAINED_MEMORY_LIMIT = 64 * 1024
+#: The constrained export sized for small boards (scenario, controller) and its controller memory
+#: limit, those of the constrained rows (:mod:`controllers.bench.qp_peers`); its firmware's RAM limit.
+CONSTRAINED = EXPORT_CASE
+CONSTRAINED_MEMORY_LIMIT = EXPORT_MEMORY
 M4F_RAM_LIMIT = 96 * 1024
 
 
