@@ -13,6 +13,7 @@ from click.testing import CliRunner
 
 import cli
 from controllers.bench import export_folder as eb
+from controllers.bench.qp_peers import EXPORT_CASE, EXPORT_MEMORY
 
 _NUMBER = r"\d+(?:\.\d+)?"
 
@@ -37,7 +38,7 @@ def _result(median=15.0, first=40.0, peak=60.0, ram=40_000, text=70_000, single=
            "qemu": {p: 1e-12 for p in precisions}, "single_deviation": 1e-5 if single else None}
     if constrained is not None:
         memsize, total = constrained
-        out["constrained"] = {"scenario": eb.CONSTRAINED[0], "controller": eb.CONSTRAINED[1], "memsize": memsize,
+        out["constrained"] = {"scenario": EXPORT_CASE[0], "controller": EXPORT_CASE[1], "memsize": memsize,
                               "program": {"text": text, "data": 1000, "bss": total - 1000}, "ram": total,
                               "heap_references": {}}
     out["targets"] = eb.evaluate_targets(out)
@@ -91,7 +92,7 @@ def test_report_of_a_case_that_meets_every_target():
 
 def test_report_of_a_case_short_of_every_target():
     r = _result(first=eb.FIRST_FACTOR * 15.0 + 1, peak=eb.MAX_FACTOR * 15.0 + 1, ram=eb.RAM_LIMIT + 1,
-                text=eb.TEXT_LIMIT + 1, constrained=(eb.CONSTRAINED_MEMORY_LIMIT + 1, eb.M4F_RAM_LIMIT + 1))
+                text=eb.TEXT_LIMIT + 1, constrained=(EXPORT_MEMORY + 1, eb.M4F_RAM_LIMIT + 1))
     verdicts = check_format(eb.format_export_bench(r))
     assert set(verdicts.values()) == {"SHORT"}, verdicts
 
@@ -126,7 +127,7 @@ def test_report_without_the_constrained_firmware_says_it_is_not_measured():
 
 
 def test_the_constrained_limits_are_inclusive():
-    verdicts = check_format(eb.format_export_bench(_result(constrained=(eb.CONSTRAINED_MEMORY_LIMIT,
+    verdicts = check_format(eb.format_export_bench(_result(constrained=(EXPORT_MEMORY,
                                                                          eb.M4F_RAM_LIMIT + 1))))
     assert verdicts[("constrained memory", "single")] == "met"
     assert verdicts[("constrained M4F RAM", "single")] == "SHORT"

@@ -26,10 +26,11 @@ precision the loop builds (double; single once the loop has ``gpcgen_real``):
 Targets, printed as met or SHORT (n/a when the figure is not measured): the first step within
 :data:`FIRST_FACTOR` times the median; the maximum step within :data:`MAX_FACTOR` times the
 median; the controller's static RAM within :data:`RAM_LIMIT` in single precision; the Cortex-M7
-build's text within :data:`TEXT_LIMIT`; the constrained export of :data:`CONSTRAINED`
-(``scenarios/robot-s-curve-limits.toml``'s constrained global GPC, soft current bounds, exported in
-single precision, :func:`constrained_firmware`): its controller memory within
-:data:`CONSTRAINED_MEMORY_LIMIT`, and its Cortex-M4F firmware's RAM in all (the linked program's
+build's text within :data:`TEXT_LIMIT`; the constrained export of the constrained rows'
+:data:`~controllers.bench.qp_peers.EXPORT_CASE` (``scenarios/robot-s-curve-limits.toml``'s
+constrained global GPC, soft current bounds, exported in single precision,
+:func:`constrained_firmware`): its controller memory within their
+:data:`~controllers.bench.qp_peers.EXPORT_MEMORY`, and its Cortex-M4F firmware's RAM in all (the linked program's
 ``data`` plus ``bss``: the controller's buffer, the model's and the loop's static data, newlib's)
 within :data:`M4F_RAM_LIMIT`. Times are figures, never asserted by a test.
 """
@@ -49,7 +50,7 @@ from controllers.export import embedded as em
 LOG_ARGS = ("--harness-log",)
 
 __all__ = ["FIRST_FACTOR", "MAX_FACTOR", "RAM_LIMIT", "TEXT_LIMIT", "BUILDS", "TARGET_NAMES", "SCENARIO", "CONTROLLER",
-           "HORIZONS", "CONSTRAINED", "CONSTRAINED_MEMORY_LIMIT", "M4F_RAM_LIMIT", "scenario_variant",
+           "HORIZONS", "M4F_RAM_LIMIT", "scenario_variant",
            "export_folder", "constrained_firmware", "host_run", "qemu_run", "run_export_bench", "evaluate_targets",
            "format_export_bench"]
 
@@ -62,10 +63,8 @@ BUILDS = (("cortex-m7", "double"), ("cortex-m7", "single"), ("cortex-m4f", "sing
           ("arm-linux", "double"), ("arm-linux", "single"))
 #: The targets' names in the verdict block, in order.
 TARGET_NAMES = ("first step", "max step", "static RAM", "M7 text", "constrained memory", "constrained M4F RAM")
-#: The constrained export sized for small boards (scenario, controller) and its controller memory
-#: limit, those of the constrained rows (:mod:`controllers.bench.qp_peers`); its firmware's RAM limit.
-CONSTRAINED = EXPORT_CASE
-CONSTRAINED_MEMORY_LIMIT = EXPORT_MEMORY
+#: The RAM limit (bytes) of the constrained export's Cortex-M4F firmware; the case and its controller
+#: memory limit are the constrained rows' (:data:`~controllers.bench.qp_peers.EXPORT_CASE`, ``EXPORT_MEMORY``).
 M4F_RAM_LIMIT = 96 * 1024
 
 
@@ -122,7 +121,7 @@ def export_folder(precision: str, quick: bool = False, build_dir: Path | None = 
 
 
 def constrained_firmware(build: Path) -> dict:
-    """:data:`CONSTRAINED` exported in single precision and linked as Cortex-M4F firmware.
+    """:data:`~controllers.bench.qp_peers.EXPORT_CASE` exported in single precision and linked as Cortex-M4F firmware.
 
     Returns ``{"scenario", "controller", "memsize", "program", "ram", "heap_references"}``: the
     manifest's controller memory, the firmware's ``text``, ``data``, ``bss`` and its RAM in all
@@ -132,7 +131,7 @@ def constrained_firmware(build: Path) -> dict:
     from controllers.experiments.scenario_file import scenario_path
     from controllers.export.folder import export
 
-    name, controller = CONSTRAINED
+    name, controller = EXPORT_CASE
     case = export_case(scenario_path(name), controller, build / "export")
     folder = export(case, build / "exports" / f"{name}-{controller}-single", precision="single", force=True).folder
     manifest = json.loads((folder / "manifest.json").read_text(encoding="utf-8"))
@@ -256,7 +255,7 @@ def run_export_bench(quick: bool = False, build_dir: Path | None = None, progres
         if t.bare_metal:
             entry["static_ram"] = em.symbol_size(t, cross.program, cross.memory_symbol)
         out["builds"].append(entry)
-    say(f"cortex-m4f single: gpcgen export {CONSTRAINED[0]} --controller {CONSTRAINED[1]}, the firmware ...")
+    say(f"cortex-m4f single: gpcgen export {EXPORT_CASE[0]} --controller {EXPORT_CASE[1]}, the firmware ...")
     out["constrained"] = constrained_firmware(build)
     out["targets"] = evaluate_targets(out)
     return out
@@ -298,7 +297,7 @@ def evaluate_targets(result: dict) -> list[dict]:
                      f"{m7['program']['text']} B = {m7['program']['text'] / 1024:.1f} KiB",
                      "met": None if m7 is None else m7["program"]["text"] <= TEXT_LIMIT})
     c = result.get("constrained")
-    for name, key, limit in (("constrained memory", "memsize", CONSTRAINED_MEMORY_LIMIT),
+    for name, key, limit in (("constrained memory", "memsize", EXPORT_MEMORY),
                              ("constrained M4F RAM", "ram", M4F_RAM_LIMIT)):
         verdicts.append({"name": name, "precision": "single", "want": f"<= {limit // 1024} KiB",
                          "value": "not measured" if c is None else f"{c[key]} B = {c[key] / 1024:.1f} KiB",
