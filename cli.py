@@ -15,6 +15,8 @@ import sys
 
 import click
 
+from controllers.engine import stop as _stop
+
 
 def user_errors(func):
     """Turn the project's errors (:class:`modelgen.errors.GpcgenError`) and the operating system's
@@ -38,7 +40,10 @@ def user_errors(func):
 
 
 def _terminated(signum, frame):
-    """SIGTERM handler: stop as Ctrl-C does, so that temporary folders and partial outputs are removed."""
+    """SIGTERM and SIGINT handler: stop the run, so that temporary folders and partial outputs are
+    removed. The request is also recorded (:mod:`controllers.engine.stop`), and the loop raises it
+    again at its next sample, should the interrupt raised here be dropped inside a CasADi call."""
+    _stop.request()
     raise KeyboardInterrupt
 
 
@@ -53,7 +58,8 @@ class OneLineGroup(click.Group):
     def main(self, args=None, prog_name=None, complete_var=None, standalone_mode=True, **extra):
         if not standalone_mode:
             return super().main(args, prog_name, complete_var, standalone_mode, **extra)
-        signal.signal(signal.SIGTERM, _terminated)   # as Ctrl-C: every cleanup runs, then "aborted"
+        for sig in (signal.SIGTERM, signal.SIGINT):  # every cleanup runs, then "aborted"
+            signal.signal(sig, _terminated)
         try:
             code = super().main(args, prog_name, complete_var, standalone_mode=False, **extra)
         except click.exceptions.NoArgsIsHelpError as exc:  # no command at all: the help, as click shows it

@@ -20,6 +20,7 @@ from typing import Callable
 import numpy as np
 
 from controllers.numerics.arrays import finite_matrix, finite_vector
+from controllers.engine import stop
 from controllers.engine.log import SimulationLog
 from controllers.engine.plants import SimulationError
 from modelgen.errors import GpcgenError
@@ -39,7 +40,8 @@ class StepFailure(SimulationError):
 
 
 class Progress:
-    """Progress lines about every 10 % of a run, once it has run for ``after`` seconds.
+    """Progress lines about every 10 % of a run, once it has run for ``after`` seconds; called once
+    a sample, it also raises a stop that a signal requested (:mod:`controllers.engine.stop`).
 
     Parameters
     ----------
@@ -61,6 +63,7 @@ class Progress:
 
     def __call__(self, k: int) -> None:
         """Report after sample ``k`` (0-based) when it closes a tenth of the run and the run is slow."""
+        stop.check()
         if self.echo is None or (k + 1) % self.every and k + 1 != self.total:
             return
         if time.perf_counter() - self.start < self.after:
