@@ -39,14 +39,6 @@ def user_errors(func):
     return wrapper
 
 
-def _terminated(signum, frame):
-    """SIGTERM and SIGINT handler: stop the run, so that temporary folders and partial outputs are
-    removed. The request is also recorded (:mod:`controllers.engine.stop`), and the loop raises it
-    again at its next sample, should the interrupt raised here be dropped inside a CasADi call."""
-    _stop.request()
-    raise KeyboardInterrupt
-
-
 class OneLineGroup(click.Group):
     """The command group, with click's usage errors (an unknown option, a missing argument) as one line.
 
@@ -59,7 +51,7 @@ class OneLineGroup(click.Group):
         if not standalone_mode:
             return super().main(args, prog_name, complete_var, standalone_mode, **extra)
         for sig in (signal.SIGTERM, signal.SIGINT):  # every cleanup runs, then "aborted"
-            signal.signal(sig, _terminated)
+            signal.signal(sig, _stop.on_signal)
         try:
             code = super().main(args, prog_name, complete_var, standalone_mode=False, **extra)
         except click.exceptions.NoArgsIsHelpError as exc:  # no command at all: the help, as click shows it

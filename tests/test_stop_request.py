@@ -53,6 +53,13 @@ def test_the_loop_raises_a_dropped_stop_at_its_sample():
     assert ctl.k == REQUEST_AT + 1      # the sample of the request ran, no later one
 
 
+def test_the_signal_handler_records_the_stop_it_raises():
+    with pytest.raises(KeyboardInterrupt):
+        stop.on_signal(15, None)
+    with pytest.raises(KeyboardInterrupt):  # still requested after the first was caught
+        stop.check()
+
+
 def test_progress_raises_only_a_requested_stop():
     report = Progress(None, "run", 10)
     report(0)                           # no request: nothing raised
