@@ -45,7 +45,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["CASES", "SIZES", "QPBenchRow", "PeerRow", "run_qp_benchmarks", "format_qp_rows"]
+__all__ = ["CASES", "SIZES", "QPBenchRow", "PeerRow", "Replay", "run_qp_benchmarks", "format_qp_rows"]
 
 #: Bound cases: name -> (|u| bound in V, |du| bound in V); the unconstrained run peaks near 2.7 V and 2.3 V.
 CASES = {"none": (24.0, 8.0), "few": (24.0, 1.5), "many": (2.0, 0.5)}
@@ -122,9 +122,46 @@ def peers_missing() -> str:
     return ", ".join(name for name in ("daqp", "osqp") if importlib.util.find_spec(name) is None)
 
 
-def _closed_loop(lib, setup, settings, samples: int, record: bool):
+@dataclass
+class Replay:
+    """One sample of a closed loop stepped ``repeats`` more times, each from the controller's memory
+    as it was before the sample (the memory is the caller's, so a copy of it is the whole state):
+    the step timed as the peers are, again and again on one problem, where the closed loop times it
+    once between the simulation's own work. Every repeat must give the loop's input to the bit."""
+
+    sample: int
+    repeats: int
+    ns: np.ndarray | None = None    # the repeats' step times (ns), filled by the run
+
+
+def _replay(lib, ctl, cl, saved, args, u, replay: Replay):
+    """The repeats of ``replay`` after the loop's step at its sample (``u`` its input, ``args`` the
+    step's pointers, ``saved`` the memory before the step); the memory ends as the loop's step left
+    it."""
+    import ctypes
+
+    step, size, kept = lib.lib.gpcgen_step, cl.memsize, u.copy()
+    after = ctypes.create_string_buffer(size)
+    ctypes.memmove(after, cl._mem, size)
+    ns = np.zeros(replay.repeats, dtype=np.int64)
+    clock = time.perf_counter_ns
+    for r in range(replay.repeats):
+        ctypes.memmove(cl._mem, saved, size)
+        t0 = clock()
+        step(ctl, *args)
+        ns[r] = clock() - t0
+        if not np.array_equal(u, kept):
+            raise RuntimeError(f"replay of sample {replay.sample}: repeat {r} gave another input")
+    ctypes.memmove(cl._mem, after, size)
+    replay.ns = ns
+
+
+def _closed_loop(lib, setup, settings, samples: int, record: bool, replay: Replay | None = None):
     """One closed-loop run with the compiled loop: step times (ns), iterations, active-set sizes, with
-    ``record`` the QP data, and each step's ``qp_status`` (a step at a cap is made, not an error)."""
+    ``record`` the QP data, and each step's ``qp_status`` (a step at a cap is made, not an error);
+    with ``replay``, its sample also stepped again from its state (:class:`Replay`)."""
+    import ctypes
+
     from controllers.loop.binding import WARN_QP_NOT_SOLVED, CLoop, _ptr
     from controllers.engine.harness import NoiseGenerator
 
@@ -154,9 +191,14 @@ def _closed_loop(lib, setup, settings, samples: int, record: bool):
         if record:
             A, B, e = cl.model_matrices()
             before = (A, B, e, cl.input)
+        if replay is not None and k == replay.sample:
+            saved = ctypes.create_string_buffer(cl.memsize)
+            ctypes.memmove(saved, cl._mem, cl.memsize)
         t0 = clock()
         status = step(ctl, yp, wp, up)
         times[k] = clock() - t0
+        if replay is not None and k == replay.sample:
+            _replay(lib, ctl, cl, saved, (yp, wp, up), u, replay)
         if status not in (0, WARN_QP_NOT_SOLVED):
             raise RuntimeError(f"gpcgen_step at sample {k}: {lib.status_name(status)}")
         st = cl.stats()

@@ -19,9 +19,17 @@ estimate, reference, last input) is given to the peers:
 * DAQP on the condensed QP of the numpy GPC, its own setup + solve time
   (:func:`controllers.bench.qp_peers._peers`).
 
-Ours at that sample: the median over the rounds of the whole ``gpcgen_step`` per solver, and its
-QP part, that time less the median step of the same solver's unconstrained loop. The first moves
-are compared with acados' and DAQP's.
+The peers are timed as the median of repeats on that one problem, so ours is too: each of the five
+loops runs again up to the sample and steps it :data:`REPLAYS` times, each from the controller's
+memory as it was before the sample (:class:`controllers.bench.qp_peers.Replay`); ours is the
+median of the whole ``gpcgen_step`` per solver, its QP part that less the same solver's
+unconstrained step at the sample, timed alike. In the closed loop the step runs once between the
+simulation's own work (the plant's integration, the recording), which leaves the step's data and
+branches cold: on the AMD EPYC machine the unconstrained step at the N = 10 sample took about
+2.5 times as long there as replayed. Those figures are printed beside ours (``loop``: the step at
+the sample, median over the rounds; ``loop part``: less the unconstrained loop's median step), and
+the targets are judged on the figures timed as the peers are. The first moves are compared with
+acados' and DAQP's.
 
 Targets, printed as met or SHORT per size: the best gpcgen solver within :data:`ACADOS_FACTOR`
 times the better of acados' two condensings, and its QP part no slower than DAQP's setup + solve.
@@ -50,6 +58,8 @@ DURATION = 0.25
 U_BOUND = 24.0
 DU_BOUND = 8.0
 ROUNDS = 5
+#: The compared sample's step repeated this many times from its state (the median is ours).
+REPLAYS = 200
 ACADOS_FACTOR = 1.5
 AGREEMENT = 1e-6
 
@@ -61,8 +71,10 @@ class StressRow:
     sample: int                  # the sample compared (most active bounds, condensed loop)
     active: int                  # bounds active there (condensed loop)
     binding: int                 # samples with a bound active (condensed loop)
-    ours_us: dict = field(default_factory=dict)      # solver -> step at the sample (median over rounds)
-    part_us: dict = field(default_factory=dict)      # solver -> that less its unconstrained median step
+    ours_us: dict = field(default_factory=dict)      # solver -> step at the sample, replayed (median)
+    part_us: dict = field(default_factory=dict)      # solver -> that less its unconstrained step, replayed
+    loop_us: dict = field(default_factory=dict)      # solver -> step at the sample in the loop (over rounds)
+    loop_part_us: dict = field(default_factory=dict)  # solver -> that less its unconstrained median step
     iterations: dict = field(default_factory=dict)   # solver -> qp_iterations at the sample
     takes: str = ""                                  # the solver auto resolves to
     acados_us: dict = field(default_factory=dict)    # "partial"/"full" -> time_tot median
@@ -121,8 +133,18 @@ def _runs(lib, setup, samples: int, rounds: int, overhead_ns: float):
     return {c: (np.median(np.array(t), axis=0) - overhead_ns) / 1e3 for c, t in times.items()}, first
 
 
-def _row(setup, N: int, Nu: int, lib, rounds: int, acados_py, acados_repeats: int, qp_repeats: int, build: Path,
-         daqp_ok: bool, cpu) -> StressRow:
+def _replayed(lib, setup, config, k: int, repeats: int, overhead_ns: float) -> float:
+    """Median step time (us) of loop ``config`` at sample ``k``, stepped ``repeats`` times from its
+    state before the sample (:class:`controllers.bench.qp_peers.Replay`), as the peers are timed."""
+    from controllers.bench.qp_peers import Replay, _closed_loop
+
+    replay = Replay(sample=k, repeats=repeats)
+    _closed_loop(lib, setup, _settings(setup, *config), k + 1, record=False, replay=replay)
+    return float(np.median(replay.ns) - overhead_ns) / 1e3
+
+
+def _row(setup, N: int, Nu: int, lib, rounds: int, replays: int, acados_py, acados_repeats: int, qp_repeats: int,
+         build: Path, daqp_ok: bool, cpu) -> StressRow:
     from controllers.bench.peers.acados_driver import QP_ITER_MAX
     from controllers.bench.peers.acados_peer import run_acados, sample_problem
     from controllers.bench.qp_peers import _export_qp, _peers, call_overhead_ns
@@ -134,11 +156,14 @@ def _row(setup, N: int, Nu: int, lib, rounds: int, acados_py, acados_repeats: in
     its, act, rec = first[("condensed", True)]
     k = 1 + int(np.argmax(act[1:]))  # the first sample meets cold caches: never the one compared
     row = StressRow(N=N, Nu=Nu, sample=k, active=int(act[k]), binding=int(np.count_nonzero(act[1:])))
+    again = {c: _replayed(lib, setup, c, k, replays, over) for c in CONFIGS}
     for s in ("condensed", "riccati", "auto"):
-        row.ours_us[s], row.iterations[s] = float(times[(s, True)][k]), int(first[(s, True)][0][k])
+        row.loop_us[s], row.iterations[s] = float(times[(s, True)][k]), int(first[(s, True)][0][k])
+        row.ours_us[s] = again[(s, True)]
     row.takes = _settings(setup, "auto", True).gpc_solver
     for s in ("condensed", "riccati"):
-        row.part_us[s] = row.ours_us[s] - free[s]
+        row.loop_part_us[s] = row.loop_us[s] - free[s]
+        row.part_us[s] = row.ours_us[s] - again[(s, False)]
     s_c = _settings(setup, "condensed", True)
     move_c = rec[k][6]
     if acados_py is not None:
@@ -192,8 +217,8 @@ def run_stress_benchmarks(quick: bool = False, sizes=None, build_dir: Path | Non
         for N, Nu in sizes:
             setup = _case(N, Nu, build)
             lib = CLibrary(build_library([setup.spec], build))
-            row = _row(setup, N, Nu, lib, rounds, acados_py, 20 if quick else 200, 5 if quick else 20, build,
-                       daqp_ok, cpu)
+            row = _row(setup, N, Nu, lib, rounds, 20 if quick else REPLAYS, acados_py, 20 if quick else 200,
+                       5 if quick else 20, build, daqp_ok, cpu)
             bench.rows.append(row)
             if progress is not None:
                 progress(f"  stress N={N} Nu={Nu}: " + ", ".join(f"{s} {t:.1f} us" for s, t in row.ours_us.items()))
@@ -208,6 +233,11 @@ def _best(row: StressRow) -> str:
     return min(("condensed", "riccati"), key=lambda s: row.ours_us.get(s, float("inf")))
 
 
+def _in_loop(figures: dict, solver: str) -> str:
+    """The closed loop's figure of ``solver`` for a target's line ('' without one)."""
+    return f"; in the loop {figures[solver]:.1f} us" if solver in figures else ""
+
+
 def stress_targets(b: StressBench) -> list:
     """``(text, met, reason)`` per size: within :data:`ACADOS_FACTOR` x the best acados; QP part vs DAQP."""
     out = []
@@ -220,21 +250,22 @@ def stress_targets(b: StressBench) -> list:
             cond = min(r.acados_us, key=r.acados_us.get)
             a = r.acados_us[cond]
             out.append((f"{text} ({best} {r.ours_us[best]:.1f} us vs {cond} {a:.1f} us = "
-                        f"{r.ours_us[best] / a:.2f} x)", r.ours_us[best] <= ACADOS_FACTOR * a, ""))
+                        f"{r.ours_us[best] / a:.2f} x{_in_loop(r.loop_us, best)})",
+                        r.ours_us[best] <= ACADOS_FACTOR * a, ""))
         text = f"stress N={r.N} Nu={r.Nu}: QP part of the best gpcgen no slower than DAQP setup + solve"
         if not np.isfinite(r.daqp_us):
             out.append((text, False, b.note or "DAQP not run"))
         else:
-            out.append((f"{text} ({best} {r.part_us[best]:.1f} us vs {r.daqp_us:.1f} us)",
-                        r.part_us[best] <= r.daqp_us, ""))
+            out.append((f"{text} ({best} {r.part_us[best]:.1f} us vs {r.daqp_us:.1f} us"
+                        f"{_in_loop(r.loop_part_us, best)})", r.part_us[best] <= r.daqp_us, ""))
     return out
 
 
 def format_stress(b: StressBench) -> str:
     """The table, the peers' agreement and the targets as met or SHORT."""
     head = (f"{'N':>3} {'Nu':>3} {'sample':>6} {'active':>6} {'bind':>4} {'condensed':>10} {'riccati':>9} "
-            f"{'auto':>9} {'it c/r':>7} {'part c/r':>15} {'acados PC':>10} {'acados FC':>10} {'it PC/FC':>8} "
-            f"{'DAQP':>9} {'it':>4}")
+            f"{'auto':>9} {'it c/r':>7} {'part c/r':>15} {'loop c/r':>17} {'loop part c/r':>15} {'acados PC':>10} "
+            f"{'acados FC':>10} {'it PC/FC':>8} {'DAQP':>9} {'it':>4}")
     lines = [head, "-" * len(head)]
     for r in b.rows:
         o, a, ai = r.ours_us, r.acados_us, r.acados_iterations
@@ -242,6 +273,8 @@ def format_stress(b: StressBench) -> str:
             f"{r.N:>3} {r.Nu:>3} {r.sample:>6} {r.active:>6} {r.binding:>4} {o['condensed']:9.1f}u "
             f"{o['riccati']:8.1f}u {o['auto']:8.1f}u {r.iterations['condensed']:>3}/{r.iterations['riccati']:<3} "
             f"{r.part_us['condensed']:7.1f}/{r.part_us['riccati']:<7.1f} "
+            f"{r.loop_us['condensed']:8.1f}/{r.loop_us['riccati']:<8.1f} "
+            f"{r.loop_part_us['condensed']:7.1f}/{r.loop_part_us['riccati']:<7.1f} "
             f"{a.get('partial', float('nan')):9.1f}u {a.get('full', float('nan')):9.1f}u "
             f"{ai.get('partial', float('nan')):3.0f}/{ai.get('full', float('nan')):<4.0f} "
             f"{r.daqp_us:8.1f}u {r.daqp_iterations:4.0f}")
@@ -250,10 +283,13 @@ def format_stress(b: StressBench) -> str:
         f"platform-4rrr global model at home, a {1e3 * STEP[0]:g} mm step of x at {STEP_TIME:g} s, "
         f"|u| <= {U_BOUND:g} V, |du| <= {DU_BOUND:g} V, 1 kHz, {DURATION:g} s;",
         "sample = the one with the most active bounds in the condensed loop (bind = samples with a bound active);",
-        "ours = gpcgen_step at that sample, median over the rounds, pinned, call overhead subtracted; it =",
-        "QP iterations there (active-set changes / interior-point iterations); part = the step less the same",
-        "solver's unconstrained median step; acados = time_tot (SQP-RTI, HPIPM, partial / full condensing) and",
-        "DAQP = its own setup + solve, both on that sample's problem.",
+        f"ours = gpcgen_step at that sample timed as the peers are: {REPLAYS} times (20 with --quick) from the",
+        "controller's memory as it was before the sample, restored before each, the median, pinned, call overhead",
+        "subtracted; part = that less the same solver's unconstrained step at the sample, timed alike; loop = the",
+        "step at the sample in the closed loop (median over the rounds; loop part: less the unconstrained loop's",
+        "median step), once between the simulation's own work; it = QP iterations there (active-set changes /",
+        "interior-point iterations); acados = time_tot (SQP-RTI, HPIPM, partial / full condensing) and DAQP = its",
+        "own setup + solve, both the median of repeats on that sample's problem. Targets on ours and part.",
     ]
     for r in b.rows:
         diffs = [f"acados {c} {d:.1e}" for c, d in r.acados_diff.items()]
