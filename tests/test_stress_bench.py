@@ -37,6 +37,15 @@ def test_the_verdicts_take_the_best_of_each_side():
     assert edge[0][1] is True  # at the factor exactly: within
 
 
+def test_the_verdicts_are_on_the_replayed_figures_with_the_loops_beside_them():
+    r = _row(10, 5, 30.0, 400.0, 80.0, 41.0, 25.0, free=15.0)         # replayed: part 15 <= 25
+    r.loop_us, r.loop_part_us = {"condensed": 70.0, "riccati": 450.0}, {"condensed": 40.0, "riccati": 430.0}
+    t = stress_targets(StressBench(rows=[r]))
+    assert [m for _, m, _ in t] == [True, True]                        # the loop's 40 > 25 does not count
+    assert "condensed 30.0 us vs full 41.0 us = 0.73 x; in the loop 70.0 us" in t[0][0]
+    assert "condensed 15.0 us vs 25.0 us; in the loop 40.0 us" in t[1][0]
+
+
 def test_a_row_without_its_peers_says_why():
     r = _row(10, 5, 60.0, 400.0, 80.0, 41.0, float("nan"))
     r.acados_us = {}
