@@ -191,16 +191,17 @@ def _closed_loop(lib, setup, settings, samples: int, record: bool, replay: Repla
         if record:
             A, B, e = cl.model_matrices()
             before = (A, B, e, cl.input)
-        if replay is not None and k == replay.sample:
+        replaying = replay is not None and k == replay.sample
+        if replaying:
             saved = ctypes.create_string_buffer(cl.memsize)
             ctypes.memmove(saved, cl._mem, cl.memsize)
         t0 = clock()
         status = step(ctl, yp, wp, up)
         times[k] = clock() - t0
-        if replay is not None and k == replay.sample:
-            _replay(lib, ctl, cl, saved, (yp, wp, up), u, replay)
         if status not in (0, WARN_QP_NOT_SOLVED):
             raise RuntimeError(f"gpcgen_step at sample {k}: {lib.status_name(status)}")
+        if replaying:
+            _replay(lib, ctl, cl, saved, (yp, wp, up), u, replay)
         st = cl.stats()
         its[k], act[k], qs[k] = st["qp_iterations"], st["qp_active"], st["qp_status"]
         if record:

@@ -58,8 +58,9 @@ DURATION = 0.25
 U_BOUND = 24.0
 DU_BOUND = 8.0
 ROUNDS = 5
-#: The compared sample's step repeated this many times from its state (the median is ours).
+#: The compared sample's step repeated this many times from its state (the median is ours); with --quick.
 REPLAYS = 200
+QUICK_REPLAYS = 20
 ACADOS_FACTOR = 1.5
 AGREEMENT = 1e-6
 
@@ -217,7 +218,7 @@ def run_stress_benchmarks(quick: bool = False, sizes=None, build_dir: Path | Non
         for N, Nu in sizes:
             setup = _case(N, Nu, build)
             lib = CLibrary(build_library([setup.spec], build))
-            row = _row(setup, N, Nu, lib, rounds, 20 if quick else REPLAYS, acados_py, 20 if quick else 200,
+            row = _row(setup, N, Nu, lib, rounds, QUICK_REPLAYS if quick else REPLAYS, acados_py, 20 if quick else 200,
                        5 if quick else 20, build, daqp_ok, cpu)
             bench.rows.append(row)
             if progress is not None:
@@ -283,12 +284,12 @@ def format_stress(b: StressBench) -> str:
         f"platform-4rrr global model at home, a {1e3 * STEP[0]:g} mm step of x at {STEP_TIME:g} s, "
         f"|u| <= {U_BOUND:g} V, |du| <= {DU_BOUND:g} V, 1 kHz, {DURATION:g} s;",
         "sample = the one with the most active bounds in the condensed loop (bind = samples with a bound active);",
-        f"ours = gpcgen_step at that sample timed as the peers are: {REPLAYS} times (20 with --quick) from the",
-        "controller's memory as it was before the sample, restored before each, the median, pinned, call overhead",
-        "subtracted; part = that less the same solver's unconstrained step at the sample, timed alike; loop = the",
-        "step at the sample in the closed loop (median over the rounds; loop part: less the unconstrained loop's",
-        "median step), once between the simulation's own work; it = QP iterations there (active-set changes /",
-        "interior-point iterations); acados = time_tot (SQP-RTI, HPIPM, partial / full condensing) and DAQP = its",
+        f"ours = gpcgen_step at that sample timed as the peers are: {REPLAYS} times ({QUICK_REPLAYS} with --quick)",
+        "from the controller's memory as it was before the sample, restored before each, the median, pinned, call",
+        "overhead subtracted; part = that less the same solver's unconstrained step at the sample, timed alike;",
+        "loop = the step at the sample in the closed loop (median over the rounds; loop part: less the unconstrained",
+        "loop's median step), once between the simulation's own work; it = QP iterations there (active-set changes",
+        "/ interior-point iterations); acados = time_tot (SQP-RTI, HPIPM, partial / full condensing) and DAQP = its",
         "own setup + solve, both the median of repeats on that sample's problem. Targets on ours and part.",
     ]
     for r in b.rows:
